@@ -1,0 +1,3 @@
+pbdr_exe = executable('pbdr', 'pbdr.c',
+  dependencies : pbdr_internal_dep,
+  install : true)

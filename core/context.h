@@ -1,0 +1,23 @@
+/* The library context: error channel and settings shared by every module. */
+#ifndef PBDR_CORE_CONTEXT_H
+#define PBDR_CORE_CONTEXT_H
+
+#include "pbdr.h"
+
+#define PBDR_ERROR_SIZE 2048
+
+struct pbdr_context {
+    char error[PBDR_ERROR_SIZE]; /* message of the last failure */
+    int threads;                 /* resolved worker count (>= 1) */
+};
+
+/* Records a printf-style message as the context's last error and returns st,
+ * so that failures read `return pbdr_fail(ctx, PBDR_ERROR_IO, "%s: ...", path);`.
+ * ctx may be NULL (the message is then dropped). */
+pbdr_status pbdr_fail(pbdr_context *ctx, pbdr_status st, const char *fmt, ...)
+    __attribute__((format(printf, 3, 4)));
+
+/* Prefixes the context's current message with printf-style text plus ": ". */
+void pbdr_error_prefix(pbdr_context *ctx, const char *fmt, ...) __attribute__((format(printf, 2, 3)));
+
+#endif

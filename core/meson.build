@@ -1,0 +1,10 @@
+pbdr_sources += files(
+  'context.c',
+  'fileio.c',
+  'image.c',
+  'mesh_io.c',
+  'parallel.c',
+  'xml.c',
+  'distrib.c',
+  'vecmath.c',
+)

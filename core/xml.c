@@ -1,0 +1,1613 @@
+/* Mitsuba 3 XML scene files -> a tree of xml_nodes (see xml.h).
+ *
+ * libxml2 only tokenises; every rule of the scene format lives here and
+ * follows Mitsuba 3's src/core/xml.cpp:
+ *  - each attribute value has its $names substituted before the element is
+ *    interpreted; at every '$' the longest defined name that follows is used
+ *    (Mitsuba replaces longer names first), and a '$' that matches no name is
+ *    an error;
+ *  - defines come from the caller (-D) and from <default> elements, which
+ *    count from where they appear onwards and never override a -D value;
+ *  - <ref id> may name an object defined earlier or later in the file (Mitsuba
+ *    resolves references after parsing); <alias id as> needs id defined earlier;
+ *  - transform operations compose as M = op * M in document order;
+ *  - booleans are "true"/"false" in any letter case, nothing else.
+ * Everything is checked, so a bad file fails with "FILE:LINE: message". */
+#ifndef _GNU_SOURCE
+#define _GNU_SOURCE /* strtod_l */
+#endif
+#include "xml.h"
+
+#include <ctype.h>
+#include <errno.h>
+#include <limits.h>
+#include <locale.h>
+#include <math.h>
+#include <pthread.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <strings.h>
+
+#include <libxml/parser.h>
+#include <libxml/tree.h>
+#include <libxml/xmlerror.h>
+
+#include "fileio.h"
+
+/* ---- document storage --------------------------------------------------- */
+
+/* Every node of a document is one allocation; the node comes first so that an
+ * xml_node pointer is also a node_slot pointer. */
+typedef struct node_slot {
+    xml_node node;
+    int mark; /* cycle check: 0 not seen, 1 on the current path, 2 finished */
+} node_slot;
+
+typedef struct xml_store {
+    node_slot **slots;
+    size_t count, cap;
+} xml_store;
+
+/* ---- parser state ------------------------------------------------------- */
+
+typedef struct define_entry {
+    char *name, *value;
+    size_t name_len, value_len;
+} define_entry;
+
+typedef struct id_entry { /* open-addressing hash table slot (id == NULL: empty) */
+    char *id;
+    xml_node *node;
+    int line;
+} id_entry;
+
+typedef struct pending_ref { /* a <ref> resolved once the whole file is read */
+    xml_node *owner;
+    size_t child;
+    char *id;
+    int line;
+} pending_ref;
+
+typedef struct parser {
+    pbdr_context *ctx;
+    xml_document *doc;
+    xml_store *store;
+    const char *file;
+    locale_t c_locale; /* numbers are parsed in the "C" locale whatever the host set */
+    define_entry *defines;
+    size_t define_count, define_cap;
+    id_entry *ids;
+    size_t id_count, id_cap;
+    pending_ref *refs;
+    size_t ref_count, ref_cap;
+} parser;
+
+/* ---- the tags of the format --------------------------------------------- */
+
+typedef enum tag_kind {
+    TAG_SCENE, TAG_OBJECT, TAG_PROPERTY, TAG_TRANSFORM_OP,
+    TAG_REF, TAG_DEFAULT, TAG_ALIAS, TAG_INCLUDE, TAG_PATH
+} tag_kind;
+
+typedef enum transform_op { OP_TRANSLATE, OP_ROTATE, OP_SCALE, OP_MATRIX, OP_LOOKAT } transform_op;
+
+#define MAX_ATTRS 5
+
+typedef struct tag_info {
+    const char *name;
+    tag_kind kind;
+    int sub;                        /* xml_prop_type or transform_op */
+    const char *attrs[MAX_ATTRS];   /* the attributes the tag accepts */
+} tag_info;
+
+static const tag_info tag_table[] = {
+    {"scene", TAG_SCENE, 0, {"version"}},
+    {"shape", TAG_OBJECT, 0, {"type", "id", "name"}},
+    {"bsdf", TAG_OBJECT, 0, {"type", "id", "name"}},
+    {"emitter", TAG_OBJECT, 0, {"type", "id", "name"}},
+    {"sensor", TAG_OBJECT, 0, {"type", "id", "name"}},
+    {"film", TAG_OBJECT, 0, {"type", "id", "name"}},
+    {"rfilter", TAG_OBJECT, 0, {"type", "id", "name"}},
+    {"sampler", TAG_OBJECT, 0, {"type", "id", "name"}},
+    {"integrator", TAG_OBJECT, 0, {"type", "id", "name"}},
+    {"texture", TAG_OBJECT, 0, {"type", "id", "name"}},
+    {"medium", TAG_OBJECT, 0, {"type", "id", "name"}},
+    {"phase", TAG_OBJECT, 0, {"type", "id", "name"}},
+    {"volume", TAG_OBJECT, 0, {"type", "id", "name"}},
+    {"float", TAG_PROPERTY, XML_PROP_FLOAT, {"name", "value"}},
+    {"integer", TAG_PROPERTY, XML_PROP_INTEGER, {"name", "value"}},
+    {"boolean", TAG_PROPERTY, XML_PROP_BOOLEAN, {"name", "value"}},
+    {"string", TAG_PROPERTY, XML_PROP_STRING, {"name", "value"}},
+    {"rgb", TAG_PROPERTY, XML_PROP_RGB, {"name", "value"}},
+    {"spectrum", TAG_PROPERTY, XML_PROP_SPECTRUM, {"name", "value", "filename"}},
+    {"point", TAG_PROPERTY, XML_PROP_POINT, {"name", "value", "x", "y", "z"}},
+    {"vector", TAG_PROPERTY, XML_PROP_VECTOR, {"name", "value", "x", "y", "z"}},
+    {"transform", TAG_PROPERTY, XML_PROP_TRANSFORM, {"name"}},
+    {"translate", TAG_TRANSFORM_OP, OP_TRANSLATE, {"value", "x", "y", "z"}},
+    {"rotate", TAG_TRANSFORM_OP, OP_ROTATE, {"value", "x", "y", "z", "angle"}},
+    {"scale", TAG_TRANSFORM_OP, OP_SCALE, {"value", "x", "y", "z"}},
+    {"matrix", TAG_TRANSFORM_OP, OP_MATRIX, {"value"}},
+    {"lookat", TAG_TRANSFORM_OP, OP_LOOKAT, {"origin", "target", "up"}},
+    {"ref", TAG_REF, 0, {"id", "name"}},
+    {"default", TAG_DEFAULT, 0, {"name", "value"}},
+    {"alias", TAG_ALIAS, 0, {"id", "as"}},
+    {"include", TAG_INCLUDE, 0, {"filename"}},
+    {"path", TAG_PATH, 0, {"value"}},
+};
+
+/* One element's attributes after substitution, indexed like tag_info.attrs. */
+typedef struct attr_values {
+    char *v[MAX_ATTRS];
+} attr_values;
+
+/* ---- small helpers ------------------------------------------------------ */
+
+static pbdr_status fail_at(parser *p, int line, pbdr_status st, const char *fmt, ...)
+    __attribute__((format(printf, 4, 5)));
+
+static pbdr_status fail_at(parser *p, int line, pbdr_status st, const char *fmt, ...)
+{
+    char msg[PBDR_ERROR_SIZE];
+    va_list ap;
+    va_start(ap, fmt);
+    vsnprintf(msg, sizeof msg, fmt, ap);
+    va_end(ap);
+    return pbdr_fail(p->ctx, st, "%s:%d: %s", p->file, line, msg);
+}
+
+static pbdr_status out_of_memory(parser *p)
+{
+    return pbdr_fail(p->ctx, PBDR_ERROR_OUT_OF_MEMORY, "%s: out of memory while parsing", p->file);
+}
+
+static int line_of(const xmlNode *n)
+{
+    long line = xmlGetLineNo(n);
+    return line > 0 && line < INT_MAX ? (int)line : 0;
+}
+
+static const char *el_name(const xmlNode *el)
+{
+    return (const char *)el->name;
+}
+
+/* Grows *items so that it holds at least need elements. */
+static int reserve(void **items, size_t *cap, size_t need, size_t size)
+{
+    if (need <= *cap)
+        return 1;
+    size_t n = *cap ? *cap : 8;
+    while (n < need)
+        n *= 2;
+    void *grown = realloc(*items, n * size);
+    if (!grown)
+        return 0;
+    *items = grown;
+    *cap = n;
+    return 1;
+}
+
+/* For arrays whose capacity is not stored (xml_node props / children): the
+ * capacity is always 0 or a power of two >= 4, so it follows from the count. */
+static int reserve_one_more(void **items, size_t count, size_t size)
+{
+    size_t cap = 0;
+    if (count > 0)
+        for (cap = 4; cap < count; cap *= 2) {}
+    return reserve(items, &cap, count + 1, size);
+}
+
+static const tag_info *find_tag(const char *name)
+{
+    for (size_t i = 0; i < sizeof tag_table / sizeof tag_table[0]; i++)
+        if (strcmp(tag_table[i].name, name) == 0)
+            return &tag_table[i];
+    return NULL;
+}
+
+static int attr_index(const tag_info *t, const char *name)
+{
+    for (int i = 0; i < MAX_ATTRS && t->attrs[i]; i++)
+        if (strcmp(t->attrs[i], name) == 0)
+            return i;
+    return -1;
+}
+
+/* The value of an attribute; empty values count as absent (as in Mitsuba). */
+static const char *attr_get(const tag_info *t, const attr_values *a, const char *name)
+{
+    int i = attr_index(t, name);
+    return i >= 0 && a->v[i] && a->v[i][0] ? a->v[i] : NULL;
+}
+
+static char *attr_take(const tag_info *t, attr_values *a, const char *name)
+{
+    int i = attr_index(t, name);
+    char *v = NULL;
+    if (i >= 0 && a->v[i] && a->v[i][0]) {
+        v = a->v[i];
+        a->v[i] = NULL;
+    }
+    return v;
+}
+
+static void attrs_free(attr_values *a)
+{
+    for (int i = 0; i < MAX_ATTRS; i++) {
+        free(a->v[i]);
+        a->v[i] = NULL;
+    }
+}
+
+static const char *type_article(xml_prop_type type)
+{
+    switch (type) {
+    case XML_PROP_FLOAT: return "a float";
+    case XML_PROP_INTEGER: return "an integer";
+    case XML_PROP_BOOLEAN: return "a boolean";
+    case XML_PROP_STRING: return "a string";
+    case XML_PROP_RGB: return "an rgb";
+    case XML_PROP_SPECTRUM: return "a spectrum";
+    case XML_PROP_POINT: return "a point";
+    case XML_PROP_VECTOR: return "a vector";
+    case XML_PROP_TRANSFORM: return "a transform";
+    }
+    return "an unknown value";
+}
+
+/* "bsdf 'diffuse'", or "scene" for the root. */
+static void node_label(const xml_node *n, char *buf, size_t size)
+{
+    if (n->type)
+        snprintf(buf, size, "%s '%.100s'", n->tag, n->type);
+    else
+        snprintf(buf, size, "%s", n->tag);
+}
+
+static void matrix_identity(double m[16])
+{
+    for (int i = 0; i < 16; i++)
+        m[i] = (i % 5 == 0) ? 1.0 : 0.0;
+}
+
+/* m = op * m */
+static void matrix_premultiply(double m[16], const double op[16])
+{
+    double r[16];
+    for (int i = 0; i < 4; i++)
+        for (int j = 0; j < 4; j++) {
+            double s = 0;
+            for (int k = 0; k < 4; k++)
+                s += op[i * 4 + k] * m[k * 4 + j];
+            r[i * 4 + j] = s;
+        }
+    memcpy(m, r, sizeof r);
+}
+
+/* ---- $name substitution ------------------------------------------------- */
+
+static define_entry *define_find(parser *p, const char *name)
+{
+    for (size_t i = 0; i < p->define_count; i++)
+        if (strcmp(p->defines[i].name, name) == 0)
+            return &p->defines[i];
+    return NULL;
+}
+
+/* Adds a define; an existing one is replaced only when override is set
+ * (a -D given twice: the later wins; a <default> never replaces). */
+static pbdr_status define_set(parser *p, const char *name, const char *value, int override)
+{
+    define_entry *d = define_find(p, name);
+    if (d && !override)
+        return PBDR_OK;
+    char *v = strdup(value);
+    if (!v)
+        return out_of_memory(p);
+    if (d) {
+        free(d->value);
+        d->value = v;
+        d->value_len = strlen(v);
+        return PBDR_OK;
+    }
+    char *n = strdup(name);
+    if (!n || !reserve((void **)&p->defines, &p->define_cap, p->define_count + 1, sizeof *p->defines)) {
+        free(n);
+        free(v);
+        return out_of_memory(p);
+    }
+    p->defines[p->define_count++] = (define_entry){n, v, strlen(n), strlen(v)};
+    return PBDR_OK;
+}
+
+static pbdr_status append_bytes(parser *p, int line, char **buf, size_t *len, size_t *cap,
+                                const char *src, size_t n)
+{
+    if (n > XML_MAX_VALUE_BYTES - *len)
+        return fail_at(p, line, PBDR_ERROR_LIMIT,
+                       "attribute value longer than %zu bytes after $ substitution",
+                       XML_MAX_VALUE_BYTES);
+    if (!reserve((void **)buf, cap, *len + n + 1, 1))
+        return out_of_memory(p);
+    memcpy(*buf + *len, src, n);
+    *len += n;
+    (*buf)[*len] = '\0';
+    return PBDR_OK;
+}
+
+/* Replaces every $name in text (Mitsuba: longest defined name first; a '$'
+ * that no define matches is an error). The result is at most
+ * XML_MAX_VALUE_BYTES long. */
+static pbdr_status substitute(parser *p, int line, const char *text, char **out)
+{
+    *out = NULL;
+    if (!strchr(text, '$')) {
+        if (strlen(text) > XML_MAX_VALUE_BYTES)
+            return fail_at(p, line, PBDR_ERROR_LIMIT, "attribute value longer than %zu bytes",
+                           XML_MAX_VALUE_BYTES);
+        *out = strdup(text);
+        return *out ? PBDR_OK : out_of_memory(p);
+    }
+    size_t len = 0, cap = 0;
+    char *buf = NULL;
+    pbdr_status st = append_bytes(p, line, &buf, &len, &cap, "", 0);
+    const char *s = text;
+    while (st == PBDR_OK && *s) {
+        const char *dollar = strchr(s, '$');
+        size_t plain = dollar ? (size_t)(dollar - s) : strlen(s);
+        st = append_bytes(p, line, &buf, &len, &cap, s, plain);
+        s += plain;
+        if (st != PBDR_OK || !dollar)
+            break;
+        const define_entry *best = NULL;
+        for (size_t i = 0; i < p->define_count; i++) {
+            const define_entry *d = &p->defines[i];
+            if ((!best || d->name_len > best->name_len) && strncmp(s + 1, d->name, d->name_len) == 0)
+                best = d;
+        }
+        if (!best) {
+            size_t n = 0;
+            while (isalnum((unsigned char)s[1 + n]) || s[1 + n] == '_')
+                n++;
+            st = n ? fail_at(p, line, PBDR_ERROR_PARSE,
+                             "undefined parameter '$%.*s' (give it with a <default> before "
+                             "this point or as a define)", (int)(n > 100 ? 100 : n), s + 1)
+                   : fail_at(p, line, PBDR_ERROR_PARSE, "'$' not followed by a parameter name");
+            break;
+        }
+        st = append_bytes(p, line, &buf, &len, &cap, best->value, best->value_len);
+        s += 1 + best->name_len;
+    }
+    if (st != PBDR_OK) {
+        free(buf);
+        return st;
+    }
+    *out = buf;
+    return PBDR_OK;
+}
+
+/* ---- ids ---------------------------------------------------------------- */
+
+static size_t hash_string(const char *s)
+{
+    size_t h = 1469598103934665603u; /* FNV-1a */
+    for (; *s; s++)
+        h = (h ^ (unsigned char)*s) * 1099511628211u;
+    return h;
+}
+
+static id_entry *id_find(const parser *p, const char *id)
+{
+    if (!p->id_cap)
+        return NULL;
+    for (size_t i = hash_string(id) & (p->id_cap - 1);; i = (i + 1) & (p->id_cap - 1)) {
+        if (!p->ids[i].id)
+            return NULL;
+        if (strcmp(p->ids[i].id, id) == 0)
+            return &p->ids[i];
+    }
+}
+
+static int id_table_grow(parser *p)
+{
+    size_t cap = p->id_cap ? p->id_cap * 2 : 64;
+    id_entry *ids = calloc(cap, sizeof *ids);
+    if (!ids)
+        return 0;
+    for (size_t j = 0; j < p->id_cap; j++) {
+        if (!p->ids[j].id)
+            continue;
+        size_t i = hash_string(p->ids[j].id) & (cap - 1);
+        while (ids[i].id)
+            i = (i + 1) & (cap - 1);
+        ids[i] = p->ids[j];
+    }
+    free(p->ids);
+    p->ids = ids;
+    p->id_cap = cap;
+    return 1;
+}
+
+static pbdr_status id_register(parser *p, const char *id, xml_node *node, int line)
+{
+    const id_entry *old = id_find(p, id);
+    if (old)
+        return fail_at(p, line, PBDR_ERROR_PARSE, "duplicate id '%.200s' (first defined at line %d)",
+                       id, old->line);
+    if (2 * (p->id_count + 1) > p->id_cap && !id_table_grow(p))
+        return out_of_memory(p);
+    char *copy = strdup(id);
+    if (!copy)
+        return out_of_memory(p);
+    size_t i = hash_string(id) & (p->id_cap - 1);
+    while (p->ids[i].id)
+        i = (i + 1) & (p->id_cap - 1);
+    p->ids[i] = (id_entry){copy, node, line};
+    p->id_count++;
+    return PBDR_OK;
+}
+
+/* ---- nodes -------------------------------------------------------------- */
+
+static xml_node *node_new(parser *p, const char *tag, int line)
+{
+    xml_store *s = p->store;
+    if (!reserve((void **)&s->slots, &s->cap, s->count + 1, sizeof *s->slots))
+        return NULL;
+    node_slot *slot = calloc(1, sizeof *slot);
+    if (!slot)
+        return NULL;
+    slot->node.tag = strdup(tag);
+    if (!slot->node.tag) {
+        free(slot);
+        return NULL;
+    }
+    slot->node.file = p->doc->file;
+    slot->node.line = line;
+    s->slots[s->count++] = slot;
+    return &slot->node;
+}
+
+static void node_free(xml_node *n)
+{
+    for (size_t i = 0; i < n->prop_count; i++) {
+        free(n->props[i].name);
+        free(n->props[i].string);
+    }
+    for (size_t i = 0; i < n->child_count; i++)
+        free(n->children[i].name);
+    free(n->props);
+    free(n->children);
+    free(n->tag);
+    free(n->type);
+    free(n->id);
+    free(n->name);
+}
+
+/* Property names and the names of named children share one namespace. */
+static pbdr_status check_name_unused(parser *p, const xml_node *owner, const char *name, int line)
+{
+    int first = 0;
+    for (size_t i = 0; i < owner->prop_count && !first; i++)
+        if (strcmp(owner->props[i].name, name) == 0)
+            first = owner->props[i].line;
+    for (size_t i = 0; i < owner->child_count && !first; i++)
+        if (owner->children[i].name && strcmp(owner->children[i].name, name) == 0)
+            first = owner->children[i].line;
+    if (!first)
+        return PBDR_OK;
+    char label[160];
+    node_label(owner, label, sizeof label);
+    return fail_at(p, line, PBDR_ERROR_PARSE,
+                   "duplicate parameter '%.200s' in %s (first given at line %d)", name, label, first);
+}
+
+/* Appends a child; takes ownership of name. */
+static pbdr_status child_add(parser *p, xml_node *owner, char *name, xml_node *node, int line, int is_ref)
+{
+    pbdr_status st = name ? check_name_unused(p, owner, name, line) : PBDR_OK;
+    if (st == PBDR_OK && !reserve_one_more((void **)&owner->children, owner->child_count,
+                                           sizeof *owner->children))
+        st = out_of_memory(p);
+    if (st != PBDR_OK) {
+        free(name);
+        return st;
+    }
+    owner->children[owner->child_count++] = (xml_child){name, node, line, is_ref};
+    return PBDR_OK;
+}
+
+/* Appends a property; takes ownership of its strings (also on failure). */
+static pbdr_status prop_add(parser *p, xml_node *owner, xml_prop *prop)
+{
+    pbdr_status st = check_name_unused(p, owner, prop->name, prop->line);
+    if (st == PBDR_OK && !reserve_one_more((void **)&owner->props, owner->prop_count, sizeof *owner->props))
+        st = out_of_memory(p);
+    if (st != PBDR_OK) {
+        free(prop->name);
+        free(prop->string);
+        return st;
+    }
+    owner->props[owner->prop_count++] = *prop;
+    return PBDR_OK;
+}
+
+/* ---- attributes and content --------------------------------------------- */
+
+/* Reads an element's attributes into a (substituted), rejecting any the tag
+ * does not accept. */
+static pbdr_status attrs_read(parser *p, const xmlNode *el, const tag_info *t, attr_values *a)
+{
+    int line = line_of(el);
+    memset(a, 0, sizeof *a);
+    for (const xmlAttr *at = el->properties; at; at = at->next) {
+        int i = at->ns ? -1 : attr_index(t, (const char *)at->name);
+        if (i < 0) {
+            char allowed[128] = "";
+            for (int k = 0; k < MAX_ATTRS && t->attrs[k]; k++)
+                snprintf(allowed + strlen(allowed), sizeof allowed - strlen(allowed), "%s%s",
+                         k ? ", " : "", t->attrs[k]);
+            attrs_free(a);
+            return fail_at(p, line, PBDR_ERROR_PARSE, "unexpected attribute '%s%s%.100s' in <%s> (it takes %s)",
+                           at->ns && at->ns->prefix ? (const char *)at->ns->prefix : "",
+                           at->ns && at->ns->prefix ? ":" : "", (const char *)at->name, t->name,
+                           allowed);
+        }
+        xmlChar *raw = xmlNodeListGetString(el->doc, at->children, 1);
+        pbdr_status st = substitute(p, line, raw ? (const char *)raw : "", &a->v[i]);
+        xmlFree(raw);
+        if (st != PBDR_OK) {
+            attrs_free(a);
+            return st;
+        }
+    }
+    /* Mitsuba reserves names and ids that start with '_' for its own use. */
+    static const char *const checked[] = {"name", "id", "type"};
+    for (size_t k = 0; k < sizeof checked / sizeof checked[0]; k++) {
+        int i = attr_index(t, checked[k]);
+        if (i < 0 || !a->v[i])
+            continue;
+        const char *v = a->v[i];
+        if (!v[0] || (k < 2 && v[0] == '_')) {
+            pbdr_status st = fail_at(p, line, PBDR_ERROR_PARSE,
+                                     v[0] ? "invalid %s '%.100s' in <%s>: a leading '_' is reserved"
+                                          : "empty %s%.0s in <%s>", checked[k], v, t->name);
+            attrs_free(a);
+            return st;
+        }
+    }
+    return PBDR_OK;
+}
+
+static pbdr_status require_attr(parser *p, const xmlNode *el, const tag_info *t, const attr_values *a,
+                                const char *name, const char **out)
+{
+    *out = attr_get(t, a, name);
+    if (*out)
+        return PBDR_OK;
+    return fail_at(p, line_of(el), PBDR_ERROR_PARSE, "<%s> has no %s attribute", t->name, name);
+}
+
+/* Comments and processing instructions are skipped; text must be blank. */
+static pbdr_status check_non_element(parser *p, const xmlNode *c, const char *parent)
+{
+    switch (c->type) {
+    case XML_COMMENT_NODE:
+    case XML_PI_NODE:
+        return PBDR_OK;
+    case XML_TEXT_NODE:
+        for (const xmlChar *s = c->content; s && *s; s++)
+            if (!isspace(*s))
+                return fail_at(p, line_of(c), PBDR_ERROR_PARSE, "unexpected text inside <%s>", parent);
+        return PBDR_OK;
+    case XML_ENTITY_REF_NODE:
+        return fail_at(p, line_of(c), PBDR_ERROR_UNSUPPORTED, "entity references are not supported");
+    default:
+        return fail_at(p, line_of(c), PBDR_ERROR_PARSE, "unexpected content inside <%s>", parent);
+    }
+}
+
+/* Property elements and transform operations have no element children. */
+static pbdr_status check_leaf(parser *p, const xmlNode *el)
+{
+    for (const xmlNode *c = el->children; c; c = c->next) {
+        if (c->type == XML_ELEMENT_NODE)
+            return fail_at(p, line_of(c), PBDR_ERROR_PARSE, "<%s> cannot occur inside <%s>",
+                           el_name(c), el_name(el));
+        pbdr_status st = check_non_element(p, c, el_name(el));
+        if (st != PBDR_OK)
+            return st;
+    }
+    return PBDR_OK;
+}
+
+/* ---- values ------------------------------------------------------------- */
+
+/* Parses the number list text (separated by commas and/or blanks) into
+ * out[0..cap); *count gets the number of entries. */
+static pbdr_status parse_numbers(parser *p, int line, const char *what, const char *text,
+                                 double *out, size_t cap, size_t *count)
+{
+    size_t n = 0;
+    const char *s = text;
+    for (;;) {
+        while (*s == ',' || isspace((unsigned char)*s))
+            s++;
+        if (!*s)
+            break;
+        const char *end_tok = s;
+        while (*end_tok && *end_tok != ',' && !isspace((unsigned char)*end_tok))
+            end_tok++;
+        if (n == cap)
+            return fail_at(p, line, PBDR_ERROR_PARSE, "%s: more than %zu numbers in '%.100s'", what, cap, text);
+        char *end = NULL;
+        double v = strtod_l(s, &end, p->c_locale);
+        if (end != end_tok)
+            return fail_at(p, line, PBDR_ERROR_PARSE, "%s: cannot parse '%.*s' as a number", what,
+                           (int)((end_tok - s) > 100 ? 100 : (end_tok - s)), s);
+        if (!isfinite(v))
+            return fail_at(p, line, PBDR_ERROR_NUMERIC, "%s: '%.*s' is not a finite number", what,
+                           (int)((end_tok - s) > 100 ? 100 : (end_tok - s)), s);
+        out[n++] = v;
+        s = end_tok;
+    }
+    *count = n;
+    return PBDR_OK;
+}
+
+/* Exactly one number (surrounding whitespace allowed). */
+static pbdr_status parse_number(parser *p, int line, const char *what, const char *text, double *out)
+{
+    double v[1];
+    size_t n = 0;
+    if (strchr(text, ','))
+        return fail_at(p, line, PBDR_ERROR_PARSE, "%s: cannot parse '%.100s' as a number", what, text);
+    pbdr_status st = parse_numbers(p, line, what, text, v, 1, &n);
+    if (st == PBDR_OK && n != 1)
+        st = fail_at(p, line, PBDR_ERROR_PARSE, "%s: cannot parse '%.100s' as a number", what, text);
+    if (st == PBDR_OK)
+        *out = v[0];
+    return st;
+}
+
+/* Integers are stored as doubles (xml_prop.number), so they are limited to
+ * the range doubles represent exactly. */
+static pbdr_status parse_integer(parser *p, int line, const char *what, const char *text, double *out)
+{
+    char *end = NULL;
+    errno = 0;
+    long long v = strtoll(text, &end, 10);
+    int ok = end != text;
+    for (const char *s = end; ok && *s; s++)
+        ok = isspace((unsigned char)*s) != 0;
+    if (!ok)
+        return fail_at(p, line, PBDR_ERROR_PARSE, "%s: cannot parse '%.100s' as an integer", what, text);
+    const long long limit = 1LL << 53;
+    if (errno == ERANGE || v > limit || v < -limit)
+        return fail_at(p, line, PBDR_ERROR_PARSE, "%s: integer '%.100s' is out of range (|value| <= 2^53)",
+                       what, text);
+    *out = (double)v;
+    return PBDR_OK;
+}
+
+/* A 3-vector from value="a" / value="a, b, c" or x=, y=, z= (missing: def). */
+static pbdr_status parse_xyz(parser *p, int line, const char *what, const tag_info *t, const attr_values *a,
+                             double def, int need_one, double out[3])
+{
+    static const char *const axes[3] = {"x", "y", "z"};
+    const char *value = attr_get(t, a, "value");
+    int have_xyz = 0;
+    for (int i = 0; i < 3; i++)
+        have_xyz |= attr_get(t, a, axes[i]) != NULL;
+    if (value && have_xyz)
+        return fail_at(p, line, PBDR_ERROR_PARSE, "%s: cannot mix the value and x/y/z attributes", what);
+    if (value) {
+        size_t n = 0;
+        pbdr_status st = parse_numbers(p, line, what, value, out, 3, &n);
+        if (st != PBDR_OK)
+            return st;
+        if (n == 1)
+            out[1] = out[2] = out[0];
+        else if (n != 3)
+            return fail_at(p, line, PBDR_ERROR_PARSE, "%s: value must have 1 or 3 numbers, not %zu", what, n);
+        return PBDR_OK;
+    }
+    if (need_one && !have_xyz)
+        return fail_at(p, line, PBDR_ERROR_PARSE, "%s needs a value or x, y, z attributes", what);
+    for (int i = 0; i < 3; i++) {
+        const char *s = attr_get(t, a, axes[i]);
+        out[i] = def;
+        if (s) {
+            pbdr_status st = parse_number(p, line, what, s, &out[i]);
+            if (st != PBDR_OK)
+                return st;
+        }
+    }
+    return PBDR_OK;
+}
+
+static pbdr_status parse_triple(parser *p, int line, const char *what, const char *text, double out[3])
+{
+    size_t n = 0;
+    pbdr_status st = parse_numbers(p, line, what, text, out, 3, &n);
+    if (st == PBDR_OK && n != 3)
+        st = fail_at(p, line, PBDR_ERROR_PARSE, "%s: '%.100s' must have 3 numbers", what, text);
+    return st;
+}
+
+static void cross3(const double a[3], const double b[3], double out[3])
+{
+    double r[3] = {a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]};
+    memcpy(out, r, sizeof r);
+}
+
+static double norm3(const double a[3])
+{
+    return sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2]);
+}
+
+/* <lookat>: Mitsuba's Transform4f::look_at; the matrix columns are (left,
+ * up, dir, origin). When up is missing, zero or parallel to the view
+ * direction, the first tangent of Mitsuba's coordinate_system(dir) (Duff et
+ * al. 2017) is used. */
+static pbdr_status lookat_matrix(parser *p, int line, const double origin[3], const double target[3],
+                                 const double *up_given, double m[16])
+{
+    double dir[3] = {target[0] - origin[0], target[1] - origin[1], target[2] - origin[2]};
+    double len = norm3(dir);
+    if (!(len > 0) || !isfinite(len))
+        return fail_at(p, line, PBDR_ERROR_PARSE, "<lookat>: origin and target must differ");
+    for (int i = 0; i < 3; i++)
+        dir[i] /= len;
+    double up[3] = {0, 0, 0}, left[3];
+    if (up_given)
+        memcpy(up, up_given, sizeof up);
+    cross3(up, dir, left);
+    if (!(norm3(left) > 1e-12 * norm3(up))) {
+        double sign = copysign(1.0, dir[2]);
+        double ia = -1.0 / (sign + dir[2]);
+        double b = dir[0] * dir[1] * ia;
+        up[0] = 1.0 + sign * dir[0] * dir[0] * ia;
+        up[1] = sign * b;
+        up[2] = -sign * dir[0];
+        cross3(up, dir, left);
+    }
+    double l = norm3(left);
+    for (int i = 0; i < 3; i++)
+        left[i] /= l;
+    double new_up[3];
+    cross3(dir, left, new_up);
+    const double *cols[4] = {left, new_up, dir, origin};
+    for (int r = 0; r < 3; r++)
+        for (int c = 0; c < 4; c++)
+            m[r * 4 + c] = cols[c][r];
+    m[12] = m[13] = m[14] = 0;
+    m[15] = 1;
+    for (int i = 0; i < 16; i++)
+        if (!isfinite(m[i]))
+            return fail_at(p, line, PBDR_ERROR_NUMERIC, "<lookat>: the transformation is not finite");
+    return PBDR_OK;
+}
+
+/* Rodrigues' rotation about a (normalised) axis, right-handed, in degrees. */
+static void rotation_matrix(const double axis[3], double degrees, double m[16])
+{
+    double n = norm3(axis), x = axis[0] / n, y = axis[1] / n, z = axis[2] / n;
+    double rad = degrees * (M_PI / 180.0), s = sin(rad), c = cos(rad), k = 1.0 - c;
+    double r[16] = {
+        c + x * x * k,     x * y * k - z * s, x * z * k + y * s, 0,
+        y * x * k + z * s, c + y * y * k,     y * z * k - x * s, 0,
+        z * x * k - y * s, z * y * k + x * s, c + z * z * k,     0,
+        0,                 0,                 0,                 1,
+    };
+    memcpy(m, r, sizeof r);
+}
+
+static pbdr_status transform_op_matrix(parser *p, const xmlNode *el, const tag_info *t, const attr_values *a,
+                                       double m[16])
+{
+    int line = line_of(el);
+    char what[32];
+    snprintf(what, sizeof what, "<%s>", t->name);
+    matrix_identity(m);
+    pbdr_status st = PBDR_OK;
+    double v[16];
+    switch ((transform_op)t->sub) {
+    case OP_TRANSLATE:
+        st = parse_xyz(p, line, what, t, a, 0.0, 1, v);
+        m[3] = v[0], m[7] = v[1], m[11] = v[2];
+        break;
+    case OP_SCALE:
+        st = parse_xyz(p, line, what, t, a, 1.0, 1, v);
+        m[0] = v[0], m[5] = v[1], m[10] = v[2];
+        break;
+    case OP_ROTATE: {
+        const char *angle_text = NULL;
+        double angle = 0;
+        st = parse_xyz(p, line, what, t, a, 0.0, 0, v);
+        if (st == PBDR_OK)
+            st = require_attr(p, el, t, a, "angle", &angle_text);
+        if (st == PBDR_OK)
+            st = parse_number(p, line, what, angle_text, &angle);
+        if (st == PBDR_OK && !(norm3(v) > 0))
+            st = fail_at(p, line, PBDR_ERROR_PARSE, "<rotate>: the axis (x, y, z) must not be zero");
+        if (st == PBDR_OK)
+            rotation_matrix(v, angle, m);
+        break;
+    }
+    case OP_MATRIX: {
+        const char *text = NULL;
+        size_t n = 0;
+        st = require_attr(p, el, t, a, "value", &text);
+        if (st == PBDR_OK)
+            st = parse_numbers(p, line, what, text, v, 16, &n);
+        if (st == PBDR_OK && n == 16)
+            memcpy(m, v, sizeof v);
+        else if (st == PBDR_OK && n == 9)
+            for (int r = 0; r < 3; r++)
+                for (int c = 0; c < 3; c++)
+                    m[r * 4 + c] = v[r * 3 + c];
+        else if (st == PBDR_OK)
+            st = fail_at(p, line, PBDR_ERROR_PARSE, "<matrix>: value must have 16 or 9 numbers, not %zu", n);
+        break;
+    }
+    case OP_LOOKAT: {
+        const char *o_text = NULL, *t_text = NULL, *u_text = attr_get(t, a, "up");
+        double origin[3], target[3], up[3];
+        st = require_attr(p, el, t, a, "origin", &o_text);
+        if (st == PBDR_OK)
+            st = require_attr(p, el, t, a, "target", &t_text);
+        if (st == PBDR_OK)
+            st = parse_triple(p, line, "<lookat> origin", o_text, origin);
+        if (st == PBDR_OK)
+            st = parse_triple(p, line, "<lookat> target", t_text, target);
+        if (st == PBDR_OK && u_text)
+            st = parse_triple(p, line, "<lookat> up", u_text, up);
+        if (st == PBDR_OK)
+            st = lookat_matrix(p, line, origin, target, u_text ? up : NULL, m);
+        break;
+    }
+    }
+    return st;
+}
+
+/* The operations inside a <transform>, each applied after the ones before. */
+static pbdr_status parse_transform_ops(parser *p, const xmlNode *el, int depth, double m[16])
+{
+    matrix_identity(m);
+    for (const xmlNode *c = el->children; c; c = c->next) {
+        pbdr_status st;
+        if (c->type != XML_ELEMENT_NODE) {
+            st = check_non_element(p, c, "transform");
+            if (st != PBDR_OK)
+                return st;
+            continue;
+        }
+        const tag_info *t = c->ns ? NULL : find_tag(el_name(c));
+        if (!t || t->kind != TAG_TRANSFORM_OP)
+            return fail_at(p, line_of(c), PBDR_ERROR_PARSE,
+                           "<transform> can only contain translate, rotate, scale, matrix and "
+                           "lookat, not <%s>", el_name(c));
+        if (depth + 1 > XML_MAX_DEPTH)
+            return fail_at(p, line_of(c), PBDR_ERROR_LIMIT, "elements nested deeper than %d levels",
+                           XML_MAX_DEPTH);
+        attr_values a;
+        double op[16];
+        st = attrs_read(p, c, t, &a);
+        if (st != PBDR_OK)
+            return st;
+        st = transform_op_matrix(p, c, t, &a, op);
+        attrs_free(&a);
+        if (st == PBDR_OK)
+            st = check_leaf(p, c);
+        if (st != PBDR_OK)
+            return st;
+        matrix_premultiply(m, op);
+    }
+    return PBDR_OK;
+}
+
+/* ---- elements ----------------------------------------------------------- */
+
+static pbdr_status parse_element(parser *p, const xmlNode *el, xml_node *owner, int depth);
+
+static pbdr_status parse_object_body(parser *p, const xmlNode *el, xml_node *node, int depth)
+{
+    for (const xmlNode *c = el->children; c; c = c->next) {
+        pbdr_status st = c->type == XML_ELEMENT_NODE ? parse_element(p, c, node, depth + 1)
+                                                     : check_non_element(p, c, el_name(el));
+        if (st != PBDR_OK)
+            return st;
+    }
+    return PBDR_OK;
+}
+
+static pbdr_status parse_object(parser *p, const xmlNode *el, const tag_info *t, xml_node *owner, int depth)
+{
+    int line = line_of(el);
+    attr_values a;
+    const char *type;
+    pbdr_status st = attrs_read(p, el, t, &a);
+    if (st != PBDR_OK)
+        return st;
+    st = require_attr(p, el, t, &a, "type", &type);
+    xml_node *node = NULL;
+    if (st == PBDR_OK && !(node = node_new(p, t->name, line)))
+        st = out_of_memory(p);
+    if (st == PBDR_OK) {
+        node->type = attr_take(t, &a, "type");
+        node->id = attr_take(t, &a, "id");
+        if (node->id)
+            st = id_register(p, node->id, node, line);
+    }
+    if (st == PBDR_OK) {
+        char *child_name = attr_take(t, &a, "name");
+        node->name = child_name ? strdup(child_name) : NULL;
+        if (child_name && !node->name) {
+            free(child_name);
+            st = out_of_memory(p);
+        } else {
+            st = child_add(p, owner, child_name, node, line, 0);
+        }
+    }
+    attrs_free(&a);
+    if (st == PBDR_OK)
+        st = parse_object_body(p, el, node, depth);
+    return st;
+}
+
+static pbdr_status parse_property(parser *p, const xmlNode *el, const tag_info *t, xml_node *owner, int depth)
+{
+    int line = line_of(el);
+    if (t->sub == XML_PROP_SPECTRUM && xmlHasProp(el, (const xmlChar *)"type"))
+        return fail_at(p, line, PBDR_ERROR_UNSUPPORTED, "spectrum plugins (<spectrum type=...>) are not supported");
+    attr_values a;
+    pbdr_status st = attrs_read(p, el, t, &a);
+    if (st != PBDR_OK)
+        return st;
+    xml_prop prop = {0};
+    prop.type = (xml_prop_type)t->sub;
+    prop.line = line;
+    const char *name = NULL, *value = NULL;
+    char what[160];
+    st = require_attr(p, el, t, &a, "name", &name);
+    if (st == PBDR_OK) {
+        snprintf(what, sizeof what, "<%s name='%.100s'>", t->name, name);
+        if (owner == p->doc->root)
+            st = fail_at(p, line, PBDR_ERROR_PARSE, "%s cannot occur directly inside <scene>: parameters "
+                         "belong to an object", what);
+    }
+    if (st == PBDR_OK) {
+        if (t->sub != XML_PROP_POINT && t->sub != XML_PROP_VECTOR && t->sub != XML_PROP_TRANSFORM &&
+            t->sub != XML_PROP_SPECTRUM && t->sub != XML_PROP_STRING)
+            st = require_attr(p, el, t, &a, "value", &value);
+    }
+    size_t n = 0;
+    if (st == PBDR_OK) {
+        switch (prop.type) {
+        case XML_PROP_FLOAT:
+            st = parse_number(p, line, what, value, &prop.number);
+            break;
+        case XML_PROP_INTEGER:
+            st = parse_integer(p, line, what, value, &prop.number);
+            break;
+        case XML_PROP_BOOLEAN:
+            if (strcasecmp(value, "true") == 0)
+                prop.number = 1;
+            else if (strcasecmp(value, "false") == 0)
+                prop.number = 0;
+            else
+                st = fail_at(p, line, PBDR_ERROR_PARSE, "%s: '%.100s' is not a boolean (true or false)",
+                             what, value);
+            break;
+        case XML_PROP_STRING: {
+            /* an empty string is a valid value, so read it directly */
+            int i = attr_index(t, "value");
+            if (!a.v[i])
+                st = fail_at(p, line, PBDR_ERROR_PARSE, "<string> has no value attribute");
+            else {
+                prop.string = a.v[i];
+                a.v[i] = NULL;
+            }
+            break;
+        }
+        case XML_PROP_RGB:
+            st = parse_numbers(p, line, what, value, prop.vec, 3, &n);
+            if (st == PBDR_OK && n == 1)
+                prop.vec[1] = prop.vec[2] = prop.vec[0];
+            else if (st == PBDR_OK && n != 3)
+                st = fail_at(p, line, PBDR_ERROR_PARSE, "%s: value must have 1 or 3 numbers, not %zu", what, n);
+            break;
+        case XML_PROP_SPECTRUM:
+            value = attr_get(t, &a, "value");
+            if (!value == !attr_get(t, &a, "filename"))
+                st = fail_at(p, line, PBDR_ERROR_PARSE, "%s needs exactly one of the value and filename attributes",
+                             what);
+            else if (!value)
+                st = fail_at(p, line, PBDR_ERROR_UNSUPPORTED, "%s: spectra from files are not supported", what);
+            else if (strchr(value, ':'))
+                st = fail_at(p, line, PBDR_ERROR_UNSUPPORTED,
+                             "%s: wavelength:value spectra are not supported (only one uniform value)", what);
+            else {
+                st = parse_number(p, line, what, value, &prop.vec[0]);
+                prop.vec[1] = prop.vec[2] = prop.vec[0];
+            }
+            break;
+        case XML_PROP_POINT:
+        case XML_PROP_VECTOR:
+            st = parse_xyz(p, line, what, t, &a, 0.0, 0, prop.vec);
+            break;
+        case XML_PROP_TRANSFORM:
+            st = parse_transform_ops(p, el, depth, prop.matrix);
+            break;
+        }
+    }
+    if (st == PBDR_OK && prop.type != XML_PROP_TRANSFORM)
+        st = check_leaf(p, el);
+    if (st == PBDR_OK) {
+        prop.name = attr_take(t, &a, "name");
+        st = prop_add(p, owner, &prop);
+    } else {
+        free(prop.string);
+    }
+    attrs_free(&a);
+    return st;
+}
+
+static pbdr_status parse_ref(parser *p, const xmlNode *el, const tag_info *t, xml_node *owner)
+{
+    int line = line_of(el);
+    attr_values a;
+    const char *id;
+    pbdr_status st = attrs_read(p, el, t, &a);
+    if (st != PBDR_OK)
+        return st;
+    st = require_attr(p, el, t, &a, "id", &id);
+    if (st == PBDR_OK)
+        st = check_leaf(p, el);
+    if (st == PBDR_OK && !reserve((void **)&p->refs, &p->ref_cap, p->ref_count + 1, sizeof *p->refs))
+        st = out_of_memory(p);
+    if (st == PBDR_OK) {
+        size_t index = owner->child_count;
+        st = child_add(p, owner, attr_take(t, &a, "name"), NULL, line, 1);
+        if (st == PBDR_OK)
+            p->refs[p->ref_count++] = (pending_ref){owner, index, attr_take(t, &a, "id"), line};
+    }
+    attrs_free(&a);
+    return st;
+}
+
+static pbdr_status parse_default(parser *p, const xmlNode *el, const tag_info *t)
+{
+    attr_values a;
+    const char *name, *value = NULL;
+    pbdr_status st = attrs_read(p, el, t, &a);
+    if (st != PBDR_OK)
+        return st;
+    st = require_attr(p, el, t, &a, "name", &name);
+    if (st == PBDR_OK) {
+        int i = attr_index(t, "value");
+        value = a.v[i];
+        if (!value)
+            st = fail_at(p, line_of(el), PBDR_ERROR_PARSE, "<default> has no value attribute");
+    }
+    if (st == PBDR_OK)
+        st = check_leaf(p, el);
+    if (st == PBDR_OK)
+        st = define_set(p, name, value, 0);
+    attrs_free(&a);
+    return st;
+}
+
+static pbdr_status parse_alias(parser *p, const xmlNode *el, const tag_info *t)
+{
+    int line = line_of(el);
+    attr_values a;
+    const char *id, *as;
+    pbdr_status st = attrs_read(p, el, t, &a);
+    if (st != PBDR_OK)
+        return st;
+    st = require_attr(p, el, t, &a, "id", &id);
+    if (st == PBDR_OK)
+        st = require_attr(p, el, t, &a, "as", &as);
+    if (st == PBDR_OK)
+        st = check_leaf(p, el);
+    if (st == PBDR_OK) {
+        const id_entry *target = id_find(p, id);
+        if (!target)
+            st = fail_at(p, line, PBDR_ERROR_PARSE,
+                         "<alias>: no object with id '%.200s' is defined before this point", id);
+        else
+            st = id_register(p, as, target->node, line);
+    }
+    attrs_free(&a);
+    return st;
+}
+
+static pbdr_status parse_element(parser *p, const xmlNode *el, xml_node *owner, int depth)
+{
+    int line = line_of(el);
+    if (depth > XML_MAX_DEPTH)
+        return fail_at(p, line, PBDR_ERROR_LIMIT, "elements nested deeper than %d levels", XML_MAX_DEPTH);
+    const tag_info *t = el->ns ? NULL : find_tag(el_name(el));
+    if (!t)
+        return fail_at(p, line, PBDR_ERROR_PARSE, "unknown tag <%s%s%.100s>",
+                       el->ns && el->ns->prefix ? (const char *)el->ns->prefix : "",
+                       el->ns && el->ns->prefix ? ":" : "", el_name(el));
+    switch (t->kind) {
+    case TAG_SCENE:
+        return fail_at(p, line, PBDR_ERROR_PARSE, "<scene> can only be the root element");
+    case TAG_OBJECT:
+        return parse_object(p, el, t, owner, depth);
+    case TAG_PROPERTY:
+        return parse_property(p, el, t, owner, depth);
+    case TAG_TRANSFORM_OP:
+        return fail_at(p, line, PBDR_ERROR_PARSE, "<%s> can only occur inside a <transform>", t->name);
+    case TAG_REF:
+        return parse_ref(p, el, t, owner);
+    case TAG_DEFAULT:
+        return parse_default(p, el, t);
+    case TAG_ALIAS:
+        return parse_alias(p, el, t);
+    case TAG_INCLUDE:
+    case TAG_PATH:
+        return fail_at(p, line, PBDR_ERROR_UNSUPPORTED, "<%s> is not supported", t->name);
+    }
+    return fail_at(p, line, PBDR_ERROR_INTERNAL, "unhandled tag <%s>", t->name);
+}
+
+/* "X.Y.Z" (Mitsuba splits on periods and blanks into exactly three numbers). */
+static pbdr_status parse_version(parser *p, int line, const char *text, xml_document *doc)
+{
+    unsigned long part[3];
+    int n = 0;
+    const char *s = text;
+    for (;;) {
+        while (*s == '.' || *s == ' ')
+            s++;
+        if (!*s)
+            break;
+        if (n == 3 || !isdigit((unsigned char)*s))
+            n = 4;
+        if (n == 4)
+            break;
+        char *end = NULL;
+        errno = 0;
+        part[n++] = strtoul(s, &end, 10);
+        if (errno || part[n - 1] > INT_MAX || (*end && *end != '.' && *end != ' ')) {
+            n = 4;
+            break;
+        }
+        s = end;
+    }
+    if (n != 3)
+        return fail_at(p, line, PBDR_ERROR_PARSE, "cannot parse the scene version '%.100s' (expected X.Y.Z)", text);
+    doc->version_major = (int)part[0];
+    doc->version_minor = (int)part[1];
+    doc->version_patch = (int)part[2];
+    if (part[0] < 2)
+        return fail_at(p, line, PBDR_ERROR_UNSUPPORTED,
+                       "scene version %s is older than 2.0.0 (camelCase parameter names); "
+                       "only versions 2.0.0 and later are supported", text);
+    return PBDR_OK;
+}
+
+static pbdr_status resolve_refs(parser *p)
+{
+    for (size_t i = 0; i < p->ref_count; i++) {
+        const pending_ref *r = &p->refs[i];
+        const id_entry *e = id_find(p, r->id);
+        if (!e)
+            return fail_at(p, r->line, PBDR_ERROR_PARSE, "<ref>: no object has the id '%.200s'", r->id);
+        r->owner->children[r->child].node = e->node;
+    }
+    return PBDR_OK;
+}
+
+/* Refs may point forwards, so a ref can close a loop (an object containing
+ * itself); walk the graph depth-first without recursion. */
+static pbdr_status check_cycles(parser *p)
+{
+    typedef struct frame { node_slot *slot; size_t next; } frame;
+    frame *stack = malloc((p->store->count + 1) * sizeof *stack);
+    if (!stack)
+        return out_of_memory(p);
+    size_t top = 0;
+    node_slot *root = (node_slot *)p->doc->root;
+    root->mark = 1;
+    stack[top++] = (frame){root, 0};
+    pbdr_status st = PBDR_OK;
+    while (top && st == PBDR_OK) {
+        frame *f = &stack[top - 1];
+        xml_node *n = &f->slot->node;
+        if (f->next == n->child_count) {
+            f->slot->mark = 2;
+            top--;
+            continue;
+        }
+        const xml_child *c = &n->children[f->next++];
+        node_slot *s = (node_slot *)c->node;
+        if (s->mark == 1)
+            st = fail_at(p, c->line, PBDR_ERROR_PARSE, "<ref id='%.200s'> makes a cycle: the object contains itself",
+                         c->node->id ? c->node->id : "");
+        else if (s->mark == 0) {
+            s->mark = 1;
+            stack[top++] = (frame){s, 0};
+        }
+    }
+    free(stack);
+    return st;
+}
+
+static pbdr_status parse_root(parser *p, const xmlNode *el)
+{
+    int line = line_of(el);
+    if (el->ns || strcmp(el_name(el), "scene") != 0)
+        return fail_at(p, line, PBDR_ERROR_PARSE, "the root element must be <scene>, not <%.100s>", el_name(el));
+    const tag_info *t = find_tag("scene");
+    attr_values a;
+    const char *version;
+    pbdr_status st = attrs_read(p, el, t, &a);
+    if (st != PBDR_OK)
+        return st;
+    st = require_attr(p, el, t, &a, "version", &version);
+    if (st == PBDR_OK)
+        st = parse_version(p, line, version, p->doc);
+    attrs_free(&a);
+    if (st == PBDR_OK && !(p->doc->root = node_new(p, "scene", line)))
+        st = out_of_memory(p);
+    if (st == PBDR_OK)
+        st = parse_object_body(p, el, p->doc->root, 0);
+    if (st == PBDR_OK)
+        st = resolve_refs(p);
+    if (st == PBDR_OK)
+        st = check_cycles(p);
+    return st;
+}
+
+/* ---- libxml2 ------------------------------------------------------------ */
+
+typedef struct xml_error_capture {
+    int have;
+    int line;
+    char message[512];
+} xml_error_capture;
+
+/* Structured error handler of one parser context (no global handler): keeps
+ * the first error, which is the one that explains a malformed file. */
+static void capture_xml_error(void *data, xmlErrorPtr err)
+{
+    xmlParserCtxtPtr pc = data;
+    xml_error_capture *cap = pc ? pc->_private : NULL;
+    if (!cap || !err || cap->have || err->level < XML_ERR_ERROR)
+        return;
+    cap->have = 1;
+    cap->line = err->line;
+    snprintf(cap->message, sizeof cap->message, "%s", err->message ? err->message : "malformed XML");
+    size_t n = strlen(cap->message);
+    while (n && isspace((unsigned char)cap->message[n - 1]))
+        cap->message[--n] = '\0';
+}
+
+static pthread_once_t libxml_once = PTHREAD_ONCE_INIT;
+
+static void libxml_init(void)
+{
+    xmlInitParser(); /* not safe to run concurrently the first time: done once */
+}
+
+static pbdr_status parse_text(parser *p, const char *text, size_t size)
+{
+    size_t blank = 0;
+    while (blank < size && isspace((unsigned char)text[blank]))
+        blank++;
+    if (blank == size)
+        return fail_at(p, 1, PBDR_ERROR_PARSE, "empty document (no <scene> element)");
+    if (size > XML_MAX_FILE_BYTES)
+        return pbdr_fail(p->ctx, PBDR_ERROR_LIMIT, "%s: document is more than %zu bytes", p->file,
+                         XML_MAX_FILE_BYTES);
+    pthread_once(&libxml_once, libxml_init);
+    xmlParserCtxtPtr pc = xmlNewParserCtxt();
+    if (!pc)
+        return out_of_memory(p);
+    xml_error_capture cap = {0};
+    pc->_private = &cap;
+    pc->sax->serror = capture_xml_error;
+    /* no network, no DTD loading, no entity substitution (XML_PARSE_NOENT off) */
+    int options = XML_PARSE_NONET | XML_PARSE_NOERROR | XML_PARSE_NOWARNING | XML_PARSE_BIG_LINES |
+                  XML_PARSE_NOCDATA;
+    xmlDocPtr xdoc = xmlCtxtReadMemory(pc, text, (int)size, NULL, NULL, options);
+    pbdr_status st = PBDR_OK;
+    if (!xdoc || !pc->wellFormed)
+        st = fail_at(p, cap.have ? cap.line : 1, PBDR_ERROR_PARSE, "%s",
+                     cap.have ? cap.message : "malformed XML");
+    else if (xdoc->intSubset || xdoc->extSubset)
+        st = fail_at(p, 1, PBDR_ERROR_UNSUPPORTED, "document type declarations (<!DOCTYPE>) are not supported");
+    else {
+        const xmlNode *root = xmlDocGetRootElement(xdoc);
+        st = root ? parse_root(p, root) : fail_at(p, 1, PBDR_ERROR_PARSE, "no root element");
+    }
+    xmlFreeDoc(xdoc);
+    xmlFreeParserCtxt(pc);
+    return st;
+}
+
+static pbdr_status parse_document(pbdr_context *ctx, const char *file, const char *base_dir, const char *text,
+                                  size_t size, const xml_define *defines, size_t define_count,
+                                  xml_document *doc)
+{
+    parser p = {.ctx = ctx, .doc = doc};
+    pbdr_status st = PBDR_OK;
+    doc->file = strdup(file);
+    doc->base_dir = strdup(base_dir);
+    doc->priv = p.store = calloc(1, sizeof *p.store);
+    p.file = doc->file ? doc->file : file;
+    p.c_locale = newlocale(LC_NUMERIC_MASK, "C", (locale_t)0);
+    if (!doc->file || !doc->base_dir || !p.store || p.c_locale == (locale_t)0)
+        st = out_of_memory(&p);
+    for (size_t i = 0; st == PBDR_OK && i < define_count; i++) {
+        if (!defines[i].name || !defines[i].name[0] || !defines[i].value)
+            st = pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "%s: define %zu has no name or value", p.file, i);
+        else
+            st = define_set(&p, defines[i].name, defines[i].value, 1);
+    }
+    if (st == PBDR_OK)
+        st = parse_text(&p, text, size);
+
+    if (p.c_locale != (locale_t)0)
+        freelocale(p.c_locale);
+    for (size_t i = 0; i < p.define_count; i++) {
+        free(p.defines[i].name);
+        free(p.defines[i].value);
+    }
+    free(p.defines);
+    for (size_t i = 0; i < p.id_cap; i++)
+        free(p.ids[i].id);
+    free(p.ids);
+    for (size_t i = 0; i < p.ref_count; i++)
+        free(p.refs[i].id);
+    free(p.refs);
+    if (st != PBDR_OK) {
+        xml_document_free(doc);
+        return st;
+    }
+    for (size_t i = 0; i < p.store->count; i++)
+        p.store->slots[i]->mark = 0;
+    return PBDR_OK;
+}
+
+/* ---- public: parsing ---------------------------------------------------- */
+
+pbdr_status xml_parse_file(pbdr_context *ctx, const char *path, const xml_define *defines,
+                           size_t define_count, xml_document *doc)
+{
+    if (!doc)
+        return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "xml_parse_file: no document");
+    memset(doc, 0, sizeof *doc);
+    if (!path)
+        return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "xml_parse_file: no path");
+    char *text = NULL;
+    size_t size = 0;
+    pbdr_status st = file_read_all(ctx, path, XML_MAX_FILE_BYTES, &text, &size);
+    if (st != PBDR_OK)
+        return st;
+    char *dir = path_dirname(path);
+    if (!dir)
+        st = pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "%s: out of memory", path);
+    else
+        st = parse_document(ctx, path, dir, text, size, defines, define_count, doc);
+    free(dir);
+    free(text);
+    return st;
+}
+
+pbdr_status xml_parse_string(pbdr_context *ctx, const char *text, const char *base_dir,
+                             const xml_define *defines, size_t define_count, xml_document *doc)
+{
+    if (!doc)
+        return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "xml_parse_string: no document");
+    memset(doc, 0, sizeof *doc);
+    if (!text)
+        return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "xml_parse_string: no text");
+    size_t size = strnlen(text, XML_MAX_FILE_BYTES + 1);
+    if (size > XML_MAX_FILE_BYTES)
+        return pbdr_fail(ctx, PBDR_ERROR_LIMIT, "<string>: document is more than %zu bytes", XML_MAX_FILE_BYTES);
+    return parse_document(ctx, "<string>", base_dir ? base_dir : ".", text, size, defines, define_count, doc);
+}
+
+void xml_document_free(xml_document *doc)
+{
+    if (!doc)
+        return;
+    xml_store *s = doc->priv;
+    if (s) {
+        for (size_t i = 0; i < s->count; i++) {
+            node_free(&s->slots[i]->node);
+            free(s->slots[i]);
+        }
+        free(s->slots);
+        free(s);
+    }
+    free(doc->file);
+    free(doc->base_dir);
+    memset(doc, 0, sizeof *doc);
+}
+
+/* ---- public: queries ---------------------------------------------------- */
+
+xml_query xml_query_begin(pbdr_context *ctx, const xml_document *doc, xml_node *node)
+{
+    return (xml_query){ctx, doc, node, PBDR_OK};
+}
+
+static xml_prop *prop_find(const xml_query *q, const char *name)
+{
+    for (size_t i = 0; i < q->node->prop_count; i++)
+        if (strcmp(q->node->props[i].name, name) == 0)
+            return &q->node->props[i];
+    return NULL;
+}
+
+static pbdr_status query_fail_v(xml_query *q, int line, pbdr_status st, const char *sep,
+                                const char *fmt, va_list ap)
+{
+    if (q->status != PBDR_OK)
+        return q->status;
+    char msg[PBDR_ERROR_SIZE], label[160];
+    vsnprintf(msg, sizeof msg, fmt, ap);
+    node_label(q->node, label, sizeof label);
+    pbdr_fail(q->ctx, st, "%s:%d: %s%s%s", q->node->file ? q->node->file : "?", line, label, sep, msg);
+    q->status = st;
+    return st;
+}
+
+static pbdr_status query_fail_at(xml_query *q, int line, pbdr_status st, const char *sep, const char *fmt, ...)
+    __attribute__((format(printf, 5, 6)));
+
+static pbdr_status query_fail_at(xml_query *q, int line, pbdr_status st, const char *sep, const char *fmt, ...)
+{
+    va_list ap;
+    va_start(ap, fmt);
+    query_fail_v(q, line, st, sep, fmt, ap);
+    va_end(ap);
+    return q->status;
+}
+
+pbdr_status xml_query_fail(xml_query *q, pbdr_status st, const char *fmt, ...)
+{
+    va_list ap;
+    va_start(ap, fmt);
+    query_fail_v(q, q->node->line, st, ": ", fmt, ap);
+    va_end(ap);
+    return q->status;
+}
+
+/* The property to read, or NULL when absent, of the wrong type (error
+ * recorded) or when an earlier error stuck. */
+static xml_prop *query_prop(xml_query *q, const char *name, unsigned accepted, const char *expected)
+{
+    if (q->status != PBDR_OK)
+        return NULL;
+    xml_prop *prop = prop_find(q, name);
+    if (!prop)
+        return NULL;
+    prop->used = 1;
+    if (accepted & (1u << prop->type))
+        return prop;
+    query_fail_at(q, prop->line, PBDR_ERROR_PARSE, ": ", "parameter '%s' must be %s, not %s", name, expected,
+                  type_article(prop->type));
+    return NULL;
+}
+
+#define ACCEPT(t) (1u << (t))
+
+int xml_has(const xml_query *q, const char *name)
+{
+    return prop_find(q, name) != NULL;
+}
+
+double xml_float(xml_query *q, const char *name, double def)
+{
+    const xml_prop *prop = query_prop(q, name, ACCEPT(XML_PROP_FLOAT) | ACCEPT(XML_PROP_INTEGER), "a float");
+    return prop ? prop->number : def;
+}
+
+int64_t xml_int(xml_query *q, const char *name, int64_t def)
+{
+    const xml_prop *prop = query_prop(q, name, ACCEPT(XML_PROP_INTEGER) | ACCEPT(XML_PROP_FLOAT), "an integer");
+    if (!prop)
+        return def;
+    double v = prop->number;
+    if (v != floor(v) || fabs(v) > 9007199254740992.0) {
+        query_fail_at(q, prop->line, PBDR_ERROR_PARSE, ": ", "parameter '%s' must be an integer, not %.17g",
+                      name, v);
+        return def;
+    }
+    return (int64_t)v;
+}
+
+int xml_bool(xml_query *q, const char *name, int def)
+{
+    const xml_prop *prop = query_prop(q, name, ACCEPT(XML_PROP_BOOLEAN), "a boolean");
+    return prop ? prop->number != 0 : def;
+}
+
+const char *xml_string(xml_query *q, const char *name, const char *def)
+{
+    const xml_prop *prop = query_prop(q, name, ACCEPT(XML_PROP_STRING), "a string");
+    return prop ? prop->string : def;
+}
+
+int xml_color(xml_query *q, const char *name, const double def[3], double out[3])
+{
+    const xml_prop *prop = query_prop(q, name,
+                                      ACCEPT(XML_PROP_RGB) | ACCEPT(XML_PROP_SPECTRUM) |
+                                          ACCEPT(XML_PROP_FLOAT) | ACCEPT(XML_PROP_INTEGER),
+                                      "an rgb, spectrum or float");
+    if (!prop) {
+        for (int i = 0; i < 3; i++)
+            out[i] = def ? def[i] : 0.0;
+        return 0;
+    }
+    for (int i = 0; i < 3; i++)
+        out[i] = prop->type == XML_PROP_FLOAT || prop->type == XML_PROP_INTEGER ? prop->number : prop->vec[i];
+    return 1;
+}
+
+int xml_vec3(xml_query *q, const char *name, const double def[3], double out[3])
+{
+    const xml_prop *prop = query_prop(q, name, ACCEPT(XML_PROP_POINT) | ACCEPT(XML_PROP_VECTOR),
+                                      "a point or vector");
+    for (int i = 0; i < 3; i++)
+        out[i] = prop ? prop->vec[i] : def ? def[i] : 0.0;
+    return prop != NULL;
+}
+
+int xml_transform(xml_query *q, const char *name, double out[16])
+{
+    const xml_prop *prop = query_prop(q, name, ACCEPT(XML_PROP_TRANSFORM), "a transform");
+    if (prop)
+        memcpy(out, prop->matrix, sizeof prop->matrix);
+    else
+        matrix_identity(out);
+    return prop != NULL;
+}
+
+int xml_enum(xml_query *q, const char *name, const char *const *choices, const char *def)
+{
+    int def_index = -1;
+    for (int i = 0; def && choices[i]; i++)
+        if (strcmp(choices[i], def) == 0)
+            def_index = i;
+    const xml_prop *prop = query_prop(q, name, ACCEPT(XML_PROP_STRING), "a string");
+    if (!prop)
+        return def_index;
+    for (int i = 0; choices[i]; i++)
+        if (strcmp(choices[i], prop->string) == 0)
+            return i;
+    char list[512] = "";
+    for (int i = 0; choices[i]; i++)
+        snprintf(list + strlen(list), sizeof list - strlen(list), "%s'%s'", i ? ", " : "", choices[i]);
+    query_fail_at(q, prop->line, PBDR_ERROR_UNSUPPORTED, ": ", "parameter '%s' must be one of %s, not '%.100s'",
+                  name, list, prop->string);
+    return def_index;
+}
+
+pbdr_status xml_query_end(xml_query *q)
+{
+    for (size_t i = 0; q->status == PBDR_OK && i < q->node->prop_count; i++) {
+        const xml_prop *prop = &q->node->props[i];
+        if (!prop->used)
+            query_fail_at(q, prop->line, PBDR_ERROR_UNSUPPORTED, " ", "has no parameter '%s'", prop->name);
+    }
+    return q->status;
+}
+
+char *xml_resolve_path(const xml_document *doc, const char *name)
+{
+    if (!doc || !name)
+        return NULL;
+    return path_join(doc->base_dir, name);
+}

@@ -1,0 +1,171 @@
+/*
+ * pbdr.h — the public C API of pbdr, a physics-based differentiable renderer.
+ *
+ * This is the only header a user includes. Objects are opaque handles created
+ * with pbdr_X_create / pbdr_X_load and released with pbdr_X_release. Every
+ * fallible call returns a pbdr_status; on failure pbdr_last_error(ctx) holds
+ * a one-line message (with file:line for scene errors). The library never
+ * exits or aborts on bad input and keeps no global mutable state: separate
+ * contexts may be used from separate threads at the same time.
+ *
+ * Options are passed as structs that the caller first fills with defaults
+ * through the matching pbdr_X_options_init(), so that options can grow
+ * without breaking callers.
+ */
+#ifndef PBDR_H
+#define PBDR_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+#define PBDR_VERSION_MAJOR 0
+#define PBDR_VERSION_MINOR 1
+#define PBDR_VERSION_PATCH 0
+
+typedef enum pbdr_status {
+    PBDR_OK = 0,
+    PBDR_ERROR_INVALID_ARGUMENT, /* a caller passed something meaningless */
+    PBDR_ERROR_IO,               /* a file could not be opened, read or written */
+    PBDR_ERROR_PARSE,            /* a file is malformed (XML, PLY, OBJ, EXR, ...) */
+    PBDR_ERROR_UNSUPPORTED,      /* valid input that pbdr does not implement */
+    PBDR_ERROR_LIMIT,            /* input exceeds a size limit (checked before allocation) */
+    PBDR_ERROR_OUT_OF_MEMORY,
+    PBDR_ERROR_NUMERIC,          /* NaN / Inf where a finite value is required */
+    PBDR_ERROR_INTERNAL          /* an Embree or library failure */
+} pbdr_status;
+
+typedef struct pbdr_context pbdr_context;
+typedef struct pbdr_scene pbdr_scene;
+typedef struct pbdr_image pbdr_image;
+
+/* Returns a static, human-readable name for a status code. */
+const char *pbdr_status_string(pbdr_status status);
+
+/* ------------------------------------------------------------------ context */
+
+typedef struct pbdr_context_options {
+    int threads; /* worker threads for rendering; 0 (default) = all cores */
+} pbdr_context_options;
+
+/* Fills options with defaults. */
+void pbdr_context_options_init(pbdr_context_options *options);
+
+/* Creates a context. options may be NULL for defaults. The caller owns *out
+ * and releases it with pbdr_context_release. */
+pbdr_status pbdr_context_create(const pbdr_context_options *options, pbdr_context **out);
+
+/* Releases a context; every scene and image made with it must be released first. */
+void pbdr_context_release(pbdr_context *ctx);
+
+/* The message of the last failed call on this context ("" if none). The
+ * string is owned by the context and valid until its next failing call. */
+const char *pbdr_last_error(const pbdr_context *ctx);
+
+/* -------------------------------------------------------------------- scene */
+
+typedef struct pbdr_define {
+    const char *name;  /* a scene's $name */
+    const char *value; /* its value, overriding the scene's <default> */
+} pbdr_define;
+
+typedef struct pbdr_scene_options {
+    const pbdr_define *defines; /* -D name=value substitutions; default none */
+    size_t define_count;
+} pbdr_scene_options;
+
+/* Fills options with defaults. */
+void pbdr_scene_options_init(pbdr_scene_options *options);
+
+/* Loads a Mitsuba 3 XML scene file. Relative file names inside it are resolved
+ * against the scene file's folder. options may be NULL. The caller owns *out. */
+pbdr_status pbdr_scene_load_file(pbdr_context *ctx, const char *path,
+                                 const pbdr_scene_options *options, pbdr_scene **out);
+
+/* Loads a scene from an XML string; relative file names are resolved against
+ * base_dir (NULL = current directory). The caller owns *out. */
+pbdr_status pbdr_scene_load_string(pbdr_context *ctx, const char *xml, const char *base_dir,
+                                   const pbdr_scene_options *options, pbdr_scene **out);
+
+/* Releases a scene. */
+void pbdr_scene_release(pbdr_scene *scene);
+
+typedef struct pbdr_scene_info {
+    size_t shapes, triangles, emitters, sensors, bsdfs;
+    size_t memory_bytes;   /* geometry, textures and acceleration structure */
+    int width, height;     /* film of sensor 0 */
+    int spp;               /* sample_count of sensor 0 */
+    int max_depth;         /* integrator max_depth (-1 = unbounded) */
+    const char *integrator;/* e.g. "path"; owned by the scene */
+} pbdr_scene_info;
+
+/* Fills *info with a summary of what was loaded. */
+void pbdr_scene_get_info(const pbdr_scene *scene, pbdr_scene_info *info);
+
+/* Writes a multi-line, human-readable description of the loaded scene
+ * (shapes, triangles, emitters, sensors, memory) into buf (truncated to size).
+ * Returns the length the full text needs, like snprintf. */
+size_t pbdr_scene_describe(const pbdr_scene *scene, char *buf, size_t size);
+
+/* ------------------------------------------------------------------- render */
+
+/* Called from the rendering thread that finished a tile; done/total in tiles. */
+typedef void (*pbdr_progress_fn)(void *user, size_t done, size_t total);
+
+typedef struct pbdr_render_options {
+    int sensor;          /* index of the sensor to render; default 0 */
+    int spp;             /* samples per pixel; 0 (default) = the scene's sample_count */
+    uint64_t seed;       /* default: the scene sampler's seed (0 if none) */
+    int seed_set;        /* nonzero: use seed instead of the scene's */
+    pbdr_progress_fn progress; /* default NULL */
+    void *progress_user;
+} pbdr_render_options;
+
+typedef struct pbdr_render_stats {
+    double seconds;        /* wall time of the render */
+    uint64_t samples;      /* camera samples traced */
+    uint64_t rays;         /* closest-hit + occlusion queries */
+} pbdr_render_stats;
+
+/* Fills options with defaults. */
+void pbdr_render_options_init(pbdr_render_options *options);
+
+/* Renders one sensor of the scene into a new RGB image (caller owns *out).
+ * The image is a pure function of (scene, spp, seed): bitwise identical for
+ * any thread count. stats may be NULL. */
+pbdr_status pbdr_render(pbdr_context *ctx, pbdr_scene *scene, const pbdr_render_options *options,
+                        pbdr_image **out, pbdr_render_stats *stats);
+
+/* -------------------------------------------------------------------- image */
+
+/* Creates a zeroed width x height image with the given channel count (1..4). */
+pbdr_status pbdr_image_create(pbdr_context *ctx, int width, int height, int channels,
+                              pbdr_image **out);
+
+/* Reads an EXR (linear float) or PNG (8/16-bit, converted to linear from
+ * sRGB) file into a new image owned by the caller. */
+pbdr_status pbdr_image_read(pbdr_context *ctx, const char *path, pbdr_image **out);
+
+/* Writes an image: .exr as float32 RGB(A), .png as an 8-bit sRGB preview.
+ * The file is written under a temporary name and renamed, so a failure never
+ * leaves a partial file behind. */
+pbdr_status pbdr_image_write(pbdr_context *ctx, const pbdr_image *image, const char *path);
+
+int pbdr_image_width(const pbdr_image *image);
+int pbdr_image_height(const pbdr_image *image);
+int pbdr_image_channels(const pbdr_image *image);
+
+/* Pixel data: row-major from the top row, channels interleaved. Owned by the
+ * image, writable, valid until the image is released. */
+float *pbdr_image_data(pbdr_image *image);
+
+/* Releases an image. */
+void pbdr_image_release(pbdr_image *image);
+
+#ifdef __cplusplus
+}
+#endif
+#endif /* PBDR_H */

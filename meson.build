@@ -1,0 +1,45 @@
+project('pbdr', ['c'],
+  version : '0.1.0',
+  license : 'MIT',
+  meson_version : '>=1.0',
+  default_options : ['c_std=c17', 'buildtype=release', 'warning_level=2',
+                     'default_library=both', 'b_ndebug=if-release'])
+
+cc = meson.get_compiler('c')
+add_project_arguments('-D_GNU_SOURCE', '-Wno-unused-parameter', '-Wno-format-truncation', language : 'c')
+if get_option('buildtype') == 'release'
+  add_project_arguments('-march=x86-64-v2', '-fno-math-errno', language : 'c')
+endif
+
+m_dep = cc.find_library('m', required : false)
+thread_dep = dependency('threads')
+embree_dep = dependency('embree', method : 'cmake')
+exr_dep = dependency('OpenEXR')
+png_dep = dependency('libpng')
+xml_dep = dependency('libxml-2.0')
+
+inc = include_directories('include', '.')
+pbdr_sources = []
+subdir('core')
+subdir('transport')
+
+pbdr_deps = [m_dep, thread_dep, embree_dep, exr_dep, png_dep, xml_dep]
+libpbdr = library('pbdr', pbdr_sources,
+  include_directories : inc,
+  dependencies : pbdr_deps,
+  version : meson.project_version(),
+  install : true)
+# Tests and tools link the static archive so they can reach internal symbols.
+libpbdr_static = libpbdr.get_static_lib()
+pbdr_internal_dep = declare_dependency(link_with : libpbdr_static,
+  include_directories : inc, dependencies : pbdr_deps)
+install_headers('include/pbdr.h')
+
+pkg = import('pkgconfig')
+pkg.generate(libpbdr, name : 'pbdr', description : 'physics-based differentiable renderer',
+  subdirs : '.')
+
+subdir('cli')
+subdir('scenes')
+subdir('tests')
+subdir('bench')

@@ -1,0 +1,45 @@
+/* A small test harness: TEST(name) registers a function; CHECK* record
+ * failures with file:line. Each test runs in its own process, so a crash
+ * fails that test alone. */
+#ifndef PBDR_TEST_H
+#define PBDR_TEST_H
+
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+
+typedef void (*test_fn)(void);
+void test_register(const char *name, const char *file, test_fn fn);
+void test_fail(const char *file, int line, const char *fmt, ...) __attribute__((format(printf, 3, 4)));
+void test_skip(const char *why);
+/* Folder of the test data (the build's scenes/ and tests/ copies): see test_main.c. */
+const char *test_source_dir(void);
+/* Path of ../shared/scenes next to the source tree, or NULL when absent. */
+const char *test_shared_scenes(void);
+/* A fresh temporary folder for this test (removed after it). */
+const char *test_tmpdir(void);
+
+#define TEST(name)                                                         \
+    static void test_##name(void);                                         \
+    __attribute__((constructor)) static void test_register_##name(void)    \
+    { test_register(#name, __FILE__, test_##name); }                       \
+    static void test_##name(void)
+
+#define CHECK(cond)                                                        \
+    do { if (!(cond)) test_fail(__FILE__, __LINE__, "CHECK(%s)", #cond); } while (0)
+#define CHECK_MSG(cond, ...)                                               \
+    do { if (!(cond)) test_fail(__FILE__, __LINE__, __VA_ARGS__); } while (0)
+#define CHECK_NEAR(a, b, tol)                                              \
+    do { double a_ = (a), b_ = (b), t_ = (tol);                            \
+         if (!(fabs(a_ - b_) <= t_))                                      \
+             test_fail(__FILE__, __LINE__, "%s = %.9g, %s = %.9g, |diff| %.3g > %.3g", \
+                       #a, a_, #b, b_, fabs(a_ - b_), t_); } while (0)
+/* Stops the test when a call does not return PBDR_OK, printing the context's message. */
+#define REQUIRE_OK(ctx, call)                                              \
+    do { pbdr_status st_ = (call);                                         \
+         if (st_ != PBDR_OK) {                                             \
+             test_fail(__FILE__, __LINE__, "%s -> %s: %s", #call,         \
+                       pbdr_status_string(st_), pbdr_last_error(ctx));     \
+             exit(1); } } while (0)
+
+#endif

@@ -1,0 +1,161 @@
+/* The public scene and render entry points of pbdr.h. */
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "core/xml.h"
+#include "render.h"
+#include "scene.h"
+
+void pbdr_scene_options_init(pbdr_scene_options *options)
+{
+    memset(options, 0, sizeof *options);
+}
+
+static pbdr_status scene_load(pbdr_context *ctx, const char *path, const char *xml, const char *base_dir,
+                              const pbdr_scene_options *options, pbdr_scene **out)
+{
+    if (!ctx || !out)
+        return PBDR_ERROR_INVALID_ARGUMENT;
+    *out = NULL;
+    pbdr_scene_options defaults;
+    if (!options) {
+        pbdr_scene_options_init(&defaults);
+        options = &defaults;
+    }
+    if (options->define_count && !options->defines)
+        return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "define_count without defines");
+    xml_define *defs = calloc(options->define_count + 1, sizeof *defs);
+    if (!defs)
+        return pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "out of memory");
+    for (size_t i = 0; i < options->define_count; i++) {
+        defs[i].name = options->defines[i].name;
+        defs[i].value = options->defines[i].value;
+        if (!defs[i].name || !defs[i].value) {
+            free(defs);
+            return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "define %zu has no name or value", i);
+        }
+    }
+    xml_document doc;
+    pbdr_status st = path ? xml_parse_file(ctx, path, defs, options->define_count, &doc)
+                          : xml_parse_string(ctx, xml, base_dir, defs, options->define_count, &doc);
+    free(defs);
+    if (st != PBDR_OK)
+        return st;
+    st = scene_build(ctx, &doc, out);
+    xml_document_free(&doc);
+    return st;
+}
+
+pbdr_status pbdr_scene_load_file(pbdr_context *ctx, const char *path, const pbdr_scene_options *options,
+                                 pbdr_scene **out)
+{
+    if (!path)
+        return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "no scene path");
+    return scene_load(ctx, path, NULL, NULL, options, out);
+}
+
+pbdr_status pbdr_scene_load_string(pbdr_context *ctx, const char *xml, const char *base_dir,
+                                   const pbdr_scene_options *options, pbdr_scene **out)
+{
+    if (!xml)
+        return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "no scene text");
+    return scene_load(ctx, NULL, xml, base_dir, options, out);
+}
+
+void pbdr_scene_release(pbdr_scene *scene)
+{
+    scene_free(scene);
+}
+
+void pbdr_scene_get_info(const pbdr_scene *sc, pbdr_scene_info *info)
+{
+    memset(info, 0, sizeof *info);
+    info->shapes = sc->shape_count;
+    for (size_t i = 0; i < sc->shape_count; i++)
+        info->triangles += sc->shapes[i].face_count;
+    info->emitters = sc->emitter_count;
+    info->sensors = sc->sensor_count;
+    info->bsdfs = sc->bsdf_count;
+    info->memory_bytes = sc->memory_bytes;
+    if (sc->sensor_count) {
+        info->width = sc->sensors[0].crop_w;
+        info->height = sc->sensors[0].crop_h;
+        info->spp = sc->sensors[0].spp;
+    }
+    info->max_depth = sc->integrator.max_depth;
+    info->integrator = sc->integrator.name;
+}
+
+size_t pbdr_scene_describe(const pbdr_scene *sc, char *buf, size_t size)
+{
+    static const char *const shape_names[] = {"mesh", "sphere", "disk"};
+    static const char *const emitter_names[] = {"area", "point", "directional", "constant", "envmap"};
+    static const char *const bsdf_names[] = {"diffuse", "null", "conductor", "roughconductor", "dielectric"};
+    char *text = NULL;
+    size_t len = 0;
+    FILE *f = open_memstream(&text, &len);
+    if (!f)
+        return 0;
+    pbdr_scene_info info;
+    pbdr_scene_get_info(sc, &info);
+    fprintf(f, "integrator: %s (max_depth %d, rr_depth %d%s)\n", sc->integrator.name, sc->integrator.max_depth,
+            sc->integrator.rr_depth, sc->integrator.hide_emitters ? ", hide_emitters" : "");
+    for (size_t i = 0; i < sc->sensor_count; i++) {
+        const sensor *s = &sc->sensors[i];
+        static const char *const filters[] = {"box", "tent", "gaussian"};
+        fprintf(f, "sensor %zu%s%s: perspective, %dx%d film (crop %dx%d+%d+%d), %s filter radius %.2g, %d spp, seed %llu\n",
+                i, s->id ? " " : "", s->id ? s->id : "", s->width, s->height, s->crop_w, s->crop_h, s->crop_x,
+                s->crop_y, filters[s->filter], s->filter_radius, s->spp, (unsigned long long)s->seed);
+    }
+    for (size_t i = 0; i < sc->shape_count; i++) {
+        const shape *s = &sc->shapes[i];
+        fprintf(f, "shape %s: %s", s->id, shape_names[s->type]);
+        if (s->type == SHAPE_MESH)
+            fprintf(f, ", %zu vertices, %zu triangles%s%s", s->vertex_count, s->face_count,
+                    s->normals ? ", normals" : "", s->uvs ? ", uvs" : "");
+        fprintf(f, ", area %.4g, bsdf %s%s%s\n", s->area, s->bsdf->twosided ? "twosided " : "",
+                bsdf_names[s->bsdf->type], s->emitter ? ", area emitter" : "");
+    }
+    for (size_t i = 0; i < sc->emitter_count; i++)
+        fprintf(f, "emitter %zu%s%s: %s\n", i, sc->emitters[i]->id ? " " : "",
+                sc->emitters[i]->id ? sc->emitters[i]->id : "", emitter_names[sc->emitters[i]->type]);
+    fprintf(f, "totals: %zu shapes, %zu triangles, %zu emitters, %zu sensors, %zu BSDFs, %.1f MiB\n", info.shapes,
+            info.triangles, info.emitters, info.sensors, info.bsdfs, (double)info.memory_bytes / (1 << 20));
+    fclose(f);
+    if (size > 0) {
+        size_t n = len < size - 1 ? len : size - 1;
+        memcpy(buf, text, n);
+        buf[n] = '\0';
+    }
+    free(text);
+    return len;
+}
+
+pbdr_status pbdr_render(pbdr_context *ctx, pbdr_scene *scene, const pbdr_render_options *options,
+                        pbdr_image **out, pbdr_render_stats *stats)
+{
+    if (!ctx || !scene || !out)
+        return PBDR_ERROR_INVALID_ARGUMENT;
+    *out = NULL;
+    pbdr_render_options defaults;
+    if (!options) {
+        pbdr_render_options_init(&defaults);
+        options = &defaults;
+    }
+    if (scene->sensor_count == 0)
+        return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "the scene has no sensor to render");
+    pbdr_image *img = NULL;
+    pbdr_status st = pbdr_image_create(ctx, 1, 1, 3, &img);
+    if (st != PBDR_OK)
+        return st;
+    image rendered;
+    st = render_image(ctx, scene, options, &rendered, stats);
+    if (st != PBDR_OK) {
+        pbdr_image_release(img);
+        return st;
+    }
+    image_wrap_into(img, &rendered);
+    *out = img;
+    return PBDR_OK;
+}

@@ -1,0 +1,223 @@
+/* Emitters with Mitsuba 3's conventions: area lights on shapes (front side
+ * only), point, directional, constant and lat-long environment maps. Next-event
+ * estimation picks an emitter uniformly, as Mitsuba does. */
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "core/sampling.h"
+#include "scene.h"
+
+/* ---------------------------------------------------------------- envmap */
+
+/* Mitsuba's lat-long mapping: u = phi / 2pi with phi = atan2(x, -z),
+ * v = theta / pi with theta = acos(y), in the emitter's local frame. */
+static vec2 envmap_direction_to_uv(vec3 d)
+{
+    float u = atan2f(d.x, -d.z) * INV_TWO_PI_F;
+    float v = acosf(clampf(d.y, -1.f, 1.f)) * INV_PI_F;
+    return (vec2){u - floorf(u), v};
+}
+
+static vec3 envmap_uv_to_direction(vec2 uv, float *sin_theta)
+{
+    float theta = uv.y * PI_F, phi = uv.x * 2.f * PI_F;
+    float st = sinf(theta);
+    *sin_theta = st;
+    return v3(sinf(phi) * st, cosf(theta), -cosf(phi) * st);
+}
+
+static vec3 envmap_texel(const emitter *e, int x, int y)
+{
+    x %= e->env_width;
+    const float *t = e->env_texels + 3 * ((size_t)y * e->env_width + x);
+    return v3(t[0], t[1], t[2]);
+}
+
+/* Bilinear lookup as Mitsuba's envmap: texel x is centred at u = (x + 0.5) / w
+ * and wraps around; rows sit at v = y / (h - 1), so the first and last rows
+ * lie on the poles. */
+static vec3 envmap_lookup(const emitter *e, vec2 uv)
+{
+    int w = e->env_width, h = e->env_height;
+    float x = uv.x * (float)w - 0.5f;
+    x -= floorf(x / (float)w) * (float)w;
+    float y = clampf(uv.y, 0.f, 1.f) * (float)(h - 1);
+    int ix = (int)x, iy = (int)y;
+    if (ix >= w)
+        ix = w - 1;
+    if (iy > h - 2)
+        iy = h - 2;
+    float ax = x - (float)ix, ay = y - (float)iy;
+    vec3 c00 = envmap_texel(e, ix, iy), c10 = envmap_texel(e, ix + 1, iy);
+    vec3 c01 = envmap_texel(e, ix, iy + 1), c11 = envmap_texel(e, ix + 1, iy + 1);
+    vec3 top = vadd(vscale(c00, 1.f - ax), vscale(c10, ax));
+    vec3 bottom = vadd(vscale(c01, 1.f - ax), vscale(c11, ax));
+    return vadd(vscale(top, 1.f - ay), vscale(bottom, ay));
+}
+
+pbdr_status emitter_envmap_prepare(pbdr_context *ctx, emitter *e)
+{
+    /* Piecewise-constant sampling over w x h cells of the uv square. A cell's
+     * weight bounds the bilinear radiance inside it (max over the texels that
+     * touch it) times sin(theta) at its centre, so the density is positive
+     * wherever the radiance is: unbiased whatever the map. */
+    int w = e->env_width, h = e->env_height;
+    float *weights = malloc((size_t)w * h * sizeof *weights);
+    if (!weights)
+        return pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "envmap: out of memory");
+    for (int y = 0; y < h; y++) {
+        float v0 = (float)y / (float)h, v1 = (float)(y + 1) / (float)h;
+        int r0 = (int)floorf(v0 * (float)(h - 1)), r1 = (int)ceilf(v1 * (float)(h - 1));
+        float sin_theta = sinf(((float)y + 0.5f) / (float)h * PI_F);
+        for (int x = 0; x < w; x++) {
+            float lum = 0.f;
+            for (int r = r0; r <= r1 && r < h; r++)
+                for (int dx = -1; dx <= 1; dx++)
+                    lum = fmaxf(lum, vlum(envmap_texel(e, (x + dx + w) % w, r)));
+            weights[(size_t)y * w + x] = lum * sin_theta;
+        }
+    }
+    pbdr_status st = distrib2d_build(ctx, &e->env_distrib, weights, w, h);
+    free(weights);
+    return st;
+}
+
+/* ------------------------------------------------------------ evaluation */
+
+vec3 emitter_eval_area(const emitter *e, const surface_hit *hit, vec3 w)
+{
+    if (vdot(hit->sh.n, w) <= 0.f)
+        return v3s(0.f);
+    return texture_eval(e->radiance, hit->uv);
+}
+
+vec3 emitter_eval_environment(const emitter *e, vec3 d)
+{
+    if (e->type == EMITTER_CONSTANT)
+        return e->constant_radiance;
+    vec3 local = vnormalize(mat4_vector(&e->to_local, d));
+    return envmap_lookup(e, envmap_direction_to_uv(local));
+}
+
+static float envmap_pdf_local(const emitter *e, vec3 local)
+{
+    vec2 uv = envmap_direction_to_uv(local);
+    float sin_theta = sqrtf(fmaxf(local.x * local.x + local.z * local.z, 1e-12f));
+    return distrib2d_pdf(&e->env_distrib, uv) / (2.f * PI_F * PI_F * sin_theta);
+}
+
+float emitter_pdf_environment(const pbdr_scene *sc, vec3 d)
+{
+    const emitter *e = sc->environment;
+    if (!e)
+        return 0.f;
+    float select = 1.f / (float)sc->emitter_count;
+    if (e->type == EMITTER_CONSTANT)
+        return select * INV_FOUR_PI_F;
+    return select * envmap_pdf_local(e, vnormalize(mat4_vector(&e->to_local, d)));
+}
+
+float emitter_pdf_area(const pbdr_scene *sc, vec3 ref_p, const surface_hit *hit)
+{
+    vec3 d = vsub(hit->p, ref_p);
+    float dist2 = vdot(d, d);
+    float cos_l = fabsf(vdot(hit->ng, d)) / sqrtf(dist2);
+    if (cos_l <= 0.f)
+        return 0.f;
+    return dist2 / (cos_l * hit->shape->area * (float)sc->emitter_count);
+}
+
+int emitter_sample_direction(const pbdr_scene *sc, const surface_hit *ref, vec3 u, emitter_sample *out)
+{
+    memset(out, 0, sizeof *out);
+    if (sc->emitter_count == 0)
+        return 0;
+    float u_reuse;
+    size_t n = sc->emitter_count;
+    size_t idx = (size_t)(u.x * (float)n);
+    if (idx >= n)
+        idx = n - 1;
+    u_reuse = u.x * (float)n - (float)idx;
+    const emitter *e = sc->emitters[idx];
+    float select = 1.f / (float)n;
+    switch (e->type) {
+    case EMITTER_AREA: {
+        vec3 nl;
+        float pdf_area;
+        vec3 p = shape_sample_point(e->shape, (vec2){u.y, u.z}, u_reuse, &nl, &pdf_area);
+        vec3 d = vsub(p, ref->p);
+        float dist2 = vdot(d, d), dist = sqrtf(dist2);
+        if (!(dist > 0.f))
+            return 0;
+        d = vscale(d, 1.f / dist);
+        float cos_l = -vdot(nl, d);
+        if (cos_l <= 0.f)
+            return 0;
+        surface_hit lh = {0};
+        lh.p = p;
+        lh.ng = nl;
+        lh.sh = frame_from_normal(nl);
+        lh.shape = e->shape;
+        /* uv of the sampled point is only needed by textured radiance; a
+         * constant radiance ignores it. */
+        vec3 le = emitter_eval_area(e, &lh, vneg(d));
+        out->wo = d;
+        out->dist = dist;
+        out->pdf = select * pdf_area * dist2 / cos_l;
+        out->weight = vscale(le, 1.f / out->pdf);
+        return !visblack(le);
+    }
+    case EMITTER_POINT: {
+        vec3 d = vsub(e->position, ref->p);
+        float dist2 = vdot(d, d), dist = sqrtf(dist2);
+        if (!(dist > 0.f))
+            return 0;
+        out->wo = vscale(d, 1.f / dist);
+        out->dist = dist;
+        out->pdf = select;
+        out->delta = 1;
+        out->weight = vscale(e->intensity, 1.f / (dist2 * select));
+        return 1;
+    }
+    case EMITTER_DIRECTIONAL:
+        out->wo = vneg(e->direction);
+        out->dist = INFINITY;
+        out->pdf = select;
+        out->delta = 1;
+        out->weight = vscale(e->irradiance, 1.f / select);
+        return 1;
+    case EMITTER_CONSTANT: {
+        vec3 d = warp_uniform_sphere((vec2){u.y, u.z});
+        out->wo = d;
+        out->dist = INFINITY;
+        out->pdf = select * INV_FOUR_PI_F;
+        out->weight = vscale(e->constant_radiance, 1.f / out->pdf);
+        return 1;
+    }
+    case EMITTER_ENVMAP: {
+        float pdf_uv, sin_theta;
+        vec2 uv = distrib2d_sample(&e->env_distrib, (vec2){u.y, u.z}, &pdf_uv);
+        vec3 local = envmap_uv_to_direction(uv, &sin_theta);
+        if (pdf_uv <= 0.f || sin_theta <= 1e-6f)
+            return 0;
+        out->wo = vnormalize(mat4_vector(&e->to_world, local));
+        out->dist = INFINITY;
+        out->pdf = select * envmap_pdf_local(e, local);
+        vec3 le = envmap_lookup(e, uv);
+        out->weight = vscale(le, 1.f / out->pdf);
+        return out->pdf > 0.f && !visblack(le);
+    }
+    }
+    return 0;
+}
+
+void emitter_free(emitter *e)
+{
+    if (!e)
+        return;
+    free(e->id);
+    free(e->env_texels);
+    distrib2d_free(&e->env_distrib);
+    free(e);
+}

@@ -1,0 +1,11 @@
+pbdr_sources += files(
+  'api.c',
+  'bsdf.c',
+  'camera.c',
+  'emitter.c',
+  'geometry.c',
+  'path.c',
+  'render.c',
+  'scene_load.c',
+  'texture.c',
+)

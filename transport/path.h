@@ -1,0 +1,23 @@
+/* The path walker: unidirectional path tracing with next-event estimation and
+ * MIS, following Mitsuba 3's `path` integrator (max_depth, rr_depth,
+ * hide_emitters). Every random number comes from the path's own generator, so
+ * a path is a pure function of its seed and can be replayed. */
+#ifndef PBDR_TRANSPORT_PATH_H
+#define PBDR_TRANSPORT_PATH_H
+
+#include <stdint.h>
+
+#include "core/rng.h"
+#include "scene.h"
+
+typedef struct path_counters {
+    uint64_t rays;      /* closest-hit queries */
+    uint64_t shadow_rays;
+} path_counters;
+
+/* Radiance arriving at o along d (from the camera), traced between tmin and
+ * tmax for the first segment (the sensor's clip planes). */
+vec3 path_trace(const pbdr_scene *sc, vec3 o, vec3 d, float tmin, float tmax, rng *r,
+                path_counters *count);
+
+#endif

@@ -1,0 +1,31 @@
+/* The primal renderer and the film's geometry, shared with the adjoint pass. */
+#ifndef PBDR_TRANSPORT_RENDER_H
+#define PBDR_TRANSPORT_RENDER_H
+
+#include <stdint.h>
+
+#include "scene.h"
+
+/* Which film pixels get camera samples and how they are cut into tiles. */
+typedef struct film_layout {
+    int border;                  /* pixels a sample's filter reaches beyond its own */
+    int sample_x0, sample_y0;    /* first sampled pixel (film coordinates) */
+    int sample_w, sample_h;      /* the crop window, grown by border when sample_border */
+    int tiles_x, tiles_y;
+} film_layout;
+
+void film_layout_init(const sensor *s, film_layout *lay);
+void film_tile_bounds(const film_layout *lay, size_t tile, int *x0, int *y0, int *x1, int *y1);
+
+/* The pixel number that seeds a pixel's paths (independent of the crop). */
+uint64_t film_pixel_index(const sensor *s, int px, int py);
+
+/* Filter weights of a sample at film coordinate pos along one axis: writes up
+ * to 2 * border + 2 weights for consecutive pixels from *first; returns the count. */
+int film_filter_weights(const sensor *s, float pos, int border, int *first, float *w);
+
+/* Renders a sensor into a linear RGB image (the crop window). */
+pbdr_status render_image(pbdr_context *ctx, const pbdr_scene *sc, const pbdr_render_options *opt,
+                         image *out, pbdr_render_stats *stats);
+
+#endif

@@ -1,0 +1,249 @@
+/* The loaded scene: shapes in an Embree BVH, BSDFs, textures, emitters,
+ * sensors and the integrator settings, built from a Mitsuba XML tree. */
+#ifndef PBDR_TRANSPORT_SCENE_H
+#define PBDR_TRANSPORT_SCENE_H
+
+#include <embree3/rtcore.h>
+#include <stddef.h>
+#include <stdint.h>
+
+#include "core/context.h"
+#include "core/distrib.h"
+#include "core/image.h"
+#include "core/vecmath.h"
+
+/* ---------------------------------------------------------------- textures */
+
+typedef enum texture_kind { TEXTURE_CONSTANT, TEXTURE_BITMAP } texture_kind;
+typedef enum texture_filter { TEXTURE_BILINEAR, TEXTURE_NEAREST } texture_filter;
+typedef enum texture_wrap { TEXTURE_REPEAT, TEXTURE_MIRROR, TEXTURE_CLAMP } texture_wrap;
+
+typedef struct texture {
+    texture_kind kind;
+    vec3 value;              /* TEXTURE_CONSTANT */
+    int width, height;       /* TEXTURE_BITMAP: linear RGB texels, row 0 at v = 0 */
+    float *texels;           /* 3 * width * height */
+    texture_filter filter;
+    texture_wrap wrap;
+    float uv_transform[6];   /* 2x3 affine map applied to uv before lookup */
+} texture;
+
+/* Evaluates the texture at a surface's uv coordinates. */
+vec3 texture_eval(const texture *tex, vec2 uv);
+
+/* ------------------------------------------------------------------- BSDFs */
+
+typedef enum bsdf_type {
+    BSDF_DIFFUSE,
+    BSDF_NULL,          /* index-matched boundary: light passes unchanged */
+    BSDF_CONDUCTOR,     /* smooth metal (Fresnel of complex IOR) */
+    BSDF_ROUGHCONDUCTOR,/* microfacet metal (GGX or Beckmann) */
+    BSDF_DIELECTRIC     /* smooth glass */
+} bsdf_type;
+
+typedef enum microfacet_kind { MICROFACET_BECKMANN, MICROFACET_GGX } microfacet_kind;
+
+typedef struct bsdf {
+    bsdf_type type;
+    int twosided;                 /* `twosided` wrapper: back faces act like front faces */
+    const texture *reflectance;   /* diffuse reflectance */
+    const texture *specular_reflectance;   /* conductor, dielectric: default 1 */
+    const texture *specular_transmittance; /* dielectric: default 1 */
+    vec3 eta, k;                  /* conductor: complex IOR relative to the exterior, per channel */
+    float alpha_u, alpha_v;       /* roughconductor roughness */
+    microfacet_kind distribution;
+    int sample_visible;           /* sample visible normals (Heitz 2018) */
+    float eta_rel;                /* dielectric: int_ior / ext_ior */
+} bsdf;
+
+/* Directions are in the local shading frame (z = shading normal); wi points
+ * towards the previous path vertex (the camera side), wo towards the next. */
+typedef struct surface_hit surface_hit;
+
+typedef struct bsdf_sample {
+    vec3 wo;
+    vec3 weight;   /* f * |cos(wo)| / pdf */
+    float pdf;     /* solid-angle density; 1 for delta lobes by convention */
+    float eta;     /* relative IOR crossed (1 unless refracted) */
+    int delta;     /* sampled from a Dirac lobe */
+} bsdf_sample;
+
+/* Whether the BSDF has a non-Dirac component (next-event estimation is useful). */
+int bsdf_is_smooth(const bsdf *b);
+
+/* f(wi, wo) * |cos(wo)| (0 for Dirac lobes). */
+vec3 bsdf_eval(const bsdf *b, const surface_hit *hit, vec3 wi, vec3 wo);
+
+/* Solid-angle density of bsdf_sample choosing wo (0 for Dirac lobes). */
+float bsdf_pdf(const bsdf *b, const surface_hit *hit, vec3 wi, vec3 wo);
+
+/* Samples wo from two uniform numbers (u1 picks a lobe, u2 the direction).
+ * Returns 0 when no direction was produced. */
+int bsdf_sample_dir(const bsdf *b, const surface_hit *hit, vec3 wi, float u1, vec2 u2, bsdf_sample *out);
+
+/* Mitsuba's named index-of-refraction table (e.g. "bk7", "water", "air");
+ * returns 0 for an unknown name. */
+int bsdf_lookup_ior(const char *name, float *ior);
+
+/* RGB complex IOR (eta, k) of Mitsuba's named conductor materials (e.g. "Au",
+ * "Cu", "Al", "none" = perfect mirror); returns 0 for an unknown name. */
+int bsdf_lookup_conductor(const char *name, vec3 *eta, vec3 *k);
+
+/* ------------------------------------------------------------------ shapes */
+
+typedef enum shape_type { SHAPE_MESH, SHAPE_SPHERE, SHAPE_DISK } shape_type;
+
+typedef struct emitter emitter;
+
+typedef struct shape {
+    shape_type type;
+    char *id;                 /* id attribute or a generated name */
+    /* SHAPE_MESH (world space) */
+    size_t vertex_count, face_count;
+    float *positions;         /* 3N */
+    float *normals;           /* 3N or NULL (face normals) */
+    float *uvs;               /* 2N or NULL */
+    uint32_t *indices;        /* 3F */
+    /* SHAPE_SPHERE */
+    vec3 center;
+    float radius;
+    /* SHAPE_DISK: unit disk at z = 0 of to_world */
+    mat4 to_world, to_object;
+    vec3 disk_normal;
+    int flip_normals;
+    const bsdf *bsdf;
+    emitter *emitter;         /* area emitter on this shape, or NULL */
+    distrib1d area_distrib;   /* meshes with an emitter: triangles by area */
+    float area;               /* total surface area */
+    unsigned geom_id;         /* Embree geometry id */
+} shape;
+
+struct surface_hit {
+    float t;
+    vec3 p;          /* world position */
+    vec3 ng;         /* geometric normal (unit) */
+    frame sh;        /* shading frame */
+    vec2 uv;
+    const shape *shape;
+    uint32_t prim;
+};
+
+/* Area of one mesh triangle, its point at barycentrics (b1, b2), and a
+ * uniformly sampled point on a shape with the area density 1/area. */
+vec3 shape_sample_point(const shape *s, vec2 u, float u_tri, vec3 *normal_out, float *pdf_area);
+
+/* ---------------------------------------------------------------- emitters */
+
+typedef enum emitter_type {
+    EMITTER_AREA, EMITTER_POINT, EMITTER_DIRECTIONAL, EMITTER_CONSTANT, EMITTER_ENVMAP
+} emitter_type;
+
+struct emitter {
+    emitter_type type;
+    char *id;
+    const texture *radiance;   /* AREA: radiance (texture over the shape's uv) */
+    const shape *shape;        /* AREA */
+    vec3 intensity;            /* POINT: W/sr */
+    vec3 position;             /* POINT */
+    vec3 irradiance;           /* DIRECTIONAL: W/m^2 */
+    vec3 direction;            /* DIRECTIONAL: direction the light travels */
+    vec3 constant_radiance;    /* CONSTANT */
+    /* ENVMAP: lat-long radiance with its sampling table */
+    int env_width, env_height;
+    float *env_texels;         /* 3 * w * h, linear RGB, already scaled */
+    distrib2d env_distrib;     /* by luminance * sin(theta) */
+    mat4 to_world, to_local;
+};
+
+/* A direction sampled towards an emitter from a reference point. */
+typedef struct emitter_sample {
+    vec3 wo;          /* world direction from the reference point to the emitter */
+    float dist;       /* distance (INFINITY for infinite emitters) */
+    vec3 weight;      /* Le / pdf (pdf includes the emitter choice) */
+    float pdf;        /* solid-angle density (including emitter choice); 0 if delta */
+    int delta;        /* point or directional: no MIS */
+} emitter_sample;
+
+/* ------------------------------------------------------------------ sensor */
+
+typedef enum filter_type { FILTER_BOX, FILTER_TENT, FILTER_GAUSSIAN } filter_type;
+
+typedef struct sensor {
+    char *id;
+    mat4 to_world;
+    float tan_half_x;          /* tan(fov_x / 2) */
+    float near_clip, far_clip;
+    float principal_x, principal_y; /* principal point offsets (fractions of the film) */
+    int width, height;
+    int crop_x, crop_y, crop_w, crop_h;
+    int sample_border;
+    filter_type filter;
+    float filter_radius;
+    float filter_stddev;       /* gaussian */
+    int spp;
+    uint64_t seed;
+} sensor;
+
+/* Evaluates the reconstruction filter at an offset (in pixels) along one axis. */
+float filter_eval_1d(const sensor *s, float x);
+
+/* ------------------------------------------------------------------- scene */
+
+typedef enum integrator_type { INTEGRATOR_PATH } integrator_type;
+
+typedef struct integrator_settings {
+    integrator_type type;
+    const char *name;
+    int max_depth;    /* -1 = unbounded */
+    int rr_depth;
+    int hide_emitters;
+} integrator_settings;
+
+struct pbdr_scene {
+    pbdr_context *ctx;
+    RTCDevice device;
+    RTCScene rtc;
+    shape *shapes;     size_t shape_count;
+    bsdf **bsdfs;      size_t bsdf_count;      /* owned */
+    texture **textures; size_t texture_count;  /* owned */
+    emitter **emitters; size_t emitter_count;  /* owned; sampled uniformly */
+    const emitter *environment;                /* the constant or envmap emitter, or NULL */
+    sensor *sensors;   size_t sensor_count;
+    integrator_settings integrator;
+    vec3 bbox_min, bbox_max;
+    size_t memory_bytes;
+    _Atomic long long embree_bytes; /* reported by Embree's memory monitor */
+};
+
+/* Closest hit along a ray within (tmin, tmax); returns 0 on a miss. */
+int scene_intersect(const pbdr_scene *sc, vec3 o, vec3 d, float tmin, float tmax, surface_hit *hit);
+
+/* Whether anything blocks the segment o + t d, t in (tmin, tmax). */
+int scene_occluded(const pbdr_scene *sc, vec3 o, vec3 d, float tmin, float tmax);
+
+/* A ray origin pushed off the surface towards dir, so it cannot re-hit it. */
+vec3 surface_offset(const surface_hit *hit, vec3 dir);
+
+/* Emitters (transport/emitter.c). */
+/* Radiance leaving an area emitter's surface towards the direction w (world). */
+vec3 emitter_eval_area(const emitter *e, const surface_hit *hit, vec3 w);
+/* Radiance arriving from an infinite emitter along -d (d = ray direction). */
+vec3 emitter_eval_environment(const emitter *e, vec3 d);
+/* Samples one emitter (uniformly) and a direction to it from hit.p. */
+int emitter_sample_direction(const pbdr_scene *sc, const surface_hit *ref, vec3 u, emitter_sample *out);
+/* Solid-angle density (with emitter choice) of sampling the area emitter
+ * point `hit` from ref_p, and of sampling direction d of the environment. */
+float emitter_pdf_area(const pbdr_scene *sc, vec3 ref_p, const surface_hit *hit);
+float emitter_pdf_environment(const pbdr_scene *sc, vec3 d);
+pbdr_status emitter_envmap_prepare(pbdr_context *ctx, emitter *e);
+void emitter_free(emitter *e);
+
+/* Building a scene from XML (transport/scene_load.c). */
+typedef struct xml_document xml_document;
+pbdr_status scene_build(pbdr_context *ctx, xml_document *doc, pbdr_scene **out);
+void scene_free(pbdr_scene *sc);
+
+/* Embree geometry (transport/geometry.c). */
+pbdr_status scene_commit_geometry(pbdr_context *ctx, pbdr_scene *sc);
+
+#endif

@@ -1,0 +1,1051 @@
+/* Builds a pbdr_scene from a parsed Mitsuba 3 XML document: one function per
+ * plugin, each reading exactly the parameters Mitsuba 3 gives that plugin (with
+ * its defaults) through an xml_query, so that anything else is reported. */
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "core/fileio.h"
+#include "core/mesh_io.h"
+#include "core/xml.h"
+#include "scene.h"
+
+typedef struct builder {
+    pbdr_context *ctx;
+    xml_document *doc;
+    pbdr_scene *sc;
+    size_t shape_cap, bsdf_cap, texture_cap, emitter_cap, sensor_cap;
+    bsdf *default_bsdf;
+} builder;
+
+#define GROW(arr, count, cap)                                                      \
+    do {                                                                           \
+        if ((count) == (cap)) {                                                    \
+            size_t ncap_ = (cap) ? 2 * (cap) : 8;                                  \
+            void *p_ = realloc((arr), ncap_ * sizeof *(arr));                      \
+            if (!p_)                                                               \
+                return pbdr_fail(b->ctx, PBDR_ERROR_OUT_OF_MEMORY, "out of memory"); \
+            (arr) = p_;                                                            \
+            (cap) = ncap_;                                                         \
+        }                                                                          \
+    } while (0)
+
+static vec3 to_vec3(const double v[3]) { return v3((float)v[0], (float)v[1], (float)v[2]); }
+static mat4 to_mat4(const double m[16])
+{
+    mat4 r;
+    memcpy(r.m, m, sizeof r.m);
+    return r;
+}
+
+static pbdr_status node_fail(builder *b, const xml_node *n, pbdr_status st, const char *what)
+{
+    return pbdr_fail(b->ctx, st, "%s:%d: %s '%s': %s", n->file, n->line, n->tag, n->type ? n->type : "", what);
+}
+
+/* ---------------------------------------------------------------- textures */
+
+static pbdr_status add_texture(builder *b, texture **out)
+{
+    pbdr_scene *sc = b->sc;
+    GROW(sc->textures, sc->texture_count, b->texture_cap);
+    texture *t = calloc(1, sizeof *t);
+    if (!t)
+        return pbdr_fail(b->ctx, PBDR_ERROR_OUT_OF_MEMORY, "out of memory");
+    t->uv_transform[0] = t->uv_transform[4] = 1.f;
+    sc->textures[sc->texture_count++] = t;
+    *out = t;
+    return PBDR_OK;
+}
+
+static pbdr_status constant_texture(builder *b, vec3 value, const texture **out)
+{
+    texture *t;
+    pbdr_status st = add_texture(b, &t);
+    if (st != PBDR_OK)
+        return st;
+    t->kind = TEXTURE_CONSTANT;
+    t->value = value;
+    *out = t;
+    return PBDR_OK;
+}
+
+static pbdr_status build_bitmap(builder *b, xml_node *n, const texture **out)
+{
+    xml_query q = xml_query_begin(b->ctx, b->doc, n);
+    const char *filename = xml_string(&q, "filename", NULL);
+    static const char *const filters[] = {"bilinear", "nearest", NULL};
+    static const char *const wraps[] = {"repeat", "mirror", "clamp", NULL};
+    int filter = xml_enum(&q, "filter_type", filters, "bilinear");
+    int wrap = xml_enum(&q, "wrap_mode", wraps, "repeat");
+    int raw = xml_bool(&q, "raw", 0);
+    double uvm[16];
+    xml_transform(&q, "to_uv", uvm);
+    if (xml_has(&q, "format"))
+        xml_string(&q, "format", "variant");
+    if (q.status == PBDR_OK && !filename)
+        xml_query_fail(&q, PBDR_ERROR_PARSE, "the parameter 'filename' is required");
+    pbdr_status st = xml_query_end(&q);
+    if (st != PBDR_OK)
+        return st;
+    char *path = xml_resolve_path(b->doc, filename);
+    image img;
+    st = image_read(b->ctx, path, &img);
+    free(path);
+    if (st != PBDR_OK) {
+        pbdr_error_prefix(b->ctx, "%s:%d: texture 'bitmap'", n->file, n->line);
+        return st;
+    }
+    texture *t;
+    if ((st = add_texture(b, &t)) != PBDR_OK) {
+        image_free(&img);
+        return st;
+    }
+    t->kind = TEXTURE_BITMAP;
+    t->width = img.width;
+    t->height = img.height;
+    t->filter = filter == 1 ? TEXTURE_NEAREST : TEXTURE_BILINEAR;
+    t->wrap = wrap == 1 ? TEXTURE_MIRROR : (wrap == 2 ? TEXTURE_CLAMP : TEXTURE_REPEAT);
+    t->uv_transform[0] = (float)uvm[0], t->uv_transform[1] = (float)uvm[1], t->uv_transform[2] = (float)uvm[3];
+    t->uv_transform[3] = (float)uvm[4], t->uv_transform[4] = (float)uvm[5], t->uv_transform[5] = (float)uvm[7];
+    size_t npix = (size_t)img.width * img.height;
+    t->texels = malloc(3 * npix * sizeof(float));
+    if (!t->texels) {
+        image_free(&img);
+        return pbdr_fail(b->ctx, PBDR_ERROR_OUT_OF_MEMORY, "%s:%d: texture: out of memory", n->file, n->line);
+    }
+    /* Mitsuba converts sRGB-encoded images to linear unless raw is set; a
+     * gray image is broadcast, alpha is dropped. */
+    int c = img.channels;
+    for (size_t i = 0; i < npix; i++)
+        for (int k = 0; k < 3; k++) {
+            float v = img.data[i * c + (c >= 3 ? k : 0)];
+            if (img.srgb_encoded && !raw)
+                v = srgb_to_linear(v);
+            t->texels[3 * i + k] = v;
+        }
+    b->sc->memory_bytes += 3 * npix * sizeof(float);
+    image_free(&img);
+    *out = t;
+    return PBDR_OK;
+}
+
+static pbdr_status build_texture(builder *b, xml_node *n, const texture **out)
+{
+    if (n->object) {
+        *out = n->object;
+        return PBDR_OK;
+    }
+    pbdr_status st;
+    if (n->type && strcmp(n->type, "bitmap") == 0)
+        st = build_bitmap(b, n, out);
+    else
+        return node_fail(b, n, PBDR_ERROR_UNSUPPORTED, "unsupported texture type (supported: bitmap)");
+    if (st == PBDR_OK) {
+        n->object = (void *)*out;
+        n->used = 1;
+    }
+    return st;
+}
+
+/* A colour parameter that may be given as rgb / spectrum / float or as a
+ * nested (or referenced) texture with that name. */
+static pbdr_status color_param(builder *b, xml_query *q, const char *name, vec3 def, const texture **out)
+{
+    for (size_t i = 0; i < q->node->child_count; i++) {
+        xml_child *c = &q->node->children[i];
+        if (c->name && strcmp(c->name, name) == 0) {
+            if (strcmp(c->node->tag, "texture") != 0)
+                return xml_query_fail(q, PBDR_ERROR_PARSE, "line %d: '%s' must be a texture, not a %s",
+                                      c->line, name, c->node->tag);
+            pbdr_status st = build_texture(b, c->node, out);
+            if (st != PBDR_OK)
+                q->status = st;
+            return st;
+        }
+    }
+    double d[3] = {def.x, def.y, def.z}, v[3];
+    xml_color(q, name, d, v);
+    if (q->status != PBDR_OK)
+        return q->status;
+    for (int k = 0; k < 3; k++)
+        if (v[k] < 0.0)
+            return xml_query_fail(q, PBDR_ERROR_PARSE, "'%s' must not be negative", name);
+    return constant_texture(b, to_vec3(v), out);
+}
+
+/* Children other than named textures must be claimed by the plugin; this
+ * reports the first one nobody wanted. */
+static pbdr_status check_children(builder *b, xml_node *n, const char *const *allowed_tags)
+{
+    for (size_t i = 0; i < n->child_count; i++) {
+        xml_child *c = &n->children[i];
+        int ok = 0;
+        for (const char *const *t = allowed_tags; t && *t; t++)
+            if (strcmp(c->node->tag, *t) == 0)
+                ok = 1;
+        if (c->name && strcmp(c->node->tag, "texture") == 0)
+            ok = 1;
+        if (!ok)
+            return pbdr_fail(b->ctx, PBDR_ERROR_UNSUPPORTED, "%s:%d: %s '%s' does not take a nested %s%s%s%s",
+                             n->file, c->line, n->tag, n->type ? n->type : "", c->node->tag,
+                             c->name ? " named '" : "", c->name ? c->name : "", c->name ? "'" : "");
+    }
+    return PBDR_OK;
+}
+
+/* ------------------------------------------------------------------- BSDFs */
+
+static pbdr_status add_bsdf(builder *b, bsdf **out)
+{
+    pbdr_scene *sc = b->sc;
+    GROW(sc->bsdfs, sc->bsdf_count, b->bsdf_cap);
+    bsdf *x = calloc(1, sizeof *x);
+    if (!x)
+        return pbdr_fail(b->ctx, PBDR_ERROR_OUT_OF_MEMORY, "out of memory");
+    sc->bsdfs[sc->bsdf_count++] = x;
+    *out = x;
+    return PBDR_OK;
+}
+
+static pbdr_status ior_param(builder *b, xml_query *q, const char *name, const char *def, float *out)
+{
+    if (xml_has(q, name)) {
+        /* A number, or one of Mitsuba's named materials. */
+        for (size_t i = 0; i < q->node->prop_count; i++) {
+            xml_prop *p = &q->node->props[i];
+            if (strcmp(p->name, name) == 0 && p->type == XML_PROP_STRING) {
+                const char *s = xml_string(q, name, def);
+                if (!bsdf_lookup_ior(s, out))
+                    return xml_query_fail(q, PBDR_ERROR_UNSUPPORTED, "unknown IOR material '%s' for '%s'", s, name);
+                return PBDR_OK;
+            }
+        }
+        *out = (float)xml_float(q, name, 1.0);
+        if (q->status == PBDR_OK && !(*out > 0.f))
+            return xml_query_fail(q, PBDR_ERROR_PARSE, "'%s' must be positive", name);
+        return q->status;
+    }
+    bsdf_lookup_ior(def, out);
+    return PBDR_OK;
+}
+
+static pbdr_status build_bsdf(builder *b, xml_node *n, const bsdf **out);
+
+static pbdr_status build_conductor(builder *b, xml_query *q, bsdf *x, int rough)
+{
+    const char *material = xml_string(q, "material", "none");
+    vec3 eta = v3s(0.f), k = v3s(1.f);
+    if (q->status == PBDR_OK && !bsdf_lookup_conductor(material, &eta, &k))
+        return xml_query_fail(q, PBDR_ERROR_UNSUPPORTED, "unknown conductor material '%s'", material);
+    if (xml_has(q, "eta") || xml_has(q, "k")) {
+        double de[3] = {eta.x, eta.y, eta.z}, dk[3] = {k.x, k.y, k.z}, ve[3], vk[3];
+        xml_color(q, "eta", de, ve);
+        xml_color(q, "k", dk, vk);
+        eta = to_vec3(ve);
+        k = to_vec3(vk);
+    }
+    x->eta = eta;
+    x->k = k;
+    pbdr_status st = color_param(b, q, "specular_reflectance", v3s(1.f), &x->specular_reflectance);
+    if (st != PBDR_OK || !rough)
+        return st;
+    static const char *const dists[] = {"beckmann", "ggx", NULL};
+    x->distribution = xml_enum(q, "distribution", dists, "beckmann") == 1 ? MICROFACET_GGX : MICROFACET_BECKMANN;
+    x->sample_visible = xml_bool(q, "sample_visible", 1);
+    if (xml_has(q, "alpha")) {
+        x->alpha_u = x->alpha_v = (float)xml_float(q, "alpha", 0.1);
+        if (xml_has(q, "alpha_u") || xml_has(q, "alpha_v"))
+            return xml_query_fail(q, PBDR_ERROR_PARSE, "give either 'alpha' or 'alpha_u'/'alpha_v', not both");
+    } else if (xml_has(q, "alpha_u") || xml_has(q, "alpha_v")) {
+        if (!xml_has(q, "alpha_u") || !xml_has(q, "alpha_v"))
+            return xml_query_fail(q, PBDR_ERROR_PARSE, "'alpha_u' and 'alpha_v' go together");
+        x->alpha_u = (float)xml_float(q, "alpha_u", 0.1);
+        x->alpha_v = (float)xml_float(q, "alpha_v", 0.1);
+    } else {
+        x->alpha_u = x->alpha_v = 0.1f;
+    }
+    if (q->status == PBDR_OK && !(x->alpha_u > 0.f && x->alpha_v > 0.f && x->alpha_u <= 4.f && x->alpha_v <= 4.f))
+        return xml_query_fail(q, PBDR_ERROR_PARSE, "roughness must lie in (0, 4]");
+    return q->status;
+}
+
+static pbdr_status build_bsdf_plugin(builder *b, xml_node *n, bsdf **out)
+{
+    pbdr_status st = add_bsdf(b, out);
+    if (st != PBDR_OK)
+        return st;
+    bsdf *x = *out;
+    xml_query q = xml_query_begin(b->ctx, b->doc, n);
+    const char *type = n->type ? n->type : "";
+    static const char *const no_children[] = {NULL};
+    static const char *const bsdf_children[] = {"bsdf", NULL};
+    const char *const *children = no_children;
+    if (strcmp(type, "diffuse") == 0) {
+        x->type = BSDF_DIFFUSE;
+        color_param(b, &q, "reflectance", v3s(0.5f), &x->reflectance);
+    } else if (strcmp(type, "null") == 0) {
+        x->type = BSDF_NULL;
+    } else if (strcmp(type, "conductor") == 0) {
+        x->type = BSDF_CONDUCTOR;
+        build_conductor(b, &q, x, 0);
+    } else if (strcmp(type, "roughconductor") == 0) {
+        x->type = BSDF_ROUGHCONDUCTOR;
+        build_conductor(b, &q, x, 1);
+    } else if (strcmp(type, "dielectric") == 0) {
+        float int_ior = 1.5046f, ext_ior = 1.000277f;
+        x->type = BSDF_DIELECTRIC;
+        ior_param(b, &q, "int_ior", "bk7", &int_ior);
+        ior_param(b, &q, "ext_ior", "air", &ext_ior);
+        x->eta_rel = int_ior / ext_ior;
+        color_param(b, &q, "specular_reflectance", v3s(1.f), &x->specular_reflectance);
+        color_param(b, &q, "specular_transmittance", v3s(1.f), &x->specular_transmittance);
+        if (q.status == PBDR_OK && fabsf(x->eta_rel - 1.f) < 1e-6f)
+            x->type = BSDF_NULL; /* index-matched: Mitsuba treats this as a null boundary too */
+    } else if (strcmp(type, "twosided") == 0) {
+        children = bsdf_children;
+        const bsdf *inner = NULL;
+        size_t nested = 0;
+        for (size_t i = 0; i < n->child_count; i++)
+            if (strcmp(n->children[i].node->tag, "bsdf") == 0) {
+                nested++;
+                if (!inner && (st = build_bsdf(b, n->children[i].node, &inner)) != PBDR_OK)
+                    return st;
+            }
+        if (nested != 1)
+            return node_fail(b, n, nested ? PBDR_ERROR_UNSUPPORTED : PBDR_ERROR_PARSE,
+                             nested ? "two different BSDFs for the two sides are not supported"
+                                    : "needs one nested BSDF");
+        if (inner->twosided)
+            return node_fail(b, n, PBDR_ERROR_PARSE, "nested twosided BSDFs");
+        *x = *inner;
+        x->twosided = 1;
+    } else {
+        return node_fail(b, n, PBDR_ERROR_UNSUPPORTED,
+                         "unsupported BSDF type (supported: diffuse, null, conductor, roughconductor, "
+                         "dielectric, twosided)");
+    }
+    st = xml_query_end(&q);
+    if (st == PBDR_OK)
+        st = check_children(b, n, children);
+    return st;
+}
+
+static pbdr_status build_bsdf(builder *b, xml_node *n, const bsdf **out)
+{
+    if (n->object) {
+        *out = n->object;
+        return PBDR_OK;
+    }
+    bsdf *x;
+    pbdr_status st = build_bsdf_plugin(b, n, &x);
+    if (st != PBDR_OK)
+        return st;
+    n->object = x;
+    n->used = 1;
+    *out = x;
+    return PBDR_OK;
+}
+
+/* ---------------------------------------------------------------- emitters */
+
+static pbdr_status add_emitter(builder *b, xml_node *n, emitter **out)
+{
+    pbdr_scene *sc = b->sc;
+    GROW(sc->emitters, sc->emitter_count, b->emitter_cap);
+    emitter *e = calloc(1, sizeof *e);
+    if (!e)
+        return pbdr_fail(b->ctx, PBDR_ERROR_OUT_OF_MEMORY, "out of memory");
+    e->id = n->id ? strdup(n->id) : NULL;
+    e->to_world = e->to_local = mat4_identity();
+    sc->emitters[sc->emitter_count++] = e;
+    *out = e;
+    return PBDR_OK;
+}
+
+static pbdr_status build_envmap(builder *b, xml_query *q, emitter *e)
+{
+    const char *filename = xml_string(q, "filename", NULL);
+    float scale = (float)xml_float(q, "scale", 1.0);
+    xml_bool(q, "mis_compensation", 0); /* changes the sampling density only */
+    double m[16];
+    xml_transform(q, "to_world", m);
+    if (q->status == PBDR_OK && !filename)
+        return xml_query_fail(q, PBDR_ERROR_PARSE, "the parameter 'filename' is required");
+    if (q->status != PBDR_OK)
+        return q->status;
+    e->to_world = to_mat4(m);
+    if (!mat4_inverse(&e->to_world, &e->to_local))
+        return xml_query_fail(q, PBDR_ERROR_PARSE, "'to_world' is singular");
+    char *path = xml_resolve_path(b->doc, filename);
+    image img;
+    pbdr_status st = image_read(b->ctx, path, &img);
+    free(path);
+    if (st != PBDR_OK) {
+        pbdr_error_prefix(b->ctx, "%s:%d: emitter 'envmap'", q->node->file, q->node->line);
+        return q->status = st;
+    }
+    if (img.width < 2 || img.height < 3) {
+        image_free(&img);
+        return xml_query_fail(q, PBDR_ERROR_PARSE, "the environment map must be at least 2x3 pixels");
+    }
+    size_t npix = (size_t)img.width * img.height;
+    e->env_width = img.width;
+    e->env_height = img.height;
+    e->env_texels = malloc(3 * npix * sizeof(float));
+    if (!e->env_texels) {
+        image_free(&img);
+        return xml_query_fail(q, PBDR_ERROR_OUT_OF_MEMORY, "out of memory");
+    }
+    int c = img.channels;
+    for (size_t i = 0; i < npix; i++)
+        for (int k = 0; k < 3; k++) {
+            float v = img.data[i * c + (c >= 3 ? k : 0)];
+            if (img.srgb_encoded)
+                v = srgb_to_linear(v);
+            e->env_texels[3 * i + k] = fmaxf(v, 0.f) * scale;
+        }
+    image_free(&img);
+    b->sc->memory_bytes += 3 * npix * sizeof(float);
+    st = emitter_envmap_prepare(b->ctx, e);
+    return q->status = st;
+}
+
+static pbdr_status set_environment(builder *b, xml_node *n, emitter *e)
+{
+    if (b->sc->environment)
+        return node_fail(b, n, PBDR_ERROR_UNSUPPORTED, "only one environment emitter (constant or envmap) per scene");
+    b->sc->environment = e;
+    return PBDR_OK;
+}
+
+static pbdr_status build_emitter(builder *b, xml_node *n, shape *attached)
+{
+    emitter *e = NULL;
+    pbdr_status st = add_emitter(b, n, &e);
+    if (st != PBDR_OK)
+        return st;
+    n->object = e;
+    n->used = 1;
+    xml_query q = xml_query_begin(b->ctx, b->doc, n);
+    const char *type = n->type ? n->type : "";
+    double m[16], zero[3] = {0, 0, 0}, v[3];
+    if (attached && strcmp(type, "area") != 0)
+        return node_fail(b, n, PBDR_ERROR_PARSE, "only 'area' emitters can be attached to a shape");
+    if (strcmp(type, "area") == 0) {
+        if (!attached)
+            return node_fail(b, n, PBDR_ERROR_PARSE, "an area emitter must be nested inside a shape");
+        e->type = EMITTER_AREA;
+        color_param(b, &q, "radiance", v3s(1.f), &e->radiance);
+        e->shape = attached;
+        attached->emitter = e;
+    } else if (strcmp(type, "point") == 0) {
+        e->type = EMITTER_POINT;
+        double one[3] = {1, 1, 1};
+        xml_color(&q, "intensity", one, v);
+        e->intensity = to_vec3(v);
+        int has_tf = xml_transform(&q, "to_world", m);
+        int has_pos = xml_vec3(&q, "position", zero, v);
+        if (has_tf && has_pos)
+            return xml_query_fail(&q, PBDR_ERROR_PARSE, "give either 'position' or 'to_world', not both");
+        mat4 tf = to_mat4(m);
+        e->position = has_pos ? to_vec3(v) : mat4_point(&tf, v3s(0.f));
+    } else if (strcmp(type, "directional") == 0) {
+        e->type = EMITTER_DIRECTIONAL;
+        double one[3] = {1, 1, 1}, dz[3] = {0, 0, 1};
+        xml_color(&q, "irradiance", one, v);
+        e->irradiance = to_vec3(v);
+        int has_tf = xml_transform(&q, "to_world", m);
+        int has_dir = xml_vec3(&q, "direction", dz, v);
+        if (has_tf && has_dir)
+            return xml_query_fail(&q, PBDR_ERROR_PARSE, "give either 'direction' or 'to_world', not both");
+        mat4 tf = to_mat4(m);
+        e->direction = vnormalize(has_dir ? to_vec3(v) : mat4_vector(&tf, v3(0, 0, 1)));
+        if (q.status == PBDR_OK && !(vlen(e->direction) > 0.f))
+            return xml_query_fail(&q, PBDR_ERROR_PARSE, "'direction' must not be zero");
+    } else if (strcmp(type, "constant") == 0) {
+        e->type = EMITTER_CONSTANT;
+        double one[3] = {1, 1, 1};
+        xml_color(&q, "radiance", one, v);
+        e->constant_radiance = to_vec3(v);
+        if (q.status == PBDR_OK)
+            set_environment(b, n, e);
+    } else if (strcmp(type, "envmap") == 0) {
+        e->type = EMITTER_ENVMAP;
+        if (build_envmap(b, &q, e) == PBDR_OK)
+            set_environment(b, n, e);
+    } else {
+        return node_fail(b, n, PBDR_ERROR_UNSUPPORTED,
+                         "unsupported emitter type (supported: area, point, directional, constant, envmap)");
+    }
+    if (q.status != PBDR_OK)
+        return q.status;
+    if ((st = xml_query_end(&q)) != PBDR_OK)
+        return st;
+    return check_children(b, n, NULL);
+}
+
+/* ------------------------------------------------------------------ shapes */
+
+static pbdr_status mesh_from_data(builder *b, shape *s, mesh_data *md)
+{
+    s->type = SHAPE_MESH;
+    s->vertex_count = md->vertex_count;
+    s->face_count = md->face_count;
+    s->positions = md->positions;
+    s->normals = md->normals;
+    s->uvs = md->uvs;
+    s->indices = md->indices;
+    free(md->colors);
+    memset(md, 0, sizeof *md);
+    return PBDR_OK;
+}
+
+static void mesh_canonical_rectangle(mesh_data *md)
+{
+    static const float p[] = {-1, -1, 0, 1, -1, 0, 1, 1, 0, -1, 1, 0};
+    static const float uv[] = {0, 0, 1, 0, 1, 1, 0, 1};
+    static const uint32_t idx[] = {0, 1, 2, 2, 3, 0};
+    md->vertex_count = 4;
+    md->face_count = 2;
+    md->positions = malloc(sizeof p);
+    md->normals = malloc(sizeof p);
+    md->uvs = malloc(sizeof uv);
+    md->indices = malloc(sizeof idx);
+    if (!md->positions || !md->normals || !md->uvs || !md->indices)
+        return;
+    memcpy(md->positions, p, sizeof p);
+    memcpy(md->uvs, uv, sizeof uv);
+    memcpy(md->indices, idx, sizeof idx);
+    for (int i = 0; i < 4; i++)
+        md->normals[3 * i] = 0, md->normals[3 * i + 1] = 0, md->normals[3 * i + 2] = 1;
+}
+
+/* Mitsuba's cube: [-1,1]^3, four vertices per face with the face's outward
+ * normal, counter-clockwise seen from outside. */
+static void mesh_canonical_cube(mesh_data *md)
+{
+    md->vertex_count = 24;
+    md->face_count = 12;
+    md->positions = malloc(72 * sizeof(float));
+    md->normals = malloc(72 * sizeof(float));
+    md->uvs = malloc(48 * sizeof(float));
+    md->indices = malloc(36 * sizeof(uint32_t));
+    if (!md->positions || !md->normals || !md->uvs || !md->indices)
+        return;
+    for (int f = 0; f < 6; f++) {
+        int axis = f / 2;
+        float sign = (f % 2) ? -1.f : 1.f;
+        vec3 n = v3(axis == 0 ? sign : 0.f, axis == 1 ? sign : 0.f, axis == 2 ? sign : 0.f);
+        frame fr = frame_from_normal(n);
+        static const float corners[4][2] = {{-1, -1}, {1, -1}, {1, 1}, {-1, 1}};
+        for (int c = 0; c < 4; c++) {
+            vec3 p = vadd(n, vadd(vscale(fr.s, corners[c][0]), vscale(fr.t, corners[c][1])));
+            int vi = 4 * f + c;
+            md->positions[3 * vi] = roundf(p.x), md->positions[3 * vi + 1] = roundf(p.y),
+            md->positions[3 * vi + 2] = roundf(p.z);
+            md->normals[3 * vi] = n.x, md->normals[3 * vi + 1] = n.y, md->normals[3 * vi + 2] = n.z;
+            md->uvs[2 * vi] = 0.5f * (corners[c][0] + 1.f), md->uvs[2 * vi + 1] = 0.5f * (corners[c][1] + 1.f);
+        }
+        /* frame_from_normal is right-handed (s x t = n), so 0,1,2 winds counter-clockwise. */
+        uint32_t *t = md->indices + 6 * f;
+        t[0] = 4 * f, t[1] = 4 * f + 1, t[2] = 4 * f + 2;
+        t[3] = 4 * f + 2, t[4] = 4 * f + 3, t[5] = 4 * f;
+    }
+}
+
+/* Smooth vertex normals for meshes that have none (Mitsuba's
+ * recompute_vertex_normals: angle-weighted face normals). */
+static pbdr_status mesh_compute_normals(builder *b, shape *s)
+{
+    float *n = calloc(3 * s->vertex_count, sizeof *n);
+    if (!n)
+        return pbdr_fail(b->ctx, PBDR_ERROR_OUT_OF_MEMORY, "out of memory");
+    for (size_t f = 0; f < s->face_count; f++) {
+        const uint32_t *t = s->indices + 3 * f;
+        vec3 p[3];
+        for (int k = 0; k < 3; k++)
+            p[k] = v3(s->positions[3 * t[k]], s->positions[3 * t[k] + 1], s->positions[3 * t[k] + 2]);
+        vec3 fn = vnormalize(vcross(vsub(p[1], p[0]), vsub(p[2], p[0])));
+        if (!visfinite(fn) || vlen(fn) == 0.f)
+            continue;
+        for (int k = 0; k < 3; k++) {
+            vec3 e1 = vnormalize(vsub(p[(k + 1) % 3], p[k])), e2 = vnormalize(vsub(p[(k + 2) % 3], p[k]));
+            float angle = acosf(clampf(vdot(e1, e2), -1.f, 1.f));
+            float *dst = n + 3 * t[k];
+            dst[0] += fn.x * angle, dst[1] += fn.y * angle, dst[2] += fn.z * angle;
+        }
+    }
+    for (size_t i = 0; i < s->vertex_count; i++) {
+        vec3 v = vnormalize(v3(n[3 * i], n[3 * i + 1], n[3 * i + 2]));
+        if (!(vlen(v) > 0.f))
+            v = v3(0, 0, 1);
+        n[3 * i] = v.x, n[3 * i + 1] = v.y, n[3 * i + 2] = v.z;
+    }
+    s->normals = n;
+    return PBDR_OK;
+}
+
+static pbdr_status mesh_transform(builder *b, shape *s, const mat4 *m)
+{
+    mat4 inv;
+    if (!mat4_inverse(m, &inv))
+        return pbdr_fail(b->ctx, PBDR_ERROR_PARSE, "shape '%s': 'to_world' is singular", s->id);
+    for (size_t i = 0; i < s->vertex_count; i++) {
+        float *p = s->positions + 3 * i;
+        vec3 q = mat4_point(m, v3(p[0], p[1], p[2]));
+        p[0] = q.x, p[1] = q.y, p[2] = q.z;
+        if (s->normals) {
+            float *n = s->normals + 3 * i;
+            vec3 r = vnormalize(mat4_normal(&inv, v3(n[0], n[1], n[2])));
+            n[0] = r.x, n[1] = r.y, n[2] = r.z;
+        }
+    }
+    return PBDR_OK;
+}
+
+static pbdr_status mesh_check_finite(builder *b, const xml_node *n, const shape *s)
+{
+    for (size_t i = 0; i < 3 * s->vertex_count; i++)
+        if (!isfinite(s->positions[i]))
+            return node_fail(b, n, PBDR_ERROR_NUMERIC, "non-finite vertex position");
+    return PBDR_OK;
+}
+
+static pbdr_status shape_compute_area(builder *b, shape *s)
+{
+    if (s->type == SHAPE_SPHERE) {
+        s->area = 4.f * PI_F * s->radius * s->radius;
+        return PBDR_OK;
+    }
+    if (s->type == SHAPE_DISK) {
+        vec3 ex = mat4_vector(&s->to_world, v3(1, 0, 0)), ey = mat4_vector(&s->to_world, v3(0, 1, 0));
+        s->area = PI_F * vlen(vcross(ex, ey));
+        return PBDR_OK;
+    }
+    float *areas = malloc(s->face_count * sizeof *areas);
+    if (!areas)
+        return pbdr_fail(b->ctx, PBDR_ERROR_OUT_OF_MEMORY, "out of memory");
+    double total = 0;
+    for (size_t f = 0; f < s->face_count; f++) {
+        const uint32_t *t = s->indices + 3 * f;
+        vec3 p[3];
+        for (int k = 0; k < 3; k++)
+            p[k] = v3(s->positions[3 * t[k]], s->positions[3 * t[k] + 1], s->positions[3 * t[k] + 2]);
+        areas[f] = 0.5f * vlen(vcross(vsub(p[1], p[0]), vsub(p[2], p[0])));
+        total += areas[f];
+    }
+    s->area = (float)total;
+    pbdr_status st = PBDR_OK;
+    if (s->emitter)
+        st = distrib1d_build(b->ctx, &s->area_distrib, areas, s->face_count);
+    free(areas);
+    return st;
+}
+
+static pbdr_status build_shape(builder *b, xml_node *n)
+{
+    pbdr_scene *sc = b->sc;
+    GROW(sc->shapes, sc->shape_count, b->shape_cap);
+    shape *s = &sc->shapes[sc->shape_count++];
+    memset(s, 0, sizeof *s);
+    n->used = 1;
+    char genname[64];
+    snprintf(genname, sizeof genname, "%s_%zu", n->type ? n->type : "shape", sc->shape_count - 1);
+    s->id = strdup(n->id ? n->id : genname);
+    s->to_world = s->to_object = mat4_identity();
+    xml_query q = xml_query_begin(b->ctx, b->doc, n);
+    const char *type = n->type ? n->type : "";
+    double m[16];
+    xml_transform(&q, "to_world", m);
+    mat4 tf = to_mat4(m);
+    s->flip_normals = xml_bool(&q, "flip_normals", 0);
+    mesh_data md;
+    memset(&md, 0, sizeof md);
+    pbdr_status st = PBDR_OK;
+    int is_file = strcmp(type, "obj") == 0 || strcmp(type, "ply") == 0;
+    if (is_file) {
+        const char *filename = xml_string(&q, "filename", NULL);
+        int face_normals = xml_bool(&q, "face_normals", 0);
+        int flip_tex = strcmp(type, "obj") == 0 ? xml_bool(&q, "flip_tex_coords", 1) : 0;
+        if (q.status == PBDR_OK && !filename)
+            xml_query_fail(&q, PBDR_ERROR_PARSE, "the parameter 'filename' is required");
+        if (q.status != PBDR_OK)
+            return q.status;
+        char *path = xml_resolve_path(b->doc, filename);
+        st = strcmp(type, "obj") == 0 ? mesh_load_obj(b->ctx, path, &md) : mesh_load_ply(b->ctx, path, &md);
+        free(path);
+        if (st != PBDR_OK) {
+            pbdr_error_prefix(b->ctx, "%s:%d: shape '%s'", n->file, n->line, type);
+            return st;
+        }
+        if (md.face_count == 0) {
+            mesh_data_free(&md);
+            return node_fail(b, n, PBDR_ERROR_PARSE, "the mesh has no faces");
+        }
+        if (face_normals) {
+            free(md.normals);
+            md.normals = NULL;
+        }
+        /* Mitsuba's OBJ loader flips v by default (OBJ's origin is bottom-left). */
+        if (flip_tex && md.uvs)
+            for (size_t i = 0; i < md.vertex_count; i++)
+                md.uvs[2 * i + 1] = 1.f - md.uvs[2 * i + 1];
+        mesh_from_data(b, s, &md);
+        b->sc->memory_bytes += s->vertex_count * 8 * sizeof(float) + s->face_count * 3 * sizeof(uint32_t);
+        if (!s->normals && !face_normals && (st = mesh_compute_normals(b, s)) != PBDR_OK)
+            return st;
+        if ((st = mesh_transform(b, s, &tf)) != PBDR_OK || (st = mesh_check_finite(b, n, s)) != PBDR_OK)
+            return st;
+    } else if (strcmp(type, "rectangle") == 0 || strcmp(type, "cube") == 0) {
+        if (type[0] == 'r')
+            mesh_canonical_rectangle(&md);
+        else
+            mesh_canonical_cube(&md);
+        if (!md.positions || !md.normals || !md.uvs || !md.indices) {
+            mesh_data_free(&md);
+            return pbdr_fail(b->ctx, PBDR_ERROR_OUT_OF_MEMORY, "out of memory");
+        }
+        mesh_from_data(b, s, &md);
+        if ((st = mesh_transform(b, s, &tf)) != PBDR_OK)
+            return st;
+    } else if (strcmp(type, "sphere") == 0) {
+        double zero[3] = {0, 0, 0}, c[3];
+        xml_vec3(&q, "center", zero, c);
+        double radius = xml_float(&q, "radius", 1.0);
+        s->type = SHAPE_SPHERE;
+        /* Mitsuba: to_world * translate(center) * scale(radius); the sphere's
+         * centre and radius are read back from that transform. */
+        vec3 center = mat4_point(&tf, to_vec3(c));
+        vec3 ex = mat4_vector(&tf, v3((float)radius, 0, 0));
+        s->center = center;
+        s->radius = vlen(ex);
+        if (q.status == PBDR_OK && !(s->radius > 0.f && isfinite(s->radius)))
+            xml_query_fail(&q, PBDR_ERROR_PARSE, "the sphere's radius must be positive");
+    } else if (strcmp(type, "disk") == 0) {
+        s->type = SHAPE_DISK;
+        s->to_world = tf;
+        if (!mat4_inverse(&tf, &s->to_object))
+            return node_fail(b, n, PBDR_ERROR_PARSE, "'to_world' is singular");
+        s->disk_normal = vnormalize(mat4_normal(&s->to_object, v3(0, 0, 1)));
+    } else {
+        return node_fail(b, n, PBDR_ERROR_UNSUPPORTED,
+                         "unsupported shape type (supported: obj, ply, rectangle, cube, sphere, disk)");
+    }
+    if ((st = xml_query_end(&q)) != PBDR_OK)
+        return st;
+
+    /* Nested or referenced BSDF and emitter. */
+    for (size_t i = 0; i < n->child_count; i++) {
+        xml_child *c = &n->children[i];
+        const char *tag = c->node->tag;
+        if (strcmp(tag, "bsdf") == 0) {
+            if (s->bsdf)
+                return pbdr_fail(b->ctx, PBDR_ERROR_PARSE, "%s:%d: shape '%s' has more than one BSDF", n->file,
+                                 c->line, s->id);
+            if ((st = build_bsdf(b, c->node, &s->bsdf)) != PBDR_OK)
+                return st;
+        } else if (strcmp(tag, "emitter") == 0) {
+            if (s->emitter)
+                return pbdr_fail(b->ctx, PBDR_ERROR_PARSE, "%s:%d: shape '%s' has more than one emitter",
+                                 n->file, c->line, s->id);
+            if (c->is_ref)
+                return pbdr_fail(b->ctx, PBDR_ERROR_PARSE, "%s:%d: an area emitter must be nested, not referenced",
+                                 n->file, c->line);
+            if ((st = build_emitter(b, c->node, s)) != PBDR_OK)
+                return st;
+        } else if (strcmp(tag, "medium") == 0) {
+            return pbdr_fail(b->ctx, PBDR_ERROR_UNSUPPORTED, "%s:%d: participating media are not supported yet",
+                             n->file, c->line);
+        } else {
+            return pbdr_fail(b->ctx, PBDR_ERROR_UNSUPPORTED, "%s:%d: shape '%s' does not take a nested %s",
+                             n->file, c->line, type, tag);
+        }
+    }
+    if (!s->bsdf) {
+        if (!b->default_bsdf) {
+            /* Mitsuba gives shapes without a BSDF a diffuse one of reflectance 0.5. */
+            if ((st = add_bsdf(b, &b->default_bsdf)) != PBDR_OK)
+                return st;
+            b->default_bsdf->type = BSDF_DIFFUSE;
+            if ((st = constant_texture(b, v3s(0.5f), &b->default_bsdf->reflectance)) != PBDR_OK)
+                return st;
+        }
+        s->bsdf = b->default_bsdf;
+    }
+    return shape_compute_area(b, s);
+}
+
+/* ------------------------------------------------------------------ sensor */
+
+static pbdr_status build_film(builder *b, xml_node *n, sensor *s)
+{
+    if (!n->type || strcmp(n->type, "hdrfilm") != 0)
+        return node_fail(b, n, PBDR_ERROR_UNSUPPORTED, "unsupported film type (supported: hdrfilm)");
+    n->used = 1;
+    xml_query q = xml_query_begin(b->ctx, b->doc, n);
+    int64_t w = xml_int(&q, "width", 768), h = xml_int(&q, "height", 576);
+    if (q.status == PBDR_OK && (w < 1 || h < 1 || w > IMAGE_MAX_SIDE || h > IMAGE_MAX_SIDE ||
+                                (size_t)w * (size_t)h > IMAGE_MAX_PIXELS))
+        return xml_query_fail(&q, PBDR_ERROR_LIMIT, "film size %lldx%lld is out of range (1 .. %d per side, %zu pixels)",
+                              (long long)w, (long long)h, IMAGE_MAX_SIDE, (size_t)IMAGE_MAX_PIXELS);
+    s->width = (int)w;
+    s->height = (int)h;
+    int64_t cx = xml_int(&q, "crop_offset_x", 0), cy = xml_int(&q, "crop_offset_y", 0);
+    int64_t cw = xml_int(&q, "crop_width", w), ch = xml_int(&q, "crop_height", h);
+    if (q.status == PBDR_OK && (cx < 0 || cy < 0 || cw < 1 || ch < 1 || cx + cw > w || cy + ch > h))
+        return xml_query_fail(&q, PBDR_ERROR_PARSE, "the crop window lies outside the film");
+    s->crop_x = (int)cx, s->crop_y = (int)cy, s->crop_w = (int)cw, s->crop_h = (int)ch;
+    static const char *const formats[] = {"openexr", "exr", NULL};
+    static const char *const pixel_formats[] = {"rgb", NULL};
+    static const char *const components[] = {"float16", "float32", "uint32", NULL};
+    xml_enum(&q, "file_format", formats, "openexr");
+    xml_enum(&q, "pixel_format", pixel_formats, "rgb");
+    xml_enum(&q, "component_format", components, "float16");
+    s->sample_border = xml_bool(&q, "sample_border", 0);
+    xml_bool(&q, "compensate", 0);
+    xml_bool(&q, "banner", 1);
+    if (q.status != PBDR_OK)
+        return q.status;
+    pbdr_status st = xml_query_end(&q);
+    if (st != PBDR_OK)
+        return st;
+    /* Mitsuba's default reconstruction filter is a Gaussian of stddev 0.5. */
+    s->filter = FILTER_GAUSSIAN;
+    s->filter_stddev = 0.5f;
+    s->filter_radius = 2.f;
+    for (size_t i = 0; i < n->child_count; i++) {
+        xml_node *f = n->children[i].node;
+        if (strcmp(f->tag, "rfilter") != 0)
+            return pbdr_fail(b->ctx, PBDR_ERROR_UNSUPPORTED, "%s:%d: film does not take a nested %s", n->file,
+                             n->children[i].line, f->tag);
+        f->used = 1;
+        xml_query fq = xml_query_begin(b->ctx, b->doc, f);
+        const char *ft = f->type ? f->type : "";
+        if (strcmp(ft, "box") == 0) {
+            s->filter = FILTER_BOX;
+            s->filter_radius = (float)xml_float(&fq, "radius", 0.5);
+        } else if (strcmp(ft, "tent") == 0) {
+            s->filter = FILTER_TENT;
+            s->filter_radius = (float)xml_float(&fq, "radius", 1.0);
+        } else if (strcmp(ft, "gaussian") == 0) {
+            s->filter = FILTER_GAUSSIAN;
+            s->filter_stddev = (float)xml_float(&fq, "stddev", 0.5);
+            s->filter_radius = 4.f * s->filter_stddev;
+        } else {
+            return node_fail(b, f, PBDR_ERROR_UNSUPPORTED, "unsupported filter (supported: box, tent, gaussian)");
+        }
+        if (fq.status == PBDR_OK && !(s->filter_radius > 0.f && s->filter_radius <= 6.f))
+            xml_query_fail(&fq, PBDR_ERROR_PARSE, "the filter radius must lie in (0, 6] pixels");
+        if ((st = xml_query_end(&fq)) != PBDR_OK)
+            return st;
+    }
+    return PBDR_OK;
+}
+
+static pbdr_status build_sampler(builder *b, xml_node *n, sensor *s)
+{
+    if (!n->type || strcmp(n->type, "independent") != 0)
+        return node_fail(b, n, PBDR_ERROR_UNSUPPORTED, "unsupported sampler (supported: independent)");
+    n->used = 1;
+    xml_query q = xml_query_begin(b->ctx, b->doc, n);
+    int64_t spp = xml_int(&q, "sample_count", 4);
+    int64_t seed = xml_int(&q, "seed", 0);
+    if (q.status == PBDR_OK && (spp < 1 || spp > (1 << 24)))
+        return xml_query_fail(&q, PBDR_ERROR_PARSE, "sample_count %lld is out of range (1 .. 2^24)", (long long)spp);
+    s->spp = (int)spp;
+    s->seed = (uint64_t)seed;
+    return xml_query_end(&q);
+}
+
+static pbdr_status build_sensor(builder *b, xml_node *n)
+{
+    pbdr_scene *sc = b->sc;
+    GROW(sc->sensors, sc->sensor_count, b->sensor_cap);
+    sensor *s = &sc->sensors[sc->sensor_count++];
+    memset(s, 0, sizeof *s);
+    n->used = 1;
+    s->id = n->id ? strdup(n->id) : NULL;
+    s->spp = 4;
+    s->width = 768, s->height = 576;
+    s->crop_w = 768, s->crop_h = 576;
+    s->filter = FILTER_GAUSSIAN, s->filter_stddev = 0.5f, s->filter_radius = 2.f;
+    if (!n->type || strcmp(n->type, "perspective") != 0)
+        return node_fail(b, n, PBDR_ERROR_UNSUPPORTED, "unsupported sensor type (supported: perspective)");
+    pbdr_status st;
+    for (size_t i = 0; i < n->child_count; i++) {
+        xml_node *c = n->children[i].node;
+        if (strcmp(c->tag, "film") == 0)
+            st = build_film(b, c, s);
+        else if (strcmp(c->tag, "sampler") == 0)
+            st = build_sampler(b, c, s);
+        else if (strcmp(c->tag, "medium") == 0)
+            st = pbdr_fail(b->ctx, PBDR_ERROR_UNSUPPORTED, "%s:%d: participating media are not supported yet",
+                           n->file, n->children[i].line);
+        else
+            st = pbdr_fail(b->ctx, PBDR_ERROR_UNSUPPORTED, "%s:%d: sensor does not take a nested %s", n->file,
+                           n->children[i].line, c->tag);
+        if (st != PBDR_OK)
+            return st;
+    }
+    xml_query q = xml_query_begin(b->ctx, b->doc, n);
+    double m[16];
+    xml_transform(&q, "to_world", m);
+    s->to_world = to_mat4(m);
+    double fov;
+    if (xml_has(&q, "fov") && xml_has(&q, "focal_length"))
+        return xml_query_fail(&q, PBDR_ERROR_PARSE, "give either 'fov' or 'focal_length', not both");
+    static const char *const axes[] = {"x", "y", "diagonal", "smaller", "larger", NULL};
+    int axis;
+    if (xml_has(&q, "fov")) {
+        fov = xml_float(&q, "fov", 45.0);
+        axis = xml_enum(&q, "fov_axis", axes, "x");
+    } else {
+        /* A focal length on 35 mm film, as Mitsuba: the diagonal field of view. */
+        const char *fl = xml_string(&q, "focal_length", "50mm");
+        char *end = NULL;
+        double f = fl ? strtod(fl, &end) : 50.0;
+        if (q.status == PBDR_OK && (!end || end == fl || (strcmp(end, "mm") != 0 && *end) || !(f > 0.0)))
+            return xml_query_fail(&q, PBDR_ERROR_PARSE, "'focal_length' must look like \"50mm\"");
+        fov = 2.0 * atan(sqrt(36.0 * 36.0 + 24.0 * 24.0) / (2.0 * f)) * 180.0 / M_PI;
+        axis = 2;
+        if (xml_has(&q, "fov_axis"))
+            return xml_query_fail(&q, PBDR_ERROR_PARSE, "'fov_axis' goes with 'fov', not 'focal_length'");
+    }
+    s->near_clip = (float)xml_float(&q, "near_clip", 0.01);
+    s->far_clip = (float)xml_float(&q, "far_clip", 10000.0);
+    xml_float(&q, "focus_distance", s->far_clip); /* read by Mitsuba's projective cameras; no effect on a pinhole */
+    s->principal_x = (float)xml_float(&q, "principal_point_offset_x", 0.0);
+    s->principal_y = (float)xml_float(&q, "principal_point_offset_y", 0.0);
+    if (q.status != PBDR_OK)
+        return q.status;
+    if (!(fov > 0.0 && fov < 180.0))
+        return xml_query_fail(&q, PBDR_ERROR_PARSE, "the field of view must lie in (0, 180) degrees");
+    if (!(s->near_clip > 0.f && s->far_clip > s->near_clip))
+        return xml_query_fail(&q, PBDR_ERROR_PARSE, "clip planes need 0 < near_clip < far_clip");
+    /* Convert the field of view along the chosen axis into tan(fov_x / 2). */
+    double aspect = (double)s->width / s->height, t = tan(fov * M_PI / 360.0);
+    if (axis == 3)
+        axis = aspect > 1.0 ? 1 : 0;
+    else if (axis == 4)
+        axis = aspect > 1.0 ? 0 : 1;
+    if (axis == 1)
+        t *= aspect;
+    else if (axis == 2)
+        t /= sqrt(1.0 + 1.0 / (aspect * aspect));
+    s->tan_half_x = (float)t;
+    mat4 inv;
+    if (!mat4_inverse(&s->to_world, &inv))
+        return xml_query_fail(&q, PBDR_ERROR_PARSE, "'to_world' is singular");
+    return xml_query_end(&q);
+}
+
+/* -------------------------------------------------------------- integrator */
+
+static pbdr_status build_integrator(builder *b, xml_node *n)
+{
+    n->used = 1;
+    if (!n->type || strcmp(n->type, "path") != 0)
+        return node_fail(b, n, PBDR_ERROR_UNSUPPORTED, "unsupported integrator (supported: path)");
+    xml_query q = xml_query_begin(b->ctx, b->doc, n);
+    int64_t md = xml_int(&q, "max_depth", -1), rr = xml_int(&q, "rr_depth", 5);
+    b->sc->integrator.hide_emitters = xml_bool(&q, "hide_emitters", 0);
+    if (q.status == PBDR_OK && (md < -1 || md > 1 << 20))
+        return xml_query_fail(&q, PBDR_ERROR_PARSE, "max_depth must be -1 (unbounded) or at least 0");
+    if (q.status == PBDR_OK && (rr < 1 || rr > 1 << 20))
+        return xml_query_fail(&q, PBDR_ERROR_PARSE, "rr_depth must be positive");
+    b->sc->integrator.max_depth = (int)md;
+    b->sc->integrator.rr_depth = (int)rr;
+    pbdr_status st = xml_query_end(&q);
+    return st == PBDR_OK ? check_children(b, n, NULL) : st;
+}
+
+/* ------------------------------------------------------------------- scene */
+
+void scene_free(pbdr_scene *sc)
+{
+    if (!sc)
+        return;
+    if (sc->rtc)
+        rtcReleaseScene(sc->rtc);
+    if (sc->device)
+        rtcReleaseDevice(sc->device);
+    for (size_t i = 0; i < sc->shape_count; i++) {
+        shape *s = &sc->shapes[i];
+        free(s->id);
+        free(s->positions);
+        free(s->normals);
+        free(s->uvs);
+        free(s->indices);
+        distrib1d_free(&s->area_distrib);
+    }
+    free(sc->shapes);
+    for (size_t i = 0; i < sc->bsdf_count; i++)
+        free(sc->bsdfs[i]);
+    free(sc->bsdfs);
+    for (size_t i = 0; i < sc->texture_count; i++) {
+        free(sc->textures[i]->texels);
+        free(sc->textures[i]);
+    }
+    free(sc->textures);
+    for (size_t i = 0; i < sc->emitter_count; i++)
+        emitter_free(sc->emitters[i]);
+    free(sc->emitters);
+    for (size_t i = 0; i < sc->sensor_count; i++)
+        free(sc->sensors[i].id);
+    free(sc->sensors);
+    free(sc);
+}
+
+pbdr_status scene_build(pbdr_context *ctx, xml_document *doc, pbdr_scene **out)
+{
+    *out = NULL;
+    pbdr_scene *sc = calloc(1, sizeof *sc);
+    if (!sc)
+        return pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "out of memory");
+    sc->ctx = ctx;
+    sc->integrator = (integrator_settings){INTEGRATOR_PATH, "path", -1, 5, 0};
+    builder b = {.ctx = ctx, .doc = doc, .sc = sc};
+    pbdr_status st = PBDR_OK;
+    xml_node *root = doc->root;
+    int have_integrator = 0;
+    for (size_t i = 0; i < root->child_count && st == PBDR_OK; i++) {
+        xml_child *c = &root->children[i];
+        xml_node *n = c->node;
+        const char *tag = n->tag;
+        if (c->is_ref)
+            st = pbdr_fail(ctx, PBDR_ERROR_PARSE, "%s:%d: a <ref> is not allowed directly in <scene>", n->file, c->line);
+        else if (strcmp(tag, "shape") == 0)
+            st = build_shape(&b, n);
+        else if (strcmp(tag, "sensor") == 0)
+            st = build_sensor(&b, n);
+        else if (strcmp(tag, "emitter") == 0)
+            st = build_emitter(&b, n, NULL);
+        else if (strcmp(tag, "bsdf") == 0) {
+            const bsdf *unused;
+            st = build_bsdf(&b, n, &unused);
+        } else if (strcmp(tag, "texture") == 0) {
+            const texture *unused;
+            st = build_texture(&b, n, &unused);
+        } else if (strcmp(tag, "integrator") == 0) {
+            if (have_integrator++)
+                st = pbdr_fail(ctx, PBDR_ERROR_PARSE, "%s:%d: more than one integrator", n->file, n->line);
+            else
+                st = build_integrator(&b, n);
+        } else if (strcmp(tag, "medium") == 0 || strcmp(tag, "phase") == 0 || strcmp(tag, "volume") == 0) {
+            st = pbdr_fail(ctx, PBDR_ERROR_UNSUPPORTED, "%s:%d: participating media are not supported yet", n->file,
+                           n->line);
+        } else {
+            st = pbdr_fail(ctx, PBDR_ERROR_PARSE, "%s:%d: a <%s> cannot stand directly in <scene>", n->file, n->line,
+                           tag);
+        }
+    }
+    if (st == PBDR_OK)
+        st = scene_commit_geometry(ctx, sc);
+    if (st != PBDR_OK) {
+        scene_free(sc);
+        return st;
+    }
+    *out = sc;
+    return PBDR_OK;
+}

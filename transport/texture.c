@@ -1,0 +1,53 @@
+/* Textures: constants and bitmaps looked up by surface uv (Mitsuba's
+ * `bitmap`: texel centres at (i + 0.5) / width, row 0 at v = 0). */
+#include <math.h>
+
+#include "scene.h"
+
+static int texture_wrap_index(int i, int n, texture_wrap wrap)
+{
+    switch (wrap) {
+    case TEXTURE_CLAMP:
+        return i < 0 ? 0 : (i >= n ? n - 1 : i);
+    case TEXTURE_MIRROR: {
+        int period = 2 * n;
+        int m = i % period;
+        if (m < 0)
+            m += period;
+        return m < n ? m : period - 1 - m;
+    }
+    case TEXTURE_REPEAT:
+    default: {
+        int m = i % n;
+        return m < 0 ? m + n : m;
+    }
+    }
+}
+
+static vec3 texture_texel(const texture *tex, int x, int y)
+{
+    x = texture_wrap_index(x, tex->width, tex->wrap);
+    y = texture_wrap_index(y, tex->height, tex->wrap);
+    const float *t = tex->texels + 3 * ((size_t)y * tex->width + x);
+    return v3(t[0], t[1], t[2]);
+}
+
+vec3 texture_eval(const texture *tex, vec2 uv)
+{
+    if (tex->kind == TEXTURE_CONSTANT)
+        return tex->value;
+    const float *m = tex->uv_transform;
+    float u = m[0] * uv.x + m[1] * uv.y + m[2];
+    float v = m[3] * uv.x + m[4] * uv.y + m[5];
+    float x = u * (float)tex->width - 0.5f, y = v * (float)tex->height - 0.5f;
+    if (tex->filter == TEXTURE_NEAREST)
+        return texture_texel(tex, (int)floorf(x + 0.5f), (int)floorf(y + 0.5f));
+    float fx = floorf(x), fy = floorf(y);
+    float ax = x - fx, ay = y - fy;
+    int ix = (int)fx, iy = (int)fy;
+    vec3 c00 = texture_texel(tex, ix, iy), c10 = texture_texel(tex, ix + 1, iy);
+    vec3 c01 = texture_texel(tex, ix, iy + 1), c11 = texture_texel(tex, ix + 1, iy + 1);
+    vec3 top = vadd(vscale(c00, 1.f - ax), vscale(c10, ax));
+    vec3 bottom = vadd(vscale(c01, 1.f - ax), vscale(c11, ax));
+    return vadd(vscale(top, 1.f - ay), vscale(bottom, ay));
+}
