@@ -12,6 +12,7 @@
 #include <string.h>
 
 #include "fileio.h"
+#include "image.h"
 
 /* Meshes are read whole; this bounds the buffer. A 2^28-vertex binary PLY with
  * every attribute is about 12 GiB, so the bound does not cut MESH_MAX_* short. */
@@ -448,9 +449,9 @@ static pbdr_status obj_build_mesh(obj_parser *op, mesh_data *out)
         if (out->uvs) {
             float *uv = out->uvs + 2 * i;
             if (k[1]) {
-                /* Mitsuba's obj plugin flips v by default (flip_tex_coords). */
+                /* As stored: the obj plugin's flip_tex_coords is the scene builder's. */
                 uv[0] = op->vt.data[2 * (size_t)(k[1] - 1)];
-                uv[1] = 1.0f - op->vt.data[2 * (size_t)(k[1] - 1) + 1];
+                uv[1] = op->vt.data[2 * (size_t)(k[1] - 1) + 1];
             } else {
                 uv[0] = uv[1] = 0.0f;
             }
@@ -927,8 +928,10 @@ static pbdr_status ply_read_vertices(ply_file *pf, mesh_data *out)
             }
             if ((st = ply_read_value(pf, prop->type, "element 'vertex'", &v)) != PBDR_OK)
                 return st;
-            if (prop->slot >= SLOT_R)
-                v *= ply_color_scale(prop->type);
+            /* Integer colours are sRGB-encoded (Mitsuba loads them with gamma):
+             * scale to [0,1], then linearise. */
+            if (prop->slot >= SLOT_R && ply_color_scale(prop->type) != 1.0)
+                v = srgb_to_linear((float)(v * ply_color_scale(prop->type)));
             value[prop->slot] = (float)v;
         }
         for (int s = 0; s < SLOT_COUNT; s++) {

@@ -24,12 +24,14 @@ typedef struct mesh_data {
 /* OBJ with Mitsuba 3's semantics: v / vt / vn / f (v, v/t, v//n, v/t/n,
  * negative relative indices), polygons fan-triangulated (0,i,i+1); a vertex is
  * created for each distinct (v,vt,vn) triple in order of first use; o, g, s,
- * usemtl, mtllib and comments are skipped. Errors give file:line. */
+ * usemtl, mtllib and comments are skipped. vt is kept as stored (the obj
+ * plugin's flip_tex_coords belongs to the scene builder). Errors give file:line. */
 pbdr_status mesh_load_obj(pbdr_context *ctx, const char *path, mesh_data *out);
 
 /* PLY: ascii, binary_little_endian, binary_big_endian; element vertex with
  * x,y,z [nx,ny,nz] [u,v | s,t | texture_u,texture_v] [red,green,blue (uchar
- * scaled by 1/255, or float)] of any scalar type; element face with a list
+ * scaled by 1/255 then
+ * sRGB-decoded as Mitsuba does, or float as stored)] of any scalar type; element face with a list
  * property vertex_indices / vertex_index, polygons fan-triangulated; other
  * elements and properties are skipped. Indices out of range, NaN/Inf
  * coordinates and truncated data are errors. */

@@ -8,6 +8,7 @@
 #include <unistd.h>
 
 #include "core/context.h"
+#include "core/image.h"
 #include "core/mesh_io.h"
 
 static pbdr_context *new_context(void)
@@ -206,8 +207,9 @@ TEST(mesh_obj_negative_indices)
     pbdr_context_release(ctx);
 }
 
-/* Mitsuba 3's obj plugin stores (u, 1 - v) (flip_tex_coords defaults to true). */
-TEST(mesh_obj_texcoords_flipped_like_mitsuba)
+/* The loader keeps vt as stored; Mitsuba's flip_tex_coords (v -> 1 - v,
+ * default true) is applied by the obj plugin in the scene builder. */
+TEST(mesh_obj_texcoords_as_stored)
 {
     pbdr_context *ctx = new_context();
     const char *path = write_text("uv.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\n"
@@ -218,9 +220,9 @@ TEST(mesh_obj_texcoords_flipped_like_mitsuba)
     REQUIRE_OK(ctx, mesh_load_obj(ctx, path, &m));
     CHECK(m.uvs && m.normals);
     if (m.uvs) {
-        CHECK_VEC2(m.uvs + 0, 0.25f, 0.875f);
-        CHECK_VEC2(m.uvs + 2, 0.5f, 0.0f);
-        CHECK_VEC2(m.uvs + 4, 0.75f, 1.0f); /* missing v defaults to 0 */
+        CHECK_VEC2(m.uvs + 0, 0.25f, 0.125f);
+        CHECK_VEC2(m.uvs + 2, 0.5f, 1.0f);
+        CHECK_VEC2(m.uvs + 4, 0.75f, 0.0f); /* missing v defaults to 0 */
     }
     mesh_data_free(&m);
     pbdr_context_release(ctx);
@@ -558,7 +560,7 @@ TEST(mesh_ply_formats_agree)
             check_vec(a->normals + 3 * i, sample_nrm[i], 3, __LINE__);
             CHECK_VEC2(a->uvs + 2 * i, 0.25f * i, 1 - 0.125f * i); /* kept as stored */
             for (int k = 0; k < 3; k++)
-                CHECK_NEAR(a->colors[3 * i + k], sample_rgb[i][k] / 255.0, 1e-7);
+                CHECK_NEAR(a->colors[3 * i + k], srgb_to_linear(sample_rgb[i][k] / 255.f), 1e-7);
         }
     if (a->colors)
         CHECK(a->colors[0] == 1.0f && a->colors[1] == 0.0f);
