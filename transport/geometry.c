@@ -142,7 +142,7 @@ pbdr_status scene_commit_geometry(pbdr_context *ctx, pbdr_scene *sc)
     rtcSetDeviceErrorFunction(sc->device, embree_error, ctx);
     rtcSetDeviceMemoryMonitorFunction(sc->device, embree_memory, sc);
     sc->rtc = rtcNewScene(sc->device);
-    rtcSetSceneFlags(sc->rtc, RTC_SCENE_FLAG_ROBUST);
+    rtcSetSceneFlags(sc->rtc, RTC_SCENE_FLAG_NONE);
     rtcSetSceneBuildQuality(sc->rtc, RTC_BUILD_QUALITY_HIGH);
     for (size_t i = 0; i < sc->shape_count; i++) {
         shape *s = &sc->shapes[i];

@@ -12,6 +12,15 @@ static float path_rr_survival(vec3 beta, float eta)
     return fminf(vmax3(beta) * eta * eta, 0.95f);
 }
 
+static void ray_log_add(ray_log *log, vec3 o, vec3 d, float tmin, float tmax, int shadow)
+{
+    if (log->count == log->capacity)
+        return; /* a full log simply stops recording */
+    float *r = log->rays + 8 * log->count;
+    r[0] = o.x, r[1] = o.y, r[2] = o.z, r[3] = d.x, r[4] = d.y, r[5] = d.z, r[6] = tmin, r[7] = tmax;
+    log->is_shadow[log->count++] = (uint8_t)shadow;
+}
+
 vec3 path_trace(const pbdr_scene *sc, vec3 o, vec3 d, float tmin, float tmax, rng *r,
                 path_counters *count)
 {
@@ -25,6 +34,8 @@ vec3 path_trace(const pbdr_scene *sc, vec3 o, vec3 d, float tmin, float tmax, rn
 
     for (int depth = 0;; depth++) {
         count->rays++;
+        if (count->log)
+            ray_log_add(count->log, o, d, tmin, tmax, 0);
         int found = scene_intersect(sc, o, d, tmin, tmax, &hit);
         int show_emitter = !(in->hide_emitters && depth == 0);
 
@@ -61,6 +72,8 @@ vec3 path_trace(const pbdr_scene *sc, vec3 o, vec3 d, float tmin, float tmax, rn
                     count->shadow_rays++;
                     vec3 so = surface_offset(&hit, es.wo);
                     float smax = isinf(es.dist) ? INFINITY : es.dist * (1.f - 1e-4f);
+                    if (count->log)
+                        ray_log_add(count->log, so, es.wo, 0.f, smax, 1);
                     if (!scene_occluded(sc, so, es.wo, 0.f, smax)) {
                         float w = es.delta ? 1.f : mis_power(es.pdf, bsdf_pdf(b, &hit, wi, wo));
                         L = vadd(L, vscale(vmul(beta, vmul(f, es.weight)), w));

@@ -10,9 +10,18 @@
 #include "core/rng.h"
 #include "scene.h"
 
+/* A log of the ray queries a walk makes (for bench/: re-tracing the same
+ * rays through bare Embree). */
+typedef struct ray_log {
+    float *rays;        /* 8 floats per ray: o, d, tmin, tmax */
+    uint8_t *is_shadow; /* 1 for occlusion queries */
+    size_t count, capacity;
+} ray_log;
+
 typedef struct path_counters {
     uint64_t rays;      /* closest-hit queries */
     uint64_t shadow_rays;
+    ray_log *log;       /* NULL except when benchmarking */
 } path_counters;
 
 /* Radiance arriving at o along d (from the camera), traced between tmin and

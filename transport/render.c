@@ -94,7 +94,8 @@ static void render_tile(void *user, size_t tile, int thread)
     float *block = calloc((size_t)bw * bw * 4, sizeof *block);
     if (!block)
         return; /* the caller sees the NULL block and reports out of memory */
-    path_counters *cnt = &job->counters[thread];
+    /* Count locally: neighbouring threads' counters share a cache line. */
+    path_counters local = {0, 0, NULL}, *cnt = &local;
     float wx[16], wy[16];
     for (int py = y0; py < y1; py++)
         for (int px = x0; px < x1; px++) {
@@ -123,6 +124,8 @@ static void render_tile(void *user, size_t tile, int thread)
                 }
             }
         }
+    job->counters[thread].rays += local.rays;
+    job->counters[thread].shadow_rays += local.shadow_rays;
     job->blocks[tile] = block;
     size_t done = atomic_fetch_add(&job->tiles_done, 1) + 1;
     if (job->progress)
