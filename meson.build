@@ -8,7 +8,7 @@ project('pbdr', ['c'],
 cc = meson.get_compiler('c')
 add_project_arguments('-D_GNU_SOURCE', '-Wno-unused-parameter', '-Wno-format-truncation', language : 'c')
 if get_option('buildtype') == 'release'
-  add_project_arguments('-march=x86-64-v2', '-fno-math-errno', language : 'c')
+  add_project_arguments('-march=x86-64-v3', '-fno-math-errno', '-fno-trapping-math', language : 'c')
 endif
 
 m_dep = cc.find_library('m', required : false)
@@ -21,6 +21,7 @@ xml_dep = dependency('libxml-2.0')
 inc = include_directories('include', '.')
 pbdr_sources = []
 subdir('core')
+subdir('media')
 subdir('transport')
 
 pbdr_deps = [m_dep, thread_dep, embree_dep, exr_dep, png_dep, xml_dep]

@@ -4,6 +4,7 @@ pbdr_sources += files(
   'camera.c',
   'emitter.c',
   'geometry.c',
+  'medium.c',
   'path.c',
   'render.c',
   'scene_load.c',

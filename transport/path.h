@@ -22,10 +22,16 @@ typedef struct path_counters {
     uint64_t rays;      /* closest-hit queries */
     uint64_t shadow_rays;
     ray_log *log;       /* NULL except when benchmarking */
+    uint64_t null_collisions; /* delta-tracking null collisions on real-scattering flights */
 } path_counters;
 
 /* Radiance arriving at o along d (from the camera), traced between tmin and
- * tmax for the first segment (the sensor's clip planes). */
+ * tmax for the first segment (the sensor's clip planes), starting in medium
+ * m (the sensor's; ignored by the `path` integrator). */
+vec3 path_trace_in(const pbdr_scene *sc, const medium *m, vec3 o, vec3 d, float tmin, float tmax, rng *r,
+                   path_counters *count);
+
+/* path_trace_in from outside any medium. */
 vec3 path_trace(const pbdr_scene *sc, vec3 o, vec3 d, float tmin, float tmax, rng *r,
                 path_counters *count);
 

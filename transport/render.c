@@ -95,7 +95,7 @@ static void render_tile(void *user, size_t tile, int thread)
     if (!block)
         return; /* the caller sees the NULL block and reports out of memory */
     /* Count locally: neighbouring threads' counters share a cache line. */
-    path_counters local = {0, 0, NULL}, *cnt = &local;
+    path_counters local = {0}, *cnt = &local;
     float wx[16], wy[16];
     for (int py = y0; py < y1; py++)
         for (int px = x0; px < x1; px++) {
@@ -104,7 +104,7 @@ static void render_tile(void *user, size_t tile, int thread)
                 rng r = rng_for_path(job->seed, pixel, (uint64_t)k);
                 float fx = (float)px + rng_next(&r), fy = (float)py + rng_next(&r);
                 camera_ray cr = camera_generate_ray(s, fx, fy);
-                vec3 L = path_trace(job->sc, cr.o, cr.d, cr.tmin, cr.tmax, &r, cnt);
+                vec3 L = path_trace_in(job->sc, s->medium, cr.o, cr.d, cr.tmin, cr.tmax, &r, cnt);
                 if (!visfinite(L))
                     continue; /* a NaN would poison its pixel forever */
                 int fx0, fy0;

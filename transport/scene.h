@@ -11,6 +11,7 @@
 #include "core/distrib.h"
 #include "core/image.h"
 #include "core/vecmath.h"
+#include "medium.h"
 
 /* ---------------------------------------------------------------- textures */
 
@@ -112,6 +113,8 @@ typedef struct shape {
     vec3 disk_normal;
     int flip_normals;
     const bsdf *bsdf;
+    const medium *interior, *exterior; /* media on either side (NULL: none / vacuum) */
+    int is_medium_transition; /* has an interior or exterior medium */
     emitter *emitter;         /* area emitter on this shape, or NULL */
     distrib1d area_distrib;   /* meshes with an emitter: triangles by area */
     float area;               /* total surface area */
@@ -182,6 +185,7 @@ typedef struct sensor {
     float filter_stddev;       /* gaussian */
     int spp;
     uint64_t seed;
+    const medium *medium;      /* the medium the camera sits in, or NULL */
 } sensor;
 
 /* Evaluates the reconstruction filter at an offset (in pixels) along one axis. */
@@ -189,7 +193,7 @@ float filter_eval_1d(const sensor *s, float x);
 
 /* ------------------------------------------------------------------- scene */
 
-typedef enum integrator_type { INTEGRATOR_PATH } integrator_type;
+typedef enum integrator_type { INTEGRATOR_PATH, INTEGRATOR_VOLPATH } integrator_type;
 
 typedef struct integrator_settings {
     integrator_type type;
@@ -209,6 +213,8 @@ struct pbdr_scene {
     emitter **emitters; size_t emitter_count;  /* owned; sampled uniformly */
     const emitter *environment;                /* the constant or envmap emitter, or NULL */
     sensor *sensors;   size_t sensor_count;
+    medium **media;    size_t medium_count;    /* owned */
+    int has_null_surfaces;                     /* volpath: shadow rays may pass surfaces */
     integrator_settings integrator;
     vec3 bbox_min, bbox_max;
     size_t memory_bytes;

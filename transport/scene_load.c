@@ -8,13 +8,14 @@
 #include "core/fileio.h"
 #include "core/mesh_io.h"
 #include "core/xml.h"
+#include "media/grid_io.h"
 #include "scene.h"
 
 typedef struct builder {
     pbdr_context *ctx;
     xml_document *doc;
     pbdr_scene *sc;
-    size_t shape_cap, bsdf_cap, texture_cap, emitter_cap, sensor_cap;
+    size_t shape_cap, bsdf_cap, texture_cap, emitter_cap, sensor_cap, medium_cap;
     bsdf *default_bsdf;
 } builder;
 
@@ -485,6 +486,242 @@ static pbdr_status build_emitter(builder *b, xml_node *n, shape *attached)
     return check_children(b, n, NULL);
 }
 
+
+/* ------------------------------------------------------------------ media */
+
+static pbdr_status add_medium(builder *b, xml_node *n, medium **out)
+{
+    pbdr_scene *sc = b->sc;
+    GROW(sc->media, sc->medium_count, b->medium_cap);
+    medium *m = calloc(1, sizeof *m);
+    if (!m)
+        return pbdr_fail(b->ctx, PBDR_ERROR_OUT_OF_MEMORY, "out of memory");
+    m->id = n->id ? strdup(n->id) : NULL;
+    sc->media[sc->medium_count++] = m;
+    *out = m;
+    return PBDR_OK;
+}
+
+/* A `gridvolume` from a .vol or .vdb file, placed in the world: .vol grids
+ * fill the unit cube of to_world (or the file's bounding box with
+ * use_grid_bbox); .vdb grids keep their own index-to-world transform, with
+ * to_world applied on top. */
+static pbdr_status build_gridvolume(builder *b, xml_node *n, grid **out)
+{
+    xml_query q = xml_query_begin(b->ctx, b->doc, n);
+    const char *filename = xml_string(&q, "filename", NULL);
+    static const char *const filters[] = {"trilinear", "nearest", NULL};
+    static const char *const wraps[] = {"clamp", "repeat", "mirror", NULL};
+    int nearest = xml_enum(&q, "filter_type", filters, "trilinear") == 1;
+    int has_wrap = xml_has(&q, "wrap_mode");
+    int wrap = xml_enum(&q, "wrap_mode", wraps, "clamp");
+    xml_bool(&q, "raw", 0); /* float grids are never colour-converted */
+    int use_bbox = xml_bool(&q, "use_grid_bbox", 0);
+    int has_name = xml_has(&q, "grid_name");
+    const char *grid_name = xml_string(&q, "grid_name", "density");
+    double m16[16];
+    xml_transform(&q, "to_world", m16);
+    if (q.status == PBDR_OK && !filename)
+        xml_query_fail(&q, PBDR_ERROR_PARSE, "the parameter 'filename' is required");
+    pbdr_status st = xml_query_end(&q);
+    if (st != PBDR_OK)
+        return st;
+    char ext[16];
+    path_extension(filename, ext, sizeof ext);
+    int is_vdb = strcmp(ext, "vdb") == 0;
+    if (is_vdb && (has_wrap || use_bbox))
+        return node_fail(b, n, PBDR_ERROR_PARSE, "wrap_mode and use_grid_bbox apply to .vol grids, not .vdb");
+    if (!is_vdb && has_name)
+        return node_fail(b, n, PBDR_ERROR_PARSE, "grid_name applies to .vdb grids");
+    grid *g = calloc(1, sizeof *g);
+    if (!g)
+        return pbdr_fail(b->ctx, PBDR_ERROR_OUT_OF_MEMORY, "out of memory");
+    char *path = xml_resolve_path(b->doc, filename);
+    vec3 bmin = v3s(0.f), bmax = v3s(1.f);
+    st = is_vdb ? grid_load_vdb(b->ctx, path, grid_name, g) : grid_load_vol(b->ctx, path, g, &bmin, &bmax);
+    free(path);
+    if (st != PBDR_OK) {
+        free(g);
+        pbdr_error_prefix(b->ctx, "%s:%d: volume 'gridvolume'", n->file, n->line);
+        return st;
+    }
+    mat4 place = to_mat4(m16);
+    if (use_bbox) {
+        mat4 box = mat4_identity();
+        box.m[0] = bmax.x - bmin.x, box.m[5] = bmax.y - bmin.y, box.m[10] = bmax.z - bmin.z;
+        box.m[3] = bmin.x, box.m[7] = bmin.y, box.m[11] = bmin.z;
+        place = mat4_mul(&place, &box);
+    }
+    mat4 itw = mat4_mul(&place, &g->index_to_world);
+    g->nearest = nearest;
+    if (!is_vdb)
+        g->outside = wrap == 1 ? GRID_OUTSIDE_REPEAT : (wrap == 2 ? GRID_OUTSIDE_MIRROR : GRID_OUTSIDE_CLAMP);
+    if ((st = grid_set_transform(b->ctx, g, &itw)) != PBDR_OK) {
+        grid_free(g);
+        free(g);
+        return node_fail(b, n, st, "'to_world' makes the grid transform singular");
+    }
+    b->sc->memory_bytes += grid_memory_bytes(g);
+    *out = g;
+    return PBDR_OK;
+}
+
+/* A medium quantity given as a float / rgb, a constvolume or a gridvolume:
+ * constants go to *value, grids to *g. */
+static pbdr_status volume_param(builder *b, xml_query *q, const char *name, vec3 def, vec3 *value, grid **g)
+{
+    *g = NULL;
+    for (size_t i = 0; i < q->node->child_count; i++) {
+        xml_child *c = &q->node->children[i];
+        if (!c->name || strcmp(c->name, name) != 0)
+            continue;
+        xml_node *v = c->node;
+        if (strcmp(v->tag, "volume") != 0)
+            return xml_query_fail(q, PBDR_ERROR_PARSE, "line %d: '%s' must be a volume, not a %s", c->line, name,
+                                  v->tag);
+        if (c->is_ref)
+            return xml_query_fail(q, PBDR_ERROR_UNSUPPORTED, "line %d: volumes cannot be shared through <ref>",
+                                  c->line);
+        v->used = 1;
+        if (v->type && strcmp(v->type, "constvolume") == 0) {
+            xml_query vq = xml_query_begin(b->ctx, b->doc, v);
+            double d[3] = {def.x, def.y, def.z}, out[3];
+            xml_color(&vq, "value", d, out);
+            *value = to_vec3(out);
+            return q->status = xml_query_end(&vq);
+        }
+        if (v->type && strcmp(v->type, "gridvolume") == 0)
+            return q->status = build_gridvolume(b, v, g);
+        return q->status = node_fail(b, v, PBDR_ERROR_UNSUPPORTED,
+                                     "unsupported volume type (supported: gridvolume, constvolume)");
+    }
+    double d[3] = {def.x, def.y, def.z}, out[3];
+    xml_color(q, name, d, out);
+    *value = to_vec3(out);
+    return q->status;
+}
+
+static pbdr_status build_phase(builder *b, xml_node *n, phase_function *ph)
+{
+    n->used = 1;
+    xml_query q = xml_query_begin(b->ctx, b->doc, n);
+    if (n->type && strcmp(n->type, "isotropic") == 0) {
+        ph->type = PHASE_ISOTROPIC;
+    } else if (n->type && strcmp(n->type, "hg") == 0) {
+        ph->type = PHASE_HG;
+        ph->g = (float)xml_float(&q, "g", 0.8);
+        if (q.status == PBDR_OK && !(ph->g > -1.f && ph->g < 1.f))
+            xml_query_fail(&q, PBDR_ERROR_PARSE, "'g' must lie in (-1, 1)");
+    } else {
+        return node_fail(b, n, PBDR_ERROR_UNSUPPORTED, "unsupported phase function (supported: isotropic, hg)");
+    }
+    return xml_query_end(&q);
+}
+
+static pbdr_status check_grid_range(builder *b, const xml_node *n, const grid *g, const char *what, float lo,
+                                    float hi)
+{
+    if (g->min_value < lo || g->max_value > hi) {
+        char msg[256];
+        snprintf(msg, sizeof msg, "the %s grid has values in [%g, %g]; they must lie in [%g, %g]", what,
+                 g->min_value, g->max_value, lo, hi);
+        return node_fail(b, n, PBDR_ERROR_PARSE, msg);
+    }
+    return PBDR_OK;
+}
+
+static pbdr_status build_medium_plugin(builder *b, xml_node *n, medium *m)
+{
+    xml_query q = xml_query_begin(b->ctx, b->doc, n);
+    const char *type = n->type ? n->type : "";
+    int hetero = strcmp(type, "heterogeneous") == 0;
+    if (!hetero && strcmp(type, "homogeneous") != 0)
+        return node_fail(b, n, PBDR_ERROR_UNSUPPORTED, "unsupported medium (supported: homogeneous, heterogeneous)");
+    m->type = hetero ? MEDIUM_HETEROGENEOUS : MEDIUM_HOMOGENEOUS;
+    m->scale = (float)xml_float(&q, "scale", 1.0);
+    m->sample_emitters = xml_bool(&q, "sample_emitters", 1);
+    m->has_spectral_extinction = xml_bool(&q, "has_spectral_extinction", 1);
+    m->majorant_factor = 1.01f;
+    m->majorant_cell = 16;
+    if (hetero) {
+        /* Mitsuba's majorant_resolution_factor f gives a majorant grid of
+         * res / f cells; 0 means one global majorant. pbdr's default is a
+         * grid of 16^3-voxel cells (bench/ measures the choice). */
+        if (xml_has(&q, "majorant_resolution_factor")) {
+            int64_t f = xml_int(&q, "majorant_resolution_factor", 0);
+            if (q.status == PBDR_OK && f < 0)
+                return xml_query_fail(&q, PBDR_ERROR_PARSE, "majorant_resolution_factor must be >= 0");
+            m->majorant_cell = (int)f;
+        }
+        m->majorant_factor = (float)xml_float(&q, "majorant_factor", 1.01);
+        if (q.status == PBDR_OK && !(m->majorant_factor >= 1.f))
+            return xml_query_fail(&q, PBDR_ERROR_PARSE, "majorant_factor must be at least 1");
+    }
+    if (q.status == PBDR_OK && !(m->scale >= 0.f && isfinite(m->scale)))
+        return xml_query_fail(&q, PBDR_ERROR_PARSE, "'scale' must be a non-negative number");
+    pbdr_status st;
+    if ((st = volume_param(b, &q, "sigma_t", v3s(1.f), &m->sigma_t, &m->sigma_t_grid)) != PBDR_OK)
+        return st;
+    if ((st = volume_param(b, &q, "albedo", v3s(0.75f), &m->albedo, &m->albedo_grid)) != PBDR_OK)
+        return st;
+    if (!hetero && (m->sigma_t_grid || m->albedo_grid))
+        return node_fail(b, n, PBDR_ERROR_PARSE, "a homogeneous medium takes constant sigma_t and albedo");
+    if (vmax3(m->albedo) > 1.f || fminf(m->albedo.x, fminf(m->albedo.y, m->albedo.z)) < 0.f)
+        return node_fail(b, n, PBDR_ERROR_PARSE, "'albedo' must lie in [0, 1]");
+    if (fminf(m->sigma_t.x, fminf(m->sigma_t.y, m->sigma_t.z)) < 0.f)
+        return node_fail(b, n, PBDR_ERROR_PARSE, "'sigma_t' must not be negative");
+    if (m->sigma_t_grid && (st = check_grid_range(b, n, m->sigma_t_grid, "sigma_t", 0.f, INFINITY)) != PBDR_OK)
+        return st;
+    if (m->albedo_grid && (st = check_grid_range(b, n, m->albedo_grid, "albedo", 0.f, 1.f)) != PBDR_OK)
+        return st;
+    if (hetero && !m->sigma_t_grid) {
+        /* A constant extinction is a one-voxel grid extended to infinity. */
+        grid *g = calloc(1, sizeof *g);
+        int res[3] = {1, 1, 1};
+        float v[3] = {m->sigma_t.x, m->sigma_t.y, m->sigma_t.z}, bg[3] = {0, 0, 0};
+        int same = v[0] == v[1] && v[1] == v[2];
+        if (!g)
+            return pbdr_fail(b->ctx, PBDR_ERROR_OUT_OF_MEMORY, "out of memory");
+        if ((st = grid_create_dense(b->ctx, g, res, same ? 1 : 3, v, bg, GRID_OUTSIDE_CLAMP)) != PBDR_OK) {
+            free(g);
+            return st;
+        }
+        m->sigma_t_grid = g;
+    }
+    m->phase.type = PHASE_ISOTROPIC;
+    for (size_t i = 0; i < n->child_count; i++) {
+        xml_child *c = &n->children[i];
+        if (strcmp(c->node->tag, "phase") == 0) {
+            if ((st = build_phase(b, c->node, &m->phase)) != PBDR_OK)
+                return st;
+        } else if (!(c->name && strcmp(c->node->tag, "volume") == 0)) {
+            return pbdr_fail(b->ctx, PBDR_ERROR_UNSUPPORTED, "%s:%d: medium '%s' does not take a nested %s", n->file,
+                             c->line, type, c->node->tag);
+        }
+    }
+    if ((st = xml_query_end(&q)) != PBDR_OK)
+        return st;
+    return medium_prepare(b->ctx, m);
+}
+
+static pbdr_status build_medium(builder *b, xml_node *n, const medium **out)
+{
+    if (n->object) {
+        *out = n->object;
+        return PBDR_OK;
+    }
+    medium *m;
+    pbdr_status st = add_medium(b, n, &m);
+    if (st != PBDR_OK)
+        return st;
+    n->object = m;
+    n->used = 1;
+    if ((st = build_medium_plugin(b, n, m)) != PBDR_OK)
+        return st;
+    *out = m;
+    return PBDR_OK;
+}
+
 /* ------------------------------------------------------------------ shapes */
 
 static pbdr_status mesh_from_data(builder *b, shape *s, mesh_data *md)
@@ -755,8 +992,17 @@ static pbdr_status build_shape(builder *b, xml_node *n)
             if ((st = build_emitter(b, c->node, s)) != PBDR_OK)
                 return st;
         } else if (strcmp(tag, "medium") == 0) {
-            return pbdr_fail(b->ctx, PBDR_ERROR_UNSUPPORTED, "%s:%d: participating media are not supported yet",
-                             n->file, c->line);
+            int interior = c->name && strcmp(c->name, "interior") == 0;
+            if (!interior && !(c->name && strcmp(c->name, "exterior") == 0))
+                return pbdr_fail(b->ctx, PBDR_ERROR_PARSE, "%s:%d: a shape's medium must be named 'interior' or 'exterior'",
+                                 n->file, c->line);
+            const medium **slot = interior ? &s->interior : &s->exterior;
+            if (*slot)
+                return pbdr_fail(b->ctx, PBDR_ERROR_PARSE, "%s:%d: shape '%s' has two %s media", n->file, c->line,
+                                 s->id, c->name);
+            if ((st = build_medium(b, c->node, slot)) != PBDR_OK)
+                return st;
+            s->is_medium_transition = 1;
         } else {
             return pbdr_fail(b->ctx, PBDR_ERROR_UNSUPPORTED, "%s:%d: shape '%s' does not take a nested %s",
                              n->file, c->line, type, tag);
@@ -880,8 +1126,9 @@ static pbdr_status build_sensor(builder *b, xml_node *n)
         else if (strcmp(c->tag, "sampler") == 0)
             st = build_sampler(b, c, s);
         else if (strcmp(c->tag, "medium") == 0)
-            st = pbdr_fail(b->ctx, PBDR_ERROR_UNSUPPORTED, "%s:%d: participating media are not supported yet",
-                           n->file, n->children[i].line);
+            st = s->medium ? pbdr_fail(b->ctx, PBDR_ERROR_PARSE, "%s:%d: a sensor sits in one medium", n->file,
+                                       n->children[i].line)
+                           : build_medium(b, c, &s->medium);
         else
             st = pbdr_fail(b->ctx, PBDR_ERROR_UNSUPPORTED, "%s:%d: sensor does not take a nested %s", n->file,
                            n->children[i].line, c->tag);
@@ -945,8 +1192,12 @@ static pbdr_status build_sensor(builder *b, xml_node *n)
 static pbdr_status build_integrator(builder *b, xml_node *n)
 {
     n->used = 1;
-    if (!n->type || strcmp(n->type, "path") != 0)
-        return node_fail(b, n, PBDR_ERROR_UNSUPPORTED, "unsupported integrator (supported: path)");
+    if (n->type && strcmp(n->type, "volpath") == 0) {
+        b->sc->integrator.type = INTEGRATOR_VOLPATH;
+        b->sc->integrator.name = "volpath";
+    } else if (!n->type || strcmp(n->type, "path") != 0) {
+        return node_fail(b, n, PBDR_ERROR_UNSUPPORTED, "unsupported integrator (supported: path, volpath)");
+    }
     xml_query q = xml_query_begin(b->ctx, b->doc, n);
     int64_t md = xml_int(&q, "max_depth", -1), rr = xml_int(&q, "rr_depth", 5);
     b->sc->integrator.hide_emitters = xml_bool(&q, "hide_emitters", 0);
@@ -994,6 +1245,9 @@ void scene_free(pbdr_scene *sc)
     for (size_t i = 0; i < sc->sensor_count; i++)
         free(sc->sensors[i].id);
     free(sc->sensors);
+    for (size_t i = 0; i < sc->medium_count; i++)
+        medium_free(sc->media[i]);
+    free(sc->media);
     free(sc);
 }
 
@@ -1032,14 +1286,17 @@ pbdr_status scene_build(pbdr_context *ctx, xml_document *doc, pbdr_scene **out)
                 st = pbdr_fail(ctx, PBDR_ERROR_PARSE, "%s:%d: more than one integrator", n->file, n->line);
             else
                 st = build_integrator(&b, n);
-        } else if (strcmp(tag, "medium") == 0 || strcmp(tag, "phase") == 0 || strcmp(tag, "volume") == 0) {
-            st = pbdr_fail(ctx, PBDR_ERROR_UNSUPPORTED, "%s:%d: participating media are not supported yet", n->file,
-                           n->line);
+        } else if (strcmp(tag, "medium") == 0) {
+            const medium *unused;
+            st = build_medium(&b, n, &unused);
         } else {
             st = pbdr_fail(ctx, PBDR_ERROR_PARSE, "%s:%d: a <%s> cannot stand directly in <scene>", n->file, n->line,
                            tag);
         }
     }
+    for (size_t i = 0; i < sc->shape_count && st == PBDR_OK; i++)
+        if (sc->shapes[i].bsdf->type == BSDF_NULL)
+            sc->has_null_surfaces = 1;
     if (st == PBDR_OK)
         st = scene_commit_geometry(ctx, sc);
     if (st != PBDR_OK) {

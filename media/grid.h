@@ -1,0 +1,119 @@
+/* Sparse voxel grids: bricks of 8^3 voxels over a coarse index, trilinear
+ * lookup in world space, and the coarse majorant grid that delta tracking
+ * walks with a 3D DDA.
+ *
+ * Index space: voxel (i, j, k) has its centre at integer index coordinates
+ * (i, j, k) — OpenVDB's convention. A Mitsuba .vol grid of resolution R has
+ * index_to_world = to_world * scale(1/R) * translate(0.5), so voxel centres
+ * sit at (i + 0.5) / R of the unit cube (Mitsuba's gridvolume). */
+#ifndef PBDR_MEDIA_GRID_H
+#define PBDR_MEDIA_GRID_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#include "core/context.h"
+#include "core/vecmath.h"
+
+#define GRID_BRICK 8                     /* voxels per brick side */
+#define GRID_BRICK_VOXELS (GRID_BRICK * GRID_BRICK * GRID_BRICK)
+#define GRID_MAX_SIDE 8192               /* largest extent per axis */
+#define GRID_MAX_VOXELS ((size_t)1 << 31) /* largest dense extent (voxels) */
+
+/* What a lookup outside the grid's extent returns. */
+typedef enum grid_outside {
+    GRID_OUTSIDE_CLAMP,      /* the nearest edge voxel (Mitsuba gridvolume default) */
+    GRID_OUTSIDE_REPEAT,
+    GRID_OUTSIDE_MIRROR,
+    GRID_OUTSIDE_BACKGROUND  /* the background value (OpenVDB) */
+} grid_outside;
+
+typedef struct grid {
+    int channels;             /* 1 or 3 */
+    int origin[3];            /* index of the first voxel along each axis */
+    int res[3];               /* extent in voxels */
+    int bricks[3];            /* ceil(res / GRID_BRICK) */
+    int32_t *brick_index;     /* bricks[0]*bricks[1]*bricks[2], x fastest; -1 = empty brick */
+    float *brick_data;        /* brick_count * GRID_BRICK_VOXELS * channels; voxel x fastest, channels interleaved */
+    size_t brick_count;
+    float background[3];      /* value of empty bricks (and outside, for GRID_OUTSIDE_BACKGROUND) */
+    grid_outside outside;
+    int nearest;              /* nearest-neighbour instead of trilinear filtering */
+    mat4 index_to_world, world_to_index;
+    float min_value, max_value; /* over all channels of all stored voxels and the background */
+    uint64_t version;         /* bumped whenever voxel data changes */
+} grid;
+
+/* Builds a grid from dense data (x fastest, then y, then z; channels
+ * interleaved). Bricks whose voxels all equal the background are not stored.
+ * index_to_world starts as the identity. Rejects res outside
+ * [1, GRID_MAX_SIDE], more than GRID_MAX_VOXELS voxels, and non-finite values. */
+pbdr_status grid_create_dense(pbdr_context *ctx, grid *g, const int res[3], int channels, const float *data,
+                              const float background[3], grid_outside outside);
+
+/* Builds an empty grid (every voxel = background) of the given extent, ready
+ * for grid_set_voxel. */
+pbdr_status grid_create_empty(pbdr_context *ctx, grid *g, const int origin[3], const int res[3], int channels,
+                              const float background[3], grid_outside outside);
+
+/* Writes one voxel (index coordinates, inside the extent), allocating its
+ * brick when needed. Not thread-safe. */
+pbdr_status grid_set_voxel(pbdr_context *ctx, grid *g, int i, int j, int k, const float *value);
+
+/* Sets index_to_world (and its inverse); fails on a singular matrix. */
+pbdr_status grid_set_transform(pbdr_context *ctx, grid *g, const mat4 *index_to_world);
+
+void grid_free(grid *g);
+
+/* The value of voxel (i, j, k) after the outside rule; out receives channels floats. */
+void grid_voxel(const grid *g, int i, int j, int k, float *out);
+
+/* Interpolated value at a world point (trilinear, or nearest if g->nearest). */
+void grid_eval(const grid *g, vec3 p_world, float *out);
+
+/* The 8 voxels a trilinear lookup at p_world reads and their weights (for
+ * scattering derivatives): offsets into brick_data (in floats, pointing at the
+ * voxel's first channel; -1 for voxels not stored, i.e. background or outside)
+ * and weights summing to 1. Returns the number of entries (8, or 1 for nearest). */
+int grid_eval_weights(const grid *g, vec3 p_world, int64_t offset[8], float weight[8]);
+
+/* Resolves an index coordinate to the offset of its stored voxel, or -1. */
+int64_t grid_voxel_offset(const grid *g, int i, int j, int k);
+
+/* Bytes of voxel storage (bricks plus index). */
+size_t grid_memory_bytes(const grid *g);
+
+/* ---------------------------------------------------------- majorant grid */
+
+/* Conservative maxima of a grid's first channel (or of the max over its
+ * channels) times a scale, over coarse cells of cell_size^3 voxels. A cell's
+ * majorant bounds every trilinear lookup whose point lies inside the cell, so
+ * it is the max over the cell's voxels and their neighbours one voxel out. */
+typedef struct majorant_grid {
+    int cell_size;
+    int res[3];               /* cells per axis */
+    int origin[3];            /* index coordinate of cell (0,0,0)'s first voxel */
+    float *max;               /* res[0]*res[1]*res[2] cells, x fastest */
+    float outside;            /* majorant for points outside the cells */
+    mat4 world_to_index;
+    uint64_t version;         /* the grid version it was built from */
+} majorant_grid;
+
+pbdr_status majorant_grid_build(pbdr_context *ctx, majorant_grid *m, const grid *g, int cell_size, float scale);
+void majorant_grid_free(majorant_grid *m);
+
+/* Walks the cells a world-space ray o + t d (|d| = 1) crosses for t in
+ * [tmin, tmax]: each call yields one segment [*t0, *t1) and its majorant.
+ * Returns 0 when the segment is exhausted. */
+typedef struct majorant_iter {
+    const majorant_grid *m;
+    float t, tmax;
+    int cell[3], step[3];
+    float t_next[3], t_delta[3];
+    int inside;               /* currently within the cell grid */
+} majorant_iter;
+
+void majorant_iter_begin(majorant_iter *it, const majorant_grid *m, vec3 o, vec3 d, float tmin, float tmax);
+int majorant_iter_next(majorant_iter *it, float *t0, float *t1, float *majorant);
+
+#endif

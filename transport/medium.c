@@ -1,0 +1,221 @@
+#include "medium.h"
+
+#include <math.h>
+#include <stdlib.h>
+
+#include "core/sampling.h"
+
+static vec3 grid_eval_vec3(const grid *g, vec3 p)
+{
+    float v[3];
+    grid_eval(g, p, v);
+    return g->channels == 3 ? v3(v[0], v[1], v[2]) : v3s(v[0]);
+}
+
+vec3 medium_sigma_t(const medium *m, vec3 p)
+{
+    if (m->type == MEDIUM_HOMOGENEOUS)
+        return vscale(m->sigma_t, m->scale);
+    return vscale(grid_eval_vec3(m->sigma_t_grid, p), m->scale);
+}
+
+vec3 medium_albedo(const medium *m, vec3 p)
+{
+    return m->albedo_grid ? grid_eval_vec3(m->albedo_grid, p) : m->albedo;
+}
+
+pbdr_status medium_prepare(pbdr_context *ctx, medium *m)
+{
+    if (m->type != MEDIUM_HETEROGENEOUS)
+        return PBDR_OK;
+    const grid *g = m->sigma_t_grid;
+    if (m->majorants.max && m->majorants.version == g->version)
+        return PBDR_OK;
+    majorant_grid_free(&m->majorants);
+    /* One global majorant is a majorant grid with a single cell. */
+    int cell = m->majorant_cell;
+    if (cell <= 0) {
+        cell = g->res[0];
+        if (g->res[1] > cell)
+            cell = g->res[1];
+        if (g->res[2] > cell)
+            cell = g->res[2];
+    }
+    pbdr_status st = majorant_grid_build(ctx, &m->majorants, g, cell, m->scale * m->majorant_factor);
+    if (st == PBDR_OK)
+        m->majorants.version = g->version;
+    return st;
+}
+
+/* Tracking gives up after this many tentative collisions on one ray: it only
+ * happens when a majorant far above the density meets an unbounded segment
+ * (a clamp-to-edge grid seen from outside), and the path is then absorbed. */
+#define TRACKING_MAX_COLLISIONS (1u << 20)
+
+static float mean3(vec3 v) { return (v.x + v.y + v.z) * (1.f / 3.f); }
+
+static vec3 vexp_neg(vec3 v) { return v3(expf(-v.x), expf(-v.y), expf(-v.z)); }
+
+/* Homogeneous media: distances are sampled from the mixture of the three
+ * channels' exponentials (pick a channel uniformly, then sample it); the
+ * weight divides by the mixture density (the balance heuristic). For gray
+ * media this is plain exponential sampling with weight albedo / 1. */
+static int homogeneous_sample_flight(const medium *m, float tmax, rng *r, vec3 *beta, float *t_out)
+{
+    vec3 st = vscale(m->sigma_t, m->scale);
+    float u_channel = rng_next(r), u_dist = rng_next(r);
+    float s = vcomp(st, u_channel < 1.f / 3.f ? 0 : (u_channel < 2.f / 3.f ? 1 : 2));
+    float t = s > 0.f ? -log1pf(-u_dist) / s : INFINITY;
+    if (t < tmax) {
+        vec3 tr = vexp_neg(vscale(st, t));
+        float pdf = mean3(vmul(st, tr));
+        if (!(pdf > 0.f)) {
+            *beta = v3s(0.f);
+            return 0;
+        }
+        *beta = vmul(*beta, vscale(vmul(vmul(st, m->albedo), tr), 1.f / pdf));
+        *t_out = t;
+        return 1;
+    }
+    if (isinf(tmax))
+        return 0; /* escaped to infinity: only possible where sigma_t is 0 */
+    vec3 tr = vexp_neg(vscale(st, tmax));
+    float prob = mean3(tr);
+    *beta = prob > 0.f ? vmul(*beta, vscale(tr, 1.f / prob)) : v3s(0.f);
+    return 0;
+}
+
+/* Grids: delta tracking against the majorant of each DDA cell. At a tentative
+ * collision the real-scattering probability is P = mean(sigma_t) / mu; the
+ * weights sigma_s / (mu P) and (mu - sigma_t) / (mu (1 - P)) keep the
+ * estimator unbiased per channel (spectral tracking; for gray media they are
+ * the albedo and 1). */
+static int heterogeneous_sample_flight(const medium *m, vec3 o, vec3 d, float tmax, rng *r, vec3 *beta,
+                                       float *t_out, uint64_t *null_collisions)
+{
+    majorant_iter it;
+    majorant_iter_begin(&it, &m->majorants, o, d, 0.f, tmax);
+    float t0, t1, mu;
+    unsigned collisions = 0;
+    while (majorant_iter_next(&it, &t0, &t1, &mu)) {
+        if (!(mu > 0.f))
+            continue;
+        float t = t0;
+        for (;;) {
+            t -= log1pf(-rng_next(r)) / mu;
+            if (t >= t1)
+                break;
+            if (++collisions > TRACKING_MAX_COLLISIONS) {
+                *beta = v3s(0.f);
+                return 0;
+            }
+            vec3 p = vmadd(o, d, t);
+            vec3 st = medium_sigma_t(m, p);
+            float p_real = fminf(mean3(st) / mu, 1.f);
+            if (rng_next(r) < p_real) {
+                vec3 ss = vmul(st, medium_albedo(m, p));
+                *beta = vmul(*beta, vscale(ss, 1.f / (mu * p_real)));
+                *t_out = t;
+                return 1;
+            }
+            (*null_collisions)++;
+            vec3 sn = vsub(v3s(mu), st);
+            *beta = vmul(*beta, vscale(sn, 1.f / (mu * (1.f - p_real))));
+        }
+    }
+    return 0;
+}
+
+int medium_sample_flight(const medium *m, vec3 o, vec3 d, float tmax, rng *r, vec3 *beta, float *t_out,
+                         uint64_t *null_collisions)
+{
+    if (m->type == MEDIUM_HOMOGENEOUS)
+        return homogeneous_sample_flight(m, tmax, r, beta, t_out);
+    return heterogeneous_sample_flight(m, o, d, tmax, r, beta, t_out, null_collisions);
+}
+
+vec3 medium_transmittance(const medium *m, vec3 o, vec3 d, float tmax, rng *r)
+{
+    if (m->type == MEDIUM_HOMOGENEOUS)
+        return isinf(tmax) ? (vmax3(m->sigma_t) * m->scale > 0.f ? v3s(0.f) : v3s(1.f))
+                           : vexp_neg(vscale(m->sigma_t, m->scale * tmax));
+    /* Ratio tracking (Novak et al. 2014): the product of (1 - sigma_t / mu)
+     * over tentative collisions, with Russian roulette once the product is
+     * small so that long or unbounded segments terminate. */
+    vec3 T = v3s(1.f);
+    majorant_iter it;
+    majorant_iter_begin(&it, &m->majorants, o, d, 0.f, tmax);
+    float t0, t1, mu;
+    unsigned collisions = 0;
+    while (majorant_iter_next(&it, &t0, &t1, &mu)) {
+        if (!(mu > 0.f))
+            continue;
+        float t = t0;
+        for (;;) {
+            t -= log1pf(-rng_next(r)) / mu;
+            if (t >= t1)
+                break;
+            if (++collisions > TRACKING_MAX_COLLISIONS)
+                return v3s(0.f);
+            vec3 st = medium_sigma_t(m, vmadd(o, d, t));
+            T = vmul(T, vsub(v3s(1.f), vscale(st, 1.f / mu)));
+            float tmax_c = vmax3(T);
+            if (tmax_c <= 0.f)
+                return v3s(0.f);
+            if (tmax_c < 0.1f) {
+                if (rng_next(r) >= tmax_c)
+                    return v3s(0.f);
+                T = vscale(T, 1.f / tmax_c);
+            }
+        }
+    }
+    return T;
+}
+
+float phase_eval(const phase_function *ph, vec3 d_in, vec3 wo)
+{
+    if (ph->type == PHASE_ISOTROPIC)
+        return INV_FOUR_PI_F;
+    float g = ph->g, cos_t = vdot(d_in, wo);
+    float denom = 1.f + g * g - 2.f * g * cos_t;
+    return INV_FOUR_PI_F * (1.f - g * g) / (denom * sqrtf(denom));
+}
+
+vec3 phase_sample(const phase_function *ph, vec3 d_in, vec2 u, float *pdf)
+{
+    if (ph->type == PHASE_ISOTROPIC) {
+        *pdf = INV_FOUR_PI_F;
+        return warp_uniform_sphere(u);
+    }
+    /* Invert the HG CDF of cos(theta) measured from the travel direction. */
+    float g = ph->g, cos_t;
+    if (fabsf(g) < 1e-3f) {
+        cos_t = 1.f - 2.f * u.x;
+    } else {
+        float sq = (1.f - g * g) / (1.f + g - 2.f * g * u.x);
+        cos_t = (1.f + g * g - sq * sq) / (2.f * g);
+    }
+    cos_t = clampf(cos_t, -1.f, 1.f);
+    float sin_t = safe_sqrtf(1.f - cos_t * cos_t), phi = 2.f * PI_F * u.y;
+    frame f = frame_from_normal(d_in);
+    vec3 wo = frame_to_world(&f, v3(sin_t * cosf(phi), sin_t * sinf(phi), cos_t));
+    *pdf = phase_eval(ph, d_in, wo);
+    return wo;
+}
+
+void medium_free(medium *m)
+{
+    if (!m)
+        return;
+    free(m->id);
+    if (m->sigma_t_grid) {
+        grid_free(m->sigma_t_grid);
+        free(m->sigma_t_grid);
+    }
+    if (m->albedo_grid) {
+        grid_free(m->albedo_grid);
+        free(m->albedo_grid);
+    }
+    majorant_grid_free(&m->majorants);
+    free(m);
+}
