@@ -60,7 +60,7 @@ static vec3 shadow_transmittance(const pbdr_scene *sc, const medium *m, vec3 o, 
 }
 
 vec3 path_trace_in(const pbdr_scene *sc, const medium *m, vec3 o, vec3 d, float tmin, float tmax, rng *r,
-                   path_counters *count)
+                   path_counters *count, int *valid)
 {
     const integrator_settings *in = &sc->integrator;
     int volumetric = in->type == INTEGRATOR_VOLPATH;
@@ -72,6 +72,7 @@ vec3 path_trace_in(const pbdr_scene *sc, const medium *m, vec3 o, vec3 d, float 
     int prev_delta = 1;     /* the camera ray counts as a Dirac sample: no MIS */
     vec3 prev_p = o;        /* the last real scattering vertex */
     int depth = 0;          /* real scattering events so far (Mitsuba's depth) */
+    int met = sc->environment && !in->hide_emitters;
     surface_hit hit;
 
     for (;;) {
@@ -88,6 +89,7 @@ vec3 path_trace_in(const pbdr_scene *sc, const medium *m, vec3 o, vec3 d, float 
             if (medium_sample_flight(m, mo, d, (found ? hit.t : tmax) - tmin, r, &beta, &ts,
                                      &count->null_collisions)) {
                 depth++;
+                met = 1;
                 if (in->max_depth >= 0 && depth >= in->max_depth)
                     break;
                 vec3 p = vmadd(mo, d, ts);
@@ -147,6 +149,7 @@ vec3 path_trace_in(const pbdr_scene *sc, const medium *m, vec3 o, vec3 d, float 
             tmax = INFINITY;
             continue;
         }
+        met = 1;
         if (in->max_depth >= 0 && depth + 1 >= in->max_depth)
             break;
 
@@ -196,10 +199,12 @@ vec3 path_trace_in(const pbdr_scene *sc, const medium *m, vec3 o, vec3 d, float 
             beta = vscale(beta, 1.f / q);
         }
     }
+    if (valid)
+        *valid = met;
     return L;
 }
 
 vec3 path_trace(const pbdr_scene *sc, vec3 o, vec3 d, float tmin, float tmax, rng *r, path_counters *count)
 {
-    return path_trace_in(sc, NULL, o, d, tmin, tmax, r, count);
+    return path_trace_in(sc, NULL, o, d, tmin, tmax, r, count, NULL);
 }

@@ -27,9 +27,11 @@ typedef struct path_counters {
 
 /* Radiance arriving at o along d (from the camera), traced between tmin and
  * tmax for the first segment (the sensor's clip planes), starting in medium
- * m (the sensor's; ignored by the `path` integrator). */
+ * m (the sensor's; ignored by the `path` integrator). *valid (may be NULL)
+ * receives Mitsuba's alpha: whether the path met anything (a surface, a
+ * medium interaction, or a visible environment). */
 vec3 path_trace_in(const pbdr_scene *sc, const medium *m, vec3 o, vec3 d, float tmin, float tmax, rng *r,
-                   path_counters *count);
+                   path_counters *count, int *valid);
 
 /* path_trace_in from outside any medium. */
 vec3 path_trace(const pbdr_scene *sc, vec3 o, vec3 d, float tmin, float tmax, rng *r,

@@ -17,6 +17,7 @@
 #include "render.h"
 
 #define TILE_SIZE 16
+#define BLOCK_CHANNELS 5 /* r, g, b, alpha, filter weight */
 
 typedef struct render_job {
     const pbdr_scene *sc;
@@ -24,7 +25,7 @@ typedef struct render_job {
     film_layout lay;
     int spp;
     uint64_t seed;
-    float **blocks;           /* per tile: (tile + 2 border)^2 * 4 floats (rgb, weight) */
+    float **blocks;           /* per tile: (tile + 2 border)^2 * BLOCK_CHANNELS floats */
     path_counters *counters;  /* per thread */
     atomic_size_t tiles_done;
     pbdr_progress_fn progress;
@@ -91,7 +92,7 @@ static void render_tile(void *user, size_t tile, int thread)
     film_tile_bounds(lay, tile, &x0, &y0, &x1, &y1);
     int b = lay->border;
     int bw = TILE_SIZE + 2 * b;
-    float *block = calloc((size_t)bw * bw * 4, sizeof *block);
+    float *block = calloc((size_t)bw * bw * BLOCK_CHANNELS, sizeof *block);
     if (!block)
         return; /* the caller sees the NULL block and reports out of memory */
     /* Count locally: neighbouring threads' counters share a cache line. */
@@ -104,7 +105,8 @@ static void render_tile(void *user, size_t tile, int thread)
                 rng r = rng_for_path(job->seed, pixel, (uint64_t)k);
                 float fx = (float)px + rng_next(&r), fy = (float)py + rng_next(&r);
                 camera_ray cr = camera_generate_ray(s, fx, fy);
-                vec3 L = path_trace_in(job->sc, s->medium, cr.o, cr.d, cr.tmin, cr.tmax, &r, cnt);
+                int valid;
+                vec3 L = path_trace_in(job->sc, s->medium, cr.o, cr.d, cr.tmin, cr.tmax, &r, cnt, &valid);
                 if (!visfinite(L))
                     continue; /* a NaN would poison its pixel forever */
                 int fx0, fy0;
@@ -115,11 +117,12 @@ static void render_tile(void *user, size_t tile, int thread)
                     for (int i = 0; i < nx; i++) {
                         int bx = fx0 + i - (x0 - b);
                         float w = wx[i] * wy[j];
-                        float *dst = block + 4 * ((size_t)by * bw + bx);
+                        float *dst = block + BLOCK_CHANNELS * ((size_t)by * bw + bx);
                         dst[0] += w * L.x;
                         dst[1] += w * L.y;
                         dst[2] += w * L.z;
-                        dst[3] += w;
+                        dst[3] += w * (float)valid;
+                        dst[4] += w;
                     }
                 }
             }
@@ -158,7 +161,9 @@ pbdr_status render_image(pbdr_context *ctx, const pbdr_scene *sc, const pbdr_ren
     size_t tiles = (size_t)job.lay.tiles_x * job.lay.tiles_y;
     job.blocks = calloc(tiles, sizeof *job.blocks);
     job.counters = calloc((size_t)ctx->threads, sizeof *job.counters);
-    pbdr_status st = image_alloc(ctx, out, s->crop_w, s->crop_h, 3);
+    static const int format_channels[] = {3, 4, 1, 2};
+    int channels = format_channels[s->format];
+    pbdr_status st = image_alloc(ctx, out, s->crop_w, s->crop_h, channels);
     if (st != PBDR_OK || !job.blocks || !job.counters) {
         free(job.blocks);
         free(job.counters);
@@ -173,7 +178,7 @@ pbdr_status render_image(pbdr_context *ctx, const pbdr_scene *sc, const pbdr_ren
 
     /* Merge the blocks in tile order (determinism), then normalise by the
      * accumulated filter weight as Mitsuba's film does. */
-    float *acc = calloc((size_t)s->crop_w * s->crop_h * 4, sizeof *acc);
+    float *acc = calloc((size_t)s->crop_w * s->crop_h * BLOCK_CHANNELS, sizeof *acc);
     int b = job.lay.border, bw = TILE_SIZE + 2 * b;
     for (size_t t = 0; t < tiles && st == PBDR_OK; t++) {
         if (!job.blocks[t] || !acc) {
@@ -190,19 +195,26 @@ pbdr_status render_image(pbdr_context *ctx, const pbdr_scene *sc, const pbdr_ren
                 int x = x0 - b + bx - s->crop_x;
                 if (x < 0 || x >= s->crop_w)
                     continue;
-                const float *src = job.blocks[t] + 4 * ((size_t)by * bw + bx);
-                float *dst = acc + 4 * ((size_t)y * s->crop_w + x);
-                for (int c = 0; c < 4; c++)
+                const float *src = job.blocks[t] + BLOCK_CHANNELS * ((size_t)by * bw + bx);
+                float *dst = acc + BLOCK_CHANNELS * ((size_t)y * s->crop_w + x);
+                for (int c = 0; c < BLOCK_CHANNELS; c++)
                     dst[c] += src[c];
             }
         }
     }
     if (st == PBDR_OK)
         for (size_t i = 0; i < (size_t)s->crop_w * s->crop_h; i++) {
-            float w = acc[4 * i + 3];
-            float inv = w > 0.f ? 1.f / w : 0.f;
-            for (int c = 0; c < 3; c++)
-                out->data[3 * i + c] = acc[4 * i + c] * inv;
+            const float *a = acc + BLOCK_CHANNELS * i;
+            float inv = a[4] > 0.f ? 1.f / a[4] : 0.f;
+            float *o = out->data + (size_t)channels * i;
+            vec3 rgb = vscale(v3(a[0], a[1], a[2]), inv);
+            if (s->format == PIXEL_Y || s->format == PIXEL_YA) {
+                o[0] = vlum(rgb);
+            } else {
+                o[0] = rgb.x, o[1] = rgb.y, o[2] = rgb.z;
+            }
+            if (s->format == PIXEL_RGBA || s->format == PIXEL_YA)
+                o[channels - 1] = a[3] * inv;
         }
     clock_gettime(CLOCK_MONOTONIC, &t1);
     if (stats) {

@@ -171,6 +171,9 @@ typedef struct emitter_sample {
 
 typedef enum filter_type { FILTER_BOX, FILTER_TENT, FILTER_GAUSSIAN } filter_type;
 
+/* hdrfilm pixel formats: what the rendered image holds. */
+typedef enum pixel_format { PIXEL_RGB, PIXEL_RGBA, PIXEL_Y, PIXEL_YA } pixel_format;
+
 typedef struct sensor {
     char *id;
     mat4 to_world;
@@ -180,6 +183,7 @@ typedef struct sensor {
     int width, height;
     int crop_x, crop_y, crop_w, crop_h;
     int sample_border;
+    pixel_format format;
     filter_type filter;
     float filter_radius;
     float filter_stddev;       /* gaussian */

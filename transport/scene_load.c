@@ -1043,10 +1043,10 @@ static pbdr_status build_film(builder *b, xml_node *n, sensor *s)
         return xml_query_fail(&q, PBDR_ERROR_PARSE, "the crop window lies outside the film");
     s->crop_x = (int)cx, s->crop_y = (int)cy, s->crop_w = (int)cw, s->crop_h = (int)ch;
     static const char *const formats[] = {"openexr", "exr", NULL};
-    static const char *const pixel_formats[] = {"rgb", NULL};
+    static const char *const pixel_formats[] = {"rgb", "rgba", "luminance", "luminance_alpha", NULL};
     static const char *const components[] = {"float16", "float32", "uint32", NULL};
     xml_enum(&q, "file_format", formats, "openexr");
-    xml_enum(&q, "pixel_format", pixel_formats, "rgb");
+    s->format = (pixel_format)xml_enum(&q, "pixel_format", pixel_formats, "rgb");
     xml_enum(&q, "component_format", components, "float16");
     s->sample_border = xml_bool(&q, "sample_border", 0);
     xml_bool(&q, "compensate", 0);
