@@ -5,6 +5,7 @@ test_sources = files(
   'test_xml.c',
   'test_render.c',
   'test_bsdf.c',
+  'test_scene.c',
 )
 pbdr_tests = executable('pbdr-tests', test_sources,
   dependencies : pbdr_internal_dep,

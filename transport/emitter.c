@@ -144,8 +144,9 @@ int emitter_sample_direction(const pbdr_scene *sc, const surface_hit *ref, vec3 
     switch (e->type) {
     case EMITTER_AREA: {
         vec3 nl;
+        vec2 uv;
         float pdf_area;
-        vec3 p = shape_sample_point(e->shape, (vec2){u.y, u.z}, u_reuse, &nl, &pdf_area);
+        vec3 p = shape_sample_point(e->shape, (vec2){u.y, u.z}, u_reuse, &nl, &uv, &pdf_area);
         vec3 d = vsub(p, ref->p);
         float dist2 = vdot(d, d), dist = sqrtf(dist2);
         if (!(dist > 0.f))
@@ -159,8 +160,7 @@ int emitter_sample_direction(const pbdr_scene *sc, const surface_hit *ref, vec3 
         lh.ng = nl;
         lh.sh = frame_from_normal(nl);
         lh.shape = e->shape;
-        /* uv of the sampled point is only needed by textured radiance; a
-         * constant radiance ignores it. */
+        lh.uv = uv;
         vec3 le = emitter_eval_area(e, &lh, vneg(d));
         out->wo = d;
         out->dist = dist;

@@ -298,9 +298,10 @@ vec3 surface_offset(const surface_hit *hit, vec3 dir)
     return vmadd(hit->p, hit->ng, vdot(dir, hit->ng) >= 0.f ? eps : -eps);
 }
 
-vec3 shape_sample_point(const shape *s, vec2 u, float u_tri, vec3 *normal_out, float *pdf_area)
+vec3 shape_sample_point(const shape *s, vec2 u, float u_tri, vec3 *normal_out, vec2 *uv_out, float *pdf_area)
 {
     vec3 p, n;
+    vec2 uv;
     if (s->type == SHAPE_MESH) {
         size_t f = distrib1d_sample(&s->area_distrib, u_tri, NULL);
         const uint32_t *tri = s->indices + 3 * f;
@@ -308,28 +309,43 @@ vec3 shape_sample_point(const shape *s, vec2 u, float u_tri, vec3 *normal_out, f
                     *p2 = s->positions + 3 * tri[2];
         vec3 a = v3(p0[0], p0[1], p0[2]), b = v3(p1[0], p1[1], p1[2]), c = v3(p2[0], p2[1], p2[2]);
         vec2 bc = warp_uniform_triangle(u);
-        p = vadd(vadd(vscale(a, 1.f - bc.x - bc.y), vscale(b, bc.x)), vscale(c, bc.y));
+        float b0 = 1.f - bc.x - bc.y;
+        p = vadd(vadd(vscale(a, b0), vscale(b, bc.x)), vscale(c, bc.y));
         n = vnormalize(vcross(vsub(b, a), vsub(c, a)));
         if (s->normals) {
             const float *n0 = s->normals + 3 * tri[0], *n1 = s->normals + 3 * tri[1],
                         *n2 = s->normals + 3 * tri[2];
-            float b0 = 1.f - bc.x - bc.y;
             vec3 ns = v3(b0 * n0[0] + bc.x * n1[0] + bc.y * n2[0], b0 * n0[1] + bc.x * n1[1] + bc.y * n2[1],
                          b0 * n0[2] + bc.x * n1[2] + bc.y * n2[2]);
             if (vdot(ns, n) < 0.f)
                 n = vneg(n);
         }
+        if (s->uvs) {
+            const float *t0 = s->uvs + 2 * tri[0], *t1 = s->uvs + 2 * tri[1], *t2 = s->uvs + 2 * tri[2];
+            uv = (vec2){b0 * t0[0] + bc.x * t1[0] + bc.y * t2[0], b0 * t0[1] + bc.x * t1[1] + bc.y * t2[1]};
+        } else {
+            uv = bc;
+        }
     } else if (s->type == SHAPE_SPHERE) {
         n = warp_uniform_sphere(u);
         p = vmadd(s->center, n, s->radius);
+        float phi = atan2f(n.y, n.x);
+        if (phi < 0.f)
+            phi += 2.f * PI_F;
+        uv = (vec2){phi * INV_TWO_PI_F, acosf(clampf(n.z, -1.f, 1.f)) * INV_PI_F};
     } else {
         vec2 d = warp_disk_concentric(u);
         p = mat4_point(&s->to_world, v3(d.x, d.y, 0.f));
         n = s->disk_normal;
+        float phi = atan2f(d.y, d.x);
+        if (phi < 0.f)
+            phi += 2.f * PI_F;
+        uv = (vec2){sqrtf(d.x * d.x + d.y * d.y), phi * INV_TWO_PI_F};
     }
     if (s->flip_normals)
         n = vneg(n);
     *normal_out = n;
+    *uv_out = uv;
     *pdf_area = 1.f / s->area;
     return p;
 }

@@ -74,6 +74,11 @@ vec3 path_trace_in(const pbdr_scene *sc, const medium *m, vec3 o, vec3 d, float 
     int depth = 0;          /* real scattering events so far (Mitsuba's depth) */
     int met = sc->environment && !in->hide_emitters;
     surface_hit hit;
+    if (in->max_depth == 0) { /* Mitsuba: nothing at all, not even emitters */
+        if (valid)
+            *valid = 0;
+        return L;
+    }
 
     for (;;) {
         count->rays++;

@@ -131,9 +131,9 @@ struct surface_hit {
     uint32_t prim;
 };
 
-/* Area of one mesh triangle, its point at barycentrics (b1, b2), and a
- * uniformly sampled point on a shape with the area density 1/area. */
-vec3 shape_sample_point(const shape *s, vec2 u, float u_tri, vec3 *normal_out, float *pdf_area);
+/* A uniformly sampled point on a shape (area density 1/area) with its
+ * normal (on the side of the shading normal) and surface uv. */
+vec3 shape_sample_point(const shape *s, vec2 u, float u_tri, vec3 *normal_out, vec2 *uv_out, float *pdf_area);
 
 /* ---------------------------------------------------------------- emitters */
 
