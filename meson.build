@@ -1,8 +1,8 @@
-project('pbdr', ['c'],
+project('pbdr', ['c', 'cpp'],
   version : '0.1.0',
   license : 'MIT',
   meson_version : '>=1.0',
-  default_options : ['c_std=c17', 'buildtype=release', 'warning_level=2',
+  default_options : ['c_std=c17', 'cpp_std=c++17', 'buildtype=release', 'warning_level=2',
                      'default_library=both', 'b_ndebug=if-release'])
 
 cc = meson.get_compiler('c')
@@ -17,6 +17,11 @@ embree_dep = dependency('embree', method : 'cmake')
 exr_dep = dependency('OpenEXR')
 png_dep = dependency('libpng')
 xml_dep = dependency('libxml-2.0')
+# OpenVDB (the one C++ unit, media/vdb_io.cpp) has no pkg-config file; its
+# headers need TBB's and Boost's.
+cpp = meson.get_compiler('cpp')
+openvdb_dep = declare_dependency(dependencies : [cpp.find_library('openvdb'), dependency('tbb'),
+                                                  dependency('boost')])
 
 inc = include_directories('include', '.')
 pbdr_sources = []
@@ -24,7 +29,7 @@ subdir('core')
 subdir('media')
 subdir('transport')
 
-pbdr_deps = [m_dep, thread_dep, embree_dep, exr_dep, png_dep, xml_dep]
+pbdr_deps = [m_dep, thread_dep, embree_dep, exr_dep, png_dep, xml_dep, openvdb_dep]
 libpbdr = library('pbdr', pbdr_sources,
   include_directories : inc,
   dependencies : pbdr_deps,

@@ -1,0 +1,2 @@
+# Benchmarks link the static archive to reach the internal scene and walker.
+executable('bench-primal', 'primal_rays.c', dependencies : pbdr_internal_dep)

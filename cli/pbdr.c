@@ -25,6 +25,7 @@ typedef struct cli_options {
     unsigned long long seed;
     int seed_set;
     int quiet;
+    int list_params;
     pbdr_define defines[MAX_DEFINES];
     size_t define_count;
 } cli_options;
@@ -41,7 +42,7 @@ static void usage(FILE *f)
 {
     fprintf(f, "usage: pbdr render SCENE.xml [-o OUT.exr|OUT.png] [--spp N] [--seed S] [--threads T]\n"
                "                   [-D name=value]... [--quiet]\n"
-               "       pbdr info SCENE.xml [-D name=value]... [--threads T] [--seed S] [--quiet]\n");
+               "       pbdr info SCENE.xml [--params] [-D name=value]... [--threads T] [--seed S] [--quiet]\n");
 }
 
 /* Parses a whole decimal integer in [lo, hi]. */
@@ -97,6 +98,8 @@ static int parse_args(int argc, char **argv, cli_options *o)
             i++;
         } else if (strcmp(a, "--quiet") == 0 || strcmp(a, "-q") == 0) {
             o->quiet = 1;
+        } else if (strcmp(a, "--params") == 0 && strcmp(o->command, "info") == 0) {
+            o->list_params = 1;
         } else if (strncmp(a, "-D", 2) == 0) {
             const char *def = a[2] ? a + 2 : val;
             if (!a[2])
@@ -141,6 +144,24 @@ static void progress_bar(void *user, size_t done, size_t total)
     fflush(stderr);
 }
 
+static void print_params(const pbdr_scene *scene)
+{
+    static const char *const kinds[] = {"float", "rgb", "texture", "grid", "array"};
+    size_t n = pbdr_scene_param_count(scene);
+    printf("parameters (%zu):\n", n);
+    for (size_t i = 0; i < n; i++) {
+        pbdr_param_info p;
+        if (pbdr_scene_param_info(scene, i, &p) != PBDR_OK)
+            continue;
+        printf("  %-48s %-8s %10zu floats", p.name, kinds[p.kind], p.size);
+        if (p.kind == PBDR_PARAM_TEXTURE || p.kind == PBDR_PARAM_GRID)
+            printf("  [%d x %d x %d]", p.shape[0], p.shape[1], p.shape[2]);
+        for (size_t k = 0; k < p.alias_count; k++)
+            printf("%s%s", k ? ", " : "  also ", p.aliases[k]);
+        putchar('\n');
+    }
+}
+
 static int fail(pbdr_context *ctx, pbdr_status st)
 {
     const char *msg = pbdr_last_error(ctx);
@@ -180,6 +201,8 @@ int main(int argc, char **argv)
             fputs(text, stdout);
             free(text);
         }
+        if (o.list_params)
+            print_params(scene);
         goto done;
     }
     const char *output = o.output ? o.output : "out.exr";

@@ -7,4 +7,5 @@ pbdr_sources += files(
   'xml.c',
   'distrib.c',
   'vecmath.c',
+  'params.c',
 )

@@ -110,6 +110,32 @@ void pbdr_scene_get_info(const pbdr_scene *scene, pbdr_scene_info *info);
  * Returns the length the full text needs, like snprintf. */
 size_t pbdr_scene_describe(const pbdr_scene *scene, char *buf, size_t size);
 
+/* --------------------------------------------------------------- parameters */
+
+/* What kind of data a differentiable parameter holds. */
+typedef enum pbdr_param_kind {
+    PBDR_PARAM_FLOAT,   /* one value */
+    PBDR_PARAM_RGB,     /* three values */
+    PBDR_PARAM_TEXTURE, /* height x width x 3 texels */
+    PBDR_PARAM_GRID,    /* the stored voxels of a sparse grid (extent in shape) */
+    PBDR_PARAM_ARRAY    /* a plain array, e.g. N x 3 vertex positions */
+} pbdr_param_kind;
+
+typedef struct pbdr_param_info {
+    const char *name;          /* Mitsuba 3 traverse() key; owned by the scene */
+    pbdr_param_kind kind;
+    size_t size;               /* number of floats */
+    int shape[3];              /* logical shape (trailing zeros unused) */
+    size_t alias_count;        /* further keys reaching the same data */
+    const char *const *aliases;
+} pbdr_param_info;
+
+/* Number of differentiable parameters of the scene. */
+size_t pbdr_scene_param_count(const pbdr_scene *scene);
+
+/* Describes parameter `index` (0 .. count-1); strings are owned by the scene. */
+pbdr_status pbdr_scene_param_info(const pbdr_scene *scene, size_t index, pbdr_param_info *out);
+
 /* ------------------------------------------------------------------- render */
 
 /* Called from the rendering thread that finished a tile; done/total in tiles. */

@@ -6,6 +6,7 @@ test_sources = files(
   'test_render.c',
   'test_bsdf.c',
   'test_scene.c',
+  'test_grid.c',
 )
 pbdr_tests = executable('pbdr-tests', test_sources,
   dependencies : pbdr_internal_dep,

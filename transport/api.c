@@ -150,12 +150,33 @@ pbdr_status pbdr_render(pbdr_context *ctx, pbdr_scene *scene, const pbdr_render_
     if (st != PBDR_OK)
         return st;
     image rendered;
-    st = render_image(ctx, scene, options, &rendered, stats);
+    st = scene_prepare(ctx, scene);
+    if (st == PBDR_OK)
+        st = render_image(ctx, scene, options, &rendered, stats);
     if (st != PBDR_OK) {
         pbdr_image_release(img);
         return st;
     }
     image_wrap_into(img, &rendered);
     *out = img;
+    return PBDR_OK;
+}
+
+size_t pbdr_scene_param_count(const pbdr_scene *scene)
+{
+    return scene ? scene->params.count : 0;
+}
+
+pbdr_status pbdr_scene_param_info(const pbdr_scene *scene, size_t index, pbdr_param_info *out)
+{
+    if (!scene || !out || index >= scene->params.count)
+        return PBDR_ERROR_INVALID_ARGUMENT;
+    const param *p = &scene->params.items[index];
+    out->name = p->name;
+    out->kind = (pbdr_param_kind)p->kind;
+    out->size = p->size;
+    memcpy(out->shape, p->shape, sizeof out->shape);
+    out->alias_count = p->alias_count;
+    out->aliases = (const char *const *)p->aliases;
     return PBDR_OK;
 }

@@ -31,7 +31,7 @@ static vec3 envmap_texel(const emitter *e, int x, int y)
 {
     x %= e->env_width;
     const float *t = e->env_texels + 3 * ((size_t)y * e->env_width + x);
-    return v3(t[0], t[1], t[2]);
+    return vscale(v3(t[0], t[1], t[2]), e->env_scale);
 }
 
 /* Bilinear lookup as Mitsuba's envmap: texel x is centred at u = (x + 0.5) / w
@@ -78,8 +78,11 @@ pbdr_status emitter_envmap_prepare(pbdr_context *ctx, emitter *e)
             weights[(size_t)y * w + x] = lum * sin_theta;
         }
     }
+    distrib2d_free(&e->env_distrib);
     pbdr_status st = distrib2d_build(ctx, &e->env_distrib, weights, w, h);
     free(weights);
+    if (st == PBDR_OK)
+        e->env_distrib_version = e->version;
     return st;
 }
 

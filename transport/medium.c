@@ -29,7 +29,8 @@ pbdr_status medium_prepare(pbdr_context *ctx, medium *m)
     if (m->type != MEDIUM_HETEROGENEOUS)
         return PBDR_OK;
     const grid *g = m->sigma_t_grid;
-    if (m->majorants.max && m->majorants.version == g->version)
+    uint64_t v = g->version + m->version; /* the scale is part of the majorant too */
+    if (m->majorants.max && m->majorant_version == v)
         return PBDR_OK;
     majorant_grid_free(&m->majorants);
     /* One global majorant is a majorant grid with a single cell. */
@@ -43,7 +44,7 @@ pbdr_status medium_prepare(pbdr_context *ctx, medium *m)
     }
     pbdr_status st = majorant_grid_build(ctx, &m->majorants, g, cell, m->scale * m->majorant_factor);
     if (st == PBDR_OK)
-        m->majorants.version = g->version;
+        m->majorant_version = v;
     return st;
 }
 

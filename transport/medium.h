@@ -36,6 +36,8 @@ typedef struct medium {
     phase_function phase;
     int sample_emitters;
     int has_spectral_extinction;
+    uint64_t version;          /* bumped when sigma_t, albedo or scale change */
+    uint64_t majorant_version; /* sigma_t_grid->version + version when majorants were built */
 } medium;
 
 /* Extinction and albedo at a point. */

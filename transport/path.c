@@ -46,6 +46,8 @@ static vec3 shadow_transmittance(const pbdr_scene *sc, const medium *m, vec3 o, 
     for (;;) {
         surface_hit h;
         count->shadow_rays++;
+        if (count->log)
+            ray_log_add(count->log, o, d, 0.f, remaining, 0);
         int found = scene_intersect(sc, o, d, 0.f, remaining, &h);
         if (m)
             T = vmul(T, medium_transmittance(m, o, d, found ? h.t : remaining, r));

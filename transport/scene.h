@@ -10,6 +10,7 @@
 #include "core/context.h"
 #include "core/distrib.h"
 #include "core/image.h"
+#include "core/params.h"
 #include "core/vecmath.h"
 #include "medium.h"
 
@@ -27,6 +28,7 @@ typedef struct texture {
     texture_filter filter;
     texture_wrap wrap;
     float uv_transform[6];   /* 2x3 affine map applied to uv before lookup */
+    uint64_t version;        /* bumped when value or texels change */
 } texture;
 
 /* Evaluates the texture at a surface's uv coordinates. */
@@ -153,8 +155,10 @@ struct emitter {
     vec3 constant_radiance;    /* CONSTANT */
     /* ENVMAP: lat-long radiance with its sampling table */
     int env_width, env_height;
-    float *env_texels;         /* 3 * w * h, linear RGB, already scaled */
+    float *env_texels;         /* 3 * w * h, linear RGB (before scale) */
+    float env_scale;           /* Mitsuba's `scale` */
     distrib2d env_distrib;     /* by luminance * sin(theta) */
+    uint64_t version, env_distrib_version; /* the table is rebuilt when they differ */
     mat4 to_world, to_local;
 };
 
@@ -219,6 +223,7 @@ struct pbdr_scene {
     sensor *sensors;   size_t sensor_count;
     medium **media;    size_t medium_count;    /* owned */
     int has_null_surfaces;                     /* volpath: shadow rays may pass surfaces */
+    param_registry params;
     integrator_settings integrator;
     vec3 bbox_min, bbox_max;
     size_t memory_bytes;
@@ -252,6 +257,10 @@ void emitter_free(emitter *e);
 typedef struct xml_document xml_document;
 pbdr_status scene_build(pbdr_context *ctx, xml_document *doc, pbdr_scene **out);
 void scene_free(pbdr_scene *sc);
+
+/* Rebuilds derived data (majorant grids, environment sampling tables) whose
+ * source parameters changed since they were built. */
+pbdr_status scene_prepare(pbdr_context *ctx, pbdr_scene *sc);
 
 /* Embree geometry (transport/geometry.c). */
 pbdr_status scene_commit_geometry(pbdr_context *ctx, pbdr_scene *sc);

@@ -17,7 +17,72 @@ typedef struct builder {
     pbdr_scene *sc;
     size_t shape_cap, bsdf_cap, texture_cap, emitter_cap, sensor_cap, medium_cap;
     bsdf *default_bsdf;
+    char key[512];      /* parameter key of the object being built (Mitsuba traverse path) */
+    size_t unnamed;     /* counter for objects without id or parent */
 } builder;
+
+/* An object's parameter key: its id, else the parent's key and the object's
+ * role in it (Mitsuba's traverse() path, e.g. "floor.bsdf"). */
+static void object_key(builder *b, const xml_node *n, const char *role, char *out, size_t size)
+{
+    if (n->id)
+        snprintf(out, size, "%s", n->id);
+    else if (role && b->key[0])
+        snprintf(out, size, "%s.%s", b->key, role);
+    else
+        snprintf(out, size, "%s_%zu", n->type ? n->type : n->tag, b->unnamed++);
+}
+
+/* Registers a parameter under "<current key>.<suffix>"; an object with its own
+ * id reached through a parent also answers to the parent's path
+ * (e.g. volume_bounds.interior_medium.sigma_t.data for <medium id="smoke">). */
+static pbdr_status add_param(builder *b, const char *suffix, param_kind kind, float *data, size_t size,
+                             const int shape[3], uint64_t *version, float lo, float hi, void *owner)
+{
+    char name[768];
+    snprintf(name, sizeof name, "%s.%s", b->key, suffix);
+    return params_add(b->ctx, &b->sc->params, name, kind, data, size, shape, version, lo, hi, owner, NULL);
+}
+
+static pbdr_status add_path_aliases(builder *b, const char *id, const char *path)
+{
+    size_t n = strlen(id);
+    for (size_t i = 0; i < b->sc->params.count; i++) {
+        param *p = &b->sc->params.items[i];
+        if (strncmp(p->name, id, n) == 0 && p->name[n] == '.') {
+            char alias[1024];
+            snprintf(alias, sizeof alias, "%s%s", path, p->name + n);
+            if (!params_find(&b->sc->params, alias)) {
+                pbdr_status st = param_add_alias(b->ctx, p, alias);
+                if (st != PBDR_OK)
+                    return st;
+            }
+        }
+    }
+    return PBDR_OK;
+}
+
+/* Enters an object: sets the builder's key, remembering the parent's. */
+static void key_push(builder *b, const xml_node *n, const char *role, char *saved)
+{
+    memcpy(saved, b->key, sizeof b->key);
+    char k[512];
+    object_key(b, n, role, k, sizeof k);
+    memcpy(b->key, k, sizeof b->key);
+}
+
+/* Leaves it; an object with an id nested under a parent gets path aliases. */
+static pbdr_status key_pop(builder *b, const xml_node *n, const char *role, const char *saved)
+{
+    pbdr_status st = PBDR_OK;
+    if (n->id && role && saved[0]) {
+        char path[768];
+        snprintf(path, sizeof path, "%s.%s", saved, role);
+        st = add_path_aliases(b, n->id, path);
+    }
+    memcpy(b->key, saved, sizeof b->key);
+    return st;
+}
 
 #define GROW(arr, count, cap)                                                      \
     do {                                                                           \
@@ -151,7 +216,8 @@ static pbdr_status build_texture(builder *b, xml_node *n, const texture **out)
 
 /* A colour parameter that may be given as rgb / spectrum / float or as a
  * nested (or referenced) texture with that name. */
-static pbdr_status color_param(builder *b, xml_query *q, const char *name, vec3 def, const texture **out)
+/* Values of a colour parameter must lie in [0, hi] (reflectances: 1). */
+static pbdr_status color_param(builder *b, xml_query *q, const char *name, vec3 def, float hi, const texture **out)
 {
     for (size_t i = 0; i < q->node->child_count; i++) {
         xml_child *c = &q->node->children[i];
@@ -159,7 +225,18 @@ static pbdr_status color_param(builder *b, xml_query *q, const char *name, vec3 
             if (strcmp(c->node->tag, "texture") != 0)
                 return xml_query_fail(q, PBDR_ERROR_PARSE, "line %d: '%s' must be a texture, not a %s",
                                       c->line, name, c->node->tag);
+            int fresh = c->node->object == NULL;
+            char saved[512];
+            key_push(b, c->node, name, saved);
             pbdr_status st = build_texture(b, c->node, out);
+            if (st == PBDR_OK && fresh) {
+                texture *t = (texture *)*out;
+                int shape[3] = {t->height, t->width, 3};
+                st = add_param(b, "data", PARAM_TEXTURE, t->texels, 3 * (size_t)t->width * t->height, shape,
+                               &t->version, 0.f, hi, t);
+            }
+            if (st == PBDR_OK)
+                st = key_pop(b, c->node, name, saved);
             if (st != PBDR_OK)
                 q->status = st;
             return st;
@@ -170,9 +247,17 @@ static pbdr_status color_param(builder *b, xml_query *q, const char *name, vec3 
     if (q->status != PBDR_OK)
         return q->status;
     for (int k = 0; k < 3; k++)
-        if (v[k] < 0.0)
-            return xml_query_fail(q, PBDR_ERROR_PARSE, "'%s' must not be negative", name);
-    return constant_texture(b, to_vec3(v), out);
+        if (v[k] < 0.0 || v[k] > hi)
+            return xml_query_fail(q, PBDR_ERROR_PARSE, "'%s' must lie in [0, %g]", name, hi);
+    pbdr_status st = constant_texture(b, to_vec3(v), out);
+    if (st == PBDR_OK) {
+        texture *t = (texture *)*out;
+        char suffix[256];
+        int shape[3] = {3, 0, 0};
+        snprintf(suffix, sizeof suffix, "%s.value", name);
+        st = add_param(b, suffix, PARAM_RGB, &t->value.x, 3, shape, &t->version, 0.f, hi, t);
+    }
+    return q->status = st;
 }
 
 /* Children other than named textures must be claimed by the plugin; this
@@ -231,7 +316,7 @@ static pbdr_status ior_param(builder *b, xml_query *q, const char *name, const c
     return PBDR_OK;
 }
 
-static pbdr_status build_bsdf(builder *b, xml_node *n, const bsdf **out);
+static pbdr_status build_bsdf(builder *b, xml_node *n, const char *role, const bsdf **out);
 
 static pbdr_status build_conductor(builder *b, xml_query *q, bsdf *x, int rough)
 {
@@ -248,7 +333,7 @@ static pbdr_status build_conductor(builder *b, xml_query *q, bsdf *x, int rough)
     }
     x->eta = eta;
     x->k = k;
-    pbdr_status st = color_param(b, q, "specular_reflectance", v3s(1.f), &x->specular_reflectance);
+    pbdr_status st = color_param(b, q, "specular_reflectance", v3s(1.f), 1.f, &x->specular_reflectance);
     if (st != PBDR_OK || !rough)
         return st;
     static const char *const dists[] = {"beckmann", "ggx", NULL};
@@ -284,7 +369,7 @@ static pbdr_status build_bsdf_plugin(builder *b, xml_node *n, bsdf **out)
     const char *const *children = no_children;
     if (strcmp(type, "diffuse") == 0) {
         x->type = BSDF_DIFFUSE;
-        color_param(b, &q, "reflectance", v3s(0.5f), &x->reflectance);
+        color_param(b, &q, "reflectance", v3s(0.5f), 1.f, &x->reflectance);
     } else if (strcmp(type, "null") == 0) {
         x->type = BSDF_NULL;
     } else if (strcmp(type, "conductor") == 0) {
@@ -299,8 +384,8 @@ static pbdr_status build_bsdf_plugin(builder *b, xml_node *n, bsdf **out)
         ior_param(b, &q, "int_ior", "bk7", &int_ior);
         ior_param(b, &q, "ext_ior", "air", &ext_ior);
         x->eta_rel = int_ior / ext_ior;
-        color_param(b, &q, "specular_reflectance", v3s(1.f), &x->specular_reflectance);
-        color_param(b, &q, "specular_transmittance", v3s(1.f), &x->specular_transmittance);
+        color_param(b, &q, "specular_reflectance", v3s(1.f), 1.f, &x->specular_reflectance);
+        color_param(b, &q, "specular_transmittance", v3s(1.f), 1.f, &x->specular_transmittance);
         if (q.status == PBDR_OK && fabsf(x->eta_rel - 1.f) < 1e-6f)
             x->type = BSDF_NULL; /* index-matched: Mitsuba treats this as a null boundary too */
     } else if (strcmp(type, "twosided") == 0) {
@@ -310,7 +395,7 @@ static pbdr_status build_bsdf_plugin(builder *b, xml_node *n, bsdf **out)
         for (size_t i = 0; i < n->child_count; i++)
             if (strcmp(n->children[i].node->tag, "bsdf") == 0) {
                 nested++;
-                if (!inner && (st = build_bsdf(b, n->children[i].node, &inner)) != PBDR_OK)
+                if (!inner && (st = build_bsdf(b, n->children[i].node, "brdf_0", &inner)) != PBDR_OK)
                     return st;
             }
         if (nested != 1)
@@ -332,11 +417,13 @@ static pbdr_status build_bsdf_plugin(builder *b, xml_node *n, bsdf **out)
     return st;
 }
 
-static pbdr_status build_bsdf(builder *b, xml_node *n, const bsdf **out)
+static pbdr_status build_bsdf(builder *b, xml_node *n, const char *role, const bsdf **out)
 {
+    char saved[512];
+    key_push(b, n, role, saved);
     if (n->object) {
         *out = n->object;
-        return PBDR_OK;
+        return key_pop(b, n, role, saved);
     }
     bsdf *x;
     pbdr_status st = build_bsdf_plugin(b, n, &x);
@@ -345,7 +432,7 @@ static pbdr_status build_bsdf(builder *b, xml_node *n, const bsdf **out)
     n->object = x;
     n->used = 1;
     *out = x;
-    return PBDR_OK;
+    return key_pop(b, n, role, saved);
 }
 
 /* ---------------------------------------------------------------- emitters */
@@ -368,6 +455,8 @@ static pbdr_status build_envmap(builder *b, xml_query *q, emitter *e)
 {
     const char *filename = xml_string(q, "filename", NULL);
     float scale = (float)xml_float(q, "scale", 1.0);
+    if (q->status == PBDR_OK && !(scale >= 0.f))
+        return xml_query_fail(q, PBDR_ERROR_PARSE, "'scale' must not be negative");
     xml_bool(q, "mis_compensation", 0); /* changes the sampling density only */
     double m[16];
     xml_transform(q, "to_world", m);
@@ -404,9 +493,10 @@ static pbdr_status build_envmap(builder *b, xml_query *q, emitter *e)
             float v = img.data[i * c + (c >= 3 ? k : 0)];
             if (img.srgb_encoded)
                 v = srgb_to_linear(v);
-            e->env_texels[3 * i + k] = fmaxf(v, 0.f) * scale;
+            e->env_texels[3 * i + k] = fmaxf(v, 0.f);
         }
     image_free(&img);
+    e->env_scale = scale;
     b->sc->memory_bytes += 3 * npix * sizeof(float);
     st = emitter_envmap_prepare(b->ctx, e);
     return q->status = st;
@@ -420,7 +510,19 @@ static pbdr_status set_environment(builder *b, xml_node *n, emitter *e)
     return PBDR_OK;
 }
 
+static pbdr_status build_emitter_plugin(builder *b, xml_node *n, shape *attached);
+
 static pbdr_status build_emitter(builder *b, xml_node *n, shape *attached)
+{
+    char saved[512];
+    key_push(b, n, attached ? "emitter" : NULL, saved);
+    pbdr_status st = build_emitter_plugin(b, n, attached);
+    if (st != PBDR_OK)
+        return st;
+    return key_pop(b, n, attached ? "emitter" : NULL, saved);
+}
+
+static pbdr_status build_emitter_plugin(builder *b, xml_node *n, shape *attached)
 {
     emitter *e = NULL;
     pbdr_status st = add_emitter(b, n, &e);
@@ -437,7 +539,7 @@ static pbdr_status build_emitter(builder *b, xml_node *n, shape *attached)
         if (!attached)
             return node_fail(b, n, PBDR_ERROR_PARSE, "an area emitter must be nested inside a shape");
         e->type = EMITTER_AREA;
-        color_param(b, &q, "radiance", v3s(1.f), &e->radiance);
+        color_param(b, &q, "radiance", v3s(1.f), INFINITY, &e->radiance);
         e->shape = attached;
         attached->emitter = e;
     } else if (strcmp(type, "point") == 0) {
@@ -445,6 +547,7 @@ static pbdr_status build_emitter(builder *b, xml_node *n, shape *attached)
         double one[3] = {1, 1, 1};
         xml_color(&q, "intensity", one, v);
         e->intensity = to_vec3(v);
+        add_param(b, "intensity.value", PARAM_RGB, &e->intensity.x, 3, NULL, &e->version, 0.f, INFINITY, e);
         int has_tf = xml_transform(&q, "to_world", m);
         int has_pos = xml_vec3(&q, "position", zero, v);
         if (has_tf && has_pos)
@@ -456,6 +559,7 @@ static pbdr_status build_emitter(builder *b, xml_node *n, shape *attached)
         double one[3] = {1, 1, 1}, dz[3] = {0, 0, 1};
         xml_color(&q, "irradiance", one, v);
         e->irradiance = to_vec3(v);
+        add_param(b, "irradiance.value", PARAM_RGB, &e->irradiance.x, 3, NULL, &e->version, 0.f, INFINITY, e);
         int has_tf = xml_transform(&q, "to_world", m);
         int has_dir = xml_vec3(&q, "direction", dz, v);
         if (has_tf && has_dir)
@@ -469,12 +573,18 @@ static pbdr_status build_emitter(builder *b, xml_node *n, shape *attached)
         double one[3] = {1, 1, 1};
         xml_color(&q, "radiance", one, v);
         e->constant_radiance = to_vec3(v);
+        add_param(b, "radiance.value", PARAM_RGB, &e->constant_radiance.x, 3, NULL, &e->version, 0.f, INFINITY, e);
         if (q.status == PBDR_OK)
             set_environment(b, n, e);
     } else if (strcmp(type, "envmap") == 0) {
         e->type = EMITTER_ENVMAP;
-        if (build_envmap(b, &q, e) == PBDR_OK)
+        if (build_envmap(b, &q, e) == PBDR_OK) {
+            int shape[3] = {e->env_height, e->env_width, 3};
+            add_param(b, "data", PARAM_TEXTURE, e->env_texels, 3 * (size_t)e->env_width * e->env_height, shape,
+                      &e->version, 0.f, INFINITY, e);
+            add_param(b, "scale", PARAM_FLOAT, &e->env_scale, 1, NULL, &e->version, 0.f, INFINITY, e);
             set_environment(b, n, e);
+        }
     } else {
         return node_fail(b, n, PBDR_ERROR_UNSUPPORTED,
                          "unsupported emitter type (supported: area, point, directional, constant, envmap)");
@@ -704,22 +814,45 @@ static pbdr_status build_medium_plugin(builder *b, xml_node *n, medium *m)
     return medium_prepare(b->ctx, m);
 }
 
-static pbdr_status build_medium(builder *b, xml_node *n, const medium **out)
+/* Registers a medium's parameters under the builder's current key. */
+static pbdr_status medium_params(builder *b, medium *m)
 {
+    pbdr_status st = add_param(b, "scale", PARAM_FLOAT, &m->scale, 1, NULL, &m->version, 0.f, INFINITY, m);
+    if (st == PBDR_OK && m->type == MEDIUM_HOMOGENEOUS)
+        st = add_param(b, "sigma_t.value", PARAM_RGB, &m->sigma_t.x, 3, NULL, &m->version, 0.f, INFINITY, m);
+    if (st == PBDR_OK && m->type == MEDIUM_HETEROGENEOUS) {
+        grid *g = m->sigma_t_grid;
+        st = add_param(b, "sigma_t.data", PARAM_GRID, g->brick_data, g->brick_count * GRID_BRICK_VOXELS * g->channels,
+                       g->res, &g->version, 0.f, INFINITY, g);
+    }
+    if (st == PBDR_OK && m->albedo_grid) {
+        grid *g = m->albedo_grid;
+        st = add_param(b, "albedo.data", PARAM_GRID, g->brick_data, g->brick_count * GRID_BRICK_VOXELS * g->channels,
+                       g->res, &g->version, 0.f, 1.f, g);
+    } else if (st == PBDR_OK) {
+        st = add_param(b, "albedo.value", PARAM_RGB, &m->albedo.x, 3, NULL, &m->version, 0.f, 1.f, m);
+    }
+    return st;
+}
+
+static pbdr_status build_medium(builder *b, xml_node *n, const char *role, const medium **out)
+{
+    char saved[512];
+    key_push(b, n, role, saved);
     if (n->object) {
         *out = n->object;
-        return PBDR_OK;
+        return key_pop(b, n, role, saved);
     }
-    medium *m;
+    medium *m = NULL;
     pbdr_status st = add_medium(b, n, &m);
     if (st != PBDR_OK)
         return st;
     n->object = m;
     n->used = 1;
-    if ((st = build_medium_plugin(b, n, m)) != PBDR_OK)
+    if ((st = build_medium_plugin(b, n, m)) != PBDR_OK || (st = medium_params(b, m)) != PBDR_OK)
         return st;
     *out = m;
-    return PBDR_OK;
+    return key_pop(b, n, role, saved);
 }
 
 /* ------------------------------------------------------------------ shapes */
@@ -880,7 +1013,24 @@ static pbdr_status shape_compute_area(builder *b, shape *s)
     return st;
 }
 
+static pbdr_status build_shape_plugin(builder *b, xml_node *n);
+
+/* The shape's key is its id (or type_index): the prefix of its BSDF's,
+ * emitter's and media's parameters when those have no id of their own. */
 static pbdr_status build_shape(builder *b, xml_node *n)
+{
+    char saved[512];
+    memcpy(saved, b->key, sizeof saved);
+    if (n->id)
+        snprintf(b->key, sizeof b->key, "%s", n->id);
+    else
+        snprintf(b->key, sizeof b->key, "%s_%zu", n->type ? n->type : "shape", b->sc->shape_count);
+    pbdr_status st = build_shape_plugin(b, n);
+    memcpy(b->key, saved, sizeof b->key);
+    return st;
+}
+
+static pbdr_status build_shape_plugin(builder *b, xml_node *n)
 {
     pbdr_scene *sc = b->sc;
     GROW(sc->shapes, sc->shape_count, b->shape_cap);
@@ -980,7 +1130,7 @@ static pbdr_status build_shape(builder *b, xml_node *n)
             if (s->bsdf)
                 return pbdr_fail(b->ctx, PBDR_ERROR_PARSE, "%s:%d: shape '%s' has more than one BSDF", n->file,
                                  c->line, s->id);
-            if ((st = build_bsdf(b, c->node, &s->bsdf)) != PBDR_OK)
+            if ((st = build_bsdf(b, c->node, "bsdf", &s->bsdf)) != PBDR_OK)
                 return st;
         } else if (strcmp(tag, "emitter") == 0) {
             if (s->emitter)
@@ -1000,7 +1150,7 @@ static pbdr_status build_shape(builder *b, xml_node *n)
             if (*slot)
                 return pbdr_fail(b->ctx, PBDR_ERROR_PARSE, "%s:%d: shape '%s' has two %s media", n->file, c->line,
                                  s->id, c->name);
-            if ((st = build_medium(b, c->node, slot)) != PBDR_OK)
+            if ((st = build_medium(b, c->node, interior ? "interior_medium" : "exterior_medium", slot)) != PBDR_OK)
                 return st;
             s->is_medium_transition = 1;
         } else {
@@ -1104,7 +1254,22 @@ static pbdr_status build_sampler(builder *b, xml_node *n, sensor *s)
     return xml_query_end(&q);
 }
 
+static pbdr_status build_sensor_plugin(builder *b, xml_node *n);
+
 static pbdr_status build_sensor(builder *b, xml_node *n)
+{
+    char saved[512];
+    memcpy(saved, b->key, sizeof saved);
+    if (n->id)
+        snprintf(b->key, sizeof b->key, "%s", n->id);
+    else
+        snprintf(b->key, sizeof b->key, "sensor_%zu", b->sc->sensor_count);
+    pbdr_status st = build_sensor_plugin(b, n);
+    memcpy(b->key, saved, sizeof b->key);
+    return st;
+}
+
+static pbdr_status build_sensor_plugin(builder *b, xml_node *n)
 {
     pbdr_scene *sc = b->sc;
     GROW(sc->sensors, sc->sensor_count, b->sensor_cap);
@@ -1128,7 +1293,7 @@ static pbdr_status build_sensor(builder *b, xml_node *n)
         else if (strcmp(c->tag, "medium") == 0)
             st = s->medium ? pbdr_fail(b->ctx, PBDR_ERROR_PARSE, "%s:%d: a sensor sits in one medium", n->file,
                                        n->children[i].line)
-                           : build_medium(b, c, &s->medium);
+                           : build_medium(b, c, "medium", &s->medium);
         else
             st = pbdr_fail(b->ctx, PBDR_ERROR_UNSUPPORTED, "%s:%d: sensor does not take a nested %s", n->file,
                            n->children[i].line, c->tag);
@@ -1248,7 +1413,26 @@ void scene_free(pbdr_scene *sc)
     for (size_t i = 0; i < sc->medium_count; i++)
         medium_free(sc->media[i]);
     free(sc->media);
+    params_free(&sc->params);
     free(sc);
+}
+
+pbdr_status scene_prepare(pbdr_context *ctx, pbdr_scene *sc)
+{
+    for (size_t i = 0; i < sc->medium_count; i++) {
+        pbdr_status st = medium_prepare(ctx, sc->media[i]);
+        if (st != PBDR_OK)
+            return st;
+    }
+    for (size_t i = 0; i < sc->emitter_count; i++) {
+        emitter *e = sc->emitters[i];
+        if (e->type == EMITTER_ENVMAP && e->env_distrib_version != e->version) {
+            pbdr_status st = emitter_envmap_prepare(ctx, e);
+            if (st != PBDR_OK)
+                return st;
+        }
+    }
+    return PBDR_OK;
 }
 
 pbdr_status scene_build(pbdr_context *ctx, xml_document *doc, pbdr_scene **out)
@@ -1277,7 +1461,7 @@ pbdr_status scene_build(pbdr_context *ctx, xml_document *doc, pbdr_scene **out)
             st = build_emitter(&b, n, NULL);
         else if (strcmp(tag, "bsdf") == 0) {
             const bsdf *unused;
-            st = build_bsdf(&b, n, &unused);
+            st = build_bsdf(&b, n, NULL, &unused);
         } else if (strcmp(tag, "texture") == 0) {
             const texture *unused;
             st = build_texture(&b, n, &unused);
@@ -1288,7 +1472,7 @@ pbdr_status scene_build(pbdr_context *ctx, xml_document *doc, pbdr_scene **out)
                 st = build_integrator(&b, n);
         } else if (strcmp(tag, "medium") == 0) {
             const medium *unused;
-            st = build_medium(&b, n, &unused);
+            st = build_medium(&b, n, NULL, &unused);
         } else {
             st = pbdr_fail(ctx, PBDR_ERROR_PARSE, "%s:%d: a <%s> cannot stand directly in <scene>", n->file, n->line,
                            tag);

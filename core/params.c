@@ -1,0 +1,111 @@
+#include "params.h"
+
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+pbdr_status params_add(pbdr_context *ctx, param_registry *reg, const char *name, param_kind kind, float *data,
+                       size_t size, const int shape[3], uint64_t *version, float lo, float hi, void *owner,
+                       param **out)
+{
+    if (params_find(reg, name))
+        return pbdr_fail(ctx, PBDR_ERROR_PARSE, "two parameters would be called '%s'", name);
+    if (reg->count == reg->capacity) {
+        size_t cap = reg->capacity ? 2 * reg->capacity : 16;
+        param *items = realloc(reg->items, cap * sizeof *items);
+        if (!items)
+            return pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "out of memory");
+        reg->items = items;
+        reg->capacity = cap;
+    }
+    param *p = &reg->items[reg->count];
+    memset(p, 0, sizeof *p);
+    p->name = strdup(name);
+    if (!p->name)
+        return pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "out of memory");
+    p->kind = kind;
+    p->data = data;
+    p->size = size;
+    if (shape)
+        memcpy(p->shape, shape, sizeof p->shape);
+    p->version = version;
+    p->lo = lo;
+    p->hi = hi;
+    p->owner = owner;
+    reg->count++;
+    if (out)
+        *out = p;
+    return PBDR_OK;
+}
+
+pbdr_status param_add_alias(pbdr_context *ctx, param *p, const char *name)
+{
+    char **a = realloc(p->aliases, (p->alias_count + 1) * sizeof *a);
+    if (!a)
+        return pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "out of memory");
+    p->aliases = a;
+    if (!(a[p->alias_count] = strdup(name)))
+        return pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "out of memory");
+    p->alias_count++;
+    return PBDR_OK;
+}
+
+param *params_find(const param_registry *reg, const char *name)
+{
+    for (size_t i = 0; i < reg->count; i++) {
+        param *p = &reg->items[i];
+        if (strcmp(p->name, name) == 0)
+            return p;
+        for (size_t k = 0; k < p->alias_count; k++)
+            if (strcmp(p->aliases[k], name) == 0)
+                return p;
+    }
+    return NULL;
+}
+
+pbdr_status param_enable_grad(pbdr_context *ctx, param *p)
+{
+    if (p->grad)
+        return PBDR_OK;
+    p->grad = calloc(p->size ? p->size : 1, sizeof *p->grad);
+    if (!p->grad)
+        return pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "'%s': out of memory for %zu gradient values", p->name,
+                         p->size);
+    return PBDR_OK;
+}
+
+void params_zero_grad(param_registry *reg)
+{
+    for (size_t i = 0; i < reg->count; i++)
+        if (reg->items[i].grad)
+            memset(reg->items[i].grad, 0, reg->items[i].size * sizeof(float));
+}
+
+pbdr_status param_changed(pbdr_context *ctx, param *p)
+{
+    for (size_t i = 0; i < p->size; i++) {
+        float v = p->data[i];
+        if (!isfinite(v))
+            return pbdr_fail(ctx, PBDR_ERROR_NUMERIC, "'%s'[%zu] is %g; parameters must be finite", p->name, i, v);
+        if (v < p->lo || v > p->hi)
+            return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "'%s'[%zu] = %g lies outside [%g, %g]", p->name, i,
+                             v, p->lo, p->hi);
+    }
+    if (p->version)
+        (*p->version)++;
+    return PBDR_OK;
+}
+
+void params_free(param_registry *reg)
+{
+    for (size_t i = 0; i < reg->count; i++) {
+        param *p = &reg->items[i];
+        free(p->name);
+        for (size_t k = 0; k < p->alias_count; k++)
+            free(p->aliases[k]);
+        free(p->aliases);
+        free(p->grad);
+    }
+    free(reg->items);
+    memset(reg, 0, sizeof *reg);
+}

@@ -1,0 +1,73 @@
+/* The parameter registry: every differentiable quantity of a loaded scene,
+ * under its Mitsuba 3 traverse() key (e.g. `red.reflectance.value`,
+ * `smoke.sigma_t.data`). A parameter points at the owning object's storage
+ * (no copies); gradient storage exists only once a caller enables it. */
+#ifndef PBDR_CORE_PARAMS_H
+#define PBDR_CORE_PARAMS_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#include "context.h"
+
+typedef enum param_kind {
+    PARAM_FLOAT,    /* one value (e.g. a medium's scale) */
+    PARAM_RGB,      /* three values (a constant colour) */
+    PARAM_TEXTURE,  /* height x width x 3 texels */
+    PARAM_GRID,     /* the stored voxels of a sparse grid (bricks), times channels */
+    PARAM_ARRAY     /* a plain array, e.g. vertex_positions (N x 3) */
+} param_kind;
+
+typedef struct param {
+    char *name;          /* Mitsuba key */
+    char **aliases;      /* further keys reaching the same data (objects with their own id) */
+    size_t alias_count;
+    param_kind kind;
+    float *data;         /* the values, owned by the scene object */
+    size_t size;         /* number of floats in data */
+    int shape[3];        /* logical shape, e.g. {h, w, 3}; unused trailing dims are 0 */
+    float *grad;         /* NULL until enabled; same layout as data; owned by the registry */
+    uint64_t *version;   /* the owner's version counter, bumped by param_changed */
+    float lo, hi;        /* the valid range (checked on writes, used for optimiser bounds) */
+    void *owner;         /* the object (texture, grid, medium, emitter, ...) */
+} param;
+
+typedef struct param_registry {
+    param *items;
+    size_t count, capacity;
+} param_registry;
+
+/* Adds a parameter; the name is copied. Fails on a duplicate name. */
+pbdr_status params_add(pbdr_context *ctx, param_registry *reg, const char *name, param_kind kind, float *data,
+                       size_t size, const int shape[3], uint64_t *version, float lo, float hi, void *owner,
+                       param **out);
+
+/* Adds a further key for an existing parameter. */
+pbdr_status param_add_alias(pbdr_context *ctx, param *p, const char *name);
+
+/* The parameter with this key or alias, or NULL. */
+param *params_find(const param_registry *reg, const char *name);
+
+/* Allocates (zeroed) gradient storage. Idempotent. */
+pbdr_status param_enable_grad(pbdr_context *ctx, param *p);
+
+/* Zeroes every enabled gradient. */
+void params_zero_grad(param_registry *reg);
+
+/* Checks the data is finite and within [lo, hi] and bumps the version
+ * (call after writing a parameter's data). */
+pbdr_status param_changed(pbdr_context *ctx, param *p);
+
+void params_free(param_registry *reg);
+
+/* Adds v to *dst atomically (gradient scatter from several threads). */
+static inline void atomic_add_float(float *dst, float v)
+{
+    float old, want;
+    __atomic_load(dst, &old, __ATOMIC_RELAXED);
+    do {
+        want = old + v;
+    } while (!__atomic_compare_exchange(dst, &old, &want, 1, __ATOMIC_RELAXED, __ATOMIC_RELAXED));
+}
+
+#endif

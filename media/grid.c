@@ -1,0 +1,820 @@
+/* Sparse brick grids, trilinear lookups and their weights, and the coarse
+ * majorant grid with its 3D DDA (media/grid.h).
+ *
+ * Storage: the extent is cut into bricks of GRID_BRICK^3 voxels; a dense
+ * int32 index over the bricks names each brick's slot in brick_data, or -1
+ * for a brick whose voxels all equal the background (empty space costs four
+ * bytes per brick). Voxel coordinates below are relative to the grid origin
+ * ("local") unless a name says otherwise. */
+#include "grid.h"
+
+#include <float.h>
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+#define BRICK_SHIFT 3
+#define BRICK_MASK (GRID_BRICK - 1)
+_Static_assert(GRID_BRICK == 1 << BRICK_SHIFT, "GRID_BRICK must be 1 << BRICK_SHIFT");
+
+/* Index coordinates are clamped to +-INDEX_LIMIT before conversion to int,
+ * so far-away (or infinite) points cannot overflow; origins are bounded so
+ * that (index - origin) still fits an int. Beyond 2^24 a float has no
+ * fractional part anyway. */
+#define INDEX_LIMIT 536870912.f /* 2^29 */
+#define ORIGIN_LIMIT (1 << 28)
+
+/* Majorant cells start MAJORANT_PAD voxels before the grid extent; see
+ * majorant_grid_build for why. */
+#define MAJORANT_PAD 2
+
+/* ------------------------------------------------------------ storage */
+
+/* Allocated bricks for a count of n: n rounded up to its top four bits, so
+ * growth by grid_set_voxel is geometric (amortised O(1) per brick) while a
+ * grid built densely wastes at most 1/8. The capacity is a function of the
+ * count alone, so the struct needs no capacity field. */
+static size_t brick_capacity(size_t n)
+{
+    if (n <= 16)
+        return n;
+    int top = 0;
+    while ((n >> top) > 1)
+        top++;
+    size_t quantum = (size_t)1 << (top - 3);
+    return (n + quantum - 1) / quantum * quantum;
+}
+
+static size_t brick_floats(const grid *g) { return (size_t)GRID_BRICK_VOXELS * (size_t)g->channels; }
+
+static size_t brick_index_count(const grid *g)
+{
+    return (size_t)g->bricks[0] * (size_t)g->bricks[1] * (size_t)g->bricks[2];
+}
+
+/* For finite values (what the grid stores): a compare, not a libm call. */
+static inline float maxf(float a, float b) { return a > b ? a : b; }
+
+static float max_channel(const float *v, int channels)
+{
+    float m = v[0];
+    for (int c = 1; c < channels; c++)
+        m = maxf(m, v[c]);
+    return m;
+}
+
+static void widen_range(grid *g, const float *v)
+{
+    for (int c = 0; c < g->channels; c++) {
+        g->min_value = v[c] < g->min_value ? v[c] : g->min_value;
+        g->max_value = maxf(g->max_value, v[c]);
+    }
+}
+
+static pbdr_status check_shape(pbdr_context *ctx, const int origin[3], const int res[3], int channels,
+                               const float background[3], grid_outside outside)
+{
+    if (channels != 1 && channels != 3)
+        return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "grid: %d channels (1 or 3 supported)", channels);
+    for (int a = 0; a < 3; a++) {
+        if (res[a] < 1)
+            return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "grid: resolution %d x %d x %d is not positive",
+                             res[0], res[1], res[2]);
+        if (res[a] > GRID_MAX_SIDE)
+            return pbdr_fail(ctx, PBDR_ERROR_LIMIT, "grid: resolution %d x %d x %d exceeds %d per axis", res[0],
+                             res[1], res[2], GRID_MAX_SIDE);
+        if (origin && (origin[a] < -ORIGIN_LIMIT || origin[a] > ORIGIN_LIMIT))
+            return pbdr_fail(ctx, PBDR_ERROR_LIMIT, "grid: origin %d %d %d exceeds +-%d", origin[0], origin[1],
+                             origin[2], ORIGIN_LIMIT);
+    }
+    size_t voxels = (size_t)res[0] * (size_t)res[1] * (size_t)res[2];
+    if (voxels > GRID_MAX_VOXELS)
+        return pbdr_fail(ctx, PBDR_ERROR_LIMIT, "grid: %d x %d x %d = %zu voxels exceeds the limit of %zu", res[0],
+                         res[1], res[2], voxels, (size_t)GRID_MAX_VOXELS);
+    if (outside < GRID_OUTSIDE_CLAMP || outside > GRID_OUTSIDE_BACKGROUND)
+        return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "grid: unknown outside mode %d", (int)outside);
+    if (background)
+        for (int c = 0; c < channels; c++)
+            if (!isfinite(background[c]))
+                return pbdr_fail(ctx, PBDR_ERROR_NUMERIC, "grid: background channel %d is not finite (%g)", c,
+                                 (double)background[c]);
+    return PBDR_OK;
+}
+
+/* Fills everything but the storage; every brick starts empty. */
+static pbdr_status grid_init(pbdr_context *ctx, grid *g, const int origin[3], const int res[3], int channels,
+                             const float background[3], grid_outside outside)
+{
+    memset(g, 0, sizeof *g);
+    g->channels = channels;
+    for (int a = 0; a < 3; a++) {
+        g->origin[a] = origin ? origin[a] : 0;
+        g->res[a] = res[a];
+        g->bricks[a] = (res[a] + GRID_BRICK - 1) >> BRICK_SHIFT;
+    }
+    for (int c = 0; c < channels; c++)
+        g->background[c] = background ? background[c] : 0.f;
+    g->outside = outside;
+    g->index_to_world = g->world_to_index = mat4_identity();
+    g->version = 1;
+    size_t n = brick_index_count(g);
+    g->brick_index = malloc(n * sizeof *g->brick_index);
+    if (!g->brick_index)
+        return pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "grid: out of memory for a %zu-brick index", n);
+    for (size_t b = 0; b < n; b++)
+        g->brick_index[b] = -1;
+    g->min_value = g->max_value = g->background[0];
+    widen_range(g, g->background);
+    return PBDR_OK;
+}
+
+pbdr_status grid_create_dense(pbdr_context *ctx, grid *g, const int res[3], int channels, const float *data,
+                              const float background[3], grid_outside outside)
+{
+    memset(g, 0, sizeof *g);
+    pbdr_status st = check_shape(ctx, NULL, res, channels, background, outside);
+    if (st != PBDR_OK)
+        return st;
+    if (!data)
+        return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "grid: no voxel data");
+    if ((st = grid_init(ctx, g, NULL, res, channels, background, outside)) != PBDR_OK)
+        return st;
+    const int nx = res[0], ny = res[1], nz = res[2], ch = channels;
+    const int bx = g->bricks[0], by = g->bricks[1];
+
+    /* Pass 1, in the data's own order: finiteness of every value (before the
+     * big allocation) and which bricks differ from the background. The
+     * brick index holds 0/1 flags until the slots are numbered. */
+    const float *row = data;
+    for (int k = 0; k < nz; k++)
+        for (int j = 0; j < ny; j++, row += (size_t)nx * ch) {
+            int32_t *brick_row = g->brick_index + (size_t)bx * ((size_t)(j >> BRICK_SHIFT) + (size_t)by * (k >> BRICK_SHIFT));
+            for (int i = 0; i < nx; i++)
+                for (int c = 0; c < ch; c++) {
+                    float v = row[(size_t)i * ch + c];
+                    if (!isfinite(v)) {
+                        grid_free(g);
+                        return pbdr_fail(ctx, PBDR_ERROR_NUMERIC,
+                                         "grid: value at voxel (%d, %d, %d) channel %d is not finite (%g)", i, j,
+                                         k, c, (double)v);
+                    }
+                    if (v != g->background[c])
+                        brick_row[i >> BRICK_SHIFT] = 0; /* 0 = non-empty (numbered below) */
+                }
+        }
+    size_t nb = brick_index_count(g), count = 0;
+    for (size_t b = 0; b < nb; b++)
+        g->brick_index[b] = g->brick_index[b] == 0 ? (int32_t)count++ : -1;
+
+    size_t cap = brick_capacity(count), bf = brick_floats(g);
+    if (cap) {
+        g->brick_data = malloc(cap * bf * sizeof(float));
+        if (!g->brick_data) {
+            grid_free(g);
+            return pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "grid: out of memory for %zu bricks", count);
+        }
+        /* Voxels of a brick that hang past the extent are never read (the
+         * outside rule maps first); give them the background anyway. */
+        for (size_t s = 0; s < count * GRID_BRICK_VOXELS; s++)
+            memcpy(g->brick_data + s * ch, g->background, ch * sizeof(float));
+    }
+    g->brick_count = count;
+
+    /* Pass 2: copy into the bricks; the value range covers stored voxels of
+     * the extent, plus the background if it can still be read. */
+    int background_readable = outside == GRID_OUTSIDE_BACKGROUND || count < nb;
+    g->min_value = INFINITY;
+    g->max_value = -INFINITY;
+    if (background_readable)
+        widen_range(g, g->background);
+    row = data;
+    for (int k = 0; k < nz; k++)
+        for (int j = 0; j < ny; j++, row += (size_t)nx * ch) {
+            const int32_t *brick_row =
+                g->brick_index + (size_t)bx * ((size_t)(j >> BRICK_SHIFT) + (size_t)by * (k >> BRICK_SHIFT));
+            size_t in_brick = (size_t)(((j & BRICK_MASK) << BRICK_SHIFT) + ((k & BRICK_MASK) << (2 * BRICK_SHIFT)));
+            for (int i = 0; i < nx; i++) {
+                int32_t b = brick_row[i >> BRICK_SHIFT];
+                if (b < 0)
+                    continue;
+                float *dst = g->brick_data + ((size_t)b * GRID_BRICK_VOXELS + in_brick + (i & BRICK_MASK)) * ch;
+                memcpy(dst, row + (size_t)i * ch, ch * sizeof(float));
+                widen_range(g, dst);
+            }
+        }
+    return PBDR_OK;
+}
+
+pbdr_status grid_create_empty(pbdr_context *ctx, grid *g, const int origin[3], const int res[3], int channels,
+                              const float background[3], grid_outside outside)
+{
+    memset(g, 0, sizeof *g);
+    pbdr_status st = check_shape(ctx, origin, res, channels, background, outside);
+    if (st != PBDR_OK)
+        return st;
+    return grid_init(ctx, g, origin, res, channels, background, outside);
+}
+
+/* min_value/max_value only widen here: narrowing would need a rescan of the
+ * whole grid, and a wider range is still a valid bound for every user. */
+pbdr_status grid_set_voxel(pbdr_context *ctx, grid *g, int i, int j, int k, const float *value)
+{
+    long long x = (long long)i - g->origin[0], y = (long long)j - g->origin[1], z = (long long)k - g->origin[2];
+    if (x < 0 || y < 0 || z < 0 || x >= g->res[0] || y >= g->res[1] || z >= g->res[2])
+        return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "grid: voxel (%d, %d, %d) is outside the extent", i, j,
+                         k);
+    for (int c = 0; c < g->channels; c++)
+        if (!isfinite(value[c]))
+            return pbdr_fail(ctx, PBDR_ERROR_NUMERIC, "grid: value for voxel (%d, %d, %d) channel %d is not finite",
+                             i, j, k, c);
+    size_t slot = (size_t)(x >> BRICK_SHIFT) +
+                  (size_t)g->bricks[0] * ((size_t)(y >> BRICK_SHIFT) + (size_t)g->bricks[1] * (size_t)(z >> BRICK_SHIFT));
+    int32_t b = g->brick_index[slot];
+    size_t bf = brick_floats(g);
+    if (b < 0) {
+        size_t n = g->brick_count;
+        if (n >= (size_t)INT32_MAX)
+            return pbdr_fail(ctx, PBDR_ERROR_LIMIT, "grid: too many bricks");
+        if (n + 1 > brick_capacity(n)) {
+            float *grown = realloc(g->brick_data, brick_capacity(n + 1) * bf * sizeof(float));
+            if (!grown)
+                return pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "grid: out of memory for %zu bricks", n + 1);
+            g->brick_data = grown;
+        }
+        float *brick = g->brick_data + n * bf;
+        for (int v = 0; v < GRID_BRICK_VOXELS; v++)
+            memcpy(brick + (size_t)v * g->channels, g->background, g->channels * sizeof(float));
+        b = (int32_t)n;
+        g->brick_index[slot] = b;
+        g->brick_count = n + 1;
+    }
+    size_t in_brick = (size_t)((x & BRICK_MASK) + ((y & BRICK_MASK) << BRICK_SHIFT) + ((z & BRICK_MASK) << (2 * BRICK_SHIFT)));
+    memcpy(g->brick_data + (size_t)b * bf + in_brick * g->channels, value, g->channels * sizeof(float));
+    widen_range(g, value);
+    g->version++;
+    return PBDR_OK;
+}
+
+/* The version also moves with the transform: a majorant grid copies
+ * world_to_index, so it is stale after either change. */
+pbdr_status grid_set_transform(pbdr_context *ctx, grid *g, const mat4 *index_to_world)
+{
+    for (int e = 0; e < 16; e++)
+        if (!isfinite(index_to_world->m[e]))
+            return pbdr_fail(ctx, PBDR_ERROR_NUMERIC, "grid: transform entry %d is not finite", e);
+    mat4 inv;
+    if (!mat4_inverse(index_to_world, &inv))
+        return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "grid: singular index-to-world transform");
+    g->index_to_world = *index_to_world;
+    g->world_to_index = inv;
+    g->version++;
+    return PBDR_OK;
+}
+
+void grid_free(grid *g)
+{
+    free(g->brick_index);
+    free(g->brick_data);
+    memset(g, 0, sizeof *g);
+}
+
+size_t grid_memory_bytes(const grid *g)
+{
+    return brick_capacity(g->brick_count) * brick_floats(g) * sizeof(float) +
+           brick_index_count(g) * sizeof(int32_t);
+}
+
+/* ------------------------------------------------------------ lookups */
+
+/* The outside rule along one axis: a local coordinate to a stored one in
+ * [0, n), or -1 for the background. Mirror reflects about the edge, so -1
+ * reads 0 and n reads n - 1 (period 2n). The in-range test comes first:
+ * the modulo only runs outside the extent. */
+static inline __attribute__((always_inline)) int outside_rule(int x, int n, grid_outside mode)
+{
+    if ((unsigned)x < (unsigned)n)
+        return x;
+    switch (mode) {
+    case GRID_OUTSIDE_CLAMP:
+        return x < 0 ? 0 : n - 1;
+    case GRID_OUTSIDE_REPEAT: {
+        int r = x % n;
+        return r < 0 ? r + n : r;
+    }
+    case GRID_OUTSIDE_MIRROR: {
+        int period = 2 * n, r = x % period;
+        if (r < 0)
+            r += period;
+        return r < n ? r : period - 1 - r;
+    }
+    default:
+        return -1;
+    }
+}
+
+/* Offset (in floats) of a stored local voxel in [0, res), or -1 if its brick is empty. */
+static inline __attribute__((always_inline)) int64_t local_offset(const grid *g, int x, int y, int z)
+{
+    int32_t b = g->brick_index[(x >> BRICK_SHIFT) +
+                               g->bricks[0] * ((y >> BRICK_SHIFT) + g->bricks[1] * (z >> BRICK_SHIFT))];
+    if (b < 0)
+        return -1;
+    int in_brick = (x & BRICK_MASK) + ((y & BRICK_MASK) << BRICK_SHIFT) + ((z & BRICK_MASK) << (2 * BRICK_SHIFT));
+    return ((int64_t)b * GRID_BRICK_VOXELS + in_brick) * g->channels;
+}
+
+/* Offset of the voxel a local coordinate reads after the outside rule, or -1 (background). */
+static inline __attribute__((always_inline)) int64_t resolve_offset(const grid *g, int x, int y, int z)
+{
+    x = outside_rule(x, g->res[0], g->outside);
+    y = outside_rule(y, g->res[1], g->outside);
+    z = outside_rule(z, g->res[2], g->outside);
+    if ((x | y | z) < 0)
+        return -1;
+    return local_offset(g, x, y, z);
+}
+
+static inline const float *resolve_voxel(const grid *g, int x, int y, int z)
+{
+    int64_t off = resolve_offset(g, x, y, z);
+    return off < 0 ? g->background : g->brick_data + off;
+}
+
+/* Unsigned subtraction: defined for any int input, exact for every
+ * coordinate the limits above allow. */
+static inline int to_local(int index, int origin) { return (int)((unsigned)index - (unsigned)origin); }
+
+void grid_voxel(const grid *g, int i, int j, int k, float *out)
+{
+    const float *v = resolve_voxel(g, to_local(i, g->origin[0]), to_local(j, g->origin[1]), to_local(k, g->origin[2]));
+    for (int c = 0; c < g->channels; c++)
+        out[c] = v[c];
+}
+
+int64_t grid_voxel_offset(const grid *g, int i, int j, int k)
+{
+    return resolve_offset(g, to_local(i, g->origin[0]), to_local(j, g->origin[1]), to_local(k, g->origin[2]));
+}
+
+/* The lookup both grid_eval and grid_eval_weights perform: index-space
+ * point x = world_to_index(p); trilinear reads local voxels base .. base+1
+ * with fractions frac; nearest reads round(x) (frac unused). */
+static inline __attribute__((always_inline)) void lookup_site(const grid *g, vec3 p_world, int base[3], float frac[3])
+{
+    vec3 x = mat4_point(&g->world_to_index, p_world);
+    float xs[3] = {x.x, x.y, x.z};
+    for (int a = 0; a < 3; a++) {
+        /* Written as compares (minss/maxss, not libm calls); a NaN fails the
+         * first compare and becomes a bound: no UB, no extra test. */
+        float v = xs[a] > -INDEX_LIMIT ? xs[a] : -INDEX_LIMIT;
+        v = v < INDEX_LIMIT ? v : INDEX_LIMIT;
+        if (g->nearest)
+            v += 0.5f;
+        /* floor without a libm call: truncate, then step down for negatives */
+        int i = (int)v;
+        i -= (float)i > v;
+        base[a] = to_local(i, g->origin[a]);
+        frac[a] = v - (float)i;
+    }
+}
+
+static inline float lerp(float a, float b, float t) { return a + t * (b - a); }
+
+void grid_eval(const grid *g, vec3 p_world, float *out)
+{
+    int base[3];
+    float f[3];
+    lookup_site(g, p_world, base, f);
+    const int ch = g->channels;
+    if (g->nearest) {
+        const float *v = resolve_voxel(g, base[0], base[1], base[2]);
+        for (int c = 0; c < ch; c++)
+            out[c] = v[c];
+        return;
+    }
+    const float *v[8];
+    int x = base[0], y = base[1], z = base[2];
+    if ((unsigned)x < (unsigned)(g->res[0] - 1) && (unsigned)y < (unsigned)(g->res[1] - 1) &&
+        (unsigned)z < (unsigned)(g->res[2] - 1) && (x & BRICK_MASK) != BRICK_MASK &&
+        (y & BRICK_MASK) != BRICK_MASK && (z & BRICK_MASK) != BRICK_MASK) {
+        /* Common case: all eight voxels inside the extent and in one brick. */
+        int64_t o = local_offset(g, x, y, z);
+        if (o < 0) {
+            for (int c = 0; c < ch; c++)
+                out[c] = g->background[c];
+            return;
+        }
+        const float *p = g->brick_data + o;
+        const int sx = ch, sy = GRID_BRICK * ch, sz = GRID_BRICK * GRID_BRICK * ch;
+        v[0] = p;
+        v[1] = p + sx;
+        v[2] = p + sy;
+        v[3] = p + sx + sy;
+        v[4] = p + sz;
+        v[5] = p + sx + sz;
+        v[6] = p + sy + sz;
+        v[7] = p + sx + sy + sz;
+    } else {
+        for (int n = 0; n < 8; n++)
+            v[n] = resolve_voxel(g, x + (n & 1), y + ((n >> 1) & 1), z + (n >> 2));
+    }
+    for (int c = 0; c < ch; c++) {
+        float c00 = lerp(v[0][c], v[1][c], f[0]), c10 = lerp(v[2][c], v[3][c], f[0]);
+        float c01 = lerp(v[4][c], v[5][c], f[0]), c11 = lerp(v[6][c], v[7][c], f[0]);
+        out[c] = lerp(lerp(c00, c10, f[1]), lerp(c01, c11, f[1]), f[2]);
+    }
+}
+
+int grid_eval_weights(const grid *g, vec3 p_world, int64_t offset[8], float weight[8])
+{
+    int base[3];
+    float f[3];
+    lookup_site(g, p_world, base, f);
+    if (g->nearest) {
+        offset[0] = resolve_offset(g, base[0], base[1], base[2]);
+        weight[0] = 1.f;
+        return 1;
+    }
+    for (int n = 0; n < 8; n++) {
+        int dx = n & 1, dy = (n >> 1) & 1, dz = n >> 2;
+        offset[n] = resolve_offset(g, base[0] + dx, base[1] + dy, base[2] + dz);
+        weight[n] = (dx ? f[0] : 1.f - f[0]) * (dy ? f[1] : 1.f - f[1]) * (dz ? f[2] : 1.f - f[2]);
+    }
+    return 8;
+}
+
+/* ------------------------------------------------------ majorant grid */
+
+/* Along one axis, for each stored local voxel v: the majorant cells whose
+ * read range holds an index that the outside rule maps to v (CSR lists,
+ * ascending). Also per brick column (the union over its voxels, for empty
+ * bricks) and per cell whether its range reads the background. */
+typedef struct axis_cells {
+    int *voxel_start, *voxel_cell;   /* res + 1 starts */
+    int *brick_start, *brick_cell;   /* bricks + 1 starts */
+    unsigned char *reads_background; /* per cell */
+} axis_cells;
+
+static void axis_cells_free(axis_cells *ac)
+{
+    free(ac->voxel_start);
+    free(ac->voxel_cell);
+    free(ac->brick_start);
+    free(ac->brick_cell);
+    free(ac->reads_background);
+    memset(ac, 0, sizeof *ac);
+}
+
+/* First and last local voxel index that cell a reads: see majorant_grid_build. */
+static void cell_read_range(int a, int cell_size, int *first, int *last)
+{
+    int lo = a * cell_size - MAJORANT_PAD, hi = lo + cell_size - 1;
+    *first = lo - 1;
+    *last = hi + 2;
+}
+
+static int axis_cells_build(axis_cells *ac, int n, int nbricks, int ncells, int cell_size, grid_outside mode)
+{
+    memset(ac, 0, sizeof *ac);
+    int span = cell_size + 4;
+    size_t pairs = (size_t)ncells * (size_t)span;
+    int *last = malloc((size_t)n * sizeof *last);
+    ac->voxel_start = calloc((size_t)n + 1, sizeof *ac->voxel_start);
+    ac->voxel_cell = malloc(pairs * sizeof *ac->voxel_cell);
+    ac->brick_start = calloc((size_t)nbricks + 1, sizeof *ac->brick_start);
+    ac->reads_background = calloc((size_t)ncells, 1);
+    if (!last || !ac->voxel_start || !ac->voxel_cell || !ac->brick_start || !ac->reads_background) {
+        free(last);
+        axis_cells_free(ac);
+        return 0;
+    }
+    /* Two passes over (cell, read index): count per voxel, then fill. A
+     * voxel reached twice from one cell (repeat/mirror on small grids) is
+     * listed once: cells come in ascending order, so last[v] == a spots it. */
+    for (int pass = 0; pass < 2; pass++) {
+        for (int v = 0; v < n; v++)
+            last[v] = -1;
+        for (int a = 0; a < ncells; a++) {
+            int first, final;
+            cell_read_range(a, cell_size, &first, &final);
+            for (int u = first; u <= final; u++) {
+                int v = outside_rule(u, n, mode);
+                if (v < 0) {
+                    ac->reads_background[a] = 1;
+                    continue;
+                }
+                if (last[v] == a)
+                    continue;
+                last[v] = a;
+                if (pass == 0)
+                    ac->voxel_start[v + 1]++;
+                else
+                    ac->voxel_cell[ac->voxel_start[v]++] = a;
+            }
+        }
+        if (pass == 0)
+            for (int v = 0; v < n; v++)
+                ac->voxel_start[v + 1] += ac->voxel_start[v];
+        else /* the fill advanced each start to the next one's: shift back */
+            for (int v = n; v > 0; v--)
+                ac->voxel_start[v] = ac->voxel_start[v - 1];
+    }
+    ac->voxel_start[0] = 0;
+
+    /* Per brick column: the union of its voxels' lists. */
+    size_t total = (size_t)ac->voxel_start[n];
+    ac->brick_cell = malloc((total ? total : 1) * sizeof *ac->brick_cell);
+    int *seen = malloc((size_t)ncells * sizeof *seen);
+    if (!ac->brick_cell || !seen) {
+        free(last);
+        free(seen);
+        axis_cells_free(ac);
+        return 0;
+    }
+    for (int a = 0; a < ncells; a++)
+        seen[a] = -1;
+    int filled = 0;
+    for (int b = 0; b < nbricks; b++) {
+        ac->brick_start[b] = filled;
+        int v_end = (b + 1) * GRID_BRICK < n ? (b + 1) * GRID_BRICK : n;
+        for (int v = b * GRID_BRICK; v < v_end; v++)
+            for (int e = ac->voxel_start[v]; e < ac->voxel_start[v + 1]; e++) {
+                int a = ac->voxel_cell[e];
+                if (seen[a] != b) {
+                    seen[a] = b;
+                    ac->brick_cell[filled++] = a;
+                }
+            }
+    }
+    ac->brick_start[nbricks] = filled;
+    free(seen);
+    free(last);
+    return 1;
+}
+
+/* The read range of a cell. Cell a of an axis covers index-space points
+ * [lo, hi + 1) with lo = origin + a * cell_size, hi = lo + cell_size - 1. A
+ * trilinear lookup at x reads floor(x) and floor(x) + 1, so points of the
+ * cell read exactly voxels lo .. hi + 1. The iterator finds a point's cell
+ * from t, and the caller recomputes the point as o + t d and maps it again,
+ * so the point can land a hair outside its cell in index space. We take one
+ * whole voxel of slack on each side: the bound holds for every point in
+ * [lo - 1, hi + 2), which reads lo - 1 .. hi + 2 -- that is the range
+ * cell_read_range returns (cell_size + 4 voxels per axis).
+ *
+ * The cells start MAJORANT_PAD = 2 voxels before the extent and end at least
+ * one voxel past index res (R = ceil((res + 3) / cell_size) cells), so a point
+ * outside the cells, even a voxel off, reads only voxels below -1 or above
+ * res: pure outside-rule territory. Its bound `outside` is then the
+ * background for GRID_OUTSIDE_BACKGROUND and the grid maximum otherwise
+ * (clamp/repeat/mirror only ever read stored voxels or empty bricks).
+ *
+ * Cost: every stored voxel scatters its value to the cells whose range
+ * holds it (about (1 + 3 / cell_size)^3 cells on average), every empty
+ * brick its background to the union of its voxels' cells: O(voxels stored +
+ * bricks + cells). Each stored value is finally multiplied by the scale and
+ * given a few ulps of headroom, so float rounding in the trilinear lerp can
+ * never poke above it. */
+static float with_headroom(float v) { return v + fabsf(v) * (4.f * FLT_EPSILON); }
+
+pbdr_status majorant_grid_build(pbdr_context *ctx, majorant_grid *m, const grid *g, int cell_size, float scale)
+{
+    memset(m, 0, sizeof *m);
+    if (cell_size < 1 || cell_size > GRID_MAX_SIDE)
+        return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "majorant grid: cell size %d outside [1, %d]", cell_size,
+                         GRID_MAX_SIDE);
+    if (!isfinite(scale) || scale < 0.f)
+        return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "majorant grid: scale %g must be finite and >= 0",
+                         (double)scale);
+    m->cell_size = cell_size;
+    for (int a = 0; a < 3; a++) {
+        m->res[a] = (g->res[a] + 3 + cell_size - 1) / cell_size;
+        m->origin[a] = g->origin[a] - MAJORANT_PAD;
+    }
+    m->world_to_index = g->world_to_index;
+    m->version = g->version;
+    const int rx = m->res[0], ry = m->res[1], rz = m->res[2];
+    size_t ncells = (size_t)rx * (size_t)ry * (size_t)rz;
+
+    axis_cells ax[3];
+    memset(ax, 0, sizeof ax);
+    int ok = 1;
+    for (int a = 0; a < 3 && ok; a++)
+        ok = axis_cells_build(&ax[a], g->res[a], g->bricks[a], m->res[a], cell_size, g->outside);
+    float *mx = ok ? malloc(ncells * sizeof *mx) : NULL;
+    if (!mx) {
+        for (int a = 0; a < 3; a++)
+            axis_cells_free(&ax[a]);
+        return pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "majorant grid: out of memory for %zu cells", ncells);
+    }
+    for (size_t c = 0; c < ncells; c++)
+        mx[c] = -INFINITY;
+
+    const float background = max_channel(g->background, g->channels);
+    for (int bz = 0; bz < g->bricks[2]; bz++)
+        for (int by = 0; by < g->bricks[1]; by++)
+            for (int bx = 0; bx < g->bricks[0]; bx++) {
+                int32_t b = g->brick_index[bx + g->bricks[0] * (by + g->bricks[1] * bz)];
+                if (b < 0) {
+                    for (int ez = ax[2].brick_start[bz]; ez < ax[2].brick_start[bz + 1]; ez++)
+                        for (int ey = ax[1].brick_start[by]; ey < ax[1].brick_start[by + 1]; ey++) {
+                            float *cells = mx + (size_t)rx * (ax[1].brick_cell[ey] + (size_t)ry * ax[2].brick_cell[ez]);
+                            for (int ex = ax[0].brick_start[bx]; ex < ax[0].brick_start[bx + 1]; ex++)
+                                cells[ax[0].brick_cell[ex]] = maxf(cells[ax[0].brick_cell[ex]], background);
+                        }
+                    continue;
+                }
+                const float *brick = g->brick_data + (size_t)b * brick_floats(g);
+                int x0 = bx * GRID_BRICK, y0 = by * GRID_BRICK, z0 = bz * GRID_BRICK;
+                int x1 = x0 + GRID_BRICK < g->res[0] ? x0 + GRID_BRICK : g->res[0];
+                int y1 = y0 + GRID_BRICK < g->res[1] ? y0 + GRID_BRICK : g->res[1];
+                int z1 = z0 + GRID_BRICK < g->res[2] ? z0 + GRID_BRICK : g->res[2];
+                for (int z = z0; z < z1; z++)
+                    for (int y = y0; y < y1; y++) {
+                        const float *vrow = brick + (size_t)(((z - z0) * GRID_BRICK + (y - y0)) * GRID_BRICK) * g->channels;
+                        for (int x = x0; x < x1; x++) {
+                            float v = max_channel(vrow + (size_t)(x - x0) * g->channels, g->channels);
+                            for (int ez = ax[2].voxel_start[z]; ez < ax[2].voxel_start[z + 1]; ez++)
+                                for (int ey = ax[1].voxel_start[y]; ey < ax[1].voxel_start[y + 1]; ey++) {
+                                    float *cells =
+                                        mx + (size_t)rx * (ax[1].voxel_cell[ey] + (size_t)ry * ax[2].voxel_cell[ez]);
+                                    for (int ex = ax[0].voxel_start[x]; ex < ax[0].voxel_start[x + 1]; ex++)
+                                        cells[ax[0].voxel_cell[ex]] = maxf(cells[ax[0].voxel_cell[ex]], v);
+                                }
+                        }
+                    }
+            }
+
+    float all = -INFINITY;
+    for (int cz = 0; cz < rz; cz++)
+        for (int cy = 0; cy < ry; cy++)
+            for (int cx = 0; cx < rx; cx++) {
+                float *cell = mx + cx + (size_t)rx * (cy + (size_t)ry * cz);
+                if (ax[0].reads_background[cx] || ax[1].reads_background[cy] || ax[2].reads_background[cz])
+                    *cell = maxf(*cell, background);
+                all = maxf(all, *cell);
+            }
+    for (int a = 0; a < 3; a++)
+        axis_cells_free(&ax[a]);
+    /* Every cell reads at least one stored index (its range overlaps the
+     * extent), so none is left at -inf; `all` is the grid's maximum. */
+    for (size_t c = 0; c < ncells; c++)
+        mx[c] = with_headroom(scale * (isfinite(mx[c]) ? mx[c] : all));
+    m->max = mx;
+    m->outside = with_headroom(scale * (g->outside == GRID_OUTSIDE_BACKGROUND ? background : all));
+    return PBDR_OK;
+}
+
+void majorant_grid_free(majorant_grid *m)
+{
+    free(m->max);
+    memset(m, 0, sizeof *m);
+}
+
+/* ---------------------------------------------------------------- DDA */
+
+/* Iterator states, kept in it->inside. Before the first call the ray is
+ * clipped lazily: t_next and t_delta then hold the ray's origin and
+ * direction in cell coordinates (index space, divided by the cell size). */
+enum { ITER_START = 2, ITER_INSIDE = 1, ITER_AFTER = 3, ITER_DONE = 0 };
+
+void majorant_iter_begin(majorant_iter *it, const majorant_grid *m, vec3 o, vec3 d, float tmin, float tmax)
+{
+    memset(it, 0, sizeof *it);
+    it->m = m;
+    it->t = tmin;
+    it->tmax = tmax;
+    it->inside = tmin < tmax ? ITER_START : ITER_DONE; /* also false for NaN */
+    const double *w = m->world_to_index.m;
+    const double o3[3] = {o.x, o.y, o.z}, d3[3] = {d.x, d.y, d.z};
+    for (int a = 0; a < 3; a++) {
+        double oi = w[4 * a] * o3[0] + w[4 * a + 1] * o3[1] + w[4 * a + 2] * o3[2] + w[4 * a + 3];
+        double di = w[4 * a] * d3[0] + w[4 * a + 1] * d3[1] + w[4 * a + 2] * d3[2];
+        it->t_next[a] = (float)((oi - m->origin[a]) / m->cell_size);
+        it->t_delta[a] = (float)(di / m->cell_size);
+        if (!isfinite(it->t_next[a]) || !isfinite(it->t_delta[a]))
+            it->inside = it->inside == ITER_DONE ? ITER_DONE : ITER_AFTER; /* no sane cell: all outside */
+    }
+}
+
+/* Slab test against the cell box [0, res) in cell coordinates. Returns 0 on a miss. */
+static int clip_to_cells(const majorant_grid *m, const double p[3], const double dp[3], double *t_enter,
+                         double *t_exit)
+{
+    double t0 = -INFINITY, t1 = INFINITY;
+    for (int a = 0; a < 3; a++) {
+        if (dp[a] == 0.0) {
+            if (p[a] < 0.0 || p[a] > m->res[a])
+                return 0;
+            continue;
+        }
+        double ta = (0.0 - p[a]) / dp[a], tb = (m->res[a] - p[a]) / dp[a];
+        if (ta > tb) {
+            double s = ta;
+            ta = tb;
+            tb = s;
+        }
+        t0 = ta > t0 ? ta : t0;
+        t1 = tb < t1 ? tb : t1;
+    }
+    *t_enter = t0;
+    *t_exit = t1;
+    return t0 < t1;
+}
+
+/* Sets up the walk from the point at t (inside the box up to rounding). */
+static void dda_setup(majorant_iter *it, const double p[3], const double dp[3], double t)
+{
+    for (int a = 0; a < 3; a++) {
+        double q = floor(p[a] + t * dp[a]);
+        int c = q < 0.0 ? 0 : (q > it->m->res[a] - 1 ? it->m->res[a] - 1 : (int)q);
+        it->cell[a] = c;
+        if (dp[a] > 0.0) {
+            it->step[a] = 1;
+            it->t_next[a] = (float)((c + 1 - p[a]) / dp[a]);
+            it->t_delta[a] = (float)(1.0 / dp[a]);
+        } else if (dp[a] < 0.0) {
+            it->step[a] = -1;
+            it->t_next[a] = (float)((c - p[a]) / dp[a]);
+            it->t_delta[a] = (float)(-1.0 / dp[a]);
+        } else {
+            it->step[a] = 0;
+            it->t_next[a] = INFINITY;
+            it->t_delta[a] = INFINITY;
+        }
+    }
+}
+
+static float cell_majorant(const majorant_iter *it)
+{
+    const majorant_grid *m = it->m;
+    return m->max[it->cell[0] + (size_t)m->res[0] * (it->cell[1] + (size_t)m->res[1] * it->cell[2])];
+}
+
+int majorant_iter_next(majorant_iter *it, float *t0, float *t1, float *majorant)
+{
+    if (it->inside == ITER_START) {
+        double p[3], dp[3], te, tx;
+        for (int a = 0; a < 3; a++) {
+            p[a] = it->t_next[a];
+            dp[a] = it->t_delta[a];
+        }
+        if (!clip_to_cells(it->m, p, dp, &te, &tx) || !(tx > it->t) || !((float)te < it->tmax)) {
+            it->inside = ITER_AFTER; /* misses the cells within [t, tmax) */
+        } else if ((float)te > it->t) {
+            dda_setup(it, p, dp, te);
+            it->inside = ITER_INSIDE;
+            *t0 = it->t;
+            *t1 = it->t = (float)te;
+            *majorant = it->m->outside;
+            return 1;
+        } else {
+            dda_setup(it, p, dp, it->t);
+            it->inside = ITER_INSIDE;
+        }
+    }
+    if (it->inside == ITER_INSIDE) {
+        /* Each pass steps one cell along one axis, monotonically per axis,
+         * so the loop ends within res[0] + res[1] + res[2] passes. Crossings
+         * at or before t (a start on a face or corner, rounding) are stepped
+         * over without yielding an empty segment. */
+        for (;;) {
+            int a = it->t_next[0] <= it->t_next[1] ? 0 : 1;
+            a = it->t_next[2] < it->t_next[a] ? 2 : a;
+            float t_cross = it->t_next[a];
+            float value = cell_majorant(it);
+            if (t_cross >= it->tmax) {
+                *t0 = it->t;
+                *t1 = it->tmax;
+                *majorant = value;
+                it->inside = ITER_DONE;
+                return 1;
+            }
+            it->cell[a] += it->step[a];
+            it->t_next[a] += it->t_delta[a];
+            int left = it->cell[a] < 0 || it->cell[a] >= it->m->res[a];
+            if (t_cross > it->t) {
+                *t0 = it->t;
+                *t1 = it->t = t_cross;
+                *majorant = value;
+                if (left)
+                    it->inside = ITER_AFTER;
+                return 1;
+            }
+            if (left) {
+                it->inside = ITER_AFTER;
+                break;
+            }
+        }
+    }
+    if (it->inside == ITER_AFTER) {
+        it->inside = ITER_DONE;
+        if (it->t < it->tmax) {
+            *t0 = it->t;
+            *t1 = it->tmax;
+            *majorant = it->m->outside;
+            return 1;
+        }
+    }
+    return 0;
+}
