@@ -1,5 +1,7 @@
 /* Generates the scene assets that are made from code instead of committed:
- *   OUTDIR/blob.ply  a 200k-triangle sphere with a smooth radial displacement.
+ *   OUTDIR/blob.ply        a 200k-triangle sphere with a smooth radial displacement
+ *   OUTDIR/cloud64.vol     a 64^3 fBm-modulated cloud, densities up to 23
+ *   OUTDIR/cloud128.vol    the same cloud at 128^3
  * Usage: gen-scenes OUTDIR */
 #include <errno.h>
 #include <math.h>
@@ -9,6 +11,7 @@
 #include <sys/stat.h>
 
 #include "core/mesh_io.h"
+#include "media/grid_io.h"
 
 /* A UV sphere of rings x segments quads, displaced along the normal by a sum
  * of a few spherical waves; vertex normals from the analytic gradient are not
@@ -60,6 +63,65 @@ static int write_blob(pbdr_context *ctx, const char *path)
     return 0;
 }
 
+/* Value noise on an integer lattice with smooth interpolation. */
+static double lattice(int x, int y, int z)
+{
+    uint32_t h = (uint32_t)x * 374761393u + (uint32_t)y * 668265263u + (uint32_t)z * 2147483647u;
+    h = (h ^ (h >> 13)) * 1274126177u;
+    return (double)((h ^ (h >> 16)) & 0xffffff) / (double)0xffffff;
+}
+
+static double value_noise(double x, double y, double z)
+{
+    int ix = (int)floor(x), iy = (int)floor(y), iz = (int)floor(z);
+    double fx = x - ix, fy = y - iy, fz = z - iz;
+    fx = fx * fx * (3 - 2 * fx), fy = fy * fy * (3 - 2 * fy), fz = fz * fz * (3 - 2 * fz);
+    double v = 0;
+    for (int c = 0; c < 8; c++) {
+        double w = (c & 1 ? fx : 1 - fx) * (c & 2 ? fy : 1 - fy) * (c & 4 ? fz : 1 - fz);
+        v += w * lattice(ix + (c & 1), iy + ((c >> 1) & 1), iz + ((c >> 2) & 1));
+    }
+    return v;
+}
+
+/* A cloud: a sphere of radius 0.4 in the unit cube whose edge is eroded by
+ * five octaves of fBm, scaled so the densest voxel is 23. */
+double cloud_density(double x, double y, double z)
+{
+    double fbm = 0, amp = 0.5, freq = 4;
+    for (int o = 0; o < 5; o++, amp *= 0.5, freq *= 2)
+        fbm += amp * value_noise(x * freq, y * freq, z * freq);
+    double r = sqrt((x - 0.5) * (x - 0.5) + (y - 0.5) * (y - 0.5) * 1.6 + (z - 0.5) * (z - 0.5));
+    double d = (0.4 - r) * 6 + (fbm - 0.5) * 2.2;
+    return d > 0 ? (d < 1 ? d : 1) : 0;
+}
+
+static int write_cloud(pbdr_context *ctx, const char *path, int res)
+{
+    float *data = malloc(sizeof(float) * (size_t)res * res * res);
+    if (!data)
+        return 1;
+    for (int z = 0; z < res; z++)
+        for (int y = 0; y < res; y++)
+            for (int x = 0; x < res; x++)
+                data[((size_t)z * res + y) * res + x] =
+                    (float)(23.0 * cloud_density((x + 0.5) / res, (y + 0.5) / res, (z + 0.5) / res));
+    grid g;
+    int r3[3] = {res, res, res};
+    float bg[3] = {0, 0, 0};
+    pbdr_status st = grid_create_dense(ctx, &g, r3, 1, data, bg, GRID_OUTSIDE_CLAMP);
+    free(data);
+    if (st == PBDR_OK) {
+        st = grid_save_vol(ctx, path, &g, v3(0, 0, 0), v3(1, 1, 1));
+        grid_free(&g);
+    }
+    if (st != PBDR_OK) {
+        fprintf(stderr, "gen-scenes: %s\n", pbdr_last_error(ctx));
+        return 1;
+    }
+    return 0;
+}
+
 int main(int argc, char **argv)
 {
     if (argc != 2) {
@@ -79,6 +141,11 @@ int main(int argc, char **argv)
     struct stat st;
     if (stat(path, &st) != 0)
         rc = write_blob(ctx, path);
+    for (int res = 64; res <= 128 && rc == 0; res *= 2) {
+        snprintf(path, sizeof path, "%s/cloud%d.vol", argv[1], res);
+        if (stat(path, &st) != 0)
+            rc = write_cloud(ctx, path, res);
+    }
     pbdr_context_release(ctx);
     return rc;
 }

@@ -5,6 +5,7 @@ test_sources = files(
   'test_xml.c',
   'test_render.c',
   'test_bsdf.c',
+  'test_volume.c',
   'test_scene.c',
   'test_grid.c',
 )
