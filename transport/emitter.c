@@ -143,6 +143,7 @@ int emitter_sample_direction(const pbdr_scene *sc, const surface_hit *ref, vec3 
         idx = n - 1;
     u_reuse = u.x * (float)n - (float)idx;
     const emitter *e = sc->emitters[idx];
+    out->emitter = e;
     float select = 1.f / (float)n;
     switch (e->type) {
     case EMITTER_AREA: {
@@ -168,7 +169,10 @@ int emitter_sample_direction(const pbdr_scene *sc, const surface_hit *ref, vec3 
         out->wo = d;
         out->dist = dist;
         out->pdf = select * pdf_area * dist2 / cos_l;
-        out->weight = vscale(le, 1.f / out->pdf);
+        out->le = le;
+        out->factor = 1.f / out->pdf;
+        out->uv = uv;
+        out->weight = vscale(le, out->factor);
         return !visblack(le);
     }
     case EMITTER_POINT: {
@@ -180,7 +184,9 @@ int emitter_sample_direction(const pbdr_scene *sc, const surface_hit *ref, vec3 
         out->dist = dist;
         out->pdf = select;
         out->delta = 1;
-        out->weight = vscale(e->intensity, 1.f / (dist2 * select));
+        out->le = e->intensity;
+        out->factor = 1.f / (dist2 * select);
+        out->weight = vscale(e->intensity, out->factor);
         return 1;
     }
     case EMITTER_DIRECTIONAL:
@@ -188,14 +194,18 @@ int emitter_sample_direction(const pbdr_scene *sc, const surface_hit *ref, vec3 
         out->dist = INFINITY;
         out->pdf = select;
         out->delta = 1;
-        out->weight = vscale(e->irradiance, 1.f / select);
+        out->le = e->irradiance;
+        out->factor = 1.f / select;
+        out->weight = vscale(e->irradiance, out->factor);
         return 1;
     case EMITTER_CONSTANT: {
         vec3 d = warp_uniform_sphere((vec2){u.y, u.z});
         out->wo = d;
         out->dist = INFINITY;
         out->pdf = select * INV_FOUR_PI_F;
-        out->weight = vscale(e->constant_radiance, 1.f / out->pdf);
+        out->le = e->constant_radiance;
+        out->factor = 1.f / out->pdf;
+        out->weight = vscale(e->constant_radiance, out->factor);
         return 1;
     }
     case EMITTER_ENVMAP: {
@@ -208,7 +218,10 @@ int emitter_sample_direction(const pbdr_scene *sc, const surface_hit *ref, vec3 
         out->dist = INFINITY;
         out->pdf = select * envmap_pdf_local(e, local);
         vec3 le = envmap_lookup(e, uv);
-        out->weight = vscale(le, 1.f / out->pdf);
+        out->le = le;
+        out->factor = 1.f / out->pdf;
+        out->uv = uv;
+        out->weight = vscale(le, out->factor);
         return out->pdf > 0.f && !visblack(le);
     }
     }

@@ -61,12 +61,13 @@ static vec3 vexp_neg(vec3 v) { return v3(expf(-v.x), expf(-v.y), expf(-v.z)); }
  * channels' exponentials (pick a channel uniformly, then sample it); the
  * weight divides by the mixture density (the balance heuristic). For gray
  * media this is plain exponential sampling with weight albedo / 1. */
-static int homogeneous_sample_flight(const medium *m, float tmax, rng *r, vec3 *beta, float *t_out)
+static int homogeneous_sample_flight(const medium *m, vec3 o, vec3 d, float tmax, rng *r, vec3 *beta, float *t_out,
+                                     const medium_events *ev)
 {
     vec3 st = vscale(m->sigma_t, m->scale);
     float u_channel = rng_next(r), u_dist = rng_next(r);
     float s = vcomp(st, u_channel < 1.f / 3.f ? 0 : (u_channel < 2.f / 3.f ? 1 : 2));
-    float t = s > 0.f ? -log1pf(-u_dist) / s : INFINITY;
+    float t = s > 0.f ? -logf(1.f - u_dist) / s : INFINITY;
     if (t < tmax) {
         vec3 tr = vexp_neg(vscale(st, t));
         float pdf = mean3(vmul(st, tr));
@@ -76,8 +77,14 @@ static int homogeneous_sample_flight(const medium *m, float tmax, rng *r, vec3 *
         }
         *beta = vmul(*beta, vscale(vmul(vmul(st, m->albedo), tr), 1.f / pdf));
         *t_out = t;
+        if (ev && ev->real_collision)
+            ev->real_collision(ev->user, m, vmadd(o, d, t), st, m->albedo, t);
+        if (ev && ev->flight)
+            ev->flight(ev->user, m, o, d, t, 1);
         return 1;
     }
+    if (ev && ev->flight)
+        ev->flight(ev->user, m, o, d, tmax, 0);
     if (isinf(tmax))
         return 0; /* escaped to infinity: only possible where sigma_t is 0 */
     vec3 tr = vexp_neg(vscale(st, tmax));
@@ -92,7 +99,7 @@ static int homogeneous_sample_flight(const medium *m, float tmax, rng *r, vec3 *
  * estimator unbiased per channel (spectral tracking; for gray media they are
  * the albedo and 1). */
 static int heterogeneous_sample_flight(const medium *m, vec3 o, vec3 d, float tmax, rng *r, vec3 *beta,
-                                       float *t_out, uint64_t *null_collisions)
+                                       float *t_out, uint64_t *null_collisions, const medium_events *ev)
 {
     majorant_iter it;
     majorant_iter_begin(&it, &m->majorants, o, d, 0.f, tmax);
@@ -103,7 +110,7 @@ static int heterogeneous_sample_flight(const medium *m, vec3 o, vec3 d, float tm
             continue;
         float t = t0;
         for (;;) {
-            t -= log1pf(-rng_next(r)) / mu;
+            t -= logf(1.f - rng_next(r)) / mu;
             if (t >= t1)
                 break;
             if (++collisions > TRACKING_MAX_COLLISIONS) {
@@ -114,29 +121,39 @@ static int heterogeneous_sample_flight(const medium *m, vec3 o, vec3 d, float tm
             vec3 st = medium_sigma_t(m, p);
             float p_real = fminf(mean3(st) / mu, 1.f);
             if (rng_next(r) < p_real) {
-                vec3 ss = vmul(st, medium_albedo(m, p));
-                *beta = vmul(*beta, vscale(ss, 1.f / (mu * p_real)));
+                vec3 albedo = medium_albedo(m, p);
+                *beta = vmul(*beta, vscale(vmul(st, albedo), 1.f / (mu * p_real)));
                 *t_out = t;
+                if (ev && ev->real_collision)
+                    ev->real_collision(ev->user, m, p, st, albedo, t);
+                if (ev && ev->flight)
+                    ev->flight(ev->user, m, o, d, t, 1);
                 return 1;
             }
             (*null_collisions)++;
             vec3 sn = vsub(v3s(mu), st);
             *beta = vmul(*beta, vscale(sn, 1.f / (mu * (1.f - p_real))));
+            if (ev && ev->null_collision)
+                ev->null_collision(ev->user, m, p, st, mu, o, d, t);
         }
     }
+    if (ev && ev->flight)
+        ev->flight(ev->user, m, o, d, tmax, 0);
     return 0;
 }
 
 int medium_sample_flight(const medium *m, vec3 o, vec3 d, float tmax, rng *r, vec3 *beta, float *t_out,
-                         uint64_t *null_collisions)
+                         uint64_t *null_collisions, const medium_events *ev)
 {
     if (m->type == MEDIUM_HOMOGENEOUS)
-        return homogeneous_sample_flight(m, tmax, r, beta, t_out);
-    return heterogeneous_sample_flight(m, o, d, tmax, r, beta, t_out, null_collisions);
+        return homogeneous_sample_flight(m, o, d, tmax, r, beta, t_out, ev);
+    return heterogeneous_sample_flight(m, o, d, tmax, r, beta, t_out, null_collisions, ev);
 }
 
-vec3 medium_transmittance(const medium *m, vec3 o, vec3 d, float tmax, rng *r)
+vec3 medium_transmittance(const medium *m, vec3 o, vec3 d, float tmax, rng *r, const medium_events *ev)
 {
+    if (ev && ev->transmittance_segment)
+        ev->transmittance_segment(ev->user, m, o, d, tmax);
     if (m->type == MEDIUM_HOMOGENEOUS)
         return isinf(tmax) ? (vmax3(m->sigma_t) * m->scale > 0.f ? v3s(0.f) : v3s(1.f))
                            : vexp_neg(vscale(m->sigma_t, m->scale * tmax));
@@ -153,13 +170,16 @@ vec3 medium_transmittance(const medium *m, vec3 o, vec3 d, float tmax, rng *r)
             continue;
         float t = t0;
         for (;;) {
-            t -= log1pf(-rng_next(r)) / mu;
+            t -= logf(1.f - rng_next(r)) / mu;
             if (t >= t1)
                 break;
             if (++collisions > TRACKING_MAX_COLLISIONS)
                 return v3s(0.f);
-            vec3 st = medium_sigma_t(m, vmadd(o, d, t));
+            vec3 p = vmadd(o, d, t);
+            vec3 st = medium_sigma_t(m, p);
             T = vmul(T, vsub(v3s(1.f), vscale(st, 1.f / mu)));
+            if (ev && ev->ratio_collision)
+                ev->ratio_collision(ev->user, m, p, st, mu);
             float tmax_c = vmax3(T);
             if (tmax_c <= 0.f)
                 return v3s(0.f);

@@ -40,6 +40,29 @@ typedef struct medium {
     uint64_t majorant_version; /* sigma_t_grid->version + version when majorants were built */
 } medium;
 
+struct path_state;
+
+/* Listeners for the factors free-flight sampling and transmittance
+ * estimation multiply a path's estimate by (the adjoint integrators). All
+ * callbacks may be NULL. */
+typedef struct medium_events {
+    void *user;
+    const struct path_state *state; /* the walk's state where the flight started (set by the walker) */
+    /* Delta tracking met a null collision at p: what follows carries
+     * (mu - sigma_t) / (mu (1 - P)). */
+    void (*null_collision)(void *user, const medium *m, vec3 p, vec3 sigma_t, float mu, vec3 o, vec3 d, float t);
+    /* A real collision at p = o + t d: what follows carries sigma_s / (mu P)
+     * (grids) or sigma_s T(t) / pdf(t) (homogeneous). */
+    void (*real_collision)(void *user, const medium *m, vec3 p, vec3 sigma_t, vec3 albedo, float t);
+    /* A free flight along o + s d ended at s = t, by a real collision
+     * (scattered) or by reaching the segment's end. */
+    void (*flight)(void *user, const medium *m, vec3 o, vec3 d, float t, int scattered);
+    /* Ratio tracking (transmittance) met a tentative collision at p. */
+    void (*ratio_collision)(void *user, const medium *m, vec3 p, vec3 sigma_t, float mu);
+    /* Transmittance was estimated over o + s d, s in [0, t]. */
+    void (*transmittance_segment)(void *user, const medium *m, vec3 o, vec3 d, float t);
+} medium_events;
+
 /* Extinction and albedo at a point. */
 vec3 medium_sigma_t(const medium *m, vec3 p);
 vec3 medium_albedo(const medium *m, vec3 p);
@@ -52,11 +75,11 @@ pbdr_status medium_prepare(pbdr_context *ctx, medium *m);
  * (albedo for gray media); otherwise returns 0 with *beta multiplied by the
  * weight of passing the whole segment (1 for gray media). */
 int medium_sample_flight(const medium *m, vec3 o, vec3 d, float tmax, rng *r, vec3 *beta, float *t_out,
-                         uint64_t *null_collisions);
+                         uint64_t *null_collisions, const medium_events *ev);
 
 /* An unbiased estimate of the transmittance along o + t d, t in [0, tmax]:
  * exact for homogeneous media, ratio tracking for grids. */
-vec3 medium_transmittance(const medium *m, vec3 o, vec3 d, float tmax, rng *r);
+vec3 medium_transmittance(const medium *m, vec3 o, vec3 d, float tmax, rng *r, const medium_events *ev);
 
 /* Phase function value (= its sampling density) for the incoming ray
  * direction d_in (travel direction) and outgoing direction wo. */

@@ -29,14 +29,19 @@ static const medium *medium_after(const surface_hit *hit, vec3 dir, const medium
     return vdot(dir, hit->ng) > 0.f ? hit->shape->exterior : hit->shape->interior;
 }
 
+static int shadow_needs_tracking(const pbdr_scene *sc)
+{
+    return sc->integrator.type == INTEGRATOR_VOLPATH && (sc->medium_count > 0 || sc->has_null_surfaces);
+}
+
 /* Visibility of an emitter sample from o (in medium m): 0/1 for `path`; for
  * `volpath` the transmittance through media and null (index-matched)
  * surfaces, estimated by ratio tracking. */
 static vec3 shadow_transmittance(const pbdr_scene *sc, const medium *m, vec3 o, vec3 d, float dist, rng *r,
-                                 path_counters *count)
+                                 path_counters *count, const medium_events *ev)
 {
     float remaining = isinf(dist) ? INFINITY : dist * (1.f - 1e-4f);
-    if (sc->integrator.type != INTEGRATOR_VOLPATH || (sc->medium_count == 0 && !sc->has_null_surfaces)) {
+    if (!shadow_needs_tracking(sc)) {
         count->shadow_rays++;
         if (count->log)
             ray_log_add(count->log, o, d, 0.f, remaining, 1);
@@ -50,7 +55,7 @@ static vec3 shadow_transmittance(const pbdr_scene *sc, const medium *m, vec3 o, 
             ray_log_add(count->log, o, d, 0.f, remaining, 0);
         int found = scene_intersect(sc, o, d, 0.f, remaining, &h);
         if (m)
-            T = vmul(T, medium_transmittance(m, o, d, found ? h.t : remaining, r));
+            T = vmul(T, medium_transmittance(m, o, d, found ? h.t : remaining, r, ev));
         if (!found || visblack(T))
             return T;
         if (h.shape->bsdf->type != BSDF_NULL)
@@ -61,21 +66,41 @@ static vec3 shadow_transmittance(const pbdr_scene *sc, const medium *m, vec3 o, 
     }
 }
 
-vec3 path_trace_in(const pbdr_scene *sc, const medium *m, vec3 o, vec3 d, float tmin, float tmax, rng *r,
-                   path_counters *count, int *valid)
+void path_shadow_replay(const pbdr_scene *sc, const nee_record *rec, const medium_events *ev)
+{
+    rng r = rec->shadow_rng;
+    path_counters unused = {0};
+    shadow_transmittance(sc, rec->shadow_m, rec->shadow_o, rec->es.wo, rec->es.dist, &r, &unused, ev);
+}
+
+path_state path_state_camera(const medium *m, vec3 o, vec3 d, float tmin, float tmax)
+{
+    path_state s;
+    s.o = o, s.d = d, s.tmin = tmin, s.tmax = tmax;
+    s.m = m;
+    s.beta = v3s(1.f);
+    s.eta = 1.f;
+    s.depth = 0;
+    s.prev_pdf = 1.f;
+    s.prev_delta = 1; /* the camera ray counts as a Dirac sample: no MIS */
+    s.prev_p = o;
+    return s;
+}
+
+/* The walk itself. `ev` is NULL for the primal instance (path_trace_in) and
+ * the compiler removes every listener call from it. */
+static inline __attribute__((always_inline)) vec3 walk(const pbdr_scene *sc, path_state *st, rng *r,
+                                                       path_counters *count, const path_events *ev, int *valid)
 {
     const integrator_settings *in = &sc->integrator;
     int volumetric = in->type == INTEGRATOR_VOLPATH;
-    if (!volumetric)
-        m = NULL; /* Mitsuba's `path` ignores media */
-    vec3 L = v3s(0.f), beta = v3s(1.f);
-    float eta = 1.f;
-    float prev_pdf = 1.f;   /* solid-angle density of the direction just taken */
-    int prev_delta = 1;     /* the camera ray counts as a Dirac sample: no MIS */
-    vec3 prev_p = o;        /* the last real scattering vertex */
-    int depth = 0;          /* real scattering events so far (Mitsuba's depth) */
+    const medium *m = volumetric ? st->m : NULL; /* Mitsuba's `path` ignores media */
+    vec3 L = v3s(0.f);
     int met = sc->environment && !in->hide_emitters;
     surface_hit hit;
+    medium_events flight_ev;
+    if (ev && ev->flight)
+        flight_ev = *ev->flight;
     if (in->max_depth == 0) { /* Mitsuba: nothing at all, not even emitters */
         if (valid)
             *valid = 0;
@@ -85,82 +110,100 @@ vec3 path_trace_in(const pbdr_scene *sc, const medium *m, vec3 o, vec3 d, float 
     for (;;) {
         count->rays++;
         if (count->log)
-            ray_log_add(count->log, o, d, tmin, tmax, 0);
-        int found = scene_intersect(sc, o, d, tmin, tmax, &hit);
-        int show_emitter = !(in->hide_emitters && depth == 0);
+            ray_log_add(count->log, st->o, st->d, st->tmin, st->tmax, 0);
+        int found = scene_intersect(sc, st->o, st->d, st->tmin, st->tmax, &hit);
+        int show_emitter = !(in->hide_emitters && st->depth == 0);
 
         /* Free flight through the current medium up to the surface. */
         if (m) {
-            vec3 mo = vmadd(o, d, tmin);
+            vec3 mo = vmadd(st->o, st->d, st->tmin);
             float ts;
-            if (medium_sample_flight(m, mo, d, (found ? hit.t : tmax) - tmin, r, &beta, &ts,
-                                     &count->null_collisions)) {
-                depth++;
+            if (ev && ev->flight)
+                flight_ev.state = st;
+            if (medium_sample_flight(m, mo, st->d, (found ? hit.t : st->tmax) - st->tmin, r, &st->beta, &ts,
+                                     &count->null_collisions, ev && ev->flight ? &flight_ev : NULL)) {
+                st->depth++;
                 met = 1;
-                if (in->max_depth >= 0 && depth >= in->max_depth)
+                if (in->max_depth >= 0 && st->depth >= in->max_depth)
                     break;
-                vec3 p = vmadd(mo, d, ts);
+                vec3 p = vmadd(mo, st->d, ts);
                 vec3 u_light = v3(rng_next(r), rng_next(r), rng_next(r));
                 if (m->sample_emitters) {
                     surface_hit ref = {.p = p};
                     emitter_sample es;
                     if (emitter_sample_direction(sc, &ref, u_light, &es)) {
-                        float ph = phase_eval(&m->phase, d, es.wo);
-                        vec3 T = shadow_transmittance(sc, m, p, es.wo, es.dist, r, count);
+                        float ph = phase_eval(&m->phase, st->d, es.wo);
+                        rng shadow_rng = *r;
+                        vec3 T = shadow_transmittance(sc, m, p, es.wo, es.dist, r, count, NULL);
                         float w = es.delta ? 1.f : mis_power(es.pdf, ph);
-                        L = vadd(L, vscale(vmul(beta, vmul(es.weight, T)), ph * w));
+                        vec3 dC_dLe = vscale(vmul(st->beta, T), ph * w * es.factor);
+                        vec3 C = vmul(dC_dLe, es.le);
+                        L = vadd(L, C);
+                        if (ev && ev->nee) {
+                            nee_record rec = {.contrib = C, .es = es, .dC_dLe = dC_dLe,
+                                              .shadow_m = m, .shadow_o = p, .shadow_dist = es.dist,
+                                              .shadow_rng = shadow_rng};
+                            ev->nee(ev->user, &rec);
+                        }
                     }
                 }
                 vec2 u_dir = {rng_next(r), rng_next(r)};
-                d = phase_sample(&m->phase, d, u_dir, &prev_pdf);
-                prev_delta = !m->sample_emitters;
-                prev_p = p;
-                o = p;
-                tmin = 0.f;
-                tmax = INFINITY;
-                if (depth >= in->rr_depth) {
-                    float q = path_rr_survival(beta, eta);
+                st->d = phase_sample(&m->phase, st->d, u_dir, &st->prev_pdf);
+                st->prev_delta = !m->sample_emitters;
+                st->prev_p = p;
+                st->o = p;
+                st->tmin = 0.f;
+                st->tmax = INFINITY;
+                if (st->depth >= in->rr_depth) {
+                    float q = path_rr_survival(st->beta, st->eta);
                     if (rng_next(r) >= q)
                         break;
-                    beta = vscale(beta, 1.f / q);
+                    st->beta = vscale(st->beta, 1.f / q);
                 }
                 continue;
             }
-            if (visblack(beta))
+            if (visblack(st->beta))
                 break;
         }
 
         /* Emission found by the direction sample, weighted against NEE. */
         if (!found) {
             if (sc->environment && show_emitter) {
-                vec3 le = emitter_eval_environment(sc->environment, d);
-                float w = prev_delta ? 1.f : mis_power(prev_pdf, emitter_pdf_environment(sc, d));
-                L = vadd(L, vscale(vmul(beta, le), w));
+                vec3 le = emitter_eval_environment(sc->environment, st->d);
+                float w = st->prev_delta ? 1.f : mis_power(st->prev_pdf, emitter_pdf_environment(sc, st->d));
+                vec3 weight = vscale(st->beta, w);
+                L = vadd(L, vmul(weight, le));
+                if (ev && ev->emission)
+                    ev->emission(ev->user, sc->environment, NULL, st->d, weight, le);
             }
             break;
         }
         if (hit.shape->emitter && show_emitter) {
-            vec3 le = emitter_eval_area(hit.shape->emitter, &hit, vneg(d));
+            vec3 le = emitter_eval_area(hit.shape->emitter, &hit, vneg(st->d));
             if (!visblack(le)) {
-                float w = prev_delta ? 1.f : mis_power(prev_pdf, emitter_pdf_area(sc, prev_p, &hit));
-                L = vadd(L, vscale(vmul(beta, le), w));
+                float w = st->prev_delta ? 1.f : mis_power(st->prev_pdf, emitter_pdf_area(sc, st->prev_p, &hit));
+                vec3 weight = vscale(st->beta, w);
+                L = vadd(L, vmul(weight, le));
+                if (ev && ev->emission)
+                    ev->emission(ev->user, hit.shape->emitter, &hit, st->d, weight, le);
             }
         }
 
         const bsdf *b = hit.shape->bsdf;
         if (volumetric && b->type == BSDF_NULL) {
             /* An index-matched boundary: cross it without counting a bounce. */
-            m = medium_after(&hit, d, m);
-            o = surface_offset(&hit, d);
-            tmin = 0.f;
-            tmax = INFINITY;
+            m = medium_after(&hit, st->d, m);
+            st->m = m;
+            st->o = surface_offset(&hit, st->d);
+            st->tmin = 0.f;
+            st->tmax = INFINITY;
             continue;
         }
         met = 1;
-        if (in->max_depth >= 0 && depth + 1 >= in->max_depth)
+        if (in->max_depth >= 0 && st->depth + 1 >= in->max_depth)
             break;
 
-        vec3 wi = frame_to_local(&hit.sh, vneg(d));
+        vec3 wi = frame_to_local(&hit.sh, vneg(st->d));
 
         /* Next-event estimation, weighted against BSDF sampling. */
         vec3 u_light = v3(rng_next(r), rng_next(r), rng_next(r));
@@ -170,11 +213,22 @@ vec3 path_trace_in(const pbdr_scene *sc, const medium *m, vec3 o, vec3 d, float 
                 vec3 wo = frame_to_local(&hit.sh, es.wo);
                 vec3 f = bsdf_eval(b, &hit, wi, wo);
                 if (!visblack(f)) {
-                    vec3 T = shadow_transmittance(sc, medium_after(&hit, es.wo, m), surface_offset(&hit, es.wo),
-                                                  es.wo, es.dist, r, count);
+                    const medium *sm = medium_after(&hit, es.wo, m);
+                    vec3 so = surface_offset(&hit, es.wo);
+                    rng shadow_rng = *r;
+                    vec3 T = shadow_transmittance(sc, sm, so, es.wo, es.dist, r, count, NULL);
                     if (!visblack(T)) {
                         float w = es.delta ? 1.f : mis_power(es.pdf, bsdf_pdf(b, &hit, wi, wo));
-                        L = vadd(L, vscale(vmul(vmul(beta, T), vmul(f, es.weight)), w));
+                        vec3 bTw = vscale(vmul(st->beta, T), w);
+                        vec3 C = vmul(vmul(bTw, f), es.weight);
+                        L = vadd(L, C);
+                        if (ev && ev->nee) {
+                            nee_record rec = {.contrib = C, .es = es,
+                                              .dC_dLe = vscale(vmul(bTw, f), es.factor), .hit = &hit, .b = b,
+                                              .wi = wi, .wo = wo, .dC_df = vmul(bTw, es.weight), .shadow_m = sm,
+                                              .shadow_o = so, .shadow_dist = es.dist, .shadow_rng = shadow_rng};
+                            ev->nee(ev->user, &rec);
+                        }
                     }
                 }
             }
@@ -186,29 +240,45 @@ vec3 path_trace_in(const pbdr_scene *sc, const medium *m, vec3 o, vec3 d, float 
         bsdf_sample bs;
         if (!bsdf_sample_dir(b, &hit, wi, u_lobe, u_dir, &bs) || visblack(bs.weight))
             break;
-        depth++;
-        beta = vmul(beta, bs.weight);
-        eta *= bs.eta;
-        prev_pdf = bs.pdf;
-        prev_delta = bs.delta;
-        prev_p = hit.p;
-        d = frame_to_world(&hit.sh, bs.wo);
-        m = volumetric ? medium_after(&hit, d, m) : NULL;
+        st->depth++;
+        st->beta = vmul(st->beta, bs.weight);
+        st->eta *= bs.eta;
+        st->prev_pdf = bs.pdf;
+        st->prev_delta = bs.delta;
+        st->prev_p = hit.p;
+        st->d = frame_to_world(&hit.sh, bs.wo);
+        m = volumetric ? medium_after(&hit, st->d, m) : NULL;
+        st->m = m;
         /* A shading-normal sample can point below the geometric surface. */
-        o = surface_offset(&hit, d);
-        tmin = 0.f;
-        tmax = INFINITY;
+        st->o = surface_offset(&hit, st->d);
+        st->tmin = 0.f;
+        st->tmax = INFINITY;
+        if (ev && ev->bsdf_sampled)
+            ev->bsdf_sampled(ev->user, b, &hit, wi, &bs, st);
 
-        if (depth >= in->rr_depth) {
-            float q = path_rr_survival(beta, eta);
+        if (st->depth >= in->rr_depth) {
+            float q = path_rr_survival(st->beta, st->eta);
             if (rng_next(r) >= q)
                 break;
-            beta = vscale(beta, 1.f / q);
+            st->beta = vscale(st->beta, 1.f / q);
         }
     }
     if (valid)
         *valid = met;
     return L;
+}
+
+vec3 path_walk(const pbdr_scene *sc, path_state *st, rng *r, path_counters *count, const path_events *ev,
+               int *valid)
+{
+    return walk(sc, st, r, count, ev, valid);
+}
+
+vec3 path_trace_in(const pbdr_scene *sc, const medium *m, vec3 o, vec3 d, float tmin, float tmax, rng *r,
+                   path_counters *count, int *valid)
+{
+    path_state st = path_state_camera(m, o, d, tmin, tmax);
+    return walk(sc, &st, r, count, NULL, valid);
 }
 
 vec3 path_trace(const pbdr_scene *sc, vec3 o, vec3 d, float tmin, float tmax, rng *r, path_counters *count)

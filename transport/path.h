@@ -1,7 +1,12 @@
 /* The path walker: unidirectional path tracing with next-event estimation and
- * MIS, following Mitsuba 3's `path` integrator (max_depth, rr_depth,
- * hide_emitters). Every random number comes from the path's own generator, so
- * a path is a pure function of its seed and can be replayed. */
+ * MIS, following Mitsuba 3's `path` and `volpath` integrators (max_depth,
+ * rr_depth, hide_emitters). Every random number comes from the path's own
+ * generator, so a path is a pure function of its seed and can be replayed.
+ *
+ * The primal renderer and the adjoint integrators run this same walker
+ * (DESIGN.md, "one walker"): the adjoint passes a path_events listener that
+ * is told about every factor the path's estimate is built from, in order;
+ * the primal passes NULL, and that instance compiles without the calls. */
 #ifndef PBDR_TRANSPORT_PATH_H
 #define PBDR_TRANSPORT_PATH_H
 
@@ -25,11 +30,69 @@ typedef struct path_counters {
     uint64_t null_collisions; /* delta-tracking null collisions on real-scattering flights */
 } path_counters;
 
-/* Radiance arriving at o along d (from the camera), traced between tmin and
- * tmax for the first segment (the sensor's clip planes), starting in medium
- * m (the sensor's; ignored by the `path` integrator). *valid (may be NULL)
- * receives Mitsuba's alpha: whether the path met anything (a surface, a
- * medium interaction, or a visible environment). */
+/* Where a walk stands: the next ray and the state MIS and Russian roulette
+ * need. A camera ray is one such state; the adjoint's radiative
+ * backpropagation starts independent walks from states in mid-path. */
+typedef struct path_state {
+    vec3 o, d;
+    float tmin, tmax;
+    const medium *m;   /* the medium the ray travels in */
+    vec3 beta;         /* path throughput so far */
+    float eta;         /* relative IOR crossed so far (for Russian roulette) */
+    int depth;         /* real scattering events so far (Mitsuba's depth) */
+    float prev_pdf;    /* solid-angle density of the direction taken */
+    int prev_delta;    /* that direction came from a Dirac lobe (no MIS) */
+    vec3 prev_p;       /* the last real scattering vertex */
+} path_state;
+
+/* The state of a camera ray starting in medium m (the sensor's). */
+path_state path_state_camera(const medium *m, vec3 o, vec3 d, float tmin, float tmax);
+
+/* A next-event estimate as it entered the path's radiance: C = contrib. */
+typedef struct nee_record {
+    vec3 contrib;            /* what was added to the radiance */
+    emitter_sample es;       /* the light sample (emitter, le, uv, factor) */
+    vec3 dC_dLe;             /* contrib = dC_dLe * es.le, per channel */
+    const surface_hit *hit;  /* the surface vertex, or NULL at a medium vertex */
+    const bsdf *b;
+    vec3 wi, wo;             /* local directions at the surface vertex */
+    vec3 dC_df;              /* contrib = dC_df * bsdf_eval(wi, wo), per channel */
+    /* The shadow path, for transmittance derivatives (path_shadow_replay). */
+    const medium *shadow_m;
+    vec3 shadow_o;
+    float shadow_dist;
+    rng shadow_rng;          /* the generator's state before the shadow ray */
+} nee_record;
+
+typedef struct path_events {
+    void *user;
+    /* Emission met by the path: radiance weight * le was added (surface
+     * emitter: hit != NULL; environment: hit NULL, d the ray direction). */
+    void (*emission)(void *user, const emitter *e, const surface_hit *hit, vec3 d, vec3 weight, vec3 le);
+    void (*nee)(void *user, const nee_record *rec);
+    /* The BSDF at hit scattered wi into bs->wo; everything the path gathers
+     * from now on carries the factor bs->weight. `next` is the state the
+     * walk continues from. */
+    void (*bsdf_sampled)(void *user, const bsdf *b, const surface_hit *hit, vec3 wi, const bsdf_sample *bs,
+                         const path_state *next);
+    /* Free-flight factors inside a medium (see medium_events); `here` is the
+     * state of a walk that would continue from the event's point along the
+     * same ray (for radiative backpropagation). */
+    const medium_events *flight;
+} path_events;
+
+/* Walks a path from st (updated as it goes); returns its radiance estimate.
+ * *valid (may be NULL) receives Mitsuba's alpha: whether the path met
+ * anything (a surface, a medium interaction, or a visible environment). */
+vec3 path_walk(const pbdr_scene *sc, path_state *st, rng *r, path_counters *count, const path_events *ev,
+               int *valid);
+
+/* Replays the shadow path of a next-event estimate with the generator state
+ * it had, telling ev about every medium factor of its transmittance. */
+void path_shadow_replay(const pbdr_scene *sc, const nee_record *rec, const medium_events *ev);
+
+/* Radiance arriving at o along d (from the camera), between tmin and tmax
+ * for the first segment (the sensor's clip planes), starting in medium m. */
 vec3 path_trace_in(const pbdr_scene *sc, const medium *m, vec3 o, vec3 d, float tmin, float tmax, rng *r,
                    path_counters *count, int *valid);
 

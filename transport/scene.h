@@ -166,9 +166,13 @@ struct emitter {
 typedef struct emitter_sample {
     vec3 wo;          /* world direction from the reference point to the emitter */
     float dist;       /* distance (INFINITY for infinite emitters) */
-    vec3 weight;      /* Le / pdf (pdf includes the emitter choice) */
+    vec3 weight;      /* Le / pdf (pdf includes the emitter choice); = le * factor */
     float pdf;        /* solid-angle density (including emitter choice); 0 if delta */
     int delta;        /* point or directional: no MIS */
+    vec3 le;          /* the emitter's own quantity: radiance, intensity or irradiance */
+    float factor;     /* weight / le: 1 / pdf, or the inverse-square falloff over the choice */
+    vec2 uv;          /* area: the surface uv of the sampled point; envmap: its lat-long uv */
+    const emitter *emitter; /* the emitter chosen */
 } emitter_sample;
 
 /* ------------------------------------------------------------------ sensor */
