@@ -28,6 +28,7 @@ pbdr_sources = []
 subdir('core')
 subdir('media')
 subdir('transport')
+subdir('adjoint')
 
 pbdr_deps = [m_dep, thread_dep, embree_dep, exr_dep, png_dep, xml_dep, openvdb_dep]
 libpbdr = library('pbdr', pbdr_sources,

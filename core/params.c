@@ -6,7 +6,7 @@
 
 pbdr_status params_add(pbdr_context *ctx, param_registry *reg, const char *name, param_kind kind, float *data,
                        size_t size, const int shape[3], uint64_t *version, float lo, float hi, void *owner,
-                       param **out)
+                       float **grad_slot, param **out)
 {
     if (params_find(reg, name))
         return pbdr_fail(ctx, PBDR_ERROR_PARSE, "two parameters would be called '%s'", name);
@@ -32,6 +32,7 @@ pbdr_status params_add(pbdr_context *ctx, param_registry *reg, const char *name,
     p->lo = lo;
     p->hi = hi;
     p->owner = owner;
+    p->grad_slot = grad_slot;
     reg->count++;
     if (out)
         *out = p;
@@ -71,6 +72,8 @@ pbdr_status param_enable_grad(pbdr_context *ctx, param *p)
     if (!p->grad)
         return pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "'%s': out of memory for %zu gradient values", p->name,
                          p->size);
+    if (p->grad_slot)
+        *p->grad_slot = p->grad;
     return PBDR_OK;
 }
 

@@ -30,6 +30,7 @@ typedef struct param {
     uint64_t *version;   /* the owner's version counter, bumped by param_changed */
     float lo, hi;        /* the valid range (checked on writes, used for optimiser bounds) */
     void *owner;         /* the object (texture, grid, medium, emitter, ...) */
+    float **grad_slot;   /* the owner's gradient pointer, set when the gradient is enabled */
 } param;
 
 typedef struct param_registry {
@@ -40,7 +41,7 @@ typedef struct param_registry {
 /* Adds a parameter; the name is copied. Fails on a duplicate name. */
 pbdr_status params_add(pbdr_context *ctx, param_registry *reg, const char *name, param_kind kind, float *data,
                        size_t size, const int shape[3], uint64_t *version, float lo, float hi, void *owner,
-                       param **out);
+                       float **grad_slot, param **out);
 
 /* Adds a further key for an existing parameter. */
 pbdr_status param_add_alias(pbdr_context *ctx, param *p, const char *name);

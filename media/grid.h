@@ -42,6 +42,7 @@ typedef struct grid {
     mat4 index_to_world, world_to_index;
     float min_value, max_value; /* over all channels of all stored voxels and the background */
     uint64_t version;         /* bumped whenever voxel data changes */
+    float *grad;              /* gradient with brick_data's layout when enabled (not owned) */
 } grid;
 
 /* Builds a grid from dense data (x fastest, then y, then z; channels

@@ -101,7 +101,7 @@ pbdr_status vdb_guard(pbdr_context *ctx, const char *path, pbdr_status openvdb_s
     } catch (const std::bad_alloc &) {
         return pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "%s: out of memory", p);
     } catch (const std::exception &e) {
-        /* std::length_error, std::ios_base::failure, ... from a corrupt header. */
+        /* e.g. std::length_error from a corrupt length OpenVDB trusted */
         return pbdr_fail(ctx, openvdb_status, "%s: %s", p, e.what());
     } catch (...) {
         return pbdr_fail(ctx, PBDR_ERROR_INTERNAL, "%s: unknown C++ exception", p);
@@ -682,6 +682,7 @@ extern "C" pbdr_status grid_vdb_reference_sample(pbdr_context *ctx, const char *
  *   "one_float"  a single FloatGrid "smoke" (the default-name fallback)
  *   "stream"     FloatGrids "density" and "b" written by io::Stream (no grid offsets)
  *   "tiles"      FloatGrid "density": active tiles from fill() plus voxels
+ *   "half"       FloatGrid "density" stored as 16-bit half floats
  *   "nan"        FloatGrid "density" with a NaN voxel
  *   "huge"       FloatGrid "density" with two voxels 100000 apart
  *   "frustum"    FloatGrid "density" with a frustum (non-affine) transform */
@@ -716,6 +717,13 @@ extern "C" pbdr_status grid_vdb_write_test_file(pbdr_context *ctx, const char *p
             g->tree().setValue(openvdb::Coord(3, 4, 5), 5.f);
             g->tree().setValue(openvdb::Coord(-20, -9, 17), -1.f);
             g->setTransform(openvdb::math::Transform::createLinearTransform(0.1));
+            g->setName("density");
+            grids.push_back(g);
+        } else if (k == "half") {
+            openvdb::FloatGrid::Ptr g = openvdb::FloatGrid::create(0.f);
+            g->tree().setValue(openvdb::Coord(-3, 0, 2), 0.5f);
+            g->tree().setValue(openvdb::Coord(4, 1, 2), 1.f / 3.f); /* 0.333251953125 as a half */
+            g->setSaveFloatAsHalf(true);
             g->setName("density");
             grids.push_back(g);
         } else if (k == "nan") {

@@ -6,6 +6,7 @@ test_sources = files(
   'test_render.c',
   'test_bsdf.c',
   'test_volume.c',
+  'test_grad.c',
   'test_scene.c',
   'test_grid.c',
 )

@@ -17,7 +17,8 @@
 
 /* Test support defined in media/vdb_io.cpp (not part of any header): writes
  * a .vdb file the C side cannot express through grid_save_vdb; kind is one of
- * "double", "int", "two_float", "one_float", "tiles", "nan", "huge", "frustum". */
+ * "double", "int", "two_float", "one_float", "stream", "tiles", "half", "nan",
+ * "huge", "frustum". */
 pbdr_status grid_vdb_write_test_file(pbdr_context *ctx, const char *path, const char *kind);
 
 static pbdr_context *new_context(void)
@@ -144,9 +145,26 @@ static void check_same_grid(const grid *a, const grid *b)
     CHECK_MSG(stored_a == stored_b, "stored voxels: %d saved, %d loaded", stored_a, stored_b);
 }
 
+/* The largest |value| among the 8 voxels a trilinear lookup at p reads: the
+ * scale of a float interpolation's rounding error (a small result between
+ * large neighbours carries their absolute error). */
+static float lookup_magnitude(const grid *g, vec3 p, int c)
+{
+    vec3 q = mat4_point(&g->world_to_index, p);
+    int i = (int)floorf(q.x), j = (int)floorf(q.y), k = (int)floorf(q.z);
+    float m = 0;
+    for (int n = 0; n < 8; n++) {
+        float v[3];
+        grid_voxel(g, i + (n & 1), j + ((n >> 1) & 1), k + (n >> 2), v);
+        m = fmaxf(m, fabsf(v[c]));
+    }
+    return m;
+}
+
 /* Samples g with grid_eval and the file with OpenVDB's BoxSampler at n world
  * points drawn in the index box [lo, hi]^3 (per axis), and checks agreement to
- * 1e-5 relative. Returns how many points read exactly the background. */
+ * 1e-5 relative to the interpolated values' magnitude. Returns how many points
+ * read exactly the background. */
 static int compare_with_openvdb(pbdr_context *ctx, const grid *g, const char *path, const char *name, int n,
                                 const double lo[3], const double hi[3], uint64_t seed)
 {
@@ -167,7 +185,9 @@ static int compare_with_openvdb(pbdr_context *ctx, const grid *g, const char *pa
         grid_eval(g, v3(pts[3 * i], pts[3 * i + 1], pts[3 * i + 2]), ours);
         int all_bg = 1;
         for (int c = 0; c < ch; c++) {
-            double want = ref[ch * i + c], err = fabs(ours[c] - want) / fmax(fabs(want), 1e-3);
+            vec3 p = v3(pts[3 * i], pts[3 * i + 1], pts[3 * i + 2]);
+            double want = ref[ch * i + c];
+            double err = fabs(ours[c] - want) / fmax(fmax(fabs(want), lookup_magnitude(g, p, c)), 1e-30);
             worst = fmax(worst, err);
             if (err > 1e-5 && bad++ < 5)
                 test_fail(__FILE__, __LINE__, "point %d channel %d: grid_eval %.9g, OpenVDB %.9g", i, c, ours[c],
@@ -177,6 +197,8 @@ static int compare_with_openvdb(pbdr_context *ctx, const grid *g, const char *pa
         background += all_bg;
     }
     CHECK_MSG(bad == 0, "%d of %d samples differ from OpenVDB's BoxSampler (worst relative %.3g)", bad, n, worst);
+    if (getenv("PBDR_TEST_VERBOSE"))
+        fprintf(stderr, "    %d samples: worst relative difference %.3g\n", n, worst);
     free(pts);
     free(ref);
     return background;
@@ -322,6 +344,48 @@ TEST(vdb_grid_names)
     pbdr_context_release(ctx);
 }
 
+/* Half-float storage ("_HalfFloat" grid types) reads back as float. */
+TEST(vdb_half_float_file)
+{
+    pbdr_context *ctx = new_context();
+    const char *path = tmp_path("half.vdb");
+    REQUIRE_OK(ctx, grid_vdb_write_test_file(ctx, path, "half"));
+    grid g;
+    float v;
+    REQUIRE_OK(ctx, grid_load_vdb(ctx, path, NULL, &g));
+    CHECK(g.origin[0] == -3 && g.res[0] == 8);
+    grid_voxel(&g, -3, 0, 2, &v);
+    CHECK(v == 0.5f);
+    grid_voxel(&g, 4, 1, 2, &v);
+    CHECK(v == 0.333251953125f);
+    grid_free(&g);
+    pbdr_context_release(ctx);
+}
+
+/* Files written by io::Stream have no grid offsets and are read front to back. */
+TEST(vdb_stream_written_file)
+{
+    pbdr_context *ctx = new_context();
+    const char *path = tmp_path("stream.vdb");
+    REQUIRE_OK(ctx, grid_vdb_write_test_file(ctx, path, "stream"));
+    grid g;
+    float v;
+    REQUIRE_OK(ctx, grid_load_vdb(ctx, path, NULL, &g));
+    grid_voxel(&g, 0, 0, 0, &v);
+    CHECK(v == 1.f);
+    grid_free(&g);
+    REQUIRE_OK(ctx, grid_load_vdb(ctx, path, "b", &g));
+    grid_voxel(&g, 1, 0, 0, &v);
+    CHECK(v == 2.f);
+    grid_free(&g);
+    /* Truncated: the reading stream throws on the short read. */
+    long size = file_size(path);
+    CHECK(truncate(path, size - 3) == 0);
+    CHECK(grid_load_vdb(ctx, path, "b", &g) != PBDR_OK);
+    CHECK_MSG(strstr(pbdr_last_error(ctx), path) != NULL, "message: %s", pbdr_last_error(ctx));
+    pbdr_context_release(ctx);
+}
+
 static void expect_load_failure(pbdr_context *ctx, const char *path, const char *name, pbdr_status want,
                                 const char *must_contain)
 {
@@ -338,6 +402,8 @@ static void expect_load_failure(pbdr_context *ctx, const char *path, const char 
     CHECK_MSG(strstr(msg, path) != NULL, "message does not name the file: %s", msg);
     CHECK_MSG(!must_contain || strstr(msg, must_contain), "message lacks '%s': %s", must_contain, msg);
     grid_free(&g); /* a failed load leaves a freeable (empty) grid */
+    if (want == PBDR_ERROR_NUMERIC || want == PBDR_ERROR_LIMIT)
+        return; /* pbdr's limits: OpenVDB's own sampler reads such grids */
     float out;
     const float p[3] = {0, 0, 0};
     CHECK(grid_vdb_reference_sample(ctx, path, name, p, 1, &out) != PBDR_OK);

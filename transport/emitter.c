@@ -56,6 +56,32 @@ static vec3 envmap_lookup(const emitter *e, vec2 uv)
     return vadd(vscale(top, 1.f - ay), vscale(bottom, ay));
 }
 
+vec2 emitter_env_uv(const emitter *e, vec3 d)
+{
+    return envmap_direction_to_uv(vnormalize(mat4_vector(&e->to_local, d)));
+}
+
+int envmap_eval_weights(const emitter *e, vec2 uv, size_t idx[4], float w[4])
+{
+    /* The texels and weights envmap_lookup blends (before the scale). */
+    int width = e->env_width, h = e->env_height;
+    float x = uv.x * (float)width - 0.5f;
+    x -= floorf(x / (float)width) * (float)width;
+    float y = clampf(uv.y, 0.f, 1.f) * (float)(h - 1);
+    int ix = (int)x, iy = (int)y;
+    if (ix >= width)
+        ix = width - 1;
+    if (iy > h - 2)
+        iy = h - 2;
+    float ax = x - (float)ix, ay = y - (float)iy;
+    for (int k = 0; k < 4; k++) {
+        int tx = (ix + (k & 1)) % width, ty = iy + (k >> 1);
+        idx[k] = (size_t)ty * width + tx;
+        w[k] = ((k & 1) ? ax : 1.f - ax) * ((k >> 1) ? ay : 1.f - ay);
+    }
+    return 4;
+}
+
 pbdr_status emitter_envmap_prepare(pbdr_context *ctx, emitter *e)
 {
     /* Piecewise-constant sampling over w x h cells of the uv square. A cell's

@@ -30,7 +30,7 @@ pbdr_status medium_prepare(pbdr_context *ctx, medium *m)
         return PBDR_OK;
     const grid *g = m->sigma_t_grid;
     uint64_t v = g->version + m->version; /* the scale is part of the majorant too */
-    if (m->majorants.max && m->majorant_version == v)
+    if (m->majorants.max && (m->majorant_version == v || m->majorants_frozen))
         return PBDR_OK;
     majorant_grid_free(&m->majorants);
     /* One global majorant is a majorant grid with a single cell. */
@@ -145,6 +145,8 @@ static int heterogeneous_sample_flight(const medium *m, vec3 o, vec3 d, float tm
 int medium_sample_flight(const medium *m, vec3 o, vec3 d, float tmax, rng *r, vec3 *beta, float *t_out,
                          uint64_t *null_collisions, const medium_events *ev)
 {
+    if (ev && ev->flight_begin)
+        ev->flight_begin(ev->user, m, o, d, tmax);
     if (m->type == MEDIUM_HOMOGENEOUS)
         return homogeneous_sample_flight(m, o, d, tmax, r, beta, t_out, ev);
     return heterogeneous_sample_flight(m, o, d, tmax, r, beta, t_out, null_collisions, ev);

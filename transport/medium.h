@@ -38,16 +38,19 @@ typedef struct medium {
     int has_spectral_extinction;
     uint64_t version;          /* bumped when sigma_t, albedo or scale change */
     uint64_t majorant_version; /* sigma_t_grid->version + version when majorants were built */
+    int majorants_frozen;      /* keep the majorants as built (finite differences) */
+    float *grad_sigma_t;       /* gradients when enabled: homogeneous sigma_t value (rgb) */
+    float *grad_albedo;        /* constant albedo (rgb) */
+    float *grad_scale;
 } medium;
-
-struct path_state;
 
 /* Listeners for the factors free-flight sampling and transmittance
  * estimation multiply a path's estimate by (the adjoint integrators). All
  * callbacks may be NULL. */
 typedef struct medium_events {
     void *user;
-    const struct path_state *state; /* the walk's state where the flight started (set by the walker) */
+    /* A free flight along o + s d, s < tmax, begins. */
+    void (*flight_begin)(void *user, const medium *m, vec3 o, vec3 d, float tmax);
     /* Delta tracking met a null collision at p: what follows carries
      * (mu - sigma_t) / (mu (1 - P)). */
     void (*null_collision)(void *user, const medium *m, vec3 p, vec3 sigma_t, float mu, vec3 o, vec3 d, float t);

@@ -98,9 +98,6 @@ static inline __attribute__((always_inline)) vec3 walk(const pbdr_scene *sc, pat
     vec3 L = v3s(0.f);
     int met = sc->environment && !in->hide_emitters;
     surface_hit hit;
-    medium_events flight_ev;
-    if (ev && ev->flight)
-        flight_ev = *ev->flight;
     if (in->max_depth == 0) { /* Mitsuba: nothing at all, not even emitters */
         if (valid)
             *valid = 0;
@@ -118,10 +115,8 @@ static inline __attribute__((always_inline)) vec3 walk(const pbdr_scene *sc, pat
         if (m) {
             vec3 mo = vmadd(st->o, st->d, st->tmin);
             float ts;
-            if (ev && ev->flight)
-                flight_ev.state = st;
             if (medium_sample_flight(m, mo, st->d, (found ? hit.t : st->tmax) - st->tmin, r, &st->beta, &ts,
-                                     &count->null_collisions, ev && ev->flight ? &flight_ev : NULL)) {
+                                     &count->null_collisions, ev ? ev->flight : NULL)) {
                 st->depth++;
                 met = 1;
                 if (in->max_depth >= 0 && st->depth >= in->max_depth)

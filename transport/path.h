@@ -75,9 +75,10 @@ typedef struct path_events {
      * walk continues from. */
     void (*bsdf_sampled)(void *user, const bsdf *b, const surface_hit *hit, vec3 wi, const bsdf_sample *bs,
                          const path_state *next);
-    /* Free-flight factors inside a medium (see medium_events); `here` is the
-     * state of a walk that would continue from the event's point along the
-     * same ray (for radiative backpropagation). */
+    /* Free-flight factors inside a medium (see medium_events). Listeners that
+     * need the walk's state (radiative backpropagation) keep a pointer to the
+     * path_state they passed to path_walk: the walker updates it in place,
+     * throughput included, before each event. */
     const medium_events *flight;
 } path_events;
 

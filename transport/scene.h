@@ -29,7 +29,12 @@ typedef struct texture {
     texture_wrap wrap;
     float uv_transform[6];   /* 2x3 affine map applied to uv before lookup */
     uint64_t version;        /* bumped when value or texels change */
+    float *grad;             /* gradient of value / texels when enabled, else NULL */
 } texture;
+
+/* The 4 texels (indices into texels / 3) and weights a bilinear lookup at uv
+ * reads (1 for nearest filtering); returns the count. Constant textures: 0. */
+int texture_eval_weights(const texture *tex, vec2 uv, size_t idx[4], float w[4]);
 
 /* Evaluates the texture at a surface's uv coordinates. */
 vec3 texture_eval(const texture *tex, vec2 uv);
@@ -159,6 +164,9 @@ struct emitter {
     float env_scale;           /* Mitsuba's `scale` */
     distrib2d env_distrib;     /* by luminance * sin(theta) */
     uint64_t version, env_distrib_version; /* the table is rebuilt when they differ */
+    float *grad_value;         /* gradients (when enabled): intensity / irradiance / constant radiance */
+    float *grad_env;           /* envmap texels */
+    float *grad_scale;         /* envmap scale */
     mat4 to_world, to_local;
 };
 
@@ -228,6 +236,7 @@ struct pbdr_scene {
     medium **media;    size_t medium_count;    /* owned */
     int has_null_surfaces;                     /* volpath: shadow rays may pass surfaces */
     param_registry params;
+    int freeze_majorants;      /* keep majorant grids as built (finite differences) */
     integrator_settings integrator;
     vec3 bbox_min, bbox_max;
     size_t memory_bytes;
@@ -255,6 +264,10 @@ int emitter_sample_direction(const pbdr_scene *sc, const surface_hit *ref, vec3 
 float emitter_pdf_area(const pbdr_scene *sc, vec3 ref_p, const surface_hit *hit);
 float emitter_pdf_environment(const pbdr_scene *sc, vec3 d);
 pbdr_status emitter_envmap_prepare(pbdr_context *ctx, emitter *e);
+/* The lat-long uv an envmap shows along world direction d, and the 4 texels
+ * (indices into env_texels / 3) and weights its bilinear lookup blends. */
+vec2 emitter_env_uv(const emitter *e, vec3 d);
+int envmap_eval_weights(const emitter *e, vec2 uv, size_t idx[4], float w[4]);
 void emitter_free(emitter *e);
 
 /* Building a scene from XML (transport/scene_load.c). */

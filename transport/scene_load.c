@@ -37,11 +37,13 @@ static void object_key(builder *b, const xml_node *n, const char *role, char *ou
  * id reached through a parent also answers to the parent's path
  * (e.g. volume_bounds.interior_medium.sigma_t.data for <medium id="smoke">). */
 static pbdr_status add_param(builder *b, const char *suffix, param_kind kind, float *data, size_t size,
-                             const int shape[3], uint64_t *version, float lo, float hi, void *owner)
+                             const int shape[3], uint64_t *version, float lo, float hi, void *owner,
+                             float **grad_slot)
 {
     char name[768];
     snprintf(name, sizeof name, "%s.%s", b->key, suffix);
-    return params_add(b->ctx, &b->sc->params, name, kind, data, size, shape, version, lo, hi, owner, NULL);
+    return params_add(b->ctx, &b->sc->params, name, kind, data, size, shape, version, lo, hi, owner, grad_slot,
+                      NULL);
 }
 
 static pbdr_status add_path_aliases(builder *b, const char *id, const char *path)
@@ -233,7 +235,7 @@ static pbdr_status color_param(builder *b, xml_query *q, const char *name, vec3 
                 texture *t = (texture *)*out;
                 int shape[3] = {t->height, t->width, 3};
                 st = add_param(b, "data", PARAM_TEXTURE, t->texels, 3 * (size_t)t->width * t->height, shape,
-                               &t->version, 0.f, hi, t);
+                               &t->version, 0.f, hi, t, &t->grad);
             }
             if (st == PBDR_OK)
                 st = key_pop(b, c->node, name, saved);
@@ -255,7 +257,7 @@ static pbdr_status color_param(builder *b, xml_query *q, const char *name, vec3 
         char suffix[256];
         int shape[3] = {3, 0, 0};
         snprintf(suffix, sizeof suffix, "%s.value", name);
-        st = add_param(b, suffix, PARAM_RGB, &t->value.x, 3, shape, &t->version, 0.f, hi, t);
+        st = add_param(b, suffix, PARAM_RGB, &t->value.x, 3, shape, &t->version, 0.f, hi, t, &t->grad);
     }
     return q->status = st;
 }
@@ -547,7 +549,8 @@ static pbdr_status build_emitter_plugin(builder *b, xml_node *n, shape *attached
         double one[3] = {1, 1, 1};
         xml_color(&q, "intensity", one, v);
         e->intensity = to_vec3(v);
-        add_param(b, "intensity.value", PARAM_RGB, &e->intensity.x, 3, NULL, &e->version, 0.f, INFINITY, e);
+        add_param(b, "intensity.value", PARAM_RGB, &e->intensity.x, 3, NULL, &e->version, 0.f, INFINITY, e,
+                  &e->grad_value);
         int has_tf = xml_transform(&q, "to_world", m);
         int has_pos = xml_vec3(&q, "position", zero, v);
         if (has_tf && has_pos)
@@ -559,7 +562,8 @@ static pbdr_status build_emitter_plugin(builder *b, xml_node *n, shape *attached
         double one[3] = {1, 1, 1}, dz[3] = {0, 0, 1};
         xml_color(&q, "irradiance", one, v);
         e->irradiance = to_vec3(v);
-        add_param(b, "irradiance.value", PARAM_RGB, &e->irradiance.x, 3, NULL, &e->version, 0.f, INFINITY, e);
+        add_param(b, "irradiance.value", PARAM_RGB, &e->irradiance.x, 3, NULL, &e->version, 0.f, INFINITY, e,
+                  &e->grad_value);
         int has_tf = xml_transform(&q, "to_world", m);
         int has_dir = xml_vec3(&q, "direction", dz, v);
         if (has_tf && has_dir)
@@ -573,7 +577,8 @@ static pbdr_status build_emitter_plugin(builder *b, xml_node *n, shape *attached
         double one[3] = {1, 1, 1};
         xml_color(&q, "radiance", one, v);
         e->constant_radiance = to_vec3(v);
-        add_param(b, "radiance.value", PARAM_RGB, &e->constant_radiance.x, 3, NULL, &e->version, 0.f, INFINITY, e);
+        add_param(b, "radiance.value", PARAM_RGB, &e->constant_radiance.x, 3, NULL, &e->version, 0.f, INFINITY, e,
+                  &e->grad_value);
         if (q.status == PBDR_OK)
             set_environment(b, n, e);
     } else if (strcmp(type, "envmap") == 0) {
@@ -581,8 +586,8 @@ static pbdr_status build_emitter_plugin(builder *b, xml_node *n, shape *attached
         if (build_envmap(b, &q, e) == PBDR_OK) {
             int shape[3] = {e->env_height, e->env_width, 3};
             add_param(b, "data", PARAM_TEXTURE, e->env_texels, 3 * (size_t)e->env_width * e->env_height, shape,
-                      &e->version, 0.f, INFINITY, e);
-            add_param(b, "scale", PARAM_FLOAT, &e->env_scale, 1, NULL, &e->version, 0.f, INFINITY, e);
+                      &e->version, 0.f, INFINITY, e, &e->grad_env);
+            add_param(b, "scale", PARAM_FLOAT, &e->env_scale, 1, NULL, &e->version, 0.f, INFINITY, e, &e->grad_scale);
             set_environment(b, n, e);
         }
     } else {
@@ -817,20 +822,23 @@ static pbdr_status build_medium_plugin(builder *b, xml_node *n, medium *m)
 /* Registers a medium's parameters under the builder's current key. */
 static pbdr_status medium_params(builder *b, medium *m)
 {
-    pbdr_status st = add_param(b, "scale", PARAM_FLOAT, &m->scale, 1, NULL, &m->version, 0.f, INFINITY, m);
+    pbdr_status st = add_param(b, "scale", PARAM_FLOAT, &m->scale, 1, NULL, &m->version, 0.f, INFINITY, m,
+                               &m->grad_scale);
     if (st == PBDR_OK && m->type == MEDIUM_HOMOGENEOUS)
-        st = add_param(b, "sigma_t.value", PARAM_RGB, &m->sigma_t.x, 3, NULL, &m->version, 0.f, INFINITY, m);
+        st = add_param(b, "sigma_t.value", PARAM_RGB, &m->sigma_t.x, 3, NULL, &m->version, 0.f, INFINITY, m,
+                       &m->grad_sigma_t);
     if (st == PBDR_OK && m->type == MEDIUM_HETEROGENEOUS) {
         grid *g = m->sigma_t_grid;
         st = add_param(b, "sigma_t.data", PARAM_GRID, g->brick_data, g->brick_count * GRID_BRICK_VOXELS * g->channels,
-                       g->res, &g->version, 0.f, INFINITY, g);
+                       g->res, &g->version, 0.f, INFINITY, g, &g->grad);
     }
     if (st == PBDR_OK && m->albedo_grid) {
         grid *g = m->albedo_grid;
         st = add_param(b, "albedo.data", PARAM_GRID, g->brick_data, g->brick_count * GRID_BRICK_VOXELS * g->channels,
-                       g->res, &g->version, 0.f, 1.f, g);
+                       g->res, &g->version, 0.f, 1.f, g, &g->grad);
     } else if (st == PBDR_OK) {
-        st = add_param(b, "albedo.value", PARAM_RGB, &m->albedo.x, 3, NULL, &m->version, 0.f, 1.f, m);
+        st = add_param(b, "albedo.value", PARAM_RGB, &m->albedo.x, 3, NULL, &m->version, 0.f, 1.f, m,
+                       &m->grad_albedo);
     }
     return st;
 }

@@ -51,3 +51,29 @@ vec3 texture_eval(const texture *tex, vec2 uv)
     vec3 bottom = vadd(vscale(c01, 1.f - ax), vscale(c11, ax));
     return vadd(vscale(top, 1.f - ay), vscale(bottom, ay));
 }
+
+int texture_eval_weights(const texture *tex, vec2 uv, size_t idx[4], float w[4])
+{
+    if (tex->kind == TEXTURE_CONSTANT)
+        return 0;
+    const float *m = tex->uv_transform;
+    float u = m[0] * uv.x + m[1] * uv.y + m[2];
+    float v = m[3] * uv.x + m[4] * uv.y + m[5];
+    float x = u * (float)tex->width - 0.5f, y = v * (float)tex->height - 0.5f;
+    if (tex->filter == TEXTURE_NEAREST) {
+        int ix = texture_wrap_index((int)floorf(x + 0.5f), tex->width, tex->wrap);
+        int iy = texture_wrap_index((int)floorf(y + 0.5f), tex->height, tex->wrap);
+        idx[0] = (size_t)iy * tex->width + ix;
+        w[0] = 1.f;
+        return 1;
+    }
+    float fx = floorf(x), fy = floorf(y);
+    float ax = x - fx, ay = y - fy;
+    for (int k = 0; k < 4; k++) {
+        int ix = texture_wrap_index((int)fx + (k & 1), tex->width, tex->wrap);
+        int iy = texture_wrap_index((int)fy + (k >> 1), tex->height, tex->wrap);
+        idx[k] = (size_t)iy * tex->width + ix;
+        w[k] = ((k & 1) ? ax : 1.f - ax) * ((k >> 1) ? ay : 1.f - ay);
+    }
+    return 4;
+}

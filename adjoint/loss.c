@@ -1,0 +1,51 @@
+/* Image losses and their image-space gradients. */
+#include <math.h>
+
+#include "adjoint.h"
+
+pbdr_status loss_eval(pbdr_context *ctx, loss_type type, const image *I, const image *T, double *value, image *grad)
+{
+    if (I->width != T->width || I->height != T->height)
+        return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "the target is %dx%d but the image is %dx%d", T->width,
+                         T->height, I->width, I->height);
+    if (I->channels != 3 || T->channels < 3)
+        return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "losses compare RGB images (target has %d channels)",
+                         T->channels);
+    if (grad) {
+        pbdr_status st = image_alloc(ctx, grad, I->width, I->height, 3);
+        if (st != PBDR_OK)
+            return st;
+    }
+    size_t n = (size_t)I->width * I->height;
+    double inv_n = 1.0 / (3.0 * (double)n), sum = 0;
+    for (size_t i = 0; i < n; i++)
+        for (int c = 0; c < 3; c++) {
+            double x = I->data[3 * i + c], t = T->data[(size_t)T->channels * i + c], d = x - t, g;
+            switch (type) {
+            case LOSS_L1:
+                sum += fabs(d);
+                g = d > 0 ? 1.0 : (d < 0 ? -1.0 : 0.0);
+                break;
+            case LOSS_REL_L2: {
+                double w = 1.0 / (t * t + 0.01);
+                sum += d * d * w;
+                g = 2.0 * d * w;
+                break;
+            }
+            case LOSS_L2:
+            default:
+                sum += d * d;
+                g = 2.0 * d;
+                break;
+            }
+            if (grad)
+                grad->data[3 * i + c] = (float)(g * inv_n);
+        }
+    *value = sum * inv_n;
+    if (!isfinite(*value)) {
+        if (grad)
+            image_free(grad);
+        return pbdr_fail(ctx, PBDR_ERROR_NUMERIC, "the loss is not finite (non-finite pixels in the image or target)");
+    }
+    return PBDR_OK;
+}

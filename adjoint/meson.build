@@ -1,0 +1,5 @@
+pbdr_sources += files(
+  'loss.c',
+  'prb.c',
+  'scatter.c',
+)

@@ -1,0 +1,414 @@
+/* Path Replay Backpropagation and Radiative Backpropagation.
+ *
+ * Per camera sample, PRB runs the walker twice from the same seed: pass 1 is
+ * the primal walk and returns the sample's radiance L; pass 2 replays the
+ * identical path with a listener that carries the adjoint radiance A (the
+ * loss gradient reaching this sample through the film) and the remaining
+ * radiance R = L minus what the path has gathered so far. Each factor the
+ * walker reports scatters A * (what it multiplies) * dlog(factor)/dtheta:
+ *   emission Le:           A * weight              into dLe
+ *   next-event estimate C: A * C * dlog(f Le T)
+ *   BSDF sample (weight w): A * R * dlog w          (R: all gathered after it)
+ *   real collision:        A * R * dlog sigma_s(x)
+ *   null collision:        A * R * -dsigma_t(y) / (mu - sigma_t(y))
+ *   transmittance:         -A * R * integral of dsigma_t (homogeneous: exact;
+ *                          grids with differential ratio tracking: independent
+ *                          points of rate mu)
+ * Radiative Backpropagation replaces R by an independent estimate of the
+ * radiance after the factor (a fresh sub-path from the same state), so it
+ * needs no pass 1 but costs a sub-path per vertex.
+ * Nothing about a path is stored between the passes (tape-free). */
+#include <math.h>
+#include <stdatomic.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+
+#include "adjoint.h"
+#include "core/parallel.h"
+#include "core/sampling.h"
+#include "scatter.h"
+#include "transport/camera.h"
+#include "transport/path.h"
+#include "transport/render.h"
+
+typedef struct adjoint_path {
+    const pbdr_scene *sc;
+    const adjoint_options *opt;
+    vec3 A;              /* adjoint radiance of this sample */
+    vec3 R;              /* remaining radiance (PRB) */
+    vec3 shadow_C;       /* the next-event estimate whose shadow path is being replayed */
+    rng aux;             /* independent numbers: DRT points, RB sub-paths */
+    path_counters *count;
+    uint64_t nonfinite;
+    const path_state *live; /* the state the replayed walk updates in place */
+    path_state flight_start; /* *live when the current free flight began (RB) */
+} adjoint_path;
+
+/* d f / d reflectance of a diffuse BSDF (f includes the cosine), per channel. */
+static float diffuse_df_dreflectance(const bsdf *b, vec3 wi, vec3 wo)
+{
+    if (b->type != BSDF_DIFFUSE)
+        return 0.f;
+    if (b->twosided && wi.z < 0.f) {
+        wi.z = -wi.z;
+        wo.z = -wo.z;
+    }
+    return wi.z > 0.f && wo.z > 0.f ? wo.z * INV_PI_F : 0.f;
+}
+
+/* Radiative backpropagation's independent estimate of what a walk from
+ * `from` gathers. */
+static vec3 rb_estimate(adjoint_path *ap, const path_state *from)
+{
+    path_state s = *from;
+    return path_walk(ap->sc, &s, &ap->aux, ap->count, NULL, NULL);
+}
+
+/* ------------------------------------------------------- walker listener */
+
+static void on_emission(void *user, const emitter *e, const surface_hit *hit, vec3 d, vec3 weight, vec3 le)
+{
+    adjoint_path *ap = user;
+    vec2 uv = hit ? hit->uv : (e->type == EMITTER_ENVMAP ? emitter_env_uv(e, d) : (vec2){0.f, 0.f});
+    scatter_emitter(e, uv, vmul(ap->A, weight), &ap->nonfinite);
+    ap->R = vsub(ap->R, vmul(weight, le));
+}
+
+/* Shadow-path replay: derivatives of the transmittance T in C = ... T. */
+static void on_shadow_ratio_collision(void *user, const medium *m, vec3 p, vec3 sigma_t, float mu)
+{
+    adjoint_path *ap = user;
+    if (ap->opt->density != DENSITY_NULL_COLLISION || m->type != MEDIUM_HETEROGENEOUS)
+        return;
+    /* T holds the factor 1 - sigma_t / mu: dlog = -dsigma_t / (mu - sigma_t). */
+    vec3 g = vmul(vmul(ap->A, ap->shadow_C), vdiv(v3s(-1.f), vsub(v3s(mu), sigma_t)));
+    scatter_sigma_t(m, p, g, &ap->nonfinite);
+}
+
+/* -A * K * integral over [0, t] of d sigma_t: exact for homogeneous media;
+ * for grids (differential ratio tracking) an unbiased sum over points of a
+ * Poisson process of rate mu, each weighted 1 / mu. */
+static void scatter_transmittance_integral(adjoint_path *ap, const medium *m, vec3 o, vec3 d, float t, vec3 K)
+{
+    if (!medium_wants_sigma_t(m) || !(t > 0.f))
+        return;
+    vec3 AK = vmul(ap->A, K);
+    if (m->type == MEDIUM_HOMOGENEOUS) {
+        if (isinf(t))
+            return; /* an infinite homogeneous flight carries no radiance */
+        scatter_sigma_t(m, o, vscale(AK, -t), &ap->nonfinite);
+        return;
+    }
+    if (ap->opt->density != DENSITY_DIFF_RATIO)
+        return;
+    majorant_iter it;
+    majorant_iter_begin(&it, &m->majorants, o, d, 0.f, t);
+    float t0, t1, mu;
+    unsigned points = 0;
+    while (majorant_iter_next(&it, &t0, &t1, &mu)) {
+        if (!(mu > 0.f) || isinf(t1))
+            continue;
+        for (float s = t0;;) {
+            s -= logf(1.f - rng_next(&ap->aux)) / mu;
+            if (s >= t1 || ++points > (1u << 20))
+                break;
+            scatter_sigma_t(m, vmadd(o, d, s), vscale(AK, -1.f / mu), &ap->nonfinite);
+        }
+    }
+}
+
+static void on_shadow_segment(void *user, const medium *m, vec3 o, vec3 d, float t)
+{
+    adjoint_path *ap = user;
+    scatter_transmittance_integral(ap, m, o, d, t, ap->shadow_C);
+}
+
+static int scene_wants_media(const pbdr_scene *sc)
+{
+    for (size_t i = 0; i < sc->medium_count; i++)
+        if (medium_wants_sigma_t(sc->media[i]))
+            return 1;
+    return 0;
+}
+
+static void on_nee(void *user, const nee_record *rec)
+{
+    adjoint_path *ap = user;
+    const emitter *e = rec->es.emitter;
+    scatter_emitter(e, rec->es.uv, vmul(ap->A, rec->dC_dLe), &ap->nonfinite);
+    if (rec->hit && rec->b->type == BSDF_DIFFUSE && rec->b->reflectance->grad) {
+        float df = diffuse_df_dreflectance(rec->b, rec->wi, rec->wo);
+        scatter_texture(rec->b->reflectance, rec->hit->uv, vscale(vmul(ap->A, rec->dC_df), df), &ap->nonfinite);
+    }
+    if ((rec->shadow_m || ap->sc->has_null_surfaces) && scene_wants_media(ap->sc)) {
+        ap->shadow_C = rec->contrib;
+        medium_events ev = {.user = ap, .ratio_collision = on_shadow_ratio_collision,
+                            .transmittance_segment = on_shadow_segment};
+        path_shadow_replay(ap->sc, rec, &ev);
+    }
+    ap->R = vsub(ap->R, rec->contrib);
+}
+
+static void on_bsdf_sampled(void *user, const bsdf *b, const surface_hit *hit, vec3 wi, const bsdf_sample *bs,
+                            const path_state *next)
+{
+    adjoint_path *ap = user;
+    if (b->type != BSDF_DIFFUSE || !b->reflectance->grad)
+        return;
+    /* Cosine sampling makes the weight the reflectance: dlog w = dR / R. */
+    vec3 rho = texture_eval(b->reflectance, hit->uv);
+    vec3 R = ap->opt->method == GRAD_RB ? rb_estimate(ap, next) : ap->R;
+    vec3 g = v3(rho.x > 0.f ? R.x / rho.x : 0.f, rho.y > 0.f ? R.y / rho.y : 0.f, rho.z > 0.f ? R.z / rho.z : 0.f);
+    scatter_texture(b->reflectance, hit->uv, vmul(ap->A, g), &ap->nonfinite);
+    (void)wi, (void)bs;
+}
+
+/* The radiance after a flight event at distance t: PRB's remaining radiance,
+ * or for RB an independent walk continuing from o + t d along d. */
+static vec3 flight_remaining(adjoint_path *ap, const path_state *state, vec3 p)
+{
+    if (ap->opt->method != GRAD_RB)
+        return ap->R;
+    path_state s = *state;
+    s.o = p;
+    s.tmin = 0.f;
+    s.tmax = INFINITY;
+    return rb_estimate(ap, &s);
+}
+
+static void on_null_collision(void *user, const medium *m, vec3 p, vec3 sigma_t, float mu, vec3 o, vec3 d, float t)
+{
+    adjoint_path *ap = user;
+    if (ap->opt->density != DENSITY_NULL_COLLISION || !medium_wants_sigma_t(m))
+        return;
+    (void)o, (void)d, (void)t;
+    vec3 R = flight_remaining(ap, ap->live, p);
+    vec3 g = vmul(vmul(ap->A, R), vdiv(v3s(-1.f), vsub(v3s(mu), sigma_t)));
+    scatter_sigma_t(m, p, g, &ap->nonfinite);
+}
+
+static void on_real_collision(void *user, const medium *m, vec3 p, vec3 sigma_t, vec3 albedo, float t)
+{
+    adjoint_path *ap = user;
+    int want_s = medium_wants_sigma_t(m), want_a = medium_wants_albedo(m);
+    if (!want_s && !want_a)
+        return;
+    vec3 R = ap->R;
+    if (ap->opt->method == GRAD_RB) {
+        /* Independent in-scattered radiance at p: one phase-sampled
+         * continuation (no next-event estimate, so no MIS at its next hit). */
+        path_state s = *ap->live;
+        s.depth++;
+        if (ap->sc->integrator.max_depth >= 0 && s.depth >= ap->sc->integrator.max_depth) {
+            R = v3s(0.f);
+        } else {
+            float pdf;
+            vec2 u = {rng_next(&ap->aux), rng_next(&ap->aux)};
+            s.d = phase_sample(&m->phase, s.d, u, &pdf);
+            s.o = p, s.tmin = 0.f, s.tmax = INFINITY;
+            s.prev_pdf = pdf, s.prev_delta = 1, s.prev_p = p;
+            R = rb_estimate(ap, &s);
+        }
+    }
+    vec3 AR = vmul(ap->A, R);
+    /* sigma_s = albedo * sigma_t: dlog sigma_s = dsigma_t / sigma_t + dalbedo / albedo. */
+    if (want_s)
+        scatter_sigma_t(m, p, vdiv(AR, sigma_t), &ap->nonfinite);
+    if (want_a)
+        scatter_albedo(m, p, v3(albedo.x > 0.f ? AR.x / albedo.x : 0.f, albedo.y > 0.f ? AR.y / albedo.y : 0.f,
+                                albedo.z > 0.f ? AR.z / albedo.z : 0.f),
+                       &ap->nonfinite);
+    (void)t;
+}
+
+static void on_flight_begin(void *user, const medium *m, vec3 o, vec3 d, float tmax)
+{
+    adjoint_path *ap = user;
+    if (ap->opt->method == GRAD_RB)
+        ap->flight_start = *ap->live;
+    (void)m, (void)o, (void)d, (void)tmax;
+}
+
+static void on_flight(void *user, const medium *m, vec3 o, vec3 d, float t, int scattered)
+{
+    adjoint_path *ap = user;
+    if (!medium_wants_sigma_t(m))
+        return;
+    if (m->type == MEDIUM_HETEROGENEOUS && ap->opt->density != DENSITY_DIFF_RATIO)
+        return;
+    /* The transmittance factor multiplies everything after the flight began. */
+    vec3 R = ap->opt->method == GRAD_RB ? rb_estimate(ap, &ap->flight_start) : ap->R;
+    scatter_transmittance_integral(ap, m, o, d, t, R);
+    (void)scattered;
+}
+
+/* ------------------------------------------------------------------ driver */
+
+typedef struct adjoint_job {
+    const pbdr_scene *sc;
+    const sensor *s;
+    const adjoint_options *opt;
+    film_layout lay;
+    int spp;
+    const image *dI;          /* d loss / d image over the crop window */
+    const float *weight_sum;  /* the film's accumulated filter weight per crop pixel */
+    _Atomic uint64_t rays, nonfinite;
+} adjoint_job;
+
+/* The film normalises each pixel by its accumulated filter weight, so a
+ * sample's adjoint radiance is sum_p w_p(sample) / W_p * dloss/dI_p. */
+static vec3 sample_adjoint(const adjoint_job *job, float fx, float fy)
+{
+    const sensor *s = job->s;
+    float wx[16], wy[16];
+    int x0, y0;
+    int nx = film_filter_weights(s, fx, job->lay.border, &x0, wx);
+    int ny = film_filter_weights(s, fy, job->lay.border, &y0, wy);
+    vec3 A = v3s(0.f);
+    for (int j = 0; j < ny; j++) {
+        int y = y0 + j - s->crop_y;
+        if (y < 0 || y >= s->crop_h)
+            continue;
+        for (int i = 0; i < nx; i++) {
+            int x = x0 + i - s->crop_x;
+            if (x < 0 || x >= s->crop_w)
+                continue;
+            size_t p = (size_t)y * s->crop_w + x;
+            float W = job->weight_sum[p];
+            if (W > 0.f) {
+                const float *g = job->dI->data + 3 * p;
+                A = vadd(A, vscale(v3(g[0], g[1], g[2]), wx[i] * wy[j] / W));
+            }
+        }
+    }
+    return A;
+}
+
+static void adjoint_tile(void *user, size_t tile, int thread)
+{
+    adjoint_job *job = user;
+    const sensor *s = job->s;
+    const pbdr_scene *sc = job->sc;
+    int x0, y0, x1, y1;
+    film_tile_bounds(&job->lay, tile, &x0, &y0, &x1, &y1);
+    path_counters cnt = {0};
+    uint64_t nonfinite = 0;
+    for (int py = y0; py < y1; py++)
+        for (int px = x0; px < x1; px++) {
+            uint64_t pixel = film_pixel_index(s, px, py);
+            for (int k = 0; k < job->spp; k++) {
+                rng r = rng_for_path(job->opt->seed, pixel, (uint64_t)k);
+                float fx = (float)px + rng_next(&r), fy = (float)py + rng_next(&r);
+                vec3 A = sample_adjoint(job, fx, fy);
+                if (visblack(A))
+                    continue; /* nothing to propagate: the replay would scatter zeros */
+                camera_ray cr = camera_generate_ray(s, fx, fy);
+                adjoint_path ap;
+                memset(&ap, 0, sizeof ap);
+                ap.sc = sc;
+                ap.opt = job->opt;
+                ap.A = A;
+                ap.count = &cnt;
+                ap.aux = rng_seed(job->opt->seed ^ 0x5bd1e995a5a5a5a5ull, pixel * 0x100000001b3ull + (uint64_t)k);
+                rng replay = r;
+                if (job->opt->method == GRAD_PRB) {
+                    /* Pass 1: the primal walk, for the radiance to hand back. */
+                    ap.R = path_trace_in(sc, s->medium, cr.o, cr.d, cr.tmin, cr.tmax, &r, &cnt, NULL);
+                    if (!visfinite(ap.R)) {
+                        nonfinite++;
+                        continue;
+                    }
+                }
+                /* Pass 2: the same path again, from the same generator state. */
+                medium_events flight = {.user = &ap, .flight_begin = on_flight_begin,
+                                        .null_collision = on_null_collision, .real_collision = on_real_collision,
+                                        .flight = on_flight};
+                path_events ev = {.user = &ap, .emission = on_emission, .nee = on_nee,
+                                  .bsdf_sampled = on_bsdf_sampled, .flight = &flight};
+                path_state st = path_state_camera(s->medium, cr.o, cr.d, cr.tmin, cr.tmax);
+                ap.live = &st;
+                path_walk(sc, &st, &replay, &cnt, &ev, NULL);
+                nonfinite += ap.nonfinite;
+            }
+        }
+    atomic_fetch_add(&job->rays, cnt.rays + cnt.shadow_rays);
+    atomic_fetch_add(&job->nonfinite, nonfinite);
+    (void)thread;
+}
+
+/* Each crop pixel's accumulated filter weight: the film positions alone
+ * decide it (the first two numbers of every path), so it is computed without
+ * tracing, in a fixed order (deterministic). */
+static float *film_weight_sums(const sensor *s, const film_layout *lay, int spp, uint64_t seed)
+{
+    float *W = calloc((size_t)s->crop_w * s->crop_h, sizeof *W);
+    if (!W)
+        return NULL;
+    float wx[16], wy[16];
+    for (int py = lay->sample_y0; py < lay->sample_y0 + lay->sample_h; py++)
+        for (int px = lay->sample_x0; px < lay->sample_x0 + lay->sample_w; px++) {
+            uint64_t pixel = film_pixel_index(s, px, py);
+            for (int k = 0; k < spp; k++) {
+                rng r = rng_for_path(seed, pixel, (uint64_t)k);
+                float fx = (float)px + rng_next(&r), fy = (float)py + rng_next(&r);
+                int x0, y0;
+                int nx = film_filter_weights(s, fx, lay->border, &x0, wx);
+                int ny = film_filter_weights(s, fy, lay->border, &y0, wy);
+                for (int j = 0; j < ny; j++) {
+                    int y = y0 + j - s->crop_y;
+                    if (y < 0 || y >= s->crop_h)
+                        continue;
+                    for (int i = 0; i < nx; i++) {
+                        int x = x0 + i - s->crop_x;
+                        if (x >= 0 && x < s->crop_w)
+                            W[(size_t)y * s->crop_w + x] += wx[i] * wy[j];
+                    }
+                }
+            }
+        }
+    return W;
+}
+
+pbdr_status adjoint_render(pbdr_context *ctx, pbdr_scene *sc, const adjoint_options *opt, const image *dI,
+                           adjoint_stats *stats)
+{
+    if (opt->sensor < 0 || (size_t)opt->sensor >= sc->sensor_count)
+        return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "sensor index %d out of range (%zu sensors)", opt->sensor,
+                         sc->sensor_count);
+    const sensor *s = &sc->sensors[opt->sensor];
+    if (!dI || dI->width != s->crop_w || dI->height != s->crop_h || dI->channels != 3)
+        return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "the image gradient must be %dx%d with 3 channels",
+                         s->crop_w, s->crop_h);
+    for (size_t i = 0; i < (size_t)dI->width * dI->height * 3; i++)
+        if (!isfinite(dI->data[i]))
+            return pbdr_fail(ctx, PBDR_ERROR_NUMERIC, "the image gradient has a non-finite value at %zu", i / 3);
+    if (opt->spp < 0 || opt->spp > (1 << 24))
+        return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "spp %d out of range", opt->spp);
+    pbdr_status st = scene_prepare(ctx, sc);
+    if (st != PBDR_OK)
+        return st;
+    adjoint_job job;
+    memset(&job, 0, sizeof job);
+    job.sc = sc;
+    job.s = s;
+    job.opt = opt;
+    job.spp = opt->spp > 0 ? opt->spp : s->spp;
+    job.dI = dI;
+    film_layout_init(s, &job.lay);
+    struct timespec t0, t1;
+    clock_gettime(CLOCK_MONOTONIC, &t0);
+    float *W = film_weight_sums(s, &job.lay, job.spp, opt->seed);
+    if (!W)
+        return pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "adjoint: out of memory");
+    job.weight_sum = W;
+    st = parallel_for(ctx, ctx->threads, (size_t)job.lay.tiles_x * job.lay.tiles_y, adjoint_tile, &job);
+    free(W);
+    clock_gettime(CLOCK_MONOTONIC, &t1);
+    if (stats) {
+        stats->seconds = (double)(t1.tv_sec - t0.tv_sec) + 1e-9 * (double)(t1.tv_nsec - t0.tv_nsec);
+        stats->rays = atomic_load(&job.rays);
+        stats->nonfinite = atomic_load(&job.nonfinite);
+    }
+    return st;
+}

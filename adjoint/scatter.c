@@ -1,0 +1,129 @@
+#include "scatter.h"
+
+#include <math.h>
+
+#include "core/params.h"
+
+static int finite_or_count(vec3 g, uint64_t *nonfinite)
+{
+    if (visfinite(g))
+        return 1;
+    (*nonfinite)++;
+    return 0;
+}
+
+static void add3(float *dst, vec3 g)
+{
+    atomic_add_float(dst, g.x);
+    atomic_add_float(dst + 1, g.y);
+    atomic_add_float(dst + 2, g.z);
+}
+
+void scatter_texture(const texture *t, vec2 uv, vec3 g, uint64_t *nonfinite)
+{
+    if (!t || !t->grad || !finite_or_count(g, nonfinite))
+        return;
+    if (t->kind == TEXTURE_CONSTANT) {
+        add3(t->grad, g);
+        return;
+    }
+    size_t idx[4];
+    float w[4];
+    int n = texture_eval_weights(t, uv, idx, w);
+    for (int k = 0; k < n; k++)
+        if (w[k] != 0.f)
+            add3(t->grad + 3 * idx[k], vscale(g, w[k]));
+}
+
+void scatter_emitter(const emitter *e, vec2 uv, vec3 g, uint64_t *nonfinite)
+{
+    if (!finite_or_count(g, nonfinite))
+        return;
+    switch (e->type) {
+    case EMITTER_AREA:
+        scatter_texture(e->radiance, uv, g, nonfinite);
+        return;
+    case EMITTER_POINT:
+    case EMITTER_DIRECTIONAL:
+    case EMITTER_CONSTANT:
+        if (e->grad_value)
+            add3(e->grad_value, g);
+        return;
+    case EMITTER_ENVMAP: {
+        size_t idx[4];
+        float w[4];
+        int n = envmap_eval_weights(e, uv, idx, w);
+        vec3 le = v3s(0.f);
+        for (int k = 0; k < n; k++) {
+            const float *t = e->env_texels + 3 * idx[k];
+            le = vadd(le, vscale(v3(t[0], t[1], t[2]), w[k]));
+            /* radiance = scale * sum_k w_k texel_k */
+            if (e->grad_env && w[k] != 0.f)
+                add3(e->grad_env + 3 * idx[k], vscale(g, w[k] * e->env_scale));
+        }
+        if (e->grad_scale)
+            atomic_add_float(e->grad_scale, vdot(g, le));
+        return;
+    }
+    }
+}
+
+/* Adds g (per channel, with respect to the looked-up grid value) into a
+ * grid's gradient through the trilinear weights of the lookup at p. */
+static void scatter_grid(const grid *gr, vec3 p, vec3 g)
+{
+    int64_t off[8];
+    float w[8];
+    int n = grid_eval_weights(gr, p, off, w);
+    for (int k = 0; k < n; k++) {
+        if (off[k] < 0 || w[k] == 0.f)
+            continue;
+        if (gr->channels == 1)
+            atomic_add_float(gr->grad + off[k], w[k] * (g.x + g.y + g.z));
+        else
+            add3(gr->grad + off[k], vscale(g, w[k]));
+    }
+}
+
+int medium_wants_sigma_t(const medium *m)
+{
+    return m->grad_scale || (m->type == MEDIUM_HOMOGENEOUS ? m->grad_sigma_t != NULL : m->sigma_t_grid->grad != NULL);
+}
+
+int medium_wants_albedo(const medium *m)
+{
+    return m->albedo_grid ? m->albedo_grid->grad != NULL : m->grad_albedo != NULL;
+}
+
+void scatter_sigma_t(const medium *m, vec3 p, vec3 g, uint64_t *nonfinite)
+{
+    if (!medium_wants_sigma_t(m) || !finite_or_count(g, nonfinite))
+        return;
+    /* sigma_t = scale * (value or grid lookup) */
+    if (m->type == MEDIUM_HOMOGENEOUS) {
+        if (m->grad_sigma_t)
+            add3(m->grad_sigma_t, vscale(g, m->scale));
+        if (m->grad_scale)
+            atomic_add_float(m->grad_scale, vdot(g, m->sigma_t));
+        return;
+    }
+    const grid *gr = m->sigma_t_grid;
+    if (gr->grad)
+        scatter_grid(gr, p, vscale(g, m->scale));
+    if (m->grad_scale) {
+        float v[3];
+        grid_eval(gr, p, v);
+        atomic_add_float(m->grad_scale, gr->channels == 3 ? g.x * v[0] + g.y * v[1] + g.z * v[2]
+                                                          : (g.x + g.y + g.z) * v[0]);
+    }
+}
+
+void scatter_albedo(const medium *m, vec3 p, vec3 g, uint64_t *nonfinite)
+{
+    if (!medium_wants_albedo(m) || !finite_or_count(g, nonfinite))
+        return;
+    if (m->albedo_grid)
+        scatter_grid(m->albedo_grid, p, g);
+    else
+        add3(m->grad_albedo, g);
+}

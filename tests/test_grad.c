@@ -1,0 +1,201 @@
+/* Gradients of the adjoint integrators against central finite differences
+ * with common random numbers.
+ *
+ * Both sides estimate the same number: G = sum_p w_p * dI_p/dtheta for a fixed
+ * pixel weighting w (the image-space gradient of an L2 loss against a target,
+ * evaluated once). The adjoint pass computes G directly; finite differences
+ * render I(theta +- h) with the same seed and take the difference. */
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "adjoint/adjoint.h"
+#include "core/params.h"
+#include "media/grid.h"
+#include "media/grid_io.h"
+#include "pbdr.h"
+#include "test.h"
+#include "transport/render.h"
+#include "transport/scene.h"
+
+static pbdr_context *new_context(void)
+{
+    pbdr_context *ctx = NULL;
+    if (pbdr_context_create(NULL, &ctx) != PBDR_OK)
+        exit(1);
+    return ctx;
+}
+
+static pbdr_scene *load(pbdr_context *ctx, const char *xml)
+{
+    pbdr_scene *sc = NULL;
+    REQUIRE_OK(ctx, pbdr_scene_load_string(ctx, xml, test_tmpdir(), NULL, &sc));
+    return sc;
+}
+
+static image render(pbdr_context *ctx, pbdr_scene *sc, int spp, uint64_t seed)
+{
+    pbdr_render_options ro;
+    pbdr_render_options_init(&ro);
+    ro.spp = spp;
+    ro.seed = seed;
+    ro.seed_set = 1;
+    image img;
+    REQUIRE_OK(ctx, scene_prepare(ctx, sc));
+    REQUIRE_OK(ctx, render_image(ctx, sc, &ro, &img, NULL));
+    return img;
+}
+
+static double dot(const image *a, const image *b)
+{
+    double s = 0;
+    for (size_t i = 0; i < (size_t)a->width * a->height * 3; i++)
+        s += (double)a->data[i] * b->data[i];
+    return s;
+}
+
+/* A fixed pixel weighting: 2 (I - T) / N of a high-spp render against a
+ * target rendered with other parameter values. */
+static image weighting(pbdr_context *ctx, pbdr_scene *sc, const image *target, int spp)
+{
+    image I = render(ctx, sc, spp, 777), w;
+    double value;
+    REQUIRE_OK(ctx, loss_eval(ctx, LOSS_L2, &I, target, &value, &w));
+    image_free(&I);
+    return w;
+}
+
+/* G by central differences with common random numbers: n independent seeds
+ * give a mean and its standard error. */
+static void fd_projected(pbdr_context *ctx, pbdr_scene *sc, param *p, size_t index, float h, const image *w,
+                         int spp, int n, double *mean, double *sem)
+{
+    double s = 0, s2 = 0;
+    float v0 = p->data[index];
+    for (int k = 0; k < n; k++) {
+        p->data[index] = v0 + h;
+        REQUIRE_OK(ctx, param_changed(ctx, p));
+        image a = render(ctx, sc, spp, 100 + k);
+        p->data[index] = v0 - h;
+        REQUIRE_OK(ctx, param_changed(ctx, p));
+        image b = render(ctx, sc, spp, 100 + k);
+        double g = (dot(w, &a) - dot(w, &b)) / (2.0 * h);
+        s += g;
+        s2 += g * g;
+        image_free(&a);
+        image_free(&b);
+    }
+    p->data[index] = v0;
+    REQUIRE_OK(ctx, param_changed(ctx, p));
+    *mean = s / n;
+    *sem = sqrt(fmax(s2 / n - *mean * *mean, 0) / n);
+}
+
+/* G by the adjoint pass: n independent seeds, mean and standard error, for
+ * `count` parameter entries starting at index. */
+static void adjoint_projected(pbdr_context *ctx, pbdr_scene *sc, param *p, size_t index, size_t count,
+                              const image *w, int spp, int n, grad_method method, density_estimator density,
+                              double *mean, double *sem, uint64_t *nonfinite)
+{
+    REQUIRE_OK(ctx, param_enable_grad(ctx, p));
+    for (size_t c = 0; c < count; c++)
+        mean[c] = sem[c] = 0;
+    *nonfinite = 0;
+    for (int k = 0; k < n; k++) {
+        params_zero_grad(&sc->params);
+        adjoint_options o = {.sensor = 0, .spp = spp, .seed = 5000 + k, .method = method, .density = density};
+        adjoint_stats st;
+        REQUIRE_OK(ctx, adjoint_render(ctx, sc, &o, w, &st));
+        *nonfinite += st.nonfinite;
+        for (size_t c = 0; c < count; c++) {
+            double g = p->grad[index + c];
+            mean[c] += g;
+            sem[c] += g * g;
+        }
+    }
+    for (size_t c = 0; c < count; c++) {
+        mean[c] /= n;
+        sem[c] = sqrt(fmax(sem[c] / n - mean[c] * mean[c], 0) / n);
+    }
+}
+
+static param *find(pbdr_scene *sc, const char *name)
+{
+    param *p = params_find(&sc->params, name);
+    CHECK_MSG(p != NULL, "no parameter '%s'", name);
+    if (!p)
+        exit(1);
+    return p;
+}
+
+/* Asserts two estimates agree: |a - b| within k combined standard errors plus
+ * a small relative slack, and that the value is clearly non-zero. */
+static void check_agree(const char *what, double a, double sa, double b, double sb)
+{
+    double tol = 4.0 * sqrt(sa * sa + sb * sb) + 0.03 * fabs(b);
+    printf("    %-34s adjoint %.6g +- %.2g   fd %.6g +- %.2g\n", what, a, sa, b, sb);
+    CHECK_MSG(fabs(a - b) <= tol, "%s: adjoint %.6g vs finite differences %.6g (tolerance %.3g)", what, a, b, tol);
+    CHECK_MSG(fabs(b) > 4.0 * sb, "%s: the finite difference %.3g is not resolved (sem %.3g)", what, b, sb);
+}
+
+static const char *cbox_xml(const char *red, const char *lamp)
+{
+    static char xml[8192];
+    snprintf(xml, sizeof xml,
+             "<scene version='3.0.0'>"
+             "<integrator type='path'><integer name='max_depth' value='4'/></integrator>"
+             "<sensor type='perspective'><string name='fov_axis' value='smaller'/><float name='fov' value='39.3'/>"
+             "<transform name='to_world'><lookat origin='0,0,4' target='0,0,0' up='0,1,0'/></transform>"
+             "<film type='hdrfilm'><integer name='width' value='24'/><integer name='height' value='24'/>"
+             "<rfilter type='box'/></film></sensor>"
+             "<bsdf type='diffuse' id='white'><rgb name='reflectance' value='0.8'/></bsdf>"
+             "<bsdf type='diffuse' id='red'><rgb name='reflectance' value='%s'/></bsdf>"
+             "<shape type='rectangle' id='light'><transform name='to_world'><scale value='0.3'/>"
+             "<rotate x='1' angle='90'/><translate y='0.99'/></transform><ref id='white'/>"
+             "<emitter type='area' id='lamp'><rgb name='radiance' value='%s'/></emitter></shape>"
+             "<shape type='rectangle'><transform name='to_world'><rotate x='1' angle='-90'/><translate y='-1'/>"
+             "</transform><ref id='white'/></shape>"
+             "<shape type='rectangle'><transform name='to_world'><rotate x='1' angle='90'/><translate y='1'/>"
+             "</transform><ref id='white'/></shape>"
+             "<shape type='rectangle'><transform name='to_world'><translate z='-1'/></transform><ref id='white'/></shape>"
+             "<shape type='rectangle' id='redwall'><transform name='to_world'><rotate y='1' angle='90'/>"
+             "<translate x='-1'/></transform><ref id='red'/></shape>"
+             "<shape type='cube'><transform name='to_world'><scale value='0.3'/><translate x='0.3' y='-0.7'/>"
+             "</transform><ref id='white'/></shape>"
+             "</scene>",
+             red, lamp);
+    return xml;
+}
+
+TEST(grad_prb_cbox_wall_reflectance_and_light)
+{
+    /* The red wall's reflectance (all three channels) and the light's
+     * radiance in a Cornell box with interreflections (max_depth 4). */
+    pbdr_context *ctx = new_context();
+    pbdr_scene *target_scene = load(ctx, cbox_xml("0.2, 0.6, 0.3", "10, 14, 9"));
+    image T = render(ctx, target_scene, 256, 1);
+    pbdr_scene_release(target_scene);
+    pbdr_scene *sc = load(ctx, cbox_xml("0.6, 0.1, 0.1", "15, 12, 8"));
+    image w = weighting(ctx, sc, &T, 64);
+    const char *names[] = {"red.reflectance.value", "lamp.radiance.value"};
+    const float hs[] = {0.05f, 0.5f};
+    for (int n = 0; n < 2; n++) {
+        param *p = find(sc, names[n]);
+        double a[3], sa[3];
+        uint64_t nonfinite;
+        adjoint_projected(ctx, sc, p, 0, 3, &w, 64, 8, GRAD_PRB, DENSITY_NULL_COLLISION, a, sa, &nonfinite);
+        CHECK(nonfinite == 0);
+        for (int c = 0; c < 3; c++) {
+            double f, sf;
+            fd_projected(ctx, sc, p, c, hs[n], &w, 64, 8, &f, &sf);
+            char what[128];
+            snprintf(what, sizeof what, "%s[%d]", names[n], c);
+            check_agree(what, a[c], sa[c], f, sf);
+        }
+    }
+    image_free(&T);
+    image_free(&w);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
