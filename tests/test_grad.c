@@ -199,3 +199,153 @@ TEST(grad_prb_cbox_wall_reflectance_and_light)
     pbdr_scene_release(sc);
     pbdr_context_release(ctx);
 }
+
+/* A unit-cube medium (null boundary) lit by a sky and a sun, seen from outside. */
+static const char *medium_xml(const char *medium_body, int max_depth)
+{
+    static char xml[8192];
+    snprintf(xml, sizeof xml,
+             "<scene version='3.0.0'>"
+             "<integrator type='volpath'><integer name='max_depth' value='%d'/></integrator>"
+             "<sensor type='perspective'><float name='fov' value='30'/>"
+             "<transform name='to_world'><lookat origin='0.5,0.7,3.2' target='0.5,0.5,0.5' up='0,1,0'/></transform>"
+             "<film type='hdrfilm'><integer name='width' value='16'/><integer name='height' value='16'/>"
+             "<rfilter type='box'/></film></sensor>"
+             "<emitter type='constant'><rgb name='radiance' value='0.5, 0.6, 0.8'/></emitter>"
+             "<emitter type='directional'><vector name='direction' value='-0.4,-1,-0.2'/>"
+             "<rgb name='irradiance' value='3'/></emitter>"
+             "<shape type='cube'><transform name='to_world'><scale value='0.5'/><translate x='0.5' y='0.5' z='0.5'/>"
+             "</transform><bsdf type='null'/>"
+             "<medium type='%s' name='interior' id='smoke'>%s</medium></shape>"
+             "</scene>",
+             max_depth, strstr(medium_body, "gridvolume") ? "heterogeneous" : "homogeneous", medium_body);
+    return xml;
+}
+
+TEST(grad_prb_homogeneous_medium)
+{
+    /* sigma_t (per channel), albedo and scale of a homogeneous medium with
+     * multiple scattering. */
+    pbdr_context *ctx = new_context();
+    pbdr_scene *ts = load(ctx, medium_xml("<rgb name='sigma_t' value='1.5, 3, 5'/><float name='albedo' value='0.6'/>", 8));
+    image T = render(ctx, ts, 256, 1);
+    pbdr_scene_release(ts);
+    pbdr_scene *sc = load(ctx, medium_xml("<rgb name='sigma_t' value='3, 2, 2.5'/><rgb name='albedo' value='0.8, 0.7, 0.9'/>", 8));
+    image w = weighting(ctx, sc, &T, 64);
+    const char *names[] = {"smoke.sigma_t.value", "smoke.albedo.value", "smoke.scale"};
+    const float hs[] = {0.3f, 0.03f, 0.1f};
+    const int counts[] = {3, 3, 1};
+    for (int n = 0; n < 3; n++) {
+        param *p = find(sc, names[n]);
+        double a[3], sa[3];
+        uint64_t nonfinite;
+        adjoint_projected(ctx, sc, p, 0, (size_t)counts[n], &w, 64, 8, GRAD_PRB, DENSITY_NULL_COLLISION, a, sa,
+                          &nonfinite);
+        CHECK(nonfinite == 0);
+        for (int c = 0; c < counts[n]; c++) {
+            double f, sf;
+            fd_projected(ctx, sc, p, (size_t)c, hs[n], &w, 256, 8, &f, &sf);
+            char what[128];
+            snprintf(what, sizeof what, "%s[%d]", names[n], c);
+            check_agree(what, a[c], sa[c], f, sf);
+        }
+    }
+    image_free(&T);
+    image_free(&w);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
+
+/* Writes a res^3 .vol grid whose voxel (x,y,z) holds f(x,y,z). */
+static void write_vol(pbdr_context *ctx, const char *name, int res, double (*f)(int, int, int))
+{
+    char path[4096];
+    snprintf(path, sizeof path, "%s/%s", test_tmpdir(), name);
+    float *data = malloc(sizeof(float) * res * res * res);
+    for (int z = 0; z < res; z++)
+        for (int y = 0; y < res; y++)
+            for (int x = 0; x < res; x++)
+                data[(z * res + y) * res + x] = (float)f(x, y, z);
+    grid g;
+    int r3[3] = {res, res, res};
+    REQUIRE_OK(ctx, grid_create_dense(ctx, &g, r3, 1, data, NULL, GRID_OUTSIDE_CLAMP));
+    REQUIRE_OK(ctx, grid_save_vol(ctx, path, &g, v3(0, 0, 0), v3(1, 1, 1)));
+    grid_free(&g);
+    free(data);
+}
+
+static double lumpy(int x, int y, int z) { return 1.0 + 1.5 * ((x * 7 + y * 3 + z * 5) % 4); }
+static double lumpy_target(int x, int y, int z) { return 3.5 - 0.8 * ((x + 2 * y + z) % 3); }
+
+/* Voxel gradients of a coarse 4^3 grid (each voxel matters), for both
+ * density estimators. */
+static void grid_voxel_check(const char *grid_file, density_estimator density, int check_albedo)
+{
+    pbdr_context *ctx = new_context();
+    write_vol(ctx, "target.vol", 4, lumpy_target);
+    const char *body = "<volume type='gridvolume' name='sigma_t'><string name='filename' value='%s'/></volume>"
+                       "<float name='albedo' value='0.7'/><integer name='majorant_resolution_factor' value='2'/>";
+    char tb[1024], cb[1024];
+    snprintf(tb, sizeof tb, body, "target.vol");
+    snprintf(cb, sizeof cb, body, grid_file);
+    pbdr_scene *ts = load(ctx, medium_xml(tb, 6));
+    image T = render(ctx, ts, 256, 1);
+    pbdr_scene_release(ts);
+    pbdr_scene *sc = load(ctx, medium_xml(cb, 6));
+    image w = weighting(ctx, sc, &T, 64);
+    param *p = find(sc, "smoke.sigma_t.data");
+    /* The majorant stays as built while finite differences move a voxel:
+     * the paths then change smoothly with the density. Build it with room
+     * for the perturbation. */
+    medium *m = sc->media[0];
+    m->majorant_factor = 1.3f;
+    m->version++;
+    REQUIRE_OK(ctx, scene_prepare(ctx, sc));
+    m->majorants_frozen = 1;
+    const grid *g = m->sigma_t_grid;
+    const int voxels[3][3] = {{1, 1, 1}, {2, 1, 2}, {1, 2, 2}};
+    for (int v = 0; v < 3; v++) {
+        int64_t off = grid_voxel_offset(g, voxels[v][0], voxels[v][1], voxels[v][2]);
+        CHECK(off >= 0);
+        double a, sa, f, sf;
+        uint64_t nonfinite;
+        adjoint_projected(ctx, sc, p, (size_t)off, 1, &w, 64, 8, GRAD_PRB, density, &a, &sa, &nonfinite);
+        CHECK(nonfinite == 0);
+        fd_projected(ctx, sc, p, (size_t)off, 0.5f, &w, 512, 8, &f, &sf);
+        char what[128];
+        snprintf(what, sizeof what, "voxel (%d,%d,%d) %s", voxels[v][0], voxels[v][1], voxels[v][2],
+                 density == DENSITY_DIFF_RATIO ? "drt" : "null");
+        check_agree(what, a, sa, f, sf);
+    }
+    if (check_albedo) {
+        param *pa = find(sc, "smoke.albedo.value");
+        double a[3], sa[3];
+        uint64_t nonfinite;
+        adjoint_projected(ctx, sc, pa, 0, 3, &w, 64, 8, GRAD_PRB, density, a, sa, &nonfinite);
+        for (int c = 0; c < 3; c++) {
+            double f, sf;
+            fd_projected(ctx, sc, pa, (size_t)c, 0.03f, &w, 64, 8, &f, &sf);
+            check_agree("albedo", a[c], sa[c], f, sf);
+        }
+    }
+    image_free(&T);
+    image_free(&w);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
+
+TEST(grad_prb_grid_voxels_null_collision)
+{
+    pbdr_context *ctx = new_context();
+    write_vol(ctx, "lumpy.vol", 4, lumpy);
+    pbdr_context_release(ctx);
+    grid_voxel_check("lumpy.vol", DENSITY_NULL_COLLISION, 1);
+}
+
+TEST(grad_prb_grid_voxels_differential_ratio_tracking)
+{
+    pbdr_context *ctx = new_context();
+    write_vol(ctx, "lumpy.vol", 4, lumpy);
+    pbdr_context_release(ctx);
+    grid_voxel_check("lumpy.vol", DENSITY_DIFF_RATIO, 0);
+}
