@@ -21,7 +21,7 @@ xml_dep = dependency('libxml-2.0')
 # headers need TBB's and Boost's.
 cpp = meson.get_compiler('cpp')
 openvdb_dep = declare_dependency(dependencies : [cpp.find_library('openvdb'), dependency('tbb'),
-                                                  dependency('boost')])
+                                                  dependency('boost'), dependency('Imath')])
 
 inc = include_directories('include', '.')
 pbdr_sources = []

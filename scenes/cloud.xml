@@ -7,7 +7,7 @@
     <default name="res" value="128"/>
     <default name="max_depth" value="16"/>
     <default name="grid" value="generated/cloud64.vol"/>
-    <default name="majorant" value="16"/>
+    <default name="majorant" value="8"/>
 
     <integrator type="volpath">
         <integer name="max_depth" value="$max_depth"/>

@@ -7,6 +7,7 @@ test_sources = files(
   'test_bsdf.c',
   'test_volume.c',
   'test_grad.c',
+  'test_vdb.c',
   'test_scene.c',
   'test_grid.c',
 )

@@ -74,10 +74,31 @@ static int selected(const char *name, int argc, char **argv)
     return 0;
 }
 
+/* Runs one test in this process (the child side of main). */
+static int run_one(const char *name, const char *dir)
+{
+    for (int i = 0; i < test_count; i++)
+        if (strcmp(tests[i].name, name) == 0) {
+            snprintf(tmpdir, sizeof tmpdir, "%s", dir);
+            failures_in_child = 0;
+            tests[i].fn();
+            fflush(stdout);
+            fflush(stderr);
+            return failures_in_child ? 1 : 0;
+        }
+    fprintf(stderr, "no test named %s\n", name);
+    return 2;
+}
+
 int main(int argc, char **argv)
 {
     int passed = 0, failed = 0, skipped = 0;
     setvbuf(stdout, NULL, _IOLBF, 0);
+    /* Each test runs in a freshly exec'd copy of this program: libraries that
+     * start threads when loaded (OpenVDB's logging, TBB) make a plain fork
+     * unsafe. */
+    if (argc == 4 && strcmp(argv[1], "--run-one") == 0)
+        return run_one(argv[2], argv[3]);
     for (int i = 0; i < test_count; i++) {
         if (!selected(tests[i].name, argc, argv))
             continue;
@@ -88,11 +109,8 @@ int main(int argc, char **argv)
         fflush(stdout);
         pid_t pid = fork();
         if (pid == 0) {
-            failures_in_child = 0;
-            tests[i].fn();
-            fflush(stdout);
-            fflush(stderr);
-            _exit(failures_in_child ? 1 : 0);
+            execl("/proc/self/exe", argv[0], "--run-one", tests[i].name, tmpdir, (char *)NULL);
+            _exit(127);
         }
         int status = 0;
         waitpid(pid, &status, 0);

@@ -760,12 +760,15 @@ static pbdr_status build_medium_plugin(builder *b, xml_node *n, medium *m)
     m->majorant_cell = 16;
     if (hetero) {
         /* Mitsuba's majorant_resolution_factor f gives a majorant grid of
-         * res / f cells; 0 means one global majorant. pbdr's default is a
-         * grid of 16^3-voxel cells (bench/ measures the choice). */
+         * res / f cells; 0 means one global majorant. pbdr's default: cells
+         * of res/8 voxels (at least 4, at most 32), the best of bench-volume's
+         * measurements at 64^3, 128^3 and 512^3. */
+        m->majorant_cell = -1; /* chosen from the grid's resolution once it is loaded */
         if (xml_has(&q, "majorant_resolution_factor")) {
             int64_t f = xml_int(&q, "majorant_resolution_factor", 0);
-            if (q.status == PBDR_OK && f < 0)
-                return xml_query_fail(&q, PBDR_ERROR_PARSE, "majorant_resolution_factor must be >= 0");
+            if (q.status == PBDR_OK && (f < 0 || f > GRID_MAX_SIDE))
+                return xml_query_fail(&q, PBDR_ERROR_PARSE, "majorant_resolution_factor must lie in [0, %d]",
+                                      GRID_MAX_SIDE);
             m->majorant_cell = (int)f;
         }
         m->majorant_factor = (float)xml_float(&q, "majorant_factor", 1.01);
@@ -802,6 +805,12 @@ static pbdr_status build_medium_plugin(builder *b, xml_node *n, medium *m)
             return st;
         }
         m->sigma_t_grid = g;
+    }
+    if (m->majorant_cell < 0) {
+        const grid *g = m->sigma_t_grid;
+        int r = g->res[0] > g->res[1] ? g->res[0] : g->res[1];
+        r = r > g->res[2] ? r : g->res[2];
+        m->majorant_cell = r / 8 < 4 ? 4 : (r / 8 > 32 ? 32 : r / 8);
     }
     m->phase.type = PHASE_ISOTROPIC;
     for (size_t i = 0; i < n->child_count; i++) {
