@@ -251,3 +251,121 @@ TEST(volume_constant_grid_matches_homogeneous)
     pbdr_image_release(ib);
     pbdr_context_release(ctx);
 }
+
+static double bumpy_zero_edges(double x, double y, double z)
+{
+    /* Zero on the grid's outer voxels, so clamp-to-edge (.vol) and the
+     * background (.vdb) agree outside. */
+    double r2 = (x - 0.5) * (x - 0.5) + (y - 0.5) * (y - 0.5) + (z - 0.5) * (z - 0.5);
+    double v = 60.0 * (0.16 - r2) * (1.0 + 0.5 * sin(20 * x) * cos(13 * y));
+    return v > 0 ? v : 0;
+}
+
+TEST(volume_vol_and_vdb_render_the_same)
+{
+    /* The same 16^3 data as a Mitsuba .vol (unit cube, voxel centres at
+     * (i + 0.5) / 16) and as an OpenVDB file whose own transform places the
+     * voxels identically: same lookups, same majorants, same image. */
+    pbdr_context *ctx = new_context();
+    char vol[4096], vdb[4096];
+    snprintf(vol, sizeof vol, "%s/cloud.vol", test_tmpdir());
+    snprintf(vdb, sizeof vdb, "%s/cloud.vdb", test_tmpdir());
+    write_vol(vol, 16, bumpy_zero_edges);
+    grid g;
+    vec3 bmin, bmax;
+    REQUIRE_OK(ctx, grid_load_vol(ctx, vol, &g, &bmin, &bmax));
+    g.outside = GRID_OUTSIDE_BACKGROUND;
+    REQUIRE_OK(ctx, grid_save_vdb(ctx, vdb, "density", &g));
+    grid_free(&g);
+    const char *env = "<emitter type='constant'><rgb name='radiance' value='0.5'/></emitter>"
+                      "<emitter type='directional'><vector name='direction' value='-0.3,-1,-0.2'/>"
+                      "<rgb name='irradiance' value='2'/></emitter>";
+    char a[8192], b[8192];
+    cloud_scene(a, sizeof a,
+                "<medium type='heterogeneous' name='interior'><volume type='gridvolume' name='sigma_t'>"
+                "<string name='filename' value='cloud.vol'/></volume><float name='albedo' value='0.8'/></medium>",
+                env);
+    cloud_scene(b, sizeof b,
+                "<medium type='heterogeneous' name='interior'><volume type='gridvolume' name='sigma_t'>"
+                "<string name='filename' value='cloud.vdb'/></volume><float name='albedo' value='0.8'/></medium>",
+                env);
+    pbdr_image *ia = render(ctx, a, 64, 9), *ib = render(ctx, b, 64, 9);
+    const float *pa = pbdr_image_data(ia), *pb = pbdr_image_data(ib);
+    double worst = 0, mean = 0, contrast = 0;
+    for (int i = 0; i < 24 * 24 * 3; i++) {
+        worst = fmax(worst, fabs(pa[i] - pb[i]));
+        mean += pa[i] / (24.0 * 24 * 3);
+        contrast = fmax(contrast, fabs(pa[i] - 0.5)); /* the cloud against the 0.5 sky */
+    }
+    printf("    mean %.5f, contrast %.3f, largest pixel difference %.3g\n", mean, contrast, worst);
+    CHECK(contrast > 0.1);
+    CHECK_MSG(worst <= 1e-4 * mean, "the .vol and .vdb renders differ by up to %.3g", worst);
+    pbdr_image_release(ia);
+    pbdr_image_release(ib);
+    pbdr_context_release(ctx);
+}
+
+TEST(volume_sensor_inside_medium)
+{
+    /* A camera inside an unbounded absorbing medium looks at an emitting
+     * sphere (a shape inside the medium) at distance D: L = Le exp(-sigma D),
+     * for the sphere's centre pixel (exact up to the sphere's curvature). */
+    const double sigma = 0.7, D = 3.0;
+    char xml[4096];
+    snprintf(xml, sizeof xml,
+             "<scene version='3.0.0'>"
+             "<integrator type='volpath'><integer name='max_depth' value='2'/></integrator>"
+             "<medium type='homogeneous' id='fog'><float name='sigma_t' value='%g'/>"
+             "<float name='albedo' value='0'/></medium>"
+             "<sensor type='perspective'><float name='fov' value='2'/><ref id='fog'/>"
+             "<transform name='to_world'><lookat origin='0,0,%g' target='0,0,0' up='0,1,0'/></transform>"
+             "<film type='hdrfilm'><integer name='width' value='5'/><integer name='height' value='5'/>"
+             "<rfilter type='box'/></film></sensor>"
+             "<shape type='sphere'><float name='radius' value='0.5'/>"
+             "<emitter type='area'><rgb name='radiance' value='2'/></emitter></shape>"
+             "</scene>",
+             sigma, D + 0.5);
+    pbdr_context *ctx = new_context();
+    pbdr_image *img = render(ctx, xml, 4096, 3);
+    double v = pbdr_image_data(img)[3 * (2 * 5 + 2)], expected = 2.0 * exp(-sigma * D);
+    double sd = sqrt(expected * (2.0 - expected) / 4096.0);
+    CHECK_MSG(fabs(v - expected) < 5 * sd + 0.002 * expected, "centre pixel %.5f, expected %.5f", v, expected);
+    pbdr_image_release(img);
+    pbdr_context_release(ctx);
+}
+
+static double negative_somewhere(double x, double y, double z)
+{
+    return (x < 0.2 && y < 0.2 && z < 0.2) ? -1.0 : 1.0;
+}
+
+TEST(volume_bad_grids_are_errors)
+{
+    /* Missing, corrupt and physically invalid grids: a clear error naming
+     * the file, no crash. */
+    pbdr_context *ctx = new_context();
+    char neg[4096], junk[4096];
+    snprintf(neg, sizeof neg, "%s/negative.vol", test_tmpdir());
+    write_vol(neg, 8, negative_somewhere);
+    snprintf(junk, sizeof junk, "%s/junk.vdb", test_tmpdir());
+    FILE *f = fopen(junk, "wb");
+    fputs("this is not an OpenVDB file at all, just some text", f);
+    fclose(f);
+    const char *files[] = {"negative.vol", "missing.vol", "missing.vdb", "junk.vdb"};
+    const char *expect[] = {"negative.vol", "missing.vol", "missing.vdb", "junk.vdb"};
+    for (int i = 0; i < 4; i++) {
+        char med[1024], xml[8192];
+        snprintf(med, sizeof med,
+                 "<medium type='heterogeneous' name='interior'><volume type='gridvolume' name='sigma_t'>"
+                 "<string name='filename' value='%s'/></volume></medium>",
+                 files[i]);
+        cloud_scene(xml, sizeof xml, med, "");
+        pbdr_scene *scene = NULL;
+        pbdr_status st = pbdr_scene_load_string(ctx, xml, test_tmpdir(), NULL, &scene);
+        CHECK_MSG(st != PBDR_OK, "%s loaded", files[i]);
+        CHECK_MSG(strstr(pbdr_last_error(ctx), expect[i]) != NULL, "%s: message '%s'", files[i],
+                  pbdr_last_error(ctx));
+        CHECK(scene == NULL);
+    }
+    pbdr_context_release(ctx);
+}

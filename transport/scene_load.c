@@ -705,8 +705,21 @@ static pbdr_status volume_param(builder *b, xml_query *q, const char *name, vec3
             *value = to_vec3(out);
             return q->status = xml_query_end(&vq);
         }
-        if (v->type && strcmp(v->type, "gridvolume") == 0)
-            return q->status = build_gridvolume(b, v, g);
+        if (v->type && strcmp(v->type, "gridvolume") == 0) {
+            pbdr_status st = build_gridvolume(b, v, g);
+            float hi = strcmp(name, "albedo") == 0 ? 1.f : INFINITY;
+            if (st == PBDR_OK && ((*g)->min_value < 0.f || (*g)->max_value > hi)) {
+                const char *file = NULL;
+                for (size_t k = 0; k < v->prop_count; k++)
+                    if (strcmp(v->props[k].name, "filename") == 0)
+                        file = v->props[k].string;
+                char *path = file ? xml_resolve_path(b->doc, file) : NULL;
+                st = pbdr_fail(b->ctx, PBDR_ERROR_PARSE, "%s:%d: %s: the %s grid has values in [%g, %g]; they must lie in [0, %g]",
+                               v->file, v->line, path ? path : "?", name, (*g)->min_value, (*g)->max_value, hi);
+                free(path);
+            }
+            return q->status = st;
+        }
         return q->status = node_fail(b, v, PBDR_ERROR_UNSUPPORTED,
                                      "unsupported volume type (supported: gridvolume, constvolume)");
     }
