@@ -33,14 +33,18 @@ static inline vec3 vnormalize(vec3 a)
     float l = vlen(a);
     return l > 0.f ? vscale(a, 1.f / l) : a;
 }
-static inline float vmax3(vec3 a) { return fmaxf(a.x, fmaxf(a.y, a.z)); }
+/* max / min by comparison: they compile to maxss / minss, where fmaxf's NaN
+ * rules make gcc call libm. Arguments are finite in every use. */
+static inline float maxf(float a, float b) { return a > b ? a : b; }
+static inline float minf(float a, float b) { return a < b ? a : b; }
+static inline float vmax3(vec3 a) { return maxf(a.x, maxf(a.y, a.z)); }
 static inline float vlum(vec3 a) { return 0.212671f * a.x + 0.715160f * a.y + 0.072169f * a.z; }
 static inline int visblack(vec3 a) { return a.x == 0.f && a.y == 0.f && a.z == 0.f; }
 static inline int visfinite(vec3 a) { return isfinite(a.x) && isfinite(a.y) && isfinite(a.z); }
 static inline float vcomp(vec3 a, int i) { return i == 0 ? a.x : (i == 1 ? a.y : a.z); }
 static inline float clampf(float v, float lo, float hi) { return v < lo ? lo : (v > hi ? hi : v); }
 static inline float sqrf(float v) { return v * v; }
-static inline float safe_sqrtf(float v) { return sqrtf(fmaxf(v, 0.f)); }
+static inline float safe_sqrtf(float v) { return sqrtf(v > 0.f ? v : 0.f); }
 
 /* An orthonormal basis around a unit normal (Duff et al. 2017, branchless). */
 typedef struct frame { vec3 s, t, n; } frame;

@@ -52,8 +52,6 @@ static size_t brick_index_count(const grid *g)
     return (size_t)g->bricks[0] * (size_t)g->bricks[1] * (size_t)g->bricks[2];
 }
 
-/* For finite values (what the grid stores): a compare, not a libm call. */
-static inline float maxf(float a, float b) { return a > b ? a : b; }
 
 static float max_channel(const float *v, int channels)
 {

@@ -110,7 +110,7 @@ typedef struct microfacet {
 static microfacet microfacet_of(const bsdf *b)
 {
     /* Mitsuba clamps the roughness to 1e-4 to keep D finite. */
-    microfacet d = {b->distribution, fmaxf(b->alpha_u, 1e-4f), fmaxf(b->alpha_v, 1e-4f), b->sample_visible};
+    microfacet d = {b->distribution, maxf(b->alpha_u, 1e-4f), maxf(b->alpha_v, 1e-4f), b->sample_visible};
     return d;
 }
 
@@ -244,7 +244,7 @@ static vec3 ggx_sample_visible(const microfacet *d, vec3 wi, vec2 u)
     float s = 0.5f * (1.f + vh.z);
     p2 = (1.f - s) * safe_sqrtf(1.f - p1 * p1) + s * p2;
     vec3 nh = vadd(vadd(vscale(t1, p1), vscale(t2, p2)), vscale(vh, safe_sqrtf(1.f - p1 * p1 - p2 * p2)));
-    return vnormalize(v3(d->au * nh.x, d->av * nh.y, fmaxf(nh.z, 0.f)));
+    return vnormalize(v3(d->au * nh.x, d->av * nh.y, maxf(nh.z, 0.f)));
 }
 
 /* Beckmann visible normals: stretch, sample unit-roughness slopes at the

@@ -15,15 +15,14 @@ camera_ray camera_generate_ray(const sensor *s, float film_x, float film_y)
     float sy = film_y / (float)s->height - s->principal_y;
     vec3 local = v3(s->tan_half_x * (1.f - 2.f * sx), s->tan_half_x * (1.f - 2.f * sy) / aspect, 1.f);
     float inv_len = 1.f / vlen(local);
-    vec3 dir_local = vscale(local, inv_len);
     camera_ray r;
-    vec3 origin = mat4_point(&s->to_world, v3s(0.f));
-    r.d = vnormalize(mat4_vector(&s->to_world, dir_local));
-    /* Near and far clip planes are distances along the optical axis. */
-    float inv_z = 1.f / dir_local.z;
+    r.d = vnormalize(vadd(vadd(vscale(s->cam_x, local.x), vscale(s->cam_y, local.y)), s->cam_z));
+    /* Near and far clip planes are distances along the optical axis: the
+     * local direction's z is 1 * inv_len. */
+    float inv_z = 1.f / inv_len;
     r.tmin = s->near_clip * inv_z;
     r.tmax = s->far_clip * inv_z;
-    r.o = origin;
+    r.o = s->cam_o;
     return r;
 }
 
@@ -47,12 +46,12 @@ float filter_eval_1d(const sensor *s, float x)
     case FILTER_BOX:
         return x >= -0.5f && x < 0.5f ? 1.f : 0.f;
     case FILTER_TENT:
-        return fmaxf(0.f, 1.f - fabsf(x) / s->filter_radius);
+        return maxf(0.f, 1.f - fabsf(x) / s->filter_radius);
     case FILTER_GAUSSIAN: {
         /* Mitsuba subtracts the value at the radius so the filter reaches 0 there. */
         float alpha = -1.f / (2.f * s->filter_stddev * s->filter_stddev);
         float bias = expf(alpha * s->filter_radius * s->filter_radius);
-        return fmaxf(0.f, expf(alpha * x * x) - bias);
+        return maxf(0.f, expf(alpha * x * x) - bias);
     }
     }
     return 0.f;

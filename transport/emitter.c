@@ -100,7 +100,7 @@ pbdr_status emitter_envmap_prepare(pbdr_context *ctx, emitter *e)
             float lum = 0.f;
             for (int r = r0; r <= r1 && r < h; r++)
                 for (int dx = -1; dx <= 1; dx++)
-                    lum = fmaxf(lum, vlum(envmap_texel(e, (x + dx + w) % w, r)));
+                    lum = maxf(lum, vlum(envmap_texel(e, (x + dx + w) % w, r)));
             weights[(size_t)y * w + x] = lum * sin_theta;
         }
     }
@@ -132,7 +132,7 @@ vec3 emitter_eval_environment(const emitter *e, vec3 d)
 static float envmap_pdf_local(const emitter *e, vec3 local)
 {
     vec2 uv = envmap_direction_to_uv(local);
-    float sin_theta = sqrtf(fmaxf(local.x * local.x + local.z * local.z, 1e-12f));
+    float sin_theta = sqrtf(maxf(local.x * local.x + local.z * local.z, 1e-12f));
     return distrib2d_pdf(&e->env_distrib, uv) / (2.f * PI_F * PI_F * sin_theta);
 }
 

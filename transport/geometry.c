@@ -30,10 +30,10 @@ static void user_bounds(const struct RTCBoundsFunctionArguments *args)
     vec3 lo = v3s(INFINITY), hi = v3s(-INFINITY);
     for (int c = 0; c < 4; c++) {
         vec3 p = mat4_point(&s->to_world, v3(c & 1 ? 1.f : -1.f, c & 2 ? 1.f : -1.f, 0.f));
-        lo = v3(fminf(lo.x, p.x), fminf(lo.y, p.y), fminf(lo.z, p.z));
-        hi = v3(fmaxf(hi.x, p.x), fmaxf(hi.y, p.y), fmaxf(hi.z, p.z));
+        lo = v3(minf(lo.x, p.x), minf(lo.y, p.y), minf(lo.z, p.z));
+        hi = v3(maxf(hi.x, p.x), maxf(hi.y, p.y), maxf(hi.z, p.z));
     }
-    float pad = 1e-5f * (1.f + fmaxf(vmax3(vneg(lo)), vmax3(hi)));
+    float pad = 1e-5f * (1.f + maxf(vmax3(vneg(lo)), vmax3(hi)));
     b->lower_x = lo.x - pad, b->lower_y = lo.y - pad, b->lower_z = lo.z - pad;
     b->upper_x = hi.x + pad, b->upper_y = hi.y + pad, b->upper_z = hi.z + pad;
 }
@@ -293,7 +293,7 @@ vec3 surface_offset(const surface_hit *hit, vec3 dir)
 {
     /* Push along the geometric normal by an amount relative to the position's
      * magnitude (float spacing grows with it). */
-    float mag = fmaxf(fabsf(hit->p.x), fmaxf(fabsf(hit->p.y), fabsf(hit->p.z)));
+    float mag = maxf(fabsf(hit->p.x), maxf(fabsf(hit->p.y), fabsf(hit->p.z)));
     float eps = (1.f + mag) * 2e-5f;
     return vmadd(hit->p, hit->ng, vdot(dir, hit->ng) >= 0.f ? eps : -eps);
 }

@@ -119,7 +119,7 @@ static int heterogeneous_sample_flight(const medium *m, vec3 o, vec3 d, float tm
             }
             vec3 p = vmadd(o, d, t);
             vec3 st = medium_sigma_t(m, p);
-            float p_real = fminf(mean3(st) / mu, 1.f);
+            float p_real = minf(mean3(st) / mu, 1.f);
             if (rng_next(r) < p_real) {
                 vec3 albedo = medium_albedo(m, p);
                 *beta = vmul(*beta, vscale(vmul(st, albedo), 1.f / (mu * p_real)));

@@ -9,7 +9,7 @@
  * which must not count as loss), capped at 0.95. */
 static float path_rr_survival(vec3 beta, float eta)
 {
-    return fminf(vmax3(beta) * eta * eta, 0.95f);
+    return minf(vmax3(beta) * eta * eta, 0.95f);
 }
 
 static void ray_log_add(ray_log *log, vec3 o, vec3 d, float tmin, float tmax, int shadow)

@@ -206,6 +206,7 @@ typedef struct sensor {
     int spp;
     uint64_t seed;
     const medium *medium;      /* the medium the camera sits in, or NULL */
+    vec3 cam_o, cam_x, cam_y, cam_z; /* to_world's origin and axes, in float for ray generation */
 } sensor;
 
 /* Evaluates the reconstruction filter at an offset (in pixels) along one axis. */

@@ -1379,6 +1379,10 @@ static pbdr_status build_sensor_plugin(builder *b, xml_node *n)
     mat4 inv;
     if (!mat4_inverse(&s->to_world, &inv))
         return xml_query_fail(&q, PBDR_ERROR_PARSE, "'to_world' is singular");
+    s->cam_o = mat4_point(&s->to_world, v3s(0.f));
+    s->cam_x = mat4_vector(&s->to_world, v3(1, 0, 0));
+    s->cam_y = mat4_vector(&s->to_world, v3(0, 1, 0));
+    s->cam_z = mat4_vector(&s->to_world, v3(0, 0, 1));
     return xml_query_end(&q);
 }
 
