@@ -824,3 +824,8 @@ void image_wrap_into(pbdr_image *dst, image *img)
     dst->img = *img;
     memset(img, 0, sizeof *img);
 }
+
+const image *image_of(const pbdr_image *img)
+{
+    return &img->img;
+}

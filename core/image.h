@@ -40,6 +40,9 @@ pbdr_status image_write(pbdr_context *ctx, const char *path, const image *img);
 typedef struct pbdr_image pbdr_image;
 void image_wrap_into(pbdr_image *dst, image *img);
 
+/* The core image inside a public handle. */
+const image *image_of(const pbdr_image *img);
+
 /* sRGB transfer functions (IEC 61966-2-1). */
 float srgb_to_linear(float v);
 float linear_to_srgb(float v);

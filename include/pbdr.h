@@ -136,6 +136,38 @@ size_t pbdr_scene_param_count(const pbdr_scene *scene);
 /* Describes parameter `index` (0 .. count-1); strings are owned by the scene. */
 pbdr_status pbdr_scene_param_info(const pbdr_scene *scene, size_t index, pbdr_param_info *out);
 
+/* A handle to one parameter, owned by its scene (valid until the scene is
+ * released; never freed by the caller). */
+typedef struct pbdr_param pbdr_param;
+
+/* Finds a parameter by key or alias; PBDR_ERROR_INVALID_ARGUMENT if absent. */
+pbdr_status pbdr_scene_find_param(pbdr_context *ctx, pbdr_scene *scene, const char *name, pbdr_param **out);
+
+/* The parameter at index (0 .. count-1), or NULL. */
+pbdr_param *pbdr_scene_param(pbdr_scene *scene, size_t index);
+
+/* Copy-free access to a parameter's values (size floats; grids: the stored
+ * voxels brick by brick, textures: rows of RGB texels). Writable: after
+ * writing, call pbdr_param_changed. Owned by the scene. */
+float *pbdr_param_data(pbdr_param *param);
+size_t pbdr_param_size(const pbdr_param *param);
+const char *pbdr_param_name(const pbdr_param *param);
+
+/* Validates written values (finite, within the parameter's range) and marks
+ * derived data (majorant grids, sampling tables) for rebuilding. */
+pbdr_status pbdr_param_changed(pbdr_context *ctx, pbdr_param *param);
+
+/* Allocates the parameter's gradient buffer (zeroed); only enabled
+ * parameters receive gradients. Idempotent. */
+pbdr_status pbdr_param_enable_grad(pbdr_context *ctx, pbdr_param *param);
+
+/* The gradient buffer (same layout as the data), or NULL if not enabled.
+ * Owned by the scene; accumulates over adjoint passes until zeroed. */
+float *pbdr_param_grad(pbdr_param *param);
+
+/* Zeroes every enabled gradient of the scene. */
+void pbdr_scene_zero_grad(pbdr_scene *scene);
+
 /* ------------------------------------------------------------------- render */
 
 /* Called from the rendering thread that finished a tile; done/total in tiles. */
@@ -164,6 +196,52 @@ void pbdr_render_options_init(pbdr_render_options *options);
  * any thread count. stats may be NULL. */
 pbdr_status pbdr_render(pbdr_context *ctx, pbdr_scene *scene, const pbdr_render_options *options,
                         pbdr_image **out, pbdr_render_stats *stats);
+
+/* ------------------------------------------------------------------ adjoint */
+
+typedef enum pbdr_loss_type {
+    PBDR_LOSS_L2,     /* mean((I - T)^2) over pixels and channels (the default) */
+    PBDR_LOSS_L1,     /* mean(|I - T|) */
+    PBDR_LOSS_REL_L2  /* mean((I - T)^2 / (T^2 + 0.01)) */
+} pbdr_loss_type;
+
+/* Computes a loss between an RGB image and a target of the same size, and
+ * (if grad is not NULL) its gradient d(loss)/d(image) as a new image owned by
+ * the caller. */
+pbdr_status pbdr_loss(pbdr_context *ctx, pbdr_loss_type type, const pbdr_image *image, const pbdr_image *target,
+                      double *value, pbdr_image **grad);
+
+typedef enum pbdr_grad_method {
+    PBDR_GRAD_PRB, /* Path Replay Backpropagation (default) */
+    PBDR_GRAD_RB   /* Radiative Backpropagation */
+} pbdr_grad_method;
+
+typedef enum pbdr_density_estimator {
+    PBDR_DENSITY_DIFF_RATIO,    /* differential ratio tracking (default) */
+    PBDR_DENSITY_NULL_COLLISION /* derivatives of the null-collision factors */
+} pbdr_density_estimator;
+
+typedef struct pbdr_adjoint_options {
+    int sensor;            /* default 0 */
+    int spp;               /* 0 (default): the scene's */
+    uint64_t seed;         /* default 1; use a seed other than the forward render's */
+    pbdr_grad_method method;
+    pbdr_density_estimator density;
+} pbdr_adjoint_options;
+
+typedef struct pbdr_adjoint_stats {
+    double seconds;
+    uint64_t rays;
+    uint64_t nonfinite;    /* non-finite contributions dropped (0 in a healthy run) */
+} pbdr_adjoint_stats;
+
+void pbdr_adjoint_options_init(pbdr_adjoint_options *options);
+
+/* Back-propagates an image gradient d(loss)/d(image) (the sensor's size,
+ * RGB) through the renderer, adding d(loss)/d(theta) into the gradient of
+ * every enabled parameter. Memory is independent of spp and path depth. */
+pbdr_status pbdr_adjoint(pbdr_context *ctx, pbdr_scene *scene, const pbdr_adjoint_options *options,
+                         const pbdr_image *dloss_dimage, pbdr_adjoint_stats *stats);
 
 /* -------------------------------------------------------------------- image */
 
