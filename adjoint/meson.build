@@ -1,4 +1,5 @@
 pbdr_sources += files(
+  'adam.c',
   'api.c',
   'fd.c',
   'grad_io.c',

@@ -18,6 +18,17 @@ const char *test_source_dir(void);
 const char *test_shared_scenes(void);
 /* A fresh temporary folder for this test (removed after it). */
 const char *test_tmpdir(void);
+/* "<test_tmpdir()>/name" in one of 8 rotating static buffers. */
+const char *test_path(const char *name);
+
+/* Shared fixtures (tests/test_main.c). They stop the test on failure. */
+typedef struct pbdr_context pbdr_context;
+typedef struct pbdr_image pbdr_image;
+/* A context with the given thread count (0: all cores). */
+pbdr_context *test_context(int threads);
+/* Loads a scene from XML (relative files resolved in base_dir) and renders
+ * sensor 0 with spp samples and the given seed. */
+pbdr_image *test_render_xml(pbdr_context *ctx, const char *xml, const char *base_dir, int spp, unsigned long long seed);
 
 #define TEST(name)                                                         \
     static void test_##name(void);                                         \

@@ -2,6 +2,8 @@
  * "N passed, N failed[, N skipped]". Usage: pbdr-tests [substring...] */
 #include "test.h"
 
+#include "pbdr.h"
+
 #include <ftw.h>
 #include <stdarg.h>
 #include <string.h>
@@ -56,6 +58,43 @@ const char *test_shared_scenes(void)
 const char *test_tmpdir(void)
 {
     return tmpdir;
+}
+
+const char *test_path(const char *name)
+{
+    static char paths[8][4096];
+    static int next;
+    char *p = paths[next++ % 8];
+    snprintf(p, sizeof paths[0], "%s/%s", tmpdir, name);
+    return p;
+}
+
+pbdr_context *test_context(int threads)
+{
+    pbdr_context_options o;
+    pbdr_context_options_init(&o);
+    o.threads = threads;
+    pbdr_context *ctx = NULL;
+    if (pbdr_context_create(&o, &ctx) != PBDR_OK) {
+        test_fail(__FILE__, __LINE__, "cannot create a context");
+        exit(1);
+    }
+    return ctx;
+}
+
+pbdr_image *test_render_xml(pbdr_context *ctx, const char *xml, const char *base_dir, int spp, unsigned long long seed)
+{
+    pbdr_scene *scene = NULL;
+    REQUIRE_OK(ctx, pbdr_scene_load_string(ctx, xml, base_dir, NULL, &scene));
+    pbdr_render_options ro;
+    pbdr_render_options_init(&ro);
+    ro.spp = spp;
+    ro.seed = seed;
+    ro.seed_set = 1;
+    pbdr_image *img = NULL;
+    REQUIRE_OK(ctx, pbdr_render(ctx, scene, &ro, &img, NULL));
+    pbdr_scene_release(scene);
+    return img;
 }
 
 static int remove_entry(const char *path, const struct stat *st, int flag, struct FTW *ftw)

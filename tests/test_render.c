@@ -10,34 +10,6 @@
 #include "pbdr.h"
 #include "test.h"
 
-static pbdr_context *new_context(int threads)
-{
-    pbdr_context_options o;
-    pbdr_context_options_init(&o);
-    o.threads = threads;
-    pbdr_context *ctx = NULL;
-    if (pbdr_context_create(&o, &ctx) != PBDR_OK) {
-        test_fail(__FILE__, __LINE__, "cannot create context");
-        exit(1);
-    }
-    return ctx;
-}
-
-static pbdr_image *render_string(pbdr_context *ctx, const char *xml, int spp, uint64_t seed)
-{
-    pbdr_scene *scene = NULL;
-    REQUIRE_OK(ctx, pbdr_scene_load_string(ctx, xml, test_source_dir(), NULL, &scene));
-    pbdr_render_options ro;
-    pbdr_render_options_init(&ro);
-    ro.spp = spp;
-    ro.seed = seed;
-    ro.seed_set = 1;
-    pbdr_image *img = NULL;
-    REQUIRE_OK(ctx, pbdr_render(ctx, scene, &ro, &img, NULL));
-    pbdr_scene_release(scene);
-    return img;
-}
-
 static pbdr_image *render_file(pbdr_context *ctx, const char *path, const pbdr_define *defs, size_t ndefs,
                                int spp, uint64_t seed)
 {
@@ -91,8 +63,8 @@ TEST(render_white_furnace)
 {
     /* Albedo-1 objects in a unit environment: every pixel has radiance 1,
      * whatever the geometry (the estimator's expectation is exactly 1). */
-    pbdr_context *ctx = new_context(0);
-    pbdr_image *img = render_string(ctx, furnace_xml, 128, 1);
+    pbdr_context *ctx = test_context(0);
+    pbdr_image *img = test_render_xml(ctx, furnace_xml, test_source_dir(), 128, 1);
     double mean, sem;
     image_stats(img, &mean, &sem);
     CHECK_MSG(fabs(mean - 1.0) < 4 * sem + 1e-3, "furnace mean %.5f (sem %.5f)", mean, sem);
@@ -124,8 +96,8 @@ TEST(render_analytic_direct_light)
              "<bsdf type='diffuse'><rgb name='reflectance' value='%g'/></bsdf></shape>"
              "</scene>",
              sin(theta), -cos(theta), E, albedo);
-    pbdr_context *ctx = new_context(0);
-    pbdr_image *img = render_string(ctx, xml, 4, 7);
+    pbdr_context *ctx = test_context(0);
+    pbdr_image *img = test_render_xml(ctx, xml, test_source_dir(), 4, 7);
     const double expected = albedo / M_PI * E * cos(theta);
     const float *d = pbdr_image_data(img);
     double worst = 0;
@@ -151,8 +123,8 @@ TEST(render_camera_projection)
         "<shape type='sphere'><point name='center' value='0.5,0.25,-1'/><float name='radius' value='0.012'/>"
         "<emitter type='area'><rgb name='radiance' value='1'/></emitter></shape>"
         "</scene>";
-    pbdr_context *ctx = new_context(0);
-    pbdr_image *img = render_string(ctx, xml, 64, 3);
+    pbdr_context *ctx = test_context(0);
+    pbdr_image *img = test_render_xml(ctx, xml, test_source_dir(), 64, 3);
     const float *d = pbdr_image_data(img);
     double sx = 0, sy = 0, sw = 0;
     for (int y = 0; y < 50; y++)
@@ -194,7 +166,7 @@ TEST(render_deterministic_across_threads)
     snprintf(out1, sizeof out1, "%s/one.exr", test_tmpdir());
     snprintf(out2, sizeof out2, "%s/two.exr", test_tmpdir());
     pbdr_define defs[] = {{"res", "48"}, {"filter", "gaussian"}};
-    pbdr_context *c1 = new_context(1), *c2 = new_context(2);
+    pbdr_context *c1 = test_context(1), *c2 = test_context(2);
     pbdr_image *a = render_file(c1, scene, defs, 2, 8, 42);
     pbdr_image *b = render_file(c2, scene, defs, 2, 8, 42);
     CHECK(memcmp(pbdr_image_data(a), pbdr_image_data(b), 48 * 48 * 3 * sizeof(float)) == 0);
@@ -228,7 +200,7 @@ TEST(render_convergence_rate)
     char scene[4096];
     snprintf(scene, sizeof scene, "%s/scenes/cbox.xml", test_source_dir());
     pbdr_define defs[] = {{"res", "32"}};
-    pbdr_context *ctx = new_context(0);
+    pbdr_context *ctx = test_context(0);
     pbdr_image *ref = render_file(ctx, scene, defs, 1, 16384, 1000);
     const int spps[] = {4, 16, 64, 256};
     double lx[4], ly[4];
@@ -268,7 +240,7 @@ TEST(render_shared_mitsuba_cbox)
     char path[4096];
     snprintf(path, sizeof path, "%s/mitsuba-cbox/cbox.xml", shared);
     pbdr_define defs[] = {{"res", "64"}};
-    pbdr_context *ctx = new_context(0);
+    pbdr_context *ctx = test_context(0);
     pbdr_image *img = render_file(ctx, path, defs, 1, 16, 5);
     const float *d = pbdr_image_data(img);
     double left[3] = {0}, right[3] = {0};

@@ -15,37 +15,6 @@
 #include "pbdr.h"
 #include "test.h"
 
-/* ------------------------------------------------------------ helpers */
-
-static pbdr_context *new_context(void)
-{
-    pbdr_context_options o;
-    pbdr_context_options_init(&o);
-    pbdr_context *ctx = NULL;
-    if (pbdr_context_create(&o, &ctx) != PBDR_OK) {
-        test_fail(__FILE__, __LINE__, "cannot create context");
-        exit(1);
-    }
-    return ctx;
-}
-
-/* Loads xml (relative files resolved in the test's temporary folder) and
- * renders sensor 0 with spp samples per pixel. */
-static pbdr_image *render_xml(pbdr_context *ctx, const char *xml, int spp, uint64_t seed)
-{
-    pbdr_scene *scene = NULL;
-    REQUIRE_OK(ctx, pbdr_scene_load_string(ctx, xml, test_tmpdir(), NULL, &scene));
-    pbdr_render_options ro;
-    pbdr_render_options_init(&ro);
-    ro.spp = spp;
-    ro.seed = seed;
-    ro.seed_set = 1;
-    pbdr_image *img = NULL;
-    REQUIRE_OK(ctx, pbdr_render(ctx, scene, &ro, &img, NULL));
-    pbdr_scene_release(scene);
-    return img;
-}
-
 static const float *pixel(pbdr_image *img, int x, int y)
 {
     return pbdr_image_data(img) + 3 * ((size_t)y * pbdr_image_width(img) + x);
@@ -234,8 +203,8 @@ TEST(scene_point_light_inverse_square)
         "<shape type='rectangle'><transform name='to_world'><scale value='20'/></transform>"
         "<bsdf type='diffuse'><rgb name='reflectance' value='0.8'/></bsdf></shape>"
         "</scene>";
-    pbdr_context *ctx = new_context();
-    pbdr_image *img = render_xml(ctx, xml, 256, 11);
+    pbdr_context *ctx = test_context(0);
+    pbdr_image *img = test_render_xml(ctx, xml, test_tmpdir(), 256, 11);
     pinhole c = pinhole_make(dv(0, 0, 3), dv(0, 0, 0), dv(0, 1, 0), tan(deg(20)), W, H);
     double worst = 0;
     for (int y = 0; y < H; y++)
@@ -342,7 +311,7 @@ TEST(scene_area_light_irradiance)
         {AREA_SPHERE, 0.5, 1.5, {2, 1, 0.5}, 0.4, 0, 0, {0}},
     };
     static const char *names[] = {"disk", "rectangle", "sphere"};
-    pbdr_context *ctx = new_context();
+    pbdr_context *ctx = test_context(0);
     const int W = 24, H = 24;
     pinhole c = pinhole_make(dv(0, 0, 0.5), dv(0, 0, 0), dv(0, 1, 0), tan(deg(35)), W, H);
     for (int i = 0; i < 3; i++) {
@@ -358,7 +327,7 @@ TEST(scene_area_light_irradiance)
                  "<bsdf type='diffuse'><rgb name='reflectance' value='0.5'/></bsdf></shape>"
                  "%s</scene>",
                  emitters[i]);
-        pbdr_image *img = render_xml(ctx, xml, 128, 21 + i);
+        pbdr_image *img = test_render_xml(ctx, xml, test_tmpdir(), 128, 21 + i);
         double z = check_residuals(names[i], img, &c, 4, radiance_plane_area_light, &lights[i], 6, 4.5, 2e-3);
         /* The foot point under the centre: pi Le R^2 / (h^2 + R^2) for the disk. */
         if (i == 0) {
@@ -384,7 +353,7 @@ TEST(scene_textured_area_light)
      * point they reach. */
     static const float tex[2 * 3] = {3.0f, 0.5f, 0.0f, 0.0f, 0.5f, 3.0f};
     const plane_area_light light = {AREA_RECTANGLE_HALVES, 0.5, 1.5, {3.0, 0.5, 0.0}, 0, 0.6, 0.4, {0.0, 0.5, 3.0}};
-    pbdr_context *ctx = new_context();
+    pbdr_context *ctx = test_context(0);
     write_exr(ctx, "halves.exr", 2, 1, tex);
     const char *xml =
         "<scene version='3.0.0'>"
@@ -400,7 +369,7 @@ TEST(scene_textured_area_light)
         "<emitter type='area'><texture type='bitmap' name='radiance'><string name='filename' value='halves.exr'/>"
         "<string name='filter_type' value='nearest'/></texture></emitter></shape>"
         "</scene>";
-    pbdr_image *img = render_xml(ctx, xml, 128, 25);
+    pbdr_image *img = test_render_xml(ctx, xml, test_tmpdir(), 128, 25);
     pinhole c = pinhole_make(dv(0, 0, 0.5), dv(0, 0, 0), dv(0, 1, 0), tan(deg(35)), 24, 24);
     double z = check_residuals("textured rectangle", img, &c, 4, radiance_plane_area_light, &light, 6, 4.5, 2e-3);
     printf("    largest block |z| %.2f\n", z);
@@ -473,7 +442,7 @@ TEST(scene_envmap_lat_long_convention)
     float *a = tex + 3 * (ay * EW + ax), *b = tex + 3 * (by * EW + bx);
     a[0] = 8, a[1] = 4, a[2] = 2;
     b[0] = 1, b[1] = 6, b[2] = 3;
-    pbdr_context *ctx = new_context();
+    pbdr_context *ctx = test_context(0);
     write_exr(ctx, "env.exr", EW, EH, tex);
     latlong m = {EW, EH, tex, {0}};
     const double rot_y90_to_local[9] = {0, 0, -1, 0, 1, 0, 1, 0, 0}; /* inverse of (x,y,z) -> (z,y,-x) */
@@ -497,7 +466,7 @@ TEST(scene_envmap_lat_long_convention)
                  "</scene>",
                  d.x, d.y, d.z,
                  views[i].rotated ? "<transform name='to_world'><rotate y='1' angle='90'/></transform>" : "");
-        pbdr_image *img = render_xml(ctx, xml, 256, 31 + i);
+        pbdr_image *img = test_render_xml(ctx, xml, test_tmpdir(), 256, 31 + i);
         pinhole c = pinhole_make(dv(0, 0, 0), d, dv(0, 1, 0), tan(deg(12)), W, H);
         double worst = 0, peak = 0;
         double cx = 0, cy = 0, cw = 0;
@@ -537,7 +506,7 @@ TEST(scene_envmap_constant_matches_constant_emitter)
     for (int i = 0; i < EW * EH; i++)
         for (int ch = 0; ch < 3; ch++)
             tex[3 * i + ch] = (float)cval[ch];
-    pbdr_context *ctx = new_context();
+    pbdr_context *ctx = test_context(0);
     write_exr(ctx, "flat.exr", EW, EH, tex);
     static const char *envs[] = {
         "<emitter type='constant'><rgb name='radiance' value='0.7,0.5,0.3'/></emitter>",
@@ -561,7 +530,7 @@ TEST(scene_envmap_constant_matches_constant_emitter)
                      "%s<shape type='sphere'><bsdf type='diffuse'><rgb name='reflectance' value='0.6'/></bsdf></shape>"
                      "%s</scene>",
                      envs[e], fl ? floor_xml : "");
-            pbdr_image *img = render_xml(ctx, xml, 64, 41 + fl);
+            pbdr_image *img = test_render_xml(ctx, xml, test_tmpdir(), 64, 41 + fl);
             if (fl) {
                 with_floor[e] = img;
                 continue;
@@ -632,7 +601,7 @@ TEST(scene_envmap_irradiance_quadrature)
             if (x >= 1 && x <= 2 && y >= 8 && y <= 9) /* u ~ 0.06 (towards -z): below the horizon */
                 t[0] = 0, t[1] = 200, t[2] = 0;
         }
-    pbdr_context *ctx = new_context();
+    pbdr_context *ctx = test_context(0);
     write_exr(ctx, "sky.exr", EW, EH, tex);
     const char *xml =
         "<scene version='3.0.0'>"
@@ -660,7 +629,7 @@ TEST(scene_envmap_irradiance_quadrature)
                 E[ch] += L[ch] * d.z * st * 2 * M_PI * M_PI / ((double)NU * NV);
         }
     }
-    pbdr_image *img = render_xml(ctx, xml, 256, 51);
+    pbdr_image *img = test_render_xml(ctx, xml, test_tmpdir(), 256, 51);
     for (int ch = 0; ch < 3; ch++) {
         stat_acc a = {0, 0, 0};
         for (int y = 0; y < 24; y++)
@@ -688,7 +657,7 @@ TEST(scene_envmap_lights_the_right_side)
             for (int ch = 0; ch < 3; ch++)
                 tex[3 * (y * EW + x) + ch] = lit ? 50.f : 0.f;
         }
-    pbdr_context *ctx = new_context();
+    pbdr_context *ctx = test_context(0);
     write_exr(ctx, "side.exr", EW, EH, tex);
     const char *xml =
         "<scene version='3.0.0'>"
@@ -699,7 +668,7 @@ TEST(scene_envmap_lights_the_right_side)
         "<emitter type='envmap'><string name='filename' value='side.exr'/></emitter>"
         "<shape type='sphere'><bsdf type='diffuse'><rgb name='reflectance' value='0.8'/></bsdf></shape>"
         "</scene>";
-    pbdr_image *img = render_xml(ctx, xml, 16, 61);
+    pbdr_image *img = test_render_xml(ctx, xml, test_tmpdir(), 16, 61);
     /* Columns x < 10 see sphere points with normal.x < -0.4, whose
      * hemisphere misses the block's whole bilinear footprint: exactly dark.
      * Columns x >= 22 face it. */
@@ -741,7 +710,7 @@ TEST(scene_max_depth_closed_enclosure)
         {0, 0, 0, 0.0, 4},  {0, 1, 0, 1.0, 4},  {0, 2, 0, 1.5, 64}, {0, 3, 0, 1.75, 64}, {0, -1, 0, 2.0, 64},
         {0, -1, 1, 1.0, 64}, {0, 1, 1, 0.0, 4}, {1, 2, 0, 1.5, 64}, {1, -1, 0, 2.0, 64},
     };
-    pbdr_context *ctx = new_context();
+    pbdr_context *ctx = test_context(0);
     for (size_t i = 0; i < sizeof cases / sizeof cases[0]; i++) {
         char xml[4096];
         snprintf(xml, sizeof xml,
@@ -757,7 +726,7 @@ TEST(scene_max_depth_closed_enclosure)
                  "<emitter type='area'><rgb name='radiance' value='1'/></emitter></shape>"
                  "</scene>",
                  cases[i].max_depth, cases[i].hide ? "true" : "false", shapes[cases[i].shape]);
-        pbdr_image *img = render_xml(ctx, xml, cases[i].spp, 71 + i);
+        pbdr_image *img = test_render_xml(ctx, xml, test_tmpdir(), cases[i].spp, 71 + i);
         stat_acc a = {0, 0, 0};
         double lo = INFINITY, hi = -INFINITY;
         for (int y = 0; y < 16; y++)
@@ -799,8 +768,8 @@ TEST(scene_hide_emitters_keeps_environment_light)
         "<emitter type='constant'><rgb name='radiance' value='2'/></emitter>"
         "<shape type='sphere'><bsdf type='diffuse'><rgb name='reflectance' value='0.6'/></bsdf></shape>"
         "</scene>";
-    pbdr_context *ctx = new_context();
-    pbdr_image *img = render_xml(ctx, xml, 64, 81);
+    pbdr_context *ctx = test_context(0);
+    pbdr_image *img = test_render_xml(ctx, xml, test_tmpdir(), 64, 81);
     pinhole c = pinhole_make(dv(0, 0, 5), dv(0, 0, 0), dv(0, 1, 0), tan(deg(15)), 32, 32);
     stat_acc in = {0, 0, 0};
     double bg = 0;
@@ -851,16 +820,16 @@ TEST(scene_crop_window_is_a_sub_rectangle)
              "<integer name='crop_offset_x' value='%d'/><integer name='crop_offset_y' value='%d'/>"
              "<integer name='crop_width' value='%d'/><integer name='crop_height' value='%d'/>",
              CX, CY, CW, CH);
-    pbdr_context *ctx = new_context();
+    pbdr_context *ctx = test_context(0);
     for (int f = 0; f < 2; f++) {
         const char *filter = f ? "gaussian" : "box";
         snprintf(xml, sizeof xml, crop_scene_fmt, "", filter);
-        pbdr_image *full = render_xml(ctx, xml, 8, 91);
+        pbdr_image *full = test_render_xml(ctx, xml, test_tmpdir(), 8, 91);
         for (int border = 0; border < (f ? 2 : 1); border++) {
             char opts[1024];
             snprintf(opts, sizeof opts, "%s%s", crop, border ? "<boolean name='sample_border' value='true'/>" : "");
             snprintf(xml, sizeof xml, crop_scene_fmt, opts, filter);
-            pbdr_image *part = render_xml(ctx, xml, 8, 91);
+            pbdr_image *part = test_render_xml(ctx, xml, test_tmpdir(), 8, 91);
             CHECK(pbdr_image_width(part) == CW && pbdr_image_height(part) == CH);
             int margin = (f && !border) ? 2 : 0, mismatches = 0;
             double worst = 0;
@@ -892,7 +861,7 @@ TEST(scene_fov_axis_and_focal_length)
     static const char *axes[] = {"x", "y", "diagonal", "smaller", "larger", NULL};
     const double fov = 50.0, t = tan(deg(fov / 2));
     const int sizes[2][2] = {{90, 45}, {45, 90}};
-    pbdr_context *ctx = new_context();
+    pbdr_context *ctx = test_context(0);
     for (int s = 0; s < 2; s++) {
         int W = sizes[s][0], H = sizes[s][1];
         double aspect = (double)W / H;
@@ -931,7 +900,7 @@ TEST(scene_fov_axis_and_focal_length)
                      "<emitter type='area'><rgb name='radiance' value='1'/></emitter></shape>"
                      "</scene>",
                      lens, W, H, wx, wy, r);
-            pbdr_image *img = render_xml(ctx, xml, 32, 101);
+            pbdr_image *img = test_render_xml(ctx, xml, test_tmpdir(), 32, 101);
             double sx = 0, sy = 0, sw = 0;
             for (int y = 0; y < H; y++)
                 for (int x = 0; x < W; x++) {
@@ -988,7 +957,7 @@ TEST(scene_shape_areas_and_orientation)
     };
     const int W = 64;
     const double t = tan(deg(10)), pixel_area = (2 * t * D / W) * (2 * t * D / W);
-    pbdr_context *ctx = new_context();
+    pbdr_context *ctx = test_context(0);
     for (size_t i = 0; i < sizeof cases / sizeof cases[0]; i++) {
         char xml[4096];
         snprintf(xml, sizeof xml,
@@ -1000,7 +969,7 @@ TEST(scene_shape_areas_and_orientation)
                  "%s<emitter type='area'><rgb name='radiance' value='1'/></emitter></shape>"
                  "</scene>",
                  cases[i].shape);
-        pbdr_image *img = render_xml(ctx, xml, 64, 111 + i);
+        pbdr_image *img = test_render_xml(ctx, xml, test_tmpdir(), 64, 111 + i);
         double sum = 0;
         for (int y = 0; y < W; y++)
             for (int x = 0; x < W; x++)
@@ -1030,7 +999,7 @@ TEST(scene_twosided_lights_the_back_face)
          0.6 / M_PI * 2.0},
         {"<bsdf type='twosided'><bsdf type='diffuse'><rgb name='reflectance' value='0.6'/></bsdf></bsdf>", -1, 0.0},
     };
-    pbdr_context *ctx = new_context();
+    pbdr_context *ctx = test_context(0);
     for (int i = 0; i < 3; i++) {
         char xml[4096];
         snprintf(xml, sizeof xml,
@@ -1044,7 +1013,7 @@ TEST(scene_twosided_lights_the_back_face)
                  "<shape type='rectangle'><transform name='to_world'><scale value='3'/></transform>%s</shape>"
                  "</scene>",
                  cases[i].light_z, cases[i].bsdf);
-        pbdr_image *img = render_xml(ctx, xml, 4, 121);
+        pbdr_image *img = test_render_xml(ctx, xml, test_tmpdir(), 4, 121);
         double worst = 0;
         for (int y = 0; y < 16; y++)
             for (int x = 0; x < 16; x++)
@@ -1075,7 +1044,7 @@ static pbdr_image *render_textured_quad(pbdr_context *ctx, const char *shape_ope
              "</texture></bsdf></shape>"
              "</scene>",
              shape_open);
-    return render_xml(ctx, xml, 16, 131);
+    return test_render_xml(ctx, xml, test_tmpdir(), 16, 131);
 }
 
 TEST(scene_mesh_files_match_rectangle)
@@ -1090,7 +1059,7 @@ TEST(scene_mesh_files_match_rectangle)
         0.1f, 0.9f, 0.9f, 0.9f, 0.1f, 0.9f, 0.5f, 0.5f, 0.5f, 0.2f, 0.6f, 0.3f,
         0.7f, 0.3f, 0.1f, 0.3f, 0.3f, 0.8f, 0.05f, 0.05f, 0.05f, 0.95f, 0.95f, 0.95f,
     };
-    pbdr_context *ctx = new_context();
+    pbdr_context *ctx = test_context(0);
     write_exr(ctx, "tex.exr", 4, 3, tex);
     write_text("quad.obj", "v -1 -1 0\nv 1 -1 0\nv 1 1 0\nv -1 1 0\n"
                            "vt 0 1\nvt 1 1\nvt 1 0\nvt 0 0\n"
@@ -1149,7 +1118,7 @@ TEST(scene_bitmap_texture_orientation)
         0.0f, 0.0f, 1.0f, /* row 1, col 0: blue */
         0.5f, 0.5f, 0.5f, /* row 1, col 1: grey */
     };
-    pbdr_context *ctx = new_context();
+    pbdr_context *ctx = test_context(0);
     write_exr(ctx, "quads.exr", 2, 2, tex);
     const char *xml =
         "<scene version='3.0.0'>"
@@ -1164,7 +1133,7 @@ TEST(scene_bitmap_texture_orientation)
         "<string name='filename' value='quads.exr'/><string name='filter_type' value='nearest'/>"
         "</texture></bsdf></shape>"
         "</scene>";
-    pbdr_image *img = render_xml(ctx, xml, 4, 141);
+    pbdr_image *img = test_render_xml(ctx, xml, test_tmpdir(), 4, 141);
     /* World point (wx, wy, 0) is at film x = 32 (1 - lx / t), lx = -wx / 4. */
     const double t = tan(deg(20));
     struct {
@@ -1217,7 +1186,7 @@ TEST(scene_dielectric_furnace)
         "<rotate y='1' angle='40'/><translate x='0.8'/></transform><bsdf type='dielectric'/></shape>"
         "<shape type='sphere'><point name='center' value='0,0.9,-0.5'/><float name='radius' value='0.4'/>"
         "<bsdf type='dielectric'><string name='int_ior' value='diamond'/></bsdf></shape>";
-    pbdr_context *ctx = new_context();
+    pbdr_context *ctx = test_context(0);
     for (int rr = 0; rr < 2; rr++) {
         char xml[4096];
         snprintf(xml, sizeof xml,
@@ -1230,7 +1199,7 @@ TEST(scene_dielectric_furnace)
                  "<emitter type='constant'><rgb name='radiance' value='1'/></emitter>%s"
                  "</scene>",
                  rr ? 5 : 100000, objects);
-        pbdr_image *img = render_xml(ctx, xml, 32, 151 + rr);
+        pbdr_image *img = test_render_xml(ctx, xml, test_tmpdir(), 32, 151 + rr);
         if (!rr) {
             check_all_pixels("glass furnace", img, 1.0, 1e-4);
         } else {
@@ -1257,7 +1226,7 @@ TEST(scene_dielectric_furnace)
         "<shape type='sphere'><bsdf type='dielectric'><float name='int_ior' value='1.5'/>"
         "<float name='ext_ior' value='1'/></bsdf></shape>"
         "</scene>";
-    pbdr_image *img = render_xml(ctx, inside, 16, 153);
+    pbdr_image *img = test_render_xml(ctx, inside, test_tmpdir(), 16, 153);
     check_all_pixels("inside glass", img, 2.25, 1e-4);
     pbdr_image_release(img);
     pbdr_context_release(ctx);
@@ -1283,8 +1252,8 @@ TEST(scene_conductor_furnace)
         "<shape type='cube'><transform name='to_world'><scale value='0.5'/><rotate y='1' angle='30'/>"
         "<translate x='0.7'/></transform><bsdf type='conductor'><string name='material' value='none'/></bsdf></shape>"
         "</scene>";
-    pbdr_context *ctx = new_context();
-    pbdr_image *img = render_xml(ctx, mirror, 16, 161);
+    pbdr_context *ctx = test_context(0);
+    pbdr_image *img = test_render_xml(ctx, mirror, test_tmpdir(), 16, 161);
     check_all_pixels("mirror furnace", img, 1.0, 1e-5);
     pbdr_image_release(img);
 
@@ -1299,7 +1268,7 @@ TEST(scene_conductor_furnace)
         "<shape type='sphere'><bsdf type='conductor'><rgb name='eta' value='0.2,1.0,1.5'/>"
         "<rgb name='k' value='3.0,2.0,0.0'/><rgb name='specular_reflectance' value='0.5'/></bsdf></shape>"
         "</scene>";
-    img = render_xml(ctx, metal, 16, 162);
+    img = test_render_xml(ctx, metal, test_tmpdir(), 16, 162);
     for (int ch = 0; ch < 3; ch++) {
         double F0 = ((n[ch] - 1) * (n[ch] - 1) + k[ch] * k[ch]) / ((n[ch] + 1) * (n[ch] + 1) + k[ch] * k[ch]);
         CHECK_NEAR(pixel(img, 7, 7)[ch], spec * F0, 2e-3 * spec * F0);

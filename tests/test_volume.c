@@ -10,31 +10,6 @@
 #include "pbdr.h"
 #include "test.h"
 
-static pbdr_context *new_context(void)
-{
-    pbdr_context *ctx = NULL;
-    if (pbdr_context_create(NULL, &ctx) != PBDR_OK) {
-        test_fail(__FILE__, __LINE__, "cannot create context");
-        exit(1);
-    }
-    return ctx;
-}
-
-static pbdr_image *render(pbdr_context *ctx, const char *xml, int spp, uint64_t seed)
-{
-    pbdr_scene *scene = NULL;
-    REQUIRE_OK(ctx, pbdr_scene_load_string(ctx, xml, test_tmpdir(), NULL, &scene));
-    pbdr_render_options ro;
-    pbdr_render_options_init(&ro);
-    ro.spp = spp;
-    ro.seed = seed;
-    ro.seed_set = 1;
-    pbdr_image *img = NULL;
-    REQUIRE_OK(ctx, pbdr_render(ctx, scene, &ro, &img, NULL));
-    pbdr_scene_release(scene);
-    return img;
-}
-
 /* Mean and standard error of one channel over all pixels. */
 static void channel_stats(pbdr_image *img, int c, double *mean, double *sem)
 {
@@ -74,7 +49,7 @@ TEST(volume_absorbing_slab_transmittance)
      * thicknesses from 0.05 to 5 and sigma_t from 0.1 to 100. */
     const double sigmas[] = {0.1, 1.0, 10.0, 100.0};
     const double depths[] = {0.5, 1.0, 0.2, 0.05};
-    pbdr_context *ctx = new_context();
+    pbdr_context *ctx = test_context(0);
     for (int i = 0; i < 4; i++) {
         char med[512], xml[4096];
         snprintf(med, sizeof med,
@@ -82,7 +57,7 @@ TEST(volume_absorbing_slab_transmittance)
                  "<float name='albedo' value='0'/></medium>",
                  sigmas[i]);
         slab_scene(xml, sizeof xml, med, depths[i], -1);
-        pbdr_image *img = render(ctx, xml, 1024, 11 + i);
+        pbdr_image *img = test_render_xml(ctx, xml, test_tmpdir(), 1024, 11 + i);
         double mean, sem, expected = exp(-sigmas[i] * depths[i]);
         channel_stats(img, 1, &mean, &sem);
         /* Each sample is Bernoulli(expected): its standard error is known exactly. */
@@ -106,8 +81,8 @@ TEST(volume_spectral_extinction_is_unbiased)
              "<float name='albedo' value='0'/></medium>",
              s[0], s[1], s[2]);
     slab_scene(xml, sizeof xml, med, d, -1);
-    pbdr_context *ctx = new_context();
-    pbdr_image *img = render(ctx, xml, 512, 5);
+    pbdr_context *ctx = test_context(0);
+    pbdr_image *img = test_render_xml(ctx, xml, test_tmpdir(), 512, 5);
     for (int c = 0; c < 3; c++) {
         double mean, sem, expected = exp(-s[c] * d);
         channel_stats(img, c, &mean, &sem);
@@ -120,7 +95,7 @@ TEST(volume_spectral_extinction_is_unbiased)
 /* Writes a .vol grid of res^3 voxels from a function of the voxel centre in [0,1]^3. */
 static void write_vol(const char *path, int res, double (*f)(double, double, double))
 {
-    pbdr_context *ctx = new_context();
+    pbdr_context *ctx = test_context(0);
     float *data = malloc(sizeof(float) * res * res * res);
     for (int z = 0; z < res; z++)
         for (int y = 0; y < res; y++)
@@ -186,11 +161,11 @@ TEST(volume_furnace)
         "<medium type='homogeneous' name='interior'><rgb name='sigma_t' value='0.5, 3, 9'/>"
         "<float name='albedo' value='1'/></medium>",
     };
-    pbdr_context *ctx = new_context();
+    pbdr_context *ctx = test_context(0);
     for (int i = 0; i < 4; i++) {
         char xml[8192];
         cloud_scene(xml, sizeof xml, media[i], "<emitter type='constant'><rgb name='radiance' value='1'/></emitter>");
-        pbdr_image *img = render(ctx, xml, 128, 3 + i);
+        pbdr_image *img = test_render_xml(ctx, xml, test_tmpdir(), 128, 3 + i);
         for (int c = 0; c < 3; c++) {
             double mean, sem;
             channel_stats(img, c, &mean, &sem);
@@ -231,8 +206,8 @@ TEST(volume_constant_grid_matches_homogeneous)
                 "<medium type='heterogeneous' name='interior'><volume type='gridvolume' name='sigma_t'>"
                 "<string name='filename' value='const.vol'/></volume><rgb name='albedo' value='0.8, 0.7, 0.9'/></medium>",
                 env);
-    pbdr_context *ctx = new_context();
-    pbdr_image *ia = render(ctx, a, 256, 1), *ib = render(ctx, b, 256, 2);
+    pbdr_context *ctx = test_context(0);
+    pbdr_image *ia = test_render_xml(ctx, a, test_tmpdir(), 256, 1), *ib = test_render_xml(ctx, b, test_tmpdir(), 256, 2);
     /* Compare the two images pixel by pixel through a z-score of the
      * difference, with per-pixel variances estimated from 4x4 blocks. */
     const float *pa = pbdr_image_data(ia), *pb = pbdr_image_data(ib);
@@ -266,7 +241,7 @@ TEST(volume_vol_and_vdb_render_the_same)
     /* The same 16^3 data as a Mitsuba .vol (unit cube, voxel centres at
      * (i + 0.5) / 16) and as an OpenVDB file whose own transform places the
      * voxels identically: same lookups, same majorants, same image. */
-    pbdr_context *ctx = new_context();
+    pbdr_context *ctx = test_context(0);
     char vol[4096], vdb[4096];
     snprintf(vol, sizeof vol, "%s/cloud.vol", test_tmpdir());
     snprintf(vdb, sizeof vdb, "%s/cloud.vdb", test_tmpdir());
@@ -289,7 +264,7 @@ TEST(volume_vol_and_vdb_render_the_same)
                 "<medium type='heterogeneous' name='interior'><volume type='gridvolume' name='sigma_t'>"
                 "<string name='filename' value='cloud.vdb'/></volume><float name='albedo' value='0.8'/></medium>",
                 env);
-    pbdr_image *ia = render(ctx, a, 64, 9), *ib = render(ctx, b, 64, 9);
+    pbdr_image *ia = test_render_xml(ctx, a, test_tmpdir(), 64, 9), *ib = test_render_xml(ctx, b, test_tmpdir(), 64, 9);
     const float *pa = pbdr_image_data(ia), *pb = pbdr_image_data(ib);
     double worst = 0, mean = 0, contrast = 0;
     for (int i = 0; i < 24 * 24 * 3; i++) {
@@ -325,8 +300,8 @@ TEST(volume_sensor_inside_medium)
              "<emitter type='area'><rgb name='radiance' value='2'/></emitter></shape>"
              "</scene>",
              sigma, D + 0.5);
-    pbdr_context *ctx = new_context();
-    pbdr_image *img = render(ctx, xml, 4096, 3);
+    pbdr_context *ctx = test_context(0);
+    pbdr_image *img = test_render_xml(ctx, xml, test_tmpdir(), 4096, 3);
     double v = pbdr_image_data(img)[3 * (2 * 5 + 2)], expected = 2.0 * exp(-sigma * D);
     double sd = sqrt(expected * (2.0 - expected) / 4096.0);
     CHECK_MSG(fabs(v - expected) < 5 * sd + 0.002 * expected, "centre pixel %.5f, expected %.5f", v, expected);
@@ -343,7 +318,7 @@ TEST(volume_bad_grids_are_errors)
 {
     /* Missing, corrupt and physically invalid grids: a clear error naming
      * the file, no crash. */
-    pbdr_context *ctx = new_context();
+    pbdr_context *ctx = test_context(0);
     char neg[4096], junk[4096];
     snprintf(neg, sizeof neg, "%s/negative.vol", test_tmpdir());
     write_vol(neg, 8, negative_somewhere);
