@@ -1,8 +1,19 @@
-/* The `pbdr` command: render and inspect Mitsuba 3 scenes.
+/* The `pbdr` command: render, differentiate and inspect Mitsuba 3 scenes.
  *
  *   pbdr render SCENE.xml [-o OUT.exr|OUT.png] [--spp N] [--seed S] [--threads T]
  *               [-D name=value]... [--quiet]
- *   pbdr info SCENE.xml [-D name=value]...
+ *   pbdr grad SCENE.xml (--target REF.exr | --target-scene REF.xml [--target-spp N])
+ *             --param NAME [--param NAME]... [--loss l2|l1|rel_l2] [--spp N] [--seed S]
+ *             [--method prb|rb|fd] [--density null|drt] [--fd-indices i,j,k] [--fd-step H]
+ *             [-D name=value]... [--threads T] [--quiet] -o OUTDIR
+ *   pbdr info SCENE.xml [--params] [-D name=value]...
+ *
+ * grad renders the scene at --spp with seed S (default: the scene's), takes
+ * the loss against the target (a file, or --target-scene rendered at
+ * --target-spp with seed S + 2; -D applies to both scenes) and writes
+ * OUTDIR/grad.json plus a .vdb / .exr / .npy per array parameter (see
+ * adjoint/grad_io.h). --fd-indices are flat indices into a parameter's stored
+ * data (grids: their brick storage), the layout of its gradient buffer.
  *
  * Exit status 0 on success; otherwise one line "pbdr: error: ..." on stderr. */
 #include <errno.h>
@@ -10,11 +21,17 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <time.h>
 #include <unistd.h>
 
+#include "adjoint/adjoint.h"
+#include "adjoint/fd.h"
+#include "adjoint/grad_io.h"
 #include "pbdr.h"
+#include "transport/scene.h"
 
 #define MAX_DEFINES 256
+#define MAX_GRAD_PARAMS 64
 
 typedef struct cli_options {
     const char *command;
@@ -28,6 +45,19 @@ typedef struct cli_options {
     int list_params;
     pbdr_define defines[MAX_DEFINES];
     size_t define_count;
+    /* grad */
+    const char *target, *target_scene;
+    int target_spp;
+    const char *param_names[MAX_GRAD_PARAMS];
+    size_t param_count;
+    loss_type loss;
+    const char *loss_name;
+    const char *method_name; /* "prb", "rb", "fd" */
+    density_estimator density;
+    const char *density_name;
+    size_t *fd_indices;
+    size_t fd_index_count;
+    float fd_step;           /* 0: fd_default_step */
 } cli_options;
 
 static int cli_error(const char *fmt, const char *arg)
@@ -42,6 +72,10 @@ static void usage(FILE *f)
 {
     fprintf(f, "usage: pbdr render SCENE.xml [-o OUT.exr|OUT.png] [--spp N] [--seed S] [--threads T]\n"
                "                   [-D name=value]... [--quiet]\n"
+               "       pbdr grad SCENE.xml (--target REF.exr | --target-scene REF.xml [--target-spp N])\n"
+               "                 --param NAME [--param NAME]... [--loss l2|l1|rel_l2] [--spp N] [--seed S]\n"
+               "                 [--method prb|rb|fd] [--density null|drt] [--fd-indices i,j,k] [--fd-step H]\n"
+               "                 [-D name=value]... [--threads T] [--quiet] -o OUTDIR\n"
                "       pbdr info SCENE.xml [--params] [-D name=value]... [--threads T] [--seed S] [--quiet]\n");
 }
 
@@ -57,6 +91,46 @@ static int parse_int(const char *s, long long lo, long long hi, long long *out)
     return 1;
 }
 
+/* Parses "i,j,k": non-negative whole numbers separated by commas. */
+static int parse_index_list(const char *s, size_t **out, size_t *count)
+{
+    size_t n = 1;
+    for (const char *c = s; *c; c++)
+        n += *c == ',';
+    size_t *idx = malloc(n * sizeof *idx);
+    if (!idx)
+        return 0;
+    const char *c = s;
+    for (size_t i = 0; i < n; i++) {
+        char *end;
+        errno = 0;
+        if (*c < '0' || *c > '9') {
+            free(idx);
+            return 0;
+        }
+        unsigned long long v = strtoull(c, &end, 10);
+        if (errno || (*end != ',' && *end != '\0') || (*end == '\0') != (i + 1 == n)) {
+            free(idx);
+            return 0;
+        }
+        idx[i] = (size_t)v;
+        c = end + 1;
+    }
+    free(*out);
+    *out = idx;
+    *count = n;
+    return 1;
+}
+
+/* Looks up a word in a NULL-terminated list; returns its index or -1. */
+static int parse_choice(const char *s, const char *const *words)
+{
+    for (int i = 0; s && words[i]; i++)
+        if (strcmp(s, words[i]) == 0)
+            return i;
+    return -1;
+}
+
 static int parse_args(int argc, char **argv, cli_options *o)
 {
     memset(o, 0, sizeof *o);
@@ -69,13 +143,72 @@ static int parse_args(int argc, char **argv, cli_options *o)
         usage(stdout);
         exit(0);
     }
-    if (strcmp(o->command, "render") != 0 && strcmp(o->command, "info") != 0)
-        return cli_error("unknown command '%s' (expected render or info)", o->command);
+    if (strcmp(o->command, "render") != 0 && strcmp(o->command, "info") != 0 && strcmp(o->command, "grad") != 0)
+        return cli_error("unknown command '%s' (expected render, grad or info)", o->command);
+    int grad = strcmp(o->command, "grad") == 0;
+    o->target_spp = 256;
+    o->loss = LOSS_L2;
+    o->loss_name = "l2";
+    o->method_name = "prb";
+    o->density = DENSITY_NULL_COLLISION;
+    o->density_name = "null";
+    static const char *const losses[] = {"l2", "l1", "rel_l2", NULL};
+    static const char *const methods[] = {"prb", "rb", "fd", NULL};
+    static const char *const densities[] = {"null", "drt", NULL};
     for (int i = 2; i < argc; i++) {
         const char *a = argv[i];
         const char *val = i + 1 < argc ? argv[i + 1] : NULL;
         long long v;
-        if (strcmp(a, "-o") == 0 || strcmp(a, "--output") == 0) {
+        int k;
+        if (grad && (strcmp(a, "--target") == 0 || strcmp(a, "--target-scene") == 0)) {
+            if (!val)
+                return cli_error("%s needs a file name", a);
+            if (strcmp(a, "--target") == 0)
+                o->target = val;
+            else
+                o->target_scene = val;
+            i++;
+        } else if (grad && strcmp(a, "--target-spp") == 0) {
+            if (!val || !parse_int(val, 1, 1 << 24, &v))
+                return cli_error("--target-spp needs a whole number from 1 to 16777216, not '%s'", val ? val : "");
+            o->target_spp = (int)v;
+            i++;
+        } else if (grad && strcmp(a, "--param") == 0) {
+            if (!val)
+                return cli_error("%s", "--param needs a parameter name (see pbdr info --params)");
+            if (o->param_count == MAX_GRAD_PARAMS)
+                return cli_error("%s", "too many --param options");
+            o->param_names[o->param_count++] = val;
+            i++;
+        } else if (grad && strcmp(a, "--loss") == 0) {
+            if ((k = parse_choice(val, losses)) < 0)
+                return cli_error("--loss needs l2, l1 or rel_l2, not '%s'", val ? val : "");
+            o->loss = (loss_type)k;
+            o->loss_name = losses[k];
+            i++;
+        } else if (grad && strcmp(a, "--method") == 0) {
+            if ((k = parse_choice(val, methods)) < 0)
+                return cli_error("--method needs prb, rb or fd, not '%s'", val ? val : "");
+            o->method_name = methods[k];
+            i++;
+        } else if (grad && strcmp(a, "--density") == 0) {
+            if ((k = parse_choice(val, densities)) < 0)
+                return cli_error("--density needs null or drt, not '%s'", val ? val : "");
+            o->density = k ? DENSITY_DIFF_RATIO : DENSITY_NULL_COLLISION;
+            o->density_name = densities[k];
+            i++;
+        } else if (grad && strcmp(a, "--fd-indices") == 0) {
+            if (!val || !parse_index_list(val, &o->fd_indices, &o->fd_index_count))
+                return cli_error("--fd-indices needs whole numbers separated by commas, not '%s'", val ? val : "");
+            i++;
+        } else if (grad && strcmp(a, "--fd-step") == 0) {
+            char *end;
+            double h = val ? strtod(val, &end) : 0;
+            if (!val || end == val || *end || !(h > 0) || !(h < 1e30))
+                return cli_error("--fd-step needs a positive number, not '%s'", val ? val : "");
+            o->fd_step = (float)h;
+            i++;
+        } else if (strcmp(a, "-o") == 0 || strcmp(a, "--output") == 0) {
             if (!val)
                 return cli_error("%s needs a file name", a);
             o->output = val;
@@ -127,6 +260,15 @@ static int parse_args(int argc, char **argv, cli_options *o)
     }
     if (!o->scene)
         return cli_error("%s needs a scene file", o->command);
+    if (grad) {
+        if (!o->target == !o->target_scene)
+            return cli_error("%s", o->target ? "give --target or --target-scene, not both"
+                                             : "grad needs --target REF.exr or --target-scene REF.xml");
+        if (o->param_count == 0)
+            return cli_error("%s", "grad needs at least one --param NAME (see pbdr info --params)");
+        if (!o->output)
+            return cli_error("%s", "grad needs -o OUTDIR");
+    }
     return 0;
 }
 
@@ -169,6 +311,196 @@ static int fail(pbdr_context *ctx, pbdr_status st)
     return 1;
 }
 
+static double seconds_since(const struct timespec *t0)
+{
+    struct timespec t1;
+    clock_gettime(CLOCK_MONOTONIC, &t1);
+    return (double)(t1.tv_sec - t0->tv_sec) + 1e-9 * (double)(t1.tv_nsec - t0->tv_nsec);
+}
+
+/* The target image: a file, or a render of another scene through its own
+ * first sensor (which must have the same crop size). */
+static pbdr_status grad_target(pbdr_context *ctx, const cli_options *o, const sensor *s, uint64_t seed, image *T)
+{
+    if (o->target)
+        return grad_read_target(ctx, o->target, s->crop_w, s->crop_h, T);
+    pbdr_scene_options sopt;
+    pbdr_scene_options_init(&sopt);
+    sopt.defines = o->defines;
+    sopt.define_count = o->define_count;
+    pbdr_scene *ts = NULL;
+    pbdr_status st = pbdr_scene_load_file(ctx, o->target_scene, &sopt, &ts);
+    if (st != PBDR_OK)
+        return st;
+    if (ts->sensor_count == 0 || ts->sensors[0].crop_w != s->crop_w || ts->sensors[0].crop_h != s->crop_h) {
+        st = pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "%s: the target scene's sensor does not render %dx%d",
+                       o->target_scene, s->crop_w, s->crop_h);
+    } else {
+        pbdr_render_options ropt;
+        pbdr_render_options_init(&ropt);
+        ropt.spp = o->target_spp;
+        ropt.seed = seed;
+        ropt.seed_set = 1;
+        st = render_rgb(ctx, ts, &ropt, T, NULL);
+    }
+    pbdr_scene_release(ts);
+    return st;
+}
+
+/* Finite differences for every entry of scalar and rgb parameters and for
+ * the --fd-indices of the others, against frozen majorants. */
+static pbdr_status grad_fd(pbdr_context *ctx, pbdr_scene *sc, const cli_options *o, const pbdr_render_options *ropt,
+                           const image *T, param **params, grad_result *res, double *loss, size_t *renders)
+{
+    float relative = 0.f, density = 0.f;
+    for (size_t i = 0; i < o->param_count; i++) {
+        param *p = params[i];
+        int all = p->kind == PARAM_FLOAT || p->kind == PARAM_RGB;
+        size_t n = all ? p->size : o->fd_index_count;
+        double *values = calloc(n ? n : 1, sizeof *values);
+        if (!values)
+            return pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "out of memory");
+        res[i].values = values;
+        res[i].count = n;
+        res[i].indices = all ? NULL : o->fd_indices;
+        for (size_t k = 0; k < n; k++) {
+            size_t idx = all ? k : o->fd_indices[k];
+            float h = o->fd_step > 0 ? o->fd_step : fd_default_step(p->data[idx]);
+            fd_majorant_margins(sc, p, idx, h, &relative, &density);
+        }
+    }
+    fd_majorant_state saved = {0};
+    pbdr_status st = fd_freeze_majorants(ctx, sc, relative, density, &saved);
+    if (st != PBDR_OK)
+        return st;
+    st = primal_loss(ctx, sc, ropt, o->loss, T, loss, NULL, NULL);
+    *renders = 1;
+    for (size_t i = 0; i < o->param_count && st == PBDR_OK; i++) {
+        param *p = params[i];
+        double *values = (double *)res[i].values;
+        for (size_t k = 0; k < res[i].count && st == PBDR_OK; k++) {
+            size_t idx = res[i].indices ? res[i].indices[k] : k;
+            float h = o->fd_step > 0 ? o->fd_step : fd_default_step(p->data[idx]);
+            int one_sided = 0;
+            st = fd_loss_gradient(ctx, sc, ropt, o->loss, T, p, idx, h, &values[k], &one_sided);
+            res[i].one_sided |= one_sided;
+            *renders += 2;
+        }
+    }
+    pbdr_status unfrozen = fd_unfreeze_majorants(ctx, sc, &saved);
+    return st != PBDR_OK ? st : unfrozen;
+}
+
+/* pbdr grad: the loss of a render at --spp with seed S against the target,
+ * and its gradient with respect to each --param, into OUTDIR. */
+static int run_grad(pbdr_context *ctx, pbdr_scene *sc, const cli_options *o)
+{
+    param *params[MAX_GRAD_PARAMS];
+    grad_result res[MAX_GRAD_PARAMS];
+    memset(res, 0, sizeof res);
+    image T = {0}, dI = {0};
+    int fd = strcmp(o->method_name, "fd") == 0;
+    pbdr_status st = PBDR_OK;
+    if (sc->sensor_count == 0)
+        st = pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "%s: the scene has no sensor", o->scene);
+    if (st == PBDR_OK)
+        st = grad_resolve_params(ctx, sc, o->param_names, o->param_count, params);
+    for (size_t i = 0; i < o->param_count && st == PBDR_OK && fd; i++) {
+        const param *p = params[i];
+        if (p->kind == PARAM_FLOAT || p->kind == PARAM_RGB)
+            continue;
+        if (!o->fd_indices)
+            st = pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT,
+                           "'%s' has %zu entries: --method fd needs --fd-indices i,j,k to choose some",
+                           o->param_names[i], p->size);
+        for (size_t k = 0; k < o->fd_index_count && st == PBDR_OK; k++)
+            if (o->fd_indices[k] >= p->size)
+                st = pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "--fd-indices %zu is out of range for '%s' (%zu entries)",
+                               o->fd_indices[k], o->param_names[i], p->size);
+    }
+    if (st == PBDR_OK)
+        st = grad_prepare_outdir(ctx, o->output);
+    if (st != PBDR_OK)
+        return fail(ctx, st);
+
+    const sensor *s = &sc->sensors[0];
+    uint64_t seed = o->seed_set ? o->seed : s->seed;
+    int spp = o->spp > 0 ? o->spp : s->spp;
+    /* The target render gets seed S + 2: independent of the primal (S) and
+     * adjoint (S + 1) passes, so its noise does not cancel against theirs. */
+    st = grad_target(ctx, o, s, seed + 2, &T);
+    if (st != PBDR_OK)
+        return fail(ctx, st);
+
+    pbdr_render_options ropt;
+    pbdr_render_options_init(&ropt);
+    ropt.spp = spp;
+    ropt.seed = seed;
+    ropt.seed_set = 1;
+    grad_summary sum = {.loss_name = o->loss_name, .spp = spp, .seed = seed, .method = o->method_name,
+                        .density = o->density_name, .fd_step = o->fd_step};
+    uint64_t rays = 0;
+    size_t renders = 0;
+    struct timespec t0;
+    clock_gettime(CLOCK_MONOTONIC, &t0);
+    for (size_t i = 0; i < o->param_count; i++) {
+        res[i].name = o->param_names[i];
+        res[i].p = params[i];
+    }
+    if (fd) {
+        st = grad_fd(ctx, sc, o, &ropt, &T, params, res, &sum.loss, &renders);
+    } else {
+        for (size_t i = 0; i < o->param_count && st == PBDR_OK; i++)
+            st = param_enable_grad(ctx, params[i]);
+        params_zero_grad(&sc->params);
+        pbdr_render_stats pstats = {0};
+        if (st == PBDR_OK)
+            st = primal_loss(ctx, sc, &ropt, o->loss, &T, &sum.loss, &dI, &pstats);
+        /* The adjoint pass runs with seed S + 1, decorrelated from the
+         * primal: the gradient of the expected loss is E[dL/dI . dI/dtheta],
+         * and an unbiased estimate of that product of two expectations needs
+         * independent estimates of dL/dI (from the primal image) and of
+         * dI/dtheta (from the adjoint paths); reusing the primal's random
+         * numbers would add their covariance to the estimate. */
+        adjoint_options aopt = {.sensor = 0, .spp = spp, .seed = seed + 1,
+                                .method = strcmp(o->method_name, "rb") == 0 ? GRAD_RB : GRAD_PRB,
+                                .density = o->density};
+        adjoint_stats astats = {0};
+        if (st == PBDR_OK)
+            st = adjoint_render(ctx, sc, &aopt, &dI, &astats);
+        for (size_t i = 0; i < o->param_count; i++)
+            res[i].grad = params[i]->grad;
+        rays = pstats.rays + astats.rays;
+        sum.nonfinite_dropped = astats.nonfinite;
+    }
+    sum.seconds = seconds_since(&t0);
+    if (st == PBDR_OK)
+        st = grad_write_outputs(ctx, o->output, res, o->param_count, &sum);
+    int rc = st == PBDR_OK ? 0 : fail(ctx, st);
+    if (st == PBDR_OK && !o->quiet) {
+        printf("loss %.6g (%s, %d spp, %s)\n", sum.loss, o->loss_name, spp, o->method_name);
+        for (size_t i = 0; i < o->param_count; i++) {
+            double sums[3];
+            int channels = grad_channel_sums(&res[i], sums);
+            printf("  %-40s sum", res[i].name);
+            for (int c = 0; c < channels; c++)
+                printf(" %.6g", sums[c]);
+            printf("%s\n", res[i].one_sided ? "  (one-sided)" : "");
+        }
+        if (fd)
+            printf("%s/grad.json: %.3f s, %zu renders\n", o->output, sum.seconds, renders);
+        else
+            printf("%s/grad.json: %.3f s, %.3g rays/s%s\n", o->output, sum.seconds,
+                   sum.seconds > 0 ? (double)rays / sum.seconds : 0.0,
+                   sum.nonfinite_dropped ? ", some non-finite contributions dropped" : "");
+    }
+    for (size_t i = 0; i < o->param_count; i++)
+        free((double *)res[i].values);
+    image_free(&T);
+    image_free(&dI);
+    return rc;
+}
+
 int main(int argc, char **argv)
 {
     cli_options o;
@@ -205,6 +537,10 @@ int main(int argc, char **argv)
             print_params(scene);
         goto done;
     }
+    if (strcmp(o.command, "grad") == 0) {
+        rc = run_grad(ctx, scene, &o);
+        goto done;
+    }
     const char *output = o.output ? o.output : "out.exr";
     pbdr_render_options ropt;
     pbdr_render_options_init(&ropt);
@@ -231,5 +567,6 @@ done:
     pbdr_context_release(ctx);
     for (size_t i = 0; i < o.define_count; i++)
         free((char *)o.defines[i].name);
+    free(o.fd_indices);
     return rc;
 }

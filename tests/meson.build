@@ -7,6 +7,8 @@ test_sources = files(
   'test_bsdf.c',
   'test_volume.c',
   'test_grad.c',
+  'test_grad_cli.c',
+  'test_grad2.c',
   'test_vdb.c',
   'test_scene.c',
   'test_grid.c',
