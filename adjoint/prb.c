@@ -42,7 +42,7 @@ typedef struct adjoint_path {
     path_counters *count;
     uint64_t nonfinite;
     const path_state *live; /* the state the replayed walk updates in place */
-    path_state flight_start; /* *live when the current free flight began (RB) */
+    vec3 rb_scatter;        /* RB: the in-scattered estimate at the last real collision */
 } adjoint_path;
 
 /* d f / d reflectance of a diffuse BSDF (f includes the cosine), per channel. */
@@ -196,21 +196,17 @@ static void on_real_collision(void *user, const medium *m, vec3 p, vec3 sigma_t,
         return;
     vec3 R = ap->R;
     if (ap->opt->method == GRAD_RB) {
-        /* Independent in-scattered radiance at p: one phase-sampled
-         * continuation (no next-event estimate, so no MIS at its next hit). */
+        /* An independent estimate of what the path gathers from p on: the
+         * walker's own next-event estimate and phase-sampled continuation. */
         path_state s = *ap->live;
         s.depth++;
-        if (ap->sc->integrator.max_depth >= 0 && s.depth >= ap->sc->integrator.max_depth) {
+        s.m = m;
+        if (ap->sc->integrator.max_depth >= 0 && s.depth >= ap->sc->integrator.max_depth)
             R = v3s(0.f);
-        } else {
-            float pdf;
-            vec2 u = {rng_next(&ap->aux), rng_next(&ap->aux)};
-            s.d = phase_sample(&m->phase, s.d, u, &pdf);
-            s.o = p, s.tmin = 0.f, s.tmax = INFINITY;
-            s.prev_pdf = pdf, s.prev_delta = 1, s.prev_p = p;
-            R = rb_estimate(ap, &s);
-        }
+        else
+            R = path_scatter_estimate(ap->sc, &s, p, &ap->aux, ap->count);
     }
+    ap->rb_scatter = R; /* the flight event that follows reuses it */
     vec3 AR = vmul(ap->A, R);
     /* sigma_s = albedo * sigma_t: dlog sigma_s = dsigma_t / sigma_t + dalbedo / albedo. */
     if (want_s)
@@ -222,14 +218,6 @@ static void on_real_collision(void *user, const medium *m, vec3 p, vec3 sigma_t,
     (void)t;
 }
 
-static void on_flight_begin(void *user, const medium *m, vec3 o, vec3 d, float tmax)
-{
-    adjoint_path *ap = user;
-    if (ap->opt->method == GRAD_RB)
-        ap->flight_start = *ap->live;
-    (void)m, (void)o, (void)d, (void)tmax;
-}
-
 static void on_flight(void *user, const medium *m, vec3 o, vec3 d, float t, int scattered)
 {
     adjoint_path *ap = user;
@@ -237,8 +225,22 @@ static void on_flight(void *user, const medium *m, vec3 o, vec3 d, float t, int 
         return;
     if (m->type == MEDIUM_HETEROGENEOUS && ap->opt->density != DENSITY_DIFF_RATIO)
         return;
-    /* The transmittance factor multiplies everything after the flight began. */
-    vec3 R = ap->opt->method == GRAD_RB ? rb_estimate(ap, &ap->flight_start) : ap->R;
+    /* The flight's transmittance multiplies everything gathered after it.
+     * RB estimates that conditionally on how the flight ended: the
+     * in-scattered radiance at a real collision, or a walk continuing from
+     * the segment's end (just before the surface it reached). */
+    vec3 R = ap->R;
+    if (ap->opt->method == GRAD_RB) {
+        if (scattered) {
+            R = ap->rb_scatter;
+        } else if (!isinf(t)) {
+            path_state s = *ap->live;
+            s.o = vmadd(o, d, t * (1.f - 1e-4f));
+            s.tmin = 0.f;
+            s.tmax = INFINITY;
+            R = rb_estimate(ap, &s);
+        }
+    }
     scatter_transmittance_integral(ap, m, o, d, t, R);
     (void)scattered;
 }
@@ -321,9 +323,8 @@ static void adjoint_tile(void *user, size_t tile, int thread)
                     }
                 }
                 /* Pass 2: the same path again, from the same generator state. */
-                medium_events flight = {.user = &ap, .flight_begin = on_flight_begin,
-                                        .null_collision = on_null_collision, .real_collision = on_real_collision,
-                                        .flight = on_flight};
+                medium_events flight = {.user = &ap, .null_collision = on_null_collision,
+                                        .real_collision = on_real_collision, .flight = on_flight};
                 path_events ev = {.user = &ap, .emission = on_emission, .nee = on_nee,
                                   .bsdf_sampled = on_bsdf_sampled, .flight = &flight};
                 path_state st = path_state_camera(s->medium, cr.o, cr.d, cr.tmin, cr.tmax);

@@ -83,13 +83,13 @@ static int homogeneous_sample_flight(const medium *m, vec3 o, vec3 d, float tmax
             ev->flight(ev->user, m, o, d, t, 1);
         return 1;
     }
+    if (!isinf(tmax)) { /* escaping to infinity is only possible where sigma_t is 0 */
+        vec3 tr = vexp_neg(vscale(st, tmax));
+        float prob = mean3(tr);
+        *beta = prob > 0.f ? vmul(*beta, vscale(tr, 1.f / prob)) : v3s(0.f);
+    }
     if (ev && ev->flight)
         ev->flight(ev->user, m, o, d, tmax, 0);
-    if (isinf(tmax))
-        return 0; /* escaped to infinity: only possible where sigma_t is 0 */
-    vec3 tr = vexp_neg(vscale(st, tmax));
-    float prob = mean3(tr);
-    *beta = prob > 0.f ? vmul(*beta, vscale(tr, 1.f / prob)) : v3s(0.f);
     return 0;
 }
 
@@ -145,8 +145,6 @@ static int heterogeneous_sample_flight(const medium *m, vec3 o, vec3 d, float tm
 int medium_sample_flight(const medium *m, vec3 o, vec3 d, float tmax, rng *r, vec3 *beta, float *t_out,
                          uint64_t *null_collisions, const medium_events *ev)
 {
-    if (ev && ev->flight_begin)
-        ev->flight_begin(ev->user, m, o, d, tmax);
     if (m->type == MEDIUM_HOMOGENEOUS)
         return homogeneous_sample_flight(m, o, d, tmax, r, beta, t_out, ev);
     return heterogeneous_sample_flight(m, o, d, tmax, r, beta, t_out, null_collisions, ev);

@@ -49,8 +49,6 @@ typedef struct medium {
  * callbacks may be NULL. */
 typedef struct medium_events {
     void *user;
-    /* A free flight along o + s d, s < tmax, begins. */
-    void (*flight_begin)(void *user, const medium *m, vec3 o, vec3 d, float tmax);
     /* Delta tracking met a null collision at p: what follows carries
      * (mu - sigma_t) / (mu (1 - P)). */
     void (*null_collision)(void *user, const medium *m, vec3 p, vec3 sigma_t, float mu, vec3 o, vec3 d, float t);
@@ -58,7 +56,8 @@ typedef struct medium_events {
      * (grids) or sigma_s T(t) / pdf(t) (homogeneous). */
     void (*real_collision)(void *user, const medium *m, vec3 p, vec3 sigma_t, vec3 albedo, float t);
     /* A free flight along o + s d ended at s = t, by a real collision
-     * (scattered) or by reaching the segment's end. */
+     * (scattered) or by reaching the segment's end; called after the
+     * throughput took the flight's weight. */
     void (*flight)(void *user, const medium *m, vec3 o, vec3 d, float t, int scattered);
     /* Ratio tracking (transmittance) met a tentative collision at p. */
     void (*ratio_collision)(void *user, const medium *m, vec3 p, vec3 sigma_t, float mu);

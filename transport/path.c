@@ -87,6 +87,43 @@ path_state path_state_camera(const medium *m, vec3 o, vec3 d, float tmin, float 
     return s;
 }
 
+/* A real scattering event at p inside medium m (st->beta already carries
+ * its weight, st->depth counts it): next-event estimation, weighted against
+ * phase sampling, then the phase-sampled direction for the walk to continue.
+ * Returns the next-event contribution. */
+static inline __attribute__((always_inline)) vec3 medium_scatter(const pbdr_scene *sc, path_state *st,
+                                                                 const medium *m, vec3 p, rng *r,
+                                                                 path_counters *count, const path_events *ev)
+{
+    vec3 C = v3s(0.f);
+    vec3 u_light = v3(rng_next(r), rng_next(r), rng_next(r));
+    if (m->sample_emitters) {
+        surface_hit ref = {.p = p};
+        emitter_sample es;
+        if (emitter_sample_direction(sc, &ref, u_light, &es)) {
+            float ph = phase_eval(&m->phase, st->d, es.wo);
+            rng shadow_rng = *r;
+            vec3 T = shadow_transmittance(sc, m, p, es.wo, es.dist, r, count, NULL);
+            float w = es.delta ? 1.f : mis_power(es.pdf, ph);
+            vec3 dC_dLe = vscale(vmul(st->beta, T), ph * w * es.factor);
+            C = vmul(dC_dLe, es.le);
+            if (ev && ev->nee) {
+                nee_record rec = {.contrib = C, .es = es, .dC_dLe = dC_dLe, .shadow_m = m, .shadow_o = p,
+                                  .shadow_dist = es.dist, .shadow_rng = shadow_rng};
+                ev->nee(ev->user, &rec);
+            }
+        }
+    }
+    vec2 u_dir = {rng_next(r), rng_next(r)};
+    st->d = phase_sample(&m->phase, st->d, u_dir, &st->prev_pdf);
+    st->prev_delta = !m->sample_emitters;
+    st->prev_p = p;
+    st->o = p;
+    st->tmin = 0.f;
+    st->tmax = INFINITY;
+    return C;
+}
+
 /* The walk itself. `ev` is NULL for the primal instance (path_trace_in) and
  * the compiler removes every listener call from it. */
 static inline __attribute__((always_inline)) vec3 walk(const pbdr_scene *sc, path_state *st, rng *r,
@@ -121,34 +158,7 @@ static inline __attribute__((always_inline)) vec3 walk(const pbdr_scene *sc, pat
                 met = 1;
                 if (in->max_depth >= 0 && st->depth >= in->max_depth)
                     break;
-                vec3 p = vmadd(mo, st->d, ts);
-                vec3 u_light = v3(rng_next(r), rng_next(r), rng_next(r));
-                if (m->sample_emitters) {
-                    surface_hit ref = {.p = p};
-                    emitter_sample es;
-                    if (emitter_sample_direction(sc, &ref, u_light, &es)) {
-                        float ph = phase_eval(&m->phase, st->d, es.wo);
-                        rng shadow_rng = *r;
-                        vec3 T = shadow_transmittance(sc, m, p, es.wo, es.dist, r, count, NULL);
-                        float w = es.delta ? 1.f : mis_power(es.pdf, ph);
-                        vec3 dC_dLe = vscale(vmul(st->beta, T), ph * w * es.factor);
-                        vec3 C = vmul(dC_dLe, es.le);
-                        L = vadd(L, C);
-                        if (ev && ev->nee) {
-                            nee_record rec = {.contrib = C, .es = es, .dC_dLe = dC_dLe,
-                                              .shadow_m = m, .shadow_o = p, .shadow_dist = es.dist,
-                                              .shadow_rng = shadow_rng};
-                            ev->nee(ev->user, &rec);
-                        }
-                    }
-                }
-                vec2 u_dir = {rng_next(r), rng_next(r)};
-                st->d = phase_sample(&m->phase, st->d, u_dir, &st->prev_pdf);
-                st->prev_delta = !m->sample_emitters;
-                st->prev_p = p;
-                st->o = p;
-                st->tmin = 0.f;
-                st->tmax = INFINITY;
+                L = vadd(L, medium_scatter(sc, st, m, vmadd(mo, st->d, ts), r, count, ev));
                 if (st->depth >= in->rr_depth) {
                     float q = path_rr_survival(st->beta, st->eta);
                     if (rng_next(r) >= q)
@@ -279,4 +289,10 @@ vec3 path_trace_in(const pbdr_scene *sc, const medium *m, vec3 o, vec3 d, float 
 vec3 path_trace(const pbdr_scene *sc, vec3 o, vec3 d, float tmin, float tmax, rng *r, path_counters *count)
 {
     return path_trace_in(sc, NULL, o, d, tmin, tmax, r, count, NULL);
+}
+
+vec3 path_scatter_estimate(const pbdr_scene *sc, path_state *st, vec3 p, rng *r, path_counters *count)
+{
+    vec3 C = medium_scatter(sc, st, st->m, p, r, count, NULL);
+    return vadd(C, walk(sc, st, r, count, NULL, NULL));
 }

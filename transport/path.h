@@ -88,6 +88,12 @@ typedef struct path_events {
 vec3 path_walk(const pbdr_scene *sc, path_state *st, rng *r, path_counters *count, const path_events *ev,
                int *valid);
 
+/* The radiance scattered at p inside st->m towards -st->d (st: the walk's
+ * state at a real collision, its throughput already weighted and its depth
+ * counting the collision): a next-event estimate plus a phase-sampled walk.
+ * For radiative backpropagation's independent estimates. */
+vec3 path_scatter_estimate(const pbdr_scene *sc, path_state *st, vec3 p, rng *r, path_counters *count);
+
 /* Replays the shadow path of a next-event estimate with the generator state
  * it had, telling ev about every medium factor of its transmittance. */
 void path_shadow_replay(const pbdr_scene *sc, const nee_record *rec, const medium_events *ev);
