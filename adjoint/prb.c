@@ -91,9 +91,9 @@ static void on_shadow_ratio_collision(void *user, const medium *m, vec3 p, vec3 
  * Poisson process of rate mu, each weighted 1 / mu. */
 static void scatter_transmittance_integral(adjoint_path *ap, const medium *m, vec3 o, vec3 d, float t, vec3 K)
 {
-    if (!medium_wants_sigma_t(m) || !(t > 0.f))
-        return;
     vec3 AK = vmul(ap->A, K);
+    if (!medium_wants_sigma_t(m) || !(t > 0.f) || visblack(AK))
+        return;
     if (m->type == MEDIUM_HOMOGENEOUS) {
         if (isinf(t))
             return; /* an infinite homogeneous flight carries no radiance */
@@ -107,13 +107,18 @@ static void scatter_transmittance_integral(adjoint_path *ap, const medium *m, ve
     float t0, t1, mu;
     unsigned points = 0;
     while (majorant_iter_next(&it, &t0, &t1, &mu)) {
-        if (!(mu > 0.f) || isinf(t1))
+        if (isinf(t1))
             continue;
+        /* Any rate gives an unbiased estimate; the majorant's keeps the
+         * points where density is, and the floor of a few points per cell
+         * reaches thin and empty cells, whose voxels have derivatives too
+         * (an optimisation may need to grow density there). */
+        float rate = maxf(mu, 4.f / (t1 - t0));
         for (float s = t0;;) {
-            s -= logf(1.f - rng_next(&ap->aux)) / mu;
+            s -= logf(1.f - rng_next(&ap->aux)) / rate;
             if (s >= t1 || ++points > (1u << 20))
                 break;
-            scatter_sigma_t(m, vmadd(o, d, s), vscale(AK, -1.f / mu), &ap->nonfinite);
+            scatter_sigma_t(m, vmadd(o, d, s), vscale(AK, -1.f / rate), &ap->nonfinite);
         }
     }
 }
