@@ -45,6 +45,7 @@
 #include "core/parallel.h"
 #include "core/params.h"
 #include "media/grid.h"
+#include "bench_util.h"
 #include "pbdr.h"
 #include "transport/medium.h"
 #include "transport/render.h"
@@ -71,89 +72,6 @@ typedef struct bench_options {
     double rb_max_s;
     int res[MAX_LIST], res_count;
 } bench_options;
-
-/* ------------------------------------------------------------ utilities */
-
-static double now_seconds(void)
-{
-    struct timespec t;
-    clock_gettime(CLOCK_MONOTONIC, &t);
-    return (double)t.tv_sec + 1e-9 * (double)t.tv_nsec;
-}
-
-static int compare_double(const void *a, const void *b)
-{
-    double x = *(const double *)a, y = *(const double *)b;
-    return (x > y) - (x < y);
-}
-
-/* Median of n values (sorts a copy); NAN for n == 0. */
-static double median(const double *v, int n)
-{
-    double tmp[MAX_ROUNDS];
-    if (n <= 0)
-        return NAN;
-    memcpy(tmp, v, (size_t)n * sizeof *v);
-    qsort(tmp, (size_t)n, sizeof *tmp, compare_double);
-    return n % 2 ? tmp[n / 2] : 0.5 * (tmp[n / 2 - 1] + tmp[n / 2]);
-}
-
-static double minimum(const double *v, int n)
-{
-    double m = INFINITY;
-    for (int i = 0; i < n; i++)
-        m = v[i] < m ? v[i] : m;
-    return n > 0 ? m : NAN;
-}
-
-static double peak_rss_mb(void)
-{
-    struct rusage ru;
-    getrusage(RUSAGE_SELF, &ru);
-    return (double)ru.ru_maxrss / 1024.0; /* kilobytes on Linux */
-}
-
-static void git_commit(char *out, size_t size)
-{
-    snprintf(out, size, "unknown");
-    FILE *p = popen("git rev-parse --short HEAD 2>/dev/null", "r");
-    if (!p)
-        return;
-    char line[64];
-    if (fgets(line, sizeof line, p)) {
-        line[strcspn(line, "\r\n")] = 0;
-        if (line[0])
-            snprintf(out, size, "%s", line);
-    }
-    pclose(p);
-}
-
-/* The CPU's model name, commas replaced so the CSV stays splittable. */
-static void cpu_model(char *out, size_t size)
-{
-    snprintf(out, size, "unknown");
-    FILE *f = fopen("/proc/cpuinfo", "r");
-    if (!f)
-        return;
-    char line[512];
-    while (fgets(line, sizeof line, f)) {
-        if (strncmp(line, "model name", 10) != 0)
-            continue;
-        const char *v = strchr(line, ':');
-        if (!v)
-            break;
-        v++;
-        while (*v == ' ' || *v == '\t')
-            v++;
-        snprintf(out, size, "%s", v);
-        out[strcspn(out, "\r\n")] = 0;
-        for (char *c = out; *c; c++)
-            if (*c == ',' || *c == '"')
-                *c = ';';
-        break;
-    }
-    fclose(f);
-}
 
 static const char *density_name(density_estimator d) { return d == DENSITY_DIFF_RATIO ? "drt" : "null"; }
 
@@ -185,17 +103,6 @@ typedef struct result_row {
     double rss_start_mb;      /* peak RSS when main began: the loaded shared libraries */
     double rss_before_mb, peak_rss_mb;
 } result_row;
-
-static void csv_quoted(FILE *f, const char *s)
-{
-    fputc('"', f);
-    for (; *s; s++) {
-        if (*s == '"')
-            fputc('"', f);
-        fputc(*s, f);
-    }
-    fputc('"', f);
-}
 
 static int write_csv(const char *path, const result_row *rows, int count, const char *scene, const char *param,
                      const machine_info *mi)

@@ -1,4 +1,5 @@
 # Benchmarks link the static archive to reach the internal scene and walker.
-executable('bench-primal', 'primal_rays.c', dependencies : pbdr_internal_dep)
-executable('bench-volume', 'volume.c', dependencies : pbdr_internal_dep)
-executable('bench-grad', 'grad.c', dependencies : pbdr_internal_dep)
+bench_util = static_library('bench-util', 'bench_util.c')
+foreach b : [['bench-primal', 'primal_rays.c'], ['bench-volume', 'volume.c'], ['bench-grad', 'grad.c']]
+  executable(b[0], b[1], dependencies : pbdr_internal_dep, link_with : bench_util)
+endforeach

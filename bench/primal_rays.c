@@ -31,6 +31,7 @@
 
 #include "core/parallel.h"
 #include "core/rng.h"
+#include "bench_util.h"
 #include "pbdr.h"
 #include "transport/camera.h"
 #include "transport/path.h"
@@ -51,77 +52,6 @@ typedef struct bench_options {
     pbdr_define defines[MAX_DEFINES];
     size_t define_count;
 } bench_options;
-
-static double now_seconds(void)
-{
-    struct timespec t;
-    clock_gettime(CLOCK_MONOTONIC, &t);
-    return (double)t.tv_sec + 1e-9 * (double)t.tv_nsec;
-}
-
-static int compare_double(const void *a, const void *b)
-{
-    double x = *(const double *)a, y = *(const double *)b;
-    return (x > y) - (x < y);
-}
-
-static double median(double *v, int n)
-{
-    qsort(v, (size_t)n, sizeof *v, compare_double);
-    return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
-}
-
-static double peak_rss_mb(void)
-{
-    struct rusage ru;
-    getrusage(RUSAGE_SELF, &ru);
-    return (double)ru.ru_maxrss / 1024.0; /* kilobytes on Linux */
-}
-
-/* ------------------------------------------------------------ machine info */
-
-static void git_commit(char *out, size_t size)
-{
-    snprintf(out, size, "unknown");
-    FILE *p = popen("git rev-parse --short HEAD 2>/dev/null", "r");
-    if (!p)
-        return;
-    char line[64];
-    if (fgets(line, sizeof line, p)) {
-        line[strcspn(line, "\r\n")] = 0;
-        if (line[0])
-            snprintf(out, size, "%s", line);
-    }
-    pclose(p);
-}
-
-/* The CPU's model name, with commas replaced so the CSV stays trivially
- * splittable. */
-static void cpu_model(char *out, size_t size)
-{
-    snprintf(out, size, "unknown");
-    FILE *f = fopen("/proc/cpuinfo", "r");
-    if (!f)
-        return;
-    char line[512];
-    while (fgets(line, sizeof line, f)) {
-        if (strncmp(line, "model name", 10) != 0)
-            continue;
-        const char *v = strchr(line, ':');
-        if (!v)
-            break;
-        v++;
-        while (*v == ' ' || *v == '\t')
-            v++;
-        snprintf(out, size, "%s", v);
-        out[strcspn(out, "\r\n")] = 0;
-        for (char *c = out; *c; c++)
-            if (*c == ',' || *c == '"')
-                *c = ';';
-        break;
-    }
-    fclose(f);
-}
 
 /* ------------------------------------------------------------------ render */
 
@@ -449,17 +379,6 @@ static int fail(pbdr_context *ctx, pbdr_status st)
     const char *msg = pbdr_last_error(ctx);
     fprintf(stderr, "bench-primal: error: %s\n", msg && *msg ? msg : pbdr_status_string(st));
     return 1;
-}
-
-static void csv_quoted(FILE *f, const char *s)
-{
-    fputc('"', f);
-    for (; *s; s++) {
-        if (*s == '"')
-            fputc('"', f);
-        fputc(*s, f);
-    }
-    fputc('"', f);
 }
 
 int main(int argc, char **argv)

@@ -47,6 +47,7 @@
 #include "core/rng.h"
 #include "core/sampling.h"
 #include "media/grid_io.h"
+#include "bench_util.h"
 #include "pbdr.h"
 #include "transport/camera.h"
 #include "transport/path.h"
@@ -67,81 +68,6 @@ typedef struct bench_options {
     int spp, cloud_spp, repeat, threads;
     const char *cloud, *csv;
 } bench_options;
-
-static double now_seconds(void)
-{
-    struct timespec t;
-    clock_gettime(CLOCK_MONOTONIC, &t);
-    return (double)t.tv_sec + 1e-9 * (double)t.tv_nsec;
-}
-
-static int compare_double(const void *a, const void *b)
-{
-    double x = *(const double *)a, y = *(const double *)b;
-    return (x > y) - (x < y);
-}
-
-/* Median of n values (reorders a copy). */
-static double median(const double *v, int n)
-{
-    double tmp[64];
-    if (n > 64)
-        n = 64;
-    memcpy(tmp, v, (size_t)n * sizeof *v);
-    qsort(tmp, (size_t)n, sizeof *tmp, compare_double);
-    return n % 2 ? tmp[n / 2] : 0.5 * (tmp[n / 2 - 1] + tmp[n / 2]);
-}
-
-static double peak_rss_mb(void)
-{
-    struct rusage ru;
-    getrusage(RUSAGE_SELF, &ru);
-    return (double)ru.ru_maxrss / 1024.0;
-}
-
-/* ------------------------------------------------------------ machine info */
-
-static void git_commit(char *out, size_t size)
-{
-    snprintf(out, size, "unknown");
-    FILE *p = popen("git rev-parse --short HEAD 2>/dev/null", "r");
-    if (!p)
-        return;
-    char line[64];
-    if (fgets(line, sizeof line, p)) {
-        line[strcspn(line, "\r\n")] = 0;
-        if (line[0])
-            snprintf(out, size, "%s", line);
-    }
-    pclose(p);
-}
-
-/* The CPU's model name, commas replaced so the CSV stays splittable. */
-static void cpu_model(char *out, size_t size)
-{
-    snprintf(out, size, "unknown");
-    FILE *f = fopen("/proc/cpuinfo", "r");
-    if (!f)
-        return;
-    char line[512];
-    while (fgets(line, sizeof line, f)) {
-        if (strncmp(line, "model name", 10) != 0)
-            continue;
-        const char *v = strchr(line, ':');
-        if (!v)
-            break;
-        v++;
-        while (*v == ' ' || *v == '\t')
-            v++;
-        snprintf(out, size, "%s", v);
-        out[strcspn(out, "\r\n")] = 0;
-        for (char *c = out; *c; c++)
-            if (*c == ',' || *c == '"')
-                *c = ';';
-        break;
-    }
-    fclose(f);
-}
 
 /* ------------------------------------------------------------ sparse cloud */
 
@@ -538,17 +464,6 @@ static void print_header(void)
 {
     printf("  %5s  %6s  %7s  %8s  %7s  %9s  %10s  %8s  %8s  %9s  %s\n", "res", "cell", "scale", "frame s", "speedup",
            "null/ray", "shadow/ray", "maj/real", "build s", "maj KB", "renders");
-}
-
-static void csv_quoted(FILE *f, const char *s)
-{
-    fputc('"', f);
-    for (; *s; s++) {
-        if (*s == '"')
-            fputc('"', f);
-        fputc(*s, f);
-    }
-    fputc('"', f);
 }
 
 static int write_csv(const char *path, const config *cfg, int count, const char *commit, long cores,

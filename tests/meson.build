@@ -9,6 +9,7 @@ test_sources = files(
   'test_grad.c',
   'test_grad_cli.c',
   'test_grad2.c',
+  'grad_util.c',
   'test_vdb.c',
   'test_scene.c',
   'test_grid.c',

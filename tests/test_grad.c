@@ -15,56 +15,10 @@
 #include "media/grid.h"
 #include "media/grid_io.h"
 #include "pbdr.h"
+#include "grad_util.h"
 #include "test.h"
 #include "transport/render.h"
 #include "transport/scene.h"
-
-static pbdr_context *new_context(void)
-{
-    pbdr_context *ctx = NULL;
-    if (pbdr_context_create(NULL, &ctx) != PBDR_OK)
-        exit(1);
-    return ctx;
-}
-
-static pbdr_scene *load(pbdr_context *ctx, const char *xml)
-{
-    pbdr_scene *sc = NULL;
-    REQUIRE_OK(ctx, pbdr_scene_load_string(ctx, xml, test_tmpdir(), NULL, &sc));
-    return sc;
-}
-
-static image render(pbdr_context *ctx, pbdr_scene *sc, int spp, uint64_t seed)
-{
-    pbdr_render_options ro;
-    pbdr_render_options_init(&ro);
-    ro.spp = spp;
-    ro.seed = seed;
-    ro.seed_set = 1;
-    image img;
-    REQUIRE_OK(ctx, scene_prepare(ctx, sc));
-    REQUIRE_OK(ctx, render_image(ctx, sc, &ro, &img, NULL));
-    return img;
-}
-
-static double dot(const image *a, const image *b)
-{
-    double s = 0;
-    for (size_t i = 0; i < (size_t)a->width * a->height * 3; i++)
-        s += (double)a->data[i] * b->data[i];
-    return s;
-}
-
-/* A fixed pixel weighting: 2 (I - T) / N of a high-spp render against a
- * target rendered with other parameter values. */
-static image weighting(pbdr_context *ctx, pbdr_scene *sc, const image *target, int spp)
-{
-    image I = render(ctx, sc, spp, 777), w;
-    double value;
-    REQUIRE_OK(ctx, loss_eval(ctx, LOSS_L2, &I, target, &value, &w));
-    image_free(&I);
-    return w;
-}
 
 /* G by central differences with common random numbers: n independent seeds
  * give a mean and its standard error. */
@@ -76,11 +30,11 @@ static void fd_projected(pbdr_context *ctx, pbdr_scene *sc, param *p, size_t ind
     for (int k = 0; k < n; k++) {
         p->data[index] = v0 + h;
         REQUIRE_OK(ctx, param_changed(ctx, p));
-        image a = render(ctx, sc, spp, 100 + k);
+        image a = grad_render(ctx, sc, spp, 100 + k);
         p->data[index] = v0 - h;
         REQUIRE_OK(ctx, param_changed(ctx, p));
-        image b = render(ctx, sc, spp, 100 + k);
-        double g = (dot(w, &a) - dot(w, &b)) / (2.0 * h);
+        image b = grad_render(ctx, sc, spp, 100 + k);
+        double g = (image_dot(w, &a) - image_dot(w, &b)) / (2.0 * h);
         s += g;
         s2 += g * g;
         image_free(&a);
@@ -118,15 +72,6 @@ static void adjoint_projected(pbdr_context *ctx, pbdr_scene *sc, param *p, size_
         mean[c] /= n;
         sem[c] = sqrt(fmax(sem[c] / n - mean[c] * mean[c], 0) / n);
     }
-}
-
-static param *find(pbdr_scene *sc, const char *name)
-{
-    param *p = params_find(&sc->params, name);
-    CHECK_MSG(p != NULL, "no parameter '%s'", name);
-    if (!p)
-        exit(1);
-    return p;
 }
 
 /* Asserts two estimates agree: |a - b| within k combined standard errors plus
@@ -172,16 +117,16 @@ TEST(grad_prb_cbox_wall_reflectance_and_light)
 {
     /* The red wall's reflectance (all three channels) and the light's
      * radiance in a Cornell box with interreflections (max_depth 4). */
-    pbdr_context *ctx = new_context();
-    pbdr_scene *target_scene = load(ctx, cbox_xml("0.2, 0.6, 0.3", "10, 14, 9"));
-    image T = render(ctx, target_scene, 256, 1);
+    pbdr_context *ctx = test_context(0);
+    pbdr_scene *target_scene = grad_load_scene(ctx, cbox_xml("0.2, 0.6, 0.3", "10, 14, 9"));
+    image T = grad_render(ctx, target_scene, 256, 1);
     pbdr_scene_release(target_scene);
-    pbdr_scene *sc = load(ctx, cbox_xml("0.6, 0.1, 0.1", "15, 12, 8"));
-    image w = weighting(ctx, sc, &T, 64);
+    pbdr_scene *sc = grad_load_scene(ctx, cbox_xml("0.6, 0.1, 0.1", "15, 12, 8"));
+    image w = grad_weighting(ctx, sc, &T, 64);
     const char *names[] = {"red.reflectance.value", "lamp.radiance.value"};
     const float hs[] = {0.05f, 0.5f};
     for (int n = 0; n < 2; n++) {
-        param *p = find(sc, names[n]);
+        param *p = grad_param(sc, names[n]);
         double a[3], sa[3];
         uint64_t nonfinite;
         adjoint_projected(ctx, sc, p, 0, 3, &w, 64, 8, GRAD_PRB, DENSITY_NULL_COLLISION, a, sa, &nonfinite);
@@ -226,17 +171,17 @@ TEST(grad_prb_homogeneous_medium)
 {
     /* sigma_t (per channel), albedo and scale of a homogeneous medium with
      * multiple scattering. */
-    pbdr_context *ctx = new_context();
-    pbdr_scene *ts = load(ctx, medium_xml("<rgb name='sigma_t' value='1.5, 3, 5'/><float name='albedo' value='0.6'/>", 8));
-    image T = render(ctx, ts, 256, 1);
+    pbdr_context *ctx = test_context(0);
+    pbdr_scene *ts = grad_load_scene(ctx, medium_xml("<rgb name='sigma_t' value='1.5, 3, 5'/><float name='albedo' value='0.6'/>", 8));
+    image T = grad_render(ctx, ts, 256, 1);
     pbdr_scene_release(ts);
-    pbdr_scene *sc = load(ctx, medium_xml("<rgb name='sigma_t' value='3, 2, 2.5'/><rgb name='albedo' value='0.8, 0.7, 0.9'/>", 8));
-    image w = weighting(ctx, sc, &T, 64);
+    pbdr_scene *sc = grad_load_scene(ctx, medium_xml("<rgb name='sigma_t' value='3, 2, 2.5'/><rgb name='albedo' value='0.8, 0.7, 0.9'/>", 8));
+    image w = grad_weighting(ctx, sc, &T, 64);
     const char *names[] = {"smoke.sigma_t.value", "smoke.albedo.value", "smoke.scale"};
     const float hs[] = {0.3f, 0.03f, 0.1f};
     const int counts[] = {3, 3, 1};
     for (int n = 0; n < 3; n++) {
-        param *p = find(sc, names[n]);
+        param *p = grad_param(sc, names[n]);
         double a[3], sa[3];
         uint64_t nonfinite;
         adjoint_projected(ctx, sc, p, 0, (size_t)counts[n], &w, 64, 8, GRAD_PRB, DENSITY_NULL_COLLISION, a, sa,
@@ -256,24 +201,6 @@ TEST(grad_prb_homogeneous_medium)
     pbdr_context_release(ctx);
 }
 
-/* Writes a res^3 .vol grid whose voxel (x,y,z) holds f(x,y,z). */
-static void write_vol(pbdr_context *ctx, const char *name, int res, double (*f)(int, int, int))
-{
-    char path[4096];
-    snprintf(path, sizeof path, "%s/%s", test_tmpdir(), name);
-    float *data = malloc(sizeof(float) * res * res * res);
-    for (int z = 0; z < res; z++)
-        for (int y = 0; y < res; y++)
-            for (int x = 0; x < res; x++)
-                data[(z * res + y) * res + x] = (float)f(x, y, z);
-    grid g;
-    int r3[3] = {res, res, res};
-    REQUIRE_OK(ctx, grid_create_dense(ctx, &g, r3, 1, data, NULL, GRID_OUTSIDE_CLAMP));
-    REQUIRE_OK(ctx, grid_save_vol(ctx, path, &g, v3(0, 0, 0), v3(1, 1, 1)));
-    grid_free(&g);
-    free(data);
-}
-
 static double lumpy(int x, int y, int z) { return 1.0 + 1.5 * ((x * 7 + y * 3 + z * 5) % 4); }
 static double lumpy_target(int x, int y, int z) { return 3.5 - 0.8 * ((x + 2 * y + z) % 3); }
 
@@ -281,19 +208,19 @@ static double lumpy_target(int x, int y, int z) { return 3.5 - 0.8 * ((x + 2 * y
  * density estimators. */
 static void grid_voxel_check(const char *grid_file, density_estimator density, int check_albedo)
 {
-    pbdr_context *ctx = new_context();
-    write_vol(ctx, "target.vol", 4, lumpy_target);
+    pbdr_context *ctx = test_context(0);
+    grad_write_vol(ctx, "target.vol", 4, lumpy_target);
     const char *body = "<volume type='gridvolume' name='sigma_t'><string name='filename' value='%s'/></volume>"
                        "<float name='albedo' value='0.7'/><integer name='majorant_resolution_factor' value='2'/>";
     char tb[1024], cb[1024];
     snprintf(tb, sizeof tb, body, "target.vol");
     snprintf(cb, sizeof cb, body, grid_file);
-    pbdr_scene *ts = load(ctx, medium_xml(tb, 6));
-    image T = render(ctx, ts, 256, 1);
+    pbdr_scene *ts = grad_load_scene(ctx, medium_xml(tb, 6));
+    image T = grad_render(ctx, ts, 256, 1);
     pbdr_scene_release(ts);
-    pbdr_scene *sc = load(ctx, medium_xml(cb, 6));
-    image w = weighting(ctx, sc, &T, 64);
-    param *p = find(sc, "smoke.sigma_t.data");
+    pbdr_scene *sc = grad_load_scene(ctx, medium_xml(cb, 6));
+    image w = grad_weighting(ctx, sc, &T, 64);
+    param *p = grad_param(sc, "smoke.sigma_t.data");
     /* The majorant stays as built while finite differences move a voxel:
      * the paths then change smoothly with the density. Build it with room
      * for the perturbation. */
@@ -318,7 +245,7 @@ static void grid_voxel_check(const char *grid_file, density_estimator density, i
         check_agree(what, a, sa, f, sf);
     }
     if (check_albedo) {
-        param *pa = find(sc, "smoke.albedo.value");
+        param *pa = grad_param(sc, "smoke.albedo.value");
         double a[3], sa[3];
         uint64_t nonfinite;
         adjoint_projected(ctx, sc, pa, 0, 3, &w, 64, 8, GRAD_PRB, density, a, sa, &nonfinite);
@@ -336,16 +263,16 @@ static void grid_voxel_check(const char *grid_file, density_estimator density, i
 
 TEST(grad_prb_grid_voxels_null_collision)
 {
-    pbdr_context *ctx = new_context();
-    write_vol(ctx, "lumpy.vol", 4, lumpy);
+    pbdr_context *ctx = test_context(0);
+    grad_write_vol(ctx, "lumpy.vol", 4, lumpy);
     pbdr_context_release(ctx);
     grid_voxel_check("lumpy.vol", DENSITY_NULL_COLLISION, 1);
 }
 
 TEST(grad_prb_grid_voxels_differential_ratio_tracking)
 {
-    pbdr_context *ctx = new_context();
-    write_vol(ctx, "lumpy.vol", 4, lumpy);
+    pbdr_context *ctx = test_context(0);
+    grad_write_vol(ctx, "lumpy.vol", 4, lumpy);
     pbdr_context_release(ctx);
     grid_voxel_check("lumpy.vol", DENSITY_DIFF_RATIO, 0);
 }

@@ -23,6 +23,7 @@
 #include "media/grid.h"
 #include "media/grid_io.h"
 #include "pbdr.h"
+#include "grad_util.h"
 #include "test.h"
 #include "transport/render.h"
 #include "transport/scene.h"
@@ -35,57 +36,11 @@
 #define GRAD2_SEED_MULT 1
 #endif
 
-static pbdr_context *new_context(void)
-{
-    pbdr_context *ctx = NULL;
-    if (pbdr_context_create(NULL, &ctx) != PBDR_OK)
-        exit(1);
-    return ctx;
-}
-
-static pbdr_scene *load(pbdr_context *ctx, const char *xml)
-{
-    pbdr_scene *sc = NULL;
-    REQUIRE_OK(ctx, pbdr_scene_load_string(ctx, xml, test_tmpdir(), NULL, &sc));
-    return sc;
-}
-
-static image render(pbdr_context *ctx, pbdr_scene *sc, int spp, uint64_t seed)
-{
-    pbdr_render_options ro;
-    pbdr_render_options_init(&ro);
-    ro.spp = spp;
-    ro.seed = seed;
-    ro.seed_set = 1;
-    image img;
-    REQUIRE_OK(ctx, scene_prepare(ctx, sc));
-    REQUIRE_OK(ctx, render_image(ctx, sc, &ro, &img, NULL));
-    return img;
-}
-
-static double dot(const image *a, const image *b)
-{
-    double s = 0;
-    for (size_t i = 0; i < (size_t)a->width * a->height * 3; i++)
-        s += (double)a->data[i] * b->data[i];
-    return s;
-}
-
 static double seconds_now(void)
 {
     struct timespec t;
     clock_gettime(CLOCK_MONOTONIC, &t);
     return (double)t.tv_sec + 1e-9 * (double)t.tv_nsec;
-}
-
-/* 2 (I - T) / N of a render against a target: the L2 loss's image gradient. */
-static image weighting(pbdr_context *ctx, pbdr_scene *sc, const image *target, int spp)
-{
-    image I = render(ctx, sc, spp, 777), w;
-    double value;
-    REQUIRE_OK(ctx, loss_eval(ctx, LOSS_L2, &I, target, &value, &w));
-    image_free(&I);
-    return w;
 }
 
 /* A hand-built weighting: c[k] / N on channel k of every pixel, so that G is
@@ -125,12 +80,12 @@ static void fd_projected_set(pbdr_context *ctx, pbdr_scene *sc, param *p, entry_
         for (size_t i = 0; i < e.count; i++)
             p->data[e.index[i]] = v0[i] + h;
         REQUIRE_OK(ctx, param_changed(ctx, p));
-        image a = render(ctx, sc, spp, seed0 + (uint64_t)k);
+        image a = grad_render(ctx, sc, spp, seed0 + (uint64_t)k);
         for (size_t i = 0; i < e.count; i++)
             p->data[e.index[i]] = v0[i] - h;
         REQUIRE_OK(ctx, param_changed(ctx, p));
-        image b = render(ctx, sc, spp, seed0 + (uint64_t)k);
-        double g = (dot(w, &a) - dot(w, &b)) / (2.0 * h);
+        image b = grad_render(ctx, sc, spp, seed0 + (uint64_t)k);
+        double g = (image_dot(w, &a) - image_dot(w, &b)) / (2.0 * h);
         s += g;
         s2 += g * g;
         image_free(&a);
@@ -187,15 +142,6 @@ static void adjoint_one(pbdr_context *ctx, pbdr_scene *sc, param *p, size_t inde
     adjoint_projected_set(ctx, sc, p, (entry_set){&index, 1}, w, spp, n, 5000, method, density, mean, sem, nonfinite);
 }
 
-static param *find(pbdr_scene *sc, const char *name)
-{
-    param *p = params_find(&sc->params, name);
-    CHECK_MSG(p != NULL, "no parameter '%s'", name);
-    if (!p)
-        exit(1);
-    return p;
-}
-
 /* |a - b| within 4 combined standard errors plus a relative slack, and b
  * clearly non-zero (so that the check can fail). */
 static void check_agree_tol(const char *what, const char *bname, double a, double sa, double b, double sb,
@@ -210,24 +156,6 @@ static void check_agree_tol(const char *what, const char *bname, double a, doubl
 static void check_agree(const char *what, double a, double sa, double b, double sb)
 {
     check_agree_tol(what, "fd", a, sa, b, sb, 0.03);
-}
-
-/* Writes a res^3 .vol grid (unit cube) whose voxel (x,y,z) holds f(x,y,z). */
-static void write_vol(pbdr_context *ctx, const char *name, int res, double (*f)(int, int, int))
-{
-    char path[4096];
-    snprintf(path, sizeof path, "%s/%s", test_tmpdir(), name);
-    float *data = malloc(sizeof(float) * res * res * res);
-    for (int z = 0; z < res; z++)
-        for (int y = 0; y < res; y++)
-            for (int x = 0; x < res; x++)
-                data[(z * res + y) * res + x] = (float)f(x, y, z);
-    grid g;
-    int r3[3] = {res, res, res};
-    REQUIRE_OK(ctx, grid_create_dense(ctx, &g, r3, 1, data, NULL, GRID_OUTSIDE_CLAMP));
-    REQUIRE_OK(ctx, grid_save_vol(ctx, path, &g, v3(0, 0, 0), v3(1, 1, 1)));
-    grid_free(&g);
-    free(data);
 }
 
 /* The offsets of every voxel of a grid's extent (the set "all voxels"). */
@@ -316,10 +244,10 @@ TEST(grad2_analytic_slab_homogeneous)
              "<medium type='homogeneous' name='interior' id='smoke'><rgb name='sigma_t' value='%g, %g, %g'/>"
              "<float name='albedo' value='0'/></medium>",
              sig[0], sig[1], sig[2]);
-    pbdr_context *ctx = new_context();
-    pbdr_scene *sc = load(ctx, slab_xml(med, d));
+    pbdr_context *ctx = test_context(0);
+    pbdr_scene *sc = grad_load_scene(ctx, slab_xml(med, d));
     image w = mean_weighting(ctx, sc, 1, 1, 1);
-    param *p = find(sc, "smoke.sigma_t.value");
+    param *p = grad_param(sc, "smoke.sigma_t.value");
     for (int method = 0; method < 2; method++)
         for (size_t c = 0; c < 3; c++) {
             double a, sa;
@@ -352,15 +280,15 @@ TEST(grad2_analytic_slab_constant_grid)
      * -L exp(-sigma L), for both density estimators. Weight: green only
      * (a one-channel grid receives the sum over channels). */
     const double sigma = 2.0, d = 0.5;
-    pbdr_context *ctx = new_context();
-    write_vol(ctx, "const2.vol", 4, constant_two);
-    pbdr_scene *sc = load(ctx, slab_xml("<medium type='heterogeneous' name='interior' id='smoke'>"
+    pbdr_context *ctx = test_context(0);
+    grad_write_vol(ctx, "const2.vol", 4, constant_two);
+    pbdr_scene *sc = grad_load_scene(ctx, slab_xml("<medium type='heterogeneous' name='interior' id='smoke'>"
                                         "<volume type='gridvolume' name='sigma_t'>"
                                         "<string name='filename' value='const2.vol'/></volume>"
                                         "<float name='albedo' value='0'/></medium>",
                                         d));
     image w = mean_weighting(ctx, sc, 0, 1, 0);
-    param *p = find(sc, "smoke.sigma_t.data");
+    param *p = grad_param(sc, "smoke.sigma_t.data");
     size_t nv;
     size_t *vox = all_voxels(sc->media[0]->sigma_t_grid, &nv);
     double exact = slab_exact_gradient(sigma, d);
@@ -429,10 +357,10 @@ TEST(grad2_unbiased_error_falls_as_inverse_sqrt_k)
      * polynomial of degree <= 3 in the reflectance, so h = 0.02 leaves a
      * negligible h^2 bias). A biased adjoint would make the RMS error level
      * off at the bias instead of falling as K^-1/2. */
-    pbdr_context *ctx = new_context();
-    pbdr_scene *sc = load(ctx, cbox_xml("0.5, 0.2, 0.2", 8, 4));
+    pbdr_context *ctx = test_context(0);
+    pbdr_scene *sc = grad_load_scene(ctx, cbox_xml("0.5, 0.2, 0.2", 8, 4));
     image w = mean_weighting(ctx, sc, 1, 0, 0);
-    param *p = find(sc, "red.reflectance.value");
+    param *p = grad_param(sc, "red.reflectance.value");
     double t0 = seconds_now();
     double ref, sref;
     size_t red = 0;
@@ -525,7 +453,7 @@ static const char *medium_xml(const char *medium_body, int max_depth, int res)
 static void three_way(pbdr_context *ctx, pbdr_scene *sc, const char *name, size_t index, float h, const image *w,
                       int spp_adj, int n_adj, int spp_fd, int n_fd, density_estimator density)
 {
-    param *p = find(sc, name);
+    param *p = grad_param(sc, name);
     double a[2], sa[2], f, sf;
     double t[3];
     for (int m = 0; m < 2; m++) {
@@ -551,12 +479,12 @@ static void three_way(pbdr_context *ctx, pbdr_scene *sc, const char *name, size_
 
 TEST(grad2_rb_prb_fd_surface)
 {
-    pbdr_context *ctx = new_context();
-    pbdr_scene *ts = load(ctx, cbox_xml("0.2, 0.6, 0.3", 12, 4));
-    image T = render(ctx, ts, 256, 1);
+    pbdr_context *ctx = test_context(0);
+    pbdr_scene *ts = grad_load_scene(ctx, cbox_xml("0.2, 0.6, 0.3", 12, 4));
+    image T = grad_render(ctx, ts, 256, 1);
     pbdr_scene_release(ts);
-    pbdr_scene *sc = load(ctx, cbox_xml("0.6, 0.1, 0.1", 12, 4));
-    image w = weighting(ctx, sc, &T, 64);
+    pbdr_scene *sc = grad_load_scene(ctx, cbox_xml("0.6, 0.1, 0.1", 12, 4));
+    image w = grad_weighting(ctx, sc, &T, 64);
     three_way(ctx, sc, "red.reflectance.value", 0, 0.05f, &w, 16, 8, 64, 8, DENSITY_NULL_COLLISION);
     three_way(ctx, sc, "red.reflectance.value", 1, 0.05f, &w, 16, 8, 64, 8, DENSITY_NULL_COLLISION);
     image_free(&T);
@@ -569,17 +497,17 @@ TEST(grad2_rb_prb_fd_homogeneous_medium)
 {
     /* Sky and sun, then the sky alone: a directional light can only be
      * reached by next-event estimation, the sky also by phase sampling. */
-    pbdr_context *ctx = new_context();
+    pbdr_context *ctx = test_context(0);
     const double suns[2] = {3.0, 0.0};
     for (int l = 0; l < 2; l++) {
         printf("    sun irradiance %g:\n", suns[l]);
-        pbdr_scene *ts = load(ctx, medium_xml_sun("<rgb name='sigma_t' value='1.5, 3, 5'/>"
+        pbdr_scene *ts = grad_load_scene(ctx, medium_xml_sun("<rgb name='sigma_t' value='1.5, 3, 5'/>"
                                                   "<float name='albedo' value='0.6'/>", 6, 12, suns[l]));
-        image T = render(ctx, ts, 256, 1);
+        image T = grad_render(ctx, ts, 256, 1);
         pbdr_scene_release(ts);
-        pbdr_scene *sc = load(ctx, medium_xml_sun("<rgb name='sigma_t' value='3, 2, 2.5'/>"
+        pbdr_scene *sc = grad_load_scene(ctx, medium_xml_sun("<rgb name='sigma_t' value='3, 2, 2.5'/>"
                                                   "<rgb name='albedo' value='0.8, 0.7, 0.9'/>", 6, 12, suns[l]));
-        image w = weighting(ctx, sc, &T, 64);
+        image w = grad_weighting(ctx, sc, &T, 64);
         three_way(ctx, sc, "smoke.sigma_t.value", 1, 0.3f, &w, 16, 8, 128, 8, DENSITY_NULL_COLLISION);
         three_way(ctx, sc, "smoke.albedo.value", 2, 0.03f, &w, 16, 8, 64, 8, DENSITY_NULL_COLLISION);
         image_free(&T);
@@ -604,15 +532,15 @@ static const char *grid_body(const char *sigma_file, const char *albedo)
 
 TEST(grad2_rb_prb_fd_grid_voxel)
 {
-    pbdr_context *ctx = new_context();
-    write_vol(ctx, "lumpy.vol", 4, lumpy);
-    write_vol(ctx, "target.vol", 4, lumpy_target);
+    pbdr_context *ctx = test_context(0);
+    grad_write_vol(ctx, "lumpy.vol", 4, lumpy);
+    grad_write_vol(ctx, "target.vol", 4, lumpy_target);
     const char *albedo = "<float name='albedo' value='0.7'/>";
-    pbdr_scene *ts = load(ctx, medium_xml(grid_body("target.vol", albedo), 6, 12));
-    image T = render(ctx, ts, 256, 1);
+    pbdr_scene *ts = grad_load_scene(ctx, medium_xml(grid_body("target.vol", albedo), 6, 12));
+    image T = grad_render(ctx, ts, 256, 1);
     pbdr_scene_release(ts);
-    pbdr_scene *sc = load(ctx, medium_xml(grid_body("lumpy.vol", albedo), 6, 12));
-    image w = weighting(ctx, sc, &T, 64);
+    pbdr_scene *sc = grad_load_scene(ctx, medium_xml(grid_body("lumpy.vol", albedo), 6, 12));
+    image w = grad_weighting(ctx, sc, &T, 64);
     medium *m = sc->media[0];
     set_majorants(ctx, sc, m, 1.3f, 1);
     int64_t off = grid_voxel_offset(m->sigma_t_grid, 2, 1, 2);
@@ -641,17 +569,17 @@ TEST(grad2_density_gradient_majorant_equals_density)
      * all, while differential ratio tracking estimates it with independent
      * points. Finite differences use frozen majorants with headroom
      * (factor 1.3); their expectation does not depend on the majorant. */
-    pbdr_context *ctx = new_context();
-    write_vol(ctx, "const.vol", 4, constant_grid);
-    write_vol(ctx, "target.vol", 4, lumpy_target);
+    pbdr_context *ctx = test_context(0);
+    grad_write_vol(ctx, "const.vol", 4, constant_grid);
+    grad_write_vol(ctx, "target.vol", 4, lumpy_target);
     const char *albedo = "<float name='albedo' value='0.5'/>";
-    pbdr_scene *ts = load(ctx, medium_xml(grid_body("target.vol", albedo), 6, 12));
-    image T = render(ctx, ts, 256, 1);
+    pbdr_scene *ts = grad_load_scene(ctx, medium_xml(grid_body("target.vol", albedo), 6, 12));
+    image T = grad_render(ctx, ts, 256, 1);
     pbdr_scene_release(ts);
-    pbdr_scene *sc = load(ctx, medium_xml(grid_body("const.vol", albedo), 6, 12));
-    image w = weighting(ctx, sc, &T, 64);
+    pbdr_scene *sc = grad_load_scene(ctx, medium_xml(grid_body("const.vol", albedo), 6, 12));
+    image w = grad_weighting(ctx, sc, &T, 64);
     medium *m = sc->media[0];
-    param *p = find(sc, "smoke.sigma_t.data");
+    param *p = grad_param(sc, "smoke.sigma_t.data");
     size_t nv;
     size_t *vox = all_voxels(m->sigma_t_grid, &nv);
     size_t one = (size_t)grid_voxel_offset(m->sigma_t_grid, 1, 2, 1);
@@ -718,7 +646,7 @@ static void stability_check(pbdr_context *ctx, pbdr_scene *sc, const char *name,
                             const image *w, int spp_adj, int spp_fd, int n, density_estimator density,
                             int resolved)
 {
-    param *p = find(sc, name);
+    param *p = grad_param(sc, name);
     double a, sa, f, sf;
     uint64_t nonfinite;
     adjoint_projected_set(ctx, sc, p, (entry_set){&index, 1}, w, spp_adj, n, 5000, GRAD_PRB, density, &a, &sa,
@@ -741,14 +669,14 @@ static void stability_check(pbdr_context *ctx, pbdr_scene *sc, const char *name,
 TEST(grad2_stability_high_albedo)
 {
     /* Albedo 0.99, unbounded depth (Russian roulette ends the paths). */
-    pbdr_context *ctx = new_context();
+    pbdr_context *ctx = test_context(0);
     pbdr_scene *ts =
-        load(ctx, medium_xml("<float name='sigma_t' value='3'/><float name='albedo' value='0.9'/>", -1, 10));
-    image T = render(ctx, ts, 128, 1);
+        grad_load_scene(ctx, medium_xml("<float name='sigma_t' value='3'/><float name='albedo' value='0.9'/>", -1, 10));
+    image T = grad_render(ctx, ts, 128, 1);
     pbdr_scene_release(ts);
     pbdr_scene *sc =
-        load(ctx, medium_xml("<float name='sigma_t' value='1.5'/><float name='albedo' value='0.99'/>", -1, 10));
-    image w = weighting(ctx, sc, &T, 32);
+        grad_load_scene(ctx, medium_xml("<float name='sigma_t' value='1.5'/><float name='albedo' value='0.99'/>", -1, 10));
+    image w = grad_weighting(ctx, sc, &T, 32);
     stability_check(ctx, sc, "smoke.albedo.value", 1, 0.005f, &w, 16, 32, 8, DENSITY_NULL_COLLISION, 1);
     stability_check(ctx, sc, "smoke.sigma_t.value", 1, 0.4f, &w, 16, 64, 8, DENSITY_NULL_COLLISION, 1);
     image_free(&T);
@@ -762,15 +690,15 @@ TEST(grad2_stability_dense_medium)
     /* Extinction 1e4 (scale): the medium acts like a surface; the albedo
      * gradient is large, the density gradient almost vanishes. Homogeneous
      * and a grid (differential ratio tracking). */
-    pbdr_context *ctx = new_context();
-    write_vol(ctx, "lumpy.vol", 4, lumpy);
-    pbdr_scene *ts = load(ctx, medium_xml("<float name='sigma_t' value='1'/><float name='scale' value='1e4'/>"
+    pbdr_context *ctx = test_context(0);
+    grad_write_vol(ctx, "lumpy.vol", 4, lumpy);
+    pbdr_scene *ts = grad_load_scene(ctx, medium_xml("<float name='sigma_t' value='1'/><float name='scale' value='1e4'/>"
                                           "<float name='albedo' value='0.5'/>", 8, 10));
-    image T = render(ctx, ts, 64, 1);
+    image T = grad_render(ctx, ts, 64, 1);
     pbdr_scene_release(ts);
-    pbdr_scene *sc = load(ctx, medium_xml("<float name='sigma_t' value='1'/><float name='scale' value='1e4'/>"
+    pbdr_scene *sc = grad_load_scene(ctx, medium_xml("<float name='sigma_t' value='1'/><float name='scale' value='1e4'/>"
                                           "<float name='albedo' value='0.8'/>", 8, 10));
-    image w = weighting(ctx, sc, &T, 32);
+    image w = grad_weighting(ctx, sc, &T, 32);
     double t0 = seconds_now();
     stability_check(ctx, sc, "smoke.albedo.value", 0, 0.02f, &w, 16, 32, 8, DENSITY_NULL_COLLISION, 1);
     stability_check(ctx, sc, "smoke.scale", 0, 1000.f, &w, 16, 32, 8, DENSITY_NULL_COLLISION, 0);
@@ -781,7 +709,7 @@ TEST(grad2_stability_dense_medium)
      * ratio tracking only briefly: it places mu * t points on every shadow
      * segment even when ratio tracking has already returned 0 (see the
      * report), ~1e4 points per shadow ray here. */
-    sc = load(ctx, medium_xml(grid_body("lumpy.vol", "<float name='scale' value='2e3'/>"
+    sc = grad_load_scene(ctx, medium_xml(grid_body("lumpy.vol", "<float name='scale' value='2e3'/>"
                                                      "<float name='albedo' value='0.8'/>"),
                               8, 10));
     medium *m = sc->media[0];
@@ -795,7 +723,7 @@ TEST(grad2_stability_dense_medium)
     double a, sa;
     uint64_t nonfinite;
     size_t uoff = (size_t)off;
-    adjoint_projected_set(ctx, sc, find(sc, "smoke.sigma_t.data"), (entry_set){&uoff, 1}, &w, 2, 2, 5000, GRAD_PRB,
+    adjoint_projected_set(ctx, sc, grad_param(sc, "smoke.sigma_t.data"), (entry_set){&uoff, 1}, &w, 2, 2, 5000, GRAD_PRB,
                           DENSITY_DIFF_RATIO, &a, &sa, &nonfinite);
     CHECK(nonfinite == 0);
     printf("    %-40s adjoint %.6g +- %.2g (drt, 4 spp: finite; %.2fs)\n", "smoke.sigma_t.data voxel", a, sa,
@@ -822,13 +750,13 @@ TEST(grad2_stability_thin_medium)
      * collisions): the variance grows as 1/mu. Reported, asserted within
      * its own noise. */
     const double d = 0.5;
-    pbdr_context *ctx = new_context();
-    pbdr_scene *sc = load(ctx, slab_xml("<medium type='homogeneous' name='interior' id='smoke'>"
+    pbdr_context *ctx = test_context(0);
+    pbdr_scene *sc = grad_load_scene(ctx, slab_xml("<medium type='homogeneous' name='interior' id='smoke'>"
                                         "<float name='sigma_t' value='1e-4'/><float name='albedo' value='0'/></medium>",
                                         d));
     image w = mean_weighting(ctx, sc, 0, 1, 0);
     double exact = slab_exact_gradient(1e-4, d);
-    param *p = find(sc, "smoke.sigma_t.value");
+    param *p = grad_param(sc, "smoke.sigma_t.value");
     size_t green = 1;
     double a, sa;
     uint64_t nonfinite;
@@ -838,12 +766,12 @@ TEST(grad2_stability_thin_medium)
     check_agree_tol("thin slab homogeneous sigma_t[1]", "exact", a, sa, exact, 0, 0.003);
     pbdr_scene_release(sc);
 
-    write_vol(ctx, "thin.vol", 4, constant_thin);
-    sc = load(ctx, slab_xml("<medium type='heterogeneous' name='interior' id='smoke'>"
+    grad_write_vol(ctx, "thin.vol", 4, constant_thin);
+    sc = grad_load_scene(ctx, slab_xml("<medium type='heterogeneous' name='interior' id='smoke'>"
                             "<volume type='gridvolume' name='sigma_t'><string name='filename' value='thin.vol'/>"
                             "</volume><float name='albedo' value='0'/></medium>",
                             d));
-    p = find(sc, "smoke.sigma_t.data");
+    p = grad_param(sc, "smoke.sigma_t.data");
     size_t nv;
     size_t *vox = all_voxels(sc->media[0]->sigma_t_grid, &nv);
     for (int e = 0; e < 2; e++) {
@@ -896,12 +824,12 @@ static const char *grazing_xml(const char *refl)
 
 TEST(grad2_stability_grazing_view)
 {
-    pbdr_context *ctx = new_context();
-    pbdr_scene *ts = load(ctx, grazing_xml("0.3, 0.5, 0.2"));
-    image T = render(ctx, ts, 128, 1);
+    pbdr_context *ctx = test_context(0);
+    pbdr_scene *ts = grad_load_scene(ctx, grazing_xml("0.3, 0.5, 0.2"));
+    image T = grad_render(ctx, ts, 128, 1);
     pbdr_scene_release(ts);
-    pbdr_scene *sc = load(ctx, grazing_xml("0.6, 0.3, 0.4"));
-    image w = weighting(ctx, sc, &T, 64);
+    pbdr_scene *sc = grad_load_scene(ctx, grazing_xml("0.6, 0.3, 0.4"));
+    image w = grad_weighting(ctx, sc, &T, 64);
     for (size_t c = 0; c < 3; c++)
         stability_check(ctx, sc, "ground.reflectance.value", c, 0.05f, &w, 16, 32, 8, DENSITY_NULL_COLLISION, 1);
     image_free(&T);
@@ -955,15 +883,15 @@ static const char *textured_xml(const char *file)
 
 TEST(grad2_bitmap_texels)
 {
-    pbdr_context *ctx = new_context();
+    pbdr_context *ctx = test_context(0);
     write_texture(ctx, "current.exr", texture_current);
     write_texture(ctx, "target.exr", texture_target);
-    pbdr_scene *ts = load(ctx, textured_xml("target.exr"));
-    image T = render(ctx, ts, 128, 1);
+    pbdr_scene *ts = grad_load_scene(ctx, textured_xml("target.exr"));
+    image T = grad_render(ctx, ts, 128, 1);
     pbdr_scene_release(ts);
-    pbdr_scene *sc = load(ctx, textured_xml("current.exr"));
-    image w = weighting(ctx, sc, &T, 64);
-    param *p = find(sc, "wall.reflectance.data");
+    pbdr_scene *sc = grad_load_scene(ctx, textured_xml("current.exr"));
+    image w = grad_weighting(ctx, sc, &T, 64);
+    param *p = grad_param(sc, "wall.reflectance.data");
     CHECK(p->kind == PARAM_TEXTURE && p->size == 4 * 4 * 3 && p->shape[0] == 4 && p->shape[1] == 4);
     /* (x, y, channel): inner and edge texels (bilinear lookups with
      * repeat wrapping reach edge texels from both sides). */
@@ -993,21 +921,21 @@ static double albedo_target(int x, int y, int z) { return 0.9 - 0.15 * ((2 * x +
 TEST(grad2_albedo_grid_voxels)
 {
     /* sigma_t and albedo both 4^3 grids (smoke.albedo.data). */
-    pbdr_context *ctx = new_context();
-    write_vol(ctx, "lumpy.vol", 4, lumpy);
-    write_vol(ctx, "albedo.vol", 4, albedo_current);
-    write_vol(ctx, "albedo_target.vol", 4, albedo_target);
+    pbdr_context *ctx = test_context(0);
+    grad_write_vol(ctx, "lumpy.vol", 4, lumpy);
+    grad_write_vol(ctx, "albedo.vol", 4, albedo_current);
+    grad_write_vol(ctx, "albedo_target.vol", 4, albedo_target);
     const char *a_cur = "<volume type='gridvolume' name='albedo'><string name='filename' value='albedo.vol'/></volume>";
     const char *a_tgt =
         "<volume type='gridvolume' name='albedo'><string name='filename' value='albedo_target.vol'/></volume>";
-    pbdr_scene *ts = load(ctx, medium_xml(grid_body("lumpy.vol", a_tgt), 6, 12));
-    image T = render(ctx, ts, 256, 1);
+    pbdr_scene *ts = grad_load_scene(ctx, medium_xml(grid_body("lumpy.vol", a_tgt), 6, 12));
+    image T = grad_render(ctx, ts, 256, 1);
     pbdr_scene_release(ts);
-    pbdr_scene *sc = load(ctx, medium_xml(grid_body("lumpy.vol", a_cur), 6, 12));
-    image w = weighting(ctx, sc, &T, 64);
+    pbdr_scene *sc = grad_load_scene(ctx, medium_xml(grid_body("lumpy.vol", a_cur), 6, 12));
+    image w = grad_weighting(ctx, sc, &T, 64);
     medium *m = sc->media[0];
     CHECK(m->albedo_grid != NULL);
-    param *p = find(sc, "smoke.albedo.data");
+    param *p = grad_param(sc, "smoke.albedo.data");
     const int voxels[2][3] = {{1, 2, 2}, {2, 1, 1}};
     for (int v = 0; v < 2; v++) {
         int64_t off = grid_voxel_offset(m->albedo_grid, voxels[v][0], voxels[v][1], voxels[v][2]);
