@@ -4,6 +4,7 @@ pbdr_sources += files(
   'fd.c',
   'grad_io.c',
   'loss.c',
+  'optimize.c',
   'prb.c',
   'scatter.c',
 )

@@ -143,8 +143,9 @@ static int parse_args(int argc, char **argv, cli_options *o)
         usage(stdout);
         exit(0);
     }
+    /* `optimize` is dispatched before parse_args. */
     if (strcmp(o->command, "render") != 0 && strcmp(o->command, "info") != 0 && strcmp(o->command, "grad") != 0)
-        return cli_error("unknown command '%s' (expected render, grad or info)", o->command);
+        return cli_error("unknown command '%s' (expected render, grad, optimize or info)", o->command);
     int grad = strcmp(o->command, "grad") == 0;
     o->target_spp = 256;
     o->loss = LOSS_L2;
@@ -501,8 +502,13 @@ static int run_grad(pbdr_context *ctx, pbdr_scene *sc, const cli_options *o)
     return rc;
 }
 
+/* `pbdr optimize` (cli/optimize.c). */
+int cli_optimize(int argc, char **argv);
+
 int main(int argc, char **argv)
 {
+    if (argc >= 2 && strcmp(argv[1], "optimize") == 0)
+        return cli_optimize(argc, argv);
     cli_options o;
     int rc = parse_args(argc, argv, &o);
     if (rc)

@@ -13,6 +13,7 @@ test_sources = files(
   'test_vdb.c',
   'test_scene.c',
   'test_grid.c',
+  'test_optimize.c',
 )
 pbdr_tests = executable('pbdr-tests', test_sources,
   dependencies : pbdr_internal_dep,

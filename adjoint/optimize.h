@@ -1,0 +1,107 @@
+/* Inverse rendering: Adam over a scene's enabled parameters against target
+ * images of several sensors, with coarse-to-fine grids and crash-safe
+ * checkpoints.
+ *
+ * One iteration renders a batch of the scene's sensors (all of them, or a
+ * subset drawn from (seed, iteration)), each with its own seed for the primal
+ * render and another for the adjoint pass, accumulates d(loss)/d(theta) over
+ * the batch (the loss is the batch mean) and takes one Adam step. Every
+ * random choice is a pure function of (seed, iteration, view), so a run is
+ * reproducible, and one resumed from a checkpoint continues exactly as the
+ * uninterrupted run would have (bitwise with one thread: gradients are
+ * summed by atomic adds, whose order varies between threads). */
+#ifndef PBDR_ADJOINT_OPTIMIZE_H
+#define PBDR_ADJOINT_OPTIMIZE_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#include "adam.h"
+#include "adjoint.h"
+
+/* Before iteration `iteration` (0-based), every grid parameter is resampled
+ * (trilinearly, over the same box) to res^3 voxels. */
+typedef struct optimize_upsample {
+    long iteration;
+    int res;
+} optimize_upsample;
+
+typedef struct optimize_options {
+    param **params;           /* what to optimise (required) */
+    size_t param_count;
+    const float *lr_rel;      /* per parameter, relative to its range (adam.h); NULL or <= 0: the default */
+    long iterations;          /* default 100 */
+    int spp;                  /* per view, primal and adjoint; default 4 */
+    int batch;                /* views per iteration; 0 (default): every sensor */
+    uint64_t seed;            /* default 0 */
+    loss_type loss;           /* default LOSS_L2 */
+    grad_method method;       /* default GRAD_PRB */
+    density_estimator density;/* default DENSITY_DIFF_RATIO */
+    const optimize_upsample *upsample; /* the coarse-to-fine schedule (any order); default none */
+    size_t upsample_count;
+} optimize_options;
+
+/* Fills options with defaults. */
+void optimize_options_init(optimize_options *o);
+
+typedef struct optimizer {
+    pbdr_scene *sc;
+    optimize_options opt;     /* a copy; params and lr_rel are not owned, the schedule is (sorted) */
+    optimize_upsample *schedule;
+    const image *targets;     /* one per sensor, RGB, not owned */
+    adam adam;
+    long iteration;           /* iterations completed */
+    int *views;               /* scratch: the current batch */
+} optimizer;
+
+/* Sets up an optimiser over opt->params of sc (enabling their gradients)
+ * against targets[0 .. sensor_count-1], which must outlive it. */
+pbdr_status optimizer_init(pbdr_context *ctx, optimizer *o, pbdr_scene *sc, const optimize_options *opt,
+                           const image *targets);
+
+/* Runs iteration o->iteration: the scheduled upsampling, the batch's renders
+ * and adjoint passes, one Adam step. *loss (may be NULL) receives the batch's
+ * mean loss before the step. */
+pbdr_status optimizer_step(pbdr_context *ctx, optimizer *o, double *loss);
+
+/* The sensors iteration `it` renders: batch indices in increasing order
+ * (all sensors when batch is 0 or at least sensor_count); returns the count. */
+int optimize_batch(uint64_t seed, long it, int sensor_count, int batch, int *views);
+
+/* The seed of view v at iteration it: pass 0 the primal render, 1 the
+ * adjoint pass, 2 the target render (it = -1). */
+uint64_t optimize_seed(uint64_t seed, long it, int view, int pass);
+
+/* Writes the state (iteration, seed, each parameter's values and grid
+ * resolution, Adam's moments and step, then `extra`: caller's bytes, e.g. a
+ * loss history) to path through atomic_file. */
+pbdr_status optimizer_checkpoint_save(pbdr_context *ctx, const optimizer *o, const char *path, const void *extra,
+                                      size_t extra_size);
+
+/* Restores a checkpoint written for the same scene, parameters and schedule:
+ * replays the schedule's upsampling up to the saved iteration, then loads the
+ * values and Adam's state. *extra (caller frees; may be NULL) receives the
+ * caller's bytes. */
+pbdr_status optimizer_checkpoint_load(pbdr_context *ctx, optimizer *o, const char *path, void **extra,
+                                      size_t *extra_size);
+
+/* Reads the iteration and seed a checkpoint was written at (to set up a
+ * resumed run before its optimiser exists). */
+pbdr_status optimizer_checkpoint_info(pbdr_context *ctx, const char *path, long *iteration, uint64_t *seed);
+
+void optimizer_free(optimizer *o);
+
+/* Resamples the grid parameter p (p->owner is its grid) to new_res voxels over
+ * the same box, in place: the grid struct keeps its address (media point at
+ * it), p's data, size and shape follow the new voxels, its gradient is
+ * reallocated (zeroed), and, if opt is not NULL, Adam's moments of p are
+ * resampled the same way. Derived data (majorant grids) rebuild at the next
+ * scene_prepare. */
+pbdr_status optimize_upsample_grid(pbdr_context *ctx, pbdr_scene *sc, param *p, const int new_res[3], adam *opt);
+
+/* Root-mean-square difference between two grids (channel 0) sampled at the
+ * world positions of current's voxels (its extent): current's voxel values
+ * against truth's trilinear lookups. */
+double optimize_grid_rmse(const grid *current, const grid *truth);
+
+#endif

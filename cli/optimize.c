@@ -1,0 +1,876 @@
+/* `pbdr optimize`: fits scene parameters to target images of several views.
+ *
+ *   pbdr optimize SCENE.xml (--target-scene REF.xml [--target-spp N] | --targets DIR)
+ *                 --param NAME [--param NAME]... [--iters N] [--spp N] [--lr X]
+ *                 [--upsample ITER:RES ...] [--batch K] [--seed S] [--loss l2|l1|rel_l2]
+ *                 [--checkpoint-every K] [--resume] [--truth NAME=FILE.vol|.vdb]...
+ *                 [-D name=value]... [--threads T] [--quiet] -o OUTDIR
+ *
+ * OUTDIR receives target_<i>.exr (the targets, rendered once or read from
+ * DIR/target_<i>.exr), progress.csv (iteration, loss, seconds, and rmse_<NAME>
+ * for every --truth), checkpoint.bin (every K iterations and at the end; what
+ * --resume continues from), the final parameters (<NAME>.vdb for grids, .exr
+ * for textures, .npy otherwise), loss.png (through gnuplot, when installed)
+ * and contact.png (per view: target left, current right). Every file is
+ * written under a temporary name and renamed. */
+#include <dirent.h>
+#include <errno.h>
+#include <limits.h>
+#include <math.h>
+#include <signal.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/stat.h>
+#include <time.h>
+#include <unistd.h>
+
+#include "adjoint/fd.h"
+#include "adjoint/grad_io.h"
+#include "adjoint/optimize.h"
+#include "core/fileio.h"
+#include "media/grid_io.h"
+#include "pbdr.h"
+#include "transport/scene.h"
+
+#define OPT_MAX_PARAMS 64
+#define OPT_MAX_DEFINES 256
+#define OPT_MAX_UPSAMPLE 64
+
+typedef struct truth_spec {
+    const char *name;        /* a --param name */
+    const char *file;
+    grid g;
+    const param *p;
+} truth_spec;
+
+typedef struct optimize_cli {
+    const char *scene, *target_scene, *targets_dir, *output;
+    int target_spp, spp, batch, threads, quiet, resume;
+    long iters, checkpoint_every;
+    float lr;
+    unsigned long long seed;
+    loss_type loss;
+    const char *param_names[OPT_MAX_PARAMS];
+    size_t param_count;
+    optimize_upsample upsample[OPT_MAX_UPSAMPLE];
+    size_t upsample_count;
+    truth_spec truth[OPT_MAX_PARAMS];
+    size_t truth_count;
+    pbdr_define defines[OPT_MAX_DEFINES];
+    size_t define_count;
+} optimize_cli;
+
+/* One progress.csv row. */
+typedef struct history_row {
+    double loss, seconds;
+    double rmse[OPT_MAX_PARAMS];
+} history_row;
+
+typedef struct history {
+    history_row *rows;
+    size_t count, capacity;
+    double initial_rmse[OPT_MAX_PARAMS];
+    size_t truth_count;
+} history;
+
+static void optimize_usage(FILE *f)
+{
+    fprintf(f,
+            "usage: pbdr optimize SCENE.xml (--target-scene REF.xml [--target-spp N] | --targets DIR)\n"
+            "                     --param NAME [--param NAME]... [--iters N] [--spp N] [--lr X]\n"
+            "                     [--upsample ITER:RES ...] [--batch K] [--seed S] [--loss l2|l1|rel_l2]\n"
+            "                     [--checkpoint-every K] [--resume] [--truth NAME=FILE.vol|.vdb]...\n"
+            "                     [-D name=value]... [--threads T] [--quiet] -o OUTDIR\n"
+            "  --iters N             iterations (default 100)\n"
+            "  --spp N               samples per pixel of each view's primal and adjoint pass (default 4)\n"
+            "  --lr X                Adam's learning rate relative to each parameter's range (default %g)\n"
+            "  --upsample ITER:RES   before iteration ITER, resample every grid parameter to RES^3 (trilinear)\n"
+            "  --batch K             views per iteration, drawn at random (default: all sensors)\n"
+            "  --target-spp N        samples per pixel of the target renders and the contact sheet (default 64)\n"
+            "  --checkpoint-every K  write OUTDIR/checkpoint.bin every K iterations (default 10; 0: at the end only)\n"
+            "  --resume              continue from OUTDIR/checkpoint.bin (same scene, --param and --upsample)\n"
+            "  --truth NAME=FILE     a ground-truth grid of parameter NAME: progress.csv reports its RMSE\n"
+            "Resumed runs are bitwise identical to uninterrupted ones with --threads 1.\n",
+            (double)ADAM_DEFAULT_LR_REL);
+}
+
+static int opt_error(const char *fmt, const char *arg)
+{
+    fprintf(stderr, "pbdr: error: ");
+    fprintf(stderr, fmt, arg);
+    fputc('\n', stderr);
+    return 2;
+}
+
+static int parse_long(const char *s, long long lo, long long hi, long long *out)
+{
+    char *end;
+    errno = 0;
+    long long v = s ? strtoll(s, &end, 10) : 0;
+    if (!s || errno || end == s || *end || v < lo || v > hi)
+        return 0;
+    *out = v;
+    return 1;
+}
+
+/* "ITER:RES" with whole numbers. */
+static int parse_upsample(const char *s, optimize_upsample *out)
+{
+    const char *colon = s ? strchr(s, ':') : NULL;
+    if (!colon || colon == s)
+        return 0;
+    char head[32];
+    size_t n = (size_t)(colon - s);
+    if (n >= sizeof head)
+        return 0;
+    memcpy(head, s, n);
+    head[n] = '\0';
+    long long it, res;
+    if (!parse_long(head, 0, LONG_MAX, &it) || !parse_long(colon + 1, 1, GRID_MAX_SIDE, &res))
+        return 0;
+    out->iteration = (long)it;
+    out->res = (int)res;
+    return 1;
+}
+
+static int parse_cli(int argc, char **argv, optimize_cli *o)
+{
+    memset(o, 0, sizeof *o);
+    o->target_spp = 64;
+    o->spp = 4;
+    o->iters = 100;
+    o->checkpoint_every = 10;
+    o->loss = LOSS_L2;
+    static const char *const losses[] = {"l2", "l1", "rel_l2", NULL};
+    /* argv is main's: argv[1] is "optimize" (also accepted without it). */
+    int first = argc > 1 && strcmp(argv[1], "optimize") == 0 ? 2 : 1;
+    for (int i = first; i < argc; i++) {
+        const char *a = argv[i], *val = i + 1 < argc ? argv[i + 1] : NULL;
+        long long v;
+        if (strcmp(a, "-h") == 0 || strcmp(a, "--help") == 0) {
+            optimize_usage(stdout);
+            exit(0);
+        } else if (strcmp(a, "--target-scene") == 0 || strcmp(a, "--targets") == 0 || strcmp(a, "-o") == 0 ||
+                   strcmp(a, "--output") == 0) {
+            if (!val)
+                return opt_error("%s needs a file or folder name", a);
+            if (strcmp(a, "--target-scene") == 0)
+                o->target_scene = val;
+            else if (strcmp(a, "--targets") == 0)
+                o->targets_dir = val;
+            else
+                o->output = val;
+            i++;
+        } else if (strcmp(a, "--param") == 0) {
+            if (!val)
+                return opt_error("%s", "--param needs a parameter name (see pbdr info --params)");
+            if (o->param_count == OPT_MAX_PARAMS)
+                return opt_error("%s", "too many --param options");
+            o->param_names[o->param_count++] = val;
+            i++;
+        } else if (strcmp(a, "--iters") == 0 || strcmp(a, "--checkpoint-every") == 0) {
+            if (!parse_long(val, 0, 1L << 40, &v))
+                return opt_error("%s needs a non-negative whole number", a);
+            if (a[2] == 'i')
+                o->iters = (long)v;
+            else
+                o->checkpoint_every = (long)v;
+            i++;
+        } else if (strcmp(a, "--spp") == 0 || strcmp(a, "--target-spp") == 0) {
+            if (!parse_long(val, 1, 1 << 24, &v))
+                return opt_error("%s needs a whole number from 1 to 16777216", a);
+            *(a[2] == 's' ? &o->spp : &o->target_spp) = (int)v;
+            i++;
+        } else if (strcmp(a, "--batch") == 0) {
+            if (!parse_long(val, 1, 1 << 20, &v))
+                return opt_error("%s", "--batch needs a positive whole number");
+            o->batch = (int)v;
+            i++;
+        } else if (strcmp(a, "--threads") == 0) {
+            if (!parse_long(val, 1, 4096, &v))
+                return opt_error("%s", "--threads needs a whole number from 1 to 4096");
+            o->threads = (int)v;
+            i++;
+        } else if (strcmp(a, "--seed") == 0) {
+            if (!parse_long(val, 0, LLONG_MAX, &v))
+                return opt_error("--seed needs a non-negative whole number, not '%s'", val ? val : "");
+            o->seed = (unsigned long long)v;
+            i++;
+        } else if (strcmp(a, "--lr") == 0) {
+            char *end;
+            double x = val ? strtod(val, &end) : 0;
+            if (!val || end == val || *end || !(x > 0) || !(x < 1e6))
+                return opt_error("--lr needs a positive number, not '%s'", val ? val : "");
+            o->lr = (float)x;
+            i++;
+        } else if (strcmp(a, "--loss") == 0) {
+            int k = -1;
+            for (int c = 0; val && losses[c]; c++)
+                if (strcmp(val, losses[c]) == 0)
+                    k = c;
+            if (k < 0)
+                return opt_error("--loss needs l2, l1 or rel_l2, not '%s'", val ? val : "");
+            o->loss = (loss_type)k;
+            i++;
+        } else if (strcmp(a, "--upsample") == 0) {
+            int n = 0;
+            while (i + 1 < argc && argv[i + 1][0] != '-' && strchr(argv[i + 1], ':')) {
+                if (o->upsample_count == OPT_MAX_UPSAMPLE)
+                    return opt_error("%s", "too many --upsample steps");
+                if (!parse_upsample(argv[i + 1], &o->upsample[o->upsample_count]))
+                    return opt_error("--upsample needs ITER:RES (whole numbers), not '%s'", argv[i + 1]);
+                o->upsample_count++;
+                i++;
+                n++;
+            }
+            if (n == 0)
+                return opt_error("%s", "--upsample needs one or more ITER:RES");
+        } else if (strcmp(a, "--truth") == 0) {
+            const char *eq = val ? strchr(val, '=') : NULL;
+            if (!eq || eq == val || !eq[1])
+                return opt_error("--truth needs NAME=FILE.vol|.vdb, not '%s'", val ? val : "");
+            if (o->truth_count == OPT_MAX_PARAMS)
+                return opt_error("%s", "too many --truth options");
+            truth_spec *t = &o->truth[o->truth_count++];
+            t->name = strndup(val, (size_t)(eq - val));
+            t->file = eq + 1;
+            if (!t->name)
+                return opt_error("%s", "out of memory");
+            i++;
+        } else if (strcmp(a, "--resume") == 0) {
+            o->resume = 1;
+        } else if (strcmp(a, "--quiet") == 0 || strcmp(a, "-q") == 0) {
+            o->quiet = 1;
+        } else if (strncmp(a, "-D", 2) == 0) {
+            const char *def = a[2] ? a + 2 : val;
+            if (!a[2])
+                i++;
+            const char *eq = def ? strchr(def, '=') : NULL;
+            if (!eq || eq == def)
+                return opt_error("-D needs name=value, not '%s'", def ? def : "");
+            if (o->define_count == OPT_MAX_DEFINES)
+                return opt_error("%s", "too many -D definitions");
+            char *name = strndup(def, (size_t)(eq - def));
+            if (!name)
+                return opt_error("%s", "out of memory");
+            o->defines[o->define_count].name = name;
+            o->defines[o->define_count++].value = eq + 1;
+        } else if (a[0] == '-' && a[1]) {
+            return opt_error("unknown option '%s' (see pbdr optimize --help)", a);
+        } else if (!o->scene) {
+            o->scene = a;
+        } else {
+            return opt_error("unexpected argument '%s'", a);
+        }
+    }
+    if (!o->scene)
+        return opt_error("%s", "optimize needs a scene file (see pbdr optimize --help)");
+    if (!o->target_scene == !o->targets_dir)
+        return opt_error("%s", o->target_scene ? "give --target-scene or --targets, not both"
+                                               : "optimize needs --target-scene REF.xml or --targets DIR");
+    if (o->param_count == 0)
+        return opt_error("%s", "optimize needs at least one --param NAME (see pbdr info --params)");
+    if (!o->output)
+        return opt_error("%s", "optimize needs -o OUTDIR");
+    return 0;
+}
+
+static int report_failure(pbdr_context *ctx, pbdr_status st)
+{
+    const char *msg = pbdr_last_error(ctx);
+    fprintf(stderr, "pbdr: error: %s\n", msg && *msg ? msg : pbdr_status_string(st));
+    return 1;
+}
+
+static double now_seconds(void)
+{
+    struct timespec t;
+    clock_gettime(CLOCK_MONOTONIC, &t);
+    return (double)t.tv_sec + 1e-9 * (double)t.tv_nsec;
+}
+
+static char *outdir_path(const char *outdir, const char *fmt, ...) __attribute__((format(printf, 2, 3)));
+static char *outdir_path(const char *outdir, const char *fmt, ...)
+{
+    char name[1024];
+    va_list ap;
+    va_start(ap, fmt);
+    vsnprintf(name, sizeof name, fmt, ap);
+    va_end(ap);
+    return path_join(outdir, name);
+}
+
+/* Removes temporary files ("<name>.tmp.<pid>.<n>", see core/fileio.h) that a
+ * killed run left in OUTDIR: their writer is gone, so they can never be
+ * completed. Files of live processes are left alone. */
+static void remove_stale_temporaries(const char *outdir)
+{
+    DIR *d = opendir(outdir);
+    if (!d)
+        return;
+    struct dirent *e;
+    while ((e = readdir(d))) {
+        const char *tmp = strstr(e->d_name, ".tmp.");
+        if (!tmp)
+            continue;
+        char *end;
+        long pid = strtol(tmp + 5, &end, 10);
+        if (end == tmp + 5 || *end != '.' || pid <= 0)
+            continue;
+        if (kill((pid_t)pid, 0) == 0 || errno != ESRCH)
+            continue;
+        char *path = path_join(outdir, e->d_name);
+        if (path)
+            remove(path);
+        free(path);
+    }
+    closedir(d);
+}
+
+/* ------------------------------------------------------------ targets */
+
+static pbdr_status load_targets(pbdr_context *ctx, const optimize_cli *o, const pbdr_scene *sc, uint64_t seed,
+                                image *targets)
+{
+    size_t n = sc->sensor_count;
+    pbdr_status st = PBDR_OK;
+    if (o->targets_dir) {
+        for (size_t i = 0; i < n && st == PBDR_OK; i++) {
+            char *path = outdir_path(o->targets_dir, "target_%zu.exr", i);
+            st = path ? grad_read_target(ctx, path, sc->sensors[i].crop_w, sc->sensors[i].crop_h, &targets[i])
+                      : pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "out of memory");
+            free(path);
+        }
+        return st;
+    }
+    /* Resumed runs reuse the cached renders (they are pure functions of the
+     * reference scene and the seed). */
+    int cached = o->resume;
+    for (size_t i = 0; i < n && cached; i++) {
+        char *path = outdir_path(o->output, "target_%zu.exr", i);
+        struct stat sb;
+        cached = path && stat(path, &sb) == 0;
+        if (cached && grad_read_target(ctx, path, sc->sensors[i].crop_w, sc->sensors[i].crop_h, &targets[i]) != PBDR_OK)
+            cached = 0;
+        free(path);
+    }
+    if (cached)
+        return PBDR_OK;
+    for (size_t i = 0; i < n; i++)
+        image_free(&targets[i]);
+    pbdr_scene_options sopt;
+    pbdr_scene_options_init(&sopt);
+    sopt.defines = o->defines;
+    sopt.define_count = o->define_count;
+    pbdr_scene *ref = NULL;
+    if ((st = pbdr_scene_load_file(ctx, o->target_scene, &sopt, &ref)) != PBDR_OK)
+        return st;
+    if (ref->sensor_count != n)
+        st = pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "%s has %zu sensors but %s has %zu", o->target_scene,
+                       ref->sensor_count, o->scene, n);
+    for (size_t i = 0; i < n && st == PBDR_OK; i++) {
+        const sensor *a = &ref->sensors[i], *b = &sc->sensors[i];
+        if (a->crop_w != b->crop_w || a->crop_h != b->crop_h) {
+            st = pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "%s: sensor %zu renders %dx%d, not %dx%d",
+                           o->target_scene, i, a->crop_w, a->crop_h, b->crop_w, b->crop_h);
+            break;
+        }
+        pbdr_render_options ropt;
+        pbdr_render_options_init(&ropt);
+        ropt.sensor = (int)i;
+        ropt.spp = o->target_spp;
+        ropt.seed = optimize_seed(seed, -1, (int)i, 2);
+        ropt.seed_set = 1;
+        st = render_rgb(ctx, ref, &ropt, &targets[i], NULL);
+        char *path = st == PBDR_OK ? outdir_path(o->output, "target_%zu.exr", i) : NULL;
+        if (st == PBDR_OK)
+            st = path ? image_write(ctx, path, &targets[i]) : pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "out of memory");
+        free(path);
+    }
+    pbdr_scene_release(ref);
+    return st;
+}
+
+/* ------------------------------------------------------------ history */
+
+static pbdr_status history_push(pbdr_context *ctx, history *h, const history_row *row)
+{
+    if (h->count == h->capacity) {
+        size_t cap = h->capacity ? 2 * h->capacity : 64;
+        history_row *r = realloc(h->rows, cap * sizeof *r);
+        if (!r)
+            return pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "out of memory");
+        h->rows = r;
+        h->capacity = cap;
+    }
+    h->rows[h->count++] = *row;
+    return PBDR_OK;
+}
+
+/* The history as the checkpoint's extra bytes: truth count, initial RMSEs,
+ * row count, then per row loss, seconds and the RMSEs (doubles). */
+static void *history_pack(const history *h, size_t *size)
+{
+    size_t per = 2 + h->truth_count;
+    *size = sizeof(uint64_t) * 2 + sizeof(double) * (h->truth_count + per * h->count);
+    unsigned char *buf = malloc(*size), *c = buf;
+    if (!buf)
+        return NULL;
+    uint64_t head[2] = {h->truth_count, h->count};
+    memcpy(c, head, sizeof head);
+    c += sizeof head;
+    memcpy(c, h->initial_rmse, h->truth_count * sizeof(double));
+    c += h->truth_count * sizeof(double);
+    for (size_t i = 0; i < h->count; i++) {
+        double row[2 + OPT_MAX_PARAMS] = {h->rows[i].loss, h->rows[i].seconds};
+        memcpy(row + 2, h->rows[i].rmse, h->truth_count * sizeof(double));
+        memcpy(c, row, per * sizeof(double));
+        c += per * sizeof(double);
+    }
+    return buf;
+}
+
+static pbdr_status history_unpack(pbdr_context *ctx, history *h, const unsigned char *buf, size_t size,
+                                  long iterations, const char *path)
+{
+    uint64_t head[2];
+    if (size < sizeof head)
+        return pbdr_fail(ctx, PBDR_ERROR_PARSE, "%s: no loss history in the checkpoint", path);
+    memcpy(head, buf, sizeof head);
+    size_t per = 2 + h->truth_count;
+    if (head[0] != h->truth_count || head[1] != (uint64_t)iterations ||
+        size != sizeof head + sizeof(double) * (h->truth_count + per * head[1]))
+        return pbdr_fail(ctx, PBDR_ERROR_PARSE, "%s: the checkpoint's history does not match (same --truth needed)",
+                         path);
+    const unsigned char *c = buf + sizeof head;
+    memcpy(h->initial_rmse, c, h->truth_count * sizeof(double));
+    c += h->truth_count * sizeof(double);
+    h->count = 0;
+    for (uint64_t i = 0; i < head[1]; i++) {
+        double row[2 + OPT_MAX_PARAMS];
+        memcpy(row, c, per * sizeof(double));
+        c += per * sizeof(double);
+        history_row r = {row[0], row[1], {0}};
+        memcpy(r.rmse, row + 2, h->truth_count * sizeof(double));
+        pbdr_status st = history_push(ctx, h, &r);
+        if (st != PBDR_OK)
+            return st;
+    }
+    return PBDR_OK;
+}
+
+/* progress.csv, rewritten whole (atomically) after every iteration. */
+static pbdr_status write_progress(pbdr_context *ctx, const optimize_cli *o, const history *h)
+{
+    char *path = outdir_path(o->output, "progress.csv");
+    atomic_file af;
+    pbdr_status st = path ? atomic_file_open(ctx, path, &af) : pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "out of memory");
+    free(path);
+    if (st != PBDR_OK)
+        return st;
+    fprintf(af.fp, "iteration,loss,seconds");
+    for (size_t t = 0; t < o->truth_count; t++)
+        fprintf(af.fp, ",rmse_%s", o->truth[t].name);
+    fputc('\n', af.fp);
+    for (size_t i = 0; i < h->count; i++) {
+        fprintf(af.fp, "%zu,%.9g,%.4f", i, h->rows[i].loss, h->rows[i].seconds);
+        for (size_t t = 0; t < o->truth_count; t++)
+            fprintf(af.fp, ",%.9g", h->rows[i].rmse[t]);
+        fputc('\n', af.fp);
+    }
+    if (ferror(af.fp)) {
+        atomic_file_abort(&af);
+        return pbdr_fail(ctx, PBDR_ERROR_IO, "%s/progress.csv: write error", o->output);
+    }
+    return atomic_file_commit(ctx, &af);
+}
+
+static pbdr_status save_checkpoint(pbdr_context *ctx, const optimize_cli *o, const optimizer *opt, const history *h)
+{
+    size_t size;
+    void *extra = history_pack(h, &size);
+    char *path = outdir_path(o->output, "checkpoint.bin");
+    pbdr_status st = extra && path ? optimizer_checkpoint_save(ctx, opt, path, extra, size)
+                                   : pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "out of memory");
+    free(extra);
+    free(path);
+    return st;
+}
+
+/* ------------------------------------------------------------ outputs */
+
+/* A file stem from a parameter name: letters, digits, '.', '-', '_' only. */
+static void file_stem(const char *name, char *out, size_t size)
+{
+    size_t n = 0;
+    for (const char *c = name; *c && n + 1 < size; c++, n++) {
+        int keep = (*c >= 'a' && *c <= 'z') || (*c >= 'A' && *c <= 'Z') || (*c >= '0' && *c <= '9') || *c == '-' ||
+                   *c == '_' || (*c == '.' && n > 0);
+        out[n] = keep ? *c : '_';
+    }
+    out[n] = '\0';
+}
+
+/* NumPy .npy version 1.0 of a float32 vector (little-endian hosts). */
+static pbdr_status write_npy(pbdr_context *ctx, const char *path, const float *data, size_t n)
+{
+    char dict[128];
+    int len = snprintf(dict, sizeof dict, "{'descr': '<f4', 'fortran_order': False, 'shape': (%zu,), }", n);
+    size_t padded = (10 + (size_t)len + 1 + 63) / 64 * 64, header_len = padded - 10;
+    unsigned char head[10] = {0x93, 'N', 'U', 'M', 'P', 'Y', 1, 0, (unsigned char)(header_len & 0xff),
+                              (unsigned char)(header_len >> 8)};
+    atomic_file af;
+    pbdr_status st = atomic_file_open(ctx, path, &af);
+    if (st != PBDR_OK)
+        return st;
+    fwrite(head, 1, sizeof head, af.fp);
+    fprintf(af.fp, "%s%*s\n", dict, (int)(header_len - (size_t)len - 1), "");
+    fwrite(data, sizeof(float), n, af.fp);
+    if (ferror(af.fp)) {
+        atomic_file_abort(&af);
+        return pbdr_fail(ctx, PBDR_ERROR_IO, "%s: write error", path);
+    }
+    return atomic_file_commit(ctx, &af);
+}
+
+static pbdr_status write_parameters(pbdr_context *ctx, const optimize_cli *o, param **params)
+{
+    pbdr_status st = PBDR_OK;
+    for (size_t i = 0; i < o->param_count && st == PBDR_OK; i++) {
+        const param *p = params[i];
+        char stem[512];
+        file_stem(o->param_names[i], stem, sizeof stem);
+        const char *ext = p->kind == PARAM_GRID ? "vdb" : (p->kind == PARAM_TEXTURE ? "exr" : "npy");
+        char *path = outdir_path(o->output, "%s.%s", stem, ext);
+        if (!path)
+            return pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "out of memory");
+        if (p->kind == PARAM_GRID) {
+            st = grid_save_vdb(ctx, path, "density", p->owner);
+        } else if (p->kind == PARAM_TEXTURE) {
+            image img = {.width = p->shape[1], .height = p->shape[0], .channels = 3, .data = p->data};
+            st = image_write(ctx, path, &img);
+        } else {
+            st = write_npy(ctx, path, p->data, p->size);
+        }
+        free(path);
+    }
+    return st;
+}
+
+/* contact.png: one row per view, the target on the left, the current render
+ * (at --target-spp) on the right. */
+static pbdr_status write_contact_sheet(pbdr_context *ctx, const optimize_cli *o, pbdr_scene *sc,
+                                       const image *targets, uint64_t seed)
+{
+    int w = 0, h = 0;
+    for (size_t v = 0; v < sc->sensor_count; v++) {
+        w = targets[v].width > w ? targets[v].width : w;
+        h += targets[v].height;
+    }
+    image sheet;
+    pbdr_status st = image_alloc(ctx, &sheet, 2 * w, h, 3);
+    int y0 = 0;
+    for (size_t v = 0; v < sc->sensor_count && st == PBDR_OK; v++) {
+        pbdr_render_options ropt;
+        pbdr_render_options_init(&ropt);
+        ropt.sensor = (int)v;
+        ropt.spp = o->target_spp;
+        ropt.seed = optimize_seed(seed, -2, (int)v, 2);
+        ropt.seed_set = 1;
+        image cur;
+        if ((st = render_rgb(ctx, sc, &ropt, &cur, NULL)) != PBDR_OK)
+            break;
+        const image *t = &targets[v];
+        for (int y = 0; y < t->height; y++)
+            for (int x = 0; x < t->width; x++)
+                for (int c = 0; c < 3; c++) {
+                    size_t row = (size_t)(y0 + y) * sheet.width;
+                    sheet.data[3 * (row + x) + c] = t->data[((size_t)y * t->width + x) * t->channels + c];
+                    sheet.data[3 * (row + w + x) + c] = cur.data[3 * ((size_t)y * cur.width + x) + c];
+                }
+        y0 += t->height;
+        image_free(&cur);
+    }
+    char *path = st == PBDR_OK ? outdir_path(o->output, "contact.png") : NULL;
+    if (st == PBDR_OK)
+        st = path ? image_write(ctx, path, &sheet) : pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "out of memory");
+    free(path);
+    image_free(&sheet);
+    return st;
+}
+
+/* Writes s between single quotes, each quote inside replaced by `quote`
+ * ("'\\''" for a shell, "''" for gnuplot). */
+static void put_single_quoted(FILE *f, const char *s, const char *quote)
+{
+    fputc('\'', f);
+    for (; *s; s++) {
+        if (*s == '\'')
+            fputs(quote, f);
+        else
+            fputc(*s, f);
+    }
+    fputc('\'', f);
+}
+
+/* loss.png through gnuplot (skipped with a note when it is not installed). */
+static void write_loss_curve(const optimize_cli *o)
+{
+    if (system("command -v gnuplot >/dev/null 2>&1") != 0) {
+        if (!o->quiet)
+            printf("note: gnuplot is not installed; %s/loss.png was not drawn\n", o->output);
+        return;
+    }
+    char *script = outdir_path(o->output, "loss.gp"), *csv = outdir_path(o->output, "progress.csv");
+    char *png = outdir_path(o->output, "loss.png"), *tmp = outdir_path(o->output, "loss.png.tmp.%ld", (long)getpid());
+    FILE *f = script ? fopen(script, "w") : NULL;
+    if (f && csv && tmp && png) {
+        fprintf(f, "set terminal pngcairo size 900,500 noenhanced\nset output ");
+        put_single_quoted(f, tmp, "''");
+        fprintf(f, "\nset datafile separator ','\nset key autotitle columnhead\nset logscale y\n"
+                   "set xlabel 'iteration'\nset ylabel 'loss'\nset grid\n");
+        if (o->truth_count)
+            fprintf(f, "set y2label 'rmse'\nset y2tics\nset logscale y2\nset ytics nomirror\n");
+        fprintf(f, "plot ");
+        put_single_quoted(f, csv, "''");
+        fprintf(f, " using 1:2 with lines lw 2");
+        for (size_t t = 0; t < o->truth_count; t++)
+            fprintf(f, ", '' using 1:%zu axes x1y2 with lines lw 2", 4 + t);
+        fputc('\n', f);
+        fclose(f);
+        f = NULL;
+        char cmd[8192];
+        FILE *c = fmemopen(cmd, sizeof cmd, "w");
+        if (c) {
+            fputs("gnuplot ", c);
+            put_single_quoted(c, script, "'\\''");
+            fputs(" 2>/dev/null", c);
+            fclose(c);
+            if (system(cmd) == 0 && rename(tmp, png) == 0) {
+                if (!o->quiet)
+                    printf("%s: the loss curve\n", png);
+            } else {
+                remove(tmp);
+                if (!o->quiet)
+                    printf("note: gnuplot failed; %s was not drawn\n", png);
+            }
+        }
+    }
+    if (f)
+        fclose(f);
+    free(script);
+    free(csv);
+    free(png);
+    free(tmp);
+}
+
+/* ------------------------------------------------------------ the run */
+
+static void show_progress(const optimize_cli *o, long it, long total, double loss, const history_row *row,
+                          int tty)
+{
+    if (o->quiet)
+        return;
+    if (tty) {
+        int width = 30, filled = total ? (int)((double)it / (double)total * width) : width;
+        char bar[64];
+        for (int i = 0; i < width; i++)
+            bar[i] = i < filled ? '#' : '.';
+        bar[width] = '\0';
+        fprintf(stderr, "\r[%s] %ld/%ld  loss %.4g", bar, it, total, loss);
+        if (o->truth_count)
+            fprintf(stderr, "  rmse %.4g", row->rmse[0]);
+        fprintf(stderr, "  %.1f s   ", row->seconds);
+        if (it == total)
+            fputc('\n', stderr);
+        fflush(stderr);
+    } else if (it % 10 == 0 || it == total) {
+        printf("iteration %ld/%ld  loss %.6g", it, total, loss);
+        for (size_t t = 0; t < o->truth_count; t++)
+            printf("  rmse_%s %.6g", o->truth[t].name, row->rmse[t]);
+        printf("  %.1f s\n", row->seconds);
+        fflush(stdout);
+    }
+}
+
+static pbdr_status resolve_truth(pbdr_context *ctx, optimize_cli *o, param **params)
+{
+    for (size_t t = 0; t < o->truth_count; t++) {
+        truth_spec *ts = &o->truth[t];
+        for (size_t i = 0; i < o->param_count && !ts->p; i++)
+            if (strcmp(ts->name, o->param_names[i]) == 0)
+                ts->p = params[i];
+        if (!ts->p)
+            return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "--truth %s: not one of the --param names", ts->name);
+        if (ts->p->kind != PARAM_GRID)
+            return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "--truth %s: only grid parameters have a ground truth",
+                             ts->name);
+        char ext[16];
+        path_extension(ts->file, ext, sizeof ext);
+        pbdr_status st = strcmp(ext, "vdb") == 0 ? grid_load_vdb(ctx, ts->file, NULL, &ts->g)
+                                                 : grid_load_vol(ctx, ts->file, &ts->g, NULL, NULL);
+        if (st != PBDR_OK)
+            return st;
+    }
+    return PBDR_OK;
+}
+
+static void fill_rmse(const optimize_cli *o, double *rmse)
+{
+    for (size_t t = 0; t < o->truth_count; t++)
+        rmse[t] = optimize_grid_rmse(o->truth[t].p->owner, &o->truth[t].g);
+}
+
+static int run(pbdr_context *ctx, pbdr_scene *sc, optimize_cli *o)
+{
+    param *params[OPT_MAX_PARAMS];
+    size_t nviews = sc->sensor_count;
+    image *targets = calloc(nviews ? nviews : 1, sizeof *targets);
+    history hist = {.truth_count = o->truth_count};
+    optimizer opt = {0};
+    int have_opt = 0;
+    pbdr_status st = targets ? PBDR_OK : pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "out of memory");
+    if (st == PBDR_OK && nviews == 0)
+        st = pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "%s: the scene has no sensor", o->scene);
+    if (st == PBDR_OK)
+        st = grad_resolve_params(ctx, sc, o->param_names, o->param_count, params);
+    if (st == PBDR_OK)
+        st = resolve_truth(ctx, o, params);
+    if (st == PBDR_OK)
+        st = grad_prepare_outdir(ctx, o->output);
+    if (st == PBDR_OK)
+        remove_stale_temporaries(o->output);
+
+    float lr[OPT_MAX_PARAMS];
+    for (size_t i = 0; i < o->param_count; i++)
+        lr[i] = o->lr;
+    optimize_options oo;
+    optimize_options_init(&oo);
+    oo.params = params;
+    oo.param_count = o->param_count;
+    oo.lr_rel = lr;
+    oo.iterations = o->iters;
+    oo.spp = o->spp;
+    oo.batch = o->batch;
+    oo.seed = o->seed;
+    oo.loss = o->loss;
+    oo.upsample = o->upsample;
+    oo.upsample_count = o->upsample_count;
+
+    /* A resumed run takes the seed it was started with. */
+    char *ckpt = st == PBDR_OK ? outdir_path(o->output, "checkpoint.bin") : NULL;
+    struct stat sb;
+    int resuming = o->resume && ckpt && stat(ckpt, &sb) == 0;
+    if (o->resume && !resuming && st == PBDR_OK && !o->quiet)
+        printf("note: no %s yet; starting from the beginning\n", ckpt);
+    uint64_t seed = o->seed;
+    long saved_iteration = 0;
+    if (resuming && st == PBDR_OK && (st = optimizer_checkpoint_info(ctx, ckpt, &saved_iteration, &seed)) == PBDR_OK)
+        oo.seed = seed;
+    if (st == PBDR_OK)
+        st = load_targets(ctx, o, sc, seed, targets);
+    if (st == PBDR_OK && (st = optimizer_init(ctx, &opt, sc, &oo, targets)) == PBDR_OK)
+        have_opt = 1;
+    if (st == PBDR_OK && !resuming) {
+        fill_rmse(o, hist.initial_rmse);
+    } else if (st == PBDR_OK) {
+        void *extra = NULL;
+        size_t size = 0;
+        st = optimizer_checkpoint_load(ctx, &opt, ckpt, &extra, &size);
+        if (st == PBDR_OK)
+            st = history_unpack(ctx, &hist, extra, size, opt.iteration, ckpt);
+        free(extra);
+        if (st == PBDR_OK && !o->quiet)
+            printf("resuming %s at iteration %ld\n", ckpt, opt.iteration);
+    }
+    free(ckpt);
+    if (st != PBDR_OK)
+        goto done;
+
+    int tty = isatty(STDERR_FILENO);
+    double t_offset = hist.count ? hist.rows[hist.count - 1].seconds : 0.0, t0 = now_seconds();
+    while (opt.iteration < o->iters) {
+        long it = opt.iteration;
+        for (size_t k = 0; k < o->upsample_count && !o->quiet; k++)
+            if (o->upsample[k].iteration == it && !tty)
+                printf("iteration %ld: upsampling grids to %d^3\n", it, o->upsample[k].res);
+        history_row row = {0};
+        if ((st = optimizer_step(ctx, &opt, &row.loss)) != PBDR_OK)
+            break;
+        fill_rmse(o, row.rmse);
+        row.seconds = t_offset + now_seconds() - t0;
+        if ((st = history_push(ctx, &hist, &row)) != PBDR_OK || (st = write_progress(ctx, o, &hist)) != PBDR_OK)
+            break;
+        if (o->checkpoint_every > 0 && opt.iteration % o->checkpoint_every == 0 && opt.iteration < o->iters &&
+            (st = save_checkpoint(ctx, o, &opt, &hist)) != PBDR_OK)
+            break;
+        show_progress(o, opt.iteration, o->iters, row.loss, &row, tty);
+    }
+    if (st == PBDR_OK)
+        st = save_checkpoint(ctx, o, &opt, &hist);
+    if (st == PBDR_OK && hist.count == 0)
+        st = write_progress(ctx, o, &hist);
+    if (st == PBDR_OK)
+        st = write_parameters(ctx, o, params);
+    if (st == PBDR_OK)
+        st = write_contact_sheet(ctx, o, sc, targets, opt.opt.seed);
+    if (st == PBDR_OK)
+        write_loss_curve(o);
+    if (st == PBDR_OK && !o->quiet) {
+        double final_rmse[OPT_MAX_PARAMS];
+        fill_rmse(o, final_rmse);
+        printf("%ld iterations in %.1f s; final loss %.6g\n", opt.iteration,
+               hist.count ? hist.rows[hist.count - 1].seconds : 0.0, hist.count ? hist.rows[hist.count - 1].loss : 0.0);
+        for (size_t t = 0; t < o->truth_count; t++)
+            printf("rmse %s: initial %.6g, final %.6g (%.2fx lower)\n", o->truth[t].name, hist.initial_rmse[t],
+                   final_rmse[t], final_rmse[t] > 0 ? hist.initial_rmse[t] / final_rmse[t] : INFINITY);
+        printf("%s: progress.csv, checkpoint.bin, contact.png and the parameters\n", o->output);
+    }
+done:;
+    int rc = st == PBDR_OK ? 0 : report_failure(ctx, st);
+    if (have_opt)
+        optimizer_free(&opt);
+    for (size_t i = 0; targets && i < nviews; i++)
+        image_free(&targets[i]);
+    free(targets);
+    free(hist.rows);
+    return rc;
+}
+
+int cli_optimize(int argc, char **argv)
+{
+    optimize_cli *o = calloc(1, sizeof *o);
+    if (!o)
+        return opt_error("%s", "out of memory");
+    int rc = parse_cli(argc, argv, o);
+    if (rc == 0) {
+        pbdr_context_options copt;
+        pbdr_context_options_init(&copt);
+        copt.threads = o->threads;
+        pbdr_context *ctx = NULL;
+        if (pbdr_context_create(&copt, &ctx) != PBDR_OK) {
+            fprintf(stderr, "pbdr: error: cannot create a context\n");
+            rc = 1;
+        } else {
+            pbdr_scene_options sopt;
+            pbdr_scene_options_init(&sopt);
+            sopt.defines = o->defines;
+            sopt.define_count = o->define_count;
+            pbdr_scene *sc = NULL;
+            pbdr_status st = pbdr_scene_load_file(ctx, o->scene, &sopt, &sc);
+            rc = st == PBDR_OK ? run(ctx, sc, o) : report_failure(ctx, st);
+            pbdr_scene_release(sc);
+            pbdr_context_release(ctx);
+        }
+    }
+    for (size_t i = 0; i < o->define_count; i++)
+        free((char *)o->defines[i].name);
+    for (size_t t = 0; t < o->truth_count; t++) {
+        free((char *)o->truth[t].name);
+        grid_free(&o->truth[t].g);
+    }
+    free(o);
+    return rc;
+}

@@ -1,0 +1,532 @@
+/* The optimisation loop (adjoint/optimize.h, adam.h) and `pbdr optimize`:
+ * Adam against a step computed by hand, coarse-to-fine upsampling that keeps
+ * the picture, a small cloud reconstruction, and resuming a killed run. */
+#include <dirent.h>
+#include <math.h>
+#include <signal.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/stat.h>
+#include <sys/wait.h>
+#include <time.h>
+#include <unistd.h>
+
+#include "adjoint/adam.h"
+#include "adjoint/fd.h"
+#include "adjoint/optimize.h"
+#include "core/fileio.h"
+#include "media/grid_io.h"
+#include "pbdr.h"
+#include "test.h"
+#include "transport/scene.h"
+
+static pbdr_context *new_context(int threads)
+{
+    pbdr_context_options o;
+    pbdr_context_options_init(&o);
+    o.threads = threads;
+    pbdr_context *ctx = NULL;
+    if (pbdr_context_create(&o, &ctx) != PBDR_OK)
+        exit(1);
+    return ctx;
+}
+
+/* A dense res^3 grid over the unit cube from f(x, y, z), written as .vol. */
+static void write_vol(pbdr_context *ctx, const char *path, int res, double (*f)(double, double, double))
+{
+    float *data = malloc(sizeof(float) * (size_t)res * res * res);
+    CHECK(data != NULL);
+    for (int z = 0; z < res; z++)
+        for (int y = 0; y < res; y++)
+            for (int x = 0; x < res; x++)
+                data[((size_t)z * res + y) * res + x] = (float)f((x + 0.5) / res, (y + 0.5) / res, (z + 0.5) / res);
+    grid g;
+    int r3[3] = {res, res, res};
+    float bg[3] = {0, 0, 0};
+    REQUIRE_OK(ctx, grid_create_dense(ctx, &g, r3, 1, data, bg, GRID_OUTSIDE_CLAMP));
+    REQUIRE_OK(ctx, grid_save_vol(ctx, path, &g, v3(0, 0, 0), v3(1, 1, 1)));
+    grid_free(&g);
+    free(data);
+}
+
+/* Two soft blobs: smooth, mostly empty at the cube's edges, peak about 4.5. */
+static double blobs(double x, double y, double z)
+{
+    double a = (x - 0.4) * (x - 0.4) + (y - 0.45) * (y - 0.45) + (z - 0.5) * (z - 0.5);
+    double b = (x - 0.65) * (x - 0.65) + (y - 0.6) * (y - 0.6) + (z - 0.45) * (z - 0.45);
+    return 4.5 * exp(-a / (2 * 0.12 * 0.12)) + 3.0 * exp(-b / (2 * 0.09 * 0.09));
+}
+
+static double constant_start(double x, double y, double z)
+{
+    (void)x, (void)y, (void)z;
+    return 2.0;
+}
+
+/* A scene around the unit cube filled by the grid file `grid`: `views`
+ * sensors of size x size on a ring, sky and sun. */
+static const char *cloud_xml(const char *grid, int views, int size, int spp)
+{
+    static char xml[16384];
+    int n = snprintf(xml, sizeof xml,
+                     "<scene version='3.0.0'><integrator type='volpath'><integer name='max_depth' value='6'/>"
+                     "</integrator>");
+    for (int v = 0; v < views; v++) {
+        /* A Fibonacci sphere: views from every side, none straight down. */
+        double y = 0.8 * (1 - 2 * (v + 0.5) / views), az = v * 2.399963, el = asin(y);
+        n += snprintf(xml + n, sizeof xml - (size_t)n,
+                      "<sensor type='perspective'><float name='fov' value='45'/>"
+                      "<transform name='to_world'><lookat origin='%.4f,%.4f,%.4f' target='0.5,0.5,0.5' up='0,1,0'/>"
+                      "</transform><sampler type='independent'><integer name='sample_count' value='%d'/></sampler>"
+                      "<film type='hdrfilm'><integer name='width' value='%d'/><integer name='height' value='%d'/>"
+                      "<rfilter type='box'/></film></sensor>",
+                      0.5 + 2.3 * cos(el) * sin(az), 0.5 + 2.3 * sin(el), 0.5 + 2.3 * cos(el) * cos(az), spp, size,
+                      size);
+    }
+    snprintf(xml + n, sizeof xml - (size_t)n,
+             "<emitter type='constant'><rgb name='radiance' value='0.4,0.5,0.7'/></emitter>"
+             "<emitter type='directional'><vector name='direction' value='-0.5,-1,-0.3'/>"
+             "<rgb name='irradiance' value='4,3.8,3.4'/></emitter>"
+             "<shape type='cube'><transform name='to_world'><scale value='0.5'/><translate x='0.5' y='0.5' z='0.5'/>"
+             "</transform><bsdf type='null'/><medium type='heterogeneous' name='interior' id='cloud'>"
+             "<volume type='gridvolume' name='sigma_t'><string name='filename' value='%s'/></volume>"
+             "<float name='albedo' value='0.8'/><integer name='majorant_resolution_factor' value='4'/>"
+             "</medium></shape></scene>",
+             grid);
+    return xml;
+}
+
+static pbdr_scene *load_xml(pbdr_context *ctx, const char *xml)
+{
+    pbdr_scene *sc = NULL;
+    REQUIRE_OK(ctx, pbdr_scene_load_string(ctx, xml, test_tmpdir(), NULL, &sc));
+    return sc;
+}
+
+static param *find_param(pbdr_scene *sc, const char *name)
+{
+    param *p = params_find(&sc->params, name);
+    CHECK_MSG(p != NULL, "no parameter '%s'", name);
+    if (!p)
+        exit(1);
+    return p;
+}
+
+static image render(pbdr_context *ctx, pbdr_scene *sc, int sensor, int spp, uint64_t seed)
+{
+    pbdr_render_options ro;
+    pbdr_render_options_init(&ro);
+    ro.sensor = sensor;
+    ro.spp = spp;
+    ro.seed = seed;
+    ro.seed_set = 1;
+    image img;
+    REQUIRE_OK(ctx, render_rgb(ctx, sc, &ro, &img, NULL));
+    return img;
+}
+
+static double image_rmse(const image *a, const image *b)
+{
+    double s = 0;
+    size_t n = (size_t)a->width * a->height * 3;
+    for (size_t i = 0; i < n; i++)
+        s += ((double)a->data[i] - b->data[i]) * ((double)a->data[i] - b->data[i]);
+    return sqrt(s / (double)n);
+}
+
+static double image_mean(const image *a)
+{
+    double s = 0;
+    size_t n = (size_t)a->width * a->height * 3;
+    for (size_t i = 0; i < n; i++)
+        s += a->data[i];
+    return s / (double)n;
+}
+
+/* ------------------------------------------------------------------ Adam */
+
+TEST(optimize_adam_matches_hand_step)
+{
+    pbdr_context *ctx = new_context(1);
+    float data[3] = {1.0f, 5.0f, 0.05f}, grad[3];
+    uint64_t version = 0;
+    param p = {.name = "x", .kind = PARAM_ARRAY, .data = data, .size = 3, .grad = grad, .version = &version,
+               .lo = 0.f, .hi = 10.f};
+    param *list[1] = {&p};
+    float lr_rel = 0.01f; /* of the range hi - lo = 10: an absolute rate of 0.1 */
+    adam opt;
+    REQUIRE_OK(ctx, adam_init(ctx, &opt, list, 1, &lr_rel));
+    const double g[2][3] = {{0.5, -2.0, 3.0}, {-0.25, 1.0, 1.0}};
+    /* Kingma & Ba, Algorithm 1, in double, with the projection onto [lo, hi]. */
+    double x[3] = {1.0, 5.0, 0.05}, m[3] = {0}, v[3] = {0};
+    const double b1 = 0.9, b2 = 0.999, eps = 1e-8, lr = 0.1;
+    for (int t = 1; t <= 2; t++) {
+        for (int k = 0; k < 3; k++) {
+            grad[k] = (float)g[t - 1][k];
+            m[k] = b1 * m[k] + (1 - b1) * g[t - 1][k];
+            v[k] = b2 * v[k] + (1 - b2) * g[t - 1][k] * g[t - 1][k];
+            double mhat = m[k] / (1 - pow(b1, t)), vhat = v[k] / (1 - pow(b2, t));
+            x[k] -= lr * mhat / (sqrt(vhat) + eps);
+            x[k] = x[k] < 0 ? 0 : (x[k] > 10 ? 10 : x[k]);
+        }
+        REQUIRE_OK(ctx, adam_step(ctx, &opt));
+        for (int k = 0; k < 3; k++)
+            CHECK_NEAR(data[k], x[k], 1e-6 * fmax(1.0, fabs(x[k])));
+        CHECK(version == (uint64_t)t);
+        if (t == 1) {
+            /* The first step moves every entry by lr against its gradient's
+             * sign (mhat / sqrt(vhat) = sign(g)); entry 2 is clamped at lo = 0. */
+            CHECK_NEAR(x[0], 0.9, 1e-7);
+            CHECK_NEAR(x[1], 5.1, 1e-7);
+            CHECK_NEAR(x[2], 0.0, 0.0);
+        }
+    }
+    CHECK(opt.step == 2);
+    adam_free(&opt);
+    pbdr_context_release(ctx);
+}
+
+/* ------------------------------------------------------------ upsampling */
+
+TEST(optimize_upsample_keeps_image)
+{
+    pbdr_context *ctx = new_context(0);
+    char vol[4096];
+    snprintf(vol, sizeof vol, "%s/blobs16.vol", test_tmpdir());
+    write_vol(ctx, vol, 16, blobs);
+    pbdr_scene *sc = load_xml(ctx, cloud_xml("blobs16.vol", 1, 32, 64));
+    param *p = find_param(sc, "cloud.sigma_t.data");
+    grid *g = p->owner;
+    REQUIRE_OK(ctx, param_enable_grad(ctx, p));
+    adam opt;
+    REQUIRE_OK(ctx, adam_init(ctx, &opt, &p, 1, NULL));
+    for (size_t i = 0; i < p->size; i++)
+        p->grad[i] = 0.001f * (float)(i % 7);
+    REQUIRE_OK(ctx, adam_step(ctx, &opt));
+    image before = render(ctx, sc, 0, 256, 5), other = render(ctx, sc, 0, 256, 6);
+    uint64_t version = g->version;
+    int res[3] = {32, 32, 32};
+    REQUIRE_OK(ctx, optimize_upsample_grid(ctx, sc, p, res, &opt));
+    /* The medium keeps its grid; the parameter follows the new voxels. */
+    CHECK(sc->media[0]->sigma_t_grid == g && p->owner == g);
+    CHECK(g->res[0] == 32 && g->res[1] == 32 && g->res[2] == 32);
+    CHECK(p->shape[0] == 32 && p->size == g->brick_count * GRID_BRICK_VOXELS && p->size == 32 * 32 * 32);
+    CHECK(p->data == g->brick_data && p->grad && g->grad == p->grad && g->version > version);
+    CHECK(opt.slots[0].p == p);
+    REQUIRE_OK(ctx, adam_step(ctx, &opt)); /* the moments have the new size (valgrind/asan would see otherwise) */
+    image after = render(ctx, sc, 0, 256, 5);
+    double same = image_rmse(&before, &after), noise = image_rmse(&before, &other);
+    double mb = image_mean(&before), ma = image_mean(&after);
+    printf("    rmse after upsampling %.4g (same seed), between seeds %.4g; means %.5f -> %.5f\n", same, noise, mb, ma);
+    CHECK_MSG(same < noise, "upsampling changed the image: rmse %.4g vs noise %.4g", same, noise);
+    CHECK_MSG(fabs(ma - mb) < 0.01 * mb, "upsampling changed the mean from %.5f to %.5f", mb, ma);
+    /* Density values along a line agree (trilinear of trilinear, smooth field). */
+    for (int i = 0; i < 20; i++) {
+        vec3 q = v3(0.1f + 0.04f * i, 0.47f, 0.5f);
+        float a, b;
+        grid_eval(g, q, &a);
+        b = (float)blobs(q.x, q.y, q.z);
+        CHECK_MSG(fabsf(a - b) < 0.12f * 4.5f, "density at x = %.2f is %.3f, the field %.3f", q.x, a, b);
+    }
+    image_free(&before);
+    image_free(&after);
+    image_free(&other);
+    adam_free(&opt);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
+
+/* ---------------------------------------------------------- reconstruction */
+
+TEST(optimize_reconstructs_small_cloud)
+{
+    pbdr_context *ctx = new_context(0);
+    char path[4096];
+    snprintf(path, sizeof path, "%s/truth.vol", test_tmpdir());
+    write_vol(ctx, path, 16, blobs);
+    snprintf(path, sizeof path, "%s/init.vol", test_tmpdir());
+    write_vol(ctx, path, 8, constant_start);
+    const int views = 6;
+    pbdr_scene *ref = load_xml(ctx, cloud_xml("truth.vol", views, 40, 4));
+    pbdr_scene *sc = load_xml(ctx, cloud_xml("init.vol", views, 40, 4));
+    image targets[6];
+    for (int v = 0; v < views; v++)
+        targets[v] = render(ctx, ref, v, 64, optimize_seed(3, -1, v, 2));
+    param *p = find_param(sc, "cloud.sigma_t.data");
+    grid truth;
+    snprintf(path, sizeof path, "%s/truth.vol", test_tmpdir());
+    REQUIRE_OK(ctx, grid_load_vol(ctx, path, &truth, NULL, NULL));
+
+    optimize_options o;
+    optimize_options_init(&o);
+    float lr = 0.1f; /* of the initial range 2: 0.2 per step */
+    o.params = &p;
+    o.param_count = 1;
+    o.lr_rel = &lr;
+    o.iterations = 48;
+    o.spp = 16;
+    o.seed = 3;
+    optimize_upsample up[1] = {{16, 16}}; /* 8^3 -> 16^3 before iteration 16 */
+    o.upsample = up;
+    o.upsample_count = 1;
+    optimizer opt;
+    REQUIRE_OK(ctx, optimizer_init(ctx, &opt, sc, &o, targets));
+    double rmse0 = optimize_grid_rmse(p->owner, &truth), loss0 = 0, loss = 0;
+    for (long it = 0; it < o.iterations; it++) {
+        REQUIRE_OK(ctx, optimizer_step(ctx, &opt, &loss));
+        if (it == 0)
+            loss0 = loss;
+    }
+    double rmse1 = optimize_grid_rmse(p->owner, &truth);
+    printf("    density rmse %.4f -> %.4f (%.2fx), loss %.5f -> %.5f, grid %d^3\n", rmse0, rmse1, rmse0 / rmse1, loss0,
+           loss, ((grid *)p->owner)->res[0]);
+    CHECK(((grid *)p->owner)->res[0] == 16);
+    CHECK_MSG(rmse1 * 3.0 <= rmse0, "the density rmse went from %.4f to %.4f only", rmse0, rmse1);
+    CHECK(loss < 0.5 * loss0);
+    optimizer_free(&opt);
+    grid_free(&truth);
+    for (int v = 0; v < views; v++)
+        image_free(&targets[v]);
+    pbdr_scene_release(sc);
+    pbdr_scene_release(ref);
+    pbdr_context_release(ctx);
+}
+
+/* ----------------------------------------------------------- kill, resume */
+
+static int run_command(char *const argv[], const char *log)
+{
+    pid_t pid = fork();
+    if (pid == 0) {
+        FILE *f = freopen(log, "w", stdout);
+        (void)f;
+        dup2(STDOUT_FILENO, STDERR_FILENO);
+        execv(argv[0], argv);
+        _exit(127);
+    }
+    int status = 0;
+    waitpid(pid, &status, 0);
+    return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+}
+
+static char *read_text(const char *path)
+{
+    char *text = NULL;
+    size_t size;
+    if (file_read_all(NULL, path, 1 << 26, &text, &size) != PBDR_OK)
+        return NULL;
+    return text;
+}
+
+/* Complete progress.csv rows (after the header), or -1 if a line is cut. */
+static int progress_rows(const char *path, int columns)
+{
+    char *text = read_text(path);
+    if (!text)
+        return 0;
+    int rows = -1;
+    for (char *line = text, *nl; *line; line = nl + 1) {
+        nl = strchr(line, '\n');
+        if (!nl) {
+            rows = -1000000; /* a line without its end: truncated */
+            break;
+        }
+        int fields = 1;
+        for (char *c = line; c < nl; c++)
+            fields += *c == ',';
+        if (fields != columns) {
+            rows = -1000000;
+            break;
+        }
+        rows++;
+    }
+    free(text);
+    return rows < 0 ? -1 : rows;
+}
+
+/* The checkpoint's bytes before the caller's extra (the history, whose
+ * seconds differ between runs): parameters, Adam's state, iteration, seed. */
+static unsigned char *checkpoint_state(const char *path, size_t *size, long *iteration)
+{
+    char *text = NULL;
+    size_t n = 0;
+    if (file_read_all(NULL, path, 1 << 28, &text, &n) != PBDR_OK)
+        return NULL;
+    uint64_t extra;
+    int64_t it;
+    if (n < 40 || memcmp(text, "PBDROPT1", 8) != 0 || memcmp(text + n - 8, "PBDREND1", 8) != 0) {
+        free(text);
+        return NULL;
+    }
+    memcpy(&it, text + 8, sizeof it);
+    memcpy(&extra, text + 8 + 24, sizeof extra);
+    if (extra + 8 + 40 > n) {
+        free(text);
+        return NULL;
+    }
+    *size = n - 8 - (size_t)extra;
+    *iteration = (long)it;
+    return (unsigned char *)text;
+}
+
+TEST(optimize_resume_after_kill_is_identical)
+{
+    char pbdr[4096], log[4096];
+    snprintf(pbdr, sizeof pbdr, "%s/cli/pbdr", PBDR_BUILD_DIR);
+    snprintf(log, sizeof log, "%s/help.txt", test_tmpdir());
+    char *help_argv[] = {pbdr, "optimize", "--help", NULL};
+    run_command(help_argv, log);
+    char *text = read_text(log);
+    int dispatched = text && !strstr(text, "unknown command");
+    free(text);
+    if (!dispatched)
+        test_skip("build/cli/pbdr has no 'optimize' command yet (cli/pbdr.c must call cli_optimize)");
+
+    pbdr_context *ctx = new_context(1);
+    char path[4096];
+    snprintf(path, sizeof path, "%s/truth.vol", test_tmpdir());
+    write_vol(ctx, path, 16, blobs);
+    snprintf(path, sizeof path, "%s/init.vol", test_tmpdir());
+    write_vol(ctx, path, 8, constant_start);
+    char scene[4096], reference[4096], truth[4096], out_a[4096], out_b[4096];
+    snprintf(scene, sizeof scene, "%s/scene.xml", test_tmpdir());
+    snprintf(reference, sizeof reference, "%s/reference.xml", test_tmpdir());
+    snprintf(truth, sizeof truth, "cloud.sigma_t.data=%s/truth.vol", test_tmpdir());
+    snprintf(out_a, sizeof out_a, "%s/a", test_tmpdir());
+    snprintf(out_b, sizeof out_b, "%s/b", test_tmpdir());
+    FILE *f = fopen(scene, "w");
+    fputs(cloud_xml("init.vol", 2, 40, 4), f);
+    fclose(f);
+    f = fopen(reference, "w");
+    fputs(cloud_xml("truth.vol", 2, 40, 4), f);
+    fclose(f);
+    const long iters = 40, every = 5;
+    char *argv_run[] = {pbdr, "optimize", scene, "--target-scene", reference, "--target-spp", "16", "--param",
+                        "cloud.sigma_t.data", "--iters", "40", "--spp", "4", "--lr", "0.2", "--upsample", "12:16",
+                        "--checkpoint-every", "5", "--threads", "1", "--seed", "7", "--truth", truth, "--quiet",
+                        "-o", out_a, NULL, NULL};
+    size_t last = sizeof argv_run / sizeof argv_run[0] - 2;
+    snprintf(log, sizeof log, "%s/a.log", test_tmpdir());
+    CHECK_MSG(run_command(argv_run, log) == 0, "the uninterrupted run failed (see %s)", log);
+
+    /* The same run, killed between two checkpoints. */
+    argv_run[last - 1] = out_b;
+    pid_t pid = fork();
+    if (pid == 0) {
+        FILE *o = freopen("/dev/null", "w", stdout);
+        (void)o;
+        execv(pbdr, argv_run);
+        _exit(127);
+    }
+    char csv[4096];
+    snprintf(csv, sizeof csv, "%s/progress.csv", out_b);
+    int rows = 0, killed_at = -1;
+    for (int wait_ms = 0; wait_ms < 60000; wait_ms++) {
+        rows = progress_rows(csv, 4);
+        if (rows >= 2 * every + 2) {
+            kill(pid, SIGKILL);
+            killed_at = rows;
+            break;
+        }
+        int status;
+        if (waitpid(pid, &status, WNOHANG) == pid) {
+            pid = -1;
+            break;
+        }
+        usleep(1000);
+    }
+    if (pid > 0)
+        waitpid(pid, NULL, 0);
+    CHECK_MSG(killed_at > 0 && killed_at < iters, "the run was not killed midway (%d rows)", rows);
+
+    /* Nothing in OUTDIR is cut short: each file parses and is complete. */
+    DIR *d = opendir(out_b);
+    CHECK(d != NULL);
+    struct dirent *e;
+    int files = 0;
+    long saved_iteration = -1;
+    while (d && (e = readdir(d))) {
+        if (e->d_name[0] == '.')
+            continue;
+        char file[8192];
+        snprintf(file, sizeof file, "%s/%s", out_b, e->d_name);
+        files++;
+        if (strstr(e->d_name, ".tmp.")) {
+            printf("    a temporary file was left by the kill: %s (removed on resume)\n", e->d_name);
+        } else if (strncmp(e->d_name, "target_", 7) == 0) {
+            image img;
+            pbdr_status st = image_read(ctx, file, &img);
+            CHECK_MSG(st == PBDR_OK && img.width == 40 && img.height == 40, "%s does not read back", file);
+            if (st == PBDR_OK)
+                image_free(&img);
+        } else if (strcmp(e->d_name, "progress.csv") == 0) {
+            CHECK_MSG(progress_rows(file, 4) >= 2 * every, "%s is cut or malformed", file);
+        } else if (strcmp(e->d_name, "checkpoint.bin") == 0) {
+            size_t n;
+            unsigned char *bytes = checkpoint_state(file, &n, &saved_iteration);
+            CHECK_MSG(bytes != NULL, "%s is truncated", file);
+            free(bytes);
+        } else {
+            CHECK_MSG(0, "unexpected file %s in a killed run's folder", file);
+        }
+    }
+    if (d)
+        closedir(d);
+    CHECK(files >= 4);
+    CHECK_MSG(saved_iteration >= 2 * every && saved_iteration < iters && saved_iteration % every == 0,
+              "the checkpoint is at iteration %ld", saved_iteration);
+    printf("    killed after %d iterations; the checkpoint holds %ld\n", killed_at, saved_iteration);
+
+    argv_run[last] = "--resume";
+    snprintf(log, sizeof log, "%s/b.log", test_tmpdir());
+    CHECK_MSG(run_command(argv_run, log) == 0, "the resumed run failed (see %s)", log);
+
+    /* Parameters, Adam's state, iteration and seed: bitwise identical. */
+    char ca[8192], cb[8192];
+    snprintf(ca, sizeof ca, "%s/checkpoint.bin", out_a);
+    snprintf(cb, sizeof cb, "%s/checkpoint.bin", out_b);
+    size_t na = 0, nb = 0;
+    long ia = -1, ib = -1;
+    unsigned char *sa = checkpoint_state(ca, &na, &ia), *sb = checkpoint_state(cb, &nb, &ib);
+    CHECK(sa && sb);
+    CHECK(ia == iters && ib == iters);
+    CHECK_MSG(sa && sb && na == nb && memcmp(sa, sb, na) == 0,
+              "the resumed run's parameters or optimiser state differ from the uninterrupted run's");
+    free(sa);
+    free(sb);
+    /* The final density grids agree voxel for voxel, and so do the losses. */
+    char va[8192], vb[8192];
+    snprintf(va, sizeof va, "%s/cloud.sigma_t.data.vdb", out_a);
+    snprintf(vb, sizeof vb, "%s/cloud.sigma_t.data.vdb", out_b);
+    grid ga, gb;
+    REQUIRE_OK(ctx, grid_load_vdb(ctx, va, NULL, &ga));
+    REQUIRE_OK(ctx, grid_load_vdb(ctx, vb, NULL, &gb));
+    CHECK(ga.res[0] == 16 && gb.res[0] == 16 && ga.brick_count == gb.brick_count);
+    CHECK(memcmp(ga.brick_data, gb.brick_data, ga.brick_count * GRID_BRICK_VOXELS * sizeof(float)) == 0);
+    grid_free(&ga);
+    grid_free(&gb);
+    snprintf(ca, sizeof ca, "%s/progress.csv", out_a);
+    snprintf(cb, sizeof cb, "%s/progress.csv", out_b);
+    CHECK(progress_rows(ca, 4) == iters && progress_rows(cb, 4) == iters);
+    char *pa = read_text(ca), *pb = read_text(cb);
+    CHECK(pa && pb);
+    for (char *x = pa, *y = pb; x && y && *x && *y;) {
+        /* iteration,loss,seconds,rmse: all but seconds must match. */
+        char *xs = strchr(strchr(x, ',') + 1, ','), *ys = strchr(strchr(y, ',') + 1, ',');
+        char *xr = xs ? strchr(xs + 1, ',') : NULL, *yr = ys ? strchr(ys + 1, ',') : NULL;
+        char *xn = strchr(x, '\n'), *yn = strchr(y, '\n');
+        if (!xs || !ys || !xr || !yr || !xn || !yn)
+            break;
+        CHECK_MSG(xs - x == ys - y && memcmp(x, y, (size_t)(xs - x)) == 0, "loss rows differ: %.40s vs %.40s", x, y);
+        CHECK(xn - xr == yn - yr && memcmp(xr, yr, (size_t)(xn - xr)) == 0);
+        x = xn + 1;
+        y = yn + 1;
+    }
+    free(pa);
+    free(pb);
+    struct stat st;
+    snprintf(ca, sizeof ca, "%s/contact.png", out_b);
+    CHECK(stat(ca, &st) == 0 && st.st_size > 0);
+    pbdr_context_release(ctx);
+}
