@@ -277,8 +277,8 @@ static char *file_stem(const char *name)
 /* NumPy's .npy format, version 1.0: magic, version, a little-endian uint16
  * header length, a Python dict literal padded with spaces to a multiple of
  * 64 bytes (ending in '\n'), then the raw little-endian float32 data. */
-static pbdr_status write_npy(pbdr_context *ctx, const char *path, const float *data, size_t n,
-                             const size_t *shape, int rank)
+pbdr_status write_npy(pbdr_context *ctx, const char *path, const float *data, size_t n, const size_t *shape,
+                      int rank)
 {
     char dict[256];
     int len = snprintf(dict, sizeof dict, "{'descr': '<f4', 'fortran_order': False, 'shape': (");

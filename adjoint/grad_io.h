@@ -65,4 +65,9 @@ int grad_channel_sums(const grad_result *r, double sums[3]);
 pbdr_status grad_write_outputs(pbdr_context *ctx, const char *outdir, const grad_result *results, size_t n,
                                const grad_summary *summary);
 
+/* Writes n float32 values as a NumPy .npy (version 1.0, little-endian) file
+ * of the given shape (rank dimensions), through a temporary file. */
+pbdr_status write_npy(pbdr_context *ctx, const char *path, const float *data, size_t n, const size_t *shape,
+                      int rank);
+
 #endif

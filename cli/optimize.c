@@ -513,28 +513,6 @@ static void file_stem(const char *name, char *out, size_t size)
     out[n] = '\0';
 }
 
-/* NumPy .npy version 1.0 of a float32 vector (little-endian hosts). */
-static pbdr_status write_npy(pbdr_context *ctx, const char *path, const float *data, size_t n)
-{
-    char dict[128];
-    int len = snprintf(dict, sizeof dict, "{'descr': '<f4', 'fortran_order': False, 'shape': (%zu,), }", n);
-    size_t padded = (10 + (size_t)len + 1 + 63) / 64 * 64, header_len = padded - 10;
-    unsigned char head[10] = {0x93, 'N', 'U', 'M', 'P', 'Y', 1, 0, (unsigned char)(header_len & 0xff),
-                              (unsigned char)(header_len >> 8)};
-    atomic_file af;
-    pbdr_status st = atomic_file_open(ctx, path, &af);
-    if (st != PBDR_OK)
-        return st;
-    fwrite(head, 1, sizeof head, af.fp);
-    fprintf(af.fp, "%s%*s\n", dict, (int)(header_len - (size_t)len - 1), "");
-    fwrite(data, sizeof(float), n, af.fp);
-    if (ferror(af.fp)) {
-        atomic_file_abort(&af);
-        return pbdr_fail(ctx, PBDR_ERROR_IO, "%s: write error", path);
-    }
-    return atomic_file_commit(ctx, &af);
-}
-
 static pbdr_status write_parameters(pbdr_context *ctx, const optimize_cli *o, param **params)
 {
     pbdr_status st = PBDR_OK;
@@ -552,7 +530,8 @@ static pbdr_status write_parameters(pbdr_context *ctx, const optimize_cli *o, pa
             image img = {.width = p->shape[1], .height = p->shape[0], .channels = 3, .data = p->data};
             st = image_write(ctx, path, &img);
         } else {
-            st = write_npy(ctx, path, p->data, p->size);
+            size_t shape[1] = {p->size};
+            st = write_npy(ctx, path, p->data, p->size, shape, 1);
         }
         free(path);
     }
