@@ -1047,17 +1047,24 @@ static pbdr_status build_shape_plugin(builder *b, xml_node *n);
 
 /* The shape's key is its id (or type_index): the prefix of its BSDF's,
  * emitter's and media's parameters when those have no id of their own. */
-static pbdr_status build_shape(builder *b, xml_node *n)
+/* Builds a top-level object under its own key: its id, or "<name>_<index>". */
+static pbdr_status build_top_level(builder *b, xml_node *n, const char *name, size_t index,
+                                   pbdr_status (*build)(builder *, xml_node *))
 {
     char saved[512];
     memcpy(saved, b->key, sizeof saved);
     if (n->id)
         snprintf(b->key, sizeof b->key, "%s", n->id);
     else
-        snprintf(b->key, sizeof b->key, "%s_%zu", n->type ? n->type : "shape", b->sc->shape_count);
-    pbdr_status st = build_shape_plugin(b, n);
+        snprintf(b->key, sizeof b->key, "%s_%zu", name, index);
+    pbdr_status st = build(b, n);
     memcpy(b->key, saved, sizeof b->key);
     return st;
+}
+
+static pbdr_status build_shape(builder *b, xml_node *n)
+{
+    return build_top_level(b, n, n->type ? n->type : "shape", b->sc->shape_count, build_shape_plugin);
 }
 
 static pbdr_status build_shape_plugin(builder *b, xml_node *n)
@@ -1288,15 +1295,7 @@ static pbdr_status build_sensor_plugin(builder *b, xml_node *n);
 
 static pbdr_status build_sensor(builder *b, xml_node *n)
 {
-    char saved[512];
-    memcpy(saved, b->key, sizeof saved);
-    if (n->id)
-        snprintf(b->key, sizeof b->key, "%s", n->id);
-    else
-        snprintf(b->key, sizeof b->key, "sensor_%zu", b->sc->sensor_count);
-    pbdr_status st = build_sensor_plugin(b, n);
-    memcpy(b->key, saved, sizeof b->key);
-    return st;
+    return build_top_level(b, n, "sensor", b->sc->sensor_count, build_sensor_plugin);
 }
 
 static pbdr_status build_sensor_plugin(builder *b, xml_node *n)
