@@ -19,6 +19,7 @@ void optimize_options_init(optimize_options *o)
     o->loss = LOSS_L2;
     o->method = GRAD_PRB;
     o->density = DENSITY_DIFF_RATIO;
+    o->upsample_lr_scale = 1.f;
 }
 
 uint64_t optimize_seed(uint64_t seed, long it, int view, int pass)
@@ -119,6 +120,9 @@ static pbdr_status apply_schedule(pbdr_context *ctx, optimizer *o, long it)
             pbdr_status st = optimize_upsample_grid(ctx, o->sc, p, res, &o->adam);
             if (st != PBDR_OK)
                 return st;
+            for (size_t s = 0; s < o->adam.count; s++)
+                if (o->adam.slots[s].p == p)
+                    o->adam.slots[s].lr *= o->opt.upsample_lr_scale;
         }
     }
     return PBDR_OK;

@@ -39,6 +39,8 @@ typedef struct optimize_options {
     density_estimator density;/* default DENSITY_DIFF_RATIO */
     const optimize_upsample *upsample; /* the coarse-to-fine schedule (any order); default none */
     size_t upsample_count;
+    float upsample_lr_scale;  /* a grid's learning rate is multiplied by this at each upsampling
+                                 (finer voxels see noisier gradients); default 1 */
 } optimize_options;
 
 /* Fills options with defaults. */

@@ -56,6 +56,7 @@ typedef struct optimize_cli {
     size_t param_count;
     optimize_upsample upsample[OPT_MAX_UPSAMPLE];
     size_t upsample_count;
+    float upsample_lr;
     truth_spec truth[OPT_MAX_PARAMS];
     size_t truth_count;
     pbdr_define defines[OPT_MAX_DEFINES];
@@ -80,7 +81,7 @@ static void optimize_usage(FILE *f)
     fprintf(f,
             "usage: pbdr optimize SCENE.xml (--target-scene REF.xml [--target-spp N] | --targets DIR)\n"
             "                     --param NAME [--param NAME]... [--iters N] [--spp N] [--lr X]\n"
-            "                     [--upsample ITER:RES ...] [--batch K] [--seed S] [--loss l2|l1|rel_l2]\n"
+            "                     [--upsample ITER:RES ...] [--upsample-lr F] [--batch K] [--seed S] [--loss l2|l1|rel_l2]\n"
             "                     [--checkpoint-every K] [--resume] [--truth NAME=FILE.vol|.vdb]...\n"
             "                     [-D name=value]... [--threads T] [--quiet] -o OUTDIR\n"
             "  --iters N             iterations (default 100)\n"
@@ -213,6 +214,13 @@ static int parse_cli(int argc, char **argv, optimize_cli *o)
             if (k < 0)
                 return opt_error("--loss needs l2, l1 or rel_l2, not '%s'", val ? val : "");
             o->loss = (loss_type)k;
+            i++;
+        } else if (strcmp(a, "--upsample-lr") == 0) {
+            char *end;
+            double x = val ? strtod(val, &end) : 0;
+            if (!val || end == val || *end || !(x > 0) || !(x <= 1))
+                return opt_error("--upsample-lr needs a number in (0, 1], not '%s'", val ? val : "");
+            o->upsample_lr = (float)x;
             i++;
         } else if (strcmp(a, "--upsample") == 0) {
             int n = 0;
@@ -737,6 +745,7 @@ static int run(pbdr_context *ctx, pbdr_scene *sc, optimize_cli *o)
     oo.loss = o->loss;
     oo.upsample = o->upsample;
     oo.upsample_count = o->upsample_count;
+    oo.upsample_lr_scale = o->upsample_lr > 0.f ? o->upsample_lr : 1.f;
 
     /* A resumed run takes the seed it was started with. */
     char *ckpt = st == PBDR_OK ? outdir_path(o->output, "checkpoint.bin") : NULL;
