@@ -1,6 +1,9 @@
 /* The public parameter and adjoint entry points of pbdr.h. */
 #include <string.h>
 
+#include <stdlib.h>
+
+#include "adam.h"
 #include "adjoint.h"
 #include "core/params.h"
 #include "transport/scene.h"
@@ -93,4 +96,51 @@ pbdr_status pbdr_adjoint(pbdr_context *ctx, pbdr_scene *scene, const pbdr_adjoin
         stats->nonfinite = s.nonfinite;
     }
     return st;
+}
+
+struct pbdr_optimizer {
+    adam adam;
+};
+
+void pbdr_optimizer_options_init(pbdr_optimizer_options *o)
+{
+    memset(o, 0, sizeof *o);
+}
+
+pbdr_status pbdr_optimizer_create(pbdr_context *ctx, pbdr_param *const *params, size_t count,
+                                  const pbdr_optimizer_options *options, pbdr_optimizer **out)
+{
+    if (!ctx || !out || (count && !params))
+        return PBDR_ERROR_INVALID_ARGUMENT;
+    *out = NULL;
+    pbdr_optimizer *o = calloc(1, sizeof *o);
+    float *lr = calloc(count ? count : 1, sizeof *lr);
+    if (!o || !lr) {
+        free(o);
+        free(lr);
+        return pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "optimizer: out of memory");
+    }
+    for (size_t i = 0; i < count; i++)
+        lr[i] = options ? options->lr : 0.f;
+    pbdr_status st = adam_init(ctx, &o->adam, (param **)params, count, lr);
+    free(lr);
+    if (st != PBDR_OK) {
+        free(o);
+        return st;
+    }
+    *out = o;
+    return PBDR_OK;
+}
+
+pbdr_status pbdr_optimizer_step(pbdr_context *ctx, pbdr_optimizer *opt)
+{
+    return opt ? adam_step(ctx, &opt->adam) : PBDR_ERROR_INVALID_ARGUMENT;
+}
+
+void pbdr_optimizer_release(pbdr_optimizer *opt)
+{
+    if (!opt)
+        return;
+    adam_free(&opt->adam);
+    free(opt);
 }

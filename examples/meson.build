@@ -2,3 +2,6 @@
 executable('example-render-scene', 'render_scene.c',
   include_directories : include_directories('../include'),
   link_with : libpbdr)
+executable('example-fit-albedo', 'fit_albedo.c',
+  include_directories : include_directories('../include'),
+  link_with : libpbdr)

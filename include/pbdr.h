@@ -243,6 +243,28 @@ void pbdr_adjoint_options_init(pbdr_adjoint_options *options);
 pbdr_status pbdr_adjoint(pbdr_context *ctx, pbdr_scene *scene, const pbdr_adjoint_options *options,
                          const pbdr_image *dloss_dimage, pbdr_adjoint_stats *stats);
 
+/* ---------------------------------------------------------------- optimiser */
+
+typedef struct pbdr_optimizer pbdr_optimizer;
+
+typedef struct pbdr_optimizer_options {
+    float lr;   /* Adam's step relative to each parameter's range (hi - lo, or its
+                   largest initial magnitude when unbounded); 0 (default): 0.02 */
+} pbdr_optimizer_options;
+
+void pbdr_optimizer_options_init(pbdr_optimizer_options *options);
+
+/* Creates an Adam optimiser over parameters whose gradients are enabled.
+ * The caller owns *out. */
+pbdr_status pbdr_optimizer_create(pbdr_context *ctx, pbdr_param *const *params, size_t count,
+                                  const pbdr_optimizer_options *options, pbdr_optimizer **out);
+
+/* One Adam step from the parameters' current gradients, in place, within
+ * each parameter's bounds (densities >= 0, albedos in [0, 1]). */
+pbdr_status pbdr_optimizer_step(pbdr_context *ctx, pbdr_optimizer *opt);
+
+void pbdr_optimizer_release(pbdr_optimizer *opt);
+
 /* -------------------------------------------------------------------- image */
 
 /* Creates a zeroed width x height image with the given channel count (1..4). */

@@ -14,6 +14,7 @@ test_sources = files(
   'test_scene.c',
   'test_grid.c',
   'test_optimize.c',
+  'test_examples.c',
 )
 pbdr_tests = executable('pbdr-tests', test_sources,
   dependencies : pbdr_internal_dep,
