@@ -20,6 +20,10 @@ const char *test_shared_scenes(void);
 const char *test_tmpdir(void);
 /* "<test_tmpdir()>/name" in one of 8 rotating static buffers. */
 const char *test_path(const char *name);
+/* Writes bytes to a file (the test stops if it cannot). */
+void test_write_bytes(const char *path, const void *data, size_t size);
+/* Whether a folder holds a leftover temporary file ("*.tmp.*") of atomic_file. */
+int test_dir_has_temp_file(const char *dir);
 
 /* Shared fixtures (tests/test_main.c). They stop the test on failure. */
 typedef struct pbdr_context pbdr_context;

@@ -13,25 +13,6 @@
 #include "media/grid.h"
 #include "media/grid_io.h"
 
-static pbdr_context *new_context(void)
-{
-    pbdr_context *ctx = NULL;
-    if (pbdr_context_create(NULL, &ctx) != PBDR_OK) {
-        test_fail(__FILE__, __LINE__, "pbdr_context_create failed");
-        exit(1);
-    }
-    return ctx;
-}
-
-static char *tmp_path(const char *name)
-{
-    static char paths[8][4096];
-    static int next;
-    char *p = paths[next++ % 8];
-    snprintf(p, sizeof paths[0], "%s/%s", test_tmpdir(), name);
-    return p;
-}
-
 /* Deterministic, so failures reproduce. */
 static uint64_t rng_state = 0x9e3779b97f4a7c15ull;
 static uint32_t rng_next(void)
@@ -160,7 +141,7 @@ static float *make_data(const int res[3], int channels, const float *background)
 
 TEST(grid_trilinear_matches_dense_reference)
 {
-    pbdr_context *ctx = new_context();
+    pbdr_context *ctx = test_context(0);
     const int res[3] = {21, 13, 17};
     const double scale[3] = {0.05, 0.08, 0.03}, shift[3] = {-0.4, 0.3, 0.1};
     for (int channels = 1; channels <= 3; channels += 2)
@@ -204,7 +185,7 @@ TEST(grid_trilinear_matches_dense_reference)
 
 TEST(grid_nearest_matches_dense_reference)
 {
-    pbdr_context *ctx = new_context();
+    pbdr_context *ctx = test_context(0);
     const int res[3] = {19, 10, 12};
     for (int mi = 0; mi < 4; mi++) {
         grid_outside mode = all_modes[mi];
@@ -245,7 +226,7 @@ TEST(grid_nearest_matches_dense_reference)
 
 TEST(grid_sparse_storage)
 {
-    pbdr_context *ctx = new_context();
+    pbdr_context *ctx = test_context(0);
     const int res[3] = {200, 160, 120};
     size_t n = (size_t)res[0] * res[1] * res[2];
     float *data = calloc(n, sizeof *data);
@@ -325,7 +306,7 @@ TEST(grid_sparse_storage)
 
 TEST(grid_value_range)
 {
-    pbdr_context *ctx = new_context();
+    pbdr_context *ctx = test_context(0);
     const int res[3] = {16, 8, 8}; /* two bricks */
     float data[16 * 8 * 8];
     for (int v = 0; v < 16 * 8 * 8; v++)
@@ -351,7 +332,7 @@ TEST(grid_value_range)
 
 TEST(grid_create_rejects_bad_input)
 {
-    pbdr_context *ctx = new_context();
+    pbdr_context *ctx = test_context(0);
     float small[27];
     for (int v = 0; v < 27; v++)
         small[v] = 1.f;
@@ -389,7 +370,7 @@ TEST(grid_create_rejects_bad_input)
 
 TEST(grid_eval_weights_reproduce_eval)
 {
-    pbdr_context *ctx = new_context();
+    pbdr_context *ctx = test_context(0);
     const int res[3] = {18, 11, 9};
     for (int channels = 1; channels <= 3; channels += 2)
         for (int mi = 0; mi < 4; mi++) {
@@ -487,7 +468,7 @@ static float *spiky_data(const int res[3], int channels, float background)
 
 TEST(grid_majorant_cells_match_brute_force)
 {
-    pbdr_context *ctx = new_context();
+    pbdr_context *ctx = test_context(0);
     const int shapes[][3] = {{1, 1, 1}, {2, 3, 1}, {7, 9, 5}, {17, 8, 13}};
     const int sizes[] = {1, 2, 3, 4, 5, 16};
     const float scale = 1.7f;
@@ -605,7 +586,7 @@ static void check_segment_bound(void *user, vec3 o, vec3 d, float t0, float t1, 
 
 TEST(grid_majorant_bounds_trilinear_along_dda)
 {
-    pbdr_context *ctx = new_context();
+    pbdr_context *ctx = test_context(0);
     const int res[3] = {48, 40, 36};
     const int sizes[3] = {4, 8, 16};
     const float scale = 3.5f;
@@ -683,7 +664,7 @@ static void check_segment_cell(void *user, vec3 o, vec3 d, float t0, float t1, f
 
 TEST(grid_dda_tiles_rays)
 {
-    pbdr_context *ctx = new_context();
+    pbdr_context *ctx = test_context(0);
     const int res[3] = {30, 20, 10};
     float *data = malloc(sizeof(float) * 30 * 20 * 10);
     for (int v = 0; v < 30 * 20 * 10; v++)
@@ -828,14 +809,14 @@ static unsigned char *slurp(const char *path, size_t *size)
 
 TEST(grid_vol_round_trip)
 {
-    pbdr_context *ctx = new_context();
+    pbdr_context *ctx = test_context(0);
     for (int channels = 1; channels <= 3; channels += 2) {
         const int res[3] = {13, 9, 20};
         size_t values = (size_t)res[0] * res[1] * res[2] * channels;
         float *data = malloc(values * sizeof *data);
         for (size_t v = 0; v < values; v++)
             data[v] = rng_float() < 0.5f ? 0.f : rng_range(-1.f, 10.f); /* negatives are allowed here */
-        const char *a = tmp_path("a.vol"), *b = tmp_path("b.vol");
+        const char *a = test_path("a.vol"), *b = test_path("b.vol");
         write_vol(a, "VOL", 3, 1, res, channels, data, values, 0);
         grid g, h;
         vec3 lo, hi, lo2, hi2;
@@ -893,7 +874,7 @@ TEST(grid_vol_round_trip)
 
 TEST(grid_vol_bad_inputs)
 {
-    pbdr_context *ctx = new_context();
+    pbdr_context *ctx = test_context(0);
     const int res[3] = {4, 3, 2}, zero_res[3] = {0, 3, 2}, neg_res[3] = {4, -3, 2}, huge[3] = {100000, 100000, 100000};
     float data[24 * 3];
     for (int v = 0; v < 24 * 3; v++)
@@ -919,7 +900,7 @@ TEST(grid_vol_bad_inputs)
         {"empty.vol", "VOL", 3, 1, res, 1, data, 0, 48, PBDR_ERROR_PARSE},
     };
     for (size_t c = 0; c < sizeof cases / sizeof cases[0]; c++) {
-        const char *path = tmp_path(cases[c].name);
+        const char *path = test_path(cases[c].name);
         write_vol(path, cases[c].magic, cases[c].version, cases[c].encoding, cases[c].res, cases[c].channels,
                   cases[c].data, cases[c].values, cases[c].cut);
         grid g;
@@ -941,10 +922,10 @@ TEST(grid_vol_bad_inputs)
             CHECK_MSG(strstr(pbdr_last_error(ctx), "unsupported encoding") != NULL, "%s", pbdr_last_error(ctx));
     }
     size_t size = 0;
-    unsigned char *b = slurp(tmp_path("huge.vol"), &size);
+    unsigned char *b = slurp(test_path("huge.vol"), &size);
     CHECK(size == 100);
     free(b);
-    const char *missing = tmp_path("missing.vol");
+    const char *missing = test_path("missing.vol");
     grid g;
     CHECK(grid_load_vol(ctx, missing, &g, NULL, NULL) == PBDR_ERROR_IO);
     CHECK(strstr(pbdr_last_error(ctx), missing) != NULL);

@@ -16,25 +16,6 @@
 #include "core/context.h"
 #include "core/image.h"
 
-static pbdr_context *new_context(void)
-{
-    pbdr_context *ctx = NULL;
-    if (pbdr_context_create(NULL, &ctx) != PBDR_OK) {
-        test_fail(__FILE__, __LINE__, "pbdr_context_create failed");
-        exit(1);
-    }
-    return ctx;
-}
-
-static char *tmp_path(const char *name)
-{
-    static char paths[8][4096];
-    static int next;
-    char *p = paths[next++ % 8];
-    snprintf(p, sizeof paths[0], "%s/%s", test_tmpdir(), name);
-    return p;
-}
-
 /* Deterministic, so failures reproduce. */
 static uint32_t rng_state = 12345u;
 static uint32_t rng_next(void)
@@ -61,30 +42,6 @@ static int count_dir_entries(const char *dir)
             n++;
     closedir(d);
     return n;
-}
-
-static int dir_has_temp_file(const char *dir)
-{
-    DIR *d = opendir(dir);
-    if (!d)
-        return 0;
-    int found = 0;
-    struct dirent *e;
-    while ((e = readdir(d)))
-        if (strstr(e->d_name, ".tmp."))
-            found = 1;
-    closedir(d);
-    return found;
-}
-
-static void write_bytes(const char *path, const void *data, size_t size)
-{
-    FILE *fp = fopen(path, "wb");
-    CHECK(fp != NULL);
-    if (!fp)
-        exit(1);
-    CHECK(fwrite(data, 1, size, fp) == size);
-    fclose(fp);
 }
 
 static unsigned char *load_bytes(const char *path, size_t *size)
@@ -128,7 +85,7 @@ static void fill_random(image *img, float lo, float hi)
 
 TEST(image_alloc_limits)
 {
-    pbdr_context *ctx = new_context();
+    pbdr_context *ctx = test_context(0);
     image img;
     CHECK(image_alloc(ctx, &img, 1000000, 1000000, 3) == PBDR_ERROR_LIMIT);
     CHECK(img.data == NULL);
@@ -175,7 +132,7 @@ TEST(image_srgb_curves)
 
 static void exr_roundtrip(int width, int height, int channels)
 {
-    pbdr_context *ctx = new_context();
+    pbdr_context *ctx = test_context(0);
     image img, back;
     REQUIRE_OK(ctx, image_alloc(ctx, &img, width, height, channels));
     fill_random(&img, -1000.0f, 1000.0f);
@@ -186,9 +143,9 @@ static void exr_roundtrip(int width, int height, int channels)
     img.data[3 % (width * height * channels)] = 3.14159274f;
     char name[64];
     snprintf(name, sizeof name, "rt%d.exr", channels);
-    const char *path = tmp_path(name);
+    const char *path = test_path(name);
     REQUIRE_OK(ctx, image_write(ctx, path, &img));
-    CHECK(!dir_has_temp_file(test_tmpdir()));
+    CHECK(!test_dir_has_temp_file(test_tmpdir()));
     REQUIRE_OK(ctx, image_read(ctx, path, &back));
     CHECK(back.width == width && back.height == height && back.channels == channels);
     CHECK(back.srgb_encoded == 0);
@@ -209,9 +166,9 @@ TEST(image_exr_roundtrip_1x1) { exr_roundtrip(1, 1, 4); }
 
 TEST(image_exr_overwrites_existing)
 {
-    pbdr_context *ctx = new_context();
+    pbdr_context *ctx = test_context(0);
     image a, b, back;
-    const char *path = tmp_path("over.exr");
+    const char *path = test_path("over.exr");
     REQUIRE_OK(ctx, image_alloc(ctx, &a, 8, 8, 3));
     REQUIRE_OK(ctx, image_alloc(ctx, &b, 5, 3, 1));
     fill_random(&a, 0, 1);
@@ -363,7 +320,7 @@ static void write_test_exr(const char *path, const test_exr *t)
  * to the test_exr channel it must come from. */
 static void check_test_exr(const char *path, const test_exr *t, int channels, const int *order)
 {
-    pbdr_context *ctx = new_context();
+    pbdr_context *ctx = test_context(0);
     image img;
     REQUIRE_OK(ctx, image_read(ctx, path, &img));
     int width = t->window.max.x - t->window.min.x + 1;
@@ -395,7 +352,7 @@ TEST(image_exr_half_scanline_data_window)
         .names = {"B", "A", "R", "G"},
         .types = {EXR_PIXEL_HALF, EXR_PIXEL_HALF, EXR_PIXEL_HALF, EXR_PIXEL_HALF},
     };
-    const char *path = tmp_path("half.exr");
+    const char *path = test_path("half.exr");
     write_test_exr(path, &t);
     const int order[4] = {2, 3, 0, 1};
     check_test_exr(path, &t, 4, order);
@@ -410,7 +367,7 @@ TEST(image_exr_piz_mixed_types)
         .names = {"R", "G", "B", "Z"},
         .types = {EXR_PIXEL_FLOAT, EXR_PIXEL_HALF, EXR_PIXEL_HALF, EXR_PIXEL_FLOAT},
     };
-    const char *path = tmp_path("piz.exr");
+    const char *path = test_path("piz.exr");
     write_test_exr(path, &t);
     const int order[3] = {0, 1, 2};
     check_test_exr(path, &t, 3, order);
@@ -426,7 +383,7 @@ TEST(image_exr_tiled)
         .names = {"R", "G", "B"},
         .types = {EXR_PIXEL_HALF, EXR_PIXEL_FLOAT, EXR_PIXEL_HALF},
     };
-    const char *path = tmp_path("tiled.exr");
+    const char *path = test_path("tiled.exr");
     write_test_exr(path, &t);
     const int order[3] = {0, 1, 2};
     check_test_exr(path, &t, 3, order);
@@ -439,7 +396,7 @@ TEST(image_exr_uint_luminance_alpha)
         .window = {.min = {.x = 0, .y = 0}, .max = {.x = 9, .y = 4}}, .channel_count = 2,
         .names = {"Y", "A"}, .types = {EXR_PIXEL_UINT, EXR_PIXEL_HALF},
     };
-    const char *path = tmp_path("uint.exr");
+    const char *path = test_path("uint.exr");
     write_test_exr(path, &t);
     const int order[2] = {0, 1};
     check_test_exr(path, &t, 2, order);
@@ -456,7 +413,7 @@ TEST(image_exr_skips_subsampled_channel)
         .types = {EXR_PIXEL_HALF, EXR_PIXEL_FLOAT, EXR_PIXEL_HALF, EXR_PIXEL_HALF},
         .sampling = {1, 1, 1, 2},
     };
-    const char *path = tmp_path("chroma.exr");
+    const char *path = test_path("chroma.exr");
     write_test_exr(path, &t);
     const int order[3] = {0, 1, 2};
     check_test_exr(path, &t, 3, order);
@@ -471,9 +428,9 @@ TEST(image_exr_rejects_subsampled_color)
         .types = {EXR_PIXEL_HALF, EXR_PIXEL_HALF, EXR_PIXEL_HALF},
         .sampling = {2, 1, 1},
     };
-    const char *path = tmp_path("sub.exr");
+    const char *path = test_path("sub.exr");
     write_test_exr(path, &t);
-    pbdr_context *ctx = new_context();
+    pbdr_context *ctx = test_context(0);
     image img;
     CHECK(image_read(ctx, path, &img) == PBDR_ERROR_UNSUPPORTED);
     CHECK(strstr(pbdr_last_error(ctx), path) != NULL);
@@ -487,9 +444,9 @@ TEST(image_exr_without_known_channels)
         .window = {.min = {.x = 0, .y = 0}, .max = {.x = 3, .y = 3}}, .channel_count = 2,
         .names = {"Z", "R"}, .types = {EXR_PIXEL_FLOAT, EXR_PIXEL_FLOAT},
     };
-    const char *path = tmp_path("depth.exr");
+    const char *path = test_path("depth.exr");
     write_test_exr(path, &t);
-    pbdr_context *ctx = new_context();
+    pbdr_context *ctx = test_context(0);
     image img;
     CHECK(image_read(ctx, path, &img) == PBDR_ERROR_UNSUPPORTED);
     CHECK(strstr(pbdr_last_error(ctx), path) != NULL);
@@ -500,7 +457,7 @@ TEST(image_exr_without_known_channels)
 
 static void png_roundtrip(int channels)
 {
-    pbdr_context *ctx = new_context();
+    pbdr_context *ctx = test_context(0);
     image img, back;
     REQUIRE_OK(ctx, image_alloc(ctx, &img, 23, 11, channels));
     fill_random(&img, 0.0f, 1.0f);
@@ -508,9 +465,9 @@ static void png_roundtrip(int channels)
     img.data[channels] = 7.0f;
     char name[64];
     snprintf(name, sizeof name, "rt%d.png", channels);
-    const char *path = tmp_path(name);
+    const char *path = test_path(name);
     REQUIRE_OK(ctx, image_write(ctx, path, &img));
-    CHECK(!dir_has_temp_file(test_tmpdir()));
+    CHECK(!test_dir_has_temp_file(test_tmpdir()));
     REQUIRE_OK(ctx, image_read(ctx, path, &back));
     CHECK(back.width == 23 && back.height == 11 && back.channels == channels);
     CHECK(back.srgb_encoded == 1);
@@ -533,13 +490,13 @@ TEST(image_png_roundtrip_rgba) { png_roundtrip(4); }
 
 TEST(image_png_srgb_encoded_written_as_is)
 {
-    pbdr_context *ctx = new_context();
+    pbdr_context *ctx = test_context(0);
     image img, back;
     REQUIRE_OK(ctx, image_alloc(ctx, &img, 256, 1, 3));
     for (int i = 0; i < 256 * 3; i++)
         img.data[i] = (float)((i / 3 + 85 * (i % 3)) % 256) / 255.0f;
     img.srgb_encoded = 1;
-    const char *path = tmp_path("enc.png");
+    const char *path = test_path("enc.png");
     REQUIRE_OK(ctx, image_write(ctx, path, &img));
     REQUIRE_OK(ctx, image_read(ctx, path, &back));
     CHECK(back.channels == 3);
@@ -563,9 +520,9 @@ TEST(image_png_16bit)
     pi.width = W;
     pi.height = H;
     pi.format = PNG_FORMAT_LINEAR_Y;
-    const char *path = tmp_path("g16.png");
+    const char *path = test_path("g16.png");
     CHECK(png_image_write_to_file(&pi, path, 0, pixels, 0, NULL));
-    pbdr_context *ctx = new_context();
+    pbdr_context *ctx = test_context(0);
     image img;
     REQUIRE_OK(ctx, image_read(ctx, path, &img));
     CHECK(img.width == W && img.height == H && img.channels == 1 && img.srgb_encoded == 1);
@@ -596,9 +553,9 @@ static void check_palette(int alpha)
     pi.height = H;
     pi.format = alpha ? PNG_FORMAT_RGBA_COLORMAP : PNG_FORMAT_RGB_COLORMAP;
     pi.colormap_entries = 4;
-    const char *path = tmp_path(alpha ? "pal4.png" : "pal3.png");
+    const char *path = test_path(alpha ? "pal4.png" : "pal3.png");
     CHECK(png_image_write_to_file(&pi, path, 0, index, 0, cmap));
-    pbdr_context *ctx = new_context();
+    pbdr_context *ctx = test_context(0);
     image img;
     REQUIRE_OK(ctx, image_read(ctx, path, &img));
     CHECK(img.width == W && img.height == H && img.channels == nc);
@@ -625,8 +582,8 @@ static void write_small_exr(pbdr_context *ctx, const char *path)
 
 TEST(image_exr_truncated)
 {
-    pbdr_context *ctx = new_context();
-    const char *path = tmp_path("trunc.exr");
+    pbdr_context *ctx = test_context(0);
+    const char *path = test_path("trunc.exr");
     write_small_exr(ctx, path);
     struct stat st;
     CHECK(stat(path, &st) == 0);
@@ -638,13 +595,13 @@ TEST(image_exr_truncated)
 /* Every proper prefix of a valid file is missing part of its last chunk. */
 TEST(image_exr_every_truncation_fails)
 {
-    pbdr_context *ctx = new_context();
-    const char *good = tmp_path("good.exr"), *cut = tmp_path("cut.exr");
+    pbdr_context *ctx = test_context(0);
+    const char *good = test_path("good.exr"), *cut = test_path("cut.exr");
     write_small_exr(ctx, good);
     size_t size;
     unsigned char *bytes = load_bytes(good, &size);
     for (size_t n = 0; n < size; n += (n < 400 ? 1 : 7)) {
-        write_bytes(cut, bytes, n);
+        test_write_bytes(cut, bytes, n);
         check_read_fails(ctx, cut);
     }
     free(bytes);
@@ -655,15 +612,15 @@ TEST(image_exr_every_truncation_fails)
  * (ASan checks the memory side). */
 TEST(image_exr_corrupted_bytes_do_not_crash)
 {
-    pbdr_context *ctx = new_context();
-    const char *good = tmp_path("good.exr"), *bad = tmp_path("bad.exr");
+    pbdr_context *ctx = test_context(0);
+    const char *good = test_path("good.exr"), *bad = test_path("bad.exr");
     write_small_exr(ctx, good);
     size_t size;
     unsigned char *bytes = load_bytes(good, &size);
     for (size_t i = 4; i < size; i += (i < 400 ? 1 : 5)) {
         unsigned char saved = bytes[i];
         bytes[i] ^= (unsigned char)(0x5a | (i & 0x81));
-        write_bytes(bad, bytes, size);
+        test_write_bytes(bad, bytes, size);
         bytes[i] = saved;
         image img;
         pbdr_status s = image_read(ctx, bad, &img);
@@ -681,36 +638,36 @@ TEST(image_exr_corrupted_bytes_do_not_crash)
 
 TEST(image_exr_garbage_after_magic)
 {
-    pbdr_context *ctx = new_context();
+    pbdr_context *ctx = test_context(0);
     unsigned char junk[4096] = {0x76, 0x2f, 0x31, 0x01};
     for (size_t i = 4; i < sizeof junk; i++)
         junk[i] = (unsigned char)rng_next();
-    const char *path = tmp_path("junk.exr");
-    write_bytes(path, junk, sizeof junk);
+    const char *path = test_path("junk.exr");
+    test_write_bytes(path, junk, sizeof junk);
     check_read_fails(ctx, path);
     /* A plausible version field followed by nonsense. */
     junk[4] = 2;
     junk[5] = junk[6] = junk[7] = 0;
-    write_bytes(path, junk, sizeof junk);
+    test_write_bytes(path, junk, sizeof junk);
     check_read_fails(ctx, path);
     /* Only the magic. */
-    write_bytes(path, junk, 4);
+    test_write_bytes(path, junk, 4);
     check_read_fails(ctx, path);
     pbdr_context_release(ctx);
 }
 
 TEST(image_read_zero_byte_and_unknown_files)
 {
-    pbdr_context *ctx = new_context();
-    const char *empty = tmp_path("empty.exr");
-    write_bytes(empty, "", 0);
+    pbdr_context *ctx = test_context(0);
+    const char *empty = test_path("empty.exr");
+    test_write_bytes(empty, "", 0);
     check_read_fails(ctx, empty);
     image img;
     CHECK(image_read(ctx, empty, &img) == PBDR_ERROR_PARSE);
     CHECK(strstr(pbdr_last_error(ctx), "not an EXR or PNG file") != NULL);
     /* Named .png but holding text: the content decides. */
-    const char *text = tmp_path("text.png");
-    write_bytes(text, "hello, world\n", 13);
+    const char *text = test_path("text.png");
+    test_write_bytes(text, "hello, world\n", 13);
     CHECK(image_read(ctx, text, &img) == PBDR_ERROR_PARSE);
     CHECK(strstr(pbdr_last_error(ctx), text) != NULL);
     check_read_fails(ctx, test_tmpdir()); /* a folder */
@@ -719,11 +676,11 @@ TEST(image_read_zero_byte_and_unknown_files)
 
 TEST(image_read_by_content_not_name)
 {
-    pbdr_context *ctx = new_context();
+    pbdr_context *ctx = test_context(0);
     image img, back;
     REQUIRE_OK(ctx, image_alloc(ctx, &img, 4, 4, 3));
     fill_random(&img, 0, 1);
-    const char *path = tmp_path("a.exr"), *renamed = tmp_path("a.png");
+    const char *path = test_path("a.exr"), *renamed = test_path("a.png");
     REQUIRE_OK(ctx, image_write(ctx, path, &img));
     CHECK(rename(path, renamed) == 0);
     REQUIRE_OK(ctx, image_read(ctx, renamed, &back));
@@ -735,8 +692,8 @@ TEST(image_read_by_content_not_name)
 
 TEST(image_read_missing_file)
 {
-    pbdr_context *ctx = new_context();
-    const char *path = tmp_path("does-not-exist.exr");
+    pbdr_context *ctx = test_context(0);
+    const char *path = test_path("does-not-exist.exr");
     image img;
     CHECK(image_read(ctx, path, &img) == PBDR_ERROR_IO);
     CHECK(strstr(pbdr_last_error(ctx), path) != NULL);
@@ -746,11 +703,11 @@ TEST(image_read_missing_file)
 
 TEST(image_png_truncated)
 {
-    pbdr_context *ctx = new_context();
+    pbdr_context *ctx = test_context(0);
     image img;
     REQUIRE_OK(ctx, image_alloc(ctx, &img, 30, 20, 4));
     fill_random(&img, 0, 1);
-    const char *good = tmp_path("good.png"), *cut = tmp_path("cut.png");
+    const char *good = test_path("good.png"), *cut = test_path("cut.png");
     REQUIRE_OK(ctx, image_write(ctx, good, &img));
     image_free(&img);
     struct stat st;
@@ -764,12 +721,12 @@ TEST(image_png_truncated)
     size_t size;
     unsigned char *bytes = load_bytes(good, &size);
     for (size_t n = 0; n < size; n += 3) {
-        write_bytes(cut, bytes, n);
+        test_write_bytes(cut, bytes, n);
         check_read_fails(ctx, cut);
     }
     /* Damage inside IDAT: the CRC or zlib check must catch it. */
     bytes[size / 2] ^= 0x40;
-    write_bytes(cut, bytes, size);
+    test_write_bytes(cut, bytes, size);
     check_read_fails(ctx, cut);
     free(bytes);
     pbdr_context_release(ctx);
@@ -779,10 +736,10 @@ TEST(image_png_truncated)
 
 TEST(image_write_into_missing_folder)
 {
-    pbdr_context *ctx = new_context();
+    pbdr_context *ctx = test_context(0);
     image img;
     REQUIRE_OK(ctx, image_alloc(ctx, &img, 4, 4, 3));
-    const char *exr = tmp_path("no/such/dir/out.exr"), *png = tmp_path("no/such/dir/out.png");
+    const char *exr = test_path("no/such/dir/out.exr"), *png = test_path("no/such/dir/out.png");
     CHECK(image_write(ctx, exr, &img) == PBDR_ERROR_IO);
     CHECK(strstr(pbdr_last_error(ctx), exr) != NULL);
     CHECK(image_write(ctx, png, &img) == PBDR_ERROR_IO);
@@ -796,18 +753,18 @@ TEST(image_write_into_missing_folder)
  * file was written: the temporary file must be removed. */
 TEST(image_write_failure_leaves_no_temp_file)
 {
-    pbdr_context *ctx = new_context();
+    pbdr_context *ctx = test_context(0);
     image img;
     REQUIRE_OK(ctx, image_alloc(ctx, &img, 64, 64, 4));
     fill_random(&img, 0, 1);
-    const char *exr = tmp_path("out.exr"), *png = tmp_path("out.png");
+    const char *exr = test_path("out.exr"), *png = test_path("out.png");
     CHECK(mkdir(exr, 0700) == 0);
     CHECK(mkdir(png, 0700) == 0);
     CHECK(image_write(ctx, exr, &img) != PBDR_OK);
     CHECK(strstr(pbdr_last_error(ctx), exr) != NULL);
     CHECK(image_write(ctx, png, &img) != PBDR_OK);
     CHECK(strstr(pbdr_last_error(ctx), png) != NULL);
-    CHECK(!dir_has_temp_file(test_tmpdir()));
+    CHECK(!test_dir_has_temp_file(test_tmpdir()));
     CHECK(count_dir_entries(test_tmpdir()) == 2);
     CHECK(count_dir_entries(exr) == 0 && count_dir_entries(png) == 0);
     image_free(&img);
@@ -816,21 +773,21 @@ TEST(image_write_failure_leaves_no_temp_file)
 
 TEST(image_write_rejects_bad_arguments)
 {
-    pbdr_context *ctx = new_context();
+    pbdr_context *ctx = test_context(0);
     image img;
     REQUIRE_OK(ctx, image_alloc(ctx, &img, 4, 4, 3));
-    const char *tif = tmp_path("out.tif"), *none = tmp_path("out");
+    const char *tif = test_path("out.tif"), *none = test_path("out");
     CHECK(image_write(ctx, tif, &img) == PBDR_ERROR_INVALID_ARGUMENT);
     CHECK(strstr(pbdr_last_error(ctx), tif) != NULL);
     CHECK(image_write(ctx, none, &img) == PBDR_ERROR_INVALID_ARGUMENT);
     image broken = img;
     broken.channels = 5;
-    const char *exr = tmp_path("out.exr");
+    const char *exr = test_path("out.exr");
     CHECK(image_write(ctx, exr, &broken) == PBDR_ERROR_INVALID_ARGUMENT);
     CHECK(strstr(pbdr_last_error(ctx), exr) != NULL);
     CHECK(count_dir_entries(test_tmpdir()) == 0);
     /* Upper-case extensions are still recognised. */
-    REQUIRE_OK(ctx, image_write(ctx, tmp_path("UP.EXR"), &img));
+    REQUIRE_OK(ctx, image_write(ctx, test_path("UP.EXR"), &img));
     CHECK(count_dir_entries(test_tmpdir()) == 1);
     image_free(&img);
     pbdr_context_release(ctx);
@@ -840,7 +797,7 @@ TEST(image_write_rejects_bad_arguments)
 
 TEST(image_public_api)
 {
-    pbdr_context *ctx = new_context();
+    pbdr_context *ctx = test_context(0);
     pbdr_image *im = NULL, *back = NULL;
     CHECK(pbdr_image_create(ctx, 0, 4, 3, &im) == PBDR_ERROR_INVALID_ARGUMENT && im == NULL);
     REQUIRE_OK(ctx, pbdr_image_create(ctx, 12, 9, 4, &im));
@@ -848,7 +805,7 @@ TEST(image_public_api)
     float *px = pbdr_image_data(im);
     for (int i = 0; i < 12 * 9 * 4; i++)
         px[i] = rng_uniform();
-    const char *exr = tmp_path("api.exr"), *png = tmp_path("api.png");
+    const char *exr = test_path("api.exr"), *png = test_path("api.png");
     REQUIRE_OK(ctx, pbdr_image_write(ctx, im, exr));
     REQUIRE_OK(ctx, pbdr_image_read(ctx, exr, &back));
     CHECK(memcmp(pbdr_image_data(back), px, 12 * 9 * 4 * sizeof(float)) == 0);
@@ -865,7 +822,7 @@ TEST(image_public_api)
     pbdr_image_release(back);
     pbdr_image_release(im);
 
-    CHECK(pbdr_image_read(ctx, tmp_path("missing.png"), &back) == PBDR_ERROR_IO && back == NULL);
+    CHECK(pbdr_image_read(ctx, test_path("missing.png"), &back) == PBDR_ERROR_IO && back == NULL);
     pbdr_image_release(NULL);
     pbdr_context_release(ctx);
 }

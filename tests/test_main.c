@@ -4,6 +4,7 @@
 
 #include "pbdr.h"
 
+#include <dirent.h>
 #include <ftw.h>
 #include <stdarg.h>
 #include <string.h>
@@ -67,6 +68,30 @@ const char *test_path(const char *name)
     char *p = paths[next++ % 8];
     snprintf(p, sizeof paths[0], "%s/%s", tmpdir, name);
     return p;
+}
+
+void test_write_bytes(const char *path, const void *data, size_t size)
+{
+    FILE *fp = fopen(path, "wb");
+    if (!fp || fwrite(data, 1, size, fp) != size) {
+        test_fail(__FILE__, __LINE__, "cannot write %s", path);
+        exit(1);
+    }
+    fclose(fp);
+}
+
+int test_dir_has_temp_file(const char *dir)
+{
+    DIR *d = opendir(dir);
+    if (!d)
+        return 0;
+    int found = 0;
+    struct dirent *e;
+    while ((e = readdir(d)))
+        if (strstr(e->d_name, ".tmp."))
+            found = 1;
+    closedir(d);
+    return found;
 }
 
 pbdr_context *test_context(int threads)

@@ -11,16 +11,6 @@
 #include "core/image.h"
 #include "core/mesh_io.h"
 
-static pbdr_context *new_context(void)
-{
-    pbdr_context *ctx = NULL;
-    if (pbdr_context_create(NULL, &ctx) != PBDR_OK) {
-        test_fail(__FILE__, __LINE__, "pbdr_context_create failed");
-        exit(1);
-    }
-    return ctx;
-}
-
 /* Writes bytes to <tmpdir>/name and returns the path (static storage, one per slot). */
 static const char *write_file(const char *name, const void *data, size_t size)
 {
@@ -48,7 +38,7 @@ typedef pbdr_status (*mesh_loader)(pbdr_context *, const char *, mesh_data *);
 static void expect_failure_at(int line, mesh_loader load, const char *name, const void *data, size_t size,
                               pbdr_status st, const char *expect)
 {
-    pbdr_context *ctx = new_context();
+    pbdr_context *ctx = test_context(0);
     const char *path = write_file(name, data, size);
     mesh_data mesh;
     memset(&mesh, 0xAB, sizeof mesh);
@@ -94,7 +84,7 @@ static void check_vec(const float *got, const float *want, int n, int line)
 
 TEST(mesh_obj_quad_fan)
 {
-    pbdr_context *ctx = new_context();
+    pbdr_context *ctx = test_context(0);
     const char *path = write_text("quad.obj", "# a unit quad\n"
                                               "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\n"
                                               "f 1 2 3 4\n");
@@ -116,7 +106,7 @@ TEST(mesh_obj_quad_fan)
 
 TEST(mesh_obj_pentagon_fan)
 {
-    pbdr_context *ctx = new_context();
+    pbdr_context *ctx = test_context(0);
     const char *path = write_text("penta.obj", "v 0 0 0\nv 1 0 0\nv 2 1 0\nv 1 2 0\nv 0 1 0\nf 1 2 3 4 5\n");
     mesh_data m;
     REQUIRE_OK(ctx, mesh_load_obj(ctx, path, &m));
@@ -132,7 +122,7 @@ TEST(mesh_obj_pentagon_fan)
  * in faces; v entries no face uses are dropped. */
 TEST(mesh_obj_dedup_first_use_order)
 {
-    pbdr_context *ctx = new_context();
+    pbdr_context *ctx = test_context(0);
     const char *path = write_text("dedup.obj", "v 9 9 9\n" /* v1: never used */
                                                "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 1 1 0\n"
                                                "vn 0 0 1\nvn 0 0 -1\n"
@@ -162,7 +152,7 @@ TEST(mesh_obj_dedup_first_use_order)
 
 TEST(mesh_obj_same_position_two_normals)
 {
-    pbdr_context *ctx = new_context();
+    pbdr_context *ctx = test_context(0);
     const char *path = write_text("twonormals.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\n"
                                                     "vn 0 0 1\nvn 1 0 0\n"
                                                     "f 1//1 2//1 3//1\n"
@@ -187,7 +177,7 @@ TEST(mesh_obj_same_position_two_normals)
 
 TEST(mesh_obj_negative_indices)
 {
-    pbdr_context *ctx = new_context();
+    pbdr_context *ctx = test_context(0);
     const char *path = write_text("neg.obj", "v 5 5 5\n"
                                              "v 0 0 0\nv 1 0 0\nv 1 1 0\n"
                                              "vt 0 0\nvt 1 0\nvt 1 1\n"
@@ -211,7 +201,7 @@ TEST(mesh_obj_negative_indices)
  * default true) is applied by the obj plugin in the scene builder. */
 TEST(mesh_obj_texcoords_as_stored)
 {
-    pbdr_context *ctx = new_context();
+    pbdr_context *ctx = test_context(0);
     const char *path = write_text("uv.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\n"
                                             "vt 0.25 0.125\nvt 0.5 1\nvt 0.75\n"
                                             "vn 0 0 1\n"
@@ -230,7 +220,7 @@ TEST(mesh_obj_texcoords_as_stored)
 
 TEST(mesh_obj_mixed_normals_dropped)
 {
-    pbdr_context *ctx = new_context();
+    pbdr_context *ctx = test_context(0);
     const char *path = write_text("mixed.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nvn 0 0 1\nvt 0.5 0.5\n"
                                                "f 1//1 2//1 3//1\n"
                                                "f 1/1 3 2\n");
@@ -249,7 +239,7 @@ TEST(mesh_obj_mixed_normals_dropped)
 
 TEST(mesh_obj_skips_other_statements)
 {
-    pbdr_context *ctx = new_context();
+    pbdr_context *ctx = test_context(0);
     const char *path = write_text("misc.obj", "# comment\r\n"
                                               "mtllib scene.mtl\r\n"
                                               "o thing\r\n"
@@ -280,7 +270,7 @@ TEST(mesh_obj_skips_other_statements)
 
 TEST(mesh_obj_number_formats)
 {
-    pbdr_context *ctx = new_context();
+    pbdr_context *ctx = test_context(0);
     const char *path = write_text("numbers.obj", "v 1.5e2 -2.5E-1 +.5\nv 3. 0.000001 123456789\n"
                                                  "v -0.1 1e-40 12345678901234567890123\nf 1 2 3\n");
     mesh_data m;
@@ -341,7 +331,7 @@ static void check_grid(const mesh_data *m, int n)
 
 TEST(mesh_obj_large_grid)
 {
-    pbdr_context *ctx = new_context();
+    pbdr_context *ctx = test_context(0);
     const int n = 317; /* 200978 triangles */
     size_t size;
     char *text = grid_obj_text(n, &size);
@@ -382,7 +372,7 @@ TEST(mesh_obj_errors)
     static const char garbage[] = "\x7f" "ELF\x02\x01\x01\0\0\0\xff\xfe garbage\n\0\0f \x01\nf 1 2 3";
     expect_failure_at(__LINE__, mesh_load_obj, "garbage.obj", garbage, sizeof garbage - 1, PBDR_OK, NULL);
 
-    pbdr_context *ctx = new_context();
+    pbdr_context *ctx = test_context(0);
     mesh_data m;
     char path[4200];
     snprintf(path, sizeof path, "%s/missing.obj", test_tmpdir());
@@ -537,7 +527,7 @@ static bool same_mesh(const mesh_data *a, const mesh_data *b)
 
 TEST(mesh_ply_formats_agree)
 {
-    pbdr_context *ctx = new_context();
+    pbdr_context *ctx = test_context(0);
     mesh_data m[3];
     for (int f = 0; f < 3; f++) {
         byte_buffer b = sample_ply(f);
@@ -573,7 +563,7 @@ TEST(mesh_ply_formats_agree)
 
 TEST(mesh_ply_attribute_names_and_types)
 {
-    pbdr_context *ctx = new_context();
+    pbdr_context *ctx = test_context(0);
     static const char *const uv_names[][2] = {{"u", "v"}, {"s", "t"}, {"texture_u", "texture_v"},
                                               {"texture_s", "texture_t"}};
     for (int n = 0; n < 4; n++)
@@ -663,7 +653,7 @@ static void fill_random_mesh(mesh_data *m, size_t vc, size_t fc, bool normals, b
 
 TEST(mesh_ply_write_read_roundtrip)
 {
-    pbdr_context *ctx = new_context();
+    pbdr_context *ctx = test_context(0);
     for (int variant = 0; variant < 4; variant++) {
         mesh_data src = {0}, got;
         fill_random_mesh(&src, 1000, 3000, variant & 1, variant & 2, variant == 3);
@@ -684,7 +674,7 @@ TEST(mesh_ply_write_read_roundtrip)
 
 TEST(mesh_ply_write_failures)
 {
-    pbdr_context *ctx = new_context();
+    pbdr_context *ctx = test_context(0);
     mesh_data m = {0};
     fill_random_mesh(&m, 10, 5, false, false, false);
     char path[4200];
@@ -703,7 +693,7 @@ TEST(mesh_ply_write_failures)
 
 TEST(mesh_ply_large_grid)
 {
-    pbdr_context *ctx = new_context();
+    pbdr_context *ctx = test_context(0);
     const int n = 317; /* 200978 triangles */
     size_t size;
     char *text = grid_obj_text(n, &size);
@@ -808,7 +798,7 @@ TEST(mesh_ply_errors)
     expect_failure_at(__LINE__, mesh_load_ply, "bininf.ply", b.data, b.len, PBDR_ERROR_NUMERIC, "non-finite");
     free(b.data);
 
-    pbdr_context *ctx = new_context();
+    pbdr_context *ctx = test_context(0);
     mesh_data m;
     char path[4200];
     snprintf(path, sizeof path, "%s/missing.ply", test_tmpdir());
@@ -821,7 +811,7 @@ TEST(mesh_ply_errors)
  * a crash or an out-of-bounds access (run under ASan). */
 TEST(mesh_corrupted_inputs_do_not_crash)
 {
-    pbdr_context *ctx = new_context();
+    pbdr_context *ctx = test_context(0);
     uint64_t s = 777;
     byte_buffer sources[4];
     for (int f = 0; f < 3; f++)
@@ -883,7 +873,7 @@ TEST(mesh_mitsuba_cbox_largebox)
     struct stat st;
     if (stat(path, &st) != 0)
         test_skip("no mitsuba-cbox/meshes/cbox_largebox.obj");
-    pbdr_context *ctx = new_context();
+    pbdr_context *ctx = test_context(0);
     mesh_data m;
     REQUIRE_OK(ctx, mesh_load_obj(ctx, path, &m));
     /* 6 quads written as 12 triangles over 24 v, each v with one vn */

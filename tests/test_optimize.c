@@ -21,17 +21,6 @@
 #include "test.h"
 #include "transport/scene.h"
 
-static pbdr_context *new_context(int threads)
-{
-    pbdr_context_options o;
-    pbdr_context_options_init(&o);
-    o.threads = threads;
-    pbdr_context *ctx = NULL;
-    if (pbdr_context_create(&o, &ctx) != PBDR_OK)
-        exit(1);
-    return ctx;
-}
-
 /* A dense res^3 grid over the unit cube from f(x, y, z), written as .vol. */
 static void write_vol(pbdr_context *ctx, const char *path, int res, double (*f)(double, double, double))
 {
@@ -148,7 +137,7 @@ static double image_mean(const image *a)
 
 TEST(optimize_adam_matches_hand_step)
 {
-    pbdr_context *ctx = new_context(1);
+    pbdr_context *ctx = test_context(1);
     float data[3] = {1.0f, 5.0f, 0.05f}, grad[3];
     uint64_t version = 0;
     param p = {.name = "x", .kind = PARAM_ARRAY, .data = data, .size = 3, .grad = grad, .version = &version,
@@ -191,7 +180,7 @@ TEST(optimize_adam_matches_hand_step)
 
 TEST(optimize_upsample_keeps_image)
 {
-    pbdr_context *ctx = new_context(0);
+    pbdr_context *ctx = test_context(0);
     char vol[4096];
     snprintf(vol, sizeof vol, "%s/blobs16.vol", test_tmpdir());
     write_vol(ctx, vol, 16, blobs);
@@ -241,7 +230,7 @@ TEST(optimize_upsample_keeps_image)
 
 TEST(optimize_reconstructs_small_cloud)
 {
-    pbdr_context *ctx = new_context(0);
+    pbdr_context *ctx = test_context(0);
     char path[4096];
     snprintf(path, sizeof path, "%s/truth.vol", test_tmpdir());
     write_vol(ctx, path, 16, blobs);
@@ -383,7 +372,7 @@ TEST(optimize_resume_after_kill_is_identical)
     if (!dispatched)
         test_skip("build/cli/pbdr has no 'optimize' command yet (cli/pbdr.c must call cli_optimize)");
 
-    pbdr_context *ctx = new_context(1);
+    pbdr_context *ctx = test_context(1);
     char path[4096];
     snprintf(path, sizeof path, "%s/truth.vol", test_tmpdir());
     write_vol(ctx, path, 16, blobs);

@@ -21,49 +21,6 @@
  * "huge", "frustum". */
 pbdr_status grid_vdb_write_test_file(pbdr_context *ctx, const char *path, const char *kind);
 
-static pbdr_context *new_context(void)
-{
-    pbdr_context *ctx = NULL;
-    if (pbdr_context_create(NULL, &ctx) != PBDR_OK) {
-        test_fail(__FILE__, __LINE__, "pbdr_context_create failed");
-        exit(1);
-    }
-    return ctx;
-}
-
-static char *tmp_path(const char *name)
-{
-    static char paths[8][4096];
-    static int next;
-    char *p = paths[next++ % 8];
-    snprintf(p, sizeof paths[0], "%s/%s", test_tmpdir(), name);
-    return p;
-}
-
-static int dir_has_temp_file(const char *dir)
-{
-    DIR *d = opendir(dir);
-    if (!d)
-        return 0;
-    int found = 0;
-    struct dirent *e;
-    while ((e = readdir(d)))
-        if (strstr(e->d_name, ".tmp."))
-            found = 1;
-    closedir(d);
-    return found;
-}
-
-static void write_bytes(const char *path, const void *data, size_t n)
-{
-    FILE *fp = fopen(path, "wb");
-    if (!fp || fwrite(data, 1, n, fp) != n) {
-        test_fail(__FILE__, __LINE__, "cannot write %s", path);
-        exit(1);
-    }
-    fclose(fp);
-}
-
 static long file_size(const char *path)
 {
     struct stat st;
@@ -206,12 +163,12 @@ static int compare_with_openvdb(pbdr_context *ctx, const grid *g, const char *pa
 
 static void round_trip(int channels, const float background[3])
 {
-    pbdr_context *ctx = new_context();
+    pbdr_context *ctx = test_context(0);
     grid g, back;
     make_blob(ctx, &g, channels, background);
-    const char *path = tmp_path("blob.vdb");
+    const char *path = test_path("blob.vdb");
     REQUIRE_OK(ctx, grid_save_vdb(ctx, path, "density", &g));
-    CHECK(!dir_has_temp_file(test_tmpdir()));
+    CHECK(!test_dir_has_temp_file(test_tmpdir()));
     REQUIRE_OK(ctx, grid_load_vdb(ctx, path, "density", &back));
     check_same_grid(&g, &back);
 
@@ -253,11 +210,11 @@ TEST(vdb_print_reads_saved_file)
 {
     if (access("/usr/bin/vdb_print", X_OK) != 0)
         test_skip("/usr/bin/vdb_print not installed (libopenvdb-tools)");
-    pbdr_context *ctx = new_context();
+    pbdr_context *ctx = test_context(0);
     grid g;
     const float bg[3] = {0, 0, 0};
     make_blob(ctx, &g, 1, bg);
-    const char *path = tmp_path("printed.vdb"), *out = tmp_path("vdb_print.txt");
+    const char *path = test_path("printed.vdb"), *out = test_path("vdb_print.txt");
     REQUIRE_OK(ctx, grid_save_vdb(ctx, path, "smoke_density", &g));
     char cmd[16384];
     snprintf(cmd, sizeof cmd, "/usr/bin/vdb_print -l '%s' > '%s' 2>&1", path, out);
@@ -281,8 +238,8 @@ TEST(vdb_print_reads_saved_file)
  * like OpenVDB's sampler. */
 TEST(vdb_load_active_tiles)
 {
-    pbdr_context *ctx = new_context();
-    const char *path = tmp_path("tiles.vdb");
+    pbdr_context *ctx = test_context(0);
+    const char *path = test_path("tiles.vdb");
     REQUIRE_OK(ctx, grid_vdb_write_test_file(ctx, path, "tiles"));
     grid g;
     REQUIRE_OK(ctx, grid_load_vdb(ctx, path, NULL, &g));
@@ -317,9 +274,9 @@ TEST(vdb_load_active_tiles)
  * must exist; with two float grids and no "density" the name is required. */
 TEST(vdb_grid_names)
 {
-    pbdr_context *ctx = new_context();
+    pbdr_context *ctx = test_context(0);
     grid g;
-    const char *one = tmp_path("one.vdb"), *two = tmp_path("two.vdb");
+    const char *one = test_path("one.vdb"), *two = test_path("two.vdb");
     REQUIRE_OK(ctx, grid_vdb_write_test_file(ctx, one, "one_float"));
     REQUIRE_OK(ctx, grid_vdb_write_test_file(ctx, two, "two_float"));
 
@@ -347,8 +304,8 @@ TEST(vdb_grid_names)
 /* Half-float storage ("_HalfFloat" grid types) reads back as float. */
 TEST(vdb_half_float_file)
 {
-    pbdr_context *ctx = new_context();
-    const char *path = tmp_path("half.vdb");
+    pbdr_context *ctx = test_context(0);
+    const char *path = test_path("half.vdb");
     REQUIRE_OK(ctx, grid_vdb_write_test_file(ctx, path, "half"));
     grid g;
     float v;
@@ -365,8 +322,8 @@ TEST(vdb_half_float_file)
 /* Files written by io::Stream have no grid offsets and are read front to back. */
 TEST(vdb_stream_written_file)
 {
-    pbdr_context *ctx = new_context();
-    const char *path = tmp_path("stream.vdb");
+    pbdr_context *ctx = test_context(0);
+    const char *path = test_path("stream.vdb");
     REQUIRE_OK(ctx, grid_vdb_write_test_file(ctx, path, "stream"));
     grid g;
     float v;
@@ -413,27 +370,27 @@ static void expect_load_failure(pbdr_context *ctx, const char *path, const char 
 
 TEST(vdb_bad_files)
 {
-    pbdr_context *ctx = new_context();
-    expect_load_failure(ctx, tmp_path("missing.vdb"), NULL, PBDR_ERROR_IO, NULL);
+    pbdr_context *ctx = test_context(0);
+    expect_load_failure(ctx, test_path("missing.vdb"), NULL, PBDR_ERROR_IO, NULL);
     expect_load_failure(ctx, test_tmpdir(), NULL, PBDR_ERROR_IO, NULL);
 
-    const char *empty = tmp_path("empty.vdb");
-    write_bytes(empty, "", 0);
+    const char *empty = test_path("empty.vdb");
+    test_write_bytes(empty, "", 0);
     expect_load_failure(ctx, empty, NULL, PBDR_ERROR_PARSE, NULL);
 
     rng r = rng_seed(99, 2);
     unsigned char noise[4096];
     for (size_t i = 0; i < sizeof noise; i++)
         noise[i] = (unsigned char)rng_next_u32(&r);
-    const char *random = tmp_path("random.vdb");
-    write_bytes(random, noise, sizeof noise);
+    const char *random = test_path("random.vdb");
+    test_write_bytes(random, noise, sizeof noise);
     expect_load_failure(ctx, random, NULL, PBDR_ERROR_PARSE, NULL);
 
     /* A good file, then every kind of truncation and a header with a garbage tail. */
     grid g;
     const float bg[3] = {0, 0, 0};
     make_blob(ctx, &g, 1, bg);
-    const char *good = tmp_path("good.vdb");
+    const char *good = test_path("good.vdb");
     REQUIRE_OK(ctx, grid_save_vdb(ctx, good, NULL, &g));
     grid_free(&g);
     long size = file_size(good);
@@ -447,14 +404,14 @@ TEST(vdb_bad_files)
     for (size_t i = 0; i < sizeof cuts / sizeof cuts[0]; i++) {
         char name[64];
         snprintf(name, sizeof name, "truncated_%ld.vdb", cuts[i]);
-        const char *cut = tmp_path(name);
-        write_bytes(cut, bytes, (size_t)cuts[i]);
+        const char *cut = test_path(name);
+        test_write_bytes(cut, bytes, (size_t)cuts[i]);
         expect_load_failure(ctx, cut, NULL, PBDR_OK, NULL);
     }
     /* The real header followed by noise. */
     memcpy(noise, bytes, 64);
-    const char *tail = tmp_path("noise_tail.vdb");
-    write_bytes(tail, noise, sizeof noise);
+    const char *tail = test_path("noise_tail.vdb");
+    test_write_bytes(tail, noise, sizeof noise);
     expect_load_failure(ctx, tail, NULL, PBDR_OK, NULL);
     free(bytes);
     pbdr_context_release(ctx);
@@ -462,7 +419,7 @@ TEST(vdb_bad_files)
 
 TEST(vdb_bad_grids)
 {
-    pbdr_context *ctx = new_context();
+    pbdr_context *ctx = test_context(0);
     static const struct { const char *kind, *name; pbdr_status status; const char *text; } cases[] = {
         {"double", NULL, PBDR_ERROR_UNSUPPORTED, "is a double grid; expected float"},
         {"int", NULL, PBDR_ERROR_UNSUPPORTED, "is a int32 grid; expected float"},
@@ -475,7 +432,7 @@ TEST(vdb_bad_grids)
     for (size_t i = 0; i < sizeof cases / sizeof cases[0]; i++) {
         char name[64];
         snprintf(name, sizeof name, "%s.vdb", cases[i].kind);
-        const char *path = tmp_path(name);
+        const char *path = test_path(name);
         REQUIRE_OK(ctx, grid_vdb_write_test_file(ctx, path, cases[i].kind));
         expect_load_failure(ctx, path, cases[i].name, cases[i].status, cases[i].text);
     }
@@ -486,16 +443,16 @@ TEST(vdb_bad_grids)
  * existing file as it was. */
 TEST(vdb_save_failures)
 {
-    pbdr_context *ctx = new_context();
+    pbdr_context *ctx = test_context(0);
     grid g;
     const float bg[3] = {0, 0, 0};
     make_blob(ctx, &g, 1, bg);
 
-    const char *nodir = tmp_path("no/such/folder/x.vdb");
+    const char *nodir = test_path("no/such/folder/x.vdb");
     CHECK(grid_save_vdb(ctx, nodir, NULL, &g) == PBDR_ERROR_IO);
     CHECK_MSG(strstr(pbdr_last_error(ctx), nodir) != NULL, "message: %s", pbdr_last_error(ctx));
 
-    const char *path = tmp_path("keep.vdb");
+    const char *path = test_path("keep.vdb");
     REQUIRE_OK(ctx, grid_save_vdb(ctx, path, NULL, &g));
     long size = file_size(path);
     mat4 projective = g.index_to_world;
@@ -504,7 +461,7 @@ TEST(vdb_save_failures)
     CHECK(grid_save_vdb(ctx, path, NULL, &g) == PBDR_ERROR_INVALID_ARGUMENT);
     CHECK_MSG(strstr(pbdr_last_error(ctx), path) != NULL, "message: %s", pbdr_last_error(ctx));
     CHECK(file_size(path) == size);
-    CHECK(!dir_has_temp_file(test_tmpdir()));
+    CHECK(!test_dir_has_temp_file(test_tmpdir()));
     grid back;
     REQUIRE_OK(ctx, grid_load_vdb(ctx, path, NULL, &back));
     grid_free(&back);
@@ -519,7 +476,7 @@ TEST(vdb_save_failures)
 /* Timing of a 128^3 grid with every voxel active (printed, not asserted). */
 TEST(vdb_load_dense_128)
 {
-    pbdr_context *ctx = new_context();
+    pbdr_context *ctx = test_context(0);
     grid g, back;
     const int origin[3] = {-64, -64, -64}, res[3] = {128, 128, 128};
     const float bg[3] = {0, 0, 0};
@@ -530,7 +487,7 @@ TEST(vdb_load_dense_128)
                 float v = 1.0f + 0.001f * (float)(i + 2 * j + 3 * k);
                 REQUIRE_OK(ctx, grid_set_voxel(ctx, &g, i - 64, j - 64, k - 64, &v));
             }
-    const char *path = tmp_path("dense.vdb");
+    const char *path = test_path("dense.vdb");
     struct timespec t0, t1, t2;
     clock_gettime(CLOCK_MONOTONIC, &t0);
     REQUIRE_OK(ctx, grid_save_vdb(ctx, path, NULL, &g));

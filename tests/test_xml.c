@@ -7,16 +7,6 @@
 #include "core/context.h"
 #include "core/xml.h"
 
-static pbdr_context *new_context(void)
-{
-    pbdr_context *ctx = NULL;
-    if (pbdr_context_create(NULL, &ctx) != PBDR_OK) {
-        test_fail(__FILE__, __LINE__, "pbdr_context_create failed");
-        exit(1);
-    }
-    return ctx;
-}
-
 /* The index-th child of node (fails the test when missing). */
 static xml_node *child(const xml_node *node, size_t index)
 {
@@ -49,7 +39,7 @@ static void parse_transform(const char *ops, double m[16])
     char text[2048];
     snprintf(text, sizeof text,
              "<scene version='3.0.0'><shape type='sphere'><transform name='m'>%s</transform></shape></scene>", ops);
-    pbdr_context *ctx = new_context();
+    pbdr_context *ctx = test_context(0);
     xml_document doc;
     REQUIRE_OK(ctx, xml_parse_string(ctx, text, NULL, NULL, 0, &doc));
     const xml_prop *t = prop(child(doc.root, 0), "m");
@@ -75,7 +65,7 @@ TEST(xml_defaults_substitution_and_defines)
         "    <integer name='res' value=' $res '/>\n"
         "  </sampler>\n"
         "</scene>\n";
-    pbdr_context *ctx = new_context();
+    pbdr_context *ctx = test_context(0);
     xml_document doc;
     REQUIRE_OK(ctx, xml_parse_string(ctx, text, NULL, NULL, 0, &doc));
     CHECK(doc.version_major == 3 && doc.version_minor == 0 && doc.version_patch == 0);
@@ -125,7 +115,7 @@ TEST(xml_nested_children_refs_and_alias)
         "  <alias id='later' as='other'/>\n"
         "  <shape type='sphere'><ref id='other'/><ref id='later'/></shape>\n"
         "</scene>\n";
-    pbdr_context *ctx = new_context();
+    pbdr_context *ctx = test_context(0);
     xml_document doc;
     REQUIRE_OK(ctx, xml_parse_string(ctx, text, NULL, NULL, 0, &doc));
     CHECK(doc.root->child_count == 3);
@@ -241,7 +231,7 @@ TEST(xml_values)
         "    <string name='amp' value='a&amp;b'/>\n"
         "  </bsdf>\n"
         "</scene>\n";
-    pbdr_context *ctx = new_context();
+    pbdr_context *ctx = test_context(0);
     xml_document doc;
     REQUIRE_OK(ctx, xml_parse_string(ctx, text, NULL, NULL, 0, &doc));
     xml_node *b = child(doc.root, 0);
@@ -292,7 +282,7 @@ TEST(xml_query_type_mismatch)
         "    <float name='k' value='3'/>\n"
         "  </bsdf>\n"
         "</scene>\n";
-    pbdr_context *ctx = new_context();
+    pbdr_context *ctx = test_context(0);
     xml_document doc;
     REQUIRE_OK(ctx, xml_parse_string(ctx, text, NULL, NULL, 0, &doc));
     xml_query q = xml_query_begin(ctx, &doc, child(doc.root, 0));
@@ -339,7 +329,7 @@ TEST(xml_query_end_reports_unused_parameter)
         "    <boolean name='foo' value='true'/>\n"
         "  </shape>\n"
         "</scene>\n";
-    pbdr_context *ctx = new_context();
+    pbdr_context *ctx = test_context(0);
     xml_document doc;
     REQUIRE_OK(ctx, xml_parse_string(ctx, text, NULL, NULL, 0, &doc));
     xml_query q = xml_query_begin(ctx, &doc, child(doc.root, 0));
@@ -447,7 +437,7 @@ static const bad_case bad_cases[] = {
 
 static void check_bad(const char *what, const char *text, pbdr_status status, int line, const char *expect)
 {
-    pbdr_context *ctx = new_context();
+    pbdr_context *ctx = test_context(0);
     xml_document doc;
     pbdr_status got = xml_parse_string(ctx, text, NULL, NULL, 0, &doc);
     const char *msg = pbdr_last_error(ctx);
@@ -494,7 +484,7 @@ TEST(xml_limits)
     free(text);
 
     /* nesting just inside the limit is fine */
-    pbdr_context *ctx = new_context();
+    pbdr_context *ctx = test_context(0);
     xml_document doc;
     char small[8192];
     n = (size_t)snprintf(small, sizeof small, "%s", HEAD);
@@ -522,7 +512,7 @@ static const char *write_text(const char *name, const char *text)
 
 TEST(xml_file_errors_name_the_file)
 {
-    pbdr_context *ctx = new_context();
+    pbdr_context *ctx = test_context(0);
     xml_document doc;
     const char *path = write_text("bad.xml", HEAD "<shape type='obj'>\n<float name='r' value='x'/>\n</shape></scene>");
     CHECK(xml_parse_file(ctx, path, NULL, 0, &doc) == PBDR_ERROR_PARSE);
@@ -556,7 +546,7 @@ TEST(xml_file_errors_name_the_file)
 
 static void check_cbox(const char *path, const xml_define *defines, size_t count, double spp)
 {
-    pbdr_context *ctx = new_context();
+    pbdr_context *ctx = test_context(0);
     xml_document doc;
     REQUIRE_OK(ctx, xml_parse_file(ctx, path, defines, count, &doc));
     size_t shapes = 0, bsdfs = 0;
