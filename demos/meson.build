@@ -2,3 +2,6 @@
 # build/cli/pbdr (see demos/cloud/run).
 executable('demo-cloud-gen', 'cloud/gen.c', dependencies : pbdr_internal_dep)
 executable('demo-cloud-compare', 'cloud/compare.c', dependencies : pbdr_internal_dep)
+# The two-triangle toy problem of edge sampling (demos/triangles2d/run); its
+# module is also compiled into the tests.
+executable('demo-triangles2d', 'triangles2d/demo.c', 'triangles2d/tri2d.c', dependencies : pbdr_internal_dep)

@@ -15,6 +15,9 @@ test_sources = files(
   'test_grid.c',
   'test_optimize.c',
   'test_examples.c',
+  'test_triangles2d.c',
+  # the two-triangle toy problem's module, tested here and run by demos/triangles2d
+  '../demos/triangles2d/tri2d.c',
 )
 pbdr_tests = executable('pbdr-tests', test_sources,
   dependencies : pbdr_internal_dep,
