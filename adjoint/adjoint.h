@@ -28,12 +28,15 @@ typedef struct adjoint_options {
     uint64_t seed;
     grad_method method;
     density_estimator density;
+    int no_boundary;          /* leave out the boundary (edge-sampling) terms of vertex positions */
+    int boundary_spp;         /* edge samples per pixel (primary and shadow); 0: spp */
 } adjoint_options;
 
 typedef struct adjoint_stats {
     double seconds;
     uint64_t rays;
     uint64_t nonfinite;       /* non-finite contributions dropped */
+    double boundary_seconds;  /* of seconds, the boundary terms' */
 } adjoint_stats;
 
 /* Back-propagates an image-space gradient d(loss)/d(image) (the sensor's

@@ -72,6 +72,7 @@ void pbdr_adjoint_options_init(pbdr_adjoint_options *o)
     o->seed = 1;
     o->method = PBDR_GRAD_PRB;
     o->density = PBDR_DENSITY_DIFF_RATIO;
+    o->boundary = 1;
 }
 
 pbdr_status pbdr_adjoint(pbdr_context *ctx, pbdr_scene *scene, const pbdr_adjoint_options *options,
@@ -87,13 +88,15 @@ pbdr_status pbdr_adjoint(pbdr_context *ctx, pbdr_scene *scene, const pbdr_adjoin
     adjoint_options o = {.sensor = options->sensor, .spp = options->spp, .seed = options->seed,
                          .method = options->method == PBDR_GRAD_RB ? GRAD_RB : GRAD_PRB,
                          .density = options->density == PBDR_DENSITY_NULL_COLLISION ? DENSITY_NULL_COLLISION
-                                                                                    : DENSITY_DIFF_RATIO};
+                                                                                    : DENSITY_DIFF_RATIO,
+                         .no_boundary = !options->boundary, .boundary_spp = options->edge_spp};
     adjoint_stats s;
     pbdr_status st = adjoint_render(ctx, scene, &o, image_of(dloss_dimage), &s);
     if (st == PBDR_OK && stats) {
         stats->seconds = s.seconds;
         stats->rays = s.rays;
         stats->nonfinite = s.nonfinite;
+        stats->boundary_seconds = s.boundary_seconds;
     }
     return st;
 }

@@ -1,7 +1,9 @@
 pbdr_sources += files(
   'adam.c',
   'api.c',
+  'boundary.c',
   'fd.c',
+  'film_adjoint.c',
   'grad_io.c',
   'loss.c',
   'optimize.c',

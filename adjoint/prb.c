@@ -27,6 +27,8 @@
 #include "adjoint.h"
 #include "core/parallel.h"
 #include "core/sampling.h"
+#include "boundary.h"
+#include "film_adjoint.h"
 #include "scatter.h"
 #include "transport/camera.h"
 #include "transport/path.h"
@@ -256,41 +258,10 @@ typedef struct adjoint_job {
     const pbdr_scene *sc;
     const sensor *s;
     const adjoint_options *opt;
-    film_layout lay;
+    film_adjoint fa;
     int spp;
-    const image *dI;          /* d loss / d image over the crop window */
-    const float *weight_sum;  /* the film's accumulated filter weight per crop pixel */
     _Atomic uint64_t rays, nonfinite;
 } adjoint_job;
-
-/* The film normalises each pixel by its accumulated filter weight, so a
- * sample's adjoint radiance is sum_p w_p(sample) / W_p * dloss/dI_p. */
-static vec3 sample_adjoint(const adjoint_job *job, float fx, float fy)
-{
-    const sensor *s = job->s;
-    float wx[16], wy[16];
-    int x0, y0;
-    int nx = film_filter_weights(s, fx, job->lay.border, &x0, wx);
-    int ny = film_filter_weights(s, fy, job->lay.border, &y0, wy);
-    vec3 A = v3s(0.f);
-    for (int j = 0; j < ny; j++) {
-        int y = y0 + j - s->crop_y;
-        if (y < 0 || y >= s->crop_h)
-            continue;
-        for (int i = 0; i < nx; i++) {
-            int x = x0 + i - s->crop_x;
-            if (x < 0 || x >= s->crop_w)
-                continue;
-            size_t p = (size_t)y * s->crop_w + x;
-            float W = job->weight_sum[p];
-            if (W > 0.f) {
-                const float *g = job->dI->data + 3 * p;
-                A = vadd(A, vscale(v3(g[0], g[1], g[2]), wx[i] * wy[j] / W));
-            }
-        }
-    }
-    return A;
-}
 
 static void adjoint_tile(void *user, size_t tile, int thread)
 {
@@ -298,7 +269,7 @@ static void adjoint_tile(void *user, size_t tile, int thread)
     const sensor *s = job->s;
     const pbdr_scene *sc = job->sc;
     int x0, y0, x1, y1;
-    film_tile_bounds(&job->lay, tile, &x0, &y0, &x1, &y1);
+    film_tile_bounds(&job->fa.lay, tile, &x0, &y0, &x1, &y1);
     path_counters cnt = {0};
     uint64_t nonfinite = 0;
     for (int py = y0; py < y1; py++)
@@ -307,7 +278,7 @@ static void adjoint_tile(void *user, size_t tile, int thread)
             for (int k = 0; k < job->spp; k++) {
                 rng r = rng_for_path(job->opt->seed, pixel, (uint64_t)k);
                 float fx = (float)px + rng_next(&r), fy = (float)py + rng_next(&r);
-                vec3 A = sample_adjoint(job, fx, fy);
+                vec3 A = film_adjoint_at(&job->fa, fx, fy);
                 if (visblack(A))
                     continue; /* nothing to propagate: the replay would scatter zeros */
                 camera_ray cr = camera_generate_ray(s, fx, fy);
@@ -343,39 +314,6 @@ static void adjoint_tile(void *user, size_t tile, int thread)
     (void)thread;
 }
 
-/* Each crop pixel's accumulated filter weight: the film positions alone
- * decide it (the first two numbers of every path), so it is computed without
- * tracing, in a fixed order (deterministic). */
-static float *film_weight_sums(const sensor *s, const film_layout *lay, int spp, uint64_t seed)
-{
-    float *W = calloc((size_t)s->crop_w * s->crop_h, sizeof *W);
-    if (!W)
-        return NULL;
-    float wx[16], wy[16];
-    for (int py = lay->sample_y0; py < lay->sample_y0 + lay->sample_h; py++)
-        for (int px = lay->sample_x0; px < lay->sample_x0 + lay->sample_w; px++) {
-            uint64_t pixel = film_pixel_index(s, px, py);
-            for (int k = 0; k < spp; k++) {
-                rng r = rng_for_path(seed, pixel, (uint64_t)k);
-                float fx = (float)px + rng_next(&r), fy = (float)py + rng_next(&r);
-                int x0, y0;
-                int nx = film_filter_weights(s, fx, lay->border, &x0, wx);
-                int ny = film_filter_weights(s, fy, lay->border, &y0, wy);
-                for (int j = 0; j < ny; j++) {
-                    int y = y0 + j - s->crop_y;
-                    if (y < 0 || y >= s->crop_h)
-                        continue;
-                    for (int i = 0; i < nx; i++) {
-                        int x = x0 + i - s->crop_x;
-                        if (x >= 0 && x < s->crop_w)
-                            W[(size_t)y * s->crop_w + x] += wx[i] * wy[j];
-                    }
-                }
-            }
-        }
-    return W;
-}
-
 pbdr_status adjoint_render(pbdr_context *ctx, pbdr_scene *sc, const adjoint_options *opt, const image *dI,
                            adjoint_stats *stats)
 {
@@ -400,21 +338,23 @@ pbdr_status adjoint_render(pbdr_context *ctx, pbdr_scene *sc, const adjoint_opti
     job.s = s;
     job.opt = opt;
     job.spp = opt->spp > 0 ? opt->spp : s->spp;
-    job.dI = dI;
-    film_layout_init(s, &job.lay);
     struct timespec t0, t1;
     clock_gettime(CLOCK_MONOTONIC, &t0);
-    float *W = film_weight_sums(s, &job.lay, job.spp, opt->seed);
-    if (!W)
-        return pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "adjoint: out of memory");
-    job.weight_sum = W;
-    st = parallel_for(ctx, ctx->threads, (size_t)job.lay.tiles_x * job.lay.tiles_y, adjoint_tile, &job);
-    free(W);
+    if ((st = film_adjoint_init(ctx, &job.fa, s, dI, job.spp, opt->seed)) != PBDR_OK) {
+        film_adjoint_free(&job.fa);
+        return st;
+    }
+    st = parallel_for(ctx, ctx->threads, (size_t)job.fa.lay.tiles_x * job.fa.lay.tiles_y, adjoint_tile, &job);
+    boundary_stats bs = {0};
+    if (st == PBDR_OK && !opt->no_boundary && scene_has_vertex_grads(sc))
+        st = boundary_render(ctx, sc, opt, &job.fa, &bs);
+    film_adjoint_free(&job.fa);
     clock_gettime(CLOCK_MONOTONIC, &t1);
     if (stats) {
         stats->seconds = (double)(t1.tv_sec - t0.tv_sec) + 1e-9 * (double)(t1.tv_nsec - t0.tv_nsec);
-        stats->rays = atomic_load(&job.rays);
-        stats->nonfinite = atomic_load(&job.nonfinite);
+        stats->rays = atomic_load(&job.rays) + bs.rays;
+        stats->nonfinite = atomic_load(&job.nonfinite) + bs.nonfinite;
+        stats->boundary_seconds = bs.seconds;
     }
     return st;
 }

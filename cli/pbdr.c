@@ -58,6 +58,8 @@ typedef struct cli_options {
     size_t *fd_indices;
     size_t fd_index_count;
     float fd_step;           /* 0: fd_default_step */
+    int no_boundary;         /* --no-boundary: interior terms only */
+    int edge_spp;            /* --edge-spp: boundary samples per pixel (0: spp) */
 } cli_options;
 
 static int cli_error(const char *fmt, const char *arg)
@@ -75,6 +77,7 @@ static void usage(FILE *f)
                "       pbdr grad SCENE.xml (--target REF.exr | --target-scene REF.xml [--target-spp N])\n"
                "                 --param NAME [--param NAME]... [--loss l2|l1|rel_l2] [--spp N] [--seed S]\n"
                "                 [--method prb|rb|fd] [--density null|drt] [--fd-indices i,j,k] [--fd-step H]\n"
+               "                 [--no-boundary] [--edge-spp N]\n"
                "                 [-D name=value]... [--threads T] [--quiet] -o OUTDIR\n"
                "       pbdr info SCENE.xml [--params] [-D name=value]... [--threads T] [--seed S] [--quiet]\n");
 }
@@ -201,6 +204,13 @@ static int parse_args(int argc, char **argv, cli_options *o)
         } else if (grad && strcmp(a, "--fd-indices") == 0) {
             if (!val || !parse_index_list(val, &o->fd_indices, &o->fd_index_count))
                 return cli_error("--fd-indices needs whole numbers separated by commas, not '%s'", val ? val : "");
+            i++;
+        } else if (grad && strcmp(a, "--no-boundary") == 0) {
+            o->no_boundary = 1;
+        } else if (grad && strcmp(a, "--edge-spp") == 0) {
+            if (!val || !parse_int(val, 1, 1 << 24, &v))
+                return cli_error("--edge-spp needs a whole number from 1 to 16777216, not '%s'", val ? val : "");
+            o->edge_spp = (int)v;
             i++;
         } else if (grad && strcmp(a, "--fd-step") == 0) {
             char *end;
@@ -465,7 +475,8 @@ static int run_grad(pbdr_context *ctx, pbdr_scene *sc, const cli_options *o)
          * numbers would add their covariance to the estimate. */
         adjoint_options aopt = {.sensor = 0, .spp = spp, .seed = seed + 1,
                                 .method = strcmp(o->method_name, "rb") == 0 ? GRAD_RB : GRAD_PRB,
-                                .density = o->density};
+                                .density = o->density, .no_boundary = o->no_boundary,
+                                .boundary_spp = o->edge_spp};
         adjoint_stats astats = {0};
         if (st == PBDR_OK)
             st = adjoint_render(ctx, sc, &aopt, &dI, &astats);

@@ -66,8 +66,16 @@ static inline vec2 warp_uniform_triangle(vec2 u)
 /* Power heuristic with exponent 2 (Veach 1997), as Mitsuba's integrators use. */
 static inline float mis_power(float pdf_a, float pdf_b)
 {
-    float a = pdf_a * pdf_a, b = pdf_b * pdf_b;
-    return a > 0.f ? a / (a + b) : 0.f;
+    /* As a ratio, so that densities near FLT_MAX (a point seen almost
+     * edge-on) do not overflow to inf / inf. */
+    if (!(pdf_a > 0.f))
+        return 0.f;
+    if (pdf_b > pdf_a) {
+        float r = pdf_a / pdf_b;
+        return r * r / (1.f + r * r);
+    }
+    float r = pdf_b / pdf_a;
+    return 1.f / (1.f + r * r);
 }
 
 #endif

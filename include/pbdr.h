@@ -227,12 +227,17 @@ typedef struct pbdr_adjoint_options {
     uint64_t seed;         /* default 1; use a seed other than the forward render's */
     pbdr_grad_method method;
     pbdr_density_estimator density;
+    int boundary;          /* default 1: add the boundary (edge-sampling) terms of
+                              vertex positions when any mesh's gradient is enabled;
+                              0: interior terms only (wrong at silhouettes and shadows) */
+    int edge_spp;          /* boundary samples per pixel; 0 (default): spp */
 } pbdr_adjoint_options;
 
 typedef struct pbdr_adjoint_stats {
     double seconds;
     uint64_t rays;
     uint64_t nonfinite;    /* non-finite contributions dropped (0 in a healthy run) */
+    double boundary_seconds; /* the part of seconds spent on boundary terms */
 } pbdr_adjoint_stats;
 
 void pbdr_adjoint_options_init(pbdr_adjoint_options *options);

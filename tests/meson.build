@@ -15,6 +15,7 @@ test_sources = files(
   'test_grid.c',
   'test_optimize.c',
   'test_examples.c',
+  'test_boundary.c',
 )
 pbdr_tests = executable('pbdr-tests', test_sources,
   dependencies : pbdr_internal_dep,

@@ -195,6 +195,10 @@ int emitter_sample_direction(const pbdr_scene *sc, const surface_hit *ref, vec3 
         out->wo = d;
         out->dist = dist;
         out->pdf = select * pdf_area * dist2 / cos_l;
+        /* A point seen edge-on (e.g. from the emitter's own plane): its
+         * density overflows and the MIS weight would be inf / inf. */
+        if (!(out->pdf < INFINITY))
+            return 0;
         out->le = le;
         out->factor = 1.f / out->pdf;
         out->uv = uv;

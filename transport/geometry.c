@@ -159,6 +159,8 @@ pbdr_status scene_commit_geometry(pbdr_context *ctx, pbdr_scene *sc)
             }
             memcpy(vb, s->positions, 3 * sizeof(float) * s->vertex_count);
             memcpy(ib, s->indices, 3 * sizeof(unsigned) * s->face_count);
+            s->rtc_vertices = vb;
+            s->built_version = s->version;
         } else {
             g = rtcNewGeometry(sc->device, RTC_GEOMETRY_TYPE_USER);
             rtcSetGeometryUserPrimitiveCount(g, 1);
@@ -182,6 +184,41 @@ pbdr_status scene_commit_geometry(pbdr_context *ctx, pbdr_scene *sc)
     sc->bbox_min = v3(b.lower_x, b.lower_y, b.lower_z);
     sc->bbox_max = v3(b.upper_x, b.upper_y, b.upper_z);
     return PBDR_OK;
+}
+
+pbdr_status scene_update_geometry(pbdr_context *ctx, pbdr_scene *sc)
+{
+    int changed = 0;
+    for (size_t i = 0; i < sc->shape_count; i++) {
+        shape *s = &sc->shapes[i];
+        if (s->type != SHAPE_MESH || s->built_version == s->version)
+            continue;
+        memcpy(s->rtc_vertices, s->positions, 3 * sizeof(float) * s->vertex_count);
+        RTCGeometry g = rtcGetGeometry(sc->rtc, s->geom_id);
+        rtcUpdateGeometryBuffer(g, RTC_BUFFER_TYPE_VERTEX, 0);
+        rtcCommitGeometry(g);
+        s->built_version = s->version;
+        changed = 1;
+    }
+    if (!changed)
+        return PBDR_OK;
+    rtcCommitScene(sc->rtc);
+    enum RTCError err = rtcGetDeviceError(sc->device);
+    if (err != RTC_ERROR_NONE)
+        return pbdr_fail(ctx, PBDR_ERROR_INTERNAL, "rebuilding the Embree scene failed (error %d)", (int)err);
+    struct RTCBounds b;
+    rtcGetSceneBounds(sc->rtc, &b);
+    sc->bbox_min = v3(b.lower_x, b.lower_y, b.lower_z);
+    sc->bbox_max = v3(b.upper_x, b.upper_y, b.upper_z);
+    return PBDR_OK;
+}
+
+int scene_has_vertex_grads(const pbdr_scene *sc)
+{
+    for (size_t i = 0; i < sc->shape_count; i++)
+        if (sc->shapes[i].grad_positions)
+            return 1;
+    return 0;
 }
 
 /* Fills the surface frame of a hit found by Embree. */

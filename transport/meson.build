@@ -2,6 +2,7 @@ pbdr_sources += files(
   'api.c',
   'bsdf.c',
   'camera.c',
+  'edges.c',
   'emitter.c',
   'geometry.c',
   'medium.c',

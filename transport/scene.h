@@ -126,6 +126,13 @@ typedef struct shape {
     distrib1d area_distrib;   /* meshes with an emitter: triangles by area */
     float area;               /* total surface area */
     unsigned geom_id;         /* Embree geometry id */
+    /* SHAPE_MESH: `vertex_positions` as a parameter. After a write, derived
+     * data (normals, areas, the Embree BVH) is rebuilt by scene_prepare. */
+    uint64_t version, built_version;
+    float *grad_positions;    /* 3N gradient when enabled, else NULL */
+    float *rtc_vertices;      /* Embree's copy of the positions */
+    int smooth_normals;       /* normals are the angle-weighted vertex normals (recomputed after a write) */
+    struct mesh_edges *edges; /* edge topology for boundary terms (adjoint/edge.c), built on first use */
 } shape;
 
 struct surface_hit {
@@ -282,5 +289,13 @@ pbdr_status scene_prepare(pbdr_context *ctx, pbdr_scene *sc);
 
 /* Embree geometry (transport/geometry.c). */
 pbdr_status scene_commit_geometry(pbdr_context *ctx, pbdr_scene *sc);
+
+/* Refits the Embree scene to meshes whose vertex positions changed (after
+ * the shapes' own derived data was updated), and recomputes the bounds. */
+pbdr_status scene_update_geometry(pbdr_context *ctx, pbdr_scene *sc);
+
+/* Whether any mesh's vertex positions have gradients enabled (the boundary
+ * terms run only then). */
+int scene_has_vertex_grads(const pbdr_scene *sc);
 
 #endif

@@ -9,6 +9,7 @@
 #include "core/mesh_io.h"
 #include "core/xml.h"
 #include "media/grid_io.h"
+#include "edges.h"
 #include "scene.h"
 
 typedef struct builder {
@@ -956,11 +957,12 @@ static void mesh_canonical_cube(mesh_data *md)
 
 /* Smooth vertex normals for meshes that have none (Mitsuba's
  * recompute_vertex_normals: angle-weighted face normals). */
-static pbdr_status mesh_compute_normals(builder *b, shape *s)
+static pbdr_status mesh_compute_normals(pbdr_context *ctx, shape *s)
 {
-    float *n = calloc(3 * s->vertex_count, sizeof *n);
+    float *n = s->normals ? s->normals : malloc(3 * s->vertex_count * sizeof *n);
     if (!n)
-        return pbdr_fail(b->ctx, PBDR_ERROR_OUT_OF_MEMORY, "out of memory");
+        return pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "out of memory");
+    memset(n, 0, 3 * s->vertex_count * sizeof *n);
     for (size_t f = 0; f < s->face_count; f++) {
         const uint32_t *t = s->indices + 3 * f;
         vec3 p[3];
@@ -1012,7 +1014,7 @@ static pbdr_status mesh_check_finite(builder *b, const xml_node *n, const shape 
     return PBDR_OK;
 }
 
-static pbdr_status shape_compute_area(builder *b, shape *s)
+static pbdr_status shape_compute_area(pbdr_context *ctx, shape *s)
 {
     if (s->type == SHAPE_SPHERE) {
         s->area = 4.f * PI_F * s->radius * s->radius;
@@ -1025,7 +1027,7 @@ static pbdr_status shape_compute_area(builder *b, shape *s)
     }
     float *areas = malloc(s->face_count * sizeof *areas);
     if (!areas)
-        return pbdr_fail(b->ctx, PBDR_ERROR_OUT_OF_MEMORY, "out of memory");
+        return pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "out of memory");
     double total = 0;
     for (size_t f = 0; f < s->face_count; f++) {
         const uint32_t *t = s->indices + 3 * f;
@@ -1037,8 +1039,10 @@ static pbdr_status shape_compute_area(builder *b, shape *s)
     }
     s->area = (float)total;
     pbdr_status st = PBDR_OK;
-    if (s->emitter)
-        st = distrib1d_build(b->ctx, &s->area_distrib, areas, s->face_count);
+    if (s->emitter) {
+        distrib1d_free(&s->area_distrib);
+        st = distrib1d_build(ctx, &s->area_distrib, areas, s->face_count);
+    }
     free(areas);
     return st;
 }
@@ -1117,7 +1121,7 @@ static pbdr_status build_shape_plugin(builder *b, xml_node *n)
                 md.uvs[2 * i + 1] = 1.f - md.uvs[2 * i + 1];
         mesh_from_data(b, s, &md);
         b->sc->memory_bytes += s->vertex_count * 8 * sizeof(float) + s->face_count * 3 * sizeof(uint32_t);
-        if (!s->normals && !face_normals && (st = mesh_compute_normals(b, s)) != PBDR_OK)
+        if (!s->normals && !face_normals && (st = mesh_compute_normals(b->ctx, s)) != PBDR_OK)
             return st;
         if ((st = mesh_transform(b, s, &tf)) != PBDR_OK || (st = mesh_check_finite(b, n, s)) != PBDR_OK)
             return st;
@@ -1206,7 +1210,7 @@ static pbdr_status build_shape_plugin(builder *b, xml_node *n)
         }
         s->bsdf = b->default_bsdf;
     }
-    return shape_compute_area(b, s);
+    return shape_compute_area(b->ctx, s);
 }
 
 /* ------------------------------------------------------------------ sensor */
@@ -1427,6 +1431,7 @@ void scene_free(pbdr_scene *sc)
         free(s->uvs);
         free(s->indices);
         distrib1d_free(&s->area_distrib);
+        mesh_edges_free(s->edges);
     }
     free(sc->shapes);
     for (size_t i = 0; i < sc->bsdf_count; i++)
@@ -1450,8 +1455,49 @@ void scene_free(pbdr_scene *sc)
     free(sc);
 }
 
+/* After a write to a mesh's vertex_positions: Mitsuba's
+ * parameters_changed recomputes vertex normals (when the mesh has them),
+ * areas and the emitter's sampling table; then the BVH is refitted. */
+static pbdr_status shapes_prepare(pbdr_context *ctx, pbdr_scene *sc)
+{
+    for (size_t i = 0; i < sc->shape_count; i++) {
+        shape *s = &sc->shapes[i];
+        if (s->type != SHAPE_MESH || s->built_version == s->version)
+            continue;
+        pbdr_status st;
+        if (s->normals && (st = mesh_compute_normals(ctx, s)) != PBDR_OK)
+            return st;
+        if ((st = shape_compute_area(ctx, s)) != PBDR_OK)
+            return st;
+    }
+    return scene_update_geometry(ctx, sc);
+}
+
+/* Every mesh's vertex positions (world space, N x 3) as `<id>.vertex_positions`.
+ * Registered once the shape array no longer moves. */
+static pbdr_status shapes_add_params(builder *b)
+{
+    pbdr_scene *sc = b->sc;
+    for (size_t i = 0; i < sc->shape_count; i++) {
+        shape *s = &sc->shapes[i];
+        if (s->type != SHAPE_MESH)
+            continue;
+        char name[768];
+        snprintf(name, sizeof name, "%s.vertex_positions", s->id);
+        int shape3[3] = {(int)s->vertex_count, 3, 0};
+        pbdr_status st = params_add(b->ctx, &sc->params, name, PARAM_ARRAY, s->positions, 3 * s->vertex_count,
+                                    shape3, &s->version, -INFINITY, INFINITY, s, &s->grad_positions, NULL);
+        if (st != PBDR_OK)
+            return st;
+    }
+    return PBDR_OK;
+}
+
 pbdr_status scene_prepare(pbdr_context *ctx, pbdr_scene *sc)
 {
+    pbdr_status st0 = shapes_prepare(ctx, sc);
+    if (st0 != PBDR_OK)
+        return st0;
     for (size_t i = 0; i < sc->medium_count; i++) {
         pbdr_status st = medium_prepare(ctx, sc->media[i]);
         if (st != PBDR_OK)
@@ -1514,6 +1560,8 @@ pbdr_status scene_build(pbdr_context *ctx, xml_document *doc, pbdr_scene **out)
     for (size_t i = 0; i < sc->shape_count && st == PBDR_OK; i++)
         if (sc->shapes[i].bsdf->type == BSDF_NULL)
             sc->has_null_surfaces = 1;
+    if (st == PBDR_OK)
+        st = shapes_add_params(&b);
     if (st == PBDR_OK)
         st = scene_commit_geometry(ctx, sc);
     if (st != PBDR_OK) {

@@ -1,0 +1,397 @@
+/* Edge sampling for the boundary integral of Reynolds transport theorem.
+ *
+ * Seen from a point o (the camera centre, or a shading point), a mesh edge
+ * V0 V1 spans the plane through o with normal m = (V0 - o) x (V1 - o); the
+ * edge's image is the zero set of g(d) = m . d over viewing directions d.
+ * Where the integrand h jumps across it, moving the edge changes the
+ * integral by (course eq. 14-16)
+ *     d/dtheta  int h = int_edge (h+ - h-) (dg/dtheta) / |grad g| dl,
+ * with h+ on the side g > 0, and
+ *     dg/dV0 = (V1 - o) x d,   dg/dV1 = d x (V0 - o).
+ * Primary visibility integrates over the film (d linear in the film
+ * position, so the edge's image is a straight segment sampled by length);
+ * the shadow term integrates the light arriving at a shading point over
+ * directions (eq. 20-21: the edge projects to an arc, |grad g| = |m|).
+ * Both sides are evaluated with the full path walk from the same random
+ * numbers, so h+ - h- includes indirect light and most of the noise cancels.
+ * Which edges can jump: open boundaries, silhouettes as seen from o, and
+ * creases of meshes shaded with face normals (transport/edges.c). Only
+ * meshes whose vertex-position gradient is enabled take part. */
+#include <math.h>
+#include <stdatomic.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+
+#include "boundary.h"
+#include "core/distrib.h"
+#include "core/parallel.h"
+#include "transport/camera.h"
+#include "transport/edges.h"
+#include "transport/path.h"
+
+/* Offsets that pick the two sides: a thousandth of a pixel on the film, a
+ * small relative angle for directions. */
+#define FILM_SIDE_OFFSET 1e-3f
+#define DIRECTION_SIDE_OFFSET 2e-5f
+
+typedef struct edge_ref {
+    uint32_t shape, edge;
+    float x0, y0, x1, y1; /* primary: the edge's image clipped to the sampled film area */
+} edge_ref;
+
+typedef struct edge_table {
+    edge_ref *items;
+    size_t count;
+    distrib1d pick;       /* by image length (primary) or world length (shadow) */
+    double total;         /* the sum of those lengths */
+} edge_table;
+
+static void edge_table_free(edge_table *t)
+{
+    free(t->items);
+    distrib1d_free(&t->pick);
+    memset(t, 0, sizeof *t);
+}
+
+/* Adds w * dg/dV into the edge's vertex gradients, given o and direction d. */
+static void scatter_edge(const shape *s, uint32_t k, vec3 o, vec3 d, float w, uint64_t *nonfinite)
+{
+    vec3 a, b;
+    mesh_edge_points(s, k, &a, &b);
+    vec3 ga = vscale(vcross(vsub(b, o), d), w), gb = vscale(vcross(d, vsub(a, o)), w);
+    if (!visfinite(ga) || !visfinite(gb)) {
+        (*nonfinite)++;
+        return;
+    }
+    float *g0 = s->grad_positions + 3 * (size_t)s->edges->vertex[2 * k];
+    float *g1 = s->grad_positions + 3 * (size_t)s->edges->vertex[2 * k + 1];
+    atomic_add_float(g0, ga.x), atomic_add_float(g0 + 1, ga.y), atomic_add_float(g0 + 2, ga.z);
+    atomic_add_float(g1, gb.x), atomic_add_float(g1 + 1, gb.y), atomic_add_float(g1 + 2, gb.z);
+}
+
+/* Clips the segment p + t (q - p), t in [0, 1], to a rectangle (Liang-Barsky). */
+static int clip_segment(float *px, float *py, float *qx, float *qy, float x0, float y0, float x1, float y1)
+{
+    float dx = *qx - *px, dy = *qy - *py, t0 = 0.f, t1 = 1.f;
+    float p[4] = {-dx, dx, -dy, dy}, q[4] = {*px - x0, x1 - *px, *py - y0, y1 - *py};
+    for (int i = 0; i < 4; i++) {
+        if (p[i] == 0.f) {
+            if (q[i] < 0.f)
+                return 0;
+            continue;
+        }
+        float r = q[i] / p[i];
+        if (p[i] < 0.f)
+            t0 = maxf(t0, r);
+        else
+            t1 = minf(t1, r);
+        if (t0 > t1)
+            return 0;
+    }
+    float ax = *px, ay = *py;
+    *px = ax + t0 * dx, *py = ay + t0 * dy;
+    *qx = ax + t1 * dx, *qy = ay + t1 * dy;
+    return 1;
+}
+
+/* A camera-space point to film pixels (the inverse of camera_generate_ray). */
+static void film_from_local(const sensor *s, vec3 l, float *fx, float *fy)
+{
+    float aspect = (float)s->width / (float)s->height;
+    *fx = (0.5f * (1.f - l.x / l.z / s->tan_half_x) + s->principal_x) * (float)s->width;
+    *fy = (0.5f * (1.f - l.y / l.z * aspect / s->tan_half_x) + s->principal_y) * (float)s->height;
+}
+
+/* The unnormalised direction of the camera ray through a film point, and its
+ * derivatives along film x and y (it is linear in the film position). */
+static vec3 film_direction(const sensor *s, float fx, float fy, vec3 *d_dx, vec3 *d_dy)
+{
+    float aspect = (float)s->width / (float)s->height;
+    float t = s->tan_half_x;
+    float sx = fx / (float)s->width - s->principal_x, sy = fy / (float)s->height - s->principal_y;
+    *d_dx = vscale(s->cam_x, -2.f * t / (float)s->width);
+    *d_dy = vscale(s->cam_y, -2.f * t / ((float)s->height * aspect));
+    return vadd(vadd(vscale(s->cam_x, t * (1.f - 2.f * sx)), vscale(s->cam_y, t * (1.f - 2.f * sy) / aspect)),
+                s->cam_z);
+}
+
+/* The discontinuity edges seen from the camera, clipped to the near plane
+ * and to the sampled film area, weighted by their image length. */
+static pbdr_status primary_table(pbdr_context *ctx, const pbdr_scene *sc, const film_adjoint *fa, edge_table *t)
+{
+    const sensor *s = fa->s;
+    mat4 to_camera;
+    if (!mat4_inverse(&s->to_world, &to_camera))
+        return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "sensor '%s': singular to_world", s->id);
+    float near = maxf(s->near_clip, 1e-6f);
+    float rx0 = (float)fa->lay.sample_x0, ry0 = (float)fa->lay.sample_y0;
+    float rx1 = rx0 + (float)fa->lay.sample_w, ry1 = ry0 + (float)fa->lay.sample_h;
+    size_t cap = 0;
+    for (size_t i = 0; i < sc->shape_count; i++)
+        if (sc->shapes[i].grad_positions)
+            cap += sc->shapes[i].edges->count;
+    t->items = malloc((cap ? cap : 1) * sizeof *t->items);
+    float *w = malloc((cap ? cap : 1) * sizeof *w);
+    if (!t->items || !w) {
+        free(w);
+        return pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "boundary: out of memory for %zu edges", cap);
+    }
+    for (size_t i = 0; i < sc->shape_count; i++) {
+        const shape *sh = &sc->shapes[i];
+        if (!sh->grad_positions)
+            continue;
+        for (size_t k = 0; k < sh->edges->count; k++) {
+            if (!mesh_edge_is_discontinuity(sh, k, s->cam_o))
+                continue;
+            vec3 a, b;
+            mesh_edge_points(sh, k, &a, &b);
+            vec3 la = mat4_point(&to_camera, a), lb = mat4_point(&to_camera, b);
+            if (la.z < near && lb.z < near)
+                continue;
+            if (la.z < near || lb.z < near) { /* clip to the near plane */
+                float u = (near - la.z) / (lb.z - la.z);
+                vec3 c = vadd(la, vscale(vsub(lb, la), u));
+                c.z = near;
+                if (la.z < near)
+                    la = c;
+                else
+                    lb = c;
+            }
+            edge_ref e = {(uint32_t)i, (uint32_t)k, 0, 0, 0, 0};
+            film_from_local(s, la, &e.x0, &e.y0);
+            film_from_local(s, lb, &e.x1, &e.y1);
+            if (!clip_segment(&e.x0, &e.y0, &e.x1, &e.y1, rx0, ry0, rx1, ry1))
+                continue;
+            float len = hypotf(e.x1 - e.x0, e.y1 - e.y0);
+            if (!(len > 0.f) || !isfinite(len))
+                continue;
+            w[t->count] = len;
+            t->items[t->count++] = e;
+            t->total += len;
+        }
+    }
+    pbdr_status st = t->count ? distrib1d_build(ctx, &t->pick, w, t->count) : PBDR_OK;
+    free(w);
+    return st;
+}
+
+/* Every edge of the enabled meshes by world length: shading points choose
+ * from it and keep the edges that are discontinuities as seen from them. */
+static pbdr_status shadow_table(pbdr_context *ctx, const pbdr_scene *sc, edge_table *t)
+{
+    size_t cap = 0;
+    for (size_t i = 0; i < sc->shape_count; i++)
+        if (sc->shapes[i].grad_positions)
+            cap += sc->shapes[i].edges->count;
+    t->items = malloc((cap ? cap : 1) * sizeof *t->items);
+    float *w = malloc((cap ? cap : 1) * sizeof *w);
+    if (!t->items || !w) {
+        free(w);
+        return pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "boundary: out of memory for %zu edges", cap);
+    }
+    for (size_t i = 0; i < sc->shape_count; i++) {
+        const shape *sh = &sc->shapes[i];
+        if (!sh->grad_positions)
+            continue;
+        for (size_t k = 0; k < sh->edges->count; k++) {
+            vec3 a, b;
+            mesh_edge_points(sh, k, &a, &b);
+            float len = vlen(vsub(b, a));
+            if (!(len > 0.f) || !isfinite(len))
+                continue;
+            w[t->count] = len;
+            t->items[t->count++] = (edge_ref){(uint32_t)i, (uint32_t)k, 0, 0, 0, 0};
+            t->total += len;
+        }
+    }
+    pbdr_status st = t->count ? distrib1d_build(ctx, &t->pick, w, t->count) : PBDR_OK;
+    free(w);
+    return st;
+}
+
+typedef struct boundary_job {
+    const pbdr_scene *sc;
+    const adjoint_options *opt;
+    const film_adjoint *fa;
+    edge_table primary, shadow;
+    size_t primary_samples;    /* total edge samples on the film */
+    size_t chunk;              /* primary samples per task */
+    int shadow_spp;
+    _Atomic uint64_t rays, nonfinite;
+} boundary_job;
+
+/* Primary visibility: chunk `task` of the film's edge samples. */
+static void primary_task(void *user, size_t task, int thread)
+{
+    boundary_job *job = user;
+    const sensor *s = job->fa->s;
+    const pbdr_scene *sc = job->sc;
+    path_counters cnt = {0};
+    uint64_t nonfinite = 0;
+    size_t first = task * job->chunk, last = first + job->chunk;
+    if (last > job->primary_samples)
+        last = job->primary_samples;
+    /* (h+ - h-) / pdf with pdf = 1 / total length, averaged over the samples;
+     * the film adjoint of a boundary point is spp times a sample's. */
+    float scale = (float)(job->primary.total / (double)job->primary_samples) * (float)job->fa->spp;
+    for (size_t i = first; i < last; i++) {
+        rng r = rng_seed(job->opt->seed ^ 0x243f6a8885a308d3ull, (uint64_t)i);
+        float u = rng_next(&r);
+        size_t pick = distrib1d_sample(&job->primary.pick, u, &u);
+        const edge_ref *e = &job->primary.items[pick];
+        float fx = e->x0 + u * (e->x1 - e->x0), fy = e->y0 + u * (e->y1 - e->y0);
+        vec3 A = film_adjoint_at(job->fa, fx, fy);
+        if (visblack(A))
+            continue;
+        const shape *sh = &sc->shapes[e->shape];
+        vec3 a, b, d_dx, d_dy;
+        mesh_edge_points(sh, e->edge, &a, &b);
+        vec3 d = film_direction(s, fx, fy, &d_dx, &d_dy);
+        vec3 m = vcross(vsub(a, s->cam_o), vsub(b, s->cam_o));
+        float gx = vdot(m, d_dx), gy = vdot(m, d_dy), grad_len = hypotf(gx, gy);
+        if (!(grad_len > 0.f))
+            continue; /* the edge's plane holds the viewing ray: no image */
+        float nx = gx / grad_len * FILM_SIDE_OFFSET, ny = gy / grad_len * FILM_SIDE_OFFSET;
+        camera_ray rp = camera_generate_ray(s, fx + nx, fy + ny), rm = camera_generate_ray(s, fx - nx, fy - ny);
+        rng r2 = r;
+        vec3 hp = path_trace_in(sc, s->medium, rp.o, rp.d, rp.tmin, rp.tmax, &r, &cnt, NULL);
+        vec3 hm = path_trace_in(sc, s->medium, rm.o, rm.d, rm.tmin, rm.tmax, &r2, &cnt, NULL);
+        float w = vdot(A, vsub(hp, hm)) * scale / grad_len;
+        if (!isfinite(w)) {
+            nonfinite++;
+            continue;
+        }
+        if (w != 0.f)
+            scatter_edge(sh, e->edge, s->cam_o, d, w, &nonfinite);
+    }
+    atomic_fetch_add(&job->rays, cnt.rays + cnt.shadow_rays);
+    atomic_fetch_add(&job->nonfinite, nonfinite);
+    (void)thread;
+}
+
+/* The radiance arriving at a surface point from direction w (full walk,
+ * counting the surface vertex as the path's first). */
+static vec3 incident_radiance(const pbdr_scene *sc, const medium *m, const surface_hit *x, vec3 w, rng *r,
+                              path_counters *cnt)
+{
+    path_state st = path_state_camera(m, surface_offset(x, w), w, 0.f, INFINITY);
+    st.depth = 1;
+    st.prev_p = x->p;
+    return path_walk(sc, &st, r, cnt, NULL, NULL);
+}
+
+/* Shadows: at the first surface each camera sample meets, the boundary of
+ * the light arriving there (eq. 20-21), one edge sample per camera sample. */
+static void shadow_task(void *user, size_t tile, int thread)
+{
+    boundary_job *job = user;
+    const sensor *s = job->fa->s;
+    const pbdr_scene *sc = job->sc;
+    path_counters cnt = {0};
+    uint64_t nonfinite = 0;
+    int x0, y0, x1, y1;
+    film_tile_bounds(&job->fa->lay, tile, &x0, &y0, &x1, &y1);
+    float film_scale = (float)job->fa->spp / (float)job->shadow_spp;
+    for (int py = y0; py < y1; py++)
+        for (int px = x0; px < x1; px++) {
+            uint64_t pixel = film_pixel_index(s, px, py);
+            for (int k = 0; k < job->shadow_spp; k++) {
+                rng r = rng_for_path(job->opt->seed ^ 0x13198a2e03707344ull, pixel, (uint64_t)k);
+                float fx = (float)px + rng_next(&r), fy = (float)py + rng_next(&r);
+                vec3 A = film_adjoint_at(job->fa, fx, fy);
+                if (visblack(A))
+                    continue;
+                camera_ray cr = camera_generate_ray(s, fx, fy);
+                surface_hit x;
+                cnt.rays++;
+                if (!scene_intersect(sc, cr.o, cr.d, cr.tmin, cr.tmax, &x))
+                    continue;
+                const bsdf *bx = x.shape->bsdf;
+                if (!bsdf_is_smooth(bx))
+                    continue;
+                float u = rng_next(&r);
+                size_t pick = distrib1d_sample(&job->shadow.pick, u, &u);
+                const edge_ref *e = &job->shadow.items[pick];
+                const shape *sh = &sc->shapes[e->shape];
+                if (!mesh_edge_is_discontinuity(sh, e->edge, x.p))
+                    continue;
+                vec3 a, b;
+                mesh_edge_points(sh, e->edge, &a, &b);
+                vec3 P = vadd(a, vscale(vsub(b, a), u));
+                vec3 w = vsub(P, x.p);
+                float dist = vlen(w);
+                if (!(dist > 0.f))
+                    continue;
+                w = vscale(w, 1.f / dist);
+                vec3 wi = frame_to_local(&x.sh, vneg(cr.d)), wo = frame_to_local(&x.sh, w);
+                vec3 f = bsdf_eval(bx, &x, wi, wo);
+                if (visblack(f))
+                    continue;
+                vec3 m = vcross(vsub(a, x.p), vsub(b, x.p));
+                float mlen = vlen(m);
+                if (!(mlen > 0.f))
+                    continue;
+                vec3 off = vscale(m, DIRECTION_SIDE_OFFSET / mlen);
+                vec3 wp = vnormalize(vadd(w, off)), wm = vnormalize(vsub(w, off));
+                const medium *med = s->medium;
+                if (x.shape->is_medium_transition)
+                    med = vdot(w, x.ng) > 0.f ? x.shape->exterior : x.shape->interior;
+                rng r2 = r;
+                vec3 hp = incident_radiance(sc, med, &x, wp, &r, &cnt);
+                vec3 hm = incident_radiance(sc, med, &x, wm, &r2, &cnt);
+                /* Arc length per unit of the edge parameter: |w x (b - a)| / dist;
+                 * pdf of the point: (its edge's share of the total length) per unit parameter. */
+                float jac = vlen(vcross(w, vsub(b, a))) / dist;
+                float pdf = job->shadow.pick.pmf[pick];
+                float wgt = vdot(vmul(A, f), vsub(hp, hm)) * film_scale * jac / (pdf * mlen);
+                if (!isfinite(wgt)) {
+                    nonfinite++;
+                    continue;
+                }
+                if (wgt != 0.f)
+                    scatter_edge(sh, e->edge, x.p, w, wgt, &nonfinite);
+            }
+        }
+    atomic_fetch_add(&job->rays, cnt.rays + cnt.shadow_rays);
+    atomic_fetch_add(&job->nonfinite, nonfinite);
+    (void)thread;
+}
+
+pbdr_status boundary_render(pbdr_context *ctx, const pbdr_scene *sc, const adjoint_options *opt,
+                            const film_adjoint *fa, boundary_stats *stats)
+{
+    struct timespec t0, t1;
+    clock_gettime(CLOCK_MONOTONIC, &t0);
+    memset(stats, 0, sizeof *stats);
+    pbdr_status st = PBDR_OK;
+    for (size_t i = 0; i < sc->shape_count && st == PBDR_OK; i++)
+        if (sc->shapes[i].grad_positions)
+            st = mesh_edges_ensure(ctx, &((pbdr_scene *)sc)->shapes[i]);
+    if (st != PBDR_OK)
+        return st;
+    boundary_job job;
+    memset(&job, 0, sizeof job);
+    job.sc = sc;
+    job.opt = opt;
+    job.fa = fa;
+    int spp = opt->boundary_spp > 0 ? opt->boundary_spp : fa->spp;
+    if ((st = primary_table(ctx, sc, fa, &job.primary)) == PBDR_OK && job.primary.count) {
+        job.primary_samples = (size_t)spp * (size_t)fa->lay.sample_w * (size_t)fa->lay.sample_h;
+        job.chunk = 4096;
+        st = parallel_for(ctx, ctx->threads, (job.primary_samples + job.chunk - 1) / job.chunk, primary_task, &job);
+        stats->primary_samples = job.primary_samples;
+    }
+    if (st == PBDR_OK && (st = shadow_table(ctx, sc, &job.shadow)) == PBDR_OK && job.shadow.count) {
+        job.shadow_spp = spp;
+        st = parallel_for(ctx, ctx->threads, (size_t)fa->lay.tiles_x * fa->lay.tiles_y, shadow_task, &job);
+        stats->shadow_samples = (size_t)spp * (size_t)fa->lay.sample_w * (size_t)fa->lay.sample_h;
+    }
+    edge_table_free(&job.primary);
+    edge_table_free(&job.shadow);
+    clock_gettime(CLOCK_MONOTONIC, &t1);
+    stats->seconds = (double)(t1.tv_sec - t0.tv_sec) + 1e-9 * (double)(t1.tv_nsec - t0.tv_nsec);
+    stats->rays = atomic_load(&job.rays);
+    stats->nonfinite = atomic_load(&job.nonfinite);
+    return st;
+}

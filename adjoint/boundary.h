@@ -1,0 +1,24 @@
+/* Boundary terms of vertex-position derivatives, by edge sampling (Li et
+ * al. 2018): what the interior terms of PRB cannot see, because the
+ * integrand jumps across an edge that moves (Reynolds transport theorem;
+ * course eq. 14-16 for primary visibility, eq. 20-22 for shadows). */
+#ifndef PBDR_ADJOINT_BOUNDARY_H
+#define PBDR_ADJOINT_BOUNDARY_H
+
+#include "adjoint.h"
+#include "film_adjoint.h"
+
+typedef struct boundary_stats {
+    double seconds;
+    uint64_t rays;
+    uint64_t nonfinite;
+    uint64_t primary_samples, shadow_samples;
+} boundary_stats;
+
+/* Adds the primary-visibility and first-bounce shadow boundary terms into
+ * the gradients of every mesh whose vertex_positions gradient is enabled.
+ * fa: the interior pass's film adjoint (its weight sums normalise both). */
+pbdr_status boundary_render(pbdr_context *ctx, const pbdr_scene *sc, const adjoint_options *opt,
+                            const film_adjoint *fa, boundary_stats *stats);
+
+#endif

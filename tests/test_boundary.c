@@ -1,0 +1,164 @@
+/* Boundary (visibility) derivatives of vertex positions, by edge sampling.
+ *
+ * Each check moves a whole mesh along a motion field v (translation,
+ * rotation, scaling) and compares sum_i grad_i . v_i, from the adjoint pass,
+ * with the central finite difference of G = sum_p w_p I_p along v (the same
+ * seed on both sides: common random numbers), w a smooth pixel weighting.
+ * The scenes are built so that the interior term is zero (an emitter of
+ * constant radiance under a constant environment, a static receiver), which
+ * makes the boundary term the whole answer: with it switched off the
+ * gradient is exactly zero, which is wrong by 100 %. */
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "adjoint/adjoint.h"
+#include "adjoint/fd.h"
+#include "core/image.h"
+#include "core/params.h"
+#include "grad_util.h"
+#include "pbdr.h"
+#include "test.h"
+#include "transport/scene.h"
+
+typedef enum motion { MOVE_TRANSLATE, MOVE_ROTATE_Z, MOVE_ROTATE_Y, MOVE_SCALE } motion;
+
+/* The velocity of vertex p under a motion about centre c. */
+static vec3 motion_velocity(motion m, vec3 p, vec3 c)
+{
+    /* Rotations about an axis off the centroid, so they also shift the mesh. */
+    vec3 r = m == MOVE_SCALE ? vsub(p, c) : vsub(p, vadd(c, v3(-1.2f, 0.9f, 0.1f)));
+    switch (m) {
+    case MOVE_TRANSLATE:
+        return v3(1.f, 0.6f, 0.2f);
+    case MOVE_ROTATE_Z:
+        return vcross(v3(0, 0, 1), r);
+    case MOVE_ROTATE_Y:
+        return vcross(v3(0, 1, 0), r);
+    case MOVE_SCALE:
+        return r;
+    }
+    return v3s(0.f);
+}
+
+/* A smooth pixel weighting (no edges of its own). */
+static image smooth_weighting(pbdr_context *ctx, const pbdr_scene *sc)
+{
+    const sensor *s = &sc->sensors[0];
+    image w;
+    REQUIRE_OK(ctx, image_alloc(ctx, &w, s->crop_w, s->crop_h, 3));
+    for (int y = 0; y < s->crop_h; y++)
+        for (int x = 0; x < s->crop_w; x++) {
+            float u = (x + 0.5f) / s->crop_w, v = (y + 0.5f) / s->crop_h;
+            float *p = w.data + 3 * ((size_t)y * s->crop_w + x);
+            p[0] = 1.f + u;
+            p[1] = 0.5f + v * v;
+            p[2] = 1.5f - u * v;
+        }
+    return w;
+}
+
+typedef struct motion_check {
+    double adjoint, fd;
+} motion_check;
+
+/* The mesh's centroid. */
+static vec3 mesh_centre(const param *p)
+{
+    vec3 c = v3s(0.f);
+    size_t n = p->size / 3;
+    for (size_t i = 0; i < n; i++)
+        c = vadd(c, v3(p->data[3 * i], p->data[3 * i + 1], p->data[3 * i + 2]));
+    return vscale(c, 1.f / (float)n);
+}
+
+static double weighted_render(pbdr_context *ctx, pbdr_scene *sc, const image *w, int spp, uint64_t seed)
+{
+    image I = grad_render(ctx, sc, spp, seed);
+    double g = image_dot(&I, w);
+    image_free(&I);
+    return g;
+}
+
+/* Adjoint and finite-difference derivative of G along motion m of mesh `name`. */
+static motion_check check_motion(pbdr_context *ctx, pbdr_scene *sc, const char *name, motion m, int spp,
+                                 int fd_spp, float h, int boundary)
+{
+    param *p = grad_param(sc, name);
+    REQUIRE_OK(ctx, param_enable_grad(ctx, p));
+    params_zero_grad(&sc->params);
+    image w = smooth_weighting(ctx, sc);
+    vec3 c = mesh_centre(p);
+    size_t n = p->size / 3;
+    float *v = malloc(p->size * sizeof *v), *orig = malloc(p->size * sizeof *orig);
+    memcpy(orig, p->data, p->size * sizeof *orig);
+    for (size_t i = 0; i < n; i++) {
+        vec3 vel = motion_velocity(m, v3(orig[3 * i], orig[3 * i + 1], orig[3 * i + 2]), c);
+        v[3 * i] = vel.x, v[3 * i + 1] = vel.y, v[3 * i + 2] = vel.z;
+    }
+    adjoint_options ao = {.sensor = 0, .spp = spp, .seed = 7, .no_boundary = !boundary};
+    adjoint_stats st;
+    REQUIRE_OK(ctx, adjoint_render(ctx, sc, &ao, &w, &st));
+    CHECK_MSG(st.nonfinite == 0, "%llu non-finite contributions", (unsigned long long)st.nonfinite);
+    motion_check r = {0, 0};
+    for (size_t i = 0; i < p->size; i++) {
+        CHECK(isfinite(p->grad[i]));
+        r.adjoint += (double)p->grad[i] * v[i];
+    }
+    double G[2];
+    for (int side = 0; side < 2; side++) {
+        float s = side ? -h : h;
+        for (size_t i = 0; i < p->size; i++)
+            p->data[i] = orig[i] + s * v[i];
+        REQUIRE_OK(ctx, param_changed(ctx, p));
+        G[side] = weighted_render(ctx, sc, &w, fd_spp, 99);
+    }
+    memcpy(p->data, orig, p->size * sizeof *orig);
+    REQUIRE_OK(ctx, param_changed(ctx, p));
+    r.fd = (G[0] - G[1]) / (2.0 * h);
+    free(v);
+    free(orig);
+    image_free(&w);
+    return r;
+}
+
+/* An emissive quad (constant radiance, front side towards the camera) over a
+ * constant environment: its vertices change the image only through its
+ * outline. */
+static const char *primary_scene =
+    "<scene version='3.0.0'>"
+    "<integrator type='path'><integer name='max_depth' value='3'/></integrator>"
+    "<sensor type='perspective'><float name='fov' value='40'/>"
+    " <transform name='to_world'><lookat origin='0,0,-4' target='0,0,0' up='0,1,0'/></transform>"
+    " <film type='hdrfilm'><integer name='width' value='48'/><integer name='height' value='40'/>"
+    "  <rfilter type='box'/></film></sensor>"
+    "<emitter type='constant'><rgb name='radiance' value='0.2'/></emitter>"
+    "<shape type='rectangle' id='quad'>"
+    " <transform name='to_world'><scale value='0.6,0.45,1'/><rotate z='1' angle='20'/>"
+    "  <rotate y='1' angle='180'/><translate value='0.1,0,0'/></transform>"
+    " <emitter type='area'><rgb name='radiance' value='1.5,1.0,0.6'/></emitter></shape>"
+    "</scene>";
+
+static void check_primary(motion m, float h)
+{
+    pbdr_context *ctx = test_context(0);
+    pbdr_scene *sc = grad_load_scene(ctx, primary_scene);
+    motion_check r = check_motion(ctx, sc, "quad.vertex_positions", m, 32, 1024, h, 1);
+    fprintf(stderr, "motion %d: adjoint %.6g fd %.6g\n", (int)m, r.adjoint, r.fd);
+    CHECK_MSG(fabs(r.fd) > 1e-3, "the finite difference %.3g does not resolve the motion", r.fd);
+    CHECK_MSG(fabs(r.adjoint - r.fd) <= 0.1 * fabs(r.fd), "adjoint %.6g vs finite differences %.6g", r.adjoint, r.fd);
+    motion_check off = check_motion(ctx, sc, "quad.vertex_positions", m, 16, 16, h, 0);
+    CHECK_MSG(fabs(off.adjoint - r.fd) > 0.5 * fabs(r.fd), "without the boundary term: %.6g vs %.6g", off.adjoint,
+              r.fd);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
+
+/* Steps of a few hundredths: each finite difference must see many samples
+ * change sides (a box-filtered Monte Carlo image is piecewise constant in
+ * the vertex positions), and G is smooth at that scale. */
+TEST(boundary_primary_translate) { check_primary(MOVE_TRANSLATE, 0.05f); }
+TEST(boundary_primary_rotate_in_plane) { check_primary(MOVE_ROTATE_Z, 0.05f); }
+TEST(boundary_primary_rotate_out_of_plane) { check_primary(MOVE_ROTATE_Y, 0.08f); }
+TEST(boundary_primary_scale) { check_primary(MOVE_SCALE, 0.05f); }

@@ -1,0 +1,39 @@
+/* The edges of a triangle mesh with their adjacent faces: the curves along
+ * which a mesh's image (or its shadow) can be discontinuous, for the
+ * boundary terms of vertex-position derivatives (adjoint/boundary.c). */
+#ifndef PBDR_TRANSPORT_EDGES_H
+#define PBDR_TRANSPORT_EDGES_H
+
+#include <stdint.h>
+
+#include "scene.h"
+
+#define EDGE_NO_FACE UINT32_MAX
+
+typedef struct mesh_edges {
+    size_t count;
+    uint32_t *vertex;   /* 2 per edge, the smaller index first */
+    uint32_t *face;     /* 2 per edge; the second is EDGE_NO_FACE on an open boundary */
+} mesh_edges;
+
+/* Builds s->edges from the index buffer once (topology never changes; a
+ * third face on a non-manifold edge starts a new edge). */
+pbdr_status mesh_edges_ensure(pbdr_context *ctx, shape *s);
+
+void mesh_edges_free(mesh_edges *e);
+
+/* Whether edge k of s can carry a discontinuity seen from point o: an open
+ * boundary, a silhouette (its faces turn opposite sides towards o), or, on a
+ * mesh shaded with face normals, a crease between faces of different normals. */
+int mesh_edge_is_discontinuity(const shape *s, size_t k, vec3 o);
+
+/* The world positions of edge k's two vertices. */
+static inline void mesh_edge_points(const shape *s, size_t k, vec3 *a, vec3 *b)
+{
+    const float *p = s->positions + 3 * (size_t)s->edges->vertex[2 * k];
+    const float *q = s->positions + 3 * (size_t)s->edges->vertex[2 * k + 1];
+    *a = v3(p[0], p[1], p[2]);
+    *b = v3(q[0], q[1], q[2]);
+}
+
+#endif
