@@ -64,10 +64,17 @@ static void scatter_edge(const shape *s, uint32_t k, vec3 o, vec3 d, float w, ui
         (*nonfinite)++;
         return;
     }
-    float *g0 = s->grad_positions + 3 * (size_t)s->edges->vertex[2 * k];
-    float *g1 = s->grad_positions + 3 * (size_t)s->edges->vertex[2 * k + 1];
-    atomic_add_float(g0, ga.x), atomic_add_float(g0 + 1, ga.y), atomic_add_float(g0 + 2, ga.z);
-    atomic_add_float(g1, gb.x), atomic_add_float(g1 + 1, gb.y), atomic_add_float(g1 + 2, gb.z);
+    /* Where the two faces keep their own copies of the edge's vertices, the
+     * copies share the motion: half each. */
+    const uint32_t *v = s->edges->vertex + 4 * k;
+    int copies = v[0] == v[2] && v[1] == v[3] ? 1 : 2;
+    if (copies == 2)
+        ga = vscale(ga, 0.5f), gb = vscale(gb, 0.5f);
+    for (int c = 0; c < copies; c++) {
+        float *g0 = s->grad_positions + 3 * (size_t)v[2 * c], *g1 = s->grad_positions + 3 * (size_t)v[2 * c + 1];
+        atomic_add_float(g0, ga.x), atomic_add_float(g0 + 1, ga.y), atomic_add_float(g0 + 2, ga.z);
+        atomic_add_float(g1, gb.x), atomic_add_float(g1 + 1, gb.y), atomic_add_float(g1 + 2, gb.z);
+    }
 }
 
 /* Clips the segment p + t (q - p), t in [0, 1], to a rectangle (Liang-Barsky). */

@@ -20,6 +20,7 @@
 #include "grad_util.h"
 #include "pbdr.h"
 #include "test.h"
+#include "transport/camera.h"
 #include "transport/scene.h"
 
 typedef enum motion { MOVE_TRANSLATE, MOVE_ROTATE_Z, MOVE_ROTATE_Y, MOVE_SCALE } motion;
@@ -83,7 +84,7 @@ static double weighted_render(pbdr_context *ctx, pbdr_scene *sc, const image *w,
 
 /* Adjoint and finite-difference derivative of G along motion m of mesh `name`. */
 static motion_check check_motion(pbdr_context *ctx, pbdr_scene *sc, const char *name, motion m, int spp,
-                                 int fd_spp, float h, int boundary)
+                                 int edge_spp, int fd_spp, float h, int boundary)
 {
     param *p = grad_param(sc, name);
     REQUIRE_OK(ctx, param_enable_grad(ctx, p));
@@ -97,7 +98,7 @@ static motion_check check_motion(pbdr_context *ctx, pbdr_scene *sc, const char *
         vec3 vel = motion_velocity(m, v3(orig[3 * i], orig[3 * i + 1], orig[3 * i + 2]), c);
         v[3 * i] = vel.x, v[3 * i + 1] = vel.y, v[3 * i + 2] = vel.z;
     }
-    adjoint_options ao = {.sensor = 0, .spp = spp, .seed = 7, .no_boundary = !boundary};
+    adjoint_options ao = {.sensor = 0, .spp = spp, .seed = 7, .no_boundary = !boundary, .boundary_spp = edge_spp};
     adjoint_stats st;
     REQUIRE_OK(ctx, adjoint_render(ctx, sc, &ao, &w, &st));
     CHECK_MSG(st.nonfinite == 0, "%llu non-finite contributions", (unsigned long long)st.nonfinite);
@@ -144,11 +145,11 @@ static void check_primary(motion m, float h)
 {
     pbdr_context *ctx = test_context(0);
     pbdr_scene *sc = grad_load_scene(ctx, primary_scene);
-    motion_check r = check_motion(ctx, sc, "quad.vertex_positions", m, 32, 1024, h, 1);
+    motion_check r = check_motion(ctx, sc, "quad.vertex_positions", m, 32, 0, 1024, h, 1);
     fprintf(stderr, "motion %d: adjoint %.6g fd %.6g\n", (int)m, r.adjoint, r.fd);
     CHECK_MSG(fabs(r.fd) > 1e-3, "the finite difference %.3g does not resolve the motion", r.fd);
     CHECK_MSG(fabs(r.adjoint - r.fd) <= 0.1 * fabs(r.fd), "adjoint %.6g vs finite differences %.6g", r.adjoint, r.fd);
-    motion_check off = check_motion(ctx, sc, "quad.vertex_positions", m, 16, 16, h, 0);
+    motion_check off = check_motion(ctx, sc, "quad.vertex_positions", m, 16, 0, 16, h, 0);
     CHECK_MSG(fabs(off.adjoint - r.fd) > 0.5 * fabs(r.fd), "without the boundary term: %.6g vs %.6g", off.adjoint,
               r.fd);
     pbdr_scene_release(sc);
@@ -162,3 +163,96 @@ TEST(boundary_primary_translate) { check_primary(MOVE_TRANSLATE, 0.05f); }
 TEST(boundary_primary_rotate_in_plane) { check_primary(MOVE_ROTATE_Z, 0.05f); }
 TEST(boundary_primary_rotate_out_of_plane) { check_primary(MOVE_ROTATE_Y, 0.08f); }
 TEST(boundary_primary_scale) { check_primary(MOVE_SCALE, 0.05f); }
+
+/* A cube emitter turned to show three faces: its outline is made of
+ * silhouette edges of the welded mesh (Mitsuba's cube has a copy of each
+ * corner per face), its inner creases carry no jump. */
+TEST(boundary_primary_cube_silhouette)
+{
+    pbdr_context *ctx = test_context(0);
+    pbdr_scene *sc = grad_load_scene(ctx,
+        "<scene version='3.0.0'>"
+        "<sensor type='perspective'><float name='fov' value='40'/>"
+        " <transform name='to_world'><lookat origin='0,0,-4' target='0,0,0' up='0,1,0'/></transform>"
+        " <film type='hdrfilm'><integer name='width' value='40'/><integer name='height' value='40'/>"
+        "  <rfilter type='box'/></film></sensor>"
+        "<emitter type='constant'><rgb name='radiance' value='0.2'/></emitter>"
+        "<shape type='cube' id='box'>"
+        " <transform name='to_world'><scale value='0.5'/><rotate y='1' angle='35'/><rotate x='1' angle='25'/></transform>"
+        " <emitter type='area'><rgb name='radiance' value='1.2,0.9,0.5'/></emitter></shape>"
+        "</scene>");
+    motion_check r = check_motion(ctx, sc, "box.vertex_positions", MOVE_SCALE, 32, 0, 1024, 0.05f, 1);
+    fprintf(stderr, "cube scale: adjoint %.6g fd %.6g\n", r.adjoint, r.fd);
+    CHECK_MSG(fabs(r.fd) > 1e-3, "the finite difference %.3g does not resolve the motion", r.fd);
+    CHECK_MSG(fabs(r.adjoint - r.fd) <= 0.1 * fabs(r.fd), "adjoint %.6g vs finite differences %.6g", r.adjoint, r.fd);
+    r = check_motion(ctx, sc, "box.vertex_positions", MOVE_ROTATE_Y, 32, 0, 1024, 0.08f, 1);
+    fprintf(stderr, "cube rotate: adjoint %.6g fd %.6g\n", r.adjoint, r.fd);
+    CHECK_MSG(fabs(r.adjoint - r.fd) <= 0.1 * fabs(r.fd), "adjoint %.6g vs finite differences %.6g", r.adjoint, r.fd);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
+
+/* Shadows. A floor lit by a small area light; an occluding cube between
+ * them, above and behind the camera's field of view, so the camera never
+ * sees it: only its shadow tells its position. Silhouette-guided projective
+ * methods that look for edges in the camera's view (Mitsuba 3's projective
+ * integrators) find nothing to sample here and return zero; the shadow
+ * boundary term samples edges as seen from the shading points. The blocker
+ * is black, so that its shadow is all it changes (the interior term of
+ * light reflected off a moving surface is not part of this check). */
+static const char *shadow_scene =
+    "<scene version='3.0.0'>"
+    "<integrator type='path'><integer name='max_depth' value='3'/></integrator>"
+    "<sensor type='perspective'><float name='fov' value='30'/>"
+    " <transform name='to_world'><lookat origin='0,1.2,-3' target='0,0,0' up='0,1,0'/></transform>"
+    " <film type='hdrfilm'><integer name='width' value='40'/><integer name='height' value='32'/>"
+    "  <rfilter type='box'/></film></sensor>"
+    "<shape type='rectangle' id='floor'>"
+    " <transform name='to_world'><scale value='3'/><rotate x='1' angle='-90'/></transform>"
+    " <bsdf type='diffuse'><rgb name='reflectance' value='0.7'/></bsdf></shape>"
+    "<shape type='rectangle' id='light'>"
+    " <transform name='to_world'><scale value='0.4'/><rotate x='1' angle='90'/><translate value='0,3,0.3'/></transform>"
+    " <emitter type='area'><rgb name='radiance' value='12'/></emitter></shape>"
+    "<shape type='cube' id='blocker'>"
+    " <transform name='to_world'><scale value='0.18'/><rotate y='1' angle='30'/><translate value='0.1,1.6,0.2'/></transform>"
+    " <bsdf type='diffuse'><rgb name='reflectance' value='0.0'/></bsdf></shape>"
+    "</scene>";
+
+/* The blocker is outside the camera's view: every vertex projects off the film. */
+static void check_unseen(pbdr_context *ctx, pbdr_scene *sc, const char *name)
+{
+    param *p = grad_param(sc, name);
+    const sensor *s = &sc->sensors[0];
+    mat4 to_camera;
+    CHECK(mat4_inverse(&s->to_world, &to_camera));
+    for (size_t i = 0; i < p->size / 3; i++) {
+        float fx, fy;
+        vec3 v = v3(p->data[3 * i], p->data[3 * i + 1], p->data[3 * i + 2]);
+        int front = camera_project(s, &to_camera, v, &fx, &fy);
+        CHECK_MSG(!front || fx < 0 || fy < 0 || fx > s->width || fy > s->height,
+                  "vertex %zu of %s is in view at (%g, %g)", i, name, fx, fy);
+    }
+    (void)ctx;
+}
+
+static void check_shadow(motion m, float h)
+{
+    pbdr_context *ctx = test_context(0);
+    pbdr_scene *sc = grad_load_scene(ctx, shadow_scene);
+    check_unseen(ctx, sc, "blocker.vertex_positions");
+    /* One edge sample per shading point rarely finds one of the few edges
+     * that shadow the light: 1024 boundary samples per pixel (2.5 s). */
+    motion_check r = check_motion(ctx, sc, "blocker.vertex_positions", m, 16, 1024, 1024, h, 1);
+    fprintf(stderr, "shadow motion %d: adjoint %.6g fd %.6g\n", (int)m, r.adjoint, r.fd);
+    CHECK_MSG(fabs(r.fd) > 1e-3, "the finite difference %.3g does not resolve the motion", r.fd);
+    CHECK_MSG(fabs(r.adjoint - r.fd) <= 0.1 * fabs(r.fd), "adjoint %.6g vs finite differences %.6g", r.adjoint, r.fd);
+    motion_check off = check_motion(ctx, sc, "blocker.vertex_positions", m, 8, 0, 8, h, 0);
+    CHECK_MSG(fabs(off.adjoint - r.fd) > 0.5 * fabs(r.fd), "without the boundary term: %.6g vs %.6g", off.adjoint,
+              r.fd);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
+
+TEST(boundary_shadow_unseen_translate) { check_shadow(MOVE_TRANSLATE, 0.05f); }
+TEST(boundary_shadow_unseen_rotate) { check_shadow(MOVE_ROTATE_Y, 0.1f); }
+TEST(boundary_shadow_unseen_scale) { check_shadow(MOVE_SCALE, 0.1f); }

@@ -1,12 +1,14 @@
-/* Mesh edge topology: every (vertex pair) of the index buffer with the one
- * or two faces that share it. */
+/* Mesh edge topology: every pair of (welded) vertices the index buffer
+ * connects, with the one or two faces that share it. */
 #include <stdlib.h>
 #include <string.h>
 
 #include "edges.h"
 
 typedef struct half_edge {
-    uint32_t a, b, face;
+    uint32_t a, b;       /* welded endpoints, a < b */
+    uint32_t face;
+    uint32_t va, vb;     /* the face's own vertex indices at a and b */
 } half_edge;
 
 static int half_edge_order(const void *x, const void *y)
@@ -19,6 +21,46 @@ static int half_edge_order(const void *x, const void *y)
     return p->face < q->face ? -1 : p->face > q->face;
 }
 
+typedef struct weld_key {
+    float p[3];
+    uint32_t index;
+} weld_key;
+
+static int weld_order(const void *x, const void *y)
+{
+    const weld_key *p = x, *q = y;
+    for (int k = 0; k < 3; k++)
+        if (p->p[k] != q->p[k])
+            return p->p[k] < q->p[k] ? -1 : 1;
+    return p->index < q->index ? -1 : p->index > q->index;
+}
+
+/* weld[i]: the smallest index of a vertex at vertex i's position. */
+static uint32_t *weld_vertices(const shape *s)
+{
+    size_t n = s->vertex_count;
+    weld_key *keys = malloc(n * sizeof *keys);
+    uint32_t *weld = malloc(n * sizeof *weld);
+    if (!keys || !weld) {
+        free(keys);
+        free(weld);
+        return NULL;
+    }
+    for (size_t i = 0; i < n; i++) {
+        memcpy(keys[i].p, s->positions + 3 * i, sizeof keys[i].p);
+        keys[i].index = (uint32_t)i;
+    }
+    qsort(keys, n, sizeof *keys, weld_order);
+    for (size_t i = 0; i < n;) {
+        size_t j = i;
+        while (j < n && memcmp(keys[j].p, keys[i].p, sizeof keys[i].p) == 0)
+            weld[keys[j++].index] = keys[i].index; /* sorted by index within equal positions */
+        i = j;
+    }
+    free(keys);
+    return weld;
+}
+
 pbdr_status mesh_edges_ensure(pbdr_context *ctx, shape *s)
 {
     if (s->edges)
@@ -26,18 +68,22 @@ pbdr_status mesh_edges_ensure(pbdr_context *ctx, shape *s)
     size_t n = 3 * s->face_count;
     half_edge *h = malloc(n * sizeof *h);
     mesh_edges *e = calloc(1, sizeof *e);
-    if (!h || !e) {
+    uint32_t *weld = weld_vertices(s);
+    if (!h || !e || !weld) {
         free(h);
         free(e);
+        free(weld);
         return pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "shape '%s': out of memory for its edges", s->id);
     }
     for (size_t f = 0; f < s->face_count; f++)
         for (int k = 0; k < 3; k++) {
-            uint32_t a = s->indices[3 * f + k], b = s->indices[3 * f + (k + 1) % 3];
-            h[3 * f + k] = (half_edge){a < b ? a : b, a < b ? b : a, (uint32_t)f};
+            uint32_t va = s->indices[3 * f + k], vb = s->indices[3 * f + (k + 1) % 3];
+            uint32_t a = weld[va], b = weld[vb];
+            h[3 * f + k] = a < b ? (half_edge){a, b, (uint32_t)f, va, vb} : (half_edge){b, a, (uint32_t)f, vb, va};
         }
+    free(weld);
     qsort(h, n, sizeof *h, half_edge_order);
-    e->vertex = malloc(2 * n * sizeof *e->vertex);
+    e->vertex = malloc(4 * n * sizeof *e->vertex);
     e->face = malloc(2 * n * sizeof *e->face);
     if (!e->vertex || !e->face) {
         free(h);
@@ -50,11 +96,12 @@ pbdr_status mesh_edges_ensure(pbdr_context *ctx, shape *s)
             continue;
         }
         size_t k = e->count++;
-        e->vertex[2 * k] = h[i].a;
-        e->vertex[2 * k + 1] = h[i].b;
-        e->face[2 * k] = h[i].face;
         int paired = i + 1 < n && h[i + 1].a == h[i].a && h[i + 1].b == h[i].b;
-        e->face[2 * k + 1] = paired ? h[i + 1].face : EDGE_NO_FACE;
+        const half_edge *g = &h[i + (paired ? 1 : 0)];
+        uint32_t *v = e->vertex + 4 * k;
+        v[0] = h[i].va, v[1] = h[i].vb, v[2] = g->va, v[3] = g->vb;
+        e->face[2 * k] = h[i].face;
+        e->face[2 * k + 1] = paired ? g->face : EDGE_NO_FACE;
         i += paired ? 2 : 1;
     }
     free(h);
@@ -81,6 +128,11 @@ static vec3 face_normal(const shape *s, uint32_t f)
     return vcross(vsub(v3(p1[0], p1[1], p1[2]), a), vsub(v3(p2[0], p2[1], p2[2]), a));
 }
 
+static int same_normal(const shape *s, uint32_t i, uint32_t j)
+{
+    return i == j || memcmp(s->normals + 3 * (size_t)i, s->normals + 3 * (size_t)j, 3 * sizeof(float)) == 0;
+}
+
 int mesh_edge_is_discontinuity(const shape *s, size_t k, vec3 o)
 {
     const mesh_edges *e = s->edges;
@@ -94,8 +146,9 @@ int mesh_edge_is_discontinuity(const shape *s, size_t k, vec3 o)
     float d0 = vdot(n0, to_o), d1 = vdot(n1, to_o);
     if ((d0 > 0.f) != (d1 > 0.f))
         return 1;
-    if (s->normals)
-        return 0; /* interpolated vertex normals: shading is continuous across the edge */
+    const uint32_t *v = e->vertex + 4 * k;
+    if (s->normals) /* shading is continuous where both faces interpolate the same normals */
+        return !same_normal(s, v[0], v[2]) || !same_normal(s, v[1], v[3]);
     float l0 = vlen(n0), l1 = vlen(n1);
     return !(l0 > 0.f && l1 > 0.f) || vdot(n0, n1) < (1.f - 1e-6f) * l0 * l1;
 }

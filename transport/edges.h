@@ -10,9 +10,14 @@
 
 #define EDGE_NO_FACE UINT32_MAX
 
+/* Edges are found on the welded mesh: vertices at the same position are one
+ * (Mitsuba's cube keeps four copies of each corner, one per face normal), so
+ * a crease shared by two faces is one edge, not two coincident open ones
+ * whose boundary terms would each count the whole jump. */
 typedef struct mesh_edges {
     size_t count;
-    uint32_t *vertex;   /* 2 per edge, the smaller index first */
+    uint32_t *vertex;   /* 4 per edge: face 0's two vertex indices, then face 1's
+                           (the same pair when the faces share vertices) */
     uint32_t *face;     /* 2 per edge; the second is EDGE_NO_FACE on an open boundary */
 } mesh_edges;
 
@@ -30,8 +35,8 @@ int mesh_edge_is_discontinuity(const shape *s, size_t k, vec3 o);
 /* The world positions of edge k's two vertices. */
 static inline void mesh_edge_points(const shape *s, size_t k, vec3 *a, vec3 *b)
 {
-    const float *p = s->positions + 3 * (size_t)s->edges->vertex[2 * k];
-    const float *q = s->positions + 3 * (size_t)s->edges->vertex[2 * k + 1];
+    const float *p = s->positions + 3 * (size_t)s->edges->vertex[4 * k];
+    const float *q = s->positions + 3 * (size_t)s->edges->vertex[4 * k + 1];
     *a = v3(p[0], p[1], p[2]);
     *b = v3(q[0], q[1], q[2]);
 }
