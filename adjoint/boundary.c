@@ -244,7 +244,11 @@ static void primary_task(void *user, size_t task, int thread)
     float scale = (float)(job->primary.total / (double)job->primary_samples) * (float)job->fa->spp;
     for (size_t i = first; i < last; i++) {
         rng r = rng_seed(job->opt->seed ^ 0x243f6a8885a308d3ull, (uint64_t)i);
-        float u = rng_next(&r);
+        /* Stratified along the total length: opposite edges of a moving
+         * outline carry contributions of opposite sign that largely cancel,
+         * and independent points would leave that cancellation to chance. */
+        float u = (float)(((double)i + (double)rng_next(&r)) / (double)job->primary_samples);
+        u = minf(u, 0x1.fffffep-1f);
         size_t pick = distrib1d_sample(&job->primary.pick, u, &u);
         const edge_ref *e = &job->primary.items[pick];
         float fx = e->x0 + u * (e->x1 - e->x0), fy = e->y0 + u * (e->y1 - e->y0);

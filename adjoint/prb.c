@@ -144,6 +144,13 @@ static void on_nee(void *user, const nee_record *rec)
     adjoint_path *ap = user;
     const emitter *e = rec->es.emitter;
     scatter_emitter(e, rec->es.uv, vmul(ap->A, rec->dC_dLe), &ap->nonfinite);
+    if (rec->hit && rec->b->type == BSDF_DIFFUSE && rec->hit->shape->grad_positions) {
+        /* A moving surface turns its normal: C carries |n . wo|, so
+         * dC/dn = C wo / (n . wo) (the light sample held fixed). */
+        vec3 wo = frame_to_world(&rec->hit->sh, rec->wo);
+        if (rec->wo.z != 0.f)
+            scatter_surface_normal(rec->hit, vscale(wo, vdot(ap->A, rec->contrib) / rec->wo.z), &ap->nonfinite);
+    }
     if (rec->hit && rec->b->type == BSDF_DIFFUSE && rec->b->reflectance->grad) {
         float df = diffuse_df_dreflectance(rec->b, rec->wi, rec->wo);
         scatter_texture(rec->b->reflectance, rec->hit->uv, vscale(vmul(ap->A, rec->dC_df), df), &ap->nonfinite);
@@ -161,14 +168,24 @@ static void on_bsdf_sampled(void *user, const bsdf *b, const surface_hit *hit, v
                             const path_state *next)
 {
     adjoint_path *ap = user;
-    if (b->type != BSDF_DIFFUSE || !b->reflectance->grad)
+    int wants_rho = b->type == BSDF_DIFFUSE && b->reflectance->grad;
+    int wants_normal = b->type == BSDF_DIFFUSE && hit->shape->grad_positions && bs->wo.z != 0.f;
+    if (!wants_rho && !wants_normal)
         return;
-    /* Cosine sampling makes the weight the reflectance: dlog w = dR / R. */
-    vec3 rho = texture_eval(b->reflectance, hit->uv);
     vec3 R = ap->opt->method == GRAD_RB ? rb_estimate(ap, next) : ap->R;
-    vec3 g = v3(rho.x > 0.f ? R.x / rho.x : 0.f, rho.y > 0.f ? R.y / rho.y : 0.f, rho.z > 0.f ? R.z / rho.z : 0.f);
-    scatter_texture(b->reflectance, hit->uv, vmul(ap->A, g), &ap->nonfinite);
-    (void)wi, (void)bs;
+    if (wants_rho) {
+        /* Cosine sampling makes the weight the reflectance: dlog w = dR / R. */
+        vec3 rho = texture_eval(b->reflectance, hit->uv);
+        vec3 g = v3(rho.x > 0.f ? R.x / rho.x : 0.f, rho.y > 0.f ? R.y / rho.y : 0.f, rho.z > 0.f ? R.z / rho.z : 0.f);
+        scatter_texture(b->reflectance, hit->uv, vmul(ap->A, g), &ap->nonfinite);
+    }
+    if (wants_normal) {
+        /* The direction is detached (held fixed in world space): the weight
+         * f |cos| / pdf changes with the normal as |n . wo|. */
+        vec3 wo = frame_to_world(&hit->sh, bs->wo);
+        scatter_surface_normal(hit, vscale(wo, vdot(ap->A, R) / bs->wo.z), &ap->nonfinite);
+    }
+    (void)wi;
 }
 
 /* The radiance after a flight event at distance t: PRB's remaining radiance,

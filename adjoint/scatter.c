@@ -127,3 +127,27 @@ void scatter_albedo(const medium *m, vec3 p, vec3 g, uint64_t *nonfinite)
     else
         add3(m->grad_albedo, g);
 }
+
+void scatter_surface_normal(const surface_hit *hit, vec3 g, uint64_t *nonfinite)
+{
+    const shape *s = hit->shape;
+    if (s->type != SHAPE_MESH || !s->grad_positions || !finite_or_count(g, nonfinite))
+        return;
+    const uint32_t *t = s->indices + 3 * (size_t)hit->prim;
+    vec3 v[3];
+    for (int k = 0; k < 3; k++)
+        v[k] = v3(s->positions[3 * t[k]], s->positions[3 * t[k] + 1], s->positions[3 * t[k] + 2]);
+    vec3 e1 = vsub(v[1], v[0]), e2 = vsub(v[2], v[0]), N = vcross(e1, e2);
+    float len = vlen(N);
+    if (!(len > 0.f))
+        return;
+    vec3 n = vscale(N, 1.f / len);
+    if (vdot(n, hit->sh.n) < 0.f) /* flip_normals, or smooth normals wound the other way */
+        g = vneg(g);
+    /* n = N / |N|, N = e1 x e2: dn = (I - n n^T) dN / |N|, and q . (a x b)
+     * moves the differential onto each vertex. */
+    vec3 q = vscale(vsub(g, vscale(n, vdot(n, g))), 1.f / len);
+    vec3 gv[3] = {vcross(q, vsub(e2, e1)), vcross(e2, q), vcross(q, e1)};
+    for (int k = 0; k < 3; k++)
+        add3(s->grad_positions + 3 * (size_t)t[k], gv[k]);
+}

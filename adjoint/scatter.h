@@ -20,6 +20,12 @@ void scatter_emitter(const emitter *e, vec2 uv, vec3 g, uint64_t *nonfinite);
 void scatter_sigma_t(const medium *m, vec3 p, vec3 g, uint64_t *nonfinite);
 void scatter_albedo(const medium *m, vec3 p, vec3 g, uint64_t *nonfinite);
 
+/* g = d(loss)/d(the shading normal) at a hit on a mesh whose vertex
+ * positions have a gradient: the normal turns with the hit triangle's
+ * geometric normal (exact for face normals, and for smooth normals under
+ * rigid motions), which is scattered to the triangle's three vertices. */
+void scatter_surface_normal(const surface_hit *hit, vec3 g, uint64_t *nonfinite);
+
 /* Whether any gradient of the medium's density / albedo is enabled. */
 int medium_wants_sigma_t(const medium *m);
 int medium_wants_albedo(const medium *m);

@@ -53,9 +53,11 @@ static image smooth_weighting(pbdr_context *ctx, const pbdr_scene *sc)
         for (int x = 0; x < s->crop_w; x++) {
             float u = (x + 0.5f) / s->crop_w, v = (y + 0.5f) / s->crop_h;
             float *p = w.data + 3 * ((size_t)y * s->crop_w + x);
-            p[0] = 1.f + u;
-            p[1] = 0.5f + v * v;
-            p[2] = 1.5f - u * v;
+            /* Signed, so that a moving outline's gains on one side and
+             * losses on the other add up instead of cancelling. */
+            p[0] = 2.f * u - 1.f + 0.2f;
+            p[1] = 2.f * v - 1.f;
+            p[2] = u - v * v;
         }
     return w;
 }
@@ -256,3 +258,115 @@ static void check_shadow(motion m, float h)
 TEST(boundary_shadow_unseen_translate) { check_shadow(MOVE_TRANSLATE, 0.05f); }
 TEST(boundary_shadow_unseen_rotate) { check_shadow(MOVE_ROTATE_Y, 0.1f); }
 TEST(boundary_shadow_unseen_scale) { check_shadow(MOVE_SCALE, 0.1f); }
+
+/* A diffuse cube under a sun: turning it changes both its outline (the
+ * boundary term, with jumps at the creases between faces lit differently)
+ * and the shading of each face (the interior term: the normals turn with
+ * the triangles). */
+TEST(boundary_shaded_cube_rotation)
+{
+    pbdr_context *ctx = test_context(0);
+    pbdr_scene *sc = grad_load_scene(ctx,
+        "<scene version='3.0.0'>"
+        "<integrator type='path'><integer name='max_depth' value='3'/></integrator>"
+        "<sensor type='perspective'><float name='fov' value='40'/>"
+        " <transform name='to_world'><lookat origin='0,0,-4' target='0,0,0' up='0,1,0'/></transform>"
+        " <film type='hdrfilm'><integer name='width' value='40'/><integer name='height' value='40'/>"
+        "  <rfilter type='box'/></film></sensor>"
+        "<emitter type='constant'><rgb name='radiance' value='0.1'/></emitter>"
+        "<emitter type='directional'><vector name='direction' value='0.5,-1,0.8'/><rgb name='irradiance' value='3'/></emitter>"
+        "<shape type='cube' id='box'>"
+        " <transform name='to_world'><scale value='0.6'/><rotate y='1' angle='35'/><rotate x='1' angle='25'/></transform>"
+        " <bsdf type='diffuse'><rgb name='reflectance' value='0.8,0.6,0.4'/></bsdf></shape>"
+        "</scene>");
+    motion_check full = check_motion(ctx, sc, "box.vertex_positions", MOVE_ROTATE_Z, 32, 0, 1024, 0.05f, 1);
+    motion_check interior = check_motion(ctx, sc, "box.vertex_positions", MOVE_ROTATE_Z, 32, 0, 16, 0.05f, 0);
+    fprintf(stderr, "shaded cube rotate: adjoint %.6g (interior %.6g) fd %.6g\n", full.adjoint, interior.adjoint,
+            full.fd);
+    CHECK_MSG(fabs(full.fd) > 1e-3, "the finite difference %.3g does not resolve the motion", full.fd);
+    CHECK_MSG(fabs(full.adjoint - full.fd) <= 0.1 * fabs(full.fd), "adjoint %.6g vs finite differences %.6g",
+              full.adjoint, full.fd);
+    /* Both terms matter here: neither alone is within 10 %. */
+    CHECK_MSG(fabs(interior.adjoint - full.fd) > 0.1 * fabs(full.fd), "interior only: %.6g vs %.6g",
+              interior.adjoint, full.fd);
+    CHECK_MSG(fabs(interior.adjoint) > 0.05 * fabs(full.fd), "the interior term %.6g is negligible", interior.adjoint);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
+
+/* The interior term alone: a plane filling the view (its edges out of
+ * sight) turning under a sun changes only its shading. */
+TEST(boundary_interior_turning_plane)
+{
+    pbdr_context *ctx = test_context(0);
+    pbdr_scene *sc = grad_load_scene(ctx,
+        "<scene version='3.0.0'>"
+        "<integrator type='path'><integer name='max_depth' value='3'/></integrator>"
+        "<sensor type='perspective'><float name='fov' value='40'/>"
+        " <transform name='to_world'><lookat origin='0,0,-4' target='0,0,0' up='0,1,0'/></transform>"
+        " <film type='hdrfilm'><integer name='width' value='40'/><integer name='height' value='40'/>"
+        "  <rfilter type='box'/></film></sensor>"
+        "<emitter type='directional'><vector name='direction' value='0.5,-1,0.8'/><rgb name='irradiance' value='3'/></emitter>"
+        "<shape type='rectangle' id='quad'>"
+        " <transform name='to_world'><scale value='5'/><rotate y='1' angle='180'/></transform>"
+        " <bsdf type='diffuse'><rgb name='reflectance' value='0.8,0.6,0.4'/></bsdf></shape>"
+        "</scene>");
+    motion_check r = check_motion(ctx, sc, "quad.vertex_positions", MOVE_ROTATE_Y, 16, 0, 64, 0.02f, 1);
+    fprintf(stderr, "turning plane: adjoint %.6g fd %.6g\n", r.adjoint, r.fd);
+    CHECK_MSG(fabs(r.fd) > 1e-3, "the finite difference %.3g does not resolve the motion", r.fd);
+    CHECK_MSG(fabs(r.adjoint - r.fd) <= 0.05 * fabs(r.fd), "adjoint %.6g vs finite differences %.6g", r.adjoint, r.fd);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
+
+/* Degenerate geometry: a zero-area triangle, a triangle with two coincident
+ * vertices, an edge pointing straight at the camera (its image is a point),
+ * a triangle reaching behind the camera and across the image border, open
+ * boundaries everywhere. The boundary terms must stay finite. */
+TEST(boundary_degenerate_geometry)
+{
+    pbdr_context *ctx = test_context(0);
+    const char *obj =
+        "v -0.5 -0.5 0\nv 0.5 -0.5 0\nv 0 0.5 0\n"          /* an ordinary triangle */
+        "v -1 0 0.5\nv 0 0 0.5\nv 1 0 0.5\n"                /* collinear: zero area */
+        "v 0.3 0.3 -0.2\nv 0.3 0.3 -0.2\nv 0.6 0.2 -0.2\n"  /* two coincident vertices */
+        "v 0 0 -2\nv 0 0 -1\nv 0.2 0.1 -1\n"                /* edge 10-11 along the optical axis */
+        "v -3 -1 -6\nv 3 -1 -6\nv 0 -1 3\n"                 /* behind the camera and across the border */
+        "f 1 2 3\nf 4 5 6\nf 7 8 9\nf 10 11 12\nf 13 14 15\n";
+    test_write_bytes(test_path("degenerate.obj"), obj, strlen(obj));
+    pbdr_scene *sc = grad_load_scene(ctx,
+        "<scene version='3.0.0'>"
+        "<sensor type='perspective'><float name='fov' value='50'/>"
+        " <transform name='to_world'><lookat origin='0,0,-4' target='0,0,0' up='0,1,0'/></transform>"
+        " <film type='hdrfilm'><integer name='width' value='32'/><integer name='height' value='24'/>"
+        "  <rfilter type='gaussian'/></film></sensor>"
+        "<emitter type='constant'><rgb name='radiance' value='0.3'/></emitter>"
+        "<shape type='rectangle' id='light'><transform name='to_world'><scale value='0.5'/>"
+        "  <rotate x='1' angle='90'/><translate value='0,2,0'/></transform>"
+        " <emitter type='area'><rgb name='radiance' value='5'/></emitter></shape>"
+        "<shape type='obj' id='junk'><string name='filename' value='degenerate.obj'/>"
+        " <bsdf type='twosided'><bsdf type='diffuse'/></bsdf></shape>"
+        "</scene>");
+    param *p = grad_param(sc, "junk.vertex_positions");
+    REQUIRE_OK(ctx, param_enable_grad(ctx, p));
+    image w = smooth_weighting(ctx, sc);
+    adjoint_options ao = {.sensor = 0, .spp = 8, .seed = 3};
+    adjoint_stats st;
+    REQUIRE_OK(ctx, adjoint_render(ctx, sc, &ao, &w, &st));
+    CHECK_MSG(st.nonfinite == 0, "%llu non-finite contributions", (unsigned long long)st.nonfinite);
+    double norm = 0;
+    for (size_t i = 0; i < p->size; i++) {
+        CHECK_MSG(isfinite(p->grad[i]), "gradient %zu is %g", i, p->grad[i]);
+        norm += fabs(p->grad[i]);
+    }
+    CHECK_MSG(norm > 0, "the ordinary triangle's outline gave no gradient");
+    /* A non-finite vertex written through the registry is refused. */
+    float saved = p->data[0];
+    p->data[0] = NAN;
+    CHECK(param_changed(ctx, p) != PBDR_OK);
+    p->data[0] = saved;
+    REQUIRE_OK(ctx, param_changed(ctx, p));
+    image_free(&w);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
