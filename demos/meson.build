@@ -2,3 +2,4 @@
 # build/cli/pbdr (see demos/cloud/run).
 executable('demo-cloud-gen', 'cloud/gen.c', dependencies : pbdr_internal_dep)
 executable('demo-cloud-compare', 'cloud/compare.c', dependencies : pbdr_internal_dep)
+executable('demo-shape', 'shape/shape.c', dependencies : pbdr_internal_dep)

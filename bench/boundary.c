@@ -1,0 +1,226 @@
+/* bench-boundary: error against time for vertex-position gradients with
+ * edge sampling, and what the boundary terms cost next to the interior pass.
+ *
+ *   bench-boundary [--res N] [--spp N] [--budgets LIST] [--ref-edge-spp N]
+ *                  [--repeat R] [--threads T] [--csv FILE]
+ *
+ * The scene (built here): a diffuse cube on a floor under a small area light
+ * and a dim sky, seen from above at an angle: the cube's outline, the
+ * creases between its faces lit differently and its soft shadow all move
+ * with its vertices. The image gradient is a fixed signed smooth pixel
+ * weighting, so every run estimates the same vector g = dG/d(vertex
+ * positions) of G = sum_p w_p I_p.
+ *
+ * Reference: the mean of 4 passes with different seeds at --ref-edge-spp
+ * edge samples per pixel (the interior at 4x --spp); the spread between its
+ * halves estimates its own noise (reported as ref_noise: curves that reach
+ * it have hit the reference's floor).
+ * Per budget (edge samples per pixel): R passes with different seeds; the
+ * CSV row has the median seconds of the whole pass and of its boundary
+ * part, and the relative RMSE |g - g_ref| / |g_ref| over all 3N entries
+ * (root mean over the R passes). The `interior_only` row is the same pass
+ * without the boundary terms (--no-boundary): its error is what a method
+ * without them gets, at any cost. */
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "adjoint/adjoint.h"
+#include "bench_util.h"
+#include "core/image.h"
+#include "core/params.h"
+#include "pbdr.h"
+#include "transport/scene.h"
+
+static const char *scene_xml =
+    "<scene version='3.0.0'>"
+    "<default name='res' value='128'/>"
+    "<integrator type='path'><integer name='max_depth' value='4'/></integrator>"
+    "<sensor type='perspective'><float name='fov' value='35'/>"
+    " <transform name='to_world'><lookat origin='0,2.2,-4' target='0,0.3,0' up='0,1,0'/></transform>"
+    " <film type='hdrfilm'><integer name='width' value='$res'/><integer name='height' value='$res'/>"
+    "  <rfilter type='box'/></film></sensor>"
+    "<emitter type='constant'><rgb name='radiance' value='0.15'/></emitter>"
+    "<shape type='rectangle' id='floor'>"
+    " <transform name='to_world'><scale value='4'/><rotate x='1' angle='-90'/></transform>"
+    " <bsdf type='diffuse'><rgb name='reflectance' value='0.6'/></bsdf></shape>"
+    "<shape type='rectangle' id='light'>"
+    " <transform name='to_world'><scale value='0.5'/><rotate x='1' angle='90'/><translate value='1,3,0.5'/></transform>"
+    " <emitter type='area'><rgb name='radiance' value='15'/></emitter></shape>"
+    "<shape type='cube' id='box'>"
+    " <transform name='to_world'><scale value='0.45'/><rotate y='1' angle='30'/><translate value='0,0.45,0'/></transform>"
+    " <bsdf type='diffuse'><rgb name='reflectance' value='0.8,0.5,0.3'/></bsdf></shape>"
+    "</scene>";
+
+static void die(pbdr_context *ctx, const char *what)
+{
+    fprintf(stderr, "bench-boundary: %s: %s\n", what, ctx ? pbdr_last_error(ctx) : "");
+    exit(1);
+}
+
+typedef struct pass_result {
+    double seconds, boundary_seconds;
+} pass_result;
+
+static pass_result gradient_pass(pbdr_context *ctx, pbdr_scene *sc, param *p, const image *w, int spp, int edge_spp,
+                                 int no_boundary, uint64_t seed, float *out)
+{
+    params_zero_grad(&sc->params);
+    adjoint_options ao = {.sensor = 0, .spp = spp, .seed = seed, .no_boundary = no_boundary,
+                          .boundary_spp = edge_spp};
+    adjoint_stats st;
+    if (adjoint_render(ctx, sc, &ao, w, &st) != PBDR_OK)
+        die(ctx, "adjoint pass");
+    memcpy(out, p->grad, p->size * sizeof *out);
+    return (pass_result){st.seconds, st.boundary_seconds};
+}
+
+static double rel_error(const float *g, const double *ref, size_t n)
+{
+    double e = 0, r = 0;
+    for (size_t i = 0; i < n; i++) {
+        e += (g[i] - ref[i]) * (g[i] - ref[i]);
+        r += ref[i] * ref[i];
+    }
+    return sqrt(e / r);
+}
+
+static int parse_list(const char *s, int *out, int max)
+{
+    int n = 0;
+    while (*s && n < max) {
+        char *end;
+        long v = strtol(s, &end, 10);
+        if (end == s || v < 1)
+            return -1;
+        out[n++] = (int)v;
+        s = *end == ',' ? end + 1 : end;
+    }
+    return n;
+}
+
+int main(int argc, char **argv)
+{
+    int res = 128, spp = 16, ref_edge_spp = 256, repeat = 3, threads = 0;
+    int budgets[32] = {1, 2, 4, 8, 16, 32, 64};
+    int budget_count = 7;
+    const char *csv = NULL;
+    for (int i = 1; i < argc; i++) {
+        const char *a = argv[i], *v = i + 1 < argc ? argv[i + 1] : NULL;
+        if (!v) {
+            fprintf(stderr, "bench-boundary: %s needs a value\n", a);
+            return 2;
+        }
+        if (strcmp(a, "--res") == 0)
+            res = atoi(v);
+        else if (strcmp(a, "--spp") == 0)
+            spp = atoi(v);
+        else if (strcmp(a, "--ref-edge-spp") == 0)
+            ref_edge_spp = atoi(v);
+        else if (strcmp(a, "--repeat") == 0)
+            repeat = atoi(v);
+        else if (strcmp(a, "--threads") == 0)
+            threads = atoi(v);
+        else if (strcmp(a, "--csv") == 0)
+            csv = v;
+        else if (strcmp(a, "--budgets") == 0) {
+            if ((budget_count = parse_list(v, budgets, 32)) <= 0) {
+                fprintf(stderr, "bench-boundary: --budgets needs positive numbers separated by commas\n");
+                return 2;
+            }
+        } else {
+            fprintf(stderr, "bench-boundary: unknown option %s\n", a);
+            return 2;
+        }
+        i++;
+    }
+    if (res < 8 || spp < 1 || ref_edge_spp < 1 || repeat < 1) {
+        fprintf(stderr, "bench-boundary: --res >= 8, --spp, --ref-edge-spp and --repeat >= 1\n");
+        return 2;
+    }
+    pbdr_context_options co;
+    pbdr_context_options_init(&co);
+    co.threads = threads;
+    pbdr_context *ctx;
+    if (pbdr_context_create(&co, &ctx) != PBDR_OK)
+        die(NULL, "context");
+    char res_text[32];
+    snprintf(res_text, sizeof res_text, "%d", res);
+    pbdr_define def = {"res", res_text};
+    pbdr_scene_options so;
+    pbdr_scene_options_init(&so);
+    so.defines = &def;
+    so.define_count = 1;
+    pbdr_scene *sc;
+    if (pbdr_scene_load_string(ctx, scene_xml, NULL, &so, &sc) != PBDR_OK)
+        die(ctx, "scene");
+    param *p = params_find(&sc->params, "box.vertex_positions");
+    if (!p || param_enable_grad(ctx, p) != PBDR_OK)
+        die(ctx, "box.vertex_positions");
+    const sensor *s = &sc->sensors[0];
+    image w;
+    if (image_alloc(ctx, &w, s->crop_w, s->crop_h, 3) != PBDR_OK)
+        die(ctx, "image");
+    for (int y = 0; y < s->crop_h; y++)
+        for (int x = 0; x < s->crop_w; x++) {
+            float u = (x + 0.5f) / s->crop_w, v = (y + 0.5f) / s->crop_h;
+            float *q = w.data + 3 * ((size_t)y * s->crop_w + x);
+            q[0] = 2.f * u - 0.8f, q[1] = 2.f * v - 1.f, q[2] = u - v * v;
+        }
+    size_t n = p->size;
+    double *ref = calloc(n, sizeof *ref), *half = calloc(n, sizeof *half);
+    float *g = malloc(n * sizeof *g);
+    double t0 = now_seconds();
+    for (int k = 0; k < 4; k++) {
+        gradient_pass(ctx, sc, p, &w, 4 * spp, ref_edge_spp, 0, 1000 + (uint64_t)k, g);
+        for (size_t i = 0; i < n; i++) {
+            ref[i] += 0.25 * g[i];
+            half[i] += (k < 2 ? 0.5 : -0.5) * g[i];
+        }
+    }
+    /* The halves differ by twice the reference's noise (in RMS). */
+    double hn = 0, rn = 0;
+    for (size_t i = 0; i < n; i++)
+        hn += half[i] * half[i], rn += ref[i] * ref[i];
+    double ref_noise = 0.5 * sqrt(hn / rn);
+    double ref_seconds = now_seconds() - t0;
+    char commit[64], cpu[256];
+    git_commit(commit, sizeof commit);
+    cpu_model(cpu, sizeof cpu);
+    FILE *f = csv ? fopen(csv, "w") : stdout;
+    if (!f) {
+        fprintf(stderr, "bench-boundary: cannot write %s\n", csv);
+        return 1;
+    }
+    fprintf(f, "method,edge_spp,spp,res,seconds,boundary_seconds,boundary_over_interior,rel_rmse,ref_edge_spp,"
+               "ref_noise,ref_seconds,repeat,threads,cpu,commit\n");
+    for (int b = -1; b < budget_count; b++) {
+        int no_boundary = b < 0, edge_spp = b < 0 ? 0 : budgets[b];
+        double secs[64], bsecs[64], err2 = 0;
+        int reps = repeat > 64 ? 64 : repeat;
+        for (int r = 0; r < reps; r++) {
+            pass_result pr = gradient_pass(ctx, sc, p, &w, spp, edge_spp, no_boundary, 1 + (uint64_t)r, g);
+            secs[r] = pr.seconds;
+            bsecs[r] = pr.boundary_seconds;
+            double e = rel_error(g, ref, n);
+            err2 += e * e;
+        }
+        double sec = median(secs, reps), bsec = median(bsecs, reps);
+        fprintf(f, "%s,%d,%d,%d,%.4f,%.4f,%.3f,%.5f,%d,%.5f,%.2f,%d,%d,", no_boundary ? "interior_only" : "edge_sampling",
+                edge_spp, spp, res, sec, bsec, sec > bsec ? bsec / (sec - bsec) : 0.0, sqrt(err2 / reps), ref_edge_spp,
+                ref_noise, ref_seconds, reps, co.threads);
+        csv_quoted(f, cpu);
+        fprintf(f, ",%s\n", commit);
+        fflush(f);
+    }
+    if (csv)
+        fclose(f);
+    free(ref);
+    free(half);
+    free(g);
+    image_free(&w);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+    return 0;
+}
