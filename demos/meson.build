@@ -5,3 +5,5 @@ executable('demo-cloud-compare', 'cloud/compare.c', dependencies : pbdr_internal
 # The two-triangle toy problem of edge sampling (demos/triangles2d/run); its
 # module is also compiled into the tests.
 executable('demo-triangles2d', 'triangles2d/demo.c', 'triangles2d/tri2d.c', dependencies : pbdr_internal_dep)
+# Vertex positions from six views (demos/shape/run).
+executable('demo-shape', 'shape/shape.c', dependencies : pbdr_internal_dep)

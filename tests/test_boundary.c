@@ -1,0 +1,372 @@
+/* Boundary (visibility) derivatives of vertex positions, by edge sampling.
+ *
+ * Each check moves a whole mesh along a motion field v (translation,
+ * rotation, scaling) and compares sum_i grad_i . v_i, from the adjoint pass,
+ * with the central finite difference of G = sum_p w_p I_p along v (the same
+ * seed on both sides: common random numbers), w a smooth pixel weighting.
+ * The scenes are built so that the interior term is zero (an emitter of
+ * constant radiance under a constant environment, a static receiver), which
+ * makes the boundary term the whole answer: with it switched off the
+ * gradient is exactly zero, which is wrong by 100 %. */
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "adjoint/adjoint.h"
+#include "adjoint/fd.h"
+#include "core/image.h"
+#include "core/params.h"
+#include "grad_util.h"
+#include "pbdr.h"
+#include "test.h"
+#include "transport/camera.h"
+#include "transport/scene.h"
+
+typedef enum motion { MOVE_TRANSLATE, MOVE_ROTATE_Z, MOVE_ROTATE_Y, MOVE_SCALE } motion;
+
+/* The velocity of vertex p under a motion about centre c. */
+static vec3 motion_velocity(motion m, vec3 p, vec3 c)
+{
+    /* Rotations about an axis off the centroid, so they also shift the mesh. */
+    vec3 r = m == MOVE_SCALE ? vsub(p, c) : vsub(p, vadd(c, v3(-1.2f, 0.9f, 0.1f)));
+    switch (m) {
+    case MOVE_TRANSLATE:
+        return v3(1.f, 0.6f, 0.2f);
+    case MOVE_ROTATE_Z:
+        return vcross(v3(0, 0, 1), r);
+    case MOVE_ROTATE_Y:
+        return vcross(v3(0, 1, 0), r);
+    case MOVE_SCALE:
+        return r;
+    }
+    return v3s(0.f);
+}
+
+/* A smooth pixel weighting (no edges of its own). */
+static image smooth_weighting(pbdr_context *ctx, const pbdr_scene *sc)
+{
+    const sensor *s = &sc->sensors[0];
+    image w;
+    REQUIRE_OK(ctx, image_alloc(ctx, &w, s->crop_w, s->crop_h, 3));
+    for (int y = 0; y < s->crop_h; y++)
+        for (int x = 0; x < s->crop_w; x++) {
+            float u = (x + 0.5f) / s->crop_w, v = (y + 0.5f) / s->crop_h;
+            float *p = w.data + 3 * ((size_t)y * s->crop_w + x);
+            /* Signed, so that a moving outline's gains on one side and
+             * losses on the other add up instead of cancelling. */
+            p[0] = 2.f * u - 1.f + 0.2f;
+            p[1] = 2.f * v - 1.f;
+            p[2] = u - v * v;
+        }
+    return w;
+}
+
+typedef struct motion_check {
+    double adjoint, fd;
+} motion_check;
+
+/* The mesh's centroid. */
+static vec3 mesh_centre(const param *p)
+{
+    vec3 c = v3s(0.f);
+    size_t n = p->size / 3;
+    for (size_t i = 0; i < n; i++)
+        c = vadd(c, v3(p->data[3 * i], p->data[3 * i + 1], p->data[3 * i + 2]));
+    return vscale(c, 1.f / (float)n);
+}
+
+static double weighted_render(pbdr_context *ctx, pbdr_scene *sc, const image *w, int spp, uint64_t seed)
+{
+    image I = grad_render(ctx, sc, spp, seed);
+    double g = image_dot(&I, w);
+    image_free(&I);
+    return g;
+}
+
+/* Adjoint and finite-difference derivative of G along motion m of mesh `name`. */
+static motion_check check_motion(pbdr_context *ctx, pbdr_scene *sc, const char *name, motion m, int spp,
+                                 int edge_spp, int fd_spp, float h, int boundary)
+{
+    param *p = grad_param(sc, name);
+    REQUIRE_OK(ctx, param_enable_grad(ctx, p));
+    params_zero_grad(&sc->params);
+    image w = smooth_weighting(ctx, sc);
+    vec3 c = mesh_centre(p);
+    size_t n = p->size / 3;
+    float *v = malloc(p->size * sizeof *v), *orig = malloc(p->size * sizeof *orig);
+    memcpy(orig, p->data, p->size * sizeof *orig);
+    for (size_t i = 0; i < n; i++) {
+        vec3 vel = motion_velocity(m, v3(orig[3 * i], orig[3 * i + 1], orig[3 * i + 2]), c);
+        v[3 * i] = vel.x, v[3 * i + 1] = vel.y, v[3 * i + 2] = vel.z;
+    }
+    adjoint_options ao = {.sensor = 0, .spp = spp, .seed = 7, .no_boundary = !boundary, .boundary_spp = edge_spp};
+    adjoint_stats st;
+    REQUIRE_OK(ctx, adjoint_render(ctx, sc, &ao, &w, &st));
+    CHECK_MSG(st.nonfinite == 0, "%llu non-finite contributions", (unsigned long long)st.nonfinite);
+    motion_check r = {0, 0};
+    for (size_t i = 0; i < p->size; i++) {
+        CHECK(isfinite(p->grad[i]));
+        r.adjoint += (double)p->grad[i] * v[i];
+    }
+    double G[2];
+    for (int side = 0; side < 2; side++) {
+        float s = side ? -h : h;
+        for (size_t i = 0; i < p->size; i++)
+            p->data[i] = orig[i] + s * v[i];
+        REQUIRE_OK(ctx, param_changed(ctx, p));
+        G[side] = weighted_render(ctx, sc, &w, fd_spp, 99);
+    }
+    memcpy(p->data, orig, p->size * sizeof *orig);
+    REQUIRE_OK(ctx, param_changed(ctx, p));
+    r.fd = (G[0] - G[1]) / (2.0 * h);
+    free(v);
+    free(orig);
+    image_free(&w);
+    return r;
+}
+
+/* An emissive quad (constant radiance, front side towards the camera) over a
+ * constant environment: its vertices change the image only through its
+ * outline. */
+static const char *primary_scene =
+    "<scene version='3.0.0'>"
+    "<integrator type='path'><integer name='max_depth' value='3'/></integrator>"
+    "<sensor type='perspective'><float name='fov' value='40'/>"
+    " <transform name='to_world'><lookat origin='0,0,-4' target='0,0,0' up='0,1,0'/></transform>"
+    " <film type='hdrfilm'><integer name='width' value='48'/><integer name='height' value='40'/>"
+    "  <rfilter type='box'/></film></sensor>"
+    "<emitter type='constant'><rgb name='radiance' value='0.2'/></emitter>"
+    "<shape type='rectangle' id='quad'>"
+    " <transform name='to_world'><scale value='0.6,0.45,1'/><rotate z='1' angle='20'/>"
+    "  <rotate y='1' angle='180'/><translate value='0.1,0,0'/></transform>"
+    " <emitter type='area'><rgb name='radiance' value='1.5,1.0,0.6'/></emitter></shape>"
+    "</scene>";
+
+static void check_primary(motion m, float h)
+{
+    pbdr_context *ctx = test_context(0);
+    pbdr_scene *sc = grad_load_scene(ctx, primary_scene);
+    motion_check r = check_motion(ctx, sc, "quad.vertex_positions", m, 32, 0, 1024, h, 1);
+    fprintf(stderr, "motion %d: adjoint %.6g fd %.6g\n", (int)m, r.adjoint, r.fd);
+    CHECK_MSG(fabs(r.fd) > 1e-3, "the finite difference %.3g does not resolve the motion", r.fd);
+    CHECK_MSG(fabs(r.adjoint - r.fd) <= 0.1 * fabs(r.fd), "adjoint %.6g vs finite differences %.6g", r.adjoint, r.fd);
+    motion_check off = check_motion(ctx, sc, "quad.vertex_positions", m, 16, 0, 16, h, 0);
+    CHECK_MSG(fabs(off.adjoint - r.fd) > 0.5 * fabs(r.fd), "without the boundary term: %.6g vs %.6g", off.adjoint,
+              r.fd);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
+
+/* Steps of a few hundredths: each finite difference must see many samples
+ * change sides (a box-filtered Monte Carlo image is piecewise constant in
+ * the vertex positions), and G is smooth at that scale. */
+TEST(boundary_primary_translate) { check_primary(MOVE_TRANSLATE, 0.05f); }
+TEST(boundary_primary_rotate_in_plane) { check_primary(MOVE_ROTATE_Z, 0.05f); }
+TEST(boundary_primary_rotate_out_of_plane) { check_primary(MOVE_ROTATE_Y, 0.08f); }
+TEST(boundary_primary_scale) { check_primary(MOVE_SCALE, 0.05f); }
+
+/* A cube emitter turned to show three faces: its outline is made of
+ * silhouette edges of the welded mesh (Mitsuba's cube has a copy of each
+ * corner per face), its inner creases carry no jump. */
+TEST(boundary_primary_cube_silhouette)
+{
+    pbdr_context *ctx = test_context(0);
+    pbdr_scene *sc = grad_load_scene(ctx,
+        "<scene version='3.0.0'>"
+        "<sensor type='perspective'><float name='fov' value='40'/>"
+        " <transform name='to_world'><lookat origin='0,0,-4' target='0,0,0' up='0,1,0'/></transform>"
+        " <film type='hdrfilm'><integer name='width' value='40'/><integer name='height' value='40'/>"
+        "  <rfilter type='box'/></film></sensor>"
+        "<emitter type='constant'><rgb name='radiance' value='0.2'/></emitter>"
+        "<shape type='cube' id='box'>"
+        " <transform name='to_world'><scale value='0.5'/><rotate y='1' angle='35'/><rotate x='1' angle='25'/></transform>"
+        " <emitter type='area'><rgb name='radiance' value='1.2,0.9,0.5'/></emitter></shape>"
+        "</scene>");
+    motion_check r = check_motion(ctx, sc, "box.vertex_positions", MOVE_SCALE, 32, 0, 1024, 0.05f, 1);
+    fprintf(stderr, "cube scale: adjoint %.6g fd %.6g\n", r.adjoint, r.fd);
+    CHECK_MSG(fabs(r.fd) > 1e-3, "the finite difference %.3g does not resolve the motion", r.fd);
+    CHECK_MSG(fabs(r.adjoint - r.fd) <= 0.1 * fabs(r.fd), "adjoint %.6g vs finite differences %.6g", r.adjoint, r.fd);
+    r = check_motion(ctx, sc, "box.vertex_positions", MOVE_ROTATE_Y, 32, 0, 1024, 0.08f, 1);
+    fprintf(stderr, "cube rotate: adjoint %.6g fd %.6g\n", r.adjoint, r.fd);
+    CHECK_MSG(fabs(r.adjoint - r.fd) <= 0.1 * fabs(r.fd), "adjoint %.6g vs finite differences %.6g", r.adjoint, r.fd);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
+
+/* Shadows. A floor lit by a small area light; an occluding cube between
+ * them, above and behind the camera's field of view, so the camera never
+ * sees it: only its shadow tells its position. Silhouette-guided projective
+ * methods that look for edges in the camera's view (Mitsuba 3's projective
+ * integrators) find nothing to sample here and return zero; the shadow
+ * boundary term samples edges as seen from the shading points. The blocker
+ * is black, so that its shadow is all it changes (the interior term of
+ * light reflected off a moving surface is not part of this check). */
+static const char *shadow_scene =
+    "<scene version='3.0.0'>"
+    "<integrator type='path'><integer name='max_depth' value='3'/></integrator>"
+    "<sensor type='perspective'><float name='fov' value='30'/>"
+    " <transform name='to_world'><lookat origin='0,1.2,-3' target='0,0,0' up='0,1,0'/></transform>"
+    " <film type='hdrfilm'><integer name='width' value='40'/><integer name='height' value='32'/>"
+    "  <rfilter type='box'/></film></sensor>"
+    "<shape type='rectangle' id='floor'>"
+    " <transform name='to_world'><scale value='3'/><rotate x='1' angle='-90'/></transform>"
+    " <bsdf type='diffuse'><rgb name='reflectance' value='0.7'/></bsdf></shape>"
+    "<shape type='rectangle' id='light'>"
+    " <transform name='to_world'><scale value='0.4'/><rotate x='1' angle='90'/><translate value='0,3,0.3'/></transform>"
+    " <emitter type='area'><rgb name='radiance' value='12'/></emitter></shape>"
+    "<shape type='cube' id='blocker'>"
+    " <transform name='to_world'><scale value='0.18'/><rotate y='1' angle='30'/><translate value='0.1,1.6,0.2'/></transform>"
+    " <bsdf type='diffuse'><rgb name='reflectance' value='0.0'/></bsdf></shape>"
+    "</scene>";
+
+/* The blocker is outside the camera's view: every vertex projects off the film. */
+static void check_unseen(pbdr_context *ctx, pbdr_scene *sc, const char *name)
+{
+    param *p = grad_param(sc, name);
+    const sensor *s = &sc->sensors[0];
+    mat4 to_camera;
+    CHECK(mat4_inverse(&s->to_world, &to_camera));
+    for (size_t i = 0; i < p->size / 3; i++) {
+        float fx, fy;
+        vec3 v = v3(p->data[3 * i], p->data[3 * i + 1], p->data[3 * i + 2]);
+        int front = camera_project(s, &to_camera, v, &fx, &fy);
+        CHECK_MSG(!front || fx < 0 || fy < 0 || fx > s->width || fy > s->height,
+                  "vertex %zu of %s is in view at (%g, %g)", i, name, fx, fy);
+    }
+    (void)ctx;
+}
+
+static void check_shadow(motion m, float h)
+{
+    pbdr_context *ctx = test_context(0);
+    pbdr_scene *sc = grad_load_scene(ctx, shadow_scene);
+    check_unseen(ctx, sc, "blocker.vertex_positions");
+    /* One edge sample per shading point rarely finds one of the few edges
+     * that shadow the light: 1024 boundary samples per pixel (2.5 s). */
+    motion_check r = check_motion(ctx, sc, "blocker.vertex_positions", m, 16, 1024, 1024, h, 1);
+    fprintf(stderr, "shadow motion %d: adjoint %.6g fd %.6g\n", (int)m, r.adjoint, r.fd);
+    CHECK_MSG(fabs(r.fd) > 1e-3, "the finite difference %.3g does not resolve the motion", r.fd);
+    CHECK_MSG(fabs(r.adjoint - r.fd) <= 0.1 * fabs(r.fd), "adjoint %.6g vs finite differences %.6g", r.adjoint, r.fd);
+    motion_check off = check_motion(ctx, sc, "blocker.vertex_positions", m, 8, 0, 8, h, 0);
+    CHECK_MSG(fabs(off.adjoint - r.fd) > 0.5 * fabs(r.fd), "without the boundary term: %.6g vs %.6g", off.adjoint,
+              r.fd);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
+
+TEST(boundary_shadow_unseen_translate) { check_shadow(MOVE_TRANSLATE, 0.05f); }
+TEST(boundary_shadow_unseen_rotate) { check_shadow(MOVE_ROTATE_Y, 0.1f); }
+TEST(boundary_shadow_unseen_scale) { check_shadow(MOVE_SCALE, 0.1f); }
+
+/* A diffuse cube under a sun: turning it changes both its outline (the
+ * boundary term, with jumps at the creases between faces lit differently)
+ * and the shading of each face (the interior term: the normals turn with
+ * the triangles). */
+TEST(boundary_shaded_cube_rotation)
+{
+    pbdr_context *ctx = test_context(0);
+    pbdr_scene *sc = grad_load_scene(ctx,
+        "<scene version='3.0.0'>"
+        "<integrator type='path'><integer name='max_depth' value='3'/></integrator>"
+        "<sensor type='perspective'><float name='fov' value='40'/>"
+        " <transform name='to_world'><lookat origin='0,0,-4' target='0,0,0' up='0,1,0'/></transform>"
+        " <film type='hdrfilm'><integer name='width' value='40'/><integer name='height' value='40'/>"
+        "  <rfilter type='box'/></film></sensor>"
+        "<emitter type='constant'><rgb name='radiance' value='0.1'/></emitter>"
+        "<emitter type='directional'><vector name='direction' value='0.5,-1,0.8'/><rgb name='irradiance' value='3'/></emitter>"
+        "<shape type='cube' id='box'>"
+        " <transform name='to_world'><scale value='0.6'/><rotate y='1' angle='35'/><rotate x='1' angle='25'/></transform>"
+        " <bsdf type='diffuse'><rgb name='reflectance' value='0.8,0.6,0.4'/></bsdf></shape>"
+        "</scene>");
+    motion_check full = check_motion(ctx, sc, "box.vertex_positions", MOVE_ROTATE_Z, 32, 0, 1024, 0.05f, 1);
+    motion_check interior = check_motion(ctx, sc, "box.vertex_positions", MOVE_ROTATE_Z, 32, 0, 16, 0.05f, 0);
+    fprintf(stderr, "shaded cube rotate: adjoint %.6g (interior %.6g) fd %.6g\n", full.adjoint, interior.adjoint,
+            full.fd);
+    CHECK_MSG(fabs(full.fd) > 1e-3, "the finite difference %.3g does not resolve the motion", full.fd);
+    CHECK_MSG(fabs(full.adjoint - full.fd) <= 0.1 * fabs(full.fd), "adjoint %.6g vs finite differences %.6g",
+              full.adjoint, full.fd);
+    /* Both terms matter here: neither alone is within 10 %. */
+    CHECK_MSG(fabs(interior.adjoint - full.fd) > 0.1 * fabs(full.fd), "interior only: %.6g vs %.6g",
+              interior.adjoint, full.fd);
+    CHECK_MSG(fabs(interior.adjoint) > 0.05 * fabs(full.fd), "the interior term %.6g is negligible", interior.adjoint);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
+
+/* The interior term alone: a plane filling the view (its edges out of
+ * sight) turning under a sun changes only its shading. */
+TEST(boundary_interior_turning_plane)
+{
+    pbdr_context *ctx = test_context(0);
+    pbdr_scene *sc = grad_load_scene(ctx,
+        "<scene version='3.0.0'>"
+        "<integrator type='path'><integer name='max_depth' value='3'/></integrator>"
+        "<sensor type='perspective'><float name='fov' value='40'/>"
+        " <transform name='to_world'><lookat origin='0,0,-4' target='0,0,0' up='0,1,0'/></transform>"
+        " <film type='hdrfilm'><integer name='width' value='40'/><integer name='height' value='40'/>"
+        "  <rfilter type='box'/></film></sensor>"
+        "<emitter type='directional'><vector name='direction' value='0.5,-1,0.8'/><rgb name='irradiance' value='3'/></emitter>"
+        "<shape type='rectangle' id='quad'>"
+        " <transform name='to_world'><scale value='5'/><rotate y='1' angle='180'/></transform>"
+        " <bsdf type='diffuse'><rgb name='reflectance' value='0.8,0.6,0.4'/></bsdf></shape>"
+        "</scene>");
+    motion_check r = check_motion(ctx, sc, "quad.vertex_positions", MOVE_ROTATE_Y, 16, 0, 64, 0.02f, 1);
+    fprintf(stderr, "turning plane: adjoint %.6g fd %.6g\n", r.adjoint, r.fd);
+    CHECK_MSG(fabs(r.fd) > 1e-3, "the finite difference %.3g does not resolve the motion", r.fd);
+    CHECK_MSG(fabs(r.adjoint - r.fd) <= 0.05 * fabs(r.fd), "adjoint %.6g vs finite differences %.6g", r.adjoint, r.fd);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
+
+/* Degenerate geometry: a zero-area triangle, a triangle with two coincident
+ * vertices, an edge pointing straight at the camera (its image is a point),
+ * a triangle reaching behind the camera and across the image border, open
+ * boundaries everywhere. The boundary terms must stay finite. */
+TEST(boundary_degenerate_geometry)
+{
+    pbdr_context *ctx = test_context(0);
+    const char *obj =
+        "v -0.5 -0.5 0\nv 0.5 -0.5 0\nv 0 0.5 0\n"          /* an ordinary triangle */
+        "v -1 0 0.5\nv 0 0 0.5\nv 1 0 0.5\n"                /* collinear: zero area */
+        "v 0.3 0.3 -0.2\nv 0.3 0.3 -0.2\nv 0.6 0.2 -0.2\n"  /* two coincident vertices */
+        "v 0 0 -2\nv 0 0 -1\nv 0.2 0.1 -1\n"                /* edge 10-11 along the optical axis */
+        "v -3 -1 -6\nv 3 -1 -6\nv 0 -1 3\n"                 /* behind the camera and across the border */
+        "f 1 2 3\nf 4 5 6\nf 7 8 9\nf 10 11 12\nf 13 14 15\n";
+    test_write_bytes(test_path("degenerate.obj"), obj, strlen(obj));
+    pbdr_scene *sc = grad_load_scene(ctx,
+        "<scene version='3.0.0'>"
+        "<sensor type='perspective'><float name='fov' value='50'/>"
+        " <transform name='to_world'><lookat origin='0,0,-4' target='0,0,0' up='0,1,0'/></transform>"
+        " <film type='hdrfilm'><integer name='width' value='32'/><integer name='height' value='24'/>"
+        "  <rfilter type='gaussian'/></film></sensor>"
+        "<emitter type='constant'><rgb name='radiance' value='0.3'/></emitter>"
+        "<shape type='rectangle' id='light'><transform name='to_world'><scale value='0.5'/>"
+        "  <rotate x='1' angle='90'/><translate value='0,2,0'/></transform>"
+        " <emitter type='area'><rgb name='radiance' value='5'/></emitter></shape>"
+        "<shape type='obj' id='junk'><string name='filename' value='degenerate.obj'/>"
+        " <bsdf type='twosided'><bsdf type='diffuse'/></bsdf></shape>"
+        "</scene>");
+    param *p = grad_param(sc, "junk.vertex_positions");
+    REQUIRE_OK(ctx, param_enable_grad(ctx, p));
+    image w = smooth_weighting(ctx, sc);
+    adjoint_options ao = {.sensor = 0, .spp = 8, .seed = 3};
+    adjoint_stats st;
+    REQUIRE_OK(ctx, adjoint_render(ctx, sc, &ao, &w, &st));
+    CHECK_MSG(st.nonfinite == 0, "%llu non-finite contributions", (unsigned long long)st.nonfinite);
+    double norm = 0;
+    for (size_t i = 0; i < p->size; i++) {
+        CHECK_MSG(isfinite(p->grad[i]), "gradient %zu is %g", i, p->grad[i]);
+        norm += fabs(p->grad[i]);
+    }
+    CHECK_MSG(norm > 0, "the ordinary triangle's outline gave no gradient");
+    /* A non-finite vertex written through the registry is refused. */
+    float saved = p->data[0];
+    p->data[0] = NAN;
+    CHECK(param_changed(ctx, p) != PBDR_OK);
+    p->data[0] = saved;
+    REQUIRE_OK(ctx, param_changed(ctx, p));
+    image_free(&w);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}

@@ -1,0 +1,154 @@
+/* Mesh edge topology: every pair of (welded) vertices the index buffer
+ * connects, with the one or two faces that share it. */
+#include <stdlib.h>
+#include <string.h>
+
+#include "edges.h"
+
+typedef struct half_edge {
+    uint32_t a, b;       /* welded endpoints, a < b */
+    uint32_t face;
+    uint32_t va, vb;     /* the face's own vertex indices at a and b */
+} half_edge;
+
+static int half_edge_order(const void *x, const void *y)
+{
+    const half_edge *p = x, *q = y;
+    if (p->a != q->a)
+        return p->a < q->a ? -1 : 1;
+    if (p->b != q->b)
+        return p->b < q->b ? -1 : 1;
+    return p->face < q->face ? -1 : p->face > q->face;
+}
+
+typedef struct weld_key {
+    float p[3];
+    uint32_t index;
+} weld_key;
+
+static int weld_order(const void *x, const void *y)
+{
+    const weld_key *p = x, *q = y;
+    for (int k = 0; k < 3; k++)
+        if (p->p[k] != q->p[k])
+            return p->p[k] < q->p[k] ? -1 : 1;
+    return p->index < q->index ? -1 : p->index > q->index;
+}
+
+/* weld[i]: the smallest index of a vertex at vertex i's position. */
+static uint32_t *weld_vertices(const shape *s)
+{
+    size_t n = s->vertex_count;
+    weld_key *keys = malloc(n * sizeof *keys);
+    uint32_t *weld = malloc(n * sizeof *weld);
+    if (!keys || !weld) {
+        free(keys);
+        free(weld);
+        return NULL;
+    }
+    for (size_t i = 0; i < n; i++) {
+        memcpy(keys[i].p, s->positions + 3 * i, sizeof keys[i].p);
+        keys[i].index = (uint32_t)i;
+    }
+    qsort(keys, n, sizeof *keys, weld_order);
+    for (size_t i = 0; i < n;) {
+        size_t j = i;
+        while (j < n && memcmp(keys[j].p, keys[i].p, sizeof keys[i].p) == 0)
+            weld[keys[j++].index] = keys[i].index; /* sorted by index within equal positions */
+        i = j;
+    }
+    free(keys);
+    return weld;
+}
+
+pbdr_status mesh_edges_ensure(pbdr_context *ctx, shape *s)
+{
+    if (s->edges)
+        return PBDR_OK;
+    size_t n = 3 * s->face_count;
+    half_edge *h = malloc(n * sizeof *h);
+    mesh_edges *e = calloc(1, sizeof *e);
+    uint32_t *weld = weld_vertices(s);
+    if (!h || !e || !weld) {
+        free(h);
+        free(e);
+        free(weld);
+        return pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "shape '%s': out of memory for its edges", s->id);
+    }
+    for (size_t f = 0; f < s->face_count; f++)
+        for (int k = 0; k < 3; k++) {
+            uint32_t va = s->indices[3 * f + k], vb = s->indices[3 * f + (k + 1) % 3];
+            uint32_t a = weld[va], b = weld[vb];
+            h[3 * f + k] = a < b ? (half_edge){a, b, (uint32_t)f, va, vb} : (half_edge){b, a, (uint32_t)f, vb, va};
+        }
+    free(weld);
+    qsort(h, n, sizeof *h, half_edge_order);
+    e->vertex = malloc(4 * n * sizeof *e->vertex);
+    e->face = malloc(2 * n * sizeof *e->face);
+    if (!e->vertex || !e->face) {
+        free(h);
+        mesh_edges_free(e);
+        return pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "shape '%s': out of memory for its edges", s->id);
+    }
+    for (size_t i = 0; i < n;) {
+        if (h[i].a == h[i].b) { /* a degenerate face's collapsed edge bounds nothing */
+            i++;
+            continue;
+        }
+        size_t k = e->count++;
+        int paired = i + 1 < n && h[i + 1].a == h[i].a && h[i + 1].b == h[i].b;
+        const half_edge *g = &h[i + (paired ? 1 : 0)];
+        uint32_t *v = e->vertex + 4 * k;
+        v[0] = h[i].va, v[1] = h[i].vb, v[2] = g->va, v[3] = g->vb;
+        e->face[2 * k] = h[i].face;
+        e->face[2 * k + 1] = paired ? g->face : EDGE_NO_FACE;
+        i += paired ? 2 : 1;
+    }
+    free(h);
+    s->edges = e;
+    return PBDR_OK;
+}
+
+void mesh_edges_free(mesh_edges *e)
+{
+    if (!e)
+        return;
+    free(e->vertex);
+    free(e->face);
+    free(e);
+}
+
+/* The unnormalised geometric normal of face f. */
+static vec3 face_normal(const shape *s, uint32_t f)
+{
+    const uint32_t *t = s->indices + 3 * (size_t)f;
+    const float *p0 = s->positions + 3 * (size_t)t[0], *p1 = s->positions + 3 * (size_t)t[1],
+                *p2 = s->positions + 3 * (size_t)t[2];
+    vec3 a = v3(p0[0], p0[1], p0[2]);
+    return vcross(vsub(v3(p1[0], p1[1], p1[2]), a), vsub(v3(p2[0], p2[1], p2[2]), a));
+}
+
+static int same_normal(const shape *s, uint32_t i, uint32_t j)
+{
+    return i == j || memcmp(s->normals + 3 * (size_t)i, s->normals + 3 * (size_t)j, 3 * sizeof(float)) == 0;
+}
+
+int mesh_edge_is_discontinuity(const shape *s, size_t k, vec3 o)
+{
+    const mesh_edges *e = s->edges;
+    uint32_t f1 = e->face[2 * k + 1];
+    if (f1 == EDGE_NO_FACE)
+        return 1;
+    vec3 n0 = face_normal(s, e->face[2 * k]), n1 = face_normal(s, f1);
+    vec3 a, b;
+    mesh_edge_points(s, k, &a, &b);
+    vec3 to_o = vsub(o, a);
+    float d0 = vdot(n0, to_o), d1 = vdot(n1, to_o);
+    if ((d0 > 0.f) != (d1 > 0.f))
+        return 1;
+    const uint32_t *v = e->vertex + 4 * k;
+    if (s->normals) /* shading is continuous where both faces interpolate the same normals */
+        return !same_normal(s, v[0], v[2]) || !same_normal(s, v[1], v[3]);
+    float l0 = vlen(n0), l1 = vlen(n1);
+    return !(l0 > 0.f && l1 > 0.f) || vdot(n0, n1) < (1.f - 1e-6f) * l0 * l1;
+}
