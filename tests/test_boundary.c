@@ -370,3 +370,34 @@ TEST(boundary_degenerate_geometry)
     pbdr_scene_release(sc);
     pbdr_context_release(ctx);
 }
+
+/* volpath: the emissive quad in front of a scattering medium (a box of
+ * homogeneous fog behind it, lit by the sky): both sides of each edge are
+ * evaluated with the volumetric walk. */
+TEST(boundary_primary_in_front_of_medium)
+{
+    pbdr_context *ctx = test_context(0);
+    pbdr_scene *sc = grad_load_scene(ctx,
+        "<scene version='3.0.0'>"
+        "<integrator type='volpath'><integer name='max_depth' value='4'/></integrator>"
+        "<sensor type='perspective'><float name='fov' value='40'/>"
+        " <transform name='to_world'><lookat origin='0,0,-4' target='0,0,0' up='0,1,0'/></transform>"
+        " <film type='hdrfilm'><integer name='width' value='40'/><integer name='height' value='32'/>"
+        "  <rfilter type='box'/></film></sensor>"
+        "<emitter type='constant'><rgb name='radiance' value='0.5'/></emitter>"
+        "<shape type='cube'><transform name='to_world'><scale value='1.5,1.5,0.5'/><translate value='0,0,1.2'/></transform>"
+        " <bsdf type='null'/>"
+        " <medium type='homogeneous' name='interior'><rgb name='albedo' value='0.9'/>"
+        "  <float name='sigma_t' value='1.5'/></medium></shape>"
+        "<shape type='rectangle' id='quad'>"
+        " <transform name='to_world'><scale value='0.6,0.45,1'/><rotate z='1' angle='20'/>"
+        "  <rotate y='1' angle='180'/></transform>"
+        " <emitter type='area'><rgb name='radiance' value='1.5,1.0,0.6'/></emitter></shape>"
+        "</scene>");
+    motion_check r = check_motion(ctx, sc, "quad.vertex_positions", MOVE_TRANSLATE, 16, 0, 256, 0.05f, 1);
+    fprintf(stderr, "volpath translate: adjoint %.6g fd %.6g\n", r.adjoint, r.fd);
+    CHECK_MSG(fabs(r.fd) > 1e-3, "the finite difference %.3g does not resolve the motion", r.fd);
+    CHECK_MSG(fabs(r.adjoint - r.fd) <= 0.1 * fabs(r.fd), "adjoint %.6g vs finite differences %.6g", r.adjoint, r.fd);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}

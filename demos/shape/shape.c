@@ -1,7 +1,7 @@
 /* demo-shape: recover a mesh's shape from silhouettes and shading.
  *
  *   demo-shape OUTDIR [--iters N] [--spp N] [--res N] [--lr X] [--smooth L]
- *              [--no-boundary] [--threads T]
+ *              [--precondition LAMBDA] [--no-boundary] [--threads T]
  *
  * The truth is an icosphere (2562 vertices) displaced by a smooth bumpy
  * field; the fit starts from the plain sphere with the same connectivity,
@@ -9,8 +9,9 @@
  * sky and a sun. Each iteration renders every view, takes the L2 loss
  * against the target images, runs the adjoint pass (interior and boundary
  * terms of the vertex positions), adds the gradient of a Laplacian
- * smoothness energy smooth * sum_i |v_i - mean of its neighbours|^2, and
- * takes an Adam step through the public optimiser. With --no-boundary the
+ * smoothness energy smooth * sum_i |v_i - mean of its neighbours|^2,
+ * spreads the gradient over the surface ((I + LAMBDA L)^-1, 0 turns it off)
+ * and takes an Adam step through the public optimiser. With --no-boundary the
  * silhouettes cannot move and the fit stalls: that is the point of the
  * boundary term.
  *
@@ -200,6 +201,34 @@ static double laplacian_energy(const adjacency *a, size_t nv, const float *v, fl
     return smooth * e;
 }
 
+/* Preconditions the gradient with (I + lambda L)^-1, L the graph Laplacian
+ * (a few Jacobi sweeps): each vertex's noisy gradient is spread over its
+ * neighbourhood, so steps move smooth patches of the surface instead of
+ * single vertices (the idea of Nicolet et al. 2021, "Large steps in inverse
+ * rendering of geometry", here without their exact solve). */
+static void precondition(const adjacency *a, size_t nv, float *g, float lambda, int sweeps)
+{
+    float *x = malloc(3 * nv * sizeof *x), *y = malloc(3 * nv * sizeof *y);
+    memcpy(x, g, 3 * nv * sizeof *x);
+    for (int s = 0; s < sweeps; s++) {
+        for (size_t i = 0; i < nv; i++) {
+            uint32_t deg = a->start[i + 1] - a->start[i];
+            for (int c = 0; c < 3; c++) {
+                double sum = 0;
+                for (uint32_t k = a->start[i]; k < a->start[i + 1]; k++)
+                    sum += x[3 * a->list[k] + c];
+                y[3 * i + c] = (float)((g[3 * i + c] + lambda * sum) / (1.0 + lambda * deg));
+            }
+        }
+        float *t = x;
+        x = y;
+        y = t;
+    }
+    memcpy(g, x, 3 * nv * sizeof *g);
+    free(x);
+    free(y);
+}
+
 /* ------------------------------------------------------------------ scene */
 
 static void write_scene(pbdr_context *ctx, const char *path, int res)
@@ -278,12 +307,12 @@ int main(int argc, char **argv)
 {
     if (argc < 2 || argv[1][0] == '-') {
         fprintf(stderr, "usage: demo-shape OUTDIR [--iters N] [--spp N] [--res N] [--lr X] [--smooth L] "
-                        "[--no-boundary] [--threads T]\n");
+                        "[--precondition LAMBDA] [--no-boundary] [--threads T]\n");
         return 2;
     }
     const char *out = argv[1];
     int iters = 150, spp = 8, res = 64, threads = 0, boundary = 1;
-    float lr = 0.01f, smooth = 0.01f;
+    float lr = 0.01f, smooth = 0.01f, lambda = 10.f;
     for (int i = 2; i < argc; i++) {
         const char *a = argv[i], *v = i + 1 < argc ? argv[i + 1] : NULL;
         if (strcmp(a, "--no-boundary") == 0) {
@@ -304,6 +333,8 @@ int main(int argc, char **argv)
             lr = (float)atof(v);
         else if (strcmp(a, "--smooth") == 0)
             smooth = (float)atof(v);
+        else if (strcmp(a, "--precondition") == 0)
+            lambda = (float)atof(v);
         else if (strcmp(a, "--threads") == 0)
             threads = atoi(v);
         else {
@@ -312,7 +343,7 @@ int main(int argc, char **argv)
         }
         i++;
     }
-    if (iters < 0 || spp < 1 || res < 8 || res > 1024 || !(lr > 0) || !(smooth >= 0)) {
+    if (iters < 0 || spp < 1 || res < 8 || res > 1024 || !(lr > 0) || !(smooth >= 0) || !(lambda >= 0)) {
         fprintf(stderr, "demo-shape: --iters >= 0, --spp >= 1, --res 8..1024, --lr > 0, --smooth >= 0\n");
         return 2;
     }
@@ -395,6 +426,8 @@ int main(int argc, char **argv)
         }
         double e = laplacian_energy(&adj, m.nv, pbdr_param_data(p), smooth,
                                     pbdr_param_grad(p));
+        if (lambda > 0)
+            precondition(&adj, m.nv, pbdr_param_grad(p), lambda, 40);
         if (pbdr_optimizer_step(ctx, opt) != PBDR_OK)
             die(ctx, "step");
         double rmse = vertex_rmse(pbdr_param_data(p), truth, m.nv);
