@@ -386,3 +386,51 @@ TEST(grad_cli_errors_leave_no_output)
     }
     pbdr_context_release(ctx);
 }
+
+/* Vertex positions through the CLI: an emissive quad against a target where
+ * it sits further right. The x-column sum of the gradient is the derivative
+ * along an x translation; PRB with the boundary term matches central
+ * differences of the four x coordinates, and --no-boundary gives zero (the
+ * quad's radiance does not depend on where it is, only its outline does). */
+TEST(grad_cli_vertex_positions_boundary)
+{
+    static const char *quad =
+        "<scene version='3.0.0'>"
+        "<default name='x' value='0'/>"   /* tenths: the target has 2 */
+        "<sensor type='perspective'><float name='fov' value='40'/>"
+        " <transform name='to_world'><lookat origin='0,0,-4' target='0,0,0' up='0,1,0'/></transform>"
+        " <film type='hdrfilm'><integer name='width' value='32'/><integer name='height' value='24'/>"
+        "  <rfilter type='box'/></film></sensor>"
+        "<emitter type='constant'><rgb name='radiance' value='0.2'/></emitter>"
+        "<shape type='rectangle' id='quad'>"
+        " <transform name='to_world'><scale value='0.6,0.45,1'/><rotate y='1' angle='180'/><translate x='0.$x'/></transform>"
+        " <emitter type='area'><rgb name='radiance' value='1.5,1.0,0.6'/></emitter></shape>"
+        "</scene>";
+    write_text("quad.xml", quad);
+    /* The target: the same file with the quad's default shift changed. */
+    char target[4096];
+    snprintf(target, sizeof target, "%s", quad);
+    memcpy(strstr(target, "value='0'"), "value='2'", 9);
+    write_text("target.xml", target);
+    double sum[3];
+    const char *runs[3] = {"--spp 64", "--spp 64 --no-boundary", "--spp 512 --method fd --fd-indices 0,3,6,9"};
+    for (int k = 0; k < 3; k++) {
+        int rc = run_grad("quad.xml --target-scene target.xml --target-spp 256 --param quad.vertex_positions "
+                          "--seed 5 %s -o out_%d", runs[k], k);
+        char *err = read_text(test_path("grad.err"));
+        CHECK_MSG(rc == 0, "pbdr grad %s exited %d: %s", runs[k], rc, err ? err : "");
+        free(err);
+        char name[32];
+        snprintf(name, sizeof name, "out_%d/grad.json", k);
+        char *json = read_text(test_path(name));
+        CHECK_MSG(json != NULL, "no %s", name);
+        if (!json)
+            return;
+        sum[k] = json_number_at(json_param(json, "quad.vertex_positions"), "sum", 0);
+        free(json);
+    }
+    printf("    d loss / d x: prb %.6g, no boundary %.6g, fd %.6g\n", sum[0], sum[1], sum[2]);
+    CHECK_MSG(fabs(sum[2]) > 1e-4, "the finite difference %g does not resolve the shift", sum[2]);
+    CHECK_MSG(fabs(sum[0] - sum[2]) <= 0.15 * fabs(sum[2]), "prb %g vs fd %g", sum[0], sum[2]);
+    CHECK_MSG(fabs(sum[1]) <= 1e-3 * fabs(sum[2]), "without the boundary term %g (fd %g)", sum[1], sum[2]);
+}

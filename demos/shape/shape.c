@@ -5,7 +5,8 @@
  *
  * The truth is an icosphere (2562 vertices) displaced by a smooth bumpy
  * field; the fit starts from the plain sphere with the same connectivity,
- * so the vertex RMSE against the truth is well defined. Six views under a
+ * and the truth is star-shaped: the shape error is the RMSE of each
+ * vertex's radius against the truth's radius in its direction. Six views under a
  * sky and a sun. Each iteration renders every view, takes the L2 loss
  * against the target images, runs the adjoint pass (interior and boundary
  * terms of the vertex positions), adds the gradient of a Laplacian
@@ -16,7 +17,7 @@
  * boundary term.
  *
  * Writes OUTDIR/{truth,init,final}.ply, OUTDIR/scene.xml, OUTDIR/log.csv
- * (iteration, seconds, loss, vertex RMSE) and OUTDIR/sheet.png (per view:
+ * (iteration, seconds, loss, shape RMSE) and OUTDIR/sheet.png (per view:
  * target, start, result). Uses the public API (pbdr.h) for everything but
  * the mesh files. */
 #include <math.h>
@@ -295,11 +296,19 @@ static void blit(pbdr_image *sheet, int sheet_w, pbdr_image *img, int res, int c
                 dst[3 * ((size_t)(row * res + y) * sheet_w + col * res + x) + c] = src[3 * ((size_t)y * res + x) + c];
 }
 
-static double vertex_rmse(const float *a, const float *b, size_t nv)
+/* The shape error: the truth is star-shaped, so each vertex's distance from
+ * the centre is compared with the truth's radius along the same direction
+ * (vertices sliding along the surface are not an error). */
+static double shape_rmse(const float *v, size_t nv)
 {
     double e = 0;
-    for (size_t i = 0; i < 3 * nv; i++)
-        e += (a[i] - b[i]) * (a[i] - b[i]);
+    for (size_t i = 0; i < nv; i++) {
+        const float *p = v + 3 * i;
+        float r = sqrtf(p[0] * p[0] + p[1] * p[1] + p[2] * p[2]);
+        float dir[3] = {p[0] / r, p[1] / r, p[2] / r};
+        double d = r - bump(dir);
+        e += d * d;
+    }
     return sqrt(e / nv);
 }
 
@@ -398,11 +407,11 @@ int main(int argc, char **argv)
     if (atomic_file_open((struct pbdr_context *)ctx, path, &log_file) != PBDR_OK)
         die(ctx, path);
     FILE *log = log_file.fp;
-    fprintf(log, "iteration,seconds,loss,smoothness,vertex_rmse\n");
-    double t0 = now(), rmse0 = vertex_rmse(pbdr_param_data(p), truth, m.nv);
+    fprintf(log, "iteration,seconds,loss,smoothness,shape_rmse\n");
+    double t0 = now(), rmse0 = shape_rmse(pbdr_param_data(p), m.nv);
     printf("demo-shape: %zu vertices, %d views of %dx%d, %d spp, %d iterations%s\n", m.nv, VIEWS, res, res, spp,
            iters, boundary ? "" : " (no boundary term)");
-    printf("iteration 0: vertex RMSE %.4f\n", rmse0);
+    printf("iteration 0: shape RMSE %.4f\n", rmse0);
     for (int it = 0; it < iters; it++) {
         pbdr_scene_zero_grad(sc);
         double loss = 0;
@@ -430,14 +439,14 @@ int main(int argc, char **argv)
             precondition(&adj, m.nv, pbdr_param_grad(p), lambda, 40);
         if (pbdr_optimizer_step(ctx, opt) != PBDR_OK)
             die(ctx, "step");
-        double rmse = vertex_rmse(pbdr_param_data(p), truth, m.nv);
+        double rmse = shape_rmse(pbdr_param_data(p), m.nv);
         fprintf(log, "%d,%.3f,%.6g,%.6g,%.6g\n", it + 1, now() - t0, loss, e, rmse);
         if ((it + 1) % 10 == 0 || it + 1 == iters)
-            printf("iteration %d: loss %.5g, vertex RMSE %.4f, %.1f s\n", it + 1, loss, rmse, now() - t0);
+            printf("iteration %d: loss %.5g, shape RMSE %.4f, %.1f s\n", it + 1, loss, rmse, now() - t0);
     }
     if (atomic_file_commit((struct pbdr_context *)ctx, &log_file) != PBDR_OK)
         die(ctx, "log.csv");
-    double rmse1 = vertex_rmse(pbdr_param_data(p), truth, m.nv);
+    double rmse1 = shape_rmse(pbdr_param_data(p), m.nv);
     snprintf(path, sizeof path, "%s/final.ply", out);
     write_mesh(ctx, path, &m, pbdr_param_data(p));
     pbdr_image *sheet;
@@ -456,7 +465,7 @@ int main(int argc, char **argv)
     if (pbdr_image_write(ctx, sheet, path) != PBDR_OK)
         die(ctx, path);
     pbdr_image_release(sheet);
-    printf("vertex RMSE %.4f -> %.4f (%.1fx lower) in %.0f s\n", rmse0, rmse1, rmse0 / rmse1, now() - t0);
+    printf("shape RMSE %.4f -> %.4f (%.1fx lower) in %.0f s\n", rmse0, rmse1, rmse0 / rmse1, now() - t0);
     pbdr_optimizer_release(opt);
     pbdr_scene_release(sc);
     pbdr_context_release(ctx);
