@@ -16,6 +16,12 @@
  * silhouettes cannot move and the fit stalls: that is the point of the
  * boundary term.
  *
+ * The mesh is shaded with face normals: the interior term turns each
+ * triangle's normal exactly (for interpolated vertex normals it is exact
+ * only for rigid motions, and a deforming fit with them crumples). The
+ * sun's hard shadows have no boundary term (delta lights); the sky's and the
+ * silhouettes' do.
+ *
  * Writes OUTDIR/{truth,init,final}.ply, OUTDIR/scene.xml, OUTDIR/log.csv
  * (iteration, seconds, loss, shape RMSE) and OUTDIR/sheet.png (per view:
  * target, start, result). Uses the public API (pbdr.h) for everything but
@@ -244,7 +250,8 @@ static void write_scene(pbdr_context *ctx, const char *path, int res)
                "  <emitter type='constant'><rgb name='radiance' value='0.25,0.3,0.4'/></emitter>\n"
                "  <emitter type='directional'><vector name='direction' value='-0.4,-1,0.6'/>"
                "<rgb name='irradiance' value='2.5,2.3,2.0'/></emitter>\n"
-               "  <shape type='ply' id='shape'><string name='filename' value='$mesh'/>\n"
+               "  <shape type='ply' id='shape'><string name='filename' value='$mesh'/>"
+               "<boolean name='face_normals' value='true'/>\n"
                "    <bsdf type='diffuse'><rgb name='reflectance' value='0.75,0.7,0.6'/></bsdf></shape>\n");
     for (int v = 0; v < VIEWS; v++) {
         double a = 2.0 * 3.14159265 * v / VIEWS, el = (v % 2 ? 0.5 : -0.2);
@@ -320,8 +327,8 @@ int main(int argc, char **argv)
         return 2;
     }
     const char *out = argv[1];
-    int iters = 150, spp = 8, res = 64, threads = 0, boundary = 1;
-    float lr = 0.01f, smooth = 0.01f, lambda = 10.f;
+    int iters = 80, spp = 16, res = 64, threads = 0, boundary = 1;
+    float lr = 0.005f, smooth = 0.01f, lambda = 30.f;
     for (int i = 2; i < argc; i++) {
         const char *a = argv[i], *v = i + 1 < argc ? argv[i + 1] : NULL;
         if (strcmp(a, "--no-boundary") == 0) {
