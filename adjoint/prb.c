@@ -148,8 +148,34 @@ static void on_nee(void *user, const nee_record *rec)
         /* A moving surface turns its normal: C carries |n . wo|, so
          * dC/dn = C wo / (n . wo) (the light sample held fixed). */
         vec3 wo = frame_to_world(&rec->hit->sh, rec->wo);
+        float AC = vdot(ap->A, rec->contrib);
         if (rec->wo.z != 0.f)
-            scatter_surface_normal(rec->hit, vscale(wo, vdot(ap->A, rec->contrib) / rec->wo.z), &ap->nonfinite);
+            scatter_surface_normal(rec->hit, vscale(wo, AC / rec->wo.z), &ap->nonfinite);
+        /* The hit point slides with its triangle: towards a point or area
+         * light sample y (held fixed) the estimate carries
+         * |n . w| |n_y . w| / r^2 (no |n_y . w| for a point light), w the
+         * direction to y; dw/dx = -(I - w w^T) / r and dr/dx = -w. The
+         * light-sampling estimate alone, without its MIS weight, carries the
+         * whole derivative of the direct light with respect to x: BSDF
+         * samples hold their direction, not their point on the light, and
+         * would need the light's outline as a boundary term. */
+        const emitter *le = rec->es.emitter;
+        if ((le->type == EMITTER_AREA || le->type == EMITTER_POINT) && rec->mis > 0.f) {
+            AC /= rec->mis;
+            float r = rec->es.dist;
+            vec3 n = rec->hit->sh.n;
+            float cn = vdot(n, wo);
+            vec3 g = vscale(wo, 2.f / r);
+            if (cn != 0.f)
+                g = vsub(g, vscale(vsub(n, vscale(wo, cn)), 1.f / (r * cn)));
+            if (le->type == EMITTER_AREA) {
+                vec3 ny = rec->es.light_n;
+                float cy = vdot(ny, wo);
+                if (cy != 0.f)
+                    g = vsub(g, vscale(vsub(ny, vscale(wo, cy)), 1.f / (r * cy)));
+            }
+            scatter_surface_point(rec->hit, ap->live->d, vscale(g, AC), &ap->nonfinite);
+        }
     }
     if (rec->hit && rec->b->type == BSDF_DIFFUSE && rec->b->reflectance->grad) {
         float df = diffuse_df_dreflectance(rec->b, rec->wi, rec->wo);

@@ -151,3 +151,26 @@ void scatter_surface_normal(const surface_hit *hit, vec3 g, uint64_t *nonfinite)
     for (int k = 0; k < 3; k++)
         add3(s->grad_positions + 3 * (size_t)t[k], gv[k]);
 }
+
+void scatter_surface_point(const surface_hit *hit, vec3 d, vec3 g, uint64_t *nonfinite)
+{
+    const shape *s = hit->shape;
+    if (s->type != SHAPE_MESH || !s->grad_positions || !finite_or_count(g, nonfinite))
+        return;
+    const uint32_t *t = s->indices + 3 * (size_t)hit->prim;
+    vec3 v[3];
+    for (int k = 0; k < 3; k++)
+        v[k] = v3(s->positions[3 * t[k]], s->positions[3 * t[k] + 1], s->positions[3 * t[k] + 2]);
+    vec3 N = vcross(vsub(v[1], v[0]), vsub(v[2], v[0]));
+    float area2 = vdot(N, N), nd = vdot(N, d);
+    if (!(area2 > 0.f) || nd == 0.f)
+        return;
+    /* Barycentrics of the hit from sub-triangle areas. */
+    float b1 = vdot(vcross(vsub(hit->p, v[0]), vsub(v[2], v[0])), N) / area2;
+    float b2 = vdot(vcross(vsub(v[1], v[0]), vsub(hit->p, v[0])), N) / area2;
+    float b[3] = {1.f - b1 - b2, b1, b2};
+    /* With N unnormalised, d n^T / (n . d) = d N^T / (N . d). */
+    vec3 gn = vscale(N, vdot(g, d) / nd);
+    for (int k = 0; k < 3; k++)
+        add3(s->grad_positions + 3 * (size_t)t[k], vscale(gn, b[k]));
+}

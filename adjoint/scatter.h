@@ -26,6 +26,11 @@ void scatter_albedo(const medium *m, vec3 p, vec3 g, uint64_t *nonfinite);
  * rigid motions), which is scattered to the triangle's three vertices. */
 void scatter_surface_normal(const surface_hit *hit, vec3 g, uint64_t *nonfinite);
 
+/* g = d(loss)/d(the hit point) for a hit on a mesh whose vertex positions
+ * have a gradient, the ray (direction d) held fixed: the point
+ * slides with the triangle's plane, dx/dV_i = b_i d n^T / (n . d). */
+void scatter_surface_point(const surface_hit *hit, vec3 d, vec3 g, uint64_t *nonfinite);
+
 /* Whether any gradient of the medium's density / albedo is enabled. */
 int medium_wants_sigma_t(const medium *m);
 int medium_wants_albedo(const medium *m);

@@ -401,3 +401,64 @@ TEST(boundary_primary_in_front_of_medium)
     pbdr_scene_release(sc);
     pbdr_context_release(ctx);
 }
+
+/* The hit point slides with its surface: a plane filling the view under a
+ * point light close to it, moved along its normal and sideways, changes its
+ * shading through the distances and angles to the light. */
+TEST(boundary_interior_moving_point_light)
+{
+    pbdr_context *ctx = test_context(0);
+    pbdr_scene *sc = grad_load_scene(ctx,
+        "<scene version='3.0.0'>"
+        "<integrator type='path'><integer name='max_depth' value='2'/></integrator>"
+        "<sensor type='perspective'><float name='fov' value='40'/>"
+        " <transform name='to_world'><lookat origin='0,0,-4' target='0,0,0' up='0,1,0'/></transform>"
+        " <film type='hdrfilm'><integer name='width' value='32'/><integer name='height' value='32'/>"
+        "  <rfilter type='box'/></film></sensor>"
+        "<emitter type='point'><point name='position' x='0.4' y='0.3' z='-0.8'/><rgb name='intensity' value='3'/></emitter>"
+        "<shape type='rectangle' id='quad'>"
+        " <transform name='to_world'><scale value='6'/><rotate y='1' angle='180'/></transform>"
+        " <bsdf type='diffuse'><rgb name='reflectance' value='0.8,0.6,0.4'/></bsdf></shape>"
+        "</scene>");
+    motion_check r = check_motion(ctx, sc, "quad.vertex_positions", MOVE_TRANSLATE, 8, 0, 32, 0.02f, 1);
+    fprintf(stderr, "plane under a point light, translated: adjoint %.6g fd %.6g\n", r.adjoint, r.fd);
+    CHECK_MSG(fabs(r.fd) > 1e-3, "the finite difference %.3g does not resolve the motion", r.fd);
+    CHECK_MSG(fabs(r.adjoint - r.fd) <= 0.05 * fabs(r.fd), "adjoint %.6g vs finite differences %.6g", r.adjoint, r.fd);
+    r = check_motion(ctx, sc, "quad.vertex_positions", MOVE_ROTATE_Y, 8, 0, 32, 0.02f, 1);
+    fprintf(stderr, "plane under a point light, turned: adjoint %.6g fd %.6g\n", r.adjoint, r.fd);
+    CHECK_MSG(fabs(r.adjoint - r.fd) <= 0.05 * fabs(r.fd), "adjoint %.6g vs finite differences %.6g", r.adjoint, r.fd);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
+
+/* The same with a small area light: light samples are held fixed on the
+ * light and carry the whole derivative with respect to the hit point (see
+ * adjoint/prb.c). This check also found grazing shadow rays that stopped
+ * short of the light they aimed at (transport/path.c). */
+TEST(boundary_interior_moving_point_area_light)
+{
+    pbdr_context *ctx = test_context(0);
+    pbdr_scene *sc = grad_load_scene(ctx,
+        "<scene version='3.0.0'>"
+        "<integrator type='path'><integer name='max_depth' value='2'/></integrator>"
+        "<sensor type='perspective'><float name='fov' value='40'/>"
+        " <transform name='to_world'><lookat origin='0,0,-4' target='0,0,0' up='0,1,0'/></transform>"
+        " <film type='hdrfilm'><integer name='width' value='32'/><integer name='height' value='32'/>"
+        "  <rfilter type='box'/></film></sensor>"
+        "<shape type='rectangle'><transform name='to_world'><scale value='0.15'/><rotate x='1' angle='20'/>"
+        "  <translate value='0.4,0.3,-0.8'/></transform>"
+        " <emitter type='area'><rgb name='radiance' value='40'/></emitter></shape>"
+        "<shape type='rectangle' id='quad'>"
+        " <transform name='to_world'><scale value='6'/><rotate y='1' angle='180'/></transform>"
+        " <bsdf type='diffuse'><rgb name='reflectance' value='0.8,0.6,0.4'/></bsdf></shape>"
+        "</scene>");
+    for (int m = 0; m < 3; m += 2) {
+        motion_check r = check_motion(ctx, sc, "quad.vertex_positions", (motion)m, 16, 0, 64, 0.02f, 1);
+        fprintf(stderr, "plane under an area light, motion %d: adjoint %.6g fd %.6g\n", m, r.adjoint, r.fd);
+        CHECK_MSG(fabs(r.fd) > 1e-3, "the finite difference %.3g does not resolve the motion", r.fd);
+        CHECK_MSG(fabs(r.adjoint - r.fd) <= 0.1 * fabs(r.fd), "adjoint %.6g vs finite differences %.6g", r.adjoint,
+                  r.fd);
+    }
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}

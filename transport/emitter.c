@@ -202,6 +202,7 @@ int emitter_sample_direction(const pbdr_scene *sc, const surface_hit *ref, vec3 
         out->le = le;
         out->factor = 1.f / out->pdf;
         out->uv = uv;
+        out->light_n = nl;
         out->weight = vscale(le, out->factor);
         return !visblack(le);
     }

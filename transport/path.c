@@ -70,7 +70,7 @@ void path_shadow_replay(const pbdr_scene *sc, const nee_record *rec, const mediu
 {
     rng r = rec->shadow_rng;
     path_counters unused = {0};
-    shadow_transmittance(sc, rec->shadow_m, rec->shadow_o, rec->es.wo, rec->es.dist, &r, &unused, ev);
+    shadow_transmittance(sc, rec->shadow_m, rec->shadow_o, rec->shadow_d, rec->shadow_dist, &r, &unused, ev);
 }
 
 path_state path_state_camera(const medium *m, vec3 o, vec3 d, float tmin, float tmax)
@@ -108,8 +108,8 @@ static inline __attribute__((always_inline)) vec3 medium_scatter(const pbdr_scen
             vec3 dC_dLe = vscale(vmul(st->beta, T), ph * w * es.factor);
             C = vmul(dC_dLe, es.le);
             if (ev && ev->nee) {
-                nee_record rec = {.contrib = C, .es = es, .dC_dLe = dC_dLe, .shadow_m = m, .shadow_o = p,
-                                  .shadow_dist = es.dist, .shadow_rng = shadow_rng};
+                nee_record rec = {.contrib = C, .mis = w, .es = es, .dC_dLe = dC_dLe, .shadow_m = m, .shadow_o = p,
+                                  .shadow_d = es.wo, .shadow_dist = es.dist, .shadow_rng = shadow_rng};
                 ev->nee(ev->user, &rec);
             }
         }
@@ -219,19 +219,29 @@ static inline __attribute__((always_inline)) vec3 walk(const pbdr_scene *sc, pat
                 vec3 f = bsdf_eval(b, &hit, wi, wo);
                 if (!visblack(f)) {
                     const medium *sm = medium_after(&hit, es.wo, m);
-                    vec3 so = surface_offset(&hit, es.wo);
+                    vec3 so = surface_offset(&hit, es.wo), sd = es.wo;
+                    float sdist = es.dist;
+                    if (!isinf(es.dist)) {
+                        /* Aim from the offset origin at the light point itself:
+                         * a ray shifted in parallel would meet a light seen at
+                         * a grazing angle short of the point (and count it as
+                         * its own blocker). */
+                        vec3 to = vsub(vmadd(hit.p, es.wo, es.dist), so);
+                        sdist = vlen(to);
+                        sd = vscale(to, 1.f / sdist);
+                    }
                     rng shadow_rng = *r;
-                    vec3 T = shadow_transmittance(sc, sm, so, es.wo, es.dist, r, count, NULL);
+                    vec3 T = shadow_transmittance(sc, sm, so, sd, sdist, r, count, NULL);
                     if (!visblack(T)) {
                         float w = es.delta ? 1.f : mis_power(es.pdf, bsdf_pdf(b, &hit, wi, wo));
                         vec3 bTw = vscale(vmul(st->beta, T), w);
                         vec3 C = vmul(vmul(bTw, f), es.weight);
                         L = vadd(L, C);
                         if (ev && ev->nee) {
-                            nee_record rec = {.contrib = C, .es = es,
+                            nee_record rec = {.contrib = C, .mis = w, .es = es,
                                               .dC_dLe = vscale(vmul(bTw, f), es.factor), .hit = &hit, .b = b,
                                               .wi = wi, .wo = wo, .dC_df = vmul(bTw, es.weight), .shadow_m = sm,
-                                              .shadow_o = so, .shadow_dist = es.dist, .shadow_rng = shadow_rng};
+                                              .shadow_o = so, .shadow_d = sd, .shadow_dist = sdist, .shadow_rng = shadow_rng};
                             ev->nee(ev->user, &rec);
                         }
                     }

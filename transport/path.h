@@ -51,6 +51,7 @@ path_state path_state_camera(const medium *m, vec3 o, vec3 d, float tmin, float 
 /* A next-event estimate as it entered the path's radiance: C = contrib. */
 typedef struct nee_record {
     vec3 contrib;            /* what was added to the radiance */
+    float mis;               /* the MIS weight contrib includes (1 for delta lights) */
     emitter_sample es;       /* the light sample (emitter, le, uv, factor) */
     vec3 dC_dLe;             /* contrib = dC_dLe * es.le, per channel */
     const surface_hit *hit;  /* the surface vertex, or NULL at a medium vertex */
@@ -59,7 +60,7 @@ typedef struct nee_record {
     vec3 dC_df;              /* contrib = dC_df * bsdf_eval(wi, wo), per channel */
     /* The shadow path, for transmittance derivatives (path_shadow_replay). */
     const medium *shadow_m;
-    vec3 shadow_o;
+    vec3 shadow_o, shadow_d;
     float shadow_dist;
     rng shadow_rng;          /* the generator's state before the shadow ray */
 } nee_record;

@@ -187,6 +187,7 @@ typedef struct emitter_sample {
     vec3 le;          /* the emitter's own quantity: radiance, intensity or irradiance */
     float factor;     /* weight / le: 1 / pdf, or the inverse-square falloff over the choice */
     vec2 uv;          /* area: the surface uv of the sampled point; envmap: its lat-long uv */
+    vec3 light_n;     /* area: the emitter's surface normal at the sampled point */
     const emitter *emitter; /* the emitter chosen */
 } emitter_sample;
 
