@@ -31,6 +31,7 @@
 #include "film_adjoint.h"
 #include "scatter.h"
 #include "transport/camera.h"
+#include "transport/edges.h"
 #include "transport/path.h"
 #include "transport/render.h"
 
@@ -383,6 +384,13 @@ pbdr_status adjoint_render(pbdr_context *ctx, pbdr_scene *sc, const adjoint_opti
     job.spp = opt->spp > 0 ? opt->spp : s->spp;
     struct timespec t0, t1;
     clock_gettime(CLOCK_MONOTONIC, &t0);
+    /* Moving meshes: the interior term of smooth normals needs the faces
+     * around each vertex, the boundary terms the edges. */
+    for (size_t i = 0; i < sc->shape_count && st == PBDR_OK; i++)
+        if (sc->shapes[i].grad_positions)
+            st = mesh_edges_ensure(ctx, &sc->shapes[i]);
+    if (st != PBDR_OK)
+        return st;
     if ((st = film_adjoint_init(ctx, &job.fa, s, dI, job.spp, opt->seed)) != PBDR_OK) {
         film_adjoint_free(&job.fa);
         return st;

@@ -3,6 +3,7 @@
 #include <math.h>
 
 #include "core/params.h"
+#include "transport/edges.h"
 
 static int finite_or_count(vec3 g, uint64_t *nonfinite)
 {
@@ -128,12 +129,12 @@ void scatter_albedo(const medium *m, vec3 p, vec3 g, uint64_t *nonfinite)
         add3(m->grad_albedo, g);
 }
 
-void scatter_surface_normal(const surface_hit *hit, vec3 g, uint64_t *nonfinite)
+/* Adds the gradient of a face's unit normal (g) into its vertices:
+ * n = N / |N|, N = e1 x e2, dn = (I - n n^T) dN / |N|, and q . (a x b)
+ * moves the differential onto each vertex. */
+static void scatter_face_normal(const shape *s, uint32_t face, vec3 g)
 {
-    const shape *s = hit->shape;
-    if (s->type != SHAPE_MESH || !s->grad_positions || !finite_or_count(g, nonfinite))
-        return;
-    const uint32_t *t = s->indices + 3 * (size_t)hit->prim;
+    const uint32_t *t = s->indices + 3 * (size_t)face;
     vec3 v[3];
     for (int k = 0; k < 3; k++)
         v[k] = v3(s->positions[3 * t[k]], s->positions[3 * t[k] + 1], s->positions[3 * t[k] + 2]);
@@ -142,14 +143,91 @@ void scatter_surface_normal(const surface_hit *hit, vec3 g, uint64_t *nonfinite)
     if (!(len > 0.f))
         return;
     vec3 n = vscale(N, 1.f / len);
-    if (vdot(n, hit->sh.n) < 0.f) /* flip_normals, or smooth normals wound the other way */
-        g = vneg(g);
-    /* n = N / |N|, N = e1 x e2: dn = (I - n n^T) dN / |N|, and q . (a x b)
-     * moves the differential onto each vertex. */
     vec3 q = vscale(vsub(g, vscale(n, vdot(n, g))), 1.f / len);
     vec3 gv[3] = {vcross(q, vsub(e2, e1)), vcross(e2, q), vcross(q, e1)};
     for (int k = 0; k < 3; k++)
         add3(s->grad_positions + 3 * (size_t)t[k], gv[k]);
+}
+
+/* The angle of face f at its corner c (the weight of its normal in the
+ * vertex normal there, as transport/scene_load.c computes them). */
+static float corner_angle(const shape *s, uint32_t f, int c)
+{
+    const uint32_t *t = s->indices + 3 * (size_t)f;
+    const float *p = s->positions + 3 * (size_t)t[c], *a = s->positions + 3 * (size_t)t[(c + 1) % 3],
+                *b = s->positions + 3 * (size_t)t[(c + 2) % 3];
+    vec3 u = vnormalize(v3(a[0] - p[0], a[1] - p[1], a[2] - p[2]));
+    vec3 w = vnormalize(v3(b[0] - p[0], b[1] - p[1], b[2] - p[2]));
+    return acosf(clampf(vdot(u, w), -1.f, 1.f));
+}
+
+void scatter_surface_normal(const surface_hit *hit, vec3 g, uint64_t *nonfinite)
+{
+    const shape *s = hit->shape;
+    if (s->type != SHAPE_MESH || !s->grad_positions || !finite_or_count(g, nonfinite))
+        return;
+    const uint32_t *t = s->indices + 3 * (size_t)hit->prim;
+    if (!s->normals || !s->edges) {
+        /* Face normals: the shading normal is the triangle's (or its reverse). */
+        vec3 v[3];
+        for (int k = 0; k < 3; k++)
+            v[k] = v3(s->positions[3 * t[k]], s->positions[3 * t[k] + 1], s->positions[3 * t[k] + 2]);
+        vec3 N = vcross(vsub(v[1], v[0]), vsub(v[2], v[0]));
+        scatter_face_normal(s, hit->prim, vdot(N, hit->sh.n) < 0.f ? vneg(g) : g);
+        return;
+    }
+    /* Interpolated vertex normals: n_s = m / |m|, m = sum_k b_k n_k, each
+     * n_k the normalised angle-weighted sum of its faces' normals (angles
+     * held fixed: exact for rigid motions, first order otherwise). */
+    if (s->flip_normals)
+        g = vneg(g);
+    vec3 v[3], nk[3];
+    for (int k = 0; k < 3; k++) {
+        v[k] = v3(s->positions[3 * t[k]], s->positions[3 * t[k] + 1], s->positions[3 * t[k] + 2]);
+        nk[k] = v3(s->normals[3 * t[k]], s->normals[3 * t[k] + 1], s->normals[3 * t[k] + 2]);
+    }
+    vec3 N = vcross(vsub(v[1], v[0]), vsub(v[2], v[0]));
+    float area2 = vdot(N, N);
+    if (!(area2 > 0.f))
+        return;
+    float b1 = vdot(vcross(vsub(hit->p, v[0]), vsub(v[2], v[0])), N) / area2;
+    float b2 = vdot(vcross(vsub(v[1], v[0]), vsub(hit->p, v[0])), N) / area2;
+    float b[3] = {1.f - b1 - b2, b1, b2};
+    vec3 m = vadd(vadd(vscale(nk[0], b[0]), vscale(nk[1], b[1])), vscale(nk[2], b[2]));
+    float mlen = vlen(m);
+    if (!(mlen > 0.f))
+        return;
+    vec3 ns = vscale(m, 1.f / mlen);
+    vec3 gm = vscale(vsub(g, vscale(ns, vdot(ns, g))), 1.f / mlen);
+    const mesh_edges *e = s->edges;
+    for (int k = 0; k < 3; k++) {
+        uint32_t vk = t[k];
+        /* The unnormalised vertex normal, rebuilt from its faces. */
+        vec3 Nk = v3s(0.f);
+        for (uint32_t i = e->vertex_face_start[vk]; i < e->vertex_face_start[vk + 1]; i++) {
+            uint32_t f = e->vertex_faces[i];
+            const uint32_t *tf = s->indices + 3 * (size_t)f;
+            int c = tf[0] == vk ? 0 : tf[1] == vk ? 1 : 2;
+            const float *p0 = s->positions + 3 * (size_t)tf[0], *p1 = s->positions + 3 * (size_t)tf[1],
+                        *p2 = s->positions + 3 * (size_t)tf[2];
+            vec3 fn = vnormalize(vcross(v3(p1[0] - p0[0], p1[1] - p0[1], p1[2] - p0[2]),
+                                        v3(p2[0] - p0[0], p2[1] - p0[1], p2[2] - p0[2])));
+            if (visfinite(fn))
+                Nk = vadd(Nk, vscale(fn, corner_angle(s, f, c)));
+        }
+        float Nlen = vlen(Nk);
+        if (!(Nlen > 0.f))
+            continue;
+        vec3 n = vscale(Nk, 1.f / Nlen);
+        vec3 gnk = vscale(gm, b[k]);
+        vec3 gN = vscale(vsub(gnk, vscale(n, vdot(n, gnk))), 1.f / Nlen);
+        for (uint32_t i = e->vertex_face_start[vk]; i < e->vertex_face_start[vk + 1]; i++) {
+            uint32_t f = e->vertex_faces[i];
+            const uint32_t *tf = s->indices + 3 * (size_t)f;
+            int c = tf[0] == vk ? 0 : tf[1] == vk ? 1 : 2;
+            scatter_face_normal(s, f, vscale(gN, corner_angle(s, f, c)));
+        }
+    }
 }
 
 void scatter_surface_point(const surface_hit *hit, vec3 d, vec3 g, uint64_t *nonfinite)

@@ -21,9 +21,11 @@ void scatter_sigma_t(const medium *m, vec3 p, vec3 g, uint64_t *nonfinite);
 void scatter_albedo(const medium *m, vec3 p, vec3 g, uint64_t *nonfinite);
 
 /* g = d(loss)/d(the shading normal) at a hit on a mesh whose vertex
- * positions have a gradient: the normal turns with the hit triangle's
- * geometric normal (exact for face normals, and for smooth normals under
- * rigid motions), which is scattered to the triangle's three vertices. */
+ * positions have a gradient, scattered to the vertices that normal depends
+ * on: the triangle's three for face normals; for interpolated vertex
+ * normals, every vertex of the faces around the triangle's corners (with
+ * the angle weights held fixed: exact for rigid motions). Needs the mesh's
+ * edges (mesh_edges_ensure) for smooth normals. */
 void scatter_surface_normal(const surface_hit *hit, vec3 g, uint64_t *nonfinite);
 
 /* g = d(loss)/d(the hit point) for a hit on a mesh whose vertex positions

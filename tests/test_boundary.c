@@ -23,13 +23,13 @@
 #include "transport/camera.h"
 #include "transport/scene.h"
 
-typedef enum motion { MOVE_TRANSLATE, MOVE_ROTATE_Z, MOVE_ROTATE_Y, MOVE_SCALE } motion;
+typedef enum motion { MOVE_TRANSLATE, MOVE_ROTATE_Z, MOVE_ROTATE_Y, MOVE_SCALE, MOVE_STRETCH } motion;
 
 /* The velocity of vertex p under a motion about centre c. */
 static vec3 motion_velocity(motion m, vec3 p, vec3 c)
 {
     /* Rotations about an axis off the centroid, so they also shift the mesh. */
-    vec3 r = m == MOVE_SCALE ? vsub(p, c) : vsub(p, vadd(c, v3(-1.2f, 0.9f, 0.1f)));
+    vec3 r = m == MOVE_SCALE || m == MOVE_STRETCH ? vsub(p, c) : vsub(p, vadd(c, v3(-1.2f, 0.9f, 0.1f)));
     switch (m) {
     case MOVE_TRANSLATE:
         return v3(1.f, 0.6f, 0.2f);
@@ -39,6 +39,8 @@ static vec3 motion_velocity(motion m, vec3 p, vec3 c)
         return vcross(v3(0, 1, 0), r);
     case MOVE_SCALE:
         return r;
+    case MOVE_STRETCH: /* not rigid: normals turn by different amounts */
+        return v3(r.x, 0.f, -0.5f * r.z);
     }
     return v3s(0.f);
 }
@@ -459,6 +461,57 @@ TEST(boundary_interior_moving_point_area_light)
         CHECK_MSG(fabs(r.adjoint - r.fd) <= 0.1 * fabs(r.fd), "adjoint %.6g vs finite differences %.6g", r.adjoint,
                   r.fd);
     }
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
+
+/* A smooth-shaded mesh (a UV sphere from an OBJ without normals, so the
+ * loader computes angle-weighted vertex normals) under a sun, stretched:
+ * the shading normals depend on all faces around each corner. */
+TEST(boundary_smooth_normals_stretch)
+{
+    pbdr_context *ctx = test_context(0);
+    char obj[65536];
+    size_t len = 0;
+    const int rings = 10, segs = 16;
+    len += (size_t)snprintf(obj + len, sizeof obj - len, "v 0 1 0\nv 0 -1 0\n");
+    for (int i = 1; i < rings; i++)
+        for (int j = 0; j < segs; j++) {
+            double th = M_PI * i / rings, ph = 2 * M_PI * j / segs;
+            len += (size_t)snprintf(obj + len, sizeof obj - len, "v %.6f %.6f %.6f\n", sin(th) * cos(ph), cos(th),
+                                    sin(th) * sin(ph));
+        }
+    /* vertex (ring i, segment j) is 3 + (i - 1) * segs + j in OBJ numbering */
+    for (int j = 0; j < segs; j++) {
+        int a = 3 + j, b = 3 + (j + 1) % segs;
+        len += (size_t)snprintf(obj + len, sizeof obj - len, "f 1 %d %d\n", b, a);
+        int c = 3 + (rings - 2) * segs + j, d = 3 + (rings - 2) * segs + (j + 1) % segs;
+        len += (size_t)snprintf(obj + len, sizeof obj - len, "f 2 %d %d\n", c, d);
+    }
+    for (int i = 1; i < rings - 1; i++)
+        for (int j = 0; j < segs; j++) {
+            int a = 3 + (i - 1) * segs + j, b = 3 + (i - 1) * segs + (j + 1) % segs;
+            int c = a + segs, d = b + segs;
+            len += (size_t)snprintf(obj + len, sizeof obj - len, "f %d %d %d\nf %d %d %d\n", a, b, d, a, d, c);
+        }
+    test_write_bytes(test_path("ball.obj"), obj, len);
+    pbdr_scene *sc = grad_load_scene(ctx,
+        "<scene version='3.0.0'>"
+        "<integrator type='path'><integer name='max_depth' value='3'/></integrator>"
+        "<sensor type='perspective'><float name='fov' value='40'/>"
+        " <transform name='to_world'><lookat origin='0,0,-4' target='0,0,0' up='0,1,0'/></transform>"
+        " <film type='hdrfilm'><integer name='width' value='40'/><integer name='height' value='40'/>"
+        "  <rfilter type='box'/></film></sensor>"
+        "<emitter type='constant'><rgb name='radiance' value='0.1'/></emitter>"
+        "<emitter type='directional'><vector name='direction' value='0.5,-1,0.8'/><rgb name='irradiance' value='3'/></emitter>"
+        "<shape type='obj' id='ball'><string name='filename' value='ball.obj'/>"
+        " <transform name='to_world'><scale value='0.8'/></transform>"
+        " <bsdf type='diffuse'><rgb name='reflectance' value='0.8,0.6,0.4'/></bsdf></shape>"
+        "</scene>");
+    motion_check r = check_motion(ctx, sc, "ball.vertex_positions", MOVE_STRETCH, 32, 0, 1024, 0.03f, 1);
+    fprintf(stderr, "smooth ball stretched: adjoint %.6g fd %.6g\n", r.adjoint, r.fd);
+    CHECK_MSG(fabs(r.fd) > 1e-3, "the finite difference %.3g does not resolve the motion", r.fd);
+    CHECK_MSG(fabs(r.adjoint - r.fd) <= 0.1 * fabs(r.fd), "adjoint %.6g vs finite differences %.6g", r.adjoint, r.fd);
     pbdr_scene_release(sc);
     pbdr_context_release(ctx);
 }

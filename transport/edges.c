@@ -105,6 +105,24 @@ pbdr_status mesh_edges_ensure(pbdr_context *ctx, shape *s)
         i += paired ? 2 : 1;
     }
     free(h);
+    e->vertex_face_start = calloc(s->vertex_count + 1, sizeof(uint32_t));
+    e->vertex_faces = malloc(3 * s->face_count * sizeof(uint32_t));
+    uint32_t *fill = calloc(s->vertex_count, sizeof(uint32_t));
+    if (!e->vertex_face_start || !e->vertex_faces || !fill) {
+        free(fill);
+        mesh_edges_free(e);
+        return pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "shape '%s': out of memory for its edges", s->id);
+    }
+    for (size_t i = 0; i < 3 * s->face_count; i++)
+        e->vertex_face_start[s->indices[i] + 1]++;
+    for (size_t v = 0; v < s->vertex_count; v++)
+        e->vertex_face_start[v + 1] += e->vertex_face_start[v];
+    for (size_t f = 0; f < s->face_count; f++)
+        for (int k = 0; k < 3; k++) {
+            uint32_t v = s->indices[3 * f + k];
+            e->vertex_faces[e->vertex_face_start[v] + fill[v]++] = (uint32_t)f;
+        }
+    free(fill);
     s->edges = e;
     return PBDR_OK;
 }
@@ -115,6 +133,8 @@ void mesh_edges_free(mesh_edges *e)
         return;
     free(e->vertex);
     free(e->face);
+    free(e->vertex_face_start);
+    free(e->vertex_faces);
     free(e);
 }
 

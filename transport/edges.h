@@ -19,6 +19,10 @@ typedef struct mesh_edges {
     uint32_t *vertex;   /* 4 per edge: face 0's two vertex indices, then face 1's
                            (the same pair when the faces share vertices) */
     uint32_t *face;     /* 2 per edge; the second is EDGE_NO_FACE on an open boundary */
+    /* The faces around each vertex (by index, not welded): the faces whose
+     * normals a smooth vertex normal averages. */
+    uint32_t *vertex_face_start; /* vertex_count + 1 offsets into vertex_faces */
+    uint32_t *vertex_faces;
 } mesh_edges;
 
 /* Builds s->edges from the index buffer once (topology never changes; a
