@@ -16,9 +16,8 @@
  * silhouettes cannot move and the fit stalls: that is the point of the
  * boundary term.
  *
- * The mesh is shaded with face normals: the interior term turns each
- * triangle's normal exactly (for interpolated vertex normals it is exact
- * only for rigid motions, and a deforming fit with them crumples). The
+ * The mesh is shaded with face normals: with interpolated vertex normals
+ * the same fit folds the surface after ~20 iterations (see README.md). The
  * sun's hard shadows have no boundary term (delta lights); the sky's and the
  * silhouettes' do.
  *
