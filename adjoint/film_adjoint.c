@@ -49,7 +49,7 @@ pbdr_status film_adjoint_init(pbdr_context *ctx, film_adjoint *fa, const sensor 
             uint64_t pixel = film_pixel_index(s, px, py);
             for (int k = 0; k < spp; k++) {
                 rng r = rng_for_path(seed, pixel, (uint64_t)k);
-                float fx = (float)px + rng_next(&r), fy = (float)py + rng_next(&r);
+                float fx = film_sample_position(px, rng_next(&r)), fy = film_sample_position(py, rng_next(&r));
                 int x0, y0;
                 int nx = film_filter_weights(s, fx, lay->border, &x0, wx);
                 int ny = film_filter_weights(s, fy, lay->border, &y0, wy);

@@ -321,7 +321,7 @@ static void adjoint_tile(void *user, size_t tile, int thread)
             uint64_t pixel = film_pixel_index(s, px, py);
             for (int k = 0; k < job->spp; k++) {
                 rng r = rng_for_path(job->opt->seed, pixel, (uint64_t)k);
-                float fx = (float)px + rng_next(&r), fy = (float)py + rng_next(&r);
+                float fx = film_sample_position(px, rng_next(&r)), fy = film_sample_position(py, rng_next(&r));
                 vec3 A = film_adjoint_at(&job->fa, fx, fy);
                 if (visblack(A))
                     continue; /* nothing to propagate: the replay would scatter zeros */

@@ -134,7 +134,7 @@ static pbdr_status record_rays(pbdr_context *ctx, const pbdr_scene *sc, int spp,
                     if (!ray_log_reserve(log, room))
                         return pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "ray log: out of memory");
                     rng r = rng_for_path(s->seed, pixel, (uint64_t)k);
-                    float fx = (float)px + rng_next(&r), fy = (float)py + rng_next(&r);
+                    float fx = film_sample_position(px, rng_next(&r)), fy = film_sample_position(py, rng_next(&r));
                     camera_ray cr = camera_generate_ray(s, fx, fy);
                     path_trace(sc, cr.o, cr.d, cr.tmin, cr.tmax, &r, &cnt);
                 }

@@ -235,7 +235,7 @@ static void walk_tile(void *user, size_t tile, int thread)
             uint64_t pixel = film_pixel_index(s, px, py);
             for (int k = 0; k < job->spp; k++) {
                 rng r = rng_for_path(s->seed, pixel, (uint64_t)k);
-                float fx = (float)px + rng_next(&r), fy = (float)py + rng_next(&r);
+                float fx = film_sample_position(px, rng_next(&r)), fy = film_sample_position(py, rng_next(&r));
                 camera_ray cr = camera_generate_ray(s, fx, fy);
                 int valid;
                 path_trace_in(job->sc, s->medium, cr.o, cr.d, cr.tmin, cr.tmax, &r, &local, &valid);

@@ -9,6 +9,7 @@
 
 #include "pbdr.h"
 #include "test.h"
+#include "transport/render.h"
 
 static pbdr_image *render_file(pbdr_context *ctx, const char *path, const pbdr_define *defs, size_t ndefs,
                                int spp, uint64_t seed)
@@ -322,4 +323,23 @@ TEST(render_cli_rejects_bad_scenes)
         CHECK_MSG(strstr(msg, where) != NULL, "%s: message does not name '%s': %s", b->name, where, msg);
         CHECK_MSG(strchr(msg, '\n') == msg + strlen(msg) - 1, "%s: message is not one line: %s", b->name, msg);
     }
+}
+
+/* A sample's film position stays inside its pixel for every number the
+ * generator can return: p + u in float rounds to p + 1 for u just below 1
+ * (from p = 512 on for the largest u below 1), which once wrote samples past
+ * a tile's film block. */
+TEST(render_sample_position_stays_in_pixel)
+{
+    const float us[] = {0.f, 0.5f, 0x1.fffffep-1f, 0x1.fffffcp-1f, 0x1.fffff0p-1f};
+    const int ps[] = {0, 1, 255, 511, 512, 767, 1023, 4095, 16383, 65535};
+    int old_rounds_up = 0;
+    for (size_t i = 0; i < sizeof ps / sizeof *ps; i++)
+        for (size_t j = 0; j < sizeof us / sizeof *us; j++) {
+            float x = film_sample_position(ps[i], us[j]);
+            CHECK_MSG(x >= (float)ps[i] && x < (float)(ps[i] + 1), "pixel %d, u %a: position %a", ps[i], (double)us[j],
+                      (double)x);
+            old_rounds_up += (float)ps[i] + us[j] >= (float)(ps[i] + 1);
+        }
+    CHECK_MSG(old_rounds_up > 0, "the plain sum never rounded up: the check above tests nothing");
 }

@@ -2,6 +2,7 @@
 #ifndef PBDR_TRANSPORT_RENDER_H
 #define PBDR_TRANSPORT_RENDER_H
 
+#include <math.h>
 #include <stdint.h>
 
 #include "scene.h"
@@ -19,6 +20,16 @@ void film_tile_bounds(const film_layout *lay, size_t tile, int *x0, int *y0, int
 
 /* The pixel number that seeds a pixel's paths (independent of the crop). */
 uint64_t film_pixel_index(const sensor *s, int px, int py);
+
+/* A sample's film position in pixel p from a uniform number u in [0, 1):
+ * p + u rounds up to p + 1 for u close to 1 once p >= 2^24 * (1 - u), which
+ * would put the sample in the next pixel (and past a tile's film block), so
+ * the sum is kept below p + 1. */
+static inline float film_sample_position(int p, float u)
+{
+    float x = (float)p + u, limit = nextafterf((float)(p + 1), (float)p);
+    return x < limit ? x : limit;
+}
 
 /* Filter weights of a sample at film coordinate pos along one axis: writes up
  * to 2 * border + 2 weights for consecutive pixels from *first; returns the count. */
