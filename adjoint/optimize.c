@@ -243,6 +243,21 @@ double optimize_grid_rmse(const grid *current, const grid *truth)
     return n ? sqrt(sum / (double)n) : 0.0;
 }
 
+double optimize_texture_rmse(const param *p, const image *truth)
+{
+    size_t n = (size_t)p->shape[0] * p->shape[1];
+    if (p->kind != PARAM_TEXTURE || truth->height != p->shape[0] || truth->width != p->shape[1] ||
+        truth->channels < 3 || n == 0)
+        return NAN;
+    double sum = 0;
+    for (size_t i = 0; i < n; i++)
+        for (int c = 0; c < 3; c++) {
+            double d = (double)p->data[3 * i + c] - truth->data[i * truth->channels + c];
+            sum += d * d;
+        }
+    return sqrt(sum / (3.0 * (double)n));
+}
+
 /* ------------------------------------------------------------ checkpoints */
 
 static const char checkpoint_magic[8] = {'P', 'B', 'D', 'R', 'O', 'P', 'T', '1'};

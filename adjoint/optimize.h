@@ -106,4 +106,9 @@ pbdr_status optimize_upsample_grid(pbdr_context *ctx, pbdr_scene *sc, param *p, 
  * against truth's trilinear lookups. */
 double optimize_grid_rmse(const grid *current, const grid *truth);
 
+/* Root-mean-square difference over the RGB texels of a texture parameter
+ * (shape {h, w, 3}) and an image of the same size (its first 3 channels);
+ * NAN when the sizes differ. */
+double optimize_texture_rmse(const param *p, const image *truth);
+
 #endif

@@ -3,7 +3,7 @@
  *   pbdr optimize SCENE.xml (--target-scene REF.xml [--target-spp N] | --targets DIR)
  *                 --param NAME [--param NAME]... [--iters N] [--spp N] [--lr X]
  *                 [--upsample ITER:RES ...] [--batch K] [--seed S] [--loss l2|l1|rel_l2]
- *                 [--checkpoint-every K] [--resume] [--truth NAME=FILE.vol|.vdb]...
+ *                 [--checkpoint-every K] [--resume] [--truth NAME=FILE.vol|.vdb|.exr]...
  *                 [-D name=value]... [--threads T] [--quiet] -o OUTDIR
  *
  * OUTDIR receives target_<i>.exr (the targets, rendered once or read from
@@ -41,7 +41,8 @@
 typedef struct truth_spec {
     const char *name;        /* a --param name */
     const char *file;
-    grid g;
+    grid g;                  /* the truth of a grid parameter */
+    image img;               /* the truth of a texture parameter */
     const param *p;
 } truth_spec;
 
@@ -82,7 +83,7 @@ static void optimize_usage(FILE *f)
             "usage: pbdr optimize SCENE.xml (--target-scene REF.xml [--target-spp N] | --targets DIR)\n"
             "                     --param NAME [--param NAME]... [--iters N] [--spp N] [--lr X]\n"
             "                     [--upsample ITER:RES ...] [--upsample-lr F] [--batch K] [--seed S] [--loss l2|l1|rel_l2]\n"
-            "                     [--checkpoint-every K] [--resume] [--truth NAME=FILE.vol|.vdb]...\n"
+            "                     [--checkpoint-every K] [--resume] [--truth NAME=FILE.vol|.vdb|.exr]...\n"
             "                     [-D name=value]... [--threads T] [--quiet] -o OUTDIR\n"
             "  --iters N             iterations (default 100)\n"
             "  --spp N               samples per pixel of each view's primal and adjoint pass (default 4)\n"
@@ -92,7 +93,8 @@ static void optimize_usage(FILE *f)
             "  --target-spp N        samples per pixel of the target renders and the contact sheet (default 64)\n"
             "  --checkpoint-every K  write OUTDIR/checkpoint.bin every K iterations (default 10; 0: at the end only)\n"
             "  --resume              continue from OUTDIR/checkpoint.bin (same scene, --param and --upsample)\n"
-            "  --truth NAME=FILE     a ground-truth grid of parameter NAME: progress.csv reports its RMSE\n"
+            "  --truth NAME=FILE     the ground truth of parameter NAME (a grid: .vol/.vdb; a texture: an image\n"
+            "                        of its size): progress.csv reports the parameter's RMSE against it\n"
             "Resumed runs are bitwise identical to uninterrupted ones with --threads 1.\n",
             (double)ADAM_DEFAULT_LR_REL);
 }
@@ -238,7 +240,7 @@ static int parse_cli(int argc, char **argv, optimize_cli *o)
         } else if (strcmp(a, "--truth") == 0) {
             const char *eq = val ? strchr(val, '=') : NULL;
             if (!eq || eq == val || !eq[1])
-                return opt_error("--truth needs NAME=FILE.vol|.vdb, not '%s'", val ? val : "");
+                return opt_error("--truth needs NAME=FILE.vol|.vdb|.exr, not '%s'", val ? val : "");
             if (o->truth_count == OPT_MAX_PARAMS)
                 return opt_error("%s", "too many --truth options");
             truth_spec *t = &o->truth[o->truth_count++];
@@ -691,9 +693,23 @@ static pbdr_status resolve_truth(pbdr_context *ctx, optimize_cli *o, param **par
                 ts->p = params[i];
         if (!ts->p)
             return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "--truth %s: not one of the --param names", ts->name);
+        if (ts->p->kind == PARAM_TEXTURE) {
+            pbdr_status st = image_read(ctx, ts->file, &ts->img);
+            if (st != PBDR_OK)
+                return st;
+            if (ts->img.width != ts->p->shape[1] || ts->img.height != ts->p->shape[0] || ts->img.channels < 3)
+                return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT,
+                                 "--truth %s: %s is %dx%d with %d channel(s); the texture is %dx%d RGB", ts->name,
+                                 ts->file, ts->img.width, ts->img.height, ts->img.channels, ts->p->shape[1],
+                                 ts->p->shape[0]);
+            if (ts->img.srgb_encoded) /* as a bitmap texture decodes it */
+                for (size_t i = 0; i < (size_t)ts->img.width * ts->img.height * ts->img.channels; i++)
+                    ts->img.data[i] = srgb_to_linear(ts->img.data[i]);
+            continue;
+        }
         if (ts->p->kind != PARAM_GRID)
-            return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "--truth %s: only grid parameters have a ground truth",
-                             ts->name);
+            return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT,
+                             "--truth %s: only grid and texture parameters have a ground truth", ts->name);
         char ext[16];
         path_extension(ts->file, ext, sizeof ext);
         pbdr_status st = strcmp(ext, "vdb") == 0 ? grid_load_vdb(ctx, ts->file, NULL, &ts->g)
@@ -707,7 +723,8 @@ static pbdr_status resolve_truth(pbdr_context *ctx, optimize_cli *o, param **par
 static void fill_rmse(const optimize_cli *o, double *rmse)
 {
     for (size_t t = 0; t < o->truth_count; t++)
-        rmse[t] = optimize_grid_rmse(o->truth[t].p->owner, &o->truth[t].g);
+        rmse[t] = o->truth[t].p->kind == PARAM_TEXTURE ? optimize_texture_rmse(o->truth[t].p, &o->truth[t].img)
+                                                       : optimize_grid_rmse(o->truth[t].p->owner, &o->truth[t].g);
 }
 
 static int run(pbdr_context *ctx, pbdr_scene *sc, optimize_cli *o)
@@ -858,6 +875,7 @@ int cli_optimize(int argc, char **argv)
     for (size_t t = 0; t < o->truth_count; t++) {
         free((char *)o->truth[t].name);
         grid_free(&o->truth[t].g);
+        image_free(&o->truth[t].img);
     }
     free(o);
     return rc;
