@@ -18,6 +18,9 @@ test_sources = files(
   'test_triangles2d.c',
   # the two-triangle toy problem's module, tested here and run by demos/triangles2d
   '../demos/triangles2d/tri2d.c',
+  'test_texture_demo.c',
+  # the texture demo's metrics (texture error, texel visibility)
+  '../demos/texture/texmetrics.c',
 )
 pbdr_tests = executable('pbdr-tests', test_sources,
   dependencies : pbdr_internal_dep,
