@@ -23,6 +23,11 @@ cpp = meson.get_compiler('cpp')
 openvdb_dep = declare_dependency(dependencies : [cpp.find_library('openvdb'), dependency('tbb'),
                                                   dependency('boost'), dependency('Imath')])
 
+# MPI (Open MPI's libopenmpi-dev) for distributed optimisation; without it
+# adjoint/distributed_single.c stands in (one process).
+mpi_dep = dependency('mpi', language : 'c', required : get_option('mpi'))
+mpirun = find_program('mpirun', 'mpiexec', required : false, disabler : false)
+
 inc = include_directories('include', '.')
 pbdr_sources = []
 subdir('core')
@@ -31,6 +36,9 @@ subdir('transport')
 subdir('adjoint')
 
 pbdr_deps = [m_dep, thread_dep, embree_dep, exr_dep, png_dep, xml_dep, openvdb_dep]
+if mpi_dep.found()
+  pbdr_deps += mpi_dep
+endif
 libpbdr = library('pbdr', pbdr_sources,
   include_directories : inc,
   dependencies : pbdr_deps,

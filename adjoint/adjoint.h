@@ -25,6 +25,8 @@ typedef enum density_estimator {
 typedef struct adjoint_options {
     int sensor;
     int spp;                  /* 0: the scene's */
+    int sample_first;         /* replay only samples [sample_first, sample_first + sample_count) */
+    int sample_count;         /* of spp (0: all); see pbdr_adjoint_options */
     uint64_t seed;
     grad_method method;
     density_estimator density;

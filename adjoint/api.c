@@ -5,6 +5,7 @@
 
 #include "adam.h"
 #include "adjoint.h"
+#include "distributed.h"
 #include "core/params.h"
 #include "transport/scene.h"
 
@@ -84,7 +85,8 @@ pbdr_status pbdr_adjoint(pbdr_context *ctx, pbdr_scene *scene, const pbdr_adjoin
         pbdr_adjoint_options_init(&defaults);
         options = &defaults;
     }
-    adjoint_options o = {.sensor = options->sensor, .spp = options->spp, .seed = options->seed,
+    adjoint_options o = {.sensor = options->sensor, .spp = options->spp, .sample_first = options->sample_first,
+                         .sample_count = options->sample_count, .seed = options->seed,
                          .method = options->method == PBDR_GRAD_RB ? GRAD_RB : GRAD_PRB,
                          .density = options->density == PBDR_DENSITY_NULL_COLLISION ? DENSITY_NULL_COLLISION
                                                                                     : DENSITY_DIFF_RATIO};
@@ -100,6 +102,7 @@ pbdr_status pbdr_adjoint(pbdr_context *ctx, pbdr_scene *scene, const pbdr_adjoin
 
 struct pbdr_optimizer {
     adam adam;
+    int distributed;
 };
 
 void pbdr_optimizer_options_init(pbdr_optimizer_options *o)
@@ -128,13 +131,46 @@ pbdr_status pbdr_optimizer_create(pbdr_context *ctx, pbdr_param *const *params, 
         free(o);
         return st;
     }
+    o->distributed = options && options->distributed;
     *out = o;
     return PBDR_OK;
 }
 
 pbdr_status pbdr_optimizer_step(pbdr_context *ctx, pbdr_optimizer *opt)
 {
-    return opt ? adam_step(ctx, &opt->adam) : PBDR_ERROR_INVALID_ARGUMENT;
+    if (!opt)
+        return PBDR_ERROR_INVALID_ARGUMENT;
+    pbdr_status st = PBDR_OK;
+    for (size_t i = 0; opt->distributed && i < opt->adam.count && st == PBDR_OK; i++)
+        st = distributed_sum_floats(ctx, opt->adam.slots[i].p->grad, opt->adam.slots[i].p->size);
+    return st == PBDR_OK ? adam_step(ctx, &opt->adam) : st;
+}
+
+pbdr_status pbdr_distributed_init(pbdr_context *ctx, int *argc, char ***argv, int *rank, int *size)
+{
+    pbdr_status st = distributed_init(ctx, argc, argv);
+    if (rank)
+        *rank = distributed_rank();
+    if (size)
+        *size = distributed_size();
+    return st;
+}
+
+void pbdr_distributed_finalize(void)
+{
+    distributed_finalize();
+}
+
+pbdr_status pbdr_distributed_sum(pbdr_context *ctx, float *data, size_t count)
+{
+    if (!data && count)
+        return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "pbdr_distributed_sum: no data");
+    return distributed_sum_floats(ctx, data, count);
+}
+
+pbdr_status pbdr_distributed_agree(pbdr_context *ctx, pbdr_status status)
+{
+    return distributed_agree(ctx, status);
 }
 
 void pbdr_optimizer_release(pbdr_optimizer *opt)

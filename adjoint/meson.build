@@ -8,3 +8,4 @@ pbdr_sources += files(
   'prb.c',
   'scatter.c',
 )
+pbdr_sources += files(mpi_dep.found() ? 'distributed_mpi.c' : 'distributed_single.c')

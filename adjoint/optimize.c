@@ -5,9 +5,11 @@
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
+#include <time.h>
 
 #include "core/fileio.h"
 #include "core/rng.h"
+#include "distributed.h"
 #include "fd.h"
 #include "media/grid_resample.h"
 
@@ -54,6 +56,36 @@ int optimize_batch(uint64_t seed, long it, int sensor_count, int batch, int *vie
     return batch;
 }
 
+/* The first sample of the slice of rank r: floor(r T / size). */
+static uint64_t share_start(int n, int spp, int r, int size)
+{
+    return (uint64_t)n * (uint64_t)spp * (uint64_t)r / (uint64_t)size;
+}
+
+int optimize_share(int n, int spp, int rank, int size, optimize_piece *out)
+{
+    uint64_t lo = share_start(n, spp, rank, size), hi = share_start(n, spp, rank + 1, size);
+    int count = 0;
+    for (int b = 0; b < n; b++) {
+        uint64_t v0 = (uint64_t)b * (uint64_t)spp, v1 = v0 + (uint64_t)spp;
+        uint64_t a = lo > v0 ? lo : v0, e = hi < v1 ? hi : v1;
+        if (a < e)
+            out[count++] = (optimize_piece){b, (int)(a - v0), (int)(e - a)};
+    }
+    return count;
+}
+
+int optimize_view_is_split(int n, int spp, int size, int b)
+{
+    uint64_t v0 = (uint64_t)b * (uint64_t)spp, v1 = v0 + (uint64_t)spp;
+    for (int r = 1; r < size; r++) {
+        uint64_t cut = share_start(n, spp, r, size);
+        if (cut > v0 && cut < v1)
+            return 1;
+    }
+    return 0;
+}
+
 static int compare_upsample(const void *a, const void *b)
 {
     const optimize_upsample *x = a, *y = b;
@@ -84,9 +116,12 @@ pbdr_status optimizer_init(pbdr_context *ctx, optimizer *o, pbdr_scene *sc, cons
     o->sc = sc;
     o->opt = *opt;
     o->targets = targets;
+    o->rank = opt->distributed ? distributed_rank() : 0;
+    o->size = opt->distributed ? distributed_size() : 1;
     o->schedule = malloc((opt->upsample_count ? opt->upsample_count : 1) * sizeof *o->schedule);
     o->views = malloc(sc->sensor_count * sizeof *o->views);
-    if (!o->schedule || !o->views) {
+    o->pieces = malloc(sc->sensor_count * sizeof *o->pieces);
+    if (!o->schedule || !o->views || !o->pieces) {
         optimizer_free(o);
         return pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "optimize: out of memory");
     }
@@ -128,38 +163,128 @@ static pbdr_status apply_schedule(pbdr_context *ctx, optimizer *o, long it)
     return PBDR_OK;
 }
 
+static double seconds_now(void)
+{
+    struct timespec t;
+    clock_gettime(CLOCK_MONOTONIC, &t);
+    return (double)t.tv_sec + 1e-9 * (double)t.tv_nsec;
+}
+
+/* The processes agree on st before an exchange (distributed.h), so that a
+ * failure on one of them ends the step everywhere instead of leaving the
+ * others waiting in the exchange. */
+static pbdr_status agree(pbdr_context *ctx, optimizer *o, pbdr_status st)
+{
+    if (o->size == 1)
+        return st;
+    double t0 = seconds_now();
+    st = distributed_agree(ctx, st);
+    o->timing.wait_seconds += seconds_now() - t0;
+    return st;
+}
+
+/* Completes the images of views whose samples several processes share: each
+ * holds its range's image (normalised by the film weight of all samples, see
+ * pbdr_render_options), and their sum over the processes is the view's image.
+ * Collective: every process calls it, st carrying how its renders went. */
+static pbdr_status sum_split_images(pbdr_context *ctx, optimizer *o, int n, int pieces, image *images,
+                                    pbdr_status st)
+{
+    size_t total = 0, *offset = malloc((size_t)n * sizeof *offset);
+    if (!offset && st == PBDR_OK)
+        st = pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "optimize: out of memory");
+    for (int b = 0; offset && b < n; b++) {
+        const sensor *s = &o->sc->sensors[o->views[b]];
+        offset[b] = total;
+        if (optimize_view_is_split(n, o->opt.spp, o->size, b))
+            total += (size_t)s->crop_w * s->crop_h * 3;
+    }
+    float *buf = total ? calloc(total, sizeof *buf) : NULL;
+    if (total && !buf && st == PBDR_OK)
+        st = pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "optimize: out of memory for the shared images");
+    for (int k = 0; k < pieces && buf && st == PBDR_OK; k++) {
+        int b = o->pieces[k].batch_index;
+        if (optimize_view_is_split(n, o->opt.spp, o->size, b))
+            memcpy(buf + offset[b], images[k].data, (size_t)images[k].width * images[k].height * 3 * sizeof *buf);
+    }
+    st = agree(ctx, o, st);
+    if (st == PBDR_OK && total) {
+        double t0 = seconds_now();
+        st = distributed_sum_floats(ctx, buf, total);
+        o->timing.sum_seconds += seconds_now() - t0;
+    }
+    for (int k = 0; k < pieces && st == PBDR_OK && total; k++) {
+        int b = o->pieces[k].batch_index;
+        if (optimize_view_is_split(n, o->opt.spp, o->size, b))
+            memcpy(images[k].data, buf + offset[b], (size_t)images[k].width * images[k].height * 3 * sizeof *buf);
+    }
+    free(buf);
+    free(offset);
+    return st;
+}
+
 pbdr_status optimizer_step(pbdr_context *ctx, optimizer *o, double *loss)
 {
     long it = o->iteration;
-    pbdr_status st = apply_schedule(ctx, o, it);
+    pbdr_status st = agree(ctx, o, apply_schedule(ctx, o, it));
     if (st != PBDR_OK)
         return st;
     int n = optimize_batch(o->opt.seed, it, (int)o->sc->sensor_count, o->opt.batch, o->views);
+    int pieces = optimize_share(n, o->opt.spp, o->rank, o->size, o->pieces);
     params_zero_grad(&o->sc->params);
-    double total = 0;
-    for (int b = 0; b < n && st == PBDR_OK; b++) {
-        int v = o->views[b];
+    image *images = calloc(pieces ? (size_t)pieces : 1, sizeof *images);
+    if (!images)
+        st = pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "optimize: out of memory");
+    /* The primal renders of this process's pieces first: a view whose
+     * samples are shared needs the others' ranges before its loss. */
+    for (int k = 0; k < pieces && st == PBDR_OK; k++) {
+        const optimize_piece *pc = &o->pieces[k];
         pbdr_render_options ropt;
         pbdr_render_options_init(&ropt);
-        ropt.sensor = v;
+        ropt.sensor = o->views[pc->batch_index];
         ropt.spp = o->opt.spp;
-        ropt.seed = optimize_seed(o->opt.seed, it, v, 0);
+        ropt.seed = optimize_seed(o->opt.seed, it, ropt.sensor, 0);
         ropt.seed_set = 1;
+        ropt.sample_first = pc->first;
+        ropt.sample_count = pc->count;
+        st = render_rgb(ctx, o->sc, &ropt, &images[k], NULL);
+    }
+    if (o->size > 1)
+        st = sum_split_images(ctx, o, n, pieces, images, st);
+    double total = 0;
+    for (int k = 0; k < pieces && st == PBDR_OK; k++) {
+        const optimize_piece *pc = &o->pieces[k];
+        int v = o->views[pc->batch_index];
         image dI = {0};
         double value = 0;
-        st = primal_loss(ctx, o->sc, &ropt, o->opt.loss, &o->targets[v], &value, &dI, NULL);
+        st = loss_eval(ctx, o->opt.loss, &images[k], &o->targets[v], &value, &dI);
         if (st == PBDR_OK) {
-            /* The loss is the batch mean, so each view's image gradient carries 1/n. */
-            total += value;
+            /* The loss is the batch mean, so each view's image gradient
+             * carries 1/n; a shared view's loss counts once. */
+            if (pc->first == 0)
+                total += value;
             for (size_t i = 0; i < (size_t)dI.width * dI.height * 3; i++)
                 dI.data[i] *= 1.f / (float)n;
             /* The adjoint pass gets its own seed: an unbiased gradient of the
              * expected loss needs dL/dI and dI/dtheta estimated independently. */
-            adjoint_options aopt = {.sensor = v, .spp = o->opt.spp, .seed = optimize_seed(o->opt.seed, it, v, 1),
+            adjoint_options aopt = {.sensor = v, .spp = o->opt.spp, .sample_first = pc->first,
+                                    .sample_count = pc->count, .seed = optimize_seed(o->opt.seed, it, v, 1),
                                     .method = o->opt.method, .density = o->opt.density};
             st = adjoint_render(ctx, o->sc, &aopt, &dI, NULL);
         }
         image_free(&dI);
+    }
+    for (int k = 0; images && k < pieces; k++)
+        image_free(&images[k]);
+    free(images);
+    if (o->size > 1) {
+        st = agree(ctx, o, st);
+        double t0 = seconds_now();
+        for (size_t i = 0; i < o->opt.param_count && st == PBDR_OK; i++)
+            st = distributed_sum_floats(ctx, o->opt.params[i]->grad, o->opt.params[i]->size);
+        if (st == PBDR_OK)
+            st = distributed_sum_doubles(ctx, &total, 1);
+        o->timing.sum_seconds += seconds_now() - t0;
     }
     if (st == PBDR_OK)
         st = adam_step(ctx, &o->adam);
@@ -169,6 +294,42 @@ pbdr_status optimizer_step(pbdr_context *ctx, optimizer *o, double *loss)
         *loss = total / n;
     o->iteration++;
     return PBDR_OK;
+}
+
+uint64_t optimizer_state_hash(const optimizer *o)
+{
+    /* 64-bit FNV-1a over 8-byte words: the check runs at checkpoints, on
+     * grids of up to 10^8 voxels. */
+    uint64_t h = 0xcbf29ce484222325ull;
+    const uint64_t prime = 0x100000001b3ull;
+    h = (h ^ (uint64_t)o->iteration) * prime;
+    h = (h ^ (uint64_t)o->adam.step) * prime;
+    for (size_t i = 0; i < o->adam.count; i++) {
+        const adam_slot *sl = &o->adam.slots[i];
+        const float *arrays[3] = {sl->p->data, sl->m, sl->v};
+        for (int a = 0; a < 3; a++) {
+            size_t n = sl->p->size, k = 0;
+            for (; k + 2 <= n; k += 2) {
+                uint64_t w;
+                memcpy(&w, arrays[a] + k, sizeof w);
+                h = (h ^ w) * prime;
+            }
+            if (k < n) {
+                uint32_t w;
+                memcpy(&w, arrays[a] + k, sizeof w);
+                h = (h ^ w) * prime;
+            }
+            h = (h ^ n) * prime;
+        }
+    }
+    return h;
+}
+
+pbdr_status optimizer_check_same(pbdr_context *ctx, const optimizer *o)
+{
+    if (o->size == 1)
+        return PBDR_OK;
+    return distributed_check_same(ctx, optimizer_state_hash(o), "the parameters or Adam's moments");
 }
 
 /* ------------------------------------------------------------ upsampling */
@@ -390,5 +551,6 @@ void optimizer_free(optimizer *o)
     adam_free(&o->adam);
     free(o->schedule);
     free(o->views);
+    free(o->pieces);
     memset(o, 0, sizeof *o);
 }

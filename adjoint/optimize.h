@@ -9,7 +9,18 @@
  * random choice is a pure function of (seed, iteration, view), so a run is
  * reproducible, and one resumed from a checkpoint continues exactly as the
  * uninterrupted run would have (bitwise with one thread: gradients are
- * summed by atomic adds, whose order varies between threads). */
+ * summed by atomic adds, whose order varies between threads).
+ *
+ * Distributed (opt.distributed, under mpirun in an MPI build; see
+ * distributed.h): every process holds the scene and the parameters; the
+ * iteration's work, its views times spp samples, is cut into one contiguous
+ * share per process (optimize_share), so a process renders whole views, or
+ * a sample range of a view when views are fewer than processes or do not
+ * divide evenly. Paths depend on (seed, iteration, view, global sample
+ * index) only, the images of a view's sample ranges are summed across the
+ * processes before its loss, the gradients are summed before the Adam step,
+ * and every process takes the same step: K processes compute the estimator
+ * of one, up to the order of float additions. */
 #ifndef PBDR_ADJOINT_OPTIMIZE_H
 #define PBDR_ADJOINT_OPTIMIZE_H
 
@@ -41,7 +52,21 @@ typedef struct optimize_options {
     size_t upsample_count;
     float upsample_lr_scale;  /* a grid's learning rate is multiplied by this at each upsampling
                                  (finer voxels see noisier gradients); default 1 */
+    int distributed;          /* nonzero: share the work with the other MPI processes
+                                 (distributed.h); default 0, this process alone */
 } optimize_options;
+
+/* A process's part of one view of the batch: samples [first, first + count). */
+typedef struct optimize_piece {
+    int batch_index;          /* into the iteration's views */
+    int first, count;
+} optimize_piece;
+
+/* Where the time of the distributed steps went (zero with one process). */
+typedef struct optimize_timing {
+    double wait_seconds;      /* agreeing on the status before each exchange: waiting for the slowest process */
+    double sum_seconds;       /* the all-reduces of images, gradients and the loss */
+} optimize_timing;
 
 /* Fills options with defaults. */
 void optimize_options_init(optimize_options *o);
@@ -54,6 +79,9 @@ typedef struct optimizer {
     adam adam;
     long iteration;           /* iterations completed */
     int *views;               /* scratch: the current batch */
+    int rank, size;           /* this process among the distributed ones (0 of 1 alone) */
+    optimize_piece *pieces;   /* scratch: this process's share of the batch */
+    optimize_timing timing;   /* accumulated over the steps */
 } optimizer;
 
 /* Sets up an optimiser over opt->params of sc (enabling their gradients)
@@ -69,6 +97,21 @@ pbdr_status optimizer_step(pbdr_context *ctx, optimizer *o, double *loss);
 /* The sensors iteration `it` renders: batch indices in increasing order
  * (all sensors when batch is 0 or at least sensor_count); returns the count. */
 int optimize_batch(uint64_t seed, long it, int sensor_count, int batch, int *views);
+
+/* Process `rank` of `size`'s share of n views times spp samples: the slice
+ * [rank T / size, (rank + 1) T / size) of the T = n spp samples in view order,
+ * as up to n pieces (written to out); returns the piece count (0 when the
+ * share is empty). The shares of all ranks cover every sample exactly once. */
+int optimize_share(int n, int spp, int rank, int size, optimize_piece *out);
+
+/* Whether the samples of view b (0 .. n-1) are shared by several processes. */
+int optimize_view_is_split(int n, int spp, int size, int b);
+
+/* A hash of the state every process must hold identically (iteration,
+ * parameters, Adam's moments); optimizer_check_same compares it across the
+ * processes and fails if they drifted apart. */
+uint64_t optimizer_state_hash(const optimizer *o);
+pbdr_status optimizer_check_same(pbdr_context *ctx, const optimizer *o);
 
 /* The seed of view v at iteration it: pass 0 the primal render, 1 the
  * adjoint pass, 2 the target render (it = -1). */

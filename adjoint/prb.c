@@ -258,6 +258,7 @@ typedef struct adjoint_job {
     const adjoint_options *opt;
     film_layout lay;
     int spp;
+    int first, count;         /* the samples [first, first + count) of spp are replayed */
     const image *dI;          /* d loss / d image over the crop window */
     const float *weight_sum;  /* the film's accumulated filter weight per crop pixel */
     _Atomic uint64_t rays, nonfinite;
@@ -304,7 +305,7 @@ static void adjoint_tile(void *user, size_t tile, int thread)
     for (int py = y0; py < y1; py++)
         for (int px = x0; px < x1; px++) {
             uint64_t pixel = film_pixel_index(s, px, py);
-            for (int k = 0; k < job->spp; k++) {
+            for (int k = job->first; k < job->first + job->count; k++) {
                 rng r = rng_for_path(job->opt->seed, pixel, (uint64_t)k);
                 float fx = (float)px + rng_next(&r), fy = (float)py + rng_next(&r);
                 vec3 A = sample_adjoint(job, fx, fy);
@@ -343,39 +344,6 @@ static void adjoint_tile(void *user, size_t tile, int thread)
     (void)thread;
 }
 
-/* Each crop pixel's accumulated filter weight: the film positions alone
- * decide it (the first two numbers of every path), so it is computed without
- * tracing, in a fixed order (deterministic). */
-static float *film_weight_sums(const sensor *s, const film_layout *lay, int spp, uint64_t seed)
-{
-    float *W = calloc((size_t)s->crop_w * s->crop_h, sizeof *W);
-    if (!W)
-        return NULL;
-    float wx[16], wy[16];
-    for (int py = lay->sample_y0; py < lay->sample_y0 + lay->sample_h; py++)
-        for (int px = lay->sample_x0; px < lay->sample_x0 + lay->sample_w; px++) {
-            uint64_t pixel = film_pixel_index(s, px, py);
-            for (int k = 0; k < spp; k++) {
-                rng r = rng_for_path(seed, pixel, (uint64_t)k);
-                float fx = (float)px + rng_next(&r), fy = (float)py + rng_next(&r);
-                int x0, y0;
-                int nx = film_filter_weights(s, fx, lay->border, &x0, wx);
-                int ny = film_filter_weights(s, fy, lay->border, &y0, wy);
-                for (int j = 0; j < ny; j++) {
-                    int y = y0 + j - s->crop_y;
-                    if (y < 0 || y >= s->crop_h)
-                        continue;
-                    for (int i = 0; i < nx; i++) {
-                        int x = x0 + i - s->crop_x;
-                        if (x >= 0 && x < s->crop_w)
-                            W[(size_t)y * s->crop_w + x] += wx[i] * wy[j];
-                    }
-                }
-            }
-        }
-    return W;
-}
-
 pbdr_status adjoint_render(pbdr_context *ctx, pbdr_scene *sc, const adjoint_options *opt, const image *dI,
                            adjoint_stats *stats)
 {
@@ -400,10 +368,15 @@ pbdr_status adjoint_render(pbdr_context *ctx, pbdr_scene *sc, const adjoint_opti
     job.s = s;
     job.opt = opt;
     job.spp = opt->spp > 0 ? opt->spp : s->spp;
+    if ((st = film_sample_range(ctx, job.spp, opt->sample_first, opt->sample_count, &job.first, &job.count)) !=
+        PBDR_OK)
+        return st;
     job.dI = dI;
     film_layout_init(s, &job.lay);
     struct timespec t0, t1;
     clock_gettime(CLOCK_MONOTONIC, &t0);
+    /* The film's weights over all spp samples, also for a part of them: the
+     * passes over disjoint sample ranges then add up to the pass over all. */
     float *W = film_weight_sums(s, &job.lay, job.spp, opt->seed);
     if (!W)
         return pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "adjoint: out of memory");

@@ -12,7 +12,14 @@
  * --resume continues from), the final parameters (<NAME>.vdb for grids, .exr
  * for textures, .npy otherwise), loss.png (through gnuplot, when installed)
  * and contact.png (per view: target left, current right). Every file is
- * written under a temporary name and renamed. */
+ * written under a temporary name and renamed.
+ *
+ * Distributed (an MPI build started by mpirun; adjoint/distributed.h): every
+ * process loads the scenes and holds the parameters, the iterations' work is
+ * shared (adjoint/optimize.h), and so are the target and contact-sheet
+ * renders (view v on rank v mod P); rank 0 alone writes OUTDIR and prints.
+ * Every step that can fail is followed by an agreement on its status, so a
+ * failure on any process ends the run on all of them with its message. */
 #include <dirent.h>
 #include <errno.h>
 #include <limits.h>
@@ -26,6 +33,7 @@
 #include <time.h>
 #include <unistd.h>
 
+#include "adjoint/distributed.h"
 #include "adjoint/fd.h"
 #include "adjoint/grad_io.h"
 #include "adjoint/optimize.h"
@@ -42,6 +50,7 @@ typedef struct truth_spec {
     const char *name;        /* a --param name */
     const char *file;
     grid g;
+    int loaded;              /* g holds the file (rank 0 only) */
     const param *p;
 } truth_spec;
 
@@ -93,8 +102,15 @@ static void optimize_usage(FILE *f)
             "  --checkpoint-every K  write OUTDIR/checkpoint.bin every K iterations (default 10; 0: at the end only)\n"
             "  --resume              continue from OUTDIR/checkpoint.bin (same scene, --param and --upsample)\n"
             "  --truth NAME=FILE     a ground-truth grid of parameter NAME: progress.csv reports its RMSE\n"
-            "Resumed runs are bitwise identical to uninterrupted ones with --threads 1.\n",
-            (double)ADAM_DEFAULT_LR_REL);
+            "Resumed runs are bitwise identical to uninterrupted ones with --threads 1.\n"
+            "\n"
+            "Distributed: mpirun -n P [--bind-to none] pbdr optimize ... shares every iteration's views (or a\n"
+            "view's samples) among P processes, on one machine or several, with the same result as one process\n"
+            "up to float rounding; rank 0 writes OUTDIR (which --resume needs on a filesystem every process\n"
+            "sees). Without --threads each process takes its share of the machine's cores. Without mpirun this\n"
+            "is one process. This build: %s.\n",
+            (double)ADAM_DEFAULT_LR_REL,
+            distributed_available() ? "with MPI" : "without MPI (configure with -Dmpi=enabled for it)");
 }
 
 static int opt_error(const char *fmt, const char *arg)
@@ -285,11 +301,50 @@ static int parse_cli(int argc, char **argv, optimize_cli *o)
     return 0;
 }
 
+/* Prints the error (on rank 0 only: the processes agreed on it, see
+ * distributed_agree) and returns the exit status. */
 static int report_failure(pbdr_context *ctx, pbdr_status st)
 {
     const char *msg = pbdr_last_error(ctx);
-    fprintf(stderr, "pbdr: error: %s\n", msg && *msg ? msg : pbdr_status_string(st));
+    if (distributed_rank() == 0)
+        fprintf(stderr, "pbdr: error: %s\n", msg && *msg ? msg : pbdr_status_string(st));
     return 1;
+}
+
+/* Rank 0's values on every process (the others pass zeros). */
+static pbdr_status from_rank0(pbdr_context *ctx, double *values, size_t n)
+{
+    if (distributed_rank() != 0)
+        for (size_t i = 0; i < n; i++)
+            values[i] = 0;
+    return distributed_sum_doubles(ctx, values, n);
+}
+
+/* Renders every sensor of sc at spp samples with the seeds of iteration
+ * `it` (optimize_seed), view v on rank v mod P, into out[v] (3 channels) on
+ * every process: the others contribute zeros to the sum, so each image is
+ * bitwise the one its process rendered. Collective. */
+static pbdr_status render_views(pbdr_context *ctx, pbdr_scene *sc, int spp, uint64_t seed, long it, image *out)
+{
+    int rank = distributed_rank(), size = distributed_size();
+    pbdr_status st = PBDR_OK;
+    for (size_t v = 0; v < sc->sensor_count && st == PBDR_OK; v++) {
+        if ((int)(v % (size_t)size) == rank) {
+            pbdr_render_options ropt;
+            pbdr_render_options_init(&ropt);
+            ropt.sensor = (int)v;
+            ropt.spp = spp;
+            ropt.seed = optimize_seed(seed, it, (int)v, 2);
+            ropt.seed_set = 1;
+            st = render_rgb(ctx, sc, &ropt, &out[v], NULL);
+        } else {
+            st = image_alloc(ctx, &out[v], sc->sensors[v].crop_w, sc->sensors[v].crop_h, 3);
+        }
+    }
+    st = distributed_agree(ctx, st);
+    for (size_t v = 0; v < sc->sensor_count && st == PBDR_OK; v++)
+        st = distributed_sum_floats(ctx, out[v].data, (size_t)out[v].width * out[v].height * 3);
+    return st;
 }
 
 static double now_seconds(void)
@@ -354,7 +409,7 @@ static pbdr_status load_targets(pbdr_context *ctx, const optimize_cli *o, const 
         return st;
     }
     /* Resumed runs reuse the cached renders (they are pure functions of the
-     * reference scene and the seed). */
+     * reference scene and the seed), when every process can read them. */
     int cached = o->resume;
     for (size_t i = 0; i < n && cached; i++) {
         char *path = outdir_path(o->output, "target_%zu.exr", i);
@@ -364,7 +419,10 @@ static pbdr_status load_targets(pbdr_context *ctx, const optimize_cli *o, const 
             cached = 0;
         free(path);
     }
-    if (cached)
+    double all_cached = cached;
+    if ((st = distributed_sum_doubles(ctx, &all_cached, 1)) != PBDR_OK)
+        return st;
+    if (all_cached == distributed_size())
         return PBDR_OK;
     for (size_t i = 0; i < n; i++)
         image_free(&targets[i]);
@@ -373,32 +431,25 @@ static pbdr_status load_targets(pbdr_context *ctx, const optimize_cli *o, const 
     sopt.defines = o->defines;
     sopt.define_count = o->define_count;
     pbdr_scene *ref = NULL;
-    if ((st = pbdr_scene_load_file(ctx, o->target_scene, &sopt, &ref)) != PBDR_OK)
-        return st;
-    if (ref->sensor_count != n)
+    st = pbdr_scene_load_file(ctx, o->target_scene, &sopt, &ref);
+    if (st == PBDR_OK && ref->sensor_count != n)
         st = pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "%s has %zu sensors but %s has %zu", o->target_scene,
                        ref->sensor_count, o->scene, n);
     for (size_t i = 0; i < n && st == PBDR_OK; i++) {
         const sensor *a = &ref->sensors[i], *b = &sc->sensors[i];
-        if (a->crop_w != b->crop_w || a->crop_h != b->crop_h) {
+        if (a->crop_w != b->crop_w || a->crop_h != b->crop_h)
             st = pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "%s: sensor %zu renders %dx%d, not %dx%d",
                            o->target_scene, i, a->crop_w, a->crop_h, b->crop_w, b->crop_h);
-            break;
-        }
-        pbdr_render_options ropt;
-        pbdr_render_options_init(&ropt);
-        ropt.sensor = (int)i;
-        ropt.spp = o->target_spp;
-        ropt.seed = optimize_seed(seed, -1, (int)i, 2);
-        ropt.seed_set = 1;
-        st = render_rgb(ctx, ref, &ropt, &targets[i], NULL);
-        char *path = st == PBDR_OK ? outdir_path(o->output, "target_%zu.exr", i) : NULL;
-        if (st == PBDR_OK)
-            st = path ? image_write(ctx, path, &targets[i]) : pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "out of memory");
+    }
+    if ((st = distributed_agree(ctx, st)) == PBDR_OK)
+        st = render_views(ctx, ref, o->target_spp, seed, -1, targets);
+    for (size_t i = 0; i < n && st == PBDR_OK && distributed_rank() == 0; i++) {
+        char *path = outdir_path(o->output, "target_%zu.exr", i);
+        st = path ? image_write(ctx, path, &targets[i]) : pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "out of memory");
         free(path);
     }
     pbdr_scene_release(ref);
-    return st;
+    return distributed_agree(ctx, st);
 }
 
 /* ------------------------------------------------------------ history */
@@ -547,7 +598,8 @@ static pbdr_status write_parameters(pbdr_context *ctx, const optimize_cli *o, pa
 }
 
 /* contact.png: one row per view, the target on the left, the current render
- * (at --target-spp) on the right. */
+ * (at --target-spp) on the right. Collective: the renders are shared, rank 0
+ * writes the sheet. */
 static pbdr_status write_contact_sheet(pbdr_context *ctx, const optimize_cli *o, pbdr_scene *sc,
                                        const image *targets, uint64_t seed)
 {
@@ -556,36 +608,34 @@ static pbdr_status write_contact_sheet(pbdr_context *ctx, const optimize_cli *o,
         w = targets[v].width > w ? targets[v].width : w;
         h += targets[v].height;
     }
-    image sheet;
-    pbdr_status st = image_alloc(ctx, &sheet, 2 * w, h, 3);
+    image *cur = calloc(sc->sensor_count, sizeof *cur);
+    pbdr_status st = distributed_agree(ctx, cur ? PBDR_OK : pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "out of memory"));
+    if (st == PBDR_OK)
+        st = render_views(ctx, sc, o->target_spp, seed, -2, cur);
+    image sheet = {0};
+    if (st == PBDR_OK && distributed_rank() == 0)
+        st = image_alloc(ctx, &sheet, 2 * w, h, 3);
     int y0 = 0;
-    for (size_t v = 0; v < sc->sensor_count && st == PBDR_OK; v++) {
-        pbdr_render_options ropt;
-        pbdr_render_options_init(&ropt);
-        ropt.sensor = (int)v;
-        ropt.spp = o->target_spp;
-        ropt.seed = optimize_seed(seed, -2, (int)v, 2);
-        ropt.seed_set = 1;
-        image cur;
-        if ((st = render_rgb(ctx, sc, &ropt, &cur, NULL)) != PBDR_OK)
-            break;
+    for (size_t v = 0; v < sc->sensor_count && st == PBDR_OK && sheet.data; v++) {
         const image *t = &targets[v];
         for (int y = 0; y < t->height; y++)
             for (int x = 0; x < t->width; x++)
                 for (int c = 0; c < 3; c++) {
                     size_t row = (size_t)(y0 + y) * sheet.width;
                     sheet.data[3 * (row + x) + c] = t->data[((size_t)y * t->width + x) * t->channels + c];
-                    sheet.data[3 * (row + w + x) + c] = cur.data[3 * ((size_t)y * cur.width + x) + c];
+                    sheet.data[3 * (row + w + x) + c] = cur[v].data[3 * ((size_t)y * cur[v].width + x) + c];
                 }
         y0 += t->height;
-        image_free(&cur);
     }
-    char *path = st == PBDR_OK ? outdir_path(o->output, "contact.png") : NULL;
-    if (st == PBDR_OK)
+    char *path = st == PBDR_OK && sheet.data ? outdir_path(o->output, "contact.png") : NULL;
+    if (st == PBDR_OK && sheet.data)
         st = path ? image_write(ctx, path, &sheet) : pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "out of memory");
     free(path);
     image_free(&sheet);
-    return st;
+    for (size_t v = 0; cur && v < sc->sensor_count; v++)
+        image_free(&cur[v]);
+    free(cur);
+    return distributed_agree(ctx, st);
 }
 
 /* Writes s between single quotes, each quote inside replaced by `quote`
@@ -682,7 +732,8 @@ static void show_progress(const optimize_cli *o, long it, long total, double los
     }
 }
 
-static pbdr_status resolve_truth(pbdr_context *ctx, optimize_cli *o, param **params)
+/* Finds each --truth's parameter and, if `load`, reads its grid. */
+static pbdr_status resolve_truth(pbdr_context *ctx, optimize_cli *o, param **params, int load)
 {
     for (size_t t = 0; t < o->truth_count; t++) {
         truth_spec *ts = &o->truth[t];
@@ -694,26 +745,34 @@ static pbdr_status resolve_truth(pbdr_context *ctx, optimize_cli *o, param **par
         if (ts->p->kind != PARAM_GRID)
             return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "--truth %s: only grid parameters have a ground truth",
                              ts->name);
+        if (!load)
+            continue;
         char ext[16];
         path_extension(ts->file, ext, sizeof ext);
         pbdr_status st = strcmp(ext, "vdb") == 0 ? grid_load_vdb(ctx, ts->file, NULL, &ts->g)
                                                  : grid_load_vol(ctx, ts->file, &ts->g, NULL, NULL);
         if (st != PBDR_OK)
             return st;
+        ts->loaded = 1;
     }
     return PBDR_OK;
 }
 
+/* The RMSE of each --truth (on rank 0, which loaded them; 0 elsewhere). */
 static void fill_rmse(const optimize_cli *o, double *rmse)
 {
     for (size_t t = 0; t < o->truth_count; t++)
-        rmse[t] = optimize_grid_rmse(o->truth[t].p->owner, &o->truth[t].g);
+        rmse[t] = o->truth[t].loaded ? optimize_grid_rmse(o->truth[t].p->owner, &o->truth[t].g) : 0.0;
 }
+
+/* Rank 0 does `call` (an output, a print), then every process learns how it went. */
+#define ON_RANK0(st, call) distributed_agree(ctx, (st) == PBDR_OK && distributed_rank() == 0 ? (call) : (st))
 
 static int run(pbdr_context *ctx, pbdr_scene *sc, optimize_cli *o)
 {
     param *params[OPT_MAX_PARAMS];
     size_t nviews = sc->sensor_count;
+    int root = distributed_rank() == 0;
     image *targets = calloc(nviews ? nviews : 1, sizeof *targets);
     history hist = {.truth_count = o->truth_count};
     optimizer opt = {0};
@@ -723,12 +782,12 @@ static int run(pbdr_context *ctx, pbdr_scene *sc, optimize_cli *o)
         st = pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "%s: the scene has no sensor", o->scene);
     if (st == PBDR_OK)
         st = grad_resolve_params(ctx, sc, o->param_names, o->param_count, params);
+    /* Every process checks the --truth names; rank 0 alone reports the RMSEs. */
     if (st == PBDR_OK)
-        st = resolve_truth(ctx, o, params);
-    if (st == PBDR_OK)
-        st = grad_prepare_outdir(ctx, o->output);
-    if (st == PBDR_OK)
+        st = resolve_truth(ctx, o, params, root);
+    if (st == PBDR_OK && root && (st = grad_prepare_outdir(ctx, o->output)) == PBDR_OK)
         remove_stale_temporaries(o->output);
+    st = distributed_agree(ctx, st);
 
     float lr[OPT_MAX_PARAMS];
     for (size_t i = 0; i < o->param_count; i++)
@@ -746,20 +805,27 @@ static int run(pbdr_context *ctx, pbdr_scene *sc, optimize_cli *o)
     oo.upsample = o->upsample;
     oo.upsample_count = o->upsample_count;
     oo.upsample_lr_scale = o->upsample_lr > 0.f ? o->upsample_lr : 1.f;
+    oo.distributed = 1;
 
-    /* A resumed run takes the seed it was started with. */
+    /* A resumed run takes the seed it was started with. Rank 0 decides
+     * whether there is a checkpoint; every process then reads it. */
     char *ckpt = st == PBDR_OK ? outdir_path(o->output, "checkpoint.bin") : NULL;
     struct stat sb;
-    int resuming = o->resume && ckpt && stat(ckpt, &sb) == 0;
+    double resuming = o->resume && ckpt && stat(ckpt, &sb) == 0;
+    if (st == PBDR_OK)
+        st = from_rank0(ctx, &resuming, 1);
     if (o->resume && !resuming && st == PBDR_OK && !o->quiet)
         printf("note: no %s yet; starting from the beginning\n", ckpt);
     uint64_t seed = o->seed;
     long saved_iteration = 0;
-    if (resuming && st == PBDR_OK && (st = optimizer_checkpoint_info(ctx, ckpt, &saved_iteration, &seed)) == PBDR_OK)
-        oo.seed = seed;
+    if (resuming && st == PBDR_OK) {
+        st = distributed_agree(ctx, optimizer_checkpoint_info(ctx, ckpt, &saved_iteration, &seed));
+        if (st == PBDR_OK)
+            oo.seed = seed;
+    }
     if (st == PBDR_OK)
-        st = load_targets(ctx, o, sc, seed, targets);
-    if (st == PBDR_OK && (st = optimizer_init(ctx, &opt, sc, &oo, targets)) == PBDR_OK)
+        st = distributed_agree(ctx, load_targets(ctx, o, sc, seed, targets));
+    if (st == PBDR_OK && (st = distributed_agree(ctx, optimizer_init(ctx, &opt, sc, &oo, targets))) == PBDR_OK)
         have_opt = 1;
     if (st == PBDR_OK && !resuming) {
         fill_rmse(o, hist.initial_rmse);
@@ -770,6 +836,9 @@ static int run(pbdr_context *ctx, pbdr_scene *sc, optimize_cli *o)
         if (st == PBDR_OK)
             st = history_unpack(ctx, &hist, extra, size, opt.iteration, ckpt);
         free(extra);
+        /* The processes must continue from one state. */
+        if ((st = distributed_agree(ctx, st)) == PBDR_OK)
+            st = optimizer_check_same(ctx, &opt);
         if (st == PBDR_OK && !o->quiet)
             printf("resuming %s at iteration %ld\n", ckpt, opt.iteration);
     }
@@ -789,22 +858,27 @@ static int run(pbdr_context *ctx, pbdr_scene *sc, optimize_cli *o)
             break;
         fill_rmse(o, row.rmse);
         row.seconds = t_offset + now_seconds() - t0;
-        if ((st = history_push(ctx, &hist, &row)) != PBDR_OK || (st = write_progress(ctx, o, &hist)) != PBDR_OK)
+        st = history_push(ctx, &hist, &row);
+        if ((st = ON_RANK0(st, write_progress(ctx, o, &hist))) != PBDR_OK)
             break;
         if (o->checkpoint_every > 0 && opt.iteration % o->checkpoint_every == 0 && opt.iteration < o->iters &&
-            (st = save_checkpoint(ctx, o, &opt, &hist)) != PBDR_OK)
+            ((st = optimizer_check_same(ctx, &opt)) != PBDR_OK ||
+             (st = ON_RANK0(st, save_checkpoint(ctx, o, &opt, &hist))) != PBDR_OK))
             break;
         show_progress(o, opt.iteration, o->iters, row.loss, &row, tty);
     }
+    double run_seconds = now_seconds() - t0;
     if (st == PBDR_OK)
-        st = save_checkpoint(ctx, o, &opt, &hist);
+        st = optimizer_check_same(ctx, &opt);
+    if (st == PBDR_OK)
+        st = ON_RANK0(st, save_checkpoint(ctx, o, &opt, &hist));
     if (st == PBDR_OK && hist.count == 0)
-        st = write_progress(ctx, o, &hist);
+        st = ON_RANK0(st, write_progress(ctx, o, &hist));
     if (st == PBDR_OK)
-        st = write_parameters(ctx, o, params);
+        st = ON_RANK0(st, write_parameters(ctx, o, params));
     if (st == PBDR_OK)
         st = write_contact_sheet(ctx, o, sc, targets, opt.opt.seed);
-    if (st == PBDR_OK)
+    if (st == PBDR_OK && root)
         write_loss_curve(o);
     if (st == PBDR_OK && !o->quiet) {
         double final_rmse[OPT_MAX_PARAMS];
@@ -814,6 +888,10 @@ static int run(pbdr_context *ctx, pbdr_scene *sc, optimize_cli *o)
         for (size_t t = 0; t < o->truth_count; t++)
             printf("rmse %s: initial %.6g, final %.6g (%.2fx lower)\n", o->truth[t].name, hist.initial_rmse[t],
                    final_rmse[t], final_rmse[t] > 0 ? hist.initial_rmse[t] / final_rmse[t] : INFINITY);
+        if (opt.size > 1)
+            printf("distributed: %d processes x %d threads; all-reduce %.3f s, waiting for the slowest %.3f s, "
+                   "of %.3f s in the iterations\n",
+                   opt.size, ctx->threads, opt.timing.sum_seconds, opt.timing.wait_seconds, run_seconds);
         printf("%s: progress.csv, checkpoint.bin, contact.png and the parameters\n", o->output);
     }
 done:;
@@ -838,20 +916,30 @@ int cli_optimize(int argc, char **argv)
         pbdr_context_options_init(&copt);
         copt.threads = o->threads;
         pbdr_context *ctx = NULL;
+        pbdr_status st = PBDR_OK;
         if (pbdr_context_create(&copt, &ctx) != PBDR_OK) {
             fprintf(stderr, "pbdr: error: cannot create a context\n");
             rc = 1;
+        } else if ((st = distributed_init(ctx, &argc, &argv)) != PBDR_OK) {
+            rc = report_failure(ctx, st);
         } else {
+            /* Processes sharing a machine share its cores. */
+            int local = distributed_local_size();
+            if (!o->threads && local > 1)
+                ctx->threads = ctx->threads / local > 1 ? ctx->threads / local : 1;
+            if (distributed_rank() != 0)
+                o->quiet = 1;
             pbdr_scene_options sopt;
             pbdr_scene_options_init(&sopt);
             sopt.defines = o->defines;
             sopt.define_count = o->define_count;
             pbdr_scene *sc = NULL;
-            pbdr_status st = pbdr_scene_load_file(ctx, o->scene, &sopt, &sc);
+            st = distributed_agree(ctx, pbdr_scene_load_file(ctx, o->scene, &sopt, &sc));
             rc = st == PBDR_OK ? run(ctx, sc, o) : report_failure(ctx, st);
             pbdr_scene_release(sc);
-            pbdr_context_release(ctx);
+            distributed_finalize();
         }
+        pbdr_context_release(ctx);
     }
     for (size_t i = 0; i < o->define_count; i++)
         free((char *)o->defines[i].name);

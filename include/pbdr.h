@@ -180,6 +180,13 @@ typedef struct pbdr_render_options {
     int seed_set;        /* nonzero: use seed instead of the scene's */
     pbdr_progress_fn progress; /* default NULL */
     void *progress_user;
+    /* A part of the samples: trace only samples [sample_first, sample_first +
+     * sample_count) of the spp (sample_count 0, the default: all of them).
+     * Each pixel is still divided by the filter weight of all spp samples, so
+     * the images of disjoint ranges add up to the image of all spp samples
+     * (up to float rounding): how processes share one view (pbdr_distributed_sum). */
+    int sample_first;
+    int sample_count;
 } pbdr_render_options;
 
 typedef struct pbdr_render_stats {
@@ -227,6 +234,12 @@ typedef struct pbdr_adjoint_options {
     uint64_t seed;         /* default 1; use a seed other than the forward render's */
     pbdr_grad_method method;
     pbdr_density_estimator density;
+    /* Replay only samples [sample_first, sample_first + sample_count) of the
+     * spp (sample_count 0, the default: all). Paths depend on the global
+     * sample index and the film's normalisation on all spp samples, so
+     * passes over disjoint ranges add up to the pass over all of them. */
+    int sample_first;
+    int sample_count;
 } pbdr_adjoint_options;
 
 typedef struct pbdr_adjoint_stats {
@@ -250,6 +263,8 @@ typedef struct pbdr_optimizer pbdr_optimizer;
 typedef struct pbdr_optimizer_options {
     float lr;   /* Adam's step relative to each parameter's range (hi - lo, or its
                    largest initial magnitude when unbounded); 0 (default): 0.02 */
+    int distributed; /* nonzero: pbdr_optimizer_step first sums the gradients over
+                        the MPI processes (see "distributed" below); default 0 */
 } pbdr_optimizer_options;
 
 void pbdr_optimizer_options_init(pbdr_optimizer_options *options);
@@ -260,10 +275,45 @@ pbdr_status pbdr_optimizer_create(pbdr_context *ctx, pbdr_param *const *params, 
                                   const pbdr_optimizer_options *options, pbdr_optimizer **out);
 
 /* One Adam step from the parameters' current gradients, in place, within
- * each parameter's bounds (densities >= 0, albedos in [0, 1]). */
+ * each parameter's bounds (densities >= 0, albedos in [0, 1]). A distributed
+ * optimiser's step is collective: the gradients are first replaced by their
+ * sum over the processes, so every process takes the same step. */
 pbdr_status pbdr_optimizer_step(pbdr_context *ctx, pbdr_optimizer *opt);
 
 void pbdr_optimizer_release(pbdr_optimizer *opt);
+
+/* -------------------------------------------------------------- distributed */
+
+/* An optimisation shared by MPI processes (builds configured with
+ * -Dmpi=enabled; started by mpirun): every process loads the scene, renders
+ * and back-propagates its share of the views, or of a view's samples
+ * (sample_first / sample_count of the render and adjoint options), and a
+ * distributed optimiser sums the gradients before the identical step on
+ * every process. Paths depend on the global sample index only, so K
+ * processes compute the estimator of one, up to float rounding. Without MPI,
+ * or when not started by a launcher, the process is rank 0 of 1 and the
+ * calls below cost nothing. The collective calls go through MPI_COMM_WORLD:
+ * every process makes them in the same order. */
+
+/* Initialises MPI if an MPI launcher started this process and MPI is not
+ * initialised yet (a program may call MPI_Init itself instead), and writes
+ * this process's rank and the process count (either may be NULL). argc and
+ * argv are main's (may be NULL). */
+pbdr_status pbdr_distributed_init(pbdr_context *ctx, int *argc, char ***argv, int *rank, int *size);
+
+/* Finalises MPI if pbdr_distributed_init initialised it. */
+void pbdr_distributed_finalize(void);
+
+/* Collective: replaces data[0 .. count-1] by its sum over the processes, on
+ * every process (in pieces below 2 GiB): e.g. the images of a view's sample
+ * ranges into the view's image. */
+pbdr_status pbdr_distributed_sum(pbdr_context *ctx, float *data, size_t count);
+
+/* Collective: PBDR_OK if status is PBDR_OK on every process; otherwise, on
+ * every process, the status of the lowest failing rank with its message
+ * (pbdr_last_error). Call it before the next collective call, so that a
+ * failure on one process ends the loop on all of them. */
+pbdr_status pbdr_distributed_agree(pbdr_context *ctx, pbdr_status status);
 
 /* -------------------------------------------------------------------- image */
 

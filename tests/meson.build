@@ -14,10 +14,18 @@ test_sources = files(
   'test_scene.c',
   'test_grid.c',
   'test_optimize.c',
+  'test_distributed.c',
+  'mpi_util.c',
   'test_examples.c',
 )
+test_args = ['-DPBDR_SOURCE_DIR="' + meson.project_source_root() + '"',
+             '-DPBDR_BUILD_DIR="' + meson.project_build_root() + '"']
+# The MPI tests start mpirun; without MPI they skip, saying why.
+if mpi_dep.found() and mpirun.found()
+  test_args += '-DPBDR_MPIRUN="' + mpirun.full_path() + '"'
+  executable('pbdr-mpi-check', 'mpi_check.c', dependencies : pbdr_internal_dep)
+endif
 pbdr_tests = executable('pbdr-tests', test_sources,
   dependencies : pbdr_internal_dep,
-  c_args : ['-DPBDR_SOURCE_DIR="' + meson.project_source_root() + '"',
-            '-DPBDR_BUILD_DIR="' + meson.project_build_root() + '"'])
+  c_args : test_args)
 test('pbdr-tests', pbdr_tests, timeout : 1200)

@@ -1,6 +1,7 @@
 /* The optimisation loop (adjoint/optimize.h, adam.h) and `pbdr optimize`:
  * Adam against a step computed by hand, coarse-to-fine upsampling that keeps
- * the picture, a small cloud reconstruction, and resuming a killed run. */
+ * the picture, a small cloud reconstruction, resuming a killed run, and the
+ * same reconstruction shared by 1 and 3 MPI processes. */
 #include <dirent.h>
 #include <math.h>
 #include <signal.h>
@@ -17,6 +18,7 @@
 #include "adjoint/optimize.h"
 #include "core/fileio.h"
 #include "media/grid_io.h"
+#include "mpi_util.h"
 #include "pbdr.h"
 #include "test.h"
 #include "transport/scene.h"
@@ -517,5 +519,177 @@ TEST(optimize_resume_after_kill_is_identical)
     struct stat st;
     snprintf(ca, sizeof ca, "%s/contact.png", out_b);
     CHECK(stat(ca, &st) == 0 && st.st_size > 0);
+    pbdr_context_release(ctx);
+}
+
+/* ------------------------------------------------------------------ MPI */
+
+/* The small cloud fit (4 views of 32x32, 4 spp, 8^3 -> 16^3 voxels, 10
+ * iterations) by one plain process, by `mpirun -n 1` and by `mpirun -n 3`,
+ * whose shares split views 1 and 2 by samples. One process under mpirun is
+ * the plain run bitwise. Three processes compute the same estimator, so they
+ * differ only by the order of float additions: here by about 1e-6. Any
+ * change of the estimator (another seed, a sample dropped or counted twice)
+ * moves nearly every voxel by more than 1e-2 (RMS 0.2-0.3: Adam turns the
+ * noise into steps of the learning rate). The bounds leave room for the
+ * rare delta-tracking decision that rounding flips, which a run with two
+ * threads instead of one meets as well: it moves a few percent of the voxels
+ * by up to 1e-2 (RMS about 1e-4). */
+TEST(optimize_mpi_matches_one_process)
+{
+    const char *why = mpi_unavailable();
+    if (why)
+        test_skip(why);
+    pbdr_context *ctx = test_context(1);
+    write_vol(ctx, test_path("truth.vol"), 16, blobs);
+    write_vol(ctx, test_path("init.vol"), 8, constant_start);
+    char pbdr[4096], scene[4096], reference[4096], out[3][4096], log[3][4096];
+    snprintf(pbdr, sizeof pbdr, "%s/cli/pbdr", PBDR_BUILD_DIR);
+    snprintf(scene, sizeof scene, "%s", test_path("scene.xml"));
+    snprintf(reference, sizeof reference, "%s", test_path("reference.xml"));
+    FILE *f = fopen(scene, "w");
+    fputs(cloud_xml("init.vol", 4, 32, 4), f);
+    fclose(f);
+    f = fopen(reference, "w");
+    fputs(cloud_xml("truth.vol", 4, 32, 4), f);
+    fclose(f);
+    static const char *const names[3] = {"plain", "n1", "n3"};
+    for (int r = 0; r < 3; r++) {
+        snprintf(out[r], sizeof out[r], "%s", test_path(names[r]));
+        snprintf(log[r], sizeof log[r], "%s.log", out[r]);
+        const char *args[] = {"-n", r == 2 ? "3" : "1", pbdr, "optimize", scene, "--target-scene", reference,
+                              "--target-spp", "16", "--param", "cloud.sigma_t.data", "--iters", "10", "--spp", "4",
+                              "--lr", "0.05", "--upsample", "4:16", "--threads", "1", "--seed", "11", "--quiet", "-o",
+                              out[r], NULL};
+        int rc = r == 0 ? run_command((char *const *)(args + 2), log[r]) : mpi_run(args, log[r], 240);
+        REQUIRE_OK(ctx, rc == 0 ? PBDR_OK : pbdr_fail(ctx, PBDR_ERROR_INTERNAL, "the %s run exited with %d%s (see %s)",
+                                                      names[r], rc, rc == -2 ? ", timed out" : "", log[r]));
+    }
+    char path[2][8192];
+    /* mpirun -n 1: the plain run, bitwise (parameters, Adam's moments). */
+    size_t na = 0, nb = 0;
+    long ia = -1, ib = -1;
+    snprintf(path[0], sizeof path[0], "%s/checkpoint.bin", out[0]);
+    snprintf(path[1], sizeof path[1], "%s/checkpoint.bin", out[1]);
+    unsigned char *sa = checkpoint_state(path[0], &na, &ia), *sb = checkpoint_state(path[1], &nb, &ib);
+    CHECK(sa && sb && ia == 10 && ib == 10);
+    CHECK_MSG(sa && sb && na == nb && memcmp(sa, sb, na) == 0, "mpirun -n 1 changed the result of the plain run");
+    free(sa);
+    free(sb);
+    /* The targets, rendered by different ranks, are the same images. */
+    for (int v = 0; v < 4; v++) {
+        image t[2];
+        for (int k = 0; k < 2; k++) {
+            snprintf(path[k], sizeof path[k], "%s/target_%d.exr", out[2 * k], v);
+            REQUIRE_OK(ctx, image_read(ctx, path[k], &t[k]));
+        }
+        CHECK_MSG(t[0].width == t[1].width && t[0].channels == t[1].channels &&
+                      memcmp(t[0].data, t[1].data, (size_t)t[0].width * t[0].height * t[0].channels * 4) == 0,
+                  "target %d differs between 1 and 3 processes", v);
+        image_free(&t[0]);
+        image_free(&t[1]);
+    }
+    /* Three processes: the final grids agree voxel by voxel up to rounding. */
+    grid g[2];
+    for (int k = 0; k < 2; k++) {
+        snprintf(path[k], sizeof path[k], "%s/cloud.sigma_t.data.vdb", out[2 * k]);
+        REQUIRE_OK(ctx, grid_load_vdb(ctx, path[k], NULL, &g[k]));
+    }
+    CHECK(g[0].res[0] == 16 && g[1].res[0] == 16);
+    double worst = 0, moved = 0, sq = 0;
+    size_t off = 0, voxels = 0;
+    for (int z = 0; z < 16; z++)
+        for (int y = 0; y < 16; y++)
+            for (int x = 0; x < 16; x++) {
+                float a[3], b[3];
+                grid_voxel(&g[0], g[0].origin[0] + x, g[0].origin[1] + y, g[0].origin[2] + z, a);
+                grid_voxel(&g[1], g[1].origin[0] + x, g[1].origin[1] + y, g[1].origin[2] + z, b);
+                double d = fabs((double)a[0] - b[0]);
+                worst = fmax(worst, d);
+                sq += d * d;
+                /* How far the fit moved the voxel from its start (2). */
+                moved += fabs(a[0] - 2.0);
+                off += d > 1e-4 * fmax(1.0, fabs(a[0]));
+                voxels++;
+            }
+    double rms = sqrt(sq / (double)voxels);
+    printf("    1 vs 3 processes: max |difference| %.3g, RMS %.3g over %zu voxels (%zu above 1e-4); mean move %.3g\n",
+           worst, rms, voxels, off, moved / (double)voxels);
+    CHECK(moved / (double)voxels > 0.05); /* the fit did something to compare */
+    CHECK_MSG(off * 10 <= voxels && rms <= 2e-3,
+              "1 and 3 processes differ by RMS %.3g, %zu of %zu voxels by more than 1e-4: not rounding", rms, off,
+              voxels);
+    grid_free(&g[0]);
+    grid_free(&g[1]);
+    /* And so do the losses of every iteration. */
+    snprintf(path[0], sizeof path[0], "%s/progress.csv", out[0]);
+    snprintf(path[1], sizeof path[1], "%s/progress.csv", out[2]);
+    char *pa = read_text(path[0]), *pb = read_text(path[1]);
+    CHECK(pa && pb);
+    int rows = 0;
+    for (char *x = pa, *y = pb; x && y;) {
+        x = strchr(x, '\n');
+        y = strchr(y, '\n');
+        if (!x || !y || !x[1] || !y[1])
+            break;
+        x++, y++;
+        double la = 0, lb = 0;
+        long ra = -1, rb = -1;
+        if (sscanf(x, "%ld,%lf", &ra, &la) != 2 || sscanf(y, "%ld,%lf", &rb, &lb) != 2)
+            break;
+        /* Before the first step the views' losses differ only by the order of their sum. */
+        CHECK_MSG(ra == rb && fabs(la - lb) <= (ra == 0 ? 1e-6 : 1e-4) * fabs(la),
+                  "iteration %ld: loss %.9g with 1 process, %.9g with 3", ra, la, lb);
+        rows++;
+    }
+    CHECK(rows == 10);
+    free(pa);
+    free(pb);
+    pbdr_context_release(ctx);
+}
+
+/* A process that fails (here rank 1 cannot read its scene; then rank 0
+ * cannot create OUTDIR) ends the run on every process: exit status 1, its
+ * message printed once by rank 0 with its rank, no output written, no hang. */
+TEST(optimize_mpi_failing_rank_stops_all)
+{
+    const char *why = mpi_unavailable();
+    if (why)
+        test_skip(why);
+    pbdr_context *ctx = test_context(1);
+    write_vol(ctx, test_path("init.vol"), 8, constant_start);
+    char pbdr[4096], scene[4096], missing[4096], out[4096], file[4096];
+    snprintf(pbdr, sizeof pbdr, "%s/cli/pbdr", PBDR_BUILD_DIR);
+    snprintf(scene, sizeof scene, "%s", test_path("scene.xml"));
+    snprintf(missing, sizeof missing, "%s", test_path("no-such-scene.xml"));
+    snprintf(out, sizeof out, "%s", test_path("out"));
+    snprintf(file, sizeof file, "%s", test_path("a-file"));
+    FILE *f = fopen(scene, "w");
+    fputs(cloud_xml("init.vol", 2, 16, 4), f);
+    fclose(f);
+    f = fopen(file, "w");
+    fclose(f);
+#define OPT_ARGS(sc, o) pbdr, "optimize", sc, "--target-scene", scene, "--param", "cloud.sigma_t.data", "--iters", \
+                        "3", "--threads", "1", "-o", o
+    const char *args_load[] = {"-n", "1", OPT_ARGS(scene, out), ":", "-n", "1", OPT_ARGS(missing, out), NULL};
+    const char *args_out[] = {"-n", "2", OPT_ARGS(scene, file), NULL};
+#undef OPT_ARGS
+    const char *const *cases[2] = {args_load, args_out};
+    const char *expect[2] = {"rank 1: ", "rank 0: "}, *names[2] = {missing, file};
+    for (int c = 0; c < 2; c++) {
+        const char *log = test_path(c ? "out.log" : "load.log");
+        int rc = mpi_run(cases[c], log, 120);
+        char *text = read_text(log);
+        CHECK_MSG(rc != -2, "case %d: the processes hung (killed after 120 s)", c);
+        CHECK_MSG(rc == 1, "case %d: exit status %d, not 1", c, rc);
+        char want[8192];
+        snprintf(want, sizeof want, "pbdr: error: %s%s", expect[c], names[c]);
+        const char *hit = text ? strstr(text, want) : NULL;
+        CHECK_MSG(hit && !strstr(hit + 1, "pbdr: error:"), "case %d: expected one '%s...' in:\n%s", c, want,
+                  text ? text : "(no output)");
+        free(text);
+    }
+    struct stat st;
+    CHECK_MSG(stat(out, &st) != 0, "rank 0 went on to create %s although rank 1 failed", out);
     pbdr_context_release(ctx);
 }

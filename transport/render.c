@@ -24,6 +24,7 @@ typedef struct render_job {
     const sensor *s;
     film_layout lay;
     int spp;
+    int first, count;         /* the samples [first, first + count) of spp are traced */
     uint64_t seed;
     float **blocks;           /* per tile: (tile + 2 border)^2 * BLOCK_CHANNELS floats */
     path_counters *counters;  /* per thread */
@@ -83,6 +84,46 @@ int film_filter_weights(const sensor *s, float pos, int border, int *first, floa
     return n;
 }
 
+float *film_weight_sums(const sensor *s, const film_layout *lay, int spp, uint64_t seed)
+{
+    float *W = calloc((size_t)s->crop_w * s->crop_h, sizeof *W);
+    if (!W)
+        return NULL;
+    float wx[16], wy[16];
+    for (int py = lay->sample_y0; py < lay->sample_y0 + lay->sample_h; py++)
+        for (int px = lay->sample_x0; px < lay->sample_x0 + lay->sample_w; px++) {
+            uint64_t pixel = film_pixel_index(s, px, py);
+            for (int k = 0; k < spp; k++) {
+                rng r = rng_for_path(seed, pixel, (uint64_t)k);
+                float fx = (float)px + rng_next(&r), fy = (float)py + rng_next(&r);
+                int x0, y0;
+                int nx = film_filter_weights(s, fx, lay->border, &x0, wx);
+                int ny = film_filter_weights(s, fy, lay->border, &y0, wy);
+                for (int j = 0; j < ny; j++) {
+                    int y = y0 + j - s->crop_y;
+                    if (y < 0 || y >= s->crop_h)
+                        continue;
+                    for (int i = 0; i < nx; i++) {
+                        int x = x0 + i - s->crop_x;
+                        if (x >= 0 && x < s->crop_w)
+                            W[(size_t)y * s->crop_w + x] += wx[i] * wy[j];
+                    }
+                }
+            }
+        }
+    return W;
+}
+
+pbdr_status film_sample_range(pbdr_context *ctx, int spp, int first, int count, int *out_first, int *out_count)
+{
+    if (first < 0 || count < 0 || (count == 0 && first != 0) || (long long)first + count > spp)
+        return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT,
+                         "sample range [%d, %d + %d) is not within the %d samples per pixel", first, first, count, spp);
+    *out_first = first;
+    *out_count = count ? count : spp;
+    return PBDR_OK;
+}
+
 static void render_tile(void *user, size_t tile, int thread)
 {
     render_job *job = user;
@@ -101,7 +142,7 @@ static void render_tile(void *user, size_t tile, int thread)
     for (int py = y0; py < y1; py++)
         for (int px = x0; px < x1; px++) {
             uint64_t pixel = film_pixel_index(s, px, py);
-            for (int k = 0; k < job->spp; k++) {
+            for (int k = job->first; k < job->first + job->count; k++) {
                 rng r = rng_for_path(job->seed, pixel, (uint64_t)k);
                 float fx = (float)px + rng_next(&r), fy = (float)py + rng_next(&r);
                 camera_ray cr = camera_generate_ray(s, fx, fy);
@@ -155,6 +196,9 @@ pbdr_status render_image(pbdr_context *ctx, const pbdr_scene *sc, const pbdr_ren
     job.s = s;
     job.spp = opt->spp > 0 ? opt->spp : s->spp;
     job.seed = opt->seed_set ? opt->seed : s->seed;
+    pbdr_status st = film_sample_range(ctx, job.spp, opt->sample_first, opt->sample_count, &job.first, &job.count);
+    if (st != PBDR_OK)
+        return st;
     job.progress = opt->progress;
     job.progress_user = opt->progress_user;
     film_layout_init(s, &job.lay);
@@ -163,7 +207,7 @@ pbdr_status render_image(pbdr_context *ctx, const pbdr_scene *sc, const pbdr_ren
     job.counters = calloc((size_t)ctx->threads, sizeof *job.counters);
     static const int format_channels[] = {3, 4, 1, 2};
     int channels = format_channels[s->format];
-    pbdr_status st = image_alloc(ctx, out, s->crop_w, s->crop_h, channels);
+    st = image_alloc(ctx, out, s->crop_w, s->crop_h, channels);
     if (st != PBDR_OK || !job.blocks || !job.counters) {
         free(job.blocks);
         free(job.counters);
@@ -177,8 +221,14 @@ pbdr_status render_image(pbdr_context *ctx, const pbdr_scene *sc, const pbdr_ren
     st = parallel_for(ctx, ctx->threads, tiles, render_tile, &job);
 
     /* Merge the blocks in tile order (determinism), then normalise by the
-     * accumulated filter weight as Mitsuba's film does. */
+     * accumulated filter weight as Mitsuba's film does. A part of the
+     * samples is normalised by the weight of all spp samples instead (the
+     * film positions alone decide it), so that the images of disjoint
+     * ranges add up to the image of all samples. */
     float *acc = calloc((size_t)s->crop_w * s->crop_h * BLOCK_CHANNELS, sizeof *acc);
+    float *W = NULL;
+    if (st == PBDR_OK && job.count < job.spp && !(W = film_weight_sums(s, &job.lay, job.spp, job.seed)))
+        st = pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "render: out of memory");
     int b = job.lay.border, bw = TILE_SIZE + 2 * b;
     for (size_t t = 0; t < tiles && st == PBDR_OK; t++) {
         if (!job.blocks[t] || !acc) {
@@ -205,7 +255,8 @@ pbdr_status render_image(pbdr_context *ctx, const pbdr_scene *sc, const pbdr_ren
     if (st == PBDR_OK)
         for (size_t i = 0; i < (size_t)s->crop_w * s->crop_h; i++) {
             const float *a = acc + BLOCK_CHANNELS * i;
-            float inv = a[4] > 0.f ? 1.f / a[4] : 0.f;
+            float weight = W ? W[i] : a[4];
+            float inv = weight > 0.f ? 1.f / weight : 0.f;
             float *o = out->data + (size_t)channels * i;
             vec3 rgb = vscale(v3(a[0], a[1], a[2]), inv);
             if (s->format == PIXEL_Y || s->format == PIXEL_YA) {
@@ -220,7 +271,7 @@ pbdr_status render_image(pbdr_context *ctx, const pbdr_scene *sc, const pbdr_ren
     if (stats) {
         memset(stats, 0, sizeof *stats);
         stats->seconds = (double)(t1.tv_sec - t0.tv_sec) + 1e-9 * (double)(t1.tv_nsec - t0.tv_nsec);
-        stats->samples = (uint64_t)job.lay.sample_w * job.lay.sample_h * job.spp;
+        stats->samples = (uint64_t)job.lay.sample_w * job.lay.sample_h * job.count;
         for (int i = 0; i < ctx->threads; i++)
             stats->rays += job.counters[i].rays + job.counters[i].shadow_rays;
     }
@@ -229,6 +280,7 @@ pbdr_status render_image(pbdr_context *ctx, const pbdr_scene *sc, const pbdr_ren
     free(job.blocks);
     free(job.counters);
     free(acc);
+    free(W);
     if (st != PBDR_OK)
         image_free(out);
     return st;

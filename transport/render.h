@@ -24,6 +24,16 @@ uint64_t film_pixel_index(const sensor *s, int px, int py);
  * to 2 * border + 2 weights for consecutive pixels from *first; returns the count. */
 int film_filter_weights(const sensor *s, float pos, int border, int *first, float *w);
 
+/* Each crop pixel's filter weight accumulated over the film positions of
+ * samples 0 .. spp-1 (the first two numbers of every path), computed without
+ * tracing in a fixed order (deterministic); crop_w x crop_h floats, caller
+ * frees; NULL when out of memory. */
+float *film_weight_sums(const sensor *s, const film_layout *lay, int spp, uint64_t seed);
+
+/* Checks a sample range of pbdr_render_options / adjoint_options against spp
+ * and resolves it: count 0 (with first 0) is all spp samples. */
+pbdr_status film_sample_range(pbdr_context *ctx, int spp, int first, int count, int *out_first, int *out_count);
+
 /* Renders a sensor into a linear RGB image (the crop window). */
 pbdr_status render_image(pbdr_context *ctx, const pbdr_scene *sc, const pbdr_render_options *opt,
                          image *out, pbdr_render_stats *stats);
