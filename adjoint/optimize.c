@@ -226,12 +226,17 @@ static pbdr_status sum_split_images(pbdr_context *ctx, optimizer *o, int n, int 
 pbdr_status optimizer_step(pbdr_context *ctx, optimizer *o, double *loss)
 {
     long it = o->iteration;
-    pbdr_status st = agree(ctx, o, apply_schedule(ctx, o, it));
-    if (st != PBDR_OK)
+    double t0 = seconds_now();
+    pbdr_status st = apply_schedule(ctx, o, it);
+    params_zero_grad(&o->sc->params);
+    /* Derived data now rather than in the first render, to time it here. */
+    if (st == PBDR_OK)
+        st = scene_prepare(ctx, o->sc);
+    o->timing.update_seconds += seconds_now() - t0;
+    if ((st = agree(ctx, o, st)) != PBDR_OK)
         return st;
     int n = optimize_batch(o->opt.seed, it, (int)o->sc->sensor_count, o->opt.batch, o->views);
     int pieces = optimize_share(n, o->opt.spp, o->rank, o->size, o->pieces);
-    params_zero_grad(&o->sc->params);
     image *images = calloc(pieces ? (size_t)pieces : 1, sizeof *images);
     if (!images)
         st = pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "optimize: out of memory");
@@ -279,15 +284,17 @@ pbdr_status optimizer_step(pbdr_context *ctx, optimizer *o, double *loss)
     free(images);
     if (o->size > 1) {
         st = agree(ctx, o, st);
-        double t0 = seconds_now();
+        t0 = seconds_now();
         for (size_t i = 0; i < o->opt.param_count && st == PBDR_OK; i++)
             st = distributed_sum_floats(ctx, o->opt.params[i]->grad, o->opt.params[i]->size);
         if (st == PBDR_OK)
             st = distributed_sum_doubles(ctx, &total, 1);
         o->timing.sum_seconds += seconds_now() - t0;
     }
+    t0 = seconds_now();
     if (st == PBDR_OK)
         st = adam_step(ctx, &o->adam);
+    o->timing.update_seconds += seconds_now() - t0;
     if (st != PBDR_OK)
         return st;
     if (loss)

@@ -62,10 +62,13 @@ typedef struct optimize_piece {
     int first, count;
 } optimize_piece;
 
-/* Where the time of the distributed steps went (zero with one process). */
+/* Where the time of the steps went, accumulated over the steps. */
 typedef struct optimize_timing {
-    double wait_seconds;      /* agreeing on the status before each exchange: waiting for the slowest process */
-    double sum_seconds;       /* the all-reduces of images, gradients and the loss */
+    double update_seconds;    /* what every process does whole: upsampling, zeroing the gradients,
+                                 rebuilding derived data (majorant grids), the Adam step */
+    double wait_seconds;      /* distributed: agreeing on the status before each exchange, i.e.
+                                 waiting for the slowest process */
+    double sum_seconds;       /* distributed: the all-reduces of images, gradients and the loss */
 } optimize_timing;
 
 /* Fills options with defaults. */

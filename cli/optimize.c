@@ -889,9 +889,10 @@ static int run(pbdr_context *ctx, pbdr_scene *sc, optimize_cli *o)
             printf("rmse %s: initial %.6g, final %.6g (%.2fx lower)\n", o->truth[t].name, hist.initial_rmse[t],
                    final_rmse[t], final_rmse[t] > 0 ? hist.initial_rmse[t] / final_rmse[t] : INFINITY);
         if (opt.size > 1)
-            printf("distributed: %d processes x %d threads; all-reduce %.3f s, waiting for the slowest %.3f s, "
-                   "of %.3f s in the iterations\n",
-                   opt.size, ctx->threads, opt.timing.sum_seconds, opt.timing.wait_seconds, run_seconds);
+            printf("distributed: %d processes x %d threads; of %.3f s in the iterations: all-reduce %.3f s, "
+                   "waiting for the slowest %.3f s, updates done by every process %.3f s\n",
+                   opt.size, ctx->threads, run_seconds, opt.timing.sum_seconds, opt.timing.wait_seconds,
+                   opt.timing.update_seconds);
         printf("%s: progress.csv, checkpoint.bin, contact.png and the parameters\n", o->output);
     }
 done:;
