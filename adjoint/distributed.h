@@ -34,6 +34,10 @@ pbdr_status distributed_init(pbdr_context *ctx, int *argc, char ***argv);
 /* Finalises MPI if distributed_init initialised it. */
 void distributed_finalize(void);
 
+/* Whether MPI is in use in this process (initialised, by distributed_init
+ * or the caller, and not finalised). */
+int distributed_active(void);
+
 /* This process's rank (0 .. size-1) and the process count (1 without MPI). */
 int distributed_rank(void);
 int distributed_size(void);

@@ -32,6 +32,8 @@ static int mpi_active(void)
     return init && !fin;
 }
 
+int distributed_active(void) { return mpi_active(); }
+
 static pbdr_status mpi_failed(pbdr_context *ctx, const char *call, int code)
 {
     char text[MPI_MAX_ERROR_STRING];

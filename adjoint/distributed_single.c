@@ -11,6 +11,7 @@ pbdr_status distributed_init(pbdr_context *ctx, int *argc, char ***argv)
 }
 
 void distributed_finalize(void) {}
+int distributed_active(void) { return 0; }
 int distributed_rank(void) { return 0; }
 int distributed_size(void) { return 1; }
 int distributed_local_size(void) { return 1; }

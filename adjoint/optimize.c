@@ -163,12 +163,14 @@ static pbdr_status apply_schedule(pbdr_context *ctx, optimizer *o, long it)
     return PBDR_OK;
 }
 
-static double seconds_now(void)
+static double clock_seconds(clockid_t id)
 {
     struct timespec t;
-    clock_gettime(CLOCK_MONOTONIC, &t);
+    clock_gettime(id, &t);
     return (double)t.tv_sec + 1e-9 * (double)t.tv_nsec;
 }
+
+static double seconds_now(void) { return clock_seconds(CLOCK_MONOTONIC); }
 
 /* The processes agree on st before an exchange (distributed.h), so that a
  * failure on one of them ends the step everywhere instead of leaving the
@@ -228,6 +230,8 @@ pbdr_status optimizer_step(pbdr_context *ctx, optimizer *o, double *loss)
     long it = o->iteration;
     double t0 = seconds_now();
     pbdr_status st = apply_schedule(ctx, o, it);
+    o->timing.upsample_seconds += seconds_now() - t0;
+    t0 = seconds_now();
     params_zero_grad(&o->sc->params);
     /* Derived data now rather than in the first render, to time it here. */
     if (st == PBDR_OK)
@@ -238,6 +242,7 @@ pbdr_status optimizer_step(pbdr_context *ctx, optimizer *o, double *loss)
     int n = optimize_batch(o->opt.seed, it, (int)o->sc->sensor_count, o->opt.batch, o->views);
     int pieces = optimize_share(n, o->opt.spp, o->rank, o->size, o->pieces);
     image *images = calloc(pieces ? (size_t)pieces : 1, sizeof *images);
+    double wall0 = seconds_now(), cpu0 = clock_seconds(CLOCK_PROCESS_CPUTIME_ID);
     if (!images)
         st = pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "optimize: out of memory");
     /* The primal renders of this process's pieces first: a view whose
@@ -254,8 +259,13 @@ pbdr_status optimizer_step(pbdr_context *ctx, optimizer *o, double *loss)
         ropt.sample_count = pc->count;
         st = render_rgb(ctx, o->sc, &ropt, &images[k], NULL);
     }
-    if (o->size > 1)
+    if (o->size > 1) {
+        o->timing.compute_seconds += seconds_now() - wall0;
+        o->timing.compute_cpu_seconds += clock_seconds(CLOCK_PROCESS_CPUTIME_ID) - cpu0;
         st = sum_split_images(ctx, o, n, pieces, images, st);
+        wall0 = seconds_now();
+        cpu0 = clock_seconds(CLOCK_PROCESS_CPUTIME_ID);
+    }
     double total = 0;
     for (int k = 0; k < pieces && st == PBDR_OK; k++) {
         const optimize_piece *pc = &o->pieces[k];
@@ -279,6 +289,8 @@ pbdr_status optimizer_step(pbdr_context *ctx, optimizer *o, double *loss)
         }
         image_free(&dI);
     }
+    o->timing.compute_seconds += seconds_now() - wall0;
+    o->timing.compute_cpu_seconds += clock_seconds(CLOCK_PROCESS_CPUTIME_ID) - cpu0;
     for (int k = 0; images && k < pieces; k++)
         image_free(&images[k]);
     free(images);

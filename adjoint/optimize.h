@@ -64,11 +64,15 @@ typedef struct optimize_piece {
 
 /* Where the time of the steps went, accumulated over the steps. */
 typedef struct optimize_timing {
-    double update_seconds;    /* what every process does whole: upsampling, zeroing the gradients,
+    double upsample_seconds;  /* the scheduled resampling of grids */
+    double update_seconds;    /* what every process does whole each step: zeroing the gradients,
                                  rebuilding derived data (majorant grids), the Adam step */
     double wait_seconds;      /* distributed: agreeing on the status before each exchange, i.e.
                                  waiting for the slowest process */
     double sum_seconds;       /* distributed: the all-reduces of images, gradients and the loss */
+    double compute_seconds;   /* this process's renders and adjoint passes (its share) */
+    double compute_cpu_seconds; /* the same in CPU time of all its threads: the work, whatever
+                                   else runs on the machine */
 } optimize_timing;
 
 /* Fills options with defaults. */

@@ -868,6 +868,10 @@ static int run(pbdr_context *ctx, pbdr_scene *sc, optimize_cli *o)
         show_progress(o, opt.iteration, o->iters, row.loss, &row, tty);
     }
     double run_seconds = now_seconds() - t0;
+    /* The work of all processes, for the scaling report below. */
+    double work[2] = {opt.timing.compute_cpu_seconds, opt.timing.compute_seconds};
+    if (st == PBDR_OK && distributed_active())
+        st = distributed_sum_doubles(ctx, work, 2);
     if (st == PBDR_OK)
         st = optimizer_check_same(ctx, &opt);
     if (st == PBDR_OK)
@@ -888,11 +892,13 @@ static int run(pbdr_context *ctx, pbdr_scene *sc, optimize_cli *o)
         for (size_t t = 0; t < o->truth_count; t++)
             printf("rmse %s: initial %.6g, final %.6g (%.2fx lower)\n", o->truth[t].name, hist.initial_rmse[t],
                    final_rmse[t], final_rmse[t] > 0 ? hist.initial_rmse[t] / final_rmse[t] : INFINITY);
-        if (opt.size > 1)
+        /* Started by mpirun (also with one process): where rank 0's time went. */
+        if (distributed_active())
             printf("distributed: %d processes x %d threads; of %.3f s in the iterations: all-reduce %.3f s, "
-                   "waiting for the slowest %.3f s, updates done by every process %.3f s\n",
+                   "waiting for the slowest %.3f s, updates done by every process %.3f s, renders and adjoint "
+                   "passes %.3f s; all processes: %.3f s of those, %.3f CPU-seconds\n",
                    opt.size, ctx->threads, run_seconds, opt.timing.sum_seconds, opt.timing.wait_seconds,
-                   opt.timing.update_seconds);
+                   opt.timing.update_seconds, opt.timing.compute_seconds, work[1], work[0]);
         printf("%s: progress.csv, checkpoint.bin, contact.png and the parameters\n", o->output);
     }
 done:;
