@@ -18,10 +18,15 @@
 
 #include "core/context.h"
 
-/* The most elements one MPI call is given (1 GiB of floats): MPI counts are
- * ints and some transports mishandle messages of 2 GiB and more, so larger
- * buffers (a 1024^3 grid's gradient is 4 GiB) are summed in pieces. */
-#define DISTRIBUTED_CHUNK ((size_t)1 << 28)
+/* The most elements one MPI call is given: 4M floats, 16 MiB. MPI counts
+ * are ints and some transports mishandle messages of 2 GiB and more, so
+ * large buffers must go in pieces anyway (a 1024^3 grid's gradient is
+ * 4 GiB); pieces this small also keep Open MPI's temporary buffer of each
+ * call below glibc's largest mmap threshold (32 MiB), so it is reused from
+ * the heap instead of mapped and faulted in afresh every call: on the
+ * development VM one 64 MiB all-reduce took 0.6-0.9 s, four of 16 MiB
+ * 0.06-0.13 s (bench-allreduce). Per-call overhead is microseconds. */
+#define DISTRIBUTED_CHUNK ((size_t)1 << 22)
 
 /* Nonzero when the library was built with MPI. */
 int distributed_available(void);
