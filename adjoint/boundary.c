@@ -223,8 +223,10 @@ typedef struct boundary_job {
     const film_adjoint *fa;
     edge_table primary, shadow;
     size_t primary_samples;    /* total edge samples on the film */
+    size_t primary_first, primary_end; /* the share of them this pass takes */
     size_t chunk;              /* primary samples per task */
     int shadow_spp;
+    int shadow_first, shadow_end;      /* the share of each pixel's shadow samples */
     _Atomic uint64_t rays, nonfinite;
 } boundary_job;
 
@@ -236,9 +238,9 @@ static void primary_task(void *user, size_t task, int thread)
     const pbdr_scene *sc = job->sc;
     path_counters cnt = {0};
     uint64_t nonfinite = 0;
-    size_t first = task * job->chunk, last = first + job->chunk;
-    if (last > job->primary_samples)
-        last = job->primary_samples;
+    size_t first = job->primary_first + task * job->chunk, last = first + job->chunk;
+    if (last > job->primary_end)
+        last = job->primary_end;
     /* (h+ - h-) / pdf with pdf = 1 / total length, averaged over the samples;
      * the film adjoint of a boundary point is spp times a sample's. */
     float scale = (float)(job->primary.total / (double)job->primary_samples) * (float)job->fa->spp;
@@ -307,7 +309,7 @@ static void shadow_task(void *user, size_t tile, int thread)
     for (int py = y0; py < y1; py++)
         for (int px = x0; px < x1; px++) {
             uint64_t pixel = film_pixel_index(s, px, py);
-            for (int k = 0; k < job->shadow_spp; k++) {
+            for (int k = job->shadow_first; k < job->shadow_end; k++) {
                 rng r = rng_for_path(job->opt->seed ^ 0x13198a2e03707344ull, pixel, (uint64_t)k);
                 float fx = film_sample_position(px, rng_next(&r)), fy = film_sample_position(py, rng_next(&r));
                 vec3 A = film_adjoint_at(job->fa, fx, fy);
@@ -370,7 +372,7 @@ static void shadow_task(void *user, size_t tile, int thread)
 }
 
 pbdr_status boundary_render(pbdr_context *ctx, const pbdr_scene *sc, const adjoint_options *opt,
-                            const film_adjoint *fa, boundary_stats *stats)
+                            const film_adjoint *fa, int first, int count, boundary_stats *stats)
 {
     struct timespec t0, t1;
     clock_gettime(CLOCK_MONOTONIC, &t0);
@@ -389,14 +391,20 @@ pbdr_status boundary_render(pbdr_context *ctx, const pbdr_scene *sc, const adjoi
     int spp = opt->boundary_spp > 0 ? opt->boundary_spp : fa->spp;
     if ((st = primary_table(ctx, sc, fa, &job.primary)) == PBDR_OK && job.primary.count) {
         job.primary_samples = (size_t)spp * (size_t)fa->lay.sample_w * (size_t)fa->lay.sample_h;
+        job.primary_first = job.primary_samples * (size_t)first / (size_t)fa->spp;
+        job.primary_end = job.primary_samples * (size_t)(first + count) / (size_t)fa->spp;
         job.chunk = 4096;
-        st = parallel_for(ctx, ctx->threads, (job.primary_samples + job.chunk - 1) / job.chunk, primary_task, &job);
-        stats->primary_samples = job.primary_samples;
+        size_t n = job.primary_end - job.primary_first;
+        st = parallel_for(ctx, ctx->threads, (n + job.chunk - 1) / job.chunk, primary_task, &job);
+        stats->primary_samples = n;
     }
     if (st == PBDR_OK && (st = shadow_table(ctx, sc, &job.shadow)) == PBDR_OK && job.shadow.count) {
         job.shadow_spp = spp;
+        job.shadow_first = (int)((int64_t)spp * first / fa->spp);
+        job.shadow_end = (int)((int64_t)spp * (first + count) / fa->spp);
         st = parallel_for(ctx, ctx->threads, (size_t)fa->lay.tiles_x * fa->lay.tiles_y, shadow_task, &job);
-        stats->shadow_samples = (size_t)spp * (size_t)fa->lay.sample_w * (size_t)fa->lay.sample_h;
+        stats->shadow_samples =
+            (size_t)(job.shadow_end - job.shadow_first) * (size_t)fa->lay.sample_w * (size_t)fa->lay.sample_h;
     }
     edge_table_free(&job.primary);
     edge_table_free(&job.shadow);

@@ -17,8 +17,11 @@ typedef struct boundary_stats {
 
 /* Adds the primary-visibility and first-bounce shadow boundary terms into
  * the gradients of every mesh whose vertex_positions gradient is enabled.
- * fa: the interior pass's film adjoint (its weight sums normalise both). */
+ * fa: the interior pass's film adjoint (its weight sums normalise both).
+ * [first, first + count) of the interior pass's fa->spp samples: the same
+ * share of the boundary samples is taken, so passes over disjoint ranges
+ * add up to the pass over all (distributed optimisation). */
 pbdr_status boundary_render(pbdr_context *ctx, const pbdr_scene *sc, const adjoint_options *opt,
-                            const film_adjoint *fa, boundary_stats *stats);
+                            const film_adjoint *fa, int first, int count, boundary_stats *stats);
 
 #endif

@@ -304,6 +304,7 @@ typedef struct adjoint_job {
     const adjoint_options *opt;
     film_adjoint fa;
     int spp;
+    int first, count;         /* the samples [first, first + count) of spp are replayed */
     _Atomic uint64_t rays, nonfinite;
 } adjoint_job;
 
@@ -319,7 +320,7 @@ static void adjoint_tile(void *user, size_t tile, int thread)
     for (int py = y0; py < y1; py++)
         for (int px = x0; px < x1; px++) {
             uint64_t pixel = film_pixel_index(s, px, py);
-            for (int k = 0; k < job->spp; k++) {
+            for (int k = job->first; k < job->first + job->count; k++) {
                 rng r = rng_for_path(job->opt->seed, pixel, (uint64_t)k);
                 float fx = film_sample_position(px, rng_next(&r)), fy = film_sample_position(py, rng_next(&r));
                 vec3 A = film_adjoint_at(&job->fa, fx, fy);
@@ -382,6 +383,9 @@ pbdr_status adjoint_render(pbdr_context *ctx, pbdr_scene *sc, const adjoint_opti
     job.s = s;
     job.opt = opt;
     job.spp = opt->spp > 0 ? opt->spp : s->spp;
+    if ((st = film_sample_range(ctx, job.spp, opt->sample_first, opt->sample_count, &job.first, &job.count)) !=
+        PBDR_OK)
+        return st;
     struct timespec t0, t1;
     clock_gettime(CLOCK_MONOTONIC, &t0);
     /* Moving meshes: the interior term of smooth normals needs the faces
@@ -391,6 +395,8 @@ pbdr_status adjoint_render(pbdr_context *ctx, pbdr_scene *sc, const adjoint_opti
             st = mesh_edges_ensure(ctx, &sc->shapes[i]);
     if (st != PBDR_OK)
         return st;
+    /* The film's weights over all spp samples, also for a part of them: the
+     * passes over disjoint sample ranges then add up to the pass over all. */
     if ((st = film_adjoint_init(ctx, &job.fa, s, dI, job.spp, opt->seed)) != PBDR_OK) {
         film_adjoint_free(&job.fa);
         return st;
@@ -398,7 +404,7 @@ pbdr_status adjoint_render(pbdr_context *ctx, pbdr_scene *sc, const adjoint_opti
     st = parallel_for(ctx, ctx->threads, (size_t)job.fa.lay.tiles_x * job.fa.lay.tiles_y, adjoint_tile, &job);
     boundary_stats bs = {0};
     if (st == PBDR_OK && !opt->no_boundary && scene_has_vertex_grads(sc))
-        st = boundary_render(ctx, sc, opt, &job.fa, &bs);
+        st = boundary_render(ctx, sc, opt, &job.fa, job.first, job.count, &bs);
     film_adjoint_free(&job.fa);
     clock_gettime(CLOCK_MONOTONIC, &t1);
     if (stats) {

@@ -14,6 +14,8 @@ test_sources = files(
   'test_scene.c',
   'test_grid.c',
   'test_optimize.c',
+  'test_distributed.c',
+  'mpi_util.c',
   'test_examples.c',
   'test_triangles2d.c',
   # the two-triangle toy problem's module, tested here and run by demos/triangles2d
@@ -23,8 +25,14 @@ test_sources = files(
   # the texture demo's metrics (texture error, texel visibility)
   '../demos/texture/texmetrics.c',
 )
+test_args = ['-DPBDR_SOURCE_DIR="' + meson.project_source_root() + '"',
+             '-DPBDR_BUILD_DIR="' + meson.project_build_root() + '"']
+# The MPI tests start mpirun; without MPI they skip, saying why.
+if mpi_dep.found() and mpirun.found()
+  test_args += '-DPBDR_MPIRUN="' + mpirun.full_path() + '"'
+  executable('pbdr-mpi-check', 'mpi_check.c', dependencies : pbdr_internal_dep)
+endif
 pbdr_tests = executable('pbdr-tests', test_sources,
   dependencies : pbdr_internal_dep,
-  c_args : ['-DPBDR_SOURCE_DIR="' + meson.project_source_root() + '"',
-            '-DPBDR_BUILD_DIR="' + meson.project_build_root() + '"'])
+  c_args : test_args)
 test('pbdr-tests', pbdr_tests, timeout : 1200)

@@ -515,3 +515,38 @@ TEST(boundary_smooth_normals_stretch)
     pbdr_scene_release(sc);
     pbdr_context_release(ctx);
 }
+
+/* Distributed optimisation splits a view's samples: the boundary terms of
+ * passes over disjoint sample ranges add up to the pass over all. */
+TEST(boundary_sample_ranges_add_up)
+{
+    pbdr_context *ctx = test_context(0);
+    pbdr_scene *sc = grad_load_scene(ctx, shadow_scene);
+    param *p = grad_param(sc, "blocker.vertex_positions");
+    REQUIRE_OK(ctx, param_enable_grad(ctx, p));
+    image w = smooth_weighting(ctx, sc);
+    float *full = malloc(p->size * sizeof *full);
+    adjoint_options ao = {.sensor = 0, .spp = 16, .seed = 3, .boundary_spp = 32};
+    params_zero_grad(&sc->params);
+    REQUIRE_OK(ctx, adjoint_render(ctx, sc, &ao, &w, NULL));
+    memcpy(full, p->grad, p->size * sizeof *full);
+    params_zero_grad(&sc->params);
+    const int cuts[3] = {0, 5, 16};
+    for (int k = 0; k < 2; k++) {
+        adjoint_options part = ao;
+        part.sample_first = cuts[k];
+        part.sample_count = cuts[k + 1] - cuts[k];
+        REQUIRE_OK(ctx, adjoint_render(ctx, sc, &part, &w, NULL));
+    }
+    double peak = 0, diff = 0;
+    for (size_t i = 0; i < p->size; i++) {
+        peak = fmax(peak, fabs(full[i]));
+        diff = fmax(diff, fabs(full[i] - p->grad[i]));
+    }
+    CHECK_MSG(peak > 0, "no gradient");
+    CHECK_MSG(diff <= 1e-4 * peak, "ranges differ from the whole pass by %g (peak %g)", diff, peak);
+    free(full);
+    image_free(&w);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
