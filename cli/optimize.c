@@ -10,7 +10,7 @@
  * DIR/target_<i>.exr), progress.csv (iteration, loss, seconds, and rmse_<NAME>
  * for every --truth), checkpoint.bin (every K iterations and at the end; what
  * --resume continues from), the final parameters (<NAME>.vdb for grids, .exr
- * for textures, .npy otherwise), loss.png (through gnuplot, when installed)
+ * for textures, .ply for a mesh's vertex_positions, .npy otherwise), loss.png (through gnuplot, when installed)
  * and contact.png (per view: target left, current right). Every file is
  * written under a temporary name and renamed.
  *
@@ -38,6 +38,7 @@
 #include "adjoint/grad_io.h"
 #include "adjoint/optimize.h"
 #include "core/fileio.h"
+#include "core/mesh_io.h"
 #include "media/grid_io.h"
 #include "pbdr.h"
 #include "transport/scene.h"
@@ -574,6 +575,14 @@ static void file_stem(const char *name, char *out, size_t size)
     out[n] = '\0';
 }
 
+/* A mesh's vertex_positions (its owner is the shape, see scene_load.c). */
+static const shape *vertex_positions_owner(const param *p)
+{
+    const char *suffix = ".vertex_positions";
+    size_t n = strlen(p->name), k = strlen(suffix);
+    return p->kind == PARAM_ARRAY && n > k && strcmp(p->name + n - k, suffix) == 0 ? p->owner : NULL;
+}
+
 static pbdr_status write_parameters(pbdr_context *ctx, const optimize_cli *o, param **params)
 {
     pbdr_status st = PBDR_OK;
@@ -581,7 +590,8 @@ static pbdr_status write_parameters(pbdr_context *ctx, const optimize_cli *o, pa
         const param *p = params[i];
         char stem[512];
         file_stem(o->param_names[i], stem, sizeof stem);
-        const char *ext = p->kind == PARAM_GRID ? "vdb" : (p->kind == PARAM_TEXTURE ? "exr" : "npy");
+        const shape *mesh = vertex_positions_owner(p);
+        const char *ext = p->kind == PARAM_GRID ? "vdb" : p->kind == PARAM_TEXTURE ? "exr" : mesh ? "ply" : "npy";
         char *path = outdir_path(o->output, "%s.%s", stem, ext);
         if (!path)
             return pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "out of memory");
@@ -590,6 +600,10 @@ static pbdr_status write_parameters(pbdr_context *ctx, const optimize_cli *o, pa
         } else if (p->kind == PARAM_TEXTURE) {
             image img = {.width = p->shape[1], .height = p->shape[0], .channels = 3, .data = p->data};
             st = image_write(ctx, path, &img);
+        } else if (mesh) {
+            mesh_data md = {.vertex_count = mesh->vertex_count, .face_count = mesh->face_count,
+                            .positions = p->data, .indices = mesh->indices};
+            st = mesh_write_ply(ctx, path, &md);
         } else {
             size_t shape[1] = {p->size};
             st = write_npy(ctx, path, p->data, p->size, shape, 1);

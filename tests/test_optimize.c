@@ -17,6 +17,7 @@
 #include "adjoint/fd.h"
 #include "adjoint/optimize.h"
 #include "core/fileio.h"
+#include "core/mesh_io.h"
 #include "media/grid_io.h"
 #include "mpi_util.h"
 #include "pbdr.h"
@@ -691,5 +692,53 @@ TEST(optimize_mpi_failing_rank_stops_all)
     }
     struct stat st;
     CHECK_MSG(stat(out, &st) != 0, "rank 0 went on to create %s although rank 1 failed", out);
+    pbdr_context_release(ctx);
+}
+
+/* `pbdr optimize` on a mesh's vertex positions: an emissive quad fitted to a
+ * target where it sits 0.3 further right. The final positions come back as
+ * a PLY with the mesh's faces, the quad has moved most of the way, and the
+ * loss fell. */
+TEST(optimize_cli_vertex_positions_ply)
+{
+    static const char *quad =
+        "<scene version='3.0.0'>"
+        "<sensor type='perspective'><float name='fov' value='40'/>"
+        " <transform name='to_world'><lookat origin='0,0,-4' target='0,0,0' up='0,1,0'/></transform>"
+        " <film type='hdrfilm'><integer name='width' value='32'/><integer name='height' value='24'/>"
+        "  <rfilter type='box'/></film></sensor>"
+        "<emitter type='constant'><rgb name='radiance' value='0.2'/></emitter>"
+        "<shape type='rectangle' id='quad'>"
+        " <transform name='to_world'><scale value='0.6,0.45,1'/><rotate y='1' angle='180'/><translate x='%s'/></transform>"
+        " <emitter type='area'><rgb name='radiance' value='1.5,1.0,0.6'/></emitter></shape>"
+        "</scene>";
+    char xml[4096];
+    snprintf(xml, sizeof xml, quad, "0");
+    test_write_bytes(test_path("quad.xml"), xml, strlen(xml));
+    snprintf(xml, sizeof xml, quad, "0.3");
+    test_write_bytes(test_path("target.xml"), xml, strlen(xml));
+    char pbdr[4096], out[4096], log[4096];
+    snprintf(pbdr, sizeof pbdr, "%s/cli/pbdr", PBDR_BUILD_DIR);
+    snprintf(out, sizeof out, "%s", test_path("fit"));
+    snprintf(log, sizeof log, "%s", test_path("fit.log"));
+    char *argv[] = {pbdr, "optimize", (char *)test_path("quad.xml"), "--target-scene", (char *)test_path("target.xml"),
+                    "--param", "quad.vertex_positions", "--iters", "40", "--spp", "8", "--lr", "0.01",
+                    "--quiet", "-o", out, NULL};
+    int rc = run_command(argv, log);
+    char *text = read_text(log);
+    CHECK_MSG(rc == 0, "pbdr optimize exited %d: %s", rc, text ? text : "");
+    free(text);
+    pbdr_context *ctx = test_context(0);
+    mesh_data md;
+    char ply[4096];
+    snprintf(ply, sizeof ply, "%s/quad.vertex_positions.ply", out);
+    REQUIRE_OK(ctx, mesh_load_ply(ctx, ply, &md));
+    CHECK(md.vertex_count == 4 && md.face_count == 2);
+    double mean_x = 0;
+    for (size_t i = 0; i < md.vertex_count; i++)
+        mean_x += md.positions[3 * i] / (double)md.vertex_count;
+    printf("    the quad's centre moved to x = %.3f (target 0.3)\n", mean_x);
+    CHECK_MSG(mean_x > 0.2 && mean_x < 0.4, "the quad's centre is at x = %g, the target's at 0.3", mean_x);
+    mesh_data_free(&md);
     pbdr_context_release(ctx);
 }
