@@ -11,6 +11,12 @@ if get_option('buildtype') == 'release'
   add_project_arguments('-march=x86-64-v3', '-fno-math-errno', '-fno-trapping-math', language : 'c')
 endif
 
+# scripts/fuzz: coverage instrumentation for libFuzzer everywhere; the
+# harnesses themselves (tests/fuzz) link the fuzzer's main.
+if get_option('fuzz')
+  add_project_arguments('-fsanitize=fuzzer-no-link', language : ['c', 'cpp'])
+endif
+
 m_dep = cc.find_library('m', required : false)
 thread_dep = dependency('threads')
 embree_dep = dependency('embree', method : 'cmake')
@@ -49,6 +55,9 @@ pkg.generate(libpbdr, name : 'pbdr', description : 'physics-based differentiable
 subdir('cli')
 subdir('scenes')
 subdir('tests')
+if get_option('fuzz')
+  subdir('tests/fuzz')
+endif
 subdir('bench')
 subdir('examples')
 subdir('demos')

@@ -121,6 +121,8 @@ pbdr_status grad_read_target(pbdr_context *ctx, const char *path, int width, int
                     srgb_to_linear(out->data[i * (size_t)out->channels + (size_t)c]);
         out->srgb_encoded = 0;
     }
+    if (st == PBDR_OK)
+        st = image_check_finite(ctx, path, out);
     if (st != PBDR_OK)
         image_free(out);
     return st;

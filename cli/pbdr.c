@@ -548,6 +548,13 @@ int main(int argc, char **argv)
         goto done;
     }
     const char *output = o.output ? o.output : "out.exr";
+    pbdr_scene_info info;
+    pbdr_scene_get_info(scene, &info);
+    if (info.sensors == 0) {
+        fprintf(stderr, "pbdr: error: %s: the scene has no sensor to render\n", o.scene);
+        rc = 1;
+        goto done;
+    }
     pbdr_render_options ropt;
     pbdr_render_options_init(&ropt);
     ropt.spp = o.spp;

@@ -683,6 +683,19 @@ static pbdr_status png_write_file(pbdr_context *ctx, const char *path, const ima
 
 /* ------------------------------------------------------------- entry points */
 
+pbdr_status image_check_finite(pbdr_context *ctx, const char *path, const image *img)
+{
+    size_t n = (size_t)img->width * (size_t)img->height * (size_t)img->channels;
+    for (size_t i = 0; i < n; i++)
+        if (!isfinite(img->data[i])) {
+            size_t px = i / (size_t)img->channels;
+            return pbdr_fail(ctx, PBDR_ERROR_NUMERIC, "%s: pixel (%zu, %zu) channel %zu is %g; images used as scene "
+                             "data must be finite", path, px % (size_t)img->width, px / (size_t)img->width,
+                             i % (size_t)img->channels, (double)img->data[i]);
+        }
+    return PBDR_OK;
+}
+
 pbdr_status image_read(pbdr_context *ctx, const char *path, image *out)
 {
     memset(out, 0, sizeof *out);

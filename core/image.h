@@ -29,6 +29,13 @@ void image_free(image *img);
  * Errors name the file. */
 pbdr_status image_read(pbdr_context *ctx, const char *path, image *out);
 
+/* Policy for images used as scene data or targets (textures, environment
+ * maps, gradient targets): every pixel must be finite. image_read itself
+ * returns what the file holds (EXR stores Inf and NaN faithfully); its
+ * consumers call this, which fails with PBDR_ERROR_NUMERIC naming path and
+ * the first bad pixel. */
+pbdr_status image_check_finite(pbdr_context *ctx, const char *path, const image *img);
+
 /* Writes .exr (float32, channels R,G,B[,A] or Y, ZIP compression) or .png
  * (8-bit, linear values sRGB-encoded and clamped, or written as they are when
  * img->srgb_encoded) chosen by the extension of path; through atomic_file so a

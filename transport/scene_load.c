@@ -159,6 +159,8 @@ static pbdr_status build_bitmap(builder *b, xml_node *n, const texture **out)
     char *path = xml_resolve_path(b->doc, filename);
     image img;
     st = image_read(b->ctx, path, &img);
+    if (st == PBDR_OK && (st = image_check_finite(b->ctx, path, &img)) != PBDR_OK)
+        image_free(&img);
     free(path);
     if (st != PBDR_OK) {
         pbdr_error_prefix(b->ctx, "%s:%d: texture 'bitmap'", n->file, n->line);
@@ -472,6 +474,8 @@ static pbdr_status build_envmap(builder *b, xml_query *q, emitter *e)
     char *path = xml_resolve_path(b->doc, filename);
     image img;
     pbdr_status st = image_read(b->ctx, path, &img);
+    if (st == PBDR_OK && (st = image_check_finite(b->ctx, path, &img)) != PBDR_OK)
+        image_free(&img);
     free(path);
     if (st != PBDR_OK) {
         pbdr_error_prefix(b->ctx, "%s:%d: emitter 'envmap'", q->node->file, q->node->line);

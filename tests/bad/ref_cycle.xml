@@ -1,0 +1,5 @@
+<scene version='3.0.0'>
+<bsdf type='twosided' id='a'>
+<ref id='a'/>
+</bsdf>
+</scene>

@@ -1,0 +1,98 @@
+/* Writes small valid files of every format the harnesses read into a folder,
+ * through the library's own writers, as seeds for the fuzz corpora
+ * (scripts/fuzz). Usage: fuzz-seeds DIR */
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "core/image.h"
+#include "core/mesh_io.h"
+#include "media/grid_io.h"
+#include "pbdr.h"
+
+static pbdr_context *ctx;
+static const char *dir;
+
+static const char *out(const char *name)
+{
+    static char path[4096];
+    snprintf(path, sizeof path, "%s/%s", dir, name);
+    return path;
+}
+
+static void check(pbdr_status st)
+{
+    if (st != PBDR_OK) {
+        fprintf(stderr, "fuzz-seeds: %s\n", pbdr_last_error(ctx));
+        exit(1);
+    }
+}
+
+static void write_text(const char *name, const char *text)
+{
+    FILE *f = fopen(out(name), "wb");
+    if (!f || fputs(text, f) < 0 || fclose(f) != 0) {
+        fprintf(stderr, "fuzz-seeds: cannot write %s\n", out(name));
+        exit(1);
+    }
+}
+
+int main(int argc, char **argv)
+{
+    if (argc != 2) {
+        fprintf(stderr, "usage: fuzz-seeds DIR\n");
+        return 2;
+    }
+    dir = argv[1];
+    check(pbdr_context_create(NULL, &ctx));
+
+    /* grids: a dense 4^3 ramp and a sparse 3-channel grid */
+    float dense[64];
+    for (int i = 0; i < 64; i++)
+        dense[i] = (float)(i % 7) * 0.25f;
+    grid g;
+    const float bg[3] = {0, 0, 0};
+    check(grid_create_dense(ctx, &g, (const int[3]){4, 4, 4}, 1, dense, bg, GRID_OUTSIDE_CLAMP));
+    check(grid_save_vol(ctx, out("ramp.vol"), &g, v3(0, 0, 0), v3(1, 1, 1)));
+    check(grid_save_vdb(ctx, out("ramp.vdb"), "density", &g));
+    grid_free(&g);
+    check(grid_create_empty(ctx, &g, (const int[3]){-3, 0, 5}, (const int[3]){12, 3, 9}, 3, bg,
+                            GRID_OUTSIDE_BACKGROUND));
+    check(grid_set_voxel(ctx, &g, 0, 1, 6, (const float[3]){1, 2, 3}));
+    check(grid_set_voxel(ctx, &g, 8, 2, 12, (const float[3]){0.5f, 0, 4}));
+    check(grid_save_vol(ctx, out("sparse3.vol"), &g, v3(-1, -1, -1), v3(1, 2, 3)));
+    check(grid_save_vdb(ctx, out("sparse3.vdb"), "albedo", &g));
+    grid_free(&g);
+
+    /* images: EXR with 1, 3 and 4 channels, PNG gray and RGBA */
+    static const int channels[] = {1, 3, 4};
+    for (int k = 0; k < 3; k++) {
+        image img;
+        check(image_alloc(ctx, &img, 5, 3, channels[k]));
+        for (int i = 0; i < 15 * channels[k]; i++)
+            img.data[i] = (float)i / 10.f;
+        char name[32];
+        snprintf(name, sizeof name, "img%d.exr", channels[k]);
+        check(image_write(ctx, out(name), &img));
+        snprintf(name, sizeof name, "img%d.png", channels[k]);
+        check(image_write(ctx, out(name), &img));
+        image_free(&img);
+    }
+
+    /* meshes: binary PLY through the writer, ASCII PLY and OBJ by hand */
+    float pos[] = {0, 0, 0, 1, 0, 0, 1, 1, 0, 0, 1, 0};
+    float nrm[] = {0, 0, 1, 0, 0, 1, 0, 0, 1, 0, 0, 1};
+    float uv[] = {0, 0, 1, 0, 1, 1, 0, 1};
+    uint32_t idx[] = {0, 1, 2, 0, 2, 3};
+    mesh_data m = {.vertex_count = 4, .face_count = 2, .positions = pos, .normals = nrm, .uvs = uv,
+                   .indices = idx};
+    check(mesh_write_ply(ctx, out("quad.ply"), &m));
+    write_text("quad_ascii.ply", "ply\nformat ascii 1.0\nelement vertex 4\nproperty float x\nproperty float y\n"
+                                 "property float z\nproperty uchar red\nproperty uchar green\nproperty uchar blue\n"
+                                 "element face 1\nproperty list uchar int vertex_indices\nend_header\n"
+                                 "0 0 0 255 0 0\n1 0 0 0 255 0\n1 1 0 0 0 255\n0 1 0 9 9 9\n4 0 1 2 3\n");
+    write_text("quad.obj", "# quad\nv 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nvt 0 0\nvt 1 0\nvt 1 1\nvt 0 1\n"
+                           "vn 0 0 1\ng quad\nf 1/1/1 2/2/1 3/3/1 4/4/1\nf -4//1 -2//1 -1//1\n");
+    pbdr_context_release(ctx);
+    return 0;
+}
