@@ -47,6 +47,18 @@ pbdr_status adam_init(pbdr_context *ctx, adam *opt, param **params, size_t count
 
 pbdr_status adam_step(pbdr_context *ctx, adam *opt)
 {
+    /* Refuse non-finite gradients or values before touching any state: one
+     * NaN folded into the moments would poison every later step. */
+    for (size_t i = 0; i < opt->count; i++) {
+        const param *p = opt->slots[i].p;
+        for (size_t k = 0; k < p->size; k++) {
+            if (!isfinite(p->grad[k]))
+                return pbdr_fail(ctx, PBDR_ERROR_NUMERIC, "adam: the gradient of '%s'[%zu] is %g", p->name, k,
+                                 (double)p->grad[k]);
+            if (!isfinite(p->data[k]))
+                return pbdr_fail(ctx, PBDR_ERROR_NUMERIC, "adam: '%s'[%zu] is %g", p->name, k, (double)p->data[k]);
+        }
+    }
     opt->step++;
     /* Bias corrections of the moment estimates (Kingma & Ba, Algorithm 1). */
     double c1 = 1.0 - pow(opt->beta1, (double)opt->step), c2 = 1.0 - pow(opt->beta2, (double)opt->step);
@@ -56,8 +68,6 @@ pbdr_status adam_step(pbdr_context *ctx, adam *opt)
         float step = (float)(s->lr * sqrt(c2) / c1);
         for (size_t k = 0; k < p->size; k++) {
             float g = p->grad[k];
-            if (!isfinite(g))
-                g = 0.f;
             s->m[k] = opt->beta1 * s->m[k] + (1.f - opt->beta1) * g;
             s->v[k] = opt->beta2 * s->v[k] + (1.f - opt->beta2) * g * g;
             float x = p->data[k] - step * s->m[k] / (sqrtf(s->v[k]) + opt->eps * (float)sqrt(c2));

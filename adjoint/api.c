@@ -89,7 +89,10 @@ pbdr_status pbdr_adjoint(pbdr_context *ctx, pbdr_scene *scene, const pbdr_adjoin
                          .density = options->density == PBDR_DENSITY_NULL_COLLISION ? DENSITY_NULL_COLLISION
                                                                                     : DENSITY_DIFF_RATIO};
     adjoint_stats s;
-    pbdr_status st = adjoint_render(ctx, scene, &o, image_of(dloss_dimage), &s);
+    pbdr_status st = params_check_accepted(ctx, &scene->params);
+    if (st != PBDR_OK)
+        return st;
+    st = adjoint_render(ctx, scene, &o, image_of(dloss_dimage), &s);
     if (st == PBDR_OK && stats) {
         stats->seconds = s.seconds;
         stats->rays = s.rays;

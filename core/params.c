@@ -88,14 +88,29 @@ pbdr_status param_changed(pbdr_context *ctx, param *p)
 {
     for (size_t i = 0; i < p->size; i++) {
         float v = p->data[i];
-        if (!isfinite(v))
+        if (!isfinite(v)) {
+            p->rejected = 1;
             return pbdr_fail(ctx, PBDR_ERROR_NUMERIC, "'%s'[%zu] is %g; parameters must be finite", p->name, i, v);
-        if (v < p->lo || v > p->hi)
+        }
+        if (v < p->lo || v > p->hi) {
+            p->rejected = 1;
             return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "'%s'[%zu] = %g lies outside [%g, %g]", p->name, i,
                              v, p->lo, p->hi);
+        }
     }
+    p->rejected = 0;
     if (p->version)
         (*p->version)++;
+    return PBDR_OK;
+}
+
+pbdr_status params_check_accepted(pbdr_context *ctx, const param_registry *reg)
+{
+    for (size_t i = 0; i < reg->count; i++)
+        if (reg->items[i].rejected)
+            return pbdr_fail(ctx, PBDR_ERROR_NUMERIC,
+                             "'%s' holds values that pbdr_param_changed rejected; write valid values and call it again",
+                             reg->items[i].name);
     return PBDR_OK;
 }
 

@@ -31,6 +31,7 @@ typedef struct param {
     float lo, hi;        /* the valid range (checked on writes, used for optimiser bounds) */
     void *owner;         /* the object (texture, grid, medium, emitter, ...) */
     float **grad_slot;   /* the owner's gradient pointer, set when the gradient is enabled */
+    int rejected;        /* the last param_changed failed: the data holds values not to be used */
 } param;
 
 typedef struct param_registry {
@@ -56,8 +57,14 @@ pbdr_status param_enable_grad(pbdr_context *ctx, param *p);
 void params_zero_grad(param_registry *reg);
 
 /* Checks the data is finite and within [lo, hi] and bumps the version
- * (call after writing a parameter's data). */
+ * (call after writing a parameter's data). On failure (NUMERIC for NaN/Inf,
+ * INVALID_ARGUMENT out of range) the parameter is marked rejected until a
+ * later call succeeds. */
 pbdr_status param_changed(pbdr_context *ctx, param *p);
+
+/* PBDR_ERROR_NUMERIC naming the first parameter marked rejected, so that a
+ * render or gradient pass never consumes values param_changed refused. */
+pbdr_status params_check_accepted(pbdr_context *ctx, const param_registry *reg);
 
 void params_free(param_registry *reg);
 

@@ -154,7 +154,11 @@ size_t pbdr_param_size(const pbdr_param *param);
 const char *pbdr_param_name(const pbdr_param *param);
 
 /* Validates written values (finite, within the parameter's range) and marks
- * derived data (majorant grids, sampling tables) for rebuilding. */
+ * derived data (majorant grids, sampling tables) for rebuilding. A NaN or Inf
+ * gives PBDR_ERROR_NUMERIC, a value out of range PBDR_ERROR_INVALID_ARGUMENT;
+ * the parameter is then marked rejected, and pbdr_render and pbdr_adjoint
+ * fail with PBDR_ERROR_NUMERIC until valid values are written and this call
+ * succeeds. */
 pbdr_status pbdr_param_changed(pbdr_context *ctx, pbdr_param *param);
 
 /* Allocates the parameter's gradient buffer (zeroed); only enabled
@@ -232,7 +236,10 @@ typedef struct pbdr_adjoint_options {
 typedef struct pbdr_adjoint_stats {
     double seconds;
     uint64_t rays;
-    uint64_t nonfinite;    /* non-finite contributions dropped (0 in a healthy run) */
+    uint64_t nonfinite;    /* non-finite contributions (NaN/Inf derivative terms or
+                              primal estimates) counted and dropped, so the
+                              gradient stays finite; 0 in a healthy run, > 0 e.g.
+                              where a majorant equals sigma_t (1 / (mu - sigma_t)) */
 } pbdr_adjoint_stats;
 
 void pbdr_adjoint_options_init(pbdr_adjoint_options *options);
@@ -260,7 +267,9 @@ pbdr_status pbdr_optimizer_create(pbdr_context *ctx, pbdr_param *const *params, 
                                   const pbdr_optimizer_options *options, pbdr_optimizer **out);
 
 /* One Adam step from the parameters' current gradients, in place, within
- * each parameter's bounds (densities >= 0, albedos in [0, 1]). */
+ * each parameter's bounds (densities >= 0, albedos in [0, 1]). A NaN or Inf
+ * in a gradient or a value gives PBDR_ERROR_NUMERIC before anything (values,
+ * moments, step count) changes. */
 pbdr_status pbdr_optimizer_step(pbdr_context *ctx, pbdr_optimizer *opt);
 
 void pbdr_optimizer_release(pbdr_optimizer *opt);

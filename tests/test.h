@@ -25,6 +25,11 @@ void test_write_bytes(const char *path, const void *data, size_t size);
 /* Whether a folder holds a leftover temporary file ("*.tmp.*") of atomic_file. */
 int test_dir_has_temp_file(const char *dir);
 
+/* Whether this run is the sanitized one (scripts/test sets
+ * PBDR_TEST_SANITIZE=1 for the ASan + UBSan build): slow tests then scale
+ * their work down where their tolerances allow. */
+int test_sanitized(void);
+
 /* Shared fixtures (tests/test_main.c). They stop the test on failure. */
 typedef struct pbdr_context pbdr_context;
 typedef struct pbdr_image pbdr_image;

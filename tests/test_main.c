@@ -56,6 +56,12 @@ const char *test_shared_scenes(void)
     return stat(path, &st) == 0 && S_ISDIR(st.st_mode) ? path : NULL;
 }
 
+int test_sanitized(void)
+{
+    const char *s = getenv("PBDR_TEST_SANITIZE");
+    return s && *s && strcmp(s, "0") != 0;
+}
+
 const char *test_tmpdir(void)
 {
     return tmpdir;

@@ -145,6 +145,9 @@ pbdr_status pbdr_render(pbdr_context *ctx, pbdr_scene *scene, const pbdr_render_
     }
     if (scene->sensor_count == 0)
         return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "the scene has no sensor to render");
+    pbdr_status checked = params_check_accepted(ctx, &scene->params);
+    if (checked != PBDR_OK)
+        return checked;
     pbdr_image *img = NULL;
     pbdr_status st = pbdr_image_create(ctx, 1, 1, 3, &img);
     if (st != PBDR_OK)
