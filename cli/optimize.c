@@ -612,7 +612,11 @@ static void write_loss_curve(const optimize_cli *o)
     }
     char *script = outdir_path(o->output, "loss.gp"), *csv = outdir_path(o->output, "progress.csv");
     char *png = outdir_path(o->output, "loss.png"), *tmp = outdir_path(o->output, "loss.png.tmp.%ld", (long)getpid());
-    FILE *f = script ? fopen(script, "w") : NULL;
+    /* The script is an output too (kept to redraw the curve): atomic. */
+    atomic_file af = {0};
+    FILE *f = NULL;
+    if (script && atomic_file_open(NULL, script, &af) == PBDR_OK)
+        f = af.fp;
     if (f && csv && tmp && png) {
         fprintf(f, "set terminal pngcairo size 900,500 noenhanced\nset output ");
         put_single_quoted(f, tmp, "''");
@@ -626,10 +630,14 @@ static void write_loss_curve(const optimize_cli *o)
         for (size_t t = 0; t < o->truth_count; t++)
             fprintf(f, ", '' using 1:%zu axes x1y2 with lines lw 2", 4 + t);
         fputc('\n', f);
-        fclose(f);
         f = NULL;
+        pbdr_status written = PBDR_ERROR_IO;
+        if (ferror(af.fp))
+            atomic_file_abort(&af);
+        else
+            written = atomic_file_commit(NULL, &af);
         char cmd[8192];
-        FILE *c = fmemopen(cmd, sizeof cmd, "w");
+        FILE *c = written == PBDR_OK ? fmemopen(cmd, sizeof cmd, "w") : NULL;
         if (c) {
             fputs("gnuplot ", c);
             put_single_quoted(c, script, "'\\''");
@@ -646,7 +654,7 @@ static void write_loss_curve(const optimize_cli *o)
         }
     }
     if (f)
-        fclose(f);
+        atomic_file_abort(&af);
     free(script);
     free(csv);
     free(png);

@@ -2,6 +2,7 @@ test_sources = files(
   'test_main.c',
   'test_bad_input.c',
   'test_faults.c',
+  'test_crash_safety.c',
   'test_image.c',
   'test_mesh_io.c',
   'test_xml.c',

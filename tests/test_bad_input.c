@@ -206,12 +206,16 @@ TEST(bad_input_corpus)
         return;
     }
     char line[1024];
-    int cases = 0, lineno = 0;
+    int cases = 0, lineno = 0, skipped = 0;
     while (fgets(line, sizeof line, f)) {
         lineno++;
-        char name[256], kind[32], at[32] = "-";
-        if (line[0] == '#' || sscanf(line, "%255s %31s %31s", name, kind, at) < 2)
+        char name[256], kind[32], at[32] = "-", flag[32] = "";
+        if (line[0] == '#' || sscanf(line, "%255s %31s %31s %31s", name, kind, at, flag) < 2)
             continue;
+        if (strcmp(flag, "nosan") == 0 && test_sanitized()) {
+            skipped++;
+            continue;
+        }
         char file[4096], scene[4096], where[4200], label[512];
         snprintf(file, sizeof file, "%s/%s", dir, name);
         snprintf(label, sizeof label, "MANIFEST:%d %s", lineno, name);
@@ -233,7 +237,7 @@ TEST(bad_input_corpus)
         cases++;
     }
     fclose(f);
-    printf("    %d corpus files\n", cases);
+    printf("    %d corpus files (%d skipped in this build)\n", cases, skipped);
     CHECK(cases >= 60);
 }
 

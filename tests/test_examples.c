@@ -20,6 +20,8 @@ static int run(const char *cmd, char *out, size_t size)
 
 TEST(example_fit_albedo_against_installed_library)
 {
+    if (test_sanitized())
+        test_skip("links an uninstrumented program against the ASan-built library");
     /* Install into a staging folder, compile the example with pkg-config
      * only, run it: it fits a wall's albedo and succeeds when its loss fell
      * at least 10x. */

@@ -169,6 +169,8 @@ static const char *medium_xml(const char *medium_body, int max_depth)
 
 TEST(grad_prb_homogeneous_medium)
 {
+    if (test_sanitized())
+        test_skip("statistical, minutes under ASan; its code paths run in the other tests (scripts/test)");
     /* sigma_t (per channel), albedo and scale of a homogeneous medium with
      * multiple scattering. */
     pbdr_context *ctx = test_context(0);
@@ -263,6 +265,8 @@ static void grid_voxel_check(const char *grid_file, density_estimator density, i
 
 TEST(grad_prb_grid_voxels_null_collision)
 {
+    if (test_sanitized())
+        test_skip("statistical, minutes under ASan; its code paths run in the other tests (scripts/test)");
     pbdr_context *ctx = test_context(0);
     grad_write_vol(ctx, "lumpy.vol", 4, lumpy);
     pbdr_context_release(ctx);
@@ -271,6 +275,8 @@ TEST(grad_prb_grid_voxels_null_collision)
 
 TEST(grad_prb_grid_voxels_differential_ratio_tracking)
 {
+    if (test_sanitized())
+        test_skip("statistical, minutes under ASan; its code paths run in the other tests (scripts/test)");
     pbdr_context *ctx = test_context(0);
     grad_write_vol(ctx, "lumpy.vol", 4, lumpy);
     pbdr_context_release(ctx);

@@ -230,6 +230,8 @@ TEST(optimize_upsample_keeps_image)
 
 TEST(optimize_reconstructs_small_cloud)
 {
+    if (test_sanitized())
+        test_skip("statistical, minutes under ASan; its code paths run in the other tests (scripts/test)");
     pbdr_context *ctx = test_context(0);
     char path[4096];
     snprintf(path, sizeof path, "%s/truth.vol", test_tmpdir());

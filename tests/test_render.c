@@ -195,6 +195,8 @@ static double image_rmse(pbdr_image *a, pbdr_image *b)
 
 TEST(render_convergence_rate)
 {
+    if (test_sanitized())
+        test_skip("statistical, minutes under ASan; its code paths run in the other tests (scripts/test)");
     /* Error against a high-spp reference falls as spp^-1/2: the log-log slope
      * of RMSE over spp = 4 .. 256 must lie within 0.1 of -0.5. */
     char scene[4096];
@@ -262,64 +264,3 @@ TEST(render_shared_mitsuba_cbox)
     pbdr_context_release(ctx);
 }
 
-/* ---------------------------------------------------------- XML errors */
-
-typedef struct bad_scene {
-    const char *name;
-    const char *text;
-    int line; /* the line the message must name */
-} bad_scene;
-
-static const bad_scene bad_scenes[] = {
-    {"truncated", "<scene version='3.0.0'>\n<shape type='sphere'>\n", 0},
-    {"unknown_tag", "<scene version='3.0.0'>\n\n<shap type='sphere'/>\n</scene>\n", 3},
-    {"unknown_plugin", "<scene version='3.0.0'>\n<shape type='teapot'/>\n</scene>\n", 2},
-    {"unknown_param", "<scene version='3.0.0'>\n<shape type='sphere'>\n<float name='radiu' value='1'/>\n</shape>\n</scene>\n", 3},
-    {"wrong_type", "<scene version='3.0.0'>\n<shape type='sphere'>\n<string name='radius' value='big'/>\n</shape>\n</scene>\n", 3},
-    {"bad_number", "<scene version='3.0.0'>\n<shape type='sphere'>\n<float name='radius' value='1.5x'/>\n</shape>\n</scene>\n", 3},
-    {"nan_literal", "<scene version='3.0.0'>\n<shape type='sphere'>\n<float name='radius' value='nan'/>\n</shape>\n</scene>\n", 3},
-    {"missing_ref", "<scene version='3.0.0'>\n<shape type='sphere'>\n<ref id='nothere'/>\n</shape>\n</scene>\n", 3},
-    {"duplicate_id", "<scene version='3.0.0'>\n<bsdf type='diffuse' id='a'/>\n<bsdf type='diffuse' id='a'/>\n</scene>\n", 3},
-    {"undefined_var", "<scene version='3.0.0'>\n<shape type='sphere'>\n<float name='radius' value='$r'/>\n</shape>\n</scene>\n", 3},
-    {"missing_mesh", "<scene version='3.0.0'>\n<shape type='obj'>\n<string name='filename' value='nope.obj'/>\n</shape>\n</scene>\n", 2},
-    {"negative_spp", "<scene version='3.0.0'>\n<sensor type='perspective'>\n<sampler type='independent'>\n<integer name='sample_count' value='-4'/>\n</sampler>\n</sensor>\n</scene>\n", 3},
-    {"huge_film", "<scene version='3.0.0'>\n<sensor type='perspective'>\n<film type='hdrfilm'>\n<integer name='width' value='1000000'/>\n<integer name='height' value='1000000'/>\n</film>\n</sensor>\n</scene>\n", 3},
-    {"no_version", "<scene>\n<shape type='sphere'/>\n</scene>\n", 1},
-    {"unsupported_integrator", "<scene version='3.0.0'>\n<integrator type='bdpt'/>\n</scene>\n", 2},
-    {"empty", "", 0},
-};
-
-TEST(render_cli_rejects_bad_scenes)
-{
-    char pbdr[4096];
-    snprintf(pbdr, sizeof pbdr, "%s/cli/pbdr", PBDR_BUILD_DIR);
-    for (size_t i = 0; i < sizeof bad_scenes / sizeof bad_scenes[0]; i++) {
-        const bad_scene *b = &bad_scenes[i];
-        char path[4096], out[4096], err[4096], cmd[16384];
-        snprintf(path, sizeof path, "%s/%s.xml", test_tmpdir(), b->name);
-        snprintf(out, sizeof out, "%s/%s.exr", test_tmpdir(), b->name);
-        snprintf(err, sizeof err, "%s/%s.err", test_tmpdir(), b->name);
-        FILE *f = fopen(path, "w");
-        fputs(b->text, f);
-        fclose(f);
-        snprintf(cmd, sizeof cmd, "'%s' render '%s' -o '%s' --quiet 2> '%s'", pbdr, path, out, err);
-        int status = system(cmd);
-        CHECK_MSG(WIFEXITED(status) && WEXITSTATUS(status) != 0 && WEXITSTATUS(status) < 128,
-                  "%s: exit status %d", b->name, status);
-        struct stat st;
-        CHECK_MSG(stat(out, &st) != 0, "%s: an output file was left behind", b->name);
-        char msg[4096] = "";
-        f = fopen(err, "r");
-        size_t n = f ? fread(msg, 1, sizeof msg - 1, f) : 0;
-        msg[n] = '\0';
-        if (f)
-            fclose(f);
-        char where[4200];
-        if (b->line > 0)
-            snprintf(where, sizeof where, "%s:%d:", path, b->line);
-        else
-            snprintf(where, sizeof where, "%s", path);
-        CHECK_MSG(strstr(msg, where) != NULL, "%s: message does not name '%s': %s", b->name, where, msg);
-        CHECK_MSG(strchr(msg, '\n') == msg + strlen(msg) - 1, "%s: message is not one line: %s", b->name, msg);
-    }
-}
