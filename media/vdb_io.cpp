@@ -99,6 +99,11 @@ pbdr_status vdb_guard(pbdr_context *ctx, const char *path, pbdr_status openvdb_s
         /* the reading stream has exceptions on: a short read */
         return pbdr_fail(ctx, openvdb_status, "%s: truncated or corrupt file (read past the end)", p);
     } catch (const std::bad_alloc &) {
+        /* OpenVDB allocates the block sizes a file announces before reading
+         * them (io::bloscFromStream), so a corrupt file lands here too. */
+        if (openvdb_status == PBDR_ERROR_PARSE)
+            return pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY,
+                             "%s: out of memory while OpenVDB decoded the file (a corrupt block size?)", p);
         return pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "%s: out of memory", p);
     } catch (const std::exception &e) {
         /* e.g. std::length_error from a corrupt length OpenVDB trusted */
