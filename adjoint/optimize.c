@@ -273,7 +273,13 @@ pbdr_status optimizer_checkpoint_save(pbdr_context *ctx, const optimizer *o, con
     int ok = fwrite(checkpoint_magic, sizeof checkpoint_magic, 1, af.fp) == 1 && fwrite(&h, sizeof h, 1, af.fp) == 1;
     for (size_t i = 0; i < o->opt.param_count && ok; i++) {
         const param *p = o->opt.params[i];
-        checkpoint_param cp = {p->size, p->kind, {0, 0, 0}, (uint32_t)strlen(p->name)};
+        /* memset: the struct's tail padding is written too, and must not
+         * carry stack garbage (checkpoints of identical runs are identical). */
+        checkpoint_param cp;
+        memset(&cp, 0, sizeof cp);
+        cp.size = p->size;
+        cp.kind = p->kind;
+        cp.name_len = (uint32_t)strlen(p->name);
         if (p->kind == PARAM_GRID)
             memcpy(cp.res, ((const grid *)p->owner)->res, sizeof cp.res);
         ok = fwrite(&cp, sizeof cp, 1, af.fp) == 1 && fwrite(p->name, 1, cp.name_len, af.fp) == cp.name_len &&

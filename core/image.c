@@ -365,6 +365,16 @@ static pbdr_status exr_read_part(pbdr_context *ctx, const char *path, exr_contex
     if (width > IMAGE_MAX_SIDE || height > IMAGE_MAX_SIDE)
         return pbdr_fail(ctx, PBDR_ERROR_LIMIT, "%s: image size %lldx%lld exceeds the limit of "
                          "%d per side", path, (long long)width, (long long)height, IMAGE_MAX_SIDE);
+    /* A header is only a few bytes, so before allocating check that the
+     * file could hold the announced pixels: no EXR compression packs more
+     * than about 10^5 half-float samples into a byte (zlib tops out near
+     * 1000:1; DWA on constant blocks near 10^4-10^5), so 2^20 is generous. */
+    struct stat fst;
+    double samples = (double)width * (double)height * channels;
+    if (fstat(s->fd, &fst) == 0 && samples * 2.0 > (double)fst.st_size * 1048576.0)
+        return pbdr_fail(ctx, PBDR_ERROR_LIMIT, "%s: the header announces %lldx%lld pixels, more than a file "
+                         "of %lld bytes can hold (truncated or corrupt)", path, (long long)width,
+                         (long long)height, (long long)fst.st_size);
     st = image_alloc(ctx, out, (int)width, (int)height, channels);
     if (st != PBDR_OK) {
         pbdr_error_prefix(ctx, "%s", path);
@@ -568,7 +578,7 @@ static void png_reader_warning(png_structp png, png_const_charp msg)
 static pbdr_status png_decode(pbdr_context *ctx, png_reader *r, image *out)
 {
     if (setjmp(png_jmpbuf(r->png)))
-        return pbdr_fail(ctx, PBDR_ERROR_PARSE, "%s: %s", r->path, r->message);
+        return pbdr_fail(ctx, PBDR_ERROR_PARSE, "%s: corrupt or truncated PNG (libpng: %s)", r->path, r->message);
     png_init_io(r->png, r->fp);
     /* The 8-byte signature was consumed when sniffing the format. */
     png_set_sig_bytes(r->png, 8);

@@ -21,8 +21,10 @@
 #include <cerrno>
 #include <cmath>
 #include <fstream>
+#include <iostream>
 #include <mutex>
 #include <new>
+#include <sstream>
 #include <stdexcept>
 #include <string>
 #include <utility>
@@ -380,9 +382,28 @@ size_t vdb_choose(const std::vector<std::pair<std::string, std::string>> &grids,
 /* Opens path and reads the float (or vec3s) grid that grid_name selects: the
  * grid of that name; when no name was given and there is no "density" grid,
  * the file's only float grid. */
+/* OpenVDB prints warnings about what it reads straight to std::cerr (e.g.
+ * "multi-buffer trees are no longer supported" for a corrupt buffer count,
+ * from header code instantiated here); pbdr's errors are one line from the
+ * caller, so std::cerr is silenced while a file is read. The stream is
+ * process-wide: reads are serialised (loading is rare next to rendering). */
+struct vdb_quiet_cerr {
+    std::lock_guard<std::mutex> lock;
+    std::ostringstream sink;
+    std::streambuf *saved;
+    vdb_quiet_cerr() : lock(mutex()), saved(std::cerr.rdbuf(sink.rdbuf())) {}
+    ~vdb_quiet_cerr() { std::cerr.rdbuf(saved); }
+    static std::mutex &mutex()
+    {
+        static std::mutex m;
+        return m;
+    }
+};
+
 openvdb::GridBase::Ptr vdb_read_grid(const char *path, const char *grid_name)
 {
     vdb_init();
+    vdb_quiet_cerr quiet;
     struct stat st;
     if (stat(path, &st) != 0)
         throw vdb_failure(PBDR_ERROR_IO, std::string("cannot open file: ") + strerror(errno));
