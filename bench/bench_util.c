@@ -64,6 +64,11 @@ void git_commit(char *out, size_t size)
             snprintf(out, size, "%s", line);
     }
     pclose(p);
+    /* Uncommitted changes to tracked files make the hash alone misleading. */
+    if (strcmp(out, "unknown") != 0 && system("git diff --quiet HEAD -- 2>/dev/null") != 0) {
+        size_t n = strlen(out);
+        snprintf(out + n, size - n, "-dirty");
+    }
 }
 
 void cpu_model(char *out, size_t size)
@@ -103,3 +108,35 @@ void csv_quoted(FILE *f, const char *s)
     fputc('"', f);
 }
 
+
+void command_line(int argc, char **argv, char *out, size_t size)
+{
+    size_t used = 0;
+    out[0] = 0;
+    for (int i = 0; i < argc && used + 2 < size; i++)
+        used += (size_t)snprintf(out + used, size - used, "%s%s", i ? " " : "", argv[i]);
+}
+
+uint64_t fnv1a(const void *data, size_t n, uint64_t h)
+{
+    const unsigned char *b = data;
+    for (size_t i = 0; i < n; i++) {
+        h ^= b[i];
+        h *= 0x100000001b3ull;
+    }
+    return h;
+}
+
+int fnv1a_file(const char *path, uint64_t *h)
+{
+    FILE *f = fopen(path, "rb");
+    if (!f)
+        return 0;
+    unsigned char buf[1 << 16];
+    size_t n;
+    while ((n = fread(buf, 1, sizeof buf, f)) > 0)
+        *h = fnv1a(buf, n, *h);
+    int ok = !ferror(f);
+    fclose(f);
+    return ok;
+}

@@ -3,7 +3,8 @@
  *
  *   bench-grad cost    SCENE.xml --param NAME [-D name=value]... [--spp N] [--repeat R]
  *                      [--density LIST] [--no-rb] [--rb-max-s S] [--threads T] [--csv FILE]
- *   bench-grad memory  SCENE.xml --param NAME [-D name=value]... [--spp N] [--threads T] [--csv FILE]
+ *   bench-grad memory  SCENE.xml --param NAME [-D name=value]... [--spp N] [--repeat R] [--threads T]
+ *                      [--csv FILE]
  *   bench-grad scatter SCENE.xml [--res LIST] [--density LIST] [--spp N] [--repeat R] [--threads T]
  *                      [--csv FILE]
  *   bench-grad profile SCENE.xml --param NAME [-D name=value]... [--spp N] [--passes N]
@@ -21,8 +22,10 @@
  *   RB adjoint pass. A ratio is the median over rounds of that round's time
  *   over the round's primal time, so both sides see the same load. RB is run
  *   in the first round only when its first pass took longer than --rb-max-s.
- * memory: one whole gradient in a fresh process; the peak RSS (getrusage)
- *   before and after it. bench/run calls it once per configuration.
+ * memory: R rounds of one whole gradient and one primal render in a fresh
+ *   process: the median times, their paired ratio and the peak RSS
+ *   (getrusage) before and after. bench/run calls it once per
+ *   configuration (spp, max_depth, threads).
  * scatter: scenes/cloud.xml's grid resampled (trilinearly, the same cloud)
  *   to each resolution of --res, built voxel by voxel with grid_create_empty
  *   and grid_set_voxel so empty bricks are never stored, and swapped into
@@ -420,26 +423,43 @@ static pbdr_status mode_cost(pbdr_context *ctx, const bench_options *o, bench_sc
 static pbdr_status mode_memory(const bench_options *o, bench_scene *b, result_row *rows, int *nrows)
 {
     density_estimator d = o->density_count ? o->density[0] : DENSITY_NULL_COLLISION;
-    double before = peak_rss_mb(), t;
+    double before = peak_rss_mb();
+    double t[MAX_ROUNDS], pt[MAX_ROUNDS], ratio[MAX_ROUNDS];
     adjoint_stats as = {0};
-    pbdr_status st = whole_grad(b, GRAD_PRB, d, &t, &as);
-    if (st != PBDR_OK)
-        return st;
+    uint64_t nonfinite = 0;
+    /* R rounds of one whole gradient then one primal render, so each
+     * round's ratio compares two runs under the same load. */
+    for (int r = 0; r < o->repeat; r++) {
+        pbdr_status st = whole_grad(b, GRAD_PRB, d, &t[r], &as);
+        if (st != PBDR_OK)
+            return st;
+        nonfinite += as.nonfinite;
+        image I;
+        if ((st = primal(b, 1, &I, &pt[r])) != PBDR_OK)
+            return st;
+        image_free(&I);
+        ratio[r] = t[r] / pt[r];
+    }
     result_row *r = &rows[(*nrows)++];
     *r = row_for(b, "grad_memory");
     r->method = "prb";
     r->density = b->p->kind == PARAM_GRID ? density_name(d) : "-";
-    r->rounds = 1;
-    r->seconds = r->seconds_min = t;
+    r->base = "primal";
+    r->rounds = o->repeat;
+    r->seconds = median(t, o->repeat);
+    r->seconds_min = minimum(t, o->repeat);
+    r->base_seconds = median(pt, o->repeat);
+    r->ratio = median(ratio, o->repeat);
     r->rays = as.rays;
-    r->nonfinite = as.nonfinite;
+    r->nonfinite = nonfinite;
     r->grad_sum = grad_sum(b->p->grad, b->p->size);
     r->rss_before_mb = before;
     r->peak_rss_mb = peak_rss_mb();
-    printf("%s %s: %dx%d, %d spp, max_depth %d: whole grad %.3f s, %llu rays, %llu non-finite; "
-           "peak RSS %.1f MB before the grad, %.1f MB after\n",
-           o->scene, b->p->name, b->s->crop_w, b->s->crop_h, b->spp, b->sc->integrator.max_depth, t,
-           (unsigned long long)as.rays, (unsigned long long)as.nonfinite, before, r->peak_rss_mb);
+    printf("%s %s: %dx%d, %d spp, max_depth %d, %d threads: whole grad %.3f s (median of %d), primal %.3f s, "
+           "ratio %.2f, %llu rays, %llu non-finite; peak RSS %.1f MB before the grad, %.1f MB after\n",
+           o->scene, b->p->name, b->s->crop_w, b->s->crop_h, b->spp, b->sc->integrator.max_depth, b->ctx->threads,
+           r->seconds, o->repeat, r->base_seconds, r->ratio, (unsigned long long)as.rays,
+           (unsigned long long)nonfinite, before, r->peak_rss_mb);
     return PBDR_OK;
 }
 
@@ -664,7 +684,7 @@ static void usage(FILE *f)
             "usage: bench-grad cost    SCENE.xml --param NAME [-D name=value]... [--spp N] [--repeat R]\n"
             "                          [--density LIST] [--no-rb] [--rb-max-s S] [--threads T] [--csv FILE]\n"
             "       bench-grad memory  SCENE.xml --param NAME [-D name=value]... [--spp N] [--density D]\n"
-            "                          [--threads T] [--csv FILE]\n"
+            "                          [--repeat R] [--threads T] [--csv FILE]\n"
             "       bench-grad scatter SCENE.xml [--res LIST] [--density LIST] [--spp N] [--repeat R]\n"
             "                          [--threads T] [--csv FILE]\n"
             "       bench-grad profile SCENE.xml --param NAME [-D name=value]... [--spp N] [--passes N]\n"

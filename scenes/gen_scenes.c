@@ -2,6 +2,8 @@
  *   OUTDIR/blob.ply        a 200k-triangle sphere with a smooth radial displacement
  *   OUTDIR/cloud64.vol     a 64^3 fBm-modulated cloud, densities up to 23
  *   OUTDIR/cloud128.vol    the same cloud at 128^3
+ *   OUTDIR/cloud32.vol     the same cloud at 32^3 (bench-accuracy's stability sweeps)
+ *   OUTDIR/texture1k.exr   a 1024x1024 RGB albedo texture (1M texels, bench-accuracy)
  * Usage: gen-scenes OUTDIR */
 #include <errno.h>
 #include <math.h>
@@ -10,6 +12,7 @@
 #include <string.h>
 #include <sys/stat.h>
 
+#include "core/image.h"
 #include "core/mesh_io.h"
 #include "media/grid_io.h"
 #include "noise.h"
@@ -102,6 +105,36 @@ static int write_cloud(pbdr_context *ctx, const char *path, int res)
     return 0;
 }
 
+/* A 1024^2 albedo texture: tiles of two fBm colours whose contrast varies
+ * over the texture, every texel in [0.05, 0.9] so that a +-1 % perturbation
+ * (bench-accuracy's finite differences) stays a valid albedo. */
+static int write_texture(pbdr_context *ctx, const char *path)
+{
+    const int side = 1024;
+    image img;
+    if (image_alloc(ctx, &img, side, side, 3) != PBDR_OK)
+        return 1;
+    for (int y = 0; y < side; y++)
+        for (int x = 0; x < side; x++) {
+            double u = (x + 0.5) / side, v = (y + 0.5) / side, n = 0, amp = 0.5;
+            for (int o = 0, f = 8; o < 4; o++, amp *= 0.5, f *= 2)
+                n += amp * value_noise(u * f, v * f, 0.5 + o);
+            int tile = ((x >> 6) + (y >> 6)) & 1;
+            double c = 0.25 + 0.45 * u * v;
+            float *t = img.data + 3 * ((size_t)y * side + x);
+            t[0] = (float)(0.05 + 0.85 * (tile ? n : c * n));
+            t[1] = (float)(0.05 + 0.85 * (tile ? c * n : n * n));
+            t[2] = (float)(0.05 + 0.85 * (tile ? n * n : c));
+        }
+    pbdr_status st = image_write(ctx, path, &img);
+    image_free(&img);
+    if (st != PBDR_OK) {
+        fprintf(stderr, "gen-scenes: %s\n", pbdr_last_error(ctx));
+        return 1;
+    }
+    return 0;
+}
+
 int main(int argc, char **argv)
 {
     if (argc != 2) {
@@ -121,11 +154,14 @@ int main(int argc, char **argv)
     struct stat st;
     if (stat(path, &st) != 0)
         rc = write_blob(ctx, path);
-    for (int res = 64; res <= 128 && rc == 0; res *= 2) {
+    for (int res = 32; res <= 128 && rc == 0; res *= 2) {
         snprintf(path, sizeof path, "%s/cloud%d.vol", argv[1], res);
         if (stat(path, &st) != 0)
             rc = write_cloud(ctx, path, res);
     }
+    snprintf(path, sizeof path, "%s/texture1k.exr", argv[1]);
+    if (rc == 0 && stat(path, &st) != 0)
+        rc = write_texture(ctx, path);
     pbdr_context_release(ctx);
     return rc;
 }
