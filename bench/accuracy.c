@@ -3,7 +3,7 @@
  * method (PRB, RB, finite differences) and density estimator.
  *
  *   bench-accuracy SCENE.xml --param NAME [-D name=value]... [--methods LIST] [--spp LIST]
- *                  [--seeds K] [--dirs M] [--ref-spp N] [--ref-max-s S] [--ref-method M]
+ *                  [--seeds K] [--dirs M] [--ref-spp N] [--ref-chunk N] [--ref-max-s S] [--ref-method M]
  *                  [--ref-define name=value]... [--cache DIR] [--label TEXT] [--max-s S]
  *                  [--fd-max-entries N] [--threads T] [--csv FILE]
  *
@@ -18,14 +18,15 @@
  *
  * The reference. The --ref-method (default prb, grids prb-drt) at --ref-spp
  * samples per pixel, as G independent batches (8, or 2 for parameters of
- * more than 64k values), each the double-precision mean of 16-spp passes
- * (one pass of thousands of spp would add millions of contributions into
- * each float of a scalar parameter's gradient and lose them to rounding).
+ * more than 1024 values), each the double-precision mean of passes of
+ * --ref-chunk spp (default 16): one pass of thousands of spp would add
+ * millions of contributions into each float of a scalar parameter's
+ * gradient and lose them to rounding.
  * ref is the mean of the batches; its own noise, the batch-means standard
  * error relative to |ref|, is reported as ref_noise_rel so a reader can tell
  * when a curve reaches the reference's noise floor. --ref-max-s stops adding
- * chunks after S seconds (all batches the same size; ref_spp says how many
- * it got). References are cached in --cache DIR (bench/results/ref) under
+ * chunks after S seconds, checked after each round of one chunk per batch
+ * (all batches the same size; ref_spp says how many it got). References are cached in --cache DIR (bench/results/ref) under
  * a key hashing the scene file, the data of every scene parameter, the
  * settings (-D, with --ref-define overriding), the parameter and the
  * reference method; a cached reference of at least --ref-spp samples (or
@@ -84,7 +85,7 @@
 #define MAX_LIST 16
 #define MAX_SEEDS 64
 #define MAX_DIRS 64
-#define REF_CHUNK 16         /* spp of each reference pass */
+#define REF_CHUNK 16         /* default spp of each reference pass (--ref-chunk) */
 #define W_SPP 64             /* spp of the renders that define w */
 #define TARGET_FACTOR 0.5f   /* the target's parameter values, relative */
 #define DIR_STEP 0.01        /* finite-difference step along a direction (relative) */
@@ -108,7 +109,7 @@ typedef struct acc_options {
     method_spec ref_method;
     int ref_method_given;
     int spp[MAX_LIST], spp_count;
-    int seeds, dirs, ref_spp, threads, fd_max_entries;
+    int seeds, dirs, ref_spp, ref_chunk, threads, fd_max_entries;
     double max_s, ref_max_s;
 } acc_options;
 
@@ -290,10 +291,10 @@ static int reference_key(const acc_options *o, const acc_scene *a, const method_
     }
     size_t used = (size_t)snprintf(desc, desc_size,
                                    "bench-accuracy reference v1\nscene %s (fnv1a %016llx)\nparameter data fnv1a %016llx\n"
-                                   "param %s\nmethod %s density %s\nchunk %d spp, w: L2 at %d spp vs target x%g\ndefines",
+                                   "param %s\nmethod %s density %s\nw: L2 at %d spp vs target x%g\ndefines",
                                    o->scene, (unsigned long long)scene_hash, (unsigned long long)data_hash, o->param,
                                    rm->fd ? "fd" : (rm->method == GRAD_RB ? "rb" : "prb"), density_name(rm->density),
-                                   REF_CHUNK, W_SPP, (double)TARGET_FACTOR);
+                                   W_SPP, (double)TARGET_FACTOR);
     /* The settings the reference is computed with: -D, with a --ref-define
      * of the same name replacing it, then the other --ref-defines. */
     for (size_t i = 0; i < o->define_count + o->ref_define_count && used < desc_size; i++) {
@@ -422,9 +423,10 @@ static int cache_write(const char *path, uint64_t key, size_t n, const reference
 }
 
 /* Computes the reference: G batches, each the double-precision mean of
- * REF_CHUNK-spp passes. The batches take turns chunk by chunk, so that when
+ * chunk-spp passes. The batches take turns chunk by chunk, so that when
  * max_s runs out first they all stop at the same size. */
-static pbdr_status reference_compute(acc_scene *a, const method_spec *rm, int ref_spp, double max_s, reference *r)
+static pbdr_status reference_compute(acc_scene *a, const method_spec *rm, int ref_spp, int chunk, double max_s,
+                                     reference *r)
 {
     pbdr_status st = loss_weights(a, &r->w);
     if (st != PBDR_OK)
@@ -432,12 +434,12 @@ static pbdr_status reference_compute(acc_scene *a, const method_spec *rm, int re
     /* Enough batches for a steady noise estimate of a small parameter (G - 1
      * degrees of freedom per entry); two suffice for a large one, where the
      * entries supply the degrees of freedom, and keep the cache small. */
-    r->groups = a->n <= 65536 ? 8 : 2;
+    r->groups = a->n <= 1024 ? 8 : 2;
     int G = r->groups;
-    int chunks = ref_spp / G / REF_CHUNK;
+    int chunks = ref_spp / G / chunk;
     if (chunks < 1)
         chunks = 1;
-    r->spp_requested = G * chunks * REF_CHUNK;
+    r->spp_requested = G * chunks * chunk;
     double *acc = calloc((size_t)G * a->n, sizeof *acc);
     if (!acc || !reference_alloc(r, a->n)) {
         free(acc);
@@ -447,7 +449,7 @@ static pbdr_status reference_compute(acc_scene *a, const method_spec *rm, int re
     int done = 0; /* chunks per batch */
     for (; done < chunks && st == PBDR_OK; done++) {
         if (done > 0 && now_seconds() - t0 > max_s) {
-            printf("  reference: stopped at %d spp after %.1f s (--ref-max-s)\n", G * done * REF_CHUNK,
+            printf("  reference: stopped at %d spp after %.1f s (--ref-max-s)\n", G * done * chunk,
                    now_seconds() - t0);
             break;
         }
@@ -455,19 +457,19 @@ static pbdr_status reference_compute(acc_scene *a, const method_spec *rm, int re
             double t;
             adjoint_stats as = {0};
             /* Seeds far from the measured ones (1 + ...), distinct per chunk. */
-            st = adjoint_pass(a, rm, &r->w, REF_CHUNK, 1000000u * (uint64_t)(g + 1) + (uint64_t)done, &t, &as);
+            st = adjoint_pass(a, rm, &r->w, chunk, 1000000u * (uint64_t)(g + 1) + (uint64_t)done, &t, &as);
             r->nonfinite += as.nonfinite;
             double *dst = acc + (size_t)g * a->n;
             for (size_t i = 0; i < a->n && st == PBDR_OK; i++)
                 dst[i] += (double)a->p->grad[i];
         }
         if (done % 4 == 3 || done + 1 == chunks) {
-            printf("  reference: %d / %d spp, %.1f s\n", G * (done + 1) * REF_CHUNK, G * chunks * REF_CHUNK,
+            printf("  reference: %d / %d spp, %.1f s\n", G * (done + 1) * chunk, G * chunks * chunk,
                    now_seconds() - t0);
             fflush(stdout);
         }
     }
-    r->spp = G * done * REF_CHUNK;
+    r->spp = G * done * chunk;
     for (size_t i = 0; i < (size_t)G * a->n; i++)
         r->group[i] = (float)(acc[i] / done);
     free(acc);
@@ -801,7 +803,7 @@ static int write_csv(const acc_options *o, const acc_scene *a, const reference *
             csv_number(f, row->rel_rmse > 2 * ref_noise ? sqrt(d) : NAN);
             csv_number(f, row->worst_share);
         } else {
-            fprintf(f, ",%s,%s,%d,%d,%d", r->method, "-", r->spp, r->groups, r->spp / REF_CHUNK);
+            fprintf(f, ",%s,%s,%d,%d,%d", r->method, "-", r->spp, r->groups, r->spp / o->ref_chunk);
             csv_number(f, r->cached ? NAN : r->seconds);
             fprintf(f, ",,,,,,,");
         }
@@ -824,7 +826,7 @@ static void usage(FILE *f)
 {
     fprintf(f,
             "usage: bench-accuracy SCENE.xml --param NAME [-D name=value]... [--methods LIST] [--spp LIST]\n"
-            "                      [--seeds K] [--dirs M] [--ref-spp N] [--ref-max-s S] [--ref-method M]\n"
+            "                      [--seeds K] [--dirs M] [--ref-spp N] [--ref-chunk N] [--ref-max-s S] [--ref-method M]\n"
             "                      [--ref-define name=value]... [--cache DIR] [--label TEXT] [--max-s S] [--fd-max-entries N] [--threads T]\n"
             "                      [--csv FILE]\n"
             "methods: prb, rb, fd; for grids prb-null, prb-drt, rb-null, rb-drt (null-collision factors or\n"
@@ -860,6 +862,7 @@ static int parse_args(int argc, char **argv, acc_options *o)
     o->seeds = 3;
     o->dirs = 4;
     o->ref_spp = 4096;
+    o->ref_chunk = REF_CHUNK;
     o->cache = "bench/results/ref";
     o->fd_max_entries = 16;
     o->max_s = INFINITY;
@@ -898,7 +901,10 @@ static int parse_args(int argc, char **argv, acc_options *o)
             if (!parse_int(val, 1, MAX_DIRS, &o->dirs))
                 goto bad;
         } else if (strcmp(a, "--ref-spp") == 0) {
-            if (!parse_int(val, 8 * REF_CHUNK, 1 << 24, &o->ref_spp))
+            if (!parse_int(val, 1, 1 << 24, &o->ref_spp))
+                goto bad;
+        } else if (strcmp(a, "--ref-chunk") == 0) {
+            if (!parse_int(val, 1, 1 << 16, &o->ref_chunk))
                 goto bad;
         } else if (strcmp(a, "--fd-max-entries") == 0) {
             if (!parse_int(val, 0, 1 << 20, &o->fd_max_entries))
@@ -986,10 +992,10 @@ static pbdr_status get_reference(pbdr_context *ctx, const acc_options *o, acc_sc
         if (st == PBDR_OK && (ra.n != a->n || ra.s->crop_w != a->s->crop_w || ra.s->crop_h != a->s->crop_h))
             st = pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "--ref-define changed the parameter or the film size");
         if (st == PBDR_OK)
-            st = reference_compute(&ra, rm, o->ref_spp, o->ref_max_s, r);
+            st = reference_compute(&ra, rm, o->ref_spp, o->ref_chunk, o->ref_max_s, r);
         close_scene(&ra);
     } else {
-        st = reference_compute(a, rm, o->ref_spp, o->ref_max_s, r);
+        st = reference_compute(a, rm, o->ref_spp, o->ref_chunk, o->ref_max_s, r);
     }
     if (st != PBDR_OK)
         return st;
