@@ -6,7 +6,9 @@ project('pbdr', ['c', 'cpp'],
                      'default_library=both', 'b_ndebug=if-release'])
 
 cc = meson.get_compiler('c')
-add_project_arguments('-D_GNU_SOURCE', '-Wno-unused-parameter', '-Wno-format-truncation', language : 'c')
+add_project_arguments('-D_GNU_SOURCE', '-Wno-unused-parameter', language : 'c')
+# gcc only (clang builds the fuzz harnesses)
+add_project_arguments(cc.get_supported_arguments('-Wno-format-truncation'), language : 'c')
 if get_option('buildtype') == 'release'
   add_project_arguments('-march=x86-64-v3', '-fno-math-errno', '-fno-trapping-math', language : 'c')
 endif
@@ -14,7 +16,8 @@ endif
 # scripts/fuzz: coverage instrumentation for libFuzzer everywhere; the
 # harnesses themselves (tests/fuzz) link the fuzzer's main.
 if get_option('fuzz')
-  add_project_arguments('-fsanitize=fuzzer-no-link', language : ['c', 'cpp'])
+  # (b_sanitize cannot express fuzzer-no-link, hence the plain argument)
+  add_project_arguments('-fsanitize=' + 'fuzzer-no-link', language : ['c', 'cpp'])
 endif
 
 m_dep = cc.find_library('m', required : false)
