@@ -123,17 +123,13 @@ static vec3 film_direction(const sensor *s, float fx, float fy, vec3 *d_dx, vec3
                 s->cam_z);
 }
 
-/* The discontinuity edges seen from the camera, clipped to the near plane
- * and to the sampled film area, weighted by their image length. */
-static pbdr_status primary_table(pbdr_context *ctx, const pbdr_scene *sc, const film_adjoint *fa, edge_table *t)
+/* A table of the enabled meshes' edges, each weighted by what `weigh`
+ * returns for it (0: left out); weigh may fill in the edge_ref. */
+typedef float (*edge_weigh_fn)(const shape *sh, size_t k, const void *user, edge_ref *e);
+
+static pbdr_status edge_table_build(pbdr_context *ctx, const pbdr_scene *sc, edge_weigh_fn weigh, const void *user,
+                                    edge_table *t)
 {
-    const sensor *s = fa->s;
-    mat4 to_camera;
-    if (!mat4_inverse(&s->to_world, &to_camera))
-        return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "sensor '%s': singular to_world", s->id);
-    float near = maxf(s->near_clip, 1e-6f);
-    float rx0 = (float)fa->lay.sample_x0, ry0 = (float)fa->lay.sample_y0;
-    float rx1 = rx0 + (float)fa->lay.sample_w, ry1 = ry0 + (float)fa->lay.sample_h;
     size_t cap = 0;
     for (size_t i = 0; i < sc->shape_count; i++)
         if (sc->shapes[i].grad_positions)
@@ -149,28 +145,8 @@ static pbdr_status primary_table(pbdr_context *ctx, const pbdr_scene *sc, const 
         if (!sh->grad_positions)
             continue;
         for (size_t k = 0; k < sh->edges->count; k++) {
-            if (!mesh_edge_is_discontinuity(sh, k, s->cam_o))
-                continue;
-            vec3 a, b;
-            mesh_edge_points(sh, k, &a, &b);
-            vec3 la = mat4_point(&to_camera, a), lb = mat4_point(&to_camera, b);
-            if (la.z < near && lb.z < near)
-                continue;
-            if (la.z < near || lb.z < near) { /* clip to the near plane */
-                float u = (near - la.z) / (lb.z - la.z);
-                vec3 c = vadd(la, vscale(vsub(lb, la), u));
-                c.z = near;
-                if (la.z < near)
-                    la = c;
-                else
-                    lb = c;
-            }
             edge_ref e = {(uint32_t)i, (uint32_t)k, 0, 0, 0, 0};
-            film_from_local(s, la, &e.x0, &e.y0);
-            film_from_local(s, lb, &e.x1, &e.y1);
-            if (!clip_segment(&e.x0, &e.y0, &e.x1, &e.y1, rx0, ry0, rx1, ry1))
-                continue;
-            float len = hypotf(e.x1 - e.x0, e.y1 - e.y0);
+            float len = weigh(sh, k, user, &e);
             if (!(len > 0.f) || !isfinite(len))
                 continue;
             w[t->count] = len;
@@ -183,38 +159,64 @@ static pbdr_status primary_table(pbdr_context *ctx, const pbdr_scene *sc, const 
     return st;
 }
 
-/* Every edge of the enabled meshes by world length: shading points choose
- * from it and keep the edges that are discontinuities as seen from them. */
+typedef struct camera_view {
+    const sensor *s;
+    mat4 to_camera;
+    float near;
+    float x0, y0, x1, y1; /* the sampled film area */
+} camera_view;
+
+/* Primary visibility: a discontinuity edge seen from the camera, clipped to
+ * the near plane and to the sampled film area, weighted by its image length. */
+static float weigh_primary(const shape *sh, size_t k, const void *user, edge_ref *e)
+{
+    const camera_view *cv = user;
+    if (!mesh_edge_is_discontinuity(sh, k, cv->s->cam_o))
+        return 0.f;
+    vec3 a, b;
+    mesh_edge_points(sh, k, &a, &b);
+    vec3 la = mat4_point(&cv->to_camera, a), lb = mat4_point(&cv->to_camera, b);
+    if (la.z < cv->near && lb.z < cv->near)
+        return 0.f;
+    if (la.z < cv->near || lb.z < cv->near) { /* clip to the near plane */
+        float u = (cv->near - la.z) / (lb.z - la.z);
+        vec3 c = vadd(la, vscale(vsub(lb, la), u));
+        c.z = cv->near;
+        if (la.z < cv->near)
+            la = c;
+        else
+            lb = c;
+    }
+    film_from_local(cv->s, la, &e->x0, &e->y0);
+    film_from_local(cv->s, lb, &e->x1, &e->y1);
+    if (!clip_segment(&e->x0, &e->y0, &e->x1, &e->y1, cv->x0, cv->y0, cv->x1, cv->y1))
+        return 0.f;
+    return hypotf(e->x1 - e->x0, e->y1 - e->y0);
+}
+
+static pbdr_status primary_table(pbdr_context *ctx, const pbdr_scene *sc, const film_adjoint *fa, edge_table *t)
+{
+    camera_view cv = {.s = fa->s, .near = maxf(fa->s->near_clip, 1e-6f)};
+    if (!mat4_inverse(&fa->s->to_world, &cv.to_camera))
+        return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "sensor '%s': singular to_world", fa->s->id);
+    cv.x0 = (float)fa->lay.sample_x0, cv.y0 = (float)fa->lay.sample_y0;
+    cv.x1 = cv.x0 + (float)fa->lay.sample_w, cv.y1 = cv.y0 + (float)fa->lay.sample_h;
+    return edge_table_build(ctx, sc, weigh_primary, &cv, t);
+}
+
+/* Shadows: every edge by world length; shading points choose from it and
+ * keep the edges that are discontinuities as seen from them. */
+static float weigh_shadow(const shape *sh, size_t k, const void *user, edge_ref *e)
+{
+    vec3 a, b;
+    mesh_edge_points(sh, k, &a, &b);
+    (void)user, (void)e;
+    return vlen(vsub(b, a));
+}
+
 static pbdr_status shadow_table(pbdr_context *ctx, const pbdr_scene *sc, edge_table *t)
 {
-    size_t cap = 0;
-    for (size_t i = 0; i < sc->shape_count; i++)
-        if (sc->shapes[i].grad_positions)
-            cap += sc->shapes[i].edges->count;
-    t->items = malloc((cap ? cap : 1) * sizeof *t->items);
-    float *w = malloc((cap ? cap : 1) * sizeof *w);
-    if (!t->items || !w) {
-        free(w);
-        return pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "boundary: out of memory for %zu edges", cap);
-    }
-    for (size_t i = 0; i < sc->shape_count; i++) {
-        const shape *sh = &sc->shapes[i];
-        if (!sh->grad_positions)
-            continue;
-        for (size_t k = 0; k < sh->edges->count; k++) {
-            vec3 a, b;
-            mesh_edge_points(sh, k, &a, &b);
-            float len = vlen(vsub(b, a));
-            if (!(len > 0.f) || !isfinite(len))
-                continue;
-            w[t->count] = len;
-            t->items[t->count++] = (edge_ref){(uint32_t)i, (uint32_t)k, 0, 0, 0, 0};
-            t->total += len;
-        }
-    }
-    pbdr_status st = t->count ? distrib1d_build(ctx, &t->pick, w, t->count) : PBDR_OK;
-    free(w);
-    return st;
+    return edge_table_build(ctx, sc, weigh_shadow, NULL, t);
 }
 
 typedef struct boundary_job {
