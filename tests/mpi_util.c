@@ -1,5 +1,6 @@
 /* Running programs under mpirun from the tests. */
 #include "mpi_util.h"
+#include "test.h"
 
 #include <signal.h>
 #include <stdio.h>
@@ -10,6 +11,11 @@
 
 const char *mpi_unavailable(void)
 {
+    /* The sanitized build (scripts/test's second run) builds only the suite
+     * and the CLI, and Open MPI's own start-up allocations would trip LSan:
+     * the MPI tests belong to the release run. */
+    if (test_sanitized())
+        return "MPI tests run in the release build only (scripts/test)";
 #ifdef PBDR_MPIRUN
     return access(PBDR_MPIRUN, X_OK) == 0 ? NULL : "mpirun (" PBDR_MPIRUN ") is not executable";
 #else
