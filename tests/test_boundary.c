@@ -128,6 +128,28 @@ static motion_check check_motion(pbdr_context *ctx, pbdr_scene *sc, const char *
     return r;
 }
 
+/* Checks the adjoint derivative along m against the finite difference: the
+ * difference must be resolved, and the two within a relative tol. */
+static motion_check expect_match(pbdr_context *ctx, pbdr_scene *sc, const char *name, motion m, int spp,
+                                 int edge_spp, int fd_spp, float h, double tol, const char *what)
+{
+    motion_check r = check_motion(ctx, sc, name, m, spp, edge_spp, fd_spp, h, 1);
+    fprintf(stderr, "%s: adjoint %.6g fd %.6g\n", what, r.adjoint, r.fd);
+    CHECK_MSG(fabs(r.fd) > 1e-3, "%s: the finite difference %.3g does not resolve the motion", what, r.fd);
+    CHECK_MSG(fabs(r.adjoint - r.fd) <= tol * fabs(r.fd), "%s: adjoint %.6g vs finite differences %.6g", what,
+              r.adjoint, r.fd);
+    return r;
+}
+
+/* Without the boundary term the same derivative is wrong by more than 50 %. */
+static void expect_wrong_without_boundary(pbdr_context *ctx, pbdr_scene *sc, const char *name, motion m, int spp,
+                                          float h, const motion_check *with)
+{
+    motion_check off = check_motion(ctx, sc, name, m, spp, 0, spp, h, 0);
+    CHECK_MSG(fabs(off.adjoint - with->fd) > 0.5 * fabs(with->fd), "without the boundary term: %.6g vs %.6g",
+              off.adjoint, with->fd);
+}
+
 /* An emissive quad (constant radiance, front side towards the camera) over a
  * constant environment: its vertices change the image only through its
  * outline. */
@@ -149,13 +171,8 @@ static void check_primary(motion m, float h)
 {
     pbdr_context *ctx = test_context(0);
     pbdr_scene *sc = grad_load_scene(ctx, primary_scene);
-    motion_check r = check_motion(ctx, sc, "quad.vertex_positions", m, 32, 0, 1024, h, 1);
-    fprintf(stderr, "motion %d: adjoint %.6g fd %.6g\n", (int)m, r.adjoint, r.fd);
-    CHECK_MSG(fabs(r.fd) > 1e-3, "the finite difference %.3g does not resolve the motion", r.fd);
-    CHECK_MSG(fabs(r.adjoint - r.fd) <= 0.1 * fabs(r.fd), "adjoint %.6g vs finite differences %.6g", r.adjoint, r.fd);
-    motion_check off = check_motion(ctx, sc, "quad.vertex_positions", m, 16, 0, 16, h, 0);
-    CHECK_MSG(fabs(off.adjoint - r.fd) > 0.5 * fabs(r.fd), "without the boundary term: %.6g vs %.6g", off.adjoint,
-              r.fd);
+    motion_check r = expect_match(ctx, sc, "quad.vertex_positions", m, 32, 0, 1024, h, 0.1, "primary visibility");
+    expect_wrong_without_boundary(ctx, sc, "quad.vertex_positions", m, 16, h, &r);
     pbdr_scene_release(sc);
     pbdr_context_release(ctx);
 }
@@ -185,13 +202,8 @@ TEST(boundary_primary_cube_silhouette)
         " <transform name='to_world'><scale value='0.5'/><rotate y='1' angle='35'/><rotate x='1' angle='25'/></transform>"
         " <emitter type='area'><rgb name='radiance' value='1.2,0.9,0.5'/></emitter></shape>"
         "</scene>");
-    motion_check r = check_motion(ctx, sc, "box.vertex_positions", MOVE_SCALE, 32, 0, 1024, 0.05f, 1);
-    fprintf(stderr, "cube scale: adjoint %.6g fd %.6g\n", r.adjoint, r.fd);
-    CHECK_MSG(fabs(r.fd) > 1e-3, "the finite difference %.3g does not resolve the motion", r.fd);
-    CHECK_MSG(fabs(r.adjoint - r.fd) <= 0.1 * fabs(r.fd), "adjoint %.6g vs finite differences %.6g", r.adjoint, r.fd);
-    r = check_motion(ctx, sc, "box.vertex_positions", MOVE_ROTATE_Y, 32, 0, 1024, 0.08f, 1);
-    fprintf(stderr, "cube rotate: adjoint %.6g fd %.6g\n", r.adjoint, r.fd);
-    CHECK_MSG(fabs(r.adjoint - r.fd) <= 0.1 * fabs(r.fd), "adjoint %.6g vs finite differences %.6g", r.adjoint, r.fd);
+    expect_match(ctx, sc, "box.vertex_positions", MOVE_SCALE, 32, 0, 1024, 0.05f, 0.1, "cube scale");
+    expect_match(ctx, sc, "box.vertex_positions", MOVE_ROTATE_Y, 32, 0, 1024, 0.08f, 0.1, "cube rotate");
     pbdr_scene_release(sc);
     pbdr_context_release(ctx);
 }
@@ -246,13 +258,9 @@ static void check_shadow(motion m, float h)
     check_unseen(ctx, sc, "blocker.vertex_positions");
     /* One edge sample per shading point rarely finds one of the few edges
      * that shadow the light: 1024 boundary samples per pixel (2.5 s). */
-    motion_check r = check_motion(ctx, sc, "blocker.vertex_positions", m, 16, 1024, 1024, h, 1);
-    fprintf(stderr, "shadow motion %d: adjoint %.6g fd %.6g\n", (int)m, r.adjoint, r.fd);
-    CHECK_MSG(fabs(r.fd) > 1e-3, "the finite difference %.3g does not resolve the motion", r.fd);
-    CHECK_MSG(fabs(r.adjoint - r.fd) <= 0.1 * fabs(r.fd), "adjoint %.6g vs finite differences %.6g", r.adjoint, r.fd);
-    motion_check off = check_motion(ctx, sc, "blocker.vertex_positions", m, 8, 0, 8, h, 0);
-    CHECK_MSG(fabs(off.adjoint - r.fd) > 0.5 * fabs(r.fd), "without the boundary term: %.6g vs %.6g", off.adjoint,
-              r.fd);
+    motion_check r =
+        expect_match(ctx, sc, "blocker.vertex_positions", m, 16, 1024, 1024, h, 0.1, "shadow of the unseen blocker");
+    expect_wrong_without_boundary(ctx, sc, "blocker.vertex_positions", m, 8, h, &r);
     pbdr_scene_release(sc);
     pbdr_context_release(ctx);
 }
@@ -313,10 +321,7 @@ TEST(boundary_interior_turning_plane)
         " <transform name='to_world'><scale value='5'/><rotate y='1' angle='180'/></transform>"
         " <bsdf type='diffuse'><rgb name='reflectance' value='0.8,0.6,0.4'/></bsdf></shape>"
         "</scene>");
-    motion_check r = check_motion(ctx, sc, "quad.vertex_positions", MOVE_ROTATE_Y, 16, 0, 64, 0.02f, 1);
-    fprintf(stderr, "turning plane: adjoint %.6g fd %.6g\n", r.adjoint, r.fd);
-    CHECK_MSG(fabs(r.fd) > 1e-3, "the finite difference %.3g does not resolve the motion", r.fd);
-    CHECK_MSG(fabs(r.adjoint - r.fd) <= 0.05 * fabs(r.fd), "adjoint %.6g vs finite differences %.6g", r.adjoint, r.fd);
+    expect_match(ctx, sc, "quad.vertex_positions", MOVE_ROTATE_Y, 16, 0, 64, 0.02f, 0.05, "turning plane");
     pbdr_scene_release(sc);
     pbdr_context_release(ctx);
 }
@@ -396,10 +401,7 @@ TEST(boundary_primary_in_front_of_medium)
         "  <rotate y='1' angle='180'/></transform>"
         " <emitter type='area'><rgb name='radiance' value='1.5,1.0,0.6'/></emitter></shape>"
         "</scene>");
-    motion_check r = check_motion(ctx, sc, "quad.vertex_positions", MOVE_TRANSLATE, 16, 0, 256, 0.05f, 1);
-    fprintf(stderr, "volpath translate: adjoint %.6g fd %.6g\n", r.adjoint, r.fd);
-    CHECK_MSG(fabs(r.fd) > 1e-3, "the finite difference %.3g does not resolve the motion", r.fd);
-    CHECK_MSG(fabs(r.adjoint - r.fd) <= 0.1 * fabs(r.fd), "adjoint %.6g vs finite differences %.6g", r.adjoint, r.fd);
+    expect_match(ctx, sc, "quad.vertex_positions", MOVE_TRANSLATE, 16, 0, 256, 0.05f, 0.1, "volpath translate");
     pbdr_scene_release(sc);
     pbdr_context_release(ctx);
 }
@@ -422,13 +424,10 @@ TEST(boundary_interior_moving_point_light)
         " <transform name='to_world'><scale value='6'/><rotate y='1' angle='180'/></transform>"
         " <bsdf type='diffuse'><rgb name='reflectance' value='0.8,0.6,0.4'/></bsdf></shape>"
         "</scene>");
-    motion_check r = check_motion(ctx, sc, "quad.vertex_positions", MOVE_TRANSLATE, 8, 0, 32, 0.02f, 1);
-    fprintf(stderr, "plane under a point light, translated: adjoint %.6g fd %.6g\n", r.adjoint, r.fd);
-    CHECK_MSG(fabs(r.fd) > 1e-3, "the finite difference %.3g does not resolve the motion", r.fd);
-    CHECK_MSG(fabs(r.adjoint - r.fd) <= 0.05 * fabs(r.fd), "adjoint %.6g vs finite differences %.6g", r.adjoint, r.fd);
-    r = check_motion(ctx, sc, "quad.vertex_positions", MOVE_ROTATE_Y, 8, 0, 32, 0.02f, 1);
-    fprintf(stderr, "plane under a point light, turned: adjoint %.6g fd %.6g\n", r.adjoint, r.fd);
-    CHECK_MSG(fabs(r.adjoint - r.fd) <= 0.05 * fabs(r.fd), "adjoint %.6g vs finite differences %.6g", r.adjoint, r.fd);
+    expect_match(ctx, sc, "quad.vertex_positions", MOVE_TRANSLATE, 8, 0, 32, 0.02f, 0.05,
+                 "plane under a point light, translated");
+    expect_match(ctx, sc, "quad.vertex_positions", MOVE_ROTATE_Y, 8, 0, 32, 0.02f, 0.05,
+                 "plane under a point light, turned");
     pbdr_scene_release(sc);
     pbdr_context_release(ctx);
 }
@@ -454,13 +453,10 @@ TEST(boundary_interior_moving_point_area_light)
         " <transform name='to_world'><scale value='6'/><rotate y='1' angle='180'/></transform>"
         " <bsdf type='diffuse'><rgb name='reflectance' value='0.8,0.6,0.4'/></bsdf></shape>"
         "</scene>");
-    for (int m = 0; m < 3; m += 2) {
-        motion_check r = check_motion(ctx, sc, "quad.vertex_positions", (motion)m, 16, 0, 64, 0.02f, 1);
-        fprintf(stderr, "plane under an area light, motion %d: adjoint %.6g fd %.6g\n", m, r.adjoint, r.fd);
-        CHECK_MSG(fabs(r.fd) > 1e-3, "the finite difference %.3g does not resolve the motion", r.fd);
-        CHECK_MSG(fabs(r.adjoint - r.fd) <= 0.1 * fabs(r.fd), "adjoint %.6g vs finite differences %.6g", r.adjoint,
-                  r.fd);
-    }
+    expect_match(ctx, sc, "quad.vertex_positions", MOVE_TRANSLATE, 16, 0, 64, 0.02f, 0.1,
+                 "plane under an area light, translated");
+    expect_match(ctx, sc, "quad.vertex_positions", MOVE_ROTATE_Y, 16, 0, 64, 0.02f, 0.1,
+                 "plane under an area light, turned");
     pbdr_scene_release(sc);
     pbdr_context_release(ctx);
 }
@@ -508,10 +504,7 @@ TEST(boundary_smooth_normals_stretch)
         " <transform name='to_world'><scale value='0.8'/></transform>"
         " <bsdf type='diffuse'><rgb name='reflectance' value='0.8,0.6,0.4'/></bsdf></shape>"
         "</scene>");
-    motion_check r = check_motion(ctx, sc, "ball.vertex_positions", MOVE_STRETCH, 32, 0, 1024, 0.03f, 1);
-    fprintf(stderr, "smooth ball stretched: adjoint %.6g fd %.6g\n", r.adjoint, r.fd);
-    CHECK_MSG(fabs(r.fd) > 1e-3, "the finite difference %.3g does not resolve the motion", r.fd);
-    CHECK_MSG(fabs(r.adjoint - r.fd) <= 0.1 * fabs(r.fd), "adjoint %.6g vs finite differences %.6g", r.adjoint, r.fd);
+    expect_match(ctx, sc, "ball.vertex_positions", MOVE_STRETCH, 32, 0, 1024, 0.03f, 0.1, "smooth ball stretched");
     pbdr_scene_release(sc);
     pbdr_context_release(ctx);
 }
