@@ -29,8 +29,10 @@ xml_dep = dependency('libxml-2.0')
 # OpenVDB (the one C++ unit, media/vdb_io.cpp) has no pkg-config file; its
 # headers need TBB's and Boost's.
 cpp = meson.get_compiler('cpp')
+# media/vdb_scan.cpp checks zlib and blosc blocks itself before OpenVDB reads them.
 openvdb_dep = declare_dependency(dependencies : [cpp.find_library('openvdb'), dependency('tbb'),
-                                                  dependency('boost'), dependency('Imath')])
+                                                  dependency('boost'), dependency('Imath'),
+                                                  dependency('blosc'), dependency('zlib')])
 
 # MPI (Open MPI's libopenmpi-dev) for distributed optimisation; without it
 # adjoint/distributed_single.c stands in (one process).

@@ -1,7 +1,9 @@
-/* OpenVDB .vdb files <-> pbdr sparse grids: the project's only C++ unit.
+/* OpenVDB .vdb files <-> pbdr sparse grids (with media/vdb_scan.cpp, the
+ * project's only C++).
  *
  * Everything here is reached through the extern "C" functions of
- * media/grid_io.h (plus one test-support writer at the end). No C++
+ * media/grid_io.h (plus one test-support writer at the end); media/vdb_scan.cpp
+ * validates a file's structure before OpenVDB reads it. No C++
  * exception crosses that boundary: each entry point runs its body inside
  * vdb_guard, which turns OpenVDB, standard-library and unknown exceptions
  * into a pbdr_status whose message names the file.
@@ -15,6 +17,7 @@
 #include <stddef.h>
 #include <stdint.h>
 #include <stdio.h>
+#include <stdlib.h>
 #include <string.h>
 #include <sys/stat.h>
 
@@ -47,15 +50,9 @@ extern "C" {
 #include "media/grid.h"
 #include "media/grid_io.h"
 }
+#include "media/vdb_scan.hpp"
 
 namespace {
-
-/* A failure detected by this file, carrying its pbdr status; caught by
- * vdb_guard and reported as "<path>: <message>". */
-struct vdb_failure : std::runtime_error {
-    pbdr_status status;
-    vdb_failure(pbdr_status st, const std::string &msg) : std::runtime_error(msg), status(st) {}
-};
 
 /* A failure already recorded in the context by a C function (grid_*):
  * vdb_guard only prefixes the path. */
@@ -70,11 +67,19 @@ void vdb_check(pbdr_status st)
 }
 
 /* openvdb::initialize registers grid, map and metadata types in global
- * registries; it is idempotent but not documented as safe to race. */
+ * registries; it is idempotent but not documented as safe to race.
+ * DelayedLoadMetadata (the "file_delayed_load" table io::File writes into each
+ * grid, used only to seek through memory-mapped files) is unregistered, so that
+ * reading keeps it as opaque bytes: its reader resizes to an element count
+ * taken from the file (an 18 KB file asked for 4 GB). Writing needs no
+ * registry. */
 void vdb_init()
 {
     static std::once_flag once;
-    std::call_once(once, [] { openvdb::initialize(); });
+    std::call_once(once, [] {
+        openvdb::initialize();
+        openvdb::io::DelayedLoadMetadata::unregisterType();
+    });
 }
 
 /* Runs body() and maps every exception to a status. openvdb_status is the
@@ -101,11 +106,6 @@ pbdr_status vdb_guard(pbdr_context *ctx, const char *path, pbdr_status openvdb_s
         /* the reading stream has exceptions on: a short read */
         return pbdr_fail(ctx, openvdb_status, "%s: truncated or corrupt file (read past the end)", p);
     } catch (const std::bad_alloc &) {
-        /* OpenVDB allocates the block sizes a file announces before reading
-         * them (io::bloscFromStream), so a corrupt file lands here too. */
-        if (openvdb_status == PBDR_ERROR_PARSE)
-            return pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY,
-                             "%s: out of memory while OpenVDB decoded the file (a corrupt block size?)", p);
         return pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "%s: out of memory", p);
     } catch (const std::exception &e) {
         /* e.g. std::length_error from a corrupt length OpenVDB trusted */
@@ -176,132 +176,6 @@ openvdb::math::Transform::Ptr vdb_from_mat4(const mat4 &m)
 }
 
 /* ---------------------------------------------------------------- reading */
-
-/* OpenVDB's readers do not check their stream: a short read leaves its
- * variable as it was and carries on, so a truncated file "loads" with no
- * grids, or with a garbage string length that allocates gigabytes. Before
- * OpenVDB sees a file, vdb_scan walks its header, file metadata and grid
- * descriptors (and each grid's metadata and map name) with every length
- * checked against the bytes left, and checks that each grid's stored extent
- * [grid_pos, end_pos) lies inside the file. The grid itself is then read by
- * OpenVDB from a stream that throws on any short read. */
-
-struct vdb_descriptor {
-    std::string unique_name, name, type, parent;
-    std::streamoff start;                /* where the descriptor begins */
-    int64_t grid_pos, block_pos, end_pos;
-};
-
-struct vdb_scan {
-    uint32_t version = 0;
-    bool seekable = false;               /* written by io::File (with grid offsets) */
-    std::streamoff grids_start = 0;      /* first descriptor */
-    std::vector<vdb_descriptor> grids;   /* only when seekable */
-};
-
-class vdb_bounded_reader {
-public:
-    vdb_bounded_reader(std::istream &is, uint64_t size) : is_(is), size_(size) {}
-    uint64_t pos() { return (uint64_t)is_.tellg(); }
-    void need(uint64_t n, const char *what)
-    {
-        const uint64_t p = pos();
-        if (p > size_ || n > size_ - p)
-            throw vdb_failure(PBDR_ERROR_PARSE, std::string("truncated or corrupt file (") + what + " at byte " +
-                                                    std::to_string(p) + ")");
-    }
-    template <class T> T pod(const char *what)
-    {
-        need(sizeof(T), what);
-        T v;
-        is_.read(reinterpret_cast<char *>(&v), sizeof v);
-        return v;
-    }
-    std::string str(const char *what, uint32_t max_len)
-    {
-        const uint32_t n = pod<uint32_t>(what);
-        if (n > max_len)
-            throw vdb_failure(PBDR_ERROR_PARSE, std::string("corrupt file (") + what + " of " + std::to_string(n) +
-                                                    " bytes)");
-        need(n, what);
-        std::string s(n, '\0');
-        if (n)
-            is_.read(&s[0], n);
-        return s;
-    }
-    void skip(uint64_t n, const char *what)
-    {
-        need(n, what);
-        is_.seekg((std::streamoff)n, std::ios_base::cur);
-    }
-    void seek(int64_t p) { is_.seekg((std::streamoff)p, std::ios_base::beg); }
-
-private:
-    std::istream &is_;
-    uint64_t size_;
-};
-
-const uint32_t vdb_max_name = 1u << 16;
-
-/* MetaMap::readMeta's layout: count, then (name, type name, byte count, bytes). */
-void vdb_scan_meta_map(vdb_bounded_reader &r)
-{
-    const uint32_t count = r.pod<uint32_t>("metadata count");
-    for (uint32_t i = 0; i < count; i++) { /* each entry consumes >= 12 bytes: bounded by the file */
-        r.str("metadata name", vdb_max_name);
-        r.str("metadata type", vdb_max_name);
-        r.skip(r.pod<uint32_t>("metadata size"), "metadata value");
-    }
-}
-
-vdb_scan vdb_scan_file(std::istream &is, uint64_t size)
-{
-    vdb_bounded_reader r(is, size);
-    vdb_scan scan;
-    if (size < 8 || r.pod<int64_t>("magic") != openvdb::OPENVDB_MAGIC)
-        throw vdb_failure(PBDR_ERROR_PARSE, "not a VDB file");
-    scan.version = r.pod<uint32_t>("file version");
-    if (scan.version < openvdb::OPENVDB_FILE_VERSION_NODE_MASK_COMPRESSION ||
-        scan.version > openvdb::OPENVDB_FILE_VERSION)
-        throw vdb_failure(PBDR_ERROR_UNSUPPORTED, "VDB file format version " + std::to_string(scan.version) +
-                                                      " (this OpenVDB reads 222 to " +
-                                                      std::to_string(openvdb::OPENVDB_FILE_VERSION) + ")");
-    r.skip(8, "library version");
-    scan.seekable = r.pod<char>("grid offset flag") != 0;
-    r.skip(36, "uuid");
-    vdb_scan_meta_map(r);
-    const int32_t count = r.pod<int32_t>("grid count");
-    if (count < 0)
-        throw vdb_failure(PBDR_ERROR_PARSE, "corrupt file (negative grid count)");
-    scan.grids_start = (std::streamoff)r.pos();
-    if (!scan.seekable)
-        return scan;
-    for (int32_t i = 0; i < count; i++) {
-        vdb_descriptor d;
-        d.start = (std::streamoff)r.pos();
-        d.unique_name = r.str("grid name", vdb_max_name);
-        d.name = openvdb::io::GridDescriptor::stripSuffix(d.unique_name);
-        d.type = r.str("grid type", vdb_max_name);
-        const std::string half = "_HalfFloat";
-        if (d.type.size() > half.size() && d.type.compare(d.type.size() - half.size(), half.size(), half) == 0)
-            d.type.resize(d.type.size() - half.size());
-        d.parent = r.str("instance parent", vdb_max_name);
-        d.grid_pos = r.pod<int64_t>("grid offset");
-        d.block_pos = r.pod<int64_t>("grid offset");
-        d.end_pos = r.pod<int64_t>("grid offset");
-        if (d.grid_pos != (int64_t)r.pos() || d.block_pos < d.grid_pos || d.end_pos < d.block_pos ||
-            (uint64_t)d.end_pos > size)
-            throw vdb_failure(PBDR_ERROR_PARSE, "truncated or corrupt file (grid '" + d.name + "' spans bytes " +
-                                                    std::to_string(d.grid_pos) + " to " + std::to_string(d.end_pos) +
-                                                    " of " + std::to_string(size) + ")");
-        r.skip(4, "grid compression");
-        vdb_scan_meta_map(r);
-        r.str("map type", 256);
-        r.seek(d.end_pos);
-        scan.grids.push_back(d);
-    }
-    return scan;
-}
 
 /* A readable type for a descriptor's grid type name, e.g. "Tree_float_5_4_3" -> "float". */
 std::string vdb_type_name(const std::string &grid_type)
@@ -431,15 +305,22 @@ openvdb::GridBase::Ptr vdb_read_grid(const char *path, const char *grid_name)
         if (!vdb_type_loadable(grid_type))
             throw vdb_failure(PBDR_ERROR_UNSUPPORTED, "grid '" + d.name + "' is a " + vdb_type_name(grid_type) +
                                                           " grid; expected float (or vec3s)");
+        const uint64_t size = (uint64_t)st.st_size;
+        vdb_check_grid(is, size, scan, d);
         openvdb::io::GridDescriptor gd;
         is.seekg(d.start, std::ios_base::beg);
         grid = reader.read_next(is, gd, true);
         if (gd.isInstance()) {
             for (const vdb_descriptor &p : scan.grids)
                 if (p.unique_name == d.parent) {
+                    if (p.type != d.type)
+                        throw vdb_failure(PBDR_ERROR_PARSE, "corrupt file (grid '" + d.name +
+                                                                "' is an instance of a grid of another type)");
+                    vdb_check_grid(is, size, scan, p);
                     openvdb::io::GridDescriptor pgd;
                     is.seekg(p.start, std::ios_base::beg);
                     grid->setTree(reader.read_next(is, pgd, true)->baseTreePtr());
+                    break;
                 }
         }
     } else {
@@ -778,5 +659,229 @@ extern "C" pbdr_status grid_vdb_write_test_file(pbdr_context *ctx, const char *p
             vdb_write_atomic(ctx, path, [&](std::ostream &os) { openvdb::io::Stream(os).write(grids); });
         else
             vdb_write_grids(ctx, path, grids);
+    });
+}
+
+/* ------------------------------------------------- test support: variants */
+
+namespace {
+
+/* The files every OpenVDB writer setting produces, for the walk's acceptance
+ * test (tests/test_vdb.c). Variant v in [0, vdb_variant_count):
+ *   v < 48:  compression (v % 6: none, zip, blosc, active-mask, zip+mask,
+ *            blosc+mask), half floats ((v / 6) % 2), vec3s instead of float
+ *            ((v / 12) % 2), a small tree ((v / 24) % 2: three leaves instead
+ *            of the full set), and a transform (v % 7: every linear map);
+ *   48:      "density" an instance of grid "base" (shared tree);
+ *   49:      a stream-written file (no offsets) holding double, int32, int64,
+ *            vec3d and vec3i grids before the float "density".
+ * The full tree has two root children, active voxels in a 16^3 block, an
+ * active tile in a level-1 node, inactive tiles at levels 2 and 3, and leaves
+ * whose inactive voxels hold the background only, -background, one other value,
+ * two other values and many values (every node flag of the active-mask coder). */
+const int vdb_variant_count = 50;
+
+template <class V> V vdb_make_value(float x)
+{
+    const float f[3] = {x, 2.f * x - 0.25f, -x};
+    return vdb_value<V>::from_floats(f);
+}
+
+template <class GridT> typename GridT::Ptr vdb_variant_tree(bool small)
+{
+    using V = typename GridT::ValueType;
+    const float bg = 0.5f;
+    typename GridT::Ptr g = GridT::create(vdb_make_value<V>(bg));
+    typename GridT::Accessor acc = g->getAccessor();
+    const int lo = small ? 0 : -6, hi = small ? 8 : 10;
+    for (int i = lo; i < hi; i++)
+        for (int j = lo; j < hi; j++)
+            for (int k = lo; k < hi; k++)
+                if ((i * 7 + j * 3 + k) % 5 != 0)
+                    acc.setValue(openvdb::Coord(i, j, k), vdb_make_value<V>(0.1f * (float)i + 0.37f * std::sin(0.3f * (float)(j * k))));
+    /* Leaves along +x, each with a few active voxels and differing inactive values. */
+    const int leaves = small ? 2 : 5;
+    for (int l = 0; l < leaves; l++) {
+        const int x0 = 16 + 8 * l;
+        for (int n = 0; n < 512; n++) {
+            const openvdb::Coord c(x0 + (n & 7), (n >> 3) & 7, n >> 6);
+            if (n % 9 == 0) {
+                acc.setValue(c, vdb_make_value<V>(1.f + 0.01f * (float)n));
+            } else {
+                float off = bg;
+                if (l == 1)
+                    off = (n % 2) ? -bg : bg;
+                else if (l == 2)
+                    off = 0.25f;
+                else if (l == 3)
+                    off = (n % 2) ? 0.25f : 0.75f;
+                else if (l == 4)
+                    off = 0.001f * (float)n;
+                acc.setValueOff(c, vdb_make_value<V>(off));
+            }
+        }
+    }
+    if (!small) {
+        acc.setValue(openvdb::Coord(-4100, 1, 2), vdb_make_value<V>(3.f)); /* a second root child */
+        g->tree().addTile(1, openvdb::Coord(40, 40, 40), vdb_make_value<V>(0.75f), true);
+        g->tree().addTile(2, openvdb::Coord(256, 0, 0), vdb_make_value<V>(0.125f), false);
+        g->tree().addTile(3, openvdb::Coord(8192, 0, 0), vdb_make_value<V>(-0.125f), false);
+    }
+    return g;
+}
+
+openvdb::math::Transform::Ptr vdb_variant_transform(int which)
+{
+    namespace m = openvdb::math;
+    m::MapBase::Ptr map;
+    switch (which) {
+    case 0: map.reset(new m::ScaleMap(openvdb::Vec3d(0.1, 0.2, 0.3))); break;
+    case 1: map.reset(new m::UniformScaleMap(0.05)); break;
+    case 2: map.reset(new m::TranslationMap(openvdb::Vec3d(1, -2, 3))); break;
+    case 3: map.reset(new m::ScaleTranslateMap(openvdb::Vec3d(0.1, 0.1, 0.2), openvdb::Vec3d(1, 2, 3))); break;
+    case 4: map.reset(new m::UniformScaleTranslateMap(0.1, openvdb::Vec3d(-1, 0, 1))); break;
+    case 5: map.reset(new m::UnitaryMap(openvdb::Vec3d(1, 1, 0), 0.7)); break;
+    default: {
+        openvdb::Mat4d a = openvdb::Mat4d::identity();
+        a.setToRotation(openvdb::Vec3d(0, 0, 1), 0.3);
+        a.preScale(openvdb::Vec3d(0.1, 0.2, 0.1));
+        a.setTranslation(openvdb::Vec3d(0.5, 0.25, -1));
+        map.reset(new m::AffineMap(a));
+    }
+    }
+    return openvdb::math::Transform::Ptr(new openvdb::math::Transform(map));
+}
+
+} // namespace
+
+extern "C" int grid_vdb_variant_count(void)
+{
+    return vdb_variant_count;
+}
+
+extern "C" pbdr_status grid_vdb_write_variant(pbdr_context *ctx, const char *path, int v)
+{
+    return vdb_guard(ctx, path, PBDR_ERROR_IO, [&] {
+        vdb_init();
+        namespace io = openvdb::io;
+        if (v < 0 || v >= vdb_variant_count)
+            throw vdb_failure(PBDR_ERROR_INVALID_ARGUMENT, "no variant " + std::to_string(v));
+        openvdb::GridPtrVec grids;
+        uint32_t compression = io::COMPRESS_BLOSC | io::COMPRESS_ACTIVE_MASK;
+        if (v < 48) {
+            const uint32_t comps[6] = {io::COMPRESS_NONE,         io::COMPRESS_ZIP,
+                                       io::COMPRESS_BLOSC,        io::COMPRESS_ACTIVE_MASK,
+                                       io::COMPRESS_ZIP | io::COMPRESS_ACTIVE_MASK,
+                                       io::COMPRESS_BLOSC | io::COMPRESS_ACTIVE_MASK};
+            compression = comps[v % 6];
+            const bool half = (v / 6) % 2, vec3 = (v / 12) % 2, small = (v / 24) % 2;
+            openvdb::GridBase::Ptr g;
+            if (vec3)
+                g = vdb_variant_tree<openvdb::Vec3SGrid>(small);
+            else
+                g = vdb_variant_tree<openvdb::FloatGrid>(small);
+            g->setSaveFloatAsHalf(half);
+            g->setTransform(vdb_variant_transform(v % 7));
+            g->setName("density");
+            grids.push_back(g);
+        } else if (v == 48) {
+            openvdb::FloatGrid::Ptr base = vdb_variant_tree<openvdb::FloatGrid>(true);
+            base->setName("base");
+            openvdb::FloatGrid::Ptr inst = base->copy(); /* shares the tree */
+            inst->setName("density");
+            inst->setTransform(vdb_variant_transform(3));
+            grids.push_back(base);
+            grids.push_back(inst);
+        } else {
+            openvdb::DoubleGrid::Ptr d = openvdb::DoubleGrid::create(0.5);
+            d->tree().setValue(openvdb::Coord(1, 2, 3), 1.5);
+            openvdb::Int32Grid::Ptr i = openvdb::Int32Grid::create(0);
+            i->tree().setValue(openvdb::Coord(-1, 2, 3), 7);
+            openvdb::Int64Grid::Ptr l = openvdb::Int64Grid::create(1);
+            l->tree().setValue(openvdb::Coord(9, 9, 9), 1ll << 40);
+            openvdb::Vec3DGrid::Ptr vd = openvdb::Vec3DGrid::create(openvdb::Vec3d(0, 1, 0));
+            vd->tree().setValue(openvdb::Coord(0, 0, 0), openvdb::Vec3d(1, 2, 3));
+            vd->setSaveFloatAsHalf(true);
+            openvdb::Vec3IGrid::Ptr vi = openvdb::Vec3IGrid::create(openvdb::Vec3i(0, 0, 0));
+            vi->tree().setValue(openvdb::Coord(4, 4, 4), openvdb::Vec3i(4, 5, 6));
+            openvdb::FloatGrid::Ptr f = vdb_variant_tree<openvdb::FloatGrid>(true);
+            d->setName("d"), i->setName("i"), l->setName("l"), vd->setName("vd"), vi->setName("vi");
+            f->setName("density");
+            grids = {d, i, l, vd, vi, f};
+        }
+        openvdb::GridCPtrVec cgrids(grids.begin(), grids.end());
+        if (v == 49) {
+            vdb_write_atomic(ctx, path, [&](std::ostream &os) {
+                openvdb::io::Stream s(os);
+                s.setCompression(compression);
+                s.write(cgrids);
+            });
+        } else {
+            vdb_checked_writer writer(path);
+            writer.setCompression(compression);
+            vdb_write_atomic(ctx, path, [&](std::ostream &os) { writer.write_to(os, cgrids); });
+        }
+    });
+}
+
+/* OpenVDB's own reading of grid `name` (io::File, or io::Stream for a file
+ * without grid offsets; no pbdr walk): its active voxels, tiles expanded, as
+ * malloc'ed arrays of n (i, j, k) triples and n * channels floats. */
+extern "C" pbdr_status grid_vdb_openvdb_active(pbdr_context *ctx, const char *path, const char *name, size_t *n,
+                                               int **ijk, float **values, int *channels)
+{
+    *n = 0, *ijk = NULL, *values = NULL, *channels = 0;
+    return vdb_guard(ctx, path, PBDR_ERROR_PARSE, [&] {
+        vdb_init();
+        openvdb::GridBase::Ptr base;
+        {
+            openvdb::io::File f(path);
+            f.open(/*delayLoad=*/false);
+            if (f.hasGrid(name)) {
+                base = f.readGrid(name);
+            }
+            f.close();
+        }
+        if (!base) {
+            std::ifstream is(path, std::ios_base::binary);
+            openvdb::io::Stream s(is);
+            for (const openvdb::GridBase::Ptr &g : *s.getGrids())
+                if (g->getName() == name)
+                    base = g;
+        }
+        if (!base)
+            throw vdb_failure(PBDR_ERROR_INVALID_ARGUMENT, std::string("no grid ") + name);
+        std::vector<int> c;
+        std::vector<float> vals;
+        auto collect = [&](const auto &grid) {
+            using V = typename std::decay<decltype(grid)>::type::ValueType;
+            *channels = vdb_value<V>::channels;
+            for (auto it = grid.cbeginValueOn(); it; ++it) {
+                openvdb::CoordBBox bb;
+                it.getBoundingBox(bb);
+                float f[3];
+                vdb_value<V>::to_floats(*it, f);
+                for (auto p = bb.begin(); p; ++p) {
+                    c.insert(c.end(), {(*p)[0], (*p)[1], (*p)[2]});
+                    vals.insert(vals.end(), f, f + vdb_value<V>::channels);
+                }
+            }
+        };
+        if (openvdb::FloatGrid::Ptr fg = openvdb::gridPtrCast<openvdb::FloatGrid>(base))
+            collect(*fg);
+        else if (openvdb::Vec3SGrid::Ptr vg = openvdb::gridPtrCast<openvdb::Vec3SGrid>(base))
+            collect(*vg);
+        else
+            throw vdb_failure(PBDR_ERROR_UNSUPPORTED, "not a float or vec3s grid");
+        *ijk = (int *)malloc(c.size() * sizeof(int) + 1);
+        *values = (float *)malloc(vals.size() * sizeof(float) + 1);
+        if (!*ijk || !*values) {
+            free(*ijk), free(*values);
+            *ijk = NULL, *values = NULL;
+            throw std::bad_alloc();
+        }
+        memcpy(*ijk, c.data(), c.size() * sizeof(int));
+        memcpy(*values, vals.data(), vals.size() * sizeof(float));
+        *n = c.size() / 3;
     });
 }

@@ -212,7 +212,7 @@ TEST(bad_input_corpus)
         char name[256], kind[32], at[32] = "-", flag[32] = "";
         if (line[0] == '#' || sscanf(line, "%255s %31s %31s %31s", name, kind, at, flag) < 2)
             continue;
-        if ((strcmp(flag, "nosan") == 0 && test_sanitized()) || strcmp(flag, "openvdb") == 0) {
+        if (strcmp(flag, "nosan") == 0 && test_sanitized()) {
             skipped++;
             continue;
         }

@@ -20,6 +20,13 @@
  * "double", "int", "two_float", "one_float", "stream", "tiles", "half", "nan",
  * "huge", "frustum". */
 pbdr_status grid_vdb_write_test_file(pbdr_context *ctx, const char *path, const char *kind);
+/* ... and the writer settings the structural walk (media/vdb_scan.cpp) must
+ * accept (variants listed there), with OpenVDB's own reading of a file: its
+ * active voxels, tiles expanded (malloc'ed arrays). */
+int grid_vdb_variant_count(void);
+pbdr_status grid_vdb_write_variant(pbdr_context *ctx, const char *path, int variant);
+pbdr_status grid_vdb_openvdb_active(pbdr_context *ctx, const char *path, const char *name, size_t *n, int **ijk,
+                                    float **values, int *channels);
 
 static long file_size(const char *path)
 {
@@ -436,6 +443,98 @@ TEST(vdb_bad_grids)
         REQUIRE_OK(ctx, grid_vdb_write_test_file(ctx, path, cases[i].kind));
         expect_load_failure(ctx, path, cases[i].name, cases[i].status, cases[i].text);
     }
+    pbdr_context_release(ctx);
+}
+
+/* Every file OpenVDB's writers produce (each compression, half floats, vec3
+ * grids, every linear map, tiles at every level, every active-mask node flag,
+ * instances, stream files with other value types first) passes pbdr's walk,
+ * and pbdr's grid holds exactly the active voxels OpenVDB itself reads. */
+TEST(vdb_walk_accepts_every_writer_variant)
+{
+    pbdr_context *ctx = test_context(0);
+    const char *path = test_path("variant.vdb");
+    int failed = 0;
+    for (int v = 0; v < grid_vdb_variant_count(); v++) {
+        REQUIRE_OK(ctx, grid_vdb_write_variant(ctx, path, v));
+        grid g;
+        if (grid_load_vdb(ctx, path, "density", &g) != PBDR_OK) {
+            test_fail(__FILE__, __LINE__, "variant %d: %s", v, pbdr_last_error(ctx));
+            failed++;
+            continue;
+        }
+        size_t n = 0;
+        int *ijk = NULL, channels = 0;
+        float *want = NULL;
+        REQUIRE_OK(ctx, grid_vdb_openvdb_active(ctx, path, "density", &n, &ijk, &want, &channels));
+        CHECK_MSG(g.channels == channels, "variant %d: %d channels, OpenVDB %d", v, g.channels, channels);
+        CHECK_MSG(n > 500, "variant %d: only %zu active voxels", v, n);
+        size_t differ = 0;
+        for (size_t i = 0; i < n && g.channels == channels; i++) {
+            float got[3];
+            grid_voxel(&g, ijk[3 * i], ijk[3 * i + 1], ijk[3 * i + 2], got);
+            for (int c = 0; c < channels; c++)
+                differ += got[c] != want[(size_t)channels * i + c];
+        }
+        CHECK_MSG(differ == 0, "variant %d: %zu of %zu active values differ from OpenVDB's", v, differ, n);
+        free(ijk);
+        free(want);
+        grid_free(&g);
+    }
+    CHECK_MSG(failed == 0, "%d of %d valid files refused", failed, grid_vdb_variant_count());
+    pbdr_context_release(ctx);
+}
+
+/* A corrupted byte anywhere, or a cut anywhere, in files of several writer
+ * settings: every load either succeeds or fails with a message naming the
+ * file, and (in the sanitized run) touches no memory it should not. */
+TEST(vdb_mutated_files_fail_cleanly)
+{
+    pbdr_context *ctx = test_context(0);
+    const char *path = test_path("variant.vdb"), *bad = test_path("mutated.vdb");
+    const int variants[] = {29, 31, 40, 48, 49}; /* blosc+mask, zip half, zip+mask vec3, instance, stream */
+    rng r = rng_seed(11, 0);
+    long loads = 0, refused = 0, unnamed = 0;
+    for (size_t vi = 0; vi < sizeof variants / sizeof variants[0]; vi++) {
+        REQUIRE_OK(ctx, grid_vdb_write_variant(ctx, path, variants[vi]));
+        const long size = file_size(path);
+        unsigned char *bytes = malloc((size_t)size), *copy = malloc((size_t)size);
+        FILE *f = fopen(path, "rb");
+        const int read_all = f && fread(bytes, 1, (size_t)size, f) == (size_t)size;
+        if (f)
+            fclose(f);
+        if (!read_all) {
+            test_fail(__FILE__, __LINE__, "cannot read back %s", path);
+            exit(1);
+        }
+        /* every byte of the first 640 (header, metadata, transform, root), then a
+         * sample; half of that in the (4x slower) sanitized run */
+        const int head = test_sanitized() ? 320 : 640, tries = head + (test_sanitized() ? 200 : 400);
+        for (int t = 0; t < tries; t++) {
+            const long at = t < head ? t : (long)(rng_next(&r) * (float)size);
+            if (at >= size)
+                continue;
+            const int cut = t % 7 == 6; /* some tries truncate instead */
+            memcpy(copy, bytes, (size_t)size);
+            static const unsigned char patterns[] = {0xff, 0x00, 0x80, 0x7f, 0x01, 0x40};
+            copy[at] = t % 3 == 0 ? (unsigned char)(bytes[at] ^ 0xff) : patterns[(t / 3) % 6];
+            test_write_bytes(bad, copy, (size_t)(cut ? at : size));
+            grid g;
+            loads++;
+            if (grid_load_vdb(ctx, bad, "density", &g) == PBDR_OK) {
+                grid_free(&g);
+            } else {
+                refused++;
+                unnamed += strncmp(pbdr_last_error(ctx), bad, strlen(bad)) != 0;
+            }
+        }
+        free(bytes);
+        free(copy);
+    }
+    printf("    %ld mutated loads, %ld refused\n", loads, refused);
+    CHECK_MSG(unnamed == 0, "%ld failures without the file's name", unnamed);
+    CHECK_MSG(refused > loads / 4, "only %ld of %ld corrupted files refused", refused, loads);
+    remove(bad);
     pbdr_context_release(ctx);
 }
 
