@@ -10,6 +10,10 @@
 #include "media/grid_io.h"
 #include "pbdr.h"
 
+/* Test support in media/vdb_io.cpp: .vdb files of every OpenVDB writer setting. */
+int grid_vdb_variant_count(void);
+pbdr_status grid_vdb_write_variant(pbdr_context *ctx, const char *path, int variant);
+
 static pbdr_context *ctx;
 static const char *dir;
 
@@ -63,6 +67,14 @@ int main(int argc, char **argv)
     check(grid_save_vol(ctx, out("sparse3.vol"), &g, v3(-1, -1, -1), v3(1, 2, 3)));
     check(grid_save_vdb(ctx, out("sparse3.vdb"), "albedo", &g));
     grid_free(&g);
+
+    /* .vdb files of each compression, half floats, vec3, every linear map, an
+     * instance and a stream file (the small-tree variants, 24 and up) */
+    for (int v = 24; v < grid_vdb_variant_count(); v++) {
+        char name[32];
+        snprintf(name, sizeof name, "variant%02d.vdb", v);
+        check(grid_vdb_write_variant(ctx, out(name), v));
+    }
 
     /* images: EXR with 1, 3 and 4 channels, PNG gray and RGBA */
     static const int channels[] = {1, 3, 4};
