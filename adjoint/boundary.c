@@ -14,6 +14,9 @@
  * directions (eq. 20-21: the edge projects to an arc, |grad g| = |m|).
  * Both sides are evaluated with the full path walk from the same random
  * numbers, so h+ - h- includes indirect light and most of the noise cancels.
+ * A point or directional light casts shadows whose outline has no extent in
+ * the directions a shading point integrates over; their term is sampled from
+ * the light instead (delta_shadow_task, below).
  * Which edges can jump: open boundaries, silhouettes as seen from o, and
  * creases of meshes shaded with face normals (transport/edges.c). Only
  * meshes whose vertex-position gradient is enabled take part. */
@@ -54,18 +57,15 @@ static void edge_table_free(edge_table *t)
     memset(t, 0, sizeof *t);
 }
 
-/* Adds w * dg/dV into the edge's vertex gradients, given o and direction d. */
-static void scatter_edge(const shape *s, uint32_t k, vec3 o, vec3 d, float w, uint64_t *nonfinite)
+/* Adds ga and gb into the gradients of edge k's two vertices. Where the two
+ * faces keep their own copies of the edge's vertices, the copies share the
+ * motion: half each. */
+static void scatter_edge_vertices(const shape *s, uint32_t k, vec3 ga, vec3 gb, uint64_t *nonfinite)
 {
-    vec3 a, b;
-    mesh_edge_points(s, k, &a, &b);
-    vec3 ga = vscale(vcross(vsub(b, o), d), w), gb = vscale(vcross(d, vsub(a, o)), w);
     if (!visfinite(ga) || !visfinite(gb)) {
         (*nonfinite)++;
         return;
     }
-    /* Where the two faces keep their own copies of the edge's vertices, the
-     * copies share the motion: half each. */
     const uint32_t *v = s->edges->vertex + 4 * k;
     int copies = v[0] == v[2] && v[1] == v[3] ? 1 : 2;
     if (copies == 2)
@@ -75,6 +75,14 @@ static void scatter_edge(const shape *s, uint32_t k, vec3 o, vec3 d, float w, ui
         atomic_add_float(g0, ga.x), atomic_add_float(g0 + 1, ga.y), atomic_add_float(g0 + 2, ga.z);
         atomic_add_float(g1, gb.x), atomic_add_float(g1 + 1, gb.y), atomic_add_float(g1 + 2, gb.z);
     }
+}
+
+/* Adds w * dg/dV into the edge's vertex gradients, given o and direction d. */
+static void scatter_edge(const shape *s, uint32_t k, vec3 o, vec3 d, float w, uint64_t *nonfinite)
+{
+    vec3 a, b;
+    mesh_edge_points(s, k, &a, &b);
+    scatter_edge_vertices(s, k, vscale(vcross(vsub(b, o), d), w), vscale(vcross(d, vsub(a, o)), w), nonfinite);
 }
 
 /* Clips the segment p + t (q - p), t in [0, 1], to a rectangle (Liang-Barsky). */
@@ -229,6 +237,8 @@ typedef struct boundary_job {
     size_t chunk;              /* primary samples per task */
     int shadow_spp;
     int shadow_first, shadow_end;      /* the share of each pixel's shadow samples */
+    const struct delta_light *delta;   /* the light delta_shadow_task works on */
+    mat4 to_camera;
     _Atomic uint64_t rays, nonfinite;
 } boundary_job;
 
@@ -373,6 +383,206 @@ static void shadow_task(void *user, size_t tile, int thread)
     (void)thread;
 }
 
+/* ---------------------------------------------- shadows of delta lights
+ *
+ * A point light's shadow outline on a receiver is where the plane through the
+ * light and an outline edge meets the surface; the camera sees it as a curve
+ * on the film, and the boundary integral over the film becomes one over the
+ * edge. Edge point P = V0 + s e (e = V1 - V0) maps to the receiver point x
+ * the light's ray past P lands on: x = L + lambda (P - L), lambda =
+ * |x - L| / |P - L| (a directional light: x = P + t d, lambda = 1). Moving
+ * P by dP moves the plane at x by lambda m.dP along its unit normal m, so
+ * the outline crosses the surface at lambda m.dP / |m_t| (m_t: m projected
+ * onto the tangent plane), and the outline's length per unit s is |dx/ds|,
+ * dx/ds = lambda (e - (e.n / r.n) r), r the light's direction at P. The
+ * film area it sweeps is the surface area times the film's pixels per unit
+ * area at x, J = k^2 cos_x / (cos^3 theta dist^2) (k: pixels per unit of the
+ * image plane, theta: the ray's angle to the optical axis); what it sweeps
+ * is the light's direct contribution towards the camera, D = f Le (f with
+ * its cosine), gained where the shadow recedes. Per edge sample (pmf p):
+ *     dG/dP = spp (A . D) side J lambda |dx/ds| / (|m_t| p) m,
+ * shared by V0 and V1 as 1 - s and s; side = +1 when the mesh, and so its
+ * shadow, lies on m's side of the plane. Media along the way: the camera's
+ * medium on both legs. */
+
+typedef struct delta_light {
+    const emitter *e;
+    edge_table edges;
+    size_t samples, first, end; /* as for primary samples */
+    uint64_t seed;
+} delta_light;
+
+/* The direction a delta light's rays travel at P (a point light: from it). */
+static int delta_ray(const emitter *l, vec3 P, vec3 *r, float *dist)
+{
+    if (l->type == EMITTER_DIRECTIONAL) {
+        *r = vnormalize(l->direction);
+        *dist = INFINITY;
+        return visfinite(*r);
+    }
+    vec3 t = vsub(P, l->position);
+    *dist = vlen(t);
+    if (!(*dist > 0.f))
+        return 0;
+    *r = vscale(t, 1.f / *dist);
+    return 1;
+}
+
+static float weigh_delta(const shape *sh, size_t k, const void *user, edge_ref *er)
+{
+    const emitter *l = user;
+    vec3 a, b, r;
+    float dist;
+    mesh_edge_points(sh, k, &a, &b);
+    if (!delta_ray(l, vscale(vadd(a, b), 0.5f), &r, &dist))
+        return 0.f;
+    int side;
+    if (!mesh_edge_is_shadow_outline(sh, k, vneg(r), vcross(vsub(b, a), r), &side))
+        return 0.f;
+    (void)er;
+    return vlen(vsub(b, a));
+}
+
+static void delta_shadow_task(void *user, size_t task, int thread)
+{
+    boundary_job *job = user;
+    const delta_light *dl = job->delta;
+    const emitter *l = dl->e;
+    const sensor *s = job->fa->s;
+    const pbdr_scene *sc = job->sc;
+    const film_layout *lay = &job->fa->lay;
+    path_counters cnt = {0};
+    uint64_t nonfinite = 0;
+    const float k = (float)s->width / (2.f * s->tan_half_x); /* pixels per unit of the image plane */
+    size_t first = dl->first + task * job->chunk, last = first + job->chunk;
+    if (last > dl->end)
+        last = dl->end;
+    for (size_t i = first; i < last; i++) {
+        rng r = rng_seed(dl->seed, (uint64_t)i);
+        float u = (float)(((double)i + (double)rng_next(&r)) / (double)dl->samples); /* stratified, as primary */
+        u = minf(u, 0x1.fffffep-1f);
+        size_t pick = distrib1d_sample(&dl->edges.pick, u, &u);
+        const edge_ref *er = &dl->edges.items[pick];
+        const shape *sh = &sc->shapes[er->shape];
+        vec3 a, b, rd;
+        float dist_lp;
+        mesh_edge_points(sh, er->edge, &a, &b);
+        vec3 e = vsub(b, a), P = vmadd(a, e, u);
+        if (!delta_ray(l, P, &rd, &dist_lp))
+            continue;
+        vec3 m = vcross(e, rd);
+        float mlen = vlen(m);
+        if (!(mlen > 0.f))
+            continue;
+        m = vscale(m, 1.f / mlen);
+        int side;
+        if (!mesh_edge_is_shadow_outline(sh, er->edge, vneg(rd), m, &side))
+            continue;
+        /* Just off the edge on the lit side, the light's ray passes the mesh:
+         * it must reach there, and it lands on the receiver. */
+        float eps = (1.f + maxf(fabsf(P.x), maxf(fabsf(P.y), fabsf(P.z)))) * 1e-4f;
+        vec3 Pl = vmadd(P, m, -(float)side * eps);
+        vec3 to_l = vneg(rd);
+        float leg = dist_lp;
+        if (l->type == EMITTER_POINT) {
+            to_l = vsub(l->position, Pl);
+            leg = vlen(to_l);
+            to_l = vscale(to_l, 1.f / leg);
+        }
+        vec3 T = path_transmittance(sc, s->medium, Pl, to_l, leg, &r, &cnt);
+        if (visblack(T))
+            continue;
+        surface_hit x;
+        cnt.rays++;
+        if (!scene_intersect(sc, Pl, rd, eps, INFINITY, &x))
+            continue;
+        const bsdf *bx = x.shape->bsdf;
+        if (!bsdf_is_smooth(bx))
+            continue;
+        vec3 lc = mat4_point(&job->to_camera, x.p);
+        if (!(lc.z > s->near_clip) || !(lc.z < s->far_clip))
+            continue;
+        float fx, fy;
+        film_from_local(s, lc, &fx, &fy);
+        if (!(fx >= (float)lay->sample_x0 && fx < (float)(lay->sample_x0 + lay->sample_w) &&
+              fy >= (float)lay->sample_y0 && fy < (float)(lay->sample_y0 + lay->sample_h)))
+            continue;
+        vec3 A = film_adjoint_at(job->fa, fx, fy);
+        if (visblack(A))
+            continue;
+        vec3 to_cam = vsub(s->cam_o, x.p);
+        float dc = vlen(to_cam);
+        vec3 wc = vscale(to_cam, 1.f / dc), wl = vneg(rd);
+        vec3 f = bsdf_eval(bx, &x, frame_to_local(&x.sh, wc), frame_to_local(&x.sh, wl));
+        if (visblack(f))
+            continue;
+        float dist_xl = l->type == EMITTER_POINT ? vlen(vsub(x.p, l->position)) : 1.f;
+        vec3 Le = l->type == EMITTER_POINT ? vscale(l->intensity, 1.f / (dist_xl * dist_xl)) : l->irradiance;
+        /* The camera must see x; media between x and the edge. */
+        vec3 xo = surface_offset(&x, wc);
+        T = vmul(T, path_transmittance(sc, s->medium, xo, wc, vlen(vsub(s->cam_o, xo)), &r, &cnt));
+        if (!visblack(T) && s->medium)
+            T = vmul(T, path_transmittance(sc, s->medium, Pl, rd, x.t, &r, &cnt));
+        float AD = vdot(A, vmul(vmul(f, Le), T));
+        if (AD == 0.f)
+            continue;
+        vec3 n = x.ng;
+        float rn = vdot(rd, n), mn = vdot(m, n), mt = sqrtf(maxf(0.f, 1.f - mn * mn));
+        float cos_t = lc.z / vlen(lc);
+        if (!(fabsf(rn) > 1e-6f) || !(mt > 1e-6f))
+            continue; /* the light grazes the receiver, or the outline runs along the light's rays */
+        float lambda = l->type == EMITTER_POINT ? dist_xl / dist_lp : 1.f;
+        float dxds = lambda * vlen(vsub(e, vscale(rd, vdot(e, n) / rn)));
+        float J = k * k * fabsf(vdot(n, wc)) / (cos_t * cos_t * cos_t * dc * dc);
+        float w = (float)job->fa->spp * AD * (float)side * J * lambda * dxds /
+                  (mt * dl->edges.pick.pmf[pick] * (float)dl->samples);
+        if (!isfinite(w)) {
+            nonfinite++;
+            continue;
+        }
+        scatter_edge_vertices(sh, er->edge, vscale(m, w * (1.f - u)), vscale(m, w * u), &nonfinite);
+    }
+    atomic_fetch_add(&job->rays, cnt.rays + cnt.shadow_rays);
+    atomic_fetch_add(&job->nonfinite, nonfinite);
+    (void)thread;
+}
+
+/* The delta-light term: spp edge samples per sampled pixel, shared among the
+ * point and directional lights. */
+static pbdr_status delta_shadows(pbdr_context *ctx, boundary_job *job, int spp, int first, int count,
+                                 size_t *samples_out)
+{
+    const pbdr_scene *sc = job->sc;
+    const film_adjoint *fa = job->fa;
+    size_t lights = 0;
+    for (size_t j = 0; j < sc->emitter_count; j++)
+        lights += sc->emitters[j]->type == EMITTER_POINT || sc->emitters[j]->type == EMITTER_DIRECTIONAL;
+    const int max_depth = sc->integrator.max_depth;
+    if (!lights || (max_depth >= 0 && max_depth <= 1)) /* no direct light reaches the camera */
+        return PBDR_OK;
+    if (!mat4_inverse(&fa->s->to_world, &job->to_camera))
+        return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "sensor '%s': singular to_world", fa->s->id);
+    pbdr_status st = PBDR_OK;
+    for (size_t j = 0; j < sc->emitter_count && st == PBDR_OK; j++) {
+        const emitter *l = sc->emitters[j];
+        if (l->type != EMITTER_POINT && l->type != EMITTER_DIRECTIONAL)
+            continue;
+        delta_light dl = {.e = l, .seed = job->opt->seed ^ 0xa4093822299f31d0ull ^ (0x9e3779b97f4a7c15ull * (j + 1))};
+        st = edge_table_build(ctx, sc, weigh_delta, l, &dl.edges);
+        if (st == PBDR_OK && dl.edges.count) {
+            dl.samples = (size_t)spp * (size_t)fa->lay.sample_w * (size_t)fa->lay.sample_h / lights + 1;
+            dl.first = dl.samples * (size_t)first / (size_t)fa->spp;
+            dl.end = dl.samples * (size_t)(first + count) / (size_t)fa->spp;
+            job->delta = &dl;
+            size_t n = dl.end - dl.first;
+            st = parallel_for(ctx, ctx->threads, (n + job->chunk - 1) / job->chunk, delta_shadow_task, job);
+            *samples_out += n;
+        }
+        edge_table_free(&dl.edges);
+    }
+    return st;
+}
+
 pbdr_status boundary_render(pbdr_context *ctx, const pbdr_scene *sc, const adjoint_options *opt,
                             const film_adjoint *fa, int first, int count, boundary_stats *stats)
 {
@@ -408,6 +618,9 @@ pbdr_status boundary_render(pbdr_context *ctx, const pbdr_scene *sc, const adjoi
         stats->shadow_samples =
             (size_t)(job.shadow_end - job.shadow_first) * (size_t)fa->lay.sample_w * (size_t)fa->lay.sample_h;
     }
+    job.chunk = 4096;
+    if (st == PBDR_OK)
+        st = delta_shadows(ctx, &job, spp, first, count, &stats->delta_samples);
     edge_table_free(&job.primary);
     edge_table_free(&job.shadow);
     clock_gettime(CLOCK_MONOTONIC, &t1);

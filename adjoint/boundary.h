@@ -12,10 +12,11 @@ typedef struct boundary_stats {
     double seconds;
     uint64_t rays;
     uint64_t nonfinite;
-    uint64_t primary_samples, shadow_samples;
+    uint64_t primary_samples, shadow_samples, delta_samples; /* delta: point and directional lights */
 } boundary_stats;
 
-/* Adds the primary-visibility and first-bounce shadow boundary terms into
+/* Adds the primary-visibility and first-bounce shadow boundary terms (the
+ * shadows of point and directional lights included) into
  * the gradients of every mesh whose vertex_positions gradient is enabled.
  * fa: the interior pass's film adjoint (its weight sums normalise both).
  * [first, first + count) of the interior pass's fa->spp samples: the same

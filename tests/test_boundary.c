@@ -269,6 +269,77 @@ TEST(boundary_shadow_unseen_translate) { check_shadow(MOVE_TRANSLATE, 0.05f); }
 TEST(boundary_shadow_unseen_rotate) { check_shadow(MOVE_ROTATE_Y, 0.1f); }
 TEST(boundary_shadow_unseen_scale) { check_shadow(MOVE_SCALE, 0.1f); }
 
+/* The same unseen blocker under a point light and under a sun: the shadow's
+ * outline has no extent in the directions a shading point integrates over,
+ * so its term is sampled from the light (the whole answer here: the blocker
+ * is black and out of view). */
+static char *delta_shadow_scene(const char *light)
+{
+    const char *area = strstr(shadow_scene, "<shape type='rectangle' id='light'>");
+    const char *end = strstr(area, "</shape>") + strlen("</shape>");
+    size_t n = strlen(shadow_scene) + strlen(light) + 1;
+    char *text = malloc(n);
+    snprintf(text, n, "%.*s%s%s", (int)(area - shadow_scene), shadow_scene, light, end);
+    return text;
+}
+
+static void check_delta_shadow(const char *light, motion m, float h, const char *what)
+{
+    pbdr_context *ctx = test_context(0);
+    char *text = delta_shadow_scene(light);
+    pbdr_scene *sc = grad_load_scene(ctx, text);
+    free(text);
+    check_unseen(ctx, sc, "blocker.vertex_positions");
+    motion_check r = expect_match(ctx, sc, "blocker.vertex_positions", m, 16, 64, 256, h, 0.05, what);
+    expect_wrong_without_boundary(ctx, sc, "blocker.vertex_positions", m, 4, h, &r);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
+
+static const char *point_light =
+    "<emitter type='point'><point name='position' value='0.1,3,0.3'/><rgb name='intensity' value='20'/></emitter>";
+static const char *sun =
+    "<emitter type='directional'><vector name='direction' value='0.2,-1,0.3'/><rgb name='irradiance' value='2'/></emitter>";
+
+TEST(boundary_point_light_shadow_translate) { check_delta_shadow(point_light, MOVE_TRANSLATE, 0.05f, "point-light shadow, translate"); }
+TEST(boundary_point_light_shadow_rotate) { check_delta_shadow(point_light, MOVE_ROTATE_Y, 0.05f, "point-light shadow, rotate"); }
+TEST(boundary_point_light_shadow_scale) { check_delta_shadow(point_light, MOVE_SCALE, 0.1f, "point-light shadow, scale"); }
+TEST(boundary_sun_shadow_translate) { check_delta_shadow(sun, MOVE_TRANSLATE, 0.05f, "sun shadow, translate"); }
+TEST(boundary_sun_shadow_scale) { check_delta_shadow(sun, MOVE_SCALE, 0.1f, "sun shadow, scale"); }
+
+/* text with its first `from` replaced by `to` (malloc'ed). */
+static char *replace_once(char *text, const char *from, const char *to)
+{
+    char *at = strstr(text, from);
+    size_t n = strlen(text) - strlen(from) + strlen(to) + 1;
+    char *out = malloc(n);
+    snprintf(out, n, "%.*s%s%s", (int)(at - text), text, to, at + strlen(from));
+    free(text);
+    return out;
+}
+
+/* A grey cube in view above the floor under a point light, seen from above:
+ * its outline on the film, its shadow's outline and its turning faces all
+ * move (little light reaches it from the floor, whose part the interior
+ * term leaves out: see boundary.c). */
+static void check_visible_blocker(motion m, float h, const char *what)
+{
+    pbdr_context *ctx = test_context(0);
+    char *text = delta_shadow_scene(point_light);
+    text = replace_once(text, "value='0.0'", "value='0.5'");
+    text = replace_once(text, "origin='0,1.2,-3' target='0,0,0'", "origin='0,3.5,-2.5' target='0,0.6,0'");
+    text = replace_once(text, "value='30'", "value='50'");
+    pbdr_scene *sc = grad_load_scene(ctx, text);
+    free(text);
+    /* (Translating it changes this weighting by 2.0 out of terms of +-50:
+     * resolving that takes ~10^5 finite-difference samples per pixel.) */
+    expect_match(ctx, sc, "blocker.vertex_positions", m, 32, 64, 512, h, 0.1, what);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
+
+TEST(boundary_point_light_visible_blocker_rotate) { check_visible_blocker(MOVE_ROTATE_Y, 0.05f, "visible blocker, point light, rotate"); }
+
 /* A diffuse cube under a sun: turning it changes both its outline (the
  * boundary term, with jumps at the creases between faces lit differently)
  * and the shading of each face (the interior term: the normals turn with
@@ -353,6 +424,14 @@ TEST(boundary_degenerate_geometry)
         " <emitter type='area'><rgb name='radiance' value='5'/></emitter></shape>"
         "<shape type='obj' id='junk'><string name='filename' value='degenerate.obj'/>"
         " <bsdf type='twosided'><bsdf type='diffuse'/></bsdf></shape>"
+        /* delta lights: one at a vertex, one along the optical-axis edge; a
+         * receiver behind, seen edge-on by the sun */
+        "<emitter type='point'><point name='position' value='0,0.5,0'/><rgb name='intensity' value='2'/></emitter>"
+        "<emitter type='directional'><vector name='direction' value='0,0,1'/><rgb name='irradiance' value='1'/></emitter>"
+        "<shape type='rectangle'><transform name='to_world'><scale value='4'/><translate value='0,0,2'/></transform>"
+        " <bsdf type='diffuse'/></shape>"
+        "<shape type='rectangle'><transform name='to_world'><scale value='4'/><rotate y='1' angle='90'/>"
+        "  <translate value='1.5,0,0'/></transform><bsdf type='diffuse'/></shape>"
         "</scene>");
     param *p = grad_param(sc, "junk.vertex_positions");
     REQUIRE_OK(ctx, param_enable_grad(ctx, p));

@@ -172,3 +172,36 @@ int mesh_edge_is_discontinuity(const shape *s, size_t k, vec3 o)
     float l0 = vlen(n0), l1 = vlen(n1);
     return !(l0 > 0.f && l1 > 0.f) || vdot(n0, n1) < (1.f - 1e-6f) * l0 * l1;
 }
+
+/* The vertex of face f that is not on edge k (face slot c: 0 or 1). */
+static vec3 face_apex(const shape *s, size_t k, int c)
+{
+    const mesh_edges *e = s->edges;
+    const uint32_t f = e->face[2 * k + c], *t = s->indices + 3 * (size_t)f, *v = e->vertex + 4 * k + 2 * c;
+    uint32_t apex = t[0];
+    for (int i = 0; i < 3; i++)
+        if (t[i] != v[0] && t[i] != v[1])
+            apex = t[i];
+    const float *q = s->positions + 3 * (size_t)apex;
+    return v3(q[0], q[1], q[2]);
+}
+
+int mesh_edge_is_shadow_outline(const shape *s, size_t k, vec3 to_light, vec3 m, int *side)
+{
+    const mesh_edges *e = s->edges;
+    vec3 a, b;
+    mesh_edge_points(s, k, &a, &b);
+    float s0 = vdot(m, vsub(face_apex(s, k, 0), a));
+    if (e->face[2 * k + 1] != EDGE_NO_FACE) {
+        vec3 n0 = face_normal(s, e->face[2 * k]), n1 = face_normal(s, e->face[2 * k + 1]);
+        if ((vdot(n0, to_light) > 0.f) == (vdot(n1, to_light) > 0.f))
+            return 0;
+        float s1 = vdot(m, vsub(face_apex(s, k, 1), a));
+        if ((s0 > 0.f) != (s1 > 0.f)) /* the faces straddle the plane: no outline */
+            return 0;
+    }
+    if (s0 == 0.f)
+        return 0;
+    *side = s0 > 0.f ? 1 : -1;
+    return 1;
+}

@@ -36,6 +36,14 @@ void mesh_edges_free(mesh_edges *e);
  * mesh shaded with face normals, a crease between faces of different normals. */
 int mesh_edge_is_discontinuity(const shape *s, size_t k, vec3 o);
 
+/* Whether edge k can outline the shadow of a light seen in direction
+ * to_light from the edge (a point light: its position minus the edge's first
+ * vertex; a directional light: minus its direction): an open boundary or a
+ * silhouette, with the mesh on one side of the plane through the edge with
+ * normal m (containing the light's rays past the edge). *side: that side,
+ * +1 or -1. */
+int mesh_edge_is_shadow_outline(const shape *s, size_t k, vec3 to_light, vec3 m, int *side);
+
 /* The world positions of edge k's two vertices. */
 static inline void mesh_edge_points(const shape *s, size_t k, vec3 *a, vec3 *b)
 {

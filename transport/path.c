@@ -66,6 +66,12 @@ static vec3 shadow_transmittance(const pbdr_scene *sc, const medium *m, vec3 o, 
     }
 }
 
+vec3 path_transmittance(const pbdr_scene *sc, const medium *m, vec3 o, vec3 d, float dist, rng *r,
+                        path_counters *count)
+{
+    return shadow_transmittance(sc, m, o, d, dist, r, count, NULL);
+}
+
 void path_shadow_replay(const pbdr_scene *sc, const nee_record *rec, const medium_events *ev)
 {
     rng r = rec->shadow_rng;

@@ -95,6 +95,11 @@ vec3 path_walk(const pbdr_scene *sc, path_state *st, rng *r, path_counters *coun
  * For radiative backpropagation's independent estimates. */
 vec3 path_scatter_estimate(const pbdr_scene *sc, path_state *st, vec3 p, rng *r, path_counters *count);
 
+/* The transmittance from o along d over dist (INFINITY: to the end), starting
+ * in medium m, as a shadow ray of next-event estimation sees it: 0 behind an
+ * opaque surface; through media and null surfaces for `volpath`. */
+vec3 path_transmittance(const pbdr_scene *sc, const medium *m, vec3 o, vec3 d, float dist, rng *r,
+                        path_counters *count);
 /* Replays the shadow path of a next-event estimate with the generator state
  * it had, telling ev about every medium factor of its transmittance. */
 void path_shadow_replay(const pbdr_scene *sc, const nee_record *rec, const medium_events *ev);
