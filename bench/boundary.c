@@ -2,12 +2,12 @@
  * edge sampling, and what the boundary terms cost next to the interior pass.
  *
  *   bench-boundary [--res N] [--spp N] [--budgets LIST] [--ref-edge-spp N]
- *                  [--repeat R] [--threads T] [--csv FILE]
+ *                  [--light area|point|sun] [--repeat R] [--threads T] [--csv FILE]
  *
  * The scene (built here): a diffuse cube on a floor under a small area light
- * and a dim sky, seen from above at an angle: the cube's outline, the
- * creases between its faces lit differently and its soft shadow all move
- * with its vertices. The image gradient is a fixed signed smooth pixel
+ * (or a point light, or a sun: --light) and a dim sky, seen from above at an
+ * angle: the cube's outline, the creases between its faces lit differently
+ * and its soft (or hard) shadow all move with its vertices. The image gradient is a fixed signed smooth pixel
  * weighting, so every run estimates the same vector g = dG/d(vertex
  * positions) of G = sum_p w_p I_p.
  *
@@ -45,13 +45,26 @@ static const char *scene_xml =
     "<shape type='rectangle' id='floor'>"
     " <transform name='to_world'><scale value='4'/><rotate x='1' angle='-90'/></transform>"
     " <bsdf type='diffuse'><rgb name='reflectance' value='0.6'/></bsdf></shape>"
-    "<shape type='rectangle' id='light'>"
-    " <transform name='to_world'><scale value='0.5'/><rotate x='1' angle='90'/><translate value='1,3,0.5'/></transform>"
-    " <emitter type='area'><rgb name='radiance' value='15'/></emitter></shape>"
+    "%s"
     "<shape type='cube' id='box'>"
     " <transform name='to_world'><scale value='0.45'/><rotate y='1' angle='30'/><translate value='0,0.45,0'/></transform>"
     " <bsdf type='diffuse'><rgb name='reflectance' value='0.8,0.5,0.3'/></bsdf></shape>"
     "</scene>";
+
+/* The light, by --light: each puts about the same irradiance on the floor. */
+static const char *light_xml(const char *kind)
+{
+    if (strcmp(kind, "area") == 0)
+        return "<shape type='rectangle' id='light'>"
+               " <transform name='to_world'><scale value='0.5'/><rotate x='1' angle='90'/><translate value='1,3,0.5'/></transform>"
+               " <emitter type='area'><rgb name='radiance' value='15'/></emitter></shape>";
+    if (strcmp(kind, "point") == 0)
+        return "<emitter type='point'><point name='position' value='1,3,0.5'/><rgb name='intensity' value='15'/></emitter>";
+    if (strcmp(kind, "sun") == 0)
+        return "<emitter type='directional'><vector name='direction' value='-1,-3,-0.5'/>"
+               "<rgb name='irradiance' value='1.6'/></emitter>";
+    return NULL;
+}
 
 static void die(pbdr_context *ctx, const char *what)
 {
@@ -105,7 +118,7 @@ int main(int argc, char **argv)
     int res = 128, spp = 16, ref_edge_spp = 256, repeat = 3, threads = 0;
     int budgets[32] = {1, 2, 4, 8, 16, 32, 64};
     int budget_count = 7;
-    const char *csv = NULL;
+    const char *csv = NULL, *light = "area";
     for (int i = 1; i < argc; i++) {
         const char *a = argv[i], *v = i + 1 < argc ? argv[i + 1] : NULL;
         if (!v) {
@@ -124,6 +137,8 @@ int main(int argc, char **argv)
             threads = atoi(v);
         else if (strcmp(a, "--csv") == 0)
             csv = v;
+        else if (strcmp(a, "--light") == 0)
+            light = v;
         else if (strcmp(a, "--budgets") == 0) {
             if ((budget_count = parse_list(v, budgets, 32)) <= 0) {
                 fprintf(stderr, "bench-boundary: --budgets needs positive numbers separated by commas\n");
@@ -134,6 +149,10 @@ int main(int argc, char **argv)
             return 2;
         }
         i++;
+    }
+    if (!light_xml(light)) {
+        fprintf(stderr, "bench-boundary: --light is area, point or sun\n");
+        return 2;
     }
     if (res < 8 || spp < 1 || ref_edge_spp < 1 || repeat < 1) {
         fprintf(stderr, "bench-boundary: --res >= 8, --spp, --ref-edge-spp and --repeat >= 1\n");
@@ -153,7 +172,9 @@ int main(int argc, char **argv)
     so.defines = &def;
     so.define_count = 1;
     pbdr_scene *sc;
-    if (pbdr_scene_load_string(ctx, scene_xml, NULL, &so, &sc) != PBDR_OK)
+    char xml[4096];
+    snprintf(xml, sizeof xml, scene_xml, light_xml(light));
+    if (pbdr_scene_load_string(ctx, xml, NULL, &so, &sc) != PBDR_OK)
         die(ctx, "scene");
     param *p = params_find(&sc->params, "box.vertex_positions");
     if (!p || param_enable_grad(ctx, p) != PBDR_OK)
@@ -193,7 +214,7 @@ int main(int argc, char **argv)
         fprintf(stderr, "bench-boundary: cannot write %s\n", csv);
         return 1;
     }
-    fprintf(f, "method,edge_spp,spp,res,seconds,boundary_seconds,boundary_over_interior,rel_rmse,ref_edge_spp,"
+    fprintf(f, "method,light,edge_spp,spp,res,seconds,boundary_seconds,boundary_over_interior,rel_rmse,ref_edge_spp,"
                "ref_noise,ref_seconds,repeat,threads,cpu,commit\n");
     for (int b = -1; b < budget_count; b++) {
         int no_boundary = b < 0, edge_spp = b < 0 ? 0 : budgets[b];
@@ -207,8 +228,8 @@ int main(int argc, char **argv)
             err2 += e * e;
         }
         double sec = median(secs, reps), bsec = median(bsecs, reps);
-        fprintf(f, "%s,%d,%d,%d,%.4f,%.4f,%.3f,%.5f,%d,%.5f,%.2f,%d,%d,", no_boundary ? "interior_only" : "edge_sampling",
-                edge_spp, spp, res, sec, bsec, sec > bsec ? bsec / (sec - bsec) : 0.0, sqrt(err2 / reps), ref_edge_spp,
+        fprintf(f, "%s,%s,%d,%d,%d,%.4f,%.4f,%.3f,%.5f,%d,%.5f,%.2f,%d,%d,",
+                no_boundary ? "interior_only" : "edge_sampling", light, edge_spp, spp, res, sec, bsec, sec > bsec ? bsec / (sec - bsec) : 0.0, sqrt(err2 / reps), ref_edge_spp,
                 ref_noise, ref_seconds, reps, co.threads);
         csv_quoted(f, cpu);
         fprintf(f, ",%s\n", commit);

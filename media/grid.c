@@ -32,8 +32,8 @@ _Static_assert(GRID_BRICK == 1 << BRICK_SHIFT, "GRID_BRICK must be 1 << BRICK_SH
 
 /* Allocated bricks for a count of n: n rounded up to its top four bits, so
  * growth by grid_set_voxel is geometric (amortised O(1) per brick) while a
- * grid built densely wastes at most 1/8. The capacity is a function of the
- * count alone, so the struct needs no capacity field. */
+ * grid built densely wastes at most 1/8. grid_reserve_bricks can allocate
+ * more up front (brick_alloc). */
 static size_t brick_capacity(size_t n)
 {
     if (n <= 16)
@@ -177,6 +177,7 @@ pbdr_status grid_create_dense(pbdr_context *ctx, grid *g, const int res[3], int 
             memcpy(g->brick_data + s * ch, g->background, ch * sizeof(float));
     }
     g->brick_count = count;
+    g->brick_alloc = cap;
 
     /* Pass 2: copy into the bricks; the value range covers stored voxels of
      * the extent, plus the background if it can still be read. */
@@ -215,39 +216,104 @@ pbdr_status grid_create_empty(pbdr_context *ctx, grid *g, const int origin[3], c
 
 /* min_value/max_value only widen here: narrowing would need a rescan of the
  * whole grid, and a wider range is still a valid bound for every user. */
-pbdr_status grid_set_voxel(pbdr_context *ctx, grid *g, int i, int j, int k, const float *value)
+/* The stored brick of slot `slot`, added (filled with the background) if the
+ * slot is empty. */
+static pbdr_status brick_for_slot(pbdr_context *ctx, grid *g, size_t slot, float **out)
 {
-    long long x = (long long)i - g->origin[0], y = (long long)j - g->origin[1], z = (long long)k - g->origin[2];
-    if (x < 0 || y < 0 || z < 0 || x >= g->res[0] || y >= g->res[1] || z >= g->res[2])
-        return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "grid: voxel (%d, %d, %d) is outside the extent", i, j,
-                         k);
-    for (int c = 0; c < g->channels; c++)
-        if (!isfinite(value[c]))
-            return pbdr_fail(ctx, PBDR_ERROR_NUMERIC, "grid: value for voxel (%d, %d, %d) channel %d is not finite",
-                             i, j, k, c);
-    size_t slot = (size_t)(x >> BRICK_SHIFT) +
-                  (size_t)g->bricks[0] * ((size_t)(y >> BRICK_SHIFT) + (size_t)g->bricks[1] * (size_t)(z >> BRICK_SHIFT));
     int32_t b = g->brick_index[slot];
     size_t bf = brick_floats(g);
     if (b < 0) {
         size_t n = g->brick_count;
         if (n >= (size_t)INT32_MAX)
             return pbdr_fail(ctx, PBDR_ERROR_LIMIT, "grid: too many bricks");
-        if (n + 1 > brick_capacity(n)) {
+        if (n + 1 > g->brick_alloc) {
             float *grown = realloc(g->brick_data, brick_capacity(n + 1) * bf * sizeof(float));
             if (!grown)
                 return pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "grid: out of memory for %zu bricks", n + 1);
             g->brick_data = grown;
+            g->brick_alloc = brick_capacity(n + 1);
         }
         float *brick = g->brick_data + n * bf;
-        for (int v = 0; v < GRID_BRICK_VOXELS; v++)
-            memcpy(brick + (size_t)v * g->channels, g->background, g->channels * sizeof(float));
+        const int ch = g->channels; /* plain loops: memcpy of a variable 4 or 12 bytes is a libc call */
+        for (size_t v = 0; v < bf; v += (size_t)ch)
+            for (int c = 0; c < ch; c++)
+                brick[v + (size_t)c] = g->background[c];
         b = (int32_t)n;
         g->brick_index[slot] = b;
         g->brick_count = n + 1;
     }
+    *out = g->brick_data + (size_t)b * bf;
+    return PBDR_OK;
+}
+
+static pbdr_status check_value(pbdr_context *ctx, const grid *g, int i, int j, int k, const float *value)
+{
+    for (int c = 0; c < g->channels; c++)
+        if (!isfinite(value[c]))
+            return pbdr_fail(ctx, PBDR_ERROR_NUMERIC, "grid: value for voxel (%d, %d, %d) channel %d is not finite",
+                             i, j, k, c);
+    return PBDR_OK;
+}
+
+pbdr_status grid_set_voxel(pbdr_context *ctx, grid *g, int i, int j, int k, const float *value)
+{
+    long long x = (long long)i - g->origin[0], y = (long long)j - g->origin[1], z = (long long)k - g->origin[2];
+    if (x < 0 || y < 0 || z < 0 || x >= g->res[0] || y >= g->res[1] || z >= g->res[2])
+        return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "grid: voxel (%d, %d, %d) is outside the extent", i, j,
+                         k);
+    pbdr_status st = check_value(ctx, g, i, j, k, value);
+    if (st != PBDR_OK)
+        return st;
+    size_t slot = (size_t)(x >> BRICK_SHIFT) +
+                  (size_t)g->bricks[0] * ((size_t)(y >> BRICK_SHIFT) + (size_t)g->bricks[1] * (size_t)(z >> BRICK_SHIFT));
+    float *brick;
+    if ((st = brick_for_slot(ctx, g, slot, &brick)) != PBDR_OK)
+        return st;
     size_t in_brick = (size_t)((x & BRICK_MASK) + ((y & BRICK_MASK) << BRICK_SHIFT) + ((z & BRICK_MASK) << (2 * BRICK_SHIFT)));
-    memcpy(g->brick_data + (size_t)b * bf + in_brick * g->channels, value, g->channels * sizeof(float));
+    float *dst = brick + in_brick * g->channels;
+    for (int c = 0; c < g->channels; c++)
+        dst[c] = value[c];
+    widen_range(g, value);
+    g->version++;
+    return PBDR_OK;
+}
+
+pbdr_status grid_fill_box(pbdr_context *ctx, grid *g, const int lo[3], const int hi[3], const float *value)
+{
+    long long l[3], h[3];
+    for (int a = 0; a < 3; a++) {
+        l[a] = (long long)lo[a] - g->origin[a], h[a] = (long long)hi[a] - g->origin[a];
+        if (l[a] > h[a] || l[a] < 0 || h[a] >= g->res[a])
+            return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT,
+                             "grid: box (%d, %d, %d) - (%d, %d, %d) is empty or outside the extent", lo[0], lo[1],
+                             lo[2], hi[0], hi[1], hi[2]);
+    }
+    pbdr_status st = check_value(ctx, g, lo[0], lo[1], lo[2], value);
+    if (st != PBDR_OK)
+        return st;
+    const int ch = g->channels;
+    for (long long bz = l[2] >> BRICK_SHIFT; bz <= h[2] >> BRICK_SHIFT; bz++)
+        for (long long by = l[1] >> BRICK_SHIFT; by <= h[1] >> BRICK_SHIFT; by++)
+            for (long long bx = l[0] >> BRICK_SHIFT; bx <= h[0] >> BRICK_SHIFT; bx++) {
+                size_t slot = (size_t)bx + (size_t)g->bricks[0] * ((size_t)by + (size_t)g->bricks[1] * (size_t)bz);
+                float *brick;
+                if ((st = brick_for_slot(ctx, g, slot, &brick)) != PBDR_OK)
+                    return st;
+                /* the box's part of this brick, in brick coordinates */
+                long long x0 = l[0] - (bx << BRICK_SHIFT), x1 = h[0] - (bx << BRICK_SHIFT);
+                long long y0 = l[1] - (by << BRICK_SHIFT), y1 = h[1] - (by << BRICK_SHIFT);
+                long long z0 = l[2] - (bz << BRICK_SHIFT), z1 = h[2] - (bz << BRICK_SHIFT);
+                x0 = x0 < 0 ? 0 : x0, y0 = y0 < 0 ? 0 : y0, z0 = z0 < 0 ? 0 : z0;
+                x1 = x1 > BRICK_MASK ? BRICK_MASK : x1, y1 = y1 > BRICK_MASK ? BRICK_MASK : y1;
+                z1 = z1 > BRICK_MASK ? BRICK_MASK : z1;
+                for (long long z = z0; z <= z1; z++)
+                    for (long long y = y0; y <= y1; y++) {
+                        float *row = brick + (size_t)((y << BRICK_SHIFT) + (z << (2 * BRICK_SHIFT))) * ch;
+                        for (long long x = x0; x <= x1; x++)
+                            for (int c = 0; c < ch; c++)
+                                row[x * ch + c] = value[c];
+                    }
+            }
     widen_range(g, value);
     g->version++;
     return PBDR_OK;
@@ -276,9 +342,24 @@ void grid_free(grid *g)
     memset(g, 0, sizeof *g);
 }
 
+pbdr_status grid_reserve_bricks(pbdr_context *ctx, grid *g, size_t n)
+{
+    if (n <= g->brick_alloc)
+        return PBDR_OK;
+    if (n > brick_index_count(g))
+        return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "grid: %zu bricks reserved, the extent holds %zu", n,
+                         brick_index_count(g));
+    float *grown = realloc(g->brick_data, n * brick_floats(g) * sizeof(float));
+    if (!grown)
+        return pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "grid: out of memory for %zu bricks", n);
+    g->brick_data = grown;
+    g->brick_alloc = n;
+    return PBDR_OK;
+}
+
 size_t grid_memory_bytes(const grid *g)
 {
-    return brick_capacity(g->brick_count) * brick_floats(g) * sizeof(float) +
+    return g->brick_alloc * brick_floats(g) * sizeof(float) +
            brick_index_count(g) * sizeof(int32_t);
 }
 

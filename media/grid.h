@@ -36,6 +36,7 @@ typedef struct grid {
     int32_t *brick_index;     /* bricks[0]*bricks[1]*bricks[2], x fastest; -1 = empty brick */
     float *brick_data;        /* brick_count * GRID_BRICK_VOXELS * channels; voxel x fastest, channels interleaved */
     size_t brick_count;
+    size_t brick_alloc;       /* bricks brick_data has room for (>= brick_count) */
     float background[3];      /* value of empty bricks (and outside, for GRID_OUTSIDE_BACKGROUND) */
     grid_outside outside;
     int nearest;              /* nearest-neighbour instead of trilinear filtering */
@@ -44,6 +45,11 @@ typedef struct grid {
     uint64_t version;         /* bumped whenever voxel data changes */
     float *grad;              /* gradient with brick_data's layout when enabled (not owned) */
 } grid;
+
+/* Makes room for at least n stored bricks, so that grid_set_voxel adds
+ * bricks up to that count without growing the storage (for loaders that
+ * know how many bricks they will fill). */
+pbdr_status grid_reserve_bricks(pbdr_context *ctx, grid *g, size_t n);
 
 /* Builds a grid from dense data (x fastest, then y, then z; channels
  * interleaved). Bricks whose voxels all equal the background are not stored.
@@ -60,6 +66,9 @@ pbdr_status grid_create_empty(pbdr_context *ctx, grid *g, const int origin[3], c
 /* Writes one voxel (index coordinates, inside the extent), allocating its
  * brick when needed. Not thread-safe. */
 pbdr_status grid_set_voxel(pbdr_context *ctx, grid *g, int i, int j, int k, const float *value);
+/* Sets every voxel of the index box [lo, hi] (inclusive, inside the extent)
+ * to value, brick by brick. */
+pbdr_status grid_fill_box(pbdr_context *ctx, grid *g, const int lo[3], const int hi[3], const float *value);
 
 /* Sets index_to_world (and its inverse); fails on a singular matrix. */
 pbdr_status grid_set_transform(pbdr_context *ctx, grid *g, const mat4 *index_to_world);

@@ -407,6 +407,29 @@ template <class GridT> void grid_from_vdb(pbdr_context *ctx, const GridT &vg, gr
     grid_owner owner{g};
     vdb_check(grid_set_transform(ctx, g, &index_to_world));
 
+    /* Count the bricks the active values touch and allocate them at once:
+     * growing brick by brick copies the storage again at every step. */
+    {
+        const size_t bx = (size_t)g->bricks[0], by = (size_t)g->bricks[1];
+        std::vector<uint8_t> touched(bx * by * (size_t)g->bricks[2], 0);
+        size_t bricks = 0;
+        for (typename GridT::ValueOnCIter it = vg.cbeginValueOn(); it; ++it) {
+            openvdb::CoordBBox b;
+            it.getBoundingBox(b);
+            int lo[3], hi[3];
+            for (int a = 0; a < 3; a++)
+                lo[a] = (b.min()[a] - origin[a]) / GRID_BRICK, hi[a] = (b.max()[a] - origin[a]) / GRID_BRICK;
+            for (int k = lo[2]; k <= hi[2]; k++)
+                for (int j = lo[1]; j <= hi[1]; j++)
+                    for (int i = lo[0]; i <= hi[0]; i++) {
+                        uint8_t &t = touched[(size_t)i + bx * ((size_t)j + by * (size_t)k)];
+                        bricks += !t;
+                        t = 1;
+                    }
+        }
+        vdb_check(grid_reserve_bricks(ctx, g, bricks));
+    }
+
     float v[3];
     for (typename GridT::ValueOnCIter it = vg.cbeginValueOn(); it; ++it) {
         V::to_floats(*it, v);
@@ -425,10 +448,9 @@ template <class GridT> void grid_from_vdb(pbdr_context *ctx, const GridT &vg, gr
         openvdb::CoordBBox tile;
         it.getBoundingBox(tile);
         tile.intersect(box); /* a no-op: the active box contains every active tile */
-        for (int k = tile.min().z(); k <= tile.max().z(); k++)
-            for (int j = tile.min().y(); j <= tile.max().y(); j++)
-                for (int i = tile.min().x(); i <= tile.max().x(); i++)
-                    vdb_check(grid_set_voxel(ctx, g, i, j, k, v));
+        const int lo[3] = {tile.min().x(), tile.min().y(), tile.min().z()};
+        const int hi[3] = {tile.max().x(), tile.max().y(), tile.max().z()};
+        vdb_check(grid_fill_box(ctx, g, lo, hi, v));
     }
     owner.own = false;
 }

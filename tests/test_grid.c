@@ -5,6 +5,7 @@
 #include "test.h"
 
 #include <float.h>
+#include <math.h>
 #include <stdint.h>
 #include <string.h>
 #include <time.h>
@@ -301,6 +302,57 @@ TEST(grid_sparse_storage)
     grid_free(&h);
     free(touched);
     free(data);
+    pbdr_context_release(ctx);
+}
+
+/* grid_fill_box (with grid_reserve_bricks) stores exactly what setting each
+ * voxel of the box one by one stores: same values everywhere, same bricks,
+ * same value range; boxes off the brick lattice, 3 channels, overlaps. */
+TEST(grid_fill_box_matches_voxel_writes)
+{
+    pbdr_context *ctx = test_context(1);
+    const int origin[3] = {-13, 5, 2}, res[3] = {37, 21, 30};
+    const float bg[3] = {0.25f, -1.f, 2.f};
+    grid a, b;
+    REQUIRE_OK(ctx, grid_create_empty(ctx, &a, origin, res, 3, bg, GRID_OUTSIDE_BACKGROUND));
+    REQUIRE_OK(ctx, grid_create_empty(ctx, &b, origin, res, 3, bg, GRID_OUTSIDE_BACKGROUND));
+    REQUIRE_OK(ctx, grid_reserve_bricks(ctx, &b, 40));
+    uint32_t seed = 12345;
+    for (int box = 0; box < 12; box++) {
+        int lo[3], hi[3];
+        for (int ax = 0; ax < 3; ax++) {
+            seed = seed * 1664525u + 1013904223u;
+            int x0 = (int)(seed >> 8) % res[ax];
+            seed = seed * 1664525u + 1013904223u;
+            int x1 = x0 + (int)(seed >> 8) % (res[ax] - x0);
+            lo[ax] = origin[ax] + x0, hi[ax] = origin[ax] + x1;
+        }
+        const float v[3] = {(float)box, 0.5f * (float)box - 3.f, 1.f / (1.f + (float)box)};
+        for (int k = lo[2]; k <= hi[2]; k++)
+            for (int j = lo[1]; j <= hi[1]; j++)
+                for (int i = lo[0]; i <= hi[0]; i++)
+                    REQUIRE_OK(ctx, grid_set_voxel(ctx, &a, i, j, k, v));
+        REQUIRE_OK(ctx, grid_fill_box(ctx, &b, lo, hi, v));
+    }
+    int differ = 0;
+    for (int k = origin[2] - 1; k <= origin[2] + res[2]; k++)
+        for (int j = origin[1] - 1; j <= origin[1] + res[1]; j++)
+            for (int i = origin[0] - 1; i <= origin[0] + res[0]; i++) {
+                float va[3], vb[3];
+                grid_voxel(&a, i, j, k, va);
+                grid_voxel(&b, i, j, k, vb);
+                differ += memcmp(va, vb, sizeof va) != 0;
+            }
+    CHECK_MSG(differ == 0, "%d voxels differ", differ);
+    CHECK_MSG(a.brick_count == b.brick_count, "%zu bricks by voxels, %zu by boxes", a.brick_count, b.brick_count);
+    CHECK(a.min_value == b.min_value && a.max_value == b.max_value);
+    /* Outside the extent, and non-finite values, are refused. */
+    const int out_lo[3] = {origin[0] - 1, origin[1], origin[2]}, in_hi[3] = {origin[0] + 2, origin[1], origin[2]};
+    const float nan3[3] = {0.f, NAN, 0.f};
+    CHECK(grid_fill_box(ctx, &b, out_lo, in_hi, bg) == PBDR_ERROR_INVALID_ARGUMENT);
+    CHECK(grid_fill_box(ctx, &b, origin, in_hi, nan3) == PBDR_ERROR_NUMERIC);
+    grid_free(&a);
+    grid_free(&b);
     pbdr_context_release(ctx);
 }
 
