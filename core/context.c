@@ -49,6 +49,7 @@ const char *pbdr_status_string(pbdr_status status)
 void pbdr_context_options_init(pbdr_context_options *options)
 {
     options->threads = 0;
+    options->max_grid_bytes = 0;
 }
 
 pbdr_status pbdr_context_create(const pbdr_context_options *options, pbdr_context **out)
@@ -68,6 +69,10 @@ pbdr_status pbdr_context_create(const pbdr_context_options *options, pbdr_contex
         return PBDR_ERROR_OUT_OF_MEMORY;
     long cores = sysconf(_SC_NPROCESSORS_ONLN);
     ctx->threads = options->threads > 0 ? options->threads : (cores > 0 ? (int)cores : 1);
+    long pages = sysconf(_SC_PHYS_PAGES), page = sysconf(_SC_PAGESIZE);
+    ctx->max_grid_bytes = options->max_grid_bytes ? options->max_grid_bytes
+                          : pages > 0 && page > 0  ? (size_t)pages / 2 * (size_t)page
+                                                   : (size_t)1 << 32;
     *out = ctx;
     return PBDR_OK;
 }

@@ -9,6 +9,7 @@
 struct pbdr_context {
     char error[PBDR_ERROR_SIZE]; /* message of the last failure */
     int threads;                 /* resolved worker count (>= 1) */
+    size_t max_grid_bytes;       /* resolved pbdr_context_options.max_grid_bytes */
 };
 
 /* Records a printf-style message as the context's last error and returns st,

@@ -49,6 +49,11 @@ const char *pbdr_status_string(pbdr_status status);
 
 typedef struct pbdr_context_options {
     int threads; /* worker threads for rendering; 0 (default) = all cores */
+    /* The most memory one grid read from a file may take: a sparse .vdb file
+     * of a few KB can announce active tiles that expand to gigabytes, and
+     * such a file is refused (PBDR_ERROR_LIMIT) before anything is
+     * allocated. 0 (default) = half the machine's physical memory. */
+    size_t max_grid_bytes;
 } pbdr_context_options;
 
 /* Fills options with defaults. */

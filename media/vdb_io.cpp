@@ -427,6 +427,15 @@ template <class GridT> void grid_from_vdb(pbdr_context *ctx, const GridT &vg, gr
                         t = 1;
                     }
         }
+        const double bytes = (double)bricks * GRID_BRICK_VOXELS * (double)channels * sizeof(float);
+        if (bytes > (double)ctx->max_grid_bytes) {
+            char msg[256];
+            snprintf(msg, sizeof msg,
+                     "' expands to %zu bricks of 8^3 voxels (%.1f MB), more than the limit of %.1f MB "
+                     "(pbdr_context_options.max_grid_bytes)",
+                     bricks, bytes / 1048576.0, (double)ctx->max_grid_bytes / 1048576.0);
+            throw vdb_failure(PBDR_ERROR_LIMIT, "grid '" + vg.getName() + msg);
+        }
         vdb_check(grid_reserve_bricks(ctx, g, bricks));
     }
 

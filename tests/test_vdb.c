@@ -485,6 +485,33 @@ TEST(vdb_walk_accepts_every_writer_variant)
     pbdr_context_release(ctx);
 }
 
+/* A grid whose active tiles would take more than the context's
+ * max_grid_bytes is refused before its bricks are allocated, naming the
+ * file and the limit; under the default limit the same file loads. */
+TEST(vdb_grid_memory_limit)
+{
+    const char *path = test_path("tiles.vdb");
+    pbdr_context *ctx = test_context(0);
+    REQUIRE_OK(ctx, grid_vdb_write_variant(ctx, path, 0)); /* full tree: ~0.5 MB of bricks */
+    grid g;
+    REQUIRE_OK(ctx, grid_load_vdb(ctx, path, "density", &g));
+    const size_t stored = g.brick_count * GRID_BRICK_VOXELS * sizeof(float);
+    grid_free(&g);
+    pbdr_context_release(ctx);
+
+    pbdr_context_options o;
+    pbdr_context_options_init(&o);
+    o.max_grid_bytes = stored - 1;
+    REQUIRE_OK(NULL, pbdr_context_create(&o, &ctx));
+    expect_load_failure(ctx, path, "density", PBDR_ERROR_LIMIT, "max_grid_bytes");
+    o.max_grid_bytes = stored;
+    pbdr_context_release(ctx);
+    REQUIRE_OK(NULL, pbdr_context_create(&o, &ctx));
+    REQUIRE_OK(ctx, grid_load_vdb(ctx, path, "density", &g));
+    grid_free(&g);
+    pbdr_context_release(ctx);
+}
+
 /* A corrupted byte anywhere, or a cut anywhere, in files of several writer
  * settings: every load either succeeds or fails with a message naming the
  * file, and (in the sanitized run) touches no memory it should not. */

@@ -33,6 +33,7 @@ pbdr_context *fuzz_context(void)
         pbdr_context_options o;
         pbdr_context_options_init(&o);
         o.threads = 1;
+        o.max_grid_bytes = (size_t)256 << 20; /* below -rss_limit_mb: a grid that big is a refusal, not an OOM */
         if (pbdr_context_create(&o, &ctx) != PBDR_OK)
             abort();
     }
