@@ -704,8 +704,10 @@ namespace {
  *            ((v / 12) % 2), a small tree ((v / 24) % 2: three leaves instead
  *            of the full set), and a transform (v % 7: every linear map);
  *   48:      "density" an instance of grid "base" (shared tree);
- *   49:      a stream-written file (no offsets) holding double, int32, int64,
- *            vec3d and vec3i grids before the float "density".
+ *   49:      a stream-written file (no offsets) holding a half double, an
+ *            int32 and a half vec3s grid before the float "density" (other
+ *            value types would cost this file a minute of compile time each
+ *            under ASan; the walk treats them alike by size).
  * The full tree has two root children, active voxels in a 16^3 block, an
  * active tile in a level-1 node, inactive tiles at levels 2 and 3, and leaves
  * whose inactive voxels hold the background only, -background, one other value,
@@ -828,17 +830,14 @@ extern "C" pbdr_status grid_vdb_write_variant(pbdr_context *ctx, const char *pat
             d->tree().setValue(openvdb::Coord(1, 2, 3), 1.5);
             openvdb::Int32Grid::Ptr i = openvdb::Int32Grid::create(0);
             i->tree().setValue(openvdb::Coord(-1, 2, 3), 7);
-            openvdb::Int64Grid::Ptr l = openvdb::Int64Grid::create(1);
-            l->tree().setValue(openvdb::Coord(9, 9, 9), 1ll << 40);
-            openvdb::Vec3DGrid::Ptr vd = openvdb::Vec3DGrid::create(openvdb::Vec3d(0, 1, 0));
-            vd->tree().setValue(openvdb::Coord(0, 0, 0), openvdb::Vec3d(1, 2, 3));
-            vd->setSaveFloatAsHalf(true);
-            openvdb::Vec3IGrid::Ptr vi = openvdb::Vec3IGrid::create(openvdb::Vec3i(0, 0, 0));
-            vi->tree().setValue(openvdb::Coord(4, 4, 4), openvdb::Vec3i(4, 5, 6));
+            d->setSaveFloatAsHalf(true);
+            openvdb::Vec3SGrid::Ptr vs = openvdb::Vec3SGrid::create(openvdb::Vec3s(0, 1, 0));
+            vs->tree().setValue(openvdb::Coord(0, 0, 0), openvdb::Vec3s(1, 2, 3));
+            vs->setSaveFloatAsHalf(true);
             openvdb::FloatGrid::Ptr f = vdb_variant_tree<openvdb::FloatGrid>(true);
-            d->setName("d"), i->setName("i"), l->setName("l"), vd->setName("vd"), vi->setName("vi");
+            d->setName("d"), i->setName("i"), vs->setName("vs");
             f->setName("density");
-            grids = {d, i, l, vd, vi, f};
+            grids = {d, i, vs, f};
         }
         openvdb::GridCPtrVec cgrids(grids.begin(), grids.end());
         if (v == 49) {
