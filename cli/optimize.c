@@ -59,6 +59,7 @@ typedef struct truth_spec {
 typedef struct optimize_cli {
     const char *scene, *target_scene, *targets_dir, *output;
     int target_spp, spp, batch, threads, quiet, resume;
+    long long max_grid_mb; /* 0: the library's default */
     long iters, checkpoint_every;
     float lr;
     unsigned long long seed;
@@ -94,7 +95,7 @@ static void optimize_usage(FILE *f)
             "                     --param NAME [--param NAME]... [--iters N] [--spp N] [--lr X]\n"
             "                     [--upsample ITER:RES ...] [--upsample-lr F] [--batch K] [--seed S] [--loss l2|l1|rel_l2]\n"
             "                     [--checkpoint-every K] [--resume] [--truth NAME=FILE.vol|.vdb|.exr]...\n"
-            "                     [-D name=value]... [--threads T] [--quiet] -o OUTDIR\n"
+            "                     [-D name=value]... [--threads T] [--max-grid-mb N] [--quiet] -o OUTDIR\n"
             "  --iters N             iterations (default 100)\n"
             "  --spp N               samples per pixel of each view's primal and adjoint pass (default 4)\n"
             "  --lr X                Adam's learning rate relative to each parameter's range (default %g)\n"
@@ -212,6 +213,11 @@ static int parse_cli(int argc, char **argv, optimize_cli *o)
             if (!parse_long(val, 1, 4096, &v))
                 return opt_error("%s", "--threads needs a whole number from 1 to 4096");
             o->threads = (int)v;
+            i++;
+        } else if (strcmp(a, "--max-grid-mb") == 0) {
+            if (!parse_long(val, 1, (long)1 << 40, &v))
+                return opt_error("%s", "--max-grid-mb needs a positive whole number of megabytes");
+            o->max_grid_mb = v;
             i++;
         } else if (strcmp(a, "--seed") == 0) {
             if (!parse_long(val, 0, LLONG_MAX, &v))
@@ -963,6 +969,7 @@ int cli_optimize(int argc, char **argv)
         pbdr_context_options copt;
         pbdr_context_options_init(&copt);
         copt.threads = o->threads;
+        copt.max_grid_bytes = (size_t)o->max_grid_mb << 20;
         pbdr_context *ctx = NULL;
         pbdr_status st = PBDR_OK;
         if (pbdr_context_create(&copt, &ctx) != PBDR_OK) {

@@ -39,6 +39,7 @@ typedef struct cli_options {
     const char *output;
     int spp;
     int threads;
+    long long max_grid_mb;    /* 0: the library's default */
     unsigned long long seed;
     int seed_set;
     int quiet;
@@ -79,7 +80,9 @@ static void usage(FILE *f)
                "                 [--method prb|rb|fd] [--density null|drt] [--fd-indices i,j,k] [--fd-step H]\n"
                "                 [--no-boundary] [--edge-spp N]\n"
                "                 [-D name=value]... [--threads T] [--quiet] -o OUTDIR\n"
-               "       pbdr info SCENE.xml [--params] [-D name=value]... [--threads T] [--seed S] [--quiet]\n");
+               "       pbdr info SCENE.xml [--params] [-D name=value]... [--threads T] [--seed S] [--quiet]\n"
+               "  every command: --max-grid-mb N   refuse grid files that expand past N MB\n"
+               "                                   (default: half the physical memory)\n");
 }
 
 /* Parses a whole decimal integer in [lo, hi]. */
@@ -233,6 +236,11 @@ static int parse_args(int argc, char **argv, cli_options *o)
             if (!val || !parse_int(val, 1, 4096, &v))
                 return cli_error("--threads needs a whole number from 1 to 4096, not '%s'", val ? val : "");
             o->threads = (int)v;
+            i++;
+        } else if (strcmp(a, "--max-grid-mb") == 0) {
+            if (!val || !parse_int(val, 1, (long long)1 << 40, &v))
+                return cli_error("--max-grid-mb needs a positive whole number of megabytes, not '%s'", val ? val : "");
+            o->max_grid_mb = v;
             i++;
         } else if (strcmp(a, "--seed") == 0) {
             if (!val || !parse_int(val, 0, LLONG_MAX, &v))
@@ -527,6 +535,7 @@ int main(int argc, char **argv)
     pbdr_context_options copt;
     pbdr_context_options_init(&copt);
     copt.threads = o.threads;
+    copt.max_grid_bytes = (size_t)o.max_grid_mb << 20;
     pbdr_context *ctx;
     if (pbdr_context_create(&copt, &ctx) != PBDR_OK) {
         fprintf(stderr, "pbdr: error: cannot create a context\n");

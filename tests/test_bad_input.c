@@ -19,6 +19,8 @@
 #include <time.h>
 #include <unistd.h>
 
+#include "media/grid.h"
+#include "media/grid_io.h"
 #include "pbdr.h"
 #include "test.h"
 
@@ -277,6 +279,8 @@ TEST(bad_input_command_lines)
         {{"optimize", scene, "--iters", "-5", "-o", out}, "--iters"},
         {{"optimize", scene, "--lr", "nan", "-o", out}, "--lr"},
         {{"info"}, "scene"},
+        {{"render", scene, "--max-grid-mb", "0", "-o", out}, "--max-grid-mb"},
+        {{"optimize", scene, "--max-grid-mb", "lots", "-o", out}, "--max-grid-mb"},
     };
     for (size_t i = 0; i < sizeof cases / sizeof cases[0]; i++) {
         char *argv[14] = {pbdr};
@@ -296,4 +300,40 @@ TEST(bad_input_command_lines)
         CHECK_MSG(!exists(out), "%s: an output file was left behind", label);
         CHECK_MSG(!test_dir_has_temp_file(test_tmpdir()), "%s: a temporary file was left behind", label);
     }
+}
+
+/* `--max-grid-mb`: a .vdb grid that expands past the limit is refused with a
+ * message naming the file and the option's library name; the same scene
+ * loads under a larger limit. */
+TEST(bad_input_grid_memory_limit_option)
+{
+    pbdr_context *ctx = test_context(1);
+    const int res[3] = {80, 80, 80}; /* 1000 bricks: 2 MB of stored voxels */
+    float *data = malloc(sizeof(float) * 80 * 80 * 80);
+    for (int i = 0; i < 80 * 80 * 80; i++)
+        data[i] = 0.5f + 0.001f * (float)(i % 97);
+    grid g;
+    const float zero[3] = {0, 0, 0};
+    REQUIRE_OK(ctx, grid_create_dense(ctx, &g, res, 1, data, zero, GRID_OUTSIDE_BACKGROUND));
+    free(data);
+    char vdb[4096], scene[4096], err[4096], pbdr[4096];
+    snprintf(vdb, sizeof vdb, "%s/dense80.vdb", test_tmpdir());
+    snprintf(scene, sizeof scene, "%s/wrapper.xml", test_tmpdir());
+    snprintf(err, sizeof err, "%s/stderr.txt", test_tmpdir());
+    snprintf(pbdr, sizeof pbdr, "%s/cli/pbdr", PBDR_BUILD_DIR);
+    REQUIRE_OK(ctx, grid_save_vdb(ctx, vdb, "density", &g));
+    grid_free(&g);
+    pbdr_context_release(ctx);
+    write_wrapper(scene, "vdb", vdb);
+    char *small[] = {pbdr, "info", scene, "--max-grid-mb", "1", "--quiet", NULL};
+    int status = run_cli(small, err);
+    check_exit("--max-grid-mb 1", status);
+    char *msg = read_text(err);
+    check_message("--max-grid-mb 1", msg, vdb, 1);
+    CHECK_MSG(strstr(msg, "max_grid_bytes") != NULL, "the message does not name the limit: %s", msg);
+    free(msg);
+    char *large[] = {pbdr, "info", scene, "--max-grid-mb", "4", "--quiet", NULL};
+    status = run_cli(large, err);
+    CHECK_MSG(WIFEXITED(status) && WEXITSTATUS(status) == 0, "--max-grid-mb 4: exit status %d",
+              WIFEXITED(status) ? WEXITSTATUS(status) : -1);
 }
