@@ -30,7 +30,6 @@ vec3 film_adjoint_at(const film_adjoint *fa, float fx, float fy)
     return A;
 }
 
-/* Computed without tracing, in a fixed order (deterministic). */
 pbdr_status film_adjoint_init(pbdr_context *ctx, film_adjoint *fa, const sensor *s, const image *dI, int spp,
                               uint64_t seed)
 {
@@ -38,33 +37,10 @@ pbdr_status film_adjoint_init(pbdr_context *ctx, film_adjoint *fa, const sensor 
     fa->dI = dI;
     fa->spp = spp;
     film_layout_init(s, &fa->lay);
-    const film_layout *lay = &fa->lay;
-    float *W = calloc((size_t)s->crop_w * s->crop_h, sizeof *W);
-    fa->weight_sum = W;
-    if (!W)
+    /* The same sums the film normalises a partial render with. */
+    fa->weight_sum = film_weight_sums(s, &fa->lay, spp, seed);
+    if (!fa->weight_sum)
         return pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "adjoint: out of memory");
-    float wx[16], wy[16];
-    for (int py = lay->sample_y0; py < lay->sample_y0 + lay->sample_h; py++)
-        for (int px = lay->sample_x0; px < lay->sample_x0 + lay->sample_w; px++) {
-            uint64_t pixel = film_pixel_index(s, px, py);
-            for (int k = 0; k < spp; k++) {
-                rng r = rng_for_path(seed, pixel, (uint64_t)k);
-                float fx = film_sample_position(px, rng_next(&r)), fy = film_sample_position(py, rng_next(&r));
-                int x0, y0;
-                int nx = film_filter_weights(s, fx, lay->border, &x0, wx);
-                int ny = film_filter_weights(s, fy, lay->border, &y0, wy);
-                for (int j = 0; j < ny; j++) {
-                    int y = y0 + j - s->crop_y;
-                    if (y < 0 || y >= s->crop_h)
-                        continue;
-                    for (int i = 0; i < nx; i++) {
-                        int x = x0 + i - s->crop_x;
-                        if (x >= 0 && x < s->crop_w)
-                            W[(size_t)y * s->crop_w + x] += wx[i] * wy[j];
-                    }
-                }
-            }
-        }
     return PBDR_OK;
 }
 
