@@ -1,0 +1,85 @@
+/* The scene builder's internals, shared by the loaders of each plugin kind
+ * (transport/load_*.c): the builder state, parameter keys (Mitsuba's
+ * traverse() paths) and the helpers every plugin uses. Only transport/
+ * includes this. */
+#ifndef PBDR_TRANSPORT_LOAD_H
+#define PBDR_TRANSPORT_LOAD_H
+
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "core/params.h"
+#include "core/xml.h"
+#include "scene.h"
+
+typedef struct builder {
+    pbdr_context *ctx;
+    xml_document *doc;
+    pbdr_scene *sc;
+    size_t shape_cap, bsdf_cap, texture_cap, emitter_cap, sensor_cap, medium_cap;
+    bsdf *default_bsdf;
+    char key[512];      /* parameter key of the object being built (Mitsuba traverse path) */
+    size_t unnamed;     /* counter for objects without id or parent */
+} builder;
+
+#define GROW(arr, count, cap)                                                      \
+    do {                                                                           \
+        if ((count) == (cap)) {                                                    \
+            size_t ncap_ = (cap) ? 2 * (cap) : 8;                                  \
+            void *p_ = realloc((arr), ncap_ * sizeof *(arr));                      \
+            if (!p_)                                                               \
+                return pbdr_fail(b->ctx, PBDR_ERROR_OUT_OF_MEMORY, "out of memory"); \
+            (arr) = p_;                                                            \
+            (cap) = ncap_;                                                         \
+        }                                                                          \
+    } while (0)
+
+static inline vec3 to_vec3(const double v[3]) { return v3((float)v[0], (float)v[1], (float)v[2]); }
+static inline mat4 to_mat4(const double m[16])
+{
+    mat4 r;
+    memcpy(r.m, m, sizeof r.m);
+    return r;
+}
+
+/* ---- parameter keys and errors (scene_load.c) ---- */
+
+/* Registers a parameter under "<current key>.<suffix>". */
+pbdr_status add_param(builder *b, const char *suffix, param_kind kind, float *data, size_t size,
+                      const int shape[3], uint64_t *version, float lo, float hi, void *owner, float **grad_slot);
+/* Enters an object (sets the builder's key from its id or its role in the
+ * parent, remembering the parent's key in saved) and leaves it again; an
+ * object with an id nested under a parent also answers to the parent's path. */
+void key_push(builder *b, const xml_node *n, const char *role, char *saved);
+pbdr_status key_pop(builder *b, const xml_node *n, const char *role, const char *saved);
+/* Builds a top-level object under its own key: its id, or "<name>_<index>". */
+pbdr_status build_top_level(builder *b, xml_node *n, const char *name, size_t index,
+                            pbdr_status (*build)(builder *, xml_node *));
+/* "FILE:LINE: <tag> '<type>': what" */
+pbdr_status node_fail(builder *b, const xml_node *n, pbdr_status st, const char *what);
+/* Children other than named textures must be claimed by the plugin; this
+ * reports the first one nobody wanted. */
+pbdr_status check_children(builder *b, xml_node *n, const char *const *allowed_tags);
+
+/* ---- textures (load_texture.c) ---- */
+pbdr_status constant_texture(builder *b, vec3 value, const texture **out);
+pbdr_status build_texture(builder *b, xml_node *n, const texture **out);
+/* A colour parameter that may be given as rgb / spectrum / float or as a
+ * nested (or referenced) texture with that name; values must lie in [0, hi]. */
+pbdr_status color_param(builder *b, xml_query *q, const char *name, vec3 def, float hi, const texture **out);
+
+/* ---- plugins (load_bsdf.c, load_emitter.c, load_medium.c, load_shape.c, load_sensor.c) ---- */
+pbdr_status add_bsdf(builder *b, bsdf **out);
+pbdr_status build_bsdf(builder *b, xml_node *n, const char *role, const bsdf **out);
+/* attached: the shape an area emitter is nested in (NULL at top level). */
+pbdr_status build_emitter(builder *b, xml_node *n, shape *attached);
+pbdr_status build_medium(builder *b, xml_node *n, const char *role, const medium **out);
+pbdr_status build_shape(builder *b, xml_node *n);
+pbdr_status build_sensor(builder *b, xml_node *n);
+/* Every mesh's vertex positions as `<id>.vertex_positions` (once the shape
+ * array no longer moves), and the shapes' derived data after a write. */
+pbdr_status shapes_add_params(builder *b);
+pbdr_status shapes_prepare(pbdr_context *ctx, pbdr_scene *sc);
+
+#endif

@@ -1,0 +1,157 @@
+/* Loading textures and colour parameters (constants or nested textures). */
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "core/image.h"
+#include "load.h"
+
+/* ---------------------------------------------------------------- textures */
+
+static pbdr_status add_texture(builder *b, texture **out)
+{
+    pbdr_scene *sc = b->sc;
+    GROW(sc->textures, sc->texture_count, b->texture_cap);
+    texture *t = calloc(1, sizeof *t);
+    if (!t)
+        return pbdr_fail(b->ctx, PBDR_ERROR_OUT_OF_MEMORY, "out of memory");
+    t->uv_transform[0] = t->uv_transform[4] = 1.f;
+    sc->textures[sc->texture_count++] = t;
+    *out = t;
+    return PBDR_OK;
+}
+
+pbdr_status constant_texture(builder *b, vec3 value, const texture **out)
+{
+    texture *t = NULL;
+    pbdr_status st = add_texture(b, &t);
+    if (st != PBDR_OK)
+        return st;
+    t->kind = TEXTURE_CONSTANT;
+    t->value = value;
+    *out = t;
+    return PBDR_OK;
+}
+
+static pbdr_status build_bitmap(builder *b, xml_node *n, const texture **out)
+{
+    xml_query q = xml_query_begin(b->ctx, b->doc, n);
+    const char *filename = xml_string(&q, "filename", NULL);
+    static const char *const filters[] = {"bilinear", "nearest", NULL};
+    static const char *const wraps[] = {"repeat", "mirror", "clamp", NULL};
+    int filter = xml_enum(&q, "filter_type", filters, "bilinear");
+    int wrap = xml_enum(&q, "wrap_mode", wraps, "repeat");
+    int raw = xml_bool(&q, "raw", 0);
+    double uvm[16];
+    xml_transform(&q, "to_uv", uvm);
+    if (xml_has(&q, "format"))
+        xml_string(&q, "format", "variant");
+    if (q.status == PBDR_OK && !filename)
+        xml_query_fail(&q, PBDR_ERROR_PARSE, "the parameter 'filename' is required");
+    pbdr_status st = xml_query_end(&q);
+    if (st != PBDR_OK)
+        return st;
+    char *path = xml_resolve_path(b->doc, filename);
+    image img;
+    st = image_read(b->ctx, path, &img);
+    if (st == PBDR_OK && (st = image_check_finite(b->ctx, path, &img)) != PBDR_OK)
+        image_free(&img);
+    free(path);
+    if (st != PBDR_OK) {
+        pbdr_error_prefix(b->ctx, "%s:%d: texture 'bitmap'", n->file, n->line);
+        return st;
+    }
+    texture *t = NULL;
+    if ((st = add_texture(b, &t)) != PBDR_OK) {
+        image_free(&img);
+        return st;
+    }
+    t->kind = TEXTURE_BITMAP;
+    t->width = img.width;
+    t->height = img.height;
+    t->filter = filter == 1 ? TEXTURE_NEAREST : TEXTURE_BILINEAR;
+    t->wrap = wrap == 1 ? TEXTURE_MIRROR : (wrap == 2 ? TEXTURE_CLAMP : TEXTURE_REPEAT);
+    t->uv_transform[0] = (float)uvm[0], t->uv_transform[1] = (float)uvm[1], t->uv_transform[2] = (float)uvm[3];
+    t->uv_transform[3] = (float)uvm[4], t->uv_transform[4] = (float)uvm[5], t->uv_transform[5] = (float)uvm[7];
+    size_t npix = (size_t)img.width * img.height;
+    t->texels = malloc(3 * npix * sizeof(float));
+    if (!t->texels) {
+        image_free(&img);
+        return pbdr_fail(b->ctx, PBDR_ERROR_OUT_OF_MEMORY, "%s:%d: texture: out of memory", n->file, n->line);
+    }
+    /* Mitsuba converts sRGB-encoded images to linear unless raw is set; a
+     * gray image is broadcast, alpha is dropped. */
+    int c = img.channels;
+    for (size_t i = 0; i < npix; i++)
+        for (int k = 0; k < 3; k++) {
+            float v = img.data[i * c + (c >= 3 ? k : 0)];
+            if (img.srgb_encoded && !raw)
+                v = srgb_to_linear(v);
+            t->texels[3 * i + k] = v;
+        }
+    b->sc->memory_bytes += 3 * npix * sizeof(float);
+    image_free(&img);
+    *out = t;
+    return PBDR_OK;
+}
+
+pbdr_status build_texture(builder *b, xml_node *n, const texture **out)
+{
+    if (n->object) {
+        *out = n->object;
+        return PBDR_OK;
+    }
+    pbdr_status st;
+    if (n->type && strcmp(n->type, "bitmap") == 0)
+        st = build_bitmap(b, n, out);
+    else
+        return node_fail(b, n, PBDR_ERROR_UNSUPPORTED, "unsupported texture type (supported: bitmap)");
+    if (st == PBDR_OK) {
+        n->object = (void *)*out;
+        n->used = 1;
+    }
+    return st;
+}
+
+pbdr_status color_param(builder *b, xml_query *q, const char *name, vec3 def, float hi, const texture **out)
+{
+    for (size_t i = 0; i < q->node->child_count; i++) {
+        xml_child *c = &q->node->children[i];
+        if (c->name && strcmp(c->name, name) == 0) {
+            if (strcmp(c->node->tag, "texture") != 0)
+                return xml_query_fail(q, PBDR_ERROR_PARSE, "line %d: '%s' must be a texture, not a %s",
+                                      c->line, name, c->node->tag);
+            int fresh = c->node->object == NULL;
+            char saved[512];
+            key_push(b, c->node, name, saved);
+            pbdr_status st = build_texture(b, c->node, out);
+            if (st == PBDR_OK && fresh) {
+                texture *t = (texture *)*out;
+                int shape[3] = {t->height, t->width, 3};
+                st = add_param(b, "data", PARAM_TEXTURE, t->texels, 3 * (size_t)t->width * t->height, shape,
+                               &t->version, 0.f, hi, t, &t->grad);
+            }
+            if (st == PBDR_OK)
+                st = key_pop(b, c->node, name, saved);
+            if (st != PBDR_OK)
+                q->status = st;
+            return st;
+        }
+    }
+    double d[3] = {def.x, def.y, def.z}, v[3];
+    xml_color(q, name, d, v);
+    if (q->status != PBDR_OK)
+        return q->status;
+    for (int k = 0; k < 3; k++)
+        if (v[k] < 0.0 || v[k] > hi)
+            return xml_query_fail(q, PBDR_ERROR_PARSE, "'%s' must lie in [0, %g]", name, hi);
+    pbdr_status st = constant_texture(b, to_vec3(v), out);
+    if (st == PBDR_OK) {
+        texture *t = (texture *)*out;
+        char suffix[256];
+        int shape[3] = {3, 0, 0};
+        snprintf(suffix, sizeof suffix, "%s.value", name);
+        st = add_param(b, suffix, PARAM_RGB, &t->value.x, 3, shape, &t->version, 0.f, hi, t, &t->grad);
+    }
+    return q->status = st;
+}
