@@ -48,18 +48,6 @@ typedef struct adjoint_path {
     vec3 rb_scatter;        /* RB: the in-scattered estimate at the last real collision */
 } adjoint_path;
 
-/* d f / d reflectance of a diffuse BSDF (f includes the cosine), per channel. */
-static float diffuse_df_dreflectance(const bsdf *b, vec3 wi, vec3 wo)
-{
-    if (b->type != BSDF_DIFFUSE)
-        return 0.f;
-    if (b->twosided && wi.z < 0.f) {
-        wi.z = -wi.z;
-        wo.z = -wo.z;
-    }
-    return wi.z > 0.f && wo.z > 0.f ? wo.z * INV_PI_F : 0.f;
-}
-
 /* Radiative backpropagation's independent estimate of what a walk from
  * `from` gathers. */
 static vec3 rb_estimate(adjoint_path *ap, const path_state *from)
@@ -178,10 +166,9 @@ static void on_nee(void *user, const nee_record *rec)
             scatter_surface_point(rec->hit, ap->live->d, vscale(g, AC), &ap->nonfinite);
         }
     }
-    if (rec->hit && rec->b->type == BSDF_DIFFUSE && rec->b->reflectance->grad) {
-        float df = diffuse_df_dreflectance(rec->b, rec->wi, rec->wo);
-        scatter_texture(rec->b->reflectance, rec->hit->uv, vscale(vmul(ap->A, rec->dC_df), df), &ap->nonfinite);
-    }
+    /* C = dC_df * f: the BSDF's parameters get A * dC_df * df/dtheta. */
+    if (rec->hit && bsdf_wants_grad(rec->b))
+        bsdf_backward(rec->b, rec->hit, rec->wi, rec->wo, 0, vmul(ap->A, rec->dC_df), &ap->nonfinite);
     if ((rec->shadow_m || ap->sc->has_null_surfaces) && scene_wants_media(ap->sc)) {
         ap->shadow_C = rec->contrib;
         medium_events ev = {.user = ap, .ratio_collision = on_shadow_ratio_collision,
@@ -195,16 +182,18 @@ static void on_bsdf_sampled(void *user, const bsdf *b, const surface_hit *hit, v
                             const path_state *next)
 {
     adjoint_path *ap = user;
-    int wants_rho = b->type == BSDF_DIFFUSE && b->reflectance->grad;
+    int wants_params = bsdf_wants_grad(b);
     int wants_normal = b->type == BSDF_DIFFUSE && hit->shape->grad_positions && bs->wo.z != 0.f;
-    if (!wants_rho && !wants_normal)
+    if (!wants_params && !wants_normal)
         return;
     vec3 R = ap->opt->method == GRAD_RB ? rb_estimate(ap, next) : ap->R;
-    if (wants_rho) {
-        /* Cosine sampling makes the weight the reflectance: dlog w = dR / R. */
-        vec3 rho = texture_eval(b->reflectance, hit->uv);
-        vec3 g = v3(rho.x > 0.f ? R.x / rho.x : 0.f, rho.y > 0.f ? R.y / rho.y : 0.f, rho.z > 0.f ? R.z / rho.z : 0.f);
-        scatter_texture(b->reflectance, hit->uv, vmul(ap->A, g), &ap->nonfinite);
+    if (wants_params) {
+        /* weight = value / pdf with the pdf detached: dlog w = dlog value,
+         * so the parameters get A * R * d value / value. */
+        vec3 value = bsdf_sample_value(b, hit, wi, bs);
+        vec3 adj = v3(value.x != 0.f ? ap->A.x * R.x / value.x : 0.f, value.y != 0.f ? ap->A.y * R.y / value.y : 0.f,
+                      value.z != 0.f ? ap->A.z * R.z / value.z : 0.f);
+        bsdf_backward(b, hit, wi, bs->wo, bs->delta, adj, &ap->nonfinite);
     }
     if (wants_normal) {
         /* The direction is detached (held fixed in world space): the weight
@@ -212,7 +201,6 @@ static void on_bsdf_sampled(void *user, const bsdf *b, const surface_hit *hit, v
         vec3 wo = frame_to_world(&hit->sh, bs->wo);
         scatter_surface_normal(hit, vscale(wo, vdot(ap->A, R) / bs->wo.z), &ap->nonfinite);
     }
-    (void)wi;
 }
 
 /* The radiance after a flight event at distance t: PRB's remaining radiance,

@@ -1,6 +1,7 @@
 #include "scatter.h"
 
 #include <math.h>
+#include <string.h>
 
 #include "core/params.h"
 #include "transport/edges.h"
@@ -22,18 +23,10 @@ static void add3(float *dst, vec3 g)
 
 void scatter_texture(const texture *t, vec2 uv, vec3 g, uint64_t *nonfinite)
 {
-    if (!t || !t->grad || !finite_or_count(g, nonfinite))
-        return;
-    if (t->kind == TEXTURE_CONSTANT) {
-        add3(t->grad, g);
-        return;
-    }
-    size_t idx[4];
-    float w[4];
-    int n = texture_eval_weights(t, uv, idx, w);
-    for (int k = 0; k < n; k++)
-        if (w[k] != 0.f)
-            add3(t->grad + 3 * idx[k], vscale(g, w[k]));
+    surface_hit at;
+    memset(&at, 0, sizeof at);
+    at.uv = uv;
+    texture_backward(t, &at, g, nonfinite);
 }
 
 void scatter_emitter(const emitter *e, vec2 uv, vec3 g, uint64_t *nonfinite)

@@ -68,6 +68,8 @@ pbdr_status param_enable_grad(pbdr_context *ctx, param *p)
 {
     if (p->grad)
         return PBDR_OK;
+    if (p->no_grad)
+        return pbdr_fail(ctx, PBDR_ERROR_UNSUPPORTED, "'%s' has no derivative: %s", p->name, p->no_grad);
     p->grad = calloc(p->size ? p->size : 1, sizeof *p->grad);
     if (!p->grad)
         return pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "'%s': out of memory for %zu gradient values", p->name,

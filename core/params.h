@@ -32,6 +32,7 @@ typedef struct param {
     void *owner;         /* the object (texture, grid, medium, emitter, ...) */
     float **grad_slot;   /* the owner's gradient pointer, set when the gradient is enabled */
     int rejected;        /* the last param_changed failed: the data holds values not to be used */
+    const char *no_grad; /* why the gradient cannot be enabled (no derivative yet), or NULL */
 } param;
 
 typedef struct param_registry {
@@ -50,7 +51,9 @@ pbdr_status param_add_alias(pbdr_context *ctx, param *p, const char *name);
 /* The parameter with this key or alias, or NULL. */
 param *params_find(const param_registry *reg, const char *name);
 
-/* Allocates (zeroed) gradient storage. Idempotent. */
+/* Allocates (zeroed) gradient storage. Idempotent. A parameter without a
+ * derivative (no_grad set) is refused with PBDR_ERROR_UNSUPPORTED, so that
+ * no gradient is ever silently zero. */
 pbdr_status param_enable_grad(pbdr_context *ctx, param *p);
 
 /* Zeroes every enabled gradient. */

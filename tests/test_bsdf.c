@@ -15,15 +15,54 @@ static texture constant(vec3 v)
     texture t;
     memset(&t, 0, sizeof t);
     t.kind = TEXTURE_CONSTANT;
+    t.channels = 3;
     t.value = v;
     return t;
 }
 
-static const texture *tex_one(void)
+/* Constant textures that live as long as the test (a pool: BSDFs keep pointers). */
+static const texture *tex_const(int channels, vec3 v)
 {
-    static texture t;
-    t = constant(v3s(1.f));
-    return &t;
+    static texture pool[256];
+    static int used;
+    texture *t = &pool[used++ % 256];
+    *t = constant(v);
+    t->channels = channels;
+    return t;
+}
+
+static const texture *tex_one(void) { return tex_const(3, v3s(1.f)); }
+
+static bsdf diffuse_bsdf(const texture *reflectance)
+{
+    bsdf b;
+    memset(&b, 0, sizeof b);
+    b.type = BSDF_DIFFUSE;
+    b.flags = BSDF_FLAG_SMOOTH;
+    b.diffuse.reflectance = reflectance;
+    return b;
+}
+
+static bsdf conductor_bsdf(vec3 eta, vec3 k)
+{
+    bsdf b;
+    memset(&b, 0, sizeof b);
+    b.type = BSDF_CONDUCTOR;
+    b.flags = BSDF_FLAG_DIRAC;
+    b.conductor.specular_reflectance = tex_one();
+    b.conductor.eta = tex_const(3, eta);
+    b.conductor.k = tex_const(3, k);
+    return b;
+}
+
+static bsdf twosided_bsdf(const bsdf *inner)
+{
+    bsdf b;
+    memset(&b, 0, sizeof b);
+    b.type = BSDF_TWOSIDED;
+    b.flags = inner->flags;
+    b.twosided.front = b.twosided.back = inner;
+    return b;
 }
 
 static surface_hit test_hit(void)
@@ -36,16 +75,14 @@ static surface_hit test_hit(void)
 
 static bsdf rough_bsdf(microfacet_kind kind, float au, float av, int visible)
 {
-    bsdf b;
-    memset(&b, 0, sizeof b);
+    /* Mitsuba's "none" (eta 0, k 1): F = 1, so the albedo is pure D and G. */
+    bsdf b = conductor_bsdf(v3s(0.f), v3s(1.f));
     b.type = BSDF_ROUGHCONDUCTOR;
-    b.distribution = kind;
-    b.alpha_u = au;
-    b.alpha_v = av;
-    b.sample_visible = visible;
-    b.eta = v3s(0.f); /* Mitsuba's "none": F = 1, so the albedo is pure D and G */
-    b.k = v3s(1.f);
-    b.specular_reflectance = tex_one();
+    b.flags = BSDF_FLAG_SMOOTH;
+    b.conductor.rough.distribution = kind;
+    b.conductor.rough.alpha_u = tex_const(1, v3s(au));
+    b.conductor.rough.alpha_v = au == av ? b.conductor.rough.alpha_u : tex_const(1, v3s(av));
+    b.conductor.rough.sample_visible = visible;
     return b;
 }
 
@@ -175,10 +212,7 @@ static const float test_phi[3] = {0.3f, 1.1f, 2.5f};
 TEST(bsdf_diffuse_sampling)
 {
     texture refl = constant(v3(0.2f, 0.5f, 0.8f));
-    bsdf b;
-    memset(&b, 0, sizeof b);
-    b.type = BSDF_DIFFUSE;
-    b.reflectance = &refl;
+    bsdf b = diffuse_bsdf(&refl);
     for (int i = 0; i < 3; i++) {
         vec3 wi = dir_from(test_cos[i], test_phi[i]);
         check_sampling("diffuse", &b, wi, v3(0.f, 0.f, 1.f), 256, 128, 20000, 11 + i);
@@ -241,13 +275,13 @@ TEST(bsdf_reciprocity)
 {
     surface_hit hit = test_hit();
     texture refl = constant(v3(0.3f, 0.6f, 0.9f));
-    bsdf d;
-    memset(&d, 0, sizeof d);
-    d.type = BSDF_DIFFUSE;
-    d.reflectance = &refl;
-    bsdf list[5] = {d, rough_bsdf(MICROFACET_BECKMANN, 0.3f, 0.3f, 1), rough_bsdf(MICROFACET_GGX, 0.1f, 0.5f, 1),
-                    rough_bsdf(MICROFACET_BECKMANN, 0.5f, 0.1f, 0), rough_bsdf(MICROFACET_GGX, 0.8f, 0.8f, 0)};
-    bsdf_lookup_conductor("Cu", &list[2].eta, &list[2].k);
+    bsdf list[5] = {diffuse_bsdf(&refl), rough_bsdf(MICROFACET_BECKMANN, 0.3f, 0.3f, 1),
+                    rough_bsdf(MICROFACET_GGX, 0.1f, 0.5f, 1), rough_bsdf(MICROFACET_BECKMANN, 0.5f, 0.1f, 0),
+                    rough_bsdf(MICROFACET_GGX, 0.8f, 0.8f, 0)};
+    vec3 eta, k;
+    bsdf_lookup_conductor("Cu", &eta, &k);
+    list[2].conductor.eta = tex_const(3, eta);
+    list[2].conductor.k = tex_const(3, k);
     rng r = rng_seed(3, 1);
     for (int k = 0; k < 5; k++)
         for (int i = 0; i < 2000; i++) {
@@ -269,28 +303,21 @@ TEST(bsdf_one_sided_and_twosided)
 {
     surface_hit hit = test_hit();
     texture refl = constant(v3(0.5f, 0.5f, 0.5f));
-    bsdf d;
-    memset(&d, 0, sizeof d);
-    d.type = BSDF_DIFFUSE;
-    d.reflectance = &refl;
+    bsdf d = diffuse_bsdf(&refl);
     bsdf rc = rough_bsdf(MICROFACET_GGX, 0.3f, 0.3f, 1);
-    bsdf sc;
-    memset(&sc, 0, sizeof sc);
-    sc.type = BSDF_CONDUCTOR;
-    sc.k = v3s(1.f);
-    sc.specular_reflectance = tex_one();
+    bsdf sc = conductor_bsdf(v3s(0.f), v3s(1.f));
     bsdf *list[3] = {&d, &rc, &sc};
     vec3 wi = dir_from(0.7f, 0.4f), wo = dir_from(0.5f, 2.9f);
     vec3 wi_back = v3(wi.x, wi.y, -wi.z), wo_back = v3(wo.x, wo.y, -wo.z);
     for (int k = 0; k < 3; k++) {
-        bsdf *b = list[k];
+        bsdf *one = list[k];
         bsdf_sample s;
-        b->twosided = 0;
-        CHECK(visblack(bsdf_eval(b, &hit, wi_back, wo_back)));
-        CHECK(bsdf_pdf(b, &hit, wi_back, wo_back) == 0.f);
-        CHECK(!bsdf_sample_dir(b, &hit, wi_back, 0.3f, (vec2){0.4f, 0.6f}, &s));
-        CHECK(visblack(bsdf_eval(b, &hit, wi, wo_back))); /* transmission is never reflected */
-        b->twosided = 1;
+        CHECK(visblack(bsdf_eval(one, &hit, wi_back, wo_back)));
+        CHECK(bsdf_pdf(one, &hit, wi_back, wo_back) == 0.f);
+        CHECK(!bsdf_sample_dir(one, &hit, wi_back, 0.3f, (vec2){0.4f, 0.6f}, &s));
+        CHECK(visblack(bsdf_eval(one, &hit, wi, wo_back))); /* transmission is never reflected */
+        bsdf two = twosided_bsdf(one);
+        bsdf *b = &two;
         vec3 front = bsdf_eval(b, &hit, wi, wo), back = bsdf_eval(b, &hit, wi_back, wo_back);
         CHECK_NEAR(front.x, back.x, 1e-7);
         CHECK_NEAR(bsdf_pdf(b, &hit, wi, wo), bsdf_pdf(b, &hit, wi_back, wo_back), 1e-6);
@@ -310,6 +337,7 @@ TEST(bsdf_null_passes_through)
     bsdf b;
     memset(&b, 0, sizeof b);
     b.type = BSDF_NULL;
+    b.flags = BSDF_FLAG_DIRAC | BSDF_FLAG_TRANSMISSION;
     vec3 wis[2] = {dir_from(0.3f, 1.f), v3(0.1f, -0.2f, -0.9746794f)};
     for (int i = 0; i < 2; i++) {
         bsdf_sample s;
@@ -343,9 +371,10 @@ TEST(bsdf_dielectric_fresnel_and_weights)
     bsdf b;
     memset(&b, 0, sizeof b);
     b.type = BSDF_DIELECTRIC;
-    b.eta_rel = 1.5f;
-    b.specular_reflectance = &refl;
-    b.specular_transmittance = &trans;
+    b.flags = BSDF_FLAG_DIRAC | BSDF_FLAG_TRANSMISSION;
+    b.dielectric.eta = 1.5f;
+    b.dielectric.specular_reflectance = &refl;
+    b.dielectric.specular_transmittance = &trans;
     CHECK(!bsdf_is_smooth(&b));
     const float cosines[4] = {1.f, 0.8f, 0.4f, 0.1f};
     rng r = rng_seed(9, 9);
@@ -361,7 +390,11 @@ TEST(bsdf_dielectric_fresnel_and_weights)
             for (int k = 0; k < n; k++) {
                 bsdf_sample s;
                 CHECK(bsdf_sample_dir(&b, &hit, wi, rng_next(&r), (vec2){0.5f, 0.5f}, &s));
-                CHECK(s.delta == 1 && s.pdf == 1.f);
+                CHECK(s.delta == 1);
+                /* weight = value / pdf, the pdf being the lobe's probability. */
+                vec3 value = bsdf_sample_value(&b, &hit, wi, &s);
+                CHECK_NEAR(value.x, s.weight.x * s.pdf, 1e-6);
+                CHECK_NEAR(s.pdf, s.wo.z * wi.z > 0.f ? F : 1.0 - F, 1e-5);
                 if (s.wo.z * wi.z > 0.f) {
                     reflected++;
                     CHECK(s.wo.x == -wi.x && s.wo.y == -wi.y && s.wo.z == wi.z);
@@ -416,22 +449,21 @@ static double fresnel_conductor_reference(double cos_i, double eta, double k)
 TEST(bsdf_conductor_fresnel)
 {
     surface_hit hit = test_hit();
-    bsdf b;
-    memset(&b, 0, sizeof b);
-    b.type = BSDF_CONDUCTOR;
-    b.specular_reflectance = tex_one();
-    CHECK(bsdf_lookup_conductor("Au", &b.eta, &b.k));
+    vec3 eta, k;
+    CHECK(bsdf_lookup_conductor("Au", &eta, &k));
+    bsdf b = conductor_bsdf(eta, k);
     CHECK(!bsdf_is_smooth(&b));
     bsdf_sample s;
     CHECK(bsdf_sample_dir(&b, &hit, v3(0.f, 0.f, 1.f), 0.5f, (vec2){0.5f, 0.5f}, &s));
     for (int c = 0; c < 3; c++) {
-        double e = vcomp(b.eta, c), k = vcomp(b.k, c);
-        double f0 = ((e - 1) * (e - 1) + k * k) / ((e + 1) * (e + 1) + k * k);
+        double e = vcomp(eta, c), kc = vcomp(k, c);
+        double f0 = ((e - 1) * (e - 1) + kc * kc) / ((e + 1) * (e + 1) + kc * kc);
         CHECK_NEAR(vcomp(s.weight, c), f0, 1e-5);
     }
     const char *metals[4] = {"Au", "Cu", "Al", "Cr"};
     for (int m = 0; m < 4; m++) {
-        CHECK(bsdf_lookup_conductor(metals[m], &b.eta, &b.k));
+        CHECK(bsdf_lookup_conductor(metals[m], &eta, &k));
+        b = conductor_bsdf(eta, k);
         for (int i = 0; i <= 20; i++) {
             float cos_i = i == 0 ? 0.01f : i / 20.f;
             vec3 wi = dir_from(cos_i, 0.9f);
@@ -439,27 +471,30 @@ TEST(bsdf_conductor_fresnel)
             CHECK(s.delta && s.pdf == 1.f && s.eta == 1.f);
             CHECK(s.wo.x == -wi.x && s.wo.y == -wi.y && s.wo.z == wi.z);
             for (int c = 0; c < 3; c++)
-                CHECK_NEAR(vcomp(s.weight, c), fresnel_conductor_reference(wi.z, vcomp(b.eta, c), vcomp(b.k, c)),
+                CHECK_NEAR(vcomp(s.weight, c), fresnel_conductor_reference(wi.z, vcomp(eta, c), vcomp(k, c)),
                            2e-5);
             CHECK(visblack(bsdf_eval(&b, &hit, wi, s.wo)) && bsdf_pdf(&b, &hit, wi, s.wo) == 0.f);
         }
     }
     /* "none" (eta 0, k 1) is a perfect mirror at every angle. */
-    CHECK(bsdf_lookup_conductor("none", &b.eta, &b.k));
+    CHECK(bsdf_lookup_conductor("none", &eta, &k));
+    b = conductor_bsdf(eta, k);
     for (int i = 1; i <= 10; i++) {
         CHECK(bsdf_sample_dir(&b, &hit, dir_from(i / 10.f, 0.2f), 0.5f, (vec2){0.5f, 0.5f}, &s));
         CHECK_NEAR(s.weight.x, 1.0, 1e-6);
     }
     /* The rough conductor applies the same Fresnel at the half vector. */
     bsdf rc = rough_bsdf(MICROFACET_BECKMANN, 0.3f, 0.3f, 1), rau = rc;
-    CHECK(bsdf_lookup_conductor("Au", &rau.eta, &rau.k));
+    CHECK(bsdf_lookup_conductor("Au", &eta, &k));
+    rau.conductor.eta = tex_const(3, eta);
+    rau.conductor.k = tex_const(3, k);
     vec3 wi = dir_from(0.8f, 0.1f), wo = dir_from(0.3f, 2.5f);
     vec3 h = vnormalize(vadd(wi, wo));
     vec3 mirror = bsdf_eval(&rc, &hit, wi, wo), gold = bsdf_eval(&rau, &hit, wi, wo);
     CHECK(mirror.x > 0.f);
     for (int c = 0; c < 3; c++)
         CHECK_NEAR(vcomp(gold, c) / vcomp(mirror, c),
-                   fresnel_conductor_reference(vdot(wi, h), vcomp(rau.eta, c), vcomp(rau.k, c)), 2e-5);
+                   fresnel_conductor_reference(vdot(wi, h), vcomp(eta, c), vcomp(k, c)), 2e-5);
 }
 
 TEST(bsdf_named_tables)

@@ -91,7 +91,6 @@ size_t pbdr_scene_describe(const pbdr_scene *sc, char *buf, size_t size)
 {
     static const char *const shape_names[] = {"mesh", "sphere", "disk"};
     static const char *const emitter_names[] = {"area", "point", "directional", "constant", "envmap"};
-    static const char *const bsdf_names[] = {"diffuse", "null", "conductor", "roughconductor", "dielectric"};
     char *text = NULL;
     size_t len = 0;
     FILE *f = open_memstream(&text, &len);
@@ -114,8 +113,10 @@ size_t pbdr_scene_describe(const pbdr_scene *sc, char *buf, size_t size)
         if (s->type == SHAPE_MESH)
             fprintf(f, ", %zu vertices, %zu triangles%s%s", s->vertex_count, s->face_count,
                     s->normals ? ", normals" : "", s->uvs ? ", uvs" : "");
-        fprintf(f, ", area %.4g, bsdf %s%s%s\n", s->area, s->bsdf->twosided ? "twosided " : "",
-                bsdf_names[s->bsdf->type], s->emitter ? ", area emitter" : "");
+        const bsdf *b = s->bsdf;
+        fprintf(f, ", area %.4g, bsdf %s%s%s", s->area, bsdf_name(b), b->type == BSDF_TWOSIDED ? " " : "",
+                b->type == BSDF_TWOSIDED ? bsdf_name(b->twosided.front) : "");
+        fprintf(f, "%s\n", s->emitter ? ", area emitter" : "");
     }
     for (size_t i = 0; i < sc->emitter_count; i++)
         fprintf(f, "emitter %zu%s%s: %s\n", i, sc->emitters[i]->id ? " " : "",

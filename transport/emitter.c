@@ -118,7 +118,7 @@ vec3 emitter_eval_area(const emitter *e, const surface_hit *hit, vec3 w)
 {
     if (vdot(hit->sh.n, w) <= 0.f)
         return v3s(0.f);
-    return texture_eval(e->radiance, hit->uv);
+    return texture_eval(e->radiance, hit);
 }
 
 vec3 emitter_eval_environment(const emitter *e, vec3 d)

@@ -48,6 +48,9 @@ static inline mat4 to_mat4(const double m[16])
 /* Registers a parameter under "<current key>.<suffix>". */
 pbdr_status add_param(builder *b, const char *suffix, param_kind kind, float *data, size_t size,
                       const int shape[3], uint64_t *version, float lo, float hi, void *owner, float **grad_slot);
+/* Marks the parameter registered last as one whose gradient is refused
+ * (why: a static string, e.g. "the Fresnel term's derivative is not implemented"). */
+void refuse_grad_of_last_param(builder *b, const char *why);
 /* Enters an object (sets the builder's key from its id or its role in the
  * parent, remembering the parent's key in saved) and leaves it again; an
  * object with an id nested under a parent also answers to the parent's path. */
@@ -63,15 +66,35 @@ pbdr_status node_fail(builder *b, const xml_node *n, pbdr_status st, const char 
 pbdr_status check_children(builder *b, xml_node *n, const char *const *allowed_tags);
 
 /* ---- textures (load_texture.c) ---- */
-pbdr_status constant_texture(builder *b, vec3 value, const texture **out);
-pbdr_status build_texture(builder *b, xml_node *n, const texture **out);
+/* channels: 3 for colours, 1 for scalars (value.x). */
+pbdr_status constant_texture(builder *b, int channels, vec3 value, const texture **out);
+pbdr_status build_texture(builder *b, xml_node *n, int channels, const texture **out);
+/* A top-level texture no plugin referenced: built as a colour texture, so
+ * that its file and properties are checked all the same. */
+pbdr_status build_unused_texture(builder *b, xml_node *n);
+/* A parameter that may be given as a value (rgb / spectrum / float for
+ * colours, float for scalars) or as a nested (or referenced) texture with
+ * that name; values must lie in [lo, hi]. Registered as `<name>.value`, or as
+ * the texture's `data`; no_grad (NULL: differentiable) says why its gradient
+ * is refused. */
+pbdr_status texture_param(builder *b, xml_query *q, const char *name, int channels, vec3 def, float lo, float hi,
+                          const char *no_grad, const texture **out);
+/* Whether the plugin gives the parameter, as a property or a nested texture. */
+int param_given(const xml_query *q, const char *name);
 /* A colour parameter that may be given as rgb / spectrum / float or as a
  * nested (or referenced) texture with that name; values must lie in [0, hi]. */
 pbdr_status color_param(builder *b, xml_query *q, const char *name, vec3 def, float hi, const texture **out);
+/* A scalar parameter (roughness, weights): a float or a nested texture
+ * (an RGB image gives its luminance); values must lie in [lo, hi]. */
+pbdr_status float_param(builder *b, xml_query *q, const char *name, float def, float lo, float hi,
+                        const texture **out);
 
 /* ---- plugins (load_bsdf.c, load_emitter.c, load_medium.c, load_shape.c, load_sensor.c) ---- */
 pbdr_status add_bsdf(builder *b, bsdf **out);
 pbdr_status build_bsdf(builder *b, xml_node *n, const char *role, const bsdf **out);
+/* The roughness of a microfacet material (alpha; alpha_u / alpha_v too when
+ * anisotropic), its distribution and visible-normal sampling flag. */
+pbdr_status microfacet_param(builder *b, xml_query *q, int anisotropic, microfacet_params *out);
 /* attached: the shape an area emitter is nested in (NULL at top level). */
 pbdr_status build_emitter(builder *b, xml_node *n, shape *attached);
 pbdr_status build_medium(builder *b, xml_node *n, const char *role, const medium **out);

@@ -41,44 +41,71 @@ static pbdr_status ior_param(builder *b, xml_query *q, const char *name, const c
     return PBDR_OK;
 }
 
-pbdr_status build_bsdf(builder *b, xml_node *n, const char *role, const bsdf **out);
+/* The roughness of the microfacet materials: `alpha`, or `alpha_u` and
+ * `alpha_v` together (anisotropic), each a float or a scalar texture;
+ * `distribution` and `sample_visible` as Mitsuba's. */
+pbdr_status microfacet_param(builder *b, xml_query *q, int anisotropic, microfacet_params *out)
+{
+    static const char *const dists[] = {"beckmann", "ggx", NULL};
+    out->distribution = xml_enum(q, "distribution", dists, "beckmann") == 1 ? MICROFACET_GGX : MICROFACET_BECKMANN;
+    out->sample_visible = xml_bool(q, "sample_visible", 1);
+    int has_u = param_given(q, "alpha_u"), has_v = param_given(q, "alpha_v");
+    if (anisotropic && (has_u || has_v)) {
+        if (param_given(q, "alpha"))
+            return xml_query_fail(q, PBDR_ERROR_PARSE, "give either 'alpha' or 'alpha_u'/'alpha_v', not both");
+        if (!has_u || !has_v)
+            return xml_query_fail(q, PBDR_ERROR_PARSE, "'alpha_u' and 'alpha_v' go together");
+        float_param(b, q, "alpha_u", 0.1f, 0.f, 4.f, &out->alpha_u);
+        return float_param(b, q, "alpha_v", 0.1f, 0.f, 4.f, &out->alpha_v);
+    }
+    pbdr_status st = float_param(b, q, "alpha", 0.1f, 0.f, 4.f, &out->alpha_u);
+    out->alpha_v = out->alpha_u;
+    return st;
+}
 
+/* The complex IOR of a conductor: a named `material` (default "none", a
+ * perfect mirror) or `eta` and `k` given directly (values or textures). */
 static pbdr_status build_conductor(builder *b, xml_query *q, bsdf *x, int rough)
 {
+    static const char no_fresnel_grad[] = "the derivative of the conductor Fresnel term is not implemented";
     const char *material = xml_string(q, "material", "none");
     vec3 eta = v3s(0.f), k = v3s(1.f);
     if (q->status == PBDR_OK && !bsdf_lookup_conductor(material, &eta, &k))
         return xml_query_fail(q, PBDR_ERROR_UNSUPPORTED, "unknown conductor material '%s'", material);
-    if (xml_has(q, "eta") || xml_has(q, "k")) {
-        double de[3] = {eta.x, eta.y, eta.z}, dk[3] = {k.x, k.y, k.z}, ve[3], vk[3];
-        xml_color(q, "eta", de, ve);
-        xml_color(q, "k", dk, vk);
-        eta = to_vec3(ve);
-        k = to_vec3(vk);
-    }
-    x->eta = eta;
-    x->k = k;
-    pbdr_status st = color_param(b, q, "specular_reflectance", v3s(1.f), 1.f, &x->specular_reflectance);
+    texture_param(b, q, "eta", 3, eta, -INFINITY, INFINITY, no_fresnel_grad, &x->conductor.eta);
+    texture_param(b, q, "k", 3, k, -INFINITY, INFINITY, no_fresnel_grad, &x->conductor.k);
+    pbdr_status st = color_param(b, q, "specular_reflectance", v3s(1.f), 1.f, &x->conductor.specular_reflectance);
     if (st != PBDR_OK || !rough)
         return st;
-    static const char *const dists[] = {"beckmann", "ggx", NULL};
-    x->distribution = xml_enum(q, "distribution", dists, "beckmann") == 1 ? MICROFACET_GGX : MICROFACET_BECKMANN;
-    x->sample_visible = xml_bool(q, "sample_visible", 1);
-    if (xml_has(q, "alpha")) {
-        x->alpha_u = x->alpha_v = (float)xml_float(q, "alpha", 0.1);
-        if (xml_has(q, "alpha_u") || xml_has(q, "alpha_v"))
-            return xml_query_fail(q, PBDR_ERROR_PARSE, "give either 'alpha' or 'alpha_u'/'alpha_v', not both");
-    } else if (xml_has(q, "alpha_u") || xml_has(q, "alpha_v")) {
-        if (!xml_has(q, "alpha_u") || !xml_has(q, "alpha_v"))
-            return xml_query_fail(q, PBDR_ERROR_PARSE, "'alpha_u' and 'alpha_v' go together");
-        x->alpha_u = (float)xml_float(q, "alpha_u", 0.1);
-        x->alpha_v = (float)xml_float(q, "alpha_v", 0.1);
-    } else {
-        x->alpha_u = x->alpha_v = 0.1f;
+    return microfacet_param(b, q, 1, &x->conductor.rough);
+}
+
+/* Mitsuba's `twosided`: one nested BSDF for both faces, or two (front,
+ * back). Transmissive BSDFs cannot be nested, as in Mitsuba. */
+static pbdr_status build_twosided(builder *b, xml_node *n, bsdf *x)
+{
+    const bsdf *side[2] = {NULL, NULL};
+    size_t nested = 0;
+    for (size_t i = 0; i < n->child_count; i++) {
+        if (strcmp(n->children[i].node->tag, "bsdf") != 0)
+            continue;
+        if (nested == 2)
+            return node_fail(b, n, PBDR_ERROR_PARSE, "takes one or two nested BSDFs");
+        char role[16];
+        snprintf(role, sizeof role, "brdf_%zu", nested);
+        pbdr_status st = build_bsdf(b, n->children[i].node, role, &side[nested++]);
+        if (st != PBDR_OK)
+            return st;
     }
-    if (q->status == PBDR_OK && !(x->alpha_u > 0.f && x->alpha_v > 0.f && x->alpha_u <= 4.f && x->alpha_v <= 4.f))
-        return xml_query_fail(q, PBDR_ERROR_PARSE, "roughness must lie in (0, 4]");
-    return q->status;
+    if (nested == 0)
+        return node_fail(b, n, PBDR_ERROR_PARSE, "needs a nested BSDF");
+    for (size_t i = 0; i < nested; i++)
+        if (side[i]->flags & BSDF_FLAG_TRANSMISSION)
+            return node_fail(b, n, PBDR_ERROR_PARSE, "only BSDFs without transmission can be nested (as in Mitsuba)");
+    x->twosided.front = side[0];
+    x->twosided.back = side[nested - 1];
+    x->flags = side[0]->flags | side[nested - 1]->flags;
+    return PBDR_OK;
 }
 
 static pbdr_status build_bsdf_plugin(builder *b, xml_node *n, bsdf **out)
@@ -94,43 +121,35 @@ static pbdr_status build_bsdf_plugin(builder *b, xml_node *n, bsdf **out)
     const char *const *children = no_children;
     if (strcmp(type, "diffuse") == 0) {
         x->type = BSDF_DIFFUSE;
-        color_param(b, &q, "reflectance", v3s(0.5f), 1.f, &x->reflectance);
+        x->flags = BSDF_FLAG_SMOOTH;
+        color_param(b, &q, "reflectance", v3s(0.5f), 1.f, &x->diffuse.reflectance);
     } else if (strcmp(type, "null") == 0) {
         x->type = BSDF_NULL;
+        x->flags = BSDF_FLAG_DIRAC | BSDF_FLAG_TRANSMISSION;
     } else if (strcmp(type, "conductor") == 0) {
         x->type = BSDF_CONDUCTOR;
+        x->flags = BSDF_FLAG_DIRAC;
         build_conductor(b, &q, x, 0);
     } else if (strcmp(type, "roughconductor") == 0) {
         x->type = BSDF_ROUGHCONDUCTOR;
+        x->flags = BSDF_FLAG_SMOOTH;
         build_conductor(b, &q, x, 1);
     } else if (strcmp(type, "dielectric") == 0) {
         float int_ior = 1.5046f, ext_ior = 1.000277f;
         x->type = BSDF_DIELECTRIC;
+        x->flags = BSDF_FLAG_DIRAC | BSDF_FLAG_TRANSMISSION;
         ior_param(b, &q, "int_ior", "bk7", &int_ior);
         ior_param(b, &q, "ext_ior", "air", &ext_ior);
-        x->eta_rel = int_ior / ext_ior;
-        color_param(b, &q, "specular_reflectance", v3s(1.f), 1.f, &x->specular_reflectance);
-        color_param(b, &q, "specular_transmittance", v3s(1.f), 1.f, &x->specular_transmittance);
-        if (q.status == PBDR_OK && fabsf(x->eta_rel - 1.f) < 1e-6f)
+        x->dielectric.eta = int_ior / ext_ior;
+        color_param(b, &q, "specular_reflectance", v3s(1.f), 1.f, &x->dielectric.specular_reflectance);
+        color_param(b, &q, "specular_transmittance", v3s(1.f), 1.f, &x->dielectric.specular_transmittance);
+        if (q.status == PBDR_OK && fabsf(x->dielectric.eta - 1.f) < 1e-6f)
             x->type = BSDF_NULL; /* index-matched: Mitsuba treats this as a null boundary too */
     } else if (strcmp(type, "twosided") == 0) {
+        x->type = BSDF_TWOSIDED;
         children = bsdf_children;
-        const bsdf *inner = NULL;
-        size_t nested = 0;
-        for (size_t i = 0; i < n->child_count; i++)
-            if (strcmp(n->children[i].node->tag, "bsdf") == 0) {
-                nested++;
-                if (!inner && (st = build_bsdf(b, n->children[i].node, "brdf_0", &inner)) != PBDR_OK)
-                    return st;
-            }
-        if (nested != 1)
-            return node_fail(b, n, nested ? PBDR_ERROR_UNSUPPORTED : PBDR_ERROR_PARSE,
-                             nested ? "two different BSDFs for the two sides are not supported"
-                                    : "needs one nested BSDF");
-        if (inner->twosided)
-            return node_fail(b, n, PBDR_ERROR_PARSE, "nested twosided BSDFs");
-        *x = *inner;
-        x->twosided = 1;
+        if ((st = build_twosided(b, n, x)) != PBDR_OK)
+            return st;
     } else {
         return node_fail(b, n, PBDR_ERROR_UNSUPPORTED,
                          "unsupported BSDF type (supported: diffuse, null, conductor, roughconductor, "

@@ -310,7 +310,8 @@ static pbdr_status build_shape_plugin(builder *b, xml_node *n)
             if ((st = add_bsdf(b, &b->default_bsdf)) != PBDR_OK)
                 return st;
             b->default_bsdf->type = BSDF_DIFFUSE;
-            if ((st = constant_texture(b, v3s(0.5f), &b->default_bsdf->reflectance)) != PBDR_OK)
+            b->default_bsdf->flags = BSDF_FLAG_SMOOTH;
+            if ((st = constant_texture(b, 3, v3s(0.5f), &b->default_bsdf->diffuse.reflectance)) != PBDR_OK)
                 return st;
         }
         s->bsdf = b->default_bsdf;

@@ -21,19 +21,20 @@ static pbdr_status add_texture(builder *b, texture **out)
     return PBDR_OK;
 }
 
-pbdr_status constant_texture(builder *b, vec3 value, const texture **out)
+pbdr_status constant_texture(builder *b, int channels, vec3 value, const texture **out)
 {
     texture *t = NULL;
     pbdr_status st = add_texture(b, &t);
     if (st != PBDR_OK)
         return st;
     t->kind = TEXTURE_CONSTANT;
-    t->value = value;
+    t->channels = channels;
+    t->value = channels == 1 ? v3(value.x, 0.f, 0.f) : value;
     *out = t;
     return PBDR_OK;
 }
 
-static pbdr_status build_bitmap(builder *b, xml_node *n, const texture **out)
+static pbdr_status build_bitmap(builder *b, xml_node *n, int channels, const texture **out)
 {
     xml_query q = xml_query_begin(b->ctx, b->doc, n);
     const char *filename = xml_string(&q, "filename", NULL);
@@ -67,6 +68,7 @@ static pbdr_status build_bitmap(builder *b, xml_node *n, const texture **out)
         return st;
     }
     t->kind = TEXTURE_BITMAP;
+    t->channels = channels;
     t->width = img.width;
     t->height = img.height;
     t->filter = filter == 1 ? TEXTURE_NEAREST : TEXTURE_BILINEAR;
@@ -74,36 +76,46 @@ static pbdr_status build_bitmap(builder *b, xml_node *n, const texture **out)
     t->uv_transform[0] = (float)uvm[0], t->uv_transform[1] = (float)uvm[1], t->uv_transform[2] = (float)uvm[3];
     t->uv_transform[3] = (float)uvm[4], t->uv_transform[4] = (float)uvm[5], t->uv_transform[5] = (float)uvm[7];
     size_t npix = (size_t)img.width * img.height;
-    t->texels = malloc(3 * npix * sizeof(float));
+    t->texels = malloc((size_t)channels * npix * sizeof(float));
     if (!t->texels) {
         image_free(&img);
         return pbdr_fail(b->ctx, PBDR_ERROR_OUT_OF_MEMORY, "%s:%d: texture: out of memory", n->file, n->line);
     }
     /* Mitsuba converts sRGB-encoded images to linear unless raw is set; a
-     * gray image is broadcast, alpha is dropped. */
+     * gray image is broadcast, alpha is dropped. A scalar parameter reads the
+     * luminance of an RGB image (Mitsuba's eval_1 of a colour bitmap). */
     int c = img.channels;
-    for (size_t i = 0; i < npix; i++)
+    for (size_t i = 0; i < npix; i++) {
+        float rgb[3];
         for (int k = 0; k < 3; k++) {
             float v = img.data[i * c + (c >= 3 ? k : 0)];
             if (img.srgb_encoded && !raw)
                 v = srgb_to_linear(v);
-            t->texels[3 * i + k] = v;
+            rgb[k] = v;
         }
-    b->sc->memory_bytes += 3 * npix * sizeof(float);
+        if (channels == 1)
+            t->texels[i] = c >= 3 ? vlum(v3(rgb[0], rgb[1], rgb[2])) : rgb[0];
+        else
+            memcpy(t->texels + 3 * i, rgb, sizeof rgb);
+    }
+    b->sc->memory_bytes += (size_t)channels * npix * sizeof(float);
     image_free(&img);
     *out = t;
     return PBDR_OK;
 }
 
-pbdr_status build_texture(builder *b, xml_node *n, const texture **out)
+pbdr_status build_texture(builder *b, xml_node *n, int channels, const texture **out)
 {
     if (n->object) {
         *out = n->object;
+        if ((*out)->channels != channels)
+            return node_fail(b, n, PBDR_ERROR_UNSUPPORTED,
+                             "the texture is used both as a colour and as a scalar parameter");
         return PBDR_OK;
     }
     pbdr_status st;
     if (n->type && strcmp(n->type, "bitmap") == 0)
-        st = build_bitmap(b, n, out);
+        st = build_bitmap(b, n, channels, out);
     else
         return node_fail(b, n, PBDR_ERROR_UNSUPPORTED, "unsupported texture type (supported: bitmap)");
     if (st == PBDR_OK) {
@@ -113,7 +125,36 @@ pbdr_status build_texture(builder *b, xml_node *n, const texture **out)
     return st;
 }
 
-pbdr_status color_param(builder *b, xml_query *q, const char *name, vec3 def, float hi, const texture **out)
+/* A texture's texels as the parameter `<key>.data`. */
+static pbdr_status add_texture_data_param(builder *b, texture *t, float lo, float hi, const char *no_grad)
+{
+    int shape[3] = {t->height, t->width, t->channels};
+    pbdr_status st = add_param(b, "data", PARAM_TEXTURE, t->texels, (size_t)t->channels * t->width * t->height,
+                               shape, &t->version, lo, hi, t, &t->grad);
+    if (st == PBDR_OK && no_grad)
+        refuse_grad_of_last_param(b, no_grad);
+    return st;
+}
+
+pbdr_status build_unused_texture(builder *b, xml_node *n)
+{
+    const texture *t;
+    pbdr_status st = build_texture(b, n, 3, &t);
+    if (st == PBDR_OK && t->kind == TEXTURE_BITMAP)
+        st = add_texture_data_param(b, (texture *)t, 0.f, INFINITY, NULL);
+    return st;
+}
+
+int param_given(const xml_query *q, const char *name)
+{
+    for (size_t i = 0; i < q->node->child_count; i++)
+        if (q->node->children[i].name && strcmp(q->node->children[i].name, name) == 0)
+            return 1;
+    return xml_has(q, name);
+}
+
+pbdr_status texture_param(builder *b, xml_query *q, const char *name, int channels, vec3 def, float lo, float hi,
+                          const char *no_grad, const texture **out)
 {
     for (size_t i = 0; i < q->node->child_count; i++) {
         xml_child *c = &q->node->children[i];
@@ -124,13 +165,9 @@ pbdr_status color_param(builder *b, xml_query *q, const char *name, vec3 def, fl
             int fresh = c->node->object == NULL;
             char saved[512];
             key_push(b, c->node, name, saved);
-            pbdr_status st = build_texture(b, c->node, out);
-            if (st == PBDR_OK && fresh) {
-                texture *t = (texture *)*out;
-                int shape[3] = {t->height, t->width, 3};
-                st = add_param(b, "data", PARAM_TEXTURE, t->texels, 3 * (size_t)t->width * t->height, shape,
-                               &t->version, 0.f, hi, t, &t->grad);
-            }
+            pbdr_status st = build_texture(b, c->node, channels, out);
+            if (st == PBDR_OK && fresh && (*out)->kind == TEXTURE_BITMAP)
+                st = add_texture_data_param(b, (texture *)*out, lo, hi, no_grad);
             if (st == PBDR_OK)
                 st = key_pop(b, c->node, name, saved);
             if (st != PBDR_OK)
@@ -138,20 +175,39 @@ pbdr_status color_param(builder *b, xml_query *q, const char *name, vec3 def, fl
             return st;
         }
     }
-    double d[3] = {def.x, def.y, def.z}, v[3];
-    xml_color(q, name, d, v);
+    double v[3];
+    if (channels == 3) {
+        double d[3] = {def.x, def.y, def.z};
+        xml_color(q, name, d, v);
+    } else {
+        v[0] = v[1] = v[2] = xml_float(q, name, def.x);
+    }
     if (q->status != PBDR_OK)
         return q->status;
-    for (int k = 0; k < 3; k++)
-        if (v[k] < 0.0 || v[k] > hi)
-            return xml_query_fail(q, PBDR_ERROR_PARSE, "'%s' must lie in [0, %g]", name, hi);
-    pbdr_status st = constant_texture(b, to_vec3(v), out);
+    for (int k = 0; k < channels; k++)
+        if (!(v[k] >= lo && v[k] <= hi))
+            return xml_query_fail(q, PBDR_ERROR_PARSE, "'%s' must lie in [%g, %g]", name, lo, hi);
+    pbdr_status st = constant_texture(b, channels, to_vec3(v), out);
     if (st == PBDR_OK) {
         texture *t = (texture *)*out;
         char suffix[256];
-        int shape[3] = {3, 0, 0};
+        int shape[3] = {channels, 0, 0};
         snprintf(suffix, sizeof suffix, "%s.value", name);
-        st = add_param(b, suffix, PARAM_RGB, &t->value.x, 3, shape, &t->version, 0.f, hi, t, &t->grad);
+        st = add_param(b, suffix, channels == 3 ? PARAM_RGB : PARAM_FLOAT, &t->value.x, (size_t)channels, shape,
+                       &t->version, lo, hi, t, &t->grad);
+        if (st == PBDR_OK && no_grad)
+            refuse_grad_of_last_param(b, no_grad);
     }
     return q->status = st;
+}
+
+pbdr_status color_param(builder *b, xml_query *q, const char *name, vec3 def, float hi, const texture **out)
+{
+    return texture_param(b, q, name, 3, def, 0.f, hi, NULL, out);
+}
+
+pbdr_status float_param(builder *b, xml_query *q, const char *name, float def, float lo, float hi,
+                        const texture **out)
+{
+    return texture_param(b, q, name, 1, v3s(def), lo, hi, NULL, out);
 }

@@ -12,90 +12,9 @@
 #include "core/image.h"
 #include "core/params.h"
 #include "core/vecmath.h"
+#include "bsdf.h"
 #include "medium.h"
-
-/* ---------------------------------------------------------------- textures */
-
-typedef enum texture_kind { TEXTURE_CONSTANT, TEXTURE_BITMAP } texture_kind;
-typedef enum texture_filter { TEXTURE_BILINEAR, TEXTURE_NEAREST } texture_filter;
-typedef enum texture_wrap { TEXTURE_REPEAT, TEXTURE_MIRROR, TEXTURE_CLAMP } texture_wrap;
-
-typedef struct texture {
-    texture_kind kind;
-    vec3 value;              /* TEXTURE_CONSTANT */
-    int width, height;       /* TEXTURE_BITMAP: linear RGB texels, row 0 at v = 0 */
-    float *texels;           /* 3 * width * height */
-    texture_filter filter;
-    texture_wrap wrap;
-    float uv_transform[6];   /* 2x3 affine map applied to uv before lookup */
-    uint64_t version;        /* bumped when value or texels change */
-    float *grad;             /* gradient of value / texels when enabled, else NULL */
-} texture;
-
-/* The 4 texels (indices into texels / 3) and weights a bilinear lookup at uv
- * reads (1 for nearest filtering); returns the count. Constant textures: 0. */
-int texture_eval_weights(const texture *tex, vec2 uv, size_t idx[4], float w[4]);
-
-/* Evaluates the texture at a surface's uv coordinates. */
-vec3 texture_eval(const texture *tex, vec2 uv);
-
-/* ------------------------------------------------------------------- BSDFs */
-
-typedef enum bsdf_type {
-    BSDF_DIFFUSE,
-    BSDF_NULL,          /* index-matched boundary: light passes unchanged */
-    BSDF_CONDUCTOR,     /* smooth metal (Fresnel of complex IOR) */
-    BSDF_ROUGHCONDUCTOR,/* microfacet metal (GGX or Beckmann) */
-    BSDF_DIELECTRIC     /* smooth glass */
-} bsdf_type;
-
-typedef enum microfacet_kind { MICROFACET_BECKMANN, MICROFACET_GGX } microfacet_kind;
-
-typedef struct bsdf {
-    bsdf_type type;
-    int twosided;                 /* `twosided` wrapper: back faces act like front faces */
-    const texture *reflectance;   /* diffuse reflectance */
-    const texture *specular_reflectance;   /* conductor, dielectric: default 1 */
-    const texture *specular_transmittance; /* dielectric: default 1 */
-    vec3 eta, k;                  /* conductor: complex IOR relative to the exterior, per channel */
-    float alpha_u, alpha_v;       /* roughconductor roughness */
-    microfacet_kind distribution;
-    int sample_visible;           /* sample visible normals (Heitz 2018) */
-    float eta_rel;                /* dielectric: int_ior / ext_ior */
-} bsdf;
-
-/* Directions are in the local shading frame (z = shading normal); wi points
- * towards the previous path vertex (the camera side), wo towards the next. */
-typedef struct surface_hit surface_hit;
-
-typedef struct bsdf_sample {
-    vec3 wo;
-    vec3 weight;   /* f * |cos(wo)| / pdf */
-    float pdf;     /* solid-angle density; 1 for delta lobes by convention */
-    float eta;     /* relative IOR crossed (1 unless refracted) */
-    int delta;     /* sampled from a Dirac lobe */
-} bsdf_sample;
-
-/* Whether the BSDF has a non-Dirac component (next-event estimation is useful). */
-int bsdf_is_smooth(const bsdf *b);
-
-/* f(wi, wo) * |cos(wo)| (0 for Dirac lobes). */
-vec3 bsdf_eval(const bsdf *b, const surface_hit *hit, vec3 wi, vec3 wo);
-
-/* Solid-angle density of bsdf_sample choosing wo (0 for Dirac lobes). */
-float bsdf_pdf(const bsdf *b, const surface_hit *hit, vec3 wi, vec3 wo);
-
-/* Samples wo from two uniform numbers (u1 picks a lobe, u2 the direction).
- * Returns 0 when no direction was produced. */
-int bsdf_sample_dir(const bsdf *b, const surface_hit *hit, vec3 wi, float u1, vec2 u2, bsdf_sample *out);
-
-/* Mitsuba's named index-of-refraction table (e.g. "bk7", "water", "air");
- * returns 0 for an unknown name. */
-int bsdf_lookup_ior(const char *name, float *ior);
-
-/* RGB complex IOR (eta, k) of Mitsuba's named conductor materials (e.g. "Au",
- * "Cu", "Al", "none" = perfect mirror); returns 0 for an unknown name. */
-int bsdf_lookup_conductor(const char *name, vec3 *eta, vec3 *k);
+#include "texture.h"
 
 /* ------------------------------------------------------------------ shapes */
 

@@ -36,6 +36,12 @@ pbdr_status add_param(builder *b, const char *suffix, param_kind kind, float *da
                       NULL);
 }
 
+void refuse_grad_of_last_param(builder *b, const char *why)
+{
+    if (b->sc->params.count)
+        b->sc->params.items[b->sc->params.count - 1].no_grad = why;
+}
+
 static pbdr_status add_path_aliases(builder *b, const char *id, const char *path)
 {
     size_t n = strlen(id);
@@ -239,8 +245,7 @@ pbdr_status scene_build(pbdr_context *ctx, xml_document *doc, pbdr_scene **out)
             const bsdf *unused;
             st = build_bsdf(&b, n, NULL, &unused);
         } else if (strcmp(tag, "texture") == 0) {
-            const texture *unused;
-            st = build_texture(&b, n, &unused);
+            /* Built where it is referenced: its use decides its channels. */
         } else if (strcmp(tag, "integrator") == 0) {
             if (have_integrator++)
                 st = pbdr_fail(ctx, PBDR_ERROR_PARSE, "%s:%d: more than one integrator", n->file, n->line);
@@ -254,6 +259,11 @@ pbdr_status scene_build(pbdr_context *ctx, xml_document *doc, pbdr_scene **out)
                            tag);
         }
     }
+    /* Top-level textures nothing referenced are still built (and checked). */
+    for (size_t i = 0; i < root->child_count && st == PBDR_OK; i++)
+        if (!root->children[i].is_ref && strcmp(root->children[i].node->tag, "texture") == 0 &&
+            !root->children[i].node->object)
+            st = build_top_level(&b, root->children[i].node, "texture", i, build_unused_texture);
     for (size_t i = 0; i < sc->shape_count && st == PBDR_OK; i++)
         if (sc->shapes[i].bsdf->type == BSDF_NULL)
             sc->has_null_surfaces = 1;

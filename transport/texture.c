@@ -1,7 +1,10 @@
 /* Textures: constants and bitmaps looked up by surface uv (Mitsuba's
  * `bitmap`: texel centres at (i + 0.5) / width, row 0 at v = 0). */
+#include "texture.h"
+
 #include <math.h>
 
+#include "core/params.h"
 #include "scene.h"
 
 static int texture_wrap_index(int i, int n, texture_wrap wrap)
@@ -28,14 +31,12 @@ static vec3 texture_texel(const texture *tex, int x, int y)
 {
     x = texture_wrap_index(x, tex->width, tex->wrap);
     y = texture_wrap_index(y, tex->height, tex->wrap);
-    const float *t = tex->texels + 3 * ((size_t)y * tex->width + x);
-    return v3(t[0], t[1], t[2]);
+    const float *t = tex->texels + (size_t)tex->channels * ((size_t)y * tex->width + x);
+    return tex->channels == 1 ? v3s(t[0]) : v3(t[0], t[1], t[2]);
 }
 
-vec3 texture_eval(const texture *tex, vec2 uv)
+static vec3 bitmap_eval(const texture *tex, vec2 uv)
 {
-    if (tex->kind == TEXTURE_CONSTANT)
-        return tex->value;
     const float *m = tex->uv_transform;
     float u = m[0] * uv.x + m[1] * uv.y + m[2];
     float v = m[3] * uv.x + m[4] * uv.y + m[5];
@@ -50,6 +51,20 @@ vec3 texture_eval(const texture *tex, vec2 uv)
     vec3 top = vadd(vscale(c00, 1.f - ax), vscale(c10, ax));
     vec3 bottom = vadd(vscale(c01, 1.f - ax), vscale(c11, ax));
     return vadd(vscale(top, 1.f - ay), vscale(bottom, ay));
+}
+
+vec3 texture_eval(const texture *tex, const surface_hit *hit)
+{
+    if (tex->kind == TEXTURE_CONSTANT)
+        return tex->channels == 1 ? v3s(tex->value.x) : tex->value;
+    return bitmap_eval(tex, hit->uv);
+}
+
+float texture_eval1(const texture *tex, const surface_hit *hit)
+{
+    if (tex->kind == TEXTURE_CONSTANT)
+        return tex->value.x;
+    return bitmap_eval(tex, hit->uv).x;
 }
 
 int texture_eval_weights(const texture *tex, vec2 uv, size_t idx[4], float w[4])
@@ -76,4 +91,33 @@ int texture_eval_weights(const texture *tex, vec2 uv, size_t idx[4], float w[4])
         w[k] = ((k & 1) ? ax : 1.f - ax) * ((k >> 1) ? ay : 1.f - ay);
     }
     return 4;
+}
+
+static void add_channels(float *dst, int channels, vec3 g)
+{
+    atomic_add_float(dst, g.x);
+    if (channels == 3) {
+        atomic_add_float(dst + 1, g.y);
+        atomic_add_float(dst + 2, g.z);
+    }
+}
+
+void texture_backward(const texture *tex, const surface_hit *hit, vec3 g, uint64_t *nonfinite)
+{
+    if (!texture_wants_grad(tex))
+        return;
+    if (!(tex->channels == 1 ? isfinite(g.x) : visfinite(g))) {
+        (*nonfinite)++;
+        return;
+    }
+    if (tex->kind == TEXTURE_CONSTANT) {
+        add_channels(tex->grad, tex->channels, g);
+        return;
+    }
+    size_t idx[4];
+    float w[4];
+    int n = texture_eval_weights(tex, hit->uv, idx, w);
+    for (int k = 0; k < n; k++)
+        if (w[k] != 0.f)
+            add_channels(tex->grad + (size_t)tex->channels * idx[k], tex->channels, vscale(g, w[k]));
 }

@@ -32,10 +32,13 @@ static void visibility_row(void *user, size_t item, int thread)
             if (!scene_intersect(job->sc, r.o, r.d, r.tmin, r.tmax, &hit))
                 continue;
             const bsdf *b = hit.shape->bsdf;
-            if (!b || b->type != BSDF_DIFFUSE || b->reflectance != job->tex)
-                continue;
             /* A one-sided BSDF seen from behind shows nothing of its texture. */
-            if (!b->twosided && vdot(r.d, hit.sh.n) >= 0.f)
+            int back = vdot(r.d, hit.sh.n) >= 0.f;
+            if (b && b->type == BSDF_TWOSIDED)
+                b = back ? b->twosided.back : b->twosided.front;
+            else if (back)
+                continue;
+            if (!b || b->type != BSDF_DIFFUSE || b->diffuse.reflectance != job->tex)
                 continue;
             size_t idx[4];
             float w[4];
