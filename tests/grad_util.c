@@ -1,8 +1,10 @@
 /* Fixtures shared by the gradient tests. */
 #include "grad_util.h"
 
+#include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
+#include <time.h>
 
 #include "adjoint/adjoint.h"
 #include "media/grid_io.h"
@@ -73,3 +75,87 @@ void grad_write_vol(pbdr_context *ctx, const char *name, int res, double (*f)(in
     free(data);
 }
 
+
+static double seconds_now(void)
+{
+    struct timespec t;
+    clock_gettime(CLOCK_MONOTONIC, &t);
+    return (double)t.tv_sec + 1e-9 * (double)t.tv_nsec;
+}
+
+static void estimate_finish(grad_estimate *g, double s, double s2, int n, double t0)
+{
+    g->mean = s / n;
+    g->sem = sqrt(fmax(s2 / n - g->mean * g->mean, 0) / (n > 1 ? n - 1 : 1));
+    g->seconds = seconds_now() - t0;
+}
+
+grad_estimate grad_adjoint(pbdr_context *ctx, pbdr_scene *sc, param *p, grad_entries e, const image *w, int spp,
+                           int seeds, uint64_t seed0, grad_method method, density_estimator density)
+{
+    grad_estimate g = {0};
+    double t0 = seconds_now(), s = 0, s2 = 0;
+    REQUIRE_OK(ctx, param_enable_grad(ctx, p));
+    for (int k = 0; k < seeds; k++) {
+        params_zero_grad(&sc->params);
+        adjoint_options o = {.sensor = 0, .spp = spp, .seed = seed0 + (uint64_t)k, .method = method,
+                             .density = density};
+        adjoint_stats st;
+        REQUIRE_OK(ctx, adjoint_render(ctx, sc, &o, w, &st));
+        g.nonfinite += st.nonfinite;
+        double v = 0;
+        for (size_t i = 0; i < e.count; i++)
+            v += p->grad[e.index[i]];
+        CHECK_MSG(isfinite(v), "%s: non-finite gradient %g", p->name, v);
+        s += v;
+        s2 += v * v;
+    }
+    estimate_finish(&g, s, s2, seeds, t0);
+    return g;
+}
+
+grad_estimate grad_fd(pbdr_context *ctx, pbdr_scene *sc, param *p, grad_entries e, float h, const image *w, int spp,
+                      int seeds, uint64_t seed0)
+{
+    grad_estimate g = {0};
+    double t0 = seconds_now(), s = 0, s2 = 0;
+    float *v0 = malloc(sizeof(float) * e.count);
+    for (size_t i = 0; i < e.count; i++)
+        v0[i] = p->data[e.index[i]];
+    for (int k = 0; k < seeds; k++) {
+        for (size_t i = 0; i < e.count; i++)
+            p->data[e.index[i]] = v0[i] + h;
+        REQUIRE_OK(ctx, param_changed(ctx, p));
+        image a = grad_render(ctx, sc, spp, seed0 + (uint64_t)k);
+        for (size_t i = 0; i < e.count; i++)
+            p->data[e.index[i]] = v0[i] - h;
+        REQUIRE_OK(ctx, param_changed(ctx, p));
+        image b = grad_render(ctx, sc, spp, seed0 + (uint64_t)k);
+        double v = (image_dot(w, &a) - image_dot(w, &b)) / (2.0 * h);
+        s += v;
+        s2 += v * v;
+        image_free(&a);
+        image_free(&b);
+    }
+    for (size_t i = 0; i < e.count; i++)
+        p->data[e.index[i]] = v0[i];
+    REQUIRE_OK(ctx, param_changed(ctx, p));
+    free(v0);
+    estimate_finish(&g, s, s2, seeds, t0);
+    return g;
+}
+
+void grad_check(const char *what, const char *aname, grad_estimate a, const char *bname, grad_estimate b,
+                double slack, double max_rel)
+{
+    double tol = 4.0 * sqrt(a.sem * a.sem + b.sem * b.sem) + slack * fabs(b.mean);
+    double rel = fabs(b.mean) > 0 ? tol / fabs(b.mean) : INFINITY;
+    printf("    %-44s %s %.6g +- %.2g (%.2fs)  %s %.6g +- %.2g (%.2fs)  tolerance %.1f%%\n", what, aname, a.mean, a.sem,
+           a.seconds, bname, b.mean, b.sem, b.seconds, 100.0 * rel);
+    CHECK_MSG(a.nonfinite == 0 && b.nonfinite == 0, "%s: %llu non-finite contributions", what,
+              (unsigned long long)(a.nonfinite + b.nonfinite));
+    CHECK_MSG(rel <= max_rel, "%s: the noise is not bounded: tolerance %.3g is %.1f%% of %s %.4g (at most %.0f%%)",
+              what, tol, 100.0 * rel, bname, b.mean, 100.0 * max_rel);
+    CHECK_MSG(fabs(a.mean - b.mean) <= tol, "%s: %s %.6g vs %s %.6g (tolerance %.3g)", what, aname, a.mean, bname,
+              b.mean, tol);
+}

@@ -4,6 +4,7 @@
 
 #include <stdint.h>
 
+#include "adjoint/adjoint.h"
 #include "core/image.h"
 #include "core/params.h"
 #include "transport/scene.h"
@@ -23,6 +24,39 @@ image grad_weighting(pbdr_context *ctx, pbdr_scene *sc, const image *target, int
 
 /* The parameter of that name (the test stops if there is none). */
 param *grad_param(pbdr_scene *sc, const char *name);
+
+/* ---- gradient checks: G = sum_p w_p dI_p / dtheta for a fixed pixel
+ * weighting w, estimated by the adjoint pass and by central differences
+ * with common random numbers (the same seed at theta + h and theta - h),
+ * each a mean over independent seeds with its standard error. */
+
+typedef struct grad_estimate {
+    double mean, sem;   /* mean over seeds and its standard error */
+    double seconds;     /* wall time of the estimate */
+    uint64_t nonfinite; /* non-finite contributions the adjoint dropped */
+} grad_estimate;
+
+/* Entries of a parameter moved together: G of the set is the sum of the
+ * entries' gradients (the chain rule of theta_i = theta_i0 + s). */
+typedef struct grad_entries {
+    const size_t *index;
+    size_t count;
+} grad_entries;
+
+/* The adjoint estimate over `seeds` passes of spp samples (seeds seed0, seed0 + 1, ...). */
+grad_estimate grad_adjoint(pbdr_context *ctx, pbdr_scene *sc, param *p, grad_entries e, const image *w, int spp,
+                           int seeds, uint64_t seed0, grad_method method, density_estimator density);
+
+/* Central differences moving every entry by +-h, `seeds` pairs of renders. */
+grad_estimate grad_fd(pbdr_context *ctx, pbdr_scene *sc, param *p, grad_entries e, float h, const image *w, int spp,
+                      int seeds, uint64_t seed0);
+
+/* Checks that a agrees with the reference b: |a - b| <= tol with tol = 4
+ * sqrt(sa^2 + sb^2) + slack |b|, and that the check could fail: tol is at
+ * most max_rel |b| (both estimators' noise is bounded; the relative
+ * tolerance is printed). Compare two methods on independent seeds. */
+void grad_check(const char *what, const char *aname, grad_estimate a, const char *bname, grad_estimate b,
+                double slack, double max_rel);
 
 /* Writes test_tmpdir()/name: a res^3 .vol grid whose voxel (x, y, z) holds f. */
 void grad_write_vol(pbdr_context *ctx, const char *name, int res, double (*f)(int, int, int));

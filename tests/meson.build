@@ -8,6 +8,7 @@ test_sources = files(
   'test_xml.c',
   'test_render.c',
   'test_bsdf.c',
+  'test_bsdf_grad.c',
   'test_volume.c',
   'test_grad.c',
   'test_grad_cli.c',
