@@ -266,22 +266,29 @@ static void on_flight(void *user, const medium *m, vec3 o, vec3 d, float t, int 
         return;
     /* The flight's transmittance multiplies everything gathered after it.
      * RB estimates that conditionally on how the flight ended: the
-     * in-scattered radiance at a real collision, or a walk continuing from
-     * the segment's end (just before the surface it reached). */
+     * in-scattered radiance at a real collision, a walk continuing from the
+     * segment's end (just before the surface it reached), or for a flight
+     * that escaped, the environment seen along it (the same walk outside
+     * the medium: it meets nothing and takes the emission with its MIS
+     * weight). PRB's remaining radiance already is all of that. */
     vec3 R = ap->R;
     if (ap->opt->method == GRAD_RB) {
+        path_state s = *ap->live;
+        s.tmin = 0.f;
+        s.tmax = INFINITY;
         if (scattered) {
             R = ap->rb_scatter;
         } else if (!isinf(t)) {
-            path_state s = *ap->live;
             s.o = vmadd(o, d, t * (1.f - 1e-4f));
-            s.tmin = 0.f;
-            s.tmax = INFINITY;
+            R = rb_estimate(ap, &s);
+        } else {
+            s.o = o;
+            s.d = d;
+            s.m = NULL;
             R = rb_estimate(ap, &s);
         }
     }
     scatter_transmittance_integral(ap, m, o, d, t, R);
-    (void)scattered;
 }
 
 /* ------------------------------------------------------------------ driver */

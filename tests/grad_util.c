@@ -49,6 +49,20 @@ image grad_weighting(pbdr_context *ctx, pbdr_scene *sc, const image *target, int
     return w;
 }
 
+image grad_mean_weighting(pbdr_context *ctx, const pbdr_scene *sc, double c0, double c1, double c2)
+{
+    const sensor *s = &sc->sensors[0];
+    image w;
+    REQUIRE_OK(ctx, image_alloc(ctx, &w, s->crop_w, s->crop_h, 3));
+    double n = (double)s->crop_w * s->crop_h;
+    for (size_t i = 0; i < (size_t)s->crop_w * s->crop_h; i++) {
+        w.data[3 * i] = (float)(c0 / n);
+        w.data[3 * i + 1] = (float)(c1 / n);
+        w.data[3 * i + 2] = (float)(c2 / n);
+    }
+    return w;
+}
+
 param *grad_param(pbdr_scene *sc, const char *name)
 {
     param *p = params_find(&sc->params, name);
@@ -83,6 +97,15 @@ static double seconds_now(void)
     return (double)t.tv_sec + 1e-9 * (double)t.tv_nsec;
 }
 
+/* PBDR_TEST_SEED_MULT=k multiplies every seed count of the gradient checks
+ * (to confirm that an agreement, or a disagreement, is not luck). */
+static int seed_mult(void)
+{
+    const char *s = getenv("PBDR_TEST_SEED_MULT");
+    int k = s ? atoi(s) : 1;
+    return k >= 1 ? k : 1;
+}
+
 static void estimate_finish(grad_estimate *g, double s, double s2, int n, double t0)
 {
     g->mean = s / n;
@@ -95,6 +118,7 @@ grad_estimate grad_adjoint(pbdr_context *ctx, pbdr_scene *sc, param *p, grad_ent
 {
     grad_estimate g = {0};
     double t0 = seconds_now(), s = 0, s2 = 0;
+    seeds *= seed_mult();
     REQUIRE_OK(ctx, param_enable_grad(ctx, p));
     for (int k = 0; k < seeds; k++) {
         params_zero_grad(&sc->params);
@@ -119,6 +143,7 @@ grad_estimate grad_fd(pbdr_context *ctx, pbdr_scene *sc, param *p, grad_entries 
 {
     grad_estimate g = {0};
     double t0 = seconds_now(), s = 0, s2 = 0;
+    seeds *= seed_mult();
     float *v0 = malloc(sizeof(float) * e.count);
     for (size_t i = 0; i < e.count; i++)
         v0[i] = p->data[e.index[i]];

@@ -22,6 +22,10 @@ double image_dot(const image *a, const image *b);
  * render at spp against target. */
 image grad_weighting(pbdr_context *ctx, pbdr_scene *sc, const image *target, int spp);
 
+/* A hand-built weighting: c[k] / N on channel k of every pixel, so that G
+ * is the derivative of the channel-weighted image mean. */
+image grad_mean_weighting(pbdr_context *ctx, const pbdr_scene *sc, double c0, double c1, double c2);
+
 /* The parameter of that name (the test stops if there is none). */
 param *grad_param(pbdr_scene *sc, const char *name);
 

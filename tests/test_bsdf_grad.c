@@ -249,11 +249,7 @@ static void check_whole_gradient(const char *bsdf_xml, const char *name, size_t 
 {
     pbdr_context *ctx = test_context(0);
     pbdr_scene *sc = grad_load_scene(ctx, material_scene(bsdf_xml));
-    const sensor *s = &sc->sensors[0];
-    image w;
-    REQUIRE_OK(ctx, image_alloc(ctx, &w, s->crop_w, s->crop_h, 3));
-    for (size_t i = 0; i < (size_t)s->crop_w * s->crop_h * 3; i++)
-        w.data[i] = 1.f / (float)(s->crop_w * s->crop_h);
+    image w = grad_mean_weighting(ctx, sc, 1, 1, 1);
     param *p = grad_param(sc, name);
     grad_entries e = {&index, 1};
     grad_estimate fd = grad_fd(ctx, sc, p, e, h, &w, spp, seeds, 100);

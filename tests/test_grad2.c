@@ -43,22 +43,6 @@ static double seconds_now(void)
     return (double)t.tv_sec + 1e-9 * (double)t.tv_nsec;
 }
 
-/* A hand-built weighting: c[k] / N on channel k of every pixel, so that G is
- * the derivative of the channel-weighted image mean. */
-static image mean_weighting(pbdr_context *ctx, const pbdr_scene *sc, double c0, double c1, double c2)
-{
-    const sensor *s = &sc->sensors[0];
-    image w;
-    REQUIRE_OK(ctx, image_alloc(ctx, &w, s->crop_w, s->crop_h, 3));
-    double n = (double)s->crop_w * s->crop_h;
-    for (size_t i = 0; i < (size_t)s->crop_w * s->crop_h; i++) {
-        w.data[3 * i] = (float)(c0 / n);
-        w.data[3 * i + 1] = (float)(c1 / n);
-        w.data[3 * i + 2] = (float)(c2 / n);
-    }
-    return w;
-}
-
 /* A set of parameter entries moved together: G of the set is the sum of the
  * entries' gradients (the chain rule of theta_i = theta_i0 + s). */
 typedef struct entry_set {
@@ -246,7 +230,7 @@ TEST(grad2_analytic_slab_homogeneous)
              sig[0], sig[1], sig[2]);
     pbdr_context *ctx = test_context(0);
     pbdr_scene *sc = grad_load_scene(ctx, slab_xml(med, d));
-    image w = mean_weighting(ctx, sc, 1, 1, 1);
+    image w = grad_mean_weighting(ctx, sc, 1, 1, 1);
     param *p = grad_param(sc, "smoke.sigma_t.value");
     for (int method = 0; method < 2; method++)
         for (size_t c = 0; c < 3; c++) {
@@ -287,7 +271,7 @@ TEST(grad2_analytic_slab_constant_grid)
                                         "<string name='filename' value='const2.vol'/></volume>"
                                         "<float name='albedo' value='0'/></medium>",
                                         d));
-    image w = mean_weighting(ctx, sc, 0, 1, 0);
+    image w = grad_mean_weighting(ctx, sc, 0, 1, 0);
     param *p = grad_param(sc, "smoke.sigma_t.data");
     size_t nv;
     size_t *vox = all_voxels(sc->media[0]->sigma_t_grid, &nv);
@@ -359,7 +343,7 @@ TEST(grad2_unbiased_error_falls_as_inverse_sqrt_k)
      * off at the bias instead of falling as K^-1/2. */
     pbdr_context *ctx = test_context(0);
     pbdr_scene *sc = grad_load_scene(ctx, cbox_xml("0.5, 0.2, 0.2", 8, 4));
-    image w = mean_weighting(ctx, sc, 1, 0, 0);
+    image w = grad_mean_weighting(ctx, sc, 1, 0, 0);
     param *p = grad_param(sc, "red.reflectance.value");
     double t0 = seconds_now();
     double ref, sref;
@@ -754,7 +738,7 @@ TEST(grad2_stability_thin_medium)
     pbdr_scene *sc = grad_load_scene(ctx, slab_xml("<medium type='homogeneous' name='interior' id='smoke'>"
                                         "<float name='sigma_t' value='1e-4'/><float name='albedo' value='0'/></medium>",
                                         d));
-    image w = mean_weighting(ctx, sc, 0, 1, 0);
+    image w = grad_mean_weighting(ctx, sc, 0, 1, 0);
     double exact = slab_exact_gradient(1e-4, d);
     param *p = grad_param(sc, "smoke.sigma_t.value");
     size_t green = 1;
