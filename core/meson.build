@@ -8,4 +8,5 @@ pbdr_sources += files(
   'distrib.c',
   'vecmath.c',
   'params.c',
+  'spectrum.c',
 )

@@ -11,7 +11,11 @@
  *  - <ref id> may name an object defined earlier or later in the file (Mitsuba
  *    resolves references after parsing); <alias id as> needs id defined earlier;
  *  - transform operations compose as M = op * M in document order;
- *  - booleans are "true"/"false" in any letter case, nothing else.
+ *  - booleans are "true"/"false" in any letter case, nothing else;
+ *  - <include> and <path> follow the search-path rules described in xml.h;
+ *    an included file is parsed into the same document (one set of defines,
+ *    ids and refs), its elements at the depth of the <include>;
+ *  - a <spectrum> is kept as written; xml_color converts it, knowing its use.
  * Everything is checked, so a bad file fails with "FILE:LINE: message". */
 #ifndef _GNU_SOURCE
 #define _GNU_SOURCE /* strtod_l */
@@ -29,6 +33,7 @@
 #include <stdlib.h>
 #include <string.h>
 #include <strings.h>
+#include <sys/stat.h>
 
 #include <libxml/parser.h>
 #include <libxml/tree.h>
@@ -48,6 +53,8 @@ typedef struct node_slot {
 typedef struct xml_store {
     node_slot **slots;
     size_t count, cap;
+    char **files; /* the names of the included files (node and child file pointers point here) */
+    size_t file_count, file_cap;
 } xml_store;
 
 /* ---- parser state ------------------------------------------------------- */
@@ -60,21 +67,45 @@ typedef struct define_entry {
 typedef struct id_entry { /* open-addressing hash table slot (id == NULL: empty) */
     char *id;
     xml_node *node;
+    const char *file;
     int line;
 } id_entry;
 
-typedef struct pending_ref { /* a <ref> resolved once the whole file is read */
+typedef struct pending_ref { /* a <ref> resolved once the whole document is read */
     xml_node *owner;
     size_t child;
     char *id;
+    const char *file;
     int line;
 } pending_ref;
+
+/* An ordered list of folders (Mitsuba's FileResolver): a name resolves to the
+ * first folder that holds it. */
+typedef struct search_list {
+    char **dirs;
+    size_t count;
+} search_list;
+
+/* A file being read, for include cycles: the name it was opened by and its
+ * canonical path. */
+typedef struct open_file {
+    const char *name;
+    char *real;
+} open_file;
 
 typedef struct parser {
     pbdr_context *ctx;
     xml_document *doc;
     xml_store *store;
-    const char *file;
+    const char *file;       /* the file being read (owned by the document) */
+    const char *dir;        /* its folder */
+    const xmlNode *scene;   /* its root element when that is a <scene>, else NULL */
+    search_list search;     /* the search path as it stands at this point of the document */
+    open_file open[XML_MAX_INCLUDE_DEPTH + 1]; /* the scene file and the includes being read */
+    int open_count;
+    int include_depth;      /* includes enclosing the file being read */
+    size_t include_count;   /* <include>s read so far */
+    size_t bytes_read;      /* of every file read so far, against XML_MAX_FILE_BYTES */
     locale_t c_locale; /* numbers are parsed in the "C" locale whatever the host set */
     define_entry *defines;
     size_t define_count, define_cap;
@@ -133,7 +164,7 @@ static const tag_info tag_table[] = {
     {"ref", TAG_REF, 0, {"id", "name"}},
     {"default", TAG_DEFAULT, 0, {"name", "value"}},
     {"alias", TAG_ALIAS, 0, {"id", "as"}},
-    {"include", TAG_INCLUDE, 0, {"filename"}},
+    {"include", TAG_INCLUDE, 0, {"filename", "name"}},
     {"path", TAG_PATH, 0, {"value"}},
 };
 
@@ -286,6 +317,95 @@ static void matrix_premultiply(double m[16], const double op[16])
     memcpy(m, r, sizeof r);
 }
 
+/* ---- files and the search path ----------------------------------------- */
+
+static int path_exists(const char *path)
+{
+    struct stat st;
+    return stat(path, &st) == 0;
+}
+
+static int is_folder(const char *path)
+{
+    struct stat st;
+    return stat(path, &st) == 0 && S_ISDIR(st.st_mode);
+}
+
+/* The first dirs[i]/name that exists (an absolute name: itself, if it
+ * exists), caller frees; NULL when there is none (or no memory). This is the
+ * one file lookup of the module: includes, spectrum files and
+ * xml_resolve_path all go through it. */
+static char *resolve_in(char *const *dirs, size_t count, const char *name)
+{
+    if (name[0] == '/')
+        return path_exists(name) ? strdup(name) : NULL;
+    for (size_t i = 0; i < count; i++) {
+        char *candidate = path_join(dirs[i], name);
+        if (!candidate || path_exists(candidate))
+            return candidate;
+        free(candidate);
+    }
+    return NULL;
+}
+
+static void search_free(search_list *l)
+{
+    for (size_t i = 0; i < l->count; i++)
+        free(l->dirs[i]);
+    free(l->dirs);
+    l->dirs = NULL;
+    l->count = 0;
+}
+
+/* *out = dir followed by copies of the folders of from; takes ownership of
+ * dir (also on failure). */
+static int search_prepend(search_list *out, char *dir, const search_list *from)
+{
+    search_list made = {calloc(from->count + 1, sizeof *made.dirs), 0};
+    if (!made.dirs || !dir) {
+        free(made.dirs);
+        free(dir);
+        return 0;
+    }
+    made.dirs[made.count++] = dir;
+    for (size_t i = 0; i < from->count; i++) {
+        if (!(made.dirs[made.count] = strdup(from->dirs[i]))) {
+            search_free(&made);
+            return 0;
+        }
+        made.count++;
+    }
+    *out = made;
+    return 1;
+}
+
+/* "'a', 'b', 'c'" (cut to fit buf, ending in "..."), for "not found" messages. */
+static const char *folder_list(char *const *dirs, size_t count, char *buf, size_t size)
+{
+    size_t used = 0;
+    buf[0] = '\0';
+    for (size_t i = 0; i < count && used < size; i++) {
+        int n = snprintf(buf + used, size - used, "%s'%s'", i ? ", " : "", dirs[i]);
+        used += n > 0 ? (size_t)n : 0;
+    }
+    if (used >= size && size > 4)
+        memcpy(buf + size - 4, "...", 4);
+    return buf;
+}
+
+/* Keeps a copy of an included file's name for the document's lifetime. */
+static const char *store_file_name(parser *p, const char *name)
+{
+    xml_store *s = p->store;
+    char *copy = strdup(name);
+    if (!copy || !reserve((void **)&s->files, &s->file_cap, s->file_count + 1, sizeof *s->files)) {
+        free(copy);
+        return NULL;
+    }
+    s->files[s->file_count++] = copy;
+    return copy;
+}
+
 /* ---- $name substitution ------------------------------------------------- */
 
 static define_entry *define_find(parser *p, const char *name)
@@ -430,12 +550,23 @@ static int id_table_grow(parser *p)
     return 1;
 }
 
+/* "line 12" within the file being read, "other.xml:12" for another file. */
+static const char *position(const parser *p, const char *file, int line, char *buf, size_t size)
+{
+    if (file == p->file)
+        snprintf(buf, size, "line %d", line);
+    else
+        snprintf(buf, size, "%s:%d", file, line);
+    return buf;
+}
+
 static pbdr_status id_register(parser *p, const char *id, xml_node *node, int line)
 {
     const id_entry *old = id_find(p, id);
+    char where[1200];
     if (old)
-        return fail_at(p, line, PBDR_ERROR_PARSE, "duplicate id '%.200s' (first defined at line %d)",
-                       id, old->line);
+        return fail_at(p, line, PBDR_ERROR_PARSE, "duplicate id '%.200s' (first defined at %s)", id,
+                       position(p, old->file, old->line, where, sizeof where));
     if (2 * (p->id_count + 1) > p->id_cap && !id_table_grow(p))
         return out_of_memory(p);
     char *copy = strdup(id);
@@ -444,7 +575,7 @@ static pbdr_status id_register(parser *p, const char *id, xml_node *node, int li
     size_t i = hash_string(id) & (p->id_cap - 1);
     while (p->ids[i].id)
         i = (i + 1) & (p->id_cap - 1);
-    p->ids[i] = (id_entry){copy, node, line};
+    p->ids[i] = (id_entry){copy, node, p->file, line};
     p->id_count++;
     return PBDR_OK;
 }
@@ -464,7 +595,7 @@ static xml_node *node_new(parser *p, const char *tag, int line)
         free(slot);
         return NULL;
     }
-    slot->node.file = p->doc->file;
+    slot->node.file = p->file;
     slot->node.line = line;
     s->slots[s->count++] = slot;
     return &slot->node;
@@ -475,6 +606,7 @@ static void node_free(xml_node *n)
     for (size_t i = 0; i < n->prop_count; i++) {
         free(n->props[i].name);
         free(n->props[i].string);
+        spectrum_free(&n->props[i].spectrum);
     }
     for (size_t i = 0; i < n->child_count; i++)
         free(n->children[i].name);
@@ -490,18 +622,21 @@ static void node_free(xml_node *n)
 static pbdr_status check_name_unused(parser *p, const xml_node *owner, const char *name, int line)
 {
     int first = 0;
+    const char *first_file = owner->file; /* properties come from their owner's file */
     for (size_t i = 0; i < owner->prop_count && !first; i++)
         if (strcmp(owner->props[i].name, name) == 0)
             first = owner->props[i].line;
     for (size_t i = 0; i < owner->child_count && !first; i++)
-        if (owner->children[i].name && strcmp(owner->children[i].name, name) == 0)
+        if (owner->children[i].name && strcmp(owner->children[i].name, name) == 0) {
             first = owner->children[i].line;
+            first_file = owner->children[i].file;
+        }
     if (!first)
         return PBDR_OK;
-    char label[160];
+    char label[160], where[1200];
     node_label(owner, label, sizeof label);
-    return fail_at(p, line, PBDR_ERROR_PARSE,
-                   "duplicate parameter '%.200s' in %s (first given at line %d)", name, label, first);
+    return fail_at(p, line, PBDR_ERROR_PARSE, "duplicate parameter '%.200s' in %s (first given at %s)", name, label,
+                   position(p, first_file, first, where, sizeof where));
 }
 
 /* Appends a child; takes ownership of name. */
@@ -515,7 +650,7 @@ static pbdr_status child_add(parser *p, xml_node *owner, char *name, xml_node *n
         free(name);
         return st;
     }
-    owner->children[owner->child_count++] = (xml_child){name, node, line, is_ref};
+    owner->children[owner->child_count++] = (xml_child){name, node, p->file, line, is_ref};
     return PBDR_OK;
 }
 
@@ -528,6 +663,7 @@ static pbdr_status prop_add(parser *p, xml_node *owner, xml_prop *prop)
     if (st != PBDR_OK) {
         free(prop->name);
         free(prop->string);
+        spectrum_free(&prop->spectrum);
         return st;
     }
     owner->props[owner->prop_count++] = *prop;
@@ -737,6 +873,178 @@ static pbdr_status parse_triple(parser *p, int line, const char *what, const cha
     return st;
 }
 
+/* ---- spectra ------------------------------------------------------------ */
+
+/* What Mitsuba requires of a sampled spectrum (two samples or more, strictly
+ * increasing wavelengths), and what light and reflectance need (positive
+ * wavelengths, no negative value: Mitsuba's spectral variants refuse those
+ * too). */
+static pbdr_status spectrum_check(parser *p, int line, const char *what, const spectrum *s)
+{
+    if (s->count < 2)
+        return fail_at(p, line, PBDR_ERROR_PARSE, "%s: a spectrum needs at least two wavelength:value pairs", what);
+    for (size_t i = 0; i < s->count; i++) {
+        double w = s->wavelengths[i], v = s->values[i];
+        if (!(w > 0))
+            return fail_at(p, line, PBDR_ERROR_PARSE, "%s: wavelength %g nm is not positive", what, w);
+        if (i > 0 && !(w > s->wavelengths[i - 1]))
+            return fail_at(p, line, PBDR_ERROR_PARSE, "%s: wavelengths must increase, but %g nm follows %g nm", what,
+                           w, s->wavelengths[i - 1]);
+        if (v < 0)
+            return fail_at(p, line, PBDR_ERROR_PARSE, "%s: the value at %g nm is negative (%g)", what, w, v);
+    }
+    return PBDR_OK;
+}
+
+static int spectrum_push(spectrum *s, size_t *cap, double wavelength, double value)
+{
+    if (s->count == *cap) {
+        size_t n = *cap ? 2 * *cap : 16;
+        double *w = realloc(s->wavelengths, n * sizeof *w);
+        if (w)
+            s->wavelengths = w;
+        double *v = w ? realloc(s->values, n * sizeof *v) : NULL;
+        if (!v)
+            return 0;
+        s->values = v;
+        *cap = n;
+    }
+    s->wavelengths[s->count] = wavelength;
+    s->values[s->count++] = value;
+    return 1;
+}
+
+/* Mitsuba's two inline forms: value="v" (uniform) or value="wavelength:value,
+ * ..." (piecewise linear; the pairs are separated by commas and/or blanks). */
+static pbdr_status parse_spectrum_value(parser *p, int line, const char *what, const char *text, spectrum *out)
+{
+    if (!strchr(text, ':')) {
+        out->kind = SPECTRUM_UNIFORM;
+        pbdr_status st = parse_number(p, line, what, text, &out->value);
+        if (st == PBDR_OK && out->value < 0)
+            st = fail_at(p, line, PBDR_ERROR_PARSE, "%s: the value %g is negative", what, out->value);
+        return st;
+    }
+    out->kind = SPECTRUM_SAMPLED;
+    size_t cap = 0;
+    for (const char *s = text;;) {
+        while (*s == ',' || isspace((unsigned char)*s))
+            s++;
+        if (!*s)
+            break;
+        const char *end = s;
+        while (*end && *end != ',' && !isspace((unsigned char)*end))
+            end++;
+        int len = (int)((end - s) > 100 ? 100 : (end - s));
+        const char *colon = memchr(s, ':', (size_t)(end - s));
+        char *w_end = NULL, *v_end = NULL;
+        double w = colon ? strtod_l(s, &w_end, p->c_locale) : 0;
+        double v = colon && w_end == colon ? strtod_l(colon + 1, &v_end, p->c_locale) : 0;
+        if (!colon || w_end != colon || colon + 1 == end || v_end != end)
+            return fail_at(p, line, PBDR_ERROR_PARSE, "%s: '%.*s' is not a wavelength:value pair", what, len, s);
+        if (!isfinite(w) || !isfinite(v))
+            return fail_at(p, line, PBDR_ERROR_NUMERIC, "%s: '%.*s' is not finite", what, len, s);
+        if (!spectrum_push(out, &cap, w, v))
+            return out_of_memory(p);
+        s = end;
+    }
+    return spectrum_check(p, line, what, out);
+}
+
+/* "'a', 'b'" for the folders a "not found" message lists: first (when not
+ * NULL), then those of l, each folder once. */
+static const char *looked_in(const char *first, const search_list *l, char *buf, size_t size)
+{
+    char *unique[XML_MAX_INCLUDE_DEPTH + 64];
+    size_t n = 0, cap = sizeof unique / sizeof unique[0];
+    for (size_t i = first ? 0 : 1; i <= l->count && n < cap; i++) {
+        char *dir = i == 0 ? (char *)first : l->dirs[i - 1];
+        size_t k = 0;
+        while (k < n && strcmp(unique[k], dir) != 0)
+            k++;
+        if (k == n)
+            unique[n++] = dir;
+    }
+    return folder_list(unique, n, buf, size);
+}
+
+/* Reads a file the document names (an include, a spectrum file), counting it
+ * against the document's XML_MAX_FILE_BYTES. */
+static pbdr_status read_named_file(parser *p, int line, const char *what, const char *path, char **text, size_t *size)
+{
+    pbdr_status st = file_read_all(p->ctx, path, XML_MAX_FILE_BYTES - p->bytes_read, text, size);
+    if (st == PBDR_ERROR_LIMIT)
+        return fail_at(p, line, st, "%s: with '%s' the scene and the files it reads are more than %zu bytes", what,
+                       path, XML_MAX_FILE_BYTES);
+    if (st != PBDR_OK) {
+        pbdr_error_prefix(p->ctx, "%s:%d: %s", p->file, line, what);
+        return st;
+    }
+    p->bytes_read += *size;
+    return PBDR_OK;
+}
+
+/* <spectrum filename="x.spd">: one "wavelength value" pair a line; blank
+ * lines and '#' comments are skipped (Mitsuba's .spd files). The name is
+ * looked up along the search path at this point, as Mitsuba does. */
+static pbdr_status read_spectrum_file(parser *p, int line, const char *what, const char *name, spectrum *out)
+{
+    char folders[600];
+    char *path = resolve_in(p->search.dirs, p->search.count, name);
+    if (!path)
+        return fail_at(p, line, PBDR_ERROR_IO, "%s: spectrum file '%s' not found (looked in %s)", what, name,
+                       looked_in(NULL, &p->search, folders, sizeof folders));
+    char *text = NULL;
+    size_t size = 0, cap = 0;
+    pbdr_status st = read_named_file(p, line, what, path, &text, &size);
+    out->kind = SPECTRUM_SAMPLED;
+    int file_line = 1;
+    for (const char *s = text; st == PBDR_OK && s && *s; file_line++) {
+        const char *eol = strchr(s, '\n');
+        const char *end = eol ? eol : s + strlen(s), *q = s;
+        double pair[2];
+        int n = 0, bad = 0;
+        while (!bad) {
+            while (q < end && (*q == ' ' || *q == '\t' || *q == '\r' || *q == ','))
+                q++;
+            if (q == end || *q == '#')
+                break;
+            char *num_end = NULL;
+            double v = strtod_l(q, &num_end, p->c_locale);
+            bad = num_end == q || n == 2 || !isfinite(v) ||
+                  (num_end < end && !isspace((unsigned char)*num_end) && *num_end != ',' && *num_end != '#');
+            if (!bad)
+                pair[n++] = v;
+            q = num_end;
+        }
+        if (bad || n == 1) {
+            int len = (int)((end - s) > 100 ? 100 : (end - s));
+            st = fail_at(p, line, PBDR_ERROR_PARSE, "%s: %s:%d: expected a wavelength and a value, not '%.*s'", what,
+                         path, file_line, len, s);
+        } else if (n == 2 && !spectrum_push(out, &cap, pair[0], pair[1])) {
+            st = out_of_memory(p);
+        }
+        s = eol ? eol + 1 : NULL;
+    }
+    if (st == PBDR_OK) {
+        char file_what[1200];
+        snprintf(file_what, sizeof file_what, "%s: %s", what, path);
+        st = spectrum_check(p, line, file_what, out);
+    }
+    free(text);
+    free(path);
+    return st;
+}
+
+static pbdr_status parse_spectrum_attrs(parser *p, int line, const char *what, const tag_info *t,
+                                        const attr_values *a, spectrum *out)
+{
+    const char *value = attr_get(t, a, "value"), *filename = attr_get(t, a, "filename");
+    if (!value == !filename)
+        return fail_at(p, line, PBDR_ERROR_PARSE, "%s needs exactly one of the value and filename attributes", what);
+    return value ? parse_spectrum_value(p, line, what, value, out) : read_spectrum_file(p, line, what, filename, out);
+}
+
 static void cross3(const double a[3], const double b[3], double out[3])
 {
     double r[3] = {a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]};
@@ -912,6 +1220,7 @@ static pbdr_status parse_transform_ops(parser *p, const xmlNode *el, int depth, 
 /* ---- elements ----------------------------------------------------------- */
 
 static pbdr_status parse_element(parser *p, const xmlNode *el, xml_node *owner, int depth);
+static pbdr_status parse_version(parser *p, int line, const char *text, int version[3]);
 
 static pbdr_status parse_object_body(parser *p, const xmlNode *el, xml_node *node, int depth)
 {
@@ -924,15 +1233,32 @@ static pbdr_status parse_object_body(parser *p, const xmlNode *el, xml_node *nod
     return PBDR_OK;
 }
 
-static pbdr_status parse_object(parser *p, const xmlNode *el, const tag_info *t, xml_node *owner, int depth)
+/* An object element; the root element of an included file (file_root) also
+ * has a version, and the include may give its name. */
+static pbdr_status parse_object(parser *p, const xmlNode *el, const tag_info *t, xml_node *owner, int depth,
+                                const char *name_override, int file_root)
 {
     int line = line_of(el);
     attr_values a;
-    const char *type;
+    const char *type, *version;
+    tag_info root_tag = *t;
+    if (file_root) {
+        int free_slot = 0;
+        while (root_tag.attrs[free_slot])
+            free_slot++;
+        root_tag.attrs[free_slot] = "version";
+        t = &root_tag;
+    }
     pbdr_status st = attrs_read(p, el, t, &a);
     if (st != PBDR_OK)
         return st;
     st = require_attr(p, el, t, &a, "type", &type);
+    if (st == PBDR_OK && file_root) {
+        int v[3];
+        st = require_attr(p, el, t, &a, "version", &version);
+        if (st == PBDR_OK)
+            st = parse_version(p, line, version, v);
+    }
     xml_node *node = NULL;
     if (st == PBDR_OK && !(node = node_new(p, t->name, line)))
         st = out_of_memory(p);
@@ -943,9 +1269,11 @@ static pbdr_status parse_object(parser *p, const xmlNode *el, const tag_info *t,
             st = id_register(p, node->id, node, line);
     }
     if (st == PBDR_OK) {
-        char *child_name = attr_take(t, &a, "name");
+        char *child_name = name_override ? strdup(name_override) : attr_take(t, &a, "name");
+        if (name_override && !child_name)
+            st = out_of_memory(p);
         node->name = child_name ? strdup(child_name) : NULL;
-        if (child_name && !node->name) {
+        if (st != PBDR_OK || (child_name && !node->name)) {
             free(child_name);
             st = out_of_memory(p);
         } else {
@@ -958,11 +1286,77 @@ static pbdr_status parse_object(parser *p, const xmlNode *el, const tag_info *t,
     return st;
 }
 
+/* Properties belong to objects: one directly inside a <scene> (of the scene
+ * file or of an included file) is an error. */
+static pbdr_status check_not_scene_level(parser *p, const xmlNode *el, int line, const char *what)
+{
+    if (p->scene && el->parent == p->scene)
+        return fail_at(p, line, PBDR_ERROR_PARSE, "%s cannot occur directly inside <scene>: parameters belong to an "
+                       "object", what);
+    return PBDR_OK;
+}
+
+/* <spectrum type="blackbody" name=...> with the float parameters of Mitsuba's
+ * blackbody plugin: temperature (required), wavelength_min, wavelength_max.
+ * Its parameters are read with an xml_query over a node of their own, so
+ * they are checked like any plugin's. */
+static pbdr_status parse_spectrum_plugin(parser *p, const xmlNode *el, xml_node *owner, int depth)
+{
+    static const tag_info plugin_tag = {"spectrum", TAG_PROPERTY, XML_PROP_SPECTRUM, {"type", "name"}};
+    int line = line_of(el);
+    attr_values a;
+    const char *type = NULL, *name = NULL;
+    char what[160];
+    pbdr_status st = attrs_read(p, el, &plugin_tag, &a);
+    if (st != PBDR_OK)
+        return st;
+    st = require_attr(p, el, &plugin_tag, &a, "type", &type);
+    if (st == PBDR_OK)
+        st = require_attr(p, el, &plugin_tag, &a, "name", &name);
+    if (st == PBDR_OK) {
+        snprintf(what, sizeof what, "<spectrum type='%.40s' name='%.100s'>", type, name);
+        st = check_not_scene_level(p, el, line, what);
+    }
+    if (st == PBDR_OK && strcmp(type, "blackbody") != 0)
+        st = fail_at(p, line, PBDR_ERROR_UNSUPPORTED, "%s: the only spectrum plugin pbdr reads is 'blackbody' (give "
+                     "other spectra as value='wavelength:value, ...')", what);
+    xml_node params = {.file = p->file, .line = line};
+    if (st == PBDR_OK && (!(params.tag = strdup("spectrum")) || !(params.type = strdup(type))))
+        st = out_of_memory(p);
+    if (st == PBDR_OK)
+        st = parse_object_body(p, el, &params, depth);
+    if (st == PBDR_OK && params.child_count)
+        st = fail_at(p, params.children[0].line, PBDR_ERROR_PARSE, "%s takes no nested objects", what);
+    xml_prop prop = {.type = XML_PROP_SPECTRUM, .line = line};
+    if (st == PBDR_OK) {
+        xml_query q = xml_query_begin(p->ctx, p->doc, &params);
+        int given = xml_has(&q, "temperature");
+        double temperature = xml_float(&q, "temperature", 0);
+        double lo = xml_float(&q, "wavelength_min", SPECTRUM_LAMBDA_MIN);
+        double hi = xml_float(&q, "wavelength_max", SPECTRUM_LAMBDA_MAX);
+        if (q.status == PBDR_OK && !given)
+            xml_query_fail(&q, PBDR_ERROR_PARSE, "the parameter 'temperature' is required");
+        else if (q.status == PBDR_OK && !(temperature > 0))
+            xml_query_fail(&q, PBDR_ERROR_PARSE, "'temperature' must be positive (kelvin), not %g", temperature);
+        else if (q.status == PBDR_OK && !(lo > 0 && lo < hi))
+            xml_query_fail(&q, PBDR_ERROR_PARSE, "needs 0 < wavelength_min < wavelength_max, not %g and %g", lo, hi);
+        st = xml_query_end(&q);
+        prop.spectrum = (spectrum){.kind = SPECTRUM_BLACKBODY, .temperature = temperature, .range = {lo, hi}};
+    }
+    if (st == PBDR_OK) {
+        prop.name = attr_take(&plugin_tag, &a, "name");
+        st = prop_add(p, owner, &prop);
+    }
+    node_free(&params);
+    attrs_free(&a);
+    return st;
+}
+
 static pbdr_status parse_property(parser *p, const xmlNode *el, const tag_info *t, xml_node *owner, int depth)
 {
     int line = line_of(el);
     if (t->sub == XML_PROP_SPECTRUM && xmlHasProp(el, (const xmlChar *)"type"))
-        return fail_at(p, line, PBDR_ERROR_UNSUPPORTED, "spectrum plugins (<spectrum type=...>) are not supported");
+        return parse_spectrum_plugin(p, el, owner, depth);
     attr_values a;
     pbdr_status st = attrs_read(p, el, t, &a);
     if (st != PBDR_OK)
@@ -975,9 +1369,7 @@ static pbdr_status parse_property(parser *p, const xmlNode *el, const tag_info *
     st = require_attr(p, el, t, &a, "name", &name);
     if (st == PBDR_OK) {
         snprintf(what, sizeof what, "<%s name='%.100s'>", t->name, name);
-        if (owner == p->doc->root)
-            st = fail_at(p, line, PBDR_ERROR_PARSE, "%s cannot occur directly inside <scene>: parameters "
-                         "belong to an object", what);
+        st = check_not_scene_level(p, el, line, what);
     }
     if (st == PBDR_OK) {
         if (t->sub != XML_PROP_POINT && t->sub != XML_PROP_VECTOR && t->sub != XML_PROP_TRANSFORM &&
@@ -1021,19 +1413,7 @@ static pbdr_status parse_property(parser *p, const xmlNode *el, const tag_info *
                 st = fail_at(p, line, PBDR_ERROR_PARSE, "%s: value must have 1 or 3 numbers, not %zu", what, n);
             break;
         case XML_PROP_SPECTRUM:
-            value = attr_get(t, &a, "value");
-            if (!value == !attr_get(t, &a, "filename"))
-                st = fail_at(p, line, PBDR_ERROR_PARSE, "%s needs exactly one of the value and filename attributes",
-                             what);
-            else if (!value)
-                st = fail_at(p, line, PBDR_ERROR_UNSUPPORTED, "%s: spectra from files are not supported", what);
-            else if (strchr(value, ':'))
-                st = fail_at(p, line, PBDR_ERROR_UNSUPPORTED,
-                             "%s: wavelength:value spectra are not supported (only one uniform value)", what);
-            else {
-                st = parse_number(p, line, what, value, &prop.vec[0]);
-                prop.vec[1] = prop.vec[2] = prop.vec[0];
-            }
+            st = parse_spectrum_attrs(p, line, what, t, &a, &prop.spectrum);
             break;
         case XML_PROP_POINT:
         case XML_PROP_VECTOR:
@@ -1051,6 +1431,7 @@ static pbdr_status parse_property(parser *p, const xmlNode *el, const tag_info *
         st = prop_add(p, owner, &prop);
     } else {
         free(prop.string);
+        spectrum_free(&prop.spectrum);
     }
     attrs_free(&a);
     return st;
@@ -1073,7 +1454,7 @@ static pbdr_status parse_ref(parser *p, const xmlNode *el, const tag_info *t, xm
         size_t index = owner->child_count;
         st = child_add(p, owner, attr_take(t, &a, "name"), NULL, line, 1);
         if (st == PBDR_OK)
-            p->refs[p->ref_count++] = (pending_ref){owner, index, attr_take(t, &a, "id"), line};
+            p->refs[p->ref_count++] = (pending_ref){owner, index, attr_take(t, &a, "id"), p->file, line};
     }
     attrs_free(&a);
     return st;
@@ -1126,6 +1507,177 @@ static pbdr_status parse_alias(parser *p, const xmlNode *el, const tag_info *t)
     return st;
 }
 
+/* <path value>: a folder looked up next to this file, then along the search
+ * path; it goes to the front of the search path (Mitsuba's FileResolver
+ * prepend). Only directly inside a <scene>. */
+static pbdr_status parse_path(parser *p, const xmlNode *el, const tag_info *t)
+{
+    int line = line_of(el);
+    attr_values a;
+    const char *value = NULL;
+    pbdr_status st = attrs_read(p, el, t, &a);
+    if (st != PBDR_OK)
+        return st;
+    st = require_attr(p, el, t, &a, "value", &value);
+    if (st == PBDR_OK)
+        st = check_leaf(p, el);
+    if (st == PBDR_OK && !(p->scene && el->parent == p->scene))
+        st = fail_at(p, line, PBDR_ERROR_PARSE, "<path> can only occur directly inside <scene>");
+    char *dir = NULL, folders[600];
+    if (st == PBDR_OK) {
+        if (value[0] == '/') {
+            dir = strdup(value);
+        } else {
+            dir = path_join(p->dir, value);
+            if (dir && !path_exists(dir)) {
+                free(dir);
+                dir = resolve_in(p->search.dirs, p->search.count, value);
+            }
+        }
+        if (!dir || !path_exists(dir))
+            st = value[0] == '/' ? fail_at(p, line, PBDR_ERROR_IO, "<path>: folder '%s' not found", value)
+                                 : fail_at(p, line, PBDR_ERROR_IO, "<path>: folder '%s' not found (looked in %s)",
+                                           value, looked_in(p->dir, &p->search, folders, sizeof folders));
+        else if (!is_folder(dir))
+            st = fail_at(p, line, PBDR_ERROR_IO, "<path>: '%s' is not a folder", dir);
+    }
+    search_list grown;
+    if (st == PBDR_OK) {
+        if (search_prepend(&grown, dir, &p->search)) {
+            search_free(&p->search);
+            p->search = grown;
+        } else {
+            st = out_of_memory(p);
+        }
+        dir = NULL;
+    }
+    free(dir);
+    attrs_free(&a);
+    return st;
+}
+
+/* An include that reaches a file being read makes a cycle: "'a.xml' ->
+ * 'b.xml' -> 'a.xml'" names every file of it. */
+static pbdr_status check_include_cycle(parser *p, int line, const char *path, const char *real)
+{
+    for (int i = 0; i < p->open_count; i++) {
+        if (strcmp(p->open[i].real, real) != 0)
+            continue;
+        char chain[1500] = "";
+        for (int k = i; k < p->open_count; k++) {
+            size_t used = strlen(chain);
+            snprintf(chain + used, sizeof chain - used, "'%s' -> ", p->open[k].name);
+        }
+        size_t used = strlen(chain);
+        snprintf(chain + used, sizeof chain - used, "'%s'", path);
+        return fail_at(p, line, PBDR_ERROR_PARSE, "<include>: include cycle: %s", chain);
+    }
+    return PBDR_OK;
+}
+
+static pbdr_status read_tree(parser *p, const char *text, size_t size, xmlDocPtr *out);
+
+/* The root element of an included file: a <scene>, whose elements are read
+ * as if they stood in place of the <include> (same owner, same depth), or one
+ * object, which becomes a child of the owner. */
+static pbdr_status parse_included_root(parser *p, const xmlNode *root, xml_node *owner, const char *name,
+                                       const char *include_file, int include_line, int depth)
+{
+    int line = line_of(root);
+    const tag_info *t = root->ns ? NULL : find_tag(el_name(root));
+    if (t && t->kind == TAG_OBJECT)
+        return parse_object(p, root, t, owner, depth, name, 1);
+    if (!t || t->kind != TAG_SCENE)
+        return fail_at(p, line, PBDR_ERROR_PARSE, "the root element of an included file must be <scene> or an "
+                       "object (<shape>, <bsdf>, ...), not <%.100s>", el_name(root));
+    if (name)
+        return pbdr_fail(p->ctx, PBDR_ERROR_PARSE, "%s:%d: <include name='%.100s'>: the included file is a <scene>, "
+                         "whose objects keep their own names", include_file, include_line, name);
+    /* Mitsuba 3 before its 3.6 parser read an included <scene> without a
+     * version, so it is optional here; when given it must be valid. */
+    attr_values a;
+    pbdr_status st = attrs_read(p, root, t, &a);
+    const char *version = st == PBDR_OK ? attr_get(t, &a, "version") : NULL;
+    int v[3];
+    if (version)
+        st = parse_version(p, line, version, v);
+    attrs_free(&a);
+    if (st != PBDR_OK)
+        return st;
+    p->scene = root;
+    return parse_object_body(p, root, owner, depth - 1);
+}
+
+/* <include filename [name]>: the file is looked up with the including file's
+ * folder in front of the search path and read with that search path; its
+ * <path>s count until it ends. */
+static pbdr_status parse_include(parser *p, const xmlNode *el, const tag_info *t, xml_node *owner, int depth)
+{
+    int line = line_of(el);
+    attr_values a;
+    const char *filename = NULL;
+    pbdr_status st = attrs_read(p, el, t, &a);
+    if (st != PBDR_OK)
+        return st;
+    st = require_attr(p, el, t, &a, "filename", &filename);
+    if (st == PBDR_OK)
+        st = check_leaf(p, el);
+    if (st == PBDR_OK && p->include_count == XML_MAX_INCLUDES)
+        st = fail_at(p, line, PBDR_ERROR_LIMIT, "<include>: more than %d includes in one scene", XML_MAX_INCLUDES);
+    if (st == PBDR_OK && p->include_depth == XML_MAX_INCLUDE_DEPTH)
+        st = fail_at(p, line, PBDR_ERROR_LIMIT, "<include>: includes nested more than %d files deep",
+                     XML_MAX_INCLUDE_DEPTH);
+    search_list inc = {0};
+    char *path = NULL, *real = NULL, *text = NULL, *dir = NULL, folders[600];
+    size_t size = 0;
+    if (st == PBDR_OK && !search_prepend(&inc, strdup(p->dir), &p->search))
+        st = out_of_memory(p);
+    if (st == PBDR_OK && !(path = resolve_in(inc.dirs, inc.count, filename)))
+        st = fail_at(p, line, PBDR_ERROR_IO, "<include>: file '%s' not found (looked in %s)", filename,
+                     looked_in(NULL, &inc, folders, sizeof folders));
+    if (st == PBDR_OK && !(real = realpath(path, NULL)))
+        st = fail_at(p, line, PBDR_ERROR_IO, "<include>: %s: %s", path, strerror(errno));
+    if (st == PBDR_OK)
+        st = check_include_cycle(p, line, path, real);
+    if (st == PBDR_OK)
+        st = read_named_file(p, line, "<include>", path, &text, &size);
+    const char *stored = NULL;
+    if (st == PBDR_OK && (!(stored = store_file_name(p, path)) || !(dir = path_dirname(path))))
+        st = out_of_memory(p);
+    if (st == PBDR_OK) {
+        const char *file = p->file, *file_dir = p->dir;
+        const xmlNode *scene = p->scene;
+        search_list search = p->search;
+        p->file = stored;
+        p->dir = dir;
+        p->scene = NULL;
+        p->search = inc;
+        inc = (search_list){0};
+        p->open[p->open_count++] = (open_file){stored, real};
+        p->include_depth++;
+        p->include_count++;
+        xmlDocPtr xdoc = NULL;
+        st = read_tree(p, text, size, &xdoc);
+        if (st == PBDR_OK)
+            st = parse_included_root(p, xmlDocGetRootElement(xdoc), owner, attr_get(t, &a, "name"), file, line, depth);
+        xmlFreeDoc(xdoc);
+        p->open_count--;
+        p->include_depth--;
+        search_free(&p->search);
+        p->file = file;
+        p->dir = file_dir;
+        p->scene = scene;
+        p->search = search;
+    }
+    free(text);
+    free(dir);
+    free(path);
+    free(real);
+    search_free(&inc);
+    attrs_free(&a);
+    return st;
+}
+
 static pbdr_status parse_element(parser *p, const xmlNode *el, xml_node *owner, int depth)
 {
     int line = line_of(el);
@@ -1140,7 +1692,7 @@ static pbdr_status parse_element(parser *p, const xmlNode *el, xml_node *owner, 
     case TAG_SCENE:
         return fail_at(p, line, PBDR_ERROR_PARSE, "<scene> can only be the root element");
     case TAG_OBJECT:
-        return parse_object(p, el, t, owner, depth);
+        return parse_object(p, el, t, owner, depth, NULL, 0);
     case TAG_PROPERTY:
         return parse_property(p, el, t, owner, depth);
     case TAG_TRANSFORM_OP:
@@ -1152,14 +1704,15 @@ static pbdr_status parse_element(parser *p, const xmlNode *el, xml_node *owner, 
     case TAG_ALIAS:
         return parse_alias(p, el, t);
     case TAG_INCLUDE:
+        return parse_include(p, el, t, owner, depth);
     case TAG_PATH:
-        return fail_at(p, line, PBDR_ERROR_UNSUPPORTED, "<%s> is not supported", t->name);
+        return parse_path(p, el, t);
     }
     return fail_at(p, line, PBDR_ERROR_INTERNAL, "unhandled tag <%s>", t->name);
 }
 
 /* "X.Y.Z" (Mitsuba splits on periods and blanks into exactly three numbers). */
-static pbdr_status parse_version(parser *p, int line, const char *text, xml_document *doc)
+static pbdr_status parse_version(parser *p, int line, const char *text, int version[3])
 {
     unsigned long part[3];
     int n = 0;
@@ -1184,9 +1737,8 @@ static pbdr_status parse_version(parser *p, int line, const char *text, xml_docu
     }
     if (n != 3)
         return fail_at(p, line, PBDR_ERROR_PARSE, "cannot parse the scene version '%.100s' (expected X.Y.Z)", text);
-    doc->version_major = (int)part[0];
-    doc->version_minor = (int)part[1];
-    doc->version_patch = (int)part[2];
+    for (int i = 0; i < 3; i++)
+        version[i] = (int)part[i];
     if (part[0] < 2)
         return fail_at(p, line, PBDR_ERROR_UNSUPPORTED,
                        "scene version %s is older than 2.0.0 (camelCase parameter names); "
@@ -1200,7 +1752,8 @@ static pbdr_status resolve_refs(parser *p)
         const pending_ref *r = &p->refs[i];
         const id_entry *e = id_find(p, r->id);
         if (!e)
-            return fail_at(p, r->line, PBDR_ERROR_PARSE, "<ref>: no object has the id '%.200s'", r->id);
+            return pbdr_fail(p->ctx, PBDR_ERROR_PARSE, "%s:%d: <ref>: no object has the id '%.200s'", r->file,
+                             r->line, r->id);
         r->owner->children[r->child].node = e->node;
     }
     return PBDR_OK;
@@ -1230,8 +1783,9 @@ static pbdr_status check_cycles(parser *p)
         const xml_child *c = &n->children[f->next++];
         node_slot *s = (node_slot *)c->node;
         if (s->mark == 1)
-            st = fail_at(p, c->line, PBDR_ERROR_PARSE, "<ref id='%.200s'> makes a cycle: the object contains itself",
-                         c->node->id ? c->node->id : "");
+            st = pbdr_fail(p->ctx, PBDR_ERROR_PARSE,
+                           "%s:%d: <ref id='%.200s'> makes a cycle: the object contains itself", c->file, c->line,
+                           c->node->id ? c->node->id : "");
         else if (s->mark == 0) {
             s->mark = 1;
             stack[top++] = (frame){s, 0};
@@ -1253,9 +1807,16 @@ static pbdr_status parse_root(parser *p, const xmlNode *el)
     if (st != PBDR_OK)
         return st;
     st = require_attr(p, el, t, &a, "version", &version);
+    int v[3];
     if (st == PBDR_OK)
-        st = parse_version(p, line, version, p->doc);
+        st = parse_version(p, line, version, v);
     attrs_free(&a);
+    if (st == PBDR_OK) {
+        p->doc->version_major = v[0];
+        p->doc->version_minor = v[1];
+        p->doc->version_patch = v[2];
+        p->scene = el;
+    }
     if (st == PBDR_OK && !(p->doc->root = node_new(p, "scene", line)))
         st = out_of_memory(p);
     if (st == PBDR_OK)
@@ -1298,16 +1859,16 @@ static void libxml_init(void)
     xmlInitParser(); /* not safe to run concurrently the first time: done once */
 }
 
-static pbdr_status parse_text(parser *p, const char *text, size_t size)
+/* Tokenises text with libxml2 into *out (the caller frees it with
+ * xmlFreeDoc): no network, no DTD loading, no entity substitution. */
+static pbdr_status read_tree(parser *p, const char *text, size_t size, xmlDocPtr *out)
 {
+    *out = NULL;
     size_t blank = 0;
     while (blank < size && isspace((unsigned char)text[blank]))
         blank++;
     if (blank == size)
         return fail_at(p, 1, PBDR_ERROR_PARSE, "empty document (no <scene> element)");
-    if (size > XML_MAX_FILE_BYTES)
-        return pbdr_fail(p->ctx, PBDR_ERROR_LIMIT, "%s: document is more than %zu bytes", p->file,
-                         XML_MAX_FILE_BYTES);
     pthread_once(&libxml_once, libxml_init);
     xmlParserCtxtPtr pc = xmlNewParserCtxt();
     if (!pc)
@@ -1315,27 +1876,42 @@ static pbdr_status parse_text(parser *p, const char *text, size_t size)
     xml_error_capture cap = {0};
     pc->_private = &cap;
     pc->sax->serror = capture_xml_error;
-    /* no network, no DTD loading, no entity substitution (XML_PARSE_NOENT off) */
     int options = XML_PARSE_NONET | XML_PARSE_NOERROR | XML_PARSE_NOWARNING | XML_PARSE_BIG_LINES |
                   XML_PARSE_NOCDATA;
     xmlDocPtr xdoc = xmlCtxtReadMemory(pc, text, (int)size, NULL, NULL, options);
     pbdr_status st = PBDR_OK;
     if (!xdoc || !pc->wellFormed)
-        st = fail_at(p, cap.have ? cap.line : 1, PBDR_ERROR_PARSE, "%s",
-                     cap.have ? cap.message : "malformed XML");
+        st = fail_at(p, cap.have ? cap.line : 1, PBDR_ERROR_PARSE, "%s", cap.have ? cap.message : "malformed XML");
     else if (xdoc->intSubset || xdoc->extSubset)
         st = fail_at(p, 1, PBDR_ERROR_UNSUPPORTED, "document type declarations (<!DOCTYPE>) are not supported");
-    else {
-        const xmlNode *root = xmlDocGetRootElement(xdoc);
-        st = root ? parse_root(p, root) : fail_at(p, 1, PBDR_ERROR_PARSE, "no root element");
-    }
-    xmlFreeDoc(xdoc);
+    else if (!xmlDocGetRootElement(xdoc))
+        st = fail_at(p, 1, PBDR_ERROR_PARSE, "no root element");
     xmlFreeParserCtxt(pc);
+    if (st != PBDR_OK) {
+        xmlFreeDoc(xdoc);
+        return st;
+    }
+    *out = xdoc;
+    return PBDR_OK;
+}
+
+static pbdr_status parse_text(parser *p, const char *text, size_t size)
+{
+    if (size > XML_MAX_FILE_BYTES)
+        return pbdr_fail(p->ctx, PBDR_ERROR_LIMIT, "%s: document is more than %zu bytes", p->file,
+                         XML_MAX_FILE_BYTES);
+    p->bytes_read = size;
+    xmlDocPtr xdoc = NULL;
+    pbdr_status st = read_tree(p, text, size, &xdoc);
+    if (st == PBDR_OK)
+        st = parse_root(p, xmlDocGetRootElement(xdoc));
+    xmlFreeDoc(xdoc);
     return st;
 }
 
-static pbdr_status parse_document(pbdr_context *ctx, const char *file, const char *base_dir, const char *text,
-                                  size_t size, const xml_define *defines, size_t define_count,
+/* real: the canonical path of the scene file (taken over), NULL for a string. */
+static pbdr_status parse_document(pbdr_context *ctx, const char *file, char *real, const char *base_dir,
+                                  const char *text, size_t size, const xml_define *defines, size_t define_count,
                                   xml_document *doc)
 {
     parser p = {.ctx = ctx, .doc = doc};
@@ -1344,8 +1920,13 @@ static pbdr_status parse_document(pbdr_context *ctx, const char *file, const cha
     doc->base_dir = strdup(base_dir);
     doc->priv = p.store = calloc(1, sizeof *p.store);
     p.file = doc->file ? doc->file : file;
+    p.dir = doc->base_dir ? doc->base_dir : base_dir;
+    if (real)
+        p.open[p.open_count++] = (open_file){p.file, real};
     p.c_locale = newlocale(LC_NUMERIC_MASK, "C", (locale_t)0);
-    if (!doc->file || !doc->base_dir || !p.store || p.c_locale == (locale_t)0)
+    /* Mitsuba's loader puts the scene's folder on the search path first */
+    if (!doc->file || !doc->base_dir || !p.store || p.c_locale == (locale_t)0 ||
+        !search_prepend(&p.search, strdup(base_dir), &(search_list){0}))
         st = out_of_memory(&p);
     for (size_t i = 0; st == PBDR_OK && i < define_count; i++) {
         if (!defines[i].name || !defines[i].name[0] || !defines[i].value)
@@ -1369,10 +1950,14 @@ static pbdr_status parse_document(pbdr_context *ctx, const char *file, const cha
     for (size_t i = 0; i < p.ref_count; i++)
         free(p.refs[i].id);
     free(p.refs);
+    free(real);
     if (st != PBDR_OK) {
+        search_free(&p.search);
         xml_document_free(doc);
         return st;
     }
+    doc->search_path = p.search.dirs;
+    doc->search_path_count = p.search.count;
     for (size_t i = 0; i < p.store->count; i++)
         p.store->slots[i]->mark = 0;
     return PBDR_OK;
@@ -1397,7 +1982,7 @@ pbdr_status xml_parse_file(pbdr_context *ctx, const char *path, const xml_define
     if (!dir)
         st = pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "%s: out of memory", path);
     else
-        st = parse_document(ctx, path, dir, text, size, defines, define_count, doc);
+        st = parse_document(ctx, path, realpath(path, NULL), dir, text, size, defines, define_count, doc);
     free(dir);
     free(text);
     return st;
@@ -1414,7 +1999,7 @@ pbdr_status xml_parse_string(pbdr_context *ctx, const char *text, const char *ba
     size_t size = strnlen(text, XML_MAX_FILE_BYTES + 1);
     if (size > XML_MAX_FILE_BYTES)
         return pbdr_fail(ctx, PBDR_ERROR_LIMIT, "<string>: document is more than %zu bytes", XML_MAX_FILE_BYTES);
-    return parse_document(ctx, "<string>", base_dir ? base_dir : ".", text, size, defines, define_count, doc);
+    return parse_document(ctx, "<string>", NULL, base_dir ? base_dir : ".", text, size, defines, define_count, doc);
 }
 
 void xml_document_free(xml_document *doc)
@@ -1428,8 +2013,14 @@ void xml_document_free(xml_document *doc)
             free(s->slots[i]);
         }
         free(s->slots);
+        for (size_t i = 0; i < s->file_count; i++)
+            free(s->files[i]);
+        free(s->files);
         free(s);
     }
+    for (size_t i = 0; i < doc->search_path_count; i++)
+        free(doc->search_path[i]);
+    free(doc->search_path);
     free(doc->file);
     free(doc->base_dir);
     memset(doc, 0, sizeof *doc);
@@ -1540,20 +2131,39 @@ const char *xml_string(xml_query *q, const char *name, const char *def)
     return prop ? prop->string : def;
 }
 
-int xml_color(xml_query *q, const char *name, const double def[3], double out[3])
+static int color_query(xml_query *q, const char *name, spectrum_use use, const double def[3], double out[3])
 {
     const xml_prop *prop = query_prop(q, name,
                                       ACCEPT(XML_PROP_RGB) | ACCEPT(XML_PROP_SPECTRUM) |
                                           ACCEPT(XML_PROP_FLOAT) | ACCEPT(XML_PROP_INTEGER),
                                       "an rgb, spectrum or float");
-    if (!prop) {
-        for (int i = 0; i < 3; i++)
-            out[i] = def ? def[i] : 0.0;
+    for (int i = 0; i < 3; i++)
+        out[i] = def ? def[i] : 0.0;
+    if (!prop)
         return 0;
+    if (prop->type == XML_PROP_SPECTRUM) {
+        if (prop->spectrum.kind == SPECTRUM_BLACKBODY && use != SPECTRUM_EMISSION) {
+            query_fail_at(q, prop->line, PBDR_ERROR_PARSE, ": ", "parameter '%s': a black body is a light spectrum; "
+                          "it can only be an emitter's radiance, intensity or irradiance", name);
+            return 0;
+        }
+        spectrum_to_srgb(&prop->spectrum, use, out);
+        return 1;
     }
     for (int i = 0; i < 3; i++)
-        out[i] = prop->type == XML_PROP_FLOAT || prop->type == XML_PROP_INTEGER ? prop->number : prop->vec[i];
+        out[i] = prop->type == XML_PROP_RGB ? prop->vec[i] : prop->number;
     return 1;
+}
+
+int xml_color(xml_query *q, const char *name, const double def[3], double out[3])
+{
+    spectrum_use use = strcmp(q->node->tag, "emitter") == 0 ? SPECTRUM_EMISSION : SPECTRUM_UNBOUNDED;
+    return color_query(q, name, use, def, out);
+}
+
+int xml_reflectance(xml_query *q, const char *name, const double def[3], double out[3])
+{
+    return color_query(q, name, SPECTRUM_REFLECTANCE, def, out);
 }
 
 int xml_vec3(xml_query *q, const char *name, const double def[3], double out[3])
@@ -1609,5 +2219,6 @@ char *xml_resolve_path(const xml_document *doc, const char *name)
 {
     if (!doc || !name)
         return NULL;
-    return path_join(doc->base_dir, name);
+    char *found = resolve_in(doc->search_path, doc->search_path_count, name);
+    return found ? found : path_join(doc->base_dir, name);
 }

@@ -238,7 +238,8 @@ TEST(xml_values)
     const xml_prop *gray = prop(b, "gray");
     CHECK(gray->type == XML_PROP_RGB && gray->vec[0] == 0.5 && gray->vec[1] == 0.5 && gray->vec[2] == 0.5);
     CHECK(prop(b, "color")->vec[1] == 0.2 && prop(b, "color")->vec[2] == 0.3);
-    CHECK(prop(b, "uniform")->type == XML_PROP_SPECTRUM && prop(b, "uniform")->vec[2] == 2.5);
+    CHECK(prop(b, "uniform")->type == XML_PROP_SPECTRUM && prop(b, "uniform")->spectrum.kind == SPECTRUM_UNIFORM &&
+          prop(b, "uniform")->spectrum.value == 2.5);
     CHECK(prop(b, "p")->vec[0] == 1 && prop(b, "p")->vec[1] == 0 && prop(b, "p")->vec[2] == 3);
     CHECK(prop(b, "v")->type == XML_PROP_VECTOR && prop(b, "v")->vec[1] == 7);
     CHECK(prop(b, "t")->number == 1 && prop(b, "f")->number == 0);
@@ -251,7 +252,7 @@ TEST(xml_values)
     xml_query q = xml_query_begin(ctx, &doc, b);
     double c[3];
     CHECK(xml_color(&q, "gray", NULL, c) == 1 && c[2] == 0.5);
-    CHECK(xml_color(&q, "uniform", NULL, c) == 1 && c[0] == 2.5);
+    CHECK(xml_color(&q, "uniform", NULL, c) == 1 && c[0] == 2.5 && c[1] == 2.5 && c[2] == 2.5);
     CHECK(xml_color(&q, "e", NULL, c) == 1 && c[1] == 1e-3); /* a float as a gray value */
     CHECK(xml_color(&q, "missing", (double[3]){1, 2, 3}, c) == 0 && c[2] == 3);
     CHECK(xml_vec3(&q, "p", NULL, c) == 1 && c[2] == 3);
@@ -410,12 +411,12 @@ static const bad_case bad_cases[] = {
      "</float></shape></scene>", PBDR_ERROR_PARSE, 4, NULL},
     {"unexpected attribute", HEAD "<shape type='obj' colour='red'/>\n</scene>", PBDR_ERROR_PARSE, 2, "colour"},
     {"text content", HEAD "<shape type='obj'>\nhello\n</shape></scene>", PBDR_ERROR_PARSE, 0, "text"},
-    {"include", HEAD "<include filename='other.xml'/>\n</scene>", PBDR_ERROR_UNSUPPORTED, 2, "include"},
-    {"path", HEAD "<path value='textures'/>\n</scene>", PBDR_ERROR_UNSUPPORTED, 2, "path"},
-    {"wavelength spectrum", HEAD "<emitter type='area'>\n<spectrum name='radiance' value='400:1, 700:2'/>\n"
-     "</emitter></scene>", PBDR_ERROR_UNSUPPORTED, 3, "wavelength"},
-    {"spectrum file", HEAD "<emitter type='area'>\n<spectrum name='radiance' filename='a.spd'/>\n"
-     "</emitter></scene>", PBDR_ERROR_UNSUPPORTED, 3, NULL},
+    {"missing include", HEAD "<include filename='no-such-file.xml'/>\n</scene>", PBDR_ERROR_IO, 2,
+     "<include>: file 'no-such-file.xml' not found (looked in '.')"},
+    {"missing path", HEAD "<path value='no-such-folder'/>\n</scene>", PBDR_ERROR_IO, 2,
+     "<path>: folder 'no-such-folder' not found (looked in '.')"},
+    {"missing spectrum file", HEAD "<emitter type='area'>\n<spectrum name='radiance' filename='no-such.spd'/>\n"
+     "</emitter></scene>", PBDR_ERROR_IO, 3, "spectrum file 'no-such.spd' not found"},
     {"rgb with 2 values", HEAD "<bsdf type='d'>\n<rgb name='c' value='1 2'/>\n</bsdf></scene>", PBDR_ERROR_PARSE,
      3, NULL},
     {"matrix with 5 values", HEAD "<shape type='obj'>\n<transform name='t'>\n<matrix value='1 2 3 4 5'/>\n"

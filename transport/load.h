@@ -66,7 +66,9 @@ pbdr_status check_children(builder *b, xml_node *n, const char *const *allowed_t
 pbdr_status constant_texture(builder *b, vec3 value, const texture **out);
 pbdr_status build_texture(builder *b, xml_node *n, const texture **out);
 /* A colour parameter that may be given as rgb / spectrum / float or as a
- * nested (or referenced) texture with that name; values must lie in [0, hi]. */
+ * nested (or referenced) texture with that name; values must lie in [0, hi].
+ * A spectrum is converted as a reflectance when hi <= 1, as light on an
+ * emitter, else as an unbounded quantity (xml_reflectance, xml_color). */
 pbdr_status color_param(builder *b, xml_query *q, const char *name, vec3 def, float hi, const texture **out);
 
 /* ---- plugins (load_bsdf.c, load_emitter.c, load_medium.c, load_shape.c, load_sensor.c) ---- */

@@ -139,7 +139,11 @@ pbdr_status color_param(builder *b, xml_query *q, const char *name, vec3 def, fl
         }
     }
     double d[3] = {def.x, def.y, def.z}, v[3];
-    xml_color(q, name, d, v);
+    /* a colour bounded by 1 is a reflectance, whose spectrum Mitsuba clamps to [0, 1] */
+    if (hi <= 1.f)
+        xml_reflectance(q, name, d, v);
+    else
+        xml_color(q, name, d, v);
     if (q->status != PBDR_OK)
         return q->status;
     for (int k = 0; k < 3; k++)
