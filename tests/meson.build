@@ -6,6 +6,8 @@ test_sources = files(
   'test_image.c',
   'test_mesh_io.c',
   'test_xml.c',
+  'test_xml_include.c',
+  'test_spectrum.c',
   'test_render.c',
   'test_bsdf.c',
   'test_volume.c',
