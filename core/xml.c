@@ -972,6 +972,10 @@ static const char *looked_in(const char *first, const search_list *l, char *buf,
  * against the document's XML_MAX_FILE_BYTES. */
 static pbdr_status read_named_file(parser *p, int line, const char *what, const char *path, char **text, size_t *size)
 {
+    /* checked before opening: opening a FIFO or a device could block */
+    struct stat info;
+    if (stat(path, &info) == 0 && !S_ISREG(info.st_mode))
+        return fail_at(p, line, PBDR_ERROR_IO, "%s: %s: not a regular file", what, path);
     pbdr_status st = file_read_all(p->ctx, path, XML_MAX_FILE_BYTES - p->bytes_read, text, size);
     if (st == PBDR_ERROR_LIMIT)
         return fail_at(p, line, st, "%s: with '%s' the scene and the files it reads are more than %zu bytes", what,

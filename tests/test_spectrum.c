@@ -405,3 +405,51 @@ TEST(xml_spectrum_errors_name_file_and_line)
                    PBDR_ERROR_PARSE, "2: <spectrum type='blackbody' name='x'> cannot occur directly inside <scene>: "
                    "parameters belong to an object");
 }
+
+static void param_rgb(pbdr_context *ctx, pbdr_scene *sc, const char *name, double out[3])
+{
+    pbdr_param *prm = NULL;
+    REQUIRE_OK(ctx, pbdr_scene_find_param(ctx, sc, name, &prm));
+    CHECK(pbdr_param_size(prm) == 3);
+    const float *v = pbdr_param_data(prm);
+    for (int k = 0; k < 3; k++)
+        out[k] = v[k];
+}
+
+TEST(scene_spectra_reach_the_scene_converted_by_use)
+{
+    /* The scene builder reads a BSDF's reflectance as a reflectance and an
+     * emitter's colours as light. */
+    const char *text =
+        "<scene version='3.0.0'>\n"
+        "<shape type='sphere'>\n"
+        "  <bsdf type='diffuse' id='gray'><spectrum name='reflectance' value='400:0.78, 500:0.78, 600:0.78, "
+        "700:0.78'/></bsdf>\n"
+        "  <emitter type='area' id='lamp'><spectrum name='radiance' value='2'/></emitter>\n"
+        "</shape>\n"
+        "<shape type='sphere'><bsdf type='diffuse' id='bright'><spectrum name='reflectance' value='360:3, 830:3'/>"
+        "</bsdf></shape>\n"
+        "<emitter type='point' id='bulb'><spectrum name='intensity' value='360:5, 830:5'/></emitter>\n"
+        "<emitter type='constant' id='sky'><rgb name='radiance' value='0.5, 0.25, 2'/></emitter>\n"
+        "</scene>\n";
+    pbdr_context *ctx = test_context(1);
+    pbdr_scene *sc = NULL;
+    REQUIRE_OK(ctx, pbdr_scene_load_string(ctx, text, test_tmpdir(), NULL, &sc));
+    double white[3] = {1, 1, 1}, xyz_white[3], rgb[3];
+    mul3(srgb_from_xyz, white, xyz_white);
+    param_rgb(ctx, sc, "gray.reflectance.value", rgb);
+    for (int k = 0; k < 3; k++)
+        CHECK_NEAR(rgb[k], 0.78, 0.01 * 0.78);
+    param_rgb(ctx, sc, "bright.reflectance.value", rgb); /* clamped, as Mitsuba clamps a reflectance */
+    CHECK(rgb[0] == 1 && rgb[1] == 1 && rgb[2] == 1);
+    param_rgb(ctx, sc, "lamp.radiance.value", rgb);
+    for (int k = 0; k < 3; k++)
+        CHECK_NEAR(rgb[k], 2 * xyz_white[k], 2 * 3e-4);
+    param_rgb(ctx, sc, "bulb.intensity.value", rgb);
+    for (int k = 0; k < 3; k++)
+        CHECK_NEAR(rgb[k], 5 * xyz_white[k], 5 * 1e-3);
+    param_rgb(ctx, sc, "sky.radiance.value", rgb);
+    CHECK(rgb[0] == 0.5 && rgb[1] == 0.25 && rgb[2] == 2);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}

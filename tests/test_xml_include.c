@@ -320,6 +320,10 @@ TEST(xml_include_errors_name_file_and_line)
     put("parts_folder/x.xml", HEAD "</scene>\n");
     snprintf(msg, sizeof msg, "%s/folder_inc.xml:2: <include>: %s/parts_folder: not a regular file", dir, dir);
     expect_failure("folder_inc.xml", PBDR_ERROR_IO, msg);
+    put("fifo_inc.xml", HEAD "<include filename='pipe.xml'/>\n</scene>\n");
+    CHECK(mkfifo(test_path("pipe.xml"), 0644) == 0);
+    snprintf(msg, sizeof msg, "%s/fifo_inc.xml:2: <include>: %s/pipe.xml: not a regular file", dir, dir);
+    expect_failure("fifo_inc.xml", PBDR_ERROR_IO, msg);
     put("inc_child.xml", HEAD "<include filename='leaf.xml'>\n<float name='a' value='1'/>\n</include>\n</scene>\n");
     snprintf(msg, sizeof msg, "%s/inc_child.xml:3: <float> cannot occur inside <include>", dir);
     expect_failure("inc_child.xml", PBDR_ERROR_PARSE, msg);
@@ -329,6 +333,10 @@ TEST(xml_include_errors_name_file_and_line)
     put("dup_id_part.xml", HEAD "<bsdf type='diffuse' id='x'/>\n</scene>\n");
     snprintf(msg, sizeof msg, "%s/dup_id_part.xml:2: duplicate id 'x' (first defined at %s/dup_id.xml:2)", dir, dir);
     expect_cli_failure("dup_id.xml", PBDR_ERROR_PARSE, msg);
+    put("scene_ref.xml", HEAD "<bsdf type='diffuse' id='m'/>\n<include filename='scene_ref_part.xml'/>\n</scene>\n");
+    put("scene_ref_part.xml", HEAD "<ref id='m'/>\n</scene>\n");
+    snprintf(msg, sizeof msg, "%s/scene_ref_part.xml:2: a <ref> is not allowed directly in <scene>", dir);
+    expect_failure("scene_ref.xml", PBDR_ERROR_PARSE, msg);
     put("bad_ref.xml", HEAD "<include filename='bad_ref_part.xml'/>\n</scene>\n");
     put("bad_ref_part.xml", HEAD "<shape type='sphere'>\n<ref id='nope'/>\n</shape>\n</scene>\n");
     snprintf(msg, sizeof msg, "%s/bad_ref_part.xml:3: <ref>: no object has the id 'nope'", dir);

@@ -103,7 +103,7 @@ pbdr_status check_children(builder *b, xml_node *n, const char *const *allowed_t
             ok = 1;
         if (!ok)
             return pbdr_fail(b->ctx, PBDR_ERROR_UNSUPPORTED, "%s:%d: %s '%s' does not take a nested %s%s%s%s",
-                             n->file, c->line, n->tag, n->type ? n->type : "", c->node->tag,
+                             c->file, c->line, n->tag, n->type ? n->type : "", c->node->tag,
                              c->name ? " named '" : "", c->name ? c->name : "", c->name ? "'" : "");
     }
     return PBDR_OK;
@@ -228,7 +228,7 @@ pbdr_status scene_build(pbdr_context *ctx, xml_document *doc, pbdr_scene **out)
         xml_node *n = c->node;
         const char *tag = n->tag;
         if (c->is_ref)
-            st = pbdr_fail(ctx, PBDR_ERROR_PARSE, "%s:%d: a <ref> is not allowed directly in <scene>", n->file, c->line);
+            st = pbdr_fail(ctx, PBDR_ERROR_PARSE, "%s:%d: a <ref> is not allowed directly in <scene>", c->file, c->line);
         else if (strcmp(tag, "shape") == 0)
             st = build_shape(&b, n);
         else if (strcmp(tag, "sensor") == 0)
