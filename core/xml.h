@@ -2,10 +2,10 @@
  *
  * This module knows the file format (tags, attributes, <default>, $name
  * substitution, <ref>, transforms, value syntax, <include>, <path>, spectra);
- * it does not know what a "diffuse" BSDF is. The scene builder in transport/ walks the tree and asks
- * for each plugin's parameters through an xml_query, which remembers which
- * properties were read, so that anything the builder did not ask for is
- * reported (file:line) instead of silently ignored. */
+ * it does not know what a "diffuse" BSDF is. The scene builder in transport/
+ * walks the tree and asks for each plugin's parameters through an xml_query,
+ * which remembers which properties were read, so that anything the builder
+ * did not ask for is reported (file:line) instead of silently ignored. */
 #ifndef PBDR_CORE_XML_H
 #define PBDR_CORE_XML_H
 
@@ -111,7 +111,8 @@ typedef struct xml_document {
  *    the including element at the include's place in document order, or one
  *    object, named by the include's name attribute) shares the defines, ids
  *    and refs of the whole document: a <default> in it counts from there on,
- *    in every file;
+ *    in every file. An included object needs a version attribute, an
+ *    included <scene> may lack one (Mitsuba before 3.6 read it without);
  *  - <path value> (only directly inside a <scene>) is looked up next to its
  *    file, then along the search path, must be an existing folder, and goes
  *    to the front of the search path; the <path>s of an included file count
@@ -166,8 +167,9 @@ const char *xml_string(xml_query *q, const char *name, const char *def);
  * error. */
 int xml_color(xml_query *q, const char *name, const double def[3], double out[3]);
 
-/* As xml_color, for a reflectance: a spectrum's colour is clamped to [0, 1]
- * as Mitsuba clamps it (an out-of-range rgb is left to the caller to refuse). */
+/* As xml_color, for a reflectance (on any node): a spectrum is lit by D65 and
+ * its colour clamped to [0, 1] as Mitsuba clamps it; an out-of-range rgb or
+ * float is returned as it is, for the caller to refuse. */
 int xml_reflectance(xml_query *q, const char *name, const double def[3], double out[3]);
 
 /* point / vector into out[3]; returns 1 if present. */
