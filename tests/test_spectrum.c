@@ -301,7 +301,8 @@ static void expect_failure_in(const char *name, const char *text, pbdr_status st
     pbdr_scene *sc = NULL;
     pbdr_status got = pbdr_scene_load_file(ctx, path, NULL, &sc);
     CHECK_MSG(got == status, "%s: status %s, expected %s", name, pbdr_status_string(got), pbdr_status_string(status));
-    CHECK_MSG(is(pbdr_last_error(ctx), expected), "%s:\n   got '%s'\nwanted '%s'", name, pbdr_last_error(ctx), expected);
+    CHECK_MSG(is(pbdr_last_error(ctx), expected), "%s:\n   got '%s'\nwanted '%s'", name, pbdr_last_error(ctx),
+              expected);
     pbdr_scene_release(sc);
     pbdr_context_release(ctx);
     if (!cli)
@@ -362,7 +363,8 @@ TEST(xml_spectrum_errors_name_file_and_line)
     char tail[4096];
     snprintf(tail, sizeof tail, "4: <spectrum name='radiance'>: %s:2: expected a wavelength and a value, not '500 x'",
              test_path("bad.spd"));
-    expect_cli_failure("bad_spd.xml", EMITTER("<spectrum name='radiance' filename='bad.spd'/>"), PBDR_ERROR_PARSE, tail);
+    expect_cli_failure("bad_spd.xml", EMITTER("<spectrum name='radiance' filename='bad.spd'/>"), PBDR_ERROR_PARSE,
+                       tail);
     test_write_bytes(test_path("down.spd"), "500 1\n400 1\n", strlen("500 1\n400 1\n"));
     snprintf(tail, sizeof tail, "4: <spectrum name='radiance'>: %s: wavelengths must increase, but 400 nm follows "
              "500 nm", test_path("down.spd"));

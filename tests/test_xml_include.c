@@ -167,7 +167,8 @@ TEST(xml_include_of_one_object_takes_the_include_name)
         "  <include filename='scene_part.xml'/>\n"
         "</shape>\n"
         "</scene>\n");
-    put("obj/mat.xml", "<bsdf version='3.0.0' type='diffuse' id='m'>\n<rgb name='reflectance' value='0.25'/>\n</bsdf>\n");
+    put("obj/mat.xml",
+        "<bsdf version='3.0.0' type='diffuse' id='m'>\n<rgb name='reflectance' value='0.25'/>\n</bsdf>\n");
     put("obj/scene_part.xml", HEAD "<emitter type='area'/>\n</scene>\n");
     pbdr_context *ctx = test_context(1);
     xml_document doc;
@@ -244,7 +245,8 @@ TEST(xml_path_of_an_included_file_counts_while_it_is_read)
     xml_document doc;
     REQUIRE_OK(ctx, xml_parse_file(ctx, test_path("scoped/main.xml"), NULL, 0, &doc));
     CHECK(doc.root->child_count == 3);
-    CHECK(is(child(doc.root, 0)->tag, "emitter") && is(child(doc.root, 0)->file, test_path("scoped/inc/local/deeper.xml")));
+    CHECK(is(child(doc.root, 0)->tag, "emitter") &&
+          is(child(doc.root, 0)->file, test_path("scoped/inc/local/deeper.xml")));
     CHECK(doc.search_path_count == 1 && is(doc.search_path[0], test_path("scoped")));
     char *mesh = xml_resolve_path(&doc, "mesh.obj");
     CHECK_MSG(is(mesh, test_path("scoped/mesh.obj")), "%s", mesh);
@@ -550,6 +552,6 @@ TEST(xml_shared_mitsuba_test_scenes_pass_the_xml_stage)
     pclose(list);
     CHECK_MSG(scenes == 41, "%d scenes", scenes);
     CHECK(files > 41 && included > 100);
-    printf("    %d scenes parse, %d file names resolve, %d top-level objects come from included files, %d scenes load\n",
-           scenes, files, included, loaded);
+    printf("    %d scenes parse, %d file names resolve, %d top-level objects come from included files, "
+           "%d scenes load\n", scenes, files, included, loaded);
 }

@@ -228,7 +228,8 @@ pbdr_status scene_build(pbdr_context *ctx, xml_document *doc, pbdr_scene **out)
         xml_node *n = c->node;
         const char *tag = n->tag;
         if (c->is_ref)
-            st = pbdr_fail(ctx, PBDR_ERROR_PARSE, "%s:%d: a <ref> is not allowed directly in <scene>", c->file, c->line);
+            st = pbdr_fail(ctx, PBDR_ERROR_PARSE, "%s:%d: a <ref> is not allowed directly in <scene>", c->file,
+                           c->line);
         else if (strcmp(tag, "shape") == 0)
             st = build_shape(&b, n);
         else if (strcmp(tag, "sensor") == 0)
