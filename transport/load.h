@@ -82,7 +82,9 @@ pbdr_status texture_param(builder *b, xml_query *q, const char *name, int channe
 /* Whether the plugin gives the parameter, as a property or a nested texture. */
 int param_given(const xml_query *q, const char *name);
 /* A colour parameter that may be given as rgb / spectrum / float or as a
- * nested (or referenced) texture with that name; values must lie in [0, hi]. */
+ * nested (or referenced) texture with that name; values must lie in [0, hi].
+ * A spectrum is converted as a reflectance when hi <= 1, as light on an
+ * emitter, else as an unbounded quantity (xml_reflectance, xml_color). */
 pbdr_status color_param(builder *b, xml_query *q, const char *name, vec3 def, float hi, const texture **out);
 /* A scalar parameter (roughness, weights): a float or a nested texture
  * (an RGB image gives its luminance); values must lie in [lo, hi]. */

@@ -178,7 +178,11 @@ pbdr_status texture_param(builder *b, xml_query *q, const char *name, int channe
     double v[3];
     if (channels == 3) {
         double d[3] = {def.x, def.y, def.z};
-        xml_color(q, name, d, v);
+        /* a colour bounded by 1 is a reflectance, whose spectrum Mitsuba clamps to [0, 1] */
+        if (hi <= 1.f)
+            xml_reflectance(q, name, d, v);
+        else
+            xml_color(q, name, d, v);
     } else {
         v[0] = v[1] = v[2] = xml_float(q, name, def.x);
     }
