@@ -47,6 +47,8 @@ subdir('transport')
 subdir('adjoint')
 
 pbdr_deps = [m_dep, thread_dep, embree_dep, exr_dep, png_dep, xml_dep, openvdb_dep]
+# core/mesh_serialized.c inflates Mitsuba's .serialized meshes
+pbdr_deps += dependency('zlib')
 if mpi_dep.found()
   pbdr_deps += mpi_dep
 endif

@@ -1125,6 +1125,50 @@ pbdr_status mesh_load_ply(pbdr_context *ctx, const char *path, mesh_data *out)
     return st;
 }
 
+/* ---------------------------------------------------------------- attributes */
+
+pbdr_status mesh_add_attribute(pbdr_context *ctx, mesh_data *mesh, const char *name, int channels,
+                               const float *data)
+{
+    bool face = strncmp(name, "face_", 5) == 0;
+    if (!face && strncmp(name, "vertex_", 7) != 0)
+        return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT,
+                         "mesh attribute '%s': the name must start with 'vertex_' or 'face_'", name);
+    if (channels < 1 || channels > MESH_ATTRIBUTE_MAX_CHANNELS)
+        return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "mesh attribute '%s': %d channels (1 to %d supported)",
+                         name, channels, MESH_ATTRIBUTE_MAX_CHANNELS);
+    if (mesh_find_attribute(mesh, name))
+        return pbdr_fail(ctx, PBDR_ERROR_PARSE, "mesh attribute '%s' is defined twice", name);
+    size_t rows = face ? mesh->face_count : mesh->vertex_count, n = rows * (size_t)channels;
+    mesh_attribute *list = realloc(mesh->attributes, (mesh->attribute_count + 1) * sizeof *list);
+    if (!list)
+        return pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "out of memory");
+    mesh->attributes = list;
+    mesh_attribute *a = &list[mesh->attribute_count];
+    a->name = strdup(name);
+    a->channels = channels;
+    a->data = malloc((n ? n : 1) * sizeof *a->data);
+    if (!a->name || !a->data) {
+        free(a->name);
+        free(a->data);
+        return pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "out of memory");
+    }
+    if (data)
+        memcpy(a->data, data, n * sizeof *a->data);
+    else
+        memset(a->data, 0, n * sizeof *a->data);
+    mesh->attribute_count++;
+    return PBDR_OK;
+}
+
+const mesh_attribute *mesh_find_attribute(const mesh_data *mesh, const char *name)
+{
+    for (size_t i = 0; i < mesh->attribute_count; i++)
+        if (strcmp(mesh->attributes[i].name, name) == 0)
+            return &mesh->attributes[i];
+    return NULL;
+}
+
 /* ---------------------------------------------------------------- PLY writer */
 
 static void put_le32(unsigned char *dst, const void *src)
@@ -1199,5 +1243,10 @@ void mesh_data_free(mesh_data *mesh)
     free(mesh->uvs);
     free(mesh->colors);
     free(mesh->indices);
+    for (size_t i = 0; i < mesh->attribute_count; i++) {
+        free(mesh->attributes[i].name);
+        free(mesh->attributes[i].data);
+    }
+    free(mesh->attributes);
     memset(mesh, 0, sizeof *mesh);
 }

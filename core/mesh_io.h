@@ -1,4 +1,5 @@
-/* Triangle mesh files: Wavefront OBJ and Stanford PLY (ASCII and binary). */
+/* Triangle mesh files: Wavefront OBJ, Stanford PLY (ASCII and binary) and
+ * Mitsuba's compressed .serialized meshes. */
 #ifndef PBDR_CORE_MESH_IO_H
 #define PBDR_CORE_MESH_IO_H
 
@@ -12,6 +13,21 @@
 #define MESH_MAX_VERTICES ((size_t)1 << 28)
 #define MESH_MAX_FACES ((size_t)1 << 28)
 
+/* Largest number of channels of a mesh attribute (Mitsuba: 1 to 4). */
+#define MESH_ATTRIBUTE_MAX_CHANNELS 4
+
+/* A named per-vertex or per-face quantity under Mitsuba's attribute name:
+ * "vertex_<name>" holds channels values per vertex, "face_<name>" per
+ * triangle (PLY `vertex_color`, `face_weight`, ...). */
+typedef struct mesh_attribute {
+    char *name;
+    int channels;      /* 1 .. MESH_ATTRIBUTE_MAX_CHANNELS */
+    float *data;       /* channels * (vertex_count or face_count) */
+} mesh_attribute;
+
+/* Whether an attribute holds one value per triangle ("face_" prefix). */
+static inline int mesh_attribute_is_face(const mesh_attribute *a) { return a->name[0] == 'f'; }
+
 typedef struct mesh_data {
     size_t vertex_count, face_count;
     float *positions;  /* 3 * vertex_count */
@@ -19,6 +35,9 @@ typedef struct mesh_data {
     float *uvs;        /* 2 * vertex_count, or NULL */
     float *colors;     /* 3 * vertex_count (linear RGB in [0,1]), or NULL */
     uint32_t *indices; /* 3 * face_count, counter-clockwise triangles */
+    mesh_attribute *attributes; /* the file's vertex and face attributes (PLY, serialized colours) */
+    size_t attribute_count;
+    int face_normals;  /* the file asks for face normals (serialized flag 0x10) */
 } mesh_data;
 
 /* OBJ with Mitsuba 3's semantics: v / vt / vn / f (v, v/t, v//n, v/t/n,
@@ -36,6 +55,24 @@ pbdr_status mesh_load_obj(pbdr_context *ctx, const char *path, mesh_data *out);
  * elements and properties are skipped. Indices out of range, NaN/Inf
  * coordinates and truncated data are errors. */
 pbdr_status mesh_load_ply(pbdr_context *ctx, const char *path, mesh_data *out);
+
+/* Mitsuba's .serialized format, versions 3 and 4 (core/mesh_serialized.c):
+ * mesh shape_index of the file (found through the end-of-file dictionary
+ * when > 0), single or double precision, with its normals, texture
+ * coordinates and colours when flagged (colours also as the vertex_color
+ * attribute), and face_normals set from the file's face-normals flag. Counts
+ * are checked against MESH_MAX_* and against what the compressed bytes can
+ * hold before anything is allocated; truncated or corrupt files,
+ * out-of-range indices and non-finite values are errors naming the file. */
+pbdr_status mesh_load_serialized(pbdr_context *ctx, const char *path, int64_t shape_index, mesh_data *out);
+
+/* Adds a copy of an attribute (name must start with "vertex_" or "face_",
+ * 1 to 4 channels, one row per vertex or face); a duplicate name is an error. */
+pbdr_status mesh_add_attribute(pbdr_context *ctx, mesh_data *mesh, const char *name, int channels,
+                               const float *data);
+
+/* The attribute of that name, or NULL. */
+const mesh_attribute *mesh_find_attribute(const mesh_data *mesh, const char *name);
 
 /* Writes a binary little-endian PLY (positions, normals/uvs/colors when
  * present, faces) through atomic_file. */

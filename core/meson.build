@@ -3,6 +3,7 @@ pbdr_sources += files(
   'fileio.c',
   'image.c',
   'mesh_io.c',
+  'mesh_serialized.c',
   'parallel.c',
   'xml.c',
   'distrib.c',

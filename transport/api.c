@@ -89,7 +89,7 @@ void pbdr_scene_get_info(const pbdr_scene *sc, pbdr_scene_info *info)
 
 size_t pbdr_scene_describe(const pbdr_scene *sc, char *buf, size_t size)
 {
-    static const char *const shape_names[] = {"mesh", "sphere", "disk"};
+    static const char *const shape_names[] = {"mesh", "sphere", "disk", "cylinder", "sdfgrid", "instance"};
     static const char *const emitter_names[] = {"area", "point", "directional", "constant", "envmap"};
     static const char *const bsdf_names[] = {"diffuse", "null", "conductor", "roughconductor", "dielectric"};
     char *text = NULL;
@@ -114,6 +114,10 @@ size_t pbdr_scene_describe(const pbdr_scene *sc, char *buf, size_t size)
         if (s->type == SHAPE_MESH)
             fprintf(f, ", %zu vertices, %zu triangles%s%s", s->vertex_count, s->face_count,
                     s->normals ? ", normals" : "", s->uvs ? ", uvs" : "");
+        if (s->type == SHAPE_INSTANCE) {
+            fprintf(f, " of shapegroup %s (%zu shapes)\n", s->group->id, s->group->shape_count);
+            continue;
+        }
         fprintf(f, ", area %.4g, bsdf %s%s%s\n", s->area, s->bsdf->twosided ? "twosided " : "",
                 bsdf_names[s->bsdf->type], s->emitter ? ", area emitter" : "");
     }

@@ -1,6 +1,8 @@
 /* Embree geometry: triangle meshes as Embree triangles, Mitsuba's analytic
- * sphere and disk as user geometry with double-precision intersection, and
- * the ray queries every integrator goes through. */
+ * sphere, disk and cylinder and the SDF grid (sdfgrid.c) as user geometry
+ * with double-precision intersection, shapegroups as Embree scenes of their
+ * own that instances reference, and the ray queries every integrator goes
+ * through. */
 #include <float.h>
 #include <stdio.h>
 #include <math.h>
@@ -9,12 +11,21 @@
 
 #include "core/sampling.h"
 #include "scene.h"
+#include "sdfgrid.h"
 
 /* Embree's SoA ray/hit layouts for N-wide packets, in C (the header's
  * accessors are C++ references): the ray has 12 float-sized fields, then the hit. */
 static float *ray_field(void *ray, unsigned n, unsigned field, unsigned i) { return (float *)ray + field * n + i; }
 enum { RAY_OX, RAY_OY, RAY_OZ, RAY_TNEAR, RAY_DX, RAY_DY, RAY_DZ, RAY_TIME, RAY_TFAR, RAY_MASK, RAY_ID, RAY_FLAGS };
 enum { HIT_NGX = 12, HIT_NGY, HIT_NGZ, HIT_U, HIT_V, HIT_PRIM, HIT_GEOM, HIT_INST };
+
+static void bounds_set(struct RTCBounds *b, vec3 lo, vec3 hi)
+{
+    /* Padded so that float rounding of the box never culls a true hit. */
+    float pad = 1e-5f * (1.f + maxf(vmax3(vneg(lo)), vmax3(hi)));
+    b->lower_x = lo.x - pad, b->lower_y = lo.y - pad, b->lower_z = lo.z - pad;
+    b->upper_x = hi.x + pad, b->upper_y = hi.y + pad, b->upper_z = hi.z + pad;
+}
 
 static void user_bounds(const struct RTCBoundsFunctionArguments *args)
 {
@@ -26,54 +37,106 @@ static void user_bounds(const struct RTCBoundsFunctionArguments *args)
         b->upper_x = s->center.x + r, b->upper_y = s->center.y + r, b->upper_z = s->center.z + r;
         return;
     }
-    /* Disk: bound the transformed unit square's corners. */
+    if (s->type == SHAPE_SDFGRID) {
+        const float *v = s->sdf->bounds + 6 * (size_t)args->primID;
+        bounds_set(b, v3(v[0], v[1], v[2]), v3(v[3], v[4], v[5]));
+        return;
+    }
     vec3 lo = v3s(INFINITY), hi = v3s(-INFINITY);
+    if (s->type == SHAPE_CYLINDER) {
+        /* The two end circles' boxes: centre +- sqrt(ex^2 + ey^2) per axis
+         * (the circle of axes ex, ey), as Mitsuba's cylinder bbox(). */
+        vec3 ex = mat4_vector(&s->to_world, v3(1, 0, 0)), ey = mat4_vector(&s->to_world, v3(0, 1, 0));
+        vec3 r = v3(sqrtf(ex.x * ex.x + ey.x * ey.x), sqrtf(ex.y * ex.y + ey.y * ey.y),
+                    sqrtf(ex.z * ex.z + ey.z * ey.z));
+        for (int c = 0; c < 2; c++) {
+            vec3 p = mat4_point(&s->to_world, v3(0, 0, (float)c));
+            lo = v3(minf(lo.x, p.x - r.x), minf(lo.y, p.y - r.y), minf(lo.z, p.z - r.z));
+            hi = v3(maxf(hi.x, p.x + r.x), maxf(hi.y, p.y + r.y), maxf(hi.z, p.z + r.z));
+        }
+        bounds_set(b, lo, hi);
+        return;
+    }
+    /* Disk: bound the transformed unit square's corners. */
     for (int c = 0; c < 4; c++) {
         vec3 p = mat4_point(&s->to_world, v3(c & 1 ? 1.f : -1.f, c & 2 ? 1.f : -1.f, 0.f));
         lo = v3(minf(lo.x, p.x), minf(lo.y, p.y), minf(lo.z, p.z));
         hi = v3(maxf(hi.x, p.x), maxf(hi.y, p.y), maxf(hi.z, p.z));
     }
-    float pad = 1e-5f * (1.f + maxf(vmax3(vneg(lo)), vmax3(hi)));
-    b->lower_x = lo.x - pad, b->lower_y = lo.y - pad, b->lower_z = lo.z - pad;
-    b->upper_x = hi.x + pad, b->upper_y = hi.y + pad, b->upper_z = hi.z + pad;
+    bounds_set(b, lo, hi);
 }
 
-/* Nearest t in (tnear, tfar) where the ray meets the shape, or -1. */
-static double user_hit_t(const shape *s, const double o[3], const double d[3], double tnear, double tfar)
+/* Real roots of a x^2 + b x + c in increasing order, numerically stable
+ * (Press et al.), with the linear case, as Mitsuba's math::solve_quadratic. */
+static int solve_quadratic(double a, double b, double c, double *x0, double *x1)
+{
+    if (a == 0.0) {
+        if (b == 0.0)
+            return 0;
+        *x0 = *x1 = -c / b;
+        return 1;
+    }
+    double disc = b * b - 4.0 * a * c;
+    if (disc < 0.0)
+        return 0;
+    double q = -0.5 * (b + copysign(sqrt(disc), b));
+    double r0 = q / a, r1 = q != 0.0 ? c / q : r0;
+    *x0 = r0 < r1 ? r0 : r1;
+    *x1 = r0 < r1 ? r1 : r0;
+    return 1;
+}
+
+/* p = M p for a double-precision point or direction (w = 1 or 0). */
+static void mat4_apply(const mat4 *m, const double v[3], double w, double out[3])
+{
+    for (int i = 0; i < 3; i++)
+        out[i] = m->m[4 * i] * v[0] + m->m[4 * i + 1] * v[1] + m->m[4 * i + 2] * v[2] + m->m[4 * i + 3] * w;
+}
+
+/* Nearest t in (tnear, tfar) where the ray meets primitive prim of the shape, or -1. */
+static double user_hit_t(const shape *s, unsigned prim, const double o[3], const double d[3], double tnear,
+                         double tfar)
 {
     if (s->type == SHAPE_SPHERE) {
-        /* Stable quadratic (Press et al.) in double precision, as Mitsuba does. */
         double oc[3] = {o[0] - s->center.x, o[1] - s->center.y, o[2] - s->center.z};
         double A = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
         double B = 2.0 * (oc[0] * d[0] + oc[1] * d[1] + oc[2] * d[2]);
         double C = oc[0] * oc[0] + oc[1] * oc[1] + oc[2] * oc[2] - (double)s->radius * s->radius;
-        double disc = B * B - 4.0 * A * C;
-        if (disc < 0.0)
+        double t0, t1;
+        if (!solve_quadratic(A, B, C, &t0, &t1))
             return -1.0;
-        double q = B < 0.0 ? -0.5 * (B - sqrt(disc)) : -0.5 * (B + sqrt(disc));
-        double t0 = q / A, t1 = q != 0.0 ? C / q : t0;
-        if (t0 > t1) {
-            double t = t0;
-            t0 = t1;
-            t1 = t;
-        }
         if (t0 > tnear && t0 < tfar)
             return t0;
         if (t1 > tnear && t1 < tfar)
             return t1;
         return -1.0;
     }
-    const double *m = s->to_object.m;
-    double lo_z = m[8] * o[0] + m[9] * o[1] + m[10] * o[2] + m[11];
-    double ld_z = m[8] * d[0] + m[9] * d[1] + m[10] * d[2];
-    if (ld_z == 0.0)
+    double lo[3], ld[3];
+    mat4_apply(&s->to_object, o, 1.0, lo);
+    mat4_apply(&s->to_object, d, 0.0, ld);
+    if (s->type == SHAPE_CYLINDER) {
+        /* The unit tube x^2 + y^2 = 1 in object space (t is shared with the
+         * world ray); a root counts when its z lies on [0, 1] (open ends). */
+        double t0, t1;
+        if (!solve_quadratic(ld[0] * ld[0] + ld[1] * ld[1], 2.0 * (ld[0] * lo[0] + ld[1] * lo[1]),
+                             lo[0] * lo[0] + lo[1] * lo[1] - 1.0, &t0, &t1))
+            return -1.0;
+        double z0 = lo[2] + ld[2] * t0, z1 = lo[2] + ld[2] * t1;
+        if (t0 > tnear && t0 < tfar && z0 >= 0.0 && z0 <= 1.0)
+            return t0;
+        if (t1 > tnear && t1 < tfar && z1 >= 0.0 && z1 <= 1.0)
+            return t1;
         return -1.0;
-    double t = -lo_z / ld_z;
+    }
+    if (s->type == SHAPE_SDFGRID)
+        return sdf_grid_intersect(s->sdf, prim, lo, ld, tnear, tfar);
+    /* disk: the plane z = 0, inside the unit circle */
+    if (ld[2] == 0.0)
+        return -1.0;
+    double t = -lo[2] / ld[2];
     if (!(t > tnear && t < tfar))
         return -1.0;
-    double p[3] = {o[0] + t * d[0], o[1] + t * d[1], o[2] + t * d[2]};
-    double lx = m[0] * p[0] + m[1] * p[1] + m[2] * p[2] + m[3];
-    double ly = m[4] * p[0] + m[5] * p[1] + m[6] * p[2] + m[7];
+    double lx = lo[0] + t * ld[0], ly = lo[1] + t * ld[1];
     return lx * lx + ly * ly <= 1.0 ? t : -1.0;
 }
 
@@ -87,7 +150,7 @@ static void user_intersect(const struct RTCIntersectFunctionNArguments *args)
             continue;
         double o[3] = {*ray_field(rh, n, RAY_OX, i), *ray_field(rh, n, RAY_OY, i), *ray_field(rh, n, RAY_OZ, i)};
         double d[3] = {*ray_field(rh, n, RAY_DX, i), *ray_field(rh, n, RAY_DY, i), *ray_field(rh, n, RAY_DZ, i)};
-        double t = user_hit_t(s, o, d, *ray_field(rh, n, RAY_TNEAR, i), *ray_field(rh, n, RAY_TFAR, i));
+        double t = user_hit_t(s, args->primID, o, d, *ray_field(rh, n, RAY_TNEAR, i), *ray_field(rh, n, RAY_TFAR, i));
         if (t < 0.0)
             continue;
         *ray_field(rh, n, RAY_TFAR, i) = (float)t;
@@ -112,7 +175,7 @@ static void user_occluded(const struct RTCOccludedFunctionNArguments *args)
             continue;
         double o[3] = {*ray_field(r, n, RAY_OX, i), *ray_field(r, n, RAY_OY, i), *ray_field(r, n, RAY_OZ, i)};
         double d[3] = {*ray_field(r, n, RAY_DX, i), *ray_field(r, n, RAY_DY, i), *ray_field(r, n, RAY_DZ, i)};
-        if (user_hit_t(s, o, d, *ray_field(r, n, RAY_TNEAR, i), *ray_field(r, n, RAY_TFAR, i)) >= 0.0)
+        if (user_hit_t(s, args->primID, o, d, *ray_field(r, n, RAY_TNEAR, i), *ray_field(r, n, RAY_TFAR, i)) >= 0.0)
             *ray_field(r, n, RAY_TFAR, i) = -INFINITY;
     }
 }
@@ -131,6 +194,54 @@ static bool embree_memory(void *user, ssize_t bytes, bool post)
     return true;
 }
 
+/* Attaches one shape's geometry to an Embree scene; its geometry id is its
+ * index in the array the scene is built from. */
+static pbdr_status attach_shape(pbdr_context *ctx, RTCDevice device, RTCScene scene, shape *s)
+{
+    RTCGeometry g;
+    if (s->type == SHAPE_MESH) {
+        g = rtcNewGeometry(device, RTC_GEOMETRY_TYPE_TRIANGLE);
+        float *vb = rtcSetNewGeometryBuffer(g, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT3, 3 * sizeof(float),
+                                            s->vertex_count);
+        unsigned *ib = rtcSetNewGeometryBuffer(g, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT3, 3 * sizeof(unsigned),
+                                               s->face_count);
+        if (!vb || !ib) {
+            rtcReleaseGeometry(g);
+            return pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "shape '%s': Embree buffers", s->id);
+        }
+        memcpy(vb, s->positions, 3 * sizeof(float) * s->vertex_count);
+        memcpy(ib, s->indices, 3 * sizeof(unsigned) * s->face_count);
+        s->rtc_vertices = vb;
+        s->built_version = s->version;
+    } else if (s->type == SHAPE_INSTANCE) {
+        g = rtcNewGeometry(device, RTC_GEOMETRY_TYPE_INSTANCE);
+        rtcSetGeometryInstancedScene(g, s->group->rtc);
+        float xfm[12];
+        for (int i = 0; i < 12; i++)
+            xfm[i] = (float)s->to_world.m[i];
+        rtcSetGeometryTransform(g, 0, RTC_FORMAT_FLOAT3X4_ROW_MAJOR, xfm);
+    } else {
+        g = rtcNewGeometry(device, RTC_GEOMETRY_TYPE_USER);
+        rtcSetGeometryUserPrimitiveCount(g, s->type == SHAPE_SDFGRID ? (unsigned)s->sdf->voxel_count : 1);
+        rtcSetGeometryUserData(g, s);
+        rtcSetGeometryBoundsFunction(g, user_bounds, s);
+        rtcSetGeometryIntersectFunction(g, user_intersect);
+        rtcSetGeometryOccludedFunction(g, user_occluded);
+    }
+    rtcCommitGeometry(g);
+    s->geom_id = rtcAttachGeometry(scene, g);
+    rtcReleaseGeometry(g);
+    return PBDR_OK;
+}
+
+static RTCScene new_rtc_scene(RTCDevice device)
+{
+    RTCScene scene = rtcNewScene(device);
+    rtcSetSceneFlags(scene, RTC_SCENE_FLAG_NONE);
+    rtcSetSceneBuildQuality(scene, RTC_BUILD_QUALITY_HIGH);
+    return scene;
+}
+
 pbdr_status scene_commit_geometry(pbdr_context *ctx, pbdr_scene *sc)
 {
     char config[64];
@@ -141,38 +252,20 @@ pbdr_status scene_commit_geometry(pbdr_context *ctx, pbdr_scene *sc)
                          (int)rtcGetDeviceError(NULL));
     rtcSetDeviceErrorFunction(sc->device, embree_error, ctx);
     rtcSetDeviceMemoryMonitorFunction(sc->device, embree_memory, sc);
-    sc->rtc = rtcNewScene(sc->device);
-    rtcSetSceneFlags(sc->rtc, RTC_SCENE_FLAG_NONE);
-    rtcSetSceneBuildQuality(sc->rtc, RTC_BUILD_QUALITY_HIGH);
-    for (size_t i = 0; i < sc->shape_count; i++) {
-        shape *s = &sc->shapes[i];
-        RTCGeometry g;
-        if (s->type == SHAPE_MESH) {
-            g = rtcNewGeometry(sc->device, RTC_GEOMETRY_TYPE_TRIANGLE);
-            float *vb = rtcSetNewGeometryBuffer(g, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT3,
-                                                3 * sizeof(float), s->vertex_count);
-            unsigned *ib = rtcSetNewGeometryBuffer(g, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT3,
-                                                   3 * sizeof(unsigned), s->face_count);
-            if (!vb || !ib) {
-                rtcReleaseGeometry(g);
-                return pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "shape '%s': Embree buffers", s->id);
-            }
-            memcpy(vb, s->positions, 3 * sizeof(float) * s->vertex_count);
-            memcpy(ib, s->indices, 3 * sizeof(unsigned) * s->face_count);
-            s->rtc_vertices = vb;
-            s->built_version = s->version;
-        } else {
-            g = rtcNewGeometry(sc->device, RTC_GEOMETRY_TYPE_USER);
-            rtcSetGeometryUserPrimitiveCount(g, 1);
-            rtcSetGeometryUserData(g, s);
-            rtcSetGeometryBoundsFunction(g, user_bounds, s);
-            rtcSetGeometryIntersectFunction(g, user_intersect);
-            rtcSetGeometryOccludedFunction(g, user_occluded);
-        }
-        rtcCommitGeometry(g);
-        s->geom_id = rtcAttachGeometry(sc->rtc, g);
-        rtcReleaseGeometry(g);
+    /* Each shapegroup is a scene of its own, which instances reference. */
+    pbdr_status st = PBDR_OK;
+    for (size_t i = 0; i < sc->group_count && st == PBDR_OK; i++) {
+        shape_group *grp = sc->groups[i];
+        grp->rtc = new_rtc_scene(sc->device);
+        for (size_t k = 0; k < grp->shape_count && st == PBDR_OK; k++)
+            st = attach_shape(ctx, sc->device, grp->rtc, &grp->shapes[k]);
+        rtcCommitScene(grp->rtc);
     }
+    sc->rtc = new_rtc_scene(sc->device);
+    for (size_t i = 0; i < sc->shape_count && st == PBDR_OK; i++)
+        st = attach_shape(ctx, sc->device, sc->rtc, &sc->shapes[i]);
+    if (st != PBDR_OK)
+        return st;
     rtcCommitScene(sc->rtc);
     enum RTCError err = rtcGetDeviceError(sc->device);
     if (err != RTC_ERROR_NONE)
@@ -221,24 +314,65 @@ int scene_has_vertex_grads(const pbdr_scene *sc)
     return 0;
 }
 
-/* Fills the surface frame of a hit found by Embree. */
-static void surface_hit_complete(const pbdr_scene *sc, const struct RTCRayHit *rh, vec3 o, vec3 d,
-                                 surface_hit *hit)
+/* A shading frame with the normal n and the tangent closest to dp_du
+ * (Mitsuba orthogonalises the shape's dp_du against the shading normal);
+ * any frame when dp_du is parallel to n. */
+static frame frame_from_tangent(vec3 n, vec3 dp_du)
 {
-    const shape *s = NULL;
-    /* Geometry ids are assigned in shape order, so they index sc->shapes. */
-    s = &sc->shapes[rh->hit.geomID];
-    hit->t = rh->ray.tfar;
+    vec3 s = vsub(dp_du, vscale(n, vdot(n, dp_du)));
+    float len = vlen(s);
+    if (!(len > 0.f))
+        return frame_from_normal(n);
+    frame f;
+    f.n = n;
+    f.s = vscale(s, 1.f / len);
+    f.t = vcross(n, f.s);
+    return f;
+}
+
+/* Mitsuba's cylinder surface at object-space point local (on the tube):
+ * dp/du = to_world (2 pi (-y, x, 0)), dp/dv = to_world (0, 0, 1), the normal
+ * their cross product (outward; flip_normals already holds the flip for a
+ * mirroring to_world), uv = (phi / 2 pi, z). */
+static vec3 cylinder_frame(const shape *s, vec3 local, vec3 *dp_du, vec2 *uv)
+{
+    *dp_du = mat4_vector(&s->to_world, v3(-2.f * PI_F * local.y, 2.f * PI_F * local.x, 0.f));
+    vec3 dp_dv = mat4_vector(&s->to_world, v3(0.f, 0.f, 1.f));
+    vec3 n = vnormalize(vcross(*dp_du, dp_dv));
+    float phi = atan2f(local.y, local.x);
+    if (phi < 0.f)
+        phi += 2.f * PI_F;
+    *uv = (vec2){phi * INV_TWO_PI_F, local.z};
+    return s->flip_normals ? vneg(n) : n;
+}
+
+/* The sphere's uv (phi / 2 pi, theta / pi) of an object-space direction,
+ * and dp/du (the tangent along phi) through to_world. */
+static vec2 sphere_uv(const shape *s, vec3 local, vec3 *dp_du)
+{
+    float phi = atan2f(local.y, local.x);
+    if (phi < 0.f)
+        phi += 2.f * PI_F;
+    *dp_du = mat4_vector(&s->to_world, v3(-local.y, local.x, 0.f));
+    return (vec2){phi * INV_TWO_PI_F, acosf(clampf(local.z, -1.f, 1.f)) * INV_PI_F};
+}
+
+/* The hit on shape s (in the space its data lives in: the world, or its
+ * group's space) of the ray o + t d found by Embree (prim, barycentrics u, v). */
+static void shape_surface(const shape *s, uint32_t prim, float u, float v, vec3 o, vec3 d, float t,
+                          surface_hit *hit)
+{
     hit->shape = s;
-    hit->prim = rh->hit.primID;
-    hit->p = vmadd(o, d, hit->t);
+    hit->prim = prim;
+    hit->p = vmadd(o, d, t);
+    hit->bary = (vec2){u, v};
     vec3 ns;
     if (s->type == SHAPE_MESH) {
-        const uint32_t *tri = s->indices + 3 * (size_t)hit->prim;
+        const uint32_t *tri = s->indices + 3 * (size_t)prim;
         const float *p0 = s->positions + 3 * tri[0], *p1 = s->positions + 3 * tri[1],
                     *p2 = s->positions + 3 * tri[2];
         vec3 a = v3(p0[0], p0[1], p0[2]), b = v3(p1[0], p1[1], p1[2]), c = v3(p2[0], p2[1], p2[2]);
-        float b1 = rh->hit.u, b2 = rh->hit.v, b0 = 1.f - b1 - b2;
+        float b1 = u, b2 = v, b0 = 1.f - b1 - b2;
         /* Interpolate the position from the vertices: more precise than o + t d. */
         hit->p = vadd(vadd(vscale(a, b0), vscale(b, b1)), vscale(c, b2));
         hit->ng = vnormalize(vcross(vsub(b, a), vsub(c, a)));
@@ -259,17 +393,40 @@ static void surface_hit_complete(const pbdr_scene *sc, const struct RTCRayHit *r
         } else {
             ns = hit->ng;
         }
+        if (s->flip_normals) {
+            hit->ng = vneg(hit->ng);
+            ns = vneg(ns);
+        }
+        hit->sh = frame_from_normal(ns);
     } else if (s->type == SHAPE_SPHERE) {
-        vec3 local = vscale(vsub(hit->p, s->center), 1.f / s->radius);
-        local = vnormalize(local);
+        vec3 n = vnormalize(vsub(hit->p, s->center));
         /* Re-project onto the surface to remove the error of o + t d. */
-        hit->p = vmadd(s->center, local, s->radius);
-        float phi = atan2f(local.y, local.x);
-        if (phi < 0.f)
-            phi += 2.f * PI_F;
-        hit->uv = (vec2){phi * INV_TWO_PI_F, acosf(clampf(local.z, -1.f, 1.f)) * INV_PI_F};
-        hit->ng = local;
-        ns = local;
+        hit->p = vmadd(s->center, n, s->radius);
+        vec3 dp_du;
+        hit->uv = sphere_uv(s, vnormalize(mat4_vector(&s->to_object, n)), &dp_du);
+        if (s->flip_normals)
+            n = vneg(n);
+        hit->ng = n;
+        hit->sh = frame_from_tangent(n, dp_du);
+    } else if (s->type == SHAPE_CYLINDER) {
+        vec3 local = mat4_point(&s->to_object, hit->p);
+        /* Re-project onto the tube (Mitsuba rescales x, y to unit length). */
+        float inv_r = 1.f / sqrtf(local.x * local.x + local.y * local.y);
+        local.x *= inv_r;
+        local.y *= inv_r;
+        hit->p = mat4_point(&s->to_world, local);
+        vec3 dp_du;
+        hit->ng = cylinder_frame(s, local, &dp_du, &hit->uv);
+        hit->sh = frame_from_tangent(hit->ng, dp_du);
+    } else if (s->type == SHAPE_SDFGRID) {
+        /* Mitsuba: the geometric normal is the SDF's gradient, the shading
+         * normal that or the smooth blend; no uv. */
+        vec3 local = mat4_point(&s->to_object, hit->p);
+        hit->ng = vnormalize(mat4_normal(&s->to_object, sdf_grid_gradient(s->sdf, local)));
+        ns = s->sdf->smooth_normals ? vnormalize(mat4_normal(&s->to_object, sdf_grid_smooth_normal(s->sdf, local)))
+                                    : hit->ng;
+        hit->uv = (vec2){0.f, 0.f};
+        hit->sh = frame_from_normal(ns);
     } else {
         vec3 lp = mat4_point(&s->to_object, hit->p);
         float r = sqrtf(lp.x * lp.x + lp.y * lp.y);
@@ -277,14 +434,41 @@ static void surface_hit_complete(const pbdr_scene *sc, const struct RTCRayHit *r
         if (phi < 0.f)
             phi += 2.f * PI_F;
         hit->uv = (vec2){r, phi * INV_TWO_PI_F};
-        hit->ng = s->disk_normal;
-        ns = s->disk_normal;
+        ns = s->flip_normals ? vneg(s->disk_normal) : s->disk_normal;
+        hit->ng = ns;
+        hit->sh = frame_from_normal(ns);
     }
-    if (s->flip_normals) {
-        hit->ng = vneg(hit->ng);
-        ns = vneg(ns);
+}
+
+/* Maps a hit computed in an instance's group space to the world: positions
+ * by to_world, normals by its inverse transpose, the tangent by to_world
+ * (then orthogonalised), as Mitsuba's instance does. */
+static void instance_to_world(const shape *inst, surface_hit *hit)
+{
+    hit->p = mat4_point(&inst->to_world, hit->p);
+    hit->ng = vnormalize(mat4_normal(&inst->to_object, hit->ng));
+    vec3 n = vnormalize(mat4_normal(&inst->to_object, hit->sh.n));
+    hit->sh = frame_from_tangent(n, mat4_vector(&inst->to_world, hit->sh.s));
+    hit->instance = inst;
+}
+
+/* Fills the surface frame of a hit found by Embree. Geometry ids are
+ * assigned in shape order, so they index sc->shapes, or the instanced
+ * group's shapes for a hit inside an instance. */
+static void surface_hit_complete(const pbdr_scene *sc, const struct RTCRayHit *rh, vec3 o, vec3 d,
+                                 surface_hit *hit)
+{
+    hit->t = rh->ray.tfar;
+    hit->instance = NULL;
+    unsigned inst_id = rh->hit.instID[0];
+    if (inst_id == RTC_INVALID_GEOMETRY_ID) {
+        shape_surface(&sc->shapes[rh->hit.geomID], rh->hit.primID, rh->hit.u, rh->hit.v, o, d, hit->t, hit);
+        return;
     }
-    hit->sh = frame_from_normal(ns);
+    const shape *inst = &sc->shapes[inst_id];
+    vec3 lo = mat4_point(&inst->to_object, o), ld = mat4_vector(&inst->to_object, d);
+    shape_surface(&inst->group->shapes[rh->hit.geomID], rh->hit.primID, rh->hit.u, rh->hit.v, lo, ld, hit->t, hit);
+    instance_to_world(inst, hit);
 }
 
 int scene_intersect(const pbdr_scene *sc, vec3 o, vec3 d, float tmin, float tmax, surface_hit *hit)
@@ -363,26 +547,61 @@ vec3 shape_sample_point(const shape *s, vec2 u, float u_tri, vec3 *normal_out, v
         } else {
             uv = bc;
         }
+        if (s->flip_normals)
+            n = vneg(n);
     } else if (s->type == SHAPE_SPHERE) {
-        n = warp_uniform_sphere(u);
-        p = vmadd(s->center, n, s->radius);
-        float phi = atan2f(n.y, n.x);
-        if (phi < 0.f)
-            phi += 2.f * PI_F;
-        uv = (vec2){phi * INV_TWO_PI_F, acosf(clampf(n.z, -1.f, 1.f)) * INV_PI_F};
+        vec3 local = warp_uniform_sphere(u);
+        p = mat4_point(&s->to_world, local);
+        n = vnormalize(vsub(p, s->center));
+        vec3 dp_du;
+        uv = sphere_uv(s, local, &dp_du);
+        if (s->flip_normals)
+            n = vneg(n);
+    } else if (s->type == SHAPE_CYLINDER) {
+        /* Mitsuba: uniform in (phi, z) of the tube, uv = (u.y, u.x); the
+         * normal is the one a ray hitting that point gets. */
+        float phi = 2.f * PI_F * u.y;
+        vec3 local = v3(cosf(phi), sinf(phi), u.x), dp_du;
+        p = mat4_point(&s->to_world, local);
+        n = cylinder_frame(s, local, &dp_du, &uv);
+        uv = (vec2){u.y, u.x};
     } else {
         vec2 d = warp_disk_concentric(u);
         p = mat4_point(&s->to_world, v3(d.x, d.y, 0.f));
-        n = s->disk_normal;
+        n = s->flip_normals ? vneg(s->disk_normal) : s->disk_normal;
         float phi = atan2f(d.y, d.x);
         if (phi < 0.f)
             phi += 2.f * PI_F;
         uv = (vec2){sqrtf(d.x * d.x + d.y * d.y), phi * INV_TWO_PI_F};
     }
-    if (s->flip_normals)
-        n = vneg(n);
     *normal_out = n;
     *uv_out = uv;
     *pdf_area = 1.f / s->area;
     return p;
+}
+
+const mesh_attribute *shape_find_attribute(const shape *s, const char *name)
+{
+    for (size_t i = 0; i < s->attribute_count; i++)
+        if (strcmp(s->attributes[i].name, name) == 0)
+            return &s->attributes[i];
+    return NULL;
+}
+
+int shape_attribute_eval(const mesh_attribute *a, const surface_hit *hit, float out[MESH_ATTRIBUTE_MAX_CHANNELS])
+{
+    const shape *s = hit->shape;
+    int ch = a->channels;
+    if (mesh_attribute_is_face(a)) {
+        memcpy(out, a->data + (size_t)ch * hit->prim, (size_t)ch * sizeof *out);
+        return ch;
+    }
+    /* Mitsuba's interpolate_attribute: barycentric over the triangle's corners. */
+    const uint32_t *tri = s->indices + 3 * (size_t)hit->prim;
+    float b1 = hit->bary.x, b2 = hit->bary.y, b0 = 1.f - b1 - b2;
+    const float *v0 = a->data + (size_t)ch * tri[0], *v1 = a->data + (size_t)ch * tri[1],
+                *v2 = a->data + (size_t)ch * tri[2];
+    for (int c = 0; c < ch; c++)
+        out[c] = b0 * v0[c] + b1 * v1[c] + b2 * v2[c];
+    return ch;
 }

@@ -17,8 +17,9 @@ typedef struct builder {
     pbdr_context *ctx;
     xml_document *doc;
     pbdr_scene *sc;
-    size_t shape_cap, bsdf_cap, texture_cap, emitter_cap, sensor_cap, medium_cap;
-    bsdf *default_bsdf;
+    size_t shape_cap, bsdf_cap, texture_cap, emitter_cap, sensor_cap, medium_cap, group_cap;
+    bsdf *default_bsdf;          /* Mitsuba's default: diffuse 0.5 */
+    bsdf *default_emitter_bsdf;  /* ... and for emitting shapes: diffuse 0 */
     char key[512];      /* parameter key of the object being built (Mitsuba traverse path) */
     size_t unnamed;     /* counter for objects without id or parent */
 } builder;
@@ -77,9 +78,13 @@ pbdr_status build_emitter(builder *b, xml_node *n, shape *attached);
 pbdr_status build_medium(builder *b, xml_node *n, const char *role, const medium **out);
 pbdr_status build_shape(builder *b, xml_node *n);
 pbdr_status build_sensor(builder *b, xml_node *n);
-/* Every mesh's vertex positions as `<id>.vertex_positions` (once the shape
- * array no longer moves), and the shapes' derived data after a write. */
+/* Once the shape array no longer moves: emitters re-pointed at their
+ * shapes, has_null_surfaces, and every mesh's vertex positions as
+ * `<id>.vertex_positions`; and the shapes' derived data after a write. */
 pbdr_status shapes_add_params(builder *b);
 pbdr_status shapes_prepare(pbdr_context *ctx, pbdr_scene *sc);
+/* Frees what a shape owns (not the shape itself), and a shapegroup. */
+void shape_release(shape *s);
+void shape_group_free(shape_group *g);
 
 #endif

@@ -1,5 +1,6 @@
-/* Loading shapes: meshes from files, the built-in rectangle, cube, sphere and
- * disk, and what is nested in a shape (BSDF, area emitter, media). */
+/* Loading shapes: meshes from files (obj, ply, serialized), the built-in
+ * rectangle, cube, sphere, disk and cylinder, SDF grids, shapegroups and
+ * their instances, and what is nested in a shape (BSDF, area emitter, media). */
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
@@ -7,10 +8,12 @@
 #include "core/mesh_io.h"
 #include "edges.h"
 #include "load.h"
+#include "media/grid_io.h"
+#include "sdfgrid.h"
 
 /* ------------------------------------------------------------------ shapes */
 
-static pbdr_status mesh_from_data(builder *b, shape *s, mesh_data *md)
+static void mesh_from_data(shape *s, mesh_data *md)
 {
     s->type = SHAPE_MESH;
     s->vertex_count = md->vertex_count;
@@ -19,9 +22,11 @@ static pbdr_status mesh_from_data(builder *b, shape *s, mesh_data *md)
     s->normals = md->normals;
     s->uvs = md->uvs;
     s->indices = md->indices;
+    /* Colours live on as the vertex_color attribute. */
+    s->attributes = md->attributes;
+    s->attribute_count = md->attribute_count;
     free(md->colors);
     memset(md, 0, sizeof *md);
-    return PBDR_OK;
 }
 
 static void mesh_canonical_rectangle(mesh_data *md)
@@ -147,6 +152,15 @@ static pbdr_status shape_compute_area(pbdr_context *ctx, shape *s)
         s->area = PI_F * vlen(vcross(ex, ey));
         return PBDR_OK;
     }
+    if (s->type == SHAPE_CYLINDER) {
+        /* Mitsuba's 2 pi r L, with r and L the lengths of to_world's x and z axes */
+        s->area = 2.f * PI_F * s->radius * s->length;
+        return PBDR_OK;
+    }
+    if (s->type == SHAPE_SDFGRID || s->type == SHAPE_INSTANCE) {
+        s->area = 0.f; /* neither can emit (Mitsuba: surface_area() = 0 for the SDF grid) */
+        return PBDR_OK;
+    }
     float *areas = malloc(s->face_count * sizeof *areas);
     if (!areas)
         return pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "out of memory");
@@ -169,106 +183,224 @@ static pbdr_status shape_compute_area(pbdr_context *ctx, shape *s)
     return st;
 }
 
-static pbdr_status build_shape_plugin(builder *b, xml_node *n);
-
-pbdr_status build_shape(builder *b, xml_node *n)
+static double det3(const mat4 *m)
 {
-    return build_top_level(b, n, n->type ? n->type : "shape", b->sc->shape_count, build_shape_plugin);
+    const double *a = m->m;
+    return a[0] * (a[5] * a[10] - a[6] * a[9]) - a[1] * (a[4] * a[10] - a[6] * a[8]) +
+           a[2] * (a[4] * a[9] - a[5] * a[8]);
 }
 
-static pbdr_status build_shape_plugin(builder *b, xml_node *n)
+static double dlen3(double x, double y, double z) { return sqrt(x * x + y * y + z * z); }
+
+/* An affine map by its columns (the images of x, y, z) and translation. */
+static mat4 mat4_from_columns(const double cx[3], const double cy[3], const double cz[3], const double t[3])
 {
-    pbdr_scene *sc = b->sc;
-    GROW(sc->shapes, sc->shape_count, b->shape_cap);
-    shape *s = &sc->shapes[sc->shape_count++];
-    memset(s, 0, sizeof *s);
-    n->used = 1;
-    char genname[64];
-    snprintf(genname, sizeof genname, "%s_%zu", n->type ? n->type : "shape", sc->shape_count - 1);
-    s->id = strdup(n->id ? n->id : genname);
-    s->to_world = s->to_object = mat4_identity();
-    xml_query q = xml_query_begin(b->ctx, b->doc, n);
-    const char *type = n->type ? n->type : "";
-    double m[16];
-    xml_transform(&q, "to_world", m);
-    mat4 tf = to_mat4(m);
-    s->flip_normals = xml_bool(&q, "flip_normals", 0);
+    mat4 m = mat4_identity();
+    for (int i = 0; i < 3; i++) {
+        m.m[4 * i] = cx[i];
+        m.m[4 * i + 1] = cy[i];
+        m.m[4 * i + 2] = cz[i];
+        m.m[4 * i + 3] = t[i];
+    }
+    return m;
+}
+
+/* Sphere: Mitsuba's to_world * translate(center) * scale(radius), its centre
+ * and radius read back from it; a mirroring transform (or a negative radius)
+ * turns the normals inwards, as Mitsuba's S[0][0] <= 0 test does. */
+static pbdr_status sphere_from_params(xml_query *q, const mat4 *tf, shape *s)
+{
+    double zero[3] = {0, 0, 0}, c[3];
+    xml_vec3(q, "center", zero, c);
+    double r = xml_float(q, "radius", 1.0);
+    double cx[3] = {r, 0, 0}, cy[3] = {0, r, 0}, cz[3] = {0, 0, r};
+    mat4 local = mat4_from_columns(cx, cy, cz, c);
+    s->type = SHAPE_SPHERE;
+    s->to_world = mat4_mul(tf, &local);
+    s->center = mat4_point(&s->to_world, v3s(0.f));
+    s->radius = vlen(mat4_vector(&s->to_world, v3(1, 0, 0)));
+    if (det3(&s->to_world) < 0.0)
+        s->flip_normals = !s->flip_normals;
+    if (q->status == PBDR_OK && (!(s->radius > 0.f && isfinite(s->radius)) || !mat4_inverse(&s->to_world, &s->to_object)))
+        return xml_query_fail(q, PBDR_ERROR_PARSE, "the sphere's radius must be nonzero (and to_world invertible)");
+    return q->status;
+}
+
+/* Cylinder: Mitsuba's to_world * translate(p0) * to_frame(Frame(d / |d|)) *
+ * scale(radius, radius, |d|) with d = p1 - p0, the frame's tangents those of
+ * frame_from_normal (Mitsuba's coordinate_system), so that uv's phi starts
+ * where Mitsuba's does. Radius and length are the lengths of the result's x
+ * and z axes; a mirroring transform flips the normals (Mitsuba's S[0][0] <= 0). */
+static pbdr_status cylinder_from_params(xml_query *q, const mat4 *tf, shape *s)
+{
+    double zero[3] = {0, 0, 0}, up[3] = {0, 0, 1}, p0[3], p1[3];
+    double r = xml_float(q, "radius", 1.0);
+    xml_vec3(q, "p0", zero, p0);
+    xml_vec3(q, "p1", up, p1);
+    if (q->status != PBDR_OK)
+        return q->status;
+    double d[3] = {p1[0] - p0[0], p1[1] - p0[1], p1[2] - p0[2]}, len = dlen3(d[0], d[1], d[2]);
+    if (!(len > 0.0) || !(r != 0.0))
+        return xml_query_fail(q, PBDR_ERROR_PARSE, "the cylinder needs p0 != p1 and a nonzero radius");
+    double n[3] = {d[0] / len, d[1] / len, d[2] / len};
+    double sign = copysign(1.0, n[2]), a = -1.0 / (sign + n[2]), bb = n[0] * n[1] * a;
+    double ts[3] = {1.0 + sign * n[0] * n[0] * a, sign * bb, -sign * n[0]}, tt[3] = {bb, sign + n[1] * n[1] * a, -n[1]};
+    double cx[3] = {ts[0] * r, ts[1] * r, ts[2] * r}, cy[3] = {tt[0] * r, tt[1] * r, tt[2] * r},
+           cz[3] = {n[0] * len, n[1] * len, n[2] * len};
+    mat4 local = mat4_from_columns(cx, cy, cz, p0);
+    s->type = SHAPE_CYLINDER;
+    s->to_world = mat4_mul(tf, &local);
+    s->radius = vlen(mat4_vector(&s->to_world, v3(1, 0, 0)));
+    s->length = vlen(mat4_vector(&s->to_world, v3(0, 0, 1)));
+    if (det3(&s->to_world) < 0.0)
+        s->flip_normals = !s->flip_normals;
+    if (!mat4_inverse(&s->to_world, &s->to_object) || !(s->radius > 0.f && s->length > 0.f) ||
+        !isfinite(s->radius * s->length))
+        return xml_query_fail(q, PBDR_ERROR_PARSE, "the cylinder's to_world is singular");
+    return PBDR_OK;
+}
+
+/* SDF grid: a one-channel .vol grid over the unit cube of to_world. */
+static pbdr_status sdfgrid_from_params(builder *b, xml_query *q, const mat4 *tf, shape *s)
+{
+    const char *filename = xml_string(q, "filename", NULL);
+    static const char *const modes[] = {"analytic", "smooth", NULL};
+    int smooth = xml_enum(q, "normals", modes, "smooth") == 1;
+    if (q->status == PBDR_OK && !filename)
+        xml_query_fail(q, PBDR_ERROR_PARSE, "the parameter 'filename' is required (a .vol grid of SDF values)");
+    if (q->status != PBDR_OK)
+        return q->status;
+    s->type = SHAPE_SDFGRID;
+    s->to_world = *tf;
+    if (!mat4_inverse(tf, &s->to_object))
+        return xml_query_fail(q, PBDR_ERROR_PARSE, "'to_world' is singular");
+    char *path = xml_resolve_path(b->doc, filename);
+    grid g;
+    pbdr_status st = grid_load_vol(b->ctx, path, &g, NULL, NULL);
+    float *values = NULL;
+    if (st == PBDR_OK && g.channels != 1)
+        st = pbdr_fail(b->ctx, PBDR_ERROR_PARSE, "%s: %d channels, an SDF grid has 1", path, g.channels);
+    if (st == PBDR_OK) {
+        size_t count = (size_t)g.res[0] * (size_t)g.res[1] * (size_t)g.res[2];
+        if (!(values = malloc(count * sizeof *values)))
+            st = pbdr_fail(b->ctx, PBDR_ERROR_OUT_OF_MEMORY, "%s: out of memory", path);
+        for (int z = 0; z < g.res[2] && values; z++)
+            for (int y = 0; y < g.res[1]; y++)
+                for (int x = 0; x < g.res[0]; x++)
+                    grid_voxel(&g, g.origin[0] + x, g.origin[1] + y, g.origin[2] + z,
+                               values + x + (size_t)g.res[0] * (y + (size_t)g.res[1] * z));
+    }
+    if (st == PBDR_OK) {
+        st = sdf_grid_create(b->ctx, g.res, values, tf, smooth, &s->sdf);
+        if (st != PBDR_OK)
+            pbdr_error_prefix(b->ctx, "%s", path);
+        b->sc->memory_bytes += s->sdf ? s->sdf->voxel_count * 28 + (size_t)g.res[0] * g.res[1] * g.res[2] * 4 : 0;
+    }
+    if (st == PBDR_OK || g.brick_index)
+        grid_free(&g);
+    free(values);
+    free(path);
+    if (st != PBDR_OK)
+        pbdr_error_prefix(b->ctx, "%s:%d: shape 'sdfgrid'", q->node->file, q->node->line);
+    return st;
+}
+
+/* obj / ply / serialized: the file's mesh with the mesh plugins' options. */
+static pbdr_status mesh_from_file(builder *b, xml_query *q, const char *type, const mat4 *tf, shape *s)
+{
+    xml_node *n = q->node;
+    int is_obj = strcmp(type, "obj") == 0, is_ply = strcmp(type, "ply") == 0;
+    const char *filename = xml_string(q, "filename", NULL);
+    int has_face_normals = xml_has(q, "face_normals");
+    int face_normals = xml_bool(q, "face_normals", 0);
+    /* obj flips v by default (OBJ's origin is bottom-left), ply only on request; serialized has no such option */
+    int flip_tex = is_obj || is_ply ? xml_bool(q, "flip_tex_coords", is_obj) : 0;
+    int64_t shape_index = is_obj || is_ply ? 0 : xml_int(q, "shape_index", 0);
+    if (q->status == PBDR_OK && !filename)
+        xml_query_fail(q, PBDR_ERROR_PARSE, "the parameter 'filename' is required");
+    if (q->status == PBDR_OK && shape_index < 0)
+        xml_query_fail(q, PBDR_ERROR_PARSE, "shape_index must be nonnegative");
+    if (q->status != PBDR_OK)
+        return q->status;
+    char *path = xml_resolve_path(b->doc, filename);
+    mesh_data md;
+    pbdr_status st = is_obj ? mesh_load_obj(b->ctx, path, &md)
+                   : is_ply ? mesh_load_ply(b->ctx, path, &md)
+                            : mesh_load_serialized(b->ctx, path, shape_index, &md);
+    free(path);
+    if (st != PBDR_OK) {
+        pbdr_error_prefix(b->ctx, "%s:%d: shape '%s'", n->file, n->line, type);
+        return st;
+    }
+    if (md.face_count == 0) {
+        mesh_data_free(&md);
+        return node_fail(b, n, PBDR_ERROR_PARSE, "the mesh has no faces");
+    }
+    /* A serialized file's face-normals flag applies unless the scene says otherwise. */
+    if (!has_face_normals && md.face_normals)
+        face_normals = 1;
+    if (face_normals) {
+        free(md.normals);
+        md.normals = NULL;
+    }
+    if (flip_tex && md.uvs)
+        for (size_t i = 0; i < md.vertex_count; i++)
+            md.uvs[2 * i + 1] = 1.f - md.uvs[2 * i + 1];
+    mesh_from_data(s, &md);
+    b->sc->memory_bytes += s->vertex_count * 8 * sizeof(float) + s->face_count * 3 * sizeof(uint32_t);
+    if (!s->normals && !face_normals && (st = mesh_compute_normals(b->ctx, s)) != PBDR_OK)
+        return st;
+    if ((st = mesh_transform(b, s, tf)) != PBDR_OK)
+        return st;
+    return mesh_check_finite(b, n, s);
+}
+
+/* rectangle / cube: Mitsuba's canonical meshes. */
+static pbdr_status mesh_builtin(builder *b, xml_query *q, const char *type, const mat4 *tf, shape *s)
+{
+    int face_normals = xml_bool(q, "face_normals", 0);
+    if (q->status != PBDR_OK)
+        return q->status;
     mesh_data md;
     memset(&md, 0, sizeof md);
-    pbdr_status st = PBDR_OK;
-    int is_file = strcmp(type, "obj") == 0 || strcmp(type, "ply") == 0;
-    if (is_file) {
-        const char *filename = xml_string(&q, "filename", NULL);
-        int face_normals = xml_bool(&q, "face_normals", 0);
-        int flip_tex = strcmp(type, "obj") == 0 ? xml_bool(&q, "flip_tex_coords", 1) : 0;
-        if (q.status == PBDR_OK && !filename)
-            xml_query_fail(&q, PBDR_ERROR_PARSE, "the parameter 'filename' is required");
-        if (q.status != PBDR_OK)
-            return q.status;
-        char *path = xml_resolve_path(b->doc, filename);
-        st = strcmp(type, "obj") == 0 ? mesh_load_obj(b->ctx, path, &md) : mesh_load_ply(b->ctx, path, &md);
-        free(path);
-        if (st != PBDR_OK) {
-            pbdr_error_prefix(b->ctx, "%s:%d: shape '%s'", n->file, n->line, type);
-            return st;
-        }
-        if (md.face_count == 0) {
-            mesh_data_free(&md);
-            return node_fail(b, n, PBDR_ERROR_PARSE, "the mesh has no faces");
-        }
-        if (face_normals) {
-            free(md.normals);
-            md.normals = NULL;
-        }
-        /* Mitsuba's OBJ loader flips v by default (OBJ's origin is bottom-left). */
-        if (flip_tex && md.uvs)
-            for (size_t i = 0; i < md.vertex_count; i++)
-                md.uvs[2 * i + 1] = 1.f - md.uvs[2 * i + 1];
-        mesh_from_data(b, s, &md);
-        b->sc->memory_bytes += s->vertex_count * 8 * sizeof(float) + s->face_count * 3 * sizeof(uint32_t);
-        if (!s->normals && !face_normals && (st = mesh_compute_normals(b->ctx, s)) != PBDR_OK)
-            return st;
-        if ((st = mesh_transform(b, s, &tf)) != PBDR_OK || (st = mesh_check_finite(b, n, s)) != PBDR_OK)
-            return st;
-    } else if (strcmp(type, "rectangle") == 0 || strcmp(type, "cube") == 0) {
-        if (type[0] == 'r')
-            mesh_canonical_rectangle(&md);
-        else
-            mesh_canonical_cube(&md);
-        if (!md.positions || !md.normals || !md.uvs || !md.indices) {
-            mesh_data_free(&md);
-            return pbdr_fail(b->ctx, PBDR_ERROR_OUT_OF_MEMORY, "out of memory");
-        }
-        mesh_from_data(b, s, &md);
-        if ((st = mesh_transform(b, s, &tf)) != PBDR_OK)
-            return st;
-    } else if (strcmp(type, "sphere") == 0) {
-        double zero[3] = {0, 0, 0}, c[3];
-        xml_vec3(&q, "center", zero, c);
-        double radius = xml_float(&q, "radius", 1.0);
-        s->type = SHAPE_SPHERE;
-        /* Mitsuba: to_world * translate(center) * scale(radius); the sphere's
-         * centre and radius are read back from that transform. */
-        vec3 center = mat4_point(&tf, to_vec3(c));
-        vec3 ex = mat4_vector(&tf, v3((float)radius, 0, 0));
-        s->center = center;
-        s->radius = vlen(ex);
-        if (q.status == PBDR_OK && !(s->radius > 0.f && isfinite(s->radius)))
-            xml_query_fail(&q, PBDR_ERROR_PARSE, "the sphere's radius must be positive");
-    } else if (strcmp(type, "disk") == 0) {
-        s->type = SHAPE_DISK;
-        s->to_world = tf;
-        if (!mat4_inverse(&tf, &s->to_object))
-            return node_fail(b, n, PBDR_ERROR_PARSE, "'to_world' is singular");
-        s->disk_normal = vnormalize(mat4_normal(&s->to_object, v3(0, 0, 1)));
-    } else {
-        return node_fail(b, n, PBDR_ERROR_UNSUPPORTED,
-                         "unsupported shape type (supported: obj, ply, rectangle, cube, sphere, disk)");
+    if (type[0] == 'r')
+        mesh_canonical_rectangle(&md);
+    else
+        mesh_canonical_cube(&md);
+    if (!md.positions || !md.normals || !md.uvs || !md.indices) {
+        mesh_data_free(&md);
+        return pbdr_fail(b->ctx, PBDR_ERROR_OUT_OF_MEMORY, "out of memory");
     }
-    if ((st = xml_query_end(&q)) != PBDR_OK)
-        return st;
+    if (face_normals) {
+        free(md.normals);
+        md.normals = NULL;
+    }
+    mesh_from_data(s, &md);
+    return mesh_transform(b, s, tf);
+}
 
-    /* Nested or referenced BSDF and emitter. */
+/* The default BSDF Mitsuba gives a shape without one: diffuse 0.5, or
+ * diffuse 0 (black) when the shape is an emitter. */
+static pbdr_status default_bsdf(builder *b, int emitting, const bsdf **out)
+{
+    bsdf **slot = emitting ? &b->default_emitter_bsdf : &b->default_bsdf;
+    if (!*slot) {
+        pbdr_status st = add_bsdf(b, slot);
+        if (st != PBDR_OK)
+            return st;
+        (*slot)->type = BSDF_DIFFUSE;
+        if ((st = constant_texture(b, v3s(emitting ? 0.f : 0.5f), &(*slot)->reflectance)) != PBDR_OK)
+            return st;
+    }
+    *out = *slot;
+    return PBDR_OK;
+}
+
+/* The nested or referenced BSDF, area emitter and media of a shape. */
+static pbdr_status shape_children(builder *b, xml_node *n, shape *s, int in_group)
+{
+    pbdr_status st;
+    const char *type = n->type ? n->type : "";
     for (size_t i = 0; i < n->child_count; i++) {
         xml_child *c = &n->children[i];
         const char *tag = c->node->tag;
@@ -279,6 +411,14 @@ static pbdr_status build_shape_plugin(builder *b, xml_node *n)
             if ((st = build_bsdf(b, c->node, "bsdf", &s->bsdf)) != PBDR_OK)
                 return st;
         } else if (strcmp(tag, "emitter") == 0) {
+            if (in_group)
+                return pbdr_fail(b->ctx, PBDR_ERROR_UNSUPPORTED,
+                                 "%s:%d: a shape inside a shapegroup cannot be an emitter (as in Mitsuba, instanced "
+                                 "emitters are not supported)",
+                                 n->file, c->line);
+            if (s->type == SHAPE_SDFGRID)
+                return pbdr_fail(b->ctx, PBDR_ERROR_UNSUPPORTED,
+                                 "%s:%d: an sdfgrid cannot be an area emitter (as in Mitsuba)", n->file, c->line);
             if (s->emitter)
                 return pbdr_fail(b->ctx, PBDR_ERROR_PARSE, "%s:%d: shape '%s' has more than one emitter",
                                  n->file, c->line, s->id);
@@ -304,19 +444,174 @@ static pbdr_status build_shape_plugin(builder *b, xml_node *n)
                              n->file, c->line, type, tag);
         }
     }
-    if (!s->bsdf) {
-        if (!b->default_bsdf) {
-            /* Mitsuba gives shapes without a BSDF a diffuse one of reflectance 0.5. */
-            if ((st = add_bsdf(b, &b->default_bsdf)) != PBDR_OK)
-                return st;
-            b->default_bsdf->type = BSDF_DIFFUSE;
-            if ((st = constant_texture(b, v3s(0.5f), &b->default_bsdf->reflectance)) != PBDR_OK)
-                return st;
-        }
-        s->bsdf = b->default_bsdf;
+    return s->bsdf ? PBDR_OK : default_bsdf(b, s->emitter != NULL, &s->bsdf);
+}
+
+/* One shape plugin (not a shapegroup or an instance) into *arr: the world's
+ * shapes, or a group's (in_group). */
+static pbdr_status build_one_shape(builder *b, xml_node *n, shape **arr, size_t *count, size_t *cap, int in_group)
+{
+    GROW(*arr, *count, *cap);
+    shape *s = &(*arr)[(*count)++];
+    memset(s, 0, sizeof *s);
+    n->used = 1;
+    const char *type = n->type ? n->type : "";
+    char genname[64];
+    snprintf(genname, sizeof genname, "%s_%zu", n->type ? n->type : "shape", *count - 1);
+    if (!(s->id = strdup(n->id ? n->id : genname)))
+        return pbdr_fail(b->ctx, PBDR_ERROR_OUT_OF_MEMORY, "out of memory");
+    s->to_world = s->to_object = mat4_identity();
+    xml_query q = xml_query_begin(b->ctx, b->doc, n);
+    double m[16];
+    xml_transform(&q, "to_world", m);
+    mat4 tf = to_mat4(m);
+    int is_sdf = strcmp(type, "sdfgrid") == 0;
+    /* Mitsuba's sdfgrid has no flip_normals */
+    s->flip_normals = is_sdf ? 0 : xml_bool(&q, "flip_normals", 0);
+    pbdr_status st;
+    if (strcmp(type, "obj") == 0 || strcmp(type, "ply") == 0 || strcmp(type, "serialized") == 0)
+        st = mesh_from_file(b, &q, type, &tf, s);
+    else if (strcmp(type, "rectangle") == 0 || strcmp(type, "cube") == 0)
+        st = mesh_builtin(b, &q, type, &tf, s);
+    else if (strcmp(type, "sphere") == 0)
+        st = sphere_from_params(&q, &tf, s);
+    else if (strcmp(type, "cylinder") == 0)
+        st = cylinder_from_params(&q, &tf, s);
+    else if (is_sdf)
+        st = sdfgrid_from_params(b, &q, &tf, s);
+    else if (strcmp(type, "disk") == 0) {
+        s->type = SHAPE_DISK;
+        s->to_world = tf;
+        st = mat4_inverse(&tf, &s->to_object) ? PBDR_OK : node_fail(b, n, PBDR_ERROR_PARSE, "'to_world' is singular");
+        s->disk_normal = vnormalize(mat4_normal(&s->to_object, v3(0, 0, 1)));
+    } else if (strcmp(type, "shapegroup") == 0 || strcmp(type, "instance") == 0) {
+        return node_fail(b, n, PBDR_ERROR_UNSUPPORTED,
+                         in_group ? "a shapegroup cannot hold a shapegroup or an instance (nested instancing, as in "
+                                    "Mitsuba)"
+                                  : "a shapegroup or instance cannot stand here");
+    } else {
+        return node_fail(b, n, PBDR_ERROR_UNSUPPORTED,
+                         "unsupported shape type (supported: obj, ply, serialized, rectangle, cube, sphere, disk, "
+                         "cylinder, sdfgrid, shapegroup, instance)");
     }
+    if (st != PBDR_OK)
+        return st;
+    if ((st = xml_query_end(&q)) != PBDR_OK || (st = shape_children(b, n, s, in_group)) != PBDR_OK)
+        return st;
     return shape_compute_area(b->ctx, s);
 }
+
+/* A shapegroup (built once; instances and the scene reach it by its node). */
+static pbdr_status build_shapegroup(builder *b, xml_node *n, shape_group **out)
+{
+    if (n->object) {
+        *out = n->object;
+        return PBDR_OK;
+    }
+    pbdr_scene *sc = b->sc;
+    n->used = 1;
+    xml_query q = xml_query_begin(b->ctx, b->doc, n);
+    if (xml_has(&q, "to_world"))
+        return xml_query_fail(&q, PBDR_ERROR_PARSE, "a shapegroup has no 'to_world' (give it to its instances)");
+    pbdr_status st = xml_query_end(&q);
+    if (st != PBDR_OK)
+        return st;
+    GROW(sc->groups, sc->group_count, b->group_cap);
+    shape_group *g = calloc(1, sizeof *g);
+    if (!g)
+        return pbdr_fail(b->ctx, PBDR_ERROR_OUT_OF_MEMORY, "out of memory");
+    sc->groups[sc->group_count++] = g;
+    char genname[64];
+    snprintf(genname, sizeof genname, "shapegroup_%zu", sc->group_count - 1);
+    if (!(g->id = strdup(n->id ? n->id : genname)))
+        return pbdr_fail(b->ctx, PBDR_ERROR_OUT_OF_MEMORY, "out of memory");
+    n->object = g;
+    size_t cap = 0;
+    for (size_t i = 0; i < n->child_count; i++) {
+        xml_child *c = &n->children[i];
+        if (strcmp(c->node->tag, "shape") != 0 || c->is_ref)
+            return pbdr_fail(b->ctx, PBDR_ERROR_UNSUPPORTED, "%s:%d: a shapegroup holds only nested shapes, not a %s%s",
+                             n->file, c->line, c->is_ref ? "reference to a " : "", c->node->tag);
+        /* Parameter keys follow Mitsuba's traversal: <group>.<member id>. */
+        char saved[512];
+        memcpy(saved, b->key, sizeof saved);
+        if (c->node->id)
+            snprintf(b->key, sizeof b->key, "%s.%s", saved, c->node->id);
+        else
+            snprintf(b->key, sizeof b->key, "%s.shape_%zu", saved, g->shape_count);
+        st = build_one_shape(b, c->node, &g->shapes, &g->shape_count, &cap, 1);
+        memcpy(b->key, saved, sizeof b->key);
+        if (st != PBDR_OK)
+            return st;
+    }
+    *out = g;
+    return PBDR_OK;
+}
+
+/* An instance: one shapegroup (referenced or nested) under to_world. */
+static pbdr_status build_instance(builder *b, xml_node *n)
+{
+    pbdr_scene *sc = b->sc;
+    const shape_group *g = NULL;
+    for (size_t i = 0; i < n->child_count; i++) {
+        xml_child *c = &n->children[i];
+        if (strcmp(c->node->tag, "shape") != 0 || !c->node->type || strcmp(c->node->type, "shapegroup") != 0)
+            return pbdr_fail(b->ctx, PBDR_ERROR_UNSUPPORTED, "%s:%d: an instance takes only a shapegroup, not a %s",
+                             n->file, c->line, c->node->tag);
+        if (g)
+            return pbdr_fail(b->ctx, PBDR_ERROR_PARSE, "%s:%d: an instance takes a single shapegroup", n->file,
+                             c->line);
+        shape_group *built;
+        char saved[512];
+        memcpy(saved, b->key, sizeof saved);
+        snprintf(b->key, sizeof b->key, "%s", c->node->id ? c->node->id : saved);
+        pbdr_status st = build_shapegroup(b, c->node, &built);
+        memcpy(b->key, saved, sizeof b->key);
+        if (st != PBDR_OK)
+            return st;
+        g = built;
+    }
+    if (!g)
+        return node_fail(b, n, PBDR_ERROR_PARSE, "an instance needs a shapegroup (<ref id=\"...\"/>)");
+    xml_query q = xml_query_begin(b->ctx, b->doc, n);
+    double m[16];
+    xml_transform(&q, "to_world", m);
+    pbdr_status st = xml_query_end(&q);
+    if (st != PBDR_OK)
+        return st;
+    GROW(sc->shapes, sc->shape_count, b->shape_cap);
+    shape *s = &sc->shapes[sc->shape_count++];
+    memset(s, 0, sizeof *s);
+    n->used = 1;
+    char genname[64];
+    snprintf(genname, sizeof genname, "instance_%zu", sc->shape_count - 1);
+    if (!(s->id = strdup(n->id ? n->id : genname)))
+        return pbdr_fail(b->ctx, PBDR_ERROR_OUT_OF_MEMORY, "out of memory");
+    s->type = SHAPE_INSTANCE;
+    s->group = g;
+    s->to_world = to_mat4(m);
+    if (!mat4_inverse(&s->to_world, &s->to_object))
+        return node_fail(b, n, PBDR_ERROR_PARSE, "'to_world' is singular");
+    return PBDR_OK;
+}
+
+static pbdr_status build_shape_plugin(builder *b, xml_node *n)
+{
+    const char *type = n->type ? n->type : "";
+    if (strcmp(type, "shapegroup") == 0) {
+        shape_group *g;
+        return build_shapegroup(b, n, &g);
+    }
+    if (strcmp(type, "instance") == 0)
+        return build_instance(b, n);
+    return build_one_shape(b, n, &b->sc->shapes, &b->sc->shape_count, &b->shape_cap, 0);
+}
+
+pbdr_status build_shape(builder *b, xml_node *n)
+{
+    return build_top_level(b, n, n->type ? n->type : "shape", b->sc->shape_count, build_shape_plugin);
+}
+
 pbdr_status shapes_prepare(pbdr_context *ctx, pbdr_scene *sc)
 {
     for (size_t i = 0; i < sc->shape_count; i++) {
@@ -332,11 +627,26 @@ pbdr_status shapes_prepare(pbdr_context *ctx, pbdr_scene *sc)
     return scene_update_geometry(ctx, sc);
 }
 
-/* Every mesh's vertex positions (world space, N x 3) as `<id>.vertex_positions`.
- * Registered once the shape array no longer moves. */
+/* Once the shape array no longer moves: area emitters point at their
+ * shape's final place, null BSDFs (on any shape, instanced or not) are
+ * noted for volpath's shadow rays, and every mesh's vertex positions (world
+ * space, N x 3) become `<id>.vertex_positions`. Meshes inside shapegroups
+ * have no such parameter: an instanced mesh has no single world position
+ * to differentiate (pbdr refuses rather than guess; their key does not exist). */
 pbdr_status shapes_add_params(builder *b)
 {
     pbdr_scene *sc = b->sc;
+    for (size_t i = 0; i < sc->shape_count; i++) {
+        shape *s = &sc->shapes[i];
+        if (s->emitter)
+            s->emitter->shape = s;
+        if (s->bsdf && s->bsdf->type == BSDF_NULL)
+            sc->has_null_surfaces = 1;
+    }
+    for (size_t g = 0; g < sc->group_count; g++)
+        for (size_t i = 0; i < sc->groups[g]->shape_count; i++)
+            if (sc->groups[g]->shapes[i].bsdf->type == BSDF_NULL)
+                sc->has_null_surfaces = 1;
     for (size_t i = 0; i < sc->shape_count; i++) {
         shape *s = &sc->shapes[i];
         if (s->type != SHAPE_MESH)
@@ -352,3 +662,32 @@ pbdr_status shapes_add_params(builder *b)
     return PBDR_OK;
 }
 
+void shape_release(shape *s)
+{
+    free(s->id);
+    free(s->positions);
+    free(s->normals);
+    free(s->uvs);
+    free(s->indices);
+    for (size_t i = 0; i < s->attribute_count; i++) {
+        free(s->attributes[i].name);
+        free(s->attributes[i].data);
+    }
+    free(s->attributes);
+    sdf_grid_free(s->sdf);
+    distrib1d_free(&s->area_distrib);
+    mesh_edges_free(s->edges);
+}
+
+void shape_group_free(shape_group *g)
+{
+    if (!g)
+        return;
+    for (size_t i = 0; i < g->shape_count; i++)
+        shape_release(&g->shapes[i]);
+    free(g->shapes);
+    free(g->id);
+    if (g->rtc)
+        rtcReleaseScene(g->rtc);
+    free(g);
+}

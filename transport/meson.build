@@ -15,5 +15,6 @@ pbdr_sources += files(
   'path.c',
   'render.c',
   'scene_load.c',
+  'sdfgrid.c',
   'texture.c',
 )

@@ -10,6 +10,7 @@
 #include "core/context.h"
 #include "core/distrib.h"
 #include "core/image.h"
+#include "core/mesh_io.h"
 #include "core/params.h"
 #include "core/vecmath.h"
 #include "medium.h"
@@ -99,27 +100,39 @@ int bsdf_lookup_conductor(const char *name, vec3 *eta, vec3 *k);
 
 /* ------------------------------------------------------------------ shapes */
 
-typedef enum shape_type { SHAPE_MESH, SHAPE_SPHERE, SHAPE_DISK } shape_type;
+typedef enum shape_type {
+    SHAPE_MESH, SHAPE_SPHERE, SHAPE_DISK, SHAPE_CYLINDER, SHAPE_SDFGRID, SHAPE_INSTANCE
+} shape_type;
 
 typedef struct emitter emitter;
+typedef struct shape_group shape_group;
+typedef struct sdf_grid sdf_grid;
 
 typedef struct shape {
     shape_type type;
     char *id;                 /* id attribute or a generated name */
-    /* SHAPE_MESH (world space) */
+    /* SHAPE_MESH (world space, or the group's space for a shapegroup member) */
     size_t vertex_count, face_count;
     float *positions;         /* 3N */
     float *normals;           /* 3N or NULL (face normals) */
     float *uvs;               /* 2N or NULL */
     uint32_t *indices;        /* 3F */
+    mesh_attribute *attributes; /* Mitsuba's mesh attributes (vertex_color, face_weight, ...) */
+    size_t attribute_count;
     /* SHAPE_SPHERE */
     vec3 center;
-    float radius;
-    /* SHAPE_DISK: unit disk at z = 0 of to_world */
+    float radius;             /* also SHAPE_CYLINDER */
+    float length;             /* SHAPE_CYLINDER: axis length */
+    /* The analytic shapes' object space: SHAPE_SPHERE the unit sphere (its
+     * uv frame), SHAPE_DISK the unit disk at z = 0, SHAPE_CYLINDER the open
+     * tube x^2 + y^2 = 1, 0 <= z <= 1, SHAPE_SDFGRID the unit cube,
+     * SHAPE_INSTANCE the group's space. */
     mat4 to_world, to_object;
     vec3 disk_normal;
-    int flip_normals;
-    const bsdf *bsdf;
+    int flip_normals;         /* analytic shapes: after Mitsuba's flip for mirroring transforms */
+    sdf_grid *sdf;            /* SHAPE_SDFGRID (transport/sdfgrid.h) */
+    const shape_group *group; /* SHAPE_INSTANCE: the instanced shapegroup */
+    const bsdf *bsdf;         /* NULL for SHAPE_INSTANCE (its members have theirs) */
     const medium *interior, *exterior; /* media on either side (NULL: none / vacuum) */
     int is_medium_transition; /* has an interior or exterior medium */
     emitter *emitter;         /* area emitter on this shape, or NULL */
@@ -135,15 +148,34 @@ typedef struct shape {
     struct mesh_edges *edges; /* edge topology for boundary terms (adjoint/edge.c), built on first use */
 } shape;
 
+/* A `shapegroup`: shapes in their own space, intersected only through
+ * `instance` shapes (Embree instances of the group's scene). */
+struct shape_group {
+    char *id;
+    shape *shapes;            /* owned; Embree geometry ids index this array */
+    size_t shape_count;
+    RTCScene rtc;
+};
+
 struct surface_hit {
     float t;
     vec3 p;          /* world position */
     vec3 ng;         /* geometric normal (unit) */
     frame sh;        /* shading frame */
     vec2 uv;
-    const shape *shape;
+    vec2 bary;       /* meshes: barycentrics (b1, b2) of the point in triangle prim */
+    const shape *shape;    /* the shape hit (for instances: the group's member) */
+    const shape *instance; /* the instance the hit lies in, or NULL */
     uint32_t prim;
 };
+
+/* The mesh attribute of that name on the shape, or NULL. */
+const mesh_attribute *shape_find_attribute(const shape *s, const char *name);
+
+/* An attribute's value at a mesh hit (hit->shape must own it): a vertex
+ * attribute interpolated with the hit's barycentrics, a face attribute the
+ * triangle's value. Writes a->channels floats to out and returns the count. */
+int shape_attribute_eval(const mesh_attribute *a, const surface_hit *hit, float out[MESH_ATTRIBUTE_MAX_CHANNELS]);
 
 /* A uniformly sampled point on a shape (area density 1/area) with its
  * normal (on the side of the shading normal) and surface uv. */
@@ -237,6 +269,7 @@ struct pbdr_scene {
     RTCDevice device;
     RTCScene rtc;
     shape *shapes;     size_t shape_count;
+    shape_group **groups; size_t group_count;  /* owned; shapegroups */
     bsdf **bsdfs;      size_t bsdf_count;      /* owned */
     texture **textures; size_t texture_count;  /* owned */
     emitter **emitters; size_t emitter_count;  /* owned; sampled uniformly */

@@ -155,17 +155,12 @@ void scene_free(pbdr_scene *sc)
         rtcReleaseScene(sc->rtc);
     if (sc->device)
         rtcReleaseDevice(sc->device);
-    for (size_t i = 0; i < sc->shape_count; i++) {
-        shape *s = &sc->shapes[i];
-        free(s->id);
-        free(s->positions);
-        free(s->normals);
-        free(s->uvs);
-        free(s->indices);
-        distrib1d_free(&s->area_distrib);
-        mesh_edges_free(s->edges);
-    }
+    for (size_t i = 0; i < sc->shape_count; i++)
+        shape_release(&sc->shapes[i]);
     free(sc->shapes);
+    for (size_t i = 0; i < sc->group_count; i++)
+        shape_group_free(sc->groups[i]);
+    free(sc->groups);
     for (size_t i = 0; i < sc->bsdf_count; i++)
         free(sc->bsdfs[i]);
     free(sc->bsdfs);
@@ -254,9 +249,6 @@ pbdr_status scene_build(pbdr_context *ctx, xml_document *doc, pbdr_scene **out)
                            tag);
         }
     }
-    for (size_t i = 0; i < sc->shape_count && st == PBDR_OK; i++)
-        if (sc->shapes[i].bsdf->type == BSDF_NULL)
-            sc->has_null_surfaces = 1;
     if (st == PBDR_OK)
         st = shapes_add_params(&b);
     if (st == PBDR_OK)
