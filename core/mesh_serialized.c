@@ -253,13 +253,14 @@ static pbdr_status check_counts(serialized_reader *r, uint64_t vc, uint64_t fc, 
     uint64_t lanes = 3 + (flags & SERIALIZED_HAS_NORMALS ? 3 : 0) + (flags & SERIALIZED_HAS_TEXCOORDS ? 2 : 0) +
                      (flags & SERIALIZED_HAS_COLORS ? 3 : 0);
     uint64_t need = vc * lanes * (flags & SERIALIZED_DOUBLE_PRECISION ? 8 : 4) + fc * 12;
-    uint64_t available = r->compressed_left + r->zs.avail_in;
-    if (need / DEFLATE_MAX_RATIO > available)
+    uint64_t compressed = r->compressed_left + r->zs.avail_in, buffered = r->out_len - r->out_pos;
+    /* zlib may also hold up to a match (258 bytes) of output it has not written yet */
+    if (need > buffered + 4096 && (need - buffered - 4096) / DEFLATE_MAX_RATIO > compressed)
         return serialized_fail(r, PBDR_ERROR_PARSE,
                                "the mesh announces %llu vertices and %llu triangles (%llu bytes), more than its %llu "
                                "compressed bytes can hold (truncated or corrupt file)",
                                (unsigned long long)vc, (unsigned long long)fc, (unsigned long long)need,
-                               (unsigned long long)available);
+                               (unsigned long long)compressed);
     return PBDR_OK;
 }
 

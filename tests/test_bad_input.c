@@ -108,7 +108,7 @@ static void write_wrapper(const char *path, const char *kind, const char *file)
         "up='0,1,0'/></transform>\n"
         "<film type='hdrfilm'><integer name='width' value='8'/><integer name='height' value='8'/></film></sensor>\n";
     char body[8192];
-    if (strcmp(kind, "obj") == 0 || strcmp(kind, "ply") == 0)
+    if (strcmp(kind, "obj") == 0 || strcmp(kind, "ply") == 0 || strcmp(kind, "serialized") == 0)
         snprintf(body, sizeof body, "<shape type='%s'><string name='filename' value='%s'/></shape>\n", kind, file);
     else if (strcmp(kind, "bitmap") == 0)
         snprintf(body, sizeof body,

@@ -898,3 +898,420 @@ TEST(mesh_mitsuba_cbox_largebox)
     mesh_data_free(&m);
     pbdr_context_release(ctx);
 }
+
+/* ---------------------------------------------------------------- serialized */
+
+#include <zlib.h>
+
+/* One mesh to write as Mitsuba's .serialized: counts, arrays (NULL: absent)
+ * and the flag bits beyond the arrays present. */
+typedef struct ser_mesh {
+    size_t vc, fc;
+    const float *p, *n, *uv, *col;
+    const uint32_t *idx;
+    bool dp;            /* store the floats as doubles (flag 0x2000, else 0x1000) */
+    uint32_t extra_flags;
+} ser_mesh;
+
+static void put_u16(byte_buffer *b, uint16_t v) { put_bytes(b, &v, 2); }
+static void put_u32(byte_buffer *b, uint32_t v) { put_bytes(b, &v, 4); }
+static void put_u64(byte_buffer *b, uint64_t v) { put_bytes(b, &v, 8); }
+
+static void put_reals(byte_buffer *b, const float *v, size_t n, bool dp)
+{
+    for (size_t i = 0; i < n; i++) {
+        if (dp) {
+            double d = v[i];
+            put_bytes(b, &d, 8);
+        } else {
+            put_bytes(b, &v[i], 4);
+        }
+    }
+}
+
+/* The file layout of Mitsuba's serialized.cpp (little endian; the tests
+ * run on little-endian hosts): per mesh the uint16 magic 0x041C and version,
+ * then a zlib stream; then the dictionary of mesh offsets (uint64, version
+ * 3: uint32) and the uint32 mesh count, unless with_dictionary is false. */
+static byte_buffer serialized_file(const ser_mesh *meshes, int count, int version, bool with_dictionary)
+{
+    byte_buffer file = {0};
+    uint64_t offsets[16];
+    for (int k = 0; k < count; k++) {
+        const ser_mesh *m = &meshes[k];
+        offsets[k] = file.len;
+        put_u16(&file, 0x041C);
+        put_u16(&file, (uint16_t)version);
+        byte_buffer raw = {0};
+        uint32_t flags = (m->n ? 0x1u : 0) | (m->uv ? 0x2u : 0) | (m->col ? 0x8u : 0) |
+                         (m->dp ? 0x2000u : 0x1000u) | m->extra_flags;
+        put_u32(&raw, flags);
+        if (version == 4)
+            put_bytes(&raw, "mesh name\0", 10);
+        put_u64(&raw, m->vc);
+        put_u64(&raw, m->fc);
+        put_reals(&raw, m->p, 3 * m->vc, m->dp);
+        if (m->n)
+            put_reals(&raw, m->n, 3 * m->vc, m->dp);
+        if (m->uv)
+            put_reals(&raw, m->uv, 2 * m->vc, m->dp);
+        if (m->col)
+            put_reals(&raw, m->col, 3 * m->vc, m->dp);
+        put_bytes(&raw, m->idx, 12 * m->fc);
+        uLongf zlen = compressBound(raw.len);
+        unsigned char *z = malloc(zlen);
+        if (compress2(z, &zlen, raw.data, raw.len, 6) != Z_OK) {
+            test_fail(__FILE__, __LINE__, "zlib compress2 failed");
+            exit(1);
+        }
+        put_bytes(&file, z, zlen);
+        free(z);
+        free(raw.data);
+    }
+    if (with_dictionary) {
+        for (int k = 0; k < count; k++) {
+            if (version == 3)
+                put_u32(&file, (uint32_t)offsets[k]);
+            else
+                put_u64(&file, offsets[k]);
+        }
+        put_u32(&file, (uint32_t)count);
+    }
+    return file;
+}
+
+/* A grid mesh of (n+1)^2 vertices with every attribute; values that float
+ * and double both hold exactly (multiples of 1/64). */
+typedef struct ser_arrays {
+    float p[3 * 64], nrm[3 * 64], uv[2 * 64], col[3 * 64];
+    uint32_t idx[3 * 98];
+    size_t vc, fc;
+} ser_arrays;
+
+static void ser_grid(ser_arrays *a, int n, float z)
+{
+    a->vc = (size_t)(n + 1) * (n + 1);
+    a->fc = 2 * (size_t)n * n;
+    for (int j = 0, v = 0; j <= n; j++)
+        for (int i = 0; i <= n; i++, v++) {
+            float *p = a->p + 3 * v;
+            p[0] = (float)i / 4, p[1] = (float)j / 8, p[2] = z + (float)((i * j) % 5) / 64;
+            float *q = a->nrm + 3 * v;
+            q[0] = 0, q[1] = (float)(i % 2) / 2, q[2] = 1;
+            a->uv[2 * v] = (float)i / n, a->uv[2 * v + 1] = (float)j / n;
+            float *c = a->col + 3 * v;
+            c[0] = (float)i / 64, c[1] = (float)j / 64, c[2] = 0.5f;
+        }
+    for (int j = 0, f = 0; j < n; j++)
+        for (int i = 0; i < n; i++, f += 2) {
+            uint32_t v0 = (uint32_t)(j * (n + 1) + i), v1 = v0 + 1, v2 = v0 + (uint32_t)n + 2, v3 = v0 + (uint32_t)n + 1;
+            uint32_t *t = a->idx + 3 * f;
+            t[0] = v0, t[1] = v1, t[2] = v2, t[3] = v0, t[4] = v2, t[5] = v3;
+        }
+}
+
+static void check_ser_mesh(const mesh_data *m, const ser_mesh *want, int line)
+{
+    if (m->vertex_count != want->vc || m->face_count != want->fc) {
+        test_fail(__FILE__, line, "read %zu vertices / %zu faces, wrote %zu / %zu", m->vertex_count, m->face_count,
+                  want->vc, want->fc);
+        return;
+    }
+    if (!same_floats(m->positions, want->p, 3 * want->vc) || !same_floats(m->normals, want->n, 3 * want->vc) ||
+        !same_floats(m->uvs, want->uv, 2 * want->vc) || !same_floats(m->colors, want->col, 3 * want->vc) ||
+        memcmp(m->indices, want->idx, 12 * want->fc) != 0)
+        test_fail(__FILE__, line, "the mesh read back differs from the one written");
+    const mesh_attribute *col = mesh_find_attribute(m, "vertex_color");
+    if ((col != NULL) != (want->col != NULL) ||
+        (col && (col->channels != 3 || !same_floats(col->data, want->col, 3 * want->vc))))
+        test_fail(__FILE__, line, "vertex_color attribute %s", col ? "differs from the colours" : "missing or extra");
+}
+
+static pbdr_status load_serialized_index(pbdr_context *ctx, const char *path, int64_t index, mesh_data *m)
+{
+    return mesh_load_serialized(ctx, path, index, m);
+}
+
+static pbdr_status load_serialized_0(pbdr_context *ctx, const char *path, mesh_data *m)
+{
+    return load_serialized_index(ctx, path, 0, m);
+}
+static pbdr_status load_serialized_1(pbdr_context *ctx, const char *path, mesh_data *m)
+{
+    return load_serialized_index(ctx, path, 1, m);
+}
+
+/* Every combination of normals, uvs, colours and precision, in versions 3 and 4. */
+TEST(mesh_serialized_flag_combinations)
+{
+    pbdr_context *ctx = test_context(0);
+    ser_arrays a;
+    ser_grid(&a, 3, 0.5f);
+    for (int version = 3; version <= 4; version++)
+        for (int combo = 0; combo < 16; combo++) {
+            ser_mesh m = {a.vc, a.fc, a.p, combo & 1 ? a.nrm : NULL, combo & 2 ? a.uv : NULL,
+                          combo & 4 ? a.col : NULL, a.idx, (combo & 8) != 0, 0};
+            byte_buffer f = serialized_file(&m, 1, version, combo % 3 != 0);
+            const char *path = write_file("combo.serialized", f.data, f.len);
+            mesh_data got;
+            pbdr_status st = mesh_load_serialized(ctx, path, 0, &got);
+            CHECK_MSG(st == PBDR_OK, "version %d combination %d: %s", version, combo, pbdr_last_error(ctx));
+            if (st == PBDR_OK) {
+                check_ser_mesh(&got, &m, __LINE__);
+                CHECK(!got.face_normals);
+            }
+            mesh_data_free(&got);
+            free(f.data);
+        }
+    pbdr_context_release(ctx);
+}
+
+/* shape_index picks a mesh through the end-of-file dictionary (uint64
+ * offsets in version 4, uint32 in version 3); the flag 0x10 is reported. */
+TEST(mesh_serialized_shape_index)
+{
+    pbdr_context *ctx = test_context(0);
+    ser_arrays a[3];
+    for (int k = 0; k < 3; k++)
+        ser_grid(&a[k], k + 1, (float)k);
+    ser_mesh meshes[3] = {
+        {a[0].vc, a[0].fc, a[0].p, a[0].nrm, NULL, NULL, a[0].idx, false, 0},
+        {a[1].vc, a[1].fc, a[1].p, NULL, a[1].uv, NULL, a[1].idx, true, 0x10},
+        {a[2].vc, a[2].fc, a[2].p, a[2].nrm, a[2].uv, a[2].col, a[2].idx, false, 0},
+    };
+    for (int version = 3; version <= 4; version++) {
+        byte_buffer f = serialized_file(meshes, 3, version, true);
+        const char *path = write_file("three.serialized", f.data, f.len);
+        for (int k = 0; k < 3; k++) {
+            mesh_data got;
+            REQUIRE_OK(ctx, mesh_load_serialized(ctx, path, k, &got));
+            check_ser_mesh(&got, &meshes[k], __LINE__);
+            CHECK(got.face_normals == (k == 1));
+            mesh_data_free(&got);
+        }
+        mesh_data got;
+        CHECK(mesh_load_serialized(ctx, path, 3, &got) == PBDR_ERROR_INVALID_ARGUMENT);
+        CHECK(strstr(pbdr_last_error(ctx), "three.serialized: shape_index 3 is out of range: the file holds 3 meshes"));
+        CHECK(mesh_load_serialized(ctx, path, -1, &got) == PBDR_ERROR_INVALID_ARGUMENT);
+        CHECK(strstr(pbdr_last_error(ctx), "three.serialized") && strstr(pbdr_last_error(ctx), "nonnegative"));
+        free(f.data);
+    }
+    pbdr_context_release(ctx);
+}
+
+/* Mitsuba's own file (tests/serialized of the data repository), decoded
+ * independently: a v4 mesh with normals and uvs, the uvs stored already
+ * flipped (they equal the OBJ's with Mitsuba's default flip_tex_coords). */
+TEST(mesh_serialized_mitsuba_file)
+{
+    const char *scenes = test_shared_scenes();
+    if (!scenes)
+        test_skip("no shared scenes folder");
+    char path[4200], obj[4200];
+    snprintf(path, sizeof path, "%s/mitsuba-data-tests/tests/serialized/rectangle_normals_uv.serialized", scenes);
+    snprintf(obj, sizeof obj, "%s/mitsuba-data-tests/tests/obj/rectangle_normals_uv.obj", scenes);
+    struct stat sb;
+    if (stat(path, &sb) != 0 || stat(obj, &sb) != 0)
+        test_skip("no mitsuba-data-tests/tests/serialized or obj");
+    pbdr_context *ctx = test_context(0);
+    mesh_data m, o;
+    REQUIRE_OK(ctx, mesh_load_serialized(ctx, path, 0, &m));
+    CHECK(m.vertex_count == 4 && m.face_count == 2 && m.normals && m.uvs && !m.colors && !m.face_normals);
+    if (m.vertex_count == 4 && m.normals && m.uvs) {
+        CHECK_VEC3(m.positions, -2.85f, 0, -7.6f);
+        CHECK_VEC3(m.positions + 9, 2.85f, 0, -7.6f);
+        CHECK_VEC3(m.normals + 6, 0, 1, 0);
+        CHECK_TRIANGLE(&m, 1, 0, 2, 3);
+        REQUIRE_OK(ctx, mesh_load_obj(ctx, obj, &o));
+        for (size_t i = 0; i < 4 && o.vertex_count == 4; i++) {
+            for (int k = 0; k < 3; k++)
+                CHECK_NEAR(m.positions[3 * i + k], o.positions[3 * i + k], 2e-6);
+            CHECK_NEAR(m.uvs[2 * i], o.uvs[2 * i], 1e-6);
+            CHECK_NEAR(m.uvs[2 * i + 1], 1.0 - o.uvs[2 * i + 1], 1e-6);
+        }
+        mesh_data_free(&o);
+    }
+    mesh_data_free(&m);
+    CHECK(mesh_load_serialized(ctx, path, 1, &m) != PBDR_OK); /* one mesh: index 1 is out of range */
+    CHECK(strstr(pbdr_last_error(ctx), "out of range"));
+    pbdr_context_release(ctx);
+}
+
+/* Corrupt, truncated and lying files: each a one-line error naming the file. */
+TEST(mesh_serialized_errors)
+{
+    ser_arrays a;
+    ser_grid(&a, 2, 0.f);
+    ser_mesh m = {a.vc, a.fc, a.p, a.nrm, a.uv, NULL, a.idx, false, 0};
+    byte_buffer good = serialized_file(&m, 1, 4, true);
+    unsigned char buf[8192];
+    CHECK(good.len < sizeof buf);
+
+    memcpy(buf, good.data, good.len);
+    buf[0] = 0x1d;
+    expect_failure_at(__LINE__, load_serialized_0, "magic.serialized", buf, good.len, PBDR_ERROR_PARSE,
+                      "not a serialized mesh (magic 0x041d");
+    memcpy(buf, good.data, good.len);
+    buf[2] = 5;
+    expect_failure_at(__LINE__, load_serialized_0, "v5.serialized", buf, good.len, PBDR_ERROR_UNSUPPORTED,
+                      "version 5 is not supported");
+    expect_failure_at(__LINE__, load_serialized_0, "short.serialized", good.data, 3, PBDR_ERROR_PARSE,
+                      "not a serialized mesh");
+    /* the compressed stream cut short, inside the vertex data */
+    expect_failure_at(__LINE__, load_serialized_0, "cut.serialized", good.data, good.len / 2, PBDR_ERROR_PARSE,
+                      "truncated");
+    /* a flipped byte in the deflate data: zlib's error or its checksum */
+    memcpy(buf, good.data, good.len);
+    buf[40] ^= 0x55;
+    expect_failure_at(__LINE__, load_serialized_0, "bitflip.serialized", buf, good.len, PBDR_OK, NULL);
+    /* the dictionary lies: too many meshes, or an offset off any mesh */
+    memcpy(buf, good.data, good.len);
+    buf[good.len - 4] = 200;
+    expect_failure_at(__LINE__, load_serialized_1, "count.serialized", buf, good.len, PBDR_ERROR_PARSE,
+                      "announces 200 meshes");
+    ser_mesh two[2] = {m, m};
+    byte_buffer pair = serialized_file(two, 2, 4, true);
+    CHECK(pair.len < sizeof buf);
+    memcpy(buf, pair.data, pair.len);
+    buf[pair.len - 12] = 7; /* mesh 1's offset */
+    expect_failure_at(__LINE__, load_serialized_1, "offset.serialized", buf, pair.len, PBDR_ERROR_PARSE,
+                      "offset 7 for mesh 1 does not point at a mesh header");
+    buf[pair.len - 12] = 0xff;
+    buf[pair.len - 11] = 0xff;
+    expect_failure_at(__LINE__, load_serialized_1, "offset2.serialized", buf, pair.len, PBDR_ERROR_PARSE,
+                      "outside the file's mesh data");
+    free(pair.data);
+    /* no dictionary at all, asked for mesh 1 */
+    byte_buffer bare = serialized_file(&m, 1, 4, false);
+    expect_failure_at(__LINE__, load_serialized_1, "bare.serialized", bare.data, bare.len, PBDR_OK, NULL);
+    free(bare.data);
+
+    /* counts no compressed data could hold, before anything is allocated */
+    ser_mesh huge = m;
+    huge.vc = (size_t)1 << 27;
+    huge.fc = 1;
+    huge.n = huge.uv = NULL;
+    byte_buffer hb = {0};
+    put_u16(&hb, 0x041C);
+    put_u16(&hb, 4);
+    {
+        byte_buffer raw = {0};
+        put_u32(&raw, 0x1000);
+        put_bytes(&raw, "\0", 1);
+        put_u64(&raw, huge.vc);
+        put_u64(&raw, 1);
+        uLongf zlen = compressBound(raw.len);
+        unsigned char *z = malloc(zlen);
+        CHECK(compress2(z, &zlen, raw.data, raw.len, 6) == Z_OK);
+        put_bytes(&hb, z, zlen);
+        free(z);
+        free(raw.data);
+    }
+    expect_failure_at(__LINE__, load_serialized_0, "huge.serialized", hb.data, hb.len, PBDR_ERROR_PARSE,
+                      "more than its");
+    free(hb.data);
+
+    /* out-of-range vertex index; non-finite position; unknown flags */
+    uint32_t bad_idx[3 * 8];
+    memcpy(bad_idx, a.idx, 12 * a.fc);
+    bad_idx[5] = (uint32_t)a.vc;
+    ser_mesh bi = m;
+    bi.idx = bad_idx;
+    byte_buffer f = serialized_file(&bi, 1, 3, true);
+    expect_failure_at(__LINE__, load_serialized_0, "index.serialized", f.data, f.len, PBDR_ERROR_PARSE,
+                      "triangle 1: vertex index 9 out of range (9 vertices)");
+    free(f.data);
+    float bad_p[3 * 64];
+    memcpy(bad_p, a.p, 12 * a.vc);
+    bad_p[7] = NAN;
+    ser_mesh bp = m;
+    bp.p = bad_p;
+    bp.dp = true;
+    f = serialized_file(&bp, 1, 4, true);
+    expect_failure_at(__LINE__, load_serialized_0, "nan.serialized", f.data, f.len, PBDR_ERROR_NUMERIC,
+                      "non-finite value in the vertex positions (entry 7)");
+    free(f.data);
+    ser_mesh bf = m;
+    bf.extra_flags = 0x40;
+    f = serialized_file(&bf, 1, 4, true);
+    expect_failure_at(__LINE__, load_serialized_0, "flags.serialized", f.data, f.len, PBDR_ERROR_PARSE,
+                      "unknown flags 0x40");
+    free(f.data);
+
+    pbdr_context *ctx = test_context(0);
+    mesh_data got;
+    CHECK(mesh_load_serialized(ctx, test_path("missing.serialized"), 0, &got) == PBDR_ERROR_IO);
+    CHECK(strstr(pbdr_last_error(ctx), "missing.serialized"));
+    pbdr_context_release(ctx);
+    free(good.data);
+}
+
+/* Random edits of a valid two-mesh file: an error naming the file or a
+ * valid mesh, never a crash (run under ASan too). */
+TEST(mesh_serialized_corrupted_inputs_do_not_crash)
+{
+    pbdr_context *ctx = test_context(0);
+    ser_arrays a[2];
+    ser_grid(&a[0], 2, 0.f);
+    ser_grid(&a[1], 3, 1.f);
+    ser_mesh meshes[2] = {{a[0].vc, a[0].fc, a[0].p, a[0].nrm, a[0].uv, a[0].col, a[0].idx, false, 0},
+                          {a[1].vc, a[1].fc, a[1].p, NULL, a[1].uv, NULL, a[1].idx, true, 0}};
+    byte_buffer src = serialized_file(meshes, 2, 4, true);
+    unsigned char *buf = malloc(src.len);
+    uint64_t s = 4242;
+    int loaded = 0, iters = test_sanitized() ? 600 : 2000;
+    for (int iter = 0; iter < iters; iter++) {
+        size_t len = src.len;
+        memcpy(buf, src.data, len);
+        int edits = 1 + (int)(lcg_next(&s) % 3);
+        for (int e = 0; e < edits; e++) {
+            size_t at = lcg_next(&s) % len;
+            switch (lcg_next(&s) % 3) {
+            case 0: buf[at] = (unsigned char)lcg_next(&s); break;
+            case 1: len = at + 1; break;
+            default: buf[at] ^= (unsigned char)(1u << (lcg_next(&s) % 8)); break;
+            }
+        }
+        const char *path = write_file("fuzz.serialized", buf, len);
+        mesh_data m;
+        pbdr_status st = mesh_load_serialized(ctx, path, iter % 2, &m);
+        if (st == PBDR_OK) {
+            loaded++;
+            for (size_t i = 0; i < 3 * m.face_count; i++)
+                if (m.indices[i] >= m.vertex_count) {
+                    test_fail(__FILE__, __LINE__, "iteration %d: index out of range accepted", iter);
+                    break;
+                }
+        } else if (!strstr(pbdr_last_error(ctx), "fuzz.serialized") || strchr(pbdr_last_error(ctx), '\n')) {
+            test_fail(__FILE__, __LINE__, "iteration %d: message not one line naming the file: %s", iter,
+                      pbdr_last_error(ctx));
+        }
+        mesh_data_free(&m);
+    }
+    CHECK(loaded > 0); /* edits of the other mesh or of unused dictionary bytes are harmless */
+    free(buf);
+    free(src.data);
+    pbdr_context_release(ctx);
+}
+
+/* The bound on announced counts lets through what DEFLATE can really do:
+ * 10^5 zero vertices and degenerate triangles compress about 1000:1. */
+TEST(mesh_serialized_highly_compressed)
+{
+    pbdr_context *ctx = test_context(0);
+    size_t n = 100000;
+    float *p = calloc(3 * n, sizeof *p);
+    uint32_t *idx = calloc(3 * n, sizeof *idx);
+    ser_mesh m = {n, n, p, NULL, NULL, NULL, idx, false, 0};
+    byte_buffer f = serialized_file(&m, 1, 4, true);
+    CHECK_MSG(f.len * 500 < 24 * n, "compressed to %zu bytes", f.len);
+    const char *path = write_file("zeros.serialized", f.data, f.len);
+    mesh_data got;
+    REQUIRE_OK(ctx, mesh_load_serialized(ctx, path, 0, &got));
+    check_ser_mesh(&got, &m, __LINE__);
+    mesh_data_free(&got);
+    free(f.data);
+    free(p);
+    free(idx);
+    pbdr_context_release(ctx);
+}

@@ -1,5 +1,5 @@
-/* libFuzzer harness: the mesh loading path, both readers on every input
- * (OBJ and PLY; core/mesh_io.c). */
+/* libFuzzer harness: the mesh loading path, every reader on every input
+ * (OBJ and PLY, core/mesh_io.c; serialized meshes 0 and 1, core/mesh_serialized.c). */
 #include <stdlib.h>
 
 #include "core/mesh_io.h"
@@ -27,5 +27,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
     mesh_data m;
     check_mesh(ctx, mesh_load_obj(ctx, path, &m), &m);
     check_mesh(ctx, mesh_load_ply(ctx, path, &m), &m);
+    check_mesh(ctx, mesh_load_serialized(ctx, path, 0, &m), &m);
+    check_mesh(ctx, mesh_load_serialized(ctx, path, 1, &m), &m);
     return 0;
 }
