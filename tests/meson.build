@@ -15,6 +15,7 @@ test_sources = files(
   'grad_util.c',
   'test_vdb.c',
   'test_scene.c',
+  'test_shapes.c',
   'test_grid.c',
   'test_optimize.c',
   'test_distributed.c',

@@ -441,14 +441,17 @@ static void shape_surface(const shape *s, uint32_t prim, float u, float v, vec3 
 }
 
 /* Maps a hit computed in an instance's group space to the world: positions
- * by to_world, normals by its inverse transpose, the tangent by to_world
- * (then orthogonalised), as Mitsuba's instance does. */
+ * by to_world, normals by its inverse transpose, as Mitsuba's instance does.
+ * The shading frame is rebuilt as the shape defines it, so that an instance
+ * shades exactly like a copy of its shapes: the tangent dp/du (sphere,
+ * cylinder) through to_world, else frame_from_normal of the world normal. */
 static void instance_to_world(const shape *inst, surface_hit *hit)
 {
     hit->p = mat4_point(&inst->to_world, hit->p);
     hit->ng = vnormalize(mat4_normal(&inst->to_object, hit->ng));
     vec3 n = vnormalize(mat4_normal(&inst->to_object, hit->sh.n));
-    hit->sh = frame_from_tangent(n, mat4_vector(&inst->to_world, hit->sh.s));
+    int tangent_from_uv = hit->shape->type == SHAPE_SPHERE || hit->shape->type == SHAPE_CYLINDER;
+    hit->sh = tangent_from_uv ? frame_from_tangent(n, mat4_vector(&inst->to_world, hit->sh.s)) : frame_from_normal(n);
     hit->instance = inst;
 }
 
