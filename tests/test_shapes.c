@@ -693,3 +693,190 @@ TEST(shape_sdfgrid_errors)
                  "3 channels, an SDF grid has 1");
     pbdr_context_release(ctx);
 }
+
+/* ------------------------------------------- Mitsuba's own reference scenes */
+
+static char *read_text(const char *path)
+{
+    FILE *f = fopen(path, "rb");
+    if (!f)
+        return NULL;
+    fseek(f, 0, SEEK_END);
+    long n = ftell(f);
+    fseek(f, 0, SEEK_SET);
+    char *s = malloc((size_t)n + 1);
+    size_t got = fread(s, 1, (size_t)n, f);
+    fclose(f);
+    s[got] = '\0';
+    return s;
+}
+
+/* Replaces the first occurrence of from (if any) by to; returns whether it did. */
+static int replace_once(char **text, const char *from, const char *to)
+{
+    char *at = strstr(*text, from);
+    if (!at)
+        return 0;
+    size_t n = strlen(*text) - strlen(from) + strlen(to) + 1, head = (size_t)(at - *text);
+    char *out = malloc(n);
+    memcpy(out, *text, head);
+    strcpy(out + head, to);
+    strcat(out, at + strlen(from));
+    free(*text);
+    *text = out;
+    return 1;
+}
+
+/* Features of these scenes that other parts of pbdr are gaining while the
+ * shapes are tested here: each stand-in is used only while pbdr refuses
+ * the original (the scene is first tried unchanged). The moment integrator
+ * gives the nested integrator's image; a checkerboard of colours c0, c1 is a
+ * 2x2 nearest-filtered bitmap; <path> is the common folder spelled out. */
+static char *with_stand_ins(pbdr_context *ctx, const char *scene_dir, char *text)
+{
+    const char *msg = pbdr_last_error(ctx);
+    if (strstr(msg, "moment")) {
+        replace_once(&text, "<integrator type=\"moment\">", "");
+        replace_once(&text, "</integrator>\n    </integrator>", "</integrator>");
+    } else if (strstr(msg, "<path>")) {
+        replace_once(&text, "<path value=\"../../../common\"/>", "");
+        char common[4200];
+        snprintf(common, sizeof common, "value=\"%s/../../../common/meshes/", scene_dir);
+        replace_once(&text, "value=\"meshes/", common);
+    } else if (strstr(msg, "checkerboard")) {
+        /* Mitsuba's checkerboard: color0 where (u mod 1 < 0.5) == (v mod 1 < 0.5) */
+        float rgb[12];
+        for (int i = 0; i < 4; i++)
+            for (int c = 0; c < 3; c++)
+                rgb[3 * i + c] = (i == 0 || i == 3) ? 0.8f : 0.1f;
+        pbdr_image *img = NULL;
+        REQUIRE_OK(ctx, pbdr_image_create(ctx, 2, 2, 3, &img));
+        memcpy(pbdr_image_data(img), rgb, sizeof rgb);
+        REQUIRE_OK(ctx, pbdr_image_write(ctx, img, test_path("checker.exr")));
+        pbdr_image_release(img);
+        char bitmap[4400];
+        snprintf(bitmap, sizeof bitmap,
+                 "type=\"bitmap\"><string name=\"filename\" value=\"%s\"/>"
+                 "<string name=\"filter_type\" value=\"nearest\"/>",
+                 test_path("checker.exr"));
+        if (!strstr(text, "<rgb name=\"color0\" value=\"0.8\"/>") || !strstr(text, "<rgb name=\"color1\" value=\"0.1\"/>"))
+            return NULL;
+        replace_once(&text, "type=\"checkerboard\">", bitmap);
+        replace_once(&text, "<rgb name=\"color0\" value=\"0.8\"/>", "");
+        replace_once(&text, "<rgb name=\"color1\" value=\"0.1\"/>", "");
+    } else {
+        return NULL;
+    }
+    return text;
+}
+
+/* x with erfc(x) = y, for y in (0, 1], by bisection (erfc decreases). */
+static double erfcinv_approx(double y)
+{
+    double lo = 0, hi = 20;
+    for (int i = 0; i < 200; i++) {
+        double mid = 0.5 * (lo + hi);
+        if (erfc(mid) > y)
+            lo = mid;
+        else
+            hi = mid;
+    }
+    return 0.5 * (lo + hi);
+}
+
+/* Mitsuba's linear sRGB -> XYZ matrix (spectrum.h srgb_to_xyz). */
+static void to_xyz(const float *rgb, double xyz[3])
+{
+    static const double m[9] = {0.412453, 0.357580, 0.180423, 0.212671, 0.715160,
+                                0.072169, 0.019334, 0.119193, 0.950227};
+    for (int i = 0; i < 3; i++)
+        xyz[i] = m[3 * i] * rgb[0] + m[3 * i + 1] * rgb[1] + m[3 * i + 2] * rgb[2];
+}
+
+/* Renders a scene of mitsuba-data-tests at Mitsuba's test sample count
+ * (2e6 / pixels, at least 16) and runs Mitsuba's test
+ * (src/render/tests/test_renders.py): image, reference and variance go to
+ * XYZ (the variance file holds XYZ variances written as RGB, hence its
+ * negative values), z = |mean - ref| sqrt(spp / max(var, 1e-4)) per channel
+ * against the threshold of a Sidak-corrected 1% over the pixels, and at
+ * least 99.75% of the pixels' channels must pass. */
+static void check_against_mitsuba(const char *group, const char *name)
+{
+    const char *scenes = test_shared_scenes();
+    if (!scenes)
+        test_skip("no shared scenes folder");
+    char dir[4200], path[4400], ref_path[4400], var_path[4400];
+    snprintf(dir, sizeof dir, "%s/mitsuba-data-tests/tests/scenes/%s", scenes, group);
+    snprintf(path, sizeof path, "%s/%s_path.xml", dir, name);
+    snprintf(ref_path, sizeof ref_path, "%s/refs/%s_ref_rgb.exr", dir, name);
+    snprintf(var_path, sizeof var_path, "%s/refs/%s_ref_rgb_var.exr", dir, name);
+    char *text = read_text(path);
+    if (!text)
+        test_skip("scene not in the shared folder");
+    pbdr_context *ctx = test_context(0);
+    pbdr_scene *sc = NULL;
+    for (int attempt = 0; attempt < 4 && pbdr_scene_load_string(ctx, text, dir, NULL, &sc) != PBDR_OK; attempt++)
+        if (!(text = with_stand_ins(ctx, dir, text))) {
+            test_fail(__FILE__, __LINE__, "%s does not load: %s", name, pbdr_last_error(ctx));
+            exit(1);
+        }
+    if (!sc) {
+        test_fail(__FILE__, __LINE__, "%s does not load: %s", name, pbdr_last_error(ctx));
+        exit(1);
+    }
+    pbdr_image *ref = NULL, *var = NULL, *img = NULL;
+    REQUIRE_OK(ctx, pbdr_image_read(ctx, ref_path, &ref));
+    REQUIRE_OK(ctx, pbdr_image_read(ctx, var_path, &var));
+    int w = pbdr_image_width(ref), h = pbdr_image_height(ref);
+    size_t pixels = (size_t)w * h, n = 3 * pixels, passed = 0;
+    int spp = (int)(2e6 / (double)pixels);
+    spp = spp < 16 ? 16 : spp;
+    pbdr_render_options ro;
+    pbdr_render_options_init(&ro);
+    ro.spp = spp;
+    ro.seed = 0;
+    ro.seed_set = 1;
+    REQUIRE_OK(ctx, pbdr_render(ctx, sc, &ro, &img, NULL));
+    CHECK(pbdr_image_width(img) == w && pbdr_image_height(img) == h);
+    /* two-sided p > alpha, alpha = 1 - (1 - 0.01)^(1 / pixels) */
+    double alpha = 1 - pow(0.99, 1.0 / (double)pixels), z_max = sqrt(2) * erfcinv_approx(alpha);
+    int cr = pbdr_image_channels(ref), cv = pbdr_image_channels(var), ci = pbdr_image_channels(img);
+    const float *a = pbdr_image_data(img), *r = pbdr_image_data(ref), *v = pbdr_image_data(var);
+    double mean[2][3] = {{0}};
+    for (size_t p = 0; p < pixels; p++) {
+        double x[3], y[3], s2[3];
+        to_xyz(a + p * ci, x);
+        to_xyz(r + p * cr, y);
+        to_xyz(v + p * cv, s2);
+        for (int c = 0; c < 3; c++) {
+            double z = fabs(x[c] - y[c]) * sqrt(spp / (s2[c] > 1e-4 ? s2[c] : 1e-4));
+            passed += z <= z_max;
+            if (z > z_max && getenv("SHAPES_DEBUG"))
+                printf("      pixel %zu,%zu XYZ %d: %g vs %g (var %g, z %.1f)\n", p % w, p / w, c, x[c], y[c], s2[c], z);
+            mean[0][c] += a[p * ci + c] / (double)pixels;
+            mean[1][c] += r[p * cr + c] / (double)pixels;
+        }
+    }
+    printf("    %s: %d spp, %.3f%% of pixel channels pass (z <= %.2f); RGB means %.4f %.4f %.4f vs %.4f %.4f %.4f\n",
+           name, spp, 100.0 * passed / n, z_max, mean[0][0], mean[0][1], mean[0][2], mean[1][0], mean[1][1],
+           mean[1][2]);
+    CHECK_MSG(passed >= 0.9975 * n, "%s: only %zu of %zu pixel channels within Mitsuba's noise", name, passed, n);
+    for (int c = 0; c < 3; c++)
+        CHECK_NEAR(mean[0][c], mean[1][c], 0.01 * mean[1][c]);
+    pbdr_image_release(img);
+    pbdr_image_release(ref);
+    pbdr_image_release(var);
+    pbdr_scene_release(sc);
+    free(text);
+    pbdr_context_release(ctx);
+}
+
+TEST(shape_mitsuba_instancing_scene)
+{
+    check_against_mitsuba("instancing", "test_instancing");
+}
+
+TEST(shape_mitsuba_various_shapes_scene)
+{
+    check_against_mitsuba("various_shapes", "test_various_shapes");
+}

@@ -49,10 +49,17 @@ static void mesh_canonical_rectangle(mesh_data *md)
         md->normals[3 * i] = 0, md->normals[3 * i + 1] = 0, md->normals[3 * i + 2] = 1;
 }
 
-/* Mitsuba's cube: [-1,1]^3, four vertices per face with the face's outward
- * normal, counter-clockwise seen from outside. */
+/* Mitsuba's cube: [-1,1]^3 as 6 faces of 4 vertices, each with the face's
+ * outward normal, the uvs (0,1) (1,1) (1,0) (0,0) at its corners and the
+ * triangles (0,1,2) (3,0,2), faces and corners in Mitsuba's order (cube.cpp),
+ * so that textures land as they do there. Corner c is (+-1, +-1, +-1) with
+ * bit k of c the sign of axis k. */
 static void mesh_canonical_cube(mesh_data *md)
 {
+    static const int normals[6][3] = {{0, -1, 0}, {0, 1, 0}, {1, 0, 0}, {0, 0, 1}, {-1, 0, 0}, {0, 0, -1}};
+    static const int corners[6][4] = {{1, 5, 4, 0}, {3, 2, 6, 7}, {1, 3, 7, 5},
+                                      {5, 7, 6, 4}, {4, 6, 2, 0}, {3, 1, 0, 2}};
+    static const float uvs[4][2] = {{0, 1}, {1, 1}, {1, 0}, {0, 0}};
     md->vertex_count = 24;
     md->face_count = 12;
     md->positions = malloc(72 * sizeof(float));
@@ -62,23 +69,18 @@ static void mesh_canonical_cube(mesh_data *md)
     if (!md->positions || !md->normals || !md->uvs || !md->indices)
         return;
     for (int f = 0; f < 6; f++) {
-        int axis = f / 2;
-        float sign = (f % 2) ? -1.f : 1.f;
-        vec3 n = v3(axis == 0 ? sign : 0.f, axis == 1 ? sign : 0.f, axis == 2 ? sign : 0.f);
-        frame fr = frame_from_normal(n);
-        static const float corners[4][2] = {{-1, -1}, {1, -1}, {1, 1}, {-1, 1}};
-        for (int c = 0; c < 4; c++) {
-            vec3 p = vadd(n, vadd(vscale(fr.s, corners[c][0]), vscale(fr.t, corners[c][1])));
-            int vi = 4 * f + c;
-            md->positions[3 * vi] = roundf(p.x), md->positions[3 * vi + 1] = roundf(p.y),
-            md->positions[3 * vi + 2] = roundf(p.z);
-            md->normals[3 * vi] = n.x, md->normals[3 * vi + 1] = n.y, md->normals[3 * vi + 2] = n.z;
-            md->uvs[2 * vi] = 0.5f * (corners[c][0] + 1.f), md->uvs[2 * vi + 1] = 0.5f * (corners[c][1] + 1.f);
+        for (int k = 0; k < 4; k++) {
+            int vi = 4 * f + k, c = corners[f][k];
+            for (int a = 0; a < 3; a++) {
+                md->positions[3 * vi + a] = c >> a & 1 ? 1.f : -1.f;
+                md->normals[3 * vi + a] = (float)normals[f][a];
+            }
+            md->uvs[2 * vi] = uvs[k][0];
+            md->uvs[2 * vi + 1] = uvs[k][1];
         }
-        /* frame_from_normal is right-handed (s x t = n), so 0,1,2 winds counter-clockwise. */
-        uint32_t *t = md->indices + 6 * f;
-        t[0] = 4 * f, t[1] = 4 * f + 1, t[2] = 4 * f + 2;
-        t[3] = 4 * f + 2, t[4] = 4 * f + 3, t[5] = 4 * f;
+        uint32_t *t = md->indices + 6 * f, v = 4 * (uint32_t)f;
+        t[0] = v, t[1] = v + 1, t[2] = v + 2;
+        t[3] = v + 3, t[4] = v, t[5] = v + 2;
     }
 }
 
