@@ -522,6 +522,7 @@ typedef struct ply_property {
     ply_type count_type; /* lists only */
     ply_type type;       /* the value type, or the list's item type */
     int slot;            /* vertex element: SLOT_* */
+    int attr, channel;   /* the mesh attribute this property feeds (index into ply_file.attrs), or -1 */
 } ply_property;
 
 typedef struct ply_element {
@@ -544,7 +545,19 @@ typedef struct ply_file {
     size_t face_list; /* index of vertex_indices / vertex_index in face */
     const char *p, *end;
     size_t line; /* header, and ascii body: current line for messages */
+    struct ply_attribute *attrs; /* the vertex and face attributes being read */
+    size_t attr_count;
 } ply_file;
+
+/* A mesh attribute gathered from PLY properties: one row per vertex, or
+ * one per triangle (a fanned polygon's triangles share its values). */
+typedef struct ply_attribute {
+    char *name;
+    int channels;
+    bool face;
+    float_array values;
+    float row[MESH_ATTRIBUTE_MAX_CHANNELS]; /* faces: the polygon being read */
+} ply_attribute;
 
 static bool name_is(const char *name, size_t len, const char *word)
 {
@@ -598,7 +611,7 @@ static pbdr_status ply_parse_property(ply_file *pf, const char *p, const char *e
     if (pf->element_count == 0)
         return ply_fail(pf, PBDR_ERROR_PARSE, "'property' before any 'element'");
     ply_element *el = &pf->elements[pf->element_count - 1];
-    ply_property prop = {.slot = SLOT_NONE};
+    ply_property prop = {.slot = SLOT_NONE, .attr = -1};
     const char *word;
     size_t len;
     if (!next_word(&p, eol, &word, &len))
@@ -767,6 +780,178 @@ static bool ply_assign_vertex_slots(ply_element *el, bool *has_normals, bool *ha
     return found[SLOT_X];
 }
 
+/* ---- mesh attributes from the remaining properties (Mitsuba's ply.h find_other_fields) ---- */
+
+static bool ply_has_scalar(ply_element *el, const char *name)
+{
+    ply_property *p = ply_find(el, name);
+    return p && !p->is_list;
+}
+
+/* The name Mitsuba gives a property: the vertex element's texture_u/v or
+ * s/t become u/v, and red/green/blue/alpha become r/g/b/a when red, green
+ * and blue are all there. */
+static void ply_effective_name(ply_element *el, const ply_property *prop, bool vertex, const char **name, size_t *len)
+{
+    static const char *const from[] = {"texture_u", "texture_v", "s", "t", "red", "green", "blue", "alpha"};
+    static const char *const to[] = {"u", "v", "u", "v", "r", "g", "b", "a"};
+    bool tex_uv = vertex && ply_has_scalar(el, "texture_u") && ply_has_scalar(el, "texture_v");
+    bool st = vertex && !tex_uv && ply_has_scalar(el, "s") && ply_has_scalar(el, "t");
+    bool rgb = ply_has_scalar(el, "red") && ply_has_scalar(el, "green") && ply_has_scalar(el, "blue");
+    *name = prop->name;
+    *len = prop->name_len;
+    for (int i = 0; i < 8; i++)
+        if (((i < 2 && tex_uv) || (i >= 2 && i < 4 && st) || (i >= 4 && rgb)) &&
+            name_is(prop->name, prop->name_len, from[i])) {
+            *name = to[i];
+            *len = strlen(to[i]);
+        }
+}
+
+static pbdr_status ply_new_attribute(ply_file *pf, bool face, const char *name, size_t name_len, const char *suffix,
+                                     int channels, int *out)
+{
+    ply_attribute *list = realloc(pf->attrs, (pf->attr_count + 1) * sizeof *list);
+    if (!list)
+        return ply_fail(pf, PBDR_ERROR_OUT_OF_MEMORY, "out of memory");
+    pf->attrs = list;
+    ply_attribute *a = &list[pf->attr_count];
+    memset(a, 0, sizeof *a);
+    size_t n = strlen(face ? "face_" : "vertex_") + name_len + strlen(suffix) + 1;
+    if (!(a->name = malloc(n)))
+        return ply_fail(pf, PBDR_ERROR_OUT_OF_MEMORY, "out of memory");
+    snprintf(a->name, n, "%s%.*s%s", face ? "face_" : "vertex_", (int)name_len, name, suffix);
+    for (size_t i = 0; i < pf->attr_count; i++)
+        if (strcmp(pf->attrs[i].name, a->name) == 0) {
+            pbdr_status st = ply_fail(pf, PBDR_ERROR_PARSE, "mesh attribute '%s' is defined twice", a->name);
+            free(a->name);
+            return st;
+        }
+    a->channels = channels;
+    a->face = face;
+    *out = (int)pf->attr_count++;
+    return PBDR_OK;
+}
+
+/* Groups the element's properties into attributes as Mitsuba does: r, g, b
+ * (and a) form <element>_color; other scalars named <prefix>_<c> with c
+ * running through x y z w, r g b a, 0 1 2 3 or 1 2 3 4, consecutively and
+ * with 1 or 3 members, form <element>_<prefix> (with "_color" appended for
+ * r g b). Properties that fit none of this are skipped, as Mitsuba skips them
+ * (with a warning). */
+static pbdr_status ply_plan_attributes(ply_file *pf, ply_element *el, bool vertex)
+{
+    static const char *const reserved[] = {"x", "y", "z", "nx", "ny", "nz", "u", "v", "r", "g", "b", "a"};
+    static const char *const postfixes[4] = {"xr01", "yg12", "zb23", "wa34"};
+    pbdr_status st;
+    /* colour */
+    ply_property *rgba[4] = {NULL, NULL, NULL, NULL};
+    for (size_t i = 0; i < el->prop_count; i++) {
+        const char *name;
+        size_t len;
+        ply_effective_name(el, &el->props[i], vertex, &name, &len);
+        for (int c = 0; c < 4; c++)
+            if (!el->props[i].is_list && !rgba[c] && name_is(name, len, reserved[8 + c]))
+                rgba[c] = &el->props[i];
+    }
+    if (rgba[0] && rgba[1] && rgba[2]) {
+        int a;
+        if ((st = ply_new_attribute(pf, !vertex, "color", 5, "", rgba[3] ? 4 : 3, &a)) != PBDR_OK)
+            return st;
+        for (int c = 0; c < 4; c++)
+            if (rgba[c]) {
+                rgba[c]->attr = a;
+                rgba[c]->channel = c;
+            }
+    }
+    /* prefix_postfix groups */
+    ply_property *group[4];
+    const char *prefix = NULL;
+    size_t prefix_len = 0, level = 0, category = 0;
+    const char *seen[256];
+    size_t seen_len[256], seen_count = 0;
+    bool reading = false;
+    for (size_t i = 0; i <= el->prop_count; i++) {
+        ply_property *prop = i < el->prop_count ? &el->props[i] : NULL;
+        const char *name = NULL, *us = NULL;
+        size_t len = 0;
+        bool candidate = false;
+        if (prop && !prop->is_list && prop->slot == SLOT_NONE && prop->attr < 0) {
+            ply_effective_name(el, prop, vertex, &name, &len);
+            candidate = true;
+            for (size_t r = 0; r < sizeof reserved / sizeof reserved[0]; r++)
+                candidate &= !name_is(name, len, reserved[r]);
+            for (size_t k = len; candidate && k > 0; k--)
+                if (name[k - 1] == '_') {
+                    us = name + k - 1;
+                    break;
+                }
+        }
+        bool member = candidate && us && (size_t)(name + len - us) == 2;
+        size_t plen = member ? (size_t)(us - name) : 0;
+        bool continues = reading && member && plen == prefix_len && memcmp(name, prefix, plen) == 0;
+        if (reading && (!continues || level == 4)) {
+            /* flush: Mitsuba keeps groups of 1 or 3 */
+            if (level == 1 || level == 3) {
+                int a;
+                if ((st = ply_new_attribute(pf, !vertex, prefix, prefix_len, category == 1 ? "_color" : "",
+                                            (int)level, &a)) != PBDR_OK)
+                    return st;
+                for (size_t k = 0; k < level; k++) {
+                    group[k]->attr = a;
+                    group[k]->channel = (int)k;
+                }
+            }
+            if (seen_count < 256) {
+                seen[seen_count] = prefix;
+                seen_len[seen_count++] = prefix_len;
+            }
+            reading = false;
+            if (continues)
+                continue; /* a fifth member: the group is over */
+        }
+        if (!member)
+            continue;
+        char c = us[1];
+        if (continues) {
+            if (c != postfixes[level][category]) {
+                level = 0; /* an out-of-sequence member: the whole group is skipped */
+                for (; i + 1 < el->prop_count; i++) {
+                    const ply_property *next = &el->props[i + 1];
+                    if (next->name_len <= plen || memcmp(next->name, prefix, plen) != 0 || next->name[plen] != '_')
+                        break;
+                }
+                continue;
+            }
+            group[level++] = prop;
+            continue;
+        }
+        bool was_seen = false;
+        for (size_t k = 0; k < seen_count; k++)
+            was_seen |= seen_len[k] == plen && memcmp(seen[k], name, plen) == 0;
+        const char *at = strchr(postfixes[0], c);
+        if (was_seen || !at || c == '\0')
+            continue;
+        reading = true;
+        prefix = name;
+        prefix_len = plen;
+        category = (size_t)(at - postfixes[0]);
+        level = 0;
+        group[level++] = prop;
+    }
+    return PBDR_OK;
+}
+
+/* The value an integer property contributes to an attribute: Mitsuba
+ * normalises integers by their type's maximum and decodes them from sRGB. */
+static float ply_attribute_value(ply_type t, double v)
+{
+    static const double max[] = {127.0, 255.0, 32767.0, 65535.0, 2147483647.0, 4294967295.0};
+    if (!ply_is_integer(t))
+        return (float)v;
+    return srgb_to_linear((float)(v / max[t]));
+}
+
 /* Bytes (binary) or tokens (ascii) one record needs at the very least. */
 static uint64_t ply_min_record_size(const ply_file *pf, const ply_element *el)
 {
@@ -903,12 +1088,6 @@ static pbdr_status ply_skip_element(ply_file *pf, const ply_element *el, const c
     return PBDR_OK;
 }
 
-/* Integer colour channels are scaled to [0,1] by their type's maximum. */
-static double ply_color_scale(ply_type t)
-{
-    return t == PLY_UINT8 ? 1.0 / 255.0 : t == PLY_UINT16 ? 1.0 / 65535.0 : 1.0;
-}
-
 static pbdr_status ply_read_vertices(ply_file *pf, mesh_data *out)
 {
     const ply_element *el = pf->vertex;
@@ -919,7 +1098,7 @@ static pbdr_status ply_read_vertices(ply_file *pf, mesh_data *out)
             const ply_property *prop = &el->props[i];
             double v;
             pbdr_status st;
-            if (prop->is_list || prop->slot == SLOT_NONE) {
+            if (prop->is_list || (prop->slot == SLOT_NONE && prop->attr < 0)) {
                 /* an unused property: skip it like a one-property element */
                 ply_element one = {.count = 1, .props = (ply_property *)prop, .prop_count = 1};
                 if ((st = ply_skip_element(pf, &one, "element 'vertex'")) != PBDR_OK)
@@ -928,11 +1107,18 @@ static pbdr_status ply_read_vertices(ply_file *pf, mesh_data *out)
             }
             if ((st = ply_read_value(pf, prop->type, "element 'vertex'", &v)) != PBDR_OK)
                 return st;
+            if (prop->attr >= 0) {
+                ply_attribute *a = &pf->attrs[prop->attr];
+                float x = ply_attribute_value(prop->type, v);
+                if (!isfinite(x))
+                    return ply_fail(pf, PBDR_ERROR_NUMERIC, "vertex %zu has a non-finite '%s'", r, a->name);
+                a->values.data[r * (size_t)a->channels + (size_t)prop->channel] = x;
+            }
+            if (prop->slot == SLOT_NONE)
+                continue;
             /* Integer colours are sRGB-encoded (Mitsuba loads them with gamma):
-             * scale to [0,1], then linearise. */
-            if (prop->slot >= SLOT_R && ply_color_scale(prop->type) != 1.0)
-                v = srgb_to_linear((float)(v * ply_color_scale(prop->type)));
-            value[prop->slot] = (float)v;
+             * scaled to [0,1] by their type's maximum, then linearised. */
+            value[prop->slot] = prop->slot >= SLOT_R ? ply_attribute_value(prop->type, v) : (float)v;
         }
         for (int s = 0; s < SLOT_COUNT; s++) {
             bool used = s <= SLOT_Z || (s <= SLOT_NZ && out->normals) || (s <= SLOT_V && s >= SLOT_U && out->uvs) ||
@@ -952,14 +1138,27 @@ static pbdr_status ply_read_vertices(ply_file *pf, mesh_data *out)
     return PBDR_OK;
 }
 
-/* Reads the face element, fanning each polygon into (0, i, i+1) triangles. */
+/* Reads the face element, fanning each polygon into (0, i, i+1) triangles;
+ * the polygon's face attributes go to each of its triangles. */
 static pbdr_status ply_read_faces(ply_file *pf, u32_array *triangles, size_t vertex_count)
 {
     const ply_element *el = pf->face;
     for (uint64_t r = 0; r < el->count; r++) {
+        size_t first_triangle = triangles->count / 3;
         for (size_t i = 0; i < el->prop_count; i++) {
             const ply_property *prop = &el->props[i];
             pbdr_status st;
+            if (i != pf->face_list && prop->attr >= 0) {
+                double v;
+                if ((st = ply_read_value(pf, prop->type, "element 'face'", &v)) != PBDR_OK)
+                    return st;
+                ply_attribute *a = &pf->attrs[prop->attr];
+                a->row[prop->channel] = ply_attribute_value(prop->type, v);
+                if (!isfinite(a->row[prop->channel]))
+                    return ply_fail(pf, PBDR_ERROR_NUMERIC, "face %llu has a non-finite '%s'", (unsigned long long)r,
+                                    a->name);
+                continue;
+            }
             if (i != pf->face_list) {
                 ply_element one = {.count = 1, .props = (ply_property *)prop, .prop_count = 1};
                 if ((st = ply_skip_element(pf, &one, "element 'face'")) != PBDR_OK)
@@ -995,6 +1194,18 @@ static pbdr_status ply_read_faces(ply_file *pf, u32_array *triangles, size_t ver
                     triangles->count += 3;
                 }
                 previous = id;
+            }
+        }
+        size_t made = triangles->count / 3 - first_triangle;
+        for (size_t k = 0; k < pf->attr_count; k++) {
+            ply_attribute *a = &pf->attrs[k];
+            if (!a->face)
+                continue;
+            if (!float_array_reserve(&a->values, made * (size_t)a->channels))
+                return ply_fail(pf, PBDR_ERROR_OUT_OF_MEMORY, "out of memory");
+            for (size_t t = 0; t < made; t++) {
+                memcpy(a->values.data + a->values.count, a->row, (size_t)a->channels * sizeof(float));
+                a->values.count += (size_t)a->channels;
             }
         }
     }
@@ -1068,6 +1279,25 @@ static pbdr_status ply_load(ply_file *pf, const char *text, size_t size, mesh_da
         (has_colors && !out->colors) || !u32_array_reserve(&triangles, 3 * (size_t)pf->face->count))
         return ply_fail(pf, PBDR_ERROR_OUT_OF_MEMORY, "out of memory");
 
+    /* Mitsuba's mesh attributes: vertex ones filled in place, face ones
+     * grown as polygons are fanned. */
+    if ((st = ply_plan_attributes(pf, (ply_element *)pf->vertex, true)) != PBDR_OK ||
+        (st = ply_plan_attributes(pf, (ply_element *)pf->face, false)) != PBDR_OK) {
+        free(triangles.data);
+        return st;
+    }
+    for (size_t k = 0; k < pf->attr_count; k++) {
+        ply_attribute *a = &pf->attrs[k];
+        size_t n = a->face ? 0 : vc * (size_t)a->channels;
+        if (!a->face && !float_array_reserve(&a->values, n ? n : 1)) {
+            free(triangles.data);
+            return ply_fail(pf, PBDR_ERROR_OUT_OF_MEMORY, "out of memory");
+        }
+        if (n)
+            memset(a->values.data, 0, n * sizeof(float));
+        a->values.count = n;
+    }
+
     /* Binary data has no lines; ascii data starts on the line after end_header. */
     if (pf->format == PLY_ASCII)
         pf->line = header_lines + (pf->p > text && pf->p[-1] == '\n');
@@ -1101,6 +1331,16 @@ static pbdr_status ply_load(ply_file *pf, const char *text, size_t size, mesh_da
     }
     out->indices = triangles.data;
     out->face_count = triangles.count / 3;
+    /* the attributes move to the mesh */
+    if (pf->attr_count && !(out->attributes = calloc(pf->attr_count, sizeof *out->attributes)))
+        return ply_fail(pf, PBDR_ERROR_OUT_OF_MEMORY, "out of memory");
+    for (size_t k = 0; k < pf->attr_count; k++) {
+        ply_attribute *a = &pf->attrs[k];
+        out->attributes[k] = (mesh_attribute){a->name, a->channels, a->values.data};
+        a->name = NULL;
+        a->values.data = NULL;
+        out->attribute_count++;
+    }
     return PBDR_OK;
 }
 
@@ -1119,6 +1359,11 @@ pbdr_status mesh_load_ply(pbdr_context *ctx, const char *path, mesh_data *out)
     for (size_t i = 0; i < pf.element_count; i++)
         free(pf.elements[i].props);
     free(pf.elements);
+    for (size_t k = 0; k < pf.attr_count; k++) {
+        free(pf.attrs[k].name);
+        free(pf.attrs[k].values.data);
+    }
+    free(pf.attrs);
     free(text);
     if (st != PBDR_OK)
         mesh_data_free(out);

@@ -1315,3 +1315,150 @@ TEST(mesh_serialized_highly_compressed)
     free(idx);
     pbdr_context_release(ctx);
 }
+
+/* ------------------------------------------------------- PLY mesh attributes */
+
+static const mesh_attribute *expect_attribute(const mesh_data *m, const char *name, int channels, int line)
+{
+    const mesh_attribute *a = mesh_find_attribute(m, name);
+    if (!a)
+        test_fail(__FILE__, line, "no attribute '%s'", name);
+    else if (a->channels != channels)
+        test_fail(__FILE__, line, "attribute '%s' has %d channels, expected %d", name, a->channels, channels);
+    return a && a->channels == channels ? a : NULL;
+}
+
+/* Mitsuba's grouping (ply.h find_other_fields): r g b a -> vertex_color
+ * with integers normalised and sRGB-decoded, <prefix>_x y z -> vertex_<prefix>,
+ * _r g b -> vertex_<prefix>_color, _0 1 2 and _1 2 3 and single members; groups
+ * of 2 or 4 members, out-of-sequence members and names without a postfix are
+ * skipped. Face attributes follow each triangle of a fanned polygon. */
+TEST(mesh_ply_attributes_as_mitsuba_groups)
+{
+    pbdr_context *ctx = test_context(0);
+    for (int f = 0; f < 3; f++) {
+        byte_buffer b = {0};
+        char text[2048];
+        snprintf(text, sizeof text,
+                 "ply\nformat %s 1.0\nelement vertex 4\n"
+                 "property float x\nproperty float y\nproperty float z\n"
+                 "property uchar red\nproperty uchar green\nproperty uchar blue\nproperty uchar alpha\n"
+                 "property float dir_x\nproperty float dir_y\nproperty float dir_z\n"
+                 "property float tint_r\nproperty float tint_g\nproperty float tint_b\n"
+                 "property double w_0\n"
+                 "property float pair_x\nproperty float pair_y\n"
+                 "property float quad_x\nproperty float quad_y\nproperty float quad_z\nproperty float quad_w\n"
+                 "property float bad_x\nproperty float bad_z\nproperty float bad_y\n"
+                 "property float confidence\n"
+                 "property ushort idx_1\nproperty ushort idx_2\nproperty ushort idx_3\n"
+                 "element face 2\nproperty list uchar int vertex_indices\nproperty float label_0\n"
+                 "property float n_x\nproperty float n_y\nproperty float n_z\nend_header\n",
+                 format_names[f]);
+        put_text(&b, text);
+        for (int i = 0; i < 4; i++) {
+            put_value(&b, f, "float", i & 1);
+            put_value(&b, f, "float", i >> 1);
+            put_value(&b, f, "float", 0);
+            for (int k = 0; k < 4; k++)
+                put_value(&b, f, "uchar", 60 * i + 10 * k);
+            for (int k = 0; k < 3; k++)
+                put_value(&b, f, "float", i + 0.25 * k);
+            for (int k = 0; k < 3; k++)
+                put_value(&b, f, "float", -i - 0.5 * k);
+            put_value(&b, f, "double", 0.125 * i);
+            for (int k = 0; k < 9; k++)
+                put_value(&b, f, "float", 7);
+            put_value(&b, f, "float", 9);
+            for (int k = 0; k < 3; k++)
+                put_value(&b, f, "ushort", 65535 * (k == i % 3));
+            end_record(&b, f);
+        }
+        /* a quad (two triangles) and a triangle */
+        put_value(&b, f, "uchar", 4);
+        for (int k = 0; k < 4; k++)
+            put_value(&b, f, "int", (int[]){0, 1, 3, 2}[k]);
+        put_value(&b, f, "float", 0.5);
+        for (int k = 0; k < 3; k++)
+            put_value(&b, f, "float", k);
+        end_record(&b, f);
+        put_value(&b, f, "uchar", 3);
+        for (int k = 0; k < 3; k++)
+            put_value(&b, f, "int", k);
+        put_value(&b, f, "float", -2);
+        for (int k = 0; k < 3; k++)
+            put_value(&b, f, "float", 10 + k);
+        end_record(&b, f);
+        const char *path = write_file("attributes.ply", b.data, b.len);
+        free(b.data);
+        mesh_data m;
+        REQUIRE_OK(ctx, mesh_load_ply(ctx, path, &m));
+        CHECK(m.face_count == 3);
+        CHECK_MSG(m.attribute_count == 7, "%zu attributes", m.attribute_count);
+        const mesh_attribute *a;
+        if ((a = expect_attribute(&m, "vertex_color", 4, __LINE__))) {
+            for (int k = 0; k < 4; k++)
+                CHECK_NEAR(a->data[4 * 2 + k], srgb_to_linear((120 + 10 * k) / 255.f), 1e-7);
+            CHECK_NEAR(a->data[4 * 2], m.colors[3 * 2], 0); /* colors and vertex_color agree */
+        }
+        if ((a = expect_attribute(&m, "vertex_dir", 3, __LINE__)))
+            CHECK_VEC3(a->data + 9, 3.0f, 3.25f, 3.5f);
+        if ((a = expect_attribute(&m, "vertex_tint_color", 3, __LINE__)))
+            CHECK_VEC3(a->data + 3, -1.0f, -1.5f, -2.0f);
+        if ((a = expect_attribute(&m, "vertex_w", 1, __LINE__)))
+            CHECK(a->data[3] == 0.375f);
+        if ((a = expect_attribute(&m, "vertex_idx", 3, __LINE__)))
+            CHECK_VEC3(a->data + 3, 0.0f, 1.0f, 0.0f); /* 65535 normalised, sRGB-decoded: 1 */
+        CHECK(!mesh_find_attribute(&m, "vertex_pair") && !mesh_find_attribute(&m, "vertex_quad") &&
+              !mesh_find_attribute(&m, "vertex_bad") && !mesh_find_attribute(&m, "vertex_confidence"));
+        if ((a = expect_attribute(&m, "face_label", 1, __LINE__))) {
+            CHECK(a->data[0] == 0.5f && a->data[1] == 0.5f && a->data[2] == -2.0f);
+        }
+        if ((a = expect_attribute(&m, "face_n", 3, __LINE__))) {
+            CHECK_VEC3(a->data + 3, 0.0f, 1.0f, 2.0f);
+            CHECK_VEC3(a->data + 6, 10.0f, 11.0f, 12.0f);
+        }
+        mesh_data_free(&m);
+    }
+    /* a name twice (r g b and color_0 1 2 both make vertex_color), a non-finite value */
+    EXPECT_FAILURE(mesh_load_ply, "twice.ply",
+                   "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\n"
+                   "property float r\nproperty float g\nproperty float b\n"
+                   "property float color_0\nproperty float color_1\nproperty float color_2\n"
+                   "element face 1\nproperty list uchar int vertex_indices\nend_header\n"
+                   "0 0 0 1 1 1 1 1 1\n1 0 0 1 1 1 1 1 1\n0 1 0 1 1 1 1 1 1\n3 0 1 2\n",
+                   PBDR_ERROR_PARSE, "mesh attribute 'vertex_color' is defined twice");
+    EXPECT_FAILURE(mesh_load_ply, "attrnan.ply",
+                   "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\n"
+                   "element face 1\nproperty list uchar int vertex_indices\nproperty float weight_0\nend_header\n"
+                   "0 0 0\n1 0 0\n0 1 0\n3 0 1 2 nan\n",
+                   PBDR_ERROR_NUMERIC, "face 0 has a non-finite 'face_weight'");
+    pbdr_context_release(ctx);
+}
+
+/* Mitsuba's own attribute mesh (the data repository's mesh_attributes scenes). */
+TEST(mesh_ply_mitsuba_attribute_mesh)
+{
+    const char *scenes = test_shared_scenes();
+    if (!scenes)
+        test_skip("no shared scenes folder");
+    char path[4200];
+    snprintf(path, sizeof path, "%s/mitsuba-data-tests/tests/scenes/mesh_attributes/meshes/sphere_attribute.ply",
+             scenes);
+    struct stat sb;
+    if (stat(path, &sb) != 0)
+        test_skip("no sphere_attribute.ply");
+    pbdr_context *ctx = test_context(0);
+    mesh_data m;
+    REQUIRE_OK(ctx, mesh_load_ply(ctx, path, &m));
+    CHECK(m.vertex_count == 1192 && m.face_count == 528 && m.attribute_count == 3);
+    expect_attribute(&m, "vertex_color", 3, __LINE__);
+    expect_attribute(&m, "face_color", 3, __LINE__);
+    const mesh_attribute *w = expect_attribute(&m, "face_weight", 1, __LINE__);
+    for (size_t i = 0; w && i < m.face_count; i++)
+        if (!(w->data[i] >= 0.f && w->data[i] <= 1.f)) {
+            test_fail(__FILE__, __LINE__, "face %zu weight %g", i, w->data[i]);
+            break;
+        }
+    mesh_data_free(&m);
+    pbdr_context_release(ctx);
+}

@@ -880,3 +880,77 @@ TEST(shape_mitsuba_various_shapes_scene)
 {
     check_against_mitsuba("various_shapes", "test_various_shapes");
 }
+
+/* --------------------------------------------------------- mesh attributes */
+
+/* A PLY grid whose vertex attribute is the linear function g(p) = (x + 2y,
+ * 3 - z, 0.5 - x) of the object-space position and whose face attribute is the face's
+ * index: barycentric interpolation reproduces g exactly at every hit, the
+ * face attribute is the hit triangle's, also through an instance. */
+TEST(shape_mesh_attribute_eval)
+{
+    pbdr_context *ctx = test_context(1);
+    char text[65536];
+    int n = 6, len = snprintf(text, sizeof text,
+                              "ply\nformat ascii 1.0\nelement vertex %d\nproperty float x\nproperty float y\n"
+                              "property float z\nproperty float g_x\nproperty float g_y\nproperty float g_z\n"
+                              "element face %d\nproperty list uchar int vertex_indices\nproperty float id_0\n"
+                              "end_header\n",
+                              (n + 1) * (n + 1), n * n);
+    for (int j = 0; j <= n; j++)
+        for (int i = 0; i <= n; i++) {
+            double x = i / (double)n * 2 - 1, y = j / (double)n * 2 - 1, z = 0.3 * sin(3 * x) * cos(2 * y);
+            len += snprintf(text + len, sizeof text - len, "%.9g %.9g %.9g %.9g %.9g %.9g\n", x, y, z, x + 2 * y, 3 - z,
+                            0.5 - x);
+        }
+    for (int j = 0; j < n; j++)
+        for (int i = 0; i < n; i++) {
+            int v = j * (n + 1) + i;
+            len += snprintf(text + len, sizeof text - len, "4 %d %d %d %d %d\n", v, v + 1, v + n + 2, v + n + 1,
+                            j * n + i);
+        }
+    test_write_bytes(test_path("attr.ply"), text, (size_t)len);
+    pbdr_scene *sc = LOAD_OK(ctx, "<shape type='ply' id='grid'><string name='filename' value='attr.ply'/></shape>\n"
+                                  "<shape type='shapegroup' id='g'><shape type='ply'>"
+                                  "<string name='filename' value='attr.ply'/></shape></shape>\n"
+                                  "<shape type='instance'><ref id='g'/><transform name='to_world'>"
+                                  "<rotate x='1' angle='30'/><translate x='5'/></transform></shape>\n");
+    const mesh_attribute *g = shape_find_attribute(&sc->shapes[0], "vertex_g");
+    const mesh_attribute *id = shape_find_attribute(&sc->shapes[0], "face_id");
+    CHECK(g && g->channels == 3 && id && id->channels == 1);
+    CHECK(!shape_find_attribute(&sc->shapes[0], "vertex_color"));
+    rng r = rng_seed(21, 0);
+    int hits = 0;
+    for (int i = 0; i < 400 && g && id; i++) {
+        int instanced = i & 1;
+        float x = rng_next(&r) * 1.9f - 0.95f, y = rng_next(&r) * 1.9f - 0.95f;
+        vec3 o = v3(x, y, 3), d = v3(0, 0, -1);
+        mat4 to_world = instanced ? sc->shapes[1].to_world : mat4_identity(), to_object;
+        mat4_inverse(&to_world, &to_object);
+        o = mat4_point(&to_world, o);
+        d = vnormalize(mat4_vector(&to_world, d));
+        surface_hit h;
+        if (!scene_intersect(sc, o, d, 0, 100, &h)) {
+            test_fail(__FILE__, __LINE__, "ray %d misses", i);
+            continue;
+        }
+        hits++;
+        CHECK(h.shape->type == SHAPE_MESH && (h.instance != NULL) == instanced);
+        const mesh_attribute *ga = shape_find_attribute(h.shape, "vertex_g"),
+                             *ia = shape_find_attribute(h.shape, "face_id");
+        float out[MESH_ATTRIBUTE_MAX_CHANNELS];
+        CHECK(shape_attribute_eval(ga, &h, out) == 3);
+        vec3 p = mat4_point(&to_object, h.p);
+        CHECK_NEAR(out[0], p.x + 2 * p.y, 2e-5);
+        CHECK_NEAR(out[1], 3 - p.z, 2e-5);
+        CHECK_NEAR(out[2], 0.5 - p.x, 2e-5);
+        CHECK(shape_attribute_eval(ia, &h, out) == 1);
+        int cell = (int)floorf((p.y + 1) / 2 * n) * n + (int)floorf((p.x + 1) / 2 * n);
+        CHECK_MSG(out[0] == (float)cell || fabsf(fmodf((p.x + 1) / 2 * n + 1e-3f, 1.f)) < 2e-3f ||
+                      fabsf(fmodf((p.y + 1) / 2 * n + 1e-3f, 1.f)) < 2e-3f,
+                  "ray %d: face %g, expected %d", i, out[0], cell);
+    }
+    CHECK(hits == 400);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
