@@ -1462,3 +1462,90 @@ TEST(mesh_ply_mitsuba_attribute_mesh)
     mesh_data_free(&m);
     pbdr_context_release(ctx);
 }
+
+/* --------------------------------------------------- serialized in a scene */
+
+#include "pbdr.h"
+#include "transport/scene.h"
+
+static pbdr_scene *load_shapes(pbdr_context *ctx, const char *shapes)
+{
+    char xml[8192];
+    snprintf(xml, sizeof xml,
+             "<scene version='3.0.0'><sensor type='perspective'><film type='hdrfilm'>"
+             "<integer name='width' value='4'/><integer name='height' value='4'/></film></sensor>%s</scene>",
+             shapes);
+    pbdr_scene *sc = NULL;
+    return pbdr_scene_load_string(ctx, xml, test_tmpdir(), NULL, &sc) == PBDR_OK ? sc : NULL;
+}
+
+/* The serialized plugin: shape_index, to_world, flip_normals, the file's
+ * face-normals flag unless face_normals is given, and the same shape as the
+ * mesh written as PLY. */
+TEST(mesh_serialized_in_scene)
+{
+    pbdr_context *ctx = test_context(1);
+    ser_arrays a[2];
+    ser_grid(&a[0], 2, 0.f);
+    ser_grid(&a[1], 5, 0.25f);
+    ser_mesh meshes[2] = {{a[0].vc, a[0].fc, a[0].p, a[0].nrm, a[0].uv, NULL, a[0].idx, false, 0},
+                          {a[1].vc, a[1].fc, a[1].p, a[1].nrm, a[1].uv, NULL, a[1].idx, true, 0x10}};
+    byte_buffer f = serialized_file(meshes, 2, 4, true);
+    write_file("pair.serialized", f.data, f.len);
+    free(f.data);
+    mesh_data ply = {a[1].vc, a[1].fc, (float *)a[1].p, (float *)a[1].nrm, (float *)a[1].uv, NULL,
+                     (uint32_t *)a[1].idx, NULL, 0, 0};
+    REQUIRE_OK(ctx, mesh_write_ply(ctx, test_path("second.ply"), &ply));
+    const char *tf = "<transform name='to_world'><rotate x='1' angle='20'/><translate z='-1'/></transform>";
+    char shapes[4096];
+    snprintf(shapes, sizeof shapes,
+             "<shape type='serialized' id='s1'><string name='filename' value='pair.serialized'/>"
+             "<integer name='shape_index' value='1'/>%s</shape>"
+             "<shape type='serialized' id='s1n'><string name='filename' value='pair.serialized'/>"
+             "<integer name='shape_index' value='1'/><boolean name='face_normals' value='false'/>"
+             "<boolean name='flip_normals' value='true'/>%s</shape>"
+             "<shape type='ply' id='p1'><string name='filename' value='second.ply'/>%s</shape>"
+             "<shape type='serialized' id='s0'><string name='filename' value='pair.serialized'/></shape>",
+             tf, tf, tf);
+    pbdr_scene *sc = load_shapes(ctx, shapes);
+    if (!sc) {
+        test_fail(__FILE__, __LINE__, "%s", pbdr_last_error(ctx));
+        exit(1);
+    }
+    const shape *s1 = &sc->shapes[0], *s1n = &sc->shapes[1], *p1 = &sc->shapes[2], *s0 = &sc->shapes[3];
+    CHECK(s1->vertex_count == 36 && s1->face_count == 50 && s0->vertex_count == 9);
+    CHECK(!s1->normals && s1n->normals && p1->normals && s1->uvs); /* the file's flag, overridden by the scene */
+    CHECK(s1n->flip_normals && !s1->flip_normals);
+    CHECK(memcmp(s1->positions, p1->positions, 3 * 36 * sizeof(float)) == 0);
+    CHECK(memcmp(s1n->normals, p1->normals, 3 * 36 * sizeof(float)) == 0);
+    CHECK(memcmp(s1->uvs, p1->uvs, 2 * 36 * sizeof(float)) == 0);
+    CHECK(s1->positions[2] != a[1].p[2] || s1->positions[1] != a[1].p[1]); /* to_world applied */
+    CHECK(pbdr_scene_find_param(ctx, sc, "s1.vertex_positions", &(pbdr_param *){NULL}) == PBDR_OK);
+    pbdr_scene_release(sc);
+
+    static const struct { const char *shape, *message; } bad[] = {
+        {"<shape type='serialized'><string name='filename' value='pair.serialized'/>"
+         "<integer name='shape_index' value='2'/></shape>",
+         "pair.serialized: shape_index 2 is out of range: the file holds 2 meshes"},
+        {"<shape type='serialized'><string name='filename' value='pair.serialized'/>"
+         "<integer name='shape_index' value='-1'/></shape>",
+         "shape_index must be nonnegative"},
+        {"<shape type='serialized'><string name='filename' value='pair.serialized'/>"
+         "<boolean name='flip_tex_coords' value='true'/></shape>",
+         "'flip_tex_coords'"},
+        {"<shape type='serialized'><string name='filename' value='pair.serialized'/>"
+         "<float name='max_smooth_angle' value='30'/></shape>",
+         "'max_smooth_angle'"},
+        {"<shape type='serialized'/>", "the parameter 'filename' is required"},
+        {"<shape type='serialized'><string name='filename' value='missing.serialized'/></shape>",
+         "missing.serialized: cannot open file"},
+    };
+    for (size_t i = 0; i < sizeof bad / sizeof bad[0]; i++) {
+        pbdr_scene *s = load_shapes(ctx, bad[i].shape);
+        const char *msg = pbdr_last_error(ctx);
+        CHECK_MSG(!s && strstr(msg, bad[i].message) && strstr(msg, "<string>:1:") && !strchr(msg, '\n'),
+                  "case %zu: %s", i, s ? "loaded" : msg);
+        pbdr_scene_release(s);
+    }
+    pbdr_context_release(ctx);
+}
