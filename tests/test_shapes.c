@@ -954,3 +954,48 @@ TEST(shape_mesh_attribute_eval)
     pbdr_scene_release(sc);
     pbdr_context_release(ctx);
 }
+
+/* ------------------------------------------------- mesh plugins' options */
+
+/* Mitsuba's cube (cube.cpp): on +z, u = (y + 1) / 2, v = (x + 1) / 2; on -x,
+ * u = (y + 1) / 2, v = (z + 1) / 2; on -y, u = (z + 1) / 2, v = (x + 1) / 2.
+ * face_normals drops the vertex normals of rectangle and cube (Mitsuba's
+ * Mesh reads it for every mesh); ply takes flip_tex_coords (default false). */
+TEST(shape_mesh_plugin_options)
+{
+    pbdr_context *ctx = test_context(1);
+    const char *ply = "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\n"
+                      "property float u\nproperty float v\nelement face 1\nproperty list uchar int vertex_indices\n"
+                      "end_header\n0 0 0 0.25 0.125\n1 0 0 1 0\n0 1 0 0 1\n3 0 1 2\n";
+    test_write_bytes(test_path("uv.ply"), ply, strlen(ply));
+    pbdr_scene *sc = LOAD_OK(ctx, "<shape type='cube'/>\n"
+                                  "<shape type='rectangle'><boolean name='face_normals' value='true'/>"
+                                  "<transform name='to_world'><translate z='-5'/></transform></shape>\n"
+                                  "<shape type='cube'><boolean name='face_normals' value='true'/>"
+                                  "<transform name='to_world'><translate x='10'/></transform></shape>\n"
+                                  "<shape type='ply'><string name='filename' value='uv.ply'/></shape>\n"
+                                  "<shape type='ply'><string name='filename' value='uv.ply'/>"
+                                  "<boolean name='flip_tex_coords' value='true'/></shape>\n");
+    surface_hit h;
+    CHECK(scene_intersect(sc, v3(0.5f, -0.5f, 5), v3(0, 0, -1), 0, 100, &h));
+    CHECK_NEAR(h.uv.x, 0.25, 1e-5);
+    CHECK_NEAR(h.uv.y, 0.75, 1e-5);
+    CHECK_V3(h.sh.n, 0, 0, 1, 1e-6);
+    CHECK(scene_intersect(sc, v3(-5, 0.5f, -0.5f), v3(1, 0, 0), 0, 100, &h));
+    CHECK_NEAR(h.uv.x, 0.75, 1e-5);
+    CHECK_NEAR(h.uv.y, 0.25, 1e-5);
+    CHECK_V3(h.sh.n, -1, 0, 0, 1e-6);
+    CHECK(scene_intersect(sc, v3(0.5f, -5, -0.5f), v3(0, 1, 0), 0, 100, &h));
+    CHECK_NEAR(h.uv.x, 0.25, 1e-5);
+    CHECK_NEAR(h.uv.y, 0.75, 1e-5);
+    CHECK(sc->shapes[0].normals && !sc->shapes[1].normals && !sc->shapes[2].normals);
+    CHECK(sc->shapes[3].uvs && sc->shapes[4].uvs);
+    if (sc->shapes[3].uvs && sc->shapes[4].uvs) {
+        CHECK(sc->shapes[3].uvs[0] == 0.25f && sc->shapes[3].uvs[1] == 0.125f);
+        CHECK(sc->shapes[4].uvs[0] == 0.25f && sc->shapes[4].uvs[1] == 0.875f);
+    }
+    EXPECT_ERROR(ctx, "<shape type='sphere'><boolean name='face_normals' value='true'/></shape>", "'face_normals'");
+    EXPECT_ERROR(ctx, "<shape type='disk'><float name='radius' value='2'/></shape>", "'radius'");
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}

@@ -279,6 +279,7 @@ static pbdr_status sdfgrid_from_params(builder *b, xml_query *q, const mat4 *tf,
     char *path = xml_resolve_path(b->doc, filename);
     grid g;
     pbdr_status st = grid_load_vol(b->ctx, path, &g, NULL, NULL);
+    int loaded = st == PBDR_OK;
     float *values = NULL;
     if (st == PBDR_OK && g.channels != 1)
         st = pbdr_fail(b->ctx, PBDR_ERROR_PARSE, "%s: %d channels, an SDF grid has 1", path, g.channels);
@@ -298,7 +299,7 @@ static pbdr_status sdfgrid_from_params(builder *b, xml_query *q, const mat4 *tf,
             pbdr_error_prefix(b->ctx, "%s", path);
         b->sc->memory_bytes += s->sdf ? s->sdf->voxel_count * 28 + (size_t)g.res[0] * g.res[1] * g.res[2] * 4 : 0;
     }
-    if (st == PBDR_OK || g.brick_index)
+    if (loaded)
         grid_free(&g);
     free(values);
     free(path);
