@@ -48,12 +48,18 @@ typedef struct mesh_data {
 pbdr_status mesh_load_obj(pbdr_context *ctx, const char *path, mesh_data *out);
 
 /* PLY: ascii, binary_little_endian, binary_big_endian; element vertex with
- * x,y,z [nx,ny,nz] [u,v | s,t | texture_u,texture_v] [red,green,blue (uchar
- * scaled by 1/255 then
- * sRGB-decoded as Mitsuba does, or float as stored)] of any scalar type; element face with a list
- * property vertex_indices / vertex_index, polygons fan-triangulated; other
- * elements and properties are skipped. Indices out of range, NaN/Inf
- * coordinates and truncated data are errors. */
+ * x,y,z [nx,ny,nz] [u,v | s,t | texture_u,texture_v] [red,green,blue | r,g,b
+ * (integers scaled by their type's maximum then sRGB-decoded, as Mitsuba
+ * does; floats as stored)] of any scalar type; element face with a list
+ * property vertex_indices / vertex_index, polygons fan-triangulated. The
+ * other vertex and face properties become attributes under Mitsuba's names
+ * (ply.h find_other_fields): r,g,b[,a] -> <element>_color, <p>_x,y,z ->
+ * <element>_<p>, <p>_r,g,b -> <element>_<p>_color, <p>_0,1,2 / <p>_1,2,3 and
+ * single members (<p>_x, _r, _0, _1) likewise, integers converted as colours
+ * are; groups of 2 or 4 members and other names are skipped, as are other
+ * elements. A face attribute holds one row per triangle (a fanned polygon's
+ * triangles share it). Indices out of range, NaN/Inf values and truncated
+ * data are errors. */
 pbdr_status mesh_load_ply(pbdr_context *ctx, const char *path, mesh_data *out);
 
 /* Mitsuba's .serialized format, versions 3 and 4 (core/mesh_serialized.c):

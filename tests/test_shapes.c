@@ -519,6 +519,10 @@ TEST(shape_instance_errors)
                       "<shape type='instance'><ref id='g'/><transform name='to_world'><scale value='0'/></transform>"
                       "</shape>",
                  "singular");
+    EXPECT_ERROR(ctx, "<shape type='shapegroup' id='g'><shape type='sphere'/></shape>"
+                      "<shape type='instance'><ref id='g'/><transform name='to_world'>"
+                      "<matrix value='1 0 0 0 0 1 0 0 0 0 1 0 0 0.5 0 1'/></transform></shape>",
+                 "must be affine");
     pbdr_context_release(ctx);
 }
 

@@ -593,6 +593,9 @@ static pbdr_status build_instance(builder *b, xml_node *n)
     s->type = SHAPE_INSTANCE;
     s->group = g;
     s->to_world = to_mat4(m);
+    /* Embree instances take a 3x4 affine map (as Mitsuba's AffineTransform4f) */
+    if (m[12] != 0.0 || m[13] != 0.0 || m[14] != 0.0 || m[15] != 1.0)
+        return node_fail(b, n, PBDR_ERROR_PARSE, "an instance's 'to_world' must be affine (last row 0 0 0 1)");
     if (!mat4_inverse(&s->to_world, &s->to_object))
         return node_fail(b, n, PBDR_ERROR_PARSE, "'to_world' is singular");
     return PBDR_OK;
