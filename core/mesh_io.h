@@ -37,7 +37,7 @@ typedef struct mesh_data {
     uint32_t *indices; /* 3 * face_count, counter-clockwise triangles */
     mesh_attribute *attributes; /* the file's vertex and face attributes (PLY, serialized colours) */
     size_t attribute_count;
-    int face_normals;  /* the file asks for face normals (serialized flag 0x10) */
+    int face_normals;  /* the file's face-normals flag (serialized 0x10; Mitsuba 3 does not apply it) */
 } mesh_data;
 
 /* OBJ with Mitsuba 3's semantics: v / vt / vn / f (v, v/t, v//n, v/t/n,
@@ -66,7 +66,7 @@ pbdr_status mesh_load_ply(pbdr_context *ctx, const char *path, mesh_data *out);
  * mesh shape_index of the file (found through the end-of-file dictionary
  * when > 0), single or double precision, with its normals, texture
  * coordinates and colours when flagged (colours also as the vertex_color
- * attribute), and face_normals set from the file's face-normals flag. Counts
+ * attribute), and face_normals reporting the file's face-normals flag. Counts
  * are checked against MESH_MAX_* and against what the compressed bytes can
  * hold before anything is allocated; truncated or corrupt files,
  * out-of-range indices and non-finite values are errors naming the file. */

@@ -1479,9 +1479,9 @@ static pbdr_scene *load_shapes(pbdr_context *ctx, const char *shapes)
     return pbdr_scene_load_string(ctx, xml, test_tmpdir(), NULL, &sc) == PBDR_OK ? sc : NULL;
 }
 
-/* The serialized plugin: shape_index, to_world, flip_normals, the file's
- * face-normals flag unless face_normals is given, and the same shape as the
- * mesh written as PLY. */
+/* The serialized plugin: shape_index, to_world, flip_normals, face_normals
+ * (the file's face-normals flag is not applied, as in Mitsuba 3), and the
+ * same shape as the mesh written as PLY. */
 TEST(mesh_serialized_in_scene)
 {
     pbdr_context *ctx = test_context(1);
@@ -1502,7 +1502,7 @@ TEST(mesh_serialized_in_scene)
              "<shape type='serialized' id='s1'><string name='filename' value='pair.serialized'/>"
              "<integer name='shape_index' value='1'/>%s</shape>"
              "<shape type='serialized' id='s1n'><string name='filename' value='pair.serialized'/>"
-             "<integer name='shape_index' value='1'/><boolean name='face_normals' value='false'/>"
+             "<integer name='shape_index' value='1'/><boolean name='face_normals' value='true'/>"
              "<boolean name='flip_normals' value='true'/>%s</shape>"
              "<shape type='ply' id='p1'><string name='filename' value='second.ply'/>%s</shape>"
              "<shape type='serialized' id='s0'><string name='filename' value='pair.serialized'/></shape>",
@@ -1514,10 +1514,10 @@ TEST(mesh_serialized_in_scene)
     }
     const shape *s1 = &sc->shapes[0], *s1n = &sc->shapes[1], *p1 = &sc->shapes[2], *s0 = &sc->shapes[3];
     CHECK(s1->vertex_count == 36 && s1->face_count == 50 && s0->vertex_count == 9);
-    CHECK(!s1->normals && s1n->normals && p1->normals && s1->uvs); /* the file's flag, overridden by the scene */
+    CHECK(s1->normals && !s1n->normals && p1->normals && s1->uvs); /* the file's flag 0x10 is not applied */
     CHECK(s1n->flip_normals && !s1->flip_normals);
     CHECK(memcmp(s1->positions, p1->positions, 3 * 36 * sizeof(float)) == 0);
-    CHECK(memcmp(s1n->normals, p1->normals, 3 * 36 * sizeof(float)) == 0);
+    CHECK(memcmp(s1->normals, p1->normals, 3 * 36 * sizeof(float)) == 0);
     CHECK(memcmp(s1->uvs, p1->uvs, 2 * 36 * sizeof(float)) == 0);
     CHECK(s1->positions[2] != a[1].p[2] || s1->positions[1] != a[1].p[1]); /* to_world applied */
     CHECK(pbdr_scene_find_param(ctx, sc, "s1.vertex_positions", &(pbdr_param *){NULL}) == PBDR_OK);

@@ -314,7 +314,6 @@ static pbdr_status mesh_from_file(builder *b, xml_query *q, const char *type, co
     xml_node *n = q->node;
     int is_obj = strcmp(type, "obj") == 0, is_ply = strcmp(type, "ply") == 0;
     const char *filename = xml_string(q, "filename", NULL);
-    int has_face_normals = xml_has(q, "face_normals");
     int face_normals = xml_bool(q, "face_normals", 0);
     /* obj flips v by default (OBJ's origin is bottom-left), ply only on request; serialized has no such option */
     int flip_tex = is_obj || is_ply ? xml_bool(q, "flip_tex_coords", is_obj) : 0;
@@ -339,9 +338,8 @@ static pbdr_status mesh_from_file(builder *b, xml_query *q, const char *type, co
         mesh_data_free(&md);
         return node_fail(b, n, PBDR_ERROR_PARSE, "the mesh has no faces");
     }
-    /* A serialized file's face-normals flag applies unless the scene says otherwise. */
-    if (!has_face_normals && md.face_normals)
-        face_normals = 1;
+    /* A serialized file's face-normals flag (md.face_normals) is not applied:
+     * Mitsuba 3 reads versions 3 and 4 without it (serialized.cpp load_legacy). */
     if (face_normals) {
         free(md.normals);
         md.normals = NULL;
