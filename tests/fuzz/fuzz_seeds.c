@@ -4,6 +4,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <zlib.h>
 
 #include "core/image.h"
 #include "core/mesh_io.h"
@@ -37,6 +38,44 @@ static void write_text(const char *name, const char *text)
     FILE *f = fopen(out(name), "wb");
     if (!f || fputs(text, f) < 0 || fclose(f) != 0) {
         fprintf(stderr, "fuzz-seeds: cannot write %s\n", out(name));
+        exit(1);
+    }
+}
+
+/* Mitsuba's .serialized layout (core/mesh_serialized.c): the quad twice, as
+ * a version 4 file with normals and uvs (single precision) and its
+ * end-of-file dictionary, so that the corpus reaches shape_index 1. */
+static void write_serialized_quads(const char *path, const float *pos, const float *nrm, const float *uv,
+                                   const uint32_t *idx)
+{
+    unsigned char raw[512], file[1024];
+    size_t n = 0, len = 0;
+    uint32_t flags = 0x1003;
+    uint64_t counts[2] = {4, 2}, offsets[2];
+    memcpy(raw + n, &flags, 4), n += 4;
+    memcpy(raw + n, "quad", 5), n += 5;
+    memcpy(raw + n, counts, 16), n += 16;
+    memcpy(raw + n, pos, 48), n += 48;
+    memcpy(raw + n, nrm, 48), n += 48;
+    memcpy(raw + n, uv, 32), n += 32;
+    memcpy(raw + n, idx, 24), n += 24;
+    for (int k = 0; k < 2; k++) {
+        static const uint16_t header[2] = {0x041C, 4};
+        offsets[k] = len;
+        memcpy(file + len, header, 4), len += 4;
+        uLongf z = sizeof file - len - 32;
+        if (compress2(file + len, &z, raw, n, 9) != Z_OK) {
+            fprintf(stderr, "fuzz-seeds: zlib failed\n");
+            exit(1);
+        }
+        len += z;
+    }
+    uint32_t count = 2;
+    memcpy(file + len, offsets, 16), len += 16;
+    memcpy(file + len, &count, 4), len += 4;
+    FILE *f = fopen(path, "wb");
+    if (!f || fwrite(file, 1, len, f) != len || fclose(f) != 0) {
+        fprintf(stderr, "fuzz-seeds: cannot write %s\n", path);
         exit(1);
     }
 }
@@ -91,7 +130,7 @@ int main(int argc, char **argv)
         image_free(&img);
     }
 
-    /* meshes: binary PLY through the writer, ASCII PLY and OBJ by hand */
+    /* meshes: binary PLY through the writer, ASCII PLY, OBJ and serialized by hand */
     float pos[] = {0, 0, 0, 1, 0, 0, 1, 1, 0, 0, 1, 0};
     float nrm[] = {0, 0, 1, 0, 0, 1, 0, 0, 1, 0, 0, 1};
     float uv[] = {0, 0, 1, 0, 1, 1, 0, 1};
@@ -105,6 +144,7 @@ int main(int argc, char **argv)
                                  "0 0 0 255 0 0\n1 0 0 0 255 0\n1 1 0 0 0 255\n0 1 0 9 9 9\n4 0 1 2 3\n");
     write_text("quad.obj", "# quad\nv 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nvt 0 0\nvt 1 0\nvt 1 1\nvt 0 1\n"
                            "vn 0 0 1\ng quad\nf 1/1/1 2/2/1 3/3/1 4/4/1\nf -4//1 -2//1 -1//1\n");
+    write_serialized_quads(out("quads.serialized"), pos, nrm, uv, idx);
     pbdr_context_release(ctx);
     return 0;
 }
