@@ -46,6 +46,27 @@ static inline float clampf(float v, float lo, float hi) { return v < lo ? lo : (
 static inline float sqrf(float v) { return v * v; }
 static inline float safe_sqrtf(float v) { return sqrtf(v > 0.f ? v : 0.f); }
 
+/* Real roots of a x^2 + b x + c in increasing order, numerically stable
+ * (Press et al., Numerical Recipes 5.6), with the linear case; returns 0
+ * when there are none. As Mitsuba's math::solve_quadratic. */
+static inline int solve_quadratic(double a, double b, double c, double *x0, double *x1)
+{
+    if (a == 0.0) {
+        if (b == 0.0)
+            return 0;
+        *x0 = *x1 = -c / b;
+        return 1;
+    }
+    double disc = b * b - 4.0 * a * c;
+    if (disc < 0.0)
+        return 0;
+    double q = -0.5 * (b + copysign(sqrt(disc), b));
+    double r0 = q / a, r1 = q != 0.0 ? c / q : r0;
+    *x0 = r0 < r1 ? r0 : r1;
+    *x1 = r0 < r1 ? r1 : r0;
+    return 1;
+}
+
 /* An orthonormal basis around a unit normal (Duff et al. 2017, branchless). */
 typedef struct frame { vec3 s, t, n; } frame;
 

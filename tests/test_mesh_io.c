@@ -1004,7 +1004,8 @@ static void ser_grid(ser_arrays *a, int n, float z)
         }
     for (int j = 0, f = 0; j < n; j++)
         for (int i = 0; i < n; i++, f += 2) {
-            uint32_t v0 = (uint32_t)(j * (n + 1) + i), v1 = v0 + 1, v2 = v0 + (uint32_t)n + 2, v3 = v0 + (uint32_t)n + 1;
+            uint32_t v0 = (uint32_t)(j * (n + 1) + i), v1 = v0 + 1, v2 = v0 + (uint32_t)n + 2,
+                     v3 = v0 + (uint32_t)n + 1;
             uint32_t *t = a->idx + 3 * f;
             t[0] = v0, t[1] = v1, t[2] = v2, t[3] = v0, t[4] = v2, t[5] = v3;
         }

@@ -348,7 +348,8 @@ static const struct member {
 } members[] = {
     {"cube", "", "<scale value='0.4'/><translate x='-1'/>", "0.9, 0.1, 0.1"},
     {"sphere", "<point name='center' value='0.8, 0, 0'/><float name='radius' value='0.35'/>", "", "0.1, 0.9, 0.1"},
-    {"cylinder", "<point name='p0' value='0,-1,0'/><point name='p1' value='0,-1,0.6'/><float name='radius' value='0.3'/>",
+    {"cylinder",
+     "<point name='p0' value='0,-1,0'/><point name='p1' value='0,-1,0.6'/><float name='radius' value='0.3'/>",
      "<rotate x='1' angle='20'/>", "0.1, 0.1, 0.9"},
     {"disk", "", "<scale value='0.5'/><rotate y='1' angle='30'/><translate y='1'/>", "0.5, 0.5, 0.1"},
     {"obj", "<string name='filename' value='tetra.obj'/>", "<translate x='0.2' y='0.3' z='0.5'/>", "0.1, 0.5, 0.5"},
@@ -643,7 +644,8 @@ TEST(shape_sdfgrid_sphere)
         int hits = 0;
         for (int i = 0; i < 1000; i++) {
             vec3 o = vadd(c, vscale(warp_uniform_sphere((vec2){rng_next(&r), rng_next(&r)}), 2.f));
-            vec3 target = vadd(c, v3(rng_next(&r) * 0.4f - 0.2f, rng_next(&r) * 0.4f - 0.2f, rng_next(&r) * 0.4f - 0.2f));
+            vec3 offset = v3(rng_next(&r) * 0.4f - 0.2f, rng_next(&r) * 0.4f - 0.2f, rng_next(&r) * 0.4f - 0.2f);
+            vec3 target = vadd(c, offset);
             vec3 d = vnormalize(vsub(target, o));
             surface_hit h;
             if (!scene_intersect(sc, o, d, 0, 100, &h))
@@ -683,7 +685,8 @@ TEST(shape_sdfgrid_errors)
                       "<string name='normals' value='bumpy'/></shape>", "normals");
     EXPECT_ERROR(ctx, "<shape type='sdfgrid'><string name='filename' value='sphere.vol'/>"
                       "<boolean name='flip_normals' value='true'/></shape>", "flip_normals");
-    EXPECT_ERROR(ctx, "<shape type='sdfgrid'><string name='filename' value='sphere.vol'/><emitter type='area'/></shape>",
+    EXPECT_ERROR(ctx,
+                 "<shape type='sdfgrid'><string name='filename' value='sphere.vol'/><emitter type='area'/></shape>",
                  "an sdfgrid cannot be an area emitter");
     /* three channels */
     grid g;
@@ -763,7 +766,8 @@ static char *with_stand_ins(pbdr_context *ctx, const char *scene_dir, char *text
                  "type=\"bitmap\"><string name=\"filename\" value=\"%s\"/>"
                  "<string name=\"filter_type\" value=\"nearest\"/>",
                  test_path("checker.exr"));
-        if (!strstr(text, "<rgb name=\"color0\" value=\"0.8\"/>") || !strstr(text, "<rgb name=\"color1\" value=\"0.1\"/>"))
+        if (!strstr(text, "<rgb name=\"color0\" value=\"0.8\"/>") ||
+            !strstr(text, "<rgb name=\"color1\" value=\"0.1\"/>"))
             return NULL;
         replace_once(&text, "type=\"checkerboard\">", bitmap);
         replace_once(&text, "<rgb name=\"color0\" value=\"0.8\"/>", "");
@@ -856,7 +860,8 @@ static void check_against_mitsuba(const char *group, const char *name)
             double z = fabs(x[c] - y[c]) * sqrt(spp / (s2[c] > 1e-4 ? s2[c] : 1e-4));
             passed += z <= z_max;
             if (z > z_max && getenv("SHAPES_DEBUG"))
-                printf("      pixel %zu,%zu XYZ %d: %g vs %g (var %g, z %.1f)\n", p % w, p / w, c, x[c], y[c], s2[c], z);
+                printf("      pixel %zu,%zu XYZ %d: %g vs %g (var %g, z %.1f)\n", p % w, p / w, c, x[c], y[c],
+                       s2[c], z);
             mean[0][c] += a[p * ci + c] / (double)pixels;
             mean[1][c] += r[p * cr + c] / (double)pixels;
         }

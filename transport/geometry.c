@@ -66,26 +66,6 @@ static void user_bounds(const struct RTCBoundsFunctionArguments *args)
     bounds_set(b, lo, hi);
 }
 
-/* Real roots of a x^2 + b x + c in increasing order, numerically stable
- * (Press et al.), with the linear case, as Mitsuba's math::solve_quadratic. */
-static int solve_quadratic(double a, double b, double c, double *x0, double *x1)
-{
-    if (a == 0.0) {
-        if (b == 0.0)
-            return 0;
-        *x0 = *x1 = -c / b;
-        return 1;
-    }
-    double disc = b * b - 4.0 * a * c;
-    if (disc < 0.0)
-        return 0;
-    double q = -0.5 * (b + copysign(sqrt(disc), b));
-    double r0 = q / a, r1 = q != 0.0 ? c / q : r0;
-    *x0 = r0 < r1 ? r0 : r1;
-    *x1 = r0 < r1 ? r1 : r0;
-    return 1;
-}
-
 /* p = M p for a double-precision point or direction (w = 1 or 0). */
 static void mat4_apply(const mat4 *m, const double v[3], double w, double out[3])
 {

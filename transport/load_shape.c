@@ -223,7 +223,8 @@ static pbdr_status sphere_from_params(xml_query *q, const mat4 *tf, shape *s)
     s->radius = vlen(mat4_vector(&s->to_world, v3(1, 0, 0)));
     if (det3(&s->to_world) < 0.0)
         s->flip_normals = !s->flip_normals;
-    if (q->status == PBDR_OK && (!(s->radius > 0.f && isfinite(s->radius)) || !mat4_inverse(&s->to_world, &s->to_object)))
+    int invertible = mat4_inverse(&s->to_world, &s->to_object);
+    if (q->status == PBDR_OK && (!(s->radius > 0.f && isfinite(s->radius)) || !invertible))
         return xml_query_fail(q, PBDR_ERROR_PARSE, "the sphere's radius must be nonzero (and to_world invertible)");
     return q->status;
 }
@@ -431,8 +432,8 @@ static pbdr_status shape_children(builder *b, xml_node *n, shape *s, int in_grou
         } else if (strcmp(tag, "medium") == 0) {
             int interior = c->name && strcmp(c->name, "interior") == 0;
             if (!interior && !(c->name && strcmp(c->name, "exterior") == 0))
-                return pbdr_fail(b->ctx, PBDR_ERROR_PARSE, "%s:%d: a shape's medium must be named 'interior' or 'exterior'",
-                                 n->file, c->line);
+                return pbdr_fail(b->ctx, PBDR_ERROR_PARSE,
+                                 "%s:%d: a shape's medium must be named 'interior' or 'exterior'", n->file, c->line);
             const medium **slot = interior ? &s->interior : &s->exterior;
             if (*slot)
                 return pbdr_fail(b->ctx, PBDR_ERROR_PARSE, "%s:%d: shape '%s' has two %s media", n->file, c->line,

@@ -115,26 +115,6 @@ vec3 sdf_grid_smooth_normal(const struct sdf_grid *g, vec3 p)
     return v3((float)out[0], (float)out[1], (float)out[2]);
 }
 
-/* Real roots of a x^2 + b x + c in order (Mitsuba's math::solve_quadratic,
- * with its linear case). */
-static int solve_quadratic(double a, double b, double c, double *x0, double *x1)
-{
-    if (a == 0.0) {
-        if (b == 0.0)
-            return 0;
-        *x0 = *x1 = -c / b;
-        return 1;
-    }
-    double disc = b * b - 4.0 * a * c;
-    if (disc < 0.0)
-        return 0;
-    double temp = -0.5 * (b + copysign(sqrt(disc), b));
-    double r0 = temp / a, r1 = c / temp;
-    *x0 = r0 < r1 ? r0 : r1;
-    *x1 = r0 < r1 ? r1 : r0;
-    return 1;
-}
-
 typedef struct cubic { double c3, c2, c1, c0; } cubic;
 
 /* The SDF along the ray; the coefficients hold its negative (Mitsuba's eval_sdf). */
@@ -346,7 +326,8 @@ pbdr_status sdf_grid_create(pbdr_context *ctx, const int res[3], const float *va
                 if (!voxel_tight_box(g, x, y, z, lo, hi))
                     continue;
                 size_t k = g->voxel_count++;
-                g->voxels[k] = (uint32_t)x + (uint32_t)(res[0] - 1) * ((uint32_t)y + (uint32_t)(res[1] - 1) * (uint32_t)z);
+                g->voxels[k] =
+                    (uint32_t)x + (uint32_t)(res[0] - 1) * ((uint32_t)y + (uint32_t)(res[1] - 1) * (uint32_t)z);
                 /* the box's corners through to_world (exact for the axis-aligned
                  * transforms Mitsuba expects, conservative otherwise) */
                 float *b = g->bounds + 6 * k;
