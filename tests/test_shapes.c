@@ -802,7 +802,7 @@ static void to_xyz(const float *rgb, double xyz[3])
 }
 
 /* Renders a scene of mitsuba-data-tests at Mitsuba's test sample count
- * (2e6 / pixels, at least 16) and runs Mitsuba's test
+ * (2e6 / pixels, at least 8) and runs Mitsuba's test
  * (src/render/tests/test_renders.py): image, reference and variance go to
  * XYZ (the variance file holds XYZ variances written as RGB, hence its
  * negative values), z = |mean - ref| sqrt(spp / max(var, 1e-4)) per channel
@@ -837,8 +837,11 @@ static void check_against_mitsuba(const char *group, const char *name)
     REQUIRE_OK(ctx, pbdr_image_read(ctx, var_path, &var));
     int w = pbdr_image_width(ref), h = pbdr_image_height(ref);
     size_t pixels = (size_t)w * h, n = 3 * pixels, passed = 0;
+    /* Mitsuba's budget (at least 8 spp); a quarter of it in the sanitized run */
     int spp = (int)(2e6 / (double)pixels);
-    spp = spp < 16 ? 16 : spp;
+    spp = spp < 8 ? 8 : spp;
+    if (test_sanitized())
+        spp = spp / 4 < 4 ? 4 : spp / 4;
     pbdr_render_options ro;
     pbdr_render_options_init(&ro);
     ro.spp = spp;
