@@ -89,7 +89,7 @@ void pbdr_scene_get_info(const pbdr_scene *sc, pbdr_scene_info *info)
 
 size_t pbdr_scene_describe(const pbdr_scene *sc, char *buf, size_t size)
 {
-    static const char *const shape_names[] = {"mesh", "sphere", "disk"};
+    static const char *const shape_names[] = {"mesh", "sphere", "disk", "cylinder", "sdfgrid", "instance"};
     static const char *const emitter_names[] = {"area", "point", "directional", "constant", "envmap"};
     char *text = NULL;
     size_t len = 0;
@@ -113,6 +113,10 @@ size_t pbdr_scene_describe(const pbdr_scene *sc, char *buf, size_t size)
         if (s->type == SHAPE_MESH)
             fprintf(f, ", %zu vertices, %zu triangles%s%s", s->vertex_count, s->face_count,
                     s->normals ? ", normals" : "", s->uvs ? ", uvs" : "");
+        if (s->type == SHAPE_INSTANCE) {
+            fprintf(f, " of shapegroup %s (%zu shapes)\n", s->group->id, s->group->shape_count);
+            continue;
+        }
         const bsdf *b = s->bsdf;
         fprintf(f, ", area %.4g, bsdf %s%s%s", s->area, bsdf_name(b), b->type == BSDF_TWOSIDED ? " " : "",
                 b->type == BSDF_TWOSIDED ? bsdf_name(b->twosided.front) : "");
