@@ -4,9 +4,11 @@
  * beside it (refs/<name>_ref_rgb.exr) within the noise of both renders.
  *
  * The comparison follows Mitsuba's own render test (src/render/tests/
- * test_renders.py): a per-pixel, per-channel z test of our mean against the
- * reference, Sidak-corrected at 1% over all pixel channels, passing when at
- * least 99.75% of them are accepted. The variance of our pixel means comes
+ * test_renders.py): images are compared in XYZ (the reference and, as that
+ * test does, the variance file converted from RGB to XYZ), a per-pixel,
+ * per-channel z test of our mean against the reference, Sidak-corrected at
+ * 1% over the pixels, passing when at least 99.75% of the pixel channels
+ * are accepted. The variance of our pixel means comes
  * from our own render (8 independent batches), floored by the per-sample
  * variance Mitsuba stored beside the reference (refs/<name>_ref_rgb_var.exr)
  * divided by our sample count, so a lucky low-variance batch estimate cannot
@@ -77,6 +79,23 @@ static double samples_budget(void)
     return v > 0 ? v : 2e5;
 }
 
+/* Linear sRGB to CIE XYZ (D65), as Mitsuba's Bitmap conversion. */
+static void rgb_to_xyz(const double rgb[3], double xyz[3])
+{
+    xyz[0] = 0.412453 * rgb[0] + 0.357580 * rgb[1] + 0.180423 * rgb[2];
+    xyz[1] = 0.212671 * rgb[0] + 0.715160 * rgb[1] + 0.072169 * rgb[2];
+    xyz[2] = 0.019334 * rgb[0] + 0.119193 * rgb[1] + 0.950227 * rgb[2];
+}
+
+/* Pixel i of an image as RGB (a gray image broadcast), converted to XYZ. */
+static void pixel_xyz(const image *img, size_t i, double xyz[3])
+{
+    double rgb[3];
+    for (int c = 0; c < 3; c++)
+        rgb[c] = img->data[i * img->channels + (img->channels >= 3 ? c : 0)];
+    rgb_to_xyz(rgb, xyz);
+}
+
 /* Renders batch b of `batches` (spp each) with its own seed. */
 static pbdr_status render_batch(pbdr_context *ctx, pbdr_scene *sc, int spp, int b, image *out)
 {
@@ -124,12 +143,14 @@ static void corpus_run_one(const char *xml_path, corpus_result *res)
             ok = 0;
             break;
         }
-        for (size_t i = 0; i < pixels; i++)
+        for (size_t i = 0; i < pixels; i++) {
+            double xyz[3];
+            pixel_xyz(&img, i, xyz);
             for (int c = 0; c < 3; c++) {
-                double v = img.data[i * img.channels + (img.channels >= 3 ? c : 0)];
-                sum[3 * i + c] += v;
-                sum2[3 * i + c] += v * v;
+                sum[3 * i + c] += xyz[c];
+                sum2[3 * i + c] += xyz[c] * xyz[c];
             }
+        }
         image_free(&img);
     }
     clock_gettime(CLOCK_MONOTONIC, &t1);
@@ -143,16 +164,18 @@ static void corpus_run_one(const char *xml_path, corpus_result *res)
     if (ok && have_ref) {
         res->compared = 1;
         size_t n = pixels * 3, accepted = 0;
-        /* Sidak: per-test level so that all n pass together with probability 0.99. */
-        double alpha = 1.0 - pow(0.99, 1.0 / (double)n);
+        /* Sidak over the pixels, as Mitsuba's test. */
+        double alpha = 1.0 - pow(0.99, 1.0 / (double)pixels);
         double total_spp = (double)spp * BATCHES;
         double ch_sum[3] = {0}, ch_ref[3] = {0};
-        for (size_t i = 0; i < pixels; i++)
+        for (size_t i = 0; i < pixels; i++) {
+            double rv_xyz[3], r_xyz[3];
+            pixel_xyz(&var, i, rv_xyz);
+            pixel_xyz(&ref, i, r_xyz);
             for (int c = 0; c < 3; c++) {
                 double m = sum[3 * i + c] / BATCHES;
                 double bvar = fmax(sum2[3 * i + c] / BATCHES - m * m, 0.0) * BATCHES / (BATCHES - 1) / BATCHES;
-                double rv = var.data[i * var.channels + (var.channels >= 3 ? c : 0)];
-                double r = ref.data[i * ref.channels + (ref.channels >= 3 ? c : 0)];
+                double rv = rv_xyz[c], r = r_xyz[c];
                 double sigma2 = fmax(bvar, fmax(rv, 1e-4) / total_spp);
                 double z = fabs(m - r) / sqrt(sigma2);
                 if (erfc(z / sqrt(2.0)) > alpha)
@@ -160,8 +183,9 @@ static void corpus_run_one(const char *xml_path, corpus_result *res)
                 ch_sum[c] += m;
                 ch_ref[c] += r;
             }
+        }
         res->accepted = (double)accepted / (double)n;
-        /* Channel means and their standard error from the batch spread. */
+        /* Channel means (X, Y, Z) and their standard error from the batch spread. */
         for (int c = 0; c < 3; c++) {
             res->mean[c] = ch_sum[c] / pixels;
             res->ref_mean[c] = ch_ref[c] / pixels;
@@ -180,8 +204,8 @@ static void corpus_run_one(const char *xml_path, corpus_result *res)
         res->passed = res->accepted >= 0.9975 && means_ok;
         if (!res->passed)
             snprintf(res->message, sizeof res->message,
-                     "z test accepts %.2f%% of pixel channels (needs 99.75%%); means %.4g %.4g %.4g, reference "
-                     "%.4g %.4g %.4g",
+                     "z test accepts %.2f%% of pixel channels (needs 99.75%%); XYZ means %.4g %.4g %.4g, "
+                     "reference %.4g %.4g %.4g",
                      100.0 * res->accepted, res->mean[0], res->mean[1], res->mean[2], res->ref_mean[0],
                      res->ref_mean[1], res->ref_mean[2]);
     }
