@@ -110,27 +110,6 @@ static int clip_segment(float *px, float *py, float *qx, float *qy, float x0, fl
     return 1;
 }
 
-/* A camera-space point to film pixels (the inverse of camera_generate_ray). */
-static void film_from_local(const sensor *s, vec3 l, float *fx, float *fy)
-{
-    float aspect = (float)s->width / (float)s->height;
-    *fx = (0.5f * (1.f - l.x / l.z / s->tan_half_x) + s->principal_x) * (float)s->width;
-    *fy = (0.5f * (1.f - l.y / l.z * aspect / s->tan_half_x) + s->principal_y) * (float)s->height;
-}
-
-/* The unnormalised direction of the camera ray through a film point, and its
- * derivatives along film x and y (it is linear in the film position). */
-static vec3 film_direction(const sensor *s, float fx, float fy, vec3 *d_dx, vec3 *d_dy)
-{
-    float aspect = (float)s->width / (float)s->height;
-    float t = s->tan_half_x;
-    float sx = fx / (float)s->width - s->principal_x, sy = fy / (float)s->height - s->principal_y;
-    *d_dx = vscale(s->cam_x, -2.f * t / (float)s->width);
-    *d_dy = vscale(s->cam_y, -2.f * t / ((float)s->height * aspect));
-    return vadd(vadd(vscale(s->cam_x, t * (1.f - 2.f * sx)), vscale(s->cam_y, t * (1.f - 2.f * sy) / aspect)),
-                s->cam_z);
-}
-
 /* A table of the enabled meshes' edges, each weighted by what `weigh`
  * returns for it (0: left out); weigh may fill in the edge_ref. */
 typedef float (*edge_weigh_fn)(const shape *sh, size_t k, const void *user, edge_ref *e);
@@ -195,8 +174,8 @@ static float weigh_primary(const shape *sh, size_t k, const void *user, edge_ref
         else
             lb = c;
     }
-    film_from_local(cv->s, la, &e->x0, &e->y0);
-    film_from_local(cv->s, lb, &e->x1, &e->y1);
+    camera_local_to_film(cv->s, la, &e->x0, &e->y0);
+    camera_local_to_film(cv->s, lb, &e->x1, &e->y1);
     if (!clip_segment(&e->x0, &e->y0, &e->x1, &e->y1, cv->x0, cv->y0, cv->x1, cv->y1))
         return 0.f;
     return hypotf(e->x1 - e->x0, e->y1 - e->y0);
@@ -272,7 +251,7 @@ static void primary_task(void *user, size_t task, int thread)
         const shape *sh = &sc->shapes[e->shape];
         vec3 a, b, d_dx, d_dy;
         mesh_edge_points(sh, e->edge, &a, &b);
-        vec3 d = film_direction(s, fx, fy, &d_dx, &d_dy);
+        vec3 d = camera_film_direction(s, fx, fy, &d_dx, &d_dy);
         vec3 m = vcross(vsub(a, s->cam_o), vsub(b, s->cam_o));
         float gx = vdot(m, d_dx), gy = vdot(m, d_dy), grad_len = hypotf(gx, gy);
         if (!(grad_len > 0.f))
@@ -503,7 +482,7 @@ static void delta_shadow_task(void *user, size_t task, int thread)
         if (!(lc.z > s->near_clip) || !(lc.z < s->far_clip))
             continue;
         float fx, fy;
-        film_from_local(s, lc, &fx, &fy);
+        camera_local_to_film(s, lc, &fx, &fy);
         if (!(fx >= (float)lay->sample_x0 && fx < (float)(lay->sample_x0 + lay->sample_w) &&
               fy >= (float)lay->sample_y0 && fy < (float)(lay->sample_y0 + lay->sample_h)))
             continue;

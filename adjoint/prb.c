@@ -74,7 +74,7 @@ static void on_emission(void *user, const emitter *e, const surface_hit *hit, ve
 {
     adjoint_path *ap = user;
     vec2 uv = hit ? hit->uv : (e->type == EMITTER_ENVMAP ? emitter_env_uv(e, d) : (vec2){0.f, 0.f});
-    scatter_emitter(e, uv, vmul(ap->A, weight), &ap->nonfinite);
+    scatter_emitter(e, uv, d, vmul(ap->A, weight), &ap->nonfinite);
     ap->R = vsub(ap->R, vmul(weight, le));
 }
 
@@ -144,7 +144,7 @@ static void on_nee(void *user, const nee_record *rec)
 {
     adjoint_path *ap = user;
     const emitter *e = rec->es.emitter;
-    scatter_emitter(e, rec->es.uv, vmul(ap->A, rec->dC_dLe), &ap->nonfinite);
+    scatter_emitter(e, rec->es.uv, vneg(rec->es.wo), vmul(ap->A, rec->dC_dLe), &ap->nonfinite);
     if (rec->hit && rec->b->type == BSDF_DIFFUSE && rec->hit->shape->grad_positions) {
         /* A moving surface turns its normal: C carries |n . wo|, so
          * dC/dn = C wo / (n . wo) (the light sample held fixed). */
@@ -326,7 +326,7 @@ static void adjoint_tile(void *user, size_t tile, int thread)
                 vec3 A = film_adjoint_at(&job->fa, fx, fy);
                 if (visblack(A))
                     continue; /* nothing to propagate: the replay would scatter zeros */
-                camera_ray cr = camera_generate_ray(s, fx, fy);
+                camera_ray cr = camera_sample_ray(s, fx, fy, &r);
                 adjoint_path ap;
                 memset(&ap, 0, sizeof ap);
                 ap.sc = sc;
@@ -359,6 +359,34 @@ static void adjoint_tile(void *user, size_t tile, int thread)
     (void)thread;
 }
 
+/* Vertex-position gradients pbdr cannot compute yet are refused before any
+ * work, never returned wrong: the boundary term (adjoint/boundary.c)
+ * projects edges through a pinhole, and the interior term at next-event
+ * estimates follows a sliding point towards area, point and directional
+ * lights only (a spot's falloff and a projector's image vary with it). */
+static pbdr_status check_vertex_gradients_supported(pbdr_context *ctx, const pbdr_scene *sc, const sensor *s,
+                                                    const adjoint_options *opt)
+{
+    if (!scene_has_vertex_grads(sc))
+        return PBDR_OK;
+    static const char *const sensor_names[] = {"perspective", "thinlens", "orthographic"};
+    if (!opt->no_boundary && s->type != SENSOR_PERSPECTIVE)
+        return pbdr_fail(ctx, PBDR_ERROR_UNSUPPORTED,
+                         "sensor '%s': the boundary term of vertex-position gradients needs a perspective camera, "
+                         "not a%s %s one (leave the boundary term out to get the interior term alone)",
+                         s->id ? s->id : sensor_names[s->type], s->type == SENSOR_ORTHOGRAPHIC ? "n" : "",
+                         sensor_names[s->type]);
+    for (size_t i = 0; i < sc->emitter_count; i++) {
+        const emitter *e = sc->emitters[i];
+        if (e->type == EMITTER_SPOT || e->type == EMITTER_PROJECTOR)
+            return pbdr_fail(ctx, PBDR_ERROR_UNSUPPORTED,
+                             "emitter '%s': vertex-position gradients under a %s light are not supported yet",
+                             e->id ? e->id : (e->type == EMITTER_SPOT ? "spot" : "projector"),
+                             e->type == EMITTER_SPOT ? "spot" : "projector");
+    }
+    return PBDR_OK;
+}
+
 pbdr_status adjoint_render(pbdr_context *ctx, pbdr_scene *sc, const adjoint_options *opt, const image *dI,
                            adjoint_stats *stats)
 {
@@ -374,7 +402,9 @@ pbdr_status adjoint_render(pbdr_context *ctx, pbdr_scene *sc, const adjoint_opti
             return pbdr_fail(ctx, PBDR_ERROR_NUMERIC, "the image gradient has a non-finite value at %zu", i / 3);
     if (opt->spp < 0 || opt->spp > (1 << 24))
         return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "spp %d out of range", opt->spp);
-    pbdr_status st = scene_prepare(ctx, sc);
+    pbdr_status st = check_vertex_gradients_supported(ctx, sc, s, opt);
+    if (st == PBDR_OK)
+        st = scene_prepare(ctx, sc);
     if (st != PBDR_OK)
         return st;
     adjoint_job job;
@@ -382,7 +412,10 @@ pbdr_status adjoint_render(pbdr_context *ctx, pbdr_scene *sc, const adjoint_opti
     job.sc = sc;
     job.s = s;
     job.opt = opt;
-    job.spp = opt->spp > 0 ? opt->spp : s->spp;
+    job.spp = sensor_sample_count(s, opt->spp > 0 ? opt->spp : s->spp); /* rounded as the scene's sampler rounds */
+    if (job.spp > (1 << 24))
+        return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "spp %d rounds to %d for the sensor's sampler, beyond 2^24",
+                         opt->spp, job.spp);
     if ((st = film_sample_range(ctx, job.spp, opt->sample_first, opt->sample_count, &job.first, &job.count)) !=
         PBDR_OK)
         return st;

@@ -36,11 +36,35 @@ void scatter_texture(const texture *t, vec2 uv, vec3 g, uint64_t *nonfinite)
             add3(t->grad + 3 * idx[k], vscale(g, w[k]));
 }
 
-void scatter_emitter(const emitter *e, vec2 uv, vec3 g, uint64_t *nonfinite)
+void scatter_emitter(const emitter *e, vec2 uv, vec3 d, vec3 g, uint64_t *nonfinite)
 {
     if (!finite_or_count(g, nonfinite))
         return;
     switch (e->type) {
+    case EMITTER_SPOT: {
+        /* le = intensity * texture(uv) * falloff(d; cutoff, beam). */
+        float d_cutoff, d_beam;
+        vec2 tex_uv;
+        float falloff = emitter_spot_falloff(e, d, &tex_uv, &d_cutoff, &d_beam);
+        vec3 tex = e->spot_texture ? texture_eval(e->spot_texture, tex_uv) : v3s(1.f);
+        if (e->grad_value)
+            add3(e->grad_value, vscale(vmul(g, tex), falloff));
+        if (e->spot_texture)
+            scatter_texture(e->spot_texture, tex_uv, vscale(vmul(g, e->intensity), falloff), nonfinite);
+        float gi = vdot(g, vmul(e->intensity, tex));
+        if (e->grad_cutoff)
+            atomic_add_float(e->grad_cutoff, gi * d_cutoff);
+        if (e->grad_beam)
+            atomic_add_float(e->grad_beam, gi * d_beam);
+        return;
+    }
+    case EMITTER_PROJECTOR: {
+        /* le = scale * image(uv). */
+        scatter_texture(e->projector_image, uv, vscale(g, e->env_scale), nonfinite);
+        if (e->grad_scale)
+            atomic_add_float(e->grad_scale, vdot(g, texture_eval(e->projector_image, uv)));
+        return;
+    }
     case EMITTER_AREA:
         scatter_texture(e->radiance, uv, g, nonfinite);
         return;

@@ -12,9 +12,13 @@
 /* g = d(loss)/d(texture value at uv), per channel. */
 void scatter_texture(const texture *t, vec2 uv, vec3 g, uint64_t *nonfinite);
 
-/* g = d(loss)/d(the emitter's quantity): radiance at uv (area, envmap: uv is
- * the surface / lat-long uv), intensity, irradiance or constant radiance. */
-void scatter_emitter(const emitter *e, vec2 uv, vec3 g, uint64_t *nonfinite);
+/* g = d(loss)/d(the emitter's quantity le of an emitter_sample or an
+ * emission event): radiance at uv (area, envmap: uv is the surface /
+ * lat-long uv), intensity, irradiance, constant radiance, a spot's
+ * intensity * texture * falloff along d (the direction the light travels),
+ * a projector's scale * image(uv). Scattered into every parameter le
+ * depends on that has a gradient. */
+void scatter_emitter(const emitter *e, vec2 uv, vec3 d, vec3 g, uint64_t *nonfinite);
 
 /* g = d(loss)/d(sigma_t at p) and d(loss)/d(albedo at p), per channel. */
 void scatter_sigma_t(const medium *m, vec3 p, vec3 g, uint64_t *nonfinite);

@@ -335,6 +335,29 @@ pbdr_status grid_set_transform(pbdr_context *ctx, grid *g, const mat4 *index_to_
     return PBDR_OK;
 }
 
+pbdr_status grid_set_world_bounds(pbdr_context *ctx, grid *g, vec3 lo, vec3 hi)
+{
+    if (!visfinite(lo) || !visfinite(hi) || !(lo.x <= hi.x && lo.y <= hi.y && lo.z <= hi.z))
+        return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "grid: bounds (%g, %g, %g) - (%g, %g, %g) are not a box",
+                         (double)lo.x, (double)lo.y, (double)lo.z, (double)hi.x, (double)hi.y, (double)hi.z);
+    g->bounded = 1;
+    g->bounds_min = lo;
+    g->bounds_max = hi;
+    g->version++;
+    return PBDR_OK;
+}
+
+void grid_unit_cube_bounds(const mat4 *m, vec3 *lo, vec3 *hi)
+{
+    *lo = v3s(INFINITY);
+    *hi = v3s(-INFINITY);
+    for (int c = 0; c < 8; c++) {
+        vec3 p = mat4_point(m, v3((float)(c & 1), (float)((c >> 1) & 1), (float)(c >> 2)));
+        *lo = v3(minf(lo->x, p.x), minf(lo->y, p.y), minf(lo->z, p.z));
+        *hi = v3(maxf(hi->x, p.x), maxf(hi->y, p.y), maxf(hi->z, p.z));
+    }
+}
+
 void grid_free(grid *g)
 {
     free(g->brick_index);
@@ -459,8 +482,21 @@ static inline __attribute__((always_inline)) void lookup_site(const grid *g, vec
 
 static inline float lerp(float a, float b, float t) { return a + t * (b - a); }
 
+/* Whether a world point lies outside a bounded grid's box (closed, as
+ * Mitsuba's ray-box clipping keeps both end points; NaN is outside). */
+static inline int outside_bounds(const grid *g, vec3 p)
+{
+    return g->bounded && !(p.x >= g->bounds_min.x && p.x <= g->bounds_max.x && p.y >= g->bounds_min.y &&
+                           p.y <= g->bounds_max.y && p.z >= g->bounds_min.z && p.z <= g->bounds_max.z);
+}
+
 void grid_eval(const grid *g, vec3 p_world, float *out)
 {
+    if (outside_bounds(g, p_world)) {
+        for (int c = 0; c < g->channels; c++)
+            out[c] = 0.f;
+        return;
+    }
     int base[3];
     float f[3];
     lookup_site(g, p_world, base, f);
@@ -506,6 +542,8 @@ void grid_eval(const grid *g, vec3 p_world, float *out)
 
 int grid_eval_weights(const grid *g, vec3 p_world, int64_t offset[8], float weight[8])
 {
+    if (outside_bounds(g, p_world))
+        return 0;
     int base[3];
     float f[3];
     lookup_site(g, p_world, base, f);
@@ -656,6 +694,26 @@ static int axis_cells_build(axis_cells *ac, int n, int nbricks, int ncells, int 
  * never poke above it. */
 static float with_headroom(float v) { return v + fabsf(v) * (4.f * FLT_EPSILON); }
 
+/* Whether a bounded grid's world box, mapped to index space (its 8 corners:
+ * the image of a box under an affine map is their hull), lies inside the
+ * majorant cells with a voxel to spare on every side -- the same slack as
+ * the cells' read ranges, for points that land a hair off their segment. */
+static int bounds_inside_cells(const majorant_grid *m, const grid *g)
+{
+    for (int c = 0; c < 8; c++) {
+        vec3 w = v3((c & 1) ? g->bounds_max.x : g->bounds_min.x, (c & 2) ? g->bounds_max.y : g->bounds_min.y,
+                    (c & 4) ? g->bounds_max.z : g->bounds_min.z);
+        vec3 x = mat4_point(&g->world_to_index, w);
+        float xs[3] = {x.x, x.y, x.z};
+        for (int a = 0; a < 3; a++) {
+            float lo = (float)m->origin[a] + 1.f, hi = (float)m->origin[a] + (float)(m->res[a] * m->cell_size) - 1.f;
+            if (!(xs[a] >= lo && xs[a] <= hi))
+                return 0;
+        }
+    }
+    return 1;
+}
+
 pbdr_status majorant_grid_build(pbdr_context *ctx, majorant_grid *m, const grid *g, int cell_size, float scale)
 {
     memset(m, 0, sizeof *m);
@@ -741,6 +799,8 @@ pbdr_status majorant_grid_build(pbdr_context *ctx, majorant_grid *m, const grid 
         mx[c] = with_headroom(scale * (isfinite(mx[c]) ? mx[c] : all));
     m->max = mx;
     m->outside = with_headroom(scale * (g->outside == GRID_OUTSIDE_BACKGROUND ? background : all));
+    if (g->bounded && bounds_inside_cells(m, g))
+        m->outside = 0.f; /* every point outside the cells is outside the bounds: it reads 0 */
     return PBDR_OK;
 }
 

@@ -39,6 +39,13 @@ typedef struct grid {
     size_t brick_alloc;       /* bricks brick_data has room for (>= brick_count) */
     float background[3];      /* value of empty bricks (and outside, for GRID_OUTSIDE_BACKGROUND) */
     grid_outside outside;
+    /* A world-space box outside of which every lookup reads 0, whatever the
+     * outside rule: Mitsuba's heterogeneous medium only sees its density
+     * volume inside the volume's bounding box (Medium::intersect_aabb clips
+     * every ray to it), so the outside rule only applies between the voxel
+     * centres and that box. bounded = 0: no box. */
+    int bounded;
+    vec3 bounds_min, bounds_max;
     int nearest;              /* nearest-neighbour instead of trilinear filtering */
     mat4 index_to_world, world_to_index;
     float min_value, max_value; /* over all channels of all stored voxels and the background */
@@ -73,18 +80,29 @@ pbdr_status grid_fill_box(pbdr_context *ctx, grid *g, const int lo[3], const int
 /* Sets index_to_world (and its inverse); fails on a singular matrix. */
 pbdr_status grid_set_transform(pbdr_context *ctx, grid *g, const mat4 *index_to_world);
 
+/* Bounds the grid by the world-space box [lo, hi] (see grid.bounded); fails
+ * on an empty or non-finite box. */
+pbdr_status grid_set_world_bounds(pbdr_context *ctx, grid *g, vec3 lo, vec3 hi);
+
+/* The world-space box (axis-aligned) around the image of [0, 1]^3 under m,
+ * i.e. Mitsuba's Volume::bbox() of a volume whose unit cube m places. */
+void grid_unit_cube_bounds(const mat4 *m, vec3 *lo, vec3 *hi);
+
 void grid_free(grid *g);
 
 /* The value of voxel (i, j, k) after the outside rule; out receives channels floats. */
 void grid_voxel(const grid *g, int i, int j, int k, float *out);
 
-/* Interpolated value at a world point (trilinear, or nearest if g->nearest). */
+/* Interpolated value at a world point (trilinear, or nearest if g->nearest);
+ * 0 outside the grid's bounds (when bounded). */
 void grid_eval(const grid *g, vec3 p_world, float *out);
 
 /* The 8 voxels a trilinear lookup at p_world reads and their weights (for
  * scattering derivatives): offsets into brick_data (in floats, pointing at the
  * voxel's first channel; -1 for voxels not stored, i.e. background or outside)
- * and weights summing to 1. Returns the number of entries (8, or 1 for nearest). */
+ * and weights summing to 1. Returns the number of entries (8, or 1 for
+ * nearest; 0 outside the grid's bounds, where the value does not depend on
+ * any voxel). */
 int grid_eval_weights(const grid *g, vec3 p_world, int64_t offset[8], float weight[8]);
 
 /* Resolves an index coordinate to the offset of its stored voxel, or -1. */
@@ -104,7 +122,8 @@ typedef struct majorant_grid {
     int res[3];               /* cells per axis */
     int origin[3];            /* index coordinate of cell (0,0,0)'s first voxel */
     float *max;               /* res[0]*res[1]*res[2] cells, x fastest */
-    float outside;            /* majorant for points outside the cells */
+    float outside;            /* majorant for points outside the cells (0 when the
+                                 grid's bounds lie inside the cells) */
     mat4 world_to_index;
     uint64_t version;         /* the grid version it was built from */
 } majorant_grid;

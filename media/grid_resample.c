@@ -37,6 +37,10 @@ pbdr_status grid_resample(pbdr_context *ctx, const grid *src, const int res[3], 
         return st;
     }
     out->nearest = src->nearest;
+    if (src->bounded && (st = grid_set_world_bounds(ctx, out, src->bounds_min, src->bounds_max)) != PBDR_OK) {
+        grid_free(out);
+        return st;
+    }
     /* Every voxel is written (even background values): the topology of a
      * resampled parameter must not depend on its values, so that optimiser
      * moments resampled later land on the same voxels. */

@@ -213,6 +213,11 @@ static const char *slab_xml(const char *medium, double d)
     return xml;
 }
 
+/* A grid volume's unit cube placed over the whole slab of depth 0.5 (a
+ * grid's density is 0 outside its cube, as in Mitsuba). */
+#define SLAB_GRID_PLACE                                                                                              \
+    "<transform name='to_world'><scale x='100' y='100' z='0.5'/><translate x='-50' y='-50' z='-0.25'/></transform>"
+
 /* The exact mean over the film of dI/dsigma = -L exp(-sigma L), L = d / cos
  * of the ray's angle (box filter: film positions are uniform), by a midpoint
  * rule over the square film. For the tiny field of view it is within 0.1%
@@ -274,9 +279,10 @@ static double constant_two(int x, int y, int z)
 
 TEST(grad2_analytic_slab_constant_grid)
 {
-    /* The same slab as a 4^3 grid of constant density 2 (clamped outside
-     * its extent, so constant everywhere): moving all voxels together moves
-     * sigma_t everywhere, so the sum of the voxel gradients is the mean of
+    /* The same slab as a 4^3 grid of constant density 2 whose unit cube
+     * is placed over the whole slab (density is 0 outside a grid's cube, as
+     * in Mitsuba): moving all voxels together moves sigma_t everywhere in
+     * the slab, so the sum of the voxel gradients is the mean of
      * -L exp(-sigma L), for both density estimators. Weight: green only
      * (a one-channel grid receives the sum over channels). */
     const double sigma = 2.0, d = 0.5;
@@ -284,7 +290,7 @@ TEST(grad2_analytic_slab_constant_grid)
     grad_write_vol(ctx, "const2.vol", 4, constant_two);
     pbdr_scene *sc = grad_load_scene(ctx, slab_xml("<medium type='heterogeneous' name='interior' id='smoke'>"
                                         "<volume type='gridvolume' name='sigma_t'>"
-                                        "<string name='filename' value='const2.vol'/></volume>"
+                                        "<string name='filename' value='const2.vol'/>" SLAB_GRID_PLACE "</volume>"
                                         "<float name='albedo' value='0'/></medium>",
                                         d));
     image w = mean_weighting(ctx, sc, 0, 1, 0);
@@ -769,7 +775,7 @@ TEST(grad2_stability_thin_medium)
     grad_write_vol(ctx, "thin.vol", 4, constant_thin);
     sc = grad_load_scene(ctx, slab_xml("<medium type='heterogeneous' name='interior' id='smoke'>"
                             "<volume type='gridvolume' name='sigma_t'><string name='filename' value='thin.vol'/>"
-                            "</volume><float name='albedo' value='0'/></medium>",
+                            SLAB_GRID_PLACE "</volume><float name='albedo' value='0'/></medium>",
                             d));
     p = grad_param(sc, "smoke.sigma_t.data");
     size_t nv;

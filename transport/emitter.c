@@ -1,6 +1,7 @@
 /* Emitters with Mitsuba 3's conventions: area lights on shapes (front side
- * only), point, directional, constant and lat-long environment maps. Next-event
- * estimation picks an emitter uniformly, as Mitsuba does. */
+ * only), point, spot, projector, directional, constant and lat-long
+ * environment maps. Next-event estimation picks an emitter uniformly, as
+ * Mitsuba does. */
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
@@ -112,6 +113,60 @@ pbdr_status emitter_envmap_prepare(pbdr_context *ctx, emitter *e)
     return st;
 }
 
+/* ------------------------------------------------------ spot, projector */
+
+float emitter_spot_falloff(const emitter *e, vec3 d, vec2 *uv, float *d_cutoff, float *d_beam)
+{
+    const float deg = PI_F / 180.f;
+    float c = e->cutoff_angle * deg, bw = e->beam_width * deg;
+    vec3 l = vnormalize(mat4_vector(&e->to_local, d));
+    float cos_theta = l.z;
+    if (uv) {
+        float k = 0.5f / (l.z * tanf(c));
+        *uv = (vec2){0.5f + l.x * k, 0.5f + l.y * k};
+    }
+    float falloff = 0.f, dc = 0.f, db = 0.f;
+    if (cos_theta > cosf(c)) {
+        if (cos_theta >= cosf(bw)) {
+            falloff = 1.f;
+        } else {
+            /* The linear ramp in angle between beam_width and cutoff_angle. */
+            float theta = acosf(clampf(cos_theta, -1.f, 1.f)), w = c - bw;
+            falloff = (c - theta) / w;
+            dc = (theta - bw) / (w * w) * deg;
+            db = (c - theta) / (w * w) * deg;
+        }
+    }
+    if (d_cutoff)
+        *d_cutoff = dc;
+    if (d_beam)
+        *d_beam = db;
+    return falloff;
+}
+
+/* The intensity a spot sends along d: intensity * texture(uv) * falloff. */
+static vec3 spot_intensity(const emitter *e, vec3 d, vec2 *uv)
+{
+    float falloff = emitter_spot_falloff(e, d, uv, NULL, NULL);
+    if (!(falloff > 0.f))
+        return v3s(0.f);
+    vec3 le = vscale(e->intensity, falloff);
+    return e->spot_texture ? vmul(le, texture_eval(e->spot_texture, *uv)) : le;
+}
+
+/* A projector's image coordinates of the camera-space point l (z > 0), as
+ * projector.cpp's perspective projection of its texture: u = (1 - x / (z t))
+ * / 2, v = (1 - a y / (z t)) / 2. Returns 0 outside [0, 1]^2. */
+static int projector_uv(const emitter *e, vec3 l, vec2 *uv)
+{
+    if (!(l.z > 0.f))
+        return 0;
+    float t = e->projector_tan_half_x;
+    uv->x = 0.5f * (1.f - l.x / (l.z * t));
+    uv->y = 0.5f * (1.f - e->projector_aspect * l.y / (l.z * t));
+    return uv->x >= 0.f && uv->x <= 1.f && uv->y >= 0.f && uv->y <= 1.f;
+}
+
 /* ------------------------------------------------------------ evaluation */
 
 vec3 emitter_eval_area(const emitter *e, const surface_hit *hit, vec3 w)
@@ -219,6 +274,46 @@ int emitter_sample_direction(const pbdr_scene *sc, const surface_hit *ref, vec3 
         out->factor = 1.f / (dist2 * select);
         out->weight = vscale(e->intensity, out->factor);
         return 1;
+    }
+    case EMITTER_SPOT: {
+        vec3 d = vsub(e->position, ref->p);
+        float dist2 = vdot(d, d), dist = sqrtf(dist2);
+        if (!(dist > 0.f))
+            return 0;
+        out->wo = vscale(d, 1.f / dist);
+        vec3 le = spot_intensity(e, vneg(out->wo), &out->uv);
+        out->dist = dist;
+        out->pdf = select;
+        out->delta = 1;
+        out->le = le;
+        out->factor = 1.f / (dist2 * select);
+        out->weight = vscale(le, out->factor);
+        return !visblack(le);
+    }
+    case EMITTER_PROJECTOR: {
+        /* projector.cpp: irradiance E(uv) on the image plane z = 1 becomes
+         * pi scale E / (z^2 cos) at a point of depth z seen at angle theta
+         * off the axis (dist^2 cos^3 = z^2 cos: the inverse of a pinhole's
+         * importance, so that a constant image lights a plane at z = 1 with
+         * irradiance pi scale E). The axis n is to_world's z column, as
+         * projector.cpp takes it (unnormalised). */
+        vec3 l = mat4_point(&e->to_local, ref->p);
+        if (!projector_uv(e, l, &out->uv))
+            return 0;
+        vec3 d = vsub(e->position, ref->p);
+        float dist = vlen(d);
+        if (!(dist > 0.f))
+            return 0;
+        out->wo = vscale(d, 1.f / dist);
+        vec3 n = mat4_vector(&e->to_world, v3(0, 0, 1));
+        float cos_axis = -vdot(n, out->wo);
+        out->dist = dist;
+        out->pdf = select;
+        out->delta = 1;
+        out->le = vscale(texture_eval(e->projector_image, out->uv), e->env_scale);
+        out->factor = PI_F / (l.z * l.z * cos_axis * select);
+        out->weight = vscale(out->le, out->factor);
+        return isfinite(out->factor) && out->factor > 0.f && !visblack(out->le);
     }
     case EMITTER_DIRECTIONAL:
         out->wo = vneg(e->direction);

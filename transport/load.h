@@ -74,9 +74,18 @@ pbdr_status add_bsdf(builder *b, bsdf **out);
 pbdr_status build_bsdf(builder *b, xml_node *n, const char *role, const bsdf **out);
 /* attached: the shape an area emitter is nested in (NULL at top level). */
 pbdr_status build_emitter(builder *b, xml_node *n, shape *attached);
+/* Once every shape is built: points area emitters at their (final) shapes
+ * and reports top-level area emitters no shape referenced. */
+pbdr_status emitters_finish(builder *b);
 pbdr_status build_medium(builder *b, xml_node *n, const char *role, const medium **out);
 pbdr_status build_shape(builder *b, xml_node *n);
 pbdr_status build_sensor(builder *b, xml_node *n);
+/* A <sampler> directly in <scene>: its parameters are checked; it takes
+ * effect where a sensor references it (<ref id=.../>), as in Mitsuba. */
+pbdr_status build_top_level_sampler(builder *b, xml_node *n);
+/* Mitsuba's parse_fov: fov (with fov_axis) or focal_length of a projective
+ * camera or projector whose image has the given aspect, as tan(fov_x / 2). */
+pbdr_status parse_fov(xml_query *q, double aspect, double *tan_half_x);
 /* Every mesh's vertex positions as `<id>.vertex_positions` (once the shape
  * array no longer moves), and the shapes' derived data after a write. */
 pbdr_status shapes_add_params(builder *b);

@@ -77,9 +77,127 @@ static pbdr_status build_envmap(builder *b, xml_query *q, emitter *e)
 
 static pbdr_status set_environment(builder *b, xml_node *n, emitter *e)
 {
+    /* Mitsuba's Scene refuses a second one too ("Only one environment
+     * emitter can be specified per scene"). */
     if (b->sc->environment)
-        return node_fail(b, n, PBDR_ERROR_UNSUPPORTED, "only one environment emitter (constant or envmap) per scene");
+        return node_fail(b, n, PBDR_ERROR_PARSE,
+                         "only one environment emitter (constant or envmap) per scene, as in Mitsuba");
     b->sc->environment = e;
+    return PBDR_OK;
+}
+
+/* Reads to_world (identity when absent) and its inverse into e. */
+static void emitter_frame(xml_query *q, emitter *e)
+{
+    double m[16];
+    xml_transform(q, "to_world", m);
+    e->to_world = to_mat4(m);
+    if (q->status == PBDR_OK && !mat4_inverse(&e->to_world, &e->to_local))
+        xml_query_fail(q, PBDR_ERROR_PARSE, "'to_world' is singular");
+    e->position = mat4_point(&e->to_world, v3s(0.f));
+}
+
+/* A nested texture under a name that takes a constant only: an error, as
+ * Mitsuba's "cannot be spatially varying". */
+static pbdr_status refuse_texture(builder *b, xml_query *q, const char *name)
+{
+    for (size_t i = 0; i < q->node->child_count; i++) {
+        xml_child *c = &q->node->children[i];
+        if (c->name && strcmp(c->name, name) == 0)
+            return xml_query_fail(q, PBDR_ERROR_PARSE, "line %d: '%s' cannot be spatially varying (give a colour)",
+                                  c->line, name);
+    }
+    (void)b;
+    return q->status;
+}
+
+/* spot.cpp: intensity (constant), an optional texture (spatially varying),
+ * cutoff_angle (default 20 degrees) and beam_width (default 3/4 of it). */
+static pbdr_status build_spot(builder *b, xml_query *q, emitter *e)
+{
+    double one[3] = {1, 1, 1}, v[3];
+    refuse_texture(b, q, "intensity");
+    xml_color(q, "intensity", one, v);
+    e->intensity = to_vec3(v);
+    double cutoff = xml_float(q, "cutoff_angle", 20.0);
+    double beam = xml_float(q, "beam_width", 0.75 * cutoff);
+    emitter_frame(q, e);
+    int textured = 0;
+    for (size_t i = 0; i < q->node->child_count; i++)
+        textured |= q->node->children[i].name && strcmp(q->node->children[i].name, "texture") == 0;
+    if (q->status == PBDR_OK && xml_has(q, "texture"))
+        return xml_query_fail(q, PBDR_ERROR_PARSE, "'texture' must be spatially varying (e.g. a bitmap)");
+    if (q->status != PBDR_OK)
+        return q->status;
+    /* A texture maps the cone onto uv through tan(cutoff_angle), which needs
+     * it below 90 degrees. */
+    double cutoff_max = textured ? 90.0 : 180.0;
+    if (!(cutoff > 0.0 && cutoff < cutoff_max))
+        return xml_query_fail(q, PBDR_ERROR_PARSE, "'cutoff_angle' must lie in (0, %g) degrees%s", cutoff_max,
+                              textured ? " with a texture" : "");
+    if (!(beam > 0.0 && beam <= cutoff))
+        return xml_query_fail(q, PBDR_ERROR_PARSE, "'beam_width' must lie in (0, cutoff_angle]");
+    e->cutoff_angle = (float)cutoff;
+    e->beam_width = (float)beam;
+    add_param(b, "intensity.value", PARAM_RGB, &e->intensity.x, 3, NULL, &e->version, 0.f, INFINITY, e,
+              &e->grad_value);
+    if (textured) {
+        pbdr_status st = color_param(b, q, "texture", v3s(1.f), INFINITY, &e->spot_texture);
+        if (st != PBDR_OK)
+            return st;
+        if (e->spot_texture->kind == TEXTURE_CONSTANT)
+            return xml_query_fail(q, PBDR_ERROR_PARSE, "'texture' must be spatially varying (e.g. a bitmap)");
+    }
+    /* The angles' derivatives need the falloff's linear ramp (beam_width <
+     * cutoff_angle; equal angles make a hard edge) and no texture, whose
+     * lookup would move with the cutoff: pbdr offers them only then. */
+    if (!textured && beam < cutoff) {
+        add_param(b, "cutoff_angle", PARAM_FLOAT, &e->cutoff_angle, 1, NULL, &e->version, 1e-3f, 179.999f, e,
+                  &e->grad_cutoff);
+        add_param(b, "beam_width", PARAM_FLOAT, &e->beam_width, 1, NULL, &e->version, 1e-3f, 179.999f, e,
+                  &e->grad_beam);
+    }
+    return q->status;
+}
+
+/* projector.cpp: an irradiance texture (its resolution gives the aspect),
+ * scale, a field of view as a perspective camera's (parse_fov), to_world. */
+static pbdr_status build_projector(builder *b, xml_query *q, emitter *e)
+{
+    float scale = (float)xml_float(q, "scale", 1.0);
+    if (q->status == PBDR_OK && !(scale >= 0.f && isfinite(scale)))
+        return xml_query_fail(q, PBDR_ERROR_PARSE, "'scale' must be a non-negative number");
+    e->env_scale = scale;
+    emitter_frame(q, e);
+    pbdr_status st = color_param(b, q, "irradiance", v3s(1.f), INFINITY, &e->projector_image);
+    if (st != PBDR_OK)
+        return st;
+    const texture *t = e->projector_image;
+    /* Texture::resolution() is 1 x 1 for everything but bitmaps. */
+    double aspect = t->kind == TEXTURE_BITMAP ? (double)t->width / t->height : 1.0, tan_x;
+    if (parse_fov(q, aspect, &tan_x) != PBDR_OK)
+        return q->status;
+    e->projector_tan_half_x = (float)tan_x;
+    e->projector_aspect = (float)aspect;
+    add_param(b, "scale", PARAM_FLOAT, &e->env_scale, 1, NULL, &e->version, 0.f, INFINITY, e, &e->grad_scale);
+    return q->status;
+}
+
+pbdr_status emitters_finish(builder *b)
+{
+    pbdr_scene *sc = b->sc;
+    /* The shape array no longer moves: point each area emitter at its shape. */
+    for (size_t i = 0; i < sc->shape_count; i++)
+        if (sc->shapes[i].emitter)
+            sc->shapes[i].emitter->shape = &sc->shapes[i];
+    xml_node *root = b->doc->root;
+    for (size_t i = 0; i < root->child_count; i++) {
+        xml_node *n = root->children[i].node;
+        if (!root->children[i].is_ref && strcmp(n->tag, "emitter") == 0 && n->type && strcmp(n->type, "area") == 0 &&
+            !n->object)
+            return node_fail(b, n, PBDR_ERROR_PARSE,
+                             "an area emitter must be attached to a shape: no shape references it (<ref id=.../>)");
+    }
     return PBDR_OK;
 }
 
@@ -87,6 +205,14 @@ static pbdr_status build_emitter_plugin(builder *b, xml_node *n, shape *attached
 
 pbdr_status build_emitter(builder *b, xml_node *n, shape *attached)
 {
+    /* A top-level area emitter with an id is built by the shape that
+     * references it (emitters_finish reports it if none does). */
+    if (!attached && n->type && strcmp(n->type, "area") == 0 && n->id)
+        return PBDR_OK;
+    if (attached && n->object)
+        return pbdr_fail(b->ctx, PBDR_ERROR_PARSE,
+                         "%s:%d: area emitter '%s' is attached to two shapes (Mitsuba allows one)", n->file, n->line,
+                         n->id ? n->id : "");
     char saved[512];
     key_push(b, n, attached ? "emitter" : NULL, saved);
     pbdr_status st = build_emitter_plugin(b, n, attached);
@@ -110,7 +236,8 @@ static pbdr_status build_emitter_plugin(builder *b, xml_node *n, shape *attached
         return node_fail(b, n, PBDR_ERROR_PARSE, "only 'area' emitters can be attached to a shape");
     if (strcmp(type, "area") == 0) {
         if (!attached)
-            return node_fail(b, n, PBDR_ERROR_PARSE, "an area emitter must be nested inside a shape");
+            return node_fail(b, n, PBDR_ERROR_PARSE,
+                             "an area emitter must be nested inside a shape, or have an id a shape references");
         e->type = EMITTER_AREA;
         color_param(b, &q, "radiance", v3s(1.f), INFINITY, &e->radiance);
         e->shape = attached;
@@ -143,6 +270,12 @@ static pbdr_status build_emitter_plugin(builder *b, xml_node *n, shape *attached
         e->direction = vnormalize(has_dir ? to_vec3(v) : mat4_vector(&tf, v3(0, 0, 1)));
         if (q.status == PBDR_OK && !(vlen(e->direction) > 0.f))
             return xml_query_fail(&q, PBDR_ERROR_PARSE, "'direction' must not be zero");
+    } else if (strcmp(type, "spot") == 0) {
+        e->type = EMITTER_SPOT;
+        build_spot(b, &q, e);
+    } else if (strcmp(type, "projector") == 0) {
+        e->type = EMITTER_PROJECTOR;
+        build_projector(b, &q, e);
     } else if (strcmp(type, "constant") == 0) {
         e->type = EMITTER_CONSTANT;
         double one[3] = {1, 1, 1};
@@ -163,7 +296,8 @@ static pbdr_status build_emitter_plugin(builder *b, xml_node *n, shape *attached
         }
     } else {
         return node_fail(b, n, PBDR_ERROR_UNSUPPORTED,
-                         "unsupported emitter type (supported: area, point, directional, constant, envmap)");
+                         "unsupported emitter type (supported: area, point, spot, projector, directional, constant, "
+                         "envmap)");
     }
     if (q.status != PBDR_OK)
         return q.status;

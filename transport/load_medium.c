@@ -22,23 +22,50 @@ static pbdr_status add_medium(builder *b, xml_node *n, medium **out)
     return PBDR_OK;
 }
 
-/* A `gridvolume` from a .vol or .vdb file, placed in the world: .vol grids
- * fill the unit cube of to_world (or the file's bounding box with
- * use_grid_bbox); .vdb grids keep their own index-to-world transform, with
- * to_world applied on top. */
-static pbdr_status build_gridvolume(builder *b, xml_node *n, grid **out)
+/* translate(lo) * scale(size): maps [0, 1]^3 onto the box lo + [0, size]. */
+static mat4 box_transform(const double lo[3], const double size[3])
+{
+    mat4 m = mat4_identity();
+    for (int a = 0; a < 3; a++) {
+        m.m[5 * a] = size[a];
+        m.m[4 * a + 3] = lo[a];
+    }
+    return m;
+}
+
+/* A `gridvolume` from a .vol or .vdb file, placed in the world as Mitsuba's
+ * gridvolume places it: its voxels tile the unit cube of `cube` (to_world,
+ * times the file's bounding box with use_grid_bbox), voxel centres at
+ * (i + 1/2) / res; lookups between the outer voxel centres and the cube's
+ * faces follow wrap_mode (Mitsuba's default: clamp).
+ *
+ * A .vdb carries its own index-to-world transform and OpenVDB semantics
+ * (its background outside the active voxels), which pbdr keeps when neither
+ * wrap_mode nor use_grid_bbox is given. Given either, a .vdb behaves as the
+ * same grid saved as a .vol: its active voxels' box is the grid, placed by
+ * its own transform (use_grid_bbox true, as the .vol's stored box would
+ * place it) or in the unit cube of to_world (false), and wrap_mode applies.
+ *
+ * bounded: the volume is a heterogeneous medium's sigma_t, whose density is
+ * 0 outside the world bounding box of the volume's cube (Mitsuba clips the
+ * medium's rays to Volume::bbox()); a .vdb with OpenVDB semantics needs no
+ * box (its background already holds outside). */
+static pbdr_status build_gridvolume(builder *b, xml_node *n, int bounded, grid **out)
 {
     xml_query q = xml_query_begin(b->ctx, b->doc, n);
     const char *filename = xml_string(&q, "filename", NULL);
     static const char *const filters[] = {"trilinear", "nearest", NULL};
     static const char *const wraps[] = {"clamp", "repeat", "mirror", NULL};
     int nearest = xml_enum(&q, "filter_type", filters, "trilinear") == 1;
-    int has_wrap = xml_has(&q, "wrap_mode");
+    int has_wrap = xml_has(&q, "wrap_mode"), has_bbox = xml_has(&q, "use_grid_bbox");
     int wrap = xml_enum(&q, "wrap_mode", wraps, "clamp");
-    xml_bool(&q, "raw", 0); /* float grids are never colour-converted */
+    xml_bool(&q, "raw", 0);   /* float grids are never colour-converted in RGB mode */
+    xml_bool(&q, "accel", 1); /* GPU texture units only */
     int use_bbox = xml_bool(&q, "use_grid_bbox", 0);
     int has_name = xml_has(&q, "grid_name");
     const char *grid_name = xml_string(&q, "grid_name", "density");
+    int has_max = xml_has(&q, "max_value");
+    double max_value = xml_float(&q, "max_value", 0.0);
     double m16[16];
     xml_transform(&q, "to_world", m16);
     if (q.status == PBDR_OK && !filename)
@@ -49,10 +76,9 @@ static pbdr_status build_gridvolume(builder *b, xml_node *n, grid **out)
     char ext[16];
     path_extension(filename, ext, sizeof ext);
     int is_vdb = strcmp(ext, "vdb") == 0;
-    if (is_vdb && (has_wrap || use_bbox))
-        return node_fail(b, n, PBDR_ERROR_PARSE, "wrap_mode and use_grid_bbox apply to .vol grids, not .vdb");
     if (!is_vdb && has_name)
         return node_fail(b, n, PBDR_ERROR_PARSE, "grid_name applies to .vdb grids");
+    int vdb_native = is_vdb && !has_wrap && !has_bbox;
     grid *g = calloc(1, sizeof *g);
     if (!g)
         return pbdr_fail(b->ctx, PBDR_ERROR_OUT_OF_MEMORY, "out of memory");
@@ -65,21 +91,57 @@ static pbdr_status build_gridvolume(builder *b, xml_node *n, grid **out)
         pbdr_error_prefix(b->ctx, "%s:%d: volume 'gridvolume'", n->file, n->line);
         return st;
     }
-    mat4 place = to_mat4(m16);
-    if (use_bbox) {
-        mat4 box = mat4_identity();
-        box.m[0] = bmax.x - bmin.x, box.m[5] = bmax.y - bmin.y, box.m[10] = bmax.z - bmin.z;
-        box.m[3] = bmin.x, box.m[7] = bmin.y, box.m[11] = bmin.z;
-        place = mat4_mul(&place, &box);
+    char msg[256];
+    if (has_max && !(max_value >= (double)g->max_value)) {
+        /* Mitsuba takes max_value as its majorant: below the data it renders
+         * a different (biased) image, which pbdr's own majorants would not. */
+        snprintf(msg, sizeof msg, "max_value %g lies below the grid's largest value %g", max_value,
+                 (double)g->max_value);
+        grid_free(g);
+        free(g);
+        return node_fail(b, n, PBDR_ERROR_PARSE, msg);
     }
-    mat4 itw = mat4_mul(&place, &g->index_to_world);
-    g->nearest = nearest;
-    if (!is_vdb)
+    mat4 to_world = to_mat4(m16), itw;
+    /* The unit cube of the volume in the world (Mitsuba's Volume::bbox()). */
+    mat4 cube = to_world;
+    if (vdb_native) {
+        itw = mat4_mul(&to_world, &g->index_to_world);
+    } else if (is_vdb) {
+        /* The active voxels' box [origin - 1/2, origin + res - 1/2) in index space. */
+        double lo[3], size[3];
+        for (int a = 0; a < 3; a++)
+            lo[a] = g->origin[a] - 0.5, size[a] = g->res[a];
+        mat4 index_box = box_transform(lo, size), inv_box;
+        mat4_inverse(&index_box, &inv_box);
+        if (use_bbox) {
+            cube = mat4_mul(&to_world, &g->index_to_world);
+            cube = mat4_mul(&cube, &index_box);
+        }
+        itw = mat4_mul(&cube, &inv_box); /* index -> unit cube -> world */
         g->outside = wrap == 1 ? GRID_OUTSIDE_REPEAT : (wrap == 2 ? GRID_OUTSIDE_MIRROR : GRID_OUTSIDE_CLAMP);
+    } else {
+        if (use_bbox) {
+            double lo[3] = {bmin.x, bmin.y, bmin.z}, size[3] = {bmax.x - bmin.x, bmax.y - bmin.y, bmax.z - bmin.z};
+            mat4 box = box_transform(lo, size);
+            cube = mat4_mul(&to_world, &box);
+        }
+        itw = mat4_mul(&cube, &g->index_to_world);
+        g->outside = wrap == 1 ? GRID_OUTSIDE_REPEAT : (wrap == 2 ? GRID_OUTSIDE_MIRROR : GRID_OUTSIDE_CLAMP);
+    }
+    g->nearest = nearest;
     if ((st = grid_set_transform(b->ctx, g, &itw)) != PBDR_OK) {
         grid_free(g);
         free(g);
         return node_fail(b, n, st, "'to_world' makes the grid transform singular");
+    }
+    if (bounded && !vdb_native) {
+        vec3 lo, hi;
+        grid_unit_cube_bounds(&cube, &lo, &hi);
+        if ((st = grid_set_world_bounds(b->ctx, g, lo, hi)) != PBDR_OK) {
+            grid_free(g);
+            free(g);
+            return node_fail(b, n, st, "the volume's bounding box is not finite");
+        }
     }
     b->sc->memory_bytes += grid_memory_bytes(g);
     *out = g;
@@ -87,10 +149,14 @@ static pbdr_status build_gridvolume(builder *b, xml_node *n, grid **out)
 }
 
 /* A medium quantity given as a float / rgb, a constvolume or a gridvolume:
- * constants go to *value, grids to *g. */
-static pbdr_status volume_param(builder *b, xml_query *q, const char *name, vec3 def, vec3 *value, grid **g)
+ * constants go to *value (with the unit cube their constvolume's to_world
+ * places in *place, identity otherwise), grids to *g. bounded: see
+ * build_gridvolume. */
+static pbdr_status volume_param(builder *b, xml_query *q, const char *name, vec3 def, int bounded, vec3 *value,
+                                mat4 *place, grid **g)
 {
     *g = NULL;
+    *place = mat4_identity();
     for (size_t i = 0; i < q->node->child_count; i++) {
         xml_child *c = &q->node->children[i];
         if (!c->name || strcmp(c->name, name) != 0)
@@ -105,13 +171,18 @@ static pbdr_status volume_param(builder *b, xml_query *q, const char *name, vec3
         v->used = 1;
         if (v->type && strcmp(v->type, "constvolume") == 0) {
             xml_query vq = xml_query_begin(b->ctx, b->doc, v);
-            double d[3] = {def.x, def.y, def.z}, out[3];
+            double d[3] = {def.x, def.y, def.z}, out[3], m16[16];
             xml_color(&vq, "value", d, out);
+            xml_transform(&vq, "to_world", m16);
             *value = to_vec3(out);
+            *place = to_mat4(m16);
+            mat4 inv;
+            if (vq.status == PBDR_OK && !mat4_inverse(place, &inv))
+                xml_query_fail(&vq, PBDR_ERROR_PARSE, "'to_world' is singular");
             return q->status = xml_query_end(&vq);
         }
         if (v->type && strcmp(v->type, "gridvolume") == 0) {
-            pbdr_status st = build_gridvolume(b, v, g);
+            pbdr_status st = build_gridvolume(b, v, bounded, g);
             float hi = strcmp(name, "albedo") == 0 ? 1.f : INFINITY;
             if (st == PBDR_OK && ((*g)->min_value < 0.f || (*g)->max_value > hi)) {
                 const char *file = NULL;
@@ -196,9 +267,11 @@ static pbdr_status build_medium_plugin(builder *b, xml_node *n, medium *m)
     if (q.status == PBDR_OK && !(m->scale >= 0.f && isfinite(m->scale)))
         return xml_query_fail(&q, PBDR_ERROR_PARSE, "'scale' must be a non-negative number");
     pbdr_status st;
-    if ((st = volume_param(b, &q, "sigma_t", v3s(1.f), &m->sigma_t, &m->sigma_t_grid)) != PBDR_OK)
+    mat4 sigma_place, albedo_place;
+    if ((st = volume_param(b, &q, "sigma_t", v3s(1.f), hetero, &m->sigma_t, &sigma_place, &m->sigma_t_grid)) !=
+        PBDR_OK)
         return st;
-    if ((st = volume_param(b, &q, "albedo", v3s(0.75f), &m->albedo, &m->albedo_grid)) != PBDR_OK)
+    if ((st = volume_param(b, &q, "albedo", v3s(0.75f), 0, &m->albedo, &albedo_place, &m->albedo_grid)) != PBDR_OK)
         return st;
     if (!hetero && (m->sigma_t_grid || m->albedo_grid))
         return node_fail(b, n, PBDR_ERROR_PARSE, "a homogeneous medium takes constant sigma_t and albedo");
@@ -211,7 +284,10 @@ static pbdr_status build_medium_plugin(builder *b, xml_node *n, medium *m)
     if (m->albedo_grid && (st = check_grid_range(b, n, m->albedo_grid, "albedo", 0.f, 1.f)) != PBDR_OK)
         return st;
     if (hetero && !m->sigma_t_grid) {
-        /* A constant extinction is a one-voxel grid extended to infinity. */
+        /* A constant extinction (float, rgb or constvolume) is a one-voxel
+         * grid in the unit cube of its volume, which Mitsuba's heterogeneous
+         * medium sees only inside that cube's bounding box (a constvolume
+         * without to_world: [0, 1]^3). */
         grid *g = calloc(1, sizeof *g);
         int res[3] = {1, 1, 1};
         float v[3] = {m->sigma_t.x, m->sigma_t.y, m->sigma_t.z}, bg[3] = {0, 0, 0};
@@ -223,6 +299,14 @@ static pbdr_status build_medium_plugin(builder *b, xml_node *n, medium *m)
             return st;
         }
         m->sigma_t_grid = g;
+        mat4 centre = mat4_identity();
+        centre.m[3] = centre.m[7] = centre.m[11] = 0.5; /* the voxel at the cube's centre */
+        mat4 itw = mat4_mul(&sigma_place, &centre);
+        vec3 lo, hi;
+        grid_unit_cube_bounds(&sigma_place, &lo, &hi);
+        if ((st = grid_set_transform(b->ctx, g, &itw)) != PBDR_OK ||
+            (st = grid_set_world_bounds(b->ctx, g, lo, hi)) != PBDR_OK)
+            return node_fail(b, n, st, "the sigma_t volume's 'to_world' does not place a finite, regular cube");
     }
     if (m->majorant_cell < 0) {
         const grid *g = m->sigma_t_grid;

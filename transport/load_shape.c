@@ -282,9 +282,7 @@ static pbdr_status build_shape_plugin(builder *b, xml_node *n)
             if (s->emitter)
                 return pbdr_fail(b->ctx, PBDR_ERROR_PARSE, "%s:%d: shape '%s' has more than one emitter",
                                  n->file, c->line, s->id);
-            if (c->is_ref)
-                return pbdr_fail(b->ctx, PBDR_ERROR_PARSE, "%s:%d: an area emitter must be nested, not referenced",
-                                 n->file, c->line);
+            /* Nested, or a top-level area emitter referenced by id. */
             if ((st = build_emitter(b, c->node, s)) != PBDR_OK)
                 return st;
         } else if (strcmp(tag, "medium") == 0) {

@@ -139,7 +139,11 @@ static inline __attribute__((always_inline)) vec3 walk(const pbdr_scene *sc, pat
     int volumetric = in->type == INTEGRATOR_VOLPATH;
     const medium *m = volumetric ? st->m : NULL; /* Mitsuba's `path` ignores media */
     vec3 L = v3s(0.f);
-    int met = sc->environment && !in->hide_emitters;
+    /* Mitsuba's alpha: `direct` counts surface hits only. */
+    int met = sc->environment && !in->hide_emitters && in->type != INTEGRATOR_DIRECT;
+    /* The two techniques' MIS fractions (direct.cpp's sample counts; 1 and 1
+     * otherwise, where they cancel). */
+    const float n_lum = (float)in->emitter_samples, n_bsdf = (float)in->bsdf_samples;
     surface_hit hit;
     if (in->max_depth == 0) { /* Mitsuba: nothing at all, not even emitters */
         if (valid)
@@ -153,6 +157,14 @@ static inline __attribute__((always_inline)) vec3 walk(const pbdr_scene *sc, pat
             ray_log_add(count->log, st->o, st->d, st->tmin, st->tmax, 0);
         int found = scene_intersect(sc, st->o, st->d, st->tmin, st->tmax, &hit);
         int show_emitter = !(in->hide_emitters && st->depth == 0);
+        if (found && !show_emitter && hit.shape->emitter && in->type == INTEGRATOR_DIRECT) {
+            /* direct.cpp's hide_emitters passes the camera ray through
+             * emitting shapes (skip_area_emitters) to what lies behind. */
+            st->o = surface_offset(&hit, st->d);
+            st->tmin = 0.f;
+            st->tmax = INFINITY;
+            continue;
+        }
 
         /* Free flight through the current medium up to the surface. */
         if (m) {
@@ -181,7 +193,8 @@ static inline __attribute__((always_inline)) vec3 walk(const pbdr_scene *sc, pat
         if (!found) {
             if (sc->environment && show_emitter) {
                 vec3 le = emitter_eval_environment(sc->environment, st->d);
-                float w = st->prev_delta ? 1.f : mis_power(st->prev_pdf, emitter_pdf_environment(sc, st->d));
+                float w = st->prev_delta ? 1.f
+                                         : mis_power(st->prev_pdf * n_bsdf, emitter_pdf_environment(sc, st->d) * n_lum);
                 vec3 weight = vscale(st->beta, w);
                 L = vadd(L, vmul(weight, le));
                 if (ev && ev->emission)
@@ -192,7 +205,8 @@ static inline __attribute__((always_inline)) vec3 walk(const pbdr_scene *sc, pat
         if (hit.shape->emitter && show_emitter) {
             vec3 le = emitter_eval_area(hit.shape->emitter, &hit, vneg(st->d));
             if (!visblack(le)) {
-                float w = st->prev_delta ? 1.f : mis_power(st->prev_pdf, emitter_pdf_area(sc, st->prev_p, &hit));
+                float w = st->prev_delta ? 1.f
+                                         : mis_power(st->prev_pdf * n_bsdf, emitter_pdf_area(sc, st->prev_p, &hit) * n_lum);
                 vec3 weight = vscale(st->beta, w);
                 L = vadd(L, vmul(weight, le));
                 if (ev && ev->emission)
@@ -218,9 +232,15 @@ static inline __attribute__((always_inline)) vec3 walk(const pbdr_scene *sc, pat
 
         /* Next-event estimation, weighted against BSDF sampling. */
         vec3 u_light = v3(rng_next(r), rng_next(r), rng_next(r));
-        if (bsdf_is_smooth(b)) {
+        if (bsdf_is_smooth(b) && in->emitter_samples > 0) {
             emitter_sample es;
             if (emitter_sample_direction(sc, &hit, u_light, &es)) {
+                if (es.delta && in->emitter_samples != 1) {
+                    /* direct.cpp gives a delta light MIS weight 1 in each of
+                     * its emitter samples: it counts emitter_samples times. */
+                    es.factor *= n_lum;
+                    es.weight = vscale(es.weight, n_lum);
+                }
                 vec3 wo = frame_to_local(&hit.sh, es.wo);
                 vec3 f = bsdf_eval(b, &hit, wi, wo);
                 if (!visblack(f)) {
@@ -239,7 +259,7 @@ static inline __attribute__((always_inline)) vec3 walk(const pbdr_scene *sc, pat
                     rng shadow_rng = *r;
                     vec3 T = shadow_transmittance(sc, sm, so, sd, sdist, r, count, NULL);
                     if (!visblack(T)) {
-                        float w = es.delta ? 1.f : mis_power(es.pdf, bsdf_pdf(b, &hit, wi, wo));
+                        float w = es.delta ? 1.f : mis_power(es.pdf * n_lum, bsdf_pdf(b, &hit, wi, wo) * n_bsdf);
                         vec3 bTw = vscale(vmul(st->beta, T), w);
                         vec3 C = vmul(vmul(bTw, f), es.weight);
                         L = vadd(L, C);
@@ -256,6 +276,8 @@ static inline __attribute__((always_inline)) vec3 walk(const pbdr_scene *sc, pat
         }
 
         /* Continue the path by sampling the BSDF. */
+        if (in->bsdf_samples == 0)
+            break;
         float u_lobe = rng_next(r);
         vec2 u_dir = {rng_next(r), rng_next(r)};
         bsdf_sample bs;

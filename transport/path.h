@@ -1,6 +1,6 @@
 /* The path walker: unidirectional path tracing with next-event estimation and
- * MIS, following Mitsuba 3's `path` and `volpath` integrators (max_depth,
- * rr_depth, hide_emitters). Every random number comes from the path's own
+ * MIS, following Mitsuba 3's `path`, `volpath` and `direct` integrators
+ * (max_depth, rr_depth, hide_emitters; direct's two sample counts). Every random number comes from the path's own
  * generator, so a path is a pure function of its seed and can be replayed.
  *
  * The primal renderer and the adjoint integrators run this same walker

@@ -145,7 +145,7 @@ static void render_tile(void *user, size_t tile, int thread)
             for (int k = job->first; k < job->first + job->count; k++) {
                 rng r = rng_for_path(job->seed, pixel, (uint64_t)k);
                 float fx = film_sample_position(px, rng_next(&r)), fy = film_sample_position(py, rng_next(&r));
-                camera_ray cr = camera_generate_ray(s, fx, fy);
+                camera_ray cr = camera_sample_ray(s, fx, fy, &r);
                 int valid;
                 vec3 L = path_trace_in(job->sc, s->medium, cr.o, cr.d, cr.tmin, cr.tmax, &r, cnt, &valid);
                 if (!visfinite(L))
@@ -194,7 +194,10 @@ pbdr_status render_image(pbdr_context *ctx, const pbdr_scene *sc, const pbdr_ren
     memset(&job, 0, sizeof job);
     job.sc = sc;
     job.s = s;
-    job.spp = opt->spp > 0 ? opt->spp : s->spp;
+    job.spp = sensor_sample_count(s, opt->spp > 0 ? opt->spp : s->spp); /* rounded as the scene's sampler rounds */
+    if (job.spp > (1 << 24))
+        return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "spp %d rounds to %d for the sensor's sampler, beyond 2^24",
+                         opt->spp, job.spp);
     job.seed = opt->seed_set ? opt->seed : s->seed;
     pbdr_status st = film_sample_range(ctx, job.spp, opt->sample_first, opt->sample_count, &job.first, &job.count);
     if (st != PBDR_OK)

@@ -152,7 +152,7 @@ vec3 shape_sample_point(const shape *s, vec2 u, float u_tri, vec3 *normal_out, v
 /* ---------------------------------------------------------------- emitters */
 
 typedef enum emitter_type {
-    EMITTER_AREA, EMITTER_POINT, EMITTER_DIRECTIONAL, EMITTER_CONSTANT, EMITTER_ENVMAP
+    EMITTER_AREA, EMITTER_POINT, EMITTER_DIRECTIONAL, EMITTER_CONSTANT, EMITTER_ENVMAP, EMITTER_SPOT, EMITTER_PROJECTOR
 } emitter_type;
 
 struct emitter {
@@ -160,21 +160,32 @@ struct emitter {
     char *id;
     const texture *radiance;   /* AREA: radiance (texture over the shape's uv) */
     const shape *shape;        /* AREA */
-    vec3 intensity;            /* POINT: W/sr */
-    vec3 position;             /* POINT */
+    vec3 intensity;            /* POINT, SPOT: W/sr */
+    vec3 position;             /* POINT; SPOT, PROJECTOR: to_world's origin */
     vec3 irradiance;           /* DIRECTIONAL: W/m^2 */
     vec3 direction;            /* DIRECTIONAL: direction the light travels */
     vec3 constant_radiance;    /* CONSTANT */
     /* ENVMAP: lat-long radiance with its sampling table */
     int env_width, env_height;
     float *env_texels;         /* 3 * w * h, linear RGB (before scale) */
-    float env_scale;           /* Mitsuba's `scale` */
+    float env_scale;           /* Mitsuba's `scale` (ENVMAP, PROJECTOR) */
     distrib2d env_distrib;     /* by luminance * sin(theta) */
     uint64_t version, env_distrib_version; /* the table is rebuilt when they differ */
     float *grad_value;         /* gradients (when enabled): intensity / irradiance / constant radiance */
     float *grad_env;           /* envmap texels */
-    float *grad_scale;         /* envmap scale */
+    float *grad_scale;         /* envmap / projector scale */
     mat4 to_world, to_local;
+    /* SPOT (spot.cpp): a cone along to_world's +z; full intensity within
+     * beam_width of the axis, falling linearly in angle to 0 at cutoff_angle
+     * (degrees); an optional texture over the cone (uv = 1/2 + x / (2 z
+     * tan(cutoff)), same for y). */
+    float cutoff_angle, beam_width;
+    const texture *spot_texture;   /* NULL: none */
+    float *grad_cutoff, *grad_beam;
+    /* PROJECTOR (projector.cpp): a perspective projection of the irradiance
+     * texture (aspect from its resolution, 1 for a constant) along +z. */
+    const texture *projector_image;
+    float projector_tan_half_x, projector_aspect;
 };
 
 /* A direction sampled towards an emitter from a reference point. */
@@ -186,7 +197,8 @@ typedef struct emitter_sample {
     int delta;        /* point or directional: no MIS */
     vec3 le;          /* the emitter's own quantity: radiance, intensity or irradiance */
     float factor;     /* weight / le: 1 / pdf, or the inverse-square falloff over the choice */
-    vec2 uv;          /* area: the surface uv of the sampled point; envmap: its lat-long uv */
+    vec2 uv;          /* area: the surface uv of the sampled point; envmap: its lat-long uv;
+                         spot, projector: the uv of the direction in their texture */
     vec3 light_n;     /* area: the emitter's surface normal at the sampled point */
     const emitter *emitter; /* the emitter chosen */
 } emitter_sample;
@@ -198,10 +210,22 @@ typedef enum filter_type { FILTER_BOX, FILTER_TENT, FILTER_GAUSSIAN } filter_typ
 /* hdrfilm pixel formats: what the rendered image holds. */
 typedef enum pixel_format { PIXEL_RGB, PIXEL_RGBA, PIXEL_Y, PIXEL_YA } pixel_format;
 
+typedef enum sensor_type { SENSOR_PERSPECTIVE, SENSOR_THINLENS, SENSOR_ORTHOGRAPHIC } sensor_type;
+
+/* The sampler plugin a sensor names (transport/camera.c: the sample count
+ * each one takes; the paths themselves always use pbdr's own generator). */
+typedef enum sampler_type {
+    SAMPLER_INDEPENDENT, SAMPLER_STRATIFIED, SAMPLER_MULTIJITTER, SAMPLER_ORTHOGONAL, SAMPLER_LDSAMPLER
+} sampler_type;
+
 typedef struct sensor {
     char *id;
+    sensor_type type;
     mat4 to_world;
-    float tan_half_x;          /* tan(fov_x / 2) */
+    float tan_half_x;          /* tan(fov_x / 2) (perspective, thinlens) */
+    float aperture_radius;     /* thinlens: radius of the lens disk at z = 0 */
+    float focus_distance;      /* thinlens: depth (along z) of the plane in focus */
+    sampler_type sampler;
     float near_clip, far_clip;
     float principal_x, principal_y; /* principal point offsets (fractions of the film) */
     int width, height;
@@ -222,14 +246,23 @@ float filter_eval_1d(const sensor *s, float x);
 
 /* ------------------------------------------------------------------- scene */
 
-typedef enum integrator_type { INTEGRATOR_PATH, INTEGRATOR_VOLPATH } integrator_type;
+/* The walker's three modes: Mitsuba's `path` (surfaces only; also what
+ * `ptracer` scenes render as), `volpath` (also `volpathmis`) and `direct`
+ * (max_depth 2, with direct.cpp's sample counts and hide_emitters). */
+typedef enum integrator_type { INTEGRATOR_PATH, INTEGRATOR_VOLPATH, INTEGRATOR_DIRECT } integrator_type;
 
 typedef struct integrator_settings {
     integrator_type type;
-    const char *name;
+    const char *name; /* what the scene asked for, e.g. "moment(direct)" */
     int max_depth;    /* -1 = unbounded */
     int rr_depth;
     int hide_emitters;
+    /* direct.cpp's emitter_samples / bsdf_samples (1 / 1 otherwise): they
+     * weight the two techniques' MIS (fractions e / (e + b), b / (e + b)),
+     * 0 turns a technique off, and a delta light's estimate counts e times
+     * (direct.cpp gives it MIS weight 1 in each of its e samples). */
+    int emitter_samples, bsdf_samples;
+    char name_storage[96]; /* where name points when it is built from several plugins */
 } integrator_settings;
 
 struct pbdr_scene {
@@ -273,6 +306,11 @@ int emitter_sample_direction(const pbdr_scene *sc, const surface_hit *ref, vec3 
 float emitter_pdf_area(const pbdr_scene *sc, vec3 ref_p, const surface_hit *hit);
 float emitter_pdf_environment(const pbdr_scene *sc, vec3 d);
 pbdr_status emitter_envmap_prepare(pbdr_context *ctx, emitter *e);
+/* A spot light's falloff (in [0, 1]) along the world direction d (the way
+ * the light travels), the texture uv of that direction, and the falloff's
+ * derivatives with respect to cutoff_angle and beam_width (per degree).
+ * Any output may be NULL. */
+float emitter_spot_falloff(const emitter *e, vec3 d, vec2 *uv, float *d_cutoff, float *d_beam);
 /* The lat-long uv an envmap shows along world direction d, and the 4 texels
  * (indices into env_texels / 3) and weights its bilinear lookup blends. */
 vec2 emitter_env_uv(const emitter *e, vec3 d);

@@ -123,26 +123,145 @@ pbdr_status build_top_level(builder *b, xml_node *n, const char *name, size_t in
 }
 /* -------------------------------------------------------------- integrator */
 
-static pbdr_status build_integrator(builder *b, xml_node *n)
+/* The parameters every Mitsuba integrator of a kind reads: Integrator
+ * (timeout, hide_emitters) and SamplingIntegrator (block_size,
+ * samples_per_pass: how the work is cut, no effect on the image). A timeout
+ * would leave blocks unrendered; pbdr always renders every sample. */
+static int integrator_common(xml_query *q, int sampling)
+{
+    double timeout = xml_float(q, "timeout", -1.0);
+    if (q->status == PBDR_OK && timeout >= 0.0)
+        xml_query_fail(q, PBDR_ERROR_UNSUPPORTED, "'timeout' is not supported: pbdr renders every sample");
+    if (sampling) {
+        xml_int(q, "block_size", 0);
+        xml_int(q, "samples_per_pass", -1);
+    }
+    return xml_bool(q, "hide_emitters", 0);
+}
+
+/* MonteCarloIntegrator's max_depth and rr_depth (and AdjointIntegrator's). */
+static void integrator_depths(xml_query *q, integrator_settings *in)
+{
+    int64_t md = xml_int(q, "max_depth", -1), rr = xml_int(q, "rr_depth", 5);
+    if (q->status == PBDR_OK && (md < -1 || md > 1 << 20))
+        xml_query_fail(q, PBDR_ERROR_PARSE, "max_depth must be -1 (unbounded) or at least 0");
+    if (q->status == PBDR_OK && (rr < 1 || rr > 1 << 20))
+        xml_query_fail(q, PBDR_ERROR_PARSE, "rr_depth must be positive");
+    in->max_depth = (int)md;
+    in->rr_depth = (int)rr;
+}
+
+/* direct.cpp: shading_samples sets both counts; emitter_samples and
+ * bsdf_samples set one each. */
+static void integrator_direct(xml_query *q, integrator_settings *in)
+{
+    if (xml_has(q, "shading_samples") && (xml_has(q, "emitter_samples") || xml_has(q, "bsdf_samples"))) {
+        xml_query_fail(q, PBDR_ERROR_PARSE, "give either 'shading_samples' or 'emitter_samples' / 'bsdf_samples'");
+        return;
+    }
+    int64_t shading = xml_int(q, "shading_samples", 1);
+    int64_t e = xml_int(q, "emitter_samples", shading), bs = xml_int(q, "bsdf_samples", shading);
+    if (q->status == PBDR_OK && (e < 0 || bs < 0 || e > 1 << 20 || bs > 1 << 20))
+        xml_query_fail(q, PBDR_ERROR_PARSE, "sample counts must lie in [0, 2^20]");
+    if (q->status == PBDR_OK && e + bs == 0)
+        xml_query_fail(q, PBDR_ERROR_PARSE, "at least one emitter or BSDF sample is needed");
+    in->type = INTEGRATOR_DIRECT;
+    in->max_depth = 2; /* the camera vertex and one bounce: direct light only */
+    in->rr_depth = 1 << 20;
+    in->emitter_samples = (int)e;
+    in->bsdf_samples = (int)bs;
+}
+
+/* Builds an integrator into *in. `moment` and `aov` only wrap one nested
+ * integrator, whose image is theirs: pbdr renders it (their extra channels,
+ * the moments and AOVs, are not written, so an `aov` that asks for any is
+ * refused). */
+static pbdr_status build_integrator_into(builder *b, xml_node *n, integrator_settings *in, int depth)
 {
     n->used = 1;
-    if (n->type && strcmp(n->type, "volpath") == 0) {
-        b->sc->integrator.type = INTEGRATOR_VOLPATH;
-        b->sc->integrator.name = "volpath";
-    } else if (!n->type || strcmp(n->type, "path") != 0) {
-        return node_fail(b, n, PBDR_ERROR_UNSUPPORTED, "unsupported integrator (supported: path, volpath)");
-    }
+    const char *type = n->type ? n->type : "";
     xml_query q = xml_query_begin(b->ctx, b->doc, n);
-    int64_t md = xml_int(&q, "max_depth", -1), rr = xml_int(&q, "rr_depth", 5);
-    b->sc->integrator.hide_emitters = xml_bool(&q, "hide_emitters", 0);
-    if (q.status == PBDR_OK && (md < -1 || md > 1 << 20))
-        return xml_query_fail(&q, PBDR_ERROR_PARSE, "max_depth must be -1 (unbounded) or at least 0");
-    if (q.status == PBDR_OK && (rr < 1 || rr > 1 << 20))
-        return xml_query_fail(&q, PBDR_ERROR_PARSE, "rr_depth must be positive");
-    b->sc->integrator.max_depth = (int)md;
-    b->sc->integrator.rr_depth = (int)rr;
+    int wrapper = strcmp(type, "moment") == 0 || strcmp(type, "aov") == 0;
+    if (wrapper) {
+        integrator_common(&q, 1); /* read by the wrapper's base class, unused by it */
+        if (strcmp(type, "aov") == 0) {
+            if (q.status == PBDR_OK && !xml_has(&q, "aovs"))
+                return xml_query_fail(&q, PBDR_ERROR_PARSE, "the parameter 'aovs' is required");
+            const char *aovs = xml_string(&q, "aovs", "");
+            if (q.status == PBDR_OK && aovs && *aovs)
+                return xml_query_fail(&q, PBDR_ERROR_UNSUPPORTED,
+                                      "pbdr writes the nested integrator's image only, not the AOV channels '%s'",
+                                      aovs);
+        }
+        xml_node *nested = NULL;
+        for (size_t i = 0; i < n->child_count; i++) {
+            xml_child *c = &n->children[i];
+            if (strcmp(c->node->tag, "integrator") != 0)
+                return pbdr_fail(b->ctx, PBDR_ERROR_PARSE, "%s:%d: integrator '%s' takes integrators, not a %s",
+                                 n->file, c->line, type, c->node->tag);
+            if (nested)
+                return pbdr_fail(b->ctx, PBDR_ERROR_UNSUPPORTED,
+                                 "%s:%d: integrator '%s': more than one nested integrator (the others would only "
+                                 "fill extra channels, which pbdr does not write)",
+                                 n->file, c->line, type);
+            nested = c->node;
+        }
+        if (!nested)
+            return xml_query_fail(&q, PBDR_ERROR_PARSE, "a nested integrator is required");
+        pbdr_status st = xml_query_end(&q);
+        if (st != PBDR_OK)
+            return st;
+        if (depth > 8)
+            return node_fail(b, n, PBDR_ERROR_PARSE, "integrators nested too deeply");
+        if ((st = build_integrator_into(b, nested, in, depth + 1)) != PBDR_OK)
+            return st;
+        char name[sizeof in->name_storage];
+        snprintf(name, sizeof name, "%s(%s)", type, in->name);
+        memcpy(in->name_storage, name, sizeof name);
+        in->name = in->name_storage;
+        return PBDR_OK;
+    }
+    if (strcmp(type, "path") == 0 || strcmp(type, "volpath") == 0 || strcmp(type, "volpathmis") == 0) {
+        in->type = type[0] == 'v' ? INTEGRATOR_VOLPATH : INTEGRATOR_PATH;
+        in->name = type[0] != 'v' ? "path" : (strcmp(type, "volpath") == 0 ? "volpath" : "volpathmis");
+        in->hide_emitters = integrator_common(&q, 1);
+        integrator_depths(&q, in);
+        /* volpathmis: spectral MIS changes how distances are sampled, not
+         * what they estimate; it is volpath's expectation. */
+        if (strcmp(type, "volpathmis") == 0)
+            xml_bool(&q, "use_spectral_mis", 1);
+    } else if (strcmp(type, "direct") == 0) {
+        in->name = "direct";
+        in->hide_emitters = integrator_common(&q, 1);
+        integrator_direct(&q, in);
+    } else if (strcmp(type, "ptracer") == 0) {
+        /* The particle tracer estimates the same image as the path tracer
+         * at the same max_depth (its reference images in Mitsuba's test
+         * suite are rendered with `path`: various_emitters/
+         * test_various_emitters_ptracer.xml); pbdr renders it with `path`. */
+        in->type = INTEGRATOR_PATH;
+        in->name = "ptracer (as path)";
+        in->hide_emitters = integrator_common(&q, 0);
+        xml_int(&q, "samples_per_pass", -1);
+        integrator_depths(&q, in);
+    } else if (strcmp(type, "stokes") == 0) {
+        return node_fail(b, n, PBDR_ERROR_UNSUPPORTED,
+                         "polarisation is not modelled: pbdr is an RGB renderer (this plugin needs Mitsuba's "
+                         "polarized variants)");
+    } else {
+        return node_fail(b, n, PBDR_ERROR_UNSUPPORTED,
+                         "unsupported integrator (supported: path, volpath, volpathmis, direct, ptracer, and moment "
+                         "or aov around one of them)");
+    }
+    if (q.status != PBDR_OK)
+        return q.status;
     pbdr_status st = xml_query_end(&q);
     return st == PBDR_OK ? check_children(b, n, NULL) : st;
+}
+
+static pbdr_status build_integrator(builder *b, xml_node *n)
+{
+    return build_integrator_into(b, n, &b->sc->integrator, 0);
 }
 
 /* ------------------------------------------------------------------- scene */
@@ -211,6 +330,37 @@ pbdr_status scene_prepare(pbdr_context *ctx, pbdr_scene *sc)
     return PBDR_OK;
 }
 
+/* Plugins that exist for Mitsuba's polarized or spectral variants only: a
+ * scene that uses one cannot render the same in an RGB renderer, so it is
+ * refused wherever the plugin stands (before anything else is built). */
+static pbdr_status refuse_non_rgb_plugins(pbdr_context *ctx, const xml_node *n, int depth)
+{
+    static const struct {
+        const char *tag, *type, *why;
+    } plugins[] = {
+        {"integrator", "stokes", "polarisation is not modelled"},
+        {"bsdf", "polarizer", "polarisation is not modelled"},
+        {"bsdf", "retarder", "polarisation is not modelled"},
+        {"bsdf", "circular", "polarisation is not modelled"},
+        {"bsdf", "measured_polarized", "polarisation is not modelled"},
+        {"film", "specfilm", "spectral films are not modelled"},
+    };
+    for (size_t i = 0; n->type && i < sizeof plugins / sizeof *plugins; i++)
+        if (strcmp(n->tag, plugins[i].tag) == 0 && strcmp(n->type, plugins[i].type) == 0)
+            return pbdr_fail(ctx, PBDR_ERROR_UNSUPPORTED,
+                             "%s:%d: %s '%s': %s: pbdr is an RGB renderer (this plugin needs Mitsuba's %s variants)",
+                             n->file, n->line, n->tag, n->type, plugins[i].why,
+                             strcmp(n->tag, "film") == 0 ? "spectral" : "polarized");
+    for (size_t i = 0; i < n->child_count && depth < XML_MAX_DEPTH; i++) {
+        if (n->children[i].is_ref)
+            continue; /* checked where it is declared */
+        pbdr_status st = refuse_non_rgb_plugins(ctx, n->children[i].node, depth + 1);
+        if (st != PBDR_OK)
+            return st;
+    }
+    return PBDR_OK;
+}
+
 pbdr_status scene_build(pbdr_context *ctx, xml_document *doc, pbdr_scene **out)
 {
     *out = NULL;
@@ -218,10 +368,11 @@ pbdr_status scene_build(pbdr_context *ctx, xml_document *doc, pbdr_scene **out)
     if (!sc)
         return pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "out of memory");
     sc->ctx = ctx;
-    sc->integrator = (integrator_settings){INTEGRATOR_PATH, "path", -1, 5, 0};
+    sc->integrator = (integrator_settings){.type = INTEGRATOR_PATH, .name = "path", .max_depth = -1, .rr_depth = 5,
+                                           .emitter_samples = 1, .bsdf_samples = 1};
     builder b = {.ctx = ctx, .doc = doc, .sc = sc};
-    pbdr_status st = PBDR_OK;
     xml_node *root = doc->root;
+    pbdr_status st = refuse_non_rgb_plugins(ctx, root, 0);
     int have_integrator = 0;
     for (size_t i = 0; i < root->child_count && st == PBDR_OK; i++) {
         xml_child *c = &root->children[i];
@@ -249,6 +400,8 @@ pbdr_status scene_build(pbdr_context *ctx, xml_document *doc, pbdr_scene **out)
         } else if (strcmp(tag, "medium") == 0) {
             const medium *unused;
             st = build_medium(&b, n, NULL, &unused);
+        } else if (strcmp(tag, "sampler") == 0) {
+            st = build_top_level_sampler(&b, n);
         } else {
             st = pbdr_fail(ctx, PBDR_ERROR_PARSE, "%s:%d: a <%s> cannot stand directly in <scene>", n->file, n->line,
                            tag);
@@ -257,6 +410,8 @@ pbdr_status scene_build(pbdr_context *ctx, xml_document *doc, pbdr_scene **out)
     for (size_t i = 0; i < sc->shape_count && st == PBDR_OK; i++)
         if (sc->shapes[i].bsdf->type == BSDF_NULL)
             sc->has_null_surfaces = 1;
+    if (st == PBDR_OK)
+        st = emitters_finish(&b);
     if (st == PBDR_OK)
         st = shapes_add_params(&b);
     if (st == PBDR_OK)
