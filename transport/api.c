@@ -90,7 +90,9 @@ void pbdr_scene_get_info(const pbdr_scene *sc, pbdr_scene_info *info)
 size_t pbdr_scene_describe(const pbdr_scene *sc, char *buf, size_t size)
 {
     static const char *const shape_names[] = {"mesh", "sphere", "disk"};
-    static const char *const emitter_names[] = {"area", "point", "directional", "constant", "envmap"};
+    static const char *const emitter_names[] = {"area",   "point", "directional", "constant",
+                                                "envmap", "spot",  "projector"};
+    static const char *const sensor_names[] = {"perspective", "thinlens", "orthographic"};
     static const char *const bsdf_names[] = {"diffuse", "null", "conductor", "roughconductor", "dielectric"};
     char *text = NULL;
     size_t len = 0;
@@ -104,8 +106,8 @@ size_t pbdr_scene_describe(const pbdr_scene *sc, char *buf, size_t size)
     for (size_t i = 0; i < sc->sensor_count; i++) {
         const sensor *s = &sc->sensors[i];
         static const char *const filters[] = {"box", "tent", "gaussian"};
-        fprintf(f, "sensor %zu%s%s: perspective, %dx%d film (crop %dx%d+%d+%d), %s filter radius %.2g, %d spp, seed %llu\n",
-                i, s->id ? " " : "", s->id ? s->id : "", s->width, s->height, s->crop_w, s->crop_h, s->crop_x,
+        fprintf(f, "sensor %zu%s%s: %s, %dx%d film (crop %dx%d+%d+%d), %s filter radius %.2g, %d spp, seed %llu\n",
+                i, s->id ? " " : "", s->id ? s->id : "", sensor_names[s->type], s->width, s->height, s->crop_w, s->crop_h, s->crop_x,
                 s->crop_y, filters[s->filter], s->filter_radius, s->spp, (unsigned long long)s->seed);
     }
     for (size_t i = 0; i < sc->shape_count; i++) {
