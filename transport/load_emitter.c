@@ -139,10 +139,12 @@ static pbdr_status build_spot(builder *b, xml_query *q, emitter *e)
         return xml_query_fail(q, PBDR_ERROR_PARSE, "'beam_width' must lie in (0, cutoff_angle]");
     e->cutoff_angle = (float)cutoff;
     e->beam_width = (float)beam;
-    add_param(b, "intensity.value", PARAM_RGB, &e->intensity.x, 3, NULL, &e->version, 0.f, INFINITY, e,
-              &e->grad_value);
+    pbdr_status st = add_param(b, "intensity.value", PARAM_RGB, &e->intensity.x, 3, NULL, &e->version, 0.f, INFINITY,
+                               e, &e->grad_value);
+    if (st != PBDR_OK)
+        return q->status = st;
     if (textured) {
-        pbdr_status st = color_param(b, q, "texture", v3s(1.f), INFINITY, &e->spot_texture);
+        st = color_param(b, q, "texture", v3s(1.f), INFINITY, &e->spot_texture);
         if (st != PBDR_OK)
             return st;
         if (e->spot_texture->kind == TEXTURE_CONSTANT)
@@ -152,10 +154,13 @@ static pbdr_status build_spot(builder *b, xml_query *q, emitter *e)
      * cutoff_angle; equal angles make a hard edge) and no texture, whose
      * lookup would move with the cutoff: pbdr offers them only then. */
     if (!textured && beam < cutoff) {
-        add_param(b, "cutoff_angle", PARAM_FLOAT, &e->cutoff_angle, 1, NULL, &e->version, 1e-3f, 179.999f, e,
-                  &e->grad_cutoff);
-        add_param(b, "beam_width", PARAM_FLOAT, &e->beam_width, 1, NULL, &e->version, 1e-3f, 179.999f, e,
-                  &e->grad_beam);
+        st = add_param(b, "cutoff_angle", PARAM_FLOAT, &e->cutoff_angle, 1, NULL, &e->version, 1e-3f, 179.999f, e,
+                       &e->grad_cutoff);
+        if (st == PBDR_OK)
+            st = add_param(b, "beam_width", PARAM_FLOAT, &e->beam_width, 1, NULL, &e->version, 1e-3f, 179.999f, e,
+                           &e->grad_beam);
+        if (st != PBDR_OK)
+            return q->status = st;
     }
     return q->status;
 }
@@ -179,7 +184,9 @@ static pbdr_status build_projector(builder *b, xml_query *q, emitter *e)
         return q->status;
     e->projector_tan_half_x = (float)tan_x;
     e->projector_aspect = (float)aspect;
-    add_param(b, "scale", PARAM_FLOAT, &e->env_scale, 1, NULL, &e->version, 0.f, INFINITY, e, &e->grad_scale);
+    if ((st = add_param(b, "scale", PARAM_FLOAT, &e->env_scale, 1, NULL, &e->version, 0.f, INFINITY, e,
+                        &e->grad_scale)) != PBDR_OK)
+        return q->status = st;
     return q->status;
 }
 
@@ -283,8 +290,8 @@ static pbdr_status build_emitter_plugin(builder *b, xml_node *n, shape *attached
         e->constant_radiance = to_vec3(v);
         add_param(b, "radiance.value", PARAM_RGB, &e->constant_radiance.x, 3, NULL, &e->version, 0.f, INFINITY, e,
                   &e->grad_value);
-        if (q.status == PBDR_OK)
-            set_environment(b, n, e);
+        if (q.status == PBDR_OK && (st = set_environment(b, n, e)) != PBDR_OK)
+            return st;
     } else if (strcmp(type, "envmap") == 0) {
         e->type = EMITTER_ENVMAP;
         if (build_envmap(b, &q, e) == PBDR_OK) {
@@ -292,7 +299,8 @@ static pbdr_status build_emitter_plugin(builder *b, xml_node *n, shape *attached
             add_param(b, "data", PARAM_TEXTURE, e->env_texels, 3 * (size_t)e->env_width * e->env_height, shape,
                       &e->version, 0.f, INFINITY, e, &e->grad_env);
             add_param(b, "scale", PARAM_FLOAT, &e->env_scale, 1, NULL, &e->version, 0.f, INFINITY, e, &e->grad_scale);
-            set_environment(b, n, e);
+            if ((st = set_environment(b, n, e)) != PBDR_OK)
+                return st;
         }
     } else {
         return node_fail(b, n, PBDR_ERROR_UNSUPPORTED,

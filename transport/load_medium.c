@@ -42,9 +42,10 @@ static mat4 box_transform(const double lo[3], const double size[3])
  * A .vdb carries its own index-to-world transform and OpenVDB semantics
  * (its background outside the active voxels), which pbdr keeps when neither
  * wrap_mode nor use_grid_bbox is given. Given either, a .vdb behaves as the
- * same grid saved as a .vol: its active voxels' box is the grid, placed by
- * its own transform (use_grid_bbox true, as the .vol's stored box would
- * place it) or in the unit cube of to_world (false), and wrap_mode applies.
+ * same grid saved as a .vol: its active voxels' box is the grid's cube,
+ * placed where its own transform puts it (use_grid_bbox true or absent: the
+ * box a .vol stores for it) or in the unit cube of to_world
+ * (use_grid_bbox false), and wrap_mode (default clamp) applies in the rim.
  *
  * bounded: the volume is a heterogeneous medium's sigma_t, whose density is
  * 0 outside the world bounding box of the volume's cube (Mitsuba clips the
@@ -113,7 +114,7 @@ static pbdr_status build_gridvolume(builder *b, xml_node *n, int bounded, grid *
             lo[a] = g->origin[a] - 0.5, size[a] = g->res[a];
         mat4 index_box = box_transform(lo, size), inv_box;
         mat4_inverse(&index_box, &inv_box);
-        if (use_bbox) {
+        if (use_bbox || !has_bbox) {
             cube = mat4_mul(&to_world, &g->index_to_world);
             cube = mat4_mul(&cube, &index_box);
         }
