@@ -25,6 +25,7 @@ test_sources = files(
   '../demos/triangles2d/tri2d.c',
   'test_boundary.c',
   'test_lights.c',
+  'test_grad_emitters.c',
   'test_texture_demo.c',
   # the texture demo's metrics (texture error, texel visibility)
   '../demos/texture/texmetrics.c',
