@@ -1505,3 +1505,41 @@ TEST(lights_data_heterogeneous_media)
     check_data_scene("participating_media", "test_hetero_sigmat_albedo_volpath", "test_hetero_sigmat_albedo", 64);
     check_data_scene("participating_media", "test_hetero_spectral_sigmat_volpathmis", "test_hetero_spectral_sigmat", 64);
 }
+
+TEST(lights_emitter_sampling_weight)
+{
+    /* sampling_weight only shares next-event samples out between emitters
+     * (Mitsuba's emitter distribution): the image's expectation stays. */
+    pbdr_context *ctx = test_context(0);
+    const char *fmt = "<scene version='3.0.0'><integrator type='path'><integer name='max_depth' value='3'/></integrator>"
+                      "<sensor type='perspective'><float name='fov' value='45'/>"
+                      "<transform name='to_world'><lookat origin='0,3,4' target='0,0,0' up='0,1,0'/></transform>"
+                      "<film type='hdrfilm'><integer name='width' value='16'/><integer name='height' value='16'/>"
+                      "<rfilter type='box'/></film></sensor>"
+                      "<shape type='rectangle'><transform name='to_world'><scale value='3'/><rotate x='1' angle='-90'/>"
+                      "</transform></shape>"
+                      "<shape type='rectangle'><transform name='to_world'><scale value='0.5'/><rotate x='1' angle='90'/>"
+                      "<translate x='-1' y='1.5'/></transform><emitter type='area'>%s<rgb name='radiance' value='5'/>"
+                      "</emitter></shape>"
+                      "<emitter type='point'>%s<point name='position' x='1' y='1' z='0'/>"
+                      "<rgb name='intensity' value='3'/></emitter>"
+                      "<emitter type='constant'>%s<rgb name='radiance' value='0.2'/></emitter></scene>";
+    char xml[4096];
+    snprintf(xml, sizeof xml, fmt, "", "", "");
+    pbdr_scene *sc = load(ctx, xml);
+    CHECK(sc->emitter_pick.count == 0 && fabs(sc->emitters[1]->select_pdf - 1.0 / 3.0) < 1e-7);
+    block_stats uniform = render_blocks(ctx, sc, 64, 4, 1);
+    pbdr_scene_release(sc);
+    snprintf(xml, sizeof xml, fmt, "<float name='sampling_weight' value='5'/>", "<float name='sampling_weight' value='0.5'/>",
+             "<float name='sampling_weight' value='2'/>");
+    sc = load(ctx, xml);
+    CHECK_NEAR(sc->emitters[0]->select_pdf, 5 / 7.5, 1e-6);
+    CHECK_NEAR(sc->emitters[1]->select_pdf, 0.5 / 7.5, 1e-6);
+    block_stats weighted = render_blocks(ctx, sc, 64, 4, 50);
+    check_blocks("sampling weights 5, 0.5, 2", &weighted, &uniform, 1.0);
+    pbdr_scene_release(sc);
+    check_load_error(ctx, "<scene version='3.0.0'>\n<emitter type='point'><float name='sampling_weight' value='-1'/>"
+                          "</emitter></scene>",
+                     PBDR_ERROR_PARSE, 2, "emitter 'point': 'sampling_weight' must be a non-negative number");
+    pbdr_context_release(ctx);
+}

@@ -1,7 +1,7 @@
 /* Emitters with Mitsuba 3's conventions: area lights on shapes (front side
  * only), point, spot, projector, directional, constant and lat-long
- * environment maps. Next-event estimation picks an emitter uniformly, as
- * Mitsuba does. */
+ * environment maps. Next-event estimation picks an emitter by its
+ * sampling_weight, as Mitsuba does (uniformly by default). */
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
@@ -196,7 +196,7 @@ float emitter_pdf_environment(const pbdr_scene *sc, vec3 d)
     const emitter *e = sc->environment;
     if (!e)
         return 0.f;
-    float select = 1.f / (float)sc->emitter_count;
+    float select = e->select_pdf;
     if (e->type == EMITTER_CONSTANT)
         return select * INV_FOUR_PI_F;
     return select * envmap_pdf_local(e, vnormalize(mat4_vector(&e->to_local, d)));
@@ -209,7 +209,7 @@ float emitter_pdf_area(const pbdr_scene *sc, vec3 ref_p, const surface_hit *hit)
     float cos_l = fabsf(vdot(hit->ng, d)) / sqrtf(dist2);
     if (cos_l <= 0.f)
         return 0.f;
-    return dist2 / (cos_l * hit->shape->area * (float)sc->emitter_count);
+    return dist2 * hit->shape->emitter->select_pdf / (cos_l * hit->shape->area);
 }
 
 int emitter_sample_direction(const pbdr_scene *sc, const surface_hit *ref, vec3 u, emitter_sample *out)
@@ -218,14 +218,20 @@ int emitter_sample_direction(const pbdr_scene *sc, const surface_hit *ref, vec3 
     if (sc->emitter_count == 0)
         return 0;
     float u_reuse;
-    size_t n = sc->emitter_count;
-    size_t idx = (size_t)(u.x * (float)n);
-    if (idx >= n)
-        idx = n - 1;
-    u_reuse = u.x * (float)n - (float)idx;
+    size_t n = sc->emitter_count, idx;
+    if (sc->emitter_pick.count) {
+        idx = distrib1d_sample(&sc->emitter_pick, u.x, &u_reuse);
+    } else { /* equal weights */
+        idx = (size_t)(u.x * (float)n);
+        if (idx >= n)
+            idx = n - 1;
+        u_reuse = u.x * (float)n - (float)idx;
+    }
     const emitter *e = sc->emitters[idx];
     out->emitter = e;
-    float select = 1.f / (float)n;
+    float select = e->select_pdf;
+    if (!(select > 0.f))
+        return 0;
     switch (e->type) {
     case EMITTER_AREA: {
         vec3 nl;

@@ -193,6 +193,30 @@ static pbdr_status build_projector(builder *b, xml_query *q, emitter *e)
 pbdr_status emitters_finish(builder *b)
 {
     pbdr_scene *sc = b->sc;
+    /* Next-event estimation's choice of emitter (Mitsuba's emitter
+     * distribution over sampling_weight; equal weights need no table). */
+    double total = 0;
+    int equal = 1;
+    for (size_t i = 0; i < sc->emitter_count; i++) {
+        total += sc->emitters[i]->sampling_weight;
+        equal &= sc->emitters[i]->sampling_weight == sc->emitters[0]->sampling_weight;
+    }
+    if (sc->emitter_count && !(total > 0.0))
+        return pbdr_fail(b->ctx, PBDR_ERROR_PARSE, "%s: the emitters' sampling weights sum to zero", b->doc->file);
+    for (size_t i = 0; i < sc->emitter_count; i++)
+        sc->emitters[i]->select_pdf = equal ? 1.f / (float)sc->emitter_count
+                                            : (float)(sc->emitters[i]->sampling_weight / total);
+    if (!equal) {
+        float *w = malloc(sc->emitter_count * sizeof *w);
+        if (!w)
+            return pbdr_fail(b->ctx, PBDR_ERROR_OUT_OF_MEMORY, "out of memory");
+        for (size_t i = 0; i < sc->emitter_count; i++)
+            w[i] = sc->emitters[i]->sampling_weight;
+        pbdr_status st = distrib1d_build(b->ctx, &sc->emitter_pick, w, sc->emitter_count);
+        free(w);
+        if (st != PBDR_OK)
+            return st;
+    }
     /* The shape array no longer moves: point each area emitter at its shape. */
     for (size_t i = 0; i < sc->shape_count; i++)
         if (sc->shapes[i].emitter)
@@ -239,6 +263,9 @@ static pbdr_status build_emitter_plugin(builder *b, xml_node *n, shape *attached
     xml_query q = xml_query_begin(b->ctx, b->doc, n);
     const char *type = n->type ? n->type : "";
     double m[16], zero[3] = {0, 0, 0}, v[3];
+    e->sampling_weight = (float)xml_float(&q, "sampling_weight", 1.0);
+    if (q.status == PBDR_OK && !(e->sampling_weight >= 0.f && isfinite(e->sampling_weight)))
+        return xml_query_fail(&q, PBDR_ERROR_PARSE, "'sampling_weight' must be a non-negative number");
     if (attached && strcmp(type, "area") != 0)
         return node_fail(b, n, PBDR_ERROR_PARSE, "only 'area' emitters can be attached to a shape");
     if (strcmp(type, "area") == 0) {

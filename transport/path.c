@@ -144,6 +144,7 @@ static inline __attribute__((always_inline)) vec3 walk(const pbdr_scene *sc, pat
     /* The two techniques' MIS fractions (direct.cpp's sample counts; 1 and 1
      * otherwise, where they cancel). */
     const float n_lum = (float)in->emitter_samples, n_bsdf = (float)in->bsdf_samples;
+    int skipped = 0;
     surface_hit hit;
     if (in->max_depth == 0) { /* Mitsuba: nothing at all, not even emitters */
         if (valid)
@@ -157,9 +158,10 @@ static inline __attribute__((always_inline)) vec3 walk(const pbdr_scene *sc, pat
             ray_log_add(count->log, st->o, st->d, st->tmin, st->tmax, 0);
         int found = scene_intersect(sc, st->o, st->d, st->tmin, st->tmax, &hit);
         int show_emitter = !(in->hide_emitters && st->depth == 0);
-        if (found && !show_emitter && hit.shape->emitter && in->type == INTEGRATOR_DIRECT) {
+        if (found && !show_emitter && hit.shape->emitter && in->type == INTEGRATOR_DIRECT && skipped++ < 1024) {
             /* direct.cpp's hide_emitters passes the camera ray through
-             * emitting shapes (skip_area_emitters) to what lies behind. */
+             * emitting shapes (skip_area_emitters) to what lies behind
+             * (a bounded number of them, should an offset fail to leave one). */
             st->o = surface_offset(&hit, st->d);
             st->tmin = 0.f;
             st->tmax = INFINITY;

@@ -186,6 +186,9 @@ struct emitter {
      * texture (aspect from its resolution, 1 for a constant) along +z. */
     const texture *projector_image;
     float projector_tan_half_x, projector_aspect;
+    /* Mitsuba's sampling_weight: next-event estimation picks this emitter
+     * with probability select_pdf = sampling_weight / (the scene's sum). */
+    float sampling_weight, select_pdf;
 };
 
 /* A direction sampled towards an emitter from a reference point. */
@@ -272,7 +275,8 @@ struct pbdr_scene {
     shape *shapes;     size_t shape_count;
     bsdf **bsdfs;      size_t bsdf_count;      /* owned */
     texture **textures; size_t texture_count;  /* owned */
-    emitter **emitters; size_t emitter_count;  /* owned; sampled uniformly */
+    emitter **emitters; size_t emitter_count;  /* owned; sampled by sampling_weight */
+    distrib1d emitter_pick;                    /* by sampling_weight, when the weights differ */
     const emitter *environment;                /* the constant or envmap emitter, or NULL */
     sensor *sensors;   size_t sensor_count;
     medium **media;    size_t medium_count;    /* owned */

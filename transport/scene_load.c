@@ -296,6 +296,7 @@ void scene_free(pbdr_scene *sc)
     for (size_t i = 0; i < sc->emitter_count; i++)
         emitter_free(sc->emitters[i]);
     free(sc->emitters);
+    distrib1d_free(&sc->emitter_pick);
     for (size_t i = 0; i < sc->sensor_count; i++)
         free(sc->sensors[i].id);
     free(sc->sensors);
