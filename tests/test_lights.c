@@ -517,6 +517,12 @@ TEST(lights_sensor_errors)
                      "<scene version='3.0.0'>\n<sensor type='perspective'><float name='shutter_open' value='2'/>"
                      "<float name='shutter_close' value='1'/>" FILM_24x16 "</sensor></scene>",
                      PBDR_ERROR_PARSE, 2, "sensor 'perspective': 'shutter_close' must not come before 'shutter_open'");
+    check_load_error(ctx,
+                     "<scene version='3.0.0'>\n<sensor type='perspective'><spectrum name='srf' value='1'/>"
+                     "</sensor></scene>",
+                     PBDR_ERROR_UNSUPPORTED, 2,
+                     "sensor 'perspective': spectral response functions ('srf') are not modelled: pbdr is an RGB "
+                     "renderer");
     check_load_error(ctx, "<scene version='3.0.0'>\n<sensor type='radiancemeter'/></scene>", PBDR_ERROR_UNSUPPORTED, 2,
                      "sensor 'radiancemeter': unsupported sensor type (supported: perspective, thinlens, orthographic)");
     pbdr_context_release(ctx);

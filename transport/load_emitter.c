@@ -204,8 +204,7 @@ pbdr_status emitters_finish(builder *b)
     if (sc->emitter_count && !(total > 0.0))
         return pbdr_fail(b->ctx, PBDR_ERROR_PARSE, "%s: the emitters' sampling weights sum to zero", b->doc->file);
     for (size_t i = 0; i < sc->emitter_count; i++)
-        sc->emitters[i]->select_pdf = equal ? 1.f / (float)sc->emitter_count
-                                            : (float)(sc->emitters[i]->sampling_weight / total);
+        sc->emitters[i]->select_pdf = 1.f / (float)sc->emitter_count;
     if (!equal) {
         float *w = malloc(sc->emitter_count * sizeof *w);
         if (!w)
@@ -216,6 +215,8 @@ pbdr_status emitters_finish(builder *b)
         free(w);
         if (st != PBDR_OK)
             return st;
+        for (size_t i = 0; i < sc->emitter_count; i++) /* the probability the table picks it with */
+            sc->emitters[i]->select_pdf = sc->emitter_pick.pmf[i];
     }
     /* The shape array no longer moves: point each area emitter at its shape. */
     for (size_t i = 0; i < sc->shape_count; i++)

@@ -10,10 +10,27 @@
 
 /* ------------------------------------------------------------------ sensor */
 
+/* A spectral response function (a sensor's or film's `srf`) exists for
+ * Mitsuba's spectral variants only. */
+static pbdr_status refuse_srf(builder *b, xml_node *n)
+{
+    int has = 0;
+    for (size_t i = 0; i < n->prop_count; i++)
+        has |= strcmp(n->props[i].name, "srf") == 0;
+    for (size_t i = 0; i < n->child_count; i++)
+        has |= n->children[i].name && strcmp(n->children[i].name, "srf") == 0;
+    return has ? node_fail(b, n, PBDR_ERROR_UNSUPPORTED,
+                           "spectral response functions ('srf') are not modelled: pbdr is an RGB renderer")
+               : PBDR_OK;
+}
+
 static pbdr_status build_film(builder *b, xml_node *n, sensor *s)
 {
     if (!n->type || strcmp(n->type, "hdrfilm") != 0)
         return node_fail(b, n, PBDR_ERROR_UNSUPPORTED, "unsupported film type (supported: hdrfilm)");
+    pbdr_status st0 = refuse_srf(b, n);
+    if (st0 != PBDR_OK)
+        return st0;
     n->used = 1;
     xml_query q = xml_query_begin(b->ctx, b->doc, n);
     int64_t w = xml_int(&q, "width", 768), h = xml_int(&q, "height", 576);
@@ -206,7 +223,9 @@ static pbdr_status build_sensor_plugin(builder *b, xml_node *n)
         return node_fail(b, n, PBDR_ERROR_UNSUPPORTED,
                          "unsupported sensor type (supported: perspective, thinlens, orthographic)");
     s->type = (sensor_type)type;
-    pbdr_status st;
+    pbdr_status st = refuse_srf(b, n);
+    if (st != PBDR_OK)
+        return st;
     int have_sampler = 0, have_film = 0;
     for (size_t i = 0; i < n->child_count; i++) {
         xml_node *c = n->children[i].node;
