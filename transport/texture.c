@@ -60,6 +60,13 @@ vec3 texture_eval(const texture *tex, const surface_hit *hit)
     return bitmap_eval(tex, hit->uv);
 }
 
+vec3 texture_eval_uv(const texture *tex, vec2 uv)
+{
+    if (tex->kind == TEXTURE_CONSTANT)
+        return tex->channels == 1 ? v3s(tex->value.x) : tex->value;
+    return bitmap_eval(tex, uv);
+}
+
 float texture_eval1(const texture *tex, const surface_hit *hit)
 {
     if (tex->kind == TEXTURE_CONSTANT)

@@ -34,6 +34,10 @@ typedef struct texture {
 /* The RGB value at a hit (a scalar texture is broadcast). */
 vec3 texture_eval(const texture *tex, const surface_hit *hit);
 
+/* The RGB value at a bare uv, for lookups that have no surface (spot and
+ * projector images): only for textures looked up by uv. */
+vec3 texture_eval_uv(const texture *tex, vec2 uv);
+
 /* The value of a scalar texture at a hit. */
 float texture_eval1(const texture *tex, const surface_hit *hit);
 
