@@ -14,6 +14,10 @@
  *   transmittance:         -A * R * integral of dsigma_t (homogeneous: exact;
  *                          grids with differential ratio tracking: independent
  *                          points of rate mu)
+ *   null surface on a shadow path (volpath; the transparent part t of a
+ *   mask):                 A * C * dlog t, through bsdf_backward of its null
+ *                          component (a BSDF sample of that component, on the
+ *                          path itself, is a BSDF sample like any other)
  * Radiative Backpropagation replaces R by an independent estimate of the
  * radiance after the factor (a fresh sub-path from the same state), so it
  * needs no pass 1 but costs a sub-path per vertex.
@@ -46,6 +50,7 @@ typedef struct adjoint_path {
     uint64_t nonfinite;
     const path_state *live; /* the state the replayed walk updates in place */
     vec3 rb_scatter;        /* RB: the in-scattered estimate at the last real collision */
+    int null_surface_grads; /* shadow rays pass surfaces whose null transmission has a gradient */
 } adjoint_path;
 
 /* Radiative backpropagation's independent estimate of what a walk from
@@ -120,6 +125,31 @@ static void on_shadow_segment(void *user, const medium *m, vec3 o, vec3 d, float
     scatter_transmittance_integral(ap, m, o, d, t, ap->shadow_C);
 }
 
+/* T holds the surface's null transmission t: A * C * dlog t. The null
+ * component's value is t in every channel (bsdf.h), so the adjoint handed
+ * to it sums to <A, C> / t. */
+static void on_shadow_null_surface(void *user, const bsdf *b, const surface_hit *hit, vec3 d, float t)
+{
+    adjoint_path *ap = user;
+    if (!bsdf_wants_grad(b))
+        return;
+    vec3 wi = frame_to_local(&hit->sh, vneg(d));
+    float s = vdot(ap->A, ap->shadow_C) / (3.f * t);
+    bsdf_backward(b, hit, wi, vneg(wi), BSDF_SAMPLE_NULL, v3s(s), &ap->nonfinite);
+}
+
+/* Whether shadow rays of this scene pass surfaces whose null transmission
+ * (a mask's opacity) has a gradient. */
+static int scene_wants_null_surfaces(const pbdr_scene *sc)
+{
+    if (sc->integrator.type != INTEGRATOR_VOLPATH || !sc->has_null_surfaces)
+        return 0;
+    for (size_t i = 0; i < sc->shape_count; i++)
+        if ((sc->shapes[i].bsdf->flags & BSDF_FLAG_NULL) && bsdf_wants_grad(sc->shapes[i].bsdf))
+            return 1;
+    return 0;
+}
+
 static int scene_wants_media(const pbdr_scene *sc)
 {
     for (size_t i = 0; i < sc->medium_count; i++)
@@ -169,11 +199,14 @@ static void on_nee(void *user, const nee_record *rec)
     /* C = dC_df * f: the BSDF's parameters get A * dC_df * df/dtheta. */
     if (rec->hit && bsdf_wants_grad(rec->b))
         bsdf_backward(rec->b, rec->hit, rec->wi, rec->wo, 0, vmul(ap->A, rec->dC_df), &ap->nonfinite);
-    if ((rec->shadow_m || ap->sc->has_null_surfaces) && scene_wants_media(ap->sc)) {
+    int media = (rec->shadow_m || ap->sc->has_null_surfaces) && scene_wants_media(ap->sc);
+    if (media || ap->null_surface_grads) {
         ap->shadow_C = rec->contrib;
-        medium_events ev = {.user = ap, .ratio_collision = on_shadow_ratio_collision,
-                            .transmittance_segment = on_shadow_segment};
-        path_shadow_replay(ap->sc, rec, &ev);
+        medium_events mev = {.user = ap, .ratio_collision = on_shadow_ratio_collision,
+                             .transmittance_segment = on_shadow_segment};
+        shadow_events sev = {.user = ap, .media = media ? &mev : NULL,
+                             .null_surface = ap->null_surface_grads ? on_shadow_null_surface : NULL};
+        path_shadow_replay(ap->sc, rec, &sev);
     }
     ap->R = vsub(ap->R, rec->contrib);
 }
@@ -293,6 +326,7 @@ typedef struct adjoint_job {
     film_adjoint fa;
     int spp;
     int first, count;         /* the samples [first, first + count) of spp are replayed */
+    int null_surface_grads;   /* scene_wants_null_surfaces */
     _Atomic uint64_t rays, nonfinite;
 } adjoint_job;
 
@@ -321,6 +355,7 @@ static void adjoint_tile(void *user, size_t tile, int thread)
                 ap.opt = job->opt;
                 ap.A = A;
                 ap.count = &cnt;
+                ap.null_surface_grads = job->null_surface_grads;
                 ap.aux = rng_seed(job->opt->seed ^ 0x5bd1e995a5a5a5a5ull, pixel * 0x100000001b3ull + (uint64_t)k);
                 rng replay = r;
                 if (job->opt->method == GRAD_PRB) {
@@ -371,6 +406,7 @@ pbdr_status adjoint_render(pbdr_context *ctx, pbdr_scene *sc, const adjoint_opti
     job.s = s;
     job.opt = opt;
     job.spp = opt->spp > 0 ? opt->spp : s->spp;
+    job.null_surface_grads = scene_wants_null_surfaces(sc);
     if ((st = film_sample_range(ctx, job.spp, opt->sample_first, opt->sample_count, &job.first, &job.count)) !=
         PBDR_OK)
         return st;

@@ -344,7 +344,7 @@ TEST(bsdf_null_passes_through)
         CHECK(bsdf_sample_dir(&b, &hit, wis[i], 0.7f, (vec2){0.1f, 0.9f}, &s));
         CHECK(s.wo.x == -wis[i].x && s.wo.y == -wis[i].y && s.wo.z == -wis[i].z);
         CHECK(s.weight.x == 1.f && s.weight.y == 1.f && s.weight.z == 1.f);
-        CHECK(s.delta == 1 && s.pdf == 1.f && s.eta == 1.f);
+        CHECK(s.delta == BSDF_SAMPLE_NULL && s.pdf == 1.f && s.eta == 1.f);
         CHECK(visblack(bsdf_eval(&b, &hit, wis[i], s.wo)) && bsdf_pdf(&b, &hit, wis[i], s.wo) == 0.f);
     }
     CHECK(!bsdf_is_smooth(&b));

@@ -13,6 +13,12 @@ static const bsdf_ops *const bsdf_ops_table[BSDF_TYPE_COUNT] = {
     [BSDF_ROUGHCONDUCTOR] = &bsdf_roughconductor_ops,
     [BSDF_DIELECTRIC] = &bsdf_dielectric_ops,
     [BSDF_TWOSIDED] = &bsdf_twosided_ops,
+    [BSDF_BLEND] = &bsdf_blend_ops,
+    [BSDF_MASK] = &bsdf_mask_ops,
+    [BSDF_BUMPMAP] = &bsdf_bumpmap_ops,
+    [BSDF_NORMALMAP] = &bsdf_normalmap_ops,
+    [BSDF_PRINCIPLED] = &bsdf_principled_ops,
+    [BSDF_PRINCIPLEDTHIN] = &bsdf_principledthin_ops,
 };
 
 static const bsdf_ops *ops_of(const bsdf *b) { return bsdf_ops_table[b->type]; }
@@ -43,6 +49,8 @@ vec3 bsdf_sample_value(const bsdf *b, const surface_hit *hit, vec3 wi, const bsd
     const bsdf_ops *ops = ops_of(b);
     if (!s->delta)
         return ops->eval(b, hit, wi, s->wo);
+    if (s->delta == BSDF_SAMPLE_NULL)
+        return v3s(bsdf_null_transmission(b, hit));
     return ops->eval_delta ? ops->eval_delta(b, hit, wi, s->wo) : v3s(0.f);
 }
 
@@ -57,9 +65,39 @@ int bsdf_wants_grad(const bsdf *b)
     return ops_of(b)->wants_grad(b);
 }
 
+float bsdf_null_transmission(const bsdf *b, const surface_hit *hit)
+{
+    const bsdf_ops *ops = ops_of(b);
+    return ops->null_transmission ? ops->null_transmission(b, hit) : 0.f;
+}
+
+float bsdf_pdf_delta(const bsdf *b, const surface_hit *hit, vec3 wi, vec3 wo, int kind)
+{
+    const bsdf_ops *ops = ops_of(b);
+    return ops->pdf_delta ? ops->pdf_delta(b, hit, wi, wo, kind) : 0.f;
+}
+
+int bsdf_has_pdf_delta(const bsdf *b)
+{
+    switch (b->type) {
+    case BSDF_TWOSIDED:
+        return bsdf_has_pdf_delta(b->twosided.front) && bsdf_has_pdf_delta(b->twosided.back);
+    case BSDF_BLEND:
+        return bsdf_has_pdf_delta(b->blend.child[0]) && bsdf_has_pdf_delta(b->blend.child[1]);
+    case BSDF_MASK:
+        return bsdf_has_pdf_delta(b->mask.nested);
+    case BSDF_BUMPMAP:
+    case BSDF_NORMALMAP:
+        return bsdf_has_pdf_delta(b->perturb.nested);
+    default:
+        return !(b->flags & BSDF_FLAG_DIRAC) || ops_of(b)->pdf_delta != NULL;
+    }
+}
+
 /* ---------------------------------------------------------------- null */
 
-/* An index-matched boundary: the direction goes on unchanged with weight 1. */
+/* An index-matched boundary: the direction goes on unchanged with weight 1
+ * (a sample of kind BSDF_SAMPLE_NULL, Mitsuba's BSDFFlags::Null). */
 static vec3 null_eval(const bsdf *b, const surface_hit *hit, vec3 wi, vec3 wo)
 {
     (void)b, (void)hit, (void)wi, (void)wo;
@@ -79,14 +117,20 @@ static int null_sample(const bsdf *b, const surface_hit *hit, vec3 wi, float u1,
     out->weight = v3s(1.f);
     out->pdf = 1.f;
     out->eta = 1.f;
-    out->delta = 1;
+    out->delta = BSDF_SAMPLE_NULL;
     return 1;
 }
 
-static vec3 null_eval_delta(const bsdf *b, const surface_hit *hit, vec3 wi, vec3 wo)
+static float null_pdf_delta(const bsdf *b, const surface_hit *hit, vec3 wi, vec3 wo, int kind)
 {
-    (void)b, (void)hit, (void)wi, (void)wo;
-    return v3s(1.f);
+    (void)b, (void)hit;
+    return kind == BSDF_SAMPLE_NULL && same_direction(wo, vneg(wi)) ? 1.f : 0.f;
+}
+
+static float null_null_transmission(const bsdf *b, const surface_hit *hit)
+{
+    (void)b, (void)hit;
+    return 1.f;
 }
 
 static void null_backward(const bsdf *b, const surface_hit *hit, vec3 wi, vec3 wo, int delta, vec3 adj,
@@ -101,8 +145,8 @@ static int null_wants_grad(const bsdf *b)
     return 0;
 }
 
-const bsdf_ops bsdf_null_ops = {"null", null_eval, null_pdf, null_sample, null_eval_delta, null_backward,
-                                null_wants_grad};
+const bsdf_ops bsdf_null_ops = {"null", null_eval, null_pdf, null_sample, NULL, null_backward,
+                                null_wants_grad, null_pdf_delta, null_null_transmission};
 
 /* ------------------------------------------------------------ twosided */
 
@@ -146,8 +190,14 @@ static int twosided_sample(const bsdf *b, const surface_hit *hit, vec3 wi, float
 static vec3 twosided_eval_delta(const bsdf *b, const surface_hit *hit, vec3 wi, vec3 wo)
 {
     const bsdf *side = twosided_side(b, &wi, &wo);
-    bsdf_sample s = {.wo = wo, .delta = 1};
+    bsdf_sample s = {.wo = wo, .delta = BSDF_SAMPLE_DIRAC};
     return bsdf_sample_value(side, hit, wi, &s);
+}
+
+static float twosided_pdf_delta(const bsdf *b, const surface_hit *hit, vec3 wi, vec3 wo, int kind)
+{
+    const bsdf *side = twosided_side(b, &wi, &wo);
+    return bsdf_pdf_delta(side, hit, wi, wo, kind);
 }
 
 static void twosided_backward(const bsdf *b, const surface_hit *hit, vec3 wi, vec3 wo, int delta, vec3 adj,
@@ -163,4 +213,4 @@ static int twosided_wants_grad(const bsdf *b)
 }
 
 const bsdf_ops bsdf_twosided_ops = {"twosided", twosided_eval, twosided_pdf, twosided_sample, twosided_eval_delta,
-                                    twosided_backward, twosided_wants_grad};
+                                    twosided_backward, twosided_wants_grad, twosided_pdf_delta, NULL};

@@ -24,6 +24,12 @@ typedef enum bsdf_type {
     BSDF_ROUGHCONDUCTOR, /* microfacet metal (GGX or Beckmann) */
     BSDF_DIELECTRIC,     /* smooth glass */
     BSDF_TWOSIDED,       /* a BSDF for each face */
+    BSDF_BLEND,          /* a weighted mixture of two BSDFs */
+    BSDF_MASK,           /* a BSDF made partly transparent by an opacity */
+    BSDF_BUMPMAP,        /* a BSDF under a shading frame tilted by a height field */
+    BSDF_NORMALMAP,      /* a BSDF under a shading frame given by a normal map */
+    BSDF_PRINCIPLED,     /* Disney's principled BSDF, as Mitsuba implements it */
+    BSDF_PRINCIPLEDTHIN, /* its thin-surface variant */
     BSDF_TYPE_COUNT
 } bsdf_type;
 
@@ -31,8 +37,16 @@ typedef enum microfacet_kind { MICROFACET_BECKMANN, MICROFACET_GGX } microfacet_
 
 /* What a BSDF's lobes are (bsdf.flags): next-event estimation only helps
  * with non-Dirac lobes; only Dirac lobes make a sample's value a
- * coefficient; transmissive BSDFs let light through the surface. */
-enum { BSDF_FLAG_SMOOTH = 1, BSDF_FLAG_DIRAC = 2, BSDF_FLAG_TRANSMISSION = 4 };
+ * coefficient; transmissive BSDFs let light through the surface. A null
+ * component (Mitsuba's BSDFFlags::Null: the `null` BSDF, the transparent
+ * part of a `mask`) passes light on unchanged; `volpath` crosses it without
+ * counting a bounce and lets shadow rays through it (bsdf_null_transmission).
+ * BSDF_FLAG_DIRAC is about the other Dirac lobes only. */
+enum { BSDF_FLAG_SMOOTH = 1, BSDF_FLAG_DIRAC = 2, BSDF_FLAG_TRANSMISSION = 4, BSDF_FLAG_NULL = 8 };
+
+/* bsdf_sample.delta (and the delta argument of bsdf_backward): which kind of
+ * lobe a direction belongs to; 0 is a non-Dirac lobe. */
+enum { BSDF_SAMPLE_DIRAC = 1, BSDF_SAMPLE_NULL = 2 };
 
 typedef struct bsdf bsdf;
 
@@ -63,6 +77,32 @@ struct bsdf {
         struct {
             const bsdf *front, *back; /* back: the same as front unless two were given */
         } twosided;
+        struct {
+            const texture *weight;    /* scalar: the share of child[1], clipped to [0, 1] */
+            const bsdf *child[2];
+        } blend;
+        struct {
+            const texture *opacity;   /* scalar, clipped to [0, 1]; the rest is a null pass-through */
+            const bsdf *nested;
+        } mask;
+        struct { /* bumpmap, normalmap */
+            const texture *map;       /* bumpmap: scalar height field; normalmap: RGB tangent-space normals */
+            float scale;              /* bumpmap: gradient multiplier */
+            int flip_invalid_normals; /* flip a perturbed normal that faces away from wi (Schuessler 2017) */
+            int shadowing;            /* Estevez et al. 2019's shadowing term for the bump terminator */
+            const bsdf *nested;
+        } perturb;
+        struct principled_params { /* principled, principledthin */
+            const texture *base_color;                 /* RGB */
+            const texture *roughness, *anisotropic, *spec_trans, *sheen, *sheen_tint, *flatness, *spec_tint;
+            const texture *metallic, *clearcoat, *clearcoat_gloss; /* principled */
+            const texture *specular;  /* principled: eta = 2 / (1 - sqrt(0.08 specular)) - 1 when given */
+            const texture *eta;       /* principled: a constant (or NULL when specular is given); thin: a texture */
+            const texture *diff_trans;                 /* thin: 0 to 2 */
+            int spec_trans_given;     /* Mitsuba's m_has_spec_trans at load (it nudges eta off 1) */
+            /* Lobe sampling rates; principled: spec_refl = main specular, spec_trans unused. */
+            float srate_spec_refl, srate_spec_trans, srate_clearcoat, srate_diff_refl, srate_diff_trans;
+        } principled;
     };
 };
 
@@ -74,7 +114,7 @@ typedef struct bsdf_sample {
     vec3 weight;   /* value / pdf (see bsdf_sample_value) */
     float pdf;     /* solid-angle density (with the lobe choice); for a Dirac lobe the lobe's probability */
     float eta;     /* relative IOR crossed (1 unless refracted) */
-    int delta;     /* sampled from a Dirac lobe */
+    int delta;     /* sampled from a Dirac lobe: BSDF_SAMPLE_DIRAC or BSDF_SAMPLE_NULL (0: not) */
 } bsdf_sample;
 
 /* Whether the BSDF has a non-Dirac component (next-event estimation is useful). */
@@ -93,21 +133,39 @@ int bsdf_sample_dir(const bsdf *b, const surface_hit *hit, vec3 wi, float u1, ve
 /* The value a sample's weight is made of (weight = value / pdf, the pdf
  * detached): bsdf_eval at s->wo for a non-Dirac sample, the sum of the Dirac
  * coefficients of the lobes reaching s->wo for a Dirac one (for a smooth
- * dielectric's refraction: (1 - F) T eta^2). So d log(weight) / d theta =
- * d log(value) / d theta, which is what the adjoint scatters. */
+ * dielectric's refraction: (1 - F) T eta^2), bsdf_null_transmission for a
+ * null one. So d log(weight) / d theta = d log(value) / d theta, which is
+ * what the adjoint scatters. */
 vec3 bsdf_sample_value(const bsdf *b, const surface_hit *hit, vec3 wi, const bsdf_sample *s);
 
 /* The adjoint of the value: adds d <adj, value> / d theta into the gradient
  * of every enabled parameter theta of b (textures looked up at hit), where
- * value = bsdf_eval(wi, wo) for delta = 0 and the Dirac coefficient towards
- * wo for delta = 1. Parameters without a derivative are refused when their
- * gradient is enabled, so everything enabled receives its share here.
- * Non-finite contributions are dropped and counted in *nonfinite. */
+ * value = bsdf_eval(wi, wo) for delta = 0, the Dirac coefficient towards
+ * wo for BSDF_SAMPLE_DIRAC and the null transmission (broadcast to the
+ * three channels) for BSDF_SAMPLE_NULL. Parameters without a derivative are
+ * refused when their gradient is enabled, so everything enabled receives its
+ * share here. Non-finite contributions are dropped and counted in *nonfinite. */
 void bsdf_backward(const bsdf *b, const surface_hit *hit, vec3 wi, vec3 wo, int delta, vec3 adj,
                    uint64_t *nonfinite);
 
 /* Whether any parameter of b (or of the BSDFs it wraps) has a gradient enabled. */
 int bsdf_wants_grad(const bsdf *b);
+
+/* The weight with which b lets light pass straight through it (Mitsuba's
+ * eval_null_transmission): 1 for `null`, 1 - opacity for a mask, 0 for a
+ * BSDF without a null component. Shadow rays of `volpath` are multiplied by
+ * it; a sample of kind BSDF_SAMPLE_NULL has it as its value (towards -wi). */
+float bsdf_null_transmission(const bsdf *b, const surface_hit *hit);
+
+/* The probability that bsdf_sample_dir picks a lobe of the given kind
+ * (BSDF_SAMPLE_DIRAC or BSDF_SAMPLE_NULL) that reaches wo; 0 if none does.
+ * Mixtures need it: the Dirac coefficient of a mixture towards wo sums
+ * every component reaching wo, and so does the probability of sampling it. */
+float bsdf_pdf_delta(const bsdf *b, const surface_hit *hit, vec3 wi, vec3 wo, int kind);
+
+/* Whether b's Dirac lobes can tell bsdf_pdf_delta where they go (every
+ * material with Dirac lobes must; mixtures of two need it). */
+int bsdf_has_pdf_delta(const bsdf *b);
 
 /* Mitsuba's plugin name of the BSDF's type ("diffuse", "twosided", ...). */
 const char *bsdf_name(const bsdf *b);

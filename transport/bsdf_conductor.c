@@ -49,6 +49,12 @@ static int conductor_sample(const bsdf *b, const surface_hit *hit, vec3 wi, floa
     return 1;
 }
 
+static float conductor_pdf_delta(const bsdf *b, const surface_hit *hit, vec3 wi, vec3 wo, int kind)
+{
+    (void)b, (void)hit;
+    return kind == BSDF_SAMPLE_DIRAC && wi.z > 0.f && same_direction(wo, reflect_local(wi)) ? 1.f : 0.f;
+}
+
 /* value = R F(cos_i): d <adj, value> / dR = adj F. */
 static void conductor_backward(const bsdf *b, const surface_hit *hit, vec3 wi, vec3 wo, int delta, vec3 adj,
                                uint64_t *nonfinite)
@@ -59,7 +65,8 @@ static void conductor_backward(const bsdf *b, const surface_hit *hit, vec3 wi, v
 }
 
 const bsdf_ops bsdf_conductor_ops = {"conductor", conductor_eval, conductor_pdf, conductor_sample,
-                                     conductor_eval_delta, conductor_backward, conductor_wants_grad};
+                                     conductor_eval_delta, conductor_backward, conductor_wants_grad,
+                                     conductor_pdf_delta, NULL};
 
 /* ------------------------------------------------------- roughconductor */
 
@@ -158,4 +165,4 @@ static int roughconductor_wants_grad(const bsdf *b)
 
 const bsdf_ops bsdf_roughconductor_ops = {"roughconductor", roughconductor_eval, roughconductor_pdf,
                                           roughconductor_sample, NULL, roughconductor_backward,
-                                          roughconductor_wants_grad};
+                                          roughconductor_wants_grad, NULL, NULL};

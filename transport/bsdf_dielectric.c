@@ -67,6 +67,21 @@ static int dielectric_sample(const bsdf *b, const surface_hit *hit, vec3 wi, flo
     return 1;
 }
 
+/* Reflection is chosen with probability F, refraction with 1 - F. */
+static float dielectric_pdf_delta(const bsdf *b, const surface_hit *hit, vec3 wi, vec3 wo, int kind)
+{
+    (void)hit;
+    if (kind != BSDF_SAMPLE_DIRAC)
+        return 0.f;
+    float cos_t, eta_it, eta_ti;
+    float F = minf(fresnel_dielectric(wi.z, b->dielectric.eta, &cos_t, &eta_it, &eta_ti), 1.f);
+    if (same_direction(wo, reflect_local(wi)))
+        return F;
+    if (F < 1.f && same_direction(wo, v3(-eta_ti * wi.x, -eta_ti * wi.y, cos_t)))
+        return 1.f - F;
+    return 0.f;
+}
+
 static void dielectric_backward(const bsdf *b, const surface_hit *hit, vec3 wi, vec3 wo, int delta, vec3 adj,
                                 uint64_t *nonfinite)
 {
@@ -85,4 +100,5 @@ static int dielectric_wants_grad(const bsdf *b)
 }
 
 const bsdf_ops bsdf_dielectric_ops = {"dielectric", dielectric_eval, dielectric_pdf, dielectric_sample,
-                                      dielectric_eval_delta, dielectric_backward, dielectric_wants_grad};
+                                      dielectric_eval_delta, dielectric_backward, dielectric_wants_grad,
+                                      dielectric_pdf_delta, NULL};

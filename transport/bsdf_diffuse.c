@@ -44,4 +44,4 @@ static int diffuse_wants_grad(const bsdf *b)
 }
 
 const bsdf_ops bsdf_diffuse_ops = {"diffuse", diffuse_eval, diffuse_pdf, diffuse_sample, NULL, diffuse_backward,
-                                   diffuse_wants_grad};
+                                   diffuse_wants_grad, NULL, NULL};

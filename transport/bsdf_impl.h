@@ -21,10 +21,21 @@ typedef struct bsdf_ops {
     void (*backward)(const bsdf *b, const surface_hit *hit, vec3 wi, vec3 wo, int delta, vec3 adj,
                      uint64_t *nonfinite);
     int (*wants_grad)(const bsdf *b);
+    /* bsdf_pdf_delta for a material with Dirac lobes (NULL: it has none, or
+     * only a null component, which null_transmission describes). */
+    float (*pdf_delta)(const bsdf *b, const surface_hit *hit, vec3 wi, vec3 wo, int kind);
+    /* bsdf_null_transmission (NULL: no null component). */
+    float (*null_transmission)(const bsdf *b, const surface_hit *hit);
 } bsdf_ops;
 
 extern const bsdf_ops bsdf_diffuse_ops, bsdf_null_ops, bsdf_conductor_ops, bsdf_roughconductor_ops,
     bsdf_dielectric_ops, bsdf_twosided_ops;
+extern const bsdf_ops bsdf_blend_ops, bsdf_mask_ops, bsdf_bumpmap_ops, bsdf_normalmap_ops, bsdf_principled_ops,
+    bsdf_principledthin_ops;
+
+/* Whether two unit directions are the same Dirac direction (up to the
+ * rounding of a frame change or two). */
+static inline int same_direction(vec3 a, vec3 b) { return vdot(a, b) > 1.f - 1e-5f; }
 
 static inline vec3 reflect_local(vec3 w) { return v3(-w.x, -w.y, w.z); }
 

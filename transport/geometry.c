@@ -221,6 +221,41 @@ int scene_has_vertex_grads(const pbdr_scene *sc)
     return 0;
 }
 
+frame surface_shading_frame(vec3 n, vec3 dp_du)
+{
+    vec3 s = vsub(dp_du, vscale(n, vdot(n, dp_du)));
+    float len2 = vdot(s, s);
+    if (!(len2 > 0.f))
+        return frame_from_normal(n);
+    frame f;
+    f.n = n;
+    f.s = vscale(s, 1.f / sqrtf(len2));
+    f.t = vcross(n, f.s);
+    return f;
+}
+
+/* dp/du and dp/dv of a triangle from its edges e1 = p1 - p0, e2 = p2 - p0
+ * and uv differences (Mitsuba's mesh: the change of variables from
+ * barycentrics to uv); without uvs, or with degenerate ones, Mitsuba's
+ * coordinate system around the face normal. */
+static void triangle_dp_duv(vec3 e1, vec3 e2, vec3 face_n, const float *uv0, const float *uv1, const float *uv2,
+                            surface_hit *hit)
+{
+    if (uv0) {
+        float du0 = uv1[0] - uv0[0], dv0 = uv1[1] - uv0[1], du1 = uv2[0] - uv0[0], dv1 = uv2[1] - uv0[1];
+        float det = du0 * dv1 - dv0 * du1;
+        if (det != 0.f) {
+            float inv = 1.f / det;
+            hit->dp_du = vscale(vsub(vscale(e1, dv1), vscale(e2, dv0)), inv);
+            hit->dp_dv = vscale(vsub(vscale(e2, du0), vscale(e1, du1)), inv);
+            return;
+        }
+    }
+    frame f = frame_from_normal(face_n);
+    hit->dp_du = f.s;
+    hit->dp_dv = f.t;
+}
+
 /* Fills the surface frame of a hit found by Embree. */
 static void surface_hit_complete(const pbdr_scene *sc, const struct RTCRayHit *rh, vec3 o, vec3 d,
                                  surface_hit *hit)
@@ -245,8 +280,10 @@ static void surface_hit_complete(const pbdr_scene *sc, const struct RTCRayHit *r
         if (s->uvs) {
             const float *t0 = s->uvs + 2 * tri[0], *t1 = s->uvs + 2 * tri[1], *t2 = s->uvs + 2 * tri[2];
             hit->uv = (vec2){b0 * t0[0] + b1 * t1[0] + b2 * t2[0], b0 * t0[1] + b1 * t1[1] + b2 * t2[1]};
+            triangle_dp_duv(vsub(b, a), vsub(c, a), hit->ng, t0, t1, t2, hit);
         } else {
             hit->uv = (vec2){b1, b2};
+            triangle_dp_duv(vsub(b, a), vsub(c, a), hit->ng, NULL, NULL, NULL, hit);
         }
         if (s->normals) {
             const float *n0 = s->normals + 3 * tri[0], *n1 = s->normals + 3 * tri[1],
@@ -270,6 +307,11 @@ static void surface_hit_complete(const pbdr_scene *sc, const struct RTCRayHit *r
         hit->uv = (vec2){phi * INV_TWO_PI_F, acosf(clampf(local.z, -1.f, 1.f)) * INV_PI_F};
         hit->ng = local;
         ns = local;
+        /* Mitsuba's sphere: u = phi / 2 pi, v = theta / pi. */
+        float rd = sqrtf(local.x * local.x + local.y * local.y);
+        hit->dp_du = vscale(v3(-local.y, local.x, 0.f), 2.f * PI_F * s->radius);
+        hit->dp_dv = rd > 0.f ? vscale(v3(local.z * local.x / rd, local.z * local.y / rd, -rd), PI_F * s->radius)
+                              : v3(PI_F * s->radius, 0.f, 0.f);
     } else {
         vec3 lp = mat4_point(&s->to_object, hit->p);
         float r = sqrtf(lp.x * lp.x + lp.y * lp.y);
@@ -279,12 +321,16 @@ static void surface_hit_complete(const pbdr_scene *sc, const struct RTCRayHit *r
         hit->uv = (vec2){r, phi * INV_TWO_PI_F};
         hit->ng = s->disk_normal;
         ns = s->disk_normal;
+        /* Mitsuba's disk: unit radial and azimuthal directions of the object space, transformed. */
+        float cos_phi = r > 0.f ? lp.x / r : 1.f, sin_phi = r > 0.f ? lp.y / r : 0.f;
+        hit->dp_du = mat4_vector(&s->to_world, v3(cos_phi, sin_phi, 0.f));
+        hit->dp_dv = mat4_vector(&s->to_world, v3(-sin_phi, cos_phi, 0.f));
     }
     if (s->flip_normals) {
         hit->ng = vneg(hit->ng);
         ns = vneg(ns);
     }
-    hit->sh = frame_from_normal(ns);
+    hit->sh = surface_shading_frame(ns, hit->dp_du);
 }
 
 int scene_intersect(const pbdr_scene *sc, vec3 o, vec3 d, float tmin, float tmax, surface_hit *hit)

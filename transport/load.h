@@ -79,6 +79,10 @@ pbdr_status build_unused_texture(builder *b, xml_node *n);
  * is refused. */
 pbdr_status texture_param(builder *b, xml_query *q, const char *name, int channels, vec3 def, float lo, float hi,
                           const char *no_grad, const texture **out);
+/* texture_param for a given nested (or referenced) texture child, whatever
+ * its name: registered under `role` (Mitsuba's traverse name). */
+pbdr_status texture_param_node(builder *b, xml_query *q, xml_child *c, const char *role, int channels, float lo,
+                               float hi, const char *no_grad, const texture **out);
 /* Whether the plugin gives the parameter, as a property or a nested texture. */
 int param_given(const xml_query *q, const char *name);
 /* A colour parameter that may be given as rgb / spectrum / float or as a

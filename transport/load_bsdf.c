@@ -108,6 +108,188 @@ static pbdr_status build_twosided(builder *b, xml_node *n, bsdf *x)
     return PBDR_OK;
 }
 
+/* ---- blendbsdf, mask, bumpmap, normalmap, principled, principledthin ---- */
+
+/* The nested BSDFs of a wrapper, in order: exactly `count` of them, built
+ * under Mitsuba's traverse names (roles[i]). */
+static pbdr_status nested_bsdfs(builder *b, xml_node *n, size_t count, const char *const *roles, const bsdf **out)
+{
+    size_t found = 0;
+    for (size_t i = 0; i < n->child_count; i++) {
+        if (strcmp(n->children[i].node->tag, "bsdf") != 0)
+            continue;
+        if (found == count)
+            break;
+        pbdr_status st = build_bsdf(b, n->children[i].node, roles[found], &out[found]);
+        if (st != PBDR_OK)
+            return st;
+        found++;
+    }
+    size_t all = 0;
+    for (size_t i = 0; i < n->child_count; i++)
+        all += strcmp(n->children[i].node->tag, "bsdf") == 0;
+    if (all != count) {
+        char what[64];
+        snprintf(what, sizeof what, "takes exactly %zu nested BSDF%s (found %zu)", count, count > 1 ? "s" : "", all);
+        return node_fail(b, n, PBDR_ERROR_PARSE, what);
+    }
+    return PBDR_OK;
+}
+
+/* Mitsuba's `blendbsdf`: `weight` (required) and two nested BSDFs. Mixing
+ * two BSDFs with Dirac lobes needs both to say where their lobes go. */
+static pbdr_status build_blend(builder *b, xml_node *n, xml_query *q, bsdf *x)
+{
+    static const char *const roles[] = {"bsdf_0", "bsdf_1"};
+    if (!param_given(q, "weight"))
+        return xml_query_fail(q, PBDR_ERROR_PARSE, "the parameter 'weight' is required");
+    if (float_param(b, q, "weight", 0.5f, 0.f, 1.f, &x->blend.weight) != PBDR_OK)
+        return q->status;
+    pbdr_status st = nested_bsdfs(b, n, 2, roles, x->blend.child);
+    if (st != PBDR_OK)
+        return st;
+    const bsdf *c0 = x->blend.child[0], *c1 = x->blend.child[1];
+    if ((c0->flags & c1->flags & BSDF_FLAG_DIRAC) && (!bsdf_has_pdf_delta(c0) || !bsdf_has_pdf_delta(c1)))
+        return node_fail(b, n, PBDR_ERROR_UNSUPPORTED,
+                         "cannot mix two BSDFs with Dirac lobes when one cannot report their probabilities "
+                         "(bsdf_pdf_delta)");
+    x->flags = c0->flags | c1->flags;
+    return PBDR_OK;
+}
+
+/* Mitsuba's `mask`: `opacity` (default 0.5) and one nested BSDF; the rest
+ * is a null pass-through. */
+static pbdr_status build_mask(builder *b, xml_node *n, xml_query *q, bsdf *x)
+{
+    static const char *const roles[] = {"nested_bsdf"};
+    if (float_param(b, q, "opacity", 0.5f, 0.f, 1.f, &x->mask.opacity) != PBDR_OK)
+        return q->status;
+    pbdr_status st = nested_bsdfs(b, n, 1, roles, &x->mask.nested);
+    if (st != PBDR_OK)
+        return st;
+    x->flags = x->mask.nested->flags | BSDF_FLAG_NULL | BSDF_FLAG_TRANSMISSION;
+    return PBDR_OK;
+}
+
+/* Mitsuba's `bumpmap` (one nested texture of any name, the height field;
+ * `scale`) and `normalmap` (the texture `normalmap`), each with one nested
+ * BSDF, `flip_invalid_normals` and `use_shadowing_function`. */
+static pbdr_status build_perturb(builder *b, xml_node *n, xml_query *q, bsdf *x)
+{
+    static const char *const roles[] = {"nested_bsdf"};
+    static const char no_map_grad[] = "the derivative of a bump or normal map (through the perturbed shading frame "
+                                      "and the nested BSDF's dependence on its directions) is not implemented";
+    x->perturb.flip_invalid_normals = xml_bool(q, "flip_invalid_normals", 1);
+    x->perturb.shadowing = xml_bool(q, "use_shadowing_function", 1);
+    if (x->type == BSDF_BUMPMAP) {
+        x->perturb.scale = (float)xml_float(q, "scale", 1.0);
+        if (q->status == PBDR_OK && !isfinite(x->perturb.scale))
+            return xml_query_fail(q, PBDR_ERROR_PARSE, "'scale' must be finite");
+        xml_child *tex = NULL;
+        for (size_t i = 0; i < n->child_count; i++) {
+            xml_child *c = &n->children[i];
+            if (strcmp(c->node->tag, "texture") != 0)
+                continue;
+            if (tex)
+                return pbdr_fail(b->ctx, PBDR_ERROR_PARSE, "%s:%d: bsdf 'bumpmap' takes one nested texture",
+                                 n->file, c->line);
+            tex = c;
+        }
+        if (!tex)
+            return node_fail(b, n, PBDR_ERROR_PARSE, "needs a nested texture (the height field)");
+        if (texture_param_node(b, q, tex, "nested_texture", 1, -INFINITY, INFINITY, no_map_grad, &x->perturb.map) !=
+            PBDR_OK)
+            return q->status;
+    } else {
+        if (!param_given(q, "normalmap"))
+            return xml_query_fail(q, PBDR_ERROR_PARSE, "the parameter 'normalmap' is required");
+        if (texture_param(b, q, "normalmap", 3, v3(0.5f, 0.5f, 1.f), 0.f, 1.f, no_map_grad, &x->perturb.map) !=
+            PBDR_OK)
+            return q->status;
+    }
+    if (q->status != PBDR_OK)
+        return q->status;
+    pbdr_status st = nested_bsdfs(b, n, 1, roles, &x->perturb.nested);
+    if (st != PBDR_OK)
+        return st;
+    x->flags = x->perturb.nested->flags;
+    return PBDR_OK;
+}
+
+/* A plain number of Mitsuba's principled (`eta`, `specular`): registered
+ * like a texture constant, but a nested texture is refused as by Mitsuba. */
+static pbdr_status principled_number(builder *b, xml_query *q, const char *name, float def, float lo, float hi,
+                                     const char *no_grad, const texture **out)
+{
+    if (param_given(q, name) && !xml_has(q, name))
+        return xml_query_fail(q, PBDR_ERROR_PARSE, "'%s' must be a number, not a texture", name);
+    return texture_param(b, q, name, 1, v3s(def), lo, hi, no_grad, out);
+}
+
+/* Mitsuba's get_flag: the parameter is given, and not as the number 0. */
+static int principled_flag(xml_query *q, const char *name)
+{
+    if (!param_given(q, name))
+        return 0;
+    return !xml_has(q, name) || xml_float(q, name, 0.0) != 0.0;
+}
+
+static pbdr_status sampling_rate(xml_query *q, const char *name, float *out)
+{
+    *out = (float)xml_float(q, name, 1.0);
+    if (q->status == PBDR_OK && !(*out >= 0.f && isfinite(*out)))
+        return xml_query_fail(q, PBDR_ERROR_PARSE, "'%s' must be a non-negative number", name);
+    return q->status;
+}
+
+/* Mitsuba's `principled` and `principledthin`: every parameter a float or a
+ * scalar texture in [0, 1] (base_color a colour, diff_trans in [0, 2]). */
+static pbdr_status build_principled(builder *b, xml_query *q, bsdf *x)
+{
+    static const char no_eta_grad[] = "the derivative through the index of refraction (Fresnel terms and the "
+                                      "refracted half vector) is not implemented";
+    struct principled_params *p = &x->principled;
+    int thin = x->type == BSDF_PRINCIPLEDTHIN;
+    p->spec_trans_given = principled_flag(q, "spec_trans");
+    color_param(b, q, "base_color", v3s(0.5f), 1.f, &p->base_color);
+    float_param(b, q, "roughness", 0.5f, 0.f, 1.f, &p->roughness);
+    float_param(b, q, "anisotropic", 0.f, 0.f, 1.f, &p->anisotropic);
+    float_param(b, q, "spec_trans", 0.f, 0.f, 1.f, &p->spec_trans);
+    float_param(b, q, "sheen", 0.f, 0.f, 1.f, &p->sheen);
+    float_param(b, q, "sheen_tint", 0.f, 0.f, 1.f, &p->sheen_tint);
+    float_param(b, q, "flatness", 0.f, 0.f, 1.f, &p->flatness);
+    float_param(b, q, "spec_tint", 0.f, 0.f, 1.f, &p->spec_tint);
+    if (q->status != PBDR_OK)
+        return q->status;
+    if (thin) {
+        texture_param(b, q, "eta", 1, v3s(1.5f), 1e-3f, INFINITY, no_eta_grad, &p->eta);
+        float_param(b, q, "diff_trans", 0.f, 0.f, 2.f, &p->diff_trans);
+        sampling_rate(q, "specular_reflectance_sampling_rate", &p->srate_spec_refl);
+        sampling_rate(q, "specular_transmittance_sampling_rate", &p->srate_spec_trans);
+        sampling_rate(q, "diffuse_transmittance_sampling_rate", &p->srate_diff_trans);
+        sampling_rate(q, "diffuse_reflectance_sampling_rate", &p->srate_diff_refl);
+        x->flags = BSDF_FLAG_SMOOTH | BSDF_FLAG_TRANSMISSION;
+        return q->status;
+    }
+    float_param(b, q, "metallic", 0.f, 0.f, 1.f, &p->metallic);
+    float_param(b, q, "clearcoat", 0.f, 0.f, 1.f, &p->clearcoat);
+    float_param(b, q, "clearcoat_gloss", 0.f, 0.f, 1.f, &p->clearcoat_gloss);
+    if (q->status != PBDR_OK)
+        return q->status;
+    /* `eta` and `specular` say the same thing (eta = 2 / (1 - sqrt(0.08 specular)) - 1). */
+    if (param_given(q, "eta") && param_given(q, "specular"))
+        return xml_query_fail(q, PBDR_ERROR_PARSE, "give either 'eta' or 'specular', not both");
+    if (param_given(q, "eta"))
+        principled_number(b, q, "eta", 1.5f, 1e-3f, INFINITY, no_eta_grad, &p->eta);
+    else
+        principled_number(b, q, "specular", 0.5f, 0.f, 12.f, no_eta_grad, &p->specular);
+    sampling_rate(q, "main_specular_sampling_rate", &p->srate_spec_refl);
+    sampling_rate(q, "clearcoat_sampling_rate", &p->srate_clearcoat);
+    sampling_rate(q, "diffuse_reflectance_sampling_rate", &p->srate_diff_refl);
+    x->flags = BSDF_FLAG_SMOOTH | (p->spec_trans_given ? BSDF_FLAG_TRANSMISSION : 0u);
+    return q->status;
+}
+
 static pbdr_status build_bsdf_plugin(builder *b, xml_node *n, bsdf **out)
 {
     pbdr_status st = add_bsdf(b, out);
@@ -125,7 +307,7 @@ static pbdr_status build_bsdf_plugin(builder *b, xml_node *n, bsdf **out)
         color_param(b, &q, "reflectance", v3s(0.5f), 1.f, &x->diffuse.reflectance);
     } else if (strcmp(type, "null") == 0) {
         x->type = BSDF_NULL;
-        x->flags = BSDF_FLAG_DIRAC | BSDF_FLAG_TRANSMISSION;
+        x->flags = BSDF_FLAG_NULL | BSDF_FLAG_TRANSMISSION;
     } else if (strcmp(type, "conductor") == 0) {
         x->type = BSDF_CONDUCTOR;
         x->flags = BSDF_FLAG_DIRAC;
@@ -143,17 +325,35 @@ static pbdr_status build_bsdf_plugin(builder *b, xml_node *n, bsdf **out)
         x->dielectric.eta = int_ior / ext_ior;
         color_param(b, &q, "specular_reflectance", v3s(1.f), 1.f, &x->dielectric.specular_reflectance);
         color_param(b, &q, "specular_transmittance", v3s(1.f), 1.f, &x->dielectric.specular_transmittance);
-        if (q.status == PBDR_OK && fabsf(x->dielectric.eta - 1.f) < 1e-6f)
-            x->type = BSDF_NULL; /* index-matched: Mitsuba treats this as a null boundary too */
+        if (q.status == PBDR_OK && fabsf(x->dielectric.eta - 1.f) < 1e-6f) {
+            /* index-matched: Mitsuba treats this as a null boundary too */
+            x->type = BSDF_NULL;
+            x->flags = BSDF_FLAG_NULL | BSDF_FLAG_TRANSMISSION;
+        }
     } else if (strcmp(type, "twosided") == 0) {
         x->type = BSDF_TWOSIDED;
         children = bsdf_children;
         if ((st = build_twosided(b, n, x)) != PBDR_OK)
             return st;
+    } else if (strcmp(type, "blendbsdf") == 0 || strcmp(type, "mask") == 0) {
+        x->type = type[0] == 'b' ? BSDF_BLEND : BSDF_MASK;
+        children = bsdf_children;
+        if ((st = (x->type == BSDF_BLEND ? build_blend : build_mask)(b, n, &q, x)) != PBDR_OK)
+            return st;
+    } else if (strcmp(type, "bumpmap") == 0 || strcmp(type, "normalmap") == 0) {
+        static const char *const bump_children[] = {"bsdf", "texture", NULL};
+        x->type = type[0] == 'b' ? BSDF_BUMPMAP : BSDF_NORMALMAP;
+        children = x->type == BSDF_BUMPMAP ? bump_children : bsdf_children;
+        if ((st = build_perturb(b, n, &q, x)) != PBDR_OK)
+            return st;
+    } else if (strcmp(type, "principled") == 0 || strcmp(type, "principledthin") == 0) {
+        x->type = strcmp(type, "principled") == 0 ? BSDF_PRINCIPLED : BSDF_PRINCIPLEDTHIN;
+        if ((st = build_principled(b, &q, x)) != PBDR_OK)
+            return st;
     } else {
         return node_fail(b, n, PBDR_ERROR_UNSUPPORTED,
                          "unsupported BSDF type (supported: diffuse, null, conductor, roughconductor, "
-                         "dielectric, twosided)");
+                         "dielectric, twosided, blendbsdf, mask, bumpmap, normalmap, principled, principledthin)");
     }
     st = xml_query_end(&q);
     if (st == PBDR_OK)

@@ -153,27 +153,32 @@ int param_given(const xml_query *q, const char *name)
     return xml_has(q, name);
 }
 
+pbdr_status texture_param_node(builder *b, xml_query *q, xml_child *c, const char *role, int channels, float lo,
+                               float hi, const char *no_grad, const texture **out)
+{
+    if (strcmp(c->node->tag, "texture") != 0)
+        return xml_query_fail(q, PBDR_ERROR_PARSE, "line %d: '%s' must be a texture, not a %s", c->line, role,
+                              c->node->tag);
+    int fresh = c->node->object == NULL;
+    char saved[512];
+    key_push(b, c->node, role, saved);
+    pbdr_status st = build_texture(b, c->node, channels, out);
+    if (st == PBDR_OK && fresh && (*out)->kind == TEXTURE_BITMAP)
+        st = add_texture_data_param(b, (texture *)*out, lo, hi, no_grad);
+    if (st == PBDR_OK)
+        st = key_pop(b, c->node, role, saved);
+    if (st != PBDR_OK)
+        q->status = st;
+    return st;
+}
+
 pbdr_status texture_param(builder *b, xml_query *q, const char *name, int channels, vec3 def, float lo, float hi,
                           const char *no_grad, const texture **out)
 {
     for (size_t i = 0; i < q->node->child_count; i++) {
         xml_child *c = &q->node->children[i];
-        if (c->name && strcmp(c->name, name) == 0) {
-            if (strcmp(c->node->tag, "texture") != 0)
-                return xml_query_fail(q, PBDR_ERROR_PARSE, "line %d: '%s' must be a texture, not a %s",
-                                      c->line, name, c->node->tag);
-            int fresh = c->node->object == NULL;
-            char saved[512];
-            key_push(b, c->node, name, saved);
-            pbdr_status st = build_texture(b, c->node, channels, out);
-            if (st == PBDR_OK && fresh && (*out)->kind == TEXTURE_BITMAP)
-                st = add_texture_data_param(b, (texture *)*out, lo, hi, no_grad);
-            if (st == PBDR_OK)
-                st = key_pop(b, c->node, name, saved);
-            if (st != PBDR_OK)
-                q->status = st;
-            return st;
-        }
+        if (c->name && strcmp(c->name, name) == 0)
+            return texture_param_node(b, q, c, name, channels, lo, hi, no_grad, out);
     }
     double v[3];
     if (channels == 3) {

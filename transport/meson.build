@@ -1,9 +1,12 @@
 pbdr_sources += files(
   'api.c',
   'bsdf.c',
+  'bsdf_blend.c',
   'bsdf_conductor.c',
   'bsdf_dielectric.c',
   'bsdf_diffuse.c',
+  'bsdf_normal.c',
+  'bsdf_principled.c',
   'bsdf_tables.c',
   'camera.c',
   'edges.c',

@@ -35,10 +35,11 @@ static int shadow_needs_tracking(const pbdr_scene *sc)
 }
 
 /* Visibility of an emitter sample from o (in medium m): 0/1 for `path`; for
- * `volpath` the transmittance through media and null (index-matched)
- * surfaces, estimated by ratio tracking. */
+ * `volpath` the transmittance through media (ratio tracking) and the null
+ * transmission of the surfaces met (Mitsuba's volpath: eval_null_transmission
+ * at each, 0 for opaque ones). */
 static vec3 shadow_transmittance(const pbdr_scene *sc, const medium *m, vec3 o, vec3 d, float dist, rng *r,
-                                 path_counters *count, const medium_events *ev)
+                                 path_counters *count, const shadow_events *ev)
 {
     float remaining = isinf(dist) ? INFINITY : dist * (1.f - 1e-4f);
     if (!shadow_needs_tracking(sc)) {
@@ -55,11 +56,15 @@ static vec3 shadow_transmittance(const pbdr_scene *sc, const medium *m, vec3 o, 
             ray_log_add(count->log, o, d, 0.f, remaining, 0);
         int found = scene_intersect(sc, o, d, 0.f, remaining, &h);
         if (m)
-            T = vmul(T, medium_transmittance(m, o, d, found ? h.t : remaining, r, ev));
+            T = vmul(T, medium_transmittance(m, o, d, found ? h.t : remaining, r, ev ? ev->media : NULL));
         if (!found || visblack(T))
             return T;
-        if (h.shape->bsdf->type != BSDF_NULL)
+        float tn = bsdf_null_transmission(h.shape->bsdf, &h);
+        if (!(tn > 0.f))
             return v3s(0.f);
+        T = vscale(T, tn);
+        if (ev && ev->null_surface)
+            ev->null_surface(ev->user, h.shape->bsdf, &h, d, tn);
         m = medium_after(&h, d, m);
         o = surface_offset(&h, d);
         remaining -= h.t;
@@ -72,7 +77,7 @@ vec3 path_transmittance(const pbdr_scene *sc, const medium *m, vec3 o, vec3 d, f
     return shadow_transmittance(sc, m, o, d, dist, r, count, NULL);
 }
 
-void path_shadow_replay(const pbdr_scene *sc, const nee_record *rec, const medium_events *ev)
+void path_shadow_replay(const pbdr_scene *sc, const nee_record *rec, const shadow_events *ev)
 {
     rng r = rec->shadow_rng;
     path_counters unused = {0};
@@ -210,15 +215,22 @@ static inline __attribute__((always_inline)) vec3 walk(const pbdr_scene *sc, pat
             st->tmax = INFINITY;
             continue;
         }
-        met = 1;
-        if (in->max_depth >= 0 && st->depth + 1 >= in->max_depth)
+        /* `volpath` passes through the null component of a partly
+         * transparent surface (a mask) without counting a bounce, even when
+         * the depth allows no more (Mitsuba's volpath samples the BSDF there
+         * and only stops after a real bounce). */
+        int null_crossing = volumetric && (b->flags & BSDF_FLAG_NULL);
+        int last = in->max_depth >= 0 && st->depth + 1 >= in->max_depth;
+        if (!null_crossing)
+            met = 1;
+        if (last && !null_crossing)
             break;
 
         vec3 wi = frame_to_local(&hit.sh, vneg(st->d));
 
         /* Next-event estimation, weighted against BSDF sampling. */
         vec3 u_light = v3(rng_next(r), rng_next(r), rng_next(r));
-        if (bsdf_is_smooth(b)) {
+        if (bsdf_is_smooth(b) && !last) {
             emitter_sample es;
             if (emitter_sample_direction(sc, &hit, u_light, &es)) {
                 vec3 wo = frame_to_local(&hit.sh, es.wo);
@@ -260,6 +272,20 @@ static inline __attribute__((always_inline)) vec3 walk(const pbdr_scene *sc, pat
         vec2 u_dir = {rng_next(r), rng_next(r)};
         bsdf_sample bs;
         if (!bsdf_sample_dir(b, &hit, wi, u_lobe, u_dir, &bs) || visblack(bs.weight))
+            break;
+        if (null_crossing && bs.delta == BSDF_SAMPLE_NULL) {
+            st->beta = vmul(st->beta, bs.weight);
+            m = medium_after(&hit, st->d, m);
+            st->m = m;
+            st->o = surface_offset(&hit, st->d);
+            st->tmin = 0.f;
+            st->tmax = INFINITY;
+            if (ev && ev->bsdf_sampled)
+                ev->bsdf_sampled(ev->user, b, &hit, wi, &bs, st);
+            continue;
+        }
+        met = 1;
+        if (last)
             break;
         st->depth++;
         st->beta = vmul(st->beta, bs.weight);

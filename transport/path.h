@@ -73,7 +73,9 @@ typedef struct path_events {
     void (*nee)(void *user, const nee_record *rec);
     /* The BSDF at hit scattered wi into bs->wo; everything the path gathers
      * from now on carries the factor bs->weight. `next` is the state the
-     * walk continues from. */
+     * walk continues from. Also called when `volpath` passes through the
+     * null component of a surface that has other lobes (a `mask`): that
+     * sample (bs->delta = BSDF_SAMPLE_NULL) counts no bounce. */
     void (*bsdf_sampled)(void *user, const bsdf *b, const surface_hit *hit, vec3 wi, const bsdf_sample *bs,
                          const path_state *next);
     /* Free-flight factors inside a medium (see medium_events). Listeners that
@@ -97,12 +99,25 @@ vec3 path_scatter_estimate(const pbdr_scene *sc, path_state *st, vec3 p, rng *r,
 
 /* The transmittance from o along d over dist (INFINITY: to the end), starting
  * in medium m, as a shadow ray of next-event estimation sees it: 0 behind an
- * opaque surface; through media and null surfaces for `volpath`. */
+ * opaque surface; for `volpath`, through media and times the null
+ * transmission of each surface it meets (Mitsuba's eval_null_transmission:
+ * 1 for `null`, 1 - opacity for a `mask`). `path` lets no shadow ray through
+ * any surface, as Mitsuba's `path` does. */
 vec3 path_transmittance(const pbdr_scene *sc, const medium *m, vec3 o, vec3 d, float dist, rng *r,
                         path_counters *count);
+/* What the replay of a shadow path reports: the factors of the media it
+ * crosses (media), and each surface it passes through the null component of
+ * (`volpath`: a `null` boundary or the transparent part of a `mask`), whose
+ * null transmission t multiplied the transmittance. */
+typedef struct shadow_events {
+    void *user;
+    const medium_events *media;
+    void (*null_surface)(void *user, const bsdf *b, const surface_hit *hit, vec3 d, float t);
+} shadow_events;
+
 /* Replays the shadow path of a next-event estimate with the generator state
- * it had, telling ev about every medium factor of its transmittance. */
-void path_shadow_replay(const pbdr_scene *sc, const nee_record *rec, const medium_events *ev);
+ * it had, telling ev about every factor of its transmittance. */
+void path_shadow_replay(const pbdr_scene *sc, const nee_record *rec, const shadow_events *ev);
 
 /* Radiance arriving at o along d (from the camera), between tmin and tmax
  * for the first segment (the sensor's clip planes), starting in medium m. */

@@ -62,7 +62,18 @@ struct surface_hit {
     vec2 uv;
     const shape *shape;
     uint32_t prim;
+    /* Partial derivatives of the position with respect to uv, as Mitsuba's
+     * shapes define them (meshes without uvs: an orthonormal pair around the
+     * face normal). The shading frame's s axis is dp_du made orthogonal to
+     * the shading normal (Mitsuba's SurfaceInteraction::initialize_sh_frame),
+     * so anisotropic and normal-mapped materials are oriented as in Mitsuba;
+     * a hit without them (both 0) has an arbitrary frame around the normal. */
+    vec3 dp_du, dp_dv;
 };
+
+/* The shading frame of normal n whose s axis follows the tangent dp_du
+ * (Gram-Schmidt); frame_from_normal(n) when dp_du is parallel to n or 0. */
+frame surface_shading_frame(vec3 n, vec3 dp_du);
 
 /* A uniformly sampled point on a shape (area density 1/area) with its
  * normal (on the side of the shading normal) and surface uv. */
@@ -162,7 +173,7 @@ struct pbdr_scene {
     const emitter *environment;                /* the constant or envmap emitter, or NULL */
     sensor *sensors;   size_t sensor_count;
     medium **media;    size_t medium_count;    /* owned */
-    int has_null_surfaces;                     /* volpath: shadow rays may pass surfaces */
+    int has_null_surfaces;                     /* volpath: shadow rays may pass surfaces (BSDF_FLAG_NULL) */
     param_registry params;
     int freeze_majorants;      /* keep majorant grids as built (finite differences) */
     integrator_settings integrator;

@@ -67,6 +67,28 @@ float texture_eval1(const texture *tex, const surface_hit *hit)
     return bitmap_eval(tex, hit->uv).x;
 }
 
+vec2 texture_eval1_grad(const texture *tex, const surface_hit *hit)
+{
+    if (tex->kind == TEXTURE_CONSTANT || tex->filter == TEXTURE_NEAREST)
+        return (vec2){0.f, 0.f};
+    const float *m = tex->uv_transform;
+    float u = m[0] * hit->uv.x + m[1] * hit->uv.y + m[2];
+    float v = m[3] * hit->uv.x + m[4] * hit->uv.y + m[5];
+    float x = u * (float)tex->width - 0.5f, y = v * (float)tex->height - 0.5f;
+    float fx = floorf(x), fy = floorf(y);
+    float ax = x - fx, ay = y - fy;
+    int ix = (int)fx, iy = (int)fy;
+    float f00 = texture_texel(tex, ix, iy).x, f10 = texture_texel(tex, ix + 1, iy).x;
+    float f01 = texture_texel(tex, ix, iy + 1).x, f11 = texture_texel(tex, ix + 1, iy + 1).x;
+    /* Partials along the texel axes, then through the uv transform by its
+     * transpose and scaled by the resolution, in Mitsuba's order (the same
+     * as the chain rule unless the transform mixes axes of a non-square
+     * texture). */
+    float dx = (1.f - ay) * (f10 - f00) + ay * (f11 - f01);
+    float dy = (1.f - ax) * (f01 - f00) + ax * (f11 - f10);
+    return (vec2){(float)tex->width * (m[0] * dx + m[3] * dy), (float)tex->height * (m[1] * dx + m[4] * dy)};
+}
+
 int texture_eval_weights(const texture *tex, vec2 uv, size_t idx[4], float w[4])
 {
     if (tex->kind == TEXTURE_CONSTANT)

@@ -37,6 +37,11 @@ vec3 texture_eval(const texture *tex, const surface_hit *hit);
 /* The value of a scalar texture at a hit. */
 float texture_eval1(const texture *tex, const surface_hit *hit);
 
+/* d value / d uv of a scalar texture at a hit (Mitsuba's eval_1_grad, which
+ * bump maps need): the derivative of the bilinear interpolation, through the
+ * texture's uv transform; 0 for constants and nearest filtering. */
+vec2 texture_eval1_grad(const texture *tex, const surface_hit *hit);
+
 /* The texels (indices into texels / channels) and weights a lookup at uv
  * blends: 4 for bilinear, 1 for nearest filtering; 0 for constants. */
 int texture_eval_weights(const texture *tex, vec2 uv, size_t idx[4], float w[4]);

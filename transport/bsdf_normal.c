@@ -1,0 +1,193 @@
+/* Mitsuba's `bumpmap` and `normalmap`: a nested BSDF evaluated in a shading
+ * frame tilted by a height field (Blinn 1978: the normal of the displaced
+ * surface p + h n, from dp/du + dh/du n and dp/dv + dh/dv n) or given by a
+ * tangent-space normal map (n = 2 rgb - 1 in the hit's shading frame, whose
+ * s axis follows dp/du). As Mitsuba (since 2025), a perturbed normal facing
+ * away from wi is mirrored about the unperturbed one (flip_invalid_normals,
+ * Schuessler et al. 2017), directions on opposite sides of the two frames
+ * get nothing, and the value is multiplied by the shadowing term of Estevez
+ * et al. 2019 ("A microfacet-based shadowing function to solve the bump
+ * terminator problem", Ray Tracing Gems ch. 12) unless use_shadowing_function
+ * is off.
+ *
+ * The wrappers pass their derivative on: the nested BSDF's parameters get
+ * the adjoint through the transformed directions, scaled by the shadowing
+ * term. The height and normal texels have no derivative (their registration
+ * says why): the perturbed frame's derivative needs the nested BSDF's
+ * derivative with respect to its directions, which no material offers. */
+#include "bsdf_impl.h"
+
+/* Mitsuba's Frame3f::tan_theta_2. */
+static float tan2_theta(vec3 v)
+{
+    float z2 = v.z * v.z;
+    return maxf(1.f - z2, 0.f) / z2;
+}
+
+/* Estevez et al. 2019, eq. 3: a GGX-like masking term whose roughness grows
+ * with the tilt of the perturbed normal n (in the unperturbed frame). */
+static float shadow_terminator(vec3 n, vec3 wo)
+{
+    float alpha2 = minf(0.125f * tan2_theta(n), 1.f);
+    return 2.f / (1.f + sqrtf(1.f + alpha2 * tan2_theta(wo)));
+}
+
+/* Mirrors a perturbed normal n (unperturbed frame) that faces away from wi. */
+static vec3 flip_invalid(const bsdf *b, vec3 n, vec3 wi)
+{
+    if (b->perturb.flip_invalid_normals && wi.z * vdot(wi, n) <= 0.f)
+        n = v3(-n.x, -n.y, n.z);
+    return n;
+}
+
+/* The bump-mapped frame in the coordinates of the hit's shading frame. Its
+ * s axis is Gram-Schmidt of dp/du against the new normal with dp/du taken in
+ * world coordinates as Mitsuba's bumpmap does (the orientation an
+ * anisotropic nested BSDF sees then matches Mitsuba's). */
+static frame bump_frame(const bsdf *b, const surface_hit *hit, vec3 wi)
+{
+    vec2 g = texture_eval1_grad(b->perturb.map, hit);
+    vec3 ns = hit->sh.n;
+    vec3 du = vmadd(hit->dp_du, ns, b->perturb.scale * g.x - vdot(ns, hit->dp_du));
+    vec3 dv = vmadd(hit->dp_dv, ns, b->perturb.scale * g.y - vdot(ns, hit->dp_dv));
+    vec3 n = vcross(du, dv);
+    float len = vlen(n);
+    n = len > 0.f ? vscale(n, 1.f / len) : ns;
+    if (vdot(hit->ng, n) < 0.f)
+        n = vneg(n);
+    n = flip_invalid(b, frame_to_local(&hit->sh, n), wi);
+    frame f = surface_shading_frame(n, hit->dp_du);
+    return f;
+}
+
+/* The normal-mapped frame in the coordinates of the hit's shading frame. */
+static frame normal_frame(const bsdf *b, const surface_hit *hit, vec3 wi)
+{
+    vec3 n = vsub(vscale(texture_eval(b->perturb.map, hit), 2.f), v3s(1.f));
+    n = vnormalize(flip_invalid(b, n, wi));
+    if (!(vdot(n, n) > 0.f))
+        n = v3(0.f, 0.f, 1.f);
+    return surface_shading_frame(n, v3(1.f, 0.f, 0.f));
+}
+
+/* Where the nested BSDF is asked: the frame (relative to hit->sh), the hit
+ * it sees (its shading frame the perturbed one, for wrappers nested inside)
+ * and wi in that frame. */
+typedef struct perturbed {
+    frame f;
+    surface_hit hit;
+    vec3 wi;
+} perturbed;
+
+static void perturb(const bsdf *b, const surface_hit *hit, vec3 wi, perturbed *p)
+{
+    p->f = b->type == BSDF_BUMPMAP ? bump_frame(b, hit, wi) : normal_frame(b, hit, wi);
+    p->hit = *hit;
+    p->hit.sh.s = frame_to_world(&hit->sh, p->f.s);
+    p->hit.sh.t = frame_to_world(&hit->sh, p->f.t);
+    p->hit.sh.n = frame_to_world(&hit->sh, p->f.n);
+    p->wi = frame_to_local(&p->f, wi);
+}
+
+/* wo in the perturbed frame, or 0 when wo lies on different sides of the two
+ * frames (Mitsuba's `active &= cos(wo) cos(perturbed wo) > 0`). */
+static int perturbed_dir(const perturbed *p, vec3 wo, vec3 *out)
+{
+    *out = frame_to_local(&p->f, wo);
+    return wo.z * out->z > 0.f;
+}
+
+static float shadowing(const bsdf *b, const perturbed *p, vec3 wo)
+{
+    return b->perturb.shadowing ? shadow_terminator(p->f.n, wo) : 1.f;
+}
+
+static vec3 perturb_eval(const bsdf *b, const surface_hit *hit, vec3 wi, vec3 wo)
+{
+    perturbed p;
+    vec3 pwo;
+    perturb(b, hit, wi, &p);
+    if (!perturbed_dir(&p, wo, &pwo))
+        return v3s(0.f);
+    return vscale(bsdf_eval(b->perturb.nested, &p.hit, p.wi, pwo), shadowing(b, &p, wo));
+}
+
+static float perturb_pdf(const bsdf *b, const surface_hit *hit, vec3 wi, vec3 wo)
+{
+    perturbed p;
+    vec3 pwo;
+    perturb(b, hit, wi, &p);
+    return perturbed_dir(&p, wo, &pwo) ? bsdf_pdf(b->perturb.nested, &p.hit, p.wi, pwo) : 0.f;
+}
+
+/* The nested sample, turned back into the unperturbed frame; its weight
+ * takes the shadowing term (not a null pass-through's, which is no
+ * reflection: Mitsuba applies it there too, but lets no shadow ray through
+ * a perturbed surface either). */
+static int perturb_sample(const bsdf *b, const surface_hit *hit, vec3 wi, float u1, vec2 u2, bsdf_sample *out)
+{
+    perturbed p;
+    perturb(b, hit, wi, &p);
+    if (!bsdf_sample_dir(b->perturb.nested, &p.hit, p.wi, u1, u2, out))
+        return 0;
+    vec3 wo = frame_to_world(&p.f, out->wo);
+    if (!(wo.z * out->wo.z > 0.f))
+        return 0;
+    out->wo = wo;
+    if (out->delta != BSDF_SAMPLE_NULL)
+        out->weight = vscale(out->weight, shadowing(b, &p, wo));
+    return 1;
+}
+
+static vec3 perturb_eval_delta(const bsdf *b, const surface_hit *hit, vec3 wi, vec3 wo)
+{
+    perturbed p;
+    vec3 pwo;
+    perturb(b, hit, wi, &p);
+    if (!perturbed_dir(&p, wo, &pwo))
+        return v3s(0.f);
+    bsdf_sample s = {.wo = pwo, .delta = BSDF_SAMPLE_DIRAC};
+    return vscale(bsdf_sample_value(b->perturb.nested, &p.hit, p.wi, &s), shadowing(b, &p, wo));
+}
+
+static float perturb_pdf_delta(const bsdf *b, const surface_hit *hit, vec3 wi, vec3 wo, int kind)
+{
+    perturbed p;
+    vec3 pwo;
+    perturb(b, hit, wi, &p);
+    return perturbed_dir(&p, wo, &pwo) ? bsdf_pdf_delta(b->perturb.nested, &p.hit, p.wi, pwo, kind) : 0.f;
+}
+
+static float perturb_null_transmission(const bsdf *b, const surface_hit *hit)
+{
+    return bsdf_null_transmission(b->perturb.nested, hit);
+}
+
+/* value = nested value (perturbed directions) * shadowing term. */
+static void perturb_backward(const bsdf *b, const surface_hit *hit, vec3 wi, vec3 wo, int delta, vec3 adj,
+                             uint64_t *nonfinite)
+{
+    if (!bsdf_wants_grad(b->perturb.nested))
+        return;
+    perturbed p;
+    vec3 pwo;
+    perturb(b, hit, wi, &p);
+    if (!perturbed_dir(&p, wo, &pwo))
+        return;
+    if (delta != BSDF_SAMPLE_NULL)
+        adj = vscale(adj, shadowing(b, &p, wo));
+    bsdf_backward(b->perturb.nested, &p.hit, p.wi, pwo, delta, adj, nonfinite);
+}
+
+static int perturb_wants_grad(const bsdf *b)
+{
+    return bsdf_wants_grad(b->perturb.nested);
+}
+
+const bsdf_ops bsdf_bumpmap_ops = {"bumpmap",          perturb_eval,     perturb_pdf,
+                                   perturb_sample,     perturb_eval_delta, perturb_backward,
+                                   perturb_wants_grad, perturb_pdf_delta,  perturb_null_transmission};
+
+const bsdf_ops bsdf_normalmap_ops = {"normalmap",        perturb_eval,     perturb_pdf,
+                                     perturb_sample,     perturb_eval_delta, perturb_backward,
+                                     perturb_wants_grad, perturb_pdf_delta,  perturb_null_transmission};
