@@ -117,7 +117,7 @@ static int check_backward(const char *what, const char *bsdf_xml)
         for (int trial = 0; trial < 24; trial++) {
             vec3 wi = random_direction(&r, transmissive || b->type == BSDF_TWOSIDED), wo;
             int delta = 0;
-            if (bsdf_is_smooth(b) && (!(b->flags & BSDF_FLAG_DIRAC) || trial % 2)) {
+            if (bsdf_is_smooth(b) && (!(b->flags & (BSDF_FLAG_DIRAC | BSDF_FLAG_NULL)) || trial % 2)) {
                 wo = random_direction(&r, transmissive);
                 if (b->type == BSDF_TWOSIDED && !transmissive && wo.z * wi.z < 0.f)
                     wo.z = -wo.z;
@@ -184,6 +184,48 @@ static const struct { const char *what, *xml; } backward_cases[] = {
     {"dielectric", "<bsdf type='dielectric'><float name='int_ior' value='1.6'/>"
                    "<rgb name='specular_reflectance' value='0.9'/><rgb name='specular_transmittance' value='0.8, 0.6, 0.4'/>"
                    "</bsdf>"},
+    /* blendbsdf, mask, bumpmap, normalmap, principled, principledthin */
+    {"blendbsdf", "<bsdf type='blendbsdf'><float name='weight' value='0.3'/>"
+                  "<bsdf type='diffuse'><rgb name='reflectance' value='0.6, 0.4, 0.2'/></bsdf>"
+                  "<bsdf type='roughconductor'><string name='distribution' value='ggx'/><float name='alpha' value='0.3'/>"
+                  "<rgb name='specular_reflectance' value='0.9'/></bsdf></bsdf>"},
+    {"blendbsdf weight bitmap, Dirac lobes", "<bsdf type='blendbsdf'><texture type='bitmap' name='weight'>"
+                                             "<string name='filename' value='tex.exr'/></texture>"
+                                             "<bsdf type='conductor'><rgb name='specular_reflectance' value='0.7'/></bsdf>"
+                                             "<bsdf type='dielectric'><rgb name='specular_reflectance' value='0.8'/>"
+                                             "</bsdf></bsdf>"},
+    {"mask", "<bsdf type='mask'><float name='opacity' value='0.6'/>"
+             "<bsdf type='diffuse'><rgb name='reflectance' value='0.5, 0.3, 0.6'/></bsdf></bsdf>"},
+    {"mask opacity bitmap over a mirror", "<bsdf type='mask'><texture type='bitmap' name='opacity'>"
+                                          "<string name='filename' value='tex.exr'/></texture>"
+                                          "<bsdf type='conductor'><rgb name='specular_reflectance' value='0.8'/></bsdf>"
+                                          "</bsdf>"},
+    {"bumpmap", "<bsdf type='bumpmap'><float name='scale' value='0.2'/><texture type='bitmap' name='h'>"
+                "<string name='filename' value='tex.exr'/></texture><bsdf type='roughconductor'>"
+                "<float name='alpha' value='0.3'/><rgb name='specular_reflectance' value='0.7, 0.8, 0.9'/></bsdf></bsdf>"},
+    {"normalmap", "<bsdf type='normalmap'><rgb name='normalmap' value='0.6, 0.45, 0.9'/>"
+                  "<bsdf type='roughconductor'><string name='distribution' value='ggx'/>"
+                  "<float name='alpha_u' value='0.2'/><float name='alpha_v' value='0.4'/></bsdf></bsdf>"},
+    {"principled", "<bsdf type='principled'><rgb name='base_color' value='0.7, 0.4, 0.2'/>"
+                   "<float name='roughness' value='0.4'/><float name='anisotropic' value='0.5'/>"
+                   "<float name='metallic' value='0.3'/><float name='spec_tint' value='0.4'/>"
+                   "<float name='sheen' value='0.6'/><float name='sheen_tint' value='0.5'/>"
+                   "<float name='clearcoat' value='0.7'/><float name='clearcoat_gloss' value='0.4'/>"
+                   "<float name='flatness' value='0.3'/><float name='specular' value='0.6'/></bsdf>"},
+    {"principled spec_trans", "<bsdf type='principled'><rgb name='base_color' value='0.7, 0.4, 0.2'/>"
+                              "<float name='roughness' value='0.35'/><float name='metallic' value='0.2'/>"
+                              "<float name='spec_trans' value='0.6'/><float name='spec_tint' value='0.3'/>"
+                              "<float name='eta' value='1.45'/><float name='anisotropic' value='0.3'/></bsdf>"},
+    {"principled bitmaps", "<bsdf type='principled'><texture type='bitmap' name='base_color'>"
+                           "<string name='filename' value='tex.exr'/></texture>"
+                           "<texture type='bitmap' name='roughness'><string name='filename' value='tex.exr'/></texture>"
+                           "<texture type='bitmap' name='metallic'><string name='filename' value='tex.exr'/></texture>"
+                           "<float name='spec_tint' value='0.5'/><float name='sheen' value='0.4'/></bsdf>"},
+    {"principledthin", "<bsdf type='principledthin'><rgb name='base_color' value='0.6, 0.5, 0.3'/>"
+                       "<float name='roughness' value='0.45'/><float name='anisotropic' value='0.4'/>"
+                       "<float name='spec_trans' value='0.5'/><float name='spec_tint' value='0.4'/>"
+                       "<float name='sheen' value='0.6'/><float name='sheen_tint' value='0.5'/>"
+                       "<float name='flatness' value='0.3'/><float name='diff_trans' value='0.8'/></bsdf>"},
 };
 
 TEST(bsdf_backward_matches_central_differences)
@@ -219,12 +261,12 @@ TEST(bsdf_parameter_without_derivative_is_refused)
 /* A 24x24 view of a quad of the material under test, lit by a small area
  * light, beside a diffuse wall that sees the quad (light reaching the camera
  * through the material after a bounce, and the material seen directly). */
-static const char *material_scene(const char *bsdf_xml)
+static const char *material_scene_with(const char *integrator, const char *bsdf_xml)
 {
     static char xml[16384];
     snprintf(xml, sizeof xml,
              "<scene version='3.0.0'>"
-             "<integrator type='path'><integer name='max_depth' value='4'/></integrator>"
+             "<integrator type='%s'><integer name='max_depth' value='4'/></integrator>"
              "<sensor type='perspective'><float name='fov' value='50'/>"
              "<transform name='to_world'><lookat origin='0,1.2,3' target='0,0,0' up='0,1,0'/></transform>"
              "<film type='hdrfilm'><integer name='width' value='24'/><integer name='height' value='24'/>"
@@ -238,17 +280,18 @@ static const char *material_scene(const char *bsdf_xml)
              "<emitter type='area'><rgb name='radiance' value='12'/></emitter></shape>"
              "<emitter type='constant'><rgb name='radiance' value='0.2'/></emitter>"
              "</scene>",
-             bsdf_xml);
+             integrator, bsdf_xml);
     return xml;
 }
 
 /* PRB and RB (independent seeds) against central differences for one entry
  * of a parameter; the weighting is the mean of the image (all channels), so
  * that G is the derivative of the mean brightness. */
-static void check_whole_gradient(const char *bsdf_xml, const char *name, size_t index, float h, int spp, int seeds)
+static void check_whole_gradient_with(const char *integrator, const char *bsdf_xml, const char *name, size_t index,
+                                      float h, int spp, int seeds)
 {
     pbdr_context *ctx = test_context(0);
-    pbdr_scene *sc = grad_load_scene(ctx, material_scene(bsdf_xml));
+    pbdr_scene *sc = grad_load_scene(ctx, material_scene_with(integrator, bsdf_xml));
     const sensor *s = &sc->sensors[0];
     image w;
     REQUIRE_OK(ctx, image_alloc(ctx, &w, s->crop_w, s->crop_h, 3));
@@ -269,6 +312,11 @@ static void check_whole_gradient(const char *bsdf_xml, const char *name, size_t 
     image_free(&w);
     pbdr_scene_release(sc);
     pbdr_context_release(ctx);
+}
+
+static void check_whole_gradient(const char *bsdf_xml, const char *name, size_t index, float h, int spp, int seeds)
+{
+    check_whole_gradient_with("path", bsdf_xml, name, index, h, spp, seeds);
 }
 
 TEST(grad_mirror_specular_reflectance)
@@ -300,4 +348,54 @@ TEST(grad_dielectric_specular_transmittance)
 {
     check_whole_gradient("<bsdf type='dielectric' id='m'><rgb name='specular_transmittance' value='0.7'/></bsdf>",
                          "m.specular_transmittance.value", 0, 0.05f, 16, 48);
+}
+
+/* blendbsdf, mask, principled. The blend's weight moves light between a
+ * diffuse and a glossy lobe; a sample from either reports the mixture's
+ * value and pdf, or PRB's dlog would be off. */
+TEST(grad_blendbsdf_weight)
+{
+    check_whole_gradient("<bsdf type='blendbsdf' id='m'><float name='weight' value='0.4'/>"
+                         "<bsdf type='diffuse'><rgb name='reflectance' value='0.8, 0.7, 0.6'/></bsdf>"
+                         "<bsdf type='roughconductor'><string name='distribution' value='ggx'/>"
+                         "<float name='alpha' value='0.15'/></bsdf></bsdf>",
+                         "m.weight.value", 0, 0.05f, 16, 48);
+}
+
+/* The mask's opacity: seen directly (the probe quad in front of the wall)
+ * and, with `volpath`, through the shadow rays that cross the quad. */
+TEST(grad_mask_opacity)
+{
+    check_whole_gradient("<bsdf type='mask' id='m'><float name='opacity' value='0.6'/>"
+                         "<bsdf type='twosided'><bsdf type='diffuse'><rgb name='reflectance' value='0.9'/></bsdf>"
+                         "</bsdf></bsdf>",
+                         "m.opacity.value", 0, 0.05f, 16, 48);
+}
+
+TEST(grad_mask_opacity_volpath_shadows)
+{
+    check_whole_gradient_with("volpath",
+                              "<bsdf type='mask' id='m'><float name='opacity' value='0.6'/>"
+                              "<bsdf type='twosided'><bsdf type='diffuse'><rgb name='reflectance' value='0.9'/>"
+                              "</bsdf></bsdf></bsdf>",
+                              "m.opacity.value", 0, 0.05f, 16, 48);
+}
+
+static const char principled_probe[] = "<bsdf type='principled' id='m'><rgb name='base_color' value='0.7, 0.5, 0.3'/>"
+                                       "<float name='roughness' value='0.35'/><float name='metallic' value='0.4'/>"
+                                       "<float name='sheen' value='0.5'/><float name='clearcoat' value='0.5'/></bsdf>";
+
+TEST(grad_principled_base_color)
+{
+    check_whole_gradient(principled_probe, "m.base_color.value", 1, 0.05f, 16, 48);
+}
+
+TEST(grad_principled_roughness)
+{
+    check_whole_gradient(principled_probe, "m.roughness.value", 0, 0.03f, 16, 48);
+}
+
+TEST(grad_principled_metallic)
+{
+    check_whole_gradient(principled_probe, "m.metallic.value", 0, 0.05f, 16, 48);
 }
