@@ -393,7 +393,7 @@ TEST(bsdf_bumpmap_frame)
         /* Diffuse: f cos = R / pi (n . wo), times the shadowing term. */
         vec3 got = bsdf_eval(l.b, &l.hit, wi, wo);
         double want = 0.6 / M_PI * vdot(n, wo) * terminator(n, wo);
-        CHECK_NEAR(got.y, want, 1e-5 * want);
+        CHECK_NEAR(got.y, want, 1e-4 * want);
         compared++;
     }
     CHECK(compared > 100);

@@ -206,6 +206,11 @@ static const struct { const char *what, *xml; } backward_cases[] = {
     {"normalmap", "<bsdf type='normalmap'><rgb name='normalmap' value='0.6, 0.45, 0.9'/>"
                   "<bsdf type='roughconductor'><string name='distribution' value='ggx'/>"
                   "<float name='alpha_u' value='0.2'/><float name='alpha_v' value='0.4'/></bsdf></bsdf>"},
+    {"normalmap bitmap", "<bsdf type='normalmap'><texture type='bitmap' name='normalmap'>"
+                         "<string name='filename' value='tex.exr'/><boolean name='raw' value='true'/></texture>"
+                         "<bsdf type='diffuse'><rgb name='reflectance' value='0.7'/></bsdf></bsdf>"},
+    {"bumpmap over a mirror", "<bsdf type='bumpmap'><texture type='bitmap' name='h'>"
+                              "<string name='filename' value='tex.exr'/></texture><bsdf type='conductor'/></bsdf>"},
     {"principled", "<bsdf type='principled'><rgb name='base_color' value='0.7, 0.4, 0.2'/>"
                    "<float name='roughness' value='0.4'/><float name='anisotropic' value='0.5'/>"
                    "<float name='metallic' value='0.3'/><float name='spec_tint' value='0.4'/>"
@@ -398,4 +403,38 @@ TEST(grad_principled_roughness)
 TEST(grad_principled_metallic)
 {
     check_whole_gradient(principled_probe, "m.metallic.value", 0, 0.05f, 16, 48);
+}
+
+/* A normal map's tilt over a glossy probe and a bump map's texel over a
+ * diffuse one: the frame turns with them (bsdf_normal.c, map_backward). */
+TEST(grad_normalmap_normal)
+{
+    check_whole_gradient("<bsdf type='normalmap' id='m'><rgb name='normalmap' value='0.6, 0.45, 0.9'/>"
+                         "<bsdf type='roughconductor'><string name='distribution' value='ggx'/>"
+                         "<float name='alpha' value='0.3'/></bsdf></bsdf>",
+                         "m.normalmap.value", 0, 0.03f, 16, 128);
+}
+
+static double bump_texel_value(int x, int y, int z)
+{
+    (void)z;
+    return 0.3 * sin(1.3 * x + 0.4) * cos(0.9 * y);
+}
+
+TEST(grad_bumpmap_height_texel)
+{
+    pbdr_context *ctx = test_context(1);
+    image img;
+    REQUIRE_OK(ctx, image_alloc(ctx, &img, 3, 3, 3));
+    for (int i = 0; i < 3 * 3 * 3; i++)
+        img.data[i] = (float)bump_texel_value(i / 3 % 3, i / 9, 0);
+    REQUIRE_OK(ctx, image_write(ctx, test_path("height.exr"), &img));
+    image_free(&img);
+    pbdr_context_release(ctx);
+    /* the centre texel of a 3x3 height field, which tilts a large part of the quad */
+    check_whole_gradient("<bsdf type='bumpmap' id='m'><float name='scale' value='0.3'/>"
+                         "<texture type='bitmap' name='h' id='height'><string name='filename' value='height.exr'/>"
+                         "<string name='wrap_mode' value='clamp'/></texture>"
+                         "<bsdf type='diffuse'><rgb name='reflectance' value='0.8'/></bsdf></bsdf>",
+                         "height.data", 1 * 3 + 1, 0.12f, 16, 128);
 }

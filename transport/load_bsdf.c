@@ -177,43 +177,39 @@ static pbdr_status build_mask(builder *b, xml_node *n, xml_query *q, bsdf *x)
 static pbdr_status build_perturb(builder *b, xml_node *n, xml_query *q, bsdf *x)
 {
     static const char *const roles[] = {"nested_bsdf"};
-    static const char no_map_grad[] = "the derivative of a bump or normal map (through the perturbed shading frame "
-                                      "and the nested BSDF's dependence on its directions) is not implemented";
-    x->perturb.flip_invalid_normals = xml_bool(q, "flip_invalid_normals", 1);
-    x->perturb.shadowing = xml_bool(q, "use_shadowing_function", 1);
-    if (x->type == BSDF_BUMPMAP) {
-        x->perturb.scale = (float)xml_float(q, "scale", 1.0);
-        if (q->status == PBDR_OK && !isfinite(x->perturb.scale))
-            return xml_query_fail(q, PBDR_ERROR_PARSE, "'scale' must be finite");
-        xml_child *tex = NULL;
-        for (size_t i = 0; i < n->child_count; i++) {
-            xml_child *c = &n->children[i];
-            if (strcmp(c->node->tag, "texture") != 0)
-                continue;
-            if (tex)
-                return pbdr_fail(b->ctx, PBDR_ERROR_PARSE, "%s:%d: bsdf 'bumpmap' takes one nested texture",
-                                 n->file, c->line);
-            tex = c;
-        }
-        if (!tex)
-            return node_fail(b, n, PBDR_ERROR_PARSE, "needs a nested texture (the height field)");
-        if (texture_param_node(b, q, tex, "nested_texture", 1, -INFINITY, INFINITY, no_map_grad, &x->perturb.map) !=
-            PBDR_OK)
-            return q->status;
-    } else {
-        if (!param_given(q, "normalmap"))
-            return xml_query_fail(q, PBDR_ERROR_PARSE, "the parameter 'normalmap' is required");
-        if (texture_param(b, q, "normalmap", 3, v3(0.5f, 0.5f, 1.f), 0.f, 1.f, no_map_grad, &x->perturb.map) !=
-            PBDR_OK)
-            return q->status;
-    }
-    if (q->status != PBDR_OK)
-        return q->status;
+    static const char no_map_grad[] = "the derivative of a bump or normal map over a BSDF with Dirac or null lobes "
+                                      "(whose directions the map turns) is not implemented";
     pbdr_status st = nested_bsdfs(b, n, 1, roles, &x->perturb.nested);
     if (st != PBDR_OK)
         return st;
     x->flags = x->perturb.nested->flags;
-    return PBDR_OK;
+    const char *no_grad = x->flags & (BSDF_FLAG_DIRAC | BSDF_FLAG_NULL) ? no_map_grad : NULL;
+    x->perturb.flip_invalid_normals = xml_bool(q, "flip_invalid_normals", 1);
+    x->perturb.shadowing = xml_bool(q, "use_shadowing_function", 1);
+    if (x->type == BSDF_NORMALMAP) {
+        if (!param_given(q, "normalmap"))
+            return xml_query_fail(q, PBDR_ERROR_PARSE, "the parameter 'normalmap' is required");
+        texture_param(b, q, "normalmap", 3, v3(0.5f, 0.5f, 1.f), 0.f, 1.f, no_grad, &x->perturb.map);
+        return q->status;
+    }
+    x->perturb.scale = (float)xml_float(q, "scale", 1.0);
+    if (q->status == PBDR_OK && !isfinite(x->perturb.scale))
+        return xml_query_fail(q, PBDR_ERROR_PARSE, "'scale' must be finite");
+    xml_child *tex = NULL;
+    for (size_t i = 0; i < n->child_count; i++) {
+        xml_child *c = &n->children[i];
+        if (strcmp(c->node->tag, "texture") != 0)
+            continue;
+        if (tex)
+            return pbdr_fail(b->ctx, PBDR_ERROR_PARSE, "%s:%d: bsdf 'bumpmap' takes one nested texture", n->file,
+                             c->line);
+        tex = c;
+    }
+    if (!tex)
+        return node_fail(b, n, PBDR_ERROR_PARSE, "needs a nested texture (the height field)");
+    if (q->status == PBDR_OK)
+        texture_param_node(b, q, tex, "nested_texture", 1, -INFINITY, INFINITY, no_grad, &x->perturb.map);
+    return q->status;
 }
 
 /* A plain number of Mitsuba's principled (`eta`, `specular`): registered

@@ -143,3 +143,30 @@ void texture_backward(const texture *tex, const surface_hit *hit, vec3 g, uint64
         if (w[k] != 0.f)
             add_channels(tex->grad + (size_t)tex->channels * idx[k], tex->channels, vscale(g, w[k]));
 }
+
+/* texture_eval1_grad is grad = (W (m0 dx + m3 dy), H (m1 dx + m4 dy)) with
+ * dx, dy linear in the four texels f00, f10, f01, f11 (in the order of
+ * texture_eval_weights). */
+void texture_grad_backward(const texture *tex, const surface_hit *hit, vec2 g, uint64_t *nonfinite)
+{
+    if (!texture_wants_grad(tex) || tex->kind == TEXTURE_CONSTANT || tex->filter == TEXTURE_NEAREST)
+        return;
+    if (!isfinite(g.x) || !isfinite(g.y)) {
+        (*nonfinite)++;
+        return;
+    }
+    size_t idx[4];
+    float w[4];
+    texture_eval_weights(tex, hit->uv, idx, w);
+    const float *m = tex->uv_transform;
+    float u = m[0] * hit->uv.x + m[1] * hit->uv.y + m[2], v = m[3] * hit->uv.x + m[4] * hit->uv.y + m[5];
+    float x = u * (float)tex->width - 0.5f, y = v * (float)tex->height - 0.5f;
+    float ax = x - floorf(x), ay = y - floorf(y);
+    float gdx = (float)tex->width * m[0] * g.x + (float)tex->height * m[1] * g.y;
+    float gdy = (float)tex->width * m[3] * g.x + (float)tex->height * m[4] * g.y;
+    float d[4] = {-(1.f - ay) * gdx - (1.f - ax) * gdy, (1.f - ay) * gdx - ax * gdy, -ay * gdx + (1.f - ax) * gdy,
+                  ay * gdx + ax * gdy};
+    for (int k = 0; k < 4; k++)
+        add_channels(tex->grad + (size_t)tex->channels * idx[k], tex->channels, v3s(d[k]));
+}
+

@@ -42,6 +42,10 @@ float texture_eval1(const texture *tex, const surface_hit *hit);
  * texture's uv transform; 0 for constants and nearest filtering. */
 vec2 texture_eval1_grad(const texture *tex, const surface_hit *hit);
 
+/* The adjoint of texture_eval1_grad: adds g . d(uv gradient) / d(texel)
+ * into the gradient of the texels the lookup at hit reads. */
+void texture_grad_backward(const texture *tex, const surface_hit *hit, vec2 g, uint64_t *nonfinite);
+
 /* The texels (indices into texels / channels) and weights a lookup at uv
  * blends: 4 for bilinear, 1 for nearest filtering; 0 for constants. */
 int texture_eval_weights(const texture *tex, vec2 uv, size_t idx[4], float w[4]);
