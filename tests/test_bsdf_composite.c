@@ -58,7 +58,8 @@ static double check_at_three_angles(const char *what, const char *xml, int below
             char label[160];
             snprintf(label, sizeof label, "%s (wi %d%s)", what, i, side ? ", below" : "");
             bsdf_check_result r = bsdf_check_sampling(label, l.b, &l.hit, wi, centre, n, 1000 + 10 * i + side);
-            printf("    %s: albedo %.4f + Dirac %.4f (red), mean weight %.4f, non-Dirac share %.3f, chi-square p %.3f\n",
+            printf("    %s: albedo %.4f + Dirac %.4f (red), mean weight %.4f, non-Dirac share %.3f, "
+                   "chi-square p %.3f\n",
                    label, r.albedo[0], r.dirac[0], r.mean[0], r.smooth_fraction, r.chi2_p);
             for (int c = 0; c < 3 && !side; c++)
                 worst = fmax(worst, r.albedo[c] + r.dirac[c]);
@@ -153,7 +154,8 @@ TEST(bsdf_blend_limits)
         float u1 = rng_next(&r);
         vec2 u2 = {rng_next(&r), rng_next(&r)};
         bsdf_sample a, b;
-        int ok_a = bsdf_sample_dir(ref.b, &ref.hit, wi, u1, u2, &a), ok_b = bsdf_sample_dir(w1.b, &w1.hit, wi, u1, u2, &b);
+        int ok_a = bsdf_sample_dir(ref.b, &ref.hit, wi, u1, u2, &a);
+        int ok_b = bsdf_sample_dir(w1.b, &w1.hit, wi, u1, u2, &b);
         CHECK(ok_a == ok_b);
         if (ok_a && ok_b) {
             CHECK_NEAR(a.wo.x, b.wo.x, 1e-6);
@@ -241,7 +243,8 @@ TEST(bsdf_mask_limits)
         CHECK(s.delta == BSDF_SAMPLE_NULL && s.wo.x == -wi.x && s.wo.z == -wi.z && s.weight.x == 1.f &&
               s.pdf == 1.f && s.eta == 1.f);
         bsdf_sample a, b;
-        int ok_a = bsdf_sample_dir(ref.b, &ref.hit, wi, u1, u2, &a), ok_b = bsdf_sample_dir(one.b, &one.hit, wi, u1, u2, &b);
+        int ok_a = bsdf_sample_dir(ref.b, &ref.hit, wi, u1, u2, &a);
+        int ok_b = bsdf_sample_dir(one.b, &one.hit, wi, u1, u2, &b);
         CHECK(ok_a == ok_b);
         if (ok_a && ok_b)
             CHECK(a.wo.x == b.wo.x && fabsf(a.weight.x - b.weight.x) <= 1e-5f * a.weight.x);
@@ -332,11 +335,13 @@ TEST(bsdf_normalmap_identity_and_tilt)
         vec3 wo = bsdf_check_dir(0.05f + 0.95f * rng_next(&r), 6.28f * rng_next(&r));
         vec3 e = bsdf_eval(ref.b, &ref.hit, wi, wo), g = bsdf_eval(id.b, &id.hit, wi, wo);
         CHECK(fabsf(e.x - g.x) <= 1e-6f * e.x && fabsf(e.z - g.z) <= 1e-6f * e.z);
-        CHECK_NEAR(bsdf_pdf(id.b, &id.hit, wi, wo), bsdf_pdf(ref.b, &ref.hit, wi, wo), 1e-6 * bsdf_pdf(ref.b, &ref.hit, wi, wo));
+        float p = bsdf_pdf(ref.b, &ref.hit, wi, wo);
+        CHECK_NEAR(bsdf_pdf(id.b, &id.hit, wi, wo), p, 1e-6 * p);
         float u1 = rng_next(&r);
         vec2 u2 = {rng_next(&r), rng_next(&r)};
         bsdf_sample a, b;
-        int ok_a = bsdf_sample_dir(ref.b, &ref.hit, wi, u1, u2, &a), ok_b = bsdf_sample_dir(id.b, &id.hit, wi, u1, u2, &b);
+        int ok_a = bsdf_sample_dir(ref.b, &ref.hit, wi, u1, u2, &a);
+        int ok_b = bsdf_sample_dir(id.b, &id.hit, wi, u1, u2, &b);
         CHECK(ok_a == ok_b);
         if (ok_a && ok_b)
             CHECK(fabsf(a.wo.x - b.wo.x) <= 1e-6f && fabsf(a.weight.y - b.weight.y) <= 1e-5f * a.weight.y);
@@ -508,4 +513,38 @@ TEST(mask_in_renders)
     printf("    opacity 1 %.5f +- %.5f; the nested BSDF alone %.5f +- %.5f\n", m1, s_m, p1, s_p);
     CHECK(fabs(m1 - ref) > 0.05 * ref);
     CHECK_MSG(fabs(m1 - p1) <= 4.0 * sqrt(s_m * s_m + s_p * s_p) + 2e-3 * p1, "opacity 1: %.5f vs %.5f", m1, p1);
+}
+
+/* The tangent frame normal maps and anisotropic BSDFs see: dp/du and dp/dv
+ * as Mitsuba's shapes define them, and the shading frame's s axis along
+ * dp/du (a rectangle: to_world's x axis, twice over for uv in [0, 1]; a
+ * sphere: 2 pi r (-y, x, 0) and pi r (z cos phi, z sin phi, -sin theta)). */
+TEST(surface_hit_tangents)
+{
+    pbdr_context *ctx = test_context(1);
+    pbdr_scene *sc = grad_load_scene(ctx, "<scene version='3.0.0'>"
+                                          "<shape type='rectangle'><transform name='to_world'><scale x='1.5'/>"
+                                          "<rotate z='1' angle='30'/></transform></shape>"
+                                          "<shape type='sphere'><point name='center' x='0' y='0' z='5'/>"
+                                          "<float name='radius' value='0.5'/></shape></scene>");
+    surface_hit h;
+    CHECK(scene_intersect(sc, v3(0.2f, 0.1f, -2.f), v3(0.f, 0.f, 1.f), 0.f, INFINITY, &h) && h.shape == &sc->shapes[0]);
+    float c = cosf(PI_F / 6.f), s = sinf(PI_F / 6.f);
+    CHECK_NEAR(h.dp_du.x, 3.f * c, 1e-5);
+    CHECK_NEAR(h.dp_du.y, 3.f * s, 1e-5);
+    CHECK_NEAR(h.dp_dv.x, -2.f * s, 1e-5);
+    CHECK_NEAR(h.dp_dv.y, 2.f * c, 1e-5);
+    CHECK_NEAR(h.sh.s.x, c, 1e-5);
+    CHECK_NEAR(h.sh.s.y, s, 1e-5);
+    CHECK_NEAR(vdot(vcross(h.sh.s, h.sh.t), h.sh.n), 1.0, 1e-5);
+    /* A point on the sphere at polar angle 60 degrees, azimuth 45. */
+    vec3 dir = bsdf_check_dir(0.5f, PI_F / 4.f), centre = v3(0.f, 0.f, 5.f);
+    CHECK(scene_intersect(sc, vmadd(centre, dir, 2.f), vneg(dir), 0.f, INFINITY, &h) && h.shape == &sc->shapes[1]);
+    vec3 want_u = vscale(v3(-dir.y, dir.x, 0.f), 2.f * PI_F * 0.5f);
+    float st = sqrtf(1.f - 0.25f);
+    vec3 want_v = vscale(v3(0.5f * dir.x / st, 0.5f * dir.y / st, -st), PI_F * 0.5f);
+    CHECK(vlen(vsub(h.dp_du, want_u)) < 1e-4f && vlen(vsub(h.dp_dv, want_v)) < 1e-4f);
+    CHECK(vdot(h.sh.s, vnormalize(want_u)) > 1.f - 1e-5f);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
 }

@@ -187,11 +187,12 @@ static const struct { const char *what, *xml; } backward_cases[] = {
     /* blendbsdf, mask, bumpmap, normalmap, principled, principledthin */
     {"blendbsdf", "<bsdf type='blendbsdf'><float name='weight' value='0.3'/>"
                   "<bsdf type='diffuse'><rgb name='reflectance' value='0.6, 0.4, 0.2'/></bsdf>"
-                  "<bsdf type='roughconductor'><string name='distribution' value='ggx'/><float name='alpha' value='0.3'/>"
-                  "<rgb name='specular_reflectance' value='0.9'/></bsdf></bsdf>"},
+                  "<bsdf type='roughconductor'><string name='distribution' value='ggx'/>"
+                  "<float name='alpha' value='0.3'/><rgb name='specular_reflectance' value='0.9'/></bsdf></bsdf>"},
     {"blendbsdf weight bitmap, Dirac lobes", "<bsdf type='blendbsdf'><texture type='bitmap' name='weight'>"
                                              "<string name='filename' value='tex.exr'/></texture>"
-                                             "<bsdf type='conductor'><rgb name='specular_reflectance' value='0.7'/></bsdf>"
+                                             "<bsdf type='conductor'>"
+                                             "<rgb name='specular_reflectance' value='0.7'/></bsdf>"
                                              "<bsdf type='dielectric'><rgb name='specular_reflectance' value='0.8'/>"
                                              "</bsdf></bsdf>"},
     {"mask", "<bsdf type='mask'><float name='opacity' value='0.6'/>"
@@ -202,7 +203,8 @@ static const struct { const char *what, *xml; } backward_cases[] = {
                                           "</bsdf>"},
     {"bumpmap", "<bsdf type='bumpmap'><float name='scale' value='0.2'/><texture type='bitmap' name='h'>"
                 "<string name='filename' value='tex.exr'/></texture><bsdf type='roughconductor'>"
-                "<float name='alpha' value='0.3'/><rgb name='specular_reflectance' value='0.7, 0.8, 0.9'/></bsdf></bsdf>"},
+                "<float name='alpha' value='0.3'/><rgb name='specular_reflectance' value='0.7, 0.8, 0.9'/>"
+                "</bsdf></bsdf>"},
     {"normalmap", "<bsdf type='normalmap'><rgb name='normalmap' value='0.6, 0.45, 0.9'/>"
                   "<bsdf type='roughconductor'><string name='distribution' value='ggx'/>"
                   "<float name='alpha_u' value='0.2'/><float name='alpha_v' value='0.4'/></bsdf></bsdf>"},

@@ -128,9 +128,10 @@ TEST(bsdf_principled_sampling)
                                     "<float name='clearcoat' value='0.8'/><float name='eta' value='1.33'/></bsdf>",
                       v3(1.f, 0.f, 1.f), 100000);
     check_sampling_of("principled spec_trans outside",
-                      "<bsdf type='principled'><float name='roughness' value='0.6'/><float name='metallic' value='0.2'/>"
-                      "<float name='anisotropic' value='0.4'/><float name='clearcoat' value='0.8'/>"
-                      "<float name='spec_trans' value='0.7'/><float name='eta' value='1.3296'/></bsdf>",
+                      "<bsdf type='principled'><float name='roughness' value='0.6'/>"
+                      "<float name='metallic' value='0.2'/><float name='anisotropic' value='0.4'/>"
+                      "<float name='clearcoat' value='0.8'/><float name='spec_trans' value='0.7'/>"
+                      "<float name='eta' value='1.3296'/></bsdf>",
                       v3(1.f, 0.f, 1.f), 100000);
     check_sampling_of("principled spec_trans inside",
                       "<bsdf type='principled'><float name='roughness' value='0.5'/>"
@@ -138,9 +139,9 @@ TEST(bsdf_principled_sampling)
                       "<float name='spec_trans' value='0.7'/><float name='eta' value='1.5'/></bsdf>",
                       v3(1.f, 0.f, -1.f), 100000);
     check_sampling_of("principled eta < 1",
-                      "<bsdf type='principled'><float name='roughness' value='0.8'/><float name='metallic' value='0.2'/>"
-                      "<float name='clearcoat' value='1'/><float name='spec_trans' value='0.5'/>"
-                      "<float name='eta' value='0.5'/></bsdf>",
+                      "<bsdf type='principled'><float name='roughness' value='0.8'/>"
+                      "<float name='metallic' value='0.2'/><float name='clearcoat' value='1'/>"
+                      "<float name='spec_trans' value='0.5'/><float name='eta' value='0.5'/></bsdf>",
                       v3(1.f, 0.f, 1.f), 100000);
     /* Every lobe at once, textured, and a glossy one. */
     pbdr_context *ctx = test_context(1);
@@ -286,14 +287,17 @@ TEST(bsdf_principled_energy)
 {
     loaded m = load("<bsdf type='principled'><rgb name='base_color' value='1'/><float name='roughness' value='0.2'/>"
                     "<float name='metallic' value='1'/></bsdf>");
-    loaded t = load("<bsdf type='principledthin'><rgb name='base_color' value='1'/><float name='roughness' value='0.5'/>"
+    loaded t = load("<bsdf type='principledthin'><rgb name='base_color' value='1'/>"
+                    "<float name='roughness' value='0.5'/>"
                     "<float name='spec_trans' value='0.5'/><float name='diff_trans' value='1'/></bsdf>");
     const float cosines[3] = {0.95f, 0.6f, 0.3f};
     for (int i = 0; i < 3; i++) {
         vec3 wi = bsdf_check_dir(cosines[i], 0.7f);
-        bsdf_check_result a = bsdf_check_sampling("white metal", m.b, &m.hit, wi, v3(-wi.x, -wi.y, wi.z), 40000, 40 + i);
-        bsdf_check_result b = bsdf_check_sampling("white thin", t.b, &t.hit, wi, v3(-wi.x, -wi.y, wi.z), 40000, 50 + i);
-        printf("    cos_i %.2f: white metal albedo %.4f, white thin sheet %.4f\n", cosines[i], a.albedo[0], b.albedo[0]);
+        vec3 c = v3(-wi.x, -wi.y, wi.z);
+        bsdf_check_result a = bsdf_check_sampling("white metal", m.b, &m.hit, wi, c, 40000, 40 + i);
+        bsdf_check_result b = bsdf_check_sampling("white thin", t.b, &t.hit, wi, c, 40000, 50 + i);
+        printf("    cos_i %.2f: white metal albedo %.4f, white thin sheet %.4f\n", cosines[i], a.albedo[0],
+               b.albedo[0]);
         CHECK_MSG(a.albedo[0] <= 1.0 + 3e-3 && a.albedo[0] > 0.95, "white metal albedo %.5f", a.albedo[0]);
         CHECK_MSG(b.albedo[0] <= 1.0 + 3e-3, "white thin albedo %.5f", b.albedo[0]);
     }

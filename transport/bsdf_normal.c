@@ -24,7 +24,7 @@ static float tan2_theta(vec3 v)
     return maxf(1.f - z2, 0.f) / z2;
 }
 
-/* Estevez et al. 2019, eq. 3: a GGX-like masking term whose roughness grows
+/* Estevez et al. 2019: a GGX-like masking term whose roughness grows
  * with the tilt of the perturbed normal n (in the unperturbed frame). */
 static float shadow_terminator(vec3 n, vec3 wo)
 {

@@ -353,8 +353,9 @@ static vec3 principled_value(const principled_in *in, vec3 wi, vec3 wo, principl
         if (g) {
             g->d[P_METALLIC] = vadd(g->d[P_METALLIC], vscale(sc, -in->st * k));
             g->d[P_SPEC_TRANS] = vadd(g->d[P_SPEC_TRANS], vscale(sc, (1.f - in->m) * k));
-            add_color_diag(g, v3(sc.x > 0.f ? 0.5f * bsdf_w * k / sc.x : 0.f, sc.y > 0.f ? 0.5f * bsdf_w * k / sc.y : 0.f,
-                                 sc.z > 0.f ? 0.5f * bsdf_w * k / sc.z : 0.f));
+            float h = 0.5f * bsdf_w * k; /* d sqrt(c) / dc = 1 / (2 sqrt(c)) */
+            add_color_diag(g,
+                           v3(sc.x > 0.f ? h / sc.x : 0.f, sc.y > 0.f ? h / sc.y : 0.f, sc.z > 0.f ? h / sc.z : 0.f));
             g->d[P_ROUGHNESS] = vadd(g->d[P_ROUGHNESS], vscale(sc, bsdf_w * (1.f - Fd) * dk_dr * jac));
             g->d[P_ANISOTROPIC] = vadd(g->d[P_ANISOTROPIC], vscale(sc, bsdf_w * (1.f - Fd) * dk_da * jac));
         }
@@ -429,8 +430,10 @@ static float principled_pdf_in(const bsdf *b, const principled_in *in, vec3 wi, 
     float p[4];
     principled_probs(b, in, front, F, p);
     float cos_ih = vdot(wi, wh), cos_oh = vdot(wo, wh);
-    float dwh_dwo = reflect || !in->has_spec_trans ? fabsf(1.f / (4.f * cos_oh))
-                                                   : fabsf(eta_path * eta_path * cos_oh / sqrf(cos_ih + eta_path * cos_oh));
+    /* d omega_h / d omega_o (Walter et al. 2007, eqs. 14 and 16) */
+    float dwh_dwo = reflect || !in->has_spec_trans
+                        ? fabsf(1.f / (4.f * cos_oh))
+                        : fabsf(eta_path * eta_path * cos_oh / sqrf(cos_ih + eta_path * cos_oh));
     vec3 wi_up = front ? wi : vneg(wi);
     float pdf = 0.f;
     if (reflect && compatible(wh, wi, wo, ci, 1)) {

@@ -267,6 +267,7 @@ static void surface_hit_complete(const pbdr_scene *sc, const struct RTCRayHit *r
     hit->shape = s;
     hit->prim = rh->hit.primID;
     hit->p = vmadd(o, d, hit->t);
+    hit->dp_du = hit->dp_dv = v3s(0.f); /* a shape that leaves them gets an arbitrary frame around ns */
     vec3 ns;
     if (s->type == SHAPE_MESH) {
         const uint32_t *tri = s->indices + 3 * (size_t)hit->prim;
