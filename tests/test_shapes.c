@@ -359,9 +359,14 @@ static const char *const instance_ops[] = {
     "<scale x='1.5' y='1.5' z='1.5'/><rotate z='1' angle='-50'/><translate x='1.6' y='0.4' z='0.5'/>",
 };
 
+/* With uvs: tangents follow dp/du, and a mesh without uvs gets one built
+ * around its normal in the shape's own space (as Mitsuba), which for an
+ * instanced copy is not the world copy's, so frames (and the random
+ * directions sampled in them) would differ. */
 static void write_tetra(void)
 {
-    const char *obj = "v 0 0 0\nv 0.5 0 0\nv 0 0.5 0\nv 0 0 0.5\nf 1 3 2\nf 1 2 4\nf 1 4 3\nf 2 3 4\n";
+    const char *obj = "v 0 0 0\nv 0.5 0 0\nv 0 0.5 0\nv 0 0 0.5\nvt 0 0\nvt 1 0\nvt 0 1\nvt 1 1\n"
+                      "f 1/1 3/3 2/2\nf 1/1 2/2 4/4\nf 1/1 4/4 3/3\nf 2/2 3/3 4/4\n";
     test_write_bytes(test_path("tetra.obj"), obj, strlen(obj));
 }
 

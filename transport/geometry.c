@@ -294,18 +294,15 @@ int scene_has_vertex_grads(const pbdr_scene *sc)
     return 0;
 }
 
-/* A shading frame with the normal n and the tangent closest to dp_du
- * (Mitsuba orthogonalises the shape's dp_du against the shading normal);
- * any frame when dp_du is parallel to n. */
-static frame frame_from_tangent(vec3 n, vec3 dp_du)
+frame surface_shading_frame(vec3 n, vec3 dp_du)
 {
     vec3 s = vsub(dp_du, vscale(n, vdot(n, dp_du)));
-    float len = vlen(s);
-    if (!(len > 0.f))
+    float len2 = vdot(s, s);
+    if (!(len2 > 0.f))
         return frame_from_normal(n);
     frame f;
     f.n = n;
-    f.s = vscale(s, 1.f / len);
+    f.s = vscale(s, 1.f / sqrtf(len2));
     f.t = vcross(n, f.s);
     return f;
 }
@@ -314,11 +311,11 @@ static frame frame_from_tangent(vec3 n, vec3 dp_du)
  * dp/du = to_world (2 pi (-y, x, 0)), dp/dv = to_world (0, 0, 1), the normal
  * their cross product (outward; flip_normals already holds the flip for a
  * mirroring to_world), uv = (phi / 2 pi, z). */
-static vec3 cylinder_frame(const shape *s, vec3 local, vec3 *dp_du, vec2 *uv)
+static vec3 cylinder_frame(const shape *s, vec3 local, vec3 *dp_du, vec3 *dp_dv, vec2 *uv)
 {
     *dp_du = mat4_vector(&s->to_world, v3(-2.f * PI_F * local.y, 2.f * PI_F * local.x, 0.f));
-    vec3 dp_dv = mat4_vector(&s->to_world, v3(0.f, 0.f, 1.f));
-    vec3 n = vnormalize(vcross(*dp_du, dp_dv));
+    *dp_dv = mat4_vector(&s->to_world, v3(0.f, 0.f, 1.f));
+    vec3 n = vnormalize(vcross(*dp_du, *dp_dv));
     float phi = atan2f(local.y, local.x);
     if (phi < 0.f)
         phi += 2.f * PI_F;
@@ -326,19 +323,46 @@ static vec3 cylinder_frame(const shape *s, vec3 local, vec3 *dp_du, vec2 *uv)
     return s->flip_normals ? vneg(n) : n;
 }
 
-/* The sphere's uv (phi / 2 pi, theta / pi) of an object-space direction,
- * and dp/du (the tangent along phi) through to_world. */
-static vec2 sphere_uv(const shape *s, vec3 local, vec3 *dp_du)
+/* The sphere's uv (phi / 2 pi, theta / pi) of an object-space unit direction,
+ * and dp/du, dp/dv (Mitsuba's sphere) through to_world, which maps the unit
+ * sphere onto it (radius included). */
+static vec2 sphere_uv(const shape *s, vec3 local, vec3 *dp_du, vec3 *dp_dv)
 {
     float phi = atan2f(local.y, local.x);
     if (phi < 0.f)
         phi += 2.f * PI_F;
-    *dp_du = mat4_vector(&s->to_world, v3(-local.y, local.x, 0.f));
+    float rd = sqrtf(local.x * local.x + local.y * local.y);
+    *dp_du = mat4_vector(&s->to_world, vscale(v3(-local.y, local.x, 0.f), 2.f * PI_F));
+    *dp_dv = mat4_vector(&s->to_world, rd > 0.f ? vscale(v3(local.z * local.x / rd, local.z * local.y / rd, -rd), PI_F)
+                                                : v3(PI_F, 0.f, 0.f));
     return (vec2){phi * INV_TWO_PI_F, acosf(clampf(local.z, -1.f, 1.f)) * INV_PI_F};
 }
 
+/* dp/du and dp/dv of a triangle from its edges e1 = p1 - p0, e2 = p2 - p0
+ * and uv differences (Mitsuba's mesh: the change of variables from
+ * barycentrics to uv); without uvs, or with degenerate ones, Mitsuba's
+ * coordinate system around the face normal. */
+static void triangle_dp_duv(vec3 e1, vec3 e2, vec3 face_n, const float *uv0, const float *uv1, const float *uv2,
+                            surface_hit *hit)
+{
+    if (uv0) {
+        float du0 = uv1[0] - uv0[0], dv0 = uv1[1] - uv0[1], du1 = uv2[0] - uv0[0], dv1 = uv2[1] - uv0[1];
+        float det = du0 * dv1 - dv0 * du1;
+        if (det != 0.f) {
+            float inv = 1.f / det;
+            hit->dp_du = vscale(vsub(vscale(e1, dv1), vscale(e2, dv0)), inv);
+            hit->dp_dv = vscale(vsub(vscale(e2, du0), vscale(e1, du1)), inv);
+            return;
+        }
+    }
+    frame f = frame_from_normal(face_n);
+    hit->dp_du = f.s;
+    hit->dp_dv = f.t;
+}
+
 /* The hit on shape s (in the space its data lives in: the world, or its
- * group's space) of the ray o + t d found by Embree (prim, barycentrics u, v). */
+ * group's space) of the ray o + t d found by Embree (prim, barycentrics u, v).
+ * The shading frame's s axis follows dp/du, as in Mitsuba 3. */
 static void shape_surface(const shape *s, uint32_t prim, float u, float v, vec3 o, vec3 d, float t,
                           surface_hit *hit)
 {
@@ -346,6 +370,7 @@ static void shape_surface(const shape *s, uint32_t prim, float u, float v, vec3 
     hit->prim = prim;
     hit->p = vmadd(o, d, t);
     hit->bary = (vec2){u, v};
+    hit->dp_du = hit->dp_dv = v3s(0.f); /* a shape that leaves them gets an arbitrary frame around ns */
     vec3 ns;
     if (s->type == SHAPE_MESH) {
         const uint32_t *tri = s->indices + 3 * (size_t)prim;
@@ -359,8 +384,10 @@ static void shape_surface(const shape *s, uint32_t prim, float u, float v, vec3 
         if (s->uvs) {
             const float *t0 = s->uvs + 2 * tri[0], *t1 = s->uvs + 2 * tri[1], *t2 = s->uvs + 2 * tri[2];
             hit->uv = (vec2){b0 * t0[0] + b1 * t1[0] + b2 * t2[0], b0 * t0[1] + b1 * t1[1] + b2 * t2[1]};
+            triangle_dp_duv(vsub(b, a), vsub(c, a), hit->ng, t0, t1, t2, hit);
         } else {
             hit->uv = (vec2){b1, b2};
+            triangle_dp_duv(vsub(b, a), vsub(c, a), hit->ng, NULL, NULL, NULL, hit);
         }
         if (s->normals) {
             const float *n0 = s->normals + 3 * tri[0], *n1 = s->normals + 3 * tri[1],
@@ -377,17 +404,14 @@ static void shape_surface(const shape *s, uint32_t prim, float u, float v, vec3 
             hit->ng = vneg(hit->ng);
             ns = vneg(ns);
         }
-        hit->sh = frame_from_normal(ns);
     } else if (s->type == SHAPE_SPHERE) {
         vec3 n = vnormalize(vsub(hit->p, s->center));
         /* Re-project onto the surface to remove the error of o + t d. */
         hit->p = vmadd(s->center, n, s->radius);
-        vec3 dp_du;
-        hit->uv = sphere_uv(s, vnormalize(mat4_vector(&s->to_object, n)), &dp_du);
+        hit->uv = sphere_uv(s, vnormalize(mat4_vector(&s->to_object, n)), &hit->dp_du, &hit->dp_dv);
         if (s->flip_normals)
             n = vneg(n);
-        hit->ng = n;
-        hit->sh = frame_from_tangent(n, dp_du);
+        hit->ng = ns = n;
     } else if (s->type == SHAPE_CYLINDER) {
         vec3 local = mat4_point(&s->to_object, hit->p);
         /* Re-project onto the tube (Mitsuba rescales x, y to unit length). */
@@ -395,9 +419,7 @@ static void shape_surface(const shape *s, uint32_t prim, float u, float v, vec3 
         local.x *= inv_r;
         local.y *= inv_r;
         hit->p = mat4_point(&s->to_world, local);
-        vec3 dp_du;
-        hit->ng = cylinder_frame(s, local, &dp_du, &hit->uv);
-        hit->sh = frame_from_tangent(hit->ng, dp_du);
+        hit->ng = ns = cylinder_frame(s, local, &hit->dp_du, &hit->dp_dv, &hit->uv);
     } else if (s->type == SHAPE_SDFGRID) {
         /* Mitsuba: the geometric normal is the SDF's gradient, the shading
          * normal that or the smooth blend; no uv. */
@@ -406,7 +428,6 @@ static void shape_surface(const shape *s, uint32_t prim, float u, float v, vec3 
         ns = s->sdf->smooth_normals ? vnormalize(mat4_normal(&s->to_object, sdf_grid_smooth_normal(s->sdf, local)))
                                     : hit->ng;
         hit->uv = (vec2){0.f, 0.f};
-        hit->sh = frame_from_normal(ns);
     } else {
         vec3 lp = mat4_point(&s->to_object, hit->p);
         float r = sqrtf(lp.x * lp.x + lp.y * lp.y);
@@ -416,22 +437,26 @@ static void shape_surface(const shape *s, uint32_t prim, float u, float v, vec3 
         hit->uv = (vec2){r, phi * INV_TWO_PI_F};
         ns = s->flip_normals ? vneg(s->disk_normal) : s->disk_normal;
         hit->ng = ns;
-        hit->sh = frame_from_normal(ns);
+        /* Mitsuba's disk: unit radial and azimuthal directions of the object space, transformed. */
+        float cos_phi = r > 0.f ? lp.x / r : 1.f, sin_phi = r > 0.f ? lp.y / r : 0.f;
+        hit->dp_du = mat4_vector(&s->to_world, v3(cos_phi, sin_phi, 0.f));
+        hit->dp_dv = mat4_vector(&s->to_world, v3(-sin_phi, cos_phi, 0.f));
     }
+    hit->sh = surface_shading_frame(ns, hit->dp_du);
 }
 
 /* Maps a hit computed in an instance's group space to the world: positions
- * by to_world, normals by its inverse transpose, as Mitsuba's instance does.
- * The shading frame is rebuilt as the shape defines it, so that an instance
- * shades exactly like a copy of its shapes: the tangent dp/du (sphere,
- * cylinder) through to_world, else frame_from_normal of the world normal. */
+ * and tangents by to_world, normals by its inverse transpose, as Mitsuba's
+ * instance does; the shading frame is rebuilt from them, so that an
+ * instance shades exactly like a copy of its shapes. */
 static void instance_to_world(const shape *inst, surface_hit *hit)
 {
     hit->p = mat4_point(&inst->to_world, hit->p);
     hit->ng = vnormalize(mat4_normal(&inst->to_object, hit->ng));
+    hit->dp_du = mat4_vector(&inst->to_world, hit->dp_du);
+    hit->dp_dv = mat4_vector(&inst->to_world, hit->dp_dv);
     vec3 n = vnormalize(mat4_normal(&inst->to_object, hit->sh.n));
-    int tangent_from_uv = hit->shape->type == SHAPE_SPHERE || hit->shape->type == SHAPE_CYLINDER;
-    hit->sh = tangent_from_uv ? frame_from_tangent(n, mat4_vector(&inst->to_world, hit->sh.s)) : frame_from_normal(n);
+    hit->sh = surface_shading_frame(n, hit->dp_du);
     hit->instance = inst;
 }
 
@@ -536,17 +561,17 @@ vec3 shape_sample_point(const shape *s, vec2 u, float u_tri, vec3 *normal_out, v
         vec3 local = warp_uniform_sphere(u);
         p = mat4_point(&s->to_world, local);
         n = vnormalize(vsub(p, s->center));
-        vec3 dp_du;
-        uv = sphere_uv(s, local, &dp_du);
+        vec3 dp_du, dp_dv;
+        uv = sphere_uv(s, local, &dp_du, &dp_dv);
         if (s->flip_normals)
             n = vneg(n);
     } else if (s->type == SHAPE_CYLINDER) {
         /* Mitsuba: uniform in (phi, z) of the tube, uv = (u.y, u.x); the
          * normal is the one a ray hitting that point gets. */
         float phi = 2.f * PI_F * u.y;
-        vec3 local = v3(cosf(phi), sinf(phi), u.x), dp_du;
+        vec3 local = v3(cosf(phi), sinf(phi), u.x), dp_du, dp_dv;
         p = mat4_point(&s->to_world, local);
-        n = cylinder_frame(s, local, &dp_du, &uv);
+        n = cylinder_frame(s, local, &dp_du, &dp_dv, &uv);
         uv = (vec2){u.y, u.x};
     } else {
         vec2 d = warp_disk_concentric(u);

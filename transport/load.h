@@ -80,6 +80,10 @@ pbdr_status build_unused_texture(builder *b, xml_node *n);
  * is refused. */
 pbdr_status texture_param(builder *b, xml_query *q, const char *name, int channels, vec3 def, float lo, float hi,
                           const char *no_grad, const texture **out);
+/* texture_param for a given nested (or referenced) texture child, whatever
+ * its name: registered under `role` (Mitsuba's traverse name). */
+pbdr_status texture_param_node(builder *b, xml_query *q, xml_child *c, const char *role, int channels, float lo,
+                               float hi, const char *no_grad, const texture **out);
 /* Whether the plugin gives the parameter, as a property or a nested texture. */
 int param_given(const xml_query *q, const char *name);
 /* A colour parameter that may be given as rgb / spectrum / float or as a
@@ -112,8 +116,7 @@ pbdr_status build_top_level_sampler(builder *b, xml_node *n);
 /* Mitsuba's parse_fov: fov (with fov_axis) or focal_length of a projective
  * camera or projector whose image has the given aspect, as tan(fov_x / 2). */
 pbdr_status parse_fov(xml_query *q, double aspect, double *tan_half_x);
-/* Once the shape array no longer moves: emitters re-pointed at their
- * shapes, has_null_surfaces, and every mesh's vertex positions as
+/* Once the shape array no longer moves: has_null_surfaces, and every mesh's vertex positions as
  * `<id>.vertex_positions`; and the shapes' derived data after a write. */
 pbdr_status shapes_add_params(builder *b);
 pbdr_status shapes_prepare(pbdr_context *ctx, pbdr_scene *sc);

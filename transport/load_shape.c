@@ -642,14 +642,12 @@ pbdr_status shapes_add_params(builder *b)
     pbdr_scene *sc = b->sc;
     for (size_t i = 0; i < sc->shape_count; i++) {
         shape *s = &sc->shapes[i];
-        if (s->emitter)
-            s->emitter->shape = s;
-        if (s->bsdf && s->bsdf->type == BSDF_NULL)
+        if (s->bsdf && (s->bsdf->flags & BSDF_FLAG_NULL))
             sc->has_null_surfaces = 1;
     }
     for (size_t g = 0; g < sc->group_count; g++)
         for (size_t i = 0; i < sc->groups[g]->shape_count; i++)
-            if (sc->groups[g]->shapes[i].bsdf->type == BSDF_NULL)
+            if ((sc->groups[g]->shapes[i].bsdf->flags & BSDF_FLAG_NULL))
                 sc->has_null_surfaces = 1;
     for (size_t i = 0; i < sc->shape_count; i++) {
         shape *s = &sc->shapes[i];

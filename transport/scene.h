@@ -86,6 +86,13 @@ struct surface_hit {
     const shape *shape;    /* the shape hit (for instances: the group's member) */
     const shape *instance; /* the instance the hit lies in, or NULL */
     uint32_t prim;
+    /* Partial derivatives of the position with respect to uv, as Mitsuba's
+     * shapes define them (meshes without uvs: an orthonormal pair around the
+     * face normal). The shading frame's s axis is dp_du made orthogonal to
+     * the shading normal (Mitsuba's SurfaceInteraction::initialize_sh_frame),
+     * so anisotropic and normal-mapped materials are oriented as in Mitsuba;
+     * a hit without them (both 0) has an arbitrary frame around the normal. */
+    vec3 dp_du, dp_dv;
 };
 
 /* The mesh attribute of that name on the shape, or NULL. */
@@ -95,6 +102,10 @@ const mesh_attribute *shape_find_attribute(const shape *s, const char *name);
  * attribute interpolated with the hit's barycentrics, a face attribute the
  * triangle's value. Writes a->channels floats to out and returns the count. */
 int shape_attribute_eval(const mesh_attribute *a, const surface_hit *hit, float out[MESH_ATTRIBUTE_MAX_CHANNELS]);
+
+/* The shading frame of normal n whose s axis follows the tangent dp_du
+ * (Gram-Schmidt); frame_from_normal(n) when dp_du is parallel to n or 0. */
+frame surface_shading_frame(vec3 n, vec3 dp_du);
 
 /* A uniformly sampled point on a shape (area density 1/area) with its
  * normal (on the side of the shading normal) and surface uv. */
@@ -232,7 +243,7 @@ struct pbdr_scene {
     const emitter *environment;                /* the constant or envmap emitter, or NULL */
     sensor *sensors;   size_t sensor_count;
     medium **media;    size_t medium_count;    /* owned */
-    int has_null_surfaces;                     /* volpath: shadow rays may pass surfaces */
+    int has_null_surfaces;                     /* volpath: shadow rays may pass surfaces (BSDF_FLAG_NULL) */
     param_registry params;
     int freeze_majorants;      /* keep majorant grids as built (finite differences) */
     integrator_settings integrator;
