@@ -128,6 +128,29 @@ static int scene_wants_media(const pbdr_scene *sc)
     return 0;
 }
 
+/* A volpath shadow ray crossed a BSDF's Null lobe (thindielectric): the
+ * estimate carries the lobe's coefficient `pass`, so its parameters get
+ * A * C / pass * d pass / dtheta. */
+static void on_shadow_null_surface(void *user, const bsdf *b, const surface_hit *hit, vec3 wi, vec3 pass)
+{
+    adjoint_path *ap = user;
+    if (!bsdf_wants_grad(b))
+        return;
+    vec3 C = ap->shadow_C;
+    vec3 adj = v3(pass.x != 0.f ? ap->A.x * C.x / pass.x : 0.f, pass.y != 0.f ? ap->A.y * C.y / pass.y : 0.f,
+                  pass.z != 0.f ? ap->A.z * C.z / pass.z : 0.f);
+    bsdf_backward(b, hit, wi, vneg(wi), 1, adj, &ap->nonfinite);
+}
+
+/* Whether a BSDF with a Null lobe (crossed by shadow rays) wants gradients. */
+static int scene_wants_null_lobes(const pbdr_scene *sc)
+{
+    for (size_t i = 0; i < sc->bsdf_count; i++)
+        if ((sc->bsdfs[i]->flags & BSDF_FLAG_NULL) && bsdf_wants_grad(sc->bsdfs[i]))
+            return 1;
+    return 0;
+}
+
 static void on_nee(void *user, const nee_record *rec)
 {
     adjoint_path *ap = user;
@@ -169,10 +192,11 @@ static void on_nee(void *user, const nee_record *rec)
     /* C = dC_df * f: the BSDF's parameters get A * dC_df * df/dtheta. */
     if (rec->hit && bsdf_wants_grad(rec->b))
         bsdf_backward(rec->b, rec->hit, rec->wi, rec->wo, 0, vmul(ap->A, rec->dC_df), &ap->nonfinite);
-    if ((rec->shadow_m || ap->sc->has_null_surfaces) && scene_wants_media(ap->sc)) {
+    if ((rec->shadow_m || ap->sc->has_null_surfaces) &&
+        (scene_wants_media(ap->sc) || (ap->sc->has_null_surfaces && scene_wants_null_lobes(ap->sc)))) {
         ap->shadow_C = rec->contrib;
         medium_events ev = {.user = ap, .ratio_collision = on_shadow_ratio_collision,
-                            .transmittance_segment = on_shadow_segment};
+                            .transmittance_segment = on_shadow_segment, .null_surface = on_shadow_null_surface};
         path_shadow_replay(ap->sc, rec, &ev);
     }
     ap->R = vsub(ap->R, rec->contrib);

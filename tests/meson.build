@@ -9,6 +9,9 @@ test_sources = files(
   'test_render.c',
   'test_bsdf.c',
   'test_bsdf_grad.c',
+  # shared BSDF checks (sampling against quadrature, chi-square) and the plastic / rough dielectric tests
+  'bsdf_check.c',
+  'test_bsdf_plastic.c',
   'test_volume.c',
   'test_grad.c',
   'test_grad_cli.c',

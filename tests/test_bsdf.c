@@ -5,6 +5,7 @@
 #include <complex.h>
 #include <string.h>
 
+#include "bsdf_check.h"
 #include "core/rng.h"
 #include "core/sampling.h"
 #include "test.h"
@@ -17,17 +18,6 @@ static texture constant(vec3 v)
     t.kind = TEXTURE_CONSTANT;
     t.channels = 3;
     t.value = v;
-    return t;
-}
-
-/* Constant textures that live as long as the test (a pool: BSDFs keep pointers). */
-static const texture *tex_const(int channels, vec3 v)
-{
-    static texture pool[256];
-    static int used;
-    texture *t = &pool[used++ % 256];
-    *t = constant(v);
-    t->channels = channels;
     return t;
 }
 
@@ -65,14 +55,6 @@ static bsdf twosided_bsdf(const bsdf *inner)
     return b;
 }
 
-static surface_hit test_hit(void)
-{
-    surface_hit h;
-    memset(&h, 0, sizeof h);
-    h.uv = (vec2){0.25f, 0.75f};
-    return h;
-}
-
 static bsdf rough_bsdf(microfacet_kind kind, float au, float av, int visible)
 {
     /* Mitsuba's "none" (eta 0, k 1): F = 1, so the albedo is pure D and G. */
@@ -84,126 +66,6 @@ static bsdf rough_bsdf(microfacet_kind kind, float au, float av, int visible)
     b.conductor.rough.alpha_v = au == av ? b.conductor.rough.alpha_u : tex_const(1, v3s(av));
     b.conductor.rough.sample_visible = visible;
     return b;
-}
-
-static vec3 dir_from(float cos_t, float phi)
-{
-    float s = sqrtf(fmaxf(0.f, 1.f - cos_t * cos_t));
-    return v3(s * cosf(phi), s * sinf(phi), cos_t);
-}
-
-/* Integrals over the sphere of eval (per channel), pdf and pdf * wo, by the
- * midpoint rule in (t, phi) around a centre direction c with polar angle
- * theta = pi t^2: points crowd near c, where narrow lobes live. */
-typedef struct quad_result { double albedo[3], pdf, pdf_wo[3]; } quad_result;
-
-static quad_result quadrature(const bsdf *b, vec3 wi, vec3 c, int nt, int nphi)
-{
-    surface_hit hit = test_hit();
-    frame f = frame_from_normal(c);
-    quad_result q;
-    memset(&q, 0, sizeof q);
-    for (int i = 0; i < nt; i++) {
-        double t = (i + 0.5) / nt, theta = M_PI * t * t;
-        double jac = sin(theta) * 2.0 * M_PI * t / nt * (2.0 * M_PI / nphi);
-        for (int j = 0; j < nphi; j++) {
-            double phi = 2.0 * M_PI * (j + 0.5) / nphi;
-            vec3 l = v3((float)(sin(theta) * cos(phi)), (float)(sin(theta) * sin(phi)), (float)cos(theta));
-            vec3 wo = vnormalize(frame_to_world(&f, l));
-            vec3 e = bsdf_eval(b, &hit, wi, wo);
-            double p = bsdf_pdf(b, &hit, wi, wo);
-            q.albedo[0] += e.x * jac;
-            q.albedo[1] += e.y * jac;
-            q.albedo[2] += e.z * jac;
-            q.pdf += p * jac;
-            q.pdf_wo[0] += p * wo.x * jac;
-            q.pdf_wo[1] += p * wo.y * jac;
-            q.pdf_wo[2] += p * wo.z * jac;
-        }
-    }
-    return q;
-}
-
-/* Monte Carlo with bsdf_sample_dir: the mean weight (the directional albedo)
- * and its standard error, the fraction of samples that produced a direction,
- * the mean of wo over all samples (0 for failures), and how many samples
- * disagreed with bsdf_pdf / bsdf_eval. */
-typedef struct mc_result {
-    double mean[3], stderr_[3], valid, mean_wo[3], max_weight;
-    int pdf_mismatch, weight_mismatch;
-} mc_result;
-
-static mc_result monte_carlo(const bsdf *b, vec3 wi, int n, uint64_t seed)
-{
-    surface_hit hit = test_hit();
-    rng r = rng_seed(seed, 7);
-    mc_result m;
-    memset(&m, 0, sizeof m);
-    double sum[3] = {0}, sum2[3] = {0};
-    for (int i = 0; i < n; i++) {
-        float u1 = rng_next(&r);
-        vec2 u2 = {rng_next(&r), rng_next(&r)};
-        bsdf_sample s;
-        if (!bsdf_sample_dir(b, &hit, wi, u1, u2, &s))
-            continue;
-        m.valid += 1.0;
-        m.mean_wo[0] += s.wo.x;
-        m.mean_wo[1] += s.wo.y;
-        m.mean_wo[2] += s.wo.z;
-        for (int c = 0; c < 3; c++) {
-            double w = vcomp(s.weight, c);
-            sum[c] += w;
-            sum2[c] += w * w;
-            m.max_weight = fmax(m.max_weight, w);
-        }
-        float p = bsdf_pdf(b, &hit, wi, s.wo);
-        vec3 e = bsdf_eval(b, &hit, wi, s.wo);
-        if (!(fabsf(p - s.pdf) <= 2e-3f * s.pdf))
-            m.pdf_mismatch++;
-        for (int c = 0; c < 3; c++)
-            if (!(fabsf(vcomp(e, c) / s.pdf - vcomp(s.weight, c)) <= 2e-3f * vcomp(s.weight, c) + 1e-7f)) {
-                m.weight_mismatch++;
-                break;
-            }
-    }
-    for (int c = 0; c < 3; c++) {
-        m.mean[c] = sum[c] / n;
-        m.stderr_[c] = sqrt(fmax(sum2[c] / n - m.mean[c] * m.mean[c], 0.0) / n);
-        m.mean_wo[c] /= n;
-    }
-    m.valid /= n;
-    return m;
-}
-
-/* Checks one BSDF at one wi: (1) mean weight == quadrature of eval,
- * (2) sampled pdf == bsdf_pdf and weight == eval / pdf, (3) pdf integrates to
- * at most 1 and exactly to the fraction of successful samples, whose mean
- * direction matches the pdf's first moment. Returns the quadrature albedo. */
-static double check_sampling(const char *what, const bsdf *b, vec3 wi, vec3 centre, int nt, int nphi, int n,
-                             uint64_t seed)
-{
-    quad_result q = quadrature(b, wi, centre, nt, nphi);
-    mc_result m = monte_carlo(b, wi, n, seed);
-    for (int c = 0; c < 3; c++) {
-        double tol = 5.0 * m.stderr_[c] + 3e-3 * fmax(q.albedo[c], 1e-3);
-        CHECK_MSG(fabs(m.mean[c] - q.albedo[c]) <= tol,
-                  "%s wi=(%.3f %.3f %.3f) ch %d: sampled albedo %.5f, quadrature %.5f (tol %.5f)", what, wi.x, wi.y,
-                  wi.z, c, m.mean[c], q.albedo[c], tol);
-    }
-    CHECK_MSG(m.pdf_mismatch == 0, "%s wi.z=%.3f: %d samples whose pdf differs from bsdf_pdf", what, wi.z,
-              m.pdf_mismatch);
-    CHECK_MSG(m.weight_mismatch == 0, "%s wi.z=%.3f: %d samples whose weight differs from eval/pdf", what, wi.z,
-              m.weight_mismatch);
-    double pdf_tol = 4.0 * sqrt(m.valid * (1.0 - m.valid) / n) + 3e-3;
-    CHECK_MSG(q.pdf <= 1.0 + 3e-3, "%s wi.z=%.3f: pdf integrates to %.5f > 1", what, wi.z, q.pdf);
-    CHECK_MSG(fabs(q.pdf - m.valid) <= pdf_tol, "%s wi.z=%.3f: pdf integral %.5f, fraction of samples %.5f", what,
-              wi.z, q.pdf, m.valid);
-    for (int c = 0; c < 3; c++) {
-        double tol = 5.0 / sqrt((double)n) + 3e-3;
-        CHECK_MSG(fabs(q.pdf_wo[c] - m.mean_wo[c]) <= tol, "%s wi.z=%.3f: E[wo_%d] sampled %.5f, from pdf %.5f", what,
-                  wi.z, c, m.mean_wo[c], q.pdf_wo[c]);
-    }
-    return q.albedo[0];
 }
 
 static const float test_cos[3] = {0.98f, 0.6f, 0.2f};
@@ -240,7 +102,7 @@ static void check_roughconductor(microfacet_kind kind, const char *name)
                 snprintf(what, sizeof what, "%s alpha %.2f/%.2f %s", name, alphas[a][0], alphas[a][1],
                          visible ? "visible" : "all normals");
                 int n = visible ? 40000 : 60000;
-                double albedo = check_sampling(what, &b, wi, centre, 384, 192, n, 100 * a + 10 * i + visible);
+                double albedo = check_sampling(what, &b, wi, centre, 384, 192, n, 100 * a + 10 * i + visible).albedo[0];
                 CHECK_MSG(albedo <= 1.0 + 3e-3, "%s wi.z=%.2f: albedo %.5f > 1", what, wi.z, albedo);
                 if (a == 0)
                     CHECK_MSG(albedo > 0.95, "%s wi.z=%.2f: albedo %.5f <= 0.95", what, wi.z, albedo);
@@ -348,19 +210,6 @@ TEST(bsdf_null_passes_through)
         CHECK(visblack(bsdf_eval(&b, &hit, wis[i], s.wo)) && bsdf_pdf(&b, &hit, wis[i], s.wo) == 0.f);
     }
     CHECK(!bsdf_is_smooth(&b));
-}
-
-/* Independent dielectric Fresnel: Snell's law and the s/p amplitude
- * coefficients, for light arriving at |cos_i| from the side of IOR n1. */
-static double fresnel_reference(double cos_i, double n1, double n2)
-{
-    double sin_t = n1 / n2 * sqrt(1.0 - cos_i * cos_i);
-    if (sin_t >= 1.0)
-        return 1.0;
-    double cos_t = sqrt(1.0 - sin_t * sin_t);
-    double rs = (n1 * cos_i - n2 * cos_t) / (n1 * cos_i + n2 * cos_t);
-    double rp = (n2 * cos_i - n1 * cos_t) / (n2 * cos_i + n1 * cos_t);
-    return 0.5 * (rs * rs + rp * rp);
 }
 
 TEST(bsdf_dielectric_fresnel_and_weights)

@@ -114,7 +114,13 @@ static int check_backward(const char *what, const char *bsdf_xml)
         size_t idx[64];
         size_t n = entries_read(p, &hit, idx);
         double worst = 0.0;
-        for (int trial = 0; trial < 24; trial++) {
+        /* The direction pairs first, with backward's answer for each entry;
+         * then each entry is moved by +-h once for all pairs, with the
+         * BSDF's derived data (roughplastic's tables) rebuilt after each move. */
+        enum { TRIALS = 24 };
+        struct { vec3 wi, wo, adj; int delta; double scale, g[64]; } t[TRIALS];
+        int trials = 0;
+        for (int trial = 0; trial < TRIALS; trial++) {
             vec3 wi = random_direction(&r, transmissive || b->type == BSDF_TWOSIDED), wo;
             int delta = 0;
             if (bsdf_is_smooth(b) && (!(b->flags & BSDF_FLAG_DIRAC) || trial % 2)) {
@@ -133,23 +139,37 @@ static int check_backward(const char *what, const char *bsdf_xml)
             uint64_t nonfinite = 0;
             bsdf_backward(b, &hit, wi, wo, delta, adj, &nonfinite);
             CHECK(nonfinite == 0);
-            double scale = fabs(value_dot(b, &hit, wi, wo, delta, adj));
-            for (size_t j = 0; j < n; j++) {
-                float v0 = p->data[idx[j]], h = 1e-3f * fmaxf(fabsf(v0), 0.1f);
-                p->data[idx[j]] = v0 + h;
-                double up = value_dot(b, &hit, wi, wo, delta, adj);
-                p->data[idx[j]] = v0 - h;
-                double down = value_dot(b, &hit, wi, wo, delta, adj);
-                p->data[idx[j]] = v0;
-                double fd = (up - down) / (2.0 * h), g = p->grad[idx[j]];
+            t[trials].wi = wi, t[trials].wo = wo, t[trials].adj = adj, t[trials].delta = delta;
+            t[trials].scale = fabs(value_dot(b, &hit, wi, wo, delta, adj));
+            for (size_t j = 0; j < n; j++)
+                t[trials].g[j] = p->grad[idx[j]];
+            trials++;
+        }
+        for (size_t j = 0; j < n; j++) {
+            float v0 = p->data[idx[j]], h = 1e-3f * fmaxf(fabsf(v0), 0.1f);
+            double up[TRIALS], down[TRIALS];
+            p->data[idx[j]] = v0 + h;
+            REQUIRE_OK(ctx, scene_prepare(ctx, sc));
+            for (int k = 0; k < trials; k++)
+                up[k] = value_dot(b, &hit, t[k].wi, t[k].wo, t[k].delta, t[k].adj);
+            p->data[idx[j]] = v0 - h;
+            REQUIRE_OK(ctx, scene_prepare(ctx, sc));
+            for (int k = 0; k < trials; k++)
+                down[k] = value_dot(b, &hit, t[k].wi, t[k].wo, t[k].delta, t[k].adj);
+            p->data[idx[j]] = v0;
+            REQUIRE_OK(ctx, scene_prepare(ctx, sc));
+            for (int k = 0; k < trials; k++) {
+                double fd = (up[k] - down[k]) / (2.0 * h), g = t[k].g[j];
                 /* |d value / d theta| h is what the step resolves; float
                  * evaluation leaves about 1e-6 of the value. */
-                double tol = 3e-3 * fmax(fabs(fd), fabs(g)) + 2e-5 * scale / h + 1e-7;
+                double tol = 3e-3 * fmax(fabs(fd), fabs(g)) + 2e-5 * t[k].scale / h + 1e-7;
                 worst = fmax(worst, fabs(g - fd) / fmax(tol, 1e-30));
+                vec3 wi = t[k].wi, wo = t[k].wo;
                 CHECK_MSG(fabs(g - fd) <= tol,
                           "%s: d/d %s[%zu] at wi=(%.3f %.3f %.3f) wo=(%.3f %.3f %.3f)%s: backward %.7g, "
                           "central differences %.7g",
-                          what, p->name, idx[j], wi.x, wi.y, wi.z, wo.x, wo.y, wo.z, delta ? " (Dirac)" : "", g, fd);
+                          what, p->name, idx[j], wi.x, wi.y, wi.z, wo.x, wo.y, wo.z, t[k].delta ? " (Dirac)" : "", g,
+                          fd);
                 compared++;
             }
         }
@@ -184,6 +204,40 @@ static const struct { const char *what, *xml; } backward_cases[] = {
     {"dielectric", "<bsdf type='dielectric'><float name='int_ior' value='1.6'/>"
                    "<rgb name='specular_reflectance' value='0.9'/><rgb name='specular_transmittance' value='0.8, 0.6, 0.4'/>"
                    "</bsdf>"},
+    /* the plastic family, the rough and thin dielectrics */
+    {"plastic", "<bsdf type='plastic'><rgb name='diffuse_reflectance' value='0.2, 0.5, 0.7'/>"
+                "<rgb name='specular_reflectance' value='0.9, 0.8, 0.7'/></bsdf>"},
+    {"plastic nonlinear bitmap", "<bsdf type='plastic'><boolean name='nonlinear' value='true'/>"
+                                 "<texture type='bitmap' name='diffuse_reflectance'><string name='filename' "
+                                 "value='tex.exr'/></texture></bsdf>"},
+    {"roughplastic beckmann", "<bsdf type='roughplastic'><float name='alpha' value='0.2'/>"
+                              "<rgb name='diffuse_reflectance' value='0.3, 0.5, 0.7'/>"
+                              "<rgb name='specular_reflectance' value='0.9'/></bsdf>"},
+    {"roughplastic ggx nonlinear", "<bsdf type='roughplastic'><string name='distribution' value='ggx'/>"
+                                   "<float name='alpha' value='0.35'/><boolean name='nonlinear' value='true'/>"
+                                   "<rgb name='diffuse_reflectance' value='0.8, 0.5, 0.2'/></bsdf>"},
+    {"roughplastic bitmap", "<bsdf type='roughplastic'><string name='distribution' value='ggx'/>"
+                            "<float name='alpha' value='0.15'/><texture type='bitmap' name='diffuse_reflectance'>"
+                            "<string name='filename' value='tex.exr'/></texture></bsdf>"},
+    {"pplastic anisotropic", "<bsdf type='pplastic'><string name='distribution' value='ggx'/>"
+                             "<float name='alpha_u' value='0.15'/><float name='alpha_v' value='0.4'/>"
+                             "<rgb name='diffuse_reflectance' value='0.4, 0.5, 0.6'/>"
+                             "<rgb name='specular_reflectance' value='0.8'/></bsdf>"},
+    {"pplastic alpha bitmap", "<bsdf type='pplastic'><texture type='bitmap' name='alpha'>"
+                              "<string name='filename' value='tex.exr'/></texture></bsdf>"},
+    {"roughdielectric beckmann", "<bsdf type='roughdielectric'><float name='alpha' value='0.25'/>"
+                                 "<rgb name='specular_reflectance' value='0.9'/>"
+                                 "<rgb name='specular_transmittance' value='0.8, 0.6, 0.4'/></bsdf>"},
+    {"roughdielectric ggx anisotropic", "<bsdf type='roughdielectric'><string name='distribution' value='ggx'/>"
+                                        "<float name='alpha_u' value='0.15'/><float name='alpha_v' value='0.4'/>"
+                                        "<float name='int_ior' value='1.33'/></bsdf>"},
+    {"roughdielectric all normals", "<bsdf type='roughdielectric'><float name='alpha' value='0.3'/>"
+                                    "<boolean name='sample_visible' value='false'/></bsdf>"},
+    {"roughdielectric alpha bitmap", "<bsdf type='roughdielectric'><string name='distribution' value='ggx'/>"
+                                     "<texture type='bitmap' name='alpha'><string name='filename' value='tex.exr'/>"
+                                     "</texture></bsdf>"},
+    {"thindielectric", "<bsdf type='thindielectric'><rgb name='specular_reflectance' value='0.9'/>"
+                       "<rgb name='specular_transmittance' value='0.8, 0.6, 0.4'/></bsdf>"},
 };
 
 TEST(bsdf_backward_matches_central_differences)
@@ -219,12 +273,12 @@ TEST(bsdf_parameter_without_derivative_is_refused)
 /* A 24x24 view of a quad of the material under test, lit by a small area
  * light, beside a diffuse wall that sees the quad (light reaching the camera
  * through the material after a bounce, and the material seen directly). */
-static const char *material_scene(const char *bsdf_xml)
+static const char *material_scene(const char *integrator, const char *bsdf_xml)
 {
     static char xml[16384];
     snprintf(xml, sizeof xml,
              "<scene version='3.0.0'>"
-             "<integrator type='path'><integer name='max_depth' value='4'/></integrator>"
+             "<integrator type='%s'><integer name='max_depth' value='4'/></integrator>"
              "<sensor type='perspective'><float name='fov' value='50'/>"
              "<transform name='to_world'><lookat origin='0,1.2,3' target='0,0,0' up='0,1,0'/></transform>"
              "<film type='hdrfilm'><integer name='width' value='24'/><integer name='height' value='24'/>"
@@ -238,22 +292,32 @@ static const char *material_scene(const char *bsdf_xml)
              "<emitter type='area'><rgb name='radiance' value='12'/></emitter></shape>"
              "<emitter type='constant'><rgb name='radiance' value='0.2'/></emitter>"
              "</scene>",
-             bsdf_xml);
+             integrator, bsdf_xml);
     return xml;
 }
 
 /* PRB and RB (independent seeds) against central differences for one entry
  * of a parameter; the weighting is the mean of the image (all channels), so
  * that G is the derivative of the mean brightness. */
-static void check_whole_gradient(const char *bsdf_xml, const char *name, size_t index, float h, int spp, int seeds)
+/* PRB and RB (independent seeds) against central differences for one entry
+ * of a parameter of the scene scene_xml; the weighting is the mean over the
+ * pixels [x0, x1) x [y0, y1) (all channels), so that G is the derivative of
+ * that window's mean brightness (x1 = 0: the whole image). */
+static void check_gradient(const char *scene_xml, const char *name, size_t index, float h, int spp, int seeds,
+                           int x0, int y0, int x1, int y1)
 {
     pbdr_context *ctx = test_context(0);
-    pbdr_scene *sc = grad_load_scene(ctx, material_scene(bsdf_xml));
+    pbdr_scene *sc = grad_load_scene(ctx, scene_xml);
     const sensor *s = &sc->sensors[0];
+    if (x1 == 0)
+        x0 = y0 = 0, x1 = s->crop_w, y1 = s->crop_h;
     image w;
     REQUIRE_OK(ctx, image_alloc(ctx, &w, s->crop_w, s->crop_h, 3));
-    for (size_t i = 0; i < (size_t)s->crop_w * s->crop_h * 3; i++)
-        w.data[i] = 1.f / (float)(s->crop_w * s->crop_h);
+    for (int y = 0; y < s->crop_h; y++)
+        for (int x = 0; x < s->crop_w; x++)
+            for (int c = 0; c < 3; c++)
+                w.data[((size_t)y * s->crop_w + x) * 3 + c] =
+                    x >= x0 && x < x1 && y >= y0 && y < y1 ? 1.f / (float)((x1 - x0) * (y1 - y0)) : 0.f;
     param *p = grad_param(sc, name);
     grad_entries e = {&index, 1};
     grad_estimate fd = grad_fd(ctx, sc, p, e, h, &w, spp, seeds, 100);
@@ -269,6 +333,18 @@ static void check_whole_gradient(const char *bsdf_xml, const char *name, size_t 
     image_free(&w);
     pbdr_scene_release(sc);
     pbdr_context_release(ctx);
+}
+
+/* check_gradient on material_scene (the whole image). */
+static void check_whole_gradient_in(const char *integrator, const char *bsdf_xml, const char *name, size_t index,
+                                    float h, int spp, int seeds)
+{
+    check_gradient(material_scene(integrator, bsdf_xml), name, index, h, spp, seeds, 0, 0, 0, 0);
+}
+
+static void check_whole_gradient(const char *bsdf_xml, const char *name, size_t index, float h, int spp, int seeds)
+{
+    check_whole_gradient_in("path", bsdf_xml, name, index, h, spp, seeds);
 }
 
 TEST(grad_mirror_specular_reflectance)
@@ -300,4 +376,66 @@ TEST(grad_dielectric_specular_transmittance)
 {
     check_whole_gradient("<bsdf type='dielectric' id='m'><rgb name='specular_transmittance' value='0.7'/></bsdf>",
                          "m.specular_transmittance.value", 0, 0.05f, 16, 48);
+}
+
+/* ---- the plastic family, the rough and thin dielectrics */
+
+TEST(grad_plastic_diffuse_reflectance)
+{
+    check_whole_gradient("<bsdf type='plastic' id='m'><rgb name='diffuse_reflectance' value='0.3, 0.5, 0.7'/></bsdf>",
+                         "m.diffuse_reflectance.value", 1, 0.05f, 16, 48);
+}
+
+TEST(grad_roughplastic_diffuse_reflectance)
+{
+    check_whole_gradient("<bsdf type='roughplastic' id='m'><string name='distribution' value='ggx'/>"
+                         "<float name='alpha' value='0.2'/><rgb name='diffuse_reflectance' value='0.4, 0.5, 0.6'/>"
+                         "</bsdf>",
+                         "m.diffuse_reflectance.value", 2, 0.05f, 16, 48);
+}
+
+/* alpha moves the specular lobe and, through the rebuilt tables, the diffuse
+ * lobe's transmittance and internal reflectance: both are in the gradient */
+TEST(grad_roughplastic_alpha)
+{
+    check_whole_gradient("<bsdf type='roughplastic' id='m'><string name='distribution' value='ggx'/>"
+                         "<float name='alpha' value='0.2'/><rgb name='diffuse_reflectance' value='0.6'/></bsdf>",
+                         "m.alpha.value", 0, 0.02f, 16, 48);
+}
+
+/* A small area light seen through a rough glass sheet: alpha blurs the
+ * light's image, so the brightness of the pixels on it falls as alpha grows
+ * (the camera sees only the light's image; the mean over a wide view would
+ * barely move, the light being spread rather than lost). */
+TEST(grad_roughdielectric_alpha)
+{
+    const char *xml =
+        "<scene version='3.0.0'><integrator type='path'><integer name='max_depth' value='4'/></integrator>"
+        "<sensor type='perspective'><float name='fov' value='11'/>"
+        "<transform name='to_world'><lookat origin='0,0,4' target='0,0,0' up='0,1,0'/></transform>"
+        "<film type='hdrfilm'><integer name='width' value='6'/><integer name='height' value='6'/>"
+        "<rfilter type='box'/></film></sensor>"
+        "<shape type='rectangle'><transform name='to_world'><scale value='3'/><translate z='1'/></transform>"
+        "<bsdf type='roughdielectric' id='m'><string name='distribution' value='ggx'/>"
+        "<float name='alpha' value='0.3'/></bsdf></shape>"
+        "<shape type='rectangle'><transform name='to_world'><scale value='0.3'/></transform>"
+        "<emitter type='area'><rgb name='radiance' value='10'/></emitter></shape>"
+        "<emitter type='constant'><rgb name='radiance' value='0.1'/></emitter></scene>";
+    check_gradient(xml, "m.alpha.value", 0, 0.06f, 128, 48, 0, 0, 0, 0);
+}
+
+TEST(grad_roughdielectric_specular_transmittance)
+{
+    check_whole_gradient("<bsdf type='roughdielectric' id='m'><float name='alpha' value='0.15'/>"
+                         "<rgb name='specular_transmittance' value='0.7'/></bsdf>",
+                         "m.specular_transmittance.value", 0, 0.05f, 16, 48);
+}
+
+/* volpath: the sheet passes light to the wall behind it both along camera
+ * paths and along shadow rays, whose crossing carries (1 - r) T too */
+TEST(grad_thindielectric_specular_transmittance_volpath)
+{
+    check_whole_gradient_in("volpath", "<bsdf type='thindielectric' id='m'><rgb name='specular_transmittance' "
+                            "value='0.7'/></bsdf>",
+                            "m.specular_transmittance.value", 0, 0.05f, 16, 48);
 }

@@ -13,6 +13,11 @@ static const bsdf_ops *const bsdf_ops_table[BSDF_TYPE_COUNT] = {
     [BSDF_ROUGHCONDUCTOR] = &bsdf_roughconductor_ops,
     [BSDF_DIELECTRIC] = &bsdf_dielectric_ops,
     [BSDF_TWOSIDED] = &bsdf_twosided_ops,
+    [BSDF_PLASTIC] = &bsdf_plastic_ops,
+    [BSDF_ROUGHPLASTIC] = &bsdf_roughplastic_ops,
+    [BSDF_PPLASTIC] = &bsdf_pplastic_ops,
+    [BSDF_ROUGHDIELECTRIC] = &bsdf_roughdielectric_ops,
+    [BSDF_THINDIELECTRIC] = &bsdf_thindielectric_ops,
 };
 
 static const bsdf_ops *ops_of(const bsdf *b) { return bsdf_ops_table[b->type]; }
@@ -57,6 +62,23 @@ int bsdf_wants_grad(const bsdf *b)
     return ops_of(b)->wants_grad(b);
 }
 
+pbdr_status bsdf_prepare(pbdr_context *ctx, bsdf *b)
+{
+    if (b->type == BSDF_PLASTIC || b->type == BSDF_ROUGHPLASTIC || b->type == BSDF_PPLASTIC)
+        return bsdf_plastic_prepare(ctx, b);
+    return PBDR_OK; /* nothing derived */
+}
+
+vec3 bsdf_null_transmission(const bsdf *b, const surface_hit *hit, vec3 wi)
+{
+    if (b->type == BSDF_NULL)
+        return v3s(1.f);
+    if (!(b->flags & BSDF_FLAG_NULL))
+        return v3s(0.f);
+    bsdf_sample s = {.wo = vneg(wi), .delta = 1, .null = 1};
+    return bsdf_sample_value(b, hit, wi, &s);
+}
+
 /* ---------------------------------------------------------------- null */
 
 /* An index-matched boundary: the direction goes on unchanged with weight 1. */
@@ -80,6 +102,7 @@ static int null_sample(const bsdf *b, const surface_hit *hit, vec3 wi, float u1,
     out->pdf = 1.f;
     out->eta = 1.f;
     out->delta = 1;
+    out->null = 1;
     return 1;
 }
 

@@ -14,6 +14,7 @@
 
 #include <stdint.h>
 
+#include "core/context.h"
 #include "core/vecmath.h"
 #include "texture.h"
 
@@ -24,6 +25,12 @@ typedef enum bsdf_type {
     BSDF_ROUGHCONDUCTOR, /* microfacet metal (GGX or Beckmann) */
     BSDF_DIELECTRIC,     /* smooth glass */
     BSDF_TWOSIDED,       /* a BSDF for each face */
+    /* the plastic family (bsdf_plastic.c) and the rough and thin dielectrics (bsdf_dielectric.c) */
+    BSDF_PLASTIC,         /* smooth dielectric coating over a diffuse base */
+    BSDF_ROUGHPLASTIC,    /* rough coating over a diffuse base, with precomputed interface albedos */
+    BSDF_PPLASTIC,        /* Mitsuba's polarized plastic as its RGB (unpolarised) variants render it */
+    BSDF_ROUGHDIELECTRIC, /* microfacet glass (Walter et al. 2007) */
+    BSDF_THINDIELECTRIC,  /* thin slab: Dirac reflection and pass-through */
     BSDF_TYPE_COUNT
 } bsdf_type;
 
@@ -34,7 +41,26 @@ typedef enum microfacet_kind { MICROFACET_BECKMANN, MICROFACET_GGX } microfacet_
  * coefficient; transmissive BSDFs let light through the surface. */
 enum { BSDF_FLAG_SMOOTH = 1, BSDF_FLAG_DIRAC = 2, BSDF_FLAG_TRANSMISSION = 4 };
 
+/* A Dirac lobe straight through the surface (wo = -wi: Mitsuba's Null
+ * component, e.g. thindielectric's pass-through): `volpath` counts no bounce
+ * when a path takes it and lets shadow rays cross the surface, weighted by
+ * the lobe's coefficient (bsdf_null_transmission). */
+enum { BSDF_FLAG_NULL = 8 };
+
 typedef struct bsdf bsdf;
+
+/* Entries of roughplastic's transmittance table over cos(theta) (Mitsuba's
+ * MI_ROUGH_TRANSMITTANCE_RES). */
+#define BSDF_ROUGHPLASTIC_TABLE 64
+
+/* roughplastic's rough interface for one alpha: its external transmittance
+ * t(cos) at cos = k / (BSDF_ROUGHPLASTIC_TABLE - 1) and its internal diffuse
+ * reflectance, with their derivatives with respect to alpha. */
+typedef struct bsdf_roughplastic_tables {
+    float alpha; /* the roughness they were built for (-1: not built) */
+    float transmittance[BSDF_ROUGHPLASTIC_TABLE], dtransmittance[BSDF_ROUGHPLASTIC_TABLE];
+    float internal_reflectance, dinternal_reflectance;
+} bsdf_roughplastic_tables;
 
 /* Microfacet roughness shared by the rough materials: alpha_u along the
  * shading frame's s axis, alpha_v along t (the same texture when isotropic). */
@@ -63,6 +89,26 @@ struct bsdf {
         struct {
             const bsdf *front, *back; /* back: the same as front unless two were given */
         } twosided;
+        struct { /* plastic, roughplastic, pplastic */
+            const texture *diffuse_reflectance, *specular_reflectance;
+            const texture *eta_tex;   /* pplastic: the relative IOR as a scalar texture */
+            float eta;                /* int_ior / ext_ior (plastic, roughplastic) */
+            int nonlinear;            /* plastic, roughplastic: Mitsuba's `nonlinear` */
+            microfacet_params rough;  /* roughplastic (isotropic), pplastic */
+            /* Derived data (bsdf_prepare rebuilds it when its sources change). */
+            float specular_sampling_weight; /* Mitsuba's: s_mean / (d_mean + s_mean) */
+            float fdr_int;            /* plastic: diffuse Fresnel reflectance seen from inside */
+            uint64_t weight_version;  /* the textures' versions the weight was computed for */
+            /* roughplastic: the rough interface's tables for the current alpha
+             * (tables[0]) and the two alphas used before it (finite
+             * differences and line searches alternate between a few values). */
+            bsdf_roughplastic_tables tables[3];
+        } plastic;
+        struct { /* roughdielectric, thindielectric */
+            const texture *specular_reflectance, *specular_transmittance;
+            float eta;                /* int_ior / ext_ior */
+            microfacet_params rough;  /* roughdielectric */
+        } rough_dielectric;
     };
 };
 
@@ -75,6 +121,7 @@ typedef struct bsdf_sample {
     float pdf;     /* solid-angle density (with the lobe choice); for a Dirac lobe the lobe's probability */
     float eta;     /* relative IOR crossed (1 unless refracted) */
     int delta;     /* sampled from a Dirac lobe */
+    int null;      /* sampled from a BSDF_FLAG_NULL lobe (wo = -wi) */
 } bsdf_sample;
 
 /* Whether the BSDF has a non-Dirac component (next-event estimation is useful). */
@@ -108,6 +155,15 @@ void bsdf_backward(const bsdf *b, const surface_hit *hit, vec3 wi, vec3 wo, int 
 
 /* Whether any parameter of b (or of the BSDFs it wraps) has a gradient enabled. */
 int bsdf_wants_grad(const bsdf *b);
+
+/* Rebuilds the BSDF's derived data (sampling weights, precomputed tables)
+ * when the parameters it comes from changed; called by scene_prepare and
+ * once after loading. */
+pbdr_status bsdf_prepare(pbdr_context *ctx, bsdf *b);
+
+/* What a volpath shadow ray keeps when it crosses the surface along -wi:
+ * 1 for `null`, the coefficient of a BSDF_FLAG_NULL lobe, else 0. */
+vec3 bsdf_null_transmission(const bsdf *b, const surface_hit *hit, vec3 wi);
 
 /* Mitsuba's plugin name of the BSDF's type ("diffuse", "twosided", ...). */
 const char *bsdf_name(const bsdf *b);

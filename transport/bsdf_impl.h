@@ -25,6 +25,19 @@ typedef struct bsdf_ops {
 
 extern const bsdf_ops bsdf_diffuse_ops, bsdf_null_ops, bsdf_conductor_ops, bsdf_roughconductor_ops,
     bsdf_dielectric_ops, bsdf_twosided_ops;
+extern const bsdf_ops bsdf_plastic_ops, bsdf_roughplastic_ops, bsdf_pplastic_ops, bsdf_roughdielectric_ops,
+    bsdf_thindielectric_ops;
+
+/* bsdf_prepare of the plastic family (sampling weights, roughplastic's tables). */
+pbdr_status bsdf_plastic_prepare(pbdr_context *ctx, bsdf *b);
+
+/* Refraction of w through the microfacet normal m, given the signed cosine
+ * cos_t and eta_ti = n_i / n_t that fresnel_dielectric(w.m) returned
+ * (Walter et al. 2007, eq. 40). */
+static inline vec3 refract_about(vec3 w, vec3 m, float cos_t, float eta_ti)
+{
+    return vsub(vscale(m, vdot(w, m) * eta_ti + cos_t), vscale(w, eta_ti));
+}
 
 static inline vec3 reflect_local(vec3 w) { return v3(-w.x, -w.y, w.z); }
 

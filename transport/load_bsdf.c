@@ -108,6 +108,82 @@ static pbdr_status build_twosided(builder *b, xml_node *n, bsdf *x)
     return PBDR_OK;
 }
 
+/* ---------------------------- plastic family, rough and thin dielectrics */
+
+static const char no_ior_grad[] = "the derivative with respect to an index of refraction is not implemented";
+
+/* The relative IOR int_ior / ext_ior of a dielectric interface (ext_ior
+ * defaults to air); Mitsuba refuses int_ior = ext_ior for some plugins. */
+static float interface_eta(builder *b, xml_query *q, const char *int_default, int index_matched_ok)
+{
+    float int_ior = 1.f, ext_ior = 1.f;
+    ior_param(b, q, "int_ior", int_default, &int_ior);
+    ior_param(b, q, "ext_ior", "air", &ext_ior);
+    if (q->status == PBDR_OK && !index_matched_ok && int_ior == ext_ior)
+        xml_query_fail(q, PBDR_ERROR_PARSE, "'int_ior' and 'ext_ior' must differ (as in Mitsuba)");
+    return int_ior / ext_ior;
+}
+
+/* A parameter the plugin takes as a number only: a nested texture is an error. */
+static void refuse_texture(xml_query *q, const char *name, const char *why)
+{
+    for (size_t i = 0; i < q->node->child_count && q->status == PBDR_OK; i++) {
+        xml_child *c = &q->node->children[i];
+        if (c->name && strcmp(c->name, name) == 0 && strcmp(c->node->tag, "texture") == 0)
+            xml_query_fail(q, PBDR_ERROR_UNSUPPORTED, "line %d: '%s' cannot be a texture (%s)", c->line, name, why);
+    }
+}
+
+/* Mitsuba's `plastic`, `roughplastic` and `pplastic` (transport/bsdf_plastic.c). */
+static void build_plastic(builder *b, xml_query *q, bsdf *x, bsdf_type type)
+{
+    x->type = type;
+    x->flags = type == BSDF_PLASTIC ? BSDF_FLAG_SMOOTH | BSDF_FLAG_DIRAC : BSDF_FLAG_SMOOTH;
+    color_param(b, q, "diffuse_reflectance", v3s(0.5f), 1.f, &x->plastic.diffuse_reflectance);
+    color_param(b, q, "specular_reflectance", v3s(1.f), 1.f, &x->plastic.specular_reflectance);
+    if (type == BSDF_PPLASTIC) {
+        /* `eta` (a value or texture) or int_ior / ext_ior, as Mitsuba's pplastic. */
+        float eta = 1.f;
+        if (param_given(q, "eta") && (xml_has(q, "int_ior") || xml_has(q, "ext_ior")))
+            xml_query_fail(q, PBDR_ERROR_PARSE, "give either 'eta' or 'int_ior'/'ext_ior', not both");
+        else if (!param_given(q, "eta"))
+            eta = interface_eta(b, q, "polypropylene", 0);
+        if (q->status == PBDR_OK)
+            texture_param(b, q, "eta", 1, v3s(eta), 1e-6f, INFINITY, no_ior_grad, &x->plastic.eta_tex);
+        microfacet_param(b, q, 1, &x->plastic.rough);
+    } else {
+        x->plastic.eta = interface_eta(b, q, "polypropylene", type == BSDF_PLASTIC);
+        x->plastic.nonlinear = xml_bool(q, "nonlinear", 0);
+        if (type == BSDF_ROUGHPLASTIC) {
+            if (param_given(q, "alpha_u") || param_given(q, "alpha_v"))
+                xml_query_fail(q, PBDR_ERROR_UNSUPPORTED,
+                               "roughplastic takes one isotropic 'alpha' (anisotropic roughness is not "
+                               "supported, as in Mitsuba)");
+            refuse_texture(q, "alpha", "roughplastic precomputes its interface tables for one roughness, as Mitsuba");
+            if (q->status == PBDR_OK)
+                microfacet_param(b, q, 0, &x->plastic.rough);
+        }
+    }
+    x->plastic.weight_version = UINT64_MAX; /* nothing derived yet */
+    for (int k = 0; k < 3; k++)
+        x->plastic.tables[k].alpha = -1.f;
+    if (q->status == PBDR_OK)
+        q->status = bsdf_prepare(b->ctx, x);
+}
+
+/* Mitsuba's `roughdielectric` and `thindielectric` (transport/bsdf_dielectric.c). */
+static void build_rough_dielectric(builder *b, xml_query *q, bsdf *x, bsdf_type type)
+{
+    x->type = type;
+    x->flags = type == BSDF_ROUGHDIELECTRIC ? BSDF_FLAG_SMOOTH | BSDF_FLAG_TRANSMISSION
+                                            : BSDF_FLAG_DIRAC | BSDF_FLAG_TRANSMISSION | BSDF_FLAG_NULL;
+    color_param(b, q, "specular_reflectance", v3s(1.f), 1.f, &x->rough_dielectric.specular_reflectance);
+    color_param(b, q, "specular_transmittance", v3s(1.f), 1.f, &x->rough_dielectric.specular_transmittance);
+    x->rough_dielectric.eta = interface_eta(b, q, "bk7", type == BSDF_THINDIELECTRIC);
+    if (type == BSDF_ROUGHDIELECTRIC)
+        microfacet_param(b, q, 1, &x->rough_dielectric.rough);
+}
+
 static pbdr_status build_bsdf_plugin(builder *b, xml_node *n, bsdf **out)
 {
     pbdr_status st = add_bsdf(b, out);
@@ -150,10 +226,21 @@ static pbdr_status build_bsdf_plugin(builder *b, xml_node *n, bsdf **out)
         children = bsdf_children;
         if ((st = build_twosided(b, n, x)) != PBDR_OK)
             return st;
+    } else if (strcmp(type, "plastic") == 0) {
+        build_plastic(b, &q, x, BSDF_PLASTIC);
+    } else if (strcmp(type, "roughplastic") == 0) {
+        build_plastic(b, &q, x, BSDF_ROUGHPLASTIC);
+    } else if (strcmp(type, "pplastic") == 0) {
+        build_plastic(b, &q, x, BSDF_PPLASTIC);
+    } else if (strcmp(type, "roughdielectric") == 0) {
+        build_rough_dielectric(b, &q, x, BSDF_ROUGHDIELECTRIC);
+    } else if (strcmp(type, "thindielectric") == 0) {
+        build_rough_dielectric(b, &q, x, BSDF_THINDIELECTRIC);
     } else {
         return node_fail(b, n, PBDR_ERROR_UNSUPPORTED,
                          "unsupported BSDF type (supported: diffuse, null, conductor, roughconductor, "
-                         "dielectric, twosided)");
+                         "dielectric, twosided, plastic, roughplastic, pplastic, roughdielectric, "
+                         "thindielectric)");
     }
     st = xml_query_end(&q);
     if (st == PBDR_OK)

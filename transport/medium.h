@@ -13,6 +13,9 @@
 #include "core/vecmath.h"
 #include "media/grid.h"
 
+typedef struct bsdf bsdf;
+typedef struct surface_hit surface_hit;
+
 typedef enum phase_type { PHASE_ISOTROPIC, PHASE_HG } phase_type;
 
 typedef struct phase_function {
@@ -63,6 +66,10 @@ typedef struct medium_events {
     void (*ratio_collision)(void *user, const medium *m, vec3 p, vec3 sigma_t, float mu);
     /* Transmittance was estimated over o + s d, s in [0, t]. */
     void (*transmittance_segment)(void *user, const medium *m, vec3 o, vec3 d, float t);
+    /* A volpath shadow ray crossed the surface at hit through a BSDF's Null
+     * lobe (bsdf_null_transmission, not the `null` BSDF's 1): the
+     * transmittance carries that lobe's coefficient `pass` (wi: local). */
+    void (*null_surface)(void *user, const bsdf *b, const surface_hit *hit, vec3 wi, vec3 pass);
 } medium_events;
 
 /* Extinction and albedo at a point. */

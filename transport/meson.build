@@ -4,6 +4,7 @@ pbdr_sources += files(
   'bsdf_conductor.c',
   'bsdf_dielectric.c',
   'bsdf_diffuse.c',
+  'bsdf_plastic.c',
   'bsdf_tables.c',
   'camera.c',
   'edges.c',

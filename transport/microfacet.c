@@ -146,32 +146,59 @@ static vec2 beckmann_visible_slopes(float cos_i, vec2 u)
 
 /* GGX visible normals: Heitz 2018, "Sampling the GGX distribution of visible
  * normals" (JCGT 7(4)) -- stretch wi to the unit-roughness configuration,
- * sample the projected hemisphere as a disk warped towards wi, unstretch. */
+ * sample the projected hemisphere as a disk warped towards wi, unstretch.
+ * The frame depends on wi only; a point (p1, p2) of the unit disk then
+ * gives the normal. */
+typedef struct ggx_visible_frame { vec3 vh, t1, t2; float s; } ggx_visible_frame;
+
+static ggx_visible_frame ggx_visible_frame_at(const microfacet *d, vec3 wi)
+{
+    ggx_visible_frame f;
+    f.vh = vnormalize(v3(d->au * wi.x, d->av * wi.y, wi.z));
+    float len2 = f.vh.x * f.vh.x + f.vh.y * f.vh.y;
+    f.t1 = len2 > 0.f ? vscale(v3(-f.vh.y, f.vh.x, 0.f), 1.f / sqrtf(len2)) : v3(1.f, 0.f, 0.f);
+    f.t2 = vcross(f.vh, f.t1);
+    f.s = 0.5f * (1.f + f.vh.z);
+    return f;
+}
+
+static vec3 ggx_visible_normal(const microfacet *d, const ggx_visible_frame *f, float p1, float p2)
+{
+    p2 = (1.f - f->s) * safe_sqrtf(1.f - p1 * p1) + f->s * p2;
+    vec3 nh = vadd(vadd(vscale(f->t1, p1), vscale(f->t2, p2)), vscale(f->vh, safe_sqrtf(1.f - p1 * p1 - p2 * p2)));
+    return vnormalize(v3(d->au * nh.x, d->av * nh.y, maxf(nh.z, 0.f)));
+}
+
 static vec3 ggx_sample_visible(const microfacet *d, vec3 wi, vec2 u)
 {
-    vec3 vh = vnormalize(v3(d->au * wi.x, d->av * wi.y, wi.z));
-    float len2 = vh.x * vh.x + vh.y * vh.y;
-    vec3 t1 = len2 > 0.f ? vscale(v3(-vh.y, vh.x, 0.f), 1.f / sqrtf(len2)) : v3(1.f, 0.f, 0.f);
-    vec3 t2 = vcross(vh, t1);
+    ggx_visible_frame f = ggx_visible_frame_at(d, wi);
     float r = sqrtf(u.x), phi = 2.f * PI_F * u.y;
-    float p1 = r * cosf(phi), p2 = r * sinf(phi);
-    float s = 0.5f * (1.f + vh.z);
-    p2 = (1.f - s) * safe_sqrtf(1.f - p1 * p1) + s * p2;
-    vec3 nh = vadd(vadd(vscale(t1, p1), vscale(t2, p2)), vscale(vh, safe_sqrtf(1.f - p1 * p1 - p2 * p2)));
-    return vnormalize(v3(d->au * nh.x, d->av * nh.y, maxf(nh.z, 0.f)));
+    return ggx_visible_normal(d, &f, r * cosf(phi), r * sinf(phi));
 }
 
 /* Beckmann visible normals: stretch, sample unit-roughness slopes at the
  * stretched elevation, rotate to wi's azimuth, unstretch (Heitz & d'Eon 2014). */
-static vec3 beckmann_sample_visible(const microfacet *d, vec3 wi, vec2 u)
+typedef struct beckmann_visible_frame { float cos_t, cos_phi, sin_phi; } beckmann_visible_frame;
+
+static beckmann_visible_frame beckmann_visible_frame_at(const microfacet *d, vec3 wi)
 {
     vec3 w = vnormalize(v3(d->au * wi.x, d->av * wi.y, wi.z));
     float sin_t = sqrtf(w.x * w.x + w.y * w.y);
-    float cos_phi = sin_t > 0.f ? w.x / sin_t : 1.f, sin_phi = sin_t > 0.f ? w.y / sin_t : 0.f;
-    vec2 sl = beckmann_visible_slopes(w.z, u);
-    float sx = (cos_phi * sl.x - sin_phi * sl.y) * d->au;
-    float sy = (sin_phi * sl.x + cos_phi * sl.y) * d->av;
+    beckmann_visible_frame f = {w.z, sin_t > 0.f ? w.x / sin_t : 1.f, sin_t > 0.f ? w.y / sin_t : 0.f};
+    return f;
+}
+
+static vec3 beckmann_visible_normal(const microfacet *d, const beckmann_visible_frame *f, vec2 sl)
+{
+    float sx = (f->cos_phi * sl.x - f->sin_phi * sl.y) * d->au;
+    float sy = (f->sin_phi * sl.x + f->cos_phi * sl.y) * d->av;
     return vnormalize(v3(-sx, -sy, 1.f));
+}
+
+static vec3 beckmann_sample_visible(const microfacet *d, vec3 wi, vec2 u)
+{
+    beckmann_visible_frame f = beckmann_visible_frame_at(d, wi);
+    return beckmann_visible_normal(d, &f, beckmann_visible_slopes(f.cos_t, u));
 }
 
 /* Microfacet normals with density D(m) cos(theta_m) (Walter et al. 2007,
@@ -207,6 +234,43 @@ vec3 microfacet_sample(const microfacet *d, vec3 wi, vec2 u)
     if (!d->visible)
         return microfacet_sample_all(d, u);
     return d->kind == MICROFACET_GGX ? ggx_sample_visible(d, wi, u) : beckmann_sample_visible(d, wi, u);
+}
+
+void microfacet_sample_grid(const microfacet *d, vec3 wi, int n, const float *u, vec3 *m)
+{
+    enum { MAX_N = 512 };
+    if (!d->visible || n > MAX_N) {
+        for (int i = 0; i < n; i++)
+            for (int j = 0; j < n; j++)
+                m[i * n + j] = microfacet_sample(d, wi, (vec2){u[i], u[j]});
+        return;
+    }
+    if (d->kind == MICROFACET_GGX) {
+        /* the disk point is (r_i cos phi_j, r_i sin phi_j) */
+        ggx_visible_frame f = ggx_visible_frame_at(d, wi);
+        float c[MAX_N], sn[MAX_N];
+        for (int j = 0; j < n; j++) {
+            float phi = 2.f * PI_F * u[j];
+            c[j] = cosf(phi);
+            sn[j] = sinf(phi);
+        }
+        for (int i = 0; i < n; i++) {
+            float r = sqrtf(u[i]);
+            for (int j = 0; j < n; j++)
+                m[i * n + j] = ggx_visible_normal(d, &f, r * c[j], r * sn[j]);
+        }
+        return;
+    }
+    /* Beckmann's slope x depends on u.x only, slope y on u.y only */
+    beckmann_visible_frame f = beckmann_visible_frame_at(d, wi);
+    float x[MAX_N], y[MAX_N];
+    for (int i = 0; i < n; i++) {
+        x[i] = beckmann_visible_slopes(f.cos_t, (vec2){u[i], 0.5f}).x;
+        y[i] = beckmann_visible_slopes(f.cos_t, (vec2){0.5f, u[i]}).y;
+    }
+    for (int i = 0; i < n; i++)
+        for (int j = 0; j < n; j++)
+            m[i * n + j] = beckmann_visible_normal(d, &f, (vec2){x[i], y[j]});
 }
 
 /* Density of microfacet_sample choosing m: the visible-normal distribution

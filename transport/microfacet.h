@@ -27,6 +27,13 @@ float microfacet_G1(const microfacet *d, vec3 v, vec3 m);
 /* A microfacet normal sampled with density microfacet_pdf(wi, m). */
 vec3 microfacet_sample(const microfacet *d, vec3 wi, vec2 u);
 
+/* microfacet_sample at every point (u[i], u[j]) of a tensor grid, into
+ * m[i * n + j] (quadratures over the sampler's unit square, e.g.
+ * roughplastic's tables): what depends on one coordinate is computed once
+ * per row or column (GGX: the disk radius and angle; Beckmann: the visible
+ * slopes, x from u.x and y from u.y). */
+void microfacet_sample_grid(const microfacet *d, vec3 wi, int n, const float *u, vec3 *m);
+
 /* Density of microfacet_sample choosing m: D_wi(m) = G1(wi, m) |wi.m| D(m) / cos(wi)
  * for visible normals (Heitz & d'Eon 2014), else D(m) cos(theta_m). */
 float microfacet_pdf(const microfacet *d, vec3 wi, vec3 m);

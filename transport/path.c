@@ -58,8 +58,15 @@ static vec3 shadow_transmittance(const pbdr_scene *sc, const medium *m, vec3 o, 
             T = vmul(T, medium_transmittance(m, o, d, found ? h.t : remaining, r, ev));
         if (!found || visblack(T))
             return T;
-        if (h.shape->bsdf->type != BSDF_NULL)
+        /* Null surfaces and Null lobes (thindielectric) let the ray through,
+         * weighted by their coefficient (Mitsuba's eval_null_transmission). */
+        vec3 wi = frame_to_local(&h.sh, vneg(d));
+        vec3 pass = bsdf_null_transmission(h.shape->bsdf, &h, wi);
+        if (visblack(pass))
             return v3s(0.f);
+        T = vmul(T, pass);
+        if (ev && ev->null_surface && h.shape->bsdf->type != BSDF_NULL)
+            ev->null_surface(ev->user, h.shape->bsdf, &h, wi, pass);
         m = medium_after(&h, d, m);
         o = surface_offset(&h, d);
         remaining -= h.t;
@@ -210,15 +217,21 @@ static inline __attribute__((always_inline)) vec3 walk(const pbdr_scene *sc, pat
             st->tmax = INFINITY;
             continue;
         }
-        met = 1;
-        if (in->max_depth >= 0 && st->depth + 1 >= in->max_depth)
+        /* volpath counts no bounce for a path going straight through a Null
+         * lobe (thindielectric), so such a BSDF is still sampled at the last
+         * bounce: only that lobe may be taken there (Mitsuba's volpath). */
+        int last = in->max_depth >= 0 && st->depth + 1 >= in->max_depth;
+        int null_lobe = volumetric && (b->flags & BSDF_FLAG_NULL);
+        if (!null_lobe)
+            met = 1;
+        if (last && !null_lobe)
             break;
 
         vec3 wi = frame_to_local(&hit.sh, vneg(st->d));
 
         /* Next-event estimation, weighted against BSDF sampling. */
         vec3 u_light = v3(rng_next(r), rng_next(r), rng_next(r));
-        if (bsdf_is_smooth(b)) {
+        if (bsdf_is_smooth(b) && !last) {
             emitter_sample es;
             if (emitter_sample_direction(sc, &hit, u_light, &es)) {
                 vec3 wo = frame_to_local(&hit.sh, es.wo);
@@ -261,12 +274,18 @@ static inline __attribute__((always_inline)) vec3 walk(const pbdr_scene *sc, pat
         bsdf_sample bs;
         if (!bsdf_sample_dir(b, &hit, wi, u_lobe, u_dir, &bs) || visblack(bs.weight))
             break;
-        st->depth++;
+        int bounce = !(volumetric && bs.null);
+        if (last && bounce)
+            break;
         st->beta = vmul(st->beta, bs.weight);
         st->eta *= bs.eta;
-        st->prev_pdf = bs.pdf;
-        st->prev_delta = bs.delta;
-        st->prev_p = hit.p;
+        if (bounce) { /* MIS and the depth count go by the last real scattering event */
+            met = 1;
+            st->depth++;
+            st->prev_pdf = bs.pdf;
+            st->prev_delta = bs.delta;
+            st->prev_p = hit.p;
+        }
         st->d = frame_to_world(&hit.sh, bs.wo);
         m = volumetric ? medium_after(&hit, st->d, m) : NULL;
         st->m = m;

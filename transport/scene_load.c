@@ -206,6 +206,11 @@ pbdr_status scene_prepare(pbdr_context *ctx, pbdr_scene *sc)
         if (st != PBDR_OK)
             return st;
     }
+    for (size_t i = 0; i < sc->bsdf_count; i++) {
+        pbdr_status st = bsdf_prepare(ctx, sc->bsdfs[i]);
+        if (st != PBDR_OK)
+            return st;
+    }
     for (size_t i = 0; i < sc->emitter_count; i++) {
         emitter *e = sc->emitters[i];
         if (e->type == EMITTER_ENVMAP && e->env_distrib_version != e->version) {
@@ -265,7 +270,7 @@ pbdr_status scene_build(pbdr_context *ctx, xml_document *doc, pbdr_scene **out)
             !root->children[i].node->object)
             st = build_top_level(&b, root->children[i].node, "texture", i, build_unused_texture);
     for (size_t i = 0; i < sc->shape_count && st == PBDR_OK; i++)
-        if (sc->shapes[i].bsdf->type == BSDF_NULL)
+        if (sc->shapes[i].bsdf->type == BSDF_NULL || (sc->shapes[i].bsdf->flags & BSDF_FLAG_NULL))
             sc->has_null_surfaces = 1;
     if (st == PBDR_OK)
         st = shapes_add_params(&b);
