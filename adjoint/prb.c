@@ -14,6 +14,8 @@
  *   transmittance:         -A * R * integral of dsigma_t (homogeneous: exact;
  *                          grids with differential ratio tracking: independent
  *                          points of rate mu)
+ *   shadow ray through a BSDF's Null lobe (volpath, thindielectric) with
+ *   coefficient c:         A * C * dlog c   (through bsdf_backward)
  * Radiative Backpropagation replaces R by an independent estimate of the
  * radiance after the factor (a fresh sub-path from the same state), so it
  * needs no pass 1 but costs a sub-path per vertex.

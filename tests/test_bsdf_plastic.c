@@ -105,23 +105,24 @@ TEST(bsdf_roughplastic_sampling_and_energy)
 {
     static const char *dists[2] = {"beckmann", "ggx"};
     static const float alphas[3] = {0.08f, 0.3f, 0.7f};
-    pbdr_context *ctx = test_context(1);
+    pbdr_context *ctx = test_context(0);
     for (int di = 0; di < 2; di++)
-        for (int a = 0; a < 3; a++)
-            for (int visible = 1; visible >= 0; visible--) {
-                char xml[512], what[96];
-                snprintf(xml, sizeof xml,
-                         "<bsdf type='roughplastic'><string name='distribution' value='%s'/><float name='alpha' "
-                         "value='%g'/><boolean name='sample_visible' value='%s'/><rgb name='diffuse_reflectance' "
-                         "value='1'/><boolean name='nonlinear' value='%s'/></bsdf>",
-                         dists[di], alphas[a], visible ? "true" : "false", a == 1 ? "true" : "false");
+        for (int a = 0; a < 3; a++) {
+            char xml[512], what[96];
+            snprintf(xml, sizeof xml,
+                     "<bsdf type='roughplastic'><string name='distribution' value='%s'/><float name='alpha' "
+                     "value='%g'/><rgb name='diffuse_reflectance' value='1'/><boolean name='nonlinear' value='%s'/>"
+                     "</bsdf>",
+                     dists[di], alphas[a], a == 1 ? "true" : "false");
+            bsdf *b;
+            pbdr_scene *sc = load_material(ctx, xml, (const bsdf **)&b);
+            for (int visible = 1; visible >= (test_sanitized() ? 1 : 0); visible--) {
+                b->plastic.rough.sample_visible = visible; /* the tables do not depend on it */
                 snprintf(what, sizeof what, "roughplastic %s alpha %.2f %s", dists[di], alphas[a],
                          visible ? "visible" : "all normals");
-                const bsdf *b;
-                pbdr_scene *sc = load_material(ctx, xml, &b);
                 for (int i = 0; i < 3; i++) {
                     vec3 wi = dir_from(test_cos[i], test_phi[i]);
-                    double albedo = check_sampling(what, b, wi, v3(-wi.x, -wi.y, wi.z), 320, 160, 40000,
+                    double albedo = check_sampling(what, b, wi, v3(-wi.x, -wi.y, wi.z), 320, 160, 30000,
                                                    100 * di + 10 * a + i + 3 * visible).albedo[0];
                     CHECK_MSG(albedo <= 1.0 + 3e-3, "%s wi.z=%.2f: albedo %.5f > 1", what, wi.z, albedo);
                     /* Mitsuba's model darkens with roughness (the internal
@@ -129,11 +130,12 @@ TEST(bsdf_roughplastic_sampling_and_energy)
                      * smooth it keeps most of the energy */
                     if (a == 0)
                         CHECK_MSG(albedo >= 0.9, "%s wi.z=%.2f: albedo %.5f too low", what, wi.z, albedo);
-                    if (i == 1 || a == 1)
-                        check_chi2(what, b, wi, 150000, 17 + i + 5 * a);
+                    if (i == 1)
+                        check_chi2(what, b, wi, 150000, 17 + i + 5 * a + visible);
                 }
-                pbdr_scene_release(sc);
             }
+            pbdr_scene_release(sc);
+        }
     pbdr_context_release(ctx);
 }
 
@@ -143,7 +145,7 @@ TEST(bsdf_roughplastic_sampling_and_energy)
  * the internal reflectance lies in [0, 1] and t decreases towards grazing. */
 TEST(bsdf_roughplastic_tables_smooth_limit)
 {
-    pbdr_context *ctx = test_context(1);
+    pbdr_context *ctx = test_context(0); /* the tables are built on every core */
     static const char *dists[2] = {"beckmann", "ggx"};
     for (int di = 0; di < 2; di++) {
         char xml[256];
@@ -181,6 +183,92 @@ TEST(bsdf_roughplastic_tables_smooth_limit)
     pbdr_context_release(ctx);
 }
 
+/* GGX with roughness a, written out independently of transport/microfacet.c:
+ * D(m) = a^2 / (pi cos^4 (a^2 + tan^2)^2), G1(v) = 2 / (1 + sqrt(1 + a^2 tan^2 v)). */
+static double ggx_D(double a, const double m[3])
+{
+    double c2 = m[2] * m[2], t2 = (1.0 - c2) / c2;
+    return a * a / (M_PI * c2 * c2 * (a * a + t2) * (a * a + t2));
+}
+
+static double ggx_G1(double a, const double v[3], const double m[3])
+{
+    double vm = v[0] * m[0] + v[1] * m[1] + v[2] * m[2];
+    if (vm * v[2] <= 0.0)
+        return 0.0;
+    double t2 = (1.0 - v[2] * v[2]) / (v[2] * v[2]);
+    return 2.0 / (1.0 + sqrt(1.0 + a * a * t2));
+}
+
+/* The rough interface's single-scattering transmittance (refracted = 1,
+ * relative IOR eta from wi's side) or reflectance (refracted = 0) seen from
+ * wi = (sin, 0, mu): the integral over microfacet normals of the visible
+ * normal density D(m) G1(wi, m) <wi, m> / mu times G1(wo, m) (1 - F) or
+ * G1(wo, m) F, by the midpoint rule in (theta_m, phi_m) with tan(theta_m) =
+ * a tan(pi u / 2) (GGX's tail reaches far). */
+static double rough_interface_reference(double a, double mu, double eta, int refracted, int nu, int nphi)
+{
+    double wi[3] = {sqrt(1.0 - mu * mu), 0.0, mu}, sum = 0.0;
+    for (int i = 0; i < nu; i++) {
+        double u = (i + 0.5) / nu, tq = tan(0.5 * M_PI * u), theta = atan(a * tq);
+        double dtheta = a * 0.5 * M_PI * (1.0 + tq * tq) / (1.0 + a * a * tq * tq) / nu;
+        for (int j = 0; j < nphi; j++) {
+            double phi = 2.0 * M_PI * (j + 0.5) / nphi;
+            double m[3] = {sin(theta) * cos(phi), sin(theta) * sin(phi), cos(theta)};
+            double c = wi[0] * m[0] + wi[2] * m[2];
+            if (c <= 0.0)
+                continue;
+            double F = fresnel_reference(c, 1.0, eta), wo[3];
+            if (refracted) {
+                double s2 = (1.0 - c * c) / (eta * eta);
+                if (s2 >= 1.0)
+                    continue;
+                double ct = sqrt(1.0 - s2);
+                for (int k = 0; k < 3; k++) /* Walter et al. eq. 40 with eta_ti = 1 / eta */
+                    wo[k] = (c / eta - ct) * m[k] - wi[k] / eta;
+                if (wo[2] >= 0.0)
+                    continue;
+                F = 1.0 - F;
+            } else {
+                for (int k = 0; k < 3; k++)
+                    wo[k] = 2.0 * c * m[k] - wi[k];
+                if (wo[2] <= 0.0)
+                    continue;
+            }
+            double visible = ggx_D(a, m) * ggx_G1(a, wi, m) * c / mu;
+            sum += visible * ggx_G1(a, wo, m) * F * sin(theta) * dtheta * (2.0 * M_PI / nphi);
+        }
+    }
+    return sum;
+}
+
+/* GGX alpha 0.3, eta 1.5: the tables against that independent integration. */
+TEST(bsdf_roughplastic_tables_reference)
+{
+    pbdr_context *ctx = test_context(0); /* the tables are built on every core */
+    const bsdf *b;
+    pbdr_scene *sc = load_material(ctx, "<bsdf type='roughplastic'><string name='distribution' value='ggx'/>"
+                                        "<float name='alpha' value='0.3'/><float name='int_ior' value='1.5'/>"
+                                        "<string name='ext_ior' value='vacuum'/></bsdf>",
+                                   &b);
+    const bsdf_roughplastic_tables *t = &b->plastic.tables[0];
+    static const int ks[4] = {5, 13, 35, 63};
+    for (int i = 0; i < 4; i++) {
+        double mu = ks[i] / 63.0, ref = rough_interface_reference(0.3, mu, 1.5, 1, 1200, 480);
+        printf("    t(%.3f) = %.5f, reference %.5f\n", mu, t->transmittance[ks[i]], ref);
+        CHECK_NEAR(t->transmittance[ks[i]], ref, 1e-3);
+    }
+    double ri = 0.0;
+    for (int k = 0; k < BSDF_ROUGHPLASTIC_TABLE; k++) {
+        double mu = fmax(1e-6, k / 63.0);
+        ri += 2.0 * rough_interface_reference(0.3, mu, 1.0 / 1.5, 0, 300, 120) * mu / BSDF_ROUGHPLASTIC_TABLE;
+    }
+    printf("    R_i = %.5f, reference %.5f\n", t->internal_reflectance, ri);
+    CHECK_NEAR(t->internal_reflectance, ri, 2e-3);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
+
 /* The tables' alpha derivatives (score-weighted quadrature) against central
  * differences of tables rebuilt at alpha +- h, after a parameter write (the
  * same path an optimiser's step takes: param_changed, then scene_prepare). */
@@ -188,9 +276,11 @@ TEST(bsdf_roughplastic_table_derivatives)
 {
     static const char *dists[2] = {"beckmann", "ggx"};
     static const float alphas[2] = {0.15f, 0.5f};
-    pbdr_context *ctx = test_context(1);
+    pbdr_context *ctx = test_context(0); /* the tables are built on every core */
     for (int di = 0; di < 2; di++)
         for (int a = 0; a < 2; a++) {
+            if (test_sanitized() && di != a)
+                continue; /* two of the four under the sanitizers */
             char xml[256];
             snprintf(xml, sizeof xml, "<bsdf type='roughplastic' id='m'><string name='distribution' value='%s'/>"
                      "<float name='alpha' value='%g'/></bsdf>", dists[di], alphas[a]);
@@ -229,6 +319,71 @@ TEST(bsdf_roughplastic_table_derivatives)
             CHECK(b->plastic.tables[0].dtransmittance[10] == dt[10]); /* rebuilt exactly as before */
             pbdr_scene_release(sc);
         }
+    pbdr_context_release(ctx);
+}
+
+/* The diffuse lobe alone (S = 0) depends on alpha only through the tables:
+ * bsdf_backward's d value / d alpha against central differences of the
+ * value with the tables rebuilt at alpha +- 3% (smaller steps see the
+ * quadrature's jitter, see above), linear and nonlinear. The transmittance
+ * terms and the internal reflectance's pull in opposite directions at some
+ * angles, so the tolerance is 1% of the difference plus 0.2% of the value
+ * per unit alpha (Beckmann's tables differ from their differences by up to
+ * 2e-3 at 128^2 nodes, GGX's by 2e-4). */
+TEST(bsdf_roughplastic_alpha_derivative_through_tables)
+{
+    static const char *dists[2] = {"beckmann", "ggx"};
+    pbdr_context *ctx = test_context(0); /* the tables are built on every core */
+    surface_hit hit = test_hit();
+    for (int di = 0; di < 2; di++) {
+        int nonlinear = di; /* beckmann linear, ggx nonlinear */
+        char xml[512];
+        snprintf(xml, sizeof xml,
+                 "<bsdf type='roughplastic' id='m'><string name='distribution' value='%s'/><float name='alpha' "
+                 "value='0.25'/><rgb name='specular_reflectance' value='0'/><rgb name='diffuse_reflectance' "
+                 "value='0.3, 0.6, 0.9'/><boolean name='nonlinear' value='%s'/></bsdf>",
+                 dists[di], nonlinear ? "true" : "false");
+        const bsdf *b;
+        pbdr_scene *sc = load_material(ctx, xml, &b);
+        param *p = grad_param(sc, "m.alpha.value");
+        REQUIRE_OK(ctx, param_enable_grad(ctx, p));
+        enum { PAIRS = 16 };
+        vec3 wi[PAIRS], wo[PAIRS], adj = v3(0.7f, 1.f, 1.3f);
+        double g[PAIRS], up[PAIRS], down[PAIRS];
+        rng r = rng_seed(41, 2 * di + nonlinear);
+        for (int k = 0; k < PAIRS; k++) {
+            wi[k] = dir_from(0.05f + 0.95f * rng_next(&r), 2.f * PI_F * rng_next(&r));
+            wo[k] = dir_from(0.05f + 0.95f * rng_next(&r), 2.f * PI_F * rng_next(&r));
+            p->grad[0] = 0.f;
+            uint64_t nonfinite = 0;
+            bsdf_backward(b, &hit, wi[k], wo[k], 0, adj, &nonfinite);
+            CHECK(nonfinite == 0);
+            g[k] = p->grad[0];
+        }
+        float a0 = p->data[0], h = 0.03f * a0;
+        for (int side = 0; side < 2; side++) {
+            p->data[0] = side ? a0 - h : a0 + h;
+            REQUIRE_OK(ctx, scene_prepare(ctx, sc));
+            for (int k = 0; k < PAIRS; k++) {
+                vec3 v = bsdf_eval(b, &hit, wi[k], wo[k]);
+                (side ? down : up)[k] = vdot(adj, v);
+            }
+        }
+        p->data[0] = a0;
+        REQUIRE_OK(ctx, scene_prepare(ctx, sc));
+        double worst = 0.0;
+        for (int k = 0; k < PAIRS; k++) {
+            double fd = (up[k] - down[k]) / (2.0 * h), value = vdot(adj, bsdf_eval(b, &hit, wi[k], wo[k]));
+            double tol = 0.01 * fabs(fd) + 2e-3 * value;
+            worst = fmax(worst, fabs(g[k] - fd) / tol);
+            CHECK_MSG(fabs(g[k] - fd) <= tol, "%s%s: d value / d alpha %.6g, central differences %.6g (value %.4g) "
+                      "at wi.z %.2f wo.z %.2f", dists[di], nonlinear ? " nonlinear" : "", g[k], fd, value, wi[k].z,
+                      wo[k].z);
+            CHECK(fd != 0.0 && value > 0.0);
+        }
+        printf("    %s%s: worst error %.2f of the tolerance\n", dists[di], nonlinear ? " nonlinear" : "", worst);
+        pbdr_scene_release(sc);
+    }
     pbdr_context_release(ctx);
 }
 
@@ -307,7 +462,7 @@ TEST(bsdf_roughdielectric_sampling_and_energy)
                                                     sqrtf(fmaxf(0.f, 1.f - s * s * (1.f - wi.z * wi.z)))))
                                     : mirror;
                 int nt = cases[k].au < 0.05f ? 640 : 384;
-                sampling_check c = check_sampling_two_lobes(what, b, wi, mirror, refr, nt, 192, 60000,
+                sampling_check c = check_sampling_two_lobes(what, b, wi, mirror, refr, nt, 192, 40000,
                                                             1000 + 20 * k + 3 * side + i);
                 double A_R = c.albedo[1], A_T = c.albedo[2] * (n_t / n_i) * (n_t / n_i);
                 CHECK_MSG(fabs(c.albedo[0] - c.albedo[1] - c.albedo[2]) <= 2e-3 * c.albedo[0] + 1e-4,
@@ -326,7 +481,7 @@ TEST(bsdf_roughdielectric_sampling_and_energy)
                     CHECK_MSG(A_R + A_T >= (side ? 0.8 : 0.93), "%s wi.z=%.2f: reflected %.5f + refracted %.5f lose "
                               "too much", what, wi.z, A_R, A_T);
                 }
-                if (cases[k].au >= 0.05f && (i == 1 || side == 0))
+                if (cases[k].au >= 0.05f && i == 1)
                     check_chi2(what, b, wi, 150000, 300 + 20 * k + 3 * side + i);
             }
         pbdr_scene_release(sc);

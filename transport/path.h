@@ -97,7 +97,8 @@ vec3 path_scatter_estimate(const pbdr_scene *sc, path_state *st, vec3 p, rng *r,
 
 /* The transmittance from o along d over dist (INFINITY: to the end), starting
  * in medium m, as a shadow ray of next-event estimation sees it: 0 behind an
- * opaque surface; through media and null surfaces for `volpath`. */
+ * opaque surface; through media, null surfaces and BSDFs' Null lobes
+ * (thindielectric: times bsdf_null_transmission) for `volpath`. */
 vec3 path_transmittance(const pbdr_scene *sc, const medium *m, vec3 o, vec3 d, float dist, rng *r,
                         path_counters *count);
 /* Replays the shadow path of a next-event estimate with the generator state
