@@ -287,7 +287,8 @@ TEST(bsdf_roughplastic_table_derivatives)
             const bsdf *b;
             pbdr_scene *sc = load_material(ctx, xml, &b);
             param *p = grad_param(sc, "m.alpha.value");
-            float dt[BSDF_ROUGHPLASTIC_TABLE], up[BSDF_ROUGHPLASTIC_TABLE], dri = b->plastic.tables[0].dinternal_reflectance;
+            float dt[BSDF_ROUGHPLASTIC_TABLE], up[BSDF_ROUGHPLASTIC_TABLE];
+            float dri = b->plastic.tables[0].dinternal_reflectance;
             memcpy(dt, b->plastic.tables[0].dtransmittance, sizeof dt);
             float a0 = p->data[0], h = 0.03f * a0, ri_up;
             p->data[0] = a0 + h;
@@ -395,9 +396,10 @@ TEST(bsdf_pplastic_sampling_and_energy)
 {
     pbdr_context *ctx = test_context(1);
     const bsdf *diffuse_only, *full;
-    pbdr_scene *s1 = load_material(ctx, "<bsdf type='pplastic'><rgb name='diffuse_reflectance' value='0.3, 0.6, 0.9'/>"
-                                        "<rgb name='specular_reflectance' value='0'/><float name='int_ior' value='1.7'/>"
-                                        "</bsdf>",
+    pbdr_scene *s1 = load_material(ctx,
+                                   "<bsdf type='pplastic'><rgb name='diffuse_reflectance' value='0.3, 0.6, 0.9'/>"
+                                   "<rgb name='specular_reflectance' value='0'/>"
+                                   "<float name='int_ior' value='1.7'/></bsdf>",
                                    &diffuse_only);
     pbdr_scene *s2 = load_material(ctx, "<bsdf type='pplastic'><rgb name='diffuse_reflectance' value='1'/>"
                                         "<string name='distribution' value='ggx'/><float name='alpha_u' value='0.1'/>"
@@ -406,12 +408,15 @@ TEST(bsdf_pplastic_sampling_and_energy)
     double eta = 1.7 / 1.000277, fdr_ext = diffuse_fresnel(1.0, eta);
     for (int i = 0; i < 3; i++) {
         vec3 wi = dir_from(test_cos[i], test_phi[i]);
-        sampling_check c = check_sampling("pplastic S = 0", diffuse_only, wi, v3(0.f, 0.f, 1.f), 256, 128, 40000, 5 + i);
+        sampling_check c =
+            check_sampling("pplastic S = 0", diffuse_only, wi, v3(0.f, 0.f, 1.f), 256, 128, 40000, 5 + i);
         double F_i = fresnel_reference(wi.z, 1.0, eta);
         static const double R[3] = {0.3, 0.6, 0.9};
-        for (int ch = 0; ch < 3; ch++)
-            CHECK_MSG(fabs(c.albedo[ch] - R[ch] * (1.0 - F_i) * (1.0 - fdr_ext)) <= 1e-3 * R[ch],
-                      "pplastic ch %d: albedo %.5f, analytic %.5f", ch, c.albedo[ch], R[ch] * (1.0 - F_i) * (1.0 - fdr_ext));
+        for (int ch = 0; ch < 3; ch++) {
+            double expected = R[ch] * (1.0 - F_i) * (1.0 - fdr_ext);
+            CHECK_MSG(fabs(c.albedo[ch] - expected) <= 1e-3 * R[ch], "pplastic ch %d: albedo %.5f, analytic %.5f", ch,
+                      c.albedo[ch], expected);
+        }
         double albedo = check_sampling("pplastic anisotropic", full, wi, v3(-wi.x, -wi.y, wi.z), 320, 160, 40000,
                                        50 + i).albedo[0];
         CHECK_MSG(albedo <= 1.0 + 3e-3, "pplastic wi.z=%.2f: albedo %.5f > 1", wi.z, albedo);
@@ -548,9 +553,10 @@ TEST(bsdf_thindielectric_slab)
 {
     pbdr_context *ctx = test_context(1);
     const bsdf *b;
-    pbdr_scene *sc = load_material(ctx, "<bsdf type='thindielectric'><float name='int_ior' value='1.5'/><string "
-                                        "name='ext_ior' value='vacuum'/><rgb name='specular_reflectance' "
-                                        "value='0.9'/><rgb name='specular_transmittance' value='0.8, 0.7, 0.6'/></bsdf>",
+    pbdr_scene *sc = load_material(ctx,
+                                   "<bsdf type='thindielectric'><float name='int_ior' value='1.5'/><string "
+                                   "name='ext_ior' value='vacuum'/><rgb name='specular_reflectance' value='0.9'/>"
+                                   "<rgb name='specular_transmittance' value='0.8, 0.7, 0.6'/></bsdf>",
                                    &b);
     CHECK(!bsdf_is_smooth(b) && (b->flags & BSDF_FLAG_NULL) && (b->flags & BSDF_FLAG_TRANSMISSION));
     surface_hit hit = test_hit();
@@ -615,7 +621,8 @@ TEST(thindielectric_volpath_passes_light)
         "<rgb name='irradiance' value='3'/></emitter></scene>";
     pbdr_context *ctx = test_context(0);
     double F1 = fresnel_reference(1.0, 1.0, 1.5), F8 = fresnel_reference(0.8, 1.0, 1.5);
-    double expected = 0.8 * (1.0 - 2.0 * F1 / (1.0 + F1)) * 0.5 / M_PI * 3.0 * 0.8 * 0.8 * (1.0 - 2.0 * F8 / (1.0 + F8));
+    double through_camera = 0.8 * (1.0 - 2.0 * F1 / (1.0 + F1)), through_light = 0.8 * (1.0 - 2.0 * F8 / (1.0 + F8));
+    double expected = through_camera * 0.5 / M_PI * 3.0 * 0.8 * through_light;
     for (int volpath = 1; volpath >= 0; volpath--) {
         char xml[4096];
         snprintf(xml, sizeof xml, fmt, volpath ? "volpath" : "path");

@@ -111,11 +111,12 @@ const bsdf_ops bsdf_dielectric_ops = {"dielectric", dielectric_eval, dielectric_
  * compression across the interface that the smooth `dielectric` applies too
  * (Mitsuba's `sqr(inv_eta)` in radiance mode), which cancels its eta^2.
  * Sampling: a microfacet normal (visible normals, or D(m) cos(theta_m) with
- * Walter's roughness widening by 1.2 - 0.2 sqrt|cos_i|, sec. 5.3), then reflection with probability F and refraction otherwise; the
- * half-vector Jacobians are eqs. 14 and 17. The weight is value / pdf
- * exactly; with the widened distribution that includes D / D_widened, which
- * Mitsuba 3's closed-form weight leaves out (its sample_visible = false
- * weights are biased by that ratio; the default visible sampling agrees). */
+ * Walter's roughness widening by 1.2 - 0.2 sqrt|cos_i|, sec. 5.3), then
+ * reflection with probability F and refraction otherwise; the half-vector
+ * Jacobians are eqs. 14 and 17. The weight is value / pdf exactly; with the
+ * widened distribution that includes D / D_widened, which Mitsuba 3's
+ * closed-form weight leaves out (its sample_visible = false weights are
+ * biased by that ratio; with the default visible sampling they agree). */
 
 /* Reflection or refraction between wi and wo, the relative IOR eta = n_o /
  * n_i of a refraction, and the half vector on the macro normal's side. */

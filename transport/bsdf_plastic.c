@@ -20,18 +20,22 @@
  * directional transmittance t(cos), and Fdr_int by its internal diffuse
  * reflectance, both integrated once per roughness (Mitsuba precomputes the
  * same, microfacet.h's eval_transmittance / eval_reflectance):
- *   t(mu)  = E_{m ~ D_wi} [G1(wo, m) (1 - F(wi.m))], wo = refract(wi, m),
- *   R_i    = 2 mean_k(r(mu_k) mu_k), r(mu) = E_{m ~ D_wi}[G1(wo, m) F(wi.m, 1/eta)], wo = reflect(wi, m),
+ *   t(mu) = E_{m ~ D_wi} [G1(wo, m) (1 - F(wi.m))],     wo = refract(wi, m),
+ *   r(mu) = E_{m ~ D_wi} [G1(wo, m) F(wi.m, 1 / eta)],  wo = reflect(wi, m),
+ *   R_i   = 2 mean_k(r(mu_k) mu_k),
  * over the distribution of visible normals D_wi (Heitz & d'Eon 2014), by
  * Gauss-Legendre quadrature of the visible-normal sampler's unit square
- * (32^2 nodes, 128^2 when the interface has total internal reflection), at
- * mu_k = max(1e-6, k / 63), k = 0..63 (Mitsuba's table; R_i is Mitsuba's
- * plain mean over those 64 cosines, not the exact integral). Because
+ * with 128 x 128 nodes (Mitsuba: 32 x 32, or 128 x 128 where total internal
+ * reflection puts a kink in the integrand), at mu_k = max(1e-6, k / 63),
+ * k = 0..63 (Mitsuba's table; R_i is Mitsuba's plain mean over those 64
+ * cosines, not the exact integral). Because
  * integral D_wi(m) dm = 1 for every alpha, the tables' derivatives with
  * respect to alpha are the same expectations weighted by the score
  * d log(D_wi(m) G1(wo, m)) / d alpha = d log D + d log G1(wi) + d log G1(wo),
  * integrated with the same nodes: the derivative of the model's integral,
  * so the gradient of `alpha` includes the diffuse lobe's dependence on it.
+ * The tables are rebuilt (bsdf_prepare) when alpha changes, keeping those of
+ * the last three alphas (finite differences alternate between two).
  *
  * `pplastic` (Mitsuba's polarized plastic, as its unpolarised RGB variants
  * compute it): S F(wi.h) D G / (4 cos_i) + R (1 - F_i) (1 - F_o) cos_o / pi,
@@ -519,7 +523,8 @@ static void roughplastic_backward(const bsdf *b, const surface_hit *hit, vec3 wi
         return;
     float spec_dot = vdot(adj, vscale(t.S, t.spec));
     float k = wo.z * INV_PI_F / (b->plastic.eta * b->plastic.eta);
-    float dt_i = table_lookup(b->plastic.tables[0].dtransmittance, wi.z), dt_o = table_lookup(b->plastic.tables[0].dtransmittance, wo.z);
+    const float *dt = b->plastic.tables[0].dtransmittance;
+    float dt_i = table_lookup(dt, wi.z), dt_o = table_lookup(dt, wo.z);
     vec3 ddiff = vadd(vscale(t.base, k * (dt_i * t.t_o + t.t_i * dt_o)),
                       vscale(t.dbase_dc, k * t.t_i * t.t_o * b->plastic.tables[0].dinternal_reflectance));
     float g = spec_dot * (t.dspec_u + t.dspec_v) + vdot(adj, ddiff);
