@@ -14,8 +14,9 @@
  *   transmittance:         -A * R * integral of dsigma_t (homogeneous: exact;
  *                          grids with differential ratio tracking: independent
  *                          points of rate mu)
- *   null surface on a shadow path (volpath; the transparent part t of a
- *   mask):                 A * C * dlog t, through bsdf_backward of its null
+ *   null surface on a shadow path (volpath: a mask's transparent part, a
+ *   thin dielectric's pass-through) with coefficient c:
+ *                          A * C * dlog c, through bsdf_backward of its null
  *                          component (a BSDF sample of that component, on the
  *                          path itself, is a BSDF sample like any other)
  * Radiative Backpropagation replaces R by an independent estimate of the
@@ -125,27 +126,14 @@ static void on_shadow_segment(void *user, const medium *m, vec3 o, vec3 d, float
     scatter_transmittance_integral(ap, m, o, d, t, ap->shadow_C);
 }
 
-/* T holds the surface's null transmission t: A * C * dlog t. The null
- * component's value is t in every channel (bsdf.h), so the adjoint handed
- * to it sums to <A, C> / t. */
-static void on_shadow_null_surface(void *user, const bsdf *b, const surface_hit *hit, vec3 d, float t)
-{
-    adjoint_path *ap = user;
-    if (!bsdf_wants_grad(b))
-        return;
-    vec3 wi = frame_to_local(&hit->sh, vneg(d));
-    float s = vdot(ap->A, ap->shadow_C) / (3.f * t);
-    bsdf_backward(b, hit, wi, vneg(wi), BSDF_SAMPLE_NULL, v3s(s), &ap->nonfinite);
-}
-
 /* Whether shadow rays of this scene pass surfaces whose null transmission
- * (a mask's opacity) has a gradient. */
+ * (a mask's opacity, a thin dielectric's transmittance) has a gradient. */
 static int scene_wants_null_surfaces(const pbdr_scene *sc)
 {
     if (sc->integrator.type != INTEGRATOR_VOLPATH || !sc->has_null_surfaces)
         return 0;
-    for (size_t i = 0; i < sc->shape_count; i++)
-        if ((sc->shapes[i].bsdf->flags & BSDF_FLAG_NULL) && bsdf_wants_grad(sc->shapes[i].bsdf))
+    for (size_t i = 0; i < sc->bsdf_count; i++)
+        if ((sc->bsdfs[i]->flags & BSDF_FLAG_NULL) && bsdf_wants_grad(sc->bsdfs[i]))
             return 1;
     return 0;
 }
@@ -156,6 +144,21 @@ static int scene_wants_media(const pbdr_scene *sc)
         if (medium_wants_sigma_t(sc->media[i]))
             return 1;
     return 0;
+}
+
+/* A volpath shadow ray crossed a surface through its null component (a
+ * mask's transparent part, a thin dielectric's pass-through): the estimate
+ * carries that component's coefficient `pass`, so its parameters get
+ * A * C / pass * d pass / dtheta (bsdf_backward of the null sample). */
+static void on_shadow_null_surface(void *user, const bsdf *b, const surface_hit *hit, vec3 wi, vec3 pass)
+{
+    adjoint_path *ap = user;
+    if (!bsdf_wants_grad(b))
+        return;
+    vec3 C = ap->shadow_C;
+    vec3 adj = v3(pass.x != 0.f ? ap->A.x * C.x / pass.x : 0.f, pass.y != 0.f ? ap->A.y * C.y / pass.y : 0.f,
+                  pass.z != 0.f ? ap->A.z * C.z / pass.z : 0.f);
+    bsdf_backward(b, hit, wi, vneg(wi), BSDF_SAMPLE_NULL, adj, &ap->nonfinite);
 }
 
 static void on_nee(void *user, const nee_record *rec)

@@ -11,9 +11,14 @@ test_sources = files(
   'test_render.c',
   'test_bsdf.c',
   'test_bsdf_grad.c',
-  'test_bsdf_composite.c',
-  'test_bsdf_principled.c',
+  # shared BSDF checks: sampling against quadrature and chi-square (bsdf_check.c handles
+  # Dirac and null lobes; bsdf_quadrature.c is the older non-Dirac variant test_bsdf.c and
+  # test_bsdf_plastic.c use)
   'bsdf_check.c',
+  'bsdf_quadrature.c',
+  'test_bsdf_composite.c',
+  'test_bsdf_plastic.c',
+  'test_bsdf_principled.c',
   'test_volume.c',
   'test_grad.c',
   'test_grad_cli.c',

@@ -223,10 +223,10 @@ TEST(bsdf_mask_limits)
     snprintf(xh, sizeof xh, "<bsdf type='mask'><float name='opacity' value='0.25'/>%s</bsdf>", inner);
     loaded one = load(x1), zero = load(x0), quarter = load(xh), ref = load(inner);
     CHECK(one.b->flags & BSDF_FLAG_NULL);
-    CHECK_NEAR(bsdf_null_transmission(one.b, &one.hit), 0.0, 0.0);
-    CHECK_NEAR(bsdf_null_transmission(zero.b, &zero.hit), 1.0, 0.0);
-    CHECK_NEAR(bsdf_null_transmission(quarter.b, &quarter.hit), 0.75, 1e-7);
-    CHECK_NEAR(bsdf_null_transmission(ref.b, &ref.hit), 0.0, 0.0);
+    CHECK_NEAR(bsdf_null_transmission(one.b, &one.hit, v3(0.f, 0.f, 1.f)).x, 0.0, 0.0);
+    CHECK_NEAR(bsdf_null_transmission(zero.b, &zero.hit, v3(0.f, 0.f, 1.f)).x, 1.0, 0.0);
+    CHECK_NEAR(bsdf_null_transmission(quarter.b, &quarter.hit, v3(0.f, 0.f, 1.f)).x, 0.75, 1e-7);
+    CHECK_NEAR(bsdf_null_transmission(ref.b, &ref.hit, v3(0.f, 0.f, 1.f)).x, 0.0, 0.0);
     rng r = rng_seed(5, 6);
     for (int k = 0; k < 500; k++) {
         vec3 wi = bsdf_check_dir(0.05f + 0.95f * rng_next(&r), 6.28f * rng_next(&r));

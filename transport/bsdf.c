@@ -19,6 +19,11 @@ static const bsdf_ops *const bsdf_ops_table[BSDF_TYPE_COUNT] = {
     [BSDF_NORMALMAP] = &bsdf_normalmap_ops,
     [BSDF_PRINCIPLED] = &bsdf_principled_ops,
     [BSDF_PRINCIPLEDTHIN] = &bsdf_principledthin_ops,
+    [BSDF_PLASTIC] = &bsdf_plastic_ops,
+    [BSDF_ROUGHPLASTIC] = &bsdf_roughplastic_ops,
+    [BSDF_PPLASTIC] = &bsdf_pplastic_ops,
+    [BSDF_ROUGHDIELECTRIC] = &bsdf_roughdielectric_ops,
+    [BSDF_THINDIELECTRIC] = &bsdf_thindielectric_ops,
 };
 
 static const bsdf_ops *ops_of(const bsdf *b) { return bsdf_ops_table[b->type]; }
@@ -50,7 +55,7 @@ vec3 bsdf_sample_value(const bsdf *b, const surface_hit *hit, vec3 wi, const bsd
     if (!s->delta)
         return ops->eval(b, hit, wi, s->wo);
     if (s->delta == BSDF_SAMPLE_NULL)
-        return v3s(bsdf_null_transmission(b, hit));
+        return bsdf_null_transmission(b, hit, wi);
     return ops->eval_delta ? ops->eval_delta(b, hit, wi, s->wo) : v3s(0.f);
 }
 
@@ -65,10 +70,10 @@ int bsdf_wants_grad(const bsdf *b)
     return ops_of(b)->wants_grad(b);
 }
 
-float bsdf_null_transmission(const bsdf *b, const surface_hit *hit)
+vec3 bsdf_null_transmission(const bsdf *b, const surface_hit *hit, vec3 wi)
 {
     const bsdf_ops *ops = ops_of(b);
-    return ops->null_transmission ? ops->null_transmission(b, hit) : 0.f;
+    return ops->null_transmission ? ops->null_transmission(b, hit, wi) : v3s(0.f);
 }
 
 float bsdf_pdf_delta(const bsdf *b, const surface_hit *hit, vec3 wi, vec3 wo, int kind)
@@ -92,6 +97,13 @@ int bsdf_has_pdf_delta(const bsdf *b)
     default:
         return !(b->flags & BSDF_FLAG_DIRAC) || ops_of(b)->pdf_delta != NULL;
     }
+}
+
+pbdr_status bsdf_prepare(pbdr_context *ctx, bsdf *b)
+{
+    if (b->type == BSDF_PLASTIC || b->type == BSDF_ROUGHPLASTIC || b->type == BSDF_PPLASTIC)
+        return bsdf_plastic_prepare(ctx, b);
+    return PBDR_OK; /* nothing derived */
 }
 
 /* ---------------------------------------------------------------- null */
@@ -127,10 +139,10 @@ static float null_pdf_delta(const bsdf *b, const surface_hit *hit, vec3 wi, vec3
     return kind == BSDF_SAMPLE_NULL && same_direction(wo, vneg(wi)) ? 1.f : 0.f;
 }
 
-static float null_null_transmission(const bsdf *b, const surface_hit *hit)
+static vec3 null_null_transmission(const bsdf *b, const surface_hit *hit, vec3 wi)
 {
-    (void)b, (void)hit;
-    return 1.f;
+    (void)b, (void)hit, (void)wi;
+    return v3s(1.f);
 }
 
 static void null_backward(const bsdf *b, const surface_hit *hit, vec3 wi, vec3 wo, int delta, vec3 adj,

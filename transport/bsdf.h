@@ -14,6 +14,7 @@
 
 #include <stdint.h>
 
+#include "core/context.h"
 #include "core/vecmath.h"
 #include "texture.h"
 
@@ -30,6 +31,12 @@ typedef enum bsdf_type {
     BSDF_NORMALMAP,      /* a BSDF under a shading frame given by a normal map */
     BSDF_PRINCIPLED,     /* Disney's principled BSDF, as Mitsuba implements it */
     BSDF_PRINCIPLEDTHIN, /* its thin-surface variant */
+    /* the plastic family (bsdf_plastic.c) and the rough and thin dielectrics (bsdf_dielectric.c) */
+    BSDF_PLASTIC,         /* smooth dielectric coating over a diffuse base */
+    BSDF_ROUGHPLASTIC,    /* rough coating over a diffuse base, with precomputed interface albedos */
+    BSDF_PPLASTIC,        /* Mitsuba's polarized plastic as its RGB (unpolarised) variants render it */
+    BSDF_ROUGHDIELECTRIC, /* microfacet glass (Walter et al. 2007) */
+    BSDF_THINDIELECTRIC,  /* thin slab: Dirac reflection and pass-through */
     BSDF_TYPE_COUNT
 } bsdf_type;
 
@@ -39,7 +46,8 @@ typedef enum microfacet_kind { MICROFACET_BECKMANN, MICROFACET_GGX } microfacet_
  * with non-Dirac lobes; only Dirac lobes make a sample's value a
  * coefficient; transmissive BSDFs let light through the surface. A null
  * component (Mitsuba's BSDFFlags::Null: the `null` BSDF, the transparent
- * part of a `mask`) passes light on unchanged; `volpath` crosses it without
+ * part of a `mask`, a thin dielectric's pass-through) passes light on along
+ * -wi, weighted by its coefficient; `volpath` crosses it without
  * counting a bounce and lets shadow rays through it (bsdf_null_transmission).
  * BSDF_FLAG_DIRAC is about the other Dirac lobes only. */
 enum { BSDF_FLAG_SMOOTH = 1, BSDF_FLAG_DIRAC = 2, BSDF_FLAG_TRANSMISSION = 4, BSDF_FLAG_NULL = 8 };
@@ -49,6 +57,19 @@ enum { BSDF_FLAG_SMOOTH = 1, BSDF_FLAG_DIRAC = 2, BSDF_FLAG_TRANSMISSION = 4, BS
 enum { BSDF_SAMPLE_DIRAC = 1, BSDF_SAMPLE_NULL = 2 };
 
 typedef struct bsdf bsdf;
+
+/* Entries of roughplastic's transmittance table over cos(theta) (Mitsuba's
+ * MI_ROUGH_TRANSMITTANCE_RES). */
+#define BSDF_ROUGHPLASTIC_TABLE 64
+
+/* roughplastic's rough interface for one alpha: its external transmittance
+ * t(cos) at cos = k / (BSDF_ROUGHPLASTIC_TABLE - 1) and its internal diffuse
+ * reflectance, with their derivatives with respect to alpha. */
+typedef struct bsdf_roughplastic_tables {
+    float alpha; /* the roughness they were built for (-1: not built) */
+    float transmittance[BSDF_ROUGHPLASTIC_TABLE], dtransmittance[BSDF_ROUGHPLASTIC_TABLE];
+    float internal_reflectance, dinternal_reflectance;
+} bsdf_roughplastic_tables;
 
 /* Microfacet roughness shared by the rough materials: alpha_u along the
  * shading frame's s axis, alpha_v along t (the same texture when isotropic). */
@@ -103,6 +124,26 @@ struct bsdf {
             /* Lobe sampling rates; principled: spec_refl = main specular, spec_trans unused. */
             float srate_spec_refl, srate_spec_trans, srate_clearcoat, srate_diff_refl, srate_diff_trans;
         } principled;
+        struct { /* plastic, roughplastic, pplastic */
+            const texture *diffuse_reflectance, *specular_reflectance;
+            const texture *eta_tex;   /* pplastic: the relative IOR as a scalar texture */
+            float eta;                /* int_ior / ext_ior (plastic, roughplastic) */
+            int nonlinear;            /* plastic, roughplastic: Mitsuba's `nonlinear` */
+            microfacet_params rough;  /* roughplastic (isotropic), pplastic */
+            /* Derived data (bsdf_prepare rebuilds it when its sources change). */
+            float specular_sampling_weight; /* Mitsuba's: s_mean / (d_mean + s_mean) */
+            float fdr_int;            /* plastic: diffuse Fresnel reflectance seen from inside */
+            uint64_t weight_version;  /* the textures' versions the weight was computed for */
+            /* roughplastic: the rough interface's tables for the current alpha
+             * (tables[0]) and the two alphas used before it (finite
+             * differences and line searches alternate between a few values). */
+            bsdf_roughplastic_tables tables[3];
+        } plastic;
+        struct { /* roughdielectric, thindielectric */
+            const texture *specular_reflectance, *specular_transmittance;
+            float eta;                /* int_ior / ext_ior */
+            microfacet_params rough;  /* roughdielectric */
+        } rough_dielectric;
     };
 };
 
@@ -151,11 +192,12 @@ void bsdf_backward(const bsdf *b, const surface_hit *hit, vec3 wi, vec3 wo, int 
 /* Whether any parameter of b (or of the BSDFs it wraps) has a gradient enabled. */
 int bsdf_wants_grad(const bsdf *b);
 
-/* The weight with which b lets light pass straight through it (Mitsuba's
- * eval_null_transmission): 1 for `null`, 1 - opacity for a mask, 0 for a
- * BSDF without a null component. Shadow rays of `volpath` are multiplied by
- * it; a sample of kind BSDF_SAMPLE_NULL has it as its value (towards -wi). */
-float bsdf_null_transmission(const bsdf *b, const surface_hit *hit);
+/* What b lets pass straight through it along -wi (Mitsuba's
+ * eval_null_transmission): 1 for `null`, 1 - opacity for a mask, a thin
+ * dielectric's (1 - r) T, 0 for a BSDF without a null component. Shadow rays
+ * of `volpath` are multiplied by it; a sample of kind BSDF_SAMPLE_NULL has it
+ * as its value (towards -wi). */
+vec3 bsdf_null_transmission(const bsdf *b, const surface_hit *hit, vec3 wi);
 
 /* The probability that bsdf_sample_dir picks a lobe of the given kind
  * (BSDF_SAMPLE_DIRAC or BSDF_SAMPLE_NULL) that reaches wo; 0 if none does.
@@ -166,6 +208,11 @@ float bsdf_pdf_delta(const bsdf *b, const surface_hit *hit, vec3 wi, vec3 wo, in
 /* Whether b's Dirac lobes can tell bsdf_pdf_delta where they go (every
  * material with Dirac lobes must; mixtures of two need it). */
 int bsdf_has_pdf_delta(const bsdf *b);
+
+/* Rebuilds the BSDF's derived data (sampling weights, precomputed tables)
+ * when the parameters it comes from changed; called by scene_prepare and
+ * once after loading. */
+pbdr_status bsdf_prepare(pbdr_context *ctx, bsdf *b);
 
 /* Mitsuba's plugin name of the BSDF's type ("diffuse", "twosided", ...). */
 const char *bsdf_name(const bsdf *b);

@@ -107,13 +107,14 @@ static float blend_pdf_delta(const bsdf *b, const surface_hit *hit, vec3 wi, vec
     return p;
 }
 
-static float blend_null_transmission(const bsdf *b, const surface_hit *hit)
+static vec3 blend_null_transmission(const bsdf *b, const surface_hit *hit, vec3 wi)
 {
-    float share[2], t = 0.f;
+    float share[2];
+    vec3 t = v3s(0.f);
     blend_shares(b, hit, share, NULL);
     for (int k = 0; k < 2; k++)
         if (share[k] > 0.f)
-            t += share[k] * bsdf_null_transmission(b->blend.child[k], hit);
+            t = vadd(t, vscale(bsdf_null_transmission(b->blend.child[k], hit, wi), share[k]));
     return t;
 }
 
@@ -134,7 +135,7 @@ static int blend_sample(const bsdf *b, const surface_hit *hit, vec3 wi, float u1
         value = blend_eval(b, hit, wi, cs.wo);
         pdf = blend_pdf(b, hit, wi, cs.wo);
     } else {
-        value = cs.delta == BSDF_SAMPLE_NULL ? v3s(blend_null_transmission(b, hit))
+        value = cs.delta == BSDF_SAMPLE_NULL ? blend_null_transmission(b, hit, wi)
                                               : blend_eval_delta(b, hit, wi, cs.wo);
         pdf = share[k] * cs.pdf;
         if (share[1 - k] > 0.f)
@@ -201,10 +202,10 @@ static vec3 mask_eval_delta(const bsdf *b, const surface_hit *hit, vec3 wi, vec3
 }
 
 /* Mitsuba: 1 - o (1 - t_nested). */
-static float mask_null_transmission(const bsdf *b, const surface_hit *hit)
+static vec3 mask_null_transmission(const bsdf *b, const surface_hit *hit, vec3 wi)
 {
     float o = clipped_share(b->mask.opacity, hit, NULL);
-    return 1.f - o * (1.f - bsdf_null_transmission(b->mask.nested, hit));
+    return vsub(v3s(1.f), vscale(vsub(v3s(1.f), bsdf_null_transmission(b->mask.nested, hit, wi)), o));
 }
 
 static float mask_pdf_delta(const bsdf *b, const surface_hit *hit, vec3 wi, vec3 wo, int kind)
@@ -239,7 +240,7 @@ static int mask_sample(const bsdf *b, const surface_hit *hit, vec3 wi, float u1,
         value = mask_eval_delta(b, hit, wi, cs.wo);
         pdf = o * cs.pdf;
     } else {
-        value = v3s(mask_null_transmission(b, hit));
+        value = mask_null_transmission(b, hit, wi);
         pdf = mask_pdf_delta(b, hit, wi, cs.wo, BSDF_SAMPLE_NULL);
     }
     if (!(pdf > 0.f))
@@ -251,7 +252,7 @@ static int mask_sample(const bsdf *b, const surface_hit *hit, vec3 wi, float u1,
 }
 
 /* value = o v (smooth and Dirac lobes) or 1 - o (1 - t) (null): the nested
- * BSDF gets adj o, the opacity <adj, v> or -(1 - t) sum(adj). */
+ * BSDF gets adj o, the opacity <adj, v> or -<adj, 1 - t>. */
 static void mask_backward(const bsdf *b, const surface_hit *hit, vec3 wi, vec3 wo, int delta, vec3 adj,
                           uint64_t *nonfinite)
 {
@@ -264,7 +265,7 @@ static void mask_backward(const bsdf *b, const surface_hit *hit, vec3 wi, vec3 w
         return;
     float g;
     if (delta == BSDF_SAMPLE_NULL) {
-        g = -(adj.x + adj.y + adj.z) * (1.f - bsdf_null_transmission(n, hit));
+        g = -vdot(adj, vsub(v3s(1.f), bsdf_null_transmission(n, hit, wi)));
     } else {
         bsdf_sample s = {.wo = wo, .delta = delta};
         g = vdot(adj, bsdf_sample_value(n, hit, wi, &s));

@@ -45,7 +45,7 @@ static int conductor_sample(const bsdf *b, const surface_hit *hit, vec3 wi, floa
     out->weight = conductor_eval_delta(b, hit, wi, out->wo);
     out->pdf = 1.f;
     out->eta = 1.f;
-    out->delta = 1;
+    out->delta = BSDF_SAMPLE_DIRAC;
     return 1;
 }
 

@@ -25,7 +25,7 @@ typedef struct bsdf_ops {
      * only a null component, which null_transmission describes). */
     float (*pdf_delta)(const bsdf *b, const surface_hit *hit, vec3 wi, vec3 wo, int kind);
     /* bsdf_null_transmission (NULL: no null component). */
-    float (*null_transmission)(const bsdf *b, const surface_hit *hit);
+    vec3 (*null_transmission)(const bsdf *b, const surface_hit *hit, vec3 wi);
 } bsdf_ops;
 
 extern const bsdf_ops bsdf_diffuse_ops, bsdf_null_ops, bsdf_conductor_ops, bsdf_roughconductor_ops,
@@ -36,6 +36,20 @@ extern const bsdf_ops bsdf_blend_ops, bsdf_mask_ops, bsdf_bumpmap_ops, bsdf_norm
 /* Whether two unit directions are the same Dirac direction (up to the
  * rounding of a frame change or two). */
 static inline int same_direction(vec3 a, vec3 b) { return vdot(a, b) > 1.f - 1e-5f; }
+
+extern const bsdf_ops bsdf_plastic_ops, bsdf_roughplastic_ops, bsdf_pplastic_ops, bsdf_roughdielectric_ops,
+    bsdf_thindielectric_ops;
+
+/* bsdf_prepare of the plastic family (sampling weights, roughplastic's tables). */
+pbdr_status bsdf_plastic_prepare(pbdr_context *ctx, bsdf *b);
+
+/* Refraction of w through the microfacet normal m, given the signed cosine
+ * cos_t and eta_ti = n_i / n_t that fresnel_dielectric(w.m) returned
+ * (Walter et al. 2007, eq. 40). */
+static inline vec3 refract_about(vec3 w, vec3 m, float cos_t, float eta_ti)
+{
+    return vsub(vscale(m, vdot(w, m) * eta_ti + cos_t), vscale(w, eta_ti));
+}
 
 static inline vec3 reflect_local(vec3 w) { return v3(-w.x, -w.y, w.z); }
 

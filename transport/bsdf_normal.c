@@ -169,9 +169,13 @@ static float perturb_pdf_delta(const bsdf *b, const surface_hit *hit, vec3 wi, v
     return perturbed_dir(&p, wo, &pwo) ? bsdf_pdf_delta(b->perturb.nested, &p.hit, p.wi, pwo, kind) : 0.f;
 }
 
-static float perturb_null_transmission(const bsdf *b, const surface_hit *hit)
+/* The nested BSDF's pass-through, seen in the perturbed frame (Mitsuba
+ * hands it the perturbed interaction). */
+static vec3 perturb_null_transmission(const bsdf *b, const surface_hit *hit, vec3 wi)
 {
-    return bsdf_null_transmission(b->perturb.nested, hit);
+    perturbed p;
+    perturb(b, hit, wi, &p);
+    return bsdf_null_transmission(b->perturb.nested, &p.hit, p.wi);
 }
 
 /* The value towards wo for map value mv, the flip decision held. */

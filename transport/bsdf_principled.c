@@ -237,12 +237,6 @@ static float smith_ggx1(vec3 v, vec3 m, float alpha)
 
 static float clearcoat_alpha(float gloss) { return 0.1f + (0.001f - 0.1f) * gloss; }
 
-/* Microfacet refraction of wi about m (Mitsuba's refract: cos_t is signed). */
-static vec3 refract_about(vec3 wi, vec3 m, float cos_t, float eta_ti)
-{
-    return vsub(vscale(m, vdot(wi, m) * eta_ti + cos_t), vscale(wi, eta_ti));
-}
-
 /* The diffuse lobe's shape: lerp(f_diff + f_retro, f_ss, flatness) with
  * Burley's retro-reflection and fake subsurface, and its derivatives with
  * respect to roughness and flatness. */

@@ -13,6 +13,9 @@
 #include "core/vecmath.h"
 #include "media/grid.h"
 
+typedef struct bsdf bsdf;
+typedef struct surface_hit surface_hit;
+
 typedef enum phase_type { PHASE_ISOTROPIC, PHASE_HG } phase_type;
 
 typedef struct phase_function {

@@ -6,6 +6,7 @@ pbdr_sources += files(
   'bsdf_dielectric.c',
   'bsdf_diffuse.c',
   'bsdf_normal.c',
+  'bsdf_plastic.c',
   'bsdf_principled.c',
   'bsdf_tables.c',
   'camera.c',

@@ -59,12 +59,16 @@ static vec3 shadow_transmittance(const pbdr_scene *sc, const medium *m, vec3 o, 
             T = vmul(T, medium_transmittance(m, o, d, found ? h.t : remaining, r, ev ? ev->media : NULL));
         if (!found || visblack(T))
             return T;
-        float tn = bsdf_null_transmission(h.shape->bsdf, &h);
-        if (!(tn > 0.f))
+        /* Null surfaces and null lobes (mask, thindielectric) let the ray
+         * through, weighted by their coefficient (Mitsuba's
+         * eval_null_transmission). */
+        vec3 wi = frame_to_local(&h.sh, vneg(d));
+        vec3 pass = bsdf_null_transmission(h.shape->bsdf, &h, wi);
+        if (visblack(pass))
             return v3s(0.f);
-        T = vscale(T, tn);
-        if (ev && ev->null_surface)
-            ev->null_surface(ev->user, h.shape->bsdf, &h, d, tn);
+        T = vmul(T, pass);
+        if (ev && ev->null_surface && h.shape->bsdf->type != BSDF_NULL)
+            ev->null_surface(ev->user, h.shape->bsdf, &h, wi, pass);
         m = medium_after(&h, d, m);
         o = surface_offset(&h, d);
         remaining -= h.t;

@@ -101,18 +101,20 @@ vec3 path_scatter_estimate(const pbdr_scene *sc, path_state *st, vec3 p, rng *r,
  * in medium m, as a shadow ray of next-event estimation sees it: 0 behind an
  * opaque surface; for `volpath`, through media and times the null
  * transmission of each surface it meets (Mitsuba's eval_null_transmission:
- * 1 for `null`, 1 - opacity for a `mask`). `path` lets no shadow ray through
- * any surface, as Mitsuba's `path` does. */
+ * 1 for `null`, 1 - opacity for a `mask`, (1 - r) T for a thin dielectric).
+ * `path` lets no shadow ray through any surface, as Mitsuba's `path` does. */
 vec3 path_transmittance(const pbdr_scene *sc, const medium *m, vec3 o, vec3 d, float dist, rng *r,
                         path_counters *count);
 /* What the replay of a shadow path reports: the factors of the media it
  * crosses (media), and each surface it passes through the null component of
- * (`volpath`: a `null` boundary or the transparent part of a `mask`), whose
- * null transmission t multiplied the transmittance. */
+ * (`volpath`: a mask's transparent part, a thin dielectric's pass-through;
+ * not the `null` BSDF, which has no parameters), whose null transmission
+ * `pass` (bsdf_null_transmission along -wi, wi local) multiplied the
+ * transmittance. */
 typedef struct shadow_events {
     void *user;
     const medium_events *media;
-    void (*null_surface)(void *user, const bsdf *b, const surface_hit *hit, vec3 d, float t);
+    void (*null_surface)(void *user, const bsdf *b, const surface_hit *hit, vec3 wi, vec3 pass);
 } shadow_events;
 
 /* Replays the shadow path of a next-event estimate with the generator state

@@ -321,6 +321,11 @@ pbdr_status scene_prepare(pbdr_context *ctx, pbdr_scene *sc)
         if (st != PBDR_OK)
             return st;
     }
+    for (size_t i = 0; i < sc->bsdf_count; i++) {
+        pbdr_status st = bsdf_prepare(ctx, sc->bsdfs[i]);
+        if (st != PBDR_OK)
+            return st;
+    }
     for (size_t i = 0; i < sc->emitter_count; i++) {
         emitter *e = sc->emitters[i];
         if (e->type == EMITTER_ENVMAP && e->env_distrib_version != e->version) {
