@@ -542,6 +542,57 @@ TEST(grad2_rb_prb_fd_grid_voxel)
     pbdr_context_release(ctx);
 }
 
+/* A camera in an unbounded grid medium (zero density on the grid's border,
+ * so zero outside it too): its flights escape to the sky (t = infinity) and
+ * no surface bounds them. RB's remaining radiance after such a flight is the
+ * sky seen along it (it once was minus the radiance gathered so far). */
+static double fog_ball(int x, int y, int z)
+{
+    if (x == 0 || y == 0 || z == 0 || x == 5 || y == 5 || z == 5)
+        return 0.0;
+    return 1.5 + 0.5 * ((x + y + z) % 2);
+}
+
+TEST(grad2_rb_prb_fd_escaping_flights)
+{
+    if (test_sanitized())
+        test_skip("statistical, minutes under ASan; its code paths run in the other tests (scripts/test)");
+    pbdr_context *ctx = test_context(0);
+    grad_write_vol(ctx, "fog.vol", 6, fog_ball);
+    pbdr_scene *sc = grad_load_scene(ctx,
+        "<scene version='3.0.0'>"
+        "<integrator type='volpath'><integer name='max_depth' value='6'/></integrator>"
+        "<medium type='heterogeneous' id='fog'><volume type='gridvolume' name='sigma_t'>"
+        "<string name='filename' value='fog.vol'/></volume><float name='albedo' value='0.8'/>"
+        "<integer name='majorant_resolution_factor' value='2'/></medium>"
+        "<sensor type='perspective'><float name='fov' value='40'/><ref id='fog'/>"
+        "<transform name='to_world'><lookat origin='0.5,0.5,-1.2' target='0.5,0.5,0.5' up='0,1,0'/></transform>"
+        "<film type='hdrfilm'><integer name='width' value='12'/><integer name='height' value='12'/>"
+        "<rfilter type='box'/></film></sensor>"
+        "<emitter type='constant'><rgb name='radiance' value='1, 0.8, 0.6'/></emitter>"
+        "</scene>");
+    image w = grad_mean_weighting(ctx, sc, 1, 1, 1);
+    medium *m = sc->media[0];
+    set_majorants(ctx, sc, m, 1.3f, 1);
+    param *p = grad_param(sc, "fog.sigma_t.data");
+    size_t nv, inner = 0;
+    size_t *vox = all_voxels(m->sigma_t_grid, &nv);
+    for (size_t i = 0; i < nv; i++)
+        if (p->data[vox[i]] > 0.f)
+            vox[inner++] = vox[i]; /* the fog's voxels; the empty border stays empty */
+    grad_entries e = {vox, inner};
+    grad_estimate fd = grad_fd(ctx, sc, p, e, 0.2f, &w, 256, 8, 100);
+    grad_estimate prb = grad_adjoint(ctx, sc, p, e, &w, 64, 40, 20000, GRAD_PRB, DENSITY_DIFF_RATIO);
+    grad_estimate rb = grad_adjoint(ctx, sc, p, e, &w, 64, 40, 30000, GRAD_RB, DENSITY_DIFF_RATIO);
+    grad_check("escaping flights, all voxels prb", "prb", prb, "fd", fd, 0.03, 0.10);
+    grad_check("escaping flights, all voxels rb", "rb", rb, "fd", fd, 0.03, 0.10);
+    grad_check("escaping flights, all voxels rb vs prb", "rb", rb, "prb", prb, 0.0, 0.10);
+    free(vox);
+    image_free(&w);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
+
 /* ------------------ 4. a constant grid whose majorant equals its density */
 
 static double constant_grid(int x, int y, int z)
