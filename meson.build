@@ -24,15 +24,21 @@ m_dep = cc.find_library('m', required : false)
 thread_dep = dependency('threads')
 embree_dep = dependency('embree', method : 'cmake')
 exr_dep = dependency('OpenEXR')
+# zlib: core/fileio.c sums what it writes; core/image.c compresses EXR chunks
+# and checks compressed chunks itself; media/vdb_scan.cpp checks zlib blocks.
+zlib_dep = dependency('zlib')
+# JPEG, BMP, TGA, Radiance HDR and PNM textures through OpenImageIO, in a
+# module of its own (core/image_oiio.cpp; libpbdr loads it when needed).
+oiio_dep = dependency('OpenImageIO')
 png_dep = dependency('libpng')
 xml_dep = dependency('libxml-2.0')
 # OpenVDB (the one C++ unit, media/vdb_io.cpp) has no pkg-config file; its
 # headers need TBB's and Boost's.
 cpp = meson.get_compiler('cpp')
-# media/vdb_scan.cpp checks zlib and blosc blocks itself before OpenVDB reads them.
+# media/vdb_scan.cpp checks blosc blocks itself before OpenVDB reads them.
 openvdb_dep = declare_dependency(dependencies : [cpp.find_library('openvdb'), dependency('tbb'),
                                                   dependency('boost'), dependency('Imath'),
-                                                  dependency('blosc'), dependency('zlib')])
+                                                  dependency('blosc'), zlib_dep])
 
 # MPI (Open MPI's libopenmpi-dev) for distributed optimisation; without it
 # adjoint/distributed_single.c stands in (one process).
@@ -46,7 +52,7 @@ subdir('media')
 subdir('transport')
 subdir('adjoint')
 
-pbdr_deps = [m_dep, thread_dep, embree_dep, exr_dep, png_dep, xml_dep, openvdb_dep]
+pbdr_deps = [m_dep, thread_dep, embree_dep, exr_dep, zlib_dep, png_dep, xml_dep, openvdb_dep]
 if mpi_dep.found()
   pbdr_deps += mpi_dep
 endif

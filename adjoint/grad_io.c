@@ -279,6 +279,63 @@ static char *file_stem(const char *name)
 /* NumPy's .npy format, version 1.0: magic, version, a little-endian uint16
  * header length, a Python dict literal padded with spaces to a multiple of
  * 64 bytes (ending in '\n'), then the raw little-endian float32 data. */
+typedef struct npy_written {
+    const char *dict;         /* the dict literal, unpadded */
+    size_t dict_len, header_len;
+    const float *data;
+    size_t n;
+} npy_written;
+
+static uint32_t float_bits(float v)
+{
+    uint32_t bits;
+    memcpy(&bits, &v, sizeof bits);
+    return bits;
+}
+
+/* Reads the file back as a .npy reader would and compares it with what was
+ * meant: the header (magic, version, length, dict, padding) and every
+ * value, bit for bit. */
+static pbdr_status npy_verify(pbdr_context *ctx, const char *written, const char *path, void *user)
+{
+    const npy_written *w = user;
+    size_t expect = 10 + w->header_len + 4 * w->n;
+    char *bytes = NULL;
+    size_t size = 0;
+    pbdr_status st = file_read_all(ctx, written, expect, &bytes, &size);
+    if (st != PBDR_OK)
+        return pbdr_fail(ctx, PBDR_ERROR_IO, "%s: read-back check failed: the file is not %zu bytes long; nothing "
+                         "was put in place", path, expect);
+    const unsigned char *u = (const unsigned char *)bytes;
+    const char *why = NULL;
+    size_t header_len = size >= 10 ? (size_t)u[8] | (size_t)u[9] << 8 : 0;
+    if (size != expect)
+        why = "its length differs from what was written";
+    else if (memcmp(bytes, "\x93NUMPY\x01\x00", 8) != 0)
+        why = "no .npy 1.0 signature";
+    else if (header_len != w->header_len || (10 + header_len) % 64 != 0 || bytes[10 + header_len - 1] != '\n')
+        why = "the header length or its end is wrong";
+    else if (memcmp(bytes + 10, w->dict, w->dict_len) != 0 ||
+             strspn(bytes + 10 + w->dict_len, " ") != header_len - w->dict_len - 1)
+        why = "the header differs from what was written";
+    for (size_t i = 0; !why && i < w->n; i++) {
+        const unsigned char *p = u + 10 + header_len + 4 * i;
+        uint32_t got = (uint32_t)p[0] | (uint32_t)p[1] << 8 | (uint32_t)p[2] << 16 | (uint32_t)p[3] << 24;
+        if (got != float_bits(w->data[i])) {
+            float v;
+            memcpy(&v, &got, sizeof v);
+            st = pbdr_fail(ctx, PBDR_ERROR_IO, "%s: read-back check failed: value %zu reads as %.9g, %.9g was "
+                           "written; nothing was put in place", path, i, (double)v, (double)w->data[i]);
+            free(bytes);
+            return st;
+        }
+    }
+    free(bytes);
+    if (why)
+        return pbdr_fail(ctx, PBDR_ERROR_IO, "%s: read-back check failed: %s; nothing was put in place", path, why);
+    return PBDR_OK;
+}
+
 pbdr_status write_npy(pbdr_context *ctx, const char *path, const float *data, size_t n, const size_t *shape,
                       int rank)
 {
@@ -302,8 +359,7 @@ pbdr_status write_npy(pbdr_context *ctx, const char *path, const float *data, si
         fputc(' ', af.fp);
     fputc('\n', af.fp);
     for (size_t i = 0; i < n; i++) {
-        uint32_t bits;
-        memcpy(&bits, &data[i], sizeof bits);
+        uint32_t bits = float_bits(data[i]);
         unsigned char le[4] = {(unsigned char)bits, (unsigned char)(bits >> 8), (unsigned char)(bits >> 16),
                                (unsigned char)(bits >> 24)};
         fwrite(le, 1, 4, af.fp);
@@ -312,7 +368,8 @@ pbdr_status write_npy(pbdr_context *ctx, const char *path, const float *data, si
         atomic_file_abort(&af);
         return pbdr_fail(ctx, PBDR_ERROR_IO, "%s: cannot write file", path);
     }
-    return atomic_file_commit(ctx, &af);
+    npy_written w = {dict, (size_t)len, header_len, data, n};
+    return atomic_file_commit_verified(ctx, &af, npy_verify, &w);
 }
 
 /* The gradient as a grid with the parameter grid's topology. */

@@ -2,10 +2,15 @@
  * checkpoints (see optimize.h). */
 #include "optimize.h"
 
+#include <errno.h>
 #include <math.h>
+#include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/stat.h>
 #include <time.h>
+
+#include <zlib.h>
 
 #include "core/fileio.h"
 #include "core/rng.h"
@@ -438,10 +443,23 @@ double optimize_texture_rmse(const param *p, const image *truth)
     return sqrt(sum / (3.0 * (double)n));
 }
 
-/* ------------------------------------------------------------ checkpoints */
+/* ------------------------------------------------------------ checkpoints
+ *
+ * A checkpoint is a magic, then sections, each
+ *     char tag[4]; uint64 length; length bytes of payload; uint32 crc
+ * where crc is the CRC-32 of the tag, the length and the payload (host byte
+ * order, as the payload's numbers: checkpoints resume on the machine, or
+ * the cluster, that wrote them). The sections are HEAD (iteration, seed,
+ * parameter count, extra size), one PARM per parameter (its size, kind,
+ * grid resolution, name and values), ADAM (the optimiser's moments and
+ * step, as adam_save writes them), XTRA (the caller's bytes) and END.
+ * (empty). A checkpoint is read only after every section's CRC has been
+ * recomputed and found equal, so a flipped bit anywhere is refused before
+ * any of it is used; optimizer_checkpoint_save reads each file back the
+ * same way before it is put in place. */
 
-static const char checkpoint_magic[8] = {'P', 'B', 'D', 'R', 'O', 'P', 'T', '1'};
-static const char checkpoint_end[8] = {'P', 'B', 'D', 'R', 'E', 'N', 'D', '1'};
+static const char checkpoint_magic[8] = {'P', 'B', 'D', 'R', 'O', 'P', 'T', '2'};
+static const char checkpoint_magic_v1[8] = {'P', 'B', 'D', 'R', 'O', 'P', 'T', '1'};
 
 typedef struct checkpoint_header {
     int64_t iteration;
@@ -457,16 +475,241 @@ typedef struct checkpoint_param {
     uint32_t name_len;
 } checkpoint_param;
 
-pbdr_status optimizer_checkpoint_save(pbdr_context *ctx, const optimizer *o, const char *path, const void *extra,
-                                      size_t extra_size)
+#define CHECKPOINT_TAG_BYTES 4
+#define CHECKPOINT_SECTION_HEAD (CHECKPOINT_TAG_BYTES + sizeof(uint64_t))
+/* HEAD, a PARM per parameter (at most OPT_MAX_PARAMS of the CLI's 64, and
+ * then some), ADAM, XTRA, END. */
+#define CHECKPOINT_MAX_SECTIONS 1024
+
+/* The stream sections are written through: every byte goes on to the
+ * checkpoint file (out; NULL only counts) and into the running CRC. */
+typedef struct checkpoint_sink {
+    FILE *out;
+    uint32_t crc;
+    uint64_t bytes;
+    int failed;
+} checkpoint_sink;
+
+static ssize_t checkpoint_sink_write(void *cookie, const char *buf, size_t size)
 {
-    atomic_file af;
-    pbdr_status st = atomic_file_open(ctx, path, &af);
+    checkpoint_sink *s = cookie;
+    for (size_t k = 0; k < size;) {
+        uInt part = size - k > (1u << 30) ? (1u << 30) : (uInt)(size - k);
+        s->crc = (uint32_t)crc32(s->crc, (const Bytef *)buf + k, part);
+        k += part;
+    }
+    s->bytes += size;
+    if (s->out && fwrite(buf, 1, size, s->out) != size) {
+        s->failed = 1;
+        return -1;
+    }
+    return (ssize_t)size;
+}
+
+static FILE *checkpoint_sink_open(checkpoint_sink *s, FILE *out)
+{
+    memset(s, 0, sizeof *s);
+    s->out = out;
+    s->crc = (uint32_t)crc32(0L, Z_NULL, 0);
+    cookie_io_functions_t io = {.read = NULL, .write = checkpoint_sink_write, .seek = NULL, .close = NULL};
+    return fopencookie(s, "w", io);
+}
+
+typedef struct checkpoint_writer {
+    FILE *fp;                 /* through sink, onto the checkpoint file */
+    checkpoint_sink sink;
+    uint64_t section_start, section_length;
+    uint32_t crcs[CHECKPOINT_MAX_SECTIONS]; /* each section's CRC, for the read-back check */
+    size_t sections;
+    int ok;
+} checkpoint_writer;
+
+static void checkpoint_section_begin(checkpoint_writer *w, const char *tag, uint64_t length)
+{
+    if (!w->ok || w->sections == CHECKPOINT_MAX_SECTIONS) {
+        w->ok = 0;
+        return;
+    }
+    w->ok = fflush(w->fp) == 0;
+    w->sink.crc = (uint32_t)crc32(0L, Z_NULL, 0);
+    w->section_start = w->sink.bytes;
+    w->section_length = length;
+    w->ok = w->ok && fwrite(tag, 1, CHECKPOINT_TAG_BYTES, w->fp) == CHECKPOINT_TAG_BYTES &&
+            fwrite(&length, sizeof length, 1, w->fp) == 1;
+}
+
+static void checkpoint_section_data(checkpoint_writer *w, const void *data, size_t size, size_t count)
+{
+    w->ok = w->ok && (count == 0 || fwrite(data, size, count, w->fp) == count);
+}
+
+/* The section must have exactly the length its head announced. */
+static void checkpoint_section_end(checkpoint_writer *w)
+{
+    w->ok = w->ok && fflush(w->fp) == 0 &&
+            w->sink.bytes - w->section_start == CHECKPOINT_SECTION_HEAD + w->section_length;
+    uint32_t crc = w->sink.crc;
+    w->ok = w->ok && fwrite(&crc, sizeof crc, 1, w->fp) == 1 && fflush(w->fp) == 0;
+    if (w->ok)
+        w->crcs[w->sections++] = crc;
+}
+
+/* The section tags in the order a checkpoint of n parameters has them. */
+static const char *checkpoint_expected_tag(size_t section, uint64_t params)
+{
+    if (section == 0)
+        return "HEAD";
+    if (section <= params)
+        return "PARM";
+    static const char *const tail[3] = {"ADAM", "XTRA", "END."};
+    return section - params - 1 < 3 ? tail[section - params - 1] : NULL;
+}
+
+/* Walks every section of the checkpoint at path, recomputing its CRC, and
+ * fills *h from HEAD; messages name shown. With expect, the CRCs must also
+ * be the ones recorded while writing (the read-back check of a new file). */
+static pbdr_status checkpoint_walk(pbdr_context *ctx, const char *path, const char *shown, checkpoint_header *h,
+                                   const checkpoint_writer *expect)
+{
+    FILE *fp = fopen(path, "rb");
+    if (!fp)
+        return pbdr_fail(ctx, PBDR_ERROR_IO, "%s: cannot open the checkpoint: %s", shown, strerror(errno));
+    struct stat sb;
+    char magic[8];
+    pbdr_status st = PBDR_OK;
+    if (fstat(fileno(fp), &sb) != 0 || fread(magic, sizeof magic, 1, fp) != 1)
+        st = pbdr_fail(ctx, PBDR_ERROR_PARSE, "%s: not a pbdr optimisation checkpoint", shown);
+    else if (memcmp(magic, checkpoint_magic_v1, sizeof magic) == 0)
+        st = pbdr_fail(ctx, PBDR_ERROR_PARSE, "%s: a checkpoint of an older pbdr, without checksums; it cannot be "
+                       "verified, so it is not resumed from", shown);
+    else if (memcmp(magic, checkpoint_magic, sizeof magic) != 0)
+        st = pbdr_fail(ctx, PBDR_ERROR_PARSE, "%s: not a pbdr optimisation checkpoint", shown);
+    enum { BLOCK = 1 << 20 };
+    unsigned char *buf = st == PBDR_OK ? malloc(BLOCK) : NULL;
+    if (st == PBDR_OK && !buf)
+        st = pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "%s: out of memory", shown);
+    uint64_t remaining = (uint64_t)sb.st_size - sizeof magic, params = 0;
+    memset(h, 0, sizeof *h);
+    for (size_t k = 0; st == PBDR_OK; k++) {
+        const char *want = checkpoint_expected_tag(k, params);
+        char tag[CHECKPOINT_TAG_BYTES + 1] = {0};
+        uint64_t length = 0;
+        if (!want) {
+            if (remaining)
+                st = pbdr_fail(ctx, PBDR_ERROR_PARSE, "%s: %llu bytes after the checkpoint's end (corrupt)", shown,
+                               (unsigned long long)remaining);
+            break;
+        }
+        if (remaining < CHECKPOINT_SECTION_HEAD + sizeof(uint32_t) ||
+            fread(tag, 1, CHECKPOINT_TAG_BYTES, fp) != CHECKPOINT_TAG_BYTES || fread(&length, sizeof length, 1, fp) != 1) {
+            st = pbdr_fail(ctx, PBDR_ERROR_PARSE, "%s: truncated checkpoint (section %s missing)", shown, want);
+            break;
+        }
+        remaining -= CHECKPOINT_SECTION_HEAD;
+        if (memcmp(tag, want, CHECKPOINT_TAG_BYTES) != 0 || length > remaining - sizeof(uint32_t)) {
+            st = pbdr_fail(ctx, PBDR_ERROR_PARSE, "%s: corrupt checkpoint (section %zu should be %s of at most %llu "
+                           "bytes)", shown, k, want, (unsigned long long)(remaining - sizeof(uint32_t)));
+            break;
+        }
+        uint32_t crc = (uint32_t)crc32(0L, Z_NULL, 0);
+        crc = (uint32_t)crc32(crc, (const Bytef *)tag, CHECKPOINT_TAG_BYTES);
+        crc = (uint32_t)crc32(crc, (const Bytef *)&length, sizeof length);
+        unsigned char head[sizeof(checkpoint_header)];
+        for (uint64_t done = 0; done < length;) {
+            size_t n = length - done < BLOCK ? (size_t)(length - done) : BLOCK;
+            if (fread(buf, 1, n, fp) != n) {
+                st = pbdr_fail(ctx, PBDR_ERROR_IO, "%s: read error in section %s", shown, want);
+                break;
+            }
+            if (k == 0 && done == 0)
+                memcpy(head, buf, n < sizeof head ? n : sizeof head);
+            crc = (uint32_t)crc32(crc, buf, (uInt)n);
+            done += n;
+        }
+        uint32_t stored = 0;
+        if (st == PBDR_OK && fread(&stored, sizeof stored, 1, fp) != 1)
+            st = pbdr_fail(ctx, PBDR_ERROR_IO, "%s: read error in section %s", shown, want);
+        if (st != PBDR_OK)
+            break;
+        remaining -= length + sizeof(uint32_t);
+        if (stored != crc || (expect && (k >= expect->sections || expect->crcs[k] != crc))) {
+            st = pbdr_fail(ctx, PBDR_ERROR_PARSE, "%s: checksum mismatch in section %zu (%s): the checkpoint is "
+                           "corrupt", shown, k, want);
+            break;
+        }
+        if (k == 0) {
+            if (length != sizeof head) {
+                st = pbdr_fail(ctx, PBDR_ERROR_PARSE, "%s: corrupt checkpoint (its head has %llu bytes)", shown,
+                               (unsigned long long)length);
+                break;
+            }
+            memcpy(h, head, sizeof *h);
+            if (h->iteration < 0 || h->param_count >= CHECKPOINT_MAX_SECTIONS - 4) {
+                st = pbdr_fail(ctx, PBDR_ERROR_PARSE, "%s: corrupt checkpoint (iteration %lld, %llu parameters)",
+                               shown, (long long)h->iteration, (unsigned long long)h->param_count);
+                break;
+            }
+            params = h->param_count;
+        }
+    }
+    free(buf);
+    fclose(fp);
+    return st;
+}
+
+/* atomic_file_verify_fn: the new checkpoint must walk with the CRCs its
+ * writer computed. */
+static pbdr_status checkpoint_verify_written(pbdr_context *ctx, const char *written, const char *path, void *user)
+{
+    checkpoint_header h;
+    pbdr_status st = checkpoint_walk(ctx, written, path, &h, user);
+    if (st != PBDR_OK)
+        return atomic_file_verify_failed(ctx, written, path, st);
+    return PBDR_OK;
+}
+
+/* Bytes adam_save writes for o's optimiser (a dry run into a counting sink). */
+static pbdr_status checkpoint_adam_bytes(pbdr_context *ctx, const optimizer *o, uint64_t *bytes)
+{
+    checkpoint_sink count;
+    FILE *fp = checkpoint_sink_open(&count, NULL);
+    if (!fp)
+        return pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "out of memory");
+    pbdr_status st = adam_save(ctx, &o->adam, fp);
+    fclose(fp);
+    *bytes = count.bytes;
+    return st;
+}
+
+pbdr_status optimizer_checkpoint_save(pbdr_context *ctx, const optimizer *o, const char *path,
+                                      const char *previous_path, const void *extra, size_t extra_size)
+{
+    uint64_t adam_bytes = 0;
+    pbdr_status st = checkpoint_adam_bytes(ctx, o, &adam_bytes);
     if (st != PBDR_OK)
         return st;
+    checkpoint_writer *w = calloc(1, sizeof *w);
+    if (!w)
+        return pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "%s: out of memory", path);
+    atomic_file af;
+    if ((st = atomic_file_open(ctx, path, &af)) != PBDR_OK) {
+        free(w);
+        return st;
+    }
+    if (previous_path && (st = atomic_file_keep_previous(ctx, &af, previous_path)) != PBDR_OK) {
+        atomic_file_abort(&af);
+        free(w);
+        return st;
+    }
+    w->ok = fwrite(checkpoint_magic, sizeof checkpoint_magic, 1, af.fp) == 1;
+    w->fp = w->ok ? checkpoint_sink_open(&w->sink, af.fp) : NULL;
+    w->ok = w->fp != NULL;
+
     checkpoint_header h = {o->iteration, o->opt.seed, o->opt.param_count, extra_size};
-    int ok = fwrite(checkpoint_magic, sizeof checkpoint_magic, 1, af.fp) == 1 && fwrite(&h, sizeof h, 1, af.fp) == 1;
-    for (size_t i = 0; i < o->opt.param_count && ok; i++) {
+    checkpoint_section_begin(w, "HEAD", sizeof h);
+    checkpoint_section_data(w, &h, sizeof h, 1);
+    checkpoint_section_end(w);
+    for (size_t i = 0; i < o->opt.param_count && w->ok; i++) {
         const param *p = o->opt.params[i];
         /* memset: the struct's tail padding is written too, and must not
          * carry stack garbage (checkpoints of identical runs are identical). */
@@ -477,42 +720,70 @@ pbdr_status optimizer_checkpoint_save(pbdr_context *ctx, const optimizer *o, con
         cp.name_len = (uint32_t)strlen(p->name);
         if (p->kind == PARAM_GRID)
             memcpy(cp.res, ((const grid *)p->owner)->res, sizeof cp.res);
-        ok = fwrite(&cp, sizeof cp, 1, af.fp) == 1 && fwrite(p->name, 1, cp.name_len, af.fp) == cp.name_len &&
-             fwrite(p->data, sizeof(float), p->size, af.fp) == p->size;
+        checkpoint_section_begin(w, "PARM", sizeof cp + cp.name_len + p->size * sizeof(float));
+        checkpoint_section_data(w, &cp, sizeof cp, 1);
+        checkpoint_section_data(w, p->name, 1, cp.name_len);
+        checkpoint_section_data(w, p->data, sizeof(float), p->size);
+        checkpoint_section_end(w);
     }
-    if (ok && (st = adam_save(ctx, &o->adam, af.fp)) != PBDR_OK) {
+    checkpoint_section_begin(w, "ADAM", adam_bytes);
+    if (w->ok && (st = adam_save(ctx, &o->adam, w->fp)) != PBDR_OK)
+        w->ok = 0;
+    checkpoint_section_end(w);
+    checkpoint_section_begin(w, "XTRA", extra_size);
+    checkpoint_section_data(w, extra, 1, extra_size);
+    checkpoint_section_end(w);
+    checkpoint_section_begin(w, "END.", 0);
+    checkpoint_section_end(w);
+    if (w->fp && fclose(w->fp) != 0)
+        w->ok = 0;
+    if (!w->ok || w->sink.failed || ferror(af.fp)) {
         atomic_file_abort(&af);
-        return st;
+        free(w);
+        return st != PBDR_OK ? st : pbdr_fail(ctx, PBDR_ERROR_IO, "%s: cannot write the checkpoint", path);
     }
-    ok = ok && (extra_size == 0 || fwrite(extra, 1, extra_size, af.fp) == extra_size) &&
-         fwrite(checkpoint_end, sizeof checkpoint_end, 1, af.fp) == 1 && !ferror(af.fp);
-    if (!ok) {
-        atomic_file_abort(&af);
-        return pbdr_fail(ctx, PBDR_ERROR_IO, "%s: cannot write the checkpoint", path);
-    }
-    return atomic_file_commit(ctx, &af);
+    st = atomic_file_commit_verified(ctx, &af, checkpoint_verify_written, w);
+    free(w);
+    return st;
 }
 
-pbdr_status optimizer_checkpoint_info(pbdr_context *ctx, const char *path, long *iteration, uint64_t *seed)
+pbdr_status optimizer_checkpoint_verify(pbdr_context *ctx, const char *path, long *iteration, uint64_t *seed)
 {
-    FILE *fp = fopen(path, "rb");
-    if (!fp)
-        return pbdr_fail(ctx, PBDR_ERROR_IO, "%s: cannot open the checkpoint", path);
-    char magic[8];
     checkpoint_header h;
-    int ok = fread(magic, sizeof magic, 1, fp) == 1 && memcmp(magic, checkpoint_magic, sizeof magic) == 0 &&
-             fread(&h, sizeof h, 1, fp) == 1 && h.iteration >= 0;
-    fclose(fp);
-    if (!ok)
-        return pbdr_fail(ctx, PBDR_ERROR_PARSE, "%s: not a pbdr optimisation checkpoint", path);
-    *iteration = (long)h.iteration;
-    *seed = h.seed;
+    pbdr_status st = checkpoint_walk(ctx, path, path, &h, NULL);
+    if (st != PBDR_OK)
+        return st;
+    if (iteration)
+        *iteration = (long)h.iteration;
+    if (seed)
+        *seed = h.seed;
     return PBDR_OK;
 }
 
 static pbdr_status checkpoint_mismatch(pbdr_context *ctx, const char *path, const char *what)
 {
     return pbdr_fail(ctx, PBDR_ERROR_PARSE, "%s: %s", path, what);
+}
+
+/* Reads the head of the next section (whose CRC checkpoint_walk checked)
+ * and checks its tag; *end receives the offset its payload ends at. */
+static int checkpoint_section_open(FILE *fp, const char *tag, long *end)
+{
+    char got[CHECKPOINT_TAG_BYTES];
+    uint64_t length;
+    if (fread(got, 1, sizeof got, fp) != sizeof got || fread(&length, sizeof length, 1, fp) != 1 ||
+        memcmp(got, tag, sizeof got) != 0)
+        return 0;
+    long at = ftell(fp);
+    *end = at + (long)length;
+    return at >= 0;
+}
+
+/* The payload was read exactly; steps over the CRC. */
+static int checkpoint_section_close(FILE *fp, long end)
+{
+    uint32_t crc;
+    return ftell(fp) == end && fread(&crc, sizeof crc, 1, fp) == 1;
 }
 
 pbdr_status optimizer_checkpoint_load(pbdr_context *ctx, optimizer *o, const char *path, void **extra,
@@ -522,17 +793,22 @@ pbdr_status optimizer_checkpoint_load(pbdr_context *ctx, optimizer *o, const cha
         *extra = NULL;
     if (extra_size)
         *extra_size = 0;
+    /* Nothing is used before every section has been checked. */
+    checkpoint_header h;
+    pbdr_status st = checkpoint_walk(ctx, path, path, &h, NULL);
+    if (st != PBDR_OK)
+        return st;
+    if (h.param_count != o->opt.param_count)
+        return checkpoint_mismatch(ctx, path, "the checkpoint holds other parameters than this run optimises");
+    if (h.extra_size > ((uint64_t)1 << 30))
+        return checkpoint_mismatch(ctx, path, "corrupt checkpoint");
     FILE *fp = fopen(path, "rb");
     if (!fp)
         return pbdr_fail(ctx, PBDR_ERROR_IO, "%s: cannot open the checkpoint", path);
-    char magic[8];
-    checkpoint_header h;
-    pbdr_status st = PBDR_OK;
-    if (fread(magic, sizeof magic, 1, fp) != 1 || memcmp(magic, checkpoint_magic, sizeof magic) != 0 ||
-        fread(&h, sizeof h, 1, fp) != 1)
-        st = checkpoint_mismatch(ctx, path, "not a pbdr optimisation checkpoint");
-    else if (h.param_count != o->opt.param_count || h.iteration < 0)
-        st = checkpoint_mismatch(ctx, path, "the checkpoint holds other parameters than this run optimises");
+    long end = 0;
+    if (fseek(fp, (long)(sizeof checkpoint_magic + CHECKPOINT_SECTION_HEAD + sizeof h + sizeof(uint32_t)),
+              SEEK_SET) != 0)
+        st = checkpoint_mismatch(ctx, path, "truncated checkpoint");
     /* Bring the grids to the resolution the run had reached; their values
      * and the moments are then overwritten by the checkpoint's. */
     for (long it = 0; it < h.iteration && st == PBDR_OK; it++)
@@ -541,9 +817,9 @@ pbdr_status optimizer_checkpoint_load(pbdr_context *ctx, optimizer *o, const cha
         param *p = o->opt.params[i];
         checkpoint_param cp;
         char name[1024];
-        if (fread(&cp, sizeof cp, 1, fp) != 1 || cp.name_len >= sizeof name ||
-            fread(name, 1, cp.name_len, fp) != cp.name_len) {
-            st = checkpoint_mismatch(ctx, path, "truncated checkpoint");
+        if (!checkpoint_section_open(fp, "PARM", &end) || fread(&cp, sizeof cp, 1, fp) != 1 ||
+            cp.name_len >= sizeof name || fread(name, 1, cp.name_len, fp) != cp.name_len) {
+            st = checkpoint_mismatch(ctx, path, "corrupt checkpoint (a parameter section)");
             break;
         }
         name[cp.name_len] = '\0';
@@ -555,21 +831,24 @@ pbdr_status optimizer_checkpoint_load(pbdr_context *ctx, optimizer *o, const cha
                            path, i, name, (unsigned long long)cp.size, p->name, p->size);
             break;
         }
-        if (fread(p->data, sizeof(float), p->size, fp) != p->size)
-            st = checkpoint_mismatch(ctx, path, "truncated checkpoint");
+        if (fread(p->data, sizeof(float), p->size, fp) != p->size || !checkpoint_section_close(fp, end))
+            st = checkpoint_mismatch(ctx, path, "corrupt checkpoint (a parameter section)");
         else
             st = param_changed(ctx, p);
     }
+    if (st == PBDR_OK && !checkpoint_section_open(fp, "ADAM", &end))
+        st = checkpoint_mismatch(ctx, path, "corrupt checkpoint (the optimiser section)");
     if (st == PBDR_OK)
         st = adam_load(ctx, &o->adam, fp, path);
+    if (st == PBDR_OK && !checkpoint_section_close(fp, end))
+        st = checkpoint_mismatch(ctx, path, "the checkpoint's optimiser state does not match the parameters");
     char *bytes = NULL;
-    if (st == PBDR_OK && h.extra_size > ((uint64_t)1 << 30))
-        st = checkpoint_mismatch(ctx, path, "corrupt checkpoint");
     if (st == PBDR_OK && !(bytes = malloc(h.extra_size ? h.extra_size : 1)))
         st = pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "%s: out of memory", path);
-    if (st == PBDR_OK && ((h.extra_size && fread(bytes, 1, h.extra_size, fp) != h.extra_size) ||
-                          fread(magic, sizeof magic, 1, fp) != 1 || memcmp(magic, checkpoint_end, sizeof magic)))
-        st = checkpoint_mismatch(ctx, path, "truncated checkpoint");
+    if (st == PBDR_OK && (!checkpoint_section_open(fp, "XTRA", &end) ||
+                          (h.extra_size && fread(bytes, 1, h.extra_size, fp) != h.extra_size) ||
+                          !checkpoint_section_close(fp, end)))
+        st = checkpoint_mismatch(ctx, path, "corrupt checkpoint (the caller's section)");
     fclose(fp);
     if (st != PBDR_OK) {
         free(bytes);

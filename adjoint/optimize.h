@@ -126,20 +126,26 @@ uint64_t optimize_seed(uint64_t seed, long it, int view, int pass);
 
 /* Writes the state (iteration, seed, each parameter's values and grid
  * resolution, Adam's moments and step, then `extra`: caller's bytes, e.g. a
- * loss history) to path through atomic_file. */
-pbdr_status optimizer_checkpoint_save(pbdr_context *ctx, const optimizer *o, const char *path, const void *extra,
-                                      size_t extra_size);
+ * loss history) to path through atomic_file, every section with a CRC-32
+ * (see optimize.c), and reads it back before it is put in place. With
+ * previous_path (may be NULL), the checkpoint it replaces is kept there. */
+pbdr_status optimizer_checkpoint_save(pbdr_context *ctx, const optimizer *o, const char *path,
+                                      const char *previous_path, const void *extra, size_t extra_size);
+
+/* Checks every section's checksum of the checkpoint at path (it fails,
+ * naming the file and the section, on any mismatch, a truncation or a
+ * checkpoint without checksums) and returns the iteration and seed it was
+ * written at (either may be NULL), to set up a resumed run before its
+ * optimiser exists. */
+pbdr_status optimizer_checkpoint_verify(pbdr_context *ctx, const char *path, long *iteration, uint64_t *seed);
 
 /* Restores a checkpoint written for the same scene, parameters and schedule:
- * replays the schedule's upsampling up to the saved iteration, then loads the
- * values and Adam's state. *extra (caller frees; may be NULL) receives the
- * caller's bytes. */
+ * checks every checksum first (as optimizer_checkpoint_verify; nothing is
+ * changed when one fails), replays the schedule's upsampling up to the
+ * saved iteration, then loads the values and Adam's state. *extra (caller
+ * frees; may be NULL) receives the caller's bytes. */
 pbdr_status optimizer_checkpoint_load(pbdr_context *ctx, optimizer *o, const char *path, void **extra,
                                       size_t *extra_size);
-
-/* Reads the iteration and seed a checkpoint was written at (to set up a
- * resumed run before its optimiser exists). */
-pbdr_status optimizer_checkpoint_info(pbdr_context *ctx, const char *path, long *iteration, uint64_t *seed);
 
 void optimizer_free(optimizer *o);
 

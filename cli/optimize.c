@@ -9,7 +9,8 @@
  * OUTDIR receives target_<i>.exr (the targets, rendered once or read from
  * DIR/target_<i>.exr), progress.csv (iteration, loss, seconds, and rmse_<NAME>
  * for every --truth), checkpoint.bin (every K iterations and at the end; what
- * --resume continues from), the final parameters (<NAME>.vdb for grids, .exr
+ * --resume continues from, after checking its checksums) and checkpoint.prev.bin
+ * (the one before, which --resume falls back on), the final parameters (<NAME>.vdb for grids, .exr
  * for textures, .ply for a mesh's vertex_positions, .npy otherwise), loss.png (through gnuplot, when installed)
  * and contact.png (per view: target left, current right). Every file is
  * written under a temporary name and renamed.
@@ -103,7 +104,8 @@ static void optimize_usage(FILE *f)
             "  --batch K             views per iteration, drawn at random (default: all sensors)\n"
             "  --target-spp N        samples per pixel of the target renders and the contact sheet (default 64)\n"
             "  --checkpoint-every K  write OUTDIR/checkpoint.bin every K iterations (default 10; 0: at the end only)\n"
-            "  --resume              continue from OUTDIR/checkpoint.bin (same scene, --param and --upsample)\n"
+            "  --resume              continue from OUTDIR/checkpoint.bin (same scene, --param and --upsample);\n"
+            "                        if its checksums fail, from the previous one, OUTDIR/checkpoint.prev.bin\n"
             "  --truth NAME=FILE     the ground truth of parameter NAME (a grid: .vol/.vdb; a texture: an image\n"
             "                        of its size): progress.csv reports the parameter's RMSE against it\n"
             "Resumed runs are bitwise identical to uninterrupted ones with --threads 1.\n"
@@ -555,16 +557,51 @@ static pbdr_status write_progress(pbdr_context *ctx, const optimize_cli *o, cons
     return atomic_file_commit(ctx, &af);
 }
 
+/* OUTDIR/checkpoint.bin, and the one it replaced, kept as
+ * OUTDIR/checkpoint.prev.bin for --resume to fall back on. */
+#define CHECKPOINT_NAME "checkpoint.bin"
+#define CHECKPOINT_PREVIOUS_NAME "checkpoint.prev.bin"
+
 static pbdr_status save_checkpoint(pbdr_context *ctx, const optimize_cli *o, const optimizer *opt, const history *h)
 {
     size_t size;
     void *extra = history_pack(h, &size);
-    char *path = outdir_path(o->output, "checkpoint.bin");
-    pbdr_status st = extra && path ? optimizer_checkpoint_save(ctx, opt, path, extra, size)
-                                   : pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "out of memory");
+    char *path = outdir_path(o->output, CHECKPOINT_NAME), *previous = outdir_path(o->output, CHECKPOINT_PREVIOUS_NAME);
+    pbdr_status st = extra && path && previous ? optimizer_checkpoint_save(ctx, opt, path, previous, extra, size)
+                                               : pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "out of memory");
     free(extra);
     free(path);
+    free(previous);
     return st;
+}
+
+/* Which checkpoint --resume continues from (rank 0 alone calls this):
+ * paths[0] (checkpoint.bin) when it verifies, else paths[1] (the previous
+ * one), with a warning saying why; *which is 0 for paths[0], 1 for
+ * paths[1], -1 when neither exists (the run starts from the beginning).
+ * Fails, naming the files, when checkpoints exist but none verifies. */
+static pbdr_status choose_checkpoint(pbdr_context *ctx, char *const paths[2], int *which)
+{
+    struct stat sb;
+    int exists[2] = {stat(paths[0], &sb) == 0, stat(paths[1], &sb) == 0};
+    char why[2][PBDR_ERROR_SIZE] = {"", ""};
+    *which = -1;
+    for (int k = 0; k < 2; k++) {
+        if (!exists[k])
+            continue;
+        if (optimizer_checkpoint_verify(ctx, paths[k], NULL, NULL) == PBDR_OK) {
+            *which = k;
+            break;
+        }
+        snprintf(why[k], sizeof why[k], "%s", pbdr_last_error(ctx));
+    }
+    if (*which == 1 && exists[0])
+        fprintf(stderr, "pbdr: warning: %s; resuming from the previous checkpoint, %s\n", why[0], paths[1]);
+    if (*which >= 0 || (!exists[0] && !exists[1]))
+        return PBDR_OK;
+    if (exists[0] && exists[1])
+        return pbdr_fail(ctx, PBDR_ERROR_PARSE, "%s; and the previous checkpoint: %s", why[0], why[1]);
+    return pbdr_fail(ctx, PBDR_ERROR_PARSE, "%s (no previous checkpoint to fall back on)", exists[0] ? why[0] : why[1]);
 }
 
 /* ------------------------------------------------------------ outputs */
@@ -855,18 +892,27 @@ static int run(pbdr_context *ctx, pbdr_scene *sc, optimize_cli *o)
     oo.distributed = 1;
 
     /* A resumed run takes the seed it was started with. Rank 0 decides
-     * whether there is a checkpoint; every process then reads it. */
-    char *ckpt = st == PBDR_OK ? outdir_path(o->output, "checkpoint.bin") : NULL;
-    struct stat sb;
-    double resuming = o->resume && ckpt && stat(ckpt, &sb) == 0;
+     * which checkpoint verifies (or that there is none); every process then
+     * reads that one. */
+    char *ckpts[2] = {NULL, NULL}, *ckpt = NULL;
+    if (st == PBDR_OK && (!(ckpts[0] = outdir_path(o->output, CHECKPOINT_NAME)) ||
+                          !(ckpts[1] = outdir_path(o->output, CHECKPOINT_PREVIOUS_NAME))))
+        st = pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "out of memory");
+    int chosen = -1;
+    if (st == PBDR_OK && o->resume)
+        st = ON_RANK0(st, choose_checkpoint(ctx, ckpts, &chosen));
+    double which = chosen;
     if (st == PBDR_OK)
-        st = from_rank0(ctx, &resuming, 1);
+        st = from_rank0(ctx, &which, 1);
+    int resuming = o->resume && st == PBDR_OK && which >= 0;
+    if (resuming)
+        ckpt = ckpts[which > 0];
     if (o->resume && !resuming && st == PBDR_OK && !o->quiet)
-        printf("note: no %s yet; starting from the beginning\n", ckpt);
+        printf("note: no %s yet; starting from the beginning\n", ckpts[0]);
     uint64_t seed = o->seed;
     long saved_iteration = 0;
     if (resuming && st == PBDR_OK) {
-        st = distributed_agree(ctx, optimizer_checkpoint_info(ctx, ckpt, &saved_iteration, &seed));
+        st = distributed_agree(ctx, optimizer_checkpoint_verify(ctx, ckpt, &saved_iteration, &seed));
         if (st == PBDR_OK)
             oo.seed = seed;
     }
@@ -889,7 +935,8 @@ static int run(pbdr_context *ctx, pbdr_scene *sc, optimize_cli *o)
         if (st == PBDR_OK && !o->quiet)
             printf("resuming %s at iteration %ld\n", ckpt, opt.iteration);
     }
-    free(ckpt);
+    free(ckpts[0]);
+    free(ckpts[1]);
     if (st != PBDR_OK)
         goto done;
 

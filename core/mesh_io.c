@@ -1135,6 +1135,43 @@ static void put_le32(unsigned char *dst, const void *src)
         dst[i] = (unsigned char)(v >> (8 * i));
 }
 
+/* Whether two optional per-vertex arrays hold the same floats, bit for bit. */
+static bool same_floats(const float *a, const float *b, size_t n)
+{
+    return (!a && !b) || (a && b && memcmp(a, b, n * sizeof(float)) == 0);
+}
+
+/* Reads the written file back with mesh_load_ply and compares it with the
+ * mesh that was meant: counts, which attributes are present, every value
+ * bit for bit, every index. */
+static pbdr_status ply_verify(pbdr_context *ctx, const char *written, const char *path, void *user)
+{
+    const mesh_data *want = user;
+    mesh_data got;
+    pbdr_status st = mesh_load_ply(ctx, written, &got);
+    if (st != PBDR_OK)
+        return atomic_file_verify_failed(ctx, written, path, st);
+    size_t vc = want->vertex_count;
+    const char *what = NULL;
+    if (got.vertex_count != vc || got.face_count != want->face_count)
+        what = "its vertex or face count";
+    else if (!same_floats(got.positions, want->positions, 3 * vc))
+        what = "a position";
+    else if (!same_floats(got.normals, want->normals, 3 * vc))
+        what = "a normal";
+    else if (!same_floats(got.uvs, want->uvs, 2 * vc))
+        what = "a uv";
+    else if (!same_floats(got.colors, want->colors, 3 * vc))
+        what = "a colour";
+    else if (want->face_count && memcmp(got.indices, want->indices, 3 * want->face_count * sizeof(uint32_t)) != 0)
+        what = "a face";
+    mesh_data_free(&got);
+    if (what)
+        return pbdr_fail(ctx, PBDR_ERROR_IO, "%s: read-back check failed: %s differs from what was written; nothing "
+                         "was put in place", path, what);
+    return PBDR_OK;
+}
+
 pbdr_status mesh_write_ply(pbdr_context *ctx, const char *path, const mesh_data *mesh)
 {
     if (!path || !mesh || (mesh->vertex_count && !mesh->positions) || (mesh->face_count && !mesh->indices))
@@ -1187,7 +1224,7 @@ pbdr_status mesh_write_ply(pbdr_context *ctx, const char *path, const mesh_data 
         atomic_file_abort(&af);
         return pbdr_fail(ctx, PBDR_ERROR_IO, "%s: write error", path);
     }
-    return atomic_file_commit(ctx, &af);
+    return atomic_file_commit_verified(ctx, &af, ply_verify, (void *)mesh);
 }
 
 void mesh_data_free(mesh_data *mesh)

@@ -21,6 +21,7 @@
 #include <string.h>
 #include <sys/stat.h>
 
+#include <algorithm>
 #include <cerrno>
 #include <cmath>
 #include <fstream>
@@ -93,7 +94,10 @@ pbdr_status vdb_guard(pbdr_context *ctx, const char *path, pbdr_status openvdb_s
         body();
         return PBDR_OK;
     } catch (const c_failure &e) {
-        pbdr_error_prefix(ctx, "%s", p);
+        /* grid_* messages lack the path; core/fileio.c's name it already. */
+        const size_t n = strlen(p);
+        if (!ctx || strncmp(ctx->error, p, n) != 0 || ctx->error[n] != ':')
+            pbdr_error_prefix(ctx, "%s", p);
         return e.status;
     } catch (const vdb_failure &e) {
         return pbdr_fail(ctx, e.status, "%s: %s", p, e.what());
@@ -466,14 +470,10 @@ template <class GridT> void grid_from_vdb(pbdr_context *ctx, const GridT &vg, gr
 
 /* ---------------------------------------------------------------- writing */
 
-/* Builds a VDB grid with one active voxel per stored voxel of g (values equal
- * to the background included, so the topology round-trips). */
-template <class GridT> typename GridT::Ptr vdb_from_grid(const grid &g)
+/* Calls fn(i, j, k, offset) for every stored voxel of g (offset into
+ * brick_data of its first channel), brick by brick. */
+template <class F> void vdb_for_each_stored_voxel(const grid &g, F &&fn)
 {
-    using V = vdb_value<typename GridT::ValueType>;
-    typename GridT::Ptr vg = GridT::create(V::from_floats(g.background));
-    vg->setTransform(vdb_from_mat4(g.index_to_world));
-    typename GridT::Accessor acc = vg->getAccessor();
     for (int bz = 0; bz < g.bricks[2]; bz++)
         for (int by = 0; by < g.bricks[1]; by++)
             for (int bx = 0; bx < g.bricks[0]; bx++) {
@@ -488,9 +488,22 @@ template <class GridT> typename GridT::Ptr vdb_from_grid(const grid &g)
                             const int i = g.origin[0] + x, j = g.origin[1] + y, k = g.origin[2] + z;
                             const int64_t off = grid_voxel_offset(&g, i, j, k);
                             if (off >= 0)
-                                acc.setValue(openvdb::Coord(i, j, k), V::from_floats(g.brick_data + off));
+                                fn(i, j, k, off);
                         }
             }
+}
+
+/* Builds a VDB grid with one active voxel per stored voxel of g (values equal
+ * to the background included, so the topology round-trips). */
+template <class GridT> typename GridT::Ptr vdb_from_grid(const grid &g)
+{
+    using V = vdb_value<typename GridT::ValueType>;
+    typename GridT::Ptr vg = GridT::create(V::from_floats(g.background));
+    vg->setTransform(vdb_from_mat4(g.index_to_world));
+    typename GridT::Accessor acc = vg->getAccessor();
+    vdb_for_each_stored_voxel(g, [&](int i, int j, int k, int64_t off) {
+        acc.setValue(openvdb::Coord(i, j, k), V::from_floats(g.brick_data + off));
+    });
     return vg;
 }
 
@@ -505,11 +518,44 @@ struct vdb_checked_writer : openvdb::io::File {
     }
 };
 
+/* The read-back check of test-support files (grid_vdb_write_test_file,
+ * grid_vdb_write_variant), which hold what grid_save_vdb cannot write: the
+ * file must pass the walk every load makes (media/vdb_scan.cpp), each grid
+ * in full, except for layouts pbdr does not read (e.g. a frustum
+ * transform, written on purpose). */
+pbdr_status vdb_verify_structure(pbdr_context *ctx, const char *written, const char *path, void *user)
+{
+    (void)user;
+    pbdr_status st = vdb_guard(ctx, written, PBDR_ERROR_PARSE, [&] {
+        struct stat sb;
+        if (stat(written, &sb) != 0)
+            throw vdb_failure(PBDR_ERROR_IO, std::string("cannot open file: ") + strerror(errno));
+        std::ifstream is(written, std::ios_base::in | std::ios_base::binary);
+        is.exceptions(std::ios_base::failbit | std::ios_base::badbit);
+        const vdb_scan scan = vdb_scan_file(is, (uint64_t)sb.st_size);
+        for (const vdb_descriptor &d : scan.grids) {
+            if (!scan.seekable)
+                break; /* a stream file's grids were walked in full by the scan */
+            try {
+                vdb_check_grid(is, (uint64_t)sb.st_size, scan, d);
+            } catch (const vdb_failure &e) {
+                if (e.status != PBDR_ERROR_UNSUPPORTED)
+                    throw;
+                is.clear();
+            }
+        }
+    });
+    return st == PBDR_OK ? st : atomic_file_verify_failed(ctx, written, path, st);
+}
+
 /* Writes path through a temporary file in the same folder (created by
- * atomic_file_open, so it shares the .tmp naming of every other output) that
- * atomic_file_commit fsyncs and renames onto path; on failure it is removed.
- * write(std::ostream &) produces the bytes. */
-template <class W> void vdb_write_atomic(pbdr_context *ctx, const char *path, W &&write)
+ * atomic_file_open, so it shares the .tmp naming of every other output);
+ * atomic_file_commit_verified fsyncs it, runs verify on it (the structural
+ * walk when none is given) and renames it onto path; on failure it is
+ * removed. write(std::ostream &) produces the bytes. */
+template <class W>
+void vdb_write_atomic(pbdr_context *ctx, const char *path, W &&write, atomic_file_verify_fn verify = nullptr,
+                      void *user = nullptr)
 {
     atomic_file af;
     vdb_check(atomic_file_open(ctx, path, &af));
@@ -523,20 +569,94 @@ template <class W> void vdb_write_atomic(pbdr_context *ctx, const char *path, W 
             os.close();
         if (!os)
             throw vdb_failure(PBDR_ERROR_IO, std::string("cannot write temporary file ") + af.temp_path);
-        /* af.fp is the same inode (created O_EXCL, then written through the
-         * stream above, nothing buffered in af.fp): commit's fsync and rename
-         * publish the complete file. */
+        /* The stream wrote the same inode as af.fd, past af.fp: the verify
+         * function reads it back before commit publishes it. */
     } catch (...) {
         atomic_file_abort(&af);
         throw;
     }
-    vdb_check(atomic_file_commit(ctx, &af));
+    vdb_check(atomic_file_commit_verified(ctx, &af, verify ? verify : vdb_verify_structure, user));
 }
 
-void vdb_write_grids(pbdr_context *ctx, const char *path, const openvdb::GridCPtrVec &grids)
+void vdb_write_grids(pbdr_context *ctx, const char *path, const openvdb::GridCPtrVec &grids,
+                     atomic_file_verify_fn verify = nullptr, void *user = nullptr)
 {
     vdb_checked_writer writer(path);
-    vdb_write_atomic(ctx, path, [&](std::ostream &os) { writer.write_to(os, grids); });
+    vdb_write_atomic(ctx, path, [&](std::ostream &os) { writer.write_to(os, grids); }, verify, user);
+}
+
+/* What grid_save_vdb meant to write: g as the grid called name. */
+struct vdb_written {
+    const grid *g;
+    const std::string *name;
+};
+
+[[noreturn]] void vdb_read_back_differs(const std::string &what)
+{
+    throw vdb_failure(PBDR_ERROR_IO, "read-back check failed: " + what + "; nothing was put in place");
+}
+
+/* The grid read back against the one meant: name, background, transform
+ * (to 1e-12: OpenVDB's AffineMap is written exactly but can come back an
+ * ulp off, e.g. 0.2 as 0.20000000000000004), the active voxels exactly the
+ * stored ones, and every value bit for bit. */
+template <class GridT> void vdb_compare_written(const GridT &back, const grid &g, const std::string &name)
+{
+    using V = vdb_value<typename GridT::ValueType>;
+    const int channels = V::channels;
+    if (back.getName() != name)
+        vdb_read_back_differs("the grid is named '" + back.getName() + "', not '" + name + "'");
+    float v[3] = {0, 0, 0};
+    V::to_floats(back.background(), v);
+    if (memcmp(v, g.background, (size_t)channels * sizeof(float)) != 0)
+        vdb_read_back_differs("the background differs from what was written");
+    const mat4 m = mat4_from_vdb(back.transform());
+    for (int e = 0; e < 16; e++) {
+        const double a = m.m[e], b = g.index_to_world.m[e];
+        if (!(std::fabs(a - b) <= 1e-12 * std::max(1.0, std::max(std::fabs(a), std::fabs(b)))))
+            vdb_read_back_differs("the index-to-world transform differs from what was written");
+    }
+    typename GridT::ConstAccessor acc = back.getConstAccessor();
+    uint64_t stored = 0;
+    vdb_for_each_stored_voxel(g, [&](int i, int j, int k, int64_t off) {
+        const openvdb::Coord c(i, j, k);
+        stored++;
+        V::to_floats(acc.getValue(c), v);
+        if (!acc.isValueOn(c) || memcmp(v, g.brick_data + off, (size_t)channels * sizeof(float)) != 0) {
+            char msg[256];
+            snprintf(msg, sizeof msg, "voxel (%d, %d, %d) reads as %s%.9g, %.9g was written", i, j, k,
+                     acc.isValueOn(c) ? "" : "inactive ", (double)v[0], (double)g.brick_data[off]);
+            vdb_read_back_differs(msg);
+        }
+    });
+    if ((uint64_t)back.activeVoxelCount() != stored)
+        vdb_read_back_differs("the file has " + std::to_string(back.activeVoxelCount()) + " active voxels, " +
+                              std::to_string(stored) + " were written");
+}
+
+/* grid_save_vdb's read-back check: the file is read the way every load
+ * reads it (vdb_scan's walk, then OpenVDB) and compared with the grid. */
+pbdr_status vdb_verify_grid(pbdr_context *ctx, const char *written, const char *path, void *user)
+{
+    const vdb_written *w = (const vdb_written *)user;
+    openvdb::GridBase::Ptr base;
+    pbdr_status st =
+        vdb_guard(ctx, written, PBDR_ERROR_PARSE, [&] { base = vdb_read_grid(written, w->name->c_str()); });
+    if (st != PBDR_OK)
+        return atomic_file_verify_failed(ctx, written, path, st);
+    return vdb_guard(ctx, path, PBDR_ERROR_IO, [&] {
+        if (w->g->channels == 1) {
+            openvdb::FloatGrid::Ptr fg = openvdb::gridPtrCast<openvdb::FloatGrid>(base);
+            if (!fg)
+                vdb_read_back_differs("the grid is not a float grid");
+            vdb_compare_written(*fg, *w->g, *w->name);
+        } else {
+            openvdb::Vec3SGrid::Ptr vg = openvdb::gridPtrCast<openvdb::Vec3SGrid>(base);
+            if (!vg)
+                vdb_read_back_differs("the grid is not a vec3s grid");
+            vdb_compare_written(*vg, *w->g, *w->name);
+        }
+    });
 }
 
 } // namespace
@@ -580,7 +700,8 @@ extern "C" pbdr_status grid_save_vdb(pbdr_context *ctx, const char *path, const 
             vg = vdb_from_grid<openvdb::Vec3SGrid>(*g);
         }
         vg->setName(name);
-        vdb_write_grids(ctx, path, openvdb::GridCPtrVec{vg});
+        vdb_written w{g, &name};
+        vdb_write_grids(ctx, path, openvdb::GridCPtrVec{vg}, vdb_verify_grid, &w);
     });
 }
 

@@ -664,7 +664,7 @@ TEST(image_read_zero_byte_and_unknown_files)
     check_read_fails(ctx, empty);
     image img;
     CHECK(image_read(ctx, empty, &img) == PBDR_ERROR_PARSE);
-    CHECK(strstr(pbdr_last_error(ctx), "not an EXR or PNG file") != NULL);
+    CHECK(strstr(pbdr_last_error(ctx), "not an image file pbdr reads") != NULL);
     /* Named .png but holding text: the content decides. */
     const char *text = test_path("text.png");
     test_write_bytes(text, "hello, world\n", 13);

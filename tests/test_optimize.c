@@ -339,29 +339,45 @@ static int progress_rows(const char *path, int columns)
     return rows < 0 ? -1 : rows;
 }
 
-/* The checkpoint's bytes before the caller's extra (the history, whose
- * seconds differ between runs): parameters, Adam's state, iteration, seed. */
+/* The checkpoint's sections (adjoint/optimize.c: tag, length, payload,
+ * CRC) but the caller's extra (XTRA: the history, whose seconds differ
+ * between runs): parameters, Adam's state, iteration, seed. NULL when the
+ * file is not a complete checkpoint. */
 static unsigned char *checkpoint_state(const char *path, size_t *size, long *iteration)
 {
     char *text = NULL;
     size_t n = 0;
     if (file_read_all(NULL, path, 1 << 28, &text, &n) != PBDR_OK)
         return NULL;
-    uint64_t extra;
-    int64_t it;
-    if (n < 40 || memcmp(text, "PBDROPT1", 8) != 0 || memcmp(text + n - 8, "PBDREND1", 8) != 0) {
-        free(text);
+    unsigned char *state = malloc(n + 1);
+    size_t at = 8, kept = 0;
+    int complete = 0;
+    if (state && n >= 8 && memcmp(text, "PBDROPT2", 8) == 0) {
+        while (at + 16 <= n) {
+            uint64_t length;
+            memcpy(&length, text + at + 4, sizeof length);
+            if (length > n - at - 16)
+                break;
+            if (at == 8 && length >= sizeof(int64_t)) {
+                int64_t it;
+                memcpy(&it, text + at + 12, sizeof it);
+                *iteration = (long)it;
+            }
+            if (memcmp(text + at, "XTRA", 4) != 0) {
+                memcpy(state + kept, text + at, 16 + (size_t)length);
+                kept += 16 + (size_t)length;
+            }
+            complete = memcmp(text + at, "END.", 4) == 0 && at + 16 + length == n;
+            at += 16 + (size_t)length;
+        }
+    }
+    free(text);
+    if (!complete) {
+        free(state);
         return NULL;
     }
-    memcpy(&it, text + 8, sizeof it);
-    memcpy(&extra, text + 8 + 24, sizeof extra);
-    if (extra + 8 + 40 > n) {
-        free(text);
-        return NULL;
-    }
-    *size = n - 8 - (size_t)extra;
-    *iteration = (long)it;
-    return (unsigned char *)text;
+    *size = kept;
+    return state;
 }
 
 TEST(optimize_resume_after_kill_is_identical)
@@ -456,9 +472,12 @@ TEST(optimize_resume_after_kill_is_identical)
                 image_free(&img);
         } else if (strcmp(e->d_name, "progress.csv") == 0) {
             CHECK_MSG(progress_rows(file, 4) >= 2 * every, "%s is cut or malformed", file);
-        } else if (strcmp(e->d_name, "checkpoint.bin") == 0) {
+        } else if (strcmp(e->d_name, "checkpoint.bin") == 0 || strcmp(e->d_name, "checkpoint.prev.bin") == 0) {
             size_t n;
-            unsigned char *bytes = checkpoint_state(file, &n, &saved_iteration);
+            long it = -1;
+            unsigned char *bytes = checkpoint_state(file, &n, &it);
+            if (strcmp(e->d_name, "checkpoint.bin") == 0)
+                saved_iteration = it;
             CHECK_MSG(bytes != NULL, "%s is truncated", file);
             free(bytes);
         } else {
