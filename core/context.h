@@ -10,8 +10,11 @@ struct pbdr_context {
     char error[PBDR_ERROR_SIZE]; /* message of the last failure */
     int threads;                 /* resolved worker count (>= 1) */
     size_t max_grid_bytes;       /* resolved pbdr_context_options.max_grid_bytes */
-    int test_corrupt_outputs;    /* test hook: atomic_file_commit flips a byte of every file
-                                    it is about to check and rename (core/fileio.c) */
+    int test_corrupt_outputs;    /* test hook (core/fileio.c): 1, atomic_file_commit flips a byte
+                                    of every file it is about to check and rename; 2, it also
+                                    takes the flipped byte for written, as if the writer had
+                                    produced it, so that only the format's content check can
+                                    catch it */
 };
 
 /* Records a printf-style message as the context's last error and returns st,

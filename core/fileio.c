@@ -106,20 +106,25 @@ pbdr_status atomic_file_keep_previous(pbdr_context *ctx, atomic_file *af, const 
 }
 
 /* Test hook (pbdr_context.test_corrupt_outputs): flips the bits of the
- * middle byte of the finished file, as a failing disk or a wrong encoder
- * would, so that the tests see the check below catch it. */
-static void corrupt_for_test(int fd)
+ * middle byte of the finished file, as a failing disk would (mode 1), or as
+ * a wrong encoder would, whose bytes went through fp as they are (mode 2:
+ * the sum is updated too), so that the tests see the checks catch it. */
+static void corrupt_for_test(atomic_file_sum *sum, int mode)
 {
     struct stat st;
     unsigned char b;
-    if (fstat(fd, &st) != 0 || st.st_size == 0)
+    if (fstat(sum->fd, &st) != 0 || st.st_size == 0)
         return;
     off_t at = st.st_size / 2;
-    if (pread(fd, &b, 1, at) == 1) {
-        b ^= 0xff;
-        if (pwrite(fd, &b, 1, at) != 1)
-            return;
-    }
+    if (pread(sum->fd, &b, 1, at) != 1)
+        return;
+    b ^= 0xff;
+    if (pwrite(sum->fd, &b, 1, at) != 1 || mode != 2 || (uint64_t)st.st_size != sum->bytes)
+        return;
+    unsigned char *all = malloc((size_t)st.st_size);
+    if (all && pread(sum->fd, all, (size_t)st.st_size, 0) == st.st_size)
+        sum->crc = (uint32_t)crc32(crc32(0L, Z_NULL, 0), all, (uInt)st.st_size);
+    free(all);
 }
 
 /* The file must hold exactly the bytes that went through fp. */
@@ -200,7 +205,7 @@ pbdr_status atomic_file_commit_verified(pbdr_context *ctx, atomic_file *af, atom
                        e ? strerror(e) : "write error");
     } else {
         if (ctx && ctx->test_corrupt_outputs)
-            corrupt_for_test(af->fd);
+            corrupt_for_test(af->sum, ctx->test_corrupt_outputs);
         st = check_bytes(ctx, af, verify != NULL);
         if (st == PBDR_OK && verify)
             st = verify(ctx, af->temp_path, af->final_path, user);

@@ -79,11 +79,16 @@ static int image_color_channels(int channels)
 
 /* -------------------------------------------------------------- EXR stream */
 
-/* Our own pread-based stream rather than the library's file I/O: the default
- * stream keeps its descriptor in the user data slot, and we need that slot to
- * collect error messages. */
+/* Our own streams rather than the library's file I/O: the default stream
+ * keeps its descriptor in the user data slot, and we need that slot to
+ * collect error messages. Reading preads from fd; writing collects the file
+ * in memory (the library writes the header and chunks in order, then goes
+ * back for the chunk offset table), which then goes to the output file
+ * through atomic_file's fp, so that its every byte is checked. */
 typedef struct exr_stream {
     int fd;
+    uint8_t *bytes;    /* writing: the file so far */
+    size_t size, capacity;
     char message[512]; /* first error the library reported */
 } exr_stream;
 
@@ -139,18 +144,29 @@ static int64_t exr_stream_write(exr_const_context_t f, void *user, const void *b
                                 exr_stream_error_func_ptr_t error_cb)
 {
     exr_stream *s = user;
-    uint64_t done = 0;
-    while (done < size) {
-        ssize_t n = pwrite(s->fd, (const char *)buffer + done, size - done, (off_t)(offset + done));
-        if (n < 0 && errno == EINTR)
-            continue;
-        if (n <= 0) {
-            error_cb(f, EXR_ERR_WRITE_IO, "write error: %s", n < 0 ? strerror(errno) : "no space");
+    if (offset > SIZE_MAX - size) {
+        error_cb(f, EXR_ERR_WRITE_IO, "write past the addressable size");
+        return -1;
+    }
+    size_t end = (size_t)(offset + size);
+    if (end > s->capacity) {
+        size_t cap = s->capacity ? s->capacity : 1 << 16;
+        while (cap < end)
+            cap = cap > SIZE_MAX / 2 ? end : 2 * cap;
+        uint8_t *grown = realloc(s->bytes, cap);
+        if (!grown) {
+            error_cb(f, EXR_ERR_OUT_OF_MEMORY, "out of memory");
             return -1;
         }
-        done += (uint64_t)n;
+        s->bytes = grown;
+        s->capacity = cap;
     }
-    return (int64_t)done;
+    if (offset > s->size)
+        memset(s->bytes + s->size, 0, (size_t)offset - s->size);
+    memcpy(s->bytes + offset, buffer, (size_t)size);
+    if (end > s->size)
+        s->size = end;
+    return (int64_t)size;
 }
 
 /* ---------------------------------------------------------------- EXR read */
@@ -705,9 +721,7 @@ static pbdr_status exr_write_file(pbdr_context *ctx, const char *path, const ima
     pbdr_status st = atomic_file_open(ctx, path, &af);
     if (st != PBDR_OK)
         return st;
-    /* The library writes with pwrite through the temporary file's
-     * descriptor, not through af.fp; the read-back check covers its bytes. */
-    exr_stream s = {.fd = af.fd};
+    exr_stream s = {.fd = -1};
     exr_context_initializer_t init = EXR_DEFAULT_CONTEXT_INITIALIZER;
     init.error_handler_fn = exr_ignore_error;
     init.user_data = &s;
@@ -733,14 +747,18 @@ static pbdr_status exr_write_file(pbdr_context *ctx, const char *path, const ima
         if (rv == EXR_ERR_SUCCESS)
             rv = frv;
     }
+    if (rv == EXR_ERR_SUCCESS && (fwrite(s.bytes, 1, s.size, af.fp) != s.size || fflush(af.fp) != 0))
+        rv = EXR_ERR_WRITE_IO;
+    free(s.bytes);
     if (rv != EXR_ERR_SUCCESS) {
         atomic_file_abort(&af);
         return pbdr_fail(ctx, rv == EXR_ERR_OUT_OF_MEMORY ? PBDR_ERROR_OUT_OF_MEMORY
                                                           : PBDR_ERROR_IO,
                          "%s: cannot write EXR: %s", path, exr_get_default_error_message(rv));
     }
-    /* The file must decode to exactly the floats it was given (image_read
-     * returns what an EXR holds, bit for bit). */
+    /* Its bytes are checked by atomic_file; its content must decode to
+     * exactly the floats it was given (image_read returns what an EXR
+     * holds, bit for bit). */
     image want = *img;
     want.srgb_encoded = 0;
     return atomic_file_commit_verified(ctx, &af, image_verify_written, &want);

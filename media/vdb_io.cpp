@@ -549,10 +549,13 @@ pbdr_status vdb_verify_structure(pbdr_context *ctx, const char *written, const c
 }
 
 /* Writes path through a temporary file in the same folder (created by
- * atomic_file_open, so it shares the .tmp naming of every other output);
- * atomic_file_commit_verified fsyncs it, runs verify on it (the structural
- * walk when none is given) and renames it onto path; on failure it is
- * removed. write(std::ostream &) produces the bytes. */
+ * atomic_file_open, so it shares the .tmp naming of every other output).
+ * write(std::ostream &) produces the bytes into memory (OpenVDB seeks back
+ * to fill in grid offsets, which atomic_file's checked fp cannot do), from
+ * where they go through af.fp, so that atomic_file checks every byte;
+ * atomic_file_commit_verified then runs verify on the file (the structural
+ * walk when none is given) and renames it onto path. On failure the
+ * temporary file is removed. */
 template <class W>
 void vdb_write_atomic(pbdr_context *ctx, const char *path, W &&write, atomic_file_verify_fn verify = nullptr,
                       void *user = nullptr)
@@ -560,17 +563,18 @@ void vdb_write_atomic(pbdr_context *ctx, const char *path, W &&write, atomic_fil
     atomic_file af;
     vdb_check(atomic_file_open(ctx, path, &af));
     try {
-        std::ofstream os(af.temp_path, std::ios_base::out | std::ios_base::binary | std::ios_base::trunc);
-        if (os)
-            write(os);
-        if (os)
-            os.flush();
-        if (os)
-            os.close();
-        if (!os)
-            throw vdb_failure(PBDR_ERROR_IO, std::string("cannot write temporary file ") + af.temp_path);
-        /* The stream wrote the same inode as af.fd, past af.fp: the verify
-         * function reads it back before commit publishes it. */
+        std::stringstream ss(std::ios_base::in | std::ios_base::out | std::ios_base::binary);
+        write(ss);
+        if (!ss)
+            throw vdb_failure(PBDR_ERROR_IO, "cannot write the file");
+        ss.seekg(0, std::ios_base::beg);
+        std::vector<char> block((size_t)1 << 20);
+        while (ss) {
+            ss.read(block.data(), (std::streamsize)block.size());
+            const size_t n = (size_t)ss.gcount();
+            if (n && fwrite(block.data(), 1, n, af.fp) != n)
+                throw vdb_failure(PBDR_ERROR_IO, std::string("cannot write temporary file ") + af.temp_path);
+        }
     } catch (...) {
         atomic_file_abort(&af);
         throw;

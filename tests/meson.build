@@ -4,6 +4,10 @@ test_sources = files(
   'test_faults.c',
   'test_crash_safety.c',
   'test_image.c',
+  'test_exr_integrity.c',
+  # EXR files with hand-made chunks (also used by tests/fuzz/fuzz_seeds.c)
+  'exr_craft.c',
+  'test_verified_writes.c',
   'test_mesh_io.c',
   'test_xml.c',
   'test_render.c',
