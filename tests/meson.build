@@ -21,6 +21,9 @@ test_sources = files(
   'test_scene.c',
   'test_grid.c',
   'test_optimize.c',
+  'test_checkpoint.c',
+  # reads checkpoints for test_optimize.c and test_checkpoint.c
+  'checkpoint_util.c',
   'test_distributed.c',
   'mpi_util.c',
   'test_examples.c',

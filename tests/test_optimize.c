@@ -16,6 +16,7 @@
 #include "adjoint/adam.h"
 #include "adjoint/fd.h"
 #include "adjoint/optimize.h"
+#include "checkpoint_util.h"
 #include "core/fileio.h"
 #include "core/mesh_io.h"
 #include "media/grid_io.h"
@@ -337,47 +338,6 @@ static int progress_rows(const char *path, int columns)
     }
     free(text);
     return rows < 0 ? -1 : rows;
-}
-
-/* The checkpoint's sections (adjoint/optimize.c: tag, length, payload,
- * CRC) but the caller's extra (XTRA: the history, whose seconds differ
- * between runs): parameters, Adam's state, iteration, seed. NULL when the
- * file is not a complete checkpoint. */
-static unsigned char *checkpoint_state(const char *path, size_t *size, long *iteration)
-{
-    char *text = NULL;
-    size_t n = 0;
-    if (file_read_all(NULL, path, 1 << 28, &text, &n) != PBDR_OK)
-        return NULL;
-    unsigned char *state = malloc(n + 1);
-    size_t at = 8, kept = 0;
-    int complete = 0;
-    if (state && n >= 8 && memcmp(text, "PBDROPT2", 8) == 0) {
-        while (at + 16 <= n) {
-            uint64_t length;
-            memcpy(&length, text + at + 4, sizeof length);
-            if (length > n - at - 16)
-                break;
-            if (at == 8 && length >= sizeof(int64_t)) {
-                int64_t it;
-                memcpy(&it, text + at + 12, sizeof it);
-                *iteration = (long)it;
-            }
-            if (memcmp(text + at, "XTRA", 4) != 0) {
-                memcpy(state + kept, text + at, 16 + (size_t)length);
-                kept += 16 + (size_t)length;
-            }
-            complete = memcmp(text + at, "END.", 4) == 0 && at + 16 + length == n;
-            at += 16 + (size_t)length;
-        }
-    }
-    free(text);
-    if (!complete) {
-        free(state);
-        return NULL;
-    }
-    *size = kept;
-    return state;
 }
 
 TEST(optimize_resume_after_kill_is_identical)
