@@ -112,6 +112,15 @@ pbdr_status read_oiio(const image_oiio_request *rq, image_oiio_result *r)
     if (!is8 && !is16 && !is_float)
         return fail(r, PBDR_ERROR_UNSUPPORTED, "%s image of %s samples (8- and 16-bit unsigned integer or floating "
                     "point are read)", title, stored.c_str());
+    /* OpenImageIO rescales a PPM/PGM's samples from its maxval to the full
+     * range, and 2.4 rounds 16-bit ones down by one about half the time
+     * (0xc8c9 reads as 0xc8c8); Mitsuba takes them as stored. Only maxval
+     * 255 means the same in both. */
+    const OIIO::ParamValue *bits = spec.find_attribute("oiio:BitsPerSample");
+    if (format == "pnm" && !is_float && (!is8 || (bits && bits->get_float() != 8.0f)))
+        return fail(r, PBDR_ERROR_UNSUPPORTED, "a PPM/PGM file with samples of %g bits (maxval other than 255) is not "
+                    "read: OpenImageIO rescales and rounds them where Mitsuba takes them as stored",
+                    bits ? (double)bits->get_float() : 16.0);
     const size_t count = (size_t)spec.width * (size_t)spec.height * (size_t)spec.nchannels;
     r->data = (float *)malloc(count * sizeof(float));
     if (!r->data)

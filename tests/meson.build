@@ -4,6 +4,7 @@ test_sources = files(
   'test_faults.c',
   'test_crash_safety.c',
   'test_image.c',
+  'test_image_formats.c',
   'test_exr_integrity.c',
   # EXR files with hand-made chunks (also used by tests/fuzz/fuzz_seeds.c)
   'exr_craft.c',
@@ -42,7 +43,8 @@ if mpi_dep.found() and mpirun.found()
   test_args += '-DPBDR_MPIRUN="' + mpirun.full_path() + '"'
   executable('pbdr-mpi-check', 'mpi_check.c', dependencies : pbdr_internal_dep)
 endif
+# libjpeg writes and decodes the JPEG files of test_image_formats.c.
 pbdr_tests = executable('pbdr-tests', test_sources,
-  dependencies : pbdr_internal_dep,
+  dependencies : [pbdr_internal_dep, dependency('libjpeg')],
   c_args : test_args)
 test('pbdr-tests', pbdr_tests, timeout : 1200)

@@ -1,13 +1,17 @@
 /* Writes small valid files of every format the harnesses read into a folder,
- * through the library's own writers, as seeds for the fuzz corpora
- * (scripts/fuzz). Usage: fuzz-seeds DIR */
+ * through the library's own writers (or by hand, or libjpeg, for formats
+ * pbdr only reads), plus the EXR chunk corruptions of tests/exr_craft.h, as
+ * seeds for the fuzz corpora (scripts/fuzz). Usage: fuzz-seeds DIR */
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 
+#include <jpeglib.h>
+
 #include "core/image.h"
 #include "core/mesh_io.h"
 #include "media/grid_io.h"
+#include "exr_craft.h"
 #include "pbdr.h"
 
 /* Test support in media/vdb_io.cpp: .vdb files of every OpenVDB writer setting. */
@@ -32,13 +36,47 @@ static void check(pbdr_status st)
     }
 }
 
-static void write_text(const char *name, const char *text)
+static void write_bytes(const char *name, const void *data, size_t size)
 {
     FILE *f = fopen(out(name), "wb");
-    if (!f || fputs(text, f) < 0 || fclose(f) != 0) {
+    if (!f || fwrite(data, 1, size, f) != size || fclose(f) != 0) {
         fprintf(stderr, "fuzz-seeds: cannot write %s\n", out(name));
         exit(1);
     }
+}
+
+static void write_text(const char *name, const char *text)
+{
+    write_bytes(name, text, strlen(text));
+}
+
+/* A small RGB JPEG (libjpeg), for the formats image_read hands to OpenImageIO. */
+static void write_jpeg(const char *name)
+{
+    struct jpeg_compress_struct c;
+    struct jpeg_error_mgr err;
+    c.err = jpeg_std_error(&err);
+    jpeg_create_compress(&c);
+    FILE *fp = fopen(out(name), "wb");
+    if (!fp)
+        exit(1);
+    jpeg_stdio_dest(&c, fp);
+    c.image_width = 16;
+    c.image_height = 8;
+    c.input_components = 3;
+    c.in_color_space = JCS_RGB;
+    jpeg_set_defaults(&c);
+    jpeg_start_compress(&c, TRUE);
+    unsigned char row[16 * 3];
+    for (int y = 0; y < 8; y++) {
+        for (int i = 0; i < 16 * 3; i++)
+            row[i] = (unsigned char)(i * 5 + y * 30);
+        JSAMPROW r = row;
+        jpeg_write_scanlines(&c, &r, 1);
+    }
+    jpeg_finish_compress(&c);
+    jpeg_destroy_compress(&c);
+    fclose(fp);
 }
 
 int main(int argc, char **argv)
@@ -90,6 +128,38 @@ int main(int argc, char **argv)
         check(image_write(ctx, out(name), &img));
         image_free(&img);
     }
+
+    /* EXR files with hand-made chunks: well-formed ZIP and PXR24 ones, and
+     * the short chunks OpenEXR fixed after 3.1.5 (tests/exr_craft.h) */
+    for (int c = 0; c < EXR_CRAFT_COUNT; c++)
+        if (exr_craft_write(out(exr_craft_name((exr_craft_case)c)), (exr_craft_case)c) != 0)
+            return 1;
+
+    /* the formats read through OpenImageIO: JPEG, and BMP, TGA (2.0, run
+     * length), Radiance HDR (run length) and PFM by hand */
+    write_jpeg("img3.jpg");
+    static const unsigned char bmp[54 + 16] = {
+        'B', 'M', 70, 0, 0, 0, 0, 0, 0, 0, 54, 0, 0, 0, 40, 0, 0, 0, 2, 0, 0, 0, 2, 0, 0, 0, 1, 0, 24, 0,
+        0, 0, 0, 0, 16, 0, 0, 0, 0x13, 0x0b, 0, 0, 0x13, 0x0b, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0,
+        10, 20, 30, 40, 50, 60, 0, 0, 70, 80, 90, 100, 110, 120, 0, 0};
+    write_bytes("img3.bmp", bmp, sizeof bmp);
+    static const unsigned char tga[18 + 2 * 4 + 26] = {
+        0, 0, 10, 0, 0, 0, 0, 0, 0, 0, 0, 0, 2, 0, 2, 0, 24, 0x20, 0x81, 200, 100, 50, 0x81, 10, 20, 30, 0, 0, 0,
+        0, 0, 0, 0, 0, 'T', 'R', 'U', 'E', 'V', 'I', 'S', 'I', 'O', 'N', '-', 'X', 'F', 'I', 'L', 'E', '.', 0};
+    write_bytes("img3.tga", tga, sizeof tga);
+    static const char hdr_head[] = "#?RADIANCE\nFORMAT=32-bit_rle_rgbe\n\n-Y 1 +X 8\n";
+    unsigned char hdr[sizeof hdr_head - 1 + 4 + 4 * 2];
+    memcpy(hdr, hdr_head, sizeof hdr_head - 1);
+    unsigned char *p = hdr + sizeof hdr_head - 1;
+    const unsigned char line[12] = {2, 2, 0, 8, 136, 200, 136, 100, 136, 50, 136, 129};
+    memcpy(p, line, sizeof line);
+    write_bytes("img3.hdr", hdr, sizeof hdr);
+    static const char pfm_head[] = "PF\n2 1\n-1.0\n";
+    unsigned char pfm[sizeof pfm_head - 1 + 24];
+    memcpy(pfm, pfm_head, sizeof pfm_head - 1);
+    const float pfm_values[6] = {0.5f, 1.5f, 2.5f, 3.5f, 4.5f, 5.5f};
+    memcpy(pfm + sizeof pfm_head - 1, pfm_values, sizeof pfm_values);
+    write_bytes("img3.pfm", pfm, sizeof pfm);
 
     /* meshes: binary PLY through the writer, ASCII PLY and OBJ by hand */
     float pos[] = {0, 0, 0, 1, 0, 0, 1, 1, 0, 0, 1, 0};

@@ -7,4 +7,5 @@ foreach name : ['xml', 'vol', 'mesh', 'exr', 'vdb']
     dependencies : pbdr_internal_dep,
     c_args : fuzz_args, link_args : fuzz_args, link_language : 'cpp')
 endforeach
-executable('fuzz-seeds', 'fuzz_seeds.c', dependencies : pbdr_internal_dep, link_language : 'cpp')
+executable('fuzz-seeds', 'fuzz_seeds.c', '../exr_craft.c', include_directories : include_directories('..'),
+  dependencies : [pbdr_internal_dep, dependency('libjpeg')], link_language : 'cpp')
