@@ -66,7 +66,8 @@ pbdr_status grad_write_outputs(pbdr_context *ctx, const char *outdir, const grad
                                const grad_summary *summary);
 
 /* Writes n float32 values as a NumPy .npy (version 1.0, little-endian) file
- * of the given shape (rank dimensions), through a temporary file. */
+ * of the given shape (rank dimensions), through a temporary file that is
+ * read back (header and every value, bit for bit) before it is renamed. */
 pbdr_status write_npy(pbdr_context *ctx, const char *path, const float *data, size_t n, const size_t *shape,
                       int rank);
 

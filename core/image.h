@@ -1,4 +1,6 @@
-/* Float images and their file formats: OpenEXR (core C API) and PNG (libpng). */
+/* Float images and their file formats: OpenEXR (core C API) and PNG (libpng)
+ * both ways; JPEG, BMP, TGA, Radiance HDR, PFM and PPM read through
+ * OpenImageIO (core/image_oiio.h). */
 #ifndef PBDR_CORE_IMAGE_H
 #define PBDR_CORE_IMAGE_H
 
@@ -23,10 +25,13 @@ pbdr_status image_alloc(pbdr_context *ctx, image *img, int width, int height, in
 void image_free(image *img);
 
 /* Reads .exr (scanline or tiled, half/float/uint channels; R,G,B[,A] or Y
- * channel sets; the data window) or .png (gray, gray+alpha, RGB, RGBA,
- * palette, 8 or 16 bits) chosen by content, not name. EXR data is linear;
- * PNG data is returned as stored, scaled to [0,1], with srgb_encoded = 1.
- * Errors name the file. */
+ * channel sets; the data window; every chunk checked before OpenEXR decodes
+ * it), .png (gray, gray+alpha, RGB, RGBA, palette, 8 or 16 bits), or JPEG,
+ * BMP, TGA, Radiance HDR, PFM and PPM (maxval 255) through OpenImageIO,
+ * chosen by content, not name (TGA 1.0, which has no signature, by the
+ * extension .tga). As Mitsuba's Bitmap: EXR, HDR and PFM data is linear;
+ * 8- and 16-bit integer data is returned as stored, scaled to [0,1], with
+ * srgb_encoded = 1. Errors name the file. */
 pbdr_status image_read(pbdr_context *ctx, const char *path, image *out);
 
 /* Policy for images used as scene data or targets (textures, environment
@@ -36,10 +41,14 @@ pbdr_status image_read(pbdr_context *ctx, const char *path, image *out);
  * the first bad pixel. */
 pbdr_status image_check_finite(pbdr_context *ctx, const char *path, const image *img);
 
-/* Writes .exr (float32, channels R,G,B[,A] or Y, ZIP compression) or .png
- * (8-bit, linear values sRGB-encoded and clamped, or written as they are when
- * img->srgb_encoded) chosen by the extension of path; through atomic_file so a
- * failure leaves nothing behind. */
+/* Writes .exr (float32, channels R,G,B[,A] or Y, ZIP compression done by
+ * pbdr, a chunk stored raw when zlib does not shrink it) or .png (8-bit,
+ * linear values sRGB-encoded and clamped, or written as they are when
+ * img->srgb_encoded) chosen by the extension of path; through atomic_file,
+ * which reads the file back (bytes, then every pixel decoded again and
+ * compared bit for bit) before it renames it into place, so a failure
+ * leaves nothing behind and a file that does not read back as meant is an
+ * error naming it. */
 pbdr_status image_write(pbdr_context *ctx, const char *path, const image *img);
 
 /* Moves img's pixels into a public image handle (replacing what it held);

@@ -38,7 +38,8 @@ pbdr_status mesh_load_obj(pbdr_context *ctx, const char *path, mesh_data *out);
 pbdr_status mesh_load_ply(pbdr_context *ctx, const char *path, mesh_data *out);
 
 /* Writes a binary little-endian PLY (positions, normals/uvs/colors when
- * present, faces) through atomic_file. */
+ * present, faces) through atomic_file, after reading it back with
+ * mesh_load_ply and comparing every value and index with mesh. */
 pbdr_status mesh_write_ply(pbdr_context *ctx, const char *path, const mesh_data *mesh);
 
 void mesh_data_free(mesh_data *mesh);

@@ -31,7 +31,9 @@ pbdr_status grid_load_vdb(pbdr_context *ctx, const char *path, const char *grid_
 
 /* Writes the grid as a FloatGrid named grid_name (channel 0; Vec3SGrid for 3
  * channels) with its transform, one active voxel per stored voxel, readable
- * by OpenVDB's tools (vdb_print). Through a temporary file and rename. */
+ * by OpenVDB's tools (vdb_print). Through a temporary file that is read
+ * back as grid_load_vdb reads files and compared with g (name, background,
+ * transform, every voxel) before it is renamed. */
 pbdr_status grid_save_vdb(pbdr_context *ctx, const char *path, const char *grid_name, const grid *g);
 
 /* Test support: samples the named float grid of a .vdb file at n world
