@@ -57,6 +57,8 @@ if mpi_dep.found()
   pbdr_deps += mpi_dep
 endif
 libpbdr = library('pbdr', pbdr_sources,
+  # the image module libpbdr loads at run time (core/meson.build) is built with it
+  link_depends : image_oiio_module,
   include_directories : inc,
   dependencies : pbdr_deps,
   version : meson.project_version(),

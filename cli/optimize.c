@@ -577,9 +577,10 @@ static pbdr_status save_checkpoint(pbdr_context *ctx, const optimize_cli *o, con
 
 /* Which checkpoint --resume continues from (rank 0 alone calls this):
  * paths[0] (checkpoint.bin) when it verifies, else paths[1] (the previous
- * one), with a warning saying why; *which is 0 for paths[0], 1 for
- * paths[1], -1 when neither exists (the run starts from the beginning).
- * Fails, naming the files, when checkpoints exist but none verifies. */
+ * one), with a warning saying why (the failed one is renamed
+ * <paths[0]>.corrupt); *which is 0 for paths[0], 1 for paths[1], -1 when
+ * neither exists (the run starts from the beginning). Fails, naming the
+ * files, when checkpoints exist but none verifies. */
 static pbdr_status choose_checkpoint(pbdr_context *ctx, char *const paths[2], int *which)
 {
     struct stat sb;
@@ -595,8 +596,15 @@ static pbdr_status choose_checkpoint(pbdr_context *ctx, char *const paths[2], in
         }
         snprintf(why[k], sizeof why[k], "%s", pbdr_last_error(ctx));
     }
-    if (*which == 1 && exists[0])
-        fprintf(stderr, "pbdr: warning: %s; resuming from the previous checkpoint, %s\n", why[0], paths[1]);
+    if (*which == 1 && exists[0]) {
+        /* Moved aside, so that the next checkpoint does not keep it as the
+         * previous one in place of the good one. */
+        char aside[4096];
+        snprintf(aside, sizeof aside, "%s.corrupt", paths[0]);
+        int moved = rename(paths[0], aside) == 0;
+        fprintf(stderr, "pbdr: warning: %s; resuming from the previous checkpoint, %s%s%s%s\n", why[0], paths[1],
+                moved ? " (the corrupt one is now " : "", moved ? aside : "", moved ? ")" : "");
+    }
     if (*which >= 0 || (!exists[0] && !exists[1]))
         return PBDR_OK;
     if (exists[0] && exists[1])

@@ -7,13 +7,16 @@
  *
  * Two checks run at commit, before the rename:
  *  - bytes: everything written through af->fp is counted and CRC-32-summed
- *    as it goes; the file on disk must have exactly that length and sum.
- *  - content: a writer whose bytes come from a library (OpenEXR through
- *    af->fd, OpenVDB through its own stream on af->temp_path) or whose
- *    format can be decoded again passes a verify function to
- *    atomic_file_commit_verified, which decodes the temporary file and
- *    compares it with the data the writer was given. A file with bytes that
- *    went neither through fp nor past a verify function is refused. */
+ *    as it goes; the file on disk must have exactly that length and sum
+ *    (this catches what happens to bytes on their way to the disk). Writers
+ *    whose library wants to seek (OpenEXR, OpenVDB) collect the file in
+ *    memory first and then write it through fp.
+ *  - content: a writer whose format can be decoded again passes a verify
+ *    function to atomic_file_commit_verified, which decodes the temporary
+ *    file and compares it with the data the writer was given (this catches
+ *    an encoder that writes the wrong bytes, as OpenEXR 3.1.5's ZIP does:
+ *    core/image.c). A file with bytes that went neither through fp nor past
+ *    a verify function is refused. */
 #ifndef PBDR_CORE_FILEIO_H
 #define PBDR_CORE_FILEIO_H
 
@@ -25,8 +28,8 @@ typedef struct atomic_file_sum atomic_file_sum; /* length and CRC-32 of what wen
 
 typedef struct atomic_file {
     FILE *fp;             /* write through this (counted and summed) */
-    int fd;               /* the temporary file's descriptor, for writers that pwrite
-                             (their bytes need a verify function) */
+    int fd;               /* the temporary file's descriptor (bytes written past fp
+                             need a verify function to vouch for them) */
     char *final_path;     /* where the file lands on commit */
     char *temp_path;      /* "<final>.tmp.<pid>.<n>" in the same folder */
     char *previous_path;  /* atomic_file_keep_previous: where the replaced file goes */

@@ -242,7 +242,8 @@ TEST(checkpoint_resume_falls_back_to_previous)
     char *log = read_log("resume.log");
     CHECK_MSG(rc == 0, "the resumed run failed: %s", log ? log : "");
     CHECK_MSG(log && strstr(log, "pbdr: warning: B/checkpoint.bin: checksum mismatch in section") &&
-                  strstr(log, "resuming from the previous checkpoint, B/checkpoint.prev.bin"),
+                  strstr(log, "resuming from the previous checkpoint, B/checkpoint.prev.bin (the corrupt one is "
+                              "now B/checkpoint.bin.corrupt)"),
               "no warning naming the corrupt checkpoint: %s", log ? log : "");
     printf("    %s", log ? log : "\n");
     free(log);
@@ -261,6 +262,12 @@ TEST(checkpoint_resume_falls_back_to_previous)
     char csv[4096];
     snprintf(csv, sizeof csv, "%s/B/progress.csv", test_tmpdir());
     CHECK(progress_rows(csv) == 6);
+    /* The corrupt checkpoint was moved aside, not kept as the previous one:
+     * that is the checkpoint of iteration 4 the resumed run wrote. */
+    long ip = -1;
+    unsigned char *sp = checkpoint_state(prev, &nb, &ip);
+    CHECK_MSG(sp && ip == 4, "the previous checkpoint holds iteration %ld", ip);
+    free(sp);
 
     /* Both checkpoints corrupt: one line naming both, exit status 1. */
     flip_middle_byte(ckpt);
