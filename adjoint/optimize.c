@@ -601,7 +601,8 @@ static pbdr_status checkpoint_walk(pbdr_context *ctx, const char *path, const ch
             break;
         }
         if (remaining < CHECKPOINT_SECTION_HEAD + sizeof(uint32_t) ||
-            fread(tag, 1, CHECKPOINT_TAG_BYTES, fp) != CHECKPOINT_TAG_BYTES || fread(&length, sizeof length, 1, fp) != 1) {
+            fread(tag, 1, CHECKPOINT_TAG_BYTES, fp) != CHECKPOINT_TAG_BYTES ||
+            fread(&length, sizeof length, 1, fp) != 1) {
             st = pbdr_fail(ctx, PBDR_ERROR_PARSE, "%s: truncated checkpoint (section %s missing)", shown, want);
             break;
         }

@@ -50,7 +50,8 @@ static pbdr_status write_format(pbdr_context *ctx, written_format f, const char 
     case W_PLY: {
         size_t vertices = (size_t)n / 5; /* 3 floats of position and 2 of uv each */
         for (size_t i = 0; i + 3 <= 3 * (vertices - 2); i += 3)
-            indices[i] = (uint32_t)(i / 3), indices[i + 1] = (uint32_t)(i / 3 + 1), indices[i + 2] = (uint32_t)(i / 3 + 2);
+            for (size_t k = 0; k < 3; k++)
+                indices[i + k] = (uint32_t)(i / 3 + k);
         mesh_data m = {.vertex_count = vertices, .face_count = vertices - 2, .positions = values,
                        .uvs = values + 3 * vertices, .indices = indices};
         return mesh_write_ply(ctx, path, &m);
