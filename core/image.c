@@ -291,7 +291,8 @@ static exr_result_t exr_unpack_chunk(exr_decode_pipeline_t *dec)
 
 /* The byte count a complete zlib stream inflates to, or -1 when src is not
  * one. Only the count is kept: the output goes through a small window, and
- * inflating stops once more than limit bytes have come out. */
+ * inflating stops once more than limit bytes have come out (the count so
+ * far, above limit, is returned then). */
 static int64_t zlib_inflated_size(const uint8_t *src, uint64_t size, uint64_t limit)
 {
     z_stream z;
@@ -310,6 +311,8 @@ static int64_t zlib_inflated_size(const uint8_t *src, uint64_t size, uint64_t li
         total += sizeof window - z.avail_out;
     } while (rv == Z_OK && total <= limit);
     inflateEnd(&z);
+    if (total > limit)
+        return (int64_t)total;
     return rv == Z_STREAM_END ? (int64_t)total : -1;
 }
 
@@ -346,10 +349,12 @@ static exr_result_t exr_checked_decompress(exr_decode_pipeline_t *dec)
         if (got != (int64_t)want) {
             if (got < 0)
                 snprintf(t->refused, sizeof t->refused, "chunk %d is not a complete zlib stream", dec->chunk.idx);
+            else if ((uint64_t)got > want)
+                snprintf(t->refused, sizeof t->refused, "chunk %d inflates to more than the %llu bytes its pixels "
+                         "need", dec->chunk.idx, (unsigned long long)want);
             else
-                snprintf(t->refused, sizeof t->refused, "chunk %d inflates to %s%lld bytes, not the %llu its "
-                         "pixels need", dec->chunk.idx, (uint64_t)got > want ? "more than " : "",
-                         (long long)got, (unsigned long long)want);
+                snprintf(t->refused, sizeof t->refused, "chunk %d inflates to %lld bytes, not the %llu its pixels "
+                         "need", dec->chunk.idx, (long long)got, (unsigned long long)want);
             return EXR_ERR_CORRUPT_CHUNK;
         }
     }
