@@ -4,6 +4,11 @@ test_sources = files(
   'test_faults.c',
   'test_crash_safety.c',
   'test_image.c',
+  'test_image_formats.c',
+  'test_exr_integrity.c',
+  # EXR files with hand-made chunks (also used by tests/fuzz/fuzz_seeds.c)
+  'exr_craft.c',
+  'test_verified_writes.c',
   'test_mesh_io.c',
   'test_xml.c',
   'test_xml_include.c',
@@ -29,6 +34,9 @@ test_sources = files(
   'test_shapes.c',
   'test_grid.c',
   'test_optimize.c',
+  'test_checkpoint.c',
+  # reads checkpoints for test_optimize.c and test_checkpoint.c
+  'checkpoint_util.c',
   'test_distributed.c',
   'mpi_util.c',
   'test_examples.c',
@@ -49,7 +57,8 @@ if mpi_dep.found() and mpirun.found()
   test_args += '-DPBDR_MPIRUN="' + mpirun.full_path() + '"'
   executable('pbdr-mpi-check', 'mpi_check.c', dependencies : pbdr_internal_dep)
 endif
+# libjpeg writes and decodes the JPEG files of test_image_formats.c.
 pbdr_tests = executable('pbdr-tests', test_sources,
-  dependencies : pbdr_internal_dep,
+  dependencies : [pbdr_internal_dep, dependency('libjpeg')],
   c_args : test_args)
 test('pbdr-tests', pbdr_tests, timeout : 1200)

@@ -16,6 +16,7 @@
 #include "adjoint/adam.h"
 #include "adjoint/fd.h"
 #include "adjoint/optimize.h"
+#include "checkpoint_util.h"
 #include "core/fileio.h"
 #include "core/mesh_io.h"
 #include "media/grid_io.h"
@@ -339,31 +340,6 @@ static int progress_rows(const char *path, int columns)
     return rows < 0 ? -1 : rows;
 }
 
-/* The checkpoint's bytes before the caller's extra (the history, whose
- * seconds differ between runs): parameters, Adam's state, iteration, seed. */
-static unsigned char *checkpoint_state(const char *path, size_t *size, long *iteration)
-{
-    char *text = NULL;
-    size_t n = 0;
-    if (file_read_all(NULL, path, 1 << 28, &text, &n) != PBDR_OK)
-        return NULL;
-    uint64_t extra;
-    int64_t it;
-    if (n < 40 || memcmp(text, "PBDROPT1", 8) != 0 || memcmp(text + n - 8, "PBDREND1", 8) != 0) {
-        free(text);
-        return NULL;
-    }
-    memcpy(&it, text + 8, sizeof it);
-    memcpy(&extra, text + 8 + 24, sizeof extra);
-    if (extra + 8 + 40 > n) {
-        free(text);
-        return NULL;
-    }
-    *size = n - 8 - (size_t)extra;
-    *iteration = (long)it;
-    return (unsigned char *)text;
-}
-
 TEST(optimize_resume_after_kill_is_identical)
 {
     char pbdr[4096], log[4096];
@@ -456,9 +432,12 @@ TEST(optimize_resume_after_kill_is_identical)
                 image_free(&img);
         } else if (strcmp(e->d_name, "progress.csv") == 0) {
             CHECK_MSG(progress_rows(file, 4) >= 2 * every, "%s is cut or malformed", file);
-        } else if (strcmp(e->d_name, "checkpoint.bin") == 0) {
+        } else if (strcmp(e->d_name, "checkpoint.bin") == 0 || strcmp(e->d_name, "checkpoint.prev.bin") == 0) {
             size_t n;
-            unsigned char *bytes = checkpoint_state(file, &n, &saved_iteration);
+            long it = -1;
+            unsigned char *bytes = checkpoint_state(file, &n, &it);
+            if (strcmp(e->d_name, "checkpoint.bin") == 0)
+                saved_iteration = it;
             CHECK_MSG(bytes != NULL, "%s is truncated", file);
             free(bytes);
         } else {
