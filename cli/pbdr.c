@@ -308,17 +308,23 @@ static void progress_bar(void *user, size_t done, size_t total)
 static void print_params(const pbdr_scene *scene)
 {
     static const char *const kinds[] = {"float", "rgb", "texture", "grid", "array"};
-    size_t n = pbdr_scene_param_count(scene);
-    printf("parameters (%zu):\n", n);
+    size_t n = pbdr_scene_param_count(scene), fixed = 0;
+    for (size_t i = 0; i < n; i++) {
+        pbdr_param_info p;
+        fixed += pbdr_scene_param_info(scene, i, &p) == PBDR_OK && p.no_derivative;
+    }
+    printf("parameters (%zu, %zu differentiable; 'fixed': no derivative, writable only):\n", n, n - fixed);
     for (size_t i = 0; i < n; i++) {
         pbdr_param_info p;
         if (pbdr_scene_param_info(scene, i, &p) != PBDR_OK)
             continue;
-        printf("  %-48s %-8s %10zu floats", p.name, kinds[p.kind], p.size);
+        printf("  %-48s %-8s %-5s %10zu floats", p.name, kinds[p.kind], p.no_derivative ? "fixed" : "diff", p.size);
         if (p.kind == PBDR_PARAM_TEXTURE || p.kind == PBDR_PARAM_GRID)
             printf("  [%d x %d x %d]", p.shape[0], p.shape[1], p.shape[2]);
         for (size_t k = 0; k < p.alias_count; k++)
             printf("%s%s", k ? ", " : "  also ", p.aliases[k]);
+        if (p.no_derivative)
+            printf("  (%s)", p.no_derivative);
         putchar('\n');
     }
 }

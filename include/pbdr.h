@@ -133,6 +133,10 @@ typedef struct pbdr_param_info {
     int shape[3];              /* logical shape (trailing zeros unused) */
     size_t alias_count;        /* further keys reaching the same data */
     const char *const *aliases;
+    /* NULL when the parameter has a derivative; otherwise why not (then
+     * pbdr_param_enable_grad refuses it with PBDR_ERROR_UNSUPPORTED). The
+     * parameter can still be written, e.g. to edit the scene. */
+    const char *no_derivative;
 } pbdr_param_info;
 
 /* Number of differentiable parameters of the scene. */
@@ -167,7 +171,10 @@ const char *pbdr_param_name(const pbdr_param *param);
 pbdr_status pbdr_param_changed(pbdr_context *ctx, pbdr_param *param);
 
 /* Allocates the parameter's gradient buffer (zeroed); only enabled
- * parameters receive gradients. Idempotent. */
+ * parameters receive gradients. Idempotent. A parameter without a
+ * derivative (pbdr_param_info.no_derivative) is refused with
+ * PBDR_ERROR_UNSUPPORTED and a message naming it: no gradient pbdr returns
+ * is a silent zero. */
 pbdr_status pbdr_param_enable_grad(pbdr_context *ctx, pbdr_param *param);
 
 /* The gradient buffer (same layout as the data), or NULL if not enabled.

@@ -434,3 +434,52 @@ TEST(grad_cli_vertex_positions_boundary)
     CHECK_MSG(fabs(sum[0] - sum[2]) <= 0.15 * fabs(sum[2]), "prb %g vs fd %g", sum[0], sum[2]);
     CHECK_MSG(fabs(sum[1]) <= 1e-3 * fabs(sum[2]), "without the boundary term %g (fd %g)", sum[1], sum[2]);
 }
+
+/* `pbdr info --params` says which parameters have a derivative, and `pbdr
+ * grad` refuses one that has none with a one-line error naming it (a
+ * conductor's complex IOR: no derivative of its Fresnel term yet). */
+TEST(grad_cli_parameter_without_derivative)
+{
+    pbdr_context *ctx = test_context(0);
+    char xml[4096];
+    snprintf(xml, sizeof xml, "%s", surface_xml("<rgb name='reflectance' value='0.5'/>"));
+    char *at = strstr(xml, "<bsdf type='diffuse' id='X'>");
+    CHECK(at != NULL);
+    const char *mirror = "<bsdf type='conductor' id='M'><string name='material' value='Au'/></bsdf>"
+                         "<shape type='rectangle'><transform name='to_world'><translate z='-1'/></transform>"
+                         "<ref id='M'/></shape>";
+    char patched[8192];
+    snprintf(patched, sizeof patched, "%.*s%s%s", (int)(at - xml), xml, mirror, at);
+    write_text("scene.xml", patched);
+    write_render(ctx, patched, 4, "target.exr");
+    char cmd[8192];
+    snprintf(cmd, sizeof cmd, "cd '%s' && '%s/cli/pbdr' info scene.xml --params > info.txt 2>&1", test_tmpdir(),
+             PBDR_BUILD_DIR);
+    CHECK(system(cmd) == 0);
+    char *info = read_text(test_path("info.txt"));
+    CHECK(info != NULL);
+    if (info) {
+        const char *eta = strstr(info, "M.eta.value"), *spec = strstr(info, "M.specular_reflectance.value");
+        const char *refl = strstr(info, "X.reflectance.value");
+        CHECK_MSG(eta && spec && refl, "info --params: %s", info);
+        if (eta && spec && refl) {
+            CHECK_MSG(strncmp(strchr(eta, ' ') + strspn(strchr(eta, ' '), " "), "rgb      fixed", 14) == 0,
+                      "M.eta.value is not marked fixed: %.120s", eta);
+            CHECK(strstr(eta, "no derivative") == NULL || strchr(eta, '\n') > strstr(eta, "Fresnel"));
+            CHECK_MSG(strncmp(strchr(spec, ' ') + strspn(strchr(spec, ' '), " "), "rgb      diff", 13) == 0,
+                      "M.specular_reflectance.value is not marked differentiable: %.120s", spec);
+            CHECK_MSG(strncmp(strchr(refl, ' ') + strspn(strchr(refl, ' '), " "), "rgb      diff", 13) == 0,
+                      "X.reflectance.value is not marked differentiable: %.120s", refl);
+        }
+        free(info);
+    }
+    int rc = run_grad("scene.xml --target target.exr --param M.eta.value -o out");
+    CHECK_MSG(rc == 1, "exit status %d", rc);
+    char *err = read_text(test_path("grad.err"));
+    CHECK_MSG(err && strstr(err, "pbdr: error: ") == err && strstr(err, "'M.eta.value' has no derivative") &&
+                  strchr(err, '\n') == err + strlen(err) - 1,
+              "stderr: %s", err ? err : "(none)");
+    CHECK(!file_exists(test_path("out/grad.json")));
+    free(err);
+    pbdr_context_release(ctx);
+}

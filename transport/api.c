@@ -188,5 +188,6 @@ pbdr_status pbdr_scene_param_info(const pbdr_scene *scene, size_t index, pbdr_pa
     memcpy(out->shape, p->shape, sizeof out->shape);
     out->alias_count = p->alias_count;
     out->aliases = (const char *const *)p->aliases;
+    out->no_derivative = p->no_grad;
     return PBDR_OK;
 }
