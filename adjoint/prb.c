@@ -62,7 +62,7 @@ static void on_emission(void *user, const emitter *e, const surface_hit *hit, ve
 {
     adjoint_path *ap = user;
     vec2 uv = hit ? hit->uv : (e->type == EMITTER_ENVMAP ? emitter_env_uv(e, d) : (vec2){0.f, 0.f});
-    scatter_emitter(e, uv, vmul(ap->A, weight), &ap->nonfinite);
+    scatter_emitter(e, hit, uv, vmul(ap->A, weight), &ap->nonfinite);
     ap->R = vsub(ap->R, vmul(weight, le));
 }
 
@@ -132,7 +132,7 @@ static void on_nee(void *user, const nee_record *rec)
 {
     adjoint_path *ap = user;
     const emitter *e = rec->es.emitter;
-    scatter_emitter(e, rec->es.uv, vmul(ap->A, rec->dC_dLe), &ap->nonfinite);
+    scatter_emitter(e, &rec->es.light, rec->es.uv, vmul(ap->A, rec->dC_dLe), &ap->nonfinite);
     if (rec->hit && rec->b->type == BSDF_DIFFUSE && rec->hit->shape->grad_positions) {
         /* A moving surface turns its normal: C carries |n . wo|, so
          * dC/dn = C wo / (n . wo) (the light sample held fixed). */

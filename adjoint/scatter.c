@@ -1,7 +1,6 @@
 #include "scatter.h"
 
 #include <math.h>
-#include <string.h>
 
 #include "core/params.h"
 #include "transport/edges.h"
@@ -21,21 +20,13 @@ static void add3(float *dst, vec3 g)
     atomic_add_float(dst + 2, g.z);
 }
 
-void scatter_texture(const texture *t, vec2 uv, vec3 g, uint64_t *nonfinite)
-{
-    surface_hit at;
-    memset(&at, 0, sizeof at);
-    at.uv = uv;
-    texture_backward(t, &at, g, nonfinite);
-}
-
-void scatter_emitter(const emitter *e, vec2 uv, vec3 g, uint64_t *nonfinite)
+void scatter_emitter(const emitter *e, const surface_hit *at, vec2 uv, vec3 g, uint64_t *nonfinite)
 {
     if (!finite_or_count(g, nonfinite))
         return;
     switch (e->type) {
     case EMITTER_AREA:
-        scatter_texture(e->radiance, uv, g, nonfinite);
+        texture_backward(e->radiance, at, g, nonfinite);
         return;
     case EMITTER_POINT:
     case EMITTER_DIRECTIONAL:

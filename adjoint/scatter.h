@@ -9,12 +9,11 @@
 
 #include "transport/scene.h"
 
-/* g = d(loss)/d(texture value at uv), per channel. */
-void scatter_texture(const texture *t, vec2 uv, vec3 g, uint64_t *nonfinite);
-
-/* g = d(loss)/d(the emitter's quantity): radiance at uv (area, envmap: uv is
- * the surface / lat-long uv), intensity, irradiance or constant radiance. */
-void scatter_emitter(const emitter *e, vec2 uv, vec3 g, uint64_t *nonfinite);
+/* g = d(loss)/d(the emitter's quantity): an area emitter's radiance at the
+ * point `at` on it (a ray's hit or a light sample's point: its texture may
+ * read more than uv), an envmap's at lat-long uv, intensity, irradiance or
+ * constant radiance. */
+void scatter_emitter(const emitter *e, const surface_hit *at, vec2 uv, vec3 g, uint64_t *nonfinite);
 
 /* g = d(loss)/d(sigma_t at p) and d(loss)/d(albedo at p), per channel. */
 void scatter_sigma_t(const medium *m, vec3 p, vec3 g, uint64_t *nonfinite);

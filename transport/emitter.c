@@ -176,7 +176,8 @@ int emitter_sample_direction(const pbdr_scene *sc, const surface_hit *ref, vec3 
         vec3 nl;
         vec2 uv;
         float pdf_area;
-        vec3 p = shape_sample_point(e->shape, (vec2){u.y, u.z}, u_reuse, &nl, &uv, &pdf_area);
+        surface_hit *lh = &out->light;
+        vec3 p = shape_sample_point(e->shape, (vec2){u.y, u.z}, u_reuse, &nl, &uv, &lh->prim, &lh->bary, &pdf_area);
         vec3 d = vsub(p, ref->p);
         float dist2 = vdot(d, d), dist = sqrtf(dist2);
         if (!(dist > 0.f))
@@ -185,13 +186,12 @@ int emitter_sample_direction(const pbdr_scene *sc, const surface_hit *ref, vec3 
         float cos_l = -vdot(nl, d);
         if (cos_l <= 0.f)
             return 0;
-        surface_hit lh = {0};
-        lh.p = p;
-        lh.ng = nl;
-        lh.sh = frame_from_normal(nl);
-        lh.shape = e->shape;
-        lh.uv = uv;
-        vec3 le = emitter_eval_area(e, &lh, vneg(d));
+        lh->p = p;
+        lh->ng = nl;
+        lh->sh = frame_from_normal(nl);
+        lh->shape = e->shape;
+        lh->uv = uv;
+        vec3 le = emitter_eval_area(e, lh, vneg(d));
         out->wo = d;
         out->dist = dist;
         out->pdf = select * pdf_area * dist2 / cos_l;

@@ -502,10 +502,13 @@ vec3 surface_offset(const surface_hit *hit, vec3 dir)
     return vmadd(hit->p, hit->ng, vdot(dir, hit->ng) >= 0.f ? eps : -eps);
 }
 
-vec3 shape_sample_point(const shape *s, vec2 u, float u_tri, vec3 *normal_out, vec2 *uv_out, float *pdf_area)
+vec3 shape_sample_point(const shape *s, vec2 u, float u_tri, vec3 *normal_out, vec2 *uv_out, uint32_t *prim_out,
+                        vec2 *bary_out, float *pdf_area)
 {
     vec3 p, n;
     vec2 uv;
+    *prim_out = 0;
+    *bary_out = (vec2){0.f, 0.f};
     if (s->type == SHAPE_MESH) {
         size_t f = distrib1d_sample(&s->area_distrib, u_tri, NULL);
         const uint32_t *tri = s->indices + 3 * f;
@@ -514,6 +517,8 @@ vec3 shape_sample_point(const shape *s, vec2 u, float u_tri, vec3 *normal_out, v
         vec3 a = v3(p0[0], p0[1], p0[2]), b = v3(p1[0], p1[1], p1[2]), c = v3(p2[0], p2[1], p2[2]);
         vec2 bc = warp_uniform_triangle(u);
         float b0 = 1.f - bc.x - bc.y;
+        *prim_out = (uint32_t)f;
+        *bary_out = bc;
         p = vadd(vadd(vscale(a, b0), vscale(b, bc.x)), vscale(c, bc.y));
         n = vnormalize(vcross(vsub(b, a), vsub(c, a)));
         if (s->normals) {

@@ -22,6 +22,14 @@ typedef struct builder {
     bsdf *default_emitter_bsdf;  /* ... and for emitting shapes: diffuse 0 */
     char key[512];      /* parameter key of the object being built (Mitsuba traverse path) */
     size_t unnamed;     /* counter for objects without id or parent */
+    /* Named children a plugin read (claim_child), until check_children
+     * looks at their parent. */
+    const xml_child **claimed;
+    size_t claimed_count, claimed_cap;
+    /* mesh_attribute textures and their nodes, matched with the meshes'
+     * attributes once every shape is built (mesh_attributes_add_params). */
+    struct attribute_texture { texture *tex; const xml_node *node; } *attribute_textures;
+    size_t attribute_texture_count, attribute_texture_cap;
 } builder;
 
 #define GROW(arr, count, cap)                                                      \
@@ -62,17 +70,26 @@ pbdr_status build_top_level(builder *b, xml_node *n, const char *name, size_t in
                             pbdr_status (*build)(builder *, xml_node *));
 /* "FILE:LINE: <tag> '<type>': what" */
 pbdr_status node_fail(builder *b, const xml_node *n, pbdr_status st, const char *what);
-/* Children other than named textures must be claimed by the plugin; this
- * reports the first one nobody wanted. */
+/* Records that the plugin read child c (a named texture, through
+ * texture_param). */
+pbdr_status claim_child(builder *b, const xml_child *c);
+/* Every child must be one of allowed_tags or a named child the plugin read
+ * (claim_child); this reports the first other one, e.g. a texture on a
+ * parameter the plugin does not take as a texture, or of an unknown name. */
 pbdr_status check_children(builder *b, xml_node *n, const char *const *allowed_tags);
 
 /* ---- textures (load_texture.c) ---- */
 /* channels: 3 for colours, 1 for scalars (value.x). */
 pbdr_status constant_texture(builder *b, int channels, vec3 value, const texture **out);
-pbdr_status build_texture(builder *b, xml_node *n, int channels, const texture **out);
 /* A top-level texture no plugin referenced: built as a colour texture, so
  * that its file and properties are checked all the same. */
 pbdr_status build_unused_texture(builder *b, xml_node *n);
+/* Once every shape is built: each mesh's attributes as parameters
+ * `<id>.<name>` (as Mitsuba's Mesh::traverse; not for shapegroup members,
+ * which have no parameters), and each mesh_attribute texture linked to them;
+ * a mesh_attribute texture no mesh can feed (no attribute of that name with
+ * channels its use reads) is an error. */
+pbdr_status mesh_attributes_add_params(builder *b);
 /* A parameter that may be given as a value (rgb / spectrum / float for
  * colours, float for scalars) or as a nested (or referenced) texture with
  * that name; values must lie in [lo, hi]. Registered as `<name>.value`, or as
@@ -101,6 +118,8 @@ pbdr_status microfacet_param(builder *b, xml_query *q, int anisotropic, microfac
 /* attached: the shape an area emitter is nested in (NULL at top level). */
 pbdr_status build_emitter(builder *b, xml_node *n, shape *attached);
 pbdr_status build_medium(builder *b, xml_node *n, const char *role, const medium **out);
+/* A `gridvolume` node's grid, placed in the world (media and volume textures). */
+pbdr_status build_gridvolume(builder *b, xml_node *n, grid **out);
 pbdr_status build_shape(builder *b, xml_node *n);
 pbdr_status build_sensor(builder *b, xml_node *n);
 /* Once the shape array no longer moves: emitters re-pointed at their

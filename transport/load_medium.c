@@ -26,7 +26,7 @@ static pbdr_status add_medium(builder *b, xml_node *n, medium **out)
  * fill the unit cube of to_world (or the file's bounding box with
  * use_grid_bbox); .vdb grids keep their own index-to-world transform, with
  * to_world applied on top. */
-static pbdr_status build_gridvolume(builder *b, xml_node *n, grid **out)
+pbdr_status build_gridvolume(builder *b, xml_node *n, grid **out)
 {
     xml_query q = xml_query_begin(b->ctx, b->doc, n);
     const char *filename = xml_string(&q, "filename", NULL);

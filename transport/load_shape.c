@@ -680,6 +680,7 @@ void shape_release(shape *s)
         free(s->attributes[i].data);
     }
     free(s->attributes);
+    free(s->attribute_grad);
     sdf_grid_free(s->sdf);
     distrib1d_free(&s->area_distrib);
     mesh_edges_free(s->edges);

@@ -38,6 +38,8 @@ typedef struct shape {
     uint32_t *indices;        /* 3F */
     mesh_attribute *attributes; /* Mitsuba's mesh attributes (vertex_color, face_weight, ...) */
     size_t attribute_count;
+    float **attribute_grad;   /* per attribute: the gradient of `<id>.<name>` when enabled, else NULL */
+    uint64_t attribute_version; /* bumped when attribute values are written */
     /* SHAPE_SPHERE */
     vec3 center;
     float radius;             /* also SHAPE_CYLINDER */
@@ -97,8 +99,11 @@ const mesh_attribute *shape_find_attribute(const shape *s, const char *name);
 int shape_attribute_eval(const mesh_attribute *a, const surface_hit *hit, float out[MESH_ATTRIBUTE_MAX_CHANNELS]);
 
 /* A uniformly sampled point on a shape (area density 1/area) with its
- * normal (on the side of the shading normal) and surface uv. */
-vec3 shape_sample_point(const shape *s, vec2 u, float u_tri, vec3 *normal_out, vec2 *uv_out, float *pdf_area);
+ * normal (on the side of the shading normal) and surface uv; for meshes also
+ * its triangle and barycentrics (b1, b2) as a hit has them (0 and (0, 0)
+ * for other shapes). */
+vec3 shape_sample_point(const shape *s, vec2 u, float u_tri, vec3 *normal_out, vec2 *uv_out, uint32_t *prim_out,
+                        vec2 *bary_out, float *pdf_area);
 
 /* ---------------------------------------------------------------- emitters */
 
@@ -139,6 +144,7 @@ typedef struct emitter_sample {
     float factor;     /* weight / le: 1 / pdf, or the inverse-square falloff over the choice */
     vec2 uv;          /* area: the surface uv of the sampled point; envmap: its lat-long uv */
     vec3 light_n;     /* area: the emitter's surface normal at the sampled point */
+    surface_hit light; /* area: the sampled point as a hit (what its radiance texture was looked up at) */
     const emitter *emitter; /* the emitter chosen */
 } emitter_sample;
 

@@ -97,16 +97,34 @@ pbdr_status node_fail(builder *b, const xml_node *n, pbdr_status st, const char 
 {
     return pbdr_fail(b->ctx, st, "%s:%d: %s '%s': %s", n->file, n->line, n->tag, n->type ? n->type : "", what);
 }
+pbdr_status claim_child(builder *b, const xml_child *c)
+{
+    GROW(b->claimed, b->claimed_count, b->claimed_cap);
+    b->claimed[b->claimed_count++] = c;
+    return PBDR_OK;
+}
+
+/* Whether child c was claimed; its claim is dropped (a child has one
+ * parent, checked once), so the list holds only the claims of objects still
+ * being built. */
+static int take_claim(builder *b, const xml_child *c)
+{
+    for (size_t i = b->claimed_count; i-- > 0;)
+        if (b->claimed[i] == c) {
+            b->claimed[i] = b->claimed[--b->claimed_count];
+            return 1;
+        }
+    return 0;
+}
+
 pbdr_status check_children(builder *b, xml_node *n, const char *const *allowed_tags)
 {
     for (size_t i = 0; i < n->child_count; i++) {
         xml_child *c = &n->children[i];
-        int ok = 0;
+        int ok = take_claim(b, c);
         for (const char *const *t = allowed_tags; t && *t; t++)
             if (strcmp(c->node->tag, *t) == 0)
                 ok = 1;
-        if (c->name && strcmp(c->node->tag, "texture") == 0)
-            ok = 1;
         if (!ok)
             return pbdr_fail(b->ctx, PBDR_ERROR_UNSUPPORTED, "%s:%d: %s '%s' does not take a nested %s%s%s%s",
                              c->file, c->line, n->tag, n->type ? n->type : "", c->node->tag,
@@ -170,10 +188,8 @@ void scene_free(pbdr_scene *sc)
     for (size_t i = 0; i < sc->bsdf_count; i++)
         free(sc->bsdfs[i]);
     free(sc->bsdfs);
-    for (size_t i = 0; i < sc->texture_count; i++) {
-        free(sc->textures[i]->texels);
-        free(sc->textures[i]);
-    }
+    for (size_t i = 0; i < sc->texture_count; i++)
+        texture_free(sc->textures[i]);
     free(sc->textures);
     for (size_t i = 0; i < sc->emitter_count; i++)
         emitter_free(sc->emitters[i]);
@@ -262,6 +278,10 @@ pbdr_status scene_build(pbdr_context *ctx, xml_document *doc, pbdr_scene **out)
             st = build_top_level(&b, root->children[i].node, "texture", i, build_unused_texture);
     if (st == PBDR_OK)
         st = shapes_add_params(&b);
+    if (st == PBDR_OK)
+        st = mesh_attributes_add_params(&b);
+    free(b.claimed);
+    free(b.attribute_textures);
     if (st == PBDR_OK)
         st = scene_commit_geometry(ctx, sc);
     if (st != PBDR_OK) {

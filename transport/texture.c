@@ -1,12 +1,21 @@
-/* Textures: constants and bitmaps looked up by surface uv (Mitsuba's
- * `bitmap`: texel centres at (i + 0.5) / width, row 0 at v = 0). */
+/* Textures as Mitsuba 3 looks them up: constants; bitmaps by surface uv
+ * (Dr.Jit's Texture: texel centres at (i + 0.5) / width, row 0 at v = 0;
+ * nearest filtering reads texel floor(uv * res)); checkerboards choose one of
+ * two textures by the square of uv; mesh attributes interpolate the hit
+ * triangle's vertex values or read its face's; volumes look a grid up at the
+ * hit's world position. */
 #include "texture.h"
 
 #include <math.h>
+#include <stdlib.h>
 
 #include "core/params.h"
+#include "media/grid.h"
 #include "scene.h"
 
+/* Dr.Jit's tex_wrap: repeat is the Euclidean modulo; mirror reflects every
+ * other period, so index -1 reads texel 0 and index n texel n - 1 (the edge
+ * texel is repeated at the mirror line); clamp keeps the edge texel. */
 static int texture_wrap_index(int i, int n, texture_wrap wrap)
 {
     switch (wrap) {
@@ -27,6 +36,22 @@ static int texture_wrap_index(int i, int n, texture_wrap wrap)
     }
 }
 
+/* floor(x) as an int; coordinates beyond +-2^30 texels (where float uv has
+ * no sub-texel precision left) are clamped so that the conversion and the
+ * wrap arithmetic cannot overflow. */
+static int floor_to_int(float x)
+{
+    return (int)floorf(fminf(fmaxf(x, -1073741824.f), 1073741824.f));
+}
+
+static vec2 texture_to_uv(const texture *tex, vec2 uv)
+{
+    const float *m = tex->uv_transform;
+    return (vec2){m[0] * uv.x + m[1] * uv.y + m[2], m[3] * uv.x + m[4] * uv.y + m[5]};
+}
+
+/* ----------------------------------------------------------------- bitmap */
+
 static vec3 texture_texel(const texture *tex, int x, int y)
 {
     x = texture_wrap_index(x, tex->width, tex->wrap);
@@ -37,15 +62,14 @@ static vec3 texture_texel(const texture *tex, int x, int y)
 
 static vec3 bitmap_eval(const texture *tex, vec2 uv)
 {
-    const float *m = tex->uv_transform;
-    float u = m[0] * uv.x + m[1] * uv.y + m[2];
-    float v = m[3] * uv.x + m[4] * uv.y + m[5];
-    float x = u * (float)tex->width - 0.5f, y = v * (float)tex->height - 0.5f;
+    vec2 p = texture_to_uv(tex, uv);
+    float u = p.x, v = p.y;
     if (tex->filter == TEXTURE_NEAREST)
-        return texture_texel(tex, (int)floorf(x + 0.5f), (int)floorf(y + 0.5f));
+        return texture_texel(tex, floor_to_int(u * (float)tex->width), floor_to_int(v * (float)tex->height));
+    float x = u * (float)tex->width - 0.5f, y = v * (float)tex->height - 0.5f;
     float fx = floorf(x), fy = floorf(y);
     float ax = x - fx, ay = y - fy;
-    int ix = (int)fx, iy = (int)fy;
+    int ix = floor_to_int(x), iy = floor_to_int(y);
     vec3 c00 = texture_texel(tex, ix, iy), c10 = texture_texel(tex, ix + 1, iy);
     vec3 c01 = texture_texel(tex, ix, iy + 1), c11 = texture_texel(tex, ix + 1, iy + 1);
     vec3 top = vadd(vscale(c00, 1.f - ax), vscale(c10, ax));
@@ -53,10 +77,83 @@ static vec3 bitmap_eval(const texture *tex, vec2 uv)
     return vadd(vscale(top, 1.f - ay), vscale(bottom, ay));
 }
 
+/* ----------------------------------------------------------- checkerboard */
+
+/* Mitsuba's checkerboard: per axis, whether the fractional part of the
+ * transformed uv exceeds 1/2. Its eval (colours) shows color0 where both
+ * axes agree, its eval_1 (scalars) where they differ — so a scalar
+ * checkerboard has its squares swapped against a colour one; pbdr follows
+ * Mitsuba's code. */
+static const texture *checkerboard_square(const texture *tex, vec2 uv)
+{
+    vec2 p = texture_to_uv(tex, uv);
+    int same = (p.x - floorf(p.x) > 0.5f) == (p.y - floorf(p.y) > 0.5f);
+    return (tex->channels == 3 ? same : !same) ? tex->color0 : tex->color1;
+}
+
+/* --------------------------------------------------------- mesh attribute */
+
+/* The attribute a lookup at hit reads, or NULL when it reads zero: as
+ * Mitsuba's Mesh::eval_attribute(_1), a shape without the attribute (or not
+ * a mesh) reads zero, a colour reads a 1-channel (broadcast) or 3-channel
+ * attribute, a scalar a 1-channel one; other channel counts read zero. */
+static const mesh_attribute *attribute_read(const texture *tex, const surface_hit *hit)
+{
+    if (!hit->shape)
+        return NULL;
+    const mesh_attribute *a = shape_find_attribute(hit->shape, tex->attribute);
+    if (!a || !(a->channels == 1 || (a->channels == 3 && tex->channels == 3)))
+        return NULL;
+    return a;
+}
+
+static vec3 mesh_attribute_eval(const texture *tex, const surface_hit *hit)
+{
+    const mesh_attribute *a = attribute_read(tex, hit);
+    if (!a)
+        return v3s(0.f);
+    float v[MESH_ATTRIBUTE_MAX_CHANNELS];
+    shape_attribute_eval(a, hit, v);
+    return vscale(a->channels == 1 ? v3s(v[0]) : v3(v[0], v[1], v[2]), tex->scale);
+}
+
+/* ----------------------------------------------------------------- volume */
+
+/* Mitsuba's gridvolume eval (colours) and eval_1 (scalars): a 1-channel grid
+ * is broadcast, a 3-channel one read as RGB or as its luminance. */
+static vec3 volume_eval(const texture *tex, const surface_hit *hit)
+{
+    float v[3];
+    grid_eval(tex->volume, hit->p, v);
+    if (tex->volume->channels == 1)
+        return v3s(v[0]);
+    vec3 c = v3(v[0], v[1], v[2]);
+    return tex->channels == 1 ? v3s(vlum(c)) : c;
+}
+
+/* ------------------------------------------------------------- evaluation */
+
+/* The kinds looked up by more than the hit's uv. */
+static vec3 texture_eval_at_hit(const texture *tex, const surface_hit *hit)
+{
+    switch (tex->kind) {
+    case TEXTURE_CHECKERBOARD:
+        return texture_eval(checkerboard_square(tex, hit->uv), hit);
+    case TEXTURE_MESH_ATTRIBUTE:
+        return mesh_attribute_eval(tex, hit);
+    case TEXTURE_VOLUME:
+        return volume_eval(tex, hit);
+    default:
+        return bitmap_eval(tex, hit->uv);
+    }
+}
+
 vec3 texture_eval(const texture *tex, const surface_hit *hit)
 {
     if (tex->kind == TEXTURE_CONSTANT)
         return tex->channels == 1 ? v3s(tex->value.x) : tex->value;
+    if (tex->kind != TEXTURE_BITMAP)
+        return texture_eval_at_hit(tex, hit);
     return bitmap_eval(tex, hit->uv);
 }
 
@@ -64,33 +161,55 @@ float texture_eval1(const texture *tex, const surface_hit *hit)
 {
     if (tex->kind == TEXTURE_CONSTANT)
         return tex->value.x;
+    if (tex->kind != TEXTURE_BITMAP)
+        return texture_eval_at_hit(tex, hit).x;
     return bitmap_eval(tex, hit->uv).x;
 }
 
 int texture_eval_weights(const texture *tex, vec2 uv, size_t idx[4], float w[4])
 {
-    if (tex->kind == TEXTURE_CONSTANT)
+    if (tex->kind != TEXTURE_BITMAP)
         return 0;
-    const float *m = tex->uv_transform;
-    float u = m[0] * uv.x + m[1] * uv.y + m[2];
-    float v = m[3] * uv.x + m[4] * uv.y + m[5];
-    float x = u * (float)tex->width - 0.5f, y = v * (float)tex->height - 0.5f;
+    vec2 p = texture_to_uv(tex, uv);
+    float u = p.x, v = p.y;
     if (tex->filter == TEXTURE_NEAREST) {
-        int ix = texture_wrap_index((int)floorf(x + 0.5f), tex->width, tex->wrap);
-        int iy = texture_wrap_index((int)floorf(y + 0.5f), tex->height, tex->wrap);
+        int ix = texture_wrap_index(floor_to_int(u * (float)tex->width), tex->width, tex->wrap);
+        int iy = texture_wrap_index(floor_to_int(v * (float)tex->height), tex->height, tex->wrap);
         idx[0] = (size_t)iy * tex->width + ix;
         w[0] = 1.f;
         return 1;
     }
+    float x = u * (float)tex->width - 0.5f, y = v * (float)tex->height - 0.5f;
     float fx = floorf(x), fy = floorf(y);
     float ax = x - fx, ay = y - fy;
     for (int k = 0; k < 4; k++) {
-        int ix = texture_wrap_index((int)fx + (k & 1), tex->width, tex->wrap);
-        int iy = texture_wrap_index((int)fy + (k >> 1), tex->height, tex->wrap);
+        int ix = texture_wrap_index(floor_to_int(x) + (k & 1), tex->width, tex->wrap);
+        int iy = texture_wrap_index(floor_to_int(y) + (k >> 1), tex->height, tex->wrap);
         idx[k] = (size_t)iy * tex->width + ix;
         w[k] = ((k & 1) ? ax : 1.f - ax) * ((k >> 1) ? ay : 1.f - ay);
     }
     return 4;
+}
+
+/* --------------------------------------------------------------- gradients */
+
+int texture_wants_grad(const texture *tex)
+{
+    if (!tex)
+        return 0;
+    switch (tex->kind) {
+    case TEXTURE_CHECKERBOARD:
+        return texture_wants_grad(tex->color0) || texture_wants_grad(tex->color1);
+    case TEXTURE_MESH_ATTRIBUTE:
+        for (size_t i = 0; i < tex->attribute_grad_count; i++)
+            if (*tex->attribute_grads[i])
+                return 1;
+        return 0;
+    case TEXTURE_VOLUME:
+        return tex->volume->grad != NULL;
+    default:
+        return tex->grad != NULL;
+    }
 }
 
 static void add_channels(float *dst, int channels, vec3 g)
@@ -102,6 +221,48 @@ static void add_channels(float *dst, int channels, vec3 g)
     }
 }
 
+/* d value / d (attribute values): scale times the barycentric weight of each
+ * corner (vertex attributes) or 1 (face attributes); a 1-channel attribute
+ * broadcast to a colour collects the three channels' derivatives. */
+static void mesh_attribute_backward(const texture *tex, const surface_hit *hit, vec3 g)
+{
+    const mesh_attribute *a = attribute_read(tex, hit);
+    const shape *s = hit->shape;
+    float *grad = a && s->attribute_grad ? s->attribute_grad[a - s->attributes] : NULL;
+    if (!grad)
+        return;
+    int ch = a->channels;
+    vec3 ga = vscale(ch == 3 || tex->channels == 1 ? g : v3s(g.x + g.y + g.z), tex->scale);
+    if (mesh_attribute_is_face(a)) {
+        add_channels(grad + (size_t)ch * hit->prim, ch, ga);
+        return;
+    }
+    const uint32_t *tri = s->indices + 3 * (size_t)hit->prim;
+    float w[3] = {1.f - hit->bary.x - hit->bary.y, hit->bary.x, hit->bary.y};
+    for (int k = 0; k < 3; k++)
+        if (w[k] != 0.f)
+            add_channels(grad + (size_t)ch * tri[k], ch, vscale(ga, w[k]));
+}
+
+/* d value / d voxel: the trilinear weight, per channel; a scalar lookup of
+ * a 3-channel grid is its luminance, so each channel takes its luminance
+ * coefficient. */
+static void volume_backward(const texture *tex, const surface_hit *hit, vec3 g)
+{
+    const grid *gr = tex->volume;
+    int64_t off[8];
+    float w[8];
+    int n = grid_eval_weights(gr, hit->p, off, w);
+    vec3 gv;
+    if (gr->channels == 1)
+        gv = v3s(tex->channels == 3 ? g.x + g.y + g.z : g.x);
+    else
+        gv = tex->channels == 3 ? g : vscale(v3(0.212671f, 0.715160f, 0.072169f), g.x);
+    for (int k = 0; k < n; k++)
+        if (off[k] >= 0 && w[k] != 0.f)
+            add_channels(gr->grad + off[k], gr->channels, vscale(gv, w[k]));
+}
+
 void texture_backward(const texture *tex, const surface_hit *hit, vec3 g, uint64_t *nonfinite)
 {
     if (!texture_wants_grad(tex))
@@ -110,9 +271,21 @@ void texture_backward(const texture *tex, const surface_hit *hit, vec3 g, uint64
         (*nonfinite)++;
         return;
     }
-    if (tex->kind == TEXTURE_CONSTANT) {
+    switch (tex->kind) {
+    case TEXTURE_CONSTANT:
         add_channels(tex->grad, tex->channels, g);
         return;
+    case TEXTURE_CHECKERBOARD:
+        texture_backward(checkerboard_square(tex, hit->uv), hit, g, nonfinite);
+        return;
+    case TEXTURE_MESH_ATTRIBUTE:
+        mesh_attribute_backward(tex, hit, g);
+        return;
+    case TEXTURE_VOLUME:
+        volume_backward(tex, hit, g);
+        return;
+    case TEXTURE_BITMAP:
+        break;
     }
     size_t idx[4];
     float w[4];
@@ -120,4 +293,18 @@ void texture_backward(const texture *tex, const surface_hit *hit, vec3 g, uint64
     for (int k = 0; k < n; k++)
         if (w[k] != 0.f)
             add_channels(tex->grad + (size_t)tex->channels * idx[k], tex->channels, vscale(g, w[k]));
+}
+
+void texture_free(texture *tex)
+{
+    if (!tex)
+        return;
+    free(tex->texels);
+    free(tex->attribute);
+    free(tex->attribute_grads);
+    if (tex->volume) {
+        grid_free(tex->volume);
+        free(tex->volume);
+    }
+    free(tex);
 }

@@ -1,9 +1,14 @@
-/* Textures: the spatially varying inputs of BSDFs and area emitters.
- * A texture is looked up at a surface hit (uv today; mesh attributes and
- * volumes need the hit's other fields) and is either RGB (colours) or
- * scalar (roughness, blend weights): its use decides its channel count when
- * the scene is built. The adjoint scatters d loss / d (looked-up value)
- * back through the same lookup (texture_backward). */
+/* Textures: the spatially varying inputs of BSDFs and area emitters, as
+ * Mitsuba 3's texture plugins (src/textures/): constants, `bitmap` (looked
+ * up by the hit's uv), `checkerboard` (two textures in alternating squares of
+ * uv), `mesh_attribute` (a vertex or face attribute of the mesh hit, by the
+ * hit's triangle and barycentrics) and `volume` (a grid looked up at the
+ * hit's world position). A texture is either RGB (colours) or scalar
+ * (roughness, blend weights): its use decides its channel count when the
+ * scene is built. The adjoint scatters d loss / d (looked-up value) back
+ * through the same lookup (texture_backward): into the texels, the
+ * checkerboard square's own texture, the mesh's attribute values, or the
+ * grid's voxels. */
 #ifndef PBDR_TRANSPORT_TEXTURE_H
 #define PBDR_TRANSPORT_TEXTURE_H
 
@@ -13,8 +18,11 @@
 #include "core/vecmath.h"
 
 typedef struct surface_hit surface_hit;
+typedef struct grid grid;
 
-typedef enum texture_kind { TEXTURE_CONSTANT, TEXTURE_BITMAP } texture_kind;
+typedef enum texture_kind {
+    TEXTURE_CONSTANT, TEXTURE_BITMAP, TEXTURE_CHECKERBOARD, TEXTURE_MESH_ATTRIBUTE, TEXTURE_VOLUME
+} texture_kind;
 typedef enum texture_filter { TEXTURE_BILINEAR, TEXTURE_NEAREST } texture_filter;
 typedef enum texture_wrap { TEXTURE_REPEAT, TEXTURE_MIRROR, TEXTURE_CLAMP } texture_wrap;
 
@@ -22,11 +30,19 @@ typedef struct texture {
     texture_kind kind;
     int channels;            /* 3 (RGB) or 1 (scalar: value.x, one texel value) */
     vec3 value;              /* TEXTURE_CONSTANT */
-    int width, height;       /* TEXTURE_BITMAP: linear texels, row 0 at v = 0 */
+    int width, height;       /* TEXTURE_BITMAP: linear texels, row 0 (the file's top row) at v = 0 */
     float *texels;           /* channels * width * height */
     texture_filter filter;
     texture_wrap wrap;
-    float uv_transform[6];   /* 2x3 affine map applied to uv before lookup */
+    float uv_transform[6];   /* BITMAP, CHECKERBOARD: `to_uv`, a 2x3 affine map applied to uv before lookup */
+    const struct texture *color0, *color1; /* CHECKERBOARD: the squares' textures (same channels) */
+    char *attribute;         /* MESH_ATTRIBUTE: the attribute's name (vertex_... or face_...) */
+    float scale;             /* MESH_ATTRIBUTE: Mitsuba's `scale` */
+    /* MESH_ATTRIBUTE: the gradient slots of every mesh attribute of that
+     * name (shape.attribute_grad entries), for texture_wants_grad */
+    float ***attribute_grads;
+    size_t attribute_grad_count;
+    grid *volume;            /* TEXTURE_VOLUME: the gridvolume (owned) */
     uint64_t version;        /* bumped when value or texels change */
     float *grad;             /* gradient of value / texels when enabled, else NULL */
 } texture;
@@ -37,17 +53,27 @@ vec3 texture_eval(const texture *tex, const surface_hit *hit);
 /* The value of a scalar texture at a hit. */
 float texture_eval1(const texture *tex, const surface_hit *hit);
 
-/* The texels (indices into texels / channels) and weights a lookup at uv
- * blends: 4 for bilinear, 1 for nearest filtering; 0 for constants. */
+/* The texels (indices into texels / channels) and weights a bitmap lookup
+ * at uv blends: 4 for bilinear, 1 for nearest filtering; 0 for textures
+ * without texels of their own (constants, checkerboards, mesh attributes,
+ * volumes). */
 int texture_eval_weights(const texture *tex, vec2 uv, size_t idx[4], float w[4]);
 
-/* Whether the texture's gradient is enabled. */
-static inline int texture_wants_grad(const texture *tex) { return tex && tex->grad; }
+/* Whether any gradient the texture's lookups feed is enabled (its own, a
+ * checkerboard square's, a mesh attribute's, its grid's). */
+int texture_wants_grad(const texture *tex);
 
-/* Adds g = d loss / d (the value looked up at hit) into the texture's
- * gradient through the lookup's own weights (atomic: threads share it).
- * Scalar textures take g.x. Non-finite g is dropped and counted in
- * *nonfinite. No-op when the gradient is not enabled. */
+/* Adds g = d loss / d (the value looked up at hit) into the gradients of
+ * what the lookup read, through its own weights (atomic: threads share
+ * them): a constant's value, the blended texels, the texture of the
+ * checkerboard square hit, the attribute values of the triangle's vertices
+ * (barycentric weights) or of its face, the grid's voxels (trilinear
+ * weights; voxels a sparse grid does not store have no gradient). Scalar
+ * textures take g.x. Non-finite g is dropped and counted in *nonfinite.
+ * No-op when no gradient is enabled. */
 void texture_backward(const texture *tex, const surface_hit *hit, vec3 g, uint64_t *nonfinite);
+
+/* Frees what a texture owns and the texture itself. */
+void texture_free(texture *tex);
 
 #endif
