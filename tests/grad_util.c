@@ -89,6 +89,47 @@ void grad_write_vol(pbdr_context *ctx, const char *name, int res, double (*f)(in
     free(data);
 }
 
+void grad_write_vol3(pbdr_context *ctx, const char *name, int res, double (*f)(int, int, int))
+{
+    float *data = malloc(sizeof(float) * 3 * res * res * res);
+    for (int z = 0; z < res; z++)
+        for (int y = 0; y < res; y++)
+            for (int x = 0; x < res; x++)
+                for (int c = 0; c < 3; c++)
+                    data[((z * res + y) * res + x) * 3 + c] = (float)(f(x, y, z) + 0.1 * c);
+    grid g;
+    int r3[3] = {res, res, res};
+    REQUIRE_OK(ctx, grid_create_dense(ctx, &g, r3, 3, data, NULL, GRID_OUTSIDE_CLAMP));
+    REQUIRE_OK(ctx, grid_save_vol(ctx, test_path(name), &g, v3(0, 0, 0), v3(1, 1, 1)));
+    grid_free(&g);
+    free(data);
+}
+
+const float grad_quad_vertex_color[4][3] = {{0.1f, 0.2f, 0.3f}, {0.4f, 0.5f, 0.6f}, {0.7f, 0.8f, 0.9f},
+                                            {0.2f, 0.6f, 0.4f}};
+const float grad_quad_vertex_weight[4] = {0.15f, 0.25f, 0.35f, 0.45f};
+const float grad_quad_face_color[2][3] = {{0.9f, 0.1f, 0.5f}, {0.2f, 0.3f, 0.8f}};
+const float grad_quad_face_weight[2] = {0.3f, 0.6f};
+
+void grad_write_attribute_quad(const char *name, const float vertex_color[4][3])
+{
+    char text[4096];
+    int n = snprintf(text, sizeof text,
+                     "ply\nformat ascii 1.0\nelement vertex 4\nproperty float x\nproperty float y\nproperty float z\n"
+                     "property float r\nproperty float g\nproperty float b\nproperty float weight_0\n"
+                     "element face 2\nproperty list uchar int vertex_indices\nproperty float r\nproperty float g\n"
+                     "property float b\nproperty float weight_0\nend_header\n");
+    static const float xy[4][2] = {{-1, -1}, {1, -1}, {1, 1}, {-1, 1}};
+    for (int i = 0; i < 4; i++)
+        n += snprintf(text + n, sizeof text - (size_t)n, "%g %g 0 %.9g %.9g %.9g %.9g\n", xy[i][0], xy[i][1],
+                      vertex_color[i][0], vertex_color[i][1], vertex_color[i][2], grad_quad_vertex_weight[i]);
+    for (int f = 0; f < 2; f++)
+        n += snprintf(text + n, sizeof text - (size_t)n, "3 0 %d %d %.9g %.9g %.9g %.9g\n", 1 + f, 2 + f,
+                      grad_quad_face_color[f][0], grad_quad_face_color[f][1], grad_quad_face_color[f][2],
+                      grad_quad_face_weight[f]);
+    test_write_bytes(test_path(name), text, (size_t)n);
+}
+
 
 static double seconds_now(void)
 {

@@ -65,4 +65,16 @@ void grad_check(const char *what, const char *aname, grad_estimate a, const char
 /* Writes test_tmpdir()/name: a res^3 .vol grid whose voxel (x, y, z) holds f. */
 void grad_write_vol(pbdr_context *ctx, const char *name, int res, double (*f)(int, int, int));
 
+/* Writes test_tmpdir()/name: a 3-channel res^3 .vol grid whose voxel
+ * (x, y, z) holds f + 0.1 c in channel c. */
+void grad_write_vol3(pbdr_context *ctx, const char *name, int res, double (*f)(int, int, int));
+
+/* The rectangle's unit quad as a PLY mesh (corners (-1,-1,0), (1,-1,0),
+ * (1,1,0), (-1,1,0); triangles 0 1 2 and 0 2 3, facing +z) with the mesh
+ * attributes vertex_color (the colours given), vertex_weight, face_color
+ * and face_weight (the values below), at test_tmpdir()/name. */
+extern const float grad_quad_vertex_color[4][3], grad_quad_vertex_weight[4], grad_quad_face_color[2][3],
+    grad_quad_face_weight[2];
+void grad_write_attribute_quad(const char *name, const float vertex_color[4][3]);
+
 #endif

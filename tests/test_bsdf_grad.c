@@ -21,6 +21,7 @@
 #include "core/image.h"
 #include "core/params.h"
 #include "core/rng.h"
+#include "media/grid.h"
 #include "grad_util.h"
 #include "pbdr.h"
 #include "test.h"
@@ -40,10 +41,23 @@ static void write_test_texture(pbdr_context *ctx, const char *name, float lo, fl
     image_free(&img);
 }
 
+/* The opening tag of a shape for a material: the rectangle, or the
+ * attribute quad (its corners as a PLY mesh, test_tmpdir()/quad.ply) when
+ * the material reads mesh attributes. */
+static const char *shape_for(const char *bsdf_xml, const char *id)
+{
+    static char open[256];
+    if (strstr(bsdf_xml, "mesh_attribute"))
+        snprintf(open, sizeof open, "<shape type='ply' id='%s'><string name='filename' value='quad.ply'/>", id);
+    else
+        snprintf(open, sizeof open, "<shape type='rectangle' id='%s'>", id);
+    return open;
+}
+
 static pbdr_scene *load_bsdf(pbdr_context *ctx, const char *bsdf_xml)
 {
     char xml[16384];
-    snprintf(xml, sizeof xml, "<scene version='3.0.0'><shape type='rectangle' id='s'>%s</shape></scene>", bsdf_xml);
+    snprintf(xml, sizeof xml, "<scene version='3.0.0'>%s%s</shape></scene>", shape_for(bsdf_xml, "s"), bsdf_xml);
     return grad_load_scene(ctx, xml);
 }
 
@@ -68,22 +82,36 @@ static vec3 random_direction(rng *r, int lower_too)
     return v3(s * cosf(phi), s * sinf(phi), z);
 }
 
-/* The entries of p a lookup at hit reads (all of a constant's). */
+/* The entries of p a lookup at hit may read (at most 64): all of a
+ * constant's and of a mesh attribute's (the quad has 4 vertices), the
+ * blended texels of a bitmap, the voxels a grid lookup at hit->p weighs. */
 static size_t entries_read(const param *p, const surface_hit *hit, size_t *out)
 {
-    if (p->kind != PARAM_TEXTURE) {
-        for (size_t i = 0; i < p->size; i++)
-            out[i] = i;
-        return p->size;
+    size_t n = 0;
+    if (p->kind == PARAM_TEXTURE) {
+        const texture *t = p->owner;
+        size_t idx[4];
+        float w[4];
+        int k = texture_eval_weights(t, hit->uv, idx, w);
+        for (int j = 0; j < k; j++)
+            for (int c = 0; c < t->channels; c++)
+                if (w[j] != 0.f)
+                    out[n++] = idx[j] * (size_t)t->channels + (size_t)c;
+        return n;
     }
-    const texture *t = p->owner;
-    size_t idx[4], n = 0;
-    float w[4];
-    int k = texture_eval_weights(t, hit->uv, idx, w);
-    for (int j = 0; j < k; j++)
-        for (int c = 0; c < t->channels; c++)
-            if (w[j] != 0.f)
-                out[n++] = idx[j] * (size_t)t->channels + (size_t)c;
+    if (p->kind == PARAM_GRID) {
+        const grid *g = p->owner;
+        int64_t off[8];
+        float w[8];
+        int k = grid_eval_weights(g, hit->p, off, w);
+        for (int j = 0; j < k; j++)
+            for (int c = 0; c < g->channels; c++)
+                if (off[j] >= 0 && w[j] != 0.f)
+                    out[n++] = (size_t)off[j] + (size_t)c;
+        return n;
+    }
+    for (size_t i = 0; i < p->size && i < 64; i++)
+        out[n++] = i;
     return n;
 }
 
@@ -99,6 +127,11 @@ static int check_backward(const char *what, const char *bsdf_xml)
     memset(&hit, 0, sizeof hit);
     hit.uv = (vec2){0.37f, 0.61f};
     hit.shape = &sc->shapes[0];
+    /* what mesh attributes and volumes read: triangle 1 (vertices 0 2 3)
+     * of the quad, a point inside the grids' unit cube */
+    hit.prim = 1;
+    hit.bary = (vec2){0.2f, 0.3f};
+    hit.p = v3(0.37f, 0.61f, 0.45f);
     int transmissive = (b->flags & BSDF_FLAG_TRANSMISSION) != 0, compared = 0;
     for (size_t pi = 0; pi < sc->params.count; pi++) {
         param *p = &sc->params.items[pi];
@@ -184,12 +217,50 @@ static const struct { const char *what, *xml; } backward_cases[] = {
     {"dielectric", "<bsdf type='dielectric'><float name='int_ior' value='1.6'/>"
                    "<rgb name='specular_reflectance' value='0.9'/><rgb name='specular_transmittance' value='0.8, 0.6, 0.4'/>"
                    "</bsdf>"},
+    /* textured parameters: the derivative reaches the texture the lookup read */
+    {"diffuse checkerboard", "<bsdf type='diffuse'><texture type='checkerboard' name='reflectance'>"
+                             "<rgb name='color0' value='0.2, 0.4, 0.6'/><rgb name='color1' value='0.7, 0.5, 0.3'/>"
+                             "<transform name='to_uv'><scale value='2'/></transform></texture></bsdf>"},
+    {"diffuse checkerboard of a bitmap", "<bsdf type='diffuse'><texture type='checkerboard' name='reflectance'>"
+                                         "<texture type='bitmap' name='color0'><string name='filename' value='tex.exr'/>"
+                                         "</texture></texture></bsdf>"},
+    {"roughconductor checkerboard alpha", "<bsdf type='roughconductor'><texture type='checkerboard' name='alpha'>"
+                                          "<float name='color0' value='0.3'/><float name='color1' value='0.1'/>"
+                                          "</texture></bsdf>"},
+    {"diffuse vertex_color", "<bsdf type='diffuse'><texture type='mesh_attribute' name='reflectance'>"
+                             "<string name='name' value='vertex_color'/><float name='scale' value='0.9'/></texture>"
+                             "</bsdf>"},
+    {"diffuse vertex_weight broadcast", "<bsdf type='diffuse'><texture type='mesh_attribute' name='reflectance'>"
+                                        "<string name='name' value='vertex_weight'/></texture></bsdf>"},
+    {"diffuse face_color", "<bsdf type='diffuse'><texture type='mesh_attribute' name='reflectance'>"
+                           "<string name='name' value='face_color'/></texture></bsdf>"},
+    {"roughconductor face_weight alpha", "<bsdf type='roughconductor'><texture type='mesh_attribute' name='alpha'>"
+                                         "<string name='name' value='face_weight'/><float name='scale' value='0.5'/>"
+                                         "</texture></bsdf>"},
+    {"diffuse volume", "<bsdf type='diffuse'><texture type='volume' name='reflectance'>"
+                       "<volume type='gridvolume' name='volume'><string name='filename' value='grid.vol'/></volume>"
+                       "</texture></bsdf>"},
+    {"diffuse volume rgb", "<bsdf type='diffuse'><texture type='volume' name='reflectance'>"
+                           "<volume type='gridvolume' name='volume'><string name='filename' value='rgb.vol'/></volume>"
+                           "</texture></bsdf>"},
+    {"roughconductor volume rgb alpha (luminance)",
+     "<bsdf type='roughconductor'><texture type='volume' name='alpha'>"
+     "<volume type='gridvolume' name='volume'><string name='filename' value='rgb.vol'/></volume></texture></bsdf>"},
+    {"roughconductor constvolume alpha", "<bsdf type='roughconductor'><texture type='volume' name='alpha'>"
+                                         "<volume type='constvolume' name='volume'><float name='value' value='0.2'/>"
+                                         "</volume></texture></bsdf>"},
 };
+
+/* Voxel values of the grids of the volume cases, away from the roughness clamp. */
+static double grid_field(int x, int y, int z) { return 0.15 + 0.05 * x + 0.03 * y + 0.02 * z; }
 
 TEST(bsdf_backward_matches_central_differences)
 {
     pbdr_context *ctx = test_context(1);
     write_test_texture(ctx, "tex.exr", 0.2f, 0.8f);
+    grad_write_attribute_quad("quad.ply", grad_quad_vertex_color);
+    grad_write_vol(ctx, "grid.vol", 4, grid_field);
+    grad_write_vol3(ctx, "rgb.vol", 4, grid_field);
     pbdr_context_release(ctx);
     for (size_t i = 0; i < sizeof backward_cases / sizeof backward_cases[0]; i++) {
         int compared = check_backward(backward_cases[i].what, backward_cases[i].xml);
@@ -229,7 +300,7 @@ static const char *material_scene(const char *bsdf_xml)
              "<transform name='to_world'><lookat origin='0,1.2,3' target='0,0,0' up='0,1,0'/></transform>"
              "<film type='hdrfilm'><integer name='width' value='24'/><integer name='height' value='24'/>"
              "<rfilter type='box'/></film></sensor>"
-             "<shape type='rectangle' id='probe'><transform name='to_world'><rotate x='1' angle='-70'/></transform>"
+             "%s<transform name='to_world'><rotate x='1' angle='-70'/></transform>"
              "%s</shape>"
              "<shape type='rectangle' id='wall'><transform name='to_world'><translate z='-1.2'/></transform>"
              "<bsdf type='diffuse'><rgb name='reflectance' value='0.7, 0.6, 0.5'/></bsdf></shape>"
@@ -238,7 +309,7 @@ static const char *material_scene(const char *bsdf_xml)
              "<emitter type='area'><rgb name='radiance' value='12'/></emitter></shape>"
              "<emitter type='constant'><rgb name='radiance' value='0.2'/></emitter>"
              "</scene>",
-             bsdf_xml);
+             shape_for(bsdf_xml, "probe"), bsdf_xml);
     return xml;
 }
 
@@ -296,4 +367,58 @@ TEST(grad_dielectric_specular_transmittance)
 {
     check_whole_gradient("<bsdf type='dielectric' id='m'><rgb name='specular_transmittance' value='0.7'/></bsdf>",
                          "m.specular_transmittance.value", 0, 0.05f, 16, 48);
+}
+
+/* A checkerboard colour: the derivative reaches the colour of the squares
+ * it shades (3 x 3 squares over the quad). */
+TEST(grad_checkerboard_color)
+{
+    check_whole_gradient("<bsdf type='diffuse' id='m'><texture type='checkerboard' name='reflectance'>"
+                         "<rgb name='color0' value='0.3, 0.5, 0.7'/><rgb name='color1' value='0.6'/>"
+                         "<transform name='to_uv'><scale value='1.5'/></transform></texture></bsdf>",
+                         "m.reflectance.color0.value", 1, 0.05f, 16, 48);
+}
+
+/* A mesh attribute: vertex 2's green channel, spread over the triangles
+ * around it by barycentric weights. */
+TEST(grad_mesh_attribute_vertex_color)
+{
+    grad_write_attribute_quad("quad.ply", grad_quad_vertex_color);
+    check_whole_gradient("<bsdf type='diffuse'><texture type='mesh_attribute' name='reflectance'>"
+                         "<string name='name' value='vertex_color'/></texture></bsdf>",
+                         "probe.vertex_color", 2 * 3 + 1, 0.05f, 16, 48);
+}
+
+/* An area light whose radiance is a mesh attribute: seen directly and by
+ * light samples from a floor, whose points carry the light's triangle and
+ * barycentrics (scatter_emitter). */
+TEST(grad_area_light_mesh_attribute)
+{
+    grad_write_attribute_quad("quad.ply", grad_quad_vertex_color);
+    pbdr_context *ctx = test_context(0);
+    pbdr_scene *sc = grad_load_scene(
+        ctx, "<scene version='3.0.0'><integrator type='path'><integer name='max_depth' value='3'/></integrator>"
+             "<sensor type='perspective'><float name='fov' value='60'/>"
+             "<transform name='to_world'><lookat origin='0,-3.5,0.8' target='0,0,0.6' up='0,0,1'/></transform>"
+             "<film type='hdrfilm'><integer name='width' value='24'/><integer name='height' value='24'/>"
+             "<rfilter type='box'/></film></sensor>"
+             "<shape type='rectangle'><transform name='to_world'><scale value='2.5'/></transform>"
+             "<bsdf type='diffuse'><rgb name='reflectance' value='0.6'/></bsdf></shape>"
+             "<shape type='ply' id='light'><string name='filename' value='quad.ply'/>"
+             "<transform name='to_world'><scale value='0.6'/><rotate x='1' angle='160'/><translate z='1.4'/>"
+             "</transform><emitter type='area'><texture type='mesh_attribute' name='radiance'>"
+             "<string name='name' value='vertex_color'/><float name='scale' value='8'/></texture></emitter></shape>"
+             "</scene>");
+    image w = grad_mean_weighting(ctx, sc, 1, 1, 1);
+    param *p = grad_param(sc, "light.vertex_color");
+    size_t index = 2 * 3 + 0;
+    grad_entries e = {&index, 1};
+    grad_estimate fd = grad_fd(ctx, sc, p, e, 0.05f, &w, 16, 48, 100);
+    grad_estimate prb = grad_adjoint(ctx, sc, p, e, &w, 16, 48, 200000, GRAD_PRB, DENSITY_NULL_COLLISION);
+    grad_estimate rb = grad_adjoint(ctx, sc, p, e, &w, 16, 48, 300000, GRAD_RB, DENSITY_NULL_COLLISION);
+    grad_check("light.vertex_color[6] prb", "prb", prb, "fd", fd, 0.03, 0.10);
+    grad_check("light.vertex_color[6] rb", "rb", rb, "fd", fd, 0.03, 0.10);
+    image_free(&w);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
 }

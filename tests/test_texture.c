@@ -14,8 +14,6 @@
 #include "core/image.h"
 #include "core/rng.h"
 #include "grad_util.h"
-#include "media/grid.h"
-#include "media/grid_io.h"
 #include "pbdr.h"
 #include "test.h"
 #include "transport/render.h"
@@ -364,32 +362,6 @@ TEST(texture_checkerboard_squares)
 
 /* ---------------------------------------------------------- mesh attribute */
 
-/* A unit quad (the rectangle's corners, two triangles 0 1 2 and 0 2 3) with
- * vertex_color, vertex_weight, face_color and face_weight. */
-static const float quad_vertex_color[4][3] = {{0.1f, 0.2f, 0.3f}, {0.4f, 0.5f, 0.6f}, {0.7f, 0.8f, 0.9f},
-                                              {0.2f, 0.6f, 0.4f}};
-static const float quad_vertex_weight[4] = {0.15f, 0.25f, 0.35f, 0.45f};
-static const float quad_face_color[2][3] = {{0.9f, 0.1f, 0.5f}, {0.2f, 0.3f, 0.8f}};
-static const float quad_face_weight[2] = {0.3f, 0.6f};
-
-static void write_quad_ply(const char *name, const float (*vertex_color)[3])
-{
-    char text[4096];
-    int n = snprintf(text, sizeof text,
-                     "ply\nformat ascii 1.0\nelement vertex 4\nproperty float x\nproperty float y\nproperty float z\n"
-                     "property float r\nproperty float g\nproperty float b\nproperty float weight_0\n"
-                     "element face 2\nproperty list uchar int vertex_indices\nproperty float r\nproperty float g\n"
-                     "property float b\nproperty float weight_0\nend_header\n");
-    static const float xy[4][2] = {{-1, -1}, {1, -1}, {1, 1}, {-1, 1}};
-    for (int i = 0; i < 4; i++)
-        n += snprintf(text + n, sizeof text - (size_t)n, "%g %g 0 %.9g %.9g %.9g %.9g\n", xy[i][0], xy[i][1],
-                      vertex_color[i][0], vertex_color[i][1], vertex_color[i][2], quad_vertex_weight[i]);
-    for (int f = 0; f < 2; f++)
-        n += snprintf(text + n, sizeof text - (size_t)n, "3 0 %d %d %.9g %.9g %.9g %.9g\n", 1 + f, 2 + f,
-                      quad_face_color[f][0], quad_face_color[f][1], quad_face_color[f][2], quad_face_weight[f]);
-    test_write_bytes(test_path(name), text, (size_t)n);
-}
-
 static surface_hit hit_on(const shape *s, uint32_t prim, float b1, float b2)
 {
     surface_hit h;
@@ -403,7 +375,7 @@ static surface_hit hit_on(const shape *s, uint32_t prim, float b1, float b2)
 TEST(texture_mesh_attribute_interpolates_vertices_and_reads_faces)
 {
     pbdr_context *ctx = test_context(1);
-    write_quad_ply("quad.ply", quad_vertex_color);
+    grad_write_attribute_quad("quad.ply", grad_quad_vertex_color);
     pbdr_scene *sc = load(ctx,
                           "<texture type='mesh_attribute' id='vc'><string name='name' value='vertex_color'/>"
                           "<float name='scale' value='0.5'/></texture>"
@@ -426,17 +398,17 @@ TEST(texture_mesh_attribute_interpolates_vertices_and_reads_faces)
     vec3 e;
     float ev[3];
     for (int c = 0; c < 3; c++)
-        ev[c] = 0.5f * (0.5f * quad_vertex_color[0][c] + 0.2f * quad_vertex_color[2][c] + 0.3f * quad_vertex_color[3][c]);
+        ev[c] = 0.5f * (0.5f * grad_quad_vertex_color[0][c] + 0.2f * grad_quad_vertex_color[2][c] + 0.3f * grad_quad_vertex_color[3][c]);
     CHECK_V3(texture_eval(reflectance_of(sc, 0), &h), ev[0], ev[1], ev[2], 1e-6);
     h.shape = &sc->shapes[1];
-    e = v3(quad_face_color[1][0], quad_face_color[1][1], quad_face_color[1][2]);
+    e = v3(grad_quad_face_color[1][0], grad_quad_face_color[1][1], grad_quad_face_color[1][2]);
     CHECK_V3(texture_eval(reflectance_of(sc, 1), &h), e.x, e.y, e.z, 1e-7);
     /* a 1-channel attribute is broadcast to a colour */
     h = hit_on(&sc->shapes[2], 0, 0.6f, 0.1f); /* triangle 0 = 0 1 2: weights 0.3, 0.6, 0.1 */
-    float w = 0.3f * quad_vertex_weight[0] + 0.6f * quad_vertex_weight[1] + 0.1f * quad_vertex_weight[2];
+    float w = 0.3f * grad_quad_vertex_weight[0] + 0.6f * grad_quad_vertex_weight[1] + 0.1f * grad_quad_vertex_weight[2];
     CHECK_V3(texture_eval(reflectance_of(sc, 2), &h), w, w, w, 1e-6);
     h.shape = &sc->shapes[3];
-    CHECK_NEAR(texture_eval1(sc->shapes[3].bsdf->conductor.rough.alpha_u, &h), 2 * quad_face_weight[0], 1e-7);
+    CHECK_NEAR(texture_eval1(sc->shapes[3].bsdf->conductor.rough.alpha_u, &h), 2 * grad_quad_face_weight[0], 1e-7);
     /* the same texture on a shape without the attribute reads 0, as in Mitsuba */
     h = hit_on(&sc->shapes[4], 0, 0.2f, 0.3f);
     CHECK_V3(texture_eval(reflectance_of(sc, 4), &h), 0, 0, 0, 0);
@@ -451,7 +423,7 @@ TEST(texture_mesh_attribute_interpolates_vertices_and_reads_faces)
         CHECK_MSG(p && p->shape[0] == expect[k].rows && p->shape[1] == expect[k].channels && p->no_grad == NULL,
                   "parameter %s", expect[k].name);
     }
-    CHECK(params_find(&sc->params, "quad.vertex_color")->data[3 * 2 + 1] == quad_vertex_color[2][1]);
+    CHECK(params_find(&sc->params, "quad.vertex_color")->data[3 * 2 + 1] == grad_quad_vertex_color[2][1]);
     pbdr_scene_release(sc);
     pbdr_context_release(ctx);
 }
@@ -459,7 +431,7 @@ TEST(texture_mesh_attribute_interpolates_vertices_and_reads_faces)
 TEST(texture_mesh_attribute_errors)
 {
     pbdr_context *ctx = test_context(1);
-    write_quad_ply("quad.ply", quad_vertex_color);
+    grad_write_attribute_quad("quad.ply", grad_quad_vertex_color);
     EXPECT_ERROR(ctx,
                  "<shape type='ply'><string name='filename' value='quad.ply'/><bsdf type='diffuse'>"
                  "<texture type='mesh_attribute' name='reflectance'><string name='name' value='vertex_colour'/>"
@@ -488,7 +460,7 @@ TEST(texture_mesh_attribute_errors)
 TEST(texture_mesh_attribute_on_light_samples)
 {
     pbdr_context *ctx = test_context(1);
-    write_quad_ply("quad.ply", quad_vertex_color);
+    grad_write_attribute_quad("quad.ply", grad_quad_vertex_color);
     pbdr_scene *sc = load(ctx,
                           "<shape type='ply' id='light'><string name='filename' value='quad.ply'/>"
                           "<transform name='to_world'><rotate x='1' angle='180'/><translate z='2'/></transform>"
@@ -514,7 +486,7 @@ TEST(texture_mesh_attribute_on_light_samples)
         for (int k = 0; k < 3; k++) {
             const float *v = s->positions + 3 * t[k];
             p = vadd(p, vscale(v3(v[0], v[1], v[2]), b[k]));
-            const float *c = quad_vertex_color[t[k]];
+            const float *c = grad_quad_vertex_color[t[k]];
             le = vadd(le, vscale(v3(c[0], c[1], c[2]), 3.f * b[k]));
         }
         CHECK(vlen(vsub(p, vadd(ref.p, vscale(es.wo, es.dist)))) < 1e-4f);
@@ -532,7 +504,7 @@ TEST(texture_mesh_attribute_emitter_renders_as_its_constant)
     pbdr_context *ctx = test_context(0);
     static const float uniform[4][3] = {{0.7f, 0.4f, 0.2f}, {0.7f, 0.4f, 0.2f}, {0.7f, 0.4f, 0.2f},
                                         {0.7f, 0.4f, 0.2f}};
-    write_quad_ply("quad.ply", uniform);
+    grad_write_attribute_quad("quad.ply", uniform);
     const char *fmt = "<scene version='3.0.0'><integrator type='path'><integer name='max_depth' value='3'/></integrator>"
                       "<sensor type='perspective'><float name='fov' value='60'/>"
                       "<transform name='to_world'><lookat origin='0,-3,1.5' target='0,0,0.5' up='0,0,1'/></transform>"
@@ -568,22 +540,6 @@ TEST(texture_mesh_attribute_emitter_renders_as_its_constant)
 
 static double linear_field(int x, int y, int z) { return 0.1 + 0.02 * x + 0.05 * y + 0.1 * z; }
 
-/* A 3-channel 4^3 .vol grid: channel c of voxel (x, y, z) is linear_field + 0.1 c. */
-static void write_rgb_vol(pbdr_context *ctx, const char *name)
-{
-    float data[4 * 4 * 4 * 3];
-    for (int z = 0; z < 4; z++)
-        for (int y = 0; y < 4; y++)
-            for (int x = 0; x < 4; x++)
-                for (int c = 0; c < 3; c++)
-                    data[((z * 4 + y) * 4 + x) * 3 + c] = (float)(linear_field(x, y, z) + 0.1 * c);
-    grid g;
-    int r3[3] = {4, 4, 4};
-    REQUIRE_OK(ctx, grid_create_dense(ctx, &g, r3, 3, data, NULL, GRID_OUTSIDE_CLAMP));
-    REQUIRE_OK(ctx, grid_save_vol(ctx, test_path(name), &g, v3(0, 0, 0), v3(1, 1, 1)));
-    grid_free(&g);
-}
-
 /* Mitsuba's volume texture: the gridvolume at the hit's world position
  * (voxel centres at (i + 0.5) / 4 of to_world's unit cube, clamped
  * outside), broadcast or as luminance by use; a constvolume's value. */
@@ -591,7 +547,7 @@ TEST(texture_volume_looks_up_world_positions)
 {
     pbdr_context *ctx = test_context(1);
     grad_write_vol(ctx, "grid.vol", 4, linear_field);
-    write_rgb_vol(ctx, "rgb.vol");
+    grad_write_vol3(ctx, "rgb.vol", 4, linear_field);
     write_texel_image(ctx, "tex.exr");
     const char *place = "<transform name='to_world'><scale value='2'/><translate x='1' y='2' z='3'/></transform>";
     char body[8192];
