@@ -221,9 +221,9 @@ static const struct { const char *what, *xml; } backward_cases[] = {
     {"diffuse checkerboard", "<bsdf type='diffuse'><texture type='checkerboard' name='reflectance'>"
                              "<rgb name='color0' value='0.2, 0.4, 0.6'/><rgb name='color1' value='0.7, 0.5, 0.3'/>"
                              "<transform name='to_uv'><scale value='2'/></transform></texture></bsdf>"},
-    {"diffuse checkerboard of a bitmap", "<bsdf type='diffuse'><texture type='checkerboard' name='reflectance'>"
-                                         "<texture type='bitmap' name='color0'><string name='filename' value='tex.exr'/>"
-                                         "</texture></texture></bsdf>"},
+    {"diffuse checkerboard of a bitmap",
+     "<bsdf type='diffuse'><texture type='checkerboard' name='reflectance'>"
+     "<texture type='bitmap' name='color0'><string name='filename' value='tex.exr'/></texture></texture></bsdf>"},
     {"roughconductor checkerboard alpha", "<bsdf type='roughconductor'><texture type='checkerboard' name='alpha'>"
                                           "<float name='color0' value='0.3'/><float name='color1' value='0.1'/>"
                                           "</texture></bsdf>"},

@@ -118,7 +118,10 @@ static pbdr_scene *load_wrap_scene(pbdr_context *ctx)
 /* Texel (x, y) channel c as the test wrote it; a lookup blending texels
  * (x0, y) and (x1, y) with weights 1 - a and a. */
 static vec3 texel(int x, int y) { return v3(texel_value(x, y, 0), texel_value(x, y, 1), texel_value(x, y, 2)); }
-static vec3 blend(int x0, int x1, int y, float a) { return vadd(vscale(texel(x0, y), 1.f - a), vscale(texel(x1, y), a)); }
+static vec3 blend(int x0, int x1, int y, float a)
+{
+    return vadd(vscale(texel(x0, y), 1.f - a), vscale(texel(x1, y), a));
+}
 
 TEST(texture_bitmap_bilinear_wraps_as_mitsuba)
 {
@@ -273,11 +276,13 @@ TEST(texture_bitmap_raw_format_and_channels)
     pbdr_scene_release(sc);
     EXPECT_ERROR(ctx,
                  "<shape type='rectangle'><bsdf type='diffuse'><texture type='bitmap' name='reflectance'>"
-                 "<string name='filename' value='big.exr'/><string name='format' value='fp16'/></texture></bsdf></shape>",
+                 "<string name='filename' value='big.exr'/><string name='format' value='fp16'/></texture></bsdf>"
+                 "</shape>",
                  "texture 'bitmap': pixel 0 exceeds the range of format 'float16'");
     EXPECT_ERROR(ctx,
                  "<shape type='rectangle'><bsdf type='diffuse'><texture type='bitmap' name='reflectance'>"
-                 "<string name='filename' value='big.exr'/><string name='format' value='half'/></texture></bsdf></shape>",
+                 "<string name='filename' value='big.exr'/><string name='format' value='half'/></texture></bsdf>"
+                 "</shape>",
                  "parameter 'format' must be one of 'auto', 'variant', 'float16', 'fp16', 'uint8', not 'half'");
     EXPECT_ERROR(ctx,
                  "<shape type='rectangle'><bsdf type='diffuse'><texture type='bitmap' name='reflectance'>"
@@ -300,15 +305,19 @@ TEST(texture_checkerboard_squares)
     pbdr_context *ctx = test_context(1);
     write_texel_image(ctx, "tex.exr");
     pbdr_scene *sc = load(ctx,
-                          "<shape type='rectangle'><bsdf type='diffuse'><texture type='checkerboard' name='reflectance'>"
+                          "<shape type='rectangle'><bsdf type='diffuse'>"
+                          "<texture type='checkerboard' name='reflectance'>"
                           "<rgb name='color0' value='0.1, 0.2, 0.3'/><rgb name='color1' value='0.6, 0.5, 0.4'/>"
                           "<transform name='to_uv'><scale value='4'/></transform></texture></bsdf></shape>"
-                          "<shape type='rectangle'><bsdf type='roughconductor'><texture type='checkerboard' name='alpha'>"
+                          "<shape type='rectangle'><bsdf type='roughconductor'>"
+                          "<texture type='checkerboard' name='alpha'>"
                           "<float name='color0' value='0.05'/><float name='color1' value='0.3'/>"
                           "<transform name='to_uv'><scale value='4'/></transform></texture></bsdf></shape>"
-                          "<shape type='rectangle'><bsdf type='diffuse'><texture type='checkerboard' name='reflectance'>"
+                          "<shape type='rectangle'><bsdf type='diffuse'>"
+                          "<texture type='checkerboard' name='reflectance'>"
                           "</texture></bsdf></shape>"
-                          "<shape type='rectangle'><bsdf type='diffuse'><texture type='checkerboard' name='reflectance'>"
+                          "<shape type='rectangle'><bsdf type='diffuse'>"
+                          "<texture type='checkerboard' name='reflectance'>"
                           "<texture type='bitmap' name='color1'><string name='filename' value='tex.exr'/></texture>"
                           "</texture></bsdf></shape>");
     static const struct {
@@ -398,7 +407,8 @@ TEST(texture_mesh_attribute_interpolates_vertices_and_reads_faces)
     vec3 e;
     float ev[3];
     for (int c = 0; c < 3; c++)
-        ev[c] = 0.5f * (0.5f * grad_quad_vertex_color[0][c] + 0.2f * grad_quad_vertex_color[2][c] + 0.3f * grad_quad_vertex_color[3][c]);
+        ev[c] = 0.5f * (0.5f * grad_quad_vertex_color[0][c] + 0.2f * grad_quad_vertex_color[2][c] +
+                        0.3f * grad_quad_vertex_color[3][c]);
     CHECK_V3(texture_eval(reflectance_of(sc, 0), &h), ev[0], ev[1], ev[2], 1e-6);
     h.shape = &sc->shapes[1];
     e = v3(grad_quad_face_color[1][0], grad_quad_face_color[1][1], grad_quad_face_color[1][2]);
@@ -505,7 +515,8 @@ TEST(texture_mesh_attribute_emitter_renders_as_its_constant)
     static const float uniform[4][3] = {{0.7f, 0.4f, 0.2f}, {0.7f, 0.4f, 0.2f}, {0.7f, 0.4f, 0.2f},
                                         {0.7f, 0.4f, 0.2f}};
     grad_write_attribute_quad("quad.ply", uniform);
-    const char *fmt = "<scene version='3.0.0'><integrator type='path'><integer name='max_depth' value='3'/></integrator>"
+    const char *fmt = "<scene version='3.0.0'>"
+                      "<integrator type='path'><integer name='max_depth' value='3'/></integrator>"
                       "<sensor type='perspective'><float name='fov' value='60'/>"
                       "<transform name='to_world'><lookat origin='0,-3,1.5' target='0,0,0.5' up='0,0,1'/></transform>"
                       "<film type='hdrfilm'><integer name='width' value='16'/><integer name='height' value='16'/>"
