@@ -684,6 +684,11 @@ TEST(texture_unread_named_texture_is_an_error)
              "<shape type='rectangle'><bsdf type='diffuse'><texture type='noise' name='reflectance'/></bsdf></shape>");
     EXPECT_ERROR(ctx, body,
                  "texture 'noise': unsupported texture type (supported: bitmap, checkerboard, mesh_attribute, volume)");
+    /* the same hole for a medium's volumes */
+    EXPECT_ERROR(ctx,
+                 "<medium type='heterogeneous'><volume type='constvolume' name='density'>"
+                 "<float name='value' value='2'/></volume></medium>",
+                 "medium 'heterogeneous' does not take a nested volume named 'density'");
     /* what is read loads: a referenced texture on two parameters of two plugins */
     snprintf(body, sizeof body,
              "<texture type='bitmap' id='t'>%s</texture>"

@@ -102,6 +102,8 @@ static pbdr_status volume_param(builder *b, xml_query *q, const char *name, vec3
         if (c->is_ref)
             return xml_query_fail(q, PBDR_ERROR_UNSUPPORTED, "line %d: volumes cannot be shared through <ref>",
                                   c->line);
+        if ((q->status = claim_child(b, c)) != PBDR_OK)
+            return q->status;
         v->used = 1;
         if (v->type && strcmp(v->type, "constvolume") == 0) {
             xml_query vq = xml_query_begin(b->ctx, b->doc, v);
@@ -231,17 +233,12 @@ static pbdr_status build_medium_plugin(builder *b, xml_node *n, medium *m)
         m->majorant_cell = r / 8 < 4 ? 4 : (r / 8 > 32 ? 32 : r / 8);
     }
     m->phase.type = PHASE_ISOTROPIC;
-    for (size_t i = 0; i < n->child_count; i++) {
-        xml_child *c = &n->children[i];
-        if (strcmp(c->node->tag, "phase") == 0) {
-            if ((st = build_phase(b, c->node, &m->phase)) != PBDR_OK)
-                return st;
-        } else if (!(c->name && strcmp(c->node->tag, "volume") == 0)) {
-            return pbdr_fail(b->ctx, PBDR_ERROR_UNSUPPORTED, "%s:%d: medium '%s' does not take a nested %s", n->file,
-                             c->line, type, c->node->tag);
-        }
-    }
-    if ((st = xml_query_end(&q)) != PBDR_OK)
+    for (size_t i = 0; i < n->child_count; i++)
+        if (strcmp(n->children[i].node->tag, "phase") == 0 &&
+            (st = build_phase(b, n->children[i].node, &m->phase)) != PBDR_OK)
+            return st;
+    static const char *const phase_tag[] = {"phase", NULL};
+    if ((st = xml_query_end(&q)) != PBDR_OK || (st = check_children(b, n, phase_tag)) != PBDR_OK)
         return st;
     return medium_prepare(b->ctx, m);
 }

@@ -53,7 +53,8 @@ pbdr_status constant_texture(builder *b, int channels, vec3 value, const texture
     return PBDR_OK;
 }
 
-/* Registers the parameter registered last as refusing its gradient when the use says so. */
+/* Registers a texture's parameter under the builder's key, held to the
+ * use's range, its gradient refused when the use says so. */
 static pbdr_status add_use_param(builder *b, const char *suffix, param_kind kind, float *data, size_t size,
                                  const int shape[3], uint64_t *version, texture_use use, void *owner, float **grad)
 {
