@@ -92,9 +92,10 @@ pbdr_status build_unused_texture(builder *b, xml_node *n);
 pbdr_status mesh_attributes_add_params(builder *b);
 /* A parameter that may be given as a value (rgb / spectrum / float for
  * colours, float for scalars) or as a nested (or referenced) texture with
- * that name; values must lie in [lo, hi]. Registered as `<name>.value`, or as
- * the texture's `data`; no_grad (NULL: differentiable) says why its gradient
- * is refused. */
+ * that name (claimed for check_children); values must lie in [lo, hi].
+ * Registered as `<name>.value`, or as the texture's own parameters
+ * (`<name>.data` of a bitmap, `<name>.color0.value` of a checkerboard, ...);
+ * no_grad (NULL: differentiable) says why its gradient is refused. */
 pbdr_status texture_param(builder *b, xml_query *q, const char *name, int channels, vec3 def, float lo, float hi,
                           const char *no_grad, const texture **out);
 /* Whether the plugin gives the parameter, as a property or a nested texture. */
