@@ -97,6 +97,7 @@ pbdr_status node_fail(builder *b, const xml_node *n, pbdr_status st, const char 
 {
     return pbdr_fail(b->ctx, st, "%s:%d: %s '%s': %s", n->file, n->line, n->tag, n->type ? n->type : "", what);
 }
+
 pbdr_status claim_child(builder *b, const xml_child *c)
 {
     GROW(b->claimed, b->claimed_count, b->claimed_cap);
