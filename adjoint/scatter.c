@@ -21,7 +21,9 @@ static void add3(float *dst, vec3 g)
     atomic_add_float(dst + 2, g.z);
 }
 
-void scatter_texture(const texture *t, vec2 uv, vec3 g, uint64_t *nonfinite)
+/* A spot's or projector's image, looked up by uv alone (no surface: the
+ * loader gives them bitmaps or constants only). */
+static void scatter_uv_texture(const texture *t, vec2 uv, vec3 g, uint64_t *nonfinite)
 {
     surface_hit at;
     memset(&at, 0, sizeof at);
@@ -29,7 +31,7 @@ void scatter_texture(const texture *t, vec2 uv, vec3 g, uint64_t *nonfinite)
     texture_backward(t, &at, g, nonfinite);
 }
 
-void scatter_emitter(const emitter *e, vec2 uv, vec3 d, vec3 g, uint64_t *nonfinite)
+void scatter_emitter(const emitter *e, const surface_hit *at, vec2 uv, vec3 d, vec3 g, uint64_t *nonfinite)
 {
     if (!finite_or_count(g, nonfinite))
         return;
@@ -43,7 +45,7 @@ void scatter_emitter(const emitter *e, vec2 uv, vec3 d, vec3 g, uint64_t *nonfin
         if (e->grad_value)
             add3(e->grad_value, vscale(vmul(g, tex), falloff));
         if (e->spot_texture)
-            scatter_texture(e->spot_texture, tex_uv, vscale(vmul(g, e->intensity), falloff), nonfinite);
+            scatter_uv_texture(e->spot_texture, tex_uv, vscale(vmul(g, e->intensity), falloff), nonfinite);
         float gi = vdot(g, vmul(e->intensity, tex));
         if (e->grad_cutoff)
             atomic_add_float(e->grad_cutoff, gi * d_cutoff);
@@ -53,13 +55,13 @@ void scatter_emitter(const emitter *e, vec2 uv, vec3 d, vec3 g, uint64_t *nonfin
     }
     case EMITTER_PROJECTOR: {
         /* le = scale * image(uv). */
-        scatter_texture(e->projector_image, uv, vscale(g, e->env_scale), nonfinite);
+        scatter_uv_texture(e->projector_image, uv, vscale(g, e->env_scale), nonfinite);
         if (e->grad_scale)
             atomic_add_float(e->grad_scale, vdot(g, texture_eval_uv(e->projector_image, uv)));
         return;
     }
     case EMITTER_AREA:
-        scatter_texture(e->radiance, uv, g, nonfinite);
+        texture_backward(e->radiance, at, g, nonfinite);
         return;
     case EMITTER_POINT:
     case EMITTER_DIRECTIONAL:

@@ -46,6 +46,7 @@ test_sources = files(
   'test_boundary.c',
   'test_lights.c',
   'test_grad_emitters.c',
+  'test_texture.c',
   'test_texture_demo.c',
   # the texture demo's metrics (texture error, texel visibility)
   '../demos/texture/texmetrics.c',

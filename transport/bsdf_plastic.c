@@ -74,7 +74,8 @@ static float fresnel_diffuse_reflectance(float eta)
 }
 
 /* Mitsuba's Texture::mean() in RGB mode: the mean of a constant's channels;
- * for a bitmap the mean of its texels' luminance (of the value, when scalar). */
+ * for a bitmap the mean of its texels' luminance (of the value, when scalar);
+ * a checkerboard's the mean of its squares'. */
 static double texture_mean(const texture *t)
 {
     switch (t->kind) {
@@ -89,8 +90,13 @@ static double texture_mean(const texture *t)
         }
         return n ? sum / (double)n : 0.0;
     }
+    case TEXTURE_CHECKERBOARD:
+        return 0.5 * (texture_mean(t->color0) + texture_mean(t->color1));
+    case TEXTURE_MESH_ATTRIBUTE:
+    case TEXTURE_VOLUME:
+        break; /* no mean here: an even split (it only steers sampling) */
     }
-    return 0.0;
+    return 0.5;
 }
 
 /* ------------------------------------------------------------ shared parts */

@@ -209,6 +209,9 @@ static pbdr_status build_perturb(builder *b, xml_node *n, xml_query *q, bsdf *x)
         return node_fail(b, n, PBDR_ERROR_PARSE, "needs a nested texture (the height field)");
     if (q->status == PBDR_OK)
         texture_param_node(b, q, tex, "nested_texture", 1, -INFINITY, INFINITY, no_grad, &x->perturb.map);
+    if (q->status == PBDR_OK && x->perturb.map->kind != TEXTURE_BITMAP && x->perturb.map->kind != TEXTURE_CONSTANT)
+        return xml_query_fail(q, PBDR_ERROR_UNSUPPORTED, "line %d: the height field must be a bitmap (Mitsuba "
+                              "differentiates only those over uv)", tex->line);
     return q->status;
 }
 

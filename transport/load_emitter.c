@@ -149,6 +149,9 @@ static pbdr_status build_spot(builder *b, xml_query *q, emitter *e)
             return st;
         if (e->spot_texture->kind == TEXTURE_CONSTANT)
             return xml_query_fail(q, PBDR_ERROR_PARSE, "'texture' must be spatially varying (e.g. a bitmap)");
+        if (texture_needs_surface(e->spot_texture))
+            return xml_query_fail(q, PBDR_ERROR_UNSUPPORTED, "'texture' is looked up by uv alone: a bitmap or a "
+                                  "checkerboard, not a mesh attribute or a volume");
     }
     /* The angles' derivatives need the falloff's linear ramp (beam_width <
      * cutoff_angle; equal angles make a hard edge) and no texture, whose
@@ -178,6 +181,9 @@ static pbdr_status build_projector(builder *b, xml_query *q, emitter *e)
     if (st != PBDR_OK)
         return st;
     const texture *t = e->projector_image;
+    if (texture_needs_surface(t))
+        return xml_query_fail(q, PBDR_ERROR_UNSUPPORTED, "'irradiance' is looked up by uv alone: a value, a bitmap or "
+                              "a checkerboard, not a mesh attribute or a volume");
     /* Texture::resolution() is 1 x 1 for everything but bitmaps. */
     double aspect = t->kind == TEXTURE_BITMAP ? (double)t->width / t->height : 1.0, tan_x;
     if (parse_fov(q, aspect, &tan_x) != PBDR_OK)
