@@ -701,3 +701,37 @@ TEST(texture_unread_named_texture_is_an_error)
     pbdr_scene_release(sc);
     pbdr_context_release(ctx);
 }
+
+/* Mitsuba's rawconstant: the value as given (no spectral conversion), a float
+ * broadcast to colours, a 3-vector for colours only; a parameter `value`. */
+TEST(texture_rawconstant)
+{
+    pbdr_context *ctx = test_context(1);
+    pbdr_scene *sc = load(ctx, "<shape type='rectangle'><bsdf type='diffuse'>"
+                               "<texture type='rawconstant' name='reflectance'><vector name='value' value='0.1, 0.5, 0.9'/>"
+                               "</texture></bsdf></shape>"
+                               "<shape type='rectangle'><bsdf type='diffuse' id='g'>"
+                               "<texture type='rawconstant' name='reflectance'><float name='value' value='0.3'/>"
+                               "</texture></bsdf></shape>"
+                               "<shape type='rectangle'><bsdf type='roughconductor'>"
+                               "<texture type='rawconstant' name='alpha'><float name='value' value='0.2'/></texture>"
+                               "</bsdf></shape>");
+    surface_hit h = hit_at_uv(0.3f, 0.7f);
+    CHECK_V3(texture_eval(reflectance_of(sc, 0), &h), 0.1f, 0.5f, 0.9f, 0.0);
+    CHECK_V3(texture_eval(reflectance_of(sc, 1), &h), 0.3f, 0.3f, 0.3f, 0.0);
+    CHECK_NEAR(texture_eval1(sc->shapes[2].bsdf->conductor.rough.alpha_u, &h), 0.2f, 0.0);
+    pbdr_param *p = NULL;
+    REQUIRE_OK(ctx, pbdr_scene_find_param(ctx, sc, "g.reflectance.value", &p));
+    CHECK(pbdr_param_size(p) == 3 && pbdr_param_data(p)[2] == 0.3f);
+    pbdr_scene_release(sc);
+    EXPECT_ERROR(ctx, "<shape type='rectangle'><bsdf type='roughconductor'><texture type='rawconstant' name='alpha'>"
+                      "<vector name='value' value='0.1, 0.2, 0.3'/></texture></bsdf></shape>",
+                 "a 3D 'value' cannot feed a scalar parameter");
+    EXPECT_ERROR(ctx, "<shape type='rectangle'><bsdf type='diffuse'><texture type='rawconstant' name='reflectance'>"
+                      "</texture></bsdf></shape>",
+                 "the parameter 'value' is required");
+    EXPECT_ERROR(ctx, "<shape type='rectangle'><bsdf type='diffuse'><texture type='rawconstant' name='reflectance'>"
+                      "<float name='value' value='1.5'/></texture></bsdf></shape>",
+                 "'value' must lie in [0, 1]");
+    pbdr_context_release(ctx);
+}

@@ -310,6 +310,42 @@ static pbdr_status build_volume(builder *b, xml_node *n, texture_use use, const 
 
 /* A texture node for a use, built once (references share it) with its
  * parameters under the builder's current key. */
+/* Mitsuba's `rawconstant`: a value returned as given in every colour mode
+ * (no spectral conversion), a float (broadcast to colours) or a 3-vector
+ * (colours only: Mitsuba's eval_1 is not defined for it). */
+static pbdr_status build_rawconstant(builder *b, xml_node *n, texture_use use, const texture **out)
+{
+    xml_query q = xml_query_begin(b->ctx, b->doc, n);
+    int vector = 0;
+    for (size_t i = 0; i < n->prop_count; i++)
+        if (strcmp(n->props[i].name, "value") == 0)
+            vector = n->props[i].type == XML_PROP_VECTOR || n->props[i].type == XML_PROP_POINT;
+    double v[3] = {0.0, 0.0, 0.0};
+    if (!xml_has(&q, "value"))
+        xml_query_fail(&q, PBDR_ERROR_PARSE, "the parameter 'value' is required");
+    else if (vector)
+        xml_vec3(&q, "value", v, v);
+    else
+        v[0] = v[1] = v[2] = xml_float(&q, "value", 0.0);
+    if (q.status == PBDR_OK && vector && use.channels == 1)
+        xml_query_fail(&q, PBDR_ERROR_PARSE, "a 3D 'value' cannot feed a scalar parameter (as in Mitsuba)");
+    for (int k = 0; k < use.channels && q.status == PBDR_OK; k++)
+        if (!(v[k] >= use.lo && v[k] <= use.hi))
+            xml_query_fail(&q, PBDR_ERROR_PARSE, "'value' must lie in [%g, %g]", use.lo, use.hi);
+    pbdr_status st = xml_query_end(&q);
+    if (st == PBDR_OK)
+        st = check_children(b, n, NULL);
+    if (st == PBDR_OK)
+        st = constant_texture(b, use.channels, to_vec3(v), out);
+    if (st == PBDR_OK) {
+        texture *t = (texture *)*out;
+        int shape[3] = {use.channels, 0, 0};
+        st = add_use_param(b, "value", use.channels == 3 ? PARAM_RGB : PARAM_FLOAT, &t->value.x,
+                           (size_t)use.channels, shape, &t->version, use, t, &t->grad);
+    }
+    return st;
+}
+
 static pbdr_status build_texture(builder *b, xml_node *n, texture_use use, const texture **out)
 {
     if (n->object) {
@@ -327,6 +363,7 @@ static pbdr_status build_texture(builder *b, xml_node *n, texture_use use, const
         {"checkerboard", build_checkerboard},
         {"mesh_attribute", build_mesh_attribute},
         {"volume", build_volume},
+        {"rawconstant", build_rawconstant},
     };
     for (size_t i = 0; i < sizeof plugins / sizeof plugins[0]; i++)
         if (n->type && strcmp(n->type, plugins[i].type) == 0) {
@@ -338,7 +375,8 @@ static pbdr_status build_texture(builder *b, xml_node *n, texture_use use, const
             return st;
         }
     return node_fail(b, n, PBDR_ERROR_UNSUPPORTED,
-                     "unsupported texture type (supported: bitmap, checkerboard, mesh_attribute, volume)");
+                     "unsupported texture type (supported: bitmap, checkerboard, mesh_attribute, volume, "
+                     "rawconstant)");
 }
 
 pbdr_status build_unused_texture(builder *b, xml_node *n)
