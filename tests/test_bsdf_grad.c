@@ -197,6 +197,176 @@ TEST(bsdf_backward_matches_central_differences)
     }
 }
 
+/* -------------------------------------- direction and uv derivatives
+ *
+ * bsdf_eval_grad (what the moving-geometry term differentiates through)
+ * against central differences of the same value computed here: directions
+ * turned about two axes orthogonal to them, uv moved along u and v. For a
+ * Dirac sample the direction of the same lobe follows wi (resampled with the
+ * same random numbers). The central-difference fallback that materials
+ * without an analytic derivative get is held to the analytic ones. */
+
+static double value_dot_at(const bsdf *b, const surface_hit *hit, vec3 wi, vec3 wo, int delta, vec3 adj)
+{
+    return value_dot(b, hit, wi, wo, delta, adj);
+}
+
+/* The direction of the lobe a Dirac sample from wi took, from wi2. */
+static int follow_lobe(const bsdf *b, const surface_hit *hit, vec3 wi, vec3 wo, vec3 wi2, float u1, vec2 u2,
+                       vec3 *out)
+{
+    bsdf_sample s;
+    if (!bsdf_sample_dir(b, hit, wi2, u1, u2, &s) || !s.delta || (s.wo.z > 0.f) != (wo.z > 0.f))
+        return 0;
+    *out = s.wo;
+    return 1;
+}
+
+typedef struct grad_case {
+    const bsdf *b;
+    surface_hit hit;
+    vec3 wi, wo, adj;
+    int delta;
+    float u1;
+    vec2 u2;
+} grad_case;
+
+/* Central difference of <adj, value> along tangent axis e of wi (which 0)
+ * or wo (which 1); 0 when a step leaves the hemisphere or changes lobe. */
+static int fd_direction(const grad_case *c, int which, vec3 e, double h, double *out)
+{
+    double v[2];
+    for (int k = 0; k < 2; k++) {
+        vec3 w = vnormalize(vmadd(which ? c->wo : c->wi, e, (float)(k ? -h : h)));
+        if ((w.z > 0.f) != ((which ? c->wo : c->wi).z > 0.f))
+            return 0;
+        vec3 wi = which ? c->wi : w, wo = which ? w : c->wo;
+        if (c->delta && !follow_lobe(c->b, &c->hit, c->wi, c->wo, wi, c->u1, c->u2, &wo))
+            return 0;
+        v[k] = value_dot_at(c->b, &c->hit, wi, wo, c->delta, c->adj);
+    }
+    *out = (v[0] - v[1]) / (2.0 * h);
+    return 1;
+}
+
+static int check_eval_grad(const char *what, const char *bsdf_xml)
+{
+    pbdr_context *ctx = test_context(1);
+    pbdr_scene *sc = load_bsdf(ctx, bsdf_xml);
+    grad_case c;
+    memset(&c, 0, sizeof c);
+    c.b = sc->shapes[0].bsdf;
+    c.hit.uv = (vec2){0.37f, 0.61f};
+    c.hit.shape = &sc->shapes[0];
+    int transmissive = (c.b->flags & BSDF_FLAG_TRANSMISSION) != 0, compared = 0;
+    rng r = rng_seed(29, 3);
+    const double h = 1e-3, h_uv = 1e-3;
+    double worst = 0.0, worst_numeric = 0.0;
+    for (int trial = 0; trial < 48; trial++) {
+        c.wi = random_direction(&r, transmissive || c.b->type == BSDF_TWOSIDED);
+        c.delta = 0;
+        c.u1 = rng_next(&r);
+        c.u2 = (vec2){rng_next(&r), rng_next(&r)};
+        if (bsdf_is_smooth(c.b) && (!(c.b->flags & BSDF_FLAG_DIRAC) || trial % 2)) {
+            c.wo = random_direction(&r, transmissive);
+            if (c.b->type == BSDF_TWOSIDED && !transmissive && c.wo.z * c.wi.z < 0.f)
+                c.wo.z = -c.wo.z;
+        } else {
+            bsdf_sample s;
+            if (!bsdf_sample_dir(c.b, &c.hit, c.wi, c.u1, c.u2, &s))
+                continue;
+            c.wo = s.wo;
+            c.delta = s.delta;
+        }
+        c.adj = v3(0.3f + rng_next(&r), 0.3f + rng_next(&r), 0.3f + rng_next(&r));
+        double scale = fabs(value_dot_at(c.b, &c.hit, c.wi, c.wo, c.delta, c.adj));
+        if (scale == 0.0)
+            continue;
+        bsdf_value_grad g, gn;
+        bsdf_eval_grad(c.b, &c.hit, c.wi, c.wo, c.delta, c.adj, &g);
+        bsdf_eval_grad_numeric(c.b, &c.hit, c.wi, c.wo, c.delta, c.adj, &gn);
+        CHECK_MSG(fabsf(vdot(g.wi, c.wi)) <= 1e-5f * (1.f + vlen(g.wi)), "%s: g.wi is not tangent", what);
+        for (int which = 0; which < (c.delta ? 1 : 2); which++) {
+            frame f = frame_from_normal(which ? c.wo : c.wi);
+            vec3 axes[2] = {f.s, f.t}, ga = which ? g.wo : g.wi, gnum = which ? gn.wo : gn.wi;
+            for (int k = 0; k < 2; k++) {
+                double fd;
+                if (!fd_direction(&c, which, axes[k], h, &fd))
+                    continue;
+                double a = vdot(ga, axes[k]), n = vdot(gnum, axes[k]);
+                /* float rounding (~1e-7 of the value) over the step, and
+                 * the O(h^2) truncation of narrow lobes */
+                double tol = 5e-3 * fmax(fabs(fd), fabs(a)) + 2e-5 * scale / h + 1e-7;
+                worst = fmax(worst, fabs(a - fd) / tol);
+                worst_numeric = fmax(worst_numeric, fabs(n - a) / (tol + 1e-3 * fabs(a)));
+                CHECK_MSG(fabs(a - fd) <= tol,
+                          "%s: d/d %s at wi=(%.3f %.3f %.3f) wo=(%.3f %.3f %.3f)%s axis %d: analytic %.7g, "
+                          "central differences %.7g",
+                          what, which ? "wo" : "wi", c.wi.x, c.wi.y, c.wi.z, c.wo.x, c.wo.y, c.wo.z,
+                          c.delta ? " (Dirac)" : "", k, a, fd);
+                CHECK_MSG(fabs(n - a) <= tol + 1e-3 * fabs(a), "%s: the fallback's d/d %s %.7g vs analytic %.7g",
+                          what, which ? "wo" : "wi", n, a);
+                compared++;
+            }
+        }
+        for (int k = 0; k < 2; k++) {
+            surface_hit hp = c.hit, hm = c.hit;
+            if (k)
+                hp.uv.y += (float)h_uv, hm.uv.y -= (float)h_uv;
+            else
+                hp.uv.x += (float)h_uv, hm.uv.x -= (float)h_uv;
+            double fd = (value_dot_at(c.b, &hp, c.wi, c.wo, c.delta, c.adj) -
+                         value_dot_at(c.b, &hm, c.wi, c.wo, c.delta, c.adj)) /
+                        (2.0 * h_uv);
+            double a = k ? g.uv.y : g.uv.x;
+            double tol = 5e-3 * fmax(fabs(fd), fabs(a)) + 2e-5 * scale / h_uv + 1e-7;
+            CHECK_MSG(fabs(a - fd) <= tol, "%s: d/d uv[%d]: analytic %.7g, central differences %.7g", what, k, a, fd);
+            compared++;
+        }
+    }
+    printf("    %s: %d comparisons, worst error %.2f of the tolerance (fallback %.2f)\n", what, compared, worst,
+           worst_numeric);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+    return compared;
+}
+
+static const struct { const char *what, *xml; } eval_grad_cases[] = {
+    {"diffuse bitmap", "<bsdf type='diffuse'><texture type='bitmap' name='reflectance'>"
+                       "<string name='filename' value='tex.exr'/></texture></bsdf>"},
+    {"twosided two sides", "<bsdf type='twosided'><bsdf type='diffuse'><rgb name='reflectance' value='0.3'/></bsdf>"
+                           "<bsdf type='roughconductor'><float name='alpha' value='0.3'/></bsdf></bsdf>"},
+    {"conductor", "<bsdf type='conductor'><string name='material' value='Au'/>"
+                  "<texture type='bitmap' name='specular_reflectance'><string name='filename' value='tex.exr'/>"
+                  "</texture></bsdf>"},
+    {"conductor textured ior", "<bsdf type='conductor'><texture type='bitmap' name='eta'>"
+                               "<string name='filename' value='tex.exr'/></texture><rgb name='k' value='2.5'/></bsdf>"},
+    {"roughconductor beckmann", "<bsdf type='roughconductor'><string name='material' value='Cu'/>"
+                                "<float name='alpha' value='0.25'/><rgb name='specular_reflectance' value='0.8'/></bsdf>"},
+    {"roughconductor ggx anisotropic", "<bsdf type='roughconductor'><string name='distribution' value='ggx'/>"
+                                       "<float name='alpha_u' value='0.15'/><float name='alpha_v' value='0.45'/></bsdf>"},
+    {"roughconductor beckmann anisotropic", "<bsdf type='roughconductor'><float name='alpha_u' value='0.35'/>"
+                                            "<float name='alpha_v' value='0.12'/></bsdf>"},
+    {"roughconductor alpha bitmap", "<bsdf type='roughconductor'><string name='distribution' value='ggx'/>"
+                                    "<texture type='bitmap' name='alpha'><string name='filename' value='tex.exr'/>"
+                                    "</texture><texture type='bitmap' name='specular_reflectance'>"
+                                    "<string name='filename' value='tex.exr'/></texture></bsdf>"},
+    {"dielectric", "<bsdf type='dielectric'><float name='int_ior' value='1.6'/>"
+                   "<rgb name='specular_reflectance' value='0.9'/><texture type='bitmap' name='specular_transmittance'>"
+                   "<string name='filename' value='tex.exr'/></texture></bsdf>"},
+};
+
+TEST(bsdf_eval_grad_matches_central_differences)
+{
+    pbdr_context *ctx = test_context(1);
+    write_test_texture(ctx, "tex.exr", 0.2f, 0.8f);
+    pbdr_context_release(ctx);
+    for (size_t i = 0; i < sizeof eval_grad_cases / sizeof eval_grad_cases[0]; i++) {
+        int compared = check_eval_grad(eval_grad_cases[i].what, eval_grad_cases[i].xml);
+        CHECK_MSG(compared > 0, "%s: no derivative was compared", eval_grad_cases[i].what);
+    }
+}
+
 /* The conductor's complex IOR has no derivative yet: enabling it is an
  * error naming the parameter, never a silent zero. */
 TEST(bsdf_parameter_without_derivative_is_refused)

@@ -57,6 +57,120 @@ int bsdf_wants_grad(const bsdf *b)
     return ops_of(b)->wants_grad(b);
 }
 
+static vec3 tangent_part(vec3 g, vec3 w) { return vsub(g, vscale(w, vdot(g, w))); }
+
+void bsdf_eval_grad(const bsdf *b, const surface_hit *hit, vec3 wi, vec3 wo, int delta, vec3 adj, bsdf_value_grad *g)
+{
+    memset(g, 0, sizeof *g);
+    if (visblack(adj))
+        return;
+    const bsdf_ops *ops = ops_of(b);
+    if (ops->eval_grad)
+        ops->eval_grad(b, hit, wi, wo, delta, adj, g);
+    else
+        bsdf_eval_grad_numeric(b, hit, wi, wo, delta, adj, g);
+    g->wi = tangent_part(g->wi, wi);
+    g->wo = delta ? v3s(0.f) : tangent_part(g->wo, wo);
+}
+
+/* ------------------------------------------- central-difference fallback
+ *
+ * Directions turn by +-h radians about two axes orthogonal to them, uv moves
+ * by +-h_uv. The value is a float computation (rounding ~1e-7 of it), so a
+ * difference quotient carries ~1e-4 of the value per radian of noise; the
+ * truncation error is O((h / w)^2) for a lobe of angular width w, 1e-4 at
+ * w = 0.1 (alpha ~ 0.1): both far below the few per cent of Monte Carlo
+ * noise of a gradient estimate, and the test (tests/test_bsdf_grad.c) holds
+ * this fallback to the analytic derivatives within 1e-3. A step that would
+ * cross the horizon, where one-sided materials jump, is replaced by a
+ * one-sided difference. Bilinear textures are piecewise bilinear in uv: a
+ * step of 1e-4 straddles a texel boundary (a kink) in a fraction
+ * 2e-4 * resolution of the lookups, where the quotient averages the two
+ * slopes. */
+#define GRAD_STEP_DIR 1e-3f
+#define GRAD_STEP_UV 1e-4f
+
+static double value_dot(const bsdf *b, const surface_hit *hit, vec3 wi, vec3 wo, int delta, vec3 adj)
+{
+    bsdf_sample s;
+    memset(&s, 0, sizeof s);
+    s.wo = wo;
+    s.delta = delta;
+    vec3 v = bsdf_sample_value(b, hit, wi, &s);
+    return (double)adj.x * v.x + (double)adj.y * v.y + (double)adj.z * v.z;
+}
+
+static int same_dir(vec3 a, vec3 b) { return vdot(a, b) > 1.f - 1e-5f; }
+
+/* The direction the Dirac lobe that sent wi to wo sends wi2 to: a
+ * reflection, a pass straight through, or a refraction (whose tangential
+ * components scale by -eta_ti). */
+static vec3 dirac_follow(vec3 wi, vec3 wo, vec3 wi2)
+{
+    if (same_dir(wo, reflect_local(wi)))
+        return reflect_local(wi2);
+    float sxy = sqrtf(wi.x * wi.x + wi.y * wi.y);
+    if (same_dir(wo, vneg(wi)) || !(sxy > 1e-4f))
+        return vneg(wi2);
+    float eta = sqrtf(wo.x * wo.x + wo.y * wo.y) / sxy;
+    float z2 = 1.f - eta * eta * (1.f - wi2.z * wi2.z);
+    return v3(-eta * wi2.x, -eta * wi2.y, copysignf(safe_sqrtf(z2), wo.z));
+}
+
+typedef struct numeric_grad {
+    const bsdf *b;
+    const surface_hit *hit;
+    vec3 wi, wo, adj;
+    int delta;
+} numeric_grad;
+
+/* <adj, value> with wi (which = 0) or wo (which = 1) replaced by w. */
+static double value_at(const numeric_grad *n, int which, vec3 w)
+{
+    if (which == 1)
+        return value_dot(n->b, n->hit, n->wi, w, 0, n->adj);
+    vec3 wo = n->delta ? dirac_follow(n->wi, n->wo, w) : n->wo;
+    return value_dot(n->b, n->hit, w, wo, n->delta, n->adj);
+}
+
+static vec3 sphere_gradient(const numeric_grad *n, int which, vec3 w)
+{
+    frame f = frame_from_normal(w);
+    vec3 axes[2] = {f.s, f.t}, g = v3s(0.f);
+    double centre = value_at(n, which, w);
+    for (int k = 0; k < 2; k++) {
+        vec3 wp = vnormalize(vmadd(w, axes[k], GRAD_STEP_DIR)), wm = vnormalize(vmadd(w, axes[k], -GRAD_STEP_DIR));
+        int up = (wp.z > 0.f) == (w.z > 0.f), down = (wm.z > 0.f) == (w.z > 0.f);
+        double vp = up ? value_at(n, which, wp) : centre, vm = down ? value_at(n, which, wm) : centre;
+        float span = (up ? GRAD_STEP_DIR : 0.f) + (down ? GRAD_STEP_DIR : 0.f);
+        if (span > 0.f)
+            g = vmadd(g, axes[k], (float)((vp - vm) / span));
+    }
+    return g;
+}
+
+void bsdf_eval_grad_numeric(const bsdf *b, const surface_hit *hit, vec3 wi, vec3 wo, int delta, vec3 adj,
+                            bsdf_value_grad *g)
+{
+    memset(g, 0, sizeof *g);
+    numeric_grad n = {b, hit, wi, wo, adj, delta};
+    g->wi = sphere_gradient(&n, 0, wi);
+    if (!delta)
+        g->wo = sphere_gradient(&n, 1, wo);
+    surface_hit h = *hit;
+    float d[2];
+    for (int k = 0; k < 2; k++) {
+        float *c = k ? &h.uv.y : &h.uv.x, c0 = *c;
+        *c = c0 + GRAD_STEP_UV;
+        double up = value_dot(b, &h, wi, wo, delta, adj);
+        *c = c0 - GRAD_STEP_UV;
+        double down = value_dot(b, &h, wi, wo, delta, adj);
+        *c = c0;
+        d[k] = (float)((up - down) / (2.0 * GRAD_STEP_UV));
+    }
+    g->uv = (vec2){d[0], d[1]};
+}
+
 /* ---------------------------------------------------------------- null */
 
 /* An index-matched boundary: the direction goes on unchanged with weight 1. */
@@ -101,8 +215,15 @@ static int null_wants_grad(const bsdf *b)
     return 0;
 }
 
+/* The value (a pass-through coefficient of 1) depends on nothing. */
+static void null_eval_grad(const bsdf *b, const surface_hit *hit, vec3 wi, vec3 wo, int delta, vec3 adj,
+                           bsdf_value_grad *g)
+{
+    (void)b, (void)hit, (void)wi, (void)wo, (void)delta, (void)adj, (void)g;
+}
+
 const bsdf_ops bsdf_null_ops = {"null", null_eval, null_pdf, null_sample, null_eval_delta, null_backward,
-                                null_wants_grad};
+                                null_wants_grad, .eval_grad = null_eval_grad};
 
 /* ------------------------------------------------------------ twosided */
 
@@ -162,5 +283,16 @@ static int twosided_wants_grad(const bsdf *b)
     return bsdf_wants_grad(b->twosided.front) || bsdf_wants_grad(b->twosided.back);
 }
 
+/* The side's gradient, mirrored back with its query. */
+static void twosided_eval_grad(const bsdf *b, const surface_hit *hit, vec3 wi, vec3 wo, int delta, vec3 adj,
+                               bsdf_value_grad *g)
+{
+    int mirrored = wi.z < 0.f;
+    const bsdf *side = twosided_side(b, &wi, &wo);
+    bsdf_eval_grad(side, hit, wi, wo, delta, adj, g);
+    if (mirrored)
+        g->wi.z = -g->wi.z, g->wo.z = -g->wo.z;
+}
+
 const bsdf_ops bsdf_twosided_ops = {"twosided", twosided_eval, twosided_pdf, twosided_sample, twosided_eval_delta,
-                                    twosided_backward, twosided_wants_grad};
+                                    twosided_backward, twosided_wants_grad, .eval_grad = twosided_eval_grad};

@@ -109,6 +109,25 @@ void bsdf_backward(const bsdf *b, const surface_hit *hit, vec3 wi, vec3 wo, int 
 /* Whether any parameter of b (or of the BSDFs it wraps) has a gradient enabled. */
 int bsdf_wants_grad(const bsdf *b);
 
+/* The gradient of <adj, value> with respect to the value's arguments, for
+ * the moving-geometry derivatives (adjoint/moving.c): the local directions
+ * wi and wo (tangent to the unit sphere: the radial parts are removed) and
+ * the hit's uv, through the material's texture lookups. value is as in
+ * bsdf_backward: bsdf_eval(wi, wo) for delta = 0; for a Dirac sample the
+ * lobe's coefficient as a function of wi alone, the lobe's direction wo
+ * following it (g->wo = 0). */
+typedef struct bsdf_value_grad {
+    vec3 wi, wo;
+    vec2 uv;
+} bsdf_value_grad;
+void bsdf_eval_grad(const bsdf *b, const surface_hit *hit, vec3 wi, vec3 wo, int delta, vec3 adj,
+                    bsdf_value_grad *g);
+
+/* What bsdf_eval_grad falls back to for a material without an analytic
+ * derivative: central differences of the value (public for its test). */
+void bsdf_eval_grad_numeric(const bsdf *b, const surface_hit *hit, vec3 wi, vec3 wo, int delta, vec3 adj,
+                            bsdf_value_grad *g);
+
 /* Mitsuba's plugin name of the BSDF's type ("diffuse", "twosided", ...). */
 const char *bsdf_name(const bsdf *b);
 

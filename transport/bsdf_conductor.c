@@ -1,6 +1,8 @@
 /* Mitsuba's `conductor` (a smooth metal: one Dirac reflection lobe weighted
  * by the Fresnel reflectance of a complex IOR) and `roughconductor` (the
  * microfacet model of Walter et al. 2007, one-sided like Mitsuba's). */
+#include <math.h>
+
 #include "bsdf_impl.h"
 #include "fresnel.h"
 #include "microfacet.h"
@@ -8,6 +10,50 @@
 static vec3 conductor_fresnel(const bsdf *b, const surface_hit *hit, float cos_i)
 {
     return fresnel_conductor_rgb(cos_i, texture_eval(b->conductor.eta, hit), texture_eval(b->conductor.k, hit));
+}
+
+/* d F / d cos_i, per channel. */
+static vec3 conductor_fresnel_dcos(const bsdf *b, const surface_hit *hit, float cos_i)
+{
+    vec3 eta = texture_eval(b->conductor.eta, hit), k = texture_eval(b->conductor.k, hit);
+    return v3(fresnel_conductor_dcos(cos_i, eta.x, k.x), fresnel_conductor_dcos(cos_i, eta.y, k.y),
+              fresnel_conductor_dcos(cos_i, eta.z, k.z));
+}
+
+/* d F / du and d F / dv through textured eta and k (0 for constants).
+ * F's dependence on eta and k is smooth: central differences of the closed
+ * form with steps of 1e-3 of the value are accurate to ~1e-6. */
+static void conductor_fresnel_uv_grad(const bsdf *b, const surface_hit *hit, float cos_i, vec3 *dF_du, vec3 *dF_dv)
+{
+    vec3 de_du, de_dv, dk_du, dk_dv;
+    texture_eval_uv_grad(b->conductor.eta, hit, &de_du, &de_dv);
+    texture_eval_uv_grad(b->conductor.k, hit, &dk_du, &dk_dv);
+    *dF_du = *dF_dv = v3s(0.f);
+    if (visblack(de_du) && visblack(de_dv) && visblack(dk_du) && visblack(dk_dv))
+        return;
+    vec3 eta = texture_eval(b->conductor.eta, hit), k = texture_eval(b->conductor.k, hit);
+    float du[3], dv[3];
+    for (int c = 0; c < 3; c++) {
+        float e = vcomp(eta, c), kc = vcomp(k, c);
+        float he = 1e-3f * maxf(fabsf(e), 1e-2f), hk = 1e-3f * maxf(fabsf(kc), 1e-2f);
+        float dFde = (fresnel_conductor(cos_i, e + he, kc) - fresnel_conductor(cos_i, e - he, kc)) / (2.f * he);
+        float dFdk = (fresnel_conductor(cos_i, e, kc + hk) - fresnel_conductor(cos_i, e, kc - hk)) / (2.f * hk);
+        du[c] = dFde * vcomp(de_du, c) + dFdk * vcomp(dk_du, c);
+        dv[c] = dFde * vcomp(de_dv, c) + dFdk * vcomp(dk_dv, c);
+    }
+    *dF_du = v3(du[0], du[1], du[2]);
+    *dF_dv = v3(dv[0], dv[1], dv[2]);
+}
+
+/* g->uv of a value R(uv) F(uv) X (X: the rest, independent of uv). */
+static vec2 conductor_uv_grad(const bsdf *b, const surface_hit *hit, float cos_i, vec3 adj, float X)
+{
+    vec3 R = texture_eval(b->conductor.specular_reflectance, hit), F = conductor_fresnel(b, hit, cos_i);
+    vec3 dR_du, dR_dv, dF_du, dF_dv;
+    texture_eval_uv_grad(b->conductor.specular_reflectance, hit, &dR_du, &dR_dv);
+    conductor_fresnel_uv_grad(b, hit, cos_i, &dF_du, &dF_dv);
+    return (vec2){X * vdot(adj, vadd(vmul(dR_du, F), vmul(R, dF_du))),
+                  X * vdot(adj, vadd(vmul(dR_dv, F), vmul(R, dF_dv)))};
 }
 
 static int conductor_wants_grad(const bsdf *b)
@@ -58,8 +104,20 @@ static void conductor_backward(const bsdf *b, const surface_hit *hit, vec3 wi, v
     texture_backward(b->conductor.specular_reflectance, hit, vmul(adj, conductor_fresnel(b, hit, wi.z)), nonfinite);
 }
 
+/* coefficient = R F(wi.z): the mirror direction follows wi. */
+static void conductor_eval_grad(const bsdf *b, const surface_hit *hit, vec3 wi, vec3 wo, int delta, vec3 adj,
+                                bsdf_value_grad *g)
+{
+    if (!delta || wi.z <= 0.f || wo.z <= 0.f)
+        return;
+    vec3 R = texture_eval(b->conductor.specular_reflectance, hit);
+    g->wi = v3(0.f, 0.f, vdot(adj, vmul(R, conductor_fresnel_dcos(b, hit, wi.z))));
+    g->uv = conductor_uv_grad(b, hit, wi.z, adj, 1.f);
+}
+
 const bsdf_ops bsdf_conductor_ops = {"conductor", conductor_eval, conductor_pdf, conductor_sample,
-                                     conductor_eval_delta, conductor_backward, conductor_wants_grad};
+                                     conductor_eval_delta, conductor_backward, conductor_wants_grad,
+                                     .eval_grad = conductor_eval_grad};
 
 /* ------------------------------------------------------- roughconductor */
 
@@ -156,6 +214,51 @@ static int roughconductor_wants_grad(const bsdf *b)
            texture_wants_grad(b->conductor.rough.alpha_v);
 }
 
+/* value = R F(wi.m) Q with Q = D(m) G1(wi) G1(wo) / (4 cos_i) and m =
+ * (wi + wo) / |wi + wo|: with V = <adj, value>, dV = V dlog Q + Q <adj, R
+ * dF/dcos> d(wi.m), and d m = (I - m m^T) d(wi + wo) / |wi + wo|. The uv
+ * enters through R, eta, k and the roughness (dlog Q / d alpha as in
+ * roughconductor_backward). */
+static void roughconductor_eval_grad(const bsdf *b, const surface_hit *hit, vec3 wi, vec3 wo, int delta, vec3 adj,
+                                     bsdf_value_grad *g)
+{
+    if (delta || wi.z <= 0.f || wo.z <= 0.f)
+        return;
+    int cu, cv;
+    const microfacet_params *rp = &b->conductor.rough;
+    microfacet d = microfacet_at(rp, hit, &cu, &cv);
+    vec3 h = vadd(wi, wo);
+    float hl = vlen(h);
+    vec3 m = vscale(h, 1.f / hl);
+    float D = microfacet_D(&d, m), Gi = microfacet_G1(&d, wi, m), Go = microfacet_G1(&d, wo, m);
+    if (D == 0.f || Gi == 0.f || Go == 0.f)
+        return;
+    float Q = D * Gi * Go / (4.f * wi.z), cos_im = vdot(wi, m);
+    vec3 R = texture_eval(b->conductor.specular_reflectance, hit);
+    float V = Q * vdot(adj, vmul(R, conductor_fresnel(b, hit, cos_im)));
+    float V_cos = Q * vdot(adj, vmul(R, conductor_fresnel_dcos(b, hit, cos_im)));
+    vec3 g_m = vadd(vscale(microfacet_dlogD_dm(&d, m), V), vscale(wi, V_cos));
+    vec3 g_h = vscale(vsub(g_m, vscale(m, vdot(m, g_m))), 1.f / hl);
+    vec3 g_wi = vadd(vscale(vsub(microfacet_dlogG1_dv(&d, wi, m), v3(0.f, 0.f, 1.f / wi.z)), V), vscale(m, V_cos));
+    g->wi = vadd(g_wi, g_h);
+    g->wo = vadd(vscale(microfacet_dlogG1_dv(&d, wo, m), V), g_h);
+    g->uv = conductor_uv_grad(b, hit, cos_im, adj, Q);
+    /* The roughness at the moved uv. */
+    float du[3], dv[3];
+    microfacet_dlogD(&d, m, &du[0], &dv[0]);
+    microfacet_dlogG1(&d, wi, m, &du[1], &dv[1]);
+    microfacet_dlogG1(&d, wo, m, &du[2], &dv[2]);
+    float dQ_dau = cu ? 0.f : V * (du[0] + du[1] + du[2]), dQ_dav = cv ? 0.f : V * (dv[0] + dv[1] + dv[2]);
+    vec3 au_du, au_dv, av_du, av_dv;
+    texture_eval_uv_grad(rp->alpha_u, hit, &au_du, &au_dv);
+    if (rp->alpha_v == rp->alpha_u)
+        av_du = au_du, av_dv = au_dv;
+    else
+        texture_eval_uv_grad(rp->alpha_v, hit, &av_du, &av_dv);
+    g->uv.x += dQ_dau * au_du.x + dQ_dav * av_du.x;
+    g->uv.y += dQ_dau * au_dv.x + dQ_dav * av_dv.x;
+}
+
 const bsdf_ops bsdf_roughconductor_ops = {"roughconductor", roughconductor_eval, roughconductor_pdf,
                                           roughconductor_sample, NULL, roughconductor_backward,
-                                          roughconductor_wants_grad};
+                                          roughconductor_wants_grad, .eval_grad = roughconductor_eval_grad};

@@ -84,5 +84,27 @@ static int dielectric_wants_grad(const bsdf *b)
            texture_wants_grad(b->dielectric.specular_transmittance);
 }
 
+/* The coefficient is F(cos_i) R towards the mirror direction and
+ * (1 - F(cos_i)) T eta_ti^2 towards the refracted one (eta_ti is constant
+ * on either side of the interface). */
+static void dielectric_eval_grad(const bsdf *b, const surface_hit *hit, vec3 wi, vec3 wo, int delta, vec3 adj,
+                                 bsdf_value_grad *g)
+{
+    if (!delta)
+        return;
+    float factor;
+    const texture *tex;
+    dielectric_coefficient(b, hit, wi, wo, &factor, &tex);
+    float cos_t, eta_it, eta_ti;
+    fresnel_dielectric(wi.z, b->dielectric.eta, &cos_t, &eta_it, &eta_ti);
+    float dF = fresnel_dielectric_dcos(wi.z, b->dielectric.eta);
+    float dfactor = wi.z * wo.z > 0.f ? dF : -dF * eta_ti * eta_ti;
+    g->wi = v3(0.f, 0.f, dfactor * vdot(adj, texture_eval(tex, hit)));
+    vec3 du, dv;
+    texture_eval_uv_grad(tex, hit, &du, &dv);
+    g->uv = (vec2){factor * vdot(adj, du), factor * vdot(adj, dv)};
+}
+
 const bsdf_ops bsdf_dielectric_ops = {"dielectric", dielectric_eval, dielectric_pdf, dielectric_sample,
-                                      dielectric_eval_delta, dielectric_backward, dielectric_wants_grad};
+                                      dielectric_eval_delta, dielectric_backward, dielectric_wants_grad,
+                                      .eval_grad = dielectric_eval_grad};

@@ -21,6 +21,10 @@ typedef struct bsdf_ops {
     void (*backward)(const bsdf *b, const surface_hit *hit, vec3 wi, vec3 wo, int delta, vec3 adj,
                      uint64_t *nonfinite);
     int (*wants_grad)(const bsdf *b);
+    /* bsdf_eval_grad (optional: NULL falls back to central differences).
+     * Tables set it by name, `.eval_grad = ...`, after the other entries. */
+    void (*eval_grad)(const bsdf *b, const surface_hit *hit, vec3 wi, vec3 wo, int delta, vec3 adj,
+                      bsdf_value_grad *g);
 } bsdf_ops;
 
 extern const bsdf_ops bsdf_diffuse_ops, bsdf_null_ops, bsdf_conductor_ops, bsdf_roughconductor_ops,

@@ -53,3 +53,47 @@ float fresnel_dielectric(float cos_i, float eta, float *cos_t, float *eta_it, fl
     float rp = (ct - it * ci) / (ct + it * ci);
     return 0.5f * (rs * rs + rp * rp);
 }
+
+/* The derivative of fresnel_conductor's closed form, term by term: with
+ * s2 = 1 - c^2, t = eta^2 - k^2 - s2 (dt/dc = 2c), a2b2 = sqrt(t^2 + 4 eta^2
+ * k^2), a = sqrt((a2b2 + t) / 2), rs = (T1 - T2) / (T1 + T2) and rp = rs q,
+ * q = (T3 - T4) / (T3 + T4); a ratio (X - Y) / (X + Y) has derivative
+ * 2 (Y dX - X dY) / (X + Y)^2. */
+float fresnel_conductor_dcos(float cos_i, float eta, float k)
+{
+    double c = cos_i, c2 = c * c, s2 = 1.0 - c2, s4 = s2 * s2;
+    double t = (double)eta * eta - (double)k * k - s2, dt = 2.0 * c;
+    double a2b2 = sqrt(fmax(t * t + 4.0 * (double)eta * eta * (double)k * k, 0.0));
+    double da2b2 = a2b2 > 0.0 ? t * dt / a2b2 : 0.0;
+    double a = sqrt(fmax(0.5 * (a2b2 + t), 0.0));
+    double da = a > 1e-12 ? (da2b2 + dt) / (4.0 * a) : 0.0;
+    double T1 = a2b2 + c2, dT1 = da2b2 + 2.0 * c;
+    double T2 = 2.0 * c * a, dT2 = 2.0 * a + 2.0 * c * da;
+    double rs = (T1 - T2) / (T1 + T2), drs = 2.0 * (T2 * dT1 - T1 * dT2) / ((T1 + T2) * (T1 + T2));
+    double T3 = a2b2 * c2 + s4, dT3 = da2b2 * c2 + 2.0 * c * a2b2 - 4.0 * c * s2;
+    double T4 = T2 * s2, dT4 = dT2 * s2 - 2.0 * c * T2;
+    double q = (T3 - T4) / (T3 + T4), dq = 2.0 * (T4 * dT3 - T3 * dT4) / ((T3 + T4) * (T3 + T4));
+    double d = 0.5 * (drs + drs * q + rs * dq);
+    return isfinite(d) ? (float)d : 0.f;
+}
+
+/* F = (rs^2 + rp^2) / 2 with rs = (ci - it ct) / (ci + it ct), rp = (ct - it
+ * ci) / (ct + it ci), ci = |cos_i|, ct = sqrt(1 - ti^2 (1 - ci^2)), so
+ * d ct / d ci = ti^2 ci / ct. */
+float fresnel_dielectric_dcos(float cos_i, float eta)
+{
+    if (eta == 1.f)
+        return 0.f;
+    int outside = cos_i >= 0.f;
+    double it = outside ? eta : 1.0 / eta, ti = 1.0 / it;
+    double ci = fabs((double)cos_i), ct2 = 1.0 - ti * ti * (1.0 - ci * ci);
+    if (ci == 0.0 || ct2 <= 0.0)
+        return 0.f;
+    double ct = sqrt(ct2), dct = ti * ti * ci / ct;
+    double xs = ci, ys = it * ct, rs = (xs - ys) / (xs + ys);
+    double drs = 2.0 * (ys - xs * it * dct) / ((xs + ys) * (xs + ys));
+    double xp = ct, yp = it * ci, rp = (xp - yp) / (xp + yp);
+    double drp = 2.0 * (yp * dct - xp * it) / ((xp + yp) * (xp + yp));
+    double d = rs * drs + rp * drp;
+    return (float)(outside ? d : -d);
+}

@@ -16,4 +16,10 @@ vec3 fresnel_conductor_rgb(float cos_i, vec3 eta, vec3 k);
  * direction of travel and eta_ti = 1 / eta_it (Snell: sin_t = eta_ti sin_i). */
 float fresnel_dielectric(float cos_i, float eta, float *cos_t, float *eta_it, float *eta_ti);
 
+/* d F / d cos_i of fresnel_conductor and fresnel_dielectric (the signed
+ * cos_i of the latter; 0 under total internal reflection), for the
+ * derivatives of Fresnel-weighted values with respect to directions. */
+float fresnel_conductor_dcos(float cos_i, float eta, float k);
+float fresnel_dielectric_dcos(float cos_i, float eta);
+
 #endif

@@ -242,6 +242,19 @@ void microfacet_dlogD(const microfacet *d, vec3 m, float *du, float *dv)
  * r), r = sqrt(1 + s), so d log G1 / d s = -1 / (2 r (1 + r)). Beckmann:
  * G1 = 1 / (1 + Lambda(a)), a = s^(-1/2), d Lambda / d a = -exp(-a^2) /
  * (2 sqrt(pi) a^2) (the erf terms cancel), d a / d s = -a^3 / 2. */
+static double dlogG1_ds(const microfacet *d, double s)
+{
+    if (d->kind == MICROFACET_GGX) {
+        double r = sqrt(1.0 + s);
+        return -1.0 / (2.0 * r * (1.0 + r));
+    }
+    double a = 1.0 / sqrt(s);
+    double lambda = 0.5 * (erf(a) - 1.0) + exp(-a * a) / (2.0 * a * SQRT_PI_D);
+    double dlambda_da = -exp(-a * a) / (2.0 * SQRT_PI_D * a * a);
+    double da_ds = -0.5 * a * a * a;
+    return -dlambda_da * da_ds / (1.0 + lambda);
+}
+
 void microfacet_dlogG1(const microfacet *d, vec3 v, vec3 m, float *du, float *dv)
 {
     *du = *dv = 0.f;
@@ -251,17 +264,7 @@ void microfacet_dlogG1(const microfacet *d, vec3 v, vec3 m, float *du, float *dv
     double s = ((double)d->au * d->au * vx2 + (double)d->av * d->av * vy2) / vz2;
     if (!(s > 0.0))
         return;
-    double dlog_ds;
-    if (d->kind == MICROFACET_GGX) {
-        double r = sqrt(1.0 + s);
-        dlog_ds = -1.0 / (2.0 * r * (1.0 + r));
-    } else {
-        double a = 1.0 / sqrt(s);
-        double lambda = 0.5 * (erf(a) - 1.0) + exp(-a * a) / (2.0 * a * SQRT_PI_D);
-        double dlambda_da = -exp(-a * a) / (2.0 * SQRT_PI_D * a * a);
-        double da_ds = -0.5 * a * a * a;
-        dlog_ds = -dlambda_da * da_ds / (1.0 + lambda);
-    }
+    double dlog_ds = dlogG1_ds(d, s);
     *du = (float)(dlog_ds * 2.0 * d->au * vx2 / vz2);
     *dv = (float)(dlog_ds * 2.0 * d->av * vy2 / vz2);
 }
@@ -279,4 +282,35 @@ void microfacet_backward(const microfacet_params *p, const surface_hit *hit, flo
     }
     texture_backward(p->alpha_u, hit, v3s(g_u), nonfinite);
     texture_backward(p->alpha_v, hit, v3s(g_v), nonfinite);
+}
+
+/* GGX: log D = -log(pi au av) - 2 log t, t = x^2 + y^2 + c^2 (x = m.x / au,
+ * y = m.y / av, c = m.z); Beckmann: log D = -(x^2 + y^2) / c^2 - 4 log c
+ * + const. */
+vec3 microfacet_dlogD_dm(const microfacet *d, vec3 m)
+{
+    if (microfacet_D(d, m) == 0.f)
+        return v3s(0.f);
+    double x = m.x / d->au, y = m.y / d->av, c = m.z;
+    if (d->kind == MICROFACET_GGX) {
+        double k = -4.0 / (x * x + y * y + c * c);
+        return v3((float)(k * x / d->au), (float)(k * y / d->av), (float)(k * c));
+    }
+    double c2 = c * c;
+    return v3((float)(-2.0 * x / (d->au * c2)), (float)(-2.0 * y / (d->av * c2)),
+              (float)(2.0 * (x * x + y * y) / (c2 * c) - 4.0 / c));
+}
+
+/* G1 depends on v through s = (au^2 vx^2 + av^2 vy^2) / vz^2 (the sign test
+ * against m is piecewise constant). */
+vec3 microfacet_dlogG1_dv(const microfacet *d, vec3 v, vec3 m)
+{
+    if (vdot(v, m) * v.z <= 0.f)
+        return v3s(0.f);
+    double a2x = (double)d->au * d->au * v.x, a2y = (double)d->av * d->av * v.y, vz = v.z;
+    double num = a2x * v.x + a2y * v.y, s = num / (vz * vz);
+    if (!(s > 0.0))
+        return v3s(0.f);
+    double k = dlogG1_ds(d, s) * 2.0 / (vz * vz);
+    return v3((float)(k * a2x), (float)(k * a2y), (float)(-k * num / vz));
 }

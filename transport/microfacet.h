@@ -42,4 +42,10 @@ void microfacet_dlogG1(const microfacet *d, vec3 v, vec3 m, float *du, float *dv
 void microfacet_backward(const microfacet_params *p, const surface_hit *hit, float g_u, float g_v, int clamped_u,
                          int clamped_v, uint64_t *nonfinite);
 
+/* Gradients of log D(m) with respect to the (unit) microfacet normal and of
+ * log G1(v, m) with respect to v (0 where D or G1 is 0, or G1 is exactly 1):
+ * the direction derivatives of rough materials. */
+vec3 microfacet_dlogD_dm(const microfacet *d, vec3 m);
+vec3 microfacet_dlogG1_dv(const microfacet *d, vec3 v, vec3 m);
+
 #endif

@@ -121,3 +121,28 @@ void texture_backward(const texture *tex, const surface_hit *hit, vec3 g, uint64
         if (w[k] != 0.f)
             add_channels(tex->grad + (size_t)tex->channels * idx[k], tex->channels, vscale(g, w[k]));
 }
+
+void texture_eval_uv_grad(const texture *tex, const surface_hit *hit, vec3 *d_du, vec3 *d_dv)
+{
+    *d_du = *d_dv = v3s(0.f);
+    if (tex->kind == TEXTURE_CONSTANT || tex->filter == TEXTURE_NEAREST)
+        return;
+    const float *m = tex->uv_transform;
+    vec2 uv = hit->uv;
+    float u = m[0] * uv.x + m[1] * uv.y + m[2];
+    float v = m[3] * uv.x + m[4] * uv.y + m[5];
+    float x = u * (float)tex->width - 0.5f, y = v * (float)tex->height - 0.5f;
+    float fx = floorf(x), fy = floorf(y);
+    float ax = x - fx, ay = y - fy;
+    int ix = (int)fx, iy = (int)fy;
+    vec3 c00 = texture_texel(tex, ix, iy), c10 = texture_texel(tex, ix + 1, iy);
+    vec3 c01 = texture_texel(tex, ix, iy + 1), c11 = texture_texel(tex, ix + 1, iy + 1);
+    /* d/dx and d/dy of the bilinear blend, then x = width u', y = height v'
+     * with (u', v') the transformed uv. */
+    vec3 dx = vadd(vscale(vsub(c10, c00), 1.f - ay), vscale(vsub(c11, c01), ay));
+    vec3 dy = vadd(vscale(vsub(c01, c00), 1.f - ax), vscale(vsub(c11, c10), ax));
+    dx = vscale(dx, (float)tex->width);
+    dy = vscale(dy, (float)tex->height);
+    *d_du = vadd(vscale(dx, m[0]), vscale(dy, m[3]));
+    *d_dv = vadd(vscale(dx, m[1]), vscale(dy, m[4]));
+}

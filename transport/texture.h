@@ -50,4 +50,10 @@ static inline int texture_wants_grad(const texture *tex) { return tex && tex->gr
  * *nonfinite. No-op when the gradient is not enabled. */
 void texture_backward(const texture *tex, const surface_hit *hit, vec3 g, uint64_t *nonfinite);
 
+/* The derivatives of texture_eval with respect to the hit's uv (for a point
+ * that slides over its surface): of the bilinear interpolation, through the
+ * texture's uv transform, into *d_du and *d_dv (a scalar texture is
+ * broadcast); 0 for constants and nearest filtering (piecewise constant). */
+void texture_eval_uv_grad(const texture *tex, const surface_hit *hit, vec3 *d_du, vec3 *d_dv);
+
 #endif
