@@ -39,6 +39,7 @@ typedef struct adjoint_stats {
     uint64_t rays;
     uint64_t nonfinite;       /* non-finite contributions dropped */
     double boundary_seconds;  /* of seconds, the boundary terms' */
+    uint64_t moving_dropped;  /* vertex-position gradient parts lost past the vertex window (adjoint/moving.h) */
 } adjoint_stats;
 
 /* Back-propagates an image-space gradient d(loss)/d(image) (the sensor's

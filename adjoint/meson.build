@@ -6,6 +6,7 @@ pbdr_sources += files(
   'film_adjoint.c',
   'grad_io.c',
   'loss.c',
+  'moving.c',
   'optimize.c',
   'prb.c',
   'scatter.c',

@@ -17,6 +17,17 @@
  * Radiative Backpropagation replaces R by an independent estimate of the
  * radiance after the factor (a fresh sub-path from the same state), so it
  * needs no pass 1 but costs a sub-path per vertex.
+ * Vertex positions (adjoint/moving.c, moving.h): every factor above that
+ * depends on a path vertex is also differentiated through it, each vertex a
+ * function of the positions at fixed coordinates: the camera vertex slides
+ * along its fixed camera ray (direction measure at the camera), a vertex
+ * found by a non-Dirac BSDF sample and an area light's sample are attached
+ * to their triangles (barycentrics fixed: area measure; the sample's factor
+ * is value |n . w| / r^2 J with J the triangle's area), a vertex behind a
+ * Dirac lobe slides along the ray the lobe sends, rays that leave the scene
+ * and directional or environment samples keep their world direction; pdfs
+ * and MIS weights are detached. The boundary terms (boundary.c) integrate
+ * the same coordinates.
  * Nothing about a path is stored between the passes (tape-free). */
 #include <math.h>
 #include <stdatomic.h>
@@ -29,6 +40,7 @@
 #include "core/sampling.h"
 #include "boundary.h"
 #include "film_adjoint.h"
+#include "moving.h"
 #include "scatter.h"
 #include "transport/camera.h"
 #include "transport/edges.h"
@@ -46,6 +58,8 @@ typedef struct adjoint_path {
     uint64_t nonfinite;
     const path_state *live; /* the state the replayed walk updates in place */
     vec3 rb_scatter;        /* RB: the in-scattered estimate at the last real collision */
+    int moving;             /* vertex positions have gradients: mv follows the path's vertices */
+    moving_path mv;
 } adjoint_path;
 
 /* Radiative backpropagation's independent estimate of what a walk from
@@ -63,6 +77,8 @@ static void on_emission(void *user, const emitter *e, const surface_hit *hit, ve
     adjoint_path *ap = user;
     vec2 uv = hit ? hit->uv : (e->type == EMITTER_ENVMAP ? emitter_env_uv(e, d) : (vec2){0.f, 0.f});
     scatter_emitter(e, uv, vmul(ap->A, weight), &ap->nonfinite);
+    if (ap->moving)
+        moving_emission(&ap->mv, e, hit, d, vmul(ap->A, weight));
     ap->R = vsub(ap->R, vmul(weight, le));
 }
 
@@ -133,39 +149,8 @@ static void on_nee(void *user, const nee_record *rec)
     adjoint_path *ap = user;
     const emitter *e = rec->es.emitter;
     scatter_emitter(e, rec->es.uv, vmul(ap->A, rec->dC_dLe), &ap->nonfinite);
-    if (rec->hit && rec->b->type == BSDF_DIFFUSE && rec->hit->shape->grad_positions) {
-        /* A moving surface turns its normal: C carries |n . wo|, so
-         * dC/dn = C wo / (n . wo) (the light sample held fixed). */
-        vec3 wo = frame_to_world(&rec->hit->sh, rec->wo);
-        float AC = vdot(ap->A, rec->contrib);
-        if (rec->wo.z != 0.f)
-            scatter_surface_normal(rec->hit, vscale(wo, AC / rec->wo.z), &ap->nonfinite);
-        /* The hit point slides with its triangle: towards a point or area
-         * light sample y (held fixed) the estimate carries
-         * |n . w| |n_y . w| / r^2 (no |n_y . w| for a point light), w the
-         * direction to y; dw/dx = -(I - w w^T) / r and dr/dx = -w. The
-         * light-sampling estimate alone, without its MIS weight, carries the
-         * whole derivative of the direct light with respect to x: BSDF
-         * samples hold their direction, not their point on the light, and
-         * would need the light's outline as a boundary term. */
-        const emitter *le = rec->es.emitter;
-        if ((le->type == EMITTER_AREA || le->type == EMITTER_POINT) && rec->mis > 0.f) {
-            AC /= rec->mis;
-            float r = rec->es.dist;
-            vec3 n = rec->hit->sh.n;
-            float cn = vdot(n, wo);
-            vec3 g = vscale(wo, 2.f / r);
-            if (cn != 0.f)
-                g = vsub(g, vscale(vsub(n, vscale(wo, cn)), 1.f / (r * cn)));
-            if (le->type == EMITTER_AREA) {
-                vec3 ny = rec->es.light_n;
-                float cy = vdot(ny, wo);
-                if (cy != 0.f)
-                    g = vsub(g, vscale(vsub(ny, vscale(wo, cy)), 1.f / (r * cy)));
-            }
-            scatter_surface_point(rec->hit, ap->live->d, vscale(g, AC), &ap->nonfinite);
-        }
-    }
+    if (ap->moving)
+        moving_nee(&ap->mv, rec, ap->A);
     /* C = dC_df * f: the BSDF's parameters get A * dC_df * df/dtheta. */
     if (rec->hit && bsdf_wants_grad(rec->b))
         bsdf_backward(rec->b, rec->hit, rec->wi, rec->wo, 0, vmul(ap->A, rec->dC_df), &ap->nonfinite);
@@ -182,25 +167,32 @@ static void on_bsdf_sampled(void *user, const bsdf *b, const surface_hit *hit, v
                             const path_state *next)
 {
     adjoint_path *ap = user;
-    int wants_params = bsdf_wants_grad(b);
-    int wants_normal = b->type == BSDF_DIFFUSE && hit->shape->grad_positions && bs->wo.z != 0.f;
-    if (!wants_params && !wants_normal)
+    if (ap->moving)
+        moving_sampled(&ap->mv, b, wi, bs); /* its factor is differentiated where the segment ends */
+    if (!bsdf_wants_grad(b))
         return;
     vec3 R = ap->opt->method == GRAD_RB ? rb_estimate(ap, next) : ap->R;
-    if (wants_params) {
-        /* weight = value / pdf with the pdf detached: dlog w = dlog value,
-         * so the parameters get A * R * d value / value. */
-        vec3 value = bsdf_sample_value(b, hit, wi, bs);
-        vec3 adj = v3(value.x != 0.f ? ap->A.x * R.x / value.x : 0.f, value.y != 0.f ? ap->A.y * R.y / value.y : 0.f,
-                      value.z != 0.f ? ap->A.z * R.z / value.z : 0.f);
-        bsdf_backward(b, hit, wi, bs->wo, bs->delta, adj, &ap->nonfinite);
-    }
-    if (wants_normal) {
-        /* The direction is detached (held fixed in world space): the weight
-         * f |cos| / pdf changes with the normal as |n . wo|. */
-        vec3 wo = frame_to_world(&hit->sh, bs->wo);
-        scatter_surface_normal(hit, vscale(wo, vdot(ap->A, R) / bs->wo.z), &ap->nonfinite);
-    }
+    /* weight = value / pdf with the pdf detached: dlog w = dlog value,
+     * so the parameters get A * R * d value / value. */
+    vec3 value = bsdf_sample_value(b, hit, wi, bs);
+    vec3 adj = v3(value.x != 0.f ? ap->A.x * R.x / value.x : 0.f, value.y != 0.f ? ap->A.y * R.y / value.y : 0.f,
+                  value.z != 0.f ? ap->A.z * R.z / value.z : 0.f);
+    bsdf_backward(b, hit, wi, bs->wo, bs->delta, adj, &ap->nonfinite);
+}
+
+/* What the factor of the segment the walk is on multiplies: PRB's remaining
+ * radiance, or for RB an independent walk along it (from the state after
+ * Russian roulette, whose 1/q the throughput carries). */
+static vec3 moving_remaining(void *user, const path_state *st)
+{
+    adjoint_path *ap = user;
+    return ap->opt->method == GRAD_RB ? rb_estimate(ap, st) : ap->R;
+}
+
+static void on_segment_end(void *user, const surface_hit *hit, const path_state *st)
+{
+    adjoint_path *ap = user;
+    moving_segment_end(&ap->mv, hit, st, ap->A);
 }
 
 /* The radiance after a flight event at distance t: PRB's remaining radiance,
@@ -260,6 +252,9 @@ static void on_real_collision(void *user, const medium *m, vec3 p, vec3 sigma_t,
 static void on_flight(void *user, const medium *m, vec3 o, vec3 d, float t, int scattered)
 {
     adjoint_path *ap = user;
+    /* (RB keeps no remaining radiance: any weight is taken as nonzero.) */
+    if (ap->moving)
+        moving_flight(&ap->mv, scattered, vmadd(o, d, t), ap->opt->method == GRAD_RB ? ap->A : vmul(ap->A, ap->R));
     if (!medium_wants_sigma_t(m))
         return;
     if (m->type == MEDIUM_HETEROGENEOUS && ap->opt->density != DENSITY_DIFF_RATIO)
@@ -300,7 +295,8 @@ typedef struct adjoint_job {
     film_adjoint fa;
     int spp;
     int first, count;         /* the samples [first, first + count) of spp are replayed */
-    _Atomic uint64_t rays, nonfinite;
+    int moving;               /* vertex positions have gradients */
+    _Atomic uint64_t rays, nonfinite, moving_dropped, moving_unsupported;
 } adjoint_job;
 
 static void adjoint_tile(void *user, size_t tile, int thread)
@@ -311,7 +307,7 @@ static void adjoint_tile(void *user, size_t tile, int thread)
     int x0, y0, x1, y1;
     film_tile_bounds(&job->fa.lay, tile, &x0, &y0, &x1, &y1);
     path_counters cnt = {0};
-    uint64_t nonfinite = 0;
+    uint64_t nonfinite = 0, dropped = 0, unsupported = 0;
     for (int py = y0; py < y1; py++)
         for (int px = x0; px < x1; px++) {
             uint64_t pixel = film_pixel_index(s, px, py);
@@ -342,15 +338,27 @@ static void adjoint_tile(void *user, size_t tile, int thread)
                 medium_events flight = {.user = &ap, .null_collision = on_null_collision,
                                         .real_collision = on_real_collision, .flight = on_flight};
                 path_events ev = {.user = &ap, .emission = on_emission, .nee = on_nee,
-                                  .bsdf_sampled = on_bsdf_sampled, .flight = &flight};
+                                  .bsdf_sampled = on_bsdf_sampled, .flight = &flight,
+                                  .segment_end = job->moving ? on_segment_end : NULL};
+                if ((ap.moving = job->moving)) {
+                    /* PRB's R is L minus float sums: below 1e-5 of L it is rounding. */
+                    vec3 AL = vmul(A, ap.R);
+                    moving_begin(&ap.mv, sc, cr.o, 1e-5f * (fabsf(AL.x) + fabsf(AL.y) + fabsf(AL.z)), &ap.nonfinite);
+                    ap.mv.remaining = moving_remaining;
+                    ap.mv.user = &ap;
+                }
                 path_state st = path_state_camera(s->medium, cr.o, cr.d, cr.tmin, cr.tmax);
                 ap.live = &st;
                 path_walk(sc, &st, &replay, &cnt, &ev, NULL);
                 nonfinite += ap.nonfinite;
+                dropped += ap.mv.dropped;
+                unsupported += ap.mv.unsupported;
             }
         }
     atomic_fetch_add(&job->rays, cnt.rays + cnt.shadow_rays);
     atomic_fetch_add(&job->nonfinite, nonfinite);
+    atomic_fetch_add(&job->moving_dropped, dropped);
+    atomic_fetch_add(&job->moving_unsupported, unsupported);
     (void)thread;
 }
 
@@ -369,7 +377,9 @@ pbdr_status adjoint_render(pbdr_context *ctx, pbdr_scene *sc, const adjoint_opti
             return pbdr_fail(ctx, PBDR_ERROR_NUMERIC, "the image gradient has a non-finite value at %zu", i / 3);
     if (opt->spp < 0 || opt->spp > (1 << 24))
         return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "spp %d out of range", opt->spp);
-    pbdr_status st = scene_prepare(ctx, sc);
+    pbdr_status st = moving_check(ctx, sc, s);
+    if (st == PBDR_OK)
+        st = scene_prepare(ctx, sc);
     if (st != PBDR_OK)
         return st;
     adjoint_job job;
@@ -378,6 +388,7 @@ pbdr_status adjoint_render(pbdr_context *ctx, pbdr_scene *sc, const adjoint_opti
     job.s = s;
     job.opt = opt;
     job.spp = opt->spp > 0 ? opt->spp : s->spp;
+    job.moving = scene_has_vertex_grads(sc);
     if ((st = film_sample_range(ctx, job.spp, opt->sample_first, opt->sample_count, &job.first, &job.count)) !=
         PBDR_OK)
         return st;
@@ -397,6 +408,11 @@ pbdr_status adjoint_render(pbdr_context *ctx, pbdr_scene *sc, const adjoint_opti
         return st;
     }
     st = parallel_for(ctx, ctx->threads, (size_t)job.fa.lay.tiles_x * job.fa.lay.tiles_y, adjoint_tile, &job);
+    if (st == PBDR_OK && atomic_load(&job.moving_unsupported))
+        st = pbdr_fail(ctx, PBDR_ERROR_UNSUPPORTED,
+                       "vertex-position gradients: %llu path factors between a moving surface and a medium carried "
+                       "weight; the moving-geometry term does not differentiate transmittance or volume vertices yet",
+                       (unsigned long long)atomic_load(&job.moving_unsupported));
     boundary_stats bs = {0};
     if (st == PBDR_OK && !opt->no_boundary && scene_has_vertex_grads(sc))
         st = boundary_render(ctx, sc, opt, &job.fa, job.first, job.count, &bs);
@@ -407,6 +423,7 @@ pbdr_status adjoint_render(pbdr_context *ctx, pbdr_scene *sc, const adjoint_opti
         stats->rays = atomic_load(&job.rays) + bs.rays;
         stats->nonfinite = atomic_load(&job.nonfinite) + bs.nonfinite;
         stats->boundary_seconds = bs.seconds;
+        stats->moving_dropped = atomic_load(&job.moving_dropped);
     }
     return st;
 }

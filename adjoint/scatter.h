@@ -20,19 +20,6 @@ void scatter_emitter(const emitter *e, vec2 uv, vec3 g, uint64_t *nonfinite);
 void scatter_sigma_t(const medium *m, vec3 p, vec3 g, uint64_t *nonfinite);
 void scatter_albedo(const medium *m, vec3 p, vec3 g, uint64_t *nonfinite);
 
-/* g = d(loss)/d(the shading normal) at a hit on a mesh whose vertex
- * positions have a gradient, scattered to the vertices that normal depends
- * on: the triangle's three for face normals; for interpolated vertex
- * normals, every vertex of the faces around the triangle's corners (with
- * the angle weights held fixed: exact for rigid motions). Needs the mesh's
- * edges (mesh_edges_ensure) for smooth normals. */
-void scatter_surface_normal(const surface_hit *hit, vec3 g, uint64_t *nonfinite);
-
-/* g = d(loss)/d(the hit point) for a hit on a mesh whose vertex positions
- * have a gradient, the ray (direction d) held fixed: the point
- * slides with the triangle's plane, dx/dV_i = b_i d n^T / (n . d). */
-void scatter_surface_point(const surface_hit *hit, vec3 d, vec3 g, uint64_t *nonfinite);
-
 /* Whether any gradient of the medium's density / albedo is enabled. */
 int medium_wants_sigma_t(const medium *m);
 int medium_wants_albedo(const medium *m);

@@ -177,6 +177,9 @@ static inline __attribute__((always_inline)) vec3 walk(const pbdr_scene *sc, pat
                 break;
         }
 
+        if (ev && ev->segment_end)
+            ev->segment_end(ev->user, found ? &hit : NULL, st);
+
         /* Emission found by the direction sample, weighted against NEE. */
         if (!found) {
             if (sc->environment && show_emitter) {

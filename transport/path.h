@@ -81,6 +81,11 @@ typedef struct path_events {
      * path_state they passed to path_walk: the walker updates it in place,
      * throughput included, before each event. */
     const medium_events *flight;
+    /* The ray from st->o along st->d ended at a surface (hit) or left the
+     * scene (hit NULL), before anything is gathered there; not called when
+     * a medium interaction ended it first. The moving-geometry derivatives
+     * (adjoint/moving.c) follow each path vertex from here. */
+    void (*segment_end)(void *user, const surface_hit *hit, const path_state *st);
 } path_events;
 
 /* Walks a path from st (updated as it goes); returns its radiance estimate.

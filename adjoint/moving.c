@@ -1,0 +1,786 @@
+/* The moving-geometry interior term (see moving.h for the formulation).
+ *
+ * Each factor event adds the gradient of log(factor), weighted by what the
+ * factor multiplies, into accumulators of the window vertices it depends on
+ * (position, shading normal, geometric normal, uv, log area); one backward
+ * sweep from the newest vertex to the oldest then turns them into vertex
+ * position gradients: an attached vertex scatters them into its triangle's
+ * vertices at fixed barycentrics, a sliding vertex first pulls the part that
+ * moves it along its ray back into the vertices its ray came from. */
+#include "moving.h"
+
+#include <math.h>
+#include <string.h>
+
+#include "core/params.h"
+#include "transport/edges.h"
+
+/* What started the segment being traced. */
+enum { SEG_NONE, SEG_CAMERA, SEG_SAMPLE, SEG_MEDIUM };
+
+static moving_vertex *vertex_at(moving_path *mp, int i)
+{
+    if (i < 0 || i < mp->count - MOVING_WINDOW || i >= mp->count)
+        return NULL;
+    return &mp->v[i % MOVING_WINDOW];
+}
+
+static void touch(moving_vertex *v) { v->touched = 1; }
+
+static vec3 safe_div3(vec3 a, vec3 v)
+{
+    return v3(v.x != 0.f ? a.x / v.x : 0.f, v.y != 0.f ? a.y / v.y : 0.f, v.z != 0.f ? a.z / v.z : 0.f);
+}
+
+static float abs_sum(vec3 a) { return fabsf(a.x) + fabsf(a.y) + fabsf(a.z); }
+
+/* ------------------------------------------------ mesh geometry adjoints */
+
+static vec3 mesh_position(const shape *s, uint32_t i)
+{
+    const float *p = s->positions + 3 * (size_t)i;
+    return v3(p[0], p[1], p[2]);
+}
+
+static void face_corners(const shape *s, uint32_t f, uint32_t idx[3], vec3 v[3])
+{
+    for (int k = 0; k < 3; k++) {
+        idx[k] = s->indices[3 * (size_t)f + k];
+        v[k] = mesh_position(s, idx[k]);
+    }
+}
+
+static void add_position_grad(const shape *s, uint32_t i, vec3 g)
+{
+    float *d = s->grad_positions + 3 * (size_t)i;
+    atomic_add_float(d, g.x);
+    atomic_add_float(d + 1, g.y);
+    atomic_add_float(d + 2, g.z);
+}
+
+/* g = d loss / d N for N = (V1 - V0) x (V2 - V0): q . (a x b) moves the
+ * differential onto each vertex. */
+static void face_cross_backward(const shape *s, uint32_t f, vec3 g)
+{
+    uint32_t idx[3];
+    vec3 v[3];
+    face_corners(s, f, idx, v);
+    vec3 e1 = vsub(v[1], v[0]), e2 = vsub(v[2], v[0]);
+    add_position_grad(s, idx[0], vcross(g, vsub(e2, e1)));
+    add_position_grad(s, idx[1], vcross(e2, g));
+    add_position_grad(s, idx[2], vcross(g, e1));
+}
+
+static vec3 face_cross(const shape *s, uint32_t f)
+{
+    uint32_t idx[3];
+    vec3 v[3];
+    face_corners(s, f, idx, v);
+    return vcross(vsub(v[1], v[0]), vsub(v[2], v[0]));
+}
+
+/* g = d loss / d (the face's unit normal N / |N|). */
+static void face_normal_backward(const shape *s, uint32_t f, vec3 g)
+{
+    vec3 N = face_cross(s, f);
+    float len = vlen(N);
+    if (!(len > 0.f))
+        return;
+    vec3 n = vscale(N, 1.f / len);
+    face_cross_backward(s, f, vscale(vsub(g, vscale(n, vdot(n, g))), 1.f / len));
+}
+
+/* g = d loss / d log(area): d log |N| = N . dN / |N|^2. */
+static void face_log_area_backward(const shape *s, uint32_t f, float g)
+{
+    vec3 N = face_cross(s, f);
+    float len2 = vdot(N, N);
+    if (len2 > 0.f)
+        face_cross_backward(s, f, vscale(N, g / len2));
+}
+
+/* g = d loss / d (the angle of face f at its corner c): theta = acos(u . w)
+ * with u, w the unit edges from the corner, so d theta = -d(u . w) / sin. */
+static void corner_angle_backward(const shape *s, uint32_t f, int c, float g)
+{
+    uint32_t idx[3];
+    vec3 v[3];
+    face_corners(s, f, idx, v);
+    vec3 a = vsub(v[(c + 1) % 3], v[c]), b = vsub(v[(c + 2) % 3], v[c]);
+    float la = vlen(a), lb = vlen(b);
+    if (!(la > 0.f) || !(lb > 0.f))
+        return;
+    vec3 u = vscale(a, 1.f / la), w = vscale(b, 1.f / lb);
+    float cs = clampf(vdot(u, w), -1.f, 1.f), sn = sqrtf(1.f - cs * cs);
+    if (!(sn > 1e-6f))
+        return;
+    float k = -g / sn;
+    vec3 ga = vscale(vsub(w, vscale(u, cs)), k / la), gb = vscale(vsub(u, vscale(w, cs)), k / lb);
+    add_position_grad(s, idx[(c + 1) % 3], ga);
+    add_position_grad(s, idx[(c + 2) % 3], gb);
+    add_position_grad(s, idx[c], vneg(vadd(ga, gb)));
+}
+
+static float corner_angle(const shape *s, uint32_t f, int c)
+{
+    uint32_t idx[3];
+    vec3 v[3];
+    face_corners(s, f, idx, v);
+    vec3 u = vnormalize(vsub(v[(c + 1) % 3], v[c])), w = vnormalize(vsub(v[(c + 2) % 3], v[c]));
+    return acosf(clampf(vdot(u, w), -1.f, 1.f));
+}
+
+/* g = d loss / d (vertex k's unit normal), as the loader recomputes it after
+ * every write of the positions (transport/load_shape.c: the normalised sum
+ * of the faces' unit normals weighted by their corner angles): both the
+ * faces' normals and the angles move. */
+static void vertex_normal_backward(const shape *s, uint32_t k, vec3 g)
+{
+    const mesh_edges *e = s->edges;
+    vec3 S = v3s(0.f);
+    for (uint32_t i = e->vertex_face_start[k]; i < e->vertex_face_start[k + 1]; i++) {
+        uint32_t f = e->vertex_faces[i];
+        const uint32_t *t = s->indices + 3 * (size_t)f;
+        int c = t[0] == k ? 0 : t[1] == k ? 1 : 2;
+        vec3 fn = vnormalize(face_cross(s, f));
+        if (visfinite(fn) && vlen(fn) > 0.f)
+            S = vadd(S, vscale(fn, corner_angle(s, f, c)));
+    }
+    float len = vlen(S);
+    if (!(len > 0.f))
+        return;
+    vec3 N = vscale(S, 1.f / len);
+    vec3 gS = vscale(vsub(g, vscale(N, vdot(N, g))), 1.f / len);
+    for (uint32_t i = e->vertex_face_start[k]; i < e->vertex_face_start[k + 1]; i++) {
+        uint32_t f = e->vertex_faces[i];
+        const uint32_t *t = s->indices + 3 * (size_t)f;
+        int c = t[0] == k ? 0 : t[1] == k ? 1 : 2;
+        vec3 fn = vnormalize(face_cross(s, f));
+        if (!visfinite(fn) || !(vlen(fn) > 0.f))
+            continue;
+        face_normal_backward(s, f, vscale(gS, corner_angle(s, f, c)));
+        corner_angle_backward(s, f, c, vdot(fn, gS));
+    }
+}
+
+/* g = d loss / d (the shading normal of mesh vertex v). Face normals: the
+ * triangle's (either side). Interpolated normals n_s = M / |M|, M = sum_j
+ * b_j N_j: the vertex normals N_j move with the mesh, and when b moves
+ * (*g_beta not NULL) the gradient with respect to (b1, b2) is added there. */
+static void mesh_shading_normal_backward(const moving_vertex *v, vec3 g, vec2 *g_beta)
+{
+    const shape *s = v->hit.shape;
+    const uint32_t *t = s->indices + 3 * (size_t)v->hit.prim;
+    if (!s->normals) {
+        if (s->grad_positions)
+            face_normal_backward(s, v->hit.prim, vdot(face_cross(s, v->hit.prim), v->hit.sh.n) < 0.f ? vneg(g) : g);
+        return;
+    }
+    vec3 nk[3], M = v3s(0.f);
+    for (int j = 0; j < 3; j++) {
+        const float *n = s->normals + 3 * (size_t)t[j];
+        nk[j] = v3(n[0], n[1], n[2]);
+        M = vmadd(M, nk[j], v->b[j]);
+    }
+    float len = vlen(M);
+    if (!(len > 0.f))
+        return;
+    vec3 ns = vscale(M, 1.f / len);
+    float sign = vdot(ns, v->hit.sh.n) < 0.f ? -1.f : 1.f;
+    vec3 gM = vscale(vsub(g, vscale(ns, vdot(ns, g))), sign / len);
+    if (g_beta) {
+        g_beta->x += vdot(vsub(nk[1], nk[0]), gM);
+        g_beta->y += vdot(vsub(nk[2], nk[0]), gM);
+    }
+    if (s->grad_positions && s->edges)
+        for (int j = 0; j < 3; j++)
+            vertex_normal_backward(s, t[j], vscale(gM, v->b[j]));
+}
+
+static void barycentrics(const shape *s, uint32_t f, vec3 p, float b[3])
+{
+    uint32_t idx[3];
+    vec3 v[3];
+    face_corners(s, f, idx, v);
+    vec3 e1 = vsub(v[1], v[0]), e2 = vsub(v[2], v[0]), N = vcross(e1, e2), q = vsub(p, v[0]);
+    float area2 = vdot(N, N);
+    b[1] = area2 > 0.f ? vdot(vcross(q, e2), N) / area2 : 0.f;
+    b[2] = area2 > 0.f ? vdot(vcross(e1, q), N) / area2 : 0.f;
+    b[0] = 1.f - b[1] - b[2];
+}
+
+/* -------------------------------------------------------------- vertices */
+
+static int vertex_finite(const moving_vertex *v)
+{
+    return visfinite(v->g_p) && visfinite(v->g_ns) && visfinite(v->g_ng) && isfinite(v->g_uv.x) &&
+           isfinite(v->g_uv.y) && isfinite(v->g_log_area);
+}
+
+/* An attached vertex: everything at fixed barycentrics, so its uv does not
+ * move and its accumulators go straight into its triangle. */
+static void attached_backward(const moving_vertex *v)
+{
+    const shape *s = v->hit.shape;
+    if (s->type != SHAPE_MESH || !s->grad_positions)
+        return;
+    const uint32_t *t = s->indices + 3 * (size_t)v->hit.prim;
+    for (int j = 0; j < 3; j++)
+        add_position_grad(s, t[j], vscale(v->g_p, v->b[j]));
+    if (!visblack(v->g_ns))
+        mesh_shading_normal_backward(v, v->g_ns, NULL);
+    if (!visblack(v->g_ng))
+        face_normal_backward(s, v->hit.prim, vdot(face_cross(s, v->hit.prim), v->hit.ng) < 0.f ? vneg(v->g_ng)
+                                                                                             : v->g_ng);
+    if (v->g_log_area != 0.f)
+        face_log_area_backward(s, v->hit.prim, v->g_log_area);
+}
+
+/* w = normalize(to - from): adds d loss / d w (g) into both positions. */
+static void direction_backward(moving_path *mp, moving_vertex *from, moving_vertex *to, vec3 g)
+{
+    if (visblack(g))
+        return;
+    if (!from || !to) {
+        mp->dropped++;
+        return;
+    }
+    vec3 d = vsub(to->hit.p, from->hit.p);
+    float r = vlen(d);
+    if (!(r > 0.f))
+        return;
+    vec3 w = vscale(d, 1.f / r), gv = vscale(vsub(g, vscale(w, vdot(w, g))), 1.f / r);
+    to->g_p = vadd(to->g_p, gv);
+    from->g_p = vsub(from->g_p, gv);
+    touch(to);
+    touch(from);
+}
+
+/* The direction a Dirac lobe sends wi (world, unit) to about the shading
+ * normal n, differentiated: d loss / d d (g_d) into *g_wi and *g_n.
+ * Reflection d = 2 (wi . n) n - wi. Refraction d = -eta wi + k n with
+ * k = eta c - sign(c) c_t, c = wi . n, c_t = sqrt(1 - eta^2 (1 - c^2))
+ * (dk/dc = eta - sign(c) eta^2 c / c_t). A pass: d = -wi. */
+static void lobe_backward(moving_lobe lobe, float eta, vec3 wi, vec3 n, vec3 g_d, vec3 *g_wi, vec3 *g_n)
+{
+    float c = vdot(wi, n), gn = vdot(n, g_d);
+    *g_n = v3s(0.f);
+    switch (lobe) {
+    case LOBE_REFLECT:
+        *g_wi = vsub(vscale(n, 2.f * gn), g_d);
+        *g_n = vscale(vadd(vscale(g_d, c), vscale(wi, gn)), 2.f);
+        return;
+    case LOBE_REFRACT: {
+        float sg = c >= 0.f ? 1.f : -1.f, ct = safe_sqrtf(1.f - eta * eta * (1.f - c * c));
+        if (!(ct > 1e-6f)) {
+            *g_wi = v3s(0.f);
+            return;
+        }
+        float k = eta * c - sg * ct, dk = eta - sg * eta * eta * c / ct;
+        *g_wi = vadd(vscale(g_d, -eta), vscale(n, gn * dk));
+        *g_n = vadd(vscale(g_d, k), vscale(wi, gn * dk));
+        return;
+    }
+    case LOBE_PASS:
+        *g_wi = vneg(g_d);
+        return;
+    default:
+        *g_wi = v3s(0.f);
+        return;
+    }
+}
+
+/* Pulls d loss / d (the direction of the ray that left vertex k through its
+ * Dirac lobe) back into vertex k (its shading normal) and the two
+ * vertices that define wi. */
+static void lobe_ray_backward(moving_path *mp, int k, moving_lobe lobe, float eta, vec3 g_d)
+{
+    moving_vertex *o = vertex_at(mp, k), *prev = vertex_at(mp, k - 1);
+    if (lobe == LOBE_CAMERA || visblack(g_d))
+        return;
+    if (lobe == LOBE_UNKNOWN || !o || !prev) {
+        mp->dropped++;
+        return;
+    }
+    vec3 wi = vnormalize(vsub(prev->hit.p, o->hit.p)), g_wi, g_n;
+    lobe_backward(lobe, eta, wi, o->hit.sh.n, g_d, &g_wi, &g_n);
+    o->g_ns = vadd(o->g_ns, g_n);
+    touch(o);
+    direction_backward(mp, o, prev, g_wi);
+}
+
+/* A sliding vertex i: x = o + t d on its surface, o the previous vertex,
+ * d the ray's direction. With n the surface's (face) normal and m the
+ * material point at the vertex's barycentrics, to first order
+ *     dx = P (do + t dd) + d (n . dm) / (n . d),  P = I - d n^T / (n . d),
+ * and the barycentrics change by E+ (dx - dm), E = [e1 e2], E+ its
+ * pseudo-inverse (dx - dm lies in the plane). The shading normal and the uv
+ * depend on the barycentrics, so their gradients join x's; then o, d and m
+ * take P^T g, t P^T g and n (d . g) / (n . d) - E+^T g_beta. */
+static void sliding_backward(moving_path *mp, int i)
+{
+    moving_vertex *v = vertex_at(mp, i), *o = vertex_at(mp, i - 1);
+    const shape *s = v->hit.shape;
+    if (!o) {
+        mp->dropped++;
+        return;
+    }
+    vec3 x = v->hit.p, d = vsub(x, o->hit.p);
+    float t = vlen(d);
+    if (!(t > 0.f))
+        return;
+    d = vscale(d, 1.f / t);
+    vec3 gx = v->g_p, n = v->hit.ng, gm = v3s(0.f);
+    if (s->type == SHAPE_MESH) {
+        uint32_t idx[3];
+        vec3 c[3];
+        face_corners(s, v->hit.prim, idx, c);
+        vec3 e1 = vsub(c[1], c[0]), e2 = vsub(c[2], c[0]);
+        vec2 g_beta = {0.f, 0.f};
+        if (!visblack(v->g_ns))
+            mesh_shading_normal_backward(v, v->g_ns, &g_beta);
+        if (s->uvs) {
+            const float *u0 = s->uvs + 2 * (size_t)idx[0], *u1 = s->uvs + 2 * (size_t)idx[1],
+                        *u2 = s->uvs + 2 * (size_t)idx[2];
+            g_beta.x += v->g_uv.x * (u1[0] - u0[0]) + v->g_uv.y * (u1[1] - u0[1]);
+            g_beta.y += v->g_uv.x * (u2[0] - u0[0]) + v->g_uv.y * (u2[1] - u0[1]);
+        } else {
+            g_beta.x += v->g_uv.x;
+            g_beta.y += v->g_uv.y;
+        }
+        /* E+^T g_beta = E (E^T E)^-1 g_beta */
+        float a11 = vdot(e1, e1), a12 = vdot(e1, e2), a22 = vdot(e2, e2), det = a11 * a22 - a12 * a12;
+        if (det > 0.f) {
+            float c1 = (a22 * g_beta.x - a12 * g_beta.y) / det, c2 = (a11 * g_beta.y - a12 * g_beta.x) / det;
+            vec3 q = vadd(vscale(e1, c1), vscale(e2, c2));
+            gx = vadd(gx, q);
+            gm = vneg(q);
+        }
+        n = vnormalize(vcross(e1, e2));
+    } else if (s->type == SHAPE_SPHERE) {
+        /* n = (x - c) / r and uv = (phi / 2 pi, theta / pi) of it */
+        vec3 l = vscale(vsub(x, s->center), 1.f / s->radius);
+        float sign = vdot(l, v->hit.sh.n) < 0.f ? -1.f : 1.f, rxy2 = l.x * l.x + l.y * l.y;
+        vec3 gl = vscale(v->g_ns, sign);
+        if (rxy2 > 1e-12f)
+            gl = vadd(gl, vadd(vscale(v3(-l.y, l.x, 0.f), v->g_uv.x / (rxy2 * 2.f * PI_F)),
+                               vscale(v3(0.f, 0.f, -1.f), v->g_uv.y / (sqrtf(rxy2) * PI_F))));
+        gx = vadd(gx, vscale(vsub(gl, vscale(l, vdot(l, gl))), 1.f / s->radius));
+    } else if (s->type == SHAPE_DISK) {
+        /* uv = (radius, phi / 2 pi) of the object-space point; the normal is constant */
+        vec3 lp = mat4_point(&s->to_object, x);
+        float r2 = lp.x * lp.x + lp.y * lp.y, r = sqrtf(r2);
+        if (r > 1e-6f) {
+            vec3 gl = vadd(vscale(v3(lp.x, lp.y, 0.f), v->g_uv.x / r),
+                           vscale(v3(-lp.y, lp.x, 0.f), v->g_uv.y / (r2 * 2.f * PI_F)));
+            const double *M = s->to_object.m;
+            gx = vadd(gx, v3((float)(M[0] * gl.x + M[4] * gl.y + M[8] * gl.z),
+                             (float)(M[1] * gl.x + M[5] * gl.y + M[9] * gl.z),
+                             (float)(M[2] * gl.x + M[6] * gl.y + M[10] * gl.z)));
+        }
+    } else if (!visblack(v->g_ns) || v->g_uv.x != 0.f || v->g_uv.y != 0.f) {
+        mp->dropped++; /* a shape whose normal and uv along the surface are not differentiated here */
+    }
+    float nd = vdot(n, d);
+    if (!(fabsf(nd) > 1e-7f))
+        return; /* the ray grazes the surface */
+    float dg = vdot(d, gx);
+    vec3 gt = vsub(gx, vscale(n, dg / nd)); /* P^T g */
+    if (s->type == SHAPE_MESH && s->grad_positions) {
+        gm = vadd(gm, vscale(n, dg / nd));
+        const uint32_t *tri = s->indices + 3 * (size_t)v->hit.prim;
+        for (int j = 0; j < 3; j++)
+            add_position_grad(s, tri[j], vscale(gm, v->b[j]));
+        if (!visblack(v->g_ng))
+            face_normal_backward(s, v->hit.prim, vdot(face_cross(s, v->hit.prim), v->hit.ng) < 0.f ? vneg(v->g_ng)
+                                                                                                 : v->g_ng);
+    }
+    if (v->lobe == LOBE_CAMERA)
+        return;
+    o->g_p = vadd(o->g_p, gt);
+    touch(o);
+    lobe_ray_backward(mp, i - 1, v->lobe, v->eta, vscale(gt, t));
+}
+
+static void vertex_clear(moving_vertex *v)
+{
+    v->g_p = v->g_ns = v->g_ng = v3s(0.f);
+    v->g_uv = (vec2){0.f, 0.f};
+    v->g_log_area = 0.f;
+    v->touched = 0;
+}
+
+/* Turns every accumulated gradient into vertex-position gradients: newest
+ * first, since a sliding vertex adds into older ones. */
+static void window_backward(moving_path *mp)
+{
+    for (int i = mp->count - 1; i >= 0 && i >= mp->count - MOVING_WINDOW; i--) {
+        moving_vertex *v = vertex_at(mp, i);
+        if (!v->touched)
+            continue;
+        if (!vertex_finite(v)) {
+            (*mp->nonfinite)++;
+        } else if (v->kind == MOVING_ATTACHED) {
+            attached_backward(v);
+        } else if (v->kind == MOVING_SLIDING) {
+            sliding_backward(mp, i);
+        }
+        vertex_clear(v);
+    }
+}
+
+static int shape_moves(const shape *s) { return s->type == SHAPE_MESH && s->grad_positions != NULL; }
+
+static moving_vertex *push_vertex(moving_path *mp, const surface_hit *hit, moving_kind kind)
+{
+    moving_vertex *v = &mp->v[mp->count % MOVING_WINDOW];
+    memset(v, 0, sizeof *v);
+    v->hit = *hit;
+    v->kind = kind;
+    if (hit->shape && hit->shape->type == SHAPE_MESH)
+        barycentrics(hit->shape, hit->prim, hit->p, v->b);
+    mp->count++;
+    return v;
+}
+
+/* --------------------------------------------------------------- factors */
+
+/* The shading frame's axes as functions of its normal, differentiated:
+ * d loss / d s (g_s) and / d t (g_t) into d loss / d n. The hit's frame is
+ * frame_from_normal(n) (Duff et al. 2017), differentiated exactly (the
+ * twist about n matters to anisotropic materials only); any other frame is
+ * taken to follow its normal by parallel transport (exact for isotropic
+ * materials, whose values do not see the twist). */
+static vec3 frame_backward(const frame *f, vec3 g_s, vec3 g_t)
+{
+    vec3 n = f->n;
+    frame d = frame_from_normal(n);
+    if (!(vdot(d.s, f->s) > 0.9999f && vdot(d.t, f->t) > 0.9999f))
+        return vneg(vadd(vscale(f->s, vdot(g_s, n)), vscale(f->t, vdot(g_t, n))));
+    /* s = (1 + sg nx^2 a, sg b, -sg nx), t = (b, sg + ny^2 a, -ny), a = -1 / (sg + nz), b = nx ny a:
+     * da / dnz = a^2, db = ny a dnx + nx a dny + nx ny a^2 dnz. */
+    float sg = copysignf(1.f, n.z), a = -1.f / (sg + n.z), a2 = a * a;
+    float gb = sg * g_s.y + g_t.x; /* what b collects */
+    vec3 g;
+    g.x = sg * g_s.x * 2.f * n.x * a - sg * g_s.z + gb * n.y * a;
+    g.y = g_t.y * 2.f * n.y * a - g_t.z + gb * n.x * a;
+    g.z = sg * g_s.x * n.x * n.x * a2 + g_t.y * n.y * n.y * a2 + gb * n.x * n.y * a2;
+    return g;
+}
+
+/* The value of the BSDF at window vertex k, wi towards vertex k - 1, wo
+ * towards `to` (NULL: held fixed in world space, or following wi through a
+ * Dirac lobe): the gradient of <adj, value> into the vertices, the shading
+ * normal and the uv. */
+static void bsdf_factor(moving_path *mp, int k, const bsdf *b, vec3 wi_l, vec3 wo_l, int delta, vec3 adj,
+                        moving_vertex *to)
+{
+    moving_vertex *x = vertex_at(mp, k), *prev = vertex_at(mp, k - 1);
+    bsdf_value_grad g;
+    bsdf_eval_grad(b, &x->hit, wi_l, wo_l, delta, adj, &g);
+    const frame *f = &x->hit.sh;
+    vec3 wi = frame_to_world(f, wi_l), wo = frame_to_world(f, wo_l);
+    vec3 g_s = vadd(vscale(wi, g.wi.x), vscale(wo, g.wo.x)), g_t = vadd(vscale(wi, g.wi.y), vscale(wo, g.wo.y));
+    vec3 g_n = vadd(vadd(vscale(wi, g.wi.z), vscale(wo, g.wo.z)), frame_backward(f, g_s, g_t));
+    x->g_ns = vadd(x->g_ns, g_n);
+    x->g_uv.x += g.uv.x;
+    x->g_uv.y += g.uv.y;
+    touch(x);
+    direction_backward(mp, x, prev, frame_to_world(f, g.wi));
+    if (to)
+        direction_backward(mp, x, to, frame_to_world(f, g.wo));
+}
+
+/* The geometry term |n_y . w| / r^2 between x and y (w = (y - x) / r;
+ * without the cosine for a point light), weighted by s. */
+static void geometry_factor(moving_vertex *x, moving_vertex *y, vec3 ny, float s, int with_cosine)
+{
+    vec3 d = vsub(y->hit.p, x->hit.p);
+    float r = vlen(d);
+    if (!(r > 0.f))
+        return;
+    vec3 w = vscale(d, 1.f / r), gy = vscale(w, -2.f * s / r);
+    float c = vdot(ny, w);
+    if (with_cosine && c != 0.f) {
+        y->g_ng = vadd(y->g_ng, vscale(w, s / c));
+        vec3 gw = vscale(ny, s / c);
+        gy = vadd(gy, vscale(vsub(gw, vscale(w, vdot(w, gw))), 1.f / r));
+    }
+    y->g_p = vadd(y->g_p, gy);
+    x->g_p = vsub(x->g_p, gy);
+    touch(x);
+    touch(y);
+}
+
+static int factor_moves(moving_path *mp, int k)
+{
+    moving_vertex *x = vertex_at(mp, k), *prev = vertex_at(mp, k - 1);
+    return (x && x->moves) || (prev && prev->moves);
+}
+
+/* ------------------------------------------------------------------ API */
+
+pbdr_status moving_check(pbdr_context *ctx, const pbdr_scene *sc, const sensor *s)
+{
+    if (!scene_has_vertex_grads(sc) || sc->integrator.type != INTEGRATOR_VOLPATH)
+        return PBDR_OK;
+    for (size_t i = 0; i < sc->shape_count; i++)
+        if (shape_moves(&sc->shapes[i]) && sc->shapes[i].is_medium_transition)
+            return pbdr_fail(ctx, PBDR_ERROR_UNSUPPORTED,
+                             "shape '%s': vertex-position gradients of a mesh that bounds a medium are not "
+                             "supported yet (the moving-geometry term does not differentiate transmittance)",
+                             sc->shapes[i].id);
+    if (s->medium)
+        return pbdr_fail(ctx, PBDR_ERROR_UNSUPPORTED,
+                         "sensor '%s' is inside a medium: vertex-position gradients through media are not supported "
+                         "yet (the moving-geometry term does not differentiate transmittance)",
+                         s->id ? s->id : "");
+    return PBDR_OK;
+}
+
+void moving_begin(moving_path *mp, const pbdr_scene *sc, vec3 o, float negligible, uint64_t *nonfinite)
+{
+    mp->sc = sc;
+    mp->count = 0;
+    mp->negligible = negligible;
+    mp->nonfinite = nonfinite;
+    surface_hit h;
+    memset(&h, 0, sizeof h);
+    h.p = o;
+    push_vertex(mp, &h, MOVING_FIXED);
+    mp->seg = SEG_CAMERA;
+    mp->seg_medium = 0;
+    mp->escaped = 0;
+}
+
+void moving_sampled(moving_path *mp, const bsdf *b, vec3 wi, const bsdf_sample *bs)
+{
+    mp->seg = SEG_SAMPLE;
+    mp->seg_b = b;
+    mp->seg_wi = wi;
+    mp->seg_wo = bs->wo;
+    mp->seg_delta = bs->delta;
+    mp->seg_medium = 0;
+    mp->seg_lobe = LOBE_UNKNOWN;
+    mp->seg_eta = 1.f;
+    if (!bs->delta)
+        return;
+    /* Which Dirac lobe: the next vertex's ray follows it. */
+    if (fabsf(bs->eta - 1.f) > 1e-6f && bs->eta > 0.f) {
+        mp->seg_lobe = LOBE_REFRACT;
+        mp->seg_eta = 1.f / bs->eta;
+    } else if (vdot(bs->wo, vneg(wi)) > 1.f - 1e-5f) {
+        mp->seg_lobe = LOBE_PASS;
+    } else if (vdot(bs->wo, v3(-wi.x, -wi.y, wi.z)) > 1.f - 1e-5f) {
+        mp->seg_lobe = LOBE_REFLECT;
+    }
+}
+
+void moving_segment_end(moving_path *mp, const surface_hit *hit, const path_state *st, vec3 A)
+{
+    const pbdr_scene *sc = mp->sc;
+    if (hit && sc->integrator.type == INTEGRATOR_VOLPATH && hit->shape->bsdf->type == BSDF_NULL)
+        return; /* an index-matched boundary: the same ray goes on */
+    int seg = mp->seg, k = mp->count - 1;
+    mp->seg = SEG_NONE;
+    mp->escaped = hit == NULL;
+    moving_vertex *x = vertex_at(mp, k), *y = NULL;
+    if (hit) {
+        int sliding = seg == SEG_CAMERA || (seg == SEG_SAMPLE && mp->seg_delta);
+        y = push_vertex(mp, hit, sliding ? MOVING_SLIDING : MOVING_ATTACHED);
+        y->moves = shape_moves(hit->shape);
+        if (seg == SEG_CAMERA) {
+            y->lobe = LOBE_CAMERA;
+        } else if (sliding) {
+            y->lobe = mp->seg_lobe;
+            y->eta = mp->seg_eta;
+            y->moves = y->moves || factor_moves(mp, k);
+        }
+    }
+    /* Which factor this segment closes, and whether it has a derivative. */
+    int unsupported = 0;
+    if (seg == SEG_CAMERA)
+        unsupported = y && y->moves && st->m; /* its transmittance ends at a moving vertex */
+    else if (seg == SEG_MEDIUM)
+        unsupported = y && y->moves;
+    if (seg == SEG_SAMPLE) {
+        int moves = factor_moves(mp, k) || (y && y->moves && !mp->seg_delta);
+        if (!moves)
+            return;
+        unsupported = mp->seg_medium;
+    } else if (!unsupported) {
+        return;
+    }
+    vec3 AR = vmul(A, mp->remaining(mp->user, st));
+    if (!(abs_sum(AR) > mp->negligible))
+        return;
+    if (unsupported) {
+        mp->unsupported++;
+        return;
+    }
+    const bsdf *b = mp->seg_b;
+    vec3 adj = safe_div3(AR, bsdf_sample_value(b, &x->hit, mp->seg_wi,
+                                               &(bsdf_sample){.wo = mp->seg_wo, .delta = mp->seg_delta}));
+    if (!mp->seg_delta && y) {
+        /* area measure at the attached y: value |ng_y . w| / r^2 J_y */
+        float s = AR.x + AR.y + AR.z;
+        bsdf_factor(mp, k, b, mp->seg_wi, mp->seg_wo, 0, adj, y);
+        geometry_factor(x, y, y->hit.ng, s, 1);
+        y->g_log_area += s;
+    } else {
+        /* an escaped non-Dirac sample holds its world direction; a Dirac
+         * coefficient depends on wi (and the frame) alone */
+        bsdf_factor(mp, k, b, mp->seg_wi, mp->seg_wo, mp->seg_delta, adj, NULL);
+    }
+    window_backward(mp);
+}
+
+/* Whether a shadow ray's replay crosses a medium. */
+static void note_segment(void *user, const medium *m, vec3 o, vec3 d, float t)
+{
+    (void)m, (void)o, (void)d, (void)t;
+    *(int *)user = 1;
+}
+
+static int shadow_crosses_medium(const pbdr_scene *sc, const nee_record *rec)
+{
+    if (rec->shadow_m)
+        return 1;
+    if (!(sc->integrator.type == INTEGRATOR_VOLPATH && sc->has_null_surfaces && sc->medium_count))
+        return 0;
+    int crossed = 0;
+    medium_events ev = {.user = &crossed, .transmittance_segment = note_segment};
+    path_shadow_replay(sc, rec, &ev);
+    return crossed;
+}
+
+/* The light sample of an area light on a moving mesh, attached to its
+ * triangle: the shadow ray was unoccluded, so it reaches the sample (past
+ * null surfaces) and tells which triangle it lies on. */
+static int find_light_vertex(const pbdr_scene *sc, const nee_record *rec, moving_vertex *y)
+{
+    vec3 o = rec->shadow_o, d = rec->shadow_d;
+    float remaining = rec->shadow_dist * 1.001f + 1e-4f;
+    for (int pass = 0; pass < 16; pass++) {
+        surface_hit h;
+        if (!scene_intersect(sc, o, d, 0.f, remaining, &h))
+            return 0;
+        if (h.shape == rec->es.emitter->shape) {
+            y->hit = h;
+            y->kind = MOVING_ATTACHED;
+            barycentrics(h.shape, h.prim, h.p, y->b);
+            return 1;
+        }
+        if (h.shape->bsdf->type != BSDF_NULL)
+            return 0;
+        o = surface_offset(&h, d);
+        remaining -= h.t;
+    }
+    return 0;
+}
+
+void moving_nee(moving_path *mp, const nee_record *rec, vec3 A)
+{
+    const emitter *e = rec->es.emitter;
+    int light_moves = e->type == EMITTER_AREA && shape_moves(e->shape);
+    vec3 AC = vmul(A, rec->contrib);
+    if (!(abs_sum(AC) > 0.f))
+        return;
+    if (!rec->hit) { /* at a medium vertex */
+        if (light_moves)
+            mp->unsupported++;
+        return;
+    }
+    int k = mp->count - 1;
+    moving_vertex *x = vertex_at(mp, k), *y = NULL;
+    if (!factor_moves(mp, k) && !light_moves)
+        return;
+    if (shadow_crosses_medium(mp->sc, rec)) {
+        mp->unsupported++;
+        return;
+    }
+    float s = AC.x + AC.y + AC.z;
+    vec3 adj = safe_div3(AC, bsdf_eval(rec->b, &x->hit, rec->wi, rec->wo));
+    if (e->type == EMITTER_AREA || e->type == EMITTER_POINT) {
+        y = &mp->light;
+        memset(y, 0, sizeof *y);
+        y->kind = MOVING_FIXED;
+        y->hit.p = e->type == EMITTER_POINT ? e->position : vmadd(x->hit.p, rec->es.wo, rec->es.dist);
+        if (light_moves && !find_light_vertex(mp->sc, rec, y))
+            mp->dropped++;
+    }
+    bsdf_factor(mp, k, rec->b, rec->wi, rec->wo, 0, adj, y);
+    if (y) {
+        geometry_factor(x, y, rec->es.light_n, s, e->type == EMITTER_AREA);
+        if (y->kind == MOVING_ATTACHED) {
+            y->g_log_area += s;
+            if (vertex_finite(y))
+                attached_backward(y);
+            else
+                (*mp->nonfinite)++;
+        }
+    }
+    window_backward(mp);
+}
+
+/* d <aw, L(d)> / d d of an environment map along d: central differences on
+ * the sphere (the map is bilinear in its lat-long uv; steps of 1e-3 rad
+ * are a fraction of a texel of maps up to ~1000 texels around). */
+static vec3 environment_direction_grad(const emitter *e, vec3 d, vec3 aw)
+{
+    const float h = 1e-3f;
+    frame f = frame_from_normal(d);
+    vec3 axes[2] = {f.s, f.t}, g = v3s(0.f);
+    for (int k = 0; k < 2; k++) {
+        vec3 up = emitter_eval_environment(e, vnormalize(vmadd(d, axes[k], h)));
+        vec3 down = emitter_eval_environment(e, vnormalize(vmadd(d, axes[k], -h)));
+        g = vmadd(g, axes[k], vdot(aw, vsub(up, down)) / (2.f * h));
+    }
+    return g;
+}
+
+void moving_emission(moving_path *mp, const emitter *e, const surface_hit *hit, vec3 d, vec3 aw)
+{
+    int k = mp->count - 1;
+    moving_vertex *x = vertex_at(mp, k);
+    if (hit) {
+        /* Radiance at fixed uv is constant; a sliding vertex's uv moves.
+         * (An emitting index-matched boundary is no path vertex.) */
+        if (x->kind != MOVING_SLIDING || !x->moves || e->type != EMITTER_AREA || hit->shape != x->hit.shape ||
+            hit->prim != x->hit.prim)
+            return;
+        vec3 du, dv;
+        texture_eval_uv_grad(e->radiance, hit, &du, &dv);
+        if (visblack(du) && visblack(dv))
+            return;
+        x->g_uv.x += vdot(aw, du);
+        x->g_uv.y += vdot(aw, dv);
+        touch(x);
+        window_backward(mp);
+        return;
+    }
+    /* The environment along a ray that a Dirac lobe at x turned. */
+    if (!mp->escaped || !mp->seg_delta || e->type != EMITTER_ENVMAP || !factor_moves(mp, k))
+        return;
+    vec3 g_d = environment_direction_grad(e, d, aw);
+    lobe_ray_backward(mp, k, mp->seg_lobe, mp->seg_eta, g_d);
+    window_backward(mp);
+}
+
+void moving_flight(moving_path *mp, int scattered, vec3 p, vec3 ar)
+{
+    mp->seg_medium = 1;
+    if (!scattered)
+        return;
+    /* The segment ends at a medium point: its factor has a transmittance
+     * and a volume vertex. */
+    int k = mp->count - 1;
+    if ((mp->seg == SEG_SAMPLE || mp->seg == SEG_CAMERA) && factor_moves(mp, k) && abs_sum(ar) > mp->negligible)
+        mp->unsupported++;
+    surface_hit h;
+    memset(&h, 0, sizeof h);
+    h.p = p;
+    push_vertex(mp, &h, MOVING_FIXED);
+    mp->seg = SEG_MEDIUM;
+    mp->seg_medium = 0;
+}

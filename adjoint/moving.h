@@ -1,0 +1,129 @@
+/* The moving-geometry interior term of vertex-position derivatives (issue
+ * 15 item 3; DESIGN.md, "Visibility (boundary) term"): when a mesh's
+ * vertices move, the path vertices on it move too, and every factor of a
+ * path's contribution is differentiated through every vertex it depends on
+ * (directions, geometry terms, shading frames, texture lookups at a moved
+ * uv, the next segment's origin). PRB and RB (adjoint/prb.c) call it at the
+ * walker's events; it scatters into the meshes' vertex_positions gradients.
+ *
+ * The formulation: which measure is held fixed for which vertex. A path's
+ * contribution is a product of local factors once each vertex is a function
+ * of the parameters at fixed coordinates:
+ *  - the camera origin x0 is fixed, and so is a medium collision point;
+ *  - the camera vertex x1 slides along the fixed camera ray (the film
+ *    position is the fixed coordinate: direction measure at x0), as do its
+ *    barycentrics, uv and interpolated shading normal;
+ *  - a vertex reached by a non-Dirac BSDF sample is attached to its
+ *    triangle: its barycentric coordinates are fixed (product area
+ *    measure; its uv is fixed, its shading normal turns with the triangle's
+ *    vertex normals). The sample's factor is
+ *        value_k(wi, wo) |ng_{k+1} . w| / r^2 * J_{k+1} / pdf,
+ *    value_k = bsdf_eval at x_k in its shading frame, J the triangle's area
+ *    (the area element of fixed barycentrics), the solid-angle pdf detached;
+ *  - a vertex reached through a Dirac lobe (mirror reflection, refraction,
+ *    a pass straight through) slides along the ray the lobe sends: it is a
+ *    function of the two vertices before it, the shading normal where the
+ *    lobe turned, and its own triangle; the lobe's coefficient is a
+ *    function of wi and that normal;
+ *  - a next-event light sample on an area light is attached to the light's
+ *    triangle (area measure, p_A and the MIS weights detached); a point
+ *    light is a fixed point; directional lights, environment samples and
+ *    rays that leave the scene after a non-Dirac sample hold their world
+ *    direction (direction measure at the shading point).
+ * A BSDF-sampled hit on a light is attached too, so both MIS strategies
+ * differentiate the same area-measure integrand and detached MIS weights
+ * are consistent. PRB scatters A * (what a factor multiplies) * dlog(factor)
+ * at each event.
+ *
+ * What the boundary terms must integrate over, to match: adjoint/boundary.c.
+ *
+ * Tape-free: the last MOVING_WINDOW vertices of a path are kept (constant
+ * memory). A factor's gradient with respect to its vertices is pulled back
+ * through the chains of sliding vertices inside the window; what a chain
+ * would pull back past its oldest vertex is dropped and counted (dropped:
+ * only chains of more than MOVING_WINDOW - 2 Dirac vertices in a row lose
+ * anything).
+ *
+ * Media are not differentiated here (issue 16): a factor between a moving
+ * vertex and a medium (a volume vertex, or a segment with transmittance)
+ * that carries weight is counted as unsupported, and adjoint_render then
+ * refuses the pass; moving_check refuses the scenes where that is certain. */
+#ifndef PBDR_ADJOINT_MOVING_H
+#define PBDR_ADJOINT_MOVING_H
+
+#include "transport/path.h"
+
+#define MOVING_WINDOW 8
+
+typedef enum moving_kind {
+    MOVING_FIXED,    /* does not move: the camera origin, a medium collision, a point light */
+    MOVING_ATTACHED, /* barycentric coordinates held fixed on its triangle */
+    MOVING_SLIDING   /* the hit of a ray that earlier vertices determine */
+} moving_kind;
+
+/* How the ray of a sliding vertex came about. */
+typedef enum moving_lobe {
+    LOBE_CAMERA,  /* the camera ray: origin and direction fixed */
+    LOBE_REFLECT, /* mirror reflection of wi about the shading normal */
+    LOBE_REFRACT, /* refraction with tangential scale eta_ti */
+    LOBE_PASS,    /* straight through: wo = -wi */
+    LOBE_UNKNOWN  /* a Dirac lobe none of these: the vertex's derivatives stop there (counted) */
+} moving_lobe;
+
+typedef struct moving_vertex {
+    surface_hit hit;  /* MOVING_FIXED: only hit.p */
+    moving_kind kind;
+    moving_lobe lobe; /* MOVING_SLIDING */
+    float eta;        /* LOBE_REFRACT: eta_ti */
+    int moves;        /* an enabled parameter moves it (or its frame) */
+    float b[3];       /* barycentric coordinates on a mesh triangle */
+    /* d loss / d (position, shading normal, geometric normal, uv, log of
+     * the triangle's area), gathered during one backward sweep */
+    vec3 g_p, g_ns, g_ng;
+    vec2 g_uv;
+    float g_log_area;
+    int touched;
+} moving_vertex;
+
+typedef struct moving_path {
+    const pbdr_scene *sc;
+    moving_vertex v[MOVING_WINDOW]; /* path vertex i in v[i % MOVING_WINDOW] */
+    int count;                      /* vertices so far; the newest is count - 1 */
+    /* The segment being traced from the newest vertex. */
+    int seg;                        /* what started it (moving.c) */
+    const bsdf *seg_b;
+    vec3 seg_wi, seg_wo;            /* local directions of the BSDF sample */
+    int seg_delta;
+    moving_lobe seg_lobe;
+    float seg_eta;
+    int seg_medium;                 /* a medium on the way */
+    int escaped;                    /* the last segment left the scene */
+    moving_vertex light;            /* a next-event estimate's light sample */
+    /* What a segment's factor multiplies (PRB: the remaining radiance; RB:
+     * an independent estimate from st), asked only when it is needed. */
+    vec3 (*remaining)(void *user, const path_state *st);
+    void *user;
+    float negligible;               /* |<A, R>| below this is rounding (PRB's subtractions) */
+    uint64_t *nonfinite;
+    uint64_t dropped, unsupported;
+} moving_path;
+
+/* Refuses (PBDR_ERROR_UNSUPPORTED) vertex-position gradients where the
+ * moving-geometry term would certainly meet media: a moving mesh that
+ * bounds a medium, a camera inside one (volpath). */
+pbdr_status moving_check(pbdr_context *ctx, const pbdr_scene *sc, const sensor *s);
+
+/* Starts a path at camera origin o. */
+void moving_begin(moving_path *mp, const pbdr_scene *sc, vec3 o, float negligible, uint64_t *nonfinite);
+
+/* The walker's events (path.h), with A the sample's adjoint radiance. */
+void moving_segment_end(moving_path *mp, const surface_hit *hit, const path_state *st, vec3 A);
+void moving_sampled(moving_path *mp, const bsdf *b, vec3 wi, const bsdf_sample *bs);
+void moving_nee(moving_path *mp, const nee_record *rec, vec3 A);
+/* Emission met: radiance weight * le (aw = A * weight). */
+void moving_emission(moving_path *mp, const emitter *e, const surface_hit *hit, vec3 d, vec3 aw);
+/* A free flight on the current segment ended (scattered: at a real
+ * collision at p, whose remaining radiance times A is ar). */
+void moving_flight(moving_path *mp, int scattered, vec3 p, vec3 ar);
+
+#endif
