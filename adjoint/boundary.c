@@ -19,7 +19,20 @@
  * the light instead (delta_shadow_task, below).
  * Which edges can jump: open boundaries, silhouettes as seen from o, and
  * creases of meshes shaded with face normals (transport/edges.c). Only
- * meshes whose vertex-position gradient is enabled take part. */
+ * meshes whose vertex-position gradient is enabled take part.
+ *
+ * The interior term these complete (adjoint/moving.h) holds the film
+ * position fixed for the camera vertex (so the primary term integrates over
+ * the film), and attaches the vertex a shading point's BSDF sample or light
+ * sample reaches to its triangle (area measure). Over the light arriving at
+ * a shading point, a discontinuity is then a curve on the far surface (the
+ * edge's shadow cast from the shading point), moving relative to that
+ * surface; the near side, the edge's own faces, is bounded by the edge
+ * itself, which moves with its attached points: its part is in the
+ * interior term. So the shadow term takes the far side's radiance only: a
+ * side whose ray meets one of the edge's own faces counts as 0. (Not yet
+ * here: the far surface's own motion, the shading point's, and edges of
+ * meshes without gradients, which a moving far surface also needs.) */
 #include <math.h>
 #include <stdatomic.h>
 #include <stdlib.h>
@@ -306,6 +319,19 @@ static vec3 incident_radiance(const pbdr_scene *sc, const medium *m, const surfa
     return path_walk(sc, &st, r, cnt, NULL, NULL);
 }
 
+/* Whether the ray from x along w first meets one of edge k's own faces:
+ * that side of the discontinuity is the edge's own (attached) surface. */
+static int meets_edge_faces(const pbdr_scene *sc, const surface_hit *x, vec3 w, const shape *s, uint32_t k,
+                            path_counters *cnt)
+{
+    surface_hit h;
+    cnt->rays++;
+    if (!scene_intersect(sc, surface_offset(x, w), w, 0.f, INFINITY, &h) || h.shape != s)
+        return 0;
+    const uint32_t *f = s->edges->face + 2 * (size_t)k;
+    return h.prim == f[0] || h.prim == f[1];
+}
+
 /* Shadows: at the first surface each camera sample meets, the boundary of
  * the light arriving there (eq. 20-21), one edge sample per camera sample. */
 static void shadow_task(void *user, size_t tile, int thread)
@@ -363,8 +389,11 @@ static void shadow_task(void *user, size_t tile, int thread)
                 if (x.shape->is_medium_transition)
                     med = vdot(w, x.ng) > 0.f ? x.shape->exterior : x.shape->interior;
                 rng r2 = r;
-                vec3 hp = incident_radiance(sc, med, &x, wp, &r, &cnt);
-                vec3 hm = incident_radiance(sc, med, &x, wm, &r2, &cnt);
+                /* The far side only (see the header). */
+                vec3 hp = meets_edge_faces(sc, &x, wp, sh, e->edge, &cnt) ? v3s(0.f)
+                                                                           : incident_radiance(sc, med, &x, wp, &r, &cnt);
+                vec3 hm = meets_edge_faces(sc, &x, wm, sh, e->edge, &cnt) ? v3s(0.f)
+                                                                           : incident_radiance(sc, med, &x, wm, &r2, &cnt);
                 /* Arc length per unit of the edge parameter: |w x (b - a)| / dist;
                  * pdf of the point: (its edge's share of the total length) per unit parameter. */
                 float jac = vlen(vcross(w, vsub(b, a))) / dist;

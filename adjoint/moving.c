@@ -52,6 +52,7 @@ static void face_corners(const shape *s, uint32_t f, uint32_t idx[3], vec3 v[3])
 
 static void add_position_grad(const shape *s, uint32_t i, vec3 g)
 {
+
     float *d = s->grad_positions + 3 * (size_t)i;
     atomic_add_float(d, g.x);
     atomic_add_float(d + 1, g.y);
@@ -386,6 +387,7 @@ static void sliding_backward(moving_path *mp, int i)
         return; /* the ray grazes the surface */
     float dg = vdot(d, gx);
     vec3 gt = vsub(gx, vscale(n, dg / nd)); /* P^T g */
+
     if (s->type == SHAPE_MESH && s->grad_positions) {
         gm = vadd(gm, vscale(n, dg / nd));
         const uint32_t *tri = s->indices + 3 * (size_t)v->hit.prim;

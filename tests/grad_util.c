@@ -113,8 +113,17 @@ static void estimate_finish(grad_estimate *g, double s, double s2, int n, double
     g->seconds = seconds_now() - t0;
 }
 
+static double entry_weight(const float *weight, size_t i) { return weight ? (double)weight[i] : 1.0; }
+
 grad_estimate grad_adjoint(pbdr_context *ctx, pbdr_scene *sc, param *p, grad_entries e, const image *w, int spp,
                            int seeds, uint64_t seed0, grad_method method, density_estimator density)
+{
+    adjoint_options o = {.sensor = 0, .spp = spp, .method = method, .density = density};
+    return grad_adjoint_along(ctx, sc, p, e, NULL, w, o, seeds, seed0);
+}
+
+grad_estimate grad_adjoint_along(pbdr_context *ctx, pbdr_scene *sc, param *p, grad_entries e, const float *weight,
+                                 const image *w, adjoint_options base, int seeds, uint64_t seed0)
 {
     grad_estimate g = {0};
     double t0 = seconds_now(), s = 0, s2 = 0;
@@ -122,14 +131,14 @@ grad_estimate grad_adjoint(pbdr_context *ctx, pbdr_scene *sc, param *p, grad_ent
     REQUIRE_OK(ctx, param_enable_grad(ctx, p));
     for (int k = 0; k < seeds; k++) {
         params_zero_grad(&sc->params);
-        adjoint_options o = {.sensor = 0, .spp = spp, .seed = seed0 + (uint64_t)k, .method = method,
-                             .density = density};
+        adjoint_options o = base;
+        o.seed = seed0 + (uint64_t)k;
         adjoint_stats st;
         REQUIRE_OK(ctx, adjoint_render(ctx, sc, &o, w, &st));
         g.nonfinite += st.nonfinite;
         double v = 0;
         for (size_t i = 0; i < e.count; i++)
-            v += p->grad[e.index[i]];
+            v += entry_weight(weight, i) * p->grad[e.index[i]];
         CHECK_MSG(isfinite(v), "%s: non-finite gradient %g", p->name, v);
         s += v;
         s2 += v * v;
@@ -141,6 +150,12 @@ grad_estimate grad_adjoint(pbdr_context *ctx, pbdr_scene *sc, param *p, grad_ent
 grad_estimate grad_fd(pbdr_context *ctx, pbdr_scene *sc, param *p, grad_entries e, float h, const image *w, int spp,
                       int seeds, uint64_t seed0)
 {
+    return grad_fd_along(ctx, sc, p, e, NULL, h, w, spp, seeds, seed0);
+}
+
+grad_estimate grad_fd_along(pbdr_context *ctx, pbdr_scene *sc, param *p, grad_entries e, const float *weight, float h,
+                            const image *w, int spp, int seeds, uint64_t seed0)
+{
     grad_estimate g = {0};
     double t0 = seconds_now(), s = 0, s2 = 0;
     seeds *= seed_mult();
@@ -149,11 +164,11 @@ grad_estimate grad_fd(pbdr_context *ctx, pbdr_scene *sc, param *p, grad_entries 
         v0[i] = p->data[e.index[i]];
     for (int k = 0; k < seeds; k++) {
         for (size_t i = 0; i < e.count; i++)
-            p->data[e.index[i]] = v0[i] + h;
+            p->data[e.index[i]] = v0[i] + h * (float)entry_weight(weight, i);
         REQUIRE_OK(ctx, param_changed(ctx, p));
         image a = grad_render(ctx, sc, spp, seed0 + (uint64_t)k);
         for (size_t i = 0; i < e.count; i++)
-            p->data[e.index[i]] = v0[i] - h;
+            p->data[e.index[i]] = v0[i] - h * (float)entry_weight(weight, i);
         REQUIRE_OK(ctx, param_changed(ctx, p));
         image b = grad_render(ctx, sc, spp, seed0 + (uint64_t)k);
         double v = (image_dot(w, &a) - image_dot(w, &b)) / (2.0 * h);

@@ -55,6 +55,14 @@ grad_estimate grad_adjoint(pbdr_context *ctx, pbdr_scene *sc, param *p, grad_ent
 grad_estimate grad_fd(pbdr_context *ctx, pbdr_scene *sc, param *p, grad_entries e, float h, const image *w, int spp,
                       int seeds, uint64_t seed0);
 
+/* The same along a velocity field: entry e.index[k] moves by s weight[k]
+ * (G is the weighted sum of the entries' gradients), the adjoint with the
+ * other options of `base` (its seed replaced). */
+grad_estimate grad_adjoint_along(pbdr_context *ctx, pbdr_scene *sc, param *p, grad_entries e, const float *weight,
+                                 const image *w, adjoint_options base, int seeds, uint64_t seed0);
+grad_estimate grad_fd_along(pbdr_context *ctx, pbdr_scene *sc, param *p, grad_entries e, const float *weight, float h,
+                            const image *w, int spp, int seeds, uint64_t seed0);
+
 /* Checks that a agrees with the reference b: |a - b| <= tol with tol = 4
  * sqrt(sa^2 + sb^2) + slack |b|, and that the check could fail: tol is at
  * most max_rel |b| (both estimators' noise is bounded; the relative

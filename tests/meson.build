@@ -27,6 +27,7 @@ test_sources = files(
   # the two-triangle toy problem's module, tested here and run by demos/triangles2d
   '../demos/triangles2d/tri2d.c',
   'test_boundary.c',
+  'test_moving.c',
   'test_texture_demo.c',
   # the texture demo's metrics (texture error, texel visibility)
   '../demos/texture/texmetrics.c',

@@ -1,0 +1,403 @@
+/* The moving-geometry interior term of vertex-position derivatives
+ * (adjoint/moving.c): the path vertices on a moving mesh move with it, on
+ * every bounce. Each check moves a whole mesh along a velocity field
+ * (translation, rotation, scaling, stretching) and compares PRB and RB
+ * (independent seeds) with central finite differences of renders with
+ * common random numbers, the noise of both sides bounded by grad_check (the
+ * tolerance is at most 10% of the value). The scenes keep every edge that
+ * could move a discontinuity out of sight, so that the interior term is the
+ * whole answer, except where a check says which term carries what. */
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "adjoint/adjoint.h"
+#include "core/image.h"
+#include "core/params.h"
+#include "grad_util.h"
+#include "pbdr.h"
+#include "test.h"
+#include "transport/scene.h"
+
+typedef enum motion_kind { MOVE_TRANSLATE, MOVE_ROTATE, MOVE_SCALE, MOVE_STRETCH } motion_kind;
+
+typedef struct motion {
+    motion_kind kind;
+    vec3 axis; /* translation, or rotation axis (through the mesh's centroid) */
+} motion;
+
+/* The velocity of a vertex at p of a mesh with centroid c. */
+static vec3 motion_velocity(motion m, vec3 p, vec3 c)
+{
+    vec3 r = vsub(p, c);
+    switch (m.kind) {
+    case MOVE_TRANSLATE:
+        return m.axis;
+    case MOVE_ROTATE:
+        return vcross(m.axis, r);
+    case MOVE_SCALE:
+        return r;
+    case MOVE_STRETCH: /* not a similarity: the corner angles change */
+        return v3(r.x, 0.f, -0.5f * r.z);
+    }
+    return v3s(0.f);
+}
+
+/* Every entry of a vertex_positions parameter, weighted by the motion's
+ * velocity (grad_entries: moved together along it). */
+typedef struct motion_entries {
+    size_t *index;
+    float *weight;
+    grad_entries e;
+} motion_entries;
+
+static motion_entries motion_entries_of(const param *p, motion m)
+{
+    motion_entries me;
+    size_t n = p->size / 3;
+    me.index = malloc(p->size * sizeof *me.index);
+    me.weight = malloc(p->size * sizeof *me.weight);
+    vec3 c = v3s(0.f);
+    for (size_t i = 0; i < n; i++)
+        c = vadd(c, v3(p->data[3 * i], p->data[3 * i + 1], p->data[3 * i + 2]));
+    c = vscale(c, 1.f / (float)n);
+    for (size_t i = 0; i < n; i++) {
+        vec3 v = motion_velocity(m, v3(p->data[3 * i], p->data[3 * i + 1], p->data[3 * i + 2]), c);
+        for (int k = 0; k < 3; k++) {
+            me.index[3 * i + k] = 3 * i + (size_t)k;
+            me.weight[3 * i + k] = vcomp(v, k);
+        }
+    }
+    me.e = (grad_entries){me.index, p->size};
+    return me;
+}
+
+static void motion_entries_free(motion_entries *me)
+{
+    free(me->index);
+    free(me->weight);
+}
+
+/* A smooth signed weighting (no edges of its own), so that motions which
+ * shift the image's content do not average out. */
+static image signed_weighting(pbdr_context *ctx, const pbdr_scene *sc)
+{
+    const sensor *s = &sc->sensors[0];
+    image w;
+    REQUIRE_OK(ctx, image_alloc(ctx, &w, s->crop_w, s->crop_h, 3));
+    double n = (double)s->crop_w * s->crop_h;
+    for (int y = 0; y < s->crop_h; y++)
+        for (int x = 0; x < s->crop_w; x++) {
+            double u = (x + 0.5) / s->crop_w, v = (y + 0.5) / s->crop_h;
+            float *p = w.data + 3 * ((size_t)y * s->crop_w + x);
+            p[0] = (float)((0.3 + sin(2.5 * u + 0.4)) / n);
+            p[1] = (float)((1.2 * u - v) / n);
+            p[2] = (float)(cos(3.0 * v) / n);
+        }
+    return w;
+}
+
+/* Zero outside a disk around film point (cx, cy) (fractions of the film)
+ * of radius r, rising smoothly inside: only pixels well within an object's
+ * outline count. */
+static image disk_weighting(pbdr_context *ctx, const pbdr_scene *sc, double cx, double cy, double r)
+{
+    const sensor *s = &sc->sensors[0];
+    image w;
+    REQUIRE_OK(ctx, image_alloc(ctx, &w, s->crop_w, s->crop_h, 3));
+    for (int y = 0; y < s->crop_h; y++)
+        for (int x = 0; x < s->crop_w; x++) {
+            double u = (x + 0.5) / s->crop_w - cx, v = (y + 0.5) / s->crop_h - cy;
+            double q = 1.0 - (u * u + v * v) / (r * r), f = q > 0 ? q * q : 0.0;
+            float *p = w.data + 3 * ((size_t)y * s->crop_w + x);
+            p[0] = (float)(f * (1.0 + u)), p[1] = (float)(f * (1.0 - 2.0 * v)), p[2] = (float)(f * 0.5);
+        }
+    return w;
+}
+
+typedef struct moving_check {
+    int spp, seeds;       /* adjoint passes */
+    int fd_spp, fd_seeds; /* pairs of renders */
+    float h;
+    int boundary;         /* with the boundary terms (else --no-boundary) */
+    int boundary_spp;
+} moving_check;
+
+/* PRB and RB against central differences along motion m of mesh `name`;
+ * returns PRB's estimate and (through *fd_out) the finite differences. */
+static grad_estimate check_motion(pbdr_context *ctx, pbdr_scene *sc, const char *what, const char *name, motion m,
+                                  const image *w, moving_check c, grad_estimate *fd_out)
+{
+    param *p = grad_param(sc, name);
+    motion_entries me = motion_entries_of(p, m);
+    grad_estimate fd = grad_fd_along(ctx, sc, p, me.e, me.weight, c.h, w, c.fd_spp, c.fd_seeds, 100);
+    adjoint_options o = {.sensor = 0, .spp = c.spp, .no_boundary = !c.boundary, .boundary_spp = c.boundary_spp};
+    grad_estimate prb = grad_adjoint_along(ctx, sc, p, me.e, me.weight, w, o, c.seeds, 200000);
+    o.method = GRAD_RB;
+    grad_estimate rb = grad_adjoint_along(ctx, sc, p, me.e, me.weight, w, o, c.seeds, 300000);
+    char label[256];
+    snprintf(label, sizeof label, "%s prb", what);
+    grad_check(label, "prb", prb, "fd", fd, 0.03, 0.10);
+    snprintf(label, sizeof label, "%s rb", what);
+    grad_check(label, "rb", rb, "fd", fd, 0.03, 0.10);
+    snprintf(label, sizeof label, "%s rb vs prb", what);
+    grad_check(label, "rb", rb, "prb", prb, 0.0, 0.10);
+    motion_entries_free(&me);
+    if (fd_out)
+        *fd_out = fd;
+    return prb;
+}
+
+/* PRB alone along m (e.g. without the boundary terms, to show what they carry). */
+static grad_estimate prb_motion(pbdr_context *ctx, pbdr_scene *sc, const char *name, motion m, const image *w,
+                                moving_check c)
+{
+    param *p = grad_param(sc, name);
+    motion_entries me = motion_entries_of(p, m);
+    adjoint_options o = {.sensor = 0, .spp = c.spp, .no_boundary = !c.boundary, .boundary_spp = c.boundary_spp};
+    grad_estimate g = grad_adjoint_along(ctx, sc, p, me.e, me.weight, w, o, c.seeds, 400000);
+    motion_entries_free(&me);
+    return g;
+}
+
+/* ------------------------------------------------ light after a bounce */
+
+/* A floor lit only by light bouncing off a small ceiling (a sun shines up
+ * at the ceiling and reaches the floor's back only), moved along its
+ * normal: the camera vertex slides along its ray, the ceiling vertex it
+ * sampled stays attached to the ceiling, and the geometry term between them
+ * changes. Before the moving-geometry term every bounce, PRB gave 0 here:
+ * the per-vertex normal terms cancel. */
+TEST(moving_floor_lit_indirectly)
+{
+    pbdr_context *ctx = test_context(0);
+    pbdr_scene *sc = grad_load_scene(ctx,
+        "<scene version='3.0.0'>"
+        "<integrator type='path'><integer name='max_depth' value='3'/></integrator>"
+        "<sensor type='perspective'><float name='fov' value='40'/>"
+        " <transform name='to_world'><lookat origin='0,1.5,-1' target='0,0,0.5' up='0,1,0'/></transform>"
+        " <film type='hdrfilm'><integer name='width' value='16'/><integer name='height' value='16'/>"
+        "  <rfilter type='box'/></film></sensor>"
+        "<shape type='rectangle' id='floor'><transform name='to_world'><scale value='4'/><rotate x='1' angle='-90'/>"
+        " </transform><bsdf type='diffuse'><rgb name='reflectance' value='0.7,0.6,0.5'/></bsdf></shape>"
+        "<shape type='rectangle' id='ceiling'><transform name='to_world'><scale value='1.5'/><rotate x='1' angle='90'/>"
+        "  <translate y='2'/></transform><bsdf type='diffuse'><rgb name='reflectance' value='0.8'/></bsdf></shape>"
+        "<emitter type='directional'><vector name='direction' value='1,0.3,0'/><rgb name='irradiance' value='10'/>"
+        "</emitter></scene>");
+    image w = grad_mean_weighting(ctx, sc, 1, 1, 1);
+    moving_check c = {.spp = 16, .seeds = 16, .fd_spp = 64, .fd_seeds = 64, .h = 0.02f, .boundary = 1};
+    grad_estimate fd;
+    check_motion(ctx, sc, "floor along its normal", "floor.vertex_positions",
+                 (motion){MOVE_TRANSLATE, v3(0.f, 1.f, 0.f)}, &w, c, &fd);
+    CHECK_MSG(fd.mean > 0.0, "the floor brightens as it nears the ceiling: fd %g", fd.mean);
+    image_free(&w);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
+
+/* ----------------------------------------------- texture at a moved uv */
+
+/* A w x h RGB texture of smooth random values in [lo, hi] (EXR: linear). */
+static void write_texture(pbdr_context *ctx, const char *name, int w, int h, float lo, float hi)
+{
+    image img;
+    REQUIRE_OK(ctx, image_alloc(ctx, &img, w, h, 3));
+    for (int i = 0; i < w * h * 3; i++)
+        img.data[i] = lo + (hi - lo) * (float)((i * 7919 + 13) % 101) / 100.f;
+    REQUIRE_OK(ctx, image_write(ctx, test_path(name), &img));
+    image_free(&img);
+}
+
+/* A textured quad filling the view slides in its plane under a sun: only
+ * the uv the camera vertex sees moves (its barycentrics slide), so without
+ * the texture's derivative along the surface the gradient would be 0. */
+TEST(moving_textured_quad_slides)
+{
+    pbdr_context *ctx = test_context(0);
+    write_texture(ctx, "slide.exr", 6, 5, 0.1f, 0.9f);
+    pbdr_scene *sc = grad_load_scene(ctx,
+        "<scene version='3.0.0'>"
+        "<integrator type='path'><integer name='max_depth' value='2'/></integrator>"
+        "<sensor type='perspective'><float name='fov' value='30'/>"
+        " <transform name='to_world'><lookat origin='0,0,-3' target='0,0,0' up='0,1,0'/></transform>"
+        " <film type='hdrfilm'><integer name='width' value='16'/><integer name='height' value='16'/>"
+        "  <rfilter type='box'/></film></sensor>"
+        "<shape type='rectangle' id='quad'><transform name='to_world'><scale value='3'/><rotate y='1' angle='180'/>"
+        " </transform><bsdf type='diffuse'><texture type='bitmap' name='reflectance'>"
+        "  <string name='filename' value='slide.exr'/></texture></bsdf></shape>"
+        "<emitter type='directional'><vector name='direction' value='0.2,-0.3,1'/><rgb name='irradiance' value='3'/>"
+        "</emitter></scene>");
+    image w = signed_weighting(ctx, sc);
+    moving_check c = {.spp = 8, .seeds = 16, .fd_spp = 8, .fd_seeds = 16, .h = 0.02f, .boundary = 1};
+    check_motion(ctx, sc, "textured quad, sideways", "quad.vertex_positions", (motion){MOVE_TRANSLATE, v3(1.f, 0.f, 0.f)},
+                 &w, c, NULL);
+    check_motion(ctx, sc, "textured quad, turned in its plane", "quad.vertex_positions",
+                 (motion){MOVE_ROTATE, v3(0.f, 0.f, 1.f)}, &w, c, NULL);
+    image_free(&w);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
+
+/* ----------------------------------------------- behind a Dirac lobe */
+
+/* A copper mirror fills the view and reflects a diffuse wall lit by a point
+ * light close to it: the wall's vertex slides along the reflected ray, a
+ * function of the camera ray, the mirror's point and its normal. Moving the
+ * wall along its normal changes the distance to the light; turning the
+ * mirror sweeps the reflected rays over the wall (and changes the Fresnel
+ * factor of the reflection). */
+static const char *mirror_scene =
+    "<scene version='3.0.0'>"
+    "<integrator type='path'><integer name='max_depth' value='3'/></integrator>"
+    "<sensor type='perspective'><float name='fov' value='24'/>"
+    " <transform name='to_world'><lookat origin='0,0,-3' target='0,0,0' up='0,1,0'/></transform>"
+    " <film type='hdrfilm'><integer name='width' value='16'/><integer name='height' value='16'/>"
+    "  <rfilter type='box'/></film></sensor>"
+    "<shape type='rectangle' id='mirror'><transform name='to_world'><scale value='2'/><rotate y='1' angle='180'/>"
+    "  <rotate y='1' angle='25'/></transform>"
+    " <bsdf type='conductor'><string name='material' value='Cu'/></bsdf></shape>"
+    "<shape type='rectangle' id='wall'><transform name='to_world'><scale value='4'/><rotate y='1' angle='90'/>"
+    "  <translate x='-2'/></transform><bsdf type='diffuse'><rgb name='reflectance' value='0.8,0.7,0.6'/></bsdf></shape>"
+    "<emitter type='point'><point name='position' value='-1.4,0.3,-1.4'/><rgb name='intensity' value='2'/></emitter>"
+    "</scene>";
+
+TEST(moving_wall_seen_in_a_mirror)
+{
+    pbdr_context *ctx = test_context(0);
+    pbdr_scene *sc = grad_load_scene(ctx, mirror_scene);
+    image w = signed_weighting(ctx, sc);
+    moving_check c = {.spp = 8, .seeds = 32, .fd_spp = 8, .fd_seeds = 32, .h = 0.01f, .boundary = 1};
+    check_motion(ctx, sc, "wall behind a mirror, along its normal", "wall.vertex_positions",
+                 (motion){MOVE_TRANSLATE, v3(1.f, 0.f, 0.f)}, &w, c, NULL);
+    check_motion(ctx, sc, "mirror turned", "mirror.vertex_positions", (motion){MOVE_ROTATE, v3(0.f, 1.f, 0.f)}, &w,
+                 c, NULL);
+    check_motion(ctx, sc, "mirror tilted", "mirror.vertex_positions", (motion){MOVE_ROTATE, v3(1.f, 0.f, 0.f)}, &w,
+                 c, NULL);
+    image_free(&w);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
+
+/* ------------------------------------------- a non-diffuse BSDF moving */
+
+/* A rough copper quad filling the view, its highlight from a small area
+ * light beside the camera: moving it along its normal and turning it
+ * changes wi, wo and the half vector at every camera vertex (the direction
+ * derivatives of roughconductor) and the light sample's geometry term. */
+TEST(moving_rough_conductor_under_an_area_light)
+{
+    pbdr_context *ctx = test_context(0);
+    pbdr_scene *sc = grad_load_scene(ctx,
+        "<scene version='3.0.0'>"
+        "<integrator type='path'><integer name='max_depth' value='2'/></integrator>"
+        "<sensor type='perspective'><float name='fov' value='30'/>"
+        " <transform name='to_world'><lookat origin='0,0,-3' target='0,0,0' up='0,1,0'/></transform>"
+        " <film type='hdrfilm'><integer name='width' value='16'/><integer name='height' value='16'/>"
+        "  <rfilter type='box'/></film></sensor>"
+        "<shape type='rectangle' id='quad'><transform name='to_world'><scale value='3'/><rotate y='1' angle='180'/>"
+        " </transform><bsdf type='roughconductor'><string name='material' value='Cu'/>"
+        "  <string name='distribution' value='ggx'/><float name='alpha' value='0.25'/></bsdf></shape>"
+        "<shape type='rectangle'><transform name='to_world'><scale value='0.2'/><translate value='0.5,0.4,-1.5'/>"
+        " </transform><emitter type='area'><rgb name='radiance' value='30'/></emitter></shape>"
+        "</scene>");
+    image w = signed_weighting(ctx, sc);
+    moving_check c = {.spp = 8, .seeds = 16, .fd_spp = 8, .fd_seeds = 16, .h = 0.01f, .boundary = 1};
+    check_motion(ctx, sc, "rough conductor along its normal", "quad.vertex_positions",
+                 (motion){MOVE_TRANSLATE, v3(0.f, 0.f, 1.f)}, &w, c, NULL);
+    check_motion(ctx, sc, "rough conductor turned", "quad.vertex_positions", (motion){MOVE_ROTATE, v3(0.f, 1.f, 0.f)},
+                 &w, c, NULL);
+    image_free(&w);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
+
+/* --------------------------------------------- smooth normals, stretched */
+
+/* A UV sphere from an OBJ without normals (the loader computes
+ * angle-weighted vertex normals, and recomputes them after every write):
+ * its shading normals depend on every face around each corner, through the
+ * faces' normals and their corner angles. */
+static void write_ball(const char *name, int rings, int segs)
+{
+    char *obj = malloc(1 << 16);
+    size_t len = 0, cap = 1 << 16;
+    len += (size_t)snprintf(obj + len, cap - len, "v 0 1 0\nv 0 -1 0\n");
+    for (int i = 1; i < rings; i++)
+        for (int j = 0; j < segs; j++) {
+            double th = M_PI * i / rings, ph = 2 * M_PI * j / segs;
+            len += (size_t)snprintf(obj + len, cap - len, "v %.6f %.6f %.6f\n", sin(th) * cos(ph), cos(th),
+                                    sin(th) * sin(ph));
+        }
+    /* vertex (ring i, segment j) is 3 + (i - 1) * segs + j in OBJ numbering */
+    for (int j = 0; j < segs; j++) {
+        int a = 3 + j, b = 3 + (j + 1) % segs;
+        len += (size_t)snprintf(obj + len, cap - len, "f 1 %d %d\n", b, a);
+        int c = 3 + (rings - 2) * segs + j, d = 3 + (rings - 2) * segs + (j + 1) % segs;
+        len += (size_t)snprintf(obj + len, cap - len, "f 2 %d %d\n", c, d);
+    }
+    for (int i = 1; i < rings - 1; i++)
+        for (int j = 0; j < segs; j++) {
+            int a = 3 + (i - 1) * segs + j, b = 3 + (i - 1) * segs + (j + 1) % segs, c = a + segs, d = b + segs;
+            len += (size_t)snprintf(obj + len, cap - len, "f %d %d %d\nf %d %d %d\n", a, b, d, a, d, c);
+        }
+    test_write_bytes(test_path(name), obj, len);
+    free(obj);
+}
+
+static const char *ball_scene =
+    "<scene version='3.0.0'>"
+    "<integrator type='path'><integer name='max_depth' value='2'/></integrator>"
+    "<sensor type='perspective'><float name='fov' value='40'/>"
+    " <transform name='to_world'><lookat origin='0,0,-3' target='0,0,0' up='0,1,0'/></transform>"
+    " <film type='hdrfilm'><integer name='width' value='24'/><integer name='height' value='24'/>"
+    "  <rfilter type='box'/></film></sensor>"
+    "<shape type='obj' id='ball'><string name='filename' value='ball.obj'/>"
+    " <transform name='to_world'><scale value='0.8'/></transform>"
+    " <bsdf type='diffuse'><rgb name='reflectance' value='0.8,0.6,0.4'/></bsdf></shape>"
+    "<shape type='rectangle'><transform name='to_world'><scale value='0.4'/>"
+    "  <lookat origin='0.4,0.6,-2.6' target='0,0,0' up='0,1,0'/></transform>"
+    " <emitter type='area'><rgb name='radiance' value='20'/></emitter></shape>"
+    "</scene>";
+
+/* Inside its outline (a weighting that vanishes well within it), the ball's
+ * shading alone: the interior term is the whole answer. */
+TEST(moving_smooth_ball_interior)
+{
+    pbdr_context *ctx = test_context(0);
+    write_ball("ball.obj", 10, 16);
+    pbdr_scene *sc = grad_load_scene(ctx, ball_scene);
+    image w = disk_weighting(ctx, sc, 0.5, 0.5, 0.26);
+    moving_check c = {.spp = 8, .seeds = 16, .fd_spp = 8, .fd_seeds = 16, .h = 0.01f, .boundary = 1};
+    check_motion(ctx, sc, "smooth ball scaled", "ball.vertex_positions", (motion){MOVE_SCALE, v3s(0.f)}, &w, c, NULL);
+    check_motion(ctx, sc, "smooth ball stretched", "ball.vertex_positions", (motion){MOVE_STRETCH, v3s(0.f)}, &w, c,
+                 NULL);
+    check_motion(ctx, sc, "smooth ball translated", "ball.vertex_positions",
+                 (motion){MOVE_TRANSLATE, v3(1.f, 0.5f, 0.2f)}, &w, c, NULL);
+    image_free(&w);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
+
+/* The whole image: the outline moves too, and the boundary term carries
+ * that part (without it the gradient is off by far more than 10%). */
+TEST(moving_smooth_ball_with_outline)
+{
+    pbdr_context *ctx = test_context(0);
+    write_ball("ball.obj", 10, 16);
+    pbdr_scene *sc = grad_load_scene(ctx, ball_scene);
+    image w = signed_weighting(ctx, sc);
+    moving_check c = {.spp = 8, .seeds = 16, .fd_spp = 64, .fd_seeds = 16, .h = 0.02f, .boundary = 1,
+                      .boundary_spp = 16};
+    motion m = {MOVE_STRETCH, v3s(0.f)};
+    grad_estimate fd;
+    check_motion(ctx, sc, "smooth ball stretched, whole image", "ball.vertex_positions", m, &w, c, &fd);
+    c.boundary = 0;
+    grad_estimate interior = prb_motion(ctx, sc, "ball.vertex_positions", m, &w, c);
+    printf("    without the boundary term: prb %.6g +- %.2g\n", interior.mean, interior.sem);
+    CHECK_MSG(fabs(interior.mean - fd.mean) > 0.1 * fabs(fd.mean) + 4 * interior.sem,
+              "the outline's part is negligible: interior %g, fd %g", interior.mean, fd.mean);
+    image_free(&w);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
