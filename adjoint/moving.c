@@ -243,7 +243,7 @@ static void direction_backward(moving_path *mp, moving_vertex *from, moving_vert
     if (visblack(g))
         return;
     if (!from || !to) {
-        mp->dropped++;
+        mp->dropped += mp->lost_moving; /* a vertex that stays put loses nothing */
         return;
     }
     vec3 d = vsub(to->hit.p, from->hit.p);
@@ -300,7 +300,7 @@ static void lobe_ray_backward(moving_path *mp, int k, moving_lobe lobe, float et
     if (lobe == LOBE_CAMERA || visblack(g_d))
         return;
     if (lobe == LOBE_UNKNOWN || !o || !prev) {
-        mp->dropped++;
+        mp->dropped += lobe == LOBE_UNKNOWN || mp->lost_moving;
         return;
     }
     vec3 wi = vnormalize(vsub(prev->hit.p, o->hit.p)), g_wi, g_n;
@@ -322,15 +322,8 @@ static void sliding_backward(moving_path *mp, int i)
 {
     moving_vertex *v = vertex_at(mp, i), *o = vertex_at(mp, i - 1);
     const shape *s = v->hit.shape;
-    if (!o) {
-        mp->dropped++;
-        return;
-    }
-    vec3 x = v->hit.p, d = vsub(x, o->hit.p);
-    float t = vlen(d);
-    if (!(t > 0.f))
-        return;
-    d = vscale(d, 1.f / t);
+    vec3 x = v->hit.p, d = v->ray_d;
+    float t = o ? vlen(vsub(x, o->hit.p)) : 0.f;
     vec3 gx = v->g_p, n = v->hit.ng, gm = v3s(0.f);
     if (s->type == SHAPE_MESH) {
         uint32_t idx[3];
@@ -397,8 +390,12 @@ static void sliding_backward(moving_path *mp, int i)
             face_normal_backward(s, v->hit.prim, vdot(face_cross(s, v->hit.prim), v->hit.ng) < 0.f ? vneg(v->g_ng)
                                                                                                  : v->g_ng);
     }
-    if (v->lobe == LOBE_CAMERA)
+    if (v->lobe == LOBE_CAMERA || visblack(gt))
         return;
+    if (!o) {
+        mp->dropped += mp->lost_moving;
+        return;
+    }
     o->g_p = vadd(o->g_p, gt);
     touch(o);
     lobe_ray_backward(mp, i - 1, v->lobe, v->eta, vscale(gt, t));
@@ -436,6 +433,8 @@ static int shape_moves(const shape *s) { return s->type == SHAPE_MESH && s->grad
 static moving_vertex *push_vertex(moving_path *mp, const surface_hit *hit, moving_kind kind)
 {
     moving_vertex *v = &mp->v[mp->count % MOVING_WINDOW];
+    if (mp->count >= MOVING_WINDOW && v->moves)
+        mp->lost_moving = 1;
     memset(v, 0, sizeof *v);
     v->hit = *hit;
     v->kind = kind;
@@ -553,6 +552,8 @@ void moving_begin(moving_path *mp, const pbdr_scene *sc, vec3 o, float negligibl
     mp->seg = SEG_CAMERA;
     mp->seg_medium = 0;
     mp->escaped = 0;
+    mp->lost_moving = 0;
+    mp->dropped = mp->unsupported = 0;
 }
 
 void moving_sampled(moving_path *mp, const bsdf *b, vec3 wi, const bsdf_sample *bs)
@@ -591,6 +592,7 @@ void moving_segment_end(moving_path *mp, const surface_hit *hit, const path_stat
         int sliding = seg == SEG_CAMERA || (seg == SEG_SAMPLE && mp->seg_delta);
         y = push_vertex(mp, hit, sliding ? MOVING_SLIDING : MOVING_ATTACHED);
         y->moves = shape_moves(hit->shape);
+        y->ray_d = st->d;
         if (seg == SEG_CAMERA) {
             y->lobe = LOBE_CAMERA;
         } else if (sliding) {

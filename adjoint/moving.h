@@ -75,6 +75,7 @@ typedef struct moving_vertex {
     moving_kind kind;
     moving_lobe lobe; /* MOVING_SLIDING */
     float eta;        /* LOBE_REFRACT: eta_ti */
+    vec3 ray_d;       /* MOVING_SLIDING: the direction of the ray that found it */
     int moves;        /* an enabled parameter moves it (or its frame) */
     float b[3];       /* barycentric coordinates on a mesh triangle */
     /* d loss / d (position, shading normal, geometric normal, uv, log of
@@ -104,6 +105,7 @@ typedef struct moving_path {
     vec3 (*remaining)(void *user, const path_state *st);
     void *user;
     float negligible;               /* |<A, R>| below this is rounding (PRB's subtractions) */
+    int lost_moving;                /* a vertex that moves has left the window */
     uint64_t *nonfinite;
     uint64_t dropped, unsupported;
 } moving_path;

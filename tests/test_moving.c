@@ -401,3 +401,139 @@ TEST(moving_smooth_ball_with_outline)
     pbdr_scene_release(sc);
     pbdr_context_release(ctx);
 }
+
+/* ------------------------------------------------------ a moving light */
+
+/* A small area light (out of view) moves over a floor: next-event samples
+ * attached to its triangles and BSDF-sampled hits on it, both in area
+ * measure, carry the whole derivative. Its outline, as seen from the floor,
+ * borders its own (attached) surface on one side and nothing on the other:
+ * the shadow boundary term must add nothing, or it would count the light's
+ * motion twice. */
+TEST(moving_area_light_over_a_floor)
+{
+    pbdr_context *ctx = test_context(0);
+    pbdr_scene *sc = grad_load_scene(ctx,
+        "<scene version='3.0.0'>"
+        "<integrator type='path'><integer name='max_depth' value='3'/></integrator>"
+        "<sensor type='perspective'><float name='fov' value='35'/>"
+        " <transform name='to_world'><lookat origin='0,2,-2' target='0,0,0' up='0,1,0'/></transform>"
+        " <film type='hdrfilm'><integer name='width' value='16'/><integer name='height' value='16'/>"
+        "  <rfilter type='box'/></film></sensor>"
+        "<shape type='rectangle' id='floor'><transform name='to_world'><scale value='5'/><rotate x='1' angle='-90'/>"
+        " </transform><bsdf type='diffuse'><rgb name='reflectance' value='0.7,0.6,0.5'/></bsdf></shape>"
+        "<shape type='rectangle' id='light'><transform name='to_world'><scale value='0.3'/><rotate x='1' angle='90'/>"
+        "  <translate value='0.3,1.2,0'/></transform><emitter type='area'><rgb name='radiance' value='10'/></emitter>"
+        "</shape></scene>");
+    image w = signed_weighting(ctx, sc);
+    moving_check c = {.spp = 8, .seeds = 16, .fd_spp = 8, .fd_seeds = 16, .h = 0.01f, .boundary = 1,
+                      .boundary_spp = 16};
+    motion sideways = {MOVE_TRANSLATE, v3(1.f, 0.f, 0.2f)}, turned = {MOVE_ROTATE, v3(0.f, 0.f, 1.f)};
+    grad_estimate fd;
+    grad_estimate prb = check_motion(ctx, sc, "area light moved sideways", "light.vertex_positions", sideways, &w, c, &fd);
+    check_motion(ctx, sc, "area light turned", "light.vertex_positions", turned, &w, c, NULL);
+    /* The boundary term adds nothing here: the same without it. */
+    c.boundary = 0;
+    grad_estimate interior = prb_motion(ctx, sc, "light.vertex_positions", sideways, &w, c);
+    grad_check("area light moved sideways, without the boundary term", "prb", interior, "prb with it", prb, 0.0, 0.10);
+    image_free(&w);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
+
+/* ------------------------------------------------------------- limits */
+
+/* Media are not differentiated by the moving-geometry term (issue 16):
+ * never a silent wrong number. A moving mesh that bounds a medium and a
+ * camera inside one are refused before any work; a moving quad inside a
+ * fog box is refused once its paths have crossed the fog with weight. */
+static void expect_refused(const char *xml, const char *param_name, const char *message)
+{
+    pbdr_context *ctx = test_context(0);
+    pbdr_scene *sc = grad_load_scene(ctx, xml);
+    param *p = grad_param(sc, param_name);
+    REQUIRE_OK(ctx, param_enable_grad(ctx, p));
+    image w = grad_mean_weighting(ctx, sc, 1, 1, 1);
+    adjoint_options o = {.sensor = 0, .spp = 4, .seed = 1};
+    pbdr_status st = adjoint_render(ctx, sc, &o, &w, NULL);
+    CHECK_MSG(st == PBDR_ERROR_UNSUPPORTED, "status %d", (int)st);
+    CHECK_MSG(strstr(pbdr_last_error(ctx), message) != NULL, "message: %s", pbdr_last_error(ctx));
+    image_free(&w);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
+
+#define FOG "<medium type='homogeneous' name='interior'><rgb name='albedo' value='0.8'/>" \
+            "<float name='sigma_t' value='0.7'/></medium>"
+
+TEST(moving_media_are_refused)
+{
+    expect_refused("<scene version='3.0.0'><integrator type='volpath'/>"
+                   "<sensor type='perspective'><transform name='to_world'><lookat origin='0,0,-4' target='0,0,0' "
+                   "up='0,1,0'/></transform><film type='hdrfilm'><integer name='width' value='8'/>"
+                   "<integer name='height' value='8'/></film></sensor>"
+                   "<emitter type='constant'/>"
+                   "<shape type='cube' id='fogbox'><bsdf type='null'/>" FOG "</shape></scene>",
+                   "fogbox.vertex_positions", "shape 'fogbox': vertex-position gradients of a mesh that bounds a medium");
+    expect_refused("<scene version='3.0.0'><integrator type='volpath'/>"
+                   "<sensor type='perspective' id='cam'><transform name='to_world'><lookat origin='0,0,-4' "
+                   "target='0,0,0' up='0,1,0'/></transform><film type='hdrfilm'><integer name='width' value='8'/>"
+                   "<integer name='height' value='8'/></film>"
+                   "<medium type='homogeneous'><float name='sigma_t' value='0.1'/></medium></sensor>"
+                   "<emitter type='constant'/><shape type='rectangle' id='quad'/></scene>",
+                   "quad.vertex_positions", "sensor 'cam' is inside a medium");
+    expect_refused("<scene version='3.0.0'><integrator type='volpath'/>"
+                   "<sensor type='perspective'><transform name='to_world'><lookat origin='0,0,-4' target='0,0,0' "
+                   "up='0,1,0'/></transform><film type='hdrfilm'><integer name='width' value='8'/>"
+                   "<integer name='height' value='8'/></film></sensor>"
+                   "<emitter type='constant'/>"
+                   "<shape type='cube'><transform name='to_world'><scale value='2'/></transform><bsdf type='null'/>"
+                   FOG "</shape>"
+                   "<shape type='rectangle' id='quad'><transform name='to_world'><scale value='0.5'/>"
+                   "<rotate y='1' angle='180'/></transform></shape></scene>",
+                   "quad.vertex_positions", "between a moving surface and a medium");
+}
+
+/* Between two mirrors a camera ray bounces more often than the window of
+ * vertices holds: what the chain would pull back past it is counted, not
+ * lost silently (bench/README.md measures how much it is). A single
+ * reflection loses nothing. */
+static uint64_t dropped_in(const char *xml, const char *param_name)
+{
+    pbdr_context *ctx = test_context(0);
+    pbdr_scene *sc = grad_load_scene(ctx, xml);
+    REQUIRE_OK(ctx, param_enable_grad(ctx, grad_param(sc, param_name)));
+    image w = grad_mean_weighting(ctx, sc, 1, 1, 1);
+    adjoint_options o = {.sensor = 0, .spp = 4, .seed = 1, .no_boundary = 1};
+    adjoint_stats st;
+    REQUIRE_OK(ctx, adjoint_render(ctx, sc, &o, &w, &st));
+    image_free(&w);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+    return st.moving_dropped;
+}
+
+TEST(moving_long_dirac_chains_are_counted)
+{
+    char xml[4096];
+    const char *corridor =
+        "<scene version='3.0.0'><integrator type='path'><integer name='max_depth' value='%d'/></integrator>"
+        "<sensor type='perspective'><float name='fov' value='5'/>"
+        " <transform name='to_world'><lookat origin='0,0,-3' target='0.6,0,0' up='0,1,0'/></transform>"
+        " <film type='hdrfilm'><integer name='width' value='8'/><integer name='height' value='8'/></film></sensor>"
+        "<shape type='rectangle' id='left'><transform name='to_world'><scale value='20'/><rotate y='1' angle='90'/>"
+        "  <translate x='-0.1'/></transform><bsdf type='conductor'/></shape>"
+        "<shape type='rectangle'><transform name='to_world'><scale value='20'/><rotate y='1' angle='-90'/>"
+        "  <translate x='0.1'/></transform><bsdf type='conductor'/></shape>"
+        "<shape type='rectangle'><transform name='to_world'><scale value='20'/><rotate y='1' angle='180'/>"
+        "  <translate z='%s'/></transform><bsdf type='diffuse'/></shape>"
+        "<emitter type='point'><point name='position' value='0,0.3,%s'/></emitter></scene>";
+    snprintf(xml, sizeof xml, corridor, 40, "12", "11.5");
+    uint64_t long_chain = dropped_in(xml, "left.vertex_positions");
+    snprintf(xml, sizeof xml, corridor, 40, "-2", "-2.5");
+    uint64_t short_chain = dropped_in(xml, "left.vertex_positions");
+    printf("    dropped: %llu with about 12 reflections, %llu with one\n", (unsigned long long)long_chain,
+           (unsigned long long)short_chain);
+    CHECK(long_chain > 0);
+    CHECK(short_chain == 0);
+}
