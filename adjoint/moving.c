@@ -53,6 +53,7 @@ static void face_corners(const shape *s, uint32_t f, uint32_t idx[3], vec3 v[3])
 static void add_position_grad(const shape *s, uint32_t i, vec3 g)
 {
 
+
     float *d = s->grad_positions + 3 * (size_t)i;
     atomic_add_float(d, g.x);
     atomic_add_float(d + 1, g.y);
@@ -257,6 +258,26 @@ static void direction_backward(moving_path *mp, moving_vertex *from, moving_vert
     touch(from);
 }
 
+/* wi at vertex k, towards the vertex its ray came from (wi = -ray_d, at
+ * distance seg_t): adds d loss / d wi (g) into both positions. The earlier
+ * vertex may have left the window: its share is lost then (counted when a
+ * moving vertex has left). */
+static void arrival_backward(moving_path *mp, int k, vec3 g)
+{
+    moving_vertex *x = vertex_at(mp, k), *prev = vertex_at(mp, k - 1);
+    if (visblack(g) || !(x->seg_t > 0.f))
+        return;
+    vec3 w = vneg(x->ray_d), gv = vscale(vsub(g, vscale(w, vdot(w, g))), 1.f / x->seg_t);
+    x->g_p = vsub(x->g_p, gv);
+    touch(x);
+    if (prev) {
+        prev->g_p = vadd(prev->g_p, gv);
+        touch(prev);
+    } else {
+        mp->dropped += mp->lost_moving;
+    }
+}
+
 /* The direction a Dirac lobe sends wi (world, unit) to about the shading
  * normal n, differentiated: d loss / d d (g_d) into *g_wi and *g_n.
  * Reflection d = 2 (wi . n) n - wi. Refraction d = -eta wi + k n with
@@ -296,18 +317,18 @@ static void lobe_backward(moving_lobe lobe, float eta, vec3 wi, vec3 n, vec3 g_d
  * vertices that define wi. */
 static void lobe_ray_backward(moving_path *mp, int k, moving_lobe lobe, float eta, vec3 g_d)
 {
-    moving_vertex *o = vertex_at(mp, k), *prev = vertex_at(mp, k - 1);
+    moving_vertex *o = vertex_at(mp, k);
     if (lobe == LOBE_CAMERA || visblack(g_d))
         return;
-    if (lobe == LOBE_UNKNOWN || !o || !prev) {
+    if (lobe == LOBE_UNKNOWN || !o) {
         mp->dropped += lobe == LOBE_UNKNOWN || mp->lost_moving;
         return;
     }
-    vec3 wi = vnormalize(vsub(prev->hit.p, o->hit.p)), g_wi, g_n;
-    lobe_backward(lobe, eta, wi, o->hit.sh.n, g_d, &g_wi, &g_n);
+    vec3 g_wi, g_n;
+    lobe_backward(lobe, eta, vneg(o->ray_d), o->hit.sh.n, g_d, &g_wi, &g_n);
     o->g_ns = vadd(o->g_ns, g_n);
     touch(o);
-    direction_backward(mp, o, prev, g_wi);
+    arrival_backward(mp, k, g_wi);
 }
 
 /* A sliding vertex i: x = o + t d on its surface, o the previous vertex,
@@ -323,7 +344,7 @@ static void sliding_backward(moving_path *mp, int i)
     moving_vertex *v = vertex_at(mp, i), *o = vertex_at(mp, i - 1);
     const shape *s = v->hit.shape;
     vec3 x = v->hit.p, d = v->ray_d;
-    float t = o ? vlen(vsub(x, o->hit.p)) : 0.f;
+    float t = v->seg_t;
     vec3 gx = v->g_p, n = v->hit.ng, gm = v3s(0.f);
     if (s->type == SHAPE_MESH) {
         uint32_t idx[3];
@@ -476,7 +497,7 @@ static vec3 frame_backward(const frame *f, vec3 g_s, vec3 g_t)
 static void bsdf_factor(moving_path *mp, int k, const bsdf *b, vec3 wi_l, vec3 wo_l, int delta, vec3 adj,
                         moving_vertex *to)
 {
-    moving_vertex *x = vertex_at(mp, k), *prev = vertex_at(mp, k - 1);
+    moving_vertex *x = vertex_at(mp, k);
     bsdf_value_grad g;
     bsdf_eval_grad(b, &x->hit, wi_l, wo_l, delta, adj, &g);
     const frame *f = &x->hit.sh;
@@ -487,7 +508,7 @@ static void bsdf_factor(moving_path *mp, int k, const bsdf *b, vec3 wi_l, vec3 w
     x->g_uv.x += g.uv.x;
     x->g_uv.y += g.uv.y;
     touch(x);
-    direction_backward(mp, x, prev, frame_to_world(f, g.wi));
+    arrival_backward(mp, k, frame_to_world(f, g.wi));
     if (to)
         direction_backward(mp, x, to, frame_to_world(f, g.wo));
 }
@@ -593,6 +614,7 @@ void moving_segment_end(moving_path *mp, const surface_hit *hit, const path_stat
         y = push_vertex(mp, hit, sliding ? MOVING_SLIDING : MOVING_ATTACHED);
         y->moves = shape_moves(hit->shape);
         y->ray_d = st->d;
+        y->seg_t = vlen(vsub(hit->p, x->hit.p));
         if (seg == SEG_CAMERA) {
             y->lobe = LOBE_CAMERA;
         } else if (sliding) {

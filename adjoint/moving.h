@@ -38,11 +38,15 @@
  * What the boundary terms must integrate over, to match: adjoint/boundary.c.
  *
  * Tape-free: the last MOVING_WINDOW vertices of a path are kept (constant
- * memory). A factor's gradient with respect to its vertices is pulled back
- * through the chains of sliding vertices inside the window; what a chain
- * would pull back past its oldest vertex is dropped and counted (dropped:
- * only chains of more than MOVING_WINDOW - 2 Dirac vertices in a row lose
- * anything).
+ * memory, 16 x ~190 bytes). A factor's gradient with respect to its
+ * vertices is pulled back through the chains of sliding vertices inside the
+ * window; what a chain would pull back past its oldest vertex is dropped,
+ * and counted (adjoint_stats.moving_dropped) when a vertex that moves has
+ * left the window. A chain of n Dirac vertices in a row needs n + 3 window
+ * vertices (the vertex before the chain's first, its start, the chain, the
+ * vertex after it; n + 1 from the camera), so only chains of more than 13
+ * (15 from the camera) can lose anything (bench/README.md: the bias of
+ * longer ones).
  *
  * Media are not differentiated here (issue 16): a factor between a moving
  * vertex and a medium (a volume vertex, or a segment with transmittance)
@@ -53,7 +57,7 @@
 
 #include "transport/path.h"
 
-#define MOVING_WINDOW 8
+#define MOVING_WINDOW 16
 
 typedef enum moving_kind {
     MOVING_FIXED,    /* does not move: the camera origin, a medium collision, a point light */
@@ -75,7 +79,8 @@ typedef struct moving_vertex {
     moving_kind kind;
     moving_lobe lobe; /* MOVING_SLIDING */
     float eta;        /* LOBE_REFRACT: eta_ti */
-    vec3 ray_d;       /* MOVING_SLIDING: the direction of the ray that found it */
+    vec3 ray_d;       /* the direction of the ray that found it (wi = -ray_d) */
+    float seg_t;      /* its distance from the vertex that ray left */
     int moves;        /* an enabled parameter moves it (or its frame) */
     float b[3];       /* barycentric coordinates on a mesh triangle */
     /* d loss / d (position, shading normal, geometric normal, uv, log of

@@ -58,8 +58,7 @@ typedef struct adjoint_path {
     uint64_t nonfinite;
     const path_state *live; /* the state the replayed walk updates in place */
     vec3 rb_scatter;        /* RB: the in-scattered estimate at the last real collision */
-    int moving;             /* vertex positions have gradients: mv follows the path's vertices */
-    moving_path mv;
+    moving_path *mv;        /* vertex positions have gradients: follows the path's vertices (else NULL) */
 } adjoint_path;
 
 /* Radiative backpropagation's independent estimate of what a walk from
@@ -77,8 +76,8 @@ static void on_emission(void *user, const emitter *e, const surface_hit *hit, ve
     adjoint_path *ap = user;
     vec2 uv = hit ? hit->uv : (e->type == EMITTER_ENVMAP ? emitter_env_uv(e, d) : (vec2){0.f, 0.f});
     scatter_emitter(e, uv, vmul(ap->A, weight), &ap->nonfinite);
-    if (ap->moving)
-        moving_emission(&ap->mv, e, hit, d, vmul(ap->A, weight));
+    if (ap->mv)
+        moving_emission(ap->mv, e, hit, d, vmul(ap->A, weight));
     ap->R = vsub(ap->R, vmul(weight, le));
 }
 
@@ -149,8 +148,8 @@ static void on_nee(void *user, const nee_record *rec)
     adjoint_path *ap = user;
     const emitter *e = rec->es.emitter;
     scatter_emitter(e, rec->es.uv, vmul(ap->A, rec->dC_dLe), &ap->nonfinite);
-    if (ap->moving)
-        moving_nee(&ap->mv, rec, ap->A);
+    if (ap->mv)
+        moving_nee(ap->mv, rec, ap->A);
     /* C = dC_df * f: the BSDF's parameters get A * dC_df * df/dtheta. */
     if (rec->hit && bsdf_wants_grad(rec->b))
         bsdf_backward(rec->b, rec->hit, rec->wi, rec->wo, 0, vmul(ap->A, rec->dC_df), &ap->nonfinite);
@@ -167,8 +166,8 @@ static void on_bsdf_sampled(void *user, const bsdf *b, const surface_hit *hit, v
                             const path_state *next)
 {
     adjoint_path *ap = user;
-    if (ap->moving)
-        moving_sampled(&ap->mv, b, wi, bs); /* its factor is differentiated where the segment ends */
+    if (ap->mv)
+        moving_sampled(ap->mv, b, wi, bs); /* its factor is differentiated where the segment ends */
     if (!bsdf_wants_grad(b))
         return;
     vec3 R = ap->opt->method == GRAD_RB ? rb_estimate(ap, next) : ap->R;
@@ -192,7 +191,7 @@ static vec3 moving_remaining(void *user, const path_state *st)
 static void on_segment_end(void *user, const surface_hit *hit, const path_state *st)
 {
     adjoint_path *ap = user;
-    moving_segment_end(&ap->mv, hit, st, ap->A);
+    moving_segment_end(ap->mv, hit, st, ap->A);
 }
 
 /* The radiance after a flight event at distance t: PRB's remaining radiance,
@@ -253,8 +252,8 @@ static void on_flight(void *user, const medium *m, vec3 o, vec3 d, float t, int 
 {
     adjoint_path *ap = user;
     /* (RB keeps no remaining radiance: any weight is taken as nonzero.) */
-    if (ap->moving)
-        moving_flight(&ap->mv, scattered, vmadd(o, d, t), ap->opt->method == GRAD_RB ? ap->A : vmul(ap->A, ap->R));
+    if (ap->mv)
+        moving_flight(ap->mv, scattered, vmadd(o, d, t), ap->opt->method == GRAD_RB ? ap->A : vmul(ap->A, ap->R));
     if (!medium_wants_sigma_t(m))
         return;
     if (m->type == MEDIUM_HETEROGENEOUS && ap->opt->density != DENSITY_DIFF_RATIO)
@@ -308,6 +307,7 @@ static void adjoint_tile(void *user, size_t tile, int thread)
     film_tile_bounds(&job->fa.lay, tile, &x0, &y0, &x1, &y1);
     path_counters cnt = {0};
     uint64_t nonfinite = 0, dropped = 0, unsupported = 0;
+    moving_path mv; /* the window of vertices, reused by each path (moving.h) */
     for (int py = y0; py < y1; py++)
         for (int px = x0; px < x1; px++) {
             uint64_t pixel = film_pixel_index(s, px, py);
@@ -340,19 +340,22 @@ static void adjoint_tile(void *user, size_t tile, int thread)
                 path_events ev = {.user = &ap, .emission = on_emission, .nee = on_nee,
                                   .bsdf_sampled = on_bsdf_sampled, .flight = &flight,
                                   .segment_end = job->moving ? on_segment_end : NULL};
-                if ((ap.moving = job->moving)) {
+                if (job->moving) {
                     /* PRB's R is L minus float sums: below 1e-5 of L it is rounding. */
                     vec3 AL = vmul(A, ap.R);
-                    moving_begin(&ap.mv, sc, cr.o, 1e-5f * (fabsf(AL.x) + fabsf(AL.y) + fabsf(AL.z)), &ap.nonfinite);
-                    ap.mv.remaining = moving_remaining;
-                    ap.mv.user = &ap;
+                    moving_begin(&mv, sc, cr.o, 1e-5f * (fabsf(AL.x) + fabsf(AL.y) + fabsf(AL.z)), &ap.nonfinite);
+                    mv.remaining = moving_remaining;
+                    mv.user = &ap;
+                    ap.mv = &mv;
                 }
                 path_state st = path_state_camera(s->medium, cr.o, cr.d, cr.tmin, cr.tmax);
                 ap.live = &st;
                 path_walk(sc, &st, &replay, &cnt, &ev, NULL);
                 nonfinite += ap.nonfinite;
-                dropped += ap.mv.dropped;
-                unsupported += ap.mv.unsupported;
+                if (ap.mv) {
+                    dropped += mv.dropped;
+                    unsupported += mv.unsupported;
+                }
             }
         }
     atomic_fetch_add(&job->rays, cnt.rays + cnt.shadow_rays);

@@ -537,3 +537,71 @@ TEST(moving_long_dirac_chains_are_counted)
     CHECK(long_chain > 0);
     CHECK(short_chain == 0);
 }
+
+/* A textured, point-lit quad seen through a tilted glass slab: two
+ * refractions (and the reflections inside) before the quad's vertex, which
+ * slides along the refracted ray. Moving the quad, and turning the slab
+ * (which moves every refracted ray). */
+TEST(moving_quad_seen_through_glass)
+{
+    pbdr_context *ctx = test_context(0);
+    write_texture(ctx, "glass.exr", 5, 4, 0.2f, 0.9f);
+    pbdr_scene *sc = grad_load_scene(ctx,
+        "<scene version='3.0.0'>"
+        "<integrator type='path'><integer name='max_depth' value='6'/></integrator>"
+        "<sensor type='perspective'><float name='fov' value='24'/>"
+        " <transform name='to_world'><lookat origin='0,0,-3' target='0,0,0' up='0,1,0'/></transform>"
+        " <film type='hdrfilm'><integer name='width' value='16'/><integer name='height' value='16'/>"
+        "  <rfilter type='box'/></film></sensor>"
+        "<shape type='cube' id='slab'><transform name='to_world'><scale value='2,2,0.4'/><rotate y='1' angle='20'/>"
+        "  <rotate x='1' angle='10'/><translate z='-1.2'/></transform>"
+        " <bsdf type='dielectric'><float name='int_ior' value='1.5'/></bsdf></shape>"
+        "<shape type='rectangle' id='quad'><transform name='to_world'><scale value='3'/><rotate y='1' angle='180'/>"
+        " </transform><bsdf type='diffuse'><texture type='bitmap' name='reflectance'>"
+        "  <string name='filename' value='glass.exr'/></texture></bsdf></shape>"
+        "<emitter type='point'><point name='position' value='0.4,0.3,-0.5'/><rgb name='intensity' value='2'/></emitter>"
+        "</scene>");
+    image w = signed_weighting(ctx, sc);
+    moving_check c = {.spp = 8, .seeds = 16, .fd_spp = 8, .fd_seeds = 16, .h = 0.01f, .boundary = 1};
+    check_motion(ctx, sc, "quad behind glass, sideways", "quad.vertex_positions",
+                 (motion){MOVE_TRANSLATE, v3(1.f, 0.3f, 0.f)}, &w, c, NULL);
+    /* Finite differences are noisier here: each sample's choice between
+     * reflection and refraction (u < F) flips with the angle. */
+    c.fd_seeds = 64;
+    check_motion(ctx, sc, "glass slab turned", "slab.vertex_positions", (motion){MOVE_ROTATE, v3(0.f, 1.f, 0.f)}, &w,
+                 c, NULL);
+    image_free(&w);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
+TEST(zz_corridor2)
+{
+    const char *corridor =
+        "<scene version='3.0.0'><integrator type='path'><integer name='max_depth' value='64'/><integer name='rr_depth' value='100'/></integrator>"
+        "<sensor type='perspective'><float name='fov' value='5'/>"
+        " <transform name='to_world'><lookat origin='0,0,-3' target='0.6,0,0' up='0,1,0'/></transform>"
+        " <film type='hdrfilm'><integer name='width' value='1'/><integer name='height' value='1'/></film></sensor>"
+        "<shape type='rectangle' id='left'><transform name='to_world'><scale value='40'/><rotate y='1' angle='90'/>"
+        "  <translate x='-0.1'/></transform><bsdf type='conductor'/></shape>"
+        "<shape type='rectangle'><transform name='to_world'><scale value='40'/><rotate y='1' angle='-90'/>"
+        "  <translate x='0.1'/></transform><bsdf type='conductor'/></shape>"
+        "<shape type='rectangle'><transform name='to_world'><scale value='40'/><rotate y='1' angle='180'/>"
+        "  <translate z='6'/></transform><bsdf type='diffuse'/></shape>"
+        "<emitter type='point'><point name='position' value='0,0.3,5.5'/></emitter></scene>";
+    pbdr_context *ctx = test_context(0);
+    pbdr_scene *sc = grad_load_scene(ctx, corridor);
+    image w = signed_weighting(ctx, sc);
+    param *p = grad_param(sc, "left.vertex_positions");
+    motion_entries me = motion_entries_of(p, (motion){MOVE_ROTATE, v3(0.f, 1.f, 0.f)});
+    for (int k = 0; k < 16; k++) {
+        adjoint_options o = {.sensor = 0, .spp = 1, .method = GRAD_PRB, .no_boundary = 1};
+        grad_estimate g = grad_adjoint_along(ctx, sc, p, me.e, me.weight, &w, o, 1, 1000 + k);
+        grad_estimate f1 = grad_fd_along(ctx, sc, p, me.e, me.weight, 1e-3f, &w, 1, 1, 1000 + k);
+        grad_estimate f2 = grad_fd_along(ctx, sc, p, me.e, me.weight, 1e-4f, &w, 1, 1, 1000 + k);
+        printf("prb seed %d: %g   fd %g %g\n", k, g.mean, f1.mean, f2.mean);
+    }
+    motion_entries_free(&me);
+    image_free(&w);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
