@@ -605,3 +605,88 @@ TEST(zz_corridor2)
     pbdr_scene_release(sc);
     pbdr_context_release(ctx);
 }
+
+/* --------------------------------- emitters and shapes at a moved point */
+
+/* An emitter whose radiance is a bitmap fills the view and slides: the
+ * camera vertex's uv moves over the radiance texture. */
+TEST(moving_textured_emitter_slides)
+{
+    pbdr_context *ctx = test_context(0);
+    write_texture(ctx, "glow.exr", 4, 5, 0.5f, 3.f);
+    pbdr_scene *sc = grad_load_scene(ctx,
+        "<scene version='3.0.0'>"
+        "<sensor type='perspective'><float name='fov' value='30'/>"
+        " <transform name='to_world'><lookat origin='0,0,-3' target='0,0,0' up='0,1,0'/></transform>"
+        " <film type='hdrfilm'><integer name='width' value='16'/><integer name='height' value='16'/>"
+        "  <rfilter type='box'/></film></sensor>"
+        "<shape type='rectangle' id='panel'><transform name='to_world'><scale value='3'/><rotate y='1' angle='180'/>"
+        " </transform><emitter type='area'><texture type='bitmap' name='radiance'>"
+        "  <string name='filename' value='glow.exr'/></texture></emitter></shape>"
+        "</scene>");
+    image w = signed_weighting(ctx, sc);
+    moving_check c = {.spp = 8, .seeds = 48, .fd_spp = 8, .fd_seeds = 48, .h = 0.02f, .boundary = 1};
+    check_motion(ctx, sc, "textured emitter, sideways", "panel.vertex_positions",
+                 (motion){MOVE_TRANSLATE, v3(1.f, 0.4f, 0.f)}, &w, c, NULL);
+    image_free(&w);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
+
+/* A turning mirror reflects an environment map (the escaped ray's direction
+ * follows the mirror), and, in front of it, textured analytic shapes (a
+ * sphere, a disk) under a sun: the vertex on them slides along the
+ * reflected ray, its normal (the sphere's curvature) and uv with it. */
+static void check_mirror_reflecting(const char *what, const char *seen, float h, int fd_seeds)
+{
+    pbdr_context *ctx = test_context(0);
+    write_texture(ctx, "sky.exr", 16, 8, 0.2f, 2.f);
+    write_texture(ctx, "skin.exr", 6, 5, 0.2f, 0.9f);
+    char xml[8192];
+    snprintf(xml, sizeof xml,
+             "<scene version='3.0.0'>"
+             "<integrator type='path'><integer name='max_depth' value='3'/></integrator>"
+             "<sensor type='perspective'><float name='fov' value='24'/>"
+             " <transform name='to_world'><lookat origin='0,0,-3' target='0,0,0' up='0,1,0'/></transform>"
+             " <film type='hdrfilm'><integer name='width' value='16'/><integer name='height' value='16'/>"
+             "  <rfilter type='box'/></film></sensor>"
+             "<shape type='rectangle' id='mirror'><transform name='to_world'><scale value='2'/>"
+             "  <rotate y='1' angle='180'/><rotate y='1' angle='25'/></transform>"
+             " <bsdf type='conductor'><string name='material' value='Cu'/></bsdf></shape>"
+             "%s</scene>",
+             seen);
+    pbdr_scene *sc = grad_load_scene(ctx, xml);
+    image w = signed_weighting(ctx, sc);
+    moving_check c = {.spp = 8, .seeds = 16, .fd_spp = 8, .fd_seeds = fd_seeds, .h = h, .boundary = 1};
+    check_motion(ctx, sc, what, "mirror.vertex_positions", (motion){MOVE_ROTATE, v3(0.2f, 1.f, 0.f)}, &w, c, NULL);
+    image_free(&w);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
+
+TEST(moving_mirror_reflects_an_environment_map)
+{
+    check_mirror_reflecting("mirror turned under an environment map",
+                            "<emitter type='envmap'><string name='filename' value='sky.exr'/></emitter>", 0.01f, 16);
+}
+
+TEST(moving_mirror_reflects_analytic_shapes)
+{
+    /* Suns from where the mirror casts no shadow on the shape (a shadow
+     * seen through the mirror would move with it: a boundary term past the
+     * first bounce, which adjoint/boundary.c does not sample). */
+    const char *skin = "<bsdf type='diffuse'><texture type='bitmap' name='reflectance'>"
+                       "<string name='filename' value='skin.exr'/></texture></bsdf>";
+    char seen[2048];
+    snprintf(seen, sizeof seen, "<shape type='sphere'><point name='center' value='-3.45,0,-2.9'/>"
+                                "<float name='radius' value='3'/>%s</shape>"
+                                "<emitter type='directional'><vector name='direction' value='-0.3,-1,0.4'/>"
+                                "<rgb name='irradiance' value='3'/></emitter>", skin);
+    check_mirror_reflecting("mirror turned before a textured sphere", seen, 0.01f, 16);
+    /* the disk faces the mirror; its centre (where uv is singular) is out of the reflection */
+    snprintf(seen, sizeof seen, "<shape type='disk'><transform name='to_world'><scale value='6'/>"
+                                "<lookat origin='-2.3,-1.5,-2' target='0,-1.5,0' up='0,1,0'/></transform>%s</shape>"
+                                "<emitter type='directional'><vector name='direction' value='-0.3,-0.9,-0.3'/>"
+                                "<rgb name='irradiance' value='3'/></emitter>", skin);
+    check_mirror_reflecting("mirror turned before a textured disk", seen, 0.01f, 16);
+}
