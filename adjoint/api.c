@@ -102,6 +102,7 @@ pbdr_status pbdr_adjoint(pbdr_context *ctx, pbdr_scene *scene, const pbdr_adjoin
         stats->rays = s.rays;
         stats->nonfinite = s.nonfinite;
         stats->boundary_seconds = s.boundary_seconds;
+        stats->moving_dropped = s.moving_dropped;
     }
     return st;
 }

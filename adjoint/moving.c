@@ -554,9 +554,9 @@ pbdr_status moving_check(pbdr_context *ctx, const pbdr_scene *sc, const sensor *
                              sc->shapes[i].id);
     if (s->medium)
         return pbdr_fail(ctx, PBDR_ERROR_UNSUPPORTED,
-                         "sensor '%s' is inside a medium: vertex-position gradients through media are not supported "
+                         "sensor%s%s%s is inside a medium: vertex-position gradients through media are not supported "
                          "yet (the moving-geometry term does not differentiate transmittance)",
-                         s->id ? s->id : "");
+                         s->id ? " '" : "", s->id ? s->id : "", s->id ? "'" : "");
     return PBDR_OK;
 }
 

@@ -263,6 +263,10 @@ typedef struct pbdr_adjoint_stats {
                               gradient stays finite; 0 in a healthy run, > 0 e.g.
                               where a majorant equals sigma_t (1 / (mu - sigma_t)) */
     double boundary_seconds; /* the part of seconds spent on boundary terms */
+    uint64_t moving_dropped; /* vertex-position gradient parts of paths with long
+                                chains of mirror or glass vertices that the
+                                moving-geometry term's window of vertices could
+                                not pull back (0 unless such chains occur) */
 } pbdr_adjoint_stats;
 
 void pbdr_adjoint_options_init(pbdr_adjoint_options *options);
