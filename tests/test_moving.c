@@ -690,3 +690,33 @@ TEST(moving_mirror_reflects_analytic_shapes)
                                 "<rgb name='irradiance' value='3'/></emitter>", skin);
     check_mirror_reflecting("mirror turned before a textured disk", seen, 0.01f, 16);
 }
+
+/* An anisotropic rough conductor tilted: the roughness differs along the
+ * shading frame's tangents, which turn with the normal (here the twist of
+ * frame_from_normal about the normal changes the result by about 1%: the
+ * check is of the anisotropic direction derivatives under motion). */
+TEST(moving_anisotropic_conductor_tilted)
+{
+    pbdr_context *ctx = test_context(0);
+    pbdr_scene *sc = grad_load_scene(ctx,
+        "<scene version='3.0.0'>"
+        "<integrator type='path'><integer name='max_depth' value='2'/></integrator>"
+        "<sensor type='perspective'><float name='fov' value='30'/>"
+        " <transform name='to_world'><lookat origin='0,0,-3' target='0,0,0' up='0,1,0'/></transform>"
+        " <film type='hdrfilm'><integer name='width' value='16'/><integer name='height' value='16'/>"
+        "  <rfilter type='box'/></film></sensor>"
+        "<shape type='rectangle' id='quad'><transform name='to_world'><scale value='3'/><rotate y='1' angle='180'/>"
+        "  <rotate x='1' angle='15'/></transform><bsdf type='roughconductor'><string name='material' value='Al'/>"
+        "  <string name='distribution' value='ggx'/><float name='alpha_u' value='0.15'/>"
+        "  <float name='alpha_v' value='0.45'/></bsdf></shape>"
+        "<shape type='rectangle'><transform name='to_world'><scale value='0.2'/><translate value='0.5,0.4,-1.5'/>"
+        " </transform><emitter type='area'><rgb name='radiance' value='30'/></emitter></shape>"
+        "</scene>");
+    image w = signed_weighting(ctx, sc);
+    moving_check c = {.spp = 16, .seeds = 64, .fd_spp = 16, .fd_seeds = 64, .h = 0.01f, .boundary = 1};
+    check_motion(ctx, sc, "anisotropic conductor tilted", "quad.vertex_positions",
+                 (motion){MOVE_ROTATE, v3(0.3f, 1.f, 0.2f)}, &w, c, NULL);
+    image_free(&w);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
