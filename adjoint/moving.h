@@ -35,7 +35,14 @@
  * are consistent. PRB scatters A * (what a factor multiplies) * dlog(factor)
  * at each event.
  *
- * What the boundary terms must integrate over, to match: adjoint/boundary.c.
+ * The boundary terms (adjoint/boundary.c) must integrate over the same
+ * coordinates: over the film for the camera vertex (primary visibility, and
+ * through Dirac chains from it: not yet done); over the attached far
+ * surface for a BSDF or light sample, i.e. across an edge the side that is
+ * the edge's own faces carries nothing and the far side moves relative to
+ * its own surface, seen from a shading point that itself moves (done: the
+ * first bounce, far surfaces at rest; not yet: moving far surfaces, edges of
+ * meshes without gradients, the shading point's motion, later bounces).
  *
  * Tape-free: the last MOVING_WINDOW vertices of a path are kept (constant
  * memory, 16 x ~190 bytes). A factor's gradient with respect to its
