@@ -574,10 +574,19 @@ TEST(moving_quad_seen_through_glass)
     pbdr_scene_release(sc);
     pbdr_context_release(ctx);
 }
-TEST(zz_corridor2)
+/* Long chains, path by path: a one-pixel film and one sample per pass, so
+ * that a pass is one camera path (its film position from the seed) down a
+ * corridor of two parallel mirrors to a point-lit wall, about ten
+ * reflections (within the window). The path is deterministic after its
+ * film position, so the adjoint must match central differences of that one
+ * path (common random numbers); a path whose differences at two small steps
+ * disagree (a change of the reflection count within the step) is skipped. */
+TEST(moving_mirror_corridor_path_by_path)
 {
-    const char *corridor =
-        "<scene version='3.0.0'><integrator type='path'><integer name='max_depth' value='64'/><integer name='rr_depth' value='100'/></integrator>"
+    pbdr_context *ctx = test_context(0);
+    pbdr_scene *sc = grad_load_scene(ctx,
+        "<scene version='3.0.0'><integrator type='path'><integer name='max_depth' value='64'/>"
+        "<integer name='rr_depth' value='100'/></integrator>"
         "<sensor type='perspective'><float name='fov' value='5'/>"
         " <transform name='to_world'><lookat origin='0,0,-3' target='0.6,0,0' up='0,1,0'/></transform>"
         " <film type='hdrfilm'><integer name='width' value='1'/><integer name='height' value='1'/></film></sensor>"
@@ -587,19 +596,26 @@ TEST(zz_corridor2)
         "  <translate x='0.1'/></transform><bsdf type='conductor'/></shape>"
         "<shape type='rectangle'><transform name='to_world'><scale value='40'/><rotate y='1' angle='180'/>"
         "  <translate z='6'/></transform><bsdf type='diffuse'/></shape>"
-        "<emitter type='point'><point name='position' value='0,0.3,5.5'/></emitter></scene>";
-    pbdr_context *ctx = test_context(0);
-    pbdr_scene *sc = grad_load_scene(ctx, corridor);
-    image w = signed_weighting(ctx, sc);
+        "<emitter type='point'><point name='position' value='0,0.3,5.5'/></emitter></scene>");
+    image w = grad_mean_weighting(ctx, sc, 1, 0.5, 0.25);
     param *p = grad_param(sc, "left.vertex_positions");
     motion_entries me = motion_entries_of(p, (motion){MOVE_ROTATE, v3(0.f, 1.f, 0.f)});
+    adjoint_options o = {.sensor = 0, .spp = 1, .no_boundary = 1};
+    int compared = 0;
     for (int k = 0; k < 16; k++) {
-        adjoint_options o = {.sensor = 0, .spp = 1, .method = GRAD_PRB, .no_boundary = 1};
-        grad_estimate g = grad_adjoint_along(ctx, sc, p, me.e, me.weight, &w, o, 1, 1000 + k);
-        grad_estimate f1 = grad_fd_along(ctx, sc, p, me.e, me.weight, 1e-3f, &w, 1, 1, 1000 + k);
-        grad_estimate f2 = grad_fd_along(ctx, sc, p, me.e, me.weight, 1e-4f, &w, 1, 1, 1000 + k);
-        printf("prb seed %d: %g   fd %g %g\n", k, g.mean, f1.mean, f2.mean);
+        grad_estimate g = grad_adjoint_along(ctx, sc, p, me.e, me.weight, &w, o, 1, 1000 + (uint64_t)k);
+        grad_estimate f1 = grad_fd_along(ctx, sc, p, me.e, me.weight, 1e-4f, &w, 1, 1, 1000 + (uint64_t)k);
+        grad_estimate f2 = grad_fd_along(ctx, sc, p, me.e, me.weight, 5e-5f, &w, 1, 1, 1000 + (uint64_t)k);
+        /* the float image rounds the differences: about 0.1 here, as the two steps show */
+        double rounding = fabs(f1.mean - f2.mean);
+        if (rounding > 0.02 * fabs(f1.mean) + 0.1)
+            continue;
+        compared++;
+        CHECK_MSG(fabs(g.mean - f1.mean) <= 2.0 * rounding + 0.01 * fabs(f1.mean) + 0.1,
+                  "path %d: adjoint %g, central differences %g (and %g at half the step)", k, g.mean, f1.mean, f2.mean);
     }
+    printf("    %d of 16 paths compared\n", compared);
+    CHECK(compared >= 10);
     motion_entries_free(&me);
     image_free(&w);
     pbdr_scene_release(sc);
