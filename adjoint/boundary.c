@@ -390,10 +390,10 @@ static void shadow_task(void *user, size_t tile, int thread)
                     med = vdot(w, x.ng) > 0.f ? x.shape->exterior : x.shape->interior;
                 rng r2 = r;
                 /* The far side only (see the header). */
-                vec3 hp = meets_edge_faces(sc, &x, wp, sh, e->edge, &cnt) ? v3s(0.f)
-                                                                           : incident_radiance(sc, med, &x, wp, &r, &cnt);
-                vec3 hm = meets_edge_faces(sc, &x, wm, sh, e->edge, &cnt) ? v3s(0.f)
-                                                                           : incident_radiance(sc, med, &x, wm, &r2, &cnt);
+                int near_p = meets_edge_faces(sc, &x, wp, sh, e->edge, &cnt);
+                int near_m = meets_edge_faces(sc, &x, wm, sh, e->edge, &cnt);
+                vec3 hp = near_p ? v3s(0.f) : incident_radiance(sc, med, &x, wp, &r, &cnt);
+                vec3 hm = near_m ? v3s(0.f) : incident_radiance(sc, med, &x, wm, &r2, &cnt);
                 /* Arc length per unit of the edge parameter: |w x (b - a)| / dist;
                  * pdf of the point: (its edge's share of the total length) per unit parameter. */
                 float jac = vlen(vcross(w, vsub(b, a))) / dist;

@@ -48,7 +48,8 @@ static const char *cube_xml =
     " <transform name='to_world'><scale value='0.5'/><rotate x='1' angle='90'/><translate value='1,3,0.5'/></transform>"
     " <emitter type='area'><rgb name='radiance' value='15'/></emitter></shape>"
     "<shape type='cube' id='box'>"
-    " <transform name='to_world'><scale value='0.45'/><rotate y='1' angle='30'/><translate value='0,0.45,0'/></transform>"
+    " <transform name='to_world'><scale value='0.45'/><rotate y='1' angle='30'/><translate value='0,0.45,0'/>"
+    " </transform>"
     " <bsdf type='diffuse' id='boxbsdf'><rgb name='reflectance' value='0.8,0.5,0.3'/></bsdf></shape>"
     "</scene>";
 

@@ -230,8 +230,8 @@ TEST(moving_textured_quad_slides)
         "</emitter></scene>");
     image w = signed_weighting(ctx, sc);
     moving_check c = {.spp = 8, .seeds = 16, .fd_spp = 8, .fd_seeds = 16, .h = 0.02f, .boundary = 1};
-    check_motion(ctx, sc, "textured quad, sideways", "quad.vertex_positions", (motion){MOVE_TRANSLATE, v3(1.f, 0.f, 0.f)},
-                 &w, c, NULL);
+    check_motion(ctx, sc, "textured quad, sideways", "quad.vertex_positions",
+                 (motion){MOVE_TRANSLATE, v3(1.f, 0.f, 0.f)}, &w, c, NULL);
     check_motion(ctx, sc, "textured quad, turned in its plane", "quad.vertex_positions",
                  (motion){MOVE_ROTATE, v3(0.f, 0.f, 1.f)}, &w, c, NULL);
     image_free(&w);
@@ -430,7 +430,8 @@ TEST(moving_area_light_over_a_floor)
                       .boundary_spp = 16};
     motion sideways = {MOVE_TRANSLATE, v3(1.f, 0.f, 0.2f)}, turned = {MOVE_ROTATE, v3(0.f, 0.f, 1.f)};
     grad_estimate fd;
-    grad_estimate prb = check_motion(ctx, sc, "area light moved sideways", "light.vertex_positions", sideways, &w, c, &fd);
+    grad_estimate prb =
+        check_motion(ctx, sc, "area light moved sideways", "light.vertex_positions", sideways, &w, c, &fd);
     check_motion(ctx, sc, "area light turned", "light.vertex_positions", turned, &w, c, NULL);
     /* The boundary term adds nothing here: the same without it. */
     c.boundary = 0;
@@ -474,7 +475,8 @@ TEST(moving_media_are_refused)
                    "<integer name='height' value='8'/></film></sensor>"
                    "<emitter type='constant'/>"
                    "<shape type='cube' id='fogbox'><bsdf type='null'/>" FOG "</shape></scene>",
-                   "fogbox.vertex_positions", "shape 'fogbox': vertex-position gradients of a mesh that bounds a medium");
+                   "fogbox.vertex_positions",
+                   "shape 'fogbox': vertex-position gradients of a mesh that bounds a medium");
     expect_refused("<scene version='3.0.0'><integrator type='volpath'/>"
                    "<sensor type='perspective' id='cam'><transform name='to_world'><lookat origin='0,0,-4' "
                    "target='0,0,0' up='0,1,0'/></transform><film type='hdrfilm'><integer name='width' value='8'/>"
