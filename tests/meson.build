@@ -48,6 +48,7 @@ test_sources = files(
   'test_lights.c',
   'test_grad_emitters.c',
   'test_texture.c',
+  'test_moving.c',
   'test_texture_demo.c',
   # the texture demo's metrics (texture error, texel visibility)
   '../demos/texture/texmetrics.c',

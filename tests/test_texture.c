@@ -683,7 +683,7 @@ TEST(texture_unread_named_texture_is_an_error)
     snprintf(body, sizeof body,
              "<shape type='rectangle'><bsdf type='diffuse'><texture type='noise' name='reflectance'/></bsdf></shape>");
     EXPECT_ERROR(ctx, body,
-                 "texture 'noise': unsupported texture type (supported: bitmap, checkerboard, mesh_attribute, volume)");
+                 "texture 'noise': unsupported texture type (supported: bitmap, checkerboard, mesh_attribute, volume, rawconstant)");
     /* the same hole for a medium's volumes */
     EXPECT_ERROR(ctx,
                  "<medium type='heterogeneous'><volume type='constvolume' name='density'>"

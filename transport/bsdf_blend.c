@@ -178,7 +178,7 @@ static int blend_wants_grad(const bsdf *b)
 
 const bsdf_ops bsdf_blend_ops = {"blendbsdf",      blend_eval,     blend_pdf,        blend_sample,
                                  blend_eval_delta, blend_backward, blend_wants_grad, blend_pdf_delta,
-                                 blend_null_transmission};
+                                 blend_null_transmission, NULL};
 
 /* ----------------------------------------------------------------- mask */
 
@@ -280,4 +280,4 @@ static int mask_wants_grad(const bsdf *b)
 
 const bsdf_ops bsdf_mask_ops = {"mask",          mask_eval,     mask_pdf,        mask_sample,
                                 mask_eval_delta, mask_backward, mask_wants_grad, mask_pdf_delta,
-                                mask_null_transmission};
+                                mask_null_transmission, NULL};

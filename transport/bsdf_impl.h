@@ -26,6 +26,10 @@ typedef struct bsdf_ops {
     float (*pdf_delta)(const bsdf *b, const surface_hit *hit, vec3 wi, vec3 wo, int kind);
     /* bsdf_null_transmission (NULL: no null component). */
     vec3 (*null_transmission)(const bsdf *b, const surface_hit *hit, vec3 wi);
+    /* bsdf_eval_grad (optional: NULL falls back to central differences).
+     * Tables set it by name, `.eval_grad = ...`, after the other entries. */
+    void (*eval_grad)(const bsdf *b, const surface_hit *hit, vec3 wi, vec3 wo, int delta, vec3 adj,
+                      bsdf_value_grad *g);
 } bsdf_ops;
 
 extern const bsdf_ops bsdf_diffuse_ops, bsdf_null_ops, bsdf_conductor_ops, bsdf_roughconductor_ops,

@@ -245,8 +245,8 @@ static int perturb_wants_grad(const bsdf *b)
 
 const bsdf_ops bsdf_bumpmap_ops = {"bumpmap",          perturb_eval,     perturb_pdf,
                                    perturb_sample,     perturb_eval_delta, perturb_backward,
-                                   perturb_wants_grad, perturb_pdf_delta,  perturb_null_transmission};
+                                   perturb_wants_grad, perturb_pdf_delta,  perturb_null_transmission, NULL};
 
 const bsdf_ops bsdf_normalmap_ops = {"normalmap",        perturb_eval,     perturb_pdf,
                                      perturb_sample,     perturb_eval_delta, perturb_backward,
-                                     perturb_wants_grad, perturb_pdf_delta,  perturb_null_transmission};
+                                     perturb_wants_grad, perturb_pdf_delta,  perturb_null_transmission, NULL};

@@ -268,7 +268,7 @@ static void plastic_backward(const bsdf *b, const surface_hit *hit, vec3 wi, vec
 }
 
 const bsdf_ops bsdf_plastic_ops = {"plastic", plastic_eval, plastic_pdf, plastic_sample, plastic_eval_delta,
-                                   plastic_backward, plastic_wants_grad, plastic_pdf_delta, NULL};
+                                   plastic_backward, plastic_wants_grad, plastic_pdf_delta, NULL, NULL};
 
 /* --------------------------------------------------------- roughplastic */
 
@@ -547,7 +547,7 @@ static void roughplastic_backward(const bsdf *b, const surface_hit *hit, vec3 wi
 }
 
 const bsdf_ops bsdf_roughplastic_ops = {"roughplastic", roughplastic_eval, roughplastic_pdf, roughplastic_sample,
-                                        NULL, roughplastic_backward, rough_plastic_wants_grad, NULL, NULL};
+                                        NULL, roughplastic_backward, rough_plastic_wants_grad, NULL, NULL, NULL};
 
 /* Mitsuba's parameters_changed: the sampling weight for every member of the
  * family, plastic's Fdr_int, roughplastic's tables. */
@@ -628,4 +628,4 @@ static void pplastic_backward(const bsdf *b, const surface_hit *hit, vec3 wi, ve
 }
 
 const bsdf_ops bsdf_pplastic_ops = {"pplastic", pplastic_eval, pplastic_pdf, pplastic_sample, NULL,
-                                    pplastic_backward, rough_plastic_wants_grad, NULL, NULL};
+                                    pplastic_backward, rough_plastic_wants_grad, NULL, NULL, NULL};

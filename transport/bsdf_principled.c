@@ -546,7 +546,7 @@ static int principled_wants_grad(const bsdf *b)
 
 const bsdf_ops bsdf_principled_ops = {"principled", principled_eval,     principled_pdf,       principled_sample,
                                       NULL,         principled_backward, principled_wants_grad,
-                                      NULL,         NULL};
+                                      NULL,         NULL, NULL};
 
 /* --------------------------------------------------------- principledthin */
 
@@ -758,4 +758,4 @@ static void thin_backward(const bsdf *b, const surface_hit *hit, vec3 wi, vec3 w
 
 const bsdf_ops bsdf_principledthin_ops = {"principledthin", thin_eval,     thin_pdf,
                                           thin_sample,      NULL,          thin_backward,
-                                          principled_wants_grad, NULL,          NULL};
+                                          principled_wants_grad, NULL,          NULL, NULL};

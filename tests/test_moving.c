@@ -1,0 +1,744 @@
+/* The moving-geometry interior term of vertex-position derivatives
+ * (adjoint/moving.c): the path vertices on a moving mesh move with it, on
+ * every bounce. Each check moves a whole mesh along a velocity field
+ * (translation, rotation, scaling, stretching) and compares PRB and RB
+ * (independent seeds) with central finite differences of renders with
+ * common random numbers, the noise of both sides bounded by grad_check (the
+ * tolerance is at most 10% of the value). The scenes keep every edge that
+ * could move a discontinuity out of sight, so that the interior term is the
+ * whole answer, except where a check says which term carries what. */
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "adjoint/adjoint.h"
+#include "core/image.h"
+#include "core/params.h"
+#include "grad_util.h"
+#include "pbdr.h"
+#include "test.h"
+#include "transport/scene.h"
+
+typedef enum motion_kind { MOVE_TRANSLATE, MOVE_ROTATE, MOVE_SCALE, MOVE_STRETCH } motion_kind;
+
+typedef struct motion {
+    motion_kind kind;
+    vec3 axis; /* translation, or rotation axis (through the mesh's centroid) */
+} motion;
+
+/* The velocity of a vertex at p of a mesh with centroid c. */
+static vec3 motion_velocity(motion m, vec3 p, vec3 c)
+{
+    vec3 r = vsub(p, c);
+    switch (m.kind) {
+    case MOVE_TRANSLATE:
+        return m.axis;
+    case MOVE_ROTATE:
+        return vcross(m.axis, r);
+    case MOVE_SCALE:
+        return r;
+    case MOVE_STRETCH: /* not a similarity: the corner angles change */
+        return v3(r.x, 0.f, -0.5f * r.z);
+    }
+    return v3s(0.f);
+}
+
+/* Every entry of a vertex_positions parameter, weighted by the motion's
+ * velocity (grad_entries: moved together along it). */
+typedef struct motion_entries {
+    size_t *index;
+    float *weight;
+    grad_entries e;
+} motion_entries;
+
+static motion_entries motion_entries_of(const param *p, motion m)
+{
+    motion_entries me;
+    size_t n = p->size / 3;
+    me.index = malloc(p->size * sizeof *me.index);
+    me.weight = malloc(p->size * sizeof *me.weight);
+    vec3 c = v3s(0.f);
+    for (size_t i = 0; i < n; i++)
+        c = vadd(c, v3(p->data[3 * i], p->data[3 * i + 1], p->data[3 * i + 2]));
+    c = vscale(c, 1.f / (float)n);
+    for (size_t i = 0; i < n; i++) {
+        vec3 v = motion_velocity(m, v3(p->data[3 * i], p->data[3 * i + 1], p->data[3 * i + 2]), c);
+        for (int k = 0; k < 3; k++) {
+            me.index[3 * i + k] = 3 * i + (size_t)k;
+            me.weight[3 * i + k] = vcomp(v, k);
+        }
+    }
+    me.e = (grad_entries){me.index, p->size};
+    return me;
+}
+
+static void motion_entries_free(motion_entries *me)
+{
+    free(me->index);
+    free(me->weight);
+}
+
+/* A smooth signed weighting (no edges of its own), so that motions which
+ * shift the image's content do not average out. */
+static image signed_weighting(pbdr_context *ctx, const pbdr_scene *sc)
+{
+    const sensor *s = &sc->sensors[0];
+    image w;
+    REQUIRE_OK(ctx, image_alloc(ctx, &w, s->crop_w, s->crop_h, 3));
+    double n = (double)s->crop_w * s->crop_h;
+    for (int y = 0; y < s->crop_h; y++)
+        for (int x = 0; x < s->crop_w; x++) {
+            double u = (x + 0.5) / s->crop_w, v = (y + 0.5) / s->crop_h;
+            float *p = w.data + 3 * ((size_t)y * s->crop_w + x);
+            p[0] = (float)((0.3 + sin(2.5 * u + 0.4)) / n);
+            p[1] = (float)((1.2 * u - v) / n);
+            p[2] = (float)(cos(3.0 * v) / n);
+        }
+    return w;
+}
+
+/* Zero outside a disk around film point (cx, cy) (fractions of the film)
+ * of radius r, rising smoothly inside: only pixels well within an object's
+ * outline count. */
+static image disk_weighting(pbdr_context *ctx, const pbdr_scene *sc, double cx, double cy, double r)
+{
+    const sensor *s = &sc->sensors[0];
+    image w;
+    REQUIRE_OK(ctx, image_alloc(ctx, &w, s->crop_w, s->crop_h, 3));
+    for (int y = 0; y < s->crop_h; y++)
+        for (int x = 0; x < s->crop_w; x++) {
+            double u = (x + 0.5) / s->crop_w - cx, v = (y + 0.5) / s->crop_h - cy;
+            double q = 1.0 - (u * u + v * v) / (r * r), f = q > 0 ? q * q : 0.0;
+            float *p = w.data + 3 * ((size_t)y * s->crop_w + x);
+            p[0] = (float)(f * (1.0 + u)), p[1] = (float)(f * (1.0 - 2.0 * v)), p[2] = (float)(f * 0.5);
+        }
+    return w;
+}
+
+typedef struct moving_check {
+    int spp, seeds;       /* adjoint passes */
+    int fd_spp, fd_seeds; /* pairs of renders */
+    float h;
+    int boundary;         /* with the boundary terms (else --no-boundary) */
+    int boundary_spp;
+} moving_check;
+
+/* PRB and RB against central differences along motion m of mesh `name`;
+ * returns PRB's estimate and (through *fd_out) the finite differences. */
+static grad_estimate check_motion(pbdr_context *ctx, pbdr_scene *sc, const char *what, const char *name, motion m,
+                                  const image *w, moving_check c, grad_estimate *fd_out)
+{
+    param *p = grad_param(sc, name);
+    motion_entries me = motion_entries_of(p, m);
+    grad_estimate fd = grad_fd_along(ctx, sc, p, me.e, me.weight, c.h, w, c.fd_spp, c.fd_seeds, 100);
+    adjoint_options o = {.sensor = 0, .spp = c.spp, .no_boundary = !c.boundary, .boundary_spp = c.boundary_spp};
+    grad_estimate prb = grad_adjoint_along(ctx, sc, p, me.e, me.weight, w, o, c.seeds, 200000);
+    o.method = GRAD_RB;
+    grad_estimate rb = grad_adjoint_along(ctx, sc, p, me.e, me.weight, w, o, c.seeds, 300000);
+    char label[256];
+    snprintf(label, sizeof label, "%s prb", what);
+    grad_check(label, "prb", prb, "fd", fd, 0.03, 0.10);
+    snprintf(label, sizeof label, "%s rb", what);
+    grad_check(label, "rb", rb, "fd", fd, 0.03, 0.10);
+    snprintf(label, sizeof label, "%s rb vs prb", what);
+    grad_check(label, "rb", rb, "prb", prb, 0.0, 0.10);
+    motion_entries_free(&me);
+    if (fd_out)
+        *fd_out = fd;
+    return prb;
+}
+
+/* PRB alone along m (e.g. without the boundary terms, to show what they carry). */
+static grad_estimate prb_motion(pbdr_context *ctx, pbdr_scene *sc, const char *name, motion m, const image *w,
+                                moving_check c)
+{
+    param *p = grad_param(sc, name);
+    motion_entries me = motion_entries_of(p, m);
+    adjoint_options o = {.sensor = 0, .spp = c.spp, .no_boundary = !c.boundary, .boundary_spp = c.boundary_spp};
+    grad_estimate g = grad_adjoint_along(ctx, sc, p, me.e, me.weight, w, o, c.seeds, 400000);
+    motion_entries_free(&me);
+    return g;
+}
+
+/* ------------------------------------------------ light after a bounce */
+
+/* A floor lit only by light bouncing off a small ceiling (a sun shines up
+ * at the ceiling and reaches the floor's back only), moved along its
+ * normal: the camera vertex slides along its ray, the ceiling vertex it
+ * sampled stays attached to the ceiling, and the geometry term between them
+ * changes. Before the moving-geometry term every bounce, PRB gave 0 here:
+ * the per-vertex normal terms cancel. */
+TEST(moving_floor_lit_indirectly)
+{
+    pbdr_context *ctx = test_context(0);
+    pbdr_scene *sc = grad_load_scene(ctx,
+        "<scene version='3.0.0'>"
+        "<integrator type='path'><integer name='max_depth' value='3'/></integrator>"
+        "<sensor type='perspective'><float name='fov' value='40'/>"
+        " <transform name='to_world'><lookat origin='0,1.5,-1' target='0,0,0.5' up='0,1,0'/></transform>"
+        " <film type='hdrfilm'><integer name='width' value='16'/><integer name='height' value='16'/>"
+        "  <rfilter type='box'/></film></sensor>"
+        "<shape type='rectangle' id='floor'><transform name='to_world'><scale value='4'/><rotate x='1' angle='-90'/>"
+        " </transform><bsdf type='diffuse'><rgb name='reflectance' value='0.7,0.6,0.5'/></bsdf></shape>"
+        "<shape type='rectangle' id='ceiling'><transform name='to_world'><scale value='1.5'/><rotate x='1' angle='90'/>"
+        "  <translate y='2'/></transform><bsdf type='diffuse'><rgb name='reflectance' value='0.8'/></bsdf></shape>"
+        "<emitter type='directional'><vector name='direction' value='1,0.3,0'/><rgb name='irradiance' value='10'/>"
+        "</emitter></scene>");
+    image w = grad_mean_weighting(ctx, sc, 1, 1, 1);
+    moving_check c = {.spp = 16, .seeds = 16, .fd_spp = 64, .fd_seeds = 64, .h = 0.02f, .boundary = 1};
+    grad_estimate fd;
+    check_motion(ctx, sc, "floor along its normal", "floor.vertex_positions",
+                 (motion){MOVE_TRANSLATE, v3(0.f, 1.f, 0.f)}, &w, c, &fd);
+    CHECK_MSG(fd.mean > 0.0, "the floor brightens as it nears the ceiling: fd %g", fd.mean);
+    image_free(&w);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
+
+/* ----------------------------------------------- texture at a moved uv */
+
+/* A w x h RGB texture of smooth random values in [lo, hi] (EXR: linear). */
+static void write_texture(pbdr_context *ctx, const char *name, int w, int h, float lo, float hi)
+{
+    image img;
+    REQUIRE_OK(ctx, image_alloc(ctx, &img, w, h, 3));
+    for (int i = 0; i < w * h * 3; i++)
+        img.data[i] = lo + (hi - lo) * (float)((i * 7919 + 13) % 101) / 100.f;
+    REQUIRE_OK(ctx, image_write(ctx, test_path(name), &img));
+    image_free(&img);
+}
+
+/* A textured quad filling the view slides in its plane under a sun: only
+ * the uv the camera vertex sees moves (its barycentrics slide), so without
+ * the texture's derivative along the surface the gradient would be 0. */
+TEST(moving_textured_quad_slides)
+{
+    pbdr_context *ctx = test_context(0);
+    write_texture(ctx, "slide.exr", 6, 5, 0.1f, 0.9f);
+    pbdr_scene *sc = grad_load_scene(ctx,
+        "<scene version='3.0.0'>"
+        "<integrator type='path'><integer name='max_depth' value='2'/></integrator>"
+        "<sensor type='perspective'><float name='fov' value='30'/>"
+        " <transform name='to_world'><lookat origin='0,0,-3' target='0,0,0' up='0,1,0'/></transform>"
+        " <film type='hdrfilm'><integer name='width' value='16'/><integer name='height' value='16'/>"
+        "  <rfilter type='box'/></film></sensor>"
+        "<shape type='rectangle' id='quad'><transform name='to_world'><scale value='3'/><rotate y='1' angle='180'/>"
+        " </transform><bsdf type='diffuse'><texture type='bitmap' name='reflectance'>"
+        "  <string name='filename' value='slide.exr'/></texture></bsdf></shape>"
+        "<emitter type='directional'><vector name='direction' value='0.2,-0.3,1'/><rgb name='irradiance' value='3'/>"
+        "</emitter></scene>");
+    image w = signed_weighting(ctx, sc);
+    moving_check c = {.spp = 8, .seeds = 16, .fd_spp = 8, .fd_seeds = 16, .h = 0.02f, .boundary = 1};
+    check_motion(ctx, sc, "textured quad, sideways", "quad.vertex_positions",
+                 (motion){MOVE_TRANSLATE, v3(1.f, 0.f, 0.f)}, &w, c, NULL);
+    check_motion(ctx, sc, "textured quad, turned in its plane", "quad.vertex_positions",
+                 (motion){MOVE_ROTATE, v3(0.f, 0.f, 1.f)}, &w, c, NULL);
+    image_free(&w);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
+
+/* ----------------------------------------------- behind a Dirac lobe */
+
+/* A copper mirror fills the view and reflects a diffuse wall lit by a point
+ * light close to it: the wall's vertex slides along the reflected ray, a
+ * function of the camera ray, the mirror's point and its normal. Moving the
+ * wall along its normal changes the distance to the light; turning the
+ * mirror sweeps the reflected rays over the wall (and changes the Fresnel
+ * factor of the reflection). */
+static const char *mirror_scene =
+    "<scene version='3.0.0'>"
+    "<integrator type='path'><integer name='max_depth' value='3'/></integrator>"
+    "<sensor type='perspective'><float name='fov' value='24'/>"
+    " <transform name='to_world'><lookat origin='0,0,-3' target='0,0,0' up='0,1,0'/></transform>"
+    " <film type='hdrfilm'><integer name='width' value='16'/><integer name='height' value='16'/>"
+    "  <rfilter type='box'/></film></sensor>"
+    "<shape type='rectangle' id='mirror'><transform name='to_world'><scale value='2'/><rotate y='1' angle='180'/>"
+    "  <rotate y='1' angle='25'/></transform>"
+    " <bsdf type='conductor'><string name='material' value='Cu'/></bsdf></shape>"
+    "<shape type='rectangle' id='wall'><transform name='to_world'><scale value='4'/><rotate y='1' angle='90'/>"
+    "  <translate x='-2'/></transform><bsdf type='diffuse'><rgb name='reflectance' value='0.8,0.7,0.6'/></bsdf></shape>"
+    "<emitter type='point'><point name='position' value='-1.4,0.3,-1.4'/><rgb name='intensity' value='2'/></emitter>"
+    "</scene>";
+
+TEST(moving_wall_seen_in_a_mirror)
+{
+    pbdr_context *ctx = test_context(0);
+    pbdr_scene *sc = grad_load_scene(ctx, mirror_scene);
+    image w = signed_weighting(ctx, sc);
+    moving_check c = {.spp = 8, .seeds = 32, .fd_spp = 8, .fd_seeds = 32, .h = 0.01f, .boundary = 1};
+    check_motion(ctx, sc, "wall behind a mirror, along its normal", "wall.vertex_positions",
+                 (motion){MOVE_TRANSLATE, v3(1.f, 0.f, 0.f)}, &w, c, NULL);
+    check_motion(ctx, sc, "mirror turned", "mirror.vertex_positions", (motion){MOVE_ROTATE, v3(0.f, 1.f, 0.f)}, &w,
+                 c, NULL);
+    check_motion(ctx, sc, "mirror tilted", "mirror.vertex_positions", (motion){MOVE_ROTATE, v3(1.f, 0.f, 0.f)}, &w,
+                 c, NULL);
+    image_free(&w);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
+
+/* ------------------------------------------- a non-diffuse BSDF moving */
+
+/* A rough copper quad filling the view, its highlight from a small area
+ * light beside the camera: moving it along its normal and turning it
+ * changes wi, wo and the half vector at every camera vertex (the direction
+ * derivatives of roughconductor) and the light sample's geometry term. */
+TEST(moving_rough_conductor_under_an_area_light)
+{
+    pbdr_context *ctx = test_context(0);
+    pbdr_scene *sc = grad_load_scene(ctx,
+        "<scene version='3.0.0'>"
+        "<integrator type='path'><integer name='max_depth' value='2'/></integrator>"
+        "<sensor type='perspective'><float name='fov' value='30'/>"
+        " <transform name='to_world'><lookat origin='0,0,-3' target='0,0,0' up='0,1,0'/></transform>"
+        " <film type='hdrfilm'><integer name='width' value='16'/><integer name='height' value='16'/>"
+        "  <rfilter type='box'/></film></sensor>"
+        "<shape type='rectangle' id='quad'><transform name='to_world'><scale value='3'/><rotate y='1' angle='180'/>"
+        " </transform><bsdf type='roughconductor'><string name='material' value='Cu'/>"
+        "  <string name='distribution' value='ggx'/><float name='alpha' value='0.25'/></bsdf></shape>"
+        "<shape type='rectangle'><transform name='to_world'><scale value='0.2'/><translate value='0.5,0.4,-1.5'/>"
+        " </transform><emitter type='area'><rgb name='radiance' value='30'/></emitter></shape>"
+        "</scene>");
+    image w = signed_weighting(ctx, sc);
+    moving_check c = {.spp = 8, .seeds = 16, .fd_spp = 8, .fd_seeds = 16, .h = 0.01f, .boundary = 1};
+    check_motion(ctx, sc, "rough conductor along its normal", "quad.vertex_positions",
+                 (motion){MOVE_TRANSLATE, v3(0.f, 0.f, 1.f)}, &w, c, NULL);
+    check_motion(ctx, sc, "rough conductor turned", "quad.vertex_positions", (motion){MOVE_ROTATE, v3(0.f, 1.f, 0.f)},
+                 &w, c, NULL);
+    image_free(&w);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
+
+/* --------------------------------------------- smooth normals, stretched */
+
+/* A UV sphere from an OBJ without normals (the loader computes
+ * angle-weighted vertex normals, and recomputes them after every write):
+ * its shading normals depend on every face around each corner, through the
+ * faces' normals and their corner angles. */
+static void write_ball(const char *name, int rings, int segs)
+{
+    char *obj = malloc(1 << 16);
+    size_t len = 0, cap = 1 << 16;
+    len += (size_t)snprintf(obj + len, cap - len, "v 0 1 0\nv 0 -1 0\n");
+    for (int i = 1; i < rings; i++)
+        for (int j = 0; j < segs; j++) {
+            double th = M_PI * i / rings, ph = 2 * M_PI * j / segs;
+            len += (size_t)snprintf(obj + len, cap - len, "v %.6f %.6f %.6f\n", sin(th) * cos(ph), cos(th),
+                                    sin(th) * sin(ph));
+        }
+    /* vertex (ring i, segment j) is 3 + (i - 1) * segs + j in OBJ numbering */
+    for (int j = 0; j < segs; j++) {
+        int a = 3 + j, b = 3 + (j + 1) % segs;
+        len += (size_t)snprintf(obj + len, cap - len, "f 1 %d %d\n", b, a);
+        int c = 3 + (rings - 2) * segs + j, d = 3 + (rings - 2) * segs + (j + 1) % segs;
+        len += (size_t)snprintf(obj + len, cap - len, "f 2 %d %d\n", c, d);
+    }
+    for (int i = 1; i < rings - 1; i++)
+        for (int j = 0; j < segs; j++) {
+            int a = 3 + (i - 1) * segs + j, b = 3 + (i - 1) * segs + (j + 1) % segs, c = a + segs, d = b + segs;
+            len += (size_t)snprintf(obj + len, cap - len, "f %d %d %d\nf %d %d %d\n", a, b, d, a, d, c);
+        }
+    test_write_bytes(test_path(name), obj, len);
+    free(obj);
+}
+
+static const char *ball_scene =
+    "<scene version='3.0.0'>"
+    "<integrator type='path'><integer name='max_depth' value='2'/></integrator>"
+    "<sensor type='perspective'><float name='fov' value='40'/>"
+    " <transform name='to_world'><lookat origin='0,0,-3' target='0,0,0' up='0,1,0'/></transform>"
+    " <film type='hdrfilm'><integer name='width' value='24'/><integer name='height' value='24'/>"
+    "  <rfilter type='box'/></film></sensor>"
+    "<shape type='obj' id='ball'><string name='filename' value='ball.obj'/>"
+    " <transform name='to_world'><scale value='0.8'/></transform>"
+    " <bsdf type='diffuse'><rgb name='reflectance' value='0.8,0.6,0.4'/></bsdf></shape>"
+    "<shape type='rectangle'><transform name='to_world'><scale value='0.4'/>"
+    "  <lookat origin='0.4,0.6,-2.6' target='0,0,0' up='0,1,0'/></transform>"
+    " <emitter type='area'><rgb name='radiance' value='20'/></emitter></shape>"
+    "</scene>";
+
+/* Inside its outline (a weighting that vanishes well within it), the ball's
+ * shading alone: the interior term is the whole answer. */
+TEST(moving_smooth_ball_interior)
+{
+    pbdr_context *ctx = test_context(0);
+    write_ball("ball.obj", 10, 16);
+    pbdr_scene *sc = grad_load_scene(ctx, ball_scene);
+    image w = disk_weighting(ctx, sc, 0.5, 0.5, 0.26);
+    moving_check c = {.spp = 8, .seeds = 16, .fd_spp = 8, .fd_seeds = 16, .h = 0.01f, .boundary = 1};
+    check_motion(ctx, sc, "smooth ball scaled", "ball.vertex_positions", (motion){MOVE_SCALE, v3s(0.f)}, &w, c, NULL);
+    check_motion(ctx, sc, "smooth ball stretched", "ball.vertex_positions", (motion){MOVE_STRETCH, v3s(0.f)}, &w, c,
+                 NULL);
+    check_motion(ctx, sc, "smooth ball translated", "ball.vertex_positions",
+                 (motion){MOVE_TRANSLATE, v3(1.f, 0.5f, 0.2f)}, &w, c, NULL);
+    image_free(&w);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
+
+/* The whole image: the outline moves too, and the boundary term carries
+ * that part (without it the gradient is off by far more than 10%). */
+TEST(moving_smooth_ball_with_outline)
+{
+    pbdr_context *ctx = test_context(0);
+    write_ball("ball.obj", 10, 16);
+    pbdr_scene *sc = grad_load_scene(ctx, ball_scene);
+    image w = signed_weighting(ctx, sc);
+    moving_check c = {.spp = 8, .seeds = 16, .fd_spp = 64, .fd_seeds = 16, .h = 0.02f, .boundary = 1,
+                      .boundary_spp = 16};
+    motion m = {MOVE_STRETCH, v3s(0.f)};
+    grad_estimate fd;
+    check_motion(ctx, sc, "smooth ball stretched, whole image", "ball.vertex_positions", m, &w, c, &fd);
+    c.boundary = 0;
+    grad_estimate interior = prb_motion(ctx, sc, "ball.vertex_positions", m, &w, c);
+    printf("    without the boundary term: prb %.6g +- %.2g\n", interior.mean, interior.sem);
+    CHECK_MSG(fabs(interior.mean - fd.mean) > 0.1 * fabs(fd.mean) + 4 * interior.sem,
+              "the outline's part is negligible: interior %g, fd %g", interior.mean, fd.mean);
+    image_free(&w);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
+
+/* ------------------------------------------------------ a moving light */
+
+/* A small area light (out of view) moves over a floor: next-event samples
+ * attached to its triangles and BSDF-sampled hits on it, both in area
+ * measure, carry the whole derivative. Its outline, as seen from the floor,
+ * borders its own (attached) surface on one side and nothing on the other:
+ * the shadow boundary term must add nothing, or it would count the light's
+ * motion twice. */
+TEST(moving_area_light_over_a_floor)
+{
+    pbdr_context *ctx = test_context(0);
+    pbdr_scene *sc = grad_load_scene(ctx,
+        "<scene version='3.0.0'>"
+        "<integrator type='path'><integer name='max_depth' value='3'/></integrator>"
+        "<sensor type='perspective'><float name='fov' value='35'/>"
+        " <transform name='to_world'><lookat origin='0,2,-2' target='0,0,0' up='0,1,0'/></transform>"
+        " <film type='hdrfilm'><integer name='width' value='16'/><integer name='height' value='16'/>"
+        "  <rfilter type='box'/></film></sensor>"
+        "<shape type='rectangle' id='floor'><transform name='to_world'><scale value='5'/><rotate x='1' angle='-90'/>"
+        " </transform><bsdf type='diffuse'><rgb name='reflectance' value='0.7,0.6,0.5'/></bsdf></shape>"
+        "<shape type='rectangle' id='light'><transform name='to_world'><scale value='0.3'/><rotate x='1' angle='90'/>"
+        "  <translate value='0.3,1.2,0'/></transform><emitter type='area'><rgb name='radiance' value='10'/></emitter>"
+        "</shape></scene>");
+    image w = signed_weighting(ctx, sc);
+    moving_check c = {.spp = 8, .seeds = 16, .fd_spp = 8, .fd_seeds = 16, .h = 0.01f, .boundary = 1,
+                      .boundary_spp = 16};
+    motion sideways = {MOVE_TRANSLATE, v3(1.f, 0.f, 0.2f)}, turned = {MOVE_ROTATE, v3(0.f, 0.f, 1.f)};
+    grad_estimate fd;
+    grad_estimate prb =
+        check_motion(ctx, sc, "area light moved sideways", "light.vertex_positions", sideways, &w, c, &fd);
+    check_motion(ctx, sc, "area light turned", "light.vertex_positions", turned, &w, c, NULL);
+    /* The boundary term adds nothing here: the same without it. */
+    c.boundary = 0;
+    grad_estimate interior = prb_motion(ctx, sc, "light.vertex_positions", sideways, &w, c);
+    grad_check("area light moved sideways, without the boundary term", "prb", interior, "prb with it", prb, 0.0, 0.10);
+    image_free(&w);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
+
+/* ------------------------------------------------------------- limits */
+
+/* Media are not differentiated by the moving-geometry term (issue 16):
+ * never a silent wrong number. A moving mesh that bounds a medium and a
+ * camera inside one are refused before any work; a moving quad inside a
+ * fog box is refused once its paths have crossed the fog with weight. */
+static void expect_refused(const char *xml, const char *param_name, const char *message)
+{
+    pbdr_context *ctx = test_context(0);
+    pbdr_scene *sc = grad_load_scene(ctx, xml);
+    param *p = grad_param(sc, param_name);
+    REQUIRE_OK(ctx, param_enable_grad(ctx, p));
+    image w = grad_mean_weighting(ctx, sc, 1, 1, 1);
+    adjoint_options o = {.sensor = 0, .spp = 4, .seed = 1};
+    pbdr_status st = adjoint_render(ctx, sc, &o, &w, NULL);
+    CHECK_MSG(st == PBDR_ERROR_UNSUPPORTED, "status %d", (int)st);
+    CHECK_MSG(strstr(pbdr_last_error(ctx), message) != NULL, "message: %s", pbdr_last_error(ctx));
+    image_free(&w);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
+
+#define FOG "<medium type='homogeneous' name='interior'><rgb name='albedo' value='0.8'/>" \
+            "<float name='sigma_t' value='0.7'/></medium>"
+
+TEST(moving_media_are_refused)
+{
+    expect_refused("<scene version='3.0.0'><integrator type='volpath'/>"
+                   "<sensor type='perspective'><transform name='to_world'><lookat origin='0,0,-4' target='0,0,0' "
+                   "up='0,1,0'/></transform><film type='hdrfilm'><integer name='width' value='8'/>"
+                   "<integer name='height' value='8'/></film></sensor>"
+                   "<emitter type='constant'/>"
+                   "<shape type='cube' id='fogbox'><bsdf type='null'/>" FOG "</shape></scene>",
+                   "fogbox.vertex_positions",
+                   "shape 'fogbox': vertex-position gradients of a mesh that bounds a medium");
+    expect_refused("<scene version='3.0.0'><integrator type='volpath'/>"
+                   "<sensor type='perspective' id='cam'><transform name='to_world'><lookat origin='0,0,-4' "
+                   "target='0,0,0' up='0,1,0'/></transform><film type='hdrfilm'><integer name='width' value='8'/>"
+                   "<integer name='height' value='8'/></film>"
+                   "<medium type='homogeneous'><float name='sigma_t' value='0.1'/></medium></sensor>"
+                   "<emitter type='constant'/><shape type='rectangle' id='quad'/></scene>",
+                   "quad.vertex_positions", "sensor 'cam' is inside a medium");
+    expect_refused("<scene version='3.0.0'><integrator type='volpath'/>"
+                   "<sensor type='perspective'><transform name='to_world'><lookat origin='0,0,-4' target='0,0,0' "
+                   "up='0,1,0'/></transform><film type='hdrfilm'><integer name='width' value='8'/>"
+                   "<integer name='height' value='8'/></film></sensor>"
+                   "<emitter type='constant'/>"
+                   "<shape type='cube'><transform name='to_world'><scale value='2'/></transform><bsdf type='null'/>"
+                   FOG "</shape>"
+                   "<shape type='rectangle' id='quad'><transform name='to_world'><scale value='0.5'/>"
+                   "<rotate y='1' angle='180'/></transform></shape></scene>",
+                   "quad.vertex_positions", "between a moving surface and a medium");
+}
+
+/* Between two mirrors a camera ray bounces more often than the window of
+ * vertices holds: what the chain would pull back past it is counted, not
+ * lost silently (bench/README.md measures how much it is). A single
+ * reflection loses nothing. */
+static uint64_t dropped_in(const char *xml, const char *param_name)
+{
+    pbdr_context *ctx = test_context(0);
+    pbdr_scene *sc = grad_load_scene(ctx, xml);
+    REQUIRE_OK(ctx, param_enable_grad(ctx, grad_param(sc, param_name)));
+    image w = grad_mean_weighting(ctx, sc, 1, 1, 1);
+    adjoint_options o = {.sensor = 0, .spp = 4, .seed = 1, .no_boundary = 1};
+    adjoint_stats st;
+    REQUIRE_OK(ctx, adjoint_render(ctx, sc, &o, &w, &st));
+    image_free(&w);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+    return st.moving_dropped;
+}
+
+TEST(moving_long_dirac_chains_are_counted)
+{
+    char xml[4096];
+    const char *corridor =
+        "<scene version='3.0.0'><integrator type='path'><integer name='max_depth' value='%d'/></integrator>"
+        "<sensor type='perspective'><float name='fov' value='5'/>"
+        " <transform name='to_world'><lookat origin='0,0,-3' target='0.6,0,0' up='0,1,0'/></transform>"
+        " <film type='hdrfilm'><integer name='width' value='8'/><integer name='height' value='8'/></film></sensor>"
+        "<shape type='rectangle' id='left'><transform name='to_world'><scale value='20'/><rotate y='1' angle='90'/>"
+        "  <translate x='-0.1'/></transform><bsdf type='conductor'/></shape>"
+        "<shape type='rectangle'><transform name='to_world'><scale value='20'/><rotate y='1' angle='-90'/>"
+        "  <translate x='0.1'/></transform><bsdf type='conductor'/></shape>"
+        "<shape type='rectangle'><transform name='to_world'><scale value='20'/><rotate y='1' angle='180'/>"
+        "  <translate z='%s'/></transform><bsdf type='diffuse'/></shape>"
+        "<emitter type='point'><point name='position' value='0,0.3,%s'/></emitter></scene>";
+    snprintf(xml, sizeof xml, corridor, 40, "12", "11.5");
+    uint64_t long_chain = dropped_in(xml, "left.vertex_positions");
+    snprintf(xml, sizeof xml, corridor, 40, "-2", "-2.5");
+    uint64_t short_chain = dropped_in(xml, "left.vertex_positions");
+    printf("    dropped: %llu with about 12 reflections, %llu with one\n", (unsigned long long)long_chain,
+           (unsigned long long)short_chain);
+    CHECK(long_chain > 0);
+    CHECK(short_chain == 0);
+}
+
+/* A textured, point-lit quad seen through a tilted glass slab: two
+ * refractions (and the reflections inside) before the quad's vertex, which
+ * slides along the refracted ray. Moving the quad, and turning the slab
+ * (which moves every refracted ray). */
+TEST(moving_quad_seen_through_glass)
+{
+    pbdr_context *ctx = test_context(0);
+    write_texture(ctx, "glass.exr", 5, 4, 0.2f, 0.9f);
+    pbdr_scene *sc = grad_load_scene(ctx,
+        "<scene version='3.0.0'>"
+        "<integrator type='path'><integer name='max_depth' value='6'/></integrator>"
+        "<sensor type='perspective'><float name='fov' value='24'/>"
+        " <transform name='to_world'><lookat origin='0,0,-3' target='0,0,0' up='0,1,0'/></transform>"
+        " <film type='hdrfilm'><integer name='width' value='16'/><integer name='height' value='16'/>"
+        "  <rfilter type='box'/></film></sensor>"
+        "<shape type='cube' id='slab'><transform name='to_world'><scale value='2,2,0.4'/><rotate y='1' angle='20'/>"
+        "  <rotate x='1' angle='10'/><translate z='-1.2'/></transform>"
+        " <bsdf type='dielectric'><float name='int_ior' value='1.5'/></bsdf></shape>"
+        "<shape type='rectangle' id='quad'><transform name='to_world'><scale value='3'/><rotate y='1' angle='180'/>"
+        " </transform><bsdf type='diffuse'><texture type='bitmap' name='reflectance'>"
+        "  <string name='filename' value='glass.exr'/></texture></bsdf></shape>"
+        "<emitter type='point'><point name='position' value='0.4,0.3,-0.5'/><rgb name='intensity' value='2'/></emitter>"
+        "</scene>");
+    image w = signed_weighting(ctx, sc);
+    moving_check c = {.spp = 8, .seeds = 16, .fd_spp = 8, .fd_seeds = 16, .h = 0.01f, .boundary = 1};
+    check_motion(ctx, sc, "quad behind glass, sideways", "quad.vertex_positions",
+                 (motion){MOVE_TRANSLATE, v3(1.f, 0.3f, 0.f)}, &w, c, NULL);
+    /* Finite differences are noisier here: each sample's choice between
+     * reflection and refraction (u < F) flips with the angle. */
+    c.fd_seeds = 64;
+    check_motion(ctx, sc, "glass slab turned", "slab.vertex_positions", (motion){MOVE_ROTATE, v3(0.f, 1.f, 0.f)}, &w,
+                 c, NULL);
+    image_free(&w);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
+/* Long chains, path by path: a one-pixel film and one sample per pass, so
+ * that a pass is one camera path (its film position from the seed) down a
+ * corridor of two parallel mirrors to a point-lit wall, about ten
+ * reflections (within the window). The path is deterministic after its
+ * film position, so the adjoint must match central differences of that one
+ * path (common random numbers); a path whose differences at two small steps
+ * disagree (a change of the reflection count within the step) is skipped. */
+TEST(moving_mirror_corridor_path_by_path)
+{
+    pbdr_context *ctx = test_context(0);
+    pbdr_scene *sc = grad_load_scene(ctx,
+        "<scene version='3.0.0'><integrator type='path'><integer name='max_depth' value='64'/>"
+        "<integer name='rr_depth' value='100'/></integrator>"
+        "<sensor type='perspective'><float name='fov' value='5'/>"
+        " <transform name='to_world'><lookat origin='0,0,-3' target='0.6,0,0' up='0,1,0'/></transform>"
+        " <film type='hdrfilm'><integer name='width' value='1'/><integer name='height' value='1'/></film></sensor>"
+        "<shape type='rectangle' id='left'><transform name='to_world'><scale value='40'/><rotate y='1' angle='90'/>"
+        "  <translate x='-0.1'/></transform><bsdf type='conductor'/></shape>"
+        "<shape type='rectangle'><transform name='to_world'><scale value='40'/><rotate y='1' angle='-90'/>"
+        "  <translate x='0.1'/></transform><bsdf type='conductor'/></shape>"
+        "<shape type='rectangle'><transform name='to_world'><scale value='40'/><rotate y='1' angle='180'/>"
+        "  <translate z='6'/></transform><bsdf type='diffuse'/></shape>"
+        "<emitter type='point'><point name='position' value='0,0.3,5.5'/></emitter></scene>");
+    image w = grad_mean_weighting(ctx, sc, 1, 0.5, 0.25);
+    param *p = grad_param(sc, "left.vertex_positions");
+    motion_entries me = motion_entries_of(p, (motion){MOVE_ROTATE, v3(0.f, 1.f, 0.f)});
+    adjoint_options o = {.sensor = 0, .spp = 1, .no_boundary = 1};
+    int compared = 0;
+    for (int k = 0; k < 16; k++) {
+        grad_estimate g = grad_adjoint_along(ctx, sc, p, me.e, me.weight, &w, o, 1, 1000 + (uint64_t)k);
+        grad_estimate f1 = grad_fd_along(ctx, sc, p, me.e, me.weight, 1e-4f, &w, 1, 1, 1000 + (uint64_t)k);
+        grad_estimate f2 = grad_fd_along(ctx, sc, p, me.e, me.weight, 5e-5f, &w, 1, 1, 1000 + (uint64_t)k);
+        /* the float image rounds the differences: about 0.1 here, as the two steps show */
+        double rounding = fabs(f1.mean - f2.mean);
+        if (rounding > 0.02 * fabs(f1.mean) + 0.1)
+            continue;
+        compared++;
+        CHECK_MSG(fabs(g.mean - f1.mean) <= 2.0 * rounding + 0.01 * fabs(f1.mean) + 0.1,
+                  "path %d: adjoint %g, central differences %g (and %g at half the step)", k, g.mean, f1.mean, f2.mean);
+    }
+    printf("    %d of 16 paths compared\n", compared);
+    CHECK(compared >= 10);
+    motion_entries_free(&me);
+    image_free(&w);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
+
+/* --------------------------------- emitters and shapes at a moved point */
+
+/* An emitter whose radiance is a bitmap fills the view and slides: the
+ * camera vertex's uv moves over the radiance texture. */
+TEST(moving_textured_emitter_slides)
+{
+    pbdr_context *ctx = test_context(0);
+    write_texture(ctx, "glow.exr", 4, 5, 0.5f, 3.f);
+    pbdr_scene *sc = grad_load_scene(ctx,
+        "<scene version='3.0.0'>"
+        "<sensor type='perspective'><float name='fov' value='30'/>"
+        " <transform name='to_world'><lookat origin='0,0,-3' target='0,0,0' up='0,1,0'/></transform>"
+        " <film type='hdrfilm'><integer name='width' value='16'/><integer name='height' value='16'/>"
+        "  <rfilter type='box'/></film></sensor>"
+        "<shape type='rectangle' id='panel'><transform name='to_world'><scale value='3'/><rotate y='1' angle='180'/>"
+        " </transform><emitter type='area'><texture type='bitmap' name='radiance'>"
+        "  <string name='filename' value='glow.exr'/></texture></emitter></shape>"
+        "</scene>");
+    image w = signed_weighting(ctx, sc);
+    moving_check c = {.spp = 8, .seeds = 48, .fd_spp = 8, .fd_seeds = 48, .h = 0.02f, .boundary = 1};
+    check_motion(ctx, sc, "textured emitter, sideways", "panel.vertex_positions",
+                 (motion){MOVE_TRANSLATE, v3(1.f, 0.4f, 0.f)}, &w, c, NULL);
+    image_free(&w);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
+
+/* A turning mirror reflects an environment map (the escaped ray's direction
+ * follows the mirror), and, in front of it, textured analytic shapes (a
+ * sphere, a disk) under a sun: the vertex on them slides along the
+ * reflected ray, its normal (the sphere's curvature) and uv with it. */
+static void check_mirror_reflecting(const char *what, const char *seen, float h, int fd_seeds)
+{
+    pbdr_context *ctx = test_context(0);
+    write_texture(ctx, "sky.exr", 16, 8, 0.2f, 2.f);
+    write_texture(ctx, "skin.exr", 6, 5, 0.2f, 0.9f);
+    char xml[8192];
+    snprintf(xml, sizeof xml,
+             "<scene version='3.0.0'>"
+             "<integrator type='path'><integer name='max_depth' value='3'/></integrator>"
+             "<sensor type='perspective'><float name='fov' value='24'/>"
+             " <transform name='to_world'><lookat origin='0,0,-3' target='0,0,0' up='0,1,0'/></transform>"
+             " <film type='hdrfilm'><integer name='width' value='16'/><integer name='height' value='16'/>"
+             "  <rfilter type='box'/></film></sensor>"
+             "<shape type='rectangle' id='mirror'><transform name='to_world'><scale value='2'/>"
+             "  <rotate y='1' angle='180'/><rotate y='1' angle='25'/></transform>"
+             " <bsdf type='conductor'><string name='material' value='Cu'/></bsdf></shape>"
+             "%s</scene>",
+             seen);
+    pbdr_scene *sc = grad_load_scene(ctx, xml);
+    image w = signed_weighting(ctx, sc);
+    moving_check c = {.spp = 8, .seeds = 16, .fd_spp = 8, .fd_seeds = fd_seeds, .h = h, .boundary = 1};
+    check_motion(ctx, sc, what, "mirror.vertex_positions", (motion){MOVE_ROTATE, v3(0.2f, 1.f, 0.f)}, &w, c, NULL);
+    image_free(&w);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
+
+TEST(moving_mirror_reflects_an_environment_map)
+{
+    check_mirror_reflecting("mirror turned under an environment map",
+                            "<emitter type='envmap'><string name='filename' value='sky.exr'/></emitter>", 0.01f, 16);
+}
+
+TEST(moving_mirror_reflects_analytic_shapes)
+{
+    /* Suns from where the mirror casts no shadow on the shape (a shadow
+     * seen through the mirror would move with it: a boundary term past the
+     * first bounce, which adjoint/boundary.c does not sample). */
+    const char *skin = "<bsdf type='diffuse'><texture type='bitmap' name='reflectance'>"
+                       "<string name='filename' value='skin.exr'/></texture></bsdf>";
+    char seen[2048];
+    snprintf(seen, sizeof seen, "<shape type='sphere'><point name='center' value='-3.45,0,-2.9'/>"
+                                "<float name='radius' value='3'/>%s</shape>"
+                                "<emitter type='directional'><vector name='direction' value='-0.3,-1,0.4'/>"
+                                "<rgb name='irradiance' value='3'/></emitter>", skin);
+    check_mirror_reflecting("mirror turned before a textured sphere", seen, 0.01f, 16);
+    /* the disk faces the mirror; its centre (where uv is singular) is out of the reflection */
+    snprintf(seen, sizeof seen, "<shape type='disk'><transform name='to_world'><scale value='6'/>"
+                                "<lookat origin='-2.3,-1.5,-2' target='0,-1.5,0' up='0,1,0'/></transform>%s</shape>"
+                                "<emitter type='directional'><vector name='direction' value='-0.3,-0.9,-0.3'/>"
+                                "<rgb name='irradiance' value='3'/></emitter>", skin);
+    check_mirror_reflecting("mirror turned before a textured disk", seen, 0.01f, 16);
+}
+
+/* A moving mesh under an anisotropic BSDF is refused: its shading frame's
+ * tangent follows dp/du (as Mitsuba's), and the interior term turns the
+ * frame with its normal only, which misses the frame's spin about the
+ * normal. The refusal names the shape and the material. */
+TEST(moving_anisotropic_conductor_refused)
+{
+    pbdr_context *ctx = test_context(0);
+    pbdr_scene *sc = grad_load_scene(ctx,
+        "<scene version='3.0.0'>"
+        "<integrator type='path'><integer name='max_depth' value='2'/></integrator>"
+        "<sensor type='perspective'><float name='fov' value='30'/>"
+        " <transform name='to_world'><lookat origin='0,0,-3' target='0,0,0' up='0,1,0'/></transform>"
+        " <film type='hdrfilm'><integer name='width' value='16'/><integer name='height' value='16'/>"
+        "  <rfilter type='box'/></film></sensor>"
+        "<shape type='rectangle' id='quad'><transform name='to_world'><scale value='3'/><rotate y='1' angle='180'/>"
+        "  <rotate x='1' angle='15'/></transform><bsdf type='roughconductor'><string name='material' value='Al'/>"
+        "  <string name='distribution' value='ggx'/><float name='alpha_u' value='0.15'/>"
+        "  <float name='alpha_v' value='0.45'/></bsdf></shape>"
+        "<shape type='rectangle'><transform name='to_world'><scale value='0.2'/><translate value='0.5,0.4,-1.5'/>"
+        " </transform><emitter type='area'><rgb name='radiance' value='30'/></emitter></shape>"
+        "</scene>");
+    image w = signed_weighting(ctx, sc);
+    param *p = grad_param(sc, "quad.vertex_positions");
+    REQUIRE_OK(ctx, param_enable_grad(ctx, p));
+    adjoint_options o = {.sensor = 0, .spp = 1, .seed = 1, .method = GRAD_PRB, .density = DENSITY_NULL_COLLISION};
+    adjoint_stats st;
+    CHECK(adjoint_render(ctx, sc, &o, &w, &st) == PBDR_ERROR_UNSUPPORTED);
+    CHECK_MSG(strstr(pbdr_last_error(ctx), "shape 'quad'") && strstr(pbdr_last_error(ctx), "roughconductor"),
+              "message: %s", pbdr_last_error(ctx));
+    image_free(&w);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
