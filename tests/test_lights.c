@@ -896,6 +896,58 @@ TEST(lights_wrapping_integrators_render_the_nested_one)
     pbdr_context_release(ctx);
 }
 
+/* Mitsuba's differentiable integrators render as their primal ones, at
+ * ADIntegrator's default max_depth 6 (bitwise the same images); their
+ * projective-sampling settings are read and change nothing. */
+TEST(lights_differentiable_integrators_render_as_their_primal)
+{
+    const char *rest = "<sensor type='perspective'><transform name='to_world'><lookat origin='0,0,3' target='0,0,0' "
+                       "up='0,1,0'/></transform><film type='hdrfilm'><integer name='width' value='12'/>"
+                       "<integer name='height' value='12'/></film></sensor>"
+                       "<emitter type='constant'/><shape type='sphere'><bsdf type='null'/>"
+                       "<medium type='homogeneous' name='interior'><float name='sigma_t' value='2'/></medium></shape>"
+                       "<shape type='rectangle'><transform name='to_world'><translate z='-2'/></transform></shape>";
+    pbdr_context *ctx = test_context(0);
+    pbdr_image *path6 = render_with(ctx, "<integrator type='path'><integer name='max_depth' value='6'/></integrator>",
+                                    rest);
+    pbdr_image *path3 = render_with(ctx, "<integrator type='path'><integer name='max_depth' value='3'/></integrator>",
+                                    rest);
+    pbdr_image *vol6 = render_with(ctx, "<integrator type='volpath'><integer name='max_depth' value='6'/></integrator>",
+                                   rest);
+    pbdr_image *direct = render_with(ctx, "<integrator type='direct'/>", rest);
+    CHECK(!same_image(path6, path3) && !same_image(path6, vol6));
+    struct {
+        const char *integrator;
+        pbdr_image *same_as;
+    } cases[] = {
+        {"<integrator type='prb'/>", path6},
+        {"<integrator type='prb_basic'><integer name='rr_depth' value='5'/></integrator>", path6},
+        {"<integrator type='prb'><integer name='max_depth' value='3'/></integrator>", path3},
+        {"<integrator type='prb_projective'><integer name='sppc' value='8'/><integer name='sppp' value='4'/>"
+         "<string name='guiding' value='grid'/><boolean name='guiding_proj' value='false'/>"
+         "<string name='project_seed' value='bsdf'/></integrator>", path6},
+        {"<integrator type='prbvolpath'/>", vol6},
+        {"<integrator type='direct_projective'><integer name='sppi' value='2'/></integrator>", direct},
+    };
+    for (size_t i = 0; i < sizeof cases / sizeof *cases; i++) {
+        pbdr_image *img = render_with(ctx, cases[i].integrator, rest);
+        CHECK_MSG(same_image(img, cases[i].same_as), "%s renders a different image", cases[i].integrator);
+        pbdr_image_release(img);
+    }
+    char xml[4096];
+    snprintf(xml, sizeof xml, "<scene version='3.0.0'><integrator type='prb_projective'>"
+                              "<string name='guiding' value='kdtree'/></integrator>%s</scene>", rest);
+    pbdr_scene *sc = NULL;
+    CHECK(pbdr_scene_load_string(ctx, xml, test_tmpdir(), NULL, &sc) != PBDR_OK);
+    CHECK_MSG(strstr(pbdr_last_error(ctx), "parameter 'guiding' must be one of 'none', 'grid', 'octree', not 'kdtree'"),
+              "%s", pbdr_last_error(ctx));
+    pbdr_image_release(path6);
+    pbdr_image_release(path3);
+    pbdr_image_release(vol6);
+    pbdr_image_release(direct);
+    pbdr_context_release(ctx);
+}
+
 TEST(lights_integrator_errors)
 {
     pbdr_context *ctx = test_context(1);

@@ -197,6 +197,37 @@ static void integrator_direct(xml_query *q, integrator_settings *in)
     in->bsdf_samples = (int)bs;
 }
 
+/* Mitsuba's differentiable integrators (its python/ad/integrators):
+ * ADIntegrator's max_depth defaults to 6 (rr_depth to 5). The projective
+ * ones (PSIntegrator) also take the sample counts and guiding of Mitsuba's
+ * own boundary estimator, and project_seed: they configure how Mitsuba
+ * differentiates, which pbdr does its own way (adjoint/boundary.c), so they
+ * are read, checked and have no effect on pbdr's image or gradients. */
+static void integrator_ad(xml_query *q, integrator_settings *in, int projective)
+{
+    int64_t md = xml_int(q, "max_depth", 6), rr = xml_int(q, "rr_depth", 5);
+    if (q->status == PBDR_OK && (md < -1 || md > 1 << 20))
+        xml_query_fail(q, PBDR_ERROR_PARSE, "max_depth must be -1 (unbounded) or at least 0");
+    if (q->status == PBDR_OK && (rr < 1 || rr > 1 << 20))
+        xml_query_fail(q, PBDR_ERROR_PARSE, "rr_depth must be positive");
+    in->max_depth = (int)md;
+    in->rr_depth = (int)rr;
+    if (!projective)
+        return;
+    static const char *const guidings[] = {"none", "grid", "octree", NULL};
+    static const char *const seeds[] = {"both", "bsdf", "emitter", NULL};
+    for (int k = 0; k < 3; k++) {
+        static const char *const counts[] = {"sppc", "sppp", "sppi"};
+        if (xml_int(q, counts[k], 0) < 0 && q->status == PBDR_OK)
+            xml_query_fail(q, PBDR_ERROR_PARSE, "'%s' must not be negative", counts[k]);
+    }
+    xml_enum(q, "guiding", guidings, "octree");
+    xml_bool(q, "guiding_proj", 1);
+    if (xml_int(q, "guiding_rounds", 1) < 0 && q->status == PBDR_OK)
+        xml_query_fail(q, PBDR_ERROR_PARSE, "'guiding_rounds' must not be negative");
+    xml_enum(q, "project_seed", seeds, "both");
+}
+
 /* Builds an integrator into *in. `moment` and `aov` only wrap one nested
  * integrator, whose image is theirs: pbdr renders it (their extra channels,
  * the moments and AOVs, are not written, so an `aov` that asks for any is
@@ -269,14 +300,35 @@ static pbdr_status build_integrator_into(builder *b, xml_node *n, integrator_set
         in->hide_emitters = integrator_common(&q, 0);
         xml_int(&q, "samples_per_pass", -1);
         integrator_depths(&q, in);
+    } else if (strcmp(type, "prb") == 0 || strcmp(type, "prb_basic") == 0 || strcmp(type, "prb_projective") == 0 ||
+               strcmp(type, "prbvolpath") == 0) {
+        /* Path replay backpropagation is what pbdr does anyway: these render
+         * as path (volpath for prbvolpath) at ADIntegrator's defaults. */
+        in->type = strcmp(type, "prbvolpath") == 0 ? INTEGRATOR_VOLPATH : INTEGRATOR_PATH;
+        in->name = strcmp(type, "prb") == 0 ? "prb (as path)"
+                 : strcmp(type, "prb_basic") == 0 ? "prb_basic (as path)"
+                 : strcmp(type, "prb_projective") == 0 ? "prb_projective (as path)" : "prbvolpath (as volpath)";
+        in->hide_emitters = integrator_common(&q, 1);
+        integrator_ad(&q, in, strcmp(type, "prb_projective") == 0);
+    } else if (strcmp(type, "direct_projective") == 0) {
+        /* Its image is direct illumination by one emitter and one BSDF sample
+         * with MIS: Mitsuba's `direct` at its defaults. */
+        in->name = "direct_projective (as direct)";
+        in->hide_emitters = integrator_common(&q, 1);
+        integrator_ad(&q, in, 1);
+        in->type = INTEGRATOR_DIRECT;
+        in->max_depth = 2;
+        in->rr_depth = 1 << 20;
+        in->emitter_samples = in->bsdf_samples = 1;
     } else if (strcmp(type, "stokes") == 0) {
         return node_fail(b, n, PBDR_ERROR_UNSUPPORTED,
                          "polarisation is not modelled: pbdr is an RGB renderer (this plugin needs Mitsuba's "
                          "polarized variants)");
     } else {
         return node_fail(b, n, PBDR_ERROR_UNSUPPORTED,
-                         "unsupported integrator (supported: path, volpath, volpathmis, direct, ptracer, and moment "
-                         "or aov around one of them)");
+                         "unsupported integrator (supported: path, volpath, volpathmis, direct, ptracer, prb, "
+                         "prb_basic, prb_projective, prbvolpath, direct_projective, and moment or aov around one of "
+                         "them)");
     }
     if (q.status != PBDR_OK)
         return q.status;
