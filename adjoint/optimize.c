@@ -130,8 +130,10 @@ pbdr_status optimizer_init(pbdr_context *ctx, optimizer *o, pbdr_scene *sc, cons
         optimizer_free(o);
         return pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "optimize: out of memory");
     }
-    memcpy(o->schedule, opt->upsample, opt->upsample_count * sizeof *o->schedule);
-    qsort(o->schedule, opt->upsample_count, sizeof *o->schedule, compare_upsample);
+    if (opt->upsample_count) {
+        memcpy(o->schedule, opt->upsample, opt->upsample_count * sizeof *o->schedule);
+        qsort(o->schedule, opt->upsample_count, sizeof *o->schedule, compare_upsample);
+    }
     o->opt.upsample = o->schedule;
     pbdr_status st = PBDR_OK;
     for (size_t i = 0; i < opt->param_count && st == PBDR_OK; i++)
