@@ -541,18 +541,18 @@ TEST(bsdf_eval_grad_matches_central_differences)
     }
 }
 
-/* The conductor's complex IOR has no derivative yet: enabling it is an
- * error naming the parameter, never a silent zero. */
+/* The principled BSDF's index of refraction has no derivative yet:
+ * enabling it is an error naming the parameter, never a silent zero. */
 TEST(bsdf_parameter_without_derivative_is_refused)
 {
     pbdr_context *ctx = test_context(1);
-    pbdr_scene *sc = load_bsdf(ctx, "<bsdf type='conductor' id='m'><string name='material' value='Au'/></bsdf>");
+    pbdr_scene *sc = load_bsdf(ctx, "<bsdf type='principled' id='m'><float name='eta' value='1.4'/></bsdf>");
     pbdr_param *p = NULL;
     REQUIRE_OK(ctx, pbdr_scene_find_param(ctx, sc, "m.eta.value", &p));
     CHECK(pbdr_param_enable_grad(ctx, p) == PBDR_ERROR_UNSUPPORTED);
     CHECK_MSG(strstr(pbdr_last_error(ctx), "'m.eta.value' has no derivative") != NULL, "message: %s",
               pbdr_last_error(ctx));
-    REQUIRE_OK(ctx, pbdr_scene_find_param(ctx, sc, "m.specular_reflectance.value", &p));
+    REQUIRE_OK(ctx, pbdr_scene_find_param(ctx, sc, "m.base_color.value", &p));
     REQUIRE_OK(ctx, pbdr_param_enable_grad(ctx, p));
     pbdr_scene_release(sc);
     pbdr_context_release(ctx);
@@ -641,6 +641,17 @@ TEST(grad_mirror_specular_reflectance)
 {
     check_whole_gradient("<bsdf type='conductor' id='m'><rgb name='specular_reflectance' value='0.8, 0.6, 0.4'/></bsdf>",
                          "m.specular_reflectance.value", 1, 0.05f, 16, 48);
+}
+
+/* The complex IOR of gold (eta < 1, k > 2): the red channel's eta and the
+ * blue channel's k, for a smooth and a rough conductor. */
+TEST(grad_conductor_ior)
+{
+    check_whole_gradient("<bsdf type='conductor' id='m'><string name='material' value='Au'/></bsdf>",
+                         "m.eta.value", 0, 0.02f, 16, 48);
+    check_whole_gradient("<bsdf type='roughconductor' id='m'><string name='material' value='Au'/>"
+                         "<string name='distribution' value='ggx'/><float name='alpha' value='0.25'/></bsdf>",
+                         "m.k.value", 2, 0.05f, 16, 48);
 }
 
 TEST(grad_roughconductor_alpha)

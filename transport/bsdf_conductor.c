@@ -56,9 +56,31 @@ static vec2 conductor_uv_grad(const bsdf *b, const surface_hit *hit, float cos_i
                   X * vdot(adj, vadd(vmul(dR_dv, F), vmul(R, dF_dv)))};
 }
 
+/* Scatters d <adj, R F(cos_i)> X / d (eta, k), texel by texel where they
+ * are textured (X: the rest of the value, independent of the IOR). */
+static void conductor_ior_backward(const bsdf *b, const surface_hit *hit, float cos_i, vec3 adj, float X,
+                                   uint64_t *nonfinite)
+{
+    const texture *eta_t = b->conductor.eta, *k_t = b->conductor.k;
+    if (!texture_wants_grad(eta_t) && !texture_wants_grad(k_t))
+        return;
+    vec3 aR = vscale(vmul(adj, texture_eval(b->conductor.specular_reflectance, hit)), X);
+    vec3 eta = texture_eval(eta_t, hit), k = texture_eval(k_t, hit);
+    float ge[3], gk[3];
+    for (int c = 0; c < 3; c++) {
+        float dFde, dFdk;
+        fresnel_conductor_dior(cos_i, vcomp(eta, c), vcomp(k, c), &dFde, &dFdk);
+        ge[c] = vcomp(aR, c) * dFde;
+        gk[c] = vcomp(aR, c) * dFdk;
+    }
+    texture_backward(eta_t, hit, v3(ge[0], ge[1], ge[2]), nonfinite);
+    texture_backward(k_t, hit, v3(gk[0], gk[1], gk[2]), nonfinite);
+}
+
 static int conductor_wants_grad(const bsdf *b)
 {
-    return texture_wants_grad(b->conductor.specular_reflectance);
+    return texture_wants_grad(b->conductor.specular_reflectance) || texture_wants_grad(b->conductor.eta) ||
+           texture_wants_grad(b->conductor.k);
 }
 
 /* ------------------------------------------------------------ conductor */
@@ -101,13 +123,15 @@ static float conductor_pdf_delta(const bsdf *b, const surface_hit *hit, vec3 wi,
     return kind == BSDF_SAMPLE_DIRAC && wi.z > 0.f && same_direction(wo, reflect_local(wi)) ? 1.f : 0.f;
 }
 
-/* value = R F(cos_i): d <adj, value> / dR = adj F. */
+/* value = R F(cos_i): d <adj, value> / dR = adj F, and d / d (eta, k) =
+ * adj R dF / d (eta, k). */
 static void conductor_backward(const bsdf *b, const surface_hit *hit, vec3 wi, vec3 wo, int delta, vec3 adj,
                                uint64_t *nonfinite)
 {
     if (!delta || wi.z <= 0.f || wo.z <= 0.f)
         return;
     texture_backward(b->conductor.specular_reflectance, hit, vmul(adj, conductor_fresnel(b, hit, wi.z)), nonfinite);
+    conductor_ior_backward(b, hit, wi.z, adj, 1.f, nonfinite);
 }
 
 /* coefficient = R F(wi.z): the mirror direction follows wi. */
@@ -204,6 +228,7 @@ static void roughconductor_backward(const bsdf *b, const surface_hit *hit, vec3 
     vec3 base = vscale(conductor_fresnel(b, hit, vdot(wi, m)), D * G / (4.f * wi.z)); /* value / R */
     vec3 R = texture_eval(b->conductor.specular_reflectance, hit);
     texture_backward(b->conductor.specular_reflectance, hit, vmul(adj, base), nonfinite);
+    conductor_ior_backward(b, hit, vdot(wi, m), adj, D * G / (4.f * wi.z), nonfinite);
     const microfacet_params *rp = &b->conductor.rough;
     if (!texture_wants_grad(rp->alpha_u) && !texture_wants_grad(rp->alpha_v))
         return;

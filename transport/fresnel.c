@@ -77,6 +77,36 @@ float fresnel_conductor_dcos(float cos_i, float eta, float k)
     return isfinite(d) ? (float)d : 0.f;
 }
 
+/* The same closed form differentiated along the IOR at a fixed angle: with
+ * x = eta or k, dt/dx = 2 eta or -2 k, d(a2b2)/dx = (t dt/dx + d(4 eta^2
+ * k^2)/dx / 2) / a2b2, and the ratios as in fresnel_conductor_dcos (only
+ * a2b2 and a vary; c and s2 are fixed). */
+static double conductor_dior(double c, double eta, double k, double dt, double dprod)
+{
+    double c2 = c * c, s2 = 1.0 - c2, s4 = s2 * s2;
+    double t = eta * eta - k * k - s2;
+    double a2b2 = sqrt(fmax(t * t + 4.0 * eta * eta * k * k, 0.0));
+    double da2b2 = a2b2 > 0.0 ? (t * dt + 0.5 * dprod) / a2b2 : 0.0;
+    double a = sqrt(fmax(0.5 * (a2b2 + t), 0.0));
+    double da = a > 1e-12 ? (da2b2 + dt) / (4.0 * a) : 0.0;
+    double T1 = a2b2 + c2, dT1 = da2b2;
+    double T2 = 2.0 * c * a, dT2 = 2.0 * c * da;
+    double rs = (T1 - T2) / (T1 + T2), drs = 2.0 * (T2 * dT1 - T1 * dT2) / ((T1 + T2) * (T1 + T2));
+    double T3 = a2b2 * c2 + s4, dT3 = da2b2 * c2;
+    double T4 = T2 * s2, dT4 = dT2 * s2;
+    double q = (T3 - T4) / (T3 + T4), dq = 2.0 * (T4 * dT3 - T3 * dT4) / ((T3 + T4) * (T3 + T4));
+    double d = 0.5 * (drs + drs * q + rs * dq);
+    return isfinite(d) ? d : 0.0;
+}
+
+void fresnel_conductor_dior(float cos_i, float eta, float k, float *dF_deta, float *dF_dk)
+{
+    double e = eta, kk = k;
+    /* d(4 eta^2 k^2) = 8 eta k^2 deta + 8 eta^2 k dk */
+    *dF_deta = (float)conductor_dior(cos_i, e, kk, 2.0 * e, 8.0 * e * kk * kk);
+    *dF_dk = (float)conductor_dior(cos_i, e, kk, -2.0 * kk, 8.0 * e * e * kk);
+}
+
 /* F = (rs^2 + rp^2) / 2 with rs = (ci - it ct) / (ci + it ct), rp = (ct - it
  * ci) / (ct + it ci), ci = |cos_i|, ct = sqrt(1 - ti^2 (1 - ci^2)), so
  * d ct / d ci = ti^2 ci / ct. */

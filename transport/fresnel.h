@@ -22,4 +22,8 @@ float fresnel_dielectric(float cos_i, float eta, float *cos_t, float *eta_it, fl
 float fresnel_conductor_dcos(float cos_i, float eta, float k);
 float fresnel_dielectric_dcos(float cos_i, float eta);
 
+/* d F / d eta and d F / d k of fresnel_conductor at a fixed cos_i (the
+ * derivatives of a conductor's value with respect to its complex IOR). */
+void fresnel_conductor_dior(float cos_i, float eta, float k, float *dF_deta, float *dF_dk);
+
 #endif

@@ -67,13 +67,12 @@ pbdr_status microfacet_param(builder *b, xml_query *q, int anisotropic, microfac
  * perfect mirror) or `eta` and `k` given directly (values or textures). */
 static pbdr_status build_conductor(builder *b, xml_query *q, bsdf *x, int rough)
 {
-    static const char no_fresnel_grad[] = "the derivative of the conductor Fresnel term is not implemented";
     const char *material = xml_string(q, "material", "none");
     vec3 eta = v3s(0.f), k = v3s(1.f);
     if (q->status == PBDR_OK && !bsdf_lookup_conductor(material, &eta, &k))
         return xml_query_fail(q, PBDR_ERROR_UNSUPPORTED, "unknown conductor material '%s'", material);
-    texture_param(b, q, "eta", 3, eta, -INFINITY, INFINITY, no_fresnel_grad, &x->conductor.eta);
-    texture_param(b, q, "k", 3, k, -INFINITY, INFINITY, no_fresnel_grad, &x->conductor.k);
+    texture_param(b, q, "eta", 3, eta, -INFINITY, INFINITY, NULL, &x->conductor.eta);
+    texture_param(b, q, "k", 3, k, -INFINITY, INFINITY, NULL, &x->conductor.k);
     pbdr_status st = color_param(b, q, "specular_reflectance", v3s(1.f), 1.f, &x->conductor.specular_reflectance);
     if (st != PBDR_OK || !rough)
         return st;
