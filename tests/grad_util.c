@@ -147,6 +147,18 @@ static int seed_mult(void)
     return k >= 1 ? k : 1;
 }
 
+/* The sanitized run (4x slower and there for memory errors; the release run
+ * holds the tolerances) draws a quarter of the seeds, at least 6, and
+ * grad_check allows twice the relative noise (sqrt(4)). */
+static int seed_count(int seeds)
+{
+    seeds *= seed_mult();
+    if (!test_sanitized())
+        return seeds;
+    int quarter = seeds / 4, floor_ = seeds < 6 ? seeds : 6;
+    return quarter > floor_ ? quarter : floor_;
+}
+
 static void estimate_finish(grad_estimate *g, double s, double s2, int n, double t0)
 {
     g->mean = s / n;
@@ -168,7 +180,7 @@ grad_estimate grad_adjoint_along(pbdr_context *ctx, pbdr_scene *sc, param *p, gr
 {
     grad_estimate g = {0};
     double t0 = seconds_now(), s = 0, s2 = 0;
-    seeds *= seed_mult();
+    seeds = seed_count(seeds);
     REQUIRE_OK(ctx, param_enable_grad(ctx, p));
     for (int k = 0; k < seeds; k++) {
         params_zero_grad(&sc->params);
@@ -199,7 +211,7 @@ grad_estimate grad_fd_along(pbdr_context *ctx, pbdr_scene *sc, param *p, grad_en
 {
     grad_estimate g = {0};
     double t0 = seconds_now(), s = 0, s2 = 0;
-    seeds *= seed_mult();
+    seeds = seed_count(seeds);
     float *v0 = malloc(sizeof(float) * e.count);
     for (size_t i = 0; i < e.count; i++)
         v0[i] = p->data[e.index[i]];
@@ -229,6 +241,8 @@ grad_estimate grad_fd_along(pbdr_context *ctx, pbdr_scene *sc, param *p, grad_en
 void grad_check(const char *what, const char *aname, grad_estimate a, const char *bname, grad_estimate b,
                 double slack, double max_rel)
 {
+    if (test_sanitized())
+        max_rel *= 2.0; /* a quarter of the seeds (seed_count) */
     double tol = 4.0 * sqrt(a.sem * a.sem + b.sem * b.sem) + slack * fabs(b.mean);
     double rel = fabs(b.mean) > 0 ? tol / fabs(b.mean) : INFINITY;
     printf("    %-44s %s %.6g +- %.2g (%.2fs)  %s %.6g +- %.2g (%.2fs)  tolerance %.1f%%\n", what, aname, a.mean, a.sem,

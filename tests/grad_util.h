@@ -66,7 +66,10 @@ grad_estimate grad_fd_along(pbdr_context *ctx, pbdr_scene *sc, param *p, grad_en
 /* Checks that a agrees with the reference b: |a - b| <= tol with tol = 4
  * sqrt(sa^2 + sb^2) + slack |b|, and that the check could fail: tol is at
  * most max_rel |b| (both estimators' noise is bounded; the relative
- * tolerance is printed). Compare two methods on independent seeds. */
+ * tolerance is printed). Compare two methods on independent seeds. In the
+ * sanitized run the estimates draw a quarter of the seeds (at least 6) and
+ * max_rel is doubled: that run looks for memory errors, the release run
+ * holds the stated tolerances. */
 void grad_check(const char *what, const char *aname, grad_estimate a, const char *bname, grad_estimate b,
                 double slack, double max_rel);
 

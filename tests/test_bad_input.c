@@ -208,7 +208,7 @@ TEST(bad_input_corpus)
         return;
     }
     char line[1024];
-    int cases = 0, lineno = 0, skipped = 0;
+    int cases = 0, lineno = 0, skipped = 0, cli_skipped = 0;
     while (fgets(line, sizeof line, f)) {
         lineno++;
         char name[256], kind[32], at[32] = "-", flag[32] = "";
@@ -234,12 +234,18 @@ TEST(bad_input_corpus)
             /* "FILE: ..." or, from the mesh readers, "FILE:LINE: ..." */
             snprintf(where, sizeof where, "%s:", file);
         }
-        check_cli(label, scene, kind, file, where);
+        /* The sanitized run starts the command (a second or more per
+         * process under ASan) for every third file; the library sees all. */
+        if (!test_sanitized() || cases % 3 == 0)
+            check_cli(label, scene, kind, file, where);
+        else
+            cli_skipped++;
         check_library(label, strcmp(kind, "target") == 0 ? file : scene, kind, where);
         cases++;
     }
     fclose(f);
-    printf("    %d corpus files (%d skipped in this build)\n", cases, skipped);
+    printf("    %d corpus files (%d skipped in this build; %d through the library only)\n", cases, skipped,
+           cli_skipped);
     CHECK(cases >= 60);
 }
 
