@@ -98,6 +98,20 @@ static void on_shadow_ratio_collision(void *user, const medium *m, vec3 p, vec3 
     scatter_sigma_t(m, p, g, &ap->nonfinite);
 }
 
+typedef struct drt_points {
+    adjoint_path *ap;
+    const medium *m;
+    vec3 o, d, AK;
+} drt_points;
+
+static int drt_point(void *user, float t, float mu, float rate)
+{
+    (void)mu;
+    drt_points *dp = user;
+    scatter_sigma_t(dp->m, vmadd(dp->o, dp->d, t), vscale(dp->AK, -1.f / rate), &dp->ap->nonfinite);
+    return 0;
+}
+
 /* -A * K * integral over [0, t] of d sigma_t: exact for homogeneous media;
  * for grids (differential ratio tracking) an unbiased sum over points of a
  * Poisson process of rate mu, each weighted 1 / mu. */
@@ -114,25 +128,12 @@ static void scatter_transmittance_integral(adjoint_path *ap, const medium *m, ve
     }
     if (ap->opt->density != DENSITY_DIFF_RATIO)
         return;
-    majorant_iter it;
-    majorant_iter_begin(&it, &m->majorants, o, d, 0.f, t);
-    float t0, t1, mu;
-    unsigned points = 0;
-    while (majorant_iter_next(&it, &t0, &t1, &mu)) {
-        if (isinf(t1))
-            continue;
-        /* Any rate gives an unbiased estimate; the majorant's keeps the
-         * points where density is, and the floor of a few points per cell
-         * reaches thin and empty cells, whose voxels have derivatives too
-         * (an optimisation may need to grow density there). */
-        float rate = maxf(mu, 4.f / (t1 - t0));
-        for (float s = t0;;) {
-            s -= logf(1.f - rng_next(&ap->aux)) / rate;
-            if (s >= t1 || ++points > (1u << 20))
-                break;
-            scatter_sigma_t(m, vmadd(o, d, s), vscale(AK, -1.f / rate), &ap->nonfinite);
-        }
-    }
+    /* Any rate gives an unbiased estimate; the majorant's keeps the points
+     * where density is, and the floor of a few points per cell reaches thin
+     * and empty cells, whose voxels have derivatives too (an optimisation
+     * may need to grow density there). */
+    drt_points dp = {ap, m, o, d, AK};
+    majorant_track(&m->majorants, o, d, 0.f, t, &ap->aux, 4.f, 1u << 20, drt_point, &dp);
 }
 
 static void on_shadow_segment(void *user, const medium *m, vec3 o, vec3 d, float t)

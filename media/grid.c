@@ -957,3 +957,32 @@ int majorant_iter_next(majorant_iter *it, float *t0, float *t1, float *majorant)
     }
     return 0;
 }
+
+int majorant_track(const majorant_grid *m, vec3 o, vec3 d, float tmin, float tmax, rng *r, float min_per_cell,
+                   unsigned max_points, majorant_point_fn point, void *user)
+{
+    majorant_iter it;
+    majorant_iter_begin(&it, m, o, d, tmin, tmax);
+    float t0, t1, mu;
+    unsigned points = 0;
+    while (majorant_iter_next(&it, &t0, &t1, &mu)) {
+        float rate = mu;
+        if (min_per_cell > 0.f) {
+            if (isinf(t1))
+                continue;
+            rate = fmaxf(mu, min_per_cell / (t1 - t0));
+        }
+        if (!(rate > 0.f))
+            continue;
+        for (float t = t0;;) {
+            t -= logf(1.f - rng_next(r)) / rate;
+            if (t >= t1)
+                break;
+            if (++points > max_points)
+                return MAJORANT_CAPPED;
+            if (point(user, t, mu, rate))
+                return MAJORANT_STOPPED;
+        }
+    }
+    return MAJORANT_END;
+}

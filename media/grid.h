@@ -13,6 +13,7 @@
 #include <stdint.h>
 
 #include "core/context.h"
+#include "core/rng.h"
 #include "core/vecmath.h"
 
 #define GRID_BRICK 8                     /* voxels per brick side */
@@ -144,5 +145,21 @@ typedef struct majorant_iter {
 
 void majorant_iter_begin(majorant_iter *it, const majorant_grid *m, vec3 o, vec3 d, float tmin, float tmax);
 int majorant_iter_next(majorant_iter *it, float *t0, float *t1, float *majorant);
+
+/* The one walk through the majorant cells that delta tracking, ratio
+ * tracking and the density estimators share (pbrt-v4's SampleT_maj in
+ * spirit): the points of a Poisson process along o + t d, t in [tmin,
+ * tmax), whose rate in each cell is that cell's majorant mu or, with
+ * min_per_cell > 0, max(mu, min_per_cell / cell length) (then cells of
+ * infinite length are skipped: their floor would be zero). Each point's
+ * distance is drawn from r as t -= log(1 - u) / rate, and point(user, t,
+ * mu, rate) is called in order of t; it may draw from r itself. Returns
+ * MAJORANT_STOPPED when point returned nonzero, MAJORANT_CAPPED after
+ * max_points points (point is not called for the one over), else
+ * MAJORANT_END. */
+enum { MAJORANT_END = 0, MAJORANT_STOPPED = 1, MAJORANT_CAPPED = 2 };
+typedef int (*majorant_point_fn)(void *user, float t, float mu, float rate);
+int majorant_track(const majorant_grid *m, vec3 o, vec3 d, float tmin, float tmax, rng *r, float min_per_cell,
+                   unsigned max_points, majorant_point_fn point, void *user);
 
 #endif

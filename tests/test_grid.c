@@ -16,14 +16,14 @@
 
 /* Deterministic, so failures reproduce. */
 static uint64_t rng_state = 0x9e3779b97f4a7c15ull;
-static uint32_t rng_next(void)
+static uint32_t test_rng_next(void)
 {
     rng_state ^= rng_state << 13;
     rng_state ^= rng_state >> 7;
     rng_state ^= rng_state << 17;
     return (uint32_t)(rng_state >> 32);
 }
-static float rng_float(void) { return (rng_next() >> 8) * (1.f / 16777216.f); }
+static float rng_float(void) { return (test_rng_next() >> 8) * (1.f / 16777216.f); }
 static float rng_range(float a, float b) { return a + (b - a) * rng_float(); }
 static vec3 rng_direction(void)
 {
@@ -281,9 +281,9 @@ TEST(grid_sparse_storage)
     CHECK(h.max_value == g.max_value && h.min_value == 0.f);
     int bad = 0;
     for (int s = 0; s < 200000; s++) {
-        int i = (int)(rng_next() % 240) - 20, j = (int)(rng_next() % 200) - 20, k = (int)(rng_next() % 160) - 20;
+        int i = (int)(test_rng_next() % 240) - 20, j = (int)(test_rng_next() % 200) - 20, k = (int)(test_rng_next() % 160) - 20;
         if (s % 2)
-            i = 90 + (int)(rng_next() % 24), j = 70 + (int)(rng_next() % 22), k = 50 + (int)(rng_next() % 22);
+            i = 90 + (int)(test_rng_next() % 24), j = 70 + (int)(test_rng_next() % 22), k = 50 + (int)(test_rng_next() % 22);
         int ci = i < 0 ? 0 : (i >= res[0] ? res[0] - 1 : i), cj = j < 0 ? 0 : (j >= res[1] ? res[1] - 1 : j),
             ck = k < 0 ? 0 : (k >= res[2] ? res[2] - 1 : k);
         float want = data[ci + (size_t)res[0] * (cj + (size_t)res[1] * ck)], a, b;
@@ -510,8 +510,8 @@ static float *spiky_data(const int res[3], int channels, float background)
                     for (int c = 0; c < channels; c++)
                         d[(i + (size_t)res[0] * (j + (size_t)res[1] * k)) * channels + c] = background;
     for (int s = 0; s < 6; s++) {
-        size_t v = 16 + rng_next() % (n - 16);
-        d[v * channels + (size_t)(rng_next() % channels)] = 500.f + 1000.f * rng_float();
+        size_t v = 16 + test_rng_next() % (n - 16);
+        d[v * channels + (size_t)(test_rng_next() % channels)] = 500.f + 1000.f * rng_float();
     }
     /* one spike on the edge voxel (x = 0 is background: use the x = res-1 face) */
     d[((size_t)res[0] - 1 + (size_t)res[0] * 3) * channels] = 2000.f;
@@ -788,7 +788,7 @@ TEST(grid_dda_tiles_rays)
                 float sgn = rng_float() < 0.5f ? -1.f : 1.f;
                 if (r % 3 == 0) d.x = sgn; else if (r % 3 == 1) d.y = sgn; else d.z = sgn;
                 if (pass == 0) /* and on cell faces */
-                    o = v3(-2.f + 4.f * (float)(rng_next() % 12), -2.f + 4.f * (float)(rng_next() % 8), o.z);
+                    o = v3(-2.f + 4.f * (float)(test_rng_next() % 12), -2.f + 4.f * (float)(test_rng_next() % 8), o.z);
             }
             float tmin = rng_float() < 0.5f ? 0.f : rng_range(-5.f, 5.f);
             float tmax = rng_float() < 0.3f ? INFINITY : tmin + rng_range(0.f, 2.f * extent);
@@ -990,5 +990,84 @@ TEST(grid_vol_bad_inputs)
     CHECK(grid_save_vol(ctx, bad_dir, &g, v3s(0), v3s(1)) == PBDR_ERROR_IO);
     CHECK(strstr(pbdr_last_error(ctx), bad_dir) != NULL);
     grid_free(&g);
+    pbdr_context_release(ctx);
+}
+
+/* majorant_track's points along a ray are a Poisson process: their number
+ * over many walks averages the integral of the rate (mu per cell, or
+ * max(mu, floor / length) with a floor), the variance of a count equals its
+ * mean, points come in increasing t within [tmin, tmax), and a callback's
+ * stop and the point cap end the walk as documented. */
+typedef struct track_count {
+    unsigned n, stop_at;
+    float last_t, tmin, tmax;
+    int ordered;
+} track_count;
+
+static int count_point(void *user, float t, float mu, float rate)
+{
+    track_count *c = user;
+    c->ordered &= t >= c->last_t && t >= c->tmin && t < c->tmax && rate >= mu && rate > 0.f;
+    c->last_t = t;
+    return ++c->n == c->stop_at;
+}
+
+TEST(grid_majorant_track_is_a_poisson_process)
+{
+    pbdr_context *ctx = test_context(0);
+    const int res[3] = {16, 12, 8};
+    float *data = malloc(sizeof(float) * 16 * 12 * 8);
+    for (int v = 0; v < 16 * 12 * 8; v++)
+        data[v] = (v % 16) < 8 ? 0.f : 0.5f * (float)(v % 7); /* empty cells beside dense ones */
+    const float zero[3] = {0, 0, 0};
+    grid g;
+    REQUIRE_OK(ctx, grid_create_dense(ctx, &g, res, 1, data, zero, GRID_OUTSIDE_BACKGROUND));
+    majorant_grid m;
+    REQUIRE_OK(ctx, majorant_grid_build(ctx, &m, &g, 4, 1.f));
+    vec3 o = v3(-3.f, 5.3f, 3.7f), d = vnormalize(v3(1.f, 0.1f, 0.05f));
+    const float tmin = 0.5f, tmax = 22.f;
+    for (int floor_ = 0; floor_ <= 1; floor_++) {
+        float per_cell = floor_ ? 4.f : 0.f;
+        double expect = 0.0;
+        majorant_iter it;
+        majorant_iter_begin(&it, &m, o, d, tmin, tmax);
+        float t0, t1, mu;
+        while (majorant_iter_next(&it, &t0, &t1, &mu))
+            expect += (t1 - t0) * (floor_ ? fmax(mu, per_cell / (t1 - t0)) : mu);
+        rng r = rng_seed(17, (uint64_t)floor_);
+        const int walks = 20000;
+        double s = 0, s2 = 0;
+        int ordered = 1;
+        for (int w = 0; w < walks; w++) {
+            track_count c = {0, 0, -INFINITY, tmin, tmax, 1};
+            CHECK(majorant_track(&m, o, d, tmin, tmax, &r, per_cell, 1u << 20, count_point, &c) == MAJORANT_END);
+            ordered &= c.ordered;
+            s += c.n;
+            s2 += (double)c.n * c.n;
+        }
+        double mean = s / walks, var = s2 / walks - mean * mean;
+        printf("    floor %g: %.4f points a walk (expected %.4f), variance %.4f\n", per_cell, mean, expect, var);
+        CHECK(expect > 1.0);
+        CHECK_MSG(fabs(mean - expect) <= 4.0 * sqrt(expect / walks), "mean %g vs %g", mean, expect);
+        CHECK_MSG(fabs(var - expect) <= 0.1 * expect, "variance %g vs %g", var, expect);
+        CHECK(ordered);
+    }
+    rng r = rng_seed(3, 0);
+    track_count c = {0, 2, -INFINITY, tmin, tmax, 1};
+    int stopped = 0, capped = 0;
+    for (int w = 0; w < 200; w++) {
+        c.n = 0;
+        stopped += majorant_track(&m, o, d, tmin, tmax, &r, 4.f, 1u << 20, count_point, &c) == MAJORANT_STOPPED;
+        CHECK(c.n <= 2);
+        c.n = 0;
+        c.stop_at = 0;
+        capped += majorant_track(&m, o, d, tmin, tmax, &r, 4.f, 1, count_point, &c) == MAJORANT_CAPPED;
+        CHECK(c.n <= 1);
+        c.stop_at = 2;
+    }
+    CHECK(stopped > 100 && capped > 100);
+    majorant_grid_free(&m);
+    grid_free(&g);
+    free(data);
     pbdr_context_release(ctx);
 }

@@ -98,48 +98,55 @@ static int homogeneous_sample_flight(const medium *m, vec3 o, vec3 d, float tmax
  * weights sigma_s / (mu P) and (mu - sigma_t) / (mu (1 - P)) keep the
  * estimator unbiased per channel (spectral tracking; for gray media they are
  * the albedo and 1). */
+typedef struct delta_tracking {
+    const medium *m;
+    vec3 o, d;
+    rng *r;
+    vec3 *beta;
+    float t;
+    uint64_t *null_collisions;
+    const medium_events *ev;
+} delta_tracking;
+
+static int delta_tracking_point(void *user, float t, float mu, float rate)
+{
+    (void)rate;
+    delta_tracking *dt = user;
+    vec3 p = vmadd(dt->o, dt->d, t);
+    vec3 st = medium_sigma_t(dt->m, p);
+    float p_real = minf(mean3(st) / mu, 1.f);
+    const medium_events *ev = dt->ev;
+    if (rng_next(dt->r) < p_real) {
+        vec3 albedo = medium_albedo(dt->m, p);
+        *dt->beta = vmul(*dt->beta, vscale(vmul(st, albedo), 1.f / (mu * p_real)));
+        dt->t = t;
+        if (ev && ev->real_collision)
+            ev->real_collision(ev->user, dt->m, p, st, albedo, t);
+        return 1;
+    }
+    (*dt->null_collisions)++;
+    vec3 sn = vsub(v3s(mu), st);
+    *dt->beta = vmul(*dt->beta, vscale(sn, 1.f / (mu * (1.f - p_real))));
+    if (ev && ev->null_collision)
+        ev->null_collision(ev->user, dt->m, p, st, mu, dt->o, dt->d, t);
+    return 0;
+}
+
 static int heterogeneous_sample_flight(const medium *m, vec3 o, vec3 d, float tmax, rng *r, vec3 *beta,
                                        float *t_out, uint64_t *null_collisions, const medium_events *ev)
 {
-    majorant_iter it;
-    majorant_iter_begin(&it, &m->majorants, o, d, 0.f, tmax);
-    float t0, t1, mu;
-    unsigned collisions = 0;
-    while (majorant_iter_next(&it, &t0, &t1, &mu)) {
-        if (!(mu > 0.f))
-            continue;
-        float t = t0;
-        for (;;) {
-            t -= logf(1.f - rng_next(r)) / mu;
-            if (t >= t1)
-                break;
-            if (++collisions > TRACKING_MAX_COLLISIONS) {
-                *beta = v3s(0.f);
-                return 0;
-            }
-            vec3 p = vmadd(o, d, t);
-            vec3 st = medium_sigma_t(m, p);
-            float p_real = minf(mean3(st) / mu, 1.f);
-            if (rng_next(r) < p_real) {
-                vec3 albedo = medium_albedo(m, p);
-                *beta = vmul(*beta, vscale(vmul(st, albedo), 1.f / (mu * p_real)));
-                *t_out = t;
-                if (ev && ev->real_collision)
-                    ev->real_collision(ev->user, m, p, st, albedo, t);
-                if (ev && ev->flight)
-                    ev->flight(ev->user, m, o, d, t, 1);
-                return 1;
-            }
-            (*null_collisions)++;
-            vec3 sn = vsub(v3s(mu), st);
-            *beta = vmul(*beta, vscale(sn, 1.f / (mu * (1.f - p_real))));
-            if (ev && ev->null_collision)
-                ev->null_collision(ev->user, m, p, st, mu, o, d, t);
-        }
+    delta_tracking dt = {m, o, d, r, beta, tmax, null_collisions, ev};
+    int end = majorant_track(&m->majorants, o, d, 0.f, tmax, r, 0.f, TRACKING_MAX_COLLISIONS, delta_tracking_point,
+                             &dt);
+    if (end == MAJORANT_CAPPED) {
+        *beta = v3s(0.f);
+        return 0;
     }
+    if (end == MAJORANT_STOPPED)
+        *t_out = dt.t;
     if (ev && ev->flight)
-        ev->flight(ev->user, m, o, d, tmax, 0);
-    return 0;
+        ev->flight(ev->user, m, o, d, dt.t, end == MAJORANT_STOPPED);
+    return end == MAJORANT_STOPPED;
 }
 
 int medium_sample_flight(const medium *m, vec3 o, vec3 d, float tmax, rng *r, vec3 *beta, float *t_out,
@@ -150,6 +157,37 @@ int medium_sample_flight(const medium *m, vec3 o, vec3 d, float tmax, rng *r, ve
     return heterogeneous_sample_flight(m, o, d, tmax, r, beta, t_out, null_collisions, ev);
 }
 
+/* Ratio tracking (Novak et al. 2014): the product of (1 - sigma_t / mu)
+ * over tentative collisions, with Russian roulette once the product is
+ * small so that long or unbounded segments terminate. */
+typedef struct ratio_tracking {
+    const medium *m;
+    vec3 o, d;
+    rng *r;
+    vec3 T;
+    const medium_events *ev;
+} ratio_tracking;
+
+static int ratio_tracking_point(void *user, float t, float mu, float rate)
+{
+    (void)rate;
+    ratio_tracking *rt = user;
+    vec3 p = vmadd(rt->o, rt->d, t);
+    vec3 st = medium_sigma_t(rt->m, p);
+    rt->T = vmul(rt->T, vsub(v3s(1.f), vscale(st, 1.f / mu)));
+    if (rt->ev && rt->ev->ratio_collision)
+        rt->ev->ratio_collision(rt->ev->user, rt->m, p, st, mu);
+    float tmax_c = vmax3(rt->T);
+    if (tmax_c <= 0.f)
+        return 1;
+    if (tmax_c < 0.1f) {
+        if (rng_next(rt->r) >= tmax_c)
+            return 1;
+        rt->T = vscale(rt->T, 1.f / tmax_c);
+    }
+    return 0;
+}
+
 vec3 medium_transmittance(const medium *m, vec3 o, vec3 d, float tmax, rng *r, const medium_events *ev)
 {
     if (ev && ev->transmittance_segment)
@@ -157,40 +195,11 @@ vec3 medium_transmittance(const medium *m, vec3 o, vec3 d, float tmax, rng *r, c
     if (m->type == MEDIUM_HOMOGENEOUS)
         return isinf(tmax) ? (vmax3(m->sigma_t) * m->scale > 0.f ? v3s(0.f) : v3s(1.f))
                            : vexp_neg(vscale(m->sigma_t, m->scale * tmax));
-    /* Ratio tracking (Novak et al. 2014): the product of (1 - sigma_t / mu)
-     * over tentative collisions, with Russian roulette once the product is
-     * small so that long or unbounded segments terminate. */
-    vec3 T = v3s(1.f);
-    majorant_iter it;
-    majorant_iter_begin(&it, &m->majorants, o, d, 0.f, tmax);
-    float t0, t1, mu;
-    unsigned collisions = 0;
-    while (majorant_iter_next(&it, &t0, &t1, &mu)) {
-        if (!(mu > 0.f))
-            continue;
-        float t = t0;
-        for (;;) {
-            t -= logf(1.f - rng_next(r)) / mu;
-            if (t >= t1)
-                break;
-            if (++collisions > TRACKING_MAX_COLLISIONS)
-                return v3s(0.f);
-            vec3 p = vmadd(o, d, t);
-            vec3 st = medium_sigma_t(m, p);
-            T = vmul(T, vsub(v3s(1.f), vscale(st, 1.f / mu)));
-            if (ev && ev->ratio_collision)
-                ev->ratio_collision(ev->user, m, p, st, mu);
-            float tmax_c = vmax3(T);
-            if (tmax_c <= 0.f)
-                return v3s(0.f);
-            if (tmax_c < 0.1f) {
-                if (rng_next(r) >= tmax_c)
-                    return v3s(0.f);
-                T = vscale(T, 1.f / tmax_c);
-            }
-        }
-    }
-    return T;
+    ratio_tracking rt = {m, o, d, r, v3s(1.f), ev};
+    if (majorant_track(&m->majorants, o, d, 0.f, tmax, r, 0.f, TRACKING_MAX_COLLISIONS, ratio_tracking_point, &rt) !=
+        MAJORANT_END)
+        return v3s(0.f); /* ended by roulette, or over the collision cap */
+    return rt.T;
 }
 
 float phase_eval(const phase_function *ph, vec3 d_in, vec3 wo)
