@@ -437,7 +437,7 @@ TEST(grad_cli_vertex_positions_boundary)
 
 /* `pbdr info --params` says which parameters have a derivative, and `pbdr
  * grad` refuses one that has none with a one-line error naming it (a
- * conductor's complex IOR: no derivative of its Fresnel term yet). */
+ * principled BSDF's index of refraction: no derivative yet). */
 TEST(grad_cli_parameter_without_derivative)
 {
     pbdr_context *ctx = test_context(0);
@@ -445,7 +445,7 @@ TEST(grad_cli_parameter_without_derivative)
     snprintf(xml, sizeof xml, "%s", surface_xml("<rgb name='reflectance' value='0.5'/>"));
     char *at = strstr(xml, "<bsdf type='diffuse' id='X'>");
     CHECK(at != NULL);
-    const char *mirror = "<bsdf type='conductor' id='M'><string name='material' value='Au'/></bsdf>"
+    const char *mirror = "<bsdf type='principled' id='M'><float name='eta' value='1.4'/></bsdf>"
                          "<shape type='rectangle'><transform name='to_world'><translate z='-1'/></transform>"
                          "<ref id='M'/></shape>";
     char patched[8192];
@@ -459,15 +459,15 @@ TEST(grad_cli_parameter_without_derivative)
     char *info = read_text(test_path("info.txt"));
     CHECK(info != NULL);
     if (info) {
-        const char *eta = strstr(info, "M.eta.value"), *spec = strstr(info, "M.specular_reflectance.value");
+        const char *eta = strstr(info, "M.eta.value"), *spec = strstr(info, "M.base_color.value");
         const char *refl = strstr(info, "X.reflectance.value");
         CHECK_MSG(eta && spec && refl, "info --params: %s", info);
         if (eta && spec && refl) {
-            CHECK_MSG(strncmp(strchr(eta, ' ') + strspn(strchr(eta, ' '), " "), "rgb      fixed", 14) == 0,
+            CHECK_MSG(strncmp(strchr(eta, ' ') + strspn(strchr(eta, ' '), " "), "float    fixed", 14) == 0,
                       "M.eta.value is not marked fixed: %.120s", eta);
-            CHECK(strstr(eta, "no derivative") == NULL || strchr(eta, '\n') > strstr(eta, "Fresnel"));
+            CHECK(strstr(eta, "index of refraction") && strchr(eta, '\n') > strstr(eta, "index of refraction"));
             CHECK_MSG(strncmp(strchr(spec, ' ') + strspn(strchr(spec, ' '), " "), "rgb      diff", 13) == 0,
-                      "M.specular_reflectance.value is not marked differentiable: %.120s", spec);
+                      "M.base_color.value is not marked differentiable: %.120s", spec);
             CHECK_MSG(strncmp(strchr(refl, ' ') + strspn(strchr(refl, ' '), " "), "rgb      diff", 13) == 0,
                       "X.reflectance.value is not marked differentiable: %.120s", refl);
         }
