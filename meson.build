@@ -1,5 +1,5 @@
 project('pbdr', ['c', 'cpp'],
-  version : '0.1.0',
+  version : '0.2.0',
   license : 'MIT',
   meson_version : '>=1.0',
   default_options : ['c_std=c17', 'cpp_std=c++17', 'buildtype=release', 'warning_level=2',
@@ -56,14 +56,28 @@ pbdr_deps = [m_dep, thread_dep, embree_dep, exr_dep, zlib_dep, png_dep, xml_dep,
 if mpi_dep.found()
   pbdr_deps += mpi_dep
 endif
+# libpbdr exports pbdr.h's functions (PBDR_API) and nothing else, so that
+# programs and bindings cannot come to depend on internals
+# (tests/test_abi.c checks the exported list): the C units are compiled with
+# hidden visibility, and the version script hides the rest. The C++ units
+# keep the default visibility: OpenVDB's headers instantiate templates whose
+# statics must stay one with libopenvdb's (hidden copies crash in
+# openvdb::initialize). Before 1.0 each minor version has its own ABI, hence
+# a soname of major.minor.
+libpbdr_map = meson.current_source_dir() / 'libpbdr.map'
+libpbdr_soversion = '@0@.@1@'.format(meson.project_version().split('.')[0], meson.project_version().split('.')[1])
 libpbdr = library('pbdr', pbdr_sources,
   # the image module libpbdr loads at run time (core/meson.build) is built with it
-  link_depends : image_oiio_module,
+  link_depends : [image_oiio_module, libpbdr_map],
   include_directories : inc,
   dependencies : pbdr_deps,
+  c_args : '-fvisibility=hidden',
+  link_args : '-Wl,--version-script=' + libpbdr_map,
   version : meson.project_version(),
+  soversion : libpbdr_soversion,
   install : true)
-# Tests and tools link the static archive so they can reach internal symbols.
+# Tests and tools link the static archive so they can reach internal symbols
+# (hidden visibility only limits what the shared library exports).
 libpbdr_static = libpbdr.get_static_lib()
 pbdr_internal_dep = declare_dependency(link_with : libpbdr_static,
   include_directories : inc, dependencies : pbdr_deps)

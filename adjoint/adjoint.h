@@ -10,17 +10,8 @@
 #include "core/image.h"
 #include "transport/scene.h"
 
-typedef enum grad_method {
-    GRAD_PRB, /* Path Replay Backpropagation (Vicini et al. 2021) */
-    GRAD_RB   /* Radiative Backpropagation (Nimier-David et al. 2020) */
-} grad_method;
-
-/* How derivatives of transmittance through grids are estimated. */
-typedef enum density_estimator {
-    DENSITY_NULL_COLLISION, /* differentiate the null-collision factors (mu - sigma_t) / mu */
-    DENSITY_DIFF_RATIO      /* differential ratio tracking: -T * integral of d sigma_t, by
-                               independent majorant-rate points (Nimier-David et al. 2022) */
-} density_estimator;
+/* The method (pbdr_grad_method), the transmittance-derivative estimator
+ * (pbdr_density_estimator) and the losses (pbdr_loss_type) are pbdr.h's. */
 
 typedef struct adjoint_options {
     int sensor;
@@ -28,8 +19,8 @@ typedef struct adjoint_options {
     int sample_first;         /* replay only samples [sample_first, sample_first + sample_count) */
     int sample_count;         /* of spp (0: all); see pbdr_adjoint_options */
     uint64_t seed;
-    grad_method method;
-    density_estimator density;
+    pbdr_grad_method method;
+    pbdr_density_estimator density;
     int no_boundary;          /* leave out the boundary (edge-sampling) terms of vertex positions */
     int boundary_spp;         /* edge samples per pixel (primary and shadow); 0: spp */
 } adjoint_options;
@@ -51,13 +42,8 @@ pbdr_status adjoint_render(pbdr_context *ctx, pbdr_scene *sc, const adjoint_opti
 
 /* ------------------------------------------------------------------ losses */
 
-typedef enum loss_type {
-    LOSS_L2,     /* mean((I - T)^2) over pixels and channels (Mitsuba's convention) */
-    LOSS_L1,     /* mean(|I - T|) */
-    LOSS_REL_L2  /* mean((I - T)^2 / (T^2 + 0.01)) */
-} loss_type;
-
 /* The loss value and, if grad is not NULL, d(loss)/d(I) (allocated to I's size). */
-pbdr_status loss_eval(pbdr_context *ctx, loss_type type, const image *I, const image *T, double *value, image *grad);
+pbdr_status loss_eval(pbdr_context *ctx, pbdr_loss_type type, const image *I, const image *T, double *value,
+                      image *grad);
 
 #endif

@@ -6,7 +6,9 @@
 #include "adam.h"
 #include "adjoint.h"
 #include "distributed.h"
+#include "core/abi.h"
 #include "core/params.h"
+#include "media/grid.h"
 #include "transport/scene.h"
 
 /* pbdr_param is the registry's param; the handle is a plain pointer. */
@@ -35,6 +37,32 @@ size_t pbdr_param_size(const pbdr_param *h) { return ((const param *)h)->size; }
 const char *pbdr_param_name(const pbdr_param *h) { return ((const param *)h)->name; }
 float *pbdr_param_grad(pbdr_param *h) { return P(h)->grad; }
 
+pbdr_status pbdr_param_grid_layout(pbdr_context *ctx, const pbdr_param *h, pbdr_grid_layout *out)
+{
+    if (!h || !out)
+        return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "pbdr_param_grid_layout: no parameter or no result");
+    const param *p = (const param *)h;
+    if (p->kind != PBDR_PARAM_GRID)
+        return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "'%s' is not a grid parameter", p->name);
+    pbdr_status st = abi_check_result(ctx, "pbdr_grid_layout", out);
+    if (st != PBDR_OK)
+        return st;
+    /* Every grid parameter's owner is its grid (transport/load_medium.c,
+     * load_texture.c). */
+    const grid *g = p->owner;
+    pbdr_grid_layout l = {.size = sizeof l, .channels = g->channels, .brick_size = GRID_BRICK,
+                          .brick_count = g->brick_count, .brick_index = g->brick_index};
+    for (int a = 0; a < 3; a++) {
+        l.origin[a] = g->origin[a];
+        l.res[a] = g->res[a];
+        l.bricks[a] = g->bricks[a];
+        l.background[a] = g->background[a];
+    }
+    memcpy(l.index_to_world, g->index_to_world.m, sizeof l.index_to_world);
+    abi_write(out, &l, sizeof l);
+    return PBDR_OK;
+}
+
 pbdr_status pbdr_param_changed(pbdr_context *ctx, pbdr_param *h)
 {
     return param_changed(ctx, P(h));
@@ -56,7 +84,7 @@ pbdr_status pbdr_loss(pbdr_context *ctx, pbdr_loss_type type, const pbdr_image *
     if (!ctx || !img || !target || !value)
         return PBDR_ERROR_INVALID_ARGUMENT;
     image g;
-    pbdr_status st = loss_eval(ctx, (loss_type)type, image_of(img), image_of(target), value, grad ? &g : NULL);
+    pbdr_status st = loss_eval(ctx, type, image_of(img), image_of(target), value, grad ? &g : NULL);
     if (st != PBDR_OK || !grad)
         return st;
     if ((st = pbdr_image_create(ctx, 1, 1, 3, grad)) != PBDR_OK) {
@@ -67,13 +95,11 @@ pbdr_status pbdr_loss(pbdr_context *ctx, pbdr_loss_type type, const pbdr_image *
     return PBDR_OK;
 }
 
-void pbdr_adjoint_options_init(pbdr_adjoint_options *o)
+void pbdr_adjoint_options_init_size(pbdr_adjoint_options *options, size_t size)
 {
-    memset(o, 0, sizeof *o);
-    o->seed = 1;
-    o->method = PBDR_GRAD_PRB;
-    o->density = PBDR_DENSITY_DIFF_RATIO;
-    o->boundary = 1;
+    const pbdr_adjoint_options defaults = {.size = sizeof defaults, .seed = 1, .method = PBDR_GRAD_PRB,
+                                           .density = PBDR_DENSITY_DIFF_RATIO, .boundary = 1};
+    abi_init(options, size, &defaults, sizeof defaults);
 }
 
 pbdr_status pbdr_adjoint(pbdr_context *ctx, pbdr_scene *scene, const pbdr_adjoint_options *options,
@@ -81,28 +107,31 @@ pbdr_status pbdr_adjoint(pbdr_context *ctx, pbdr_scene *scene, const pbdr_adjoin
 {
     if (!ctx || !scene || !dloss_dimage)
         return PBDR_ERROR_INVALID_ARGUMENT;
-    pbdr_adjoint_options defaults;
-    if (!options) {
-        pbdr_adjoint_options_init(&defaults);
-        options = &defaults;
-    }
-    adjoint_options o = {.sensor = options->sensor, .spp = options->spp, .sample_first = options->sample_first,
-                         .sample_count = options->sample_count, .seed = options->seed,
-                         .method = options->method == PBDR_GRAD_RB ? GRAD_RB : GRAD_PRB,
-                         .density = options->density == PBDR_DENSITY_NULL_COLLISION ? DENSITY_NULL_COLLISION
-                                                                                    : DENSITY_DIFF_RATIO,
-                         .no_boundary = !options->boundary, .boundary_spp = options->edge_spp};
-    adjoint_stats s;
-    pbdr_status st = params_check_accepted(ctx, &scene->params);
+    pbdr_adjoint_options ao;
+    pbdr_adjoint_options_init(&ao);
+    pbdr_status st = options ? abi_read(ctx, "pbdr_adjoint_options", options, &ao, sizeof ao) : PBDR_OK;
+    if (st == PBDR_OK && stats)
+        st = abi_check_result(ctx, "pbdr_adjoint_stats", stats);
     if (st != PBDR_OK)
+        return st;
+    if (ao.method != PBDR_GRAD_PRB && ao.method != PBDR_GRAD_RB)
+        return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "pbdr_adjoint_options.method %d is not a pbdr_grad_method",
+                         (int)ao.method);
+    if (ao.density != PBDR_DENSITY_DIFF_RATIO && ao.density != PBDR_DENSITY_NULL_COLLISION)
+        return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT,
+                         "pbdr_adjoint_options.density %d is not a pbdr_density_estimator", (int)ao.density);
+    adjoint_options o = {.sensor = ao.sensor, .spp = ao.spp, .sample_first = ao.sample_first,
+                         .sample_count = ao.sample_count, .seed = ao.seed, .method = ao.method,
+                         .density = ao.density, .no_boundary = !ao.boundary, .boundary_spp = ao.edge_spp};
+    adjoint_stats s;
+    if ((st = params_check_accepted(ctx, &scene->params)) != PBDR_OK)
         return st;
     st = adjoint_render(ctx, scene, &o, image_of(dloss_dimage), &s);
     if (st == PBDR_OK && stats) {
-        stats->seconds = s.seconds;
-        stats->rays = s.rays;
-        stats->nonfinite = s.nonfinite;
-        stats->boundary_seconds = s.boundary_seconds;
-        stats->moving_dropped = s.moving_dropped;
+        pbdr_adjoint_stats full = {.size = sizeof full, .seconds = s.seconds, .rays = s.rays,
+                                   .nonfinite = s.nonfinite, .boundary_seconds = s.boundary_seconds,
+                                   .moving_dropped = s.moving_dropped};
+        abi_write(stats, &full, sizeof full);
     }
     return st;
 }
@@ -112,9 +141,11 @@ struct pbdr_optimizer {
     int distributed;
 };
 
-void pbdr_optimizer_options_init(pbdr_optimizer_options *o)
+void pbdr_optimizer_options_init_size(pbdr_optimizer_options *options, size_t size)
 {
-    memset(o, 0, sizeof *o);
+    /* lr 0: adam.h's default step */
+    const pbdr_optimizer_options defaults = {.size = sizeof defaults, .lr = 0.f, .distributed = 0};
+    abi_init(options, size, &defaults, sizeof defaults);
 }
 
 pbdr_status pbdr_optimizer_create(pbdr_context *ctx, pbdr_param *const *params, size_t count,
@@ -123,6 +154,11 @@ pbdr_status pbdr_optimizer_create(pbdr_context *ctx, pbdr_param *const *params, 
     if (!ctx || !out || (count && !params))
         return PBDR_ERROR_INVALID_ARGUMENT;
     *out = NULL;
+    pbdr_optimizer_options oo;
+    pbdr_optimizer_options_init(&oo);
+    pbdr_status st = options ? abi_read(ctx, "pbdr_optimizer_options", options, &oo, sizeof oo) : PBDR_OK;
+    if (st != PBDR_OK)
+        return st;
     pbdr_optimizer *o = calloc(1, sizeof *o);
     float *lr = calloc(count ? count : 1, sizeof *lr);
     if (!o || !lr) {
@@ -131,14 +167,14 @@ pbdr_status pbdr_optimizer_create(pbdr_context *ctx, pbdr_param *const *params, 
         return pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "optimizer: out of memory");
     }
     for (size_t i = 0; i < count; i++)
-        lr[i] = options ? options->lr : 0.f;
-    pbdr_status st = adam_init(ctx, &o->adam, (param **)params, count, lr);
+        lr[i] = oo.lr;
+    st = adam_init(ctx, &o->adam, (param **)params, count, lr);
     free(lr);
     if (st != PBDR_OK) {
         free(o);
         return st;
     }
-    o->distributed = options && options->distributed;
+    o->distributed = oo.distributed != 0;
     *out = o;
     return PBDR_OK;
 }
@@ -163,9 +199,9 @@ pbdr_status pbdr_distributed_init(pbdr_context *ctx, int *argc, char ***argv, in
     return st;
 }
 
-void pbdr_distributed_finalize(void)
+pbdr_status pbdr_distributed_finalize(pbdr_context *ctx)
 {
-    distributed_finalize();
+    return distributed_finalize(ctx);
 }
 
 pbdr_status pbdr_distributed_sum(pbdr_context *ctx, float *data, size_t count)

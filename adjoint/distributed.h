@@ -36,8 +36,9 @@ int distributed_available(void);
  * thread pool never calls MPI: the main thread makes every call. */
 pbdr_status distributed_init(pbdr_context *ctx, int *argc, char ***argv);
 
-/* Finalises MPI if distributed_init initialised it. */
-void distributed_finalize(void);
+/* Finalises MPI if distributed_init initialised it (PBDR_ERROR_INTERNAL
+ * with MPI's message if MPI_Finalize fails). */
+pbdr_status distributed_finalize(pbdr_context *ctx);
 
 /* Whether MPI is in use in this process (initialised, by distributed_init
  * or the caller, and not finalised). */

@@ -59,11 +59,11 @@ pbdr_status distributed_init(pbdr_context *ctx, int *argc, char ***argv)
     return PBDR_OK;
 }
 
-void distributed_finalize(void)
+pbdr_status distributed_finalize(pbdr_context *ctx)
 {
-    if (initialised_here && mpi_active())
-        MPI_Finalize();
+    int rc = initialised_here && mpi_active() ? MPI_Finalize() : MPI_SUCCESS;
     initialised_here = 0;
+    return rc == MPI_SUCCESS ? PBDR_OK : mpi_failed(ctx, "MPI_Finalize", rc);
 }
 
 int distributed_rank(void)

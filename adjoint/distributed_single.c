@@ -10,7 +10,12 @@ pbdr_status distributed_init(pbdr_context *ctx, int *argc, char ***argv)
     return PBDR_OK;
 }
 
-void distributed_finalize(void) {}
+pbdr_status distributed_finalize(pbdr_context *ctx)
+{
+    (void)ctx;
+    return PBDR_OK;
+}
+
 int distributed_active(void) { return 0; }
 int distributed_rank(void) { return 0; }
 int distributed_size(void) { return 1; }

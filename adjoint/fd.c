@@ -42,7 +42,7 @@ pbdr_status render_rgb(pbdr_context *ctx, pbdr_scene *sc, const pbdr_render_opti
     return st;
 }
 
-pbdr_status primal_loss(pbdr_context *ctx, pbdr_scene *sc, const pbdr_render_options *opt, loss_type type,
+pbdr_status primal_loss(pbdr_context *ctx, pbdr_scene *sc, const pbdr_render_options *opt, pbdr_loss_type type,
                         const image *target, double *loss, image *dloss, pbdr_render_stats *stats)
 {
     image I;
@@ -133,7 +133,7 @@ pbdr_status fd_unfreeze_majorants(pbdr_context *ctx, pbdr_scene *sc, fd_majorant
 }
 
 /* The loss with p[index] set to v (the caller restores it). */
-static pbdr_status loss_at(pbdr_context *ctx, pbdr_scene *sc, const pbdr_render_options *opt, loss_type type,
+static pbdr_status loss_at(pbdr_context *ctx, pbdr_scene *sc, const pbdr_render_options *opt, pbdr_loss_type type,
                            const image *target, param *p, size_t index, float v, double *loss)
 {
     p->data[index] = v;
@@ -143,7 +143,7 @@ static pbdr_status loss_at(pbdr_context *ctx, pbdr_scene *sc, const pbdr_render_
     return st;
 }
 
-pbdr_status fd_loss_gradient(pbdr_context *ctx, pbdr_scene *sc, const pbdr_render_options *opt, loss_type type,
+pbdr_status fd_loss_gradient(pbdr_context *ctx, pbdr_scene *sc, const pbdr_render_options *opt, pbdr_loss_type type,
                              const image *target, param *p, size_t index, float h, double *grad, int *one_sided)
 {
     if (index >= p->size)

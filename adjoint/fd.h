@@ -17,7 +17,7 @@ pbdr_status render_rgb(pbdr_context *ctx, pbdr_scene *sc, const pbdr_render_opti
 
 /* The loss of one render against target; if dloss is not NULL it receives
  * d(loss)/d(image) (allocated). stats may be NULL. */
-pbdr_status primal_loss(pbdr_context *ctx, pbdr_scene *sc, const pbdr_render_options *opt, loss_type type,
+pbdr_status primal_loss(pbdr_context *ctx, pbdr_scene *sc, const pbdr_render_options *opt, pbdr_loss_type type,
                         const image *target, double *loss, image *dloss, pbdr_render_stats *stats);
 
 /* The default step for an entry of value theta: 1e-2 * max(|theta|, 1), i.e.
@@ -61,7 +61,7 @@ pbdr_status fd_unfreeze_majorants(pbdr_context *ctx, pbdr_scene *sc, fd_majorant
  * *one_sided is set (else cleared). The entry is restored afterwards, also on
  * failure. Freeze the majorants first (fd_freeze_majorants) when the scene
  * has grid media. */
-pbdr_status fd_loss_gradient(pbdr_context *ctx, pbdr_scene *sc, const pbdr_render_options *opt, loss_type type,
+pbdr_status fd_loss_gradient(pbdr_context *ctx, pbdr_scene *sc, const pbdr_render_options *opt, pbdr_loss_type type,
                              const image *target, param *p, size_t index, float h, double *grad, int *one_sided);
 
 #endif

@@ -150,19 +150,19 @@ pbdr_status grad_prepare_outdir(pbdr_context *ctx, const char *outdir)
 static int param_channels(const param *p)
 {
     switch (p->kind) {
-    case PARAM_RGB:
-    case PARAM_TEXTURE:
+    case PBDR_PARAM_RGB:
+    case PBDR_PARAM_TEXTURE:
         return 3;
-    case PARAM_GRID:
+    case PBDR_PARAM_GRID:
         return ((const grid *)p->owner)->channels;
-    case PARAM_ARRAY: {
+    case PBDR_PARAM_ARRAY: {
         int last = 0;
         for (int a = 0; a < 3; a++)
             if (p->shape[a] > 0)
                 last = p->shape[a];
         return last == 3 && p->size % 3 == 0 ? 3 : 1;
     }
-    case PARAM_FLOAT:
+    case PBDR_PARAM_FLOAT:
     default:
         return 1;
     }
@@ -172,13 +172,13 @@ static int param_channels(const param *p)
 static int param_shape(const param *p, size_t shape[4])
 {
     switch (p->kind) {
-    case PARAM_FLOAT:
+    case PBDR_PARAM_FLOAT:
         shape[0] = 1;
         return 1;
-    case PARAM_RGB:
+    case PBDR_PARAM_RGB:
         shape[0] = 3;
         return 1;
-    case PARAM_GRID: {
+    case PBDR_PARAM_GRID: {
         const grid *g = p->owner;
         for (int a = 0; a < 3; a++)
             shape[a] = (size_t)g->res[a];
@@ -245,7 +245,7 @@ int grad_channel_sums(const grad_result *r, double sums[3])
     const param *p = r->p;
     int channels = param_channels(p);
     sums[0] = sums[1] = sums[2] = 0;
-    if (r->grad && p->kind == PARAM_GRID) {
+    if (r->grad && p->kind == PBDR_PARAM_GRID) {
         voxel_sum v = {r->grad, channels, sums};
         grid_for_each_voxel(p->owner, add_voxel, &v);
     } else if (r->grad) {
@@ -424,7 +424,7 @@ static void json_number(json_out *j, double v)
     fprintf(j->fp, "%.9g", v);
 }
 
-static const char *kind_name(param_kind k)
+static const char *kind_name(pbdr_param_kind k)
 {
     static const char *const names[] = {"float", "rgb", "texture", "grid", "array"};
     return (unsigned)k < sizeof names / sizeof names[0] ? names[k] : "array";
@@ -442,7 +442,7 @@ static void json_param(json_out *j, const grad_result *r, const char *file)
     for (int a = 0; a < rank; a++)
         fprintf(f, "%s%zu", a ? ", " : "", shape[a]);
     fputs("]", f);
-    int scalar = p->kind == PARAM_FLOAT || p->kind == PARAM_RGB;
+    int scalar = p->kind == PBDR_PARAM_FLOAT || p->kind == PBDR_PARAM_RGB;
     if (r->indices) {
         fputs(", \"indices\": [", f);
         for (size_t i = 0; i < r->count; i++)
@@ -537,9 +537,9 @@ pbdr_status grad_write_outputs(pbdr_context *ctx, const char *outdir, const grad
     for (size_t i = 0; i < n && st == PBDR_OK; i++) {
         const grad_result *r = &results[i];
         const param *p = r->p;
-        if (!r->grad || p->kind == PARAM_FLOAT || p->kind == PARAM_RGB)
+        if (!r->grad || p->kind == PBDR_PARAM_FLOAT || p->kind == PBDR_PARAM_RGB)
             continue;
-        const char *ext = p->kind == PARAM_GRID ? ".vdb" : (p->kind == PARAM_TEXTURE ? ".exr" : ".npy");
+        const char *ext = p->kind == PBDR_PARAM_GRID ? ".vdb" : (p->kind == PBDR_PARAM_TEXTURE ? ".exr" : ".npy");
         char *stem = file_stem(r->name);
         size_t len = stem ? strlen(stem) + 5 : 0;
         files[i] = stem ? malloc(len) : NULL;
@@ -570,9 +570,9 @@ pbdr_status grad_write_outputs(pbdr_context *ctx, const char *outdir, const grad
                 break;
             }
         if (st == PBDR_OK) {
-            if (p->kind == PARAM_GRID) {
+            if (p->kind == PBDR_PARAM_GRID) {
                 st = write_grid_vdb(ctx, path, r->name, p, r->grad);
-            } else if (p->kind == PARAM_TEXTURE) {
+            } else if (p->kind == PBDR_PARAM_TEXTURE) {
                 st = write_texture_exr(ctx, path, p, r->grad);
             } else {
                 size_t shape[4];

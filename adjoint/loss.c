@@ -3,7 +3,8 @@
 
 #include "adjoint.h"
 
-pbdr_status loss_eval(pbdr_context *ctx, loss_type type, const image *I, const image *T, double *value, image *grad)
+pbdr_status loss_eval(pbdr_context *ctx, pbdr_loss_type type, const image *I, const image *T, double *value,
+                      image *grad)
 {
     if (I->width != T->width || I->height != T->height)
         return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "the target is %dx%d but the image is %dx%d", T->width,
@@ -22,17 +23,17 @@ pbdr_status loss_eval(pbdr_context *ctx, loss_type type, const image *I, const i
         for (int c = 0; c < 3; c++) {
             double x = I->data[3 * i + c], t = T->data[(size_t)T->channels * i + c], d = x - t, g;
             switch (type) {
-            case LOSS_L1:
+            case PBDR_LOSS_L1:
                 sum += fabs(d);
                 g = d > 0 ? 1.0 : (d < 0 ? -1.0 : 0.0);
                 break;
-            case LOSS_REL_L2: {
+            case PBDR_LOSS_REL_L2: {
                 double w = 1.0 / (t * t + 0.01);
                 sum += d * d * w;
                 g = 2.0 * d * w;
                 break;
             }
-            case LOSS_L2:
+            case PBDR_LOSS_L2:
             default:
                 sum += d * d;
                 g = 2.0 * d;

@@ -23,9 +23,9 @@ void optimize_options_init(optimize_options *o)
     memset(o, 0, sizeof *o);
     o->iterations = 100;
     o->spp = 4;
-    o->loss = LOSS_L2;
-    o->method = GRAD_PRB;
-    o->density = DENSITY_DIFF_RATIO;
+    o->loss = PBDR_LOSS_L2;
+    o->method = PBDR_GRAD_PRB;
+    o->density = PBDR_DENSITY_DIFF_RATIO;
     o->upsample_lr_scale = 1.f;
 }
 
@@ -152,7 +152,7 @@ static pbdr_status apply_schedule(pbdr_context *ctx, optimizer *o, long it)
         int res[3] = {o->schedule[k].res, o->schedule[k].res, o->schedule[k].res};
         for (size_t i = 0; i < o->opt.param_count; i++) {
             param *p = o->opt.params[i];
-            if (p->kind != PARAM_GRID)
+            if (p->kind != PBDR_PARAM_GRID)
                 continue;
             const grid *g = p->owner;
             if (g->res[0] == res[0] && g->res[1] == res[1] && g->res[2] == res[2])
@@ -371,7 +371,7 @@ static pbdr_status resample_moment(pbdr_context *ctx, void *user, const float *o
 pbdr_status optimize_upsample_grid(pbdr_context *ctx, pbdr_scene *sc, param *p, const int new_res[3], adam *opt)
 {
     (void)sc;
-    if (p->kind != PARAM_GRID || !p->owner)
+    if (p->kind != PBDR_PARAM_GRID || !p->owner)
         return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "'%s' is not a grid parameter", p->name);
     grid *g = p->owner;
     grid fresh;
@@ -431,7 +431,7 @@ double optimize_grid_rmse(const grid *current, const grid *truth)
 double optimize_texture_rmse(const param *p, const image *truth)
 {
     size_t n = (size_t)p->shape[0] * p->shape[1];
-    if (p->kind != PARAM_TEXTURE || truth->height != p->shape[0] || truth->width != p->shape[1] ||
+    if (p->kind != PBDR_PARAM_TEXTURE || truth->height != p->shape[0] || truth->width != p->shape[1] ||
         truth->channels < 3 || n == 0)
         return NAN;
     double sum = 0;
@@ -719,7 +719,7 @@ pbdr_status optimizer_checkpoint_save(pbdr_context *ctx, const optimizer *o, con
         cp.size = p->size;
         cp.kind = p->kind;
         cp.name_len = (uint32_t)strlen(p->name);
-        if (p->kind == PARAM_GRID)
+        if (p->kind == PBDR_PARAM_GRID)
             memcpy(cp.res, ((const grid *)p->owner)->res, sizeof cp.res);
         checkpoint_section_begin(w, "PARM", sizeof cp + cp.name_len + p->size * sizeof(float));
         checkpoint_section_data(w, &cp, sizeof cp, 1);
@@ -824,7 +824,7 @@ pbdr_status optimizer_checkpoint_load(pbdr_context *ctx, optimizer *o, const cha
             break;
         }
         name[cp.name_len] = '\0';
-        int same_res = p->kind != PARAM_GRID || memcmp(cp.res, ((const grid *)p->owner)->res, sizeof cp.res) == 0;
+        int same_res = p->kind != PBDR_PARAM_GRID || memcmp(cp.res, ((const grid *)p->owner)->res, sizeof cp.res) == 0;
         if (strcmp(name, p->name) != 0 || cp.kind != (int32_t)p->kind || cp.size != p->size || !same_res) {
             st = pbdr_fail(ctx, PBDR_ERROR_PARSE,
                            "%s: parameter %zu is '%s' with %llu values in the checkpoint, but '%s' with %zu values "

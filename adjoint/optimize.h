@@ -45,9 +45,9 @@ typedef struct optimize_options {
     int spp;                  /* per view, primal and adjoint; default 4 */
     int batch;                /* views per iteration; 0 (default): every sensor */
     uint64_t seed;            /* default 0 */
-    loss_type loss;           /* default LOSS_L2 */
-    grad_method method;       /* default GRAD_PRB */
-    density_estimator density;/* default DENSITY_DIFF_RATIO */
+    pbdr_loss_type loss;           /* default PBDR_LOSS_L2 */
+    pbdr_grad_method method;       /* default PBDR_GRAD_PRB */
+    pbdr_density_estimator density;/* default PBDR_DENSITY_DIFF_RATIO */
     const optimize_upsample *upsample; /* the coarse-to-fine schedule (any order); default none */
     size_t upsample_count;
     float upsample_lr_scale;  /* a grid's learning rate is multiplied by this at each upsampling

@@ -91,7 +91,7 @@ static void on_emission(void *user, const emitter *e, const surface_hit *hit, ve
 static void on_shadow_ratio_collision(void *user, const medium *m, vec3 p, vec3 sigma_t, float mu)
 {
     adjoint_path *ap = user;
-    if (ap->opt->density != DENSITY_NULL_COLLISION || m->type != MEDIUM_HETEROGENEOUS)
+    if (ap->opt->density != PBDR_DENSITY_NULL_COLLISION || m->type != MEDIUM_HETEROGENEOUS)
         return;
     /* T holds the factor 1 - sigma_t / mu: dlog = -dsigma_t / (mu - sigma_t). */
     vec3 g = vmul(vmul(ap->A, ap->shadow_C), vdiv(v3s(-1.f), vsub(v3s(mu), sigma_t)));
@@ -112,7 +112,7 @@ static void scatter_transmittance_integral(adjoint_path *ap, const medium *m, ve
         scatter_sigma_t(m, o, vscale(AK, -t), &ap->nonfinite);
         return;
     }
-    if (ap->opt->density != DENSITY_DIFF_RATIO)
+    if (ap->opt->density != PBDR_DENSITY_DIFF_RATIO)
         return;
     majorant_iter it;
     majorant_iter_begin(&it, &m->majorants, o, d, 0.f, t);
@@ -206,7 +206,7 @@ static void on_bsdf_sampled(void *user, const bsdf *b, const surface_hit *hit, v
         moving_sampled(ap->mv, b, wi, bs); /* its factor is differentiated where the segment ends */
     if (!bsdf_wants_grad(b))
         return;
-    vec3 R = ap->opt->method == GRAD_RB ? rb_estimate(ap, next) : ap->R;
+    vec3 R = ap->opt->method == PBDR_GRAD_RB ? rb_estimate(ap, next) : ap->R;
     /* weight = value / pdf with the pdf detached: dlog w = dlog value,
      * so the parameters get A * R * d value / value. */
     vec3 value = bsdf_sample_value(b, hit, wi, bs);
@@ -221,7 +221,7 @@ static void on_bsdf_sampled(void *user, const bsdf *b, const surface_hit *hit, v
 static vec3 moving_remaining(void *user, const path_state *st)
 {
     adjoint_path *ap = user;
-    return ap->opt->method == GRAD_RB ? rb_estimate(ap, st) : ap->R;
+    return ap->opt->method == PBDR_GRAD_RB ? rb_estimate(ap, st) : ap->R;
 }
 
 static void on_segment_end(void *user, const surface_hit *hit, const path_state *st)
@@ -234,7 +234,7 @@ static void on_segment_end(void *user, const surface_hit *hit, const path_state 
  * or for RB an independent walk continuing from o + t d along d. */
 static vec3 flight_remaining(adjoint_path *ap, const path_state *state, vec3 p)
 {
-    if (ap->opt->method != GRAD_RB)
+    if (ap->opt->method != PBDR_GRAD_RB)
         return ap->R;
     path_state s = *state;
     s.o = p;
@@ -246,7 +246,7 @@ static vec3 flight_remaining(adjoint_path *ap, const path_state *state, vec3 p)
 static void on_null_collision(void *user, const medium *m, vec3 p, vec3 sigma_t, float mu, vec3 o, vec3 d, float t)
 {
     adjoint_path *ap = user;
-    if (ap->opt->density != DENSITY_NULL_COLLISION || !medium_wants_sigma_t(m))
+    if (ap->opt->density != PBDR_DENSITY_NULL_COLLISION || !medium_wants_sigma_t(m))
         return;
     (void)o, (void)d, (void)t;
     vec3 R = flight_remaining(ap, ap->live, p);
@@ -261,7 +261,7 @@ static void on_real_collision(void *user, const medium *m, vec3 p, vec3 sigma_t,
     if (!want_s && !want_a)
         return;
     vec3 R = ap->R;
-    if (ap->opt->method == GRAD_RB) {
+    if (ap->opt->method == PBDR_GRAD_RB) {
         /* An independent estimate of what the path gathers from p on: the
          * walker's own next-event estimate and phase-sampled continuation. */
         path_state s = *ap->live;
@@ -289,10 +289,10 @@ static void on_flight(void *user, const medium *m, vec3 o, vec3 d, float t, int 
     adjoint_path *ap = user;
     /* (RB keeps no remaining radiance: any weight is taken as nonzero.) */
     if (ap->mv)
-        moving_flight(ap->mv, scattered, vmadd(o, d, t), ap->opt->method == GRAD_RB ? ap->A : vmul(ap->A, ap->R));
+        moving_flight(ap->mv, scattered, vmadd(o, d, t), ap->opt->method == PBDR_GRAD_RB ? ap->A : vmul(ap->A, ap->R));
     if (!medium_wants_sigma_t(m))
         return;
-    if (m->type == MEDIUM_HETEROGENEOUS && ap->opt->density != DENSITY_DIFF_RATIO)
+    if (m->type == MEDIUM_HETEROGENEOUS && ap->opt->density != PBDR_DENSITY_DIFF_RATIO)
         return;
     /* The flight's transmittance multiplies everything gathered after it.
      * RB estimates that conditionally on how the flight ended: the
@@ -302,7 +302,7 @@ static void on_flight(void *user, const medium *m, vec3 o, vec3 d, float t, int 
      * the medium: it meets nothing and takes the emission with its MIS
      * weight). PRB's remaining radiance already is all of that. */
     vec3 R = ap->R;
-    if (ap->opt->method == GRAD_RB) {
+    if (ap->opt->method == PBDR_GRAD_RB) {
         path_state s = *ap->live;
         s.tmin = 0.f;
         s.tmax = INFINITY;
@@ -364,7 +364,7 @@ static void adjoint_tile(void *user, size_t tile, int thread)
                 ap.null_surface_grads = job->null_surface_grads;
                 ap.aux = rng_seed(job->opt->seed ^ 0x5bd1e995a5a5a5a5ull, pixel * 0x100000001b3ull + (uint64_t)k);
                 rng replay = r;
-                if (job->opt->method == GRAD_PRB) {
+                if (job->opt->method == PBDR_GRAD_PRB) {
                     /* Pass 1: the primal walk, for the radiance to hand back. */
                     ap.R = path_trace_in(sc, s->medium, cr.o, cr.d, cr.tmin, cr.tmax, &r, &cnt, NULL);
                     if (!visfinite(ap.R)) {

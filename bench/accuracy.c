@@ -95,8 +95,8 @@
 typedef struct method_spec {
     char name[16];           /* as given: prb, rb, fd, prb-null, prb-drt, rb-null, rb-drt */
     int fd;
-    grad_method method;
-    density_estimator density;
+    pbdr_grad_method method;
+    pbdr_density_estimator density;
     int density_given;       /* the name chose an estimator (grids) */
 } method_spec;
 
@@ -113,20 +113,20 @@ typedef struct acc_options {
     double max_s, ref_max_s;
 } acc_options;
 
-static const char *density_name(density_estimator d) { return d == DENSITY_DIFF_RATIO ? "drt" : "null"; }
+static const char *density_name(pbdr_density_estimator d) { return d == PBDR_DENSITY_DIFF_RATIO ? "drt" : "null"; }
 
 /* "prb", "rb", "fd", optionally "-null" / "-drt". */
 static int parse_method(const char *s, method_spec *m)
 {
     memset(m, 0, sizeof *m);
     snprintf(m->name, sizeof m->name, "%s", s);
-    m->density = DENSITY_DIFF_RATIO;
+    m->density = PBDR_DENSITY_DIFF_RATIO;
     const char *dash = strchr(s, '-');
     size_t base = dash ? (size_t)(dash - s) : strlen(s);
     if (base == 3 && strncmp(s, "prb", 3) == 0)
-        m->method = GRAD_PRB;
+        m->method = PBDR_GRAD_PRB;
     else if (base == 2 && strncmp(s, "rb", 2) == 0)
-        m->method = GRAD_RB;
+        m->method = PBDR_GRAD_RB;
     else if (base == 2 && strncmp(s, "fd", 2) == 0 && !dash)
         m->fd = 1;
     else
@@ -137,7 +137,7 @@ static int parse_method(const char *s, method_spec *m)
      * land; bench/run's vertex_accuracy section then runs prb,prb-noboundary,fd. */
     if (dash) {
         if (strcmp(dash + 1, "null") == 0)
-            m->density = DENSITY_NULL_COLLISION;
+            m->density = PBDR_DENSITY_NULL_COLLISION;
         else if (strcmp(dash + 1, "drt") != 0)
             return 0;
         m->density_given = 1;
@@ -234,7 +234,7 @@ static pbdr_status loss_weights(acc_scene *a, image *w)
         st = render(a, W_SPP, 98, &I);
     double value;
     if (st == PBDR_OK)
-        st = loss_eval(a->ctx, LOSS_L2, &I, &T, &value, w);
+        st = loss_eval(a->ctx, PBDR_LOSS_L2, &I, &T, &value, w);
     image_free(&T);
     image_free(&I);
     return st;
@@ -293,8 +293,8 @@ static int reference_key(const acc_options *o, const acc_scene *a, const method_
                                    "bench-accuracy reference v1\nscene %s (fnv1a %016llx)\nparameter data fnv1a %016llx\n"
                                    "param %s\nmethod %s density %s\nw: L2 at %d spp vs target x%g\ndefines",
                                    o->scene, (unsigned long long)scene_hash, (unsigned long long)data_hash, o->param,
-                                   rm->fd ? "fd" : (rm->method == GRAD_RB ? "rb" : "prb"), density_name(rm->density),
-                                   W_SPP, (double)TARGET_FACTOR);
+                                   rm->fd ? "fd" : (rm->method == PBDR_GRAD_RB ? "rb" : "prb"),
+                                   density_name(rm->density), W_SPP, (double)TARGET_FACTOR);
     /* The settings the reference is computed with: -D, with a --ref-define
      * of the same name replacing it, then the other --ref-defines. */
     for (size_t i = 0; i < o->define_count + o->ref_define_count && used < desc_size; i++) {
@@ -777,7 +777,7 @@ static int write_csv(const acc_options *o, const acc_scene *a, const reference *
                    "enabled_values,method,density,spp,seeds,passes_per_grad,wall_s_median,wall_s_min,rel_rmse,"
                    "rel_std,rel_bias,dir_rel_err,rel_rmse_vs_true,worst_share,dirs,ref_method,ref_spp,ref_noise_rel,ref_dir_noise_rel,"
                    "ref_commit,ref_cached,ref_s,nonfinite,rays_per_pass,peak_rss_mb,command\n");
-    int grid = a->p->kind == PARAM_GRID;
+    int grid = a->p->kind == PBDR_PARAM_GRID;
     for (int i = -1; i < nrows; i++) {
         const acc_row *row = i >= 0 ? &rows[i] : NULL;
         if (row && row->skipped)
@@ -788,7 +788,7 @@ static int write_csv(const acc_options *o, const acc_scene *a, const reference *
                 a->s->crop_h, a->sc->integrator.max_depth, a->n);
         if (row) {
             const method_spec *m = row->m;
-            fprintf(f, ",%s,%s,%d,%d,%d", m->fd ? "fd" : (m->method == GRAD_RB ? "rb" : "prb"),
+            fprintf(f, ",%s,%s,%d,%d,%d", m->fd ? "fd" : (m->method == PBDR_GRAD_RB ? "rb" : "prb"),
                     grid && !m->fd ? density_name(m->density) : "-", row->spp, row->seeds, row->passes);
             csv_number(f, row->wall_median);
             csv_number(f, row->wall_min);
@@ -1034,7 +1034,7 @@ int main(int argc, char **argv)
     pbdr_status st = open_scene(ctx, &o, o.defines, o.define_count, &a);
     if (st != PBDR_OK)
         return fail(ctx, st);
-    int grid = a.p->kind == PARAM_GRID;
+    int grid = a.p->kind == PBDR_PARAM_GRID;
     if (!o.method_count) {
         const char *defaults = grid ? "prb-null,prb-drt,rb-drt,fd" : "prb,rb,fd";
         char buf[64];

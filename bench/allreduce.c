@@ -58,7 +58,9 @@ int main(int argc, char **argv)
     }
     free(buf);
     free(times);
-    distributed_finalize();
+    pbdr_status st = distributed_finalize(ctx);
+    if (st != PBDR_OK)
+        fprintf(stderr, "bench-allreduce: %s\n", pbdr_last_error(ctx));
     pbdr_context_release(ctx);
     return 0;
 }

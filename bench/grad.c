@@ -68,7 +68,7 @@ typedef struct bench_options {
     pbdr_define defines[MAX_DEFINES];
     size_t define_count;
     int spp, repeat, threads, passes;
-    density_estimator density[2];
+    pbdr_density_estimator density[2];
     int density_count;        /* 0: by the parameter (grids: both; else one, unused) */
     int rb;                   /* cost: also RB; profile: profile RB instead of PRB */
     int profile_primal;       /* profile: primal renders instead of adjoint passes */
@@ -76,7 +76,7 @@ typedef struct bench_options {
     int res[MAX_LIST], res_count;
 } bench_options;
 
-static const char *density_name(density_estimator d) { return d == DENSITY_DIFF_RATIO ? "drt" : "null"; }
+static const char *density_name(pbdr_density_estimator d) { return d == PBDR_DENSITY_DIFF_RATIO ? "drt" : "null"; }
 
 /* ------------------------------------------------------------ the CSV */
 
@@ -158,8 +158,8 @@ static pbdr_status primal(bench_scene *b, uint64_t seed, image *out, double *sec
     return st;
 }
 
-static pbdr_status adjoint_pass(bench_scene *b, grad_method method, density_estimator density, const image *dI,
-                                double *seconds, adjoint_stats *stats)
+static pbdr_status adjoint_pass(bench_scene *b, pbdr_grad_method method, pbdr_density_estimator density,
+                                const image *dI, double *seconds, adjoint_stats *stats)
 {
     adjoint_options o = {.sensor = 0, .spp = b->spp, .seed = 2, .method = method, .density = density};
     double t0 = now_seconds();
@@ -170,7 +170,7 @@ static pbdr_status adjoint_pass(bench_scene *b, grad_method method, density_esti
 
 /* One optimisation step's gradient: zero the gradients, render, the loss and
  * its image gradient, the adjoint pass. */
-static pbdr_status whole_grad(bench_scene *b, grad_method method, density_estimator density, double *seconds,
+static pbdr_status whole_grad(bench_scene *b, pbdr_grad_method method, pbdr_density_estimator density, double *seconds,
                               adjoint_stats *stats)
 {
     double t0 = now_seconds(), t;
@@ -180,7 +180,7 @@ static pbdr_status whole_grad(bench_scene *b, grad_method method, density_estima
     if (st != PBDR_OK)
         return st;
     double value;
-    st = loss_eval(b->ctx, LOSS_L2, &I, &b->target, &value, &dI);
+    st = loss_eval(b->ctx, PBDR_LOSS_L2, &I, &b->target, &value, &dI);
     image_free(&I);
     if (st != PBDR_OK)
         return st;
@@ -228,7 +228,7 @@ static pbdr_status prepare_loss(bench_scene *b, param *p, int want_dI)
     if ((st = primal(b, 1, &I, &t)) != PBDR_OK)
         return st;
     double value;
-    st = loss_eval(b->ctx, LOSS_L2, &I, &b->target, &value, &b->dI);
+    st = loss_eval(b->ctx, PBDR_LOSS_L2, &I, &b->target, &value, &b->dI);
     image_free(&I);
     return st;
 }
@@ -275,8 +275,8 @@ static result_row row_for(const bench_scene *b, const char *bench)
 
 typedef struct cost_series {
     result_row row;
-    grad_method method;
-    density_estimator density;
+    pbdr_grad_method method;
+    pbdr_density_estimator density;
     int whole;                /* the whole gradient rather than the adjoint pass alone */
     int rounds;
     double t[MAX_ROUNDS], ratio[MAX_ROUNDS];
@@ -300,13 +300,13 @@ static pbdr_status run_series(bench_scene *b, cost_series *c, double *seconds)
 static pbdr_status mode_cost(pbdr_context *ctx, const bench_options *o, bench_scene *b, result_row *rows, int *nrows)
 {
     pbdr_status st;
-    density_estimator dens[2] = {DENSITY_NULL_COLLISION, DENSITY_DIFF_RATIO};
-    int nd = b->p->kind == PARAM_GRID ? 2 : 1;
+    pbdr_density_estimator dens[2] = {PBDR_DENSITY_NULL_COLLISION, PBDR_DENSITY_DIFF_RATIO};
+    int nd = b->p->kind == PBDR_PARAM_GRID ? 2 : 1;
     if (o->density_count) {
         memcpy(dens, o->density, sizeof dens);
         nd = o->density_count;
     }
-    int grid_param = b->p->kind == PARAM_GRID;
+    int grid_param = b->p->kind == PBDR_PARAM_GRID;
     cost_series series[8];
     int ns = 0;
     for (int d = 0; d < nd; d++) {
@@ -315,7 +315,7 @@ static pbdr_status mode_cost(pbdr_context *ctx, const bench_options *o, bench_sc
                 continue;
             cost_series *c = &series[ns++];
             memset(c, 0, sizeof *c);
-            c->method = k == 2 ? GRAD_RB : GRAD_PRB;
+            c->method = k == 2 ? PBDR_GRAD_RB : PBDR_GRAD_PRB;
             c->density = dens[d];
             c->whole = k == 1;
             c->row = row_for(b, k == 1 ? "grad_total" : "grad_adjoint");
@@ -334,7 +334,7 @@ static pbdr_status mode_cost(pbdr_context *ctx, const bench_options *o, bench_sc
         image_free(&I);
         for (int i = 0; i < ns; i++) {
             cost_series *c = &series[i];
-            if (c->method == GRAD_RB && r > 0 && c->rounds == 1 && c->t[0] > o->rb_max_s)
+            if (c->method == PBDR_GRAD_RB && r > 0 && c->rounds == 1 && c->t[0] > o->rb_max_s)
                 continue;
             if ((st = run_series(b, c, &c->t[c->rounds])) != PBDR_OK)
                 return st;
@@ -391,8 +391,9 @@ static pbdr_status mode_cost(pbdr_context *ctx, const bench_options *o, bench_sc
             adjoint_stats as;
             double t;
             params_zero_grad(&b->sc->params);
-            density_estimator d = strcmp(rows[i].density, "drt") == 0 ? DENSITY_DIFF_RATIO : DENSITY_NULL_COLLISION;
-            if ((st = adjoint_pass(b, GRAD_PRB, d, &b->dI, &t, &as)) != PBDR_OK)
+            pbdr_density_estimator d =
+                strcmp(rows[i].density, "drt") == 0 ? PBDR_DENSITY_DIFF_RATIO : PBDR_DENSITY_NULL_COLLISION;
+            if ((st = adjoint_pass(b, PBDR_GRAD_PRB, d, &b->dI, &t, &as)) != PBDR_OK)
                 return st;
             rows[i].grad_sum = grad_sum(b->p->grad, b->p->size);
         }
@@ -422,7 +423,7 @@ static pbdr_status mode_cost(pbdr_context *ctx, const bench_options *o, bench_sc
 
 static pbdr_status mode_memory(const bench_options *o, bench_scene *b, result_row *rows, int *nrows)
 {
-    density_estimator d = o->density_count ? o->density[0] : DENSITY_NULL_COLLISION;
+    pbdr_density_estimator d = o->density_count ? o->density[0] : PBDR_DENSITY_NULL_COLLISION;
     double before = peak_rss_mb();
     double t[MAX_ROUNDS], pt[MAX_ROUNDS], ratio[MAX_ROUNDS];
     adjoint_stats as = {0};
@@ -430,7 +431,7 @@ static pbdr_status mode_memory(const bench_options *o, bench_scene *b, result_ro
     /* R rounds of one whole gradient then one primal render, so each
      * round's ratio compares two runs under the same load. */
     for (int r = 0; r < o->repeat; r++) {
-        pbdr_status st = whole_grad(b, GRAD_PRB, d, &t[r], &as);
+        pbdr_status st = whole_grad(b, PBDR_GRAD_PRB, d, &t[r], &as);
         if (st != PBDR_OK)
             return st;
         nonfinite += as.nonfinite;
@@ -443,7 +444,7 @@ static pbdr_status mode_memory(const bench_options *o, bench_scene *b, result_ro
     result_row *r = &rows[(*nrows)++];
     *r = row_for(b, "grad_memory");
     r->method = "prb";
-    r->density = b->p->kind == PARAM_GRID ? density_name(d) : "-";
+    r->density = b->p->kind == PBDR_PARAM_GRID ? density_name(d) : "-";
     r->base = "primal";
     r->rounds = o->repeat;
     r->seconds = median(t, o->repeat);
@@ -542,7 +543,7 @@ static pbdr_status mode_scatter(pbdr_context *ctx, const bench_options *o, bench
         return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "%s has no grid medium", o->scene);
     grid *orig = m->sigma_t_grid;
     const int orig_cell = m->majorant_cell;
-    density_estimator dens[2] = {DENSITY_NULL_COLLISION, DENSITY_DIFF_RATIO};
+    pbdr_density_estimator dens[2] = {PBDR_DENSITY_NULL_COLLISION, PBDR_DENSITY_DIFF_RATIO};
     int nd = 2;
     if (o->density_count) {
         memcpy(dens, o->density, sizeof dens);
@@ -583,13 +584,13 @@ static pbdr_status mode_scatter(pbdr_context *ctx, const bench_options *o, bench
             double a0, a1;
             adjoint_stats as;
             g->grad = NULL;
-            if ((st = adjoint_pass(b, GRAD_PRB, DENSITY_NULL_COLLISION, &b->dI, &a0, &as)) != PBDR_OK)
+            if ((st = adjoint_pass(b, PBDR_GRAD_PRB, PBDR_DENSITY_NULL_COLLISION, &b->dI, &a0, &as)) != PBDR_OK)
                 return st;
             base_rays = as.rays;
             for (int d = 0; d < nd; d++) {
                 memset(grad, 0, values * sizeof *grad);
                 g->grad = grad;
-                st = adjoint_pass(b, GRAD_PRB, dens[d], &b->dI, &t[d][r], &as);
+                st = adjoint_pass(b, PBDR_GRAD_PRB, dens[d], &b->dI, &t[d][r], &as);
                 g->grad = NULL;
                 if (st != PBDR_OK)
                     return st;
@@ -597,7 +598,7 @@ static pbdr_status mode_scatter(pbdr_context *ctx, const bench_options *o, bench
                 rays[d] = as.rays;
                 sum[d] = grad_sum(grad, values);
             }
-            if ((st = adjoint_pass(b, GRAD_PRB, DENSITY_NULL_COLLISION, &b->dI, &a1, &as)) != PBDR_OK)
+            if ((st = adjoint_pass(b, PBDR_GRAD_PRB, PBDR_DENSITY_NULL_COLLISION, &b->dI, &a1, &as)) != PBDR_OK)
                 return st;
             base_t[r] = 0.5 * (a0 + a1);
             for (int d = 0; d < nd; d++)
@@ -653,7 +654,7 @@ static pbdr_status mode_scatter(pbdr_context *ctx, const bench_options *o, bench
 
 static pbdr_status mode_profile(const bench_options *o, bench_scene *b)
 {
-    density_estimator d = o->density_count ? o->density[0] : DENSITY_NULL_COLLISION;
+    pbdr_density_estimator d = o->density_count ? o->density[0] : PBDR_DENSITY_NULL_COLLISION;
     for (int i = 0; i < o->passes; i++) {
         double t;
         adjoint_stats as = {0};
@@ -663,7 +664,7 @@ static pbdr_status mode_profile(const bench_options *o, bench_scene *b)
             if ((st = primal(b, 1, &I, &t)) == PBDR_OK)
                 image_free(&I);
         } else {
-            st = adjoint_pass(b, o->rb ? GRAD_RB : GRAD_PRB, d, &b->dI, &t, &as);
+            st = adjoint_pass(b, o->rb ? PBDR_GRAD_RB : PBDR_GRAD_PRB, d, &b->dI, &t, &as);
         }
         if (st != PBDR_OK)
             return st;
@@ -776,9 +777,9 @@ static int parse_args(int argc, char **argv, bench_options *o)
                 if (o->density_count == 2)
                     goto bad;
                 if (strcmp(tok, "null") == 0)
-                    o->density[o->density_count++] = DENSITY_NULL_COLLISION;
+                    o->density[o->density_count++] = PBDR_DENSITY_NULL_COLLISION;
                 else if (strcmp(tok, "drt") == 0)
-                    o->density[o->density_count++] = DENSITY_DIFF_RATIO;
+                    o->density[o->density_count++] = PBDR_DENSITY_DIFF_RATIO;
                 else
                     goto bad;
             }
@@ -856,7 +857,7 @@ int main(int argc, char **argv)
         /* The loss's target: the cloud at half its density (registry
          * parameter of the loaded grid, which no gradient is enabled for). */
         for (size_t i = 0; i < b.sc->params.count && !loss_param; i++)
-            if (b.sc->params.items[i].owner == m->sigma_t_grid && b.sc->params.items[i].kind == PARAM_GRID)
+            if (b.sc->params.items[i].owner == m->sigma_t_grid && b.sc->params.items[i].kind == PBDR_PARAM_GRID)
                 loss_param = &b.sc->params.items[i];
         if (!loss_param)
             return fail(ctx, pbdr_fail(ctx, PBDR_ERROR_INTERNAL, "no registry parameter for the medium's grid"));

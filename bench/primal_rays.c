@@ -429,7 +429,7 @@ int main(int argc, char **argv)
     double *render_s = calloc(2 * (size_t)repeat, sizeof *render_s);
     if (!render_s)
         return fail(ctx, PBDR_ERROR_OUT_OF_MEMORY);
-    pbdr_render_stats stats = {0};
+    pbdr_render_stats stats = {.size = sizeof stats};
     for (int i = 0; i < repeat; i++) {
         if ((st = render_once(ctx, scene, o.spp, &stats)) != PBDR_OK)
             return fail(ctx, st);

@@ -371,7 +371,7 @@ static pbdr_status render_config(pbdr_context *ctx, config *c, int spp, double *
     pbdr_render_options_init(&ropt);
     ropt.spp = spp;
     pbdr_image *img = NULL;
-    pbdr_render_stats stats = {0};
+    pbdr_render_stats stats = {.size = sizeof stats};
     pbdr_status st = pbdr_render(ctx, c->owner, &ropt, &img, &stats);
     pbdr_image_release(img);
     config_release(c);

@@ -64,7 +64,7 @@ typedef struct optimize_cli {
     long iters, checkpoint_every;
     float lr;
     unsigned long long seed;
-    loss_type loss;
+    pbdr_loss_type loss;
     const char *param_names[OPT_MAX_PARAMS];
     size_t param_count;
     optimize_upsample upsample[OPT_MAX_UPSAMPLE];
@@ -165,7 +165,7 @@ static int parse_cli(int argc, char **argv, optimize_cli *o)
     o->spp = 4;
     o->iters = 100;
     o->checkpoint_every = 10;
-    o->loss = LOSS_L2;
+    o->loss = PBDR_LOSS_L2;
     static const char *const losses[] = {"l2", "l1", "rel_l2", NULL};
     /* argv is main's: argv[1] is "optimize" (also accepted without it). */
     int first = argc > 1 && strcmp(argv[1], "optimize") == 0 ? 2 : 1;
@@ -240,7 +240,7 @@ static int parse_cli(int argc, char **argv, optimize_cli *o)
                     k = c;
             if (k < 0)
                 return opt_error("--loss needs l2, l1 or rel_l2, not '%s'", val ? val : "");
-            o->loss = (loss_type)k;
+            o->loss = (pbdr_loss_type)k;
             i++;
         } else if (strcmp(a, "--upsample-lr") == 0) {
             char *end;
@@ -631,7 +631,7 @@ static const shape *vertex_positions_owner(const param *p)
 {
     const char *suffix = ".vertex_positions";
     size_t n = strlen(p->name), k = strlen(suffix);
-    return p->kind == PARAM_ARRAY && n > k && strcmp(p->name + n - k, suffix) == 0 ? p->owner : NULL;
+    return p->kind == PBDR_PARAM_ARRAY && n > k && strcmp(p->name + n - k, suffix) == 0 ? p->owner : NULL;
 }
 
 static pbdr_status write_parameters(pbdr_context *ctx, const optimize_cli *o, param **params)
@@ -642,13 +642,16 @@ static pbdr_status write_parameters(pbdr_context *ctx, const optimize_cli *o, pa
         char stem[512];
         file_stem(o->param_names[i], stem, sizeof stem);
         const shape *mesh = vertex_positions_owner(p);
-        const char *ext = p->kind == PARAM_GRID ? "vdb" : p->kind == PARAM_TEXTURE ? "exr" : mesh ? "ply" : "npy";
+        const char *ext = p->kind == PBDR_PARAM_GRID      ? "vdb"
+                          : p->kind == PBDR_PARAM_TEXTURE ? "exr"
+                          : mesh                          ? "ply"
+                                                          : "npy";
         char *path = outdir_path(o->output, "%s.%s", stem, ext);
         if (!path)
             return pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "out of memory");
-        if (p->kind == PARAM_GRID) {
+        if (p->kind == PBDR_PARAM_GRID) {
             st = grid_save_vdb(ctx, path, "density", p->owner);
-        } else if (p->kind == PARAM_TEXTURE) {
+        } else if (p->kind == PBDR_PARAM_TEXTURE) {
             image img = {.width = p->shape[1], .height = p->shape[0], .channels = 3, .data = p->data};
             st = image_write(ctx, path, &img);
         } else if (mesh) {
@@ -817,7 +820,7 @@ static pbdr_status resolve_truth(pbdr_context *ctx, optimize_cli *o, param **par
                 ts->p = params[i];
         if (!ts->p)
             return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "--truth %s: not one of the --param names", ts->name);
-        if (ts->p->kind == PARAM_TEXTURE) {
+        if (ts->p->kind == PBDR_PARAM_TEXTURE) {
             pbdr_status st = image_read(ctx, ts->file, &ts->img);
             if (st != PBDR_OK)
                 return st;
@@ -832,7 +835,7 @@ static pbdr_status resolve_truth(pbdr_context *ctx, optimize_cli *o, param **par
             ts->loaded = 1;
             continue;
         }
-        if (ts->p->kind != PARAM_GRID)
+        if (ts->p->kind != PBDR_PARAM_GRID)
             return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT,
                              "--truth %s: only grid and texture parameters have a ground truth", ts->name);
         if (!load)
@@ -853,7 +856,7 @@ static void fill_rmse(const optimize_cli *o, double *rmse)
 {
     for (size_t t = 0; t < o->truth_count; t++)
         rmse[t] = !o->truth[t].loaded ? 0.0
-                  : o->truth[t].p->kind == PARAM_TEXTURE ? optimize_texture_rmse(o->truth[t].p, &o->truth[t].img)
+                  : o->truth[t].p->kind == PBDR_PARAM_TEXTURE ? optimize_texture_rmse(o->truth[t].p, &o->truth[t].img)
                                                          : optimize_grid_rmse(o->truth[t].p->owner, &o->truth[t].g);
 }
 
@@ -1047,7 +1050,9 @@ int cli_optimize(int argc, char **argv)
             st = distributed_agree(ctx, pbdr_scene_load_file(ctx, o->scene, &sopt, &sc));
             rc = st == PBDR_OK ? run(ctx, sc, o) : report_failure(ctx, st);
             pbdr_scene_release(sc);
-            distributed_finalize();
+            pbdr_status fin = distributed_finalize(ctx);
+            if (fin != PBDR_OK && rc == 0)
+                rc = report_failure(ctx, fin);
         }
         pbdr_context_release(ctx);
     }

@@ -51,10 +51,10 @@ typedef struct cli_options {
     int target_spp;
     const char *param_names[MAX_GRAD_PARAMS];
     size_t param_count;
-    loss_type loss;
+    pbdr_loss_type loss;
     const char *loss_name;
     const char *method_name; /* "prb", "rb", "fd" */
-    density_estimator density;
+    pbdr_density_estimator density;
     const char *density_name;
     size_t *fd_indices;
     size_t fd_index_count;
@@ -154,10 +154,10 @@ static int parse_args(int argc, char **argv, cli_options *o)
         return cli_error("unknown command '%s' (expected render, grad, optimize or info)", o->command);
     int grad = strcmp(o->command, "grad") == 0;
     o->target_spp = 256;
-    o->loss = LOSS_L2;
+    o->loss = PBDR_LOSS_L2;
     o->loss_name = "l2";
     o->method_name = "prb";
-    o->density = DENSITY_NULL_COLLISION;
+    o->density = PBDR_DENSITY_NULL_COLLISION;
     o->density_name = "null";
     static const char *const losses[] = {"l2", "l1", "rel_l2", NULL};
     static const char *const methods[] = {"prb", "rb", "fd", NULL};
@@ -190,7 +190,7 @@ static int parse_args(int argc, char **argv, cli_options *o)
         } else if (grad && strcmp(a, "--loss") == 0) {
             if ((k = parse_choice(val, losses)) < 0)
                 return cli_error("--loss needs l2, l1 or rel_l2, not '%s'", val ? val : "");
-            o->loss = (loss_type)k;
+            o->loss = (pbdr_loss_type)k;
             o->loss_name = losses[k];
             i++;
         } else if (grad && strcmp(a, "--method") == 0) {
@@ -201,7 +201,7 @@ static int parse_args(int argc, char **argv, cli_options *o)
         } else if (grad && strcmp(a, "--density") == 0) {
             if ((k = parse_choice(val, densities)) < 0)
                 return cli_error("--density needs null or drt, not '%s'", val ? val : "");
-            o->density = k ? DENSITY_DIFF_RATIO : DENSITY_NULL_COLLISION;
+            o->density = k ? PBDR_DENSITY_DIFF_RATIO : PBDR_DENSITY_NULL_COLLISION;
             o->density_name = densities[k];
             i++;
         } else if (grad && strcmp(a, "--fd-indices") == 0) {
@@ -310,15 +310,16 @@ static void print_params(const pbdr_scene *scene)
     static const char *const kinds[] = {"float", "rgb", "texture", "grid", "array"};
     size_t n = pbdr_scene_param_count(scene), fixed = 0;
     for (size_t i = 0; i < n; i++) {
-        pbdr_param_info p;
+        pbdr_param_info p = {.size = sizeof p};
         fixed += pbdr_scene_param_info(scene, i, &p) == PBDR_OK && p.no_derivative;
     }
     printf("parameters (%zu, %zu differentiable; 'fixed': no derivative, writable only):\n", n, n - fixed);
     for (size_t i = 0; i < n; i++) {
-        pbdr_param_info p;
+        pbdr_param_info p = {.size = sizeof p};
         if (pbdr_scene_param_info(scene, i, &p) != PBDR_OK)
             continue;
-        printf("  %-48s %-8s %-5s %10zu floats", p.name, kinds[p.kind], p.no_derivative ? "fixed" : "diff", p.size);
+        printf("  %-48s %-8s %-5s %10zu floats", p.name, kinds[p.kind], p.no_derivative ? "fixed" : "diff",
+               p.value_count);
         if (p.kind == PBDR_PARAM_TEXTURE || p.kind == PBDR_PARAM_GRID)
             printf("  [%d x %d x %d]", p.shape[0], p.shape[1], p.shape[2]);
         for (size_t k = 0; k < p.alias_count; k++)
@@ -380,7 +381,7 @@ static pbdr_status grad_fd(pbdr_context *ctx, pbdr_scene *sc, const cli_options 
     float relative = 0.f, density = 0.f;
     for (size_t i = 0; i < o->param_count; i++) {
         param *p = params[i];
-        int all = p->kind == PARAM_FLOAT || p->kind == PARAM_RGB;
+        int all = p->kind == PBDR_PARAM_FLOAT || p->kind == PBDR_PARAM_RGB;
         size_t n = all ? p->size : o->fd_index_count;
         double *values = calloc(n ? n : 1, sizeof *values);
         if (!values)
@@ -432,7 +433,7 @@ static int run_grad(pbdr_context *ctx, pbdr_scene *sc, const cli_options *o)
         st = grad_resolve_params(ctx, sc, o->param_names, o->param_count, params);
     for (size_t i = 0; i < o->param_count && st == PBDR_OK && fd; i++) {
         const param *p = params[i];
-        if (p->kind == PARAM_FLOAT || p->kind == PARAM_RGB)
+        if (p->kind == PBDR_PARAM_FLOAT || p->kind == PBDR_PARAM_RGB)
             continue;
         if (!o->fd_indices)
             st = pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT,
@@ -488,7 +489,7 @@ static int run_grad(pbdr_context *ctx, pbdr_scene *sc, const cli_options *o)
          * dI/dtheta (from the adjoint paths); reusing the primal's random
          * numbers would add their covariance to the estimate. */
         adjoint_options aopt = {.sensor = 0, .spp = spp, .seed = seed + 1,
-                                .method = strcmp(o->method_name, "rb") == 0 ? GRAD_RB : GRAD_PRB,
+                                .method = strcmp(o->method_name, "rb") == 0 ? PBDR_GRAD_RB : PBDR_GRAD_PRB,
                                 .density = o->density, .no_boundary = o->no_boundary,
                                 .boundary_spp = o->edge_spp};
         adjoint_stats astats = {0};
@@ -578,7 +579,7 @@ int main(int argc, char **argv)
         goto done;
     }
     const char *output = o.output ? o.output : "out.exr";
-    pbdr_scene_info info;
+    pbdr_scene_info info = {.size = sizeof info};
     pbdr_scene_get_info(scene, &info);
     if (info.sensors == 0) {
         fprintf(stderr, "pbdr: error: %s: the scene has no sensor to render\n", o.scene);
@@ -593,7 +594,7 @@ int main(int argc, char **argv)
     if (!o.quiet && isatty(STDERR_FILENO))
         ropt.progress = progress_bar;
     pbdr_image *img = NULL;
-    pbdr_render_stats stats;
+    pbdr_render_stats stats = {.size = sizeof stats};
     st = pbdr_render(ctx, scene, &ropt, &img, &stats);
     if (st == PBDR_OK)
         st = pbdr_image_write(ctx, img, output);

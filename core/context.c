@@ -1,5 +1,7 @@
 #include "context.h"
 
+#include "abi.h"
+
 #include <stdarg.h>
 #include <stdlib.h>
 #include <stdio.h>
@@ -46,33 +48,40 @@ const char *pbdr_status_string(pbdr_status status)
     return "unknown status";
 }
 
-void pbdr_context_options_init(pbdr_context_options *options)
+int pbdr_version(void)
 {
-    options->threads = 0;
-    options->max_grid_bytes = 0;
+    return PBDR_VERSION;
+}
+
+void pbdr_context_options_init_size(pbdr_context_options *options, size_t size)
+{
+    const pbdr_context_options defaults = {.size = sizeof defaults, .threads = 0, .max_grid_bytes = 0};
+    abi_init(options, size, &defaults, sizeof defaults);
 }
 
 pbdr_status pbdr_context_create(const pbdr_context_options *options, pbdr_context **out)
 {
-    pbdr_context_options defaults;
     if (!out)
         return PBDR_ERROR_INVALID_ARGUMENT;
     *out = NULL;
-    if (!options) {
-        pbdr_context_options_init(&defaults);
-        options = &defaults;
-    }
-    if (options->threads < 0 || options->threads > 4096)
+    pbdr_context_options o;
+    pbdr_context_options_init(&o);
+    /* No context exists yet to hold a message: a bad size or thread count
+     * is a bare status. */
+    pbdr_status st = options ? abi_read(NULL, "pbdr_context_options", options, &o, sizeof o) : PBDR_OK;
+    if (st != PBDR_OK)
+        return st;
+    if (o.threads < 0 || o.threads > 4096)
         return PBDR_ERROR_INVALID_ARGUMENT;
     pbdr_context *ctx = calloc(1, sizeof *ctx);
     if (!ctx)
         return PBDR_ERROR_OUT_OF_MEMORY;
     long cores = sysconf(_SC_NPROCESSORS_ONLN);
-    ctx->threads = options->threads > 0 ? options->threads : (cores > 0 ? (int)cores : 1);
+    ctx->threads = o.threads > 0 ? o.threads : (cores > 0 ? (int)cores : 1);
     long pages = sysconf(_SC_PHYS_PAGES), page = sysconf(_SC_PAGESIZE);
-    ctx->max_grid_bytes = options->max_grid_bytes ? options->max_grid_bytes
-                          : pages > 0 && page > 0  ? (size_t)pages / 2 * (size_t)page
-                                                   : (size_t)1 << 32;
+    ctx->max_grid_bytes = o.max_grid_bytes ? o.max_grid_bytes
+                          : pages > 0 && page > 0 ? (size_t)pages / 2 * (size_t)page
+                                                  : (size_t)1 << 32;
     *out = ctx;
     return PBDR_OK;
 }

@@ -1,4 +1,5 @@
 pbdr_sources += files(
+  'abi.c',
   'context.c',
   'fileio.c',
   'image.c',

@@ -4,7 +4,7 @@
 #include <stdlib.h>
 #include <string.h>
 
-pbdr_status params_add(pbdr_context *ctx, param_registry *reg, const char *name, param_kind kind, float *data,
+pbdr_status params_add(pbdr_context *ctx, param_registry *reg, const char *name, pbdr_param_kind kind, float *data,
                        size_t size, const int shape[3], uint64_t *version, float lo, float hi, void *owner,
                        float **grad_slot, param **out)
 {

@@ -10,19 +10,11 @@
 
 #include "context.h"
 
-typedef enum param_kind {
-    PARAM_FLOAT,    /* one value (e.g. a medium's scale) */
-    PARAM_RGB,      /* three values (a constant colour) */
-    PARAM_TEXTURE,  /* height x width x 3 texels */
-    PARAM_GRID,     /* the stored voxels of a sparse grid (bricks), times channels */
-    PARAM_ARRAY     /* a plain array, e.g. vertex_positions (N x 3) */
-} param_kind;
-
 typedef struct param {
     char *name;          /* Mitsuba key */
     char **aliases;      /* further keys reaching the same data (objects with their own id) */
     size_t alias_count;
-    param_kind kind;
+    pbdr_param_kind kind; /* pbdr.h's: float, rgb, texture, grid (bricks), array */
     float *data;         /* the values, owned by the scene object */
     size_t size;         /* number of floats in data */
     int shape[3];        /* logical shape, e.g. {h, w, 3}; unused trailing dims are 0 */
@@ -41,7 +33,7 @@ typedef struct param_registry {
 } param_registry;
 
 /* Adds a parameter; the name is copied. Fails on a duplicate name. */
-pbdr_status params_add(pbdr_context *ctx, param_registry *reg, const char *name, param_kind kind, float *data,
+pbdr_status params_add(pbdr_context *ctx, param_registry *reg, const char *name, pbdr_param_kind kind, float *data,
                        size_t size, const int shape[3], uint64_t *version, float lo, float hi, void *owner,
                        float **grad_slot, param **out);
 

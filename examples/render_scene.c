@@ -16,7 +16,7 @@ int main(int argc, char **argv)
         return 1;
     pbdr_scene *scene = NULL;
     pbdr_image *image = NULL;
-    pbdr_render_stats stats;
+    pbdr_render_stats stats = {.size = sizeof stats};
     pbdr_status st = pbdr_scene_load_file(ctx, argv[1], NULL, &scene);
     if (st == PBDR_OK)
         st = pbdr_render(ctx, scene, NULL, &image, &stats);

@@ -11,6 +11,26 @@
  * Options are passed as structs that the caller first fills with defaults
  * through the matching pbdr_X_options_init(), so that options can grow
  * without breaking callers.
+ *
+ * ABI. libpbdr exports exactly the functions declared here (PBDR_API);
+ * everything else in it is hidden. Every struct that crosses the API (but
+ * pbdr_define, which is frozen) starts with `size_t size`, the size of the
+ * caller's version of the struct:
+ *   - options (read by the library): pbdr_X_options_init(&o) passes
+ *     sizeof o to pbdr_X_options_init_size, which fills that many bytes with
+ *     defaults and sets o.size. The library reads only the fields that lie
+ *     within o.size; the fields a later pbdr.h added keep their defaults. A
+ *     struct larger than the library's own (a program built against a newer
+ *     pbdr.h) is refused with PBDR_ERROR_UNSUPPORTED.
+ *   - results (written by the library: pbdr_scene_info, pbdr_param_info,
+ *     pbdr_grid_layout, the stats): the caller sets .size = sizeof before
+ *     the call; the library writes only the fields within it and sets .size
+ *     to the bytes it wrote (smaller when the library is older).
+ * A size below sizeof(size_t) is refused with PBDR_ERROR_INVALID_ARGUMENT.
+ * A later pbdr.h adds fields only after the end (sizeof) of the earlier
+ * struct, never into its tail padding, so that a size tells which fields a
+ * caller knows. A program checks the library it runs against with
+ * pbdr_version().
  */
 #ifndef PBDR_H
 #define PBDR_H
@@ -22,9 +42,19 @@
 extern "C" {
 #endif
 
+/* Marks the exported functions. libpbdr is built with hidden visibility,
+ * so nothing else in it is reachable from outside. */
+#if defined(__GNUC__)
+#define PBDR_API __attribute__((visibility("default")))
+#else
+#define PBDR_API
+#endif
+
 #define PBDR_VERSION_MAJOR 0
-#define PBDR_VERSION_MINOR 1
+#define PBDR_VERSION_MINOR 2
 #define PBDR_VERSION_PATCH 0
+/* The version as one number, major * 10000 + minor * 100 + patch (200 for 0.2.0). */
+#define PBDR_VERSION (PBDR_VERSION_MAJOR * 10000 + PBDR_VERSION_MINOR * 100 + PBDR_VERSION_PATCH)
 
 typedef enum pbdr_status {
     PBDR_OK = 0,
@@ -43,11 +73,18 @@ typedef struct pbdr_scene pbdr_scene;
 typedef struct pbdr_image pbdr_image;
 
 /* Returns a static, human-readable name for a status code. */
-const char *pbdr_status_string(pbdr_status status);
+PBDR_API const char *pbdr_status_string(pbdr_status status);
+
+/* The version of the library loaded at run time (PBDR_VERSION of the pbdr.h
+ * it was built from): a program or binding built against another pbdr.h
+ * compares it with its own PBDR_VERSION. Within 0.x, a different minor
+ * version means a different ABI. */
+PBDR_API int pbdr_version(void);
 
 /* ------------------------------------------------------------------ context */
 
 typedef struct pbdr_context_options {
+    size_t size; /* sizeof the caller's struct: set by pbdr_context_options_init */
     int threads; /* worker threads for rendering; 0 (default) = all cores */
     /* The most memory one grid read from a file may take: a sparse .vdb file
      * of a few KB can announce active tiles that expand to gigabytes, and
@@ -56,49 +93,56 @@ typedef struct pbdr_context_options {
     size_t max_grid_bytes;
 } pbdr_context_options;
 
-/* Fills options with defaults. */
-void pbdr_context_options_init(pbdr_context_options *options);
+/* Fills the first `size` bytes of *options with defaults and sets
+ * options->size = size (see "ABI" above); pbdr_context_options_init passes
+ * the caller's sizeof. */
+PBDR_API void pbdr_context_options_init_size(pbdr_context_options *options, size_t size);
+#define pbdr_context_options_init(options) pbdr_context_options_init_size((options), sizeof *(options))
 
 /* Creates a context. options may be NULL for defaults. The caller owns *out
  * and releases it with pbdr_context_release. */
-pbdr_status pbdr_context_create(const pbdr_context_options *options, pbdr_context **out);
+PBDR_API pbdr_status pbdr_context_create(const pbdr_context_options *options, pbdr_context **out);
 
 /* Releases a context; every scene and image made with it must be released first. */
-void pbdr_context_release(pbdr_context *ctx);
+PBDR_API void pbdr_context_release(pbdr_context *ctx);
 
 /* The message of the last failed call on this context ("" if none). The
  * string is owned by the context and valid until its next failing call. */
-const char *pbdr_last_error(const pbdr_context *ctx);
+PBDR_API const char *pbdr_last_error(const pbdr_context *ctx);
 
 /* -------------------------------------------------------------------- scene */
 
+/* Frozen: an element of an array, it carries no size and never grows. */
 typedef struct pbdr_define {
     const char *name;  /* a scene's $name */
     const char *value; /* its value, overriding the scene's <default> */
 } pbdr_define;
 
 typedef struct pbdr_scene_options {
+    size_t size;                /* sizeof the caller's struct: set by pbdr_scene_options_init */
     const pbdr_define *defines; /* -D name=value substitutions; default none */
     size_t define_count;
 } pbdr_scene_options;
 
-/* Fills options with defaults. */
-void pbdr_scene_options_init(pbdr_scene_options *options);
+/* Fills the first `size` bytes of *options with defaults and sets options->size. */
+PBDR_API void pbdr_scene_options_init_size(pbdr_scene_options *options, size_t size);
+#define pbdr_scene_options_init(options) pbdr_scene_options_init_size((options), sizeof *(options))
 
 /* Loads a Mitsuba 3 XML scene file. Relative file names inside it are resolved
  * against the scene file's folder. options may be NULL. The caller owns *out. */
-pbdr_status pbdr_scene_load_file(pbdr_context *ctx, const char *path,
-                                 const pbdr_scene_options *options, pbdr_scene **out);
+PBDR_API pbdr_status pbdr_scene_load_file(pbdr_context *ctx, const char *path, const pbdr_scene_options *options,
+                                          pbdr_scene **out);
 
 /* Loads a scene from an XML string; relative file names are resolved against
  * base_dir (NULL = current directory). The caller owns *out. */
-pbdr_status pbdr_scene_load_string(pbdr_context *ctx, const char *xml, const char *base_dir,
-                                   const pbdr_scene_options *options, pbdr_scene **out);
+PBDR_API pbdr_status pbdr_scene_load_string(pbdr_context *ctx, const char *xml, const char *base_dir,
+                                            const pbdr_scene_options *options, pbdr_scene **out);
 
 /* Releases a scene. */
-void pbdr_scene_release(pbdr_scene *scene);
+PBDR_API void pbdr_scene_release(pbdr_scene *scene);
 
 typedef struct pbdr_scene_info {
+    size_t size;           /* set by the caller to sizeof (pbdr_scene_info) */
     size_t shapes, triangles, emitters, sensors, bsdfs;
     size_t memory_bytes;   /* geometry, textures and acceleration structure */
     int width, height;     /* film of sensor 0 */
@@ -107,13 +151,14 @@ typedef struct pbdr_scene_info {
     const char *integrator;/* e.g. "path"; owned by the scene */
 } pbdr_scene_info;
 
-/* Fills *info with a summary of what was loaded. */
-void pbdr_scene_get_info(const pbdr_scene *scene, pbdr_scene_info *info);
+/* Fills *info (up to info->size) with a summary of what was loaded;
+ * PBDR_ERROR_INVALID_ARGUMENT if info->size is below sizeof(size_t). */
+PBDR_API pbdr_status pbdr_scene_get_info(const pbdr_scene *scene, pbdr_scene_info *info);
 
 /* Writes a multi-line, human-readable description of the loaded scene
  * (shapes, triangles, emitters, sensors, memory) into buf (truncated to size).
  * Returns the length the full text needs, like snprintf. */
-size_t pbdr_scene_describe(const pbdr_scene *scene, char *buf, size_t size);
+PBDR_API size_t pbdr_scene_describe(const pbdr_scene *scene, char *buf, size_t size);
 
 /* --------------------------------------------------------------- parameters */
 
@@ -122,15 +167,19 @@ typedef enum pbdr_param_kind {
     PBDR_PARAM_FLOAT,   /* one value */
     PBDR_PARAM_RGB,     /* three values */
     PBDR_PARAM_TEXTURE, /* height x width x 3 texels */
-    PBDR_PARAM_GRID,    /* the stored voxels of a sparse grid (extent in shape) */
+    PBDR_PARAM_GRID,    /* the stored voxels of a sparse grid, brick by brick
+                           (pbdr_param_grid_layout; the extent x, y, z in shape) */
     PBDR_PARAM_ARRAY    /* a plain array, e.g. N x 3 vertex positions */
 } pbdr_param_kind;
 
 typedef struct pbdr_param_info {
+    size_t size;               /* set by the caller to sizeof (pbdr_param_info) */
     const char *name;          /* Mitsuba 3 traverse() key; owned by the scene */
     pbdr_param_kind kind;
-    size_t size;               /* number of floats */
-    int shape[3];              /* logical shape (trailing zeros unused) */
+    size_t value_count;        /* number of floats (pbdr_param_size) */
+    int shape[3];              /* logical shape (trailing zeros unused): textures
+                                  {height, width, channels}, arrays {rows, columns},
+                                  grids their extent {x, y, z} */
     size_t alias_count;        /* further keys reaching the same data */
     const char *const *aliases;
     /* NULL when the parameter has a derivative; otherwise why not (then
@@ -140,27 +189,64 @@ typedef struct pbdr_param_info {
 } pbdr_param_info;
 
 /* Number of differentiable parameters of the scene. */
-size_t pbdr_scene_param_count(const pbdr_scene *scene);
+PBDR_API size_t pbdr_scene_param_count(const pbdr_scene *scene);
 
-/* Describes parameter `index` (0 .. count-1); strings are owned by the scene. */
-pbdr_status pbdr_scene_param_info(const pbdr_scene *scene, size_t index, pbdr_param_info *out);
+/* Describes parameter `index` (0 .. count-1) up to out->size; strings are
+ * owned by the scene. PBDR_ERROR_INVALID_ARGUMENT for an index out of range
+ * or out->size below sizeof(size_t). */
+PBDR_API pbdr_status pbdr_scene_param_info(const pbdr_scene *scene, size_t index, pbdr_param_info *out);
 
 /* A handle to one parameter, owned by its scene (valid until the scene is
  * released; never freed by the caller). */
 typedef struct pbdr_param pbdr_param;
 
 /* Finds a parameter by key or alias; PBDR_ERROR_INVALID_ARGUMENT if absent. */
-pbdr_status pbdr_scene_find_param(pbdr_context *ctx, pbdr_scene *scene, const char *name, pbdr_param **out);
+PBDR_API pbdr_status pbdr_scene_find_param(pbdr_context *ctx, pbdr_scene *scene, const char *name, pbdr_param **out);
 
 /* The parameter at index (0 .. count-1), or NULL. */
-pbdr_param *pbdr_scene_param(pbdr_scene *scene, size_t index);
+PBDR_API pbdr_param *pbdr_scene_param(pbdr_scene *scene, size_t index);
 
 /* Copy-free access to a parameter's values (size floats; grids: the stored
  * voxels brick by brick, textures: rows of RGB texels). Writable: after
  * writing, call pbdr_param_changed. Owned by the scene. */
-float *pbdr_param_data(pbdr_param *param);
-size_t pbdr_param_size(const pbdr_param *param);
-const char *pbdr_param_name(const pbdr_param *param);
+PBDR_API float *pbdr_param_data(pbdr_param *param);
+PBDR_API size_t pbdr_param_size(const pbdr_param *param);
+PBDR_API const char *pbdr_param_name(const pbdr_param *param);
+
+/* Where the voxels of a PBDR_PARAM_GRID parameter are stored. A grid is
+ * sparse: its extent is divided into bricks of brick_size^3 voxels, and only
+ * bricks holding a voxel other than the background are stored, one after
+ * the other in pbdr_param_data. Voxel (i, j, k) (index coordinates, inside
+ * the extent [origin, origin + res)) with local coordinates
+ * (x, y, z) = (i, j, k) - origin lies in brick
+ *   b = brick_index[x / brick_size + bricks[0] * (y / brick_size + bricks[1] * (z / brick_size))]
+ * (-1: not stored, the voxel is `background`), at float offset
+ *   (b * brick_size^3 + x % brick_size + brick_size * (y % brick_size + brick_size * (z % brick_size)))
+ *   * channels
+ * of the data (and of the gradient). Voxels of a stored brick beyond the
+ * extent are padding that no lookup reads. The set of stored bricks is
+ * fixed when the scene is loaded. */
+typedef struct pbdr_grid_layout {
+    size_t size;               /* set by the caller to sizeof (pbdr_grid_layout) */
+    int channels;              /* 1 or 3, interleaved */
+    int brick_size;            /* voxels per brick side */
+    int origin[3];             /* index coordinates of the extent's first voxel (x, y, z) */
+    int res[3];                /* the extent in voxels (x, y, z) */
+    int bricks[3];             /* bricks per axis, ceil(res / brick_size) */
+    size_t brick_count;        /* stored bricks */
+    const int32_t *brick_index;/* bricks[0] * bricks[1] * bricks[2] entries, x fastest:
+                                  the stored brick's number, or -1; owned by the scene */
+    float background[3];       /* the value of every voxel not stored (channels used) */
+    /* Row-major 4x4 affine map from index coordinates to world space: voxel
+     * (i, j, k)'s centre is at index_to_world * (i, j, k, 1) (for a Mitsuba
+     * .vol grid of resolution R in its unit cube: to_world * scale(1 / R) *
+     * translate(0.5)). */
+    double index_to_world[16];
+} pbdr_grid_layout;
+
+/* Describes the storage of a grid parameter (up to out->size);
+ * PBDR_ERROR_INVALID_ARGUMENT for a parameter of another kind. */
+PBDR_API pbdr_status pbdr_param_grid_layout(pbdr_context *ctx, const pbdr_param *param, pbdr_grid_layout *out);
 
 /* Validates written values (finite, within the parameter's range) and marks
  * derived data (majorant grids, sampling tables) for rebuilding. A NaN or Inf
@@ -168,21 +254,21 @@ const char *pbdr_param_name(const pbdr_param *param);
  * the parameter is then marked rejected, and pbdr_render and pbdr_adjoint
  * fail with PBDR_ERROR_NUMERIC until valid values are written and this call
  * succeeds. */
-pbdr_status pbdr_param_changed(pbdr_context *ctx, pbdr_param *param);
+PBDR_API pbdr_status pbdr_param_changed(pbdr_context *ctx, pbdr_param *param);
 
 /* Allocates the parameter's gradient buffer (zeroed); only enabled
  * parameters receive gradients. Idempotent. A parameter without a
  * derivative (pbdr_param_info.no_derivative) is refused with
  * PBDR_ERROR_UNSUPPORTED and a message naming it: no gradient pbdr returns
  * is a silent zero. */
-pbdr_status pbdr_param_enable_grad(pbdr_context *ctx, pbdr_param *param);
+PBDR_API pbdr_status pbdr_param_enable_grad(pbdr_context *ctx, pbdr_param *param);
 
 /* The gradient buffer (same layout as the data), or NULL if not enabled.
  * Owned by the scene; accumulates over adjoint passes until zeroed. */
-float *pbdr_param_grad(pbdr_param *param);
+PBDR_API float *pbdr_param_grad(pbdr_param *param);
 
 /* Zeroes every enabled gradient of the scene. */
-void pbdr_scene_zero_grad(pbdr_scene *scene);
+PBDR_API void pbdr_scene_zero_grad(pbdr_scene *scene);
 
 /* ------------------------------------------------------------------- render */
 
@@ -190,6 +276,7 @@ void pbdr_scene_zero_grad(pbdr_scene *scene);
 typedef void (*pbdr_progress_fn)(void *user, size_t done, size_t total);
 
 typedef struct pbdr_render_options {
+    size_t size;         /* sizeof the caller's struct: set by pbdr_render_options_init */
     int sensor;          /* index of the sensor to render; default 0 */
     int spp;             /* samples per pixel; 0 (default) = the scene's sample_count */
     uint64_t seed;       /* default: the scene sampler's seed (0 if none) */
@@ -206,19 +293,21 @@ typedef struct pbdr_render_options {
 } pbdr_render_options;
 
 typedef struct pbdr_render_stats {
+    size_t size;           /* set by the caller to sizeof (pbdr_render_stats) */
     double seconds;        /* wall time of the render */
     uint64_t samples;      /* camera samples traced */
     uint64_t rays;         /* closest-hit + occlusion queries */
 } pbdr_render_stats;
 
-/* Fills options with defaults. */
-void pbdr_render_options_init(pbdr_render_options *options);
+/* Fills the first `size` bytes of *options with defaults and sets options->size. */
+PBDR_API void pbdr_render_options_init_size(pbdr_render_options *options, size_t size);
+#define pbdr_render_options_init(options) pbdr_render_options_init_size((options), sizeof *(options))
 
 /* Renders one sensor of the scene into a new RGB image (caller owns *out).
  * The image is a pure function of (scene, spp, seed): bitwise identical for
  * any thread count. stats may be NULL. */
-pbdr_status pbdr_render(pbdr_context *ctx, pbdr_scene *scene, const pbdr_render_options *options,
-                        pbdr_image **out, pbdr_render_stats *stats);
+PBDR_API pbdr_status pbdr_render(pbdr_context *ctx, pbdr_scene *scene, const pbdr_render_options *options,
+                                 pbdr_image **out, pbdr_render_stats *stats);
 
 /* ------------------------------------------------------------------ adjoint */
 
@@ -231,20 +320,24 @@ typedef enum pbdr_loss_type {
 /* Computes a loss between an RGB image and a target of the same size, and
  * (if grad is not NULL) its gradient d(loss)/d(image) as a new image owned by
  * the caller. */
-pbdr_status pbdr_loss(pbdr_context *ctx, pbdr_loss_type type, const pbdr_image *image, const pbdr_image *target,
-                      double *value, pbdr_image **grad);
+PBDR_API pbdr_status pbdr_loss(pbdr_context *ctx, pbdr_loss_type type, const pbdr_image *image,
+                               const pbdr_image *target, double *value, pbdr_image **grad);
 
 typedef enum pbdr_grad_method {
-    PBDR_GRAD_PRB, /* Path Replay Backpropagation (default) */
-    PBDR_GRAD_RB   /* Radiative Backpropagation */
+    PBDR_GRAD_PRB, /* Path Replay Backpropagation (Vicini et al. 2021; the default) */
+    PBDR_GRAD_RB   /* Radiative Backpropagation (Nimier-David et al. 2020) */
 } pbdr_grad_method;
 
+/* How derivatives of transmittance through grids are estimated. */
 typedef enum pbdr_density_estimator {
-    PBDR_DENSITY_DIFF_RATIO,    /* differential ratio tracking (default) */
-    PBDR_DENSITY_NULL_COLLISION /* derivatives of the null-collision factors */
+    PBDR_DENSITY_DIFF_RATIO,    /* differential ratio tracking: -T * integral of d sigma_t, by
+                                   independent majorant-rate points (Nimier-David et al. 2022;
+                                   the default) */
+    PBDR_DENSITY_NULL_COLLISION /* differentiate the null-collision factors (mu - sigma_t) / mu */
 } pbdr_density_estimator;
 
 typedef struct pbdr_adjoint_options {
+    size_t size;           /* sizeof the caller's struct: set by pbdr_adjoint_options_init */
     int sensor;            /* default 0 */
     int spp;               /* 0 (default): the scene's */
     uint64_t seed;         /* default 1; use a seed other than the forward render's */
@@ -263,6 +356,7 @@ typedef struct pbdr_adjoint_options {
 } pbdr_adjoint_options;
 
 typedef struct pbdr_adjoint_stats {
+    size_t size;           /* set by the caller to sizeof (pbdr_adjoint_stats) */
     double seconds;
     uint64_t rays;
     uint64_t nonfinite;    /* non-finite contributions (NaN/Inf derivative terms or
@@ -276,31 +370,36 @@ typedef struct pbdr_adjoint_stats {
                                 not pull back (0 unless such chains occur) */
 } pbdr_adjoint_stats;
 
-void pbdr_adjoint_options_init(pbdr_adjoint_options *options);
+/* Fills the first `size` bytes of *options with defaults and sets options->size. */
+PBDR_API void pbdr_adjoint_options_init_size(pbdr_adjoint_options *options, size_t size);
+#define pbdr_adjoint_options_init(options) pbdr_adjoint_options_init_size((options), sizeof *(options))
 
 /* Back-propagates an image gradient d(loss)/d(image) (the sensor's size,
  * RGB) through the renderer, adding d(loss)/d(theta) into the gradient of
  * every enabled parameter. Memory is independent of spp and path depth. */
-pbdr_status pbdr_adjoint(pbdr_context *ctx, pbdr_scene *scene, const pbdr_adjoint_options *options,
-                         const pbdr_image *dloss_dimage, pbdr_adjoint_stats *stats);
+PBDR_API pbdr_status pbdr_adjoint(pbdr_context *ctx, pbdr_scene *scene, const pbdr_adjoint_options *options,
+                                  const pbdr_image *dloss_dimage, pbdr_adjoint_stats *stats);
 
 /* ---------------------------------------------------------------- optimiser */
 
 typedef struct pbdr_optimizer pbdr_optimizer;
 
 typedef struct pbdr_optimizer_options {
+    size_t size; /* sizeof the caller's struct: set by pbdr_optimizer_options_init */
     float lr;   /* Adam's step relative to each parameter's range (hi - lo, or its
                    largest initial magnitude when unbounded); 0 (default): 0.02 */
     int distributed; /* nonzero: pbdr_optimizer_step first sums the gradients over
                         the MPI processes (see "distributed" below); default 0 */
 } pbdr_optimizer_options;
 
-void pbdr_optimizer_options_init(pbdr_optimizer_options *options);
+/* Fills the first `size` bytes of *options with defaults and sets options->size. */
+PBDR_API void pbdr_optimizer_options_init_size(pbdr_optimizer_options *options, size_t size);
+#define pbdr_optimizer_options_init(options) pbdr_optimizer_options_init_size((options), sizeof *(options))
 
 /* Creates an Adam optimiser over parameters whose gradients are enabled.
- * The caller owns *out. */
-pbdr_status pbdr_optimizer_create(pbdr_context *ctx, pbdr_param *const *params, size_t count,
-                                  const pbdr_optimizer_options *options, pbdr_optimizer **out);
+ * options may be NULL for defaults. The caller owns *out. */
+PBDR_API pbdr_status pbdr_optimizer_create(pbdr_context *ctx, pbdr_param *const *params, size_t count,
+                                           const pbdr_optimizer_options *options, pbdr_optimizer **out);
 
 /* One Adam step from the parameters' current gradients, in place, within
  * each parameter's bounds (densities >= 0, albedos in [0, 1]). A NaN or Inf
@@ -308,9 +407,9 @@ pbdr_status pbdr_optimizer_create(pbdr_context *ctx, pbdr_param *const *params, 
  * moments, step count) changes. A distributed optimiser's step is
  * collective: the gradients are first replaced by their sum over the
  * processes, so every process takes the same step. */
-pbdr_status pbdr_optimizer_step(pbdr_context *ctx, pbdr_optimizer *opt);
+PBDR_API pbdr_status pbdr_optimizer_step(pbdr_context *ctx, pbdr_optimizer *opt);
 
-void pbdr_optimizer_release(pbdr_optimizer *opt);
+PBDR_API void pbdr_optimizer_release(pbdr_optimizer *opt);
 
 /* -------------------------------------------------------------- distributed */
 
@@ -329,47 +428,47 @@ void pbdr_optimizer_release(pbdr_optimizer *opt);
  * initialised yet (a program may call MPI_Init itself instead), and writes
  * this process's rank and the process count (either may be NULL). argc and
  * argv are main's (may be NULL). */
-pbdr_status pbdr_distributed_init(pbdr_context *ctx, int *argc, char ***argv, int *rank, int *size);
+PBDR_API pbdr_status pbdr_distributed_init(pbdr_context *ctx, int *argc, char ***argv, int *rank, int *size);
 
-/* Finalises MPI if pbdr_distributed_init initialised it. */
-void pbdr_distributed_finalize(void);
+/* Finalises MPI if pbdr_distributed_init initialised it (PBDR_ERROR_INTERNAL
+ * with MPI's message if that fails). */
+PBDR_API pbdr_status pbdr_distributed_finalize(pbdr_context *ctx);
 
 /* Collective: replaces data[0 .. count-1] by its sum over the processes, on
  * every process (in pieces below 2 GiB): e.g. the images of a view's sample
  * ranges into the view's image. */
-pbdr_status pbdr_distributed_sum(pbdr_context *ctx, float *data, size_t count);
+PBDR_API pbdr_status pbdr_distributed_sum(pbdr_context *ctx, float *data, size_t count);
 
 /* Collective: PBDR_OK if status is PBDR_OK on every process; otherwise, on
  * every process, the status of the lowest failing rank with its message
  * (pbdr_last_error). Call it before the next collective call, so that a
  * failure on one process ends the loop on all of them. */
-pbdr_status pbdr_distributed_agree(pbdr_context *ctx, pbdr_status status);
+PBDR_API pbdr_status pbdr_distributed_agree(pbdr_context *ctx, pbdr_status status);
 
 /* -------------------------------------------------------------------- image */
 
 /* Creates a zeroed width x height image with the given channel count (1..4). */
-pbdr_status pbdr_image_create(pbdr_context *ctx, int width, int height, int channels,
-                              pbdr_image **out);
+PBDR_API pbdr_status pbdr_image_create(pbdr_context *ctx, int width, int height, int channels, pbdr_image **out);
 
 /* Reads an EXR (linear float) or PNG (8/16-bit, converted to linear from
  * sRGB) file into a new image owned by the caller. */
-pbdr_status pbdr_image_read(pbdr_context *ctx, const char *path, pbdr_image **out);
+PBDR_API pbdr_status pbdr_image_read(pbdr_context *ctx, const char *path, pbdr_image **out);
 
 /* Writes an image: .exr as float32 RGB(A), .png as an 8-bit sRGB preview.
  * The file is written under a temporary name and renamed, so a failure never
  * leaves a partial file behind. */
-pbdr_status pbdr_image_write(pbdr_context *ctx, const pbdr_image *image, const char *path);
+PBDR_API pbdr_status pbdr_image_write(pbdr_context *ctx, const pbdr_image *image, const char *path);
 
-int pbdr_image_width(const pbdr_image *image);
-int pbdr_image_height(const pbdr_image *image);
-int pbdr_image_channels(const pbdr_image *image);
+PBDR_API int pbdr_image_width(const pbdr_image *image);
+PBDR_API int pbdr_image_height(const pbdr_image *image);
+PBDR_API int pbdr_image_channels(const pbdr_image *image);
 
 /* Pixel data: row-major from the top row, channels interleaved. Owned by the
  * image, writable, valid until the image is released. */
-float *pbdr_image_data(pbdr_image *image);
+PBDR_API float *pbdr_image_data(pbdr_image *image);
 
 /* Releases an image. */
-void pbdr_image_release(pbdr_image *image);
+PBDR_API void pbdr_image_release(pbdr_image *image);
 
 #ifdef __cplusplus
 }

@@ -44,7 +44,7 @@ image grad_weighting(pbdr_context *ctx, pbdr_scene *sc, const image *target, int
 {
     image I = grad_render(ctx, sc, spp, 777), w;
     double value;
-    REQUIRE_OK(ctx, loss_eval(ctx, LOSS_L2, &I, target, &value, &w));
+    REQUIRE_OK(ctx, loss_eval(ctx, PBDR_LOSS_L2, &I, target, &value, &w));
     image_free(&I);
     return w;
 }
@@ -157,7 +157,7 @@ static void estimate_finish(grad_estimate *g, double s, double s2, int n, double
 static double entry_weight(const float *weight, size_t i) { return weight ? (double)weight[i] : 1.0; }
 
 grad_estimate grad_adjoint(pbdr_context *ctx, pbdr_scene *sc, param *p, grad_entries e, const image *w, int spp,
-                           int seeds, uint64_t seed0, grad_method method, density_estimator density)
+                           int seeds, uint64_t seed0, pbdr_grad_method method, pbdr_density_estimator density)
 {
     adjoint_options o = {.sensor = 0, .spp = spp, .method = method, .density = density};
     return grad_adjoint_along(ctx, sc, p, e, NULL, w, o, seeds, seed0);

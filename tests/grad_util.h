@@ -49,7 +49,7 @@ typedef struct grad_entries {
 
 /* The adjoint estimate over `seeds` passes of spp samples (seeds seed0, seed0 + 1, ...). */
 grad_estimate grad_adjoint(pbdr_context *ctx, pbdr_scene *sc, param *p, grad_entries e, const image *w, int spp,
-                           int seeds, uint64_t seed0, grad_method method, density_estimator density);
+                           int seeds, uint64_t seed0, pbdr_grad_method method, pbdr_density_estimator density);
 
 /* Central differences moving every entry by +-h, `seeds` pairs of renders. */
 grad_estimate grad_fd(pbdr_context *ctx, pbdr_scene *sc, param *p, grad_entries e, float h, const image *w, int spp,

@@ -50,6 +50,7 @@ test_sources = files(
   'test_texture.c',
   'test_moving.c',
   'test_texture_demo.c',
+  'test_abi.c',
   # the texture demo's metrics (texture error, texel visibility)
   '../demos/texture/texmetrics.c',
 )
@@ -60,6 +61,11 @@ if mpi_dep.found() and mpirun.found()
   test_args += '-DPBDR_MPIRUN="' + mpirun.full_path() + '"'
   executable('pbdr-mpi-check', 'mpi_check.c', dependencies : pbdr_internal_dep)
 endif
+# A program built against older options and stats structs, linked with the
+# shared library as a user's program is (test_abi.c runs it).
+executable('pbdr-abi-old', 'abi_old_program.c',
+  include_directories : include_directories('../include'),
+  link_with : libpbdr)
 # libjpeg writes and decodes the JPEG files of test_image_formats.c.
 pbdr_tests = executable('pbdr-tests', test_sources,
   dependencies : [pbdr_internal_dep, dependency('libjpeg')],

@@ -125,7 +125,10 @@ int main(int argc, char **argv)
     distributed_sum_doubles(ctx, &total, 1);
     if (rank == 0)
         printf("pbdr-mpi-check: %d processes, %.0f failed checks\n", size, total);
-    pbdr_distributed_finalize();
+    if (pbdr_distributed_finalize(ctx) != PBDR_OK) {
+        fprintf(stderr, "pbdr-mpi-check: %s\n", pbdr_last_error(ctx));
+        total += 1;
+    }
     pbdr_context_release(ctx);
     return total == 0 ? 0 : 1;
 }

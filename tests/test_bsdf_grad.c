@@ -88,7 +88,7 @@ static vec3 random_direction(rng *r, int lower_too)
 static size_t entries_read(const param *p, const surface_hit *hit, size_t *out)
 {
     size_t n = 0;
-    if (p->kind == PARAM_TEXTURE) {
+    if (p->kind == PBDR_PARAM_TEXTURE) {
         const texture *t = p->owner;
         size_t idx[4];
         float w[4];
@@ -99,7 +99,7 @@ static size_t entries_read(const param *p, const surface_hit *hit, size_t *out)
                     out[n++] = idx[j] * (size_t)t->channels + (size_t)c;
         return n;
     }
-    if (p->kind == PARAM_GRID) {
+    if (p->kind == PBDR_PARAM_GRID) {
         const grid *g = p->owner;
         int64_t off[8];
         float w[8];
@@ -611,8 +611,8 @@ static void check_gradient(const char *scene_xml, const char *name, size_t index
     param *p = grad_param(sc, name);
     grad_entries e = {&index, 1};
     grad_estimate fd = grad_fd(ctx, sc, p, e, h, &w, spp, seeds, 100);
-    grad_estimate prb = grad_adjoint(ctx, sc, p, e, &w, spp, seeds, 200000, GRAD_PRB, DENSITY_NULL_COLLISION);
-    grad_estimate rb = grad_adjoint(ctx, sc, p, e, &w, spp, seeds, 300000, GRAD_RB, DENSITY_NULL_COLLISION);
+    grad_estimate prb = grad_adjoint(ctx, sc, p, e, &w, spp, seeds, 200000, PBDR_GRAD_PRB, PBDR_DENSITY_NULL_COLLISION);
+    grad_estimate rb = grad_adjoint(ctx, sc, p, e, &w, spp, seeds, 300000, PBDR_GRAD_RB, PBDR_DENSITY_NULL_COLLISION);
     char what[256];
     snprintf(what, sizeof what, "%s[%zu] prb", name, index);
     grad_check(what, "prb", prb, "fd", fd, 0.03, 0.10);
@@ -859,8 +859,8 @@ TEST(grad_area_light_mesh_attribute)
     size_t index = 2 * 3 + 0;
     grad_entries e = {&index, 1};
     grad_estimate fd = grad_fd(ctx, sc, p, e, 0.05f, &w, 16, 48, 100);
-    grad_estimate prb = grad_adjoint(ctx, sc, p, e, &w, 16, 48, 200000, GRAD_PRB, DENSITY_NULL_COLLISION);
-    grad_estimate rb = grad_adjoint(ctx, sc, p, e, &w, 16, 48, 300000, GRAD_RB, DENSITY_NULL_COLLISION);
+    grad_estimate prb = grad_adjoint(ctx, sc, p, e, &w, 16, 48, 200000, PBDR_GRAD_PRB, PBDR_DENSITY_NULL_COLLISION);
+    grad_estimate rb = grad_adjoint(ctx, sc, p, e, &w, 16, 48, 300000, PBDR_GRAD_RB, PBDR_DENSITY_NULL_COLLISION);
     grad_check("light.vertex_color[6] prb", "prb", prb, "fd", fd, 0.03, 0.10);
     grad_check("light.vertex_color[6] rb", "rb", rb, "fd", fd, 0.03, 0.10);
     image_free(&w);

@@ -136,7 +136,8 @@ TEST(prb_sample_ranges_add_up)
     for (size_t i = 0; i < (size_t)target.width * target.height * 3; i++)
         target.data[i] = 1.3f * target.data[i] + 0.02f;
     image dI = grad_weighting(ctx, sc, &target, 16);
-    adjoint_options o = {.sensor = 0, .spp = spp, .seed = 9, .method = GRAD_PRB, .density = DENSITY_DIFF_RATIO};
+    adjoint_options o = {.sensor = 0, .spp = spp, .seed = 9, .method = PBDR_GRAD_PRB,
+                         .density = PBDR_DENSITY_DIFF_RATIO};
     float *full[2];
     params_zero_grad(&sc->params);
     REQUIRE_OK(ctx, adjoint_render(ctx, sc, &o, &dI, NULL));

@@ -226,7 +226,7 @@ TEST(fault_adjoint_counts_nonfinite_where_majorant_equals_sigma_t)
     pbdr_adjoint_options_init(&ao);
     ao.spp = 16;
     ao.density = PBDR_DENSITY_NULL_COLLISION;
-    pbdr_adjoint_stats stats;
+    pbdr_adjoint_stats stats = {.size = sizeof stats};
     REQUIRE_OK(ctx, pbdr_adjoint(ctx, sc, &ao, dl, &stats));
     CHECK_MSG(stats.nonfinite == 0, "%llu non-finite with headroom", (unsigned long long)stats.nonfinite);
 

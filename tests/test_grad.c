@@ -25,19 +25,19 @@
  * most 10% of the value). */
 static void check_entries(pbdr_context *ctx, pbdr_scene *sc, param *p, const size_t *index, size_t count, float h,
                           const image *w, int spp_adj, int seeds_adj, int spp_fd, int seeds_fd,
-                          density_estimator density)
+                          pbdr_density_estimator density)
 {
     grad_entries e = {index, count};
-    grad_estimate a = grad_adjoint(ctx, sc, p, e, w, spp_adj, seeds_adj, 5000, GRAD_PRB, density);
+    grad_estimate a = grad_adjoint(ctx, sc, p, e, w, spp_adj, seeds_adj, 5000, PBDR_GRAD_PRB, density);
     grad_estimate f = grad_fd(ctx, sc, p, e, h, w, spp_fd, seeds_fd, 100);
     char what[160];
     snprintf(what, sizeof what, "%s[%zu]%s%s", p->name, index[0], count > 1 ? " and block" : "",
-             p->kind == PARAM_GRID ? (density == DENSITY_DIFF_RATIO ? " drt" : " null") : "");
+             p->kind == PBDR_PARAM_GRID ? (density == PBDR_DENSITY_DIFF_RATIO ? " drt" : " null") : "");
     grad_check(what, "prb", a, "fd", f, 0.03, 0.10);
 }
 
 static void check_entry(pbdr_context *ctx, pbdr_scene *sc, param *p, size_t index, float h, const image *w,
-                        int spp_adj, int seeds_adj, int spp_fd, int seeds_fd, density_estimator density)
+                        int spp_adj, int seeds_adj, int spp_fd, int seeds_fd, pbdr_density_estimator density)
 {
     check_entries(ctx, sc, p, &index, 1, h, w, spp_adj, seeds_adj, spp_fd, seeds_fd, density);
 }
@@ -85,7 +85,7 @@ TEST(grad_prb_cbox_wall_reflectance_and_light)
     const float hs[] = {0.05f, 0.5f};
     for (int n = 0; n < 2; n++)
         for (size_t c = 0; c < 3; c++)
-            check_entry(ctx, sc, grad_param(sc, names[n]), c, hs[n], &w, 64, 8, 64, 8, DENSITY_NULL_COLLISION);
+            check_entry(ctx, sc, grad_param(sc, names[n]), c, hs[n], &w, 64, 8, 64, 8, PBDR_DENSITY_NULL_COLLISION);
     image_free(&T);
     image_free(&w);
     pbdr_scene_release(sc);
@@ -131,7 +131,7 @@ TEST(grad_prb_homogeneous_medium)
     for (int n = 0; n < 3; n++)
         for (int c = 0; c < counts[n]; c++)
             check_entry(ctx, sc, grad_param(sc, names[n]), (size_t)c, hs[n], &w, 64, 48, 256, 8,
-                        DENSITY_NULL_COLLISION);
+                        PBDR_DENSITY_NULL_COLLISION);
     image_free(&w);
     pbdr_scene_release(sc);
     pbdr_context_release(ctx);
@@ -176,13 +176,13 @@ TEST(grad_prb_grid_voxel_block)
     }
     grad_entries e = {block, 8};
     grad_estimate f = grad_fd(ctx, sc, p, e, 0.5f, &w, 512, 24, 100);
-    grad_estimate null = grad_adjoint(ctx, sc, p, e, &w, 64, 48, 5000, GRAD_PRB, DENSITY_NULL_COLLISION);
-    grad_estimate drt = grad_adjoint(ctx, sc, p, e, &w, 64, 48, 6000, GRAD_PRB, DENSITY_DIFF_RATIO);
+    grad_estimate null = grad_adjoint(ctx, sc, p, e, &w, 64, 48, 5000, PBDR_GRAD_PRB, PBDR_DENSITY_NULL_COLLISION);
+    grad_estimate drt = grad_adjoint(ctx, sc, p, e, &w, 64, 48, 6000, PBDR_GRAD_PRB, PBDR_DENSITY_DIFF_RATIO);
     grad_check("centre block, null collisions", "prb", null, "fd", f, 0.03, 0.10);
     grad_check("centre block, differential ratio tracking", "prb", drt, "fd", f, 0.03, 0.10);
     for (size_t c = 0; c < 3; c++)
         check_entry(ctx, sc, grad_param(sc, "smoke.albedo.value"), c, 0.03f, &w, 64, 8, 64, 8,
-                    DENSITY_NULL_COLLISION);
+                    PBDR_DENSITY_NULL_COLLISION);
     image_free(&w);
     pbdr_scene_release(sc);
     pbdr_context_release(ctx);

@@ -93,9 +93,8 @@ static void fd_one(pbdr_context *ctx, pbdr_scene *sc, param *p, size_t index, fl
  * set's gradients, its mean and standard error; *nonfinite totals the
  * dropped non-finite contributions. */
 static void adjoint_projected_set(pbdr_context *ctx, pbdr_scene *sc, param *p, entry_set e, const image *w, int spp,
-                                  int n,
-                        uint64_t seed0, grad_method method, density_estimator density, double *mean, double *sem,
-                        uint64_t *nonfinite)
+                                  int n, uint64_t seed0, pbdr_grad_method method, pbdr_density_estimator density,
+                                  double *mean, double *sem, uint64_t *nonfinite)
 {
     REQUIRE_OK(ctx, param_enable_grad(ctx, p));
     double s = 0, s2 = 0;
@@ -120,7 +119,7 @@ static void adjoint_projected_set(pbdr_context *ctx, pbdr_scene *sc, param *p, e
 }
 
 static void adjoint_one(pbdr_context *ctx, pbdr_scene *sc, param *p, size_t index, const image *w, int spp, int n,
-                        grad_method method, density_estimator density, double *mean, double *sem,
+                        pbdr_grad_method method, pbdr_density_estimator density, double *mean, double *sem,
                         uint64_t *nonfinite)
 {
     adjoint_projected_set(ctx, sc, p, (entry_set){&index, 1}, w, spp, n, 5000, method, density, mean, sem, nonfinite);
@@ -241,8 +240,9 @@ TEST(grad2_analytic_slab_homogeneous)
         for (size_t c = 0; c < 3; c++) {
             double a, sa;
             uint64_t nonfinite;
-            adjoint_projected_set(ctx, sc, p, (entry_set){&c, 1}, &w, 64, 16, 900, method ? GRAD_RB : GRAD_PRB,
-                                  DENSITY_NULL_COLLISION, &a, &sa, &nonfinite);
+            adjoint_projected_set(ctx, sc, p, (entry_set){&c, 1}, &w, 64, 16, 900,
+                                  method ? PBDR_GRAD_RB : PBDR_GRAD_PRB, PBDR_DENSITY_NULL_COLLISION, &a, &sa,
+                                  &nonfinite);
             CHECK(nonfinite == 0);
             double exact = slab_exact_gradient(sig[c], d);
             char what[128];
@@ -282,14 +282,14 @@ TEST(grad2_analytic_slab_constant_grid)
     size_t nv;
     size_t *vox = all_voxels(sc->media[0]->sigma_t_grid, &nv);
     double exact = slab_exact_gradient(sigma, d);
-    const density_estimator est[2] = {DENSITY_DIFF_RATIO, DENSITY_NULL_COLLISION};
+    const pbdr_density_estimator est[2] = {PBDR_DENSITY_DIFF_RATIO, PBDR_DENSITY_NULL_COLLISION};
     const int spp[2] = {64, 256};
     for (int e = 0; e < 2; e++) {
         double a, sa;
         uint64_t nonfinite;
         double t0 = seconds_now();
-        adjoint_projected_set(ctx, sc, p, (entry_set){vox, nv}, &w, spp[e], NSEEDS_SLAB, 1300, GRAD_PRB, est[e], &a,
-                              &sa, &nonfinite);
+        adjoint_projected_set(ctx, sc, p, (entry_set){vox, nv}, &w, spp[e], NSEEDS_SLAB, 1300, PBDR_GRAD_PRB, est[e],
+                              &a, &sa, &nonfinite);
         CHECK(nonfinite == 0);
         char what[128];
         snprintf(what, sizeof what, "slab grid sum of voxels, %s (%d spp)", e == 0 ? "drt" : "null",
@@ -370,7 +370,7 @@ TEST(grad2_unbiased_error_falls_as_inverse_sqrt_k)
                 params_zero_grad(&sc->params);
                 adjoint_options o = {.sensor = 0, .spp = 1,
                                      .seed = 1000000u + 100000u * (uint64_t)ki + 1000u * (uint64_t)r + (uint64_t)j,
-                                     .method = GRAD_PRB, .density = DENSITY_NULL_COLLISION};
+                                     .method = PBDR_GRAD_PRB, .density = PBDR_DENSITY_NULL_COLLISION};
                 adjoint_stats st;
                 REQUIRE_OK(ctx, adjoint_render(ctx, sc, &o, &w, &st));
                 nonfinite += st.nonfinite;
@@ -441,7 +441,7 @@ static const char *medium_xml(const char *medium_body, int max_depth, int res)
 
 /* PRB, RB and finite differences of one entry: each pair must agree. */
 static void three_way(pbdr_context *ctx, pbdr_scene *sc, const char *name, size_t index, float h, const image *w,
-                      int spp_adj, int n_adj, int spp_fd, int n_fd, density_estimator density)
+                      int spp_adj, int n_adj, int spp_fd, int n_fd, pbdr_density_estimator density)
 {
     param *p = grad_param(sc, name);
     double a[2], sa[2], f, sf;
@@ -450,7 +450,7 @@ static void three_way(pbdr_context *ctx, pbdr_scene *sc, const char *name, size_
         uint64_t nonfinite;
         double t0 = seconds_now();
         adjoint_projected_set(ctx, sc, p, (entry_set){&index, 1}, w, spp_adj, n_adj, 5000,
-                              m == 0 ? GRAD_PRB : GRAD_RB, density, &a[m], &sa[m], &nonfinite);
+                              m == 0 ? PBDR_GRAD_PRB : PBDR_GRAD_RB, density, &a[m], &sa[m], &nonfinite);
         t[m] = seconds_now() - t0;
         CHECK_MSG(nonfinite == 0, "%s: %llu non-finite contributions", name, (unsigned long long)nonfinite);
     }
@@ -475,8 +475,8 @@ TEST(grad2_rb_prb_fd_surface)
     pbdr_scene_release(ts);
     pbdr_scene *sc = grad_load_scene(ctx, cbox_xml("0.6, 0.1, 0.1", 12, 4));
     image w = grad_weighting(ctx, sc, &T, 64);
-    three_way(ctx, sc, "red.reflectance.value", 0, 0.05f, &w, 16, 8, 64, 8, DENSITY_NULL_COLLISION);
-    three_way(ctx, sc, "red.reflectance.value", 1, 0.05f, &w, 16, 8, 64, 8, DENSITY_NULL_COLLISION);
+    three_way(ctx, sc, "red.reflectance.value", 0, 0.05f, &w, 16, 8, 64, 8, PBDR_DENSITY_NULL_COLLISION);
+    three_way(ctx, sc, "red.reflectance.value", 1, 0.05f, &w, 16, 8, 64, 8, PBDR_DENSITY_NULL_COLLISION);
     image_free(&T);
     image_free(&w);
     pbdr_scene_release(sc);
@@ -498,8 +498,8 @@ TEST(grad2_rb_prb_fd_homogeneous_medium)
         pbdr_scene *sc = grad_load_scene(ctx, medium_xml_sun("<rgb name='sigma_t' value='3, 2, 2.5'/>"
                                                   "<rgb name='albedo' value='0.8, 0.7, 0.9'/>", 6, 12, suns[l]));
         image w = grad_weighting(ctx, sc, &T, 64);
-        three_way(ctx, sc, "smoke.sigma_t.value", 1, 0.3f, &w, 16, 8, 128, 8, DENSITY_NULL_COLLISION);
-        three_way(ctx, sc, "smoke.albedo.value", 2, 0.03f, &w, 16, 8, 64, 8, DENSITY_NULL_COLLISION);
+        three_way(ctx, sc, "smoke.sigma_t.value", 1, 0.3f, &w, 16, 8, 128, 8, PBDR_DENSITY_NULL_COLLISION);
+        three_way(ctx, sc, "smoke.albedo.value", 2, 0.03f, &w, 16, 8, 64, 8, PBDR_DENSITY_NULL_COLLISION);
         image_free(&T);
         image_free(&w);
         pbdr_scene_release(sc);
@@ -535,7 +535,7 @@ TEST(grad2_rb_prb_fd_grid_voxel)
     set_majorants(ctx, sc, m, 1.3f, 1);
     int64_t off = grid_voxel_offset(m->sigma_t_grid, 2, 1, 2);
     CHECK(off >= 0);
-    three_way(ctx, sc, "smoke.sigma_t.data", (size_t)off, 0.5f, &w, 32, 8, 512, 8, DENSITY_DIFF_RATIO);
+    three_way(ctx, sc, "smoke.sigma_t.data", (size_t)off, 0.5f, &w, 32, 8, 512, 8, PBDR_DENSITY_DIFF_RATIO);
     image_free(&T);
     image_free(&w);
     pbdr_scene_release(sc);
@@ -582,8 +582,8 @@ TEST(grad2_rb_prb_fd_escaping_flights)
             vox[inner++] = vox[i]; /* the fog's voxels; the empty border stays empty */
     grad_entries e = {vox, inner};
     grad_estimate fd = grad_fd(ctx, sc, p, e, 0.2f, &w, 256, 8, 100);
-    grad_estimate prb = grad_adjoint(ctx, sc, p, e, &w, 64, 40, 20000, GRAD_PRB, DENSITY_DIFF_RATIO);
-    grad_estimate rb = grad_adjoint(ctx, sc, p, e, &w, 64, 40, 30000, GRAD_RB, DENSITY_DIFF_RATIO);
+    grad_estimate prb = grad_adjoint(ctx, sc, p, e, &w, 64, 40, 20000, PBDR_GRAD_PRB, PBDR_DENSITY_DIFF_RATIO);
+    grad_estimate rb = grad_adjoint(ctx, sc, p, e, &w, 64, 40, 30000, PBDR_GRAD_RB, PBDR_DENSITY_DIFF_RATIO);
     grad_check("escaping flights, all voxels prb", "prb", prb, "fd", fd, 0.03, 0.10);
     grad_check("escaping flights, all voxels rb", "rb", rb, "fd", fd, 0.03, 0.10);
     grad_check("escaping flights, all voxels rb vs prb", "rb", rb, "prb", prb, 0.0, 0.10);
@@ -638,7 +638,7 @@ TEST(grad2_density_gradient_majorant_equals_density)
 
         set_majorants(ctx, sc, m, 1.0f, 0);
         t0 = seconds_now();
-        adjoint_projected_set(ctx, sc, p, sets[s], &w, 32, 8, 5000, GRAD_PRB, DENSITY_DIFF_RATIO, &a, &sa,
+        adjoint_projected_set(ctx, sc, p, sets[s], &w, 32, 8, 5000, PBDR_GRAD_PRB, PBDR_DENSITY_DIFF_RATIO, &a, &sa,
                               &nonfinite);
         snprintf(what, sizeof what, "%s drt, factor 1", set_names[s]);
         check_agree(what, a, sa, f, sf);
@@ -647,8 +647,8 @@ TEST(grad2_density_gradient_majorant_equals_density)
 
         set_majorants(ctx, sc, m, 1.01f, 0);
         t0 = seconds_now();
-        adjoint_projected_set(ctx, sc, p, sets[s], &w, 128, 8, 7000, GRAD_PRB, DENSITY_NULL_COLLISION, &a, &sa,
-                              &nonfinite);
+        adjoint_projected_set(ctx, sc, p, sets[s], &w, 128, 8, 7000, PBDR_GRAD_PRB, PBDR_DENSITY_NULL_COLLISION, &a,
+                              &sa, &nonfinite);
         snprintf(what, sizeof what, "%s null, factor 1.01", set_names[s]);
         check_agree(what, a, sa, f, sf);
         CHECK(nonfinite == 0);
@@ -659,7 +659,7 @@ TEST(grad2_density_gradient_majorant_equals_density)
          * shadow ratio-tracking factors 1 - sigma_t / mu = 0). */
         set_majorants(ctx, sc, m, 1.0f, 0);
         t0 = seconds_now();
-        adjoint_projected_set(ctx, sc, p, sets[s], &w, 32, 8, 5000, GRAD_PRB, DENSITY_NULL_COLLISION, &a, &sa,
+        adjoint_projected_set(ctx, sc, p, sets[s], &w, 32, 8, 5000, PBDR_GRAD_PRB, PBDR_DENSITY_NULL_COLLISION, &a, &sa,
                               &nonfinite);
         printf("    %-40s adjoint %.6g +- %.2g   (fd %.6g): %.2fs, %llu non-finite dropped\n",
                s == 0 ? "sum null, factor 1" : "voxel null, factor 1", a, sa, f, seconds_now() - t0,
@@ -684,13 +684,13 @@ TEST(grad2_density_gradient_majorant_equals_density)
 /* One entry of a parameter: the adjoint against finite differences; `resolved` 0 marks a gradient that is legitimately ~0 (then
  * only finiteness and agreement within the noise are asserted). */
 static void stability_check(pbdr_context *ctx, pbdr_scene *sc, const char *name, size_t index, float h,
-                            const image *w, int spp_adj, int spp_fd, int n, density_estimator density,
+                            const image *w, int spp_adj, int spp_fd, int n, pbdr_density_estimator density,
                             int resolved)
 {
     param *p = grad_param(sc, name);
     double a, sa, f, sf;
     uint64_t nonfinite;
-    adjoint_projected_set(ctx, sc, p, (entry_set){&index, 1}, w, spp_adj, n, 5000, GRAD_PRB, density, &a, &sa,
+    adjoint_projected_set(ctx, sc, p, (entry_set){&index, 1}, w, spp_adj, n, 5000, PBDR_GRAD_PRB, density, &a, &sa,
                           &nonfinite);
     CHECK_MSG(nonfinite == 0, "%s: %llu non-finite contributions", name, (unsigned long long)nonfinite);
     CHECK_MSG(isfinite(a) && isfinite(sa), "%s: gradient %g +- %g", name, a, sa);
@@ -718,8 +718,8 @@ TEST(grad2_stability_high_albedo)
     pbdr_scene *sc =
         grad_load_scene(ctx, medium_xml("<float name='sigma_t' value='1.5'/><float name='albedo' value='0.99'/>", -1, 10));
     image w = grad_weighting(ctx, sc, &T, 32);
-    stability_check(ctx, sc, "smoke.albedo.value", 1, 0.005f, &w, 16, 32, 8, DENSITY_NULL_COLLISION, 1);
-    stability_check(ctx, sc, "smoke.sigma_t.value", 1, 0.4f, &w, 16, 64, 8, DENSITY_NULL_COLLISION, 1);
+    stability_check(ctx, sc, "smoke.albedo.value", 1, 0.005f, &w, 16, 32, 8, PBDR_DENSITY_NULL_COLLISION, 1);
+    stability_check(ctx, sc, "smoke.sigma_t.value", 1, 0.4f, &w, 16, 64, 8, PBDR_DENSITY_NULL_COLLISION, 1);
     image_free(&T);
     image_free(&w);
     pbdr_scene_release(sc);
@@ -741,8 +741,8 @@ TEST(grad2_stability_dense_medium)
                                           "<float name='albedo' value='0.8'/>", 8, 10));
     image w = grad_weighting(ctx, sc, &T, 32);
     double t0 = seconds_now();
-    stability_check(ctx, sc, "smoke.albedo.value", 0, 0.02f, &w, 16, 32, 8, DENSITY_NULL_COLLISION, 1);
-    stability_check(ctx, sc, "smoke.scale", 0, 1000.f, &w, 16, 32, 8, DENSITY_NULL_COLLISION, 0);
+    stability_check(ctx, sc, "smoke.albedo.value", 0, 0.02f, &w, 16, 32, 8, PBDR_DENSITY_NULL_COLLISION, 1);
+    stability_check(ctx, sc, "smoke.scale", 0, 1000.f, &w, 16, 32, 8, PBDR_DENSITY_NULL_COLLISION, 0);
     printf("      homogeneous %.2fs\n", seconds_now() - t0);
     pbdr_scene_release(sc);
     /* A grid of densities 2e3 to 1.1e4. The albedo first (no density
@@ -756,16 +756,16 @@ TEST(grad2_stability_dense_medium)
     medium *m = sc->media[0];
     set_majorants(ctx, sc, m, 1.3f, 1);
     t0 = seconds_now();
-    stability_check(ctx, sc, "smoke.albedo.value", 0, 0.02f, &w, 16, 32, 8, DENSITY_DIFF_RATIO, 1);
+    stability_check(ctx, sc, "smoke.albedo.value", 0, 0.02f, &w, 16, 32, 8, PBDR_DENSITY_DIFF_RATIO, 1);
     int64_t off = grid_voxel_offset(m->sigma_t_grid, 2, 2, 3);
-    stability_check(ctx, sc, "smoke.sigma_t.data", (size_t)off, 0.5f, &w, 16, 32, 8, DENSITY_NULL_COLLISION, 0);
+    stability_check(ctx, sc, "smoke.sigma_t.data", (size_t)off, 0.5f, &w, 16, 32, 8, PBDR_DENSITY_NULL_COLLISION, 0);
     printf("      grid %.2fs\n", seconds_now() - t0);
     t0 = seconds_now();
     double a, sa;
     uint64_t nonfinite;
     size_t uoff = (size_t)off;
-    adjoint_projected_set(ctx, sc, grad_param(sc, "smoke.sigma_t.data"), (entry_set){&uoff, 1}, &w, 2, 2, 5000, GRAD_PRB,
-                          DENSITY_DIFF_RATIO, &a, &sa, &nonfinite);
+    adjoint_projected_set(ctx, sc, grad_param(sc, "smoke.sigma_t.data"), (entry_set){&uoff, 1}, &w, 2, 2, 5000,
+                          PBDR_GRAD_PRB, PBDR_DENSITY_DIFF_RATIO, &a, &sa, &nonfinite);
     CHECK(nonfinite == 0);
     printf("    %-40s adjoint %.6g +- %.2g (drt, 4 spp: finite; %.2fs)\n", "smoke.sigma_t.data voxel", a, sa,
            seconds_now() - t0);
@@ -801,8 +801,8 @@ TEST(grad2_stability_thin_medium)
     size_t green = 1;
     double a, sa;
     uint64_t nonfinite;
-    adjoint_projected_set(ctx, sc, p, (entry_set){&green, 1}, &w, 16, 8, 900, GRAD_PRB, DENSITY_NULL_COLLISION, &a,
-                          &sa, &nonfinite);
+    adjoint_projected_set(ctx, sc, p, (entry_set){&green, 1}, &w, 16, 8, 900, PBDR_GRAD_PRB,
+                          PBDR_DENSITY_NULL_COLLISION, &a, &sa, &nonfinite);
     CHECK(nonfinite == 0);
     check_agree_tol("thin slab homogeneous sigma_t[1]", "exact", a, sa, exact, 0, 0.003);
     pbdr_scene_release(sc);
@@ -816,8 +816,8 @@ TEST(grad2_stability_thin_medium)
     size_t nv;
     size_t *vox = all_voxels(sc->media[0]->sigma_t_grid, &nv);
     for (int e = 0; e < 2; e++) {
-        adjoint_projected_set(ctx, sc, p, (entry_set){vox, nv}, &w, 64, 8, 1300, GRAD_PRB,
-                              e ? DENSITY_NULL_COLLISION : DENSITY_DIFF_RATIO, &a, &sa, &nonfinite);
+        adjoint_projected_set(ctx, sc, p, (entry_set){vox, nv}, &w, 64, 8, 1300, PBDR_GRAD_PRB,
+                              e ? PBDR_DENSITY_NULL_COLLISION : PBDR_DENSITY_DIFF_RATIO, &a, &sa, &nonfinite);
         CHECK(nonfinite == 0);
         CHECK(isfinite(a) && isfinite(sa));
         double sd1 = sa * sqrt(8.0 * GRAD2_SEED_MULT * 64 * SLAB_RES * SLAB_RES);
@@ -872,7 +872,7 @@ TEST(grad2_stability_grazing_view)
     pbdr_scene *sc = grad_load_scene(ctx, grazing_xml("0.6, 0.3, 0.4"));
     image w = grad_weighting(ctx, sc, &T, 64);
     for (size_t c = 0; c < 3; c++)
-        stability_check(ctx, sc, "ground.reflectance.value", c, 0.05f, &w, 16, 32, 8, DENSITY_NULL_COLLISION, 1);
+        stability_check(ctx, sc, "ground.reflectance.value", c, 0.05f, &w, 16, 32, 8, PBDR_DENSITY_NULL_COLLISION, 1);
     image_free(&T);
     image_free(&w);
     pbdr_scene_release(sc);
@@ -933,7 +933,7 @@ TEST(grad2_bitmap_texels)
     pbdr_scene *sc = grad_load_scene(ctx, textured_xml("current.exr"));
     image w = grad_weighting(ctx, sc, &T, 64);
     param *p = grad_param(sc, "wall.reflectance.data");
-    CHECK(p->kind == PARAM_TEXTURE && p->size == 4 * 4 * 3 && p->shape[0] == 4 && p->shape[1] == 4);
+    CHECK(p->kind == PBDR_PARAM_TEXTURE && p->size == 4 * 4 * 3 && p->shape[0] == 4 && p->shape[1] == 4);
     /* (x, y, channel): inner and edge texels (bilinear lookups with
      * repeat wrapping reach edge texels from both sides). */
     const int texels[4][3] = {{1, 1, 0}, {2, 1, 1}, {1, 2, 2}, {0, 3, 0}};
@@ -941,7 +941,7 @@ TEST(grad2_bitmap_texels)
         size_t index = (size_t)3 * (texels[k][1] * 4 + texels[k][0]) + (size_t)texels[k][2];
         double a, sa, f, sf;
         uint64_t nonfinite;
-        adjoint_one(ctx, sc, p, index, &w, 16, 8, GRAD_PRB, DENSITY_NULL_COLLISION, &a, &sa, &nonfinite);
+        adjoint_one(ctx, sc, p, index, &w, 16, 8, PBDR_GRAD_PRB, PBDR_DENSITY_NULL_COLLISION, &a, &sa, &nonfinite);
         CHECK(nonfinite == 0);
         fd_one(ctx, sc, p, index, 0.05f, &w, 32, 8, &f, &sf);
         char what[128];
@@ -983,7 +983,8 @@ TEST(grad2_albedo_grid_voxels)
         CHECK(off >= 0);
         double a, sa, f, sf;
         uint64_t nonfinite;
-        adjoint_one(ctx, sc, p, (size_t)off, &w, 32, 8, GRAD_PRB, DENSITY_NULL_COLLISION, &a, &sa, &nonfinite);
+        adjoint_one(ctx, sc, p, (size_t)off, &w, 32, 8, PBDR_GRAD_PRB, PBDR_DENSITY_NULL_COLLISION, &a, &sa,
+                    &nonfinite);
         CHECK(nonfinite == 0);
         fd_one(ctx, sc, p, (size_t)off, 0.08f, &w, 128, 8, &f, &sf);
         char what[128];

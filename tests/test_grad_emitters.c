@@ -65,7 +65,7 @@ static estimate fd_estimate(pbdr_context *ctx, pbdr_scene *sc, param *p, size_t 
 
 /* G by the adjoint pass over n seeds from seed0. */
 static estimate adjoint_estimate(pbdr_context *ctx, pbdr_scene *sc, param *p, size_t index, const image *w, int spp,
-                                 int n, uint64_t seed0, grad_method method)
+                                 int n, uint64_t seed0, pbdr_grad_method method)
 {
     double g[MAX_SEEDS];
     REQUIRE_OK(ctx, param_enable_grad(ctx, p));
@@ -106,8 +106,8 @@ static void check_parameter(pbdr_context *ctx, pbdr_scene *sc, const image *w, g
 {
     param *p = grad_param(sc, c.param);
     estimate fd = fd_estimate(ctx, sc, p, c.index, c.h, w, c.fd_spp, c.fd_n, 100);
-    estimate prb = adjoint_estimate(ctx, sc, p, c.index, w, c.spp, c.n, 5000, GRAD_PRB);
-    estimate rb = adjoint_estimate(ctx, sc, p, c.index, w, c.spp, c.n, 9000, GRAD_RB);
+    estimate prb = adjoint_estimate(ctx, sc, p, c.index, w, c.spp, c.n, 5000, PBDR_GRAD_PRB);
+    estimate rb = adjoint_estimate(ctx, sc, p, c.index, w, c.spp, c.n, 9000, PBDR_GRAD_RB);
     char what[160];
     snprintf(what, sizeof what, "%s[%zu]", c.param, c.index);
     check_agree(what, "prb", prb, "fd", fd);

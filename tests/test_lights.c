@@ -574,7 +574,7 @@ TEST(lights_sampler_sample_counts)
     pbdr_render_options_init(&ro);
     ro.spp = 5;
     pbdr_image *img = NULL;
-    pbdr_render_stats stats;
+    pbdr_render_stats stats = {.size = sizeof stats};
     REQUIRE_OK(ctx, pbdr_render(ctx, sc, &ro, &img, &stats));
     CHECK_MSG(stats.samples == 24 * 16 * 9, "%llu samples", (unsigned long long)stats.samples);
     pbdr_image_release(img);

@@ -134,7 +134,7 @@ static grad_estimate check_motion(pbdr_context *ctx, pbdr_scene *sc, const char 
     grad_estimate fd = grad_fd_along(ctx, sc, p, me.e, me.weight, c.h, w, c.fd_spp, c.fd_seeds, 100);
     adjoint_options o = {.sensor = 0, .spp = c.spp, .no_boundary = !c.boundary, .boundary_spp = c.boundary_spp};
     grad_estimate prb = grad_adjoint_along(ctx, sc, p, me.e, me.weight, w, o, c.seeds, 200000);
-    o.method = GRAD_RB;
+    o.method = PBDR_GRAD_RB;
     grad_estimate rb = grad_adjoint_along(ctx, sc, p, me.e, me.weight, w, o, c.seeds, 300000);
     char label[256];
     snprintf(label, sizeof label, "%s prb", what);
@@ -733,7 +733,8 @@ TEST(moving_anisotropic_conductor_refused)
     image w = signed_weighting(ctx, sc);
     param *p = grad_param(sc, "quad.vertex_positions");
     REQUIRE_OK(ctx, param_enable_grad(ctx, p));
-    adjoint_options o = {.sensor = 0, .spp = 1, .seed = 1, .method = GRAD_PRB, .density = DENSITY_NULL_COLLISION};
+    adjoint_options o = {.sensor = 0, .spp = 1, .seed = 1, .method = PBDR_GRAD_PRB,
+                         .density = PBDR_DENSITY_NULL_COLLISION};
     adjoint_stats st;
     CHECK(adjoint_render(ctx, sc, &o, &w, &st) == PBDR_ERROR_UNSUPPORTED);
     CHECK_MSG(strstr(pbdr_last_error(ctx), "shape 'quad'") && strstr(pbdr_last_error(ctx), "roughconductor"),

@@ -144,7 +144,7 @@ TEST(optimize_adam_matches_hand_step)
     pbdr_context *ctx = test_context(1);
     float data[3] = {1.0f, 5.0f, 0.05f}, grad[3];
     uint64_t version = 0;
-    param p = {.name = "x", .kind = PARAM_ARRAY, .data = data, .size = 3, .grad = grad, .version = &version,
+    param p = {.name = "x", .kind = PBDR_PARAM_ARRAY, .data = data, .size = 3, .grad = grad, .version = &version,
                .lo = 0.f, .hi = 10.f};
     param *list[1] = {&p};
     float lr_rel = 0.01f; /* of the range hi - lo = 10: an absolute rate of 0.1 */

@@ -601,7 +601,7 @@ TEST(texture_volume_looks_up_world_positions)
         CHECK_V3(texture_eval(reflectance_of(sc, 4), &h), 0.3, 0.2, 0.1, 1e-7);
     }
     const param *p = params_find(&sc->params, "m.alpha.volume.data");
-    CHECK(p && p->kind == PARAM_GRID && p->shape[0] == 4);
+    CHECK(p && p->kind == PBDR_PARAM_GRID && p->shape[0] == 4);
     CHECK(params_find(&sc->params, "c.reflectance.volume.value.value") != NULL);
     pbdr_scene_release(sc);
     EXPECT_ERROR(ctx, "<shape type='rectangle'><bsdf type='diffuse'><texture type='volume' name='reflectance'/>"

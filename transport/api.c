@@ -3,13 +3,15 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "core/abi.h"
 #include "core/xml.h"
 #include "render.h"
 #include "scene.h"
 
-void pbdr_scene_options_init(pbdr_scene_options *options)
+void pbdr_scene_options_init_size(pbdr_scene_options *options, size_t size)
 {
-    memset(options, 0, sizeof *options);
+    const pbdr_scene_options defaults = {.size = sizeof defaults, .defines = NULL, .define_count = 0};
+    abi_init(options, size, &defaults, sizeof defaults);
 }
 
 static pbdr_status scene_load(pbdr_context *ctx, const char *path, const char *xml, const char *base_dir,
@@ -18,11 +20,12 @@ static pbdr_status scene_load(pbdr_context *ctx, const char *path, const char *x
     if (!ctx || !out)
         return PBDR_ERROR_INVALID_ARGUMENT;
     *out = NULL;
-    pbdr_scene_options defaults;
-    if (!options) {
-        pbdr_scene_options_init(&defaults);
-        options = &defaults;
-    }
+    pbdr_scene_options o;
+    pbdr_scene_options_init(&o);
+    pbdr_status st = options ? abi_read(ctx, "pbdr_scene_options", options, &o, sizeof o) : PBDR_OK;
+    if (st != PBDR_OK)
+        return st;
+    options = &o;
     if (options->define_count && !options->defines)
         return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "define_count without defines");
     xml_define *defs = calloc(options->define_count + 1, sizeof *defs);
@@ -37,7 +40,7 @@ static pbdr_status scene_load(pbdr_context *ctx, const char *path, const char *x
         }
     }
     xml_document doc;
-    pbdr_status st = path ? xml_parse_file(ctx, path, defs, options->define_count, &doc)
+    st = path ? xml_parse_file(ctx, path, defs, options->define_count, &doc)
                           : xml_parse_string(ctx, xml, base_dir, defs, options->define_count, &doc);
     free(defs);
     if (st != PBDR_OK)
@@ -68,9 +71,10 @@ void pbdr_scene_release(pbdr_scene *scene)
     scene_free(scene);
 }
 
-void pbdr_scene_get_info(const pbdr_scene *sc, pbdr_scene_info *info)
+static void scene_info(const pbdr_scene *sc, pbdr_scene_info *info)
 {
     memset(info, 0, sizeof *info);
+    info->size = sizeof *info;
     info->shapes = sc->shape_count;
     for (size_t i = 0; i < sc->shape_count; i++)
         info->triangles += sc->shapes[i].face_count;
@@ -87,6 +91,16 @@ void pbdr_scene_get_info(const pbdr_scene *sc, pbdr_scene_info *info)
     info->integrator = sc->integrator.name;
 }
 
+pbdr_status pbdr_scene_get_info(const pbdr_scene *sc, pbdr_scene_info *info)
+{
+    if (!sc || !info || abi_check_result(NULL, "pbdr_scene_info", info) != PBDR_OK)
+        return PBDR_ERROR_INVALID_ARGUMENT;
+    pbdr_scene_info full;
+    scene_info(sc, &full);
+    abi_write(info, &full, sizeof full);
+    return PBDR_OK;
+}
+
 size_t pbdr_scene_describe(const pbdr_scene *sc, char *buf, size_t size)
 {
     static const char *const shape_names[] = {"mesh", "sphere", "disk", "cylinder", "sdfgrid", "instance"};
@@ -99,7 +113,7 @@ size_t pbdr_scene_describe(const pbdr_scene *sc, char *buf, size_t size)
     if (!f)
         return 0;
     pbdr_scene_info info;
-    pbdr_scene_get_info(sc, &info);
+    scene_info(sc, &info);
     fprintf(f, "integrator: %s (max_depth %d, rr_depth %d%s)\n", sc->integrator.name, sc->integrator.max_depth,
             sc->integrator.rr_depth, sc->integrator.hide_emitters ? ", hide_emitters" : "");
     for (size_t i = 0; i < sc->sensor_count; i++) {
@@ -139,34 +153,45 @@ size_t pbdr_scene_describe(const pbdr_scene *sc, char *buf, size_t size)
     return len;
 }
 
+void pbdr_render_options_init_size(pbdr_render_options *options, size_t size)
+{
+    /* The scene's sensor 0, sample count and seed; all samples. */
+    const pbdr_render_options defaults = {.size = sizeof defaults};
+    abi_init(options, size, &defaults, sizeof defaults);
+}
+
 pbdr_status pbdr_render(pbdr_context *ctx, pbdr_scene *scene, const pbdr_render_options *options,
                         pbdr_image **out, pbdr_render_stats *stats)
 {
     if (!ctx || !scene || !out)
         return PBDR_ERROR_INVALID_ARGUMENT;
     *out = NULL;
-    pbdr_render_options defaults;
-    if (!options) {
-        pbdr_render_options_init(&defaults);
-        options = &defaults;
-    }
+    pbdr_render_options o;
+    pbdr_render_options_init(&o);
+    pbdr_status st = options ? abi_read(ctx, "pbdr_render_options", options, &o, sizeof o) : PBDR_OK;
+    if (st == PBDR_OK && stats)
+        st = abi_check_result(ctx, "pbdr_render_stats", stats);
+    if (st != PBDR_OK)
+        return st;
     if (scene->sensor_count == 0)
         return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "the scene has no sensor to render");
     pbdr_status checked = params_check_accepted(ctx, &scene->params);
     if (checked != PBDR_OK)
         return checked;
     pbdr_image *img = NULL;
-    pbdr_status st = pbdr_image_create(ctx, 1, 1, 3, &img);
-    if (st != PBDR_OK)
+    if ((st = pbdr_image_create(ctx, 1, 1, 3, &img)) != PBDR_OK)
         return st;
     image rendered;
+    pbdr_render_stats s = {.size = sizeof s};
     st = scene_prepare(ctx, scene);
     if (st == PBDR_OK)
-        st = render_image(ctx, scene, options, &rendered, stats);
+        st = render_image(ctx, scene, &o, &rendered, &s);
     if (st != PBDR_OK) {
         pbdr_image_release(img);
         return st;
     }
+    if (stats)
+        abi_write(stats, &s, sizeof s);
     image_wrap_into(img, &rendered);
     *out = img;
     return PBDR_OK;
@@ -179,15 +204,13 @@ size_t pbdr_scene_param_count(const pbdr_scene *scene)
 
 pbdr_status pbdr_scene_param_info(const pbdr_scene *scene, size_t index, pbdr_param_info *out)
 {
-    if (!scene || !out || index >= scene->params.count)
+    if (!scene || !out || index >= scene->params.count || abi_check_result(NULL, "pbdr_param_info", out) != PBDR_OK)
         return PBDR_ERROR_INVALID_ARGUMENT;
     const param *p = &scene->params.items[index];
-    out->name = p->name;
-    out->kind = (pbdr_param_kind)p->kind;
-    out->size = p->size;
-    memcpy(out->shape, p->shape, sizeof out->shape);
-    out->alias_count = p->alias_count;
-    out->aliases = (const char *const *)p->aliases;
-    out->no_derivative = p->no_grad;
+    pbdr_param_info info = {.size = sizeof info, .name = p->name, .kind = p->kind, .value_count = p->size,
+                            .alias_count = p->alias_count, .aliases = (const char *const *)p->aliases,
+                            .no_derivative = p->no_grad};
+    memcpy(info.shape, p->shape, sizeof info.shape);
+    abi_write(out, &info, sizeof info);
     return PBDR_OK;
 }

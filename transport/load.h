@@ -55,7 +55,7 @@ static inline mat4 to_mat4(const double m[16])
 /* ---- parameter keys and errors (scene_load.c) ---- */
 
 /* Registers a parameter under "<current key>.<suffix>". */
-pbdr_status add_param(builder *b, const char *suffix, param_kind kind, float *data, size_t size,
+pbdr_status add_param(builder *b, const char *suffix, pbdr_param_kind kind, float *data, size_t size,
                       const int shape[3], uint64_t *version, float lo, float hi, void *owner, float **grad_slot);
 /* Marks the parameter registered last as one whose gradient is refused
  * (why: a static string, e.g. "the Fresnel term's derivative is not implemented"). */

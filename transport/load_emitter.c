@@ -139,8 +139,8 @@ static pbdr_status build_spot(builder *b, xml_query *q, emitter *e)
         return xml_query_fail(q, PBDR_ERROR_PARSE, "'beam_width' must lie in (0, cutoff_angle]");
     e->cutoff_angle = (float)cutoff;
     e->beam_width = (float)beam;
-    pbdr_status st = add_param(b, "intensity.value", PARAM_RGB, &e->intensity.x, 3, NULL, &e->version, 0.f, INFINITY,
-                               e, &e->grad_value);
+    pbdr_status st = add_param(b, "intensity.value", PBDR_PARAM_RGB, &e->intensity.x, 3, NULL, &e->version, 0.f,
+                               INFINITY, e, &e->grad_value);
     if (st != PBDR_OK)
         return q->status = st;
     if (textured) {
@@ -157,10 +157,10 @@ static pbdr_status build_spot(builder *b, xml_query *q, emitter *e)
      * cutoff_angle; equal angles make a hard edge) and no texture, whose
      * lookup would move with the cutoff: pbdr offers them only then. */
     if (!textured && beam < cutoff) {
-        st = add_param(b, "cutoff_angle", PARAM_FLOAT, &e->cutoff_angle, 1, NULL, &e->version, 1e-3f, 179.999f, e,
+        st = add_param(b, "cutoff_angle", PBDR_PARAM_FLOAT, &e->cutoff_angle, 1, NULL, &e->version, 1e-3f, 179.999f, e,
                        &e->grad_cutoff);
         if (st == PBDR_OK)
-            st = add_param(b, "beam_width", PARAM_FLOAT, &e->beam_width, 1, NULL, &e->version, 1e-3f, 179.999f, e,
+            st = add_param(b, "beam_width", PBDR_PARAM_FLOAT, &e->beam_width, 1, NULL, &e->version, 1e-3f, 179.999f, e,
                            &e->grad_beam);
         if (st != PBDR_OK)
             return q->status = st;
@@ -190,7 +190,7 @@ static pbdr_status build_projector(builder *b, xml_query *q, emitter *e)
         return q->status;
     e->projector_tan_half_x = (float)tan_x;
     e->projector_aspect = (float)aspect;
-    if ((st = add_param(b, "scale", PARAM_FLOAT, &e->env_scale, 1, NULL, &e->version, 0.f, INFINITY, e,
+    if ((st = add_param(b, "scale", PBDR_PARAM_FLOAT, &e->env_scale, 1, NULL, &e->version, 0.f, INFINITY, e,
                         &e->grad_scale)) != PBDR_OK)
         return q->status = st;
     return q->status;
@@ -288,7 +288,7 @@ static pbdr_status build_emitter_plugin(builder *b, xml_node *n, shape *attached
         double one[3] = {1, 1, 1};
         xml_color(&q, "intensity", one, v);
         e->intensity = to_vec3(v);
-        add_param(b, "intensity.value", PARAM_RGB, &e->intensity.x, 3, NULL, &e->version, 0.f, INFINITY, e,
+        add_param(b, "intensity.value", PBDR_PARAM_RGB, &e->intensity.x, 3, NULL, &e->version, 0.f, INFINITY, e,
                   &e->grad_value);
         int has_tf = xml_transform(&q, "to_world", m);
         int has_pos = xml_vec3(&q, "position", zero, v);
@@ -301,7 +301,7 @@ static pbdr_status build_emitter_plugin(builder *b, xml_node *n, shape *attached
         double one[3] = {1, 1, 1}, dz[3] = {0, 0, 1};
         xml_color(&q, "irradiance", one, v);
         e->irradiance = to_vec3(v);
-        add_param(b, "irradiance.value", PARAM_RGB, &e->irradiance.x, 3, NULL, &e->version, 0.f, INFINITY, e,
+        add_param(b, "irradiance.value", PBDR_PARAM_RGB, &e->irradiance.x, 3, NULL, &e->version, 0.f, INFINITY, e,
                   &e->grad_value);
         int has_tf = xml_transform(&q, "to_world", m);
         int has_dir = xml_vec3(&q, "direction", dz, v);
@@ -322,7 +322,7 @@ static pbdr_status build_emitter_plugin(builder *b, xml_node *n, shape *attached
         double one[3] = {1, 1, 1};
         xml_color(&q, "radiance", one, v);
         e->constant_radiance = to_vec3(v);
-        add_param(b, "radiance.value", PARAM_RGB, &e->constant_radiance.x, 3, NULL, &e->version, 0.f, INFINITY, e,
+        add_param(b, "radiance.value", PBDR_PARAM_RGB, &e->constant_radiance.x, 3, NULL, &e->version, 0.f, INFINITY, e,
                   &e->grad_value);
         if (q.status == PBDR_OK && (st = set_environment(b, n, e)) != PBDR_OK)
             return st;
@@ -330,9 +330,10 @@ static pbdr_status build_emitter_plugin(builder *b, xml_node *n, shape *attached
         e->type = EMITTER_ENVMAP;
         if (build_envmap(b, &q, e) == PBDR_OK) {
             int shape[3] = {e->env_height, e->env_width, 3};
-            add_param(b, "data", PARAM_TEXTURE, e->env_texels, 3 * (size_t)e->env_width * e->env_height, shape,
+            add_param(b, "data", PBDR_PARAM_TEXTURE, e->env_texels, 3 * (size_t)e->env_width * e->env_height, shape,
                       &e->version, 0.f, INFINITY, e, &e->grad_env);
-            add_param(b, "scale", PARAM_FLOAT, &e->env_scale, 1, NULL, &e->version, 0.f, INFINITY, e, &e->grad_scale);
+            add_param(b, "scale", PBDR_PARAM_FLOAT, &e->env_scale, 1, NULL, &e->version, 0.f, INFINITY, e,
+                      &e->grad_scale);
             if ((st = set_environment(b, n, e)) != PBDR_OK)
                 return st;
         }

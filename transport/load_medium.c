@@ -331,22 +331,23 @@ static pbdr_status build_medium_plugin(builder *b, xml_node *n, medium *m)
 /* Registers a medium's parameters under the builder's current key. */
 static pbdr_status medium_params(builder *b, medium *m)
 {
-    pbdr_status st = add_param(b, "scale", PARAM_FLOAT, &m->scale, 1, NULL, &m->version, 0.f, INFINITY, m,
+    pbdr_status st = add_param(b, "scale", PBDR_PARAM_FLOAT, &m->scale, 1, NULL, &m->version, 0.f, INFINITY, m,
                                &m->grad_scale);
     if (st == PBDR_OK && m->type == MEDIUM_HOMOGENEOUS)
-        st = add_param(b, "sigma_t.value", PARAM_RGB, &m->sigma_t.x, 3, NULL, &m->version, 0.f, INFINITY, m,
+        st = add_param(b, "sigma_t.value", PBDR_PARAM_RGB, &m->sigma_t.x, 3, NULL, &m->version, 0.f, INFINITY, m,
                        &m->grad_sigma_t);
     if (st == PBDR_OK && m->type == MEDIUM_HETEROGENEOUS) {
         grid *g = m->sigma_t_grid;
-        st = add_param(b, "sigma_t.data", PARAM_GRID, g->brick_data, g->brick_count * GRID_BRICK_VOXELS * g->channels,
-                       g->res, &g->version, 0.f, INFINITY, g, &g->grad);
+        st = add_param(b, "sigma_t.data", PBDR_PARAM_GRID, g->brick_data,
+                       g->brick_count * GRID_BRICK_VOXELS * g->channels, g->res, &g->version, 0.f, INFINITY, g,
+                       &g->grad);
     }
     if (st == PBDR_OK && m->albedo_grid) {
         grid *g = m->albedo_grid;
-        st = add_param(b, "albedo.data", PARAM_GRID, g->brick_data, g->brick_count * GRID_BRICK_VOXELS * g->channels,
-                       g->res, &g->version, 0.f, 1.f, g, &g->grad);
+        st = add_param(b, "albedo.data", PBDR_PARAM_GRID, g->brick_data,
+                       g->brick_count * GRID_BRICK_VOXELS * g->channels, g->res, &g->version, 0.f, 1.f, g, &g->grad);
     } else if (st == PBDR_OK) {
-        st = add_param(b, "albedo.value", PARAM_RGB, &m->albedo.x, 3, NULL, &m->version, 0.f, 1.f, m,
+        st = add_param(b, "albedo.value", PBDR_PARAM_RGB, &m->albedo.x, 3, NULL, &m->version, 0.f, 1.f, m,
                        &m->grad_albedo);
     }
     return st;

@@ -656,7 +656,7 @@ pbdr_status shapes_add_params(builder *b)
         char name[768];
         snprintf(name, sizeof name, "%s.vertex_positions", s->id);
         int shape3[3] = {(int)s->vertex_count, 3, 0};
-        pbdr_status st = params_add(b->ctx, &sc->params, name, PARAM_ARRAY, s->positions, 3 * s->vertex_count,
+        pbdr_status st = params_add(b->ctx, &sc->params, name, PBDR_PARAM_ARRAY, s->positions, 3 * s->vertex_count,
                                     shape3, &s->version, -INFINITY, INFINITY, s, &s->grad_positions, NULL);
         if (st != PBDR_OK)
             return st;

@@ -55,7 +55,7 @@ pbdr_status constant_texture(builder *b, int channels, vec3 value, const texture
 
 /* Registers a texture's parameter under the builder's key, held to the
  * use's range, its gradient refused when the use says so. */
-static pbdr_status add_use_param(builder *b, const char *suffix, param_kind kind, float *data, size_t size,
+static pbdr_status add_use_param(builder *b, const char *suffix, pbdr_param_kind kind, float *data, size_t size,
                                  const int shape[3], uint64_t *version, texture_use use, void *owner, float **grad)
 {
     pbdr_status st = add_param(b, suffix, kind, data, size, shape, version, use.lo, use.hi, owner, grad);
@@ -182,7 +182,7 @@ static pbdr_status build_bitmap(builder *b, xml_node *n, texture_use use, const 
     image_free(&img);
     int shape[3] = {t->height, t->width, t->channels};
     *out = t;
-    return add_use_param(b, "data", PARAM_TEXTURE, t->texels, (size_t)t->channels * npix, shape, &t->version, use,
+    return add_use_param(b, "data", PBDR_PARAM_TEXTURE, t->texels, (size_t)t->channels * npix, shape, &t->version, use,
                          t, &t->grad);
 }
 
@@ -273,7 +273,7 @@ static pbdr_status build_texture_volume(builder *b, xml_node *v, texture_use use
     t->channels = use.channels;
     t->volume = g;
     *out = t;
-    return add_use_param(b, "data", PARAM_GRID, g->brick_data, g->brick_count * GRID_BRICK_VOXELS * g->channels,
+    return add_use_param(b, "data", PBDR_PARAM_GRID, g->brick_data, g->brick_count * GRID_BRICK_VOXELS * g->channels,
                          g->res, &g->version, use, g, &g->grad);
 }
 
@@ -340,7 +340,7 @@ static pbdr_status build_rawconstant(builder *b, xml_node *n, texture_use use, c
     if (st == PBDR_OK) {
         texture *t = (texture *)*out;
         int shape[3] = {use.channels, 0, 0};
-        st = add_use_param(b, "value", use.channels == 3 ? PARAM_RGB : PARAM_FLOAT, &t->value.x,
+        st = add_use_param(b, "value", use.channels == 3 ? PBDR_PARAM_RGB : PBDR_PARAM_FLOAT, &t->value.x,
                            (size_t)use.channels, shape, &t->version, use, t, &t->grad);
     }
     return st;
@@ -427,9 +427,9 @@ pbdr_status mesh_attributes_add_params(builder *b)
             char name[768];
             snprintf(name, sizeof name, "%s.%s", s->id, a->name);
             int shape3[3] = {(int)rows, a->channels, 0};
-            pbdr_status st = params_add(b->ctx, &sc->params, name, PARAM_ARRAY, a->data, rows * (size_t)a->channels,
-                                        shape3, &s->attribute_version, -INFINITY, INFINITY, s, &s->attribute_grad[k],
-                                        NULL);
+            pbdr_status st = params_add(b->ctx, &sc->params, name, PBDR_PARAM_ARRAY, a->data,
+                                        rows * (size_t)a->channels, shape3, &s->attribute_version, -INFINITY,
+                                        INFINITY, s, &s->attribute_grad[k], NULL);
             if (st != PBDR_OK)
                 return st;
         }
@@ -527,7 +527,7 @@ static pbdr_status texture_use_param(builder *b, xml_query *q, const char *name,
         char suffix[256];
         int shape[3] = {use.channels, 0, 0};
         snprintf(suffix, sizeof suffix, "%s.value", name);
-        st = add_use_param(b, suffix, use.channels == 3 ? PARAM_RGB : PARAM_FLOAT, &t->value.x,
+        st = add_use_param(b, suffix, use.channels == 3 ? PBDR_PARAM_RGB : PBDR_PARAM_FLOAT, &t->value.x,
                            (size_t)use.channels, shape, &t->version, use, t, &t->grad);
     }
     return q->status = st;

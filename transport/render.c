@@ -176,11 +176,6 @@ static void render_tile(void *user, size_t tile, int thread)
         job->progress(job->progress_user, done, (size_t)lay->tiles_x * lay->tiles_y);
 }
 
-void pbdr_render_options_init(pbdr_render_options *options)
-{
-    memset(options, 0, sizeof *options);
-}
-
 pbdr_status render_image(pbdr_context *ctx, const pbdr_scene *sc, const pbdr_render_options *opt,
                          image *out, pbdr_render_stats *stats)
 {
@@ -273,6 +268,7 @@ pbdr_status render_image(pbdr_context *ctx, const pbdr_scene *sc, const pbdr_ren
     clock_gettime(CLOCK_MONOTONIC, &t1);
     if (stats) {
         memset(stats, 0, sizeof *stats);
+        stats->size = sizeof *stats;
         stats->seconds = (double)(t1.tv_sec - t0.tv_sec) + 1e-9 * (double)(t1.tv_nsec - t0.tv_nsec);
         stats->samples = (uint64_t)job.lay.sample_w * job.lay.sample_h * job.count;
         for (int i = 0; i < ctx->threads; i++)

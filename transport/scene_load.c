@@ -26,7 +26,7 @@ static void object_key(builder *b, const xml_node *n, const char *role, char *ou
 /* Registers a parameter under "<current key>.<suffix>"; an object with its own
  * id reached through a parent also answers to the parent's path
  * (e.g. volume_bounds.interior_medium.sigma_t.data for <medium id="smoke">). */
-pbdr_status add_param(builder *b, const char *suffix, param_kind kind, float *data, size_t size,
+pbdr_status add_param(builder *b, const char *suffix, pbdr_param_kind kind, float *data, size_t size,
                              const int shape[3], uint64_t *version, float lo, float hi, void *owner,
                              float **grad_slot)
 {
