@@ -89,6 +89,7 @@ pkg.generate(libpbdr, name : 'pbdr', description : 'physics-based differentiable
 
 subdir('cli')
 subdir('scenes')
+subdir('python')
 subdir('tests')
 if get_option('fuzz')
   subdir('tests/fuzz')

@@ -51,11 +51,16 @@ test_sources = files(
   'test_moving.c',
   'test_texture_demo.c',
   'test_abi.c',
+  'test_python.c',
   # the texture demo's metrics (texture error, texel visibility)
   '../demos/texture/texmetrics.c',
 )
 test_args = ['-DPBDR_SOURCE_DIR="' + meson.project_source_root() + '"',
              '-DPBDR_BUILD_DIR="' + meson.project_build_root() + '"']
+# The Python tests run the Python that has NumPy (python/meson.build).
+if py.found()
+  test_args += '-DPBDR_PYTHON="' + py.full_path() + '"'
+endif
 # The MPI tests start mpirun; without MPI they skip, saying why.
 if mpi_dep.found() and mpirun.found()
   test_args += '-DPBDR_MPIRUN="' + mpirun.full_path() + '"'

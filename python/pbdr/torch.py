@@ -1,0 +1,135 @@
+"""A pbdr render inside a PyTorch graph.
+
+    import pbdr, pbdr.torch
+    p = scene.param("smoke.sigma_t.data").enable_grad()
+    sigma = pbdr.torch.tensor(p)                  # a leaf tensor over pbdr's own buffer
+    opt = torch.optim.Adam([sigma], lr=0.05)
+    for it in range(100):
+        img = pbdr.torch.render(scene, [p], [sigma], spp=8, seed=2 * it)
+        loss = ((img - target) ** 2).mean() + other_terms
+        opt.zero_grad(); loss.backward(); opt.step()
+
+The forward pass writes each value tensor into its parameter (nothing to
+copy when the tensor is pbdr.torch.tensor(p), which shares the memory),
+calls Param.changed() and renders; the image tensor shares pbdr's image
+buffer. The backward pass runs pbdr_adjoint with the incoming image
+gradient (seed adjoint_seed, by default seed + 1, so that the two passes'
+noise is independent) and returns each parameter's gradient. Tensors must
+be CPU float32.
+"""
+
+import numpy as np
+import torch
+
+from . import InvalidArgumentError
+
+
+def tensor(param, requires_grad=True):
+    """A CPU float32 tensor sharing `param`'s data (no copy), with the
+    shape of param.data; enables the parameter's gradient when it requires
+    one. Optimisers updating it in place update the scene."""
+    if requires_grad:
+        param.enable_grad()
+    t = torch.from_numpy(param.data)
+    return t.requires_grad_(requires_grad)
+
+
+def grad_tensor(param):
+    """The parameter's gradient buffer as a tensor (shared, no copy)."""
+    g = param.grad
+    return None if g is None else torch.from_numpy(g)
+
+
+def _shares(t, a):
+    return t.data_ptr() == a.ctypes.data and tuple(t.shape) == a.shape and t.is_contiguous()
+
+
+def _write(params, values):
+    for p, v in zip(params, values):
+        dst = p.data
+        if not _shares(v, dst):
+            src = v.detach()
+            if src.dtype != torch.float32 or src.device.type != "cpu":
+                raise InvalidArgumentError("pbdr.torch: the value of %r must be a CPU float32 tensor, not %s on %s"
+                                           % (p.name, src.dtype, src.device))
+            if src.numel() != dst.size:
+                raise InvalidArgumentError("pbdr.torch: %r holds %d values, the tensor %d"
+                                           % (p.name, dst.size, src.numel()))
+            dst[...] = src.reshape(dst.shape).numpy()
+        p.changed()
+
+
+class Render(torch.autograd.Function):
+    """render(scene, params, values, ...) as an autograd function: the
+    first argument bundles the non-tensor settings."""
+
+    @staticmethod
+    def forward(ctx, settings, *values):
+        scene, params = settings["scene"], settings["params"]
+        for p, v in zip(params, values):
+            if v.requires_grad:
+                p.enable_grad()
+        _write(params, values)
+        stats = {}
+        img = scene.render(spp=settings["spp"], seed=settings["seed"], sensor=settings["sensor"], stats=stats)
+        if settings["stats"] is not None:
+            settings["stats"]["render_seconds"] = settings["stats"].get("render_seconds", 0.0) + stats["seconds"]
+        ctx.settings = settings
+        ctx.save_for_backward(*values)
+        return torch.from_numpy(img)
+
+    @staticmethod
+    def backward(ctx, grad_image):
+        s = ctx.settings
+        scene, params = s["scene"], s["params"]
+        values = ctx.saved_tensors
+        # Another forward pass may have written other values since.
+        _write(params, values)
+        scene.zero_grad()
+        stats = scene.adjoint(grad_image.detach().to(torch.float32).contiguous().numpy(), spp=s["adjoint_spp"],
+                              seed=s["adjoint_seed"], sensor=s["sensor"], **s["adjoint_options"])
+        if s["stats"] is not None:
+            s["stats"]["adjoint_seconds"] = s["stats"].get("adjoint_seconds", 0.0) + stats["seconds"]
+        grads = []
+        for i, (p, v) in enumerate(zip(params, values)):
+            if ctx.needs_input_grad[i + 1]:
+                # A copy: pbdr's buffer is zeroed and refilled by the next
+                # backward pass, while autograd may keep this tensor as .grad.
+                grads.append(torch.from_numpy(p.grad.copy()).reshape(v.shape))
+            else:
+                grads.append(None)
+        return (None,) + tuple(grads)
+
+
+def render(scene, params, values, spp=None, seed=None, sensor=0, adjoint_spp=None, adjoint_seed=None, stats=None,
+           **adjoint_options):
+    """Renders `scene` with params[i] set to values[i] (tensors): a float32
+    (h, w, 3) tensor that back-propagates into the values. adjoint_spp:
+    samples of the backward pass (None: spp); adjoint_seed None: seed + 1
+    (seed None: the scene's seed and pbdr's adjoint default). Further
+    keywords (method, density, boundary, edge_spp) go to Scene.adjoint. A
+    dict passed as `stats` accumulates render_seconds and adjoint_seconds
+    (the time spent in pbdr's passes)."""
+    params, values = list(params), list(values)
+    if len(params) != len(values):
+        raise InvalidArgumentError("pbdr.torch.render: %d parameters but %d values" % (len(params), len(values)))
+    if adjoint_seed is None:
+        adjoint_seed = seed + 1 if seed is not None else 1
+    settings = {"scene": scene, "params": params, "spp": spp, "seed": seed, "sensor": sensor,
+                "adjoint_spp": adjoint_spp if adjoint_spp is not None else spp, "adjoint_seed": adjoint_seed,
+                "adjoint_options": adjoint_options, "stats": stats}
+    return Render.apply(settings, *values)
+
+
+def grid_dense(param, values):
+    """A differentiable dense (z, y, x[, c]) view of a grid parameter's
+    brick tensor (e.g. for a smoothness term): a gather through the
+    layout's brick index; voxels not stored read the background."""
+    l = param.layout
+    if l is None:
+        raise InvalidArgumentError("%r is not a grid" % param.name)
+    idx = torch.from_numpy(param._dense_index())
+    flat = values.reshape(-1, l.channels)
+    bg = torch.from_numpy(np.asarray(l.background, np.float32))
+    out = torch.where((idx >= 0)[..., None], flat[idx.clamp(min=0)], bg)
+    return out.reshape(l.shape)
