@@ -53,7 +53,7 @@ def image_loss(scene, targets, spp=64):
                           for v, t in enumerate(targets)]))
 
 
-def fit(iterations=40, n=16, res=24, spp=8, lr=0.5, init=1.0, tv=1e-4, threads=None, quiet=False):
+def fit(iterations=40, n=8, res=24, spp=8, lr=0.5, init=1.0, tv=1e-4, threads=None, quiet=False):
     ctx = pbdr.Context(threads=threads)
     xml = SCENE.format(sensors="\n".join(SENSOR.format(o=o, up=up) for o, up in VIEWS))
     with tempfile.TemporaryDirectory() as tmp:
@@ -96,5 +96,6 @@ def fit(iterations=40, n=16, res=24, spp=8, lr=0.5, init=1.0, tv=1e-4, threads=N
 
 
 if __name__ == "__main__":
+    torch.set_num_threads(1)  # PyTorch's idle threads would spin against pbdr's
     first, last, first_err, err = fit(int(sys.argv[1]) if len(sys.argv) > 1 else 40)
     sys.exit(0 if last < first and err < first_err else 1)

@@ -44,9 +44,11 @@ def _shares(t, a):
     return t.data_ptr() == a.ctypes.data and tuple(t.shape) == a.shape and t.is_contiguous()
 
 
-def _write(params, values):
+def _write(params, values, only_if_different=False):
     for p, v in zip(params, values):
         dst = p.data
+        if only_if_different and (_shares(v, dst) or np.array_equal(v.detach().reshape(dst.shape).numpy(), dst)):
+            continue
         if not _shares(v, dst):
             src = v.detach()
             if src.dtype != torch.float32 or src.device.type != "cpu":
@@ -83,8 +85,10 @@ class Render(torch.autograd.Function):
         s = ctx.settings
         scene, params = s["scene"], s["params"]
         values = ctx.saved_tensors
-        # Another forward pass may have written other values since.
-        _write(params, values)
+        # Another forward pass may have written other values since (a
+        # tensor sharing the parameter's memory cannot differ: autograd's
+        # version check refuses in-place changes to saved tensors).
+        _write(params, values, only_if_different=True)
         scene.zero_grad()
         stats = scene.adjoint(grad_image.detach().to(torch.float32).contiguous().numpy(), spp=s["adjoint_spp"],
                               seed=s["adjoint_seed"], sensor=s["sensor"], **s["adjoint_options"])
