@@ -242,6 +242,22 @@ def test_distributed_single_process():
     ctx.distributed_finalize()  # nothing to finalise: not an error
 
 
+def test_distributed_init_and_finalize_in_a_process_of_its_own():
+    # MPI is initialised once per process: a child keeps it out of this one
+    import subprocess
+    code = ("import pbdr, numpy as np\n"
+            "c = pbdr.Context(threads=1)\n"
+            "rank, size = c.distributed_init()\n"
+            "a = np.arange(4, dtype=np.float32); c.distributed_sum(a)\n"
+            "c.distributed_agree(True)\n"
+            "try:\n    c.distributed_agree(pbdr.NumericError('x'))\nexcept pbdr.NumericError:\n    print('agreed')\n"
+            "c.distributed_finalize()\n"
+            "print(rank, size, a.tolist())\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "agreed" in r.stdout and "0 1 [0.0, 1.0, 2.0, 3.0]" in r.stdout, r.stdout
+
+
 def _cloud(tmp, density, res=8, albedo=None):
     path = os.path.join(tmp, "grid%d.vol" % res)
     pbdr.write_vol(path, density, bbox=((0, 0, 0), (1, 1, 1)))
