@@ -50,16 +50,27 @@ test_sources = files(
   'test_texture.c',
   'test_moving.c',
   'test_texture_demo.c',
+  'test_abi.c',
+  'test_python.c',
   # the texture demo's metrics (texture error, texel visibility)
   '../demos/texture/texmetrics.c',
 )
 test_args = ['-DPBDR_SOURCE_DIR="' + meson.project_source_root() + '"',
              '-DPBDR_BUILD_DIR="' + meson.project_build_root() + '"']
+# The Python tests run the Python that has NumPy (python/meson.build).
+if py.found()
+  test_args += '-DPBDR_PYTHON="' + py.full_path() + '"'
+endif
 # The MPI tests start mpirun; without MPI they skip, saying why.
 if mpi_dep.found() and mpirun.found()
   test_args += '-DPBDR_MPIRUN="' + mpirun.full_path() + '"'
   executable('pbdr-mpi-check', 'mpi_check.c', dependencies : pbdr_internal_dep)
 endif
+# A program built against older options and stats structs, linked with the
+# shared library as a user's program is (test_abi.c runs it).
+executable('pbdr-abi-old', 'abi_old_program.c',
+  include_directories : include_directories('../include'),
+  link_with : libpbdr)
 # libjpeg writes and decodes the JPEG files of test_image_formats.c.
 pbdr_tests = executable('pbdr-tests', test_sources,
   dependencies : [pbdr_internal_dep, dependency('libjpeg')],
