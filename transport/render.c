@@ -96,7 +96,7 @@ float *film_weight_sums(const sensor *s, const film_layout *lay, int spp, uint64
             for (int k = 0; k < spp; k++) {
                 rng r = rng_for_path(seed, pixel, (uint64_t)k);
                 float fx = film_sample_position(px, rng_next(&r)), fy = film_sample_position(py, rng_next(&r));
-                int x0, y0;
+                int x0 = 0, y0 = 0; /* set when a weight is nonzero */
                 int nx = film_filter_weights(s, fx, lay->border, &x0, wx);
                 int ny = film_filter_weights(s, fy, lay->border, &y0, wy);
                 for (int j = 0; j < ny; j++) {
