@@ -40,6 +40,7 @@ test_sources = files(
   'test_distributed.c',
   'mpi_util.c',
   'test_examples.c',
+  'test_filters.c',
   'test_corpus.c',
   'test_triangles2d.c',
   # the two-triangle toy problem's module, tested here and run by demos/triangles2d

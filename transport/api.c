@@ -104,7 +104,7 @@ size_t pbdr_scene_describe(const pbdr_scene *sc, char *buf, size_t size)
             sc->integrator.rr_depth, sc->integrator.hide_emitters ? ", hide_emitters" : "");
     for (size_t i = 0; i < sc->sensor_count; i++) {
         const sensor *s = &sc->sensors[i];
-        static const char *const filters[] = {"box", "tent", "gaussian"};
+        static const char *const filters[] = {"box", "tent", "gaussian", "mitchell", "catmullrom", "lanczos"};
         fprintf(f, "sensor %zu%s%s: %s, %dx%d film (crop %dx%d+%d+%d), %s filter radius %.2g, %d spp, seed %llu\n",
                 i, s->id ? " " : "", s->id ? s->id : "", sensor_names[s->type], s->width, s->height, s->crop_w, s->crop_h, s->crop_x,
                 s->crop_y, filters[s->filter], s->filter_radius, s->spp, (unsigned long long)s->seed);

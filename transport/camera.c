@@ -170,6 +170,28 @@ float filter_eval_1d(const sensor *s, float x)
         float bias = expf(alpha * s->filter_radius * s->filter_radius);
         return maxf(0.f, expf(alpha * x * x) - bias);
     }
+    case FILTER_MITCHELL:
+    case FILTER_CATMULLROM: {
+        /* Mitchell and Netravali 1988, eq. 8: a cubic on [0, 1) and [1, 2) of
+         * |x| (catmullrom is B = 0, C = 1/2); the radius is 2. */
+        float B = s->filter_b, C = s->filter_c, a = fabsf(x), a2 = a * a, a3 = a2 * a;
+        if (a < 1.f)
+            return ((12.f - 9.f * B - 6.f * C) * a3 + (-18.f + 12.f * B + 6.f * C) * a2 + (6.f - 2.f * B)) / 6.f;
+        if (a < 2.f)
+            return ((-B - 6.f * C) * a3 + (6.f * B + 30.f * C) * a2 + (-12.f * B - 48.f * C) * a + (8.f * B + 24.f * C)) /
+                   6.f;
+        return 0.f;
+    }
+    case FILTER_LANCZOS: {
+        /* sinc(x) sinc(x / lobes), sinc(y) = sin(pi y) / (pi y), zero beyond the lobes (the radius) */
+        float a = fabsf(x);
+        if (a < 0x1p-24f)
+            return 1.f;
+        if (a > s->filter_radius)
+            return 0.f;
+        float x1 = PI_F * a, x2 = x1 / s->filter_radius;
+        return sinf(x1) * sinf(x2) / (x1 * x2);
+    }
     }
     return 0.f;
 }

@@ -81,8 +81,25 @@ static pbdr_status build_film(builder *b, xml_node *n, sensor *s)
             s->filter = FILTER_GAUSSIAN;
             s->filter_stddev = (float)xml_float(&fq, "stddev", 0.5);
             s->filter_radius = 4.f * s->filter_stddev;
+        } else if (strcmp(ft, "mitchell") == 0) {
+            s->filter = FILTER_MITCHELL;
+            s->filter_radius = 2.f;
+            s->filter_b = (float)xml_float(&fq, "B", 1.0 / 3.0);
+            s->filter_c = (float)xml_float(&fq, "C", 1.0 / 3.0);
+            if (fq.status == PBDR_OK && !(isfinite(s->filter_b) && isfinite(s->filter_c)))
+                xml_query_fail(&fq, PBDR_ERROR_PARSE, "'B' and 'C' must be finite");
+        } else if (strcmp(ft, "catmullrom") == 0) {
+            s->filter = FILTER_CATMULLROM;
+            s->filter_radius = 2.f;
+            s->filter_b = 0.f;
+            s->filter_c = 0.5f;
+        } else if (strcmp(ft, "lanczos") == 0) {
+            /* Mitsuba reads the number of lobes as an integer: the radius */
+            s->filter = FILTER_LANCZOS;
+            s->filter_radius = (float)xml_int(&fq, "lobes", 3);
         } else {
-            return node_fail(b, f, PBDR_ERROR_UNSUPPORTED, "unsupported filter (supported: box, tent, gaussian)");
+            return node_fail(b, f, PBDR_ERROR_UNSUPPORTED,
+                             "unsupported filter (supported: box, tent, gaussian, mitchell, catmullrom, lanczos)");
         }
         if (fq.status == PBDR_OK && !(s->filter_radius > 0.f && s->filter_radius <= 6.f))
             xml_query_fail(&fq, PBDR_ERROR_PARSE, "the filter radius must lie in (0, 6] pixels");

@@ -176,7 +176,12 @@ typedef struct emitter_sample {
 
 /* ------------------------------------------------------------------ sensor */
 
-typedef enum filter_type { FILTER_BOX, FILTER_TENT, FILTER_GAUSSIAN } filter_type;
+/* Mitsuba's reconstruction filters (src/rfilters/): box, tent, gaussian,
+ * and the cubic mitchell (B, C) and catmullrom (B = 0, C = 1/2) of radius 2,
+ * and lanczos (radius = lobes). */
+typedef enum filter_type {
+    FILTER_BOX, FILTER_TENT, FILTER_GAUSSIAN, FILTER_MITCHELL, FILTER_CATMULLROM, FILTER_LANCZOS
+} filter_type;
 
 /* hdrfilm pixel formats: what the rendered image holds. */
 typedef enum pixel_format { PIXEL_RGB, PIXEL_RGBA, PIXEL_Y, PIXEL_YA } pixel_format;
@@ -206,6 +211,7 @@ typedef struct sensor {
     filter_type filter;
     float filter_radius;
     float filter_stddev;       /* gaussian */
+    float filter_b, filter_c;  /* mitchell, catmullrom: Mitchell and Netravali's B and C */
     int spp;
     uint64_t seed;
     const medium *medium;      /* the medium the camera sits in, or NULL */
