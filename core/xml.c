@@ -15,7 +15,10 @@
  *  - <include> and <path> follow the search-path rules described in xml.h;
  *    an included file is parsed into the same document (one set of defines,
  *    ids and refs), its elements at the depth of the <include>;
- *  - a <spectrum> is kept as written; xml_color converts it, knowing its use.
+ *  - a <spectrum> is kept as written; xml_color converts it, knowing its use;
+ *  - a file older than version 2.0 is upgraded as it is read, as Mitsuba 3's
+ *    parser does (src/core/parser.cpp, upgrade_from_v1): see upgrade_v1_name
+ *    and upgrade_v1_node.
  * Everything is checked, so a bad file fails with "FILE:LINE: message". */
 #ifndef _GNU_SOURCE
 #define _GNU_SOURCE /* strtod_l */
@@ -104,6 +107,7 @@ typedef struct parser {
     open_file open[XML_MAX_INCLUDE_DEPTH + 1]; /* the scene file and the includes being read */
     int open_count;
     int include_depth;      /* includes enclosing the file being read */
+    int upgrade_v1;         /* the file being read is older than version 2.0 (its names are upgraded) */
     size_t include_count;   /* <include>s read so far */
     size_t bytes_read;      /* of every file read so far, against XML_MAX_FILE_BYTES */
     locale_t c_locale; /* numbers are parsed in the "C" locale whatever the host set */
@@ -639,6 +643,47 @@ static pbdr_status check_name_unused(parser *p, const xml_node *owner, const cha
                    position(p, first_file, first, where, sizeof where));
 }
 
+/* ---- scenes older than version 2.0 ------------------------------------- */
+
+/* Mitsuba 3's camel_to_underscore_case: at each lower-case letter followed
+ * by an upper-case one, an underscore, and that upper-case letter and the
+ * ones right after it in lower case ("toWorld" -> "to_world", "intIOR" ->
+ * "int_ior"). Idempotent. Caller frees; NULL when out of memory. */
+static char *camel_to_underscore(const char *name)
+{
+    size_t n = strlen(name);
+    char *out = malloc(2 * n + 1), *o = out;
+    if (!out)
+        return NULL;
+    for (size_t i = 0; i < n; i++) {
+        unsigned char c = (unsigned char)name[i];
+        if (i > 0 && islower((unsigned char)name[i - 1]) && isupper(c)) {
+            *o++ = '_';
+            *o++ = (char)tolower(c);
+            while (i + 1 < n && isupper((unsigned char)name[i + 1]))
+                *o++ = (char)tolower((unsigned char)name[++i]);
+        } else {
+            *o++ = (char)c;
+        }
+    }
+    *o = '\0';
+    return out;
+}
+
+/* The name of a property or named child in a file older than 2.0, in the
+ * underscore case of version 2 (upgrade_from_v1's first step; <default>
+ * names and $references are not property names and stay as written). Takes
+ * ownership of *name; fails only when out of memory. */
+static pbdr_status upgrade_v1_name(parser *p, char **name)
+{
+    if (!p->upgrade_v1 || !*name)
+        return PBDR_OK;
+    char *upgraded = camel_to_underscore(*name);
+    free(*name);
+    *name = upgraded;
+    return upgraded ? PBDR_OK : out_of_memory(p);
+}
+
 /* Appends a child; takes ownership of name. */
 static pbdr_status child_add(parser *p, xml_node *owner, char *name, xml_node *node, int line, int is_ref)
 {
@@ -657,7 +702,9 @@ static pbdr_status child_add(parser *p, xml_node *owner, char *name, xml_node *n
 /* Appends a property; takes ownership of its strings (also on failure). */
 static pbdr_status prop_add(parser *p, xml_node *owner, xml_prop *prop)
 {
-    pbdr_status st = check_name_unused(p, owner, prop->name, prop->line);
+    pbdr_status st = upgrade_v1_name(p, &prop->name);
+    if (st == PBDR_OK)
+        st = check_name_unused(p, owner, prop->name, prop->line);
     if (st == PBDR_OK && !reserve_one_more((void **)&owner->props, owner->prop_count, sizeof *owner->props))
         st = out_of_memory(p);
     if (st != PBDR_OK) {
@@ -1197,7 +1244,9 @@ static pbdr_status parse_transform_ops(parser *p, const xmlNode *el, int depth, 
                 return st;
             continue;
         }
-        const tag_info *t = c->ns ? NULL : find_tag(el_name(c));
+        /* Mitsuba 3 before 3.6 also renamed the <lookAt> of files older than 2.0 */
+        const char *op_name = p->upgrade_v1 && strcmp(el_name(c), "lookAt") == 0 ? "lookat" : el_name(c);
+        const tag_info *t = c->ns ? NULL : find_tag(op_name);
         if (!t || t->kind != TAG_TRANSFORM_OP)
             return fail_at(p, line_of(c), PBDR_ERROR_PARSE,
                            "<transform> can only contain translate, rotate, scale, matrix and "
@@ -1225,6 +1274,75 @@ static pbdr_status parse_transform_ops(parser *p, const xmlNode *el, int depth, 
 
 static pbdr_status parse_element(parser *p, const xmlNode *el, xml_node *owner, int depth);
 static pbdr_status parse_version(parser *p, int line, const char *text, int version[3]);
+
+/* The rest of Mitsuba's upgrade_from_v1, once an object of a file older than
+ * 2.0 holds all its (already renamed) properties: a `diffuse` BSDF's
+ * diffuse_reflectance is its reflectance, and uoffset, voffset, uscale and
+ * vscale (defaults 0, 0, 1, 1) become the transform to_uv =
+ * scale(uscale, vscale, 1) * translate(uoffset, voffset, 0). */
+static pbdr_status upgrade_v1_node(parser *p, xml_node *n)
+{
+    pbdr_status st = PBDR_OK;
+    if (n->type && strcmp(n->type, "diffuse") == 0) {
+        char **name = NULL;
+        int line = 0;
+        for (size_t i = 0; i < n->prop_count && !name; i++)
+            if (strcmp(n->props[i].name, "diffuse_reflectance") == 0)
+                name = &n->props[i].name, line = n->props[i].line;
+        for (size_t i = 0; i < n->child_count && !name; i++)
+            if (n->children[i].name && strcmp(n->children[i].name, "diffuse_reflectance") == 0)
+                name = &n->children[i].name, line = n->children[i].line;
+        if (name && (st = check_name_unused(p, n, "reflectance", line)) == PBDR_OK) {
+            char *renamed = strdup("reflectance");
+            if (!renamed)
+                return out_of_memory(p);
+            free(*name);
+            *name = renamed;
+        }
+    }
+    if (st != PBDR_OK)
+        return st;
+    static const char *const uv_names[4] = {"uoffset", "voffset", "uscale", "vscale"};
+    double uv[4] = {0.0, 0.0, 1.0, 1.0};
+    int line = 0;
+    for (size_t i = 0; i < n->prop_count; i++)
+        for (int k = 0; k < 4; k++) {
+            const xml_prop *pr = &n->props[i];
+            if (strcmp(pr->name, uv_names[k]) != 0)
+                continue;
+            if (pr->type != XML_PROP_FLOAT && pr->type != XML_PROP_INTEGER)
+                return fail_at(p, pr->line, PBDR_ERROR_PARSE,
+                               "'%s' must be a number (a version 1 texture offset or scale)", pr->name);
+            uv[k] = pr->number;
+            line = line ? line : pr->line;
+        }
+    if (!line)
+        return PBDR_OK;
+    size_t kept = 0;
+    for (size_t i = 0; i < n->prop_count; i++) {
+        xml_prop *pr = &n->props[i];
+        int k = 0;
+        while (k < 4 && strcmp(pr->name, uv_names[k]) != 0)
+            k++;
+        if (k < 4) {
+            free(pr->name);
+            free(pr->string);
+            spectrum_free(&pr->spectrum);
+        } else {
+            n->props[kept++] = *pr;
+        }
+    }
+    n->prop_count = kept;
+    xml_prop to_uv = {.type = XML_PROP_TRANSFORM, .line = line};
+    if (!(to_uv.name = strdup("to_uv")))
+        return out_of_memory(p);
+    matrix_identity(to_uv.matrix);
+    to_uv.matrix[0] = uv[2];
+    to_uv.matrix[3] = uv[2] * uv[0];
+    to_uv.matrix[5] = uv[3];
+    to_uv.matrix[7] = uv[3] * uv[1];
+    return prop_add(p, n, &to_uv);
+}
 
 static pbdr_status parse_object_body(parser *p, const xmlNode *el, xml_node *node, int depth)
 {
@@ -1262,6 +1380,7 @@ static pbdr_status parse_object(parser *p, const xmlNode *el, const tag_info *t,
         st = require_attr(p, el, t, &a, "version", &version);
         if (st == PBDR_OK)
             st = parse_version(p, line, version, v);
+        p->upgrade_v1 = st == PBDR_OK && v[0] < 2;
     }
     xml_node *node = NULL;
     if (st == PBDR_OK && !(node = node_new(p, t->name, line)))
@@ -1273,9 +1392,12 @@ static pbdr_status parse_object(parser *p, const xmlNode *el, const tag_info *t,
             st = id_register(p, node->id, node, line);
     }
     if (st == PBDR_OK) {
+        /* an include's name belongs to the including file (upgraded there) */
         char *child_name = name_override ? strdup(name_override) : attr_take(t, &a, "name");
         if (name_override && !child_name)
             st = out_of_memory(p);
+        else if (!name_override)
+            st = upgrade_v1_name(p, &child_name);
         node->name = child_name ? strdup(child_name) : NULL;
         if (st != PBDR_OK || (child_name && !node->name)) {
             free(child_name);
@@ -1287,6 +1409,8 @@ static pbdr_status parse_object(parser *p, const xmlNode *el, const tag_info *t,
     attrs_free(&a);
     if (st == PBDR_OK)
         st = parse_object_body(p, el, node, depth);
+    if (st == PBDR_OK && p->upgrade_v1)
+        st = upgrade_v1_node(p, node);
     return st;
 }
 
@@ -1456,7 +1580,10 @@ static pbdr_status parse_ref(parser *p, const xmlNode *el, const tag_info *t, xm
         st = out_of_memory(p);
     if (st == PBDR_OK) {
         size_t index = owner->child_count;
-        st = child_add(p, owner, attr_take(t, &a, "name"), NULL, line, 1);
+        char *name = attr_take(t, &a, "name");
+        st = upgrade_v1_name(p, &name);
+        if (st == PBDR_OK)
+            st = child_add(p, owner, name, NULL, line, 1);
         if (st == PBDR_OK)
             p->refs[p->ref_count++] = (pending_ref){owner, index, attr_take(t, &a, "id"), p->file, line};
     }
@@ -1608,6 +1735,8 @@ static pbdr_status parse_included_root(parser *p, const xmlNode *root, xml_node 
     attrs_free(&a);
     if (st != PBDR_OK)
         return st;
+    /* without a version: not upgraded (Mitsuba 3 before 3.6 upgraded by the version attribute only) */
+    p->upgrade_v1 = version && v[0] < 2;
     p->scene = root;
     return parse_object_body(p, root, owner, depth - 1);
 }
@@ -1651,6 +1780,7 @@ static pbdr_status parse_include(parser *p, const xmlNode *el, const tag_info *t
     if (st == PBDR_OK) {
         const char *file = p->file, *file_dir = p->dir;
         const xmlNode *scene = p->scene;
+        int upgrade_v1 = p->upgrade_v1;
         search_list search = p->search;
         p->file = stored;
         p->dir = dir;
@@ -1661,10 +1791,15 @@ static pbdr_status parse_include(parser *p, const xmlNode *el, const tag_info *t
         p->include_depth++;
         p->include_count++;
         xmlDocPtr xdoc = NULL;
-        st = read_tree(p, text, size, &xdoc);
+        char *name = attr_take(t, &a, "name");
+        st = upgrade_v1_name(p, &name);
         if (st == PBDR_OK)
-            st = parse_included_root(p, xmlDocGetRootElement(xdoc), owner, attr_get(t, &a, "name"), file, line, depth);
+            st = read_tree(p, text, size, &xdoc);
+        if (st == PBDR_OK)
+            st = parse_included_root(p, xmlDocGetRootElement(xdoc), owner, name, file, line, depth);
+        free(name);
         xmlFreeDoc(xdoc);
+        p->upgrade_v1 = upgrade_v1;
         p->open_count--;
         p->include_depth--;
         search_free(&p->search);
@@ -1743,10 +1878,6 @@ static pbdr_status parse_version(parser *p, int line, const char *text, int vers
         return fail_at(p, line, PBDR_ERROR_PARSE, "cannot parse the scene version '%.100s' (expected X.Y.Z)", text);
     for (int i = 0; i < 3; i++)
         version[i] = (int)part[i];
-    if (part[0] < 2)
-        return fail_at(p, line, PBDR_ERROR_UNSUPPORTED,
-                       "scene version %s is older than 2.0.0 (camelCase parameter names); "
-                       "only versions 2.0.0 and later are supported", text);
     return PBDR_OK;
 }
 
@@ -1819,6 +1950,7 @@ static pbdr_status parse_root(parser *p, const xmlNode *el)
         p->doc->version_major = v[0];
         p->doc->version_minor = v[1];
         p->doc->version_patch = v[2];
+        p->upgrade_v1 = v[0] < 2;
         p->scene = el;
     }
     if (st == PBDR_OK && !(p->doc->root = node_new(p, "scene", line)))

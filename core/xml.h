@@ -98,10 +98,19 @@ typedef struct xml_document {
 /* Parses a scene file. defines override <default> values and supply $names
  * (Mitsuba's -D). Errors: "FILE:LINE: message" for malformed XML, unknown tags,
  * missing or bad attributes, unparsable or non-finite numbers, undefined $name,
- * undefined or duplicate ids, a <ref> to an object of the wrong tag, version
- * missing or below 2.0, cyclic refs, nesting deeper than XML_MAX_DEPTH, bad
+ * undefined or duplicate ids, a <ref> to an object of the wrong tag, a
+ * missing version, cyclic refs, nesting deeper than XML_MAX_DEPTH, bad
  * spectra, missing or cyclic includes, missing <path> folders; FILE is the
  * file where the problem is (an included file for an error inside it).
+ *
+ * A file older than version 2.0 is upgraded as Mitsuba 3's parser upgrades
+ * it (upgrade_from_v1 in src/core/parser.cpp), object by object according to
+ * the version of the file it is written in: property and child names from
+ * camelCase to underscore_case ("toWorld" -> "to_world"), a diffuse BSDF's
+ * diffuse_reflectance to reflectance, uoffset / voffset / uscale / vscale to
+ * the transform to_uv = scale(uscale, vscale, 1) translate(uoffset, voffset, 0),
+ * and (as Mitsuba 3 before 3.6 did) <lookAt> to <lookat>. An included <scene>
+ * without a version is not upgraded.
  *
  * Includes and search paths follow Mitsuba 3 (src/core/parser.cpp and the
  * FileResolver of its Python loader):

@@ -12,6 +12,7 @@ test_sources = files(
   'test_mesh_io.c',
   'test_xml.c',
   'test_xml_include.c',
+  'test_xml_upgrade.c',
   'test_spectrum.c',
   'test_render.c',
   'test_bsdf.c',

@@ -300,10 +300,10 @@ TEST(xml_include_errors_name_file_and_line)
              "parameters belong to an object", dir);
     expect_failure("scene_prop.xml", PBDR_ERROR_PARSE, msg);
     put("old_part.xml", HEAD "<include filename='old_part_1.xml'/>\n</scene>\n");
-    put("old_part_1.xml", "<scene version='0.6.0'>\n</scene>\n");
-    snprintf(msg, sizeof msg, "%s/old_part_1.xml:1: scene version 0.6.0 is older than 2.0.0 (camelCase parameter "
-             "names); only versions 2.0.0 and later are supported", dir);
-    expect_failure("old_part.xml", PBDR_ERROR_UNSUPPORTED, msg);
+    put("old_part_1.xml", "<scene version='0.6.0'>\n<shape type='sphere' version='x'/>\n</scene>\n");
+    snprintf(msg, sizeof msg, "%s/old_part_1.xml:2: unexpected attribute 'version' in <shape> (it takes type, id, name)",
+             dir);
+    expect_failure("old_part.xml", PBDR_ERROR_PARSE, msg);
     put("noversion.xml", HEAD "<include filename='noversion_bsdf.xml'/>\n</scene>\n");
     put("noversion_bsdf.xml", "<bsdf type='diffuse'/>\n");
     snprintf(msg, sizeof msg, "%s/noversion_bsdf.xml:1: <bsdf> has no version attribute", dir);
