@@ -439,6 +439,18 @@ static pbdr_status check_vertex_gradients_supported(pbdr_context *ctx, const pbd
                              "tangent frame (anisotropy, a bump or normal map) are not supported yet",
                              m->id, bsdf_name(m->bsdf));
     }
+    for (size_t i = 0; i < sc->shape_count; i++) {
+        const shape *c = &sc->shapes[i];
+        for (size_t k = 0; k < (c->type == SHAPE_INSTANCE ? c->group->shape_count : 1); k++) {
+            const shape *m = c->type == SHAPE_INSTANCE ? &c->group->shapes[k] : c;
+            if (shape_is_curve(m))
+                return pbdr_fail(ctx, PBDR_ERROR_UNSUPPORTED,
+                                 "shape '%s': vertex-position gradients in a scene with curves are not supported "
+                                 "(the boundary term samples no curve silhouettes, the interior term follows no "
+                                 "vertex across a curve)",
+                                 m->id);
+        }
+    }
     for (size_t i = 0; i < sc->texture_count; i++)
         if (texture_needs_surface(sc->textures[i]))
             return pbdr_fail(ctx, PBDR_ERROR_UNSUPPORTED,

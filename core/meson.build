@@ -1,5 +1,6 @@
 pbdr_sources += files(
   'context.c',
+  'curve_io.c',
   'fileio.c',
   'image.c',
   'mesh_io.c',

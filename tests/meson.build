@@ -33,6 +33,7 @@ test_sources = files(
   'test_vdb.c',
   'test_scene.c',
   'test_shapes.c',
+  'test_curves.c',
   'test_grid.c',
   'test_optimize.c',
   'test_checkpoint.c',

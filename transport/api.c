@@ -89,7 +89,8 @@ void pbdr_scene_get_info(const pbdr_scene *sc, pbdr_scene_info *info)
 
 size_t pbdr_scene_describe(const pbdr_scene *sc, char *buf, size_t size)
 {
-    static const char *const shape_names[] = {"mesh", "sphere", "disk", "cylinder", "sdfgrid", "instance"};
+    static const char *const shape_names[] = {"mesh",   "sphere",      "disk",        "cylinder",
+                                               "sdfgrid", "linearcurve", "bsplinecurve", "instance"};
     static const char *const emitter_names[] = {"area",   "point", "directional", "constant",
                                                 "envmap", "spot",  "projector"};
     static const char *const sensor_names[] = {"perspective", "thinlens", "orthographic"};
@@ -115,6 +116,8 @@ size_t pbdr_scene_describe(const pbdr_scene *sc, char *buf, size_t size)
         if (s->type == SHAPE_MESH)
             fprintf(f, ", %zu vertices, %zu triangles%s%s", s->vertex_count, s->face_count,
                     s->normals ? ", normals" : "", s->uvs ? ", uvs" : "");
+        if (shape_is_curve(s))
+            fprintf(f, ", %zu control points, %zu segments", s->curve_point_count, s->curve_segment_count);
         if (s->type == SHAPE_INSTANCE) {
             fprintf(f, " of shapegroup %s (%zu shapes)\n", s->group->id, s->group->shape_count);
             continue;

@@ -1,8 +1,8 @@
 /* Embree geometry: triangle meshes as Embree triangles, Mitsuba's analytic
  * sphere, disk and cylinder and the SDF grid (sdfgrid.c) as user geometry
- * with double-precision intersection, shapegroups as Embree scenes of their
- * own that instances reference, and the ray queries every integrator goes
- * through. */
+ * with double-precision intersection, curves as Embree's round curves
+ * (curve.c), shapegroups as Embree scenes of their own that instances
+ * reference, and the ray queries every integrator goes through. */
 #include <float.h>
 #include <stdio.h>
 #include <math.h>
@@ -10,6 +10,7 @@
 #include <string.h>
 
 #include "core/sampling.h"
+#include "curve.h"
 #include "scene.h"
 #include "sdfgrid.h"
 
@@ -160,6 +161,24 @@ static void user_occluded(const struct RTCOccludedFunctionNArguments *args)
     }
 }
 
+/* Curves are seen from outside only (curve.h): a hit whose normal faces
+ * along the ray is passed over, so the ray goes on to the next one, as
+ * Embree built with EMBREE_BACKFACE_CULLING_CURVES (Mitsuba's) would. */
+static void curve_cull_backface(const struct RTCFilterFunctionNArguments *args)
+{
+    unsigned n = args->N;
+    for (unsigned i = 0; i < n; i++) {
+        if (args->valid[i] != -1)
+            continue;
+        float *ray = (float *)args->ray, *h = (float *)args->hit;
+        /* RTCHitN: Ng_x, Ng_y, Ng_z come first, N floats each */
+        float dot = *ray_field(ray, n, RAY_DX, i) * h[i] + *ray_field(ray, n, RAY_DY, i) * h[n + i] +
+                    *ray_field(ray, n, RAY_DZ, i) * h[2 * n + i];
+        if (dot > 0.f)
+            args->valid[i] = 0;
+    }
+}
+
 static void embree_error(void *user, enum RTCError code, const char *message)
 {
     pbdr_context *ctx = user;
@@ -192,6 +211,23 @@ static pbdr_status attach_shape(pbdr_context *ctx, RTCDevice device, RTCScene sc
         memcpy(vb, s->positions, 3 * sizeof(float) * s->vertex_count);
         memcpy(ib, s->indices, 3 * sizeof(unsigned) * s->face_count);
         s->rtc_vertices = vb;
+        s->built_version = s->version;
+    } else if (s->type == SHAPE_LINEAR_CURVE || s->type == SHAPE_BSPLINE_CURVE) {
+        g = rtcNewGeometry(device, s->type == SHAPE_LINEAR_CURVE ? RTC_GEOMETRY_TYPE_ROUND_LINEAR_CURVE
+                                                                 : RTC_GEOMETRY_TYPE_ROUND_BSPLINE_CURVE);
+        float *vb = rtcSetNewGeometryBuffer(g, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT4, 4 * sizeof(float),
+                                            s->curve_point_count);
+        unsigned *ib = rtcSetNewGeometryBuffer(g, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT, sizeof(unsigned),
+                                               s->curve_segment_count);
+        if (!vb || !ib) {
+            rtcReleaseGeometry(g);
+            return pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "shape '%s': Embree buffers", s->id);
+        }
+        memcpy(vb, s->curve_points, 4 * sizeof(float) * s->curve_point_count);
+        memcpy(ib, s->curve_segments, sizeof(unsigned) * s->curve_segment_count);
+        rtcSetGeometryIntersectFilterFunction(g, curve_cull_backface);
+        rtcSetGeometryOccludedFilterFunction(g, curve_cull_backface);
+        s->rtc_curve_points = vb;
         s->built_version = s->version;
     } else if (s->type == SHAPE_INSTANCE) {
         g = rtcNewGeometry(device, RTC_GEOMETRY_TYPE_INSTANCE);
@@ -264,9 +300,13 @@ pbdr_status scene_update_geometry(pbdr_context *ctx, pbdr_scene *sc)
     int changed = 0;
     for (size_t i = 0; i < sc->shape_count; i++) {
         shape *s = &sc->shapes[i];
-        if (s->type != SHAPE_MESH || s->built_version == s->version)
+        int curve = shape_is_curve(s);
+        if ((s->type != SHAPE_MESH && !curve) || s->built_version == s->version)
             continue;
-        memcpy(s->rtc_vertices, s->positions, 3 * sizeof(float) * s->vertex_count);
+        if (curve)
+            memcpy(s->rtc_curve_points, s->curve_points, 4 * sizeof(float) * s->curve_point_count);
+        else
+            memcpy(s->rtc_vertices, s->positions, 3 * sizeof(float) * s->vertex_count);
         RTCGeometry g = rtcGetGeometry(sc->rtc, s->geom_id);
         rtcUpdateGeometryBuffer(g, RTC_BUFFER_TYPE_VERTEX, 0);
         rtcCommitGeometry(g);
@@ -420,6 +460,9 @@ static void shape_surface(const shape *s, uint32_t prim, float u, float v, vec3 
         local.y *= inv_r;
         hit->p = mat4_point(&s->to_world, local);
         hit->ng = ns = cylinder_frame(s, local, &hit->dp_du, &hit->dp_dv, &hit->uv);
+    } else if (shape_is_curve(s)) {
+        curve_surface(s, prim, u, hit);
+        return;
     } else if (s->type == SHAPE_SDFGRID) {
         /* Mitsuba: the geometric normal is the SDF's gradient, the shading
          * normal that or the smooth blend; no uv. */

@@ -1,10 +1,12 @@
 /* Loading shapes: meshes from files (obj, ply, serialized), the built-in
- * rectangle, cube, sphere, disk and cylinder, SDF grids, shapegroups and
- * their instances, and what is nested in a shape (BSDF, area emitter, media). */
+ * rectangle, cube, sphere, disk and cylinder, SDF grids, linear and B-spline
+ * curves, shapegroups and their instances, and what is nested in a shape
+ * (BSDF, area emitter, media). */
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
 
+#include "core/curve_io.h"
 #include "core/mesh_io.h"
 #include "edges.h"
 #include "load.h"
@@ -159,8 +161,9 @@ static pbdr_status shape_compute_area(pbdr_context *ctx, shape *s)
         s->area = 2.f * PI_F * s->radius * s->length;
         return PBDR_OK;
     }
-    if (s->type == SHAPE_SDFGRID || s->type == SHAPE_INSTANCE) {
-        s->area = 0.f; /* neither can emit (Mitsuba: surface_area() = 0 for the SDF grid) */
+    if (s->type == SHAPE_SDFGRID || s->type == SHAPE_INSTANCE || shape_is_curve(s)) {
+        /* none can emit (Mitsuba: surface_area() = 0 for the SDF grid, not implemented for curves) */
+        s->area = 0.f;
         return PBDR_OK;
     }
     float *areas = malloc(s->face_count * sizeof *areas);
@@ -309,6 +312,60 @@ static pbdr_status sdfgrid_from_params(builder *b, xml_query *q, const mat4 *tf,
     return st;
 }
 
+/* linearcurve / bsplinecurve: the curve file's control points, positions
+ * through to_world and radii as they are (as Mitsuba: "the control points'
+ * radii are invariant to this transformation"), and one segment per 2 or 4
+ * consecutive points of each curve. */
+static pbdr_status curve_from_file(builder *b, xml_query *q, const char *type, const mat4 *tf, shape *s)
+{
+    xml_node *n = q->node;
+    int linear = type[0] == 'l';
+    const char *filename = xml_string(q, "filename", NULL);
+    if (q->status == PBDR_OK && !filename)
+        xml_query_fail(q, PBDR_ERROR_PARSE, "the parameter 'filename' is required (a text file of control points)");
+    if (q->status != PBDR_OK)
+        return q->status;
+    s->type = linear ? SHAPE_LINEAR_CURVE : SHAPE_BSPLINE_CURVE;
+    s->to_world = *tf;
+    if (!mat4_inverse(tf, &s->to_object))
+        return xml_query_fail(q, PBDR_ERROR_PARSE, "'to_world' is singular");
+    char *path = xml_resolve_path(b->doc, filename);
+    if (!path)
+        return pbdr_fail(b->ctx, PBDR_ERROR_OUT_OF_MEMORY, "out of memory");
+    curve_data cd;
+    size_t order = linear ? 2 : 4;
+    pbdr_status st = curve_load_text(b->ctx, path, order, &cd);
+    free(path);
+    if (st != PBDR_OK) {
+        pbdr_error_prefix(b->ctx, "%s:%d: shape '%s'", n->file, n->line, type);
+        return st;
+    }
+    size_t segments = cd.point_count - cd.curve_count * (order - 1);
+    s->curve_segments = malloc(segments * sizeof *s->curve_segments);
+    if (!s->curve_segments) {
+        curve_data_free(&cd);
+        return pbdr_fail(b->ctx, PBDR_ERROR_OUT_OF_MEMORY, "out of memory");
+    }
+    size_t k = 0;
+    for (size_t c = 0; c < cd.curve_count; c++)
+        for (size_t i = cd.curve_first[c]; i + order <= cd.curve_first[c + 1]; i++)
+            s->curve_segments[k++] = (uint32_t)i;
+    s->curve_segment_count = segments;
+    s->curve_point_count = cd.point_count;
+    s->curve_points = cd.points;
+    cd.points = NULL;
+    curve_data_free(&cd);
+    for (size_t i = 0; i < s->curve_point_count; i++) {
+        float *p = s->curve_points + 4 * i;
+        vec3 w = mat4_point(tf, v3(p[0], p[1], p[2]));
+        if (!visfinite(w))
+            return node_fail(b, n, PBDR_ERROR_NUMERIC, "a control point is not finite after to_world");
+        p[0] = w.x, p[1] = w.y, p[2] = w.z;
+    }
+    b->sc->memory_bytes += s->curve_point_count * 8 * sizeof(float) + segments * sizeof(uint32_t);
+    return PBDR_OK;
+}
+
 /* obj / ply / serialized: the file's mesh with the mesh plugins' options. */
 static pbdr_status mesh_from_file(builder *b, xml_query *q, const char *type, const mat4 *tf, shape *s)
 {
@@ -419,9 +476,9 @@ static pbdr_status shape_children(builder *b, xml_node *n, shape *s, int in_grou
                                  "%s:%d: a shape inside a shapegroup cannot be an emitter (as in Mitsuba, instanced "
                                  "emitters are not supported)",
                                  n->file, c->line);
-            if (s->type == SHAPE_SDFGRID)
-                return pbdr_fail(b->ctx, PBDR_ERROR_UNSUPPORTED,
-                                 "%s:%d: an sdfgrid cannot be an area emitter (as in Mitsuba)", n->file, c->line);
+            if (s->type == SHAPE_SDFGRID || shape_is_curve(s))
+                return pbdr_fail(b->ctx, PBDR_ERROR_UNSUPPORTED, "%s:%d: %s cannot be an area emitter (as in Mitsuba)",
+                                 n->file, c->line, s->type == SHAPE_SDFGRID ? "an sdfgrid" : "a curve");
             if (s->emitter)
                 return pbdr_fail(b->ctx, PBDR_ERROR_PARSE, "%s:%d: shape '%s' has more than one emitter",
                                  n->file, c->line, s->id);
@@ -467,8 +524,9 @@ static pbdr_status build_one_shape(builder *b, xml_node *n, shape **arr, size_t 
     xml_transform(&q, "to_world", m);
     mat4 tf = to_mat4(m);
     int is_sdf = strcmp(type, "sdfgrid") == 0;
-    /* Mitsuba's sdfgrid has no flip_normals */
-    s->flip_normals = is_sdf ? 0 : xml_bool(&q, "flip_normals", 0);
+    int is_curve = strcmp(type, "linearcurve") == 0 || strcmp(type, "bsplinecurve") == 0;
+    /* Mitsuba's sdfgrid and curves have no flip_normals */
+    s->flip_normals = is_sdf || is_curve ? 0 : xml_bool(&q, "flip_normals", 0);
     pbdr_status st;
     if (strcmp(type, "obj") == 0 || strcmp(type, "ply") == 0 || strcmp(type, "serialized") == 0)
         st = mesh_from_file(b, &q, type, &tf, s);
@@ -480,6 +538,8 @@ static pbdr_status build_one_shape(builder *b, xml_node *n, shape **arr, size_t 
         st = cylinder_from_params(&q, &tf, s);
     else if (is_sdf)
         st = sdfgrid_from_params(b, &q, &tf, s);
+    else if (is_curve)
+        st = curve_from_file(b, &q, type, &tf, s);
     else if (strcmp(type, "disk") == 0) {
         s->type = SHAPE_DISK;
         s->to_world = tf;
@@ -493,7 +553,7 @@ static pbdr_status build_one_shape(builder *b, xml_node *n, shape **arr, size_t 
     } else {
         return node_fail(b, n, PBDR_ERROR_UNSUPPORTED,
                          "unsupported shape type (supported: obj, ply, serialized, rectangle, cube, sphere, disk, "
-                         "cylinder, sdfgrid, shapegroup, instance)");
+                         "cylinder, sdfgrid, linearcurve, bsplinecurve, shapegroup, instance)");
     }
     if (st != PBDR_OK)
         return st;
@@ -620,6 +680,14 @@ pbdr_status shapes_prepare(pbdr_context *ctx, pbdr_scene *sc)
 {
     for (size_t i = 0; i < sc->shape_count; i++) {
         shape *s = &sc->shapes[i];
+        if (shape_is_curve(s) && s->built_version != s->version) {
+            for (size_t k = 0; k < s->curve_point_count; k++)
+                if (!(s->curve_points[4 * k + 3] >= 0.f))
+                    return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT,
+                                     "'%s.control_points': control point %zu has the negative radius %g", s->id, k,
+                                     (double)s->curve_points[4 * k + 3]);
+            continue;
+        }
         if (s->type != SHAPE_MESH || s->built_version == s->version)
             continue;
         pbdr_status st;
@@ -651,6 +719,21 @@ pbdr_status shapes_add_params(builder *b)
                 sc->has_null_surfaces = 1;
     for (size_t i = 0; i < sc->shape_count; i++) {
         shape *s = &sc->shapes[i];
+        if (shape_is_curve(s)) {
+            /* Mitsuba's control_points (x, y, z, radius per point); pbdr has no derivative for them */
+            char name[768];
+            snprintf(name, sizeof name, "%s.control_points", s->id);
+            int shape4[3] = {(int)s->curve_point_count, 4, 0};
+            param *p;
+            pbdr_status st = params_add(b->ctx, &sc->params, name, PARAM_ARRAY, s->curve_points,
+                                        4 * s->curve_point_count, shape4, &s->version, -INFINITY, INFINITY, s, NULL,
+                                        &p);
+            if (st != PBDR_OK)
+                return st;
+            p->no_grad = "pbdr differentiates neither the surface of a curve nor its silhouettes (a curve's control "
+                         "points can be written, not differentiated)";
+            continue;
+        }
         if (s->type != SHAPE_MESH)
             continue;
         char name[768];
@@ -671,6 +754,8 @@ void shape_release(shape *s)
     free(s->normals);
     free(s->uvs);
     free(s->indices);
+    free(s->curve_points);
+    free(s->curve_segments);
     for (size_t i = 0; i < s->attribute_count; i++) {
         free(s->attributes[i].name);
         free(s->attributes[i].data);

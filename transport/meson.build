@@ -10,6 +10,7 @@ pbdr_sources += files(
   'bsdf_principled.c',
   'bsdf_tables.c',
   'camera.c',
+  'curve.c',
   'edges.c',
   'emitter.c',
   'fresnel.c',

@@ -20,7 +20,8 @@
 /* ------------------------------------------------------------------ shapes */
 
 typedef enum shape_type {
-    SHAPE_MESH, SHAPE_SPHERE, SHAPE_DISK, SHAPE_CYLINDER, SHAPE_SDFGRID, SHAPE_INSTANCE
+    SHAPE_MESH, SHAPE_SPHERE, SHAPE_DISK, SHAPE_CYLINDER, SHAPE_SDFGRID, SHAPE_LINEAR_CURVE, SHAPE_BSPLINE_CURVE,
+    SHAPE_INSTANCE
 } shape_type;
 
 typedef struct emitter emitter;
@@ -52,6 +53,16 @@ typedef struct shape {
     vec3 disk_normal;
     int flip_normals;         /* analytic shapes: after Mitsuba's flip for mirroring transforms */
     sdf_grid *sdf;            /* SHAPE_SDFGRID (transport/sdfgrid.h) */
+    /* SHAPE_LINEAR_CURVE, SHAPE_BSPLINE_CURVE (transport/curve.h): Embree
+     * round curves through control points (x, y, z, radius): positions in
+     * the world (or the group's space), radii as the file gives them
+     * (Mitsuba does not scale them by to_world); segment k starts at
+     * control point curve_segments[k] and uses 2 (linear) or 4 (B-spline)
+     * consecutive points. `control_points` as a parameter (no derivative). */
+    size_t curve_point_count, curve_segment_count;
+    float *curve_points;      /* 4 per control point */
+    uint32_t *curve_segments;
+    float *rtc_curve_points;  /* Embree's copy of curve_points */
     const shape_group *group; /* SHAPE_INSTANCE: the instanced shapegroup */
     const bsdf *bsdf;         /* NULL for SHAPE_INSTANCE (its members have theirs) */
     const medium *interior, *exterior; /* media on either side (NULL: none / vacuum) */
@@ -60,14 +71,20 @@ typedef struct shape {
     distrib1d area_distrib;   /* meshes with an emitter: triangles by area */
     float area;               /* total surface area */
     unsigned geom_id;         /* Embree geometry id */
-    /* SHAPE_MESH: `vertex_positions` as a parameter. After a write, derived
-     * data (normals, areas, the Embree BVH) is rebuilt by scene_prepare. */
+    /* SHAPE_MESH: `vertex_positions` as a parameter (curves: `control_points`).
+     * After a write, derived data (normals, areas, the Embree BVH) is rebuilt
+     * by scene_prepare. */
     uint64_t version, built_version;
     float *grad_positions;    /* 3N gradient when enabled, else NULL */
     float *rtc_vertices;      /* Embree's copy of the positions */
     int smooth_normals;       /* normals are the angle-weighted vertex normals (recomputed after a write) */
     struct mesh_edges *edges; /* edge topology for boundary terms (adjoint/edge.c), built on first use */
 } shape;
+
+static inline int shape_is_curve(const shape *s)
+{
+    return s->type == SHAPE_LINEAR_CURVE || s->type == SHAPE_BSPLINE_CURVE;
+}
 
 /* A `shapegroup`: shapes in their own space, intersected only through
  * `instance` shapes (Embree instances of the group's scene). */
