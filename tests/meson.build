@@ -25,6 +25,7 @@ test_sources = files(
   'test_bsdf_composite.c',
   'test_bsdf_plastic.c',
   'test_bsdf_principled.c',
+  'test_bsdf_hair.c',
   'test_volume.c',
   'test_grad.c',
   'test_grad_cli.c',

@@ -320,6 +320,13 @@ static const struct { const char *what, *xml; } backward_cases[] = {
                                      "</texture></bsdf>"},
     {"thindielectric", "<bsdf type='thindielectric'><rgb name='specular_reflectance' value='0.9'/>"
                        "<rgb name='specular_transmittance' value='0.8, 0.6, 0.4'/></bsdf>"},
+    /* hair: the absorption (pigments, or sigma_a and its scale); roughness, tilt and eta are refused */
+    {"hair pigments", "<bsdf type='hair'><float name='eumelanin' value='0.6'/><float name='pheomelanin' value='0.4'/>"
+                      "</bsdf>"},
+    {"hair sigma_a", "<bsdf type='hair'><rgb name='sigma_a' value='0.3, 0.5, 0.9'/><float name='scale' value='1.5'/>"
+                     "<float name='longitudinal_roughness' value='0.5'/></bsdf>"},
+    {"hair sigma_a bitmap", "<bsdf type='hair'><texture type='bitmap' name='sigma_a'>"
+                            "<string name='filename' value='tex.exr'/></texture></bsdf>"},
     /* textured parameters: the derivative reaches the texture the lookup read */
     {"diffuse checkerboard", "<bsdf type='diffuse'><texture type='checkerboard' name='reflectance'>"
                              "<rgb name='color0' value='0.2, 0.4, 0.6'/><rgb name='color1' value='0.7, 0.5, 0.3'/>"
@@ -816,6 +823,15 @@ TEST(grad_thindielectric_specular_transmittance_volpath)
 
 /* A checkerboard colour: the derivative reaches the colour of the squares
  * it shades (3 x 3 squares over the quad). */
+/* A hair probe's eumelanin: darker hair reflects less through every lobe
+ * but the first (R, which no absorption reaches). */
+TEST(grad_hair_eumelanin)
+{
+    check_whole_gradient("<bsdf type='hair' id='m'><float name='eumelanin' value='0.4'/>"
+                         "<float name='pheomelanin' value='0.3'/></bsdf>",
+                         "m.eumelanin", 0, 0.04f, 16, 48);
+}
+
 TEST(grad_checkerboard_color)
 {
     check_whole_gradient("<bsdf type='diffuse' id='m'><texture type='checkerboard' name='reflectance'>"

@@ -24,6 +24,7 @@ static const bsdf_ops *const bsdf_ops_table[BSDF_TYPE_COUNT] = {
     [BSDF_PPLASTIC] = &bsdf_pplastic_ops,
     [BSDF_ROUGHDIELECTRIC] = &bsdf_roughdielectric_ops,
     [BSDF_THINDIELECTRIC] = &bsdf_thindielectric_ops,
+    [BSDF_HAIR] = &bsdf_hair_ops,
 };
 
 static const bsdf_ops *ops_of(const bsdf *b) { return bsdf_ops_table[b->type]; }
@@ -101,6 +102,7 @@ int bsdf_sees_tangent(const bsdf *b)
         return !zero_texture(b->principled.anisotropic);
     case BSDF_BUMPMAP:
     case BSDF_NORMALMAP:
+    case BSDF_HAIR: /* the fibre runs along the tangent t */
         return 1;
     case BSDF_TWOSIDED:
         return bsdf_sees_tangent(b->twosided.front) || bsdf_sees_tangent(b->twosided.back);
@@ -134,6 +136,8 @@ pbdr_status bsdf_prepare(pbdr_context *ctx, bsdf *b)
 {
     if (b->type == BSDF_PLASTIC || b->type == BSDF_ROUGHPLASTIC || b->type == BSDF_PPLASTIC)
         return bsdf_plastic_prepare(ctx, b);
+    if (b->type == BSDF_HAIR)
+        return bsdf_hair_prepare(b);
     return PBDR_OK; /* nothing derived */
 }
 

@@ -37,6 +37,7 @@ typedef enum bsdf_type {
     BSDF_PPLASTIC,        /* Mitsuba's polarized plastic as its RGB (unpolarised) variants render it */
     BSDF_ROUGHDIELECTRIC, /* microfacet glass (Walter et al. 2007) */
     BSDF_THINDIELECTRIC,  /* thin slab: Dirac reflection and pass-through */
+    BSDF_HAIR,            /* Chiang et al. 2016's hair fibre (bsdf_hair.c) */
     BSDF_TYPE_COUNT
 } bsdf_type;
 
@@ -144,6 +145,19 @@ struct bsdf {
             float eta;                /* int_ior / ext_ior */
             microfacet_params rough;  /* roughdielectric */
         } rough_dielectric;
+        struct { /* hair */
+            float longitudinal_roughness, azimuthal_roughness; /* in [0, 1] */
+            float scale_tilt;         /* the cuticle scales' angle, degrees */
+            float eta;                /* int_ior / ext_ior */
+            float eumelanin, pheomelanin; /* pigment concentrations (when sigma_a is NULL) */
+            const texture *sigma_a;   /* the absorption given directly (times scale), or NULL */
+            float scale;
+            float *grad_eumelanin, *grad_pheomelanin, *grad_scale; /* when enabled */
+            uint64_t version, prepared_version; /* the parameters' writes; what the derived data is for */
+            /* Derived (bsdf_prepare): longitudinal variances per segment
+             * count, the logistic scale, sin / cos of 2^k scale_tilt. */
+            float v[4], s, sin_2k_alpha[3], cos_2k_alpha[3];
+        } hair;
     };
 };
 

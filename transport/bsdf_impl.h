@@ -44,6 +44,11 @@ static inline int same_direction(vec3 a, vec3 b) { return vdot(a, b) > 1.f - 1e-
 extern const bsdf_ops bsdf_plastic_ops, bsdf_roughplastic_ops, bsdf_pplastic_ops, bsdf_roughdielectric_ops,
     bsdf_thindielectric_ops;
 
+extern const bsdf_ops bsdf_hair_ops;
+
+/* bsdf_prepare of hair (its roughness fits and tilted scale angles). */
+pbdr_status bsdf_hair_prepare(bsdf *b);
+
 /* bsdf_prepare of the plastic family (sampling weights, roughplastic's tables). */
 pbdr_status bsdf_plastic_prepare(pbdr_context *ctx, bsdf *b);
 

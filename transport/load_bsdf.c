@@ -1,5 +1,6 @@
 /* Loading BSDF plugins. */
 #include <math.h>
+#include <stddef.h>
 #include <stdlib.h>
 #include <string.h>
 
@@ -365,6 +366,85 @@ static void build_rough_dielectric(builder *b, xml_query *q, bsdf *x, bsdf_type 
         microfacet_param(b, q, 1, &x->rough_dielectric.rough);
 }
 
+/* Mitsuba's `hair` (transport/bsdf_hair.c): numbers for the roughnesses,
+ * the scale tilt and the pigment concentrations, or the absorption sigma_a
+ * (a colour or texture, times scale) instead of the pigments. Its keys are
+ * Mitsuba's traverse names; the absorption is differentiable, the rest is
+ * refused. */
+static void build_hair(builder *b, xml_query *q, bsdf *x)
+{
+    static const char no_grad[] = "the derivative of the hair model with respect to its roughness, scale tilt and "
+                                  "index of refraction is not implemented (its absorption is differentiable)";
+    x->type = BSDF_HAIR;
+    x->flags = BSDF_FLAG_SMOOTH | BSDF_FLAG_TRANSMISSION;
+    x->hair.longitudinal_roughness = (float)xml_float(q, "longitudinal_roughness", 0.3);
+    x->hair.azimuthal_roughness = (float)xml_float(q, "azimuthal_roughness", 0.3);
+    x->hair.scale_tilt = (float)xml_float(q, "scale_tilt", 2.0);
+    float int_ior = 1.55f, ext_ior = 1.000277f;
+    ior_param(b, q, "int_ior", "amber", &int_ior);
+    ior_param(b, q, "ext_ior", "air", &ext_ior);
+    x->hair.eta = int_ior / ext_ior;
+    int pigments = xml_has(q, "eumelanin") || xml_has(q, "pheomelanin");
+    x->hair.eumelanin = (float)xml_float(q, "eumelanin", 1.3);
+    x->hair.pheomelanin = (float)xml_float(q, "pheomelanin", 0.2);
+    x->hair.scale = (float)xml_float(q, "scale", 1.0); /* read with pigments too (it only scales sigma_a), as Mitsuba */
+    if (q->status != PBDR_OK)
+        return;
+    const float rough[2] = {x->hair.longitudinal_roughness, x->hair.azimuthal_roughness};
+    for (int i = 0; i < 2; i++)
+        if (!(rough[i] >= 0.f && rough[i] <= 1.f)) {
+            xml_query_fail(q, PBDR_ERROR_PARSE, "'%s' must lie in [0, 1] (as in Mitsuba)",
+                           i ? "azimuthal_roughness" : "longitudinal_roughness");
+            return;
+        }
+    if (int_ior == ext_ior) {
+        xml_query_fail(q, PBDR_ERROR_PARSE, "'int_ior' and 'ext_ior' must differ (as in Mitsuba)");
+        return;
+    }
+    if (!(fabsf(x->hair.scale_tilt) <= 90.f)) {
+        xml_query_fail(q, PBDR_ERROR_PARSE, "'scale_tilt' must lie in [-90, 90] degrees");
+        return;
+    }
+    if (param_given(q, "sigma_a") && pigments) {
+        xml_query_fail(q, PBDR_ERROR_PARSE, "give either the pigments (eumelanin, pheomelanin) or the absorption "
+                                            "'sigma_a', not both (as in Mitsuba)");
+        return;
+    }
+    if (!(x->hair.eumelanin >= 0.f && x->hair.pheomelanin >= 0.f && x->hair.scale >= 0.f)) {
+        xml_query_fail(q, PBDR_ERROR_PARSE, "'eumelanin', 'pheomelanin' and 'scale' must be non-negative");
+        return;
+    }
+    uint64_t *v = &x->hair.version;
+    static const struct { const char *name; size_t offset; float lo, hi; } fixed[] = {
+        {"longitudinal_roughness", offsetof(bsdf, hair.longitudinal_roughness), 0.f, 1.f},
+        {"azimuthal_roughness", offsetof(bsdf, hair.azimuthal_roughness), 0.f, 1.f},
+        {"scale_tilt", offsetof(bsdf, hair.scale_tilt), -90.f, 90.f},
+        {"eta", offsetof(bsdf, hair.eta), 1e-3f, INFINITY},
+    };
+    for (size_t i = 0; i < sizeof fixed / sizeof fixed[0] && q->status == PBDR_OK; i++) {
+        q->status = add_param(b, fixed[i].name, PARAM_FLOAT, (float *)((char *)x + fixed[i].offset), 1, NULL, v,
+                              fixed[i].lo, fixed[i].hi, x, NULL);
+        refuse_grad_of_last_param(b, no_grad);
+    }
+    if (q->status != PBDR_OK)
+        return;
+    if (param_given(q, "sigma_a")) {
+        color_param(b, q, "sigma_a", v3s(0.f), INFINITY, &x->hair.sigma_a);
+        if (q->status == PBDR_OK)
+            q->status = add_param(b, "scale", PARAM_FLOAT, &x->hair.scale, 1, NULL, v, 0.f, INFINITY, x,
+                                  &x->hair.grad_scale);
+    } else {
+        q->status = add_param(b, "eumelanin", PARAM_FLOAT, &x->hair.eumelanin, 1, NULL, v, 0.f, INFINITY, x,
+                              &x->hair.grad_eumelanin);
+        if (q->status == PBDR_OK)
+            q->status = add_param(b, "pheomelanin", PARAM_FLOAT, &x->hair.pheomelanin, 1, NULL, v, 0.f, INFINITY, x,
+                                  &x->hair.grad_pheomelanin);
+    }
+    x->hair.prepared_version = UINT64_MAX;
+    if (q->status == PBDR_OK)
+        q->status = bsdf_prepare(b->ctx, x);
+}
+
 static pbdr_status build_bsdf_plugin(builder *b, xml_node *n, bsdf **out)
 {
     pbdr_status st = add_bsdf(b, out);
@@ -435,11 +515,13 @@ static pbdr_status build_bsdf_plugin(builder *b, xml_node *n, bsdf **out)
         build_rough_dielectric(b, &q, x, BSDF_ROUGHDIELECTRIC);
     } else if (strcmp(type, "thindielectric") == 0) {
         build_rough_dielectric(b, &q, x, BSDF_THINDIELECTRIC);
+    } else if (strcmp(type, "hair") == 0) {
+        build_hair(b, &q, x);
     } else {
         return node_fail(b, n, PBDR_ERROR_UNSUPPORTED,
                          "unsupported BSDF type (supported: diffuse, null, conductor, roughconductor, "
                          "dielectric, twosided, blendbsdf, mask, bumpmap, normalmap, principled, principledthin, "
-                         "plastic, roughplastic, pplastic, roughdielectric, thindielectric)");
+                         "plastic, roughplastic, pplastic, roughdielectric, thindielectric, hair)");
     }
     st = xml_query_end(&q);
     if (st == PBDR_OK)

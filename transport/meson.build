@@ -5,6 +5,7 @@ pbdr_sources += files(
   'bsdf_conductor.c',
   'bsdf_dielectric.c',
   'bsdf_diffuse.c',
+  'bsdf_hair.c',
   'bsdf_normal.c',
   'bsdf_plastic.c',
   'bsdf_principled.c',
