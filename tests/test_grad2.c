@@ -995,3 +995,43 @@ TEST(grad2_albedo_grid_voxels)
     pbdr_scene_release(sc);
     pbdr_context_release(ctx);
 }
+
+/* -------------------------------- 8. a homogeneous medium's albedo grid */
+
+TEST(grad2_homogeneous_albedo_grid_voxels)
+{
+    /* Mitsuba's homogeneous medium with a constant sigma_t and a 4^3 albedo
+     * grid (smoke.albedo.data): PRB and RB against finite differences for a
+     * voxel, and sigma_t's derivative beside the grid. */
+    pbdr_context *ctx = test_context(0);
+    grad_write_vol(ctx, "albedo.vol", 4, albedo_current);
+    grad_write_vol(ctx, "albedo_target.vol", 4, albedo_target);
+    static const char body[] = "<float name='sigma_t' value='2.5'/><volume type='gridvolume' name='albedo'>"
+                               "<string name='filename' value='%s'/></volume>";
+    char b_cur[512], b_tgt[512], xml[8192];
+    snprintf(b_cur, sizeof b_cur, body, "albedo.vol");
+    snprintf(b_tgt, sizeof b_tgt, body, "albedo_target.vol");
+    /* medium_xml names a medium with a gridvolume heterogeneous: this one stays homogeneous */
+    snprintf(xml, sizeof xml, "%s", medium_xml(b_tgt, 6, 12));
+    char *type = strstr(xml, "type='heterogeneous'");
+    CHECK(type != NULL);
+    memcpy(type, "type='homogeneous'  ", strlen("type='homogeneous'  "));
+    pbdr_scene *ts = grad_load_scene(ctx, xml);
+    image T = grad_render(ctx, ts, 256, 1);
+    pbdr_scene_release(ts);
+    snprintf(xml, sizeof xml, "%s", medium_xml(b_cur, 6, 12));
+    type = strstr(xml, "type='heterogeneous'");
+    memcpy(type, "type='homogeneous'  ", strlen("type='homogeneous'  "));
+    pbdr_scene *sc = grad_load_scene(ctx, xml);
+    image w = grad_weighting(ctx, sc, &T, 64);
+    medium *m = sc->media[0];
+    CHECK(m->type == MEDIUM_HOMOGENEOUS && m->albedo_grid != NULL);
+    int64_t off = grid_voxel_offset(m->albedo_grid, 1, 2, 2);
+    CHECK(off >= 0);
+    three_way(ctx, sc, "smoke.albedo.data", (size_t)off, 0.08f, &w, 16, 8, 64, 8, DENSITY_NULL_COLLISION);
+    three_way(ctx, sc, "smoke.sigma_t.value", 1, 0.05f, &w, 16, 8, 64, 8, DENSITY_NULL_COLLISION);
+    image_free(&T);
+    image_free(&w);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}

@@ -344,3 +344,124 @@ TEST(volume_bad_grids_are_errors)
     }
     pbdr_context_release(ctx);
 }
+
+/* ----------------------------- a homogeneous medium with an albedo grid */
+
+static double albedo_one(double x, double y, double z)
+{
+    (void)x, (void)y, (void)z;
+    return 1.0;
+}
+
+static double albedo_uniform(double x, double y, double z)
+{
+    (void)x, (void)y, (void)z;
+    return 0.6;
+}
+
+/* Dark in one corner of the cube, bright elsewhere (a lookup between voxels
+ * blends them, so the albedo varies smoothly across the medium). */
+static double albedo_varying(double x, double y, double z)
+{
+    return 0.95 - 0.8 * (x < 0.5) * (y < 0.6) - 0.1 * z;
+}
+
+/* Mitsuba's homogeneous medium takes a volume for its albedo (its
+ * extinction stays constant, so free flights are sampled analytically):
+ * (1) an albedo grid of 1 is a furnace; (2) a uniform grid renders as the
+ * same constant albedo, pixel for pixel (the same random numbers); (3) a
+ * varying grid renders as the heterogeneous medium of the same (constant)
+ * extinction and albedo grid, whose flights delta tracking samples. */
+TEST(volume_homogeneous_albedo_grid)
+{
+    pbdr_context *ctx = test_context(0);
+    char path[4096];
+    snprintf(path, sizeof path, "%s/one.vol", test_tmpdir());
+    write_vol(path, 4, albedo_one);
+    snprintf(path, sizeof path, "%s/uniform.vol", test_tmpdir());
+    write_vol(path, 4, albedo_uniform);
+    snprintf(path, sizeof path, "%s/varying.vol", test_tmpdir());
+    write_vol(path, 8, albedo_varying);
+    int spp = test_sanitized() ? 32 : 128;
+    char xml[8192];
+    /* (1) */
+    cloud_scene(xml, sizeof xml,
+                "<medium type='homogeneous' name='interior'><float name='sigma_t' value='3'/>"
+                "<volume type='gridvolume' name='albedo'><string name='filename' value='one.vol'/></volume></medium>",
+                "<emitter type='constant'><rgb name='radiance' value='1'/></emitter>");
+    pbdr_image *img = test_render_xml(ctx, xml, test_tmpdir(), spp, 3);
+    double mean, sem;
+    channel_stats(img, 1, &mean, &sem);
+    CHECK_MSG(fabs(mean - 1.0) < 5 * sem + 2e-3, "furnace mean %.5f (sem %.2g)", mean, sem);
+    pbdr_image_release(img);
+    const char *env = "<emitter type='constant'><rgb name='radiance' value='0.3, 0.4, 0.5'/></emitter>"
+                      "<emitter type='directional'><vector name='direction' value='-0.3,-1,-0.4'/>"
+                      "<rgb name='irradiance' value='3'/></emitter>";
+    /* (2) */
+    cloud_scene(xml, sizeof xml,
+                "<medium type='homogeneous' name='interior'><float name='sigma_t' value='3'/>"
+                "<volume type='gridvolume' name='albedo'><string name='filename' value='uniform.vol'/></volume>"
+                "</medium>",
+                env);
+    pbdr_image *ig = test_render_xml(ctx, xml, test_tmpdir(), 16, 5);
+    cloud_scene(xml, sizeof xml,
+                "<medium type='homogeneous' name='interior'><float name='sigma_t' value='3'/>"
+                "<float name='albedo' value='0.6'/></medium>",
+                env);
+    pbdr_image *ic = test_render_xml(ctx, xml, test_tmpdir(), 16, 5);
+    const float *pg = pbdr_image_data(ig), *pc = pbdr_image_data(ic);
+    double worst = 0, sum = 0;
+    for (int i = 0; i < 24 * 24 * 3; i++) {
+        worst = fmax(worst, fabs(pg[i] - pc[i]) / (1e-3 + fabs(pc[i])));
+        sum += pc[i];
+    }
+    CHECK_MSG(worst < 1e-3 && sum > 0.05 * 24 * 24 * 3, "uniform grid vs constant albedo: %.3g relative", worst);
+    pbdr_image_release(ig);
+    pbdr_image_release(ic);
+    /* (3): the heterogeneous twin's extinction is a constvolume over the cube */
+    char a[8192], b[8192];
+    cloud_scene(a, sizeof a,
+                "<medium type='homogeneous' name='interior'><float name='sigma_t' value='3'/>"
+                "<volume type='gridvolume' name='albedo'><string name='filename' value='varying.vol'/></volume>"
+                "</medium>",
+                env);
+    cloud_scene(b, sizeof b,
+                "<medium type='heterogeneous' name='interior'><volume type='constvolume' name='sigma_t'>"
+                "<float name='value' value='3'/></volume>"
+                "<volume type='gridvolume' name='albedo'><string name='filename' value='varying.vol'/></volume>"
+                "</medium>",
+                env);
+    pbdr_image *ia = test_render_xml(ctx, a, test_tmpdir(), spp, 1), *ib = test_render_xml(ctx, b, test_tmpdir(), spp, 2);
+    double ma, sa, mb, sb;
+    image_mean_sem(ia, &ma, &sa);
+    image_mean_sem(ib, &mb, &sb);
+    CHECK_MSG(fabs(ma - mb) < 4 * sqrt(sa * sa + sb * sb) + 2e-3 * ma, "image means %.5f +- %.2g vs %.5f +- %.2g", ma,
+              sa, mb, sb);
+    /* the dark corner is dark in both: the left half of the image against the right half */
+    const float *pa = pbdr_image_data(ia), *pb = pbdr_image_data(ib);
+    double left[2] = {0, 0}, right[2] = {0, 0};
+    for (int y = 0; y < 24; y++)
+        for (int x = 0; x < 24; x++)
+            for (int c = 0; c < 3; c++) {
+                size_t i = ((size_t)y * 24 + x) * 3 + c;
+                (x < 12 ? left : right)[0] += pa[i];
+                (x < 12 ? left : right)[1] += pb[i];
+            }
+    CHECK_MSG(left[0] < 0.9 * right[0] && fabs(left[0] - left[1]) < 0.03 * left[1],
+              "left / right halves: homogeneous %.2f / %.2f, heterogeneous %.2f / %.2f", left[0], right[0], left[1],
+              right[1]);
+    pbdr_image_release(ia);
+    pbdr_image_release(ib);
+    /* a grid extinction still needs `heterogeneous` */
+    cloud_scene(xml, sizeof xml,
+                "<medium type='homogeneous' name='interior'><volume type='gridvolume' name='sigma_t'>"
+                "<string name='filename' value='uniform.vol'/></volume></medium>",
+                env);
+    pbdr_scene *sc = NULL;
+    pbdr_status st = pbdr_scene_load_string(ctx, xml, test_tmpdir(), NULL, &sc);
+    CHECK_MSG(st == PBDR_ERROR_PARSE && strstr(pbdr_last_error(ctx), "a homogeneous medium takes a constant sigma_t"),
+              "%s", st == PBDR_OK ? "loaded" : pbdr_last_error(ctx));
+    if (sc)
+        pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}

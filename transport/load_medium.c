@@ -276,8 +276,11 @@ static pbdr_status build_medium_plugin(builder *b, xml_node *n, medium *m)
         return st;
     if ((st = volume_param(b, &q, "albedo", v3s(0.75f), 0, &m->albedo, &albedo_place, &m->albedo_grid)) != PBDR_OK)
         return st;
-    if (!hetero && (m->sigma_t_grid || m->albedo_grid))
-        return node_fail(b, n, PBDR_ERROR_PARSE, "a homogeneous medium takes constant sigma_t and albedo");
+    /* As Mitsuba's homogeneous medium: its albedo may be a volume, its
+     * extinction is constant (free flights are sampled from it). */
+    if (!hetero && m->sigma_t_grid)
+        return node_fail(b, n, PBDR_ERROR_PARSE, "a homogeneous medium takes a constant sigma_t (a grid needs "
+                         "'heterogeneous'); its albedo may be a volume");
     if (vmax3(m->albedo) > 1.f || fminf(m->albedo.x, fminf(m->albedo.y, m->albedo.z)) < 0.f)
         return node_fail(b, n, PBDR_ERROR_PARSE, "'albedo' must lie in [0, 1]");
     if (fminf(m->sigma_t.x, fminf(m->sigma_t.y, m->sigma_t.z)) < 0.f)

@@ -75,10 +75,12 @@ static int homogeneous_sample_flight(const medium *m, vec3 o, vec3 d, float tmax
             *beta = v3s(0.f);
             return 0;
         }
-        *beta = vmul(*beta, vscale(vmul(vmul(st, m->albedo), tr), 1.f / pdf));
+        /* the albedo may vary in space (a grid), the extinction does not */
+        vec3 p = vmadd(o, d, t), albedo = medium_albedo(m, p);
+        *beta = vmul(*beta, vscale(vmul(vmul(st, albedo), tr), 1.f / pdf));
         *t_out = t;
         if (ev && ev->real_collision)
-            ev->real_collision(ev->user, m, vmadd(o, d, t), st, m->albedo, t);
+            ev->real_collision(ev->user, m, p, st, albedo, t);
         if (ev && ev->flight)
             ev->flight(ev->user, m, o, d, t, 1);
         return 1;

@@ -1,4 +1,5 @@
-/* Participating media: homogeneous and grid-based heterogeneous media with
+/* Participating media: homogeneous (constant extinction, the albedo
+ * constant or a grid, as Mitsuba's) and grid-based heterogeneous media with
  * isotropic or Henyey-Greenstein phase functions, free-flight sampling by
  * delta tracking against a majorant grid, and transmittance by ratio tracking.
  *
