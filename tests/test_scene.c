@@ -1276,3 +1276,40 @@ TEST(scene_conductor_furnace)
     pbdr_image_release(img);
     pbdr_context_release(ctx);
 }
+
+/* Plugin names in any case, as Mitsuba 3 loads them where its plugin files
+ * are found case-insensitively (macOS, Windows: mitsuba-data's
+ * principled_blend_creation scenes use type="Rectangle" and "Sphere"): the
+ * scene renders bitwise as its lower-case spelling; an unknown name stays
+ * an error. */
+TEST(scene_plugin_names_in_any_case)
+{
+    static const char scene[] =
+        "<scene version='3.0.0'><integrator type='%s'/>"
+        "<sensor type='%s'><transform name='to_world'><lookat origin='0,0,4' target='0,0,0' up='0,1,0'/></transform>"
+        "<film type='hdrfilm'><integer name='width' value='12'/><integer name='height' value='10'/></film></sensor>"
+        "<emitter type='constant'><rgb name='radiance' value='0.7'/></emitter>"
+        "<shape type='%s'><bsdf type='%s'><rgb name='reflectance' value='0.3, 0.5, 0.7'/></bsdf></shape>"
+        "<shape type='%s'><transform name='to_world'><translate z='-1'/><scale value='3'/></transform></shape>"
+        "</scene>";
+    char lower[2048], mixed[2048];
+    snprintf(lower, sizeof lower, scene, "path", "perspective", "sphere", "diffuse", "rectangle");
+    snprintf(mixed, sizeof mixed, scene, "Path", "Perspective", "Sphere", "DIFFUSE", "Rectangle");
+    pbdr_context *ctx = test_context(1);
+    pbdr_image *a = test_render_xml(ctx, lower, test_tmpdir(), 4, 9), *b = test_render_xml(ctx, mixed, test_tmpdir(), 4, 9);
+    CHECK(memcmp(pbdr_image_data(a), pbdr_image_data(b), 12 * 10 * 3 * sizeof(float)) == 0);
+    double sum = 0;
+    for (int i = 0; i < 12 * 10 * 3; i++)
+        sum += pbdr_image_data(a)[i];
+    CHECK(sum > 1.0);
+    pbdr_image_release(a);
+    pbdr_image_release(b);
+    snprintf(mixed, sizeof mixed, scene, "path", "perspective", "Spheroid", "diffuse", "rectangle");
+    pbdr_scene *sc = NULL;
+    pbdr_status st = pbdr_scene_load_string(ctx, mixed, test_tmpdir(), NULL, &sc);
+    CHECK_MSG(st == PBDR_ERROR_UNSUPPORTED && strstr(pbdr_last_error(ctx), "shape 'spheroid': unsupported shape type"),
+              "%s", st == PBDR_OK ? "loaded" : pbdr_last_error(ctx));
+    if (sc)
+        pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}

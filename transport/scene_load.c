@@ -4,6 +4,7 @@
  * gives that plugin (with its defaults) through an xml_query, so that anything
  * else is reported. This file holds the parameter keys, the integrator and
  * the scene itself. */
+#include <ctype.h>
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
@@ -406,6 +407,22 @@ pbdr_status scene_prepare(pbdr_context *ctx, pbdr_scene *sc)
     return PBDR_OK;
 }
 
+/* Plugin names in lower case. Mitsuba 3 loads a plugin from the file
+ * plugins/<type>.so (.dylib, .dll) and registers it under the name the
+ * scene gave (src/core/plugin.cpp), so on the case-insensitive file systems
+ * of macOS and Windows `type="Rectangle"` is the rectangle (as scenes of
+ * mitsuba-data written there use it); on Linux the same scene fails to
+ * find the plugin. pbdr loads such scenes as Mitsuba does where they were
+ * made. */
+static void plugin_names_to_lower_case(xml_node *n, int depth)
+{
+    for (char *c = n->type; c && *c; c++)
+        *c = (char)tolower((unsigned char)*c);
+    for (size_t i = 0; i < n->child_count && depth < XML_MAX_DEPTH; i++)
+        if (!n->children[i].is_ref) /* lowered where it is declared */
+            plugin_names_to_lower_case(n->children[i].node, depth + 1);
+}
+
 /* Plugins that exist for Mitsuba's polarized or spectral variants only: a
  * scene that uses one cannot render the same in an RGB renderer, so it is
  * refused wherever the plugin stands (before anything else is built). */
@@ -448,6 +465,7 @@ pbdr_status scene_build(pbdr_context *ctx, xml_document *doc, pbdr_scene **out)
                                            .emitter_samples = 1, .bsdf_samples = 1};
     builder b = {.ctx = ctx, .doc = doc, .sc = sc};
     xml_node *root = doc->root;
+    plugin_names_to_lower_case(root, 0);
     pbdr_status st = refuse_non_rgb_plugins(ctx, root, 0);
     int have_integrator = 0;
     for (size_t i = 0; i < root->child_count && st == PBDR_OK; i++) {
