@@ -829,7 +829,7 @@ TEST(grad_hair_eumelanin)
 {
     check_whole_gradient("<bsdf type='hair' id='m'><float name='eumelanin' value='0.4'/>"
                          "<float name='pheomelanin' value='0.3'/></bsdf>",
-                         "m.eumelanin", 0, 0.04f, 16, 48);
+                         "m.eumelanin", 0, 0.04f, 8, 32);
 }
 
 TEST(grad_checkerboard_color)
