@@ -1,6 +1,7 @@
 pbdr_sources += files(
   'abi.c',
   'context.c',
+  'curve_io.c',
   'fileio.c',
   'image.c',
   'mesh_io.c',

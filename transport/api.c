@@ -103,7 +103,8 @@ pbdr_status pbdr_scene_get_info(const pbdr_scene *sc, pbdr_scene_info *info)
 
 size_t pbdr_scene_describe(const pbdr_scene *sc, char *buf, size_t size)
 {
-    static const char *const shape_names[] = {"mesh", "sphere", "disk", "cylinder", "sdfgrid", "instance"};
+    static const char *const shape_names[] = {"mesh",   "sphere",      "disk",        "cylinder",
+                                               "sdfgrid", "linearcurve", "bsplinecurve", "instance"};
     static const char *const emitter_names[] = {"area",   "point", "directional", "constant",
                                                 "envmap", "spot",  "projector"};
     static const char *const sensor_names[] = {"perspective", "thinlens", "orthographic"};
@@ -118,7 +119,7 @@ size_t pbdr_scene_describe(const pbdr_scene *sc, char *buf, size_t size)
             sc->integrator.rr_depth, sc->integrator.hide_emitters ? ", hide_emitters" : "");
     for (size_t i = 0; i < sc->sensor_count; i++) {
         const sensor *s = &sc->sensors[i];
-        static const char *const filters[] = {"box", "tent", "gaussian"};
+        static const char *const filters[] = {"box", "tent", "gaussian", "mitchell", "catmullrom", "lanczos"};
         fprintf(f, "sensor %zu%s%s: %s, %dx%d film (crop %dx%d+%d+%d), %s filter radius %.2g, %d spp, seed %llu\n",
                 i, s->id ? " " : "", s->id ? s->id : "", sensor_names[s->type], s->width, s->height, s->crop_w, s->crop_h, s->crop_x,
                 s->crop_y, filters[s->filter], s->filter_radius, s->spp, (unsigned long long)s->seed);
@@ -129,6 +130,8 @@ size_t pbdr_scene_describe(const pbdr_scene *sc, char *buf, size_t size)
         if (s->type == SHAPE_MESH)
             fprintf(f, ", %zu vertices, %zu triangles%s%s", s->vertex_count, s->face_count,
                     s->normals ? ", normals" : "", s->uvs ? ", uvs" : "");
+        if (shape_is_curve(s))
+            fprintf(f, ", %zu control points, %zu segments", s->curve_point_count, s->curve_segment_count);
         if (s->type == SHAPE_INSTANCE) {
             fprintf(f, " of shapegroup %s (%zu shapes)\n", s->group->id, s->group->shape_count);
             continue;
