@@ -161,7 +161,7 @@ TEST(filter_adjoint_matches_the_film)
         size_t idx[3] = {0, 1, 2};
         grad_entries e = {idx, 3};
         grad_estimate fd = grad_fd(ctx, sc, p, e, 0.05f, &w, 256, 16, 1000);
-        grad_estimate prb = grad_adjoint(ctx, sc, p, e, &w, 256, 16, 2000, GRAD_PRB, DENSITY_NULL_COLLISION);
+        grad_estimate prb = grad_adjoint(ctx, sc, p, e, &w, 256, 16, 2000, PBDR_GRAD_PRB, PBDR_DENSITY_NULL_COLLISION);
         char what[96];
         snprintf(what, sizeof what, "%s, edge pixels", filters[f]);
         if (f == 3) {

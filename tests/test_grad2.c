@@ -1029,8 +1029,8 @@ TEST(grad2_homogeneous_albedo_grid_voxels)
     CHECK(m->type == MEDIUM_HOMOGENEOUS && m->albedo_grid != NULL);
     int64_t off = grid_voxel_offset(m->albedo_grid, 1, 2, 2);
     CHECK(off >= 0);
-    three_way(ctx, sc, "smoke.albedo.data", (size_t)off, 0.08f, &w, 16, 8, 64, 8, DENSITY_NULL_COLLISION);
-    three_way(ctx, sc, "smoke.sigma_t.value", 1, 0.05f, &w, 16, 8, 64, 8, DENSITY_NULL_COLLISION);
+    three_way(ctx, sc, "smoke.albedo.data", (size_t)off, 0.08f, &w, 16, 8, 64, 8, PBDR_DENSITY_NULL_COLLISION);
+    three_way(ctx, sc, "smoke.sigma_t.value", 1, 0.05f, &w, 16, 8, 64, 8, PBDR_DENSITY_NULL_COLLISION);
     image_free(&T);
     image_free(&w);
     pbdr_scene_release(sc);

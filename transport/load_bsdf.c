@@ -421,7 +421,7 @@ static void build_hair(builder *b, xml_query *q, bsdf *x)
         {"eta", offsetof(bsdf, hair.eta), 1e-3f, INFINITY},
     };
     for (size_t i = 0; i < sizeof fixed / sizeof fixed[0] && q->status == PBDR_OK; i++) {
-        q->status = add_param(b, fixed[i].name, PARAM_FLOAT, (float *)((char *)x + fixed[i].offset), 1, NULL, v,
+        q->status = add_param(b, fixed[i].name, PBDR_PARAM_FLOAT, (float *)((char *)x + fixed[i].offset), 1, NULL, v,
                               fixed[i].lo, fixed[i].hi, x, NULL);
         refuse_grad_of_last_param(b, no_grad);
     }
@@ -430,13 +430,13 @@ static void build_hair(builder *b, xml_query *q, bsdf *x)
     if (param_given(q, "sigma_a")) {
         color_param(b, q, "sigma_a", v3s(0.f), INFINITY, &x->hair.sigma_a);
         if (q->status == PBDR_OK)
-            q->status = add_param(b, "scale", PARAM_FLOAT, &x->hair.scale, 1, NULL, v, 0.f, INFINITY, x,
+            q->status = add_param(b, "scale", PBDR_PARAM_FLOAT, &x->hair.scale, 1, NULL, v, 0.f, INFINITY, x,
                                   &x->hair.grad_scale);
     } else {
-        q->status = add_param(b, "eumelanin", PARAM_FLOAT, &x->hair.eumelanin, 1, NULL, v, 0.f, INFINITY, x,
+        q->status = add_param(b, "eumelanin", PBDR_PARAM_FLOAT, &x->hair.eumelanin, 1, NULL, v, 0.f, INFINITY, x,
                               &x->hair.grad_eumelanin);
         if (q->status == PBDR_OK)
-            q->status = add_param(b, "pheomelanin", PARAM_FLOAT, &x->hair.pheomelanin, 1, NULL, v, 0.f, INFINITY, x,
+            q->status = add_param(b, "pheomelanin", PBDR_PARAM_FLOAT, &x->hair.pheomelanin, 1, NULL, v, 0.f, INFINITY, x,
                                   &x->hair.grad_pheomelanin);
     }
     x->hair.prepared_version = UINT64_MAX;

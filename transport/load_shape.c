@@ -725,7 +725,7 @@ pbdr_status shapes_add_params(builder *b)
             snprintf(name, sizeof name, "%s.control_points", s->id);
             int shape4[3] = {(int)s->curve_point_count, 4, 0};
             param *p;
-            pbdr_status st = params_add(b->ctx, &sc->params, name, PARAM_ARRAY, s->curve_points,
+            pbdr_status st = params_add(b->ctx, &sc->params, name, PBDR_PARAM_ARRAY, s->curve_points,
                                         4 * s->curve_point_count, shape4, &s->version, -INFINITY, INFINITY, s, NULL,
                                         &p);
             if (st != PBDR_OK)
