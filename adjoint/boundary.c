@@ -14,9 +14,9 @@
  * directions (eq. 20-21: the edge projects to an arc, |grad g| = |m|).
  * Both sides are evaluated with the full path walk from the same random
  * numbers, so h+ - h- includes indirect light and most of the noise cancels.
- * A point or directional light casts shadows whose outline has no extent in
- * the directions a shading point integrates over; their term is sampled from
- * the light instead (delta_shadow_task, below).
+ * A point-like (point, spot, projector) or directional light casts shadows
+ * whose outline has no extent in the directions a shading point integrates
+ * over; their term is sampled from the light instead (delta_shadow_task).
  * Which edges can jump: open boundaries, silhouettes as seen from o, and
  * creases of meshes shaded with face normals (transport/edges.c). Only
  * meshes whose vertex-position gradient is enabled take part.
@@ -492,7 +492,8 @@ static void delta_shadow_task(void *user, size_t task, int thread)
         vec3 Pl = vmadd(P, m, -(float)side * eps);
         vec3 to_l = vneg(rd);
         float leg = dist_lp;
-        if (l->type == EMITTER_POINT) {
+        int positional = l->type != EMITTER_DIRECTIONAL;
+        if (positional) {
             to_l = vsub(l->position, Pl);
             leg = vlen(to_l);
             to_l = vscale(to_l, 1.f / leg);
@@ -524,8 +525,13 @@ static void delta_shadow_task(void *user, size_t task, int thread)
         vec3 f = bsdf_eval(bx, &x, frame_to_local(&x.sh, wc), frame_to_local(&x.sh, wl));
         if (visblack(f))
             continue;
-        float dist_xl = l->type == EMITTER_POINT ? vlen(vsub(x.p, l->position)) : 1.f;
-        vec3 Le = l->type == EMITTER_POINT ? vscale(l->intensity, 1.f / (dist_xl * dist_xl)) : l->irradiance;
+        /* what the light sends to x (a point light's intensity / dist^2, a
+         * spot's falloff, a projector's image) */
+        emitter_sample ls;
+        if (!emitter_sample_delta(l, x.p, &ls))
+            continue;
+        float dist_xl = positional ? ls.dist : 1.f;
+        vec3 Le = vscale(ls.weight, l->select_pdf);
         /* The camera must see x; media between x and the edge. */
         vec3 xo = surface_offset(&x, wc);
         T = vmul(T, path_transmittance(sc, s->medium, xo, wc, vlen(vsub(s->cam_o, xo)), &r, &cnt));
@@ -539,7 +545,7 @@ static void delta_shadow_task(void *user, size_t task, int thread)
         float cos_t = lc.z / vlen(lc);
         if (!(fabsf(rn) > 1e-6f) || !(mt > 1e-6f))
             continue; /* the light grazes the receiver, or the outline runs along the light's rays */
-        float lambda = l->type == EMITTER_POINT ? dist_xl / dist_lp : 1.f;
+        float lambda = positional ? dist_xl / dist_lp : 1.f;
         float dxds = lambda * vlen(vsub(e, vscale(rd, vdot(e, n) / rn)));
         float J = k * k * fabsf(vdot(n, wc)) / (cos_t * cos_t * cos_t * dc * dc);
         float w = (float)job->fa->spp * AD * (float)side * J * lambda * dxds /
@@ -555,8 +561,14 @@ static void delta_shadow_task(void *user, size_t task, int thread)
     (void)thread;
 }
 
+static int is_delta_light(const emitter *l)
+{
+    return l->type == EMITTER_POINT || l->type == EMITTER_SPOT || l->type == EMITTER_PROJECTOR ||
+           l->type == EMITTER_DIRECTIONAL;
+}
+
 /* The delta-light term: spp edge samples per sampled pixel, shared among the
- * point and directional lights. */
+ * point, spot, projector and directional lights. */
 static pbdr_status delta_shadows(pbdr_context *ctx, boundary_job *job, int spp, int first, int count,
                                  size_t *samples_out)
 {
@@ -564,7 +576,7 @@ static pbdr_status delta_shadows(pbdr_context *ctx, boundary_job *job, int spp, 
     const film_adjoint *fa = job->fa;
     size_t lights = 0;
     for (size_t j = 0; j < sc->emitter_count; j++)
-        lights += sc->emitters[j]->type == EMITTER_POINT || sc->emitters[j]->type == EMITTER_DIRECTIONAL;
+        lights += is_delta_light(sc->emitters[j]);
     const int max_depth = sc->integrator.max_depth;
     if (!lights || (max_depth >= 0 && max_depth <= 1)) /* no direct light reaches the camera */
         return PBDR_OK;
@@ -573,7 +585,7 @@ static pbdr_status delta_shadows(pbdr_context *ctx, boundary_job *job, int spp, 
     pbdr_status st = PBDR_OK;
     for (size_t j = 0; j < sc->emitter_count && st == PBDR_OK; j++) {
         const emitter *l = sc->emitters[j];
-        if (l->type != EMITTER_POINT && l->type != EMITTER_DIRECTIONAL)
+        if (!is_delta_light(l))
             continue;
         delta_light dl = {.e = l, .seed = job->opt->seed ^ 0xa4093822299f31d0ull ^ (0x9e3779b97f4a7c15ull * (j + 1))};
         st = edge_table_build(ctx, sc, weigh_delta, l, &dl.edges);

@@ -101,6 +101,53 @@ static void face_log_area_backward(const shape *s, uint32_t f, float g)
         face_cross_backward(s, f, vscale(N, g / len2));
 }
 
+/* d loss / d n of the axes of frame_from_normal(n) (Duff et al. 2017), given
+ * d loss / d s (g_s) and / d t (g_t): s = (1 + sg nx^2 a, sg b, -sg nx),
+ * t = (b, sg + ny^2 a, -ny), a = -1 / (sg + nz), b = nx ny a, so da / dnz =
+ * a^2 and db = ny a dnx + nx a dny + nx ny a^2 dnz. */
+static vec3 frame_from_normal_backward(vec3 n, vec3 g_s, vec3 g_t)
+{
+    float sg = copysignf(1.f, n.z), a = -1.f / (sg + n.z), a2 = a * a;
+    float gb = sg * g_s.y + g_t.x; /* what b collects */
+    vec3 g;
+    g.x = sg * g_s.x * 2.f * n.x * a - sg * g_s.z + gb * n.y * a;
+    g.y = g_t.y * 2.f * n.y * a - g_t.z + gb * n.x * a;
+    g.z = sg * g_s.x * n.x * n.x * a2 + g_t.y * n.y * n.y * a2 + gb * n.x * n.y * a2;
+    return g;
+}
+
+/* g_du, g_dv = d loss / d (dp/du, dp/dv) of face f as shape_surface makes
+ * them (transport/geometry.c, triangle_dp_duv): with uvs (e1 dv1 - e2 dv0)
+ * / det and (e2 du0 - e1 du1) / det, linear in the edges e1 = V1 - V0,
+ * e2 = V2 - V0; without uvs (or with degenerate ones) the axes of
+ * frame_from_normal of the face's own normal (before any flip). */
+static void mesh_tangents_backward(const shape *s, uint32_t f, vec3 g_du, vec3 g_dv)
+{
+    if (visblack(g_du) && visblack(g_dv))
+        return;
+    uint32_t idx[3];
+    vec3 v[3];
+    face_corners(s, f, idx, v);
+    if (s->uvs) {
+        const float *t0 = s->uvs + 2 * (size_t)idx[0], *t1 = s->uvs + 2 * (size_t)idx[1],
+                    *t2 = s->uvs + 2 * (size_t)idx[2];
+        float du0 = t1[0] - t0[0], dv0 = t1[1] - t0[1], du1 = t2[0] - t0[0], dv1 = t2[1] - t0[1];
+        float det = du0 * dv1 - dv0 * du1;
+        if (det != 0.f) {
+            float inv = 1.f / det;
+            vec3 g1 = vscale(vsub(vscale(g_du, dv1), vscale(g_dv, du1)), inv);
+            vec3 g2 = vscale(vsub(vscale(g_dv, du0), vscale(g_du, dv0)), inv);
+            add_position_grad(s, idx[1], g1);
+            add_position_grad(s, idx[2], g2);
+            add_position_grad(s, idx[0], vneg(vadd(g1, g2)));
+            return;
+        }
+    }
+    vec3 n = vnormalize(face_cross(s, f));
+    if (visfinite(n))
+        face_normal_backward(s, f, frame_from_normal_backward(n, g_du, g_dv));
+}
+
 /* g = d loss / d (the angle of face f at its corner c): theta = acos(u . w)
  * with u, w the unit edges from the corner, so d theta = -d(u . w) / sin. */
 static void corner_angle_backward(const shape *s, uint32_t f, int c, float g)
@@ -215,12 +262,14 @@ static void barycentrics(const shape *s, uint32_t f, vec3 p, float b[3])
 
 static int vertex_finite(const moving_vertex *v)
 {
-    return visfinite(v->g_p) && visfinite(v->g_ns) && visfinite(v->g_ng) && isfinite(v->g_uv.x) &&
-           isfinite(v->g_uv.y) && isfinite(v->g_log_area);
+    return visfinite(v->g_p) && visfinite(v->g_ns) && visfinite(v->g_ng) && visfinite(v->g_dpdu) &&
+           visfinite(v->g_dpdv) && isfinite(v->g_uv.x) && isfinite(v->g_uv.y) && isfinite(v->g_bary.x) &&
+           isfinite(v->g_bary.y) && isfinite(v->g_log_area);
 }
 
-/* An attached vertex: everything at fixed barycentrics, so its uv does not
- * move and its accumulators go straight into its triangle. */
+/* An attached vertex: everything at fixed barycentrics, so its uv and
+ * barycentrics do not move (texture lookups by position move with it) and
+ * its accumulators go straight into its triangle. */
 static void attached_backward(const moving_vertex *v)
 {
     const shape *s = v->hit.shape;
@@ -236,6 +285,7 @@ static void attached_backward(const moving_vertex *v)
                                                                                              : v->g_ng);
     if (v->g_log_area != 0.f)
         face_log_area_backward(s, v->hit.prim, v->g_log_area);
+    mesh_tangents_backward(s, v->hit.prim, v->g_dpdu, v->g_dpdv);
 }
 
 /* w = normalize(to - from): adds d loss / d w (g) into both positions. */
@@ -331,29 +381,95 @@ static void lobe_ray_backward(moving_path *mp, int k, moving_lobe lobe, float et
     arrival_backward(mp, k, g_wi);
 }
 
+/* M^T v for the linear part of m. */
+static vec3 linear_transpose(const mat4 *m, vec3 v) { return mat4_normal(m, v); }
+
+/* d loss / d x of a sliding vertex on a sphere, from the gradients of what
+ * depends on where on the sphere it lies (transport/geometry.c, sphere_uv):
+ * the outward normal n = (x - c) / r, the object-space direction l = A n /
+ * |A n| (A: to_object's linear part), uv = (phi / 2 pi, theta / pi) of l,
+ * dp/du = M 2 pi (-ly, lx, 0) and dp/dv = M pi (lz lx / rd, lz ly / rd, -rd)
+ * (M: to_world's linear part, rd = |l.xy|). */
+static vec3 sphere_point_backward(const moving_vertex *v)
+{
+    const shape *s = v->hit.shape;
+    vec3 c = vsub(v->hit.p, s->center);
+    float r = vlen(c);
+    vec3 n = vscale(c, 1.f / r);
+    vec3 gn = vscale(v->g_ns, vdot(n, v->hit.sh.n) < 0.f ? -1.f : 1.f);
+    vec3 An = mat4_vector(&s->to_object, n);
+    float lenA = vlen(An);
+    vec3 l = vscale(An, 1.f / lenA), gl = v3s(0.f);
+    float rxy2 = l.x * l.x + l.y * l.y, rd = sqrtf(rxy2);
+    if (rxy2 > 1e-12f) {
+        gl = vadd(vscale(v3(-l.y, l.x, 0.f), v->g_uv.x / (rxy2 * 2.f * PI_F)),
+                  vscale(v3(0.f, 0.f, -1.f), v->g_uv.y / (rd * PI_F)));
+        vec3 gq = vscale(linear_transpose(&s->to_world, v->g_dpdu), 2.f * PI_F);
+        gl = vadd(gl, v3(gq.y, -gq.x, 0.f));
+        vec3 gw = vscale(linear_transpose(&s->to_world, v->g_dpdv), PI_F);
+        float r3 = rxy2 * rd;
+        gl.x += vdot(gw, v3(l.z * l.y * l.y / r3, -l.z * l.x * l.y / r3, -l.x / rd));
+        gl.y += vdot(gw, v3(-l.z * l.x * l.y / r3, l.z * l.x * l.x / r3, -l.y / rd));
+        gl.z += vdot(gw, v3(l.x / rd, l.y / rd, 0.f));
+    }
+    gn = vadd(gn, linear_transpose(&s->to_object, vscale(vsub(gl, vscale(l, vdot(l, gl))), 1.f / lenA)));
+    return vscale(vsub(gn, vscale(n, vdot(n, gn))), 1.f / r);
+}
+
+/* The same on a disk (its normal is constant): the object-space point lp =
+ * to_object x gives uv = (r, phi / 2 pi), dp/du = M (q, 0) and dp/dv =
+ * M (q_perp, 0) with q = lp.xy / r, q_perp = (-q.y, q.x). */
+static vec3 disk_point_backward(const moving_vertex *v)
+{
+    const shape *s = v->hit.shape;
+    vec3 lp = mat4_point(&s->to_object, v->hit.p);
+    float r2 = lp.x * lp.x + lp.y * lp.y, r = sqrtf(r2);
+    if (!(r > 1e-6f))
+        return v3s(0.f);
+    vec3 q = v3(lp.x / r, lp.y / r, 0.f), qp = v3(-q.y, q.x, 0.f);
+    vec3 gq = linear_transpose(&s->to_world, v->g_dpdu), gqp = linear_transpose(&s->to_world, v->g_dpdv);
+    /* dq = q_perp (q_perp . dlp) / r, d q_perp = -q (q_perp . dlp) / r */
+    vec3 gl = vadd(vadd(vscale(q, v->g_uv.x), vscale(qp, v->g_uv.y / (r * 2.f * PI_F))),
+                   vscale(qp, (vdot(gq, qp) - vdot(gqp, q)) / r));
+    return linear_transpose(&s->to_object, gl);
+}
+
 /* A sliding vertex i: x = o + t d on its surface, o the previous vertex,
  * d the ray's direction. With n the surface's (face) normal and m the
  * material point at the vertex's barycentrics, to first order
  *     dx = P (do + t dd) + d (n . dm) / (n . d),  P = I - d n^T / (n . d),
  * and the barycentrics change by E+ (dx - dm), E = [e1 e2], E+ its
- * pseudo-inverse (dx - dm lies in the plane). The shading normal and the uv
- * depend on the barycentrics, so their gradients join x's; then o, d and m
- * take P^T g, t P^T g and n (d . g) / (n . d) - E+^T g_beta. */
+ * pseudo-inverse (dx - dm lies in the plane). The shading normal, the uv
+ * and mesh-attribute lookups depend on the barycentrics, so their
+ * gradients join x's (a volume lookup's is x's already); then o, d and m
+ * take P^T g, t P^T g and n (d . g) / (n . d) - E+^T g_beta. The tangents
+ * dp/du, dp/dv of a triangle do not depend on where on it x lies: they go
+ * to its vertices. */
 static void sliding_backward(moving_path *mp, int i)
 {
     moving_vertex *v = vertex_at(mp, i), *o = vertex_at(mp, i - 1);
     const shape *s = v->hit.shape;
-    vec3 x = v->hit.p, d = v->ray_d;
+    vec3 d = v->ray_d;
     float t = v->seg_t;
     vec3 gx = v->g_p, n = v->hit.ng, gm = v3s(0.f);
+    int along_surface = !visblack(v->g_ns) || !visblack(v->g_dpdu) || !visblack(v->g_dpdv) || v->g_uv.x != 0.f ||
+                        v->g_uv.y != 0.f || v->g_bary.x != 0.f || v->g_bary.y != 0.f;
     if (s->type == SHAPE_MESH) {
         uint32_t idx[3];
         vec3 c[3];
         face_corners(s, v->hit.prim, idx, c);
         vec3 e1 = vsub(c[1], c[0]), e2 = vsub(c[2], c[0]);
-        vec2 g_beta = {0.f, 0.f};
-        if (!visblack(v->g_ns))
+        vec2 g_beta = v->g_bary;
+        if (v->hit.instance) {
+            /* an instanced (static) mesh: its edges in the world; its vertex
+             * normals would need the instance's normal transform */
+            e1 = mat4_vector(&v->hit.instance->to_world, e1);
+            e2 = mat4_vector(&v->hit.instance->to_world, e2);
+            if (s->normals && !visblack(v->g_ns))
+                mp->dropped++;
+        } else if (!visblack(v->g_ns)) {
             mesh_shading_normal_backward(v, v->g_ns, &g_beta);
+        }
         if (s->uvs) {
             const float *u0 = s->uvs + 2 * (size_t)idx[0], *u1 = s->uvs + 2 * (size_t)idx[1],
                         *u2 = s->uvs + 2 * (size_t)idx[2];
@@ -373,28 +489,11 @@ static void sliding_backward(moving_path *mp, int i)
         }
         n = vnormalize(vcross(e1, e2));
     } else if (s->type == SHAPE_SPHERE) {
-        /* n = (x - c) / r and uv = (phi / 2 pi, theta / pi) of it */
-        vec3 l = vscale(vsub(x, s->center), 1.f / s->radius);
-        float sign = vdot(l, v->hit.sh.n) < 0.f ? -1.f : 1.f, rxy2 = l.x * l.x + l.y * l.y;
-        vec3 gl = vscale(v->g_ns, sign);
-        if (rxy2 > 1e-12f)
-            gl = vadd(gl, vadd(vscale(v3(-l.y, l.x, 0.f), v->g_uv.x / (rxy2 * 2.f * PI_F)),
-                               vscale(v3(0.f, 0.f, -1.f), v->g_uv.y / (sqrtf(rxy2) * PI_F))));
-        gx = vadd(gx, vscale(vsub(gl, vscale(l, vdot(l, gl))), 1.f / s->radius));
+        gx = vadd(gx, sphere_point_backward(v));
     } else if (s->type == SHAPE_DISK) {
-        /* uv = (radius, phi / 2 pi) of the object-space point; the normal is constant */
-        vec3 lp = mat4_point(&s->to_object, x);
-        float r2 = lp.x * lp.x + lp.y * lp.y, r = sqrtf(r2);
-        if (r > 1e-6f) {
-            vec3 gl = vadd(vscale(v3(lp.x, lp.y, 0.f), v->g_uv.x / r),
-                           vscale(v3(-lp.y, lp.x, 0.f), v->g_uv.y / (r2 * 2.f * PI_F)));
-            const double *M = s->to_object.m;
-            gx = vadd(gx, v3((float)(M[0] * gl.x + M[4] * gl.y + M[8] * gl.z),
-                             (float)(M[1] * gl.x + M[5] * gl.y + M[9] * gl.z),
-                             (float)(M[2] * gl.x + M[6] * gl.y + M[10] * gl.z)));
-        }
-    } else if (!visblack(v->g_ns) || v->g_uv.x != 0.f || v->g_uv.y != 0.f) {
-        mp->dropped++; /* a shape whose normal and uv along the surface are not differentiated here */
+        gx = vadd(gx, disk_point_backward(v));
+    } else if (along_surface) {
+        mp->dropped++; /* a shape whose normal, uv and tangents along the surface are not differentiated here */
     }
     float nd = vdot(n, d);
     if (!(fabsf(nd) > 1e-7f))
@@ -410,6 +509,7 @@ static void sliding_backward(moving_path *mp, int i)
         if (!visblack(v->g_ng))
             face_normal_backward(s, v->hit.prim, vdot(face_cross(s, v->hit.prim), v->hit.ng) < 0.f ? vneg(v->g_ng)
                                                                                                  : v->g_ng);
+        mesh_tangents_backward(s, v->hit.prim, v->g_dpdu, v->g_dpdv);
     }
     if (v->lobe == LOBE_CAMERA || visblack(gt))
         return;
@@ -424,8 +524,8 @@ static void sliding_backward(moving_path *mp, int i)
 
 static void vertex_clear(moving_vertex *v)
 {
-    v->g_p = v->g_ns = v->g_ng = v3s(0.f);
-    v->g_uv = (vec2){0.f, 0.f};
+    v->g_p = v->g_ns = v->g_ng = v->g_dpdu = v->g_dpdv = v3s(0.f);
+    v->g_uv = v->g_bary = (vec2){0.f, 0.f};
     v->g_log_area = 0.f;
     v->touched = 0;
 }
@@ -467,47 +567,82 @@ static moving_vertex *push_vertex(moving_path *mp, const surface_hit *hit, movin
 
 /* --------------------------------------------------------------- factors */
 
-/* The shading frame's axes as functions of its normal, differentiated:
- * d loss / d s (g_s) and / d t (g_t) into d loss / d n. The hit's frame is
- * frame_from_normal(n) (Duff et al. 2017), differentiated exactly (the
- * twist about n matters to anisotropic materials only); any other frame is
- * taken to follow its normal by parallel transport (exact for isotropic
- * materials, whose values do not see the twist). */
-static vec3 frame_backward(const frame *f, vec3 g_s, vec3 g_t)
+/* The hit's shading frame is surface_shading_frame(ns, dp/du) (transport/
+ * geometry.c: s = dp/du made orthogonal to ns and normalised, t = ns x s,
+ * as Mitsuba's initialize_sh_frame; frame_from_normal(ns) where dp/du is
+ * parallel to ns): d loss / d (its axes s, t, n) into d loss / d ns (*g_ns)
+ * and d loss / d dp/du (*g_dpdu). So the frame turns with its normal and
+ * spins with dp/du, which a rotation of a mesh about its own normal turns
+ * (anisotropic materials see the spin; isotropic ones give g_dpdu = 0). */
+static void shading_frame_backward(const surface_hit *h, vec3 g_s, vec3 g_t, vec3 g_n, vec3 *g_ns, vec3 *g_dpdu)
 {
-    vec3 n = f->n;
-    frame d = frame_from_normal(n);
-    if (!(vdot(d.s, f->s) > 0.9999f && vdot(d.t, f->t) > 0.9999f))
-        return vneg(vadd(vscale(f->s, vdot(g_s, n)), vscale(f->t, vdot(g_t, n))));
-    /* s = (1 + sg nx^2 a, sg b, -sg nx), t = (b, sg + ny^2 a, -ny), a = -1 / (sg + nz), b = nx ny a:
-     * da / dnz = a^2, db = ny a dnx + nx a dny + nx ny a^2 dnz. */
-    float sg = copysignf(1.f, n.z), a = -1.f / (sg + n.z), a2 = a * a;
-    float gb = sg * g_s.y + g_t.x; /* what b collects */
-    vec3 g;
-    g.x = sg * g_s.x * 2.f * n.x * a - sg * g_s.z + gb * n.y * a;
-    g.y = g_t.y * 2.f * n.y * a - g_t.z + gb * n.x * a;
-    g.z = sg * g_s.x * n.x * n.x * a2 + g_t.y * n.y * n.y * a2 + gb * n.x * n.y * a2;
-    return g;
+    vec3 n = h->sh.n, dpdu = h->dp_du;
+    vec3 u = vsub(dpdu, vscale(n, vdot(n, dpdu)));
+    float len2 = vdot(u, u);
+    if (!(len2 > 0.f)) {
+        *g_dpdu = v3s(0.f);
+        *g_ns = vadd(g_n, frame_from_normal_backward(n, g_s, g_t));
+        return;
+    }
+    float len = sqrtf(len2);
+    vec3 s = vscale(u, 1.f / len);
+    g_n = vadd(g_n, vcross(s, g_t)); /* t = n x s */
+    g_s = vadd(g_s, vcross(g_t, n));
+    vec3 g_u = vscale(vsub(g_s, vscale(s, vdot(s, g_s))), 1.f / len);
+    /* u = dp/du - n (n . dp/du) */
+    float n_dpdu = vdot(n, dpdu), n_gu = vdot(n, g_u);
+    *g_dpdu = vsub(g_u, vscale(n, n_gu));
+    *g_ns = vsub(vsub(g_n, vscale(g_u, n_dpdu)), vscale(dpdu, n_gu));
+}
+
+/* What a vertex's BSDF derivatives must cover beyond the directions and the
+ * frame: a sliding vertex's lookups move over its surface (uv, and
+ * barycentrics where the scene has mesh attributes); any vertex's position
+ * moves (where the scene has volume textures). */
+static unsigned vertex_wants(const moving_path *mp, const moving_vertex *x)
+{
+    unsigned want = BSDF_GRAD_FRAME | (mp->lookups & BSDF_GRAD_POSITION);
+    if (x->kind == MOVING_SLIDING)
+        want |= BSDF_GRAD_UV | (mp->lookups & BSDF_GRAD_BARY);
+    return want;
+}
+
+/* Adds a lookup's gradient into vertex x: an attached vertex keeps its uv
+ * and barycentrics, so only a lookup by position sees it move. */
+static void lookup_into_vertex(moving_vertex *x, const texture_lookup_grad *at)
+{
+    x->g_p = vadd(x->g_p, at->p);
+    if (x->kind == MOVING_SLIDING) {
+        x->g_uv.x += at->uv.x;
+        x->g_uv.y += at->uv.y;
+        x->g_bary.x += at->bary.x;
+        x->g_bary.y += at->bary.y;
+    }
+    touch(x);
 }
 
 /* The value of the BSDF at window vertex k, wi towards vertex k - 1, wo
  * towards `to` (NULL: held fixed in world space, or following wi through a
  * Dirac lobe): the gradient of <adj, value> into the vertices, the shading
- * normal and the uv. */
+ * frame (its normal and dp/du), the tangents and the lookups. */
 static void bsdf_factor(moving_path *mp, int k, const bsdf *b, vec3 wi_l, vec3 wo_l, int delta, vec3 adj,
                         moving_vertex *to)
 {
     moving_vertex *x = vertex_at(mp, k);
     bsdf_value_grad g;
-    bsdf_eval_grad(b, &x->hit, wi_l, wo_l, delta, adj, &g);
+    bsdf_eval_grad(b, &x->hit, wi_l, wo_l, delta, adj, vertex_wants(mp, x), &g);
     const frame *f = &x->hit.sh;
     vec3 wi = frame_to_world(f, wi_l), wo = frame_to_world(f, wo_l);
-    vec3 g_s = vadd(vscale(wi, g.wi.x), vscale(wo, g.wo.x)), g_t = vadd(vscale(wi, g.wi.y), vscale(wo, g.wo.y));
-    vec3 g_n = vadd(vadd(vscale(wi, g.wi.z), vscale(wo, g.wo.z)), frame_backward(f, g_s, g_t));
-    x->g_ns = vadd(x->g_ns, g_n);
-    x->g_uv.x += g.uv.x;
-    x->g_uv.y += g.uv.y;
-    touch(x);
+    /* wi_l = (s . wi, t . wi, n . wi), the same for wo */
+    vec3 g_s = vadd(vadd(vscale(wi, g.wi.x), vscale(wo, g.wo.x)), g.sh_s);
+    vec3 g_t = vadd(vadd(vscale(wi, g.wi.y), vscale(wo, g.wo.y)), g.sh_t);
+    vec3 g_n = vadd(vadd(vscale(wi, g.wi.z), vscale(wo, g.wo.z)), g.sh_n);
+    vec3 g_ns, g_dpdu;
+    shading_frame_backward(&x->hit, g_s, g_t, g_n, &g_ns, &g_dpdu);
+    x->g_ns = vadd(x->g_ns, g_ns);
+    x->g_dpdu = vadd(x->g_dpdu, vadd(g_dpdu, g.dp_du));
+    x->g_dpdv = vadd(x->g_dpdv, g.dp_dv);
+    lookup_into_vertex(x, &g.at);
     arrival_backward(mp, k, frame_to_world(f, g.wi));
     if (to)
         direction_backward(mp, x, to, frame_to_world(f, g.wo));
@@ -560,9 +695,20 @@ pbdr_status moving_check(pbdr_context *ctx, const pbdr_scene *sc, const sensor *
     return PBDR_OK;
 }
 
-void moving_begin(moving_path *mp, const pbdr_scene *sc, vec3 o, float negligible, uint64_t *nonfinite)
+void moving_prepare(moving_path *mp, const pbdr_scene *sc)
 {
     mp->sc = sc;
+    mp->lookups = 0;
+    for (size_t i = 0; i < sc->texture_count; i++) {
+        if (sc->textures[i]->kind == TEXTURE_MESH_ATTRIBUTE)
+            mp->lookups |= BSDF_GRAD_BARY;
+        if (sc->textures[i]->kind == TEXTURE_VOLUME)
+            mp->lookups |= BSDF_GRAD_POSITION;
+    }
+}
+
+void moving_begin(moving_path *mp, vec3 o, float negligible, uint64_t *nonfinite)
+{
     mp->count = 0;
     mp->negligible = negligible;
     mp->nonfinite = nonfinite;
@@ -728,18 +874,30 @@ void moving_nee(moving_path *mp, const nee_record *rec, vec3 A)
     }
     float s = AC.x + AC.y + AC.z;
     vec3 adj = safe_div3(AC, bsdf_eval(rec->b, &x->hit, rec->wi, rec->wo));
-    if (e->type == EMITTER_AREA || e->type == EMITTER_POINT) {
+    int point_like = e->type == EMITTER_POINT || e->type == EMITTER_SPOT || e->type == EMITTER_PROJECTOR;
+    if (e->type == EMITTER_AREA || point_like) {
         y = &mp->light;
         memset(y, 0, sizeof *y);
         y->kind = MOVING_FIXED;
-        y->hit.p = e->type == EMITTER_POINT ? e->position : vmadd(x->hit.p, rec->es.wo, rec->es.dist);
+        y->hit.p = point_like ? e->position : vmadd(x->hit.p, rec->es.wo, rec->es.dist);
         if (light_moves && !find_light_vertex(mp->sc, rec, y))
             mp->dropped++;
     }
     bsdf_factor(mp, k, rec->b, rec->wi, rec->wo, 0, adj, y);
-    if (y) {
-        geometry_factor(x, y, rec->es.light_n, s, e->type == EMITTER_AREA);
+    if (point_like) {
+        /* the light's weight le factor as a function of x: C = <K, weight>,
+         * K = A dC_dLe / factor */
+        x->g_p = vadd(x->g_p, emitter_delta_weight_grad(e, x->hit.p, vscale(vmul(A, rec->dC_dLe),
+                                                                              1.f / rec->es.factor)));
+        touch(x);
+    } else if (y) {
+        geometry_factor(x, y, rec->es.light_n, s, 1);
         if (y->kind == MOVING_ATTACHED) {
+            /* the radiance at the attached light sample: a lookup by position moves with it */
+            texture_lookup_grad at;
+            memset(&at, 0, sizeof at);
+            texture_lookup_backward(e->radiance, &y->hit, vmul(A, rec->dC_dLe), &at);
+            lookup_into_vertex(y, &at);
             y->g_log_area += s;
             if (vertex_finite(y))
                 attached_backward(y);
@@ -771,18 +929,19 @@ void moving_emission(moving_path *mp, const emitter *e, const surface_hit *hit, 
     int k = mp->count - 1;
     moving_vertex *x = vertex_at(mp, k);
     if (hit) {
-        /* Radiance at fixed uv is constant; a sliding vertex's uv moves.
+        /* The radiance at the vertex's lookup: a sliding vertex's uv,
+         * barycentrics and position move, an attached one's position.
          * (An emitting index-matched boundary is no path vertex.) */
-        if (x->kind != MOVING_SLIDING || !x->moves || e->type != EMITTER_AREA || hit->shape != x->hit.shape ||
+        if (x->kind == MOVING_FIXED || !x->moves || e->type != EMITTER_AREA || hit->shape != x->hit.shape ||
             hit->prim != x->hit.prim)
             return;
-        vec3 du, dv;
-        texture_eval_uv_grad(e->radiance, hit, &du, &dv);
-        if (visblack(du) && visblack(dv))
+        texture_lookup_grad at;
+        memset(&at, 0, sizeof at);
+        texture_lookup_backward(e->radiance, hit, aw, &at);
+        if (visblack(at.p) && (x->kind != MOVING_SLIDING || (at.uv.x == 0.f && at.uv.y == 0.f && at.bary.x == 0.f &&
+                                                             at.bary.y == 0.f)))
             return;
-        x->g_uv.x += vdot(aw, du);
-        x->g_uv.y += vdot(aw, dv);
-        touch(x);
+        lookup_into_vertex(x, &at);
         window_backward(mp);
         return;
     }

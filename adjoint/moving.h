@@ -45,7 +45,7 @@
  * meshes without gradients, the shading point's motion, later bounces).
  *
  * Tape-free: the last MOVING_WINDOW vertices of a path are kept (constant
- * memory, 16 x ~190 bytes). A factor's gradient with respect to its
+ * memory, 16 x ~230 bytes). A factor's gradient with respect to its
  * vertices is pulled back through the chains of sliding vertices inside the
  * window; what a chain would pull back past its oldest vertex is dropped,
  * and counted (adjoint_stats.moving_dropped) when a vertex that moves has
@@ -90,16 +90,18 @@ typedef struct moving_vertex {
     float seg_t;      /* its distance from the vertex that ray left */
     int moves;        /* an enabled parameter moves it (or its frame) */
     float b[3];       /* barycentric coordinates on a mesh triangle */
-    /* d loss / d (position, shading normal, geometric normal, uv, log of
-     * the triangle's area), gathered during one backward sweep */
-    vec3 g_p, g_ns, g_ng;
-    vec2 g_uv;
+    /* d loss / d (position, shading normal, geometric normal, dp/du, dp/dv,
+     * uv, barycentrics, log of the triangle's area), gathered during one
+     * backward sweep */
+    vec3 g_p, g_ns, g_ng, g_dpdu, g_dpdv;
+    vec2 g_uv, g_bary;
     float g_log_area;
     int touched;
 } moving_vertex;
 
 typedef struct moving_path {
     const pbdr_scene *sc;
+    unsigned lookups;               /* BSDF_GRAD_BARY, _POSITION: the scene has mesh-attribute, volume textures */
     moving_vertex v[MOVING_WINDOW]; /* path vertex i in v[i % MOVING_WINDOW] */
     int count;                      /* vertices so far; the newest is count - 1 */
     /* The segment being traced from the newest vertex. */
@@ -127,8 +129,11 @@ typedef struct moving_path {
  * bounds a medium, a camera inside one (volpath). */
 pbdr_status moving_check(pbdr_context *ctx, const pbdr_scene *sc, const sensor *s);
 
+/* Readies a window for the paths of scene sc (once, before moving_begin). */
+void moving_prepare(moving_path *mp, const pbdr_scene *sc);
+
 /* Starts a path at camera origin o. */
-void moving_begin(moving_path *mp, const pbdr_scene *sc, vec3 o, float negligible, uint64_t *nonfinite);
+void moving_begin(moving_path *mp, vec3 o, float negligible, uint64_t *nonfinite);
 
 /* The walker's events (path.h), with A the sample's adjoint radiance. */
 void moving_segment_end(moving_path *mp, const surface_hit *hit, const path_state *st, vec3 A);

@@ -345,6 +345,8 @@ static void adjoint_tile(void *user, size_t tile, int thread)
     path_counters cnt = {0};
     uint64_t nonfinite = 0, dropped = 0, unsupported = 0;
     moving_path mv; /* the window of vertices, reused by each path (moving.h) */
+    if (job->moving)
+        moving_prepare(&mv, sc);
     for (int py = y0; py < y1; py++)
         for (int px = x0; px < x1; px++) {
             uint64_t pixel = film_pixel_index(s, px, py);
@@ -381,7 +383,7 @@ static void adjoint_tile(void *user, size_t tile, int thread)
                 if (job->moving) {
                     /* PRB's R is L minus float sums: below 1e-5 of L it is rounding. */
                     vec3 AL = vmul(A, ap.R);
-                    moving_begin(&mv, sc, cr.o, 1e-5f * (fabsf(AL.x) + fabsf(AL.y) + fabsf(AL.z)), &ap.nonfinite);
+                    moving_begin(&mv, cr.o, 1e-5f * (fabsf(AL.x) + fabsf(AL.y) + fabsf(AL.z)), &ap.nonfinite);
                     mv.remaining = moving_remaining;
                     mv.user = &ap;
                     ap.mv = &mv;
@@ -403,21 +405,52 @@ static void adjoint_tile(void *user, size_t tile, int thread)
     (void)thread;
 }
 
+/* Whether a projector's image is black all along the border of its frame
+ * (then the light it throws has no edge). Bilinear lookups are linear
+ * between texel centres along an edge, so a few samples per texel (times
+ * the uv transform's stretch) see any light there; a checkerboard counts
+ * as lit unless both its squares are black constants. */
+static int image_border_black(const texture *t)
+{
+    switch (t->kind) {
+    case TEXTURE_CONSTANT:
+        return visblack(t->value);
+    case TEXTURE_CHECKERBOARD:
+        return image_border_black(t->color0) && image_border_black(t->color1) &&
+               t->color0->kind == TEXTURE_CONSTANT && t->color1->kind == TEXTURE_CONSTANT;
+    case TEXTURE_BITMAP: {
+        const float *m = t->uv_transform;
+        double stretch = fmax(fabs(m[0]) + fabs(m[1]), fabs(m[3]) + fabs(m[4]));
+        double n = fmin(4.0 * (t->width + t->height + 2) * fmax(stretch, 1.0), 1 << 20);
+        for (int edge = 0; edge < 4; edge++)
+            for (int i = 0; i <= (int)n; i++) {
+                float a = (float)(i / n), c = edge & 1 ? 1.f : 0.f;
+                vec2 uv = edge < 2 ? (vec2){a, c} : (vec2){c, a};
+                if (!visblack(texture_eval_uv(t, uv)))
+                    return 0;
+            }
+        return 1;
+    }
+    default:
+        return 0;
+    }
+}
+
 /* Vertex-position gradients pbdr cannot compute yet are refused before any
- * work, never returned wrong: the boundary term (adjoint/boundary.c)
- * projects edges through a pinhole; the interior term (adjoint/moving.c)
- * follows vertices towards area, point and directional lights only (a
- * spot's falloff and a projector's image vary with them), turns a moving
- * surface's frame with its normal only (a BSDF that sees the tangent would
- * miss the frame's twist), and moves texture lookups by their uv (mesh
- * attributes read barycentrics, volume textures positions). */
+ * work, never returned wrong. The boundary term (adjoint/boundary.c)
+ * projects edges through a pinhole and samples the discontinuities that
+ * mesh edges make; a light whose own emission jumps (a spot whose
+ * beam_width equals its cutoff_angle, a projector whose image is lit at its
+ * border) throws an edge of light no mesh edge makes, which moves over a
+ * moving receiver: not sampled. The interior term (adjoint/moving.c) itself
+ * covers every light, material and texture (what it drops is counted). */
 static pbdr_status check_vertex_gradients_supported(pbdr_context *ctx, const pbdr_scene *sc, const sensor *s,
                                                     const adjoint_options *opt)
 {
-    if (!scene_has_vertex_grads(sc))
+    if (!scene_has_vertex_grads(sc) || opt->no_boundary)
         return PBDR_OK;
     static const char *const sensor_names[] = {"perspective", "thinlens", "orthographic"};
-    if (!opt->no_boundary && s->type != SENSOR_PERSPECTIVE)
+    if (s->type != SENSOR_PERSPECTIVE)
         return pbdr_fail(ctx, PBDR_ERROR_UNSUPPORTED,
                          "sensor '%s': the boundary term of vertex-position gradients needs a perspective camera, "
                          "not a%s %s one (leave the boundary term out to get the interior term alone)",
@@ -425,26 +458,17 @@ static pbdr_status check_vertex_gradients_supported(pbdr_context *ctx, const pbd
                          sensor_names[s->type]);
     for (size_t i = 0; i < sc->emitter_count; i++) {
         const emitter *e = sc->emitters[i];
-        if (e->type == EMITTER_SPOT || e->type == EMITTER_PROJECTOR)
+        int spot_edge = e->type == EMITTER_SPOT && !(e->beam_width < e->cutoff_angle);
+        int projector_edge = e->type == EMITTER_PROJECTOR && !image_border_black(e->projector_image);
+        if (spot_edge || projector_edge)
             return pbdr_fail(ctx, PBDR_ERROR_UNSUPPORTED,
-                             "emitter '%s': vertex-position gradients under a %s light are not supported yet",
-                             e->id ? e->id : (e->type == EMITTER_SPOT ? "spot" : "projector"),
-                             e->type == EMITTER_SPOT ? "spot" : "projector");
+                             "emitter '%s': %s, so its light has an edge that moves over a moving surface; the "
+                             "boundary term of vertex-position gradients does not sample it yet (leave the boundary "
+                             "term out to get the interior term alone)",
+                             e->id ? e->id : (spot_edge ? "spot" : "projector"),
+                             spot_edge ? "its beam_width equals its cutoff_angle"
+                                       : "its image is not black along its border");
     }
-    for (size_t i = 0; i < sc->shape_count; i++) {
-        const shape *m = &sc->shapes[i];
-        if (m->grad_positions && bsdf_sees_tangent(m->bsdf))
-            return pbdr_fail(ctx, PBDR_ERROR_UNSUPPORTED,
-                             "shape '%s': vertex-position gradients of a mesh whose BSDF (%s) depends on its "
-                             "tangent frame (anisotropy, a bump or normal map) are not supported yet",
-                             m->id, bsdf_name(m->bsdf));
-    }
-    for (size_t i = 0; i < sc->texture_count; i++)
-        if (texture_needs_surface(sc->textures[i]))
-            return pbdr_fail(ctx, PBDR_ERROR_UNSUPPORTED,
-                             "vertex-position gradients in a scene with %s textures are not supported yet (their "
-                             "lookups move with barycentrics or positions, which the interior term does not follow)",
-                             sc->textures[i]->kind == TEXTURE_VOLUME ? "volume" : "mesh_attribute");
     return PBDR_OK;
 }
 

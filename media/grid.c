@@ -560,6 +560,36 @@ int grid_eval_weights(const grid *g, vec3 p_world, int64_t offset[8], float weig
     return 8;
 }
 
+int grid_eval_gradient(const grid *g, vec3 p_world, float *out)
+{
+    if (g->nearest || outside_bounds(g, p_world))
+        return 0;
+    int base[3];
+    float f[3];
+    lookup_site(g, p_world, base, f);
+    const float *v[8];
+    for (int n = 0; n < 8; n++)
+        v[n] = resolve_voxel(g, base[0] + (n & 1), base[1] + ((n >> 1) & 1), base[2] + (n >> 2));
+    const double *W = g->world_to_index.m; /* row a: d (index coordinate a) / d p_world */
+    for (int c = 0; c < g->channels; c++) {
+        /* the trilinear blend's partials along the index axes */
+        float d[3] = {0.f, 0.f, 0.f};
+        for (int n = 0; n < 8; n++) {
+            int b[3] = {n & 1, (n >> 1) & 1, n >> 2};
+            for (int a = 0; a < 3; a++) {
+                float w = b[a] ? 1.f : -1.f;
+                for (int o = 0; o < 3; o++)
+                    if (o != a)
+                        w *= b[o] ? f[o] : 1.f - f[o];
+                d[a] += w * v[n][c];
+            }
+        }
+        for (int j = 0; j < 3; j++)
+            out[3 * c + j] = (float)(d[0] * W[j] + d[1] * W[4 + j] + d[2] * W[8 + j]);
+    }
+    return 1;
+}
+
 /* ------------------------------------------------------ majorant grid */
 
 /* Along one axis, for each stored local voxel v: the majorant cells whose

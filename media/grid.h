@@ -105,6 +105,12 @@ void grid_eval(const grid *g, vec3 p_world, float *out);
  * any voxel). */
 int grid_eval_weights(const grid *g, vec3 p_world, int64_t offset[8], float weight[8]);
 
+/* The gradient of grid_eval's trilinear value with respect to the world
+ * point, per channel (out[3 c + j] = d value_c / d p_j). Returns 0 (out
+ * untouched) where the value is piecewise constant: nearest filtering, or
+ * outside the grid's bounds. */
+int grid_eval_gradient(const grid *g, vec3 p_world, float *out);
+
 /* Resolves an index coordinate to the offset of its stored voxel, or -1. */
 int64_t grid_voxel_offset(const grid *g, int i, int j, int k);
 

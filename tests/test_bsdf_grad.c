@@ -457,8 +457,8 @@ static int check_eval_grad(const char *what, const char *bsdf_xml)
         if (scale == 0.0)
             continue;
         bsdf_value_grad g, gn;
-        bsdf_eval_grad(c.b, &c.hit, c.wi, c.wo, c.delta, c.adj, &g);
-        bsdf_eval_grad_numeric(c.b, &c.hit, c.wi, c.wo, c.delta, c.adj, &gn);
+        bsdf_eval_grad(c.b, &c.hit, c.wi, c.wo, c.delta, c.adj, BSDF_GRAD_UV, &g);
+        bsdf_eval_grad_numeric(c.b, &c.hit, c.wi, c.wo, c.delta, c.adj, BSDF_GRAD_UV, &gn);
         CHECK_MSG(fabsf(vdot(g.wi, c.wi)) <= 1e-5f * (1.f + vlen(g.wi)), "%s: g.wi is not tangent", what);
         for (int which = 0; which < (c.delta ? 1 : 2); which++) {
             frame f = frame_from_normal(which ? c.wo : c.wi);
@@ -492,7 +492,7 @@ static int check_eval_grad(const char *what, const char *bsdf_xml)
             double fd = (value_dot_at(c.b, &hp, c.wi, c.wo, c.delta, c.adj) -
                          value_dot_at(c.b, &hm, c.wi, c.wo, c.delta, c.adj)) /
                         (2.0 * h_uv);
-            double a = k ? g.uv.y : g.uv.x;
+            double a = k ? g.at.uv.y : g.at.uv.x;
             double tol = 5e-3 * fmax(fabs(fd), fabs(a)) + 2e-5 * scale / h_uv + 1e-7;
             CHECK_MSG(fabs(a - fd) <= tol, "%s: d/d uv[%d]: analytic %.7g, central differences %.7g", what, k, a, fd);
             compared++;

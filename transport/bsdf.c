@@ -82,32 +82,23 @@ float bsdf_pdf_delta(const bsdf *b, const surface_hit *hit, vec3 wi, vec3 wo, in
     return ops->pdf_delta ? ops->pdf_delta(b, hit, wi, wo, kind) : 0.f;
 }
 
-static int zero_texture(const texture *t)
-{
-    return !t || (t->kind == TEXTURE_CONSTANT && t->value.x == 0.f && (t->channels == 1 || visblack(t->value)));
-}
-
-int bsdf_sees_tangent(const bsdf *b)
+/* Whether b's value depends on the hit's shading frame and tangents beyond
+ * the local directions: a bump map builds its frame from the world normal
+ * and dp/du, dp/dv (a normal map's frame is given in the hit's frame, so
+ * its value is a function of the local directions and uv alone). */
+static int reads_hit_frame(const bsdf *b)
 {
     switch (b->type) {
-    case BSDF_ROUGHCONDUCTOR:
-        return b->conductor.rough.alpha_u != b->conductor.rough.alpha_v;
-    case BSDF_ROUGHDIELECTRIC:
-        return b->rough_dielectric.rough.alpha_u != b->rough_dielectric.rough.alpha_v;
-    case BSDF_PPLASTIC:
-        return b->plastic.rough.alpha_u != b->plastic.rough.alpha_v;
-    case BSDF_PRINCIPLED:
-    case BSDF_PRINCIPLEDTHIN:
-        return !zero_texture(b->principled.anisotropic);
     case BSDF_BUMPMAP:
-    case BSDF_NORMALMAP:
         return 1;
+    case BSDF_NORMALMAP:
+        return reads_hit_frame(b->perturb.nested);
     case BSDF_TWOSIDED:
-        return bsdf_sees_tangent(b->twosided.front) || bsdf_sees_tangent(b->twosided.back);
+        return reads_hit_frame(b->twosided.front) || reads_hit_frame(b->twosided.back);
     case BSDF_BLEND:
-        return bsdf_sees_tangent(b->blend.child[0]) || bsdf_sees_tangent(b->blend.child[1]);
+        return reads_hit_frame(b->blend.child[0]) || reads_hit_frame(b->blend.child[1]);
     case BSDF_MASK:
-        return bsdf_sees_tangent(b->mask.nested);
+        return reads_hit_frame(b->mask.nested);
     default:
         return 0;
     }
@@ -139,16 +130,17 @@ pbdr_status bsdf_prepare(pbdr_context *ctx, bsdf *b)
 
 static vec3 tangent_part(vec3 g, vec3 w) { return vsub(g, vscale(w, vdot(g, w))); }
 
-void bsdf_eval_grad(const bsdf *b, const surface_hit *hit, vec3 wi, vec3 wo, int delta, vec3 adj, bsdf_value_grad *g)
+void bsdf_eval_grad(const bsdf *b, const surface_hit *hit, vec3 wi, vec3 wo, int delta, vec3 adj, unsigned want,
+                    bsdf_value_grad *g)
 {
     memset(g, 0, sizeof *g);
     if (visblack(adj))
         return;
     const bsdf_ops *ops = ops_of(b);
     if (ops->eval_grad)
-        ops->eval_grad(b, hit, wi, wo, delta, adj, g);
+        ops->eval_grad(b, hit, wi, wo, delta, adj, want, g);
     else
-        bsdf_eval_grad_numeric(b, hit, wi, wo, delta, adj, g);
+        bsdf_eval_grad_numeric(b, hit, wi, wo, delta, adj, want, g);
     g->wi = tangent_part(g->wi, wi);
     g->wo = delta ? v3s(0.f) : tangent_part(g->wo, wo);
 }
@@ -166,9 +158,16 @@ void bsdf_eval_grad(const bsdf *b, const surface_hit *hit, vec3 wi, vec3 wo, int
  * one-sided difference. Bilinear textures are piecewise bilinear in uv: a
  * step of 1e-4 straddles a texel boundary (a kink) in a fraction
  * 2e-4 * resolution of the lookups, where the quotient averages the two
- * slopes. */
+ * slopes. Barycentrics step by 1e-4 too (mesh attributes are linear in
+ * them: exact up to rounding), the position by 1e-4 of its magnitude (volume
+ * textures are trilinear: the same kink argument per voxel), the frame by
+ * rotations of 1e-3 rad about its axes and the tangents by 1e-3 of their
+ * length (a bump map's frame is smooth in them). */
 #define GRAD_STEP_DIR 1e-3f
 #define GRAD_STEP_UV 1e-4f
+#define GRAD_STEP_BARY 1e-4f
+#define GRAD_STEP_POSITION 1e-4f
+#define GRAD_STEP_FRAME 1e-3f
 
 static double value_dot(const bsdf *b, const surface_hit *hit, vec3 wi, vec3 wo, int delta, vec3 adj)
 {
@@ -229,26 +228,99 @@ static vec3 sphere_gradient(const numeric_grad *n, int which, vec3 w)
     return g;
 }
 
+/* Central differences of <adj, value> at fixed directions, the hit h
+ * (a copy) changed by `move` at +-1 and restored: d/dt of value(hit(t)). */
+typedef void (*hit_move)(surface_hit *h, const surface_hit *base, int axis, float t);
+
+static float hit_difference(const numeric_grad *n, hit_move move, int axis, float step)
+{
+    surface_hit h;
+    move(&h, n->hit, axis, step);
+    double up = value_dot(n->b, &h, n->wi, n->wo, n->delta, n->adj);
+    move(&h, n->hit, axis, -step);
+    double down = value_dot(n->b, &h, n->wi, n->wo, n->delta, n->adj);
+    return (float)((up - down) / (2.0 * step));
+}
+
+static void move_uv(surface_hit *h, const surface_hit *base, int axis, float t)
+{
+    *h = *base;
+    *(axis ? &h->uv.y : &h->uv.x) += t;
+}
+
+static void move_bary(surface_hit *h, const surface_hit *base, int axis, float t)
+{
+    *h = *base;
+    *(axis ? &h->bary.y : &h->bary.x) += t;
+}
+
+static void move_position(surface_hit *h, const surface_hit *base, int axis, float t)
+{
+    *h = *base;
+    h->p = vadd(h->p, axis == 0 ? v3(t, 0.f, 0.f) : axis == 1 ? v3(0.f, t, 0.f) : v3(0.f, 0.f, t));
+}
+
+/* The shading frame turned by t radians about its own axis s, t or n. */
+static void move_frame(surface_hit *h, const surface_hit *base, int axis, float t)
+{
+    *h = *base;
+    const frame *f = &base->sh;
+    vec3 a = axis == 0 ? f->s : axis == 1 ? f->t : f->n;
+    float c = cosf(t), sn = sinf(t);
+    vec3 *axes[3] = {&h->sh.s, &h->sh.t, &h->sh.n};
+    const vec3 from[3] = {f->s, f->t, f->n};
+    for (int k = 0; k < 3; k++) /* Rodrigues: v c + (a x v) s + a (a . v) (1 - c) */
+        *axes[k] = vadd(vadd(vscale(from[k], c), vscale(vcross(a, from[k]), sn)),
+                        vscale(a, vdot(a, from[k]) * (1.f - c)));
+}
+
+/* axis 0-2: dp_du's components, 3-5: dp_dv's, each scaled to its length. */
+static void move_tangent(surface_hit *h, const surface_hit *base, int axis, float t)
+{
+    *h = *base;
+    vec3 *d = axis < 3 ? &h->dp_du : &h->dp_dv;
+    float len = maxf(vlen(*d), 1e-6f) * t;
+    int j = axis % 3;
+    *d = vadd(*d, j == 0 ? v3(len, 0.f, 0.f) : j == 1 ? v3(0.f, len, 0.f) : v3(0.f, 0.f, len));
+}
+
 void bsdf_eval_grad_numeric(const bsdf *b, const surface_hit *hit, vec3 wi, vec3 wo, int delta, vec3 adj,
-                            bsdf_value_grad *g)
+                            unsigned want, bsdf_value_grad *g)
 {
     memset(g, 0, sizeof *g);
     numeric_grad n = {b, hit, wi, wo, adj, delta};
     g->wi = sphere_gradient(&n, 0, wi);
     if (!delta)
         g->wo = sphere_gradient(&n, 1, wo);
-    surface_hit h = *hit;
-    float d[2];
-    for (int k = 0; k < 2; k++) {
-        float *c = k ? &h.uv.y : &h.uv.x, c0 = *c;
-        *c = c0 + GRAD_STEP_UV;
-        double up = value_dot(b, &h, wi, wo, delta, adj);
-        *c = c0 - GRAD_STEP_UV;
-        double down = value_dot(b, &h, wi, wo, delta, adj);
-        *c = c0;
-        d[k] = (float)((up - down) / (2.0 * GRAD_STEP_UV));
+    if (want & BSDF_GRAD_UV)
+        g->at.uv = (vec2){hit_difference(&n, move_uv, 0, GRAD_STEP_UV), hit_difference(&n, move_uv, 1, GRAD_STEP_UV)};
+    /* only mesh attributes read barycentrics: a hit without any reads none */
+    if ((want & BSDF_GRAD_BARY) && hit->shape && hit->shape->attribute_count)
+        g->at.bary = (vec2){hit_difference(&n, move_bary, 0, GRAD_STEP_BARY),
+                            hit_difference(&n, move_bary, 1, GRAD_STEP_BARY)};
+    if (want & BSDF_GRAD_POSITION) {
+        float h = GRAD_STEP_POSITION * (1.f + maxf(fabsf(hit->p.x), maxf(fabsf(hit->p.y), fabsf(hit->p.z))));
+        g->at.p = v3(hit_difference(&n, move_position, 0, h), hit_difference(&n, move_position, 1, h),
+                     hit_difference(&n, move_position, 2, h));
     }
-    g->uv = (vec2){d[0], d[1]};
+    if ((want & BSDF_GRAD_FRAME) && reads_hit_frame(b)) {
+        /* A rotation w of the frame changes the value by w . tau, tau =
+         * sum_k tau_k axis_k; gradients with respect to the axes that pair
+         * with every rotation so: s x g_s + t x g_t + n x g_n = tau. */
+        const frame *f = &hit->sh;
+        float tau[3];
+        for (int k = 0; k < 3; k++)
+            tau[k] = hit_difference(&n, move_frame, k, GRAD_STEP_FRAME);
+        g->sh_s = vadd(vscale(f->n, -tau[1]), vscale(f->t, tau[2]));
+        g->sh_t = vscale(f->n, tau[0]);
+        g->sh_n = v3s(0.f);
+        float d[6];
+        for (int k = 0; k < 6; k++)
+            d[k] = hit_difference(&n, move_tangent, k, GRAD_STEP_FRAME) / maxf(k < 3 ? vlen(hit->dp_du)
+                                                                                   : vlen(hit->dp_dv), 1e-6f);
+        g->dp_du = v3(d[0], d[1], d[2]);
+        g->dp_dv = v3(d[3], d[4], d[5]);
+    }
 }
 
 /* ---------------------------------------------------------------- null */
@@ -304,9 +376,9 @@ static int null_wants_grad(const bsdf *b)
 
 /* The value (a pass-through coefficient of 1) depends on nothing. */
 static void null_eval_grad(const bsdf *b, const surface_hit *hit, vec3 wi, vec3 wo, int delta, vec3 adj,
-                           bsdf_value_grad *g)
+                           unsigned want, bsdf_value_grad *g)
 {
-    (void)b, (void)hit, (void)wi, (void)wo, (void)delta, (void)adj, (void)g;
+    (void)b, (void)hit, (void)wi, (void)wo, (void)delta, (void)adj, (void)want, (void)g;
 }
 
 const bsdf_ops bsdf_null_ops = {"null", null_eval, null_pdf, null_sample, NULL, null_backward,
@@ -378,11 +450,11 @@ static int twosided_wants_grad(const bsdf *b)
 
 /* The side's gradient, mirrored back with its query. */
 static void twosided_eval_grad(const bsdf *b, const surface_hit *hit, vec3 wi, vec3 wo, int delta, vec3 adj,
-                               bsdf_value_grad *g)
+                               unsigned want, bsdf_value_grad *g)
 {
     int mirrored = wi.z < 0.f;
     const bsdf *side = twosided_side(b, &wi, &wo);
-    bsdf_eval_grad(side, hit, wi, wo, delta, adj, g);
+    bsdf_eval_grad(side, hit, wi, wo, delta, adj, want, g);
     if (mirrored)
         g->wi.z = -g->wi.z, g->wo.z = -g->wo.z;
 }

@@ -216,27 +216,36 @@ pbdr_status bsdf_prepare(pbdr_context *ctx, bsdf *b);
 
 /* The gradient of <adj, value> with respect to the value's arguments, for
  * the moving-geometry derivatives (adjoint/moving.c): the local directions
- * wi and wo (tangent to the unit sphere: the radial parts are removed) and
- * the hit's uv, through the material's texture lookups. value is as in
- * bsdf_backward: bsdf_eval(wi, wo) for delta = 0; for a Dirac sample the
- * lobe's coefficient as a function of wi alone, the lobe's direction wo
- * following it (g->wo = 0). */
+ * wi and wo (tangent to the unit sphere: the radial parts are removed), the
+ * coordinates the material's textures are looked up at (uv, barycentrics,
+ * position: texture_lookup_grad), and the hit's shading frame and tangents
+ * dp/du, dp/dv (world vectors) at fixed local directions, which only a
+ * material that builds a frame of its own from them sees (a bump map). value
+ * is as in bsdf_backward: bsdf_eval(wi, wo) for delta = 0; for a Dirac
+ * sample the lobe's coefficient as a function of wi alone, the lobe's
+ * direction wo following it (g->wo = 0).
+ * The frame's part is given as gradients with respect to its three axes;
+ * only their pairing with a rotation of the frame is meaningful (the axes
+ * stay orthonormal). `want` (BSDF_GRAD_*) says which of the non-direction
+ * parts the caller needs: the central-difference fallback computes only
+ * those (analytic derivatives may fill more). */
+enum { BSDF_GRAD_UV = 1, BSDF_GRAD_BARY = 2, BSDF_GRAD_POSITION = 4, BSDF_GRAD_FRAME = 8 };
 typedef struct bsdf_value_grad {
     vec3 wi, wo;
-    vec2 uv;
+    texture_lookup_grad at;
+    vec3 sh_s, sh_t, sh_n, dp_du, dp_dv;
 } bsdf_value_grad;
-void bsdf_eval_grad(const bsdf *b, const surface_hit *hit, vec3 wi, vec3 wo, int delta, vec3 adj,
+void bsdf_eval_grad(const bsdf *b, const surface_hit *hit, vec3 wi, vec3 wo, int delta, vec3 adj, unsigned want,
                     bsdf_value_grad *g);
 
 /* What bsdf_eval_grad falls back to for a material without an analytic
  * derivative: central differences of the value (public for its test). */
 void bsdf_eval_grad_numeric(const bsdf *b, const surface_hit *hit, vec3 wi, vec3 wo, int delta, vec3 adj,
-                            bsdf_value_grad *g);
+                            unsigned want, bsdf_value_grad *g);
 
 /* Whether b's value depends on the shading frame's tangent, not only on its
  * normal (anisotropic roughness, a principled BSDF's `anisotropic`, bump
- * and normal maps, or a BSDF it wraps that does): the moving-geometry
- * derivatives follow the normal only (adjoint/moving.c). Conservative: two
+ * and normal maps, or a BSDF it wraps that does). Conservative: two
  * roughness textures count as anisotropic. */
 int bsdf_sees_tangent(const bsdf *b);
 

@@ -20,40 +20,30 @@ static vec3 conductor_fresnel_dcos(const bsdf *b, const surface_hit *hit, float 
               fresnel_conductor_dcos(cos_i, eta.z, k.z));
 }
 
-/* d F / du and d F / dv through textured eta and k (0 for constants).
- * F's dependence on eta and k is smooth: central differences of the closed
- * form with steps of 1e-3 of the value are accurate to ~1e-6. */
-static void conductor_fresnel_uv_grad(const bsdf *b, const surface_hit *hit, float cos_i, vec3 *dF_du, vec3 *dF_dv)
+/* Adds the lookup coordinates' gradient of <adj, R F(cos_i)> X (X: the
+ * rest, independent of the lookups) through R and through textured eta and
+ * k. F's dependence on eta and k is smooth: central differences of the
+ * closed form with steps of 1e-3 of the value are accurate to ~1e-6. */
+static void conductor_lookup_backward(const bsdf *b, const surface_hit *hit, float cos_i, vec3 adj, float X,
+                                      texture_lookup_grad *at)
 {
-    vec3 de_du, de_dv, dk_du, dk_dv;
-    texture_eval_uv_grad(b->conductor.eta, hit, &de_du, &de_dv);
-    texture_eval_uv_grad(b->conductor.k, hit, &dk_du, &dk_dv);
-    *dF_du = *dF_dv = v3s(0.f);
-    if (visblack(de_du) && visblack(de_dv) && visblack(dk_du) && visblack(dk_dv))
+    const texture *R = b->conductor.specular_reflectance, *eta_t = b->conductor.eta, *k_t = b->conductor.k;
+    texture_lookup_backward(R, hit, vscale(vmul(adj, conductor_fresnel(b, hit, cos_i)), X), at);
+    if (eta_t->kind == TEXTURE_CONSTANT && k_t->kind == TEXTURE_CONSTANT)
         return;
-    vec3 eta = texture_eval(b->conductor.eta, hit), k = texture_eval(b->conductor.k, hit);
-    float du[3], dv[3];
+    vec3 aR = vscale(vmul(adj, texture_eval(R, hit)), X);
+    vec3 eta = texture_eval(eta_t, hit), k = texture_eval(k_t, hit);
+    float ge[3], gk[3];
     for (int c = 0; c < 3; c++) {
         float e = vcomp(eta, c), kc = vcomp(k, c);
         float he = 1e-3f * maxf(fabsf(e), 1e-2f), hk = 1e-3f * maxf(fabsf(kc), 1e-2f);
         float dFde = (fresnel_conductor(cos_i, e + he, kc) - fresnel_conductor(cos_i, e - he, kc)) / (2.f * he);
         float dFdk = (fresnel_conductor(cos_i, e, kc + hk) - fresnel_conductor(cos_i, e, kc - hk)) / (2.f * hk);
-        du[c] = dFde * vcomp(de_du, c) + dFdk * vcomp(dk_du, c);
-        dv[c] = dFde * vcomp(de_dv, c) + dFdk * vcomp(dk_dv, c);
+        ge[c] = vcomp(aR, c) * dFde;
+        gk[c] = vcomp(aR, c) * dFdk;
     }
-    *dF_du = v3(du[0], du[1], du[2]);
-    *dF_dv = v3(dv[0], dv[1], dv[2]);
-}
-
-/* g->uv of a value R(uv) F(uv) X (X: the rest, independent of uv). */
-static vec2 conductor_uv_grad(const bsdf *b, const surface_hit *hit, float cos_i, vec3 adj, float X)
-{
-    vec3 R = texture_eval(b->conductor.specular_reflectance, hit), F = conductor_fresnel(b, hit, cos_i);
-    vec3 dR_du, dR_dv, dF_du, dF_dv;
-    texture_eval_uv_grad(b->conductor.specular_reflectance, hit, &dR_du, &dR_dv);
-    conductor_fresnel_uv_grad(b, hit, cos_i, &dF_du, &dF_dv);
-    return (vec2){X * vdot(adj, vadd(vmul(dR_du, F), vmul(R, dF_du))),
-                  X * vdot(adj, vadd(vmul(dR_dv, F), vmul(R, dF_dv)))};
+    texture_lookup_backward(eta_t, hit, v3(ge[0], ge[1], ge[2]), at);
+    texture_lookup_backward(k_t, hit, v3(gk[0], gk[1], gk[2]), at);
 }
 
 static int conductor_wants_grad(const bsdf *b)
@@ -112,13 +102,14 @@ static void conductor_backward(const bsdf *b, const surface_hit *hit, vec3 wi, v
 
 /* coefficient = R F(wi.z): the mirror direction follows wi. */
 static void conductor_eval_grad(const bsdf *b, const surface_hit *hit, vec3 wi, vec3 wo, int delta, vec3 adj,
-                                bsdf_value_grad *g)
+                                unsigned want, bsdf_value_grad *g)
 {
+    (void)want;
     if (!delta || wi.z <= 0.f || wo.z <= 0.f)
         return;
     vec3 R = texture_eval(b->conductor.specular_reflectance, hit);
     g->wi = v3(0.f, 0.f, vdot(adj, vmul(R, conductor_fresnel_dcos(b, hit, wi.z))));
-    g->uv = conductor_uv_grad(b, hit, wi.z, adj, 1.f);
+    conductor_lookup_backward(b, hit, wi.z, adj, 1.f, &g->at);
 }
 
 const bsdf_ops bsdf_conductor_ops = {"conductor", conductor_eval, conductor_pdf, conductor_sample,
@@ -225,10 +216,11 @@ static int roughconductor_wants_grad(const bsdf *b)
  * (wi + wo) / |wi + wo|: with V = <adj, value>, dV = V dlog Q + Q <adj, R
  * dF/dcos> d(wi.m), and d m = (I - m m^T) d(wi + wo) / |wi + wo|. The uv
  * enters through R, eta, k and the roughness (dlog Q / d alpha as in
- * roughconductor_backward). */
+ * roughconductor_backward); so do the barycentrics and the position. */
 static void roughconductor_eval_grad(const bsdf *b, const surface_hit *hit, vec3 wi, vec3 wo, int delta, vec3 adj,
-                                     bsdf_value_grad *g)
+                                     unsigned want, bsdf_value_grad *g)
 {
+    (void)want;
     if (delta || wi.z <= 0.f || wo.z <= 0.f)
         return;
     int cu, cv;
@@ -249,21 +241,19 @@ static void roughconductor_eval_grad(const bsdf *b, const surface_hit *hit, vec3
     vec3 g_wi = vadd(vscale(vsub(microfacet_dlogG1_dv(&d, wi, m), v3(0.f, 0.f, 1.f / wi.z)), V), vscale(m, V_cos));
     g->wi = vadd(g_wi, g_h);
     g->wo = vadd(vscale(microfacet_dlogG1_dv(&d, wo, m), V), g_h);
-    g->uv = conductor_uv_grad(b, hit, cos_im, adj, Q);
-    /* The roughness at the moved uv. */
+    conductor_lookup_backward(b, hit, cos_im, adj, Q, &g->at);
+    /* The roughness where it is looked up (a constant axis has none). */
     float du[3], dv[3];
     microfacet_dlogD(&d, m, &du[0], &dv[0]);
     microfacet_dlogG1(&d, wi, m, &du[1], &dv[1]);
     microfacet_dlogG1(&d, wo, m, &du[2], &dv[2]);
     float dQ_dau = cu ? 0.f : V * (du[0] + du[1] + du[2]), dQ_dav = cv ? 0.f : V * (dv[0] + dv[1] + dv[2]);
-    vec3 au_du, au_dv, av_du, av_dv;
-    texture_eval_uv_grad(rp->alpha_u, hit, &au_du, &au_dv);
-    if (rp->alpha_v == rp->alpha_u)
-        av_du = au_du, av_dv = au_dv;
-    else
-        texture_eval_uv_grad(rp->alpha_v, hit, &av_du, &av_dv);
-    g->uv.x += dQ_dau * au_du.x + dQ_dav * av_du.x;
-    g->uv.y += dQ_dau * au_dv.x + dQ_dav * av_dv.x;
+    if (rp->alpha_v == rp->alpha_u) {
+        texture_lookup_backward(rp->alpha_u, hit, v3(dQ_dau + dQ_dav, 0.f, 0.f), &g->at);
+    } else {
+        texture_lookup_backward(rp->alpha_u, hit, v3(dQ_dau, 0.f, 0.f), &g->at);
+        texture_lookup_backward(rp->alpha_v, hit, v3(dQ_dav, 0.f, 0.f), &g->at);
+    }
 }
 
 const bsdf_ops bsdf_roughconductor_ops = {"roughconductor", roughconductor_eval, roughconductor_pdf,

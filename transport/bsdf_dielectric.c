@@ -115,8 +115,9 @@ static int dielectric_wants_grad(const bsdf *b)
  * (1 - F(cos_i)) T eta_ti^2 towards the refracted one (eta_ti is constant
  * on either side of the interface). */
 static void dielectric_eval_grad(const bsdf *b, const surface_hit *hit, vec3 wi, vec3 wo, int delta, vec3 adj,
-                                 bsdf_value_grad *g)
+                                 unsigned want, bsdf_value_grad *g)
 {
+    (void)want;
     if (!delta)
         return;
     float factor;
@@ -127,9 +128,7 @@ static void dielectric_eval_grad(const bsdf *b, const surface_hit *hit, vec3 wi,
     float dF = fresnel_dielectric_dcos(wi.z, b->dielectric.eta);
     float dfactor = wi.z * wo.z > 0.f ? dF : -dF * eta_ti * eta_ti;
     g->wi = v3(0.f, 0.f, dfactor * vdot(adj, texture_eval(tex, hit)));
-    vec3 du, dv;
-    texture_eval_uv_grad(tex, hit, &du, &dv);
-    g->uv = (vec2){factor * vdot(adj, du), factor * vdot(adj, dv)};
+    texture_lookup_backward(tex, hit, vscale(adj, factor), &g->at);
 }
 
 const bsdf_ops bsdf_dielectric_ops = {"dielectric", dielectric_eval, dielectric_pdf, dielectric_sample,

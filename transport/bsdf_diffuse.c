@@ -43,16 +43,15 @@ static int diffuse_wants_grad(const bsdf *b)
     return texture_wants_grad(b->diffuse.reflectance);
 }
 
-/* value = R(uv) wo.z / pi: wi enters only through the one-sidedness. */
+/* value = R wo.z / pi: wi enters only through the one-sidedness. */
 static void diffuse_eval_grad(const bsdf *b, const surface_hit *hit, vec3 wi, vec3 wo, int delta, vec3 adj,
-                              bsdf_value_grad *g)
+                              unsigned want, bsdf_value_grad *g)
 {
+    (void)want;
     if (delta || wi.z <= 0.f || wo.z <= 0.f)
         return;
-    vec3 du, dv;
-    texture_eval_uv_grad(b->diffuse.reflectance, hit, &du, &dv);
     g->wo = v3(0.f, 0.f, vdot(adj, texture_eval(b->diffuse.reflectance, hit)) * INV_PI_F);
-    g->uv = (vec2){vdot(adj, du) * wo.z * INV_PI_F, vdot(adj, dv) * wo.z * INV_PI_F};
+    texture_lookup_backward(b->diffuse.reflectance, hit, vscale(adj, wo.z * INV_PI_F), &g->at);
 }
 
 const bsdf_ops bsdf_diffuse_ops = {"diffuse", diffuse_eval, diffuse_pdf, diffuse_sample, NULL, diffuse_backward,

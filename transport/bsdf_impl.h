@@ -28,7 +28,7 @@ typedef struct bsdf_ops {
     vec3 (*null_transmission)(const bsdf *b, const surface_hit *hit, vec3 wi);
     /* bsdf_eval_grad (optional: NULL falls back to central differences).
      * Tables set it by name, `.eval_grad = ...`, after the other entries. */
-    void (*eval_grad)(const bsdf *b, const surface_hit *hit, vec3 wi, vec3 wo, int delta, vec3 adj,
+    void (*eval_grad)(const bsdf *b, const surface_hit *hit, vec3 wi, vec3 wo, int delta, vec3 adj, unsigned want,
                       bsdf_value_grad *g);
 } bsdf_ops;
 

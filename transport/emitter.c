@@ -212,6 +212,154 @@ float emitter_pdf_area(const pbdr_scene *sc, vec3 ref_p, const surface_hit *hit)
     return dist2 * hit->shape->emitter->select_pdf / (cos_l * hit->shape->area);
 }
 
+int emitter_sample_delta(const emitter *e, vec3 x, emitter_sample *out)
+{
+    memset(out, 0, sizeof *out);
+    out->emitter = e;
+    float select = e->select_pdf;
+    switch (e->type) {
+    case EMITTER_POINT: {
+        vec3 d = vsub(e->position, x);
+        float dist2 = vdot(d, d), dist = sqrtf(dist2);
+        if (!(dist > 0.f))
+            return 0;
+        out->wo = vscale(d, 1.f / dist);
+        out->dist = dist;
+        out->pdf = select;
+        out->delta = 1;
+        out->le = e->intensity;
+        out->factor = 1.f / (dist2 * select);
+        out->weight = vscale(e->intensity, out->factor);
+        return 1;
+    }
+    case EMITTER_SPOT: {
+        vec3 d = vsub(e->position, x);
+        float dist2 = vdot(d, d), dist = sqrtf(dist2);
+        if (!(dist > 0.f))
+            return 0;
+        out->wo = vscale(d, 1.f / dist);
+        vec3 le = spot_intensity(e, vneg(out->wo), &out->uv);
+        out->dist = dist;
+        out->pdf = select;
+        out->delta = 1;
+        out->le = le;
+        out->factor = 1.f / (dist2 * select);
+        out->weight = vscale(le, out->factor);
+        return !visblack(le);
+    }
+    case EMITTER_PROJECTOR: {
+        /* projector.cpp: irradiance E(uv) on the image plane z = 1 becomes
+         * pi scale E / (z^2 cos) at a point of depth z seen at angle theta
+         * off the axis (dist^2 cos^3 = z^2 cos: the inverse of a pinhole's
+         * importance, so that a constant image lights a plane at z = 1 with
+         * irradiance pi scale E). The axis n is to_world's z column, as
+         * projector.cpp takes it (unnormalised). */
+        vec3 l = mat4_point(&e->to_local, x);
+        if (!projector_uv(e, l, &out->uv))
+            return 0;
+        vec3 d = vsub(e->position, x);
+        float dist = vlen(d);
+        if (!(dist > 0.f))
+            return 0;
+        out->wo = vscale(d, 1.f / dist);
+        vec3 n = mat4_vector(&e->to_world, v3(0, 0, 1));
+        float cos_axis = -vdot(n, out->wo);
+        out->dist = dist;
+        out->pdf = select;
+        out->delta = 1;
+        out->le = vscale(texture_eval_uv(e->projector_image, out->uv), e->env_scale);
+        out->factor = PI_F / (l.z * l.z * cos_axis * select);
+        out->weight = vscale(out->le, out->factor);
+        return isfinite(out->factor) && out->factor > 0.f && !visblack(out->le);
+    }
+    case EMITTER_DIRECTIONAL:
+        out->wo = vneg(e->direction);
+        out->dist = INFINITY;
+        out->pdf = select;
+        out->delta = 1;
+        out->le = e->irradiance;
+        out->factor = 1.f / select;
+        out->weight = vscale(e->irradiance, out->factor);
+        return 1;
+    default:
+        return 0;
+    }
+}
+
+/* -------------------------------------- derivatives with respect to x */
+
+/* d <g, texture(uv)> / d uv of a spot's or projector's image at a bare uv. */
+static vec2 image_uv_grad(const texture *t, vec2 uv, vec3 g)
+{
+    surface_hit at;
+    memset(&at, 0, sizeof at);
+    at.uv = uv;
+    texture_lookup_grad acc;
+    memset(&acc, 0, sizeof acc);
+    texture_lookup_backward(t, &at, g, &acc);
+    return acc.uv;
+}
+
+/* d <K, le(d)> / d d of a spot's intensity * texture(uv) * falloff along
+ * the world direction d the light travels: both see d in the spot's frame,
+ * l = A d / |A d| (A: to_local). The falloff ramp is (c - theta) / (c - bw),
+ * theta = acos(l.z); the texture's uv = 1/2 + l.xy / (2 l.z tan c). */
+static vec3 spot_direction_grad(const emitter *e, vec3 d, vec3 K)
+{
+    const float deg = PI_F / 180.f;
+    vec2 uv;
+    float falloff = emitter_spot_falloff(e, d, &uv, NULL, NULL);
+    if (!(falloff > 0.f))
+        return v3s(0.f);
+    vec3 Ad = mat4_vector(&e->to_local, d);
+    float len = vlen(Ad);
+    vec3 l = vscale(Ad, 1.f / len), g_l = v3s(0.f);
+    vec3 tex = e->spot_texture ? texture_eval_uv(e->spot_texture, uv) : v3s(1.f);
+    float c = e->cutoff_angle * deg, bw = e->beam_width * deg;
+    if (falloff < 1.f && l.z < cosf(bw)) {
+        float sin_theta = safe_sqrtf(1.f - l.z * l.z);
+        if (sin_theta > 0.f)
+            g_l.z += vdot(K, vmul(e->intensity, tex)) / ((c - bw) * sin_theta);
+    }
+    if (e->spot_texture) {
+        vec2 g_uv = image_uv_grad(e->spot_texture, uv, vscale(vmul(K, e->intensity), falloff));
+        float k = 0.5f / (l.z * tanf(c));
+        g_l = vadd(g_l, v3(g_uv.x * k, g_uv.y * k, -(g_uv.x * l.x + g_uv.y * l.y) * k / l.z));
+    }
+    vec3 g_Ad = vscale(vsub(g_l, vscale(l, vdot(l, g_l))), 1.f / len);
+    return mat4_normal(&e->to_local, g_Ad); /* A^T g */
+}
+
+vec3 emitter_delta_weight_grad(const emitter *e, vec3 x, vec3 K)
+{
+    emitter_sample es;
+    if (!emitter_sample_delta(e, x, &es) || e->type == EMITTER_DIRECTIONAL)
+        return v3s(0.f);
+    float S = vdot(K, es.weight), dist = es.dist;
+    vec3 wo = es.wo; /* from x to the light */
+    if (e->type == EMITTER_POINT || e->type == EMITTER_SPOT) {
+        /* factor = 1 / (select dist^2): d log / d x = 2 wo / dist */
+        vec3 g = vscale(wo, 2.f * S / dist);
+        if (e->type == EMITTER_SPOT) {
+            /* the light travels along d = -wo: d d / d x = (I - wo wo^T) / dist */
+            vec3 g_d = spot_direction_grad(e, vneg(wo), vscale(K, es.factor));
+            g = vadd(g, vscale(vsub(g_d, vscale(wo, vdot(wo, g_d))), 1.f / dist));
+        }
+        return g;
+    }
+    /* projector: weight = scale image(uv(l)) pi / (select l.z^2 cos_axis),
+     * l = to_local x (affine), cos_axis = -n . wo with n to_world's z column;
+     * uv = ((1 - l.x / (l.z t)) / 2, (1 - a l.y / (l.z t)) / 2). */
+    vec3 l = mat4_point(&e->to_local, x), n = mat4_vector(&e->to_world, v3(0, 0, 1));
+    float t = e->projector_tan_half_x, a = e->projector_aspect, cos_axis = -vdot(n, wo);
+    vec2 g_uv = image_uv_grad(e->projector_image, es.uv, vscale(K, e->env_scale * es.factor));
+    vec3 g_l = v3(-0.5f * g_uv.x / (l.z * t), -0.5f * a * g_uv.y / (l.z * t),
+                  0.5f * (g_uv.x * l.x + a * g_uv.y * l.y) / (l.z * l.z * t) - 2.f * S / l.z);
+    /* d cos_axis / d x = (I - wo wo^T) n / dist (wo = (position - x) / dist) */
+    vec3 g = vscale(vsub(n, vscale(wo, vdot(wo, n))), -S / (cos_axis * dist));
+    return vadd(g, mat4_normal(&e->to_local, g_l));
+}
+
 int emitter_sample_direction(const pbdr_scene *sc, const surface_hit *ref, vec3 u, emitter_sample *out)
 {
     memset(out, 0, sizeof *out);
@@ -267,69 +415,11 @@ int emitter_sample_direction(const pbdr_scene *sc, const surface_hit *ref, vec3 
         out->weight = vscale(le, out->factor);
         return !visblack(le);
     }
-    case EMITTER_POINT: {
-        vec3 d = vsub(e->position, ref->p);
-        float dist2 = vdot(d, d), dist = sqrtf(dist2);
-        if (!(dist > 0.f))
-            return 0;
-        out->wo = vscale(d, 1.f / dist);
-        out->dist = dist;
-        out->pdf = select;
-        out->delta = 1;
-        out->le = e->intensity;
-        out->factor = 1.f / (dist2 * select);
-        out->weight = vscale(e->intensity, out->factor);
-        return 1;
-    }
-    case EMITTER_SPOT: {
-        vec3 d = vsub(e->position, ref->p);
-        float dist2 = vdot(d, d), dist = sqrtf(dist2);
-        if (!(dist > 0.f))
-            return 0;
-        out->wo = vscale(d, 1.f / dist);
-        vec3 le = spot_intensity(e, vneg(out->wo), &out->uv);
-        out->dist = dist;
-        out->pdf = select;
-        out->delta = 1;
-        out->le = le;
-        out->factor = 1.f / (dist2 * select);
-        out->weight = vscale(le, out->factor);
-        return !visblack(le);
-    }
-    case EMITTER_PROJECTOR: {
-        /* projector.cpp: irradiance E(uv) on the image plane z = 1 becomes
-         * pi scale E / (z^2 cos) at a point of depth z seen at angle theta
-         * off the axis (dist^2 cos^3 = z^2 cos: the inverse of a pinhole's
-         * importance, so that a constant image lights a plane at z = 1 with
-         * irradiance pi scale E). The axis n is to_world's z column, as
-         * projector.cpp takes it (unnormalised). */
-        vec3 l = mat4_point(&e->to_local, ref->p);
-        if (!projector_uv(e, l, &out->uv))
-            return 0;
-        vec3 d = vsub(e->position, ref->p);
-        float dist = vlen(d);
-        if (!(dist > 0.f))
-            return 0;
-        out->wo = vscale(d, 1.f / dist);
-        vec3 n = mat4_vector(&e->to_world, v3(0, 0, 1));
-        float cos_axis = -vdot(n, out->wo);
-        out->dist = dist;
-        out->pdf = select;
-        out->delta = 1;
-        out->le = vscale(texture_eval_uv(e->projector_image, out->uv), e->env_scale);
-        out->factor = PI_F / (l.z * l.z * cos_axis * select);
-        out->weight = vscale(out->le, out->factor);
-        return isfinite(out->factor) && out->factor > 0.f && !visblack(out->le);
-    }
+    case EMITTER_POINT:
+    case EMITTER_SPOT:
+    case EMITTER_PROJECTOR:
     case EMITTER_DIRECTIONAL:
-        out->wo = vneg(e->direction);
-        out->dist = INFINITY;
-        out->pdf = select;
-        out->delta = 1;
-        out->le = e->irradiance;
-        out->factor = 1.f / select;
-        out->weight = vscale(e->irradiance, out->factor);
-        return 1;
+        return emitter_sample_delta(e, ref->p, out);
     case EMITTER_CONSTANT: {
         vec3 d = warp_uniform_sphere((vec2){u.y, u.z});
         out->wo = d;

@@ -274,6 +274,15 @@ vec3 emitter_eval_area(const emitter *e, const surface_hit *hit, vec3 w);
 vec3 emitter_eval_environment(const emitter *e, vec3 d);
 /* Samples one emitter (uniformly) and a direction to it from hit.p. */
 int emitter_sample_direction(const pbdr_scene *sc, const surface_hit *ref, vec3 u, emitter_sample *out);
+/* The sample emitter_sample_direction makes of a point, spot, projector or
+ * directional light e from point x (select_pdf in its pdf and factor);
+ * returns 0 when e sends nothing to x. */
+int emitter_sample_delta(const emitter *e, vec3 x, emitter_sample *out);
+/* The gradient with respect to x of <K, weight> of that sample, for the
+ * moving-geometry derivatives: the inverse-square falloff, a spot's falloff
+ * and texture along the direction from it, a projector's image at x's
+ * projection and its pi / (z^2 cos) factor (0 for a directional light). */
+vec3 emitter_delta_weight_grad(const emitter *e, vec3 x, vec3 K);
 /* Solid-angle density (with emitter choice) of sampling the area emitter
  * point `hit` from ref_p, and of sampling direction d of the environment. */
 float emitter_pdf_area(const pbdr_scene *sc, vec3 ref_p, const surface_hit *hit);

@@ -61,21 +61,43 @@ static vec3 texture_texel(const texture *tex, int x, int y)
     return tex->channels == 1 ? v3s(t[0]) : v3(t[0], t[1], t[2]);
 }
 
-static vec3 bitmap_eval(const texture *tex, vec2 uv)
+/* Where a bilinear lookup at uv lands: the texel (ix, iy) below and left
+ * of the transformed point (texel centres at (i + 0.5) / res) and the
+ * fractions (ax, ay) towards the next ones. */
+typedef struct bilinear_site {
+    int ix, iy;
+    float ax, ay;
+} bilinear_site;
+
+static bilinear_site bitmap_site(const texture *tex, vec2 uv)
 {
     vec2 p = texture_to_uv(tex, uv);
-    float u = p.x, v = p.y;
-    if (tex->filter == TEXTURE_NEAREST)
-        return texture_texel(tex, floor_to_int(u * (float)tex->width), floor_to_int(v * (float)tex->height));
-    float x = u * (float)tex->width - 0.5f, y = v * (float)tex->height - 0.5f;
+    float x = p.x * (float)tex->width - 0.5f, y = p.y * (float)tex->height - 0.5f;
     float fx = floorf(x), fy = floorf(y);
-    float ax = x - fx, ay = y - fy;
-    int ix = floor_to_int(x), iy = floor_to_int(y);
-    vec3 c00 = texture_texel(tex, ix, iy), c10 = texture_texel(tex, ix + 1, iy);
-    vec3 c01 = texture_texel(tex, ix, iy + 1), c11 = texture_texel(tex, ix + 1, iy + 1);
-    vec3 top = vadd(vscale(c00, 1.f - ax), vscale(c10, ax));
-    vec3 bottom = vadd(vscale(c01, 1.f - ax), vscale(c11, ax));
-    return vadd(vscale(top, 1.f - ay), vscale(bottom, ay));
+    return (bilinear_site){floor_to_int(x), floor_to_int(y), x - fx, y - fy};
+}
+
+/* The texel a nearest-filtered lookup at uv reads. */
+static void nearest_texel(const texture *tex, vec2 uv, int *ix, int *iy)
+{
+    vec2 p = texture_to_uv(tex, uv);
+    *ix = floor_to_int(p.x * (float)tex->width);
+    *iy = floor_to_int(p.y * (float)tex->height);
+}
+
+static vec3 bitmap_eval(const texture *tex, vec2 uv)
+{
+    if (tex->filter == TEXTURE_NEAREST) {
+        int ix, iy;
+        nearest_texel(tex, uv, &ix, &iy);
+        return texture_texel(tex, ix, iy);
+    }
+    bilinear_site b = bitmap_site(tex, uv);
+    vec3 c00 = texture_texel(tex, b.ix, b.iy), c10 = texture_texel(tex, b.ix + 1, b.iy);
+    vec3 c01 = texture_texel(tex, b.ix, b.iy + 1), c11 = texture_texel(tex, b.ix + 1, b.iy + 1);
+    vec3 top = vadd(vscale(c00, 1.f - b.ax), vscale(c10, b.ax));
+    vec3 bottom = vadd(vscale(c01, 1.f - b.ax), vscale(c11, b.ax));
+    return vadd(vscale(top, 1.f - b.ay), vscale(bottom, b.ay));
 }
 
 /* ----------------------------------------------------------- checkerboard */
@@ -175,49 +197,56 @@ float texture_eval1(const texture *tex, const surface_hit *hit)
     return bitmap_eval(tex, hit->uv).x;
 }
 
+/* The bilinear blend's partial derivatives along the texel axes (x = u' W
+ * - 1/2, y = v' H - 1/2 with (u', v') the transformed uv) at a hit's uv,
+ * per channel: what both the uv gradient of a lookup and Mitsuba's
+ * eval_1_grad are made of. */
+static void bitmap_texel_partials(const texture *tex, vec2 uv, vec3 *dx, vec3 *dy)
+{
+    bilinear_site b = bitmap_site(tex, uv);
+    vec3 c00 = texture_texel(tex, b.ix, b.iy), c10 = texture_texel(tex, b.ix + 1, b.iy);
+    vec3 c01 = texture_texel(tex, b.ix, b.iy + 1), c11 = texture_texel(tex, b.ix + 1, b.iy + 1);
+    *dx = vadd(vscale(vsub(c10, c00), 1.f - b.ay), vscale(vsub(c11, c01), b.ay));
+    *dy = vadd(vscale(vsub(c01, c00), 1.f - b.ax), vscale(vsub(c11, c10), b.ax));
+}
+
+static int bitmap_is_smooth(const texture *tex)
+{
+    return tex->kind == TEXTURE_BITMAP && tex->filter == TEXTURE_BILINEAR;
+}
+
 vec2 texture_eval1_grad(const texture *tex, const surface_hit *hit)
 {
-    if (tex->kind != TEXTURE_BITMAP || tex->filter == TEXTURE_NEAREST)
+    if (!bitmap_is_smooth(tex))
         return (vec2){0.f, 0.f};
+    vec3 dx, dy;
+    bitmap_texel_partials(tex, hit->uv, &dx, &dy);
+    /* Mitsuba's order: through the uv transform by its transpose, then
+     * scaled by the resolution (the chain rule, texture_lookup_backward,
+     * scales first: the two differ only when the transform mixes the axes
+     * of a non-square texture). */
     const float *m = tex->uv_transform;
-    float u = m[0] * hit->uv.x + m[1] * hit->uv.y + m[2];
-    float v = m[3] * hit->uv.x + m[4] * hit->uv.y + m[5];
-    float x = u * (float)tex->width - 0.5f, y = v * (float)tex->height - 0.5f;
-    float fx = floorf(x), fy = floorf(y);
-    float ax = x - fx, ay = y - fy;
-    int ix = (int)fx, iy = (int)fy;
-    float f00 = texture_texel(tex, ix, iy).x, f10 = texture_texel(tex, ix + 1, iy).x;
-    float f01 = texture_texel(tex, ix, iy + 1).x, f11 = texture_texel(tex, ix + 1, iy + 1).x;
-    /* Partials along the texel axes, then through the uv transform by its
-     * transpose and scaled by the resolution, in Mitsuba's order (the same
-     * as the chain rule unless the transform mixes axes of a non-square
-     * texture). */
-    float dx = (1.f - ay) * (f10 - f00) + ay * (f11 - f01);
-    float dy = (1.f - ax) * (f01 - f00) + ax * (f11 - f10);
-    return (vec2){(float)tex->width * (m[0] * dx + m[3] * dy), (float)tex->height * (m[1] * dx + m[4] * dy)};
+    return (vec2){(float)tex->width * (m[0] * dx.x + m[3] * dy.x), (float)tex->height * (m[1] * dx.x + m[4] * dy.x)};
 }
 
 int texture_eval_weights(const texture *tex, vec2 uv, size_t idx[4], float w[4])
 {
     if (tex->kind != TEXTURE_BITMAP)
         return 0;
-    vec2 p = texture_to_uv(tex, uv);
-    float u = p.x, v = p.y;
     if (tex->filter == TEXTURE_NEAREST) {
-        int ix = texture_wrap_index(floor_to_int(u * (float)tex->width), tex->width, tex->wrap);
-        int iy = texture_wrap_index(floor_to_int(v * (float)tex->height), tex->height, tex->wrap);
-        idx[0] = (size_t)iy * tex->width + ix;
+        int ix, iy;
+        nearest_texel(tex, uv, &ix, &iy);
+        idx[0] = (size_t)texture_wrap_index(iy, tex->height, tex->wrap) * tex->width +
+                 texture_wrap_index(ix, tex->width, tex->wrap);
         w[0] = 1.f;
         return 1;
     }
-    float x = u * (float)tex->width - 0.5f, y = v * (float)tex->height - 0.5f;
-    float fx = floorf(x), fy = floorf(y);
-    float ax = x - fx, ay = y - fy;
+    bilinear_site b = bitmap_site(tex, uv);
     for (int k = 0; k < 4; k++) {
-        int ix = texture_wrap_index(floor_to_int(x) + (k & 1), tex->width, tex->wrap);
-        int iy = texture_wrap_index(floor_to_int(y) + (k >> 1), tex->height, tex->wrap);
+        int ix = texture_wrap_index(b.ix + (k & 1), tex->width, tex->wrap);
+        int iy = texture_wrap_index(b.iy + (k >> 1), tex->height, tex->wrap);
         idx[k] = (size_t)iy * tex->width + ix;
-        w[k] = ((k & 1) ? ax : 1.f - ax) * ((k >> 1) ? ay : 1.f - ay);
+        w[k] = ((k & 1) ? b.ax : 1.f - b.ax) * ((k >> 1) ? b.ay : 1.f - b.ay);
     }
     return 4;
 }
@@ -331,7 +360,7 @@ void texture_backward(const texture *tex, const surface_hit *hit, vec3 g, uint64
  * texture_eval_weights). */
 void texture_grad_backward(const texture *tex, const surface_hit *hit, vec2 g, uint64_t *nonfinite)
 {
-    if (!texture_wants_grad(tex) || tex->kind != TEXTURE_BITMAP || tex->filter == TEXTURE_NEAREST)
+    if (!texture_wants_grad(tex) || !bitmap_is_smooth(tex))
         return;
     if (!isfinite(g.x) || !isfinite(g.y)) {
         (*nonfinite)++;
@@ -340,12 +369,11 @@ void texture_grad_backward(const texture *tex, const surface_hit *hit, vec2 g, u
     size_t idx[4];
     float w[4];
     texture_eval_weights(tex, hit->uv, idx, w);
+    bilinear_site b = bitmap_site(tex, hit->uv);
     const float *m = tex->uv_transform;
-    float u = m[0] * hit->uv.x + m[1] * hit->uv.y + m[2], v = m[3] * hit->uv.x + m[4] * hit->uv.y + m[5];
-    float x = u * (float)tex->width - 0.5f, y = v * (float)tex->height - 0.5f;
-    float ax = x - floorf(x), ay = y - floorf(y);
     float gdx = (float)tex->width * m[0] * g.x + (float)tex->height * m[1] * g.y;
     float gdy = (float)tex->width * m[3] * g.x + (float)tex->height * m[4] * g.y;
+    float ax = b.ax, ay = b.ay;
     float d[4] = {-(1.f - ay) * gdx - (1.f - ax) * gdy, (1.f - ay) * gdx - ax * gdy, -ay * gdx + (1.f - ax) * gdy,
                   ay * gdx + ax * gdy};
     for (int k = 0; k < 4; k++)
@@ -366,27 +394,71 @@ void texture_free(texture *tex)
     free(tex);
 }
 
-void texture_eval_uv_grad(const texture *tex, const surface_hit *hit, vec3 *d_du, vec3 *d_dv)
+/* d value / d voxel position of a volume lookup at p, per channel of the
+ * value texture_eval returns, contracted with g (the luminance of a
+ * 3-channel grid for a scalar texture, as volume_eval). */
+static vec3 volume_position_grad(const texture *tex, const surface_hit *hit, vec3 g)
 {
-    *d_du = *d_dv = v3s(0.f);
-    if (tex->kind == TEXTURE_CONSTANT || tex->filter == TEXTURE_NEAREST)
+    const grid *gr = tex->volume;
+    float d[3 * 3];
+    if (!grid_eval_gradient(gr, hit->p, d))
+        return v3s(0.f);
+    vec3 gc; /* d <g, value> / d (grid channel c) */
+    if (gr->channels == 1)
+        gc = v3(tex->channels == 3 ? g.x + g.y + g.z : g.x, 0.f, 0.f);
+    else
+        gc = tex->channels == 3 ? g : vscale(v3(0.212671f, 0.715160f, 0.072169f), g.x);
+    vec3 out = v3s(0.f);
+    for (int c = 0; c < gr->channels; c++)
+        out = vmadd(out, v3(d[3 * c], d[3 * c + 1], d[3 * c + 2]), vcomp(gc, c));
+    return out;
+}
+
+void texture_lookup_backward(const texture *tex, const surface_hit *hit, vec3 g, texture_lookup_grad *acc)
+{
+    switch (tex->kind) {
+    case TEXTURE_CONSTANT:
         return;
+    case TEXTURE_CHECKERBOARD:
+        /* the square is piecewise constant in uv: its own texture's lookup moves */
+        texture_lookup_backward(checkerboard_square(tex, hit->uv), hit, g, acc);
+        return;
+    case TEXTURE_MESH_ATTRIBUTE: {
+        const mesh_attribute *a = attribute_read(tex, hit);
+        if (!a || mesh_attribute_is_face(a))
+            return;
+        /* value = scale (b0 v0 + b1 v1 + b2 v2), b0 = 1 - b1 - b2 */
+        const uint32_t *tri = hit->shape->indices + 3 * (size_t)hit->prim;
+        int ch = a->channels;
+        const float *v0 = a->data + (size_t)ch * tri[0], *v1 = a->data + (size_t)ch * tri[1],
+                    *v2 = a->data + (size_t)ch * tri[2];
+        vec3 d1, d2;
+        if (ch == 1) {
+            d1 = v3s(v1[0] - v0[0]), d2 = v3s(v2[0] - v0[0]);
+        } else {
+            d1 = v3(v1[0] - v0[0], v1[1] - v0[1], v1[2] - v0[2]);
+            d2 = v3(v2[0] - v0[0], v2[1] - v0[1], v2[2] - v0[2]);
+        }
+        vec3 gs = vscale(tex->channels == 1 ? v3(g.x, 0.f, 0.f) : g, tex->scale);
+        acc->bary.x += vdot(gs, d1);
+        acc->bary.y += vdot(gs, d2);
+        return;
+    }
+    case TEXTURE_VOLUME:
+        acc->p = vadd(acc->p, volume_position_grad(tex, hit, g));
+        return;
+    case TEXTURE_BITMAP:
+        break;
+    }
+    if (!bitmap_is_smooth(tex))
+        return;
+    vec3 dx, dy;
+    bitmap_texel_partials(tex, hit->uv, &dx, &dy);
+    if (tex->channels == 1)
+        g = v3(g.x, 0.f, 0.f);
+    /* x = W u' - 1/2, y = H v' - 1/2, (u', v') = M uv + c */
     const float *m = tex->uv_transform;
-    vec2 uv = hit->uv;
-    float u = m[0] * uv.x + m[1] * uv.y + m[2];
-    float v = m[3] * uv.x + m[4] * uv.y + m[5];
-    float x = u * (float)tex->width - 0.5f, y = v * (float)tex->height - 0.5f;
-    float fx = floorf(x), fy = floorf(y);
-    float ax = x - fx, ay = y - fy;
-    int ix = (int)fx, iy = (int)fy;
-    vec3 c00 = texture_texel(tex, ix, iy), c10 = texture_texel(tex, ix + 1, iy);
-    vec3 c01 = texture_texel(tex, ix, iy + 1), c11 = texture_texel(tex, ix + 1, iy + 1);
-    /* d/dx and d/dy of the bilinear blend, then x = width u', y = height v'
-     * with (u', v') the transformed uv. */
-    vec3 dx = vadd(vscale(vsub(c10, c00), 1.f - ay), vscale(vsub(c11, c01), ay));
-    vec3 dy = vadd(vscale(vsub(c01, c00), 1.f - ax), vscale(vsub(c11, c10), ax));
-    dx = vscale(dx, (float)tex->width);
-    dy = vscale(dy, (float)tex->height);
-    *d_du = vadd(vscale(dx, m[0]), vscale(dy, m[3]));
-    *d_dv = vadd(vscale(dx, m[1]), vscale(dy, m[4]));
+    float gx = (float)tex->width * vdot(g, dx), gy = (float)tex->height * vdot(g, dy);
+    acc->uv.x += m[0] * gx + m[3] * gy;
+    acc->uv.y += m[1] * gx + m[4] * gy;
 }

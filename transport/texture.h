@@ -64,11 +64,13 @@ static inline int texture_needs_surface(const texture *tex)
 /* The value of a scalar texture at a hit. */
 float texture_eval1(const texture *tex, const surface_hit *hit);
 
-/* d value / d uv of a scalar texture at a hit (Mitsuba's eval_1_grad, which
- * bump maps need): the derivative of a bitmap's bilinear interpolation,
- * through its uv transform; 0 for constants and nearest filtering (bump maps
- * take bitmaps and constants only, as Mitsuba's eval_1_grad exists only for
- * those). */
+/* d value / d uv of a scalar texture at a hit as Mitsuba's eval_1_grad
+ * computes it (which bump maps need): the derivative of a bitmap's bilinear
+ * interpolation, through its uv transform and then scaled by the resolution
+ * (the chain rule of texture_lookup_backward scales first; they differ only
+ * when the transform mixes the axes of a non-square texture); 0 for
+ * constants and nearest filtering (bump maps take bitmaps and constants
+ * only, as Mitsuba's eval_1_grad exists only for those). */
 vec2 texture_eval1_grad(const texture *tex, const surface_hit *hit);
 
 /* The adjoint of texture_eval1_grad: adds g . d(uv gradient) / d(texel)
@@ -98,10 +100,23 @@ void texture_backward(const texture *tex, const surface_hit *hit, vec3 g, uint64
 /* Frees what a texture owns and the texture itself. */
 void texture_free(texture *tex);
 
-/* The derivatives of texture_eval with respect to the hit's uv (for a point
- * that slides over its surface): of the bilinear interpolation, through the
- * texture's uv transform, into *d_du and *d_dv (a scalar texture is
- * broadcast); 0 for constants and nearest filtering (piecewise constant). */
-void texture_eval_uv_grad(const texture *tex, const surface_hit *hit, vec3 *d_du, vec3 *d_dv);
+/* Where a lookup at a hit looks: its uv (bitmaps, checkerboards), its
+ * barycentric coordinates (b1, b2) on its triangle (mesh attributes) and its
+ * world position (volumes). A point that slides over its surface changes all
+ * three; one attached to a moving triangle keeps uv and barycentrics and
+ * moves its position (adjoint/moving.c). */
+typedef struct texture_lookup_grad {
+    vec2 uv, bary;
+    vec3 p;
+} texture_lookup_grad;
+
+/* Adds the gradient of <g, texture_eval(tex, hit)> with respect to the
+ * lookup's coordinates into *acc (a scalar texture takes g.x, as in
+ * texture_backward): a bitmap's bilinear interpolation through its uv
+ * transform (0 for nearest filtering, piecewise constant), the texture of
+ * the checkerboard square hit (the choice of square is piecewise constant),
+ * a vertex attribute's interpolation (a face attribute is constant on its
+ * triangle), a volume's trilinear interpolation; 0 for constants. */
+void texture_lookup_backward(const texture *tex, const surface_hit *hit, vec3 g, texture_lookup_grad *acc);
 
 #endif
