@@ -234,6 +234,57 @@ typedef struct boundary_job {
     _Atomic uint64_t rays, nonfinite;
 } boundary_job;
 
+/* The parameter t of ray o + t d (d unit) where it passes closest to the
+ * line of edge k (through the edge's image: where it meets the edge). */
+static float ray_edge_t(const shape *sh, uint32_t k, vec3 o, vec3 d)
+{
+    vec3 a, b;
+    mesh_edge_points(sh, k, &a, &b);
+    vec3 e = vsub(b, a), w = vsub(o, a);
+    float de = vdot(d, e), ee = vdot(e, e), den = ee - de * de;
+    return den > 0.f ? (de * vdot(e, w) - ee * vdot(d, w)) / den : INFINITY;
+}
+
+/* Whether ray r meets an opaque surface (null ones let it through) before
+ * tmax. */
+static int blocked_before(const pbdr_scene *sc, const camera_ray *r, float tmax, path_counters *cnt)
+{
+    float t0 = r->tmin;
+    for (int pass = 0; pass < 16; pass++) {
+        surface_hit h;
+        cnt->rays++;
+        if (!scene_intersect(sc, r->o, r->d, t0, tmax, &h))
+            return 0;
+        if (h.shape->bsdf && h.shape->bsdf->type != BSDF_NULL)
+            return 1;
+        t0 = h.t * (1.f + 1e-5f) + 1e-6f;
+    }
+    return 0;
+}
+
+/* Whether the camera sees the edge where its two side rays pass it: a
+ * hidden edge's own jump is nothing, but where its image lies on a visible
+ * discontinuity (the far half of an edge loop in a plane through the
+ * camera projects onto the near half) its side rays would see that one's
+ * jump and move it the hidden edge's way. Both side rays are asked (not the
+ * ray through the edge itself, which runs exactly along the visible edge
+ * and can slip between its faces): the edge is seen if either reaches it,
+ * give or take a thousandth of the distance (the faces it bounds are met
+ * about there). */
+static int edge_seen(const pbdr_scene *sc, const shape *sh, uint32_t k, const camera_ray *rp, const camera_ray *rm,
+                     path_counters *cnt)
+{
+    const camera_ray *side[2] = {rp, rm};
+    for (int i = 0; i < 2; i++) {
+        float t = ray_edge_t(sh, k, side[i]->o, side[i]->d);
+        if (!(t > side[i]->tmin))
+            continue;
+        if (!blocked_before(sc, side[i], minf(t * (1.f - 1e-3f), side[i]->tmax), cnt))
+            return 1;
+    }
+    return 0;
+}
+
 /* Primary visibility: chunk `task` of the film's edge samples. */
 static void primary_task(void *user, size_t task, int thread)
 {
@@ -271,6 +322,8 @@ static void primary_task(void *user, size_t task, int thread)
             continue; /* the edge's plane holds the viewing ray: no image */
         float nx = gx / grad_len * FILM_SIDE_OFFSET, ny = gy / grad_len * FILM_SIDE_OFFSET;
         camera_ray rp = camera_generate_ray(s, fx + nx, fy + ny), rm = camera_generate_ray(s, fx - nx, fy - ny);
+        if (!edge_seen(sc, sh, e->edge, &rp, &rm, &cnt))
+            continue;
         rng r2 = r;
         vec3 hp = path_trace_in(sc, s->medium, rp.o, rp.d, rp.tmin, rp.tmax, &r, &cnt, NULL);
         vec3 hm = path_trace_in(sc, s->medium, rm.o, rm.d, rm.tmin, rm.tmax, &r2, &cnt, NULL);

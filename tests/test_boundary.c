@@ -185,6 +185,37 @@ TEST(boundary_primary_rotate_in_plane) { check_primary(MOVE_ROTATE_Z, 0.05f); }
 TEST(boundary_primary_rotate_out_of_plane) { check_primary(MOVE_ROTATE_Y, 0.08f); }
 TEST(boundary_primary_scale) { check_primary(MOVE_SCALE, 0.05f); }
 
+/* The quad's left edge in the plane through the camera and its optical
+ * axis: its image runs exactly along a pixel boundary (the film's middle
+ * column). Edge samples there count for the pixel the film gives such a
+ * point to (an open-ended box filter gave them to none: the edge's share
+ * was lost). */
+TEST(boundary_primary_edge_on_a_pixel_boundary)
+{
+    pbdr_context *ctx = test_context(0);
+    pbdr_scene *sc = grad_load_scene(ctx,
+        "<scene version='3.0.0'>"
+        "<sensor type='perspective'><float name='fov' value='40'/>"
+        " <transform name='to_world'><lookat origin='0,0,-4' target='0,0,0' up='0,1,0'/></transform>"
+        " <film type='hdrfilm'><integer name='width' value='48'/><integer name='height' value='40'/>"
+        "  <rfilter type='box'/></film></sensor>"
+        "<emitter type='constant'><rgb name='radiance' value='0.2'/></emitter>"
+        "<shape type='rectangle' id='quad'>"
+        " <transform name='to_world'><scale value='0.6,0.45,1'/><rotate y='1' angle='180'/>"
+        "  <translate value='0.6,0.1,0'/></transform>"
+        " <emitter type='area'><rgb name='radiance' value='1.5,1.0,0.6'/></emitter></shape>"
+        "</scene>");
+    const param *p = grad_param(sc, "quad.vertex_positions");
+    int on_axis = 0;
+    for (size_t i = 0; i < p->size / 3; i++)
+        on_axis += p->data[3 * i] == 0.f;
+    CHECK_MSG(on_axis == 2, "%d vertices at x = 0", on_axis);
+    expect_match(ctx, sc, "quad.vertex_positions", MOVE_TRANSLATE, 32, 0, 1024, 0.05f, 0.1,
+                 "edge on a pixel boundary");
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
+
 /* A cube emitter turned to show three faces: its outline is made of
  * silhouette edges of the welded mesh (Mitsuba's cube has a copy of each
  * corner per face), its inner creases carry no jump. */

@@ -122,6 +122,7 @@ typedef struct moving_check {
     float h;
     int boundary;         /* with the boundary terms (else --no-boundary) */
     int boundary_spp;
+    int light_under_asan; /* the sanitized run (test_sanitized) takes one pass of each and compares nothing */
 } moving_check;
 
 /* PRB and RB against central differences along motion m of mesh `name`;
@@ -131,6 +132,19 @@ static grad_estimate check_motion(pbdr_context *ctx, pbdr_scene *sc, const char 
 {
     param *p = grad_param(sc, name);
     motion_entries me = motion_entries_of(p, m);
+    if (c.light_under_asan && test_sanitized()) {
+        /* the code paths, not the statistics (minutes under ASan) */
+        adjoint_options o = {.sensor = 0, .spp = 1, .no_boundary = !c.boundary, .boundary_spp = 1};
+        grad_estimate prb = grad_adjoint_along(ctx, sc, p, me.e, me.weight, w, o, 1, 200000);
+        o.method = GRAD_RB;
+        grad_estimate rb = grad_adjoint_along(ctx, sc, p, me.e, me.weight, w, o, 1, 300000);
+        CHECK_MSG(prb.nonfinite == 0 && rb.nonfinite == 0, "%s: non-finite contributions", what);
+        printf("    %-44s sanitized run: one pass each, prb %.4g, rb %.4g\n", what, prb.mean, rb.mean);
+        motion_entries_free(&me);
+        if (fd_out)
+            *fd_out = prb;
+        return prb;
+    }
     grad_estimate fd = grad_fd_along(ctx, sc, p, me.e, me.weight, c.h, w, c.fd_spp, c.fd_seeds, 100);
     adjoint_options o = {.sensor = 0, .spp = c.spp, .no_boundary = !c.boundary, .boundary_spp = c.boundary_spp};
     grad_estimate prb = grad_adjoint_along(ctx, sc, p, me.e, me.weight, w, o, c.seeds, 200000);
@@ -709,13 +723,133 @@ TEST(moving_mirror_reflects_analytic_shapes)
     check_mirror_reflecting("mirror turned before a textured disk", seen, 0.01f, 16);
 }
 
-/* A moving mesh under an anisotropic BSDF is refused: its shading frame's
- * tangent follows dp/du (as Mitsuba's), and the interior term turns the
- * frame with its normal only, which misses the frame's spin about the
- * normal. The refusal names the shape and the material. */
-TEST(moving_anisotropic_conductor_refused)
+/* ------------------------------------- what a moving frame and lookups see */
+
+/* A w x h RGB EXR image whose texel (x, y) holds f(x, y, c) in channel c. */
+static void write_image(pbdr_context *ctx, const char *name, int w, int h, double (*f)(int, int, int, int, int))
+{
+    image img;
+    REQUIRE_OK(ctx, image_alloc(ctx, &img, w, h, 3));
+    for (int y = 0; y < h; y++)
+        for (int x = 0; x < w; x++)
+            for (int c = 0; c < 3; c++)
+                img.data[3 * ((size_t)y * w + x) + c] = (float)f(x, y, c, w, h);
+    REQUIRE_OK(ctx, image_write(ctx, test_path(name), &img));
+    image_free(&img);
+}
+
+/* The unit normal of a rectangle turned by `rotations` (its vertices' plane). */
+static vec3 mesh_normal(const param *p)
+{
+    vec3 a = v3(p->data[0], p->data[1], p->data[2]), b = v3(p->data[3], p->data[4], p->data[5]),
+         c = v3(p->data[6], p->data[7], p->data[8]);
+    return vnormalize(vcross(vsub(b, a), vsub(c, a)));
+}
+
+/* A tilted quad under a small area light, seen from in front (no edge in
+ * view), with the material given: turned about the vertical axis, and spun
+ * about its own normal, which turns dp/du and with it the shading frame's
+ * tangent (what an anisotropic or bump-mapped material sees). */
+static void check_material_moving(const char *what, const char *material, int res, int spp, int seeds, int fd_spp)
 {
     pbdr_context *ctx = test_context(0);
+    char xml[8192];
+    snprintf(xml, sizeof xml,
+             "<scene version='3.0.0'>"
+             "<integrator type='path'><integer name='max_depth' value='2'/></integrator>"
+             "<sensor type='perspective'><float name='fov' value='30'/>"
+             " <transform name='to_world'><lookat origin='0,0,-3' target='0,0,0' up='0,1,0'/></transform>"
+             " <film type='hdrfilm'><integer name='width' value='%d'/><integer name='height' value='%d'/>"
+             "  <rfilter type='box'/></film></sensor>"
+             "<shape type='rectangle' id='quad'><transform name='to_world'><scale value='3'/>"
+             "  <rotate y='1' angle='180'/><rotate x='1' angle='15'/></transform>%s</shape>"
+             "<emitter type='point'><point name='position' value='0.5,0.4,-1.5'/><rgb name='intensity' value='3'/>"
+             "</emitter></scene>",
+             res, res, material);
+    pbdr_scene *sc = grad_load_scene(ctx, xml);
+    image w = signed_weighting(ctx, sc);
+    moving_check c = {.spp = spp, .seeds = seeds, .fd_spp = fd_spp, .fd_seeds = seeds, .h = 0.01f, .boundary = 1,
+                      .light_under_asan = 1};
+    vec3 n = mesh_normal(grad_param(sc, "quad.vertex_positions"));
+    char label[256];
+    snprintf(label, sizeof label, "%s, spun about its normal", what);
+    check_motion(ctx, sc, label, "quad.vertex_positions", (motion){MOVE_ROTATE, n}, &w, c, NULL);
+    snprintf(label, sizeof label, "%s, turned", what);
+    check_motion(ctx, sc, label, "quad.vertex_positions", (motion){MOVE_ROTATE, v3(0.f, 1.f, 0.f)}, &w, c, NULL);
+    image_free(&w);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
+
+/* An anisotropic rough conductor (alpha_u != alpha_v): its highlight
+ * stretches along the frame's tangent, which follows dp/du. */
+TEST(moving_anisotropic_conductor)
+{
+    check_material_moving("anisotropic conductor",
+                          "<bsdf type='roughconductor'><string name='material' value='Al'/>"
+                          "<string name='distribution' value='ggx'/><float name='alpha_u' value='0.2'/>"
+                          "<float name='alpha_v' value='0.5'/></bsdf>",
+                          16, 8, 12, 8);
+}
+
+/* Tangent-space normals near (0, 0, 1) (rgb near (0.5, 0.5, 1)), smooth. */
+static double normal_texels(int x, int y, int c, int w, int h)
+{
+    double u = (x + 0.5) / w, v = (y + 0.5) / h;
+    if (c == 0)
+        return 0.5 + 0.15 * sin(6.0 * u + 1.0) * cos(3.0 * v);
+    if (c == 1)
+        return 0.5 + 0.15 * cos(5.0 * v + 0.5) * sin(2.0 * u + 0.3);
+    return 0.95;
+}
+
+/* A normal map tilts the frame in the hit's frame (its s axis along dp/du):
+ * the lookup slides with the camera vertex's uv, and the tilt turns with
+ * the spin. */
+TEST(moving_normal_mapped_conductor)
+{
+    pbdr_context *ctx = test_context(0);
+    write_image(ctx, "normals.exr", 8, 8, normal_texels);
+    pbdr_context_release(ctx);
+    check_material_moving("normal-mapped conductor",
+                          "<bsdf type='normalmap'><texture type='bitmap' name='normalmap'>"
+                          "<string name='filename' value='normals.exr'/><boolean name='raw' value='true'/></texture>"
+                          "<bsdf type='roughconductor'><string name='material' value='Cu'/>"
+                          "<float name='alpha' value='0.3'/></bsdf></bsdf>",
+                          12, 8, 8, 8);
+}
+
+/* A smooth height field on a fine grid (its bilinear gradient's jumps at
+ * texel boundaries are small). */
+static double height_texels(int x, int y, int c, int w, int h)
+{
+    double u = (x + 0.5) / w, v = (y + 0.5) / h;
+    (void)c;
+    return 0.5 + 0.3 * sin(4.0 * u + 0.7) * cos(3.0 * v + 0.2) + 0.1 * u * v;
+}
+
+/* A bump map builds its frame from the world normal and dp/du, dp/dv. */
+TEST(moving_bump_mapped_conductor)
+{
+    pbdr_context *ctx = test_context(0);
+    write_image(ctx, "height.exr", 128, 128, height_texels);
+    pbdr_context_release(ctx);
+    check_material_moving("bump-mapped conductor",
+                          "<bsdf type='bumpmap'><float name='scale' value='1.5'/><texture type='bitmap' name='bump'>"
+                          "<string name='filename' value='height.exr'/><boolean name='raw' value='true'/></texture>"
+                          "<bsdf type='roughconductor'><string name='material' value='Cu'/>"
+                          "<float name='alpha' value='0.3'/></bsdf></bsdf>",
+                          12, 4, 12, 8);
+}
+
+/* Vertex colours (a mesh_attribute texture: barycentric interpolation) on
+ * a quad under a sun: the camera vertex's barycentrics slide as the quad
+ * moves. */
+TEST(moving_vertex_coloured_quad)
+{
+    pbdr_context *ctx = test_context(0);
+    static const float colours[4][3] = {{0.9f, 0.2f, 0.4f}, {0.1f, 0.7f, 0.3f}, {0.5f, 0.3f, 0.9f}, {0.2f, 0.8f, 0.6f}};
+    grad_write_attribute_quad("coloured.ply", colours);
     pbdr_scene *sc = grad_load_scene(ctx,
         "<scene version='3.0.0'>"
         "<integrator type='path'><integer name='max_depth' value='2'/></integrator>"
@@ -723,22 +857,340 @@ TEST(moving_anisotropic_conductor_refused)
         " <transform name='to_world'><lookat origin='0,0,-3' target='0,0,0' up='0,1,0'/></transform>"
         " <film type='hdrfilm'><integer name='width' value='16'/><integer name='height' value='16'/>"
         "  <rfilter type='box'/></film></sensor>"
-        "<shape type='rectangle' id='quad'><transform name='to_world'><scale value='3'/><rotate y='1' angle='180'/>"
-        "  <rotate x='1' angle='15'/></transform><bsdf type='roughconductor'><string name='material' value='Al'/>"
-        "  <string name='distribution' value='ggx'/><float name='alpha_u' value='0.15'/>"
-        "  <float name='alpha_v' value='0.45'/></bsdf></shape>"
-        "<shape type='rectangle'><transform name='to_world'><scale value='0.2'/><translate value='0.5,0.4,-1.5'/>"
-        " </transform><emitter type='area'><rgb name='radiance' value='30'/></emitter></shape>"
-        "</scene>");
+        "<shape type='ply' id='quad'><string name='filename' value='coloured.ply'/>"
+        " <transform name='to_world'><scale value='1.5'/><rotate y='1' angle='180'/><rotate x='1' angle='10'/>"
+        " </transform><bsdf type='diffuse'><texture type='mesh_attribute' name='reflectance'>"
+        "  <string name='name' value='vertex_color'/></texture></bsdf></shape>"
+        "<emitter type='directional'><vector name='direction' value='0.2,-0.3,1'/><rgb name='irradiance' value='3'/>"
+        "</emitter></scene>");
     image w = signed_weighting(ctx, sc);
-    param *p = grad_param(sc, "quad.vertex_positions");
-    REQUIRE_OK(ctx, param_enable_grad(ctx, p));
-    adjoint_options o = {.sensor = 0, .spp = 1, .seed = 1, .method = GRAD_PRB, .density = DENSITY_NULL_COLLISION};
-    adjoint_stats st;
-    CHECK(adjoint_render(ctx, sc, &o, &w, &st) == PBDR_ERROR_UNSUPPORTED);
-    CHECK_MSG(strstr(pbdr_last_error(ctx), "shape 'quad'") && strstr(pbdr_last_error(ctx), "roughconductor"),
-              "message: %s", pbdr_last_error(ctx));
+    moving_check c = {.spp = 8, .seeds = 16, .fd_spp = 8, .fd_seeds = 16, .h = 0.01f, .boundary = 1,
+                      .light_under_asan = 1};
+    check_motion(ctx, sc, "vertex-coloured quad, turned in its plane", "quad.vertex_positions",
+                 (motion){MOVE_ROTATE, mesh_normal(grad_param(sc, "quad.vertex_positions"))}, &w, c, NULL);
+    check_motion(ctx, sc, "vertex-coloured quad, stretched", "quad.vertex_positions", (motion){MOVE_STRETCH, v3s(0.f)},
+                 &w, c, NULL);
     image_free(&w);
     pbdr_scene_release(sc);
     pbdr_context_release(ctx);
 }
+
+/* A field that grows steeply with height near the ceiling (below: gently,
+ * and a little sideways). */
+static double volume_colour(int x, int y, int z)
+{
+    return 0.2 + 0.03 * y + (y >= 4 ? 0.25 * (y - 4) : 0.0) + 0.01 * x + 0.01 * ((x + 2 * z) % 3);
+}
+
+/* A volume texture (a grid looked up at world positions) on a ceiling,
+ * lit by a low sun, above a floor that sees only the ceiling's light: the
+ * ceiling's vertices, BSDF-sampled from the floor, are attached to it, and
+ * lowered they move down through the grid (their lookups change; the
+ * geometry terms' changes integrate to almost nothing over so wide a
+ * ceiling). The ceiling's far outline, lit as brightly as the rest, makes
+ * the finite differences noisy at small steps: h = 0.05 (the field is
+ * linear there). */
+TEST(moving_volume_textured_ceiling)
+{
+    pbdr_context *ctx = test_context(0);
+    grad_write_vol3(ctx, "colour.vol", 6, volume_colour);
+    const char *grid = "<texture type='volume' name='reflectance'><volume type='gridvolume' name='volume'>"
+                       "<string name='filename' value='colour.vol'/><transform name='to_world'>"
+                       "<translate value='-0.5,-0.5,-0.5'/><scale value='9,3,9'/><translate y='1'/></transform>"
+                       "</volume></texture>";
+    char xml[8192];
+    snprintf(xml, sizeof xml,
+             "<scene version='3.0.0'>"
+             "<integrator type='path'><integer name='max_depth' value='3'/></integrator>"
+             "<sensor type='perspective'><float name='fov' value='40'/>"
+             " <transform name='to_world'><lookat origin='0,1.5,-1' target='0,0,0.5' up='0,1,0'/></transform>"
+             " <film type='hdrfilm'><integer name='width' value='16'/><integer name='height' value='16'/>"
+             "  <rfilter type='box'/></film></sensor>"
+             "<shape type='rectangle' id='floor'><transform name='to_world'><scale value='4'/>"
+             "  <rotate x='1' angle='-90'/></transform><bsdf type='diffuse'>%s</bsdf></shape>"
+             "<shape type='rectangle' id='ceiling'><transform name='to_world'><scale value='30'/>"
+             "  <rotate x='1' angle='90'/><translate y='2'/></transform><bsdf type='diffuse'>%s</bsdf></shape>"
+             "<emitter type='directional'><vector name='direction' value='1,0.05,0'/><rgb name='irradiance' value='60'/>"
+             "</emitter></scene>",
+             grid, grid);
+    pbdr_scene *sc = grad_load_scene(ctx, xml);
+    image w = grad_mean_weighting(ctx, sc, 1, 0.8, 0.6);
+    moving_check c = {.spp = 8, .seeds = 16, .fd_spp = 8, .fd_seeds = 16, .h = 0.05f, .boundary = 1,
+                      .light_under_asan = 1};
+    check_motion(ctx, sc, "volume-textured ceiling, lowered", "ceiling.vertex_positions",
+                 (motion){MOVE_TRANSLATE, v3(0.f, -1.f, 0.f)}, &w, c, NULL);
+    image_free(&w);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
+
+/* ---------------------------------------- spot and projector lights */
+
+/* A floor seen from above, lit by a light whose pool lies well inside the
+ * view: raised and tilted, the lit points move through the light's
+ * falloff or image. */
+static void check_floor_under(const char *what, const char *material, const char *light, vec3 tilt, int seeds)
+{
+    pbdr_context *ctx = test_context(0);
+    char xml[8192];
+    snprintf(xml, sizeof xml,
+             "<scene version='3.0.0'>"
+             "<integrator type='path'><integer name='max_depth' value='2'/></integrator>"
+             "<sensor type='perspective'><float name='fov' value='45'/>"
+             " <transform name='to_world'><lookat origin='0,3,-1' target='0,0,0' up='0,1,0'/></transform>"
+             " <film type='hdrfilm'><integer name='width' value='16'/><integer name='height' value='16'/>"
+             "  <rfilter type='box'/></film></sensor>"
+             "<shape type='rectangle' id='floor'><transform name='to_world'><scale value='5'/>"
+             "  <rotate x='1' angle='-90'/></transform>%s</shape>%s</scene>",
+             material, light);
+    pbdr_scene *sc = grad_load_scene(ctx, xml);
+    image w = signed_weighting(ctx, sc);
+    moving_check c = {.spp = 8, .seeds = seeds, .fd_spp = 8, .fd_seeds = seeds, .h = 0.01f, .boundary = 1,
+                      .light_under_asan = 1};
+    char label[256];
+    snprintf(label, sizeof label, "%s, raised", what);
+    check_motion(ctx, sc, label, "floor.vertex_positions", (motion){MOVE_TRANSLATE, v3(0.f, 1.f, 0.f)}, &w, c, NULL);
+    snprintf(label, sizeof label, "%s, tilted", what);
+    check_motion(ctx, sc, label, "floor.vertex_positions", (motion){MOVE_ROTATE, tilt}, &w, c, NULL);
+    image_free(&w);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
+
+#define PLAIN_FLOOR "<bsdf type='diffuse'><rgb name='reflectance' value='0.7,0.6,0.5'/></bsdf>"
+
+/* A spot's falloff ramps smoothly from beam_width to cutoff_angle. */
+TEST(moving_floor_under_a_spot)
+{
+    check_floor_under("floor under a spot", PLAIN_FLOOR,
+                      "<emitter type='spot'><rgb name='intensity' value='8'/><float name='cutoff_angle' value='35'/>"
+                      "<float name='beam_width' value='15'/><transform name='to_world'>"
+                      "<lookat origin='0.3,1.6,0.2' target='0,0,0' up='0,0,1'/></transform></emitter>",
+                      v3(1.f, 0.f, 0.3f), 16);
+}
+
+/* A smooth image, black in its outer texels: its light has no edge. */
+static double slide_texels(int x, int y, int c, int w, int h)
+{
+    if (x == 0 || y == 0 || x == w - 1 || y == h - 1)
+        return 0.0;
+    double u = (x + 0.5) / w, v = (y + 0.5) / h;
+    return (0.4 + 0.3 * sin(5.0 * u + c) * cos(4.0 * v - c)) * sin(M_PI * u) * sin(M_PI * v);
+}
+
+TEST(moving_floor_under_a_projector)
+{
+    pbdr_context *ctx = test_context(0);
+    write_image(ctx, "slide.exr", 40, 32, slide_texels);
+    pbdr_context_release(ctx);
+    check_floor_under("floor under a projector", PLAIN_FLOOR,
+                      "<emitter type='projector'><float name='fov' value='70'/><float name='scale' value='6'/>"
+                      "<texture name='irradiance' type='bitmap'><string name='filename' value='slide.exr'/></texture>"
+                      "<transform name='to_world'><lookat origin='0.3,1.6,0.2' target='0,0,0' up='0,0,1'/>"
+                      "</transform></emitter>",
+                      v3(1.f, 0.f, 0.3f), 24);
+}
+
+static double lumpy_colour(int x, int y, int z) { return 0.2 + 0.1 * ((x * 5 + y * 3 + z * 7) % 5); }
+
+/* A volume texture on the floor under a point light: the camera vertices
+ * slide along their rays through the grid. (The floor's plane is off the
+ * plane of voxel centres, where the trilinear value has a kink and no
+ * derivative.) */
+TEST(moving_volume_textured_floor)
+{
+    pbdr_context *ctx = test_context(0);
+    grad_write_vol3(ctx, "lumpy.vol", 5, lumpy_colour);
+    pbdr_context_release(ctx);
+    check_floor_under("volume-textured floor",
+                      "<bsdf type='diffuse'><texture type='volume' name='reflectance'><volume type='gridvolume' "
+                      "name='volume'><string name='filename' value='lumpy.vol'/><transform name='to_world'>"
+                      "<translate value='-0.5,-0.57,-0.5'/><scale value='4,1,4'/></transform></volume></texture></bsdf>",
+                      "<emitter type='point'><point name='position' value='0.3,1.6,0.2'/><rgb name='intensity' value='4'/>"
+                      "</emitter>",
+                      v3(0.3f, 0.f, 1.f), 24);
+}
+
+/* What remains refused: a light whose emission has a hard edge (a spot
+ * whose beam_width equals its cutoff_angle, a projector whose image is lit
+ * at its border) throws an edge no mesh edge makes, which the boundary term
+ * does not sample; without the boundary term, the interior term alone is
+ * given. */
+static void expect_light_refused(const char *light, const char *message)
+{
+    char xml[4096];
+    snprintf(xml, sizeof xml,
+             "<scene version='3.0.0'>"
+             "<sensor type='perspective'><transform name='to_world'><lookat origin='0,3,-1' target='0,0,0' "
+             "up='0,1,0'/></transform><film type='hdrfilm'><integer name='width' value='8'/>"
+             "<integer name='height' value='8'/></film></sensor>"
+             "<shape type='rectangle' id='floor'><transform name='to_world'><scale value='5'/>"
+             "<rotate x='1' angle='-90'/></transform></shape>%s</scene>",
+             light);
+    expect_refused(xml, "floor.vertex_positions", message);
+    pbdr_context *ctx = test_context(0);
+    pbdr_scene *sc = grad_load_scene(ctx, xml);
+    REQUIRE_OK(ctx, param_enable_grad(ctx, grad_param(sc, "floor.vertex_positions")));
+    image w = grad_mean_weighting(ctx, sc, 1, 1, 1);
+    adjoint_options o = {.sensor = 0, .spp = 2, .seed = 1, .no_boundary = 1};
+    REQUIRE_OK(ctx, adjoint_render(ctx, sc, &o, &w, NULL));
+    image_free(&w);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
+
+static double lit_border_texels(int x, int y, int c, int w, int h)
+{
+    (void)w, (void)h;
+    return 0.3 + 0.1 * ((x + 2 * y + c) % 3);
+}
+
+TEST(moving_lights_with_hard_edges_are_refused)
+{
+    const char *tail = ", so its light has an edge that moves over a moving surface; the boundary term of "
+                       "vertex-position gradients does not sample it yet (leave the boundary term out to get the "
+                       "interior term alone)";
+    char message[512];
+    snprintf(message, sizeof message, "emitter 'hard': its beam_width equals its cutoff_angle%s", tail);
+    expect_light_refused("<emitter type='spot' id='hard'><float name='cutoff_angle' value='30'/>"
+                         "<float name='beam_width' value='30'/><transform name='to_world'>"
+                         "<lookat origin='0,1.6,0' target='0,0,0' up='0,0,1'/></transform></emitter>",
+                         message);
+    pbdr_context *ctx = test_context(0);
+    write_image(ctx, "lit.exr", 6, 4, lit_border_texels);
+    pbdr_context_release(ctx);
+    snprintf(message, sizeof message, "emitter 'slide': its image is not black along its border%s", tail);
+    expect_light_refused("<emitter type='projector' id='slide'><float name='fov' value='50'/>"
+                         "<texture name='irradiance' type='bitmap'><string name='filename' value='lit.exr'/>"
+                         "</texture><transform name='to_world'><lookat origin='0,1.6,0' target='0,0,0' up='0,0,1'/>"
+                         "</transform></emitter>",
+                         message);
+    /* a constant projector is lit everywhere in its frame */
+    snprintf(message, sizeof message, "emitter 'flat': its image is not black along its border%s", tail);
+    expect_light_refused("<emitter type='projector' id='flat'><rgb name='irradiance' value='0.5'/>"
+                         "<transform name='to_world'><lookat origin='0,1.6,0' target='0,0,0' up='0,0,1'/>"
+                         "</transform></emitter>",
+                         message);
+}
+
+
+/* ------------------------------------ shading that jumps across an edge */
+
+/* A quad whose two triangles map uv differently (the fourth corner's uv is
+ * off the parallelogram): dp/du, and with it an anisotropic highlight's
+ * orientation, turns across the diagonal. The camera vertices slide across
+ * it as the quad moves: the primary boundary term carries that jump (the
+ * interior term alone is far off). */
+TEST(moving_anisotropic_frame_turns_across_an_edge)
+{
+    pbdr_context *ctx = test_context(0);
+    const char *obj = "v -1 -1 0\nv 1 -1 0\nv 1 1 0\nv -1 1 0\nvt 0 0\nvt 1 0\nvt 1 1\nvt 0.6 1.3\n"
+                      "f 1/1 2/2 3/3\nf 1/1 3/3 4/4\n";
+    test_write_bytes(test_path("skew.obj"), obj, strlen(obj));
+    pbdr_scene *sc = grad_load_scene(ctx,
+        "<scene version='3.0.0'>"
+        "<integrator type='path'><integer name='max_depth' value='2'/></integrator>"
+        "<sensor type='perspective'><float name='fov' value='30'/>"
+        " <transform name='to_world'><lookat origin='0,0,-3' target='0,0,0' up='0,1,0'/></transform>"
+        " <film type='hdrfilm'><integer name='width' value='16'/><integer name='height' value='16'/>"
+        "  <rfilter type='box'/></film></sensor>"
+        "<shape type='obj' id='quad'><string name='filename' value='skew.obj'/>"
+        " <transform name='to_world'><scale value='3'/><rotate y='1' angle='180'/><rotate x='1' angle='15'/>"
+        " </transform><bsdf type='roughconductor'><string name='material' value='Al'/>"
+        "  <string name='distribution' value='ggx'/><float name='alpha_u' value='0.1'/>"
+        "  <float name='alpha_v' value='0.6'/></bsdf></shape>"
+        "<emitter type='point'><point name='position' value='0.5,0.4,-1.5'/><rgb name='intensity' value='3'/>"
+        "</emitter></scene>");
+    image w = signed_weighting(ctx, sc);
+    moving_check c = {.spp = 8, .seeds = 8, .fd_spp = 64, .fd_seeds = 16, .h = 0.02f, .boundary = 1,
+                      .light_under_asan = 1};
+    motion sideways = {MOVE_TRANSLATE, v3(1.f, 0.3f, 0.f)};
+    grad_estimate fd;
+    check_motion(ctx, sc, "skew-mapped anisotropic quad, sideways", "quad.vertex_positions", sideways, &w, c, &fd);
+    if (!test_sanitized()) {
+        c.boundary = 0;
+        grad_estimate interior = prb_motion(ctx, sc, "quad.vertex_positions", sideways, &w, c);
+        printf("    without the boundary term: prb %.6g +- %.2g\n", interior.mean, interior.sem);
+        CHECK_MSG(fabs(interior.mean - fd.mean) > 0.1 * fabs(fd.mean) + 4 * interior.sem,
+                  "the jump's part is negligible: interior %g, fd %g", interior.mean, fd.mean);
+    }
+    image_free(&w);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
+
+/* Face colours (a mesh_attribute texture of a face attribute) jump across
+ * the quad's diagonal: the boundary term takes the jump. */
+TEST(moving_face_coloured_quad)
+{
+    pbdr_context *ctx = test_context(0);
+    grad_write_attribute_quad("coloured.ply", grad_quad_vertex_color);
+    pbdr_scene *sc = grad_load_scene(ctx,
+        "<scene version='3.0.0'>"
+        "<integrator type='path'><integer name='max_depth' value='2'/></integrator>"
+        "<sensor type='perspective'><float name='fov' value='30'/>"
+        " <transform name='to_world'><lookat origin='0,0,-3' target='0,0,0' up='0,1,0'/></transform>"
+        " <film type='hdrfilm'><integer name='width' value='16'/><integer name='height' value='16'/>"
+        "  <rfilter type='box'/></film></sensor>"
+        "<shape type='ply' id='quad'><string name='filename' value='coloured.ply'/>"
+        " <transform name='to_world'><scale value='1.5'/><rotate y='1' angle='180'/><rotate x='1' angle='10'/>"
+        " </transform><bsdf type='diffuse'><texture type='mesh_attribute' name='reflectance'>"
+        "  <string name='name' value='face_color'/></texture></bsdf></shape>"
+        "<emitter type='directional'><vector name='direction' value='0.2,-0.3,1'/><rgb name='irradiance' value='3'/>"
+        "</emitter></scene>");
+    image w = signed_weighting(ctx, sc);
+    moving_check c = {.spp = 8, .seeds = 4, .fd_spp = 64, .fd_seeds = 16, .h = 0.05f, .boundary = 1,
+                      .light_under_asan = 1};
+    check_motion(ctx, sc, "face-coloured quad, sideways", "quad.vertex_positions",
+                 (motion){MOVE_TRANSLATE, v3(1.f, 0.4f, 0.f)}, &w, c, NULL);
+    image_free(&w);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
+
+/* A faceted ball seen from the plane of its equator: the far half of the
+ * equator projects onto the near half, whose creases (face normals) carry
+ * jumps. The boundary term samples only the edges the camera sees: the
+ * ball's far side, which no path reaches (a point light in front, one
+ * bounce), gets no gradient at all. (Before, a hidden edge's samples took
+ * the visible crease's jump and moved it the hidden edge's way.) */
+TEST(moving_hidden_edges_take_no_boundary_term)
+{
+    pbdr_context *ctx = test_context(0);
+    write_ball("ball.obj", 10, 16);
+    pbdr_scene *sc = grad_load_scene(ctx,
+        "<scene version='3.0.0'>"
+        "<integrator type='path'><integer name='max_depth' value='2'/></integrator>"
+        "<sensor type='perspective'><float name='fov' value='40'/>"
+        " <transform name='to_world'><lookat origin='0,0,-3' target='0.0123,0.0171,0' up='0,1,0'/></transform>"
+        " <film type='hdrfilm'><integer name='width' value='24'/><integer name='height' value='24'/>"
+        "  <rfilter type='box'/></film></sensor>"
+        "<shape type='obj' id='ball'><string name='filename' value='ball.obj'/>"
+        " <boolean name='face_normals' value='true'/><transform name='to_world'><scale value='0.8'/></transform>"
+        " <bsdf type='diffuse'><rgb name='reflectance' value='0.8,0.6,0.4'/></bsdf></shape>"
+        "<emitter type='point'><point name='position' value='0.5,0.4,-1.5'/><rgb name='intensity' value='3'/>"
+        "</emitter></scene>");
+    param *p = grad_param(sc, "ball.vertex_positions");
+    REQUIRE_OK(ctx, param_enable_grad(ctx, p));
+    image w = signed_weighting(ctx, sc);
+    adjoint_options o = {.sensor = 0, .spp = 4, .seed = 3, .boundary_spp = 16};
+    REQUIRE_OK(ctx, adjoint_render(ctx, sc, &o, &w, NULL));
+    double far = 0, near = 0;
+    int far_count = 0;
+    for (size_t i = 0; i < p->size / 3; i++) {
+        double g = fabs(p->grad[3 * i]) + fabs(p->grad[3 * i + 1]) + fabs(p->grad[3 * i + 2]);
+        /* beyond z = 0.4 (the ball's radius is 0.8): faces turned away from the camera and the light */
+        if (p->data[3 * i + 2] > 0.4f)
+            far += g, far_count++;
+        else
+            near += g;
+    }
+    printf("    |gradient| on %d far vertices %g, on the others %g\n", far_count, far, near);
+    CHECK(far_count > 0 && near > 0);
+    CHECK_MSG(far == 0, "the ball's far side has a gradient: %g", far);
+    image_free(&w);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
+
+

@@ -82,6 +82,37 @@ float bsdf_pdf_delta(const bsdf *b, const surface_hit *hit, vec3 wi, vec3 wo, in
     return ops->pdf_delta ? ops->pdf_delta(b, hit, wi, wo, kind) : 0.f;
 }
 
+static int zero_texture(const texture *t)
+{
+    return !t || (t->kind == TEXTURE_CONSTANT && t->value.x == 0.f && (t->channels == 1 || visblack(t->value)));
+}
+
+int bsdf_sees_tangent(const bsdf *b)
+{
+    switch (b->type) {
+    case BSDF_ROUGHCONDUCTOR:
+        return b->conductor.rough.alpha_u != b->conductor.rough.alpha_v;
+    case BSDF_ROUGHDIELECTRIC:
+        return b->rough_dielectric.rough.alpha_u != b->rough_dielectric.rough.alpha_v;
+    case BSDF_PPLASTIC:
+        return b->plastic.rough.alpha_u != b->plastic.rough.alpha_v;
+    case BSDF_PRINCIPLED:
+    case BSDF_PRINCIPLEDTHIN:
+        return !zero_texture(b->principled.anisotropic);
+    case BSDF_BUMPMAP:
+    case BSDF_NORMALMAP:
+        return 1;
+    case BSDF_TWOSIDED:
+        return bsdf_sees_tangent(b->twosided.front) || bsdf_sees_tangent(b->twosided.back);
+    case BSDF_BLEND:
+        return bsdf_sees_tangent(b->blend.child[0]) || bsdf_sees_tangent(b->blend.child[1]);
+    case BSDF_MASK:
+        return bsdf_sees_tangent(b->mask.nested);
+    default:
+        return 0;
+    }
+}
+
 /* Whether b's value depends on the hit's shading frame and tangents beyond
  * the local directions: a bump map builds its frame from the world normal
  * and dp/du, dp/dv (a normal map's frame is given in the hit's frame, so

@@ -245,8 +245,10 @@ void bsdf_eval_grad_numeric(const bsdf *b, const surface_hit *hit, vec3 wi, vec3
 
 /* Whether b's value depends on the shading frame's tangent, not only on its
  * normal (anisotropic roughness, a principled BSDF's `anisotropic`, bump
- * and normal maps, or a BSDF it wraps that does). Conservative: two
- * roughness textures count as anisotropic. */
+ * and normal maps, or a BSDF it wraps that does): the frame follows dp/du,
+ * one per mesh triangle, so on a curved mesh such a material's shading
+ * jumps across its edges (transport/edges.c). Conservative: two roughness
+ * textures count as anisotropic. */
 int bsdf_sees_tangent(const bsdf *b);
 
 /* Mitsuba's plugin name of the BSDF's type ("diffuse", "twosided", ...). */

@@ -161,7 +161,11 @@ float filter_eval_1d(const sensor *s, float x)
 {
     switch (s->filter) {
     case FILTER_BOX:
-        return x >= -0.5f && x < 0.5f ? 1.f : 0.f;
+        /* x = pixel centre - position: a position in [i, i + 1) is pixel
+         * i's, as film_filter_weights's window (-r, r] takes it (a point
+         * exactly on a pixel boundary, such as an edge sample of the
+         * boundary term, must weigh in somewhere) */
+        return x > -0.5f && x <= 0.5f ? 1.f : 0.f;
     case FILTER_TENT:
         return maxf(0.f, 1.f - fabsf(x) / s->filter_radius);
     case FILTER_GAUSSIAN: {

@@ -153,6 +153,52 @@ static int same_normal(const shape *s, uint32_t i, uint32_t j)
     return i == j || memcmp(s->normals + 3 * (size_t)i, s->normals + 3 * (size_t)j, 3 * sizeof(float)) == 0;
 }
 
+static int same_floats(const float *a, const float *b, int n) { return memcmp(a, b, (size_t)n * sizeof(float)) == 0; }
+
+static int same_vector(vec3 a, vec3 b)
+{
+    float scale = maxf(vlen(a), vlen(b));
+    return vlen(vsub(a, b)) <= 1e-5f * scale;
+}
+
+/* Whether what the surface shows can jump across interior edge k where the
+ * surface itself is continuous (beyond the shading normals): the two faces'
+ * copies of the edge's vertices carry different uvs or vertex attributes,
+ * the faces' attributes differ, or the mesh's BSDF sees its tangent frame
+ * and the faces' tangents differ (dp/du is one per triangle: on a curved
+ * mesh an anisotropic highlight, a normal or a bump map turns at every
+ * edge). The camera vertex slides across such an edge as the mesh moves:
+ * the primary boundary term takes the jump, the interior term cannot. */
+static int shading_jumps(const shape *s, size_t k)
+{
+    const mesh_edges *e = s->edges;
+    const uint32_t *v = e->vertex + 4 * k, f0 = e->face[2 * k], f1 = e->face[2 * k + 1];
+    int split = v[0] != v[2] || v[1] != v[3];
+    if (split && s->uvs &&
+        (!same_floats(s->uvs + 2 * (size_t)v[0], s->uvs + 2 * (size_t)v[2], 2) ||
+         !same_floats(s->uvs + 2 * (size_t)v[1], s->uvs + 2 * (size_t)v[3], 2)))
+        return 1;
+    for (size_t i = 0; i < s->attribute_count; i++) {
+        const mesh_attribute *a = &s->attributes[i];
+        int c = a->channels;
+        if (mesh_attribute_is_face(a)) {
+            if (!same_floats(a->data + (size_t)c * f0, a->data + (size_t)c * f1, c))
+                return 1;
+        } else if (split && (!same_floats(a->data + (size_t)c * v[0], a->data + (size_t)c * v[2], c) ||
+                             !same_floats(a->data + (size_t)c * v[1], a->data + (size_t)c * v[3], c))) {
+            return 1;
+        }
+    }
+    if (s->bsdf && bsdf_sees_tangent(s->bsdf)) {
+        vec3 du0, dv0, du1, dv1;
+        mesh_face_tangents(s, f0, &du0, &dv0);
+        mesh_face_tangents(s, f1, &du1, &dv1);
+        if (!same_vector(du0, du1) || !same_vector(dv0, dv1))
+            return 1;
+    }
+    return 0;
+}
+
 int mesh_edge_is_discontinuity(const shape *s, size_t k, vec3 o)
 {
     const mesh_edges *e = s->edges;
@@ -167,10 +213,15 @@ int mesh_edge_is_discontinuity(const shape *s, size_t k, vec3 o)
     if ((d0 > 0.f) != (d1 > 0.f))
         return 1;
     const uint32_t *v = e->vertex + 4 * k;
-    if (s->normals) /* shading is continuous where both faces interpolate the same normals */
-        return !same_normal(s, v[0], v[2]) || !same_normal(s, v[1], v[3]);
-    float l0 = vlen(n0), l1 = vlen(n1);
-    return !(l0 > 0.f && l1 > 0.f) || vdot(n0, n1) < (1.f - 1e-6f) * l0 * l1;
+    if (s->normals) { /* shading normals are continuous where both faces interpolate the same ones */
+        if (!same_normal(s, v[0], v[2]) || !same_normal(s, v[1], v[3]))
+            return 1;
+    } else {
+        float l0 = vlen(n0), l1 = vlen(n1);
+        if (!(l0 > 0.f && l1 > 0.f) || vdot(n0, n1) < (1.f - 1e-6f) * l0 * l1)
+            return 1;
+    }
+    return shading_jumps(s, k);
 }
 
 /* The vertex of face f that is not on edge k (face slot c: 0 or 1). */

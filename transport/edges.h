@@ -32,8 +32,12 @@ pbdr_status mesh_edges_ensure(pbdr_context *ctx, shape *s);
 void mesh_edges_free(mesh_edges *e);
 
 /* Whether edge k of s can carry a discontinuity seen from point o: an open
- * boundary, a silhouette (its faces turn opposite sides towards o), or, on a
- * mesh shaded with face normals, a crease between faces of different normals. */
+ * boundary, a silhouette (its faces turn opposite sides towards o), on a
+ * mesh shaded with face normals a crease between faces of different normals,
+ * or an edge across which the shading jumps (the faces' copies of its
+ * vertices differ in normal, uv or vertex attribute, the faces' attributes
+ * differ, or the BSDF sees its tangent frame and the faces' dp/du, dp/dv
+ * differ). */
 int mesh_edge_is_discontinuity(const shape *s, size_t k, vec3 o);
 
 /* Whether edge k can outline the shadow of a light seen in direction

@@ -360,6 +360,22 @@ static void triangle_dp_duv(vec3 e1, vec3 e2, vec3 face_n, const float *uv0, con
     hit->dp_dv = f.t;
 }
 
+void mesh_face_tangents(const shape *s, uint32_t f, vec3 *dp_du, vec3 *dp_dv)
+{
+    const uint32_t *tri = s->indices + 3 * (size_t)f;
+    const float *p0 = s->positions + 3 * tri[0], *p1 = s->positions + 3 * tri[1], *p2 = s->positions + 3 * tri[2];
+    vec3 a = v3(p0[0], p0[1], p0[2]), b = v3(p1[0], p1[1], p1[2]), c = v3(p2[0], p2[1], p2[2]);
+    surface_hit h;
+    vec3 e1 = vsub(b, a), e2 = vsub(c, a);
+    if (s->uvs)
+        triangle_dp_duv(e1, e2, vnormalize(vcross(e1, e2)), s->uvs + 2 * tri[0], s->uvs + 2 * tri[1],
+                        s->uvs + 2 * tri[2], &h);
+    else
+        triangle_dp_duv(e1, e2, vnormalize(vcross(e1, e2)), NULL, NULL, NULL, &h);
+    *dp_du = h.dp_du;
+    *dp_dv = h.dp_dv;
+}
+
 /* The hit on shape s (in the space its data lives in: the world, or its
  * group's space) of the ray o + t d found by Embree (prim, barycentrics u, v).
  * The shading frame's s axis follows dp/du, as in Mitsuba 3. */

@@ -267,6 +267,11 @@ int scene_occluded(const pbdr_scene *sc, vec3 o, vec3 d, float tmin, float tmax)
 /* A ray origin pushed off the surface towards dir, so it cannot re-hit it. */
 vec3 surface_offset(const surface_hit *hit, vec3 dir);
 
+/* The tangents dp/du, dp/dv of mesh triangle f as its hits carry them
+ * (constant over the triangle: from its uvs, or without usable uvs the
+ * axes of frame_from_normal of its normal). */
+void mesh_face_tangents(const shape *s, uint32_t f, vec3 *dp_du, vec3 *dp_dv);
+
 /* Emitters (transport/emitter.c). */
 /* Radiance leaving an area emitter's surface towards the direction w (world). */
 vec3 emitter_eval_area(const emitter *e, const surface_hit *hit, vec3 w);
