@@ -17,8 +17,12 @@
  * A point-like (point, spot, projector) or directional light casts shadows
  * whose outline has no extent in the directions a shading point integrates
  * over; their term is sampled from the light instead (delta_shadow_task).
- * Which edges can jump: open boundaries, silhouettes as seen from o, and
- * creases of meshes shaded with face normals (transport/edges.c). Only
+ * Which edges can jump: open boundaries, silhouettes as seen from o,
+ * creases of meshes shaded with face normals, and edges across which the
+ * shading jumps (faces' tangents under a material that sees its tangent
+ * frame, face attributes, split vertices' uvs: transport/edges.c). Primary
+ * samples are taken only where the camera sees the edge (a hidden edge
+ * whose image lies on a visible one would take that one's jump). Only
  * meshes whose vertex-position gradient is enabled take part.
  *
  * The interior term these complete (adjoint/moving.h) holds the film

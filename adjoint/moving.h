@@ -35,6 +35,34 @@
  * are consistent. PRB scatters A * (what a factor multiplies) * dlog(factor)
  * at each event.
  *
+ * What each vertex's factors are differentiated through: its position;
+ * its shading normal (interpolated vertex normals, which the loader
+ * recomputes from the faces and their corner angles) and geometric normal;
+ * its shading frame as shape_surface builds it (s = dp/du made orthogonal
+ * to the shading normal, so the frame turns with the normal and spins with
+ * dp/du, which the triangle's vertices and uvs define: an anisotropic
+ * roughness, a normal map's tangent space and a nested BSDF see the spin);
+ * a bump map's frame (from the normal, dp/du and dp/dv); texture lookups by
+ * uv and by barycentrics (mesh attributes) where the vertex slides, by
+ * position (volume textures) wherever it moves; an area light's radiance at
+ * its sample; a spot's falloff and a projector's image at the lit point.
+ * Materials without an analytic derivative are differentiated by central
+ * differences (bsdf_eval_grad).
+ *
+ * What a vertex meets as it slides across an edge is no derivative but a
+ * jump: a crease of face normals, faces' different dp/du under a material
+ * that sees its tangent frame (dp/du is one per triangle: on a curved mesh
+ * the frame turns at every edge), different face attributes, a seam of
+ * split vertices' uvs. At the camera vertex those are the primary boundary
+ * term's (transport/edges.c, mesh_edge_is_discontinuity). Not covered:
+ * such jumps behind a Dirac chain (as for silhouettes there, below); a mesh
+ * without uvs under a texture read by uv (its uv is each triangle's own
+ * barycentrics, which jump at every edge); the kink of a trilinear volume
+ * lookup on a plane of voxel centres (one side's slope is taken); a
+ * bilinear bump map's gradient, which jumps at texel boundaries (the
+ * central differences straddle them in proportion: right on average, but
+ * noisy where texels are large on screen).
+ *
  * The boundary terms (adjoint/boundary.c) must integrate over the same
  * coordinates: over the film for the camera vertex (primary visibility, and
  * through Dirac chains from it: not yet done); over the attached far
@@ -54,6 +82,12 @@
  * vertex after it; n + 1 from the camera), so only chains of more than 13
  * (15 from the camera) can lose anything (bench/README.md: the bias of
  * longer ones).
+ *
+ * Refused before any work (adjoint/prb.c, check_vertex_gradients_supported;
+ * moving_check): a light whose emission has a hard edge while the boundary
+ * term is on (a spot with beam_width equal to cutoff_angle, a projector
+ * whose image is lit along its border: that edge moves over a moving
+ * receiver, and no mesh edge makes it), and the media below.
  *
  * Media are not differentiated here (issue 16): a factor between a moving
  * vertex and a medium (a volume vertex, or a segment with transmittance)

@@ -31,8 +31,15 @@
  * is value |n . w| / r^2 J with J the triangle's area), a vertex behind a
  * Dirac lobe slides along the ray the lobe sends, rays that leave the scene
  * and directional or environment samples keep their world direction; pdfs
- * and MIS weights are detached. The boundary terms (boundary.c) integrate
- * the same coordinates.
+ * and MIS weights are detached. Each factor follows its vertices through
+ * normals, the shading frame's spin with dp/du, texture lookups by uv,
+ * barycentrics and position, bump maps' frames and spot and projector
+ * weights (moving.h lists what is covered and what is not). The boundary
+ * terms (boundary.c) integrate the same coordinates, and take what jumps as
+ * a camera vertex slides across an edge (creases, faces' tangents, face
+ * attributes, uv seams). Refused before any work
+ * (check_vertex_gradients_supported): a non-perspective camera and lights
+ * whose emission has a hard edge, while the boundary term is on.
  * Nothing about a path is stored between the passes (tape-free). */
 #include <math.h>
 #include <stdatomic.h>
@@ -442,8 +449,10 @@ static int image_border_black(const texture *t)
  * mesh edges make; a light whose own emission jumps (a spot whose
  * beam_width equals its cutoff_angle, a projector whose image is lit at its
  * border) throws an edge of light no mesh edge makes, which moves over a
- * moving receiver: not sampled. The interior term (adjoint/moving.c) itself
- * covers every light, material and texture (what it drops is counted). */
+ * moving receiver: not sampled. The interior term (adjoint/moving.c) covers
+ * every light and material and the textures' lookups; moving.h says what
+ * it leaves out (jumps behind Dirac chains, uv-less meshes under uv
+ * textures), and what it drops on a path is counted (moving_dropped). */
 static pbdr_status check_vertex_gradients_supported(pbdr_context *ctx, const pbdr_scene *sc, const sensor *s,
                                                     const adjoint_options *opt)
 {

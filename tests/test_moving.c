@@ -1139,7 +1139,8 @@ TEST(moving_face_coloured_quad)
         "<emitter type='directional'><vector name='direction' value='0.2,-0.3,1'/><rgb name='irradiance' value='3'/>"
         "</emitter></scene>");
     image w = signed_weighting(ctx, sc);
-    moving_check c = {.spp = 8, .seeds = 4, .fd_spp = 64, .fd_seeds = 16, .h = 0.05f, .boundary = 1,
+    /* G bends over the step: 1.2% low at h = 0.05, 4.4% at 0.1 */
+    moving_check c = {.spp = 8, .seeds = 4, .fd_spp = 128, .fd_seeds = 16, .h = 0.03f, .boundary = 1,
                       .light_under_asan = 1};
     check_motion(ctx, sc, "face-coloured quad, sideways", "quad.vertex_positions",
                  (motion){MOVE_TRANSLATE, v3(1.f, 0.4f, 0.f)}, &w, c, NULL);
