@@ -338,6 +338,39 @@ TEST(boundary_point_light_shadow_scale) { check_delta_shadow(point_light, MOVE_S
 TEST(boundary_sun_shadow_translate) { check_delta_shadow(sun, MOVE_TRANSLATE, 0.05f, "sun shadow, translate"); }
 TEST(boundary_sun_shadow_scale) { check_delta_shadow(sun, MOVE_SCALE, 0.1f, "sun shadow, scale"); }
 
+/* Spot and projector lights are point-like too: the shadow's outline is
+ * mapped through their rays the same way, its contrast the light's falloff
+ * or image where the shadow falls (here well inside the beam). */
+static const char *spot =
+    "<emitter type='spot'><rgb name='intensity' value='20'/><float name='cutoff_angle' value='50'/>"
+    "<float name='beam_width' value='30'/><transform name='to_world'>"
+    "<lookat origin='0.1,3,0.3' target='0.1,0,0.3' up='0,0,1'/></transform></emitter>";
+static const char *projector =
+    "<emitter type='projector'><float name='fov' value='70'/><float name='scale' value='6'/>"
+    "<texture name='irradiance' type='bitmap'><string name='filename' value='slide.exr'/></texture>"
+    "<transform name='to_world'><lookat origin='0.1,3,0.3' target='0.1,0,0.3' up='0,0,1'/></transform></emitter>";
+
+TEST(boundary_spot_shadow_translate) { check_delta_shadow(spot, MOVE_TRANSLATE, 0.05f, "spot shadow, translate"); }
+
+TEST(boundary_projector_shadow_rotate)
+{
+    /* a smooth image, black along its border */
+    pbdr_context *ctx = test_context(0);
+    image img;
+    REQUIRE_OK(ctx, image_alloc(ctx, &img, 24, 20, 3));
+    for (int y = 0; y < 20; y++)
+        for (int x = 0; x < 24; x++)
+            for (int c = 0; c < 3; c++) {
+                double u = (x + 0.5) / 24, v = (y + 0.5) / 20, border = x == 0 || y == 0 || x == 23 || y == 19;
+                img.data[3 * (y * 24 + x) + c] =
+                    border ? 0.f : (float)((0.5 + 0.3 * sin(4.0 * u + c) * cos(3.0 * v)) * sin(M_PI * u) * sin(M_PI * v));
+            }
+    REQUIRE_OK(ctx, image_write(ctx, test_path("slide.exr"), &img));
+    image_free(&img);
+    pbdr_context_release(ctx);
+    check_delta_shadow(projector, MOVE_ROTATE_Y, 0.05f, "projector shadow, rotate");
+}
+
 /* text with its first `from` replaced by `to` (malloc'ed). */
 static char *replace_once(char *text, const char *from, const char *to)
 {
