@@ -1397,8 +1397,11 @@ TEST(lights_emitter_errors)
 TEST(lights_unsupported_vertex_gradients_are_refused)
 {
     /* The boundary term of vertex-position gradients projects edges through
-     * a pinhole, and the interior term does not follow a point lit by a spot
-     * or projector: both are refused, not returned wrong. */
+     * a pinhole, and samples the edges meshes make, not the hard edge of a
+     * spot whose beam_width equals its cutoff_angle: both are refused, not
+     * returned wrong; without the boundary term the interior term is given.
+     * A spot with its default falloff (beam_width 3/4 of the cutoff) is
+     * differentiated (tests/test_moving.c checks it). */
     pbdr_context *ctx = test_context(0);
     static const char *const cases[][3] = {
         {"<sensor type='orthographic' id='ortho'>", "<emitter type='constant'/>",
@@ -1407,10 +1410,15 @@ TEST(lights_unsupported_vertex_gradients_are_refused)
         {"<sensor type='thinlens'><float name='aperture_radius' value='0.1'/>", "<emitter type='constant'/>",
          "sensor 'thinlens': the boundary term of vertex-position gradients needs a perspective camera, not a "
          "thinlens one (leave the boundary term out to get the interior term alone)"},
-        {"<sensor type='perspective'>", "<emitter type='spot' id='s'/>",
-         "emitter 's': vertex-position gradients under a spot light are not supported yet"},
+        {"<sensor type='perspective'>",
+         "<emitter type='spot' id='s'><float name='cutoff_angle' value='25'/><float name='beam_width' value='25'/>"
+         "</emitter>",
+         "emitter 's': its beam_width equals its cutoff_angle, so its light has an edge that moves over a moving "
+         "surface; the boundary term of vertex-position gradients does not sample it yet (leave the boundary term "
+         "out to get the interior term alone)"},
+        {"<sensor type='perspective'>", "<emitter type='spot' id='soft'/>", NULL},
     };
-    for (int i = 0; i < 3; i++) {
+    for (int i = 0; i < 4; i++) {
         char xml[4096];
         snprintf(xml, sizeof xml,
                  "<scene version='3.0.0'>%s<transform name='to_world'><lookat origin='0,0,4' target='0,0,0' "
@@ -1428,9 +1436,12 @@ TEST(lights_unsupported_vertex_gradients_are_refused)
         pbdr_adjoint_options_init(&o);
         o.spp = 1;
         pbdr_status st = pbdr_adjoint(ctx, sc, &o, dI, NULL);
-        CHECK_MSG(st == PBDR_ERROR_UNSUPPORTED && strcmp(pbdr_last_error(ctx), cases[i][2]) == 0, "%s: %s (%s)",
-                  cases[i][0], pbdr_status_string(st), pbdr_last_error(ctx));
-        if (i < 2) { /* without the boundary term the interior term is computed */
+        if (!cases[i][2]) {
+            CHECK_MSG(st == PBDR_OK, "%s: %s (%s)", cases[i][1], pbdr_status_string(st), pbdr_last_error(ctx));
+        } else {
+            CHECK_MSG(st == PBDR_ERROR_UNSUPPORTED && strcmp(pbdr_last_error(ctx), cases[i][2]) == 0, "%s: %s (%s)",
+                      cases[i][0], pbdr_status_string(st), pbdr_last_error(ctx));
+            /* without the boundary term the interior term is computed */
             o.boundary = 0;
             REQUIRE_OK(ctx, pbdr_adjoint(ctx, sc, &o, dI, NULL));
         }
