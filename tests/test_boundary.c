@@ -361,9 +361,10 @@ TEST(boundary_projector_shadow_rotate)
     for (int y = 0; y < 20; y++)
         for (int x = 0; x < 24; x++)
             for (int c = 0; c < 3; c++) {
-                double u = (x + 0.5) / 24, v = (y + 0.5) / 20, border = x == 0 || y == 0 || x == 23 || y == 19;
-                img.data[3 * (y * 24 + x) + c] =
-                    border ? 0.f : (float)((0.5 + 0.3 * sin(4.0 * u + c) * cos(3.0 * v)) * sin(M_PI * u) * sin(M_PI * v));
+                double u = (x + 0.5) / 24, v = (y + 0.5) / 20;
+                int border = x == 0 || y == 0 || x == 23 || y == 19;
+                double f = (0.5 + 0.3 * sin(4.0 * u + c) * cos(3.0 * v)) * sin(M_PI * u) * sin(M_PI * v);
+                img.data[3 * (y * 24 + x) + c] = border ? 0.f : (float)f;
             }
     REQUIRE_OK(ctx, image_write(ctx, test_path("slide.exr"), &img));
     image_free(&img);

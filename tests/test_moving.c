@@ -738,7 +738,7 @@ static void write_image(pbdr_context *ctx, const char *name, int w, int h, doubl
     image_free(&img);
 }
 
-/* The unit normal of a rectangle turned by `rotations` (its vertices' plane). */
+/* The unit normal of a planar mesh (its first triangle's). */
 static vec3 mesh_normal(const param *p)
 {
     vec3 a = v3(p->data[0], p->data[1], p->data[2]), b = v3(p->data[3], p->data[4], p->data[5]),
@@ -746,10 +746,13 @@ static vec3 mesh_normal(const param *p)
     return vnormalize(vcross(vsub(b, a), vsub(c, a)));
 }
 
-/* A tilted quad under a small area light, seen from in front (no edge in
- * view), with the material given: turned about the vertical axis, and spun
- * about its own normal, which turns dp/du and with it the shading frame's
- * tangent (what an anisotropic or bump-mapped material sees). */
+/* A tilted quad under a point light (no light edge, no sample noise past
+ * the pixel), seen from in front (no edge in view), with the material
+ * given: turned about the vertical axis, and spun about its own normal,
+ * which turns dp/du and with it the shading frame's tangent. The spin moves
+ * no camera vertex in the world: under an isotropic, untextured material it
+ * would change nothing, so what it shows is the frame's turn (and, under a
+ * map, the uv sliding). */
 static void check_material_moving(const char *what, const char *material, int res, int spp, int seeds, int fd_spp)
 {
     pbdr_context *ctx = test_context(0);
@@ -910,8 +913,8 @@ TEST(moving_volume_textured_ceiling)
              "  <rotate x='1' angle='-90'/></transform><bsdf type='diffuse'>%s</bsdf></shape>"
              "<shape type='rectangle' id='ceiling'><transform name='to_world'><scale value='30'/>"
              "  <rotate x='1' angle='90'/><translate y='2'/></transform><bsdf type='diffuse'>%s</bsdf></shape>"
-             "<emitter type='directional'><vector name='direction' value='1,0.05,0'/><rgb name='irradiance' value='60'/>"
-             "</emitter></scene>",
+             "<emitter type='directional'><vector name='direction' value='1,0.05,0'/>"
+             "<rgb name='irradiance' value='60'/></emitter></scene>",
              grid, grid);
     pbdr_scene *sc = grad_load_scene(ctx, xml);
     image w = grad_mean_weighting(ctx, sc, 1, 0.8, 0.6);
@@ -1005,9 +1008,10 @@ TEST(moving_volume_textured_floor)
     check_floor_under("volume-textured floor",
                       "<bsdf type='diffuse'><texture type='volume' name='reflectance'><volume type='gridvolume' "
                       "name='volume'><string name='filename' value='lumpy.vol'/><transform name='to_world'>"
-                      "<translate value='-0.5,-0.57,-0.5'/><scale value='4,1,4'/></transform></volume></texture></bsdf>",
-                      "<emitter type='point'><point name='position' value='0.3,1.6,0.2'/><rgb name='intensity' value='4'/>"
-                      "</emitter>",
+                      "<translate value='-0.5,-0.57,-0.5'/><scale value='4,1,4'/></transform></volume></texture>"
+                      "</bsdf>",
+                      "<emitter type='point'><point name='position' value='0.3,1.6,0.2'/>"
+                      "<rgb name='intensity' value='4'/></emitter>",
                       v3(0.3f, 0.f, 1.f), 24);
 }
 
