@@ -792,7 +792,7 @@ TEST(moving_anisotropic_conductor)
                           "<bsdf type='roughconductor'><string name='material' value='Al'/>"
                           "<string name='distribution' value='ggx'/><float name='alpha_u' value='0.2'/>"
                           "<float name='alpha_v' value='0.5'/></bsdf>",
-                          16, 8, 12, 8);
+                          16, 8, 24, 8);
 }
 
 /* Tangent-space normals near (0, 0, 1) (rgb near (0.5, 0.5, 1)), smooth. */
