@@ -14,11 +14,15 @@
  * directions (eq. 20-21: the edge projects to an arc, |grad g| = |m|).
  * Both sides are evaluated with the full path walk from the same random
  * numbers, so h+ - h- includes indirect light and most of the noise cancels.
- * A point or directional light casts shadows whose outline has no extent in
- * the directions a shading point integrates over; their term is sampled from
- * the light instead (delta_shadow_task, below).
- * Which edges can jump: open boundaries, silhouettes as seen from o, and
- * creases of meshes shaded with face normals (transport/edges.c). Only
+ * A point-like (point, spot, projector) or directional light casts shadows
+ * whose outline has no extent in the directions a shading point integrates
+ * over; their term is sampled from the light instead (delta_shadow_task).
+ * Which edges can jump: open boundaries, silhouettes as seen from o,
+ * creases of meshes shaded with face normals, and edges across which the
+ * shading jumps (faces' tangents under a material that sees its tangent
+ * frame, face attributes, split vertices' uvs: transport/edges.c). Primary
+ * samples are taken only where the camera sees the edge (a hidden edge
+ * whose image lies on a visible one would take that one's jump). Only
  * meshes whose vertex-position gradient is enabled take part.
  *
  * The interior term these complete (adjoint/moving.h) holds the film
@@ -234,6 +238,57 @@ typedef struct boundary_job {
     _Atomic uint64_t rays, nonfinite;
 } boundary_job;
 
+/* The parameter t of ray o + t d (d unit) where it passes closest to the
+ * line of edge k (through the edge's image: where it meets the edge). */
+static float ray_edge_t(const shape *sh, uint32_t k, vec3 o, vec3 d)
+{
+    vec3 a, b;
+    mesh_edge_points(sh, k, &a, &b);
+    vec3 e = vsub(b, a), w = vsub(o, a);
+    float de = vdot(d, e), ee = vdot(e, e), den = ee - de * de;
+    return den > 0.f ? (de * vdot(e, w) - ee * vdot(d, w)) / den : INFINITY;
+}
+
+/* Whether ray r meets an opaque surface (null ones let it through) before
+ * tmax. */
+static int blocked_before(const pbdr_scene *sc, const camera_ray *r, float tmax, path_counters *cnt)
+{
+    float t0 = r->tmin;
+    for (int pass = 0; pass < 16; pass++) {
+        surface_hit h;
+        cnt->rays++;
+        if (!scene_intersect(sc, r->o, r->d, t0, tmax, &h))
+            return 0;
+        if (h.shape->bsdf && h.shape->bsdf->type != BSDF_NULL)
+            return 1;
+        t0 = h.t * (1.f + 1e-5f) + 1e-6f;
+    }
+    return 0;
+}
+
+/* Whether the camera sees the edge where its two side rays pass it: a
+ * hidden edge's own jump is nothing, but where its image lies on a visible
+ * discontinuity (the far half of an edge loop in a plane through the
+ * camera projects onto the near half) its side rays would see that one's
+ * jump and move it the hidden edge's way. Both side rays are asked (not the
+ * ray through the edge itself, which runs exactly along the visible edge
+ * and can slip between its faces): the edge is seen if either reaches it,
+ * give or take a thousandth of the distance (the faces it bounds are met
+ * about there). */
+static int edge_seen(const pbdr_scene *sc, const shape *sh, uint32_t k, const camera_ray *rp, const camera_ray *rm,
+                     path_counters *cnt)
+{
+    const camera_ray *side[2] = {rp, rm};
+    for (int i = 0; i < 2; i++) {
+        float t = ray_edge_t(sh, k, side[i]->o, side[i]->d);
+        if (!(t > side[i]->tmin))
+            continue;
+        if (!blocked_before(sc, side[i], minf(t * (1.f - 1e-3f), side[i]->tmax), cnt))
+            return 1;
+    }
+    return 0;
+}
+
 /* Primary visibility: chunk `task` of the film's edge samples. */
 static void primary_task(void *user, size_t task, int thread)
 {
@@ -271,6 +326,8 @@ static void primary_task(void *user, size_t task, int thread)
             continue; /* the edge's plane holds the viewing ray: no image */
         float nx = gx / grad_len * FILM_SIDE_OFFSET, ny = gy / grad_len * FILM_SIDE_OFFSET;
         camera_ray rp = camera_generate_ray(s, fx + nx, fy + ny), rm = camera_generate_ray(s, fx - nx, fy - ny);
+        if (!edge_seen(sc, sh, e->edge, &rp, &rm, &cnt))
+            continue;
         rng r2 = r;
         vec3 hp = path_trace_in(sc, s->medium, rp.o, rp.d, rp.tmin, rp.tmax, &r, &cnt, NULL);
         vec3 hm = path_trace_in(sc, s->medium, rm.o, rm.d, rm.tmin, rm.tmax, &r2, &cnt, NULL);
@@ -492,7 +549,8 @@ static void delta_shadow_task(void *user, size_t task, int thread)
         vec3 Pl = vmadd(P, m, -(float)side * eps);
         vec3 to_l = vneg(rd);
         float leg = dist_lp;
-        if (l->type == EMITTER_POINT) {
+        int positional = l->type != EMITTER_DIRECTIONAL;
+        if (positional) {
             to_l = vsub(l->position, Pl);
             leg = vlen(to_l);
             to_l = vscale(to_l, 1.f / leg);
@@ -524,8 +582,13 @@ static void delta_shadow_task(void *user, size_t task, int thread)
         vec3 f = bsdf_eval(bx, &x, frame_to_local(&x.sh, wc), frame_to_local(&x.sh, wl));
         if (visblack(f))
             continue;
-        float dist_xl = l->type == EMITTER_POINT ? vlen(vsub(x.p, l->position)) : 1.f;
-        vec3 Le = l->type == EMITTER_POINT ? vscale(l->intensity, 1.f / (dist_xl * dist_xl)) : l->irradiance;
+        /* what the light sends to x (a point light's intensity / dist^2, a
+         * spot's falloff, a projector's image) */
+        emitter_sample ls;
+        if (!emitter_sample_delta(l, x.p, &ls))
+            continue;
+        float dist_xl = positional ? ls.dist : 1.f;
+        vec3 Le = vscale(ls.weight, l->select_pdf);
         /* The camera must see x; media between x and the edge. */
         vec3 xo = surface_offset(&x, wc);
         T = vmul(T, path_transmittance(sc, s->medium, xo, wc, vlen(vsub(s->cam_o, xo)), &r, &cnt));
@@ -539,7 +602,7 @@ static void delta_shadow_task(void *user, size_t task, int thread)
         float cos_t = lc.z / vlen(lc);
         if (!(fabsf(rn) > 1e-6f) || !(mt > 1e-6f))
             continue; /* the light grazes the receiver, or the outline runs along the light's rays */
-        float lambda = l->type == EMITTER_POINT ? dist_xl / dist_lp : 1.f;
+        float lambda = positional ? dist_xl / dist_lp : 1.f;
         float dxds = lambda * vlen(vsub(e, vscale(rd, vdot(e, n) / rn)));
         float J = k * k * fabsf(vdot(n, wc)) / (cos_t * cos_t * cos_t * dc * dc);
         float w = (float)job->fa->spp * AD * (float)side * J * lambda * dxds /
@@ -555,8 +618,14 @@ static void delta_shadow_task(void *user, size_t task, int thread)
     (void)thread;
 }
 
+static int is_delta_light(const emitter *l)
+{
+    return l->type == EMITTER_POINT || l->type == EMITTER_SPOT || l->type == EMITTER_PROJECTOR ||
+           l->type == EMITTER_DIRECTIONAL;
+}
+
 /* The delta-light term: spp edge samples per sampled pixel, shared among the
- * point and directional lights. */
+ * point, spot, projector and directional lights. */
 static pbdr_status delta_shadows(pbdr_context *ctx, boundary_job *job, int spp, int first, int count,
                                  size_t *samples_out)
 {
@@ -564,7 +633,7 @@ static pbdr_status delta_shadows(pbdr_context *ctx, boundary_job *job, int spp, 
     const film_adjoint *fa = job->fa;
     size_t lights = 0;
     for (size_t j = 0; j < sc->emitter_count; j++)
-        lights += sc->emitters[j]->type == EMITTER_POINT || sc->emitters[j]->type == EMITTER_DIRECTIONAL;
+        lights += is_delta_light(sc->emitters[j]);
     const int max_depth = sc->integrator.max_depth;
     if (!lights || (max_depth >= 0 && max_depth <= 1)) /* no direct light reaches the camera */
         return PBDR_OK;
@@ -573,7 +642,7 @@ static pbdr_status delta_shadows(pbdr_context *ctx, boundary_job *job, int spp, 
     pbdr_status st = PBDR_OK;
     for (size_t j = 0; j < sc->emitter_count && st == PBDR_OK; j++) {
         const emitter *l = sc->emitters[j];
-        if (l->type != EMITTER_POINT && l->type != EMITTER_DIRECTIONAL)
+        if (!is_delta_light(l))
             continue;
         delta_light dl = {.e = l, .seed = job->opt->seed ^ 0xa4093822299f31d0ull ^ (0x9e3779b97f4a7c15ull * (j + 1))};
         st = edge_table_build(ctx, sc, weigh_delta, l, &dl.edges);

@@ -185,6 +185,37 @@ TEST(boundary_primary_rotate_in_plane) { check_primary(MOVE_ROTATE_Z, 0.05f); }
 TEST(boundary_primary_rotate_out_of_plane) { check_primary(MOVE_ROTATE_Y, 0.08f); }
 TEST(boundary_primary_scale) { check_primary(MOVE_SCALE, 0.05f); }
 
+/* The quad's left edge in the plane through the camera and its optical
+ * axis: its image runs exactly along a pixel boundary (the film's middle
+ * column). Edge samples there count for the pixel the film gives such a
+ * point to (an open-ended box filter gave them to none: the edge's share
+ * was lost). */
+TEST(boundary_primary_edge_on_a_pixel_boundary)
+{
+    pbdr_context *ctx = test_context(0);
+    pbdr_scene *sc = grad_load_scene(ctx,
+        "<scene version='3.0.0'>"
+        "<sensor type='perspective'><float name='fov' value='40'/>"
+        " <transform name='to_world'><lookat origin='0,0,-4' target='0,0,0' up='0,1,0'/></transform>"
+        " <film type='hdrfilm'><integer name='width' value='48'/><integer name='height' value='40'/>"
+        "  <rfilter type='box'/></film></sensor>"
+        "<emitter type='constant'><rgb name='radiance' value='0.2'/></emitter>"
+        "<shape type='rectangle' id='quad'>"
+        " <transform name='to_world'><scale value='0.6,0.45,1'/><rotate y='1' angle='180'/>"
+        "  <translate value='0.6,0.1,0'/></transform>"
+        " <emitter type='area'><rgb name='radiance' value='1.5,1.0,0.6'/></emitter></shape>"
+        "</scene>");
+    const param *p = grad_param(sc, "quad.vertex_positions");
+    int on_axis = 0;
+    for (size_t i = 0; i < p->size / 3; i++)
+        on_axis += p->data[3 * i] == 0.f;
+    CHECK_MSG(on_axis == 2, "%d vertices at x = 0", on_axis);
+    expect_match(ctx, sc, "quad.vertex_positions", MOVE_TRANSLATE, 32, 0, 1024, 0.05f, 0.1,
+                 "edge on a pixel boundary");
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
+
 /* A cube emitter turned to show three faces: its outline is made of
  * silhouette edges of the welded mesh (Mitsuba's cube has a copy of each
  * corner per face), its inner creases carry no jump. */
@@ -306,6 +337,40 @@ TEST(boundary_point_light_shadow_rotate) { check_delta_shadow(point_light, MOVE_
 TEST(boundary_point_light_shadow_scale) { check_delta_shadow(point_light, MOVE_SCALE, 0.1f, "point-light shadow, scale"); }
 TEST(boundary_sun_shadow_translate) { check_delta_shadow(sun, MOVE_TRANSLATE, 0.05f, "sun shadow, translate"); }
 TEST(boundary_sun_shadow_scale) { check_delta_shadow(sun, MOVE_SCALE, 0.1f, "sun shadow, scale"); }
+
+/* Spot and projector lights are point-like too: the shadow's outline is
+ * mapped through their rays the same way, its contrast the light's falloff
+ * or image where the shadow falls (here well inside the beam). */
+static const char *spot =
+    "<emitter type='spot'><rgb name='intensity' value='20'/><float name='cutoff_angle' value='50'/>"
+    "<float name='beam_width' value='30'/><transform name='to_world'>"
+    "<lookat origin='0.1,3,0.3' target='0.1,0,0.3' up='0,0,1'/></transform></emitter>";
+static const char *projector =
+    "<emitter type='projector'><float name='fov' value='70'/><float name='scale' value='6'/>"
+    "<texture name='irradiance' type='bitmap'><string name='filename' value='slide.exr'/></texture>"
+    "<transform name='to_world'><lookat origin='0.1,3,0.3' target='0.1,0,0.3' up='0,0,1'/></transform></emitter>";
+
+TEST(boundary_spot_shadow_translate) { check_delta_shadow(spot, MOVE_TRANSLATE, 0.05f, "spot shadow, translate"); }
+
+TEST(boundary_projector_shadow_rotate)
+{
+    /* a smooth image, black along its border */
+    pbdr_context *ctx = test_context(0);
+    image img;
+    REQUIRE_OK(ctx, image_alloc(ctx, &img, 24, 20, 3));
+    for (int y = 0; y < 20; y++)
+        for (int x = 0; x < 24; x++)
+            for (int c = 0; c < 3; c++) {
+                double u = (x + 0.5) / 24, v = (y + 0.5) / 20;
+                int border = x == 0 || y == 0 || x == 23 || y == 19;
+                double f = (0.5 + 0.3 * sin(4.0 * u + c) * cos(3.0 * v)) * sin(M_PI * u) * sin(M_PI * v);
+                img.data[3 * (y * 24 + x) + c] = border ? 0.f : (float)f;
+            }
+    REQUIRE_OK(ctx, image_write(ctx, test_path("slide.exr"), &img));
+    image_free(&img);
+    pbdr_context_release(ctx);
+    check_delta_shadow(projector, MOVE_ROTATE_Y, 0.05f, "projector shadow, rotate");
+}
 
 /* text with its first `from` replaced by `to` (malloc'ed). */
 static char *replace_once(char *text, const char *from, const char *to)

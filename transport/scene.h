@@ -290,6 +290,11 @@ int scene_occluded(const pbdr_scene *sc, vec3 o, vec3 d, float tmin, float tmax)
 /* A ray origin pushed off the surface towards dir, so it cannot re-hit it. */
 vec3 surface_offset(const surface_hit *hit, vec3 dir);
 
+/* The tangents dp/du, dp/dv of mesh triangle f as its hits carry them
+ * (constant over the triangle: from its uvs, or without usable uvs the
+ * axes of frame_from_normal of its normal). */
+void mesh_face_tangents(const shape *s, uint32_t f, vec3 *dp_du, vec3 *dp_dv);
+
 /* Emitters (transport/emitter.c). */
 /* Radiance leaving an area emitter's surface towards the direction w (world). */
 vec3 emitter_eval_area(const emitter *e, const surface_hit *hit, vec3 w);
@@ -297,6 +302,15 @@ vec3 emitter_eval_area(const emitter *e, const surface_hit *hit, vec3 w);
 vec3 emitter_eval_environment(const emitter *e, vec3 d);
 /* Samples one emitter (uniformly) and a direction to it from hit.p. */
 int emitter_sample_direction(const pbdr_scene *sc, const surface_hit *ref, vec3 u, emitter_sample *out);
+/* The sample emitter_sample_direction makes of a point, spot, projector or
+ * directional light e from point x (select_pdf in its pdf and factor);
+ * returns 0 when e sends nothing to x. */
+int emitter_sample_delta(const emitter *e, vec3 x, emitter_sample *out);
+/* The gradient with respect to x of <K, weight> of that sample, for the
+ * moving-geometry derivatives: the inverse-square falloff, a spot's falloff
+ * and texture along the direction from it, a projector's image at x's
+ * projection and its pi / (z^2 cos) factor (0 for a directional light). */
+vec3 emitter_delta_weight_grad(const emitter *e, vec3 x, vec3 K);
 /* Solid-angle density (with emitter choice) of sampling the area emitter
  * point `hit` from ref_p, and of sampling direction d of the environment. */
 float emitter_pdf_area(const pbdr_scene *sc, vec3 ref_p, const surface_hit *hit);
