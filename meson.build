@@ -47,6 +47,7 @@ mpirun = find_program('mpirun', 'mpiexec', required : false, disabler : false)
 
 inc = include_directories('include', '.')
 pbdr_sources = []
+pbdr_objects = []  # objects built with their own flags (media/meson.build)
 subdir('core')
 subdir('media')
 subdir('transport')
@@ -67,6 +68,7 @@ endif
 libpbdr_map = meson.current_source_dir() / 'libpbdr.map'
 libpbdr_soversion = '@0@.@1@'.format(meson.project_version().split('.')[0], meson.project_version().split('.')[1])
 libpbdr = library('pbdr', pbdr_sources,
+  objects : pbdr_objects,
   # the image module libpbdr loads at run time (core/meson.build) is built with it
   link_depends : [image_oiio_module, libpbdr_map],
   include_directories : inc,

@@ -53,12 +53,14 @@
  * jump: a crease of face normals, faces' different dp/du under a material
  * that sees its tangent frame (dp/du is one per triangle: on a curved mesh
  * the frame turns at every edge), different face attributes, a seam of
- * split vertices' uvs. At the camera vertex those are the primary boundary
- * term's (transport/edges.c, mesh_edge_is_discontinuity). Not covered:
- * such jumps behind a Dirac chain (as for silhouettes there, below); a mesh
- * without uvs under a texture read by uv (its uv is each triangle's own
- * barycentrics, which jump at every edge); the kink of a trilinear volume
- * lookup on a plane of voxel centres (one side's slope is taken); a
+ * split vertices' uvs, every edge of a mesh without uvs under a texture
+ * read by uv (its uv is each triangle's own barycentrics). At the camera
+ * vertex those are the primary boundary term's (transport/edges.c,
+ * mesh_edge_is_discontinuity). Not covered: such jumps behind a Dirac chain
+ * (as for silhouettes there, below); the jumps inside a face of a
+ * checkerboard or a nearest-filtered bitmap (refused, adjoint/prb.c); the
+ * kink of a trilinear volume lookup on a plane of voxel centres (one side's
+ * slope is taken); a
  * bilinear bump map's gradient, which jumps at texel boundaries (the
  * central differences straddle them in proportion: right on average, but
  * noisy where texels are large on screen).

@@ -450,10 +450,10 @@ static int image_border_black(const texture *t)
  * mesh edges make; a light whose own emission jumps (a spot whose
  * beam_width equals its cutoff_angle, a projector whose image is lit at its
  * border) throws an edge of light no mesh edge makes, which moves over a
- * moving receiver: not sampled. The interior term (adjoint/moving.c) covers
+ * moving receiver: not sampled; nor are the jumps inside a moving face of
+ * a checkerboard or a nearest-filtered bitmap. The interior term (adjoint/moving.c) covers
  * every light and material and the textures' lookups; moving.h says what
- * it leaves out (jumps behind Dirac chains, uv-less meshes under uv
- * textures), and what it drops on a path is counted (moving_dropped). */
+ * it leaves out (jumps behind Dirac chains), and what it drops on a path is counted (moving_dropped). */
 static pbdr_status check_vertex_gradients_supported(pbdr_context *ctx, const pbdr_scene *sc, const sensor *s,
                                                     const adjoint_options *opt)
 {
@@ -478,6 +478,15 @@ static pbdr_status check_vertex_gradients_supported(pbdr_context *ctx, const pbd
                              e->id ? e->id : (spot_edge ? "spot" : "projector"),
                              spot_edge ? "its beam_width equals its cutoff_angle"
                                        : "its image is not black along its border");
+    }
+    for (size_t i = 0; i < sc->shape_count; i++) {
+        const shape *m = &sc->shapes[i];
+        if (m->grad_positions && m->bsdf && bsdf_texture_jumps(m->bsdf))
+            return pbdr_fail(ctx, PBDR_ERROR_UNSUPPORTED,
+                             "shape '%s': its BSDF (%s) has a checkerboard or nearest-filtered texture, whose jumps "
+                             "inside a face move with the mesh; the boundary term of vertex-position gradients does "
+                             "not sample them (a bilinear bitmap, or leaving the boundary term out, works)",
+                             m->id, bsdf_name(m->bsdf));
     }
     for (size_t i = 0; i < sc->shape_count; i++) {
         const shape *c = &sc->shapes[i];

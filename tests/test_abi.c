@@ -55,8 +55,17 @@ static void header_functions(name_set *s)
     fclose(f);
 }
 
+/* The sanitized run builds only the suite and the command (scripts/test):
+ * the shared library and the old-struct program are the release build's. */
+static void skip_when_sanitized(void)
+{
+    if (test_sanitized())
+        test_skip("the ABI is checked in the release build (the sanitized run builds no shared library)");
+}
+
 TEST(abi_exports_exactly_the_public_functions)
 {
+    skip_when_sanitized();
     if (system("command -v nm >/dev/null 2>&1") != 0)
         test_skip("nm missing");
     name_set header = {0}, exported = {0};
@@ -99,6 +108,7 @@ TEST(abi_exports_exactly_the_public_functions)
 
 TEST(abi_program_with_older_structs_still_works)
 {
+    skip_when_sanitized();
     char cmd[4096], out[4096];
     snprintf(cmd, sizeof cmd, "'%s/tests/pbdr-abi-old' 2>&1", PBDR_BUILD_DIR);
     FILE *p = popen(cmd, "r");

@@ -1153,6 +1153,74 @@ TEST(moving_face_coloured_quad)
     pbdr_context_release(ctx);
 }
 
+/* A mesh without uvs: its uv is each triangle's barycentrics, so a
+ * bitmap restarts at the quad's diagonal, a jump the boundary term takes
+ * (edges.c: every edge of a uv-less mesh under a uv lookup). */
+TEST(moving_quad_without_uvs_under_a_bitmap)
+{
+    pbdr_context *ctx = test_context(0);
+    write_texture(ctx, "slide.exr", 6, 5, 0.1f, 0.9f);
+    FILE *f = fopen(test_path("plain.ply"), "w");
+    CHECK(f != NULL);
+    if (!f)
+        return;
+    fprintf(f, "ply\nformat ascii 1.0\nelement vertex 4\nproperty float x\nproperty float y\nproperty float z\n"
+               "element face 2\nproperty list uchar int vertex_indices\nend_header\n"
+               "-1 -1 0\n1 -1 0\n1 1 0\n-1 1 0\n3 0 1 2\n3 0 2 3\n");
+    fclose(f);
+    pbdr_scene *sc = grad_load_scene(ctx,
+        "<scene version='3.0.0'>"
+        "<integrator type='path'><integer name='max_depth' value='2'/></integrator>"
+        "<sensor type='perspective'><float name='fov' value='30'/>"
+        " <transform name='to_world'><lookat origin='0,0,-3' target='0,0,0' up='0,1,0'/></transform>"
+        " <film type='hdrfilm'><integer name='width' value='16'/><integer name='height' value='16'/>"
+        "  <rfilter type='box'/></film></sensor>"
+        "<shape type='ply' id='quad'><string name='filename' value='plain.ply'/>"
+        " <transform name='to_world'><scale value='1.5'/><rotate y='1' angle='180'/><rotate x='1' angle='10'/>"
+        " </transform><bsdf type='diffuse'><texture type='bitmap' name='reflectance'>"
+        "  <string name='filename' value='slide.exr'/></texture></bsdf></shape>"
+        "<emitter type='directional'><vector name='direction' value='0.2,-0.3,1'/><rgb name='irradiance' value='3'/>"
+        "</emitter></scene>");
+    image w = signed_weighting(ctx, sc);
+    moving_check c = {.spp = 32, .seeds = 24, .fd_spp = 128, .fd_seeds = 16, .h = 0.03f, .boundary = 1,
+                      .light_under_asan = 1};
+    check_motion(ctx, sc, "uv-less textured quad, sideways", "quad.vertex_positions",
+                 (motion){MOVE_TRANSLATE, v3(1.f, 0.4f, 0.f)}, &w, c, NULL);
+    image_free(&w);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
+
+/* A checkerboard's squares jump inside a face and move with it: no boundary
+ * term samples them (PRB would give 0 where finite differences give
+ * -0.036 on this quad), so vertex gradients are refused, with the boundary
+ * term; without it the interior term alone is computed. */
+TEST(moving_checkerboard_refused)
+{
+    pbdr_context *ctx = test_context(0);
+    pbdr_scene *sc = grad_load_scene(ctx,
+        "<scene version='3.0.0'>"
+        "<sensor type='perspective'><transform name='to_world'><lookat origin='0,0,-3' target='0,0,0' up='0,1,0'/>"
+        " </transform><film type='hdrfilm'><integer name='width' value='8'/><integer name='height' value='8'/>"
+        " </film></sensor>"
+        "<shape type='rectangle' id='quad'><bsdf type='diffuse'><texture type='checkerboard' name='reflectance'>"
+        "  <transform name='to_uv'><scale value='3'/></transform></texture></bsdf></shape>"
+        "<emitter type='constant'/></scene>");
+    image w = signed_weighting(ctx, sc);
+    REQUIRE_OK(ctx, param_enable_grad(ctx, grad_param(sc, "quad.vertex_positions")));
+    adjoint_options o = {.sensor = 0, .spp = 1, .seed = 1};
+    adjoint_stats st;
+    CHECK(adjoint_render(ctx, sc, &o, &w, &st) == PBDR_ERROR_UNSUPPORTED);
+    CHECK_MSG(strstr(pbdr_last_error(ctx), "shape 'quad': its BSDF (diffuse) has a checkerboard or nearest-filtered "
+                                           "texture") != NULL,
+              "message: %s", pbdr_last_error(ctx));
+    o.no_boundary = 1;
+    REQUIRE_OK(ctx, adjoint_render(ctx, sc, &o, &w, &st));
+    image_free(&w);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
+
 /* A faceted ball seen from the plane of its equator: the far half of the
  * equator projects onto the near half, whose creases (face normals) carry
  * jumps. The boundary term samples only the edges the camera sees: the

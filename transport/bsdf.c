@@ -115,6 +115,76 @@ int bsdf_sees_tangent(const bsdf *b)
     }
 }
 
+static int texture_reads_uv(const texture *t)
+{
+    return t && (t->kind == TEXTURE_BITMAP || t->kind == TEXTURE_CHECKERBOARD);
+}
+
+static int microfacet_any(const microfacet_params *m, int (*pred)(const texture *))
+{
+    return pred(m->alpha_u) || pred(m->alpha_v);
+}
+
+/* Whether pred holds for a texture on any parameter of b or its children. */
+static int any_texture(const bsdf *b, int (*pred)(const texture *))
+{
+    if (!b)
+        return 0;
+    switch (b->type) {
+    case BSDF_DIFFUSE:
+        return pred(b->diffuse.reflectance);
+    case BSDF_CONDUCTOR:
+    case BSDF_ROUGHCONDUCTOR:
+        return pred(b->conductor.specular_reflectance) || pred(b->conductor.eta) || pred(b->conductor.k) ||
+               (b->type == BSDF_ROUGHCONDUCTOR && microfacet_any(&b->conductor.rough, pred));
+    case BSDF_DIELECTRIC:
+        return pred(b->dielectric.specular_reflectance) || pred(b->dielectric.specular_transmittance);
+    case BSDF_ROUGHDIELECTRIC:
+    case BSDF_THINDIELECTRIC:
+        return pred(b->rough_dielectric.specular_reflectance) || pred(b->rough_dielectric.specular_transmittance) ||
+               (b->type == BSDF_ROUGHDIELECTRIC && microfacet_any(&b->rough_dielectric.rough, pred));
+    case BSDF_PLASTIC:
+    case BSDF_ROUGHPLASTIC:
+    case BSDF_PPLASTIC:
+        return pred(b->plastic.diffuse_reflectance) || pred(b->plastic.specular_reflectance) ||
+               pred(b->plastic.eta_tex) || (b->type != BSDF_PLASTIC && microfacet_any(&b->plastic.rough, pred));
+    case BSDF_PRINCIPLED:
+    case BSDF_PRINCIPLEDTHIN: {
+        const struct principled_params *p = &b->principled;
+        const texture *t[] = {p->base_color, p->roughness, p->anisotropic, p->spec_trans, p->sheen, p->sheen_tint,
+                              p->flatness, p->spec_tint, p->metallic, p->clearcoat, p->clearcoat_gloss, p->specular,
+                              p->eta, p->diff_trans};
+        for (size_t i = 0; i < sizeof t / sizeof t[0]; i++)
+            if (pred(t[i]))
+                return 1;
+        return 0;
+    }
+    case BSDF_TWOSIDED:
+        return any_texture(b->twosided.front, pred) || any_texture(b->twosided.back, pred);
+    case BSDF_BLEND:
+        return pred(b->blend.weight) || any_texture(b->blend.child[0], pred) || any_texture(b->blend.child[1], pred);
+    case BSDF_MASK:
+        return pred(b->mask.opacity) || any_texture(b->mask.nested, pred);
+    case BSDF_BUMPMAP:
+    case BSDF_NORMALMAP:
+        return pred(b->perturb.map) || any_texture(b->perturb.nested, pred);
+    case BSDF_HAIR:
+        return pred(b->hair.sigma_a);
+    default:
+        return 0;
+    }
+}
+
+int bsdf_reads_uv(const bsdf *b) { return any_texture(b, texture_reads_uv); }
+
+/* Checkerboards and nearest-filtered bitmaps jump inside a face. */
+static int texture_jumps(const texture *t)
+{
+    return t && (t->kind == TEXTURE_CHECKERBOARD || (t->kind == TEXTURE_BITMAP && t->filter == TEXTURE_NEAREST));
+}
+
+int bsdf_texture_jumps(const bsdf *b) { return any_texture(b, texture_jumps); }
+
 /* Whether b's value depends on the hit's shading frame and tangents beyond
  * the local directions: a bump map builds its frame from the world normal
  * and dp/du, dp/dv (a normal map's frame is given in the hit's frame, so

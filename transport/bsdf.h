@@ -265,6 +265,15 @@ void bsdf_eval_grad_numeric(const bsdf *b, const surface_hit *hit, vec3 wi, vec3
  * textures count as anisotropic. */
 int bsdf_sees_tangent(const bsdf *b);
 
+/* Whether b looks anything up by uv (a bitmap or checkerboard texture on
+ * any of its parameters, its children's included). */
+int bsdf_reads_uv(const bsdf *b);
+
+/* Whether a texture of b jumps inside a face (a checkerboard, a bitmap with
+ * nearest filtering): edges that move with the surface, which no boundary
+ * term samples. */
+int bsdf_texture_jumps(const bsdf *b);
+
 /* Mitsuba's plugin name of the BSDF's type ("diffuse", "twosided", ...). */
 const char *bsdf_name(const bsdf *b);
 

@@ -164,7 +164,8 @@ static int same_vector(vec3 a, vec3 b)
 /* Whether what the surface shows can jump across interior edge k where the
  * surface itself is continuous (beyond the shading normals): the two faces'
  * copies of the edge's vertices carry different uvs or vertex attributes,
- * the faces' attributes differ, or the mesh's BSDF sees its tangent frame
+ * the faces' attributes differ, the mesh has no uvs and its BSDF looks
+ * something up by uv, or the mesh's BSDF sees its tangent frame
  * and the faces' tangents differ (dp/du is one per triangle: on a curved
  * mesh an anisotropic highlight, a normal or a bump map turns at every
  * edge). The camera vertex slides across such an edge as the mesh moves:
@@ -174,6 +175,10 @@ static int shading_jumps(const shape *s, size_t k)
     const mesh_edges *e = s->edges;
     const uint32_t *v = e->vertex + 4 * k, f0 = e->face[2 * k], f1 = e->face[2 * k + 1];
     int split = v[0] != v[2] || v[1] != v[3];
+    /* Without uvs a hit's uv is its triangle's barycentrics: a uv lookup
+     * restarts at every edge. */
+    if (!s->uvs && s->bsdf && bsdf_reads_uv(s->bsdf))
+        return 1;
     if (split && s->uvs &&
         (!same_floats(s->uvs + 2 * (size_t)v[0], s->uvs + 2 * (size_t)v[2], 2) ||
          !same_floats(s->uvs + 2 * (size_t)v[1], s->uvs + 2 * (size_t)v[3], 2)))
