@@ -18,6 +18,22 @@ pbdr_scene *bsdf_check_load(pbdr_context *ctx, const char *bsdf_xml)
     return sc;
 }
 
+bsdf_check_loaded bsdf_check_load_one(const char *bsdf_xml)
+{
+    bsdf_check_loaded l;
+    l.ctx = test_context(1);
+    l.sc = bsdf_check_load(l.ctx, bsdf_xml);
+    l.b = l.sc->shapes[0].bsdf;
+    l.hit = bsdf_check_hit(&l.sc->shapes[0], (vec2){0.37f, 0.61f});
+    return l;
+}
+
+void bsdf_check_unload(bsdf_check_loaded *l)
+{
+    pbdr_scene_release(l->sc);
+    pbdr_context_release(l->ctx);
+}
+
 surface_hit bsdf_check_hit(const shape *s, vec2 uv)
 {
     surface_hit h;

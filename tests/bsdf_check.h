@@ -16,6 +16,18 @@ pbdr_scene *bsdf_check_load(pbdr_context *ctx, const char *bsdf_xml);
  * geometric normal z, dp/du = x and dp/dv = y. */
 surface_hit bsdf_check_hit(const shape *s, vec2 uv);
 
+/* A BSDF loaded by bsdf_check_load in a context of its own, with a hit at
+ * uv (0.37, 0.61) of its rectangle. */
+typedef struct bsdf_check_loaded {
+    pbdr_context *ctx;
+    pbdr_scene *sc;
+    const bsdf *b;
+    surface_hit hit;
+} bsdf_check_loaded;
+
+bsdf_check_loaded bsdf_check_load_one(const char *bsdf_xml);
+void bsdf_check_unload(bsdf_check_loaded *l);
+
 typedef struct bsdf_check_result {
     double albedo[3];       /* quadrature of bsdf_eval over the sphere */
     double dirac[3];        /* sum of the Dirac and null coefficients of the directions sampled */

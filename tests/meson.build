@@ -33,6 +33,7 @@ test_sources = files(
   'grad_util.c',
   'test_vdb.c',
   'test_scene.c',
+  'shape_util.c',
   'test_shapes.c',
   'test_curves.c',
   'test_grid.c',

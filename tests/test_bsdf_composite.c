@@ -16,29 +16,6 @@
 #include "pbdr.h"
 #include "test.h"
 
-typedef struct loaded {
-    pbdr_context *ctx;
-    pbdr_scene *sc;
-    const bsdf *b;
-    surface_hit hit;
-} loaded;
-
-static loaded load(const char *bsdf_xml)
-{
-    loaded l;
-    l.ctx = test_context(1);
-    l.sc = bsdf_check_load(l.ctx, bsdf_xml);
-    l.b = l.sc->shapes[0].bsdf;
-    l.hit = bsdf_check_hit(&l.sc->shapes[0], (vec2){0.37f, 0.61f});
-    return l;
-}
-
-static void unload(loaded *l)
-{
-    pbdr_scene_release(l->sc);
-    pbdr_context_release(l->ctx);
-}
-
 static const float test_cos[3] = {0.95f, 0.55f, 0.15f};
 static const float test_phi[3] = {0.3f, 1.9f, 4.2f};
 
@@ -47,7 +24,7 @@ static const float test_phi[3] = {0.3f, 1.9f, 4.2f};
  * above (from inside a dielectric radiance grows by eta^2 when it leaves). */
 static double check_at_three_angles(const char *what, const char *xml, int below, int n)
 {
-    loaded l = load(xml);
+    bsdf_check_loaded l = bsdf_check_load_one(xml);
     double worst = 0.0;
     for (int side = 0; side <= below; side++)
         for (int i = 0; i < 3; i++) {
@@ -64,7 +41,7 @@ static double check_at_three_angles(const char *what, const char *xml, int below
             for (int c = 0; c < 3 && !side; c++)
                 worst = fmax(worst, r.albedo[c] + r.dirac[c]);
         }
-    unload(&l);
+    bsdf_check_unload(&l);
     return worst;
 }
 
@@ -132,19 +109,19 @@ TEST(bsdf_blend_limits)
                                "<float name='alpha_u' value='0.2'/><float name='alpha_v' value='0.4'/></bsdf>";
     char xml[2048];
     snprintf(xml, sizeof xml, "<bsdf type='blendbsdf'><float name='weight' value='0.37'/>%s%s</bsdf>", inner, inner);
-    loaded l = load(xml), ref = load(inner);
+    bsdf_check_loaded l = bsdf_check_load_one(xml), ref = bsdf_check_load_one(inner);
     char xml0[2048], xml1[2048];
     static const char *other = "<bsdf type='diffuse'><rgb name='reflectance' value='0.3'/></bsdf>";
     snprintf(xml0, sizeof xml0, "<bsdf type='blendbsdf'><float name='weight' value='0'/>%s%s</bsdf>", inner, other);
     snprintf(xml1, sizeof xml1, "<bsdf type='blendbsdf'><float name='weight' value='1'/>%s%s</bsdf>", other, inner);
-    loaded w0 = load(xml0), w1 = load(xml1);
+    bsdf_check_loaded w0 = bsdf_check_load_one(xml0), w1 = bsdf_check_load_one(xml1);
     rng r = rng_seed(4, 4);
     for (int k = 0; k < 500; k++) {
         vec3 wi = bsdf_check_dir(0.05f + 0.95f * rng_next(&r), 6.28f * rng_next(&r));
         vec3 wo = bsdf_check_dir(0.05f + 0.95f * rng_next(&r), 6.28f * rng_next(&r));
         vec3 e = bsdf_eval(ref.b, &ref.hit, wi, wo);
         float p = bsdf_pdf(ref.b, &ref.hit, wi, wo);
-        const loaded *list[3] = {&l, &w0, &w1};
+        const bsdf_check_loaded *list[3] = {&l, &w0, &w1};
         for (int j = 0; j < 3; j++) {
             vec3 f = bsdf_eval(list[j]->b, &list[j]->hit, wi, wo);
             CHECK_NEAR(f.x, e.x, 1e-6 * fabs(e.x) + 1e-9);
@@ -162,12 +139,12 @@ TEST(bsdf_blend_limits)
             CHECK_NEAR(a.weight.y, b.weight.y, 1e-5 * a.weight.y);
         }
     }
-    unload(&l), unload(&ref), unload(&w0), unload(&w1);
+    bsdf_check_unload(&l), bsdf_check_unload(&ref), bsdf_check_unload(&w0), bsdf_check_unload(&w1);
 }
 
 TEST(bsdf_blend_reciprocity)
 {
-    loaded l = load("<bsdf type='blendbsdf'><float name='weight' value='0.6'/>"
+    bsdf_check_loaded l = bsdf_check_load_one("<bsdf type='blendbsdf'><float name='weight' value='0.6'/>"
                     "<bsdf type='diffuse'><rgb name='reflectance' value='0.2, 0.5, 0.7'/></bsdf>"
                     "<bsdf type='roughconductor'><string name='material' value='Al'/>"
                     "<float name='alpha_u' value='0.1'/><float name='alpha_v' value='0.3'/></bsdf></bsdf>");
@@ -180,7 +157,7 @@ TEST(bsdf_blend_reciprocity)
             CHECK_MSG(fabs(vcomp(a, c) - vcomp(b, c)) <= 1e-4 * fmax(fabs(vcomp(a, c)), fabs(vcomp(b, c))) + 1e-9,
                       "f(wi, wo) cos_i cos_o = %.7g, swapped %.7g", vcomp(a, c), vcomp(b, c));
     }
-    unload(&l);
+    bsdf_check_unload(&l);
 }
 
 /* ---------------------------------------------------------------- mask */
@@ -221,7 +198,7 @@ TEST(bsdf_mask_limits)
     snprintf(x1, sizeof x1, "<bsdf type='mask'><float name='opacity' value='1'/>%s</bsdf>", inner);
     snprintf(x0, sizeof x0, "<bsdf type='mask'><float name='opacity' value='0'/>%s</bsdf>", inner);
     snprintf(xh, sizeof xh, "<bsdf type='mask'><float name='opacity' value='0.25'/>%s</bsdf>", inner);
-    loaded one = load(x1), zero = load(x0), quarter = load(xh), ref = load(inner);
+    bsdf_check_loaded one = bsdf_check_load_one(x1), zero = bsdf_check_load_one(x0), quarter = bsdf_check_load_one(xh), ref = bsdf_check_load_one(inner);
     CHECK(one.b->flags & BSDF_FLAG_NULL);
     CHECK_NEAR(bsdf_null_transmission(one.b, &one.hit, v3(0.f, 0.f, 1.f)).x, 0.0, 0.0);
     CHECK_NEAR(bsdf_null_transmission(zero.b, &zero.hit, v3(0.f, 0.f, 1.f)).x, 1.0, 0.0);
@@ -249,7 +226,7 @@ TEST(bsdf_mask_limits)
         if (ok_a && ok_b)
             CHECK(a.wo.x == b.wo.x && fabsf(a.weight.x - b.weight.x) <= 1e-5f * a.weight.x);
     }
-    unload(&one), unload(&zero), unload(&quarter), unload(&ref);
+    bsdf_check_unload(&one), bsdf_check_unload(&zero), bsdf_check_unload(&quarter), bsdf_check_unload(&ref);
 }
 
 /* ------------------------------------------------- bump and normal maps */
@@ -265,7 +242,7 @@ static double height_texels(int x, int y, int c)
 TEST(texture_uv_gradient_matches_central_differences)
 {
     write_texture("height.exr", 9, 9, 1, height_texels);
-    loaded l = load("<bsdf type='bumpmap'><texture type='bitmap' name='h'><string name='filename' value='height.exr'/>"
+    bsdf_check_loaded l = bsdf_check_load_one("<bsdf type='bumpmap'><texture type='bitmap' name='h'><string name='filename' value='height.exr'/>"
                     "<transform name='to_uv'><rotate z='1' angle='25'/><scale x='1.3' y='0.8'/></transform>"
                     "</texture><bsdf type='diffuse'/></bsdf>");
     const texture *t = l.b->perturb.map;
@@ -297,7 +274,7 @@ TEST(texture_uv_gradient_matches_central_differences)
         compared++;
     }
     CHECK(compared > 150);
-    unload(&l);
+    bsdf_check_unload(&l);
 }
 
 /* Estevez et al. 2019's shadowing term, written out independently. */
@@ -325,7 +302,7 @@ TEST(bsdf_normalmap_identity_and_tilt)
              0.5 * n.x + 0.5, 0.5 * n.y + 0.5, 0.5 * n.z + 0.5, inner);
     snprintf(xs, sizeof xs, "<bsdf type='normalmap'><rgb name='normalmap' value='%.8f, %.8f, %.8f'/>%s</bsdf>",
              0.5 * n.x + 0.5, 0.5 * n.y + 0.5, 0.5 * n.z + 0.5, inner);
-    loaded id = load(xi), tilt = load(xt), shad = load(xs), ref = load(inner);
+    bsdf_check_loaded id = bsdf_check_load_one(xi), tilt = bsdf_check_load_one(xt), shad = bsdf_check_load_one(xs), ref = bsdf_check_load_one(inner);
     vec3 s = vnormalize(vsub(v3(1.f, 0.f, 0.f), vscale(n, n.x)));
     frame f = {s, vcross(n, s), n};
     rng r = rng_seed(12, 3);
@@ -361,7 +338,7 @@ TEST(bsdf_normalmap_identity_and_tilt)
         tilted++;
     }
     CHECK(tilted > 200);
-    unload(&id), unload(&tilt), unload(&shad), unload(&ref);
+    bsdf_check_unload(&id), bsdf_check_unload(&tilt), bsdf_check_unload(&shad), bsdf_check_unload(&ref);
 }
 
 /* A height field rising along u, h = k u: the bump-mapped normal is that of
@@ -382,10 +359,10 @@ static double flat_texels(int x, int y, int c)
 TEST(bsdf_bumpmap_frame)
 {
     write_texture("ramp.exr", 8, 4, 1, ramp_texels);
-    loaded l = load("<bsdf type='bumpmap'><float name='scale' value='0.5'/><texture type='bitmap' name='bump'>"
+    bsdf_check_loaded l = bsdf_check_load_one("<bsdf type='bumpmap'><float name='scale' value='0.5'/><texture type='bitmap' name='bump'>"
                     "<string name='filename' value='ramp.exr'/></texture>"
                     "<bsdf type='diffuse'><rgb name='reflectance' value='0.6'/></bsdf></bsdf>");
-    loaded ref = load("<bsdf type='diffuse'><rgb name='reflectance' value='0.6'/></bsdf>");
+    bsdf_check_loaded ref = bsdf_check_load_one("<bsdf type='diffuse'><rgb name='reflectance' value='0.6'/></bsdf>");
     float k = 0.5f * 0.25f * 8.f; /* dh/du = 0.25 per texel, 8 texels per unit u */
     vec3 n = vnormalize(v3(-k, 0.f, 1.f));
     rng r = rng_seed(13, 3);
@@ -404,12 +381,12 @@ TEST(bsdf_bumpmap_frame)
     CHECK(compared > 100);
     /* A constant height field does nothing. */
     write_texture("flat.exr", 4, 4, 1, flat_texels);
-    loaded flat = load("<bsdf type='bumpmap'><texture type='bitmap' name='bump'>"
+    bsdf_check_loaded flat = bsdf_check_load_one("<bsdf type='bumpmap'><texture type='bitmap' name='bump'>"
                        "<string name='filename' value='flat.exr'/></texture>"
                        "<bsdf type='diffuse'><rgb name='reflectance' value='0.6'/></bsdf></bsdf>");
     vec3 wi = bsdf_check_dir(0.7f, 1.f), wo = bsdf_check_dir(0.4f, 3.f);
     CHECK_NEAR(bsdf_eval(flat.b, &flat.hit, wi, wo).x, bsdf_eval(ref.b, &ref.hit, wi, wo).x, 1e-7);
-    unload(&l), unload(&ref), unload(&flat);
+    bsdf_check_unload(&l), bsdf_check_unload(&ref), bsdf_check_unload(&flat);
 }
 
 TEST(bsdf_bump_and_normal_map_sampling)

@@ -15,29 +15,6 @@
 #include "pbdr.h"
 #include "test.h"
 
-typedef struct loaded {
-    pbdr_context *ctx;
-    pbdr_scene *sc;
-    const bsdf *b;
-    surface_hit hit;
-} loaded;
-
-static loaded load(const char *bsdf_xml)
-{
-    loaded l;
-    l.ctx = test_context(1);
-    l.sc = bsdf_check_load(l.ctx, bsdf_xml);
-    l.b = l.sc->shapes[0].bsdf;
-    l.hit = bsdf_check_hit(&l.sc->shapes[0], (vec2){0.37f, 0.61f});
-    return l;
-}
-
-static void unload(loaded *l)
-{
-    pbdr_scene_release(l->sc);
-    pbdr_context_release(l->ctx);
-}
-
 /* Mitsuba's values, for wi = (1, 0, 1) (not normalised, as in its test) and
  * wo = (sin theta, 0, cos theta), theta = i / 19 * pi / 2. */
 static const double principled_pdf_ref[20] = {
@@ -63,7 +40,7 @@ static const double thin_eval_ref[20] = {
 
 static void check_reference(const char *what, const char *xml, const double *pdf_ref, const double *eval_ref)
 {
-    loaded l = load(xml);
+    bsdf_check_loaded l = bsdf_check_load_one(xml);
     vec3 wi = v3(1.f, 0.f, 1.f);
     for (int i = 0; i < 20; i++) {
         /* In double, as Python computes it (cos(pi / 2) stays positive). */
@@ -76,7 +53,7 @@ static void check_reference(const char *what, const char *xml, const double *pdf
         CHECK_MSG(fabs(e - eval_ref[i]) <= 1e-5 * fabs(eval_ref[i]) + 1e-8, "%s theta %d: eval %.9g, Mitsuba %.9g",
                   what, i, e, eval_ref[i]);
     }
-    unload(&l);
+    bsdf_check_unload(&l);
 }
 
 TEST(bsdf_principled_matches_mitsuba_values)
@@ -99,7 +76,7 @@ TEST(bsdf_principled_matches_mitsuba_values)
 /* Sampling checks at wi and at two more incidences on the same side. */
 static void check_sampling_of(const char *what, const char *xml, vec3 wi, int n)
 {
-    loaded l = load(xml);
+    bsdf_check_loaded l = bsdf_check_load_one(xml);
     wi = vnormalize(wi);
     float side = wi.z > 0.f ? 1.f : -1.f;
     vec3 list[3] = {wi, bsdf_check_dir(0.9f, 2.1f), bsdf_check_dir(0.2f, 4.4f)};
@@ -112,7 +89,7 @@ static void check_sampling_of(const char *what, const char *xml, vec3 wi, int n)
         printf("    %s: albedo %.4f %.4f %.4f, mean weight %.4f, chi-square p %.3f\n", label, r.albedo[0],
                r.albedo[1], r.albedo[2], r.mean[0], r.chi2_p);
     }
-    unload(&l);
+    bsdf_check_unload(&l);
 }
 
 static double checker_texels(int x, int y, int c)
@@ -205,7 +182,7 @@ static double ggx_G1(vec3 v, double a)
  * Schlick's of the base colour (Burley 2012). */
 TEST(bsdf_principled_metallic_limit)
 {
-    loaded l = load("<bsdf type='principled'><rgb name='base_color' value='0.9, 0.6, 0.2'/>"
+    bsdf_check_loaded l = bsdf_check_load_one("<bsdf type='principled'><rgb name='base_color' value='0.9, 0.6, 0.2'/>"
                     "<float name='roughness' value='0.45'/><float name='metallic' value='1'/>"
                     "<float name='sheen' value='0.8'/></bsdf>");
     double a = 0.45 * 0.45;
@@ -223,14 +200,14 @@ TEST(bsdf_principled_metallic_limit)
                       vcomp(e, ch), want);
         }
     }
-    unload(&l);
+    bsdf_check_unload(&l);
 }
 
 /* No specular (specular 0: eta 1, no dielectric reflection), roughness 0:
  * Burley's diffuse c / pi (1 - F_i / 2) (1 - F_o / 2) cos_o, F = (1 - cos)^5. */
 TEST(bsdf_principled_diffuse_limit)
 {
-    loaded l = load("<bsdf type='principled'><rgb name='base_color' value='0.3, 0.5, 0.8'/>"
+    bsdf_check_loaded l = bsdf_check_load_one("<bsdf type='principled'><rgb name='base_color' value='0.3, 0.5, 0.8'/>"
                     "<float name='roughness' value='0'/><float name='specular' value='0'/></bsdf>");
     rng r = rng_seed(22, 1);
     for (int k = 0; k < 2000; k++) {
@@ -240,7 +217,7 @@ TEST(bsdf_principled_diffuse_limit)
         double want = 0.5 / M_PI * (1.0 - 0.5 * fi) * (1.0 - 0.5 * fo) * wo.z;
         CHECK_NEAR(bsdf_eval(l.b, &l.hit, wi, wo).y, want, 1e-5 * want);
     }
-    unload(&l);
+    bsdf_check_unload(&l);
 }
 
 /* The reflection lobes are reciprocal: f(wi, wo) = f(wo, wi) (the
@@ -248,12 +225,12 @@ TEST(bsdf_principled_diffuse_limit)
  * model is symmetric under turning both directions over. */
 TEST(bsdf_principled_reciprocity_and_symmetry)
 {
-    loaded p = load("<bsdf type='principled'><rgb name='base_color' value='0.6, 0.4, 0.2'/>"
+    bsdf_check_loaded p = bsdf_check_load_one("<bsdf type='principled'><rgb name='base_color' value='0.6, 0.4, 0.2'/>"
                     "<float name='roughness' value='0.4'/><float name='metallic' value='0.3'/>"
                     "<float name='spec_tint' value='0.5'/><float name='anisotropic' value='0.6'/>"
                     "<float name='sheen' value='0.5'/><float name='sheen_tint' value='0.5'/>"
                     "<float name='clearcoat' value='0.7'/><float name='flatness' value='0.4'/></bsdf>");
-    loaded t = load("<bsdf type='principledthin'><rgb name='base_color' value='0.6, 0.4, 0.2'/>"
+    bsdf_check_loaded t = bsdf_check_load_one("<bsdf type='principledthin'><rgb name='base_color' value='0.6, 0.4, 0.2'/>"
                     "<float name='roughness' value='0.4'/><float name='spec_trans' value='0.4'/>"
                     "<float name='sheen' value='0.5'/><float name='diff_trans' value='0.8'/>"
                     "<float name='anisotropic' value='0.3'/></bsdf>");
@@ -261,7 +238,7 @@ TEST(bsdf_principled_reciprocity_and_symmetry)
     for (int k = 0; k < 2000; k++) {
         vec3 wi = bsdf_check_dir(0.03f + 0.97f * rng_next(&r), 6.28f * rng_next(&r));
         vec3 wo = bsdf_check_dir(0.03f + 0.97f * rng_next(&r), 6.28f * rng_next(&r));
-        const loaded *list[2] = {&p, &t};
+        const bsdf_check_loaded *list[2] = {&p, &t};
         for (int j = 0; j < 2; j++) {
             vec3 a = vscale(bsdf_eval(list[j]->b, &list[j]->hit, wi, wo), wi.z);
             vec3 b = vscale(bsdf_eval(list[j]->b, &list[j]->hit, wo, wi), wo.z);
@@ -277,7 +254,7 @@ TEST(bsdf_principled_reciprocity_and_symmetry)
         CHECK_NEAR(bsdf_pdf(t.b, &t.hit, wi, wt), bsdf_pdf(t.b, &t.hit, vneg(wi), vneg(wt)),
                    1e-6 * bsdf_pdf(t.b, &t.hit, wi, wt));
     }
-    unload(&p), unload(&t);
+    bsdf_check_unload(&p), bsdf_check_unload(&t);
 }
 
 /* Energy: a white metal (F = 1) reflects at most what arrives, and nearly
@@ -285,9 +262,9 @@ TEST(bsdf_principled_reciprocity_and_symmetry)
  * energy either. */
 TEST(bsdf_principled_energy)
 {
-    loaded m = load("<bsdf type='principled'><rgb name='base_color' value='1'/><float name='roughness' value='0.2'/>"
+    bsdf_check_loaded m = bsdf_check_load_one("<bsdf type='principled'><rgb name='base_color' value='1'/><float name='roughness' value='0.2'/>"
                     "<float name='metallic' value='1'/></bsdf>");
-    loaded t = load("<bsdf type='principledthin'><rgb name='base_color' value='1'/>"
+    bsdf_check_loaded t = bsdf_check_load_one("<bsdf type='principledthin'><rgb name='base_color' value='1'/>"
                     "<float name='roughness' value='0.5'/>"
                     "<float name='spec_trans' value='0.5'/><float name='diff_trans' value='1'/></bsdf>");
     const float cosines[3] = {0.95f, 0.6f, 0.3f};
@@ -301,7 +278,7 @@ TEST(bsdf_principled_energy)
         CHECK_MSG(a.albedo[0] <= 1.0 + 3e-3 && a.albedo[0] > 0.95, "white metal albedo %.5f", a.albedo[0]);
         CHECK_MSG(b.albedo[0] <= 1.0 + 3e-3, "white thin albedo %.5f", b.albedo[0]);
     }
-    unload(&m), unload(&t);
+    bsdf_check_unload(&m), bsdf_check_unload(&t);
 }
 
 /* Mitsuba refuses eta together with specular, and neither is a texture. */

@@ -12,52 +12,11 @@
 #include "core/image.h"
 #include "core/xml.h"
 #include "pbdr.h"
+#include "shape_util.h"
 #include "test.h"
 #include "transport/scene.h"
 
-static const char sensor_xml[] =
-    "<sensor type='perspective'><transform name='to_world'><lookat origin='0,0,10' target='0,0,0' up='0,1,0'/>"
-    "</transform><film type='hdrfilm'><integer name='width' value='8'/><integer name='height' value='8'/>"
-    "</film></sensor>\n";
-
 static void put(const char *name, const char *text) { test_write_bytes(test_path(name), text, strlen(text)); }
-
-static pbdr_scene *load(pbdr_context *ctx, const char *body)
-{
-    size_t n = strlen(body) + 4096;
-    char *xml = malloc(n);
-    snprintf(xml, n, "<scene version='3.0.0'>\n%s%s</scene>\n", sensor_xml, body);
-    pbdr_scene *sc = NULL;
-    pbdr_status st = pbdr_scene_load_string(ctx, xml, test_tmpdir(), NULL, &sc);
-    free(xml);
-    return st == PBDR_OK ? sc : NULL;
-}
-
-static pbdr_scene *load_ok(pbdr_context *ctx, const char *body, int line)
-{
-    pbdr_scene *sc = load(ctx, body);
-    if (!sc) {
-        test_fail(__FILE__, line, "scene did not load: %s", pbdr_last_error(ctx));
-        exit(1);
-    }
-    return sc;
-}
-#define LOAD_OK(ctx, body) load_ok(ctx, body, __LINE__)
-
-/* The scene must fail with a one-line message holding the fragment. */
-static void expect_error(pbdr_context *ctx, const char *body, const char *fragment, int line)
-{
-    pbdr_scene *sc = load(ctx, body);
-    if (sc) {
-        test_fail(__FILE__, line, "scene loaded, expected an error with \"%s\"", fragment);
-        pbdr_scene_release(sc);
-        return;
-    }
-    const char *msg = pbdr_last_error(ctx);
-    if (!strstr(msg, fragment) || strchr(msg, '\n'))
-        test_fail(__FILE__, line, "message \"%s\" is not one line with \"%s\"", msg, fragment);
-}
-#define EXPECT_ERROR(ctx, body, fragment) expect_error(ctx, body, fragment, __LINE__)
 
 #define CHECK_V3(v, ex, ey, ez, tol)                                                                  \
     do {                                                                                              \

@@ -15,53 +15,10 @@
 #include "core/sampling.h"
 #include "media/grid_io.h"
 #include "pbdr.h"
+#include "shape_util.h"
 #include "test.h"
 #include "transport/scene.h"
 #include "transport/sdfgrid.h"
-
-static const char sensor_xml[] =
-    "<sensor type='perspective'><transform name='to_world'><lookat origin='0,0,10' target='0,0,0' up='0,1,0'/>"
-    "</transform><film type='hdrfilm'><integer name='width' value='8'/><integer name='height' value='8'/>"
-    "</film></sensor>\n";
-
-/* A scene of the given shapes (and a sensor); NULL and the message when it
- * does not load. */
-static pbdr_scene *load(pbdr_context *ctx, const char *body)
-{
-    size_t n = strlen(body) + 4096;
-    char *xml = malloc(n);
-    snprintf(xml, n, "<scene version='3.0.0'>\n%s%s</scene>\n", sensor_xml, body);
-    pbdr_scene *sc = NULL;
-    pbdr_status st = pbdr_scene_load_string(ctx, xml, test_tmpdir(), NULL, &sc);
-    free(xml);
-    return st == PBDR_OK ? sc : NULL;
-}
-
-static pbdr_scene *load_ok(pbdr_context *ctx, const char *body, int line)
-{
-    pbdr_scene *sc = load(ctx, body);
-    if (!sc) {
-        test_fail(__FILE__, line, "scene did not load: %s", pbdr_last_error(ctx));
-        exit(1);
-    }
-    return sc;
-}
-#define LOAD_OK(ctx, body) load_ok(ctx, body, __LINE__)
-
-/* The scene must fail with a message holding every fragment given. */
-static void expect_error(pbdr_context *ctx, const char *body, const char *fragment, int line)
-{
-    pbdr_scene *sc = load(ctx, body);
-    if (sc) {
-        test_fail(__FILE__, line, "scene loaded, expected an error with \"%s\"", fragment);
-        pbdr_scene_release(sc);
-        return;
-    }
-    const char *msg = pbdr_last_error(ctx);
-    if (!strstr(msg, fragment) || strchr(msg, '\n'))
-        test_fail(__FILE__, line, "message \"%s\" is not one line with \"%s\"", msg, fragment);
-}
-#define EXPECT_ERROR(ctx, body, fragment) expect_error(ctx, body, fragment, __LINE__)
 
 static vec3 dir(float x, float y, float z) { return vnormalize(v3(x, y, z)); }
 
