@@ -480,16 +480,13 @@ static pbdr_status check_vertex_gradients_supported(pbdr_context *ctx, const pbd
                                        : "its image is not black along its border");
     }
     for (size_t i = 0; i < sc->shape_count; i++) {
-        const shape *m = &sc->shapes[i];
-        if (m->grad_positions && m->bsdf && bsdf_texture_jumps(m->bsdf))
+        const shape *c = &sc->shapes[i];
+        if (c->grad_positions && c->bsdf && bsdf_texture_jumps(c->bsdf))
             return pbdr_fail(ctx, PBDR_ERROR_UNSUPPORTED,
                              "shape '%s': its BSDF (%s) has a checkerboard or nearest-filtered texture, whose jumps "
                              "inside a face move with the mesh; the boundary term of vertex-position gradients does "
                              "not sample them (a bilinear bitmap, or leaving the boundary term out, works)",
-                             m->id, bsdf_name(m->bsdf));
-    }
-    for (size_t i = 0; i < sc->shape_count; i++) {
-        const shape *c = &sc->shapes[i];
+                             c->id, bsdf_name(c->bsdf));
         for (size_t k = 0; k < (c->type == SHAPE_INSTANCE ? c->group->shape_count : 1); k++) {
             const shape *m = c->type == SHAPE_INSTANCE ? &c->group->shapes[k] : c;
             if (shape_is_curve(m))
