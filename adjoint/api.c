@@ -1,4 +1,5 @@
 /* The public parameter and adjoint entry points of pbdr.h. */
+#include <stddef.h>
 #include <string.h>
 
 #include <stdlib.h>
@@ -50,8 +51,13 @@ pbdr_status pbdr_param_grid_layout(pbdr_context *ctx, const pbdr_param *h, pbdr_
     /* Every grid parameter's owner is its grid (transport/load_medium.c,
      * load_texture.c). */
     const grid *g = p->owner;
+    if (g->dense && out->size < offsetof(pbdr_grid_layout, dense) + sizeof out->dense)
+        return pbdr_fail(ctx, PBDR_ERROR_UNSUPPORTED,
+                         "'%s' is stored densely, which a pbdr_grid_layout of %zu bytes (an older pbdr.h) cannot "
+                         "describe; rebuild against this pbdr.h",
+                         p->name, out->size);
     pbdr_grid_layout l = {.size = sizeof l, .channels = g->channels, .brick_size = GRID_BRICK,
-                          .brick_count = g->brick_count, .brick_index = g->brick_index};
+                          .brick_count = g->brick_count, .brick_index = g->brick_index, .dense = g->dense};
     for (int a = 0; a < 3; a++) {
         l.origin[a] = g->origin[a];
         l.res[a] = g->res[a];
@@ -60,6 +66,29 @@ pbdr_status pbdr_param_grid_layout(pbdr_context *ctx, const pbdr_param *h, pbdr_
     }
     memcpy(l.index_to_world, g->index_to_world.m, sizeof l.index_to_world);
     abi_write(out, &l, sizeof l);
+    return PBDR_OK;
+}
+
+pbdr_status pbdr_param_grid_make_dense(pbdr_context *ctx, pbdr_param *h)
+{
+    if (!h)
+        return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "pbdr_param_grid_make_dense: no parameter");
+    param *p = P(h);
+    if (p->kind != PBDR_PARAM_GRID)
+        return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "'%s' is not a grid parameter", p->name);
+    grid *g = p->owner;
+    if (g->dense)
+        return PBDR_OK;
+    if (p->grad)
+        return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT,
+                         "'%s': make the grid dense before enabling its gradient (the gradient and any optimiser "
+                         "state are laid out like the stored voxels)",
+                         p->name);
+    pbdr_status st = grid_make_dense(ctx, g);
+    if (st != PBDR_OK)
+        return st;
+    p->data = g->brick_data;
+    p->size = grid_stored_floats(g);
     return PBDR_OK;
 }
 

@@ -380,7 +380,7 @@ pbdr_status optimize_upsample_grid(pbdr_context *ctx, pbdr_scene *sc, param *p, 
     pbdr_status st = grid_resample(ctx, g, new_res, &fresh);
     if (st != PBDR_OK)
         return st;
-    size_t new_size = fresh.brick_count * GRID_BRICK_VOXELS * (size_t)fresh.channels;
+    size_t new_size = grid_stored_floats(&fresh);
     /* The moments are resampled from the old grid's layout while it still exists. */
     moment_resample mr = {g, &fresh};
     if (opt && (st = adam_resize(ctx, opt, p, new_size, resample_moment, &mr)) != PBDR_OK) {

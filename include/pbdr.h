@@ -225,7 +225,14 @@ PBDR_API const char *pbdr_param_name(const pbdr_param *param);
  *   * channels
  * of the data (and of the gradient). Voxels of a stored brick beyond the
  * extent are padding that no lookup reads. The set of stored bricks is
- * fixed when the scene is loaded. */
+ * fixed when the scene is loaded.
+ *
+ * A dense grid (`dense` nonzero: every brick is stored) is laid out as one
+ * array instead, without padding: voxel (x, y, z) at float offset
+ *   ((z * res[1] + y) * res[0] + x) * channels,
+ * i.e. a C-order (z, y, x[, channel]) array. Grids whose bricks all hold
+ * data are dense when loaded (and after a coarse-to-fine upsampling);
+ * pbdr_param_grid_make_dense converts any other. */
 typedef struct pbdr_grid_layout {
     size_t size;               /* set by the caller to sizeof (pbdr_grid_layout) */
     int channels;              /* 1 or 3, interleaved */
@@ -242,11 +249,23 @@ typedef struct pbdr_grid_layout {
      * .vol grid of resolution R in its unit cube: to_world * scale(1 / R) *
      * translate(0.5)). */
     double index_to_world[16];
+    int dense;                 /* the dense (z, y, x[, c]) layout above */
 } pbdr_grid_layout;
 
 /* Describes the storage of a grid parameter (up to out->size);
- * PBDR_ERROR_INVALID_ARGUMENT for a parameter of another kind. */
+ * PBDR_ERROR_INVALID_ARGUMENT for a parameter of another kind. A caller
+ * whose struct ends before `dense` (built against an older pbdr) cannot
+ * read a dense grid: PBDR_ERROR_UNSUPPORTED for one. */
 PBDR_API pbdr_status pbdr_param_grid_layout(pbdr_context *ctx, const pbdr_param *param, pbdr_grid_layout *out);
+
+/* Stores every voxel of a grid parameter in the dense (z, y, x[, c]) layout
+ * (pbdr_grid_layout), the voxels of empty bricks holding the background, so
+ * that pbdr_param_data is a plain 3-D array. The data moves: earlier
+ * pointers from pbdr_param_data (and pbdr_param_grad) are stale afterwards.
+ * Call it before pbdr_param_enable_grad and before creating an optimiser
+ * over the parameter (PBDR_ERROR_INVALID_ARGUMENT otherwise). No-op on a
+ * dense grid. */
+PBDR_API pbdr_status pbdr_param_grid_make_dense(pbdr_context *ctx, pbdr_param *param);
 
 /* Validates written values (finite, within the parameter's range) and marks
  * derived data (majorant grids, sampling tables) for rebuilding. A NaN or Inf

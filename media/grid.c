@@ -4,8 +4,12 @@
  * Storage: the extent is cut into bricks of GRID_BRICK^3 voxels; a dense
  * int32 index over the bricks names each brick's slot in brick_data, or -1
  * for a brick whose voxels all equal the background (empty space costs four
- * bytes per brick). Voxel coordinates below are relative to the grid origin
- * ("local") unless a name says otherwise. */
+ * bytes per brick). A dense grid (grid.dense) stores every brick, and its
+ * data is the extent as one x-fastest array instead of brick after brick:
+ * the brick index still says where each brick is (all stored), and the
+ * helpers below (local_offset, brick_origin) hide which layout a grid uses.
+ * Voxel coordinates below are relative to the grid origin ("local") unless a
+ * name says otherwise. */
 #include "grid.h"
 
 #include <float.h>
@@ -50,6 +54,43 @@ static size_t brick_floats(const grid *g) { return (size_t)GRID_BRICK_VOXELS * (
 static size_t brick_index_count(const grid *g)
 {
     return (size_t)g->bricks[0] * (size_t)g->bricks[1] * (size_t)g->bricks[2];
+}
+
+static size_t extent_voxels(const grid *g) { return (size_t)g->res[0] * (size_t)g->res[1] * (size_t)g->res[2]; }
+
+size_t grid_stored_floats(const grid *g)
+{
+    return (g->dense ? extent_voxels(g) : g->brick_count * (size_t)GRID_BRICK_VOXELS) * (size_t)g->channels;
+}
+
+/* Offset (in floats) of a stored local voxel in [0, res), or -1 if its brick is empty. */
+static inline __attribute__((always_inline)) int64_t local_offset(const grid *g, int x, int y, int z)
+{
+    if (g->dense)
+        return (((int64_t)z * g->res[1] + y) * g->res[0] + x) * g->channels;
+    int32_t b = g->brick_index[(x >> BRICK_SHIFT) +
+                               g->bricks[0] * ((y >> BRICK_SHIFT) + g->bricks[1] * (z >> BRICK_SHIFT))];
+    if (b < 0)
+        return -1;
+    int in_brick = (x & BRICK_MASK) + ((y & BRICK_MASK) << BRICK_SHIFT) + ((z & BRICK_MASK) << (2 * BRICK_SHIFT));
+    return ((int64_t)b * GRID_BRICK_VOXELS + in_brick) * g->channels;
+}
+
+/* The first voxel of stored brick `b` at brick coordinates (bx, by, bz), and
+ * the float strides between its rows (y) and slices (z); x steps by the
+ * channel count in both layouts. */
+static float *brick_origin(const grid *g, int32_t b, int bx, int by, int bz, size_t *sy, size_t *sz)
+{
+    const size_t ch = (size_t)g->channels;
+    if (!g->dense) {
+        *sy = GRID_BRICK * ch;
+        *sz = GRID_BRICK * GRID_BRICK * ch;
+        return g->brick_data + (size_t)b * GRID_BRICK_VOXELS * ch;
+    }
+    *sy = (size_t)g->res[0] * ch;
+    *sz = (size_t)g->res[1] * *sy;
+    return g->brick_data + ((size_t)bx * GRID_BRICK) * ch + ((size_t)by * GRID_BRICK) * *sy +
+           ((size_t)bz * GRID_BRICK) * *sz;
 }
 
 
@@ -126,6 +167,29 @@ static pbdr_status grid_init(pbdr_context *ctx, grid *g, const int origin[3], co
     return PBDR_OK;
 }
 
+/* Switches an initialised grid without storage to dense storage, filled
+ * from data (x fastest, channels interleaved) or with the background. */
+static pbdr_status dense_storage(pbdr_context *ctx, grid *g, const float *data)
+{
+    size_t n = extent_voxels(g), ch = (size_t)g->channels;
+    g->brick_data = malloc(n * ch * sizeof(float));
+    if (!g->brick_data)
+        return pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "grid: out of memory for %d x %d x %d voxels", g->res[0],
+                         g->res[1], g->res[2]);
+    if (data)
+        memcpy(g->brick_data, data, n * ch * sizeof(float));
+    else
+        for (size_t v = 0; v < n; v++)
+            for (size_t c = 0; c < ch; c++)
+                g->brick_data[v * ch + c] = g->background[c];
+    size_t nb = brick_index_count(g);
+    for (size_t b = 0; b < nb; b++)
+        g->brick_index[b] = (int32_t)b;
+    g->brick_count = g->brick_alloc = nb;
+    g->dense = 1;
+    return PBDR_OK;
+}
+
 pbdr_status grid_create_dense(pbdr_context *ctx, grid *g, const int res[3], int channels, const float *data,
                               const float background[3], grid_outside outside)
 {
@@ -161,6 +225,23 @@ pbdr_status grid_create_dense(pbdr_context *ctx, grid *g, const int res[3], int 
                 }
         }
     size_t nb = brick_index_count(g), count = 0;
+    for (size_t b = 0; b < nb; b++)
+        count += g->brick_index[b] == 0;
+    if (count == nb) {
+        /* No brick to leave out: the data is already the dense layout. */
+        if ((st = dense_storage(ctx, g, data)) != PBDR_OK) {
+            grid_free(g);
+            return st;
+        }
+        g->min_value = INFINITY;
+        g->max_value = -INFINITY;
+        if (outside == GRID_OUTSIDE_BACKGROUND)
+            widen_range(g, g->background);
+        for (size_t v = 0; v < extent_voxels(g); v++)
+            widen_range(g, data + v * (size_t)ch);
+        return PBDR_OK;
+    }
+    count = 0;
     for (size_t b = 0; b < nb; b++)
         g->brick_index[b] = g->brick_index[b] == 0 ? (int32_t)count++ : -1;
 
@@ -214,11 +295,20 @@ pbdr_status grid_create_empty(pbdr_context *ctx, grid *g, const int origin[3], c
     return grid_init(ctx, g, origin, res, channels, background, outside);
 }
 
+pbdr_status grid_create_filled(pbdr_context *ctx, grid *g, const int origin[3], const int res[3], int channels,
+                               const float background[3], grid_outside outside)
+{
+    pbdr_status st = grid_create_empty(ctx, g, origin, res, channels, background, outside);
+    if (st == PBDR_OK && (st = dense_storage(ctx, g, NULL)) != PBDR_OK)
+        grid_free(g);
+    return st;
+}
+
 /* min_value/max_value only widen here: narrowing would need a rescan of the
  * whole grid, and a wider range is still a valid bound for every user. */
-/* The stored brick of slot `slot`, added (filled with the background) if the
- * slot is empty. */
-static pbdr_status brick_for_slot(pbdr_context *ctx, grid *g, size_t slot, float **out)
+/* Stores the brick of slot `slot` (filled with the background) if it is
+ * empty; a dense grid has every brick already. */
+static pbdr_status ensure_brick(pbdr_context *ctx, grid *g, size_t slot)
 {
     int32_t b = g->brick_index[slot];
     size_t bf = brick_floats(g);
@@ -238,11 +328,9 @@ static pbdr_status brick_for_slot(pbdr_context *ctx, grid *g, size_t slot, float
         for (size_t v = 0; v < bf; v += (size_t)ch)
             for (int c = 0; c < ch; c++)
                 brick[v + (size_t)c] = g->background[c];
-        b = (int32_t)n;
-        g->brick_index[slot] = b;
+        g->brick_index[slot] = (int32_t)n;
         g->brick_count = n + 1;
     }
-    *out = g->brick_data + (size_t)b * bf;
     return PBDR_OK;
 }
 
@@ -266,11 +354,9 @@ pbdr_status grid_set_voxel(pbdr_context *ctx, grid *g, int i, int j, int k, cons
         return st;
     size_t slot = (size_t)(x >> BRICK_SHIFT) +
                   (size_t)g->bricks[0] * ((size_t)(y >> BRICK_SHIFT) + (size_t)g->bricks[1] * (size_t)(z >> BRICK_SHIFT));
-    float *brick;
-    if ((st = brick_for_slot(ctx, g, slot, &brick)) != PBDR_OK)
+    if ((st = ensure_brick(ctx, g, slot)) != PBDR_OK)
         return st;
-    size_t in_brick = (size_t)((x & BRICK_MASK) + ((y & BRICK_MASK) << BRICK_SHIFT) + ((z & BRICK_MASK) << (2 * BRICK_SHIFT)));
-    float *dst = brick + in_brick * g->channels;
+    float *dst = g->brick_data + local_offset(g, (int)x, (int)y, (int)z);
     for (int c = 0; c < g->channels; c++)
         dst[c] = value[c];
     widen_range(g, value);
@@ -296,9 +382,10 @@ pbdr_status grid_fill_box(pbdr_context *ctx, grid *g, const int lo[3], const int
         for (long long by = l[1] >> BRICK_SHIFT; by <= h[1] >> BRICK_SHIFT; by++)
             for (long long bx = l[0] >> BRICK_SHIFT; bx <= h[0] >> BRICK_SHIFT; bx++) {
                 size_t slot = (size_t)bx + (size_t)g->bricks[0] * ((size_t)by + (size_t)g->bricks[1] * (size_t)bz);
-                float *brick;
-                if ((st = brick_for_slot(ctx, g, slot, &brick)) != PBDR_OK)
+                if ((st = ensure_brick(ctx, g, slot)) != PBDR_OK)
                     return st;
+                size_t sy, sz;
+                float *brick = brick_origin(g, g->brick_index[slot], (int)bx, (int)by, (int)bz, &sy, &sz);
                 /* the box's part of this brick, in brick coordinates */
                 long long x0 = l[0] - (bx << BRICK_SHIFT), x1 = h[0] - (bx << BRICK_SHIFT);
                 long long y0 = l[1] - (by << BRICK_SHIFT), y1 = h[1] - (by << BRICK_SHIFT);
@@ -308,7 +395,7 @@ pbdr_status grid_fill_box(pbdr_context *ctx, grid *g, const int lo[3], const int
                 z1 = z1 > BRICK_MASK ? BRICK_MASK : z1;
                 for (long long z = z0; z <= z1; z++)
                     for (long long y = y0; y <= y1; y++) {
-                        float *row = brick + (size_t)((y << BRICK_SHIFT) + (z << (2 * BRICK_SHIFT))) * ch;
+                        float *row = brick + (size_t)y * sy + (size_t)z * sz;
                         for (long long x = x0; x <= x1; x++)
                             for (int c = 0; c < ch; c++)
                                 row[x * ch + c] = value[c];
@@ -365,9 +452,40 @@ void grid_free(grid *g)
     memset(g, 0, sizeof *g);
 }
 
+pbdr_status grid_make_dense(pbdr_context *ctx, grid *g)
+{
+    if (g->dense)
+        return PBDR_OK;
+    grid d = *g;
+    d.brick_data = NULL;
+    d.brick_index = malloc(brick_index_count(g) * sizeof *d.brick_index);
+    if (!d.brick_index)
+        return pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "grid: out of memory for a %zu-brick index",
+                         brick_index_count(g));
+    pbdr_status st = dense_storage(ctx, &d, NULL);
+    if (st != PBDR_OK) {
+        free(d.brick_index);
+        return st;
+    }
+    const size_t ch = (size_t)g->channels;
+    float *dst = d.brick_data;
+    for (int z = 0; z < g->res[2]; z++)
+        for (int y = 0; y < g->res[1]; y++)
+            for (int x = 0; x < g->res[0]; x++, dst += ch) {
+                int64_t off = local_offset(g, x, y, z);
+                if (off >= 0)
+                    memcpy(dst, g->brick_data + off, ch * sizeof(float));
+            }
+    free(g->brick_index);
+    free(g->brick_data);
+    *g = d;
+    g->version++;
+    return PBDR_OK;
+}
+
 pbdr_status grid_reserve_bricks(pbdr_context *ctx, grid *g, size_t n)
 {
-    if (n <= g->brick_alloc)
+    if (n <= g->brick_alloc || g->dense)
         return PBDR_OK;
     if (n > brick_index_count(g))
         return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "grid: %zu bricks reserved, the extent holds %zu", n,
@@ -382,8 +500,8 @@ pbdr_status grid_reserve_bricks(pbdr_context *ctx, grid *g, size_t n)
 
 size_t grid_memory_bytes(const grid *g)
 {
-    return g->brick_alloc * brick_floats(g) * sizeof(float) +
-           brick_index_count(g) * sizeof(int32_t);
+    size_t stored = g->dense ? grid_stored_floats(g) : g->brick_alloc * brick_floats(g);
+    return stored * sizeof(float) + brick_index_count(g) * sizeof(int32_t);
 }
 
 /* ------------------------------------------------------------ lookups */
@@ -414,16 +532,6 @@ static inline __attribute__((always_inline)) int outside_rule(int x, int n, grid
     }
 }
 
-/* Offset (in floats) of a stored local voxel in [0, res), or -1 if its brick is empty. */
-static inline __attribute__((always_inline)) int64_t local_offset(const grid *g, int x, int y, int z)
-{
-    int32_t b = g->brick_index[(x >> BRICK_SHIFT) +
-                               g->bricks[0] * ((y >> BRICK_SHIFT) + g->bricks[1] * (z >> BRICK_SHIFT))];
-    if (b < 0)
-        return -1;
-    int in_brick = (x & BRICK_MASK) + ((y & BRICK_MASK) << BRICK_SHIFT) + ((z & BRICK_MASK) << (2 * BRICK_SHIFT));
-    return ((int64_t)b * GRID_BRICK_VOXELS + in_brick) * g->channels;
-}
 
 /* Offset of the voxel a local coordinate reads after the outside rule, or -1 (background). */
 static inline __attribute__((always_inline)) int64_t resolve_offset(const grid *g, int x, int y, int z)
@@ -510,9 +618,11 @@ void grid_eval(const grid *g, vec3 p_world, float *out)
     const float *v[8];
     int x = base[0], y = base[1], z = base[2];
     if ((unsigned)x < (unsigned)(g->res[0] - 1) && (unsigned)y < (unsigned)(g->res[1] - 1) &&
-        (unsigned)z < (unsigned)(g->res[2] - 1) && (x & BRICK_MASK) != BRICK_MASK &&
-        (y & BRICK_MASK) != BRICK_MASK && (z & BRICK_MASK) != BRICK_MASK) {
-        /* Common case: all eight voxels inside the extent and in one brick. */
+        (unsigned)z < (unsigned)(g->res[2] - 1) &&
+        (g->dense || ((x & BRICK_MASK) != BRICK_MASK && (y & BRICK_MASK) != BRICK_MASK &&
+                      (z & BRICK_MASK) != BRICK_MASK))) {
+        /* Common case: all eight voxels inside the extent and in one brick
+         * (or anywhere in a dense grid). */
         int64_t o = local_offset(g, x, y, z);
         if (o < 0) {
             for (int c = 0; c < ch; c++)
@@ -520,7 +630,9 @@ void grid_eval(const grid *g, vec3 p_world, float *out)
             return;
         }
         const float *p = g->brick_data + o;
-        const int sx = ch, sy = GRID_BRICK * ch, sz = GRID_BRICK * GRID_BRICK * ch;
+        const size_t sx = (size_t)ch;
+        const size_t sy = g->dense ? (size_t)g->res[0] * sx : GRID_BRICK * sx;
+        const size_t sz = g->dense ? (size_t)g->res[1] * sy : GRID_BRICK * sy;
         v[0] = p;
         v[1] = p + sx;
         v[2] = p + sy;
@@ -791,14 +903,15 @@ pbdr_status majorant_grid_build(pbdr_context *ctx, majorant_grid *m, const grid 
                         }
                     continue;
                 }
-                const float *brick = g->brick_data + (size_t)b * brick_floats(g);
+                size_t sy, sz;
+                const float *brick = brick_origin(g, b, bx, by, bz, &sy, &sz);
                 int x0 = bx * GRID_BRICK, y0 = by * GRID_BRICK, z0 = bz * GRID_BRICK;
                 int x1 = x0 + GRID_BRICK < g->res[0] ? x0 + GRID_BRICK : g->res[0];
                 int y1 = y0 + GRID_BRICK < g->res[1] ? y0 + GRID_BRICK : g->res[1];
                 int z1 = z0 + GRID_BRICK < g->res[2] ? z0 + GRID_BRICK : g->res[2];
                 for (int z = z0; z < z1; z++)
                     for (int y = y0; y < y1; y++) {
-                        const float *vrow = brick + (size_t)(((z - z0) * GRID_BRICK + (y - y0)) * GRID_BRICK) * g->channels;
+                        const float *vrow = brick + (size_t)(z - z0) * sz + (size_t)(y - y0) * sy;
                         for (int x = x0; x < x1; x++) {
                             float v = max_channel(vrow + (size_t)(x - x0) * g->channels, g->channels);
                             for (int ez = ax[2].voxel_start[z]; ez < ax[2].voxel_start[z + 1]; ez++)

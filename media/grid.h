@@ -35,8 +35,16 @@ typedef struct grid {
     int res[3];               /* extent in voxels */
     int bricks[3];            /* ceil(res / GRID_BRICK) */
     int32_t *brick_index;     /* bricks[0]*bricks[1]*bricks[2], x fastest; -1 = empty brick */
-    float *brick_data;        /* brick_count * GRID_BRICK_VOXELS * channels; voxel x fastest, channels interleaved */
+    float *brick_data;        /* brick_count * GRID_BRICK_VOXELS * channels; voxel x fastest, channels interleaved
+                                 (dense: res[0] * res[1] * res[2] * channels, see below) */
     size_t brick_count;
+    /* Dense storage: every brick is stored (brick_index[b] = b) and
+     * brick_data holds the extent as one array, x fastest, then y, then z
+     * (voxel (x, y, z) local at ((z * res[1] + y) * res[0] + x) * channels),
+     * without padding -- a (z, y, x[, c]) array for callers such as NumPy.
+     * Chosen when every brick holds data (grid_create_dense) or on request
+     * (grid_make_dense). */
+    int dense;
     size_t brick_alloc;       /* bricks brick_data has room for (>= brick_count) */
     float background[3];      /* value of empty bricks (and outside, for GRID_OUTSIDE_BACKGROUND) */
     grid_outside outside;
@@ -70,6 +78,20 @@ pbdr_status grid_create_dense(pbdr_context *ctx, grid *g, const int res[3], int 
  * for grid_set_voxel. */
 pbdr_status grid_create_empty(pbdr_context *ctx, grid *g, const int origin[3], const int res[3], int channels,
                               const float background[3], grid_outside outside);
+/* The same with dense storage (grid.dense): every voxel stored from the
+ * start, holding the background. */
+pbdr_status grid_create_filled(pbdr_context *ctx, grid *g, const int origin[3], const int res[3], int channels,
+                               const float background[3], grid_outside outside);
+
+/* Converts a grid to dense storage in place (empty bricks become stored
+ * voxels holding the background); the data moves, so pointers into
+ * brick_data and buffers laid out like it (gradients) are stale after it.
+ * No-op for a dense grid. */
+pbdr_status grid_make_dense(pbdr_context *ctx, grid *g);
+
+/* Floats of stored voxel data (the length of brick_data, and of a gradient
+ * buffer laid out like it). */
+size_t grid_stored_floats(const grid *g);
 
 /* Writes one voxel (index coordinates, inside the extent), allocating its
  * brick when needed. Not thread-safe. */
@@ -112,7 +134,8 @@ int grid_eval_weights(const grid *g, vec3 p_world, int64_t offset[8], float weig
  * outside the grid's bounds. */
 int grid_eval_gradient(const grid *g, vec3 p_world, float *out);
 
-/* Resolves an index coordinate to the offset of its stored voxel, or -1. */
+/* Resolves an index coordinate to the offset of its stored voxel (after the
+ * outside rule), or -1. */
 int64_t grid_voxel_offset(const grid *g, int i, int j, int k);
 
 /* Bytes of voxel storage (bricks plus index). */

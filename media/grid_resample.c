@@ -28,7 +28,11 @@ pbdr_status grid_resample(pbdr_context *ctx, const grid *src, const int res[3], 
         place.m[4 * a + 3] = src->origin[a] - 0.5 + 0.5 * s;
     }
     int origin[3] = {0, 0, 0};
-    pbdr_status st = grid_create_empty(ctx, out, origin, res, src->channels, src->background, src->outside);
+    /* Every voxel is written below (even background values): the topology
+     * of a resampled parameter must not depend on its values, so that
+     * optimiser moments resampled later land on the same voxels. So the new
+     * grid is dense from the start. */
+    pbdr_status st = grid_create_filled(ctx, out, origin, res, src->channels, src->background, src->outside);
     if (st != PBDR_OK)
         return st;
     mat4 itw = mat4_mul(&src->index_to_world, &place);
@@ -41,9 +45,6 @@ pbdr_status grid_resample(pbdr_context *ctx, const grid *src, const int res[3], 
         grid_free(out);
         return st;
     }
-    /* Every voxel is written (even background values): the topology of a
-     * resampled parameter must not depend on its values, so that optimiser
-     * moments resampled later land on the same voxels. */
     float v[3];
     for (int k = 0; k < res[2]; k++)
         for (int j = 0; j < res[1]; j++)
@@ -64,6 +65,19 @@ pbdr_status grid_resample_values(pbdr_context *ctx, const grid *src, const float
     /* Evaluate a copy of src whose voxels hold src_values at dst's stored voxels. */
     grid tmp = *src;
     tmp.brick_data = (float *)src_values;
+    if (dst->dense) {
+        float *out = dst_values;
+        for (int k = 0; k < dst->res[2]; k++)
+            for (int j = 0; j < dst->res[1]; j++)
+                for (int i = 0; i < dst->res[0]; i++, out += dst->channels) {
+                    vec3 p = mat4_point(&dst->index_to_world, v3((float)(dst->origin[0] + i),
+                                                                 (float)(dst->origin[1] + j),
+                                                                 (float)(dst->origin[2] + k)));
+                    grid_eval(&tmp, p, out);
+                }
+        (void)ctx;
+        return PBDR_OK;
+    }
     size_t per_brick = (size_t)GRID_BRICK_VOXELS * dst->channels;
     size_t slots = (size_t)dst->bricks[0] * dst->bricks[1] * dst->bricks[2];
     for (size_t b = 0; b < slots; b++) {

@@ -13,6 +13,7 @@
 #include "core/context.h"
 #include "media/grid.h"
 #include "media/grid_io.h"
+#include "media/grid_resample.h"
 
 /* Deterministic, so failures reproduce. */
 static uint64_t rng_state = 0x9e3779b97f4a7c15ull;
@@ -1069,5 +1070,149 @@ TEST(grid_majorant_track_is_a_poisson_process)
     majorant_grid_free(&m);
     grid_free(&g);
     free(data);
+    pbdr_context_release(ctx);
+}
+
+/* The value a lookup's weights reconstruct from a grid's own storage. */
+static void weights_value(const grid *g, vec3 p, float *out)
+{
+    int64_t off[8];
+    float w[8];
+    int n = grid_eval_weights(g, p, off, w);
+    for (int c = 0; c < g->channels; c++) {
+        double sum = 0;
+        for (int e = 0; e < n; e++)
+            sum += (double)w[e] * (off[e] < 0 ? g->background[c] : g->brick_data[off[e] + c]);
+        out[c] = (float)sum;
+    }
+}
+
+/* Counts lookups (value, weights, spatial gradient, voxel) that differ
+ * bitwise between two grids holding the same voxels, at random points
+ * spread a few voxels past the extent. */
+static int count_lookup_differences(const grid *a, const grid *b, int points)
+{
+    int differ = 0;
+    for (int s = 0; s < points; s++) {
+        vec3 x = v3(rng_range(-3.f, (float)a->res[0] + 3.f), rng_range(-3.f, (float)a->res[1] + 3.f),
+                    rng_range(-3.f, (float)a->res[2] + 3.f));
+        vec3 p = mat4_point(&a->index_to_world, v3((float)a->origin[0] + x.x, (float)a->origin[1] + x.y,
+                                                     (float)a->origin[2] + x.z));
+        float va[3], vb[3], wa[3], wb[3], ga[9] = {0}, gb[9] = {0};
+        grid_eval(a, p, va);
+        grid_eval(b, p, vb);
+        weights_value(a, p, wa);
+        weights_value(b, p, wb);
+        int ha = grid_eval_gradient(a, p, ga), hb = grid_eval_gradient(b, p, gb);
+        int n = a->channels;
+        differ += memcmp(va, vb, n * sizeof *va) != 0 || memcmp(wa, wb, n * sizeof *wa) != 0 || ha != hb ||
+                  memcmp(ga, gb, sizeof ga) != 0;
+        int i = a->origin[0] + (int)floorf(x.x), j = a->origin[1] + (int)floorf(x.y), k = a->origin[2] + (int)floorf(x.z);
+        grid_voxel(a, i, j, k, va);
+        grid_voxel(b, i, j, k, vb);
+        differ += memcmp(va, vb, n * sizeof *va) != 0;
+    }
+    return differ;
+}
+
+static int majorants_equal(pbdr_context *ctx, const grid *a, const grid *b, int cell_size)
+{
+    majorant_grid ma, mb;
+    if (majorant_grid_build(ctx, &ma, a, cell_size, 1.3f) != PBDR_OK)
+        return 0;
+    if (majorant_grid_build(ctx, &mb, b, cell_size, 1.3f) != PBDR_OK) {
+        majorant_grid_free(&ma);
+        return 0;
+    }
+    size_t n = (size_t)ma.res[0] * ma.res[1] * ma.res[2];
+    int same = memcmp(ma.res, mb.res, sizeof ma.res) == 0 && ma.outside == mb.outside &&
+               memcmp(ma.max, mb.max, n * sizeof *ma.max) == 0;
+    majorant_grid_free(&ma);
+    majorant_grid_free(&mb);
+    return same;
+}
+
+/* Dense storage (grid.dense) holds the extent as one (z, y, x[, c]) array
+ * and reads exactly as brick storage of the same voxels: every lookup, its
+ * weights and spatial gradient, the voxel reads after each outside rule and
+ * the majorant cells agree bit for bit; writes (voxels, boxes) land alike.
+ * Grids whose bricks all hold data are stored densely when built, others on
+ * request (grid_make_dense), and a resampled grid is dense. */
+TEST(grid_dense_storage_reads_as_bricks)
+{
+    pbdr_context *ctx = test_context(0);
+    const int origin[3] = {-13, 5, 2}, res[3] = {37, 21, 30};
+    const double scale[3] = {0.3, 0.2, 0.25}, shift[3] = {1.0, -2.0, 0.5};
+    mat4 itw;
+    double inv[12];
+    make_transform(&itw, inv, scale, 0.4, shift);
+    int points = test_sanitized() ? 300 : 3000;
+    for (int mi = 0; mi < 4; mi++)
+        for (int channels = 1; channels <= 3; channels += 2) {
+            const float bg[3] = {0.25f, 0.5f, 0.125f};
+            float *data = make_data(res, channels, bg); /* x < 8 is background: empty bricks */
+            grid sparse, dense;
+            REQUIRE_OK(ctx, grid_create_dense(ctx, &sparse, res, channels, data, bg, all_modes[mi]));
+            REQUIRE_OK(ctx, grid_create_dense(ctx, &dense, res, channels, data, bg, all_modes[mi]));
+            CHECK(!sparse.dense && sparse.brick_count < (size_t)sparse.bricks[0] * sparse.bricks[1] * sparse.bricks[2]);
+            REQUIRE_OK(ctx, grid_make_dense(ctx, &dense));
+            CHECK(dense.dense && grid_stored_floats(&dense) == (size_t)res[0] * res[1] * res[2] * channels);
+            /* The layout is the input's own: x fastest, then y, then z. */
+            CHECK(memcmp(dense.brick_data, data, grid_stored_floats(&dense) * sizeof(float)) == 0);
+            CHECK(dense.min_value == sparse.min_value && dense.max_value == sparse.max_value);
+            for (int e = 0; e < 2; e++) {
+                grid *g = e ? &dense : &sparse;
+                g->origin[0] = origin[0], g->origin[1] = origin[1], g->origin[2] = origin[2];
+                REQUIRE_OK(ctx, grid_set_transform(ctx, g, &itw));
+            }
+            int differ = count_lookup_differences(&sparse, &dense, points);
+            CHECK_MSG(differ == 0, "%s, %d channels: %d of %d lookups differ", mode_name(all_modes[mi]), channels,
+                      differ, points);
+            CHECK_MSG(majorants_equal(ctx, &sparse, &dense, 4) && majorants_equal(ctx, &sparse, &dense, 5),
+                      "%s, %d channels: majorant cells differ", mode_name(all_modes[mi]), channels);
+            /* Writes: a box across brick borders and single voxels. */
+            const float v[3] = {7.f, -2.f, 3.5f};
+            const int lo[3] = {origin[0] + 3, origin[1] + 6, origin[2] + 7},
+                      hi[3] = {origin[0] + 20, origin[1] + 20, origin[2] + 9};
+            for (int e = 0; e < 2; e++) {
+                grid *g = e ? &dense : &sparse;
+                REQUIRE_OK(ctx, grid_fill_box(ctx, g, lo, hi, v));
+                REQUIRE_OK(ctx, grid_set_voxel(ctx, g, origin[0], origin[1] + 20, origin[2] + 29, v));
+                REQUIRE_OK(ctx, grid_set_voxel(ctx, g, origin[0] + 36, origin[1], origin[2], v));
+            }
+            differ = count_lookup_differences(&sparse, &dense, points);
+            CHECK_MSG(differ == 0, "after writes, %s, %d channels: %d lookups differ", mode_name(all_modes[mi]),
+                      channels, differ);
+            CHECK(dense.min_value == sparse.min_value && dense.max_value == sparse.max_value);
+            grid_free(&sparse);
+            grid_free(&dense);
+            free(data);
+        }
+
+    /* Every brick holding data: dense when built, and reading as a grid that
+     * stored the same voxels brick by brick. */
+    const float bg[3] = {0.f, 0.f, 0.f};
+    size_t n = (size_t)res[0] * res[1] * res[2];
+    float *full = malloc(n * sizeof *full);
+    for (size_t e = 0; e < n; e++)
+        full[e] = 0.1f + rng_float();
+    grid d, b, up;
+    REQUIRE_OK(ctx, grid_create_dense(ctx, &d, res, 1, full, bg, GRID_OUTSIDE_CLAMP));
+    REQUIRE_OK(ctx, grid_create_empty(ctx, &b, NULL, res, 1, bg, GRID_OUTSIDE_CLAMP));
+    for (int k = 0; k < res[2]; k++)
+        for (int j = 0; j < res[1]; j++)
+            for (int i = 0; i < res[0]; i++)
+                REQUIRE_OK(ctx, grid_set_voxel(ctx, &b, i, j, k, full + i + (size_t)res[0] * (j + (size_t)res[1] * k)));
+    CHECK(d.dense && !b.dense);
+    CHECK(grid_memory_bytes(&d) < grid_memory_bytes(&b)); /* no padding past the extent */
+    int differ = count_lookup_differences(&b, &d, points);
+    CHECK_MSG(differ == 0, "full grid: %d lookups differ", differ);
+    const int coarse[3] = {19, 11, 15};
+    REQUIRE_OK(ctx, grid_resample(ctx, &b, coarse, &up));
+    CHECK(up.dense && grid_stored_floats(&up) == (size_t)19 * 11 * 15);
+    grid_free(&up);
+    grid_free(&d);
+    grid_free(&b);
+    free(full);
     pbdr_context_release(ctx);
 }

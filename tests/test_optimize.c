@@ -3,6 +3,7 @@
  * the picture, a small cloud reconstruction, resuming a killed run, and the
  * same reconstruction shared by 1 and 3 MPI processes. */
 #include <dirent.h>
+#include <stddef.h>
 #include <math.h>
 #include <signal.h>
 #include <stdio.h>
@@ -180,6 +181,84 @@ TEST(optimize_adam_matches_hand_step)
     pbdr_context_release(ctx);
 }
 
+/* One blob in the cube's corner: most bricks hold only zeros. */
+static double corner_blob(double x, double y, double z)
+{
+    double a = (x - 0.3) * (x - 0.3) + (y - 0.3) * (y - 0.3) + (z - 0.3) * (z - 0.3);
+    return a < 0.04 ? 3.0 * (1.0 - a / 0.04) : 0.0;
+}
+
+/* The public grid layout (pbdr.h) as an API user reads it: a sparse grid's
+ * voxels found through the documented brick formula, and after
+ * pbdr_param_grid_make_dense through the (z, y, x) formula -- the same
+ * values, the same image bit for bit (dense storage reads as bricks); a
+ * caller with an older, shorter pbdr_grid_layout is refused a dense grid;
+ * make_dense after the gradient is enabled is refused. */
+TEST(optimize_public_grid_layout_bricks_and_dense)
+{
+    pbdr_context *ctx = test_context(0);
+    char vol[4096];
+    snprintf(vol, sizeof vol, "%s/corner20.vol", test_tmpdir());
+    const int n = 20;
+    write_vol(ctx, vol, n, corner_blob);
+    pbdr_scene *sc = load_xml(ctx, cloud_xml("corner20.vol", 1, 24, 16));
+    pbdr_param *h = NULL;
+    REQUIRE_OK(ctx, pbdr_scene_find_param(ctx, sc, "cloud.sigma_t.data", &h));
+    pbdr_grid_layout l = {.size = sizeof l};
+    REQUIRE_OK(ctx, pbdr_param_grid_layout(ctx, h, &l));
+    CHECK(!l.dense && l.res[0] == n && l.brick_size == 8 && l.bricks[0] == 3);
+    CHECK(l.brick_count > 0 && l.brick_count < 27);
+    float *bricks = malloc((size_t)n * n * n * sizeof *bricks);
+    const float *data = pbdr_param_data(h);
+    int b = l.brick_size;
+    for (int z = 0; z < n; z++)
+        for (int y = 0; y < n; y++)
+            for (int x = 0; x < n; x++) {
+                int32_t k = l.brick_index[x / b + l.bricks[0] * (y / b + l.bricks[1] * (z / b))];
+                size_t off = ((size_t)k * b * b * b + x % b + b * (y % b + b * (z % b))) * l.channels;
+                bricks[((size_t)z * n + y) * n + x] = k < 0 ? l.background[0] : data[off];
+            }
+    image before = render(ctx, sc, 0, 16, 3);
+    /* an older caller: its struct ends before `dense` */
+    pbdr_grid_layout old = {.size = offsetof(pbdr_grid_layout, dense)};
+    REQUIRE_OK(ctx, pbdr_param_grid_layout(ctx, h, &old));
+
+    REQUIRE_OK(ctx, pbdr_param_grid_make_dense(ctx, h));
+    REQUIRE_OK(ctx, pbdr_param_grid_layout(ctx, h, &l));
+    CHECK(l.dense && l.brick_count == 27 && pbdr_param_size(h) == (size_t)n * n * n);
+    data = pbdr_param_data(h);
+    int differ = 0, nonzero = 0;
+    for (int z = 0; z < n; z++)
+        for (int y = 0; y < n; y++)
+            for (int x = 0; x < n; x++) {
+                float v = data[(((size_t)z * l.res[1] + y) * l.res[0] + x) * l.channels];
+                differ += v != bricks[((size_t)z * n + y) * n + x];
+                nonzero += v != 0.f;
+            }
+    CHECK_MSG(differ == 0 && nonzero > 0, "%d voxels differ between the layouts (%d nonzero)", differ, nonzero);
+    image after = render(ctx, sc, 0, 16, 3);
+    CHECK_MSG(image_rmse(&before, &after) == 0.0, "the dense grid renders differently: rmse %g",
+              image_rmse(&before, &after));
+    old.size = offsetof(pbdr_grid_layout, dense);
+    CHECK(pbdr_param_grid_layout(ctx, h, &old) == PBDR_ERROR_UNSUPPORTED);
+    CHECK(strstr(pbdr_last_error(ctx), "stored densely") != NULL);
+
+    pbdr_scene *other = load_xml(ctx, cloud_xml("corner20.vol", 1, 24, 16));
+    pbdr_param *q = NULL;
+    REQUIRE_OK(ctx, pbdr_scene_find_param(ctx, other, "cloud.sigma_t.data", &q));
+    REQUIRE_OK(ctx, pbdr_param_enable_grad(ctx, q));
+    CHECK(pbdr_param_grid_make_dense(ctx, q) == PBDR_ERROR_INVALID_ARGUMENT);
+    pbdr_param *albedo = NULL;
+    if (pbdr_scene_find_param(ctx, other, "cloud.albedo.value", &albedo) == PBDR_OK)
+        CHECK(pbdr_param_grid_make_dense(ctx, albedo) == PBDR_ERROR_INVALID_ARGUMENT);
+    image_free(&before);
+    image_free(&after);
+    free(bricks);
+    pbdr_scene_release(other);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
+
 /* ------------------------------------------------------------ upsampling */
 
 TEST(optimize_upsample_keeps_image)
@@ -204,7 +283,7 @@ TEST(optimize_upsample_keeps_image)
     /* The medium keeps its grid; the parameter follows the new voxels. */
     CHECK(sc->media[0]->sigma_t_grid == g && p->owner == g);
     CHECK(g->res[0] == 32 && g->res[1] == 32 && g->res[2] == 32);
-    CHECK(p->shape[0] == 32 && p->size == g->brick_count * GRID_BRICK_VOXELS && p->size == 32 * 32 * 32);
+    CHECK(p->shape[0] == 32 && g->dense && p->size == grid_stored_floats(g) && p->size == 32 * 32 * 32);
     CHECK(p->data == g->brick_data && p->grad && g->grad == p->grad && g->version > version);
     CHECK(opt.slots[0].p == p);
     REQUIRE_OK(ctx, adam_step(ctx, &opt)); /* the moments have the new size (valgrind/asan would see otherwise) */

@@ -342,13 +342,13 @@ static pbdr_status medium_params(builder *b, medium *m)
     if (st == PBDR_OK && m->type == MEDIUM_HETEROGENEOUS) {
         grid *g = m->sigma_t_grid;
         st = add_param(b, "sigma_t.data", PBDR_PARAM_GRID, g->brick_data,
-                       g->brick_count * GRID_BRICK_VOXELS * g->channels, g->res, &g->version, 0.f, INFINITY, g,
+                       grid_stored_floats(g), g->res, &g->version, 0.f, INFINITY, g,
                        &g->grad);
     }
     if (st == PBDR_OK && m->albedo_grid) {
         grid *g = m->albedo_grid;
         st = add_param(b, "albedo.data", PBDR_PARAM_GRID, g->brick_data,
-                       g->brick_count * GRID_BRICK_VOXELS * g->channels, g->res, &g->version, 0.f, 1.f, g, &g->grad);
+                       grid_stored_floats(g), g->res, &g->version, 0.f, 1.f, g, &g->grad);
     } else if (st == PBDR_OK) {
         st = add_param(b, "albedo.value", PBDR_PARAM_RGB, &m->albedo.x, 3, NULL, &m->version, 0.f, 1.f, m,
                        &m->grad_albedo);

@@ -273,7 +273,7 @@ static pbdr_status build_texture_volume(builder *b, xml_node *v, texture_use use
     t->channels = use.channels;
     t->volume = g;
     *out = t;
-    return add_use_param(b, "data", PBDR_PARAM_GRID, g->brick_data, g->brick_count * GRID_BRICK_VOXELS * g->channels,
+    return add_use_param(b, "data", PBDR_PARAM_GRID, g->brick_data, grid_stored_floats(g),
                          g->res, &g->version, use, g, &g->grad);
 }
 

@@ -64,7 +64,7 @@ def fit(iterations=40, n=8, res=24, spp=8, lr=0.5, init=1.0, tv=1e-4, threads=No
         targets = [torch.from_numpy(reference.render(spp=64, seed=1000 + v, sensor=v)) for v in range(len(VIEWS))]
         scene = ctx.load_scene_string(xml, base_dir=tmp, grid="init.vol", res=res)
     p = scene.param("smoke.sigma_t.data")
-    sigma = pbdr.torch.tensor(p)  # pbdr's bricks: all stored (a constant grid)
+    sigma = pbdr.torch.tensor(p)  # (z, y, x) over pbdr's storage: a constant grid is stored densely
     opt = torch.optim.Adam([sigma], lr=lr)
     first_err = np.sqrt(np.mean((p.dense() - truth) ** 2))
     first = image_loss(scene, targets)

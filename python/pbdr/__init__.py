@@ -446,7 +446,9 @@ class Scene:
 # --------------------------------------------------------------- parameters
 
 class GridLayout:
-    """Where a grid parameter's voxels are stored (pbdr_grid_layout): the
+    """Where a grid parameter's voxels are stored (pbdr_grid_layout). A
+    dense grid (every brick holding data, or after Param.make_dense())
+    stores its extent as one C-order (z, y, x[, c]) array. Otherwise the
     extent is cut into bricks of brick_size^3 voxels and only the bricks
     holding a voxel other than the background are stored, one after the
     other. brick_index[bz, by, bx] is the stored brick's number or -1."""
@@ -458,6 +460,7 @@ class GridLayout:
         self.res = tuple(l.res)                 # x, y, z
         self.bricks = tuple(l.bricks)           # x, y, z
         self.brick_count = l.brick_count
+        self.dense = bool(l.dense)
         n = self.bricks[0] * self.bricks[1] * self.bricks[2]
         index = np.ctypeslib.as_array(l.brick_index, (n,)) if n and l.brick_index else np.zeros(0, np.int32)
         self.brick_index = index.reshape(self.bricks[2], self.bricks[1], self.bricks[0]).copy()
@@ -486,9 +489,10 @@ class Param:
 
     data / grad: NumPy arrays over pbdr's own buffers (no copy). Shapes:
     float (1,), rgb (3,), texture (h, w, c), array (rows, columns), e.g.
-    vertex positions (n, 3); grid: the stored bricks, (bricks, B, B, B[, c])
-    with voxels (z, y, x) inside each brick (see layout, dense(),
-    set_dense() and blocks())."""
+    vertex positions (n, 3); grid: (z, y, x[, c]) when it is stored densely
+    (layout.dense: every brick holds data, or after make_dense()), else the
+    stored bricks, (bricks, B, B, B[, c]) with voxels (z, y, x) inside each
+    brick (see layout, dense(), set_dense(), blocks() and make_dense())."""
 
     def __init__(self, scene, handle, info):
         self.scene = scene
@@ -500,13 +504,7 @@ class Param:
         self.no_derivative = info.no_derivative.decode() if info.no_derivative else None
         self.layout = None
         if self.kind == "grid":
-            l = _lib.GridLayout.new()
-            scene.context._check(lib.pbdr_param_grid_layout(scene.context.handle, handle, ctypes.byref(l)),
-                                 "grid layout of %r" % self.name)
-            self.layout = GridLayout(l, scene)
-            b = self.layout.brick_size
-            self.shape = (self.layout.brick_count, b, b, b) + \
-                ((self.layout.channels,) if self.layout.channels > 1 else ())
+            self._read_layout()
         elif self.kind == "float":
             self.shape = (1,)
         elif self.kind == "rgb":
@@ -517,6 +515,20 @@ class Param:
 
     def __repr__(self):
         return "<pbdr.Param %r %s %s>" % (self.name, self.kind, self.shape)
+
+    def _read_layout(self):
+        l = _lib.GridLayout.new()
+        self.scene.context._check(lib.pbdr_param_grid_layout(self.scene.context.handle, self.handle,
+                                                             ctypes.byref(l)), "grid layout of %r" % self.name)
+        self.layout = GridLayout(l, self.scene)
+        self.size = lib.pbdr_param_size(self.handle)
+        self._dense_cache = None
+        if self.layout.dense:
+            self.shape = self.layout.shape
+        else:
+            b = self.layout.brick_size
+            self.shape = (self.layout.brick_count, b, b, b) + \
+                ((self.layout.channels,) if self.layout.channels > 1 else ())
 
     @property
     def data(self):
@@ -553,7 +565,9 @@ class Param:
         """For every voxel of the dense (z, y, x) extent, its float offset
         in the brick storage divided by channels (-1: not stored)."""
         l = self._grid()
-        if getattr(self, "_dense_cache", None) is None:
+        if getattr(self, "_dense_cache", None) is None and l.dense:
+            self._dense_cache = np.arange(l.res[0] * l.res[1] * l.res[2], dtype=np.int64).reshape(l.shape[:3])
+        elif getattr(self, "_dense_cache", None) is None:
             b = l.brick_size
             z, y, x = np.meshgrid(np.arange(l.res[2]), np.arange(l.res[1]), np.arange(l.res[0]), indexing="ij")
             brick = l.brick_index[z // b, y // b, x // b].astype(np.int64)
@@ -589,13 +603,26 @@ class Param:
         self.data.reshape(-1, l.channels)[idx[~missing]] = v[~missing]
         self.changed()
 
+    def make_dense(self):
+        """Stores the grid densely (pbdr_param_grid_make_dense), so that
+        data and grad are (z, y, x[, c]) views; voxels of bricks that were
+        not stored hold the background. Before enable_grad() (and before an
+        optimiser over it): InvalidArgumentError after. Views taken before
+        are stale. Returns self."""
+        self._grid()
+        self.scene.context._check(lib.pbdr_param_grid_make_dense(self.scene.context.handle, self.handle),
+                                  "make_dense(%r)" % self.name)
+        self._read_layout()
+        return self
+
     def blocks(self, grad=False):
-        """A zero-copy 6-D view (Bz, B, By, B, Bx, B[, c]) of a grid whose
-        bricks are all stored in index order (a dense grid): voxel (z, y, x)
-        is v[z // B, z % B, y // B, y % B, x // B, x % B]. None otherwise."""
+        """A zero-copy 6-D view (Bz, B, By, B, Bx, B[, c]) of a brick-stored
+        grid whose bricks are all stored in index order: voxel (z, y, x) is
+        v[z // B, z % B, y // B, y % B, x // B, x % B]. None otherwise (a
+        dense grid's data already is the (z, y, x) array)."""
         l = self._grid()
         n = l.bricks[0] * l.bricks[1] * l.bricks[2]
-        if l.brick_count != n or not np.array_equal(l.brick_index.ravel(), np.arange(n)):
+        if l.dense or l.brick_count != n or not np.array_equal(l.brick_index.ravel(), np.arange(n)):
             return None
         src = self.grad if grad else self.data
         if src is None:

@@ -59,7 +59,7 @@ class GridLayout(Struct):
     _fields_ = [("size", ctypes.c_size_t), ("channels", ctypes.c_int), ("brick_size", ctypes.c_int),
                 ("origin", ctypes.c_int * 3), ("res", ctypes.c_int * 3), ("bricks", ctypes.c_int * 3),
                 ("brick_count", ctypes.c_size_t), ("brick_index", ctypes.POINTER(ctypes.c_int32)),
-                ("background", ctypes.c_float * 3), ("index_to_world", ctypes.c_double * 16)]
+                ("background", ctypes.c_float * 3), ("index_to_world", ctypes.c_double * 16), ("dense", ctypes.c_int)]
 
 
 PROGRESS_FN = ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_size_t, ctypes.c_size_t)
@@ -127,6 +127,7 @@ _SIGNATURES = [
     ("pbdr_param_size", ctypes.c_size_t, [P]),
     ("pbdr_param_name", ctypes.c_char_p, [P]),
     ("pbdr_param_grid_layout", ctypes.c_int, [P, P, ctypes.POINTER(GridLayout)]),
+    ("pbdr_param_grid_make_dense", ctypes.c_int, [P, P]),
     ("pbdr_param_changed", ctypes.c_int, [P, P]),
     ("pbdr_param_enable_grad", ctypes.c_int, [P, P]),
     ("pbdr_param_grad", c_float_p, [P]),

@@ -127,11 +127,14 @@ def render(scene, params, values, spp=None, seed=None, sensor=0, adjoint_spp=Non
 
 def grid_dense(param, values):
     """A differentiable dense (z, y, x[, c]) view of a grid parameter's
-    brick tensor (e.g. for a smoothness term): a gather through the
-    layout's brick index; voxels not stored read the background."""
+    tensor (e.g. for a smoothness term): the tensor itself for a densely
+    stored grid, else a gather through the layout's brick index (voxels not
+    stored read the background)."""
     l = param.layout
     if l is None:
         raise InvalidArgumentError("%r is not a grid" % param.name)
+    if l.dense:
+        return values.reshape(l.shape)  # the storage already is the (z, y, x[, c]) array
     idx = torch.from_numpy(param._dense_index())
     flat = values.reshape(-1, l.channels)
     bg = torch.from_numpy(np.asarray(l.background, np.float32))

@@ -280,25 +280,27 @@ def _cloud(tmp, density, res=8, albedo=None):
 
 def test_grid_layout_dense_and_blocks(tmp):
     rng = np.random.default_rng(2)
-    res = 12  # not a multiple of the brick size: padded bricks
+    res = 12  # not a multiple of the brick size
     dens = rng.uniform(0.5, 3.0, (res, res + 2, res + 4)).astype(np.float32)  # (z, y, x)
     sc = _cloud(tmp, dens, res)
     p = sc.param("smoke.sigma_t.data")
     l = p.layout
     assert p.kind == "grid" and l.channels == 1 and l.res == (res + 4, res + 2, res), l.res
-    assert l.shape == dens.shape and p.data.shape == (l.brick_count, 8, 8, 8)
+    # every brick holds data: stored densely, data is the (z, y, x) array itself
+    assert l.dense and l.shape == dens.shape and p.data.shape == dens.shape and p.blocks() is None
+    check_close(p.data, dens, 0, "data is the file's (z, y, x) array")
     check_close(p.dense(), dens, 0, "dense() is the file's (z, y, x) array")
     # voxel centres: (x + 0.5) / res_x of the unit cube (Mitsuba's convention)
     m = l.voxel_to_world()
     z, y, x = 3, 5, 7
     w = m @ np.array([z, y, x, 1.0])
     check_close(w[:3], [(x + 0.5) / (res + 4), (y + 0.5) / (res + 2), (z + 0.5) / res], 1e-6, "voxel_to_world")
-    b = p.blocks()
-    assert b is not None and np.shares_memory(b, p.data)
-    assert b[z // 8, z % 8, y // 8, y % 8, x // 8, x % 8] == dens[z, y, x]
-    b[z // 8, z % 8, y // 8, y % 8, x // 8, x % 8] = 9.0  # through the zero-copy view
+    view = p.data
+    assert view.ctypes.data == ctypes.cast(lib.pbdr_param_data(p.handle), ctypes.c_void_p).value
+    assert view[z, y, x] == dens[z, y, x]
+    view[z, y, x] = 9.0  # through the zero-copy view
     p.changed()
-    assert p.dense()[z, y, x] == 9.0
+    assert p.dense()[z, y, x] == 9.0 and p.data[z, y, x] == 9.0
     # set_dense writes the stored voxels: the render equals a scene loaded with them
     new = dens * 0.5
     p.set_dense(new)
@@ -309,7 +311,7 @@ def test_grid_layout_dense_and_blocks(tmp):
     sc.adjoint(np.ones_like(img), spp=4, seed=4)
     gd = p.dense(grad=True)
     assert gd.shape == dens.shape and np.abs(gd).sum() > 0 and np.isfinite(gd).all()
-    assert np.shares_memory(p.blocks(grad=True), p.grad)
+    assert p.grad.shape == dens.shape and p.grad.ctypes.data == ctypes.cast(lib.pbdr_param_grad(p.handle), ctypes.c_void_p).value
     check_close(gd.sum(), p.grad.sum(), 1e-4, "dense gradient holds every stored voxel's gradient")
     expect_raises(pbdr.InvalidArgumentError, sc.param("smoke.albedo.value").dense)
 
@@ -328,6 +330,20 @@ def test_sparse_grid_set_dense_refuses_unstored_bricks(tmp):
     ok = dens * 3
     p.set_dense(ok)
     check_close(p.dense(), ok, 0, "set_dense within the stored brick")
+    ref = sc.render(spp=4, seed=5)
+    # make_dense: the same voxels as a (z, y, x) view over pbdr's storage, the same image
+    p.make_dense()
+    assert p.layout.dense and p.data.shape == dens.shape and p.blocks() is None
+    check_close(p.data, ok, 0, "make_dense keeps every voxel (the unstored ones read the background)")
+    check_close(sc.render(spp=4, seed=5), ref, 0, "make_dense leaves the image as it was")
+    p.data[8:, 8:, 8:] = 4.0  # a brick that was not stored
+    p.changed()
+    assert np.abs(sc.render(spp=4, seed=5) - ref).max() > 0, "a write through the view reaches the render"
+    q = _cloud(tmp, dens, 16).param("smoke.sigma_t.data")  # sparse again, its gradient enabled
+    q.enable_grad()
+    expect_raises(pbdr.InvalidArgumentError, q.make_dense, contains="before enabling its gradient")
+    assert not q.layout.dense and q.data.shape == (1, 8, 8, 8)
+    expect_raises(pbdr.InvalidArgumentError, sc.param("smoke.albedo.value").make_dense)
 
 
 if __name__ == "__main__":
