@@ -86,8 +86,13 @@ pbdr_status build_gridvolume(builder *b, xml_node *n, int bounded, grid **out)
     char *path = xml_resolve_path(b->doc, filename);
     vec3 bmin = v3s(0.f), bmax = v3s(1.f);
     st = is_vdb ? grid_load_vdb(b->ctx, path, grid_name, g) : grid_load_vol(b->ctx, path, g, &bmin, &bmax);
+    /* Every brick stored: the dense layout costs nothing more (less: no
+     * padding) and gives API users a plain (z, y, x) array. */
+    if (st == PBDR_OK && g->brick_count == (size_t)g->bricks[0] * g->bricks[1] * g->bricks[2])
+        st = grid_make_dense(b->ctx, g);
     free(path);
     if (st != PBDR_OK) {
+        grid_free(g);
         free(g);
         pbdr_error_prefix(b->ctx, "%s:%d: volume 'gridvolume'", n->file, n->line);
         return st;
