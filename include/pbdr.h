@@ -167,7 +167,7 @@ typedef enum pbdr_param_kind {
     PBDR_PARAM_FLOAT,   /* one value */
     PBDR_PARAM_RGB,     /* three values */
     PBDR_PARAM_TEXTURE, /* height x width x 3 texels */
-    PBDR_PARAM_GRID,    /* the stored voxels of a sparse grid, brick by brick
+    PBDR_PARAM_GRID,    /* the stored voxels of a grid, brick by brick or dense
                            (pbdr_param_grid_layout; the extent x, y, z in shape) */
     PBDR_PARAM_ARRAY    /* a plain array, e.g. N x 3 vertex positions */
 } pbdr_param_kind;
@@ -207,7 +207,7 @@ PBDR_API pbdr_status pbdr_scene_find_param(pbdr_context *ctx, pbdr_scene *scene,
 PBDR_API pbdr_param *pbdr_scene_param(pbdr_scene *scene, size_t index);
 
 /* Copy-free access to a parameter's values (size floats; grids: the stored
- * voxels brick by brick, textures: rows of RGB texels). Writable: after
+ * voxels, see pbdr_grid_layout; textures: rows of RGB texels). Writable: after
  * writing, call pbdr_param_changed. Owned by the scene. */
 PBDR_API float *pbdr_param_data(pbdr_param *param);
 PBDR_API size_t pbdr_param_size(const pbdr_param *param);
