@@ -32,6 +32,7 @@ pbdr_status adam_init(pbdr_context *ctx, adam *opt, param **params, size_t count
         }
         adam_slot *s = &opt->slots[i];
         s->p = p;
+        s->size = p->size;
         s->m = calloc(p->size ? p->size : 1, sizeof *s->m);
         s->v = calloc(p->size ? p->size : 1, sizeof *s->v);
         opt->count = i + 1;
@@ -51,6 +52,11 @@ pbdr_status adam_step(pbdr_context *ctx, adam *opt)
      * NaN folded into the moments would poison every later step. */
     for (size_t i = 0; i < opt->count; i++) {
         const param *p = opt->slots[i].p;
+        if (opt->slots[i].size != p->size)
+            return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT,
+                             "adam: '%s' now holds %zu values, its moments %zu: it was resampled without this "
+                             "optimiser (pass it along)",
+                             p->name, p->size, opt->slots[i].size);
         for (size_t k = 0; k < p->size; k++) {
             if (!isfinite(p->grad[k]))
                 return pbdr_fail(ctx, PBDR_ERROR_NUMERIC, "adam: the gradient of '%s'[%zu] is %g", p->name, k,
@@ -104,6 +110,7 @@ pbdr_status adam_resize(pbdr_context *ctx, adam *opt, param *p, size_t new_size,
         free(s->v);
         s->m = m;
         s->v = v;
+        s->size = new_size;
     }
     return PBDR_OK;
 }
@@ -132,7 +139,7 @@ pbdr_status adam_load(pbdr_context *ctx, adam *opt, FILE *fp, const char *path)
     for (size_t i = 0; i < opt->count; i++) {
         adam_slot *s = &opt->slots[i];
         uint64_t n;
-        if (fread(&n, sizeof n, 1, fp) != 1 || n != s->p->size || fread(s->m, sizeof(float), n, fp) != n ||
+        if (fread(&n, sizeof n, 1, fp) != 1 || n != s->p->size || n != s->size || fread(s->m, sizeof(float), n, fp) != n ||
             fread(s->v, sizeof(float), n, fp) != n)
             return pbdr_fail(ctx, PBDR_ERROR_PARSE, "%s: truncated or mismatched optimiser state for '%s'", path,
                              s->p->name);

@@ -14,7 +14,9 @@
 
 typedef struct adam_slot {
     param *p;
-    float *m, *v;        /* first and second moments, p->size each */
+    float *m, *v;        /* first and second moments, size each */
+    size_t size;         /* p->size when the moments were made: a parameter resized
+                            behind the optimiser's back is refused, not overrun */
     float lr;            /* absolute learning rate of this parameter */
 } adam_slot;
 

@@ -7,6 +7,7 @@
 #include "adam.h"
 #include "adjoint.h"
 #include "distributed.h"
+#include "optimize.h"
 #include "core/abi.h"
 #include "core/params.h"
 #include "media/grid.h"
@@ -251,4 +252,27 @@ void pbdr_optimizer_release(pbdr_optimizer *opt)
         return;
     adam_free(&opt->adam);
     free(opt);
+}
+
+pbdr_status pbdr_param_grid_resample(pbdr_context *ctx, pbdr_scene *sc, pbdr_param *h, const int res[3],
+                                     pbdr_optimizer *opt)
+{
+    if (!sc || !h || !res)
+        return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "pbdr_param_grid_resample: no scene, parameter or "
+                                                           "resolution");
+    return optimize_upsample_grid(ctx, sc, P(h), res, opt ? &opt->adam : NULL);
+}
+
+int64_t pbdr_param_grid_voxel_offset(const pbdr_param *h, int i, int j, int k)
+{
+    const param *p = (const param *)h;
+    if (!p || p->kind != PBDR_PARAM_GRID)
+        return -1;
+    const grid *g = p->owner;
+    for (int a = 0; a < 3; a++) {
+        int v = a == 0 ? i : a == 1 ? j : k;
+        if ((long long)v < g->origin[a] || (long long)v >= (long long)g->origin[a] + g->res[a])
+            return -1;
+    }
+    return grid_voxel_offset(g, i, j, k);
 }

@@ -267,6 +267,12 @@ PBDR_API pbdr_status pbdr_param_grid_layout(pbdr_context *ctx, const pbdr_param 
  * dense grid. */
 PBDR_API pbdr_status pbdr_param_grid_make_dense(pbdr_context *ctx, pbdr_param *param);
 
+/* The float offset into pbdr_param_data (and pbdr_param_grad) of voxel
+ * (i, j, k) (index coordinates) of a grid parameter, or -1 when that voxel
+ * is not stored (outside the extent, or in an empty brick: it reads the
+ * background). -1 also for a parameter of another kind. */
+PBDR_API int64_t pbdr_param_grid_voxel_offset(const pbdr_param *param, int i, int j, int k);
+
 /* Validates written values (finite, within the parameter's range) and marks
  * derived data (majorant grids, sampling tables) for rebuilding. A NaN or Inf
  * gives PBDR_ERROR_NUMERIC, a value out of range PBDR_ERROR_INVALID_ARGUMENT;
@@ -429,6 +435,16 @@ PBDR_API pbdr_status pbdr_optimizer_create(pbdr_context *ctx, pbdr_param *const 
 PBDR_API pbdr_status pbdr_optimizer_step(pbdr_context *ctx, pbdr_optimizer *opt);
 
 PBDR_API void pbdr_optimizer_release(pbdr_optimizer *opt);
+
+/* Resamples a grid parameter to res (x, y, z) voxels over the same box, each
+ * new voxel a trilinear sample of the current grid (a coarse-to-fine
+ * schedule's upsampling step). The new grid is dense; the data moves (earlier
+ * pbdr_param_data / pbdr_param_grad pointers are stale); an enabled gradient
+ * is reallocated, zeroed. opt (may be NULL) is an optimiser over the
+ * parameter whose Adam moments are resampled alike; an optimiser over it not
+ * passed here refuses its next step. */
+PBDR_API pbdr_status pbdr_param_grid_resample(pbdr_context *ctx, pbdr_scene *scene, pbdr_param *param,
+                                              const int res[3], pbdr_optimizer *opt);
 
 /* -------------------------------------------------------------- distributed */
 

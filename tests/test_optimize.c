@@ -181,11 +181,12 @@ TEST(optimize_adam_matches_hand_step)
     pbdr_context_release(ctx);
 }
 
-/* One blob in the cube's corner: most bricks hold only zeros. */
+/* One smooth blob of compact support in the cube's corner: the bricks
+ * beyond it hold only zeros. */
 static double corner_blob(double x, double y, double z)
 {
-    double a = (x - 0.3) * (x - 0.3) + (y - 0.3) * (y - 0.3) + (z - 0.3) * (z - 0.3);
-    return a < 0.04 ? 3.0 * (1.0 - a / 0.04) : 0.0;
+    double a = (x - 0.35) * (x - 0.35) + (y - 0.35) * (y - 0.35) + (z - 0.35) * (z - 0.35), r2 = 0.09;
+    return a < r2 ? 3.0 * (1.0 - a / r2) * (1.0 - a / r2) : 0.0;
 }
 
 /* The public grid layout (pbdr.h) as an API user reads it: a sparse grid's
@@ -255,6 +256,69 @@ TEST(optimize_public_grid_layout_bricks_and_dense)
     image_free(&after);
     free(bricks);
     pbdr_scene_release(other);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
+
+/* The coarse-to-fine step through pbdr.h alone: pbdr_param_grid_resample
+ * keeps the image (a resampled smooth field), gives a dense grid whose
+ * voxel offsets pbdr_param_grid_voxel_offset reports as the layout says,
+ * resamples the moments of the optimiser passed along (it steps on), and an
+ * optimiser over the parameter not passed refuses its next step instead of
+ * overrunning its moments. */
+TEST(optimize_public_grid_resample_and_voxel_offset)
+{
+    pbdr_context *ctx = test_context(0);
+    char vol[4096];
+    snprintf(vol, sizeof vol, "%s/corner20.vol", test_tmpdir());
+    write_vol(ctx, vol, 20, corner_blob);
+    pbdr_scene *sc = load_xml(ctx, cloud_xml("corner20.vol", 1, 24, 16));
+    pbdr_param *h = NULL;
+    REQUIRE_OK(ctx, pbdr_scene_find_param(ctx, sc, "cloud.sigma_t.data", &h));
+    pbdr_grid_layout l = {.size = sizeof l};
+    REQUIRE_OK(ctx, pbdr_param_grid_layout(ctx, h, &l));
+    /* sparse: offsets follow the brick formula, empty bricks and outside give -1 */
+    int empty = 0, wrong = 0;
+    for (int z = 0; z < 20; z++)
+        for (int y = 0; y < 20; y++)
+            for (int x = 0; x < 20; x++) {
+                int32_t k = l.brick_index[x / 8 + l.bricks[0] * (y / 8 + l.bricks[1] * (z / 8))];
+                int64_t want = k < 0 ? -1 : (int64_t)k * 512 + x % 8 + 8 * (y % 8 + 8 * (z % 8));
+                int64_t got = pbdr_param_grid_voxel_offset(h, l.origin[0] + x, l.origin[1] + y, l.origin[2] + z);
+                wrong += got != want;
+                empty += got < 0;
+            }
+    CHECK_MSG(wrong == 0 && empty > 0, "%d offsets wrong (%d empty)", wrong, empty);
+    CHECK(pbdr_param_grid_voxel_offset(h, l.origin[0] - 1, l.origin[1], l.origin[2]) == -1);
+    CHECK(pbdr_param_grid_voxel_offset(h, l.origin[0], l.origin[1] + 20, l.origin[2]) == -1);
+
+    REQUIRE_OK(ctx, pbdr_param_enable_grad(ctx, h));
+    pbdr_optimizer *passed = NULL, *left = NULL;
+    REQUIRE_OK(ctx, pbdr_optimizer_create(ctx, &h, 1, NULL, &passed));
+    REQUIRE_OK(ctx, pbdr_optimizer_create(ctx, &h, 1, NULL, &left));
+    image before = render(ctx, sc, 0, 256, 5), other = render(ctx, sc, 0, 256, 6);
+    const int res[3] = {40, 40, 40}, bad[3] = {40, 0, 40};
+    CHECK(pbdr_param_grid_resample(ctx, sc, h, bad, passed) == PBDR_ERROR_INVALID_ARGUMENT);
+    CHECK(pbdr_param_size(h) < 20 * 20 * 20); /* a refused resampling leaves the grid as it was */
+    REQUIRE_OK(ctx, pbdr_param_grid_resample(ctx, sc, h, res, passed));
+    REQUIRE_OK(ctx, pbdr_param_grid_layout(ctx, h, &l));
+    CHECK(l.dense && l.res[0] == 40 && pbdr_param_size(h) == 40 * 40 * 40 && pbdr_param_grad(h) != NULL);
+    CHECK(pbdr_param_grid_voxel_offset(h, l.origin[0] + 5, l.origin[1] + 7, l.origin[2] + 11) ==
+          (11 * 40 + 7) * 40 + 5);
+    image after = render(ctx, sc, 0, 256, 5);
+    double same = image_rmse(&before, &after), noise = image_rmse(&before, &other);
+    CHECK_MSG(same < noise, "resampling changed the image: rmse %.4g vs noise %.4g", same, noise);
+    float *grad = pbdr_param_grad(h);
+    for (size_t e = 0; e < pbdr_param_size(h); e++)
+        grad[e] = 0.01f;
+    REQUIRE_OK(ctx, pbdr_optimizer_step(ctx, passed));
+    CHECK(pbdr_optimizer_step(ctx, left) == PBDR_ERROR_INVALID_ARGUMENT);
+    CHECK(strstr(pbdr_last_error(ctx), "resampled without this optimiser") != NULL);
+    pbdr_optimizer_release(passed);
+    pbdr_optimizer_release(left);
+    image_free(&before);
+    image_free(&after);
+    image_free(&other);
     pbdr_scene_release(sc);
     pbdr_context_release(ctx);
 }
