@@ -615,6 +615,27 @@ class Param:
         self._read_layout()
         return self
 
+    def resample(self, res, optimizer=None):
+        """Resamples the grid to res = (x, y, z) voxels over the same box
+        (trilinear samples; a coarse-to-fine step). The grid becomes dense,
+        an enabled gradient is reallocated (zeroed), and the Adam moments of
+        `optimizer` (a pbdr.Adam over this parameter) follow; another Adam
+        over it refuses its next step. Views taken before are stale."""
+        self._grid()
+        r = (ctypes.c_int * 3)(*[int(v) for v in res])
+        opt = optimizer.handle if optimizer is not None else None
+        self.scene.context._check(lib.pbdr_param_grid_resample(self.scene.context.handle, self.scene.handle,
+                                                               self.handle, ctypes.byref(r), opt),
+                                  "resample(%r)" % self.name)
+        self._read_layout()
+        return self
+
+    def voxel_offset(self, i, j, k):
+        """The float offset into data (flattened) of voxel (i, j, k) in
+        index coordinates (origin + (x, y, z)), or -1 when it is not stored."""
+        self._grid()
+        return int(lib.pbdr_param_grid_voxel_offset(self.handle, int(i), int(j), int(k)))
+
     def blocks(self, grad=False):
         """A zero-copy 6-D view (Bz, B, By, B, Bx, B[, c]) of a brick-stored
         grid whose bricks are all stored in index order: voxel (z, y, x) is

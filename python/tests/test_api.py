@@ -339,6 +339,19 @@ def test_sparse_grid_set_dense_refuses_unstored_bricks(tmp):
     p.data[8:, 8:, 8:] = 4.0  # a brick that was not stored
     p.changed()
     assert np.abs(sc.render(spp=4, seed=5) - ref).max() > 0, "a write through the view reaches the render"
+    o = p.layout.origin
+    assert p.voxel_offset(o[0] + 3, o[1] + 4, o[2] + 5) == (5 * 16 + 4) * 16 + 3
+    assert p.voxel_offset(o[0] - 1, o[1], o[2]) == -1
+    # coarse to fine through the public API: a dense (z, y, x) grid of the new size, Adam's moments along
+    p.enable_grad()
+    adam = pbdr.Adam([p], lr=0.01)
+    stale = pbdr.Adam([p], lr=0.01)
+    p.resample((24, 20, 18), optimizer=adam)
+    assert p.layout.dense and p.data.shape == (18, 20, 24) and p.grad.shape == (18, 20, 24)
+    p.grad[...] = 0.5
+    adam.step()
+    expect_raises(pbdr.InvalidArgumentError, stale.step, contains="resampled without this optimiser")
+    expect_raises(pbdr.InvalidArgumentError, p.resample, (24, 0, 18))
     q = _cloud(tmp, dens, 16).param("smoke.sigma_t.data")  # sparse again, its gradient enabled
     q.enable_grad()
     expect_raises(pbdr.InvalidArgumentError, q.make_dense, contains="before enabling its gradient")
