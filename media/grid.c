@@ -856,7 +856,25 @@ static int bounds_inside_cells(const majorant_grid *m, const grid *g)
     return 1;
 }
 
+/* Below v by a few ulps: a minorant that float rounding in the trilinear
+ * lerp never dips under. */
+static float with_footroom(float v) { return v - fabsf(v) * (4.f * FLT_EPSILON); }
+
+static float min_channel(const float *v, int channels)
+{
+    float m = v[0];
+    for (int c = 1; c < channels; c++)
+        m = minf(m, v[c]);
+    return m;
+}
+
 pbdr_status majorant_grid_build(pbdr_context *ctx, majorant_grid *m, const grid *g, int cell_size, float scale)
+{
+    return majorant_grid_build_bounds(ctx, m, g, cell_size, scale, -1.f);
+}
+
+pbdr_status majorant_grid_build_bounds(pbdr_context *ctx, majorant_grid *m, const grid *g, int cell_size,
+                                       float scale, float min_scale)
 {
     memset(m, 0, sizeof *m);
     if (cell_size < 1 || cell_size > GRID_MAX_SIDE)
@@ -880,16 +898,23 @@ pbdr_status majorant_grid_build(pbdr_context *ctx, majorant_grid *m, const grid 
     int ok = 1;
     for (int a = 0; a < 3 && ok; a++)
         ok = axis_cells_build(&ax[a], g->res[a], g->bricks[a], m->res[a], cell_size, g->outside);
+    const int want_min = min_scale >= 0.f;
     float *mx = ok ? malloc(ncells * sizeof *mx) : NULL;
-    if (!mx) {
+    float *mn = ok && want_min ? malloc(ncells * sizeof *mn) : NULL;
+    if (!mx || (want_min && !mn)) {
         for (int a = 0; a < 3; a++)
             axis_cells_free(&ax[a]);
+        free(mx);
+        free(mn);
         return pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "majorant grid: out of memory for %zu cells", ncells);
     }
     for (size_t c = 0; c < ncells; c++)
         mx[c] = -INFINITY;
+    for (size_t c = 0; want_min && c < ncells; c++)
+        mn[c] = INFINITY;
 
     const float background = max_channel(g->background, g->channels);
+    const float background_lo = min_channel(g->background, g->channels);
     for (int bz = 0; bz < g->bricks[2]; bz++)
         for (int by = 0; by < g->bricks[1]; by++)
             for (int bx = 0; bx < g->bricks[0]; bx++) {
@@ -900,6 +925,11 @@ pbdr_status majorant_grid_build(pbdr_context *ctx, majorant_grid *m, const grid 
                             float *cells = mx + (size_t)rx * (ax[1].brick_cell[ey] + (size_t)ry * ax[2].brick_cell[ez]);
                             for (int ex = ax[0].brick_start[bx]; ex < ax[0].brick_start[bx + 1]; ex++)
                                 cells[ax[0].brick_cell[ex]] = maxf(cells[ax[0].brick_cell[ex]], background);
+                            if (!want_min)
+                                continue;
+                            float *lows = mn + (cells - mx);
+                            for (int ex = ax[0].brick_start[bx]; ex < ax[0].brick_start[bx + 1]; ex++)
+                                lows[ax[0].brick_cell[ex]] = minf(lows[ax[0].brick_cell[ex]], background_lo);
                         }
                     continue;
                 }
@@ -920,6 +950,12 @@ pbdr_status majorant_grid_build(pbdr_context *ctx, majorant_grid *m, const grid 
                                         mx + (size_t)rx * (ax[1].voxel_cell[ey] + (size_t)ry * ax[2].voxel_cell[ez]);
                                     for (int ex = ax[0].voxel_start[x]; ex < ax[0].voxel_start[x + 1]; ex++)
                                         cells[ax[0].voxel_cell[ex]] = maxf(cells[ax[0].voxel_cell[ex]], v);
+                                    if (!want_min)
+                                        continue;
+                                    float *lows = mn + (cells - mx), lo = min_channel(vrow + (size_t)(x - x0) *
+                                                                                      g->channels, g->channels);
+                                    for (int ex = ax[0].voxel_start[x]; ex < ax[0].voxel_start[x + 1]; ex++)
+                                        lows[ax[0].voxel_cell[ex]] = minf(lows[ax[0].voxel_cell[ex]], lo);
                                 }
                         }
                     }
@@ -930,9 +966,19 @@ pbdr_status majorant_grid_build(pbdr_context *ctx, majorant_grid *m, const grid 
         for (int cy = 0; cy < ry; cy++)
             for (int cx = 0; cx < rx; cx++) {
                 float *cell = mx + cx + (size_t)rx * (cy + (size_t)ry * cz);
-                if (ax[0].reads_background[cx] || ax[1].reads_background[cy] || ax[2].reads_background[cz])
+                int reads_background =
+                    ax[0].reads_background[cx] || ax[1].reads_background[cy] || ax[2].reads_background[cz];
+                if (reads_background)
                     *cell = maxf(*cell, background);
                 all = maxf(all, *cell);
+                if (want_min) {
+                    float *lo = mn + (cell - mx);
+                    if (reads_background)
+                        *lo = minf(*lo, background_lo);
+                    if (!isfinite(*lo))
+                        *lo = 0.f;
+                    *lo = maxf(0.f, with_footroom(min_scale * *lo));
+                }
             }
     for (int a = 0; a < 3; a++)
         axis_cells_free(&ax[a]);
@@ -941,6 +987,10 @@ pbdr_status majorant_grid_build(pbdr_context *ctx, majorant_grid *m, const grid 
     for (size_t c = 0; c < ncells; c++)
         mx[c] = with_headroom(scale * (isfinite(mx[c]) ? mx[c] : all));
     m->max = mx;
+    m->min = mn;
+    m->bounded = g->bounded;
+    m->bounds_min = g->bounds_min;
+    m->bounds_max = g->bounds_max;
     m->outside = with_headroom(scale * (g->outside == GRID_OUTSIDE_BACKGROUND ? background : all));
     if (g->bounded && bounds_inside_cells(m, g))
         m->outside = 0.f; /* every point outside the cells is outside the bounds: it reads 0 */
@@ -950,6 +1000,7 @@ pbdr_status majorant_grid_build(pbdr_context *ctx, majorant_grid *m, const grid 
 void majorant_grid_free(majorant_grid *m)
 {
     free(m->max);
+    free(m->min);
     memset(m, 0, sizeof *m);
 }
 
@@ -1027,10 +1078,13 @@ static void dda_setup(majorant_iter *it, const double p[3], const double dp[3], 
     }
 }
 
-static float cell_majorant(const majorant_iter *it)
+/* The current cell's majorant; its minorant goes to it->minorant. */
+static float cell_majorant(majorant_iter *it)
 {
     const majorant_grid *m = it->m;
-    return m->max[it->cell[0] + (size_t)m->res[0] * (it->cell[1] + (size_t)m->res[1] * it->cell[2])];
+    size_t c = it->cell[0] + (size_t)m->res[0] * (it->cell[1] + (size_t)m->res[1] * it->cell[2]);
+    it->minorant = m->min ? m->min[c] : 0.f;
+    return m->max[c];
 }
 
 int majorant_iter_next(majorant_iter *it, float *t0, float *t1, float *majorant)
@@ -1049,6 +1103,7 @@ int majorant_iter_next(majorant_iter *it, float *t0, float *t1, float *majorant)
             *t0 = it->t;
             *t1 = it->t = (float)te;
             *majorant = it->m->outside;
+            it->minorant = 0.f;
             return 1;
         } else {
             dda_setup(it, p, dp, it->t);
@@ -1095,6 +1150,7 @@ int majorant_iter_next(majorant_iter *it, float *t0, float *t1, float *majorant)
             *t0 = it->t;
             *t1 = it->tmax;
             *majorant = it->m->outside;
+            it->minorant = 0.f;
             return 1;
         }
     }
@@ -1127,5 +1183,71 @@ int majorant_track(const majorant_grid *m, vec3 o, vec3 d, float tmin, float tma
                 return MAJORANT_STOPPED;
         }
     }
+    return MAJORANT_END;
+}
+
+int majorant_track_residual(const majorant_grid *m, vec3 o, vec3 d, float tmin, float tmax, rng *r,
+                            unsigned max_points, majorant_point_fn point, void *user, float *control)
+{
+    majorant_iter it;
+    majorant_iter_begin(&it, m, o, d, tmin, tmax);
+    /* The part of the ray inside the grid's bounds, where the minorants hold. */
+    float in0 = -INFINITY, in1 = INFINITY;
+    if (m->bounded && m->min) {
+        const float os[3] = {o.x, o.y, o.z}, ds[3] = {d.x, d.y, d.z};
+        const float lo3[3] = {m->bounds_min.x, m->bounds_min.y, m->bounds_min.z};
+        const float hi3[3] = {m->bounds_max.x, m->bounds_max.y, m->bounds_max.z};
+        for (int a = 0; a < 3; a++) {
+            if (ds[a] == 0.f) {
+                if (!(os[a] >= lo3[a] && os[a] <= hi3[a]))
+                    in0 = INFINITY, in1 = -INFINITY;
+                continue;
+            }
+            float ta = (lo3[a] - os[a]) / ds[a], tb = (hi3[a] - os[a]) / ds[a];
+            in0 = fmaxf(in0, fminf(ta, tb));
+            in1 = fminf(in1, fmaxf(ta, tb));
+        }
+    }
+    float s0, s1, mu;
+    unsigned points = 0;
+    double depth = 0.0;
+    while (majorant_iter_next(&it, &s0, &s1, &mu)) {
+        /* Up to three pieces: before, inside and after the bounds. */
+        float cut[4] = {s0, fminf(fmaxf(in0, s0), s1), fmaxf(fminf(in1, s1), s0), s1};
+        if (!(cut[2] >= cut[1]))
+            cut[1] = cut[2] = s1; /* the bounds miss this segment */
+        if (!(it.minorant > 0.f))
+            cut[1] = s0, cut[2] = s1; /* no control: one piece, the random stream of plain ratio tracking */
+        for (int piece = 0; piece < 3; piece++) {
+            float t0 = cut[piece], t1 = cut[piece + 1];
+            if (!(t1 > t0))
+                continue;
+            float lo = piece == 1 ? it.minorant : 0.f;
+            if (lo > 0.f) {
+                if (isinf(t1)) {
+                    *control = INFINITY;
+                    return MAJORANT_END;
+                }
+                depth += (double)lo * (double)(t1 - t0);
+            }
+            float rate = mu - lo;
+            if (!(rate > 0.f))
+                continue;
+            for (float t = t0;;) {
+                t -= logf(1.f - rng_next(r)) / rate;
+                if (t >= t1)
+                    break;
+                if (++points > max_points) {
+                    *control = (float)depth;
+                    return MAJORANT_CAPPED;
+                }
+                if (point(user, t, mu, rate)) {
+                    *control = (float)depth;
+                    return MAJORANT_STOPPED;
+                }
+            }
+        }
+    }
+    *control = (float)depth;
     return MAJORANT_END;
 }

@@ -152,6 +152,11 @@ typedef struct majorant_grid {
     int res[3];               /* cells per axis */
     int origin[3];            /* index coordinate of cell (0,0,0)'s first voxel */
     float *max;               /* res[0]*res[1]*res[2] cells, x fastest */
+    float *min;               /* the cells' minorants (a lower bound of every lookup in
+                                 the cell inside the grid's bounds, times min_scale), or
+                                 NULL: majorant_grid_build_bounds */
+    int bounded;              /* the grid's world box (grid.bounded): lookups outside read 0 */
+    vec3 bounds_min, bounds_max;
     float outside;            /* majorant for points outside the cells (0 when the
                                  grid's bounds lie inside the cells) */
     mat4 world_to_index;
@@ -159,6 +164,12 @@ typedef struct majorant_grid {
 } majorant_grid;
 
 pbdr_status majorant_grid_build(pbdr_context *ctx, majorant_grid *m, const grid *g, int cell_size, float scale);
+/* The same with minorants too: each cell's min over the voxels it reads (the
+ * min over their channels) times min_scale; it bounds the lookups inside
+ * the grid's bounds (outside them every lookup reads 0, and
+ * majorant_track_residual uses no control there). */
+pbdr_status majorant_grid_build_bounds(pbdr_context *ctx, majorant_grid *m, const grid *g, int cell_size,
+                                       float scale, float min_scale);
 void majorant_grid_free(majorant_grid *m);
 
 /* Walks the cells a world-space ray o + t d (|d| = 1) crosses for t in
@@ -170,6 +181,7 @@ typedef struct majorant_iter {
     int cell[3], step[3];
     float t_next[3], t_delta[3];
     int inside;               /* currently within the cell grid */
+    float minorant;           /* of the segment majorant_iter_next returned last (0 without minorants) */
 } majorant_iter;
 
 void majorant_iter_begin(majorant_iter *it, const majorant_grid *m, vec3 o, vec3 d, float tmin, float tmax);
@@ -190,5 +202,16 @@ enum { MAJORANT_END = 0, MAJORANT_STOPPED = 1, MAJORANT_CAPPED = 2 };
 typedef int (*majorant_point_fn)(void *user, float t, float mu, float rate);
 int majorant_track(const majorant_grid *m, vec3 o, vec3 d, float tmin, float tmax, rng *r, float min_per_cell,
                    unsigned max_points, majorant_point_fn point, void *user);
+
+/* The walk of residual ratio tracking (Novak et al. 2014): as majorant_track
+ * without a floor, but each cell's points come at rate mu - lo, lo the
+ * cell's minorant (0 where the grid has none), and *control receives the
+ * control's optical depth, the sum of lo times the length over the cells
+ * walked (infinite for a positive minorant over an infinite segment: then no
+ * point is visited). With the control sigma_c = lo, transmittance is
+ *   exp(-control) * product over the points of (mu - sigma_t) / (mu - lo),
+ * exact where the density is constant, unbiased for any lo. */
+int majorant_track_residual(const majorant_grid *m, vec3 o, vec3 d, float tmin, float tmax, rng *r,
+                            unsigned max_points, majorant_point_fn point, void *user, float *control);
 
 #endif

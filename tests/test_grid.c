@@ -1216,3 +1216,144 @@ TEST(grid_dense_storage_reads_as_bricks)
     free(full);
     pbdr_context_release(ctx);
 }
+
+/* Residual ratio tracking's estimate from majorant_track_residual, as
+ * transport/medium.c forms it: exp(-control) * product of (mu - sigma) / rate. */
+typedef struct residual_ratio {
+    const grid *g;
+    vec3 o, d;
+    double T;
+    int above_mu;
+} residual_ratio;
+
+static int residual_point(void *user, float t, float mu, float rate)
+{
+    residual_ratio *rr = user;
+    float s;
+    grid_eval(rr->g, vmadd(rr->o, rr->d, t), &s);
+    rr->above_mu |= s > mu;
+    rr->T *= (mu - s) / rate;
+    return 0;
+}
+
+static double residual_estimate(const grid *g, const majorant_grid *m, vec3 o, vec3 d, float tmax, rng *r,
+                                int residual, int *above_mu)
+{
+    residual_ratio rr = {g, o, d, 1.0, 0};
+    float control = 0.f;
+    if (residual)
+        majorant_track_residual(m, o, d, 0.f, tmax, r, 1u << 20, residual_point, &rr, &control);
+    else
+        majorant_track(m, o, d, 0.f, tmax, r, 0.f, 1u << 20, residual_point, &rr);
+    *above_mu |= rr.above_mu;
+    return rr.T * exp(-(double)control);
+}
+
+/* Optical depth along o + t d, t in [0, tmax], by the midpoint rule. */
+static double optical_depth(const grid *g, vec3 o, vec3 d, float tmax)
+{
+    const int n = 20000;
+    double sum = 0;
+    for (int k = 0; k < n; k++) {
+        float s;
+        grid_eval(g, vmadd(o, d, (k + 0.5f) * tmax / n), &s);
+        sum += s;
+    }
+    return sum * tmax / n;
+}
+
+/* The residual walk's transmittance (the minorants as ratio tracking's
+ * control) is exact where the density is constant, unbiased against the
+ * quadrature of a smooth heterogeneous grid inside a world box (the rays
+ * leave the box, where lookups read 0), and of lower variance than plain
+ * ratio tracking on the same majorants; minorants bound every lookup. */
+TEST(grid_residual_ratio_tracking_exact_unbiased_and_lower_variance)
+{
+    pbdr_context *ctx = test_context(0);
+    const int res[3] = {24, 24, 24};
+    size_t n = 24 * 24 * 24;
+    float *flat = malloc(n * sizeof *flat), *wavy = malloc(n * sizeof *wavy);
+    for (int k = 0; k < 24; k++)
+        for (int j = 0; j < 24; j++)
+            for (int i = 0; i < 24; i++) {
+                size_t v = (size_t)i + 24 * ((size_t)j + 24 * (size_t)k);
+                flat[v] = 0.3f;
+                wavy[v] = 0.25f + 0.1f * sinf(0.5f * (float)i) * cosf(0.3f * (float)j) + 0.004f * (float)k;
+            }
+    const float zero[3] = {0, 0, 0};
+    /* index_to_world: voxel centres at (i + 0.5) / 24 * 10 of a 10-unit box */
+    mat4 itw = mat4_identity();
+    for (int a = 0; a < 3; a++) {
+        itw.m[5 * a] = 10.0 / 24;
+        itw.m[4 * a + 3] = 0.5 * 10.0 / 24;
+    }
+    grid gf, gw;
+    REQUIRE_OK(ctx, grid_create_dense(ctx, &gf, res, 1, flat, zero, GRID_OUTSIDE_CLAMP));
+    REQUIRE_OK(ctx, grid_create_dense(ctx, &gw, res, 1, wavy, zero, GRID_OUTSIDE_CLAMP));
+    for (int e = 0; e < 2; e++) {
+        grid *g = e ? &gw : &gf;
+        REQUIRE_OK(ctx, grid_set_transform(ctx, g, &itw));
+        REQUIRE_OK(ctx, grid_set_world_bounds(ctx, g, v3(0, 0, 0), v3(10, 10, 10)));
+    }
+    majorant_grid mf, mw;
+    REQUIRE_OK(ctx, majorant_grid_build_bounds(ctx, &mf, &gf, 4, 1.01f, 1.f));
+    REQUIRE_OK(ctx, majorant_grid_build_bounds(ctx, &mw, &gw, 4, 1.01f, 1.f));
+    CHECK(mf.min && mw.min);
+
+    /* Minorants bound the lookups of their cells (random points inside the box). */
+    int below = 0;
+    for (int s = 0; s < 20000; s++) {
+        vec3 p = v3(rng_range(0.f, 10.f), rng_range(0.f, 10.f), rng_range(0.f, 10.f));
+        vec3 x = mat4_point(&mw.world_to_index, p);
+        int c[3] = {(int)floorf((x.x - mw.origin[0]) / 4), (int)floorf((x.y - mw.origin[1]) / 4),
+                    (int)floorf((x.z - mw.origin[2]) / 4)};
+        float v;
+        grid_eval(&gw, p, &v);
+        below += v < mw.min[c[0] + mw.res[0] * (c[1] + mw.res[1] * c[2])];
+    }
+    CHECK_MSG(below == 0, "%d lookups below their cell's minorant", below);
+
+    int above = 0;
+    /* Constant density, a ray through the box (it starts and ends outside): exact. */
+    vec3 o = v3(-2.f, 3.1f, 4.3f), d = vnormalize(v3(1.f, 0.2f, 0.1f));
+    float tmax = 16.f;
+    double want = exp(-optical_depth(&gf, o, d, tmax)), worst = 0;
+    rng r = rng_seed(5, 0);
+    for (int s = 0; s < 200; s++)
+        worst = fmax(worst, fabs(residual_estimate(&gf, &mf, o, d, tmax, &r, 1, &above) - want));
+    printf("    constant density: T = %.5f, largest error of 200 estimates %.2g\n", want, worst);
+    CHECK_MSG(worst < 2e-3 * want, "residual tracking of a constant density is off by %g (T %g)", worst, want);
+
+    /* Heterogeneous: mean within 4 standard errors, variance below plain ratio tracking's. */
+    want = exp(-optical_depth(&gw, o, d, tmax));
+    int count = test_sanitized() ? 4000 : 40000;
+    double sum[2] = {0, 0}, sq[2] = {0, 0};
+    for (int method = 0; method < 2; method++) {
+        rng rm = rng_seed(11, (uint64_t)method);
+        for (int s = 0; s < count; s++) {
+            double t = residual_estimate(&gw, &mw, o, d, tmax, &rm, method, &above);
+            sum[method] += t;
+            sq[method] += t * t;
+        }
+    }
+    double var[2];
+    for (int method = 0; method < 2; method++) {
+        double mean = sum[method] / count;
+        var[method] = sq[method] / count - mean * mean;
+        double se = sqrt(var[method] / count);
+        printf("    %s: mean %.5f (quadrature %.5f, se %.2g), variance %.3g\n", method ? "residual" : "plain",
+               mean, want, se, var[method]);
+        CHECK_MSG(fabs(mean - want) < 4 * se + 1e-6, "%s ratio tracking: mean %g, quadrature %g (se %g)",
+                  method ? "residual" : "plain", mean, want, se);
+    }
+    CHECK_MSG(var[1] < 0.5 * var[0], "residual variance %g not below half of plain ratio tracking's %g", var[1],
+              var[0]);
+    CHECK(!above);
+    majorant_grid_free(&mf);
+    majorant_grid_free(&mw);
+    grid_free(&gf);
+    grid_free(&gw);
+    free(flat);
+    free(wavy);
+    pbdr_context_release(ctx);
+}

@@ -42,7 +42,9 @@ pbdr_status medium_prepare(pbdr_context *ctx, medium *m)
         if (g->res[2] > cell)
             cell = g->res[2];
     }
-    pbdr_status st = majorant_grid_build(ctx, &m->majorants, g, cell, m->scale * m->majorant_factor);
+    /* Minorants too: ratio tracking uses them as its control (residual
+     * ratio tracking), see medium_transmittance. */
+    pbdr_status st = majorant_grid_build_bounds(ctx, &m->majorants, g, cell, m->scale * m->majorant_factor, m->scale);
     if (st == PBDR_OK)
         m->majorant_version = v;
     return st;
@@ -159,9 +161,16 @@ int medium_sample_flight(const medium *m, vec3 o, vec3 d, float tmax, rng *r, ve
     return heterogeneous_sample_flight(m, o, d, tmax, r, beta, t_out, null_collisions, ev);
 }
 
-/* Ratio tracking (Novak et al. 2014): the product of (1 - sigma_t / mu)
- * over tentative collisions, with Russian roulette once the product is
- * small so that long or unbounded segments terminate. */
+/* Residual ratio tracking (Novak et al. 2014): with each majorant cell's
+ * minorant lo as the control, the transmittance is exp(-integral of lo)
+ * times the product of (mu - sigma_t) / (mu - lo) over tentative collisions
+ * at rate mu - lo (plain ratio tracking where lo = 0: the product of
+ * 1 - sigma_t / mu), with Russian roulette once the product is small so that
+ * long or unbounded segments terminate. Where the density is constant over
+ * a cell the control is all of it and the estimate exact; in the demo's
+ * starting grid this halves the NEE transmittance's share of the pixel
+ * variance (bench/README.md). The derivative of a factor's log is still
+ * -1 / (mu - sigma_t) (the null-collision estimator's weight). */
 typedef struct ratio_tracking {
     const medium *m;
     vec3 o, d;
@@ -172,11 +181,10 @@ typedef struct ratio_tracking {
 
 static int ratio_tracking_point(void *user, float t, float mu, float rate)
 {
-    (void)rate;
     ratio_tracking *rt = user;
     vec3 p = vmadd(rt->o, rt->d, t);
     vec3 st = medium_sigma_t(rt->m, p);
-    rt->T = vmul(rt->T, vsub(v3s(1.f), vscale(st, 1.f / mu)));
+    rt->T = vmul(rt->T, vscale(vsub(v3s(mu), st), 1.f / rate));
     if (rt->ev && rt->ev->ratio_collision)
         rt->ev->ratio_collision(rt->ev->user, rt->m, p, st, mu);
     float tmax_c = vmax3(rt->T);
@@ -198,10 +206,11 @@ vec3 medium_transmittance(const medium *m, vec3 o, vec3 d, float tmax, rng *r, c
         return isinf(tmax) ? (vmax3(m->sigma_t) * m->scale > 0.f ? v3s(0.f) : v3s(1.f))
                            : vexp_neg(vscale(m->sigma_t, m->scale * tmax));
     ratio_tracking rt = {m, o, d, r, v3s(1.f), ev};
-    if (majorant_track(&m->majorants, o, d, 0.f, tmax, r, 0.f, TRACKING_MAX_COLLISIONS, ratio_tracking_point, &rt) !=
-        MAJORANT_END)
+    float control = 0.f;
+    if (majorant_track_residual(&m->majorants, o, d, 0.f, tmax, r, TRACKING_MAX_COLLISIONS, ratio_tracking_point,
+                                &rt, &control) != MAJORANT_END)
         return v3s(0.f); /* ended by roulette, or over the collision cap */
-    return rt.T;
+    return control > 0.f ? vscale(rt.T, expf(-control)) : rt.T;
 }
 
 float phase_eval(const phase_function *ph, vec3 d_in, vec3 wo)
