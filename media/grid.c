@@ -1208,16 +1208,20 @@ int majorant_track_residual(const majorant_grid *m, vec3 o, vec3 d, float tmin, 
             in1 = fminf(in1, fmaxf(ta, tb));
         }
     }
+    /* One exponential draw per point, carried across pieces and cells (the
+     * optical distance left over at a piece's end moves on to the next):
+     * the walk then draws the same numbers however the ray is cut, so a
+     * minorant appearing in a cell, or the bounds splitting it, moves the
+     * points continuously instead of reshuffling the random stream. */
     float s0, s1, mu;
     unsigned points = 0;
     double depth = 0.0;
+    double tau = -log(1.0 - (double)rng_next(r));
     while (majorant_iter_next(&it, &s0, &s1, &mu)) {
         /* Up to three pieces: before, inside and after the bounds. */
         float cut[4] = {s0, fminf(fmaxf(in0, s0), s1), fmaxf(fminf(in1, s1), s0), s1};
         if (!(cut[2] >= cut[1]))
             cut[1] = cut[2] = s1; /* the bounds miss this segment */
-        if (!(it.minorant > 0.f))
-            cut[1] = s0, cut[2] = s1; /* no control: one piece, the random stream of plain ratio tracking */
         for (int piece = 0; piece < 3; piece++) {
             float t0 = cut[piece], t1 = cut[piece + 1];
             if (!(t1 > t0))
@@ -1233,18 +1237,22 @@ int majorant_track_residual(const majorant_grid *m, vec3 o, vec3 d, float tmin, 
             float rate = mu - lo;
             if (!(rate > 0.f))
                 continue;
-            for (float t = t0;;) {
-                t -= logf(1.f - rng_next(r)) / rate;
-                if (t >= t1)
+            for (double t = t0;;) {
+                double left = (double)rate * ((double)t1 - t); /* optical distance to the piece's end */
+                if (!(tau < left)) {
+                    tau -= left;
                     break;
+                }
+                t += tau / rate;
                 if (++points > max_points) {
                     *control = (float)depth;
                     return MAJORANT_CAPPED;
                 }
-                if (point(user, t, mu, rate)) {
+                if (point(user, (float)t, mu, rate)) {
                     *control = (float)depth;
                     return MAJORANT_STOPPED;
                 }
+                tau = -log(1.0 - (double)rng_next(r));
             }
         }
     }

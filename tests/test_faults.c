@@ -234,8 +234,13 @@ TEST(fault_adjoint_counts_nonfinite_where_majorant_equals_sigma_t)
     REQUIRE_OK(ctx, scene_prepare(ctx, sc));
     m->majorants_frozen = 1;
     size_t cells = (size_t)m->majorants.res[0] * m->majorants.res[1] * m->majorants.res[2];
-    for (size_t i = 0; i < cells; i++)
+    /* and no minorants: plain ratio tracking (with the density as its
+     * control, residual tracking would place no tentative collision) */
+    for (size_t i = 0; i < cells; i++) {
         m->majorants.max[i] = 2.f;
+        if (m->majorants.min)
+            m->majorants.min[i] = 0.f;
+    }
     m->majorants.outside = 2.f;
     pbdr_scene_zero_grad(sc);
     REQUIRE_OK(ctx, pbdr_adjoint(ctx, sc, &ao, dl, &stats));
