@@ -32,8 +32,8 @@ zlib_dep = dependency('zlib')
 oiio_dep = dependency('OpenImageIO')
 png_dep = dependency('libpng')
 xml_dep = dependency('libxml-2.0')
-# OpenVDB (the one C++ unit, media/vdb_io.cpp) has no pkg-config file; its
-# headers need TBB's and Boost's.
+# OpenVDB (media/vdb_io.cpp, in a module of its own: media/meson.build) has
+# no pkg-config file; its headers need TBB's and Boost's.
 cpp = meson.get_compiler('cpp')
 # media/vdb_scan.cpp checks blosc blocks itself before OpenVDB reads them.
 openvdb_dep = declare_dependency(dependencies : [cpp.find_library('openvdb'), dependency('tbb'),
@@ -53,24 +53,28 @@ subdir('media')
 subdir('transport')
 subdir('adjoint')
 
-pbdr_deps = [m_dep, thread_dep, embree_dep, exr_dep, zlib_dep, png_dep, xml_dep, openvdb_dep]
+# dl: the run-time modules (core/module.h).
+dl_dep = cc.find_library('dl', required : false)
+pbdr_deps = [m_dep, thread_dep, embree_dep, exr_dep, zlib_dep, png_dep, xml_dep, dl_dep]
 if mpi_dep.found()
   pbdr_deps += mpi_dep
 endif
 # libpbdr exports pbdr.h's functions (PBDR_API) and nothing else, so that
 # programs and bindings cannot come to depend on internals
 # (tests/test_abi.c checks the exported list): the C units are compiled with
-# hidden visibility, and the version script hides the rest. The C++ units
-# keep the default visibility: OpenVDB's headers instantiate templates whose
-# statics must stay one with libopenvdb's (hidden copies crash in
-# openvdb::initialize). Before 1.0 each minor version has its own ABI, hence
+# hidden visibility, and the version script hides the rest. (The C++ units
+# are in the run-time modules, which keep the default visibility, as
+# OpenVDB's headers instantiate templates whose statics must stay one with
+# libopenvdb's: hidden copies crash in openvdb::initialize; their own
+# version scripts export their entry points only.) Before 1.0 each minor
+# version has its own ABI, hence
 # a soname of major.minor.
 libpbdr_map = meson.current_source_dir() / 'libpbdr.map'
 libpbdr_soversion = '@0@.@1@'.format(meson.project_version().split('.')[0], meson.project_version().split('.')[1])
 libpbdr = library('pbdr', pbdr_sources,
   objects : pbdr_objects,
-  # the image module libpbdr loads at run time (core/meson.build) is built with it
-  link_depends : [image_oiio_module, libpbdr_map],
+  # the modules libpbdr loads at run time (core/module.h) are built with it
+  link_depends : [image_oiio_module, vdb_module, libpbdr_map],
   include_directories : inc,
   dependencies : pbdr_deps,
   c_args : '-fvisibility=hidden',
@@ -83,6 +87,8 @@ libpbdr = library('pbdr', pbdr_sources,
 libpbdr_static = libpbdr.get_static_lib()
 pbdr_internal_dep = declare_dependency(link_with : libpbdr_static,
   include_directories : inc, dependencies : pbdr_deps)
+# what a program linking either library needs built beside it (link_depends)
+pbdr_modules = [image_oiio_module, vdb_module]
 install_headers('include/pbdr.h')
 
 pkg = import('pkgconfig')

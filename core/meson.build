@@ -14,17 +14,20 @@ pbdr_sources += files(
   'spectrum.c',
 )
 
+# Run-time modules (core/module.h): code over large libraries that libpbdr
+# opens on first use, from the build tree or from <libdir>/pbdr once installed.
+pbdr_sources += files('module.c')
+pbdr_module_install_dir = get_option('prefix') / get_option('libdir') / 'pbdr'
+module_paths = configuration_data()
+module_paths.set_quoted('PBDR_MODULE_BUILD_ROOT', meson.project_build_root())
+module_paths.set_quoted('PBDR_MODULE_INSTALL_DIR', pbdr_module_install_dir)
+configure_file(output : 'module_paths.h', configuration : module_paths)
+
 # JPEG, BMP, TGA, HDR and PNM images: a module that core/image.c loads when
-# it first reads such a file (see core/image_oiio.h), from the build tree or
-# from <libdir>/pbdr once installed.
-image_oiio_install_dir = get_option('prefix') / get_option('libdir') / 'pbdr'
+# it first reads such a file (see core/image_oiio.h).
 image_oiio_module = shared_module('pbdr-image-oiio', 'image_oiio.cpp',
   name_prefix : '',
   include_directories : inc,
   dependencies : oiio_dep,
   install : true,
-  install_dir : image_oiio_install_dir)
-image_oiio_paths = configuration_data()
-image_oiio_paths.set_quoted('PBDR_OIIO_MODULE_BUILD', meson.current_build_dir() / 'pbdr-image-oiio.so')
-image_oiio_paths.set_quoted('PBDR_OIIO_MODULE_INSTALL', image_oiio_install_dir / 'pbdr-image-oiio.so')
-configure_file(output : 'image_oiio_paths.h', configuration : image_oiio_paths)
+  install_dir : pbdr_module_install_dir)

@@ -1,12 +1,16 @@
 /* OpenVDB .vdb files <-> pbdr sparse grids (with media/vdb_scan.cpp, the
- * project's only C++).
+ * project's only C++ over OpenVDB).
  *
- * Everything here is reached through the extern "C" functions of
- * media/grid_io.h (plus one test-support writer at the end); media/vdb_scan.cpp
- * validates a file's structure before OpenVDB reads it. No C++
- * exception crosses that boundary: each entry point runs its body inside
- * vdb_guard, which turns OpenVDB, standard-library and unknown exceptions
- * into a pbdr_status whose message names the file.
+ * This file and media/vdb_scan.cpp make up the module pbdr-vdb.so, which
+ * libpbdr opens the first time a .vdb file is read or written
+ * (media/vdb_module.h): everything here is reached through the table that
+ * pbdr_vdb_module_open returns (media/grid_io.h's .vdb functions plus
+ * test-support writers), and everything of libpbdr's it calls, through the
+ * host table it is given (`host->`); media/vdb_scan.cpp validates a file's
+ * structure before OpenVDB reads it. No C++ exception crosses that
+ * boundary: each entry point runs its body inside vdb_guard, which turns
+ * OpenVDB, standard-library and unknown exceptions into a pbdr_status whose
+ * message names the file.
  *
  * Conventions. OpenVDB and pbdr share the index space: voxel (i, j, k) has its
  * centre at integer index coordinates (i, j, k). OpenVDB's Mat4d multiplies row
@@ -46,14 +50,16 @@
  * do; nesting is harmless). System headers are included above so that their
  * guards keep them out of this C-linkage block. */
 extern "C" {
-#include "core/context.h"
 #include "core/fileio.h"
 #include "media/grid.h"
-#include "media/grid_io.h"
+#include "media/vdb_module.h"
 }
 #include "media/vdb_scan.hpp"
 
 namespace {
+
+/* libpbdr's functions (pbdr_vdb_module_open sets it before any other call). */
+const vdb_host *host;
 
 /* A failure already recorded in the context by a C function (grid_*):
  * vdb_guard only prefixes the path. */
@@ -96,26 +102,26 @@ pbdr_status vdb_guard(pbdr_context *ctx, const char *path, pbdr_status openvdb_s
     } catch (const c_failure &e) {
         /* grid_* messages lack the path; core/fileio.c's name it already. */
         const size_t n = strlen(p);
-        if (!ctx || strncmp(ctx->error, p, n) != 0 || ctx->error[n] != ':')
-            pbdr_error_prefix(ctx, "%s", p);
+        if (!ctx || strncmp(host->last_error(ctx), p, n) != 0 || host->last_error(ctx)[n] != ':')
+            host->error_prefix(ctx, "%s", p);
         return e.status;
     } catch (const vdb_failure &e) {
-        return pbdr_fail(ctx, e.status, "%s: %s", p, e.what());
+        return host->fail(ctx, e.status, "%s: %s", p, e.what());
     } catch (const openvdb::KeyError &e) {
         /* Raised for grid, map or metadata types this OpenVDB build does not know. */
-        return pbdr_fail(ctx, PBDR_ERROR_UNSUPPORTED, "%s: OpenVDB: %s", p, e.what());
+        return host->fail(ctx, PBDR_ERROR_UNSUPPORTED, "%s: OpenVDB: %s", p, e.what());
     } catch (const openvdb::Exception &e) {
-        return pbdr_fail(ctx, openvdb_status, "%s: OpenVDB: %s", p, e.what());
+        return host->fail(ctx, openvdb_status, "%s: OpenVDB: %s", p, e.what());
     } catch (const std::ios_base::failure &) {
         /* the reading stream has exceptions on: a short read */
-        return pbdr_fail(ctx, openvdb_status, "%s: truncated or corrupt file (read past the end)", p);
+        return host->fail(ctx, openvdb_status, "%s: truncated or corrupt file (read past the end)", p);
     } catch (const std::bad_alloc &) {
-        return pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "%s: out of memory", p);
+        return host->fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "%s: out of memory", p);
     } catch (const std::exception &e) {
         /* e.g. std::length_error from a corrupt length OpenVDB trusted */
-        return pbdr_fail(ctx, openvdb_status, "%s: %s", p, e.what());
+        return host->fail(ctx, openvdb_status, "%s: %s", p, e.what());
     } catch (...) {
-        return pbdr_fail(ctx, PBDR_ERROR_INTERNAL, "%s: unknown C++ exception", p);
+        return host->fail(ctx, PBDR_ERROR_INTERNAL, "%s: unknown C++ exception", p);
     }
 }
 
@@ -367,7 +373,7 @@ struct grid_owner {
     ~grid_owner()
     {
         if (own)
-            grid_free(g);
+            host->grid_free(g);
     }
 };
 
@@ -407,9 +413,9 @@ template <class GridT> void grid_from_vdb(pbdr_context *ctx, const GridT &vg, gr
     }
     const mat4 index_to_world = mat4_from_vdb(vg.transform());
 
-    vdb_check(grid_create_empty(ctx, g, origin, res, channels, background, GRID_OUTSIDE_BACKGROUND));
+    vdb_check(host->grid_create_empty(ctx, g, origin, res, channels, background, GRID_OUTSIDE_BACKGROUND));
     grid_owner owner{g};
-    vdb_check(grid_set_transform(ctx, g, &index_to_world));
+    vdb_check(host->grid_set_transform(ctx, g, &index_to_world));
 
     /* Count the bricks the active values touch and allocate them at once:
      * growing brick by brick copies the storage again at every step. */
@@ -432,15 +438,15 @@ template <class GridT> void grid_from_vdb(pbdr_context *ctx, const GridT &vg, gr
                     }
         }
         const double bytes = (double)bricks * GRID_BRICK_VOXELS * (double)channels * sizeof(float);
-        if (bytes > (double)ctx->max_grid_bytes) {
+        if (bytes > (double)host->max_grid_bytes(ctx)) {
             char msg[256];
             snprintf(msg, sizeof msg,
                      "' expands to %zu bricks of 8^3 voxels (%.1f MB), more than the limit of %.1f MB "
                      "(pbdr_context_options.max_grid_bytes)",
-                     bricks, bytes / 1048576.0, (double)ctx->max_grid_bytes / 1048576.0);
+                     bricks, bytes / 1048576.0, (double)host->max_grid_bytes(ctx) / 1048576.0);
             throw vdb_failure(PBDR_ERROR_LIMIT, "grid '" + vg.getName() + msg);
         }
-        vdb_check(grid_reserve_bricks(ctx, g, bricks));
+        vdb_check(host->grid_reserve_bricks(ctx, g, bricks));
     }
 
     float v[3];
@@ -455,7 +461,7 @@ template <class GridT> void grid_from_vdb(pbdr_context *ctx, const GridT &vg, gr
             }
         if (it.isVoxelValue()) {
             const openvdb::Coord p = it.getCoord();
-            vdb_check(grid_set_voxel(ctx, g, p.x(), p.y(), p.z(), v));
+            vdb_check(host->grid_set_voxel(ctx, g, p.x(), p.y(), p.z(), v));
             continue;
         }
         openvdb::CoordBBox tile;
@@ -463,7 +469,7 @@ template <class GridT> void grid_from_vdb(pbdr_context *ctx, const GridT &vg, gr
         tile.intersect(box); /* a no-op: the active box contains every active tile */
         const int lo[3] = {tile.min().x(), tile.min().y(), tile.min().z()};
         const int hi[3] = {tile.max().x(), tile.max().y(), tile.max().z()};
-        vdb_check(grid_fill_box(ctx, g, lo, hi, v));
+        vdb_check(host->grid_fill_box(ctx, g, lo, hi, v));
     }
     owner.own = false;
 }
@@ -486,7 +492,7 @@ template <class F> void vdb_for_each_stored_voxel(const grid &g, F &&fn)
                     for (int y = y0; y < y1; y++)
                         for (int x = x0; x < x1; x++) {
                             const int i = g.origin[0] + x, j = g.origin[1] + y, k = g.origin[2] + z;
-                            const int64_t off = grid_voxel_offset(&g, i, j, k);
+                            const int64_t off = host->grid_voxel_offset(&g, i, j, k);
                             if (off >= 0)
                                 fn(i, j, k, off);
                         }
@@ -545,7 +551,7 @@ pbdr_status vdb_verify_structure(pbdr_context *ctx, const char *written, const c
             }
         }
     });
-    return st == PBDR_OK ? st : atomic_file_verify_failed(ctx, written, path, st);
+    return st == PBDR_OK ? st : host->atomic_file_verify_failed(ctx, written, path, st);
 }
 
 /* Writes path through a temporary file in the same folder (created by
@@ -561,7 +567,7 @@ void vdb_write_atomic(pbdr_context *ctx, const char *path, W &&write, atomic_fil
                       void *user = nullptr)
 {
     atomic_file af;
-    vdb_check(atomic_file_open(ctx, path, &af));
+    vdb_check(host->atomic_file_open(ctx, path, &af));
     try {
         std::stringstream ss(std::ios_base::in | std::ios_base::out | std::ios_base::binary);
         write(ss);
@@ -576,10 +582,10 @@ void vdb_write_atomic(pbdr_context *ctx, const char *path, W &&write, atomic_fil
                 throw vdb_failure(PBDR_ERROR_IO, std::string("cannot write temporary file ") + af.temp_path);
         }
     } catch (...) {
-        atomic_file_abort(&af);
+        host->atomic_file_abort(&af);
         throw;
     }
-    vdb_check(atomic_file_commit_verified(ctx, &af, verify ? verify : vdb_verify_structure, user));
+    vdb_check(host->atomic_file_commit_verified(ctx, &af, verify ? verify : vdb_verify_structure, user));
 }
 
 void vdb_write_grids(pbdr_context *ctx, const char *path, const openvdb::GridCPtrVec &grids,
@@ -647,7 +653,7 @@ pbdr_status vdb_verify_grid(pbdr_context *ctx, const char *written, const char *
     pbdr_status st =
         vdb_guard(ctx, written, PBDR_ERROR_PARSE, [&] { base = vdb_read_grid(written, w->name->c_str()); });
     if (st != PBDR_OK)
-        return atomic_file_verify_failed(ctx, written, path, st);
+        return host->atomic_file_verify_failed(ctx, written, path, st);
     return vdb_guard(ctx, path, PBDR_ERROR_IO, [&] {
         if (w->g->channels == 1) {
             openvdb::FloatGrid::Ptr fg = openvdb::gridPtrCast<openvdb::FloatGrid>(base);
@@ -667,10 +673,10 @@ pbdr_status vdb_verify_grid(pbdr_context *ctx, const char *written, const char *
 
 /* ------------------------------------------------------------ C interface */
 
-extern "C" pbdr_status grid_load_vdb(pbdr_context *ctx, const char *path, const char *grid_name, grid *g)
+static pbdr_status vdb_load(pbdr_context *ctx, const char *path, const char *grid_name, grid *g)
 {
     if (!path || !g)
-        return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "grid_load_vdb: path and grid are required");
+        return host->fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "grid_load_vdb: path and grid are required");
     memset(g, 0, sizeof *g);
     return vdb_guard(ctx, path, PBDR_ERROR_PARSE, [&] {
         openvdb::GridBase::Ptr base = vdb_read_grid(path, grid_name);
@@ -684,12 +690,12 @@ extern "C" pbdr_status grid_load_vdb(pbdr_context *ctx, const char *path, const 
     });
 }
 
-extern "C" pbdr_status grid_save_vdb(pbdr_context *ctx, const char *path, const char *grid_name, const grid *g)
+static pbdr_status vdb_save(pbdr_context *ctx, const char *path, const char *grid_name, const grid *g)
 {
     if (!path || !g)
-        return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "grid_save_vdb: path and grid are required");
+        return host->fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "grid_save_vdb: path and grid are required");
     if (g->channels != 1 && g->channels != 3)
-        return pbdr_fail(ctx, PBDR_ERROR_UNSUPPORTED, "%s: a grid of %d channels cannot be written as VDB (1 or 3)",
+        return host->fail(ctx, PBDR_ERROR_UNSUPPORTED, "%s: a grid of %d channels cannot be written as VDB (1 or 3)",
                          path, g->channels);
     const std::string name = grid_name && grid_name[0] ? grid_name : "density";
     return vdb_guard(ctx, path, PBDR_ERROR_IO, [&] {
@@ -711,11 +717,11 @@ extern "C" pbdr_status grid_save_vdb(pbdr_context *ctx, const char *path, const 
 
 /* out receives one value per point for a float grid, three (interleaved) for
  * a vec3s grid. */
-extern "C" pbdr_status grid_vdb_reference_sample(pbdr_context *ctx, const char *path, const char *grid_name,
-                                                 const float *points_xyz, size_t n, float *out)
+static pbdr_status vdb_reference_sample(pbdr_context *ctx, const char *path, const char *grid_name,
+                                        const float *points_xyz, size_t n, float *out)
 {
     if (!path || (n && (!points_xyz || !out)))
-        return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "grid_vdb_reference_sample: missing argument");
+        return host->fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "grid_vdb_reference_sample: missing argument");
     return vdb_guard(ctx, path, PBDR_ERROR_PARSE, [&] {
         openvdb::GridBase::Ptr base = vdb_read_grid(path, grid_name);
         if (openvdb::FloatGrid::Ptr fg = openvdb::gridPtrCast<openvdb::FloatGrid>(base)) {
@@ -737,7 +743,7 @@ extern "C" pbdr_status grid_vdb_reference_sample(pbdr_context *ctx, const char *
     });
 }
 
-/* Test support (declared in tests/test_vdb.c, not in a header): writes a .vdb
+/* Test support (media/vdb_module.h: grid_vdb_write_test_file): writes a .vdb
  * file the C tests cannot build through grid_save_vdb.
  *   "double"     one DoubleGrid "density"
  *   "int"        one Int32Grid "density"
@@ -749,7 +755,7 @@ extern "C" pbdr_status grid_vdb_reference_sample(pbdr_context *ctx, const char *
  *   "nan"        FloatGrid "density" with a NaN voxel
  *   "huge"       FloatGrid "density" with two voxels 100000 apart
  *   "frustum"    FloatGrid "density" with a frustum (non-affine) transform */
-extern "C" pbdr_status grid_vdb_write_test_file(pbdr_context *ctx, const char *path, const char *kind)
+static pbdr_status vdb_write_test_file(pbdr_context *ctx, const char *path, const char *kind)
 {
     return vdb_guard(ctx, path, PBDR_ERROR_IO, [&] {
         vdb_init();
@@ -912,12 +918,12 @@ openvdb::math::Transform::Ptr vdb_variant_transform(int which)
 
 } // namespace
 
-extern "C" int grid_vdb_variant_count(void)
+static int vdb_variants(void)
 {
     return vdb_variant_count;
 }
 
-extern "C" pbdr_status grid_vdb_write_variant(pbdr_context *ctx, const char *path, int v)
+static pbdr_status vdb_write_variant(pbdr_context *ctx, const char *path, int v)
 {
     return vdb_guard(ctx, path, PBDR_ERROR_IO, [&] {
         vdb_init();
@@ -982,8 +988,8 @@ extern "C" pbdr_status grid_vdb_write_variant(pbdr_context *ctx, const char *pat
 /* OpenVDB's own reading of grid `name` (io::File, or io::Stream for a file
  * without grid offsets; no pbdr walk): its active voxels, tiles expanded, as
  * malloc'ed arrays of n (i, j, k) triples and n * channels floats. */
-extern "C" pbdr_status grid_vdb_openvdb_active(pbdr_context *ctx, const char *path, const char *name, size_t *n,
-                                               int **ijk, float **values, int *channels)
+static pbdr_status vdb_openvdb_active(pbdr_context *ctx, const char *path, const char *name, size_t *n,
+                                      int **ijk, float **values, int *channels)
 {
     *n = 0, *ijk = NULL, *values = NULL, *channels = 0;
     return vdb_guard(ctx, path, PBDR_ERROR_PARSE, [&] {
@@ -1039,4 +1045,24 @@ extern "C" pbdr_status grid_vdb_openvdb_active(pbdr_context *ctx, const char *pa
         memcpy(*values, vals.data(), vals.size() * sizeof(float));
         *n = c.size() / 3;
     });
+}
+
+/* ------------------------------------------------------- the module's entry */
+
+/* media/vdb_module.h. Exported from pbdr-vdb.so (media/vdb_module.map), the
+ * module's one dynamic symbol. */
+extern "C" __attribute__((visibility("default"))) const vdb_module *pbdr_vdb_module_open(const vdb_host *h, char *why,
+                                                                                         size_t why_size)
+{
+    if (!h || h->abi != VDB_MODULE_ABI || h->pbdr_version != PBDR_VERSION || h->grid_size != sizeof(grid) ||
+        h->atomic_file_size != sizeof(atomic_file)) {
+        snprintf(why, why_size, "the module is from another pbdr build (interface %d, pbdr %d; libpbdr has %d, %d)",
+                 VDB_MODULE_ABI, PBDR_VERSION, h ? h->abi : 0, h ? h->pbdr_version : 0);
+        return nullptr;
+    }
+    host = h;
+    /* in the order of vdb_module's members */
+    static const vdb_module table = {VDB_MODULE_ABI,      vdb_load,     vdb_save,          vdb_reference_sample,
+                                     vdb_write_test_file, vdb_variants, vdb_write_variant, vdb_openvdb_active};
+    return &table;
 }

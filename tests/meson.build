@@ -79,5 +79,6 @@ executable('pbdr-abi-old', 'abi_old_program.c',
 # libjpeg writes and decodes the JPEG files of test_image_formats.c.
 pbdr_tests = executable('pbdr-tests', test_sources,
   dependencies : [pbdr_internal_dep, dependency('libjpeg')],
+  link_depends : pbdr_modules,
   c_args : test_args)
 test('pbdr-tests', pbdr_tests, timeout : 1200)
