@@ -57,6 +57,9 @@ static void *module_try(const char *path, const char *entry, char *why, size_t s
     void *h = dlopen(path, RTLD_NOW | RTLD_LOCAL);
     if (!h) {
         const char *e = dlerror();
+        const size_t n = strlen(path);
+        if (e && strncmp(e, path, n) == 0 && e[n] == ':') /* glibc's message starts with the path */
+            e += n + (e[n + 1] == ' ' ? 2 : 1);
         module_note(why, size, path, e ? e : "dlopen failed");
         return NULL;
     }

@@ -56,6 +56,7 @@ test_sources = files(
   'test_moving.c',
   'test_texture_demo.c',
   'test_abi.c',
+  'test_modules.c',
   'test_python.c',
   # the texture demo's metrics (texture error, texel visibility)
   '../demos/texture/texmetrics.c',

@@ -1,6 +1,7 @@
-/* OpenVDB I/O (media/vdb_io.cpp): round trips through .vdb files, sampling
- * against OpenVDB's own trilinear sampler, OpenVDB's tools reading our files,
- * and bad input that must fail with the file's name and no crash. */
+/* OpenVDB I/O (media/vdb_io.cpp, in the module of media/vdb_module.h): round
+ * trips through .vdb files, sampling against OpenVDB's own trilinear sampler,
+ * OpenVDB's tools reading our files, and bad input that must fail with the
+ * file's name and no crash. */
 #include "test.h"
 
 #include <dirent.h>
@@ -14,19 +15,9 @@
 #include "core/rng.h"
 #include "media/grid.h"
 #include "media/grid_io.h"
-
-/* Test support defined in media/vdb_io.cpp (not part of any header): writes
- * a .vdb file the C side cannot express through grid_save_vdb; kind is one of
- * "double", "int", "two_float", "one_float", "stream", "tiles", "half", "nan",
- * "huge", "frustum". */
-pbdr_status grid_vdb_write_test_file(pbdr_context *ctx, const char *path, const char *kind);
-/* ... and the writer settings the structural walk (media/vdb_scan.cpp) must
- * accept (variants listed there), with OpenVDB's own reading of a file: its
- * active voxels, tiles expanded (malloc'ed arrays). */
-int grid_vdb_variant_count(void);
-pbdr_status grid_vdb_write_variant(pbdr_context *ctx, const char *path, int variant);
-pbdr_status grid_vdb_openvdb_active(pbdr_context *ctx, const char *path, const char *name, size_t *n, int **ijk,
-                                    float **values, int *channels);
+/* test support through the module: .vdb files grid_save_vdb cannot write,
+ * OpenVDB's own reading of a file */
+#include "media/vdb_module.h"
 
 static long file_size(const char *path)
 {

@@ -12,12 +12,9 @@
 #include "core/image.h"
 #include "core/mesh_io.h"
 #include "media/grid_io.h"
+#include "media/vdb_module.h" /* test support: .vdb files of every OpenVDB writer setting */
 #include "exr_craft.h"
 #include "pbdr.h"
-
-/* Test support in media/vdb_io.cpp: .vdb files of every OpenVDB writer setting. */
-int grid_vdb_variant_count(void);
-pbdr_status grid_vdb_write_variant(pbdr_context *ctx, const char *path, int variant);
 
 static pbdr_context *ctx;
 static const char *dir;
