@@ -21,6 +21,19 @@ pbdr_module_install_dir = get_option('prefix') / get_option('libdir') / 'pbdr'
 module_paths = configuration_data()
 module_paths.set_quoted('PBDR_MODULE_BUILD_ROOT', meson.project_build_root())
 module_paths.set_quoted('PBDR_MODULE_INSTALL_DIR', pbdr_module_install_dir)
+# From a program's folder (<bindir>) to the modules' (<libdir>/pbdr), for a
+# program linking the static library in a moved prefix; '' when either
+# folder is given as an absolute path.
+module_from_bin = ''
+if not get_option('bindir').startswith('/') and not get_option('libdir').startswith('/')
+  foreach part : get_option('bindir').split('/')
+    if part not in ['', '.']
+      module_from_bin = module_from_bin == '' ? '..' : module_from_bin / '..'
+    endif
+  endforeach
+  module_from_bin = module_from_bin / get_option('libdir') / 'pbdr'
+endif
+module_paths.set_quoted('PBDR_MODULE_FROM_BINDIR', module_from_bin)
 configure_file(output : 'module_paths.h', configuration : module_paths)
 
 # JPEG, BMP, TGA, HDR and PNM images: a module that core/image.c loads when

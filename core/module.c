@@ -101,12 +101,23 @@ void *module_open(const module_spec *spec, char *why, size_t why_size)
     char installed[PATH_MAX + 64];
     snprintf(installed, sizeof installed, "%s/%s", PBDR_MODULE_INSTALL_DIR, spec->file);
     if (self[0]) {
+        /* beside libpbdr.so (<libdir>/pbdr/), or from a program's <bindir> */
         char *slash = strrchr(self, '/');
         *slash = '\0';
-        snprintf(path, sizeof path, "%s/pbdr/%s", self, spec->file);
-        void *fn = module_try(path, spec->entry, why, why_size);
-        if (fn || strcmp(path, installed) == 0)
-            return fn;
+        const char *const from_self[] = {"pbdr", PBDR_MODULE_FROM_BINDIR};
+        for (size_t i = 0; i < sizeof from_self / sizeof from_self[0]; i++) {
+            if (!from_self[i][0])
+                continue;
+            snprintf(path, sizeof path, "%s/%s/%s", self, from_self[i], spec->file);
+            char resolved[PATH_MAX];
+            if (access(path, R_OK) != 0 && i > 0)
+                continue; /* the program's guess is only worth a note when it exists */
+            if (realpath(path, resolved) && strcmp(resolved, installed) == 0)
+                break; /* tried below */
+            void *fn = module_try(path, spec->entry, why, why_size);
+            if (fn)
+                return fn;
+        }
     }
     return module_try(installed, spec->entry, why, why_size);
 }
