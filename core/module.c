@@ -113,7 +113,7 @@ void *module_open(const module_spec *spec, char *why, size_t why_size)
             if (access(path, R_OK) != 0 && i > 0)
                 continue; /* the program's guess is only worth a note when it exists */
             if (realpath(path, resolved) && strcmp(resolved, installed) == 0)
-                break; /* tried below */
+                continue; /* tried last */
             void *fn = module_try(path, spec->entry, why, why_size);
             if (fn)
                 return fn;
