@@ -164,3 +164,30 @@ TEST(module_vdb_missing_cli_error)
     free(err);
     pbdr_context_release(ctx);
 }
+
+/* The module exports its entry point and nothing else (media/vdb_module.map):
+ * OpenVDB's inline members that vdb_io.cpp instantiates stay local to it. */
+TEST(module_vdb_exports_only_its_entry_point)
+{
+    if (system("command -v nm >/dev/null 2>&1") != 0)
+        test_skip("nm missing");
+    char cmd[8192];
+    snprintf(cmd, sizeof cmd, "nm -D --defined-only '%s/media/%s'", PBDR_BUILD_DIR, VDB_MODULE_FILE);
+    FILE *p = popen(cmd, "r");
+    CHECK(p != NULL);
+    if (!p)
+        return;
+    char line[1024];
+    int entry = 0, other = 0;
+    while (fgets(line, sizeof line, p)) {
+        line[strcspn(line, "\n")] = '\0';
+        const char *name = strrchr(line, ' ');
+        name = name ? name + 1 : line;
+        if (strcmp(name, VDB_MODULE_ENTRY) == 0)
+            entry++;
+        else if (other++ < 5)
+            test_fail(__FILE__, __LINE__, "%s exports %s", VDB_MODULE_FILE, name);
+    }
+    CHECK(pclose(p) == 0);
+    CHECK_MSG(entry == 1 && other == 0, "%d entry points, %d other symbols", entry, other);
+}
