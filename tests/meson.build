@@ -56,6 +56,7 @@ test_sources = files(
   'test_moving.c',
   'test_texture_demo.c',
   'test_abi.c',
+  'test_modules.c',
   'test_python.c',
   # the texture demo's metrics (texture error, texel visibility)
   '../demos/texture/texmetrics.c',
@@ -79,5 +80,6 @@ executable('pbdr-abi-old', 'abi_old_program.c',
 # libjpeg writes and decodes the JPEG files of test_image_formats.c.
 pbdr_tests = executable('pbdr-tests', test_sources,
   dependencies : [pbdr_internal_dep, dependency('libjpeg')],
+  link_depends : pbdr_modules,
   c_args : test_args)
 test('pbdr-tests', pbdr_tests, timeout : 1200)
