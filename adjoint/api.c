@@ -98,7 +98,7 @@ pbdr_status pbdr_loss(pbdr_context *ctx, pbdr_loss_type type, const pbdr_image *
 void pbdr_adjoint_options_init_size(pbdr_adjoint_options *options, size_t size)
 {
     const pbdr_adjoint_options defaults = {.size = sizeof defaults, .seed = 1, .method = PBDR_GRAD_PRB,
-                                           .density = PBDR_DENSITY_DIFF_RATIO, .boundary = 1};
+                                           .density = PBDR_DENSITY_POISSON, .boundary = 1};
     abi_init(options, size, &defaults, sizeof defaults);
 }
 
@@ -117,7 +117,8 @@ pbdr_status pbdr_adjoint(pbdr_context *ctx, pbdr_scene *scene, const pbdr_adjoin
     if (ao.method != PBDR_GRAD_PRB && ao.method != PBDR_GRAD_RB)
         return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "pbdr_adjoint_options.method %d is not a pbdr_grad_method",
                          (int)ao.method);
-    if (ao.density != PBDR_DENSITY_DIFF_RATIO && ao.density != PBDR_DENSITY_NULL_COLLISION)
+    if (ao.density != PBDR_DENSITY_POISSON && ao.density != PBDR_DENSITY_NULL_COLLISION &&
+        ao.density != PBDR_DENSITY_DIFF_RATIO)
         return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT,
                          "pbdr_adjoint_options.density %d is not a pbdr_density_estimator", (int)ao.density);
     adjoint_options o = {.sensor = ao.sensor, .spp = ao.spp, .sample_first = ao.sample_first,

@@ -25,7 +25,7 @@ void optimize_options_init(optimize_options *o)
     o->spp = 4;
     o->loss = PBDR_LOSS_L2;
     o->method = PBDR_GRAD_PRB;
-    o->density = PBDR_DENSITY_DIFF_RATIO;
+    o->density = PBDR_DENSITY_POISSON;
     o->upsample_lr_scale = 1.f;
 }
 

@@ -47,7 +47,7 @@ typedef struct optimize_options {
     uint64_t seed;            /* default 0 */
     pbdr_loss_type loss;           /* default PBDR_LOSS_L2 */
     pbdr_grad_method method;       /* default PBDR_GRAD_PRB */
-    pbdr_density_estimator density;/* default PBDR_DENSITY_DIFF_RATIO */
+    pbdr_density_estimator density;/* default PBDR_DENSITY_POISSON */
     const optimize_upsample *upsample; /* the coarse-to-fine schedule (any order); default none */
     size_t upsample_count;
     float upsample_lr_scale;  /* a grid's learning rate is multiplied by this at each upsampling

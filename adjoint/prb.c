@@ -12,8 +12,14 @@
  *   real collision:        A * R * dlog sigma_s(x)
  *   null collision:        A * R * -dsigma_t(y) / (mu - sigma_t(y))
  *   transmittance:         -A * R * integral of dsigma_t (homogeneous: exact;
- *                          grids with differential ratio tracking: independent
- *                          points of rate mu)
+ *                          grids, PBDR_DENSITY_POISSON and _DIFF_RATIO:
+ *                          independent points of rate max(mu, 4 / cell length))
+ *   differential ratio tracking (grids, PBDR_DENSITY_DIFF_RATIO): the
+ *                          in-scattering term of each flight from o along d,
+ *                          beta0 * integral over [0, ts] of T(y) dsigma_s(y)
+ *                          L_s(y) dy, also by one distance y drawn in
+ *                          proportion to T (below), MIS-combined with the
+ *                          real collision's dsigma_t / sigma_t
  *   null surface on a shadow path (volpath: a mask's transparent part, a
  *   thin dielectric's pass-through) with coefficient c:
  *                          A * C * dlog c, through bsdf_backward of its null
@@ -59,19 +65,40 @@
 #include "transport/path.h"
 #include "transport/render.h"
 
+/* A flight through a grid whose in-scattering term differential ratio
+ * tracking may estimate: the walk's state at its start (throughput beta0,
+ * depth), the medium, and the segment o + t d, t in [0, ts), up to the
+ * surface (or the end of the ray) the flight would reach. */
+typedef struct drt_flight {
+    path_state st;
+    const medium *m;
+    vec3 o, d;
+    float ts;
+    float w;             /* the reservoir weight it was picked with */
+} drt_flight;
+
 typedef struct adjoint_path {
     const pbdr_scene *sc;
     const adjoint_options *opt;
     vec3 A;              /* adjoint radiance of this sample */
     vec3 R;              /* remaining radiance (PRB) */
     vec3 shadow_C;       /* the next-event estimate whose shadow path is being replayed */
-    rng aux;             /* independent numbers: DRT points, RB sub-paths */
+    rng aux;             /* independent numbers: transmittance points, DRT, RB sub-paths */
     path_counters *count;
     uint64_t nonfinite;
     const path_state *live; /* the state the replayed walk updates in place */
     vec3 rb_scatter;        /* RB: the in-scattered estimate at the last real collision */
     int null_surface_grads; /* shadow rays pass surfaces whose null transmission has a gradient */
     moving_path *mv;        /* vertex positions have gradients: follows the path's vertices (else NULL) */
+    /* Differential ratio tracking: the factor the current flight has put
+     * on the throughput so far (delta tracking's weights), to recover the
+     * throughput beta0 the flight started with; and the reservoir of the
+     * path's flights, of which one gets the tracker (drt_flight). */
+    vec3 flight_w;
+    float flight_ts;        /* where a flight that scattered would have ended (on_real_collision) */
+    float drt_wsum;
+    int drt_have;
+    drt_flight drt;
 } adjoint_path;
 
 /* Radiative backpropagation's independent estimate of what a walk from
@@ -105,23 +132,24 @@ static void on_shadow_ratio_collision(void *user, const medium *m, vec3 p, vec3 
     scatter_sigma_t(m, p, g, &ap->nonfinite);
 }
 
-typedef struct drt_points {
+typedef struct poisson_points {
     adjoint_path *ap;
     const medium *m;
     vec3 o, d, AK;
-} drt_points;
+} poisson_points;
 
-static int drt_point(void *user, float t, float mu, float rate)
+static int poisson_point(void *user, float t, float mu, float rate)
 {
     (void)mu;
-    drt_points *dp = user;
+    poisson_points *dp = user;
     scatter_sigma_t(dp->m, vmadd(dp->o, dp->d, t), vscale(dp->AK, -1.f / rate), &dp->ap->nonfinite);
     return 0;
 }
 
 /* -A * K * integral over [0, t] of d sigma_t: exact for homogeneous media;
- * for grids (differential ratio tracking) an unbiased sum over points of a
- * Poisson process of rate mu, each weighted 1 / mu. */
+ * for grids (PBDR_DENSITY_POISSON, and the transmittance term of
+ * PBDR_DENSITY_DIFF_RATIO) an unbiased sum over the points of a Poisson
+ * process of rate max(mu, 4 / cell length), each weighted 1 / rate. */
 static void scatter_transmittance_integral(adjoint_path *ap, const medium *m, vec3 o, vec3 d, float t, vec3 K)
 {
     vec3 AK = vmul(ap->A, K);
@@ -133,14 +161,172 @@ static void scatter_transmittance_integral(adjoint_path *ap, const medium *m, ve
         scatter_sigma_t(m, o, vscale(AK, -t), &ap->nonfinite);
         return;
     }
-    if (ap->opt->density != PBDR_DENSITY_DIFF_RATIO)
+    if (ap->opt->density == PBDR_DENSITY_NULL_COLLISION)
         return;
     /* Any rate gives an unbiased estimate; the majorant's keeps the points
      * where density is, and the floor of a few points per cell reaches thin
      * and empty cells, whose voxels have derivatives too (an optimisation
      * may need to grow density there). */
-    drt_points dp = {ap, m, o, d, AK};
-    majorant_track(&m->majorants, o, d, 0.f, t, &ap->aux, 4.f, 1u << 20, drt_point, &dp);
+    poisson_points dp = {ap, m, o, d, AK};
+    majorant_track(&m->majorants, o, d, 0.f, t, &ap->aux, 4.f, 1u << 20, poisson_point, &dp);
+}
+
+/* ------------------------------------------- differential ratio tracking
+ *
+ * Nimier-David, Mueller, Keller and Jakob 2022. A flight from o along d
+ * (throughput beta0) through a grid contributes beta0 * integral over [0,
+ * ts] of T(y) sigma_s(y) L_s(y) dy (L_s: the radiance scattered at y
+ * towards -d); its derivative holds the in-scattering term beta0 *
+ * integral of T dsigma_s L_s. Free-flight sampling draws y with density T
+ * sigma_t and scores dsigma_t / sigma_t, unbounded where sigma_t nears 0
+ * (a cloud's fringe). The tracker draws y in proportion to T instead: ratio
+ * tracking along [0, ts) at rate max(mu, 4 / cell length) (the one
+ * majorant walk), whose tentative collision i carries the transmittance
+ * estimate T_i = prod over j < i of (1 - sigma_t(x_j) / rate_j), so that
+ * sum_i T_i f(x_i) / rate_i estimates integral of T f; a reservoir keeps
+ * one point with probability proportional to T_i / rate_i, and only there
+ * the integrand is evaluated, with an independent estimate of L_s (a
+ * next-event estimate and phase-sampled walk from y, as RB's). One flight
+ * per path gets the tracker (the paper's subsampling): a reservoir over
+ * the path's flights weighted by mean(beta0) picks it, so the cost stays
+ * linear in the path's length. */
+
+static float mean3f(vec3 a) { return (a.x + a.y + a.z) * (1.f / 3.f); }
+
+/* The length of o + t d, t in [0, ts], inside the grid's world box. */
+static float grid_ray_length(const medium *m, vec3 o, vec3 d, float ts)
+{
+    const grid *g = m->sigma_t_grid;
+    vec3 lo = g->bounds_min, hi = g->bounds_max;
+    if (!g->bounded) {
+        lo = v3s(INFINITY);
+        hi = v3s(-INFINITY);
+        for (int c = 0; c < 8; c++) {
+            vec3 q = v3((float)g->origin[0] - 0.5f + (c & 1 ? (float)g->res[0] : 0.f),
+                        (float)g->origin[1] - 0.5f + (c & 2 ? (float)g->res[1] : 0.f),
+                        (float)g->origin[2] - 0.5f + (c & 4 ? (float)g->res[2] : 0.f));
+            vec3 w = mat4_point(&g->index_to_world, q);
+            lo = v3(minf(lo.x, w.x), minf(lo.y, w.y), minf(lo.z, w.z));
+            hi = v3(maxf(hi.x, w.x), maxf(hi.y, w.y), maxf(hi.z, w.z));
+        }
+    }
+    float t0 = 0.f, t1 = ts;
+    for (int a = 0; a < 3; a++) {
+        float oa = vcomp(o, a), da = vcomp(d, a), la = vcomp(lo, a), ha = vcomp(hi, a);
+        if (da == 0.f) {
+            if (oa < la || oa > ha)
+                return 0.f;
+            continue;
+        }
+        float u = (la - oa) / da, v = (ha - oa) / da;
+        t0 = maxf(t0, minf(u, v));
+        t1 = minf(t1, maxf(u, v));
+    }
+    return t1 > t0 ? t1 - t0 : 0.f;
+}
+
+/* The free flight's MIS weight against the tracker at a point of extinction
+ * sigma_t on the flight (o, d, ts) (the paper's power heuristic): the two
+ * densities are about T sigma_t and T / Z, Z = integral of T, which is at
+ * most the flight's length len inside the grid; with kappa = 1 / len for
+ * 1 / Z the free flight gets sigma^2 / (sigma^2 + kappa^2) and the tracker
+ * the rest. The free flight's score dsigma_t / sigma_t times it stays below
+ * len / 2: where it would be unbounded, the tracker takes over. Both
+ * weights depend on the flight and y alone, so they sum to 1 at every y. */
+static float drt_mis_free_flight(const medium *m, vec3 o, vec3 d, float ts, vec3 sigma_t)
+{
+    float len = grid_ray_length(m, o, d, ts);
+    if (!(len > 0.f) || isinf(len))
+        return 1.f;
+    float s = mean3f(sigma_t) * len;
+    return s * s / (s * s + 1.f);
+}
+
+typedef struct drt_tracker {
+    const medium *m;
+    vec3 o, d;
+    rng *r;
+    vec3 T;          /* the ratio-tracking estimate of T up to the current point */
+    float sum;       /* sum of the reservoir weights mean(T_i) / rate_i */
+    float t, s;      /* the point kept and its reservoir weight */
+    vec3 w;          /* its T_i / rate_i */
+} drt_tracker;
+
+static int drt_point(void *user, float t, float mu, float rate)
+{
+    (void)mu;
+    drt_tracker *tr = user;
+    float s = mean3f(tr->T) / rate;
+    if (s > 0.f) {
+        tr->sum += s;
+        if (rng_next(tr->r) * tr->sum < s) {
+            tr->t = t;
+            tr->s = s;
+            tr->w = vscale(tr->T, 1.f / rate);
+        }
+    }
+    vec3 st = medium_sigma_t(tr->m, vmadd(tr->o, tr->d, t));
+    vec3 f = vsub(v3s(1.f), vscale(st, 1.f / rate));
+    tr->T = vmul(tr->T, v3(maxf(f.x, 0.f), maxf(f.y, 0.f), maxf(f.z, 0.f)));
+    /* Russian roulette once T is small, as ratio tracking's (unbiased for the sum). */
+    float tm = vmax3(tr->T);
+    if (tm <= 0.f)
+        return 1;
+    if (tm < 0.1f) {
+        if (rng_next(tr->r) >= tm)
+            return 1;
+        tr->T = vscale(tr->T, 1.f / tm);
+    }
+    return 0;
+}
+
+/* A flight through a grid ended (on_flight): offers it to the path's
+ * reservoir of flights for the tracker, with the throughput it started with
+ * (the walk's now, over the weights delta tracking put on it). */
+static void drt_offer(adjoint_path *ap, const medium *m, vec3 o, vec3 d, float ts)
+{
+    vec3 b = ap->live->beta, fw = ap->flight_w;
+    /* (A channel whose flight weight is 0, an albedo or extinction of 0 at
+     * the collision, has lost its throughput; it is dropped.) */
+    vec3 b0 = v3(fw.x != 0.f ? b.x / fw.x : 0.f, fw.y != 0.f ? b.y / fw.y : 0.f, fw.z != 0.f ? b.z / fw.z : 0.f);
+    float w = mean3f(b0);
+    if (!(w > 0.f) || !isfinite(w) || !(ts > 0.f))
+        return;
+    ap->drt_wsum += w;
+    if (rng_next(&ap->aux) * ap->drt_wsum < w) {
+        ap->drt = (drt_flight){.st = *ap->live, .m = m, .o = o, .d = d, .ts = ts, .w = w};
+        ap->drt.st.beta = b0;
+        ap->drt_have = 1;
+    }
+}
+
+/* Runs the tracker on the flight the reservoir kept (after the path's walk):
+ * A * W * dsigma_t(y) * (beta0 albedo(y) L_s(y)) * (the tracker's MIS
+ * weight), W the ratio-tracking weight of y times the flight reservoir's
+ * sum over its weight. */
+static void drt_run(adjoint_path *ap)
+{
+    if (!ap->drt_have)
+        return;
+    const drt_flight *f = &ap->drt;
+    const medium *m = f->m;
+    drt_tracker tr = {.m = m, .o = f->o, .d = f->d, .r = &ap->aux, .T = v3s(1.f)};
+    majorant_track(&m->majorants, f->o, f->d, 0.f, f->ts, &ap->aux, 4.f, 1u << 20, drt_point, &tr);
+    if (!(tr.sum > 0.f) || !(tr.s > 0.f))
+        return;
+    vec3 y = vmadd(f->o, f->d, tr.t);
+    float w_drt = 1.f - drt_mis_free_flight(m, f->o, f->d, f->ts, medium_sigma_t(m, y));
+    path_state s = f->st;
+    s.depth++;
+    s.m = m;
+    if (!(w_drt > 0.f) || (ap->sc->integrator.max_depth >= 0 && s.depth >= ap->sc->integrator.max_depth))
+        return;
+    s.beta = vmul(s.beta, medium_albedo(m, y));
+    if (visblack(s.beta))
+        return;
+    vec3 C = path_scatter_estimate(ap->sc, &s, y, &ap->aux, ap->count);
+    vec3 W = vscale(tr.w, tr.sum / tr.s * (ap->drt_wsum / f->w) * w_drt);
+    scatter_sigma_t(m, y, vmul(vmul(ap->A, C), W), &ap->nonfinite);
 }
 
 static void on_shadow_segment(void *user, const medium *m, vec3 o, vec3 d, float t)
@@ -254,6 +440,11 @@ static vec3 flight_remaining(adjoint_path *ap, const path_state *state, vec3 p)
 static void on_null_collision(void *user, const medium *m, vec3 p, vec3 sigma_t, float mu, vec3 o, vec3 d, float t)
 {
     adjoint_path *ap = user;
+    if (ap->opt->density == PBDR_DENSITY_DIFF_RATIO && m->type == MEDIUM_HETEROGENEOUS) {
+        /* the flight's factor (mu - sigma_t) / (mu (1 - P)), for drt_offer */
+        float p_real = minf(mean3f(sigma_t) / mu, 1.f);
+        ap->flight_w = vmul(ap->flight_w, vscale(vsub(v3s(mu), sigma_t), 1.f / (mu * (1.f - p_real))));
+    }
     if (ap->opt->density != PBDR_DENSITY_NULL_COLLISION || !medium_wants_sigma_t(m))
         return;
     (void)o, (void)d, (void)t;
@@ -265,6 +456,22 @@ static void on_null_collision(void *user, const medium *m, vec3 p, vec3 sigma_t,
 static void on_real_collision(void *user, const medium *m, vec3 p, vec3 sigma_t, vec3 albedo, float t)
 {
     adjoint_path *ap = user;
+    int drt = ap->opt->density == PBDR_DENSITY_DIFF_RATIO && m->type == MEDIUM_HETEROGENEOUS;
+    float w_ff = 1.f; /* the free flight's MIS weight against differential ratio tracking */
+    if (drt) {
+        /* The flight's factor sigma_s / (mu P) (majorants bound the mean
+         * extinction: mu P = mean(sigma_t)), and where it would have ended
+         * without the collision (the tracker's segment). */
+        ap->flight_w = vmul(ap->flight_w, vscale(vmul(sigma_t, albedo), 1.f / mean3f(sigma_t)));
+        if (medium_wants_sigma_t(m)) {
+            const path_state *l = ap->live;
+            surface_hit hit;
+            ap->count->rays++;
+            ap->flight_ts = scene_intersect(ap->sc, l->o, l->d, l->tmin, l->tmax, &hit) ? hit.t - l->tmin
+                                                                                         : l->tmax - l->tmin;
+            w_ff = drt_mis_free_flight(m, vmadd(l->o, l->d, l->tmin), l->d, ap->flight_ts, sigma_t);
+        }
+    }
     int want_s = medium_wants_sigma_t(m), want_a = medium_wants_albedo(m);
     if (!want_s && !want_a)
         return;
@@ -284,7 +491,7 @@ static void on_real_collision(void *user, const medium *m, vec3 p, vec3 sigma_t,
     vec3 AR = vmul(ap->A, R);
     /* sigma_s = albedo * sigma_t: dlog sigma_s = dsigma_t / sigma_t + dalbedo / albedo. */
     if (want_s)
-        scatter_sigma_t(m, p, vdiv(AR, sigma_t), &ap->nonfinite);
+        scatter_sigma_t(m, p, vscale(vdiv(AR, sigma_t), w_ff), &ap->nonfinite);
     if (want_a)
         scatter_albedo(m, p, v3(albedo.x > 0.f ? AR.x / albedo.x : 0.f, albedo.y > 0.f ? AR.y / albedo.y : 0.f,
                                 albedo.z > 0.f ? AR.z / albedo.z : 0.f),
@@ -298,9 +505,14 @@ static void on_flight(void *user, const medium *m, vec3 o, vec3 d, float t, int 
     /* (RB keeps no remaining radiance: any weight is taken as nonzero.) */
     if (ap->mv)
         moving_flight(ap->mv, scattered, vmadd(o, d, t), ap->opt->method == PBDR_GRAD_RB ? ap->A : vmul(ap->A, ap->R));
-    if (!medium_wants_sigma_t(m))
+    if (!medium_wants_sigma_t(m)) {
+        ap->flight_w = v3s(1.f);
         return;
-    if (m->type == MEDIUM_HETEROGENEOUS && ap->opt->density != PBDR_DENSITY_DIFF_RATIO)
+    }
+    if (m->type == MEDIUM_HETEROGENEOUS && ap->opt->density == PBDR_DENSITY_DIFF_RATIO)
+        drt_offer(ap, m, o, d, scattered ? ap->flight_ts : t);
+    ap->flight_w = v3s(1.f); /* the next flight starts */
+    if (m->type == MEDIUM_HETEROGENEOUS && ap->opt->density == PBDR_DENSITY_NULL_COLLISION)
         return;
     /* The flight's transmittance multiplies everything gathered after it.
      * RB estimates that conditionally on how the flight ended: the
@@ -372,6 +584,7 @@ static void adjoint_tile(void *user, size_t tile, int thread)
                 ap.A = A;
                 ap.count = &cnt;
                 ap.null_surface_grads = job->null_surface_grads;
+                ap.flight_w = v3s(1.f);
                 ap.aux = rng_seed(job->opt->seed ^ 0x5bd1e995a5a5a5a5ull, pixel * 0x100000001b3ull + (uint64_t)k);
                 rng replay = r;
                 if (job->opt->method == PBDR_GRAD_PRB) {
@@ -399,6 +612,7 @@ static void adjoint_tile(void *user, size_t tile, int thread)
                 path_state st = path_state_camera(s->medium, cr.o, cr.d, cr.tmin, cr.tmax);
                 ap.live = &st;
                 path_walk(sc, &st, &replay, &cnt, &ev, NULL);
+                drt_run(&ap);
                 nonfinite += ap.nonfinite;
                 if (ap.mv) {
                     dropped += mv.dropped;

@@ -113,14 +113,14 @@ typedef struct acc_options {
     double max_s, ref_max_s;
 } acc_options;
 
-static const char *density_name(pbdr_density_estimator d) { return d == PBDR_DENSITY_DIFF_RATIO ? "drt" : "null"; }
+static const char *density_name(pbdr_density_estimator d) { return d == PBDR_DENSITY_POISSON ? "drt" : "null"; }
 
 /* "prb", "rb", "fd", optionally "-null" / "-drt". */
 static int parse_method(const char *s, method_spec *m)
 {
     memset(m, 0, sizeof *m);
     snprintf(m->name, sizeof m->name, "%s", s);
-    m->density = PBDR_DENSITY_DIFF_RATIO;
+    m->density = PBDR_DENSITY_POISSON;
     const char *dash = strchr(s, '-');
     size_t base = dash ? (size_t)(dash - s) : strlen(s);
     if (base == 3 && strncmp(s, "prb", 3) == 0)

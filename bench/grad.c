@@ -76,7 +76,7 @@ typedef struct bench_options {
     int res[MAX_LIST], res_count;
 } bench_options;
 
-static const char *density_name(pbdr_density_estimator d) { return d == PBDR_DENSITY_DIFF_RATIO ? "drt" : "null"; }
+static const char *density_name(pbdr_density_estimator d) { return d == PBDR_DENSITY_POISSON ? "drt" : "null"; }
 
 /* ------------------------------------------------------------ the CSV */
 
@@ -300,7 +300,7 @@ static pbdr_status run_series(bench_scene *b, cost_series *c, double *seconds)
 static pbdr_status mode_cost(pbdr_context *ctx, const bench_options *o, bench_scene *b, result_row *rows, int *nrows)
 {
     pbdr_status st;
-    pbdr_density_estimator dens[2] = {PBDR_DENSITY_NULL_COLLISION, PBDR_DENSITY_DIFF_RATIO};
+    pbdr_density_estimator dens[2] = {PBDR_DENSITY_NULL_COLLISION, PBDR_DENSITY_POISSON};
     int nd = b->p->kind == PBDR_PARAM_GRID ? 2 : 1;
     if (o->density_count) {
         memcpy(dens, o->density, sizeof dens);
@@ -392,7 +392,7 @@ static pbdr_status mode_cost(pbdr_context *ctx, const bench_options *o, bench_sc
             double t;
             params_zero_grad(&b->sc->params);
             pbdr_density_estimator d =
-                strcmp(rows[i].density, "drt") == 0 ? PBDR_DENSITY_DIFF_RATIO : PBDR_DENSITY_NULL_COLLISION;
+                strcmp(rows[i].density, "drt") == 0 ? PBDR_DENSITY_POISSON : PBDR_DENSITY_NULL_COLLISION;
             if ((st = adjoint_pass(b, PBDR_GRAD_PRB, d, &b->dI, &t, &as)) != PBDR_OK)
                 return st;
             rows[i].grad_sum = grad_sum(b->p->grad, b->p->size);
@@ -543,7 +543,7 @@ static pbdr_status mode_scatter(pbdr_context *ctx, const bench_options *o, bench
         return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "%s has no grid medium", o->scene);
     grid *orig = m->sigma_t_grid;
     const int orig_cell = m->majorant_cell;
-    pbdr_density_estimator dens[2] = {PBDR_DENSITY_NULL_COLLISION, PBDR_DENSITY_DIFF_RATIO};
+    pbdr_density_estimator dens[2] = {PBDR_DENSITY_NULL_COLLISION, PBDR_DENSITY_POISSON};
     int nd = 2;
     if (o->density_count) {
         memcpy(dens, o->density, sizeof dens);
@@ -779,7 +779,7 @@ static int parse_args(int argc, char **argv, bench_options *o)
                 if (strcmp(tok, "null") == 0)
                     o->density[o->density_count++] = PBDR_DENSITY_NULL_COLLISION;
                 else if (strcmp(tok, "drt") == 0)
-                    o->density[o->density_count++] = PBDR_DENSITY_DIFF_RATIO;
+                    o->density[o->density_count++] = PBDR_DENSITY_POISSON;
                 else
                     goto bad;
             }

@@ -4,7 +4,7 @@
  *               [-D name=value]... [--quiet]
  *   pbdr grad SCENE.xml (--target REF.exr | --target-scene REF.xml [--target-spp N])
  *             --param NAME [--param NAME]... [--loss l2|l1|rel_l2] [--spp N] [--seed S]
- *             [--method prb|rb|fd] [--density null|drt] [--fd-indices i,j,k] [--fd-step H]
+ *             [--method prb|rb|fd] [--density null|poisson|drt] [--fd-indices i,j,k] [--fd-step H]
  *             [-D name=value]... [--threads T] [--quiet] -o OUTDIR
  *   pbdr info SCENE.xml [--params] [-D name=value]...
  *
@@ -77,7 +77,7 @@ static void usage(FILE *f)
                "                   [-D name=value]... [--quiet]\n"
                "       pbdr grad SCENE.xml (--target REF.exr | --target-scene REF.xml [--target-spp N])\n"
                "                 --param NAME [--param NAME]... [--loss l2|l1|rel_l2] [--spp N] [--seed S]\n"
-               "                 [--method prb|rb|fd] [--density null|drt] [--fd-indices i,j,k] [--fd-step H]\n"
+               "                 [--method prb|rb|fd] [--density null|poisson|drt] [--fd-indices i,j,k] [--fd-step H]\n"
                "                 [--no-boundary] [--edge-spp N]\n"
                "                 [-D name=value]... [--threads T] [--quiet] -o OUTDIR\n"
                "       pbdr info SCENE.xml [--params] [-D name=value]... [--threads T] [--seed S] [--quiet]\n"
@@ -161,7 +161,9 @@ static int parse_args(int argc, char **argv, cli_options *o)
     o->density_name = "null";
     static const char *const losses[] = {"l2", "l1", "rel_l2", NULL};
     static const char *const methods[] = {"prb", "rb", "fd", NULL};
-    static const char *const densities[] = {"null", "drt", NULL};
+    static const char *const densities[] = {"null", "poisson", "drt", NULL};
+    static const pbdr_density_estimator density_kinds[] = {PBDR_DENSITY_NULL_COLLISION, PBDR_DENSITY_POISSON,
+                                                           PBDR_DENSITY_DIFF_RATIO};
     for (int i = 2; i < argc; i++) {
         const char *a = argv[i];
         const char *val = i + 1 < argc ? argv[i + 1] : NULL;
@@ -200,8 +202,8 @@ static int parse_args(int argc, char **argv, cli_options *o)
             i++;
         } else if (grad && strcmp(a, "--density") == 0) {
             if ((k = parse_choice(val, densities)) < 0)
-                return cli_error("--density needs null or drt, not '%s'", val ? val : "");
-            o->density = k ? PBDR_DENSITY_DIFF_RATIO : PBDR_DENSITY_NULL_COLLISION;
+                return cli_error("--density needs null, poisson or drt, not '%s'", val ? val : "");
+            o->density = density_kinds[k];
             o->density_name = densities[k];
             i++;
         } else if (grad && strcmp(a, "--fd-indices") == 0) {

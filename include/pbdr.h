@@ -328,12 +328,18 @@ typedef enum pbdr_grad_method {
     PBDR_GRAD_RB   /* Radiative Backpropagation (Nimier-David et al. 2020) */
 } pbdr_grad_method;
 
-/* How derivatives of transmittance through grids are estimated. */
+/* How derivatives of the extinction of grids are estimated (homogeneous
+ * media are differentiated exactly whichever is chosen). */
 typedef enum pbdr_density_estimator {
-    PBDR_DENSITY_DIFF_RATIO,    /* differential ratio tracking: -T * integral of d sigma_t, by
-                                   independent majorant-rate points (Nimier-David et al. 2022;
-                                   the default) */
-    PBDR_DENSITY_NULL_COLLISION /* differentiate the null-collision factors (mu - sigma_t) / mu */
+    PBDR_DENSITY_POISSON,        /* -T * integral of d sigma_t along each delta-tracked segment, by the points
+                                    of a Poisson process of rate max(mu, 4 / cell length), each weighted
+                                    1 / rate; real collisions score d sigma_t / sigma_t (the default) */
+    PBDR_DENSITY_NULL_COLLISION, /* differentiate the null-collision factors (mu - sigma_t) / mu */
+    PBDR_DENSITY_DIFF_RATIO      /* differential ratio tracking (Nimier-David et al. 2022): the in-scattering
+                                    term's distances drawn in proportion to the transmittance (ratio tracking
+                                    with reservoir sampling, one point and one in-scattered estimate per path),
+                                    MIS-combined with the real collisions' d sigma_t / sigma_t, whose variance
+                                    is unbounded where sigma_t nears 0; the transmittance term as POISSON's */
 } pbdr_density_estimator;
 
 typedef struct pbdr_adjoint_options {

@@ -27,6 +27,7 @@ test_sources = files(
   'test_bsdf_principled.c',
   'test_bsdf_hair.c',
   'test_volume.c',
+  'test_density_drt.c',
   'test_grad.c',
   'test_grad_cli.c',
   'test_grad2.c',

@@ -137,7 +137,7 @@ TEST(prb_sample_ranges_add_up)
         target.data[i] = 1.3f * target.data[i] + 0.02f;
     image dI = grad_weighting(ctx, sc, &target, 16);
     adjoint_options o = {.sensor = 0, .spp = spp, .seed = 9, .method = PBDR_GRAD_PRB,
-                         .density = PBDR_DENSITY_DIFF_RATIO};
+                         .density = PBDR_DENSITY_POISSON};
     float *full[2];
     params_zero_grad(&sc->params);
     REQUIRE_OK(ctx, adjoint_render(ctx, sc, &o, &dI, NULL));

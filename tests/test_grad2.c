@@ -282,7 +282,7 @@ TEST(grad2_analytic_slab_constant_grid)
     size_t nv;
     size_t *vox = all_voxels(sc->media[0]->sigma_t_grid, &nv);
     double exact = slab_exact_gradient(sigma, d);
-    const pbdr_density_estimator est[2] = {PBDR_DENSITY_DIFF_RATIO, PBDR_DENSITY_NULL_COLLISION};
+    const pbdr_density_estimator est[2] = {PBDR_DENSITY_POISSON, PBDR_DENSITY_NULL_COLLISION};
     const int spp[2] = {64, 256};
     for (int e = 0; e < 2; e++) {
         double a, sa;
@@ -535,7 +535,7 @@ TEST(grad2_rb_prb_fd_grid_voxel)
     set_majorants(ctx, sc, m, 1.3f, 1);
     int64_t off = grid_voxel_offset(m->sigma_t_grid, 2, 1, 2);
     CHECK(off >= 0);
-    three_way(ctx, sc, "smoke.sigma_t.data", (size_t)off, 0.5f, &w, 32, 8, 512, 8, PBDR_DENSITY_DIFF_RATIO);
+    three_way(ctx, sc, "smoke.sigma_t.data", (size_t)off, 0.5f, &w, 32, 8, 512, 8, PBDR_DENSITY_POISSON);
     image_free(&T);
     image_free(&w);
     pbdr_scene_release(sc);
@@ -582,8 +582,8 @@ TEST(grad2_rb_prb_fd_escaping_flights)
             vox[inner++] = vox[i]; /* the fog's voxels; the empty border stays empty */
     grad_entries e = {vox, inner};
     grad_estimate fd = grad_fd(ctx, sc, p, e, 0.2f, &w, 256, 8, 100);
-    grad_estimate prb = grad_adjoint(ctx, sc, p, e, &w, 64, 40, 20000, PBDR_GRAD_PRB, PBDR_DENSITY_DIFF_RATIO);
-    grad_estimate rb = grad_adjoint(ctx, sc, p, e, &w, 64, 40, 30000, PBDR_GRAD_RB, PBDR_DENSITY_DIFF_RATIO);
+    grad_estimate prb = grad_adjoint(ctx, sc, p, e, &w, 64, 40, 20000, PBDR_GRAD_PRB, PBDR_DENSITY_POISSON);
+    grad_estimate rb = grad_adjoint(ctx, sc, p, e, &w, 64, 40, 30000, PBDR_GRAD_RB, PBDR_DENSITY_POISSON);
     grad_check("escaping flights, all voxels prb", "prb", prb, "fd", fd, 0.03, 0.10);
     grad_check("escaping flights, all voxels rb", "rb", rb, "fd", fd, 0.03, 0.10);
     grad_check("escaping flights, all voxels rb vs prb", "rb", rb, "prb", prb, 0.0, 0.10);
@@ -638,7 +638,7 @@ TEST(grad2_density_gradient_majorant_equals_density)
 
         set_majorants(ctx, sc, m, 1.0f, 0);
         t0 = seconds_now();
-        adjoint_projected_set(ctx, sc, p, sets[s], &w, 32, 8, 5000, PBDR_GRAD_PRB, PBDR_DENSITY_DIFF_RATIO, &a, &sa,
+        adjoint_projected_set(ctx, sc, p, sets[s], &w, 32, 8, 5000, PBDR_GRAD_PRB, PBDR_DENSITY_POISSON, &a, &sa,
                               &nonfinite);
         snprintf(what, sizeof what, "%s drt, factor 1", set_names[s]);
         check_agree(what, a, sa, f, sf);
@@ -756,7 +756,7 @@ TEST(grad2_stability_dense_medium)
     medium *m = sc->media[0];
     set_majorants(ctx, sc, m, 1.3f, 1);
     t0 = seconds_now();
-    stability_check(ctx, sc, "smoke.albedo.value", 0, 0.02f, &w, 16, 32, 8, PBDR_DENSITY_DIFF_RATIO, 1);
+    stability_check(ctx, sc, "smoke.albedo.value", 0, 0.02f, &w, 16, 32, 8, PBDR_DENSITY_POISSON, 1);
     int64_t off = grid_voxel_offset(m->sigma_t_grid, 2, 2, 3);
     stability_check(ctx, sc, "smoke.sigma_t.data", (size_t)off, 0.5f, &w, 16, 32, 8, PBDR_DENSITY_NULL_COLLISION, 0);
     printf("      grid %.2fs\n", seconds_now() - t0);
@@ -765,7 +765,7 @@ TEST(grad2_stability_dense_medium)
     uint64_t nonfinite;
     size_t uoff = (size_t)off;
     adjoint_projected_set(ctx, sc, grad_param(sc, "smoke.sigma_t.data"), (entry_set){&uoff, 1}, &w, 2, 2, 5000,
-                          PBDR_GRAD_PRB, PBDR_DENSITY_DIFF_RATIO, &a, &sa, &nonfinite);
+                          PBDR_GRAD_PRB, PBDR_DENSITY_POISSON, &a, &sa, &nonfinite);
     CHECK(nonfinite == 0);
     printf("    %-40s adjoint %.6g +- %.2g (drt, 4 spp: finite; %.2fs)\n", "smoke.sigma_t.data voxel", a, sa,
            seconds_now() - t0);
@@ -817,7 +817,7 @@ TEST(grad2_stability_thin_medium)
     size_t *vox = all_voxels(sc->media[0]->sigma_t_grid, &nv);
     for (int e = 0; e < 2; e++) {
         adjoint_projected_set(ctx, sc, p, (entry_set){vox, nv}, &w, 64, 8, 1300, PBDR_GRAD_PRB,
-                              e ? PBDR_DENSITY_NULL_COLLISION : PBDR_DENSITY_DIFF_RATIO, &a, &sa, &nonfinite);
+                              e ? PBDR_DENSITY_NULL_COLLISION : PBDR_DENSITY_POISSON, &a, &sa, &nonfinite);
         CHECK(nonfinite == 0);
         CHECK(isfinite(a) && isfinite(sa));
         double sd1 = sa * sqrt(8.0 * GRAD2_SEED_MULT * 64 * SLAB_RES * SLAB_RES);

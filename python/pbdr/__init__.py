@@ -415,7 +415,7 @@ class Scene:
             stats.update(seconds=s.seconds, samples=s.samples, rays=s.rays)
         return _Image(self.context, handle.value).array()
 
-    def adjoint(self, dimg, spp=None, seed=1, sensor=0, method="prb", density="diff_ratio", boundary=True,
+    def adjoint(self, dimg, spp=None, seed=1, sensor=0, method="prb", density="poisson", boundary=True,
                 edge_spp=0, sample_first=0, sample_count=0):
         """Back-propagates d loss / d image (the sensor's (h, w, 3)) through
         the renderer, adding d loss / d theta into every enabled gradient.

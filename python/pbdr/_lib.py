@@ -101,7 +101,7 @@ PARAM_FLOAT, PARAM_RGB, PARAM_TEXTURE, PARAM_GRID, PARAM_ARRAY = range(5)
 KIND_NAMES = ("float", "rgb", "texture", "grid", "array")
 LOSSES = {"l2": 0, "l1": 1, "rel_l2": 2}
 METHODS = {"prb": 0, "rb": 1}
-DENSITY_ESTIMATORS = {"diff_ratio": 0, "drt": 0, "null_collision": 1, "null": 1}
+DENSITY_ESTIMATORS = {"poisson": 0, "null_collision": 1, "null": 1, "diff_ratio": 2, "drt": 2}
 
 # What pbdr.h declares: name, result type, argument types.
 P = ctypes.c_void_p
