@@ -32,7 +32,7 @@ static void check_entries(pbdr_context *ctx, pbdr_scene *sc, param *p, const siz
     grad_estimate f = grad_fd(ctx, sc, p, e, h, w, spp_fd, seeds_fd, 100);
     char what[160];
     snprintf(what, sizeof what, "%s[%zu]%s%s", p->name, index[0], count > 1 ? " and block" : "",
-             p->kind == PBDR_PARAM_GRID ? (density == PBDR_DENSITY_POISSON ? " drt" : " null") : "");
+             p->kind == PBDR_PARAM_GRID ? (density == PBDR_DENSITY_POISSON ? " poisson" : " null") : "");
     grad_check(what, "prb", a, "fd", f, 0.03, 0.10);
 }
 
@@ -177,9 +177,9 @@ TEST(grad_prb_grid_voxel_block)
     grad_entries e = {block, 8};
     grad_estimate f = grad_fd(ctx, sc, p, e, 0.5f, &w, 512, 24, 100);
     grad_estimate null = grad_adjoint(ctx, sc, p, e, &w, 64, 48, 5000, PBDR_GRAD_PRB, PBDR_DENSITY_NULL_COLLISION);
-    grad_estimate drt = grad_adjoint(ctx, sc, p, e, &w, 64, 48, 6000, PBDR_GRAD_PRB, PBDR_DENSITY_POISSON);
+    grad_estimate poisson = grad_adjoint(ctx, sc, p, e, &w, 64, 48, 6000, PBDR_GRAD_PRB, PBDR_DENSITY_POISSON);
     grad_check("centre block, null collisions", "prb", null, "fd", f, 0.03, 0.10);
-    grad_check("centre block, differential ratio tracking", "prb", drt, "fd", f, 0.03, 0.10);
+    grad_check("centre block, Poisson points", "prb", poisson, "fd", f, 0.03, 0.10);
     for (size_t c = 0; c < 3; c++)
         check_entry(ctx, sc, grad_param(sc, "smoke.albedo.value"), c, 0.03f, &w, 64, 8, 64, 8,
                     PBDR_DENSITY_NULL_COLLISION);

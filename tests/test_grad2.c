@@ -292,7 +292,7 @@ TEST(grad2_analytic_slab_constant_grid)
                               &a, &sa, &nonfinite);
         CHECK(nonfinite == 0);
         char what[128];
-        snprintf(what, sizeof what, "slab grid sum of voxels, %s (%d spp)", e == 0 ? "drt" : "null",
+        snprintf(what, sizeof what, "slab grid sum of voxels, %s (%d spp)", e == 0 ? "poisson" : "null",
                  spp[e] * NSEEDS_SLAB * GRAD2_SEED_MULT);
         check_agree_tol(what, "exact", a, sa, exact, 0, 0.003);
         printf("      per-sample sd %.3g, %.2fs\n",
@@ -640,7 +640,7 @@ TEST(grad2_density_gradient_majorant_equals_density)
         t0 = seconds_now();
         adjoint_projected_set(ctx, sc, p, sets[s], &w, 32, 8, 5000, PBDR_GRAD_PRB, PBDR_DENSITY_POISSON, &a, &sa,
                               &nonfinite);
-        snprintf(what, sizeof what, "%s drt, factor 1", set_names[s]);
+        snprintf(what, sizeof what, "%s poisson, factor 1", set_names[s]);
         check_agree(what, a, sa, f, sf);
         CHECK(nonfinite == 0);
         printf("      %.2fs, %llu non-finite\n", seconds_now() - t0, (unsigned long long)nonfinite);
@@ -767,7 +767,7 @@ TEST(grad2_stability_dense_medium)
     adjoint_projected_set(ctx, sc, grad_param(sc, "smoke.sigma_t.data"), (entry_set){&uoff, 1}, &w, 2, 2, 5000,
                           PBDR_GRAD_PRB, PBDR_DENSITY_POISSON, &a, &sa, &nonfinite);
     CHECK(nonfinite == 0);
-    printf("    %-40s adjoint %.6g +- %.2g (drt, 4 spp: finite; %.2fs)\n", "smoke.sigma_t.data voxel", a, sa,
+    printf("    %-40s adjoint %.6g +- %.2g (poisson, 4 spp: finite; %.2fs)\n", "smoke.sigma_t.data voxel", a, sa,
            seconds_now() - t0);
     image_free(&T);
     image_free(&w);
@@ -787,7 +787,7 @@ TEST(grad2_stability_thin_medium)
      * -L exp(-sigma L) ~ -d. Homogeneous media integrate the transmittance
      * derivative exactly; for a constant grid both estimators place
      * points at the majorant's rate, ~1e-4 per unit length, each weighted
-     * 1/mu (differential ratio tracking) or 1/(mu - sigma_t) (null
+     * 1/mu (Poisson points) or 1/(mu - sigma_t) (null
      * collisions): the variance grows as 1/mu. Reported, asserted within
      * its own noise. */
     const double d = 0.5;
@@ -823,15 +823,15 @@ TEST(grad2_stability_thin_medium)
         double sd1 = sa * sqrt(8.0 * GRAD2_SEED_MULT * 64 * SLAB_RES * SLAB_RES);
         printf("    thin slab grid %-4s sum of voxels      adjoint %.5g +- %.2g   exact %.5g; per-sample sd %.3g "
                "(%.0fx the value)\n",
-               e ? "null" : "drt", a, sa, exact, sd1, sd1 / fabs(exact));
-        /* Per sample: points of rate mu (drt) or null collisions of rate
+               e ? "null" : "poisson", a, sa, exact, sd1, sd1 / fabs(exact));
+        /* Per sample: points of rate mu (poisson) or null collisions of rate
          * mu - sigma_t (null) over L ~ d, each weighted 1 / rate: sd
          * sqrt(d / rate). */
         double rate = e ? 0.01e-4 : 1.01e-4;
         printf("      expected per-sample sd sqrt(d / rate) = %.3g: resolving 10%% at 4 sd needs %.2g samples\n",
                sqrt(d / rate), 1600.0 * d / rate / (exact * exact));
         if (e == 0)
-            CHECK_MSG(fabs(a - exact) <= 4 * sa, "thin grid drt: %.5g vs exact %.5g (sem %.2g)", a, exact, sa);
+            CHECK_MSG(fabs(a - exact) <= 4 * sa, "thin grid poisson: %.5g vs exact %.5g (sem %.2g)", a, exact, sa);
     }
     free(vox);
     image_free(&w);
