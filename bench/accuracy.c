@@ -16,7 +16,7 @@
  * its own. The adjoint methods get w as d(loss)/d(image); finite differences
  * difference L_w itself.
  *
- * The reference. The --ref-method (default prb, grids prb-drt) at --ref-spp
+ * The reference. The --ref-method (default prb, grids prb-poisson) at --ref-spp
  * samples per pixel, as G independent batches (8, or 2 for parameters of
  * more than 1024 values), each the double-precision mean of passes of
  * --ref-chunk spp (default 16): one pass of thousands of spp would add
@@ -93,7 +93,7 @@
 
 /* A gradient method and, for media, a density estimator. */
 typedef struct method_spec {
-    char name[16];           /* as given: prb, rb, fd, prb-null, prb-drt, rb-null, rb-drt */
+    char name[16];           /* as given: prb, rb, fd, prb-null, prb-poisson, prb-drt, rb-null, ... */
     int fd;
     pbdr_grad_method method;
     pbdr_density_estimator density;
@@ -113,9 +113,20 @@ typedef struct acc_options {
     double max_s, ref_max_s;
 } acc_options;
 
-static const char *density_name(pbdr_density_estimator d) { return d == PBDR_DENSITY_POISSON ? "drt" : "null"; }
+static const char *density_name(pbdr_density_estimator d)
+{
+    return d == PBDR_DENSITY_POISSON ? "poisson" : (d == PBDR_DENSITY_DIFF_RATIO ? "drt" : "null");
+}
 
-/* "prb", "rb", "fd", optionally "-null" / "-drt". */
+/* The estimator's name in a cached reference's key: the Poisson-point
+ * estimator was called drt when the references in bench/results/ref were
+ * computed (it is the same estimator, so they stay valid). */
+static const char *density_cache_name(pbdr_density_estimator d)
+{
+    return d == PBDR_DENSITY_POISSON ? "drt" : (d == PBDR_DENSITY_DIFF_RATIO ? "diff-ratio-tracking" : "null");
+}
+
+/* "prb", "rb", "fd", optionally "-null" / "-poisson" / "-drt". */
 static int parse_method(const char *s, method_spec *m)
 {
     memset(m, 0, sizeof *m);
@@ -138,7 +149,9 @@ static int parse_method(const char *s, method_spec *m)
     if (dash) {
         if (strcmp(dash + 1, "null") == 0)
             m->density = PBDR_DENSITY_NULL_COLLISION;
-        else if (strcmp(dash + 1, "drt") != 0)
+        else if (strcmp(dash + 1, "drt") == 0)
+            m->density = PBDR_DENSITY_DIFF_RATIO;
+        else if (strcmp(dash + 1, "poisson") != 0)
             return 0;
         m->density_given = 1;
     }
@@ -294,7 +307,7 @@ static int reference_key(const acc_options *o, const acc_scene *a, const method_
                                    "param %s\nmethod %s density %s\nw: L2 at %d spp vs target x%g\ndefines",
                                    o->scene, (unsigned long long)scene_hash, (unsigned long long)data_hash, o->param,
                                    rm->fd ? "fd" : (rm->method == PBDR_GRAD_RB ? "rb" : "prb"),
-                                   density_name(rm->density), W_SPP, (double)TARGET_FACTOR);
+                                   density_cache_name(rm->density), W_SPP, (double)TARGET_FACTOR);
     /* The settings the reference is computed with: -D, with a --ref-define
      * of the same name replacing it, then the other --ref-defines. */
     for (size_t i = 0; i < o->define_count + o->ref_define_count && used < desc_size; i++) {
@@ -829,9 +842,10 @@ static void usage(FILE *f)
             "                      [--seeds K] [--dirs M] [--ref-spp N] [--ref-chunk N] [--ref-max-s S] [--ref-method M]\n"
             "                      [--ref-define name=value]... [--cache DIR] [--label TEXT] [--max-s S] [--fd-max-entries N] [--threads T]\n"
             "                      [--csv FILE]\n"
-            "methods: prb, rb, fd; for grids prb-null, prb-drt, rb-null, rb-drt (null-collision factors or\n"
-            "differential ratio tracking). Defaults: --methods prb,rb,fd (grids prb-null,prb-drt,rb-drt,fd),\n"
-            "--spp 1,4,16,64, --seeds 3, --dirs 4, --ref-spp 4096, --ref-method prb (grids prb-drt),\n"
+            "methods: prb, rb, fd; for grids prb-null, prb-poisson, prb-drt, rb-null, rb-poisson, rb-drt\n"
+            "(null-collision factors, Poisson points along the flights, or differential ratio tracking).\n"
+            "Defaults: --methods prb,rb,fd (grids prb-null,prb-poisson,prb-drt,rb-poisson,fd),\n"
+            "--spp 1,4,16,64, --seeds 3, --dirs 4, --ref-spp 4096, --ref-method prb (grids prb-poisson),\n"
             "--cache bench/results/ref, --fd-max-entries 16.\n");
 }
 
@@ -1036,14 +1050,14 @@ int main(int argc, char **argv)
         return fail(ctx, st);
     int grid = a.p->kind == PBDR_PARAM_GRID;
     if (!o.method_count) {
-        const char *defaults = grid ? "prb-null,prb-drt,rb-drt,fd" : "prb,rb,fd";
+        const char *defaults = grid ? "prb-null,prb-poisson,prb-drt,rb-poisson,fd" : "prb,rb,fd";
         char buf[64];
         snprintf(buf, sizeof buf, "%s", defaults);
         for (char *tok = strtok(buf, ","); tok; tok = strtok(NULL, ","))
             parse_method(tok, &o.methods[o.method_count++]);
     }
     if (!o.ref_method_given)
-        parse_method(grid ? "prb-drt" : "prb", &o.ref_method);
+        parse_method(grid ? "prb-poisson" : "prb", &o.ref_method);
     printf("bench-accuracy %s %s%s%s: %zu values, %dx%d, max_depth %d, %d threads; commit %s; %s (%ld cores)\n",
            o.scene, o.param, o.label ? " " : "", o.label ? o.label : "", a.n, a.s->crop_w, a.s->crop_h,
            a.sc->integrator.max_depth, ctx->threads, mi.commit, mi.cpu, mi.cores);

@@ -68,7 +68,7 @@ typedef struct bench_options {
     pbdr_define defines[MAX_DEFINES];
     size_t define_count;
     int spp, repeat, threads, passes;
-    pbdr_density_estimator density[2];
+    pbdr_density_estimator density[3];
     int density_count;        /* 0: by the parameter (grids: both; else one, unused) */
     int rb;                   /* cost: also RB; profile: profile RB instead of PRB */
     int profile_primal;       /* profile: primal renders instead of adjoint passes */
@@ -76,7 +76,10 @@ typedef struct bench_options {
     int res[MAX_LIST], res_count;
 } bench_options;
 
-static const char *density_name(pbdr_density_estimator d) { return d == PBDR_DENSITY_POISSON ? "drt" : "null"; }
+static const char *density_name(pbdr_density_estimator d)
+{
+    return d == PBDR_DENSITY_POISSON ? "poisson" : (d == PBDR_DENSITY_DIFF_RATIO ? "drt" : "null");
+}
 
 /* ------------------------------------------------------------ the CSV */
 
@@ -93,7 +96,7 @@ typedef struct machine_info {
 typedef struct result_row {
     const char *bench;        /* grad_primal, grad_adjoint, grad_total, grad_memory, grad_scatter */
     const char *method;       /* prb, rb or - */
-    const char *density;      /* null, drt or - */
+    const char *density;      /* null, poisson, drt or - */
     const char *base;         /* primal, adjoint_no_param or - */
     int spp, width, height, max_depth;
     int grid_res;             /* scatter: the grid's resolution; else 0 */
@@ -300,14 +303,14 @@ static pbdr_status run_series(bench_scene *b, cost_series *c, double *seconds)
 static pbdr_status mode_cost(pbdr_context *ctx, const bench_options *o, bench_scene *b, result_row *rows, int *nrows)
 {
     pbdr_status st;
-    pbdr_density_estimator dens[2] = {PBDR_DENSITY_NULL_COLLISION, PBDR_DENSITY_POISSON};
+    pbdr_density_estimator dens[3] = {PBDR_DENSITY_NULL_COLLISION, PBDR_DENSITY_POISSON, PBDR_DENSITY_DIFF_RATIO};
     int nd = b->p->kind == PBDR_PARAM_GRID ? 2 : 1;
     if (o->density_count) {
         memcpy(dens, o->density, sizeof dens);
         nd = o->density_count;
     }
     int grid_param = b->p->kind == PBDR_PARAM_GRID;
-    cost_series series[8];
+    cost_series series[9];
     int ns = 0;
     for (int d = 0; d < nd; d++) {
         for (int k = 0; k < 3; k++) {
@@ -391,8 +394,9 @@ static pbdr_status mode_cost(pbdr_context *ctx, const bench_options *o, bench_sc
             adjoint_stats as;
             double t;
             params_zero_grad(&b->sc->params);
-            pbdr_density_estimator d =
-                strcmp(rows[i].density, "drt") == 0 ? PBDR_DENSITY_POISSON : PBDR_DENSITY_NULL_COLLISION;
+            pbdr_density_estimator d = strcmp(rows[i].density, "poisson") == 0 ? PBDR_DENSITY_POISSON
+                                       : strcmp(rows[i].density, "drt") == 0   ? PBDR_DENSITY_DIFF_RATIO
+                                                                               : PBDR_DENSITY_NULL_COLLISION;
             if ((st = adjoint_pass(b, PBDR_GRAD_PRB, d, &b->dI, &t, &as)) != PBDR_OK)
                 return st;
             rows[i].grad_sum = grad_sum(b->p->grad, b->p->size);
@@ -543,7 +547,7 @@ static pbdr_status mode_scatter(pbdr_context *ctx, const bench_options *o, bench
         return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "%s has no grid medium", o->scene);
     grid *orig = m->sigma_t_grid;
     const int orig_cell = m->majorant_cell;
-    pbdr_density_estimator dens[2] = {PBDR_DENSITY_NULL_COLLISION, PBDR_DENSITY_POISSON};
+    pbdr_density_estimator dens[3] = {PBDR_DENSITY_NULL_COLLISION, PBDR_DENSITY_POISSON, PBDR_DENSITY_DIFF_RATIO};
     int nd = 2;
     if (o->density_count) {
         memcpy(dens, o->density, sizeof dens);
@@ -577,9 +581,9 @@ static pbdr_status mode_scatter(pbdr_context *ctx, const bench_options *o, bench
                m->majorant_cell);
         fflush(stdout);
 
-        double base_t[MAX_ROUNDS], t[2][MAX_ROUNDS], ratio[2][MAX_ROUNDS];
-        uint64_t nonfinite[2] = {0, 0}, rays[2] = {0, 0}, base_rays = 0;
-        double sum[2] = {0, 0};
+        double base_t[MAX_ROUNDS], t[3][MAX_ROUNDS], ratio[3][MAX_ROUNDS];
+        uint64_t nonfinite[3] = {0, 0, 0}, rays[3] = {0, 0, 0}, base_rays = 0;
+        double sum[3] = {0, 0, 0};
         for (int r = 0; r < o->repeat; r++) {
             double a0, a1;
             adjoint_stats as;
@@ -690,7 +694,8 @@ static void usage(FILE *f)
             "                          [--threads T] [--csv FILE]\n"
             "       bench-grad profile SCENE.xml --param NAME [-D name=value]... [--spp N] [--passes N]\n"
             "                          [--density D] [--rb | --primal]\n"
-            "--density: null (null-collision factors) and/or drt (differential ratio tracking), comma-separated.\n");
+            "--density: null (null-collision factors), poisson (Poisson points along the flights) and/or drt\n"
+            "(differential ratio tracking), comma-separated; default null,poisson.\n");
 }
 
 static int parse_int(const char *s, int lo, int hi, int *out)
@@ -774,12 +779,14 @@ static int parse_args(int argc, char **argv, bench_options *o)
             snprintf(buf, sizeof buf, "%s", val);
             o->density_count = 0;
             for (char *tok = strtok(buf, ","); tok; tok = strtok(NULL, ",")) {
-                if (o->density_count == 2)
+                if (o->density_count == 3)
                     goto bad;
                 if (strcmp(tok, "null") == 0)
                     o->density[o->density_count++] = PBDR_DENSITY_NULL_COLLISION;
-                else if (strcmp(tok, "drt") == 0)
+                else if (strcmp(tok, "poisson") == 0)
                     o->density[o->density_count++] = PBDR_DENSITY_POISSON;
+                else if (strcmp(tok, "drt") == 0)
+                    o->density[o->density_count++] = PBDR_DENSITY_DIFF_RATIO;
                 else
                     goto bad;
             }
