@@ -16,7 +16,7 @@
  * its own. The adjoint methods get w as d(loss)/d(image); finite differences
  * difference L_w itself.
  *
- * The reference. The --ref-method (default prb, grids prb-poisson) at --ref-spp
+ * The reference. The --ref-method (default prb, grids prb-drt: the lowest variance) at --ref-spp
  * samples per pixel, as G independent batches (8, or 2 for parameters of
  * more than 1024 values), each the double-precision mean of passes of
  * --ref-chunk spp (default 16): one pass of thousands of spp would add
@@ -845,7 +845,7 @@ static void usage(FILE *f)
             "methods: prb, rb, fd; for grids prb-null, prb-poisson, prb-drt, rb-null, rb-poisson, rb-drt\n"
             "(null-collision factors, Poisson points along the flights, or differential ratio tracking).\n"
             "Defaults: --methods prb,rb,fd (grids prb-null,prb-poisson,prb-drt,rb-poisson,fd),\n"
-            "--spp 1,4,16,64, --seeds 3, --dirs 4, --ref-spp 4096, --ref-method prb (grids prb-poisson),\n"
+            "--spp 1,4,16,64, --seeds 3, --dirs 4, --ref-spp 4096, --ref-method prb (grids prb-drt),\n"
             "--cache bench/results/ref, --fd-max-entries 16.\n");
 }
 
@@ -1057,7 +1057,7 @@ int main(int argc, char **argv)
             parse_method(tok, &o.methods[o.method_count++]);
     }
     if (!o.ref_method_given)
-        parse_method(grid ? "prb-poisson" : "prb", &o.ref_method);
+        parse_method(grid ? "prb-drt" : "prb", &o.ref_method);
     printf("bench-accuracy %s %s%s%s: %zu values, %dx%d, max_depth %d, %d threads; commit %s; %s (%ld cores)\n",
            o.scene, o.param, o.label ? " " : "", o.label ? o.label : "", a.n, a.s->crop_w, a.s->crop_h,
            a.sc->integrator.max_depth, ctx->threads, mi.commit, mi.cpu, mi.cores);
