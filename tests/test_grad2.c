@@ -282,7 +282,7 @@ TEST(grad2_analytic_slab_constant_grid)
     size_t nv;
     size_t *vox = all_voxels(sc->media[0]->sigma_t_grid, &nv);
     double exact = slab_exact_gradient(sigma, d);
-    const pbdr_density_estimator est[2] = {PBDR_DENSITY_DIFF_RATIO, PBDR_DENSITY_NULL_COLLISION};
+    const pbdr_density_estimator est[2] = {PBDR_DENSITY_POISSON, PBDR_DENSITY_NULL_COLLISION};
     const int spp[2] = {64, 256};
     for (int e = 0; e < 2; e++) {
         double a, sa;
@@ -292,7 +292,7 @@ TEST(grad2_analytic_slab_constant_grid)
                               &a, &sa, &nonfinite);
         CHECK(nonfinite == 0);
         char what[128];
-        snprintf(what, sizeof what, "slab grid sum of voxels, %s (%d spp)", e == 0 ? "drt" : "null",
+        snprintf(what, sizeof what, "slab grid sum of voxels, %s (%d spp)", e == 0 ? "poisson" : "null",
                  spp[e] * NSEEDS_SLAB * GRAD2_SEED_MULT);
         check_agree_tol(what, "exact", a, sa, exact, 0, 0.003);
         printf("      per-sample sd %.3g, %.2fs\n",
@@ -535,7 +535,7 @@ TEST(grad2_rb_prb_fd_grid_voxel)
     set_majorants(ctx, sc, m, 1.3f, 1);
     int64_t off = grid_voxel_offset(m->sigma_t_grid, 2, 1, 2);
     CHECK(off >= 0);
-    three_way(ctx, sc, "smoke.sigma_t.data", (size_t)off, 0.5f, &w, 32, 8, 512, 8, PBDR_DENSITY_DIFF_RATIO);
+    three_way(ctx, sc, "smoke.sigma_t.data", (size_t)off, 0.5f, &w, 32, 8, 512, 8, PBDR_DENSITY_POISSON);
     image_free(&T);
     image_free(&w);
     pbdr_scene_release(sc);
@@ -582,8 +582,8 @@ TEST(grad2_rb_prb_fd_escaping_flights)
             vox[inner++] = vox[i]; /* the fog's voxels; the empty border stays empty */
     grad_entries e = {vox, inner};
     grad_estimate fd = grad_fd(ctx, sc, p, e, 0.2f, &w, 256, 8, 100);
-    grad_estimate prb = grad_adjoint(ctx, sc, p, e, &w, 64, 40, 20000, PBDR_GRAD_PRB, PBDR_DENSITY_DIFF_RATIO);
-    grad_estimate rb = grad_adjoint(ctx, sc, p, e, &w, 64, 40, 30000, PBDR_GRAD_RB, PBDR_DENSITY_DIFF_RATIO);
+    grad_estimate prb = grad_adjoint(ctx, sc, p, e, &w, 64, 40, 20000, PBDR_GRAD_PRB, PBDR_DENSITY_POISSON);
+    grad_estimate rb = grad_adjoint(ctx, sc, p, e, &w, 64, 40, 30000, PBDR_GRAD_RB, PBDR_DENSITY_POISSON);
     grad_check("escaping flights, all voxels prb", "prb", prb, "fd", fd, 0.03, 0.10);
     grad_check("escaping flights, all voxels rb", "rb", rb, "fd", fd, 0.03, 0.10);
     grad_check("escaping flights, all voxels rb vs prb", "rb", rb, "prb", prb, 0.0, 0.10);
@@ -638,9 +638,9 @@ TEST(grad2_density_gradient_majorant_equals_density)
 
         set_majorants(ctx, sc, m, 1.0f, 0);
         t0 = seconds_now();
-        adjoint_projected_set(ctx, sc, p, sets[s], &w, 32, 8, 5000, PBDR_GRAD_PRB, PBDR_DENSITY_DIFF_RATIO, &a, &sa,
+        adjoint_projected_set(ctx, sc, p, sets[s], &w, 32, 8, 5000, PBDR_GRAD_PRB, PBDR_DENSITY_POISSON, &a, &sa,
                               &nonfinite);
-        snprintf(what, sizeof what, "%s drt, factor 1", set_names[s]);
+        snprintf(what, sizeof what, "%s poisson, factor 1", set_names[s]);
         check_agree(what, a, sa, f, sf);
         CHECK(nonfinite == 0);
         printf("      %.2fs, %llu non-finite\n", seconds_now() - t0, (unsigned long long)nonfinite);
@@ -756,7 +756,7 @@ TEST(grad2_stability_dense_medium)
     medium *m = sc->media[0];
     set_majorants(ctx, sc, m, 1.3f, 1);
     t0 = seconds_now();
-    stability_check(ctx, sc, "smoke.albedo.value", 0, 0.02f, &w, 16, 32, 8, PBDR_DENSITY_DIFF_RATIO, 1);
+    stability_check(ctx, sc, "smoke.albedo.value", 0, 0.02f, &w, 16, 32, 8, PBDR_DENSITY_POISSON, 1);
     int64_t off = grid_voxel_offset(m->sigma_t_grid, 2, 2, 3);
     stability_check(ctx, sc, "smoke.sigma_t.data", (size_t)off, 0.5f, &w, 16, 32, 8, PBDR_DENSITY_NULL_COLLISION, 0);
     printf("      grid %.2fs\n", seconds_now() - t0);
@@ -765,9 +765,9 @@ TEST(grad2_stability_dense_medium)
     uint64_t nonfinite;
     size_t uoff = (size_t)off;
     adjoint_projected_set(ctx, sc, grad_param(sc, "smoke.sigma_t.data"), (entry_set){&uoff, 1}, &w, 2, 2, 5000,
-                          PBDR_GRAD_PRB, PBDR_DENSITY_DIFF_RATIO, &a, &sa, &nonfinite);
+                          PBDR_GRAD_PRB, PBDR_DENSITY_POISSON, &a, &sa, &nonfinite);
     CHECK(nonfinite == 0);
-    printf("    %-40s adjoint %.6g +- %.2g (drt, 4 spp: finite; %.2fs)\n", "smoke.sigma_t.data voxel", a, sa,
+    printf("    %-40s adjoint %.6g +- %.2g (poisson, 4 spp: finite; %.2fs)\n", "smoke.sigma_t.data voxel", a, sa,
            seconds_now() - t0);
     image_free(&T);
     image_free(&w);
@@ -787,7 +787,7 @@ TEST(grad2_stability_thin_medium)
      * -L exp(-sigma L) ~ -d. Homogeneous media integrate the transmittance
      * derivative exactly; for a constant grid both estimators place
      * points at the majorant's rate, ~1e-4 per unit length, each weighted
-     * 1/mu (differential ratio tracking) or 1/(mu - sigma_t) (null
+     * 1/mu (Poisson points) or 1/(mu - sigma_t) (null
      * collisions): the variance grows as 1/mu. Reported, asserted within
      * its own noise. */
     const double d = 0.5;
@@ -817,21 +817,21 @@ TEST(grad2_stability_thin_medium)
     size_t *vox = all_voxels(sc->media[0]->sigma_t_grid, &nv);
     for (int e = 0; e < 2; e++) {
         adjoint_projected_set(ctx, sc, p, (entry_set){vox, nv}, &w, 64, 8, 1300, PBDR_GRAD_PRB,
-                              e ? PBDR_DENSITY_NULL_COLLISION : PBDR_DENSITY_DIFF_RATIO, &a, &sa, &nonfinite);
+                              e ? PBDR_DENSITY_NULL_COLLISION : PBDR_DENSITY_POISSON, &a, &sa, &nonfinite);
         CHECK(nonfinite == 0);
         CHECK(isfinite(a) && isfinite(sa));
         double sd1 = sa * sqrt(8.0 * GRAD2_SEED_MULT * 64 * SLAB_RES * SLAB_RES);
         printf("    thin slab grid %-4s sum of voxels      adjoint %.5g +- %.2g   exact %.5g; per-sample sd %.3g "
                "(%.0fx the value)\n",
-               e ? "null" : "drt", a, sa, exact, sd1, sd1 / fabs(exact));
-        /* Per sample: points of rate mu (drt) or null collisions of rate
+               e ? "null" : "poisson", a, sa, exact, sd1, sd1 / fabs(exact));
+        /* Per sample: points of rate mu (poisson) or null collisions of rate
          * mu - sigma_t (null) over L ~ d, each weighted 1 / rate: sd
          * sqrt(d / rate). */
         double rate = e ? 0.01e-4 : 1.01e-4;
         printf("      expected per-sample sd sqrt(d / rate) = %.3g: resolving 10%% at 4 sd needs %.2g samples\n",
                sqrt(d / rate), 1600.0 * d / rate / (exact * exact));
         if (e == 0)
-            CHECK_MSG(fabs(a - exact) <= 4 * sa, "thin grid drt: %.5g vs exact %.5g (sem %.2g)", a, exact, sa);
+            CHECK_MSG(fabs(a - exact) <= 4 * sa, "thin grid poisson: %.5g vs exact %.5g (sem %.2g)", a, exact, sa);
     }
     free(vox);
     image_free(&w);
