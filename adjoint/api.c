@@ -128,7 +128,7 @@ pbdr_status pbdr_loss(pbdr_context *ctx, pbdr_loss_type type, const pbdr_image *
 void pbdr_adjoint_options_init_size(pbdr_adjoint_options *options, size_t size)
 {
     const pbdr_adjoint_options defaults = {.size = sizeof defaults, .seed = 1, .method = PBDR_GRAD_PRB,
-                                           .density = PBDR_DENSITY_POISSON, .boundary = 1};
+                                           .density = PBDR_DENSITY_DIFF_RATIO, .boundary = 1};
     abi_init(options, size, &defaults, sizeof defaults);
 }
 

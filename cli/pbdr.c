@@ -157,8 +157,8 @@ static int parse_args(int argc, char **argv, cli_options *o)
     o->loss = PBDR_LOSS_L2;
     o->loss_name = "l2";
     o->method_name = "prb";
-    o->density = PBDR_DENSITY_NULL_COLLISION;
-    o->density_name = "null";
+    o->density = PBDR_DENSITY_DIFF_RATIO; /* the lowest error per unit time (bench/README.md) */
+    o->density_name = "drt";
     static const char *const losses[] = {"l2", "l1", "rel_l2", NULL};
     static const char *const methods[] = {"prb", "rb", "fd", NULL};
     static const char *const densities[] = {"null", "poisson", "drt", NULL};

@@ -358,13 +358,15 @@ typedef enum pbdr_grad_method {
 typedef enum pbdr_density_estimator {
     PBDR_DENSITY_POISSON,        /* -T * integral of d sigma_t along each delta-tracked segment, by the points
                                     of a Poisson process of rate max(mu, 4 / cell length), each weighted
-                                    1 / rate; real collisions score d sigma_t / sigma_t (the default) */
+                                    1 / rate; real collisions score d sigma_t / sigma_t */
     PBDR_DENSITY_NULL_COLLISION, /* differentiate the null-collision factors (mu - sigma_t) / mu */
     PBDR_DENSITY_DIFF_RATIO      /* differential ratio tracking (Nimier-David et al. 2022): the in-scattering
                                     term's distances drawn in proportion to the transmittance (ratio tracking
                                     with reservoir sampling, one point and one in-scattered estimate per path),
                                     MIS-combined with the real collisions' d sigma_t / sigma_t, whose variance
-                                    is unbounded where sigma_t nears 0; the transmittance term as POISSON's */
+                                    is unbounded where sigma_t nears 0; the transmittance term as POISSON's.
+                                    The default: the lowest whole-gradient error per unit time on the cloud
+                                    (bench/README.md) */
 } pbdr_density_estimator;
 
 typedef struct pbdr_adjoint_options {
@@ -373,7 +375,7 @@ typedef struct pbdr_adjoint_options {
     int spp;               /* 0 (default): the scene's */
     uint64_t seed;         /* default 1; use a seed other than the forward render's */
     pbdr_grad_method method;
-    pbdr_density_estimator density;
+    pbdr_density_estimator density; /* default PBDR_DENSITY_DIFF_RATIO */
     int boundary;          /* default 1: add the boundary (edge-sampling) terms of
                               vertex positions when any mesh's gradient is enabled;
                               0: interior terms only (wrong at silhouettes and shadows) */

@@ -415,7 +415,7 @@ class Scene:
             stats.update(seconds=s.seconds, samples=s.samples, rays=s.rays)
         return _Image(self.context, handle.value).array()
 
-    def adjoint(self, dimg, spp=None, seed=1, sensor=0, method="prb", density="poisson", boundary=True,
+    def adjoint(self, dimg, spp=None, seed=1, sensor=0, method="prb", density=None, boundary=True,
                 edge_spp=0, sample_first=0, sample_count=0):
         """Back-propagates d loss / d image (the sensor's (h, w, 3)) through
         the renderer, adding d loss / d theta into every enabled gradient.
@@ -423,7 +423,7 @@ class Scene:
         (seconds, rays, nonfinite, boundary_seconds, moving_dropped)."""
         if method not in _lib.METHODS:
             raise InvalidArgumentError("adjoint: method %r is not one of %s" % (method, ", ".join(_lib.METHODS)))
-        if density not in _lib.DENSITY_ESTIMATORS:
+        if density is not None and density not in _lib.DENSITY_ESTIMATORS:
             raise InvalidArgumentError("adjoint: density %r is not one of %s"
                                        % (density, ", ".join(_lib.DENSITY_ESTIMATORS)))
         a = _as_image_array(dimg, "adjoint: dimg", (3,))
@@ -434,7 +434,9 @@ class Scene:
         o = _lib.AdjointOptions.new()
         lib.pbdr_adjoint_options_init_size(ctypes.byref(o), ctypes.sizeof(o))
         o.sensor, o.spp, o.seed = int(sensor), int(spp or 0), int(seed)
-        o.method, o.density = _lib.METHODS[method], _lib.DENSITY_ESTIMATORS[density]
+        o.method = _lib.METHODS[method]
+        if density is not None:  # else the library's default (differential ratio tracking)
+            o.density = _lib.DENSITY_ESTIMATORS[density]
         o.boundary, o.edge_spp = int(bool(boundary)), int(edge_spp)
         o.sample_first, o.sample_count = int(sample_first), int(sample_count)
         s = _lib.AdjointStats.new()
