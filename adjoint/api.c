@@ -6,6 +6,7 @@
 #include "adam.h"
 #include "adjoint.h"
 #include "distributed.h"
+#include "optimize.h"
 #include "core/abi.h"
 #include "core/params.h"
 #include "media/grid.h"
@@ -139,12 +140,14 @@ pbdr_status pbdr_adjoint(pbdr_context *ctx, pbdr_scene *scene, const pbdr_adjoin
 struct pbdr_optimizer {
     adam adam;
     int distributed;
+    grid_reg_weights reg;
 };
 
 void pbdr_optimizer_options_init_size(pbdr_optimizer_options *options, size_t size)
 {
     /* lr 0: adam.h's default step */
-    const pbdr_optimizer_options defaults = {.size = sizeof defaults, .lr = 0.f, .distributed = 0};
+    const pbdr_optimizer_options defaults = {.size = sizeof defaults, .lr = 0.f, .distributed = 0,
+                                             .map = PBDR_MAP_LINEAR};
     abi_init(options, size, &defaults, sizeof defaults);
 }
 
@@ -168,13 +171,21 @@ pbdr_status pbdr_optimizer_create(pbdr_context *ctx, pbdr_param *const *params, 
     }
     for (size_t i = 0; i < count; i++)
         lr[i] = oo.lr;
-    st = adam_init(ctx, &o->adam, (param **)params, count, lr);
+    if (oo.map != PBDR_MAP_LINEAR && oo.map != PBDR_MAP_LOG && oo.map != PBDR_MAP_SOFTPLUS)
+        st = pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "pbdr_optimizer_create: unknown map %d", (int)oo.map);
+    else if (!(oo.tv >= 0.f) || !(oo.laplacian >= 0.f) || !(oo.sparsity >= 0.f))
+        st = pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "pbdr_optimizer_create: regulariser weights must be >= 0");
+    if (st == PBDR_OK)
+        st = adam_init(ctx, &o->adam, (param **)params, count, lr);
+    if (st == PBDR_OK && (st = optimize_set_maps(ctx, &o->adam, (adam_map)oo.map, lr)) != PBDR_OK)
+        adam_free(&o->adam);
     free(lr);
     if (st != PBDR_OK) {
         free(o);
         return st;
     }
     o->distributed = oo.distributed != 0;
+    o->reg = (grid_reg_weights){.tv = oo.tv, .laplacian = oo.laplacian, .sparsity = oo.sparsity};
     *out = o;
     return PBDR_OK;
 }
@@ -186,6 +197,8 @@ pbdr_status pbdr_optimizer_step(pbdr_context *ctx, pbdr_optimizer *opt)
     pbdr_status st = PBDR_OK;
     for (size_t i = 0; opt->distributed && i < opt->adam.count && st == PBDR_OK; i++)
         st = distributed_sum_floats(ctx, opt->adam.slots[i].p->grad, opt->adam.slots[i].p->size);
+    for (size_t i = 0; i < opt->adam.count && st == PBDR_OK; i++)
+        optimize_regularize(&opt->adam.slots[i].p, 1, &opt->reg, 1);
     return st == PBDR_OK ? adam_step(ctx, &opt->adam) : st;
 }
 

@@ -18,6 +18,11 @@
 #include "fd.h"
 #include "media/grid_resample.h"
 
+/* The public map names (pbdr.h) are adam.h's maps. */
+_Static_assert((int)ADAM_MAP_LINEAR == (int)PBDR_MAP_LINEAR && (int)ADAM_MAP_LOG == (int)PBDR_MAP_LOG &&
+                   (int)ADAM_MAP_SOFTPLUS == (int)PBDR_MAP_SOFTPLUS,
+               "adam_map and pbdr_param_map differ");
+
 void optimize_options_init(optimize_options *o)
 {
     memset(o, 0, sizeof *o);
@@ -140,9 +145,41 @@ pbdr_status optimizer_init(pbdr_context *ctx, optimizer *o, pbdr_scene *sc, cons
         st = param_enable_grad(ctx, opt->params[i]);
     if (st == PBDR_OK)
         st = adam_init(ctx, &o->adam, opt->params, opt->param_count, opt->lr_rel);
+    if (st == PBDR_OK)
+        st = optimize_set_maps(ctx, &o->adam, opt->map, opt->lr_rel);
     if (st != PBDR_OK)
         optimizer_free(o);
     return st;
+}
+
+pbdr_status optimize_set_maps(pbdr_context *ctx, adam *opt, adam_map map, const float *lr_rel)
+{
+    for (size_t i = 0; i < opt->count && map != ADAM_MAP_LINEAR; i++) {
+        const param *p = opt->slots[i].p;
+        if (p->kind != PBDR_PARAM_GRID || p->lo != 0.f || isfinite(p->hi))
+            continue;
+        pbdr_status st = adam_set_map(ctx, opt, i, map, lr_rel ? lr_rel[i] : 0.f);
+        if (st != PBDR_OK)
+            return st;
+    }
+    return PBDR_OK;
+}
+
+double optimize_regularize(param *const *params, size_t count, const grid_reg_weights *w, int add_grad)
+{
+    double total = 0;
+    for (size_t i = 0; i < count; i++) {
+        param *p = params[i];
+        if (p->kind != PBDR_PARAM_GRID || !p->owner)
+            continue;
+        float top = 1.f;
+        for (size_t k = 0; k < p->size; k++)
+            top = fabsf(p->data[k]) > top ? fabsf(p->data[k]) : top;
+        grid_reg_weights wi = *w;
+        wi.tv_eps = 0.01f * top;
+        total += grid_regularize(p->owner, p->data, &wi, add_grad ? p->grad : NULL);
+    }
+    return total;
 }
 
 /* Resamples every grid parameter for the schedule's entries at iteration it. */
@@ -159,7 +196,7 @@ static pbdr_status apply_schedule(pbdr_context *ctx, optimizer *o, long it)
             const grid *g = p->owner;
             if (g->res[0] == res[0] && g->res[1] == res[1] && g->res[2] == res[2])
                 continue;
-            pbdr_status st = optimize_upsample_grid(ctx, o->sc, p, res, &o->adam);
+            pbdr_status st = optimize_upsample_grid_mapped(ctx, o->sc, p, res, &o->adam, o->opt.resample_sigma);
             if (st != PBDR_OK)
                 return st;
             for (size_t s = 0; s < o->adam.count; s++)
@@ -311,6 +348,11 @@ pbdr_status optimizer_step(pbdr_context *ctx, optimizer *o, double *loss)
         o->timing.sum_seconds += seconds_now() - t0;
     }
     t0 = seconds_now();
+    /* The regularisers are deterministic: every process adds the same
+     * gradient after the sum, so the steps stay identical. */
+    grid_reg_weights reg = {.tv = o->opt.tv, .laplacian = o->opt.laplacian, .sparsity = o->opt.sparsity};
+    if (st == PBDR_OK)
+        o->regularizer = optimize_regularize(o->opt.params, o->opt.param_count, &reg, 1);
     if (st == PBDR_OK)
         st = adam_step(ctx, &o->adam);
     o->timing.update_seconds += seconds_now() - t0;
@@ -332,8 +374,8 @@ uint64_t optimizer_state_hash(const optimizer *o)
     h = (h ^ (uint64_t)o->adam.step) * prime;
     for (size_t i = 0; i < o->adam.count; i++) {
         const adam_slot *sl = &o->adam.slots[i];
-        const float *arrays[3] = {sl->p->data, sl->m, sl->v};
-        for (int a = 0; a < 3; a++) {
+        const float *arrays[4] = {sl->p->data, sl->m, sl->v, sl->theta};
+        for (int a = 0; a < (sl->theta ? 4 : 3); a++) {
             size_t n = sl->p->size, k = 0;
             for (; k + 2 <= n; k += 2) {
                 uint64_t w;
@@ -372,6 +414,12 @@ static pbdr_status resample_moment(pbdr_context *ctx, void *user, const float *o
 
 pbdr_status optimize_upsample_grid(pbdr_context *ctx, pbdr_scene *sc, param *p, const int new_res[3], adam *opt)
 {
+    return optimize_upsample_grid_mapped(ctx, sc, p, new_res, opt, 0);
+}
+
+pbdr_status optimize_upsample_grid_mapped(pbdr_context *ctx, pbdr_scene *sc, param *p, const int new_res[3],
+                                          adam *opt, int resample_sigma)
+{
     (void)sc;
     if (p->kind != PBDR_PARAM_GRID || !p->owner)
         return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "'%s' is not a grid parameter", p->name);
@@ -383,7 +431,8 @@ pbdr_status optimize_upsample_grid(pbdr_context *ctx, pbdr_scene *sc, param *p, 
     size_t new_size = fresh.brick_count * GRID_BRICK_VOXELS * (size_t)fresh.channels;
     /* The moments are resampled from the old grid's layout while it still exists. */
     moment_resample mr = {g, &fresh};
-    if (opt && (st = adam_resize(ctx, opt, p, new_size, resample_moment, &mr)) != PBDR_OK) {
+    if (opt && (st = adam_resize(ctx, opt, p, new_size, resample_moment, &mr, fresh.brick_data, !resample_sigma)) !=
+                   PBDR_OK) {
         grid_free(&fresh);
         return st;
     }
@@ -428,6 +477,23 @@ double optimize_grid_rmse(const grid *current, const grid *truth)
                 n++;
             }
     return n ? sqrt(sum / (double)n) : 0.0;
+}
+
+double optimize_grid_empty_share(const grid *current, const grid *truth, float empty_level)
+{
+    double mass = 0, empty = 0;
+    float a[3], b[3];
+    for (int k = 0; k < current->res[2]; k++)
+        for (int j = 0; j < current->res[1]; j++)
+            for (int i = 0; i < current->res[0]; i++) {
+                int x = current->origin[0] + i, y = current->origin[1] + j, z = current->origin[2] + k;
+                grid_voxel(current, x, y, z, a);
+                grid_eval(truth, mat4_point(&current->index_to_world, v3((float)x, (float)y, (float)z)), b);
+                mass += a[0];
+                if (b[0] <= empty_level)
+                    empty += a[0];
+            }
+    return mass > 0 ? empty / mass : NAN;
 }
 
 double optimize_texture_rmse(const param *p, const image *truth)

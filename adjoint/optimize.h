@@ -29,6 +29,7 @@
 
 #include "adam.h"
 #include "adjoint.h"
+#include "media/grid_reg.h"
 
 /* Before iteration `iteration` (0-based), every grid parameter is resampled
  * (trilinearly, over the same box) to res^3 voxels. */
@@ -54,6 +55,12 @@ typedef struct optimize_options {
                                  (finer voxels see noisier gradients); default 1 */
     int distributed;          /* nonzero: share the work with the other MPI processes
                                  (distributed.h); default 0, this process alone */
+    adam_map map;             /* how Adam steps the non-negative unbounded grid parameters (densities; see
+                                 optimize_set_maps); default ADAM_MAP_LINEAR */
+    int resample_sigma;       /* mapped grids: the coarse-to-fine schedule resamples sigma (theta follows as
+                                 map^-1) instead of theta; default 0 (see optimize_upsample_grid_mapped) */
+    float tv, laplacian, sparsity; /* the regularisers' weights on every grid parameter (media/grid_reg.h,
+                                 optimize_regularize), added to the loss; default 0: off */
 } optimize_options;
 
 /* A process's part of one view of the batch: samples [first, first + count). */
@@ -89,6 +96,7 @@ typedef struct optimizer {
     int rank, size;           /* this process among the distributed ones (0 of 1 alone) */
     optimize_piece *pieces;   /* scratch: this process's share of the batch */
     optimize_timing timing;   /* accumulated over the steps */
+    double regularizer;       /* the regularisers' value at the last step (not in its loss) */
 } optimizer;
 
 /* Sets up an optimiser over opt->params of sc (enabling their gradients)
@@ -149,6 +157,22 @@ pbdr_status optimizer_checkpoint_load(pbdr_context *ctx, optimizer *o, const cha
 
 void optimizer_free(optimizer *o);
 
+/* Maps the slots of opt whose parameters are grids with values in [0, inf)
+ * (densities) through map (adam_set_map; lr_rel[i] as adam_init's, may be
+ * NULL); other parameters stay linear. */
+pbdr_status optimize_set_maps(pbdr_context *ctx, adam *opt, adam_map map, const float *lr_rel);
+
+/* The regularisers (weights w; tv_eps is chosen here: 1 % of the largest
+ * |value| or 1, per unit length) of every grid parameter among params,
+ * summed; with add_grad, their gradients are added into the parameters'. */
+double optimize_regularize(param *const *params, size_t count, const grid_reg_weights *w, int add_grad);
+
+/* The share of a grid's mass (the sum of its channel-0 values over its
+ * voxels) in voxels where truth is empty (its trilinear lookup at the voxel's
+ * world position is at most empty_level): how much of a reconstruction is
+ * haze where there should be nothing. NAN for a grid without mass. */
+double optimize_grid_empty_share(const grid *current, const grid *truth, float empty_level);
+
 /* Resamples the grid parameter p (p->owner is its grid) to new_res voxels over
  * the same box, in place: the grid struct keeps its address (media point at
  * it), p's data, size and shape follow the new voxels, its gradient is
@@ -156,6 +180,13 @@ void optimizer_free(optimizer *o);
  * resampled the same way. Derived data (majorant grids) rebuild at the next
  * scene_prepare. */
 pbdr_status optimize_upsample_grid(pbdr_context *ctx, pbdr_scene *sc, param *p, const int new_res[3], adam *opt);
+
+/* The same, choosing for a parameter Adam maps (adam_set_map) what is
+ * resampled trilinearly: theta (resample_sigma = 0; sigma = map(theta), and
+ * theta, its moments and its values stay one consistent state) or sigma
+ * (theta = map^-1 of the new values). optimize_upsample_grid resamples theta. */
+pbdr_status optimize_upsample_grid_mapped(pbdr_context *ctx, pbdr_scene *sc, param *p, const int new_res[3],
+                                          adam *opt, int resample_sigma);
 
 /* Root-mean-square difference between two grids (channel 0) sampled at the
  * world positions of current's voxels (its extent): current's voxel values

@@ -63,6 +63,15 @@
  * finite difference's renders trace the same camera paths) and their
  * difference is less noisy than two independent runs'.
  *
+ * --map log|softplus: the error of the gradient in theta, sigma = map(theta)
+ * (adjoint/adam.h, what `pbdr optimize --param-map` steps): every entry of
+ * the estimates and of the reference is multiplied by d sigma / d theta at
+ * the parameter's values (floored as the optimiser floors them). The
+ * reference is the same (cached) sigma-gradient, and so is the time of an
+ * estimate: the chain rule is one multiplication per entry. Directional
+ * derivatives are unchanged (a direction +-theta_i of sigma is +-1 of log's
+ * theta).
+ *
  * --max-s S: once a method's median time at one spp exceeds S seconds, its
  * larger spp values are skipped (and printed as such), to bound a run. */
 #include <errno.h>
@@ -73,6 +82,7 @@
 #include <sys/stat.h>
 #include <unistd.h>
 
+#include "adjoint/adam.h"
 #include "adjoint/adjoint.h"
 #include "adjoint/fd.h"
 #include "bench_util.h"
@@ -111,6 +121,7 @@ typedef struct acc_options {
     int spp[MAX_LIST], spp_count;
     int seeds, dirs, ref_spp, ref_chunk, threads, fd_max_entries;
     double max_s, ref_max_s;
+    adam_map map;
 } acc_options;
 
 static const char *density_name(pbdr_density_estimator d) { return d == PBDR_DENSITY_DIFF_RATIO ? "drt" : "null"; }
@@ -153,6 +164,8 @@ typedef struct acc_scene {
     param *p;
     const sensor *s;
     size_t n;                /* entries of the parameter */
+    float *chain;            /* --map: d sigma / d theta per entry (NULL: sigma itself) */
+    float *dir_theta;        /* --map: the entries' values, over chain (the directions' scale) */
 } acc_scene;
 
 static pbdr_status open_scene(pbdr_context *ctx, const acc_options *o, const pbdr_define *defines,
@@ -182,6 +195,8 @@ static void close_scene(acc_scene *a)
 {
     if (a->sc)
         pbdr_scene_release(a->sc);
+    free(a->chain);
+    free(a->dir_theta);
     memset(a, 0, sizeof *a);
 }
 
@@ -619,7 +634,9 @@ static pbdr_status measure_adjoint(acc_scene *a, const acc_options *o, const met
             break;
         row->nonfinite += as.nonfinite;
         row->rays = as.rays;
-        stats_add(&gs, a->p->grad, r, a->p->data, a->n, o->dirs);
+        for (size_t i = 0; a->chain && i < a->n; i++)
+            a->p->grad[i] *= a->chain[i];
+        stats_add(&gs, a->p->grad, r, a->dir_theta ? a->dir_theta : a->p->data, a->n, o->dirs);
     }
     if (st == PBDR_OK) {
         stats_finish(&gs, r, a->n, ref_norm2, row);
@@ -828,6 +845,7 @@ static void usage(FILE *f)
             "usage: bench-accuracy SCENE.xml --param NAME [-D name=value]... [--methods LIST] [--spp LIST]\n"
             "                      [--seeds K] [--dirs M] [--ref-spp N] [--ref-chunk N] [--ref-max-s S] [--ref-method M]\n"
             "                      [--ref-define name=value]... [--cache DIR] [--label TEXT] [--max-s S] [--fd-max-entries N] [--threads T]\n"
+            "                      [--map linear|log|softplus]\n"
             "                      [--csv FILE]\n"
             "methods: prb, rb, fd; for grids prb-null, prb-drt, rb-null, rb-drt (null-collision factors or\n"
             "differential ratio tracking). Defaults: --methods prb,rb,fd (grids prb-null,prb-drt,rb-drt,fd),\n"
@@ -888,6 +906,13 @@ static int parse_args(int argc, char **argv, acc_options *o)
             o->cache = val;
         } else if (strcmp(a, "--label") == 0) {
             o->label = val;
+        } else if (strcmp(a, "--map") == 0) {
+            if (strcmp(val, "log") == 0)
+                o->map = ADAM_MAP_LOG;
+            else if (strcmp(val, "softplus") == 0)
+                o->map = ADAM_MAP_SOFTPLUS;
+            else if (strcmp(val, "linear") != 0)
+                goto bad;
         } else if (strcmp(a, "-D") == 0) {
             if (!parse_define(val, o->defines, &o->define_count))
                 goto bad;
@@ -1052,14 +1077,38 @@ int main(int argc, char **argv)
     reference r = {0};
     if ((st = get_reference(ctx, &o, &a, &o.ref_method, mi.commit, &r)) != PBDR_OK)
         return fail(ctx, st);
+    if (o.map != ADAM_MAP_LINEAR) {
+        /* theta-space: the chain rule on every entry, as adam_step applies it. */
+        a.chain = malloc(a.n * sizeof *a.chain);
+        a.dir_theta = malloc(a.n * sizeof *a.dir_theta);
+        if (!a.chain || !a.dir_theta)
+            return fail(ctx, pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "out of memory"));
+        float top = 1.f;
+        for (size_t i = 0; i < a.n; i++)
+            top = fabsf(a.p->data[i]) > top ? fabsf(a.p->data[i]) : top;
+        float floor_ = ADAM_MAP_FLOOR_REL * top;
+        for (size_t i = 0; i < a.n; i++) {
+            float x = a.p->data[i] > floor_ ? a.p->data[i] : floor_;
+            a.chain[i] = adam_map_derivative(o.map, adam_map_inverse(o.map, x));
+            a.dir_theta[i] = a.p->data[i] / a.chain[i];
+        }
+        for (size_t i = 0; i < a.n; i++)
+            r.ref[i] *= a.chain[i];
+        for (int g = 0; g < r.groups; g++)
+            for (size_t i = 0; i < a.n; i++)
+                r.group[(size_t)g * a.n + i] *= a.chain[i];
+        printf("gradients in theta, sigma = %s(theta), floor %g\n", o.map == ADAM_MAP_LOG ? "exp" : "softplus",
+               (double)floor_);
+    }
     double ref_norm2 = 0;
     for (size_t i = 0; i < a.n; i++)
         ref_norm2 += (double)r.ref[i] * r.ref[i];
     if (!(ref_norm2 > 0))
         return fail(ctx, pbdr_fail(ctx, PBDR_ERROR_NUMERIC, "the reference gradient is zero: nothing to compare"));
     double ref_dir[MAX_DIRS], ref_noise, ref_dir_noise;
-    project(r.ref, a.p->data, a.n, o.dirs, ref_dir);
-    reference_noise(&r, a.p->data, a.n, o.dirs, ref_norm2, ref_dir, &ref_noise, &ref_dir_noise);
+    const float *dir_scale = a.dir_theta ? a.dir_theta : a.p->data;
+    project(r.ref, dir_scale, a.n, o.dirs, ref_dir);
+    reference_noise(&r, dir_scale, a.n, o.dirs, ref_norm2, ref_dir, &ref_noise, &ref_dir_noise);
     printf("reference noise (standard error of its %d batch means, relative to |ref|): %.3g, directional %.3g\n",
            r.groups, ref_noise, ref_dir_noise);
     fflush(stdout);

@@ -384,12 +384,38 @@ PBDR_API pbdr_status pbdr_adjoint(pbdr_context *ctx, pbdr_scene *scene, const pb
 
 typedef struct pbdr_optimizer pbdr_optimizer;
 
+/* How the optimiser steps density grids (grid parameters with values in
+ * [0, inf)): on sigma itself, or on theta with sigma = exp(theta) or
+ * log(1 + exp(theta)). Adam's moments and steps are then in theta, and the
+ * gradient pbdr_adjoint adds, d loss / d sigma, is multiplied by d sigma /
+ * d theta (sigma, or 1 - exp(-sigma)), which cancels the 1 / sigma that makes
+ * the density gradient of nearly empty voxels heavy-tailed. The mapped values
+ * stay at or above 1e-4 of the parameter's range (its largest initial value,
+ * at least 1): empty voxels start there. */
+typedef enum pbdr_param_map {
+    PBDR_MAP_LINEAR = 0,
+    PBDR_MAP_LOG = 1,
+    PBDR_MAP_SOFTPLUS = 2
+} pbdr_param_map;
+
 typedef struct pbdr_optimizer_options {
     size_t size; /* sizeof the caller's struct: set by pbdr_optimizer_options_init */
     float lr;   /* Adam's step relative to each parameter's range (hi - lo, or its
-                   largest initial magnitude when unbounded); 0 (default): 0.02 */
+                   largest initial magnitude when unbounded); 0 (default): 0.02. With
+                   PBDR_MAP_LOG a density grid's step is lr in theta (a relative change of
+                   about lr), with PBDR_MAP_SOFTPLUS lr times its range */
     int distributed; /* nonzero: pbdr_optimizer_step first sums the gradients over
                         the MPI processes (see "distributed" below); default 0 */
+    pbdr_param_map map; /* density grids' parameterisation; default PBDR_MAP_LINEAR */
+    /* Regularisers on every grid parameter, added to the loss by
+     * pbdr_optimizer_step (their gradients go into the parameters' before the
+     * step), each an integral over the grid taken as the unit cube so that a
+     * weight means the same at any resolution: tv the total variation
+     * (anisotropic, smoothed), laplacian the smoothness energy
+     * int |grad sigma|^2 (its gradient is the Laplacian), sparsity the L1
+     * norm int |sigma| (for a density, its mass: empty space stays empty).
+     * Default 0: off. */
+    float tv, laplacian, sparsity;
 } pbdr_optimizer_options;
 
 /* Fills the first `size` bytes of *options with defaults and sets options->size. */
@@ -401,8 +427,9 @@ PBDR_API void pbdr_optimizer_options_init_size(pbdr_optimizer_options *options, 
 PBDR_API pbdr_status pbdr_optimizer_create(pbdr_context *ctx, pbdr_param *const *params, size_t count,
                                            const pbdr_optimizer_options *options, pbdr_optimizer **out);
 
-/* One Adam step from the parameters' current gradients, in place, within
- * each parameter's bounds (densities >= 0, albedos in [0, 1]). A NaN or Inf
+/* One Adam step from the parameters' current gradients (plus the
+ * regularisers' of the options), in place, within each parameter's bounds
+ * (densities >= 0, albedos in [0, 1]). A NaN or Inf
  * in a gradient or a value gives PBDR_ERROR_NUMERIC before anything (values,
  * moments, step count) changes. A distributed optimiser's step is
  * collective: the gradients are first replaced by their sum over the

@@ -1,5 +1,6 @@
 pbdr_sources += files(
   'grid.c',
+  'grid_reg.c',
   'grid_resample.c',
   'vdb_scan.cpp',
   'vol_io.c',
