@@ -3,6 +3,7 @@
  *   pbdr optimize SCENE.xml (--target-scene REF.xml [--target-spp N] | --targets DIR)
  *                 --param NAME [--param NAME]... [--iters N] [--spp N] [--lr X]
  *                 [--upsample ITER:RES ...] [--batch K] [--seed S] [--loss l2|l1|rel_l2]
+ *                 [--param-map linear|log|softplus] [--tv W] [--laplacian W] [--sparsity W]
  *                 [--checkpoint-every K] [--resume] [--truth NAME=FILE.vol|.vdb|.exr]...
  *                 [-D name=value]... [--threads T] [--quiet] -o OUTDIR
  *
@@ -47,6 +48,7 @@
 #define OPT_MAX_PARAMS 64
 #define OPT_MAX_DEFINES 256
 #define OPT_MAX_UPSAMPLE 64
+#define OPT_DEFAULT_MAP ADAM_MAP_LINEAR
 
 typedef struct truth_spec {
     const char *name;        /* a --param name */
@@ -70,6 +72,9 @@ typedef struct optimize_cli {
     optimize_upsample upsample[OPT_MAX_UPSAMPLE];
     size_t upsample_count;
     float upsample_lr;
+    adam_map map;
+    int resample_sigma;
+    float tv, laplacian, sparsity;
     truth_spec truth[OPT_MAX_PARAMS];
     size_t truth_count;
     pbdr_define defines[OPT_MAX_DEFINES];
@@ -89,12 +94,16 @@ typedef struct history {
     size_t truth_count;
 } history;
 
+static const char *const map_names[] = {"linear", "log", "softplus", NULL};
+
 static void optimize_usage(FILE *f)
 {
     fprintf(f,
             "usage: pbdr optimize SCENE.xml (--target-scene REF.xml [--target-spp N] | --targets DIR)\n"
             "                     --param NAME [--param NAME]... [--iters N] [--spp N] [--lr X]\n"
             "                     [--upsample ITER:RES ...] [--upsample-lr F] [--batch K] [--seed S] [--loss l2|l1|rel_l2]\n"
+            "                     [--param-map linear|log|softplus] [--upsample-space theta|sigma]\n"
+            "                     [--tv W] [--laplacian W] [--sparsity W]\n"
             "                     [--checkpoint-every K] [--resume] [--truth NAME=FILE.vol|.vdb|.exr]...\n"
             "                     [-D name=value]... [--threads T] [--max-grid-mb N] [--quiet] -o OUTDIR\n"
             "  --iters N             iterations (default 100)\n"
@@ -102,6 +111,15 @@ static void optimize_usage(FILE *f)
             "  --lr X                Adam's learning rate relative to each parameter's range (default %g)\n"
             "  --upsample ITER:RES   before iteration ITER, resample every grid parameter to RES^3 (trilinear)\n"
             "  --batch K             views per iteration, drawn at random (default: all sensors)\n"
+            "  --param-map M         how Adam steps density grids: linear (sigma itself), log (sigma = exp(theta))\n"
+            "                        or softplus (sigma = log(1 + e^theta)); the maps bound the variance of the\n"
+            "                        gradient of nearly empty voxels and keep sigma >= 1e-4 of the grid's range\n"
+            "                        (default %s)\n"
+            "  --upsample-space S    mapped grids: --upsample resamples theta (default) or sigma\n"
+            "  --tv W, --laplacian W, --sparsity W\n"
+            "                        weights of regularisers on grid parameters (default 0, off): total\n"
+            "                        variation, the smoothness energy int |grad sigma|^2 and the L1 norm int |sigma|\n"
+            "                        (the mass: keeps empty space empty), over the grid as the unit cube\n"
             "  --target-spp N        samples per pixel of the target renders and the contact sheet (default 64)\n"
             "  --checkpoint-every K  write OUTDIR/checkpoint.bin every K iterations (default 10; 0: at the end only)\n"
             "  --resume              continue from OUTDIR/checkpoint.bin (same scene, --param and --upsample);\n"
@@ -115,7 +133,7 @@ static void optimize_usage(FILE *f)
             "up to float rounding; rank 0 writes OUTDIR (which --resume needs on a filesystem every process\n"
             "sees). Without --threads each process takes its share of the machine's cores. Without mpirun this\n"
             "is one process. This build: %s.\n",
-            (double)ADAM_DEFAULT_LR_REL,
+            (double)ADAM_DEFAULT_LR_REL, map_names[OPT_DEFAULT_MAP],
             distributed_available() ? "with MPI" : "without MPI (configure with -Dmpi=enabled for it)");
 }
 
@@ -166,6 +184,7 @@ static int parse_cli(int argc, char **argv, optimize_cli *o)
     o->iters = 100;
     o->checkpoint_every = 10;
     o->loss = PBDR_LOSS_L2;
+    o->map = OPT_DEFAULT_MAP;
     static const char *const losses[] = {"l2", "l1", "rel_l2", NULL};
     /* argv is main's: argv[1] is "optimize" (also accepted without it). */
     int first = argc > 1 && strcmp(argv[1], "optimize") == 0 ? 2 : 1;
@@ -241,6 +260,31 @@ static int parse_cli(int argc, char **argv, optimize_cli *o)
             if (k < 0)
                 return opt_error("--loss needs l2, l1 or rel_l2, not '%s'", val ? val : "");
             o->loss = (pbdr_loss_type)k;
+            i++;
+        } else if (strcmp(a, "--param-map") == 0 || strcmp(a, "--upsample-space") == 0) {
+            static const char *const spaces[] = {"theta", "sigma", NULL};
+            const char *const *names = a[2] == 'p' ? map_names : spaces;
+            int k = -1;
+            for (int c = 0; val && names[c]; c++)
+                if (strcmp(val, names[c]) == 0)
+                    k = c;
+            if (k < 0)
+                return opt_error(a[2] == 'p' ? "--param-map needs linear, log or softplus, not '%s'"
+                                             : "--upsample-space needs theta or sigma, not '%s'",
+                                 val ? val : "");
+            if (a[2] == 'p')
+                o->map = (adam_map)k;
+            else
+                o->resample_sigma = k;
+            i++;
+        } else if (strcmp(a, "--tv") == 0 || strcmp(a, "--laplacian") == 0 || strcmp(a, "--sparsity") == 0) {
+            char *end;
+            double x = val ? strtod(val, &end) : -1;
+            if (!val || end == val || *end || !(x >= 0) || !(x < 1e12)) {
+                fprintf(stderr, "pbdr: error: %s needs a weight >= 0, not '%s'\n", a, val ? val : "");
+                return 2;
+            }
+            *(a[2] == 't' ? &o->tv : a[2] == 'l' ? &o->laplacian : &o->sparsity) = (float)x;
             i++;
         } else if (strcmp(a, "--upsample-lr") == 0) {
             char *end;
@@ -810,6 +854,17 @@ static void show_progress(const optimize_cli *o, long it, long total, double los
     }
 }
 
+/* The share of each grid --truth's parameter's mass in voxels the truth
+ * leaves empty (optimize_grid_empty_share; rank 0 only, NAN elsewhere and
+ * for textures; on resumed runs the initial share is the resumed state's). */
+static void fill_empty_share(const optimize_cli *o, double *share)
+{
+    for (size_t t = 0; t < o->truth_count; t++)
+        share[t] = o->truth[t].loaded && o->truth[t].p->kind == PBDR_PARAM_GRID
+                       ? optimize_grid_empty_share(o->truth[t].p->owner, &o->truth[t].g, 0.f)
+                       : NAN;
+}
+
 /* Finds each --truth's parameter and, if `load`, reads its grid. */
 static pbdr_status resolve_truth(pbdr_context *ctx, optimize_cli *o, param **params, int load)
 {
@@ -901,6 +956,11 @@ static int run(pbdr_context *ctx, pbdr_scene *sc, optimize_cli *o)
     oo.upsample_count = o->upsample_count;
     oo.upsample_lr_scale = o->upsample_lr > 0.f ? o->upsample_lr : 1.f;
     oo.distributed = 1;
+    oo.map = o->map;
+    oo.resample_sigma = o->resample_sigma;
+    oo.tv = o->tv;
+    oo.laplacian = o->laplacian;
+    oo.sparsity = o->sparsity;
 
     /* A resumed run takes the seed it was started with. Rank 0 decides
      * which checkpoint verifies (or that there is none); every process then
@@ -931,6 +991,8 @@ static int run(pbdr_context *ctx, pbdr_scene *sc, optimize_cli *o)
         st = distributed_agree(ctx, load_targets(ctx, o, sc, seed, targets));
     if (st == PBDR_OK && (st = distributed_agree(ctx, optimizer_init(ctx, &opt, sc, &oo, targets))) == PBDR_OK)
         have_opt = 1;
+    double initial_empty[OPT_MAX_PARAMS];
+    fill_empty_share(o, initial_empty);
     if (st == PBDR_OK && !resuming) {
         fill_rmse(o, hist.initial_rmse);
     } else if (st == PBDR_OK) {
@@ -997,6 +1059,12 @@ static int run(pbdr_context *ctx, pbdr_scene *sc, optimize_cli *o)
         for (size_t t = 0; t < o->truth_count; t++)
             printf("rmse %s: initial %.6g, final %.6g (%.2fx lower)\n", o->truth[t].name, hist.initial_rmse[t],
                    final_rmse[t], final_rmse[t] > 0 ? hist.initial_rmse[t] / final_rmse[t] : INFINITY);
+        double final_empty[OPT_MAX_PARAMS];
+        fill_empty_share(o, final_empty);
+        for (size_t t = 0; t < o->truth_count; t++)
+            if (!isnan(final_empty[t]))
+                printf("empty-space share %s: initial %.4g, final %.4g (of the mass, in voxels empty in the truth)\n",
+                       o->truth[t].name, initial_empty[t], final_empty[t]);
         /* Started by mpirun (also with one process): where rank 0's time went. */
         if (distributed_active())
             printf("distributed: %d processes x %d threads; of %.3f s in the iterations: all-reduce %.3f s, "

@@ -38,6 +38,7 @@ test_sources = files(
   'test_curves.c',
   'test_grid.c',
   'test_optimize.c',
+  'test_optimize_reg.c',
   'test_checkpoint.c',
   # reads checkpoints for test_optimize.c and test_checkpoint.c
   'checkpoint_util.c',
