@@ -288,6 +288,82 @@ TEST(optimize_reconstructs_small_cloud)
     pbdr_context_release(ctx);
 }
 
+/* The cloud demo's problem in small (demos/cloud/run: constant start, coarse
+ * to fine, a batch of views) with the options it runs with: density RMSE
+ * and the share of the fitted mass where the truth is empty (below 1 % of
+ * its peak) must fall by stated factors. */
+static void small_demo_fit(pbdr_context *ctx, adam_map map, float lr_rel, float sparsity, double *rmse,
+                           double *empty, double *seconds)
+{
+    char path[4096];
+    snprintf(path, sizeof path, "%s/truth.vol", test_tmpdir());
+    write_vol(ctx, path, 16, blobs);
+    snprintf(path, sizeof path, "%s/init.vol", test_tmpdir());
+    write_vol(ctx, path, 8, constant_start);
+    const int views = 6, size = 32;
+    pbdr_scene *ref = load_xml(ctx, cloud_xml("truth.vol", views, size, 4));
+    pbdr_scene *sc = load_xml(ctx, cloud_xml("init.vol", views, size, 4));
+    image targets[6];
+    for (int v = 0; v < views; v++)
+        targets[v] = render(ctx, ref, v, 32, optimize_seed(5, -1, v, 2));
+    param *p = find_param(sc, "cloud.sigma_t.data");
+    grid truth;
+    snprintf(path, sizeof path, "%s/truth.vol", test_tmpdir());
+    REQUIRE_OK(ctx, grid_load_vol(ctx, path, &truth, NULL, NULL));
+    optimize_options o;
+    optimize_options_init(&o);
+    o.params = &p;
+    o.param_count = 1;
+    o.lr_rel = &lr_rel;
+    o.iterations = test_sanitized() ? 4 : 36;
+    o.spp = 8;
+    o.batch = 3;
+    o.seed = 5;
+    o.map = map;
+    o.sparsity = sparsity;
+    optimize_upsample up[1] = {{o.iterations / 3, 16}};
+    o.upsample = up;
+    o.upsample_count = 1;
+    optimizer opt;
+    struct timespec t0, t1;
+    clock_gettime(CLOCK_MONOTONIC, &t0);
+    REQUIRE_OK(ctx, optimizer_init(ctx, &opt, sc, &o, targets));
+    rmse[0] = optimize_grid_rmse(p->owner, &truth);
+    empty[0] = optimize_grid_empty_share(p->owner, &truth, 0.045f);
+    for (long it = 0; it < o.iterations; it++)
+        REQUIRE_OK(ctx, optimizer_step(ctx, &opt, NULL));
+    clock_gettime(CLOCK_MONOTONIC, &t1);
+    rmse[1] = optimize_grid_rmse(p->owner, &truth);
+    empty[1] = optimize_grid_empty_share(p->owner, &truth, 0.045f);
+    *seconds = (double)(t1.tv_sec - t0.tv_sec) + 1e-9 * (double)(t1.tv_nsec - t0.tv_nsec);
+    optimizer_free(&opt);
+    grid_free(&truth);
+    for (int v = 0; v < views; v++)
+        image_free(&targets[v]);
+    pbdr_scene_release(sc);
+    pbdr_scene_release(ref);
+}
+
+TEST(optimize_small_demo_recovers_empty_space)
+{
+    /* Measured (2 cores, loaded; 6 views of 32^2, 36 iterations): without a
+     * prior the density RMSE falls 1.62x and the empty-space share grows
+     * from 0.74 to 0.85 (the haze); with sparsity 0.003 the RMSE falls
+     * 3.95x and the share to 0.42, in 9 s. */
+    pbdr_context *ctx = test_context(0);
+    double rmse[2], empty[2], s;
+    small_demo_fit(ctx, ADAM_MAP_LINEAR, 0.15f, 0.003f, rmse, empty, &s);
+    printf("    density rmse %.4f -> %.4f (%.2fx), empty-space share %.4f -> %.4f, %.1f s\n", rmse[0], rmse[1],
+           rmse[0] / rmse[1], empty[0], empty[1], s);
+    CHECK(isfinite(rmse[1]) && isfinite(empty[1]));
+    if (!test_sanitized()) {
+        CHECK_MSG(rmse[1] * 3.0 <= rmse[0], "the density rmse fell from %.4f to %.4f only", rmse[0], rmse[1]);
+        CHECK_MSG(empty[1] * 1.4 <= empty[0], "the empty-space share fell from %.4f to %.4f only", empty[0],
+                  empty[1]);
+    }
+    pbdr_context_release(ctx);
+}
+
 /* ----------------------------------------------------------- kill, resume */
 
 static int run_command(char *const argv[], const char *log)
