@@ -196,7 +196,7 @@ static pbdr_status apply_schedule(pbdr_context *ctx, optimizer *o, long it)
             const grid *g = p->owner;
             if (g->res[0] == res[0] && g->res[1] == res[1] && g->res[2] == res[2])
                 continue;
-            pbdr_status st = optimize_upsample_grid_mapped(ctx, o->sc, p, res, &o->adam, o->opt.resample_sigma);
+            pbdr_status st = optimize_upsample_grid_mapped(ctx, o->sc, p, res, &o->adam, o->opt.resample_theta);
             if (st != PBDR_OK)
                 return st;
             for (size_t s = 0; s < o->adam.count; s++)
@@ -418,7 +418,7 @@ pbdr_status optimize_upsample_grid(pbdr_context *ctx, pbdr_scene *sc, param *p, 
 }
 
 pbdr_status optimize_upsample_grid_mapped(pbdr_context *ctx, pbdr_scene *sc, param *p, const int new_res[3],
-                                          adam *opt, int resample_sigma)
+                                          adam *opt, int resample_theta)
 {
     (void)sc;
     if (p->kind != PBDR_PARAM_GRID || !p->owner)
@@ -431,7 +431,7 @@ pbdr_status optimize_upsample_grid_mapped(pbdr_context *ctx, pbdr_scene *sc, par
     size_t new_size = fresh.brick_count * GRID_BRICK_VOXELS * (size_t)fresh.channels;
     /* The moments are resampled from the old grid's layout while it still exists. */
     moment_resample mr = {g, &fresh};
-    if (opt && (st = adam_resize(ctx, opt, p, new_size, resample_moment, &mr, fresh.brick_data, !resample_sigma)) !=
+    if (opt && (st = adam_resize(ctx, opt, p, new_size, resample_moment, &mr, fresh.brick_data, resample_theta)) !=
                    PBDR_OK) {
         grid_free(&fresh);
         return st;

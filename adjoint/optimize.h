@@ -57,8 +57,8 @@ typedef struct optimize_options {
                                  (distributed.h); default 0, this process alone */
     adam_map map;             /* how Adam steps the non-negative unbounded grid parameters (densities; see
                                  optimize_set_maps); default ADAM_MAP_LINEAR */
-    int resample_sigma;       /* mapped grids: the coarse-to-fine schedule resamples sigma (theta follows as
-                                 map^-1) instead of theta; default 0 (see optimize_upsample_grid_mapped) */
+    int resample_theta;       /* mapped grids: the coarse-to-fine schedule resamples theta (sigma follows as
+                                 map(theta)) instead of sigma; default 0 (see optimize_upsample_grid_mapped) */
     float tv, laplacian, sparsity; /* the regularisers' weights on every grid parameter (media/grid_reg.h,
                                  optimize_regularize), added to the loss; default 0: off */
 } optimize_options;
@@ -182,11 +182,16 @@ double optimize_grid_empty_share(const grid *current, const grid *truth, float e
 pbdr_status optimize_upsample_grid(pbdr_context *ctx, pbdr_scene *sc, param *p, const int new_res[3], adam *opt);
 
 /* The same, choosing for a parameter Adam maps (adam_set_map) what is
- * resampled trilinearly: theta (resample_sigma = 0; sigma = map(theta), and
- * theta, its moments and its values stay one consistent state) or sigma
- * (theta = map^-1 of the new values). optimize_upsample_grid resamples theta. */
+ * resampled trilinearly: sigma (resample_theta = 0; theta = map^-1 of the new
+ * values) or theta (sigma = map(theta): a geometric interpolation for the log
+ * map). optimize_upsample_grid resamples sigma: the trilinear field the
+ * renderer saw is then unchanged at the new voxels' centres, and so is the
+ * image (tests/test_optimize.c), where resampling theta darkens the voxels
+ * between dense and empty ones; on the small cloud demo sigma also ended
+ * lower in density RMSE (2.14 against 2.19) and haze (0.66 against 0.71),
+ * one run each. The moments are in theta either way. */
 pbdr_status optimize_upsample_grid_mapped(pbdr_context *ctx, pbdr_scene *sc, param *p, const int new_res[3],
-                                          adam *opt, int resample_sigma);
+                                          adam *opt, int resample_theta);
 
 /* Root-mean-square difference between two grids (channel 0) sampled at the
  * world positions of current's voxels (its extent): current's voxel values

@@ -73,7 +73,7 @@ typedef struct optimize_cli {
     size_t upsample_count;
     float upsample_lr;
     adam_map map;
-    int resample_sigma;
+    int resample_theta;
     float tv, laplacian, sparsity;
     truth_spec truth[OPT_MAX_PARAMS];
     size_t truth_count;
@@ -115,7 +115,7 @@ static void optimize_usage(FILE *f)
             "                        or softplus (sigma = log(1 + e^theta)); the maps bound the variance of the\n"
             "                        gradient of nearly empty voxels and keep sigma >= 1e-4 of the grid's range\n"
             "                        (default %s)\n"
-            "  --upsample-space S    mapped grids: --upsample resamples theta (default) or sigma\n"
+            "  --upsample-space S    mapped grids: --upsample resamples sigma (default) or theta\n"
             "  --tv W, --laplacian W, --sparsity W\n"
             "                        weights of regularisers on grid parameters (default 0, off): total\n"
             "                        variation, the smoothness energy int |grad sigma|^2 and the L1 norm int |sigma|\n"
@@ -262,7 +262,7 @@ static int parse_cli(int argc, char **argv, optimize_cli *o)
             o->loss = (pbdr_loss_type)k;
             i++;
         } else if (strcmp(a, "--param-map") == 0 || strcmp(a, "--upsample-space") == 0) {
-            static const char *const spaces[] = {"theta", "sigma", NULL};
+            static const char *const spaces[] = {"sigma", "theta", NULL};
             const char *const *names = a[2] == 'p' ? map_names : spaces;
             int k = -1;
             for (int c = 0; val && names[c]; c++)
@@ -270,12 +270,12 @@ static int parse_cli(int argc, char **argv, optimize_cli *o)
                     k = c;
             if (k < 0)
                 return opt_error(a[2] == 'p' ? "--param-map needs linear, log or softplus, not '%s'"
-                                             : "--upsample-space needs theta or sigma, not '%s'",
+                                             : "--upsample-space needs sigma or theta, not '%s'",
                                  val ? val : "");
             if (a[2] == 'p')
                 o->map = (adam_map)k;
             else
-                o->resample_sigma = k;
+                o->resample_theta = k;
             i++;
         } else if (strcmp(a, "--tv") == 0 || strcmp(a, "--laplacian") == 0 || strcmp(a, "--sparsity") == 0) {
             char *end;
@@ -957,7 +957,7 @@ static int run(pbdr_context *ctx, pbdr_scene *sc, optimize_cli *o)
     oo.upsample_lr_scale = o->upsample_lr > 0.f ? o->upsample_lr : 1.f;
     oo.distributed = 1;
     oo.map = o->map;
-    oo.resample_sigma = o->resample_sigma;
+    oo.resample_theta = o->resample_theta;
     oo.tv = o->tv;
     oo.laplacian = o->laplacian;
     oo.sparsity = o->sparsity;

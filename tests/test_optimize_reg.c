@@ -249,7 +249,7 @@ TEST(optimize_map_upsample_keeps_theta_and_sigma)
         /* Voxel x = 1 of 4 sits a quarter of the way from the old x = 0 to x = 1. */
         float at[1];
         grid_voxel(&g, 1, 1, 1, at);
-        double want = space ? 0.5 + 0.25 * 7.5 : exp(log(0.5) + 0.25 * (log(8.0) - log(0.5)));
+        double want = !space ? 0.5 + 0.25 * 7.5 : exp(log(0.5) + 0.25 * (log(8.0) - log(0.5)));
         CHECK_NEAR(at[0], want, 1e-4 * want);
         adam_free(&opt);
         free(p.grad);
