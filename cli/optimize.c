@@ -48,7 +48,15 @@
 #define OPT_MAX_PARAMS 64
 #define OPT_MAX_DEFINES 256
 #define OPT_MAX_UPSAMPLE 64
+/* Measured: log alone (no prior) ended at density RMSE 3.45 against linear's
+ * 2.02 on the small cloud demo (its multiplicative random walk grows some
+ * voxels to 244, 24x the truth's peak); see adjoint/adam.h. */
 #define OPT_DEFAULT_MAP ADAM_MAP_LINEAR
+/* Grids' default step: 0.02 of the range reached a density RMSE of 6.57
+ * from 8.80 in 60 iterations on a held-out problem (4 views, a 32^3 grid
+ * from a constant start, 8 spp), 0.1 reached 5.13 (issue 17); the cloud
+ * demo runs at 0.15. Other parameters keep adam.h's 0.02. */
+#define OPT_DEFAULT_GRID_LR 0.1f
 
 typedef struct truth_spec {
     const char *name;        /* a --param name */
@@ -102,13 +110,14 @@ static void optimize_usage(FILE *f)
             "usage: pbdr optimize SCENE.xml (--target-scene REF.xml [--target-spp N] | --targets DIR)\n"
             "                     --param NAME [--param NAME]... [--iters N] [--spp N] [--lr X]\n"
             "                     [--upsample ITER:RES ...] [--upsample-lr F] [--batch K] [--seed S] [--loss l2|l1|rel_l2]\n"
-            "                     [--param-map linear|log|softplus] [--upsample-space theta|sigma]\n"
+            "                     [--param-map linear|log|softplus] [--upsample-space sigma|theta]\n"
             "                     [--tv W] [--laplacian W] [--sparsity W]\n"
             "                     [--checkpoint-every K] [--resume] [--truth NAME=FILE.vol|.vdb|.exr]...\n"
             "                     [-D name=value]... [--threads T] [--max-grid-mb N] [--quiet] -o OUTDIR\n"
             "  --iters N             iterations (default 100)\n"
             "  --spp N               samples per pixel of each view's primal and adjoint pass (default 4)\n"
-            "  --lr X                Adam's learning rate relative to each parameter's range (default %g)\n"
+            "  --lr X                Adam's learning rate relative to each parameter's range (default %g for\n"
+            "                        grids, %g otherwise; with --param-map log a grid's is in nats)\n"
             "  --upsample ITER:RES   before iteration ITER, resample every grid parameter to RES^3 (trilinear)\n"
             "  --batch K             views per iteration, drawn at random (default: all sensors)\n"
             "  --param-map M         how Adam steps density grids: linear (sigma itself), log (sigma = exp(theta))\n"
@@ -133,7 +142,7 @@ static void optimize_usage(FILE *f)
             "up to float rounding; rank 0 writes OUTDIR (which --resume needs on a filesystem every process\n"
             "sees). Without --threads each process takes its share of the machine's cores. Without mpirun this\n"
             "is one process. This build: %s.\n",
-            (double)ADAM_DEFAULT_LR_REL, map_names[OPT_DEFAULT_MAP],
+            (double)OPT_DEFAULT_GRID_LR, (double)ADAM_DEFAULT_LR_REL, map_names[OPT_DEFAULT_MAP],
             distributed_available() ? "with MPI" : "without MPI (configure with -Dmpi=enabled for it)");
 }
 
@@ -941,7 +950,7 @@ static int run(pbdr_context *ctx, pbdr_scene *sc, optimize_cli *o)
 
     float lr[OPT_MAX_PARAMS];
     for (size_t i = 0; i < o->param_count; i++)
-        lr[i] = o->lr;
+        lr[i] = o->lr > 0.f ? o->lr : params[i]->kind == PBDR_PARAM_GRID ? OPT_DEFAULT_GRID_LR : 0.f;
     optimize_options oo;
     optimize_options_init(&oo);
     oo.params = params;
