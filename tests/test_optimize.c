@@ -349,7 +349,7 @@ TEST(optimize_small_demo_recovers_empty_space)
     /* Measured (2 cores, loaded; 6 views of 32^2, 36 iterations): without a
      * prior the density RMSE falls 1.62x and the empty-space share grows
      * from 0.74 to 0.85 (the haze); with sparsity 0.003 the RMSE falls
-     * 3.95x and the share to 0.42, in 9 s. */
+     * 3.95x and the share to 0.42, in 2.6-9 s. */
     pbdr_context *ctx = test_context(0);
     double rmse[2], empty[2], s;
     small_demo_fit(ctx, ADAM_MAP_LINEAR, 0.15f, 0.003f, rmse, empty, &s);
