@@ -1,5 +1,6 @@
 pbdr_sources += files(
   'grid.c',
+  'grid_reg.c',
   'grid_resample.c',
   'vdb_module.c',
   'vol_io.c',
