@@ -695,7 +695,7 @@ TEST(optimize_resume_after_kill_is_identical)
     REQUIRE_OK(ctx, grid_load_vdb(ctx, va, NULL, &ga));
     REQUIRE_OK(ctx, grid_load_vdb(ctx, vb, NULL, &gb));
     CHECK(ga.res[0] == 16 && gb.res[0] == 16 && ga.brick_count == gb.brick_count);
-    CHECK(memcmp(ga.brick_data, gb.brick_data, ga.brick_count * GRID_BRICK_VOXELS * sizeof(float)) == 0);
+    CHECK(memcmp(ga.brick_data, gb.brick_data, grid_stored_floats(&ga) * sizeof(float)) == 0);
     grid_free(&ga);
     grid_free(&gb);
     snprintf(ca, sizeof ca, "%s/progress.csv", out_a);

@@ -107,12 +107,12 @@ static void check_map(pbdr_context *ctx, adam_map map, const char *name)
         all[i] = i;
     }
     grad_entries e = {all, p->size};
-    adjoint_options ao = {.sensor = 0, .spp = 32, .method = PBDR_GRAD_PRB, .density = PBDR_DENSITY_DIFF_RATIO};
+    adjoint_options ao = {.sensor = 0, .spp = 32, .method = PBDR_GRAD_PRB, .density = PBDR_DENSITY_POISSON};
     int seeds = test_sanitized() ? 6 : 12;
     grad_estimate adj = grad_adjoint_along(ctx, sc, p, e, chain, &w, ao, seeds, 7000);
     /* Steps of about 10 % of the dense voxels' densities: 0.1 nats, 0.3 of softplus (linear there). */
     float h = map == ADAM_MAP_LOG ? 0.1f : 0.3f;
-    grad_estimate fd = fd_in_theta(ctx, sc, p, map, opt.slots[0].theta, h, &w, 96, seeds, 100);
+    grad_estimate fd = fd_in_theta(ctx, sc, p, map, opt.slots[0].theta, h, &w, 160, seeds, 100);
     char what[96];
     snprintf(what, sizeof what, "every voxel's theta, sigma = %s(theta)", name);
     grad_check(what, "prb x dsigma/dtheta", adj, "fd in theta", fd, 0.03, 0.10);
@@ -232,9 +232,9 @@ TEST(optimize_map_upsample_keeps_theta_and_sigma)
         float bg[3] = {0, 0, 0};
         REQUIRE_OK(ctx, grid_create_dense(ctx, &g, res, 1, dense, bg, GRID_OUTSIDE_CLAMP));
         uint64_t version = 0;
-        float *grad = calloc(g.brick_count * GRID_BRICK_VOXELS, sizeof *grad);
+        float *grad = calloc(grid_stored_floats(&g), sizeof *grad);
         param p = {.name = "d", .kind = PBDR_PARAM_GRID, .data = g.brick_data,
-                   .size = g.brick_count * GRID_BRICK_VOXELS, .grad = grad, .version = &version, .lo = 0.f,
+                   .size = grid_stored_floats(&g), .grad = grad, .version = &version, .lo = 0.f,
                    .hi = INFINITY, .owner = &g};
         g.grad = grad;
         param *list[1] = {&p};
@@ -243,7 +243,7 @@ TEST(optimize_map_upsample_keeps_theta_and_sigma)
         REQUIRE_OK(ctx, adam_set_map(ctx, &opt, 0, ADAM_MAP_LOG, 0.f));
         int fine[3] = {4, 4, 4};
         REQUIRE_OK(ctx, optimize_upsample_grid_mapped(ctx, NULL, &p, fine, &opt, space));
-        CHECK(g.res[0] == 4 && p.size == g.brick_count * GRID_BRICK_VOXELS);
+        CHECK(g.res[0] == 4 && p.size == grid_stored_floats(&g));
         for (size_t k = 0; k < p.size; k++)
             CHECK_NEAR(p.data[k], expf(opt.slots[0].theta[k]), 1e-6 * p.data[k]);
         /* Voxel x = 1 of 4 sits a quarter of the way from the old x = 0 to x = 1. */
@@ -281,7 +281,7 @@ TEST(grid_regularizers_match_finite_differences)
     pbdr_context *ctx = test_context(1);
     grid g;
     reg_grid(ctx, &g, 11);
-    size_t n = g.brick_count * GRID_BRICK_VOXELS;
+    size_t n = grid_stored_floats(&g);
     float *grad = malloc(n * sizeof *grad);
     const grid_reg_weights terms[3] = {{.tv = 1.5f, .tv_eps = 0.5f}, {.laplacian = 0.7f}, {.sparsity = 2.f}};
     const char *names[3] = {"tv", "laplacian", "sparsity"};
