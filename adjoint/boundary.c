@@ -22,8 +22,10 @@
  * shading jumps (faces' tangents under a material that sees its tangent
  * frame, face attributes, split vertices' uvs: transport/edges.c). Primary
  * samples are taken only where the camera sees the edge (a hidden edge
- * whose image lies on a visible one would take that one's jump). Only
- * meshes whose vertex-position gradient is enabled take part.
+ * whose image lies on a visible one would take that one's jump). Primary
+ * and delta-light edges come from the meshes whose vertex-position gradient
+ * is enabled; a shading point on such a mesh also takes every other mesh's
+ * edges as occluders (they move relative to it).
  *
  * The interior term these complete (adjoint/moving.h) holds the film
  * position fixed for the camera vertex (so the primary term integrates over
@@ -34,9 +36,14 @@
  * surface; the near side, the edge's own faces, is bounded by the edge
  * itself, which moves with its attached points: its part is in the
  * interior term. So the shadow term takes the far side's radiance only: a
- * side whose ray meets one of the edge's own faces counts as 0. (Not yet
- * here: the far surface's own motion, the shading point's, and edges of
- * meshes without gradients, which a moving far surface also needs.) */
+ * side whose ray meets one of the edge's own faces counts as 0, and the
+ * curve moves as the edge, the shading point (sliding along the camera ray)
+ * and the far surface (at its barycentrics) move (shadow_task). Not yet
+ * here: a fixed shading point seeing a fixed mesh's edge against a moving
+ * far surface (a moving area light's penumbra behind a fixed occluder), and
+ * shading points beyond the first bounce. A camera in a medium: the light
+ * reaching the film from the shading point is attenuated by the medium in
+ * between (camera_first_surface, path_transmittance). */
 #include <math.h>
 #include <stdatomic.h>
 #include <stdlib.h>
@@ -127,16 +134,22 @@ static int clip_segment(float *px, float *py, float *qx, float *qy, float x0, fl
     return 1;
 }
 
-/* A table of the enabled meshes' edges, each weighted by what `weigh`
- * returns for it (0: left out); weigh may fill in the edge_ref. */
+/* A table of the enabled meshes' edges (every mesh's with all_meshes),
+ * each weighted by what `weigh` returns for it (0: left out); weigh may
+ * fill in the edge_ref. */
 typedef float (*edge_weigh_fn)(const shape *sh, size_t k, const void *user, edge_ref *e);
 
+static int takes_part(const shape *sh, int all_meshes)
+{
+    return sh->type == SHAPE_MESH && sh->edges && (all_meshes || sh->grad_positions);
+}
+
 static pbdr_status edge_table_build(pbdr_context *ctx, const pbdr_scene *sc, edge_weigh_fn weigh, const void *user,
-                                    edge_table *t)
+                                    int all_meshes, edge_table *t)
 {
     size_t cap = 0;
     for (size_t i = 0; i < sc->shape_count; i++)
-        if (sc->shapes[i].grad_positions)
+        if (takes_part(&sc->shapes[i], all_meshes))
             cap += sc->shapes[i].edges->count;
     t->items = malloc((cap ? cap : 1) * sizeof *t->items);
     float *w = malloc((cap ? cap : 1) * sizeof *w);
@@ -146,7 +159,7 @@ static pbdr_status edge_table_build(pbdr_context *ctx, const pbdr_scene *sc, edg
     }
     for (size_t i = 0; i < sc->shape_count; i++) {
         const shape *sh = &sc->shapes[i];
-        if (!sh->grad_positions)
+        if (!takes_part(sh, all_meshes))
             continue;
         for (size_t k = 0; k < sh->edges->count; k++) {
             edge_ref e = {(uint32_t)i, (uint32_t)k, 0, 0, 0, 0};
@@ -205,7 +218,7 @@ static pbdr_status primary_table(pbdr_context *ctx, const pbdr_scene *sc, const 
         return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "sensor '%s': singular to_world", fa->s->id);
     cv.x0 = (float)fa->lay.sample_x0, cv.y0 = (float)fa->lay.sample_y0;
     cv.x1 = cv.x0 + (float)fa->lay.sample_w, cv.y1 = cv.y0 + (float)fa->lay.sample_h;
-    return edge_table_build(ctx, sc, weigh_primary, &cv, t);
+    return edge_table_build(ctx, sc, weigh_primary, &cv, 0, t);
 }
 
 /* Shadows: every edge by world length; shading points choose from it and
@@ -218,9 +231,9 @@ static float weigh_shadow(const shape *sh, size_t k, const void *user, edge_ref 
     return vlen(vsub(b, a));
 }
 
-static pbdr_status shadow_table(pbdr_context *ctx, const pbdr_scene *sc, edge_table *t)
+static pbdr_status shadow_table(pbdr_context *ctx, const pbdr_scene *sc, int all_meshes, edge_table *t)
 {
-    return edge_table_build(ctx, sc, weigh_shadow, NULL, t);
+    return edge_table_build(ctx, sc, weigh_shadow, NULL, all_meshes, t);
 }
 
 typedef struct boundary_job {
@@ -228,6 +241,7 @@ typedef struct boundary_job {
     const adjoint_options *opt;
     const film_adjoint *fa;
     edge_table primary, shadow;
+    edge_table shadow_all;     /* every mesh's edges (for shading points that move), when some mesh is fixed */
     size_t primary_samples;    /* total edge samples on the film */
     size_t primary_first, primary_end; /* the share of them this pass takes */
     size_t chunk;              /* primary samples per task */
@@ -355,21 +369,110 @@ static vec3 incident_radiance(const pbdr_scene *sc, const medium *m, const surfa
     return path_walk(sc, &st, r, cnt, NULL, NULL);
 }
 
-/* Whether the ray from x along w first meets one of edge k's own faces:
- * that side of the discontinuity is the edge's own (attached) surface. */
-static int meets_edge_faces(const pbdr_scene *sc, const surface_hit *x, vec3 w, const shape *s, uint32_t k,
-                            path_counters *cnt)
+/* What the ray from x along w meets first past null surfaces (volpath):
+ * one of edge k's own faces (SIDE_NEAR: that side of the discontinuity is
+ * the edge's own, attached, surface), another surface *y (SIDE_FAR), or
+ * nothing (SIDE_ESCAPED). */
+enum { SIDE_NEAR, SIDE_FAR, SIDE_ESCAPED };
+
+static int side_seen(const pbdr_scene *sc, const surface_hit *x, vec3 w, const shape *s, uint32_t k, surface_hit *y,
+                     path_counters *cnt)
 {
-    surface_hit h;
-    cnt->rays++;
-    if (!scene_intersect(sc, surface_offset(x, w), w, 0.f, INFINITY, &h) || h.shape != s)
-        return 0;
+    vec3 o = surface_offset(x, w);
+    for (int pass = 0; pass < 16; pass++) {
+        cnt->rays++;
+        if (!scene_intersect(sc, o, w, 0.f, INFINITY, y))
+            return SIDE_ESCAPED;
+        if (sc->integrator.type != INTEGRATOR_VOLPATH || y->shape->bsdf->type != BSDF_NULL)
+            break;
+        o = surface_offset(y, w);
+    }
     const uint32_t *f = s->edges->face + 2 * (size_t)k;
-    return h.prim == f[0] || h.prim == f[1];
+    return y->shape == s && !y->instance && (y->prim == f[0] || y->prim == f[1]) ? SIDE_NEAR : SIDE_FAR;
+}
+
+/* Whether the hit lies on a mesh whose vertex positions are differentiated. */
+static int hit_moves(const surface_hit *h)
+{
+    return h->shape->type == SHAPE_MESH && h->shape->grad_positions && !h->instance;
+}
+
+/* Adds g, a gradient with respect to a point held at the hit's barycentrics
+ * (attached to its triangle), into the triangle's vertices. */
+static void scatter_attached(const surface_hit *h, vec3 g, uint64_t *nonfinite)
+{
+    if (!visfinite(g)) {
+        (*nonfinite)++;
+        return;
+    }
+    const shape *s = h->shape;
+    const uint32_t *t = s->indices + 3 * (size_t)h->prim;
+    float b[3] = {1.f - h->bary.x - h->bary.y, h->bary.x, h->bary.y};
+    for (int j = 0; j < 3; j++) {
+        float *d = s->grad_positions + 3 * (size_t)t[j];
+        atomic_add_float(d, b[j] * g.x), atomic_add_float(d + 1, b[j] * g.y), atomic_add_float(d + 2, b[j] * g.z);
+    }
+}
+
+/* The same for the camera ray's hit, which slides along the ray (d) as its
+ * triangle moves: dx = d (n . dm) / (n . d), dm the motion of the point at
+ * the hit's barycentrics, n the face's normal (adjoint/moving.c,
+ * sliding_backward), so m takes n (d . g) / (n . d). */
+static void scatter_sliding(const surface_hit *h, vec3 d, vec3 g, uint64_t *nonfinite)
+{
+    const shape *s = h->shape;
+    const uint32_t *t = s->indices + 3 * (size_t)h->prim;
+    vec3 c[3];
+    for (int j = 0; j < 3; j++) {
+        const float *q = s->positions + 3 * (size_t)t[j];
+        c[j] = v3(q[0], q[1], q[2]);
+    }
+    vec3 n = vnormalize(vcross(vsub(c[1], c[0]), vsub(c[2], c[0])));
+    float nd = vdot(n, d);
+    if (!(fabsf(nd) > 1e-7f))
+        return; /* the ray grazes the surface */
+    scatter_attached(h, vscale(n, vdot(d, g) / nd), nonfinite);
+}
+
+/* The first surface the camera ray cr meets past null surfaces (volpath),
+ * and the medium the ray is in when it gets there. */
+static int camera_first_surface(const pbdr_scene *sc, const sensor *s, const camera_ray *cr, surface_hit *x,
+                                const medium **m, int *crossed, path_counters *cnt)
+{
+    int volumetric = sc->integrator.type == INTEGRATOR_VOLPATH;
+    vec3 o = cr->o;
+    float t0 = cr->tmin, tmax = cr->tmax;
+    *m = volumetric ? s->medium : NULL;
+    *crossed = 0;
+    for (int pass = 0; pass < 16; pass++) {
+        cnt->rays++;
+        if (!scene_intersect(sc, o, cr->d, t0, tmax, x))
+            return 0;
+        if (!volumetric || x->shape->bsdf->type != BSDF_NULL)
+            return 1;
+        if (x->shape->is_medium_transition)
+            *m = vdot(cr->d, x->ng) > 0.f ? x->shape->exterior : x->shape->interior;
+        *crossed = 1;
+        o = surface_offset(x, cr->d);
+        tmax = cr->tmax - vlen(vsub(o, cr->o));
+        t0 = 0.f;
+    }
+    return 0;
 }
 
 /* Shadows: at the first surface each camera sample meets, the boundary of
- * the light arriving there (eq. 20-21), one edge sample per camera sample. */
+ * the light arriving there (eq. 20-21), one edge sample per camera sample.
+ *
+ * Over the far surface (attached, area measure) the discontinuity is where
+ * the segment from x to the far point y grazes the edge's line:
+ *     G = ((a - x) x (b - x)) . (y - x) / |y - x| = 0,
+ * and it moves relative to that surface as a, b, x and y move (y at its
+ * barycentrics, x sliding along the camera ray). With d = (y - x) / D,
+ * D = |y - x|, p = a - x, q = b - x, m = p x q:
+ *     dG/da = q x d,  dG/db = d x p,  dG/dy = m / D,
+ *     dG/dx = -(q x d + d x p + m / D)
+ * (a common translation of all four moves nothing). The far side's D is
+ * its ray's hit (infinite when it escapes: no y term). */
 static void shadow_task(void *user, size_t tile, int thread)
 {
     boundary_job *job = user;
@@ -391,15 +494,22 @@ static void shadow_task(void *user, size_t tile, int thread)
                     continue;
                 camera_ray cr = camera_generate_ray(s, fx, fy);
                 surface_hit x;
-                cnt.rays++;
-                if (!scene_intersect(sc, cr.o, cr.d, cr.tmin, cr.tmax, &x))
+                const medium *med_x;
+                int crossed;
+                if (!camera_first_surface(sc, s, &cr, &x, &med_x, &crossed, &cnt))
                     continue;
                 const bsdf *bx = x.shape->bsdf;
                 if (!bsdf_is_smooth(bx))
                     continue;
+                /* A shading point that moves sees every mesh's edges move
+                 * relative to it; a fixed one only the moving meshes'. */
+                int x_moves = hit_moves(&x);
+                const edge_table *table = x_moves && job->shadow_all.count ? &job->shadow_all : &job->shadow;
+                if (!table->count)
+                    continue;
                 float u = rng_next(&r);
-                size_t pick = distrib1d_sample(&job->shadow.pick, u, &u);
-                const edge_ref *e = &job->shadow.items[pick];
+                size_t pick = distrib1d_sample(&table->pick, u, &u);
+                const edge_ref *e = &table->items[pick];
                 const shape *sh = &sc->shapes[e->shape];
                 if (!mesh_edge_is_discontinuity(sh, e->edge, x.p))
                     continue;
@@ -421,26 +531,49 @@ static void shadow_task(void *user, size_t tile, int thread)
                     continue;
                 vec3 off = vscale(m, DIRECTION_SIDE_OFFSET / mlen);
                 vec3 wp = vnormalize(vadd(w, off)), wm = vnormalize(vsub(w, off));
-                const medium *med = s->medium;
+                const medium *med = med_x;
                 if (x.shape->is_medium_transition)
                     med = vdot(w, x.ng) > 0.f ? x.shape->exterior : x.shape->interior;
+                /* The camera's medium (and any it crossed) between the
+                 * camera and x: the shading point's light reaches the film
+                 * through it, as for the delta lights' term. */
+                vec3 T = v3s(1.f);
+                if (s->medium || crossed) {
+                    vec3 o = vmadd(cr.o, cr.d, cr.tmin);
+                    T = path_transmittance(sc, s->medium, o, cr.d, vlen(vsub(x.p, o)), &r, &cnt);
+                    if (visblack(T))
+                        continue;
+                }
                 rng r2 = r;
                 /* The far side only (see the header). */
-                int near_p = meets_edge_faces(sc, &x, wp, sh, e->edge, &cnt);
-                int near_m = meets_edge_faces(sc, &x, wm, sh, e->edge, &cnt);
-                vec3 hp = near_p ? v3s(0.f) : incident_radiance(sc, med, &x, wp, &r, &cnt);
-                vec3 hm = near_m ? v3s(0.f) : incident_radiance(sc, med, &x, wm, &r2, &cnt);
+                surface_hit yp, ym;
+                int side_p = side_seen(sc, &x, wp, sh, e->edge, &yp, &cnt);
+                int side_m = side_seen(sc, &x, wm, sh, e->edge, &ym, &cnt);
+                vec3 hp = side_p == SIDE_NEAR ? v3s(0.f) : incident_radiance(sc, med, &x, wp, &r, &cnt);
+                vec3 hm = side_m == SIDE_NEAR ? v3s(0.f) : incident_radiance(sc, med, &x, wm, &r2, &cnt);
                 /* Arc length per unit of the edge parameter: |w x (b - a)| / dist;
                  * pdf of the point: (its edge's share of the total length) per unit parameter. */
                 float jac = vlen(vcross(w, vsub(b, a))) / dist;
-                float pdf = job->shadow.pick.pmf[pick];
-                float wgt = vdot(vmul(A, f), vsub(hp, hm)) * film_scale * jac / (pdf * mlen);
+                float pdf = table->pick.pmf[pick];
+                float wgt = vdot(vmul(vmul(A, T), f), vsub(hp, hm)) * film_scale * jac / (pdf * mlen);
                 if (!isfinite(wgt)) {
                     nonfinite++;
                     continue;
                 }
-                if (wgt != 0.f)
+                if (wgt == 0.f)
+                    continue;
+                if (sh->grad_positions)
                     scatter_edge(sh, e->edge, x.p, w, wgt, &nonfinite);
+                /* The far point: the side whose ray does not meet the edge's faces. */
+                const surface_hit *y = side_p == SIDE_FAR ? &yp : side_m == SIDE_FAR ? &ym : NULL;
+                float D = y ? vlen(vsub(y->p, x.p)) : INFINITY;
+                vec3 m_D = D > 0.f && isfinite(D) ? vscale(m, 1.f / D) : v3s(0.f);
+                if (y && hit_moves(y))
+                    scatter_attached(y, vscale(m_D, wgt), &nonfinite);
+                if (x_moves) {
+                    vec3 gx = vadd(vadd(vcross(vsub(b, x.p), w), vcross(w, vsub(a, x.p))), m_D);
+                    scatter_sliding(&x, cr.d, vscale(gx, -wgt), &nonfinite);
+                }
             }
         }
     atomic_fetch_add(&job->rays, cnt.rays + cnt.shadow_rays);
@@ -645,7 +778,7 @@ static pbdr_status delta_shadows(pbdr_context *ctx, boundary_job *job, int spp, 
         if (!is_delta_light(l))
             continue;
         delta_light dl = {.e = l, .seed = job->opt->seed ^ 0xa4093822299f31d0ull ^ (0x9e3779b97f4a7c15ull * (j + 1))};
-        st = edge_table_build(ctx, sc, weigh_delta, l, &dl.edges);
+        st = edge_table_build(ctx, sc, weigh_delta, l, 0, &dl.edges);
         if (st == PBDR_OK && dl.edges.count) {
             dl.samples = (size_t)spp * (size_t)fa->lay.sample_w * (size_t)fa->lay.sample_h / lights + 1;
             dl.first = dl.samples * (size_t)first / (size_t)fa->spp;
@@ -687,7 +820,18 @@ pbdr_status boundary_render(pbdr_context *ctx, const pbdr_scene *sc, const adjoi
         st = parallel_for(ctx, ctx->threads, (n + job.chunk - 1) / job.chunk, primary_task, &job);
         stats->primary_samples = n;
     }
-    if (st == PBDR_OK && (st = shadow_table(ctx, sc, &job.shadow)) == PBDR_OK && job.shadow.count) {
+    /* Edges of fixed meshes move relative to shading points on moving ones. */
+    int fixed_meshes = 0;
+    for (size_t i = 0; i < sc->shape_count && st == PBDR_OK; i++)
+        if (sc->shapes[i].type == SHAPE_MESH && !sc->shapes[i].grad_positions) {
+            fixed_meshes = 1;
+            st = mesh_edges_ensure(ctx, &((pbdr_scene *)sc)->shapes[i]);
+        }
+    if (st == PBDR_OK)
+        st = shadow_table(ctx, sc, 0, &job.shadow);
+    if (st == PBDR_OK && fixed_meshes)
+        st = shadow_table(ctx, sc, 1, &job.shadow_all);
+    if (st == PBDR_OK && (job.shadow.count || job.shadow_all.count)) {
         job.shadow_spp = spp;
         job.shadow_first = (int)((int64_t)spp * first / fa->spp);
         job.shadow_end = (int)((int64_t)spp * (first + count) / fa->spp);
@@ -700,6 +844,7 @@ pbdr_status boundary_render(pbdr_context *ctx, const pbdr_scene *sc, const adjoi
         st = delta_shadows(ctx, &job, spp, first, count, &stats->delta_samples);
     edge_table_free(&job.primary);
     edge_table_free(&job.shadow);
+    edge_table_free(&job.shadow_all);
     clock_gettime(CLOCK_MONOTONIC, &t1);
     stats->seconds = (double)(t1.tv_sec - t0.tv_sec) + 1e-9 * (double)(t1.tv_nsec - t0.tv_nsec);
     stats->rays = atomic_load(&job.rays);

@@ -687,10 +687,20 @@ pbdr_status moving_check(pbdr_context *ctx, const pbdr_scene *sc, const sensor *
                              "shape '%s': vertex-position gradients of a mesh that bounds a medium are not "
                              "supported yet (the moving-geometry term does not differentiate transmittance)",
                              sc->shapes[i].id);
-    if (s->medium)
+    /* A camera inside a medium that only absorbs is not refused here: its
+     * paths carry a transmittance to a moving vertex only where they meet
+     * one, and those factors are counted as unsupported
+     * (moving_segment_end), while the shadow of a moving occluder the
+     * camera never sees is differentiated (its boundary term takes the
+     * camera's transmittance, adjoint/boundary.c). One that scatters lights
+     * the whole view with light whose visibility moving occluders change:
+     * that boundary term is not here. */
+    const medium *m = s->medium;
+    if (m && (m->albedo_grid || !visblack(m->albedo)))
         return pbdr_fail(ctx, PBDR_ERROR_UNSUPPORTED,
-                         "sensor%s%s%s is inside a medium: vertex-position gradients through media are not supported "
-                         "yet (the moving-geometry term does not differentiate transmittance)",
+                         "sensor%s%s%s is inside a scattering medium: vertex-position gradients through media are "
+                         "not supported yet (the moving-geometry term does not differentiate transmittance, nor the "
+                         "boundary terms the visibility of in-scattered light; a medium of albedo 0 is supported)",
                          s->id ? " '" : "", s->id ? s->id : "", s->id ? "'" : "");
     return PBDR_OK;
 }

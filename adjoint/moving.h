@@ -162,7 +162,9 @@ typedef struct moving_path {
 
 /* Refuses (PBDR_ERROR_UNSUPPORTED) vertex-position gradients where the
  * moving-geometry term would certainly meet media: a moving mesh that
- * bounds a medium, a camera inside one (volpath). */
+ * bounds a medium, a camera inside a scattering one (volpath). A camera in
+ * a medium of albedo 0 is refused only once its paths meet a moving surface
+ * with weight (moving_segment_end). */
 pbdr_status moving_check(pbdr_context *ctx, const pbdr_scene *sc, const sensor *s);
 
 /* Readies a window for the paths of scene sc (once, before moving_begin). */

@@ -687,3 +687,76 @@ TEST(boundary_sample_ranges_add_up)
     pbdr_scene_release(sc);
     pbdr_context_release(ctx);
 }
+
+/* ------------------------------------------ shading points that move, fog
+ *
+ * These compare with the noise of both sides bounded (grad_check): PRB over
+ * independent seeds against central differences with common random
+ * numbers, within 10 %; then the same without the boundary term, which must
+ * miss by far more than both estimates' noise. */
+
+typedef struct bounded_check {
+    int spp, boundary_spp, seeds;
+    int fd_spp, fd_seeds;
+    float h;
+    int off_seeds;     /* passes without the boundary term */
+    double off_missing; /* it must miss at least this fraction of the finite difference */
+} bounded_check;
+
+static void check_motion_bounded(pbdr_context *ctx, pbdr_scene *sc, const char *name, motion m, const image *w,
+                                 bounded_check c, const char *what)
+{
+    param *p = grad_param(sc, name);
+    vec3 centre = mesh_centre(p);
+    size_t *index = malloc(p->size * sizeof *index);
+    float *weight = malloc(p->size * sizeof *weight);
+    for (size_t i = 0; i < p->size / 3; i++) {
+        vec3 v = motion_velocity(m, v3(p->data[3 * i], p->data[3 * i + 1], p->data[3 * i + 2]), centre);
+        for (int k = 0; k < 3; k++)
+            index[3 * i + k] = 3 * i + (size_t)k, weight[3 * i + k] = vcomp(v, k);
+    }
+    grad_entries e = {index, p->size};
+    adjoint_options o = {.sensor = 0, .spp = c.spp, .boundary_spp = c.boundary_spp};
+    grad_estimate fd = grad_fd_along(ctx, sc, p, e, weight, c.h, w, c.fd_spp, c.fd_seeds, 100);
+    grad_estimate prb = grad_adjoint_along(ctx, sc, p, e, weight, w, o, c.seeds, 200000);
+    grad_check(what, "prb", prb, "fd", fd, 0.03, 0.10);
+    o.no_boundary = 1;
+    grad_estimate off = grad_adjoint_along(ctx, sc, p, e, weight, w, o, c.off_seeds, 300000);
+    double miss = fabs(off.mean - fd.mean), noise = 4.0 * sqrt(off.sem * off.sem + fd.sem * fd.sem);
+    printf("    %-44s without the boundary term %.6g +- %.2g: misses %.0f%% of fd\n", what, off.mean, off.sem,
+           100.0 * miss / fabs(fd.mean));
+    CHECK_MSG(miss > noise && miss > c.off_missing * fabs(fd.mean),
+              "%s: without the boundary term %.6g +- %.2g vs fd %.6g +- %.2g", what, off.mean, off.sem, fd.mean, fd.sem);
+    free(index);
+    free(weight);
+}
+
+/* The unseen blocker's soft shadow with the camera inside an absorbing fog
+ * (albedo 0, so that the fog's own light shafts, a term of issue 16 item 3,
+ * are nothing): the light that crosses the shadow's edge reaches the film
+ * attenuated by the fog between the camera and the floor (about 0.45 here),
+ * which the boundary term must take, as the point-light term does. The
+ * interior term is exactly 0 (the blocker is black and out of view), so a
+ * camera in a medium is differentiated: it is refused only where its paths
+ * meet a moving surface with weight. */
+TEST(boundary_shadow_seen_through_fog)
+{
+    pbdr_context *ctx = test_context(0);
+    char *text = strdup(shadow_scene);
+    text = replace_once(text, "<integrator type='path'>", "<integrator type='volpath'>");
+    text = replace_once(text, "  <rfilter type='box'/></film>",
+                        "  <rfilter type='box'/></film><medium type='homogeneous'><rgb name='albedo' value='0'/>"
+                        "<float name='sigma_t' value='0.25'/></medium>");
+    text = replace_once(text, "<integer name='width' value='40'/><integer name='height' value='32'/>",
+                        "<integer name='width' value='20'/><integer name='height' value='16'/>");
+    pbdr_scene *sc = grad_load_scene(ctx, text);
+    free(text);
+    check_unseen(ctx, sc, "blocker.vertex_positions");
+    image w = smooth_weighting(ctx, sc);
+    bounded_check c = {.spp = 4, .boundary_spp = 1024, .seeds = 8, .fd_spp = 512, .fd_seeds = 8, .h = 0.05f,
+                       .off_seeds = 2, .off_missing = 0.9};
+    check_motion_bounded(ctx, sc, "blocker.vertex_positions", MOVE_TRANSLATE, &w, c, "shadow seen through fog");
+    image_free(&w);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}

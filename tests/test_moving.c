@@ -460,8 +460,11 @@ TEST(moving_area_light_over_a_floor)
 
 /* Media are not differentiated by the moving-geometry term (issue 16):
  * never a silent wrong number. A moving mesh that bounds a medium and a
- * camera inside one are refused before any work; a moving quad inside a
- * fog box is refused once its paths have crossed the fog with weight. */
+ * camera inside a scattering one are refused before any work; a moving quad
+ * seen by a camera inside an absorbing medium, or inside a fog box, is
+ * refused once its paths have crossed the medium with weight (a camera in
+ * an absorbing medium is differentiated where its paths meet no moving
+ * surface: test_boundary.c, the shadow seen through fog). */
 static void expect_refused(const char *xml, const char *param_name, const char *message)
 {
     pbdr_context *ctx = test_context(0);
@@ -497,7 +500,16 @@ TEST(moving_media_are_refused)
                    "<integer name='height' value='8'/></film>"
                    "<medium type='homogeneous'><float name='sigma_t' value='0.1'/></medium></sensor>"
                    "<emitter type='constant'/><shape type='rectangle' id='quad'/></scene>",
-                   "quad.vertex_positions", "sensor 'cam' is inside a medium");
+                   "quad.vertex_positions", "sensor 'cam' is inside a scattering medium");
+    expect_refused("<scene version='3.0.0'><integrator type='volpath'/>"
+                   "<sensor type='perspective'><transform name='to_world'><lookat origin='0,0,-4' "
+                   "target='0,0,0' up='0,1,0'/></transform><film type='hdrfilm'><integer name='width' value='8'/>"
+                   "<integer name='height' value='8'/></film><medium type='homogeneous'><rgb name='albedo' "
+                   "value='0'/><float name='sigma_t' value='0.1'/></medium></sensor>"
+                   "<emitter type='point'><point name='position' value='0,0,-3'/></emitter>"
+                   "<shape type='rectangle' id='quad'><transform name='to_world'><scale value='0.5'/>"
+                   "<rotate y='1' angle='180'/></transform></shape></scene>",
+                   "quad.vertex_positions", "between a moving surface and a medium");
     expect_refused("<scene version='3.0.0'><integrator type='volpath'/>"
                    "<sensor type='perspective'><transform name='to_world'><lookat origin='0,0,-4' target='0,0,0' "
                    "up='0,1,0'/></transform><film type='hdrfilm'><integer name='width' value='8'/>"
