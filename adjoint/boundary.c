@@ -72,13 +72,64 @@ typedef struct edge_table {
     size_t count;
     distrib1d pick;       /* by image length (primary) or world length (shadow) */
     double total;         /* the sum of those lengths */
+    size_t *shape_first;  /* shape i's items are [shape_first[i], shape_first[i + 1]) */
+    uint8_t *planar;      /* shape i is a planar mesh: its edges cannot shadow its own points */
 } edge_table;
 
 static void edge_table_free(edge_table *t)
 {
     free(t->items);
+    free(t->shape_first);
+    free(t->planar);
     distrib1d_free(&t->pick);
     memset(t, 0, sizeof *t);
+}
+
+/* Whether every vertex of mesh s lies in the plane of its first face (to a
+ * millionth of its extent, about the loader's rounding). */
+static int mesh_is_planar(const shape *s)
+{
+    if (!s->face_count)
+        return 1;
+    const uint32_t *t = s->indices;
+    const float *p0 = s->positions + 3 * (size_t)t[0], *p1 = s->positions + 3 * (size_t)t[1],
+                *p2 = s->positions + 3 * (size_t)t[2];
+    vec3 a = v3(p0[0], p0[1], p0[2]);
+    vec3 n = vcross(vsub(v3(p1[0], p1[1], p1[2]), a), vsub(v3(p2[0], p2[1], p2[2]), a));
+    float len = vlen(n);
+    if (!(len > 0.f))
+        return 0;
+    n = vscale(n, 1.f / len);
+    float extent = 0.f, off = 0.f;
+    for (size_t i = 0; i < s->vertex_count; i++) {
+        const float *q = s->positions + 3 * i;
+        vec3 d = vsub(v3(q[0], q[1], q[2]), a);
+        extent = maxf(extent, vlen(d));
+        off = maxf(off, fabsf(vdot(d, n)));
+    }
+    return off <= 1e-6f * extent;
+}
+
+/* Picks an item from u, leaving out shape `skip`'s items (SIZE_MAX: none);
+ * *pdf: the pick's probability. Returns SIZE_MAX when nothing is left. */
+static size_t edge_table_pick(const edge_table *t, size_t skip, float u, float *u_reuse, float *pdf)
+{
+    float lo = 0.f, mass = 0.f;
+    if (skip != SIZE_MAX && t->shape_first) {
+        size_t a = t->shape_first[skip], b = t->shape_first[skip + 1];
+        lo = t->pick.cdf[a];
+        mass = t->pick.cdf[b] - lo;
+    }
+    if (!(mass < 1.f - 1e-6f))
+        return SIZE_MAX;
+    u *= 1.f - mass;
+    if (mass > 0.f && u >= lo)
+        u = minf(u + mass, 0x1.fffffep-1f);
+    size_t k = distrib1d_sample(&t->pick, u, u_reuse);
+    if (skip != SIZE_MAX && t->items[k].shape == skip)
+        return SIZE_MAX; /* rounding */
+    *pdf = t->pick.pmf[k] / (1.f - mass);
+    return k;
 }
 
 /* Adds ga and gb into the gradients of edge k's two vertices. Where the two
@@ -152,15 +203,19 @@ static pbdr_status edge_table_build(pbdr_context *ctx, const pbdr_scene *sc, edg
         if (takes_part(&sc->shapes[i], all_meshes))
             cap += sc->shapes[i].edges->count;
     t->items = malloc((cap ? cap : 1) * sizeof *t->items);
+    t->shape_first = malloc((sc->shape_count + 1) * sizeof *t->shape_first);
+    t->planar = calloc(sc->shape_count + 1, 1);
     float *w = malloc((cap ? cap : 1) * sizeof *w);
-    if (!t->items || !w) {
+    if (!t->items || !t->shape_first || !t->planar || !w) {
         free(w);
         return pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "boundary: out of memory for %zu edges", cap);
     }
     for (size_t i = 0; i < sc->shape_count; i++) {
         const shape *sh = &sc->shapes[i];
+        t->shape_first[i] = t->count;
         if (!takes_part(sh, all_meshes))
             continue;
+        t->planar[i] = (uint8_t)mesh_is_planar(sh);
         for (size_t k = 0; k < sh->edges->count; k++) {
             edge_ref e = {(uint32_t)i, (uint32_t)k, 0, 0, 0, 0};
             float len = weigh(sh, k, user, &e);
@@ -171,6 +226,7 @@ static pbdr_status edge_table_build(pbdr_context *ctx, const pbdr_scene *sc, edg
             t->total += len;
         }
     }
+    t->shape_first[sc->shape_count] = t->count;
     pbdr_status st = t->count ? distrib1d_build(ctx, &t->pick, w, t->count) : PBDR_OK;
     free(w);
     return st;
@@ -507,8 +563,15 @@ static void shadow_task(void *user, size_t tile, int thread)
                 const edge_table *table = x_moves && job->shadow_all.count ? &job->shadow_all : &job->shadow;
                 if (!table->count)
                     continue;
-                float u = rng_next(&r);
-                size_t pick = distrib1d_sample(&table->pick, u, &u);
+                /* A planar mesh's edges lie in the plane of its points:
+                 * they shadow nothing there (bsdf_eval would give 0). */
+                size_t own = x.instance ? SIZE_MAX : (size_t)(x.shape - sc->shapes);
+                if (own >= sc->shape_count || !table->planar[own])
+                    own = SIZE_MAX;
+                float u = rng_next(&r), pdf;
+                size_t pick = edge_table_pick(table, own, u, &u, &pdf);
+                if (pick == SIZE_MAX)
+                    continue;
                 const edge_ref *e = &table->items[pick];
                 const shape *sh = &sc->shapes[e->shape];
                 if (!mesh_edge_is_discontinuity(sh, e->edge, x.p))
@@ -529,8 +592,18 @@ static void shadow_task(void *user, size_t tile, int thread)
                 float mlen = vlen(m);
                 if (!(mlen > 0.f))
                     continue;
-                vec3 off = vscale(m, DIRECTION_SIDE_OFFSET / mlen);
-                vec3 wp = vnormalize(vadd(w, off)), wm = vnormalize(vsub(w, off));
+                /* The side rays leave from the offset origin (surface_offset),
+                 * which moves their crossing of the edge's line by about as
+                 * much as the side offset: aimed from there, they straddle
+                 * the edge (from x, at grazing angles, both could land on
+                 * one side and the sample's jump would be lost). */
+                vec3 xo = surface_offset(&x, w), ws = vnormalize(vsub(P, xo));
+                vec3 ms = vcross(vsub(a, xo), vsub(b, xo));
+                float mslen = vlen(ms);
+                if (!(mslen > 0.f) || !visfinite(ws))
+                    continue;
+                vec3 off = vscale(ms, DIRECTION_SIDE_OFFSET / mslen);
+                vec3 wp = vnormalize(vadd(ws, off)), wm = vnormalize(vsub(ws, off));
                 const medium *med = med_x;
                 if (x.shape->is_medium_transition)
                     med = vdot(w, x.ng) > 0.f ? x.shape->exterior : x.shape->interior;
@@ -554,7 +627,6 @@ static void shadow_task(void *user, size_t tile, int thread)
                 /* Arc length per unit of the edge parameter: |w x (b - a)| / dist;
                  * pdf of the point: (its edge's share of the total length) per unit parameter. */
                 float jac = vlen(vcross(w, vsub(b, a))) / dist;
-                float pdf = table->pick.pmf[pick];
                 float wgt = vdot(vmul(vmul(A, T), f), vsub(hp, hm)) * film_scale * jac / (pdf * mlen);
                 if (!isfinite(wgt)) {
                     nonfinite++;

@@ -23,7 +23,7 @@
 #include "transport/camera.h"
 #include "transport/scene.h"
 
-typedef enum motion { MOVE_TRANSLATE, MOVE_ROTATE_Z, MOVE_ROTATE_Y, MOVE_SCALE, MOVE_STRETCH } motion;
+typedef enum motion { MOVE_TRANSLATE, MOVE_LIFT, MOVE_ROTATE_Z, MOVE_ROTATE_Y, MOVE_SCALE, MOVE_STRETCH } motion;
 
 /* The velocity of vertex p under a motion about centre c. */
 static vec3 motion_velocity(motion m, vec3 p, vec3 c)
@@ -33,6 +33,8 @@ static vec3 motion_velocity(motion m, vec3 p, vec3 c)
     switch (m) {
     case MOVE_TRANSLATE:
         return v3(1.f, 0.6f, 0.2f);
+    case MOVE_LIFT: /* up, along a floor's normal */
+        return v3(0.f, 1.f, 0.f);
     case MOVE_ROTATE_Z:
         return vcross(v3(0, 0, 1), r);
     case MOVE_ROTATE_Y:
@@ -756,6 +758,106 @@ TEST(boundary_shadow_seen_through_fog)
     bounded_check c = {.spp = 4, .boundary_spp = 1024, .seeds = 8, .fd_spp = 512, .fd_seeds = 8, .h = 0.05f,
                        .off_seeds = 2, .off_missing = 0.9};
     check_motion_bounded(ctx, sc, "blocker.vertex_positions", MOVE_TRANSLATE, &w, c, "shadow seen through fog");
+    image_free(&w);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
+
+/* 1 on the film's pixels [x0, x1) x [y0, y1) (c on channel c: 1, 0.8, 0.5), 0 elsewhere. */
+static image region_weighting(pbdr_context *ctx, const pbdr_scene *sc, int x0, int y0, int x1, int y1)
+{
+    const sensor *s = &sc->sensors[0];
+    image w;
+    REQUIRE_OK(ctx, image_alloc(ctx, &w, s->crop_w, s->crop_h, 3));
+    for (int y = 0; y < s->crop_h; y++)
+        for (int x = 0; x < s->crop_w; x++) {
+            float f = x >= x0 && x < x1 && y >= y0 && y < y1 ? 1.f : 0.f;
+            float *p = w.data + 3 * ((size_t)y * s->crop_w + x);
+            p[0] = f, p[1] = 0.8f * f, p[2] = 0.5f * f;
+        }
+    return w;
+}
+
+/* A floor lifted along its normal towards a fixed cube that shadows it from
+ * an area light to one side: the shadow slides towards the point under the
+ * cube and its penumbra narrows as the floor rises, while the floor's
+ * shading changes with the distance to the light (the interior term). The
+ * cube's edges move relative to the shading points, which slide along their
+ * camera rays: the boundary term of a receiver moving under a fixed
+ * occluder (about 90 % of the derivative in the weighted quarter of the
+ * film, which holds most of the penumbra). The cube is black: light it
+ * would bounce from the floor carries the shadow's motion past the first
+ * bounce (issue 16 item 2, not here). The floor's own outline is out of
+ * view.
+ *
+ * This scene also caught the side rays' origin: offset from the floor
+ * (surface_offset) by about as much as the side offset moves their crossing
+ * of the edge's line at these angles, both rays landed on one side and
+ * the term lost half its samples (a third of the derivative). */
+TEST(boundary_receiver_lifted_under_a_fixed_cube)
+{
+    pbdr_context *ctx = test_context(0);
+    pbdr_scene *sc = grad_load_scene(ctx,
+        "<scene version='3.0.0'>"
+        "<integrator type='path'><integer name='max_depth' value='3'/></integrator>"
+        "<sensor type='perspective'><float name='fov' value='35'/>"
+        " <transform name='to_world'><lookat origin='-0.6,2.4,-1.4' target='-0.5,0,0.3' up='0,1,0'/></transform>"
+        " <film type='hdrfilm'><integer name='width' value='24'/><integer name='height' value='20'/>"
+        "  <rfilter type='box'/></film></sensor>"
+        "<shape type='rectangle' id='floor'>"
+        " <transform name='to_world'><scale value='4'/><rotate x='1' angle='-90'/></transform>"
+        " <bsdf type='diffuse'><rgb name='reflectance' value='0.7'/></bsdf></shape>"
+        "<shape type='rectangle' id='light'>"
+        " <transform name='to_world'><scale value='0.5'/><rotate x='1' angle='90'/><translate value='1.2,2.4,0.3'/>"
+        " </transform><emitter type='area'><rgb name='radiance' value='10'/></emitter></shape>"
+        "<shape type='cube' id='blocker'>"
+        " <transform name='to_world'><scale value='0.35'/><rotate y='1' angle='30'/><translate value='0.1,0.8,0.3'/>"
+        " </transform><bsdf type='diffuse'><rgb name='reflectance' value='0'/></bsdf></shape>"
+        "</scene>");
+    image w = region_weighting(ctx, sc, 12, 10, 24, 20);
+    bounded_check c = {.spp = 4, .boundary_spp = 256, .seeds = 16, .fd_spp = 256, .fd_seeds = 10, .h = 0.03f,
+                       .off_seeds = 4, .off_missing = 0.5};
+    check_motion_bounded(ctx, sc, "floor.vertex_positions", MOVE_LIFT, &w, c, "floor lifted under a fixed cube");
+    image_free(&w);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
+
+/* One concave mesh shadowing itself: a floor, a wall far behind it and a
+ * roof strip out of the wall's top, turned about a vertical axis under an
+ * area light. The camera sees only the floor, which turns in its own plane
+ * (its shading stays), and the roof's shadow on it: the roof's edges, the
+ * shading points on the floor and the far points they see (the light, the
+ * wall) move with the mesh, the light stays. Little else changes (light
+ * bounced off the wall: the interior term). */
+TEST(boundary_self_shadowing_mesh_rotated)
+{
+    pbdr_context *ctx = test_context(0);
+    FILE *f = fopen(test_path("roofed.obj"), "w");
+    CHECK(f != NULL);
+    if (!f)
+        return;
+    fputs("v -3 0 -3\nv 3 0 -3\nv 3 0 5\nv -3 0 5\nv 3 1.6 5\nv -3 1.6 5\n"
+          "v -0.5 1.6 5\nv 0.5 1.6 5\nv 0.5 1.6 0\nv -0.5 1.6 0\n"
+          "f 1 3 2\nf 1 4 3\nf 4 5 3\nf 4 6 5\nf 7 8 9\nf 7 9 10\n", f);
+    fclose(f);
+    pbdr_scene *sc = grad_load_scene(ctx,
+        "<scene version='3.0.0'>"
+        "<integrator type='path'><integer name='max_depth' value='3'/></integrator>"
+        "<sensor type='perspective'><float name='fov' value='30'/>"
+        " <transform name='to_world'><lookat origin='0,1.2,-3' target='0,0,0' up='0,1,0'/></transform>"
+        " <film type='hdrfilm'><integer name='width' value='20'/><integer name='height' value='16'/>"
+        "  <rfilter type='box'/></film></sensor>"
+        "<shape type='obj' id='roofed'><string name='filename' value='roofed.obj'/>"
+        " <bsdf type='diffuse'><rgb name='reflectance' value='0.6,0.5,0.4'/></bsdf></shape>"
+        "<shape type='rectangle' id='light'>"
+        " <transform name='to_world'><scale value='0.4'/><rotate x='1' angle='90'/><translate value='0.1,3,0.3'/>"
+        " </transform><emitter type='area'><rgb name='radiance' value='12'/></emitter></shape>"
+        "</scene>");
+    image w = smooth_weighting(ctx, sc);
+    bounded_check c = {.spp = 4, .boundary_spp = 1024, .seeds = 8, .fd_spp = 256, .fd_seeds = 8, .h = 0.03f,
+                       .off_seeds = 4, .off_missing = 0.5};
+    check_motion_bounded(ctx, sc, "roofed.vertex_positions", MOVE_ROTATE_Y, &w, c, "self-shadowing mesh rotated");
     image_free(&w);
     pbdr_scene_release(sc);
     pbdr_context_release(ctx);
