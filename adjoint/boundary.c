@@ -38,10 +38,12 @@
  * interior term. So the shadow term takes the far side's radiance only: a
  * side whose ray meets one of the edge's own faces counts as 0, and the
  * curve moves as the edge, the shading point (sliding along the camera ray)
- * and the far surface (at its barycentrics) move (shadow_task). Not yet
- * here: a fixed shading point seeing a fixed mesh's edge against a moving
- * far surface (a moving area light's penumbra behind a fixed occluder), and
- * shading points beyond the first bounce. A camera in a medium: the light
+ * and the far surface (at its barycentrics) move (shadow_task). Which
+ * edges a shading point draws from: every mesh's where it moves or an area
+ * light moves, else the moving meshes' (so a fixed point seeing a fixed edge
+ * against a moving far surface that does not emit, light bounced off a
+ * moving wall past a fixed occluder, is left out). Not yet here: shading
+ * points beyond the first bounce. A camera in a medium: the light
  * reaching the film from the shading point is attenuated by the medium in
  * between (camera_first_surface, path_transmittance). */
 #include <math.h>
@@ -298,6 +300,7 @@ typedef struct boundary_job {
     const film_adjoint *fa;
     edge_table primary, shadow;
     edge_table shadow_all;     /* every mesh's edges (for shading points that move), when some mesh is fixed */
+    int light_moves;           /* an area light's mesh moves */
     size_t primary_samples;    /* total edge samples on the film */
     size_t primary_first, primary_end; /* the share of them this pass takes */
     size_t chunk;              /* primary samples per task */
@@ -558,9 +561,11 @@ static void shadow_task(void *user, size_t tile, int thread)
                 if (!bsdf_is_smooth(bx))
                     continue;
                 /* A shading point that moves sees every mesh's edges move
-                 * relative to it; a fixed one only the moving meshes'. */
+                 * relative to it; a fixed one the moving meshes', and every
+                 * mesh's against a moving light (the far surface moves). */
                 int x_moves = hit_moves(&x);
-                const edge_table *table = x_moves && job->shadow_all.count ? &job->shadow_all : &job->shadow;
+                const edge_table *table =
+                    (x_moves || job->light_moves) && job->shadow_all.count ? &job->shadow_all : &job->shadow;
                 if (!table->count)
                     continue;
                 /* A planar mesh's edges lie in the plane of its points:
@@ -894,11 +899,15 @@ pbdr_status boundary_render(pbdr_context *ctx, const pbdr_scene *sc, const adjoi
     }
     /* Edges of fixed meshes move relative to shading points on moving ones. */
     int fixed_meshes = 0;
-    for (size_t i = 0; i < sc->shape_count && st == PBDR_OK; i++)
-        if (sc->shapes[i].type == SHAPE_MESH && !sc->shapes[i].grad_positions) {
+    for (size_t i = 0; i < sc->shape_count && st == PBDR_OK; i++) {
+        const shape *sh = &sc->shapes[i];
+        if (sh->type == SHAPE_MESH && sh->grad_positions && sh->emitter)
+            job.light_moves = 1;
+        if (sh->type == SHAPE_MESH && !sh->grad_positions) {
             fixed_meshes = 1;
             st = mesh_edges_ensure(ctx, &((pbdr_scene *)sc)->shapes[i]);
         }
+    }
     if (st == PBDR_OK)
         st = shadow_table(ctx, sc, 0, &job.shadow);
     if (st == PBDR_OK && fixed_meshes)

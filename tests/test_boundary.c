@@ -862,3 +862,24 @@ TEST(boundary_self_shadowing_mesh_rotated)
     pbdr_scene_release(sc);
     pbdr_context_release(ctx);
 }
+
+/* The unseen blocker fixed, the area light moved: the penumbra moves over
+ * the fixed floor because the far surface, the light, moves behind the
+ * fixed edges (the light's own samples, attached to it, are the interior
+ * term). */
+TEST(boundary_moving_light_behind_a_fixed_blocker)
+{
+    pbdr_context *ctx = test_context(0);
+    char *text = strdup(shadow_scene);
+    text = replace_once(text, "<integer name='width' value='40'/><integer name='height' value='32'/>",
+                        "<integer name='width' value='20'/><integer name='height' value='16'/>");
+    pbdr_scene *sc = grad_load_scene(ctx, text);
+    free(text);
+    image w = smooth_weighting(ctx, sc);
+    bounded_check c = {.spp = 4, .boundary_spp = 512, .seeds = 8, .fd_spp = 256, .fd_seeds = 8, .h = 0.03f,
+                       .off_seeds = 4, .off_missing = 0.3};
+    check_motion_bounded(ctx, sc, "light.vertex_positions", MOVE_TRANSLATE, &w, c, "light moved behind a fixed blocker");
+    image_free(&w);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
