@@ -24,8 +24,9 @@
  * samples are taken only where the camera sees the edge (a hidden edge
  * whose image lies on a visible one would take that one's jump). Primary
  * and delta-light edges come from the meshes whose vertex-position gradient
- * is enabled; a shading point on such a mesh also takes every other mesh's
- * edges as occluders (they move relative to it).
+ * is enabled; a shading point on such a mesh (any, when an area light's
+ * mesh moves) also takes every other mesh's edges as occluders (they move
+ * relative to it).
  *
  * The interior term these complete (adjoint/moving.h) holds the film
  * position fixed for the camera vertex (so the primary term integrates over

@@ -71,8 +71,9 @@
  * surface for a BSDF or light sample, i.e. across an edge the side that is
  * the edge's own faces carries nothing and the far side moves relative to
  * its own surface, seen from a shading point that itself moves (done: the
- * first bounce, far surfaces at rest; not yet: moving far surfaces, edges of
- * meshes without gradients, the shading point's motion, later bounces).
+ * first bounce, with the edge's, the shading point's and the far surface's
+ * motion, every mesh's edges where the shading point or a light moves; not
+ * yet: later bounces).
  *
  * Tape-free: the last MOVING_WINDOW vertices of a path are kept (constant
  * memory, 16 x ~230 bytes). A factor's gradient with respect to its

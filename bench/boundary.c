@@ -2,12 +2,15 @@
  * edge sampling, and what the boundary terms cost next to the interior pass.
  *
  *   bench-boundary [--res N] [--spp N] [--budgets LIST] [--ref-edge-spp N]
- *                  [--light area|point|sun] [--repeat R] [--threads T] [--csv FILE]
+ *                  [--light area|point|sun] [--moving box|floor] [--repeat R] [--threads T] [--csv FILE]
  *
  * The scene (built here): a diffuse cube on a floor under a small area light
  * (or a point light, or a sun: --light) and a dim sky, seen from above at an
  * angle: the cube's outline, the creases between its faces lit differently
- * and its soft (or hard) shadow all move with its vertices. The image gradient is a fixed signed smooth pixel
+ * and its soft (or hard) shadow all move with its vertices (--moving box);
+ * or the floor's vertices instead (--moving floor): the receiver moves under
+ * the fixed cube, its shading points slide along their camera rays and the
+ * cube's edges move relative to them. The image gradient is a fixed signed smooth pixel
  * weighting, so every run estimates the same vector g = dG/d(vertex
  * positions) of G = sum_p w_p I_p.
  *
@@ -118,7 +121,7 @@ int main(int argc, char **argv)
     int res = 128, spp = 16, ref_edge_spp = 256, repeat = 3, threads = 0;
     int budgets[32] = {1, 2, 4, 8, 16, 32, 64};
     int budget_count = 7;
-    const char *csv = NULL, *light = "area";
+    const char *csv = NULL, *light = "area", *moving = "box";
     for (int i = 1; i < argc; i++) {
         const char *a = argv[i], *v = i + 1 < argc ? argv[i + 1] : NULL;
         if (!v) {
@@ -139,6 +142,8 @@ int main(int argc, char **argv)
             csv = v;
         else if (strcmp(a, "--light") == 0)
             light = v;
+        else if (strcmp(a, "--moving") == 0)
+            moving = v;
         else if (strcmp(a, "--budgets") == 0) {
             if ((budget_count = parse_list(v, budgets, 32)) <= 0) {
                 fprintf(stderr, "bench-boundary: --budgets needs positive numbers separated by commas\n");
@@ -152,6 +157,10 @@ int main(int argc, char **argv)
     }
     if (!light_xml(light)) {
         fprintf(stderr, "bench-boundary: --light is area, point or sun\n");
+        return 2;
+    }
+    if (strcmp(moving, "box") != 0 && strcmp(moving, "floor") != 0) {
+        fprintf(stderr, "bench-boundary: --moving is box or floor\n");
         return 2;
     }
     if (res < 8 || spp < 1 || ref_edge_spp < 1 || repeat < 1) {
@@ -176,9 +185,11 @@ int main(int argc, char **argv)
     snprintf(xml, sizeof xml, scene_xml, light_xml(light));
     if (pbdr_scene_load_string(ctx, xml, NULL, &so, &sc) != PBDR_OK)
         die(ctx, "scene");
-    param *p = params_find(&sc->params, "box.vertex_positions");
+    char pname[64];
+    snprintf(pname, sizeof pname, "%s.vertex_positions", moving);
+    param *p = params_find(&sc->params, pname);
     if (!p || param_enable_grad(ctx, p) != PBDR_OK)
-        die(ctx, "box.vertex_positions");
+        die(ctx, pname);
     const sensor *s = &sc->sensors[0];
     image w;
     if (image_alloc(ctx, &w, s->crop_w, s->crop_h, 3) != PBDR_OK)
@@ -215,7 +226,7 @@ int main(int argc, char **argv)
         return 1;
     }
     fprintf(f, "method,light,edge_spp,spp,res,seconds,boundary_seconds,boundary_over_interior,rel_rmse,ref_edge_spp,"
-               "ref_noise,ref_seconds,repeat,threads,cpu,commit\n");
+               "ref_noise,ref_seconds,repeat,threads,cpu,commit,moving\n");
     for (int b = -1; b < budget_count; b++) {
         int no_boundary = b < 0, edge_spp = b < 0 ? 0 : budgets[b];
         double secs[64], bsecs[64], err2 = 0;
@@ -232,7 +243,7 @@ int main(int argc, char **argv)
                 no_boundary ? "interior_only" : "edge_sampling", light, edge_spp, spp, res, sec, bsec, sec > bsec ? bsec / (sec - bsec) : 0.0, sqrt(err2 / reps), ref_edge_spp,
                 ref_noise, ref_seconds, reps, co.threads);
         csv_quoted(f, cpu);
-        fprintf(f, ",%s\n", commit);
+        fprintf(f, ",%s,%s\n", commit, moving);
         fflush(f);
     }
     if (csv)

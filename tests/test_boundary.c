@@ -718,6 +718,19 @@ static void check_motion_bounded(pbdr_context *ctx, pbdr_scene *sc, const char *
             index[3 * i + k] = 3 * i + (size_t)k, weight[3 * i + k] = vcomp(v, k);
     }
     grad_entries e = {index, p->size};
+    if (test_sanitized()) {
+        /* the code paths, not the statistics (the estimates' noise needs minutes under ASan) */
+        adjoint_options o = {.sensor = 0, .spp = 1, .boundary_spp = 16};
+        grad_estimate with = grad_adjoint_along(ctx, sc, p, e, weight, w, o, 1, 200000);
+        o.no_boundary = 1;
+        grad_estimate off = grad_adjoint_along(ctx, sc, p, e, weight, w, o, 1, 300000);
+        CHECK_MSG(with.nonfinite == 0 && off.nonfinite == 0, "%s: non-finite contributions", what);
+        printf("    %-44s sanitized run: one pass each, %.4g, without the boundary term %.4g\n", what, with.mean,
+               off.mean);
+        free(index);
+        free(weight);
+        return;
+    }
     adjoint_options o = {.sensor = 0, .spp = c.spp, .boundary_spp = c.boundary_spp};
     grad_estimate fd = grad_fd_along(ctx, sc, p, e, weight, c.h, w, c.fd_spp, c.fd_seeds, 100);
     grad_estimate prb = grad_adjoint_along(ctx, sc, p, e, weight, w, o, c.seeds, 200000);
