@@ -741,7 +741,8 @@ static void check_motion_bounded(pbdr_context *ctx, pbdr_scene *sc, const char *
     printf("    %-44s without the boundary term %.6g +- %.2g: misses %.0f%% of fd\n", what, off.mean, off.sem,
            100.0 * miss / fabs(fd.mean));
     CHECK_MSG(miss > noise && miss > c.off_missing * fabs(fd.mean),
-              "%s: without the boundary term %.6g +- %.2g vs fd %.6g +- %.2g", what, off.mean, off.sem, fd.mean, fd.sem);
+              "%s: without the boundary term %.6g +- %.2g vs fd %.6g +- %.2g", what, off.mean, off.sem, fd.mean,
+              fd.sem);
     free(index);
     free(weight);
 }
@@ -891,7 +892,8 @@ TEST(boundary_moving_light_behind_a_fixed_blocker)
     image w = smooth_weighting(ctx, sc);
     bounded_check c = {.spp = 4, .boundary_spp = 512, .seeds = 8, .fd_spp = 256, .fd_seeds = 8, .h = 0.03f,
                        .off_seeds = 4, .off_missing = 0.3};
-    check_motion_bounded(ctx, sc, "light.vertex_positions", MOVE_TRANSLATE, &w, c, "light moved behind a fixed blocker");
+    check_motion_bounded(ctx, sc, "light.vertex_positions", MOVE_TRANSLATE, &w, c,
+                         "light moved behind a fixed blocker");
     image_free(&w);
     pbdr_scene_release(sc);
     pbdr_context_release(ctx);
