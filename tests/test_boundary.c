@@ -23,7 +23,7 @@
 #include "transport/camera.h"
 #include "transport/scene.h"
 
-typedef enum motion { MOVE_TRANSLATE, MOVE_ROTATE_Z, MOVE_ROTATE_Y, MOVE_SCALE, MOVE_STRETCH } motion;
+typedef enum motion { MOVE_TRANSLATE, MOVE_LIFT, MOVE_ROTATE_Z, MOVE_ROTATE_Y, MOVE_SCALE, MOVE_STRETCH } motion;
 
 /* The velocity of vertex p under a motion about centre c. */
 static vec3 motion_velocity(motion m, vec3 p, vec3 c)
@@ -33,6 +33,8 @@ static vec3 motion_velocity(motion m, vec3 p, vec3 c)
     switch (m) {
     case MOVE_TRANSLATE:
         return v3(1.f, 0.6f, 0.2f);
+    case MOVE_LIFT: /* up, along a floor's normal */
+        return v3(0.f, 1.f, 0.f);
     case MOVE_ROTATE_Z:
         return vcross(v3(0, 0, 1), r);
     case MOVE_ROTATE_Y:
@@ -683,6 +685,215 @@ TEST(boundary_sample_ranges_add_up)
     CHECK_MSG(peak > 0, "no gradient");
     CHECK_MSG(diff <= 1e-4 * peak, "ranges differ from the whole pass by %g (peak %g)", diff, peak);
     free(full);
+    image_free(&w);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
+
+/* ------------------------------------------ shading points that move, fog
+ *
+ * These compare with the noise of both sides bounded (grad_check): PRB over
+ * independent seeds against central differences with common random
+ * numbers, within 10 %; then the same without the boundary term, which must
+ * miss by far more than both estimates' noise. */
+
+typedef struct bounded_check {
+    int spp, boundary_spp, seeds;
+    int fd_spp, fd_seeds;
+    float h;
+    int off_seeds;     /* passes without the boundary term */
+    double off_missing; /* it must miss at least this fraction of the finite difference */
+} bounded_check;
+
+static void check_motion_bounded(pbdr_context *ctx, pbdr_scene *sc, const char *name, motion m, const image *w,
+                                 bounded_check c, const char *what)
+{
+    param *p = grad_param(sc, name);
+    vec3 centre = mesh_centre(p);
+    size_t *index = malloc(p->size * sizeof *index);
+    float *weight = malloc(p->size * sizeof *weight);
+    for (size_t i = 0; i < p->size / 3; i++) {
+        vec3 v = motion_velocity(m, v3(p->data[3 * i], p->data[3 * i + 1], p->data[3 * i + 2]), centre);
+        for (int k = 0; k < 3; k++)
+            index[3 * i + k] = 3 * i + (size_t)k, weight[3 * i + k] = vcomp(v, k);
+    }
+    grad_entries e = {index, p->size};
+    if (test_sanitized()) {
+        /* the code paths, not the statistics (the estimates' noise needs minutes under ASan) */
+        adjoint_options o = {.sensor = 0, .spp = 1, .boundary_spp = 16};
+        grad_estimate with = grad_adjoint_along(ctx, sc, p, e, weight, w, o, 1, 200000);
+        o.no_boundary = 1;
+        grad_estimate off = grad_adjoint_along(ctx, sc, p, e, weight, w, o, 1, 300000);
+        CHECK_MSG(with.nonfinite == 0 && off.nonfinite == 0, "%s: non-finite contributions", what);
+        printf("    %-44s sanitized run: one pass each, %.4g, without the boundary term %.4g\n", what, with.mean,
+               off.mean);
+        free(index);
+        free(weight);
+        return;
+    }
+    adjoint_options o = {.sensor = 0, .spp = c.spp, .boundary_spp = c.boundary_spp};
+    grad_estimate fd = grad_fd_along(ctx, sc, p, e, weight, c.h, w, c.fd_spp, c.fd_seeds, 100);
+    grad_estimate prb = grad_adjoint_along(ctx, sc, p, e, weight, w, o, c.seeds, 200000);
+    grad_check(what, "prb", prb, "fd", fd, 0.03, 0.10);
+    o.no_boundary = 1;
+    grad_estimate off = grad_adjoint_along(ctx, sc, p, e, weight, w, o, c.off_seeds, 300000);
+    double miss = fabs(off.mean - fd.mean), noise = 4.0 * sqrt(off.sem * off.sem + fd.sem * fd.sem);
+    printf("    %-44s without the boundary term %.6g +- %.2g: misses %.0f%% of fd\n", what, off.mean, off.sem,
+           100.0 * miss / fabs(fd.mean));
+    CHECK_MSG(miss > noise && miss > c.off_missing * fabs(fd.mean),
+              "%s: without the boundary term %.6g +- %.2g vs fd %.6g +- %.2g", what, off.mean, off.sem, fd.mean,
+              fd.sem);
+    free(index);
+    free(weight);
+}
+
+/* The unseen blocker's soft shadow with the camera inside an absorbing fog
+ * (albedo 0, so that the fog's own light shafts, a term of issue 16 item 3,
+ * are nothing): the light that crosses the shadow's edge reaches the film
+ * attenuated by the fog between the camera and the floor (about 0.45 here),
+ * which the boundary term must take, as the point-light term does. The
+ * interior term is exactly 0 (the blocker is black and out of view), so a
+ * camera in a medium is differentiated: it is refused only where its paths
+ * meet a moving surface with weight. */
+TEST(boundary_shadow_seen_through_fog)
+{
+    pbdr_context *ctx = test_context(0);
+    char *text = strdup(shadow_scene);
+    text = replace_once(text, "<integrator type='path'>", "<integrator type='volpath'>");
+    text = replace_once(text, "  <rfilter type='box'/></film>",
+                        "  <rfilter type='box'/></film><medium type='homogeneous'><rgb name='albedo' value='0'/>"
+                        "<float name='sigma_t' value='0.25'/></medium>");
+    text = replace_once(text, "<integer name='width' value='40'/><integer name='height' value='32'/>",
+                        "<integer name='width' value='20'/><integer name='height' value='16'/>");
+    pbdr_scene *sc = grad_load_scene(ctx, text);
+    free(text);
+    check_unseen(ctx, sc, "blocker.vertex_positions");
+    image w = smooth_weighting(ctx, sc);
+    bounded_check c = {.spp = 4, .boundary_spp = 1024, .seeds = 8, .fd_spp = 512, .fd_seeds = 8, .h = 0.05f,
+                       .off_seeds = 2, .off_missing = 0.9};
+    check_motion_bounded(ctx, sc, "blocker.vertex_positions", MOVE_TRANSLATE, &w, c, "shadow seen through fog");
+    image_free(&w);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
+
+/* 1 on the film's pixels [x0, x1) x [y0, y1) (c on channel c: 1, 0.8, 0.5), 0 elsewhere. */
+static image region_weighting(pbdr_context *ctx, const pbdr_scene *sc, int x0, int y0, int x1, int y1)
+{
+    const sensor *s = &sc->sensors[0];
+    image w;
+    REQUIRE_OK(ctx, image_alloc(ctx, &w, s->crop_w, s->crop_h, 3));
+    for (int y = 0; y < s->crop_h; y++)
+        for (int x = 0; x < s->crop_w; x++) {
+            float f = x >= x0 && x < x1 && y >= y0 && y < y1 ? 1.f : 0.f;
+            float *p = w.data + 3 * ((size_t)y * s->crop_w + x);
+            p[0] = f, p[1] = 0.8f * f, p[2] = 0.5f * f;
+        }
+    return w;
+}
+
+/* A floor lifted along its normal towards a fixed cube that shadows it from
+ * an area light to one side: the shadow slides towards the point under the
+ * cube and its penumbra narrows as the floor rises, while the floor's
+ * shading changes with the distance to the light (the interior term). The
+ * cube's edges move relative to the shading points, which slide along their
+ * camera rays: the boundary term of a receiver moving under a fixed
+ * occluder (about 90 % of the derivative in the weighted quarter of the
+ * film, which holds most of the penumbra). The cube is black: light it
+ * would bounce from the floor carries the shadow's motion past the first
+ * bounce (issue 16 item 2, not here). The floor's own outline is out of
+ * view.
+ *
+ * This scene also caught the side rays' origin: offset from the floor
+ * (surface_offset) by about as much as the side offset moves their crossing
+ * of the edge's line at these angles, both rays landed on one side and
+ * the term lost half its samples (a third of the derivative). */
+TEST(boundary_receiver_lifted_under_a_fixed_cube)
+{
+    pbdr_context *ctx = test_context(0);
+    pbdr_scene *sc = grad_load_scene(ctx,
+        "<scene version='3.0.0'>"
+        "<integrator type='path'><integer name='max_depth' value='3'/></integrator>"
+        "<sensor type='perspective'><float name='fov' value='35'/>"
+        " <transform name='to_world'><lookat origin='-0.6,2.4,-1.4' target='-0.5,0,0.3' up='0,1,0'/></transform>"
+        " <film type='hdrfilm'><integer name='width' value='24'/><integer name='height' value='20'/>"
+        "  <rfilter type='box'/></film></sensor>"
+        "<shape type='rectangle' id='floor'>"
+        " <transform name='to_world'><scale value='4'/><rotate x='1' angle='-90'/></transform>"
+        " <bsdf type='diffuse'><rgb name='reflectance' value='0.7'/></bsdf></shape>"
+        "<shape type='rectangle' id='light'>"
+        " <transform name='to_world'><scale value='0.5'/><rotate x='1' angle='90'/><translate value='1.2,2.4,0.3'/>"
+        " </transform><emitter type='area'><rgb name='radiance' value='10'/></emitter></shape>"
+        "<shape type='cube' id='blocker'>"
+        " <transform name='to_world'><scale value='0.35'/><rotate y='1' angle='30'/><translate value='0.1,0.8,0.3'/>"
+        " </transform><bsdf type='diffuse'><rgb name='reflectance' value='0'/></bsdf></shape>"
+        "</scene>");
+    image w = region_weighting(ctx, sc, 12, 10, 24, 20);
+    bounded_check c = {.spp = 4, .boundary_spp = 256, .seeds = 16, .fd_spp = 256, .fd_seeds = 10, .h = 0.03f,
+                       .off_seeds = 4, .off_missing = 0.5};
+    check_motion_bounded(ctx, sc, "floor.vertex_positions", MOVE_LIFT, &w, c, "floor lifted under a fixed cube");
+    image_free(&w);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
+
+/* One concave mesh shadowing itself: a floor, a wall far behind it and a
+ * roof strip out of the wall's top, turned about a vertical axis under an
+ * area light. The camera sees only the floor, which turns in its own plane
+ * (its shading stays), and the roof's shadow on it: the roof's edges, the
+ * shading points on the floor and the far points they see (the light, the
+ * wall) move with the mesh, the light stays. Little else changes (light
+ * bounced off the wall: the interior term). */
+TEST(boundary_self_shadowing_mesh_rotated)
+{
+    pbdr_context *ctx = test_context(0);
+    FILE *f = fopen(test_path("roofed.obj"), "w");
+    CHECK(f != NULL);
+    if (!f)
+        return;
+    fputs("v -3 0 -3\nv 3 0 -3\nv 3 0 5\nv -3 0 5\nv 3 1.6 5\nv -3 1.6 5\n"
+          "v -0.5 1.6 5\nv 0.5 1.6 5\nv 0.5 1.6 0\nv -0.5 1.6 0\n"
+          "f 1 3 2\nf 1 4 3\nf 4 5 3\nf 4 6 5\nf 7 8 9\nf 7 9 10\n", f);
+    fclose(f);
+    pbdr_scene *sc = grad_load_scene(ctx,
+        "<scene version='3.0.0'>"
+        "<integrator type='path'><integer name='max_depth' value='3'/></integrator>"
+        "<sensor type='perspective'><float name='fov' value='30'/>"
+        " <transform name='to_world'><lookat origin='0,1.2,-3' target='0,0,0' up='0,1,0'/></transform>"
+        " <film type='hdrfilm'><integer name='width' value='20'/><integer name='height' value='16'/>"
+        "  <rfilter type='box'/></film></sensor>"
+        "<shape type='obj' id='roofed'><string name='filename' value='roofed.obj'/>"
+        " <bsdf type='diffuse'><rgb name='reflectance' value='0.6,0.5,0.4'/></bsdf></shape>"
+        "<shape type='rectangle' id='light'>"
+        " <transform name='to_world'><scale value='0.4'/><rotate x='1' angle='90'/><translate value='0.1,3,0.3'/>"
+        " </transform><emitter type='area'><rgb name='radiance' value='12'/></emitter></shape>"
+        "</scene>");
+    image w = smooth_weighting(ctx, sc);
+    bounded_check c = {.spp = 4, .boundary_spp = 1024, .seeds = 8, .fd_spp = 256, .fd_seeds = 8, .h = 0.03f,
+                       .off_seeds = 4, .off_missing = 0.5};
+    check_motion_bounded(ctx, sc, "roofed.vertex_positions", MOVE_ROTATE_Y, &w, c, "self-shadowing mesh rotated");
+    image_free(&w);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
+
+/* The unseen blocker fixed, the area light moved: the penumbra moves over
+ * the fixed floor because the far surface, the light, moves behind the
+ * fixed edges (the light's own samples, attached to it, are the interior
+ * term). */
+TEST(boundary_moving_light_behind_a_fixed_blocker)
+{
+    pbdr_context *ctx = test_context(0);
+    char *text = strdup(shadow_scene);
+    text = replace_once(text, "<integer name='width' value='40'/><integer name='height' value='32'/>",
+                        "<integer name='width' value='20'/><integer name='height' value='16'/>");
+    pbdr_scene *sc = grad_load_scene(ctx, text);
+    free(text);
+    image w = smooth_weighting(ctx, sc);
+    bounded_check c = {.spp = 4, .boundary_spp = 512, .seeds = 8, .fd_spp = 256, .fd_seeds = 8, .h = 0.03f,
+                       .off_seeds = 4, .off_missing = 0.3};
+    check_motion_bounded(ctx, sc, "light.vertex_positions", MOVE_TRANSLATE, &w, c,
+                         "light moved behind a fixed blocker");
     image_free(&w);
     pbdr_scene_release(sc);
     pbdr_context_release(ctx);
