@@ -52,6 +52,10 @@
  * 2.02 on the small cloud demo (its multiplicative random walk grows some
  * voxels to 244, 24x the truth's peak); see adjoint/adam.h. */
 #define OPT_DEFAULT_MAP ADAM_MAP_LINEAR
+/* The optimiser's density-gradient estimator: differential ratio tracking,
+ * as pbdr grad's (its demo measurement is in bench/README.md). */
+#define OPT_DEFAULT_DENSITY PBDR_DENSITY_DIFF_RATIO
+#define OPT_DEFAULT_DENSITY_NAME "drt"
 /* Grids' default step: 0.02 of the range reached a density RMSE of 6.57
  * from 8.80 in 60 iterations on a held-out problem (4 views, a 32^3 grid
  * from a constant start, 8 spp), 0.1 reached 5.13 (issue 17); the cloud
@@ -81,6 +85,7 @@ typedef struct optimize_cli {
     size_t upsample_count;
     float upsample_lr;
     adam_map map;
+    pbdr_density_estimator density;
     int resample_theta;
     float tv, laplacian, sparsity;
     truth_spec truth[OPT_MAX_PARAMS];
@@ -111,7 +116,7 @@ static void optimize_usage(FILE *f)
             "                     --param NAME [--param NAME]... [--iters N] [--spp N] [--lr X]\n"
             "                     [--upsample ITER:RES ...] [--upsample-lr F] [--batch K] [--seed S] [--loss l2|l1|rel_l2]\n"
             "                     [--param-map linear|log|softplus] [--upsample-space sigma|theta]\n"
-            "                     [--tv W] [--laplacian W] [--sparsity W]\n"
+            "                     [--tv W] [--laplacian W] [--sparsity W] [--density poisson|null|drt]\n"
             "                     [--checkpoint-every K] [--resume] [--truth NAME=FILE.vol|.vdb|.exr]...\n"
             "                     [-D name=value]... [--threads T] [--max-grid-mb N] [--quiet] -o OUTDIR\n"
             "  --iters N             iterations (default 100)\n"
@@ -125,6 +130,7 @@ static void optimize_usage(FILE *f)
             "                        gradient of nearly empty voxels and keep sigma >= 1e-4 of the grid's range\n"
             "                        (default %s)\n"
             "  --upsample-space S    mapped grids: --upsample resamples sigma (default) or theta\n"
+            "  --density E           the density-gradient estimator (pbdr grad's --density; default %s)\n"
             "  --tv W, --laplacian W, --sparsity W\n"
             "                        weights of regularisers on grid parameters (default 0, off): total\n"
             "                        variation, the smoothness energy int |grad sigma|^2 and the L1 norm int |sigma|\n"
@@ -142,7 +148,7 @@ static void optimize_usage(FILE *f)
             "up to float rounding; rank 0 writes OUTDIR (which --resume needs on a filesystem every process\n"
             "sees). Without --threads each process takes its share of the machine's cores. Without mpirun this\n"
             "is one process. This build: %s.\n",
-            (double)OPT_DEFAULT_GRID_LR, (double)ADAM_DEFAULT_LR_REL, map_names[OPT_DEFAULT_MAP],
+            (double)OPT_DEFAULT_GRID_LR, (double)ADAM_DEFAULT_LR_REL, map_names[OPT_DEFAULT_MAP], OPT_DEFAULT_DENSITY_NAME,
             distributed_available() ? "with MPI" : "without MPI (configure with -Dmpi=enabled for it)");
 }
 
@@ -194,6 +200,7 @@ static int parse_cli(int argc, char **argv, optimize_cli *o)
     o->checkpoint_every = 10;
     o->loss = PBDR_LOSS_L2;
     o->map = OPT_DEFAULT_MAP;
+    o->density = OPT_DEFAULT_DENSITY;
     static const char *const losses[] = {"l2", "l1", "rel_l2", NULL};
     /* argv is main's: argv[1] is "optimize" (also accepted without it). */
     int first = argc > 1 && strcmp(argv[1], "optimize") == 0 ? 2 : 1;
@@ -269,6 +276,18 @@ static int parse_cli(int argc, char **argv, optimize_cli *o)
             if (k < 0)
                 return opt_error("--loss needs l2, l1 or rel_l2, not '%s'", val ? val : "");
             o->loss = (pbdr_loss_type)k;
+            i++;
+        } else if (strcmp(a, "--density") == 0) {
+            static const char *const names[] = {"poisson", "null", "drt", NULL};
+            static const pbdr_density_estimator kinds[] = {PBDR_DENSITY_POISSON, PBDR_DENSITY_NULL_COLLISION,
+                                                           PBDR_DENSITY_DIFF_RATIO};
+            int k = -1;
+            for (int c = 0; val && names[c]; c++)
+                if (strcmp(val, names[c]) == 0)
+                    k = c;
+            if (k < 0)
+                return opt_error("--density needs poisson, null or drt, not '%s'", val ? val : "");
+            o->density = kinds[k];
             i++;
         } else if (strcmp(a, "--param-map") == 0 || strcmp(a, "--upsample-space") == 0) {
             static const char *const spaces[] = {"sigma", "theta", NULL};
@@ -966,6 +985,7 @@ static int run(pbdr_context *ctx, pbdr_scene *sc, optimize_cli *o)
     oo.upsample_lr_scale = o->upsample_lr > 0.f ? o->upsample_lr : 1.f;
     oo.distributed = 1;
     oo.map = o->map;
+    oo.density = o->density;
     oo.resample_theta = o->resample_theta;
     oo.tv = o->tv;
     oo.laplacian = o->laplacian;

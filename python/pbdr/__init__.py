@@ -662,9 +662,13 @@ class Param:
 
 class Adam:
     """pbdr's Adam over parameters with enabled gradients. lr: the step
-    relative to each parameter's range (0: pbdr's default 0.02)."""
+    relative to each parameter's range (0: pbdr's default 0.02). map: how
+    density grids are stepped ("linear", "log": sigma = exp(theta),
+    "softplus"); tv, laplacian, sparsity: weights of regularisers on grid
+    parameters (total variation, smoothness energy, L1 mass), applied by
+    step() (pbdr_optimizer_options)."""
 
-    def __init__(self, params, lr=0.0, distributed=False):
+    def __init__(self, params, lr=0.0, distributed=False, map="linear", tv=0.0, laplacian=0.0, sparsity=0.0):
         params = list(params)
         if not params:
             raise InvalidArgumentError("Adam: no parameters")
@@ -672,7 +676,10 @@ class Adam:
         self._ctx = params[0].scene.context
         o = _lib.OptimizerOptions.new()
         lib.pbdr_optimizer_options_init_size(ctypes.byref(o), ctypes.sizeof(o))
+        if map not in _lib.PARAM_MAPS:
+            raise InvalidArgumentError("Adam: map %r is not one of %s" % (map, ", ".join(_lib.PARAM_MAPS)))
         o.lr, o.distributed = float(lr), int(bool(distributed))
+        o.map, o.tv, o.laplacian, o.sparsity = _lib.PARAM_MAPS[map], float(tv), float(laplacian), float(sparsity)
         handles = (ctypes.c_void_p * len(params))(*[p.handle for p in params])
         handle = ctypes.c_void_p()
         self._ctx._check(lib.pbdr_optimizer_create(self._ctx.handle, handles, len(params), ctypes.byref(o),

@@ -90,7 +90,9 @@ class AdjointStats(Struct):
 
 
 class OptimizerOptions(Struct):
-    _fields_ = [("size", ctypes.c_size_t), ("lr", ctypes.c_float), ("distributed", ctypes.c_int)]
+    _fields_ = [("size", ctypes.c_size_t), ("lr", ctypes.c_float), ("distributed", ctypes.c_int),
+                ("map", ctypes.c_int), ("tv", ctypes.c_float), ("laplacian", ctypes.c_float),
+                ("sparsity", ctypes.c_float)]
 
 
 # pbdr_status, pbdr_param_kind, pbdr_loss_type, pbdr_grad_method, pbdr_density_estimator
@@ -101,6 +103,7 @@ PARAM_FLOAT, PARAM_RGB, PARAM_TEXTURE, PARAM_GRID, PARAM_ARRAY = range(5)
 KIND_NAMES = ("float", "rgb", "texture", "grid", "array")
 LOSSES = {"l2": 0, "l1": 1, "rel_l2": 2}
 METHODS = {"prb": 0, "rb": 1}
+PARAM_MAPS = {"linear": 0, "log": 1, "softplus": 2}
 DENSITY_ESTIMATORS = {"poisson": 0, "null_collision": 1, "null": 1, "diff_ratio": 2, "drt": 2}
 
 # What pbdr.h declares: name, result type, argument types.

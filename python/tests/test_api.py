@@ -316,6 +316,18 @@ def test_grid_layout_dense_and_blocks(tmp):
     expect_raises(pbdr.InvalidArgumentError, sc.param("smoke.albedo.value").dense)
 
 
+def test_adam_map_and_regularisers_reach_the_library(tmp):
+    dens = np.full((8, 8, 8), 2.0, np.float32)
+    dens[:, :, :4] = 0.0  # half the grid empty
+    p = _cloud(tmp, dens, 8).param("smoke.sigma_t.data").enable_grad()
+    opt = pbdr.Adam([p], lr=0.1, map="log", sparsity=1.0)
+    p.grad[...] = 0.0  # no image term: the step is the sparsity prior's alone
+    mass = p.data.sum()
+    opt.step()
+    assert p.data.sum() < mass and p.data.min() > 0, (mass, p.data.sum(), p.data.min())  # log: sigma > 0
+    expect_raises(pbdr.InvalidArgumentError, pbdr.Adam, [p], map="cubic", contains="map")
+
+
 def test_sparse_grid_set_dense_refuses_unstored_bricks(tmp):
     dens = np.zeros((16, 16, 16), np.float32)
     dens[:8, :8, :8] = 2.0  # one stored brick of eight
