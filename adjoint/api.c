@@ -70,6 +70,24 @@ pbdr_status pbdr_param_grid_layout(pbdr_context *ctx, const pbdr_param *h, pbdr_
     return PBDR_OK;
 }
 
+pbdr_status pbdr_param_set_grad_buffer(pbdr_context *ctx, pbdr_param *h, float *buffer)
+{
+    if (!h)
+        return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "pbdr_param_set_grad_buffer: no parameter");
+    param *p = P(h);
+    if (!p->grad)
+        return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "'%s': enable its gradient before lending it a buffer",
+                         p->name);
+    if (!p->own_grad)
+        p->own_grad = p->grad;
+    p->grad = buffer ? buffer : p->own_grad;
+    if (!buffer)
+        p->own_grad = NULL;
+    if (p->grad_slot)
+        *p->grad_slot = p->grad;
+    return PBDR_OK;
+}
+
 pbdr_status pbdr_param_grid_make_dense(pbdr_context *ctx, pbdr_param *h)
 {
     if (!h)

@@ -444,6 +444,10 @@ pbdr_status optimize_upsample_grid_mapped(pbdr_context *ctx, pbdr_scene *sc, par
     }
     /* Swap the contents, keeping the struct (and so every pointer to it). */
     uint64_t version = g->version;
+    if (p->own_grad) { /* a caller's buffer stood in: back to ours (then replaced) */
+        p->grad = p->own_grad;
+        p->own_grad = NULL;
+    }
     int had_grad = p->grad != NULL;
     grid_free(g);
     *g = fresh;

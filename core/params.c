@@ -124,7 +124,7 @@ void params_free(param_registry *reg)
         for (size_t k = 0; k < p->alias_count; k++)
             free(p->aliases[k]);
         free(p->aliases);
-        free(p->grad);
+        free(p->own_grad ? p->own_grad : p->grad);
     }
     free(reg->items);
     memset(reg, 0, sizeof *reg);

@@ -18,7 +18,9 @@ typedef struct param {
     float *data;         /* the values, owned by the scene object */
     size_t size;         /* number of floats in data */
     int shape[3];        /* logical shape, e.g. {h, w, 3}; unused trailing dims are 0 */
-    float *grad;         /* NULL until enabled; same layout as data; owned by the registry */
+    float *grad;         /* NULL until enabled; same layout as data; owned by the registry,
+                            unless a caller's buffer stands in (own_grad then holds ours) */
+    float *own_grad;     /* pbdr's buffer while a caller's is grad (pbdr_param_set_grad_buffer), else NULL */
     uint64_t *version;   /* the owner's version counter, bumped by param_changed */
     float lo, hi;        /* the valid range (checked on writes, used for optimiser bounds) */
     void *owner;         /* the object (texture, grid, medium, emitter, ...) */

@@ -292,6 +292,14 @@ PBDR_API pbdr_status pbdr_param_enable_grad(pbdr_context *ctx, pbdr_param *param
  * Owned by the scene; accumulates over adjoint passes until zeroed. */
 PBDR_API float *pbdr_param_grad(pbdr_param *param);
 
+/* Lets the caller's buffer (pbdr_param_size floats, owned by the caller, e.g.
+ * a fresh tensor for an autograd framework) stand in as the gradient buffer:
+ * pbdr_param_grad returns it, zeroing and adjoint passes write into it, until
+ * the next call; NULL goes back to pbdr's own buffer (as it was left). The
+ * gradient must be enabled (PBDR_ERROR_INVALID_ARGUMENT otherwise); a
+ * resampling of the grid (pbdr_param_grid_resample) also goes back. */
+PBDR_API pbdr_status pbdr_param_set_grad_buffer(pbdr_context *ctx, pbdr_param *param, float *buffer);
+
 /* Zeroes every enabled gradient of the scene. */
 PBDR_API void pbdr_scene_zero_grad(pbdr_scene *scene);
 

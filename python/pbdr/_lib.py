@@ -136,6 +136,7 @@ _SIGNATURES = [
     ("pbdr_param_changed", ctypes.c_int, [P, P]),
     ("pbdr_param_enable_grad", ctypes.c_int, [P, P]),
     ("pbdr_param_grad", c_float_p, [P]),
+    ("pbdr_param_set_grad_buffer", ctypes.c_int, [P, P, ctypes.c_void_p]),
     ("pbdr_scene_zero_grad", None, [P]),
     ("pbdr_render_options_init_size", None, [ctypes.POINTER(RenderOptions), ctypes.c_size_t]),
     ("pbdr_render", ctypes.c_int, [P, P, ctypes.POINTER(RenderOptions), ctypes.POINTER(P),

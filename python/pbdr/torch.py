@@ -22,6 +22,7 @@ import numpy as np
 import torch
 
 from . import InvalidArgumentError
+from ._lib import lib
 
 
 def tensor(param, requires_grad=True):
@@ -89,19 +90,29 @@ class Render(torch.autograd.Function):
         # tensor sharing the parameter's memory cannot differ: autograd's
         # version check refuses in-place changes to saved tensors).
         _write(params, values, only_if_different=True)
-        scene.zero_grad()
-        stats = scene.adjoint(grad_image.detach().to(torch.float32).contiguous().numpy(), spp=s["adjoint_spp"],
-                              seed=s["adjoint_seed"], sensor=s["sensor"], **s["adjoint_options"])
+        # Each needed gradient is written by pbdr straight into a fresh
+        # tensor lent as the parameter's gradient buffer (no copy): autograd
+        # may keep it as .grad or sum it with other nodes' while pbdr's own
+        # buffer is zeroed and refilled by the next backward pass.
+        c = scene.context
+        fresh = {}
+        for i, (p, v) in enumerate(zip(params, values)):
+            if ctx.needs_input_grad[i + 1] and p.handle not in fresh:
+                t = torch.from_numpy(np.empty(p.size, np.float32))  # (cheaper than torch.empty here)
+                c._check(lib.pbdr_param_set_grad_buffer(c.handle, p.handle, t.data_ptr()), "pbdr.torch backward")
+                fresh[p.handle] = (p, t)
+        try:
+            scene.zero_grad()
+            stats = scene.adjoint(grad_image.detach().to(torch.float32).contiguous().numpy(), spp=s["adjoint_spp"],
+                                  seed=s["adjoint_seed"], sensor=s["sensor"], **s["adjoint_options"])
+        finally:
+            for p, _ in fresh.values():
+                lib.pbdr_param_set_grad_buffer(c.handle, p.handle, None)
         if s["stats"] is not None:
             s["stats"]["adjoint_seconds"] = s["stats"].get("adjoint_seconds", 0.0) + stats["seconds"]
         grads = []
         for i, (p, v) in enumerate(zip(params, values)):
-            if ctx.needs_input_grad[i + 1]:
-                # A copy: pbdr's buffer is zeroed and refilled by the next
-                # backward pass, while autograd may keep this tensor as .grad.
-                grads.append(torch.from_numpy(p.grad.copy()).reshape(v.shape))
-            else:
-                grads.append(None)
+            grads.append(fresh[p.handle][1].reshape(v.shape) if ctx.needs_input_grad[i + 1] else None)
         return (None,) + tuple(grads)
 
 
