@@ -323,6 +323,57 @@ TEST(optimize_public_grid_resample_and_voxel_offset)
     pbdr_context_release(ctx);
 }
 
+/* A caller's buffer lent as the gradient (pbdr_param_set_grad_buffer)
+ * receives exactly what pbdr's own buffer would (same seed), pbdr's own
+ * buffer is left as it was meanwhile and is back after NULL; lending needs
+ * the gradient enabled. */
+TEST(optimize_public_grad_buffer_lent_by_the_caller)
+{
+    pbdr_context *ctx = test_context(0);
+    char vol[4096];
+    snprintf(vol, sizeof vol, "%s/corner20.vol", test_tmpdir());
+    write_vol(ctx, vol, 20, corner_blob);
+    pbdr_scene *sc = load_xml(ctx, cloud_xml("corner20.vol", 1, 16, 8));
+    pbdr_param *h = NULL;
+    REQUIRE_OK(ctx, pbdr_scene_find_param(ctx, sc, "cloud.sigma_t.data", &h));
+    float spare[1];
+    CHECK(pbdr_param_set_grad_buffer(ctx, h, spare) == PBDR_ERROR_INVALID_ARGUMENT);
+    REQUIRE_OK(ctx, pbdr_param_enable_grad(ctx, h));
+    size_t n = pbdr_param_size(h);
+    pbdr_image *dl = NULL;
+    REQUIRE_OK(ctx, pbdr_image_create(ctx, 16, 16, 3, &dl));
+    float *d = pbdr_image_data(dl);
+    for (int i = 0; i < 16 * 16 * 3; i++)
+        d[i] = 0.01f;
+    pbdr_adjoint_options ao;
+    pbdr_adjoint_options_init(&ao);
+    ao.spp = 4;
+    ao.seed = 3;
+    REQUIRE_OK(ctx, pbdr_adjoint(ctx, sc, &ao, dl, NULL));
+    float *own = pbdr_param_grad(h), *first = malloc(n * sizeof *first), *lent = malloc(n * sizeof *lent);
+    memcpy(first, own, n * sizeof *first);
+    REQUIRE_OK(ctx, pbdr_param_set_grad_buffer(ctx, h, lent));
+    CHECK(pbdr_param_grad(h) == lent);
+    pbdr_scene_zero_grad(sc);
+    REQUIRE_OK(ctx, pbdr_adjoint(ctx, sc, &ao, dl, NULL));
+    REQUIRE_OK(ctx, pbdr_param_set_grad_buffer(ctx, h, NULL));
+    CHECK(pbdr_param_grad(h) == own);
+    double nonzero = 0;
+    int differ = 0, touched = 0;
+    for (size_t i = 0; i < n; i++) {
+        differ += lent[i] != first[i];
+        touched += own[i] != first[i];
+        nonzero += fabs(first[i]);
+    }
+    CHECK_MSG(differ == 0 && touched == 0 && nonzero > 0, "%d lent values differ, %d of pbdr's own changed", differ,
+              touched);
+    free(first);
+    free(lent);
+    pbdr_image_release(dl);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
+
 /* ------------------------------------------------------------ upsampling */
 
 TEST(optimize_upsample_keeps_image)
