@@ -171,6 +171,15 @@ static int parse_long(const char *s, long long lo, long long hi, long long *out)
     return 1;
 }
 
+/* The index of val in a NULL-terminated list of names, or -1 (also for val NULL). */
+static int name_index(const char *const *names, const char *val)
+{
+    for (int c = 0; val && names[c]; c++)
+        if (strcmp(val, names[c]) == 0)
+            return c;
+    return -1;
+}
+
 /* "ITER:RES" with whole numbers. */
 static int parse_upsample(const char *s, optimize_upsample *out)
 {
@@ -269,10 +278,7 @@ static int parse_cli(int argc, char **argv, optimize_cli *o)
             o->lr = (float)x;
             i++;
         } else if (strcmp(a, "--loss") == 0) {
-            int k = -1;
-            for (int c = 0; val && losses[c]; c++)
-                if (strcmp(val, losses[c]) == 0)
-                    k = c;
+            int k = name_index(losses, val);
             if (k < 0)
                 return opt_error("--loss needs l2, l1 or rel_l2, not '%s'", val ? val : "");
             o->loss = (pbdr_loss_type)k;
@@ -281,10 +287,7 @@ static int parse_cli(int argc, char **argv, optimize_cli *o)
             static const char *const names[] = {"poisson", "null", "drt", NULL};
             static const pbdr_density_estimator kinds[] = {PBDR_DENSITY_POISSON, PBDR_DENSITY_NULL_COLLISION,
                                                            PBDR_DENSITY_DIFF_RATIO};
-            int k = -1;
-            for (int c = 0; val && names[c]; c++)
-                if (strcmp(val, names[c]) == 0)
-                    k = c;
+            int k = name_index(names, val);
             if (k < 0)
                 return opt_error("--density needs poisson, null or drt, not '%s'", val ? val : "");
             o->density = kinds[k];
@@ -292,10 +295,7 @@ static int parse_cli(int argc, char **argv, optimize_cli *o)
         } else if (strcmp(a, "--param-map") == 0 || strcmp(a, "--upsample-space") == 0) {
             static const char *const spaces[] = {"sigma", "theta", NULL};
             const char *const *names = a[2] == 'p' ? map_names : spaces;
-            int k = -1;
-            for (int c = 0; val && names[c]; c++)
-                if (strcmp(val, names[c]) == 0)
-                    k = c;
+            int k = name_index(names, val);
             if (k < 0)
                 return opt_error(a[2] == 'p' ? "--param-map needs linear, log or softplus, not '%s'"
                                              : "--upsample-space needs sigma or theta, not '%s'",

@@ -189,6 +189,19 @@ static double corner_blob(double x, double y, double z)
     return a < r2 ? 3.0 * (1.0 - a / r2) * (1.0 - a / r2) : 0.0;
 }
 
+/* The corner blob's 20^3 grid (sparse: most bricks empty) in a one-view
+ * scene of size x size pixels; *out its density parameter. */
+static pbdr_scene *load_corner_scene(pbdr_context *ctx, int size, int spp, pbdr_param **out)
+{
+    char vol[4096];
+    snprintf(vol, sizeof vol, "%s/corner20.vol", test_tmpdir());
+    write_vol(ctx, vol, 20, corner_blob);
+    pbdr_scene *sc = load_xml(ctx, cloud_xml("corner20.vol", 1, size, spp));
+    *out = NULL;
+    REQUIRE_OK(ctx, pbdr_scene_find_param(ctx, sc, "cloud.sigma_t.data", out));
+    return sc;
+}
+
 /* The public grid layout (pbdr.h) as an API user reads it: a sparse grid's
  * voxels found through the documented brick formula, and after
  * pbdr_param_grid_make_dense through the (z, y, x) formula -- the same
@@ -198,13 +211,9 @@ static double corner_blob(double x, double y, double z)
 TEST(optimize_public_grid_layout_bricks_and_dense)
 {
     pbdr_context *ctx = test_context(0);
-    char vol[4096];
-    snprintf(vol, sizeof vol, "%s/corner20.vol", test_tmpdir());
     const int n = 20;
-    write_vol(ctx, vol, n, corner_blob);
-    pbdr_scene *sc = load_xml(ctx, cloud_xml("corner20.vol", 1, 24, 16));
-    pbdr_param *h = NULL;
-    REQUIRE_OK(ctx, pbdr_scene_find_param(ctx, sc, "cloud.sigma_t.data", &h));
+    pbdr_param *h;
+    pbdr_scene *sc = load_corner_scene(ctx, 24, 16, &h);
     pbdr_grid_layout l = {.size = sizeof l};
     REQUIRE_OK(ctx, pbdr_param_grid_layout(ctx, h, &l));
     CHECK(!l.dense && l.res[0] == n && l.brick_size == 8 && l.bricks[0] == 3);
@@ -244,9 +253,8 @@ TEST(optimize_public_grid_layout_bricks_and_dense)
     CHECK(pbdr_param_grid_layout(ctx, h, &old) == PBDR_ERROR_UNSUPPORTED);
     CHECK(strstr(pbdr_last_error(ctx), "stored densely") != NULL);
 
-    pbdr_scene *other = load_xml(ctx, cloud_xml("corner20.vol", 1, 24, 16));
-    pbdr_param *q = NULL;
-    REQUIRE_OK(ctx, pbdr_scene_find_param(ctx, other, "cloud.sigma_t.data", &q));
+    pbdr_param *q;
+    pbdr_scene *other = load_corner_scene(ctx, 24, 16, &q);
     REQUIRE_OK(ctx, pbdr_param_enable_grad(ctx, q));
     CHECK(pbdr_param_grid_make_dense(ctx, q) == PBDR_ERROR_INVALID_ARGUMENT);
     pbdr_param *albedo = NULL;
@@ -269,12 +277,8 @@ TEST(optimize_public_grid_layout_bricks_and_dense)
 TEST(optimize_public_grid_resample_and_voxel_offset)
 {
     pbdr_context *ctx = test_context(0);
-    char vol[4096];
-    snprintf(vol, sizeof vol, "%s/corner20.vol", test_tmpdir());
-    write_vol(ctx, vol, 20, corner_blob);
-    pbdr_scene *sc = load_xml(ctx, cloud_xml("corner20.vol", 1, 24, 16));
-    pbdr_param *h = NULL;
-    REQUIRE_OK(ctx, pbdr_scene_find_param(ctx, sc, "cloud.sigma_t.data", &h));
+    pbdr_param *h;
+    pbdr_scene *sc = load_corner_scene(ctx, 24, 16, &h);
     pbdr_grid_layout l = {.size = sizeof l};
     REQUIRE_OK(ctx, pbdr_param_grid_layout(ctx, h, &l));
     /* sparse: offsets follow the brick formula, empty bricks and outside give -1 */
@@ -330,12 +334,8 @@ TEST(optimize_public_grid_resample_and_voxel_offset)
 TEST(optimize_public_grad_buffer_lent_by_the_caller)
 {
     pbdr_context *ctx = test_context(0);
-    char vol[4096];
-    snprintf(vol, sizeof vol, "%s/corner20.vol", test_tmpdir());
-    write_vol(ctx, vol, 20, corner_blob);
-    pbdr_scene *sc = load_xml(ctx, cloud_xml("corner20.vol", 1, 16, 8));
-    pbdr_param *h = NULL;
-    REQUIRE_OK(ctx, pbdr_scene_find_param(ctx, sc, "cloud.sigma_t.data", &h));
+    pbdr_param *h;
+    pbdr_scene *sc = load_corner_scene(ctx, 16, 8, &h);
     float spare[1];
     CHECK(pbdr_param_set_grad_buffer(ctx, h, spare) == PBDR_ERROR_INVALID_ARGUMENT);
     REQUIRE_OK(ctx, pbdr_param_enable_grad(ctx, h));
