@@ -74,7 +74,7 @@ def numpy_loop(scene, param, target, iterations, spp):
     return wall / iterations, Clock.native / iterations, None
 
 
-def torch_loop(scene, param, target, iterations, spp):
+def torch_loop(scene, param, target, iterations, spp, hi=None):
     import torch
     import pbdr.torch
     t = pbdr.torch.tensor(param)
@@ -100,7 +100,7 @@ def torch_loop(scene, param, target, iterations, spp):
         ((img - target) ** 2).mean().backward()
         opt.step()
         with torch.no_grad():
-            t.clamp_(min=0.0)
+            t.clamp_(min=0.0, max=hi)  # within the parameter's range (an albedo's is [0, 1])
     wall = time.perf_counter() - t0
     pbdr.torch.Render.forward, pbdr.torch.Render.backward = staticmethod(forward), staticmethod(backward)
     return wall / iterations, Clock.native / iterations, (binding[0] - Clock.native) / iterations
@@ -154,7 +154,7 @@ def main():
         sc = ctx.load_scene_string(TEXTURE, base_dir=tmp, tex="tex.exr", res=128)
         report("texture 512^2 x3, 128^2 image, 4 spp (PyTorch)",
                *torch_loop(sc, sc.param("wall.reflectance.data"), np.full((128, 128, 3), 0.4, np.float32),
-                           iterations, 4))
+                           iterations, 4, hi=1.0))
 
 
 if __name__ == "__main__":
