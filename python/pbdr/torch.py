@@ -98,7 +98,9 @@ class Render(torch.autograd.Function):
         fresh = {}
         for i, (p, v) in enumerate(zip(params, values)):
             if ctx.needs_input_grad[i + 1] and p.handle not in fresh:
-                t = torch.from_numpy(np.empty(p.size, np.float32))  # (cheaper than torch.empty here)
+                # In the value's own shape: a view (a reshape) would make
+                # autograd copy it into .grad instead of taking it.
+                t = torch.from_numpy(np.empty(tuple(v.shape), np.float32))  # (cheaper than torch.empty here)
                 c._check(lib.pbdr_param_set_grad_buffer(c.handle, p.handle, t.data_ptr()), "pbdr.torch backward")
                 fresh[p.handle] = (p, t)
         try:
@@ -110,10 +112,10 @@ class Render(torch.autograd.Function):
                 lib.pbdr_param_set_grad_buffer(c.handle, p.handle, None)
         if s["stats"] is not None:
             s["stats"]["adjoint_seconds"] = s["stats"].get("adjoint_seconds", 0.0) + stats["seconds"]
-        grads = []
-        for i, (p, v) in enumerate(zip(params, values)):
-            grads.append(fresh[p.handle][1].reshape(v.shape) if ctx.needs_input_grad[i + 1] else None)
-        return (None,) + tuple(grads)
+        grads = tuple(fresh[p.handle][1] if ctx.needs_input_grad[i + 1] else None
+                      for i, (p, v) in enumerate(zip(params, values)))
+        fresh.clear()
+        return (None,) + grads
 
 
 def render(scene, params, values, spp=None, seed=None, sensor=0, adjoint_spp=None, adjoint_seed=None, stats=None,
