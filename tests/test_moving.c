@@ -857,6 +857,28 @@ TEST(moving_bump_mapped_conductor)
                           12, 4, 12, 8);
 }
 
+/* A quad (the PLY file `ply`) turned 180 degrees about y and tilted 10 about
+ * x before a 16 x 16 camera, lit by a directional light, its diffuse
+ * reflectance given by the XML `reflectance`. */
+static pbdr_scene *load_turned_quad(pbdr_context *ctx, const char *ply, const char *reflectance)
+{
+    char xml[4096];
+    snprintf(xml, sizeof xml,
+             "<scene version='3.0.0'>"
+             "<integrator type='path'><integer name='max_depth' value='2'/></integrator>"
+             "<sensor type='perspective'><float name='fov' value='30'/>"
+             " <transform name='to_world'><lookat origin='0,0,-3' target='0,0,0' up='0,1,0'/></transform>"
+             " <film type='hdrfilm'><integer name='width' value='16'/><integer name='height' value='16'/>"
+             "  <rfilter type='box'/></film></sensor>"
+             "<shape type='ply' id='quad'><string name='filename' value='%s'/>"
+             " <transform name='to_world'><scale value='1.5'/><rotate y='1' angle='180'/><rotate x='1' angle='10'/>"
+             " </transform><bsdf type='diffuse'>%s</bsdf></shape>"
+             "<emitter type='directional'><vector name='direction' value='0.2,-0.3,1'/>"
+             "<rgb name='irradiance' value='3'/></emitter></scene>",
+             ply, reflectance);
+    return grad_load_scene(ctx, xml);
+}
+
 /* Vertex colours (a mesh_attribute texture: barycentric interpolation) on
  * a quad under a sun: the camera vertex's barycentrics slide as the quad
  * moves. */
@@ -865,19 +887,9 @@ TEST(moving_vertex_coloured_quad)
     pbdr_context *ctx = test_context(0);
     static const float colours[4][3] = {{0.9f, 0.2f, 0.4f}, {0.1f, 0.7f, 0.3f}, {0.5f, 0.3f, 0.9f}, {0.2f, 0.8f, 0.6f}};
     grad_write_attribute_quad("coloured.ply", colours);
-    pbdr_scene *sc = grad_load_scene(ctx,
-        "<scene version='3.0.0'>"
-        "<integrator type='path'><integer name='max_depth' value='2'/></integrator>"
-        "<sensor type='perspective'><float name='fov' value='30'/>"
-        " <transform name='to_world'><lookat origin='0,0,-3' target='0,0,0' up='0,1,0'/></transform>"
-        " <film type='hdrfilm'><integer name='width' value='16'/><integer name='height' value='16'/>"
-        "  <rfilter type='box'/></film></sensor>"
-        "<shape type='ply' id='quad'><string name='filename' value='coloured.ply'/>"
-        " <transform name='to_world'><scale value='1.5'/><rotate y='1' angle='180'/><rotate x='1' angle='10'/>"
-        " </transform><bsdf type='diffuse'><texture type='mesh_attribute' name='reflectance'>"
-        "  <string name='name' value='vertex_color'/></texture></bsdf></shape>"
-        "<emitter type='directional'><vector name='direction' value='0.2,-0.3,1'/><rgb name='irradiance' value='3'/>"
-        "</emitter></scene>");
+    pbdr_scene *sc = load_turned_quad(ctx, "coloured.ply",
+                                      "<texture type='mesh_attribute' name='reflectance'>"
+                                      "<string name='name' value='vertex_color'/></texture>");
     image w = signed_weighting(ctx, sc);
     moving_check c = {.spp = 8, .seeds = 16, .fd_spp = 8, .fd_seeds = 16, .h = 0.01f, .boundary = 1,
                       .light_under_asan = 1};
@@ -1141,19 +1153,9 @@ TEST(moving_face_coloured_quad)
 {
     pbdr_context *ctx = test_context(0);
     grad_write_attribute_quad("coloured.ply", grad_quad_vertex_color);
-    pbdr_scene *sc = grad_load_scene(ctx,
-        "<scene version='3.0.0'>"
-        "<integrator type='path'><integer name='max_depth' value='2'/></integrator>"
-        "<sensor type='perspective'><float name='fov' value='30'/>"
-        " <transform name='to_world'><lookat origin='0,0,-3' target='0,0,0' up='0,1,0'/></transform>"
-        " <film type='hdrfilm'><integer name='width' value='16'/><integer name='height' value='16'/>"
-        "  <rfilter type='box'/></film></sensor>"
-        "<shape type='ply' id='quad'><string name='filename' value='coloured.ply'/>"
-        " <transform name='to_world'><scale value='1.5'/><rotate y='1' angle='180'/><rotate x='1' angle='10'/>"
-        " </transform><bsdf type='diffuse'><texture type='mesh_attribute' name='reflectance'>"
-        "  <string name='name' value='face_color'/></texture></bsdf></shape>"
-        "<emitter type='directional'><vector name='direction' value='0.2,-0.3,1'/><rgb name='irradiance' value='3'/>"
-        "</emitter></scene>");
+    pbdr_scene *sc = load_turned_quad(ctx, "coloured.ply",
+                                      "<texture type='mesh_attribute' name='reflectance'>"
+                                      "<string name='name' value='face_color'/></texture>");
     image w = signed_weighting(ctx, sc);
     /* G bends over the step: 1.2% low at h = 0.05, 4.4% at 0.1 */
     moving_check c = {.spp = 8, .seeds = 4, .fd_spp = 128, .fd_seeds = 16, .h = 0.03f, .boundary = 1,
@@ -1180,19 +1182,9 @@ TEST(moving_quad_without_uvs_under_a_bitmap)
                "element face 2\nproperty list uchar int vertex_indices\nend_header\n"
                "-1 -1 0\n1 -1 0\n1 1 0\n-1 1 0\n3 0 1 2\n3 0 2 3\n");
     fclose(f);
-    pbdr_scene *sc = grad_load_scene(ctx,
-        "<scene version='3.0.0'>"
-        "<integrator type='path'><integer name='max_depth' value='2'/></integrator>"
-        "<sensor type='perspective'><float name='fov' value='30'/>"
-        " <transform name='to_world'><lookat origin='0,0,-3' target='0,0,0' up='0,1,0'/></transform>"
-        " <film type='hdrfilm'><integer name='width' value='16'/><integer name='height' value='16'/>"
-        "  <rfilter type='box'/></film></sensor>"
-        "<shape type='ply' id='quad'><string name='filename' value='plain.ply'/>"
-        " <transform name='to_world'><scale value='1.5'/><rotate y='1' angle='180'/><rotate x='1' angle='10'/>"
-        " </transform><bsdf type='diffuse'><texture type='bitmap' name='reflectance'>"
-        "  <string name='filename' value='slide.exr'/></texture></bsdf></shape>"
-        "<emitter type='directional'><vector name='direction' value='0.2,-0.3,1'/><rgb name='irradiance' value='3'/>"
-        "</emitter></scene>");
+    pbdr_scene *sc = load_turned_quad(ctx, "plain.ply",
+                                      "<texture type='bitmap' name='reflectance'>"
+                                      "<string name='filename' value='slide.exr'/></texture>");
     image w = signed_weighting(ctx, sc);
     moving_check c = {.spp = 32, .seeds = 24, .fd_spp = 128, .fd_seeds = 16, .h = 0.03f, .boundary = 1,
                       .light_under_asan = 1};
