@@ -4,9 +4,10 @@ report gives the step's wall time, the part spent in libpbdr (render,
 adjoint, loss, Adam, parameter validation), and the rest: the Python
 package's own work (argument handling, the copy of d loss / d image into
 a pbdr image, NumPy views) for the NumPy loops; for the PyTorch loops the
-binding's share (pbdr.torch's forward and backward outside libpbdr: the
-copy of the gradient for autograd) and PyTorch's (the loss, autograd,
-torch's Adam and the clamp) separately.
+binding's share (the pbdr.torch.render call -- its settings, autograd's
+apply, the forward pass -- and the backward pass, outside libpbdr) and
+PyTorch's (the loss, the rest of autograd, torch's Adam and the clamp)
+separately.
 
     PYTHONPATH=build/python python3 bench/python_overhead.py [iterations]
 """
@@ -81,17 +82,19 @@ def torch_loop(scene, param, target, iterations, spp, hi=None):
     opt = torch.optim.Adam([t], lr=0.02)
     target = torch.from_numpy(target)
     binding = [0.0]
-    forward, backward = pbdr.torch.Render.forward, pbdr.torch.Render.backward
+    render, backward = pbdr.torch.render, pbdr.torch.Render.backward
 
     def timed(f):
-        def call(*args):
+        def call(*args, **kwargs):
             t0 = time.perf_counter()
             try:
-                return f(*args)
+                return f(*args, **kwargs)
             finally:
                 binding[0] += time.perf_counter() - t0
-        return staticmethod(call)
-    pbdr.torch.Render.forward, pbdr.torch.Render.backward = timed(forward), timed(backward)
+        return call
+    # the whole pbdr.torch.render call (its settings, autograd's apply, the
+    # forward pass) and the backward pass
+    pbdr.torch.render, pbdr.torch.Render.backward = timed(render), staticmethod(timed(backward))
     Clock.native = 0.0
     t0 = time.perf_counter()
     for it in range(iterations):
@@ -102,7 +105,7 @@ def torch_loop(scene, param, target, iterations, spp, hi=None):
         with torch.no_grad():
             t.clamp_(min=0.0, max=hi)  # within the parameter's range (an albedo's is [0, 1])
     wall = time.perf_counter() - t0
-    pbdr.torch.Render.forward, pbdr.torch.Render.backward = staticmethod(forward), staticmethod(backward)
+    pbdr.torch.render, pbdr.torch.Render.backward = render, staticmethod(backward)
     return wall / iterations, Clock.native / iterations, (binding[0] - Clock.native) / iterations
 
 

@@ -1,5 +1,6 @@
 #include "params.h"
 
+#include <float.h>
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
@@ -86,9 +87,34 @@ void params_zero_grad(param_registry *reg)
             memset(reg->items[i].grad, 0, reg->items[i].size * sizeof(float));
 }
 
+/* Whether data[0..n) holds a value that is not finite or lies outside
+ * [lo, hi]: branch-free over blocks so the compiler vectorises it (a
+ * million-value texture is checked on every pbdr_param_changed). */
+static int params_any_invalid(const float *data, size_t n, float lo, float hi)
+{
+    enum { BLOCK = 1024 };
+    for (size_t start = 0; start < n; start += BLOCK) {
+        size_t end = n - start < BLOCK ? n : start + BLOCK;
+        int bad = 0;
+        for (size_t i = start; i < end; i++) {
+            float v = data[i];
+            bad |= !(fabsf(v) <= FLT_MAX) | (v < lo) | (v > hi);
+        }
+        if (bad)
+            return 1;
+    }
+    return 0;
+}
+
 pbdr_status param_changed(pbdr_context *ctx, param *p)
 {
-    for (size_t i = 0; i < p->size; i++) {
+    if (!params_any_invalid(p->data, p->size, p->lo, p->hi)) {
+        p->rejected = 0;
+        if (p->version)
+            (*p->version)++;
+        return PBDR_OK;
+    }
+    for (size_t i = 0; i < p->size; i++) { /* name the first offender */
         float v = p->data[i];
         if (!isfinite(v)) {
             p->rejected = 1;

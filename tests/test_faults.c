@@ -7,9 +7,12 @@
  * under ThreadSanitizer). */
 #include <math.h>
 #include <pthread.h>
+#include <stdio.h>
+#include <stdlib.h>
 #include <string.h>
 
 #include "adjoint/adjoint.h"
+#include "core/params.h"
 #include "grad_util.h"
 #include "media/grid.h"
 #include "pbdr.h"
@@ -165,6 +168,47 @@ TEST(fault_param_nonfinite_rejected)
     CHECK(all_finite(pbdr_image_data(img), 8 * 8 * 3));
     pbdr_image_release(img);
     pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
+
+/* param_changed checks blocks of values without branches: an offender at
+ * every position that matters (first, each side of a block edge, last, a
+ * short tail) and of every kind is found, named by its index, and the
+ * values accepted again once it is gone. */
+TEST(fault_param_changed_finds_every_offender)
+{
+    pbdr_context *ctx = test_context(1);
+    enum { N = 3001 };
+    float *data = malloc(N * sizeof *data);
+    for (size_t i = 0; i < N; i++)
+        data[i] = (float)(i % 7) / 7.f;
+    param_registry reg = {0};
+    param *p = NULL;
+    const int shape[3] = {N, 0, 0};
+    REQUIRE_OK(ctx, params_add(ctx, &reg, "t.values", PBDR_PARAM_ARRAY, data, N, shape, NULL, 0.f, 1.f, NULL, NULL,
+                               &p));
+    REQUIRE_OK(ctx, param_changed(ctx, p));
+    const size_t where[] = {0, 1023, 1024, 2047, 2048, 2999, 3000};
+    const float bad[] = {NAN, INFINITY, -INFINITY, -1e-6f, 1.0001f, 3e38f};
+    for (size_t w = 0; w < sizeof where / sizeof *where; w++)
+        for (size_t b = 0; b < sizeof bad / sizeof *bad; b++) {
+            float keep = data[where[w]];
+            data[where[w]] = bad[b];
+            pbdr_status st = param_changed(ctx, p);
+            pbdr_status want = isfinite(bad[b]) ? PBDR_ERROR_INVALID_ARGUMENT : PBDR_ERROR_NUMERIC;
+            char index[32];
+            snprintf(index, sizeof index, "[%zu]", where[w]);
+            CHECK_MSG(st == want && p->rejected && strstr(pbdr_last_error(ctx), index), "at %zu, %g: %d %s",
+                      where[w], bad[b], (int)st, pbdr_last_error(ctx));
+            data[where[w]] = keep;
+            CHECK(param_changed(ctx, p) == PBDR_OK && !p->rejected);
+        }
+    /* The range's own ends are valid. */
+    data[5] = 0.f;
+    data[2050] = 1.f;
+    CHECK(param_changed(ctx, p) == PBDR_OK);
+    params_free(&reg);
+    free(data);
     pbdr_context_release(ctx);
 }
 

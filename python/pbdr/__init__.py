@@ -126,13 +126,11 @@ class _Buffer:
 
 
 def _view(address, shape, owner, strides=None):
-    if int(np.prod(shape)) == 0 or not address:
+    # (0 in shape, not np.prod: NumPy's reductions cost ~75 us with caches
+    # cold after a render, a tenth of pbdr.torch's whole step overhead)
+    if 0 in shape or not address:
         return np.zeros(shape, np.float32)
     return np.asarray(_Buffer(address, shape, owner, strides))
-
-
-def _address(ptr):
-    return ctypes.cast(ptr, ctypes.c_void_p).value
 
 
 class _Image:
@@ -146,7 +144,7 @@ class _Image:
         h = lib.pbdr_image_height(self.handle)
         w = lib.pbdr_image_width(self.handle)
         c = lib.pbdr_image_channels(self.handle)
-        return _view(_address(lib.pbdr_image_data(self.handle)), (h, w, c), self)
+        return _view(lib.pbdr_image_data(self.handle), (h, w, c), self)
 
     def __del__(self):
         if self.handle and lib is not None:
@@ -407,11 +405,14 @@ class Scene:
         if seed is not None:
             o.seed, o.seed_set = int(seed), 1
         o.sample_first, o.sample_count = int(sample_first), int(sample_count)
-        s = _lib.RenderStats.new()
         handle = ctypes.c_void_p()
-        self.context._check(lib.pbdr_render(self.context.handle, self.handle, ctypes.byref(o), ctypes.byref(handle),
-                                            ctypes.byref(s)), "render")
-        if stats is not None:
+        if stats is None:
+            self.context._check(lib.pbdr_render(self.context.handle, self.handle, ctypes.byref(o),
+                                                ctypes.byref(handle), None), "render")
+        else:
+            s = _lib.RenderStats.new()
+            self.context._check(lib.pbdr_render(self.context.handle, self.handle, ctypes.byref(o),
+                                                ctypes.byref(handle), ctypes.byref(s)), "render")
             stats.update(seconds=s.seconds, samples=s.samples, rays=s.rays)
         return _Image(self.context, handle.value).array()
 
@@ -421,6 +422,12 @@ class Scene:
         the renderer, adding d loss / d theta into every enabled gradient.
         Use a seed other than the render's. Returns the pass's statistics
         (seconds, rays, nonfinite, boundary_seconds, moving_dropped)."""
+        s = self._adjoint(dimg, spp, seed, sensor, method, density, boundary, edge_spp, sample_first, sample_count)
+        return {name: getattr(s, name) for name, _ in _lib.AdjointStats._fields_[1:]}
+
+    def _adjoint(self, dimg, spp=None, seed=1, sensor=0, method="prb", density=None, boundary=True,
+                 edge_spp=0, sample_first=0, sample_count=0):
+        """adjoint() returning the pbdr_adjoint_stats struct itself."""
         if method not in _lib.METHODS:
             raise InvalidArgumentError("adjoint: method %r is not one of %s" % (method, ", ".join(_lib.METHODS)))
         if density is not None and density not in _lib.DENSITY_ESTIMATORS:
@@ -442,7 +449,7 @@ class Scene:
         s = _lib.AdjointStats.new()
         self.context._check(lib.pbdr_adjoint(self.context.handle, self.handle, ctypes.byref(o), self._dimg[1].handle,
                                              ctypes.byref(s)), "adjoint")
-        return {name: getattr(s, name) for name, _ in _lib.AdjointStats._fields_[1:]}
+        return s
 
 
 # --------------------------------------------------------------- parameters
@@ -535,19 +542,21 @@ class Param:
     @property
     def data(self):
         """The parameter's values, writable in place (then call changed())."""
-        return _view(_address(lib.pbdr_param_data(self.handle)), self.shape, self.scene)
+        return _view(lib.pbdr_param_data(self.handle), self.shape, self.scene)
 
     @property
     def grad(self):
         """The gradient buffer (same shape as data), or None until enable_grad()."""
         ptr = lib.pbdr_param_grad(self.handle)
-        return _view(_address(ptr), self.shape, self.scene) if ptr else None
+        return _view(ptr, self.shape, self.scene) if ptr else None
 
     def changed(self):
         """Validates written values and marks derived data for rebuilding;
         NumericError for NaN or Inf (renders then fail until fixed)."""
-        self.scene.context._check(lib.pbdr_param_changed(self.scene.context.handle, self.handle),
-                                  "changed(%r)" % self.name)
+        c = self.scene.context
+        status = lib.pbdr_param_changed(c.handle, self.handle)
+        if status != _lib.OK:
+            _raise(c.handle, status, "changed(%r)" % self.name)
 
     def enable_grad(self):
         """Allocates the (zeroed) gradient; UnsupportedError for a

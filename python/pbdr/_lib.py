@@ -126,7 +126,7 @@ _SIGNATURES = [
     ("pbdr_scene_param_info", ctypes.c_int, [P, ctypes.c_size_t, ctypes.POINTER(ParamInfo)]),
     ("pbdr_scene_find_param", ctypes.c_int, [P, P, ctypes.c_char_p, ctypes.POINTER(P)]),
     ("pbdr_scene_param", P, [P, ctypes.c_size_t]),
-    ("pbdr_param_data", c_float_p, [P]),
+    ("pbdr_param_data", ctypes.c_void_p, [P]),  # the address as an int (None for NULL)
     ("pbdr_param_size", ctypes.c_size_t, [P]),
     ("pbdr_param_name", ctypes.c_char_p, [P]),
     ("pbdr_param_grid_layout", ctypes.c_int, [P, P, ctypes.POINTER(GridLayout)]),
@@ -135,7 +135,7 @@ _SIGNATURES = [
     ("pbdr_param_grid_voxel_offset", ctypes.c_int64, [P, ctypes.c_int, ctypes.c_int, ctypes.c_int]),
     ("pbdr_param_changed", ctypes.c_int, [P, P]),
     ("pbdr_param_enable_grad", ctypes.c_int, [P, P]),
-    ("pbdr_param_grad", c_float_p, [P]),
+    ("pbdr_param_grad", ctypes.c_void_p, [P]),  # the address as an int (None for NULL)
     ("pbdr_param_set_grad_buffer", ctypes.c_int, [P, P, ctypes.c_void_p]),
     ("pbdr_scene_zero_grad", None, [P]),
     ("pbdr_render_options_init_size", None, [ctypes.POINTER(RenderOptions), ctypes.c_size_t]),
@@ -159,7 +159,7 @@ _SIGNATURES = [
     ("pbdr_image_width", ctypes.c_int, [P]),
     ("pbdr_image_height", ctypes.c_int, [P]),
     ("pbdr_image_channels", ctypes.c_int, [P]),
-    ("pbdr_image_data", c_float_p, [P]),
+    ("pbdr_image_data", ctypes.c_void_p, [P]),  # the address as an int (None for NULL)
     ("pbdr_image_release", None, [P]),
 ]
 

@@ -41,24 +41,31 @@ def grad_tensor(param):
     return None if g is None else torch.from_numpy(g)
 
 
-def _shares(t, a):
-    return t.data_ptr() == a.ctypes.data and tuple(t.shape) == a.shape and t.is_contiguous()
+def _shares(t, p):
+    """Whether tensor t is the parameter's own buffer (as pbdr.torch.tensor
+    makes it). Only addresses and sizes are compared: this runs twice per
+    step right after a render has flushed the caches, so it touches little."""
+    return (t.data_ptr() == lib.pbdr_param_data(p.handle) and t.dtype == torch.float32 and t.numel() == p.size
+            and t.is_contiguous())
 
 
 def _write(params, values, only_if_different=False):
     for p, v in zip(params, values):
-        dst = p.data
-        if only_if_different and (_shares(v, dst) or np.array_equal(v.detach().reshape(dst.shape).numpy(), dst)):
+        if _shares(v, p):
+            if not only_if_different:
+                p.changed()
             continue
-        if not _shares(v, dst):
-            src = v.detach()
-            if src.dtype != torch.float32 or src.device.type != "cpu":
-                raise InvalidArgumentError("pbdr.torch: the value of %r must be a CPU float32 tensor, not %s on %s"
-                                           % (p.name, src.dtype, src.device))
-            if src.numel() != dst.size:
-                raise InvalidArgumentError("pbdr.torch: %r holds %d values, the tensor %d"
-                                           % (p.name, dst.size, src.numel()))
-            dst[...] = src.reshape(dst.shape).numpy()
+        dst = p.data
+        if only_if_different and np.array_equal(v.detach().reshape(dst.shape).numpy(), dst):
+            continue
+        src = v.detach()
+        if src.dtype != torch.float32 or src.device.type != "cpu":
+            raise InvalidArgumentError("pbdr.torch: the value of %r must be a CPU float32 tensor, not %s on %s"
+                                       % (p.name, src.dtype, src.device))
+        if src.numel() != dst.size:
+            raise InvalidArgumentError("pbdr.torch: %r holds %d values, the tensor %d"
+                                       % (p.name, dst.size, src.numel()))
+        dst[...] = src.reshape(dst.shape).numpy()
         p.changed()
 
 
@@ -70,13 +77,14 @@ class Render(torch.autograd.Function):
     def forward(ctx, settings, *values):
         scene, params = settings["scene"], settings["params"]
         for p, v in zip(params, values):
-            if v.requires_grad:
+            if v.requires_grad and lib.pbdr_param_grad(p.handle) is None:
                 p.enable_grad()
         _write(params, values)
-        stats = {}
+        total = settings["stats"]
+        stats = {} if total is not None else None
         img = scene.render(spp=settings["spp"], seed=settings["seed"], sensor=settings["sensor"], stats=stats)
-        if settings["stats"] is not None:
-            settings["stats"]["render_seconds"] = settings["stats"].get("render_seconds", 0.0) + stats["seconds"]
+        if total is not None:
+            total["render_seconds"] = total.get("render_seconds", 0.0) + stats["seconds"]
         ctx.settings = settings
         ctx.save_for_backward(*values)
         return torch.from_numpy(img)
@@ -105,13 +113,13 @@ class Render(torch.autograd.Function):
                 fresh[p.handle] = (p, t)
         try:
             scene.zero_grad()
-            stats = scene.adjoint(grad_image.detach().to(torch.float32).contiguous().numpy(), spp=s["adjoint_spp"],
-                                  seed=s["adjoint_seed"], sensor=s["sensor"], **s["adjoint_options"])
+            stats = scene._adjoint(grad_image.detach().to(torch.float32).contiguous().numpy(), spp=s["adjoint_spp"],
+                                   seed=s["adjoint_seed"], sensor=s["sensor"], **s["adjoint_options"])
         finally:
             for p, _ in fresh.values():
                 lib.pbdr_param_set_grad_buffer(c.handle, p.handle, None)
         if s["stats"] is not None:
-            s["stats"]["adjoint_seconds"] = s["stats"].get("adjoint_seconds", 0.0) + stats["seconds"]
+            s["stats"]["adjoint_seconds"] = s["stats"].get("adjoint_seconds", 0.0) + stats.seconds
         grads = tuple(fresh[p.handle][1] if ctx.needs_input_grad[i + 1] else None
                       for i, (p, v) in enumerate(zip(params, values)))
         fresh.clear()

@@ -116,7 +116,8 @@ def test_render_is_a_float32_view_of_pbdr_image():
     assert not np.shares_memory(a, b)
     # no copy: the array's memory is the pbdr_image's, kept alive by the array
     assert a.base is not None and a.base._owner.handle
-    assert lib.pbdr_image_data(a.base._owner.handle)[0] == a[0, 0, 0]
+    assert lib.pbdr_image_data(a.base._owner.handle) == a.ctypes.data
+    assert ctypes.c_float.from_address(a.ctypes.data).value == a[0, 0, 0]
     half = sc.render(spp=4, seed=3, sample_first=0, sample_count=2) + sc.render(spp=4, seed=3, sample_first=2,
                                                                                  sample_count=2)
     check_close(half, a, 1e-5, "sample ranges add up")
@@ -127,7 +128,7 @@ def test_zero_copy_write_changes_the_render():
     sc = wall(albedo="0.5, 0.5, 0.5")
     p = sc.param("wall.reflectance.value")
     v = p.data
-    assert ctypes.cast(lib.pbdr_param_data(p.handle), ctypes.c_void_p).value == v.ctypes.data
+    assert lib.pbdr_param_data(p.handle) == v.ctypes.data
     before = sc.render(spp=4, seed=1)
     v[:] = [0.1, 0.2, 0.9]   # through the view; nothing else
     p.changed()
@@ -162,7 +163,7 @@ def test_grad_view_aliases_the_buffer_and_adjoint_fills_it():
     assert p.grad is None
     assert p.enable_grad() is p
     g = p.grad
-    assert ctypes.cast(lib.pbdr_param_grad(p.handle), ctypes.c_void_p).value == g.ctypes.data
+    assert lib.pbdr_param_grad(p.handle) == g.ctypes.data
     assert np.all(g == 0)
     img = sc.render(spp=4, seed=0)
     stats = sc.adjoint(np.ones_like(img), spp=4, seed=1)
@@ -296,7 +297,7 @@ def test_grid_layout_dense_and_blocks(tmp):
     w = m @ np.array([z, y, x, 1.0])
     check_close(w[:3], [(x + 0.5) / (res + 4), (y + 0.5) / (res + 2), (z + 0.5) / res], 1e-6, "voxel_to_world")
     view = p.data
-    assert view.ctypes.data == ctypes.cast(lib.pbdr_param_data(p.handle), ctypes.c_void_p).value
+    assert view.ctypes.data == lib.pbdr_param_data(p.handle)
     assert view[z, y, x] == dens[z, y, x]
     view[z, y, x] = 9.0  # through the zero-copy view
     p.changed()
@@ -311,7 +312,7 @@ def test_grid_layout_dense_and_blocks(tmp):
     sc.adjoint(np.ones_like(img), spp=4, seed=4)
     gd = p.dense(grad=True)
     assert gd.shape == dens.shape and np.abs(gd).sum() > 0 and np.isfinite(gd).all()
-    assert p.grad.shape == dens.shape and p.grad.ctypes.data == ctypes.cast(lib.pbdr_param_grad(p.handle), ctypes.c_void_p).value
+    assert p.grad.shape == dens.shape and p.grad.ctypes.data == lib.pbdr_param_grad(p.handle)
     check_close(gd.sum(), p.grad.sum(), 1e-4, "dense gradient holds every stored voxel's gradient")
     expect_raises(pbdr.InvalidArgumentError, sc.param("smoke.albedo.value").dense)
 
