@@ -38,15 +38,16 @@
  * itself, which moves with its attached points: its part is in the
  * interior term. So the shadow term takes the far side's radiance only: a
  * side whose ray meets one of the edge's own faces counts as 0, and the
- * curve moves as the edge, the shading point (sliding along the camera ray)
- * and the far surface (at its barycentrics) move (shadow_task). Which
- * edges a shading point draws from: every mesh's where it moves or an area
- * light moves, else the moving meshes' (so a fixed point seeing a fixed edge
+ * curve moves as the edge, the shading point (as the interior term moves
+ * it) and the far surface (at its barycentrics) move (shadow_vertex). Every
+ * surface vertex of a path takes this term (a shadow seen in a mirror, a
+ * penumbra lighting a wall indirectly), weighted by the path's throughput
+ * up to it, which includes a fogged camera's transmittance. Which edges a
+ * shading point draws from: every mesh's where it moves or an area light
+ * moves, else the moving meshes' (so a fixed point seeing a fixed edge
  * against a moving far surface that does not emit, light bounced off a
- * moving wall past a fixed occluder, is left out). Not yet here: shading
- * points beyond the first bounce. A camera in a medium: the light
- * reaching the film from the shading point is attenuated by the medium in
- * between (camera_first_surface, path_transmittance). */
+ * moving wall past a fixed occluder, is left out). Not yet here: the
+ * delta lights' shadows beyond the camera's first surface. */
 #include <math.h>
 #include <stdatomic.h>
 #include <stdlib.h>
@@ -309,7 +310,11 @@ typedef struct boundary_job {
     int shadow_first, shadow_end;      /* the share of each pixel's shadow samples */
     const struct delta_light *delta;   /* the light delta_shadow_task works on */
     mat4 to_camera;
-    _Atomic uint64_t rays, nonfinite;
+    /* The scene as the shadow term's paths walk it: the same sampling, but
+     * gathering no light (no next-event estimation) and stopping at the
+     * last vertex that can still gather some (shadow_task). */
+    pbdr_scene carrier;
+    _Atomic uint64_t rays, nonfinite, dropped;
 } boundary_job;
 
 /* The parameter t of ray o + t d (d unit) where it passes closest to the
@@ -419,12 +424,13 @@ static void primary_task(void *user, size_t task, int thread)
 }
 
 /* The radiance arriving at a surface point from direction w (full walk,
- * counting the surface vertex as the path's first). */
-static vec3 incident_radiance(const pbdr_scene *sc, const medium *m, const surface_hit *x, vec3 w, rng *r,
+ * counting the surface vertex as the path's depth-th scattering event, so
+ * the walk keeps to what is left of max_depth). */
+static vec3 incident_radiance(const pbdr_scene *sc, const medium *m, const surface_hit *x, int depth, vec3 w, rng *r,
                               path_counters *cnt)
 {
     path_state st = path_state_camera(m, surface_offset(x, w), w, 0.f, INFINITY);
-    st.depth = 1;
+    st.depth = depth;
     st.prev_p = x->p;
     return path_walk(sc, &st, r, cnt, NULL, NULL);
 }
@@ -494,55 +500,192 @@ static void scatter_sliding(const surface_hit *h, vec3 d, vec3 g, uint64_t *nonf
     scatter_attached(h, vscale(n, vdot(d, g) / nd), nonfinite);
 }
 
-/* The first surface the camera ray cr meets past null surfaces (volpath),
- * and the medium the ray is in when it gets there. */
-static int camera_first_surface(const pbdr_scene *sc, const sensor *s, const camera_ray *cr, surface_hit *x,
-                                const medium **m, int *crossed, path_counters *cnt)
-{
-    int volumetric = sc->integrator.type == INTEGRATOR_VOLPATH;
-    vec3 o = cr->o;
-    float t0 = cr->tmin, tmax = cr->tmax;
-    *m = volumetric ? s->medium : NULL;
-    *crossed = 0;
-    for (int pass = 0; pass < 16; pass++) {
-        cnt->rays++;
-        if (!scene_intersect(sc, o, cr->d, t0, tmax, x))
-            return 0;
-        if (!volumetric || x->shape->bsdf->type != BSDF_NULL)
-            return 1;
-        if (x->shape->is_medium_transition)
-            *m = vdot(cr->d, x->ng) > 0.f ? x->shape->exterior : x->shape->interior;
-        *crossed = 1;
-        o = surface_offset(x, cr->d);
-        tmax = cr->tmax - vlen(vsub(o, cr->o));
-        t0 = 0.f;
-    }
-    return 0;
-}
-
-/* Shadows: at the first surface each camera sample meets, the boundary of
- * the light arriving there (eq. 20-21), one edge sample per camera sample.
+/* Shadows: at every surface vertex of a path from the camera, the boundary
+ * of the light arriving there (eq. 20-21), one edge sample per vertex.
  *
  * Over the far surface (attached, area measure) the discontinuity is where
  * the segment from x to the far point y grazes the edge's line:
  *     G = ((a - x) x (b - x)) . (y - x) / |y - x| = 0,
  * and it moves relative to that surface as a, b, x and y move (y at its
- * barycentrics, x sliding along the camera ray). With d = (y - x) / D,
- * D = |y - x|, p = a - x, q = b - x, m = p x q:
+ * barycentrics). With d = (y - x) / D, D = |y - x|, p = a - x, q = b - x,
+ * m = p x q:
  *     dG/da = q x d,  dG/db = d x p,  dG/dy = m / D,
  *     dG/dx = -(q x d + d x p + m / D)
  * (a common translation of all four moves nothing). The far side's D is
- * its ray's hit (infinite when it escapes: no y term). */
+ * its ray's hit (infinite when it escapes: no y term).
+ *
+ * The path carrying the vertices is walked as the interior pass walks
+ * (same sampling, its own seed); at a vertex x its throughput beta (the
+ * camera's medium and every BSDF sample before x, with Russian roulette's
+ * weights) multiplies the term, and x moves as the interior term moves it
+ * (adjoint/moving.h): the camera vertex and a vertex reached through a
+ * Dirac lobe slide along the ray that reached them, one reached by a
+ * non-Dirac BSDF sample or from a medium collision is attached to its
+ * triangle. Behind a Dirac chain with a moving vertex (a moving mirror) x
+ * would move with the chain: that part is left out and counted
+ * (moving_dropped). */
+typedef struct shadow_walk {
+    boundary_job *job;
+    vec3 A;              /* the camera sample's film adjoint times the share of samples */
+    uint64_t pixel, sample;
+    int vertices;        /* surface vertices taken so far (each has its own generator) */
+    int depth_at_sample; /* the walk's depth after its last BSDF sample */
+    int sliding;         /* the next vertex slides along its ray (camera ray or Dirac lobe) */
+    int chain_moves;     /* a vertex of the Dirac chain it slides behind moves */
+    path_counters *cnt;
+    uint64_t nonfinite, dropped;
+} shadow_walk;
+
+static void shadow_vertex(shadow_walk *sw, const surface_hit *xh, const path_state *st)
+{
+    boundary_job *job = sw->job;
+    const pbdr_scene *sc = job->sc;
+    const surface_hit x = *xh;
+    const bsdf *bx = x.shape->bsdf;
+    if (bx->type == BSDF_NULL || !bsdf_is_smooth(bx))
+        return;
+    /* The light arriving at x counts only where max_depth lets the path
+     * gather at x (the walk stops there otherwise). */
+    const int max_depth = sc->integrator.max_depth;
+    if (max_depth >= 0 && st->depth + 1 >= max_depth)
+        return;
+    if (sc->integrator.type == INTEGRATOR_DIRECT && st->depth > 0)
+        return; /* `direct` gathers light at the camera vertex only */
+    if (visblack(st->beta))
+        return;
+    rng r = rng_for_path(job->opt->seed ^ 0x243f6a8885a308d3ull, sw->pixel, (sw->sample << 20) | (uint64_t)sw->vertices);
+    /* A shading point that moves sees every mesh's edges move relative to
+     * it; a fixed one the moving meshes', and every mesh's against a moving
+     * light (the far surface moves). */
+    int x_moves = hit_moves(&x);
+    const edge_table *table = (x_moves || job->light_moves) && job->shadow_all.count ? &job->shadow_all : &job->shadow;
+    if (!table->count)
+        return;
+    /* A planar mesh's edges lie in the plane of its points: they shadow
+     * nothing there (bsdf_eval would give 0). */
+    size_t own = x.instance ? SIZE_MAX : (size_t)(x.shape - sc->shapes);
+    if (own >= sc->shape_count || !table->planar[own])
+        own = SIZE_MAX;
+    float u = rng_next(&r), pdf;
+    size_t pick = edge_table_pick(table, own, u, &u, &pdf);
+    if (pick == SIZE_MAX)
+        return;
+    const edge_ref *e = &table->items[pick];
+    const shape *sh = &sc->shapes[e->shape];
+    if (!mesh_edge_is_discontinuity(sh, e->edge, x.p))
+        return;
+    vec3 a, b;
+    mesh_edge_points(sh, e->edge, &a, &b);
+    vec3 P = vadd(a, vscale(vsub(b, a), u));
+    vec3 w = vsub(P, x.p);
+    float dist = vlen(w);
+    if (!(dist > 0.f))
+        return;
+    w = vscale(w, 1.f / dist);
+    vec3 wi = frame_to_local(&x.sh, vneg(st->d)), wo = frame_to_local(&x.sh, w);
+    vec3 f = bsdf_eval(bx, &x, wi, wo);
+    if (visblack(f))
+        return;
+    vec3 m = vcross(vsub(a, x.p), vsub(b, x.p));
+    float mlen = vlen(m);
+    if (!(mlen > 0.f))
+        return;
+    /* The side rays leave from the offset origin (surface_offset), which
+     * moves their crossing of the edge's line by about as much as the side
+     * offset: aimed from there, they straddle the edge (from x, at grazing
+     * angles, both could land on one side and the sample's jump would be
+     * lost). */
+    vec3 xo = surface_offset(&x, w), ws = vnormalize(vsub(P, xo));
+    vec3 ms = vcross(vsub(a, xo), vsub(b, xo));
+    float mslen = vlen(ms);
+    if (!(mslen > 0.f) || !visfinite(ws))
+        return;
+    vec3 off = vscale(ms, DIRECTION_SIDE_OFFSET / mslen);
+    vec3 wp = vnormalize(vadd(ws, off)), wm = vnormalize(vsub(ws, off));
+    int volumetric = sc->integrator.type == INTEGRATOR_VOLPATH;
+    const medium *med = volumetric ? st->m : NULL;
+    if (volumetric && x.shape->is_medium_transition)
+        med = vdot(w, x.ng) > 0.f ? x.shape->exterior : x.shape->interior;
+    rng r2 = r;
+    /* The far side only (see the header). */
+    path_counters *cnt = sw->cnt;
+    surface_hit yp, ym;
+    int side_p = side_seen(sc, &x, wp, sh, e->edge, &yp, cnt);
+    int side_m = side_seen(sc, &x, wm, sh, e->edge, &ym, cnt);
+    int depth = st->depth + 1;
+    vec3 hp = side_p == SIDE_NEAR ? v3s(0.f) : incident_radiance(sc, med, &x, depth, wp, &r, cnt);
+    vec3 hm = side_m == SIDE_NEAR ? v3s(0.f) : incident_radiance(sc, med, &x, depth, wm, &r2, cnt);
+    /* Arc length per unit of the edge parameter: |w x (b - a)| / dist;
+     * pdf of the point: (its edge's share of the total length) per unit parameter. */
+    float jac = vlen(vcross(w, vsub(b, a))) / dist;
+    float wgt = vdot(vmul(vmul(sw->A, st->beta), f), vsub(hp, hm)) * jac / (pdf * mlen);
+    if (!isfinite(wgt)) {
+        sw->nonfinite++;
+        return;
+    }
+    if (wgt == 0.f)
+        return;
+    if (sh->grad_positions)
+        scatter_edge(sh, e->edge, x.p, w, wgt, &sw->nonfinite);
+    /* The far point: the side whose ray does not meet the edge's faces. */
+    const surface_hit *y = side_p == SIDE_FAR ? &yp : side_m == SIDE_FAR ? &ym : NULL;
+    float D = y ? vlen(vsub(y->p, x.p)) : INFINITY;
+    vec3 m_D = D > 0.f && isfinite(D) ? vscale(m, 1.f / D) : v3s(0.f);
+    if (y && hit_moves(y))
+        scatter_attached(y, vscale(m_D, wgt), &sw->nonfinite);
+    if (x_moves) {
+        vec3 gx = vscale(vadd(vadd(vcross(vsub(b, x.p), w), vcross(w, vsub(a, x.p))), m_D), -wgt);
+        if (!sw->sliding)
+            scatter_attached(&x, gx, &sw->nonfinite);
+        else if (!sw->chain_moves)
+            scatter_sliding(&x, st->d, gx, &sw->nonfinite);
+        else
+            sw->dropped++;
+    }
+}
+
+static void shadow_segment_end(void *user, const surface_hit *hit, const path_state *st)
+{
+    shadow_walk *sw = user;
+    if (st->depth != sw->depth_at_sample) { /* a medium collision since: the vertex is attached */
+        sw->sliding = 0;
+        sw->chain_moves = 0;
+        sw->depth_at_sample = st->depth;
+    }
+    if (!hit || sw->vertices >= (1 << 20))
+        return;
+    shadow_vertex(sw, hit, st);
+    sw->vertices++;
+}
+
+static void shadow_bsdf_sampled(void *user, const bsdf *b, const surface_hit *hit, vec3 wi, const bsdf_sample *bs,
+                                const path_state *next)
+{
+    shadow_walk *sw = user;
+    (void)b, (void)wi;
+    if (bs->delta == BSDF_SAMPLE_NULL)
+        return; /* straight through: the ray and what slides along it stay */
+    if (bs->delta) {
+        sw->sliding = 1;
+        sw->chain_moves |= hit_moves(hit);
+    } else {
+        sw->sliding = 0;
+        sw->chain_moves = 0;
+    }
+    sw->depth_at_sample = next->depth;
+}
+
 static void shadow_task(void *user, size_t tile, int thread)
 {
     boundary_job *job = user;
     const sensor *s = job->fa->s;
     const pbdr_scene *sc = job->sc;
     path_counters cnt = {0};
-    uint64_t nonfinite = 0;
+    uint64_t nonfinite = 0, dropped = 0;
     int x0, y0, x1, y1;
     film_tile_bounds(&job->fa->lay, tile, &x0, &y0, &x1, &y1);
     float film_scale = (float)job->fa->spp / (float)job->shadow_spp;
+    const medium *camera_medium = sc->integrator.type == INTEGRATOR_VOLPATH ? s->medium : NULL;
     for (int py = y0; py < y1; py++)
         for (int px = x0; px < x1; px++) {
             uint64_t pixel = film_pixel_index(s, px, py);
@@ -553,109 +696,19 @@ static void shadow_task(void *user, size_t tile, int thread)
                 if (visblack(A))
                     continue;
                 camera_ray cr = camera_generate_ray(s, fx, fy);
-                surface_hit x;
-                const medium *med_x;
-                int crossed;
-                if (!camera_first_surface(sc, s, &cr, &x, &med_x, &crossed, &cnt))
-                    continue;
-                const bsdf *bx = x.shape->bsdf;
-                if (!bsdf_is_smooth(bx))
-                    continue;
-                /* A shading point that moves sees every mesh's edges move
-                 * relative to it; a fixed one the moving meshes', and every
-                 * mesh's against a moving light (the far surface moves). */
-                int x_moves = hit_moves(&x);
-                const edge_table *table =
-                    (x_moves || job->light_moves) && job->shadow_all.count ? &job->shadow_all : &job->shadow;
-                if (!table->count)
-                    continue;
-                /* A planar mesh's edges lie in the plane of its points:
-                 * they shadow nothing there (bsdf_eval would give 0). */
-                size_t own = x.instance ? SIZE_MAX : (size_t)(x.shape - sc->shapes);
-                if (own >= sc->shape_count || !table->planar[own])
-                    own = SIZE_MAX;
-                float u = rng_next(&r), pdf;
-                size_t pick = edge_table_pick(table, own, u, &u, &pdf);
-                if (pick == SIZE_MAX)
-                    continue;
-                const edge_ref *e = &table->items[pick];
-                const shape *sh = &sc->shapes[e->shape];
-                if (!mesh_edge_is_discontinuity(sh, e->edge, x.p))
-                    continue;
-                vec3 a, b;
-                mesh_edge_points(sh, e->edge, &a, &b);
-                vec3 P = vadd(a, vscale(vsub(b, a), u));
-                vec3 w = vsub(P, x.p);
-                float dist = vlen(w);
-                if (!(dist > 0.f))
-                    continue;
-                w = vscale(w, 1.f / dist);
-                vec3 wi = frame_to_local(&x.sh, vneg(cr.d)), wo = frame_to_local(&x.sh, w);
-                vec3 f = bsdf_eval(bx, &x, wi, wo);
-                if (visblack(f))
-                    continue;
-                vec3 m = vcross(vsub(a, x.p), vsub(b, x.p));
-                float mlen = vlen(m);
-                if (!(mlen > 0.f))
-                    continue;
-                /* The side rays leave from the offset origin (surface_offset),
-                 * which moves their crossing of the edge's line by about as
-                 * much as the side offset: aimed from there, they straddle
-                 * the edge (from x, at grazing angles, both could land on
-                 * one side and the sample's jump would be lost). */
-                vec3 xo = surface_offset(&x, w), ws = vnormalize(vsub(P, xo));
-                vec3 ms = vcross(vsub(a, xo), vsub(b, xo));
-                float mslen = vlen(ms);
-                if (!(mslen > 0.f) || !visfinite(ws))
-                    continue;
-                vec3 off = vscale(ms, DIRECTION_SIDE_OFFSET / mslen);
-                vec3 wp = vnormalize(vadd(ws, off)), wm = vnormalize(vsub(ws, off));
-                const medium *med = med_x;
-                if (x.shape->is_medium_transition)
-                    med = vdot(w, x.ng) > 0.f ? x.shape->exterior : x.shape->interior;
-                /* The camera's medium (and any it crossed) between the
-                 * camera and x: the shading point's light reaches the film
-                 * through it, as for the delta lights' term. */
-                vec3 T = v3s(1.f);
-                if (s->medium || crossed) {
-                    vec3 o = vmadd(cr.o, cr.d, cr.tmin);
-                    T = path_transmittance(sc, s->medium, o, cr.d, vlen(vsub(x.p, o)), &r, &cnt);
-                    if (visblack(T))
-                        continue;
-                }
-                rng r2 = r;
-                /* The far side only (see the header). */
-                surface_hit yp, ym;
-                int side_p = side_seen(sc, &x, wp, sh, e->edge, &yp, &cnt);
-                int side_m = side_seen(sc, &x, wm, sh, e->edge, &ym, &cnt);
-                vec3 hp = side_p == SIDE_NEAR ? v3s(0.f) : incident_radiance(sc, med, &x, wp, &r, &cnt);
-                vec3 hm = side_m == SIDE_NEAR ? v3s(0.f) : incident_radiance(sc, med, &x, wm, &r2, &cnt);
-                /* Arc length per unit of the edge parameter: |w x (b - a)| / dist;
-                 * pdf of the point: (its edge's share of the total length) per unit parameter. */
-                float jac = vlen(vcross(w, vsub(b, a))) / dist;
-                float wgt = vdot(vmul(vmul(A, T), f), vsub(hp, hm)) * film_scale * jac / (pdf * mlen);
-                if (!isfinite(wgt)) {
-                    nonfinite++;
-                    continue;
-                }
-                if (wgt == 0.f)
-                    continue;
-                if (sh->grad_positions)
-                    scatter_edge(sh, e->edge, x.p, w, wgt, &nonfinite);
-                /* The far point: the side whose ray does not meet the edge's faces. */
-                const surface_hit *y = side_p == SIDE_FAR ? &yp : side_m == SIDE_FAR ? &ym : NULL;
-                float D = y ? vlen(vsub(y->p, x.p)) : INFINITY;
-                vec3 m_D = D > 0.f && isfinite(D) ? vscale(m, 1.f / D) : v3s(0.f);
-                if (y && hit_moves(y))
-                    scatter_attached(y, vscale(m_D, wgt), &nonfinite);
-                if (x_moves) {
-                    vec3 gx = vadd(vadd(vcross(vsub(b, x.p), w), vcross(w, vsub(a, x.p))), m_D);
-                    scatter_sliding(&x, cr.d, vscale(gx, -wgt), &nonfinite);
-                }
+                shadow_walk sw = {.job = job, .A = vscale(A, film_scale), .pixel = pixel, .sample = (uint64_t)k,
+                                  .sliding = 1, .cnt = &cnt};
+                path_events ev = {.user = &sw, .segment_end = shadow_segment_end,
+                                  .bsdf_sampled = shadow_bsdf_sampled};
+                path_state st = path_state_camera(camera_medium, cr.o, cr.d, cr.tmin, cr.tmax);
+                path_walk(&job->carrier, &st, &r, &cnt, &ev, NULL);
+                nonfinite += sw.nonfinite;
+                dropped += sw.dropped;
             }
         }
     atomic_fetch_add(&job->rays, cnt.rays + cnt.shadow_rays);
     atomic_fetch_add(&job->nonfinite, nonfinite);
+    atomic_fetch_add(&job->dropped, dropped);
     (void)thread;
 }
 
@@ -915,6 +968,16 @@ pbdr_status boundary_render(pbdr_context *ctx, const pbdr_scene *sc, const adjoi
         st = shadow_table(ctx, sc, 1, &job.shadow_all);
     if (st == PBDR_OK && (job.shadow.count || job.shadow_all.count)) {
         job.shadow_spp = spp;
+        /* The carrier walk finds the same vertices as the interior pass's
+         * paths (same BSDF sampling and Russian roulette), but its light is
+         * not used: no emitter samples, and no segment past the last vertex
+         * whose light may count (depth + 1 < max_depth, shadow_vertex). */
+        memcpy(&job.carrier, sc, sizeof *sc);
+        job.carrier.integrator.emitter_samples = 0;
+        if (sc->integrator.type == INTEGRATOR_DIRECT)
+            job.carrier.integrator.max_depth = 1;
+        else if (sc->integrator.max_depth > 0)
+            job.carrier.integrator.max_depth = sc->integrator.max_depth - 1;
         job.shadow_first = (int)((int64_t)spp * first / fa->spp);
         job.shadow_end = (int)((int64_t)spp * (first + count) / fa->spp);
         st = parallel_for(ctx, ctx->threads, (size_t)fa->lay.tiles_x * fa->lay.tiles_y, shadow_task, &job);
@@ -931,5 +994,6 @@ pbdr_status boundary_render(pbdr_context *ctx, const pbdr_scene *sc, const adjoi
     stats->seconds = (double)(t1.tv_sec - t0.tv_sec) + 1e-9 * (double)(t1.tv_nsec - t0.tv_nsec);
     stats->rays = atomic_load(&job.rays);
     stats->nonfinite = atomic_load(&job.nonfinite);
+    stats->dropped = atomic_load(&job.dropped);
     return st;
 }

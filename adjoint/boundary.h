@@ -13,10 +13,12 @@ typedef struct boundary_stats {
     uint64_t rays;
     uint64_t nonfinite;
     uint64_t primary_samples, shadow_samples, delta_samples; /* delta: point and directional lights */
+    uint64_t dropped;    /* shadow terms' shading-point motion behind a moving Dirac chain, left out */
 } boundary_stats;
 
-/* Adds the primary-visibility and first-bounce shadow boundary terms (the
- * shadows of point and directional lights included) into
+/* Adds the primary-visibility and shadow boundary terms (at every surface
+ * vertex of a path; the shadows of point and directional lights at the
+ * camera's first surface) into
  * the gradients of every mesh whose vertex_positions gradient is enabled.
  * fa: the interior pass's film adjoint (its weight sums normalise both).
  * [first, first + count) of the interior pass's fa->spp samples: the same

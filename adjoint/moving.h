@@ -70,10 +70,11 @@
  * through Dirac chains from it: not yet done); over the attached far
  * surface for a BSDF or light sample, i.e. across an edge the side that is
  * the edge's own faces carries nothing and the far side moves relative to
- * its own surface, seen from a shading point that itself moves (done: the
- * first bounce, with the edge's, the shading point's and the far surface's
- * motion, every mesh's edges where the shading point or a light moves; not
- * yet: later bounces).
+ * its own surface, seen from a shading point that itself moves (done: at
+ * every surface vertex of a path, with the edge's, the shading point's and
+ * the far surface's motion, every mesh's edges where the shading point or a
+ * light moves; a shading point behind a moving Dirac chain leaves its own
+ * motion out, counted in moving_dropped).
  *
  * Tape-free: the last MOVING_WINDOW vertices of a path are kept (constant
  * memory, 16 x ~230 bytes). A factor's gradient with respect to its

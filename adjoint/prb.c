@@ -781,7 +781,7 @@ pbdr_status adjoint_render(pbdr_context *ctx, pbdr_scene *sc, const adjoint_opti
         stats->rays = atomic_load(&job.rays) + bs.rays;
         stats->nonfinite = atomic_load(&job.nonfinite) + bs.nonfinite;
         stats->boundary_seconds = bs.seconds;
-        stats->moving_dropped = atomic_load(&job.moving_dropped);
+        stats->moving_dropped = atomic_load(&job.moving_dropped) + bs.dropped;
     }
     return st;
 }

@@ -703,6 +703,7 @@ typedef struct bounded_check {
     float h;
     int off_seeds;     /* passes without the boundary term */
     double off_missing; /* it must miss at least this fraction of the finite difference */
+    double max_tolerance; /* the most the noise bound may be, relative (0: 10 %) */
 } bounded_check;
 
 static void check_motion_bounded(pbdr_context *ctx, pbdr_scene *sc, const char *name, motion m, const image *w,
@@ -734,7 +735,7 @@ static void check_motion_bounded(pbdr_context *ctx, pbdr_scene *sc, const char *
     adjoint_options o = {.sensor = 0, .spp = c.spp, .boundary_spp = c.boundary_spp};
     grad_estimate fd = grad_fd_along(ctx, sc, p, e, weight, c.h, w, c.fd_spp, c.fd_seeds, 100);
     grad_estimate prb = grad_adjoint_along(ctx, sc, p, e, weight, w, o, c.seeds, 200000);
-    grad_check(what, "prb", prb, "fd", fd, 0.03, 0.10);
+    grad_check(what, "prb", prb, "fd", fd, 0.03, c.max_tolerance > 0 ? c.max_tolerance : 0.10);
     o.no_boundary = 1;
     grad_estimate off = grad_adjoint_along(ctx, sc, p, e, weight, w, o, c.off_seeds, 300000);
     double miss = fabs(off.mean - fd.mean), noise = 4.0 * sqrt(off.sem * off.sem + fd.sem * fd.sem);
@@ -832,6 +833,102 @@ TEST(boundary_receiver_lifted_under_a_fixed_cube)
     bounded_check c = {.spp = 4, .boundary_spp = 256, .seeds = 16, .fd_spp = 256, .fd_seeds = 10, .h = 0.03f,
                        .off_seeds = 4, .off_missing = 0.5};
     check_motion_bounded(ctx, sc, "floor.vertex_positions", MOVE_LIFT, &w, c, "floor lifted under a fixed cube");
+    image_free(&w);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
+
+/* A shadow seen only in a mirror (issue 16 item 2): the camera looks down
+ * at a mirror that fills its view and sees, reflected, a ceiling lit from
+ * below by a light to the side, and on it the soft shadow of a blocker that
+ * neither the camera nor the mirror shows. The mirror vertex is a Dirac
+ * one: the shadow's boundary term lives at the path's second vertex, the
+ * ceiling point (sliding along the reflected ray). Without it the
+ * derivative is lost entirely (the blocker is black and unseen: no
+ * interior term). */
+TEST(boundary_shadow_seen_in_a_mirror)
+{
+    pbdr_context *ctx = test_context(0);
+    pbdr_scene *sc = grad_load_scene(ctx,
+        "<scene version='3.0.0'>"
+        "<integrator type='path'><integer name='max_depth' value='3'/></integrator>"
+        "<sensor type='perspective'><float name='fov' value='20'/>"
+        " <transform name='to_world'><lookat origin='0,1.2,-1.2' target='0,0,0' up='0,1,0'/></transform>"
+        " <film type='hdrfilm'><integer name='width' value='20'/><integer name='height' value='16'/>"
+        "  <rfilter type='box'/></film></sensor>"
+        "<shape type='rectangle' id='mirror'>"
+        " <transform name='to_world'><scale x='0.9' y='1.0'/><rotate x='1' angle='-90'/><translate value='0,0,0.05'/>"
+        " </transform><bsdf type='conductor'/></shape>"
+        "<shape type='rectangle' id='ceiling'>"
+        " <transform name='to_world'><scale value='3'/><rotate x='1' angle='90'/><translate value='0,2,2'/></transform>"
+        " <bsdf type='diffuse'><rgb name='reflectance' value='0.7'/></bsdf></shape>"
+        "<shape type='rectangle' id='light'>"
+        " <transform name='to_world'><scale value='0.3'/><rotate x='1' angle='-90'/><translate value='2,0.3,2.2'/>"
+        " </transform><emitter type='area'><rgb name='radiance' value='30'/></emitter></shape>"
+        "<shape type='cube' id='blocker'>"
+        " <transform name='to_world'><scale value='0.15'/><rotate y='1' angle='30'/><translate value='1.2,1.1,2.2'/>"
+        " </transform><bsdf type='diffuse'><rgb name='reflectance' value='0'/></bsdf></shape>"
+        "</scene>");
+    check_unseen(ctx, sc, "blocker.vertex_positions");
+    image w = smooth_weighting(ctx, sc);
+    /* h = 0.02: the image is curved enough in the blocker's position that
+     * central differences with h = 0.04 fall 2.7 % short (Richardson from
+     * 0.02 and 0.04 lands on the adjoint's value). */
+    bounded_check c = {.spp = 4, .boundary_spp = 256, .seeds = 8, .fd_spp = 512, .fd_seeds = 8, .h = 0.02f,
+                       .off_seeds = 2, .off_missing = 0.9};
+    check_motion_bounded(ctx, sc, "blocker.vertex_positions", MOVE_TRANSLATE, &w, c, "shadow seen in a mirror");
+    /* The ceiling lowered towards the blocker instead: its points, seen
+     * behind the fixed mirror, slide along the reflected rays, and the
+     * blocker's edges move relative to them (the receiver's own shading
+     * changes too: the interior term). */
+    c = (bounded_check){.spp = 4, .boundary_spp = 384, .seeds = 24, .fd_spp = 1536, .fd_seeds = 8, .h = 0.02f,
+                        .off_seeds = 2, .off_missing = 0.3};
+    check_motion_bounded(ctx, sc, "ceiling.vertex_positions", MOVE_LIFT, &w, c, "ceiling seen in a mirror, lifted");
+    image_free(&w);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
+
+/* A penumbra lighting a wall indirectly (issue 16 item 2): the camera sees
+ * only a wall, lit by a light above and by the floor in front of it, on
+ * which an unseen blocker casts its shadow. The blocker hides nothing lit
+ * from the wall, so its motion reaches the image through the shadow on the
+ * floor alone: a boundary term at the paths' second vertex, a floor point
+ * attached to its triangle (reached by a diffuse sample). A term at the
+ * camera's first surface only gets none of it, nor does the interior term. */
+TEST(boundary_penumbra_lighting_a_wall_indirectly)
+{
+    pbdr_context *ctx = test_context(0);
+    pbdr_scene *sc = grad_load_scene(ctx,
+        "<scene version='3.0.0'>"
+        "<integrator type='path'><integer name='max_depth' value='3'/></integrator>"
+        "<sensor type='perspective'><float name='fov' value='30'/>"
+        " <transform name='to_world'><lookat origin='1.8,1,0' target='2,1,0' up='0,1,0'/></transform>"
+        " <film type='hdrfilm'><integer name='width' value='12'/><integer name='height' value='12'/>"
+        "  <rfilter type='box'/></film></sensor>"
+        "<shape type='rectangle' id='floor'>"
+        " <transform name='to_world'><scale value='2'/><rotate x='1' angle='-90'/></transform>"
+        " <bsdf type='diffuse'><rgb name='reflectance' value='0.8'/></bsdf></shape>"
+        "<shape type='rectangle' id='wall'>"
+        " <transform name='to_world'><scale value='2'/><rotate y='1' angle='-90'/><translate value='2,1,0'/></transform>"
+        " <bsdf type='diffuse'><rgb name='reflectance' value='0.8'/></bsdf></shape>"
+        "<shape type='rectangle' id='light'>"
+        " <transform name='to_world'><scale value='0.6'/><rotate x='1' angle='90'/><translate value='1.7,2.5,0'/>"
+        " </transform><emitter type='area'><rgb name='radiance' value='8'/></emitter></shape>"
+        "<shape type='cube' id='blocker'>"
+        " <transform name='to_world'><scale value='0.25'/><rotate y='1' angle='30'/><translate value='1.15,1.05,0'/>"
+        " </transform><bsdf type='diffuse'><rgb name='reflectance' value='0'/></bsdf></shape>"
+        "</scene>");
+    check_unseen(ctx, sc, "blocker.vertex_positions");
+    image w = region_weighting(ctx, sc, 0, 0, 12, 12); /* every pixel sees about the same: no signs */
+    /* The floor's penumbra covers a small part of what the wall sees, and
+     * each path takes one edge sample there: noisier than a first-bounce
+     * shadow at equal samples, so the bound on the noise is 12.5 % (4
+     * standard errors of both sides plus 3 %; the means agree to 1 % at
+     * these counts). */
+    bounded_check c = {.spp = 4, .boundary_spp = 1024, .seeds = 16, .fd_spp = 2048, .fd_seeds = 8, .h = 0.05f,
+                       .off_seeds = 2, .off_missing = 0.9, .max_tolerance = 0.125};
+    check_motion_bounded(ctx, sc, "blocker.vertex_positions", MOVE_TRANSLATE, &w, c, "penumbra lighting a wall");
     image_free(&w);
     pbdr_scene_release(sc);
     pbdr_context_release(ctx);
