@@ -46,8 +46,10 @@
  * shading point draws from: every mesh's where it moves or an area light
  * moves, else the moving meshes' (so a fixed point seeing a fixed edge
  * against a moving far surface that does not emit, light bounced off a
- * moving wall past a fixed occluder, is left out). Not yet here: the
- * delta lights' shadows beyond the camera's first surface. */
+ * moving wall past a fixed occluder, is left out). Inside media the term is
+ * taken at every real scattering event too (shadow_edge_sample). Not yet
+ * here: the delta lights' shadows beyond the camera's first surface and in
+ * fog. */
 #include <math.h>
 #include <stdatomic.h>
 #include <stdlib.h>
@@ -423,28 +425,86 @@ static void primary_task(void *user, size_t task, int thread)
     (void)thread;
 }
 
-/* The radiance arriving at a surface point from direction w (full walk,
- * counting the surface vertex as the path's depth-th scattering event, so
- * the walk keeps to what is left of max_depth). */
-static vec3 incident_radiance(const pbdr_scene *sc, const medium *m, const surface_hit *x, int depth, vec3 w, rng *r,
+/* The radiance arriving at x from direction w along the ray from o (x
+ * itself, or off its surface: full walk, counting x as the path's
+ * depth-th scattering event, so the walk keeps to what is left of
+ * max_depth). */
+static vec3 incident_radiance(const pbdr_scene *sc, const medium *m, vec3 x, vec3 o, int depth, vec3 w, rng *r,
                               path_counters *cnt)
 {
-    path_state st = path_state_camera(m, surface_offset(x, w), w, 0.f, INFINITY);
+    path_state st = path_state_camera(m, o, w, 0.f, INFINITY);
     st.depth = depth;
-    st.prev_p = x->p;
+    st.prev_p = x;
     return path_walk(sc, &st, r, cnt, NULL, NULL);
 }
 
-/* What the ray from x along w meets first past null surfaces (volpath):
+/* The part of that radiance gathered before the ray, unscattered, reaches
+ * its first surface past null ones (volpath): what a medium in between
+ * in-scatters (and all that follows a collision there). On a side of an
+ * edge whose ray meets the edge's own face, that surface's light moves
+ * with the edge (the interior term's), but the medium's in front of it
+ * does not: it belongs to the jump. The walk's listener sums what the walk
+ * gathers (every contribution is reported) until that surface is met. */
+typedef struct before_surface {
+    vec3 L;
+    int straight; /* no collision yet: still on the side ray's line */
+    int stopped;  /* the line reached its first surface: nothing more counts */
+} before_surface;
+
+static void before_emission(void *user, const emitter *e, const surface_hit *hit, vec3 d, vec3 weight, vec3 le)
+{
+    before_surface *b = user;
+    (void)e, (void)hit, (void)d;
+    if (!b->stopped)
+        b->L = vadd(b->L, vmul(weight, le));
+}
+
+static void before_nee(void *user, const nee_record *rec)
+{
+    before_surface *b = user;
+    if (!b->stopped)
+        b->L = vadd(b->L, rec->contrib);
+}
+
+static void before_segment_end(void *user, const surface_hit *hit, const path_state *st)
+{
+    before_surface *b = user;
+    (void)st;
+    if (b->straight && hit && hit->shape->bsdf->type != BSDF_NULL)
+        b->stopped = 1;
+}
+
+static void before_flight(void *user, const medium *m, vec3 o, vec3 d, float t, int scattered)
+{
+    before_surface *b = user;
+    (void)m, (void)o, (void)d, (void)t;
+    if (scattered)
+        b->straight = 0;
+}
+
+static vec3 incident_radiance_before_surface(const pbdr_scene *sc, const medium *m, vec3 x, vec3 o, int depth,
+                                             vec3 w, rng *r, path_counters *cnt)
+{
+    before_surface b = {.L = v3s(0.f), .straight = 1};
+    medium_events mev = {.user = &b, .flight = before_flight};
+    path_events ev = {.user = &b, .emission = before_emission, .nee = before_nee, .segment_end = before_segment_end,
+                      .flight = &mev};
+    path_state st = path_state_camera(m, o, w, 0.f, INFINITY);
+    st.depth = depth;
+    st.prev_p = x;
+    path_walk(sc, &st, r, cnt, &ev, NULL);
+    return b.L;
+}
+
+/* What the ray from o along w meets first past null surfaces (volpath):
  * one of edge k's own faces (SIDE_NEAR: that side of the discontinuity is
  * the edge's own, attached, surface), another surface *y (SIDE_FAR), or
  * nothing (SIDE_ESCAPED). */
 enum { SIDE_NEAR, SIDE_FAR, SIDE_ESCAPED };
 
-static int side_seen(const pbdr_scene *sc, const surface_hit *x, vec3 w, const shape *s, uint32_t k, surface_hit *y,
+static int side_seen(const pbdr_scene *sc, vec3 o, vec3 w, const shape *s, uint32_t k, surface_hit *y,
                      path_counters *cnt)
 {
-    vec3 o = surface_offset(x, w);
     for (int pass = 0; pass < 16; pass++) {
         cnt->rays++;
         if (!scene_intersect(sc, o, w, 0.f, INFINITY, y))
@@ -523,12 +583,24 @@ static void scatter_sliding(const surface_hit *h, vec3 d, vec3 g, uint64_t *nonf
  * non-Dirac BSDF sample or from a medium collision is attached to its
  * triangle. Behind a Dirac chain with a moving vertex (a moving mirror) x
  * would move with the chain: that part is left out and counted
- * (moving_dropped). */
+ * (moving_dropped).
+ *
+ * Inside a medium (issue 16 item 3, Zhang et al. 2019's in-scattering
+ * boundary term), at each real collision p of the path: the light p
+ * in-scatters is the phase function's integral over directions of the
+ * radiance arriving there, which jumps across the curves that occluders'
+ * edges make on p's sphere of directions (light shafts). The term is the
+ * surface one with the phase function in place of the BSDF and its cosine,
+ * and the side walks start at p in its medium (so both sides carry the
+ * medium's transmittance and in-scattering); p is a fixed point (the
+ * interior term holds medium collisions fixed), so only the edge and the far
+ * surface move. */
 typedef struct shadow_walk {
     boundary_job *job;
+    const path_state *st; /* the carrier walk's state (updated in place by the walker) */
     vec3 A;              /* the camera sample's film adjoint times the share of samples */
     uint64_t pixel, sample;
-    int vertices;        /* surface vertices taken so far (each has its own generator) */
+    int vertices;        /* vertices taken so far (each has its own generator) */
     int depth_at_sample; /* the walk's depth after its last BSDF sample */
     int sliding;         /* the next vertex slides along its ray (camera ray or Dirac lobe) */
     int chain_moves;     /* a vertex of the Dirac chain it slides behind moves */
@@ -536,13 +608,17 @@ typedef struct shadow_walk {
     uint64_t nonfinite, dropped;
 } shadow_walk;
 
-static void shadow_vertex(shadow_walk *sw, const surface_hit *xh, const path_state *st)
+/* One edge sample for the light arriving at a path vertex: a surface point
+ * (xh) or a medium collision at p in medium m (xh NULL), which the path
+ * reached along st->d with throughput beta at depth st->depth (before the
+ * vertex). */
+static void shadow_edge_sample(shadow_walk *sw, const surface_hit *xh, vec3 p, const medium *m, vec3 beta,
+                               const path_state *st)
 {
     boundary_job *job = sw->job;
     const pbdr_scene *sc = job->sc;
-    const surface_hit x = *xh;
-    const bsdf *bx = x.shape->bsdf;
-    if (bx->type == BSDF_NULL || !bsdf_is_smooth(bx))
+    const bsdf *bx = xh ? xh->shape->bsdf : NULL;
+    if (bx && (bx->type == BSDF_NULL || !bsdf_is_smooth(bx)))
         return;
     /* The light arriving at x counts only where max_depth lets the path
      * gather at x (the walk stops there otherwise). */
@@ -551,19 +627,19 @@ static void shadow_vertex(shadow_walk *sw, const surface_hit *xh, const path_sta
         return;
     if (sc->integrator.type == INTEGRATOR_DIRECT && st->depth > 0)
         return; /* `direct` gathers light at the camera vertex only */
-    if (visblack(st->beta))
+    if (visblack(beta))
         return;
-    rng r = rng_for_path(job->opt->seed ^ 0x243f6a8885a308d3ull, sw->pixel, (sw->sample << 20) | (uint64_t)sw->vertices);
+    rng r = rng_for_path(job->opt->seed ^ 0x5be0cd19137e2179ull, sw->pixel, (sw->sample << 20) | (uint64_t)sw->vertices);
     /* A shading point that moves sees every mesh's edges move relative to
      * it; a fixed one the moving meshes', and every mesh's against a moving
      * light (the far surface moves). */
-    int x_moves = hit_moves(&x);
+    int x_moves = xh && hit_moves(xh);
     const edge_table *table = (x_moves || job->light_moves) && job->shadow_all.count ? &job->shadow_all : &job->shadow;
     if (!table->count)
         return;
     /* A planar mesh's edges lie in the plane of its points: they shadow
      * nothing there (bsdf_eval would give 0). */
-    size_t own = x.instance ? SIZE_MAX : (size_t)(x.shape - sc->shapes);
+    size_t own = !xh || xh->instance ? SIZE_MAX : (size_t)(xh->shape - sc->shapes);
     if (own >= sc->shape_count || !table->planar[own])
         own = SIZE_MAX;
     float u = rng_next(&r), pdf;
@@ -572,22 +648,25 @@ static void shadow_vertex(shadow_walk *sw, const surface_hit *xh, const path_sta
         return;
     const edge_ref *e = &table->items[pick];
     const shape *sh = &sc->shapes[e->shape];
-    if (!mesh_edge_is_discontinuity(sh, e->edge, x.p))
+    if (!mesh_edge_is_discontinuity(sh, e->edge, p))
         return;
     vec3 a, b;
     mesh_edge_points(sh, e->edge, &a, &b);
     vec3 P = vadd(a, vscale(vsub(b, a), u));
-    vec3 w = vsub(P, x.p);
+    vec3 w = vsub(P, p);
     float dist = vlen(w);
     if (!(dist > 0.f))
         return;
     w = vscale(w, 1.f / dist);
-    vec3 wi = frame_to_local(&x.sh, vneg(st->d)), wo = frame_to_local(&x.sh, w);
-    vec3 f = bsdf_eval(bx, &x, wi, wo);
+    vec3 f;
+    if (xh)
+        f = bsdf_eval(bx, xh, frame_to_local(&xh->sh, vneg(st->d)), frame_to_local(&xh->sh, w));
+    else
+        f = v3s(phase_eval(&m->phase, st->d, w));
     if (visblack(f))
         return;
-    vec3 m = vcross(vsub(a, x.p), vsub(b, x.p));
-    float mlen = vlen(m);
+    vec3 mv = vcross(vsub(a, p), vsub(b, p));
+    float mlen = vlen(mv);
     if (!(mlen > 0.f))
         return;
     /* The side rays leave from the offset origin (surface_offset), which
@@ -595,7 +674,7 @@ static void shadow_vertex(shadow_walk *sw, const surface_hit *xh, const path_sta
      * offset: aimed from there, they straddle the edge (from x, at grazing
      * angles, both could land on one side and the sample's jump would be
      * lost). */
-    vec3 xo = surface_offset(&x, w), ws = vnormalize(vsub(P, xo));
+    vec3 xo = xh ? surface_offset(xh, w) : p, ws = vnormalize(vsub(P, xo));
     vec3 ms = vcross(vsub(a, xo), vsub(b, xo));
     float mslen = vlen(ms);
     if (!(mslen > 0.f) || !visfinite(ws))
@@ -603,22 +682,30 @@ static void shadow_vertex(shadow_walk *sw, const surface_hit *xh, const path_sta
     vec3 off = vscale(ms, DIRECTION_SIDE_OFFSET / mslen);
     vec3 wp = vnormalize(vadd(ws, off)), wm = vnormalize(vsub(ws, off));
     int volumetric = sc->integrator.type == INTEGRATOR_VOLPATH;
-    const medium *med = volumetric ? st->m : NULL;
-    if (volumetric && x.shape->is_medium_transition)
-        med = vdot(w, x.ng) > 0.f ? x.shape->exterior : x.shape->interior;
+    const medium *med = m;
+    if (xh && volumetric && xh->shape->is_medium_transition)
+        med = vdot(w, xh->ng) > 0.f ? xh->shape->exterior : xh->shape->interior;
+    vec3 op = xh ? surface_offset(xh, wp) : p, om = xh ? surface_offset(xh, wm) : p;
     rng r2 = r;
     /* The far side only (see the header). */
     path_counters *cnt = sw->cnt;
     surface_hit yp, ym;
-    int side_p = side_seen(sc, &x, wp, sh, e->edge, &yp, cnt);
-    int side_m = side_seen(sc, &x, wm, sh, e->edge, &ym, cnt);
+    int side_p = side_seen(sc, op, wp, sh, e->edge, &yp, cnt);
+    int side_m = side_seen(sc, om, wm, sh, e->edge, &ym, cnt);
     int depth = st->depth + 1;
-    vec3 hp = side_p == SIDE_NEAR ? v3s(0.f) : incident_radiance(sc, med, &x, depth, wp, &r, cnt);
-    vec3 hm = side_m == SIDE_NEAR ? v3s(0.f) : incident_radiance(sc, med, &x, depth, wm, &r2, cnt);
+    /* A near side keeps what a medium in front of the edge's face sends
+     * (incident_radiance_before_surface); without media that is nothing. */
+    int media = volumetric && sc->medium_count > 0;
+    vec3 hp = side_p != SIDE_NEAR ? incident_radiance(sc, med, p, op, depth, wp, &r, cnt)
+              : media             ? incident_radiance_before_surface(sc, med, p, op, depth, wp, &r, cnt)
+                                  : v3s(0.f);
+    vec3 hm = side_m != SIDE_NEAR ? incident_radiance(sc, med, p, om, depth, wm, &r2, cnt)
+              : media             ? incident_radiance_before_surface(sc, med, p, om, depth, wm, &r2, cnt)
+                                  : v3s(0.f);
     /* Arc length per unit of the edge parameter: |w x (b - a)| / dist;
      * pdf of the point: (its edge's share of the total length) per unit parameter. */
     float jac = vlen(vcross(w, vsub(b, a))) / dist;
-    float wgt = vdot(vmul(vmul(sw->A, st->beta), f), vsub(hp, hm)) * jac / (pdf * mlen);
+    float wgt = vdot(vmul(vmul(sw->A, beta), f), vsub(hp, hm)) * jac / (pdf * mlen);
     if (!isfinite(wgt)) {
         sw->nonfinite++;
         return;
@@ -626,19 +713,19 @@ static void shadow_vertex(shadow_walk *sw, const surface_hit *xh, const path_sta
     if (wgt == 0.f)
         return;
     if (sh->grad_positions)
-        scatter_edge(sh, e->edge, x.p, w, wgt, &sw->nonfinite);
+        scatter_edge(sh, e->edge, p, w, wgt, &sw->nonfinite);
     /* The far point: the side whose ray does not meet the edge's faces. */
     const surface_hit *y = side_p == SIDE_FAR ? &yp : side_m == SIDE_FAR ? &ym : NULL;
-    float D = y ? vlen(vsub(y->p, x.p)) : INFINITY;
-    vec3 m_D = D > 0.f && isfinite(D) ? vscale(m, 1.f / D) : v3s(0.f);
+    float D = y ? vlen(vsub(y->p, p)) : INFINITY;
+    vec3 m_D = D > 0.f && isfinite(D) ? vscale(mv, 1.f / D) : v3s(0.f);
     if (y && hit_moves(y))
         scatter_attached(y, vscale(m_D, wgt), &sw->nonfinite);
     if (x_moves) {
-        vec3 gx = vscale(vadd(vadd(vcross(vsub(b, x.p), w), vcross(w, vsub(a, x.p))), m_D), -wgt);
+        vec3 gx = vscale(vadd(vadd(vcross(vsub(b, p), w), vcross(w, vsub(a, p))), m_D), -wgt);
         if (!sw->sliding)
-            scatter_attached(&x, gx, &sw->nonfinite);
+            scatter_attached(xh, gx, &sw->nonfinite);
         else if (!sw->chain_moves)
-            scatter_sliding(&x, st->d, gx, &sw->nonfinite);
+            scatter_sliding(xh, st->d, gx, &sw->nonfinite);
         else
             sw->dropped++;
     }
@@ -654,7 +741,19 @@ static void shadow_segment_end(void *user, const surface_hit *hit, const path_st
     }
     if (!hit || sw->vertices >= (1 << 20))
         return;
-    shadow_vertex(sw, hit, st);
+    shadow_edge_sample(sw, hit, hit->p, st->m, st->beta, st);
+    sw->vertices++;
+}
+
+/* A real collision in a medium ended the flight from o along d at t (the
+ * walk's throughput already carries its weight; its depth does not count
+ * it yet). */
+static void shadow_flight(void *user, const medium *m, vec3 o, vec3 d, float t, int scattered)
+{
+    shadow_walk *sw = user;
+    if (!scattered || sw->vertices >= (1 << 20))
+        return;
+    shadow_edge_sample(sw, NULL, vmadd(o, d, t), m, sw->st->beta, sw->st);
     sw->vertices++;
 }
 
@@ -696,11 +795,12 @@ static void shadow_task(void *user, size_t tile, int thread)
                 if (visblack(A))
                     continue;
                 camera_ray cr = camera_generate_ray(s, fx, fy);
-                shadow_walk sw = {.job = job, .A = vscale(A, film_scale), .pixel = pixel, .sample = (uint64_t)k,
-                                  .sliding = 1, .cnt = &cnt};
-                path_events ev = {.user = &sw, .segment_end = shadow_segment_end,
-                                  .bsdf_sampled = shadow_bsdf_sampled};
                 path_state st = path_state_camera(camera_medium, cr.o, cr.d, cr.tmin, cr.tmax);
+                shadow_walk sw = {.job = job, .st = &st, .A = vscale(A, film_scale), .pixel = pixel,
+                                  .sample = (uint64_t)k, .sliding = 1, .cnt = &cnt};
+                medium_events mev = {.user = &sw, .flight = shadow_flight};
+                path_events ev = {.user = &sw, .segment_end = shadow_segment_end,
+                                  .bsdf_sampled = shadow_bsdf_sampled, .flight = &mev};
                 path_walk(&job->carrier, &st, &r, &cnt, &ev, NULL);
                 nonfinite += sw.nonfinite;
                 dropped += sw.dropped;

@@ -881,7 +881,7 @@ TEST(boundary_shadow_seen_in_a_mirror)
      * behind the fixed mirror, slide along the reflected rays, and the
      * blocker's edges move relative to them (the receiver's own shading
      * changes too: the interior term). */
-    c = (bounded_check){.spp = 4, .boundary_spp = 384, .seeds = 24, .fd_spp = 1536, .fd_seeds = 8, .h = 0.02f,
+    c = (bounded_check){.spp = 4, .boundary_spp = 384, .seeds = 36, .fd_spp = 1024, .fd_seeds = 8, .h = 0.02f,
                         .off_seeds = 2, .off_missing = 0.3};
     check_motion_bounded(ctx, sc, "ceiling.vertex_positions", MOVE_LIFT, &w, c, "ceiling seen in a mirror, lifted");
     image_free(&w);
@@ -934,6 +934,44 @@ TEST(boundary_penumbra_lighting_a_wall_indirectly)
     pbdr_context_release(ctx);
 }
 
+/* A light shaft in fog (issue 16 item 3): a box of fog (albedo 0.9) lit
+ * from the side by an area light, and between them a black blocker that
+ * the camera, which sees only fog, never sees. The blocker's shadow is a
+ * shaft through the fog: the light each collision in-scatters jumps across
+ * the blocker's edges as seen from there, and that boundary term, at real
+ * scattering events with the fog's transmittance on both sides, is all
+ * the derivative (the interior term has none: the blocker is black). */
+TEST(boundary_light_shaft_in_fog)
+{
+    pbdr_context *ctx = test_context(0);
+    pbdr_scene *sc = grad_load_scene(ctx,
+        "<scene version='3.0.0'>"
+        "<integrator type='volpath'><integer name='max_depth' value='3'/></integrator>"
+        "<sensor type='perspective'><float name='fov' value='25'/>"
+        " <transform name='to_world'><lookat origin='0,0.8,-3' target='0,0.8,0' up='0,1,0'/></transform>"
+        " <film type='hdrfilm'><integer name='width' value='12'/><integer name='height' value='12'/>"
+        "  <rfilter type='box'/></film></sensor>"
+        "<shape type='cube' id='fog'>"
+        " <transform name='to_world'><scale value='0.8'/><translate value='0,0.8,0'/></transform><bsdf type='null'/>"
+        " <medium type='homogeneous' name='interior'><rgb name='albedo' value='0.9'/><float name='sigma_t' value='1.5'/>"
+        " </medium></shape>"
+        "<shape type='rectangle' id='light'>"
+        " <transform name='to_world'><scale value='1'/><rotate y='1' angle='-90'/><translate value='3,0.8,0'/>"
+        " </transform><emitter type='area'><rgb name='radiance' value='8'/></emitter></shape>"
+        "<shape type='cube' id='blocker'>"
+        " <transform name='to_world'><scale value='0.35'/><rotate y='1' angle='30'/><translate value='1.5,0.9,0.1'/>"
+        " </transform><bsdf type='diffuse'><rgb name='reflectance' value='0'/></bsdf></shape>"
+        "</scene>");
+    check_unseen(ctx, sc, "blocker.vertex_positions");
+    image w = region_weighting(ctx, sc, 0, 0, 12, 12);
+    bounded_check c = {.spp = 4, .boundary_spp = 512, .seeds = 24, .fd_spp = 1024, .fd_seeds = 8, .h = 0.05f,
+                       .off_seeds = 2, .off_missing = 0.9};
+    check_motion_bounded(ctx, sc, "blocker.vertex_positions", MOVE_TRANSLATE, &w, c, "light shaft in fog");
+    image_free(&w);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
+
 /* One concave mesh shadowing itself: a floor, a wall far behind it and a
  * roof strip out of the wall's top, turned about a vertical axis under an
  * area light. The camera sees only the floor, which turns in its own plane
@@ -966,7 +1004,7 @@ TEST(boundary_self_shadowing_mesh_rotated)
         " </transform><emitter type='area'><rgb name='radiance' value='12'/></emitter></shape>"
         "</scene>");
     image w = smooth_weighting(ctx, sc);
-    bounded_check c = {.spp = 4, .boundary_spp = 1024, .seeds = 8, .fd_spp = 256, .fd_seeds = 8, .h = 0.03f,
+    bounded_check c = {.spp = 4, .boundary_spp = 1024, .seeds = 24, .fd_spp = 256, .fd_seeds = 8, .h = 0.03f,
                        .off_seeds = 4, .off_missing = 0.5};
     check_motion_bounded(ctx, sc, "roofed.vertex_positions", MOVE_ROTATE_Y, &w, c, "self-shadowing mesh rotated");
     image_free(&w);
