@@ -687,21 +687,34 @@ pbdr_status moving_check(pbdr_context *ctx, const pbdr_scene *sc, const sensor *
                              "shape '%s': vertex-position gradients of a mesh that bounds a medium are not "
                              "supported yet (the moving-geometry term does not differentiate transmittance)",
                              sc->shapes[i].id);
-    /* A camera inside a medium that only absorbs is not refused here: its
-     * paths carry a transmittance to a moving vertex only where they meet
-     * one, and those factors are counted as unsupported
-     * (moving_segment_end), while the shadow of a moving occluder the
-     * camera never sees is differentiated (its boundary term takes the
-     * camera's transmittance, adjoint/boundary.c). One that scatters lights
-     * the whole view with light whose visibility moving occluders change:
-     * that boundary term is not here. */
-    const medium *m = s->medium;
-    if (m && (m->albedo_grid || !visblack(m->albedo)))
-        return pbdr_fail(ctx, PBDR_ERROR_UNSUPPORTED,
-                         "sensor%s%s%s is inside a scattering medium: vertex-position gradients through media are "
-                         "not supported yet (the moving-geometry term does not differentiate transmittance, nor the "
-                         "boundary terms the visibility of in-scattered light; a medium of albedo 0 is supported)",
-                         s->id ? " '" : "", s->id ? s->id : "", s->id ? "'" : "");
+    /* A camera inside a medium is not refused here: its paths carry a
+     * transmittance to a moving vertex only where they meet one, and those
+     * factors are counted as unsupported (moving_segment_end), while the
+     * shadows of moving occluders the camera never sees are differentiated,
+     * on surfaces (their boundary term takes the paths' throughput, the
+     * camera's transmittance included) and in a scattering medium (the
+     * same term at its collisions: adjoint/boundary.c). What is not: the
+     * shafts of point-like and directional lights in a scattering medium,
+     * whose shadow volume's boundary the paths' collisions cross. */
+    const medium *scattering = NULL;
+    for (size_t i = 0; i < sc->medium_count && !scattering; i++)
+        if (sc->media[i]->albedo_grid || !visblack(sc->media[i]->albedo))
+            scattering = sc->media[i];
+    if (!scattering && s->medium && (s->medium->albedo_grid || !visblack(s->medium->albedo)))
+        scattering = s->medium;
+    for (size_t i = 0; i < sc->emitter_count && scattering; i++) {
+        const emitter *e = sc->emitters[i];
+        static const char *const names[] = {[EMITTER_POINT] = "point", [EMITTER_SPOT] = "spot",
+                                            [EMITTER_PROJECTOR] = "projector", [EMITTER_DIRECTIONAL] = "directional"};
+        if (e->type == EMITTER_POINT || e->type == EMITTER_SPOT || e->type == EMITTER_PROJECTOR ||
+            e->type == EMITTER_DIRECTIONAL)
+            return pbdr_fail(ctx, PBDR_ERROR_UNSUPPORTED,
+                             "emitter '%s': vertex-position gradients with a %s light in a scene with a scattering "
+                             "medium%s%s%s are not supported yet (the boundary term of its light shafts in the medium "
+                             "is not sampled; area and environment lights, or a medium of albedo 0, are supported)",
+                             e->id ? e->id : names[e->type], names[e->type], scattering->id ? " ('" : "",
+                             scattering->id ? scattering->id : "", scattering->id ? "')" : "");
+    }
     return PBDR_OK;
 }
 

@@ -778,6 +778,33 @@ TEST(boundary_shadow_seen_through_fog)
     pbdr_context_release(ctx);
 }
 
+/* The same with a fog that scatters (albedo 0.8): now the fog between the
+ * camera and the floor in-scatters the area light too, and the blocker
+ * casts a shaft through it: the shadow term at the paths' collisions
+ * joins the one on the floor. */
+TEST(boundary_shadow_and_shaft_seen_through_scattering_fog)
+{
+    pbdr_context *ctx = test_context(0);
+    char *text = strdup(shadow_scene);
+    text = replace_once(text, "<integrator type='path'>", "<integrator type='volpath'>");
+    text = replace_once(text, "  <rfilter type='box'/></film>",
+                        "  <rfilter type='box'/></film><medium type='homogeneous'><rgb name='albedo' value='0.8'/>"
+                        "<float name='sigma_t' value='0.25'/></medium>");
+    text = replace_once(text, "<integer name='width' value='40'/><integer name='height' value='32'/>",
+                        "<integer name='width' value='20'/><integer name='height' value='16'/>");
+    pbdr_scene *sc = grad_load_scene(ctx, text);
+    free(text);
+    check_unseen(ctx, sc, "blocker.vertex_positions");
+    image w = smooth_weighting(ctx, sc);
+    bounded_check c = {.spp = 4, .boundary_spp = 256, .seeds = 16, .fd_spp = 512, .fd_seeds = 8, .h = 0.05f,
+                       .off_seeds = 2, .off_missing = 0.9};
+    check_motion_bounded(ctx, sc, "blocker.vertex_positions", MOVE_TRANSLATE, &w, c,
+                         "shadow and shaft through scattering fog");
+    image_free(&w);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
+
 /* 1 on the film's pixels [x0, x1) x [y0, y1) (c on channel c: 1, 0.8, 0.5), 0 elsewhere. */
 static image region_weighting(pbdr_context *ctx, const pbdr_scene *sc, int x0, int y0, int x1, int y1)
 {
