@@ -55,6 +55,7 @@
 
 #include "boundary.h"
 #include "core/distrib.h"
+#include "edge_tree.h"
 #include "core/parallel.h"
 #include "transport/camera.h"
 #include "transport/edges.h"
@@ -77,6 +78,7 @@ typedef struct edge_table {
     double total;         /* the sum of those lengths */
     size_t *shape_first;  /* shape i's items are [shape_first[i], shape_first[i + 1]) */
     uint8_t *planar;      /* shape i is a planar mesh: its edges cannot shadow its own points */
+    edge_tree *tree;      /* shadows: picks by importance seen from the shading point (edge_tree.h), or NULL */
 } edge_table;
 
 static void edge_table_free(edge_table *t)
@@ -85,6 +87,7 @@ static void edge_table_free(edge_table *t)
     free(t->shape_first);
     free(t->planar);
     distrib1d_free(&t->pick);
+    edge_tree_free(t->tree);
     memset(t, 0, sizeof *t);
 }
 
@@ -290,9 +293,19 @@ static float weigh_shadow(const shape *sh, size_t k, const void *user, edge_ref 
     return vlen(vsub(b, a));
 }
 
+/* Past this many edges shading points pick from a tree (edge_tree.h); the
+ * environment's PBDR_EDGE_TREE=0 or 1 turns it off or on at any count (to
+ * measure it: bench/boundary.c). */
+#define EDGE_TREE_MIN_EDGES 64
+
 static pbdr_status shadow_table(pbdr_context *ctx, const pbdr_scene *sc, int all_meshes, edge_table *t)
 {
-    return edge_table_build(ctx, sc, weigh_shadow, NULL, all_meshes, t);
+    pbdr_status st = edge_table_build(ctx, sc, weigh_shadow, NULL, all_meshes, t);
+    const char *env = getenv("PBDR_EDGE_TREE");
+    int use = env && *env ? atoi(env) != 0 : t->count > EDGE_TREE_MIN_EDGES;
+    if (st == PBDR_OK && use && t->count)
+        st = edge_tree_build(ctx, sc, t->items, sizeof *t->items, t->count, &t->tree);
+    return st;
 }
 
 typedef struct boundary_job {
@@ -575,7 +588,9 @@ static void shadow_task(void *user, size_t tile, int thread)
                 if (own >= sc->shape_count || !table->planar[own])
                     own = SIZE_MAX;
                 float u = rng_next(&r), pdf;
-                size_t pick = edge_table_pick(table, own, u, &u, &pdf);
+                size_t pick = table->tree ? edge_tree_pick(table->tree, x.p, edge_tree_side(bx, &x.sh, cr.d), own, u,
+                                                           &u, &pdf)
+                                          : edge_table_pick(table, own, u, &u, &pdf);
                 if (pick == SIZE_MAX)
                     continue;
                 const edge_ref *e = &table->items[pick];

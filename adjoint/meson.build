@@ -2,6 +2,7 @@ pbdr_sources += files(
   'adam.c',
   'api.c',
   'boundary.c',
+  'edge_tree.c',
   'fd.c',
   'film_adjoint.c',
   'grad_io.c',

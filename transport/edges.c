@@ -217,11 +217,21 @@ int mesh_edge_is_discontinuity(const shape *s, size_t k, vec3 o)
     float d0 = vdot(n0, to_o), d1 = vdot(n1, to_o);
     if ((d0 > 0.f) != (d1 > 0.f))
         return 1;
+    return mesh_edge_jumps_everywhere(s, k);
+}
+
+int mesh_edge_jumps_everywhere(const shape *s, size_t k)
+{
+    const mesh_edges *e = s->edges;
+    uint32_t f1 = e->face[2 * k + 1];
+    if (f1 == EDGE_NO_FACE)
+        return 1;
     const uint32_t *v = e->vertex + 4 * k;
     if (s->normals) { /* shading normals are continuous where both faces interpolate the same ones */
         if (!same_normal(s, v[0], v[2]) || !same_normal(s, v[1], v[3]))
             return 1;
     } else {
+        vec3 n0 = face_normal(s, e->face[2 * k]), n1 = face_normal(s, f1);
         float l0 = vlen(n0), l1 = vlen(n1);
         if (!(l0 > 0.f && l1 > 0.f) || vdot(n0, n1) < (1.f - 1e-6f) * l0 * l1)
             return 1;

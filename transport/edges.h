@@ -40,6 +40,11 @@ void mesh_edges_free(mesh_edges *e);
  * differ). */
 int mesh_edge_is_discontinuity(const shape *s, size_t k, vec3 o);
 
+/* Whether edge k is a discontinuity seen from anywhere: all of the above
+ * but the silhouette (which depends on o), so mesh_edge_is_discontinuity
+ * is this or the faces turning opposite sides towards o. */
+int mesh_edge_jumps_everywhere(const shape *s, size_t k);
+
 /* Whether edge k can outline the shadow of a light seen in direction
  * to_light from the edge (a point light: its position minus the edge's first
  * vertex; a directional light: minus its direction): an open boundary or a
