@@ -52,6 +52,7 @@ test_sources = files(
   # the two-triangle toy problem's module, tested here and run by demos/triangles2d
   '../demos/triangles2d/tri2d.c',
   'test_boundary.c',
+  'test_edge_tree.c',
   'test_lights.c',
   'test_grad_emitters.c',
   'test_texture.c',
