@@ -128,7 +128,8 @@ static void box_add(float *lo, float *hi, vec3 p)
 
 static int build_leaf(edge_tree *t, et_node *nd)
 {
-    cone c = {v3s(0.f), -1.f};
+    vec3 normals[2 * LEAF_SIZE], sum = v3s(0.f);
+    int nn = 0;
     for (uint32_t i = nd->first; i < nd->first + nd->count; i++) {
         const shape *s = &t->sc->shapes[t->shape[i]];
         uint32_t k = t->edge[i];
@@ -153,9 +154,21 @@ static int build_leaf(edge_tree *t, et_node *nd)
             nd->len_fixed += len;
         } else {
             nd->len_sil += len;
-            c = cone_merge(c, (cone){n0, 0.f});
-            c = cone_merge(c, (cone){n1, 0.f});
+            normals[nn++] = n0, normals[nn++] = n1;
+            sum = vadd(sum, vadd(n0, n1));
         }
+    }
+    /* The cone about the normals' mean (one acosf, not a merge per normal). */
+    cone c = {v3s(0.f), -1.f};
+    float sl = vlen(sum);
+    if (nn && sl > 1e-3f * (float)nn) {
+        c.axis = vscale(sum, 1.f / sl);
+        float least = 1.f;
+        for (int i = 0; i < nn; i++)
+            least = minf(least, vdot(c.axis, normals[i]));
+        c.angle = minf(PI_F, acosf(clampf(least, -1.f, 1.f)) * (1.f + 1e-5f) + 1e-6f);
+    } else if (nn) {
+        c = (cone){normals[0], PI_F}; /* normals that cancel: every direction */
     }
     nd->axis[0] = c.axis.x, nd->axis[1] = c.axis.y, nd->axis[2] = c.axis.z, nd->angle = c.angle;
     for (int i = 0; i < 3; i++)
@@ -317,6 +330,11 @@ pbdr_status edge_tree_build(pbdr_context *ctx, const pbdr_scene *sc, const void 
     }
     free(key);
     free(tmp);
+    /* About 0.8 nodes per edge (leaves of 2-3 edges): one allocation. */
+    t->node_cap = count + 64;
+    t->nodes = malloc(t->node_cap * sizeof *t->nodes);
+    if (!t->nodes)
+        t->node_cap = 0;
     if (count && build_node(t, 0, (uint32_t)count) == UINT32_MAX) {
         edge_tree_free(t);
         return pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY,

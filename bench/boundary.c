@@ -3,6 +3,7 @@
  *
  *   bench-boundary [--res N] [--spp N] [--budgets LIST] [--ref-edge-spp N]
  *                  [--light area|point|sun] [--moving box|floor] [--repeat R] [--threads T] [--csv FILE]
+ *                  [--mesh-tris N] [--edge-tree auto|on|off|both]
  *
  * The scene (built here): a diffuse cube on a floor under a small area light
  * (or a point light, or a sun: --light) and a dim sky, seen from above at an
@@ -23,11 +24,22 @@
  * part, and the relative RMSE |g - g_ref| / |g_ref| over all 3N entries
  * (root mean over the R passes). The `interior_only` row is the same pass
  * without the boundary terms (--no-boundary): its error is what a method
- * without them gets, at any cost. */
+ * without them gets, at any cost.
+ *
+ * --mesh-tris N replaces the cube by a bumpy sphere of about N triangles
+ * (smooth normals, binary PLY written to /tmp), the case the shadow term's
+ * edge tree is for (adjoint/edge_tree.h): most of its edges are no
+ * silhouette seen from a given shading point. --edge-tree sets
+ * PBDR_EDGE_TREE for the passes (auto: the library's choice, by edge
+ * count); `both` runs every budget without (`edge_table` rows) and with it
+ * (`edge_tree`) against one reference (taken with the tree). The CSV's
+ * us_per_edge_sample: the boundary part's seconds per edge sample per pixel
+ * (primary, shadow and delta-light samples together), in microseconds. */
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <unistd.h>
 
 #include "adjoint/adjoint.h"
 #include "bench_util.h"
@@ -48,11 +60,50 @@ static const char *scene_xml =
     "<shape type='rectangle' id='floor'>"
     " <transform name='to_world'><scale value='4'/><rotate x='1' angle='-90'/></transform>"
     " <bsdf type='diffuse'><rgb name='reflectance' value='0.6'/></bsdf></shape>"
-    "%s"
-    "<shape type='cube' id='box'>"
+    "%s%s"
     " <transform name='to_world'><scale value='0.45'/><rotate y='1' angle='30'/><translate value='0,0.45,0'/></transform>"
     " <bsdf type='diffuse'><rgb name='reflectance' value='0.8,0.5,0.3'/></bsdf></shape>"
     "</scene>";
+
+/* Writes a bumpy UV sphere of about `tris` triangles (radius 1 +- 0.06) as
+ * a binary PLY without normals (the loader computes smooth ones). */
+static int write_ball(const char *path, long tris)
+{
+    int rings = (int)ceil(sqrt((double)tris / 4.0));
+    if (rings < 3)
+        rings = 3;
+    int segs = 2 * rings;
+    size_t nv = 2 + (size_t)(rings - 1) * (size_t)segs, nf = 2 * (size_t)segs * (size_t)(rings - 1);
+    FILE *f = fopen(path, "wb");
+    if (!f)
+        return 0;
+    fprintf(f, "ply\nformat binary_little_endian 1.0\nelement vertex %zu\nproperty float x\nproperty float y\n"
+               "property float z\nelement face %zu\nproperty list uchar int vertex_indices\nend_header\n", nv, nf);
+    float pole[6] = {0, 1, 0, 0, -1, 0};
+    fwrite(pole, sizeof pole, 1, f);
+    for (int i = 1; i < rings; i++)
+        for (int j = 0; j < segs; j++) {
+            double th = M_PI * i / rings, ph = 2 * M_PI * j / segs, r = 1.0 + 0.06 * sin(7 * th) * cos(5 * ph);
+            float p[3] = {(float)(r * sin(th) * cos(ph)), (float)(r * cos(th)), (float)(r * sin(th) * sin(ph))};
+            fwrite(p, sizeof p, 1, f);
+        }
+    /* vertex (ring i, segment j) is 2 + (i - 1) segs + j */
+    unsigned char three = 3;
+    for (int j = 0; j < segs; j++) {
+        int a = 2 + j, b = 2 + (j + 1) % segs, c = 2 + (rings - 2) * segs + j, d = 2 + (rings - 2) * segs + (j + 1) % segs;
+        int t0[3] = {0, b, a}, t1[3] = {1, c, d};
+        fwrite(&three, 1, 1, f), fwrite(t0, sizeof t0, 1, f);
+        fwrite(&three, 1, 1, f), fwrite(t1, sizeof t1, 1, f);
+    }
+    for (int i = 1; i < rings - 1; i++)
+        for (int j = 0; j < segs; j++) {
+            int a = 2 + (i - 1) * segs + j, b = 2 + (i - 1) * segs + (j + 1) % segs, c = a + segs, d = b + segs;
+            int t0[3] = {a, b, d}, t1[3] = {a, d, c};
+            fwrite(&three, 1, 1, f), fwrite(t0, sizeof t0, 1, f);
+            fwrite(&three, 1, 1, f), fwrite(t1, sizeof t1, 1, f);
+        }
+    return fclose(f) == 0;
+}
 
 /* The light, by --light: each puts about the same irradiance on the floor. */
 static const char *light_xml(const char *kind)
@@ -102,6 +153,38 @@ static double rel_error(const float *g, const double *ref, size_t n)
     return sqrt(e / r);
 }
 
+/* Directional derivatives of g along smooth motions of the whole mesh
+ * (translations along x, y, z, scaling about the centroid, rotation about
+ * y through it): on a mesh of 10^5-10^6 vertices each vertex's own entry is
+ * noise at any affordable budget, but what an optimiser moving a smooth
+ * field sees converges. */
+#define MOTIONS 5
+static void directional(const float *pos, size_t n, const double *gd, const float *gf, double *out)
+{
+    double c[3] = {0, 0, 0};
+    size_t nv = n / 3;
+    for (size_t i = 0; i < n; i++)
+        c[i % 3] += pos[i] / (double)nv;
+    for (int m = 0; m < MOTIONS; m++)
+        out[m] = 0;
+    for (size_t v = 0; v < nv; v++) {
+        double g[3], r[3];
+        for (int k = 0; k < 3; k++)
+            g[k] = gd ? gd[3 * v + k] : gf[3 * v + k], r[k] = pos[3 * v + k] - c[k];
+        out[0] += g[0], out[1] += g[1], out[2] += g[2];
+        out[3] += g[0] * r[0] + g[1] * r[1] + g[2] * r[2];
+        out[4] += g[0] * r[2] - g[2] * r[0]; /* (0, 1, 0) x r = (r.z, 0, -r.x) */
+    }
+}
+
+static double dir_error(const double *d, const double *ref)
+{
+    double e = 0, r = 0;
+    for (int m = 0; m < MOTIONS; m++)
+        e += (d[m] - ref[m]) * (d[m] - ref[m]), r += ref[m] * ref[m];
+    return sqrt(e / r);
+}
+
 static int parse_list(const char *s, int *out, int max)
 {
     int n = 0;
@@ -121,7 +204,8 @@ int main(int argc, char **argv)
     int res = 128, spp = 16, ref_edge_spp = 256, repeat = 3, threads = 0;
     int budgets[32] = {1, 2, 4, 8, 16, 32, 64};
     int budget_count = 7;
-    const char *csv = NULL, *light = "area", *moving = "box";
+    long mesh_tris = 0;
+    const char *csv = NULL, *light = "area", *moving = "box", *edge_tree = "auto";
     for (int i = 1; i < argc; i++) {
         const char *a = argv[i], *v = i + 1 < argc ? argv[i + 1] : NULL;
         if (!v) {
@@ -144,6 +228,10 @@ int main(int argc, char **argv)
             light = v;
         else if (strcmp(a, "--moving") == 0)
             moving = v;
+        else if (strcmp(a, "--mesh-tris") == 0)
+            mesh_tris = atol(v);
+        else if (strcmp(a, "--edge-tree") == 0)
+            edge_tree = v;
         else if (strcmp(a, "--budgets") == 0) {
             if ((budget_count = parse_list(v, budgets, 32)) <= 0) {
                 fprintf(stderr, "bench-boundary: --budgets needs positive numbers separated by commas\n");
@@ -161,6 +249,11 @@ int main(int argc, char **argv)
     }
     if (strcmp(moving, "box") != 0 && strcmp(moving, "floor") != 0) {
         fprintf(stderr, "bench-boundary: --moving is box or floor\n");
+        return 2;
+    }
+    if (strcmp(edge_tree, "auto") != 0 && strcmp(edge_tree, "on") != 0 && strcmp(edge_tree, "off") != 0 &&
+        strcmp(edge_tree, "both") != 0) {
+        fprintf(stderr, "bench-boundary: --edge-tree is auto, on, off or both\n");
         return 2;
     }
     if (res < 8 || spp < 1 || ref_edge_spp < 1 || repeat < 1) {
@@ -181,10 +274,25 @@ int main(int argc, char **argv)
     so.defines = &def;
     so.define_count = 1;
     pbdr_scene *sc;
-    char xml[4096];
-    snprintf(xml, sizeof xml, scene_xml, light_xml(light));
+    char xml[8192], box[512], ball_path[128] = "";
+    snprintf(box, sizeof box, "<shape type='cube' id='box'>");
+    if (mesh_tris > 0) {
+        snprintf(ball_path, sizeof ball_path, "/tmp/bench-boundary-ball-%ld-%d.ply", mesh_tris, (int)getpid());
+        if (!write_ball(ball_path, mesh_tris)) {
+            fprintf(stderr, "bench-boundary: cannot write %s\n", ball_path);
+            return 1;
+        }
+        snprintf(box, sizeof box, "<shape type='ply' id='box'><string name='filename' value='%s'/>", ball_path);
+    }
+    snprintf(xml, sizeof xml, scene_xml, light_xml(light), box);
+    if (strcmp(edge_tree, "auto") != 0)
+        setenv("PBDR_EDGE_TREE", strcmp(edge_tree, "off") == 0 ? "0" : "1", 1);
+    double load_t0 = now_seconds();
     if (pbdr_scene_load_string(ctx, xml, NULL, &so, &sc) != PBDR_OK)
         die(ctx, "scene");
+    if (ball_path[0])
+        remove(ball_path);
+    fprintf(stderr, "bench-boundary: scene loaded in %.2f s\n", now_seconds() - load_t0);
     char pname[64];
     snprintf(pname, sizeof pname, "%s.vertex_positions", moving);
     param *p = params_find(&sc->params, pname);
@@ -216,6 +324,13 @@ int main(int argc, char **argv)
     for (size_t i = 0; i < n; i++)
         hn += half[i] * half[i], rn += ref[i] * ref[i];
     double ref_noise = 0.5 * sqrt(hn / rn);
+    double ref_dir[MOTIONS], half_dir[MOTIONS];
+    directional(p->data, n, ref, NULL, ref_dir);
+    directional(p->data, n, half, NULL, half_dir);
+    double hd = 0, rd = 0;
+    for (int m = 0; m < MOTIONS; m++)
+        hd += half_dir[m] * half_dir[m], rd += ref_dir[m] * ref_dir[m];
+    double ref_dir_noise = 0.5 * sqrt(hd / rd);
     double ref_seconds = now_seconds() - t0;
     char commit[64], cpu[256];
     git_commit(commit, sizeof commit);
@@ -226,24 +341,35 @@ int main(int argc, char **argv)
         return 1;
     }
     fprintf(f, "method,light,edge_spp,spp,res,seconds,boundary_seconds,boundary_over_interior,rel_rmse,ref_edge_spp,"
-               "ref_noise,ref_seconds,repeat,threads,cpu,commit,moving\n");
-    for (int b = -1; b < budget_count; b++) {
+               "ref_noise,ref_seconds,repeat,threads,cpu,commit,moving,mesh_tris,us_per_edge_sample,"
+               "dir_rel_err,ref_dir_noise\n");
+    int both = strcmp(edge_tree, "both") == 0;
+    for (int row = -1; row < (both ? 2 : 1) * budget_count; row++) {
+        int b = row < 0 ? -1 : row % budget_count, tree_off = both && row >= 0 && row < budget_count;
+        if (both)
+            setenv("PBDR_EDGE_TREE", tree_off ? "0" : "1", 1);
+        const char *method = b < 0 ? "interior_only" : !both ? "edge_sampling" : tree_off ? "edge_table" : "edge_tree";
         int no_boundary = b < 0, edge_spp = b < 0 ? 0 : budgets[b];
-        double secs[64], bsecs[64], err2 = 0;
+        double secs[64], bsecs[64], err2 = 0, derr2 = 0;
         int reps = repeat > 64 ? 64 : repeat;
         for (int r = 0; r < reps; r++) {
             pass_result pr = gradient_pass(ctx, sc, p, &w, spp, edge_spp, no_boundary, 1 + (uint64_t)r, g);
             secs[r] = pr.seconds;
             bsecs[r] = pr.boundary_seconds;
-            double e = rel_error(g, ref, n);
+            double e = rel_error(g, ref, n), dg[MOTIONS];
             err2 += e * e;
+            directional(p->data, n, NULL, g, dg);
+            double de = dir_error(dg, ref_dir);
+            derr2 += de * de;
         }
         double sec = median(secs, reps), bsec = median(bsecs, reps);
         fprintf(f, "%s,%s,%d,%d,%d,%.4f,%.4f,%.3f,%.5f,%d,%.5f,%.2f,%d,%d,",
-                no_boundary ? "interior_only" : "edge_sampling", light, edge_spp, spp, res, sec, bsec, sec > bsec ? bsec / (sec - bsec) : 0.0, sqrt(err2 / reps), ref_edge_spp,
+                method, light, edge_spp, spp, res, sec, bsec, sec > bsec ? bsec / (sec - bsec) : 0.0, sqrt(err2 / reps), ref_edge_spp,
                 ref_noise, ref_seconds, reps, co.threads);
         csv_quoted(f, cpu);
-        fprintf(f, ",%s,%s\n", commit, moving);
+        fprintf(f, ",%s,%s,%ld,%.4f,%.5f,%.5f\n", commit, moving, mesh_tris,
+                edge_spp ? 1e6 * bsec / ((double)edge_spp * s->crop_w * s->crop_h) : 0.0, sqrt(derr2 / reps),
+                ref_dir_noise);
         fflush(f);
     }
     if (csv)
