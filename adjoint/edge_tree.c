@@ -14,7 +14,7 @@
 #include "transport/bsdf.h"
 #include "transport/edges.h"
 
-#define LEAF_SIZE 4
+#define LEAF_SIZE 8
 /* Radians the normal-cone tests keep clear of: the cones' own rounding
  * (angles from acosf, merged axes) and the silhouette test's. */
 #define CONE_MARGIN 1e-3f
@@ -330,8 +330,8 @@ pbdr_status edge_tree_build(pbdr_context *ctx, const pbdr_scene *sc, const void 
     }
     free(key);
     free(tmp);
-    /* About 0.8 nodes per edge (leaves of 2-3 edges): one allocation. */
-    t->node_cap = count + 64;
+    /* About 0.4 nodes per edge (leaves of 3-8 edges): one allocation. */
+    t->node_cap = count / 2 + 64;
     t->nodes = malloc(t->node_cap * sizeof *t->nodes);
     if (!t->nodes)
         t->node_cap = 0;
