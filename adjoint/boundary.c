@@ -54,8 +54,8 @@
 #include <time.h>
 
 #include "boundary.h"
-#include "core/distrib.h"
 #include "edge_tree.h"
+#include "core/distrib.h"
 #include "core/parallel.h"
 #include "transport/camera.h"
 #include "transport/edges.h"
