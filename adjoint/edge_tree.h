@@ -36,8 +36,8 @@ typedef struct edge_tree edge_tree;
 
 /* Builds the tree over `count` items, item i at (const char *)items + i *
  * stride, each starting with two uint32_t: the shape's index in sc and the
- * edge's index in that shape's s->edges (boundary.c's edge_ref). Items of
- * one shape must be contiguous. */
+ * edge's index in that shape's s->edges (boundary.c's edge_ref), sorted
+ * by shape (as boundary.c's tables are: one run per shape, in order). */
 pbdr_status edge_tree_build(pbdr_context *ctx, const pbdr_scene *sc, const void *items, size_t stride, size_t count,
                             edge_tree **out);
 
