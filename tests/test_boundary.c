@@ -796,7 +796,7 @@ TEST(boundary_shadow_and_shaft_seen_through_scattering_fog)
     free(text);
     check_unseen(ctx, sc, "blocker.vertex_positions");
     image w = smooth_weighting(ctx, sc);
-    bounded_check c = {.spp = 4, .boundary_spp = 256, .seeds = 16, .fd_spp = 512, .fd_seeds = 8, .h = 0.05f,
+    bounded_check c = {.spp = 4, .boundary_spp = 512, .seeds = 16, .fd_spp = 512, .fd_seeds = 8, .h = 0.05f,
                        .off_seeds = 2, .off_missing = 0.9};
     check_motion_bounded(ctx, sc, "blocker.vertex_positions", MOVE_TRANSLATE, &w, c,
                          "shadow and shaft through scattering fog");
