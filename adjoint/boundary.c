@@ -199,9 +199,15 @@ static int clip_segment(float *px, float *py, float *qx, float *qy, float x0, fl
  * fill in the edge_ref. */
 typedef float (*edge_weigh_fn)(const shape *sh, size_t k, const void *user, edge_ref *e);
 
-static int takes_part(const shape *sh, int all_meshes)
+/* Which meshes' edges a table holds: the moving ones (0), every mesh's (1),
+ * or the fixed ones (2). */
+enum { EDGES_MOVING, EDGES_ALL, EDGES_FIXED };
+
+static int takes_part(const shape *sh, int which)
 {
-    return sh->type == SHAPE_MESH && sh->edges && (all_meshes || sh->grad_positions);
+    if (sh->type != SHAPE_MESH || !sh->edges)
+        return 0;
+    return which == EDGES_ALL || (which == EDGES_MOVING ? sh->grad_positions != NULL : sh->grad_positions == NULL);
 }
 
 static pbdr_status edge_table_build(pbdr_context *ctx, const pbdr_scene *sc, edge_weigh_fn weigh, const void *user,
@@ -851,7 +857,11 @@ static void shadow_task(void *user, size_t tile, int thread)
  *     dG/dP = spp (A . D) side J lambda |dx/ds| / (|m_t| p) m,
  * shared by V0 and V1 as 1 - s and s; side = +1 when the mesh, and so its
  * shadow, lies on m's side of the plane. Media along the way: the camera's
- * medium on both legs. */
+ * medium on both legs. A moving receiver: x, sliding along its camera ray,
+ * crosses the fixed plane by m . dx, the plane moving by -m . dx relative
+ * to it, so x takes -dG/dP / lambda; the fixed meshes' outlines are
+ * sampled too (a second pass) for the shadows they cast on moving
+ * receivers. */
 
 typedef struct delta_light {
     const emitter *e;
@@ -994,7 +1004,14 @@ static void delta_shadow_task(void *user, size_t task, int thread)
             nonfinite++;
             continue;
         }
-        scatter_edge_vertices(sh, er->edge, vscale(m, w * (1.f - u)), vscale(m, w * u), &nonfinite);
+        if (sh->grad_positions)
+            scatter_edge_vertices(sh, er->edge, vscale(m, w * (1.f - u)), vscale(m, w * u), &nonfinite);
+        /* A moving receiver: x slides along the camera's ray, and the plane
+         * through the light and the edge stays, so x crossing it by m . dx
+         * is the plane moving by -m . dx there (the edge's motion moves it
+         * by lambda m . dP). */
+        if (hit_moves(&x))
+            scatter_sliding(&x, vscale(wc, -1.f), vscale(m, -w / lambda), &nonfinite);
     }
     atomic_fetch_add(&job->rays, cnt.rays + cnt.shadow_rays);
     atomic_fetch_add(&job->nonfinite, nonfinite);
@@ -1027,18 +1044,23 @@ static pbdr_status delta_shadows(pbdr_context *ctx, boundary_job *job, int spp, 
         const emitter *l = sc->emitters[j];
         if (!is_delta_light(l))
             continue;
-        delta_light dl = {.e = l, .seed = job->opt->seed ^ 0xa4093822299f31d0ull ^ (0x9e3779b97f4a7c15ull * (j + 1))};
-        st = edge_table_build(ctx, sc, weigh_delta, l, 0, &dl.edges);
-        if (st == PBDR_OK && dl.edges.count) {
-            dl.samples = (size_t)spp * (size_t)fa->lay.sample_w * (size_t)fa->lay.sample_h / lights + 1;
-            dl.first = dl.samples * (size_t)first / (size_t)fa->spp;
-            dl.end = dl.samples * (size_t)(first + count) / (size_t)fa->spp;
-            job->delta = &dl;
-            size_t n = dl.end - dl.first;
-            st = parallel_for(ctx, ctx->threads, (n + job->chunk - 1) / job->chunk, delta_shadow_task, job);
-            *samples_out += n;
+        /* The moving meshes' outlines (their shadows move), then the fixed
+         * meshes' (their shadows move over moving receivers). */
+        for (int which = EDGES_MOVING; which <= EDGES_FIXED && st == PBDR_OK; which += EDGES_FIXED - EDGES_MOVING) {
+            delta_light dl = {.e = l, .seed = job->opt->seed ^ 0xa4093822299f31d0ull ^
+                                              (0x9e3779b97f4a7c15ull * (2 * j + 1 + (size_t)(which == EDGES_FIXED)))};
+            st = edge_table_build(ctx, sc, weigh_delta, l, which, &dl.edges);
+            if (st == PBDR_OK && dl.edges.count) {
+                dl.samples = (size_t)spp * (size_t)fa->lay.sample_w * (size_t)fa->lay.sample_h / lights + 1;
+                dl.first = dl.samples * (size_t)first / (size_t)fa->spp;
+                dl.end = dl.samples * (size_t)(first + count) / (size_t)fa->spp;
+                job->delta = &dl;
+                size_t n = dl.end - dl.first;
+                st = parallel_for(ctx, ctx->threads, (n + job->chunk - 1) / job->chunk, delta_shadow_task, job);
+                *samples_out += n;
+            }
+            edge_table_free(&dl.edges);
         }
-        edge_table_free(&dl.edges);
     }
     return st;
 }
