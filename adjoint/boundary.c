@@ -47,9 +47,12 @@
  * moves, else the moving meshes' (so a fixed point seeing a fixed edge
  * against a moving far surface that does not emit, light bounced off a
  * moving wall past a fixed occluder, is left out). Inside media the term is
- * taken at every real scattering event too (shadow_edge_sample). Not yet
- * here: the delta lights' shadows beyond the camera's first surface and in
- * fog. */
+ * taken at every real scattering event too (shadow_edge_sample). The
+ * delta lights' hard shadows: at the camera's first surface through the
+ * film (delta_shadow_task), at every later non-Dirac surface vertex by a
+ * connection to an outline point (shadow_delta_sample). Not yet here: a
+ * hard shadow seen behind a Dirac lobe (in a mirror), and delta lights'
+ * shafts in a scattering medium (refused, adjoint/moving.c). */
 #include <math.h>
 #include <stdatomic.h>
 #include <stdlib.h>
@@ -335,6 +338,11 @@ typedef struct boundary_job {
      * gathering no light (no next-event estimation) and stopping at the
      * last vertex that can still gather some (shadow_task). */
     pbdr_scene carrier;
+    /* Point-like and directional lights' outlines for the shadows path
+     * vertices past the camera's first surface see lit (shadow_delta_sample):
+     * per light, the moving meshes' edges and the fixed meshes'. */
+    struct delta_tables *delta_tables;
+    size_t delta_table_count;
     _Atomic uint64_t rays, nonfinite, dropped;
 } boundary_job;
 
@@ -756,6 +764,138 @@ static void shadow_edge_sample(shadow_walk *sw, const surface_hit *xh, vec3 p, c
     }
 }
 
+typedef struct delta_tables {
+    const emitter *e;
+    edge_table moving, fixed;
+} delta_tables;
+
+static int delta_ray(const emitter *l, vec3 P, vec3 *r, float *dist);
+
+/* A delta light's hard shadow seen from a path vertex v (a surface point
+ * the path reached along st->d with throughput beta): the light v gathers
+ * from the next vertex x, in area measure over x,
+ *     f_v(wi, v->x) G(v, x) V(v, x) f_x(x->v, x->L) Le(x) V(x, L),
+ * jumps across the outline the light casts on x's surface. As for the
+ * camera's first surface (delta_shadow_task) an outline edge point P is
+ * picked and the light's ray past it finds x; what the film's Jacobian
+ * and adjoint do there, the connection v -> x does here, and x (attached)
+ * takes -dG/dP / lambda when its mesh moves. Not here: v behind a Dirac
+ * lobe only (a hard shadow seen in a mirror). */
+static void shadow_delta_sample(shadow_walk *sw, const surface_hit *v, const path_state *st)
+{
+    boundary_job *job = sw->job;
+    const pbdr_scene *sc = job->sc;
+    const bsdf *bv = v->shape->bsdf;
+    if (!job->delta_table_count || bv->type == BSDF_NULL || !bsdf_is_smooth(bv))
+        return;
+    const int max_depth = sc->integrator.max_depth;
+    if ((max_depth >= 0 && st->depth + 2 >= max_depth) || sc->integrator.type == INTEGRATOR_DIRECT)
+        return; /* x must still gather light */
+    rng r = rng_for_path(job->opt->seed ^ 0x1f83d9abfb41bd6bull, sw->pixel, (sw->sample << 20) | (uint64_t)sw->vertices);
+    size_t li = (size_t)(rng_next(&r) * (float)job->delta_table_count);
+    if (li >= job->delta_table_count)
+        li = job->delta_table_count - 1;
+    const delta_tables *dt = &job->delta_tables[li];
+    const emitter *l = dt->e;
+    float p_pick = 1.f / (float)job->delta_table_count;
+    const edge_table *t = dt->moving.count ? &dt->moving : &dt->fixed;
+    if (dt->moving.count && dt->fixed.count) {
+        p_pick *= 0.5f;
+        if (rng_next(&r) < 0.5f)
+            t = &dt->fixed;
+    }
+    if (!t->count)
+        return;
+    float u = rng_next(&r);
+    size_t pick = distrib1d_sample(&t->pick, u, &u);
+    u = rng_next(&r);
+    float pmf = t->pick.pmf[pick];
+    const edge_ref *er = &t->items[pick];
+    const shape *sh = &sc->shapes[er->shape];
+    vec3 a, b, rd;
+    float dist_lp;
+    mesh_edge_points(sh, er->edge, &a, &b);
+    vec3 e = vsub(b, a), P = vmadd(a, e, u);
+    if (!delta_ray(l, P, &rd, &dist_lp))
+        return;
+    vec3 m = vcross(e, rd);
+    float mlen = vlen(m);
+    if (!(mlen > 0.f))
+        return;
+    m = vscale(m, 1.f / mlen);
+    int side;
+    if (!mesh_edge_is_shadow_outline(sh, er->edge, vneg(rd), m, &side))
+        return;
+    path_counters *cnt = sw->cnt;
+    const medium *cm = sc->integrator.type == INTEGRATOR_VOLPATH ? job->fa->s->medium : NULL;
+    float eps = (1.f + maxf(fabsf(P.x), maxf(fabsf(P.y), fabsf(P.z)))) * 1e-4f;
+    vec3 Pl = vmadd(P, m, -(float)side * eps);
+    int positional = l->type != EMITTER_DIRECTIONAL;
+    vec3 to_l = vneg(rd);
+    float leg = dist_lp;
+    if (positional) {
+        to_l = vsub(l->position, Pl);
+        leg = vlen(to_l);
+        to_l = vscale(to_l, 1.f / leg);
+    }
+    vec3 T = path_transmittance(sc, cm, Pl, to_l, leg, &r, cnt);
+    if (visblack(T))
+        return;
+    surface_hit x;
+    cnt->rays++;
+    if (!scene_intersect(sc, Pl, rd, eps, INFINITY, &x))
+        return;
+    const bsdf *bx = x.shape->bsdf;
+    if (!bsdf_is_smooth(bx))
+        return;
+    if (cm)
+        T = vmul(T, path_transmittance(sc, cm, Pl, rd, x.t, &r, cnt));
+    /* The connection v -> x. */
+    vec3 dvx = vsub(x.p, v->p);
+    float d2 = vdot(dvx, dvx), dv = sqrtf(d2);
+    if (!(dv > 0.f))
+        return;
+    vec3 wv = vscale(dvx, 1.f / dv);
+    vec3 fv = bsdf_eval(bv, v, frame_to_local(&v->sh, vneg(st->d)), frame_to_local(&v->sh, wv));
+    vec3 wl = vneg(rd);
+    vec3 fx = bsdf_eval(bx, &x, frame_to_local(&x.sh, vneg(wv)), frame_to_local(&x.sh, wl));
+    if (visblack(fv) || visblack(fx))
+        return;
+    vec3 vo = surface_offset(v, wv), xo = surface_offset(&x, vneg(wv));
+    vec3 seg = vsub(xo, vo);
+    float sl = vlen(seg);
+    if (!(sl > 0.f))
+        return;
+    const medium *vm = cm;
+    T = vmul(T, path_transmittance(sc, vm, vo, vscale(seg, 1.f / sl), sl, &r, cnt));
+    if (visblack(T))
+        return;
+    emitter_sample ls;
+    if (!emitter_sample_delta(l, x.p, &ls))
+        return;
+    float dist_xl = positional ? ls.dist : 1.f;
+    vec3 Le = vscale(ls.weight, l->select_pdf);
+    float G = fabsf(vdot(x.ng, wv)) / d2;
+    float AD = vdot(vmul(sw->A, st->beta), vmul(vmul(fv, fx), vmul(Le, T))) * G;
+    if (AD == 0.f)
+        return;
+    vec3 n = x.ng;
+    float rn = vdot(rd, n), mn = vdot(m, n), mt = sqrtf(maxf(0.f, 1.f - mn * mn));
+    if (!(fabsf(rn) > 1e-6f) || !(mt > 1e-6f))
+        return;
+    float lambda = positional ? dist_xl / dist_lp : 1.f;
+    float dxds = lambda * vlen(vsub(e, vscale(rd, vdot(e, n) / rn)));
+    float w = AD * (float)side * lambda * dxds / (mt * pmf * p_pick);
+    if (!isfinite(w)) {
+        sw->nonfinite++;
+        return;
+    }
+    if (sh->grad_positions)
+        scatter_edge_vertices(sh, er->edge, vscale(m, w * (1.f - u)), vscale(m, w * u), &sw->nonfinite);
+    if (hit_moves(&x))
+        scatter_attached(&x, vscale(m, -w / lambda), &sw->nonfinite);
+}
+
 static void shadow_segment_end(void *user, const surface_hit *hit, const path_state *st)
 {
     shadow_walk *sw = user;
@@ -767,6 +907,7 @@ static void shadow_segment_end(void *user, const surface_hit *hit, const path_st
     if (!hit || sw->vertices >= (1 << 20))
         return;
     shadow_edge_sample(sw, hit, hit->p, st->m, st->beta, st);
+    shadow_delta_sample(sw, hit, st);
     sw->vertices++;
 }
 
@@ -1107,6 +1248,28 @@ pbdr_status boundary_render(pbdr_context *ctx, const pbdr_scene *sc, const adjoi
         st = shadow_table(ctx, sc, 0, &job.shadow);
     if (st == PBDR_OK && fixed_meshes)
         st = shadow_table(ctx, sc, 1, &job.shadow_all);
+    /* Delta lights' outlines for the vertices past the first (whose light
+     * x gathers from v's next vertex: at least three segments). */
+    const int max_depth = sc->integrator.max_depth;
+    size_t delta_count = 0;
+    for (size_t j = 0; j < sc->emitter_count; j++)
+        delta_count += is_delta_light(sc->emitters[j]);
+    if (st == PBDR_OK && delta_count && (max_depth < 0 || max_depth >= 3) &&
+        sc->integrator.type != INTEGRATOR_DIRECT) {
+        job.delta_tables = calloc(delta_count, sizeof *job.delta_tables);
+        if (!job.delta_tables)
+            st = pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "boundary: out of memory");
+        for (size_t j = 0; j < sc->emitter_count && st == PBDR_OK; j++) {
+            const emitter *l = sc->emitters[j];
+            if (!is_delta_light(l))
+                continue;
+            delta_tables *dt = &job.delta_tables[job.delta_table_count++];
+            dt->e = l;
+            st = edge_table_build(ctx, sc, weigh_delta, l, EDGES_MOVING, &dt->moving);
+            if (st == PBDR_OK)
+                st = edge_table_build(ctx, sc, weigh_delta, l, EDGES_FIXED, &dt->fixed);
+        }
+    }
     if (st == PBDR_OK && (job.shadow.count || job.shadow_all.count)) {
         job.shadow_spp = spp;
         /* The carrier walk finds the same vertices as the interior pass's
@@ -1131,6 +1294,11 @@ pbdr_status boundary_render(pbdr_context *ctx, const pbdr_scene *sc, const adjoi
     edge_table_free(&job.primary);
     edge_table_free(&job.shadow);
     edge_table_free(&job.shadow_all);
+    for (size_t j = 0; j < job.delta_table_count; j++) {
+        edge_table_free(&job.delta_tables[j].moving);
+        edge_table_free(&job.delta_tables[j].fixed);
+    }
+    free(job.delta_tables);
     clock_gettime(CLOCK_MONOTONIC, &t1);
     stats->seconds = (double)(t1.tv_sec - t0.tv_sec) + 1e-9 * (double)(t1.tv_nsec - t0.tv_nsec);
     stats->rays = atomic_load(&job.rays);

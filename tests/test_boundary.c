@@ -991,6 +991,42 @@ TEST(boundary_penumbra_lighting_a_wall_indirectly)
     pbdr_context_release(ctx);
 }
 
+/* The same under a point light: the floor's hard shadow, seen from the
+ * wall's points (the paths' first surface), moves with the blocker: the
+ * delta-light term at the first surface has nothing there (the camera
+ * sees no shadow), the one at later vertices carries it all. */
+TEST(boundary_hard_shadow_lighting_a_wall_indirectly)
+{
+    pbdr_context *ctx = test_context(0);
+    pbdr_scene *sc = grad_load_scene(ctx,
+        "<scene version='3.0.0'>"
+        "<integrator type='path'><integer name='max_depth' value='3'/></integrator>"
+        "<sensor type='perspective'><float name='fov' value='30'/>"
+        " <transform name='to_world'><lookat origin='1.8,1,0' target='2,1,0' up='0,1,0'/></transform>"
+        " <film type='hdrfilm'><integer name='width' value='12'/><integer name='height' value='12'/>"
+        "  <rfilter type='box'/></film></sensor>"
+        "<shape type='rectangle' id='floor'>"
+        " <transform name='to_world'><scale value='2'/><rotate x='1' angle='-90'/></transform>"
+        " <bsdf type='diffuse'><rgb name='reflectance' value='0.8'/></bsdf></shape>"
+        "<shape type='rectangle' id='wall'>"
+        " <transform name='to_world'><scale value='2'/><rotate y='1' angle='-90'/><translate value='2,1,0'/></transform>"
+        " <bsdf type='diffuse'><rgb name='reflectance' value='0.8'/></bsdf></shape>"
+        "<emitter type='point'><point name='position' value='1.7,2.5,0'/><rgb name='intensity' value='12'/></emitter>"
+        "<shape type='cube' id='blocker'>"
+        " <transform name='to_world'><scale value='0.25'/><rotate y='1' angle='30'/><translate value='1.15,1.05,0'/>"
+        " </transform><bsdf type='diffuse'><rgb name='reflectance' value='0'/></bsdf></shape>"
+        "</scene>");
+    check_unseen(ctx, sc, "blocker.vertex_positions");
+    image w = region_weighting(ctx, sc, 0, 0, 12, 12); /* every pixel sees about the same: no signs */
+    /* h = 0.035: with 0.05 the finite differences fall 3 % short (curvature) */
+    bounded_check c = {.spp = 4, .boundary_spp = 128, .seeds = 8, .fd_spp = 3072, .fd_seeds = 8, .h = 0.035f,
+                       .off_seeds = 2, .off_missing = 0.9};
+    check_motion_bounded(ctx, sc, "blocker.vertex_positions", MOVE_TRANSLATE, &w, c, "hard shadow lighting a wall");
+    image_free(&w);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
+
 /* A light shaft in fog (issue 16 item 3): a box of fog (albedo 0.9) lit
  * from the side by an area light, and between them a black blocker that
  * the camera, which sees only fog, never sees. The blocker's shadow is a
