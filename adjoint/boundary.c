@@ -343,6 +343,7 @@ typedef struct boundary_job {
      * per light, the moving meshes' edges and the fixed meshes'. */
     struct delta_tables *delta_tables;
     size_t delta_table_count;
+    int media_terms; /* the terms at medium collisions (PBDR_BOUNDARY_MEDIA=0 leaves them out, for bench/) */
     _Atomic uint64_t rays, nonfinite, dropped;
 } boundary_job;
 
@@ -917,7 +918,7 @@ static void shadow_segment_end(void *user, const surface_hit *hit, const path_st
 static void shadow_flight(void *user, const medium *m, vec3 o, vec3 d, float t, int scattered)
 {
     shadow_walk *sw = user;
-    if (!scattered || sw->vertices >= (1 << 20))
+    if (!scattered || sw->vertices >= (1 << 20) || !sw->job->media_terms)
         return;
     shadow_edge_sample(sw, NULL, vmadd(o, d, t), m, sw->st->beta, sw->st);
     sw->vertices++;
@@ -1248,6 +1249,8 @@ pbdr_status boundary_render(pbdr_context *ctx, const pbdr_scene *sc, const adjoi
         st = shadow_table(ctx, sc, 0, &job.shadow);
     if (st == PBDR_OK && fixed_meshes)
         st = shadow_table(ctx, sc, 1, &job.shadow_all);
+    const char *media_env = getenv("PBDR_BOUNDARY_MEDIA");
+    job.media_terms = !(media_env && strcmp(media_env, "0") == 0);
     /* Delta lights' outlines for the vertices past the first (whose light
      * x gathers from v's next vertex: at least three segments). */
     const int max_depth = sc->integrator.max_depth;
