@@ -50,9 +50,10 @@
  * taken at every real scattering event too (shadow_edge_sample). The
  * delta lights' hard shadows: at the camera's first surface through the
  * film (delta_shadow_task), at every later non-Dirac surface vertex by a
- * connection to an outline point (shadow_delta_sample). Not yet here: a
- * hard shadow seen behind a Dirac lobe (in a mirror), and delta lights'
- * shafts in a scattering medium (refused, adjoint/moving.c). */
+ * connection to an outline point (shadow_delta_sample), and in a medium
+ * where a path segment crosses the shadow volume's boundary
+ * (shadow_shaft_sample). Not yet here: a hard shadow seen only behind a
+ * Dirac lobe (in a mirror). */
 #include <math.h>
 #include <stdatomic.h>
 #include <stdlib.h>
@@ -629,6 +630,7 @@ typedef struct shadow_walk {
     vec3 A;              /* the camera sample's film adjoint times the share of samples */
     uint64_t pixel, sample;
     int vertices;        /* vertices taken so far (each has its own generator) */
+    int segments;        /* medium segments taken so far (shafts: each has its own generator) */
     int depth_at_sample; /* the walk's depth after its last BSDF sample */
     int sliding;         /* the next vertex slides along its ray (camera ray or Dirac lobe) */
     int chain_moves;     /* a vertex of the Dirac chain it slides behind moves */
@@ -924,6 +926,158 @@ static void shadow_flight(void *user, const medium *m, vec3 o, vec3 d, float t, 
     sw->vertices++;
 }
 
+/* A delta light's shaft crossed by a path segment through a medium: the
+ * light the segment's points in-scatter from a point-like or directional
+ * light jumps where the segment crosses the boundary of the light's shadow
+ * volume, the half-plane behind an outline edge swept by the light's rays.
+ * Along the segment o + t d the integrand T(t) sigma_s ph Le T_L V jumps at
+ * the crossing t*; the edge's motion dP moves the plane there by
+ * lambda m . dP (as on a receiver) and the crossing by that over m . d, so
+ *     dI/dP = side (jump) lambda / |m . d| m
+ * with side as in delta_shadow_task (the lit side is -side m). One outline
+ * edge of one light per segment; the crossing is where the segment meets
+ * the edge's plane, kept when it lies behind the edge as seen from the
+ * light. Only moving meshes' shadow volumes move (the segment's points are
+ * fixed). */
+enum { SHAFT_ALL_EDGES = 64 };
+
+static void shaft_edge(shadow_walk *sw, const surface_hit *end, const path_state *st, const emitter *l,
+                       const edge_ref *er, float pmf, rng *rp);
+
+static void shadow_shaft_sample(shadow_walk *sw, const surface_hit *end, const path_state *st)
+{
+    boundary_job *job = sw->job;
+    const pbdr_scene *sc = job->sc;
+    const medium *m = st->m;
+    if (!job->delta_table_count || !m || !job->media_terms)
+        return;
+    if (!m->albedo_grid && visblack(m->albedo))
+        return; /* nothing in-scattered */
+    const int max_depth = sc->integrator.max_depth;
+    if (max_depth >= 0 && st->depth + 1 >= max_depth)
+        return; /* a collision on this segment gathers nothing */
+    rng r = rng_for_path(job->opt->seed ^ 0x6a09e667f3bcc908ull, sw->pixel, (sw->sample << 20) | (uint64_t)sw->segments++);
+    /* Every light; every outline edge of a small table (few of them cross
+     * the segment: summing them all costs less noise than one pick), one
+     * picked by length from a big one. */
+    for (size_t li = 0; li < job->delta_table_count; li++) {
+        const edge_table *t = &job->delta_tables[li].moving;
+        if (t->count <= SHAFT_ALL_EDGES) {
+            for (size_t k = 0; k < t->count; k++)
+                shaft_edge(sw, end, st, job->delta_tables[li].e, &t->items[k], 1.f, &r);
+        } else if (t->count) {
+            float u = rng_next(&r), unused;
+            size_t pick = distrib1d_sample(&t->pick, u, &unused);
+            shaft_edge(sw, end, st, job->delta_tables[li].e, &t->items[pick], t->pick.pmf[pick], &r);
+        }
+    }
+}
+
+/* shadow_shaft_sample's term for one outline edge of light l, picked with
+ * probability pmf. */
+static void shaft_edge(shadow_walk *sw, const surface_hit *end, const path_state *st, const emitter *l,
+                       const edge_ref *er, float pmf, rng *rp)
+{
+    const pbdr_scene *sc = sw->job->sc;
+    const medium *m = st->m;
+    float u;
+    const shape *sh = &sc->shapes[er->shape];
+    vec3 a, b;
+    mesh_edge_points(sh, er->edge, &a, &b);
+    vec3 e = vsub(b, a);
+    vec3 o = vmadd(st->o, st->d, st->tmin), d = st->d;
+    float tmax = (end ? end->t : st->tmax) - st->tmin;
+    int positional = l->type != EMITTER_DIRECTIONAL;
+    /* The plane through the edge and the light (its rays past the edge). */
+    vec3 n = positional ? vcross(e, vsub(a, l->position)) : vcross(e, vnormalize(l->direction));
+    float nlen = vlen(n);
+    if (!(nlen > 0.f))
+        return;
+    n = vscale(n, 1.f / nlen);
+    float nd = vdot(n, d);
+    if (!(fabsf(nd) > 1e-6f))
+        return; /* the segment runs along the plane */
+    float ts = vdot(n, vsub(a, o)) / nd;
+    if (!(ts > 0.f && ts < tmax))
+        return;
+    vec3 ps = vmadd(o, d, ts);
+    /* Where the light's ray to ps passes the edge's line: P = a + s e, and
+     * ps must lie beyond it (lambda > 1). */
+    vec3 rd, P;
+    float lambda;
+    if (positional) {
+        vec3 q = vsub(ps, l->position);
+        /* solve a + s e = L + k q in the plane: least squares on the two lines */
+        vec3 w0 = vsub(a, l->position);
+        float ee = vdot(e, e), eq = vdot(e, q), qq = vdot(q, q), ew = vdot(e, w0), qw = vdot(q, w0);
+        float den = ee * qq - eq * eq;
+        if (!(fabsf(den) > 1e-12f * ee * qq))
+            return;
+        float sp = (eq * qw - qq * ew) / den, k = (ee * qw - eq * ew) / den;
+        if (!(sp >= 0.f && sp <= 1.f) || !(k > 0.f && k < 1.f))
+            return;
+        u = sp;
+        P = vmadd(a, e, sp);
+        lambda = 1.f / k;
+        rd = vnormalize(q);
+    } else {
+        rd = vnormalize(l->direction);
+        /* P = ps - k rd on the edge's line, k > 0 */
+        vec3 w0 = vsub(ps, a);
+        float ee = vdot(e, e), er_ = vdot(e, rd), ew = vdot(e, w0), rw = vdot(rd, w0);
+        float den = ee - er_ * er_;
+        if (!(den > 1e-12f * ee))
+            return;
+        float sp = (ew - er_ * rw) / den, k = (ee * rw - er_ * ew) / den;
+        if (!(sp >= 0.f && sp <= 1.f) || !(k > 0.f))
+            return;
+        u = sp;
+        P = vmadd(a, e, sp);
+        lambda = 1.f;
+    }
+    vec3 mm = vcross(e, rd);
+    float mlen = vlen(mm);
+    if (!(mlen > 0.f))
+        return;
+    mm = vscale(mm, 1.f / mlen);
+    int side;
+    if (!mesh_edge_is_shadow_outline(sh, er->edge, vneg(rd), mm, &side))
+        return;
+    /* The lit side's value of the integrand at ps. */
+    path_counters *cnt = sw->cnt;
+    float eps = (1.f + maxf(fabsf(ps.x), maxf(fabsf(ps.y), fabsf(ps.z)))) * 1e-4f;
+    vec3 pl = vmadd(ps, mm, -(float)side * eps);
+    emitter_sample ls;
+    if (!emitter_sample_delta(l, pl, &ls))
+        return;
+    vec3 Le = vscale(ls.weight, l->select_pdf);
+    vec3 TL = path_transmittance(sc, m, pl, ls.wo, ls.dist, rp, cnt);
+    if (visblack(TL))
+        return;
+    vec3 T = path_transmittance(sc, m, o, d, ts, rp, cnt);
+    vec3 sigma_s = vmul(medium_sigma_t(m, ps), medium_albedo(m, ps));
+    float ph = phase_eval(&m->phase, d, ls.wo);
+    vec3 jump = vscale(vmul(vmul(T, sigma_s), vmul(Le, TL)), ph);
+    float md = fabsf(vdot(mm, d));
+    if (!(md > 1e-6f))
+        return;
+    float w = vdot(vmul(sw->A, st->beta), jump) * (float)side * lambda / (md * pmf);
+    if (!isfinite(w)) {
+        sw->nonfinite++;
+        return;
+    }
+    if (w != 0.f && sh->grad_positions)
+        scatter_edge_vertices(sh, er->edge, vscale(mm, w * (1.f - u)), vscale(mm, w * u), &sw->nonfinite);
+    (void)P;
+}
+
+static void shadow_medium_segment(void *user, const surface_hit *hit, const path_state *st)
+{
+    shadow_walk *sw = user;
+    if (sw->segments < (1 << 20))
+        shadow_shaft_sample(sw, hit, st);
+}
+
 static void shadow_bsdf_sampled(void *user, const bsdf *b, const surface_hit *hit, vec3 wi, const bsdf_sample *bs,
                                 const path_state *next)
 {
@@ -967,7 +1121,8 @@ static void shadow_task(void *user, size_t tile, int thread)
                                   .sample = (uint64_t)k, .sliding = 1, .cnt = &cnt};
                 medium_events mev = {.user = &sw, .flight = shadow_flight};
                 path_events ev = {.user = &sw, .segment_end = shadow_segment_end,
-                                  .bsdf_sampled = shadow_bsdf_sampled, .flight = &mev};
+                                  .bsdf_sampled = shadow_bsdf_sampled, .flight = &mev,
+                                  .medium_segment = shadow_medium_segment};
                 path_walk(&job->carrier, &st, &r, &cnt, &ev, NULL);
                 nonfinite += sw.nonfinite;
                 dropped += sw.dropped;
@@ -1257,7 +1412,7 @@ pbdr_status boundary_render(pbdr_context *ctx, const pbdr_scene *sc, const adjoi
     size_t delta_count = 0;
     for (size_t j = 0; j < sc->emitter_count; j++)
         delta_count += is_delta_light(sc->emitters[j]);
-    if (st == PBDR_OK && delta_count && (max_depth < 0 || max_depth >= 3) &&
+    if (st == PBDR_OK && delta_count && (max_depth < 0 || max_depth >= 2) &&
         sc->integrator.type != INTEGRATOR_DIRECT) {
         job.delta_tables = calloc(delta_count, sizeof *job.delta_tables);
         if (!job.delta_tables)

@@ -693,28 +693,10 @@ pbdr_status moving_check(pbdr_context *ctx, const pbdr_scene *sc, const sensor *
      * shadows of moving occluders the camera never sees are differentiated,
      * on surfaces (their boundary term takes the paths' throughput, the
      * camera's transmittance included) and in a scattering medium (the
-     * same term at its collisions: adjoint/boundary.c). What is not: the
-     * shafts of point-like and directional lights in a scattering medium,
-     * whose shadow volume's boundary the paths' collisions cross. */
-    const medium *scattering = NULL;
-    for (size_t i = 0; i < sc->medium_count && !scattering; i++)
-        if (sc->media[i]->albedo_grid || !visblack(sc->media[i]->albedo))
-            scattering = sc->media[i];
-    if (!scattering && s->medium && (s->medium->albedo_grid || !visblack(s->medium->albedo)))
-        scattering = s->medium;
-    for (size_t i = 0; i < sc->emitter_count && scattering; i++) {
-        const emitter *e = sc->emitters[i];
-        static const char *const names[] = {[EMITTER_POINT] = "point", [EMITTER_SPOT] = "spot",
-                                            [EMITTER_PROJECTOR] = "projector", [EMITTER_DIRECTIONAL] = "directional"};
-        if (e->type == EMITTER_POINT || e->type == EMITTER_SPOT || e->type == EMITTER_PROJECTOR ||
-            e->type == EMITTER_DIRECTIONAL)
-            return pbdr_fail(ctx, PBDR_ERROR_UNSUPPORTED,
-                             "emitter '%s': vertex-position gradients with a %s light in a scene with a scattering "
-                             "medium%s%s%s are not supported yet (the boundary term of its light shafts in the medium "
-                             "is not sampled; area and environment lights, or a medium of albedo 0, are supported)",
-                             e->id ? e->id : names[e->type], names[e->type], scattering->id ? " ('" : "",
-                             scattering->id ? scattering->id : "", scattering->id ? "')" : "");
-    }
+     * shadow term at its collisions, and the shafts of point-like and
+     * directional lights where the paths' segments cross them:
+     * adjoint/boundary.c). */
+    (void)s;
     return PBDR_OK;
 }
 

@@ -1065,6 +1065,71 @@ TEST(boundary_light_shaft_in_fog)
     pbdr_context_release(ctx);
 }
 
+/* The same lit by a point light: a hard-edged shaft, whose boundary (the
+ * half-planes behind the blocker's outline edges, swept by the light's
+ * rays) the camera rays and the paths' other segments through the fog
+ * cross (shadow_shaft_sample). */
+TEST(boundary_point_light_shaft_in_fog)
+{
+    pbdr_context *ctx = test_context(0);
+    pbdr_scene *sc = grad_load_scene(ctx,
+        "<scene version='3.0.0'>"
+        "<integrator type='volpath'><integer name='max_depth' value='3'/></integrator>"
+        "<sensor type='perspective'><float name='fov' value='25'/>"
+        " <transform name='to_world'><lookat origin='0,0.8,-3' target='0,0.8,0' up='0,1,0'/></transform>"
+        " <film type='hdrfilm'><integer name='width' value='12'/><integer name='height' value='12'/>"
+        "  <rfilter type='box'/></film></sensor>"
+        "<shape type='cube' id='fog'>"
+        " <transform name='to_world'><scale value='0.8'/><translate value='0,0.8,0'/></transform><bsdf type='null'/>"
+        " <medium type='homogeneous' name='interior'><rgb name='albedo' value='0.9'/><float name='sigma_t' value='1.5'/>"
+        " </medium></shape>"
+        "<emitter type='point'><point name='position' value='3,0.8,0'/><rgb name='intensity' value='40'/></emitter>"
+        "<shape type='cube' id='blocker'>"
+        " <transform name='to_world'><scale value='0.35'/><rotate y='1' angle='30'/><translate value='1.5,0.9,0.1'/>"
+        " </transform><bsdf type='diffuse'><rgb name='reflectance' value='0'/></bsdf></shape>"
+        "</scene>");
+    check_unseen(ctx, sc, "blocker.vertex_positions");
+    image w = region_weighting(ctx, sc, 0, 0, 12, 12);
+    bounded_check c = {.spp = 4, .boundary_spp = 128, .seeds = 16, .fd_spp = 1024, .fd_seeds = 8, .h = 0.05f,
+                       .off_seeds = 2, .off_missing = 0.9};
+    check_motion_bounded(ctx, sc, "blocker.vertex_positions", MOVE_TRANSLATE, &w, c, "point-light shaft in fog");
+    image_free(&w);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
+
+/* And by a directional light (sun shafts: the shadow volume's boundary is
+ * swept by parallel rays). */
+TEST(boundary_sun_shaft_in_fog)
+{
+    pbdr_context *ctx = test_context(0);
+    pbdr_scene *sc = grad_load_scene(ctx,
+        "<scene version='3.0.0'>"
+        "<integrator type='volpath'><integer name='max_depth' value='3'/></integrator>"
+        "<sensor type='perspective'><float name='fov' value='25'/>"
+        " <transform name='to_world'><lookat origin='0,0.8,-3' target='0,0.8,0' up='0,1,0'/></transform>"
+        " <film type='hdrfilm'><integer name='width' value='12'/><integer name='height' value='12'/>"
+        "  <rfilter type='box'/></film></sensor>"
+        "<shape type='cube' id='fog'>"
+        " <transform name='to_world'><scale value='0.8'/><translate value='0,0.8,0'/></transform><bsdf type='null'/>"
+        " <medium type='homogeneous' name='interior'><rgb name='albedo' value='0.9'/><float name='sigma_t' value='1.5'/>"
+        " </medium></shape>"
+        "<emitter type='directional'><vector name='direction' value='-1,-0.15,0.1'/><rgb name='irradiance' value='5'/>"
+        "</emitter>"
+        "<shape type='cube' id='blocker'>"
+        " <transform name='to_world'><scale value='0.35'/><rotate y='1' angle='30'/><translate value='1.5,0.9,0.1'/>"
+        " </transform><bsdf type='diffuse'><rgb name='reflectance' value='0'/></bsdf></shape>"
+        "</scene>");
+    check_unseen(ctx, sc, "blocker.vertex_positions");
+    image w = region_weighting(ctx, sc, 0, 0, 12, 12);
+    bounded_check c = {.spp = 4, .boundary_spp = 256, .seeds = 16, .fd_spp = 1024, .fd_seeds = 8, .h = 0.08f,
+                       .off_seeds = 2, .off_missing = 0.9};
+    check_motion_bounded(ctx, sc, "blocker.vertex_positions", MOVE_TRANSLATE, &w, c, "sun shaft in fog");
+    image_free(&w);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
+
 /* One concave mesh shadowing itself: a floor, a wall far behind it and a
  * roof strip out of the wall's top, turned about a vertical axis under an
  * area light. The camera sees only the floor, which turns in its own plane

@@ -495,25 +495,6 @@ TEST(moving_media_are_refused)
                    "fogbox.vertex_positions",
                    "shape 'fogbox': vertex-position gradients of a mesh that bounds a medium");
     expect_refused("<scene version='3.0.0'><integrator type='volpath'/>"
-                   "<sensor type='perspective' id='cam'><transform name='to_world'><lookat origin='0,0,-4' "
-                   "target='0,0,0' up='0,1,0'/></transform><film type='hdrfilm'><integer name='width' value='8'/>"
-                   "<integer name='height' value='8'/></film>"
-                   "<medium type='homogeneous'><float name='sigma_t' value='0.1'/></medium></sensor>"
-                   "<emitter type='constant'/><emitter type='directional' id='sun'/>"
-                   "<shape type='rectangle' id='quad'/></scene>",
-                   "quad.vertex_positions", "emitter 'sun': vertex-position gradients with a directional light in "
-                   "a scene with a scattering medium");
-    /* A box of fog the camera is outside of: the same (a point light's shafts in it). */
-    expect_refused("<scene version='3.0.0'><integrator type='volpath'/>"
-                   "<sensor type='perspective'><transform name='to_world'><lookat origin='0,0,-4' target='0,0,0' "
-                   "up='0,1,0'/></transform><film type='hdrfilm'><integer name='width' value='8'/>"
-                   "<integer name='height' value='8'/></film></sensor>"
-                   "<emitter type='point'><point name='position' value='2,2,2'/></emitter>"
-                   "<shape type='cube'><bsdf type='null'/>" FOG "</shape>"
-                   "<shape type='rectangle' id='quad'><transform name='to_world'><translate value='3,0,0'/>"
-                   "</transform></shape></scene>",
-                   "quad.vertex_positions", "point light in a scene with a scattering medium");
-    expect_refused("<scene version='3.0.0'><integrator type='volpath'/>"
                    "<sensor type='perspective'><transform name='to_world'><lookat origin='0,0,-4' "
                    "target='0,0,0' up='0,1,0'/></transform><film type='hdrfilm'><integer name='width' value='8'/>"
                    "<integer name='height' value='8'/></film><medium type='homogeneous'><rgb name='albedo' "

@@ -179,6 +179,8 @@ static inline __attribute__((always_inline)) vec3 walk(const pbdr_scene *sc, pat
 
         /* Free flight through the current medium up to the surface. */
         if (m) {
+            if (ev && ev->medium_segment)
+                ev->medium_segment(ev->user, found ? &hit : NULL, st);
             vec3 mo = vmadd(st->o, st->d, st->tmin);
             float ts;
             if (medium_sample_flight(m, mo, st->d, (found ? hit.t : st->tmax) - st->tmin, r, &st->beta, &ts,

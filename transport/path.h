@@ -88,6 +88,11 @@ typedef struct path_events {
      * a medium interaction ended it first. The moving-geometry derivatives
      * (adjoint/moving.c) follow each path vertex from here. */
     void (*segment_end)(void *user, const surface_hit *hit, const path_state *st);
+    /* A ray through a medium (st->m, volpath) is about to take its free
+     * flight from st->o + st->tmin st->d, towards hit (NULL: up to
+     * st->tmax), with throughput st->beta: the boundary terms of light
+     * shafts integrate along it (adjoint/boundary.c). */
+    void (*medium_segment)(void *user, const surface_hit *hit, const path_state *st);
 } path_events;
 
 /* Walks a path from st (updated as it goes); returns its radiance estimate.
