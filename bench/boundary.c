@@ -3,7 +3,7 @@
  *
  *   bench-boundary [--res N] [--spp N] [--budgets LIST] [--ref-edge-spp N]
  *                  [--light area|point|sun] [--moving box|floor] [--repeat R] [--threads T] [--csv FILE]
- *                  [--mesh-tris N] [--edge-tree auto|on|off|both]
+ *                  [--mesh-tris N] [--edge-tree auto|on|off|both] [--medium none|camera|box]
  *
  * The scene (built here): a diffuse cube on a floor under a small area light
  * (or a point light, or a sun: --light) and a dim sky, seen from above at an
@@ -34,7 +34,18 @@
  * count); `both` runs every budget without (`edge_table` rows) and with it
  * (`edge_tree`) against one reference (taken with the tree). The CSV's
  * us_per_edge_sample: the boundary part's seconds per edge sample per pixel
- * (primary, shadow and delta-light samples together), in microseconds. */
+ * (primary, shadow and delta-light samples together), in microseconds.
+ *
+ * --medium camera|box puts a scattering medium in the scene (volpath; see
+ * medium_parts_for): the sensor in a fog, or a box of fog under the cube.
+ * Vertex gradients are refused with a scattering medium and a delta light
+ * in one scene, so these take --light area. Each budget then runs twice
+ * against the one reference: the full boundary term (`edge_sampling`) and
+ * the same without its terms at medium collisions (the light shafts, Zhang
+ * et al. 2019's in-scattering term), PBDR_BOUNDARY_MEDIA=0
+ * (`edge_sampling_no_media`): the derivative a boundary term taking only
+ * surface vertices misses is that row's error where noise no longer hides
+ * it. The CSV's last column names the medium case. */
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -48,22 +59,66 @@
 #include "pbdr.h"
 #include "transport/scene.h"
 
+/* The scene, filled in by medium_parts: the integrator, the sensor's
+ * medium, any shapes --medium adds, the light, the occluder's opening tag
+ * (cube or ball), its transform and its reflectance. */
 static const char *scene_xml =
     "<scene version='3.0.0'>"
     "<default name='res' value='128'/>"
-    "<integrator type='path'><integer name='max_depth' value='4'/></integrator>"
+    "<integrator type='%s'><integer name='max_depth' value='4'/></integrator>"
     "<sensor type='perspective'><float name='fov' value='35'/>"
     " <transform name='to_world'><lookat origin='0,2.2,-4' target='0,0.3,0' up='0,1,0'/></transform>"
     " <film type='hdrfilm'><integer name='width' value='$res'/><integer name='height' value='$res'/>"
-    "  <rfilter type='box'/></film></sensor>"
+    "  <rfilter type='box'/></film>%s</sensor>"
     "<emitter type='constant'><rgb name='radiance' value='0.15'/></emitter>"
     "<shape type='rectangle' id='floor'>"
     " <transform name='to_world'><scale value='4'/><rotate x='1' angle='-90'/></transform>"
     " <bsdf type='diffuse'><rgb name='reflectance' value='0.6'/></bsdf></shape>"
-    "%s%s"
-    " <transform name='to_world'><scale value='0.45'/><rotate y='1' angle='30'/><translate value='0,0.45,0'/></transform>"
-    " <bsdf type='diffuse'><rgb name='reflectance' value='0.8,0.5,0.3'/></bsdf></shape>"
+    "%s%s%s"
+    " <transform name='to_world'>%s</transform>"
+    " <bsdf type='diffuse'><rgb name='reflectance' value='%s'/></bsdf></shape>"
     "</scene>";
+
+/* --medium: the integrator, the sensor's medium, the added shapes and the
+ * occluder's transform.
+ *   none:   today's scene (path tracing, no media).
+ *   camera: the sensor in an unbounded homogeneous fog (sigma_t 0.25,
+ *           albedo 0.8): the cube's outline, its shadow on the floor and
+ *           its shaft through the fog all move.
+ *   box:    the camera in clear air; a box of fog (null BSDF, sigma_t 1,
+ *           albedo 0.9) stands on the floor in front of the camera and the
+ *           cube hangs above it, between it and the area light, its top
+ *           out of view: the cube's shaft crosses the box.
+ * With a medium the cube is black: the interior term refuses a moving
+ * surface that paths reach through a medium with weight (adjoint/moving.c:
+ * it does not differentiate transmittance yet), and a black cube's paths
+ * end there. Its outline, its shadow and its shaft are all boundary terms. */
+typedef struct medium_parts {
+    const char *integrator, *sensor_medium, *shapes, *occluder_transform, *occluder_reflectance;
+} medium_parts;
+
+static int medium_parts_for(const char *kind, medium_parts *out)
+{
+    static const char *cube_on_floor = "<scale value='0.45'/><rotate y='1' angle='30'/><translate value='0,0.45,0'/>";
+    if (strcmp(kind, "none") == 0)
+        *out = (medium_parts){"path", "", "", cube_on_floor, "0.8,0.5,0.3"};
+    else if (strcmp(kind, "camera") == 0)
+        *out = (medium_parts){"volpath",
+                              "<medium type='homogeneous'><rgb name='albedo' value='0.8'/>"
+                              "<float name='sigma_t' value='0.25'/></medium>",
+                              "", cube_on_floor, "0"};
+    else if (strcmp(kind, "box") == 0)
+        *out = (medium_parts){"volpath", "",
+                              "<shape type='cube' id='fog'>"
+                              " <transform name='to_world'><scale value='0.55'/><translate value='0.1,0.6,0'/></transform>"
+                              " <bsdf type='null'/>"
+                              " <medium type='homogeneous' name='interior'><rgb name='albedo' value='0.9'/>"
+                              "  <float name='sigma_t' value='1'/></medium></shape>",
+                              "<scale value='0.3'/><rotate y='1' angle='30'/><translate value='0.6,1.6,0.3'/>", "0"};
+    else
+        return 0;
+    return 1;
+}
 
 /* Writes a bumpy UV sphere of about `tris` triangles (radius 1 +- 0.06) as
  * a binary PLY without normals (the loader computes smooth ones). */
@@ -205,7 +260,7 @@ int main(int argc, char **argv)
     int budgets[32] = {1, 2, 4, 8, 16, 32, 64};
     int budget_count = 7;
     long mesh_tris = 0;
-    const char *csv = NULL, *light = "area", *moving = "box", *edge_tree = "auto";
+    const char *csv = NULL, *light = "area", *moving = "box", *edge_tree = "auto", *medium_kind = "none";
     for (int i = 1; i < argc; i++) {
         const char *a = argv[i], *v = i + 1 < argc ? argv[i + 1] : NULL;
         if (!v) {
@@ -232,6 +287,8 @@ int main(int argc, char **argv)
             mesh_tris = atol(v);
         else if (strcmp(a, "--edge-tree") == 0)
             edge_tree = v;
+        else if (strcmp(a, "--medium") == 0)
+            medium_kind = v;
         else if (strcmp(a, "--budgets") == 0) {
             if ((budget_count = parse_list(v, budgets, 32)) <= 0) {
                 fprintf(stderr, "bench-boundary: --budgets needs positive numbers separated by commas\n");
@@ -254,6 +311,16 @@ int main(int argc, char **argv)
     if (strcmp(edge_tree, "auto") != 0 && strcmp(edge_tree, "on") != 0 && strcmp(edge_tree, "off") != 0 &&
         strcmp(edge_tree, "both") != 0) {
         fprintf(stderr, "bench-boundary: --edge-tree is auto, on, off or both\n");
+        return 2;
+    }
+    medium_parts mp;
+    if (!medium_parts_for(medium_kind, &mp)) {
+        fprintf(stderr, "bench-boundary: --medium is none, camera or box\n");
+        return 2;
+    }
+    int with_media = strcmp(medium_kind, "none") != 0;
+    if (with_media && strcmp(edge_tree, "both") == 0) {
+        fprintf(stderr, "bench-boundary: --edge-tree both is for --medium none\n");
         return 2;
     }
     if (res < 8 || spp < 1 || ref_edge_spp < 1 || repeat < 1) {
@@ -284,9 +351,12 @@ int main(int argc, char **argv)
         }
         snprintf(box, sizeof box, "<shape type='ply' id='box'><string name='filename' value='%s'/>", ball_path);
     }
-    snprintf(xml, sizeof xml, scene_xml, light_xml(light), box);
+    snprintf(xml, sizeof xml, scene_xml, mp.integrator, mp.sensor_medium, mp.shapes, light_xml(light), box,
+             mp.occluder_transform, mp.occluder_reflectance);
     if (strcmp(edge_tree, "auto") != 0)
         setenv("PBDR_EDGE_TREE", strcmp(edge_tree, "off") == 0 ? "0" : "1", 1);
+    /* The reference is the full estimator, the terms at medium collisions included. */
+    unsetenv("PBDR_BOUNDARY_MEDIA");
     double load_t0 = now_seconds();
     if (pbdr_scene_load_string(ctx, xml, NULL, &so, &sc) != PBDR_OK)
         die(ctx, "scene");
@@ -342,13 +412,25 @@ int main(int argc, char **argv)
     }
     fprintf(f, "method,light,edge_spp,spp,res,seconds,boundary_seconds,boundary_over_interior,rel_rmse,ref_edge_spp,"
                "ref_noise,ref_seconds,repeat,threads,cpu,commit,moving,mesh_tris,us_per_edge_sample,"
-               "dir_rel_err,ref_dir_noise\n");
+               "dir_rel_err,ref_dir_noise,medium\n");
+    /* Rows: interior_only, then every budget once per variant: without and
+     * with the edge tree (--edge-tree both), or with and without the terms
+     * at medium collisions (--medium camera|box: PBDR_BOUNDARY_MEDIA=0 is
+     * read as each pass starts), all against the one full reference. */
     int both = strcmp(edge_tree, "both") == 0;
-    for (int row = -1; row < (both ? 2 : 1) * budget_count; row++) {
-        int b = row < 0 ? -1 : row % budget_count, tree_off = both && row >= 0 && row < budget_count;
+    for (int row = -1; row < (both || with_media ? 2 : 1) * budget_count; row++) {
+        int b = row < 0 ? -1 : row % budget_count, second = row >= budget_count;
+        int tree_off = both && row >= 0 && !second, no_media = with_media && second;
         if (both)
             setenv("PBDR_EDGE_TREE", tree_off ? "0" : "1", 1);
-        const char *method = b < 0 ? "interior_only" : !both ? "edge_sampling" : tree_off ? "edge_table" : "edge_tree";
+        if (no_media)
+            setenv("PBDR_BOUNDARY_MEDIA", "0", 1);
+        else
+            unsetenv("PBDR_BOUNDARY_MEDIA");
+        const char *method = b < 0        ? "interior_only"
+                             : both       ? (tree_off ? "edge_table" : "edge_tree")
+                             : no_media   ? "edge_sampling_no_media"
+                                          : "edge_sampling";
         int no_boundary = b < 0, edge_spp = b < 0 ? 0 : budgets[b];
         double secs[64], bsecs[64], err2 = 0, derr2 = 0;
         int reps = repeat > 64 ? 64 : repeat;
@@ -367,9 +449,9 @@ int main(int argc, char **argv)
                 method, light, edge_spp, spp, res, sec, bsec, sec > bsec ? bsec / (sec - bsec) : 0.0, sqrt(err2 / reps), ref_edge_spp,
                 ref_noise, ref_seconds, reps, co.threads);
         csv_quoted(f, cpu);
-        fprintf(f, ",%s,%s,%ld,%.4f,%.5f,%.5f\n", commit, moving, mesh_tris,
+        fprintf(f, ",%s,%s,%ld,%.4f,%.5f,%.5f,%s\n", commit, moving, mesh_tris,
                 edge_spp ? 1e6 * bsec / ((double)edge_spp * s->crop_w * s->crop_h) : 0.0, sqrt(derr2 / reps),
-                ref_dir_noise);
+                ref_dir_noise, medium_kind);
         fflush(f);
     }
     if (csv)
