@@ -4,6 +4,7 @@
  *   bench-boundary [--res N] [--spp N] [--budgets LIST] [--ref-edge-spp N]
  *                  [--light area|point|sun] [--moving box|floor] [--repeat R] [--threads T] [--csv FILE]
  *                  [--mesh-tris N] [--edge-tree auto|on|off|both] [--medium none|camera|box]
+ *                  [--write-scene FILE]
  *
  * The scene (built here): a diffuse cube on a floor under a small area light
  * (or a point light, or a sun: --light) and a dim sky, seen from above at an
@@ -45,7 +46,8 @@
  * et al. 2019's in-scattering term), PBDR_BOUNDARY_MEDIA=0
  * (`edge_sampling_no_media`): the derivative a boundary term taking only
  * surface vertices misses is that row's error where noise no longer hides
- * it. The CSV's last column names the medium case. */
+ * it. The CSV's last column names the medium case. --write-scene FILE
+ * writes the scene's XML to FILE and exits (to render it with `pbdr`). */
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -260,7 +262,7 @@ int main(int argc, char **argv)
     int budgets[32] = {1, 2, 4, 8, 16, 32, 64};
     int budget_count = 7;
     long mesh_tris = 0;
-    const char *csv = NULL, *light = "area", *moving = "box", *edge_tree = "auto", *medium_kind = "none";
+    const char *write_scene = NULL, *csv = NULL, *light = "area", *moving = "box", *edge_tree = "auto", *medium_kind = "none";
     for (int i = 1; i < argc; i++) {
         const char *a = argv[i], *v = i + 1 < argc ? argv[i + 1] : NULL;
         if (!v) {
@@ -289,6 +291,8 @@ int main(int argc, char **argv)
             edge_tree = v;
         else if (strcmp(a, "--medium") == 0)
             medium_kind = v;
+        else if (strcmp(a, "--write-scene") == 0)
+            write_scene = v;
         else if (strcmp(a, "--budgets") == 0) {
             if ((budget_count = parse_list(v, budgets, 32)) <= 0) {
                 fprintf(stderr, "bench-boundary: --budgets needs positive numbers separated by commas\n");
@@ -353,6 +357,14 @@ int main(int argc, char **argv)
     }
     snprintf(xml, sizeof xml, scene_xml, mp.integrator, mp.sensor_medium, mp.shapes, light_xml(light), box,
              mp.occluder_transform, mp.occluder_reflectance);
+    if (write_scene) { /* to look at it: pbdr render FILE -D res=N */
+        FILE *sf = fopen(write_scene, "w");
+        if (!sf || fputs(xml, sf) < 0 || fclose(sf) != 0) {
+            fprintf(stderr, "bench-boundary: cannot write %s\n", write_scene);
+            return 1;
+        }
+        return 0;
+    }
     if (strcmp(edge_tree, "auto") != 0)
         setenv("PBDR_EDGE_TREE", strcmp(edge_tree, "off") == 0 ? "0" : "1", 1);
     /* The reference is the full estimator, the terms at medium collisions included. */
@@ -416,10 +428,18 @@ int main(int argc, char **argv)
     /* Rows: interior_only, then every budget once per variant: without and
      * with the edge tree (--edge-tree both), or with and without the terms
      * at medium collisions (--medium camera|box: PBDR_BOUNDARY_MEDIA=0 is
-     * read as each pass starts), all against the one full reference. */
+     * read as each pass starts), all against the one full reference. With
+     * a medium a last row, `no_media_converged`, takes the mean of 4
+     * passes without the medium terms at the reference's budget (its own
+     * seeds): its error is the part of the derivative they hold (plus
+     * about 1.4 ref_noise). */
     int both = strcmp(edge_tree, "both") == 0;
-    for (int row = -1; row < (both || with_media ? 2 : 1) * budget_count; row++) {
-        int b = row < 0 ? -1 : row % budget_count, second = row >= budget_count;
+    double *mean = calloc(n, sizeof *mean);
+    float *meanf = malloc(n * sizeof *meanf);
+    int rows = (both || with_media ? 2 : 1) * budget_count + with_media;
+    for (int row = -1; row < rows; row++) {
+        int converged = with_media && row == rows - 1;
+        int b = row < 0 || converged ? -1 : row % budget_count, second = row >= budget_count;
         int tree_off = both && row >= 0 && !second, no_media = with_media && second;
         if (both)
             setenv("PBDR_EDGE_TREE", tree_off ? "0" : "1", 1);
@@ -427,26 +447,42 @@ int main(int argc, char **argv)
             setenv("PBDR_BOUNDARY_MEDIA", "0", 1);
         else
             unsetenv("PBDR_BOUNDARY_MEDIA");
-        const char *method = b < 0        ? "interior_only"
+        const char *method = converged    ? "no_media_converged"
+                             : b < 0      ? "interior_only"
                              : both       ? (tree_off ? "edge_table" : "edge_tree")
                              : no_media   ? "edge_sampling_no_media"
                                           : "edge_sampling";
-        int no_boundary = b < 0, edge_spp = b < 0 ? 0 : budgets[b];
+        int no_boundary = b < 0 && !converged, edge_spp = converged ? ref_edge_spp : b < 0 ? 0 : budgets[b];
+        int row_spp = converged ? 4 * spp : spp;
         double secs[64], bsecs[64], err2 = 0, derr2 = 0;
-        int reps = repeat > 64 ? 64 : repeat;
+        int reps = converged ? 4 : repeat > 64 ? 64 : repeat;
         for (int r = 0; r < reps; r++) {
-            pass_result pr = gradient_pass(ctx, sc, p, &w, spp, edge_spp, no_boundary, 1 + (uint64_t)r, g);
+            uint64_t seed = converged ? 2000 + (uint64_t)r : 1 + (uint64_t)r;
+            pass_result pr = gradient_pass(ctx, sc, p, &w, row_spp, edge_spp, no_boundary, seed, g);
             secs[r] = pr.seconds;
             bsecs[r] = pr.boundary_seconds;
+            if (converged) {
+                for (size_t i = 0; i < n; i++)
+                    mean[i] += g[i] / (double)reps;
+                continue;
+            }
             double e = rel_error(g, ref, n), dg[MOTIONS];
             err2 += e * e;
             directional(p->data, n, NULL, g, dg);
             double de = dir_error(dg, ref_dir);
             derr2 += de * de;
         }
+        if (converged) { /* one error: the mean's */
+            for (size_t i = 0; i < n; i++)
+                meanf[i] = (float)mean[i];
+            double e = rel_error(meanf, ref, n), dg[MOTIONS];
+            directional(p->data, n, mean, NULL, dg);
+            double de = dir_error(dg, ref_dir);
+            err2 = e * e * reps, derr2 = de * de * reps;
+        }
         double sec = median(secs, reps), bsec = median(bsecs, reps);
         fprintf(f, "%s,%s,%d,%d,%d,%.4f,%.4f,%.3f,%.5f,%d,%.5f,%.2f,%d,%d,",
-                method, light, edge_spp, spp, res, sec, bsec, sec > bsec ? bsec / (sec - bsec) : 0.0, sqrt(err2 / reps), ref_edge_spp,
+                method, light, edge_spp, row_spp, res, sec, bsec, sec > bsec ? bsec / (sec - bsec) : 0.0, sqrt(err2 / reps), ref_edge_spp,
                 ref_noise, ref_seconds, reps, co.threads);
         csv_quoted(f, cpu);
         fprintf(f, ",%s,%s,%ld,%.4f,%.5f,%.5f,%s\n", commit, moving, mesh_tris,
@@ -454,8 +490,11 @@ int main(int argc, char **argv)
                 ref_dir_noise, medium_kind);
         fflush(f);
     }
+    unsetenv("PBDR_BOUNDARY_MEDIA");
     if (csv)
         fclose(f);
+    free(mean);
+    free(meanf);
     free(ref);
     free(half);
     free(g);
