@@ -112,7 +112,8 @@ static int medium_parts_for(const char *kind, medium_parts *out)
     else if (strcmp(kind, "box") == 0)
         *out = (medium_parts){"volpath", "",
                               "<shape type='cube' id='fog'>"
-                              " <transform name='to_world'><scale value='0.55'/><translate value='0.1,0.6,0'/></transform>"
+                              " <transform name='to_world'><scale value='0.55'/><translate value='0.1,0.6,0'/>"
+                              " </transform>"
                               " <bsdf type='null'/>"
                               " <medium type='homogeneous' name='interior'><rgb name='albedo' value='0.9'/>"
                               "  <float name='sigma_t' value='1'/></medium></shape>",
@@ -262,7 +263,8 @@ int main(int argc, char **argv)
     int budgets[32] = {1, 2, 4, 8, 16, 32, 64};
     int budget_count = 7;
     long mesh_tris = 0;
-    const char *write_scene = NULL, *csv = NULL, *light = "area", *moving = "box", *edge_tree = "auto", *medium_kind = "none";
+    const char *csv = NULL, *light = "area", *moving = "box", *edge_tree = "auto";
+    const char *medium_kind = "none", *write_scene = NULL;
     for (int i = 1; i < argc; i++) {
         const char *a = argv[i], *v = i + 1 < argc ? argv[i + 1] : NULL;
         if (!v) {
@@ -482,7 +484,8 @@ int main(int argc, char **argv)
         }
         double sec = median(secs, reps), bsec = median(bsecs, reps);
         fprintf(f, "%s,%s,%d,%d,%d,%.4f,%.4f,%.3f,%.5f,%d,%.5f,%.2f,%d,%d,",
-                method, light, edge_spp, row_spp, res, sec, bsec, sec > bsec ? bsec / (sec - bsec) : 0.0, sqrt(err2 / reps), ref_edge_spp,
+                method, light, edge_spp, row_spp, res, sec, bsec, sec > bsec ? bsec / (sec - bsec) : 0.0,
+                sqrt(err2 / reps), ref_edge_spp,
                 ref_noise, ref_seconds, reps, co.threads);
         csv_quoted(f, cpu);
         fprintf(f, ",%s,%s,%ld,%.4f,%.5f,%.5f,%s\n", commit, moving, mesh_tris,
