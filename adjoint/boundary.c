@@ -767,12 +767,62 @@ static void shadow_edge_sample(shadow_walk *sw, const surface_hit *xh, vec3 p, c
     }
 }
 
+/* A point on the outline a delta light l casts: the point u along mesh
+ * sh's edge, the plane through it and the light's ray there (unit normal m,
+ * the mesh on its `side`), the transmittance in medium cm from just off
+ * the edge on the lit side (Pl) to the light, and the receiver x the
+ * light's ray past the edge lands on (smooth BSDF). 0 where the edge
+ * outlines nothing there or the light or a receiver is not reached. */
+typedef struct outline_point {
+    vec3 P, e, rd, m, Pl, T;
+    float dist_lp;
+    int side;
+    surface_hit x;
+} outline_point;
+
+static int delta_ray(const emitter *l, vec3 P, vec3 *r, float *dist);
+
+static int outline_point_find(const pbdr_scene *sc, const emitter *l, const shape *sh, uint32_t edge, float u,
+                              const medium *cm, rng *r, path_counters *cnt, outline_point *op)
+{
+    vec3 a, b;
+    mesh_edge_points(sh, edge, &a, &b);
+    op->e = vsub(b, a);
+    op->P = vmadd(a, op->e, u);
+    if (!delta_ray(l, op->P, &op->rd, &op->dist_lp))
+        return 0;
+    vec3 m = vcross(op->e, op->rd);
+    float mlen = vlen(m);
+    if (!(mlen > 0.f))
+        return 0;
+    op->m = vscale(m, 1.f / mlen);
+    if (!mesh_edge_is_shadow_outline(sh, edge, vneg(op->rd), op->m, &op->side))
+        return 0;
+    /* Just off the edge on the lit side, the light's ray passes the mesh:
+     * it must reach there, and it lands on the receiver. */
+    vec3 P = op->P;
+    float eps = (1.f + maxf(fabsf(P.x), maxf(fabsf(P.y), fabsf(P.z)))) * 1e-4f;
+    op->Pl = vmadd(P, op->m, -(float)op->side * eps);
+    vec3 to_l = vneg(op->rd);
+    float leg = op->dist_lp;
+    if (l->type != EMITTER_DIRECTIONAL) {
+        to_l = vsub(l->position, op->Pl);
+        leg = vlen(to_l);
+        to_l = vscale(to_l, 1.f / leg);
+    }
+    op->T = path_transmittance(sc, cm, op->Pl, to_l, leg, r, cnt);
+    if (visblack(op->T))
+        return 0;
+    cnt->rays++;
+    if (!scene_intersect(sc, op->Pl, op->rd, eps, INFINITY, &op->x))
+        return 0;
+    return bsdf_is_smooth(op->x.shape->bsdf);
+}
+
 typedef struct delta_tables {
     const emitter *e;
     edge_table moving, fixed;
 } delta_tables;
-
-static int delta_ray(const emitter *l, vec3 P, vec3 *r, float *dist);
 
 /* A delta light's hard shadow seen from a path vertex v (a surface point
  * the path reached along st->d with throughput beta): the light v gathers
@@ -815,44 +865,18 @@ static void shadow_delta_sample(shadow_walk *sw, const surface_hit *v, const pat
     float pmf = t->pick.pmf[pick];
     const edge_ref *er = &t->items[pick];
     const shape *sh = &sc->shapes[er->shape];
-    vec3 a, b, rd;
-    float dist_lp;
-    mesh_edge_points(sh, er->edge, &a, &b);
-    vec3 e = vsub(b, a), P = vmadd(a, e, u);
-    if (!delta_ray(l, P, &rd, &dist_lp))
-        return;
-    vec3 m = vcross(e, rd);
-    float mlen = vlen(m);
-    if (!(mlen > 0.f))
-        return;
-    m = vscale(m, 1.f / mlen);
-    int side;
-    if (!mesh_edge_is_shadow_outline(sh, er->edge, vneg(rd), m, &side))
-        return;
     path_counters *cnt = sw->cnt;
     const medium *cm = sc->integrator.type == INTEGRATOR_VOLPATH ? job->fa->s->medium : NULL;
-    float eps = (1.f + maxf(fabsf(P.x), maxf(fabsf(P.y), fabsf(P.z)))) * 1e-4f;
-    vec3 Pl = vmadd(P, m, -(float)side * eps);
-    int positional = l->type != EMITTER_DIRECTIONAL;
-    vec3 to_l = vneg(rd);
-    float leg = dist_lp;
-    if (positional) {
-        to_l = vsub(l->position, Pl);
-        leg = vlen(to_l);
-        to_l = vscale(to_l, 1.f / leg);
-    }
-    vec3 T = path_transmittance(sc, cm, Pl, to_l, leg, &r, cnt);
-    if (visblack(T))
+    outline_point op;
+    if (!outline_point_find(sc, l, sh, er->edge, u, cm, &r, cnt, &op))
         return;
-    surface_hit x;
-    cnt->rays++;
-    if (!scene_intersect(sc, Pl, rd, eps, INFINITY, &x))
-        return;
+    const surface_hit x = op.x;
     const bsdf *bx = x.shape->bsdf;
-    if (!bsdf_is_smooth(bx))
-        return;
+    vec3 rd = op.rd, m = op.m, e = op.e, T = op.T;
+    int side = op.side, positional = l->type != EMITTER_DIRECTIONAL;
+    float dist_lp = op.dist_lp;
     if (cm)
-        T = vmul(T, path_transmittance(sc, cm, Pl, rd, x.t, &r, cnt));
+        T = vmul(T, path_transmittance(sc, cm, op.Pl, rd, x.t, &r, cnt));
     /* The connection v -> x. */
     vec3 dvx = vsub(x.p, v->p);
     float d2 = vdot(dvx, dvx), dv = sqrtf(d2);
@@ -1219,42 +1243,14 @@ static void delta_shadow_task(void *user, size_t task, int thread)
         size_t pick = distrib1d_sample(&dl->edges.pick, u, &u);
         const edge_ref *er = &dl->edges.items[pick];
         const shape *sh = &sc->shapes[er->shape];
-        vec3 a, b, rd;
-        float dist_lp;
-        mesh_edge_points(sh, er->edge, &a, &b);
-        vec3 e = vsub(b, a), P = vmadd(a, e, u);
-        if (!delta_ray(l, P, &rd, &dist_lp))
+        outline_point op;
+        if (!outline_point_find(sc, l, sh, er->edge, u, s->medium, &r, &cnt, &op))
             continue;
-        vec3 m = vcross(e, rd);
-        float mlen = vlen(m);
-        if (!(mlen > 0.f))
-            continue;
-        m = vscale(m, 1.f / mlen);
-        int side;
-        if (!mesh_edge_is_shadow_outline(sh, er->edge, vneg(rd), m, &side))
-            continue;
-        /* Just off the edge on the lit side, the light's ray passes the mesh:
-         * it must reach there, and it lands on the receiver. */
-        float eps = (1.f + maxf(fabsf(P.x), maxf(fabsf(P.y), fabsf(P.z)))) * 1e-4f;
-        vec3 Pl = vmadd(P, m, -(float)side * eps);
-        vec3 to_l = vneg(rd);
-        float leg = dist_lp;
-        int positional = l->type != EMITTER_DIRECTIONAL;
-        if (positional) {
-            to_l = vsub(l->position, Pl);
-            leg = vlen(to_l);
-            to_l = vscale(to_l, 1.f / leg);
-        }
-        vec3 T = path_transmittance(sc, s->medium, Pl, to_l, leg, &r, &cnt);
-        if (visblack(T))
-            continue;
-        surface_hit x;
-        cnt.rays++;
-        if (!scene_intersect(sc, Pl, rd, eps, INFINITY, &x))
-            continue;
+        const surface_hit x = op.x;
         const bsdf *bx = x.shape->bsdf;
-        if (!bsdf_is_smooth(bx))
-            continue;
+        vec3 rd = op.rd, m = op.m, e = op.e, Pl = op.Pl, T = op.T;
+        int side = op.side, positional = l->type != EMITTER_DIRECTIONAL;
+        float dist_lp = op.dist_lp;
         vec3 lc = mat4_point(&job->to_camera, x.p);
         if (!(lc.z > s->near_clip) || !(lc.z < s->far_clip))
             continue;

@@ -946,188 +946,141 @@ TEST(boundary_shadow_seen_in_a_mirror)
     pbdr_context_release(ctx);
 }
 
-/* A penumbra lighting a wall indirectly (issue 16 item 2): the camera sees
- * only a wall, lit by a light above and by the floor in front of it, on
- * which an unseen blocker casts its shadow. The blocker hides nothing lit
- * from the wall, so its motion reaches the image through the shadow on the
- * floor alone: a boundary term at the paths' second vertex, a floor point
- * attached to its triangle (reached by a diffuse sample). A term at the
- * camera's first surface only gets none of it, nor does the interior term. */
-TEST(boundary_penumbra_lighting_a_wall_indirectly)
+/* The unseen black blocker of `scene` (a printf format taking the light's
+ * XML) translated, against central differences, over a film weighted
+ * evenly (every pixel of these views sees about the same: no signs). */
+static void check_unseen_blocker(const char *scene, const char *light, bounded_check c, const char *what)
 {
     pbdr_context *ctx = test_context(0);
-    pbdr_scene *sc = grad_load_scene(ctx,
-        "<scene version='3.0.0'>"
-        "<integrator type='path'><integer name='max_depth' value='3'/></integrator>"
-        "<sensor type='perspective'><float name='fov' value='30'/>"
-        " <transform name='to_world'><lookat origin='1.8,1,0' target='2,1,0' up='0,1,0'/></transform>"
-        " <film type='hdrfilm'><integer name='width' value='12'/><integer name='height' value='12'/>"
-        "  <rfilter type='box'/></film></sensor>"
-        "<shape type='rectangle' id='floor'>"
-        " <transform name='to_world'><scale value='2'/><rotate x='1' angle='-90'/></transform>"
-        " <bsdf type='diffuse'><rgb name='reflectance' value='0.8'/></bsdf></shape>"
-        "<shape type='rectangle' id='wall'>"
-        " <transform name='to_world'><scale value='2'/><rotate y='1' angle='-90'/><translate value='2,1,0'/></transform>"
-        " <bsdf type='diffuse'><rgb name='reflectance' value='0.8'/></bsdf></shape>"
-        "<shape type='rectangle' id='light'>"
-        " <transform name='to_world'><scale value='0.6'/><rotate x='1' angle='90'/><translate value='1.7,2.5,0'/>"
-        " </transform><emitter type='area'><rgb name='radiance' value='8'/></emitter></shape>"
-        "<shape type='cube' id='blocker'>"
-        " <transform name='to_world'><scale value='0.25'/><rotate y='1' angle='30'/><translate value='1.15,1.05,0'/>"
-        " </transform><bsdf type='diffuse'><rgb name='reflectance' value='0'/></bsdf></shape>"
-        "</scene>");
+    char xml[4096];
+    snprintf(xml, sizeof xml, scene, light);
+    pbdr_scene *sc = grad_load_scene(ctx, xml);
     check_unseen(ctx, sc, "blocker.vertex_positions");
-    image w = region_weighting(ctx, sc, 0, 0, 12, 12); /* every pixel sees about the same: no signs */
-    /* The floor's penumbra covers a small part of what the wall sees, and
-     * each path takes one edge sample there: noisier than a first-bounce
-     * shadow at equal samples, so the bound on the noise is 12.5 % (4
-     * standard errors of both sides plus 3 %; the means agree to 1 % at
-     * these counts). */
-    bounded_check c = {.spp = 4, .boundary_spp = 1024, .seeds = 16, .fd_spp = 2048, .fd_seeds = 8, .h = 0.05f,
-                       .off_seeds = 2, .off_missing = 0.9, .max_tolerance = 0.125};
-    check_motion_bounded(ctx, sc, "blocker.vertex_positions", MOVE_TRANSLATE, &w, c, "penumbra lighting a wall");
+    const sensor *s = &sc->sensors[0];
+    image w = region_weighting(ctx, sc, 0, 0, s->crop_w, s->crop_h);
+    check_motion_bounded(ctx, sc, "blocker.vertex_positions", MOVE_TRANSLATE, &w, c, what);
     image_free(&w);
     pbdr_scene_release(sc);
     pbdr_context_release(ctx);
+}
+
+/* A wall lit indirectly (issue 16 item 2): the camera sees only a wall, lit
+ * by a light above and by the floor in front of it, on which an unseen
+ * blocker casts its shadow. The blocker hides nothing lit from the wall, so
+ * its motion reaches the image through the shadow on the floor alone: a
+ * boundary term at the paths' second vertex, a floor point attached to its
+ * triangle (reached by a diffuse sample). A term at the camera's first
+ * surface only gets none of it, nor does the interior term. */
+static const char *wall_scene =
+    "<scene version='3.0.0'>"
+    "<integrator type='path'><integer name='max_depth' value='3'/></integrator>"
+    "<sensor type='perspective'><float name='fov' value='30'/>"
+    " <transform name='to_world'><lookat origin='1.8,1,0' target='2,1,0' up='0,1,0'/></transform>"
+    " <film type='hdrfilm'><integer name='width' value='12'/><integer name='height' value='12'/>"
+    "  <rfilter type='box'/></film></sensor>"
+    "<shape type='rectangle' id='floor'>"
+    " <transform name='to_world'><scale value='2'/><rotate x='1' angle='-90'/></transform>"
+    " <bsdf type='diffuse'><rgb name='reflectance' value='0.8'/></bsdf></shape>"
+    "<shape type='rectangle' id='wall'>"
+    " <transform name='to_world'><scale value='2'/><rotate y='1' angle='-90'/><translate value='2,1,0'/></transform>"
+    " <bsdf type='diffuse'><rgb name='reflectance' value='0.8'/></bsdf></shape>"
+    "%s"
+    "<shape type='cube' id='blocker'>"
+    " <transform name='to_world'><scale value='0.25'/><rotate y='1' angle='30'/><translate value='1.15,1.05,0'/>"
+    " </transform><bsdf type='diffuse'><rgb name='reflectance' value='0'/></bsdf></shape>"
+    "</scene>";
+
+/* A soft penumbra from an area light. It covers a small part of what the
+ * wall sees, and each path takes one edge sample there: noisier than a
+ * first-bounce shadow at equal samples, so the bound on the noise is
+ * 12.5 % (4 standard errors of both sides plus 3 %; the means agree to 1 %
+ * at these counts). */
+TEST(boundary_penumbra_lighting_a_wall_indirectly)
+{
+    check_unseen_blocker(wall_scene,
+                         "<shape type='rectangle' id='light'><transform name='to_world'><scale value='0.6'/>"
+                         "<rotate x='1' angle='90'/><translate value='1.7,2.5,0'/></transform>"
+                         "<emitter type='area'><rgb name='radiance' value='8'/></emitter></shape>",
+                         (bounded_check){.spp = 4, .boundary_spp = 1024, .seeds = 16, .fd_spp = 2048, .fd_seeds = 8,
+                                         .h = 0.05f, .off_seeds = 2, .off_missing = 0.9, .max_tolerance = 0.125},
+                         "penumbra lighting a wall");
 }
 
 /* The same under a point light: the floor's hard shadow, seen from the
  * wall's points (the paths' first surface), moves with the blocker: the
- * delta-light term at the first surface has nothing there (the camera
- * sees no shadow), the one at later vertices carries it all. */
+ * delta-light term at the first surface has nothing there (the camera sees
+ * no shadow), the one at later vertices carries it all. h = 0.035: with
+ * 0.05 the finite differences fall 3 % short (curvature). */
 TEST(boundary_hard_shadow_lighting_a_wall_indirectly)
 {
-    pbdr_context *ctx = test_context(0);
-    pbdr_scene *sc = grad_load_scene(ctx,
-        "<scene version='3.0.0'>"
-        "<integrator type='path'><integer name='max_depth' value='3'/></integrator>"
-        "<sensor type='perspective'><float name='fov' value='30'/>"
-        " <transform name='to_world'><lookat origin='1.8,1,0' target='2,1,0' up='0,1,0'/></transform>"
-        " <film type='hdrfilm'><integer name='width' value='12'/><integer name='height' value='12'/>"
-        "  <rfilter type='box'/></film></sensor>"
-        "<shape type='rectangle' id='floor'>"
-        " <transform name='to_world'><scale value='2'/><rotate x='1' angle='-90'/></transform>"
-        " <bsdf type='diffuse'><rgb name='reflectance' value='0.8'/></bsdf></shape>"
-        "<shape type='rectangle' id='wall'>"
-        " <transform name='to_world'><scale value='2'/><rotate y='1' angle='-90'/><translate value='2,1,0'/></transform>"
-        " <bsdf type='diffuse'><rgb name='reflectance' value='0.8'/></bsdf></shape>"
-        "<emitter type='point'><point name='position' value='1.7,2.5,0'/><rgb name='intensity' value='12'/></emitter>"
-        "<shape type='cube' id='blocker'>"
-        " <transform name='to_world'><scale value='0.25'/><rotate y='1' angle='30'/><translate value='1.15,1.05,0'/>"
-        " </transform><bsdf type='diffuse'><rgb name='reflectance' value='0'/></bsdf></shape>"
-        "</scene>");
-    check_unseen(ctx, sc, "blocker.vertex_positions");
-    image w = region_weighting(ctx, sc, 0, 0, 12, 12); /* every pixel sees about the same: no signs */
-    /* h = 0.035: with 0.05 the finite differences fall 3 % short (curvature) */
-    bounded_check c = {.spp = 4, .boundary_spp = 128, .seeds = 8, .fd_spp = 3072, .fd_seeds = 8, .h = 0.035f,
-                       .off_seeds = 2, .off_missing = 0.9};
-    check_motion_bounded(ctx, sc, "blocker.vertex_positions", MOVE_TRANSLATE, &w, c, "hard shadow lighting a wall");
-    image_free(&w);
-    pbdr_scene_release(sc);
-    pbdr_context_release(ctx);
+    check_unseen_blocker(wall_scene,
+                         "<emitter type='point'><point name='position' value='1.7,2.5,0'/>"
+                         "<rgb name='intensity' value='12'/></emitter>",
+                         (bounded_check){.spp = 4, .boundary_spp = 128, .seeds = 8, .fd_spp = 3072, .fd_seeds = 8,
+                                         .h = 0.035f, .off_seeds = 2, .off_missing = 0.9},
+                         "hard shadow lighting a wall");
 }
 
-/* A light shaft in fog (issue 16 item 3): a box of fog (albedo 0.9) lit
- * from the side by an area light, and between them a black blocker that
- * the camera, which sees only fog, never sees. The blocker's shadow is a
- * shaft through the fog: the light each collision in-scatters jumps across
- * the blocker's edges as seen from there, and that boundary term, at real
- * scattering events with the fog's transmittance on both sides, is all
- * the derivative (the interior term has none: the blocker is black). */
+/* Light shafts in fog (issue 16 item 3): a box of fog (albedo 0.9) lit from
+ * the side, and between them a black blocker that the camera, which sees
+ * only fog, never sees. The blocker's shadow is a shaft through the fog,
+ * and its boundary term is all the derivative (the interior term has none:
+ * the blocker is black). */
+static const char *fog_box_scene =
+    "<scene version='3.0.0'>"
+    "<integrator type='volpath'><integer name='max_depth' value='3'/></integrator>"
+    "<sensor type='perspective'><float name='fov' value='25'/>"
+    " <transform name='to_world'><lookat origin='0,0.8,-3' target='0,0.8,0' up='0,1,0'/></transform>"
+    " <film type='hdrfilm'><integer name='width' value='12'/><integer name='height' value='12'/>"
+    "  <rfilter type='box'/></film></sensor>"
+    "<shape type='cube' id='fog'>"
+    " <transform name='to_world'><scale value='0.8'/><translate value='0,0.8,0'/></transform><bsdf type='null'/>"
+    " <medium type='homogeneous' name='interior'><rgb name='albedo' value='0.9'/><float name='sigma_t' value='1.5'/>"
+    " </medium></shape>"
+    "%s"
+    "<shape type='cube' id='blocker'>"
+    " <transform name='to_world'><scale value='0.35'/><rotate y='1' angle='30'/><translate value='1.5,0.9,0.1'/>"
+    " </transform><bsdf type='diffuse'><rgb name='reflectance' value='0'/></bsdf></shape>"
+    "</scene>";
+
+/* An area light: the light each collision in-scatters jumps across the
+ * blocker's edges as seen from there (the term at real scattering events,
+ * the fog's transmittance on both sides). */
 TEST(boundary_light_shaft_in_fog)
 {
-    pbdr_context *ctx = test_context(0);
-    pbdr_scene *sc = grad_load_scene(ctx,
-        "<scene version='3.0.0'>"
-        "<integrator type='volpath'><integer name='max_depth' value='3'/></integrator>"
-        "<sensor type='perspective'><float name='fov' value='25'/>"
-        " <transform name='to_world'><lookat origin='0,0.8,-3' target='0,0.8,0' up='0,1,0'/></transform>"
-        " <film type='hdrfilm'><integer name='width' value='12'/><integer name='height' value='12'/>"
-        "  <rfilter type='box'/></film></sensor>"
-        "<shape type='cube' id='fog'>"
-        " <transform name='to_world'><scale value='0.8'/><translate value='0,0.8,0'/></transform><bsdf type='null'/>"
-        " <medium type='homogeneous' name='interior'><rgb name='albedo' value='0.9'/><float name='sigma_t' value='1.5'/>"
-        " </medium></shape>"
-        "<shape type='rectangle' id='light'>"
-        " <transform name='to_world'><scale value='1'/><rotate y='1' angle='-90'/><translate value='3,0.8,0'/>"
-        " </transform><emitter type='area'><rgb name='radiance' value='8'/></emitter></shape>"
-        "<shape type='cube' id='blocker'>"
-        " <transform name='to_world'><scale value='0.35'/><rotate y='1' angle='30'/><translate value='1.5,0.9,0.1'/>"
-        " </transform><bsdf type='diffuse'><rgb name='reflectance' value='0'/></bsdf></shape>"
-        "</scene>");
-    check_unseen(ctx, sc, "blocker.vertex_positions");
-    image w = region_weighting(ctx, sc, 0, 0, 12, 12);
-    bounded_check c = {.spp = 4, .boundary_spp = 512, .seeds = 24, .fd_spp = 1024, .fd_seeds = 8, .h = 0.05f,
-                       .off_seeds = 2, .off_missing = 0.9};
-    check_motion_bounded(ctx, sc, "blocker.vertex_positions", MOVE_TRANSLATE, &w, c, "light shaft in fog");
-    image_free(&w);
-    pbdr_scene_release(sc);
-    pbdr_context_release(ctx);
+    check_unseen_blocker(fog_box_scene,
+                         "<shape type='rectangle' id='light'><transform name='to_world'><scale value='1'/>"
+                         "<rotate y='1' angle='-90'/><translate value='3,0.8,0'/></transform>"
+                         "<emitter type='area'><rgb name='radiance' value='8'/></emitter></shape>",
+                         (bounded_check){.spp = 4, .boundary_spp = 512, .seeds = 24, .fd_spp = 1024, .fd_seeds = 8,
+                                         .h = 0.05f, .off_seeds = 2, .off_missing = 0.9},
+                         "light shaft in fog");
 }
 
-/* The same lit by a point light: a hard-edged shaft, whose boundary (the
- * half-planes behind the blocker's outline edges, swept by the light's
- * rays) the camera rays and the paths' other segments through the fog
- * cross (shadow_shaft_sample). */
+/* A point light: a hard-edged shaft, whose boundary (the half-planes
+ * behind the blocker's outline edges, swept by the light's rays) the
+ * camera rays and the paths' other segments through the fog cross
+ * (shadow_shaft_sample). */
 TEST(boundary_point_light_shaft_in_fog)
 {
-    pbdr_context *ctx = test_context(0);
-    pbdr_scene *sc = grad_load_scene(ctx,
-        "<scene version='3.0.0'>"
-        "<integrator type='volpath'><integer name='max_depth' value='3'/></integrator>"
-        "<sensor type='perspective'><float name='fov' value='25'/>"
-        " <transform name='to_world'><lookat origin='0,0.8,-3' target='0,0.8,0' up='0,1,0'/></transform>"
-        " <film type='hdrfilm'><integer name='width' value='12'/><integer name='height' value='12'/>"
-        "  <rfilter type='box'/></film></sensor>"
-        "<shape type='cube' id='fog'>"
-        " <transform name='to_world'><scale value='0.8'/><translate value='0,0.8,0'/></transform><bsdf type='null'/>"
-        " <medium type='homogeneous' name='interior'><rgb name='albedo' value='0.9'/><float name='sigma_t' value='1.5'/>"
-        " </medium></shape>"
-        "<emitter type='point'><point name='position' value='3,0.8,0'/><rgb name='intensity' value='40'/></emitter>"
-        "<shape type='cube' id='blocker'>"
-        " <transform name='to_world'><scale value='0.35'/><rotate y='1' angle='30'/><translate value='1.5,0.9,0.1'/>"
-        " </transform><bsdf type='diffuse'><rgb name='reflectance' value='0'/></bsdf></shape>"
-        "</scene>");
-    check_unseen(ctx, sc, "blocker.vertex_positions");
-    image w = region_weighting(ctx, sc, 0, 0, 12, 12);
-    bounded_check c = {.spp = 4, .boundary_spp = 128, .seeds = 16, .fd_spp = 1024, .fd_seeds = 8, .h = 0.05f,
-                       .off_seeds = 2, .off_missing = 0.9};
-    check_motion_bounded(ctx, sc, "blocker.vertex_positions", MOVE_TRANSLATE, &w, c, "point-light shaft in fog");
-    image_free(&w);
-    pbdr_scene_release(sc);
-    pbdr_context_release(ctx);
+    check_unseen_blocker(fog_box_scene,
+                         "<emitter type='point'><point name='position' value='3,0.8,0'/>"
+                         "<rgb name='intensity' value='40'/></emitter>",
+                         (bounded_check){.spp = 4, .boundary_spp = 128, .seeds = 16, .fd_spp = 1024, .fd_seeds = 8,
+                                         .h = 0.05f, .off_seeds = 2, .off_missing = 0.9},
+                         "point-light shaft in fog");
 }
 
-/* And by a directional light (sun shafts: the shadow volume's boundary is
+/* And a directional light (sun shafts: the shadow volume's boundary is
  * swept by parallel rays). */
 TEST(boundary_sun_shaft_in_fog)
 {
-    pbdr_context *ctx = test_context(0);
-    pbdr_scene *sc = grad_load_scene(ctx,
-        "<scene version='3.0.0'>"
-        "<integrator type='volpath'><integer name='max_depth' value='3'/></integrator>"
-        "<sensor type='perspective'><float name='fov' value='25'/>"
-        " <transform name='to_world'><lookat origin='0,0.8,-3' target='0,0.8,0' up='0,1,0'/></transform>"
-        " <film type='hdrfilm'><integer name='width' value='12'/><integer name='height' value='12'/>"
-        "  <rfilter type='box'/></film></sensor>"
-        "<shape type='cube' id='fog'>"
-        " <transform name='to_world'><scale value='0.8'/><translate value='0,0.8,0'/></transform><bsdf type='null'/>"
-        " <medium type='homogeneous' name='interior'><rgb name='albedo' value='0.9'/><float name='sigma_t' value='1.5'/>"
-        " </medium></shape>"
-        "<emitter type='directional'><vector name='direction' value='-1,-0.15,0.1'/><rgb name='irradiance' value='5'/>"
-        "</emitter>"
-        "<shape type='cube' id='blocker'>"
-        " <transform name='to_world'><scale value='0.35'/><rotate y='1' angle='30'/><translate value='1.5,0.9,0.1'/>"
-        " </transform><bsdf type='diffuse'><rgb name='reflectance' value='0'/></bsdf></shape>"
-        "</scene>");
-    check_unseen(ctx, sc, "blocker.vertex_positions");
-    image w = region_weighting(ctx, sc, 0, 0, 12, 12);
-    bounded_check c = {.spp = 4, .boundary_spp = 256, .seeds = 16, .fd_spp = 1024, .fd_seeds = 8, .h = 0.08f,
-                       .off_seeds = 2, .off_missing = 0.9};
-    check_motion_bounded(ctx, sc, "blocker.vertex_positions", MOVE_TRANSLATE, &w, c, "sun shaft in fog");
-    image_free(&w);
-    pbdr_scene_release(sc);
-    pbdr_context_release(ctx);
+    check_unseen_blocker(fog_box_scene,
+                         "<emitter type='directional'><vector name='direction' value='-1,-0.15,0.1'/>"
+                         "<rgb name='irradiance' value='5'/></emitter>",
+                         (bounded_check){.spp = 4, .boundary_spp = 256, .seeds = 16, .fd_spp = 1024, .fd_seeds = 8,
+                                         .h = 0.08f, .off_seeds = 2, .off_missing = 0.9},
+                         "sun shaft in fog");
 }
 
 /* One concave mesh shadowing itself: a floor, a wall far behind it and a
