@@ -638,6 +638,14 @@ typedef struct shadow_walk {
     uint64_t nonfinite, dropped;
 } shadow_walk;
 
+/* The generator of one of a carrier path's terms: its own stream per kind
+ * (salt) and per vertex or segment (index < 2^20), so that no term's
+ * randomness depends on another's. */
+static rng walk_rng(const shadow_walk *sw, uint64_t salt, int index)
+{
+    return rng_for_path(sw->job->opt->seed ^ salt, sw->pixel, (sw->sample << 20) | (uint64_t)index);
+}
+
 /* One edge sample for the light arriving at a path vertex: a surface point
  * (xh) or a medium collision at p in medium m (xh NULL), which the path
  * reached along st->d with throughput beta at depth st->depth (before the
@@ -659,7 +667,7 @@ static void shadow_edge_sample(shadow_walk *sw, const surface_hit *xh, vec3 p, c
         return; /* `direct` gathers light at the camera vertex only */
     if (visblack(beta))
         return;
-    rng r = rng_for_path(job->opt->seed ^ 0x5be0cd19137e2179ull, sw->pixel, (sw->sample << 20) | (uint64_t)sw->vertices);
+    rng r = walk_rng(sw, 0x5be0cd19137e2179ull, sw->vertices);
     /* A shading point that moves sees every mesh's edges move relative to
      * it; a fixed one the moving meshes', and every mesh's against a moving
      * light (the far surface moves). */
@@ -844,7 +852,7 @@ static void shadow_delta_sample(shadow_walk *sw, const surface_hit *v, const pat
     const int max_depth = sc->integrator.max_depth;
     if ((max_depth >= 0 && st->depth + 2 >= max_depth) || sc->integrator.type == INTEGRATOR_DIRECT)
         return; /* x must still gather light */
-    rng r = rng_for_path(job->opt->seed ^ 0x1f83d9abfb41bd6bull, sw->pixel, (sw->sample << 20) | (uint64_t)sw->vertices);
+    rng r = walk_rng(sw, 0x1f83d9abfb41bd6bull, sw->vertices);
     size_t li = (size_t)(rng_next(&r) * (float)job->delta_table_count);
     if (li >= job->delta_table_count)
         li = job->delta_table_count - 1;
@@ -980,7 +988,7 @@ static void shadow_shaft_sample(shadow_walk *sw, const surface_hit *end, const p
     const int max_depth = sc->integrator.max_depth;
     if (max_depth >= 0 && st->depth + 1 >= max_depth)
         return; /* a collision on this segment gathers nothing */
-    rng r = rng_for_path(job->opt->seed ^ 0x6a09e667f3bcc908ull, sw->pixel, (sw->sample << 20) | (uint64_t)sw->segments++);
+    rng r = walk_rng(sw, 0x6a09e667f3bcc908ull, sw->segments++);
     /* Every light; every outline edge of a small table (few of them cross
      * the segment: summing them all costs less noise than one pick), one
      * picked by length from a big one. */

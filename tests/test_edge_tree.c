@@ -179,7 +179,8 @@ TEST(edge_tree_pmf_matches_picks)
             CHECK_MSG(none <= 10, "view %zu: %zu picks lost, %.3g expected", v, none, e_none);
         dof--;
         fprintf(stderr, "view %zu: %zu edges, %zu discontinuities, %zu with pmf > 0, pmf sum %.4f, chi2 %.1f (%d dof), "
-                        "mean u_reuse %.3f\n", v, n, disc, nonzero, sum, chi2, dof, picks > none ? ureuse / (picks - none) : 0.0);
+                        "mean u_reuse %.3f\n", v, n, disc, nonzero, sum, chi2, dof,
+                (size_t)picks > none ? ureuse / (double)((size_t)picks - none) : 0.0);
         CHECK_MSG(dof <= 0 || chi2 < dof + 6 * sqrt(2.0 * dof), "view %zu: chi2 %.1f with %d dof", v, chi2, dof);
         CHECK_MSG(picks - none < 1000 || fabs(ureuse / (picks - none) - 0.5) < 0.02, "view %zu: mean u_reuse %.4f", v,
                   ureuse / (picks - none));
