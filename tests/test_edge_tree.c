@@ -201,9 +201,12 @@ TEST(edge_tree_pmf_matches_picks)
  * differences. (At 40 x 48 rings and segments, 3840 triangles, the adjoint
  * comes out 3-5 % above the finite differences, 0.0645-0.0683 over eight
  * seeds against 0.0633 +- 0.0004 at h = 0.0075 and 0.015, with the table
- * as with the tree; at 10 x 12 and 20 x 24 the two agree to 0.5 %. Not
- * explained yet: an open question of the boundary term on fine meshes, not
- * of the tree.) */
+ * as with the tree; at 10 x 12 and 20 x 24 the two agree to 0.5 %. The
+ * excess follows the side rays' angular offset, about linearly: +34 % at
+ * 2e-4, +4 % at 2e-5 (boundary.c's), +0.6-2.3 % at 4e-6; but at 4e-6 the
+ * light-shaft test loses two thirds of its derivative (rays that close to
+ * an edge are below Embree's precision there). Open: the boundary term on
+ * fine meshes, not the tree.) */
 TEST(edge_tree_shadow_of_a_tessellated_ball)
 {
     pbdr_context *ctx = test_context(0);
