@@ -836,33 +836,44 @@ static image region_weighting(pbdr_context *ctx, const pbdr_scene *sc, int x0, i
  * (surface_offset) by about as much as the side offset moves their crossing
  * of the edge's line at these angles, both rays landed on one side and
  * the term lost half its samples (a third of the derivative). */
-TEST(boundary_receiver_lifted_under_a_fixed_cube)
+/* (a printf format: the light) */
+static const char *lifted_floor_scene =
+    "<scene version='3.0.0'>"
+    "<integrator type='path'><integer name='max_depth' value='3'/></integrator>"
+    "<sensor type='perspective'><float name='fov' value='35'/>"
+    " <transform name='to_world'><lookat origin='-0.6,2.4,-1.4' target='-0.5,0,0.3' up='0,1,0'/></transform>"
+    " <film type='hdrfilm'><integer name='width' value='24'/><integer name='height' value='20'/>"
+    "  <rfilter type='box'/></film></sensor>"
+    "<shape type='rectangle' id='floor'>"
+    " <transform name='to_world'><scale value='4'/><rotate x='1' angle='-90'/></transform>"
+    " <bsdf type='diffuse'><rgb name='reflectance' value='0.7'/></bsdf></shape>"
+    "%s"
+    "<shape type='cube' id='blocker'>"
+    " <transform name='to_world'><scale value='0.35'/><rotate y='1' angle='30'/><translate value='0.1,0.8,0.3'/>"
+    " </transform><bsdf type='diffuse'><rgb name='reflectance' value='0'/></bsdf></shape>"
+    "</scene>";
+
+static void check_floor_lifted(const char *light, const char *what)
 {
     pbdr_context *ctx = test_context(0);
-    pbdr_scene *sc = grad_load_scene(ctx,
-        "<scene version='3.0.0'>"
-        "<integrator type='path'><integer name='max_depth' value='3'/></integrator>"
-        "<sensor type='perspective'><float name='fov' value='35'/>"
-        " <transform name='to_world'><lookat origin='-0.6,2.4,-1.4' target='-0.5,0,0.3' up='0,1,0'/></transform>"
-        " <film type='hdrfilm'><integer name='width' value='24'/><integer name='height' value='20'/>"
-        "  <rfilter type='box'/></film></sensor>"
-        "<shape type='rectangle' id='floor'>"
-        " <transform name='to_world'><scale value='4'/><rotate x='1' angle='-90'/></transform>"
-        " <bsdf type='diffuse'><rgb name='reflectance' value='0.7'/></bsdf></shape>"
-        "<shape type='rectangle' id='light'>"
-        " <transform name='to_world'><scale value='0.5'/><rotate x='1' angle='90'/><translate value='1.2,2.4,0.3'/>"
-        " </transform><emitter type='area'><rgb name='radiance' value='10'/></emitter></shape>"
-        "<shape type='cube' id='blocker'>"
-        " <transform name='to_world'><scale value='0.35'/><rotate y='1' angle='30'/><translate value='0.1,0.8,0.3'/>"
-        " </transform><bsdf type='diffuse'><rgb name='reflectance' value='0'/></bsdf></shape>"
-        "</scene>");
+    char xml[4096];
+    snprintf(xml, sizeof xml, lifted_floor_scene, light);
+    pbdr_scene *sc = grad_load_scene(ctx, xml);
     image w = region_weighting(ctx, sc, 12, 10, 24, 20);
     bounded_check c = {.spp = 4, .boundary_spp = 256, .seeds = 16, .fd_spp = 256, .fd_seeds = 10, .h = 0.03f,
                        .off_seeds = 4, .off_missing = 0.5};
-    check_motion_bounded(ctx, sc, "floor.vertex_positions", MOVE_LIFT, &w, c, "floor lifted under a fixed cube");
+    check_motion_bounded(ctx, sc, "floor.vertex_positions", MOVE_LIFT, &w, c, what);
     image_free(&w);
     pbdr_scene_release(sc);
     pbdr_context_release(ctx);
+}
+
+TEST(boundary_receiver_lifted_under_a_fixed_cube)
+{
+    check_floor_lifted("<shape type='rectangle' id='light'><transform name='to_world'><scale value='0.5'/>"
+                       "<rotate x='1' angle='90'/><translate value='1.2,2.4,0.3'/></transform>"
+                       "<emitter type='area'><rgb name='radiance' value='10'/></emitter></shape>",
+                       "floor lifted under a fixed cube");
 }
 
 /* The same under a point light: the hard shadow's outline, the plane
@@ -870,29 +881,9 @@ TEST(boundary_receiver_lifted_under_a_fixed_cube)
  * points (a term the delta-light samples of fixed meshes' edges carry). */
 TEST(boundary_receiver_lifted_under_a_fixed_cube_point_light)
 {
-    pbdr_context *ctx = test_context(0);
-    pbdr_scene *sc = grad_load_scene(ctx,
-        "<scene version='3.0.0'>"
-        "<integrator type='path'><integer name='max_depth' value='3'/></integrator>"
-        "<sensor type='perspective'><float name='fov' value='35'/>"
-        " <transform name='to_world'><lookat origin='-0.6,2.4,-1.4' target='-0.5,0,0.3' up='0,1,0'/></transform>"
-        " <film type='hdrfilm'><integer name='width' value='24'/><integer name='height' value='20'/>"
-        "  <rfilter type='box'/></film></sensor>"
-        "<shape type='rectangle' id='floor'>"
-        " <transform name='to_world'><scale value='4'/><rotate x='1' angle='-90'/></transform>"
-        " <bsdf type='diffuse'><rgb name='reflectance' value='0.7'/></bsdf></shape>"
-        "<emitter type='point'><point name='position' value='1.2,2.4,0.3'/><rgb name='intensity' value='10'/></emitter>"
-        "<shape type='cube' id='blocker'>"
-        " <transform name='to_world'><scale value='0.35'/><rotate y='1' angle='30'/><translate value='0.1,0.8,0.3'/>"
-        " </transform><bsdf type='diffuse'><rgb name='reflectance' value='0'/></bsdf></shape>"
-        "</scene>");
-    image w = region_weighting(ctx, sc, 12, 10, 24, 20);
-    bounded_check c = {.spp = 4, .boundary_spp = 256, .seeds = 16, .fd_spp = 256, .fd_seeds = 10, .h = 0.03f,
-                       .off_seeds = 4, .off_missing = 0.5};
-    check_motion_bounded(ctx, sc, "floor.vertex_positions", MOVE_LIFT, &w, c, "floor lifted under a fixed cube, point light");
-    image_free(&w);
-    pbdr_scene_release(sc);
-    pbdr_context_release(ctx);
+    check_floor_lifted("<emitter type='point'><point name='position' value='1.2,2.4,0.3'/>"
+                       "<rgb name='intensity' value='10'/></emitter>",
+                       "floor lifted under a fixed cube, point light");
 }
 
 /* A shadow seen only in a mirror (issue 16 item 2): the camera looks down
