@@ -634,6 +634,7 @@ typedef struct shadow_walk {
     int depth_at_sample; /* the walk's depth after its last BSDF sample */
     int sliding;         /* the next vertex slides along its ray (camera ray or Dirac lobe) */
     int chain_moves;     /* a vertex of the Dirac chain it slides behind moves */
+    int camera_chain;    /* every scattering so far was a Dirac lobe: the next vertex is seen via the camera */
     path_counters *cnt;
     uint64_t nonfinite, dropped;
 } shadow_walk;
@@ -937,12 +938,22 @@ static void shadow_segment_end(void *user, const surface_hit *hit, const path_st
     if (st->depth != sw->depth_at_sample) { /* a medium collision since: the vertex is attached */
         sw->sliding = 0;
         sw->chain_moves = 0;
+        sw->camera_chain = 0;
         sw->depth_at_sample = st->depth;
     }
     if (!hit || sw->vertices >= (1 << 20))
         return;
     shadow_edge_sample(sw, hit, hit->p, st->m, st->beta, st);
     shadow_delta_sample(sw, hit, st);
+    /* Seen from the camera only through mirrors or glass, a delta light's
+     * hard shadow here has neither the film's term (that maps the camera's
+     * own first surface) nor a connection from a vertex before: left out,
+     * and counted (moving_dropped). */
+    const bsdf *b = hit->shape->bsdf;
+    int max_depth = sw->job->sc->integrator.max_depth;
+    if (sw->camera_chain && st->depth > 0 && sw->job->delta_table_count && b->type != BSDF_NULL &&
+        bsdf_is_smooth(b) && (max_depth < 0 || st->depth + 1 < max_depth))
+        sw->dropped++;
     sw->vertices++;
 }
 
@@ -1123,6 +1134,7 @@ static void shadow_bsdf_sampled(void *user, const bsdf *b, const surface_hit *hi
     } else {
         sw->sliding = 0;
         sw->chain_moves = 0;
+        sw->camera_chain = 0;
     }
     sw->depth_at_sample = next->depth;
 }
@@ -1150,7 +1162,7 @@ static void shadow_task(void *user, size_t tile, int thread)
                 camera_ray cr = camera_generate_ray(s, fx, fy);
                 path_state st = path_state_camera(camera_medium, cr.o, cr.d, cr.tmin, cr.tmax);
                 shadow_walk sw = {.job = job, .st = &st, .A = vscale(A, film_scale), .pixel = pixel,
-                                  .sample = (uint64_t)k, .sliding = 1, .cnt = &cnt};
+                                  .sample = (uint64_t)k, .sliding = 1, .camera_chain = 1, .cnt = &cnt};
                 medium_events mev = {.user = &sw, .flight = shadow_flight};
                 path_events ev = {.user = &sw, .segment_end = shadow_segment_end,
                                   .bsdf_sampled = shadow_bsdf_sampled, .flight = &mev,

@@ -498,8 +498,9 @@ static int run_grad(pbdr_context *ctx, pbdr_scene *sc, const cli_options *o)
         if (st == PBDR_OK)
             st = adjoint_render(ctx, sc, &aopt, &dI, &astats);
         if (st == PBDR_OK && astats.moving_dropped && !o->quiet)
-            fprintf(stderr, "pbdr: warning: %llu vertex-gradient parts of long mirror or glass chains were dropped "
-                            "(past the moving-geometry term's window of vertices)\n",
+            fprintf(stderr, "pbdr: warning: %llu vertex-gradient parts behind mirror or glass chains were dropped "
+                            "(past the moving-geometry term's window of vertices, or a point-like light's hard "
+                            "shadow seen only through them: pbdr_adjoint_stats.moving_dropped)\n",
                     (unsigned long long)astats.moving_dropped);
         for (size_t i = 0; i < o->param_count; i++)
             res[i].grad = params[i]->grad;

@@ -408,9 +408,13 @@ typedef struct pbdr_adjoint_stats {
     uint64_t moving_dropped; /* vertex-position gradient parts of paths with long
                                 chains of mirror or glass vertices that the
                                 moving-geometry term's window of vertices could
-                                not pull back, and shadow-edge terms at a moving
+                                not pull back, shadow-edge terms at a moving
                                 shading point seen through a moving mirror or
-                                glass vertex (0 unless such chains occur) */
+                                glass vertex, and path vertices seen from the
+                                camera only through mirrors or glass where a
+                                point-like or directional light's hard shadow
+                                has no boundary term yet (0 unless such
+                                chains occur) */
 } pbdr_adjoint_stats;
 
 /* Fills the first `size` bytes of *options with defaults and sets options->size. */

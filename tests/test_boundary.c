@@ -1074,6 +1074,53 @@ TEST(boundary_sun_shaft_in_fog)
                          "sun shaft in fog");
 }
 
+/* A point light's hard shadow seen only in the mirror: no boundary term
+ * samples it yet (the film's maps the camera's own first surface, the
+ * connection needs a non-Dirac vertex before), so the pass says so in
+ * moving_dropped; the area light's soft shadow in the same mirror is
+ * sampled and counts nothing. */
+TEST(boundary_hard_shadow_seen_only_in_a_mirror_is_counted)
+{
+    static const char *scene =
+        "<scene version='3.0.0'>"
+        "<integrator type='path'><integer name='max_depth' value='3'/></integrator>"
+        "<sensor type='perspective'><float name='fov' value='20'/>"
+        " <transform name='to_world'><lookat origin='0,1.2,-1.2' target='0,0,0' up='0,1,0'/></transform>"
+        " <film type='hdrfilm'><integer name='width' value='8'/><integer name='height' value='6'/></film></sensor>"
+        "<shape type='rectangle' id='mirror'>"
+        " <transform name='to_world'><scale x='0.9' y='1.0'/><rotate x='1' angle='-90'/><translate value='0,0,0.05'/>"
+        " </transform><bsdf type='conductor'/></shape>"
+        "<shape type='rectangle' id='ceiling'>"
+        " <transform name='to_world'><scale value='3'/><rotate x='1' angle='90'/><translate value='0,2,2'/></transform>"
+        " <bsdf type='diffuse'><rgb name='reflectance' value='0.7'/></bsdf></shape>"
+        "%s"
+        "<shape type='cube' id='blocker'>"
+        " <transform name='to_world'><scale value='0.15'/><translate value='1.2,1.1,2.2'/></transform>"
+        " <bsdf type='diffuse'><rgb name='reflectance' value='0'/></bsdf></shape>"
+        "</scene>";
+    const char *lights[2] = {"<emitter type='point'><point name='position' value='2,0.3,2.2'/></emitter>",
+                             "<shape type='rectangle'><transform name='to_world'><scale value='0.3'/>"
+                             "<rotate x='1' angle='-90'/><translate value='2,0.3,2.2'/></transform>"
+                             "<emitter type='area'><rgb name='radiance' value='30'/></emitter></shape>"};
+    for (int i = 0; i < 2; i++) {
+        pbdr_context *ctx = test_context(0);
+        char xml[4096];
+        snprintf(xml, sizeof xml, scene, lights[i]);
+        pbdr_scene *sc = grad_load_scene(ctx, xml);
+        param *p = grad_param(sc, "blocker.vertex_positions");
+        REQUIRE_OK(ctx, param_enable_grad(ctx, p));
+        image w = grad_mean_weighting(ctx, sc, 1, 1, 1);
+        adjoint_options o = {.sensor = 0, .spp = 2, .seed = 1, .boundary_spp = 2};
+        adjoint_stats st = {0};
+        REQUIRE_OK(ctx, adjoint_render(ctx, sc, &o, &w, &st));
+        CHECK_MSG(i == 0 ? st.moving_dropped > 0 : st.moving_dropped == 0, "%s light: moving_dropped %llu",
+                  i == 0 ? "point" : "area", (unsigned long long)st.moving_dropped);
+        image_free(&w);
+        pbdr_scene_release(sc);
+        pbdr_context_release(ctx);
+    }
+}
+
 /* One concave mesh shadowing itself: a floor, a wall far behind it and a
  * roof strip out of the wall's top, turned about a vertical axis under an
  * area light. The camera sees only the floor, which turns in its own plane
