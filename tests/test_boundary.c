@@ -748,34 +748,46 @@ static void check_motion_bounded(pbdr_context *ctx, pbdr_scene *sc, const char *
     free(weight);
 }
 
-/* The unseen blocker's soft shadow with the camera inside an absorbing fog
- * (albedo 0, so that the fog's own light shafts, a term of issue 16 item 3,
- * are nothing): the light that crosses the shadow's edge reaches the film
- * attenuated by the fog between the camera and the floor (about 0.45 here),
- * which the boundary term must take, as the point-light term does. The
- * interior term is exactly 0 (the blocker is black and out of view), so a
- * camera in a medium is differentiated: it is refused only where its paths
- * meet a moving surface with weight. */
-TEST(boundary_shadow_seen_through_fog)
+/* shadow_scene at 20 x 16 with the camera inside a homogeneous fog of the
+ * given albedo (volpath), its blocker translated against central
+ * differences. */
+static void check_shadow_through_fog(const char *albedo, bounded_check c, const char *what)
 {
     pbdr_context *ctx = test_context(0);
+    char medium[256];
+    snprintf(medium, sizeof medium,
+             "  <rfilter type='box'/></film><medium type='homogeneous'><rgb name='albedo' value='%s'/>"
+             "<float name='sigma_t' value='0.25'/></medium>",
+             albedo);
     char *text = strdup(shadow_scene);
     text = replace_once(text, "<integrator type='path'>", "<integrator type='volpath'>");
-    text = replace_once(text, "  <rfilter type='box'/></film>",
-                        "  <rfilter type='box'/></film><medium type='homogeneous'><rgb name='albedo' value='0'/>"
-                        "<float name='sigma_t' value='0.25'/></medium>");
+    text = replace_once(text, "  <rfilter type='box'/></film>", medium);
     text = replace_once(text, "<integer name='width' value='40'/><integer name='height' value='32'/>",
                         "<integer name='width' value='20'/><integer name='height' value='16'/>");
     pbdr_scene *sc = grad_load_scene(ctx, text);
     free(text);
     check_unseen(ctx, sc, "blocker.vertex_positions");
     image w = smooth_weighting(ctx, sc);
-    bounded_check c = {.spp = 4, .boundary_spp = 1024, .seeds = 8, .fd_spp = 512, .fd_seeds = 8, .h = 0.05f,
-                       .off_seeds = 2, .off_missing = 0.9};
-    check_motion_bounded(ctx, sc, "blocker.vertex_positions", MOVE_TRANSLATE, &w, c, "shadow seen through fog");
+    check_motion_bounded(ctx, sc, "blocker.vertex_positions", MOVE_TRANSLATE, &w, c, what);
     image_free(&w);
     pbdr_scene_release(sc);
     pbdr_context_release(ctx);
+}
+
+/* The unseen blocker's soft shadow with the camera inside an absorbing fog
+ * (albedo 0, so that the fog's own light shafts are nothing): the light
+ * that crosses the shadow's edge reaches the film attenuated by the fog
+ * between the camera and the floor (about 0.45 here), which the boundary
+ * term must take, as the point-light term does. The interior term is
+ * exactly 0 (the blocker is black and out of view), so a camera in a
+ * medium is differentiated: it is refused only where its paths meet a
+ * moving surface with weight. */
+TEST(boundary_shadow_seen_through_fog)
+{
+    check_shadow_through_fog("0",
+                             (bounded_check){.spp = 4, .boundary_spp = 1024, .seeds = 8, .fd_spp = 512, .fd_seeds = 8,
+                                             .h = 0.05f, .off_seeds = 2, .off_missing = 0.9},
+                             "shadow seen through fog");
 }
 
 /* The same with a fog that scatters (albedo 0.8): now the fog between the
@@ -784,25 +796,10 @@ TEST(boundary_shadow_seen_through_fog)
  * joins the one on the floor. */
 TEST(boundary_shadow_and_shaft_seen_through_scattering_fog)
 {
-    pbdr_context *ctx = test_context(0);
-    char *text = strdup(shadow_scene);
-    text = replace_once(text, "<integrator type='path'>", "<integrator type='volpath'>");
-    text = replace_once(text, "  <rfilter type='box'/></film>",
-                        "  <rfilter type='box'/></film><medium type='homogeneous'><rgb name='albedo' value='0.8'/>"
-                        "<float name='sigma_t' value='0.25'/></medium>");
-    text = replace_once(text, "<integer name='width' value='40'/><integer name='height' value='32'/>",
-                        "<integer name='width' value='20'/><integer name='height' value='16'/>");
-    pbdr_scene *sc = grad_load_scene(ctx, text);
-    free(text);
-    check_unseen(ctx, sc, "blocker.vertex_positions");
-    image w = smooth_weighting(ctx, sc);
-    bounded_check c = {.spp = 4, .boundary_spp = 512, .seeds = 16, .fd_spp = 512, .fd_seeds = 8, .h = 0.05f,
-                       .off_seeds = 2, .off_missing = 0.9};
-    check_motion_bounded(ctx, sc, "blocker.vertex_positions", MOVE_TRANSLATE, &w, c,
-                         "shadow and shaft through scattering fog");
-    image_free(&w);
-    pbdr_scene_release(sc);
-    pbdr_context_release(ctx);
+    check_shadow_through_fog("0.8",
+                             (bounded_check){.spp = 4, .boundary_spp = 512, .seeds = 16, .fd_spp = 512, .fd_seeds = 8,
+                                             .h = 0.05f, .off_seeds = 2, .off_missing = 0.9},
+                             "shadow and shaft through scattering fog");
 }
 
 /* 1 on the film's pixels [x0, x1) x [y0, y1) (c on channel c: 1, 0.8, 0.5), 0 elsewhere. */
