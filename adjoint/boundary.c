@@ -62,6 +62,7 @@
 
 #include "boundary.h"
 #include "edge_tree.h"
+#include "interface.h"
 #include "core/distrib.h"
 #include "core/parallel.h"
 #include "transport/camera.h"
@@ -207,9 +208,13 @@ typedef float (*edge_weigh_fn)(const shape *sh, size_t k, const void *user, edge
  * or the fixed ones (2). */
 enum { EDGES_MOVING, EDGES_ALL, EDGES_FIXED };
 
-static int takes_part(const shape *sh, int which)
+static int takes_part(const pbdr_scene *sc, const shape *sh, int which)
 {
     if (sh->type != SHAPE_MESH || !sh->edges)
+        return 0;
+    /* volpath passes through a null mesh: what it bounds (a medium) starts
+     * and ends continuously across its outline (interface.h) */
+    if (sc->integrator.type == INTEGRATOR_VOLPATH && sh->bsdf->type == BSDF_NULL)
         return 0;
     return which == EDGES_ALL || (which == EDGES_MOVING ? sh->grad_positions != NULL : sh->grad_positions == NULL);
 }
@@ -219,7 +224,7 @@ static pbdr_status edge_table_build(pbdr_context *ctx, const pbdr_scene *sc, edg
 {
     size_t cap = 0;
     for (size_t i = 0; i < sc->shape_count; i++)
-        if (takes_part(&sc->shapes[i], all_meshes))
+        if (takes_part(sc, &sc->shapes[i], all_meshes))
             cap += sc->shapes[i].edges->count;
     t->items = malloc((cap ? cap : 1) * sizeof *t->items);
     t->shape_first = malloc((sc->shape_count + 1) * sizeof *t->shape_first);
@@ -232,7 +237,7 @@ static pbdr_status edge_table_build(pbdr_context *ctx, const pbdr_scene *sc, edg
     for (size_t i = 0; i < sc->shape_count; i++) {
         const shape *sh = &sc->shapes[i];
         t->shape_first[i] = t->count;
-        if (!takes_part(sh, all_meshes))
+        if (!takes_part(sc, sh, all_meshes))
             continue;
         t->planar[i] = (uint8_t)mesh_is_planar(sh);
         for (size_t k = 0; k < sh->edges->count; k++) {
@@ -345,6 +350,7 @@ typedef struct boundary_job {
     struct delta_tables *delta_tables;
     size_t delta_table_count;
     int media_terms; /* the terms at medium collisions (PBDR_BOUNDARY_MEDIA=0 leaves them out, for bench/) */
+    int interfaces;  /* a moving null mesh bounds a medium (interface.h) */
     _Atomic uint64_t rays, nonfinite, dropped;
 } boundary_job;
 
@@ -631,6 +637,7 @@ typedef struct shadow_walk {
     uint64_t pixel, sample;
     int vertices;        /* vertices taken so far (each has its own generator) */
     int segments;        /* medium segments taken so far (shafts: each has its own generator) */
+    int crossings;       /* crossings of moving medium interfaces so far (each has its own generator) */
     int depth_at_sample; /* the walk's depth after its last BSDF sample */
     int sliding;         /* the next vertex slides along its ray (camera ray or Dirac lobe) */
     int chain_moves;     /* a vertex of the Dirac chain it slides behind moves */
@@ -943,6 +950,16 @@ static void shadow_segment_end(void *user, const surface_hit *hit, const path_st
     }
     if (!hit || sw->vertices >= (1 << 20))
         return;
+    if (sw->job->interfaces) {
+        const pbdr_scene *sc = sw->job->sc;
+        if (interface_hit_moves(sc, hit) && sw->crossings < (1 << 20)) {
+            rng r = walk_rng(sw, 0x510e527fade682d1ull, sw->crossings++);
+            interface_crossing(sc, hit, st, sw->A, &r, sw->cnt, &sw->nonfinite);
+        } else {
+            rng r = walk_rng(sw, 0x9b05688c2b3e6c1full, sw->vertices);
+            interface_light_sample(sc, hit, hit->p, st->m, st->beta, st, sw->A, &r, sw->cnt, &sw->nonfinite);
+        }
+    }
     shadow_edge_sample(sw, hit, hit->p, st->m, st->beta, st);
     shadow_delta_sample(sw, hit, st);
     /* Seen from the camera only through mirrors or glass, a delta light's
@@ -963,9 +980,15 @@ static void shadow_segment_end(void *user, const surface_hit *hit, const path_st
 static void shadow_flight(void *user, const medium *m, vec3 o, vec3 d, float t, int scattered)
 {
     shadow_walk *sw = user;
-    if (!scattered || sw->vertices >= (1 << 20) || !sw->job->media_terms)
+    if (!scattered || sw->vertices >= (1 << 20))
         return;
-    shadow_edge_sample(sw, NULL, vmadd(o, d, t), m, sw->st->beta, sw->st);
+    vec3 p = vmadd(o, d, t);
+    if (sw->job->interfaces) {
+        rng r = walk_rng(sw, 0x9b05688c2b3e6c1full, sw->vertices);
+        interface_light_sample(sw->job->sc, NULL, p, m, sw->st->beta, sw->st, sw->A, &r, sw->cnt, &sw->nonfinite);
+    }
+    if (sw->job->media_terms)
+        shadow_edge_sample(sw, NULL, p, m, sw->st->beta, sw->st);
     sw->vertices++;
 }
 
@@ -1444,7 +1467,8 @@ pbdr_status boundary_render(pbdr_context *ctx, const pbdr_scene *sc, const adjoi
                 st = edge_table_build(ctx, sc, weigh_delta, l, EDGES_FIXED, &dt->fixed);
         }
     }
-    if (st == PBDR_OK && (job.shadow.count || job.shadow_all.count)) {
+    job.interfaces = interface_scene_moves(sc);
+    if (st == PBDR_OK && (job.shadow.count || job.shadow_all.count || job.interfaces)) {
         job.shadow_spp = spp;
         /* The carrier walk finds the same vertices as the interior pass's
          * paths (same BSDF sampling and Russian roulette), but its light is
@@ -1454,8 +1478,10 @@ pbdr_status boundary_render(pbdr_context *ctx, const pbdr_scene *sc, const adjoi
         job.carrier.integrator.emitter_samples = 0;
         if (sc->integrator.type == INTEGRATOR_DIRECT)
             job.carrier.integrator.max_depth = 1;
-        else if (sc->integrator.max_depth > 0)
+        else if (sc->integrator.max_depth > 0 && !job.interfaces)
             job.carrier.integrator.max_depth = sc->integrator.max_depth - 1;
+        /* (a moving interface's term is taken on every segment, the one
+         * into the last vertex too) */
         job.shadow_first = (int)((int64_t)spp * first / fa->spp);
         job.shadow_end = (int)((int64_t)spp * (first + count) / fa->spp);
         st = parallel_for(ctx, ctx->threads, (size_t)fa->lay.tiles_x * fa->lay.tiles_y, shadow_task, &job);

@@ -6,6 +6,7 @@ pbdr_sources += files(
   'fd.c',
   'film_adjoint.c',
   'grad_io.c',
+  'interface.c',
   'loss.c',
   'moving.c',
   'optimize.c',

@@ -682,11 +682,13 @@ pbdr_status moving_check(pbdr_context *ctx, const pbdr_scene *sc, const sensor *
     if (!scene_has_vertex_grads(sc) || sc->integrator.type != INTEGRATOR_VOLPATH)
         return PBDR_OK;
     for (size_t i = 0; i < sc->shape_count; i++)
-        if (shape_moves(&sc->shapes[i]) && sc->shapes[i].is_medium_transition)
+        if (shape_moves(&sc->shapes[i]) && sc->shapes[i].is_medium_transition &&
+            sc->shapes[i].bsdf->type != BSDF_NULL)
             return pbdr_fail(ctx, PBDR_ERROR_UNSUPPORTED,
-                             "shape '%s': vertex-position gradients of a mesh that bounds a medium are not "
-                             "supported yet (the moving-geometry term does not differentiate transmittance)",
-                             sc->shapes[i].id);
+                             "shape '%s': vertex-position gradients of a mesh that bounds a medium are supported "
+                             "with a `null` BSDF only, not a '%s' one (the moving-geometry term does not "
+                             "differentiate transmittance from a scattering boundary yet)",
+                             sc->shapes[i].id, bsdf_name(sc->shapes[i].bsdf));
     /* A camera inside a medium is not refused here: its paths carry a
      * transmittance to a moving vertex only where they meet one, and those
      * factors are counted as unsupported (moving_segment_end), while the

@@ -1071,6 +1071,135 @@ TEST(boundary_sun_shaft_in_fog)
                          "sun shaft in fog");
 }
 
+/* Moving medium interfaces (issue 16 item 4, adjoint/interface.h): a cube
+ * of fog with a `null` boundary, seen whole against black and lit from the
+ * side. Its vertices change the image only through where the fog begins
+ * and ends along every ray (the camera's, the bounces', the shadow rays'):
+ * no path vertex lies on the cube, so the interior term is exactly zero and
+ * the interface term is the whole derivative. */
+static const char *fog_interface_scene =
+    "<scene version='3.0.0'>"
+    "<integrator type='volpath'><integer name='max_depth' value='4'/></integrator>"
+    "<sensor type='perspective'><float name='fov' value='40'/>"
+    " <transform name='to_world'><lookat origin='0,0.8,-3' target='0,0.8,0' up='0,1,0'/></transform>"
+    " <film type='hdrfilm'><integer name='width' value='12'/><integer name='height' value='12'/>"
+    "  <rfilter type='box'/></film></sensor>"
+    "<shape type='cube' id='fog'>"
+    " <transform name='to_world'><scale value='0.8'/><rotate y='1' angle='20'/><translate value='0,0.8,0'/>"
+    " </transform><bsdf type='null'/>%s</shape>"
+    "%s"
+    "</scene>";
+
+static const char *fog_side_light =
+    "<shape type='rectangle'><transform name='to_world'><scale value='1'/>"
+    "<rotate y='1' angle='-90'/><translate value='3,0.8,0'/></transform>"
+    "<emitter type='area'><rgb name='radiance' value='8'/></emitter></shape>";
+
+static const char *fog_homogeneous =
+    "<medium type='homogeneous' name='interior'><rgb name='albedo' value='0.9'/>"
+    "<float name='sigma_t' value='1.5'/></medium>";
+
+static void check_fog_moved(const char *medium, const char *light, motion m, bounded_check c, const char *what)
+{
+    pbdr_context *ctx = test_context(0);
+    char xml[4096];
+    snprintf(xml, sizeof xml, fog_interface_scene, medium, light);
+    pbdr_scene *sc = grad_load_scene(ctx, xml);
+    /* scaled: every pixel the same weight; translated: the signed
+     * weighting (the cube's image shifts: its gains and losses add up) */
+    const sensor *s = &sc->sensors[0];
+    image w = m == MOVE_SCALE ? region_weighting(ctx, sc, 0, 0, s->crop_w, s->crop_h) : smooth_weighting(ctx, sc);
+    check_motion_bounded(ctx, sc, "fog.vertex_positions", m, &w, c, what);
+    image_free(&w);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
+
+TEST(boundary_fog_cube_scaled)
+{
+    check_fog_moved(fog_homogeneous, fog_side_light, MOVE_SCALE,
+                    (bounded_check){.spp = 4, .boundary_spp = 256, .seeds = 24, .fd_spp = 1024, .fd_seeds = 12,
+                                    .h = 0.03f, .off_seeds = 1, .off_missing = 0.9},
+                    "fog cube scaled");
+}
+
+TEST(boundary_fog_cube_translated)
+{
+    check_fog_moved(fog_homogeneous, fog_side_light, MOVE_TRANSLATE,
+                    (bounded_check){.spp = 4, .boundary_spp = 256, .seeds = 12, .fd_spp = 1024, .fd_seeds = 8,
+                                    .h = 0.03f, .off_seeds = 1, .off_missing = 0.9},
+                    "fog cube translated");
+}
+
+/* A point light: its light reaches the fog only along shadow rays, whose
+ * transmittance changes where they enter the cube (the light-sample term). */
+TEST(boundary_fog_cube_scaled_point_light)
+{
+    check_fog_moved(fog_homogeneous,
+                    "<emitter type='point'><point name='position' value='3,0.8,0'/>"
+                    "<rgb name='intensity' value='40'/></emitter>",
+                    MOVE_SCALE,
+                    (bounded_check){.spp = 4, .boundary_spp = 256, .seeds = 24, .fd_spp = 1024, .fd_seeds = 12,
+                                    .h = 0.03f, .off_seeds = 1, .off_missing = 0.9},
+                    "fog cube scaled, point light");
+}
+
+/* The fog cube over a diffuse floor, lit from above: its soft shadow on
+ * the floor moves too (the floor's light samples cross the cube; the
+ * floor's bounces into the cube cross it without the light their line
+ * reaches, which the light samples carry). */
+TEST(boundary_fog_cube_shadow_on_a_floor)
+{
+    pbdr_context *ctx = test_context(0);
+    pbdr_scene *sc = grad_load_scene(
+        ctx, "<scene version='3.0.0'>"
+             "<integrator type='volpath'><integer name='max_depth' value='4'/></integrator>"
+             "<sensor type='perspective'><float name='fov' value='45'/>"
+             " <transform name='to_world'><lookat origin='0,2.5,-3' target='0,0.4,0' up='0,1,0'/></transform>"
+             " <film type='hdrfilm'><integer name='width' value='12'/><integer name='height' value='12'/>"
+             "  <rfilter type='box'/></film></sensor>"
+             "<shape type='cube' id='fog'>"
+             " <transform name='to_world'><scale value='0.5'/><rotate y='1' angle='20'/><translate value='0,0.6,0'/>"
+             " </transform><bsdf type='null'/>"
+             " <medium type='homogeneous' name='interior'><rgb name='albedo' value='0.9'/>"
+             " <float name='sigma_t' value='2'/></medium></shape>"
+             "<shape type='rectangle'><transform name='to_world'><scale value='3'/><rotate x='1' angle='-90'/>"
+             " </transform><bsdf type='diffuse'><rgb name='reflectance' value='0.6'/></bsdf></shape>"
+             "<shape type='rectangle'><transform name='to_world'><scale value='0.5'/><rotate x='1' angle='90'/>"
+             " <translate value='1.5,3,0.5'/></transform>"
+             " <emitter type='area'><rgb name='radiance' value='20'/></emitter></shape>"
+             "</scene>");
+    const sensor *s = &sc->sensors[0];
+    image w = region_weighting(ctx, sc, 0, 0, s->crop_w, s->crop_h);
+    check_motion_bounded(ctx, sc, "fog.vertex_positions", MOVE_SCALE, &w,
+                         (bounded_check){.spp = 4, .boundary_spp = 256, .seeds = 24, .fd_spp = 1024, .fd_seeds = 12,
+                                         .h = 0.03f, .off_seeds = 1, .off_missing = 0.9},
+                         "fog cube's shadow on a floor, scaled");
+    image_free(&w);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
+
+/* A grid medium that the cube cuts out of a bigger lumpy grid: the density
+ * at each crossing is the grid's there. */
+static double fog_lumps(int x, int y, int z) { return 0.5 + 0.4 * ((x * 5 + y * 3 + z * 7) % 5); }
+
+TEST(boundary_grid_fog_cube_translated)
+{
+    pbdr_context *ctx = test_context(0);
+    grad_write_vol(ctx, "fog_lumps.vol", 6, fog_lumps);
+    pbdr_context_release(ctx);
+    check_fog_moved("<medium type='heterogeneous' name='interior'>"
+                    "<volume type='gridvolume' name='sigma_t'><string name='filename' value='fog_lumps.vol'/>"
+                    " <transform name='to_world'><translate value='-0.5,-0.5,-0.5'/><scale value='2.4'/>"
+                    " <translate value='0,0.8,0'/></transform></volume>"
+                    "<rgb name='albedo' value='0.8'/></medium>",
+                    fog_side_light, MOVE_TRANSLATE,
+                    (bounded_check){.spp = 4, .boundary_spp = 256, .seeds = 12, .fd_spp = 1024, .fd_seeds = 8,
+                                    .h = 0.03f, .off_seeds = 1, .off_missing = 0.9},
+                    "grid fog cube translated");
+}
+
 /* A point light's hard shadow seen only in the mirror: no boundary term
  * samples it yet (the film's maps the camera's own first surface, the
  * connection needs a non-Dirac vertex before), so the pass says so in

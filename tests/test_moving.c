@@ -459,8 +459,9 @@ TEST(moving_area_light_over_a_floor)
 /* ------------------------------------------------------------- limits */
 
 /* Media are not differentiated by the moving-geometry term (issue 16):
- * never a silent wrong number. A moving mesh that bounds a medium and a
- * camera inside a scattering one are refused before any work; a moving quad
+ * never a silent wrong number. A moving mesh that bounds a medium with a
+ * scattering boundary (a dielectric: its `null` counterpart is the
+ * interface term's, test_boundary.c) is refused before any work; a moving quad
  * seen by a camera inside an absorbing medium, or inside a fog box, is
  * refused once its paths have crossed the medium with weight (a camera in
  * an absorbing medium is differentiated where its paths meet no moving
@@ -491,9 +492,10 @@ TEST(moving_media_are_refused)
                    "up='0,1,0'/></transform><film type='hdrfilm'><integer name='width' value='8'/>"
                    "<integer name='height' value='8'/></film></sensor>"
                    "<emitter type='constant'/>"
-                   "<shape type='cube' id='fogbox'><bsdf type='null'/>" FOG "</shape></scene>",
+                   "<shape type='cube' id='fogbox'><bsdf type='dielectric'/>" FOG "</shape></scene>",
                    "fogbox.vertex_positions",
-                   "shape 'fogbox': vertex-position gradients of a mesh that bounds a medium");
+                   "shape 'fogbox': vertex-position gradients of a mesh that bounds a medium are supported with "
+                   "a `null` BSDF only, not a 'dielectric' one");
     expect_refused("<scene version='3.0.0'><integrator type='volpath'/>"
                    "<sensor type='perspective'><transform name='to_world'><lookat origin='0,0,-4' "
                    "target='0,0,0' up='0,1,0'/></transform><film type='hdrfilm'><integer name='width' value='8'/>"

@@ -21,8 +21,7 @@ static void ray_log_add(ray_log *log, vec3 o, vec3 d, float tmin, float tmax, in
     log->is_shadow[log->count++] = (uint8_t)shadow;
 }
 
-/* The medium a direction leaves a surface into (Mitsuba's target_medium). */
-static const medium *medium_after(const surface_hit *hit, vec3 dir, const medium *current)
+const medium *path_medium_after(const surface_hit *hit, vec3 dir, const medium *current)
 {
     if (!hit->shape->is_medium_transition)
         return current;
@@ -69,7 +68,7 @@ static vec3 shadow_transmittance(const pbdr_scene *sc, const medium *m, vec3 o, 
         T = vmul(T, pass);
         if (ev && ev->null_surface && h.shape->bsdf->type != BSDF_NULL)
             ev->null_surface(ev->user, h.shape->bsdf, &h, wi, pass);
-        m = medium_after(&h, d, m);
+        m = path_medium_after(&h, d, m);
         o = surface_offset(&h, d);
         remaining -= h.t;
     }
@@ -233,7 +232,7 @@ static inline __attribute__((always_inline)) vec3 walk(const pbdr_scene *sc, pat
         const bsdf *b = hit.shape->bsdf;
         if (volumetric && b->type == BSDF_NULL) {
             /* An index-matched boundary: cross it without counting a bounce. */
-            m = medium_after(&hit, st->d, m);
+            m = path_medium_after(&hit, st->d, m);
             st->m = m;
             st->o = surface_offset(&hit, st->d);
             st->tmin = 0.f;
@@ -267,7 +266,7 @@ static inline __attribute__((always_inline)) vec3 walk(const pbdr_scene *sc, pat
                 vec3 wo = frame_to_local(&hit.sh, es.wo);
                 vec3 f = bsdf_eval(b, &hit, wi, wo);
                 if (!visblack(f)) {
-                    const medium *sm = medium_after(&hit, es.wo, m);
+                    const medium *sm = path_medium_after(&hit, es.wo, m);
                     vec3 so = surface_offset(&hit, es.wo), sd = es.wo;
                     float sdist = es.dist;
                     if (!isinf(es.dist)) {
@@ -308,7 +307,7 @@ static inline __attribute__((always_inline)) vec3 walk(const pbdr_scene *sc, pat
             break;
         if (null_crossing && bs.delta == BSDF_SAMPLE_NULL) {
             st->beta = vmul(st->beta, bs.weight);
-            m = medium_after(&hit, st->d, m);
+            m = path_medium_after(&hit, st->d, m);
             st->m = m;
             st->o = surface_offset(&hit, st->d);
             st->tmin = 0.f;
@@ -327,7 +326,7 @@ static inline __attribute__((always_inline)) vec3 walk(const pbdr_scene *sc, pat
         st->prev_delta = bs.delta;
         st->prev_p = hit.p;
         st->d = frame_to_world(&hit.sh, bs.wo);
-        m = volumetric ? medium_after(&hit, st->d, m) : NULL;
+        m = volumetric ? path_medium_after(&hit, st->d, m) : NULL;
         st->m = m;
         /* A shading-normal sample can point below the geometric surface. */
         st->o = surface_offset(&hit, st->d);

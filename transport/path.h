@@ -95,6 +95,11 @@ typedef struct path_events {
     void (*medium_segment)(void *user, const surface_hit *hit, const path_state *st);
 } path_events;
 
+/* The medium a ray leaving hit along dir travels in (Mitsuba's
+ * target_medium): the interior or exterior one of a medium transition,
+ * else current. */
+const medium *path_medium_after(const surface_hit *hit, vec3 dir, const medium *current);
+
 /* Walks a path from st (updated as it goes); returns its radiance estimate.
  * *valid (may be NULL) receives Mitsuba's alpha: whether the path met
  * anything (a surface, a medium interaction, or a visible environment). */
