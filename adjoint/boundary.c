@@ -52,8 +52,10 @@
  * film (delta_shadow_task), at every later non-Dirac surface vertex by a
  * connection to an outline point (shadow_delta_sample), and in a medium
  * where a path segment crosses the shadow volume's boundary
- * (shadow_shaft_sample). Not yet here: a hard shadow seen only behind a
- * Dirac lobe (in a mirror). */
+ * (shadow_shaft_sample). The carrier paths also take the transport term
+ * of moving medium interfaces (adjoint/interface.h) where their rays cross
+ * one and at their light samples. Not yet here: a hard shadow seen only
+ * behind a Dirac lobe (in a mirror). */
 #include <math.h>
 #include <stdatomic.h>
 #include <stdlib.h>
@@ -349,7 +351,7 @@ typedef struct boundary_job {
      * per light, the moving meshes' edges and the fixed meshes'. */
     struct delta_tables *delta_tables;
     size_t delta_table_count;
-    int media_terms; /* the terms at medium collisions (PBDR_BOUNDARY_MEDIA=0 leaves them out, for bench/) */
+    int media_terms; /* the terms at medium collisions and interfaces (PBDR_BOUNDARY_MEDIA=0 leaves them out, for bench/) */
     int interfaces;  /* a moving null mesh bounds a medium (interface.h) */
     _Atomic uint64_t rays, nonfinite, dropped;
 } boundary_job;
@@ -1441,7 +1443,8 @@ pbdr_status boundary_render(pbdr_context *ctx, const pbdr_scene *sc, const adjoi
     }
     if (st == PBDR_OK)
         st = shadow_table(ctx, sc, 0, &job.shadow);
-    if (st == PBDR_OK && fixed_meshes)
+    /* (only shading points on moving meshes, or under a moving light, take them) */
+    if (st == PBDR_OK && fixed_meshes && (job.shadow.count || job.light_moves))
         st = shadow_table(ctx, sc, 1, &job.shadow_all);
     const char *media_env = getenv("PBDR_BOUNDARY_MEDIA");
     job.media_terms = !(media_env && strcmp(media_env, "0") == 0);
@@ -1467,7 +1470,7 @@ pbdr_status boundary_render(pbdr_context *ctx, const pbdr_scene *sc, const adjoi
                 st = edge_table_build(ctx, sc, weigh_delta, l, EDGES_FIXED, &dt->fixed);
         }
     }
-    job.interfaces = interface_scene_moves(sc);
+    job.interfaces = job.media_terms && interface_scene_moves(sc);
     if (st == PBDR_OK && (job.shadow.count || job.shadow_all.count || job.interfaces)) {
         job.shadow_spp = spp;
         /* The carrier walk finds the same vertices as the interior pass's

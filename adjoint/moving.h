@@ -96,7 +96,11 @@
  * Media are not differentiated here (issue 16): a factor between a moving
  * vertex and a medium (a volume vertex, or a segment with transmittance)
  * that carries weight is counted as unsupported, and adjoint_render then
- * refuses the pass; moving_check refuses the scenes where that is certain. */
+ * refuses the pass; moving_check refuses the scenes where that is certain
+ * (a moving mesh that bounds a medium with a scattering BSDF). A moving
+ * `null` boundary of a medium has no path vertex on it: where it moves the
+ * medium's extent along each ray, that is the boundary pass's interface
+ * term (adjoint/interface.h). */
 #ifndef PBDR_ADJOINT_MOVING_H
 #define PBDR_ADJOINT_MOVING_H
 

@@ -2,7 +2,7 @@
  * edge sampling, and what the boundary terms cost next to the interior pass.
  *
  *   bench-boundary [--res N] [--spp N] [--budgets LIST] [--ref-edge-spp N]
- *                  [--light area|point|sun] [--moving box|floor] [--repeat R] [--threads T] [--csv FILE]
+ *                  [--light area|point|sun] [--moving box|floor|fog] [--repeat R] [--threads T] [--csv FILE]
  *                  [--mesh-tris N] [--edge-tree auto|on|off|both] [--medium none|camera|box]
  *                  [--write-scene FILE]
  *
@@ -43,10 +43,13 @@
  * in one scene, so these take --light area. Each budget then runs twice
  * against the one reference: the full boundary term (`edge_sampling`) and
  * the same without its terms at medium collisions (the light shafts, Zhang
- * et al. 2019's in-scattering term), PBDR_BOUNDARY_MEDIA=0
+ * et al. 2019's in-scattering term) and moving interfaces, PBDR_BOUNDARY_MEDIA=0
  * (`edge_sampling_no_media`): the derivative a boundary term taking only
  * surface vertices misses is that row's error where noise no longer hides
- * it. The CSV's last column names the medium case. --write-scene FILE
+ * it. --moving fog (with --medium box) moves the fog box's vertices
+ * instead: where the fog begins and ends along every ray moves (the
+ * interface term, adjoint/interface.h), and without the medium terms the
+ * derivative is 0. The CSV's last column names the medium case. --write-scene FILE
  * writes the scene's XML to FILE and exits (to render it with `pbdr`). */
 #include <math.h>
 #include <stdio.h>
@@ -310,8 +313,12 @@ int main(int argc, char **argv)
         fprintf(stderr, "bench-boundary: --light is area, point or sun\n");
         return 2;
     }
-    if (strcmp(moving, "box") != 0 && strcmp(moving, "floor") != 0) {
-        fprintf(stderr, "bench-boundary: --moving is box or floor\n");
+    if (strcmp(moving, "box") != 0 && strcmp(moving, "floor") != 0 && strcmp(moving, "fog") != 0) {
+        fprintf(stderr, "bench-boundary: --moving is box, floor or fog\n");
+        return 2;
+    }
+    if (strcmp(moving, "fog") == 0 && strcmp(medium_kind, "box") != 0) {
+        fprintf(stderr, "bench-boundary: --moving fog needs --medium box\n");
         return 2;
     }
     if (strcmp(edge_tree, "auto") != 0 && strcmp(edge_tree, "on") != 0 && strcmp(edge_tree, "off") != 0 &&
