@@ -14,6 +14,7 @@
 
 #include "core/params.h"
 #include "transport/edges.h"
+#include "transport/medium.h"
 
 /* What started the segment being traced. */
 enum { SEG_NONE, SEG_CAMERA, SEG_SAMPLE, SEG_MEDIUM };
@@ -675,6 +676,138 @@ static int factor_moves(moving_path *mp, int k)
     return (x && x->moves) || (prev && prev->moves);
 }
 
+/* ------------------------------------------------ transmittance factors
+ *
+ * A segment from x to y through media has the factor T = exp(-F),
+ * F = sum over its pieces of sigma_t times the piece's length, the pieces
+ * bounded by x, the medium interfaces (null surfaces) the line crosses and
+ * y. Homogeneous pieces only (a grid medium's F also changes with where
+ * the line runs through it: not differentiated yet, counted as
+ * unsupported). With w = (y - x) / r, crossing i at distance t_i from x on
+ * a fixed interface of normal n_i:
+ *     dF = sigma_last dr + sum_i J_i dt_i,
+ *     dr = w . (dy - dx),  dw = (I - w w^T) (dy - dx) / r,
+ *     dt_i = -n_i . (dx + t_i dw) / (n_i . w),
+ * J_i the extinction before crossing i minus after it. A y held as a
+ * direction (a light at infinity, an escaped ray) gives dw = 0 and no dr.
+ * The interfaces' own motion is the boundary pass's (adjoint/interface.h).
+ * Per channel F_c uses sigma_c, so the loss's derivative takes sigma
+ * weighted by what the factor multiplies (AR): one scalar per piece. */
+
+enum { LINE_CROSSINGS = 16 };
+
+typedef struct line_media {
+    int count;
+    float t[LINE_CROSSINGS], jump[LINE_CROSSINGS];
+    vec3 n[LINE_CROSSINGS];
+    float sigma_last;   /* the weighted extinction of the piece that reaches y */
+    int unsupported;    /* a grid medium on the way, or more crossings than kept */
+} line_media;
+
+static float weighted_sigma(const medium *m, vec3 p, vec3 AR, line_media *lm)
+{
+    if (!m)
+        return 0.f;
+    if (m->type != MEDIUM_HOMOGENEOUS) {
+        lm->unsupported = 1;
+        return 0.f;
+    }
+    return vdot(AR, medium_sigma_t(m, p));
+}
+
+static void line_add_crossing(line_media *lm, float t, vec3 n, float before, float after)
+{
+    if (lm->count == LINE_CROSSINGS) {
+        lm->unsupported = 1;
+        return;
+    }
+    lm->t[lm->count] = t, lm->n[lm->count] = n, lm->jump[lm->count] = before - after;
+    lm->count++;
+}
+
+/* The pieces of the line from o along w (unit) over dist (INFINITY: to
+ * the scene's end), starting in medium m: a shadow ray's. */
+static void line_media_forward(const pbdr_scene *sc, const medium *m, vec3 o, vec3 w, float dist, vec3 AR,
+                               line_media *lm)
+{
+    memset(lm, 0, sizeof *lm);
+    vec3 q = o;
+    float end = isinf(dist) ? INFINITY : dist * (1.f - 1e-4f);
+    float sm = weighted_sigma(m, o, AR, lm);
+    for (int pass = 0; pass < 64; pass++) {
+        float from = vdot(vsub(q, o), w);
+        surface_hit h;
+        if (!(end - from > 0.f) || !scene_intersect(sc, q, w, 0.f, end - from, &h))
+            break;
+        const medium *next = path_medium_after(&h, w, m);
+        if (next != m) {
+            float sn = weighted_sigma(next, h.p, AR, lm);
+            line_add_crossing(lm, from + h.t, h.ng, sm, sn);
+            sm = sn;
+        }
+        m = next;
+        q = surface_offset(&h, w);
+    }
+    lm->sigma_last = sm;
+}
+
+/* The pieces of the segment that reached y (at p, a surface hit yh or a
+ * medium point) from x along w over r, the medium before y being m_end:
+ * found from y back towards x. */
+static void line_media_back(const pbdr_scene *sc, const surface_hit *yh, vec3 p, const medium *m_end, vec3 w,
+                            float r, vec3 AR, line_media *lm)
+{
+    memset(lm, 0, sizeof *lm);
+    vec3 back = vneg(w), q = yh ? surface_offset(yh, back) : p;
+    const medium *m = m_end;
+    float sm = weighted_sigma(m, p, AR, lm);
+    lm->sigma_last = sm;
+    float end = r * (1.f - 1e-4f);
+    for (int pass = 0; pass < 64; pass++) {
+        float from = vdot(vsub(p, q), w); /* distance already walked back from y */
+        surface_hit h;
+        if (!(end - from > 0.f) || !scene_intersect(sc, q, back, 0.f, end - from, &h))
+            break;
+        const medium *far = path_medium_after(&h, back, m);
+        if (far != m) {
+            float sf = weighted_sigma(far, h.p, AR, lm);
+            line_add_crossing(lm, r - (from + h.t), h.ng, sf, sm);
+            sm = sf;
+        }
+        m = far;
+        q = surface_offset(&h, back);
+    }
+}
+
+/* Adds the gradient of the weighted log T = -F into x and y (y NULL: a
+ * direction held fixed). */
+static void transmittance_factor(moving_vertex *x, moving_vertex *y, vec3 w, float r, const line_media *lm)
+{
+    vec3 gx = v3s(0.f), gy = v3s(0.f); /* dF/dx, dF/dy */
+    if (y) {
+        gx = vscale(w, -lm->sigma_last);
+        gy = vscale(w, lm->sigma_last);
+    }
+    for (int i = 0; i < lm->count; i++) {
+        vec3 n = lm->n[i];
+        float nw = vdot(n, w);
+        if (!(fabsf(nw) > 1e-6f))
+            continue; /* along the interface: its pieces' lengths change continuously */
+        gx = vadd(gx, vscale(n, -lm->jump[i] / nw));
+        if (y && r > 0.f) {
+            vec3 q = vscale(vsub(n, vscale(w, nw)), lm->jump[i] * lm->t[i] / (r * nw));
+            gx = vadd(gx, q);
+            gy = vsub(gy, q);
+        }
+    }
+    x->g_p = vsub(x->g_p, gx);
+    touch(x);
+    if (y) {
+        y->g_p = vsub(y->g_p, gy);
+        touch(y);
+    }
+}
+
 /* ------------------------------------------------------------------ API */
 
 pbdr_status moving_check(pbdr_context *ctx, const pbdr_scene *sc, const sensor *s)
@@ -776,33 +909,55 @@ void moving_segment_end(moving_path *mp, const surface_hit *hit, const path_stat
             y->moves = y->moves || factor_moves(mp, k);
         }
     }
-    /* Which factor this segment closes, and whether it has a derivative. */
-    int unsupported = 0;
+    /* Which factor this segment closes, and whether it has a derivative:
+     * the camera ray's transmittance to a moving vertex; a BSDF sample's,
+     * its transmittance included; one from a collision is not
+     * differentiated (moving.h). */
+    int closes;
     if (seg == SEG_CAMERA)
-        unsupported = y && y->moves && st->m; /* its transmittance ends at a moving vertex */
+        closes = y && y->moves && mp->seg_medium;
     else if (seg == SEG_MEDIUM)
-        unsupported = y && y->moves;
-    if (seg == SEG_SAMPLE) {
-        int moves = factor_moves(mp, k) || (y && y->moves && !mp->seg_delta);
-        if (!moves)
-            return;
-        unsupported = mp->seg_medium;
-    } else if (!unsupported) {
+        closes = factor_moves(mp, k) || (y && y->moves);
+    else if (seg == SEG_SAMPLE)
+        closes = factor_moves(mp, k) || (y && y->moves && !mp->seg_delta);
+    else
+        closes = 0;
+    if (!closes)
         return;
-    }
-    vec3 AR = vmul(A, mp->remaining(mp->user, st));
+    vec3 AR = vmul(A, mp->remaining(mp->user, hit, st));
     if (!(abs_sum(AR) > mp->negligible))
         return;
-    if (unsupported) {
-        mp->unsupported++;
+    if (seg == SEG_MEDIUM) {
+        mp->unsupported++; /* from a collision to a moving vertex (see moving.h) */
         return;
     }
+    float s = AR.x + AR.y + AR.z;
+    line_media lm = {0};
+    if (mp->seg_medium) {
+        if (!y && seg == SEG_SAMPLE && mp->seg_delta) {
+            mp->unsupported++; /* a ray a Dirac lobe turned, out through a medium */
+            return;
+        }
+        if (y)
+            line_media_back(sc, hit, hit->p, st->m, st->d, y->seg_t, AR, &lm);
+        else
+            line_media_forward(sc, st->m, st->o, st->d, INFINITY, AR, &lm);
+        if (lm.unsupported) {
+            mp->unsupported++;
+            return;
+        }
+        transmittance_factor(x, y, st->d, y ? y->seg_t : 0.f, &lm);
+    }
+    if (seg == SEG_CAMERA) {
+        window_backward(mp);
+        return;
+    }
+
     const bsdf *b = mp->seg_b;
     vec3 adj = safe_div3(AR, bsdf_sample_value(b, &x->hit, mp->seg_wi,
                                                &(bsdf_sample){.wo = mp->seg_wo, .delta = mp->seg_delta}));
     if (!mp->seg_delta && y) {
         /* area measure at the attached y: value |ng_y . w| / r^2 J_y */
-        float s = AR.x + AR.y + AR.z;
         bsdf_factor(mp, k, b, mp->seg_wi, mp->seg_wo, 0, adj, y);
         geometry_factor(x, y, y->hit.ng, s, 1);
         y->g_log_area += s;
@@ -866,21 +1021,15 @@ void moving_nee(moving_path *mp, const nee_record *rec, vec3 A)
     vec3 AC = vmul(A, rec->contrib);
     if (!(abs_sum(AC) > 0.f))
         return;
-    if (!rec->hit) { /* at a medium vertex */
-        if (light_moves)
-            mp->unsupported++;
-        return;
-    }
     int k = mp->count - 1;
     moving_vertex *x = vertex_at(mp, k), *y = NULL;
     if (!factor_moves(mp, k) && !light_moves)
         return;
-    if (shadow_crosses_medium(mp->sc, rec)) {
-        mp->unsupported++;
+    if (!rec->hit) {
+        mp->unsupported++; /* at a medium vertex, towards a moving light or from a moving vertex */
         return;
     }
     float s = AC.x + AC.y + AC.z;
-    vec3 adj = safe_div3(AC, bsdf_eval(rec->b, &x->hit, rec->wi, rec->wo));
     int point_like = e->type == EMITTER_POINT || e->type == EMITTER_SPOT || e->type == EMITTER_PROJECTOR;
     if (e->type == EMITTER_AREA || point_like) {
         y = &mp->light;
@@ -890,6 +1039,17 @@ void moving_nee(moving_path *mp, const nee_record *rec, vec3 A)
         if (light_moves && !find_light_vertex(mp->sc, rec, y))
             mp->dropped++;
     }
+    /* the shadow ray's transmittance */
+    if (shadow_crosses_medium(mp->sc, rec)) {
+        line_media lm;
+        line_media_forward(mp->sc, rec->shadow_m, rec->shadow_o, rec->shadow_d, rec->shadow_dist, AC, &lm);
+        if (lm.unsupported) {
+            mp->unsupported++;
+            return;
+        }
+        transmittance_factor(x, y, rec->shadow_d, rec->shadow_dist, &lm);
+    }
+    vec3 adj = safe_div3(AC, bsdf_eval(rec->b, &x->hit, rec->wi, rec->wo));
     bsdf_factor(mp, k, rec->b, rec->wi, rec->wo, 0, adj, y);
     if (point_like) {
         /* the light's weight le factor as a function of x: C = <K, weight>,
@@ -960,20 +1120,23 @@ void moving_emission(moving_path *mp, const emitter *e, const surface_hit *hit, 
     window_backward(mp);
 }
 
-void moving_flight(moving_path *mp, int scattered, vec3 p, vec3 ar)
+void moving_flight(moving_path *mp, const medium *m, vec3 o, vec3 d, float t, int scattered, vec3 A)
 {
     mp->seg_medium = 1;
     if (!scattered)
         return;
-    /* The segment ends at a medium point: its factor has a transmittance
-     * and a volume vertex. */
+    /* The segment ends at a medium point: a factor between a moving vertex
+     * and a collision is not differentiated (moving.h). */
     int k = mp->count - 1;
-    if ((mp->seg == SEG_SAMPLE || mp->seg == SEG_CAMERA) && factor_moves(mp, k) && abs_sum(ar) > mp->negligible)
+    if ((mp->seg == SEG_SAMPLE || mp->seg == SEG_MEDIUM) && factor_moves(mp, k) &&
+        abs_sum(vmul(A, mp->remaining_scatter(mp->user, m, vmadd(o, d, t)))) > mp->negligible)
         mp->unsupported++;
     surface_hit h;
     memset(&h, 0, sizeof h);
-    h.p = p;
-    push_vertex(mp, &h, MOVING_FIXED);
+    h.p = vmadd(o, d, t);
+    moving_vertex *y = push_vertex(mp, &h, MOVING_FIXED);
+    y->m = m;
+    y->ray_d = d;
     mp->seg = SEG_MEDIUM;
     mp->seg_medium = 0;
 }

@@ -93,11 +93,19 @@
  * whose image is lit along its border: that edge moves over a moving
  * receiver, and no mesh edge makes it), and the media below.
  *
- * Media are not differentiated here (issue 16): a factor between a moving
- * vertex and a medium (a volume vertex, or a segment with transmittance)
- * that carries weight is counted as unsupported, and adjoint_render then
- * refuses the pass; moving_check refuses the scenes where that is certain
- * (a moving mesh that bounds a medium with a scattering BSDF). A moving
+ * Media (issue 16): a segment's transmittance through homogeneous media is
+ * differentiated wherever the segment ends at or leaves a moving vertex
+ * (camera rays, BSDF samples between surfaces, Dirac lobes, shadow rays),
+ * with the fixed interfaces the moving line crosses (moving.c,
+ * transmittance_factor). Not differentiated, counted as unsupported when
+ * they carry weight (adjoint_render then refuses the pass): a medium
+ * collision next to a moving vertex (held fixed in the volume, its factor
+ * 1 / r^2 would give the estimate infinite variance near the surface; a
+ * parametrisation in directions at the vertex needs the boundary terms at
+ * every collision to change with it), transmittance through a grid
+ * medium, a collision on a ray a moving Dirac chain turns; moving_check
+ * refuses the scenes where that is certain (a moving mesh that bounds a
+ * medium with a scattering BSDF). A moving
  * `null` boundary of a medium has no path vertex on it: where it moves the
  * medium's extent along each ray, that is the boundary pass's interface
  * term (adjoint/interface.h). */
@@ -125,6 +133,7 @@ typedef enum moving_lobe {
 
 typedef struct moving_vertex {
     surface_hit hit;  /* MOVING_FIXED: only hit.p */
+    const medium *m;  /* a medium collision's medium (NULL: a surface vertex, the camera, a light) */
     moving_kind kind;
     moving_lobe lobe; /* MOVING_SLIDING */
     float eta;        /* LOBE_REFRACT: eta_ti */
@@ -157,8 +166,12 @@ typedef struct moving_path {
     int escaped;                    /* the last segment left the scene */
     moving_vertex light;            /* a next-event estimate's light sample */
     /* What a segment's factor multiplies (PRB: the remaining radiance; RB:
-     * an independent estimate from st), asked only when it is needed. */
-    vec3 (*remaining)(void *user, const path_state *st);
+     * an independent estimate of what arrives along st from its end, hit
+     * or NULL: escaped), asked only when it is needed. */
+    vec3 (*remaining)(void *user, const surface_hit *hit, const path_state *st);
+    /* The same for a real collision at p in medium m (PRB: the remaining
+     * radiance; RB: an independent next-event estimate and walk from p). */
+    vec3 (*remaining_scatter)(void *user, const medium *m, vec3 p);
     void *user;
     float negligible;               /* |<A, R>| below this is rounding (PRB's subtractions) */
     int lost_moving;                /* a vertex that moves has left the window */
@@ -185,8 +198,8 @@ void moving_sampled(moving_path *mp, const bsdf *b, vec3 wi, const bsdf_sample *
 void moving_nee(moving_path *mp, const nee_record *rec, vec3 A);
 /* Emission met: radiance weight * le (aw = A * weight). */
 void moving_emission(moving_path *mp, const emitter *e, const surface_hit *hit, vec3 d, vec3 aw);
-/* A free flight on the current segment ended (scattered: at a real
- * collision at p, whose remaining radiance times A is ar). */
-void moving_flight(moving_path *mp, int scattered, vec3 p, vec3 ar);
+/* A free flight through medium m along o + s d on the current segment
+ * ended at s = t (scattered: at a real collision there). */
+void moving_flight(moving_path *mp, const medium *m, vec3 o, vec3 d, float t, int scattered, vec3 A);
 
 #endif

@@ -411,11 +411,39 @@ static void on_bsdf_sampled(void *user, const bsdf *b, const surface_hit *hit, v
 
 /* What the factor of the segment the walk is on multiplies: PRB's remaining
  * radiance, or for RB an independent walk along it (from the state after
- * Russian roulette, whose 1/q the throughput carries). */
-static vec3 moving_remaining(void *user, const path_state *st)
+ * Russian roulette, whose 1/q the throughput carries) that starts at the
+ * segment's end: the factor carries the segment's transmittance, so the
+ * estimate must not take it again. */
+static vec3 moving_remaining(void *user, const surface_hit *hit, const path_state *st)
 {
     adjoint_path *ap = user;
-    return ap->opt->method == PBDR_GRAD_RB ? rb_estimate(ap, st) : ap->R;
+    if (ap->opt->method != PBDR_GRAD_RB)
+        return ap->R;
+    path_state s = *st;
+    if (hit) {
+        s.tmin = maxf(st->tmin, hit->t * (1.f - 1e-4f));
+    } else {
+        if (st->m)
+            return v3s(0.f); /* out through an unbounded medium: nothing arrives */
+        s.tmin = isinf(st->tmax) ? 1e30f : st->tmax;
+    }
+    return rb_estimate(ap, &s);
+}
+
+/* The same for a real collision at p in m (the walk's state not yet
+ * counting it): RB's estimate is the walker's own next-event estimate and
+ * phase-sampled continuation from p. */
+static vec3 moving_remaining_scatter(void *user, const medium *m, vec3 p)
+{
+    adjoint_path *ap = user;
+    if (ap->opt->method != PBDR_GRAD_RB)
+        return ap->R;
+    path_state s = *ap->live;
+    s.depth++;
+    s.m = m;
+    if (ap->sc->integrator.max_depth >= 0 && s.depth >= ap->sc->integrator.max_depth)
+        return v3s(0.f);
+    return path_scatter_estimate(ap->sc, &s, p, &ap->aux, ap->count);
 }
 
 static void on_segment_end(void *user, const surface_hit *hit, const path_state *st)
@@ -504,7 +532,7 @@ static void on_flight(void *user, const medium *m, vec3 o, vec3 d, float t, int 
     adjoint_path *ap = user;
     /* (RB keeps no remaining radiance: any weight is taken as nonzero.) */
     if (ap->mv)
-        moving_flight(ap->mv, scattered, vmadd(o, d, t), ap->opt->method == PBDR_GRAD_RB ? ap->A : vmul(ap->A, ap->R));
+        moving_flight(ap->mv, m, o, d, t, scattered, ap->A);
     if (!medium_wants_sigma_t(m)) {
         ap->flight_w = v3s(1.f);
         return;
@@ -606,6 +634,7 @@ static void adjoint_tile(void *user, size_t tile, int thread)
                     vec3 AL = vmul(A, ap.R);
                     moving_begin(&mv, cr.o, 1e-5f * (fabsf(AL.x) + fabsf(AL.y) + fabsf(AL.z)), &ap.nonfinite);
                     mv.remaining = moving_remaining;
+                    mv.remaining_scatter = moving_remaining_scatter;
                     mv.user = &ap;
                     ap.mv = &mv;
                 }
@@ -769,7 +798,9 @@ pbdr_status adjoint_render(pbdr_context *ctx, pbdr_scene *sc, const adjoint_opti
     if (st == PBDR_OK && atomic_load(&job.moving_unsupported))
         st = pbdr_fail(ctx, PBDR_ERROR_UNSUPPORTED,
                        "vertex-position gradients: %llu path factors between a moving surface and a medium carried "
-                       "weight; the moving-geometry term does not differentiate transmittance or volume vertices yet",
+                       "weight that the moving-geometry term does not differentiate yet (a medium collision next "
+                       "to a moving vertex, transmittance through a grid medium, a collision on a ray that a moving "
+                       "mirror or glass turns)",
                        (unsigned long long)atomic_load(&job.moving_unsupported));
     boundary_stats bs = {0};
     if (st == PBDR_OK && !opt->no_boundary && scene_has_vertex_grads(sc))

@@ -456,16 +456,91 @@ TEST(moving_area_light_over_a_floor)
     pbdr_context_release(ctx);
 }
 
+/* ------------------------------------------------------------- media */
+
+/* Moving surfaces in absorbing homogeneous media: the transmittance of
+ * every segment that ends at or leaves a moving vertex (camera rays, BSDF
+ * samples, shadow rays), through the fixed interfaces a moving line
+ * crosses. (A collision next to a moving vertex is refused: moving.h.) */
+
+/* A floor lifted inside an absorbing fog the camera stands in (extinction
+ * per channel), lit by an area light above and by a wall beside it: every
+ * camera ray's, shadow ray's and bounce's length through the fog changes. */
+TEST(moving_floor_lifted_in_absorbing_fog)
+{
+    pbdr_context *ctx = test_context(0);
+    pbdr_scene *sc = grad_load_scene(ctx,
+        "<scene version='3.0.0'>"
+        "<integrator type='volpath'><integer name='max_depth' value='4'/></integrator>"
+        "<sensor type='perspective'><float name='fov' value='40'/>"
+        " <transform name='to_world'><lookat origin='0,1.5,-1' target='0,0,0.5' up='0,1,0'/></transform>"
+        " <film type='hdrfilm'><integer name='width' value='12'/><integer name='height' value='12'/>"
+        "  <rfilter type='box'/></film>"
+        " <medium type='homogeneous'><rgb name='albedo' value='0'/><rgb name='sigma_t' value='0.4,0.6,0.8'/>"
+        " </medium></sensor>"
+        "<shape type='rectangle' id='floor'><transform name='to_world'><scale value='4'/><rotate x='1' angle='-90'/>"
+        " </transform><bsdf type='diffuse'><rgb name='reflectance' value='0.7,0.6,0.5'/></bsdf></shape>"
+        "<shape type='rectangle'><transform name='to_world'><scale value='3'/><rotate y='1' angle='-90'/>"
+        "  <translate value='1.2,1,0'/></transform>"
+        " <bsdf type='diffuse'><rgb name='reflectance' value='0.8'/></bsdf></shape>"
+        "<shape type='rectangle'><transform name='to_world'><scale value='0.5'/><rotate x='1' angle='90'/>"
+        "  <translate value='0.3,2,0.6'/></transform><emitter type='area'><rgb name='radiance' value='12'/></emitter>"
+        "</shape></scene>");
+    image w = grad_mean_weighting(ctx, sc, 1, 1, 1);
+    moving_check c = {.spp = 16, .seeds = 16, .fd_spp = 64, .fd_seeds = 32, .h = 0.02f, .boundary = 1,
+                      .boundary_spp = 1, .light_under_asan = 1};
+    check_motion(ctx, sc, "floor lifted in absorbing fog", "floor.vertex_positions",
+                 (motion){MOVE_TRANSLATE, v3(0.f, 1.f, 0.f)}, &w, c, NULL);
+    image_free(&w);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
+
+/* The floor under a layer of absorbing fog (a null box it lies in) with
+ * the camera and the light above the layer: lifted, its shadow rays and
+ * bounces cross the layer's fixed top where the floor's motion moves
+ * them. */
+TEST(moving_floor_lifted_in_an_absorbing_fog_layer)
+{
+    pbdr_context *ctx = test_context(0);
+    pbdr_scene *sc = grad_load_scene(ctx,
+        "<scene version='3.0.0'>"
+        "<integrator type='volpath'><integer name='max_depth' value='4'/></integrator>"
+        "<sensor type='perspective'><float name='fov' value='40'/>"
+        " <transform name='to_world'><lookat origin='0,1.5,-1' target='0,0,0.5' up='0,1,0'/></transform>"
+        " <film type='hdrfilm'><integer name='width' value='12'/><integer name='height' value='12'/>"
+        "  <rfilter type='box'/></film></sensor>"
+        "<shape type='cube'><transform name='to_world'><scale value='5,0.5,5'/><translate y='0.5'/></transform>"
+        " <bsdf type='null'/><medium type='homogeneous' name='interior'><rgb name='albedo' value='0'/>"
+        " <rgb name='sigma_t' value='0.8,1,1.2'/></medium></shape>"
+        "<shape type='rectangle' id='floor'><transform name='to_world'><scale value='4'/><rotate x='1' angle='-90'/>"
+        "  <translate y='0.3'/></transform><bsdf type='diffuse'><rgb name='reflectance' value='0.7,0.6,0.5'/></bsdf>"
+        "</shape>"
+        "<shape type='rectangle'><transform name='to_world'><scale value='3'/><rotate y='1' angle='-90'/>"
+        "  <translate value='1.2,1,0'/></transform>"
+        " <bsdf type='diffuse'><rgb name='reflectance' value='0.8'/></bsdf></shape>"
+        "<shape type='rectangle'><transform name='to_world'><scale value='0.5'/><rotate x='1' angle='90'/>"
+        "  <translate value='0.3,2,0.6'/></transform><emitter type='area'><rgb name='radiance' value='12'/></emitter>"
+        "</shape></scene>");
+    image w = grad_mean_weighting(ctx, sc, 1, 1, 1);
+    moving_check c = {.spp = 16, .seeds = 16, .fd_spp = 64, .fd_seeds = 32, .h = 0.02f, .boundary = 1,
+                      .boundary_spp = 1, .light_under_asan = 1};
+    check_motion(ctx, sc, "floor lifted in an absorbing fog layer", "floor.vertex_positions",
+                 (motion){MOVE_TRANSLATE, v3(0.f, 1.f, 0.f)}, &w, c, NULL);
+    image_free(&w);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
+
 /* ------------------------------------------------------------- limits */
 
-/* Media are not differentiated by the moving-geometry term (issue 16):
- * never a silent wrong number. A moving mesh that bounds a medium with a
- * scattering boundary (a dielectric: its `null` counterpart is the
- * interface term's, test_boundary.c) is refused before any work; a moving quad
- * seen by a camera inside an absorbing medium, or inside a fog box, is
- * refused once its paths have crossed the medium with weight (a camera in
- * an absorbing medium is differentiated where its paths meet no moving
- * surface: test_boundary.c, the shadow seen through fog). */
+/* What the moving-geometry term does not differentiate in media is
+ * refused, never a silent wrong number. A moving mesh that bounds a medium
+ * with a scattering boundary (a dielectric: its `null` counterpart is the
+ * interface term's, test_boundary.c) is refused before any work; a moving
+ * quad seen by a camera inside a scattering medium, or inside a scattering
+ * fog box, is refused once a medium collision next to it carried weight
+ * (absorbing media are differentiated: the tests above). */
 static void expect_refused(const char *xml, const char *param_name, const char *message)
 {
     pbdr_context *ctx = test_context(0);
@@ -485,6 +560,8 @@ static void expect_refused(const char *xml, const char *param_name, const char *
 #define FOG "<medium type='homogeneous' name='interior'><rgb name='albedo' value='0.8'/>" \
             "<float name='sigma_t' value='0.7'/></medium>"
 
+static double refused_lumps(int x, int y, int z) { return 0.2 + 0.1 * ((x + 2 * y + 3 * z) % 3); }
+
 TEST(moving_media_are_refused)
 {
     expect_refused("<scene version='3.0.0'><integrator type='volpath'/>"
@@ -500,7 +577,7 @@ TEST(moving_media_are_refused)
                    "<sensor type='perspective'><transform name='to_world'><lookat origin='0,0,-4' "
                    "target='0,0,0' up='0,1,0'/></transform><film type='hdrfilm'><integer name='width' value='8'/>"
                    "<integer name='height' value='8'/></film><medium type='homogeneous'><rgb name='albedo' "
-                   "value='0'/><float name='sigma_t' value='0.1'/></medium></sensor>"
+                   "value='0.5'/><float name='sigma_t' value='0.1'/></medium></sensor>"
                    "<emitter type='point'><point name='position' value='0,0,-3'/></emitter>"
                    "<shape type='rectangle' id='quad'><transform name='to_world'><scale value='0.5'/>"
                    "<rotate y='1' angle='180'/></transform></shape></scene>",
@@ -512,6 +589,23 @@ TEST(moving_media_are_refused)
                    "<emitter type='constant'/>"
                    "<shape type='cube'><transform name='to_world'><scale value='2'/></transform><bsdf type='null'/>"
                    FOG "</shape>"
+                   "<shape type='rectangle' id='quad'><transform name='to_world'><scale value='0.5'/>"
+                   "<rotate y='1' angle='180'/></transform></shape></scene>",
+                   "quad.vertex_positions", "between a moving surface and a medium");
+    /* an absorbing grid: its transmittance along a moving line is not differentiated */
+    pbdr_context *ctx = test_context(0);
+    grad_write_vol(ctx, "refused_lumps.vol", 4, refused_lumps);
+    pbdr_context_release(ctx);
+    expect_refused("<scene version='3.0.0'><integrator type='volpath'/>"
+                   "<sensor type='perspective'><transform name='to_world'><lookat origin='0,0,-4' target='0,0,0' "
+                   "up='0,1,0'/></transform><film type='hdrfilm'><integer name='width' value='8'/>"
+                   "<integer name='height' value='8'/></film></sensor>"
+                   "<emitter type='constant'/>"
+                   "<shape type='cube'><transform name='to_world'><scale value='2'/></transform><bsdf type='null'/>"
+                   "<medium type='heterogeneous' name='interior'><volume type='gridvolume' name='sigma_t'>"
+                   "<string name='filename' value='refused_lumps.vol'/><transform name='to_world'>"
+                   "<translate value='-0.5,-0.5,-0.5'/><scale value='4'/></transform></volume>"
+                   "<rgb name='albedo' value='0'/></medium></shape>"
                    "<shape type='rectangle' id='quad'><transform name='to_world'><scale value='0.5'/>"
                    "<rotate y='1' angle='180'/></transform></shape></scene>",
                    "quad.vertex_positions", "between a moving surface and a medium");
