@@ -65,6 +65,7 @@
 #include "boundary.h"
 #include "edge_tree.h"
 #include "interface.h"
+#include "scatter.h"
 #include "core/distrib.h"
 #include "core/parallel.h"
 #include "transport/camera.h"
@@ -560,43 +561,6 @@ static int hit_moves(const surface_hit *h)
     return h->shape->type == SHAPE_MESH && h->shape->grad_positions && !h->instance;
 }
 
-/* Adds g, a gradient with respect to a point held at the hit's barycentrics
- * (attached to its triangle), into the triangle's vertices. */
-static void scatter_attached(const surface_hit *h, vec3 g, uint64_t *nonfinite)
-{
-    if (!visfinite(g)) {
-        (*nonfinite)++;
-        return;
-    }
-    const shape *s = h->shape;
-    const uint32_t *t = s->indices + 3 * (size_t)h->prim;
-    float b[3] = {1.f - h->bary.x - h->bary.y, h->bary.x, h->bary.y};
-    for (int j = 0; j < 3; j++) {
-        float *d = s->grad_positions + 3 * (size_t)t[j];
-        atomic_add_float(d, b[j] * g.x), atomic_add_float(d + 1, b[j] * g.y), atomic_add_float(d + 2, b[j] * g.z);
-    }
-}
-
-/* The same for the camera ray's hit, which slides along the ray (d) as its
- * triangle moves: dx = d (n . dm) / (n . d), dm the motion of the point at
- * the hit's barycentrics, n the face's normal (adjoint/moving.c,
- * sliding_backward), so m takes n (d . g) / (n . d). */
-static void scatter_sliding(const surface_hit *h, vec3 d, vec3 g, uint64_t *nonfinite)
-{
-    const shape *s = h->shape;
-    const uint32_t *t = s->indices + 3 * (size_t)h->prim;
-    vec3 c[3];
-    for (int j = 0; j < 3; j++) {
-        const float *q = s->positions + 3 * (size_t)t[j];
-        c[j] = v3(q[0], q[1], q[2]);
-    }
-    vec3 n = vnormalize(vcross(vsub(c[1], c[0]), vsub(c[2], c[0])));
-    float nd = vdot(n, d);
-    if (!(fabsf(nd) > 1e-7f))
-        return; /* the ray grazes the surface */
-    scatter_attached(h, vscale(n, vdot(d, g) / nd), nonfinite);
-}
-
 /* Shadows: at every surface vertex of a path from the camera, the boundary
  * of the light arriving there (eq. 20-21), one edge sample per vertex.
  *
@@ -773,13 +737,13 @@ static void shadow_edge_sample(shadow_walk *sw, const surface_hit *xh, vec3 p, c
     float D = y ? vlen(vsub(y->p, p)) : INFINITY;
     vec3 m_D = D > 0.f && isfinite(D) ? vscale(mv, 1.f / D) : v3s(0.f);
     if (y && hit_moves(y))
-        scatter_attached(y, vscale(m_D, wgt), &sw->nonfinite);
+        scatter_mesh_point_attached(y, vscale(m_D, wgt), &sw->nonfinite);
     if (x_moves) {
         vec3 gx = vscale(vadd(vadd(vcross(vsub(b, p), w), vcross(w, vsub(a, p))), m_D), -wgt);
         if (!sw->sliding)
-            scatter_attached(xh, gx, &sw->nonfinite);
+            scatter_mesh_point_attached(xh, gx, &sw->nonfinite);
         else if (!sw->chain_moves)
-            scatter_sliding(xh, st->d, gx, &sw->nonfinite);
+            scatter_mesh_point_sliding(xh, st->d, gx, &sw->nonfinite);
         else
             sw->dropped++;
     }
@@ -938,7 +902,7 @@ static void shadow_delta_sample(shadow_walk *sw, const surface_hit *v, const pat
     if (sh->grad_positions)
         scatter_edge_vertices(sh, er->edge, vscale(m, w * (1.f - u)), vscale(m, w * u), &sw->nonfinite);
     if (hit_moves(&x))
-        scatter_attached(&x, vscale(m, -w / lambda), &sw->nonfinite);
+        scatter_mesh_point_attached(&x, vscale(m, -w / lambda), &sw->nonfinite);
 }
 
 static void shadow_segment_end(void *user, const surface_hit *hit, const path_state *st)
@@ -1349,7 +1313,7 @@ static void delta_shadow_task(void *user, size_t task, int thread)
          * is the plane moving by -m . dx there (the edge's motion moves it
          * by lambda m . dP). */
         if (hit_moves(&x))
-            scatter_sliding(&x, vscale(wc, -1.f), vscale(m, -w / lambda), &nonfinite);
+            scatter_mesh_point_sliding(&x, vscale(wc, -1.f), vscale(m, -w / lambda), &nonfinite);
     }
     atomic_fetch_add(&job->rays, cnt.rays + cnt.shadow_rays);
     atomic_fetch_add(&job->nonfinite, nonfinite);

@@ -4,6 +4,7 @@
 #include <math.h>
 #include <string.h>
 
+#include "scatter.h"
 #include "transport/medium.h"
 
 int interface_scene_moves(const pbdr_scene *sc)
@@ -29,34 +30,14 @@ static vec3 extinction(const medium *m, vec3 p) { return m ? medium_sigma_t(m, p
 
 static vec3 scattering(const medium *m, vec3 p) { return m ? vmul(medium_sigma_t(m, p), medium_albedo(m, p)) : v3s(0.f); }
 
-/* g = d loss / d t_c of the crossing of ray direction d at hit: the point
- * at the hit's barycentrics moves by dx, and t_c by n . dx / (n . d), so
- * vertex j takes b_j n g / (n . d). */
+/* g = d loss / d t_c of the crossing of the ray along d at hit: the point
+ * at the hit's barycentrics moves by dx and t_c by n . dx / (n . d), which
+ * is the sliding hit's motion along d (adjoint/scatter.h). A grazing ray's
+ * chord through the medium vanishes continuously: nothing there. */
 static void scatter_crossing(const surface_hit *hit, vec3 d, float g, uint64_t *nonfinite)
 {
-    if (g == 0.f)
-        return;
-    if (!isfinite(g)) {
-        (*nonfinite)++;
-        return;
-    }
-    const shape *s = hit->shape;
-    const uint32_t *t = s->indices + 3 * (size_t)hit->prim;
-    vec3 c[3];
-    for (int j = 0; j < 3; j++) {
-        const float *q = s->positions + 3 * (size_t)t[j];
-        c[j] = v3(q[0], q[1], q[2]);
-    }
-    vec3 n = vnormalize(vcross(vsub(c[1], c[0]), vsub(c[2], c[0])));
-    float nd = vdot(n, d);
-    if (!(fabsf(nd) > 1e-6f))
-        return; /* a grazing ray: its chord through the medium vanishes continuously */
-    vec3 gx = vscale(n, g / nd);
-    float b[3] = {1.f - hit->bary.x - hit->bary.y, hit->bary.x, hit->bary.y};
-    for (int j = 0; j < 3; j++) {
-        float *q = s->grad_positions + 3 * (size_t)t[j];
-        atomic_add_float(q, b[j] * gx.x), atomic_add_float(q + 1, b[j] * gx.y), atomic_add_float(q + 2, b[j] * gx.z);
-    }
+    if (g != 0.f)
+        scatter_mesh_point_sliding(hit, d, vscale(d, g), nonfinite);
 }
 
 /* What the rest of a straight line sends unscattered is told apart from the

@@ -146,3 +146,40 @@ void scatter_albedo(const medium *m, vec3 p, vec3 g, uint64_t *nonfinite)
     else
         add3(m->grad_albedo, g);
 }
+
+/* Adds g, a gradient with respect to a point held at the hit's barycentrics
+ * (attached to its triangle), into the triangle's vertices. */
+void scatter_mesh_point_attached(const surface_hit *h, vec3 g, uint64_t *nonfinite)
+{
+    if (!visfinite(g)) {
+        (*nonfinite)++;
+        return;
+    }
+    const shape *s = h->shape;
+    const uint32_t *t = s->indices + 3 * (size_t)h->prim;
+    float b[3] = {1.f - h->bary.x - h->bary.y, h->bary.x, h->bary.y};
+    for (int j = 0; j < 3; j++) {
+        float *d = s->grad_positions + 3 * (size_t)t[j];
+        atomic_add_float(d, b[j] * g.x), atomic_add_float(d + 1, b[j] * g.y), atomic_add_float(d + 2, b[j] * g.z);
+    }
+}
+
+/* The same for the camera ray's hit, which slides along the ray (d) as its
+ * triangle moves: dx = d (n . dm) / (n . d), dm the motion of the point at
+ * the hit's barycentrics, n the face's normal (adjoint/moving.c,
+ * sliding_backward), so m takes n (d . g) / (n . d). */
+void scatter_mesh_point_sliding(const surface_hit *h, vec3 d, vec3 g, uint64_t *nonfinite)
+{
+    const shape *s = h->shape;
+    const uint32_t *t = s->indices + 3 * (size_t)h->prim;
+    vec3 c[3];
+    for (int j = 0; j < 3; j++) {
+        const float *q = s->positions + 3 * (size_t)t[j];
+        c[j] = v3(q[0], q[1], q[2]);
+    }
+    vec3 n = vnormalize(vcross(vsub(c[1], c[0]), vsub(c[2], c[0])));
+    float nd = vdot(n, d);
+    if (!(fabsf(nd) > 1e-7f))
+        return; /* the ray grazes the surface */
+    scatter_mesh_point_attached(h, vscale(n, vdot(d, g) / nd), nonfinite);
+}

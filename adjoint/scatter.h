@@ -26,4 +26,12 @@ void scatter_albedo(const medium *m, vec3 p, vec3 g, uint64_t *nonfinite);
 int medium_wants_sigma_t(const medium *m);
 int medium_wants_albedo(const medium *m);
 
+/* g = d(loss)/d(a point held at the hit's barycentrics on a moving mesh,
+ * attached to its triangle): into the triangle's vertex gradients. */
+void scatter_mesh_point_attached(const surface_hit *h, vec3 g, uint64_t *nonfinite);
+
+/* The same for the hit of a ray along d, which slides along the ray as its
+ * triangle moves: the point at its barycentrics takes n (d . g) / (n . d). */
+void scatter_mesh_point_sliding(const surface_hit *h, vec3 d, vec3 g, uint64_t *nonfinite);
+
 #endif

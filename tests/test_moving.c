@@ -463,73 +463,60 @@ TEST(moving_area_light_over_a_floor)
  * samples, shadow rays), through the fixed interfaces a moving line
  * crosses. (A collision next to a moving vertex is refused: moving.h.) */
 
-/* A floor lifted inside an absorbing fog the camera stands in (extinction
- * per channel), lit by an area light above and by a wall beside it: every
- * camera ray's, shadow ray's and bounce's length through the fog changes. */
-TEST(moving_floor_lifted_in_absorbing_fog)
+/* A floor lit by an area light above and by a wall beside it, lifted
+ * through absorbing fog (the sensor's medium, or a shape the scene adds:
+ * printf arguments), against central differences. */
+static void check_floor_lifted_in_fog(const char *sensor_medium, const char *fog_shape, const char *what)
 {
     pbdr_context *ctx = test_context(0);
-    pbdr_scene *sc = grad_load_scene(ctx,
-        "<scene version='3.0.0'>"
-        "<integrator type='volpath'><integer name='max_depth' value='4'/></integrator>"
-        "<sensor type='perspective'><float name='fov' value='40'/>"
-        " <transform name='to_world'><lookat origin='0,1.5,-1' target='0,0,0.5' up='0,1,0'/></transform>"
-        " <film type='hdrfilm'><integer name='width' value='12'/><integer name='height' value='12'/>"
-        "  <rfilter type='box'/></film>"
-        " <medium type='homogeneous'><rgb name='albedo' value='0'/><rgb name='sigma_t' value='0.4,0.6,0.8'/>"
-        " </medium></sensor>"
-        "<shape type='rectangle' id='floor'><transform name='to_world'><scale value='4'/><rotate x='1' angle='-90'/>"
-        " </transform><bsdf type='diffuse'><rgb name='reflectance' value='0.7,0.6,0.5'/></bsdf></shape>"
-        "<shape type='rectangle'><transform name='to_world'><scale value='3'/><rotate y='1' angle='-90'/>"
-        "  <translate value='1.2,1,0'/></transform>"
-        " <bsdf type='diffuse'><rgb name='reflectance' value='0.8'/></bsdf></shape>"
-        "<shape type='rectangle'><transform name='to_world'><scale value='0.5'/><rotate x='1' angle='90'/>"
-        "  <translate value='0.3,2,0.6'/></transform><emitter type='area'><rgb name='radiance' value='12'/></emitter>"
-        "</shape></scene>");
+    char xml[4096];
+    snprintf(xml, sizeof xml,
+             "<scene version='3.0.0'>"
+             "<integrator type='volpath'><integer name='max_depth' value='4'/></integrator>"
+             "<sensor type='perspective'><float name='fov' value='40'/>"
+             " <transform name='to_world'><lookat origin='0,1.5,-1' target='0,0,0.5' up='0,1,0'/></transform>"
+             " <film type='hdrfilm'><integer name='width' value='12'/><integer name='height' value='12'/>"
+             "  <rfilter type='box'/></film>%s</sensor>%s"
+             "<shape type='rectangle' id='floor'><transform name='to_world'><scale value='4'/>"
+             "  <rotate x='1' angle='-90'/><translate y='%s'/></transform>"
+             " <bsdf type='diffuse'><rgb name='reflectance' value='0.7,0.6,0.5'/></bsdf></shape>"
+             "<shape type='rectangle'><transform name='to_world'><scale value='3'/><rotate y='1' angle='-90'/>"
+             "  <translate value='1.2,1,0'/></transform>"
+             " <bsdf type='diffuse'><rgb name='reflectance' value='0.8'/></bsdf></shape>"
+             "<shape type='rectangle'><transform name='to_world'><scale value='0.5'/><rotate x='1' angle='90'/>"
+             "  <translate value='0.3,2,0.6'/></transform><emitter type='area'><rgb name='radiance' value='12'/>"
+             " </emitter></shape></scene>",
+             sensor_medium, fog_shape, *fog_shape ? "0.3" : "0");
+    pbdr_scene *sc = grad_load_scene(ctx, xml);
     image w = grad_mean_weighting(ctx, sc, 1, 1, 1);
     moving_check c = {.spp = 16, .seeds = 16, .fd_spp = 64, .fd_seeds = 32, .h = 0.02f, .boundary = 1,
                       .boundary_spp = 1, .light_under_asan = 1};
-    check_motion(ctx, sc, "floor lifted in absorbing fog", "floor.vertex_positions",
-                 (motion){MOVE_TRANSLATE, v3(0.f, 1.f, 0.f)}, &w, c, NULL);
+    check_motion(ctx, sc, what, "floor.vertex_positions", (motion){MOVE_TRANSLATE, v3(0.f, 1.f, 0.f)}, &w, c, NULL);
     image_free(&w);
     pbdr_scene_release(sc);
     pbdr_context_release(ctx);
 }
 
-/* The floor under a layer of absorbing fog (a null box it lies in) with
- * the camera and the light above the layer: lifted, its shadow rays and
- * bounces cross the layer's fixed top where the floor's motion moves
- * them. */
+/* The camera in the fog (extinction per channel): every camera ray's,
+ * shadow ray's and bounce's length through it changes. */
+TEST(moving_floor_lifted_in_absorbing_fog)
+{
+    check_floor_lifted_in_fog("<medium type='homogeneous'><rgb name='albedo' value='0'/>"
+                              "<rgb name='sigma_t' value='0.4,0.6,0.8'/></medium>",
+                              "", "floor lifted in absorbing fog");
+}
+
+/* The floor inside a layer of fog (a null box), the camera and the light
+ * above it: the floor's shadow rays and bounces cross the layer's fixed top
+ * where the floor's motion moves them. */
 TEST(moving_floor_lifted_in_an_absorbing_fog_layer)
 {
-    pbdr_context *ctx = test_context(0);
-    pbdr_scene *sc = grad_load_scene(ctx,
-        "<scene version='3.0.0'>"
-        "<integrator type='volpath'><integer name='max_depth' value='4'/></integrator>"
-        "<sensor type='perspective'><float name='fov' value='40'/>"
-        " <transform name='to_world'><lookat origin='0,1.5,-1' target='0,0,0.5' up='0,1,0'/></transform>"
-        " <film type='hdrfilm'><integer name='width' value='12'/><integer name='height' value='12'/>"
-        "  <rfilter type='box'/></film></sensor>"
-        "<shape type='cube'><transform name='to_world'><scale value='5,0.5,5'/><translate y='0.5'/></transform>"
-        " <bsdf type='null'/><medium type='homogeneous' name='interior'><rgb name='albedo' value='0'/>"
-        " <rgb name='sigma_t' value='0.8,1,1.2'/></medium></shape>"
-        "<shape type='rectangle' id='floor'><transform name='to_world'><scale value='4'/><rotate x='1' angle='-90'/>"
-        "  <translate y='0.3'/></transform><bsdf type='diffuse'><rgb name='reflectance' value='0.7,0.6,0.5'/></bsdf>"
-        "</shape>"
-        "<shape type='rectangle'><transform name='to_world'><scale value='3'/><rotate y='1' angle='-90'/>"
-        "  <translate value='1.2,1,0'/></transform>"
-        " <bsdf type='diffuse'><rgb name='reflectance' value='0.8'/></bsdf></shape>"
-        "<shape type='rectangle'><transform name='to_world'><scale value='0.5'/><rotate x='1' angle='90'/>"
-        "  <translate value='0.3,2,0.6'/></transform><emitter type='area'><rgb name='radiance' value='12'/></emitter>"
-        "</shape></scene>");
-    image w = grad_mean_weighting(ctx, sc, 1, 1, 1);
-    moving_check c = {.spp = 16, .seeds = 16, .fd_spp = 64, .fd_seeds = 32, .h = 0.02f, .boundary = 1,
-                      .boundary_spp = 1, .light_under_asan = 1};
-    check_motion(ctx, sc, "floor lifted in an absorbing fog layer", "floor.vertex_positions",
-                 (motion){MOVE_TRANSLATE, v3(0.f, 1.f, 0.f)}, &w, c, NULL);
-    image_free(&w);
-    pbdr_scene_release(sc);
-    pbdr_context_release(ctx);
+    check_floor_lifted_in_fog("",
+                              "<shape type='cube'><transform name='to_world'><scale value='5,0.5,5'/>"
+                              "<translate y='0.5'/></transform><bsdf type='null'/>"
+                              "<medium type='homogeneous' name='interior'><rgb name='albedo' value='0'/>"
+                              "<rgb name='sigma_t' value='0.8,1,1.2'/></medium></shape>",
+                              "floor lifted in an absorbing fog layer");
 }
 
 /* ------------------------------------------------------------- limits */
