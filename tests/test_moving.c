@@ -544,6 +544,17 @@ static void expect_refused(const char *xml, const char *param_name, const char *
     pbdr_context_release(ctx);
 }
 
+/* The refused scenes: a camera in clear air under a constant sky, and a
+ * moving quad. */
+#define CLEAR_8X8                                                                                           \
+    "<scene version='3.0.0'><integrator type='volpath'/>"                                                   \
+    "<sensor type='perspective'><transform name='to_world'><lookat origin='0,0,-4' target='0,0,0' "        \
+    "up='0,1,0'/></transform><film type='hdrfilm'><integer name='width' value='8'/>"                       \
+    "<integer name='height' value='8'/></film></sensor><emitter type='constant'/>"
+#define MOVING_QUAD                                                                                         \
+    "<shape type='rectangle' id='quad'><transform name='to_world'><scale value='0.5'/>"                    \
+    "<rotate y='1' angle='180'/></transform></shape></scene>"
+
 #define FOG "<medium type='homogeneous' name='interior'><rgb name='albedo' value='0.8'/>" \
             "<float name='sigma_t' value='0.7'/></medium>"
 
@@ -551,11 +562,7 @@ static double refused_lumps(int x, int y, int z) { return 0.2 + 0.1 * ((x + 2 * 
 
 TEST(moving_media_are_refused)
 {
-    expect_refused("<scene version='3.0.0'><integrator type='volpath'/>"
-                   "<sensor type='perspective'><transform name='to_world'><lookat origin='0,0,-4' target='0,0,0' "
-                   "up='0,1,0'/></transform><film type='hdrfilm'><integer name='width' value='8'/>"
-                   "<integer name='height' value='8'/></film></sensor>"
-                   "<emitter type='constant'/>"
+    expect_refused(CLEAR_8X8
                    "<shape type='cube' id='fogbox'><bsdf type='dielectric'/>" FOG "</shape></scene>",
                    "fogbox.vertex_positions",
                    "shape 'fogbox': vertex-position gradients of a mesh that bounds a medium are supported with "
@@ -566,35 +573,24 @@ TEST(moving_media_are_refused)
                    "<integer name='height' value='8'/></film><medium type='homogeneous'><rgb name='albedo' "
                    "value='0.5'/><float name='sigma_t' value='0.1'/></medium></sensor>"
                    "<emitter type='point'><point name='position' value='0,0,-3'/></emitter>"
-                   "<shape type='rectangle' id='quad'><transform name='to_world'><scale value='0.5'/>"
-                   "<rotate y='1' angle='180'/></transform></shape></scene>",
+                   MOVING_QUAD,
                    "quad.vertex_positions", "between a moving surface and a medium");
-    expect_refused("<scene version='3.0.0'><integrator type='volpath'/>"
-                   "<sensor type='perspective'><transform name='to_world'><lookat origin='0,0,-4' target='0,0,0' "
-                   "up='0,1,0'/></transform><film type='hdrfilm'><integer name='width' value='8'/>"
-                   "<integer name='height' value='8'/></film></sensor>"
-                   "<emitter type='constant'/>"
+    expect_refused(CLEAR_8X8
                    "<shape type='cube'><transform name='to_world'><scale value='2'/></transform><bsdf type='null'/>"
                    FOG "</shape>"
-                   "<shape type='rectangle' id='quad'><transform name='to_world'><scale value='0.5'/>"
-                   "<rotate y='1' angle='180'/></transform></shape></scene>",
+                   MOVING_QUAD,
                    "quad.vertex_positions", "between a moving surface and a medium");
     /* an absorbing grid: its transmittance along a moving line is not differentiated */
     pbdr_context *ctx = test_context(0);
     grad_write_vol(ctx, "refused_lumps.vol", 4, refused_lumps);
     pbdr_context_release(ctx);
-    expect_refused("<scene version='3.0.0'><integrator type='volpath'/>"
-                   "<sensor type='perspective'><transform name='to_world'><lookat origin='0,0,-4' target='0,0,0' "
-                   "up='0,1,0'/></transform><film type='hdrfilm'><integer name='width' value='8'/>"
-                   "<integer name='height' value='8'/></film></sensor>"
-                   "<emitter type='constant'/>"
+    expect_refused(CLEAR_8X8
                    "<shape type='cube'><transform name='to_world'><scale value='2'/></transform><bsdf type='null'/>"
                    "<medium type='heterogeneous' name='interior'><volume type='gridvolume' name='sigma_t'>"
                    "<string name='filename' value='refused_lumps.vol'/><transform name='to_world'>"
                    "<translate value='-0.5,-0.5,-0.5'/><scale value='4'/></transform></volume>"
                    "<rgb name='albedo' value='0'/></medium></shape>"
-                   "<shape type='rectangle' id='quad'><transform name='to_world'><scale value='0.5'/>"
-                   "<rotate y='1' angle='180'/></transform></shape></scene>",
+                   MOVING_QUAD,
                    "quad.vertex_positions", "between a moving surface and a medium");
 }
 
