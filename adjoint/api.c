@@ -294,6 +294,16 @@ pbdr_status pbdr_param_grid_resample(pbdr_context *ctx, pbdr_scene *sc, pbdr_par
     return optimize_upsample_grid(ctx, sc, P(h), res, opt ? &opt->adam : NULL);
 }
 
+pbdr_status pbdr_param_grid_resample_refined(pbdr_context *ctx, pbdr_scene *sc, pbdr_param *h, const int res[3],
+                                             float refine, pbdr_optimizer *opt, size_t *bricks_kept)
+{
+    if (!sc || !h || !res)
+        return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "pbdr_param_grid_resample_refined: no scene, parameter or "
+                                                           "resolution");
+    adam *a = opt ? &opt->adam : NULL;
+    return optimize_upsample_grid_mapped(ctx, sc, P(h), res, a, 0, refine, bricks_kept);
+}
+
 int64_t pbdr_param_grid_voxel_offset(const pbdr_param *h, int i, int j, int k)
 {
     const param *p = (const param *)h;

@@ -196,9 +196,14 @@ static pbdr_status apply_schedule(pbdr_context *ctx, optimizer *o, long it)
             const grid *g = p->owner;
             if (g->res[0] == res[0] && g->res[1] == res[1] && g->res[2] == res[2])
                 continue;
-            pbdr_status st = optimize_upsample_grid_mapped(ctx, o->sc, p, res, &o->adam, o->opt.resample_theta);
+            size_t kept = 0;
+            pbdr_status st = optimize_upsample_grid_mapped(ctx, o->sc, p, res, &o->adam, o->opt.resample_theta,
+                                                           o->opt.refine, &kept);
             if (st != PBDR_OK)
                 return st;
+            const grid *ng = p->owner;
+            size_t all = (size_t)ng->bricks[0] * ng->bricks[1] * ng->bricks[2];
+            o->bricks_kept = kept, o->bricks_all = all;
             for (size_t s = 0; s < o->adam.count; s++)
                 if (o->adam.slots[s].p == p)
                     o->adam.slots[s].lr *= o->opt.upsample_lr_scale;
@@ -414,20 +419,123 @@ static pbdr_status resample_moment(pbdr_context *ctx, void *user, const float *o
 
 pbdr_status optimize_upsample_grid(pbdr_context *ctx, pbdr_scene *sc, param *p, const int new_res[3], adam *opt)
 {
-    return optimize_upsample_grid_mapped(ctx, sc, p, new_res, opt, 0);
+    return optimize_upsample_grid_mapped(ctx, sc, p, new_res, opt, 0, 0.f, NULL);
+}
+
+static const adam_slot *slot_of(const adam *opt, const param *p)
+{
+    for (size_t s = 0; opt && s < opt->count; s++)
+        if (opt->slots[s].p == p && opt->slots[s].size == p->size)
+            return &opt->slots[s];
+    return NULL;
+}
+
+/* Which bricks of the resampled (dense) grid fresh the scene needs
+ * (optimize.h, refine): a brick is wanted where a voxel's density exceeds
+ * refine times the grid's largest, or where Adam's first moment m
+ * (resampled onto fresh's voxels; NULL: none) says the loss falls as the
+ * density grows (m below -refine times its largest magnitude); the wanted
+ * bricks and their 26 neighbours are stored. The stored voxels keep
+ * fresh's values; the others read the background. */
+static pbdr_status refine_bricks(pbdr_context *ctx, const grid *fresh, const float *m, float refine, grid *out,
+                                 size_t *kept)
+{
+    const int *nb = fresh->bricks, C = fresh->channels;
+    size_t nbricks = (size_t)nb[0] * nb[1] * nb[2], voxels = (size_t)fresh->res[0] * fresh->res[1] * fresh->res[2];
+    uint8_t *want = calloc(nbricks, 1), *keep = calloc(nbricks, 1);
+    if (!want || !keep) {
+        free(want), free(keep);
+        return pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "refine: out of memory for %zu bricks", nbricks);
+    }
+    float vmax = 0.f, mmax = 0.f;
+    for (size_t v = 0; v < voxels; v++) {
+        vmax = maxf(vmax, fresh->brick_data[v * C]);
+        if (m)
+            mmax = maxf(mmax, fabsf(m[v * C]));
+    }
+    const float *d = fresh->brick_data;
+    for (int k = 0; k < fresh->res[2]; k++)
+        for (int j = 0; j < fresh->res[1]; j++)
+            for (int i = 0; i < fresh->res[0]; i++) {
+                size_t v = ((size_t)k * fresh->res[1] + j) * fresh->res[0] + i;
+                if (d[v * C] > refine * vmax || (m && m[v * C] < -refine * mmax))
+                    want[(size_t)(i / GRID_BRICK) + nb[0] * ((size_t)(j / GRID_BRICK) + (size_t)nb[1] * (k / GRID_BRICK))] = 1;
+            }
+    *kept = 0;
+    for (int z = 0; z < nb[2]; z++)
+        for (int y = 0; y < nb[1]; y++)
+            for (int x = 0; x < nb[0]; x++) {
+                int any = 0;
+                for (int dz = -1; dz <= 1 && !any; dz++)
+                    for (int dy = -1; dy <= 1 && !any; dy++)
+                        for (int dx = -1; dx <= 1 && !any; dx++) {
+                            int a = x + dx, b = y + dy, c = z + dz;
+                            any = a >= 0 && b >= 0 && c >= 0 && a < nb[0] && b < nb[1] && c < nb[2] &&
+                                  want[(size_t)a + nb[0] * ((size_t)b + (size_t)nb[1] * c)];
+                        }
+                keep[(size_t)x + nb[0] * ((size_t)y + (size_t)nb[1] * z)] = (uint8_t)any;
+                *kept += (size_t)any;
+            }
+    free(want);
+    pbdr_status st = grid_create_empty(ctx, out, fresh->origin, fresh->res, C, fresh->background, fresh->outside);
+    if (st == PBDR_OK)
+        st = grid_reserve_bricks(ctx, out, *kept);
+    if (st == PBDR_OK)
+        st = grid_set_transform(ctx, out, &fresh->index_to_world);
+    if (st == PBDR_OK && fresh->bounded)
+        st = grid_set_world_bounds(ctx, out, fresh->bounds_min, fresh->bounds_max);
+    out->nearest = fresh->nearest;
+    for (int k = 0; k < fresh->res[2] && st == PBDR_OK; k++)
+        for (int j = 0; j < fresh->res[1] && st == PBDR_OK; j++)
+            for (int i = 0; i < fresh->res[0] && st == PBDR_OK; i++) {
+                if (!keep[(size_t)(i / GRID_BRICK) + nb[0] * ((size_t)(j / GRID_BRICK) + (size_t)nb[1] * (k / GRID_BRICK))])
+                    continue;
+                size_t v = ((size_t)k * fresh->res[1] + j) * fresh->res[0] + i;
+                st = grid_set_voxel(ctx, out, fresh->origin[0] + i, fresh->origin[1] + j, fresh->origin[2] + k,
+                                    d + v * C);
+            }
+    free(keep);
+    if (st != PBDR_OK)
+        grid_free(out);
+    return st;
 }
 
 pbdr_status optimize_upsample_grid_mapped(pbdr_context *ctx, pbdr_scene *sc, param *p, const int new_res[3],
-                                          adam *opt, int resample_theta)
+                                          adam *opt, int resample_theta, float refine, size_t *bricks_kept)
 {
     (void)sc;
     if (p->kind != PBDR_PARAM_GRID || !p->owner)
         return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "'%s' is not a grid parameter", p->name);
+    if (!(refine >= 0.f && refine < 1.f))
+        return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "'%s': refine %g is not in [0, 1)", p->name,
+                         (double)refine);
     grid *g = p->owner;
     grid fresh;
     pbdr_status st = grid_resample(ctx, g, new_res, &fresh);
     if (st != PBDR_OK)
         return st;
+    if (refine > 0.f) {
+        /* Adam's first moment, on the new voxels, says where the loss wants density. */
+        const adam_slot *slot = slot_of(opt, p);
+        float *m = NULL;
+        if (slot && !(m = malloc(grid_stored_floats(&fresh) * sizeof *m)))
+            st = pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "'%s': out of memory", p->name);
+        if (st == PBDR_OK && m)
+            st = grid_resample_values(ctx, g, slot->m, &fresh, m);
+        grid sparse;
+        size_t kept = 0;
+        if (st == PBDR_OK)
+            st = refine_bricks(ctx, &fresh, m, refine, &sparse, &kept);
+        free(m);
+        grid_free(&fresh);
+        if (st != PBDR_OK)
+            return st;
+        fresh = sparse;
+        if (bricks_kept)
+            *bricks_kept = kept;
+    } else if (bricks_kept) {
+        *bricks_kept = fresh.brick_count;
+    }
     size_t new_size = grid_stored_floats(&fresh);
     /* The moments are resampled from the old grid's layout while it still exists. */
     moment_resample mr = {g, &fresh};

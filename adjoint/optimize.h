@@ -61,6 +61,8 @@ typedef struct optimize_options {
                                  map(theta)) instead of sigma; default 0 (see optimize_upsample_grid_mapped) */
     float tv, laplacian, sparsity; /* the regularisers' weights on every grid parameter (media/grid_reg.h,
                                  optimize_regularize), added to the loss; default 0: off */
+    float refine;             /* in [0, 1): at each scheduled upsampling a grid keeps only the bricks the
+                                 scene needs (optimize_upsample_grid_mapped); default 0: every brick */
 } optimize_options;
 
 /* A process's part of one view of the batch: samples [first, first + count). */
@@ -97,6 +99,7 @@ typedef struct optimizer {
     optimize_piece *pieces;   /* scratch: this process's share of the batch */
     optimize_timing timing;   /* accumulated over the steps */
     double regularizer;       /* the regularisers' value at the last step (not in its loss) */
+    size_t bricks_kept, bricks_all; /* the last scheduled upsampling's stored bricks, of all its grid's */
 } optimizer;
 
 /* Sets up an optimiser over opt->params of sc (enabling their gradients)
@@ -189,9 +192,20 @@ pbdr_status optimize_upsample_grid(pbdr_context *ctx, pbdr_scene *sc, param *p, 
  * image (tests/test_optimize.c), where resampling theta darkens the voxels
  * between dense and empty ones; on the small cloud demo sigma also ended
  * lower in density RMSE (2.14 against 2.19) and haze (0.66 against 0.71),
- * one run each. The moments are in theta either way. */
+ * one run each. The moments are in theta either way.
+ *
+ * refine > 0 refines only where the scene needs voxels (issue 17 item 3,
+ * "model no more than a scene needs"): of the new grid's bricks of
+ * GRID_BRICK^3 voxels, one is stored where a voxel's density exceeds refine
+ * times the grid's largest, or where Adam's first moment (the mean
+ * gradient) says the loss falls as the density grows (below -refine times
+ * its largest magnitude), and so are its 26 neighbours (the support may
+ * grow by a brick per level); the others read the background (0) and take
+ * no gradient, so empty space stays empty and costs neither memory nor
+ * tracking (its majorant is 0). *bricks_kept (may be NULL) receives the
+ * stored bricks. */
 pbdr_status optimize_upsample_grid_mapped(pbdr_context *ctx, pbdr_scene *sc, param *p, const int new_res[3],
-                                          adam *opt, int resample_theta);
+                                          adam *opt, int resample_theta, float refine, size_t *bricks_kept);
 
 /* Root-mean-square difference between two grids (channel 0) sampled at the
  * world positions of current's voxels (its extent): current's voxel values

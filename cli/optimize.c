@@ -88,6 +88,7 @@ typedef struct optimize_cli {
     pbdr_density_estimator density;
     int resample_theta;
     float tv, laplacian, sparsity;
+    float refine;
     truth_spec truth[OPT_MAX_PARAMS];
     size_t truth_count;
     pbdr_define defines[OPT_MAX_DEFINES];
@@ -116,7 +117,7 @@ static void optimize_usage(FILE *f)
             "                     --param NAME [--param NAME]... [--iters N] [--spp N] [--lr X]\n"
             "                     [--upsample ITER:RES ...] [--upsample-lr F] [--batch K] [--seed S] [--loss l2|l1|rel_l2]\n"
             "                     [--param-map linear|log|softplus] [--upsample-space sigma|theta]\n"
-            "                     [--tv W] [--laplacian W] [--sparsity W] [--density poisson|null|drt]\n"
+            "                     [--tv W] [--laplacian W] [--sparsity W] [--density poisson|null|drt] [--refine F]\n"
             "                     [--checkpoint-every K] [--resume] [--truth NAME=FILE.vol|.vdb|.exr]...\n"
             "                     [-D name=value]... [--threads T] [--max-grid-mb N] [--quiet] -o OUTDIR\n"
             "  --iters N             iterations (default 100)\n"
@@ -135,6 +136,10 @@ static void optimize_usage(FILE *f)
             "                        weights of regularisers on grid parameters (default 0, off): total\n"
             "                        variation, the smoothness energy int |grad sigma|^2 and the L1 norm int |sigma|\n"
             "                        (the mass: keeps empty space empty), over the grid as the unit cube\n"
+            "  --refine F            at each --upsample keep only the grid bricks (8^3 voxels) the scene needs:\n"
+            "                        where a voxel's density exceeds F times the grid's largest or the mean\n"
+            "                        gradient asks for density, and their neighbours; the rest stays empty\n"
+            "                        (0 <= F < 1; default 0: every brick; not with --resume)\n"
             "  --target-spp N        samples per pixel of the target renders and the contact sheet (default 64)\n"
             "  --checkpoint-every K  write OUTDIR/checkpoint.bin every K iterations (default 10; 0: at the end only)\n"
             "  --resume              continue from OUTDIR/checkpoint.bin (same scene, --param and --upsample);\n"
@@ -314,6 +319,15 @@ static int parse_cli(int argc, char **argv, optimize_cli *o)
             }
             *(a[2] == 't' ? &o->tv : a[2] == 'l' ? &o->laplacian : &o->sparsity) = (float)x;
             i++;
+        } else if (strcmp(a, "--refine") == 0) {
+            char *end;
+            double x = val ? strtod(val, &end) : -1;
+            if (!val || end == val || *end || !(x >= 0) || !(x < 1)) {
+                fprintf(stderr, "pbdr: error: --refine needs a fraction in [0, 1), not '%s'\n", val ? val : "");
+                return 2;
+            }
+            o->refine = (float)x;
+            i++;
         } else if (strcmp(a, "--upsample-lr") == 0) {
             char *end;
             double x = val ? strtod(val, &end) : 0;
@@ -381,6 +395,9 @@ static int parse_cli(int argc, char **argv, optimize_cli *o)
         return opt_error("%s", "optimize needs at least one --param NAME (see pbdr info --params)");
     if (!o->output)
         return opt_error("%s", "optimize needs -o OUTDIR");
+    if (o->resume && o->refine > 0.f)
+        return opt_error("%s", "--resume with --refine: a checkpoint does not keep which bricks were refined, so "
+                               "the run cannot be continued (run it whole, or without --refine)");
     return 0;
 }
 
@@ -990,6 +1007,7 @@ static int run(pbdr_context *ctx, pbdr_scene *sc, optimize_cli *o)
     oo.tv = o->tv;
     oo.laplacian = o->laplacian;
     oo.sparsity = o->sparsity;
+    oo.refine = o->refine;
 
     /* A resumed run takes the seed it was started with. Rank 0 decides
      * which checkpoint verifies (or that there is none); every process then
@@ -1052,6 +1070,10 @@ static int run(pbdr_context *ctx, pbdr_scene *sc, optimize_cli *o)
         history_row row = {0};
         if ((st = optimizer_step(ctx, &opt, &row.loss)) != PBDR_OK)
             break;
+        for (size_t k = 0; k < o->upsample_count && !o->quiet && o->refine > 0.f; k++)
+            if (o->upsample[k].iteration == it && opt.bricks_all)
+                printf("iteration %ld: refined to %zu of %zu bricks (%.1f %% of a dense grid)\n", it, opt.bricks_kept,
+                       opt.bricks_all, 100.0 * (double)opt.bricks_kept / (double)opt.bricks_all);
         fill_rmse(o, row.rmse);
         row.seconds = t_offset + now_seconds() - t0;
         st = history_push(ctx, &hist, &row);

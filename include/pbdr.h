@@ -495,6 +495,17 @@ PBDR_API void pbdr_optimizer_release(pbdr_optimizer *opt);
 PBDR_API pbdr_status pbdr_param_grid_resample(pbdr_context *ctx, pbdr_scene *scene, pbdr_param *param,
                                               const int res[3], pbdr_optimizer *opt);
 
+/* The same, storing only the bricks (8^3 voxels) the scene needs: where a
+ * new voxel's density exceeds refine times the grid's largest, or where the
+ * Adam moments of opt (if given) say the loss falls as the density grows,
+ * and the bricks around those; the others read the background (0), take no
+ * gradient and cost no memory. refine in [0, 1) (0: every brick, as
+ * pbdr_param_grid_resample). *bricks_kept (may be NULL) receives the stored
+ * bricks (pbdr_grid_layout tells them apart). */
+PBDR_API pbdr_status pbdr_param_grid_resample_refined(pbdr_context *ctx, pbdr_scene *scene, pbdr_param *param,
+                                                      const int res[3], float refine, pbdr_optimizer *opt,
+                                                      size_t *bricks_kept);
+
 /* -------------------------------------------------------------- distributed */
 
 /* An optimisation shared by MPI processes (builds configured with

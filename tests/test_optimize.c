@@ -318,6 +318,21 @@ TEST(optimize_public_grid_resample_and_voxel_offset)
     REQUIRE_OK(ctx, pbdr_optimizer_step(ctx, passed));
     CHECK(pbdr_optimizer_step(ctx, left) == PBDR_ERROR_INVALID_ARGUMENT);
     CHECK(strstr(pbdr_last_error(ctx), "resampled without this optimiser") != NULL);
+    /* Refined: the blob's bricks and their neighbours only, the image kept. */
+    const int fine[3] = {64, 64, 64};
+    size_t kept = 0;
+    CHECK(pbdr_param_grid_resample_refined(ctx, sc, h, fine, 1.5f, passed, &kept) == PBDR_ERROR_INVALID_ARGUMENT);
+    image coarse = render(ctx, sc, 0, 256, 5);
+    REQUIRE_OK(ctx, pbdr_param_grid_resample_refined(ctx, sc, h, fine, 0.02f, passed, &kept));
+    REQUIRE_OK(ctx, pbdr_param_grid_layout(ctx, h, &l));
+    CHECK_MSG(!l.dense && kept > 0 && kept < 8 * 8 * 8 && pbdr_param_size(h) == kept * 512,
+              "%zu of 512 bricks kept, %zu values", kept, pbdr_param_size(h));
+    image refined = render(ctx, sc, 0, 256, 5);
+    same = image_rmse(&coarse, &refined);
+    CHECK_MSG(same < noise, "refining changed the image: rmse %.4g vs noise %.4g", same, noise);
+    REQUIRE_OK(ctx, pbdr_optimizer_step(ctx, passed));
+    image_free(&coarse);
+    image_free(&refined);
     pbdr_optimizer_release(passed);
     pbdr_optimizer_release(left);
     image_free(&before);

@@ -16,6 +16,7 @@
 #include "grad_util.h"
 #include "media/grid.h"
 #include "media/grid_reg.h"
+#include "media/grid_resample.h"
 #include "pbdr.h"
 #include "test.h"
 #include "transport/scene.h"
@@ -242,7 +243,7 @@ TEST(optimize_map_upsample_keeps_theta_and_sigma)
         REQUIRE_OK(ctx, adam_init(ctx, &opt, list, 1, NULL));
         REQUIRE_OK(ctx, adam_set_map(ctx, &opt, 0, ADAM_MAP_LOG, 0.f));
         int fine[3] = {4, 4, 4};
-        REQUIRE_OK(ctx, optimize_upsample_grid_mapped(ctx, NULL, &p, fine, &opt, space));
+        REQUIRE_OK(ctx, optimize_upsample_grid_mapped(ctx, NULL, &p, fine, &opt, space, 0.f, NULL));
         CHECK(g.res[0] == 4 && p.size == grid_stored_floats(&g));
         for (size_t k = 0; k < p.size; k++)
             CHECK_NEAR(p.data[k], expf(opt.slots[0].theta[k]), 1e-6 * p.data[k]);
@@ -254,6 +255,69 @@ TEST(optimize_map_upsample_keeps_theta_and_sigma)
         adam_free(&opt);
         free(p.grad);
         grid_free(&g);
+    }
+    pbdr_context_release(ctx);
+}
+
+/* Refinement at an upsampling (optimize.h, refine): an 8^3 grid with one
+ * dense voxel near a corner, upsampled to 64^3 (8^3 bricks of 8^3 voxels):
+ * the bricks its density reaches and their neighbours are stored with the
+ * dense resample's values, bit for bit; the far ones are not stored and
+ * read 0; a brick with no density where Adam's first moment asks for
+ * density (a negative mean gradient) is kept too; the moments follow the
+ * new layout. */
+TEST(optimize_refine_keeps_only_needed_bricks)
+{
+    pbdr_context *ctx = test_context(1);
+    for (int with_moment = 0; with_moment < 2; with_moment++) {
+        float dense[8 * 8 * 8] = {0};
+        dense[(1 * 8 + 1) * 8 + 1] = 5.f; /* voxel (1, 1, 1) */
+        grid g, ref;
+        int res[3] = {8, 8, 8}, fine[3] = {64, 64, 64};
+        float bg[3] = {0, 0, 0};
+        REQUIRE_OK(ctx, grid_create_dense(ctx, &g, res, 1, dense, bg, GRID_OUTSIDE_CLAMP));
+        REQUIRE_OK(ctx, grid_resample(ctx, &g, fine, &ref));
+        uint64_t version = 0;
+        float *grad = calloc(grid_stored_floats(&g), sizeof *grad);
+        param p = {.name = "d", .kind = PBDR_PARAM_GRID, .data = g.brick_data, .size = grid_stored_floats(&g),
+                   .grad = grad, .version = &version, .lo = 0.f, .hi = INFINITY, .owner = &g};
+        g.grad = grad;
+        param *list[1] = {&p};
+        adam opt;
+        REQUIRE_OK(ctx, adam_init(ctx, &opt, list, 1, NULL));
+        if (with_moment) /* the loss wants density at old voxel (6, 6, 6) */
+            opt.slots[0].m[(6 * 8 + 6) * 8 + 6] = -1.f;
+        size_t kept = 0;
+        REQUIRE_OK(ctx, optimize_upsample_grid_mapped(ctx, NULL, &p, fine, &opt, 0, 0.01f, &kept));
+        CHECK(g.res[0] == 64 && !g.dense && p.size == grid_stored_floats(&g) && opt.slots[0].size == p.size);
+        CHECK_MSG(kept == g.brick_count, "kept %zu, stored %zu", kept, g.brick_count);
+        /* The density spreads (trilinearly) over fine voxels 4-19: bricks 0-2
+         * per axis hold it, bricks 0-3 are stored (one more around); with the
+         * moment, old voxel 6 (fine voxels 44-55, bricks 5-6) and its
+         * neighbours 4-7 too. */
+        size_t want = with_moment ? 4 * 4 * 4 + 4 * 4 * 4 : 4 * 4 * 4;
+        CHECK_MSG(kept == want, "%zu bricks stored, want %zu", kept, want);
+        int mismatched = 0, stored_far = 0;
+        for (int k = 0; k < 64; k++)
+            for (int j = 0; j < 64; j++)
+                for (int i = 0; i < 64; i++) {
+                    float a[1], b[1];
+                    grid_voxel(&g, i, j, k, a);
+                    grid_voxel(&ref, i, j, k, b);
+                    int near = i < 32 && j < 32 && k < 32, near_m = with_moment && i >= 32 && j >= 32 && k >= 32;
+                    if ((near || near_m) ? a[0] != b[0] : a[0] != 0.f)
+                        mismatched++;
+                    if (!near && !near_m && grid_voxel_offset(&g, i, j, k) >= 0)
+                        stored_far++;
+                }
+        CHECK_MSG(mismatched == 0, "%d voxels differ from the dense resample", mismatched);
+        CHECK_MSG(stored_far == 0, "%d far voxels stored", stored_far);
+        /* a step runs on the new layout */
+        REQUIRE_OK(ctx, adam_step(ctx, &opt));
+        adam_free(&opt);
+        free(p.grad);
+        grid_free(&g);
+        grid_free(&ref);
     }
     pbdr_context_release(ctx);
 }

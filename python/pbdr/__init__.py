@@ -626,18 +626,27 @@ class Param:
         self._read_layout()
         return self
 
-    def resample(self, res, optimizer=None):
+    def resample(self, res, optimizer=None, refine=0.0):
         """Resamples the grid to res = (x, y, z) voxels over the same box
         (trilinear samples; a coarse-to-fine step). The grid becomes dense,
         an enabled gradient is reallocated (zeroed), and the Adam moments of
         `optimizer` (a pbdr.Adam over this parameter) follow; another Adam
-        over it refuses its next step. Views taken before are stale."""
+        over it refuses its next step. Views taken before are stale. With
+        refine > 0 only the bricks the scene needs are stored (where the
+        density exceeds refine times its largest, or the optimizer's mean
+        gradient asks for density, and around them); the rest reads 0."""
         self._grid()
         r = (ctypes.c_int * 3)(*[int(v) for v in res])
         opt = optimizer.handle if optimizer is not None else None
-        self.scene.context._check(lib.pbdr_param_grid_resample(self.scene.context.handle, self.scene.handle,
-                                                               self.handle, ctypes.byref(r), opt),
-                                  "resample(%r)" % self.name)
+        ctx = self.scene.context
+        if refine:
+            kept = ctypes.c_size_t(0)
+            ctx._check(lib.pbdr_param_grid_resample_refined(ctx.handle, self.scene.handle, self.handle,
+                                                            ctypes.byref(r), float(refine), opt, ctypes.byref(kept)),
+                       "resample(%r, refine=%g)" % (self.name, refine))
+        else:
+            ctx._check(lib.pbdr_param_grid_resample(ctx.handle, self.scene.handle, self.handle, ctypes.byref(r), opt),
+                       "resample(%r)" % self.name)
         self._read_layout()
         return self
 

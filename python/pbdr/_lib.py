@@ -132,6 +132,8 @@ _SIGNATURES = [
     ("pbdr_param_grid_layout", ctypes.c_int, [P, P, ctypes.POINTER(GridLayout)]),
     ("pbdr_param_grid_make_dense", ctypes.c_int, [P, P]),
     ("pbdr_param_grid_resample", ctypes.c_int, [P, P, P, ctypes.POINTER(ctypes.c_int * 3), P]),
+    ("pbdr_param_grid_resample_refined", ctypes.c_int,
+     [P, P, P, ctypes.POINTER(ctypes.c_int * 3), ctypes.c_float, P, ctypes.POINTER(ctypes.c_size_t)]),
     ("pbdr_param_grid_voxel_offset", ctypes.c_int64, [P, ctypes.c_int, ctypes.c_int, ctypes.c_int]),
     ("pbdr_param_changed", ctypes.c_int, [P, P]),
     ("pbdr_param_enable_grad", ctypes.c_int, [P, P]),
