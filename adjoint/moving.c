@@ -679,20 +679,21 @@ static int factor_moves(moving_path *mp, int k)
 /* ------------------------------------------------ transmittance factors
  *
  * A segment from x to y through media has the factor T = exp(-F),
- * F = sum over its pieces of sigma_t times the piece's length, the pieces
- * bounded by x, the medium interfaces (null surfaces) the line crosses and
- * y. Homogeneous pieces only (a grid medium's F also changes with where
- * the line runs through it: not differentiated yet, counted as
- * unsupported). With w = (y - x) / r, crossing i at distance t_i from x on
+ * F = sum over its pieces of the integral of sigma_t along the piece, the
+ * pieces bounded by x, the medium interfaces (null surfaces) the line
+ * crosses and y. With w = (y - x) / r, crossing i at distance t_i from x on
  * a fixed interface of normal n_i:
- *     dF = sigma_last dr + sum_i J_i dt_i,
+ *     dF = sigma(y) dr + sum_i J_i dt_i + sum_pieces int grad sigma . (dx + s dw) ds,
  *     dr = w . (dy - dx),  dw = (I - w w^T) (dy - dx) / r,
  *     dt_i = -n_i . (dx + t_i dw) / (n_i . w),
- * J_i the extinction before crossing i minus after it. A y held as a
- * direction (a light at infinity, an escaped ray) gives dw = 0 and no dr.
- * The interfaces' own motion is the boundary pass's (adjoint/interface.h).
- * Per channel F_c uses sigma_c, so the loss's derivative takes sigma
- * weighted by what the factor multiplies (AR): one scalar per piece. */
+ * J_i the extinction just before crossing i minus just after it; the last
+ * sum (a grid medium's field sliding past the moving line; 0 in a
+ * homogeneous one) is estimated with one uniform point per piece. A y held
+ * as a direction (a light at infinity, an escaped ray) gives dw = 0 and no
+ * dr. The interfaces' own motion is the boundary pass's
+ * (adjoint/interface.h). Per channel F_c uses sigma_c, so the loss's
+ * derivative takes sigma weighted by what the factor multiplies (AR): one
+ * scalar per point. */
 
 enum { LINE_CROSSINGS = 16 };
 
@@ -700,19 +701,17 @@ typedef struct line_media {
     int count;
     float t[LINE_CROSSINGS], jump[LINE_CROSSINGS];
     vec3 n[LINE_CROSSINGS];
-    float sigma_last;   /* the weighted extinction of the piece that reaches y */
-    int unsupported;    /* a grid medium on the way, or more crossings than kept */
+    float sigma_last;   /* the weighted extinction at y */
+    /* the pieces in grid media: [a, b) along the line, in medium m */
+    int grids;
+    const medium *gm[LINE_CROSSINGS + 1];
+    float ga[LINE_CROSSINGS + 1], gb[LINE_CROSSINGS + 1];
+    int unsupported;    /* more crossings than kept, or an unbounded grid piece */
 } line_media;
 
-static float weighted_sigma(const medium *m, vec3 p, vec3 AR, line_media *lm)
+static float weighted_sigma(const medium *m, vec3 p, vec3 AR)
 {
-    if (!m)
-        return 0.f;
-    if (m->type != MEDIUM_HOMOGENEOUS) {
-        lm->unsupported = 1;
-        return 0.f;
-    }
-    return vdot(AR, medium_sigma_t(m, p));
+    return m ? vdot(AR, medium_sigma_t(m, p)) : 0.f;
 }
 
 static void line_add_crossing(line_media *lm, float t, vec3 n, float before, float after)
@@ -725,6 +724,18 @@ static void line_add_crossing(line_media *lm, float t, vec3 n, float before, flo
     lm->count++;
 }
 
+static void line_add_piece(line_media *lm, const medium *m, float a, float b)
+{
+    if (!m || m->type != MEDIUM_HETEROGENEOUS || !(b > a))
+        return;
+    if (!isfinite(b) || lm->grids > LINE_CROSSINGS) {
+        lm->unsupported = 1;
+        return;
+    }
+    lm->gm[lm->grids] = m, lm->ga[lm->grids] = a, lm->gb[lm->grids] = b;
+    lm->grids++;
+}
+
 /* The pieces of the line from o along w (unit) over dist (INFINITY: to
  * the scene's end), starting in medium m: a shadow ray's. */
 static void line_media_forward(const pbdr_scene *sc, const medium *m, vec3 o, vec3 w, float dist, vec3 AR,
@@ -732,8 +743,7 @@ static void line_media_forward(const pbdr_scene *sc, const medium *m, vec3 o, ve
 {
     memset(lm, 0, sizeof *lm);
     vec3 q = o;
-    float end = isinf(dist) ? INFINITY : dist * (1.f - 1e-4f);
-    float sm = weighted_sigma(m, o, AR, lm);
+    float end = isinf(dist) ? INFINITY : dist * (1.f - 1e-4f), start = 0.f;
     for (int pass = 0; pass < 64; pass++) {
         float from = vdot(vsub(q, o), w);
         surface_hit h;
@@ -741,14 +751,15 @@ static void line_media_forward(const pbdr_scene *sc, const medium *m, vec3 o, ve
             break;
         const medium *next = path_medium_after(&h, w, m);
         if (next != m) {
-            float sn = weighted_sigma(next, h.p, AR, lm);
-            line_add_crossing(lm, from + h.t, h.ng, sm, sn);
-            sm = sn;
+            line_add_crossing(lm, from + h.t, h.ng, weighted_sigma(m, h.p, AR), weighted_sigma(next, h.p, AR));
+            line_add_piece(lm, m, start, from + h.t);
+            start = from + h.t;
         }
         m = next;
         q = surface_offset(&h, w);
     }
-    lm->sigma_last = sm;
+    line_add_piece(lm, m, start, dist);
+    lm->sigma_last = isinf(dist) ? 0.f : weighted_sigma(m, vmadd(o, w, dist), AR);
 }
 
 /* The pieces of the segment that reached y (at p, a surface hit yh or a
@@ -760,9 +771,8 @@ static void line_media_back(const pbdr_scene *sc, const surface_hit *yh, vec3 p,
     memset(lm, 0, sizeof *lm);
     vec3 back = vneg(w), q = yh ? surface_offset(yh, back) : p;
     const medium *m = m_end;
-    float sm = weighted_sigma(m, p, AR, lm);
-    lm->sigma_last = sm;
-    float end = r * (1.f - 1e-4f);
+    lm->sigma_last = weighted_sigma(m, p, AR);
+    float end = r * (1.f - 1e-4f), piece_end = r;
     for (int pass = 0; pass < 64; pass++) {
         float from = vdot(vsub(p, q), w); /* distance already walked back from y */
         surface_hit h;
@@ -770,18 +780,22 @@ static void line_media_back(const pbdr_scene *sc, const surface_hit *yh, vec3 p,
             break;
         const medium *far = path_medium_after(&h, back, m);
         if (far != m) {
-            float sf = weighted_sigma(far, h.p, AR, lm);
-            line_add_crossing(lm, r - (from + h.t), h.ng, sf, sm);
-            sm = sf;
+            float t = r - (from + h.t);
+            line_add_crossing(lm, t, h.ng, weighted_sigma(far, h.p, AR), weighted_sigma(m, h.p, AR));
+            line_add_piece(lm, m, t, piece_end);
+            piece_end = t;
         }
         m = far;
         q = surface_offset(&h, back);
     }
+    line_add_piece(lm, m, 0.f, piece_end);
 }
 
 /* Adds the gradient of the weighted log T = -F into x and y (y NULL: a
- * direction held fixed). */
-static void transmittance_factor(moving_vertex *x, moving_vertex *y, vec3 w, float r, const line_media *lm)
+ * direction held fixed); r the distance to y; AR the weights; aux draws
+ * the grid pieces' points. */
+static void transmittance_factor(moving_vertex *x, moving_vertex *y, vec3 w, float r, const line_media *lm, vec3 AR,
+                                 rng *aux)
 {
     vec3 gx = v3s(0.f), gy = v3s(0.f); /* dF/dx, dF/dy */
     if (y) {
@@ -798,6 +812,27 @@ static void transmittance_factor(moving_vertex *x, moving_vertex *y, vec3 w, flo
             vec3 q = vscale(vsub(n, vscale(w, nw)), lm->jump[i] * lm->t[i] / (r * nw));
             gx = vadd(gx, q);
             gy = vsub(gy, q);
+        }
+    }
+    for (int k = 0; k < lm->grids; k++) {
+        const medium *m = lm->gm[k];
+        float s = lm->ga[k] + rng_next(aux) * (lm->gb[k] - lm->ga[k]), len = lm->gb[k] - lm->ga[k];
+        float d[9];
+        if (!grid_eval_gradient(m->sigma_t_grid, vmadd(x->hit.p, w, s), d))
+            continue;
+        vec3 g;
+        if (m->sigma_t_grid->channels == 1)
+            g = vscale(v3(d[0], d[1], d[2]), (AR.x + AR.y + AR.z) * m->scale);
+        else
+            g = vscale(vadd(vadd(vscale(v3(d[0], d[1], d[2]), AR.x), vscale(v3(d[3], d[4], d[5]), AR.y)),
+                            vscale(v3(d[6], d[7], d[8]), AR.z)),
+                       m->scale);
+        g = vscale(g, len);
+        gx = vadd(gx, g);
+        if (y && r > 0.f) {
+            vec3 q = vscale(vsub(g, vscale(w, vdot(w, g))), s / r); /* (s / r) P g */
+            gx = vsub(gx, q);
+            gy = vadd(gy, q);
         }
     }
     x->g_p = vsub(x->g_p, gx);
@@ -946,7 +981,7 @@ void moving_segment_end(moving_path *mp, const surface_hit *hit, const path_stat
             mp->unsupported++;
             return;
         }
-        transmittance_factor(x, y, st->d, y ? y->seg_t : 0.f, &lm);
+        transmittance_factor(x, y, st->d, y ? y->seg_t : 0.f, &lm, AR, mp->aux);
     }
     if (seg == SEG_CAMERA) {
         window_backward(mp);
@@ -1047,7 +1082,7 @@ void moving_nee(moving_path *mp, const nee_record *rec, vec3 A)
             mp->unsupported++;
             return;
         }
-        transmittance_factor(x, y, rec->shadow_d, rec->shadow_dist, &lm);
+        transmittance_factor(x, y, rec->shadow_d, rec->shadow_dist, &lm, AC, mp->aux);
     }
     vec3 adj = safe_div3(AC, bsdf_eval(rec->b, &x->hit, rec->wi, rec->wo));
     bsdf_factor(mp, k, rec->b, rec->wi, rec->wo, 0, adj, y);

@@ -93,17 +93,17 @@
  * whose image is lit along its border: that edge moves over a moving
  * receiver, and no mesh edge makes it), and the media below.
  *
- * Media (issue 16): a segment's transmittance through homogeneous media is
- * differentiated wherever the segment ends at or leaves a moving vertex
- * (camera rays, BSDF samples between surfaces, Dirac lobes, shadow rays),
- * with the fixed interfaces the moving line crosses (moving.c,
- * transmittance_factor). Not differentiated, counted as unsupported when
- * they carry weight (adjoint_render then refuses the pass): a medium
- * collision next to a moving vertex (held fixed in the volume, its factor
- * 1 / r^2 would give the estimate infinite variance near the surface; a
- * parametrisation in directions at the vertex needs the boundary terms at
- * every collision to change with it), transmittance through a grid
- * medium, a collision on a ray a moving Dirac chain turns; moving_check
+ * Media (issue 16): a segment's transmittance through homogeneous and
+ * grid media is differentiated wherever the segment ends at or leaves a
+ * moving vertex (camera rays, BSDF samples between surfaces, Dirac lobes,
+ * shadow rays), with the fixed interfaces the moving line crosses and a
+ * grid's field sliding past it (moving.c, transmittance_factor). Not
+ * differentiated, counted as unsupported when they carry weight
+ * (adjoint_render then refuses the pass): a medium collision next to a
+ * moving vertex (held fixed in the volume, its factor 1 / r^2 would give
+ * the estimate infinite variance near the surface; a parametrisation in
+ * directions at the vertex needs the boundary terms at every collision to
+ * change with it), a collision on a ray a moving Dirac chain turns; moving_check
  * refuses the scenes where that is certain (a moving mesh that bounds a
  * medium with a scattering BSDF). A moving
  * `null` boundary of a medium has no path vertex on it: where it moves the
@@ -173,6 +173,7 @@ typedef struct moving_path {
      * radiance; RB: an independent next-event estimate and walk from p). */
     vec3 (*remaining_scatter)(void *user, const medium *m, vec3 p);
     void *user;
+    rng *aux;                       /* draws the points of grid media's transmittance derivatives */
     float negligible;               /* |<A, R>| below this is rounding (PRB's subtractions) */
     int lost_moving;                /* a vertex that moves has left the window */
     uint64_t *nonfinite;

@@ -635,6 +635,7 @@ static void adjoint_tile(void *user, size_t tile, int thread)
                     moving_begin(&mv, cr.o, 1e-5f * (fabsf(AL.x) + fabsf(AL.y) + fabsf(AL.z)), &ap.nonfinite);
                     mv.remaining = moving_remaining;
                     mv.remaining_scatter = moving_remaining_scatter;
+                    mv.aux = &ap.aux;
                     mv.user = &ap;
                     ap.mv = &mv;
                 }
@@ -799,8 +800,7 @@ pbdr_status adjoint_render(pbdr_context *ctx, pbdr_scene *sc, const adjoint_opti
         st = pbdr_fail(ctx, PBDR_ERROR_UNSUPPORTED,
                        "vertex-position gradients: %llu path factors between a moving surface and a medium carried "
                        "weight that the moving-geometry term does not differentiate yet (a medium collision next "
-                       "to a moving vertex, transmittance through a grid medium, a collision on a ray that a moving "
-                       "mirror or glass turns)",
+                       "to a moving vertex, or on a ray that a moving mirror or glass turns)",
                        (unsigned long long)atomic_load(&job.moving_unsupported));
     boundary_stats bs = {0};
     if (st == PBDR_OK && !opt->no_boundary && scene_has_vertex_grads(sc))

@@ -458,15 +458,15 @@ TEST(moving_area_light_over_a_floor)
 
 /* ------------------------------------------------------------- media */
 
-/* Moving surfaces in absorbing homogeneous media: the transmittance of
- * every segment that ends at or leaves a moving vertex (camera rays, BSDF
- * samples, shadow rays), through the fixed interfaces a moving line
- * crosses. (A collision next to a moving vertex is refused: moving.h.) */
+/* Moving surfaces in absorbing media: the transmittance of every segment
+ * that ends at or leaves a moving vertex (camera rays, BSDF samples, shadow
+ * rays), through the fixed interfaces a moving line crosses and a grid's
+ * field. (A collision next to a moving vertex is refused: moving.h.) */
 
 /* A floor lit by an area light above and by a wall beside it, lifted
  * through absorbing fog (the sensor's medium, or a shape the scene adds:
  * printf arguments), against central differences. */
-static void check_floor_lifted_in_fog(const char *sensor_medium, const char *fog_shape, const char *what)
+static void check_floor_lifted_in_fog(const char *sensor_medium, const char *fog_shape, int seeds, const char *what)
 {
     pbdr_context *ctx = test_context(0);
     char xml[4096];
@@ -489,7 +489,7 @@ static void check_floor_lifted_in_fog(const char *sensor_medium, const char *fog
              sensor_medium, fog_shape, *fog_shape ? "0.3" : "0");
     pbdr_scene *sc = grad_load_scene(ctx, xml);
     image w = grad_mean_weighting(ctx, sc, 1, 1, 1);
-    moving_check c = {.spp = 16, .seeds = 16, .fd_spp = 64, .fd_seeds = 32, .h = 0.02f, .boundary = 1,
+    moving_check c = {.spp = 16, .seeds = seeds, .fd_spp = 64, .fd_seeds = 2 * seeds, .h = 0.02f, .boundary = 1,
                       .boundary_spp = 1, .light_under_asan = 1};
     check_motion(ctx, sc, what, "floor.vertex_positions", (motion){MOVE_TRANSLATE, v3(0.f, 1.f, 0.f)}, &w, c, NULL);
     image_free(&w);
@@ -503,7 +503,7 @@ TEST(moving_floor_lifted_in_absorbing_fog)
 {
     check_floor_lifted_in_fog("<medium type='homogeneous'><rgb name='albedo' value='0'/>"
                               "<rgb name='sigma_t' value='0.4,0.6,0.8'/></medium>",
-                              "", "floor lifted in absorbing fog");
+                              "", 16, "floor lifted in absorbing fog");
 }
 
 /* The floor inside a layer of fog (a null box), the camera and the light
@@ -516,7 +516,26 @@ TEST(moving_floor_lifted_in_an_absorbing_fog_layer)
                               "<translate y='0.5'/></transform><bsdf type='null'/>"
                               "<medium type='homogeneous' name='interior'><rgb name='albedo' value='0'/>"
                               "<rgb name='sigma_t' value='0.8,1,1.2'/></medium></shape>",
-                              "floor lifted in an absorbing fog layer");
+                              16, "floor lifted in an absorbing fog layer");
+}
+
+/* The same layer holding a lumpy grid: the lines the floor's motion moves
+ * also slide through the grid's field (one point per piece samples it). */
+static double layer_lumps(int x, int y, int z) { return 0.3 + 0.5 * ((x * 3 + y * 5 + z * 7) % 4); }
+
+TEST(moving_floor_lifted_in_an_absorbing_grid_layer)
+{
+    pbdr_context *ctx = test_context(0);
+    grad_write_vol(ctx, "layer_lumps.vol", 6, layer_lumps);
+    pbdr_context_release(ctx);
+    check_floor_lifted_in_fog("",
+                              "<shape type='cube'><transform name='to_world'><scale value='5,0.5,5'/>"
+                              "<translate y='0.5'/></transform><bsdf type='null'/>"
+                              "<medium type='heterogeneous' name='interior'><volume type='gridvolume' name='sigma_t'>"
+                              "<string name='filename' value='layer_lumps.vol'/><transform name='to_world'>"
+                              "<scale value='10,1,10'/><translate value='-5,0,-5'/></transform></volume>"
+                              "<rgb name='albedo' value='0'/></medium></shape>",
+                              40, "floor lifted in an absorbing grid layer");
 }
 
 /* ------------------------------------------------------------- limits */
@@ -580,7 +599,7 @@ TEST(moving_media_are_refused)
                    FOG "</shape>"
                    MOVING_QUAD,
                    "quad.vertex_positions", "between a moving surface and a medium");
-    /* an absorbing grid: its transmittance along a moving line is not differentiated */
+    /* a scattering grid */
     pbdr_context *ctx = test_context(0);
     grad_write_vol(ctx, "refused_lumps.vol", 4, refused_lumps);
     pbdr_context_release(ctx);
@@ -589,7 +608,7 @@ TEST(moving_media_are_refused)
                    "<medium type='heterogeneous' name='interior'><volume type='gridvolume' name='sigma_t'>"
                    "<string name='filename' value='refused_lumps.vol'/><transform name='to_world'>"
                    "<translate value='-0.5,-0.5,-0.5'/><scale value='4'/></transform></volume>"
-                   "<rgb name='albedo' value='0'/></medium></shape>"
+                   "<rgb name='albedo' value='0.5'/></medium></shape>"
                    MOVING_QUAD,
                    "quad.vertex_positions", "between a moving surface and a medium");
 }
