@@ -2,6 +2,7 @@ pbdr_sources += files(
   'adam.c',
   'api.c',
   'boundary.c',
+  'carve.c',
   'edge_tree.c',
   'fd.c',
   'film_adjoint.c',

@@ -102,6 +102,23 @@ static int compare_upsample(const void *a, const void *b)
     return x->iteration < y->iteration ? -1 : (x->iteration > y->iteration);
 }
 
+/* (Re)computes parameter i's carving mask on its current voxels and holds
+ * them at 0. */
+static pbdr_status carve_param(pbdr_context *ctx, optimizer *o, size_t i)
+{
+    param *p = o->opt.params[i];
+    if (!o->carve_masks || p->kind != PBDR_PARAM_GRID)
+        return PBDR_OK;
+    free(o->carve_masks[i]);
+    o->carve_masks[i] = NULL;
+    size_t carved = 0;
+    pbdr_status st = carve_mask(ctx, &o->carve, o->sc, p, &o->carve_masks[i], &carved);
+    if (st == PBDR_OK)
+        st = carve_apply(ctx, p, &o->adam, o->carve_masks[i]);
+    o->carved = carved;
+    return st;
+}
+
 pbdr_status optimizer_init(pbdr_context *ctx, optimizer *o, pbdr_scene *sc, const optimize_options *opt,
                            const image *targets)
 {
@@ -147,6 +164,19 @@ pbdr_status optimizer_init(pbdr_context *ctx, optimizer *o, pbdr_scene *sc, cons
         st = adam_init(ctx, &o->adam, opt->params, opt->param_count, opt->lr_rel);
     if (st == PBDR_OK)
         st = optimize_set_maps(ctx, &o->adam, opt->map, opt->lr_rel);
+    if (st == PBDR_OK && opt->carve > 0.f) {
+        if (opt->map != ADAM_MAP_LINEAR)
+            st = pbdr_fail(ctx, PBDR_ERROR_UNSUPPORTED, "optimize: carving holds voxels at 0, which a %s map "
+                                                        "cannot reach: carve with the linear map",
+                           opt->map == ADAM_MAP_LOG ? "log" : "softplus");
+        else if (!(o->carve_masks = calloc(opt->param_count, sizeof *o->carve_masks)))
+            st = pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "optimize: out of memory");
+        if (st == PBDR_OK)
+            st = carve_classify(ctx, sc, opt->params, opt->param_count, targets, opt->carve, opt->spp > 8 ? opt->spp : 8,
+                                opt->seed ^ 0xca7e5eedull, &o->carve);
+        for (size_t i = 0; i < opt->param_count && st == PBDR_OK; i++)
+            st = carve_param(ctx, o, i);
+    }
     if (st != PBDR_OK)
         optimizer_free(o);
     return st;
@@ -204,6 +234,8 @@ static pbdr_status apply_schedule(pbdr_context *ctx, optimizer *o, long it)
             const grid *ng = p->owner;
             size_t all = (size_t)ng->bricks[0] * ng->bricks[1] * ng->bricks[2];
             o->bricks_kept = kept, o->bricks_all = all;
+            if ((st = carve_param(ctx, o, i)) != PBDR_OK)
+                return st;
             for (size_t s = 0; s < o->adam.count; s++)
                 if (o->adam.slots[s].p == p)
                     o->adam.slots[s].lr *= o->opt.upsample_lr_scale;
@@ -360,6 +392,9 @@ pbdr_status optimizer_step(pbdr_context *ctx, optimizer *o, double *loss)
         o->regularizer = optimize_regularize(o->opt.params, o->opt.param_count, &reg, 1);
     if (st == PBDR_OK)
         st = adam_step(ctx, &o->adam);
+    for (size_t i = 0; o->carve_masks && i < o->opt.param_count && st == PBDR_OK; i++)
+        if (o->carve_masks[i])
+            st = carve_apply(ctx, o->opt.params[i], &o->adam, o->carve_masks[i]);
     o->timing.update_seconds += seconds_now() - t0;
     if (st != PBDR_OK)
         return st;
@@ -1048,6 +1083,10 @@ pbdr_status optimizer_checkpoint_load(pbdr_context *ctx, optimizer *o, const cha
 
 void optimizer_free(optimizer *o)
 {
+    for (size_t i = 0; o->carve_masks && i < o->opt.param_count; i++)
+        free(o->carve_masks[i]);
+    free(o->carve_masks);
+    carve_views_free(&o->carve);
     adam_free(&o->adam);
     free(o->schedule);
     free(o->views);

@@ -29,6 +29,7 @@
 
 #include "adam.h"
 #include "adjoint.h"
+#include "carve.h"
 #include "media/grid_reg.h"
 
 /* Before iteration `iteration` (0-based), every grid parameter is resampled
@@ -63,6 +64,8 @@ typedef struct optimize_options {
                                  optimize_regularize), added to the loss; default 0: off */
     float refine;             /* in [0, 1): at each scheduled upsampling a grid keeps only the bricks the
                                  scene needs (optimize_upsample_grid_mapped); default 0: every brick */
+    float carve;              /* > 0: silhouette carving (carve.h) with this tolerance; grid parameters
+                                 stepped linearly only; default 0: off */
 } optimize_options;
 
 /* A process's part of one view of the batch: samples [first, first + count). */
@@ -100,6 +103,9 @@ typedef struct optimizer {
     optimize_timing timing;   /* accumulated over the steps */
     double regularizer;       /* the regularisers' value at the last step (not in its loss) */
     size_t bricks_kept, bricks_all; /* the last scheduled upsampling's stored bricks, of all its grid's */
+    carve_views carve;        /* the targets' background pixels (opt.carve > 0) */
+    uint8_t **carve_masks;    /* per parameter (grids; else NULL): its voxels held at 0 */
+    size_t carved;            /* voxels held at 0 over every grid, at the last (re)computation */
 } optimizer;
 
 /* Sets up an optimiser over opt->params of sc (enabling their gradients)

@@ -88,7 +88,7 @@ typedef struct optimize_cli {
     pbdr_density_estimator density;
     int resample_theta;
     float tv, laplacian, sparsity;
-    float refine;
+    float refine, carve;
     truth_spec truth[OPT_MAX_PARAMS];
     size_t truth_count;
     pbdr_define defines[OPT_MAX_DEFINES];
@@ -118,6 +118,7 @@ static void optimize_usage(FILE *f)
             "                     [--upsample ITER:RES ...] [--upsample-lr F] [--batch K] [--seed S] [--loss l2|l1|rel_l2]\n"
             "                     [--param-map linear|log|softplus] [--upsample-space sigma|theta]\n"
             "                     [--tv W] [--laplacian W] [--sparsity W] [--density poisson|null|drt] [--refine F]\n"
+            "                     [--carve T]\n"
             "                     [--checkpoint-every K] [--resume] [--truth NAME=FILE.vol|.vdb|.exr]...\n"
             "                     [-D name=value]... [--threads T] [--max-grid-mb N] [--quiet] -o OUTDIR\n"
             "  --iters N             iterations (default 100)\n"
@@ -140,6 +141,9 @@ static void optimize_usage(FILE *f)
             "                        where a voxel's density exceeds F times the grid's largest or the mean\n"
             "                        gradient asks for density, and their neighbours; the rest stays empty\n"
             "                        (0 <= F < 1; default 0: every brick; not with --resume)\n"
+            "  --carve T             silhouette carving: voxels that the rays of a target pixel showing only\n"
+            "                        the background cross (the view rendered with the grids empty, within a\n"
+            "                        relative tolerance T, e.g. 0.02) are held at 0 (default 0: off; linear map)\n"
             "  --target-spp N        samples per pixel of the target renders and the contact sheet (default 64)\n"
             "  --checkpoint-every K  write OUTDIR/checkpoint.bin every K iterations (default 10; 0: at the end only)\n"
             "  --resume              continue from OUTDIR/checkpoint.bin (same scene, --param and --upsample);\n"
@@ -319,14 +323,14 @@ static int parse_cli(int argc, char **argv, optimize_cli *o)
             }
             *(a[2] == 't' ? &o->tv : a[2] == 'l' ? &o->laplacian : &o->sparsity) = (float)x;
             i++;
-        } else if (strcmp(a, "--refine") == 0) {
+        } else if (strcmp(a, "--refine") == 0 || strcmp(a, "--carve") == 0) {
             char *end;
             double x = val ? strtod(val, &end) : -1;
             if (!val || end == val || *end || !(x >= 0) || !(x < 1)) {
-                fprintf(stderr, "pbdr: error: --refine needs a fraction in [0, 1), not '%s'\n", val ? val : "");
+                fprintf(stderr, "pbdr: error: %s needs a fraction in [0, 1), not '%s'\n", a, val ? val : "");
                 return 2;
             }
-            o->refine = (float)x;
+            *(a[2] == 'r' ? &o->refine : &o->carve) = (float)x;
             i++;
         } else if (strcmp(a, "--upsample-lr") == 0) {
             char *end;
@@ -1008,6 +1012,7 @@ static int run(pbdr_context *ctx, pbdr_scene *sc, optimize_cli *o)
     oo.laplacian = o->laplacian;
     oo.sparsity = o->sparsity;
     oo.refine = o->refine;
+    oo.carve = o->carve;
 
     /* A resumed run takes the seed it was started with. Rank 0 decides
      * which checkpoint verifies (or that there is none); every process then
@@ -1038,6 +1043,9 @@ static int run(pbdr_context *ctx, pbdr_scene *sc, optimize_cli *o)
         st = distributed_agree(ctx, load_targets(ctx, o, sc, seed, targets));
     if (st == PBDR_OK && (st = distributed_agree(ctx, optimizer_init(ctx, &opt, sc, &oo, targets))) == PBDR_OK)
         have_opt = 1;
+    if (st == PBDR_OK && o->carve > 0.f && !o->quiet)
+        printf("carving: %zu background pixels in %zu views; %zu voxels held at 0\n", opt.carve.background_pixels,
+               opt.carve.count, opt.carved);
     double initial_empty[OPT_MAX_PARAMS];
     fill_empty_share(o, initial_empty);
     if (st == PBDR_OK && !resuming) {

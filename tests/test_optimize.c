@@ -501,8 +501,8 @@ TEST(optimize_reconstructs_small_cloud)
  * to fine, a batch of views) with the options it runs with: density RMSE
  * and the share of the fitted mass where the truth is empty (below 1 % of
  * its peak) must fall by stated factors. */
-static void small_demo_fit(pbdr_context *ctx, adam_map map, float lr_rel, float sparsity, double *rmse,
-                           double *empty, double *seconds)
+static void small_demo_fit(pbdr_context *ctx, adam_map map, float lr_rel, float sparsity, float carve, double *rmse,
+                           double *empty, double *seconds, double *carved_mass, size_t *carved_core)
 {
     char path[4096];
     snprintf(path, sizeof path, "%s/truth.vol", test_tmpdir());
@@ -530,18 +530,39 @@ static void small_demo_fit(pbdr_context *ctx, adam_map map, float lr_rel, float 
     o.seed = 5;
     o.map = map;
     o.sparsity = sparsity;
+    o.carve = carve;
     optimize_upsample up[1] = {{o.iterations / 3, 16}};
     o.upsample = up;
     o.upsample_count = 1;
     optimizer opt;
     struct timespec t0, t1;
-    clock_gettime(CLOCK_MONOTONIC, &t0);
-    REQUIRE_OK(ctx, optimizer_init(ctx, &opt, sc, &o, targets));
     rmse[0] = optimize_grid_rmse(p->owner, &truth);
     empty[0] = optimize_grid_empty_share(p->owner, &truth, 0.045f);
+    clock_gettime(CLOCK_MONOTONIC, &t0);
+    REQUIRE_OK(ctx, optimizer_init(ctx, &opt, sc, &o, targets));
     for (long it = 0; it < o.iterations; it++)
         REQUIRE_OK(ctx, optimizer_step(ctx, &opt, NULL));
     clock_gettime(CLOCK_MONOTONIC, &t1);
+    /* the share of the truth's mass (at the final grid's voxels) that
+     * carving holds at 0 */
+    *carved_mass = 0;
+    *carved_core = 0;
+    if (opt.carve_masks) {
+        const grid *g = p->owner;
+        double all = 0, held = 0;
+        for (int k = 0; k < g->res[2]; k++)
+            for (int j = 0; j < g->res[1]; j++)
+                for (int i = 0; i < g->res[0]; i++) {
+                    int64_t off = grid_voxel_offset(g, i, j, k);
+                    float t[3];
+                    grid_eval(&truth, mat4_point(&g->index_to_world, v3((float)i, (float)j, (float)k)), t);
+                    all += t[0];
+                    int held_here = off >= 0 && opt.carve_masks[0][off];
+                    held += held_here ? t[0] : 0.0;
+                    *carved_core += held_here && t[0] > 0.5f * truth.max_value;
+                }
+        *carved_mass = all > 0 ? held / all : 0;
+    }
     rmse[1] = optimize_grid_rmse(p->owner, &truth);
     empty[1] = optimize_grid_empty_share(p->owner, &truth, 0.045f);
     *seconds = (double)(t1.tv_sec - t0.tv_sec) + 1e-9 * (double)(t1.tv_nsec - t0.tv_nsec);
@@ -561,7 +582,9 @@ TEST(optimize_small_demo_recovers_empty_space)
      * 3.95x and the share to 0.42, in 2.6-9 s. */
     pbdr_context *ctx = test_context(0);
     double rmse[2], empty[2], s;
-    small_demo_fit(ctx, ADAM_MAP_LINEAR, 0.15f, 0.003f, rmse, empty, &s);
+    double carved;
+    size_t core;
+    small_demo_fit(ctx, ADAM_MAP_LINEAR, 0.15f, 0.003f, 0.f, rmse, empty, &s, &carved, &core);
     printf("    density rmse %.4f -> %.4f (%.2fx), empty-space share %.4f -> %.4f, %.1f s\n", rmse[0], rmse[1],
            rmse[0] / rmse[1], empty[0], empty[1], s);
     CHECK(isfinite(rmse[1]) && isfinite(empty[1]));
@@ -569,6 +592,31 @@ TEST(optimize_small_demo_recovers_empty_space)
         CHECK_MSG(rmse[1] * 3.0 <= rmse[0], "the density rmse fell from %.4f to %.4f only", rmse[0], rmse[1]);
         CHECK_MSG(empty[1] * 1.4 <= empty[0], "the empty-space share fell from %.4f to %.4f only", empty[0],
                   empty[1]);
+    }
+    pbdr_context_release(ctx);
+}
+
+/* The same with silhouette carving (carve.h) and no prior: the voxels that
+ * background pixels' rays cross are held at 0, so the haze cannot form:
+ * the share must end below 5 % and the density RMSE fall 4x from the
+ * constant start; no voxel of the cloud's core (above half its peak) is
+ * carved. What is carved of the truth's mass is its faint tails (below the
+ * tolerance's effect on a pixel; measured on 2 cores: 5.3x, share 0.016,
+ * 20 % of the mass in such tails, in 3 s). */
+TEST(optimize_small_demo_carved)
+{
+    pbdr_context *ctx = test_context(0);
+    double rmse[2], empty[2], s, carved;
+    size_t core;
+    small_demo_fit(ctx, ADAM_MAP_LINEAR, 0.15f, 0.f, 0.02f, rmse, empty, &s, &carved, &core);
+    printf("    density rmse %.4f -> %.4f (%.2fx), empty-space share %.4f -> %.4f, %.1f s, carved %.1f %% of the "
+           "truth's mass, %zu core voxels\n",
+           rmse[0], rmse[1], rmse[0] / rmse[1], empty[0], empty[1], s, 100.0 * carved, core);
+    CHECK(isfinite(rmse[1]) && isfinite(empty[1]));
+    CHECK_MSG(core == 0, "%zu voxels above half the truth's peak were carved", core);
+    if (!test_sanitized()) {
+        CHECK_MSG(rmse[1] * 4.0 <= rmse[0], "the density rmse fell from %.4f to %.4f only", rmse[0], rmse[1]);
+        CHECK_MSG(empty[1] <= 0.05, "the empty-space share is %.4f (start %.4f)", empty[1], empty[0]);
     }
     pbdr_context_release(ctx);
 }
