@@ -110,28 +110,6 @@ pbdr_status carve_classify(pbdr_context *ctx, pbdr_scene *sc, param **params, si
  * window along the ray's main axis. */
 #define CARVE_NEAR 0.3f
 
-/* The ray's parameter range inside the box [lo, hi] (index space). */
-static int box_range(vec3 o, vec3 d, vec3 lo, vec3 hi, float *t0, float *t1)
-{
-    float a = 0.f, b = INFINITY;
-    for (int k = 0; k < 3; k++) {
-        float ok = vcomp(o, k), dk = vcomp(d, k), l = vcomp(lo, k), h = vcomp(hi, k);
-        if (dk == 0.f) {
-            if (ok < l || ok > h)
-                return 0;
-            continue;
-        }
-        float u = (l - ok) / dk, w = (h - ok) / dk;
-        if (u > w) {
-            float s = u;
-            u = w, w = s;
-        }
-        a = maxf(a, u), b = minf(b, w);
-    }
-    *t0 = a, *t1 = b;
-    return a < b;
-}
-
 pbdr_status carve_mask(pbdr_context *ctx, const carve_views *cv, const pbdr_scene *sc, const param *p,
                        uint8_t **mask, size_t *carved)
 {
@@ -155,7 +133,7 @@ pbdr_status carve_mask(pbdr_context *ctx, const carve_views *cv, const pbdr_scen
                     camera_ray r = camera_generate_ray(s, fx, fy);
                     vec3 o = mat4_point(&g->world_to_index, r.o), d = mat4_vector(&g->world_to_index, r.d);
                     float t0, t1, speed = maxf(fabsf(d.x), maxf(fabsf(d.y), fabsf(d.z)));
-                    if (!(speed > 0.f) || !box_range(o, d, lo, hi, &t0, &t1))
+                    if (!(speed > 0.f) || !ray_box_range(o, d, lo, hi, &t0, &t1))
                         continue;
                     float dt = 0.5f / speed; /* half a voxel along the main axis */
                     for (float t = t0 + 0.5f * dt; t < t1; t += dt) {

@@ -210,18 +210,10 @@ static float grid_ray_length(const medium *m, vec3 o, vec3 d, float ts)
             hi = v3(maxf(hi.x, w.x), maxf(hi.y, w.y), maxf(hi.z, w.z));
         }
     }
-    float t0 = 0.f, t1 = ts;
-    for (int a = 0; a < 3; a++) {
-        float oa = vcomp(o, a), da = vcomp(d, a), la = vcomp(lo, a), ha = vcomp(hi, a);
-        if (da == 0.f) {
-            if (oa < la || oa > ha)
-                return 0.f;
-            continue;
-        }
-        float u = (la - oa) / da, v = (ha - oa) / da;
-        t0 = maxf(t0, minf(u, v));
-        t1 = minf(t1, maxf(u, v));
-    }
+    float t0, t1;
+    if (!ray_box_range(o, d, lo, hi, &t0, &t1))
+        return 0.f;
+    t1 = minf(t1, ts);
     return t1 > t0 ? t1 - t0 : 0.f;
 }
 

@@ -39,3 +39,21 @@ int mat4_inverse(const mat4 *a, mat4 *out)
             out->m[4 * i + j] = m[i][j + 4];
     return 1;
 }
+
+int ray_box_range(vec3 o, vec3 d, vec3 lo, vec3 hi, float *t0, float *t1)
+{
+    float a = 0.f, b = INFINITY;
+    for (int k = 0; k < 3; k++) {
+        float ok = vcomp(o, k), dk = vcomp(d, k), l = vcomp(lo, k), h = vcomp(hi, k);
+        if (dk == 0.f) {
+            if (ok < l || ok > h)
+                return 0;
+            continue;
+        }
+        float u = (l - ok) / dk, w = (h - ok) / dk;
+        a = maxf(a, minf(u, w));
+        b = minf(b, maxf(u, w));
+    }
+    *t0 = a, *t1 = b;
+    return a < b;
+}

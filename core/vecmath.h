@@ -133,4 +133,8 @@ static inline vec3 mat4_normal(const mat4 *inv, vec3 n)
 /* General 4x4 inverse; returns 0 when singular. */
 int mat4_inverse(const mat4 *a, mat4 *out);
 
+/* The range [*t0, *t1] of t >= 0 over which o + t d lies in the box
+ * [lo, hi] (slabs); returns whether it is not empty. */
+int ray_box_range(vec3 o, vec3 d, vec3 lo, vec3 hi, float *t0, float *t1);
+
 #endif
