@@ -390,6 +390,9 @@ static int parse_cli(int argc, char **argv, optimize_cli *o)
             return opt_error("unexpected argument '%s'", a);
         }
     }
+    if (o->resume && o->refine > 0.f)
+        return opt_error("%s", "--resume with --refine: a checkpoint does not keep which bricks were refined, so "
+                               "the run cannot be continued (run it whole, or without --refine)");
     if (!o->scene)
         return opt_error("%s", "optimize needs a scene file (see pbdr optimize --help)");
     if (!o->target_scene == !o->targets_dir)
@@ -399,9 +402,6 @@ static int parse_cli(int argc, char **argv, optimize_cli *o)
         return opt_error("%s", "optimize needs at least one --param NAME (see pbdr info --params)");
     if (!o->output)
         return opt_error("%s", "optimize needs -o OUTDIR");
-    if (o->resume && o->refine > 0.f)
-        return opt_error("%s", "--resume with --refine: a checkpoint does not keep which bricks were refined, so "
-                               "the run cannot be continued (run it whole, or without --refine)");
     return 0;
 }
 

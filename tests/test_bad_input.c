@@ -287,6 +287,9 @@ TEST(bad_input_command_lines)
         {{"info"}, "scene"},
         {{"render", scene, "--max-grid-mb", "0", "-o", out}, "--max-grid-mb"},
         {{"optimize", scene, "--max-grid-mb", "lots", "-o", out}, "--max-grid-mb"},
+        {{"optimize", scene, "--refine", "1", "-o", out}, "--refine"},
+        {{"optimize", scene, "--carve", "-0.1", "-o", out}, "--carve"},
+        {{"optimize", scene, "--targets", out, "--refine", "0.1", "--resume", "-o", out}, "--resume with --refine"},
     };
     for (size_t i = 0; i < sizeof cases / sizeof cases[0]; i++) {
         char *argv[14] = {pbdr};
