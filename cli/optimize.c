@@ -1041,16 +1041,17 @@ static int run(pbdr_context *ctx, pbdr_scene *sc, optimize_cli *o)
     }
     if (st == PBDR_OK)
         st = distributed_agree(ctx, load_targets(ctx, o, sc, seed, targets));
+    /* The starting point's errors, before carving holds any voxel at 0. */
+    double initial_empty[OPT_MAX_PARAMS];
+    fill_empty_share(o, initial_empty);
+    if (st == PBDR_OK && !resuming)
+        fill_rmse(o, hist.initial_rmse);
     if (st == PBDR_OK && (st = distributed_agree(ctx, optimizer_init(ctx, &opt, sc, &oo, targets))) == PBDR_OK)
         have_opt = 1;
     if (st == PBDR_OK && o->carve > 0.f && !o->quiet)
         printf("carving: %zu background pixels in %zu views; %zu voxels held at 0\n", opt.carve.background_pixels,
                opt.carve.count, opt.carved);
-    double initial_empty[OPT_MAX_PARAMS];
-    fill_empty_share(o, initial_empty);
-    if (st == PBDR_OK && !resuming) {
-        fill_rmse(o, hist.initial_rmse);
-    } else if (st == PBDR_OK) {
+    if (st == PBDR_OK && resuming) {
         void *extra = NULL;
         size_t size = 0;
         st = optimizer_checkpoint_load(ctx, &opt, ckpt, &extra, &size);
