@@ -576,10 +576,10 @@ static void small_demo_fit(pbdr_context *ctx, adam_map map, float lr_rel, float 
 
 TEST(optimize_small_demo_recovers_empty_space)
 {
-    /* Measured (2 cores, loaded; 6 views of 32^2, 36 iterations): without a
-     * prior the density RMSE falls 1.62x and the empty-space share grows
-     * from 0.74 to 0.85 (the haze); with sparsity 0.003 the RMSE falls
-     * 3.95x and the share to 0.42, in 2.6-9 s. */
+    /* Measured (2 cores, 6 views of 32^2, 36 iterations): without a prior
+     * the density RMSE falls 1.62x and the empty-space share grows from
+     * 0.74 to 0.85 (the haze; an older commit); with sparsity 0.003 the
+     * RMSE falls 4.0x and the share to 0.08, in 3 s (this one). */
     pbdr_context *ctx = test_context(0);
     double rmse[2], empty[2], s;
     double carved;
