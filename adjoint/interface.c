@@ -28,7 +28,10 @@ int interface_hit_moves(const pbdr_scene *sc, const surface_hit *hit)
 
 static vec3 extinction(const medium *m, vec3 p) { return m ? medium_sigma_t(m, p) : v3s(0.f); }
 
-static vec3 scattering(const medium *m, vec3 p) { return m ? vmul(medium_sigma_t(m, p), medium_albedo(m, p)) : v3s(0.f); }
+static vec3 scattering(const medium *m, vec3 p)
+{
+    return m ? vmul(medium_sigma_t(m, p), medium_albedo(m, p)) : v3s(0.f);
+}
 
 /* g = d loss / d t_c of the crossing of the ray along d at hit: the point
  * at the hit's barycentrics moves by dx and t_c by n . dx / (n . d), which

@@ -465,6 +465,12 @@ static const adam_slot *slot_of(const adam *opt, const param *p)
     return NULL;
 }
 
+/* The brick (x fastest) holding local voxel (i, j, k) of a grid with nb bricks per axis. */
+static size_t brick_of(const int nb[3], int i, int j, int k)
+{
+    return (size_t)(i / GRID_BRICK) + (size_t)nb[0] * ((size_t)(j / GRID_BRICK) + (size_t)nb[1] * (size_t)(k / GRID_BRICK));
+}
+
 /* Which bricks of the resampled (dense) grid fresh the scene needs
  * (optimize.h, refine): a brick is wanted where a voxel's density exceeds
  * refine times the grid's largest, or where Adam's first moment m
@@ -494,7 +500,7 @@ static pbdr_status refine_bricks(pbdr_context *ctx, const grid *fresh, const flo
             for (int i = 0; i < fresh->res[0]; i++) {
                 size_t v = ((size_t)k * fresh->res[1] + j) * fresh->res[0] + i;
                 if (d[v * C] > refine * vmax || (m && m[v * C] < -refine * mmax))
-                    want[(size_t)(i / GRID_BRICK) + nb[0] * ((size_t)(j / GRID_BRICK) + (size_t)nb[1] * (k / GRID_BRICK))] = 1;
+                    want[brick_of(nb, i, j, k)] = 1;
             }
     *kept = 0;
     for (int z = 0; z < nb[2]; z++)
@@ -523,7 +529,7 @@ static pbdr_status refine_bricks(pbdr_context *ctx, const grid *fresh, const flo
     for (int k = 0; k < fresh->res[2] && st == PBDR_OK; k++)
         for (int j = 0; j < fresh->res[1] && st == PBDR_OK; j++)
             for (int i = 0; i < fresh->res[0] && st == PBDR_OK; i++) {
-                if (!keep[(size_t)(i / GRID_BRICK) + nb[0] * ((size_t)(j / GRID_BRICK) + (size_t)nb[1] * (k / GRID_BRICK))])
+                if (!keep[brick_of(nb, i, j, k)])
                     continue;
                 size_t v = ((size_t)k * fresh->res[1] + j) * fresh->res[0] + i;
                 st = grid_set_voxel(ctx, out, fresh->origin[0] + i, fresh->origin[1] + j, fresh->origin[2] + k,

@@ -1550,3 +1550,39 @@ TEST(mesh_serialized_in_scene)
     }
     pbdr_context_release(ctx);
 }
+
+/* The generated bench meshes (build/scenes/gen-scenes, run by
+ * scripts/bootstrap) are closed surfaces wound counter-clockwise seen from
+ * outside: their signed volume, the sum of V0 . (V1 x V2) / 6 over the
+ * triangles, is positive (wound inwards, one-sided BSDFs would render them
+ * black). Skipped where they have not been generated. */
+TEST(mesh_generated_blobs_face_outwards)
+{
+    pbdr_context *ctx = test_context(1);
+    const char *names[] = {"blob.ply", "blob1m.ply"};
+    int checked = 0;
+    for (int n = 0; n < 2; n++) {
+        char path[4096];
+        snprintf(path, sizeof path, "%s/scenes/generated/%s", test_source_dir(), names[n]);
+        if (access(path, R_OK) != 0)
+            continue;
+        mesh_data m;
+        REQUIRE_OK(ctx, mesh_load_ply(ctx, path, &m));
+        double volume = 0;
+        for (size_t f = 0; f < m.face_count; f++) {
+            const float *a = m.positions + 3 * (size_t)m.indices[3 * f];
+            const float *b = m.positions + 3 * (size_t)m.indices[3 * f + 1];
+            const float *c = m.positions + 3 * (size_t)m.indices[3 * f + 2];
+            volume += (a[0] * ((double)b[1] * c[2] - (double)b[2] * c[1]) +
+                       a[1] * ((double)b[2] * c[0] - (double)b[0] * c[2]) +
+                       a[2] * ((double)b[0] * c[1] - (double)b[1] * c[0])) / 6.0;
+        }
+        /* a sphere of radius about 0.9: 4/3 pi 0.9^3 = 3.05 */
+        CHECK_MSG(volume > 2.0 && volume < 4.0, "%s: signed volume %.3f", names[n], volume);
+        mesh_data_free(&m);
+        checked++;
+    }
+    pbdr_context_release(ctx);
+    if (!checked)
+        test_skip("scenes/generated/ holds no blob (scripts/bootstrap generates them)");
+}
