@@ -134,10 +134,21 @@ void interface_crossing(const pbdr_scene *sc, const surface_hit *hit, const path
 /* The most crossings of moving interfaces one shadow ray keeps. */
 enum { SHADOW_CROSSINGS = 16 };
 
-typedef struct crossing {
-    surface_hit hit;
-    vec3 jump; /* sigma+ - sigma- there */
-} crossing;
+typedef struct crossings {
+    const pbdr_scene *sc;
+    int count;
+    surface_hit hit[SHADOW_CROSSINGS];
+    vec3 jump[SHADOW_CROSSINGS]; /* sigma+ - sigma- there */
+} crossings;
+
+static void on_crossing(void *user, const surface_hit *hit, const medium *before, const medium *after)
+{
+    crossings *c = user;
+    if (!interface_hit_moves(c->sc, hit) || c->count == SHADOW_CROSSINGS)
+        return;
+    c->hit[c->count] = *hit;
+    c->jump[c->count++] = vsub(extinction(after, hit->p), extinction(before, hit->p));
+}
 
 void interface_light_sample(const pbdr_scene *sc, const surface_hit *xh, vec3 p, const medium *m, vec3 beta,
                             const path_state *st, vec3 A, rng *r, path_counters *cnt, uint64_t *nonfinite)
@@ -183,32 +194,12 @@ void interface_light_sample(const pbdr_scene *sc, const surface_hit *xh, vec3 p,
     }
     if (visblack(f))
         return;
-    crossing xs[SHADOW_CROSSINGS];
-    int n = 0;
-    vec3 T = v3s(1.f);
-    float remaining = isinf(dist) ? INFINITY : dist * (1.f - 1e-4f);
-    for (int pass = 0; pass < 256; pass++) {
-        surface_hit h;
-        cnt->shadow_rays++;
-        int found = scene_intersect(sc, o, d, 0.f, remaining, &h);
-        if (cm)
-            T = vmul(T, medium_transmittance(cm, o, d, found ? h.t : remaining, r, NULL));
-        if (!found || visblack(T))
-            break;
-        vec3 pass_through = bsdf_null_transmission(h.shape->bsdf, &h, frame_to_local(&h.sh, vneg(d)));
-        T = vmul(T, pass_through);
-        if (visblack(T))
-            break;
-        const medium *next = path_medium_after(&h, d, cm);
-        if (interface_hit_moves(sc, &h) && n < SHADOW_CROSSINGS && next != cm)
-            xs[n++] = (crossing){h, vsub(extinction(next, h.p), extinction(cm, h.p))};
-        cm = next;
-        o = surface_offset(&h, d);
-        remaining -= h.t;
-    }
+    crossings xs = {.sc = sc};
+    shadow_events ev = {.user = &xs, .crossing = on_crossing};
+    vec3 T = path_transmittance_events(sc, cm, o, d, dist, r, cnt, &ev);
     if (visblack(T))
         return;
     vec3 AC = vmul(vmul(Ab, f), vmul(es.weight, T));
-    for (int i = 0; i < n; i++)
-        scatter_crossing(&xs[i].hit, d, vdot(AC, xs[i].jump), nonfinite);
+    for (int i = 0; i < xs.count; i++)
+        scatter_crossing(&xs.hit[i], d, vdot(AC, xs.jump[i]), nonfinite);
 }

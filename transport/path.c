@@ -68,7 +68,10 @@ static vec3 shadow_transmittance(const pbdr_scene *sc, const medium *m, vec3 o, 
         T = vmul(T, pass);
         if (ev && ev->null_surface && h.shape->bsdf->type != BSDF_NULL)
             ev->null_surface(ev->user, h.shape->bsdf, &h, wi, pass);
-        m = path_medium_after(&h, d, m);
+        const medium *next = path_medium_after(&h, d, m);
+        if (ev && ev->crossing && next != m)
+            ev->crossing(ev->user, &h, m, next);
+        m = next;
         o = surface_offset(&h, d);
         remaining -= h.t;
     }
@@ -78,6 +81,12 @@ vec3 path_transmittance(const pbdr_scene *sc, const medium *m, vec3 o, vec3 d, f
                         path_counters *count)
 {
     return shadow_transmittance(sc, m, o, d, dist, r, count, NULL);
+}
+
+vec3 path_transmittance_events(const pbdr_scene *sc, const medium *m, vec3 o, vec3 d, float dist, rng *r,
+                               path_counters *count, const shadow_events *ev)
+{
+    return shadow_transmittance(sc, m, o, d, dist, r, count, ev);
 }
 
 void path_shadow_replay(const pbdr_scene *sc, const nee_record *rec, const shadow_events *ev)

@@ -130,7 +130,14 @@ typedef struct shadow_events {
     void *user;
     const medium_events *media;
     void (*null_surface)(void *user, const bsdf *b, const surface_hit *hit, vec3 wi, vec3 pass);
+    /* The ray passed from medium `before` into `after` at hit (a medium
+     * transition it went through; volpath). */
+    void (*crossing)(void *user, const surface_hit *hit, const medium *before, const medium *after);
 } shadow_events;
+
+/* path_transmittance, telling ev about every factor and crossing. */
+vec3 path_transmittance_events(const pbdr_scene *sc, const medium *m, vec3 o, vec3 d, float dist, rng *r,
+                               path_counters *count, const shadow_events *ev);
 
 /* Replays the shadow path of a next-event estimate with the generator state
  * it had, telling ev about every factor of its transmittance. */
