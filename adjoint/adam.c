@@ -280,3 +280,11 @@ void adam_free(adam *opt)
     free(opt->slots);
     memset(opt, 0, sizeof *opt);
 }
+
+adam_slot *adam_slot_of(adam *opt, const param *p)
+{
+    for (size_t s = 0; opt && s < opt->count; s++)
+        if (opt->slots[s].p == p && opt->slots[s].size == p->size)
+            return &opt->slots[s];
+    return NULL;
+}

@@ -92,4 +92,8 @@ pbdr_status adam_load(pbdr_context *ctx, adam *opt, FILE *fp, const char *path);
 
 void adam_free(adam *opt);
 
+/* The slot of parameter p in opt (NULL: opt is NULL, does not hold p, or
+ * p was resized behind it). */
+adam_slot *adam_slot_of(adam *opt, const param *p);
+
 #endif

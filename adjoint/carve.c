@@ -166,10 +166,7 @@ pbdr_status carve_apply(pbdr_context *ctx, param *p, adam *opt, const uint8_t *m
 {
     const grid *g = p->owner;
     size_t C = (size_t)g->channels, voxels = p->size / C;
-    adam_slot *slot = NULL;
-    for (size_t s = 0; opt && s < opt->count; s++)
-        if (opt->slots[s].p == p && opt->slots[s].size == p->size)
-            slot = &opt->slots[s];
+    adam_slot *slot = adam_slot_of(opt, p);
     for (size_t k = 0; k < voxels; k++) {
         if (!mask[k])
             continue;

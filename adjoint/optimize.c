@@ -457,14 +457,6 @@ pbdr_status optimize_upsample_grid(pbdr_context *ctx, pbdr_scene *sc, param *p, 
     return optimize_upsample_grid_mapped(ctx, sc, p, new_res, opt, 0, 0.f, NULL);
 }
 
-static const adam_slot *slot_of(const adam *opt, const param *p)
-{
-    for (size_t s = 0; opt && s < opt->count; s++)
-        if (opt->slots[s].p == p && opt->slots[s].size == p->size)
-            return &opt->slots[s];
-    return NULL;
-}
-
 /* The brick (x fastest) holding local voxel (i, j, k) of a grid with nb bricks per axis. */
 static size_t brick_of(const int nb[3], int i, int j, int k)
 {
@@ -557,7 +549,7 @@ pbdr_status optimize_upsample_grid_mapped(pbdr_context *ctx, pbdr_scene *sc, par
         return st;
     if (refine > 0.f) {
         /* Adam's first moment, on the new voxels, says where the loss wants density. */
-        const adam_slot *slot = slot_of(opt, p);
+        const adam_slot *slot = adam_slot_of(opt, p);
         float *m = NULL;
         if (slot && !(m = malloc(grid_stored_floats(&fresh) * sizeof *m)))
             st = pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "'%s': out of memory", p->name);
