@@ -1,4 +1,5 @@
 /* The public parameter and adjoint entry points of pbdr.h. */
+#include <math.h>
 #include <stddef.h>
 #include <string.h>
 
@@ -8,8 +9,10 @@
 #include "adjoint.h"
 #include "distributed.h"
 #include "optimize.h"
+#include "step.h"
 #include "core/abi.h"
 #include "core/params.h"
+#include "core/rng.h"
 #include "media/grid.h"
 #include "transport/scene.h"
 
@@ -176,6 +179,61 @@ pbdr_status pbdr_adjoint(pbdr_context *ctx, pbdr_scene *scene, const pbdr_adjoin
     if ((st = params_check_accepted(ctx, &scene->params)) != PBDR_OK)
         return st;
     st = adjoint_render(ctx, scene, &o, image_of(dloss_dimage), &s);
+    if (st == PBDR_OK && stats) {
+        pbdr_adjoint_stats full = {.size = sizeof full, .seconds = s.seconds, .rays = s.rays,
+                                   .nonfinite = s.nonfinite, .boundary_seconds = s.boundary_seconds,
+                                   .moving_dropped = s.moving_dropped};
+        abi_write(stats, &full, sizeof full);
+    }
+    return st;
+}
+
+pbdr_status pbdr_grad_step(pbdr_context *ctx, pbdr_scene *scene, const pbdr_adjoint_options *options,
+                           pbdr_loss_type loss, const pbdr_image *target, float weight, double *loss_value,
+                           pbdr_image **image_out, pbdr_adjoint_stats *stats)
+{
+    if (!ctx || !scene || !target)
+        return PBDR_ERROR_INVALID_ARGUMENT;
+    if (image_out)
+        *image_out = NULL;
+    pbdr_adjoint_options ao;
+    pbdr_adjoint_options_init(&ao);
+    pbdr_status st = options ? abi_read(ctx, "pbdr_adjoint_options", options, &ao, sizeof ao) : PBDR_OK;
+    if (st == PBDR_OK && stats)
+        st = abi_check_result(ctx, "pbdr_adjoint_stats", stats);
+    if (st != PBDR_OK)
+        return st;
+    if (ao.method != PBDR_GRAD_PRB && ao.method != PBDR_GRAD_RB)
+        return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "pbdr_adjoint_options.method %d is not a pbdr_grad_method",
+                         (int)ao.method);
+    if (ao.density != PBDR_DENSITY_POISSON && ao.density != PBDR_DENSITY_NULL_COLLISION &&
+        ao.density != PBDR_DENSITY_DIFF_RATIO)
+        return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT,
+                         "pbdr_adjoint_options.density %d is not a pbdr_density_estimator", (int)ao.density);
+    if (loss != PBDR_LOSS_L2 && loss != PBDR_LOSS_L1 && loss != PBDR_LOSS_REL_L2)
+        return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "pbdr_grad_step: loss %d is not a pbdr_loss_type",
+                         (int)loss);
+    if (!isfinite(weight))
+        return pbdr_fail(ctx, PBDR_ERROR_NUMERIC, "pbdr_grad_step: the loss's weight is not finite");
+    if ((st = params_check_accepted(ctx, &scene->params)) != PBDR_OK)
+        return st;
+    grad_step_options g = {
+        .adjoint = {.sensor = ao.sensor, .spp = ao.spp, .sample_first = ao.sample_first,
+                    .sample_count = ao.sample_count, .seed = ao.seed, .method = ao.method, .density = ao.density,
+                    .no_boundary = !ao.boundary, .boundary_spp = ao.edge_spp},
+        .loss = loss, .weight = weight, .independent_seed = splitmix64(ao.seed ^ 0x6a09e667f3bcc908ull)};
+    double value = 0;
+    image I = {0};
+    adjoint_stats s = {0};
+    st = grad_step(ctx, scene, &g, image_of(target), &value, image_out ? &I : NULL, NULL, &s);
+    if (st == PBDR_OK && image_out) {
+        if ((st = pbdr_image_create(ctx, 1, 1, 3, image_out)) != PBDR_OK)
+            image_free(&I);
+        else
+            image_wrap_into(*image_out, &I);
+    }
+    if (st == PBDR_OK && loss_value)
+        *loss_value = value;
     if (st == PBDR_OK && stats) {
         pbdr_adjoint_stats full = {.size = sizeof full, .seconds = s.seconds, .rays = s.rays,
                                    .nonfinite = s.nonfinite, .boundary_seconds = s.boundary_seconds,

@@ -17,12 +17,18 @@
 pbdr_status render_rgb(pbdr_context *ctx, pbdr_scene *sc, const pbdr_render_options *opt, image *out,
                        pbdr_render_stats *stats)
 {
+    return render_rgb_keep(ctx, sc, opt, out, stats, NULL);
+}
+
+pbdr_status render_rgb_keep(pbdr_context *ctx, pbdr_scene *sc, const pbdr_render_options *opt, image *out,
+                            pbdr_render_stats *stats, sample_store *keep)
+{
     memset(out, 0, sizeof *out);
     pbdr_status st = scene_prepare(ctx, sc);
     if (st != PBDR_OK)
         return st;
     image img;
-    st = render_image(ctx, sc, opt, &img, stats);
+    st = render_image_keep(ctx, sc, opt, &img, stats, keep);
     if (st != PBDR_OK)
         return st;
     if (img.channels == 3) {
@@ -31,6 +37,8 @@ pbdr_status render_rgb(pbdr_context *ctx, pbdr_scene *sc, const pbdr_render_opti
     }
     if (img.channels < 3) {
         image_free(&img);
+        if (keep)
+            sample_store_free(keep);
         return pbdr_fail(ctx, PBDR_ERROR_UNSUPPORTED,
                          "gradients need an RGB or RGBA film (this sensor's film stores luminance)");
     }
@@ -39,6 +47,8 @@ pbdr_status render_rgb(pbdr_context *ctx, pbdr_scene *sc, const pbdr_render_opti
         for (size_t i = 0; i < (size_t)img.width * img.height; i++)
             memcpy(out->data + 3 * i, img.data + (size_t)img.channels * i, 3 * sizeof(float));
     image_free(&img);
+    if (st != PBDR_OK && keep)
+        sample_store_free(keep);
     return st;
 }
 

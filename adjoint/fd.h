@@ -14,6 +14,9 @@
  * unsupported (the losses and the adjoint pass work on RGB). stats may be NULL. */
 pbdr_status render_rgb(pbdr_context *ctx, pbdr_scene *sc, const pbdr_render_options *opt, image *out,
                        pbdr_render_stats *stats);
+/* render_rgb that also keeps each sample's radiance in *keep (render_image_keep). */
+pbdr_status render_rgb_keep(pbdr_context *ctx, pbdr_scene *sc, const pbdr_render_options *opt, image *out,
+                            pbdr_render_stats *stats, sample_store *keep);
 
 /* The loss of one render against target; if dloss is not NULL it receives
  * d(loss)/d(image) (allocated). stats may be NULL. */

@@ -7,6 +7,7 @@
 #ifndef PBDR_ADJOINT_FILM_ADJOINT_H
 #define PBDR_ADJOINT_FILM_ADJOINT_H
 
+#include "adjoint.h"
 #include "core/image.h"
 #include "transport/render.h"
 
@@ -26,5 +27,12 @@ void film_adjoint_free(film_adjoint *fa);
 
 /* sum_p w_p(fx, fy) / W_p * dloss/dI_p. */
 vec3 film_adjoint_at(const film_adjoint *fa, float fx, float fy);
+
+/* The same for a sample of radiance L whose image was rendered with it
+ * (adjoint_reuse): dloss/dI_p taken at the image without the sample,
+ * (W_p I_p - w_p L) / (W_p - w_p). A pixel no other sample reaches
+ * contributes 0, and so does a difference from the target below 2^-20 of
+ * the pixel's value (the float image's rounding). */
+vec3 film_adjoint_leave_one_out(const film_adjoint *fa, const adjoint_reuse *ru, float fx, float fy, vec3 L);
 
 #endif

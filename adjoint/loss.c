@@ -3,6 +3,20 @@
 
 #include "adjoint.h"
 
+double loss_pixel_gradient(pbdr_loss_type type, double x, double t)
+{
+    double d = x - t;
+    switch (type) {
+    case PBDR_LOSS_L1:
+        return d > 0 ? 1.0 : (d < 0 ? -1.0 : 0.0);
+    case PBDR_LOSS_REL_L2:
+        return 2.0 * d / (t * t + 0.01);
+    case PBDR_LOSS_L2:
+    default:
+        return 2.0 * d;
+    }
+}
+
 pbdr_status loss_eval(pbdr_context *ctx, pbdr_loss_type type, const image *I, const image *T, double *value,
                       image *grad)
 {
@@ -21,26 +35,10 @@ pbdr_status loss_eval(pbdr_context *ctx, pbdr_loss_type type, const image *I, co
     double inv_n = 1.0 / (3.0 * (double)n), sum = 0;
     for (size_t i = 0; i < n; i++)
         for (int c = 0; c < 3; c++) {
-            double x = I->data[3 * i + c], t = T->data[(size_t)T->channels * i + c], d = x - t, g;
-            switch (type) {
-            case PBDR_LOSS_L1:
-                sum += fabs(d);
-                g = d > 0 ? 1.0 : (d < 0 ? -1.0 : 0.0);
-                break;
-            case PBDR_LOSS_REL_L2: {
-                double w = 1.0 / (t * t + 0.01);
-                sum += d * d * w;
-                g = 2.0 * d * w;
-                break;
-            }
-            case PBDR_LOSS_L2:
-            default:
-                sum += d * d;
-                g = 2.0 * d;
-                break;
-            }
+            double x = I->data[3 * i + c], t = T->data[(size_t)T->channels * i + c], d = x - t;
+            sum += type == PBDR_LOSS_L1 ? fabs(d) : type == PBDR_LOSS_REL_L2 ? d * d / (t * t + 0.01) : d * d;
             if (grad)
-                grad->data[3 * i + c] = (float)(g * inv_n);
+                grad->data[3 * i + c] = (float)(loss_pixel_gradient(type, x, t) * inv_n);
         }
     *value = sum * inv_n;
     if (!isfinite(*value)) {

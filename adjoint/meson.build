@@ -13,5 +13,6 @@ pbdr_sources += files(
   'optimize.c',
   'prb.c',
   'scatter.c',
+  'step.c',
 )
 pbdr_sources += files(mpi_dep.found() ? 'distributed_mpi.c' : 'distributed_single.c')

@@ -17,6 +17,7 @@
 #include "distributed.h"
 #include "fd.h"
 #include "media/grid_resample.h"
+#include "step.h"
 
 /* The public map names (pbdr.h) are adam.h's maps. */
 _Static_assert((int)ADAM_MAP_LINEAR == (int)PBDR_MAP_LINEAR && (int)ADAM_MAP_LOG == (int)PBDR_MAP_LOG &&
@@ -37,6 +38,16 @@ void optimize_options_init(optimize_options *o)
 uint64_t optimize_seed(uint64_t seed, long it, int view, int pass)
 {
     return splitmix64(splitmix64(splitmix64(seed) ^ (uint64_t)it) ^ ((uint64_t)view << 2 | (uint64_t)pass));
+}
+
+/* Whether a piece's adjoint replays the piece's render (adjoint/step.h). */
+static int optimize_piece_reuses(const optimizer *o, const optimize_piece *pc)
+{
+    grad_step_options g = {.adjoint = {.sensor = o->views[pc->batch_index], .spp = o->opt.spp,
+                                       .sample_first = pc->first, .sample_count = pc->count,
+                                       .method = o->opt.method},
+                           .independent = o->opt.independent};
+    return grad_step_reuses(o->sc, &g);
 }
 
 int optimize_batch(uint64_t seed, long it, int sensor_count, int batch, int *views)
@@ -323,8 +334,9 @@ pbdr_status optimizer_step(pbdr_context *ctx, optimizer *o, double *loss)
     int n = optimize_batch(o->opt.seed, it, (int)o->sc->sensor_count, o->opt.batch, o->views);
     int pieces = optimize_share(n, o->opt.spp, o->rank, o->size, o->pieces);
     image *images = calloc(pieces ? (size_t)pieces : 1, sizeof *images);
+    sample_store *kept = calloc(pieces ? (size_t)pieces : 1, sizeof *kept);
     double wall0 = seconds_now(), cpu0 = clock_seconds(CLOCK_PROCESS_CPUTIME_ID);
-    if (!images)
+    if (!images || !kept)
         st = pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "optimize: out of memory");
     /* The primal renders of this process's pieces first: a view whose
      * samples are shared needs the others' ranges before its loss. */
@@ -338,7 +350,8 @@ pbdr_status optimizer_step(pbdr_context *ctx, optimizer *o, double *loss)
         ropt.seed_set = 1;
         ropt.sample_first = pc->first;
         ropt.sample_count = pc->count;
-        st = render_rgb(ctx, o->sc, &ropt, &images[k], NULL);
+        st = render_rgb_keep(ctx, o->sc, &ropt, &images[k], NULL,
+                             optimize_piece_reuses(o, pc) ? &kept[k] : NULL);
     }
     if (o->size > 1) {
         o->timing.compute_seconds += seconds_now() - wall0;
@@ -361,11 +374,19 @@ pbdr_status optimizer_step(pbdr_context *ctx, optimizer *o, double *loss)
                 total += value;
             for (size_t i = 0; i < (size_t)dI.width * dI.height * 3; i++)
                 dI.data[i] *= 1.f / (float)n;
-            /* The adjoint pass gets its own seed: an unbiased gradient of the
-             * expected loss needs dL/dI and dI/dtheta estimated independently. */
+            /* An unbiased gradient of the expected loss needs dL/dI and
+             * dI/dtheta estimated independently: the adjoint replays the
+             * render's paths with dL/dI at the image without each sample
+             * (adjoint/step.h), or walks paths of its own seed. */
             adjoint_options aopt = {.sensor = v, .spp = o->opt.spp, .sample_first = pc->first,
                                     .sample_count = pc->count, .seed = optimize_seed(o->opt.seed, it, v, 1),
                                     .method = o->opt.method, .density = o->opt.density};
+            adjoint_reuse ru = {.samples = &kept[k], .image = &images[k], .target = &o->targets[v],
+                                .loss = o->opt.loss, .weight = 1.f / (float)n};
+            if (kept[k].L) {
+                aopt.seed = kept[k].seed;
+                aopt.reuse = &ru;
+            }
             st = adjoint_render(ctx, o->sc, &aopt, &dI, NULL);
         }
         image_free(&dI);
@@ -374,7 +395,10 @@ pbdr_status optimizer_step(pbdr_context *ctx, optimizer *o, double *loss)
     o->timing.compute_cpu_seconds += clock_seconds(CLOCK_PROCESS_CPUTIME_ID) - cpu0;
     for (int k = 0; images && k < pieces; k++)
         image_free(&images[k]);
+    for (int k = 0; kept && k < pieces; k++)
+        sample_store_free(&kept[k]);
     free(images);
+    free(kept);
     if (o->size > 1) {
         st = agree(ctx, o, st);
         t0 = seconds_now();

@@ -66,6 +66,8 @@ typedef struct optimize_options {
                                  scene needs (optimize_upsample_grid_mapped); default 0: every brick */
     float carve;              /* > 0: silhouette carving (carve.h) with this tolerance; grid parameters
                                  stepped linearly only; default 0: off */
+    int independent;          /* the adjoint walks paths of its own seed (three walks per sample with PRB)
+                                 instead of replaying the loss's render (two, adjoint/step.h); default 0 */
 } optimize_options;
 
 /* A process's part of one view of the batch: samples [first, first + count). */

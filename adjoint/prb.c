@@ -593,7 +593,15 @@ static void adjoint_tile(void *user, size_t tile, int thread)
             for (int k = job->first; k < job->first + job->count; k++) {
                 rng r = rng_for_path(job->opt->seed, pixel, (uint64_t)k);
                 float fx = film_sample_position(px, rng_next(&r)), fy = film_sample_position(py, rng_next(&r));
-                vec3 A = film_adjoint_at(&job->fa, fx, fy);
+                const adjoint_reuse *ru = job->opt->reuse;
+                vec3 kept = v3s(0.f);
+                if (ru) {
+                    const float *l = sample_store_at(ru->samples, px, py, k);
+                    kept = v3(l[0], l[1], l[2]);
+                    if (!visfinite(kept))
+                        continue; /* the film dropped it: no image, no gradient */
+                }
+                vec3 A = ru ? film_adjoint_leave_one_out(&job->fa, ru, fx, fy, kept) : film_adjoint_at(&job->fa, fx, fy);
                 if (visblack(A))
                     continue; /* nothing to propagate: the replay would scatter zeros */
                 camera_ray cr = camera_sample_ray(s, fx, fy, &r);
@@ -607,7 +615,9 @@ static void adjoint_tile(void *user, size_t tile, int thread)
                 ap.flight_w = v3s(1.f);
                 ap.aux = rng_seed(job->opt->seed ^ 0x5bd1e995a5a5a5a5ull, pixel * 0x100000001b3ull + (uint64_t)k);
                 rng replay = r;
-                if (job->opt->method == PBDR_GRAD_PRB) {
+                if (job->opt->method == PBDR_GRAD_PRB && ru) {
+                    ap.R = kept; /* pass 1 was the loss's render */
+                } else if (job->opt->method == PBDR_GRAD_PRB) {
                     /* Pass 1: the primal walk, for the radiance to hand back. */
                     ap.R = path_trace_in(sc, s->medium, cr.o, cr.d, cr.tmin, cr.tmax, &r, &cnt, NULL);
                     if (!visfinite(ap.R)) {
@@ -736,6 +746,32 @@ static pbdr_status check_vertex_gradients_supported(pbdr_context *ctx, const pbd
     return PBDR_OK;
 }
 
+/* A reused render must be this pass's samples, image and loss. */
+static pbdr_status check_reuse(pbdr_context *ctx, const sensor *s, const adjoint_options *opt, int spp, int first,
+                               int count)
+{
+    const adjoint_reuse *ru = opt->reuse;
+    const sample_store *ks = ru->samples;
+    film_layout lay;
+    film_layout_init(s, &lay);
+    if (!ks || !ks->L || ks->sensor != opt->sensor || ks->seed != opt->seed || ks->spp != spp ||
+        ks->first != first || ks->count != count || ks->x0 != lay.sample_x0 || ks->y0 != lay.sample_y0 ||
+        ks->w != lay.sample_w || ks->h != lay.sample_h)
+        return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT,
+                         "adjoint: the reused render is not this pass's samples (it needs the same sensor, seed, "
+                         "spp and sample range)");
+    if (spp < 2)
+        return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT,
+                         "adjoint: reusing the loss's render needs at least 2 samples per pixel (the image without "
+                         "a pixel's one sample is empty); give the adjoint its own seed instead");
+    if (!ru->image || !ru->target || ru->image->width != s->crop_w || ru->image->height != s->crop_h ||
+        ru->image->channels != 3 || ru->target->width != s->crop_w || ru->target->height != s->crop_h ||
+        ru->target->channels < 3 || !isfinite(ru->weight))
+        return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT,
+                         "adjoint: the reused render's image and target must be %dx%d RGB", s->crop_w, s->crop_h);
+    return PBDR_OK;
+}
+
 pbdr_status adjoint_render(pbdr_context *ctx, pbdr_scene *sc, const adjoint_options *opt, const image *dI,
                            adjoint_stats *stats)
 {
@@ -771,6 +807,8 @@ pbdr_status adjoint_render(pbdr_context *ctx, pbdr_scene *sc, const adjoint_opti
     job.moving = scene_has_vertex_grads(sc);
     if ((st = film_sample_range(ctx, job.spp, opt->sample_first, opt->sample_count, &job.first, &job.count)) !=
         PBDR_OK)
+        return st;
+    if (opt->reuse && (st = check_reuse(ctx, s, opt, job.spp, job.first, job.count)) != PBDR_OK)
         return st;
     struct timespec t0, t1;
     clock_gettime(CLOCK_MONOTONIC, &t0);

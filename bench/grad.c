@@ -4,7 +4,7 @@
  *   bench-grad cost    SCENE.xml --param NAME [-D name=value]... [--spp N] [--repeat R]
  *                      [--density LIST] [--no-rb] [--rb-max-s S] [--threads T] [--csv FILE]
  *   bench-grad memory  SCENE.xml --param NAME [-D name=value]... [--spp N] [--repeat R] [--threads T]
- *                      [--csv FILE]
+ *                      [--reuse] [--csv FILE]
  *   bench-grad scatter SCENE.xml [--res LIST] [--density LIST] [--spp N] [--repeat R] [--threads T]
  *                      [--csv FILE]
  *   bench-grad profile SCENE.xml --param NAME [-D name=value]... [--spp N] [--passes N]
@@ -18,13 +18,14 @@
  *   at its end (the reference is their mean), and between them runs, per
  *   density estimator: the PRB adjoint pass alone (given d(loss)/d(image):
  *   PRB's own primal pass 1, the replay pass 2 and the scatter), the whole
- *   gradient (primal render for the loss, loss_eval, adjoint pass), and the
- *   RB adjoint pass. A ratio is the median over rounds of that round's time
+ *   gradient (primal render for the loss, loss_eval, adjoint pass with its
+ *   own seed), the whole gradient as grad_step takes it (the adjoint replays
+ *   the render's paths: adjoint/step.h) and the RB adjoint pass. A ratio is the median over rounds of that round's time
  *   over the round's primal time, so both sides see the same load. RB is run
  *   in the first round only when its first pass took longer than --rb-max-s.
  * memory: R rounds of one whole gradient and one primal render in a fresh
  *   process: the median times, their paired ratio and the peak RSS
- *   (getrusage) before and after. bench/run calls it once per
+ *   (getrusage) before and after (--reuse: grad_step's gradient). bench/run calls it once per
  *   configuration (spp, max_depth, threads).
  * scatter: scenes/cloud.xml's grid resampled (trilinearly, the same cloud)
  *   to each resolution of --res, built voxel by voxel with grid_create_empty
@@ -45,6 +46,7 @@
 #include <unistd.h>
 
 #include "adjoint/adjoint.h"
+#include "adjoint/step.h"
 #include "core/parallel.h"
 #include "core/params.h"
 #include "media/grid.h"
@@ -71,6 +73,7 @@ typedef struct bench_options {
     pbdr_density_estimator density[3];
     int density_count;        /* 0: by the parameter (grids: both; else one, unused) */
     int rb;                   /* cost: also RB; profile: profile RB instead of PRB */
+    int reuse;                /* memory: the step replays the render's paths (grad_step) */
     int profile_primal;       /* profile: primal renders instead of adjoint passes */
     double rb_max_s;
     int res[MAX_LIST], res_count;
@@ -172,11 +175,22 @@ static pbdr_status adjoint_pass(bench_scene *b, pbdr_grad_method method, pbdr_de
 }
 
 /* One optimisation step's gradient: zero the gradients, render, the loss and
- * its image gradient, the adjoint pass. */
-static pbdr_status whole_grad(bench_scene *b, pbdr_grad_method method, pbdr_density_estimator density, double *seconds,
-                              adjoint_stats *stats)
+ * its image gradient, the adjoint pass. With `reuse`, grad_step's: PRB
+ * replays the render's paths (adjoint/step.h). */
+static pbdr_status whole_grad(bench_scene *b, pbdr_grad_method method, pbdr_density_estimator density, int reuse,
+                              double *seconds, adjoint_stats *stats)
 {
     double t0 = now_seconds(), t;
+    if (reuse) {
+        params_zero_grad(&b->sc->params);
+        grad_step_options g = {.adjoint = {.sensor = 0, .spp = b->spp, .seed = 1, .method = method,
+                                           .density = density},
+                               .loss = PBDR_LOSS_L2, .weight = 1.f, .independent_seed = 2};
+        double value;
+        pbdr_status st = grad_step(b->ctx, b->sc, &g, &b->target, &value, NULL, NULL, stats);
+        *seconds = now_seconds() - t0;
+        return st;
+    }
     params_zero_grad(&b->sc->params);
     image I, dI;
     pbdr_status st = primal(b, 1, &I, &t);
@@ -290,7 +304,7 @@ static pbdr_status run_series(bench_scene *b, cost_series *c, double *seconds)
     adjoint_stats as = {0};
     pbdr_status st;
     if (c->whole) {
-        st = whole_grad(b, c->method, c->density, seconds, &as);
+        st = whole_grad(b, c->method, c->density, c->whole == 2, seconds, &as);
     } else {
         params_zero_grad(&b->sc->params);
         st = adjoint_pass(b, c->method, c->density, &b->dI, seconds, &as);
@@ -310,18 +324,18 @@ static pbdr_status mode_cost(pbdr_context *ctx, const bench_options *o, bench_sc
         nd = o->density_count;
     }
     int grid_param = b->p->kind == PBDR_PARAM_GRID;
-    cost_series series[9];
+    cost_series series[12];
     int ns = 0;
     for (int d = 0; d < nd; d++) {
-        for (int k = 0; k < 3; k++) {
+        for (int k = 0; k < 4; k++) {
             if (k == 2 && !o->rb)
                 continue;
             cost_series *c = &series[ns++];
             memset(c, 0, sizeof *c);
             c->method = k == 2 ? PBDR_GRAD_RB : PBDR_GRAD_PRB;
             c->density = dens[d];
-            c->whole = k == 1;
-            c->row = row_for(b, k == 1 ? "grad_total" : "grad_adjoint");
+            c->whole = k == 1 ? 1 : k == 3 ? 2 : 0;
+            c->row = row_for(b, k == 1 ? "grad_total" : k == 3 ? "grad_step_reuse" : "grad_adjoint");
             c->row.method = k == 2 ? "rb" : "prb";
             c->row.density = grid_param ? density_name(dens[d]) : "-";
             c->row.base = "primal";
@@ -343,7 +357,7 @@ static pbdr_status mode_cost(pbdr_context *ctx, const bench_options *o, bench_sc
                 return st;
             c->rounds++;
             printf("  round %d: %-5s %-4s %-8s %.3f s\n", r + 1, c->row.method, c->row.density,
-                   c->whole ? "whole" : "adjoint", c->t[c->rounds - 1]);
+                   c->whole == 2 ? "reuse" : c->whole ? "whole" : "adjoint", c->t[c->rounds - 1]);
             fflush(stdout);
         }
         if ((st = primal(b, 1, &I, &t1)) != PBDR_OK)
@@ -416,7 +430,10 @@ static pbdr_status mode_cost(pbdr_context *ctx, const bench_options *o, bench_sc
         if (r->grad_sum != 0)
             snprintf(gs, sizeof gs, "%.4g", r->grad_sum);
         printf("  %-22s %-6s %-8s %7d %8.3f %8.3f %9.2f %10llu %12s\n",
-               strcmp(r->bench, "grad_total") == 0 ? "whole grad" : "adjoint pass alone", r->method, r->density,
+               strcmp(r->bench, "grad_total") == 0        ? "whole grad"
+               : strcmp(r->bench, "grad_step_reuse") == 0 ? "whole grad, reuse"
+                                                          : "adjoint pass alone",
+               r->method, r->density,
                r->rounds, r->seconds, r->seconds_min, r->ratio, (unsigned long long)r->nonfinite, gs);
     }
     printf("  peak RSS %.1f MB; %llu rays per primal\n", rss, (unsigned long long)primal_rays);
@@ -435,7 +452,7 @@ static pbdr_status mode_memory(const bench_options *o, bench_scene *b, result_ro
     /* R rounds of one whole gradient then one primal render, so each
      * round's ratio compares two runs under the same load. */
     for (int r = 0; r < o->repeat; r++) {
-        pbdr_status st = whole_grad(b, PBDR_GRAD_PRB, d, &t[r], &as);
+        pbdr_status st = whole_grad(b, PBDR_GRAD_PRB, d, o->reuse, &t[r], &as);
         if (st != PBDR_OK)
             return st;
         nonfinite += as.nonfinite;
@@ -731,6 +748,10 @@ static int parse_args(int argc, char **argv, bench_options *o)
         const char *a = argv[i];
         if (strcmp(a, "--no-rb") == 0) {
             o->rb = 0;
+            continue;
+        }
+        if (strcmp(a, "--reuse") == 0) {
+            o->reuse = 1;
             continue;
         }
         if (strcmp(a, "--rb") == 0) {

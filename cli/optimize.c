@@ -3,7 +3,7 @@
  *   pbdr optimize SCENE.xml (--target-scene REF.xml [--target-spp N] | --targets DIR)
  *                 --param NAME [--param NAME]... [--iters N] [--spp N] [--lr X]
  *                 [--upsample ITER:RES ...] [--batch K] [--seed S] [--loss l2|l1|rel_l2]
- *                 [--param-map linear|log|softplus] [--tv W] [--laplacian W] [--sparsity W]
+ *                 [--param-map linear|log|softplus] [--tv W] [--laplacian W] [--sparsity W] [--independent]
  *                 [--checkpoint-every K] [--resume] [--truth NAME=FILE.vol|.vdb|.exr]...
  *                 [-D name=value]... [--threads T] [--quiet] -o OUTDIR
  *
@@ -89,6 +89,7 @@ typedef struct optimize_cli {
     int resample_theta;
     float tv, laplacian, sparsity;
     float refine, carve;
+    int independent;         /* --independent: the adjoint walks paths of its own seed */
     truth_spec truth[OPT_MAX_PARAMS];
     size_t truth_count;
     pbdr_define defines[OPT_MAX_DEFINES];
@@ -118,7 +119,7 @@ static void optimize_usage(FILE *f)
             "                     [--upsample ITER:RES ...] [--upsample-lr F] [--batch K] [--seed S] [--loss l2|l1|rel_l2]\n"
             "                     [--param-map linear|log|softplus] [--upsample-space sigma|theta]\n"
             "                     [--tv W] [--laplacian W] [--sparsity W] [--density poisson|null|drt] [--refine F]\n"
-            "                     [--carve T]\n"
+            "                     [--carve T] [--independent]\n"
             "                     [--checkpoint-every K] [--resume] [--truth NAME=FILE.vol|.vdb|.exr]...\n"
             "                     [-D name=value]... [--threads T] [--max-grid-mb N] [--quiet] -o OUTDIR\n"
             "  --iters N             iterations (default 100)\n"
@@ -144,6 +145,9 @@ static void optimize_usage(FILE *f)
             "  --carve T             silhouette carving: voxels that the rays of a target pixel showing only\n"
             "                        the background cross (the view rendered with the grids empty, within a\n"
             "                        relative tolerance T, e.g. 0.02) are held at 0 (default 0: off; linear map)\n"
+            "  --independent         the adjoint walks paths of its own seed (three walks per sample) instead of\n"
+            "                        replaying the render's paths, each sample with the loss's gradient at the\n"
+            "                        image without it (two walks; both unbiased)\n"
             "  --target-spp N        samples per pixel of the target renders and the contact sheet (default 64)\n"
             "  --checkpoint-every K  write OUTDIR/checkpoint.bin every K iterations (default 10; 0: at the end only)\n"
             "  --resume              continue from OUTDIR/checkpoint.bin (same scene, --param and --upsample);\n"
@@ -323,6 +327,8 @@ static int parse_cli(int argc, char **argv, optimize_cli *o)
             }
             *(a[2] == 't' ? &o->tv : a[2] == 'l' ? &o->laplacian : &o->sparsity) = (float)x;
             i++;
+        } else if (strcmp(a, "--independent") == 0) {
+            o->independent = 1;
         } else if (strcmp(a, "--refine") == 0 || strcmp(a, "--carve") == 0) {
             char *end;
             double x = val ? strtod(val, &end) : -1;
@@ -1013,6 +1019,7 @@ static int run(pbdr_context *ctx, pbdr_scene *sc, optimize_cli *o)
     oo.sparsity = o->sparsity;
     oo.refine = o->refine;
     oo.carve = o->carve;
+    oo.independent = o->independent;
 
     /* A resumed run takes the seed it was started with. Rank 0 decides
      * which checkpoint verifies (or that there is none); every process then

@@ -27,6 +27,7 @@
 #include "adjoint/adjoint.h"
 #include "adjoint/fd.h"
 #include "adjoint/grad_io.h"
+#include "adjoint/step.h"
 #include "pbdr.h"
 #include "transport/scene.h"
 
@@ -60,6 +61,7 @@ typedef struct cli_options {
     size_t fd_index_count;
     float fd_step;           /* 0: fd_default_step */
     int no_boundary;         /* --no-boundary: interior terms only */
+    int independent;         /* --independent: the adjoint walks paths of its own seed (S + 1) */
     int edge_spp;            /* --edge-spp: boundary samples per pixel (0: spp) */
 } cli_options;
 
@@ -78,7 +80,7 @@ static void usage(FILE *f)
                "       pbdr grad SCENE.xml (--target REF.exr | --target-scene REF.xml [--target-spp N])\n"
                "                 --param NAME [--param NAME]... [--loss l2|l1|rel_l2] [--spp N] [--seed S]\n"
                "                 [--method prb|rb|fd] [--density null|poisson|drt] [--fd-indices i,j,k] [--fd-step H]\n"
-               "                 [--no-boundary] [--edge-spp N]\n"
+               "                 [--no-boundary] [--edge-spp N] [--independent]\n"
                "                 [-D name=value]... [--threads T] [--quiet] -o OUTDIR\n"
                "       pbdr info SCENE.xml [--params] [-D name=value]... [--threads T] [--seed S] [--quiet]\n"
                "  every command: --max-grid-mb N   refuse grid files that expand past N MB\n"
@@ -212,6 +214,8 @@ static int parse_args(int argc, char **argv, cli_options *o)
             i++;
         } else if (grad && strcmp(a, "--no-boundary") == 0) {
             o->no_boundary = 1;
+        } else if (grad && strcmp(a, "--independent") == 0) {
+            o->independent = 1;
         } else if (grad && strcmp(a, "--edge-spp") == 0) {
             if (!val || !parse_int(val, 1, 1 << 24, &v))
                 return cli_error("--edge-spp needs a whole number from 1 to 16777216, not '%s'", val ? val : "");
@@ -426,7 +430,7 @@ static int run_grad(pbdr_context *ctx, pbdr_scene *sc, const cli_options *o)
     param *params[MAX_GRAD_PARAMS];
     grad_result res[MAX_GRAD_PARAMS];
     memset(res, 0, sizeof res);
-    image T = {0}, dI = {0};
+    image T = {0};
     int fd = strcmp(o->method_name, "fd") == 0;
     pbdr_status st = PBDR_OK;
     if (sc->sensor_count == 0)
@@ -482,21 +486,20 @@ static int run_grad(pbdr_context *ctx, pbdr_scene *sc, const cli_options *o)
             st = param_enable_grad(ctx, params[i]);
         params_zero_grad(&sc->params);
         pbdr_render_stats pstats = {0};
-        if (st == PBDR_OK)
-            st = primal_loss(ctx, sc, &ropt, o->loss, &T, &sum.loss, &dI, &pstats);
-        /* The adjoint pass runs with seed S + 1, decorrelated from the
-         * primal: the gradient of the expected loss is E[dL/dI . dI/dtheta],
-         * and an unbiased estimate of that product of two expectations needs
-         * independent estimates of dL/dI (from the primal image) and of
-         * dI/dtheta (from the adjoint paths); reusing the primal's random
-         * numbers would add their covariance to the estimate. */
-        adjoint_options aopt = {.sensor = 0, .spp = spp, .seed = seed + 1,
-                                .method = strcmp(o->method_name, "rb") == 0 ? PBDR_GRAD_RB : PBDR_GRAD_PRB,
-                                .density = o->density, .no_boundary = o->no_boundary,
-                                .boundary_spp = o->edge_spp};
+        /* The gradient of the expected loss is E[dL/dI . dI/dtheta]: an
+         * unbiased estimate of that product needs dL/dI and dI/dtheta
+         * estimated independently. PRB's adjoint replays the render's own
+         * paths (seed S), each sample carrying dL/dI at the image without it
+         * (adjoint/step.h); --independent (and RB) gives the adjoint paths of
+         * its own, seed S + 1. */
+        grad_step_options gopt = {
+            .adjoint = {.sensor = 0, .spp = spp, .seed = seed,
+                        .method = strcmp(o->method_name, "rb") == 0 ? PBDR_GRAD_RB : PBDR_GRAD_PRB,
+                        .density = o->density, .no_boundary = o->no_boundary, .boundary_spp = o->edge_spp},
+            .loss = o->loss, .weight = 1.f, .independent = o->independent, .independent_seed = seed + 1};
         adjoint_stats astats = {0};
         if (st == PBDR_OK)
-            st = adjoint_render(ctx, sc, &aopt, &dI, &astats);
+            st = grad_step(ctx, sc, &gopt, &T, &sum.loss, NULL, &pstats, &astats);
         if (st == PBDR_OK && astats.moving_dropped && !o->quiet)
             fprintf(stderr, "pbdr: warning: %llu vertex-gradient parts behind mirror or glass chains were dropped "
                             "(past the moving-geometry term's window of vertices, or a point-like light's hard "
@@ -531,7 +534,6 @@ static int run_grad(pbdr_context *ctx, pbdr_scene *sc, const cli_options *o)
     for (size_t i = 0; i < o->param_count; i++)
         free((double *)res[i].values);
     image_free(&T);
-    image_free(&dI);
     return rc;
 }
 

@@ -427,6 +427,22 @@ PBDR_API void pbdr_adjoint_options_init_size(pbdr_adjoint_options *options, size
 PBDR_API pbdr_status pbdr_adjoint(pbdr_context *ctx, pbdr_scene *scene, const pbdr_adjoint_options *options,
                                   const pbdr_image *dloss_dimage, pbdr_adjoint_stats *stats);
 
+/* One gradient step of a sensor, in fewer walks than pbdr_render +
+ * pbdr_loss + pbdr_adjoint: renders it (options->spp, options->seed), takes
+ * the loss against target, and adds weight times the loss's gradient into
+ * the enabled parameters' gradients. With PRB the adjoint replays the
+ * render's own paths, each sample carrying d(loss)/d(image) at the image
+ * without that sample: the L2 gradient stays unbiased (the leave-one-out
+ * image is independent of the sample's path), and a step walks each path
+ * twice, not three times. This keeps 12 bytes per sample for the duration of
+ * the call (up to 1 GiB; beyond it, below 2 spp and with RB the adjoint walks
+ * paths of a seed of its own, as pbdr_adjoint would). *loss_value (may be
+ * NULL) gets weight times the loss, *image (may be NULL) the render (the
+ * caller releases it). */
+PBDR_API pbdr_status pbdr_grad_step(pbdr_context *ctx, pbdr_scene *scene, const pbdr_adjoint_options *options,
+                                    pbdr_loss_type loss, const pbdr_image *target, float weight, double *loss_value,
+                                    pbdr_image **image, pbdr_adjoint_stats *stats);
+
 /* ---------------------------------------------------------------- optimiser */
 
 typedef struct pbdr_optimizer pbdr_optimizer;

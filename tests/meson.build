@@ -31,6 +31,7 @@ test_sources = files(
   'test_grad.c',
   'test_grad_cli.c',
   'test_grad2.c',
+  'test_grad_step.c',
   'grad_util.c',
   'test_vdb.c',
   'test_scene.c',

@@ -31,6 +31,7 @@ typedef struct render_job {
     atomic_size_t tiles_done;
     pbdr_progress_fn progress;
     void *progress_user;
+    sample_store *keep;       /* NULL, or where each sample's radiance goes */
 } render_job;
 
 void film_layout_init(const sensor *s, film_layout *lay)
@@ -148,6 +149,12 @@ static void render_tile(void *user, size_t tile, int thread)
                 camera_ray cr = camera_sample_ray(s, fx, fy, &r);
                 int valid;
                 vec3 L = path_trace_in(job->sc, s->medium, cr.o, cr.d, cr.tmin, cr.tmax, &r, cnt, &valid);
+                if (job->keep) {
+                    float *kept = (float *)sample_store_at(job->keep, px, py, k);
+                    kept[0] = L.x, kept[1] = L.y, kept[2] = L.z;
+                    if (!visfinite(L))
+                        kept[0] = kept[1] = kept[2] = NAN;
+                }
                 if (!visfinite(L))
                     continue; /* a NaN would poison its pixel forever */
                 int fx0, fy0;
@@ -176,8 +183,27 @@ static void render_tile(void *user, size_t tile, int thread)
         job->progress(job->progress_user, done, (size_t)lay->tiles_x * lay->tiles_y);
 }
 
+double sample_store_bytes(const sensor *s, int count)
+{
+    film_layout lay;
+    film_layout_init(s, &lay);
+    return 3.0 * sizeof(float) * (double)lay.sample_w * (double)lay.sample_h * (double)count;
+}
+
+void sample_store_free(sample_store *st)
+{
+    free(st->L);
+    st->L = NULL;
+}
+
 pbdr_status render_image(pbdr_context *ctx, const pbdr_scene *sc, const pbdr_render_options *opt,
                          image *out, pbdr_render_stats *stats)
+{
+    return render_image_keep(ctx, sc, opt, out, stats, NULL);
+}
+
+pbdr_status render_image_keep(pbdr_context *ctx, const pbdr_scene *sc, const pbdr_render_options *opt,
+                              image *out, pbdr_render_stats *stats, sample_store *keep)
 {
     if (opt->sensor < 0 || (size_t)opt->sensor >= sc->sensor_count)
         return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "sensor index %d out of range (%zu sensors)",
@@ -200,6 +226,16 @@ pbdr_status render_image(pbdr_context *ctx, const pbdr_scene *sc, const pbdr_ren
     job.progress = opt->progress;
     job.progress_user = opt->progress_user;
     film_layout_init(s, &job.lay);
+    if (keep) {
+        *keep = (sample_store){.sensor = opt->sensor, .spp = job.spp, .first = job.first, .count = job.count,
+                               .seed = job.seed, .x0 = job.lay.sample_x0, .y0 = job.lay.sample_y0,
+                               .w = job.lay.sample_w, .h = job.lay.sample_h};
+        if (sample_store_bytes(s, job.count) > (double)SIZE_MAX / 2 ||
+            !(keep->L = malloc((size_t)sample_store_bytes(s, job.count))))
+            return pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "render: out of memory for %.0f MB of kept samples",
+                             sample_store_bytes(s, job.count) / 1e6);
+        job.keep = keep;
+    }
     size_t tiles = (size_t)job.lay.tiles_x * job.lay.tiles_y;
     job.blocks = calloc(tiles, sizeof *job.blocks);
     job.counters = calloc((size_t)ctx->threads, sizeof *job.counters);
@@ -209,6 +245,8 @@ pbdr_status render_image(pbdr_context *ctx, const pbdr_scene *sc, const pbdr_ren
     if (st != PBDR_OK || !job.blocks || !job.counters) {
         free(job.blocks);
         free(job.counters);
+        if (keep)
+            sample_store_free(keep);
         if (st == PBDR_OK)
             image_free(out);
         return st != PBDR_OK ? st : pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "render: out of memory");
@@ -280,7 +318,10 @@ pbdr_status render_image(pbdr_context *ctx, const pbdr_scene *sc, const pbdr_ren
     free(job.counters);
     free(acc);
     free(W);
-    if (st != PBDR_OK)
+    if (st != PBDR_OK) {
         image_free(out);
+        if (keep)
+            sample_store_free(keep);
+    }
     return st;
 }

@@ -49,4 +49,29 @@ pbdr_status film_sample_range(pbdr_context *ctx, int spp, int first, int count, 
 pbdr_status render_image(pbdr_context *ctx, const pbdr_scene *sc, const pbdr_render_options *opt,
                          image *out, pbdr_render_stats *stats);
 
+/* Every camera sample's radiance estimate, kept by a render so that the
+ * adjoint pass of the same seed need not walk its paths a first time
+ * (adjoint_options.reuse). 12 bytes per sample: the pass that keeps them
+ * costs memory in proportion to spp, unlike the rest of the adjoint. */
+typedef struct sample_store {
+    int sensor, spp, first, count; /* the samples [first, first + count) of spp */
+    uint64_t seed;
+    int x0, y0, w, h;              /* the sampled pixels (film_layout's window) */
+    float *L;                      /* 3 floats per sample, pixel-major then sample; NaN where the
+                                      estimate was not finite (the film dropped it) */
+} sample_store;
+
+/* The bytes a store of count samples per pixel of the sensor takes. */
+double sample_store_bytes(const sensor *s, int count);
+void sample_store_free(sample_store *st);
+static inline const float *sample_store_at(const sample_store *st, int px, int py, int k)
+{
+    return st->L + 3 * (((size_t)(py - st->y0) * (size_t)st->w + (size_t)(px - st->x0)) * (size_t)st->count +
+                        (size_t)(k - st->first));
+}
+
+/* render_image that also fills *keep (NULL: keeps nothing). */
+pbdr_status render_image_keep(pbdr_context *ctx, const pbdr_scene *sc, const pbdr_render_options *opt,
+                              image *out, pbdr_render_stats *stats, sample_store *keep);
+
 #endif

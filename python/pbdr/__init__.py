@@ -425,19 +425,35 @@ class Scene:
         s = self._adjoint(dimg, spp, seed, sensor, method, density, boundary, edge_spp, sample_first, sample_count)
         return {name: getattr(s, name) for name, _ in _lib.AdjointStats._fields_[1:]}
 
-    def _adjoint(self, dimg, spp=None, seed=1, sensor=0, method="prb", density=None, boundary=True,
-                 edge_spp=0, sample_first=0, sample_count=0):
-        """adjoint() returning the pbdr_adjoint_stats struct itself."""
+    def grad_step(self, target, loss="l2", weight=1.0, spp=None, seed=1, sensor=0, method="prb", density=None,
+                  boundary=True, edge_spp=0, sample_first=0, sample_count=0):
+        """One gradient step in fewer walks than render + loss + adjoint
+        (pbdr_grad_step): renders the sensor with `seed`, takes the loss
+        against `target` and adds weight * d loss / d theta into every
+        enabled gradient; PRB replays the render's own paths, each sample
+        carrying the loss's gradient at the image without it (unbiased).
+        Returns (weight * loss, image, statistics)."""
+        if loss not in _lib.LOSSES:
+            raise InvalidArgumentError("grad_step: loss %r: expected one of %s" % (loss, ", ".join(sorted(_lib.LOSSES))))
+        t = self.context._new_image(_as_image_array(target, "grad_step: target", (3, 4)))
+        o = self._adjoint_options("grad_step", spp, seed, sensor, method, density, boundary, edge_spp,
+                                  sample_first, sample_count)
+        value = ctypes.c_double()
+        handle = ctypes.c_void_p()
+        s = _lib.AdjointStats.new()
+        self.context._check(lib.pbdr_grad_step(self.context.handle, self.handle, ctypes.byref(o), _lib.LOSSES[loss],
+                                               t.handle, float(weight), ctypes.byref(value), ctypes.byref(handle),
+                                               ctypes.byref(s)), "grad_step")
+        image = _Image(self.context, handle.value).array()
+        return value.value, image, {name: getattr(s, name) for name, _ in _lib.AdjointStats._fields_[1:]}
+
+    def _adjoint_options(self, what, spp, seed, sensor, method, density, boundary, edge_spp, sample_first,
+                         sample_count):
         if method not in _lib.METHODS:
-            raise InvalidArgumentError("adjoint: method %r is not one of %s" % (method, ", ".join(_lib.METHODS)))
+            raise InvalidArgumentError("%s: method %r is not one of %s" % (what, method, ", ".join(_lib.METHODS)))
         if density is not None and density not in _lib.DENSITY_ESTIMATORS:
-            raise InvalidArgumentError("adjoint: density %r is not one of %s"
-                                       % (density, ", ".join(_lib.DENSITY_ESTIMATORS)))
-        a = _as_image_array(dimg, "adjoint: dimg", (3,))
-        if self._dimg is None or self._dimg[0] != a.shape:
-            self._dimg = (a.shape, self.context._new_image(a))
-        else:
-            ctypes.memmove(lib.pbdr_image_data(self._dimg[1].handle), a.ctypes.data, a.nbytes)
+            raise InvalidArgumentError("%s: density %r is not one of %s"
+                                       % (what, density, ", ".join(_lib.DENSITY_ESTIMATORS)))
         o = _lib.AdjointOptions.new()
         lib.pbdr_adjoint_options_init_size(ctypes.byref(o), ctypes.sizeof(o))
         o.sensor, o.spp, o.seed = int(sensor), int(spp or 0), int(seed)
@@ -446,6 +462,18 @@ class Scene:
             o.density = _lib.DENSITY_ESTIMATORS[density]
         o.boundary, o.edge_spp = int(bool(boundary)), int(edge_spp)
         o.sample_first, o.sample_count = int(sample_first), int(sample_count)
+        return o
+
+    def _adjoint(self, dimg, spp=None, seed=1, sensor=0, method="prb", density=None, boundary=True,
+                 edge_spp=0, sample_first=0, sample_count=0):
+        """adjoint() returning the pbdr_adjoint_stats struct itself."""
+        o = self._adjoint_options("adjoint", spp, seed, sensor, method, density, boundary, edge_spp,
+                                  sample_first, sample_count)
+        a = _as_image_array(dimg, "adjoint: dimg", (3,))
+        if self._dimg is None or self._dimg[0] != a.shape:
+            self._dimg = (a.shape, self.context._new_image(a))
+        else:
+            ctypes.memmove(lib.pbdr_image_data(self._dimg[1].handle), a.ctypes.data, a.nbytes)
         s = _lib.AdjointStats.new()
         self.context._check(lib.pbdr_adjoint(self.context.handle, self.handle, ctypes.byref(o), self._dimg[1].handle,
                                              ctypes.byref(s)), "adjoint")

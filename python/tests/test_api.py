@@ -181,6 +181,34 @@ def test_grad_view_aliases_the_buffer_and_adjoint_fills_it():
     expect_raises(pbdr.InvalidArgumentError, sc.adjoint, np.ones((12, 16, 2)))
 
 
+def test_grad_step_is_the_render_its_loss_and_an_unbiased_gradient():
+    target = wall(albedo="0.3, 0.5, 0.4").render(spp=64, seed=3)
+    sc = wall()
+    p = sc.param("wall.reflectance.value").enable_grad()
+    value, img, stats = sc.grad_step(target, spp=4, seed=7, weight=0.5)
+    assert np.array_equal(img, sc.render(spp=4, seed=7)), "the step's image is the render of its seed"
+    check_close(value, 0.5 * pbdr.loss("l2", img, target)[0], 1e-6, "weight times the loss")
+    assert stats["rays"] > 0 and stats["nonfinite"] == 0, stats
+    # Against render + loss + adjoint with seeds of its own, over 48 seeds each:
+    # both estimate the same gradient, so they agree within their noise.
+    step, indep = [], []
+    for k in range(48):
+        sc.zero_grad()
+        sc.grad_step(target, spp=4, seed=100 + k)
+        step.append(p.grad.copy())
+        sc.zero_grad()
+        img = sc.render(spp=4, seed=1000 + k)
+        sc.adjoint(pbdr.loss("l2", img, target)[1], spp=4, seed=5000 + k)
+        indep.append(p.grad.copy())
+    a, b = np.array(step), np.array(indep)
+    diff = np.abs(a.mean(0) - b.mean(0))
+    noise = np.sqrt(a.var(0, ddof=1) / len(a) + b.var(0, ddof=1) / len(b))
+    assert np.all(noise < 0.05 * np.abs(b.mean(0))), (noise, b.mean(0))
+    assert np.all(diff <= 4 * noise), (a.mean(0), b.mean(0), noise)
+    expect_raises(pbdr.InvalidArgumentError, sc.grad_step, target, loss="l3")
+    expect_raises(pbdr.InvalidArgumentError, sc.grad_step, target[:4], contains="target")
+
+
 def test_loss_matches_numpy():
     rng = np.random.default_rng(0)
     a = rng.uniform(0, 1, (5, 7, 3)).astype(np.float32)

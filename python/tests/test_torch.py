@@ -93,7 +93,7 @@ def test_errors_raise_pbdr_exceptions():
 def _pbdr_grad_cli(tmp, scene_path, target_path, params, spp, seed):
     out = os.path.join(tmp, "grad")
     cmd = [os.environ.get("PBDR_CLI", "pbdr"), "grad", scene_path, "--target", target_path, "--spp", str(spp),
-           "--seed", str(seed), "--quiet", "-o", out]
+           "--seed", str(seed), "--independent", "--quiet", "-o", out]
     for name in params:
         cmd += ["--param", name]
     r = subprocess.run(cmd, capture_output=True, text=True)
@@ -117,7 +117,8 @@ def test_gradient_equals_pbdr_grad_cli(tmp):
     sc = corner()
     params = [sc.param(n) for n in names]
     values = [pbdr.torch.tensor(p) for p in params]
-    # pbdr grad: the primal with seed S, the adjoint with S + 1 (the default here)
+    # pbdr grad --independent: the primal with seed S, the adjoint with S + 1 (the default here;
+    # without --independent pbdr grad's adjoint replays the primal's paths instead)
     img = pbdr.torch.render(sc, params, values, spp=spp, seed=seed)
     loss = ((img - target) ** 2).mean()
     loss.backward()

@@ -1,0 +1,59 @@
+#include "step.h"
+
+#include <string.h>
+
+#include "fd.h"
+#include "transport/camera.h"
+
+int grad_step_reuses(const pbdr_scene *sc, const grad_step_options *opt)
+{
+    const adjoint_options *a = &opt->adjoint;
+    if (opt->independent || a->method != PBDR_GRAD_PRB || a->sensor < 0 || (size_t)a->sensor >= sc->sensor_count)
+        return 0;
+    const sensor *s = &sc->sensors[a->sensor];
+    int spp = sensor_sample_count(s, a->spp > 0 ? a->spp : s->spp);
+    int count = a->sample_count > 0 ? a->sample_count : spp;
+    return spp >= 2 && sample_store_bytes(s, count) <= GRAD_STEP_REUSE_MAX_BYTES;
+}
+
+pbdr_status grad_step(pbdr_context *ctx, pbdr_scene *sc, const grad_step_options *opt, const image *target,
+                      double *loss, image *image_out, pbdr_render_stats *pstats, adjoint_stats *astats)
+{
+    const adjoint_options *a = &opt->adjoint;
+    int reuse = grad_step_reuses(sc, opt);
+    pbdr_render_options ropt;
+    pbdr_render_options_init(&ropt);
+    ropt.sensor = a->sensor;
+    ropt.spp = a->spp;
+    ropt.seed = a->seed;
+    ropt.seed_set = 1;
+    ropt.sample_first = a->sample_first;
+    ropt.sample_count = a->sample_count;
+    image I = {0}, dI = {0};
+    sample_store kept = {0};
+    pbdr_status st = render_rgb_keep(ctx, sc, &ropt, &I, pstats, reuse ? &kept : NULL);
+    double value = 0;
+    if (st == PBDR_OK)
+        st = loss_eval(ctx, opt->loss, &I, target, &value, &dI);
+    if (st == PBDR_OK) {
+        for (size_t i = 0; i < (size_t)dI.width * dI.height * 3; i++)
+            dI.data[i] *= opt->weight;
+        adjoint_options ao = *a;
+        adjoint_reuse ru = {.samples = &kept, .image = &I, .target = target, .loss = opt->loss,
+                            .weight = opt->weight};
+        if (reuse)
+            ao.reuse = &ru;
+        else
+            ao.seed = opt->independent_seed;
+        st = adjoint_render(ctx, sc, &ao, &dI, astats);
+    }
+    if (loss)
+        *loss = (double)opt->weight * value;
+    sample_store_free(&kept);
+    image_free(&dI);
+    if (image_out && st == PBDR_OK)
+        *image_out = I;
+    else
+        image_free(&I);
+    return st;
+}

@@ -1,0 +1,34 @@
+/* One gradient step of one view: the render the loss is taken of, the loss
+ * against a target, and the adjoint pass. With PRB it costs two walks per
+ * sample: the adjoint reuses the render's paths (adjoint_reuse), with each
+ * sample's adjoint radiance taken at the image without that sample. With
+ * `independent` (or RB, below 2 samples per pixel, or a store beyond
+ * GRAD_STEP_REUSE_MAX_BYTES) the adjoint walks paths of its own seed: three
+ * walks per sample with PRB. Both give an unbiased L2 gradient. */
+#ifndef PBDR_ADJOINT_STEP_H
+#define PBDR_ADJOINT_STEP_H
+
+#include "adjoint.h"
+
+/* The most memory a step keeps its samples in before it gives the adjoint
+ * its own paths instead. */
+#define GRAD_STEP_REUSE_MAX_BYTES (1024.0 * 1024.0 * 1024.0)
+
+typedef struct grad_step_options {
+    adjoint_options adjoint;   /* seed: the render's; adjoint.reuse is set by the step */
+    pbdr_loss_type loss;
+    float weight;              /* the loss's and its gradient's factor (a batch's 1 / n) */
+    int independent;           /* the adjoint walks its own paths, with independent_seed */
+    uint64_t independent_seed;
+} grad_step_options;
+
+/* Whether a step with these options reuses its render's paths. */
+int grad_step_reuses(const pbdr_scene *sc, const grad_step_options *opt);
+
+/* The render (into *image_out when not NULL, caller frees), weight times the
+ * loss into *loss, and the adjoint pass adding weight times the loss's
+ * gradient into the enabled parameters. Either stats may be NULL. */
+pbdr_status grad_step(pbdr_context *ctx, pbdr_scene *sc, const grad_step_options *opt, const image *target,
+                      double *loss, image *image_out, pbdr_render_stats *pstats, adjoint_stats *astats);
+
+#endif
