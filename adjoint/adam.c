@@ -68,6 +68,7 @@ pbdr_status adam_init(pbdr_context *ctx, adam *opt, param **params, size_t count
 {
     memset(opt, 0, sizeof *opt);
     opt->beta1 = 0.9f;
+    opt->lr_scale = 1.f;
     opt->beta2 = 0.999f;
     opt->eps = 1e-8f;
     opt->slots = calloc(count ? count : 1, sizeof *opt->slots);
@@ -155,7 +156,7 @@ pbdr_status adam_step(pbdr_context *ctx, adam *opt)
     for (size_t i = 0; i < opt->count; i++) {
         adam_slot *s = &opt->slots[i];
         param *p = s->p;
-        float step = (float)(s->lr * sqrt(c2) / c1);
+        float step = (float)(s->lr * opt->lr_scale * sqrt(c2) / c1);
         if (s->map != ADAM_MAP_LINEAR) {
             float tlo, thi;
             map_bounds(s, &tlo, &thi);

@@ -48,6 +48,7 @@ typedef struct adam {
     adam_slot *slots;
     size_t count;
     float beta1, beta2, eps;
+    float lr_scale;      /* multiplies every slot's lr in the next steps (a schedule's decay); 1 */
     long step;           /* steps taken */
 } adam;
 

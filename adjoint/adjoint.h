@@ -60,7 +60,9 @@ pbdr_status adjoint_render(pbdr_context *ctx, pbdr_scene *sc, const adjoint_opti
 
 /* ------------------------------------------------------------------ losses */
 
-/* d(loss)/d(pixel value x) of one channel against target t, before the mean's 1 / (3 pixels). */
+/* d(loss)/d(pixel value x) of one channel against target t, before the
+ * mean's 1 / (3 pixels); 0 where x and t differ by less than 2^-20 of their
+ * size (float rounding). */
 double loss_pixel_gradient(pbdr_loss_type type, double x, double t);
 
 /* The loss value and, if grad is not NULL, d(loss)/d(I) (allocated to I's size). */

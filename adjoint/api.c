@@ -153,11 +153,11 @@ void pbdr_adjoint_options_init_size(pbdr_adjoint_options *options, size_t size)
     abi_init(options, size, &defaults, sizeof defaults);
 }
 
-pbdr_status pbdr_adjoint(pbdr_context *ctx, pbdr_scene *scene, const pbdr_adjoint_options *options,
-                         const pbdr_image *dloss_dimage, pbdr_adjoint_stats *stats)
+/* Reads and checks the caller's pbdr_adjoint_options (NULL: the defaults)
+ * and that stats (if given) is a result struct, into the internal options. */
+static pbdr_status read_adjoint_options(pbdr_context *ctx, const pbdr_adjoint_options *options,
+                                        const pbdr_adjoint_stats *stats, adjoint_options *o)
 {
-    if (!ctx || !scene || !dloss_dimage)
-        return PBDR_ERROR_INVALID_ARGUMENT;
     pbdr_adjoint_options ao;
     pbdr_adjoint_options_init(&ao);
     pbdr_status st = options ? abi_read(ctx, "pbdr_adjoint_options", options, &ao, sizeof ao) : PBDR_OK;
@@ -172,19 +172,35 @@ pbdr_status pbdr_adjoint(pbdr_context *ctx, pbdr_scene *scene, const pbdr_adjoin
         ao.density != PBDR_DENSITY_DIFF_RATIO)
         return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT,
                          "pbdr_adjoint_options.density %d is not a pbdr_density_estimator", (int)ao.density);
-    adjoint_options o = {.sensor = ao.sensor, .spp = ao.spp, .sample_first = ao.sample_first,
-                         .sample_count = ao.sample_count, .seed = ao.seed, .method = ao.method,
-                         .density = ao.density, .no_boundary = !ao.boundary, .boundary_spp = ao.edge_spp};
-    adjoint_stats s;
-    if ((st = params_check_accepted(ctx, &scene->params)) != PBDR_OK)
+    *o = (adjoint_options){.sensor = ao.sensor, .spp = ao.spp, .sample_first = ao.sample_first,
+                           .sample_count = ao.sample_count, .seed = ao.seed, .method = ao.method,
+                           .density = ao.density, .no_boundary = !ao.boundary, .boundary_spp = ao.edge_spp};
+    return PBDR_OK;
+}
+
+static void write_adjoint_stats(pbdr_adjoint_stats *stats, const adjoint_stats *s)
+{
+    pbdr_adjoint_stats full = {.size = sizeof full, .seconds = s->seconds, .rays = s->rays,
+                               .nonfinite = s->nonfinite, .boundary_seconds = s->boundary_seconds,
+                               .moving_dropped = s->moving_dropped};
+    abi_write(stats, &full, sizeof full);
+}
+
+pbdr_status pbdr_adjoint(pbdr_context *ctx, pbdr_scene *scene, const pbdr_adjoint_options *options,
+                         const pbdr_image *dloss_dimage, pbdr_adjoint_stats *stats)
+{
+    if (!ctx || !scene || !dloss_dimage)
+        return PBDR_ERROR_INVALID_ARGUMENT;
+    adjoint_options o;
+    pbdr_status st = read_adjoint_options(ctx, options, stats, &o);
+    if (st == PBDR_OK)
+        st = params_check_accepted(ctx, &scene->params);
+    if (st != PBDR_OK)
         return st;
+    adjoint_stats s;
     st = adjoint_render(ctx, scene, &o, image_of(dloss_dimage), &s);
-    if (st == PBDR_OK && stats) {
-        pbdr_adjoint_stats full = {.size = sizeof full, .seconds = s.seconds, .rays = s.rays,
-                                   .nonfinite = s.nonfinite, .boundary_seconds = s.boundary_seconds,
-                                   .moving_dropped = s.moving_dropped};
-        abi_write(stats, &full, sizeof full);
-    }
+    if (st == PBDR_OK && stats)
+        write_adjoint_stats(stats, &s);
     return st;
 }
 
@@ -196,20 +212,10 @@ pbdr_status pbdr_grad_step(pbdr_context *ctx, pbdr_scene *scene, const pbdr_adjo
         return PBDR_ERROR_INVALID_ARGUMENT;
     if (image_out)
         *image_out = NULL;
-    pbdr_adjoint_options ao;
-    pbdr_adjoint_options_init(&ao);
-    pbdr_status st = options ? abi_read(ctx, "pbdr_adjoint_options", options, &ao, sizeof ao) : PBDR_OK;
-    if (st == PBDR_OK && stats)
-        st = abi_check_result(ctx, "pbdr_adjoint_stats", stats);
+    grad_step_options g = {.loss = loss, .weight = weight};
+    pbdr_status st = read_adjoint_options(ctx, options, stats, &g.adjoint);
     if (st != PBDR_OK)
         return st;
-    if (ao.method != PBDR_GRAD_PRB && ao.method != PBDR_GRAD_RB)
-        return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "pbdr_adjoint_options.method %d is not a pbdr_grad_method",
-                         (int)ao.method);
-    if (ao.density != PBDR_DENSITY_POISSON && ao.density != PBDR_DENSITY_NULL_COLLISION &&
-        ao.density != PBDR_DENSITY_DIFF_RATIO)
-        return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT,
-                         "pbdr_adjoint_options.density %d is not a pbdr_density_estimator", (int)ao.density);
     if (loss != PBDR_LOSS_L2 && loss != PBDR_LOSS_L1 && loss != PBDR_LOSS_REL_L2)
         return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "pbdr_grad_step: loss %d is not a pbdr_loss_type",
                          (int)loss);
@@ -217,11 +223,7 @@ pbdr_status pbdr_grad_step(pbdr_context *ctx, pbdr_scene *scene, const pbdr_adjo
         return pbdr_fail(ctx, PBDR_ERROR_NUMERIC, "pbdr_grad_step: the loss's weight is not finite");
     if ((st = params_check_accepted(ctx, &scene->params)) != PBDR_OK)
         return st;
-    grad_step_options g = {
-        .adjoint = {.sensor = ao.sensor, .spp = ao.spp, .sample_first = ao.sample_first,
-                    .sample_count = ao.sample_count, .seed = ao.seed, .method = ao.method, .density = ao.density,
-                    .no_boundary = !ao.boundary, .boundary_spp = ao.edge_spp},
-        .loss = loss, .weight = weight, .independent_seed = splitmix64(ao.seed ^ 0x6a09e667f3bcc908ull)};
+    g.independent_seed = splitmix64(g.adjoint.seed ^ 0x6a09e667f3bcc908ull);
     double value = 0;
     image I = {0};
     adjoint_stats s = {0};
@@ -234,12 +236,8 @@ pbdr_status pbdr_grad_step(pbdr_context *ctx, pbdr_scene *scene, const pbdr_adjo
     }
     if (st == PBDR_OK && loss_value)
         *loss_value = value;
-    if (st == PBDR_OK && stats) {
-        pbdr_adjoint_stats full = {.size = sizeof full, .seconds = s.seconds, .rays = s.rays,
-                                   .nonfinite = s.nonfinite, .boundary_seconds = s.boundary_seconds,
-                                   .moving_dropped = s.moving_dropped};
-        abi_write(stats, &full, sizeof full);
-    }
+    if (st == PBDR_OK && stats)
+        write_adjoint_stats(stats, &s);
     return st;
 }
 
@@ -306,6 +304,17 @@ pbdr_status pbdr_optimizer_step(pbdr_context *ctx, pbdr_optimizer *opt)
     for (size_t i = 0; i < opt->adam.count && st == PBDR_OK; i++)
         optimize_regularize(&opt->adam.slots[i].p, 1, &opt->reg, 1);
     return st == PBDR_OK ? adam_step(ctx, &opt->adam) : st;
+}
+
+pbdr_status pbdr_optimizer_set_lr_scale(pbdr_context *ctx, pbdr_optimizer *opt, float scale)
+{
+    if (!opt)
+        return PBDR_ERROR_INVALID_ARGUMENT;
+    if (!(scale > 0.f) || !isfinite(scale))
+        return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "pbdr_optimizer_set_lr_scale: scale %g is not > 0",
+                         (double)scale);
+    opt->adam.lr_scale = scale;
+    return PBDR_OK;
 }
 
 pbdr_status pbdr_distributed_init(pbdr_context *ctx, int *argc, char ***argv, int *rank, int *size)

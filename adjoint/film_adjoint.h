@@ -31,8 +31,7 @@ vec3 film_adjoint_at(const film_adjoint *fa, float fx, float fy);
 /* The same for a sample of radiance L whose image was rendered with it
  * (adjoint_reuse): dloss/dI_p taken at the image without the sample,
  * (W_p I_p - w_p L) / (W_p - w_p). A pixel no other sample reaches
- * contributes 0, and so does a difference from the target below 2^-20 of
- * the pixel's value (the float image's rounding). */
+ * contributes 0. */
 vec3 film_adjoint_leave_one_out(const film_adjoint *fa, const adjoint_reuse *ru, float fx, float fy, vec3 L);
 
 #endif

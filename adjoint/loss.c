@@ -6,6 +6,12 @@
 double loss_pixel_gradient(pbdr_loss_type type, double x, double t)
 {
     double d = x - t;
+    /* A difference below the float image's own precision is rounding (a sky
+     * pixel's mean of identical samples against the target's mean of more),
+     * not signal: it would send every sample of such pixels through an
+     * adjoint walk that scatters noise. */
+    if (fabs(d) <= 0x1p-20 * fmax(fabs(x), fabs(t)))
+        return 0.0;
     switch (type) {
     case PBDR_LOSS_L1:
         return d > 0 ? 1.0 : (d < 0 ? -1.0 : 0.0);

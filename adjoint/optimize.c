@@ -33,11 +33,28 @@ void optimize_options_init(optimize_options *o)
     o->method = PBDR_GRAD_PRB;
     o->density = PBDR_DENSITY_POISSON;
     o->upsample_lr_scale = 1.f;
+    o->lr_decay = 1.f;
 }
 
 uint64_t optimize_seed(uint64_t seed, long it, int view, int pass)
 {
     return splitmix64(splitmix64(splitmix64(seed) ^ (uint64_t)it) ^ ((uint64_t)view << 2 | (uint64_t)pass));
+}
+
+float optimize_lr_factor(const optimize_options *opt, long it)
+{
+    if (!(opt->lr_decay < 1.f) || opt->iterations < 2)
+        return 1.f;
+    long start = opt->iterations * 3 / 4;
+    for (size_t k = 0; k < opt->upsample_count; k++)
+        if (opt->upsample[k].iteration > start && opt->upsample[k].iteration < opt->iterations)
+            start = opt->upsample[k].iteration;
+    if (it <= start)
+        return 1.f;
+    double u = (double)(it - start) / (double)(opt->iterations - 1 - start);
+    if (u > 1.0)
+        u = 1.0;
+    return (float)(opt->lr_decay + (1.0 - opt->lr_decay) * 0.5 * (1.0 + cos(3.14159265358979323846 * u)));
 }
 
 /* Whether a piece's adjoint replays the piece's render (adjoint/step.h). */
@@ -140,6 +157,9 @@ pbdr_status optimizer_init(pbdr_context *ctx, optimizer *o, pbdr_scene *sc, cons
         return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "optimize: the scene has no sensor");
     if (opt->spp < 1 || opt->iterations < 0)
         return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "optimize: spp must be >= 1 and iterations >= 0");
+    if (!(opt->lr_decay > 0.f && opt->lr_decay <= 1.f))
+        return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "optimize: the learning rate's decay %g is not in (0, 1]",
+                         (double)opt->lr_decay);
     for (size_t i = 0; i < sc->sensor_count; i++) {
         const sensor *s = &sc->sensors[i];
         if (targets[i].width != s->crop_w || targets[i].height != s->crop_h || targets[i].channels < 3)
@@ -414,6 +434,7 @@ pbdr_status optimizer_step(pbdr_context *ctx, optimizer *o, double *loss)
     grid_reg_weights reg = {.tv = o->opt.tv, .laplacian = o->opt.laplacian, .sparsity = o->opt.sparsity};
     if (st == PBDR_OK)
         o->regularizer = optimize_regularize(o->opt.params, o->opt.param_count, &reg, 1);
+    o->adam.lr_scale = optimize_lr_factor(&o->opt, it);
     if (st == PBDR_OK)
         st = adam_step(ctx, &o->adam);
     for (size_t i = 0; o->carve_masks && i < o->opt.param_count && st == PBDR_OK; i++)

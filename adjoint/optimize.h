@@ -66,6 +66,10 @@ typedef struct optimize_options {
                                  scene needs (optimize_upsample_grid_mapped); default 0: every brick */
     float carve;              /* > 0: silhouette carving (carve.h) with this tolerance; grid parameters
                                  stepped linearly only; default 0: off */
+    float lr_decay;           /* in (0, 1]: over the last quarter of the iterations, or from the schedule's
+                                 last upsampling if that comes later, the learning rate falls along a half
+                                 cosine to lr_decay times its value at the last iteration, so the noise of
+                                 the final steps shrinks; default 1: constant */
     int independent;          /* the adjoint walks paths of its own seed (three walks per sample with PRB)
                                  instead of replaying the loss's render (two, adjoint/step.h); default 0 */
 } optimize_options;
@@ -91,6 +95,9 @@ typedef struct optimize_timing {
 
 /* Fills options with defaults. */
 void optimize_options_init(optimize_options *o);
+
+/* The learning rate's factor at iteration it (lr_decay's half cosine). */
+float optimize_lr_factor(const optimize_options *opt, long it);
 
 typedef struct optimizer {
     pbdr_scene *sc;

@@ -61,6 +61,11 @@
  * from a constant start, 8 spp), 0.1 reached 5.13 (issue 17); the cloud
  * demo runs at 0.15. Other parameters keep adam.h's 0.02. */
 #define OPT_DEFAULT_GRID_LR 0.1f
+/* The learning rate's decay after the last upsampling (--lr-decay): on the
+ * cloud demo 0.1 took the density RMSE from 0.728 to 0.673 and the haze from
+ * 9.0 % to 4.9 % at 8 spp (bench/README.md); a constant rate leaves the
+ * fit a random walk of the gradient's noise. */
+#define OPT_DEFAULT_LR_DECAY 0.1f
 
 typedef struct truth_spec {
     const char *name;        /* a --param name */
@@ -90,6 +95,7 @@ typedef struct optimize_cli {
     float tv, laplacian, sparsity;
     float refine, carve;
     int independent;         /* --independent: the adjoint walks paths of its own seed */
+    float lr_decay;          /* --lr-decay F (1: constant) */
     truth_spec truth[OPT_MAX_PARAMS];
     size_t truth_count;
     pbdr_define defines[OPT_MAX_DEFINES];
@@ -119,7 +125,7 @@ static void optimize_usage(FILE *f)
             "                     [--upsample ITER:RES ...] [--upsample-lr F] [--batch K] [--seed S] [--loss l2|l1|rel_l2]\n"
             "                     [--param-map linear|log|softplus] [--upsample-space sigma|theta]\n"
             "                     [--tv W] [--laplacian W] [--sparsity W] [--density poisson|null|drt] [--refine F]\n"
-            "                     [--carve T] [--independent]\n"
+            "                     [--carve T] [--independent] [--lr-decay F]\n"
             "                     [--checkpoint-every K] [--resume] [--truth NAME=FILE.vol|.vdb|.exr]...\n"
             "                     [-D name=value]... [--threads T] [--max-grid-mb N] [--quiet] -o OUTDIR\n"
             "  --iters N             iterations (default 100)\n"
@@ -127,6 +133,9 @@ static void optimize_usage(FILE *f)
             "  --lr X                Adam's learning rate relative to each parameter's range (default %g for\n"
             "                        grids, %g otherwise; with --param-map log a grid's is in nats)\n"
             "  --upsample ITER:RES   before iteration ITER, resample every grid parameter to RES^3 (trilinear)\n"
+            "  --lr-decay F          over the last quarter of the iterations (from the last --upsample if later)\n"
+            "                        the learning rate falls along a half cosine to F times its value at the\n"
+            "                        last iteration (0 < F <= 1, 1: constant; default %g)\n"
             "  --batch K             views per iteration, drawn at random (default: all sensors)\n"
             "  --param-map M         how Adam steps density grids: linear (sigma itself), log (sigma = exp(theta))\n"
             "                        or softplus (sigma = log(1 + e^theta)); the maps bound the variance of the\n"
@@ -161,7 +170,8 @@ static void optimize_usage(FILE *f)
             "up to float rounding; rank 0 writes OUTDIR (which --resume needs on a filesystem every process\n"
             "sees). Without --threads each process takes its share of the machine's cores. Without mpirun this\n"
             "is one process. This build: %s.\n",
-            (double)OPT_DEFAULT_GRID_LR, (double)ADAM_DEFAULT_LR_REL, map_names[OPT_DEFAULT_MAP], OPT_DEFAULT_DENSITY_NAME,
+            (double)OPT_DEFAULT_GRID_LR, (double)ADAM_DEFAULT_LR_REL, (double)OPT_DEFAULT_LR_DECAY,
+            map_names[OPT_DEFAULT_MAP], OPT_DEFAULT_DENSITY_NAME,
             distributed_available() ? "with MPI" : "without MPI (configure with -Dmpi=enabled for it)");
 }
 
@@ -338,12 +348,14 @@ static int parse_cli(int argc, char **argv, optimize_cli *o)
             }
             *(a[2] == 'r' ? &o->refine : &o->carve) = (float)x;
             i++;
-        } else if (strcmp(a, "--upsample-lr") == 0) {
+        } else if (strcmp(a, "--upsample-lr") == 0 || strcmp(a, "--lr-decay") == 0) {
             char *end;
             double x = val ? strtod(val, &end) : 0;
-            if (!val || end == val || *end || !(x > 0) || !(x <= 1))
-                return opt_error("--upsample-lr needs a number in (0, 1], not '%s'", val ? val : "");
-            o->upsample_lr = (float)x;
+            if (!val || end == val || *end || !(x > 0) || !(x <= 1)) {
+                fprintf(stderr, "pbdr: error: %s needs a number in (0, 1], not '%s'\n", a, val ? val : "");
+                return 2;
+            }
+            *(a[2] == 'u' ? &o->upsample_lr : &o->lr_decay) = (float)x;
             i++;
         } else if (strcmp(a, "--upsample") == 0) {
             int n = 0;
@@ -1020,6 +1032,7 @@ static int run(pbdr_context *ctx, pbdr_scene *sc, optimize_cli *o)
     oo.refine = o->refine;
     oo.carve = o->carve;
     oo.independent = o->independent;
+    oo.lr_decay = o->lr_decay > 0.f ? o->lr_decay : OPT_DEFAULT_LR_DECAY;
 
     /* A resumed run takes the seed it was started with. Rank 0 decides
      * which checkpoint verifies (or that there is none); every process then

@@ -352,7 +352,9 @@ typedef enum pbdr_loss_type {
 
 /* Computes a loss between an RGB image and a target of the same size, and
  * (if grad is not NULL) its gradient d(loss)/d(image) as a new image owned by
- * the caller. */
+ * the caller. The gradient is 0 where a pixel's value and the target's
+ * differ by less than 2^-20 of their size: that is float rounding (e.g. a
+ * sky seen at different spp), and it would cost an adjoint walk per sample. */
 PBDR_API pbdr_status pbdr_loss(pbdr_context *ctx, pbdr_loss_type type, const pbdr_image *image,
                                const pbdr_image *target, double *value, pbdr_image **grad);
 
@@ -498,6 +500,11 @@ PBDR_API pbdr_status pbdr_optimizer_create(pbdr_context *ctx, pbdr_param *const 
  * collective: the gradients are first replaced by their sum over the
  * processes, so every process takes the same step. */
 PBDR_API pbdr_status pbdr_optimizer_step(pbdr_context *ctx, pbdr_optimizer *opt);
+
+/* Multiplies every parameter's learning rate in the following steps by
+ * scale (> 0; 1 at creation), e.g. a decay over the last iterations, which
+ * shrinks the random walk the gradient's noise makes of the final steps. */
+PBDR_API pbdr_status pbdr_optimizer_set_lr_scale(pbdr_context *ctx, pbdr_optimizer *opt, float scale);
 
 PBDR_API void pbdr_optimizer_release(pbdr_optimizer *opt);
 

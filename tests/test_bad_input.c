@@ -289,6 +289,8 @@ TEST(bad_input_command_lines)
         {{"optimize", scene, "--max-grid-mb", "lots", "-o", out}, "--max-grid-mb"},
         {{"optimize", scene, "--refine", "1", "-o", out}, "--refine"},
         {{"optimize", scene, "--carve", "-0.1", "-o", out}, "--carve"},
+        {{"optimize", scene, "--lr-decay", "0", "-o", out}, "--lr-decay"},
+        {{"optimize", scene, "--lr-decay", "1.5", "-o", out}, "--lr-decay"},
         {{"optimize", scene, "--targets", out, "--refine", "0.1", "--resume", "-o", out}, "--resume with --refine"},
     };
     for (size_t i = 0; i < sizeof cases / sizeof cases[0]; i++) {

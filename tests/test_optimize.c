@@ -1056,3 +1056,49 @@ TEST(optimize_cli_vertex_positions_ply)
     mesh_data_free(&md);
     pbdr_context_release(ctx);
 }
+
+/* --lr-decay: 1 until the last upsampling or the last quarter of the run,
+ * whichever is later, then a half cosine down to the factor at the last
+ * iteration; a factor outside (0, 1] is refused. */
+TEST(optimize_lr_decay_schedule)
+{
+    optimize_options o;
+    optimize_options_init(&o);
+    CHECK(optimize_lr_factor(&o, 50) == 1.f); /* the default: constant */
+    o.iterations = 101;
+    o.lr_decay = 0.1f;
+    optimize_upsample up[2] = {{80, 32}, {20, 16}};
+    o.upsample = up;
+    o.upsample_count = 2;
+    CHECK(optimize_lr_factor(&o, 0) == 1.f);
+    CHECK(optimize_lr_factor(&o, 80) == 1.f);
+    CHECK_NEAR(optimize_lr_factor(&o, 90), 0.55, 1e-6); /* halfway from 80 to 100 */
+    CHECK_NEAR(optimize_lr_factor(&o, 100), 0.1, 1e-6);
+    for (long it = 81; it <= 100; it++)
+        CHECK(optimize_lr_factor(&o, it) < optimize_lr_factor(&o, it - 1));
+    up[0].iteration = 60; /* before the last quarter: from iteration 75 */
+    CHECK(optimize_lr_factor(&o, 75) == 1.f);
+    CHECK_NEAR(optimize_lr_factor(&o, 100), 0.1, 1e-6);
+    o.upsample_count = 0; /* without a schedule, the last quarter too */
+    CHECK(optimize_lr_factor(&o, 75) == 1.f);
+    CHECK_NEAR(optimize_lr_factor(&o, 100), 0.1, 1e-6);
+    CHECK(optimize_lr_factor(&o, 90) < 0.5f && optimize_lr_factor(&o, 80) > 0.5f);
+
+    pbdr_context *ctx = test_context(1);
+    write_vol(ctx, test_path("init.vol"), 8, constant_start);
+    pbdr_scene *sc = load_xml(ctx, cloud_xml("init.vol", 1, 8, 2));
+    param *p = find_param(sc, "cloud.sigma_t.data");
+    REQUIRE_OK(ctx, param_enable_grad(ctx, p));
+    o.params = &p;
+    o.param_count = 1;
+    image t = render(ctx, sc, 0, 1, 1);
+    for (int k = 0; k < 2; k++) {
+        o.lr_decay = k ? 1.5f : 0.f;
+        optimizer opt;
+        CHECK(optimizer_init(ctx, &opt, sc, &o, &t) == PBDR_ERROR_INVALID_ARGUMENT);
+        CHECK(strstr(pbdr_last_error(ctx), "decay") != NULL);
+    }
+    image_free(&t);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}

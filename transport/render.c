@@ -85,31 +85,43 @@ int film_filter_weights(const sensor *s, float pos, int border, int *first, floa
     return n;
 }
 
+int film_crop_footprint(const sensor *s, int border, float fx, float fy, size_t *pix, float *w)
+{
+    float wx[16], wy[16];
+    int x0 = 0, y0 = 0, n = 0; /* set when a weight is nonzero */
+    int nx = film_filter_weights(s, fx, border, &x0, wx);
+    int ny = film_filter_weights(s, fy, border, &y0, wy);
+    for (int j = 0; j < ny; j++) {
+        int y = y0 + j - s->crop_y;
+        if (y < 0 || y >= s->crop_h)
+            continue;
+        for (int i = 0; i < nx; i++) {
+            int x = x0 + i - s->crop_x;
+            if (x < 0 || x >= s->crop_w)
+                continue;
+            pix[n] = (size_t)y * s->crop_w + x;
+            w[n++] = wx[i] * wy[j];
+        }
+    }
+    return n;
+}
+
 float *film_weight_sums(const sensor *s, const film_layout *lay, int spp, uint64_t seed)
 {
     float *W = calloc((size_t)s->crop_w * s->crop_h, sizeof *W);
     if (!W)
         return NULL;
-    float wx[16], wy[16];
+    size_t pix[256];
+    float w[256];
     for (int py = lay->sample_y0; py < lay->sample_y0 + lay->sample_h; py++)
         for (int px = lay->sample_x0; px < lay->sample_x0 + lay->sample_w; px++) {
             uint64_t pixel = film_pixel_index(s, px, py);
             for (int k = 0; k < spp; k++) {
                 rng r = rng_for_path(seed, pixel, (uint64_t)k);
                 float fx = film_sample_position(px, rng_next(&r)), fy = film_sample_position(py, rng_next(&r));
-                int x0 = 0, y0 = 0; /* set when a weight is nonzero */
-                int nx = film_filter_weights(s, fx, lay->border, &x0, wx);
-                int ny = film_filter_weights(s, fy, lay->border, &y0, wy);
-                for (int j = 0; j < ny; j++) {
-                    int y = y0 + j - s->crop_y;
-                    if (y < 0 || y >= s->crop_h)
-                        continue;
-                    for (int i = 0; i < nx; i++) {
-                        int x = x0 + i - s->crop_x;
-                        if (x >= 0 && x < s->crop_w)
-                            W[(size_t)y * s->crop_w + x] += wx[i] * wy[j];
-                    }
-                }
+                int n = film_crop_footprint(s, lay->border, fx, fy, pix, w);
+                for (int i = 0; i < n; i++)
+                    W[pix[i]] += w[i];
             }
         }
     return W;

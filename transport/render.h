@@ -35,6 +35,10 @@ static inline float film_sample_position(int p, float u)
  * to 2 * border + 2 weights for consecutive pixels from *first; returns the count. */
 int film_filter_weights(const sensor *s, float pos, int border, int *first, float *w);
 
+/* The crop pixels (indices y * crop_w + x) the filter of a sample at film
+ * position (fx, fy) reaches, and their weights: at most 16 x 16. */
+int film_crop_footprint(const sensor *s, int border, float fx, float fy, size_t *pix, float *w);
+
 /* Each crop pixel's filter weight accumulated over the film positions of
  * samples 0 .. spp-1 (the first two numbers of every path), computed without
  * tracing in a fixed order (deterministic); crop_w x crop_h floats, caller

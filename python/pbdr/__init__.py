@@ -736,6 +736,12 @@ class Adam:
         """One step from the current gradients, in place, within bounds."""
         self._ctx._check(lib.pbdr_optimizer_step(self._ctx.handle, self.handle), "Adam.step")
 
+    def set_lr_scale(self, scale):
+        """Multiplies every learning rate in the following steps by scale
+        (> 0; 1 at creation), e.g. a decay over the last iterations."""
+        self._ctx._check(lib.pbdr_optimizer_set_lr_scale(self._ctx.handle, self.handle, float(scale)),
+                         "Adam.set_lr_scale")
+
     def __del__(self):
         if getattr(self, "handle", None) and lib is not None:
             lib.pbdr_optimizer_release(self.handle)

@@ -153,6 +153,7 @@ _SIGNATURES = [
     ("pbdr_optimizer_create", ctypes.c_int, [P, ctypes.POINTER(P), ctypes.c_size_t,
                                              ctypes.POINTER(OptimizerOptions), ctypes.POINTER(P)]),
     ("pbdr_optimizer_step", ctypes.c_int, [P, P]),
+    ("pbdr_optimizer_set_lr_scale", ctypes.c_int, [P, P, ctypes.c_float]),
     ("pbdr_optimizer_release", None, [P]),
     ("pbdr_distributed_init", ctypes.c_int, [P, P, P, ctypes.POINTER(ctypes.c_int), ctypes.POINTER(ctypes.c_int)]),
     ("pbdr_distributed_finalize", ctypes.c_int, [P]),

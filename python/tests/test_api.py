@@ -257,6 +257,21 @@ def test_adam_moves_the_albedo_toward_the_target():
     assert value * 5 < first, (first, value)
     assert np.all(p.data < 0.7) and np.all(p.data >= 0), p.data
     expect_raises(pbdr.InvalidArgumentError, pbdr.Adam, [])
+    # set_lr_scale: two optimisers from the same state and the same gradient,
+    # one at half the scale, take steps in the ratio 1 : 2
+    steps = []
+    for scale in (1.0, 0.5):
+        s2 = wall(albedo="0.8, 0.8, 0.8")
+        q = s2.param("wall.reflectance.value").enable_grad()
+        o2 = pbdr.Adam([q], lr=0.05)
+        o2.set_lr_scale(scale)
+        s2.adjoint(d, spp=4, seed=99)
+        before = q.data.copy()
+        o2.step()
+        steps.append(q.data - before)
+    assert np.all(np.abs(steps[0]) > 0), steps
+    check_close(steps[1], 0.5 * steps[0], 1e-5, "half the scale, half the step")
+    expect_raises(pbdr.InvalidArgumentError, opt.set_lr_scale, 0.0)
     p.grad[0] = float("inf")
     expect_raises(pbdr.NumericError, opt.step)
 
