@@ -20,7 +20,9 @@ pbdr_status grad_step(pbdr_context *ctx, pbdr_scene *sc, const grad_step_options
                       double *loss, image *image_out, pbdr_render_stats *pstats, adjoint_stats *astats)
 {
     const adjoint_options *a = &opt->adjoint;
-    int reuse = grad_step_reuses(sc, opt);
+    /* A part of the samples renders a part of the image, whose loss is not
+     * the loss (optimize.c sums the parts before it replays them). */
+    int reuse = grad_step_reuses(sc, opt) && a->sample_count == 0 && a->sample_first == 0;
     pbdr_render_options ropt;
     pbdr_render_options_init(&ropt);
     ropt.sensor = a->sensor;

@@ -22,7 +22,9 @@ typedef struct grad_step_options {
     uint64_t independent_seed;
 } grad_step_options;
 
-/* Whether a step with these options reuses its render's paths. */
+/* Whether a step with these options can reuse its render's paths, once the
+ * render's image is the whole view's (grad_step itself reuses only for the
+ * whole sample range: a part of it renders a part of the image). */
 int grad_step_reuses(const pbdr_scene *sc, const grad_step_options *opt);
 
 /* The render (into *image_out when not NULL, caller frees), weight times the

@@ -437,8 +437,9 @@ PBDR_API pbdr_status pbdr_adjoint(pbdr_context *ctx, pbdr_scene *scene, const pb
  * without that sample: the L2 gradient stays unbiased (the leave-one-out
  * image is independent of the sample's path), and a step walks each path
  * twice, not three times. This keeps 12 bytes per sample for the duration of
- * the call (up to 1 GiB; beyond it, below 2 spp and with RB the adjoint walks
- * paths of a seed of its own, as pbdr_adjoint would). *loss_value (may be
+ * the call (up to 1 GiB; beyond it, below 2 spp, with RB and for a part of
+ * the samples (sample_count > 0), whose image is not the view's, the adjoint
+ * walks paths of a seed of its own, as pbdr_adjoint would). *loss_value (may be
  * NULL) gets weight times the loss, *image (may be NULL) the render (the
  * caller releases it). */
 PBDR_API pbdr_status pbdr_grad_step(pbdr_context *ctx, pbdr_scene *scene, const pbdr_adjoint_options *options,

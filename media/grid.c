@@ -598,6 +598,24 @@ static inline int outside_bounds(const grid *g, vec3 p)
                            p.y <= g->bounds_max.y && p.z >= g->bounds_min.z && p.z <= g->bounds_max.z);
 }
 
+/* Whether the eight voxels of a trilinear lookup at local base (x, y, z)
+ * are all inside the extent and in one brick (or anywhere in a dense
+ * grid), the common case; then they lie at the strides sx, sy, sz (floats)
+ * from the first. */
+static inline __attribute__((always_inline)) int corners_in_one_brick(const grid *g, int x, int y, int z, size_t *sx,
+                                                                     size_t *sy, size_t *sz)
+{
+    if (!((unsigned)x < (unsigned)(g->res[0] - 1) && (unsigned)y < (unsigned)(g->res[1] - 1) &&
+          (unsigned)z < (unsigned)(g->res[2] - 1) &&
+          (g->dense || ((x & BRICK_MASK) != BRICK_MASK && (y & BRICK_MASK) != BRICK_MASK &&
+                        (z & BRICK_MASK) != BRICK_MASK))))
+        return 0;
+    *sx = (size_t)g->channels;
+    *sy = g->dense ? (size_t)g->res[0] * *sx : GRID_BRICK * *sx;
+    *sz = g->dense ? (size_t)g->res[1] * *sy : GRID_BRICK * *sy;
+    return 1;
+}
+
 void grid_eval(const grid *g, vec3 p_world, float *out)
 {
     if (outside_bounds(g, p_world)) {
@@ -617,12 +635,8 @@ void grid_eval(const grid *g, vec3 p_world, float *out)
     }
     const float *v[8];
     int x = base[0], y = base[1], z = base[2];
-    if ((unsigned)x < (unsigned)(g->res[0] - 1) && (unsigned)y < (unsigned)(g->res[1] - 1) &&
-        (unsigned)z < (unsigned)(g->res[2] - 1) &&
-        (g->dense || ((x & BRICK_MASK) != BRICK_MASK && (y & BRICK_MASK) != BRICK_MASK &&
-                      (z & BRICK_MASK) != BRICK_MASK))) {
-        /* Common case: all eight voxels inside the extent and in one brick
-         * (or anywhere in a dense grid). */
+    size_t sx, sy, sz;
+    if (corners_in_one_brick(g, x, y, z, &sx, &sy, &sz)) {
         int64_t o = local_offset(g, x, y, z);
         if (o < 0) {
             for (int c = 0; c < ch; c++)
@@ -630,9 +644,6 @@ void grid_eval(const grid *g, vec3 p_world, float *out)
             return;
         }
         const float *p = g->brick_data + o;
-        const size_t sx = (size_t)ch;
-        const size_t sy = g->dense ? (size_t)g->res[0] * sx : GRID_BRICK * sx;
-        const size_t sz = g->dense ? (size_t)g->res[1] * sy : GRID_BRICK * sy;
         v[0] = p;
         v[1] = p + sx;
         v[2] = p + sy;
@@ -664,9 +675,16 @@ int grid_eval_weights(const grid *g, vec3 p_world, int64_t offset[8], float weig
         weight[0] = 1.f;
         return 1;
     }
+    size_t sx, sy, sz;
+    int64_t o = corners_in_one_brick(g, base[0], base[1], base[2], &sx, &sy, &sz)
+                    ? local_offset(g, base[0], base[1], base[2])
+                    : -2;
     for (int n = 0; n < 8; n++) {
         int dx = n & 1, dy = (n >> 1) & 1, dz = n >> 2;
-        offset[n] = resolve_offset(g, base[0] + dx, base[1] + dy, base[2] + dz);
+        if (o == -2)
+            offset[n] = resolve_offset(g, base[0] + dx, base[1] + dy, base[2] + dz);
+        else /* one brick, stored (o >= 0) or empty (o == -1: every corner reads the background) */
+            offset[n] = o < 0 ? -1 : o + (int64_t)(dx * sx + dy * sy + dz * sz);
         weight[n] = (dx ? f[0] : 1.f - f[0]) * (dy ? f[1] : 1.f - f[1]) * (dz ? f[2] : 1.f - f[2]);
     }
     return 8;

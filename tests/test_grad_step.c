@@ -223,6 +223,16 @@ TEST(grad_step_reuse_walks_each_path_twice)
     printf("    rays of a step over the render's: reuse %.3f, independent %.3f\n", reuse, indep);
     CHECK_MSG(reuse < 2.05 && reuse > 1.95, "reuse: %.3f renders of rays (2 expected)", reuse);
     CHECK_MSG(indep > 2.9 && indep < 3.1, "independent: %.3f renders of rays (3 expected)", indep);
+    /* A part of the samples renders a part of the image: no reuse. */
+    pbdr_render_stats ps = {0};
+    adjoint_stats as = {0};
+    grad_step_options g = {.adjoint = {.spp = 8, .seed = 3, .method = PBDR_GRAD_PRB, .sample_first = 2,
+                                       .sample_count = 4},
+                           .loss = PBDR_LOSS_L2, .weight = 1.f, .independent_seed = 4};
+    double loss;
+    REQUIRE_OK(ctx, grad_step(ctx, sc, &g, &T, &loss, NULL, &ps, &as));
+    double part = (double)(ps.rays + as.rays) / (double)ps.rays;
+    CHECK_MSG(part > 2.8 && part < 3.2, "a part of the samples: %.3f renders of rays (3 expected)", part);
     image_free(&T);
     pbdr_scene_release(sc);
     pbdr_context_release(ctx);
@@ -275,6 +285,8 @@ static double lumpy_density(int x, int y, int z) { return 0.8 + 0.6 * ((x * 5 + 
 
 TEST(grad_step_reuse_is_unbiased_grid_density_drt)
 {
+    if (test_sanitized())
+        test_skip("statistical, 30 s in the release run; its code paths run in the other grad_step tests");
     pbdr_context *ctx = test_context(0);
     grad_write_vol(ctx, "density.vol", 6, lumpy_density);
     pbdr_scene *sc = grad_load_scene(

@@ -1357,3 +1357,57 @@ TEST(grid_residual_ratio_tracking_exact_unbiased_and_lower_variance)
     free(wavy);
     pbdr_context_release(ctx);
 }
+
+/* The same offsets from a sparse grid: stored and empty bricks side by side,
+ * lookups inside one brick (grid_eval_weights' fast path), across bricks
+ * and outside the extent; every corner's offset must be the one
+ * grid_voxel_offset resolves, and the weighted values grid_eval's. */
+TEST(grid_eval_weights_sparse_offsets)
+{
+    pbdr_context *ctx = test_context(1);
+    const int origin[3] = {-3, 2, 5}, res[3] = {29, 20, 17};
+    for (int channels = 1; channels <= 3; channels += 2)
+        for (int mi = 0; mi < 4; mi++) {
+            float bg[3] = {0.25f, 0.5f, 0.75f};
+            grid g;
+            REQUIRE_OK(ctx, grid_create_empty(ctx, &g, origin, res, channels, bg, all_modes[mi]));
+            /* every other brick column along x holds data (a checker of stored and empty bricks) */
+            for (int k = 0; k < res[2]; k++)
+                for (int j = 0; j < res[1]; j++)
+                    for (int i = 0; i < res[0]; i++)
+                        if (((i / 8) + (j / 8) + (k / 8)) % 2 == 0) {
+                            float v[3] = {0.1f * (float)(i % 7), 0.2f * (float)(j % 5), 0.3f * (float)(k % 3)};
+                            REQUIRE_OK(ctx, grid_set_voxel(ctx, &g, origin[0] + i, origin[1] + j, origin[2] + k, v));
+                        }
+            int bad = 0;
+            double worst = 0;
+            for (int n = 0; n < 50000; n++) {
+                vec3 xi = v3((float)origin[0] + rng_range(-2.f, (float)res[0] + 2.f),
+                             (float)origin[1] + rng_range(-2.f, (float)res[1] + 2.f),
+                             (float)origin[2] + rng_range(-2.f, (float)res[2] + 2.f));
+                vec3 p = mat4_point(&g.index_to_world, xi);
+                int64_t off[8];
+                float w[8], ev[3];
+                CHECK(grid_eval_weights(&g, p, off, w) == 8);
+                grid_eval(&g, p, ev);
+                vec3 x = mat4_point(&g.world_to_index, p);
+                double sum[3] = {0, 0, 0};
+                for (int e = 0; e < 8; e++) {
+                    int i = (int)floorf(x.x) + (e & 1), j = (int)floorf(x.y) + ((e >> 1) & 1),
+                        k = (int)floorf(x.z) + (e >> 2);
+                    bad += grid_voxel_offset(&g, i, j, k) != off[e];
+                    const float *v = off[e] < 0 ? g.background : g.brick_data + off[e];
+                    for (int c = 0; c < channels; c++)
+                        sum[c] += w[e] * v[c];
+                }
+                for (int c = 0; c < channels; c++)
+                    worst = fmax(worst, fabs(sum[c] - ev[c]));
+            }
+            CHECK_MSG(bad == 0, "%d corner offsets differ from grid_voxel_offset (channels %d, mode %d)", bad,
+                      channels, mi);
+            CHECK_MSG(worst < 1e-5, "weighted values differ from grid_eval by %g (channels %d, mode %d)", worst,
+                      channels, mi);
+            grid_free(&g);
+        }
+    pbdr_context_release(ctx);
+}
