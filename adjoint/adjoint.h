@@ -60,6 +60,9 @@ pbdr_status adjoint_render(pbdr_context *ctx, pbdr_scene *sc, const adjoint_opti
 
 /* ------------------------------------------------------------------ losses */
 
+/* The losses are means over pixels and channels: 1 / (3 pixels). */
+static inline double loss_mean_factor(int width, int height) { return 1.0 / (3.0 * (double)width * (double)height); }
+
 /* d(loss)/d(pixel value x) of one channel against target t, before the
  * mean's 1 / (3 pixels); 0 where x and t differ by less than 2^-20 of their
  * size (float rounding). */

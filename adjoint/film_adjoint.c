@@ -26,7 +26,7 @@ vec3 film_adjoint_leave_one_out(const film_adjoint *fa, const adjoint_reuse *ru,
     size_t pix[256];
     float wp[256];
     int n = film_crop_footprint(fa->s, fa->lay.border, fx, fy, pix, wp);
-    double scale = (double)ru->weight / (3.0 * (double)s->crop_w * (double)s->crop_h); /* the loss's mean */
+    double scale = (double)ru->weight * loss_mean_factor(s->crop_w, s->crop_h);
     float l[3] = {L.x, L.y, L.z}, a[3] = {0.f, 0.f, 0.f};
     for (int k = 0; k < n; k++) {
         size_t p = pix[k];

@@ -38,7 +38,7 @@ pbdr_status loss_eval(pbdr_context *ctx, pbdr_loss_type type, const image *I, co
             return st;
     }
     size_t n = (size_t)I->width * I->height;
-    double inv_n = 1.0 / (3.0 * (double)n), sum = 0;
+    double inv_n = loss_mean_factor(I->width, I->height), sum = 0;
     for (size_t i = 0; i < n; i++)
         for (int c = 0; c < 3; c++) {
             double x = I->data[3 * i + c], t = T->data[(size_t)T->channels * i + c], d = x - t;

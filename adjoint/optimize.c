@@ -57,14 +57,17 @@ float optimize_lr_factor(const optimize_options *opt, long it)
     return (float)(opt->lr_decay + (1.0 - opt->lr_decay) * 0.5 * (1.0 + cos(3.14159265358979323846 * u)));
 }
 
-/* Whether a piece's adjoint replays the piece's render (adjoint/step.h). */
-static int optimize_piece_reuses(const optimizer *o, const optimize_piece *pc)
+/* A piece's step (adjoint/step.h): its render's seed is pass 0 of the
+ * view's, an adjoint of its own seed takes pass 1. */
+static grad_step_options piece_step(const optimizer *o, const optimize_piece *pc, long it, int n)
 {
-    grad_step_options g = {.adjoint = {.sensor = o->views[pc->batch_index], .spp = o->opt.spp,
-                                       .sample_first = pc->first, .sample_count = pc->count,
-                                       .method = o->opt.method},
-                           .independent = o->opt.independent};
-    return grad_step_reuses(o->sc, &g);
+    int v = o->views[pc->batch_index];
+    return (grad_step_options){
+        .adjoint = {.sensor = v, .spp = o->opt.spp, .sample_first = pc->first, .sample_count = pc->count,
+                    .seed = optimize_seed(o->opt.seed, it, v, 0), .method = o->opt.method,
+                    .density = o->opt.density},
+        .loss = o->opt.loss, .weight = 1.f / (float)n, .independent = o->opt.independent,
+        .independent_seed = optimize_seed(o->opt.seed, it, v, 1)};
 }
 
 int optimize_batch(uint64_t seed, long it, int sensor_count, int batch, int *views)
@@ -361,17 +364,8 @@ pbdr_status optimizer_step(pbdr_context *ctx, optimizer *o, double *loss)
     /* The primal renders of this process's pieces first: a view whose
      * samples are shared needs the others' ranges before its loss. */
     for (int k = 0; k < pieces && st == PBDR_OK; k++) {
-        const optimize_piece *pc = &o->pieces[k];
-        pbdr_render_options ropt;
-        pbdr_render_options_init(&ropt);
-        ropt.sensor = o->views[pc->batch_index];
-        ropt.spp = o->opt.spp;
-        ropt.seed = optimize_seed(o->opt.seed, it, ropt.sensor, 0);
-        ropt.seed_set = 1;
-        ropt.sample_first = pc->first;
-        ropt.sample_count = pc->count;
-        st = render_rgb_keep(ctx, o->sc, &ropt, &images[k], NULL,
-                             optimize_piece_reuses(o, pc) ? &kept[k] : NULL);
+        grad_step_options g = piece_step(o, &o->pieces[k], it, n);
+        st = grad_step_render(ctx, o->sc, &g, grad_step_reuses(o->sc, &g), &images[k], &kept[k], NULL);
     }
     if (o->size > 1) {
         o->timing.compute_seconds += seconds_now() - wall0;
@@ -382,34 +376,15 @@ pbdr_status optimizer_step(pbdr_context *ctx, optimizer *o, double *loss)
     }
     double total = 0;
     for (int k = 0; k < pieces && st == PBDR_OK; k++) {
+        /* The loss is the batch mean, so each view's image gradient carries
+         * 1/n (the step's weight); a shared view's loss counts once. */
         const optimize_piece *pc = &o->pieces[k];
-        int v = o->views[pc->batch_index];
-        image dI = {0};
+        grad_step_options g = piece_step(o, pc, it, n);
         double value = 0;
-        st = loss_eval(ctx, o->opt.loss, &images[k], &o->targets[v], &value, &dI);
-        if (st == PBDR_OK) {
-            /* The loss is the batch mean, so each view's image gradient
-             * carries 1/n; a shared view's loss counts once. */
-            if (pc->first == 0)
-                total += value;
-            for (size_t i = 0; i < (size_t)dI.width * dI.height * 3; i++)
-                dI.data[i] *= 1.f / (float)n;
-            /* An unbiased gradient of the expected loss needs dL/dI and
-             * dI/dtheta estimated independently: the adjoint replays the
-             * render's paths with dL/dI at the image without each sample
-             * (adjoint/step.h), or walks paths of its own seed. */
-            adjoint_options aopt = {.sensor = v, .spp = o->opt.spp, .sample_first = pc->first,
-                                    .sample_count = pc->count, .seed = optimize_seed(o->opt.seed, it, v, 1),
-                                    .method = o->opt.method, .density = o->opt.density};
-            adjoint_reuse ru = {.samples = &kept[k], .image = &images[k], .target = &o->targets[v],
-                                .loss = o->opt.loss, .weight = 1.f / (float)n};
-            if (kept[k].L) {
-                aopt.seed = kept[k].seed;
-                aopt.reuse = &ru;
-            }
-            st = adjoint_render(ctx, o->sc, &aopt, &dI, NULL);
-        }
-        image_free(&dI);
+        st = grad_step_adjoint(ctx, o->sc, &g, &images[k], &kept[k], &o->targets[o->views[pc->batch_index]], &value,
+                               NULL);
+        if (st == PBDR_OK && pc->first == 0)
+            total += value;
     }
     o->timing.compute_seconds += seconds_now() - wall0;
     o->timing.compute_cpu_seconds += clock_seconds(CLOCK_PROCESS_CPUTIME_ID) - cpu0;

@@ -27,7 +27,19 @@ typedef struct grad_step_options {
  * whole sample range: a part of it renders a part of the image). */
 int grad_step_reuses(const pbdr_scene *sc, const grad_step_options *opt);
 
-/* The render (into *image_out when not NULL, caller frees), weight times the
+/* The step in two halves, for a view whose samples several processes share
+ * (optimize.c sums their images in between). The render of opt->adjoint's
+ * sensor, spp, seed and sample range into *I, keeping its samples in *kept
+ * when keep (grad_step_reuses; *kept is emptied otherwise). */
+pbdr_status grad_step_render(pbdr_context *ctx, pbdr_scene *sc, const grad_step_options *opt, int keep, image *I,
+                             sample_store *kept, pbdr_render_stats *pstats);
+/* The loss of the view's whole image I against target (*loss, without the
+ * weight) and the adjoint pass: it replays kept's paths when kept holds
+ * them, else it walks paths of opt->independent_seed. */
+pbdr_status grad_step_adjoint(pbdr_context *ctx, pbdr_scene *sc, const grad_step_options *opt, const image *I,
+                              const sample_store *kept, const image *target, double *loss, adjoint_stats *astats);
+
+/* Both halves: the render (into *image_out when not NULL, caller frees), weight times the
  * loss into *loss, and the adjoint pass adding weight times the loss's
  * gradient into the enabled parameters. Either stats may be NULL. */
 pbdr_status grad_step(pbdr_context *ctx, pbdr_scene *sc, const grad_step_options *opt, const image *target,

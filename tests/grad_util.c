@@ -131,7 +131,7 @@ void grad_write_attribute_quad(const char *name, const float vertex_color[4][3])
 }
 
 
-static double seconds_now(void)
+double grad_seconds_now(void)
 {
     struct timespec t;
     clock_gettime(CLOCK_MONOTONIC, &t);
@@ -150,7 +150,7 @@ static int seed_mult(void)
 /* The sanitized run (4x slower and there for memory errors; the release run
  * holds the tolerances) draws a quarter of the seeds, at least 6, and
  * grad_check allows twice the relative noise (sqrt(4)). */
-static int seed_count(int seeds)
+int grad_seed_count(int seeds)
 {
     seeds *= seed_mult();
     if (!test_sanitized())
@@ -159,11 +159,11 @@ static int seed_count(int seeds)
     return quarter > floor_ ? quarter : floor_;
 }
 
-static void estimate_finish(grad_estimate *g, double s, double s2, int n, double t0)
+void grad_estimate_finish(grad_estimate *g, double s, double s2, int n, double t0)
 {
     g->mean = s / n;
     g->sem = sqrt(fmax(s2 / n - g->mean * g->mean, 0) / (n > 1 ? n - 1 : 1));
-    g->seconds = seconds_now() - t0;
+    g->seconds = grad_seconds_now() - t0;
 }
 
 static double entry_weight(const float *weight, size_t i) { return weight ? (double)weight[i] : 1.0; }
@@ -179,8 +179,8 @@ grad_estimate grad_adjoint_along(pbdr_context *ctx, pbdr_scene *sc, param *p, gr
                                  const image *w, adjoint_options base, int seeds, uint64_t seed0)
 {
     grad_estimate g = {0};
-    double t0 = seconds_now(), s = 0, s2 = 0;
-    seeds = seed_count(seeds);
+    double t0 = grad_seconds_now(), s = 0, s2 = 0;
+    seeds = grad_seed_count(seeds);
     REQUIRE_OK(ctx, param_enable_grad(ctx, p));
     for (int k = 0; k < seeds; k++) {
         params_zero_grad(&sc->params);
@@ -196,7 +196,7 @@ grad_estimate grad_adjoint_along(pbdr_context *ctx, pbdr_scene *sc, param *p, gr
         s += v;
         s2 += v * v;
     }
-    estimate_finish(&g, s, s2, seeds, t0);
+    grad_estimate_finish(&g, s, s2, seeds, t0);
     return g;
 }
 
@@ -210,8 +210,8 @@ grad_estimate grad_fd_along(pbdr_context *ctx, pbdr_scene *sc, param *p, grad_en
                             const image *w, int spp, int seeds, uint64_t seed0)
 {
     grad_estimate g = {0};
-    double t0 = seconds_now(), s = 0, s2 = 0;
-    seeds = seed_count(seeds);
+    double t0 = grad_seconds_now(), s = 0, s2 = 0;
+    seeds = grad_seed_count(seeds);
     float *v0 = malloc(sizeof(float) * e.count);
     for (size_t i = 0; i < e.count; i++)
         v0[i] = p->data[e.index[i]];
@@ -234,7 +234,7 @@ grad_estimate grad_fd_along(pbdr_context *ctx, pbdr_scene *sc, param *p, grad_en
         p->data[e.index[i]] = v0[i];
     REQUIRE_OK(ctx, param_changed(ctx, p));
     free(v0);
-    estimate_finish(&g, s, s2, seeds, t0);
+    grad_estimate_finish(&g, s, s2, seeds, t0);
     return g;
 }
 

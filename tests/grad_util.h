@@ -47,6 +47,17 @@ typedef struct grad_entries {
     size_t count;
 } grad_entries;
 
+/* The seed count a check draws: seeds times $PBDR_TEST_SEED_MULT, a quarter
+ * of it (at least 6) in the sanitized run. */
+int grad_seed_count(int seeds);
+
+/* Seconds on CLOCK_MONOTONIC. */
+double grad_seconds_now(void);
+
+/* Mean, standard error (from the sums s and s2 of n values) and the wall
+ * time since t0 (grad_seconds_now). */
+void grad_estimate_finish(grad_estimate *g, double s, double s2, int n, double t0);
+
 /* The adjoint estimate over `seeds` passes of spp samples (seeds seed0, seed0 + 1, ...). */
 grad_estimate grad_adjoint(pbdr_context *ctx, pbdr_scene *sc, param *p, grad_entries e, const image *w, int spp,
                            int seeds, uint64_t seed0, pbdr_grad_method method, pbdr_density_estimator density);

@@ -96,16 +96,15 @@ static double step_once(pbdr_context *ctx, pbdr_scene *sc, param *p, const image
 static grad_estimate step_estimate(pbdr_context *ctx, pbdr_scene *sc, param *p, const image *T, int spp, int seeds,
                                    uint64_t seed0, step_kind kind, pbdr_density_estimator density)
 {
-    if (test_sanitized())
-        seeds /= 4;
+    seeds = grad_seed_count(seeds);
     REQUIRE_OK(ctx, param_enable_grad(ctx, p));
-    double s = 0, s2 = 0;
+    double s = 0, s2 = 0, t0 = grad_seconds_now();
     for (int k = 0; k < seeds; k++) {
         double v = step_once(ctx, sc, p, T, spp, seed0 + (uint64_t)k, kind, density, NULL, NULL);
         s += v, s2 += v * v;
     }
-    grad_estimate g = {.mean = s / seeds};
-    g.sem = sqrt(fmax(s2 / seeds - g.mean * g.mean, 0) / (seeds - 1));
+    grad_estimate g = {0};
+    grad_estimate_finish(&g, s, s2, seeds, t0);
     return g;
 }
 
@@ -114,8 +113,8 @@ static grad_estimate step_estimate(pbdr_context *ctx, pbdr_scene *sc, param *p, 
 static grad_estimate loss_fd(pbdr_context *ctx, pbdr_scene *sc, param *p, const image *T, float h, int spp,
                              int seeds, uint64_t seed0)
 {
-    if (test_sanitized())
-        seeds = seeds / 4 > 3 ? seeds / 4 : 3;
+    seeds = grad_seed_count(seeds);
+    double t0 = grad_seconds_now();
     float *v0 = malloc(p->size * sizeof *v0);
     memcpy(v0, p->data, p->size * sizeof *v0);
     double s = 0, s2 = 0;
@@ -136,8 +135,8 @@ static grad_estimate loss_fd(pbdr_context *ctx, pbdr_scene *sc, param *p, const 
     memcpy(p->data, v0, p->size * sizeof *v0);
     free(v0);
     REQUIRE_OK(ctx, param_changed(ctx, p));
-    grad_estimate g = {.mean = s / seeds};
-    g.sem = sqrt(fmax(s2 / seeds - g.mean * g.mean, 0) / (seeds - 1));
+    grad_estimate g = {0};
+    grad_estimate_finish(&g, s, s2, seeds, t0);
     return g;
 }
 
