@@ -65,6 +65,7 @@
 #include "boundary.h"
 #include "edge_tree.h"
 #include "interface.h"
+#include "moving.h"
 #include "scatter.h"
 #include "core/distrib.h"
 #include "core/parallel.h"
@@ -579,12 +580,11 @@ static int hit_moves(const surface_hit *h)
  * (same sampling, its own seed); at a vertex x its throughput beta (the
  * camera's medium and every BSDF sample before x, with Russian roulette's
  * weights) multiplies the term, and x moves as the interior term moves it
- * (adjoint/moving.h): the camera vertex and a vertex reached through a
- * Dirac lobe slide along the ray that reached them, one reached by a
- * non-Dirac BSDF sample or from a medium collision is attached to its
- * triangle. Behind a Dirac chain with a moving vertex (a moving mirror) x
- * would move with the chain: that part is left out and counted
- * (moving_dropped).
+ * (adjoint/moving.h): the walk keeps the interior term's window of vertices
+ * (track_only), and x's gradient is pulled back through it (a camera
+ * vertex, one behind a moving mirror or glass, one reached from a
+ * collision slide along their rays; one reached by a non-Dirac BSDF sample
+ * is attached to its triangle; a collision moves with the ray it lies on).
  *
  * Inside a medium (issue 16 item 3, Zhang et al. 2019's in-scattering
  * boundary term), at each real collision p of the path: the light p
@@ -593,9 +593,10 @@ static int hit_moves(const surface_hit *h)
  * edges make on p's sphere of directions (light shafts). The term is the
  * surface one with the phase function in place of the BSDF and its cosine,
  * and the side walks start at p in its medium (so both sides carry the
- * medium's transmittance and in-scattering); p is a fixed point (the
- * interior term holds medium collisions fixed), so only the edge and the far
- * surface move. */
+ * medium's transmittance and in-scattering). The interior term holds
+ * directions at p (the far surface slides along them): so no far-surface
+ * term, both sides take all they see (the edge's own faces too), and p
+ * moves with the ray it lies on. */
 typedef struct shadow_walk {
     boundary_job *job;
     const path_state *st; /* the carrier walk's state (updated in place by the walker) */
@@ -605,9 +606,8 @@ typedef struct shadow_walk {
     int segments;        /* medium segments taken so far (shafts: each has its own generator) */
     int crossings;       /* crossings of moving medium interfaces so far (each has its own generator) */
     int depth_at_sample; /* the walk's depth after its last BSDF sample */
-    int sliding;         /* the next vertex slides along its ray (camera ray or Dirac lobe) */
-    int chain_moves;     /* a vertex of the Dirac chain it slides behind moves */
     int camera_chain;    /* every scattering so far was a Dirac lobe: the next vertex is seen via the camera */
+    moving_path mv;      /* the walk's vertices as the interior term moves them (adjoint/moving.h) */
     path_counters *cnt;
     uint64_t nonfinite, dropped;
 } shadow_walk;
@@ -645,7 +645,7 @@ static void shadow_edge_sample(shadow_walk *sw, const surface_hit *xh, vec3 p, c
     /* A shading point that moves sees every mesh's edges move relative to
      * it; a fixed one the moving meshes', and every mesh's against a moving
      * light (the far surface moves). */
-    int x_moves = xh && hit_moves(xh);
+    int x_moves = moving_newest_moves(&sw->mv);
     const edge_table *table = (x_moves || job->light_moves) && job->shadow_all.count ? &job->shadow_all : &job->shadow;
     if (!table->count)
         return;
@@ -712,14 +712,16 @@ static void shadow_edge_sample(shadow_walk *sw, const surface_hit *xh, vec3 p, c
     int side_m = side_seen(sc, om, wm, sh, e->edge, &ym, cnt);
     int depth = st->depth + 1;
     /* A near side keeps what a medium in front of the edge's face sends
-     * (incident_radiance_before_surface); without media that is nothing. */
+     * (incident_radiance_before_surface); without media that is nothing.
+     * At a collision the far surface slides along its ray (directions are
+     * held there): both sides take all they see. */
     int media = volumetric && sc->medium_count > 0;
-    vec3 hp = side_p != SIDE_NEAR ? incident_radiance(sc, med, p, op, depth, wp, &r, cnt)
-              : media             ? incident_radiance_before_surface(sc, med, p, op, depth, wp, &r, cnt)
-                                  : v3s(0.f);
-    vec3 hm = side_m != SIDE_NEAR ? incident_radiance(sc, med, p, om, depth, wm, &r2, cnt)
-              : media             ? incident_radiance_before_surface(sc, med, p, om, depth, wm, &r2, cnt)
-                                  : v3s(0.f);
+    vec3 hp = side_p != SIDE_NEAR || !xh ? incident_radiance(sc, med, p, op, depth, wp, &r, cnt)
+              : media                    ? incident_radiance_before_surface(sc, med, p, op, depth, wp, &r, cnt)
+                                         : v3s(0.f);
+    vec3 hm = side_m != SIDE_NEAR || !xh ? incident_radiance(sc, med, p, om, depth, wm, &r2, cnt)
+              : media                    ? incident_radiance_before_surface(sc, med, p, om, depth, wm, &r2, cnt)
+                                         : v3s(0.f);
     /* Arc length per unit of the edge parameter: |w x (b - a)| / dist;
      * pdf of the point: (its edge's share of the total length) per unit parameter. */
     float jac = vlen(vcross(w, vsub(b, a))) / dist;
@@ -732,21 +734,17 @@ static void shadow_edge_sample(shadow_walk *sw, const surface_hit *xh, vec3 p, c
         return;
     if (sh->grad_positions)
         scatter_edge(sh, e->edge, p, w, wgt, &sw->nonfinite);
-    /* The far point: the side whose ray does not meet the edge's faces. */
-    const surface_hit *y = side_p == SIDE_FAR ? &yp : side_m == SIDE_FAR ? &ym : NULL;
+    /* The far point: the side whose ray does not meet the edge's faces
+     * (attached past a surface; past a collision it slides: no term). */
+    const surface_hit *y = !xh ? NULL : side_p == SIDE_FAR ? &yp : side_m == SIDE_FAR ? &ym : NULL;
     float D = y ? vlen(vsub(y->p, p)) : INFINITY;
     vec3 m_D = D > 0.f && isfinite(D) ? vscale(mv, 1.f / D) : v3s(0.f);
     if (y && hit_moves(y))
         scatter_mesh_point_attached(y, vscale(m_D, wgt), &sw->nonfinite);
-    if (x_moves) {
-        vec3 gx = vscale(vadd(vadd(vcross(vsub(b, p), w), vcross(w, vsub(a, p))), m_D), -wgt);
-        if (!sw->sliding)
-            scatter_mesh_point_attached(xh, gx, &sw->nonfinite);
-        else if (!sw->chain_moves)
-            scatter_mesh_point_sliding(xh, st->d, gx, &sw->nonfinite);
-        else
-            sw->dropped++;
-    }
+    /* The point itself, as the interior term moves it (through the Dirac
+     * chain or the collisions it lies behind). */
+    if (x_moves)
+        moving_newest_grad(&sw->mv, vscale(vadd(vadd(vcross(vsub(b, p), w), vcross(w, vsub(a, p))), m_D), -wgt));
 }
 
 /* A point on the outline a delta light l casts: the point u along mesh
@@ -814,14 +812,17 @@ typedef struct delta_tables {
  * camera's first surface (delta_shadow_task) an outline edge point P is
  * picked and the light's ray past it finds x; what the film's Jacobian
  * and adjoint do there, the connection v -> x does here, and x (attached)
- * takes -dG/dP / lambda when its mesh moves. Not here: v behind a Dirac
- * lobe only (a hard shadow seen in a mirror). */
-static void shadow_delta_sample(shadow_walk *sw, const surface_hit *v, const path_state *st)
+ * takes -dG/dP / lambda when its mesh moves. v may be a medium collision
+ * (vh NULL: the phase function in place of the BSDF; directions are held
+ * there, so x slides along its ray, as the collision and x's mesh move).
+ * Not here: v behind a Dirac lobe only (a hard shadow seen in a mirror). */
+static void shadow_delta_sample(shadow_walk *sw, const surface_hit *v, vec3 vp, const medium *vmed,
+                                const path_state *st)
 {
     boundary_job *job = sw->job;
     const pbdr_scene *sc = job->sc;
-    const bsdf *bv = v->shape->bsdf;
-    if (!job->delta_table_count || bv->type == BSDF_NULL || !bsdf_is_smooth(bv))
+    const bsdf *bv = v ? v->shape->bsdf : NULL;
+    if (!job->delta_table_count || (bv && (bv->type == BSDF_NULL || !bsdf_is_smooth(bv))))
         return;
     const int max_depth = sc->integrator.max_depth;
     if ((max_depth >= 0 && st->depth + 2 >= max_depth) || sc->integrator.type == INTEGRATOR_DIRECT)
@@ -860,22 +861,23 @@ static void shadow_delta_sample(shadow_walk *sw, const surface_hit *v, const pat
     if (cm)
         T = vmul(T, path_transmittance(sc, cm, op.Pl, rd, x.t, &r, cnt));
     /* The connection v -> x. */
-    vec3 dvx = vsub(x.p, v->p);
+    vec3 dvx = vsub(x.p, vp);
     float d2 = vdot(dvx, dvx), dv = sqrtf(d2);
     if (!(dv > 0.f))
         return;
     vec3 wv = vscale(dvx, 1.f / dv);
-    vec3 fv = bsdf_eval(bv, v, frame_to_local(&v->sh, vneg(st->d)), frame_to_local(&v->sh, wv));
+    vec3 fv = v ? bsdf_eval(bv, v, frame_to_local(&v->sh, vneg(st->d)), frame_to_local(&v->sh, wv))
+                : v3s(phase_eval(&vmed->phase, st->d, wv));
     vec3 wl = vneg(rd);
     vec3 fx = bsdf_eval(bx, &x, frame_to_local(&x.sh, vneg(wv)), frame_to_local(&x.sh, wl));
     if (visblack(fv) || visblack(fx))
         return;
-    vec3 vo = surface_offset(v, wv), xo = surface_offset(&x, vneg(wv));
+    vec3 vo = v ? surface_offset(v, wv) : vp, xo = surface_offset(&x, vneg(wv));
     vec3 seg = vsub(xo, vo);
     float sl = vlen(seg);
     if (!(sl > 0.f))
         return;
-    const medium *vm = cm;
+    const medium *vm = v ? cm : vmed;
     T = vmul(T, path_transmittance(sc, vm, vo, vscale(seg, 1.f / sl), sl, &r, cnt));
     if (visblack(T))
         return;
@@ -901,19 +903,22 @@ static void shadow_delta_sample(shadow_walk *sw, const surface_hit *v, const pat
     }
     if (sh->grad_positions)
         scatter_edge_vertices(sh, er->edge, vscale(m, w * (1.f - u)), vscale(m, w * u), &sw->nonfinite);
-    if (hit_moves(&x))
+    /* x: attached past a surface; past a collision it slides along the held
+     * direction, as the collision moves and as its own mesh does. */
+    if (v && hit_moves(&x))
         scatter_mesh_point_attached(&x, vscale(m, -w / lambda), &sw->nonfinite);
+    else if (!v)
+        moving_far_point_grad(&sw->mv, &x, wv, vscale(m, -w / lambda));
 }
 
 static void shadow_segment_end(void *user, const surface_hit *hit, const path_state *st)
 {
     shadow_walk *sw = user;
-    if (st->depth != sw->depth_at_sample) { /* a medium collision since: the vertex is attached */
-        sw->sliding = 0;
-        sw->chain_moves = 0;
+    if (st->depth != sw->depth_at_sample) { /* a medium collision since */
         sw->camera_chain = 0;
         sw->depth_at_sample = st->depth;
     }
+    moving_segment_end(&sw->mv, hit, st, sw->A);
     if (!hit || sw->vertices >= (1 << 20))
         return;
     if (sw->job->interfaces) {
@@ -927,7 +932,7 @@ static void shadow_segment_end(void *user, const surface_hit *hit, const path_st
         }
     }
     shadow_edge_sample(sw, hit, hit->p, st->m, st->beta, st);
-    shadow_delta_sample(sw, hit, st);
+    shadow_delta_sample(sw, hit, hit->p, NULL, st);
     /* Seen from the camera only through mirrors or glass, a delta light's
      * hard shadow here has neither the film's term (that maps the camera's
      * own first surface) nor a connection from a vertex before: left out,
@@ -946,6 +951,7 @@ static void shadow_segment_end(void *user, const surface_hit *hit, const path_st
 static void shadow_flight(void *user, const medium *m, vec3 o, vec3 d, float t, int scattered)
 {
     shadow_walk *sw = user;
+    moving_flight(&sw->mv, m, o, d, t, scattered, sw->A);
     if (!scattered || sw->vertices >= (1 << 20))
         return;
     vec3 p = vmadd(o, d, t);
@@ -953,8 +959,10 @@ static void shadow_flight(void *user, const medium *m, vec3 o, vec3 d, float t, 
         rng r = walk_rng(sw, 0x9b05688c2b3e6c1full, sw->vertices);
         interface_light_sample(sw->job->sc, NULL, p, m, sw->st->beta, sw->st, sw->A, &r, sw->cnt, &sw->nonfinite);
     }
-    if (sw->job->media_terms)
+    if (sw->job->media_terms) {
         shadow_edge_sample(sw, NULL, p, m, sw->st->beta, sw->st);
+        shadow_delta_sample(sw, NULL, p, m, sw->st);
+    }
     sw->vertices++;
 }
 
@@ -969,8 +977,9 @@ static void shadow_flight(void *user, const medium *m, vec3 o, vec3 d, float t, 
  * with side as in delta_shadow_task (the lit side is -side m). One outline
  * edge of one light per segment; the crossing is where the segment meets
  * the edge's plane, kept when it lies behind the edge as seen from the
- * light. Only moving meshes' shadow volumes move (the segment's points are
- * fixed). */
+ * light. Moving meshes' shadow volumes move; where the segment's ray moves
+ * (its points held at their distance along it), every mesh's do relative
+ * to it, and the crossing point takes the plane's motion the other way. */
 enum { SHAFT_ALL_EDGES = 64 };
 
 static void shaft_edge(shadow_walk *sw, const surface_hit *end, const path_state *st, const emitter *l,
@@ -992,17 +1001,19 @@ static void shadow_shaft_sample(shadow_walk *sw, const surface_hit *end, const p
     /* Every light; every outline edge of a small table (few of them cross
      * the segment: summing them all costs less noise than one pick), one
      * picked by length from a big one. */
-    for (size_t li = 0; li < job->delta_table_count; li++) {
-        const edge_table *t = &job->delta_tables[li].moving;
-        if (t->count <= SHAFT_ALL_EDGES) {
-            for (size_t k = 0; k < t->count; k++)
-                shaft_edge(sw, end, st, job->delta_tables[li].e, &t->items[k], 1.f, &r);
-        } else if (t->count) {
-            float u = rng_next(&r), unused;
-            size_t pick = distrib1d_sample(&t->pick, u, &unused);
-            shaft_edge(sw, end, st, job->delta_tables[li].e, &t->items[pick], t->pick.pmf[pick], &r);
+    int line_moves = moving_segment_moves(&sw->mv); /* then the fixed meshes' shadow volumes move relative to it */
+    for (size_t li = 0; li < job->delta_table_count; li++)
+        for (int fixed = 0; fixed <= line_moves; fixed++) {
+            const edge_table *t = fixed ? &job->delta_tables[li].fixed : &job->delta_tables[li].moving;
+            if (t->count <= SHAFT_ALL_EDGES) {
+                for (size_t k = 0; k < t->count; k++)
+                    shaft_edge(sw, end, st, job->delta_tables[li].e, &t->items[k], 1.f, &r);
+            } else if (t->count) {
+                float u = rng_next(&r), unused;
+                size_t pick = distrib1d_sample(&t->pick, u, &unused);
+                shaft_edge(sw, end, st, job->delta_tables[li].e, &t->items[pick], t->pick.pmf[pick], &r);
+            }
         }
-    }
 }
 
 /* shadow_shaft_sample's term for one outline edge of light l, picked with
@@ -1100,6 +1111,11 @@ static void shaft_edge(shadow_walk *sw, const surface_hit *end, const path_state
     }
     if (w != 0.f && sh->grad_positions)
         scatter_edge_vertices(sh, er->edge, vscale(mm, w * (1.f - u)), vscale(mm, w * u), &sw->nonfinite);
+    /* The segment's point at the crossing moves with its ray (the interior
+     * term holds points at their distance along it): relative to it the
+     * plane moves the other way, by m . dps there (lambda = 1). */
+    if (w != 0.f)
+        moving_ray_point_grad(&sw->mv, m, ps, d, vscale(mm, -w / lambda));
     (void)P;
 }
 
@@ -1114,17 +1130,12 @@ static void shadow_bsdf_sampled(void *user, const bsdf *b, const surface_hit *hi
                                 const path_state *next)
 {
     shadow_walk *sw = user;
-    (void)b, (void)wi;
+    (void)hit;
+    moving_sampled(&sw->mv, b, wi, bs);
     if (bs->delta == BSDF_SAMPLE_NULL)
         return; /* straight through: the ray and what slides along it stay */
-    if (bs->delta) {
-        sw->sliding = 1;
-        sw->chain_moves |= hit_moves(hit);
-    } else {
-        sw->sliding = 0;
-        sw->chain_moves = 0;
+    if (!bs->delta)
         sw->camera_chain = 0;
-    }
     sw->depth_at_sample = next->depth;
 }
 
@@ -1138,6 +1149,8 @@ static void shadow_task(void *user, size_t tile, int thread)
     int x0, y0, x1, y1;
     film_tile_bounds(&job->fa->lay, tile, &x0, &y0, &x1, &y1);
     float film_scale = (float)job->fa->spp / (float)job->shadow_spp;
+    shadow_walk walk = {.job = job, .cnt = &cnt};
+    moving_prepare(&walk.mv, sc);
     const medium *camera_medium = sc->integrator.type == INTEGRATOR_VOLPATH ? s->medium : NULL;
     for (int py = y0; py < y1; py++)
         for (int px = x0; px < x1; px++) {
@@ -1150,15 +1163,22 @@ static void shadow_task(void *user, size_t tile, int thread)
                     continue;
                 camera_ray cr = camera_generate_ray(s, fx, fy);
                 path_state st = path_state_camera(camera_medium, cr.o, cr.d, cr.tmin, cr.tmax);
-                shadow_walk sw = {.job = job, .st = &st, .A = vscale(A, film_scale), .pixel = pixel,
-                                  .sample = (uint64_t)k, .sliding = 1, .camera_chain = 1, .cnt = &cnt};
-                medium_events mev = {.user = &sw, .flight = shadow_flight};
-                path_events ev = {.user = &sw, .segment_end = shadow_segment_end,
+                walk.vertices = walk.segments = walk.crossings = walk.depth_at_sample = 0;
+                walk.nonfinite = walk.dropped = 0;
+                walk.st = &st;
+                walk.A = vscale(A, film_scale);
+                walk.pixel = pixel;
+                walk.sample = (uint64_t)k;
+                walk.camera_chain = 1;
+                moving_begin(&walk.mv, cr.o, 0.f, &walk.nonfinite);
+                walk.mv.track_only = 1;
+                medium_events mev = {.user = &walk, .flight = shadow_flight};
+                path_events ev = {.user = &walk, .segment_end = shadow_segment_end,
                                   .bsdf_sampled = shadow_bsdf_sampled, .flight = &mev,
                                   .medium_segment = shadow_medium_segment};
                 path_walk(&job->carrier, &st, &r, &cnt, &ev, NULL);
-                nonfinite += sw.nonfinite;
-                dropped += sw.dropped;
+                nonfinite += walk.nonfinite;
+                dropped += walk.dropped + walk.mv.dropped;
             }
         }
     atomic_fetch_add(&job->rays, cnt.rays + cnt.shadow_rays);

@@ -95,11 +95,8 @@ static vec3 radiance_past(const pbdr_scene *sc, const medium *m, vec3 p, const p
     return vsub(L, ll.direct);
 }
 
-/* S: what a collision at p in medium m would in-scatter towards -st->d
- * (the phase function's integral of the arriving radiance; 0 where
- * max_depth lets such a collision gather nothing). */
-static vec3 in_scattered(const pbdr_scene *sc, const medium *m, vec3 p, const path_state *st, rng *r,
-                         path_counters *cnt)
+vec3 interface_in_scattered(const pbdr_scene *sc, const medium *m, vec3 p, const path_state *st, rng *r,
+                            path_counters *cnt)
 {
     const int max_depth = sc->integrator.max_depth;
     if (max_depth >= 0 && st->depth + 1 >= max_depth)
@@ -125,9 +122,9 @@ void interface_crossing(const pbdr_scene *sc, const surface_hit *hit, const path
     if (!visblack(jump))
         dL = vmul(jump, radiance_past(sc, after, surface_offset(hit, d), st, st->prev_delta, r, cnt));
     if (!visblack(ss_after))
-        dL = vsub(dL, vmul(ss_after, in_scattered(sc, after, surface_offset(hit, d), st, r, cnt)));
+        dL = vsub(dL, vmul(ss_after, interface_in_scattered(sc, after, surface_offset(hit, d), st, r, cnt)));
     if (!visblack(ss_before))
-        dL = vadd(dL, vmul(ss_before, in_scattered(sc, before, surface_offset(hit, vneg(d)), st, r, cnt)));
+        dL = vadd(dL, vmul(ss_before, interface_in_scattered(sc, before, surface_offset(hit, vneg(d)), st, r, cnt)));
     scatter_crossing(hit, d, vdot(Ab, dL), nonfinite);
 }
 

@@ -63,4 +63,10 @@ void interface_crossing(const pbdr_scene *sc, const surface_hit *hit, const path
 void interface_light_sample(const pbdr_scene *sc, const surface_hit *xh, vec3 p, const medium *m, vec3 beta,
                             const path_state *st, vec3 A, rng *r, path_counters *cnt, uint64_t *nonfinite);
 
+/* S: what a collision at p in medium m would in-scatter towards -st->d
+ * (the phase function's integral of the arriving radiance, one walk; 0
+ * where max_depth lets such a collision gather nothing). */
+vec3 interface_in_scattered(const pbdr_scene *sc, const medium *m, vec3 p, const path_state *st, rng *r,
+                            path_counters *cnt);
+
 #endif

@@ -10,9 +10,11 @@
 #include "moving.h"
 
 #include <math.h>
+#include <stdlib.h>
 #include <string.h>
 
 #include "core/params.h"
+#include "interface.h"
 #include "transport/edges.h"
 #include "transport/medium.h"
 
@@ -316,7 +318,7 @@ static void direction_backward(moving_path *mp, moving_vertex *from, moving_vert
 static void arrival_backward(moving_path *mp, int k, vec3 g)
 {
     moving_vertex *x = vertex_at(mp, k), *prev = vertex_at(mp, k - 1);
-    if (visblack(g) || !(x->seg_t > 0.f))
+    if (x->wi_fixed || visblack(g) || !(x->seg_t > 0.f))
         return;
     vec3 w = vneg(x->ray_d), gv = vscale(vsub(g, vscale(w, vdot(w, g))), 1.f / x->seg_t);
     x->g_p = vsub(x->g_p, gv);
@@ -369,7 +371,7 @@ static void lobe_backward(moving_lobe lobe, float eta, vec3 wi, vec3 n, vec3 g_d
 static void lobe_ray_backward(moving_path *mp, int k, moving_lobe lobe, float eta, vec3 g_d)
 {
     moving_vertex *o = vertex_at(mp, k);
-    if (lobe == LOBE_CAMERA || visblack(g_d))
+    if (lobe == LOBE_CAMERA || lobe == LOBE_FIXED || visblack(g_d))
         return;
     if (lobe == LOBE_UNKNOWN || !o) {
         mp->dropped += lobe == LOBE_UNKNOWN || mp->lost_moving;
@@ -446,9 +448,23 @@ static vec3 disk_point_backward(const moving_vertex *v)
  * take P^T g, t P^T g and n (d . g) / (n . d) - E+^T g_beta. The tangents
  * dp/du, dp/dv of a triangle do not depend on where on it x lies: they go
  * to its vertices. */
-static void sliding_backward(moving_path *mp, int i)
+static void slide_back(moving_path *mp, moving_vertex *v, int origin, int with_mesh)
 {
-    moving_vertex *v = vertex_at(mp, i), *o = vertex_at(mp, i - 1);
+    moving_vertex *o = vertex_at(mp, origin);
+    if (v->m) {
+        /* a medium point held at its distance along the ray: dx = do + t dd */
+        vec3 gx = v->g_p, d = v->ray_d;
+        if (v->lobe == LOBE_CAMERA || visblack(gx))
+            return;
+        if (!o) {
+            mp->dropped += mp->lost_moving;
+            return;
+        }
+        o->g_p = vadd(o->g_p, gx);
+        touch(o);
+        lobe_ray_backward(mp, origin, v->lobe, v->eta, vscale(vsub(gx, vscale(d, vdot(d, gx))), v->seg_t));
+        return;
+    }
     const shape *s = v->hit.shape;
     vec3 d = v->ray_d;
     float t = v->seg_t;
@@ -502,7 +518,7 @@ static void sliding_backward(moving_path *mp, int i)
     float dg = vdot(d, gx);
     vec3 gt = vsub(gx, vscale(n, dg / nd)); /* P^T g */
 
-    if (s->type == SHAPE_MESH && s->grad_positions) {
+    if (s->type == SHAPE_MESH && s->grad_positions && with_mesh) {
         gm = vadd(gm, vscale(n, dg / nd));
         const uint32_t *tri = s->indices + 3 * (size_t)v->hit.prim;
         for (int j = 0; j < 3; j++)
@@ -520,8 +536,10 @@ static void sliding_backward(moving_path *mp, int i)
     }
     o->g_p = vadd(o->g_p, gt);
     touch(o);
-    lobe_ray_backward(mp, i - 1, v->lobe, v->eta, vscale(gt, t));
+    lobe_ray_backward(mp, origin, v->lobe, v->eta, vscale(gt, t));
 }
+
+static void sliding_backward(moving_path *mp, int i) { slide_back(mp, vertex_at(mp, i), i - 1, 1); }
 
 static void vertex_clear(moving_vertex *v)
 {
@@ -843,36 +861,190 @@ static void transmittance_factor(moving_vertex *x, moving_vertex *y, vec3 w, flo
     }
 }
 
+/* ------------------------------------------------ medium vertices
+ *
+ * A real collision is held at its distance along the ray that found it
+ * (Zhang et al. 2019's differential RTE differentiates the ray integral at
+ * fixed t), and the ray from a collision holds its world direction (a
+ * phase sample), as does a non-Dirac BSDF sample's ray into a medium: so a
+ * collision moves with the vertex its ray left (and turns with a Dirac
+ * lobe's direction), and a surface reached from a collision slides along
+ * that ray. No factor 1 / r^2 couples a collision to a moving surface (in
+ * volume measure it would: its derivative has infinite variance near the
+ * surface). The parts of the derivative this adds:
+ *  - the phase function's value where the directions it joins turn;
+ *  - sigma_s at a moving collision in a grid (sigma_s T is the factor, the
+ *    free-flight pdf detached);
+ *  - where a segment's ray ends on a surface, or crosses a boundary between
+ *    media, and that point moves along the ray (the ray moves, or the
+ *    surface does), the in-scattering integral's limit moves with it:
+ *        dL / dt_c = T(t_c) (sigma_s- S- - sigma_s+ S+),
+ *    S-/+ the radiance a collision just before / after would in-scatter
+ *    (independent walks, interface.h). The transmittance's own change is
+ *    transmittance_factor's, a moving `null` interface's motion the
+ *    boundary pass's. */
+
+static int scatters(const medium *m) { return m && (m->albedo_grid || !visblack(m->albedo)); }
+
+/* The ray of the segment being traced from window vertex k: how it moves
+ * (its lobe) and whether anything moves it. */
+static moving_lobe segment_lobe(moving_path *mp, int k, float *eta, int *moves)
+{
+    moving_vertex *x = vertex_at(mp, k);
+    *eta = 1.f;
+    *moves = 0;
+    if (!x)
+        return LOBE_CAMERA;
+    if (mp->seg == SEG_SAMPLE) {
+        *eta = mp->seg_eta;
+        *moves = x->moves || (mp->seg_delta && factor_moves(mp, k));
+        return mp->seg_delta ? mp->seg_lobe : LOBE_FIXED;
+    }
+    if (mp->seg == SEG_MEDIUM) {
+        *moves = x->moves;
+        return LOBE_FIXED;
+    }
+    return LOBE_CAMERA;
+}
+
+/* A point of the segment's ray from vertex k (a surface hit, or a medium
+ * point when m is given) taking d loss / d (its position) g: pulled back
+ * as the ray moves, with the surface's own motion when with_mesh. */
+static void ray_point_backward(moving_path *mp, int k, const surface_hit *hit, vec3 p, const medium *m, vec3 d,
+                               vec3 g, int with_mesh)
+{
+    float eta;
+    int moves;
+    moving_lobe lobe = segment_lobe(mp, k, &eta, &moves);
+    moving_vertex *x = vertex_at(mp, k);
+    moving_vertex c;
+    memset(&c, 0, sizeof c);
+    if (hit) {
+        c.hit = *hit;
+        if (hit->shape && hit->shape->type == SHAPE_MESH)
+            barycentrics(hit->shape, hit->prim, hit->p, c.b);
+    }
+    c.hit.p = p;
+    c.m = m;
+    c.kind = MOVING_SLIDING;
+    c.lobe = lobe;
+    c.eta = eta;
+    c.ray_d = d;
+    c.seg_t = x ? vlen(vsub(p, x->hit.p)) : 0.f;
+    c.g_p = g;
+    if (!vertex_finite(&c)) {
+        (*mp->nonfinite)++;
+        return;
+    }
+    slide_back(mp, &c, k, with_mesh);
+    window_backward(mp);
+}
+
+/* The phase function at medium vertex k for the world direction wo it sent
+ * the path along, weighted by s (what it multiplies): Henyey-Greenstein's
+ * value depends on c = d_in . wo, d log p / d c = 3 g / (1 + g^2 - 2 g c).
+ * d_in turns where the vertex was reached through a Dirac lobe; wo where
+ * it points at a vertex (to) rather than along a held direction. */
+static void phase_factor(moving_path *mp, int k, vec3 wo, float s, moving_vertex *to)
+{
+    moving_vertex *x = vertex_at(mp, k);
+    if (!x || !x->m || x->m->phase.type == PHASE_ISOTROPIC || s == 0.f)
+        return;
+    float g = x->m->phase.g, denom = 1.f + g * g - 2.f * g * vdot(x->arrive_d, wo);
+    if (!(denom > 0.f))
+        return;
+    float kk = s * 3.f * g / denom;
+    arrival_backward(mp, k, vscale(wo, -kk)); /* wi = -d_in */
+    if (to)
+        direction_backward(mp, x, to, vscale(x->arrive_d, kk));
+}
+
+static vec3 grid_log_gradient(const grid *gr, vec3 p, vec3 value, vec3 AR, float scale)
+{
+    float d[9];
+    if (!gr || !grid_eval_gradient(gr, p, d))
+        return v3s(0.f);
+    vec3 w = v3(value.x > 0.f ? AR.x / value.x : 0.f, value.y > 0.f ? AR.y / value.y : 0.f,
+                value.z > 0.f ? AR.z / value.z : 0.f);
+    w = vscale(w, scale);
+    if (gr->channels == 1)
+        return vscale(v3(d[0], d[1], d[2]), w.x + w.y + w.z);
+    return vadd(vadd(vscale(v3(d[0], d[1], d[2]), w.x), vscale(v3(d[3], d[4], d[5]), w.y)),
+                vscale(v3(d[6], d[7], d[8]), w.z));
+}
+
+/* sigma_s = sigma_t albedo at a moving collision y: d log sigma_s =
+ * grad sigma_t / sigma_t + grad albedo / albedo, per channel weighted by AR. */
+static void collision_factor(moving_vertex *y, const medium *m, vec3 AR)
+{
+    vec3 p = y->hit.p;
+    vec3 g = vadd(grid_log_gradient(m->sigma_t_grid, p, medium_sigma_t(m, p), AR, m->scale),
+                  grid_log_gradient(m->albedo_grid, p, medium_albedo(m, p), AR, 1.f));
+    if (visblack(g))
+        return;
+    y->g_p = vadd(y->g_p, g);
+    touch(y);
+}
+
+/* The in-scattering integral's limit at hit (the end of the segment's
+ * ray, or a crossing into another medium: is_null), with the throughput
+ * st->beta that reached it. */
+static void in_scatter_limit(moving_path *mp, const surface_hit *hit, const path_state *st, vec3 A, int is_null)
+{
+    if (!mp->cnt || !hit || mp->seg == SEG_NONE)
+        return;
+    const medium *before = st->m, *after = is_null ? path_medium_after(hit, st->d, before) : NULL;
+    if (before == after || (!scatters(before) && !scatters(after)))
+        return;
+    int k = mp->count - 1;
+    float eta;
+    int moves;
+    segment_lobe(mp, k, &eta, &moves);
+    int end_moves = !is_null && shape_moves(hit->shape) && !hit->instance;
+    if (!moves && !end_moves)
+        return;
+    vec3 Ab = vmul(A, st->beta);
+    if (!(abs_sum(Ab) > 0.f))
+        return;
+    vec3 p = hit->p, dL = v3s(0.f);
+    if (scatters(before))
+        dL = vmul(vmul(medium_sigma_t(before, p), medium_albedo(before, p)),
+                  interface_in_scattered(mp->sc, before, surface_offset(hit, vneg(st->d)), st, mp->aux, mp->cnt));
+    if (scatters(after))
+        dL = vsub(dL, vmul(vmul(medium_sigma_t(after, p), medium_albedo(after, p)),
+                           interface_in_scattered(mp->sc, after, surface_offset(hit, st->d), st, mp->aux, mp->cnt)));
+    float s = vdot(Ab, dL);
+    if (s == 0.f)
+        return;
+    if (!isfinite(s)) {
+        (*mp->nonfinite)++;
+        return;
+    }
+    /* t_c = d . (c - x) for the point c where the ray meets the surface */
+    moving_vertex *x = vertex_at(mp, k);
+    x->g_p = vsub(x->g_p, vscale(st->d, s));
+    touch(x);
+    ray_point_backward(mp, k, hit, p, NULL, st->d, vscale(st->d, s), end_moves);
+}
+
 /* ------------------------------------------------------------------ API */
 
 pbdr_status moving_check(pbdr_context *ctx, const pbdr_scene *sc, const sensor *s)
 {
-    if (!scene_has_vertex_grads(sc) || sc->integrator.type != INTEGRATOR_VOLPATH)
-        return PBDR_OK;
-    for (size_t i = 0; i < sc->shape_count; i++)
-        if (shape_moves(&sc->shapes[i]) && sc->shapes[i].is_medium_transition &&
-            sc->shapes[i].bsdf->type != BSDF_NULL)
-            return pbdr_fail(ctx, PBDR_ERROR_UNSUPPORTED,
-                             "shape '%s': vertex-position gradients of a mesh that bounds a medium are supported "
-                             "with a `null` BSDF only, not a '%s' one (the moving-geometry term does not "
-                             "differentiate transmittance from a scattering boundary yet)",
-                             sc->shapes[i].id, bsdf_name(sc->shapes[i].bsdf));
-    /* A camera inside a medium is not refused here: its paths carry a
-     * transmittance to a moving vertex only where they meet one, and those
-     * factors are counted as unsupported (moving_segment_end), while the
-     * shadows of moving occluders the camera never sees are differentiated,
-     * on surfaces (their boundary term takes the paths' throughput, the
-     * camera's transmittance included) and in a scattering medium (the
-     * shadow term at its collisions, and the shafts of point-like and
-     * directional lights where the paths' segments cross them:
-     * adjoint/boundary.c). */
-    (void)s;
+    /* Nothing is refused here any more: a scattering boundary of a medium
+     * (a dielectric) has path vertices on it, and the collisions behind it
+     * move with them (medium vertices above); what a path cannot
+     * differentiate is counted where it meets it (moving_segment_end). */
+    (void)ctx, (void)sc, (void)s;
     return PBDR_OK;
 }
 
 void moving_prepare(moving_path *mp, const pbdr_scene *sc)
 {
+    memset(mp, 0, sizeof *mp);
     mp->sc = sc;
+    const char *env = getenv("PBDR_MOVING_LIMIT"); /* 0: leave the in-scattering limit out (tests, bench/) */
+    mp->limit_terms = !(env && strcmp(env, "0") == 0);
     mp->lookups = 0;
     for (size_t i = 0; i < sc->texture_count; i++) {
         if (sc->textures[i]->kind == TEXTURE_MESH_ATTRIBUTE)
@@ -924,30 +1096,38 @@ void moving_sampled(moving_path *mp, const bsdf *b, vec3 wi, const bsdf_sample *
 void moving_segment_end(moving_path *mp, const surface_hit *hit, const path_state *st, vec3 A)
 {
     const pbdr_scene *sc = mp->sc;
-    if (hit && sc->integrator.type == INTEGRATOR_VOLPATH && hit->shape->bsdf->type == BSDF_NULL)
+    int is_null = hit && sc->integrator.type == INTEGRATOR_VOLPATH && hit->shape->bsdf->type == BSDF_NULL;
+    if (!mp->track_only && mp->limit_terms)
+        in_scatter_limit(mp, hit, st, A, is_null);
+    if (is_null)
         return; /* an index-matched boundary: the same ray goes on */
     int seg = mp->seg, k = mp->count - 1;
     mp->seg = SEG_NONE;
     mp->escaped = hit == NULL;
     moving_vertex *x = vertex_at(mp, k), *y = NULL;
     if (hit) {
-        int sliding = seg == SEG_CAMERA || (seg == SEG_SAMPLE && mp->seg_delta);
+        int sliding = seg == SEG_CAMERA || seg == SEG_MEDIUM || (seg == SEG_SAMPLE && mp->seg_delta);
         y = push_vertex(mp, hit, sliding ? MOVING_SLIDING : MOVING_ATTACHED);
         y->moves = shape_moves(hit->shape);
         y->ray_d = st->d;
         y->seg_t = vlen(vsub(hit->p, x->hit.p));
-        if (seg == SEG_CAMERA) {
-            y->lobe = LOBE_CAMERA;
+        if (seg == SEG_CAMERA || seg == SEG_MEDIUM) {
+            /* the camera ray; a collision's ray, along its held direction */
+            y->lobe = seg == SEG_CAMERA ? LOBE_CAMERA : LOBE_FIXED;
+            y->wi_fixed = 1;
+            y->moves = y->moves || (seg == SEG_MEDIUM && x->moves);
         } else if (sliding) {
             y->lobe = mp->seg_lobe;
             y->eta = mp->seg_eta;
             y->moves = y->moves || factor_moves(mp, k);
         }
     }
+    if (mp->track_only)
+        return;
     /* Which factor this segment closes, and whether it has a derivative:
      * the camera ray's transmittance to a moving vertex; a BSDF sample's,
-     * its transmittance included; one from a collision is not
-     * differentiated (moving.h). */
+     * its transmittance included; a collision's phase function and
+     * transmittance. */
     int closes;
     if (seg == SEG_CAMERA)
         closes = y && y->moves && mp->seg_medium;
@@ -962,10 +1142,6 @@ void moving_segment_end(moving_path *mp, const surface_hit *hit, const path_stat
     vec3 AR = vmul(A, mp->remaining(mp->user, hit, st));
     if (!(abs_sum(AR) > mp->negligible))
         return;
-    if (seg == SEG_MEDIUM) {
-        mp->unsupported++; /* from a collision to a moving vertex (see moving.h) */
-        return;
-    }
     float s = AR.x + AR.y + AR.z;
     line_media lm = {0};
     if (mp->seg_medium) {
@@ -983,7 +1159,9 @@ void moving_segment_end(moving_path *mp, const surface_hit *hit, const path_stat
         }
         transmittance_factor(x, y, st->d, y ? y->seg_t : 0.f, &lm, AR, mp->aux);
     }
-    if (seg == SEG_CAMERA) {
+    if (seg == SEG_CAMERA || seg == SEG_MEDIUM) {
+        if (seg == SEG_MEDIUM)
+            phase_factor(mp, k, st->d, s, NULL);
         window_backward(mp);
         return;
     }
@@ -1060,10 +1238,6 @@ void moving_nee(moving_path *mp, const nee_record *rec, vec3 A)
     moving_vertex *x = vertex_at(mp, k), *y = NULL;
     if (!factor_moves(mp, k) && !light_moves)
         return;
-    if (!rec->hit) {
-        mp->unsupported++; /* at a medium vertex, towards a moving light or from a moving vertex */
-        return;
-    }
     float s = AC.x + AC.y + AC.z;
     int point_like = e->type == EMITTER_POINT || e->type == EMITTER_SPOT || e->type == EMITTER_PROJECTOR;
     if (e->type == EMITTER_AREA || point_like) {
@@ -1071,8 +1245,23 @@ void moving_nee(moving_path *mp, const nee_record *rec, vec3 A)
         memset(y, 0, sizeof *y);
         y->kind = MOVING_FIXED;
         y->hit.p = point_like ? e->position : vmadd(x->hit.p, rec->es.wo, rec->es.dist);
-        if (light_moves && !find_light_vertex(mp->sc, rec, y))
+        if (!rec->hit && !point_like) {
+            /* From a medium vertex the light sample holds its direction
+             * (as the collision's phase samples do, so that the light's
+             * outline is the boundary term's there): it slides on the light. */
+            if (find_light_vertex(mp->sc, rec, y)) {
+                y->kind = MOVING_SLIDING;
+                y->lobe = LOBE_FIXED;
+                y->wi_fixed = 1;
+                y->ray_d = rec->shadow_d;
+                y->seg_t = vlen(vsub(y->hit.p, x->hit.p));
+            } else {
+                y->kind = MOVING_FIXED;
+                mp->dropped += light_moves;
+            }
+        } else if (light_moves && !find_light_vertex(mp->sc, rec, y)) {
             mp->dropped++;
+        }
     }
     /* the shadow ray's transmittance */
     if (shadow_crosses_medium(mp->sc, rec)) {
@@ -1084,14 +1273,27 @@ void moving_nee(moving_path *mp, const nee_record *rec, vec3 A)
         }
         transmittance_factor(x, y, rec->shadow_d, rec->shadow_dist, &lm, AC, mp->aux);
     }
-    vec3 adj = safe_div3(AC, bsdf_eval(rec->b, &x->hit, rec->wi, rec->wo));
-    bsdf_factor(mp, k, rec->b, rec->wi, rec->wo, 0, adj, y);
+    if (rec->hit) {
+        vec3 adj = safe_div3(AC, bsdf_eval(rec->b, &x->hit, rec->wi, rec->wo));
+        bsdf_factor(mp, k, rec->b, rec->wi, rec->wo, 0, adj, y);
+    } else {
+        phase_factor(mp, k, rec->es.wo, s, y && y->kind == MOVING_SLIDING ? NULL : y); /* a medium vertex */
+    }
     if (point_like) {
         /* the light's weight le factor as a function of x: C = <K, weight>,
          * K = A dC_dLe / factor */
         x->g_p = vadd(x->g_p, emitter_delta_weight_grad(e, x->hit.p, vscale(vmul(A, rec->dC_dLe),
                                                                               1.f / rec->es.factor)));
         touch(x);
+    } else if (y && y->kind == MOVING_SLIDING) {
+        texture_lookup_grad at;
+        memset(&at, 0, sizeof at);
+        texture_lookup_backward(e->radiance, &y->hit, vmul(A, rec->dC_dLe), &at);
+        lookup_into_vertex(y, &at);
+        if (vertex_finite(y))
+            slide_back(mp, y, k, 1);
+        else
+            (*mp->nonfinite)++;
     } else if (y) {
         geometry_factor(x, y, rec->es.light_n, s, 1);
         if (y->kind == MOVING_ATTACHED) {
@@ -1160,18 +1362,107 @@ void moving_flight(moving_path *mp, const medium *m, vec3 o, vec3 d, float t, in
     mp->seg_medium = 1;
     if (!scattered)
         return;
-    /* The segment ends at a medium point: a factor between a moving vertex
-     * and a collision is not differentiated (moving.h). */
-    int k = mp->count - 1;
-    if ((mp->seg == SEG_SAMPLE || mp->seg == SEG_MEDIUM) && factor_moves(mp, k) &&
-        abs_sum(vmul(A, mp->remaining_scatter(mp->user, m, vmadd(o, d, t)))) > mp->negligible)
-        mp->unsupported++;
-    surface_hit h;
-    memset(&h, 0, sizeof h);
-    h.p = vmadd(o, d, t);
-    moving_vertex *y = push_vertex(mp, &h, MOVING_FIXED);
+    int k = mp->count - 1, seg = mp->seg;
+    moving_vertex *x = vertex_at(mp, k);
+    vec3 p = vmadd(o, d, t);
+    float eta;
+    int moves;
+    moving_lobe lobe = segment_lobe(mp, k, &eta, &moves);
+    /* From a collision along a held direction the new one moves as that
+     * one does: it takes that one's place (so a run of collisions keeps
+     * one window vertex), once its factor is done. */
+    int fold = seg == SEG_MEDIUM && x->m;
+    moving_vertex folded, *y;
+    if (fold) {
+        y = &folded;
+        memset(y, 0, sizeof *y);
+        y->kind = x->kind;
+    } else {
+        surface_hit h;
+        memset(&h, 0, sizeof h);
+        h.p = p;
+        y = push_vertex(mp, &h, moves ? MOVING_SLIDING : MOVING_FIXED);
+        y->lobe = lobe;
+        y->eta = eta;
+        y->ray_d = d;
+        y->wi_fixed = lobe == LOBE_CAMERA || lobe == LOBE_FIXED;
+    }
+    y->hit.p = p;
     y->m = m;
-    y->ray_d = d;
+    y->moves = moves;
+    y->arrive_d = d;
+    y->seg_t = vlen(vsub(p, x->hit.p));
+    if (!mp->track_only && seg != SEG_CAMERA && (moves || factor_moves(mp, k))) {
+        vec3 AR = vmul(A, mp->remaining_scatter(mp->user, m, p));
+        if (abs_sum(AR) > mp->negligible) {
+            if (seg == SEG_SAMPLE) {
+                const bsdf *b = mp->seg_b;
+                vec3 adj = safe_div3(AR, bsdf_sample_value(b, &x->hit, mp->seg_wi,
+                                                           &(bsdf_sample){.wo = mp->seg_wo, .delta = mp->seg_delta}));
+                bsdf_factor(mp, k, b, mp->seg_wi, mp->seg_wo, mp->seg_delta, adj, NULL);
+            } else {
+                phase_factor(mp, k, d, AR.x + AR.y + AR.z, NULL);
+            }
+            line_media lm;
+            line_media_back(mp->sc, NULL, p, m, d, y->seg_t, AR, &lm);
+            if (lm.unsupported)
+                mp->unsupported++;
+            else
+                transmittance_factor(x, y, d, y->seg_t, &lm, AR, mp->aux);
+            if (moves)
+                collision_factor(y, m, AR);
+            if (fold) {
+                x->g_p = vadd(x->g_p, y->g_p);
+                touch(x);
+            }
+            window_backward(mp);
+        }
+    }
+    if (fold) {
+        x->hit.p = p;
+        x->m = m;
+        x->arrive_d = d;
+        x->wi_fixed = 1;
+    }
     mp->seg = SEG_MEDIUM;
     mp->seg_medium = 0;
+}
+
+int moving_newest_moves(const moving_path *mp)
+{
+    const moving_vertex *v = mp->count ? &mp->v[(mp->count - 1) % MOVING_WINDOW] : NULL;
+    return v && v->moves && v->kind != MOVING_FIXED;
+}
+
+int moving_segment_moves(moving_path *mp)
+{
+    float eta;
+    int moves;
+    segment_lobe(mp, mp->count - 1, &eta, &moves);
+    return moves;
+}
+
+void moving_newest_grad(moving_path *mp, vec3 g)
+{
+    moving_vertex *v = vertex_at(mp, mp->count - 1);
+    if (!v || v->kind == MOVING_FIXED || visblack(g))
+        return;
+    v->g_p = vadd(v->g_p, g);
+    touch(v);
+    window_backward(mp);
+}
+
+void moving_far_point_grad(moving_path *mp, const surface_hit *hit, vec3 d, vec3 g)
+{
+    if (!visblack(g) && mp->count)
+        ray_point_backward(mp, mp->count - 1, hit, hit->p, NULL, d, g, 1);
+}
+
+void moving_ray_point_grad(moving_path *mp, const medium *m, vec3 p, vec3 d, vec3 g)
+{
+    float eta;
+    int moves;
+    segment_lobe(mp, mp->count - 1, &eta, &moves);
+    if (moves && !visblack(g))
+        ray_point_backward(mp, mp->count - 1, NULL, p, m, d, g, 0);
 }

@@ -73,8 +73,13 @@
  * its own surface, seen from a shading point that itself moves (done: at
  * every surface vertex of a path, with the edge's, the shading point's and
  * the far surface's motion, every mesh's edges where the shading point or a
- * light moves; a shading point behind a moving Dirac chain leaves its own
- * motion out, counted in moving_dropped).
+ * light moves; the shading point moves as this window moves it, since
+ * the boundary pass's carrier walks keep one in track_only mode: a point
+ * behind a moving mirror or glass pulls its motion back through the
+ * chain). At a medium collision directions are held: the far surface
+ * slides along its ray (no far-surface term), and both sides of an edge
+ * take all the radiance they see (a light's own outline jumps by its
+ * emission there).
  *
  * Tape-free: the last MOVING_WINDOW vertices of a path are kept (constant
  * memory, 16 x ~230 bytes). A factor's gradient with respect to its
@@ -87,28 +92,31 @@
  * (15 from the camera) can lose anything (bench/README.md: the bias of
  * longer ones).
  *
- * Refused before any work (adjoint/prb.c, check_vertex_gradients_supported;
- * moving_check): a light whose emission has a hard edge while the boundary
- * term is on (a spot with beam_width equal to cutoff_angle, a projector
- * whose image is lit along its border: that edge moves over a moving
- * receiver, and no mesh edge makes it), and the media below.
+ * Refused before any work (adjoint/prb.c, check_vertex_gradients_supported):
+ * a light whose emission has a hard edge while the boundary term is on (a
+ * spot with beam_width equal to cutoff_angle, a projector whose image is
+ * lit along its border: that edge moves over a moving receiver, and no
+ * mesh edge makes it).
  *
  * Media (issue 16): a segment's transmittance through homogeneous and
  * grid media is differentiated wherever the segment ends at or leaves a
  * moving vertex (camera rays, BSDF samples between surfaces, Dirac lobes,
  * shadow rays), with the fixed interfaces the moving line crosses and a
- * grid's field sliding past it (moving.c, transmittance_factor). Not
- * differentiated, counted as unsupported when they carry weight
- * (adjoint_render then refuses the pass): a medium collision next to a
- * moving vertex (held fixed in the volume, its factor 1 / r^2 would give
- * the estimate infinite variance near the surface; a parametrisation in
- * directions at the vertex needs the boundary terms at every collision to
- * change with it), a collision on a ray a moving Dirac chain turns; moving_check
- * refuses the scenes where that is certain (a moving mesh that bounds a
- * medium with a scattering BSDF). A moving
- * `null` boundary of a medium has no path vertex on it: where it moves the
- * medium's extent along each ray, that is the boundary pass's interface
- * term (adjoint/interface.h). */
+ * grid's field sliding past it (moving.c, transmittance_factor). In
+ * scattering media a real collision is held at its distance along the ray
+ * that found it, the rays it sends hold their world direction (moving.c,
+ * "medium vertices"): collisions move with the vertex their ray left (and
+ * turn with a Dirac lobe: fog behind moving glass), a surface reached from
+ * a collision slides along that ray, its light sample too, and where a
+ * ray's end moves along it the in-scattering integral's limit moves
+ * (T sigma_s S, an independent walk). The boundary pass takes the same
+ * parametrisation at collisions (adjoint/boundary.c). Counted as
+ * unsupported when they carry weight (adjoint_render then refuses the
+ * pass): a ray that a moving Dirac chain turns out of the scene through a
+ * medium, a line through more media boundaries than line_media keeps. A
+ * moving `null` boundary of a medium has no path vertex on it: where it
+ * moves the medium's extent along each ray, that is the boundary pass's
+ * interface term (adjoint/interface.h). */
 #ifndef PBDR_ADJOINT_MOVING_H
 #define PBDR_ADJOINT_MOVING_H
 
@@ -128,6 +136,7 @@ typedef enum moving_lobe {
     LOBE_REFLECT, /* mirror reflection of wi about the shading normal */
     LOBE_REFRACT, /* refraction with tangential scale eta_ti */
     LOBE_PASS,    /* straight through: wo = -wi */
+    LOBE_FIXED,   /* its world direction held (a non-Dirac or a phase sample), from an origin that may move */
     LOBE_UNKNOWN  /* a Dirac lobe none of these: the vertex's derivatives stop there (counted) */
 } moving_lobe;
 
@@ -139,6 +148,8 @@ typedef struct moving_vertex {
     float eta;        /* LOBE_REFRACT: eta_ti */
     vec3 ray_d;       /* the direction of the ray that found it (wi = -ray_d) */
     float seg_t;      /* its distance from the vertex that ray left */
+    int wi_fixed;     /* it was reached along a held direction (LOBE_CAMERA, LOBE_FIXED): wi does not turn */
+    vec3 arrive_d;    /* a medium vertex: the direction it was last reached along (its phase function's) */
     int moves;        /* an enabled parameter moves it (or its frame) */
     float b[3];       /* barycentric coordinates on a mesh triangle */
     /* d loss / d (position, shading normal, geometric normal, dp/du, dp/dv,
@@ -176,15 +187,16 @@ typedef struct moving_path {
     rng *aux;                       /* draws the points of grid media's transmittance derivatives */
     float negligible;               /* |<A, R>| below this is rounding (PRB's subtractions) */
     int lost_moving;                /* a vertex that moves has left the window */
+    int track_only;                 /* only keep the vertices (the boundary pass's carrier walks) */
+    int limit_terms;                /* the in-scattering limit's terms (PBDR_MOVING_LIMIT=0: left out) */
+    path_counters *cnt;             /* the in-scattering walks' rays (NULL: not taken) */
     uint64_t *nonfinite;
     uint64_t dropped, unsupported;
 } moving_path;
 
-/* Refuses (PBDR_ERROR_UNSUPPORTED) vertex-position gradients where the
- * moving-geometry term would certainly meet media: a moving mesh that
- * bounds a medium, a camera inside a scattering one (volpath). A camera in
- * a medium of albedo 0 is refused only once its paths meet a moving surface
- * with weight (moving_segment_end). */
+/* Where the moving-geometry term would certainly meet what it cannot
+ * differentiate, refuses before any work (PBDR_ERROR_UNSUPPORTED): nothing
+ * at present; what is not differentiated is counted where a path meets it. */
 pbdr_status moving_check(pbdr_context *ctx, const pbdr_scene *sc, const sensor *s);
 
 /* Readies a window for the paths of scene sc (once, before moving_begin). */
@@ -202,5 +214,22 @@ void moving_emission(moving_path *mp, const emitter *e, const surface_hit *hit, 
 /* A free flight through medium m along o + s d on the current segment
  * ended at s = t (scattered: at a real collision there). */
 void moving_flight(moving_path *mp, const medium *m, vec3 o, vec3 d, float t, int scattered, vec3 A);
+
+/* For the boundary pass's carrier walks (track_only): whether the newest
+ * vertex moves; g = d loss / d (its position), pulled back through the
+ * vertices it slides behind into the meshes. */
+int moving_newest_moves(const moving_path *mp);
+/* Whether the ray of the segment being traced from it moves. */
+int moving_segment_moves(moving_path *mp);
+void moving_newest_grad(moving_path *mp, vec3 g);
+
+/* g = d loss / d (the point p in medium m on the segment being traced
+ * along d from the newest vertex, held at its distance along that ray):
+ * pulled back as the ray's origin and direction move. */
+void moving_ray_point_grad(moving_path *mp, const medium *m, vec3 p, vec3 d, vec3 g);
+
+/* The same for the surface point hit that a ray along d from the newest
+ * vertex reaches: it slides along that ray, also as its own mesh moves. */
+void moving_far_point_grad(moving_path *mp, const surface_hit *hit, vec3 d, vec3 g);
 
 #endif

@@ -638,6 +638,7 @@ static void adjoint_tile(void *user, size_t tile, int thread)
                     mv.remaining = moving_remaining;
                     mv.remaining_scatter = moving_remaining_scatter;
                     mv.aux = &ap.aux;
+                    mv.cnt = &cnt;
                     mv.user = &ap;
                     ap.mv = &mv;
                 }
@@ -829,8 +830,9 @@ pbdr_status adjoint_render(pbdr_context *ctx, pbdr_scene *sc, const adjoint_opti
     if (st == PBDR_OK && atomic_load(&job.moving_unsupported))
         st = pbdr_fail(ctx, PBDR_ERROR_UNSUPPORTED,
                        "vertex-position gradients: %llu path factors between a moving surface and a medium carried "
-                       "weight that the moving-geometry term does not differentiate yet (a medium collision next "
-                       "to a moving vertex, or on a ray that a moving mirror or glass turns)",
+                       "weight that the moving-geometry term does not differentiate yet (a ray that a moving "
+                       "mirror or glass turns out of the scene through a medium, or a line through more than 16 "
+                       "medium boundaries)",
                        (unsigned long long)atomic_load(&job.moving_unsupported));
     boundary_stats bs = {0};
     if (st == PBDR_OK && !opt->no_boundary && scene_has_vertex_grads(sc))

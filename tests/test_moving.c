@@ -464,9 +464,16 @@ TEST(moving_area_light_over_a_floor)
  * field. (A collision next to a moving vertex is refused: moving.h.) */
 
 /* A floor lit by an area light above and by a wall beside it, lifted
- * through absorbing fog (the sensor's medium, or a shape the scene adds:
- * printf arguments), against central differences. */
-static void check_floor_lifted_in_fog(const char *sensor_medium, const char *fog_shape, int seeds, const char *what)
+ * through fog (the sensor's medium, or a shape the scene adds: printf
+ * arguments), against central differences. */
+#define FLOOR_AREA_LIGHT                                                                                         \
+    "<shape type='rectangle'><transform name='to_world'><scale value='0.5'/><rotate x='1' angle='90'/>"          \
+    "  <translate value='0.3,2,0.6'/></transform><emitter type='area'><rgb name='radiance' value='12'/>"        \
+    " </emitter></shape>"
+#define FLOOR_POINT_LIGHT "<emitter type='point'><point name='position' value='0.3,2,0.6'/><rgb name='intensity' value='3'/></emitter>"
+
+static void check_floor_lifted_in(const char *sensor_medium, const char *fog_shape, const char *light, int seeds,
+                                  const char *what)
 {
     pbdr_context *ctx = test_context(0);
     char xml[4096];
@@ -482,11 +489,8 @@ static void check_floor_lifted_in_fog(const char *sensor_medium, const char *fog
              " <bsdf type='diffuse'><rgb name='reflectance' value='0.7,0.6,0.5'/></bsdf></shape>"
              "<shape type='rectangle'><transform name='to_world'><scale value='3'/><rotate y='1' angle='-90'/>"
              "  <translate value='1.2,1,0'/></transform>"
-             " <bsdf type='diffuse'><rgb name='reflectance' value='0.8'/></bsdf></shape>"
-             "<shape type='rectangle'><transform name='to_world'><scale value='0.5'/><rotate x='1' angle='90'/>"
-             "  <translate value='0.3,2,0.6'/></transform><emitter type='area'><rgb name='radiance' value='12'/>"
-             " </emitter></shape></scene>",
-             sensor_medium, fog_shape, *fog_shape ? "0.3" : "0");
+             " <bsdf type='diffuse'><rgb name='reflectance' value='0.8'/></bsdf></shape>%s</scene>",
+             sensor_medium, fog_shape, *fog_shape ? "0.3" : "0", light);
     pbdr_scene *sc = grad_load_scene(ctx, xml);
     image w = grad_mean_weighting(ctx, sc, 1, 1, 1);
     moving_check c = {.spp = 16, .seeds = seeds, .fd_spp = 64, .fd_seeds = 2 * seeds, .h = 0.02f, .boundary = 1,
@@ -501,9 +505,9 @@ static void check_floor_lifted_in_fog(const char *sensor_medium, const char *fog
  * shadow ray's and bounce's length through it changes. */
 TEST(moving_floor_lifted_in_absorbing_fog)
 {
-    check_floor_lifted_in_fog("<medium type='homogeneous'><rgb name='albedo' value='0'/>"
+    check_floor_lifted_in("<medium type='homogeneous'><rgb name='albedo' value='0'/>"
                               "<rgb name='sigma_t' value='0.4,0.6,0.8'/></medium>",
-                              "", 16, "floor lifted in absorbing fog");
+                              "", FLOOR_AREA_LIGHT, 16, "floor lifted in absorbing fog");
 }
 
 /* The floor inside a layer of fog (a null box), the camera and the light
@@ -511,12 +515,12 @@ TEST(moving_floor_lifted_in_absorbing_fog)
  * where the floor's motion moves them. */
 TEST(moving_floor_lifted_in_an_absorbing_fog_layer)
 {
-    check_floor_lifted_in_fog("",
+    check_floor_lifted_in("",
                               "<shape type='cube'><transform name='to_world'><scale value='5,0.5,5'/>"
                               "<translate y='0.5'/></transform><bsdf type='null'/>"
                               "<medium type='homogeneous' name='interior'><rgb name='albedo' value='0'/>"
                               "<rgb name='sigma_t' value='0.8,1,1.2'/></medium></shape>",
-                              16, "floor lifted in an absorbing fog layer");
+                              FLOOR_AREA_LIGHT, 16, "floor lifted in an absorbing fog layer");
 }
 
 /* The same layer holding a lumpy grid: the lines the floor's motion moves
@@ -528,25 +532,144 @@ TEST(moving_floor_lifted_in_an_absorbing_grid_layer)
     pbdr_context *ctx = test_context(0);
     grad_write_vol(ctx, "layer_lumps.vol", 6, layer_lumps);
     pbdr_context_release(ctx);
-    check_floor_lifted_in_fog("",
+    check_floor_lifted_in("",
                               "<shape type='cube'><transform name='to_world'><scale value='5,0.5,5'/>"
                               "<translate y='0.5'/></transform><bsdf type='null'/>"
                               "<medium type='heterogeneous' name='interior'><volume type='gridvolume' name='sigma_t'>"
                               "<string name='filename' value='layer_lumps.vol'/><transform name='to_world'>"
                               "<scale value='10,1,10'/><translate value='-5,0,-5'/></transform></volume>"
                               "<rgb name='albedo' value='0'/></medium></shape>",
-                              40, "floor lifted in an absorbing grid layer");
+                              FLOOR_AREA_LIGHT, 40, "floor lifted in an absorbing grid layer");
+}
+
+/* Moving surfaces in scattering media: a collision is held at its distance
+ * along its ray, a surface reached from one slides along the collision's
+ * held direction, and where a ray's end on the moving surface moves, the
+ * in-scattering integral's limit moves with it (moving.c, "medium
+ * vertices"). A textured quad inside a layer of forward-scattering fog (a
+ * null box), lit by a point light in front of the layer; `medium` is the
+ * layer's interior medium. */
+static pbdr_scene *quad_in_fog(pbdr_context *ctx, const char *medium)
+{
+    write_texture(ctx, "fog_quad.exr", 5, 4, 0.2f, 0.9f);
+    char xml[4096];
+    snprintf(xml, sizeof xml,
+             "<scene version='3.0.0'>"
+             "<integrator type='volpath'><integer name='max_depth' value='6'/></integrator>"
+             "<sensor type='perspective'><float name='fov' value='24'/>"
+             " <transform name='to_world'><lookat origin='0,0,-3' target='0,0,0' up='0,1,0'/></transform>"
+             " <film type='hdrfilm'><integer name='width' value='16'/><integer name='height' value='16'/>"
+             "  <rfilter type='box'/></film></sensor>"
+             "<shape type='cube'><transform name='to_world'><scale value='3,3,0.4'/></transform><bsdf type='null'/>"
+             "%s</shape>"
+             "<shape type='rectangle' id='quad'><transform name='to_world'><rotate y='1' angle='160'/></transform>"
+             " <bsdf type='diffuse'><texture type='bitmap' name='reflectance'>"
+             "  <string name='filename' value='fog_quad.exr'/></texture></bsdf></shape>"
+             "<emitter type='point'><point name='position' value='0.4,0.3,-0.8'/><rgb name='intensity' value='2'/>"
+             "</emitter></scene>",
+             medium);
+    return grad_load_scene(ctx, xml);
+}
+
+#define HG_FOG                                                                                              \
+    "<medium type='homogeneous' name='interior'><rgb name='albedo' value='0.9,0.8,0.7'/>"                  \
+    "<phase type='hg'><float name='g' value='0.5'/></phase><float name='sigma_t' value='1'/></medium>"
+
+TEST(moving_quad_in_scattering_fog)
+{
+    pbdr_context *ctx = test_context(0);
+    pbdr_scene *sc = quad_in_fog(ctx, HG_FOG);
+    image w = signed_weighting(ctx, sc);
+    moving_check c = {.spp = 8, .seeds = 64, .fd_spp = 8, .fd_seeds = 256, .h = 0.01f, .boundary = 1,
+                      .light_under_asan = 1};
+    motion pushed = {MOVE_TRANSLATE, v3(0.f, 0.f, 1.f)};
+    check_motion(ctx, sc, "quad in fog, sideways", "quad.vertex_positions",
+                 (motion){MOVE_TRANSLATE, v3(1.f, 0.3f, 0.f)}, &w, c, NULL);
+    grad_estimate fd;
+    grad_estimate prb = check_motion(ctx, sc, "quad in fog, pushed", "quad.vertex_positions", pushed, &w, c, &fd);
+    if (!test_sanitized()) {
+        /* Without the in-scattering limit (the fog in front of the quad
+         * grows as it recedes) the estimate is far off. */
+        setenv("PBDR_MOVING_LIMIT", "0", 1);
+        grad_estimate without = prb_motion(ctx, sc, "quad.vertex_positions", pushed, &w, c);
+        unsetenv("PBDR_MOVING_LIMIT");
+        double se = sqrt(without.sem * without.sem + fd.sem * fd.sem);
+        printf("    without the in-scattering limit: prb %g +- %.2g against fd %g (%.0f standard errors)\n",
+               without.mean, without.sem, fd.mean, fabs(without.mean - fd.mean) / se);
+        CHECK_MSG(fabs(without.mean - fd.mean) > 6.0 * se, "the limit term carries nothing: %g vs %g", without.mean,
+                  fd.mean);
+        (void)prb;
+    }
+    image_free(&w);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
+
+/* The same layer holding a lumpy scattering grid: a collision that moves
+ * with the quad slides through the grid's field (its sigma_s there, and the
+ * transmittance of the segments it ends). */
+static double fog_lumps(int x, int y, int z) { return 0.4 + 0.4 * ((x * 3 + y * 5 + z * 7) % 4); }
+
+TEST(moving_quad_in_a_scattering_grid)
+{
+    pbdr_context *ctx = test_context(0);
+    grad_write_vol(ctx, "fog_lumps.vol", 6, fog_lumps);
+    pbdr_scene *sc = quad_in_fog(ctx, "<medium type='heterogeneous' name='interior'>"
+                                      "<volume type='gridvolume' name='sigma_t'>"
+                                      "<string name='filename' value='fog_lumps.vol'/><transform name='to_world'>"
+                                      "<scale value='6,6,0.8'/><translate value='-3,-3,-0.4'/></transform></volume>"
+                                      "<rgb name='albedo' value='0.8'/></medium>");
+    image w = signed_weighting(ctx, sc);
+    moving_check c = {.spp = 8, .seeds = 64, .fd_spp = 8, .fd_seeds = 256, .h = 0.01f, .boundary = 1,
+                      .light_under_asan = 1};
+    check_motion(ctx, sc, "quad in a grid, pushed", "quad.vertex_positions",
+                 (motion){MOVE_TRANSLATE, v3(0.2f, 0.f, 1.f)}, &w, c, NULL);
+    image_free(&w);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
+
+/* A moving dielectric that bounds a scattering medium (glass holding fog):
+ * the path's vertices on it refract, the collisions behind it move with
+ * the refracted rays, and the surfaces seen from them slide. */
+TEST(moving_foggy_glass_slab)
+{
+    pbdr_context *ctx = test_context(0);
+    write_texture(ctx, "glass_fog.exr", 5, 4, 0.2f, 0.9f);
+    pbdr_scene *sc = grad_load_scene(ctx,
+        "<scene version='3.0.0'>"
+        "<integrator type='volpath'><integer name='max_depth' value='8'/></integrator>"
+        "<sensor type='perspective'><float name='fov' value='24'/>"
+        " <transform name='to_world'><lookat origin='0,0,-3' target='0,0,0' up='0,1,0'/></transform>"
+        " <film type='hdrfilm'><integer name='width' value='16'/><integer name='height' value='16'/>"
+        "  <rfilter type='box'/></film></sensor>"
+        "<shape type='cube' id='slab'><transform name='to_world'><scale value='2,2,0.4'/><rotate y='1' angle='20'/>"
+        "  <rotate x='1' angle='10'/><translate z='-1.2'/></transform>"
+        " <bsdf type='dielectric'><float name='int_ior' value='1.5'/></bsdf>"
+        " <medium type='homogeneous' name='interior'><rgb name='albedo' value='0.9,0.8,0.7'/>"
+        "  <phase type='hg'><float name='g' value='0.6'/></phase><float name='sigma_t' value='1'/></medium></shape>"
+        "<shape type='rectangle' id='quad'><transform name='to_world'><scale value='3'/><rotate y='1' angle='180'/>"
+        " </transform><bsdf type='diffuse'><texture type='bitmap' name='reflectance'>"
+        "  <string name='filename' value='glass_fog.exr'/></texture></bsdf></shape>"
+        "<emitter type='point'><point name='position' value='0.4,0.3,-0.5'/><rgb name='intensity' value='2'/></emitter>"
+        "</scene>");
+    image w = signed_weighting(ctx, sc);
+    moving_check c = {.spp = 8, .seeds = 16, .fd_spp = 8, .fd_seeds = 64, .h = 0.01f, .boundary = 1,
+                      .light_under_asan = 1};
+    check_motion(ctx, sc, "quad behind foggy glass, sideways", "quad.vertex_positions",
+                 (motion){MOVE_TRANSLATE, v3(1.f, 0.3f, 0.f)}, &w, c, NULL);
+    c.seeds = 64;
+    c.fd_seeds = 256;
+    check_motion(ctx, sc, "foggy glass slab moved", "slab.vertex_positions",
+                 (motion){MOVE_TRANSLATE, v3(0.3f, 0.2f, 1.f)}, &w, c, NULL);
+    image_free(&w);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
 }
 
 /* ------------------------------------------------------------- limits */
 
-/* What the moving-geometry term does not differentiate in media is
- * refused, never a silent wrong number. A moving mesh that bounds a medium
- * with a scattering boundary (a dielectric: its `null` counterpart is the
- * interface term's, test_boundary.c) is refused before any work; a moving
- * quad seen by a camera inside a scattering medium, or inside a scattering
- * fog box, is refused once a medium collision next to it carried weight
- * (absorbing media are differentiated: the tests above). */
+/* Refused scenes are refused before any work, never a silent wrong number. */
 static void expect_refused(const char *xml, const char *param_name, const char *message)
 {
     pbdr_context *ctx = test_context(0);
@@ -561,56 +684,6 @@ static void expect_refused(const char *xml, const char *param_name, const char *
     image_free(&w);
     pbdr_scene_release(sc);
     pbdr_context_release(ctx);
-}
-
-/* The refused scenes: a camera in clear air under a constant sky, and a
- * moving quad. */
-#define CLEAR_8X8                                                                                           \
-    "<scene version='3.0.0'><integrator type='volpath'/>"                                                   \
-    "<sensor type='perspective'><transform name='to_world'><lookat origin='0,0,-4' target='0,0,0' "        \
-    "up='0,1,0'/></transform><film type='hdrfilm'><integer name='width' value='8'/>"                       \
-    "<integer name='height' value='8'/></film></sensor><emitter type='constant'/>"
-#define MOVING_QUAD                                                                                         \
-    "<shape type='rectangle' id='quad'><transform name='to_world'><scale value='0.5'/>"                    \
-    "<rotate y='1' angle='180'/></transform></shape></scene>"
-
-#define FOG "<medium type='homogeneous' name='interior'><rgb name='albedo' value='0.8'/>" \
-            "<float name='sigma_t' value='0.7'/></medium>"
-
-static double refused_lumps(int x, int y, int z) { return 0.2 + 0.1 * ((x + 2 * y + 3 * z) % 3); }
-
-TEST(moving_media_are_refused)
-{
-    expect_refused(CLEAR_8X8
-                   "<shape type='cube' id='fogbox'><bsdf type='dielectric'/>" FOG "</shape></scene>",
-                   "fogbox.vertex_positions",
-                   "shape 'fogbox': vertex-position gradients of a mesh that bounds a medium are supported with "
-                   "a `null` BSDF only, not a 'dielectric' one");
-    expect_refused("<scene version='3.0.0'><integrator type='volpath'/>"
-                   "<sensor type='perspective'><transform name='to_world'><lookat origin='0,0,-4' "
-                   "target='0,0,0' up='0,1,0'/></transform><film type='hdrfilm'><integer name='width' value='8'/>"
-                   "<integer name='height' value='8'/></film><medium type='homogeneous'><rgb name='albedo' "
-                   "value='0.5'/><float name='sigma_t' value='0.1'/></medium></sensor>"
-                   "<emitter type='point'><point name='position' value='0,0,-3'/></emitter>"
-                   MOVING_QUAD,
-                   "quad.vertex_positions", "between a moving surface and a medium");
-    expect_refused(CLEAR_8X8
-                   "<shape type='cube'><transform name='to_world'><scale value='2'/></transform><bsdf type='null'/>"
-                   FOG "</shape>"
-                   MOVING_QUAD,
-                   "quad.vertex_positions", "between a moving surface and a medium");
-    /* a scattering grid */
-    pbdr_context *ctx = test_context(0);
-    grad_write_vol(ctx, "refused_lumps.vol", 4, refused_lumps);
-    pbdr_context_release(ctx);
-    expect_refused(CLEAR_8X8
-                   "<shape type='cube'><transform name='to_world'><scale value='2'/></transform><bsdf type='null'/>"
-                   "<medium type='heterogeneous' name='interior'><volume type='gridvolume' name='sigma_t'>"
-                   "<string name='filename' value='refused_lumps.vol'/><transform name='to_world'>"
-                   "<translate value='-0.5,-0.5,-0.5'/><scale value='4'/></transform></volume>"
-                   "<rgb name='albedo' value='0.5'/></medium></shape>"
-                   MOVING_QUAD,
-                   "quad.vertex_positions", "between a moving surface and a medium");
 }
 
 /* Between two mirrors a camera ray bounces more often than the window of
