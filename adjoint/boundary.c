@@ -128,6 +128,23 @@ static int mesh_is_planar(const shape *s)
     return off <= 1e-6f * extent;
 }
 
+static vec3 face_normal_of(const shape *s, size_t f)
+{
+    const uint32_t *t = s->indices + 3 * f;
+    const float *p0 = s->positions + 3 * (size_t)t[0], *p1 = s->positions + 3 * (size_t)t[1],
+                *p2 = s->positions + 3 * (size_t)t[2];
+    vec3 a = v3(p0[0], p0[1], p0[2]);
+    return vcross(vsub(v3(p1[0], p1[1], p1[2]), a), vsub(v3(p2[0], p2[1], p2[2]), a));
+}
+
+/* A mesh whose Dirac reflection maps the camera to one virtual camera: a
+ * planar smooth conductor or dielectric (its reflection lobe). */
+static int planar_mirror(const shape *s)
+{
+    return s->type == SHAPE_MESH && (s->bsdf->type == BSDF_CONDUCTOR || s->bsdf->type == BSDF_DIELECTRIC) &&
+           mesh_is_planar(s);
+}
+
 /* Picks an item from u, leaving out shape `skip`'s items (SIZE_MAX: none);
  * *pdf: the pick's probability. Returns SIZE_MAX when nothing is left. */
 static size_t edge_table_pick(const edge_table *t, size_t skip, float u, float *u_reuse, float *pdf)
@@ -265,6 +282,7 @@ typedef struct camera_view {
     mat4 to_camera;
     float near;
     float x0, y0, x1, y1; /* the sampled film area */
+    const shape *skip;    /* a mirror seen through: its own edges lie in its plane */
 } camera_view;
 
 /* Primary visibility: a discontinuity edge seen from the camera, clipped to
@@ -272,7 +290,7 @@ typedef struct camera_view {
 static float weigh_primary(const shape *sh, size_t k, const void *user, edge_ref *e)
 {
     const camera_view *cv = user;
-    if (!mesh_edge_is_discontinuity(sh, k, cv->s->cam_o))
+    if (sh == cv->skip || !mesh_edge_is_discontinuity(sh, k, cv->s->cam_o))
         return 0.f;
     vec3 a, b;
     mesh_edge_points(sh, k, &a, &b);
@@ -354,6 +372,9 @@ typedef struct boundary_job {
     struct delta_tables *delta_tables;
     size_t delta_table_count;
     int media_terms; /* the terms at medium collisions and interfaces (PBDR_BOUNDARY_MEDIA=0 leaves them out, for bench/) */
+    uint32_t *mirrors;   /* planar mirrors (planar_mirror), for the hard shadows seen in them */
+    size_t mirror_count;
+    const struct mirror_view *mirror; /* the mirror primary_mirror_task works on */
     int interfaces;  /* a moving null mesh bounds a medium (interface.h) */
     _Atomic uint64_t rays, nonfinite, dropped;
 } boundary_job;
@@ -462,6 +483,196 @@ static void primary_task(void *user, size_t task, int thread)
     atomic_fetch_add(&job->rays, cnt.rays + cnt.shadow_rays);
     atomic_fetch_add(&job->nonfinite, nonfinite);
     (void)thread;
+}
+
+/* Primary visibility in a planar mirror: the camera sees, through one
+ * reflection, what the camera mirrored in the mirror's plane (c') sees
+ * straight, past the plane. A virtual sensor (the real one's frame
+ * reflected) maps edges to the film as the reflected rays see them; a film
+ * point's side rays are the real camera's, which must meet the mirror first
+ * and, reflected there, pass the edge unblocked. The edge moves relative
+ * to the reflected ray (its origin s on the mirror, direction d_r): its
+ * vertices take the term as for the camera's own rays, and where the
+ * mirror moves, s and d_r take the rest (G = ((a - s) x (b - s)) . d_r:
+ * dG/ds = -(dG/da + dG/db), dG/dd_r = (a - s) x (b - s)), pulled back
+ * through the interior term's chain camera -> s (adjoint/moving.h). */
+typedef struct mirror_view {
+    const shape *mirror;
+    sensor s;             /* the virtual sensor */
+    edge_table edges;     /* by their image length as it sees them */
+    size_t samples, first, end;
+} mirror_view;
+
+static vec3 reflect_point(vec3 p, vec3 q, vec3 n) { return vsub(p, vscale(n, 2.f * vdot(n, vsub(p, q)))); }
+static vec3 reflect_vector(vec3 v, vec3 n) { return vsub(v, vscale(n, 2.f * vdot(n, v))); }
+
+/* The real camera ray at a film point meets the mirror first (past null
+ * surfaces) at *h; *dr is the reflected direction there. */
+static int mirror_hit(const pbdr_scene *sc, const shape *mirror, const camera_ray *cr, surface_hit *h, vec3 *dr,
+                      path_counters *cnt)
+{
+    vec3 o = cr->o;
+    float tmin = cr->tmin;
+    for (int pass = 0; pass < 16; pass++) {
+        cnt->rays++;
+        if (!scene_intersect(sc, o, cr->d, tmin, cr->tmax, h))
+            return 0;
+        if (sc->integrator.type == INTEGRATOR_VOLPATH && h->shape->bsdf->type == BSDF_NULL) {
+            o = surface_offset(h, cr->d);
+            tmin = 0.f;
+            continue;
+        }
+        if (h->shape != mirror || h->instance)
+            return 0;
+        *dr = reflect_vector(cr->d, h->sh.n);
+        return 1;
+    }
+    return 0;
+}
+
+static int edge_seen_in_mirror(const pbdr_scene *sc, const shape *mirror, const shape *sh, uint32_t k,
+                               const camera_ray *rp, const camera_ray *rm, path_counters *cnt)
+{
+    const camera_ray *side[2] = {rp, rm};
+    for (int i = 0; i < 2; i++) {
+        surface_hit h;
+        vec3 dr;
+        if (!mirror_hit(sc, mirror, side[i], &h, &dr, cnt))
+            continue;
+        camera_ray r = {.o = surface_offset(&h, dr), .d = dr, .tmin = 0.f, .tmax = INFINITY};
+        float t = ray_edge_t(sh, k, r.o, r.d);
+        if (!(t > 0.f))
+            continue;
+        if (!blocked_before(sc, &r, t * (1.f - 1e-3f), cnt))
+            return 1;
+    }
+    return 0;
+}
+
+static void primary_mirror_task(void *user, size_t task, int thread)
+{
+    boundary_job *job = user;
+    const mirror_view *mv = job->mirror;
+    const sensor *s = job->fa->s, *vs = &mv->s;
+    const pbdr_scene *sc = job->sc;
+    path_counters cnt = {0};
+    uint64_t nonfinite = 0, dropped = 0;
+    size_t first = mv->first + task * job->chunk, last = first + job->chunk;
+    if (last > mv->end)
+        last = mv->end;
+    float scale = (float)(mv->edges.total / (double)mv->samples) * (float)job->fa->spp;
+    int mirror_moves = mv->mirror->grad_positions != NULL;
+    moving_path chain;
+    moving_prepare(&chain, sc);
+    for (size_t i = first; i < last; i++) {
+        rng r = rng_seed(job->opt->seed ^ 0x452821e638d01377ull ^ (uint64_t)(mv->mirror - sc->shapes), (uint64_t)i);
+        float u = (float)(((double)i + (double)rng_next(&r)) / (double)mv->samples);
+        u = minf(u, 0x1.fffffep-1f);
+        size_t pick = distrib1d_sample(&mv->edges.pick, u, &u);
+        const edge_ref *e = &mv->edges.items[pick];
+        float fx = e->x0 + u * (e->x1 - e->x0), fy = e->y0 + u * (e->y1 - e->y0);
+        vec3 A = film_adjoint_at(job->fa, fx, fy);
+        if (visblack(A))
+            continue;
+        const shape *sh = &sc->shapes[e->shape];
+        vec3 a, b, d_dx, d_dy;
+        mesh_edge_points(sh, e->edge, &a, &b);
+        vec3 d = camera_film_direction(vs, fx, fy, &d_dx, &d_dy);
+        vec3 m = vcross(vsub(a, vs->cam_o), vsub(b, vs->cam_o));
+        float gx = vdot(m, d_dx), gy = vdot(m, d_dy), grad_len = hypotf(gx, gy);
+        if (!(grad_len > 0.f))
+            continue;
+        float nx = gx / grad_len * FILM_SIDE_OFFSET, ny = gy / grad_len * FILM_SIDE_OFFSET;
+        camera_ray rp = camera_generate_ray(s, fx + nx, fy + ny), rm = camera_generate_ray(s, fx - nx, fy - ny);
+        if (!edge_seen_in_mirror(sc, mv->mirror, sh, e->edge, &rp, &rm, &cnt))
+            continue;
+        rng r2 = r;
+        vec3 hp = path_trace_in(sc, s->medium, rp.o, rp.d, rp.tmin, rp.tmax, &r, &cnt, NULL);
+        vec3 hm = path_trace_in(sc, s->medium, rm.o, rm.d, rm.tmin, rm.tmax, &r2, &cnt, NULL);
+        float w = vdot(A, vsub(hp, hm)) * scale / grad_len;
+        if (!isfinite(w)) {
+            nonfinite++;
+            continue;
+        }
+        if (w == 0.f)
+            continue;
+        if (sh->grad_positions)
+            scatter_edge(sh, e->edge, vs->cam_o, d, w, &nonfinite);
+        if (!mirror_moves)
+            continue;
+        /* the reflected ray at the film point itself, as the mirror moves it */
+        camera_ray cr = camera_generate_ray(s, fx, fy);
+        surface_hit h;
+        vec3 dr;
+        if (!mirror_hit(sc, mv->mirror, &cr, &h, &dr, &cnt))
+            continue;
+        vec3 pa = vsub(a, h.p), pb = vsub(b, h.p);
+        vec3 g_a = vscale(vcross(pb, dr), w), g_b = vscale(vcross(dr, pa), w);
+        vec3 g_s = vneg(vadd(g_a, g_b)), g_d = vscale(vcross(pa, pb), w);
+        moving_begin(&chain, cr.o, 0.f, &nonfinite);
+        chain.track_only = 1;
+        path_state ps = path_state_camera(NULL, cr.o, cr.d, 0.f, INFINITY);
+        moving_segment_end(&chain, &h, &ps, v3s(0.f));
+        moving_newest_grad(&chain, vsub(g_s, g_d));
+        vec3 wi_l = frame_to_local(&h.sh, vneg(cr.d));
+        bsdf_sample bs = {.wo = frame_to_local(&h.sh, dr), .delta = 1, .eta = 1.f};
+        moving_sampled(&chain, mv->mirror->bsdf, wi_l, &bs);
+        moving_ray_point_grad(&chain, NULL, vadd(h.p, dr), dr, g_d);
+        dropped += chain.dropped;
+    }
+    atomic_fetch_add(&job->rays, cnt.rays + cnt.shadow_rays);
+    atomic_fetch_add(&job->nonfinite, nonfinite);
+    atomic_fetch_add(&job->dropped, dropped);
+    (void)thread;
+}
+
+/* The mirrored primary terms: per planar mirror, the edges its virtual
+ * camera sees (the moving meshes', or every mesh's when the mirror moves),
+ * as many samples as the camera's own term takes. */
+static pbdr_status primary_mirrors(pbdr_context *ctx, boundary_job *job, size_t samples, int first, int count,
+                                   size_t *samples_out)
+{
+    const pbdr_scene *sc = job->sc;
+    const film_adjoint *fa = job->fa;
+    pbdr_status st = PBDR_OK;
+    for (size_t i = 0; i < job->mirror_count && st == PBDR_OK; i++) {
+        mirror_view mv;
+        memset(&mv, 0, sizeof mv);
+        mv.mirror = &sc->shapes[job->mirrors[i]];
+        const float *p0 = mv.mirror->positions;
+        vec3 q = v3(p0[0], p0[1], p0[2]), n = vnormalize(face_normal_of(mv.mirror, 0));
+        mv.s = *fa->s;
+        /* x -> x - 2 n (n . (x - q)) applied after to_world */
+        mat4 refl = mat4_identity();
+        for (int r = 0; r < 3; r++) {
+            for (int c = 0; c < 3; c++)
+                refl.m[4 * r + c] -= 2.0 * vcomp(n, r) * vcomp(n, c);
+            refl.m[4 * r + 3] = 2.0 * vdot(n, q) * vcomp(n, r);
+        }
+        mv.s.to_world = mat4_mul(&refl, &fa->s->to_world);
+        mv.s.cam_o = reflect_point(fa->s->cam_o, q, n);
+        mv.s.cam_x = reflect_vector(fa->s->cam_x, n);
+        mv.s.cam_y = reflect_vector(fa->s->cam_y, n);
+        mv.s.cam_z = reflect_vector(fa->s->cam_z, n);
+        camera_view cv = {.s = &mv.s, .near = maxf(fa->s->near_clip, 1e-6f), .skip = mv.mirror};
+        if (!mat4_inverse(&mv.s.to_world, &cv.to_camera))
+            continue;
+        cv.x0 = (float)fa->lay.sample_x0, cv.y0 = (float)fa->lay.sample_y0;
+        cv.x1 = cv.x0 + (float)fa->lay.sample_w, cv.y1 = cv.y0 + (float)fa->lay.sample_h;
+        st = edge_table_build(ctx, sc, weigh_primary, &cv, mv.mirror->grad_positions ? EDGES_ALL : EDGES_MOVING,
+                              &mv.edges);
+        if (st == PBDR_OK && mv.edges.count) {
+            mv.samples = samples;
+            mv.first = samples * (size_t)first / (size_t)fa->spp;
+            mv.end = samples * (size_t)(first + count) / (size_t)fa->spp;
+            job->mirror = &mv;
+            size_t nn = mv.end - mv.first;
+            st = parallel_for(ctx, ctx->threads, (nn + job->chunk - 1) / job->chunk, primary_mirror_task, job);
+            *samples_out += nn;
+        }
+        edge_table_free(&mv.edges);
+    }
+    return st;
 }
 
 /* The radiance arriving at x from direction w along the ray from o (x
@@ -607,6 +818,8 @@ typedef struct shadow_walk {
     int crossings;       /* crossings of moving medium interfaces so far (each has its own generator) */
     int depth_at_sample; /* the walk's depth after its last BSDF sample */
     int camera_chain;    /* every scattering so far was a Dirac lobe: the next vertex is seen via the camera */
+    int chain_lobes;     /* Dirac lobes in that chain so far */
+    int chain_mirrored;  /* it is one reflection off a planar mirror (delta_shadow_task sees through it) */
     moving_path mv;      /* the walk's vertices as the interior term moves them (adjoint/moving.h) */
     path_counters *cnt;
     uint64_t nonfinite, dropped;
@@ -940,7 +1153,8 @@ static void shadow_segment_end(void *user, const surface_hit *hit, const path_st
     const bsdf *b = hit->shape->bsdf;
     int max_depth = sw->job->sc->integrator.max_depth;
     if (sw->camera_chain && st->depth > 0 && sw->job->delta_table_count && b->type != BSDF_NULL &&
-        bsdf_is_smooth(b) && (max_depth < 0 || st->depth + 1 < max_depth))
+        bsdf_is_smooth(b) && (max_depth < 0 || st->depth + 1 < max_depth) &&
+        !(sw->chain_lobes == 1 && sw->chain_mirrored))
         sw->dropped++;
     sw->vertices++;
 }
@@ -1130,12 +1344,16 @@ static void shadow_bsdf_sampled(void *user, const bsdf *b, const surface_hit *hi
                                 const path_state *next)
 {
     shadow_walk *sw = user;
-    (void)hit;
     moving_sampled(&sw->mv, b, wi, bs);
     if (bs->delta == BSDF_SAMPLE_NULL)
         return; /* straight through: the ray and what slides along it stay */
-    if (!bs->delta)
+    if (!bs->delta) {
         sw->camera_chain = 0;
+    } else if (sw->camera_chain) {
+        sw->chain_lobes++;
+        sw->chain_mirrored = !hit->instance && planar_mirror(hit->shape) &&
+                             vdot(bs->wo, v3(-wi.x, -wi.y, wi.z)) > 1.f - 1e-5f;
+    }
     sw->depth_at_sample = next->depth;
 }
 
@@ -1170,6 +1388,7 @@ static void shadow_task(void *user, size_t tile, int thread)
                 walk.pixel = pixel;
                 walk.sample = (uint64_t)k;
                 walk.camera_chain = 1;
+                walk.chain_lobes = walk.chain_mirrored = 0;
                 moving_begin(&walk.mv, cr.o, 0.f, &walk.nonfinite);
                 walk.mv.track_only = 1;
                 medium_events mev = {.user = &walk, .flight = shadow_flight};
@@ -1251,6 +1470,83 @@ static float weigh_delta(const shape *sh, size_t k, const void *user, edge_ref *
     return vlen(vsub(b, a));
 }
 
+/* How the camera sees a receiver point x: straight (mirror NULL), or
+ * through one reflection off a planar mirror, as if from the camera
+ * mirrored in its plane. The film position, the direction wc from x
+ * towards what sees it, the unfolded distance D, the ray's cosine to the
+ * optical axis, the mirror's reflection coefficient R and the media's
+ * transmittance on the way (0: not seen). */
+typedef struct film_view {
+    float fx, fy, cos_t, D;
+    vec3 wc, R, T;
+    surface_hit mh;   /* the mirror's point */
+    vec3 wi_l, wo_l;  /* the reflection there, in its shading frame (towards the camera, towards x) */
+} film_view;
+
+static int film_view_find(const boundary_job *job, const surface_hit *x, const shape *mirror, film_view *fv, rng *r,
+                          path_counters *cnt)
+{
+    const sensor *s = job->fa->s;
+    const pbdr_scene *sc = job->sc;
+    vec3 c = s->cam_o;
+    fv->R = v3s(1.f);
+    if (!mirror) {
+        vec3 lc = mat4_point(&job->to_camera, x->p);
+        if (!(lc.z > s->near_clip) || !(lc.z < s->far_clip))
+            return 0;
+        camera_local_to_film(s, lc, &fv->fx, &fv->fy);
+        vec3 to_cam = vsub(c, x->p);
+        fv->D = vlen(to_cam);
+        fv->wc = vscale(to_cam, 1.f / fv->D);
+        fv->cos_t = lc.z / vlen(lc);
+        vec3 xo = surface_offset(x, fv->wc);
+        fv->T = path_transmittance(sc, s->medium, xo, fv->wc, vlen(vsub(c, xo)), r, cnt);
+        return !visblack(fv->T);
+    }
+    const float *p0 = mirror->positions;
+    vec3 q = v3(p0[0], p0[1], p0[2]), n = vnormalize(face_normal_of(mirror, 0));
+    float hc = vdot(n, vsub(c, q)), hx = vdot(n, vsub(x->p, q));
+    if (!(hc * hx > 0.f) || !visfinite(n))
+        return 0; /* x and the camera on opposite sides of the mirror's plane */
+    vec3 to = vsub(vsub(c, vscale(n, 2.f * hc)), x->p);
+    fv->D = vlen(to);
+    fv->wc = vscale(to, 1.f / fv->D);
+    /* from x towards the mirrored camera: the mirror must be met first (past null surfaces) */
+    vec3 o = surface_offset(x, fv->wc);
+    surface_hit *h = &fv->mh;
+    int found = 0;
+    for (int pass = 0; pass < 16; pass++) {
+        cnt->rays++;
+        if (!scene_intersect(sc, o, fv->wc, 0.f, INFINITY, h))
+            break;
+        if (sc->integrator.type == INTEGRATOR_VOLPATH && h->shape->bsdf->type == BSDF_NULL) {
+            o = surface_offset(h, fv->wc);
+            continue;
+        }
+        found = h->shape == mirror && !h->instance;
+        break;
+    }
+    if (!found)
+        return 0;
+    vec3 lc = mat4_point(&job->to_camera, h->p);
+    if (!(lc.z > s->near_clip) || !(lc.z < s->far_clip))
+        return 0;
+    camera_local_to_film(s, lc, &fv->fx, &fv->fy);
+    fv->cos_t = lc.z / vlen(lc);
+    vec3 wcam = vnormalize(vsub(c, h->p));
+    fv->wi_l = frame_to_local(&h->sh, wcam);
+    fv->wo_l = frame_to_local(&h->sh, vneg(fv->wc));
+    bsdf_sample bs = {.wo = fv->wo_l, .delta = 1, .eta = 1.f};
+    fv->R = bsdf_sample_value(mirror->bsdf, h, fv->wi_l, &bs);
+    if (visblack(fv->R) || !visfinite(fv->R))
+        return 0;
+    vec3 xo = surface_offset(x, fv->wc), ho = surface_offset(h, wcam);
+    fv->T = path_transmittance(sc, s->medium, xo, fv->wc, vlen(vsub(h->p, xo)) * (1.f - 1e-4f), r, cnt);
+    if (!visblack(fv->T))
+        fv->T = vmul(fv->T, path_transmittance(sc, s->medium, ho, wcam, vlen(vsub(c, ho)), r, cnt));
+    return !visblack(fv->T);
+}
+
 static void delta_shadow_task(void *user, size_t task, int thread)
 {
     boundary_job *job = user;
@@ -1260,11 +1556,13 @@ static void delta_shadow_task(void *user, size_t task, int thread)
     const pbdr_scene *sc = job->sc;
     const film_layout *lay = &job->fa->lay;
     path_counters cnt = {0};
-    uint64_t nonfinite = 0;
+    uint64_t nonfinite = 0, dropped = 0;
     const float k = (float)s->width / (2.f * s->tan_half_x); /* pixels per unit of the image plane */
     size_t first = dl->first + task * job->chunk, last = first + job->chunk;
     if (last > dl->end)
         last = dl->end;
+    moving_path mv; /* the chain camera -> mirror -> x, for the motion of x behind a mirror */
+    moving_prepare(&mv, sc);
     for (size_t i = first; i < last; i++) {
         rng r = rng_seed(dl->seed, (uint64_t)i);
         float u = (float)(((double)i + (double)rng_next(&r)) / (double)dl->samples); /* stratified, as primary */
@@ -1277,66 +1575,80 @@ static void delta_shadow_task(void *user, size_t task, int thread)
             continue;
         const surface_hit x = op.x;
         const bsdf *bx = x.shape->bsdf;
-        vec3 rd = op.rd, m = op.m, e = op.e, Pl = op.Pl, T = op.T;
+        vec3 rd = op.rd, m = op.m, e = op.e, Pl = op.Pl;
         int side = op.side, positional = l->type != EMITTER_DIRECTIONAL;
         float dist_lp = op.dist_lp;
-        vec3 lc = mat4_point(&job->to_camera, x.p);
-        if (!(lc.z > s->near_clip) || !(lc.z < s->far_clip))
-            continue;
-        float fx, fy;
-        camera_local_to_film(s, lc, &fx, &fy);
-        if (!(fx >= (float)lay->sample_x0 && fx < (float)(lay->sample_x0 + lay->sample_w) &&
-              fy >= (float)lay->sample_y0 && fy < (float)(lay->sample_y0 + lay->sample_h)))
-            continue;
-        vec3 A = film_adjoint_at(job->fa, fx, fy);
-        if (visblack(A))
-            continue;
-        vec3 to_cam = vsub(s->cam_o, x.p);
-        float dc = vlen(to_cam);
-        vec3 wc = vscale(to_cam, 1.f / dc), wl = vneg(rd);
-        vec3 f = bsdf_eval(bx, &x, frame_to_local(&x.sh, wc), frame_to_local(&x.sh, wl));
-        if (visblack(f))
-            continue;
         /* what the light sends to x (a point light's intensity / dist^2, a
          * spot's falloff, a projector's image) */
         emitter_sample ls;
         if (!emitter_sample_delta(l, x.p, &ls))
             continue;
         float dist_xl = positional ? ls.dist : 1.f;
-        vec3 Le = vscale(ls.weight, l->select_pdf);
-        /* The camera must see x; media between x and the edge. */
-        vec3 xo = surface_offset(&x, wc);
-        T = vmul(T, path_transmittance(sc, s->medium, xo, wc, vlen(vsub(s->cam_o, xo)), &r, &cnt));
-        if (!visblack(T) && s->medium)
-            T = vmul(T, path_transmittance(sc, s->medium, Pl, rd, x.t, &r, &cnt));
-        float AD = vdot(A, vmul(vmul(f, Le), T));
-        if (AD == 0.f)
-            continue;
+        vec3 Le = vscale(ls.weight, l->select_pdf), wl = vneg(rd);
         vec3 n = x.ng;
         float rn = vdot(rd, n), mn = vdot(m, n), mt = sqrtf(maxf(0.f, 1.f - mn * mn));
-        float cos_t = lc.z / vlen(lc);
         if (!(fabsf(rn) > 1e-6f) || !(mt > 1e-6f))
             continue; /* the light grazes the receiver, or the outline runs along the light's rays */
         float lambda = positional ? dist_xl / dist_lp : 1.f;
         float dxds = lambda * vlen(vsub(e, vscale(rd, vdot(e, n) / rn)));
-        float J = k * k * fabsf(vdot(n, wc)) / (cos_t * cos_t * cos_t * dc * dc);
-        float w = (float)job->fa->spp * AD * (float)side * J * lambda * dxds /
-                  (mt * dl->edges.pick.pmf[pick] * (float)dl->samples);
-        if (!isfinite(w)) {
-            nonfinite++;
+        /* media between the edge and x */
+        vec3 T = op.T;
+        if (s->medium)
+            T = vmul(T, path_transmittance(sc, s->medium, Pl, rd, x.t, &r, &cnt));
+        if (visblack(T))
             continue;
+        /* Seen by the camera, and in each planar mirror. */
+        for (size_t v = 0; v <= job->mirror_count; v++) {
+            const shape *mirror = v ? &sc->shapes[job->mirrors[v - 1]] : NULL;
+            if (mirror == x.shape)
+                continue;
+            film_view fv;
+            if (!film_view_find(job, &x, mirror, &fv, &r, &cnt))
+                continue;
+            if (!(fv.fx >= (float)lay->sample_x0 && fv.fx < (float)(lay->sample_x0 + lay->sample_w) &&
+                  fv.fy >= (float)lay->sample_y0 && fv.fy < (float)(lay->sample_y0 + lay->sample_h)))
+                continue;
+            vec3 A = film_adjoint_at(job->fa, fv.fx, fv.fy);
+            if (visblack(A))
+                continue;
+            vec3 f = bsdf_eval(bx, &x, frame_to_local(&x.sh, fv.wc), frame_to_local(&x.sh, wl));
+            float AD = vdot(A, vmul(vmul(vmul(f, Le), vmul(T, fv.T)), fv.R));
+            if (AD == 0.f)
+                continue;
+            float J = k * k * fabsf(vdot(n, fv.wc)) / (fv.cos_t * fv.cos_t * fv.cos_t * fv.D * fv.D);
+            float w = (float)job->fa->spp * AD * (float)side * J * lambda * dxds /
+                      (mt * dl->edges.pick.pmf[pick] * (float)dl->samples);
+            if (!isfinite(w)) {
+                nonfinite++;
+                continue;
+            }
+            if (sh->grad_positions)
+                scatter_edge_vertices(sh, er->edge, vscale(m, w * (1.f - u)), vscale(m, w * u), &nonfinite);
+            /* A moving receiver: x slides along the ray that sees it, and the
+             * plane through the light and the edge stays, so x crossing it by
+             * m . dx is the plane moving by -m . dx there (the edge's motion
+             * moves it by lambda m . dP). Behind a mirror x moves with the
+             * mirror too: the interior term's chain pulls that back. */
+            if (!mirror) {
+                if (hit_moves(&x))
+                    scatter_mesh_point_sliding(&x, vscale(fv.wc, -1.f), vscale(m, -w / lambda), &nonfinite);
+            } else if (hit_moves(&x) || hit_moves(&fv.mh)) {
+                moving_begin(&mv, s->cam_o, 0.f, &nonfinite);
+                mv.track_only = 1;
+                path_state ps = path_state_camera(NULL, s->cam_o, vnormalize(vsub(fv.mh.p, s->cam_o)), 0.f, INFINITY);
+                moving_segment_end(&mv, &fv.mh, &ps, v3s(0.f));
+                bsdf_sample bs = {.wo = fv.wo_l, .delta = 1, .eta = 1.f};
+                moving_sampled(&mv, mirror->bsdf, fv.wi_l, &bs);
+                ps.d = vneg(fv.wc);
+                moving_segment_end(&mv, &x, &ps, v3s(0.f));
+                moving_newest_grad(&mv, vscale(m, -w / lambda));
+                dropped += mv.dropped;
+            }
         }
-        if (sh->grad_positions)
-            scatter_edge_vertices(sh, er->edge, vscale(m, w * (1.f - u)), vscale(m, w * u), &nonfinite);
-        /* A moving receiver: x slides along the camera's ray, and the plane
-         * through the light and the edge stays, so x crossing it by m . dx
-         * is the plane moving by -m . dx there (the edge's motion moves it
-         * by lambda m . dP). */
-        if (hit_moves(&x))
-            scatter_mesh_point_sliding(&x, vscale(wc, -1.f), vscale(m, -w / lambda), &nonfinite);
     }
     atomic_fetch_add(&job->rays, cnt.rays + cnt.shadow_rays);
     atomic_fetch_add(&job->nonfinite, nonfinite);
+    atomic_fetch_add(&job->dropped, dropped);
     (void)thread;
 }
 
@@ -1362,6 +1674,11 @@ static pbdr_status delta_shadows(pbdr_context *ctx, boundary_job *job, int spp, 
     if (!mat4_inverse(&fa->s->to_world, &job->to_camera))
         return pbdr_fail(ctx, PBDR_ERROR_INVALID_ARGUMENT, "sensor '%s': singular to_world", fa->s->id);
     pbdr_status st = PBDR_OK;
+    /* The planar mirrors: a hard shadow seen in one needs max_depth to let
+     * the light reach the camera past one more vertex. */
+    size_t mirrors = job->mirror_count;
+    if (max_depth >= 0 && max_depth < 3)
+        job->mirror_count = 0;
     for (size_t j = 0; j < sc->emitter_count && st == PBDR_OK; j++) {
         const emitter *l = sc->emitters[j];
         if (!is_delta_light(l))
@@ -1384,6 +1701,7 @@ static pbdr_status delta_shadows(pbdr_context *ctx, boundary_job *job, int spp, 
             edge_table_free(&dl.edges);
         }
     }
+    job->mirror_count = mirrors;
     return st;
 }
 
@@ -1404,6 +1722,7 @@ pbdr_status boundary_render(pbdr_context *ctx, const pbdr_scene *sc, const adjoi
     job.sc = sc;
     job.opt = opt;
     job.fa = fa;
+    job.chunk = 4096;
     int spp = opt->boundary_spp > 0 ? opt->boundary_spp : fa->spp;
     if ((st = primary_table(ctx, sc, fa, &job.primary)) == PBDR_OK && job.primary.count) {
         job.primary_samples = (size_t)spp * (size_t)fa->lay.sample_w * (size_t)fa->lay.sample_h;
@@ -1424,6 +1743,22 @@ pbdr_status boundary_render(pbdr_context *ctx, const pbdr_scene *sc, const adjoi
             fixed_meshes = 1;
             st = mesh_edges_ensure(ctx, &((pbdr_scene *)sc)->shapes[i]);
         }
+    }
+    /* Planar mirrors: what the camera sees in them (primary_mirrors), and
+     * the hard shadows seen there (delta_shadows). */
+    if (st == PBDR_OK && (sc->integrator.max_depth < 0 || sc->integrator.max_depth >= 2) &&
+        sc->integrator.type != INTEGRATOR_DIRECT) {
+        for (size_t i = 0; i < sc->shape_count; i++)
+            job.mirror_count += planar_mirror(&sc->shapes[i]) && sc->shapes[i].face_count;
+        if (job.mirror_count && !(job.mirrors = malloc(job.mirror_count * sizeof *job.mirrors)))
+            st = pbdr_fail(ctx, PBDR_ERROR_OUT_OF_MEMORY, "boundary: out of memory");
+        job.mirror_count = 0;
+        for (size_t i = 0; i < sc->shape_count && st == PBDR_OK; i++)
+            if (planar_mirror(&sc->shapes[i]) && sc->shapes[i].face_count)
+                job.mirrors[job.mirror_count++] = (uint32_t)i;
+        if (st == PBDR_OK && job.mirror_count)
+            st = primary_mirrors(ctx, &job, (size_t)spp * (size_t)fa->lay.sample_w * (size_t)fa->lay.sample_h, first,
+                                 count, &stats->primary_samples);
     }
     if (st == PBDR_OK)
         st = shadow_table(ctx, sc, 0, &job.shadow);
@@ -1486,6 +1821,7 @@ pbdr_status boundary_render(pbdr_context *ctx, const pbdr_scene *sc, const adjoi
         edge_table_free(&job.delta_tables[j].fixed);
     }
     free(job.delta_tables);
+    free(job.mirrors);
     clock_gettime(CLOCK_MONOTONIC, &t1);
     stats->seconds = (double)(t1.tv_sec - t0.tv_sec) + 1e-9 * (double)(t1.tv_nsec - t0.tv_nsec);
     stats->rays = atomic_load(&job.rays);

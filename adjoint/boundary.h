@@ -16,9 +16,12 @@ typedef struct boundary_stats {
     uint64_t dropped;    /* shadow terms' shading-point motion behind a moving Dirac chain, left out */
 } boundary_stats;
 
-/* Adds the primary-visibility and shadow boundary terms (at every surface
- * vertex of a path; the shadows of point and directional lights at the
- * camera's first surface) into
+/* Adds the primary-visibility terms (the camera's, and the camera's
+ * mirrored in each planar mirror) and the shadow terms (at every surface
+ * vertex and medium collision of a path; the hard shadows of point-like
+ * and directional lights where the camera sees them, straight or in a
+ * planar mirror, and where path vertices and collisions connect to them)
+ * into
  * the gradients of every mesh whose vertex_positions gradient is enabled.
  * fa: the interior pass's film adjoint (its weight sums normalise both).
  * [first, first + count) of the interior pass's fa->spp samples: the same

@@ -451,7 +451,7 @@ static vec3 disk_point_backward(const moving_vertex *v)
 static void slide_back(moving_path *mp, moving_vertex *v, int origin, int with_mesh)
 {
     moving_vertex *o = vertex_at(mp, origin);
-    if (v->m) {
+    if (v->m || !v->hit.shape) {
         /* a medium point held at its distance along the ray: dx = do + t dd */
         vec3 gx = v->g_p, d = v->ray_d;
         if (v->lobe == LOBE_CAMERA || visblack(gx))

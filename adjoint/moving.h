@@ -66,8 +66,10 @@
  * noisy where texels are large on screen).
  *
  * The boundary terms (adjoint/boundary.c) must integrate over the same
- * coordinates: over the film for the camera vertex (primary visibility, and
- * through Dirac chains from it: not yet done); over the attached far
+ * coordinates: over the film for the camera vertex (primary visibility,
+ * and through one reflection off a planar mirror, as the mirrored camera
+ * sees it; through other Dirac chains from it, glass or curved mirrors:
+ * not yet done, and not counted); over the attached far
  * surface for a BSDF or light sample, i.e. across an edge the side that is
  * the edge's own faces carries nothing and the far side moves relative to
  * its own surface, seen from a shading point that itself moves (done: at

@@ -802,6 +802,36 @@ TEST(boundary_shadow_and_shaft_seen_through_scattering_fog)
                              "shadow and shaft through scattering fog");
 }
 
+/* The unseen blocker under a point light with the camera in a scattering
+ * fog: its hard shadow on the floor is seen directly (the film's term, the
+ * fog's transmittance on the way) and from every collision in the fog (the
+ * connection from the collision to the outline point, the phase function
+ * in place of the BSDF), and its shaft crosses the camera rays. (The
+ * collisions' part is 8 % of the derivative here: 20.6 +- 0.16 without it
+ * against finite differences of 21.8 +- 0.25.) */
+TEST(boundary_hard_shadow_seen_through_scattering_fog)
+{
+    pbdr_context *ctx = test_context(0);
+    char *text = delta_shadow_scene(point_light);
+    text = replace_once(text, "<integrator type='path'>", "<integrator type='volpath'>");
+    text = replace_once(text, "  <rfilter type='box'/></film>",
+                        "  <rfilter type='box'/></film><medium type='homogeneous'><rgb name='albedo' value='0.8'/>"
+                        "<float name='sigma_t' value='0.25'/></medium>");
+    text = replace_once(text, "<integer name='width' value='40'/><integer name='height' value='32'/>",
+                        "<integer name='width' value='20'/><integer name='height' value='16'/>");
+    pbdr_scene *sc = grad_load_scene(ctx, text);
+    free(text);
+    check_unseen(ctx, sc, "blocker.vertex_positions");
+    image w = smooth_weighting(ctx, sc);
+    check_motion_bounded(ctx, sc, "blocker.vertex_positions", MOVE_TRANSLATE, &w,
+                         (bounded_check){.spp = 4, .boundary_spp = 64, .seeds = 32, .fd_spp = 512, .fd_seeds = 8,
+                                         .h = 0.05f, .off_seeds = 2, .off_missing = 0.9},
+                         "hard shadow through scattering fog");
+    image_free(&w);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
+
 /* 1 on the film's pixels [x0, x1) x [y0, y1) (c on channel c: 1, 0.8, 0.5), 0 elsewhere. */
 static image region_weighting(pbdr_context *ctx, const pbdr_scene *sc, int x0, int y0, int x1, int y1)
 {
@@ -1200,38 +1230,96 @@ TEST(boundary_grid_fog_cube_translated)
                     "grid fog cube translated");
 }
 
-/* A point light's hard shadow seen only in the mirror: no boundary term
- * samples it yet (the film's maps the camera's own first surface, the
- * connection needs a non-Dirac vertex before), so the pass says so in
- * moving_dropped; the area light's soft shadow in the same mirror is
- * sampled and counts nothing. */
-TEST(boundary_hard_shadow_seen_only_in_a_mirror_is_counted)
+/* A point light's hard shadow seen only in a planar mirror: the outline
+ * point's receiver is seen from the camera mirrored in the mirror's plane
+ * (delta_shadow_task), against finite differences (steps of 0.01: at 0.05
+ * the shadow's motion over the small mirror is visibly nonlinear), for the
+ * blocker and for the mirror itself moving (the receiver then slides
+ * behind it, and the mirror's own outline moves on the film); with
+ * glass in front of the mirror the shadow is seen through refraction too,
+ * which no term samples yet: counted in moving_dropped, while the area
+ * light's soft shadow in the same mirror counts nothing. */
+static const char *mirror_shadow_scene =
+    "<scene version='3.0.0'>"
+    "<integrator type='path'><integer name='max_depth' value='3'/></integrator>"
+    "<sensor type='perspective'><float name='fov' value='20'/>"
+    " <transform name='to_world'><lookat origin='0,1.2,-1.2' target='0,0,0' up='0,1,0'/></transform>"
+    " <film type='hdrfilm'><integer name='width' value='%d'/><integer name='height' value='%d'/></film></sensor>"
+    "<shape type='rectangle' id='mirror'>"
+    " <transform name='to_world'><scale x='0.9' y='1.0'/><rotate x='1' angle='-90'/><translate value='0,0,0.05'/>"
+    " </transform><bsdf type='conductor'/></shape>"
+    "<shape type='rectangle' id='ceiling'>"
+    " <transform name='to_world'><scale value='3'/><rotate x='1' angle='90'/><translate value='0,2,2'/></transform>"
+    " <bsdf type='diffuse'><rgb name='reflectance' value='0.7'/></bsdf></shape>"
+    "%s"
+    "<shape type='cube' id='blocker'>"
+    " <transform name='to_world'><scale value='0.15'/><translate value='1.2,1.1,2.2'/></transform>"
+    " <bsdf type='diffuse'><rgb name='reflectance' value='0'/></bsdf></shape>"
+    "</scene>";
+
+TEST(boundary_hard_shadow_seen_only_in_a_mirror)
 {
-    static const char *scene =
-        "<scene version='3.0.0'>"
-        "<integrator type='path'><integer name='max_depth' value='3'/></integrator>"
-        "<sensor type='perspective'><float name='fov' value='20'/>"
-        " <transform name='to_world'><lookat origin='0,1.2,-1.2' target='0,0,0' up='0,1,0'/></transform>"
-        " <film type='hdrfilm'><integer name='width' value='8'/><integer name='height' value='6'/></film></sensor>"
-        "<shape type='rectangle' id='mirror'>"
-        " <transform name='to_world'><scale x='0.9' y='1.0'/><rotate x='1' angle='-90'/><translate value='0,0,0.05'/>"
-        " </transform><bsdf type='conductor'/></shape>"
-        "<shape type='rectangle' id='ceiling'>"
-        " <transform name='to_world'><scale value='3'/><rotate x='1' angle='90'/><translate value='0,2,2'/></transform>"
-        " <bsdf type='diffuse'><rgb name='reflectance' value='0.7'/></bsdf></shape>"
-        "%s"
-        "<shape type='cube' id='blocker'>"
-        " <transform name='to_world'><scale value='0.15'/><translate value='1.2,1.1,2.2'/></transform>"
-        " <bsdf type='diffuse'><rgb name='reflectance' value='0'/></bsdf></shape>"
-        "</scene>";
+    pbdr_context *ctx = test_context(0);
+    char xml[4096];
+    snprintf(xml, sizeof xml, mirror_shadow_scene, 24, 18,
+             "<emitter type='point'><point name='position' value='2,0.3,2.2'/><rgb name='intensity' value='3'/></emitter>");
+    pbdr_scene *sc = grad_load_scene(ctx, xml);
+    check_unseen(ctx, sc, "blocker.vertex_positions");
+    image w = smooth_weighting(ctx, sc);
+    check_motion_bounded(ctx, sc, "blocker.vertex_positions", MOVE_TRANSLATE, &w,
+                         (bounded_check){.spp = 4, .boundary_spp = 64, .seeds = 16, .fd_spp = 256, .fd_seeds = 8,
+                                         .h = 0.01f, .off_seeds = 2, .off_missing = 0.9},
+                         "hard shadow in a mirror, blocker moved");
+    check_motion_bounded(ctx, sc, "mirror.vertex_positions", MOVE_TRANSLATE, &w,
+                         (bounded_check){.spp = 4, .boundary_spp = 64, .seeds = 16, .fd_spp = 256, .fd_seeds = 32,
+                                         .h = 0.01f, .off_seeds = 2, .off_missing = 0.9},
+                         "hard shadow in a mirror, mirror moved");
+    image_free(&w);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
+
+/* A lit cube seen only in the mirror: its silhouette there moves on the
+ * film as it moves (the mirrored camera's primary term), and so does the
+ * hard shadow it casts on the ceiling behind it; the interior term (its
+ * shading, through the mirror) carries 60 %. With a cube half this size
+ * the boundary terms carry all of it, the mirrored primary term three
+ * quarters (-11.3 of -14.8). */
+TEST(boundary_cube_seen_only_in_a_mirror)
+{
+    pbdr_context *ctx = test_context(0);
+    char xml[4096];
+    snprintf(xml, sizeof xml, mirror_shadow_scene, 24, 18,
+             "<emitter type='point'><point name='position' value='0.8,0.6,1.0'/><rgb name='intensity' value='3'/></emitter>"
+             "<shape type='cube' id='cube'><transform name='to_world'><scale value='0.3'/><rotate y='1' angle='25'/>"
+             "<translate value='0.1,1.4,1.5'/></transform><bsdf type='diffuse'><rgb name='reflectance' value='0.8'/>"
+             "</bsdf></shape>");
+    pbdr_scene *sc = grad_load_scene(ctx, xml);
+    check_unseen(ctx, sc, "cube.vertex_positions");
+    image w = smooth_weighting(ctx, sc);
+    check_motion_bounded(ctx, sc, "cube.vertex_positions", MOVE_TRANSLATE, &w,
+                         (bounded_check){.spp = 4, .boundary_spp = 64, .seeds = 32, .fd_spp = 256, .fd_seeds = 16,
+                                         .h = 0.01f, .off_seeds = 2, .off_missing = 0.3},
+                         "cube seen only in a mirror, moved");
+    image_free(&w);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
+
+TEST(boundary_hard_shadow_seen_through_glass_is_counted)
+{
     const char *lights[2] = {"<emitter type='point'><point name='position' value='2,0.3,2.2'/></emitter>",
                              "<shape type='rectangle'><transform name='to_world'><scale value='0.3'/>"
                              "<rotate x='1' angle='-90'/><translate value='2,0.3,2.2'/></transform>"
                              "<emitter type='area'><rgb name='radiance' value='30'/></emitter></shape>"};
     for (int i = 0; i < 2; i++) {
         pbdr_context *ctx = test_context(0);
-        char xml[4096];
-        snprintf(xml, sizeof xml, scene, lights[i]);
+        char xml[4096], extra[1024];
+        snprintf(extra, sizeof extra,
+                 "%s<shape type='cube'><transform name='to_world'><scale value='1.2,0.04,1.2'/>"
+                 "<translate y='0.3'/></transform><bsdf type='dielectric'/></shape>",
+                 lights[i]);
+        snprintf(xml, sizeof xml, mirror_shadow_scene, 8, 6, extra);
         pbdr_scene *sc = grad_load_scene(ctx, xml);
         param *p = grad_param(sc, "blocker.vertex_positions");
         REQUIRE_OK(ctx, param_enable_grad(ctx, p));
