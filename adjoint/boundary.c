@@ -820,6 +820,7 @@ typedef struct shadow_walk {
     int camera_chain;    /* every scattering so far was a Dirac lobe: the next vertex is seen via the camera */
     int chain_lobes;     /* Dirac lobes in that chain so far */
     int chain_mirrored;  /* it is one reflection off a planar mirror (delta_shadow_task sees through it) */
+    float film_x, film_y; /* the camera sample's film position */
     moving_path mv;      /* the walk's vertices as the interior term moves them (adjoint/moving.h) */
     path_counters *cnt;
     uint64_t nonfinite, dropped;
@@ -1152,9 +1153,15 @@ static void shadow_segment_end(void *user, const surface_hit *hit, const path_st
      * and counted (moving_dropped). */
     const bsdf *b = hit->shape->bsdf;
     int max_depth = sw->job->sc->integrator.max_depth;
-    if (sw->camera_chain && st->depth > 0 && sw->job->delta_table_count && b->type != BSDF_NULL &&
-        bsdf_is_smooth(b) && (max_depth < 0 || st->depth + 1 < max_depth) &&
-        !(sw->chain_lobes == 1 && sw->chain_mirrored))
+    int behind_chain = sw->camera_chain && st->depth > 0 && !(sw->chain_lobes == 1 && sw->chain_mirrored);
+    if (behind_chain && sw->job->delta_table_count && b->type != BSDF_NULL && bsdf_is_smooth(b) &&
+        (max_depth < 0 || st->depth + 1 < max_depth))
+        sw->dropped++;
+    /* Likewise a silhouette seen only through glass or a curved mirror
+     * (the film's term maps the camera's own first surface and planar
+     * mirrors): where the chain from half a pixel away meets another
+     * surface and one of them moves, counted. */
+    else if (behind_chain && moving_camera_chain_jumps(&sw->mv, sw->job->fa->s, sw->film_x, sw->film_y, sw->cnt))
         sw->dropped++;
     sw->vertices++;
 }
@@ -1389,6 +1396,7 @@ static void shadow_task(void *user, size_t tile, int thread)
                 walk.sample = (uint64_t)k;
                 walk.camera_chain = 1;
                 walk.chain_lobes = walk.chain_mirrored = 0;
+                walk.film_x = fx, walk.film_y = fy;
                 moving_begin(&walk.mv, cr.o, 0.f, &walk.nonfinite);
                 walk.mv.track_only = 1;
                 medium_events mev = {.user = &walk, .flight = shadow_flight};

@@ -15,6 +15,7 @@
 
 #include "core/params.h"
 #include "interface.h"
+#include "transport/camera.h"
 #include "transport/edges.h"
 #include "transport/medium.h"
 
@@ -1432,6 +1433,69 @@ int moving_newest_moves(const moving_path *mp)
 {
     const moving_vertex *v = mp->count ? &mp->v[(mp->count - 1) % MOVING_WINDOW] : NULL;
     return v && v->moves && v->kind != MOVING_FIXED;
+}
+
+/* The first non-null surface along o + t d (volpath passes null ones). */
+static int first_surface(const pbdr_scene *sc, vec3 o, vec3 d, surface_hit *h, path_counters *cnt)
+{
+    for (int pass = 0; pass < 16; pass++) {
+        cnt->rays++;
+        if (!scene_intersect(sc, o, d, 0.f, INFINITY, h))
+            return 0;
+        if (sc->integrator.type != INTEGRATOR_VOLPATH || h->shape->bsdf->type != BSDF_NULL)
+            return 1;
+        o = surface_offset(h, d);
+    }
+    return 0;
+}
+
+int moving_camera_chain_jumps(const moving_path *mp, const sensor *s, float fx, float fy, path_counters *cnt)
+{
+    const pbdr_scene *sc = mp->sc;
+    int n = mp->count - 1; /* the newest vertex, behind the chain 1 .. n - 1 */
+    if (n < 2 || n >= MOVING_WINDOW)
+        return 0;
+    const float offsets[2][2] = {{0.5f, 0.f}, {0.f, 0.5f}};
+    for (int k = 0; k < 2; k++) {
+        camera_ray cr = camera_generate_ray(s, fx + offsets[k][0], fy + offsets[k][1]);
+        vec3 o = cr.o, d = cr.d;
+        int moves = 0, jumps = 0;
+        for (int j = 1; j <= n && !jumps; j++) {
+            const moving_vertex *v = &mp->v[j % MOVING_WINDOW];
+            surface_hit h;
+            int found = first_surface(sc, o, d, &h, cnt);
+            if (!found || h.shape != v->hit.shape) {
+                if (j == 1)
+                    break; /* the camera's own first surface: the film's term has its outline */
+                jumps = 1;
+                moves |= shape_moves(v->hit.shape) || (found && shape_moves(h.shape));
+                break;
+            }
+            moves |= shape_moves(h.shape);
+            if (j == n)
+                break;
+            /* the lobe the chain took there */
+            const moving_vertex *next = &mp->v[(j + 1) % MOVING_WINDOW];
+            vec3 wi = vneg(d), nrm = h.sh.n;
+            float c = vdot(wi, nrm);
+            if (next->lobe == LOBE_REFLECT) {
+                d = vsub(vscale(nrm, 2.f * c), wi);
+            } else if (next->lobe == LOBE_REFRACT) {
+                float eta = next->eta, ct2 = 1.f - eta * eta * (1.f - c * c);
+                if (!(ct2 > 0.f)) {
+                    jumps = 1;
+                    break;
+                }
+                d = vnormalize(vadd(vscale(wi, -eta), vscale(nrm, eta * c - (c >= 0.f ? 1.f : -1.f) * sqrtf(ct2))));
+            } else if (next->lobe != LOBE_PASS) {
+                return 0; /* a lobe the window does not know: nothing to compare */
+            }
+            o = surface_offset(&h, d);
+        }
+        if (jumps && (moves || mp->v[n % MOVING_WINDOW].moves))
+            return 1;
+    }
+    return 0;
 }
 
 int moving_segment_moves(moving_path *mp)

@@ -221,6 +221,13 @@ void moving_flight(moving_path *mp, const medium *m, vec3 o, vec3 d, float t, in
  * vertex moves; g = d loss / d (its position), pulled back through the
  * vertices it slides behind into the meshes. */
 int moving_newest_moves(const moving_path *mp);
+/* The newest vertex seen from the camera through Dirac lobes only (film
+ * point fx, fy of sensor s): whether the same chain of lobes from half a
+ * pixel away (along x, along y) meets another surface on the way, where
+ * one of the surfaces moves: a silhouette seen through the chain, which no
+ * boundary term samples (the boundary pass counts it). */
+int moving_camera_chain_jumps(const moving_path *mp, const sensor *s, float fx, float fy, path_counters *cnt);
+
 /* Whether the ray of the segment being traced from it moves. */
 int moving_segment_moves(moving_path *mp);
 void moving_newest_grad(moving_path *mp, vec3 g);

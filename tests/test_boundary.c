@@ -1306,6 +1306,45 @@ TEST(boundary_cube_seen_only_in_a_mirror)
     pbdr_context_release(ctx);
 }
 
+/* The cube's silhouette seen through a glass pane over the mirror (under an
+ * area light: no hard shadows to count): no boundary term samples it (glass
+ * is not a planar mirror), so the carrier walks count the samples where
+ * the chain of lobes from half a pixel away meets another surface; in the
+ * mirror alone nothing is counted. */
+TEST(boundary_silhouette_seen_through_glass_is_counted)
+{
+    for (int glass = 0; glass < 2; glass++) {
+        pbdr_context *ctx = test_context(0);
+        char xml[4096], extra[1024];
+        snprintf(extra, sizeof extra,
+                 "<shape type='rectangle'><transform name='to_world'><scale value='0.3'/><rotate x='1' angle='90'/>"
+                 "<translate value='0.8,2,1'/></transform><emitter type='area'><rgb name='radiance' value='20'/>"
+                 "</emitter></shape><shape type='cube' id='cube'><transform name='to_world'><scale value='0.3'/>"
+                 "<rotate y='1' angle='25'/><translate value='0.1,1.4,1.5'/></transform></shape>%s",
+                 glass ? "<shape type='rectangle'><transform name='to_world'><scale value='0.8'/>"
+                         "<rotate x='1' angle='-80'/><translate y='0.3'/></transform><bsdf type='dielectric'/></shape>"
+                       : "");
+        snprintf(xml, sizeof xml, mirror_shadow_scene, 24, 18, extra);
+        char *text = replace_once(strdup(xml), "<integer name='max_depth' value='3'/>",
+                                  "<integer name='max_depth' value='8'/>");
+        pbdr_scene *sc = grad_load_scene(ctx, text);
+        free(text);
+        param *p = grad_param(sc, "cube.vertex_positions");
+        REQUIRE_OK(ctx, param_enable_grad(ctx, p));
+        image w = grad_mean_weighting(ctx, sc, 1, 1, 1);
+        adjoint_options o = {.sensor = 0, .spp = 2, .seed = 1, .boundary_spp = 2};
+        adjoint_stats st = {0};
+        REQUIRE_OK(ctx, adjoint_render(ctx, sc, &o, &w, &st));
+        printf("    %s: moving_dropped %llu\n", glass ? "through glass" : "in the mirror alone",
+               (unsigned long long)st.moving_dropped);
+        CHECK_MSG(glass ? st.moving_dropped > 0 : st.moving_dropped == 0, "%s: moving_dropped %llu",
+                  glass ? "through glass" : "in the mirror", (unsigned long long)st.moving_dropped);
+        image_free(&w);
+        pbdr_scene_release(sc);
+        pbdr_context_release(ctx);
+    }
+}
+
 TEST(boundary_hard_shadow_seen_through_glass_is_counted)
 {
     const char *lights[2] = {"<emitter type='point'><point name='position' value='2,0.3,2.2'/></emitter>",
