@@ -688,6 +688,54 @@ static vec3 incident_radiance(const pbdr_scene *sc, const medium *m, vec3 x, vec
     return path_walk(sc, &st, r, cnt, NULL, NULL);
 }
 
+/* The same, and (*direct) the part that is the emission the ray meets at
+ * its first surface, unscattered on the way: at a medium collision that
+ * part is in area measure over the emitter (the light sample's, and the
+ * phase-sampled hit's, adjoint/moving.c), the rest in directions. */
+typedef struct direct_light {
+    vec3 L;
+    int straight;
+} direct_light;
+
+static void direct_emission(void *user, const emitter *e, const surface_hit *hit, vec3 d, vec3 weight, vec3 le)
+{
+    direct_light *dl = user;
+    (void)e, (void)hit, (void)d;
+    if (dl->straight)
+        dl->L = vadd(dl->L, vmul(weight, le));
+}
+
+static void direct_bsdf_sampled(void *user, const bsdf *b, const surface_hit *hit, vec3 wi, const bsdf_sample *bs,
+                                const path_state *next)
+{
+    direct_light *dl = user;
+    (void)b, (void)hit, (void)wi, (void)next;
+    if (bs->delta != BSDF_SAMPLE_NULL)
+        dl->straight = 0;
+}
+
+static void direct_flight(void *user, const medium *m, vec3 o, vec3 d, float t, int scattered)
+{
+    direct_light *dl = user;
+    (void)m, (void)o, (void)d, (void)t;
+    if (scattered)
+        dl->straight = 0;
+}
+
+static vec3 incident_radiance_split(const pbdr_scene *sc, const medium *m, vec3 x, vec3 o, int depth, vec3 w, rng *r,
+                                    path_counters *cnt, vec3 *direct)
+{
+    direct_light dl = {.L = v3s(0.f), .straight = 1};
+    medium_events mev = {.user = &dl, .flight = direct_flight};
+    path_events ev = {.user = &dl, .emission = direct_emission, .bsdf_sampled = direct_bsdf_sampled, .flight = &mev};
+    path_state st = path_state_camera(m, o, w, 0.f, INFINITY);
+    st.depth = depth;
+    st.prev_p = x;
+    vec3 L = path_walk(sc, &st, r, cnt, &ev, NULL);
+    *direct = dl.L;
+    return L;
+}
+
 /* The part of that radiance gathered before the ray, unscattered, reaches
  * its first surface past null ones (volpath): what a medium in between
  * in-scatters (and all that follows a collision there). On a side of an
@@ -805,9 +853,12 @@ static int hit_moves(const surface_hit *h)
  * surface one with the phase function in place of the BSDF and its cosine,
  * and the side walks start at p in its medium (so both sides carry the
  * medium's transmittance and in-scattering). The interior term holds
- * directions at p (the far surface slides along them): so no far-surface
- * term, both sides take all they see (the edge's own faces too), and p
- * moves with the ray it lies on. */
+ * directions at p for all but the emission a ray meets first (the far
+ * surface slides along them: no far-surface term, both sides take all of
+ * that, the edge's own faces too), and that emission is in area measure
+ * over the emitter, as the light sample is (the far side's takes the
+ * far-surface term, the edge's own faces' nothing); p moves with the ray it
+ * lies on. */
 typedef struct shadow_walk {
     boundary_job *job;
     const path_state *st; /* the carrier walk's state (updated in place by the walker) */
@@ -871,9 +922,12 @@ static void shadow_edge_sample(shadow_walk *sw, const surface_hit *xh, vec3 p, c
     float u = rng_next(&r), pdf;
     /* Big meshes: a tree that picks edges by what they can be seen as from
      * p (adjoint/edge_tree.h); inside a medium every direction counts. */
-    size_t pick = table->tree ? edge_tree_pick(table->tree, p, xh ? edge_tree_side(bx, &xh->sh, st->d) : v3s(0.f),
-                                               own, u, &u, &pdf)
-                              : edge_table_pick(table, own, u, &u, &pdf);
+    size_t pick;
+    if (table->tree) {
+        pick = edge_tree_pick(table->tree, p, xh ? edge_tree_side(bx, &xh->sh, st->d) : v3s(0.f), own, u, &u, &pdf);
+    } else {
+        pick = edge_table_pick(table, own, u, &u, &pdf);
+    }
     if (pick == SIZE_MAX)
         return;
     if (table->tree)
@@ -927,20 +981,37 @@ static void shadow_edge_sample(shadow_walk *sw, const surface_hit *xh, vec3 p, c
     int depth = st->depth + 1;
     /* A near side keeps what a medium in front of the edge's face sends
      * (incident_radiance_before_surface); without media that is nothing.
-     * At a collision the far surface slides along its ray (directions are
-     * held there): both sides take all they see. */
+     * At a collision see below. */
     int media = volumetric && sc->medium_count > 0;
-    vec3 hp = side_p != SIDE_NEAR || !xh ? incident_radiance(sc, med, p, op, depth, wp, &r, cnt)
-              : media                    ? incident_radiance_before_surface(sc, med, p, op, depth, wp, &r, cnt)
-                                         : v3s(0.f);
-    vec3 hm = side_m != SIDE_NEAR || !xh ? incident_radiance(sc, med, p, om, depth, wm, &r2, cnt)
-              : media                    ? incident_radiance_before_surface(sc, med, p, om, depth, wm, &r2, cnt)
-                                         : v3s(0.f);
+    vec3 hp, hm, ep = v3s(0.f), em = v3s(0.f); /* at a collision: the sides' direct emission */
+    if (xh) {
+        hp = side_p != SIDE_NEAR ? incident_radiance(sc, med, p, op, depth, wp, &r, cnt)
+             : media             ? incident_radiance_before_surface(sc, med, p, op, depth, wp, &r, cnt)
+                                 : v3s(0.f);
+        hm = side_m != SIDE_NEAR ? incident_radiance(sc, med, p, om, depth, wm, &r2, cnt)
+             : media             ? incident_radiance_before_surface(sc, med, p, om, depth, wm, &r2, cnt)
+                                 : v3s(0.f);
+    } else {
+        /* The direct emission is in area measure over the emitter: the
+         * edge's own faces' moves with them (no term), a far side's moves
+         * relative to its surface (the far-surface term); the rest is in
+         * directions (no far-surface term). */
+        hp = vsub(incident_radiance_split(sc, med, p, op, depth, wp, &r, cnt, &ep), ep);
+        hm = vsub(incident_radiance_split(sc, med, p, om, depth, wm, &r2, cnt, &em), em);
+        if (side_p == SIDE_NEAR)
+            ep = v3s(0.f);
+        if (side_m == SIDE_NEAR)
+            em = v3s(0.f);
+    }
     /* Arc length per unit of the edge parameter: |w x (b - a)| / dist;
      * pdf of the point: (its edge's share of the total length) per unit parameter. */
     float jac = vlen(vcross(w, vsub(b, a))) / dist;
-    float wgt = vdot(vmul(vmul(sw->A, beta), f), vsub(hp, hm)) * jac / (pdf * mlen);
-    if (!isfinite(wgt)) {
+    vec3 Abf = vmul(vmul(sw->A, beta), f);
+    float wgt = vdot(Abf, vsub(hp, hm)) * jac / (pdf * mlen);
+    float wgt_far = xh ? wgt : vdot(Abf, vsub(ep, em)) * jac / (pdf * mlen); /* what the far surface's motion takes */
+    if (!xh)
+        wgt += wgt_far;
+    if (!isfinite(wgt) || !isfinite(wgt_far)) {
         sw->nonfinite++;
         return;
     }
@@ -949,16 +1020,17 @@ static void shadow_edge_sample(shadow_walk *sw, const surface_hit *xh, vec3 p, c
     if (sh->grad_positions)
         scatter_edge(sh, e->edge, p, w, wgt, &sw->nonfinite);
     /* The far point: the side whose ray does not meet the edge's faces
-     * (attached past a surface; past a collision it slides: no term). */
-    const surface_hit *y = !xh ? NULL : side_p == SIDE_FAR ? &yp : side_m == SIDE_FAR ? &ym : NULL;
+     * (attached; past a collision only its direct emission's share). */
+    const surface_hit *y = side_p == SIDE_FAR ? &yp : side_m == SIDE_FAR ? &ym : NULL;
     float D = y ? vlen(vsub(y->p, p)) : INFINITY;
     vec3 m_D = D > 0.f && isfinite(D) ? vscale(mv, 1.f / D) : v3s(0.f);
     if (y && hit_moves(y))
-        scatter_mesh_point_attached(y, vscale(m_D, wgt), &sw->nonfinite);
+        scatter_mesh_point_attached(y, vscale(m_D, wgt_far), &sw->nonfinite);
     /* The point itself, as the interior term moves it (through the Dirac
      * chain or the collisions it lies behind). */
     if (x_moves)
-        moving_newest_grad(&sw->mv, vscale(vadd(vadd(vcross(vsub(b, p), w), vcross(w, vsub(a, p))), m_D), -wgt));
+        moving_newest_grad(&sw->mv, vsub(vscale(vadd(vcross(vsub(b, p), w), vcross(w, vsub(a, p))), -wgt),
+                                         vscale(m_D, wgt_far)));
 }
 
 /* A point on the outline a delta light l casts: the point u along mesh

@@ -1105,6 +1105,7 @@ void moving_segment_end(moving_path *mp, const surface_hit *hit, const path_stat
     int seg = mp->seg, k = mp->count - 1;
     mp->seg = SEG_NONE;
     mp->escaped = hit == NULL;
+    mp->end_m = st->m;
     moving_vertex *x = vertex_at(mp, k), *y = NULL;
     if (hit) {
         int sliding = seg == SEG_CAMERA || seg == SEG_MEDIUM || (seg == SEG_SAMPLE && mp->seg_delta);
@@ -1246,23 +1247,8 @@ void moving_nee(moving_path *mp, const nee_record *rec, vec3 A)
         memset(y, 0, sizeof *y);
         y->kind = MOVING_FIXED;
         y->hit.p = point_like ? e->position : vmadd(x->hit.p, rec->es.wo, rec->es.dist);
-        if (!rec->hit && !point_like) {
-            /* From a medium vertex the light sample holds its direction
-             * (as the collision's phase samples do, so that the light's
-             * outline is the boundary term's there): it slides on the light. */
-            if (find_light_vertex(mp->sc, rec, y)) {
-                y->kind = MOVING_SLIDING;
-                y->lobe = LOBE_FIXED;
-                y->wi_fixed = 1;
-                y->ray_d = rec->shadow_d;
-                y->seg_t = vlen(vsub(y->hit.p, x->hit.p));
-            } else {
-                y->kind = MOVING_FIXED;
-                mp->dropped += light_moves;
-            }
-        } else if (light_moves && !find_light_vertex(mp->sc, rec, y)) {
+        if (light_moves && !find_light_vertex(mp->sc, rec, y))
             mp->dropped++;
-        }
     }
     /* the shadow ray's transmittance */
     if (shadow_crosses_medium(mp->sc, rec)) {
@@ -1278,7 +1264,7 @@ void moving_nee(moving_path *mp, const nee_record *rec, vec3 A)
         vec3 adj = safe_div3(AC, bsdf_eval(rec->b, &x->hit, rec->wi, rec->wo));
         bsdf_factor(mp, k, rec->b, rec->wi, rec->wo, 0, adj, y);
     } else {
-        phase_factor(mp, k, rec->es.wo, s, y && y->kind == MOVING_SLIDING ? NULL : y); /* a medium vertex */
+        phase_factor(mp, k, rec->es.wo, s, y); /* a medium vertex */
     }
     if (point_like) {
         /* the light's weight le factor as a function of x: C = <K, weight>,
@@ -1286,15 +1272,6 @@ void moving_nee(moving_path *mp, const nee_record *rec, vec3 A)
         x->g_p = vadd(x->g_p, emitter_delta_weight_grad(e, x->hit.p, vscale(vmul(A, rec->dC_dLe),
                                                                               1.f / rec->es.factor)));
         touch(x);
-    } else if (y && y->kind == MOVING_SLIDING) {
-        texture_lookup_grad at;
-        memset(&at, 0, sizeof at);
-        texture_lookup_backward(e->radiance, &y->hit, vmul(A, rec->dC_dLe), &at);
-        lookup_into_vertex(y, &at);
-        if (vertex_finite(y))
-            slide_back(mp, y, k, 1);
-        else
-            (*mp->nonfinite)++;
     } else if (y) {
         geometry_factor(x, y, rec->es.light_n, s, 1);
         if (y->kind == MOVING_ATTACHED) {
@@ -1329,10 +1306,63 @@ static vec3 environment_direction_grad(const emitter *e, vec3 d, vec3 aw)
     return g;
 }
 
-void moving_emission(moving_path *mp, const emitter *e, const surface_hit *hit, vec3 d, vec3 aw)
+/* The emission a collision's phase-sampled ray meets: its light is the
+ * light sample's counterpart (NEE at a collision holds the light's point,
+ * area measure), so this part of the segment's factor is differentiated
+ * with the emitter's point attached, not sliding along the held direction
+ * as the rest of what the ray brings is (moving_segment_end did that for
+ * all of it: the emission's share is taken back, then added attached).
+ * The boundary terms at collisions leave the emitters' own outlines out
+ * to match (adjoint/boundary.c). */
+static void emission_from_collision(moving_path *mp, const emitter *e, const surface_hit *hit, vec3 d, vec3 AR)
+{
+    int k = mp->count - 1;
+    moving_vertex *y = vertex_at(mp, k), *x = vertex_at(mp, k - 1);
+    float s = AR.x + AR.y + AR.z;
+    if (!x || !(abs_sum(AR) > 0.f))
+        return;
+    line_media lm;
+    for (int pass = 0; pass < 2; pass++) {
+        vec3 w = pass ? AR : vneg(AR);
+        y->kind = pass ? MOVING_ATTACHED : MOVING_SLIDING;
+        if (mp->seg_medium) {
+            line_media_back(mp->sc, hit, hit->p, mp->end_m, d, y->seg_t, w, &lm);
+            if (lm.unsupported) {
+                mp->unsupported++;
+                y->kind = MOVING_SLIDING;
+                return;
+            }
+            transmittance_factor(x, y, d, y->seg_t, &lm, w, mp->aux);
+        }
+        if (pass) {
+            geometry_factor(x, y, y->hit.ng, s, 1);
+            y->g_log_area += s;
+            texture_lookup_grad at;
+            memset(&at, 0, sizeof at);
+            texture_lookup_backward(e->radiance, hit, AR, &at);
+            lookup_into_vertex(y, &at);
+            if (x->m && x->m->phase.type != PHASE_ISOTROPIC) {
+                /* the phase function's wo now points at y */
+                float g = x->m->phase.g, denom = 1.f + g * g - 2.f * g * vdot(x->arrive_d, d);
+                if (denom > 0.f)
+                    direction_backward(mp, x, y, vscale(x->arrive_d, s * 3.f * g / denom));
+            }
+        }
+        window_backward(mp);
+    }
+    y->kind = MOVING_SLIDING;
+}
+
+void moving_emission(moving_path *mp, const emitter *e, const surface_hit *hit, vec3 d, vec3 aw, vec3 le)
 {
     int k = mp->count - 1;
     moving_vertex *x = vertex_at(mp, k);
+    if (hit && e->type == EMITTER_AREA && x->kind == MOVING_SLIDING && x->lobe == LOBE_FIXED && hit->shape == x->hit.shape &&
+        hit->prim == x->hit.prim && vertex_at(mp, k - 1) && vertex_at(mp, k - 1)->m &&
+        (x->moves || factor_moves(mp, k - 1))) {
+        emission_from_collision(mp, e, hit, d, vmul(aw, le));
+        return;
+    }
     if (hit) {
         /* The radiance at the vertex's lookup: a sliding vertex's uv,
          * barycentrics and position move, an attached one's position.

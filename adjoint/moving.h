@@ -78,10 +78,12 @@
  * light moves; the shading point moves as this window moves it, since
  * the boundary pass's carrier walks keep one in track_only mode: a point
  * behind a moving mirror or glass pulls its motion back through the
- * chain). At a medium collision directions are held: the far surface
- * slides along its ray (no far-surface term), and both sides of an edge
- * take all the radiance they see (a light's own outline jumps by its
- * emission there).
+ * chain). At a medium collision directions are held for what a ray
+ * brings beyond the emission it meets first: the far surface slides (no
+ * far-surface term) and both sides of an edge take all of that; the direct
+ * emission is in area measure over the emitter, as the light sample is
+ * (the far side's takes the far-surface term, the edge's own faces'
+ * nothing).
  *
  * Tape-free: the last MOVING_WINDOW vertices of a path are kept (constant
  * memory, 16 x ~230 bytes). A factor's gradient with respect to its
@@ -109,8 +111,10 @@
  * that found it, the rays it sends hold their world direction (moving.c,
  * "medium vertices"): collisions move with the vertex their ray left (and
  * turn with a Dirac lobe: fog behind moving glass), a surface reached from
- * a collision slides along that ray, its light sample too, and where a
- * ray's end moves along it the in-scattering integral's limit moves
+ * a collision slides along that ray (but the emission it meets there, like
+ * the collision's light sample, is attached to the emitter: the two
+ * strategies of one integral share area measure), and where a ray's end
+ * moves along it the in-scattering integral's limit moves
  * (T sigma_s S, an independent walk). The boundary pass takes the same
  * parametrisation at collisions (adjoint/boundary.c). Counted as
  * unsupported when they carry weight (adjoint_render then refuses the
@@ -176,6 +180,7 @@ typedef struct moving_path {
     moving_lobe seg_lobe;
     float seg_eta;
     int seg_medium;                 /* a medium on the way */
+    const medium *end_m;            /* the medium just before the last segment's end */
     int escaped;                    /* the last segment left the scene */
     moving_vertex light;            /* a next-event estimate's light sample */
     /* What a segment's factor multiplies (PRB: the remaining radiance; RB:
@@ -212,7 +217,7 @@ void moving_segment_end(moving_path *mp, const surface_hit *hit, const path_stat
 void moving_sampled(moving_path *mp, const bsdf *b, vec3 wi, const bsdf_sample *bs);
 void moving_nee(moving_path *mp, const nee_record *rec, vec3 A);
 /* Emission met: radiance weight * le (aw = A * weight). */
-void moving_emission(moving_path *mp, const emitter *e, const surface_hit *hit, vec3 d, vec3 aw);
+void moving_emission(moving_path *mp, const emitter *e, const surface_hit *hit, vec3 d, vec3 aw, vec3 le);
 /* A free flight through medium m along o + s d on the current segment
  * ended at s = t (scattered: at a real collision there). */
 void moving_flight(moving_path *mp, const medium *m, vec3 o, vec3 d, float t, int scattered, vec3 A);

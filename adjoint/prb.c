@@ -117,7 +117,7 @@ static void on_emission(void *user, const emitter *e, const surface_hit *hit, ve
     vec2 uv = hit ? hit->uv : (e->type == EMITTER_ENVMAP ? emitter_env_uv(e, d) : (vec2){0.f, 0.f});
     scatter_emitter(e, hit, uv, d, vmul(ap->A, weight), &ap->nonfinite);
     if (ap->mv)
-        moving_emission(ap->mv, e, hit, d, vmul(ap->A, weight));
+        moving_emission(ap->mv, e, hit, d, vmul(ap->A, weight), le);
     ap->R = vsub(ap->R, vmul(weight, le));
 }
 

@@ -493,8 +493,8 @@ static void check_floor_lifted_in(const char *sensor_medium, const char *fog_sha
              sensor_medium, fog_shape, *fog_shape ? "0.3" : "0", light);
     pbdr_scene *sc = grad_load_scene(ctx, xml);
     image w = grad_mean_weighting(ctx, sc, 1, 1, 1);
-    moving_check c = {.spp = 16, .seeds = seeds, .fd_spp = 64, .fd_seeds = 2 * seeds, .h = 0.02f, .boundary = 1,
-                      .boundary_spp = 1, .light_under_asan = 1};
+    moving_check c = {.spp = 16, .seeds = seeds, .fd_spp = 64, .fd_seeds = seeds < 32 ? 2 * seeds : 64, .h = 0.02f,
+                      .boundary = 1, .boundary_spp = 1, .light_under_asan = 1};
     check_motion(ctx, sc, what, "floor.vertex_positions", (motion){MOVE_TRANSLATE, v3(0.f, 1.f, 0.f)}, &w, c, NULL);
     image_free(&w);
     pbdr_scene_release(sc);
@@ -549,7 +549,10 @@ TEST(moving_floor_lifted_in_an_absorbing_grid_layer)
  * vertices"). A textured quad inside a layer of forward-scattering fog (a
  * null box), lit by a point light in front of the layer; `medium` is the
  * layer's interior medium. */
-static pbdr_scene *quad_in_fog(pbdr_context *ctx, const char *medium)
+#define FOG_POINT_LIGHT \
+    "<emitter type='point'><point name='position' value='0.4,0.3,-0.8'/><rgb name='intensity' value='2'/></emitter>"
+
+static pbdr_scene *quad_in_fog(pbdr_context *ctx, const char *medium, const char *light)
 {
     write_texture(ctx, "fog_quad.exr", 5, 4, 0.2f, 0.9f);
     char xml[4096];
@@ -565,9 +568,8 @@ static pbdr_scene *quad_in_fog(pbdr_context *ctx, const char *medium)
              "<shape type='rectangle' id='quad'><transform name='to_world'><rotate y='1' angle='160'/></transform>"
              " <bsdf type='diffuse'><texture type='bitmap' name='reflectance'>"
              "  <string name='filename' value='fog_quad.exr'/></texture></bsdf></shape>"
-             "<emitter type='point'><point name='position' value='0.4,0.3,-0.8'/><rgb name='intensity' value='2'/>"
-             "</emitter></scene>",
-             medium);
+             "%s</scene>",
+             medium, light);
     return grad_load_scene(ctx, xml);
 }
 
@@ -578,7 +580,7 @@ static pbdr_scene *quad_in_fog(pbdr_context *ctx, const char *medium)
 TEST(moving_quad_in_scattering_fog)
 {
     pbdr_context *ctx = test_context(0);
-    pbdr_scene *sc = quad_in_fog(ctx, HG_FOG);
+    pbdr_scene *sc = quad_in_fog(ctx, HG_FOG, FOG_POINT_LIGHT);
     image w = signed_weighting(ctx, sc);
     moving_check c = {.spp = 8, .seeds = 64, .fd_spp = 8, .fd_seeds = 256, .h = 0.01f, .boundary = 1,
                       .light_under_asan = 1};
@@ -605,6 +607,29 @@ TEST(moving_quad_in_scattering_fog)
     pbdr_context_release(ctx);
 }
 
+/* The same under a small area light in front of the layer. A collision's
+ * light sample, and the emission its phase-sampled ray meets, are in area
+ * measure over the light (attached to it); the rest of what such a ray
+ * brings is in directions. Holding the light sample's direction instead
+ * (and taking the light's outline as a boundary term at collisions) was
+ * 9 % low here: -0.329 +- 0.005 against finite differences of -0.360. */
+TEST(moving_quad_in_scattering_fog_under_an_area_light)
+{
+    pbdr_context *ctx = test_context(0);
+    pbdr_scene *sc = quad_in_fog(ctx, HG_FOG,
+                                 "<shape type='rectangle'><transform name='to_world'><scale value='0.3'/>"
+                                 "<translate value='0.4,0.3,-0.8'/></transform><emitter type='area'>"
+                                 "<rgb name='radiance' value='6'/></emitter></shape>");
+    image w = signed_weighting(ctx, sc);
+    moving_check c = {.spp = 8, .seeds = 64, .fd_spp = 8, .fd_seeds = 512, .h = 0.01f, .boundary = 1,
+                      .light_under_asan = 1};
+    check_motion(ctx, sc, "quad in fog under an area light, pushed", "quad.vertex_positions",
+                 (motion){MOVE_TRANSLATE, v3(0.f, 0.f, 1.f)}, &w, c, NULL);
+    image_free(&w);
+    pbdr_scene_release(sc);
+    pbdr_context_release(ctx);
+}
+
 /* The same layer holding a lumpy scattering grid: a collision that moves
  * with the quad slides through the grid's field (its sigma_s there, and the
  * transmittance of the segments it ends). */
@@ -618,7 +643,8 @@ TEST(moving_quad_in_a_scattering_grid)
                                       "<volume type='gridvolume' name='sigma_t'>"
                                       "<string name='filename' value='fog_lumps.vol'/><transform name='to_world'>"
                                       "<scale value='6,6,0.8'/><translate value='-3,-3,-0.4'/></transform></volume>"
-                                      "<rgb name='albedo' value='0.8'/></medium>");
+                                      "<rgb name='albedo' value='0.8'/></medium>",
+                                 FOG_POINT_LIGHT);
     image w = signed_weighting(ctx, sc);
     moving_check c = {.spp = 8, .seeds = 64, .fd_spp = 8, .fd_seeds = 256, .h = 0.01f, .boundary = 1,
                       .light_under_asan = 1};
