@@ -355,8 +355,6 @@ typedef struct boundary_job {
     edge_table primary, shadow;
     edge_table shadow_all;     /* every mesh's edges (for shading points that move), when some mesh is fixed */
     int light_moves;           /* an area light's mesh moves */
-    size_t primary_samples;    /* total edge samples on the film */
-    size_t primary_first, primary_end; /* the share of them this pass takes */
     size_t chunk;              /* primary samples per task */
     int shadow_spp;
     int shadow_first, shadow_end;      /* the share of each pixel's shadow samples */
@@ -374,7 +372,7 @@ typedef struct boundary_job {
     int media_terms; /* the terms at medium collisions and interfaces (PBDR_BOUNDARY_MEDIA=0 leaves them out, for bench/) */
     uint32_t *mirrors;   /* planar mirrors (planar_mirror), for the hard shadows seen in them */
     size_t mirror_count;
-    const struct mirror_view *mirror; /* the mirror primary_mirror_task works on */
+    const struct primary_view *primary_view; /* what primary_task works on */
     int interfaces;  /* a moving null mesh bounds a medium (interface.h) */
     _Atomic uint64_t rays, nonfinite, dropped;
 } boundary_job;
@@ -431,59 +429,6 @@ static int edge_seen(const pbdr_scene *sc, const shape *sh, uint32_t k, const ca
 }
 
 /* Primary visibility: chunk `task` of the film's edge samples. */
-static void primary_task(void *user, size_t task, int thread)
-{
-    boundary_job *job = user;
-    const sensor *s = job->fa->s;
-    const pbdr_scene *sc = job->sc;
-    path_counters cnt = {0};
-    uint64_t nonfinite = 0;
-    size_t first = job->primary_first + task * job->chunk, last = first + job->chunk;
-    if (last > job->primary_end)
-        last = job->primary_end;
-    /* (h+ - h-) / pdf with pdf = 1 / total length, averaged over the samples;
-     * the film adjoint of a boundary point is spp times a sample's. */
-    float scale = (float)(job->primary.total / (double)job->primary_samples) * (float)job->fa->spp;
-    for (size_t i = first; i < last; i++) {
-        rng r = rng_seed(job->opt->seed ^ 0x243f6a8885a308d3ull, (uint64_t)i);
-        /* Stratified along the total length: opposite edges of a moving
-         * outline carry contributions of opposite sign that largely cancel,
-         * and independent points would leave that cancellation to chance. */
-        float u = (float)(((double)i + (double)rng_next(&r)) / (double)job->primary_samples);
-        u = minf(u, 0x1.fffffep-1f);
-        size_t pick = distrib1d_sample(&job->primary.pick, u, &u);
-        const edge_ref *e = &job->primary.items[pick];
-        float fx = e->x0 + u * (e->x1 - e->x0), fy = e->y0 + u * (e->y1 - e->y0);
-        vec3 A = film_adjoint_at(job->fa, fx, fy);
-        if (visblack(A))
-            continue;
-        const shape *sh = &sc->shapes[e->shape];
-        vec3 a, b, d_dx, d_dy;
-        mesh_edge_points(sh, e->edge, &a, &b);
-        vec3 d = camera_film_direction(s, fx, fy, &d_dx, &d_dy);
-        vec3 m = vcross(vsub(a, s->cam_o), vsub(b, s->cam_o));
-        float gx = vdot(m, d_dx), gy = vdot(m, d_dy), grad_len = hypotf(gx, gy);
-        if (!(grad_len > 0.f))
-            continue; /* the edge's plane holds the viewing ray: no image */
-        float nx = gx / grad_len * FILM_SIDE_OFFSET, ny = gy / grad_len * FILM_SIDE_OFFSET;
-        camera_ray rp = camera_generate_ray(s, fx + nx, fy + ny), rm = camera_generate_ray(s, fx - nx, fy - ny);
-        if (!edge_seen(sc, sh, e->edge, &rp, &rm, &cnt))
-            continue;
-        rng r2 = r;
-        vec3 hp = path_trace_in(sc, s->medium, rp.o, rp.d, rp.tmin, rp.tmax, &r, &cnt, NULL);
-        vec3 hm = path_trace_in(sc, s->medium, rm.o, rm.d, rm.tmin, rm.tmax, &r2, &cnt, NULL);
-        float w = vdot(A, vsub(hp, hm)) * scale / grad_len;
-        if (!isfinite(w)) {
-            nonfinite++;
-            continue;
-        }
-        if (w != 0.f)
-            scatter_edge(sh, e->edge, s->cam_o, d, w, &nonfinite);
-    }
-    atomic_fetch_add(&job->rays, cnt.rays + cnt.shadow_rays);
-    atomic_fetch_add(&job->nonfinite, nonfinite);
-    (void)thread;
-}
 
 /* Primary visibility in a planar mirror: the camera sees, through one
  * reflection, what the camera mirrored in the mirror's plane (c') sees
@@ -496,12 +441,6 @@ static void primary_task(void *user, size_t task, int thread)
  * mirror moves, s and d_r take the rest (G = ((a - s) x (b - s)) . d_r:
  * dG/ds = -(dG/da + dG/db), dG/dd_r = (a - s) x (b - s)), pulled back
  * through the interior term's chain camera -> s (adjoint/moving.h). */
-typedef struct mirror_view {
-    const shape *mirror;
-    sensor s;             /* the virtual sensor */
-    edge_table edges;     /* by their image length as it sees them */
-    size_t samples, first, end;
-} mirror_view;
 
 static vec3 reflect_point(vec3 p, vec3 q, vec3 n) { return vsub(p, vscale(n, 2.f * vdot(n, vsub(p, q)))); }
 static vec3 reflect_vector(vec3 v, vec3 n) { return vsub(v, vscale(n, 2.f * vdot(n, v))); }
@@ -549,27 +488,44 @@ static int edge_seen_in_mirror(const pbdr_scene *sc, const shape *mirror, const 
     return 0;
 }
 
-static void primary_mirror_task(void *user, size_t task, int thread)
+
+/* What a primary pass samples: edges by their image length as a (real or
+ * mirrored) sensor sees them, and the share of the samples this pass takes. */
+typedef struct primary_view {
+    const edge_table *edges;
+    const sensor *vs;     /* the sensor that maps the edges to the film */
+    const shape *mirror;  /* the planar mirror it sees them in (NULL: the camera's own view) */
+    size_t samples, first, end;
+    uint64_t salt;
+} primary_view;
+
+static void primary_task(void *user, size_t task, int thread)
 {
     boundary_job *job = user;
-    const mirror_view *mv = job->mirror;
-    const sensor *s = job->fa->s, *vs = &mv->s;
+    const primary_view *pv = job->primary_view;
+    const sensor *s = job->fa->s, *vs = pv->vs;
     const pbdr_scene *sc = job->sc;
     path_counters cnt = {0};
     uint64_t nonfinite = 0, dropped = 0;
-    size_t first = mv->first + task * job->chunk, last = first + job->chunk;
-    if (last > mv->end)
-        last = mv->end;
-    float scale = (float)(mv->edges.total / (double)mv->samples) * (float)job->fa->spp;
-    int mirror_moves = mv->mirror->grad_positions != NULL;
-    moving_path chain;
-    moving_prepare(&chain, sc);
+    size_t first = pv->first + task * job->chunk, last = first + job->chunk;
+    if (last > pv->end)
+        last = pv->end;
+    /* (h+ - h-) / pdf with pdf = 1 / total length, averaged over the samples;
+     * the film adjoint of a boundary point is spp times a sample's. */
+    float scale = (float)(pv->edges->total / (double)pv->samples) * (float)job->fa->spp;
+    int mirror_moves = pv->mirror && pv->mirror->grad_positions;
+    moving_path chain; /* camera -> mirror, for the mirror's own motion */
+    if (mirror_moves)
+        moving_prepare(&chain, sc);
     for (size_t i = first; i < last; i++) {
-        rng r = rng_seed(job->opt->seed ^ 0x452821e638d01377ull ^ (uint64_t)(mv->mirror - sc->shapes), (uint64_t)i);
-        float u = (float)(((double)i + (double)rng_next(&r)) / (double)mv->samples);
+        rng r = rng_seed(job->opt->seed ^ pv->salt, (uint64_t)i);
+        /* Stratified along the total length: opposite edges of a moving
+         * outline carry contributions of opposite sign that largely cancel,
+         * and independent points would leave that cancellation to chance. */
+        float u = (float)(((double)i + (double)rng_next(&r)) / (double)pv->samples);
         u = minf(u, 0x1.fffffep-1f);
-        size_t pick = distrib1d_sample(&mv->edges.pick, u, &u);
-        const edge_ref *e = &mv->edges.items[pick];
+        size_t pick = distrib1d_sample(&pv->edges->pick, u, &u);
+        const edge_ref *e = &pv->edges->items[pick];
         float fx = e->x0 + u * (e->x1 - e->x0), fy = e->y0 + u * (e->y1 - e->y0);
         vec3 A = film_adjoint_at(job->fa, fx, fy);
         if (visblack(A))
@@ -581,10 +537,11 @@ static void primary_mirror_task(void *user, size_t task, int thread)
         vec3 m = vcross(vsub(a, vs->cam_o), vsub(b, vs->cam_o));
         float gx = vdot(m, d_dx), gy = vdot(m, d_dy), grad_len = hypotf(gx, gy);
         if (!(grad_len > 0.f))
-            continue;
+            continue; /* the edge's plane holds the viewing ray: no image */
         float nx = gx / grad_len * FILM_SIDE_OFFSET, ny = gy / grad_len * FILM_SIDE_OFFSET;
         camera_ray rp = camera_generate_ray(s, fx + nx, fy + ny), rm = camera_generate_ray(s, fx - nx, fy - ny);
-        if (!edge_seen_in_mirror(sc, mv->mirror, sh, e->edge, &rp, &rm, &cnt))
+        if (pv->mirror ? !edge_seen_in_mirror(sc, pv->mirror, sh, e->edge, &rp, &rm, &cnt)
+                       : !edge_seen(sc, sh, e->edge, &rp, &rm, &cnt))
             continue;
         rng r2 = r;
         vec3 hp = path_trace_in(sc, s->medium, rp.o, rp.d, rp.tmin, rp.tmax, &r, &cnt, NULL);
@@ -604,7 +561,7 @@ static void primary_mirror_task(void *user, size_t task, int thread)
         camera_ray cr = camera_generate_ray(s, fx, fy);
         surface_hit h;
         vec3 dr;
-        if (!mirror_hit(sc, mv->mirror, &cr, &h, &dr, &cnt))
+        if (!mirror_hit(sc, pv->mirror, &cr, &h, &dr, &cnt))
             continue;
         vec3 pa = vsub(a, h.p), pb = vsub(b, h.p);
         vec3 g_a = vscale(vcross(pb, dr), w), g_b = vscale(vcross(dr, pa), w);
@@ -616,7 +573,7 @@ static void primary_mirror_task(void *user, size_t task, int thread)
         moving_newest_grad(&chain, vsub(g_s, g_d));
         vec3 wi_l = frame_to_local(&h.sh, vneg(cr.d));
         bsdf_sample bs = {.wo = frame_to_local(&h.sh, dr), .delta = 1, .eta = 1.f};
-        moving_sampled(&chain, mv->mirror->bsdf, wi_l, &bs);
+        moving_sampled(&chain, pv->mirror->bsdf, wi_l, &bs);
         moving_ray_point_grad(&chain, NULL, vadd(h.p, dr), dr, g_d);
         dropped += chain.dropped;
     }
@@ -629,6 +586,20 @@ static void primary_mirror_task(void *user, size_t task, int thread)
 /* The mirrored primary terms: per planar mirror, the edges its virtual
  * camera sees (the moving meshes', or every mesh's when the mirror moves),
  * as many samples as the camera's own term takes. */
+/* Runs primary_task over a view's share [first, first + count) of fa->spp
+ * samples. */
+static pbdr_status primary_run(pbdr_context *ctx, boundary_job *job, primary_view *pv, int first, int count,
+                               size_t *samples_out)
+{
+    const film_adjoint *fa = job->fa;
+    pv->first = pv->samples * (size_t)first / (size_t)fa->spp;
+    pv->end = pv->samples * (size_t)(first + count) / (size_t)fa->spp;
+    job->primary_view = pv;
+    size_t n = pv->end - pv->first;
+    *samples_out += n;
+    return parallel_for(ctx, ctx->threads, (n + job->chunk - 1) / job->chunk, primary_task, job);
+}
+
 static pbdr_status primary_mirrors(pbdr_context *ctx, boundary_job *job, size_t samples, int first, int count,
                                    size_t *samples_out)
 {
@@ -636,12 +607,10 @@ static pbdr_status primary_mirrors(pbdr_context *ctx, boundary_job *job, size_t 
     const film_adjoint *fa = job->fa;
     pbdr_status st = PBDR_OK;
     for (size_t i = 0; i < job->mirror_count && st == PBDR_OK; i++) {
-        mirror_view mv;
-        memset(&mv, 0, sizeof mv);
-        mv.mirror = &sc->shapes[job->mirrors[i]];
-        const float *p0 = mv.mirror->positions;
-        vec3 q = v3(p0[0], p0[1], p0[2]), n = vnormalize(face_normal_of(mv.mirror, 0));
-        mv.s = *fa->s;
+        const shape *mirror = &sc->shapes[job->mirrors[i]];
+        const float *p0 = mirror->positions;
+        vec3 q = v3(p0[0], p0[1], p0[2]), n = vnormalize(face_normal_of(mirror, 0));
+        sensor vs = *fa->s;
         /* x -> x - 2 n (n . (x - q)) applied after to_world */
         mat4 refl = mat4_identity();
         for (int r = 0; r < 3; r++) {
@@ -649,28 +618,25 @@ static pbdr_status primary_mirrors(pbdr_context *ctx, boundary_job *job, size_t 
                 refl.m[4 * r + c] -= 2.0 * vcomp(n, r) * vcomp(n, c);
             refl.m[4 * r + 3] = 2.0 * vdot(n, q) * vcomp(n, r);
         }
-        mv.s.to_world = mat4_mul(&refl, &fa->s->to_world);
-        mv.s.cam_o = reflect_point(fa->s->cam_o, q, n);
-        mv.s.cam_x = reflect_vector(fa->s->cam_x, n);
-        mv.s.cam_y = reflect_vector(fa->s->cam_y, n);
-        mv.s.cam_z = reflect_vector(fa->s->cam_z, n);
-        camera_view cv = {.s = &mv.s, .near = maxf(fa->s->near_clip, 1e-6f), .skip = mv.mirror};
-        if (!mat4_inverse(&mv.s.to_world, &cv.to_camera))
+        vs.to_world = mat4_mul(&refl, &fa->s->to_world);
+        vs.cam_o = reflect_point(fa->s->cam_o, q, n);
+        vs.cam_x = reflect_vector(fa->s->cam_x, n);
+        vs.cam_y = reflect_vector(fa->s->cam_y, n);
+        vs.cam_z = reflect_vector(fa->s->cam_z, n);
+        camera_view cv = {.s = &vs, .near = maxf(fa->s->near_clip, 1e-6f), .skip = mirror};
+        if (!mat4_inverse(&vs.to_world, &cv.to_camera))
             continue;
         cv.x0 = (float)fa->lay.sample_x0, cv.y0 = (float)fa->lay.sample_y0;
         cv.x1 = cv.x0 + (float)fa->lay.sample_w, cv.y1 = cv.y0 + (float)fa->lay.sample_h;
-        st = edge_table_build(ctx, sc, weigh_primary, &cv, mv.mirror->grad_positions ? EDGES_ALL : EDGES_MOVING,
-                              &mv.edges);
-        if (st == PBDR_OK && mv.edges.count) {
-            mv.samples = samples;
-            mv.first = samples * (size_t)first / (size_t)fa->spp;
-            mv.end = samples * (size_t)(first + count) / (size_t)fa->spp;
-            job->mirror = &mv;
-            size_t nn = mv.end - mv.first;
-            st = parallel_for(ctx, ctx->threads, (nn + job->chunk - 1) / job->chunk, primary_mirror_task, job);
-            *samples_out += nn;
+        edge_table edges;
+        memset(&edges, 0, sizeof edges);
+        st = edge_table_build(ctx, sc, weigh_primary, &cv, mirror->grad_positions ? EDGES_ALL : EDGES_MOVING, &edges);
+        if (st == PBDR_OK && edges.count) {
+            primary_view pv = {.edges = &edges, .vs = &vs, .mirror = mirror, .samples = samples,
+                               .salt = 0x452821e638d01377ull ^ (uint64_t)job->mirrors[i]};
+            st = primary_run(ctx, job, &pv, first, count, samples_out);
         }
-        edge_table_free(&mv.edges);
+        edge_table_free(&edges);
     }
     return st;
 }
@@ -1805,13 +1771,9 @@ pbdr_status boundary_render(pbdr_context *ctx, const pbdr_scene *sc, const adjoi
     job.chunk = 4096;
     int spp = opt->boundary_spp > 0 ? opt->boundary_spp : fa->spp;
     if ((st = primary_table(ctx, sc, fa, &job.primary)) == PBDR_OK && job.primary.count) {
-        job.primary_samples = (size_t)spp * (size_t)fa->lay.sample_w * (size_t)fa->lay.sample_h;
-        job.primary_first = job.primary_samples * (size_t)first / (size_t)fa->spp;
-        job.primary_end = job.primary_samples * (size_t)(first + count) / (size_t)fa->spp;
-        job.chunk = 4096;
-        size_t n = job.primary_end - job.primary_first;
-        st = parallel_for(ctx, ctx->threads, (n + job.chunk - 1) / job.chunk, primary_task, &job);
-        stats->primary_samples = n;
+        primary_view pv = {.edges = &job.primary, .vs = fa->s, .salt = 0x243f6a8885a308d3ull,
+                           .samples = (size_t)spp * (size_t)fa->lay.sample_w * (size_t)fa->lay.sample_h};
+        st = primary_run(ctx, &job, &pv, first, count, &stats->primary_samples);
     }
     /* Edges of fixed meshes move relative to shading points on moving ones. */
     int fixed_meshes = 0;

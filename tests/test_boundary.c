@@ -1257,26 +1257,36 @@ static const char *mirror_shadow_scene =
     " <bsdf type='diffuse'><rgb name='reflectance' value='0'/></bsdf></shape>"
     "</scene>";
 
-TEST(boundary_hard_shadow_seen_only_in_a_mirror)
+/* mirror_shadow_scene at 24 x 18 with `extra` (the light, what it shows),
+ * mesh `name` moved against central differences (steps of 0.01). */
+static void check_in_mirror(const char *extra, const char *name, int unseen, bounded_check c, const char *what)
 {
     pbdr_context *ctx = test_context(0);
     char xml[4096];
-    snprintf(xml, sizeof xml, mirror_shadow_scene, 24, 18,
-             "<emitter type='point'><point name='position' value='2,0.3,2.2'/><rgb name='intensity' value='3'/></emitter>");
+    snprintf(xml, sizeof xml, mirror_shadow_scene, 24, 18, extra);
     pbdr_scene *sc = grad_load_scene(ctx, xml);
-    check_unseen(ctx, sc, "blocker.vertex_positions");
+    if (unseen)
+        check_unseen(ctx, sc, name);
     image w = smooth_weighting(ctx, sc);
-    check_motion_bounded(ctx, sc, "blocker.vertex_positions", MOVE_TRANSLATE, &w,
-                         (bounded_check){.spp = 4, .boundary_spp = 64, .seeds = 16, .fd_spp = 256, .fd_seeds = 8,
-                                         .h = 0.01f, .off_seeds = 2, .off_missing = 0.9},
-                         "hard shadow in a mirror, blocker moved");
-    check_motion_bounded(ctx, sc, "mirror.vertex_positions", MOVE_TRANSLATE, &w,
-                         (bounded_check){.spp = 4, .boundary_spp = 64, .seeds = 16, .fd_spp = 256, .fd_seeds = 32,
-                                         .h = 0.01f, .off_seeds = 2, .off_missing = 0.9},
-                         "hard shadow in a mirror, mirror moved");
+    check_motion_bounded(ctx, sc, name, MOVE_TRANSLATE, &w, c, what);
     image_free(&w);
     pbdr_scene_release(sc);
     pbdr_context_release(ctx);
+}
+
+#define MIRROR_POINT_LIGHT \
+    "<emitter type='point'><point name='position' value='2,0.3,2.2'/><rgb name='intensity' value='3'/></emitter>"
+
+TEST(boundary_hard_shadow_seen_only_in_a_mirror)
+{
+    check_in_mirror(MIRROR_POINT_LIGHT, "blocker.vertex_positions", 1,
+                    (bounded_check){.spp = 4, .boundary_spp = 64, .seeds = 16, .fd_spp = 256, .fd_seeds = 8,
+                                    .h = 0.01f, .off_seeds = 2, .off_missing = 0.9},
+                    "hard shadow in a mirror, blocker moved");
+    check_in_mirror(MIRROR_POINT_LIGHT, "mirror.vertex_positions", 0,
+                    (bounded_check){.spp = 4, .boundary_spp = 64, .seeds = 16, .fd_spp = 256, .fd_seeds = 32,
+                                    .h = 0.01f, .off_seeds = 2, .off_missing = 0.9},
+                    "hard shadow in a mirror, mirror moved");
 }
 
 /* A lit cube seen only in the mirror: its silhouette there moves on the
@@ -1287,23 +1297,35 @@ TEST(boundary_hard_shadow_seen_only_in_a_mirror)
  * quarters (-11.3 of -14.8). */
 TEST(boundary_cube_seen_only_in_a_mirror)
 {
+    check_in_mirror("<emitter type='point'><point name='position' value='0.8,0.6,1.0'/><rgb name='intensity' value='3'/>"
+                    "</emitter><shape type='cube' id='cube'><transform name='to_world'><scale value='0.3'/>"
+                    "<rotate y='1' angle='25'/><translate value='0.1,1.4,1.5'/></transform>"
+                    "<bsdf type='diffuse'><rgb name='reflectance' value='0.8'/></bsdf></shape>",
+                    "cube.vertex_positions", 1,
+                    (bounded_check){.spp = 4, .boundary_spp = 64, .seeds = 32, .fd_spp = 256, .fd_seeds = 16,
+                                    .h = 0.01f, .off_seeds = 2, .off_missing = 0.3},
+                    "cube seen only in a mirror, moved");
+}
+
+/* moving_dropped of one adjoint pass (2 spp) of scene xml with the
+ * vertex positions of mesh `name` moving, max_depth set to 8 when deep. */
+static uint64_t dropped_of(const char *xml, const char *name, int deep)
+{
     pbdr_context *ctx = test_context(0);
-    char xml[4096];
-    snprintf(xml, sizeof xml, mirror_shadow_scene, 24, 18,
-             "<emitter type='point'><point name='position' value='0.8,0.6,1.0'/><rgb name='intensity' value='3'/></emitter>"
-             "<shape type='cube' id='cube'><transform name='to_world'><scale value='0.3'/><rotate y='1' angle='25'/>"
-             "<translate value='0.1,1.4,1.5'/></transform><bsdf type='diffuse'><rgb name='reflectance' value='0.8'/>"
-             "</bsdf></shape>");
-    pbdr_scene *sc = grad_load_scene(ctx, xml);
-    check_unseen(ctx, sc, "cube.vertex_positions");
-    image w = smooth_weighting(ctx, sc);
-    check_motion_bounded(ctx, sc, "cube.vertex_positions", MOVE_TRANSLATE, &w,
-                         (bounded_check){.spp = 4, .boundary_spp = 64, .seeds = 32, .fd_spp = 256, .fd_seeds = 16,
-                                         .h = 0.01f, .off_seeds = 2, .off_missing = 0.3},
-                         "cube seen only in a mirror, moved");
+    char *text = strdup(xml);
+    if (deep)
+        text = replace_once(text, "<integer name='max_depth' value='3'/>", "<integer name='max_depth' value='8'/>");
+    pbdr_scene *sc = grad_load_scene(ctx, text);
+    free(text);
+    REQUIRE_OK(ctx, param_enable_grad(ctx, grad_param(sc, name)));
+    image w = grad_mean_weighting(ctx, sc, 1, 1, 1);
+    adjoint_options o = {.sensor = 0, .spp = 2, .seed = 1, .boundary_spp = 2};
+    adjoint_stats st = {0};
+    REQUIRE_OK(ctx, adjoint_render(ctx, sc, &o, &w, &st));
     image_free(&w);
     pbdr_scene_release(sc);
     pbdr_context_release(ctx);
+    return st.moving_dropped;
 }
 
 /* The cube's silhouette seen through a glass pane over the mirror (under an
@@ -1314,7 +1336,6 @@ TEST(boundary_cube_seen_only_in_a_mirror)
 TEST(boundary_silhouette_seen_through_glass_is_counted)
 {
     for (int glass = 0; glass < 2; glass++) {
-        pbdr_context *ctx = test_context(0);
         char xml[4096], extra[1024];
         snprintf(extra, sizeof extra,
                  "<shape type='rectangle'><transform name='to_world'><scale value='0.3'/><rotate x='1' angle='90'/>"
@@ -1325,23 +1346,11 @@ TEST(boundary_silhouette_seen_through_glass_is_counted)
                          "<rotate x='1' angle='-80'/><translate y='0.3'/></transform><bsdf type='dielectric'/></shape>"
                        : "");
         snprintf(xml, sizeof xml, mirror_shadow_scene, 24, 18, extra);
-        char *text = replace_once(strdup(xml), "<integer name='max_depth' value='3'/>",
-                                  "<integer name='max_depth' value='8'/>");
-        pbdr_scene *sc = grad_load_scene(ctx, text);
-        free(text);
-        param *p = grad_param(sc, "cube.vertex_positions");
-        REQUIRE_OK(ctx, param_enable_grad(ctx, p));
-        image w = grad_mean_weighting(ctx, sc, 1, 1, 1);
-        adjoint_options o = {.sensor = 0, .spp = 2, .seed = 1, .boundary_spp = 2};
-        adjoint_stats st = {0};
-        REQUIRE_OK(ctx, adjoint_render(ctx, sc, &o, &w, &st));
+        uint64_t dropped = dropped_of(xml, "cube.vertex_positions", 1);
         printf("    %s: moving_dropped %llu\n", glass ? "through glass" : "in the mirror alone",
-               (unsigned long long)st.moving_dropped);
-        CHECK_MSG(glass ? st.moving_dropped > 0 : st.moving_dropped == 0, "%s: moving_dropped %llu",
-                  glass ? "through glass" : "in the mirror", (unsigned long long)st.moving_dropped);
-        image_free(&w);
-        pbdr_scene_release(sc);
-        pbdr_context_release(ctx);
+               (unsigned long long)dropped);
+        CHECK_MSG(glass ? dropped > 0 : dropped == 0, "%s: moving_dropped %llu", glass ? "through glass" : "in the mirror",
+                  (unsigned long long)dropped);
     }
 }
 
@@ -1352,25 +1361,15 @@ TEST(boundary_hard_shadow_seen_through_glass_is_counted)
                              "<rotate x='1' angle='-90'/><translate value='2,0.3,2.2'/></transform>"
                              "<emitter type='area'><rgb name='radiance' value='30'/></emitter></shape>"};
     for (int i = 0; i < 2; i++) {
-        pbdr_context *ctx = test_context(0);
         char xml[4096], extra[1024];
         snprintf(extra, sizeof extra,
                  "%s<shape type='cube'><transform name='to_world'><scale value='1.2,0.04,1.2'/>"
                  "<translate y='0.3'/></transform><bsdf type='dielectric'/></shape>",
                  lights[i]);
         snprintf(xml, sizeof xml, mirror_shadow_scene, 8, 6, extra);
-        pbdr_scene *sc = grad_load_scene(ctx, xml);
-        param *p = grad_param(sc, "blocker.vertex_positions");
-        REQUIRE_OK(ctx, param_enable_grad(ctx, p));
-        image w = grad_mean_weighting(ctx, sc, 1, 1, 1);
-        adjoint_options o = {.sensor = 0, .spp = 2, .seed = 1, .boundary_spp = 2};
-        adjoint_stats st = {0};
-        REQUIRE_OK(ctx, adjoint_render(ctx, sc, &o, &w, &st));
-        CHECK_MSG(i == 0 ? st.moving_dropped > 0 : st.moving_dropped == 0, "%s light: moving_dropped %llu",
-                  i == 0 ? "point" : "area", (unsigned long long)st.moving_dropped);
-        image_free(&w);
-        pbdr_scene_release(sc);
-        pbdr_context_release(ctx);
+        uint64_t dropped = dropped_of(xml, "blocker.vertex_positions", 0);
+        CHECK_MSG(i == 0 ? dropped > 0 : dropped == 0, "%s light: moving_dropped %llu", i == 0 ? "point" : "area",
+                  (unsigned long long)dropped);
     }
 }
 

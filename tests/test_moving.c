@@ -573,6 +573,18 @@ static pbdr_scene *quad_in_fog(pbdr_context *ctx, const char *medium, const char
     return grad_load_scene(ctx, xml);
 }
 
+/* PRB and RB against central differences along m for quad_in_fog's quad
+ * (64 adjoint seeds of 8 spp, fd_seeds pairs of 8-spp renders). */
+static void check_quad_in_fog(pbdr_context *ctx, pbdr_scene *sc, motion m, int fd_seeds, const char *what,
+                              grad_estimate *fd)
+{
+    image w = signed_weighting(ctx, sc);
+    moving_check c = {.spp = 8, .seeds = 64, .fd_spp = 8, .fd_seeds = fd_seeds, .h = 0.01f, .boundary = 1,
+                      .light_under_asan = 1};
+    check_motion(ctx, sc, what, "quad.vertex_positions", m, &w, c, fd);
+    image_free(&w);
+}
+
 #define HG_FOG                                                                                              \
     "<medium type='homogeneous' name='interior'><rgb name='albedo' value='0.9,0.8,0.7'/>"                  \
     "<phase type='hg'><float name='g' value='0.5'/></phase><float name='sigma_t' value='1'/></medium>"
@@ -581,28 +593,25 @@ TEST(moving_quad_in_scattering_fog)
 {
     pbdr_context *ctx = test_context(0);
     pbdr_scene *sc = quad_in_fog(ctx, HG_FOG, FOG_POINT_LIGHT);
-    image w = signed_weighting(ctx, sc);
-    moving_check c = {.spp = 8, .seeds = 64, .fd_spp = 8, .fd_seeds = 256, .h = 0.01f, .boundary = 1,
-                      .light_under_asan = 1};
     motion pushed = {MOVE_TRANSLATE, v3(0.f, 0.f, 1.f)};
-    check_motion(ctx, sc, "quad in fog, sideways", "quad.vertex_positions",
-                 (motion){MOVE_TRANSLATE, v3(1.f, 0.3f, 0.f)}, &w, c, NULL);
+    check_quad_in_fog(ctx, sc, (motion){MOVE_TRANSLATE, v3(1.f, 0.3f, 0.f)}, 256, "quad in fog, sideways", NULL);
     grad_estimate fd;
-    grad_estimate prb = check_motion(ctx, sc, "quad in fog, pushed", "quad.vertex_positions", pushed, &w, c, &fd);
+    check_quad_in_fog(ctx, sc, pushed, 256, "quad in fog, pushed", &fd);
     if (!test_sanitized()) {
         /* Without the in-scattering limit (the fog in front of the quad
          * grows as it recedes) the estimate is far off. */
+        image w = signed_weighting(ctx, sc);
         setenv("PBDR_MOVING_LIMIT", "0", 1);
-        grad_estimate without = prb_motion(ctx, sc, "quad.vertex_positions", pushed, &w, c);
+        grad_estimate without =
+            prb_motion(ctx, sc, "quad.vertex_positions", pushed, &w, (moving_check){.spp = 8, .seeds = 64, .boundary = 1});
         unsetenv("PBDR_MOVING_LIMIT");
+        image_free(&w);
         double se = sqrt(without.sem * without.sem + fd.sem * fd.sem);
         printf("    without the in-scattering limit: prb %g +- %.2g against fd %g (%.0f standard errors)\n",
                without.mean, without.sem, fd.mean, fabs(without.mean - fd.mean) / se);
         CHECK_MSG(fabs(without.mean - fd.mean) > 6.0 * se, "the limit term carries nothing: %g vs %g", without.mean,
                   fd.mean);
-        (void)prb;
     }
-    image_free(&w);
     pbdr_scene_release(sc);
     pbdr_context_release(ctx);
 }
@@ -620,12 +629,8 @@ TEST(moving_quad_in_scattering_fog_under_an_area_light)
                                  "<shape type='rectangle'><transform name='to_world'><scale value='0.3'/>"
                                  "<translate value='0.4,0.3,-0.8'/></transform><emitter type='area'>"
                                  "<rgb name='radiance' value='6'/></emitter></shape>");
-    image w = signed_weighting(ctx, sc);
-    moving_check c = {.spp = 8, .seeds = 64, .fd_spp = 8, .fd_seeds = 512, .h = 0.01f, .boundary = 1,
-                      .light_under_asan = 1};
-    check_motion(ctx, sc, "quad in fog under an area light, pushed", "quad.vertex_positions",
-                 (motion){MOVE_TRANSLATE, v3(0.f, 0.f, 1.f)}, &w, c, NULL);
-    image_free(&w);
+    check_quad_in_fog(ctx, sc, (motion){MOVE_TRANSLATE, v3(0.f, 0.f, 1.f)}, 512,
+                      "quad in fog under an area light, pushed", NULL);
     pbdr_scene_release(sc);
     pbdr_context_release(ctx);
 }
@@ -645,12 +650,7 @@ TEST(moving_quad_in_a_scattering_grid)
                                       "<scale value='6,6,0.8'/><translate value='-3,-3,-0.4'/></transform></volume>"
                                       "<rgb name='albedo' value='0.8'/></medium>",
                                  FOG_POINT_LIGHT);
-    image w = signed_weighting(ctx, sc);
-    moving_check c = {.spp = 8, .seeds = 64, .fd_spp = 8, .fd_seeds = 256, .h = 0.01f, .boundary = 1,
-                      .light_under_asan = 1};
-    check_motion(ctx, sc, "quad in a grid, pushed", "quad.vertex_positions",
-                 (motion){MOVE_TRANSLATE, v3(0.2f, 0.f, 1.f)}, &w, c, NULL);
-    image_free(&w);
+    check_quad_in_fog(ctx, sc, (motion){MOVE_TRANSLATE, v3(0.2f, 0.f, 1.f)}, 256, "quad in a grid, pushed", NULL);
     pbdr_scene_release(sc);
     pbdr_context_release(ctx);
 }
