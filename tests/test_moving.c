@@ -542,6 +542,23 @@ TEST(moving_floor_lifted_in_an_absorbing_grid_layer)
                               FLOOR_AREA_LIGHT, 40, "floor lifted in an absorbing grid layer");
 }
 
+/* The floor inside a layer of forward-scattering fog under the small area
+ * light: the floor's collisions' light samples and the emission their
+ * rays meet are attached to the light (area measure). Holding their
+ * direction instead gave heavy-tailed noise here (a light sample sliding
+ * on the light takes 1 / cos of its grazing rays): 0.035 at 256 seeds,
+ * against 0.0096 at 64 now. */
+TEST(moving_floor_lifted_in_a_scattering_fog_layer)
+{
+    check_floor_lifted_in("",
+                          "<shape type='cube'><transform name='to_world'><scale value='5,0.5,5'/>"
+                          "<translate y='0.5'/></transform><bsdf type='null'/>"
+                          "<medium type='homogeneous' name='interior'><rgb name='albedo' value='0.9'/>"
+                          "<phase type='hg'><float name='g' value='0.5'/></phase>"
+                          "<rgb name='sigma_t' value='0.8,1,1.2'/></medium></shape>",
+                          FLOOR_AREA_LIGHT, 96, "floor lifted in a scattering fog layer");
+}
+
 /* Moving surfaces in scattering media: a collision is held at its distance
  * along its ray, a surface reached from one slides along the collision's
  * held direction, and where a ray's end on the moving surface moves, the
