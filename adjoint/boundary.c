@@ -574,7 +574,7 @@ static void primary_task(void *user, size_t task, int thread)
         vec3 wi_l = frame_to_local(&h.sh, vneg(cr.d));
         bsdf_sample bs = {.wo = frame_to_local(&h.sh, dr), .delta = 1, .eta = 1.f};
         moving_sampled(&chain, pv->mirror->bsdf, wi_l, &bs);
-        moving_ray_point_grad(&chain, NULL, vadd(h.p, dr), dr, g_d);
+        moving_ray_point_grad(&chain, vadd(h.p, dr), dr, g_d);
         dropped += chain.dropped;
     }
     atomic_fetch_add(&job->rays, cnt.rays + cnt.shadow_rays);
@@ -644,62 +644,17 @@ static pbdr_status primary_mirrors(pbdr_context *ctx, boundary_job *job, size_t 
 /* The radiance arriving at x from direction w along the ray from o (x
  * itself, or off its surface: full walk, counting x as the path's
  * depth-th scattering event, so the walk keeps to what is left of
- * max_depth). */
+ * max_depth). With direct, also the part that is the emission the ray
+ * meets at its first surface, unscattered on the way: at a medium collision
+ * that part is in area measure over the emitter (the light sample's, and
+ * the phase-sampled hit's, adjoint/moving.c), the rest in directions. */
 static vec3 incident_radiance(const pbdr_scene *sc, const medium *m, vec3 x, vec3 o, int depth, vec3 w, rng *r,
-                              path_counters *cnt)
+                              path_counters *cnt, vec3 *direct)
 {
     path_state st = path_state_camera(m, o, w, 0.f, INFINITY);
     st.depth = depth;
     st.prev_p = x;
-    return path_walk(sc, &st, r, cnt, NULL, NULL);
-}
-
-/* The same, and (*direct) the part that is the emission the ray meets at
- * its first surface, unscattered on the way: at a medium collision that
- * part is in area measure over the emitter (the light sample's, and the
- * phase-sampled hit's, adjoint/moving.c), the rest in directions. */
-typedef struct direct_light {
-    vec3 L;
-    int straight;
-} direct_light;
-
-static void direct_emission(void *user, const emitter *e, const surface_hit *hit, vec3 d, vec3 weight, vec3 le)
-{
-    direct_light *dl = user;
-    (void)e, (void)hit, (void)d;
-    if (dl->straight)
-        dl->L = vadd(dl->L, vmul(weight, le));
-}
-
-static void direct_bsdf_sampled(void *user, const bsdf *b, const surface_hit *hit, vec3 wi, const bsdf_sample *bs,
-                                const path_state *next)
-{
-    direct_light *dl = user;
-    (void)b, (void)hit, (void)wi, (void)next;
-    if (bs->delta != BSDF_SAMPLE_NULL)
-        dl->straight = 0;
-}
-
-static void direct_flight(void *user, const medium *m, vec3 o, vec3 d, float t, int scattered)
-{
-    direct_light *dl = user;
-    (void)m, (void)o, (void)d, (void)t;
-    if (scattered)
-        dl->straight = 0;
-}
-
-static vec3 incident_radiance_split(const pbdr_scene *sc, const medium *m, vec3 x, vec3 o, int depth, vec3 w, rng *r,
-                                    path_counters *cnt, vec3 *direct)
-{
-    direct_light dl = {.L = v3s(0.f), .straight = 1};
-    medium_events mev = {.user = &dl, .flight = direct_flight};
-    path_events ev = {.user = &dl, .emission = direct_emission, .bsdf_sampled = direct_bsdf_sampled, .flight = &mev};
-    path_state st = path_state_camera(m, o, w, 0.f, INFINITY);
-    st.depth = depth;
-    st.prev_p = x;
-    vec3 L = path_walk(sc, &st, r, cnt, &ev, NULL);
-    *direct = dl.L;
-    return L;
+    return direct ? interface_walk_split(sc, &st, r, cnt, direct) : path_walk(sc, &st, r, cnt, NULL, NULL);
 }
 
 /* The part of that radiance gathered before the ray, unscattered, reaches
@@ -951,10 +906,10 @@ static void shadow_edge_sample(shadow_walk *sw, const surface_hit *xh, vec3 p, c
     int media = volumetric && sc->medium_count > 0;
     vec3 hp, hm, ep = v3s(0.f), em = v3s(0.f); /* at a collision: the sides' direct emission */
     if (xh) {
-        hp = side_p != SIDE_NEAR ? incident_radiance(sc, med, p, op, depth, wp, &r, cnt)
+        hp = side_p != SIDE_NEAR ? incident_radiance(sc, med, p, op, depth, wp, &r, cnt, NULL)
              : media             ? incident_radiance_before_surface(sc, med, p, op, depth, wp, &r, cnt)
                                  : v3s(0.f);
-        hm = side_m != SIDE_NEAR ? incident_radiance(sc, med, p, om, depth, wm, &r2, cnt)
+        hm = side_m != SIDE_NEAR ? incident_radiance(sc, med, p, om, depth, wm, &r2, cnt, NULL)
              : media             ? incident_radiance_before_surface(sc, med, p, om, depth, wm, &r2, cnt)
                                  : v3s(0.f);
     } else {
@@ -962,8 +917,8 @@ static void shadow_edge_sample(shadow_walk *sw, const surface_hit *xh, vec3 p, c
          * edge's own faces' moves with them (no term), a far side's moves
          * relative to its surface (the far-surface term); the rest is in
          * directions (no far-surface term). */
-        hp = vsub(incident_radiance_split(sc, med, p, op, depth, wp, &r, cnt, &ep), ep);
-        hm = vsub(incident_radiance_split(sc, med, p, om, depth, wm, &r2, cnt, &em), em);
+        hp = vsub(incident_radiance(sc, med, p, op, depth, wp, &r, cnt, &ep), ep);
+        hm = vsub(incident_radiance(sc, med, p, om, depth, wm, &r2, cnt, &em), em);
         if (side_p == SIDE_NEAR)
             ep = v3s(0.f);
         if (side_m == SIDE_NEAR)
@@ -1374,7 +1329,7 @@ static void shaft_edge(shadow_walk *sw, const surface_hit *end, const path_state
      * term holds points at their distance along it): relative to it the
      * plane moves the other way, by m . dps there (lambda = 1). */
     if (w != 0.f)
-        moving_ray_point_grad(&sw->mv, m, ps, d, vscale(mm, -w / lambda));
+        moving_ray_point_grad(&sw->mv, ps, d, vscale(mm, -w / lambda));
     (void)P;
 }
 

@@ -76,6 +76,16 @@ static void line_flight(void *user, const medium *m, vec3 o, vec3 d, float t, in
         ll->straight = 0;
 }
 
+vec3 interface_walk_split(const pbdr_scene *sc, path_state *s, rng *r, path_counters *cnt, vec3 *direct)
+{
+    line_light ll = {.direct = v3s(0.f), .straight = 1};
+    medium_events mev = {.user = &ll, .flight = line_flight};
+    path_events ev = {.user = &ll, .emission = line_emission, .bsdf_sampled = line_bsdf_sampled, .flight = &mev};
+    vec3 L = path_walk(sc, s, r, cnt, &ev, NULL);
+    *direct = ll.direct;
+    return L;
+}
+
 /* L: the radiance arriving at the crossing from beyond it (a walk from p,
  * just past it, in medium m along st->d, continuing st's depth), without
  * the straight line's own light unless with_line. */
@@ -88,11 +98,8 @@ static vec3 radiance_past(const pbdr_scene *sc, const medium *m, vec3 p, const p
     s.prev_p = st->prev_p;
     if (with_line)
         return path_walk(sc, &s, r, cnt, NULL, NULL);
-    line_light ll = {.direct = v3s(0.f), .straight = 1};
-    medium_events mev = {.user = &ll, .flight = line_flight};
-    path_events ev = {.user = &ll, .emission = line_emission, .bsdf_sampled = line_bsdf_sampled, .flight = &mev};
-    vec3 L = path_walk(sc, &s, r, cnt, &ev, NULL);
-    return vsub(L, ll.direct);
+    vec3 direct, L = interface_walk_split(sc, &s, r, cnt, &direct);
+    return vsub(L, direct);
 }
 
 vec3 interface_in_scattered(const pbdr_scene *sc, const medium *m, vec3 p, const path_state *st, rng *r,

@@ -63,6 +63,11 @@ void interface_crossing(const pbdr_scene *sc, const surface_hit *hit, const path
 void interface_light_sample(const pbdr_scene *sc, const surface_hit *xh, vec3 p, const medium *m, vec3 beta,
                             const path_state *st, vec3 A, rng *r, path_counters *cnt, uint64_t *nonfinite);
 
+/* A walk from s (path_walk) that also tells (*direct) the emission it met
+ * before its first real scattering event (a BSDF sample other than a
+ * mask's pass-through, a medium collision): what the straight line sends. */
+vec3 interface_walk_split(const pbdr_scene *sc, path_state *s, rng *r, path_counters *cnt, vec3 *direct);
+
 /* S: what a collision at p in medium m would in-scatter towards -st->d
  * (the phase function's integral of the arriving radiance, one walk; 0
  * where max_depth lets such a collision gather nothing). */

@@ -452,7 +452,7 @@ static vec3 disk_point_backward(const moving_vertex *v)
 static void slide_back(moving_path *mp, moving_vertex *v, int origin, int with_mesh)
 {
     moving_vertex *o = vertex_at(mp, origin);
-    if (v->m || !v->hit.shape) {
+    if (!v->hit.shape) {
         /* a medium point held at its distance along the ray: dx = do + t dd */
         vec3 gx = v->g_p, d = v->ray_d;
         if (v->lobe == LOBE_CAMERA || visblack(gx))
@@ -908,11 +908,11 @@ static moving_lobe segment_lobe(moving_path *mp, int k, float *eta, int *moves)
     return LOBE_CAMERA;
 }
 
-/* A point of the segment's ray from vertex k (a surface hit, or a medium
- * point when m is given) taking d loss / d (its position) g: pulled back
- * as the ray moves, with the surface's own motion when with_mesh. */
-static void ray_point_backward(moving_path *mp, int k, const surface_hit *hit, vec3 p, const medium *m, vec3 d,
-                               vec3 g, int with_mesh)
+/* A point of the segment's ray from vertex k (a surface hit, or with hit
+ * NULL a point held at its distance along the ray) taking d loss / d (its
+ * position) g: pulled back as the ray moves, with the surface's own motion
+ * when with_mesh. */
+static void ray_point_backward(moving_path *mp, int k, const surface_hit *hit, vec3 p, vec3 d, vec3 g, int with_mesh)
 {
     float eta;
     int moves;
@@ -926,7 +926,6 @@ static void ray_point_backward(moving_path *mp, int k, const surface_hit *hit, v
             barycentrics(hit->shape, hit->prim, hit->p, c.b);
     }
     c.hit.p = p;
-    c.m = m;
     c.kind = MOVING_SLIDING;
     c.lobe = lobe;
     c.eta = eta;
@@ -1025,7 +1024,7 @@ static void in_scatter_limit(moving_path *mp, const surface_hit *hit, const path
     moving_vertex *x = vertex_at(mp, k);
     x->g_p = vsub(x->g_p, vscale(st->d, s));
     touch(x);
-    ray_point_backward(mp, k, hit, p, NULL, st->d, vscale(st->d, s), end_moves);
+    ray_point_backward(mp, k, hit, p, st->d, vscale(st->d, s), end_moves);
 }
 
 /* ------------------------------------------------------------------ API */
@@ -1549,14 +1548,14 @@ void moving_newest_grad(moving_path *mp, vec3 g)
 void moving_far_point_grad(moving_path *mp, const surface_hit *hit, vec3 d, vec3 g)
 {
     if (!visblack(g) && mp->count)
-        ray_point_backward(mp, mp->count - 1, hit, hit->p, NULL, d, g, 1);
+        ray_point_backward(mp, mp->count - 1, hit, hit->p, d, g, 1);
 }
 
-void moving_ray_point_grad(moving_path *mp, const medium *m, vec3 p, vec3 d, vec3 g)
+void moving_ray_point_grad(moving_path *mp, vec3 p, vec3 d, vec3 g)
 {
     float eta;
     int moves;
     segment_lobe(mp, mp->count - 1, &eta, &moves);
     if (moves && !visblack(g))
-        ray_point_backward(mp, mp->count - 1, NULL, p, m, d, g, 0);
+        ray_point_backward(mp, mp->count - 1, NULL, p, d, g, 0);
 }

@@ -237,10 +237,10 @@ int moving_camera_chain_jumps(const moving_path *mp, const sensor *s, float fx, 
 int moving_segment_moves(moving_path *mp);
 void moving_newest_grad(moving_path *mp, vec3 g);
 
-/* g = d loss / d (the point p in medium m on the segment being traced
- * along d from the newest vertex, held at its distance along that ray):
- * pulled back as the ray's origin and direction move. */
-void moving_ray_point_grad(moving_path *mp, const medium *m, vec3 p, vec3 d, vec3 g);
+/* g = d loss / d (the point p on the segment being traced along d from
+ * the newest vertex, held at its distance along that ray): pulled back as
+ * the ray's origin and direction move. */
+void moving_ray_point_grad(moving_path *mp, vec3 p, vec3 d, vec3 g);
 
 /* The same for the surface point hit that a ray along d from the newest
  * vertex reaches: it slides along that ray, also as its own mesh moves. */

@@ -748,10 +748,10 @@ static void check_motion_bounded(pbdr_context *ctx, pbdr_scene *sc, const char *
     free(weight);
 }
 
-/* shadow_scene at 20 x 16 with the camera inside a homogeneous fog of the
- * given albedo (volpath), its blocker translated against central
- * differences. */
-static void check_shadow_through_fog(const char *albedo, bounded_check c, const char *what)
+/* A shadow scene (text: shadow_scene or delta_shadow_scene's, taken and
+ * freed) at 20 x 16 with the camera inside a homogeneous fog of the given
+ * albedo (volpath), its blocker translated against central differences. */
+static void check_shadow_through_fog(char *text, const char *albedo, bounded_check c, const char *what)
 {
     pbdr_context *ctx = test_context(0);
     char medium[256];
@@ -759,7 +759,6 @@ static void check_shadow_through_fog(const char *albedo, bounded_check c, const 
              "  <rfilter type='box'/></film><medium type='homogeneous'><rgb name='albedo' value='%s'/>"
              "<float name='sigma_t' value='0.25'/></medium>",
              albedo);
-    char *text = strdup(shadow_scene);
     text = replace_once(text, "<integrator type='path'>", "<integrator type='volpath'>");
     text = replace_once(text, "  <rfilter type='box'/></film>", medium);
     text = replace_once(text, "<integer name='width' value='40'/><integer name='height' value='32'/>",
@@ -784,7 +783,7 @@ static void check_shadow_through_fog(const char *albedo, bounded_check c, const 
  * moving surface with weight. */
 TEST(boundary_shadow_seen_through_fog)
 {
-    check_shadow_through_fog("0",
+    check_shadow_through_fog(strdup(shadow_scene), "0",
                              (bounded_check){.spp = 4, .boundary_spp = 1024, .seeds = 8, .fd_spp = 512, .fd_seeds = 8,
                                              .h = 0.05f, .off_seeds = 2, .off_missing = 0.9},
                              "shadow seen through fog");
@@ -796,7 +795,7 @@ TEST(boundary_shadow_seen_through_fog)
  * joins the one on the floor. */
 TEST(boundary_shadow_and_shaft_seen_through_scattering_fog)
 {
-    check_shadow_through_fog("0.8",
+    check_shadow_through_fog(strdup(shadow_scene), "0.8",
                              (bounded_check){.spp = 4, .boundary_spp = 512, .seeds = 16, .fd_spp = 512, .fd_seeds = 8,
                                              .h = 0.05f, .off_seeds = 2, .off_missing = 0.9},
                              "shadow and shaft through scattering fog");
@@ -811,25 +810,10 @@ TEST(boundary_shadow_and_shaft_seen_through_scattering_fog)
  * against finite differences of 21.8 +- 0.25.) */
 TEST(boundary_hard_shadow_seen_through_scattering_fog)
 {
-    pbdr_context *ctx = test_context(0);
-    char *text = delta_shadow_scene(point_light);
-    text = replace_once(text, "<integrator type='path'>", "<integrator type='volpath'>");
-    text = replace_once(text, "  <rfilter type='box'/></film>",
-                        "  <rfilter type='box'/></film><medium type='homogeneous'><rgb name='albedo' value='0.8'/>"
-                        "<float name='sigma_t' value='0.25'/></medium>");
-    text = replace_once(text, "<integer name='width' value='40'/><integer name='height' value='32'/>",
-                        "<integer name='width' value='20'/><integer name='height' value='16'/>");
-    pbdr_scene *sc = grad_load_scene(ctx, text);
-    free(text);
-    check_unseen(ctx, sc, "blocker.vertex_positions");
-    image w = smooth_weighting(ctx, sc);
-    check_motion_bounded(ctx, sc, "blocker.vertex_positions", MOVE_TRANSLATE, &w,
-                         (bounded_check){.spp = 4, .boundary_spp = 64, .seeds = 32, .fd_spp = 512, .fd_seeds = 8,
-                                         .h = 0.05f, .off_seeds = 2, .off_missing = 0.9},
-                         "hard shadow through scattering fog");
-    image_free(&w);
-    pbdr_scene_release(sc);
-    pbdr_context_release(ctx);
+    check_shadow_through_fog(delta_shadow_scene(point_light), "0.8",
+                             (bounded_check){.spp = 4, .boundary_spp = 64, .seeds = 32, .fd_spp = 512, .fd_seeds = 8,
+                                             .h = 0.05f, .off_seeds = 2, .off_missing = 0.9},
+                             "hard shadow through scattering fog");
 }
 
 /* 1 on the film's pixels [x0, x1) x [y0, y1) (c on channel c: 1, 0.8, 0.5), 0 elsewhere. */
